@@ -37,3 +37,7 @@ class InputError(MhriError):
 
 class ModelError(MhriError):
     """A model file that is not a checkpoint or does not fit the logs."""
+
+
+class OutputError(MhriError):
+    """An output path that cannot or must not be written (see ``mhri_replay.outputs``)."""
