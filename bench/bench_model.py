@@ -20,9 +20,9 @@ import numpy as np
 import torch
 
 from mhri_replay.checkpoint import load_checkpoint
-from mhri_replay.dataset import CAMERAS, decode_frames
+from mhri_replay.inputs import CAMERAS
 from mhri_replay.log_reader import SessionLog, find_logs
-from mhri_replay.predict import StreamingPredictor
+from mhri_replay.predict import StreamingPredictor, torch_threads
 
 
 def main() -> None:
@@ -32,7 +32,11 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--sessions", type=int, default=10)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    with torch_threads(args.threads):
+        run(args)
+
+
+def run(args: argparse.Namespace) -> None:
     lm = load_checkpoint(args.model)
     model_s, total_s, recompute_s = [], [], []
     for path in find_logs([args.logs])[: args.sessions]:
@@ -47,19 +51,14 @@ def main() -> None:
             model_s.append(p.model_seconds)
             total_s.append(p.total_seconds)
         # Baseline: no cache, the whole prefix recomputed for each decision.
-        decoded = [[decode_frames(w.frames.get(c, []), lm.frames, "", b)
-                    for c, b in zip(CAMERAS, sp.boxes, strict=True)] for w in windows]
-        video = torch.from_numpy(np.stack([np.stack([d[0] for d in ws]) for ws in decoded]))[None]
-        heads = torch.from_numpy(np.stack([np.stack([d[1] for d in ws]) for ws in decoded]))[None]
-        text = torch.from_numpy(lm.text.encode([w.utterance.text for w in windows]))[None]
-        timing = torch.zeros(1, len(windows), 4)
-        is_robot = torch.zeros(1, len(windows), dtype=torch.bool)
+        steps = [StreamingPredictor(lm, log.info).inputs(w) for w in windows]
+        x = {k: torch.stack([s[k] for s in steps])[None] for k in steps[0]}  # (1, T, ...)
         sm, cm = sp.slot_mask[None], sp.class_mask[None]
         with torch.inference_mode():
             for n in range(1, len(windows) + 1):
                 t0 = time.perf_counter()
-                lm.model(video[:, :n], text[:, :n], timing[:, :n], is_robot[:, :n], sm, cm,
-                         heads[:, :n])
+                lm.model(x["video"][:, :n], x["text"][:, :n].float(), x["timing"][:, :n],
+                         x["is_robot"][:, :n], sm, cm, x["heads"][:, :n])
                 recompute_s.append(time.perf_counter() - t0)
 
     def ms(x: list[float], q: float) -> float:

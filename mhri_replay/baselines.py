@@ -13,13 +13,9 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from .constants import (
-    GAZE_CONSISTENCY,
-    GAZE_LOOK_WITHOUT_SPEAK,
-    GAZE_SPEAK_WITHOUT_LOOK,
-    ROBOT_ID,
-)
+from .constants import ROBOT_ID
 from .log_format import Annotation
+from .vocabulary import GAZE_CONSISTENCY, GAZE_LOOK_WITHOUT_SPEAK, GAZE_SPEAK_WITHOUT_LOOK
 
 PAPER_GAZE_RULE = {"misaligned": 30.0, "aligned": 65.5, "all": 59.5}  # %, Table I
 

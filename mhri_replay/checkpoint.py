@@ -17,17 +17,22 @@ from typing import Any
 
 import torch
 
-from .dataset import FrameConfig, class_name, response_classes, slot_ids
-from .errors import ModelError
+from .constants import ROBOT_ID
+from .errors import MhriError, ModelError
 from .features import HFFrozenVideo, TextEncoder, text_encoder, video_encoder
+from .inputs import FrameConfig, slot_ids
 from .log_format import SessionInfo
 from .model import ModelConfig, WhomToRespond
 from .priors import Priors
+from .vocabulary import class_name, response_classes
 
 FORMAT = "mhri-replay-model"
 FORMAT_VERSION = 1
 REQUIRED = ("format", "version", "model", "model_args", "frames", "text_encoder",
             "video_encoder", "max_humans", "priors")
+# Files written before ModelConfig held its FrameConfig repeat the frame sampling in
+# model_args; ``frames`` says the same.
+_FRAME_ARGS = ("frames_per_camera", "frame_height", "frame_width", "head_crop")
 
 
 def default_model_path() -> Path:
@@ -36,19 +41,36 @@ def default_model_path() -> Path:
 
 @dataclass
 class LoadedModel:
-    path: Path
+    """A model in use: the network, the encoders that make its inputs, its label space
+    and what it was trained on. ``load_checkpoint`` gives one, and so does training
+    (``train.fit``), which ``save_checkpoint`` writes."""
+
     name: str
-    model: WhomToRespond
-    config: ModelConfig
-    frames: FrameConfig
+    model: WhomToRespond  # in eval mode
     text: TextEncoder
-    video: HFFrozenVideo | None
+    video: HFFrozenVideo | None  # None: the model's own SmallCNN on frames
     max_humans: int
-    classes: list[tuple[int, ...]]
     priors: Priors
-    metrics: dict[str, Any] = field(default_factory=dict)
-    corpus: dict[str, Any] = field(default_factory=dict)
-    reference: dict[str, torch.Tensor] | None = None
+    path: Path | None = None  # the file it was loaded from
+    metrics: dict[str, Any] = field(default_factory=dict)  # training and CV figures
+    corpus: dict[str, Any] = field(default_factory=dict)  # fingerprint and size of its corpus
+    reference: dict[str, torch.Tensor] | None = None  # the t-SNE reference map
+
+    @property
+    def config(self) -> ModelConfig:
+        return self.model.cfg
+
+    @property
+    def frames(self) -> FrameConfig:
+        return self.model.cfg.frames
+
+    @property
+    def classes(self) -> list[tuple[int, ...]]:
+        return response_classes(self.max_humans)
+
+    @property
+    def video_spec(self) -> str:
+        return "cnn" if self.video is None else self.video.spec
 
     def class_names(self, ids: list[str]) -> list[str]:
         return [class_name(c, ids) for c in self.classes]
@@ -57,7 +79,7 @@ class LoadedModel:
         """Refuse a log whose participants fall outside the model's label space."""
         n = len(info.humans)
         if n > self.max_humans:
-            ids = ["robot", *"ABCD"[:self.max_humans]]
+            ids = [ROBOT_ID, *"ABCD"[:self.max_humans]]
             raise ModelError(
                 f"the log has {n} humans but model '{self.name}' was trained on sessions with "
                 f"at most {self.max_humans} (response classes: "
@@ -69,23 +91,22 @@ class LoadedModel:
         slot_ids(info)
 
 
-def save_checkpoint(path: str | Path, model: WhomToRespond, frames: FrameConfig,
-                    text_spec: str, video_spec: str, max_humans: int, priors: Priors,
-                    corpus: dict[str, Any], metrics: dict[str, Any], train_config: dict[str, Any],
-                    reference: dict[str, torch.Tensor] | None = None) -> Path:
+def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, Any]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    model_args = asdict(lm.config)
+    del model_args["frames"]  # stored as "frames"
     ckpt = {
         "format": FORMAT, "version": FORMAT_VERSION,
-        "model": {k: v.detach().clone() for k, v in model.state_dict().items()},
-        "model_args": model.cfg.to_dict(), "frames": asdict(frames),
-        "text_encoder": text_spec, "video_encoder": video_spec,
-        "max_humans": max_humans, "priors": priors.to_dict(),
-        "response_classes": [list(c) for c in response_classes(max_humans)],
-        "corpus": corpus, "metrics": metrics, "train_config": train_config,
+        "model": {k: v.detach().clone() for k, v in lm.model.state_dict().items()},
+        "model_args": model_args, "frames": asdict(lm.frames),
+        "text_encoder": lm.text.spec, "video_encoder": lm.video_spec,
+        "max_humans": lm.max_humans, "priors": lm.priors.to_dict(),
+        "response_classes": [list(c) for c in lm.classes],
+        "corpus": lm.corpus, "metrics": lm.metrics, "train_config": train_config,
     }
-    if reference is not None:
-        ckpt["reference"] = reference
+    if lm.reference is not None:
+        ckpt["reference"] = lm.reference
     tmp = path.with_suffix(".tmp")
     torch.save(ckpt, tmp)
     tmp.replace(path)
@@ -123,11 +144,12 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
     ckpt = read_checkpoint(path)
     where = str(path)
     try:
-        cfg = ModelConfig(**ckpt["model_args"])
         frames = FrameConfig(**ckpt["frames"])
+        args = {k: v for k, v in ckpt["model_args"].items() if k not in _FRAME_ARGS}
+        cfg = ModelConfig(**args, frames=frames)
         model = WhomToRespond(cfg)
         model.load_state_dict(ckpt["model"])
-    except (TypeError, ValueError, RuntimeError, KeyError) as e:
+    except (TypeError, ValueError, RuntimeError, KeyError, MhriError) as e:
         raise ModelError(f"the weights do not fit the model it describes ({e})", where,
                          "the file is damaged or from another version; retrain it") from None
     max_humans = int(ckpt["max_humans"])
@@ -138,6 +160,6 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
                          "the file is damaged; retrain it")
     model.eval()
     video = video_encoder(ckpt["video_encoder"], frames.frames_per_camera)
-    return LoadedModel(path, path.stem, model, cfg, frames, text_encoder(ckpt["text_encoder"]),
-                       video, max_humans, classes, Priors.from_dict(ckpt["priors"]),
-                       ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))
+    return LoadedModel(path.stem, model, text_encoder(ckpt["text_encoder"]), video, max_humans,
+                       Priors.from_dict(ckpt["priors"]), path, ckpt.get("metrics", {}),
+                       ckpt.get("corpus", {}), ckpt.get("reference"))

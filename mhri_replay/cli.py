@@ -30,9 +30,9 @@ COMMANDS = {
                "Write session logs: simulate, import, export, capture."),
     "recover": ("mhri_replay.recorders.recover:recover_command",
                 "Salvage the whole chunks of a cut-off or damaged log."),
-    "train": ("mhri_replay.train:train_command",
+    "train": ("mhri_replay.commands:train_command",
               "Train a whom-to-respond model on a corpus of logs."),
-    "eval": ("mhri_replay.evaluate:eval_command", "Evaluate a model on logs: the paper's Table I."),
+    "eval": ("mhri_replay.commands:eval_command", "Evaluate a model on logs: the paper's Table I."),
     "diff": ("mhri_replay.diff:diff_command", "Compare two models on the same logs."),
 }
 

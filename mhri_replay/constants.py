@@ -1,7 +1,8 @@
-"""Names shared across the project: topics, schemas, metadata keys, label names.
+"""Names shared across the project: topics, schemas, metadata keys, entity paths.
 
 Everything that a log, a checkpoint or a Rerun recording spells out lives here, so
-that writers, readers and the viewer cannot drift apart.
+that writers, readers and the viewer cannot drift apart; the label vocabulary (slots,
+response classes, gaze categories, failure kinds) is in ``vocabulary``.
 """
 
 from __future__ import annotations
@@ -45,21 +46,6 @@ SOURCE_ASR = "asr"
 SOURCE_MANUAL = "manual"
 SOURCE_SIMULATED = "simulated"
 TRANSCRIPT_SOURCES = (SOURCE_ASR, SOURCE_MANUAL, SOURCE_SIMULATED)
-
-GAZE_NONE = "none"  # gaze target: looking at nobody in particular
-
-GAZE_CONSISTENCY = "consistency"
-GAZE_LOOK_WITHOUT_SPEAK = "look_without_speak"
-GAZE_SPEAK_WITHOUT_LOOK = "speak_without_look"
-GAZE_CATEGORIES = (GAZE_CONSISTENCY, GAZE_LOOK_WITHOUT_SPEAK, GAZE_SPEAK_WITHOUT_LOOK)
-GAZE_CATEGORY_NAMES = {
-    GAZE_CONSISTENCY: "Consistency",
-    GAZE_LOOK_WITHOUT_SPEAK: "Look w/o Speak",
-    GAZE_SPEAK_WITHOUT_LOOK: "Speak w/o Look",
-}
-
-# Participant slots of the model: the robot plus up to four humans.
-MAX_HUMANS = 4
 
 # --- Rerun recordings of a replay (entity paths follow the scene) -------------------------
 RERUN_APP_ID = "mhri-replay"

@@ -19,14 +19,12 @@ import click
 
 from .errors import InputError
 from .log_reader import find_logs
+from .sample_logs import FOLDER as SAMPLE_LOGS
 
 if TYPE_CHECKING:
     import pandas as pd
 
     from .checkpoint import LoadedModel
-
-SAMPLE_LOGS = Path(__file__).resolve().parents[1] / "sample_logs"
-
 
 @dataclass(frozen=True)
 class McNemar:
@@ -187,9 +185,6 @@ def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | 
         raise InputError(f"'{save.name}' is not an .rrd file name", "--save",
                          "give a path ending in .rrd")
     if not logs:
-        if not SAMPLE_LOGS.is_dir():
-            raise InputError("no logs given and no bundled sample logs found", str(SAMPLE_LOGS),
-                             "give the logs to compare on")
         logs = (SAMPLE_LOGS,)
     loaded = [load_checkpoint(m) for m in models]
     names = display_names(loaded)

@@ -37,3 +37,7 @@ class InputError(MhriError):
 
 class ModelError(MhriError):
     """A model file that is not a checkpoint or does not fit the logs."""
+
+
+class ConfigError(MhriError):
+    """A setting out of its range: a command-line option, or a value in a model file."""

@@ -31,8 +31,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from .dataset import CAMERAS, cache_path, pick, save_npz
-from .errors import ModelError
+from .cache import cache_path, save_npz
+from .errors import ConfigError, ModelError
+from .inputs import CAMERAS, pick
 from .log_reader import SessionLog
 
 # -- text ------------------------------------------------------------------------------
@@ -48,7 +49,8 @@ class HashedNgramText:
 
     def __init__(self, dim: int = 512):
         if not 16 <= dim <= 1 << 16:
-            raise ValueError(f"hashed text dim={dim}: use 16..65536")
+            raise ConfigError(f"hashed text dim={dim} is out of range", "--text-encoder",
+                              "use hashed:16 .. hashed:65536")
         self.dim = dim
         self.spec = f"hashed:{dim}"
 
@@ -114,6 +116,9 @@ def text_encoder(spec: str = "hashed:512") -> TextEncoder:
     """``hashed:DIM``, ``minilm`` (the packaged weights) or ``minilm:/local/folder``."""
     name, _, arg = spec.partition(":")
     if name == "hashed":
+        if not (arg or "512").isdigit():
+            raise ConfigError(f"text encoder '{spec}': the size is not a number", "--text-encoder",
+                              "use hashed:DIM, e.g. hashed:512")
         return HashedNgramText(int(arg or 512))
     if name == "minilm":
         return MiniLMText(arg or None)

@@ -17,9 +17,10 @@ from typing import Any
 
 import click
 
-from .constants import CAMERA_TOPICS, GAZE_CATEGORY_NAMES
+from .constants import CAMERA_TOPICS
 from .errors import LogError
 from .log_reader import Recovery, SessionLog
+from .vocabulary import GAZE_CATEGORY_NAMES
 
 # A camera gap longer than this many frame periods is reported.
 GAP_FRAMES = 3.0

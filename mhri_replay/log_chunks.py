@@ -29,10 +29,11 @@ OP_MESSAGE = 0x05
 OP_CHUNK = 0x06
 OP_MESSAGE_INDEX = 0x07
 OP_CHUNK_INDEX = 0x08
+OP_ATTACHMENT = 0x09
 OP_STATISTICS = 0x0B
 OP_METADATA = 0x0C
 OP_METADATA_INDEX = 0x0D
-OP_DATA_END = 0x0F
+OP_DATA_END = 0x0F  # the highest opcode of the MCAP specification
 
 RECORD_HEAD = 9  # opcode (1) + length (8)
 FOOTER_BYTES = RECORD_HEAD + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc

@@ -23,16 +23,9 @@ import jsonschema
 import numpy as np
 
 from . import __version__
-from .constants import (
-    GAZE_CATEGORIES,
-    GAZE_NONE,
-    LOG_FORMAT_VERSION,
-    ROLE_HUMAN,
-    ROLE_ROBOT,
-    SCENARIOS,
-    TRANSCRIPT_SOURCES,
-)
+from .constants import LOG_FORMAT_VERSION, ROLE_HUMAN, ROLE_ROBOT, SCENARIOS, TRANSCRIPT_SOURCES
 from .errors import LogError
+from .vocabulary import GAZE_CATEGORIES, GAZE_NONE
 
 _PARTICIPANT_ID = {"type": "string", "pattern": "^[A-Za-z0-9_.-]{1,32}$"}
 

@@ -24,7 +24,6 @@ from google.protobuf.message import DecodeError
 
 from .constants import (
     CAMERA_TOPICS,
-    GAZE_NONE,
     METADATA_SESSION,
     REQUIRED_TOPICS,
     ROLE_HUMAN,
@@ -48,6 +47,7 @@ from .log_chunks import (
 )
 from .log_format import Annotation, SessionInfo, Utterance, decode_json
 from .log_index import LogIndex, Recovery, TopicStats
+from .vocabulary import GAZE_NONE
 
 TOPIC_OF_CAMERA = CAMERA_TOPICS
 CAMERA_OF_TOPIC = {v: k for k, v in CAMERA_TOPICS.items()}
@@ -353,10 +353,6 @@ class SessionLog(LogIndex):
         return f"SessionLog({self.where!r}, {len(self.topics)} topics, {self.duration_s:.1f} s)"
 
 
-def open_session(path: str | Path) -> SessionLog:
-    return SessionLog(path)
-
-
 def find_logs(paths: Iterable[str | Path]) -> list[Path]:
     """Expand folders into the .mcap files they hold (sorted); keep files as given."""
     out: list[Path] = []
@@ -372,4 +368,4 @@ def find_logs(paths: Iterable[str | Path]) -> list[Path]:
 
 
 __all__ = ["Frame", "LogMessage", "Recovery", "SessionLog", "TopicStats", "UtteranceWindow",
-           "decode_frame", "find_logs", "open_session"]
+           "decode_frame", "find_logs"]

@@ -18,6 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from .dataset import IGNORE
+from .errors import ConfigError
 
 
 @dataclass
@@ -32,8 +33,9 @@ class LossConfig:
 
     def __post_init__(self) -> None:
         if self.lambda_s < 0 or self.lambda_r < 0:
-            raise ValueError(f"lambda_s={self.lambda_s}, lambda_r={self.lambda_r}: weights of the "
-                             "KL terms must be >= 0 (switch a term off with kl_speaker/kl_response)")
+            raise ConfigError(f"lambda_s={self.lambda_s}, lambda_r={self.lambda_r}: weights of the "
+                              "KL terms must be >= 0", "loss configuration",
+                              "switch a term off with kl_speaker/kl_response")
 
 
 def masked_ce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -23,15 +23,16 @@ R response classes, K frames a camera, Nv video tokens an utterance, D = d_model
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .constants import MAX_HUMANS
-from .dataset import N_SLOTS, N_TIMING, response_classes
+from .errors import ConfigError, ModelError
 from .features import SmallCNN, cnn_grid
+from .inputs import N_TIMING, FrameConfig
+from .vocabulary import MAX_HUMANS, N_SLOTS, response_classes
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
 
@@ -55,10 +56,7 @@ class ModelConfig:
     video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
     video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
     video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
-    frames_per_camera: int = 4
-    frame_height: int = 72
-    frame_width: int = 96
-    head_crop: int = 0  # side of the head crops (0: none); they make the slot tokens
+    frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens
     use_text: bool = True
     use_video: bool = True
     response_state: int = 4  # M_r sees this narrow projection of the state beside P(speaker)
@@ -66,25 +64,28 @@ class ModelConfig:
     # memorise sessions instead of leaning on the scene recognition
 
     def __post_init__(self) -> None:
+        def bad(what: str, hint: str) -> ConfigError:
+            return ConfigError(what, "model configuration", hint)
+
         if self.d_model % self.n_head:
-            raise ValueError(f"d_model={self.d_model} is not a multiple of n_head={self.n_head}")
+            raise bad(f"d_model={self.d_model} is not a multiple of n_head={self.n_head}",
+                      "choose n_head dividing d_model")
         if not (self.use_text or self.use_video):
-            raise ValueError("use_text and use_video are both off: the model would see nothing "
-                             "but timing; keep at least one")
+            raise bad("use_text and use_video are both off: the model would see nothing but "
+                      "timing", "keep at least one")
         if self.video not in ("cnn", "features"):
-            raise ValueError(f"video='{self.video}': use 'cnn' or 'features'")
+            raise bad(f"video='{self.video}'", "use 'cnn' or 'features'")
         if self.n_responses < 2 or self.n_responses & (self.n_responses - 1) \
                 or self.n_responses > 2 ** MAX_HUMANS:
-            raise ValueError(f"n_responses={self.n_responses}: use 2**humans classes ('none' and "
-                             f"every set of 1..{MAX_HUMANS} humans)")
+            raise bad(f"n_responses={self.n_responses}",
+                      f"use 2**humans classes ('none' and every set of 1..{MAX_HUMANS} humans)")
         if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"dropout={self.dropout}: use 0 <= dropout < 1")
+            raise bad(f"dropout={self.dropout}", "use 0 <= dropout < 1")
+        if not 1 <= self.n_positions <= 1 << 16:
+            raise bad(f"n_positions={self.n_positions}", "use 1..65536 utterances")
         if self.video == "cnn":
-            h, w = cnn_grid(self.frame_height, self.frame_width)
+            h, w = cnn_grid(self.frames.height, self.frames.width)
             self.video_tokens = 2 * h * w
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 # -- slot tokens and fusion ----------------------------------------------------------------
@@ -97,9 +98,9 @@ class SlotEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        ch, side = 16, (cfg.head_crop + 3) // 4  # two stride-2 convolutions: ceil(c / 4)
+        ch, side = 16, (cfg.frames.head_crop + 3) // 4  # two stride-2 convolutions: ceil(c / 4)
         self.net = nn.Sequential(
-            nn.Conv2d(cfg.frames_per_camera, ch, 3, 2, 1), nn.ReLU(),
+            nn.Conv2d(cfg.frames.frames_per_camera, ch, 3, 2, 1), nn.ReLU(),
             nn.Conv2d(ch, ch, 3, 2, 1), nn.ReLU())
         self.proj = nn.Linear(2 * ch * side * side, cfg.d_model)
 
@@ -120,9 +121,9 @@ class Fusion(nn.Module):
         self.cfg = cfg
         self.slot_emb = nn.Parameter(torch.randn(MAX_HUMANS, d) * 0.02)
         self.ln_s = nn.LayerNorm(d)
-        self.faces = SlotEncoder(cfg) if cfg.use_video and cfg.head_crop else None
+        self.faces = SlotEncoder(cfg) if cfg.use_video and cfg.frames.head_crop else None
         if cfg.use_video:
-            self.cnn = SmallCNN(cfg.frames_per_camera, cfg.video_dim) if cfg.video == "cnn" else None
+            self.cnn = SmallCNN(cfg.frames.frames_per_camera, cfg.video_dim) if cfg.video == "cnn" else None
             self.video_proj = nn.Linear(cfg.video_dim, d)
             self.video_pos = nn.Parameter(torch.zeros(cfg.video_tokens, d))
             self.queries = nn.Parameter(torch.randn(cfg.n_queries, d) * 0.02)
@@ -291,7 +292,9 @@ class WhomToRespond(nn.Module):
                  ) -> tuple[torch.Tensor, KVCache]:
         t = x.shape[1]
         if start + t > self.cfg.n_positions:
-            raise ValueError(f"session longer than n_positions={self.cfg.n_positions} utterances")
+            raise ModelError(f"the session has more than {self.cfg.n_positions} utterances, the "
+                             "most this model holds (n_positions)", None,
+                             "split the session into shorter logs")
         pos = torch.arange(start, start + t, device=x.device)
         x = x + self.wpe(pos)  # (B, T, D)
         presents: KVCache = []
@@ -321,6 +324,3 @@ class WhomToRespond(nn.Module):
         h, present = self.backbone(x, start, past)
         return self.heads(h, slots, slot_mask, class_mask), present
 
-
-def count_parameters(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())

@@ -1,24 +1,50 @@
-"""Streaming predictions: one decision per utterance, as soon as it ends.
+"""The model's inputs as tensors, and streaming predictions: one decision per utterance.
 
 ``StreamingPredictor`` keeps the causal transformer's keys and values, so utterance
-n costs one step whatever n is, and uses utterances 1..n only. ``model_seconds`` is
-the trained network's time for the step (the SmallCNN included, as it is part of
-the model); ``total_seconds`` adds the feature extraction: JPEG decoding and
-downsampling, the text encoder and a frozen video encoder if the model uses one.
+n costs one step whatever n is, and uses utterances 1..n only. Its inputs come from
+``inputs.SessionInputs``, the path the training cache takes too; ``session_inputs``
+gives the same tensors for a whole cached session (training, cross-validation).
+``model_seconds`` is the trained network's time for the step (the SmallCNN
+included, as it is part of the model); ``total_seconds`` adds the feature
+extraction: JPEG decoding and downsampling, the text encoder and a frozen video
+encoder if the model uses one.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from .dataset import CAMERAS, N_SLOTS, decode_frames, head_boxes, slot_ids, timing_features
+from .checkpoint import LoadedModel
+from .dataset import SessionData
+from .errors import ModelError
+from .features import HFFrozenVideo, TextEncoder, text_features, video_features
+from .inputs import CAMERAS, SessionInputs
 from .log_format import SessionInfo
 from .log_reader import SessionLog, UtteranceWindow
+from .vocabulary import N_SLOTS
+
+# One decision is a few small ops: a second thread only adds synchronisation, which on
+# shared cores costs milliseconds a step (0.3 s for a 3-minute session on one thread
+# against 1.3-2.5 s on two).
+STREAMING_THREADS = 1
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """torch's intra-op thread count set to ``n`` for the block, and restored after it:
+    the one way the project sets threads (training, streaming, benchmarks)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 @dataclass
@@ -46,55 +72,66 @@ def masks(n_humans: int, classes: list[tuple[int, ...]]) -> tuple[torch.Tensor, 
     return slot_mask, class_mask
 
 
+def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | None,
+                   ) -> dict[str, torch.Tensor]:
+    """A cached session's model inputs (T utterances): video (T, 2, K, H, W) uint8 frames
+    or (T, Nv, Dv) frozen features, heads (T, 2, P, K, c, c), text (T, Dt), timing
+    (T, 4), is_robot (T,)."""
+    if video is None:
+        frames = torch.from_numpy(data.frames)
+    else:
+        frames = torch.from_numpy(video_features(data.path, data.fingerprint, video))
+    return {"video": frames, "heads": torch.from_numpy(data.heads),
+            "text": torch.from_numpy(text_features(data.texts, data.path, data.fingerprint, text)),
+            "timing": torch.from_numpy(data.timing), "is_robot": torch.from_numpy(data.is_robot)}
+
+
 class StreamingPredictor:
     """One per session; feed it the session's utterance windows in order."""
 
-    def __init__(self, model, info: SessionInfo):
-        from .checkpoint import LoadedModel
-
-        self.lm: LoadedModel = model
-        model.check_fits(info, info.session_id)
-        self.ids = slot_ids(info)
+    def __init__(self, lm: LoadedModel, info: SessionInfo, where: str = ""):
+        lm.check_fits(info, where or info.session_id)
+        self.lm = lm
+        self.make_inputs = SessionInputs(info, lm.frames, where)
+        self.ids = self.make_inputs.ids
         self.n = len(self.ids)
-        self.names = model.class_names(self.ids)
-        self.slot_mask, self.class_mask = masks(self.n - 1, model.classes)
-        self.boxes = [head_boxes(info, c) for c in CAMERAS]
+        self.names = lm.class_names(self.ids)
+        self.slot_mask, self.class_mask = masks(self.n - 1, lm.classes)
+        self.valid = [k for k, ok in enumerate(self.class_mask.tolist()) if ok]
         self.past = None
         self.position = 0
-        self.origin_ns: int | None = None
-        self.prev_end_s: float | None = None
 
-    def step(self, window: UtteranceWindow) -> Prediction:
-        t0 = time.perf_counter()
-        u = window.utterance
-        decoded = [decode_frames(window.frames.get(c, []), self.lm.frames, u.id, boxes)
-                   for c, boxes in zip(CAMERAS, self.boxes, strict=True)]
-        heads = torch.from_numpy(np.stack([d[1] for d in decoded]))  # (2, P, K, c, c)
+    def inputs(self, window: UtteranceWindow) -> dict[str, torch.Tensor]:
+        """One utterance's model inputs, as ``session_inputs`` gives them for row t."""
+        x = self.make_inputs(window)
         if self.lm.video is not None:
             video = torch.from_numpy(self.lm.video.encode_window(window))  # (Nv, Dv)
         else:
-            video = torch.from_numpy(np.stack([d[0] for d in decoded]))  # (2, K, H, W)
-        text = torch.from_numpy(self.lm.text.encode([u.text])[0])  # (Dt,)
-        if self.origin_ns is None:
-            self.origin_ns = u.start_ns
-        start_s, end_s = (u.start_ns - self.origin_ns) / 1e9, (u.end_ns - self.origin_ns) / 1e9
-        timing = torch.from_numpy(timing_features(start_s, end_s, self.prev_end_s))
-        self.prev_end_s = end_s if self.prev_end_s is None else max(self.prev_end_s, end_s)
-        is_robot = u.speaker == self.ids[0]
-        return self.step_features(u.id, video, text, timing, is_robot, time.perf_counter() - t0,
-                                  heads)
+            video = torch.from_numpy(x.frames)  # (2, K, H, W)
+        return {"video": video, "heads": torch.from_numpy(x.heads),
+                "text": torch.from_numpy(self.lm.text.encode([x.text])[0]),
+                "timing": torch.from_numpy(x.timing), "is_robot": torch.tensor(x.is_robot)}
 
-    def step_features(self, utterance_id: str, video: torch.Tensor, text: torch.Tensor,
-                      timing: torch.Tensor, is_robot: bool, extract_seconds: float = 0.0,
-                      heads: torch.Tensor | None = None) -> Prediction:
-        """One step from extracted features: video (2, K, H, W) uint8 or (Nv, Dv); text
-        (Dt,); timing (4,); heads (2, P, K, c, c) uint8."""
+    def step(self, window: UtteranceWindow) -> Prediction:
+        t0 = time.perf_counter()
+        x = self.inputs(window)
+        return self.step_inputs(window.utterance.id, x, time.perf_counter() - t0)
+
+    def step_inputs(self, utterance_id: str, x: dict[str, torch.Tensor],
+                    extract_seconds: float = 0.0) -> Prediction:
+        """One step from one utterance's inputs (the keys of ``inputs``)."""
+        if self.position >= self.lm.config.n_positions:
+            raise ModelError(f"utterance '{utterance_id}' is number {self.position + 1}; model "
+                             f"'{self.lm.name}' holds at most {self.lm.config.n_positions} "
+                             "utterances a session (n_positions)", self.make_inputs.where,
+                             "split the session into shorter logs")
         t0 = time.perf_counter()
         with torch.inference_mode():
             out, self.past = self.lm.model.step(
-                video[None, None], text[None, None].float(), timing[None, None].float(),
-                torch.tensor([[is_robot]]), self.slot_mask[None], self.class_mask[None],
-                self.past, self.position, None if heads is None else heads[None, None])
+                x["video"][None, None], x["text"][None, None].float(),
+                x["timing"][None, None].float(), x["is_robot"].reshape(1, 1),
+                self.slot_mask[None], self.class_mask[None], self.past, self.position,
+                x["heads"][None, None])
             p_spk = out["speaker_logits"][0, 0].softmax(-1).numpy()  # (S,)
             p_lis = torch.sigmoid(out["listener_logits"][0, 0]).numpy()  # (S,)
             p_rsp = out["response_logits"][0, 0].softmax(-1).numpy()  # (R,)
@@ -102,21 +139,36 @@ class StreamingPredictor:
             resp = out["response_feature"][0, 0].numpy().copy()
         model_s = time.perf_counter() - t0
         index, self.position = self.position, self.position + 1
-        valid = [k for k, ok in enumerate(self.class_mask.tolist()) if ok]
-        best = max(valid, key=lambda k: p_rsp[k])
+        best = max(self.valid, key=lambda k: p_rsp[k])
         respond_to = tuple(sorted(self.ids[s] for s in self.lm.classes[best]))
         return Prediction(
             utterance_id, index,
             {self.ids[s]: float(p_spk[s]) for s in range(self.n)},
             {self.ids[s]: float(p_lis[s]) for s in range(self.n)},
-            {self.names[k]: float(p_rsp[k]) for k in valid},
+            {self.names[k]: float(p_rsp[k]) for k in self.valid},
             self.ids[int(np.argmax(p_spk[: self.n]))],
             tuple(self.ids[s] for s in range(self.n) if p_lis[s] > 0.5),
             bool(respond_to), respond_to, scene, resp, model_s, model_s + extract_seconds)
 
 
-def predict_log(model, log: SessionLog) -> Iterator[Prediction]:
-    """Stream a log's utterance windows through a fresh StreamingPredictor."""
-    predictor = StreamingPredictor(model, log.info)
-    for window in log.windows(CAMERAS):
-        yield predictor.step(window)
+def predict_log(lm: LoadedModel, log: SessionLog) -> Iterator[Prediction]:
+    """Stream a log's utterance windows through a fresh StreamingPredictor (timed with
+    feature extraction)."""
+    predictor = StreamingPredictor(lm, log.info, log.where)
+    with torch_threads(STREAMING_THREADS):
+        for window in log.windows(CAMERAS):
+            yield predictor.step(window)
+
+
+def predict_session(lm: LoadedModel, data: SessionData, info: SessionInfo) -> list[Prediction]:
+    """Streaming predictions of a cached session: the same inputs as ``predict_log``
+    gives, from the cache (model time only; ``total_seconds`` is NaN, not timed)."""
+    x = session_inputs(data, lm.text, lm.video)
+    sp = StreamingPredictor(lm, info, data.path)
+    with torch_threads(STREAMING_THREADS):
+        return [sp.step_inputs(uid, {k: v[t] for k, v in x.items()}, float("nan"))
+                for t, uid in enumerate(data.utterance_ids)]
+
+
+__all__ = ["Prediction", "StreamingPredictor", "masks", "predict_log",
+           "predict_session", "session_inputs", "torch_threads"]

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .dataset import IGNORE, N_SLOTS, ROBOT_SLOT, SessionData, response_targets
+from .dataset import IGNORE, SessionData, response_targets
+from .vocabulary import N_SLOTS, ROBOT_SLOT
 
 START = N_SLOTS  # row of the speaker table for the session's first utterance
 

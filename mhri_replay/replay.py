@@ -10,40 +10,37 @@ and returns the .rrd path; ``replay_command`` parses the command line and calls 
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
 import click
 import numpy as np
 
-from .constants import GAZE_CATEGORIES, GAZE_CATEGORY_NAMES, TSNE_MAPS
+from .checkpoint import LoadedModel, load_checkpoint
+from .constants import TSNE_MAPS
 from .errors import InputError
+from .evaluate import score_session
+from .inputs import slot_ids
 from .log_reader import SessionLog, find_logs
+from .predict import Prediction, predict_log
+from .replayed import ReplayedUtterance, SessionReplay, TsneMap
+from .tsne import place
+from .vocabulary import (
+    FAILURE_KINDS,
+    GAZE_CATEGORIES,
+    GAZE_CATEGORY_NAMES,
+    N_SLOTS,
+    failure_kind,
+    response_name,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from .checkpoint import LoadedModel
-    from .predict import Prediction
-    from .viz.recording import ReplayedUtterance, SessionReplay, TsneMap
-
 RESULT_SUFFIXES = (".parquet", ".csv")
 T = TypeVar("T")
-
-
-def response_class(respond_to: Sequence[str]) -> str:
-    return "+".join(sorted(respond_to)) if respond_to else "none"
-
-
-def failure_kind(true: str, pred: str) -> str:
-    """The kind of a wrong response decision, for the summary."""
-    if true == "none":
-        return "responded, should not"
-    if pred == "none":
-        return "did not respond, should"
-    return "responded to the wrong humans"
 
 
 def open_logs(paths: Sequence[str | Path], echo=click.echo) -> list[SessionLog]:
@@ -58,26 +55,9 @@ def open_logs(paths: Sequence[str | Path], echo=click.echo) -> list[SessionLog]:
     return logs
 
 
-@contextmanager
-def one_torch_thread() -> Iterator[None]:
-    """Streaming steps multiply one utterance's small matrices: torch's thread pool costs
-    more than it saves there (on two shared cores, 0.3 s for a 3-minute session on one
-    thread against 1.3-2.5 s on two)."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def _class_names(model: LoadedModel, ids: list[str]) -> tuple[list[str], list[str]]:
     """Class names of the two t-SNE maps: speaker slots, and the model's response classes
     (slots this session does not fill are named by number)."""
-    from .dataset import N_SLOTS
-
     slots = ids + [f"slot {k}" for k in range(len(ids), N_SLOTS)]
     return slots, model.class_names(slots)
 
@@ -85,10 +65,6 @@ def _class_names(model: LoadedModel, ids: list[str]) -> tuple[list[str], list[st
 def _tsne_maps(model: LoadedModel, log: SessionLog, utts: list[ReplayedUtterance],
                preds: list[Prediction], seed: int) -> dict[str, TsneMap]:
     """Place the session's fused features in the checkpoint's reference maps."""
-    from .dataset import slot_ids
-    from .viz.recording import TsneMap
-    from .viz.tsne import place
-
     ref = model.reference
     if not ref or not preds:
         return {}
@@ -115,18 +91,10 @@ def replay_session(model: LoadedModel, log: SessionLog, seed: int = 0, tsne: boo
                    ) -> tuple[SessionReplay, pd.DataFrame | None]:
     """Stream one log through the model; returns what to record and its scores (None for
     a log without annotations). ``tsne``: place the utterances in the reference maps."""
-    from .predict import predict_log
-    from .viz.recording import ReplayedUtterance, SessionReplay
-
     model.check_fits(log.info, log.where)
-    with one_torch_thread():
-        preds = list(predict_log(model, log))
+    preds = list(predict_log(model, log))
     utterances, annotations = log.labels()
-    scores = None
-    if annotations:
-        from .evaluate import score_session
-
-        scores = score_session(log, preds)
+    scores = score_session(log, preds) if annotations else None
     failures = {} if scores is None else dict(zip(scores.utterance_id, scores.failure,
                                                   strict=True))
     gaze = {} if scores is None else dict(zip(scores.utterance_id, scores.gaze_category,
@@ -135,7 +103,7 @@ def replay_session(model: LoadedModel, log: SessionLog, seed: int = 0, tsne: boo
         index=p.index, utterance=utterances[p.index],
         annotation=annotations.get(p.utterance_id), speaker_probs=p.speaker_probs,
         listener_probs=p.listener_probs, response_probs=p.response_probs, speaker=p.speaker,
-        listeners=tuple(p.listeners), response=response_class(p.respond_to),
+        listeners=tuple(p.listeners), response=response_name(p.respond_to),
         failure=str(failures.get(p.utterance_id) or ""), gaze_category=gaze.get(p.utterance_id))
         for p in preds]
     replay = SessionReplay(log, utts, model=model.name)
@@ -164,16 +132,26 @@ def write_rrd(replays: Sequence[SessionReplay], out: Path, failures_only: bool =
     return write_rrd_parts(replays, out, lambda part, r: save_session(r, part, failures_only))
 
 
-def replay(logs: Sequence[SessionLog | str | Path], model: LoadedModel | str | Path | None,
-           out: str | Path, failures_only: bool = False, seed: int = 0) -> Path:
-    """Replay ``logs`` through ``model`` (a path, or None for the default model) into the
-    Rerun recording ``out``; returns its path."""
-    from .checkpoint import load_checkpoint
+@dataclass
+class ReplayResult:
+    path: Path  # the Rerun recording
+    sessions: list[SessionReplay]
+    scores: pd.DataFrame | None  # scored utterances of the annotated logs; None if none is
 
-    loaded = model if hasattr(model, "check_fits") else load_checkpoint(model)
+
+def replay(logs: Sequence[SessionLog | str | Path], model: LoadedModel | str | Path | None,
+           out: str | Path, failures_only: bool = False, seed: int = 0) -> ReplayResult:
+    """Replay ``logs`` through ``model`` (a path, or None for the default model) into the
+    Rerun recording ``out``."""
+    import pandas as pd
+
+    loaded = model if isinstance(model, LoadedModel) else load_checkpoint(model)
     opened = [x if isinstance(x, SessionLog) else SessionLog(x) for x in logs]
-    replays = [replay_session(loaded, log, seed)[0] for log in opened]
-    return write_rrd(replays, Path(out), failures_only)
+    results = [replay_session(loaded, log, seed) for log in opened]
+    scored = [scores for _, scores in results if scores is not None]
+    sessions = [r for r, _ in results]
+    return ReplayResult(write_rrd(sessions, Path(out), failures_only), sessions,
+                        pd.concat(scored, ignore_index=True) if scored else None)
 
 
 # -- summary and export ----------------------------------------------------------------
@@ -216,8 +194,7 @@ def summary(scores: pd.DataFrame | None) -> str:
     lines.append(f"{'failures by kind':<32} {'n':>5}")
     kinds = [failure_kind(t, p) for t, p in zip(wrong.response_true, wrong.response_pred,
                                                    strict=True)]
-    for kind in ("responded, should not", "did not respond, should",
-                 "responded to the wrong humans"):
+    for kind in FAILURE_KINDS:
         lines.append(f"{kind:<32} {kinds.count(kind):>5}")
     lines.append(f"{'total':<32} {len(wrong):>5}")
     return "\n".join(lines)
@@ -277,9 +254,6 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
     With a display the native viewer opens; with none and neither --save nor
     --serve, the recording is saved next to the first log.
     """
-    import pandas as pd
-
-    from .checkpoint import load_checkpoint
     from .viz.viewer import has_display, open_native, serve_until_interrupted
 
     if save is not None and save.suffix != ".rrd":
@@ -293,13 +267,6 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
     if not model.reference:
         click.echo(f"note: {model.path}: the checkpoint has no t-SNE reference map; the "
                    f"replay has no t-SNE views", err=True)
-    replays, scored = [], []
-    for log in opened:
-        r, scores = replay_session(model, log, seed)
-        replays.append(r)
-        if scores is not None:
-            scored.append(scores)
-    scores_all = pd.concat(scored, ignore_index=True) if scored else None
 
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         live = save is None and not serve and has_display()
@@ -312,10 +279,10 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
             out = Path(tempfile.gettempdir()) / default_output(opened).name
         else:
             out = default_output(opened)
-        write_rrd(replays, out, failures_only)
-        click.echo(summary(scores_all))
+        result = replay(opened, model, out, failures_only, seed)
+        click.echo(summary(result.scores))
         if export_path is not None:
-            click.echo(f"results: {export_results(results_frame(replays), export_path)}")
+            click.echo(f"results: {export_results(results_frame(result.sessions), export_path)}")
         if serve:
             serve_until_interrupted(out, click.echo)
         elif live:
@@ -329,5 +296,5 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
     return 0
 
 
-__all__ = ["export_results", "replay", "replay_command", "replay_session",
+__all__ = ["ReplayResult", "export_results", "replay", "replay_command", "replay_session",
            "results_frame", "summary"]

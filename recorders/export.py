@@ -24,9 +24,9 @@ from pathlib import Path
 
 import click
 
-from mhri_replay.constants import GAZE_NONE
 from mhri_replay.log_format import Annotation, Utterance
 from mhri_replay.log_reader import SessionLog
+from mhri_replay.vocabulary import GAZE_NONE
 
 from .formats.annotations import TierMapping
 

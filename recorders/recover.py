@@ -33,10 +33,12 @@ from mhri_replay.log_chunks import (
     FOOTER_BYTES,
     MCAP_MAGIC,
     MESSAGE_HEAD,
+    OP_ATTACHMENT,
     OP_CHANNEL,
     OP_CHUNK,
     OP_DATA_END,
     OP_FOOTER,
+    OP_HEADER,
     OP_MESSAGE,
     OP_METADATA,
     OP_SCHEMA,
@@ -48,7 +50,6 @@ from mhri_replay.log_chunks import (
 )
 
 EXIT_ALL, EXIT_SOME, EXIT_NONE = 0, 3, 1
-OP_HEADER, OP_ATTACHMENT, OP_LAST = 0x01, 0x09, 0x0F
 CHUNK_SECONDS = 1.0  # as the session writer: a cut loses at most about a second
 _COMPRESSIONS = (b"", b"zstd", b"lz4")
 _U64 = struct.Struct("<Q")
@@ -109,7 +110,7 @@ def _plausible(mm: mmap.mmap, pos: int, chunk_only: bool = False) -> bool:
         return False
     op = mm[pos]
     length = _U64.unpack_from(mm, pos + 1)[0]
-    if not (OP_HEADER <= op <= OP_LAST) or length > size - pos - RECORD_HEAD:
+    if not (OP_HEADER <= op <= OP_DATA_END) or length > size - pos - RECORD_HEAD:
         return False
     if op != OP_CHUNK:
         return not chunk_only

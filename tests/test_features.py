@@ -13,7 +13,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_session  # noqa: E402
 
-from mhri_replay.dataset import FrameConfig, cache_path, head_boxes, load_session  # noqa: E402
+from mhri_replay.cache import cache_path  # noqa: E402
+from mhri_replay.dataset import load_session  # noqa: E402
 from mhri_replay.errors import ModelError  # noqa: E402
 from mhri_replay.features import (  # noqa: E402
     HashedNgramText,
@@ -24,6 +25,7 @@ from mhri_replay.features import (  # noqa: E402
     video_encoder,
     video_features,
 )
+from mhri_replay.inputs import FrameConfig, head_boxes  # noqa: E402
 from mhri_replay.log_format import Camera, Participant, SessionInfo  # noqa: E402
 
 

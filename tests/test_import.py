@@ -15,11 +15,8 @@ from mhri_replay.recorders.formats.problems import Problems
 from mhri_replay.recorders.formats.transcripts import read_transcript
 
 from mhri_replay.cli import main
-from mhri_replay.constants import (
-    GAZE_CONSISTENCY,
-    GAZE_LOOK_WITHOUT_SPEAK,
-)
 from mhri_replay.log_reader import SessionLog
+from mhri_replay.vocabulary import GAZE_CONSISTENCY, GAZE_LOOK_WITHOUT_SPEAK
 
 REAL = Path(__file__).parent / "data" / "real"
 NS = 1_000_000_000

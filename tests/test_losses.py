@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from mhri_replay.dataset import IGNORE
+from mhri_replay.errors import ConfigError
 from mhri_replay.losses import LossConfig, listener_bce, masked_ce, masked_kl, total_loss
 from mhri_replay.model import NEG
 
@@ -126,5 +127,5 @@ def test_ignored_positions_do_not_move_the_loss():
 
 
 def test_negative_lambda_is_refused_with_what_to_do():
-    with pytest.raises(ValueError, match="kl_speaker"):
+    with pytest.raises(ConfigError, match="kl_speaker"):
         LossConfig(lambda_s=-1.0)

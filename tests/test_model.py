@@ -12,16 +12,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_corpus  # noqa: E402
 
-from mhri_replay.dataset import (  # noqa: E402
-    IGNORE,
-    N_SLOTS,
-    load_session,
-    response_classes,
-    response_targets,
-)
+from mhri_replay.dataset import IGNORE, load_session, response_targets  # noqa: E402
+from mhri_replay.errors import ConfigError  # noqa: E402
+from mhri_replay.inputs import FrameConfig  # noqa: E402
 from mhri_replay.model import ModelConfig, WhomToRespond  # noqa: E402
 from mhri_replay.predict import masks  # noqa: E402
 from mhri_replay.priors import START, context, fit_priors  # noqa: E402
+from mhri_replay.vocabulary import N_SLOTS, response_classes  # noqa: E402
 
 K, H, W, TEXT = 2, 24, 32, 16
 
@@ -29,7 +26,7 @@ K, H, W, TEXT = 2, 24, 32, 16
 def small_model(**over) -> WhomToRespond:
     torch.manual_seed(0)
     cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
-                      frames_per_camera=K, frame_height=H, frame_width=W, **over)
+                      frames=FrameConfig(K, W, H, head_crop=0), **over)
     return WhomToRespond(cfg).eval()
 
 
@@ -89,9 +86,9 @@ def test_absent_slots_and_impossible_classes_get_no_probability():
 
 
 def test_config_checks_say_what_to_fix():
-    with pytest.raises(ValueError, match="multiple of n_head"):
+    with pytest.raises(ConfigError, match="multiple of n_head"):
         ModelConfig(d_model=30, n_head=4)
-    with pytest.raises(ValueError, match="keep at least one"):
+    with pytest.raises(ConfigError, match="keep at least one"):
         ModelConfig(use_text=False, use_video=False)
 
 

@@ -11,7 +11,6 @@ import pandas as pd
 import pytest
 from conftest import write_log
 from mhri_replay.viz.log_rerun import entity_part
-from mhri_replay.viz.tsne import place
 from mhri_replay.viz.viewer import rerun_cli
 from tiny_models import tiny_corpus, train_tiny
 
@@ -21,7 +20,9 @@ from mhri_replay.constants import ENTITY_FAILURES, TSNE_MAPS
 from mhri_replay.evaluate import evaluate_logs
 from mhri_replay.log_reader import SessionLog
 from mhri_replay.predict import predict_log
-from mhri_replay.replay import replay, response_class
+from mhri_replay.replay import replay
+from mhri_replay.tsne import place
+from mhri_replay.vocabulary import response_name
 
 
 def read_rrd(path: Path, recording: int = 0) -> dict[str, pd.DataFrame]:
@@ -49,7 +50,7 @@ def world(tmp_path_factory):
     root = tmp_path_factory.mktemp("replay")
     model = train_tiny(tiny_corpus(root / "corpus"), root / "m.pt", seed=0)
     made = write_log(root / "session.mcap", seconds=12, seed=7, utterance_s=1.0)
-    rrd = replay([made.path], model, root / "session.rrd")
+    rrd = replay([made.path], model, root / "session.rrd").path
     return {"root": root, "model": model, "made": made, "rrd": rrd, "rows": read_rrd(rrd)}
 
 
@@ -88,7 +89,7 @@ def test_logged_predictions_are_what_the_model_returns(world):
         for c in classes], axis=1)  # (T, R)
     expected = np.array([[p.response_probs[c] for c in classes] for p in preds])  # (T, R)
     np.testing.assert_allclose(logged, expected, rtol=1e-6)
-    assert [classes[k] for k in logged.argmax(1)] == [response_class(p.respond_to) for p in preds]
+    assert [classes[k] for k in logged.argmax(1)] == [response_name(p.respond_to) for p in preds]
     cards = temporal(rows, "/utterance", "TextDocument:text")["TextDocument:text"]
     assert [c[0].split("| speaker |")[1].split("|")[1].strip(" ✓✗") for c in cards] == \
         [p.speaker for p in preds]
@@ -165,7 +166,7 @@ def test_without_annotations_shows_predictions_alone(world, capsys, tmp_path):
 def test_several_logs_make_one_recording_each(world, tmp_path):
     a = write_log(tmp_path / "a.mcap", seconds=5, seed=11)
     b = write_log(tmp_path / "b.mcap", seconds=5, seed=12)
-    out = replay([a.path, b.path], world["model"], tmp_path / "ab.rrd")
+    out = replay([a.path, b.path], world["model"], tmp_path / "ab.rrd").path
     from rerun.chunk import RrdReader
 
     assert [r.recording_id for r in RrdReader(out).recordings()] == \

@@ -21,7 +21,6 @@ from mhri_replay.cli import main
 from mhri_replay.constants import (
     CAMERA_EYE,
     CAMERA_SCENE,
-    GAZE_CATEGORIES,
     ROBOT_ID,
     SCENARIO_CASUAL,
     SCENARIO_TASK,
@@ -30,6 +29,7 @@ from mhri_replay.constants import (
 from mhri_replay.errors import InputError
 from mhri_replay.log_format import Annotation, Utterance
 from mhri_replay.log_reader import SessionLog
+from mhri_replay.vocabulary import GAZE_CATEGORIES
 
 SHORT = {"request_blocks": (1, 1), "casual_questions": (1, 1), "fps": 5.0}
 

@@ -14,9 +14,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_corpus  # noqa: E402
 
 from mhri_replay.cli import main  # noqa: E402
-from mhri_replay.dataset import FrameConfig, load_session  # noqa: E402
+from mhri_replay.dataset import load_session  # noqa: E402
+from mhri_replay.features import text_encoder  # noqa: E402
+from mhri_replay.inputs import FrameConfig  # noqa: E402
 from mhri_replay.losses import LossConfig  # noqa: E402
-from mhri_replay.train import Setup, TrainConfig, fit  # noqa: E402
+from mhri_replay.train import TrainConfig, fit  # noqa: E402
 
 
 @pytest.fixture
@@ -27,14 +29,14 @@ def logs(tmp_path, monkeypatch) -> Path:
 
 
 def test_short_training_lowers_the_loss_and_is_reproducible(logs):
-    setup = Setup(FrameConfig(2, 48, 32))
-    sessions = [load_session(p, setup.frames) for p in sorted(logs.glob("*.mcap"))]
+    frames, text = FrameConfig(2, 48, 32), text_encoder()
+    sessions = [load_session(p, frames) for p in sorted(logs.glob("*.mcap"))]
     tc = TrainConfig(lr=3e-3, epochs=15, batch_size=2, threads=1)
-    run = fit(sessions, setup, tc, LossConfig(), progress=False)
-    first, last = run.history[0]["loss"], run.history[-1]["loss"]
+    history = fit(sessions, frames, text, None, tc, LossConfig(), progress=False).metrics["history"]
+    first, last = history[0]["loss"], history[-1]["loss"]
     assert last < 0.8 * first, (first, last)
-    again = fit(sessions, setup, tc, LossConfig(), progress=False)
-    assert again.history[-1]["loss"] == pytest.approx(last, rel=1e-5)
+    again = fit(sessions, frames, text, None, tc, LossConfig(), progress=False)
+    assert again.metrics["train"]["loss"] == pytest.approx(last, rel=1e-5)
 
 
 def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mhri_replay.viz.tsne import fit_reference, place
+
+from mhri_replay.tsne import fit_reference, place
 
 CENTRES = (0.0, 6.0, 12.0)
 

@@ -32,6 +32,7 @@ from mhri_replay.constants import (
 )
 from mhri_replay.log_format import Camera, SessionInfo
 from mhri_replay.log_reader import Frame
+from mhri_replay.vocabulary import NONE_CLASS
 
 TRUE_COLOR = (46, 204, 113)  # annotated addressing: green
 PRED_COLOR = (231, 76, 160)  # predicted addressing: magenta
@@ -65,7 +66,7 @@ def class_colors(classes: Sequence[str]) -> dict[str, tuple[int, int, int]]:
     out: dict[str, tuple[int, int, int]] = {}
     k = 0
     for c in classes:
-        if c in (ROBOT_ID, "none"):
+        if c in (ROBOT_ID, NONE_CLASS):
             out[c] = NONE_COLOR
         else:
             out[c] = PALETTE[k % len(PALETTE)]

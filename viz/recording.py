@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import bisect
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 import rerun as rr
@@ -20,12 +19,12 @@ from mhri_replay.constants import (
     ENTITY_CURRENT,
     ENTITY_DISAGREEMENTS,
     ENTITY_MODELS,
-    GAZE_CATEGORY_NAMES,
     RERUN_APP_ID,
     TSNE_MAPS,
 )
-from mhri_replay.log_format import Annotation, Utterance
 from mhri_replay.log_reader import Frame, SessionLog
+from mhri_replay.replayed import ReplayedUtterance, SessionReplay
+from mhri_replay.vocabulary import GAZE_CATEGORY_NAMES, NONE_CLASS
 
 from . import log_rerun as lr
 from .blueprint import diff_blueprint, replay_blueprint
@@ -33,67 +32,6 @@ from .blueprint import diff_blueprint, replay_blueprint
 # Frames this long after a failure's end stay in a --failures-only replay (the reaction).
 CONTEXT_AFTER_NS = 1_000_000_000
 DECISIONS = ("speaker", "listeners", "response")
-
-
-@dataclass(frozen=True)
-class ReplayedUtterance:
-    """An utterance, its annotation (if any), what the model said and what was wrong."""
-
-    index: int
-    utterance: Utterance
-    annotation: Annotation | None
-    speaker_probs: dict[str, float]
-    listener_probs: dict[str, float]
-    response_probs: dict[str, float]
-    speaker: str
-    listeners: tuple[str, ...]
-    response: str  # predicted response class: "none" or "+".join(sorted ids)
-    failure: str = ""  # "" when right or not scored
-    gaze_category: str | None = None
-
-    @property
-    def true_response(self) -> str | None:
-        a = self.annotation
-        if a is None:
-            return None
-        return "+".join(sorted(a.respond_to)) if a.respond else "none"
-
-    @property
-    def hover(self) -> str:
-        u = self.utterance
-        return f"[{u.id}] {u.speaker or '?'}: {u.text}"
-
-
-@dataclass
-class TsneMap:
-    """A reference map from the checkpoint, with the session's utterances placed in it."""
-
-    classes: list[str]  # class id -> name
-    reference: np.ndarray  # (N, 2)
-    reference_labels: np.ndarray  # (N,) class ids
-    points: np.ndarray  # (T, 2) the session's utterances
-    labels: np.ndarray  # (T,) class ids: true class, predicted where not annotated
-
-
-@dataclass
-class SessionReplay:
-    log: SessionLog
-    utterances: list[ReplayedUtterance]
-    tsne: dict[str, TsneMap] = field(default_factory=dict)  # keys from TSNE_MAPS
-    model: str = ""  # the model's name, part of the recording id
-
-    @property
-    def recording_id(self) -> str:
-        return f"{self.log.info.session_id or self.log.path.stem}:{self.model}"
-
-    @property
-    def has_truth(self) -> bool:
-        return any(u.annotation is not None for u in self.utterances)
-
-    def context(self) -> set[int]:
-        """Indices of the failures and the utterance before each (what led to it)."""
-        failed = [u.index for u in self.utterances if u.failure]
-        return {i for f in failed for i in (f - 1, f) if i >= 0}
 
 
 def card(u: ReplayedUtterance) -> str:
@@ -108,7 +46,7 @@ def card(u: ReplayedUtterance) -> str:
     rows = ["| | annotated | predicted |", "|---|---|---|",
             row("speaker", a.speaker if a else "–", u.speaker),
             row("listeners", ", ".join(sorted(a.listeners)) if a else "–",
-                ", ".join(sorted(u.listeners)) or "none"),
+                ", ".join(sorted(u.listeners)) or NONE_CLASS),
             row("response", u.true_response or "–", u.response)]
     tail = ""
     if u.gaze_category:
@@ -186,7 +124,7 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
             lr.log_truth(rec, clock, s.start_ns, u.index, "listeners", classes["listeners"],
                          a.listeners)
             lr.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
-                         [u.true_response or "none"])
+                         [u.true_response])
         log_decisions(rec, clock, u, heads)
         if u.failure:
             lr.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)

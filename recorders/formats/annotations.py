@@ -16,7 +16,7 @@ Table III CSV: one row an utterance, columns (case and spaces do not matter)::
 ``gaze`` is an id or ``none``; ``listeners`` ``none`` is nobody in particular. An
 empty cell is "not annotated"; a row whose listeners, gaze and respond are all empty
 has no annotation. Optional columns: ``start`` and ``end`` (seconds; then the CSV is
-a transcript too), ``gaze_category`` (else derived, see ``derive_gaze_category``).
+a transcript too), ``gaze_category`` (else derived, see ``vocabulary.gaze_category``).
 
 ELAN: ``TierMapping`` says which tiers hold utterances and which child tiers hold
 the addressees, gaze and response; its defaults read ACLEW/ChildProject files (one
@@ -33,14 +33,11 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from mhri_replay.constants import (
-    GAZE_CATEGORIES,
-    GAZE_CONSISTENCY,
-    GAZE_LOOK_WITHOUT_SPEAK,
-    GAZE_NONE,
-    GAZE_SPEAK_WITHOUT_LOOK,
-)
 from mhri_replay.errors import InputError
+from mhri_replay.vocabulary import (
+    GAZE_CATEGORIES,
+    GAZE_NONE,
+)
 
 from .problems import Problems
 from .transcripts import Segment, parse_time
@@ -149,15 +146,6 @@ class TierMapping:
 
 def split_ids(value: str) -> tuple[str, ...]:
     return tuple(x for x in _SPLIT.split(value.strip()) if x)
-
-
-def derive_gaze_category(listeners: tuple[str, ...], gaze_target: str) -> str:
-    """The paper's gaze categories for a human utterance: looking at whom one speaks to
-    (consistency), at someone one does not speak to (look without speak), or at nobody
-    while speaking (speak without look)."""
-    if gaze_target == GAZE_NONE:
-        return GAZE_SPEAK_WITHOUT_LOOK
-    return GAZE_CONSISTENCY if gaze_target in listeners else GAZE_LOOK_WITHOUT_SPEAK
 
 
 def _respond(value: str) -> tuple[str, ...] | None:

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mhri_replay.constants import GAZE_NONE, ROLE_ROBOT
+from mhri_replay.constants import ROLE_ROBOT
 from mhri_replay.log_format import Annotation
 from mhri_replay.log_reader import RECORDING_SLACK_NS
+from mhri_replay.vocabulary import GAZE_NONE, gaze_category
 
-from .annotations import AnnRecord, derive_gaze_category
+from .annotations import AnnRecord
 from .participants import Roster
 from .problems import Problems
 from .transcripts import Segment
@@ -143,7 +144,7 @@ def make_annotation(c: Candidate, uid: str, r: AnnRecord, roster: Roster,
         return None
     robot = any(p.id == speaker and p.role == ROLE_ROBOT for p in roster.participants)
     category = None if robot else r.gaze_category or (
-        derive_gaze_category(listeners, gaze) if r.gaze is not None else None)
+        gaze_category(gaze, listeners) if r.gaze is not None else None)
     extra = dict(r.extra)
     unannotated = [f for f, v in (("gaze", r.gaze), ("respond", r.respond_to)) if v is None]
     if unannotated:

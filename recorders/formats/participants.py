@@ -22,8 +22,9 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mhri_replay.constants import GAZE_NONE, ROLE_HUMAN, ROLE_ROBOT
+from mhri_replay.constants import ROLE_HUMAN, ROLE_ROBOT
 from mhri_replay.log_format import Participant
+from mhri_replay.vocabulary import GAZE_NONE
 
 from .problems import Problems
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
-from mhri_replay.constants import MAX_HUMANS
 from mhri_replay.errors import InputError
+from mhri_replay.vocabulary import MAX_HUMANS
 
 
 @dataclass

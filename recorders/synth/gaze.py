@@ -14,12 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mhri_replay.constants import (
-    GAZE_CONSISTENCY,
-    GAZE_LOOK_WITHOUT_SPEAK,
+from mhri_replay.constants import ROBOT_ID
+from mhri_replay.vocabulary import (
     GAZE_NONE,
-    GAZE_SPEAK_WITHOUT_LOOK,
-    ROBOT_ID,
 )
 
 from .config import SimConfig
@@ -47,14 +44,6 @@ class MouthEvent:
 class Timelines:
     gaze: dict[str, list[GazeSegment]] = field(default_factory=dict)  # robot included
     mouths: list[MouthEvent] = field(default_factory=list)  # robot's = its light
-
-
-def gaze_category(target: str, listeners: tuple[str, ...]) -> str:
-    if target in listeners:
-        return GAZE_CONSISTENCY
-    if target == GAZE_NONE:
-        return GAZE_SPEAK_WITHOUT_LOOK
-    return GAZE_LOOK_WITHOUT_SPEAK
 
 
 def dominant_target(turn: Turn, cfg: SimConfig, rng: np.random.Generator) -> str:

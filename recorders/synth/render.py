@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mhri_replay.constants import CAMERA_EYE, CAMERA_SCENE, GAZE_NONE, ROBOT_ID
+from mhri_replay.constants import CAMERA_EYE, CAMERA_SCENE, ROBOT_ID
+from mhri_replay.vocabulary import GAZE_NONE
 
 from .config import SimConfig
 from .gaze import MouthEvent, Timelines

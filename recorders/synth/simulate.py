@@ -18,7 +18,6 @@ import numpy as np
 
 from mhri_replay.constants import (
     CAMERA_TOPICS,
-    GAZE_NONE,
     ROBOT_ID,
     ROLE_HUMAN,
     ROLE_ROBOT,
@@ -28,11 +27,12 @@ from mhri_replay.constants import (
 )
 from mhri_replay.log_format import Annotation, Camera, Participant, SessionInfo, Utterance
 from mhri_replay.log_writer import SessionWriter
+from mhri_replay.vocabulary import GAZE_NONE, gaze_category
 
 from .asr import corrupt, session_wer
 from .config import SimConfig
 from .conversation import Turn, build_script, response_label
-from .gaze import Timelines, dominant_target, gaze_category, plan_timelines
+from .gaze import Timelines, dominant_target, plan_timelines
 from .phrases import BANKS
 from .render import Person, Renderer, make_cameras
 

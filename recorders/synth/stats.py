@@ -7,8 +7,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from mhri_replay.baselines import PAPER_GAZE_RULE, RuleAccuracy, gaze_rule_accuracy
-from mhri_replay.constants import GAZE_CATEGORIES, GAZE_CATEGORY_NAMES, SCENARIO_CASUAL
+from mhri_replay.constants import SCENARIO_CASUAL
 from mhri_replay.log_format import Annotation, Utterance
+from mhri_replay.vocabulary import GAZE_CATEGORIES, GAZE_CATEGORY_NAMES
 
 PAPER = {"sessions": 60, "minutes": 82.0, "utterances": 1111, "mean_utterance_s": 4.4,
          "casual_pct": 16.7, "multi_listener_pct": 10.0, "misaligned_pct": 17.0}

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ConfigError
+
 
 @dataclass(frozen=True)
 class TsneConfig:
@@ -32,9 +34,9 @@ class TsneConfig:
 
     def __post_init__(self) -> None:
         if self.perplexity <= 0 or self.place_perplexity <= 0:
-            raise ValueError("TsneConfig: perplexities must be > 0 (openTSNE uses 30 and 5)")
+            raise ConfigError("perplexities must be > 0", "TsneConfig", "openTSNE uses 30 and 5")
         if self.place_iterations < 1:
-            raise ValueError("TsneConfig: place_iterations must be >= 1 (openTSNE uses 250)")
+            raise ConfigError("place_iterations must be >= 1", "TsneConfig", "openTSNE uses 250")
 
 
 # Fewer points than this cannot hold a t-SNE with any perplexity >= 1.

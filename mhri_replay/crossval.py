@@ -1,0 +1,85 @@
+"""Cross-validation grouped by session: the paper's Table I and its ablation.
+
+Each variant (the full model, one modality, the ablation (a)-(e)) is trained on k-1
+folds of sessions and streamed over the held-out fold; the rows of all folds make
+one table, beside the gaze if-then rule and the majority class of each training set.
+A session is a group: its utterances never fall into two folds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .dataset import SessionData
+from .errors import InputError
+from .evaluate import score_session, tables, with_baselines
+from .features import HFFrozenVideo, TextEncoder
+from .inputs import FrameConfig
+from .log_reader import SessionLog
+from .losses import LossConfig
+from .predict import predict_session
+from .train import TrainConfig, fit
+from .vocabulary import class_name
+
+# Ablation and modality variants: (ModelConfig overrides, LossConfig overrides).
+# (f) of the paper's ablation is the full model.
+VARIANTS: dict[str, tuple[dict, dict]] = {
+    "full": ({}, {}),
+    "text_only": ({"use_video": False}, {}),
+    "video_only": ({"use_text": False}, {}),
+    "a_single_task": ({}, {"multitask": False, "kl_speaker": False, "kl_response": False}),
+    "b_single_task_kl_r": ({}, {"multitask": False, "kl_speaker": False}),
+    "c_multitask_no_kl": ({}, {"kl_speaker": False, "kl_response": False}),
+    "d_multitask_kl_s": ({}, {"kl_response": False}),
+    "e_multitask_kl_r": ({}, {"kl_speaker": False}),
+}
+VARIANT_LABELS = {
+    "full": "model (f): multi-task + KL_s + KL_r", "text_only": "model, text only",
+    "video_only": "model, video only", "a_single_task": "(a) single-task, no KL",
+    "b_single_task_kl_r": "(b) single-task + KL_r", "c_multitask_no_kl": "(c) multi-task, no KL",
+    "d_multitask_kl_s": "(d) multi-task + KL_s", "e_multitask_kl_r": "(e) multi-task + KL_r",
+}
+
+
+def folds_of(n: int, k: int, seed: int) -> list[np.ndarray]:
+    """k folds of session indices (a session is a group: never split)."""
+    if not 2 <= k <= n:
+        raise InputError(f"--folds {k} with {n} sessions", "--folds",
+                         "use 2..number of sessions folds")
+    return np.array_split(np.random.default_rng(seed).permutation(n), k)
+
+
+def cross_validate(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
+                   video: HFFrozenVideo | None, tc: TrainConfig, lc: LossConfig, folds: int,
+                   variants: list[str], progress: bool, model_base: dict | None = None,
+                   ) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Per-utterance CV predictions of each variant (column ``method``, ``fold``) with the
+    gaze rule and the majority class, and their tables. Test sessions stream from their
+    cached arrays, so the times are model-only (``eval`` on logs times extraction too)."""
+    split = folds_of(len(sessions), folds, tc.seed)
+    logs = [SessionLog(s.path) for s in sessions]
+    frames_out, majority_of = [], {}
+    for v, name in enumerate(variants):
+        model_over, loss_over = VARIANTS[name]
+        for f, test in enumerate(split):
+            held_out = set(test.tolist())
+            train = [s for i, s in enumerate(sessions) if i not in held_out]
+            lm = fit(train, frames, text, video, tc, replace(lc, **loss_over),
+                     {**(model_base or {}), **model_over}, name=name,
+                     desc=f"{name} fold {f + 1}/{folds}", progress=progress)
+            for i in test:
+                preds = predict_session(lm, sessions[i], logs[i].info)
+                frames_out.append(score_session(logs[i], preds).assign(method=name, fold=f))
+                if v == 0:
+                    rows = frames_out[-1]
+                    majority_of[rows["session"].iloc[0] if len(rows) else ""] = class_name(
+                        lm.classes[lm.priors.majority_class()], sessions[i].ids)
+    df = with_baselines(pd.concat(frames_out, ignore_index=True), majority_of)
+    return df, {**tables(df), "folds": folds, "sessions": len(sessions)}
+
+
+__all__ = ["VARIANTS", "VARIANT_LABELS", "cross_validate", "folds_of"]

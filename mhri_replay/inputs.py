@@ -1,0 +1,160 @@
+"""One utterance of a log -> the model's inputs: frames, head crops, timing, who spoke.
+
+``SessionInputs`` is the one path from an utterance window to model inputs; the
+training cache (``dataset.load_session``) and streaming (``predict.StreamingPredictor``)
+both call it, window by window in utterance order, so training and replay see the
+same inputs. It keeps the little state a session needs (the time origin and the end
+of the utterances so far, for the gap feature) and nothing else.
+
+Participants are slots (``vocabulary``): slot 0 is the robot, slots 1..4 the humans
+in the order the session metadata lists them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .constants import CAMERA_EYE, CAMERA_SCENE, ROBOT_ID, ROLE_ROBOT
+from .errors import ConfigError, LogError, ModelError
+from .log_format import SessionInfo
+from .log_reader import Frame, UtteranceWindow
+from .vocabulary import MAX_HUMANS, ROBOT_SLOT
+
+CAMERAS = (CAMERA_SCENE, CAMERA_EYE)  # the model's camera order
+N_TIMING = 4
+
+
+@dataclass(frozen=True)
+class FrameConfig:
+    """How an utterance's video is sampled.
+
+    The defaults keep a session's decoded frames near 1 MB and the CNN cheap on a
+    CPU: at 96x72 grey a head of the simulated 160x120 and 128x96 cameras is still
+    8-10 pixels tall (at 64x48 the mouth vanishes), and 4 frames spread over the
+    window always include its last frame (the end-of-utterance glance).
+    """
+
+    frames_per_camera: int = 4
+    width: int = 96
+    height: int = 72
+    head_crop: int = 24  # side of a head crop in pixels (0: none). Heads are cut out of the
+    # full-resolution frames where the session's camera calibration and participant
+    # positions project them: in a downsampled frame a head is a few pixels, its yaw lost
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.frames_per_camera <= 32:
+            raise ConfigError(f"frames_per_camera={self.frames_per_camera} is out of range",
+                              "--frames", "use 1..32")
+        if not (16 <= self.width <= 512 and 16 <= self.height <= 512):
+            raise ConfigError(f"frame size {self.width}x{self.height} is out of range", "--size",
+                              "use 16..512 pixels a side")
+        if self.head_crop and not 8 <= self.head_crop <= 128:
+            raise ConfigError(f"head_crop={self.head_crop} is out of range", "--head-crop",
+                              "use 0 (off) or 8..128 pixels")
+
+
+def slot_ids(info: SessionInfo) -> list[str]:
+    """Participant id of each slot: the robot first, then the humans in metadata order."""
+    humans = [p.id for p in info.humans]
+    if len(humans) > MAX_HUMANS:
+        raise ModelError(f"the session has {len(humans)} humans; the model has slots for "
+                         f"{MAX_HUMANS}", info.session_id, "split the session or drop people")
+    robot = [p.id for p in info.participants if p.role == ROLE_ROBOT]
+    return [robot[0] if robot else ROBOT_ID, *humans]
+
+
+def timing_features(start_s: float, end_s: float, prev_end_s: float | None) -> np.ndarray:
+    """(N_TIMING,) float32: duration, gap to the previous utterance (negative = overlap),
+    overlap flag, time since the first utterance; scaled to about unit range.
+    ``start_s`` and ``end_s`` are seconds since the session's first utterance."""
+    gap = 0.0 if prev_end_s is None else start_s - prev_end_s
+    return np.array([(end_s - start_s) / 5.0, float(np.clip(gap, -3.0, 6.0)) / 2.0,
+                     float(gap < 0), start_s / 300.0], dtype=np.float32)
+
+
+def pick(frames: list[Frame], k: int) -> list[Frame]:
+    """k frames spread evenly over the window, the first and the last included."""
+    if not frames:
+        return []
+    idx = np.linspace(0, len(frames) - 1, k).round().astype(int)
+    return [frames[i] for i in idx]
+
+
+HeadBox = tuple[float, float, float]  # (u, v, half side) in pixels
+
+
+def head_boxes(info: SessionInfo, camera: str) -> list[HeadBox | None]:
+    """Where each human's head is in a camera: (u, v, half side) in pixels, from the
+    pinhole calibration and the participant's position (eye height); None when the
+    camera has no calibration or the head is behind it."""
+    cam = next((c for c in info.cameras if c.name == camera), None)
+    out: list[HeadBox | None] = []
+    for p in info.humans[:MAX_HUMANS]:
+        uvd = cam.project(p.position) if cam is not None else None
+        if uvd is None or uvd[2] <= 0.1:
+            out.append(None)
+            continue
+        u, v, depth = uvd
+        out.append((u, v, max(4.0, cam.fx * 0.16 / depth)))  # a 0.32 m box: head and mouth
+    return out
+
+
+def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
+                  boxes: list[HeadBox | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(K, H, W) uint8 grey frames and (MAX_HUMANS, K, c, c) head crops; a window without
+    frames (a very short utterance) is black."""
+    import cv2
+
+    k, c = cfg.frames_per_camera, cfg.head_crop
+    out = np.zeros((k, cfg.height, cfg.width), dtype=np.uint8)
+    heads = np.zeros((MAX_HUMANS, k, c, c), dtype=np.uint8)
+    for i, f in enumerate(pick(frames, k)):
+        img = cv2.imdecode(np.frombuffer(f.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise LogError(f"a frame of camera '{f.camera}' is not a decodable image", where,
+                           "the log is damaged; run `mhri-replay recover` or re-record")
+        out[i] = cv2.resize(img, (cfg.width, cfg.height), interpolation=cv2.INTER_AREA)
+        for h, box in enumerate(boxes or []):
+            if box is not None and c:
+                u, v, half = box
+                patch = cv2.getRectSubPix(img, (int(2 * half), int(2 * half)), (u, v))
+                heads[h, i] = cv2.resize(patch, (c, c), interpolation=cv2.INTER_AREA)
+    return out, heads
+
+
+@dataclass
+class UtteranceInputs:
+    """The model's inputs of one utterance, before the text and video encoders."""
+
+    frames: np.ndarray  # (2, K, H, W) uint8 grey, cameras in CAMERAS order
+    heads: np.ndarray  # (2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none)
+    timing: np.ndarray  # (N_TIMING,) float32
+    is_robot: bool  # the transcript says the robot spoke (an input: the robot knows its turns)
+    text: str
+
+
+class SessionInputs:
+    """Call it on a session's utterance windows in order: each gives its UtteranceInputs."""
+
+    def __init__(self, info: SessionInfo, cfg: FrameConfig, where: str = ""):
+        self.cfg = cfg
+        self.where = where or info.session_id
+        self.ids = slot_ids(info)
+        self.boxes = [head_boxes(info, cam) for cam in CAMERAS]
+        self.origin_ns: int | None = None  # start of the session's first utterance
+        self.prev_end_s: float | None = None  # latest end of the utterances so far
+
+    def __call__(self, window: UtteranceWindow) -> UtteranceInputs:
+        u = window.utterance
+        where = f"{self.where}: utterance '{u.id}'"
+        decoded = [decode_frames(window.frames.get(cam, []), self.cfg, where, boxes)
+                   for cam, boxes in zip(CAMERAS, self.boxes, strict=True)]
+        if self.origin_ns is None:
+            self.origin_ns = u.start_ns
+        start_s, end_s = (u.start_ns - self.origin_ns) / 1e9, (u.end_ns - self.origin_ns) / 1e9
+        timing = timing_features(start_s, end_s, self.prev_end_s)
+        self.prev_end_s = end_s if self.prev_end_s is None else max(self.prev_end_s, end_s)
+        return UtteranceInputs(np.stack([d[0] for d in decoded]), np.stack([d[1] for d in decoded]),
+                               timing, u.speaker == self.ids[ROBOT_SLOT], u.text)
