@@ -41,3 +41,7 @@ class ModelError(MhriError):
 
 class OutputError(MhriError):
     """An output path that cannot or must not be written (see ``mhri_replay.outputs``)."""
+
+
+class ConfigError(MhriError):
+    """A setting out of its range: a command-line option, or a value in a model file."""
