@@ -61,7 +61,7 @@ def export_csv(log: SessionLog, out: Path) -> int:
             if a is None:
                 row += ["", "", "", ""]
             else:
-                row += [";".join(a.listeners) or "none",
+                row += ["" if _unannotated(a, "listeners") else ";".join(a.listeners) or "none",
                         "" if _unannotated(a, "gaze") else a.gaze_target,
                         a.gaze_category or "",
                         "" if _unannotated(a, "respond") else ";".join(a.respond_to) or "no"]
@@ -101,8 +101,9 @@ def export_eaf(log: SessionLog, out: Path) -> int:
             if a is None:
                 continue
             mid = (start + max(end, start + 1)) // 2
-            values["addressee"].append((mid, a.extra.get("addressee_code")
-                                        or ";".join(a.listeners) or "none"))
+            if not _unannotated(a, "listeners"):
+                values["addressee"].append((mid, a.extra.get("addressee_code")
+                                            or ";".join(a.listeners) or "none"))
             if not _unannotated(a, "gaze"):
                 values["gaze"].append((mid, a.gaze_target or GAZE_NONE))
             if not _unannotated(a, "respond"):

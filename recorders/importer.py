@@ -9,6 +9,8 @@ Examples:
       --audio sample.wav --transcript sample.rttm --transcript sample.stm -o sample.mcap
   mhri-replay record import --participants children.csv --blank-video 64x48@1 \\
       --annotations example.eaf --addressee-code U=FA1 -o example.mcap
+  mhri-replay record import -p mpgt_people.csv --blank-video 64x48@1 \\
+      -t convo1.txt --respond-from-next-turn -o convo1.mcap
 
 \b
 Every problem of the inputs (an unknown participant, reversed or overlapping times,
@@ -45,12 +47,19 @@ from mhri_replay.log_format import Annotation, Camera, SessionInfo, Utterance
 from mhri_replay.log_reader import SessionLog
 
 from .formats.annotations import AnnRecord, TierMapping, read_eaf, read_table_csv
-from .formats.labels import Candidate, check_utterances, link_annotations, make_annotation
+from .formats.labels import (
+    Candidate,
+    check_utterances,
+    link_annotations,
+    make_annotation,
+    next_turn_records,
+)
 from .formats.participants import Roster, load_participants
 from .formats.problems import InputProblems, Problems
 from .formats.transcripts import (
     ASR_FORMATS,
     FORMATS,
+    DialogueTiming,
     Segment,
     combine_turns_and_words,
     detect_format,
@@ -110,6 +119,8 @@ class ImportSources:
     tier_mapping: TierMapping = field(default_factory=TierMapping)
     session_id: str | None = None
     scenario: str = SCENARIO_CASUAL
+    dialogue: DialogueTiming = field(default_factory=DialogueTiming)
+    respond_from_next_turn: bool = False  # derive every response from who speaks next
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.offsets) - set(OFFSET_SOURCES))
@@ -130,6 +141,10 @@ class ImportSources:
                 self.transcript_source not in TRANSCRIPT_SOURCES:
             raise InputError(f"transcript source '{self.transcript_source}' is not one of "
                              f"{TRANSCRIPT_SOURCES}", "--transcript-source")
+        if self.respond_from_next_turn and self.annotations is not None:
+            raise InputError("--respond-from-next-turn derives the annotations, and "
+                             "--annotations gives them", "--respond-from-next-turn",
+                             "give one of the two")
         if not self.transcripts and self.annotations is None:
             raise InputError("no transcript", "--transcript",
                              "give a transcript, or annotations that carry times (.eaf, or a "
@@ -177,8 +192,8 @@ def _segments(src: ImportSources, roster: Roster,
               problems: Problems) -> tuple[list[Segment], str, list[Segment], list[AnnRecord]]:
     """(transcript segments, their format, EAF segments, annotation rows)."""
     fmts = [src.transcript_format or detect_format(p, problems) for p in src.transcripts]
-    parsed = [read_transcript(p, problems, f) if f else [] for p, f in zip(src.transcripts, fmts,
-                                                                         strict=True)]
+    parsed = [read_transcript(p, problems, f, src.dialogue) if f else []
+              for p, f in zip(src.transcripts, fmts, strict=True)]
     segs: list[Segment] = []
     fmt = fmts[0] if fmts else "csv"
     if sorted(f or "" for f in fmts) == ["rttm", "stm"]:
@@ -281,6 +296,8 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
         spans.append((t0, end))
     span = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (t0, t0)
     check_utterances(cands, roster, span, t0, problems)
+    if src.respond_from_next_turn:
+        records = next_turn_records(cands, roster)
     linked = link_annotations(cands, records, roster, t0 + src.offset_ns("annotations"), problems)
 
     utts: list[Utterance] = []
@@ -409,8 +426,8 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 @click.option("--eye", type=_file, help="Robot-eye camera video.")
 @click.option("--audio", type=_file, help="Microphone audio (PCM WAV).")
 @click.option("--transcript", "-t", "transcripts", type=_file, multiple=True,
-              help="Transcript: .vtt .srt .rttm .stm .json (Whisper/Google) .csv; an .rttm "
-                   "and an .stm may be given together.")
+              help="Transcript: .vtt .srt .rttm .stm .json (Whisper/Google) .csv .txt "
+                   "(dialogue lines); an .rttm and an .stm may be given together.")
 @click.option("--transcript-format", type=click.Choice(FORMATS),
               help="Format of the transcript, when its extension does not tell.")
 @click.option("--transcript-source", type=click.Choice(TRANSCRIPT_SOURCES),
@@ -428,6 +445,13 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 @click.option("--blank-video", metavar="WxH@FPS",
               help="Placeholder frames for a camera not given (audio-only sessions); marked "
                    "as placeholders in the log.")
+@click.option("--turn-seconds", type=float, default=DialogueTiming.turn_s, show_default=True,
+              help="Dialogue transcripts (no times): the assumed length of a turn.")
+@click.option("--gap-seconds", type=float, default=DialogueTiming.gap_s, show_default=True,
+              help="Dialogue transcripts: the assumed silence between turns.")
+@click.option("--respond-from-next-turn", is_flag=True,
+              help="Annotate the response from who speaks next: a human utterance followed "
+                   "by the robot's is answered (respond to that human), any other is not.")
 @click.option("--tier-mapping", type=_file, help="ELAN tier mapping (JSON or TOML).")
 @click.option("--speaker-tiers", metavar="REGEX", help="ELAN tiers holding utterances.")
 @click.option("--addressee-tier", metavar="TEMPLATE", help="ELAN addressee tier, e.g. xds@{speaker}.")
@@ -446,6 +470,7 @@ def import_command(participants: Path, scene: Path | None, eye: Path | None, aud
                    transcript_source: str | None, annotations: Path | None,
                    offsets: tuple[str, ...], start: str | None, size: str | None,
                    fps: float | None, quality: int, blank_video: str | None,
+                   turn_seconds: float, gap_seconds: float, respond_from_next_turn: bool,
                    tier_mapping: Path | None, speaker_tiers: str | None,
                    addressee_tier: str | None, codes: tuple[str, ...], gaze_tier: str | None,
                    response_tier: str | None, scenario: str, session_id: str | None, force: bool,
@@ -459,7 +484,9 @@ def import_command(participants: Path, scene: Path | None, eye: Path | None, aud
         video=VideoSettings(width, height, fps, quality),
         tier_mapping=_mapping(tier_mapping, speaker_tiers, addressee_tier, codes, gaze_tier,
                               response_tier),
-        session_id=session_id, scenario=scenario)
+        session_id=session_id, scenario=scenario,
+        dialogue=DialogueTiming(turn_seconds, gap_seconds),
+        respond_from_next_turn=respond_from_next_turn)
     report = import_session(src, out, force=force)
     for p in report.problems_ignored:
         click.echo(f"warning: {p} (left out: --force)", err=True)

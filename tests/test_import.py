@@ -325,3 +325,45 @@ def test_asr_transcript_is_marked(tmp_path: Path, pair: Path) -> None:
     (u,) = SessionLog(out).utterances
     assert (u.speaker, u.text, u.source) == ("A", "Hello.", "asr")
     assert u.confidence == pytest.approx(np.exp(-0.2))
+
+
+# --- plain dialogue transcripts: the 29 real mpgt conversations ------------------------------
+MPGT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "mpgt"
+MPGT_PEOPLE = "id,role,name,aliases\nA,human,left,LP;LC\nB,human,right,RP;RC\nrobot,robot,ARI,\n"
+
+
+def test_every_mpgt_conversation_imports(tmp_path: Path) -> None:
+    people = write(tmp_path / "mpgt.csv", MPGT_PEOPLE)
+    files = sorted(MPGT.glob("convo*.txt"))
+    assert len(files) == 29
+    who = {"LP": "A", "LC": "A", "RP": "B", "RC": "B", "ARI": "robot"}
+    turns_total = answered_total = 0
+    for k, f in enumerate(files):
+        # Independent parse: everything before the first " # " is "SPEAKER: text".
+        turns = [line.split(" # ")[0].split(": ", 1) for line in f.read_text().splitlines()
+                 if line.strip()]
+        out = tmp_path / f"{f.stem}.mcap"
+        args = ["record", "import", "-p", str(people), "--blank-video", "16x16@1", "-t", str(f),
+                "--respond-from-next-turn", "--start", "0", "-o", str(out)]
+        if k == 0:  # the options of the assumed timing, on one of them
+            args[-2:-2] = ["--turn-seconds", "2", "--gap-seconds", "1"]
+        assert main(args) == 0, f
+        log = SessionLog(out)
+        utts, anns = log.labels()
+        assert [(u.speaker, u.text) for u in utts] == [(who[s], t.strip()) for s, t in turns], f
+        turn, gap = (2.0, 1.0) if k == 0 else (2.5, 0.5)
+        assert [rel(log, u.start_ns) for u in utts] == \
+            pytest.approx([i * (turn + gap) for i in range(len(turns))])
+        assert [u.duration_s for u in utts] == pytest.approx([turn] * len(turns))
+        assert len(anns) == len(utts)
+        for i, u in enumerate(utts):
+            a = anns[u.id]
+            answered = turns[i][0] != "ARI" and i + 1 < len(turns) and turns[i + 1][0] == "ARI"
+            assert (a.respond, a.respond_to) == ((True, (u.speaker,)) if answered else (False, ()))
+            assert a.gaze_target == "none" and a.gaze_category is None
+            assert a.extra["unannotated"] == ["listeners", "gaze"]
+            answered_total += answered
+        turns_total += len(turns)
+    human = 768 - 279  # the files' own counts: 768 turns, 279 of them ARI's
+    assert turns_total == 768 and human == 489
+    assert 0 < answered_total < human

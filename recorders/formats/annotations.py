@@ -14,8 +14,8 @@ Table III CSV: one row an utterance, columns (case and spaces do not matter)::
 ``listeners`` and ``respond`` are lists of ids split by ``;``, ``,``, ``+`` or spaces;
 ``respond`` ``no`` (or ``none``, ``-``) means the robot does not take the next turn;
 ``gaze`` is an id or ``none``; ``listeners`` ``none`` is nobody in particular. An
-empty cell is "not annotated"; a row whose listeners, gaze and respond are all empty
-has no annotation. Optional columns: ``start`` and ``end`` (seconds; then the CSV is
+empty cell is "not annotated" (the annotation's ``extra.unannotated`` names it); a row
+whose listeners, gaze and respond are all empty has no annotation. Optional columns: ``start`` and ``end`` (seconds; then the CSV is
 a transcript too), ``gaze_category`` (else derived, see ``derive_gaze_category``).
 
 ELAN: ``TierMapping`` says which tiers hold utterances and which child tiers hold
@@ -224,7 +224,9 @@ def read_table_csv(path: Path, problems: Problems) -> list[AnnRecord]:
             GAZE_NONE if get["gaze"].lower() in _NO else get["gaze"]
         out.append(AnnRecord(where, index, times[0], times[1], get["speaker"] or None,
                              get["content"], listeners, gaze, category,
-                             respond_to if get["respond"] else None, annotated=annotated))
+                             respond_to if get["respond"] else None,
+                             {} if get["listeners"] else {"unannotated": ["listeners"]},
+                             annotated=annotated))
     return out
 
 
@@ -307,7 +309,9 @@ def read_eaf(path: Path, mapping: TierMapping,
             where = f"{path}:{lines.get(aid, '?')}"
             extra: dict[str, Any] = {"tier": tid}
             listeners: tuple[str, ...] = ()
-            if aid in addressees:
+            if aid not in addressees:
+                extra["unannotated"] = ["listeners"]
+            else:
                 value = addressees[aid][0]
                 if value in mapping.addressee_codes:
                     extra["addressee_code"] = value

@@ -101,6 +101,27 @@ def link_annotations(cands: list[Candidate], records: list[AnnRecord], roster: R
     return linked
 
 
+def next_turn_records(cands: list[Candidate], roster: Roster) -> list[AnnRecord]:
+    """The response of every utterance from who speaks next: a human utterance followed
+    by one of the robot's is one the robot answered (respond to that human); anything
+    else is not. Listeners and gaze are not annotated. Run after ``check_utterances``
+    (speakers resolved); the candidates are in start order."""
+    robots = {p.id for p in roster.participants if p.role == ROLE_ROBOT}
+    speakers = [c.speaker for c in cands if not c.bad and c.speaker is not None]
+    out = []
+    k = 0
+    for pos, c in enumerate(cands):
+        if c.bad or c.speaker is None:
+            continue
+        k += 1
+        answered = c.speaker in roster.humans and k < len(speakers) and speakers[k] in robots
+        out.append(AnnRecord(c.seg.where, pos + 1, None, None, c.seg.speaker, None, (), None,
+                             None, (c.speaker,) if answered else (),
+                             {"derived": "respond from the next turn",
+                              "unannotated": ["listeners"]}))
+    return out
+
+
 def make_annotation(c: Candidate, uid: str, r: AnnRecord, roster: Roster,
                 problems: Problems) -> Annotation | None:
     ok = True
@@ -145,7 +166,8 @@ def make_annotation(c: Candidate, uid: str, r: AnnRecord, roster: Roster,
     category = None if robot else r.gaze_category or (
         derive_gaze_category(listeners, gaze) if r.gaze is not None else None)
     extra = dict(r.extra)
-    unannotated = [f for f, v in (("gaze", r.gaze), ("respond", r.respond_to)) if v is None]
+    unannotated = [*r.extra.get("unannotated", ()),
+                   *(f for f, v in (("gaze", r.gaze), ("respond", r.respond_to)) if v is None)]
     if unannotated:
         extra["unannotated"] = unannotated
     return Annotation(uid, speaker, listeners, gaze, category, bool(respond_to), respond_to,

@@ -1,4 +1,5 @@
-"""Transcript readers: WebVTT, SRT, NIST RTTM (+ STM), Whisper JSON, Google STT JSON, CSV.
+"""Transcript readers: WebVTT, SRT, NIST RTTM (+ STM), Whisper JSON, Google STT JSON, CSV,
+plain dialogue lines.
 
 Each reader turns a file into ``Segment`` records: times in seconds from the file's
 own zero, the speaker as the file names it (resolved to a participant later, through
@@ -16,7 +17,10 @@ Speakers, per format:
   consecutive words of one speaker form an utterance, split at pauses of
   ``GOOGLE_PAUSE_S`` or more;
 - CSV: columns ``start, end, speaker, text`` (``speaker`` optional); times in seconds
-  or ``[HH:]MM:SS.mmm``.
+  or ``[HH:]MM:SS.mmm``;
+- dialogue: one ``Speaker: text`` line a turn and no times; a ``#`` starts a comment
+  (the mpgt files' dialogue acts and goals). Times are assumed (``DialogueTiming``):
+  turn k starts at k * (turn + gap) seconds.
 """
 
 from __future__ import annotations
@@ -30,15 +34,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from mhri_replay.errors import InputError
+
 from .problems import Problems
 
 GOOGLE_PAUSE_S = 1.0  # a pause this long between one speaker's words starts a new utterance
-FORMATS = ("vtt", "srt", "rttm", "stm", "whisper", "google", "csv")
+FORMATS = ("vtt", "srt", "rttm", "stm", "whisper", "google", "csv", "dialogue")
 ASR_FORMATS = ("whisper", "google")  # machine transcripts: logged with source "asr"
 
 _VOICE = re.compile(r"<v(?:\.[\w.-]+)*\s+([^>]+)>")
 _TAG = re.compile(r"</?[^>]+>")
 _PREFIX = re.compile(r"^\s*([A-Za-z][\w.' -]{0,31}?)\s*:\s+(\S.*)$", re.DOTALL)
+_COMMENT = re.compile(r"(^|\s)#.*$")  # a dialogue line's comment: '#' at the start or after a space
 
 
 @dataclass(frozen=True)
@@ -317,10 +324,51 @@ def read_csv(path: Path, problems: Problems) -> list[Segment]:
     return out
 
 
+@dataclass(frozen=True)
+class DialogueTiming:
+    """Assumed times of a dialogue transcript, which has none.
+
+    The defaults give an mpgt turn (median 7 words, mean 9) about the length it takes
+    at a conversational 2.5-3 words a second, and a gap a little longer than the 0.2 s
+    typical between human turns (a robot takes longer to answer). Every turn gets the
+    same length: the model then cannot learn who speaks from invented durations.
+    """
+
+    turn_s: float = 2.5
+    gap_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name, value, lo in (("turn", self.turn_s, 0.05), ("gap", self.gap_s, 0.0)):
+            if not math.isfinite(value) or not lo <= value <= 600:
+                raise InputError(f"{name} length {value} s is out of range", f"--{name}-seconds",
+                                 f"give {lo:g} to 600 seconds")
+
+
+def read_dialogue(path: Path, problems: Problems,
+                  timing: DialogueTiming = DialogueTiming()) -> list[Segment]:
+    """``Speaker: text`` a line, in order; blank lines and ``#`` comments skipped."""
+    text = _read(path, problems)
+    out: list[Segment] = []
+    for n, line in enumerate((text or "").splitlines(), 1):
+        body = _COMMENT.sub("", line).strip()
+        if not body:
+            continue
+        m = _PREFIX.match(body)
+        if m is None:
+            problems.add(f"{path}:{n}", f"'{body[:40]}' is not a 'Speaker: text' turn")
+            continue
+        start = len(out) * (timing.turn_s + timing.gap_s)
+        out.append(Segment(f"{path}:{n}", start, start + timing.turn_s, m.group(1).strip(),
+                           m.group(2).strip()))
+    return out
+
+
 def detect_format(path: Path, problems: Problems) -> str | None:
     ext = path.suffix.lower().lstrip(".")
     if ext in ("vtt", "srt", "rttm", "stm", "csv"):
         return ext
+    if ext == "txt":
+        return "dialogue"
     if ext == "json":
         data = _load_json(path, problems)
         if isinstance(data, dict) and "segments" in data:
@@ -332,7 +380,7 @@ def detect_format(path: Path, problems: Problems) -> str | None:
                          "Speech-to-Text output ('results')")
         return None
     problems.add(str(path), f"unknown transcript format '.{ext}' (known: .vtt, .srt, .rttm, "
-                 ".stm, .json, .csv); give --transcript-format")
+                 ".stm, .json, .csv, .txt); give --transcript-format")
     return None
 
 
@@ -342,8 +390,11 @@ READERS: dict[str, Callable[[Path, Problems], list[Segment]]] = {
 }
 
 
-def read_transcript(path: Path, problems: Problems, fmt: str | None = None) -> list[Segment]:
+def read_transcript(path: Path, problems: Problems, fmt: str | None = None,
+                    timing: DialogueTiming = DialogueTiming()) -> list[Segment]:
     fmt = fmt or detect_format(path, problems)
+    if fmt == "dialogue":
+        return read_dialogue(path, problems, timing)
     return READERS[fmt](path, problems) if fmt else []
 
 
