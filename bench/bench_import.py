@@ -25,6 +25,7 @@ import click
 import numpy as np
 from mhri_replay.recorders.formats.video import VideoSettings, probe
 from mhri_replay.recorders.importer import ImportSources, import_session
+from mhri_replay.recorders.labelling import LabelSources
 
 TARGET_SPEED = 5.0
 
@@ -73,7 +74,8 @@ def make_inputs(folder: Path, seconds: float) -> ImportSources:
     (folder / "people.csv").write_text("id,role,name\nA,human,A\nB,human,B\nrobot,robot,R\n")
     return ImportSources(participants=folder / "people.csv", scene=folder / "scene.mp4",
                          eye=folder / "eye.mp4", audio=folder / "mic.wav",
-                         transcripts=(folder / "t.vtt",), start_ns=1_700_000_000 * 10**9)
+                         labels=LabelSources(transcripts=(folder / "t.vtt",)),
+                         start_ns=1_700_000_000 * 10**9)
 
 
 def decode_only(paths: list[Path]) -> int:

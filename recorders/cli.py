@@ -1,4 +1,5 @@
-"""``mhri-replay record``: write session logs (simulate, import, export, capture).
+"""``mhri-replay record``: write session logs (simulate, import, export, capture,
+annotate, transcribe).
 
 Each subcommand lives in its own module and is imported only when used.
 """
@@ -18,9 +19,11 @@ RECORD_COMMANDS = {
                "Write a log's annotations back out as CSV or ELAN .eaf."),
     "capture": ("mhri_replay.recorders.capture:capture_command",
                 "Record live from two cameras (and a microphone) into a log."),
+    "annotate": ("mhri_replay.recorders.annotate:annotate_command",
+                 "Add or replace the transcript and annotations of a log."),
 }
 
 
 @click.group("record", cls=LazyGroup, commands=RECORD_COMMANDS)
 def record_group() -> None:
-    """Write session logs: simulate, import, export, capture."""
+    """Write session logs: simulate, import, export, capture, annotate, transcribe."""

@@ -38,33 +38,13 @@ from mhri_replay.constants import (
     CAMERA_TOPICS,
     SCENARIO_CASUAL,
     SCENARIOS,
-    SOURCE_ASR,
-    SOURCE_MANUAL,
-    TRANSCRIPT_SOURCES,
 )
 from mhri_replay.errors import InputError
-from mhri_replay.log_format import Annotation, Camera, SessionInfo, Utterance
+from mhri_replay.log_format import Camera, SessionInfo
 from mhri_replay.log_reader import SessionLog
 
-from .formats.annotations import AnnRecord, TierMapping, read_eaf, read_table_csv
-from .formats.labels import (
-    Candidate,
-    check_utterances,
-    link_annotations,
-    make_annotation,
-    next_turn_records,
-)
-from .formats.participants import Roster, load_participants
+from .formats.participants import load_participants
 from .formats.problems import InputProblems, Problems
-from .formats.transcripts import (
-    ASR_FORMATS,
-    FORMATS,
-    DialogueTiming,
-    Segment,
-    combine_turns_and_words,
-    detect_format,
-    read_transcript,
-)
 from .formats.video import (
     VideoInfo,
     VideoSettings,
@@ -74,8 +54,18 @@ from .formats.video import (
     probe,
     read_frames,
 )
+from .labelling import (
+    LABEL_OFFSETS,
+    LabelSources,
+    build_labels,
+    label_options,
+    label_sources,
+    parse_offsets,
+    read_candidates,
+)
 
-OFFSET_SOURCES = ("scene", "eye", "audio", "transcript", "annotations")
+MEDIA_OFFSETS = ("scene", "eye", "audio")
+OFFSET_SOURCES = (*MEDIA_OFFSETS, *LABEL_OFFSETS)
 CAMERA_OPTION = {CAMERA_SCENE: "scene", CAMERA_EYE: "eye"}
 
 
@@ -102,28 +92,23 @@ class BlankVideo:
 
 @dataclass
 class ImportSources:
-    """What to import. Offsets are seconds: the session time of each source's zero."""
+    """What to import. Offsets are seconds: the session time of each medium's zero (the
+    transcript's and the annotations' are in ``labels``)."""
 
     participants: Path
+    labels: LabelSources
     scene: Path | None = None
     eye: Path | None = None
     audio: Path | None = None
-    transcripts: tuple[Path, ...] = ()
-    annotations: Path | None = None
-    transcript_format: str | None = None
-    transcript_source: str | None = None  # default: "asr" for Whisper/Google, else "manual"
     offsets: dict[str, float] = field(default_factory=dict)
     start_ns: int | None = None  # default: see session_start()
     blank_video: BlankVideo | None = None
     video: VideoSettings = field(default_factory=VideoSettings)
-    tier_mapping: TierMapping = field(default_factory=TierMapping)
     session_id: str | None = None
     scenario: str = SCENARIO_CASUAL
-    dialogue: DialogueTiming = field(default_factory=DialogueTiming)
-    respond_from_next_turn: bool = False  # derive every response from who speaks next
 
     def __post_init__(self) -> None:
-        unknown = sorted(set(self.offsets) - set(OFFSET_SOURCES))
+        unknown = sorted(set(self.offsets) - set(MEDIA_OFFSETS))
         if unknown:
             raise InputError(f"unknown offset source {unknown}", "--offset",
                              f"sources: {', '.join(OFFSET_SOURCES)}")
@@ -134,18 +119,7 @@ class ImportSources:
                                  "WxH@fps for placeholder frames")
         if self.scenario not in SCENARIOS:
             raise InputError(f"scenario '{self.scenario}' is not one of {SCENARIOS}", "--scenario")
-        if self.transcript_format is not None and self.transcript_format not in FORMATS:
-            raise InputError(f"unknown transcript format '{self.transcript_format}'",
-                             "--transcript-format", f"formats: {', '.join(FORMATS)}")
-        if self.transcript_source is not None and \
-                self.transcript_source not in TRANSCRIPT_SOURCES:
-            raise InputError(f"transcript source '{self.transcript_source}' is not one of "
-                             f"{TRANSCRIPT_SOURCES}", "--transcript-source")
-        if self.respond_from_next_turn and self.annotations is not None:
-            raise InputError("--respond-from-next-turn derives the annotations, and "
-                             "--annotations gives them", "--respond-from-next-turn",
-                             "give one of the two")
-        if not self.transcripts and self.annotations is None:
+        if not self.labels.given:
             raise InputError("no transcript", "--transcript",
                              "give a transcript, or annotations that carry times (.eaf, or a "
                              "CSV with start and end columns)")
@@ -184,54 +158,8 @@ def session_start(src: ImportSources, videos: dict[str, VideoInfo], audio_s: flo
         if path is not None and path.exists():
             dur = info.duration_s if info else audio_s
             return (round((path.stat().st_mtime - dur) * 1000)) * 1_000_000
-    first = src.transcripts[0] if src.transcripts else src.annotations
-    return round(first.stat().st_mtime * 1000) * 1_000_000 if first and first.exists() else 0
-
-
-def _segments(src: ImportSources, roster: Roster,
-              problems: Problems) -> tuple[list[Segment], str, list[Segment], list[AnnRecord]]:
-    """(transcript segments, their format, EAF segments, annotation rows)."""
-    fmts = [src.transcript_format or detect_format(p, problems) for p in src.transcripts]
-    parsed = [read_transcript(p, problems, f, src.dialogue) if f else []
-              for p, f in zip(src.transcripts, fmts, strict=True)]
-    segs: list[Segment] = []
-    fmt = fmts[0] if fmts else "csv"
-    if sorted(f or "" for f in fmts) == ["rttm", "stm"]:
-        turns, words = (parsed[0], parsed[1]) if fmts[0] == "rttm" else (parsed[1], parsed[0])
-        segs, fmt = combine_turns_and_words(turns, words, roster.resolve, problems), "rttm"
-    elif len(parsed) == 1:
-        segs = parsed[0]
-    elif parsed:
-        problems.add(str(src.transcripts[1]), "more than one transcript: only an RTTM with an "
-                     "STM go together (diarization plus words)")
-    eaf_segs: list[Segment] = []
-    records: list[AnnRecord] = []
-    if src.annotations is not None:
-        if src.annotations.suffix.lower() == ".eaf":
-            eaf_segs, records = read_eaf(src.annotations, src.tier_mapping, problems)
-        else:
-            records = read_table_csv(src.annotations, problems)
-    return segs, fmt, eaf_segs, records
-
-
-def _candidates(src: ImportSources, t0: int, segs: list[Segment], eaf_segs: list[Segment],
-                records: list[AnnRecord], problems: Problems) -> list[Candidate]:
-    if segs or src.transcripts:
-        off = t0 + src.offset_ns("transcript")
-        return [Candidate(s, off + round(s.start_s * 1e9), off + round(s.end_s * 1e9))
-                for s in segs]
-    off = t0 + src.offset_ns("annotations")
-    by_where = {r.where: r for r in records}
-    if eaf_segs:
-        return [Candidate(s, off + round(s.start_s * 1e9), off + round(s.end_s * 1e9),
-                           origin=by_where.get(s.where)) for s in eaf_segs]
-    timed = [r for r in records if r.start_s is not None]
-    if records and len(timed) < len(records):
-        problems.add(str(src.annotations), "no transcript given, and not every row has start "
-                     "and end: give --transcript, or start and end columns")
-    return [Candidate(Segment(r.where, r.start_s, r.end_s, r.speaker, r.text or ""),
-                       off + round(r.start_s * 1e9), off + round(r.end_s * 1e9), origin=r)
-            for r in timed]
+    first = src.labels.inputs()[0]
+    return round(first.stat().st_mtime * 1000) * 1_000_000 if first.exists() else 0
 
 
 def _cameras(src: ImportSources, videos: dict[str, VideoInfo]) -> tuple[Camera, ...]:
@@ -279,12 +207,7 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
         except InputError as e:
             problems.add(e.where or str(src.audio), f"{e.what} ({e.hint})")
     t0 = session_start(src, videos, wav.duration_s if wav else 0.0)
-    segs, fmt, eaf_segs, records = _segments(src, roster, problems)
-    cands = sorted(_candidates(src, t0, segs, eaf_segs, records, problems),
-                   key=lambda c: (c.start_ns, c.end_ns))
-    if not cands and not problems:
-        problems.add(str((src.transcripts or (src.annotations,))[0]), "the transcript has no "
-                     "utterances")
+    cands, records, fmt = read_candidates(src.labels, roster, t0, problems)
 
     spans = [(t0 + src.offset_ns(CAMERA_OPTION[cam]),
               t0 + src.offset_ns(CAMERA_OPTION[cam]) + round((v.frames - 1) * 1e9 / v.fps))
@@ -295,24 +218,7 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
         end = max([audio_end, *(c.end_ns for c in cands), *(b for _, b in spans)])
         spans.append((t0, end))
     span = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (t0, t0)
-    check_utterances(cands, roster, span, t0, problems)
-    if src.respond_from_next_turn:
-        records = next_turn_records(cands, roster)
-    linked = link_annotations(cands, records, roster, t0 + src.offset_ns("annotations"), problems)
-
-    utts: list[Utterance] = []
-    anns: dict[str, Annotation] = {}
-    source = src.transcript_source or (SOURCE_ASR if fmt in ASR_FORMATS else SOURCE_MANUAL)
-    for k, c in enumerate(cands):
-        uid = f"u{k + 1:04d}"
-        ann = make_annotation(c, uid, linked[k], roster, problems) if k in linked and not c.bad \
-            else None
-        if c.bad:
-            continue
-        utts.append(Utterance(uid, c.start_ns, c.end_ns, c.speaker, c.seg.text, source,
-                              c.seg.confidence))
-        if ann is not None:
-            anns[uid] = ann
+    utts, anns = build_labels(src.labels, cands, records, fmt, roster, span, t0, problems)
     media_missing = len(videos) < sum(1 for o in CAMERA_OPTION.values() if getattr(src, o)) \
         or (src.audio is not None and wav is None)
     if problems and (not force or media_missing):
@@ -324,11 +230,11 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
         session_id=src.session_id or out.stem, scenario=src.scenario,
         participants=tuple(roster.participants), cameras=_cameras(src, videos),
         source="imported", created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        extra={"t0_ns": t0, "offsets": dict(src.offsets),
+        extra={"t0_ns": t0, "offsets": {**src.offsets, **src.labels.offsets},
                "inputs": {k: str(v) for k, v in (("scene", src.scene), ("eye", src.eye),
                                                  ("audio", src.audio),
-                                                 ("annotations", src.annotations)) if v},
-               "transcripts": [str(p) for p in src.transcripts],
+                                                 ("annotations", src.labels.annotations)) if v},
+               "transcripts": [str(p) for p in src.labels.transcripts],
                "placeholder_video": sorted(set(CAMERA_TOPICS) - set(videos)),
                "problems_ignored": [str(p) for p in problems]})
 
@@ -371,19 +277,6 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
                         time.perf_counter() - t_start, [str(p) for p in problems])
 
 
-def _offsets(values: tuple[str, ...]) -> dict[str, float]:
-    out = {}
-    for v in values:
-        name, _, secs = v.partition("=")
-        try:
-            out[name.strip()] = float(secs)
-        except ValueError:
-            raise InputError(f"'{v}' is not SOURCE=SECONDS", "--offset",
-                             f"e.g. --offset eye=0.25 (sources: {', '.join(OFFSET_SOURCES)})"
-                             ) from None
-    return out
-
-
 def _start(value: str | None) -> int | None:
     if value is None:
         return None
@@ -401,21 +294,6 @@ def _start(value: str | None) -> int | None:
     return round(dt.timestamp() * 1000) * 1_000_000
 
 
-def _mapping(path: Path | None, speaker_tiers: str | None, addressee_tier: str | None,
-             codes: tuple[str, ...], gaze_tier: str | None,
-             response_tier: str | None) -> TierMapping:
-    base = TierMapping.from_file(path) if path else TierMapping()
-    table = dict(base.addressee_codes)
-    for c in codes:
-        code, sep, globs = c.partition("=")
-        if not sep or not code.strip():
-            raise InputError(f"'{c}' is not CODE=ID[;ID...]", "--addressee-code",
-                             "e.g. --addressee-code C=CHI --addressee-code A='FA*;MA*'")
-        table[code.strip()] = [g.strip() for g in globs.split(";") if g.strip()]
-    return TierMapping(speaker_tiers or base.speaker_tiers, addressee_tier or base.addressee_tier,
-                       table, gaze_tier or base.gaze_tier, response_tier or base.response_tier)
-
-
 _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 
@@ -425,15 +303,7 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 @click.option("--scene", type=_file, help="Scene camera video (mp4, avi, anything OpenCV reads).")
 @click.option("--eye", type=_file, help="Robot-eye camera video.")
 @click.option("--audio", type=_file, help="Microphone audio (PCM WAV).")
-@click.option("--transcript", "-t", "transcripts", type=_file, multiple=True,
-              help="Transcript: .vtt .srt .rttm .stm .json (Whisper/Google) .csv .txt "
-                   "(dialogue lines); an .rttm and an .stm may be given together.")
-@click.option("--transcript-format", type=click.Choice(FORMATS),
-              help="Format of the transcript, when its extension does not tell.")
-@click.option("--transcript-source", type=click.Choice(TRANSCRIPT_SOURCES),
-              help="Where the transcript came from [default: asr for Whisper/Google, else manual].")
-@click.option("--annotations", "-a", type=_file,
-              help="Annotations: Table III CSV or ELAN .eaf.")
+@label_options
 @click.option("--offset", "offsets", multiple=True, metavar="SOURCE=SECONDS",
               help=f"Session time of a source's zero ({', '.join(OFFSET_SOURCES)}); repeatable.")
 @click.option("--start", "start", metavar="TIME",
@@ -445,20 +315,6 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 @click.option("--blank-video", metavar="WxH@FPS",
               help="Placeholder frames for a camera not given (audio-only sessions); marked "
                    "as placeholders in the log.")
-@click.option("--turn-seconds", type=float, default=DialogueTiming.turn_s, show_default=True,
-              help="Dialogue transcripts (no times): the assumed length of a turn.")
-@click.option("--gap-seconds", type=float, default=DialogueTiming.gap_s, show_default=True,
-              help="Dialogue transcripts: the assumed silence between turns.")
-@click.option("--respond-from-next-turn", is_flag=True,
-              help="Annotate the response from who speaks next: a human utterance followed "
-                   "by the robot's is answered (respond to that human), any other is not.")
-@click.option("--tier-mapping", type=_file, help="ELAN tier mapping (JSON or TOML).")
-@click.option("--speaker-tiers", metavar="REGEX", help="ELAN tiers holding utterances.")
-@click.option("--addressee-tier", metavar="TEMPLATE", help="ELAN addressee tier, e.g. xds@{speaker}.")
-@click.option("--addressee-code", "codes", multiple=True, metavar="CODE=ID[;ID]",
-              help="Addressee code -> participants (globs allowed); repeatable.")
-@click.option("--gaze-tier", metavar="TEMPLATE", help="ELAN gaze tier, e.g. gaze@{speaker}.")
-@click.option("--response-tier", metavar="TEMPLATE", help="ELAN response tier.")
 @click.option("--scenario", type=click.Choice(SCENARIOS), default=SCENARIO_CASUAL,
               show_default=True)
 @click.option("--session-id", help="[default: the output file's name]")
@@ -466,27 +322,18 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
                                             "utterances and annotations at fault.")
 @click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path), required=True)
 def import_command(participants: Path, scene: Path | None, eye: Path | None, audio: Path | None,
-                   transcripts: tuple[Path, ...], transcript_format: str | None,
-                   transcript_source: str | None, annotations: Path | None,
                    offsets: tuple[str, ...], start: str | None, size: str | None,
-                   fps: float | None, quality: int, blank_video: str | None,
-                   turn_seconds: float, gap_seconds: float, respond_from_next_turn: bool,
-                   tier_mapping: Path | None, speaker_tiers: str | None,
-                   addressee_tier: str | None, codes: tuple[str, ...], gaze_tier: str | None,
-                   response_tier: str | None, scenario: str, session_id: str | None, force: bool,
-                   out: Path) -> int:
+                   fps: float | None, quality: int, blank_video: str | None, scenario: str,
+                   session_id: str | None, force: bool, out: Path, **labels: Any) -> int:
     width, height = parse_size(size) or (None, None)
+    offs = parse_offsets(offsets, OFFSET_SOURCES)
     src = ImportSources(
-        participants=participants, scene=scene, eye=eye, audio=audio, transcripts=transcripts,
-        annotations=annotations, transcript_format=transcript_format,
-        transcript_source=transcript_source, offsets=_offsets(offsets), start_ns=_start(start),
+        participants=participants, scene=scene, eye=eye, audio=audio,
+        labels=label_sources({k: v for k, v in offs.items() if k in LABEL_OFFSETS}, **labels),
+        offsets={k: v for k, v in offs.items() if k in MEDIA_OFFSETS}, start_ns=_start(start),
         blank_video=BlankVideo.parse(blank_video) if blank_video else None,
         video=VideoSettings(width, height, fps, quality),
-        tier_mapping=_mapping(tier_mapping, speaker_tiers, addressee_tier, codes, gaze_tier,
-                              response_tier),
-        session_id=session_id, scenario=scenario,
-        dialogue=DialogueTiming(turn_seconds, gap_seconds),
-        respond_from_next_turn=respond_from_next_turn)
+        session_id=session_id, scenario=scenario)
     report = import_session(src, out, force=force)
     for p in report.problems_ignored:
         click.echo(f"warning: {p} (left out: --force)", err=True)

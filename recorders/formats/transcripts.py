@@ -56,6 +56,7 @@ class Segment:
     speaker: str | None  # the label the file uses
     text: str
     confidence: float | None = None
+    source: str | None = None  # an utterance's own source (a log's transcript kept as it is)
 
 
 def parse_time(value: Any) -> float:
