@@ -37,6 +37,7 @@ from mhri_replay.errors import InputError
 from mhri_replay.log_format import Annotation, SessionInfo, Utterance
 from mhri_replay.log_reader import SessionLog
 from mhri_replay.log_rewrite import label_messages, rewrite_log
+from mhri_replay.outputs import check_output
 
 from .export import session_zero
 from .formats.labels import Candidate
@@ -70,11 +71,14 @@ class AnnotateReport:
 
 
 def resolve_output(log_path: Path, out: Path | None, in_place: bool) -> Path:
-    """-o OUT or --in-place, exactly one."""
+    """-o OUT or --in-place, exactly one; OUT checked before any work is done."""
     if in_place == (out is not None):
         raise InputError("give -o OUT for a new log, or --in-place to replace the log",
                          "--out", "e.g. -o annotated.mcap")
-    return log_path if in_place else out  # type: ignore[return-value]
+    if out is None:
+        return log_path
+    check_output(out, [log_path], "--out")
+    return out
 
 
 def video_span(log: SessionLog) -> tuple[int, int]:

@@ -21,6 +21,8 @@ RECORD_COMMANDS = {
                 "Record live from two cameras (and a microphone) into a log."),
     "annotate": ("mhri_replay.recorders.annotate:annotate_command",
                  "Add or replace the transcript and annotations of a log."),
+    "transcribe": ("mhri_replay.recorders.transcribe:transcribe_command",
+                   "Find and recognise the speech in a log's audio, as its transcript."),
 }
 
 

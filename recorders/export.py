@@ -29,6 +29,7 @@ from mhri_replay.log_reader import SessionLog
 from mhri_replay.vocabulary import GAZE_NONE
 
 from .formats.annotations import TierMapping
+from .formats.labels import UNKNOWN_SPEAKER
 
 CSV_COLUMNS = ("index", "start", "end", "content", "speaker", "listeners", "gaze",
                "gaze_category", "respond")
@@ -86,7 +87,7 @@ def export_eaf(log: SessionLog, out: Path) -> int:
     eaf.add_linguistic_type("label", constraints="Symbolic_Association", timealignable=False)
     by_speaker: dict[str, list[Utterance]] = {}
     for u in utts:
-        by_speaker.setdefault(u.speaker or "unknown", []).append(u)
+        by_speaker.setdefault(u.speaker or UNKNOWN_SPEAKER, []).append(u)
     for speaker, said in by_speaker.items():
         tier = _tier_of(speaker, list(anns.values()))
         eaf.add_tier(tier, ling="transcription", part=speaker)

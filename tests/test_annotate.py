@@ -19,14 +19,14 @@ LABEL_TOPICS = ("/transcript", "/annotations")
 
 
 def everything(path: Path) -> dict:
-    """Header, schemas, channels, metadata, attachments and the messages off the label
-    topics, as the mcap library reads them (ids replaced by what they name)."""
+    """Header, channels with their schemas, metadata, attachments and messages, all off
+    the label topics, as the mcap library reads them (ids replaced by what they name)."""
     with open(path, "rb") as f:
         r = make_reader(f)
         summary = r.get_summary()
         schemas = {sid: (s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
         channels = {c.topic: (c.message_encoding, schemas.get(c.schema_id), dict(c.metadata))
-                    for c in summary.channels.values()}
+                    for c in summary.channels.values() if c.topic not in LABEL_TOPICS}
         msgs = [(ch.topic, m.log_time, m.publish_time, m.sequence, m.data)
                 for _, ch, m in r.iter_messages(log_time_order=True)
                 if ch.topic not in LABEL_TOPICS]

@@ -22,6 +22,10 @@ from .participants import Roster
 from .problems import Problems
 from .transcripts import Segment
 
+# The label of utterances whose speaker is not known (export's ELAN tier for them): it
+# names no participant unless the participant list says otherwise.
+UNKNOWN_SPEAKER = "unknown"
+
 
 @dataclass
 class Candidate:
@@ -43,7 +47,7 @@ def check_utterances(cands: list[Candidate], roster: Roster, span: tuple[int, in
         rel = f"{(c.start_ns - t0) / 1e9:.2f}-{(c.end_ns - t0) / 1e9:.2f} s"
         if c.seg.speaker is not None:
             c.speaker = roster.resolve(c.seg.speaker)
-            if c.speaker is None:
+            if c.speaker is None and c.seg.speaker != UNKNOWN_SPEAKER:
                 problems.add(c.seg.where, f"unknown participant '{c.seg.speaker}' (the list "
                              f"has {', '.join(roster.labels())}); add it or an alias")
                 c.bad = True

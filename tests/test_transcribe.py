@@ -1,0 +1,119 @@
+"""From a captured session to a replayable one, on the real pyannote sample: capture
+(synthetic cameras, the real WAV as the microphone), transcribe (Silero VAD and
+pocketsphinx, their models from their wheels), export to ELAN, a correction as a person
+makes it in ELAN, annotate, then eval and replay with the shipped model."""
+
+from __future__ import annotations
+
+import json
+import wave
+from pathlib import Path
+
+import pytest
+from test_annotate import everything
+
+from mhri_replay.cli import main
+from mhri_replay.constants import TOPIC_AUDIO
+from mhri_replay.log_reader import SessionLog
+
+REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
+CLIP = (6.5, 9.9)  # s of pyannote_sample.wav: four turns of two speakers
+WHO = {"Diane": "A", "Sheila": "B"}  # capture's participants are robot, A and B
+
+
+def cut_wav(src: Path, dst: Path, a: float, b: float) -> Path:
+    with wave.open(str(src)) as w:
+        rate = w.getframerate()
+        w.setpos(round(a * rate))
+        data = w.readframes(round((b - a) * rate))
+        params = w.getparams()
+    with wave.open(str(dst), "wb") as out:
+        out.setparams(params)
+        out.writeframes(data)
+    return dst
+
+
+def stm_turns() -> list[tuple[str, float, float, str]]:
+    """(participant, start, end, text) of the STM's segments inside the clip, clip time."""
+    out = []
+    for line in (REAL / "pyannote_sample.stm").read_text().splitlines():
+        _, _, who, a, b, text = line.split(maxsplit=5)
+        if float(a) >= CLIP[0] and float(b) <= CLIP[1]:
+            out.append((WHO[who], float(a) - CLIP[0], float(b) - CLIP[0], text))
+    return out
+
+
+def correct_in_elan(exported: Path, fixed: Path, audio_at_s: float) -> None:
+    """What a person does in ELAN: the machine's tier split into one per speaker, times
+    and words corrected while listening, addressees, gaze and responses added."""
+    import pympi
+
+    eaf = pympi.Elan.Eaf(str(exported))
+    assert "unknown" in eaf.tiers  # the speaker is not known after transcription
+    eaf.remove_tier("unknown")
+    for pid in ("A", "B"):
+        eaf.add_tier(pid, ling="transcription", part=pid)
+        for child in ("xds", "gaze", "respond"):
+            eaf.add_tier(f"{child}@{pid}", ling="label", parent=pid, part=pid)
+    for pid, a, b, text in stm_turns():
+        other = "B" if pid == "A" else "A"
+        start, end = round((audio_at_s + a) * 1000), round((audio_at_s + b) * 1000)
+        eaf.add_annotation(pid, start, end, text)
+        mid = (start + end) // 2
+        eaf.add_ref_annotation(f"xds@{pid}", pid, mid, other)
+        eaf.add_ref_annotation(f"gaze@{pid}", pid, mid, other if text != "Hello?" else "none")
+        eaf.add_ref_annotation(f"respond@{pid}", pid, mid, "no")
+    eaf.to_file(str(fixed))
+
+
+def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> None:
+    from mhri_replay.recorders.capture import CaptureConfig, capture
+
+    clip = cut_wav(REAL / "pyannote_sample.wav", tmp_path / "clip.wav", *CLIP)
+    cap = tmp_path / "capture.mcap"
+    capture(CaptureConfig("synthetic:64x48@5", "synthetic:64x48@5", cap, mic=str(clip),
+                          duration_s=CLIP[1] - CLIP[0] + 0.3), lambda line: None)
+    captured = SessionLog(cap)
+    assert captured.topics["/transcript"].count == 0
+
+    tr = tmp_path / "transcribed.mcap"
+    assert main(["record", "transcribe", str(cap), "-o", str(tr)]) == 0
+    log = SessionLog(tr)
+    audio_start = next(iter(log.messages([TOPIC_AUDIO]))).log_time_ns
+    zero = log.info.extra["t0_ns"]
+    asr = [(u, (u.start_ns - audio_start) / 1e9, (u.end_ns - audio_start) / 1e9)
+           for u in log.utterances]
+    assert asr and all(u.source == "asr" and u.speaker is None for u, _, _ in asr)
+    assert all(u.confidence is None or 0 <= u.confidence <= 1 for u, _, _ in asr)
+    assert any(u.text for u, _, _ in asr)
+    # The VAD found every turn of the reference: each overlaps a transcribed segment.
+    for _, a, b, text in stm_turns():
+        assert any(min(b, e) > max(a, s) for _, s, e in asr), (a, b, text)
+    assert everything(tr) == everything(cap)  # cameras, audio, stats: byte for byte
+    assert log.info.extra["transcribed"]["engine"].startswith("pocketsphinx")
+
+    eaf = tmp_path / "transcribed.eaf"
+    assert main(["record", "export", str(tr), "--to", "eaf", "-o", str(eaf)]) == 0
+    fixed = tmp_path / "corrected.eaf"
+    correct_in_elan(eaf, fixed, (audio_start - zero) / 1e9)
+    final = tmp_path / "annotated.mcap"
+    assert main(["record", "annotate", str(tr), "-a", str(fixed), "-o", str(final)]) == 0
+    done = SessionLog(final)
+    want = stm_turns()
+    assert [(u.speaker, u.text, u.source) for u in done.utterances] == \
+        [(p, t, "manual") for p, _, _, t in want]
+    for u, (_, a, b, _) in zip(done.utterances, want, strict=True):
+        assert (u.start_ns - audio_start) / 1e9 == pytest.approx(a, abs=0.002)
+        assert (u.end_ns - audio_start) / 1e9 == pytest.approx(b, abs=0.002)
+    assert len(done.annotations) == len(want)
+    assert {a.gaze_category for a in done.annotations.values()} == \
+        {"consistency", "speak_without_look"}
+    assert everything(final) == everything(cap)
+
+    capsys.readouterr()
+    assert main(["eval", str(final), "--json", str(tmp_path / "eval.json")]) == 0
+    result = json.loads((tmp_path / "eval.json").read_text())
+    assert result  # scored by the shipped model
+    rrd = tmp_path / "annotated.rrd"
+    assert main([str(final), "--save", str(rrd)]) == 0
+    assert rrd.stat().st_size > 0
