@@ -117,3 +117,69 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
     rrd = tmp_path / "annotated.rrd"
     assert main([str(final), "--save", str(rrd)]) == 0
     assert rrd.stat().st_size > 0
+
+
+def byte_symbols() -> list[str]:
+    """The 256 symbols of GPT-2's byte-level BPE (Whisper's tokenizer), in byte order."""
+    printable = [*range(ord("!"), ord("~") + 1), *range(ord("¡"), ord("¬") + 1),
+                 *range(ord("®"), ord("ÿ") + 1)]
+    extra = iter(range(256, 512))
+    return [chr(b) if b in printable else chr(next(extra)) for b in range(256)]
+
+
+def tiny_whisper(folder: Path) -> Path:
+    """A randomly initialised Whisper with a byte-level vocabulary, saved as a user's
+    folder would be: model, generation config, feature extractor and tokenizer."""
+    transformers = pytest.importorskip("transformers")
+    import torch
+
+    folder.mkdir()
+    special = ["<|endoftext|>", "<|startoftranscript|>", "<|en|>", "<|transcribe|>",
+               "<|translate|>", "<|notimestamps|>"]
+    (folder / "vocab.json").write_text(json.dumps({c: i for i, c in enumerate(byte_symbols())}))
+    (folder / "merges.txt").write_text("#version: 0.2\n")
+    tok = transformers.WhisperTokenizer(str(folder / "vocab.json"), str(folder / "merges.txt"),
+                                        unk_token=special[0], bos_token=special[0],
+                                        eos_token=special[0], pad_token=special[0])
+    tok.add_special_tokens({"additional_special_tokens": special[1:]})
+    ids = {s: tok.convert_tokens_to_ids(s) for s in special}
+    torch.manual_seed(0)
+    cfg = transformers.WhisperConfig(
+        vocab_size=len(tok), num_mel_bins=80, encoder_layers=1, decoder_layers=1,
+        encoder_attention_heads=2, decoder_attention_heads=2, d_model=16, encoder_ffn_dim=32,
+        decoder_ffn_dim=32, max_target_positions=32, decoder_start_token_id=ids[special[1]],
+        eos_token_id=ids[special[0]], pad_token_id=ids[special[0]], bos_token_id=ids[special[0]])
+    model = transformers.WhisperForConditionalGeneration(cfg)
+    g = model.generation_config
+    g._from_model_config = False  # saved as a released Whisper's: read back as it is
+    g.lang_to_id = {"<|en|>": ids["<|en|>"]}
+    g.task_to_id = {"transcribe": ids["<|transcribe|>"], "translate": ids["<|translate|>"]}
+    g.no_timestamps_token_id = ids["<|notimestamps|>"]
+    g.is_multilingual, g.max_length = True, 12
+    model.save_pretrained(folder)
+    transformers.WhisperProcessor(transformers.WhisperFeatureExtractor(feature_size=80), tok
+                                  ).save_pretrained(folder)
+    return folder
+
+
+def test_whisper_from_a_local_folder(tmp_path: Path) -> None:
+    folder = tiny_whisper(tmp_path / "whisper")
+    clip = cut_wav(REAL / "pyannote_sample.wav", tmp_path / "clip.wav", 6.5, 8.3)
+    people = tmp_path / "people.csv"
+    people.write_text("id,role,name\nA,human,Diane\nB,human,Sheila\nrobot,robot,robot\n")
+    (tmp_path / "t.csv").write_text("start,end,speaker,text\n0.18,0.66,Diane,Hello?\n")
+    log = tmp_path / "speech.mcap"
+    assert main(["record", "import", "-p", str(people), "--blank-video", "16x16@2", "--audio",
+                 str(clip), "-t", str(tmp_path / "t.csv"), "-o", str(log)]) == 0
+    out = tmp_path / "whispered.mcap"
+    assert main(["record", "transcribe", str(log), "--engine", f"whisper:{folder}",
+                 "-o", str(out)]) == 0
+    done = SessionLog(out)
+    assert done.info.extra["transcribed"]["engine"] == "whisper whisper"
+    assert len(done.utterances) >= 1  # the two "Hello?"s, found by the VAD
+    # Whatever a random model says is kept, with a confidence from its token scores.
+    assert all(u.source == "asr" and u.speaker is None and 0 < u.confidence <= 1
+               for u in done.utterances)
+    assert everything(out) == everything(log)
+    assert main(["record", "transcribe", str(log), "--engine", f"whisper:{tmp_path}",
+                 "-o", str(out)]) == 2  # a folder without a model: one line
