@@ -40,8 +40,9 @@ class Audio:
         return self.start_ns + round(seconds * 1e9)
 
 
-def read_audio(log: SessionLog, sample_rate: int = SPEECH_RATE) -> Audio:
-    """The log's microphone, mono at ``sample_rate``; LogError when it has none."""
+def read_audio(log: SessionLog, sample_rate: int | None = SPEECH_RATE) -> Audio:
+    """The log's microphone, mono at ``sample_rate`` (None: as recorded); LogError when it
+    has none."""
     from foxglove_schemas_protobuf.RawAudio_pb2 import RawAudio
     from google.protobuf.message import DecodeError
 
@@ -68,6 +69,7 @@ def read_audio(log: SessionLog, sample_rate: int = SPEECH_RATE) -> Audio:
                            f"rates up to {MAX_RATE} Hz, up to {MAX_CHANNELS} channels")
         if rate is None:
             rate = block.sample_rate
+            sample_rate = sample_rate or rate
             if rate // gcd(rate, sample_rate) > MAX_RESAMPLE_FACTOR:
                 raise LogError(f"audio at {rate} Hz cannot be resampled to {sample_rate} Hz "
                                "with a short filter", where,
@@ -79,7 +81,7 @@ def read_audio(log: SessionLog, sample_rate: int = SPEECH_RATE) -> Audio:
         data = block.data[:len(block.data) - len(block.data) % frame_bytes]
         pcm = np.frombuffer(data, "<i2").reshape(-1, block.number_of_channels)
         blocks.append((msg.log_time_ns, pcm))
-    assert rate is not None
+    assert rate is not None and sample_rate is not None
     start = blocks[0][0]
     end_s = max((t - start) / 1e9 + len(pcm) / rate for t, pcm in blocks)
     if end_s > MAX_AUDIO_S:

@@ -14,7 +14,9 @@ CSV: one row per utterance: index, start, end, content, speaker, listeners, gaze
 gaze_category, respond; unannotated utterances leave listeners, gaze and respond
 empty. ELAN: a transcription tier per speaker with the child tiers of the default
 tier mapping (xds@, gaze@, respond@<tier>); ELAN addressee codes that came in are
-written back as codes.
+written back as codes; utterances without a speaker go on the tier "unknown". A log
+with audio also gets its microphone as a WAV beside the .eaf (same name), linked from
+it (session.eaf -> session.mic.wav), so that ELAN plays it under the annotations.
 """
 
 from __future__ import annotations
@@ -24,8 +26,11 @@ from pathlib import Path
 
 import click
 
+from mhri_replay.audio import read_audio
+from mhri_replay.constants import TOPIC_AUDIO
 from mhri_replay.log_format import Annotation, Utterance
 from mhri_replay.log_reader import SessionLog
+from mhri_replay.outputs import atomic_path
 from mhri_replay.vocabulary import GAZE_NONE
 
 from .formats.annotations import TierMapping
@@ -114,8 +119,41 @@ def export_eaf(log: SessionLog, out: Path) -> int:
                 eaf.add_tier(children[kind], ling="label", parent=tier, part=speaker)
                 for mid, value in items:
                     eaf.add_ref_annotation(children[kind], tier, mid, value)
-    eaf.to_file(str(out), pretty=True)
+    if TOPIC_AUDIO in log.topics and log.topics[TOPIC_AUDIO].count:
+        wav = audio_path(out)
+        origin = export_audio(log, wav, t0, inputs=[log.path, out])
+        # ELAN resolves the relative path first: the pair can be moved together.
+        eaf.add_linked_file(wav.resolve().as_uri(), relpath=f"./{wav.name}", mimetype="audio/x-wav",
+                            time_origin=origin)
+    with atomic_path(out, [log.path]) as tmp:
+        eaf.to_file(str(tmp), pretty=True)
     return len(utts)
+
+
+def audio_path(eaf: Path) -> Path:
+    """Where the audio of an exported .eaf goes: beside it, named so as not to be taken
+    for a recording of the user's own (session.eaf -> session.mic.wav)."""
+    return eaf.with_suffix(".mic.wav")
+
+
+def export_audio(log: SessionLog, wav: Path, t0: int, inputs: list[Path]) -> int | None:
+    """The log's microphone as a 16-bit mono WAV whose time 0 is ``t0``, so that ELAN
+    plays it under the annotations: silence before a later start, or the ELAN time
+    origin (ms into the file) for an earlier one."""
+    import wave
+
+    import numpy as np
+
+    audio = read_audio(log, sample_rate=None)
+    lead = audio.start_ns - t0
+    pad = np.zeros(round(lead * audio.sample_rate / 1e9) if lead > 0 else 0, np.float32)
+    pcm = (np.clip(np.concatenate([pad, audio.samples]), -1, 1) * 32767).astype("<i2")
+    with atomic_path(wav, inputs) as tmp, wave.open(str(tmp), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(audio.sample_rate)
+        w.writeframes(pcm.tobytes())
+    return round(-lead / 1e6) if lead < 0 else None
 
 
 @click.command("export", help=__doc__)
@@ -127,5 +165,7 @@ def export_command(session: Path, fmt: str, out: Path | None) -> int:
     out = out or session.with_suffix(f".{fmt}")
     log = SessionLog(session)
     n = (export_csv if fmt == "csv" else export_eaf)(log, out)
-    click.echo(f"wrote {out}: {n} utterances, {len(log.annotations)} annotated")
+    audio = fmt == "eaf" and TOPIC_AUDIO in log.topics and log.topics[TOPIC_AUDIO].count
+    click.echo(f"wrote {out}: {n} utterances, {len(log.annotations)} annotated"
+               + (f"; its audio: {audio_path(out)}" if audio else ""))
     return 0

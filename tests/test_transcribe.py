@@ -94,6 +94,11 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
 
     eaf = tmp_path / "transcribed.eaf"
     assert main(["record", "export", str(tr), "--to", "eaf", "-o", str(eaf)]) == 0
+    # The microphone goes with it, linked, so that ELAN plays it under the annotations.
+    with wave.open(str(tmp_path / "transcribed.mic.wav")) as w:
+        assert w.getnframes() / w.getframerate() == pytest.approx(
+            (audio_start - zero) / 1e9 + CLIP[1] - CLIP[0], abs=0.01)
+    assert 'RELATIVE_MEDIA_URL="./transcribed.mic.wav"' in eaf.read_text()
     fixed = tmp_path / "corrected.eaf"
     correct_in_elan(eaf, fixed, (audio_start - zero) / 1e9)
     final = tmp_path / "annotated.mcap"
