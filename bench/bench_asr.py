@@ -91,8 +91,8 @@ def wer(reference: str, hypothesis: str) -> float:
     return jiwer.wer(normalise(reference), normalise(hypothesis))
 
 
-def measure(engine_spec: str, audio: Audio, reference: str,
-            turns: list[tuple[float, float]]) -> None:
+def measure(engine_spec: str, audio: Audio, reference: str, turns: list[tuple[float, float]],
+            vad_cpu_s: float) -> None:
     t = time.perf_counter()
     engine = load_engine(engine_spec)
     load_s = time.perf_counter() - t
@@ -111,8 +111,9 @@ def measure(engine_spec: str, audio: Audio, reference: str,
     print(f"  WER, the RTTM's turns:  {wer(reference, oracle):.3f}  (baseline: oracle "
           "segmentation)")
     print(f"  compute a minute of audio: VAD {vad_s / minutes:.1f} s, recognition "
-          f"{asr_s / minutes:.1f} s wall; {cpu_s / minutes:.1f} s CPU in all "
-          f"({wall_s / minutes / 60:.2f}x real time, wall)")
+          f"{asr_s / minutes:.1f} s wall; CPU: {cpu_s / minutes:.1f} s in all, of which "
+          f"about {vad_cpu_s / minutes:.1f} s VAD ({wall_s / minutes / 60:.2f}x real time, "
+          "wall)")
     print(f"  hypothesis: {normalise(hyp)}")
 
 
@@ -131,17 +132,18 @@ def main(wav: Path, rttm: Path, stm: Path, whisper: str | None) -> None:
     print(f"{wav.name}: {audio.duration_s:.1f} s; load average {os.getloadavg()[0]:.1f} on "
           f"{os.cpu_count()} CPUs (a shared machine: timings are upper bounds)")
     vad = Vad()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     segs = vad.segments(audio.samples)
-    vad_s = time.perf_counter() - t
+    vad_s, vad_cpu_s = time.perf_counter() - t, time.process_time() - c
     p, r, f1 = agreement(frames(segs, audio.duration_s), frames(turns, audio.duration_s))
     print(f"VAD against the RTTM ({len(segs)} segments, {len(turns)} turns): precision "
           f"{p:.3f}, recall {r:.3f}, F1 {f1:.3f} at {FRAME_S * 1000:.0f} ms frames; "
-          f"{vad_s / (audio.duration_s / 60):.2f} s a minute of audio")
+          f"{vad_s / (audio.duration_s / 60):.2f} s wall, {vad_cpu_s / (audio.duration_s / 60):.2f} "
+          "s CPU a minute of audio")
     reference = stm_words(stm)
-    measure("pocketsphinx", audio, reference, turns)
+    measure("pocketsphinx", audio, reference, turns, vad_cpu_s)
     if whisper:
-        measure(f"whisper:{whisper}", audio, reference, turns)
+        measure(f"whisper:{whisper}", audio, reference, turns, vad_cpu_s)
 
 
 if __name__ == "__main__":

@@ -89,7 +89,7 @@ class LabelSources:
         """What went in, for the log's metadata."""
         return {"transcripts": [str(p) for p in self.transcripts],
                 "annotations": str(self.annotations) if self.annotations else None,
-                "offsets": {k: v for k, v in self.offsets.items()},
+                "offsets": dict(self.offsets),
                 "respond_from_next_turn": self.respond_from_next_turn}
 
 

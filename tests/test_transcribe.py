@@ -61,7 +61,8 @@ def correct_in_elan(exported: Path, fixed: Path, audio_at_s: float) -> None:
         eaf.add_annotation(pid, start, end, text)
         mid = (start + end) // 2
         eaf.add_ref_annotation(f"xds@{pid}", pid, mid, other)
-        eaf.add_ref_annotation(f"gaze@{pid}", pid, mid, other if text != "Hello?" else "none")
+        eaf.add_ref_annotation(f"gaze@{pid}", pid, mid, "none" if (pid, text) == ("A", "Hello?")
+                               else other)
         eaf.add_ref_annotation(f"respond@{pid}", pid, mid, "no")
     eaf.to_file(str(fixed))
 
@@ -111,8 +112,11 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
         assert (u.start_ns - audio_start) / 1e9 == pytest.approx(a, abs=0.002)
         assert (u.end_ns - audio_start) / 1e9 == pytest.approx(b, abs=0.002)
     assert len(done.annotations) == len(want)
-    assert {a.gaze_category for a in done.annotations.values()} == \
-        {"consistency", "speak_without_look"}
+    # xds@B = A names participant A (a speaker tier of the file), not ACLEW's code "adult".
+    assert [done.annotations[u.id].listeners for u in done.utterances] == \
+        [("B",), ("A",), ("B",), ("B",)]
+    assert [done.annotations[u.id].gaze_category for u in done.utterances] == \
+        ["speak_without_look", "consistency", "consistency", "consistency"]
     assert everything(final) == everything(cap)
 
     capsys.readouterr()
@@ -188,3 +192,11 @@ def test_whisper_from_a_local_folder(tmp_path: Path) -> None:
     assert everything(out) == everything(log)
     assert main(["record", "transcribe", str(log), "--engine", f"whisper:{tmp_path}",
                  "-o", str(out)]) == 2  # a folder without a model: one line
+
+
+def test_a_log_without_audio_is_one_line(tmp_path: Path, make_log, capsys) -> None:
+    made = make_log(tmp_path, seconds=2.0)
+    assert main(["record", "transcribe", str(made.path), "-o", str(tmp_path / "t.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert "no audio on /audio/mic" in err and "Traceback" not in err
+    assert not (tmp_path / "t.mcap").exists()

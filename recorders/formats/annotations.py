@@ -302,7 +302,9 @@ def read_eaf(path: Path, mapping: TierMapping,
                 extra["unannotated"] = ["listeners"]
             else:
                 value = addressees[aid][0]
-                if value in mapping.addressee_codes:
+                # A speaker of the file is named as such, also where it spells a code
+                # (participants A and B against ACLEW's A "adult" and B "both").
+                if value in mapping.addressee_codes and value not in labels:
                     extra["addressee_code"] = value
                     listeners = tuple(
                         lb for lb in labels if lb != label
