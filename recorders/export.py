@@ -15,8 +15,8 @@ gaze_category, respond; unannotated utterances leave listeners, gaze and respond
 empty. ELAN: a transcription tier per speaker with the child tiers of the default
 tier mapping (xds@, gaze@, respond@<tier>); ELAN addressee codes that came in are
 written back as codes; utterances without a speaker go on the tier "unknown". A log
-with audio also gets its microphone as a WAV beside the .eaf (same name), linked from
-it (session.eaf -> session.mic.wav), so that ELAN plays it under the annotations.
+with audio also gets its microphone as a WAV beside the .eaf, linked from it
+(session.eaf -> session.mic.wav), so that ELAN plays it under the annotations.
 """
 
 from __future__ import annotations
