@@ -77,7 +77,7 @@ def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
         raise LogError("the log has no usable summary (it was cut off or damaged)", log.where,
                        f"run `mhri-replay recover {log.path} -o fixed.mcap` and use fixed.mcap")
     replace = set(replace)
-    others = [p for p in inputs if Path(p) != Path(out)]
+    others = list(inputs)
     if not in_place:
         others.append(log.path)
     check_output(out, others, where)

@@ -25,6 +25,7 @@ temporary file renamed over it when complete: a failure leaves the log as it was
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
@@ -70,15 +71,15 @@ class AnnotateReport:
                 f"{self.copied} other messages copied as they were")
 
 
-def resolve_output(log_path: Path, out: Path | None, in_place: bool) -> Path:
-    """-o OUT or --in-place, exactly one; OUT checked before any work is done."""
+def resolve_output(log_path: Path, out: Path | None, in_place: bool,
+                   inputs: Iterable[Path] = ()) -> Path:
+    """-o OUT or --in-place, exactly one; checked against the inputs before any work."""
     if in_place == (out is not None):
         raise InputError("give -o OUT for a new log, or --in-place to replace the log",
                          "--out", "e.g. -o annotated.mcap")
-    if out is None:
-        return log_path
-    check_output(out, [log_path], "--out")
-    return out
+    target = log_path if out is None else out
+    check_output(target, [*inputs, *([] if out is None else [log_path])], "--out")
+    return target
 
 
 def video_span(log: SessionLog) -> tuple[int, int]:
@@ -163,8 +164,9 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 @click.option("--in-place", is_flag=True, help="Replace SESSION itself (atomically).")
 def annotate_command(session: Path, participants: Path | None, offsets: tuple[str, ...],
                      force: bool, out: Path | None, in_place: bool, **labels: Any) -> int:
-    target = resolve_output(session, out, in_place)
     src = label_sources(parse_offsets(offsets, LABEL_OFFSETS), **labels)
+    target = resolve_output(session, out, in_place,
+                            [*src.inputs(), *([participants] if participants else [])])
     report = annotate_log(session, src, target, participants, force, in_place)
     for p in report.problems_ignored:
         click.echo(f"warning: {p} (left out: --force)", err=True)

@@ -127,6 +127,9 @@ def test_problems_are_listed_and_nothing_is_written(tmp_path: Path, make_log, ca
     assert len(log.info.extra["annotated"]["problems_ignored"]) == 2
     assert main(["record", "annotate", str(made.path), "-t", str(vtt)]) == 2  # no -o
     assert "--in-place" in capsys.readouterr().err
+    text = vtt.read_text()
+    assert main(["record", "annotate", str(made.path), "-t", str(vtt), "-o", str(vtt)]) == 2
+    assert "also an input" in capsys.readouterr().err and vtt.read_text() == text
 
 
 def test_a_full_disk_leaves_the_log_as_it_was(tmp_path: Path, make_log) -> None:
