@@ -1,10 +1,13 @@
 """A log's microphone as one mono signal: ``/audio/mic`` (``foxglove.RawAudio``, pcm-s16)
 blocks placed at their timestamps, channels averaged, resampled for speech models.
 
-Blocks are laid out on the log's clock: a gap between blocks (a dropped block, a
-paused recorder) becomes silence and an overlap is overwritten, so a sample's place in
-the signal is its time. Every size read from the log is checked before it sizes an
-array (``MAX_AUDIO_S``, the rates and channel counts below).
+Blocks follow each other sample by sample, from the first block's log time: a sound
+card's sample clock is steadier than the times a recorder stamps on blocks (a busy
+recorder stamps a block late and the next one early). Only where a block is stamped
+more than ``GAP_S`` after the previous one ends (a paused recorder, lost audio) is the
+gap filled with silence, so that later speech keeps its time. Every size read from the
+log is checked before it sizes an array (``MAX_AUDIO_S``, the rates and channel counts
+below).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ SPEECH_RATE = 16_000  # Hz: what the VAD and the speech recognisers take
 MAX_AUDIO_S = 6 * 3600.0  # longest signal laid out (6 h at 16 kHz: 1.4 GB of float32 at most)
 MAX_RATE = 384_000
 MAX_CHANNELS = 32
+GAP_S = 0.5  # a later stamp than this is a gap in the recording, not a late stamp
 MAX_RESAMPLE_FACTOR = 2000  # polyphase down factor; 44.1 -> 16 kHz is 441
 
 
@@ -83,15 +87,18 @@ def read_audio(log: SessionLog, sample_rate: int | None = SPEECH_RATE) -> Audio:
         blocks.append((msg.log_time_ns, pcm))
     assert rate is not None and sample_rate is not None
     start = blocks[0][0]
-    end_s = max((t - start) / 1e9 + len(pcm) / rate for t, pcm in blocks)
-    if end_s > MAX_AUDIO_S:
-        raise LogError(f"the audio spans {end_s / 3600:.1f} h", str(log.path),
-                       f"at most {MAX_AUDIO_S / 3600:.0f} h are read at once")
-    signal = np.zeros(round(end_s * rate), np.float32)  # (N,) at the recorded rate
+    places, end = [], 0  # sample offsets of the blocks
     for t, pcm in blocks:
-        at = round((t - start) * rate / 1e9)
-        mono = pcm.mean(axis=1, dtype=np.float32) / 32768.0  # (frames,)
-        signal[at:at + len(mono)] = mono[:len(signal) - at]
+        stamped = round((t - start) * rate / 1e9)
+        at = stamped if stamped - end > GAP_S * rate else end
+        places.append(at)
+        end = at + len(pcm)
+        if end > MAX_AUDIO_S * rate:
+            raise LogError(f"the audio spans more than {MAX_AUDIO_S / 3600:.0f} h",
+                           str(log.path), "split the log; longer audio is not read at once")
+    signal = np.zeros(end, np.float32)  # (N,) at the recorded rate
+    for at, (_, pcm) in zip(places, blocks, strict=True):
+        signal[at:at + len(pcm)] = pcm.mean(axis=1, dtype=np.float32) / 32768.0
     return Audio(resample(signal, rate, sample_rate), sample_rate, start)
 
 

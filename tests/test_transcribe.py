@@ -200,3 +200,31 @@ def test_a_log_without_audio_is_one_line(tmp_path: Path, make_log, capsys) -> No
     err = capsys.readouterr().err
     assert "no audio on /audio/mic" in err and "Traceback" not in err
     assert not (tmp_path / "t.mcap").exists()
+
+
+def test_audio_blocks_follow_each_other_and_a_pause_is_silence(tmp_path: Path, make_log) -> None:
+    """A busy recorder stamps blocks late and early: the samples still follow each other;
+    a block stamped well after the previous one ends starts after silence."""
+    import numpy as np
+
+    from mhri_replay.audio import read_audio
+    from mhri_replay.log_writer import SessionWriter
+
+    info = make_log(tmp_path, "video.mcap", seconds=4.0).info
+    rng = np.random.default_rng(0)
+    blocks = [rng.integers(-3000, 3000, 1600, dtype=np.int16) for _ in range(20)]  # 0.1 s
+    t0 = 1_700_000_000_000_000_000
+    jitter_ms = [0, 30, -20, 45, 0, 10, -40, 0, 0, 25]  # then a 1 s pause, then 10 blocks
+    stamps = [t0 + (k * 100 + j) * 1_000_000 for k, j in enumerate(jitter_ms)] + \
+             [t0 + (2000 + k * 100) * 1_000_000 for k in range(10)]
+    path = tmp_path / "audio.mcap"
+    with SessionWriter(path, info) as w:
+        for t in range(t0, t0 + 3_000_000_000, 500_000_000):
+            w.write_image("scene", t, b"\xff\xd8\xff\xd9")
+            w.write_image("robot_eye", t, b"\xff\xd8\xff\xd9")
+        for t, pcm in zip(stamps, blocks, strict=True):
+            w.write_audio(t, pcm.astype("<i2").tobytes(), 16000)
+    audio = read_audio(SessionLog(path))
+    want = np.concatenate([*blocks[:10], np.zeros(16000, np.int16), *blocks[10:]]) / 32768
+    assert audio.start_ns == t0 and audio.sample_rate == 16000
+    assert np.array_equal(audio.samples, want.astype(np.float32))
