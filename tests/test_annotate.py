@@ -147,3 +147,28 @@ def test_a_full_disk_leaves_the_log_as_it_was(tmp_path: Path, make_log) -> None:
     assert "no space left" in r.stderr and "Traceback" not in r.stderr
     assert made.path.read_bytes() == original
     assert sorted(p.name for p in tmp_path.iterdir()) == [made.path.name]
+
+
+def test_a_kill_mid_write_leaves_the_old_log_or_the_new_one(tmp_path: Path, make_log) -> None:
+    """SIGKILL while --in-place writes: the path holds the whole old log or the whole new
+    one, never a part (the new file is renamed over the old one only when complete)."""
+    import signal
+    import time
+
+    made = make_log(tmp_path, seconds=30.0, fps=10.0, audio=True)
+    original = made.path.read_bytes()
+    proc = subprocess.Popen([sys.executable, "-m", "mhri_replay", "record", "annotate",
+                             str(made.path), "--respond-from-next-turn", "--in-place"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < deadline:
+        if any(".tmp" in p.name and p.stat().st_size > 0 for p in tmp_path.iterdir()):
+            proc.send_signal(signal.SIGKILL)  # half-way through writing the new log
+            break
+        time.sleep(0.001)
+    proc.wait(timeout=60)
+    now = made.path.read_bytes()
+    if now != original:  # it finished first: then the new log is whole
+        assert proc.returncode == 0 and SessionLog(made.path).annotations
+    else:
+        assert proc.returncode == -signal.SIGKILL, "killed while writing, the log untouched"
