@@ -1,14 +1,23 @@
-"""Per-decision latency of the model in streaming mode, against the full-sequence pass.
+"""Per-decision latency of the model in streaming mode: the folded step against the previous one.
 
     python bench/bench_model.py [--model mhri_replay/models/default.pt] [--logs corpus/]
                                 [--threads 1] [--sessions 10]
 
-Prints, over the utterances of the given logs, the median and p99 time a decision
-(model only: the trained network's KV-cached step, the SmallCNN included) and with
-feature extraction (JPEG decoding, downsampling, text hashing), and as a baseline the
-time a decision when the whole session is recomputed at every utterance (no cache).
-Targets: at most 1 ms a decision, model only (the paper's GPU figure is about 10 ms).
-The cross-validation wall time is printed by ``mhri-replay train --folds 6``.
+Over the utterances of the given logs, in the same run and on the same inputs:
+
+- ``StreamingStep`` (what ``StreamingPredictor`` runs): model only, and with feature
+  extraction (JPEG decoding, downsampling, head crops, text hashing);
+- the previous step, as a baseline: the checkpoint's model through ``WhomToRespond.step``
+  with its key/value cache (the path streaming took before ``StreamingStep``), and the
+  whole session recomputed at every utterance (no cache).
+
+Median and p99 a decision, in wall-clock time and in the thread's CPU time (which a
+shared machine inflates less: it leaves out the time other processes hold the core),
+the speed-up, and the largest difference between the two steps' response
+probabilities (they compute the same function). Targets: at most 1 ms a decision,
+model only, and 1.5 ms with feature extraction, on one thread (the paper's GPU
+figure is about 10 ms). The cross-validation wall time is printed by
+``mhri-replay train --folds 6``.
 """
 
 from __future__ import annotations
@@ -25,6 +34,107 @@ from mhri_replay.log_reader import SessionLog, find_logs
 from mhri_replay.predict import StreamingPredictor, torch_threads
 
 
+class Clock:
+    """Wall-clock and thread CPU time of the blocks it times, in seconds."""
+
+    def __init__(self) -> None:
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+
+    def time(self, fn, *args):
+        w0, c0 = time.perf_counter(), time.thread_time()
+        out = fn(*args)
+        self.cpu.append(time.thread_time() - c0)
+        self.wall.append(time.perf_counter() - w0)
+        return out
+
+
+def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, position: int):
+    """The step as streaming ran it before StreamingStep: the model's modules over a
+    batch of one, keys and values concatenated onto the cache; same post-processing."""
+    with torch.inference_mode():
+        out, past = lm.model.step(
+            x["video"][None, None], x["text"][None, None].float(),
+            x["timing"][None, None].float(), x["is_robot"].reshape(1, 1),
+            sp.slot_mask[None], sp.class_mask[None], past, position, x["heads"][None, None])
+        p_rsp = out["response_logits"][0, 0].softmax(-1).numpy()
+        out["speaker_logits"][0, 0].softmax(-1).numpy()
+        torch.sigmoid(out["listener_logits"][0, 0]).numpy()
+        out["scene_feature"][0, 0].numpy().copy()
+        out["response_feature"][0, 0].numpy().copy()
+    return p_rsp, past
+
+
+def folded_step(sp: StreamingPredictor, x: dict[str, torch.Tensor]):
+    """The step streaming runs now (StreamingStep), with the same post-processing."""
+    with torch.inference_mode():
+        out = sp.stepper(x["video"], x["text"].float(), x["timing"].float(),
+                         bool(x["is_robot"]), x["heads"])
+        p_rsp = out["response_logits"].softmax(-1).numpy()
+        out["speaker_logits"].softmax(-1).numpy()
+        torch.sigmoid(out["listener_logits"]).numpy()
+        out["scene_feature"].numpy().copy()
+        out["response_feature"].numpy().copy()
+    return p_rsp
+
+
+def run(args: argparse.Namespace) -> None:
+    lm = load_checkpoint(args.model)
+    new_model, new_total, old_model, recompute = Clock(), Clock(), Clock(), Clock()
+    max_diff = 0.0
+    for path in find_logs([args.logs])[: args.sessions]:
+        log = SessionLog(path)
+        windows = list(log.windows(CAMERAS))
+        for warm in (True, False):  # a warm-up pass, then the timed one
+            kept = {c: len(c.wall) for c in (new_model, new_total, old_model)}
+            sp = StreamingPredictor(lm, log.info)
+            past, inputs = None, []
+            for t, w in enumerate(windows):
+                # The folded step, with extraction (total) and without (model).
+                w0, c0 = time.perf_counter(), time.thread_time()
+                x = sp.inputs(w)
+                p_new = new_model.time(folded_step, sp, x)
+                new_total.cpu.append(time.thread_time() - c0)
+                new_total.wall.append(time.perf_counter() - w0)
+                # The previous step on the same inputs, interleaved so both meet the same load.
+                p_old, past = old_model.time(previous_step, lm, sp, x, past, t)
+                max_diff = max(max_diff, float(np.abs(p_new - p_old)[sp.valid].max()))
+                inputs.append(x)
+            if warm:
+                for c, n in kept.items():
+                    del c.wall[n:], c.cpu[n:]
+        # Baseline without a cache: the whole prefix recomputed for each decision.
+        batch = {k: torch.stack([x[k] for x in inputs])[None] for k in inputs[0]}  # (1, T, ...)
+        sm, cm = sp.slot_mask[None], sp.class_mask[None]
+        with torch.inference_mode():
+            for n in range(1, len(windows) + 1):
+                recompute.time(lm.model, batch["video"][:, :n], batch["text"][:, :n].float(),
+                               batch["timing"][:, :n].float(), batch["is_robot"][:, :n], sm, cm,
+                               batch["heads"][:, :n])
+
+    def ms(x: list[float], q: float) -> float:
+        return 1e3 * float(np.percentile(x, q))
+
+    def row(name: str, c: Clock) -> None:
+        print(f"{name:34s} wall median {ms(c.wall, 50):7.3f} p99 {ms(c.wall, 99):7.3f} ms"
+              f"   CPU median {ms(c.cpu, 50):7.3f} p99 {ms(c.cpu, 99):7.3f} ms")
+
+    print(f"model {lm.path.name}, {len(new_model.wall)} decisions, {args.threads} thread(s)")
+    row("folded step, model only", new_model)
+    row("folded step, with features", new_total)
+    row("previous step, model only", old_model)
+    row("no cache (recompute all)", recompute)
+    for what, a, b in (("wall", old_model.wall, new_model.wall),
+                       ("CPU", old_model.cpu, new_model.cpu)):
+        print(f"speed-up of the folded step over the previous one ({what}, medians): "
+              f"{np.median(a) / np.median(b):.2f}x")
+    print(f"largest difference of the response probabilities, folded vs previous: {max_diff:.2e}")
+    for what, c, target in (("model only", new_model, 1.0), ("with features", new_total, 1.5)):
+        met = {k: ms(v, 50) <= target for k, v in (("wall", c.wall), ("CPU", c.cpu))}
+        print(f"target {what} <= {target} ms median: wall {'met' if met['wall'] else 'NOT met'}, "
+              f"CPU {'met' if met['CPU'] else 'NOT met'}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=None)
@@ -34,43 +144,6 @@ def main() -> None:
     args = ap.parse_args()
     with torch_threads(args.threads):
         run(args)
-
-
-def run(args: argparse.Namespace) -> None:
-    lm = load_checkpoint(args.model)
-    model_s, total_s, recompute_s = [], [], []
-    for path in find_logs([args.logs])[: args.sessions]:
-        log = SessionLog(path)
-        windows = list(log.windows(CAMERAS))
-        sp = StreamingPredictor(lm, log.info)
-        for w in windows:  # warm-up pass
-            sp.step(w)
-        sp = StreamingPredictor(lm, log.info)
-        for w in windows:
-            p = sp.step(w)
-            model_s.append(p.model_seconds)
-            total_s.append(p.total_seconds)
-        # Baseline: no cache, the whole prefix recomputed for each decision.
-        steps = [StreamingPredictor(lm, log.info).inputs(w) for w in windows]
-        x = {k: torch.stack([s[k] for s in steps])[None] for k in steps[0]}  # (1, T, ...)
-        sm, cm = sp.slot_mask[None], sp.class_mask[None]
-        with torch.inference_mode():
-            for n in range(1, len(windows) + 1):
-                t0 = time.perf_counter()
-                lm.model(x["video"][:, :n], x["text"][:, :n].float(), x["timing"][:, :n],
-                         x["is_robot"][:, :n], sm, cm, x["heads"][:, :n])
-                recompute_s.append(time.perf_counter() - t0)
-
-    def ms(x: list[float], q: float) -> float:
-        return 1e3 * float(np.percentile(x, q))
-
-    print(f"model {lm.path.name}, {len(model_s)} decisions, {args.threads} thread(s)")
-    print(f"streaming, model only     median {ms(model_s, 50):7.3f} ms   p99 {ms(model_s, 99):7.3f} ms")
-    print(f"streaming, with features  median {ms(total_s, 50):7.3f} ms   p99 {ms(total_s, 99):7.3f} ms")
-    print(f"no cache (recompute all)  median {ms(recompute_s, 50):7.3f} ms   "
-          f"p99 {ms(recompute_s, 99):7.3f} ms")
-    print(f"streaming speed-up over recompute: {np.median(recompute_s) / np.median(model_s):.1f}x;"
-          f" target <= 1 ms: {'met' if ms(model_s, 50) <= 1.0 else 'NOT met'}")
 
 
 if __name__ == "__main__":

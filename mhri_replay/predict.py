@@ -1,7 +1,8 @@
 """The model's inputs as tensors, and streaming predictions: one decision per utterance.
 
 ``StreamingPredictor`` keeps the causal transformer's keys and values, so utterance
-n costs one step whatever n is, and uses utterances 1..n only. Its inputs come from
+n costs one step whatever n is, and uses utterances 1..n only; the step is
+``streaming.StreamingStep``, the model's computation folded for one utterance. Its inputs come from
 ``inputs.SessionInputs``, the path the training cache takes too; ``session_inputs``
 gives the same tensors for a whole cached session (training, cross-validation).
 ``model_seconds`` is the trained network's time for the step (the SmallCNN
@@ -27,6 +28,7 @@ from .features import HFFrozenVideo, TextEncoder, text_features, video_features
 from .inputs import CAMERAS, SessionInputs
 from .log_format import SessionInfo
 from .log_reader import SessionLog, UtteranceWindow
+from .streaming import StreamingStep
 from .vocabulary import N_SLOTS
 
 # One decision is a few small ops: a second thread only adds synchronisation, which on
@@ -98,7 +100,7 @@ class StreamingPredictor:
         self.names = lm.class_names(self.ids)
         self.slot_mask, self.class_mask = masks(self.n - 1, lm.classes)
         self.valid = [k for k, ok in enumerate(self.class_mask.tolist()) if ok]
-        self.past = None
+        self.stepper = StreamingStep(lm.model, self.slot_mask, self.class_mask)
         self.position = 0
 
     def inputs(self, window: UtteranceWindow) -> dict[str, torch.Tensor]:
@@ -127,16 +129,13 @@ class StreamingPredictor:
                              "split the session into shorter logs")
         t0 = time.perf_counter()
         with torch.inference_mode():
-            out, self.past = self.lm.model.step(
-                x["video"][None, None], x["text"][None, None].float(),
-                x["timing"][None, None].float(), x["is_robot"].reshape(1, 1),
-                self.slot_mask[None], self.class_mask[None], self.past, self.position,
-                x["heads"][None, None])
-            p_spk = out["speaker_logits"][0, 0].softmax(-1).numpy()  # (S,)
-            p_lis = torch.sigmoid(out["listener_logits"][0, 0]).numpy()  # (S,)
-            p_rsp = out["response_logits"][0, 0].softmax(-1).numpy()  # (R,)
-            scene = out["scene_feature"][0, 0].numpy().copy()
-            resp = out["response_feature"][0, 0].numpy().copy()
+            out = self.stepper(x["video"], x["text"].float(), x["timing"].float(),
+                               bool(x["is_robot"]), x["heads"])
+            p_spk = out["speaker_logits"].softmax(-1).numpy()  # (S,)
+            p_lis = torch.sigmoid(out["listener_logits"]).numpy()  # (S,)
+            p_rsp = out["response_logits"].softmax(-1).numpy()  # (R,)
+            scene = out["scene_feature"].numpy().copy()
+            resp = out["response_feature"].numpy().copy()
         model_s = time.perf_counter() - t0
         index, self.position = self.position, self.position + 1
         best = max(self.valid, key=lambda k: p_rsp[k])

@@ -21,9 +21,11 @@ from mhri_replay.features import (  # noqa: E402
     HFFrozenVideo,
     SmallCNN,
     cnn_grid,
+    patches,
     text_encoder,
     video_encoder,
     video_features,
+    windows3x3,
 )
 from mhri_replay.inputs import FrameConfig, head_boxes  # noqa: E402
 from mhri_replay.log_format import Camera, Participant, SessionInfo  # noqa: E402
@@ -52,6 +54,26 @@ def test_small_cnn_tokens():
     out = cnn(torch.zeros(3, 2, k, h, w, dtype=torch.uint8))
     gh, gw = cnn_grid(h, w)
     assert out.shape == (3, 2 * gh * gw, 16) and (gh, gw) == (9, 12)
+
+
+@pytest.mark.parametrize("size", [2, 4])
+def test_pixel_patches_are_the_plain_rearrangement(size):
+    x = torch.randint(0, 256, (2, 3, 4, 18, 26), dtype=torch.uint8)  # 26: a ragged edge
+    h, w = 18 // size, 26 // size
+    plain = x[..., : h * size, : w * size].reshape(2, 3, 4, h, size, w, size)
+    plain = plain.permute(0, 1, 3, 5, 2, 4, 6).reshape(2, 3, h, w, 4 * size * size)
+    assert torch.equal(patches(x, size), plain)
+
+
+@pytest.mark.parametrize("side", [7, 8])
+def test_gathered_windows_times_the_weight_is_the_stride_2_convolution(side):
+    g = torch.Generator().manual_seed(side)
+    x = torch.randn(3, 5, side, side + 3, generator=g)  # (N, C, H, W)
+    w = torch.randn(6, 5, 3, 3, generator=g)
+    padded = torch.nn.functional.pad(x.permute(0, 2, 3, 1), (0, 0, 1, 1, 1, 1))
+    got = windows3x3(padded) @ w.permute(2, 3, 1, 0).reshape(45, 6)  # (N, h, w, out)
+    want = torch.nn.functional.conv2d(x, w, stride=2, padding=1).permute(0, 2, 3, 1)
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
 
 
 def test_session_cache_is_keyed_by_content_and_settings(tmp_path, monkeypatch):

@@ -18,6 +18,7 @@ from mhri_replay.inputs import FrameConfig  # noqa: E402
 from mhri_replay.model import ModelConfig, WhomToRespond  # noqa: E402
 from mhri_replay.predict import masks  # noqa: E402
 from mhri_replay.priors import START, context, fit_priors  # noqa: E402
+from mhri_replay.streaming import StreamingStep  # noqa: E402
 from mhri_replay.vocabulary import N_SLOTS, response_classes  # noqa: E402
 
 K, H, W, TEXT = 2, 24, 32, 16
@@ -57,6 +58,35 @@ def test_streaming_with_kv_cache_equals_full_sequence(over):
     for k in KEYS:
         streamed = torch.cat([s[k] for s in steps], 1)
         torch.testing.assert_close(streamed, full[k], atol=1e-5, rtol=1e-5)
+
+
+CROP = 8
+
+
+@pytest.mark.parametrize("over", [{}, {"use_video": False}, {"use_text": False},
+                                  {"video": "features", "video_dim": 12, "video_tokens": 4}],
+                         ids=["full", "text_only", "video_only", "frozen_features"])
+@pytest.mark.parametrize("humans", [1, 2])
+def test_folded_streaming_step_equals_full_sequence(over, humans):
+    """StreamingStep, the step streaming runs, gives forward's outputs utterance by utterance."""
+    torch.manual_seed(0)
+    cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
+                      frames=FrameConfig(K, W, H, head_crop=CROP), **over)
+    model = WhomToRespond(cfg).eval()
+    b, t = 1, 7
+    video, text, timing, is_robot, _, _ = inputs(b, t, seed=humans)
+    if cfg.video == "features":
+        video = torch.randn(b, t, cfg.video_tokens, cfg.video_dim)
+    heads = torch.randint(0, 256, (b, t, 2, 4, K, CROP, CROP), dtype=torch.uint8)
+    slot_mask, class_mask = masks(humans, response_classes(2))
+    with torch.inference_mode():
+        full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads)
+        step = StreamingStep(model, slot_mask, class_mask)
+        steps = [step(video[0, i], text[0, i], timing[0, i], bool(is_robot[0, i]), heads[0, i])
+                 for i in range(t)]
+    for k in KEYS:
+        torch.testing.assert_close(torch.stack([s[k] for s in steps]), full[k][0],
+                                   atol=1e-5, rtol=1e-5)
 
 
 def test_decision_n_uses_only_utterances_up_to_n():
