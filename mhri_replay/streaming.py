@@ -21,7 +21,8 @@ mode: no dropout) from constants folded once from the trained weights:
   timing projection, the robot-turn embedding and the biases are summed once;
   every linear map that reads the same vector is one matrix
   (the state's robot head, slot-head half and narrow response state; the slot
-  tokens' two heads); the masks are precomputed for the session.
+  tokens' two heads); the masks are precomputed for the session, and so are the slot
+  tokens past its humans (their crops are always empty).
 
 The outputs equal ``forward`` over the whole session up to float rounding
 (tests/test_model.py); ``bench/bench_model.py`` times both steps in the same run.
@@ -94,6 +95,12 @@ class StreamingStep:
         self.slot_emb = f.slot_emb.detach()  # (P, D)
         self.ln_s = f.ln_s
         self.const_slots = f.ln_s(self.slot_emb) if f.faces is None else None  # (P, D)
+        # The slots past the session's humans always see empty (zero) crops.
+        self.humans = int(slot_mask[1:].sum())
+        if f.faces is not None:
+            crop, k = cfg.frames.head_crop, cfg.frames.frames_per_camera
+            zeros = torch.zeros(1, 2, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
+            self.empty_slots = f.ln_s(f.faces(zeros)[0] + self.slot_emb)  # (P, D)
         # -- backbone ----------------------------------------------------------------
         self.wpe = model.wpe.weight.detach()  # (n_positions, D)
         self.blocks = []
@@ -190,24 +197,25 @@ class StreamingStep:
     def slot_tokens(self, heads: torch.Tensor) -> torch.Tensor:
         """(2, P, K, c, c) uint8 head crops -> (P, D) tokens, as SlotEncoder + slot
         embedding + layer norm."""
-        cams, people = heads.shape[:2]
-        face_in, face_mid = self.face_in, self.face_mid
+        cams, people = heads.shape[0], self.humans  # the session's humans only
+        face_in, face_mid = self.face_in[:cams * people], self.face_mid[:cams * people]
         # crops in (person, camera) order, channels last: one strided, converting copy
         face_in.view(people, cams, *face_in.shape[1:])[:, :, 1:-1, 1:-1] = \
-            heads.permute(1, 0, 3, 4, 2)
+            heads[:, :people].permute(1, 0, 3, 4, 2)
         y = torch.addmm(self.b_face1, windows3x3(face_in).flatten(0, 2), self.w_face1).relu_()
         face_mid[:, 1:-1, 1:-1] = y.view(people * cams, self.half, self.half, -1)
         y = torch.addmm(self.b_face2, windows3x3(face_mid).flatten(0, 2), self.w_face2).relu_()
         q = self.quarter
         y = y.view(people, cams, q, q, -1).permute(0, 1, 4, 2, 3)  # (P, 2, ch, s, s)
-        return self.ln_s(torch.addmm(self.b_face, y.reshape(people, -1), self.w_face)
-                         + self.slot_emb)
+        tokens = torch.addmm(self.b_face, y.reshape(people, -1), self.w_face)  # (humans, D)
+        return torch.cat([self.ln_s(tokens + self.slot_emb[:people]), self.empty_slots[people:]])
 
     @torch.inference_mode()
     def __call__(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
                  is_robot: bool, heads: torch.Tensor | None) -> dict[str, torch.Tensor]:
         """One utterance: video (2, K, H, W) uint8 or (Nv, Dv); text (Dt,) float; timing
-        (4,) float; heads (2, P, K, c, c) uint8. Outputs as ``WhomToRespond.step``'s,
+        (4,) float; heads (2, P, K, c, c) uint8, zero past the session's humans (as
+        ``inputs.decode_frames`` makes them). Outputs as ``WhomToRespond.step``'s,
         without the batch and time axes: logits (S,), (S,), (R,); features (D,)."""
         t = self.position
         if t >= self.cfg.n_positions:

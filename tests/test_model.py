@@ -78,6 +78,7 @@ def test_folded_streaming_step_equals_full_sequence(over, humans):
     if cfg.video == "features":
         video = torch.randn(b, t, cfg.video_tokens, cfg.video_dim)
     heads = torch.randint(0, 256, (b, t, 2, 4, K, CROP, CROP), dtype=torch.uint8)
+    heads[:, :, :, humans:] = 0  # as inputs.decode_frames: no crops past the session's humans
     slot_mask, class_mask = masks(humans, response_classes(2))
     with torch.inference_mode():
         full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads)
