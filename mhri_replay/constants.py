@@ -17,15 +17,20 @@ TOPIC_AUDIO = "/audio/mic"
 TOPIC_TRANSCRIPT = "/transcript"
 TOPIC_ANNOTATIONS = "/annotations"
 TOPIC_CAPTURE_STATS = "/capture/stats"
+# Face tracks, one foxglove.ImageAnnotations per frame beside each camera's images.
+TOPIC_SCENE_FACES = "/camera/scene/faces"
+TOPIC_EYE_FACES = "/camera/robot_eye/faces"
 
 CAMERA_SCENE = "scene"
 CAMERA_EYE = "robot_eye"
 CAMERA_TOPICS = {CAMERA_SCENE: TOPIC_SCENE_CAMERA, CAMERA_EYE: TOPIC_EYE_CAMERA}
+FACE_TOPICS = {CAMERA_SCENE: TOPIC_SCENE_FACES, CAMERA_EYE: TOPIC_EYE_FACES}
 REQUIRED_TOPICS = (TOPIC_SCENE_CAMERA, TOPIC_EYE_CAMERA, TOPIC_TRANSCRIPT)
 
 # --- schemas --------------------------------------------------------------------
 SCHEMA_COMPRESSED_IMAGE = "foxglove.CompressedImage"
 SCHEMA_RAW_AUDIO = "foxglove.RawAudio"
+SCHEMA_IMAGE_ANNOTATIONS = "foxglove.ImageAnnotations"
 SCHEMA_UTTERANCE = "mhri.Utterance"
 SCHEMA_ANNOTATION = "mhri.Annotation"
 SCHEMA_CAPTURE_STATS = "mhri.CaptureStats"
@@ -55,6 +60,8 @@ ENTITY_CAMERAS = {CAMERA_SCENE: "cameras/scene", CAMERA_EYE: "cameras/robot_eye"
 ENTITY_ARROWS_TRUE = "cameras/scene/addressing/true"  # speaker -> listeners, annotated
 ENTITY_ARROWS_PRED = "cameras/scene/addressing/predicted"
 ENTITY_HEADS = "cameras/scene/participants"
+ENTITY_FACES = "faces"  # cameras/<camera>/faces: one box per tracked face, labelled
+ENTITY_AUDIO = "audio"  # the session's microphone, playable in the viewer
 ENTITY_TRANSCRIPT = "transcript"
 ENTITY_FAILURES = "failures"  # failures/<utterance id>: one warning each
 ENTITY_CURRENT = "utterance"  # text document: truth against prediction of the current one
@@ -70,6 +77,8 @@ TOPIC_SCHEMAS = {
     TOPIC_SCENE_CAMERA: (SCHEMA_COMPRESSED_IMAGE, "protobuf"),
     TOPIC_EYE_CAMERA: (SCHEMA_COMPRESSED_IMAGE, "protobuf"),
     TOPIC_AUDIO: (SCHEMA_RAW_AUDIO, "protobuf"),
+    TOPIC_SCENE_FACES: (SCHEMA_IMAGE_ANNOTATIONS, "protobuf"),
+    TOPIC_EYE_FACES: (SCHEMA_IMAGE_ANNOTATIONS, "protobuf"),
     TOPIC_TRANSCRIPT: (SCHEMA_UTTERANCE, "json"),
     TOPIC_ANNOTATIONS: (SCHEMA_ANNOTATION, "json"),
     TOPIC_CAPTURE_STATS: (SCHEMA_CAPTURE_STATS, "json"),

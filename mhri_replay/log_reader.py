@@ -24,6 +24,7 @@ from google.protobuf.message import DecodeError
 
 from .constants import (
     CAMERA_TOPICS,
+    FACE_TOPICS,
     METADATA_SESSION,
     REQUIRED_TOPICS,
     ROLE_HUMAN,
@@ -35,6 +36,7 @@ from .constants import (
     TOPIC_TRANSCRIPT,
 )
 from .errors import LogError
+from .face_format import FaceBox, decode_faces
 from .log_chunks import (
     MCAP_MAGIC,
     OP_CHANNEL,
@@ -229,6 +231,20 @@ class SessionLog(LogIndex):
     def frames(self, cameras: Iterable[str] = tuple(CAMERA_TOPICS)) -> Iterator[Frame]:
         for msg in self.messages(TOPIC_OF_CAMERA[c] for c in cameras):
             yield decode_frame(msg, lambda m=msg: self.where_at(m.topic, m.log_time_ns))
+
+    @property
+    def face_cameras(self) -> list[str]:
+        """The cameras whose face tracks the log holds."""
+        return [c for c, t in FACE_TOPICS.items() if t in self.topics]
+
+    def faces(self, cameras: Iterable[str] | None = None
+              ) -> Iterator[tuple[str, int, list[FaceBox]]]:
+        """(camera, frame time, tracked faces) of each frame with a faces message, in time
+        order; ``cameras``: those to read (default: all that have face tracks)."""
+        topics = {FACE_TOPICS[c]: c for c in (self.face_cameras if cameras is None else cameras)}
+        for msg in self.messages(topics):
+            yield topics[msg.topic], msg.log_time_ns, \
+                decode_faces(msg.data, self.where_at(msg.topic, msg.log_time_ns))
 
     # -- labels ----------------------------------------------------------------------------
     def labels(self) -> tuple[list[Utterance], dict[str, Annotation]]:

@@ -15,6 +15,8 @@ RECORD_COMMANDS = {
               "Simulate sessions with the paper's structure (the benchmark corpus)."),
     "import": ("mhri_replay.recorders.importer:import_command",
                "Import camera files, audio, a transcript and annotations into a log."),
+    "faces": ("mhri_replay.recorders.faces:faces_command",
+              "Find and follow the faces of a log's cameras into a new log."),
     "export": ("mhri_replay.recorders.export:export_command",
                "Write a log's annotations back out as CSV or ELAN .eaf."),
     "capture": ("mhri_replay.recorders.capture:capture_command",
