@@ -1,6 +1,6 @@
 """A new log from an existing one: every message kept byte for byte, some topics replaced.
 
-``rewrite_log`` copies each message of a log (its topic, log time and bytes; a topic
+``copy_log`` copies each message of a log (its topic, log time and bytes; a topic
 this project does not know keeps its schema record), leaves out the topics to be
 replaced, and merges in new messages by log time. The new file is written through
 ``mhri_replay.outputs``: a temporary file, renamed over the target only when complete,
@@ -24,7 +24,7 @@ from .outputs import atomic_path
 Addition = tuple[int, Callable[[SessionWriter], None]]
 
 
-def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
+def copy_log(log: SessionLog, out: str | Path, replace: Iterable[str],
                 added: Iterable[Addition], info: SessionInfo | None = None,
                 where: str | None = None) -> Path:
     """Write ``log`` to ``out`` without the topics in ``replace``, with ``added`` merged in

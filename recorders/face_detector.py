@@ -10,7 +10,10 @@ that ships it requires opencv-python, which clashes with the headless build.
 
 from __future__ import annotations
 
+import ctypes
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +27,7 @@ _MISSING_HINT = ("install it with `pip install yuface` (wheels for CPython 3.10 
 
 @dataclass(frozen=True)
 class DetectorSettings:
-    """``side``: frames are scaled so that their longer side has this many pixels before
+    """``side``: frames whose longer side is larger are scaled down to it before
     detection (smaller is faster, larger finds smaller faces); ``min_score``: the
     detector's confidence below which a detection is dropped."""
 
@@ -41,8 +44,7 @@ class DetectorSettings:
 
 
 def _yuface():
-    # One OpenMP thread: on two shared cores its default team was 3-6x slower than one
-    # thread (README, 'Faces'). The setting is read when its runtime first loads.
+    # One OpenMP thread (see one_omp_thread); read when its runtime first loads.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
         import yuface
@@ -50,6 +52,26 @@ def _yuface():
         raise InputError("face detection needs the yuface package, which is not installed",
                          "faces", _MISSING_HINT) from None
     return yuface
+
+
+@contextmanager
+def one_omp_thread() -> Iterator[None]:
+    """One OpenMP thread while detecting: on two shared cores the detector's default
+    team of two was 3-10x slower than one thread. Where torch is loaded, the detector's
+    OpenMP calls resolve to torch's runtime, which has read no environment setting, so
+    its thread count is set (and restored) through the runtime the process has."""
+    try:
+        lib = ctypes.CDLL(None)
+        get, put = lib.omp_get_max_threads, lib.omp_set_num_threads
+    except (AttributeError, OSError):
+        yield  # no runtime loaded globally: OMP_NUM_THREADS holds
+        return
+    before = get()
+    put(1)
+    try:
+        yield
+    finally:
+        put(before)
 
 
 class FaceDetector:
@@ -64,10 +86,12 @@ class FaceDetector:
         import cv2
 
         h, w = image.shape[:2]
-        scale = self.settings.side / max(h, w)
-        small = image if abs(scale - 1) < 1e-3 else cv2.resize(
+        scale = min(1.0, self.settings.side / max(h, w))
+        small = image if scale > 1 - 1e-3 else cv2.resize(
             image, (max(1, round(w * scale)), max(1, round(h * scale))),
-            interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
-        confs, boxes, _ = self._detect(np.ascontiguousarray(small), conf=self.settings.min_score)
+            interpolation=cv2.INTER_AREA)
+        with one_omp_thread():
+            confs, boxes, _ = self._detect(np.ascontiguousarray(small),
+                                           conf=self.settings.min_score)
         boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) / scale  # (N, 4) xywh
         return boxes, np.asarray(confs, dtype=np.float64).reshape(-1) / 100.0  # (N,)

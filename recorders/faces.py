@@ -29,9 +29,9 @@ import numpy as np
 from mhri_replay.constants import CAMERA_TOPICS, FACE_TOPICS
 from mhri_replay.errors import InputError
 from mhri_replay.face_format import FaceBox
+from mhri_replay.log_copy import Addition, copy_log
 from mhri_replay.log_format import SessionInfo
 from mhri_replay.log_reader import SessionLog
-from mhri_replay.log_copy import Addition, copy_log
 
 from .face_detector import DetectorSettings, FaceDetector
 from .face_tracks import Track, TrackSettings, assign, boxes_at, link
@@ -141,7 +141,7 @@ def find_faces(log: SessionLog, settings: FaceSettings,
 
 
 def face_additions(found: Sequence[CameraFaces]) -> Iterator[Addition]:
-    """The faces messages of every frame, for ``rewrite_log``."""
+    """The faces messages of every frame, for ``copy_log``."""
     for cf in found:
         for t, boxes in cf.frames():
             yield t, (lambda w, c=cf.camera, t=t, b=boxes: w.write_faces(c, t, b))
@@ -195,8 +195,8 @@ def face_options(f):
         click.option("--faces-rate", type=float, default=TrackSettings.rate_hz,
                      show_default=True, help="Key frames a second to detect faces on."),
         click.option("--faces-side", type=int, default=DetectorSettings.side,
-                     show_default=True, help="Longer side (pixels) frames are scaled to for "
-                                             "detection."),
+                     show_default=True, help="Frames with a longer side (pixels) are scaled "
+                                             "down to it for detection."),
         click.option("--faces-gap", type=float, default=TrackSettings.max_gap_s,
                      show_default=True, help="Seconds a track waits for its face to return."),
         click.option("--faces-assign", "faces_assign", multiple=True,

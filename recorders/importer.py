@@ -11,6 +11,13 @@ Examples:
       --annotations example.eaf --addressee-code U=FA1 -o example.mcap
   mhri-replay record import -p mpgt_people.csv --blank-video 64x48@1 \\
       -t convo1.txt --respond-from-next-turn -o convo1.mcap
+  mhri-replay record import -p people.csv --scene scene.mp4 --eye eye.mp4 \\
+      --calibration cameras.yml -t session.vtt --faces-assign A,B -o session.mcap
+
+\b
+Real video gets its faces found, followed and assigned to the participants
+(`/camera/<camera>/faces`; the calibration's projection or the left-to-right order
+says who is who, --faces-assign overrides it); --no-faces leaves them out.
 
 \b
 Every problem of the inputs (an unknown participant, reversed or overlapping times,
@@ -22,7 +29,6 @@ utterances and annotations at fault. docs/import.md describes the formats.
 from __future__ import annotations
 
 import heapq
-import os
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -36,6 +42,7 @@ from mhri_replay.constants import (
     CAMERA_EYE,
     CAMERA_SCENE,
     CAMERA_TOPICS,
+    FACE_TOPICS,
     SCENARIO_CASUAL,
     SCENARIOS,
 )
@@ -43,6 +50,8 @@ from mhri_replay.errors import InputError
 from mhri_replay.log_format import Camera, SessionInfo
 from mhri_replay.log_reader import SessionLog
 
+from .faces import FaceSettings, face_options, face_settings
+from .formats.calibration import Calibration, load_calibration
 from .formats.participants import load_participants
 from .formats.problems import InputProblems, Problems
 from .formats.video import (
@@ -106,6 +115,14 @@ class ImportSources:
     video: VideoSettings = field(default_factory=VideoSettings)
     session_id: str | None = None
     scenario: str = SCENARIO_CASUAL
+    calibration: Path | None = None
+    faces: FaceSettings | None = field(default_factory=FaceSettings)  # None: no faces
+
+    @property
+    def paths(self) -> list[Path]:
+        """Every input file, so that the output can never be one of them."""
+        return [p for p in (self.participants, self.scene, self.eye, self.audio,
+                            *self.labels.inputs(), self.calibration) if p is not None]
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.offsets) - set(MEDIA_OFFSETS))
@@ -138,13 +155,15 @@ class ImportReport:
     duration_s: float
     seconds: float
     problems_ignored: list[str] = field(default_factory=list)
+    faces: str = ""  # what the faces pass found, "" when it did not run
 
     def describe(self) -> str:
         frames = ", ".join(f"{n} {cam}" for cam, n in self.frames.items())
         speed = self.duration_s / self.seconds if self.seconds > 0 else 0.0
+        faces = f"; faces: {self.faces}" if self.faces else ""
         return (f"wrote {self.path}: {self.duration_s:.1f} s, {self.utterances} utterances, "
                 f"{self.annotations} annotations, frames {frames}, {self.audio_blocks} audio "
-                f"blocks in {self.seconds:.1f} s ({speed:.1f}x real time)")
+                f"blocks{faces} in {self.seconds:.1f} s ({speed:.1f}x real time)")
 
 
 def session_start(src: ImportSources, videos: dict[str, VideoInfo], audio_s: float) -> int:
@@ -162,7 +181,8 @@ def session_start(src: ImportSources, videos: dict[str, VideoInfo], audio_s: flo
     return round(first.stat().st_mtime * 1000) * 1_000_000 if first.exists() else 0
 
 
-def _cameras(src: ImportSources, videos: dict[str, VideoInfo]) -> tuple[Camera, ...]:
+def _cameras(src: ImportSources, videos: dict[str, VideoInfo],
+             calibration: dict[str, Calibration]) -> tuple[Camera, ...]:
     out = []
     for cam, topic in CAMERA_TOPICS.items():
         info = videos.get(cam)
@@ -175,6 +195,8 @@ def _cameras(src: ImportSources, videos: dict[str, VideoInfo]) -> tuple[Camera, 
             s = src.video
             out.append(Camera(cam, topic, s.width or info.width, s.height or info.height,
                               min(s.fps or info.fps, info.fps), f"imported from {info.path.name}"))
+        if cam in calibration:
+            out[-1] = calibration[cam].applied(out[-1], str(src.calibration))
     return tuple(out)
 
 
@@ -186,10 +208,13 @@ def _tagged(kind: str, items: Iterator[tuple[int, Any]]) -> Iterator[tuple[int, 
 def import_session(src: ImportSources, out: Path, force: bool = False) -> ImportReport:
     """Check every input, then write the log; InputProblems lists all that is wrong."""
     from mhri_replay.log_writer import SessionWriter
+    from mhri_replay.outputs import check_output
 
     from .formats.audio import probe_wav, read_blocks
 
     t_start = time.perf_counter()
+    check_output(out, inputs=src.paths, where="--out")  # before any work
+    calibration = load_calibration(src.calibration) if src.calibration else {}
     problems = Problems()
     roster = load_participants(src.participants, problems)
     videos: dict[str, VideoInfo] = {}
@@ -228,7 +253,7 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
 
     info = SessionInfo(
         session_id=src.session_id or out.stem, scenario=src.scenario,
-        participants=tuple(roster.participants), cameras=_cameras(src, videos),
+        participants=tuple(roster.participants), cameras=_cameras(src, videos, calibration),
         source="imported", created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
         extra={"t0_ns": t0, "offsets": {**src.offsets, **src.labels.offsets},
                "inputs": {k: str(v) for k, v in (("scene", src.scene), ("eye", src.eye),
@@ -251,12 +276,15 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
         streams.append(_tagged("audio", read_blocks(wav, t0 + src.offset_ns("audio"))))
     streams.append((u.end_ns, "utterance", u) for u in sorted(utts, key=lambda u: u.end_ns))
 
+    faces = src.faces is not None and bool(videos)
+    if faces:
+        src.faces.check(info, "--faces-assign")
     counts = {cam: 0 for cam in CAMERA_TOPICS}
     n_audio = 0
-    partial = out.with_name(out.name + ".partial")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with SessionWriter(partial, info) as w:
+
+    def write(path: Path) -> None:
+        nonlocal n_audio
+        with SessionWriter(path, info) as w:
             for t, kind, payload in heapq.merge(*streams, key=lambda item: item[0]):
                 if kind == "utterance":
                     w.write_utterance(payload)
@@ -268,13 +296,36 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
                 else:
                     w.write_image(kind, t, payload)
                     counts[kind] += 1
-        os.replace(partial, out)
-    finally:
-        partial.unlink(missing_ok=True)
+
+    found = ""
+    if faces:
+        # The faces pass reads the frames as logged: the log is written once without
+        # them (beside the output, removed after), then copied with them added.
+        from mhri_replay.log_copy import copy_log
+        from mhri_replay.outputs import temp_name
+
+        from .faces import face_additions, find_faces, summary, with_faces_info
+
+        raw = temp_name(check_output(out, inputs=src.paths, where="--out"))
+        try:
+            write(raw)
+            log = SessionLog(raw)
+            cams = [c for c in CAMERA_TOPICS if c in videos]
+            result = find_faces(log, src.faces, cams)
+            copy_log(log, out, FACE_TOPICS.values(), face_additions(result),
+                        info=with_faces_info(info, result, src.faces), where="--out")
+            found = summary(result)
+        finally:
+            raw.unlink(missing_ok=True)
+    else:
+        from mhri_replay.outputs import atomic_path
+
+        with atomic_path(out, inputs=src.paths, where="--out") as tmp:
+            write(tmp)
     log = SessionLog(out)
     log.labels()  # the reader's own checks, on what was written
     return ImportReport(out, len(utts), len(anns), counts, n_audio, log.duration_s,
-                        time.perf_counter() - t_start, [str(p) for p in problems])
+                        time.perf_counter() - t_start, [str(p) for p in problems], found)
 
 
 def _start(value: str | None) -> int | None:
@@ -320,11 +371,18 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 @click.option("--session-id", help="[default: the output file's name]")
 @click.option("--force", is_flag=True, help="Write the log even with problems, leaving out the "
                                             "utterances and annotations at fault.")
+@click.option("--calibration", type=_file,
+              help="Camera intrinsics and poses (OpenCV YAML or JSON; docs/import.md).")
+@click.option("--faces/--no-faces", default=True, show_default=True,
+              help="Find and follow the faces of real video (not of --blank-video frames).")
+@face_options
 @click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path), required=True)
 def import_command(participants: Path, scene: Path | None, eye: Path | None, audio: Path | None,
                    offsets: tuple[str, ...], start: str | None, size: str | None,
                    fps: float | None, quality: int, blank_video: str | None, scenario: str,
-                   session_id: str | None, force: bool, out: Path, **labels: Any) -> int:
+                   session_id: str | None, force: bool, calibration: Path | None, faces: bool,
+                   faces_rate: float, faces_side: int, faces_gap: float,
+                   faces_assign: tuple[str, ...], out: Path, **labels: Any) -> int:
     width, height = parse_size(size) or (None, None)
     offs = parse_offsets(offsets, OFFSET_SOURCES)
     src = ImportSources(
@@ -333,7 +391,8 @@ def import_command(participants: Path, scene: Path | None, eye: Path | None, aud
         offsets={k: v for k, v in offs.items() if k in MEDIA_OFFSETS}, start_ns=_start(start),
         blank_video=BlankVideo.parse(blank_video) if blank_video else None,
         video=VideoSettings(width, height, fps, quality),
-        session_id=session_id, scenario=scenario)
+        session_id=session_id, scenario=scenario, calibration=calibration,
+        faces=face_settings(faces_rate, faces_side, faces_gap, faces_assign) if faces else None)
     report = import_session(src, out, force=force)
     for p in report.problems_ignored:
         click.echo(f"warning: {p} (left out: --force)", err=True)

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import rerun.blueprint as rrb
 
 from mhri_replay.constants import (
+    ENTITY_AUDIO,
     ENTITY_CAMERAS,
     ENTITY_CURRENT,
     ENTITY_DISAGREEMENTS,
@@ -47,7 +48,8 @@ def _scores(prefix: str = "", with_truth: bool = True) -> list[rrb.TimeSeriesVie
     return views
 
 
-def replay_blueprint(has_truth: bool = True, has_tsne: bool = True) -> rrb.Blueprint:
+def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
+                     has_audio: bool = False) -> rrb.Blueprint:
     right: list = []
     if has_tsne:
         right.append(rrb.Tabs(*[rrb.Spatial2DView(origin=f"{ENTITY_TSNE}/{m}",
@@ -57,6 +59,8 @@ def replay_blueprint(has_truth: bool = True, has_tsne: bool = True) -> rrb.Bluep
         rrb.TextLogView(origin=ENTITY_TRANSCRIPT, name="Transcript"),
         *([rrb.TextLogView(origin=ENTITY_FAILURES, name="Failures")] if has_truth else []),
     ))
+    if has_audio:
+        right.append(rrb.AudioView(origin=ENTITY_AUDIO, name="Microphone"))
     middle = rrb.Vertical(
         rrb.TextDocumentView(origin=ENTITY_CURRENT, name="Current utterance"),
         rrb.Tabs(*_scores(with_truth=has_truth)),

@@ -18,8 +18,10 @@ import rerun as rr
 from mhri_replay.constants import (
     ENTITY_ARROWS_PRED,
     ENTITY_ARROWS_TRUE,
+    ENTITY_AUDIO,
     ENTITY_CAMERAS,
     ENTITY_CURRENT,
+    ENTITY_FACES,
     ENTITY_FAILURES,
     ENTITY_HEADS,
     ENTITY_SCORES,
@@ -30,6 +32,7 @@ from mhri_replay.constants import (
     TIMELINE_SESSION,
     TIMELINE_UTTERANCE,
 )
+from mhri_replay.face_format import FaceBox
 from mhri_replay.log_format import Camera, SessionInfo
 from mhri_replay.log_reader import Frame
 from mhri_replay.vocabulary import NONE_CLASS
@@ -124,6 +127,32 @@ def project_heads(info: SessionInfo, camera: Camera) -> dict[str, tuple[float, f
         out[p.id] = (uvd[0], uvd[1]) if uvd is not None and uvd[2] > 1e-3 else \
             (camera.width * (i + 1) / (len(ids) + 1), camera.height / 3)
     return out
+
+
+def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, index: int,
+              boxes: Sequence[FaceBox], colors: dict[str, tuple[int, int, int]]) -> None:
+    """One frame's tracked faces on ``camera``: a box each, labelled participant and track,
+    in the participant's colour (grey when unassigned)."""
+    clock.set(rec, t_ns, index)
+    path = f"{ENTITY_CAMERAS[camera]}/{ENTITY_FACES}"
+    if not boxes:
+        rec.log(path, rr.Clear(recursive=False))
+        return
+    rec.log(path, rr.Boxes2D(mins=[(b.x, b.y) for b in boxes], sizes=[(b.w, b.h) for b in boxes],
+                             labels=[b.label for b in boxes], show_labels=True,
+                             colors=[colors.get(b.participant or "", NONE_COLOR) for b in boxes],
+                             radii=rr.components.Radius.ui_points(1.5)))
+
+
+def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, wav: bytes) -> None:
+    """The session's microphone as one WAV asset, playing from ``t_ns`` (its first sample)
+    on the session timeline, so that it stays in step with the cameras."""
+    rec.set_time(TIMELINE_SESSION, duration=(t_ns - clock.start_ns) / 1e9)
+    rec.log(ENTITY_AUDIO, rr.AssetAudio(contents=wav, media_type="audio/wav"))
+
+
+def log_note(rec: rr.RecordingStream, path: str, message: str) -> None:
+    rec.log(path, rr.TextLog(message, level=rr.TextLogLevel.WARN), static=True)
 
 
 def log_heads(rec: rr.RecordingStream, heads: dict[str, tuple[float, float]]) -> None:

@@ -8,7 +8,7 @@ reads the log's frames once more, streaming, and passes their bytes through.
 from __future__ import annotations
 
 import bisect
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import rerun as rr
@@ -16,17 +16,22 @@ import rerun as rr
 from mhri_replay.constants import (
     CAMERA_SCENE,
     CAMERA_TOPICS,
+    ENTITY_AUDIO,
     ENTITY_CURRENT,
     ENTITY_DISAGREEMENTS,
     ENTITY_MODELS,
     RERUN_APP_ID,
+    TOPIC_AUDIO,
     TSNE_MAPS,
 )
+from mhri_replay.errors import LogError
+from mhri_replay.face_format import FaceBox
 from mhri_replay.log_reader import Frame, SessionLog
 from mhri_replay.replayed import ReplayedUtterance, SessionReplay
 from mhri_replay.vocabulary import GAZE_CATEGORY_NAMES, NONE_CLASS
 
 from . import log_rerun as lr
+from .audio import session_wav
 from .blueprint import diff_blueprint, replay_blueprint
 
 # Frames this long after a failure's end stay in a --failures-only replay (the reaction).
@@ -75,14 +80,36 @@ def _frame_batches(log: SessionLog, starts: list[int], keep: list[tuple[int, int
         yield camera, frames, index
 
 
+Heads = Callable[[int], dict[str, tuple[float, float]]]  # time ns -> participant -> (u, v)
+
+
+def heads_over_time(static: dict[str, tuple[float, float]],
+                    faces: Sequence[tuple[int, list[FaceBox]]]) -> Heads:
+    """Where each participant's head is at a time: the centre of their tracked face in the
+    scene camera's frame nearest that time, else ``static`` (the calibration's projection
+    or the evenly spread guess)."""
+    times = [t for t, _ in faces]
+
+    def at(t_ns: int) -> dict[str, tuple[float, float]]:
+        out = dict(static)
+        if times:
+            k = bisect.bisect_left(times, t_ns)
+            k = min(range(max(0, k - 1), min(len(times), k + 1)),
+                    key=lambda j: abs(times[j] - t_ns))
+            out.update({b.participant: b.center for b in faces[k][1] if b.participant})
+        return out
+
+    return at
+
+
 def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance,
-                  heads: dict[str, tuple[float, float]], prefix: str = "") -> None:
+                  heads: Heads, prefix: str = "") -> None:
     """The model's decision on ``u``, at the utterance's end (when the robot makes it)."""
     t, i = u.utterance.end_ns, u.index
     lr.log_scores(rec, clock, t, i, "speaker", u.speaker_probs, prefix)
     lr.log_scores(rec, clock, t, i, "listeners", u.listener_probs, prefix)
     lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
-    lr.log_addressing(rec, clock, t, i, heads, u.speaker, u.listeners, predicted=True,
+    lr.log_addressing(rec, clock, t, i, heads(t), u.speaker, u.listeners, predicted=True,
                       prefix=prefix)
     lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
 
@@ -95,7 +122,13 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.send_recording_name(f"{log.info.session_id or log.path.stem} ({log.path.name})")
-    rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne)))
+    audio = None
+    try:
+        audio = session_wav(log) if log.topics.get(TOPIC_AUDIO) else None
+    except LogError as e:
+        lr.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
+    rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
+                                        has_audio=audio is not None))
 
     first = utts[0] if utts else None
     classes = {
@@ -106,9 +139,13 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     for kind in DECISIONS:
         lr.log_styles(rec, kind, classes[kind], with_truth=replay.has_truth)
     scene = next((c for c in log.info.cameras if c.name == CAMERA_SCENE), None)
-    heads = lr.project_heads(log.info, scene) if scene is not None else {}
-    if heads:
-        lr.log_heads(rec, heads)
+    static = lr.project_heads(log.info, scene) if scene is not None else {}
+    faces: dict[str, list[tuple[int, list[FaceBox]]]] = {c: [] for c in log.face_cameras}
+    for cam, t, boxes in log.faces():
+        faces[cam].append((t, boxes))
+    if static and not faces.get(CAMERA_SCENE):
+        lr.log_heads(rec, static)
+    heads = heads_over_time(static, faces.get(CAMERA_SCENE, []))
 
     keep_idx = replay.context() if failures_only else None
     shown = [u for u in utts if keep_idx is None or u.index in keep_idx]
@@ -117,8 +154,8 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
         lr.clear_addressing(rec, clock, s.start_ns, u.index)
         lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text)
         if a is not None:
-            lr.log_addressing(rec, clock, s.start_ns, u.index, heads, a.speaker, a.listeners,
-                              predicted=False)
+            lr.log_addressing(rec, clock, s.start_ns, u.index, heads(s.start_ns), a.speaker,
+                              a.listeners, predicted=False)
             lr.log_truth(rec, clock, s.start_ns, u.index, "speaker", classes["speaker"],
                          [a.speaker])
             lr.log_truth(rec, clock, s.start_ns, u.index, "listeners", classes["listeners"],
@@ -150,6 +187,14 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     if keep_idx is not None:
         spans = [(utts[i].utterance.start_ns, utts[i].utterance.end_ns + CONTEXT_AFTER_NS)
                  for i in sorted(keep_idx)]
+    colors = lr.class_colors(log.info.participant_ids)
+    for camera, per_frame in faces.items():
+        for t, boxes in per_frame:
+            if spans is None or any(lo <= t <= hi for lo, hi in spans):
+                lr.log_faces(rec, clock, camera, t, max(0, bisect.bisect_right(starts, t) - 1),
+                             boxes, colors)
+    if audio is not None:
+        lr.log_audio(rec, clock, *audio)
     for camera, frames, index in _frame_batches(log, starts, spans):
         lr.log_frames(rec, clock, camera, frames, index)
 

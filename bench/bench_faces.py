@@ -1,0 +1,116 @@
+"""Faces speed: two 640x480 30 fps cameras of real faces, against decoding alone.
+
+\b
+    python bench/bench_faces.py                 # 30 s of video (the target case)
+    python bench/bench_faces.py --seconds 60 --rate 8
+
+Makes the inputs in a temporary folder: the real clip
+../shared/data/real/faces/two_people_head_pose.gif (two people turning their heads)
+scaled to 640x360 on a 640x480 frame, played forth and back at 30 fps, as two mp4v
+files. Then, in the same run:
+
+- import without faces (``--no-faces``), and decoding alone: every JPEG frame of that
+  log decoded by OpenCV (the floor under any pass over the frames);
+- the faces pass over the log (``find_faces``: key frames decoded and detected,
+  tracks linked, assigned, interpolated to every frame);
+- import with faces (what ``record import`` does by default on real video).
+
+Targets: the faces pass at least 5x real time, import with faces at least 3x.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+from mhri_replay.recorders.face_detector import DetectorSettings
+from mhri_replay.recorders.face_tracks import TrackSettings
+from mhri_replay.recorders.faces import FaceSettings, find_faces
+from mhri_replay.recorders.importer import ImportSources, import_session
+
+from mhri_replay.log_reader import SessionLog
+
+GIF = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "faces" / \
+    "two_people_head_pose.gif"
+FACES_TARGET, IMPORT_TARGET = 5.0, 3.0
+
+
+def make_video(path: Path, seconds: float) -> None:
+    import cv2
+
+    cap = cv2.VideoCapture(str(GIF))
+    clip = []
+    while (ok := cap.read())[0]:
+        canvas = np.zeros((480, 640, 3), np.uint8)  # (H, W, 3)
+        canvas[60:420] = cv2.resize(ok[1], (640, 360), interpolation=cv2.INTER_LINEAR)
+        clip.append(canvas)
+    cap.release()
+    order = clip + clip[::-1]  # forth and back: the heads move without jumps
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (640, 480))
+    for k in range(round(seconds * 30)):
+        out.write(order[int(k * 12.5 / 30) % len(order)])  # the clip's own 12.5 fps
+    out.release()
+
+
+def timed(fn):
+    t = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t
+
+
+def decode_all(log: SessionLog) -> int:
+    import cv2
+
+    n = 0
+    for frame in log.frames():
+        cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
+        n += 1
+    return n
+
+
+@click.command()
+@click.option("--seconds", type=float, default=30.0, show_default=True)
+@click.option("--rate", type=float, default=TrackSettings.rate_hz, show_default=True,
+              help="Key frames a second.")
+@click.option("--side", type=int, default=DetectorSettings.side, show_default=True)
+def main(seconds: float, rate: float, side: int) -> None:
+    settings = FaceSettings(DetectorSettings(side=side), TrackSettings(rate_hz=rate))
+    with tempfile.TemporaryDirectory(prefix="bench-faces-") as tmp:
+        folder = Path(tmp)
+        for name in ("scene.mp4", "eye.mp4"):
+            make_video(folder / name, seconds)
+        (folder / "people.csv").write_text("id,role\nA,human\nB,human\nrobot,robot\n")
+        (folder / "t.vtt").write_text("WEBVTT\n\n00:00:01.000 --> 00:00:03.000\n<v A>Hello.\n")
+
+        def sources(faces: FaceSettings | None) -> ImportSources:
+            return ImportSources(participants=folder / "people.csv", scene=folder / "scene.mp4",
+                                 eye=folder / "eye.mp4", transcripts=(folder / "t.vtt",),
+                                 faces=faces)
+
+        plain, t_plain = timed(lambda: import_session(sources(None), folder / "plain.mcap"))
+        log = SessionLog(plain.path)
+        n, t_decode = timed(lambda: decode_all(log))
+        found, t_faces = timed(lambda: find_faces(log, settings))
+        with_faces, t_import = timed(lambda: import_session(sources(settings),
+                                                            folder / "faces.mcap"))
+        dur = log.duration_s
+        keys = sum(cf.keyframes for cf in found)
+        both = [sum(len(b) >= 2 for _, b in cf.frames()) / len(cf.times) for cf in found]
+        print(f"{dur:.1f} s of two 640x480 30 fps cameras ({n} frames); faces: key frames "
+              f"at {rate:g} Hz ({keys} detected), detection side {side} px")
+        print(f"  decoding alone        {t_decode:6.2f} s  {dur / t_decode:6.1f}x real time")
+        print(f"  faces pass            {t_faces:6.2f} s  {dur / t_faces:6.1f}x real time  "
+              f"({t_faces / t_decode:.1f}x decoding alone; target >= {FACES_TARGET:g}x real "
+              f"time); both faces in {100 * min(both):.0f} % of the frames")
+        print(f"  import without faces  {t_plain:6.2f} s  {dur / t_plain:6.1f}x real time")
+        print(f"  import with faces     {t_import:6.2f} s  {dur / t_import:6.1f}x real time  "
+              f"({t_import / t_plain:.2f}x import without; target >= {IMPORT_TARGET:g}x "
+              f"real time)")
+        print(f"  {with_faces.faces}")
+
+
+if __name__ == "__main__":
+    main()
