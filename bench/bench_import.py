@@ -75,7 +75,8 @@ def make_inputs(folder: Path, seconds: float) -> ImportSources:
     return ImportSources(participants=folder / "people.csv", scene=folder / "scene.mp4",
                          eye=folder / "eye.mp4", audio=folder / "mic.wav",
                          labels=LabelSources(transcripts=(folder / "t.vtt",)),
-                         start_ns=1_700_000_000 * 10**9)
+                         start_ns=1_700_000_000 * 10**9,
+                         faces=None)  # import alone: bench/bench_faces.py times the faces
 
 
 def decode_only(paths: list[Path]) -> int:

@@ -31,8 +31,8 @@ class DetectorSettings:
     detection (smaller is faster, larger finds smaller faces); ``min_score``: the
     detector's confidence below which a detection is dropped."""
 
-    side: int = 480
-    min_score: float = 0.6
+    side: int = 400
+    min_score: float = 0.5
 
     def __post_init__(self) -> None:
         if not 64 <= self.side <= 1920:

@@ -38,7 +38,7 @@ class TrackSettings:
     ``min_iou``: the least overlap that links a detection to a track; ``min_hits``:
     key frames a track needs to be kept."""
 
-    rate_hz: float = 4.0
+    rate_hz: float = 3.0
     max_gap_s: float = 1.0
     min_iou: float = 0.2
     min_hits: int = 2

@@ -81,7 +81,7 @@ def test_both_faces_in_every_frame_without_identity_switches(gif_log):
     frames = [b for _, b in found.frames()]
     both, switches = _switches(frames)
     assert len(frames) == 56 and both >= 0.95 * 56 and switches == 0
-    # As imported (key frames at 4 Hz, boxes between interpolated), on both cameras.
+    # As imported (key frames at 3 Hz, boxes between interpolated), on both cameras.
     for camera in ("scene", "robot_eye"):
         frames = _per_frame(log, camera)
         both, switches = _switches(frames)
