@@ -16,6 +16,10 @@ files. Then, in the same run:
 - import with faces (what ``record import`` does by default on real video).
 
 Targets: the faces pass at least 5x real time, import with faces at least 3x.
+
+``--sweep`` first runs the detector alone on every frame of the real clip at several
+detection sizes and score thresholds: frames with both faces found, and frames a
+second (how the defaults were chosen).
 """
 
 from __future__ import annotations
@@ -55,6 +59,26 @@ def make_video(path: Path, seconds: float) -> None:
     out.release()
 
 
+def run_sweep() -> None:
+    import cv2
+
+    cap = cv2.VideoCapture(str(GIF))
+    frames = []
+    while (ok := cap.read())[0]:
+        frames.append(ok[1])
+    cap.release()
+    print(f"detector alone on {GIF.name} ({len(frames)} frames, 480x270):")
+    for side in (240, 320, 400, 480):
+        for score in (0.5, 0.6):
+            from mhri_replay.recorders.face_detector import FaceDetector
+
+            det = FaceDetector(DetectorSettings(side=side, min_score=score))
+            found, secs = timed(lambda d=det: [len(d.detect(f)[0]) for f in frames])
+            print(f"  side {side:3d} px, score >= {score}: both faces in "
+                  f"{sum(n >= 2 for n in found):2d} of {len(frames)}, more than two in "
+                  f"{sum(n > 2 for n in found)}, {len(frames) / secs:5.1f} frames/s")
+
+
 def timed(fn):
     t = time.perf_counter()
     out = fn()
@@ -76,7 +100,10 @@ def decode_all(log: SessionLog) -> int:
 @click.option("--rate", type=float, default=TrackSettings.rate_hz, show_default=True,
               help="Key frames a second.")
 @click.option("--side", type=int, default=DetectorSettings.side, show_default=True)
-def main(seconds: float, rate: float, side: int) -> None:
+@click.option("--sweep", is_flag=True, help="First the detector alone on the real clip.")
+def main(seconds: float, rate: float, side: int, sweep: bool) -> None:
+    if sweep:
+        run_sweep()
     settings = FaceSettings(DetectorSettings(side=side), TrackSettings(rate_hz=rate))
     with tempfile.TemporaryDirectory(prefix="bench-faces-") as tmp:
         folder = Path(tmp)

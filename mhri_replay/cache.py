@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 # Bump when the arrays written to the cache change meaning.
-CACHE_VERSION = 2
+CACHE_VERSION = 3  # 3: head crops from face tracks where a log has no calibration
 
 
 def _cache_dir() -> Path:

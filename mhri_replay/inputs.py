@@ -12,12 +12,14 @@ in the order the session metadata lists them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from .constants import CAMERA_EYE, CAMERA_SCENE, ROBOT_ID, ROLE_ROBOT
 from .errors import ConfigError, LogError, ModelError
+from .face_format import FaceBox
 from .log_format import SessionInfo
 from .log_reader import Frame, UtteranceWindow
 from .vocabulary import MAX_HUMANS, ROBOT_SLOT
@@ -101,10 +103,31 @@ def head_boxes(info: SessionInfo, camera: str) -> list[HeadBox | None]:
     return out
 
 
+# A face detector's box spans brow to chin, about 0.2 m; the calibrated box is 0.32 m.
+FACE_TO_HEAD = 1.6
+
+
+def tracked_boxes(faces: dict[int, list[FaceBox]], humans: list[str]
+                  ) -> Callable[[int], list[HeadBox | None]]:
+    """Head boxes from a camera's face tracks: at a frame time, each human's tracked face
+    widened to the calibrated box's extent; None where the human's face is not tracked."""
+
+    def at(t_ns: int) -> list[HeadBox | None]:
+        seen = {b.participant: b for b in faces.get(t_ns, ()) if b.participant}
+        return [(seen[p].center[0], seen[p].center[1],
+                  max(4.0, FACE_TO_HEAD * max(seen[p].w, seen[p].h) / 2)) if p in seen else None
+                for p in humans]
+
+    return at
+
+
 def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
-                  boxes: list[HeadBox | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  boxes: list[HeadBox | None] | None = None,
+                  tracked: Callable[[int], list[HeadBox | None]] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """(K, H, W) uint8 grey frames and (MAX_HUMANS, K, c, c) head crops; a window without
-    frames (a very short utterance) is black."""
+    frames (a very short utterance) is black. A head is cut where ``boxes`` (the
+    calibration) puts it, else where ``tracked`` (the face tracks) puts it in that frame."""
     import cv2
 
     k, c = cfg.frames_per_camera, cfg.head_crop
@@ -116,7 +139,10 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
             raise LogError(f"a frame of camera '{f.camera}' is not a decodable image", where,
                            "the log is damaged; run `mhri-replay recover` or re-record")
         out[i] = cv2.resize(img, (cfg.width, cfg.height), interpolation=cv2.INTER_AREA)
-        for h, box in enumerate(boxes or []):
+        at = boxes or [None] * MAX_HUMANS
+        if tracked is not None and c and any(b is None for b in at):
+            at = [b if b is not None else t for b, t in zip(at, tracked(f.t_ns), strict=False)]
+        for h, box in enumerate(at):
             if box is not None and c:
                 u, v, half = box
                 patch = cv2.getRectSubPix(img, (int(2 * half), int(2 * half)), (u, v))
@@ -143,13 +169,16 @@ class SessionInputs:
         self.where = where or info.session_id
         self.ids = slot_ids(info)
         self.boxes = [head_boxes(info, cam) for cam in CAMERAS]
+        self.humans = [p.id for p in info.humans[:MAX_HUMANS]]
         self.origin_ns: int | None = None  # start of the session's first utterance
         self.prev_end_s: float | None = None  # latest end of the utterances so far
 
     def __call__(self, window: UtteranceWindow) -> UtteranceInputs:
         u = window.utterance
         where = f"{self.where}: utterance '{u.id}'"
-        decoded = [decode_frames(window.frames.get(cam, []), self.cfg, where, boxes)
+        decoded = [decode_frames(window.frames.get(cam, []), self.cfg, where, boxes,
+                                 tracked_boxes(window.faces[cam], self.humans)
+                                 if cam in window.faces else None)
                    for cam, boxes in zip(CAMERAS, self.boxes, strict=True)]
         if self.origin_ns is None:
             self.origin_ns = u.start_ns

@@ -90,12 +90,14 @@ class AudioBlock:
 
 @dataclass
 class UtteranceWindow:
-    """One utterance with the frames of both cameras between its start and end."""
+    """One utterance with the frames of both cameras between its start and end, and the
+    tracked faces of those frames where the log has them (camera -> frame time -> faces)."""
 
     index: int
     utterance: Utterance
     annotation: Annotation | None
     frames: dict[str, list[Frame]] = field(default_factory=dict)
+    faces: dict[str, dict[int, list[FaceBox]]] = field(default_factory=dict)
 
 
 def decode_frame(msg: LogMessage, where: str | Callable[[], str]) -> Frame:
@@ -390,7 +392,17 @@ class SessionLog(LogIndex):
                 pending.append(UtteranceWindow(nxt, u, anns.get(u.id), {c: [] for c in cameras}))
                 nxt += 1
 
-        for frame in self.frames(cameras):
+        face_of = {FACE_TOPICS[c]: c for c in cameras if FACE_TOPICS[c] in self.topics}
+        for msg in self.messages([*(TOPIC_OF_CAMERA[c] for c in cameras), *face_of]):
+            if msg.topic in face_of:  # logged after its frame, so the window is open
+                t, boxes = msg.log_time_ns, None
+                for w in pending:
+                    if w.utterance.start_ns <= t <= w.utterance.end_ns:
+                        if boxes is None:
+                            boxes = decode_faces(msg.data, self.where_at(msg.topic, t))
+                        w.faces.setdefault(face_of[msg.topic], {})[t] = boxes
+                continue
+            frame = decode_frame(msg, lambda m=msg: self.where_at(m.topic, m.log_time_ns))
             open_until(frame.t_ns)
             while pending and pending[0].utterance.end_ns < frame.t_ns:
                 yield pending.popleft()

@@ -263,3 +263,26 @@ def test_calibration_at_import_from_opencv_yaml(tmp_path):
     # Scaled from the 128x96 the intrinsics are for to the 64x48 frames.
     assert (eye.fx, eye.fy, eye.cx, eye.cy) == (100, 100, 32, 24)
     assert eye.position == (0, 0, 1.2) and eye.look_at == (2, 0, 1.2)
+
+
+def test_face_tracks_give_per_person_head_crops_without_calibration(gif_log, tmp_path):
+    from mhri_replay.inputs import CAMERAS, FrameConfig, SessionInputs
+
+    people, vtt = _inputs(tmp_path)
+    blank = tmp_path / "blank.mcap"
+    assert main(["record", "import", "-p", str(people), "--blank-video", "480x270@12.5", "-t",
+                 str(vtt), "-o", str(blank)]) == 0
+
+    def heads(path: Path) -> np.ndarray:
+        log = SessionLog(path)
+        make = SessionInputs(log.info, FrameConfig(), log.where)
+        return np.stack([make(w).heads for w in log.windows(CAMERAS)])  # (T, 2, 4, K, c, c)
+
+    real, placeholder = heads(gif_log), heads(blank)
+    assert real.shape == placeholder.shape == (2, 2, 4, 4, 24, 24)
+    assert not placeholder.any()  # no calibration, no faces: no crops
+    for cam in range(2):
+        a, b = real[:, cam, 0].astype(float), real[:, cam, 1].astype(float)
+        # A's and B's crops are pictures (not blank), and different people.
+        assert a.std() > 15 and b.std() > 15 and abs(a.mean() - b.mean()) + np.abs(a - b).mean() > 10
+        assert not real[:, cam, 2:].any()  # no third or fourth human
