@@ -148,11 +148,12 @@ class SessionWriter:
         """One message of another log, its bytes as they were; a topic this writer does not
         know keeps its schema record (name, encoding, data) and message encoding."""
         if topic not in self._channels:
-            if schema not in self._schemas:
+            if schema and schema not in self._schemas:
                 self._schemas[schema] = self._writer.register_schema(schema, schema_encoding,
                                                                      schema_data)
-            self._channels[topic] = self._writer.register_channel(topic, message_encoding,
-                                                                  self._schemas[schema])
+            # A channel without a schema (id 0) stays without one.
+            self._channels[topic] = self._writer.register_channel(
+                topic, message_encoding, self._schemas[schema] if schema else 0)
         self._add(topic, schema, log_time_ns, data)
 
     def write_metadata(self, name: str, data: dict[str, str]) -> None:

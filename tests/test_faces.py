@@ -141,8 +141,14 @@ def test_a_face_hidden_for_less_than_the_gap_keeps_its_track():
 
 
 def test_replay_draws_labelled_boxes_arrows_from_the_tracks_and_plays_the_audio(gif_log):
+    import subprocess
+
+    from mhri_replay.viz.viewer import rerun_cli
+
     out = gif_log.with_suffix(".rrd")
     assert main([str(gif_log), "--save", str(out)]) == 0
+    proc = subprocess.run([rerun_cli(), "rrd", "verify", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
     rows = read_rrd(out)
     log = SessionLog(gif_log)
     truth = {t: boxes for cam, t, boxes in log.faces(["scene"])}
