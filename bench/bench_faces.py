@@ -79,9 +79,15 @@ def run_sweep() -> None:
                   f"{sum(n > 2 for n in found)}, {len(frames) / secs:5.1f} frames/s")
 
 
-def timed(fn):
-    t = time.perf_counter()
+CPU = {}  # name -> CPU seconds of this process (all threads) of the last timed run
+
+
+def timed(fn, name: str = ""):
+    """(result, wall seconds); the CPU seconds go to CPU[name]: on a shared machine the
+    wall time depends on the others' load, the CPU time much less."""
+    t, c = time.perf_counter(), time.process_time()
     out = fn()
+    CPU[name] = time.process_time() - c
     return out, time.perf_counter() - t
 
 
@@ -117,25 +123,29 @@ def main(seconds: float, rate: float, side: int, sweep: bool) -> None:
                                  eye=folder / "eye.mp4", transcripts=(folder / "t.vtt",),
                                  faces=faces)
 
-        plain, t_plain = timed(lambda: import_session(sources(None), folder / "plain.mcap"))
+        plain, t_plain = timed(lambda: import_session(sources(None), folder / "plain.mcap"),
+                               "plain")
         log = SessionLog(plain.path)
-        n, t_decode = timed(lambda: decode_all(log))
-        found, t_faces = timed(lambda: find_faces(log, settings))
+        n, t_decode = timed(lambda: decode_all(log), "decode")
+        found, t_faces = timed(lambda: find_faces(log, settings), "faces")
         with_faces, t_import = timed(lambda: import_session(sources(settings),
-                                                            folder / "faces.mcap"))
+                                                            folder / "faces.mcap"), "import")
         dur = log.duration_s
         keys = sum(cf.keyframes for cf in found)
         both = [sum(len(b) >= 2 for _, b in cf.frames()) / len(cf.times) for cf in found]
         print(f"{dur:.1f} s of two 640x480 30 fps cameras ({n} frames); faces: key frames "
               f"at {rate:g} Hz ({keys} detected), detection side {side} px")
-        print(f"  decoding alone        {t_decode:6.2f} s  {dur / t_decode:6.1f}x real time")
-        print(f"  faces pass            {t_faces:6.2f} s  {dur / t_faces:6.1f}x real time  "
-              f"({t_faces / t_decode:.1f}x decoding alone; target >= {FACES_TARGET:g}x real "
-              f"time); both faces in {100 * min(both):.0f} % of the frames")
-        print(f"  import without faces  {t_plain:6.2f} s  {dur / t_plain:6.1f}x real time")
-        print(f"  import with faces     {t_import:6.2f} s  {dur / t_import:6.1f}x real time  "
-              f"({t_import / t_plain:.2f}x import without; target >= {IMPORT_TARGET:g}x "
-              f"real time)")
+        rows = (("decoding alone", t_decode, "decode", ""),
+                ("faces pass", t_faces, "faces",
+                 f"  {t_faces / t_decode:.1f}x decoding alone; target >= {FACES_TARGET:g}x; "
+                 f"both faces in {100 * min(both):.0f} % of the frames"),
+                ("import without faces", t_plain, "plain", ""),
+                ("import with faces", t_import, "import",
+                 f"  {t_import / t_plain:.2f}x import without; target >= {IMPORT_TARGET:g}x"))
+        print(f"  {'':22} {'wall s':>7} {'x real time':>12} {'CPU s':>7} {'x real time':>12}")
+        for name, wall, key, note in rows:
+            print(f"  {name:22} {wall:7.2f} {dur / wall:12.1f} {CPU[key]:7.2f} "
+                  f"{dur / CPU[key]:12.1f}{note}")
         print(f"  {with_faces.faces}")
 
 
