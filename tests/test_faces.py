@@ -292,3 +292,29 @@ def test_face_tracks_give_per_person_head_crops_without_calibration(gif_log, tmp
         # A's and B's crops are pictures (not blank), and different people.
         assert a.std() > 15 and b.std() > 15 and abs(a.mean() - b.mean()) + np.abs(a - b).mean() > 10
         assert not real[:, cam, 2:].any()  # no third or fourth human
+
+
+def test_session_audio_keeps_its_blocks_in_step_across_a_gap(tmp_path, make_log):
+    import io
+    import wave
+
+    from mhri_replay.viz.audio import session_wav
+
+    from mhri_replay.log_writer import SessionWriter
+
+    made = make_log(tmp_path, seconds=2, annotate=False)
+    out = tmp_path / "gap.mcap"
+    t0 = made.frames[0][1]
+    ones, twos = np.full(1600, 1000, "<i2"), np.full(800, -2000, "<i2")  # 0.1 s, 0.05 s
+    with SessionWriter(out, made.info) as w:
+        for cam, t, jpeg in made.frames:
+            w.write_image(cam, t, jpeg)
+        w.write_audio(t0, ones.tobytes(), 16000)
+        w.write_audio(t0 + 600_000_000, twos.tobytes(), 16000)  # after 0.5 s of silence
+        w.write_labels(made.utterances)
+    start, data = session_wav(SessionLog(out))
+    with wave.open(io.BytesIO(data)) as r:
+        pcm = np.frombuffer(r.readframes(r.getnframes()), "<i2")
+        assert (r.getframerate(), r.getnchannels()) == (16000, 1)
+    assert start == t0 and (pcm[:1600] == 1000).all() and not pcm[1600:9600].any()
+    assert (pcm[9600:10400] == -2000).all()
