@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from google.protobuf.message import DecodeError
+from mcap_protobuf.schema import build_file_descriptor_set
 
 from .constants import SCHEMA_IMAGE_ANNOTATIONS
 from .errors import LogError
@@ -28,6 +29,11 @@ _COLORS = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.58, 0.4, 0.74), (0.09, 0.75,
            (0.74, 0.74, 0.13))
 # A frame holds at most this many faces; more means a damaged or foreign message.
 MAX_FACES = 64
+
+
+def faces_schema() -> bytes:
+    """The schema record's data: the FileDescriptorSet of foxglove.ImageAnnotations."""
+    return build_file_descriptor_set(ImageAnnotations).SerializeToString()
 
 
 @dataclass(frozen=True)

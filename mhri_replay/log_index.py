@@ -84,7 +84,6 @@ class _Channel:
     topic: str
     schema: str
     encoding: str
-    schema_id: int = 0
 
 
 class LogIndex:
@@ -93,7 +92,7 @@ class LogIndex:
     path: Any
     where: str
     size: int
-    _schemas: dict[int, tuple[str, str, bytes]]  # id -> (name, encoding, data)
+    _schemas: dict[int, tuple[str, str]]  # id -> (name, encoding)
     _channels: dict[int, _Channel]
     _metadata: dict[str, dict[str, str]]
     _chunks: list[ChunkRef]
@@ -131,7 +130,7 @@ class LogIndex:
                                                  summary_start, footer_at):
                 if op == OP_SCHEMA:
                     s = parse_record(Schema, body, offset)
-                    self._schemas[s.id] = (s.name, s.encoding, s.data)
+                    self._schemas[s.id] = (s.name, s.encoding)
                 elif op == OP_CHANNEL:
                     channels.append(parse_record(Channel, body, offset))
                 elif op == OP_CHUNK_INDEX:
@@ -209,7 +208,7 @@ class LogIndex:
         return firsts, lasts
 
     def _schema_name(self, schema_id: int) -> str:
-        return self._schemas.get(schema_id, ("", "", b""))[0]
+        return self._schemas.get(schema_id, ("", ""))[0]
 
     def _read_metadata(self, body: bytes, offset: int) -> None:
         from mcap.records import Metadata
@@ -249,7 +248,7 @@ class LogIndex:
                     contents = parse_chunk(body, offset)
                     for rop, rec in contents.records:
                         if rop == OP_SCHEMA:
-                            self._schemas[rec.id] = (rec.name, rec.encoding, rec.data)
+                            self._schemas[rec.id] = (rec.name, rec.encoding)
                         elif rop == OP_CHANNEL:
                             self._add_channel(rec, offset)
                         else:
@@ -267,7 +266,7 @@ class LogIndex:
                                                      if r[0] == OP_MESSAGE)))
                 elif op == OP_SCHEMA:
                     s = parse_record(Schema, body, offset)
-                    self._schemas[s.id] = (s.name, s.encoding, s.data)
+                    self._schemas[s.id] = (s.name, s.encoding)
                 elif op == OP_CHANNEL:
                     self._add_channel(parse_record(Channel, body, offset), offset)
                 elif op == OP_METADATA:
@@ -302,18 +301,5 @@ class LogIndex:
             raise Damaged(f"channel {c.topic!r} names schema {c.schema_id}, which no schema "
                           "record defines", offset)
         self._channels[c.id] = _Channel(c.topic, self._schema_name(c.schema_id),
-                                        c.message_encoding, c.schema_id)
-
-    def channel_formats(self) -> dict[str, tuple[str, str, bytes, str]]:
-        """topic -> (schema name, schema encoding, schema data, message encoding): what a
-        copy of the log needs to write each topic's messages as they are."""
-        out = {}
-        for ch in self._channels.values():
-            name, enc, data = self._schemas.get(ch.schema_id, ("", "", b""))
-            out[ch.topic] = (name, enc, data, ch.encoding)
-        return out
-
-    @property
-    def metadata_records(self) -> dict[str, dict[str, str]]:
-        return dict(self._metadata)
+                                        c.message_encoding)
 

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import IO
 
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from foxglove_schemas_protobuf.RawAudio_pb2 import RawAudio
 from google.protobuf.message import DecodeError
 
 from .constants import (
@@ -33,7 +32,6 @@ from .constants import (
     SCHEMA_COMPRESSED_IMAGE,
     SCHEMA_UTTERANCE,
     TOPIC_ANNOTATIONS,
-    TOPIC_AUDIO,
     TOPIC_SCHEMAS,
     TOPIC_TRANSCRIPT,
 )
@@ -74,18 +72,6 @@ class Frame:
     t_ns: int  # capture time
     data: bytes  # compressed image, as logged
     format: str = "jpeg"
-
-
-@dataclass(frozen=True)
-class AudioBlock:
-    t_ns: int  # time of the block's first sample
-    sample_rate: int
-    channels: int
-    pcm: bytes  # little-endian interleaved 16-bit samples
-
-    @property
-    def samples(self) -> int:
-        return len(self.pcm) // (2 * self.channels)
 
 
 @dataclass
@@ -248,27 +234,6 @@ class SessionLog(LogIndex):
         for msg in self.messages(TOPIC_OF_CAMERA[c] for c in cameras):
             yield decode_frame(msg, lambda m=msg: self.where_at(m.topic, m.log_time_ns))
 
-    def audio(self) -> Iterator[AudioBlock]:
-        """The microphone's blocks in time order, checked (pcm-s16, a sane rate and
-        channel count, whole samples)."""
-        for msg in self.messages([TOPIC_AUDIO]):
-            where = self.where_at(msg.topic, msg.log_time_ns)
-            raw = RawAudio()
-            try:
-                raw.ParseFromString(msg.data)
-            except (DecodeError, RuntimeError, ValueError) as e:
-                raise LogError(f"message does not match foxglove.RawAudio ({e})", where,
-                               "the log is damaged or was written by another tool") from None
-            if raw.format != "pcm-s16" or not 1 <= raw.sample_rate <= 384_000 or \
-                    not 1 <= raw.number_of_channels <= 32 or \
-                    len(raw.data) % (2 * raw.number_of_channels):
-                raise LogError(f"audio block is not whole pcm-s16 samples at a sane rate "
-                               f"(format '{raw.format}', {raw.sample_rate} Hz, "
-                               f"{raw.number_of_channels} channels)", where,
-                               "see docs/log-format.md, 'Audio'")
-            yield AudioBlock(msg.log_time_ns, raw.sample_rate, raw.number_of_channels,
-                             raw.data)
-
     @property
     def face_cameras(self) -> list[str]:
         """The cameras whose face tracks the log holds."""
@@ -430,5 +395,5 @@ def find_logs(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-__all__ = ["AudioBlock", "Frame", "LogMessage", "Recovery", "SessionLog", "TopicStats",
+__all__ = ["Frame", "LogMessage", "Recovery", "SessionLog", "TopicStats",
            "UtteranceWindow", "decode_frame", "find_logs"]

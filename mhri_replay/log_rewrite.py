@@ -46,14 +46,18 @@ CHUNK_NS = 1_000_000_000  # as SessionWriter: a cut-off file loses at most its l
 
 @dataclass(frozen=True)
 class NewMessage:
-    """A message to add: on ``topic`` (registered with the project's JSON ``schema``
-    named ``schema_name`` when the log has no such channel), at ``log_time_ns``."""
+    """A message to add: on ``topic`` (registered with ``schema`` named ``schema_name``
+    when the log has no such channel), at ``log_time_ns``. ``schema``: one of the
+    project's JSON schemas, or the serialized FileDescriptorSet of a protobuf schema
+    (``schema_encoding`` "protobuf", ``message_encoding`` "protobuf")."""
 
     log_time_ns: int
     topic: str
     schema_name: str
-    schema: dict
+    schema: dict | bytes
     data: bytes
+    schema_encoding: str = "jsonschema"
+    message_encoding: str = "json"
 
 
 @dataclass(frozen=True)
@@ -109,10 +113,16 @@ def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
             channel_ids[cid] = w.register_channel(c.topic, c.message_encoding,
                                                   schema_ids.get(c.schema_id, 0), dict(c.metadata))
             by_topic.setdefault(c.topic, channel_ids[cid])
+        new_schemas: dict[tuple[str, str], int] = {}
         for m in new:
             if m.topic not in by_topic:
-                sid = w.register_schema(m.schema_name, "jsonschema", schema_bytes(m.schema))
-                by_topic[m.topic] = w.register_channel(m.topic, "json", sid)
+                key = (m.schema_name, m.schema_encoding)
+                if key not in new_schemas:
+                    new_schemas[key] = w.register_schema(
+                        m.schema_name, m.schema_encoding,
+                        schema_bytes(m.schema) if isinstance(m.schema, dict) else m.schema)
+                by_topic[m.topic] = w.register_channel(m.topic, m.message_encoding,
+                                                       new_schemas[key])
 
         def copied() -> Iterator[tuple[int, int, int, int, int, bytes]]:
             for _schema, channel, msg in reader.iter_messages(log_time_order=True):

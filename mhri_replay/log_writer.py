@@ -15,20 +15,17 @@ from types import TracebackType
 from typing import IO
 
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.RawAudio_pb2 import RawAudio
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from .constants import (
     CAMERA_TOPICS,
-    FACE_TOPICS,
     MCAP_PROFILE,
     METADATA_SESSION,
     SCHEMA_ANNOTATION,
     SCHEMA_CAPTURE_STATS,
     SCHEMA_COMPRESSED_IMAGE,
-    SCHEMA_IMAGE_ANNOTATIONS,
     SCHEMA_RAW_AUDIO,
     SCHEMA_UTTERANCE,
     TOPIC_ANNOTATIONS,
@@ -36,7 +33,6 @@ from .constants import (
     TOPIC_CAPTURE_STATS,
     TOPIC_TRANSCRIPT,
 )
-from .face_format import FaceBox, encode_faces
 from .log_format import (
     ANNOTATION_SCHEMA,
     CAPTURE_STATS_SCHEMA,
@@ -91,9 +87,6 @@ class SessionWriter:
                 enc, data = "protobuf", build_file_descriptor_set(CompressedImage).SerializeToString()
             elif name == SCHEMA_RAW_AUDIO:
                 enc, data = "protobuf", build_file_descriptor_set(RawAudio).SerializeToString()
-            elif name == SCHEMA_IMAGE_ANNOTATIONS:
-                enc, data = "protobuf", \
-                    build_file_descriptor_set(ImageAnnotations).SerializeToString()
             else:
                 schema = {SCHEMA_UTTERANCE: UTTERANCE_SCHEMA, SCHEMA_ANNOTATION: ANNOTATION_SCHEMA,
                           SCHEMA_CAPTURE_STATS: CAPTURE_STATS_SCHEMA}[name]
@@ -138,26 +131,6 @@ class SessionWriter:
                        number_of_channels=channels)
         msg.timestamp.FromNanoseconds(t_ns)
         self._add(TOPIC_AUDIO, SCHEMA_RAW_AUDIO, t_ns, msg.SerializeToString())
-
-    def write_faces(self, camera: str, t_ns: int, boxes: list[FaceBox]) -> None:
-        """The tracked faces of one frame of ``camera`` (an empty list: none seen)."""
-        self._add(FACE_TOPICS[camera], SCHEMA_IMAGE_ANNOTATIONS, t_ns, encode_faces(t_ns, boxes))
-
-    def write_copy(self, topic: str, schema: str, schema_encoding: str, schema_data: bytes,
-                   message_encoding: str, log_time_ns: int, data: bytes) -> None:
-        """One message of another log, its bytes as they were; a topic this writer does not
-        know keeps its schema record (name, encoding, data) and message encoding."""
-        if topic not in self._channels:
-            if schema and schema not in self._schemas:
-                self._schemas[schema] = self._writer.register_schema(schema, schema_encoding,
-                                                                     schema_data)
-            # A channel without a schema (id 0) stays without one.
-            self._channels[topic] = self._writer.register_channel(
-                topic, message_encoding, self._schemas[schema] if schema else 0)
-        self._add(topic, schema, log_time_ns, data)
-
-    def write_metadata(self, name: str, data: dict[str, str]) -> None:
-        self._writer.add_metadata(name, data)
 
     def write_utterance(self, utt: Utterance, log_time_ns: int | None = None) -> None:
         """Logged at the utterance's end by default: that is when a transcript exists."""

@@ -26,12 +26,12 @@ from pathlib import Path
 import click
 import numpy as np
 
-from mhri_replay.constants import CAMERA_TOPICS, FACE_TOPICS
+from mhri_replay.constants import CAMERA_TOPICS, FACE_TOPICS, SCHEMA_IMAGE_ANNOTATIONS
 from mhri_replay.errors import InputError
-from mhri_replay.face_format import FaceBox
-from mhri_replay.log_copy import Addition, copy_log
+from mhri_replay.face_format import FaceBox, encode_faces, faces_schema
 from mhri_replay.log_format import SessionInfo
 from mhri_replay.log_reader import SessionLog
+from mhri_replay.log_rewrite import NewMessage, rewrite_log
 
 from .face_detector import DetectorSettings, FaceDetector
 from .face_tracks import Track, TrackSettings, assign, boxes_at, link
@@ -140,11 +140,13 @@ def find_faces(log: SessionLog, settings: FaceSettings,
     return out
 
 
-def face_additions(found: Sequence[CameraFaces]) -> Iterator[Addition]:
-    """The faces messages of every frame, for ``copy_log``."""
+def face_messages(found: Sequence[CameraFaces]) -> Iterator[NewMessage]:
+    """The faces message of every frame, for ``rewrite_log``."""
+    schema = faces_schema()
     for cf in found:
         for t, boxes in cf.frames():
-            yield t, (lambda w, c=cf.camera, t=t, b=boxes: w.write_faces(c, t, b))
+            yield NewMessage(t, FACE_TOPICS[cf.camera], SCHEMA_IMAGE_ANNOTATIONS, schema,
+                             encode_faces(t, boxes), "protobuf", "protobuf")
 
 
 def describe(found: Sequence[CameraFaces]) -> dict:
@@ -175,8 +177,8 @@ def add_faces(log: SessionLog, out: Path, settings: FaceSettings,
 
     check_output(out, inputs=[log.path], where="--out")  # before minutes of work
     found = find_faces(log, settings, cameras)
-    copy_log(log, out, FACE_TOPICS.values(), face_additions(found),
-                info=with_faces_info(log.info, found, settings), where="--out")
+    rewrite_log(log, out, FACE_TOPICS.values(), face_messages(found),
+                with_faces_info(log.info, found, settings), where="--out")
     return found
 
 

@@ -301,10 +301,10 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
     if faces:
         # The faces pass reads the frames as logged: the log is written once without
         # them (beside the output, removed after), then copied with them added.
-        from mhri_replay.log_copy import copy_log
+        from mhri_replay.log_rewrite import rewrite_log
         from mhri_replay.outputs import temp_name
 
-        from .faces import face_additions, find_faces, summary, with_faces_info
+        from .faces import face_messages, find_faces, summary, with_faces_info
 
         raw = temp_name(check_output(out, inputs=src.paths, where="--out"))
         try:
@@ -312,8 +312,9 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
             log = SessionLog(raw)
             cams = [c for c in CAMERA_TOPICS if c in videos]
             result = find_faces(log, src.faces, cams)
-            copy_log(log, out, FACE_TOPICS.values(), face_additions(result),
-                        info=with_faces_info(info, result, src.faces), where="--out")
+            rewrite_log(log, out, FACE_TOPICS.values(), face_messages(result),
+                        with_faces_info(info, result, src.faces), inputs=src.paths,
+                        where="--out")
             found = summary(result)
         finally:
             raw.unlink(missing_ok=True)

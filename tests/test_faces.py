@@ -310,11 +310,11 @@ def test_session_audio_keeps_its_blocks_in_step_across_a_gap(tmp_path, make_log)
         for cam, t, jpeg in made.frames:
             w.write_image(cam, t, jpeg)
         w.write_audio(t0, ones.tobytes(), 16000)
-        w.write_audio(t0 + 600_000_000, twos.tobytes(), 16000)  # after 0.5 s of silence
+        w.write_audio(t0 + 1_100_000_000, twos.tobytes(), 16000)  # after 1 s of silence
         w.write_labels(made.utterances)
     start, data = session_wav(SessionLog(out))
     with wave.open(io.BytesIO(data)) as r:
         pcm = np.frombuffer(r.readframes(r.getnframes()), "<i2")
         assert (r.getframerate(), r.getnchannels()) == (16000, 1)
-    assert start == t0 and (pcm[:1600] == 1000).all() and not pcm[1600:9600].any()
-    assert (pcm[9600:10400] == -2000).all()
+    assert start == t0 and (pcm[:1600] == 1000).all() and not pcm[1600:17600].any()
+    assert (pcm[17600:18400] == -2000).all() and len(pcm) == 18400
