@@ -34,6 +34,7 @@ from mhri_replay.recorders.face_detector import DetectorSettings
 from mhri_replay.recorders.face_tracks import TrackSettings
 from mhri_replay.recorders.faces import FaceSettings, find_faces
 from mhri_replay.recorders.importer import ImportSources, import_session
+from mhri_replay.recorders.labelling import LabelSources
 
 from mhri_replay.log_reader import SessionLog
 
@@ -120,7 +121,8 @@ def main(seconds: float, rate: float, side: int, sweep: bool) -> None:
 
         def sources(faces: FaceSettings | None) -> ImportSources:
             return ImportSources(participants=folder / "people.csv", scene=folder / "scene.mp4",
-                                 eye=folder / "eye.mp4", transcripts=(folder / "t.vtt",),
+                                 eye=folder / "eye.mp4",
+                                 labels=LabelSources(transcripts=(folder / "t.vtt",)),
                                  faces=faces)
 
         plain, t_plain = timed(lambda: import_session(sources(None), folder / "plain.mcap"),
