@@ -24,6 +24,7 @@ from google.protobuf.message import DecodeError
 
 from .constants import (
     CAMERA_TOPICS,
+    FACE_TOPICS,
     METADATA_SESSION,
     REQUIRED_TOPICS,
     ROLE_HUMAN,
@@ -35,6 +36,7 @@ from .constants import (
     TOPIC_TRANSCRIPT,
 )
 from .errors import LogError
+from .face_format import FaceBox, decode_faces
 from .log_chunks import (
     MCAP_MAGIC,
     OP_CHANNEL,
@@ -74,12 +76,14 @@ class Frame:
 
 @dataclass
 class UtteranceWindow:
-    """One utterance with the frames of both cameras between its start and end."""
+    """One utterance with the frames of both cameras between its start and end, and the
+    tracked faces of those frames where the log has them (camera -> frame time -> faces)."""
 
     index: int
     utterance: Utterance
     annotation: Annotation | None
     frames: dict[str, list[Frame]] = field(default_factory=dict)
+    faces: dict[str, dict[int, list[FaceBox]]] = field(default_factory=dict)
 
 
 def decode_frame(msg: LogMessage, where: str | Callable[[], str]) -> Frame:
@@ -230,6 +234,20 @@ class SessionLog(LogIndex):
         for msg in self.messages(TOPIC_OF_CAMERA[c] for c in cameras):
             yield decode_frame(msg, lambda m=msg: self.where_at(m.topic, m.log_time_ns))
 
+    @property
+    def face_cameras(self) -> list[str]:
+        """The cameras whose face tracks the log holds."""
+        return [c for c, t in FACE_TOPICS.items() if t in self.topics]
+
+    def faces(self, cameras: Iterable[str] | None = None
+              ) -> Iterator[tuple[str, int, list[FaceBox]]]:
+        """(camera, frame time, tracked faces) of each frame with a faces message, in time
+        order; ``cameras``: those to read (default: all that have face tracks)."""
+        topics = {FACE_TOPICS[c]: c for c in (self.face_cameras if cameras is None else cameras)}
+        for msg in self.messages(topics):
+            yield topics[msg.topic], msg.log_time_ns, \
+                decode_faces(msg.data, self.where_at(msg.topic, msg.log_time_ns))
+
     # -- labels ----------------------------------------------------------------------------
     def labels(self) -> tuple[list[Utterance], dict[str, Annotation]]:
         """The transcript (sorted by start) and the annotations by utterance id, checked
@@ -339,7 +357,17 @@ class SessionLog(LogIndex):
                 pending.append(UtteranceWindow(nxt, u, anns.get(u.id), {c: [] for c in cameras}))
                 nxt += 1
 
-        for frame in self.frames(cameras):
+        face_of = {FACE_TOPICS[c]: c for c in cameras if FACE_TOPICS[c] in self.topics}
+        for msg in self.messages([*(TOPIC_OF_CAMERA[c] for c in cameras), *face_of]):
+            if msg.topic in face_of:  # logged after its frame, so the window is open
+                t, boxes = msg.log_time_ns, None
+                for w in pending:
+                    if w.utterance.start_ns <= t <= w.utterance.end_ns:
+                        if boxes is None:
+                            boxes = decode_faces(msg.data, self.where_at(msg.topic, t))
+                        w.faces.setdefault(face_of[msg.topic], {})[t] = boxes
+                continue
+            frame = decode_frame(msg, lambda m=msg: self.where_at(m.topic, m.log_time_ns))
             open_until(frame.t_ns)
             while pending and pending[0].utterance.end_ns < frame.t_ns:
                 yield pending.popleft()
@@ -367,5 +395,5 @@ def find_logs(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-__all__ = ["Frame", "LogMessage", "Recovery", "SessionLog", "TopicStats", "UtteranceWindow",
-           "decode_frame", "find_logs"]
+__all__ = ["Frame", "LogMessage", "Recovery", "SessionLog", "TopicStats",
+           "UtteranceWindow", "decode_frame", "find_logs"]
