@@ -51,7 +51,7 @@ def _filesystem(spec: str):
         return pafs.LocalFileSystem(), os.path.abspath(os.path.expanduser(spec))
     try:
         return pafs.FileSystem.from_uri(spec)
-    except (pafs.ArrowInvalid, pafs.ArrowNotImplementedError, OSError, ValueError) as e:
+    except (ValueError, NotImplementedError, OSError) as e:  # pyarrow.ArrowInvalid is a ValueError
         raise InputError(f"not a filesystem path pyarrow can open ({e})", spec,
                          "give a local path or a URI such as s3://bucket/folder/") from None
 

@@ -1,0 +1,144 @@
+"""The corpus runner: folder, glob and list file; one process, a local pool and a real
+local Ray cluster (2 CPUs on 127.0.0.1) give the same table row for row; a damaged log
+and a worker that dies are reported and skipped, and the rest is kept."""
+
+from __future__ import annotations
+
+import shutil
+
+import corpus_tasks
+import pyarrow.parquet as pq
+import pytest
+from conftest import write_log
+
+from mhri_replay.checkpoint import load_checkpoint
+from mhri_replay.corpus import local_log, resolve_corpus
+from mhri_replay.corpus_eval import SCHEMA, EvalTask, Tally, session_rows, tally_parquet
+from mhri_replay.errors import InputError
+from mhri_replay.runner import LOG_COLUMN, RunConfig, import_ray, run_corpus, skipped_of
+
+# Decision times differ between any two runs; everything else must be equal.
+TIMES = ("model_seconds", "total_seconds")
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    root = tmp_path_factory.mktemp("corpus")
+    logs = root / "logs"
+    logs.mkdir()
+    for k in range(3):
+        write_log(logs / f"s{k}.mcap", seconds=8, seed=k, utterance_s=1.0)
+    (logs / "s1_damaged.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x07" * 500)  # a header, then junk
+    shutil.copy(logs / "s2.mcap", logs / "s2_die.mcap")
+    return root, logs
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """One real local Ray cluster for the module: 2 CPUs, loopback only, no dashboard
+    (import_ray before any other import of ray: it keeps the cluster on 127.0.0.1)."""
+    r = import_ray(local=True)
+    r.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    r.cloudpickle.register_pickle_by_value(corpus_tasks)
+    yield r
+    r.shutdown()
+
+
+def model_path() -> str:
+    return str(load_checkpoint(None).path)
+
+
+def rows_of(path):
+    return pq.read_table(path).drop_columns(list(TIMES))
+
+
+def test_corpus_is_a_folder_a_glob_or_a_list_file(corpus, tmp_path):
+    root, logs = corpus
+    folder = resolve_corpus([str(logs)])
+    assert [p.rsplit("/", 1)[1] for p in folder] == [
+        "s0.mcap", "s1.mcap", "s1_damaged.mcap", "s2.mcap", "s2_die.mcap"]
+    assert resolve_corpus([str(logs / "s?.mcap")]) == [str(logs / f"s{k}.mcap") for k in range(3)]
+    listing = tmp_path / "day.txt"
+    listing.write_text(f"# two logs\n{logs / 's2.mcap'}\n\n../{root.name}/logs/s0.mcap  # again\n"
+                       .replace(f"../{root.name}", str(root)))
+    assert resolve_corpus([str(listing), str(logs / "s0.mcap")]) == [
+        str(logs / "s2.mcap"), str(logs / "s0.mcap")]
+    rel = logs / "rel.list"
+    rel.write_text("s0.mcap\n")
+    assert resolve_corpus([str(rel)]) == [str(logs / "s0.mcap")]
+    rel.unlink()
+    for bad in (str(tmp_path / "missing"), str(tmp_path / "*.nothing"), "nosuch://x/y"):
+        with pytest.raises(InputError):
+            resolve_corpus([bad])
+
+
+def test_a_uri_is_fetched_through_pyarrow_and_read_by_the_project_reader(corpus):
+    _, logs = corpus
+    uri = (logs / "s0.mcap").as_uri()  # file:// goes through pyarrow.fs like s3:// would
+    assert resolve_corpus([logs.as_uri()])[0] == "file://" + str(logs / "s0.mcap")
+    with local_log(uri) as path:
+        assert path != logs / "s0.mcap" and path.read_bytes() == (logs / "s0.mcap").read_bytes()
+        fetched = path
+    assert not fetched.exists()
+    lm = load_checkpoint(None)
+    with local_log(uri) as path:
+        assert session_rows(lm, path).drop(columns=list(TIMES)).equals(
+            session_rows(lm, logs / "s0.mcap").drop(columns=list(TIMES)))
+
+
+def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cluster,
+                                                                      tmp_path):
+    _, logs = corpus
+    entries = [e for e in resolve_corpus([str(logs)]) if "die" not in e]
+    task = EvalTask(model_path())
+    seen: list[tuple[str, str]] = []
+    one = run_corpus(entries, task, tmp_path / "one.parquet", RunConfig(workers=0, progress=False),
+                     on_skip=lambda e, why: seen.append((e, why)))
+    on_ray = run_corpus(entries, task, tmp_path / "ray.parquet",
+                        RunConfig(ray="local", progress=False), on_skip=lambda e, why: None)
+    assert on_ray.where.startswith("Ray at 127.0.0.1:") and "2 CPUs" in on_ray.where
+    a, b = rows_of(tmp_path / "one.parquet"), rows_of(tmp_path / "ray.parquet")
+    assert a.num_rows == one.rows == on_ray.rows > 0
+    assert a.equals(b)
+    assert a.schema.names == [LOG_COLUMN, *SCHEMA.names[:-3], "method"]
+    # the damaged log: one line naming it, skipped by both, in the table's metadata
+    assert [e for e, _ in seen] == [str(logs / "s1_damaged.mcap")]
+    assert "s1_damaged.mcap" in seen[0][1] and "\n" not in seen[0][1]
+    assert skipped_of(tmp_path / "ray.parquet") == skipped_of(tmp_path / "one.parquet") == seen
+    # the rest is kept: every other session, in corpus order, and Table I of the table
+    # equals Table I of the sessions' rows
+    assert a.column(LOG_COLUMN).unique().to_pylist() == [e for e in entries if "damaged" not in e]
+    lm = load_checkpoint(None)
+    direct = Tally()
+    for e in entries:
+        if "damaged" not in e:
+            direct.add(session_rows(lm, e))
+    assert but_times(tally_parquet(tmp_path / "ray.parquet").table()) == but_times(direct.table())
+
+
+def but_times(table: dict) -> dict:
+    return {m: {k: v for k, v in row.items() if " ms " not in k} for m, row in table.items()}
+
+
+@pytest.mark.parametrize("where", ["pool", "ray"])
+def test_a_worker_that_dies_costs_its_session_only(corpus, cluster, tmp_path, where):
+    _, logs = corpus
+    entries = resolve_corpus([str(logs)])
+    cfg = RunConfig(workers=2, progress=False) if where == "pool" else \
+        RunConfig(ray="local", progress=False)
+    seen: list[tuple[str, str]] = []
+    report = run_corpus(entries, corpus_tasks.DyingEvalTask(model_path()),
+                        tmp_path / "rows.parquet", cfg, on_skip=lambda e, w: seen.append((e, w)))
+    skipped = dict(seen)
+    assert sorted(skipped) == [str(logs / "s1_damaged.mcap"), str(logs / "s2_die.mcap")]
+    assert skipped[str(logs / "s2_die.mcap")].startswith("the worker died")
+    kept = pq.read_table(tmp_path / "rows.parquet").column(LOG_COLUMN).unique().to_pylist()
+    assert kept == [str(logs / f"s{k}.mcap") for k in range(3)]
+    assert report.done == 3 and report.skipped == seen
+
+
+def test_bad_run_settings_are_one_line_errors():
+    with pytest.raises(InputError, match="--workers"):
+        RunConfig(workers=-1)
+    with pytest.raises(InputError, match="--workers"):
+        RunConfig(workers=0, ray="local")
