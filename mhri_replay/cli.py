@@ -6,6 +6,7 @@
     mhri-replay train CORPUS --out model.pt
     mhri-replay eval CORPUS --model model.pt
     mhri-replay diff --model a.pt --model b.pt [LOGS ...]
+    mhri-replay failures CORPUS --model model.pt --save worst.rrd --top 20
 
 Subcommands are imported when used, so ``info`` does not pay for torch. A bare path
 as the first argument means ``replay``. User errors print one line and exit with 2.
@@ -34,6 +35,8 @@ COMMANDS = {
               "Train a whom-to-respond model on a corpus of logs."),
     "eval": ("mhri_replay.commands:eval_command", "Evaluate a model on logs: the paper's Table I."),
     "diff": ("mhri_replay.diff:diff_command", "Compare two models on the same logs."),
+    "failures": ("mhri_replay.failures:failures_command",
+                 "List every failure across a corpus, the confident mistakes first."),
 }
 
 

@@ -20,7 +20,9 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .corpus import resolve_corpus
 from .errors import InputError
+from .runner import RunReport, run_corpus
 
 SCHEMA = pa.schema(
     [("session", pa.string()), ("utterance_id", pa.string()), ("index", pa.int64()),
@@ -103,6 +105,10 @@ class _Counts:
     model_s: list[np.ndarray] = field(default_factory=list)
     total_s: list[np.ndarray] = field(default_factory=list)
 
+    @property
+    def n(self) -> int:
+        return self.n_mis + self.n_ali
+
 
 @dataclass
 class Tally:
@@ -135,7 +141,7 @@ class Tally:
 
         out = {}
         for name, c in self.methods.items():
-            n = c.n_mis + c.n_ali
+            n = c.n
             row: dict[str, Any] = {"AC (G != L)": pct(c.ok_mis, c.n_mis),
                                    "AC (G = L)": pct(c.ok_ali, c.n_ali),
                                    "AC": pct(c.ok_mis + c.ok_ali, n), "n (G != L)": c.n_mis,
@@ -164,4 +170,16 @@ def tally_parquet(path: str | Path, batch_rows: int = 65_536) -> Tally:
     return tally
 
 
-__all__ = ["SCHEMA", "EvalTask", "Tally", "session_rows", "tally_parquet"]
+def score_corpus(lm, corpus: list[str], out: str | Path, run) -> RunReport:
+    """Score every log of ``corpus`` (folders, globs, list files, URIs) with the loaded
+    model ``lm`` into the Parquet table ``out``, as ``run`` (a ``RunConfig``) says."""
+    entries = resolve_corpus(corpus)
+    report = run_corpus(entries, EvalTask(str(lm.path)), out, run)
+    if not report.done:
+        entry, why = report.skipped[0]
+        raise InputError(f"no log could be scored; the first said: {why}", entry,
+                         "check the logs and the model")
+    return report
+
+
+__all__ = ["SCHEMA", "EvalTask", "Tally", "score_corpus", "session_rows", "tally_parquet"]
