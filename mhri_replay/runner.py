@@ -98,7 +98,8 @@ class RunReport:
     sessions: int
     rows: int = 0
     skipped: list[tuple[str, str]] = field(default_factory=list)
-    seconds: float = 0.0
+    seconds: float = 0.0  # the whole run, the start of the workers included
+    startup_s: float = 0.0  # starting the workers (a pool, or a Ray cluster or connection)
     where: str = ""  # the workers, in words
 
     @property
@@ -108,7 +109,8 @@ class RunReport:
     def line(self) -> str:
         rate = self.sessions / self.seconds if self.seconds > 0 else float("nan")
         return (f"{self.done} of {self.sessions} sessions, {self.rows} rows in "
-                f"{self.seconds:.1f} s ({rate:.2f} sessions/s) on {self.where}"
+                f"{self.seconds:.1f} s ({rate:.2f} sessions/s; {self.startup_s:.1f} s to "
+                f"start the workers) on {self.where}"
                 + (f"; {len(self.skipped)} skipped" if self.skipped else ""))
 
 
@@ -283,7 +285,7 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
     say = on_skip or (lambda entry, why: bar.write(f"skipped {entry}: {why}", file=sys.stderr))
     t0 = time.perf_counter()
     backend = _backend(task, cfg)
-    report.where = backend.where
+    report.where, report.startup_s = backend.where, time.perf_counter() - t0
     window = WINDOW_PER_WORKER * max(1, getattr(backend, "cpus", cfg.n_workers))
     ok = False
     try:
