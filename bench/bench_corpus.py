@@ -25,6 +25,7 @@ machine the scaling shows the cores we got, not only the code.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -79,10 +80,8 @@ class TreeSampler(threading.Thread):
                 return
             tree = own
             for k in kids:
-                try:
+                with contextlib.suppress(psutil.NoSuchProcess):
                     tree += k.memory_info().rss
-                except psutil.NoSuchProcess:
-                    pass
             self.own_mb = max(self.own_mb, own / 2**20)
             self.tree_mb = max(self.tree_mb, tree / 2**20)
             self.processes = max(self.processes, 1 + len(kids))

@@ -20,13 +20,14 @@ from .checkpoint import load_checkpoint, save_checkpoint
 from .crossval import VARIANT_LABELS, VARIANTS, cross_validate
 from .dataset import corpus_fingerprint
 from .errors import ConfigError, InputError
-from .evaluate import AVERAGING, evaluate_logs
+from .evaluate import AVERAGING
 from .features import HFFrozenVideo, TextEncoder
 from .features import text_encoder as make_text_encoder
 from .features import video_encoder as make_video_encoder
 from .inputs import FrameConfig
 from .losses import LossConfig
 from .model import ModelConfig
+from .runner import RunConfig, run_options
 from .train import TrainConfig, fit, load_corpus, reference_map
 
 TRAIN_HELP = """Train a whom-to-respond model on a corpus, with cross-validation grouped by session.
@@ -48,6 +49,15 @@ EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
 \b
     mhri-replay eval corpus/ --model model.pt
     mhri-replay eval sample_logs/ --json table.json --predictions preds.csv
+    mhri-replay eval 'fleet/*/*.mcap' day.txt --workers 2 --predictions rows.parquet
+    mhri-replay eval s3://bucket/day/ --ray                 a local Ray cluster
+    mhri-replay eval s3://bucket/day/ --ray=ray://head:10001
+
+The corpus is folders, globs, list files (.txt: one log a line) and logs, local or as
+URIs pyarrow understands (s3://...). One session a task on a local process pool (one
+worker a CPU unless --workers says) or on Ray; the per-utterance rows stream into one
+Parquet table. A damaged log, or a worker that dies, is reported in one line and
+skipped; the rest is scored.
 
 A scored utterance is a human utterance with an annotation. AC (G != L) is the
 response accuracy on misaligned ones (Look w/o Speak, Speak w/o Look), AC (G = L) on
@@ -188,18 +198,55 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     return 0
 
 
+PREDICTION_SUFFIXES = (".parquet", ".csv")
+
+
+def write_predictions_csv(rows: Path, out: str) -> None:
+    """The runner's Parquet table as CSV, a batch at a time (as ``write_outputs`` writes it)."""
+    import pyarrow.parquet as pq
+
+    from .corpus_eval import BATCH_ROWS
+    from .outputs import atomic_open
+
+    with atomic_open(out, "w", where="--predictions", newline="") as f:
+        for k, batch in enumerate(pq.ParquetFile(rows).iter_batches(BATCH_ROWS)):
+            batch.to_pandas().to_csv(f, header=k == 0, index=False)
+
+
 @click.command("eval", help=EVAL_HELP)
-@click.argument("corpus", nargs=-1, required=True, type=click.Path())
+@click.argument("corpus", nargs=-1, required=True)
 @click.option("--model", "model_path", type=click.Path(dir_okay=False),
               help="Model file (.pt); the shipped default model when left out.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the table.")
 @click.option("--predictions", type=click.Path(dir_okay=False),
               help="Write per-utterance predictions (.csv or .parquet).")
-def eval_command(corpus, model_path, json_path, predictions) -> int:
+@run_options
+def eval_command(corpus, model_path, json_path, predictions, run: RunConfig) -> int:
+    import tempfile
+
+    from .corpus_eval import score_corpus
+    from .outputs import check_output, write_text
+
+    if predictions and not predictions.endswith(PREDICTION_SUFFIXES):
+        raise InputError(f"unknown predictions format: {predictions}", "--predictions",
+                         "end the file name in .csv or .parquet")
+    for target, where in ((json_path, "--json"), (predictions, "--predictions")):
+        if target:
+            check_output(target, where=where)
     lm = load_checkpoint(model_path)
-    df, table = evaluate_logs(lm, list(corpus))
-    print_table(table, f"model {lm.name} on {table['logs']} logs")
-    write_outputs(table, df, json_path, predictions)
+    with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
+        direct = predictions is not None and predictions.endswith(".parquet")
+        rows = Path(predictions) if direct else Path(tmp) / "rows.parquet"
+        report, table = score_corpus(lm, list(corpus), rows, run)
+        click.echo(report.line(), err=True)
+        print_table(table, f"model {lm.name} on {table['logs']} logs")
+        if json_path:
+            write_text(json_path, json.dumps(table, indent=2), where="--json")
+            click.echo(f"wrote {json_path}")
+        if predictions and not direct:
+            write_predictions_csv(rows, predictions)
+        if predictions:
+            click.echo(f"wrote {predictions}")
     return 0
 
 

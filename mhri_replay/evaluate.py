@@ -12,8 +12,10 @@ utterance x participant) of the scene recognition, and the median time a decisio
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from .baselines import gaze_rule
@@ -59,32 +61,71 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
     return pd.DataFrame(rows)
 
 
-def listener_f1(true: pd.Series, pred: pd.Series) -> float:
-    tp = fp = fn = 0
-    for t, p in zip(true, pred, strict=True):
-        ts, ps = set(filter(None, t.split("+"))), set(filter(None, p.split("+")))
-        tp, fp, fn = tp + len(ts & ps), fp + len(ps - ts), fn + len(ts - ps)
-    return 100.0 * 2 * tp / max(2 * tp + fp + fn, 1)
+@dataclass
+class TableOne:
+    """Table I of one method, summed over batches of its scored rows (``add``), so a
+    corpus's rows need not be held at once; what grows is one float a row for the
+    medians of the decision times."""
+
+    n_mis: int = 0
+    ok_mis: int = 0
+    n_ali: int = 0
+    ok_ali: int = 0
+    scene_rows: int = 0  # rows with the scene recognition (a baseline's have none)
+    speaker_ok: int = 0
+    tp: int = 0  # listeners, over utterance x participant
+    fp: int = 0
+    fn: int = 0
+    seconds: dict[str, list[np.ndarray]] = field(
+        default_factory=lambda: {"model_seconds": [], "total_seconds": []})
+
+    @property
+    def n(self) -> int:
+        return self.n_mis + self.n_ali
+
+    def add(self, df: pd.DataFrame) -> TableOne:
+        aligned, correct = df["aligned"].astype(bool), df["correct"].astype(bool)
+        self.n_mis += int((~aligned).sum())
+        self.ok_mis += int((correct & ~aligned).sum())
+        self.n_ali += int(aligned.sum())
+        self.ok_ali += int((correct & aligned).sum())
+        if "speaker_pred" in df and df["speaker_pred"].notna().all():
+            self.scene_rows += len(df)
+            self.speaker_ok += int(df["speaker_correct"].astype(bool).sum())
+            for t, p in zip(df["listeners_true"], df["listeners_pred"], strict=True):
+                ts, ps = set(filter(None, t.split("+"))), set(filter(None, p.split("+")))
+                self.tp += len(ts & ps)
+                self.fp += len(ps - ts)
+                self.fn += len(ts - ps)
+        for col, parts in self.seconds.items():
+            parts.append(df[col].to_numpy(np.float64) if col in df else
+                         np.full(len(df), np.nan))
+        return self
+
+    def row(self) -> dict[str, Any]:
+        """The columns (in %), plus scene recognition and the median time a decision
+        where every row carries them."""
+        def pct(k: int, n: int) -> float | None:
+            return 100.0 * (k / n) if n else None
+
+        out: dict[str, Any] = {"AC (G != L)": pct(self.ok_mis, self.n_mis),
+                               "AC (G = L)": pct(self.ok_ali, self.n_ali),
+                               "AC": pct(self.ok_mis + self.ok_ali, self.n),
+                               "n (G != L)": self.n_mis, "n (G = L)": self.n_ali, "n": self.n}
+        if self.scene_rows == self.n:
+            out["speaker accuracy"] = pct(self.speaker_ok, self.n)
+            out["listener F1"] = 100.0 * 2 * self.tp / max(2 * self.tp + self.fp + self.fn, 1)
+        for col, label in (("model_seconds", "model ms (median)"),
+                           ("total_seconds", "total ms (median)")):
+            values = np.concatenate(self.seconds[col]) if self.seconds[col] else np.zeros(0)
+            if not np.isnan(values).any():
+                out[label] = float(1e3 * np.median(values)) if len(values) else None
+        return out
 
 
 def table_one(df: pd.DataFrame) -> dict[str, Any]:
-    """The paper's Table I columns for scored rows with ``correct`` (in %), plus scene
-    recognition and the median time a decision where the rows carry them."""
-    def pct(x: pd.Series) -> float | None:
-        return float(100.0 * x.mean()) if len(x) else None
-
-    mis, ali = df[~df["aligned"]], df[df["aligned"]]
-    out: dict[str, Any] = {"AC (G != L)": pct(mis["correct"]), "AC (G = L)": pct(ali["correct"]),
-                           "AC": pct(df["correct"]), "n (G != L)": len(mis),
-                           "n (G = L)": len(ali), "n": len(df)}
-    if "speaker_pred" in df and df["speaker_pred"].notna().all():
-        out["speaker accuracy"] = pct(df["speaker_correct"].astype(bool))
-        out["listener F1"] = listener_f1(df["listeners_true"], df["listeners_pred"])
-    if "model_seconds" in df and df["model_seconds"].notna().all():
-        out["model ms (median)"] = float(1e3 * df["model_seconds"].median())
-    if "total_seconds" in df and df["total_seconds"].notna().all():
-        out["total ms (median)"] = float(1e3 * df["total_seconds"].median())
-    return out
+    """The paper's Table I columns for scored rows of one method (see ``TableOne``)."""
+    return TableOne().add(df).row()
 
 
 def baseline_rows(df: pd.DataFrame, pred_col: str | None, majority: pd.Series | None,
@@ -114,26 +155,33 @@ def tables(df: pd.DataFrame) -> dict[str, Any]:
             "methods": {m: table_one(g) for m, g in df.groupby("method", sort=False)}}
 
 
-def evaluate_logs(lm: LoadedModel, paths: list[str]) -> tuple[pd.DataFrame, dict[str, Any]]:
-    from tqdm import tqdm
+def session_rows(lm: LoadedModel, log: SessionLog) -> pd.DataFrame:
+    """One log's scored rows: the model's, then the gaze rule's and the majority class's,
+    with the probability the model gave its own decision and the annotated one."""
+    lm.check_fits(log.info, log.where)
+    if not log.has_annotations:
+        raise InputError("the log has no annotations to score against", log.where,
+                         "evaluate on annotated logs; replay shows unannotated ones")
+    preds = list(predict_log(lm, log))
+    df = score_session(log, preds)
+    if df.empty:
+        return df
+    probs = {p.utterance_id: p.response_probs for p in preds}
+    for col, of in (("response_p", "response_pred"), ("response_true_p", "response_true")):
+        df[col] = [probs[u].get(r, np.nan) for u, r in zip(df.utterance_id, df[of], strict=True)]
+    majority = class_name(lm.classes[lm.priors.majority_class()], slot_ids(log.info))
+    return with_baselines(df.assign(method=lm.name), {df["session"].iloc[0]: majority})
 
-    frames, majority_of = [], {}
+
+def evaluate_logs(lm: LoadedModel, paths: list[str]) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Table I of ``lm`` on the logs of ``paths`` in this process, with its rows (each
+    log's, in turn); ``corpus_eval`` runs the same on workers."""
     logs = find_logs(paths)
     if not logs:
         raise InputError("no session logs given", " ".join(paths))
-    opened = [SessionLog(p) for p in logs]
-    for log in opened:  # refuse misfits before any work
-        lm.check_fits(log.info, log.where)
-        if not log.has_annotations:
-            raise InputError("the log has no annotations to score against", log.where,
-                             "evaluate on annotated logs; replay shows unannotated ones")
-    for log in tqdm(opened, desc="eval", unit="log", leave=False):
-        df = score_session(log, list(predict_log(lm, log))).assign(method=lm.name)
-        majority_of[df["session"].iloc[0] if len(df) else ""] = class_name(
-            lm.classes[lm.priors.majority_class()], slot_ids(log.info))
-        frames.append(df)
-    df = with_baselines(pd.concat(frames, ignore_index=True), majority_of)
+    df = pd.concat([session_rows(lm, SessionLog(p)) for p in logs], ignore_index=True)
     return df, {**tables(df), "model": str(lm.path), "logs": len(logs)}
 
 
-__all__ = ["evaluate_logs", "score_session", "table_one", "tables", "with_baselines"]
+__all__ = ["TableOne", "evaluate_logs", "score_session", "session_rows", "table_one",
+           "tables", "with_baselines"]

@@ -27,9 +27,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from .constants import GAZE_CATEGORY_NAMES
 from .errors import InputError
 from .runner import LOG_COLUMN, RunConfig, run_options
+from .vocabulary import GAZE_CATEGORY_NAMES, failure_kind
 
 COLUMNS = ("rank", LOG_COLUMN, "session", "utterance_id", "index", "start_s", "end_s", "text",
            "kind", "gaze_category", "response_true", "response_pred", "response_p",
@@ -41,8 +41,6 @@ def rank_failures(rows: str | Path, method: str) -> pa.Table:
     """The wrong response decisions of ``method`` in a runner's table, ranked (see the
     module docstring), with their ``rank`` (1 = worst) and ``kind``. Only the failures
     are read into memory."""
-    from .replay import failure_kind
-
     read = [c for c in COLUMNS if c not in ("rank", "kind")]
     t = pq.read_table(rows, columns=read,
                       filters=(pc.field("method") == method) & (pc.field("correct") == False))  # noqa: E712
@@ -104,7 +102,7 @@ def save_worst(lm, worst: pa.Table, out: Path) -> Path:
 @run_options
 def failures_command(corpus, model_path, out, top, save, run: RunConfig) -> int:
     from .checkpoint import load_checkpoint
-    from .corpus_eval import score_corpus, tally_parquet
+    from .corpus_eval import score_corpus
     from .outputs import atomic_path, check_output
 
     if not 1 <= top <= MAX_TOP:
@@ -122,9 +120,9 @@ def failures_command(corpus, model_path, out, top, save, run: RunConfig) -> int:
     lm = load_checkpoint(model_path)
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         rows = Path(tmp) / "rows.parquet"
-        report = score_corpus(lm, list(corpus), rows, run)
+        report, table = score_corpus(lm, list(corpus), rows, run)
         ranked = rank_failures(rows, lm.name)
-        n_scored = tally_parquet(rows).methods[lm.name].n
+    n_scored = table["methods"][lm.name]["n"]
     click.echo(report.line(), err=True)
     click.echo(f"{ranked.num_rows} failures of model {lm.name} in {n_scored} scored utterances "
                f"of {report.done} sessions; the {min(top, ranked.num_rows)} most confident:")

@@ -280,8 +280,9 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
 
     schema = task.schema.insert(0, pa.field(LOG_COLUMN, pa.string()))
     report = RunReport(len(entries))
-    bar = tqdm(total=len(entries), unit=" sessions", desc="sessions", disable=not cfg.progress,
-               file=sys.stderr, smoothing=0.1)
+    # disable=None: no bar when stderr is not a terminal (a log file, CI)
+    bar = tqdm(total=len(entries), unit=" sessions", desc="sessions",
+               disable=None if cfg.progress else True, file=sys.stderr, smoothing=0.1)
     say = on_skip or (lambda entry, why: bar.write(f"skipped {entry}: {why}", file=sys.stderr))
     t0 = time.perf_counter()
     backend = _backend(task, cfg)
@@ -342,7 +343,7 @@ def run_options(command: Callable) -> Callable:
                        "(ray://head:10001, auto), a running one. Put it last, or write "
                        "--ray=ADDRESS. Needs the ray extra.")
     @click.option("--progress/--no-progress", default=True, show_default=True,
-                  help="A progress bar with sessions/s on stderr.")
+                  help="A progress bar with sessions/s on stderr (when it is a terminal).")
     @functools.wraps(command)
     def wrapped(*args, workers, ray_address, progress, **kwargs):
         return command(*args, run=RunConfig(workers, ray_address, progress), **kwargs)

@@ -13,8 +13,10 @@ from conftest import write_log
 
 from mhri_replay.checkpoint import load_checkpoint
 from mhri_replay.corpus import local_log, resolve_corpus
-from mhri_replay.corpus_eval import SCHEMA, EvalTask, Tally, session_rows, tally_parquet
+from mhri_replay.corpus_eval import SCHEMA, EvalTask, tally_parquet
 from mhri_replay.errors import InputError
+from mhri_replay.evaluate import TableOne, session_rows
+from mhri_replay.log_reader import SessionLog
 from mhri_replay.runner import LOG_COLUMN, RunConfig, import_ray, run_corpus, skipped_of
 
 # Decision times differ between any two runs; everything else must be equal.
@@ -82,8 +84,8 @@ def test_a_uri_is_fetched_through_pyarrow_and_read_by_the_project_reader(corpus)
     assert not fetched.exists()
     lm = load_checkpoint(None)
     with local_log(uri) as path:
-        assert session_rows(lm, path).drop(columns=list(TIMES)).equals(
-            session_rows(lm, logs / "s0.mcap").drop(columns=list(TIMES)))
+        assert session_rows(lm, SessionLog(path)).drop(columns=list(TIMES)).equals(
+            session_rows(lm, SessionLog(logs / "s0.mcap")).drop(columns=list(TIMES)))
 
 
 def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cluster,
@@ -109,15 +111,16 @@ def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cl
     # equals Table I of the sessions' rows
     assert a.column(LOG_COLUMN).unique().to_pylist() == [e for e in entries if "damaged" not in e]
     lm = load_checkpoint(None)
-    direct = Tally()
+    direct: dict[str, TableOne] = {}
     for e in entries:
         if "damaged" not in e:
-            direct.add(session_rows(lm, e))
-    assert but_times(tally_parquet(tmp_path / "ray.parquet").table()) == but_times(direct.table())
+            for m, g in session_rows(lm, SessionLog(e)).groupby("method", sort=False):
+                direct.setdefault(m, TableOne()).add(g)
+    assert but_times(tally_parquet(tmp_path / "ray.parquet")) == but_times(direct)
 
 
-def but_times(table: dict) -> dict:
-    return {m: {k: v for k, v in row.items() if " ms " not in k} for m, row in table.items()}
+def but_times(tally: dict[str, TableOne]) -> dict:
+    return {m: {k: v for k, v in t.row().items() if " ms " not in k} for m, t in tally.items()}
 
 
 @pytest.mark.parametrize("where", ["pool", "ray"])

@@ -12,8 +12,9 @@ from test_replay import read_rrd
 from mhri_replay.checkpoint import load_checkpoint
 from mhri_replay.cli import main
 from mhri_replay.constants import ENTITY_FAILURES
-from mhri_replay.corpus_eval import session_rows
-from mhri_replay.replay import failure_kind
+from mhri_replay.evaluate import session_rows
+from mhri_replay.log_reader import SessionLog
+from mhri_replay.vocabulary import failure_kind
 
 TOP = 3
 
@@ -37,7 +38,7 @@ def test_every_failure_is_listed_the_confident_first(mined):
     lm = load_checkpoint(None)
     wrong = set()
     for k in range(3):
-        df = session_rows(lm, root / "logs" / f"s{k}.mcap")
+        df = session_rows(lm, SessionLog(root / "logs" / f"s{k}.mcap"))
         df = df[(df.method == lm.name) & ~df.correct]
         wrong |= set(zip(df.session, df.utterance_id, strict=True))
     assert wrong and set(zip(ranked.session, ranked.utterance_id, strict=True)) == wrong
