@@ -145,3 +145,36 @@ def test_bad_run_settings_are_one_line_errors():
         RunConfig(workers=-1)
     with pytest.raises(InputError, match="--workers"):
         RunConfig(workers=0, ray="local")
+
+
+def test_eval_command_on_a_corpus_with_a_damaged_log(corpus, cluster, tmp_path, capsys):
+    import json
+
+    from mhri_replay.cli import main
+    from mhri_replay.evaluate import evaluate_logs
+
+    _, logs = corpus
+    listing = tmp_path / "corpus.txt"  # every log but the one that kills its worker
+    listing.write_text("".join(f"{logs / n}.mcap\n" for n in ("s0", "s1", "s1_damaged", "s2")))
+    outs = {}
+    for name, opts in (("one", ["--workers", "0"]), ("ray", ["--ray"])):
+        rc = main(["eval", str(listing), "--json", str(tmp_path / f"{name}.json"), "--predictions",
+                   str(tmp_path / f"{name}.parquet"), *opts])
+        assert rc == 0
+        err = capsys.readouterr().err
+        skipped = [line for line in err.splitlines() if line.startswith("skipped ")]
+        assert len(skipped) == 1 and "s1_damaged.mcap" in skipped[0]
+        outs[name] = json.loads((tmp_path / f"{name}.json").read_text())
+    assert rows_of(tmp_path / "one.parquet").equals(rows_of(tmp_path / "ray.parquet"))
+    good = [str(logs / f"s{k}.mcap") for k in range(3)]
+    _, direct = evaluate_logs(load_checkpoint(None), good)
+    for table in outs.values():
+        assert table["logs"] == 3 and [s[0] for s in table["skipped"]] == [
+            str(logs / "s1_damaged.mcap")]
+        for method, row in direct["methods"].items():
+            assert {k: v for k, v in table["methods"][method].items() if " ms " not in k} == \
+                {k: v for k, v in row.items() if " ms " not in k}
+    assert main(["eval", str(listing), "--predictions", str(tmp_path / "rows.csv"), "--workers", "0"]) == 0
+    import pandas as pd
+
+    assert len(pd.read_csv(tmp_path / "rows.csv")) == rows_of(tmp_path / "one.parquet").num_rows
