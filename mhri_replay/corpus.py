@@ -3,8 +3,9 @@
 A corpus is given as any mix of
 
 - a folder: the ``.mcap`` files directly inside it, sorted;
-- a glob: ``corpus/day-*/*.mcap`` (``**`` recurses on local disks; on a remote
-  filesystem only the last part of the path may hold wildcards);
+- a glob: ``corpus/day-*/*.mcap`` (``**`` recurses on local disks; in a URI only the
+  last part of the path may hold wildcards, ``*`` and ``[...]``: a ``?`` there starts
+  the URI's query);
 - a list file (``.txt`` or ``.list``): one log a line, ``#`` starts a comment, a
   relative entry is relative to the list file's folder;
 - a single ``.mcap`` file.
@@ -21,11 +22,12 @@ from __future__ import annotations
 import fnmatch
 import glob
 import os
+import posixpath
 import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 from .errors import InputError, LogError
 
@@ -86,7 +88,7 @@ def _read_list(fs, path: str, spec: str) -> list[str]:
     except UnicodeDecodeError:
         raise InputError("list file is not UTF-8 text", spec,
                          "a list file names one log a line") from None
-    base = PurePosixPath(path).parent if is_uri(spec) else Path(path).parent
+    base = posixpath.dirname(path) if is_uri(spec) else os.path.dirname(path)
     out = []
     for line in text.splitlines():
         entry = line.split("#", 1)[0].strip()
@@ -95,26 +97,39 @@ def _read_list(fs, path: str, spec: str) -> list[str]:
         if is_uri(entry) or os.path.isabs(entry):
             out.append(entry)
         else:
-            out.append(_uri(spec, str(base / entry)))
+            join = posixpath if is_uri(spec) else os.path
+            out.append(_uri(spec, join.normpath(join.join(base, entry))))
     return out
+
+
+def _glob_uri(spec: str) -> list[str]:
+    """The files a URI with wildcards in its last part names (a ``?`` in a URI starts its
+    query, so the wildcards there are ``*`` and ``[...]``)."""
+    scheme, rest = spec.split("://", 1)
+    path, _, query = rest.partition("?")
+    parent, pattern = path.rsplit("/", 1) if "/" in path else ("", path)
+    if GLOB_CHARS & set(parent):
+        raise InputError("a remote glob may have wildcards in its last part only", spec,
+                         "list the folders, or give a list file")
+    fs, folder = _filesystem(f"{scheme}://{parent}/" + (f"?{query}" if query else ""))
+    return [_uri(spec, p) for p in _list_dir(fs, folder, pattern)]
 
 
 def _expand(spec: str) -> list[str]:
     import pyarrow.fs as pafs
 
-    fs, path = _filesystem(spec)
-    if GLOB_CHARS & set(path):
-        if not is_uri(spec):
-            found = sorted(p for p in glob.glob(path, recursive=True) if os.path.isfile(p))
-        else:
-            parent, pattern = path.rsplit("/", 1) if "/" in path else ("", path)
-            if GLOB_CHARS & set(parent):
-                raise InputError("a remote glob may have wildcards in its last part only",
-                                 spec, "list the folders, or give a list file")
-            found = [_uri(spec, p) for p in _list_dir(fs, parent, pattern)]
+    if is_uri(spec) and GLOB_CHARS & set(spec.split("://", 1)[1].partition("?")[0]):
+        found = _glob_uri(spec)
+    elif not is_uri(spec) and GLOB_CHARS & set(spec):
+        found = sorted(p for p in glob.glob(os.path.abspath(os.path.expanduser(spec)),
+                                            recursive=True) if os.path.isfile(p))
+    else:
+        found = None
+    if found is not None:
         if not found:
             raise InputError("the glob matches no files", spec, "check the pattern")
         return found
+    fs, path = _filesystem(spec)
     info = fs.get_file_info(path)
     if info.type == pafs.FileType.Directory:
         found = [_uri(spec, p) for p in _list_dir(fs, path)]
@@ -132,8 +147,13 @@ def resolve_corpus(specs: Sequence[str]) -> list[str]:
     """The logs a corpus names, in the order given (see the module docstring); an entry
     named twice is kept once, where it first appears."""
     seen: dict[str, None] = {}
-    for spec in specs:
-        for entry in _expand(str(spec)):
+    for spec in map(str, specs):
+        try:
+            entries = _expand(spec)
+        except OSError as e:  # a store that cannot be listed or read: network, credentials
+            raise InputError(f"cannot read the corpus ({' '.join(str(e).split())})", spec,
+                             "check the path, and for a store its URI and credentials") from None
+        for entry in entries:
             seen.setdefault(entry, None)
     if not seen:
         raise InputError("no session logs given", " ".join(map(str, specs)))
