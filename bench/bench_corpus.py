@@ -129,13 +129,13 @@ def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...]) ->
         raise SystemExit(f"{logs}: no .mcap files")
     names = list(only) or list(CONFIGS)
     load0 = os.getloadavg()
-    with tempfile.TemporaryDirectory(prefix="bench-corpus-", dir=logs.parent) as tmp:
+    with tempfile.TemporaryDirectory(prefix="bench-corpus-", dir=logs) as tmp:
         corpus = make_corpus(sources, sessions, Path(tmp) / "corpus")
         results = {n: run_eval(corpus, model, CONFIGS[n], Path(tmp) / f"{n}.parquet")
                    for n in names}
     load1 = os.getloadavg()
-    print(f"eval of {sessions} sessions ({len(sources)} distinct simulated logs of {logs}, "
-          f"hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; load average "
+    print(f"eval of {sessions} sessions ({min(sessions, len(sources))} distinct simulated logs "
+          f"of {logs}, hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; load average "
           f"{load0[0]:.2f} before, {load1[0]:.2f} after (1 min)")
     print(f"{'':8s}{'wall s':>9s}{'start s':>9s}{'sessions/s':>12s}{'rows':>9s}"
           f"{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}")

@@ -8,6 +8,8 @@ Table I (``evaluate.TableOne``), so the rows of a corpus are never held at once.
 
 from __future__ import annotations
 
+import hashlib
+import tempfile
 from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,19 +44,29 @@ BATCH_ROWS = 65_536
 
 @dataclass(frozen=True)
 class EvalTask:
-    """Score one log with the checkpoint at ``model_path`` and the two baselines."""
+    """Score one log with a checkpoint and the two baselines. The checkpoint travels as
+    its bytes, so the workers of a cluster need no copy of the file."""
 
-    model_path: str
+    name: str  # the model's name, its file's stem
+    checkpoint: bytes = field(repr=False)
+    digest: str = ""  # sha256 of ``checkpoint``: what the workers' prepared model is keyed by
     schema: pa.Schema = field(default=SCHEMA, compare=False, repr=False)
 
+    @classmethod
+    def of(cls, path: str | Path) -> EvalTask:
+        data = Path(path).read_bytes()
+        return cls(Path(path).stem, data, hashlib.sha256(data).hexdigest())
+
     def key(self) -> Hashable:
-        st = Path(self.model_path).stat()
-        return ("eval", self.model_path, st.st_size, st.st_mtime_ns)
+        return ("eval", self.digest)
 
     def prepare(self) -> Any:
         from .checkpoint import load_checkpoint
 
-        return load_checkpoint(self.model_path)  # predict_log streams on one torch thread
+        with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
+            path = Path(tmp) / f"{self.name}.pt"  # the stem is the model's name
+            path.write_bytes(self.checkpoint)
+            return load_checkpoint(path)  # predict_log streams on one torch thread
 
     def rows(self, lm, path: Path) -> pa.Table:
         from .evaluate import session_rows
@@ -84,7 +96,7 @@ def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig
     single = len(entries) == 1
     if single:
         run = RunConfig(workers=0, progress=run.progress)
-    report = run_corpus(entries, EvalTask(str(lm.path)), out, run,
+    report = run_corpus(entries, EvalTask.of(lm.path), out, run,
                         on_skip=(lambda entry, why: None) if single else None)
     if not report.done:
         why = report.skipped[0][1]

@@ -52,8 +52,9 @@ RAY_HINT = "install the Ray extra: pip install 'mhri-replay[ray]'"
 
 
 class SessionTask(Protocol):
-    """One session's rows. Instances are pickled to the workers: keep them small (a model
-    path, not a model)."""
+    """One session's rows. Instances are pickled to the workers (once a pool worker; Ray
+    keeps one copy in its object store): what they hold must reach every node, so a
+    model travels as its file's bytes, not as a path on this machine."""
 
     schema: pa.Schema  # of ``rows``' tables; the runner adds the ``log`` column in front
 
@@ -82,6 +83,9 @@ class RunConfig:
         if self.workers is not None and not 0 <= self.workers <= MAX_WORKERS:
             raise InputError(f"{self.workers} workers (0 to {MAX_WORKERS})", "--workers",
                              "give the number of processes, or leave it out for one a CPU")
+        if self.ray not in (None, "local") and os.path.exists(self.ray):
+            raise InputError(f"'{self.ray}' is a path, not a Ray address", "--ray",
+                             "put --ray after the corpus, or write --ray=ADDRESS")
         if self.ray is not None and self.workers == 0:
             raise InputError("--workers 0 runs in this process, not on Ray", "--workers",
                              "leave --workers out or give the CPUs of the local cluster")
@@ -116,6 +120,15 @@ class RunReport:
 
 # -- in a worker ------------------------------------------------------------------------
 _PREPARED: dict[Hashable, Any] = {}  # this process's prepared task, at most one
+_TASK: list[SessionTask] = []  # a pool worker's task, given once when it starts
+
+
+def _install(task: SessionTask) -> None:
+    _TASK[:] = [task]
+
+
+def _run_installed(entry: str) -> pa.Table | str:
+    return run_session(_TASK[0], entry)
 
 
 def run_session(task: SessionTask, entry: str) -> pa.Table | str:
@@ -170,11 +183,13 @@ class _Pool(_InProcess):
         # the task's module is imported once in the server, not in every worker.
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload([__name__, type(task).__module__])
-        self.pool = ProcessPool(max_workers=workers, context=ctx)
+        # The task goes to each worker once (it may hold a model), then only the paths.
+        self.pool = ProcessPool(max_workers=workers, initializer=_install, initargs=(task,),
+                                context=ctx)
         self.where = f"a pool of {workers} local process{'es' if workers > 1 else ''}"
 
     def submit(self, entry: str) -> cf.Future:
-        return self.pool.schedule(run_session, (self.task, entry))
+        return self.pool.schedule(_run_installed, (entry,))
 
     def wait(self, handles) -> list:
         return list(cf.wait(handles, return_when=cf.FIRST_COMPLETED).done)

@@ -92,7 +92,7 @@ def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cl
                                                                       tmp_path):
     _, logs = corpus
     entries = [e for e in resolve_corpus([str(logs)]) if "die" not in e]
-    task = EvalTask(model_path())
+    task = EvalTask.of(model_path())
     seen: list[tuple[str, str]] = []
     one = run_corpus(entries, task, tmp_path / "one.parquet", RunConfig(workers=0, progress=False),
                      on_skip=lambda e, why: seen.append((e, why)))
@@ -130,7 +130,7 @@ def test_a_worker_that_dies_costs_its_session_only(corpus, cluster, tmp_path, wh
     cfg = RunConfig(workers=2, progress=False) if where == "pool" else \
         RunConfig(ray="local", progress=False)
     seen: list[tuple[str, str]] = []
-    report = run_corpus(entries, corpus_tasks.DyingEvalTask(model_path()),
+    report = run_corpus(entries, corpus_tasks.DyingEvalTask.of(model_path()),
                         tmp_path / "rows.parquet", cfg, on_skip=lambda e, w: seen.append((e, w)))
     skipped = dict(seen)
     assert sorted(skipped) == [str(logs / "s1_damaged.mcap"), str(logs / "s2_die.mcap")]
@@ -178,3 +178,20 @@ def test_eval_command_on_a_corpus_with_a_damaged_log(corpus, cluster, tmp_path, 
     import pandas as pd
 
     assert len(pd.read_csv(tmp_path / "rows.csv")) == rows_of(tmp_path / "one.parquet").num_rows
+
+
+def test_without_ray_the_hint_names_the_extra(corpus, tmp_path, monkeypatch):
+    import sys
+
+    _, logs = corpus
+    monkeypatch.setitem(sys.modules, "ray", None)  # what an install without the extra sees
+    with pytest.raises(InputError, match=r"pip install 'mhri-replay\[ray\]'"):
+        run_corpus(resolve_corpus([str(logs)]), EvalTask.of(model_path()),
+                   tmp_path / "rows.parquet", RunConfig(ray="local", progress=False))
+    assert not (tmp_path / "rows.parquet").exists()
+
+
+def test_a_corpus_path_after_ray_is_not_taken_for_an_address(corpus):
+    _, logs = corpus
+    with pytest.raises(InputError, match="--ray=ADDRESS"):
+        RunConfig(ray=str(logs))
