@@ -17,7 +17,7 @@ stops), in a fresh process whose process tree (the workers, the forkserver, Ray'
 raylet and workers) is sampled with psutil every 0.2 s. Figures: the command's wall
 time; the runner's sessions/s after its workers are up (and the time to start them);
 the scaling of 2 workers over 1 and Ray's overhead over the pool of 2, both measured
-in the same run; peak RSS of the command's own process (what must stay flat in the
+in the same run; the size of the Parquet table; peak RSS of the command's own process (what must stay flat in the
 corpus size) and of the whole tree (RSS counts pages shared between processes once
 a process). The machine's load average is printed before and after: on a shared
 machine the scaling shows the cores we got, not only the code.
@@ -112,7 +112,7 @@ def run_eval(corpus: Path, model: str | None, extra: list[str], out: Path) -> di
     return {"wall": wall, "sessions": int(sessions), "done": int(done), "rows": int(rows),
             "startup": float(startup), "work": work, "rate": int(sessions) / work,
             "own_mb": sampler.own_mb, "tree_mb": sampler.tree_mb,
-            "processes": sampler.processes}
+            "processes": sampler.processes, "table_mb": out.stat().st_size / 2**20}
 
 
 @click.command()
@@ -138,10 +138,10 @@ def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...]) ->
           f"of {logs}, hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; load average "
           f"{load0[0]:.2f} before, {load1[0]:.2f} after (1 min)")
     print(f"{'':8s}{'wall s':>9s}{'start s':>9s}{'sessions/s':>12s}{'rows':>9s}"
-          f"{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}")
+          f"{'table MB':>10s}{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}")
     for n, r in results.items():
         print(f"{n:8s}{r['wall']:9.1f}{r['startup']:9.1f}{r['rate']:12.2f}{r['rows']:9d}"
-              f"{r['own_mb']:9.0f}{r['tree_mb']:9.0f}{r['processes']:7d}")
+              f"{r['table_mb']:10.2f}{r['own_mb']:9.0f}{r['tree_mb']:9.0f}{r['processes']:7d}")
     if "pool1" in results and "pool2" in results:
         s = results["pool2"]["rate"] / results["pool1"]["rate"]
         w = results["pool1"]["wall"] / results["pool2"]["wall"]

@@ -70,8 +70,9 @@ def format_table(t: pa.Table, top: int) -> str:
 def save_worst(lm, worst: pa.Table, out: Path) -> Path:
     """One .rrd of the sessions of ``worst``, each holding only its failures of ``worst``
     and the utterance before each (``SessionReplay.context``), worst session first."""
-    from .corpus import local_log
+    from .corpus import is_uri, local_log
     from .log_reader import SessionLog
+    from .outputs import atomic_path
     from .replay import replay_session, write_rrd
 
     chosen: dict[str, set[str]] = {}
@@ -86,7 +87,10 @@ def save_worst(lm, worst: pa.Table, out: Path) -> Path:
             r.utterances = [u if u.utterance.id in uids else replace(u, failure="")
                             for u in r.utterances]
             replays.append(r)
-        return write_rrd(replays, out, failures_only=True)
+        with atomic_path(out, inputs=[e for e in chosen if not is_uri(e)],
+                         where="--save") as tmp:
+            write_rrd(replays, tmp, failures_only=True)
+    return out
 
 
 @click.command("failures", help=__doc__)
