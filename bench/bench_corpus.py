@@ -19,7 +19,8 @@ time; the runner's sessions/s after its workers are up (and the time to start th
 the scaling of 2 workers over 1 and Ray's overhead over the pool of 2, both measured
 in the same run; the size of the Parquet table; peak RSS of the command's own process (what must stay flat in the
 corpus size) and of the whole tree (RSS counts pages shared between processes once
-a process). The machine's load average is printed before and after: on a shared
+a process); CPU seconds a session (user + system of the whole tree, start-up
+included: what a core costs a session whatever the load). The machine's load average is printed before and after: on a shared
 machine the scaling shows the cores we got, not only the code.
 """
 
@@ -70,6 +71,11 @@ class TreeSampler(threading.Thread):
         self.proc, self.every_s, self.done = psutil.Process(pid), every_s, threading.Event()
         self.own_mb = self.tree_mb = 0.0
         self.processes = 0
+        self.cpu_s: dict[int, float] = {}  # pid -> user + system CPU seconds, last seen
+
+    @property
+    def cpu_total_s(self) -> float:
+        return sum(self.cpu_s.values())
 
     def run(self) -> None:
         while not self.done.is_set():
@@ -79,9 +85,12 @@ class TreeSampler(threading.Thread):
             except psutil.NoSuchProcess:
                 return
             tree = own
-            for k in kids:
+            for p in (self.proc, *kids):
                 with contextlib.suppress(psutil.NoSuchProcess):
-                    tree += k.memory_info().rss
+                    t = p.cpu_times()
+                    self.cpu_s[p.pid] = t.user + t.system
+                    if p is not self.proc:
+                        tree += p.memory_info().rss
             self.own_mb = max(self.own_mb, own / 2**20)
             self.tree_mb = max(self.tree_mb, tree / 2**20)
             self.processes = max(self.processes, 1 + len(kids))
@@ -112,7 +121,8 @@ def run_eval(corpus: Path, model: str | None, extra: list[str], out: Path) -> di
     return {"wall": wall, "sessions": int(sessions), "done": int(done), "rows": int(rows),
             "startup": float(startup), "work": work, "rate": int(sessions) / work,
             "own_mb": sampler.own_mb, "tree_mb": sampler.tree_mb,
-            "processes": sampler.processes, "table_mb": out.stat().st_size / 2**20}
+            "processes": sampler.processes, "table_mb": out.stat().st_size / 2**20,
+            "cpu_per_session": sampler.cpu_total_s / int(sessions)}
 
 
 @click.command()
@@ -138,10 +148,11 @@ def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...]) ->
           f"of {logs}, hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; load average "
           f"{load0[0]:.2f} before, {load1[0]:.2f} after (1 min)")
     print(f"{'':8s}{'wall s':>9s}{'start s':>9s}{'sessions/s':>12s}{'rows':>9s}"
-          f"{'table MB':>10s}{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}")
+          f"{'table MB':>10s}{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}{'CPU s/session':>15s}")
     for n, r in results.items():
         print(f"{n:8s}{r['wall']:9.1f}{r['startup']:9.1f}{r['rate']:12.2f}{r['rows']:9d}"
-              f"{r['table_mb']:10.2f}{r['own_mb']:9.0f}{r['tree_mb']:9.0f}{r['processes']:7d}")
+              f"{r['table_mb']:10.2f}{r['own_mb']:9.0f}{r['tree_mb']:9.0f}{r['processes']:7d}"
+              f"{r['cpu_per_session']:15.3f}")
     if "pool1" in results and "pool2" in results:
         s = results["pool2"]["rate"] / results["pool1"]["rate"]
         w = results["pool1"]["wall"] / results["pool2"]["wall"]
