@@ -39,7 +39,7 @@ SCHEMA = pa.schema(
 # What Table I reads of the table.
 TALLY_COLUMNS = ("method", "aligned", "correct", "speaker_pred", "speaker_correct",
                  "listeners_true", "listeners_pred", "model_seconds", "total_seconds")
-BATCH_ROWS = 65_536
+BATCH_ROWS = 8_192  # rows read back at a time: a few MB
 
 
 @dataclass(frozen=True)

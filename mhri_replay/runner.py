@@ -39,9 +39,10 @@ from .outputs import atomic_path
 
 LOG_COLUMN = "log"
 SKIPPED_KEY = b"mhri-replay.skipped"
-# Rows are written in row groups of about this many (one session is a few dozen rows);
-# larger groups read faster, and this bounds what is buffered to a few MB.
-ROW_GROUP_ROWS = 65_536
+# Rows are buffered up to about this many bytes (Arrow, in memory), then written as one
+# row group: about 100 sessions of the eval table (40 rows of about 1 KB a session), and
+# what bounds the memory of a run, whatever the corpus size.
+ROW_GROUP_BYTES = 4 << 20
 # Sessions in flight or finished but waiting for an earlier one, per worker.
 WINDOW_PER_WORKER = 4
 MAX_WORKERS = 1024
@@ -324,9 +325,9 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
                         say(entries[next_write], result)
                     else:
                         buffered.append(result.cast(schema))
-                        n_buffered += result.num_rows
+                        n_buffered += result.nbytes
                         report.rows += result.num_rows
-                    if n_buffered >= ROW_GROUP_ROWS:
+                    if n_buffered >= ROW_GROUP_BYTES:
                         writer.write_table(pa.concat_tables(buffered))
                         buffered, n_buffered = [], 0
                     next_write += 1

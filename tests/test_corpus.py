@@ -89,15 +89,22 @@ def test_a_uri_is_fetched_through_pyarrow_and_read_by_the_project_reader(corpus)
 
 
 def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cluster,
-                                                                      tmp_path):
+                                                                      tmp_path, monkeypatch):
+    import mhri_replay.runner
+
     _, logs = corpus
     entries = [e for e in resolve_corpus([str(logs)]) if "die" not in e]
     task = EvalTask.of(model_path())
     seen: list[tuple[str, str]] = []
+    # one row group a session in one process, the default (one for all) on Ray
+    monkeypatch.setattr(mhri_replay.runner, "ROW_GROUP_BYTES", 1)
     one = run_corpus(entries, task, tmp_path / "one.parquet", RunConfig(workers=0, progress=False),
                      on_skip=lambda e, why: seen.append((e, why)))
+    monkeypatch.undo()
     on_ray = run_corpus(entries, task, tmp_path / "ray.parquet",
                         RunConfig(ray="local", progress=False), on_skip=lambda e, why: None)
+    assert pq.ParquetFile(tmp_path / "one.parquet").num_row_groups == one.done == 3
+    assert pq.ParquetFile(tmp_path / "ray.parquet").num_row_groups == 1
     assert on_ray.where.startswith("Ray at 127.0.0.1:") and "2 CPUs" in on_ray.where
     a, b = rows_of(tmp_path / "one.parquet"), rows_of(tmp_path / "ray.parquet")
     assert a.num_rows == one.rows == on_ray.rows > 0
