@@ -40,8 +40,8 @@ from .outputs import atomic_path
 LOG_COLUMN = "log"
 SKIPPED_KEY = b"mhri-replay.skipped"
 # Rows are buffered up to about this many bytes (Arrow, in memory), then written as one
-# row group: about 100 sessions of the eval table (40 rows of about 1 KB a session), and
-# what bounds the memory of a run, whatever the corpus size.
+# row group: about 500 sessions of the eval table (40 rows of about 200 bytes a session),
+# and what bounds the memory of a run, whatever the corpus size.
 ROW_GROUP_BYTES = 4 << 20
 # Sessions in flight or finished but waiting for an earlier one, per worker.
 WINDOW_PER_WORKER = 4
