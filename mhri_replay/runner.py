@@ -33,7 +33,7 @@ from typing import Any, Protocol
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .corpus import local_log
+from .corpus import is_uri, local_log
 from .errors import InputError, MhriError
 from .outputs import atomic_path
 
@@ -260,7 +260,10 @@ class _Ray:
         return self.remote.remote(self.task_ref, entry)
 
     def wait(self, handles) -> list:
-        ready, _ = self.ray.wait(list(handles), num_returns=1)
+        ready, rest = self.ray.wait(list(handles), num_returns=1)
+        if rest:  # and whatever else is done by now, without waiting
+            more, _ = self.ray.wait(rest, num_returns=len(rest), timeout=0)
+            ready += more
         return ready
 
     def result(self, handle) -> pa.Table | str:
@@ -296,17 +299,17 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
 
     schema = task.schema.insert(0, pa.field(LOG_COLUMN, pa.string()))
     report = RunReport(len(entries))
+    t0 = time.perf_counter()
+    backend = _backend(task, cfg)
+    report.where, report.startup_s = backend.where, time.perf_counter() - t0
     # disable=None: no bar when stderr is not a terminal (a log file, CI)
     bar = tqdm(total=len(entries), unit=" sessions", desc="sessions",
                disable=None if cfg.progress else True, file=sys.stderr, smoothing=0.1)
     say = on_skip or (lambda entry, why: bar.write(f"skipped {entry}: {why}", file=sys.stderr))
-    t0 = time.perf_counter()
-    backend = _backend(task, cfg)
-    report.where, report.startup_s = backend.where, time.perf_counter() - t0
     window = WINDOW_PER_WORKER * max(1, getattr(backend, "cpus", cfg.n_workers))
     ok = False
     try:
-        with atomic_path(out, inputs=[e for e in entries if "://" not in e]) as tmp, \
+        with atomic_path(out, inputs=[e for e in entries if not is_uri(e)]) as tmp, \
                 pq.ParquetWriter(tmp, schema) as writer:
             pending: dict[Any, int] = {}
             finished: dict[int, pa.Table | str] = {}
