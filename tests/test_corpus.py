@@ -7,6 +7,7 @@ from __future__ import annotations
 import shutil
 
 import corpus_tasks
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from conftest import write_log
@@ -19,8 +20,12 @@ from mhri_replay.evaluate import TableOne, session_rows
 from mhri_replay.log_reader import SessionLog
 from mhri_replay.runner import LOG_COLUMN, RunConfig, import_ray, run_corpus, skipped_of
 
-# Decision times differ between any two runs; everything else must be equal.
+# Decision times differ between any two runs; everything else must be equal, the model's
+# probabilities to float32 rounding: Ray starts its workers with OMP_NUM_THREADS=1, and
+# torch started that way sums some products in another order than torch set to one
+# thread later (the decisions, and every other column, are equal bit for bit).
 TIMES = ("model_seconds", "total_seconds")
+PROBABILITIES = ("response_p", "response_true_p")
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +57,15 @@ def model_path() -> str:
 
 def rows_of(path):
     return pq.read_table(path).drop_columns(list(TIMES))
+
+
+def assert_same_rows(a, b) -> None:
+    """Row for row: every column equal, the probabilities within float32 rounding."""
+    assert a.num_rows == b.num_rows and a.schema == b.schema
+    assert a.drop_columns(list(PROBABILITIES)).equals(b.drop_columns(list(PROBABILITIES)))
+    for col in PROBABILITIES:
+        x, y = (np.asarray(t.column(col).to_numpy(zero_copy_only=False)) for t in (a, b))
+        np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
 
 
 def test_corpus_is_a_folder_a_glob_or_a_list_file(corpus, tmp_path):
@@ -108,7 +122,7 @@ def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cl
     assert on_ray.where.startswith("Ray at 127.0.0.1:") and "2 CPUs" in on_ray.where
     a, b = rows_of(tmp_path / "one.parquet"), rows_of(tmp_path / "ray.parquet")
     assert a.num_rows == one.rows == on_ray.rows > 0
-    assert a.equals(b)
+    assert_same_rows(a, b)
     assert a.schema.names == [LOG_COLUMN, *SCHEMA.names[:-3], "method"]
     # the damaged log: one line naming it, skipped by both, in the table's metadata
     assert [e for e, _ in seen] == [str(logs / "s1_damaged.mcap")]
@@ -172,7 +186,7 @@ def test_eval_command_on_a_corpus_with_a_damaged_log(corpus, cluster, tmp_path, 
         skipped = [line for line in err.splitlines() if line.startswith("skipped ")]
         assert len(skipped) == 1 and "s1_damaged.mcap" in skipped[0]
         outs[name] = json.loads((tmp_path / f"{name}.json").read_text())
-    assert rows_of(tmp_path / "one.parquet").equals(rows_of(tmp_path / "ray.parquet"))
+    assert_same_rows(rows_of(tmp_path / "one.parquet"), rows_of(tmp_path / "ray.parquet"))
     good = [str(logs / f"s{k}.mcap") for k in range(3)]
     _, direct = evaluate_logs(load_checkpoint(None), good)
     for table in outs.values():
