@@ -34,6 +34,8 @@ COMMANDS = {
               "Train a whom-to-respond model on a corpus of logs."),
     "eval": ("mhri_replay.commands:eval_command", "Evaluate a model on logs: the paper's Table I."),
     "diff": ("mhri_replay.diff:diff_command", "Compare two models on the same logs."),
+    "llm-server": ("mhri_replay.llm_server:llm_server_command",
+                   "Serve the offline language model on 127.0.0.1 (OpenAI-compatible)."),
 }
 
 

@@ -45,3 +45,7 @@ class OutputError(MhriError):
 
 class ConfigError(MhriError):
     """A setting out of its range: a command-line option, or a value in a model file."""
+
+
+class LlmError(MhriError):
+    """A language-model method that cannot be set up: its endpoint, model or prompt."""

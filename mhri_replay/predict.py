@@ -56,14 +56,15 @@ class Prediction:
     speaker_probs: dict[str, float]
     listener_probs: dict[str, float]
     response_probs: dict[str, float]
-    speaker: str
+    speaker: str | None  # None: a method that does not recognise the speaker (an LLM)
     listeners: tuple[str, ...]
     respond: bool
     respond_to: tuple[str, ...]
-    scene_feature: np.ndarray  # (D,) float32
-    response_feature: np.ndarray  # (D,) float32
+    scene_feature: np.ndarray | None  # (D,) float32; None: a method without fused features
+    response_feature: np.ndarray | None  # (D,) float32
     model_seconds: float
     total_seconds: float
+    error: str = ""  # why the method gave no decision (an LLM's failed answer); "" when it did
 
 
 def masks(n_humans: int, classes: list[tuple[int, ...]]) -> tuple[torch.Tensor, torch.Tensor]:
