@@ -25,6 +25,8 @@ from .features import HFFrozenVideo, TextEncoder
 from .features import text_encoder as make_text_encoder
 from .features import video_encoder as make_video_encoder
 from .inputs import FrameConfig
+from .llm import LlmMethod
+from .llm_options import LLM_HELP, llm_options
 from .losses import LossConfig
 from .model import ModelConfig
 from .train import TrainConfig, fit, load_corpus, reference_map
@@ -48,6 +50,8 @@ EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
 \b
     mhri-replay eval corpus/ --model model.pt
     mhri-replay eval sample_logs/ --json table.json --predictions preds.csv
+    mhri-replay eval corpus/ --llm                 the model and the offline LLM, side by side
+    mhri-replay eval corpus/ --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
 
 A scored utterance is a human utterance with an annotation. AC (G != L) is the
 response accuracy on misaligned ones (Look w/o Speak, Speak w/o Look), AC (G = L) on
@@ -55,8 +59,10 @@ aligned ones (Consistency), AC on all scored utterances: an average over utteran
 not the mean of the two columns. A decision is right when it names exactly the
 annotated set (or "none"). The table also has the gaze if-then rule and the majority
 class of the training set, speaker accuracy and listener F1 of the scene recognition,
-and the median time a decision.
-"""
+and the median and 99th percentile time a decision (model: the network's step, total:
+with feature extraction; for an LLM: the answer's round trip, total: with building the
+prompt), all measured in the same run.
+""" + LLM_HELP
 
 
 NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class"}
@@ -64,12 +70,15 @@ NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class"}
 
 def print_table(table: dict[str, Any], title: str) -> None:
     cols = ["AC (G != L)", "AC (G = L)", "AC", "speaker accuracy", "listener F1",
-            "model ms (median)", "total ms (median)"]
+            "model ms (median)", "model ms (p99)", "total ms (median)", "total ms (p99)"]
+    if any("no decision" in row for row in table["methods"].values()):
+        cols.append("no decision")
     click.echo(f"\nTable I — {title}")
     click.echo(f"{'method':38s}" + "".join(f"{c:>19s}" for c in cols))
     for name, row in table["methods"].items():
-        cells = "".join(f"{row[c]:19.2f}" if row.get(c) is not None else f"{'-':>19s}"
-                        for c in cols)
+        cells = "".join(f"{row[c]:19.2f}" if isinstance(row.get(c), float)
+                        else f"{row[c]:19d}" if isinstance(row.get(c), int)
+                        else f"{'-':>19s}" for c in cols)
         click.echo(f"{NAMES.get(name, VARIANT_LABELS.get(name, name)):38s}{cells}")
     any_row = next(iter(table["methods"].values()))
     click.echo(f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
@@ -195,10 +204,16 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the table.")
 @click.option("--predictions", type=click.Path(dir_okay=False),
               help="Write per-utterance predictions (.csv or .parquet).")
-def eval_command(corpus, model_path, json_path, predictions) -> int:
+@llm_options
+def eval_command(corpus, model_path, json_path, predictions, llm_config) -> int:
     lm = load_checkpoint(model_path)
-    df, table = evaluate_logs(lm, list(corpus))
-    print_table(table, f"model {lm.name} on {table['logs']} logs")
+    llm = None if llm_config is None else LlmMethod(llm_config)
+    df, table = evaluate_logs(lm, list(corpus), llm)
+    title = f"model {lm.name}" + (f" and {llm.name}" if llm else "")
+    print_table(table, f"{title} on {table['logs']} logs")
+    if llm is not None:
+        click.echo(f"{llm.name} ({llm.chat.where}, prompt {llm.template.name}): "
+                   f"{llm.stats.line()}")
     write_outputs(table, df, json_path, predictions)
     return 0
 

@@ -1,6 +1,6 @@
-"""``mhri-replay diff``: compare two models on the same logs.
+"""``mhri-replay diff``: compare two models, or a model and the LLM method, on the same logs.
 
-For both models: the paper's accuracies by gaze category; the utterances on which
+For both (an LLM's failed answers count as wrong): the paper's accuracies by gaze category; the utterances on which
 their response decisions differ and which model is right on each; an exact McNemar
 test on the paired right/wrong decisions (a two-sided binomial test on the
 discordant pairs). A Rerun recording shows both side by side with the disagreements
@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from .errors import InputError
+from .llm_options import LLM_HELP, llm_options
 from .log_reader import find_logs
 from .sample_logs import FOLDER as SAMPLE_LOGS
 
@@ -25,6 +26,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from .checkpoint import LoadedModel
+    from .llm import LlmMethod
 
 @dataclass(frozen=True)
 class McNemar:
@@ -70,7 +72,7 @@ class DiffResult:
         }
 
 
-def display_names(models: Sequence[LoadedModel]) -> tuple[str, str]:
+def display_names(models: Sequence[LoadedModel | LlmMethod]) -> tuple[str, str]:
     a, b = (m.name for m in models)
     return (a, b) if a != b else (f"{a}-1", f"{b}-2")
 
@@ -83,7 +85,7 @@ def disagreement_text(names: tuple[str, str], true: str | None, a: str, b: str) 
     return f"{text}, annotated: {true} — right: {right}"
 
 
-def diff_models(models: Sequence[LoadedModel], logs: Sequence[str | Path],
+def diff_models(models: Sequence[LoadedModel | LlmMethod], logs: Sequence[str | Path],
                 out: Path | None = None) -> DiffResult:
     """Both models on every log; with ``out``, also the side-by-side recording."""
     import pandas as pd
@@ -159,41 +161,54 @@ def format_report(result: DiffResult) -> str:
     return "\n".join(lines)
 
 
-@click.command("diff")
+@click.command("diff", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, type=click.Path(path_type=Path))
-@click.option("--model", "models", multiple=True, required=True,
-              type=click.Path(path_type=Path), help="A checkpoint; give exactly two.")
+@click.option("--model", "models", multiple=True, type=click.Path(path_type=Path),
+              help="A checkpoint; give two, or one (default: the bundled model) with --llm.")
 @click.option("--save", type=click.Path(path_type=Path), default=None,
               help="Recording of both models side by side (default: diff_A_B.rrd here).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
+@llm_options
 def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | None,
-                 as_json: bool) -> int:
-    """Compare two models on the same logs (default: the bundled sample logs).
+                 as_json: bool, llm_config) -> int:
+    """Compare two models, or a model and the LLM method, on the same logs (default:
+    the bundled sample logs).
 
     \b
     Examples:
       mhri-replay diff --model a.pt --model b.pt
       mhri-replay diff --model a.pt --model b.pt corpus/ --save diff.rrd
       mhri-replay diff --model a.pt --model b.pt --json > diff.json
+      mhri-replay diff --llm corpus/             the bundled model against the offline LLM
+      mhri-replay diff --model a.pt --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
     """
     from .checkpoint import load_checkpoint
+    from .llm import LlmMethod
 
-    if len(models) != 2:
+    wanted = 1 if llm_config is not None else 2
+    if llm_config is not None and not models:
+        models = (None,)  # the bundled model against the LLM
+    if len(models) != wanted:
         raise InputError(f"{len(models)} models given", "--model",
-                         "give exactly two: --model a.pt --model b.pt")
+                         "give exactly two: --model a.pt --model b.pt, or one with --llm")
     if save is not None and save.suffix != ".rrd":
         raise InputError(f"'{save.name}' is not an .rrd file name", "--save",
                          "give a path ending in .rrd")
     if not logs:
         logs = (SAMPLE_LOGS,)
-    loaded = [load_checkpoint(m) for m in models]
+    loaded: list = [load_checkpoint(m) for m in models]
+    if llm_config is not None:
+        loaded.append(LlmMethod(llm_config))
     names = display_names(loaded)
-    out = save or Path(f"diff_{names[0]}_{names[1]}.rrd")
+    out = save or Path(f"diff_{names[0]}_{names[1]}.rrd".replace(":", "-"))
     result = diff_models(loaded, logs, out)
     if as_json:
         click.echo(json.dumps({**result.to_dict(), "recording": str(out)}, indent=2))
     else:
         click.echo(format_report(result))
+        for m in loaded:
+            if isinstance(m, LlmMethod):
+                click.echo(f"{m.name} ({m.chat.where}): {m.stats.line()}")
         click.echo(f"saved {out}; open it with: rerun {out}")
     return 0
 

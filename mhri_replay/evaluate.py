@@ -21,9 +21,10 @@ from .checkpoint import LoadedModel
 from .constants import ROBOT_ID
 from .errors import InputError
 from .inputs import slot_ids
+from .llm import LlmMethod
 from .log_reader import SessionLog, find_logs
 from .predict import Prediction, predict_log
-from .vocabulary import GAZE_CONSISTENCY, class_name, failure_text, response_name
+from .vocabulary import GAZE_CONSISTENCY, NO_DECISION, class_name, failure_text, response_name
 
 AVERAGING = ("AC is the accuracy over all scored utterances (human utterances with an "
              "annotation), not the mean of AC (G != L) and AC (G = L)")
@@ -48,13 +49,13 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
                "aligned": a.gaze_category == GAZE_CONSISTENCY, "response_true": true,
                "gaze_rule_pred": response_name(gaze_rule(a))}
         if p is not None:
-            pred = response_name(p.respond_to)
+            pred = NO_DECISION if p.error else response_name(p.respond_to)
             row.update(speaker_pred=p.speaker, listeners_pred="+".join(sorted(p.listeners)),
                        response_pred=pred, correct=pred == true,
                        speaker_correct=p.speaker == a.speaker,
                        listeners_correct=set(p.listeners) == set(a.listeners),
-                       failure=failure_text(true, pred), model_seconds=p.model_seconds,
-                       total_seconds=p.total_seconds)
+                       failure=failure_text(true, pred, p.error), no_decision=bool(p.error),
+                       model_seconds=p.model_seconds, total_seconds=p.total_seconds)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -80,10 +81,12 @@ def table_one(df: pd.DataFrame) -> dict[str, Any]:
     if "speaker_pred" in df and df["speaker_pred"].notna().all():
         out["speaker accuracy"] = pct(df["speaker_correct"].astype(bool))
         out["listener F1"] = listener_f1(df["listeners_true"], df["listeners_pred"])
-    if "model_seconds" in df and df["model_seconds"].notna().all():
-        out["model ms (median)"] = float(1e3 * df["model_seconds"].median())
-    if "total_seconds" in df and df["total_seconds"].notna().all():
-        out["total ms (median)"] = float(1e3 * df["total_seconds"].median())
+    for col, name in (("model_seconds", "model"), ("total_seconds", "total")):
+        if col in df and len(df) and df[col].notna().all():
+            out[f"{name} ms (median)"] = float(1e3 * df[col].median())
+            out[f"{name} ms (p99)"] = float(1e3 * df[col].quantile(0.99))
+    if "no_decision" in df and df["no_decision"].notna().all():
+        out["no decision"] = int(df["no_decision"].astype(bool).sum())
     return out
 
 
@@ -96,7 +99,7 @@ def baseline_rows(df: pd.DataFrame, pred_col: str | None, majority: pd.Series | 
     base["correct"] = base["response_pred"] == base["response_true"]
     base["failure"] = [failure_text(t, p) for t, p in zip(base["response_true"], base["response_pred"],
                                                      strict=True)]
-    for col in ("model_seconds", "total_seconds"):
+    for col in ("model_seconds", "total_seconds", "no_decision"):
         base.pop(col) if col in base else None
     return base
 
@@ -114,7 +117,18 @@ def tables(df: pd.DataFrame) -> dict[str, Any]:
             "methods": {m: table_one(g) for m, g in df.groupby("method", sort=False)}}
 
 
-def evaluate_logs(lm: LoadedModel, paths: list[str]) -> tuple[pd.DataFrame, dict[str, Any]]:
+def method_predictions(method: LoadedModel | LlmMethod, log: SessionLog) -> list[Prediction]:
+    """A method's decisions on a log, one per utterance: the model's streaming
+    predictions, or the LLM's answers."""
+    if isinstance(method, LlmMethod):
+        return list(method.predictions(log))
+    return list(predict_log(method, log))
+
+
+def evaluate_logs(lm: LoadedModel, paths: list[str], llm: LlmMethod | None = None,
+                  ) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Table I on annotated logs: the model, with ``llm`` the LLM beside it (both timed
+    in the same run, one log after the other), the gaze rule and the majority class."""
     from tqdm import tqdm
 
     frames, majority_of = [], {}
@@ -127,13 +141,22 @@ def evaluate_logs(lm: LoadedModel, paths: list[str]) -> tuple[pd.DataFrame, dict
         if not log.has_annotations:
             raise InputError("the log has no annotations to score against", log.where,
                              "evaluate on annotated logs; replay shows unannotated ones")
+    llm_frames = []
     for log in tqdm(opened, desc="eval", unit="log", leave=False):
-        df = score_session(log, list(predict_log(lm, log))).assign(method=lm.name)
+        df = score_session(log, method_predictions(lm, log)).assign(method=lm.name)
         majority_of[df["session"].iloc[0] if len(df) else ""] = class_name(
             lm.classes[lm.priors.majority_class()], slot_ids(log.info))
         frames.append(df)
-    df = with_baselines(pd.concat(frames, ignore_index=True), majority_of)
-    return df, {**tables(df), "model": str(lm.path), "logs": len(logs)}
+        if llm is not None:
+            llm_frames.append(score_session(log, method_predictions(llm, log))
+                              .assign(method=llm.name))
+    df = with_baselines(pd.concat(frames + llm_frames, ignore_index=True), majority_of)
+    extra = {} if llm is None else {"llm": {"model": llm.name, "where": llm.chat.where,
+                                            "prompt": llm.template.name,
+                                            "prompt_sha256": llm.template.sha256,
+                                            "answers": llm.stats.line()}}
+    return df, {**tables(df), "model": str(lm.path), "logs": len(logs), **extra}
 
 
-__all__ = ["evaluate_logs", "score_session", "table_one", "tables", "with_baselines"]
+__all__ = ["evaluate_logs", "method_predictions", "score_session", "table_one", "tables",
+           "with_baselines"]

@@ -20,12 +20,13 @@ what it has not asked before.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
-from .dataset import class_name, response_classes, slot_ids
 from .errors import LlmError
+from .inputs import slot_ids
 from .llm_cache import AnswerCache, CachedAnswer, answer_key
 from .llm_client import AnswerFailure, Chat, HttpChat
 from .llm_local import OFFLINE_MODEL
@@ -33,6 +34,7 @@ from .llm_prompt import PromptTemplate, answer_schema, parse_answer, render
 from .log_format import SessionInfo
 from .log_reader import SessionLog
 from .predict import Prediction
+from .vocabulary import NONE_CLASS, class_name, response_classes
 
 NO_DECISION = "no decision"  # the response shown for a failed answer (it names nobody)
 
@@ -83,6 +85,13 @@ class LlmStats:
                 + (f" ({kinds})" if kinds else "") + f", {self.slow} slow")
 
 
+def _echo(line: str, err: bool = True) -> None:
+    """One line on stderr that a progress bar on the terminal does not run into."""
+    from tqdm import tqdm
+
+    tqdm.write(line, file=sys.stderr if err else sys.stdout)
+
+
 def open_chat(cfg: LlmConfig) -> Chat:
     """The configured model: an endpoint, or the offline model loaded here."""
     if cfg.url:
@@ -106,14 +115,12 @@ class LlmMethod:
 
     def __init__(self, cfg: LlmConfig, chat: Chat | None = None,
                  echo: Callable[..., None] | None = None):
-        import click
-
         self.cfg = cfg
         self.template = PromptTemplate.load(cfg.prompt)
         self.chat = chat or open_chat(cfg)
         self.name = f"llm:{self.chat.name}"
         self.cache = AnswerCache() if cfg.cache else None
-        self.echo = echo or click.echo
+        self.echo = echo or _echo
         self.stats = LlmStats()
         self.identity = {**self.chat.identity, "max_tokens": cfg.max_tokens,
                          "temperature": 0, "constrain": cfg.constrain}
@@ -150,7 +157,7 @@ class LlmMethod:
         for i, u in enumerate(utterances):
             a = annotations.get(u.id)
             if u.speaker == robot:
-                answer, seconds, error, build_s = "none", 0.0, "", 0.0
+                answer, seconds, error, build_s = NONE_CLASS, 0.0, "", 0.0
             else:
                 t0 = time.perf_counter()
                 messages = render(self.template, log.info, robot, classes,
@@ -159,7 +166,7 @@ class LlmMethod:
                 build_s = time.perf_counter() - t0
                 answer, seconds, error = self._decide(messages, classes, log, u.id)
             seen.append((u, a))
-            respond_to = () if error or answer == "none" else tuple(answer.split("+"))
+            respond_to = () if error or answer == NONE_CLASS else tuple(answer.split("+"))
             yield Prediction(
                 utterance_id=u.id, index=i, speaker_probs={}, listener_probs={},
                 response_probs={c: float(c == answer and not error) for c in classes},

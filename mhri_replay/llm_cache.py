@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .dataset import _cache_dir
+from .cache import _cache_dir
 
 CACHE_VERSION = 1
 MAX_ENTRY_BYTES = 64 * 1024  # an entry is a short reply and a few numbers

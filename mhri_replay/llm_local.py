@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .dataset import _cache_dir, file_sha256
+from .cache import _cache_dir, file_sha256
 from .errors import LlmError
 from .llm_client import Reply
 from .llm_prompt import schema_choices
@@ -149,21 +149,18 @@ class LocalChat:
         ``choices``, constrained to be exactly one of them (``allowed_tokens``)."""
         import torch
 
+        from .predict import torch_threads
+
         enc = self.tokenizer.apply_chat_template(messages, add_generation_prompt=True,
                                                  return_tensors="pt", return_dict=True)
         n_prompt = int(enc["input_ids"].shape[1])
         allowed = None if choices is None else allowed_tokens(
             [self.tokenizer.encode(c, add_special_tokens=False) for c in choices],
             self.tokenizer.eos_token_id, n_prompt)
-        with self._lock, torch.inference_mode():
-            before = torch.get_num_threads()
-            torch.set_num_threads(self.threads)
-            try:
-                out = self.model.generate(**enc, max_new_tokens=max_tokens, do_sample=False,
-                                          pad_token_id=self.tokenizer.eos_token_id,
-                                          prefix_allowed_tokens_fn=allowed)
-            finally:
-                torch.set_num_threads(before)
+        with self._lock, torch_threads(self.threads), torch.inference_mode():
+            out = self.model.generate(**enc, max_new_tokens=max_tokens, do_sample=False,
+                                      pad_token_id=self.tokenizer.eos_token_id,
+                                      prefix_allowed_tokens_fn=allowed)
         new = out[0, n_prompt:]
         finish = "length" if len(new) >= max_tokens and int(new[-1]) != \
             self.tokenizer.eos_token_id else "stop"

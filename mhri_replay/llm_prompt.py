@@ -18,12 +18,12 @@ from importlib import resources
 from pathlib import Path
 from string import Template
 
-from .constants import GAZE_CATEGORY_NAMES, GAZE_NONE
 from .errors import InputError
 from .log_format import Annotation, SessionInfo, Utterance
+from .vocabulary import GAZE_CATEGORY_NAMES, GAZE_NONE, NONE_CLASS
 
 DEFAULT_PROMPT = "whom_to_respond.v1.txt"
-NONE_ANSWER = "none"
+NONE_ANSWER = NONE_CLASS
 PLACEHOLDERS = ("robot", "participants", "history", "speaker", "utterance", "gaze", "classes")
 MAX_PROMPT_BYTES = 64 * 1024  # a template is a page of text; refuse anything that is not
 MAX_ANSWER_CHARS = 200  # a reply is one class name; longer ones are shown cut to this

@@ -21,10 +21,12 @@ import numpy as np
 from .checkpoint import LoadedModel, load_checkpoint
 from .constants import TSNE_MAPS
 from .errors import InputError
-from .evaluate import score_session
+from .evaluate import method_predictions, score_session
 from .inputs import slot_ids
+from .llm import LlmMethod
+from .llm_options import LLM_HELP, llm_options
 from .log_reader import SessionLog, find_logs
-from .predict import Prediction, predict_log
+from .predict import Prediction
 from .replayed import ReplayedUtterance, SessionReplay, TsneMap
 from .tsne import place
 from .vocabulary import (
@@ -32,6 +34,7 @@ from .vocabulary import (
     GAZE_CATEGORIES,
     GAZE_CATEGORY_NAMES,
     N_SLOTS,
+    NO_DECISION,
     failure_kind,
     response_name,
 )
@@ -87,12 +90,13 @@ def _tsne_maps(model: LoadedModel, log: SessionLog, utts: list[ReplayedUtterance
     return out
 
 
-def replay_session(model: LoadedModel, log: SessionLog, seed: int = 0, tsne: bool = True
-                   ) -> tuple[SessionReplay, pd.DataFrame | None]:
-    """Stream one log through the model; returns what to record and its scores (None for
-    a log without annotations). ``tsne``: place the utterances in the reference maps."""
+def replay_session(model: LoadedModel | LlmMethod, log: SessionLog, seed: int = 0,
+                   tsne: bool = True) -> tuple[SessionReplay, pd.DataFrame | None]:
+    """Stream one log through the model (or the LLM method); returns what to record and
+    its scores (None for a log without annotations). ``tsne``: place the utterances in
+    the reference maps (a model's only: an LLM has no fused features)."""
     model.check_fits(log.info, log.where)
-    preds = list(predict_log(model, log))
+    preds = method_predictions(model, log)
     utterances, annotations = log.labels()
     scores = score_session(log, preds) if annotations else None
     failures = {} if scores is None else dict(zip(scores.utterance_id, scores.failure,
@@ -103,11 +107,14 @@ def replay_session(model: LoadedModel, log: SessionLog, seed: int = 0, tsne: boo
         index=p.index, utterance=utterances[p.index],
         annotation=annotations.get(p.utterance_id), speaker_probs=p.speaker_probs,
         listener_probs=p.listener_probs, response_probs=p.response_probs, speaker=p.speaker,
-        listeners=tuple(p.listeners), response=response_name(p.respond_to),
-        failure=str(failures.get(p.utterance_id) or ""), gaze_category=gaze.get(p.utterance_id))
+        listeners=tuple(p.listeners),
+        response=NO_DECISION if p.error else response_name(p.respond_to),
+        failure=str(failures.get(p.utterance_id) or (f"no decision: {p.error}" if p.error
+                                                     else "")),
+        gaze_category=gaze.get(p.utterance_id))
         for p in preds]
     replay = SessionReplay(log, utts, model=model.name)
-    if tsne:
+    if tsne and isinstance(model, LoadedModel):
         replay.tsne = _tsne_maps(model, log, utts, preds, seed)
     return replay, scores
 
@@ -139,13 +146,14 @@ class ReplayResult:
     scores: pd.DataFrame | None  # scored utterances of the annotated logs; None if none is
 
 
-def replay(logs: Sequence[SessionLog | str | Path], model: LoadedModel | str | Path | None,
-           out: str | Path, failures_only: bool = False, seed: int = 0) -> ReplayResult:
-    """Replay ``logs`` through ``model`` (a path, or None for the default model) into the
-    Rerun recording ``out``."""
+def replay(logs: Sequence[SessionLog | str | Path],
+           model: LoadedModel | LlmMethod | str | Path | None, out: str | Path,
+           failures_only: bool = False, seed: int = 0) -> ReplayResult:
+    """Replay ``logs`` through ``model`` (a path, or None for the default model; or the
+    LLM method) into the Rerun recording ``out``."""
     import pandas as pd
 
-    loaded = model if isinstance(model, LoadedModel) else load_checkpoint(model)
+    loaded = model if isinstance(model, LoadedModel | LlmMethod) else load_checkpoint(model)
     opened = [x if isinstance(x, SessionLog) else SessionLog(x) for x in logs]
     results = [replay_session(loaded, log, seed) for log in opened]
     scored = [scores for _, scores in results if scores is not None]
@@ -225,7 +233,7 @@ def default_output(logs: Sequence[SessionLog]) -> Path:
     return folder / name
 
 
-@click.command("replay")
+@click.command("replay", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--model", "model_path", type=click.Path(path_type=Path), default=None,
               help="Checkpoint to replay with (default: the bundled model).")
@@ -238,10 +246,11 @@ def default_output(logs: Sequence[SessionLog]) -> Path:
               help="Log only the failure cases and the utterance before each.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the t-SNE placement.")
+@llm_options
 def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path | None,
                    serve: bool, export_path: Path | None, failures_only: bool,
-                   seed: int) -> int:
-    """Replay session logs through a model in Rerun.
+                   seed: int, llm_config) -> int:
+    """Replay session logs through a model (or the LLM method) in Rerun.
 
     \b
     Examples:
@@ -249,6 +258,10 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
       mhri-replay sample_logs/ --model model.pt --save replay.rrd
       mhri-replay session.mcap --serve            web viewer on 127.0.0.1:9090
       mhri-replay session.mcap --export results.csv --failures-only
+      mhri-replay sample_logs/task_01.mcap --llm --save llm.rrd
+                                 the offline LLM's decisions; its failures, unparseable
+                                 answers and time-outs included, under failures/
+      mhri-replay session.mcap --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
 
     \b
     With a display the native viewer opens; with none and neither --save nor
@@ -263,8 +276,15 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
         raise InputError(f"cannot export to '{export_path.suffix}'", "--export",
                          f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}")
     opened = open_logs(logs)  # logs first: a wrong path is cheaper to report than a model load
-    model = load_checkpoint(model_path)
-    if not model.reference:
+    if llm_config is not None:
+        if model_path is not None:
+            raise InputError("both --model and an LLM option given", "--model",
+                             "replay one method at a time; `mhri-replay diff --model "
+                             f"{model_path} --llm` shows both side by side")
+        model: LoadedModel | LlmMethod = LlmMethod(llm_config)
+    else:
+        model = load_checkpoint(model_path)
+    if isinstance(model, LoadedModel) and not model.reference:
         click.echo(f"note: {model.path}: the checkpoint has no t-SNE reference map; the "
                    f"replay has no t-SNE views", err=True)
 
@@ -281,6 +301,8 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
             out = default_output(opened)
         result = replay(opened, model, out, failures_only, seed)
         click.echo(summary(result.scores))
+        if isinstance(model, LlmMethod):
+            click.echo(f"{model.name} ({model.chat.where}): {model.stats.line()}")
         if export_path is not None:
             click.echo(f"results: {export_results(results_frame(result.sessions), export_path)}")
         if serve:

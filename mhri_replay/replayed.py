@@ -22,7 +22,7 @@ class ReplayedUtterance:
     speaker_probs: dict[str, float]
     listener_probs: dict[str, float]
     response_probs: dict[str, float]
-    speaker: str
+    speaker: str | None  # None: the method does not recognise speakers (an LLM)
     listeners: tuple[str, ...]
     response: str  # predicted response class, named by vocabulary.response_name
     failure: str = ""  # "" when right or not scored

@@ -77,7 +77,11 @@ def gaze_category(gaze_target: str, listeners: Iterable[str]) -> str:
 FAILURE_FALSE_RESPONSE = "responded, should not"
 FAILURE_MISSED_RESPONSE = "did not respond, should"
 FAILURE_WRONG_HUMANS = "responded to the wrong humans"
-FAILURE_KINDS = (FAILURE_FALSE_RESPONSE, FAILURE_MISSED_RESPONSE, FAILURE_WRONG_HUMANS)
+FAILURE_NO_DECISION = "gave no decision"  # a method without an answer (an LLM's failure)
+FAILURE_KINDS = (FAILURE_FALSE_RESPONSE, FAILURE_MISSED_RESPONSE, FAILURE_WRONG_HUMANS,
+                 FAILURE_NO_DECISION)
+NO_DECISION = "no decision"  # the response name of a decision that was not made (it has a
+# space, so it is no participant id)
 
 
 def failure_kind(true: str, pred: str) -> str | None:
@@ -85,6 +89,8 @@ def failure_kind(true: str, pred: str) -> str | None:
     response names); None when it is right."""
     if true == pred:
         return None
+    if pred == NO_DECISION:
+        return FAILURE_NO_DECISION
     if true == NONE_CLASS:
         return FAILURE_FALSE_RESPONSE
     if pred == NONE_CLASS:
@@ -92,11 +98,15 @@ def failure_kind(true: str, pred: str) -> str | None:
     return FAILURE_WRONG_HUMANS
 
 
-def failure_text(true: str, pred: str) -> str:
-    """A wrong decision as a sentence naming both sides; "" when it is right."""
+def failure_text(true: str, pred: str, reason: str = "") -> str:
+    """A wrong decision as a sentence naming both sides; "" when it is right. ``reason``:
+    why no decision was made, for ``NO_DECISION``."""
     kind = failure_kind(true, pred)
     if kind is None:
         return ""
+    if kind == FAILURE_NO_DECISION:
+        should = "not respond" if true == NONE_CLASS else f"respond to {true}"
+        return f"no decision ({reason or 'no answer'}), should {should}"
     if kind == FAILURE_FALSE_RESPONSE:
         return f"responded to {pred}, should not respond"
     if kind == FAILURE_MISSED_RESPONSE:

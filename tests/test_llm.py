@@ -149,10 +149,25 @@ def test_server_listens_on_loopback_only_and_follows_the_schema(server):
         assert status == code and d["error"]["message"], (body, d)
 
 
-def _method(url: str, tmp_path: Path, lines: list[str], **kw) -> LlmMethod:
-    cfg = LlmConfig(url=url, model="smollm2", **kw)
-    m = LlmMethod(cfg, echo=lambda line, err=False: lines.append(line))
-    m.cache = AnswerCache(tmp_path / "answers")
+@pytest.fixture(scope="module")
+def cache_root(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("answers")
+
+
+@pytest.fixture
+def answers(cache_root, monkeypatch) -> Path:
+    """One answer cache for the module: what one test asked, the next finds (as a user's
+    second run would), so the server answers each prompt once."""
+    monkeypatch.setenv("MHRI_CACHE", str(cache_root))
+    return cache_root / "llm"
+
+
+def _method(url: str, lines: list[str], cache: Path | None = None, **kw) -> LlmMethod:
+    """The method on ``url``; its lines go to ``lines``; ``cache``: a cache of its own."""
+    m = LlmMethod(LlmConfig(url=url, model="smollm2", **kw),
+                  echo=lambda line, err=False: lines.append(line))
+    if cache is not None:
+        m.cache = AnswerCache(cache)
     return m
 
 
@@ -162,11 +177,12 @@ def short_log(tmp_path_factory):
     return write_log(tmp_path_factory.mktemp("llm") / "short.mcap", seconds=6.5).path
 
 
-def test_decisions_are_cached_and_a_rerun_asks_nothing(server, short_log, tmp_path):
+def test_decisions_are_cached_and_a_rerun_asks_nothing(server, short_log, answers):
     url, _ = server
     log = SessionLog(short_log)
     lines: list[str] = []
-    first = list(_method(url, tmp_path, lines).predictions(log))
+    before = set(answers.rglob("*.json"))
+    first = list(_method(url, lines).predictions(log))
     assert [p.utterance_id for p in first] == [u.id for u in log.utterances]
     asked = [p for p in first if p.model_seconds > 0]
     assert len(asked) == 4 and not lines, lines
@@ -176,10 +192,10 @@ def test_decisions_are_cached_and_a_rerun_asks_nothing(server, short_log, tmp_pa
     robot = next(p for p in first if p.model_seconds == 0)
     assert robot.respond_to == () and not robot.error  # the robot's own turn: not asked
     # A rerun (or one after a crash) asks only what is not cached: here, one entry lost.
-    entries = sorted((tmp_path / "answers").rglob("*.json"))
+    entries = sorted(set(answers.rglob("*.json")) - before)
     assert len(entries) == 4
     entries[0].unlink()
-    again = _method(url, tmp_path, lines)
+    again = _method(url, lines)
     second = list(again.predictions(log))
     assert (again.stats.asked, again.stats.cached) == (1, 3)
     assert [p.respond_to for p in second] == [p.respond_to for p in first]
@@ -188,17 +204,19 @@ def test_decisions_are_cached_and_a_rerun_asks_nothing(server, short_log, tmp_pa
     assert sum(p.model_seconds == q.model_seconds for p, q in zip(first, second, strict=True)) >= 4
 
 
-def test_refused_timed_out_malformed_and_slow_each_one_line(server, short_log, tmp_path):
+def test_refused_timed_out_malformed_and_slow_each_one_line(server, short_log, tmp_path,
+                                                           answers):
     url, _ = server
     log = SessionLog(short_log)
     cases = {
         "connection refused": dict(url=f"http://127.0.0.1:{_free_port()}/v1"),
-        "timed out": dict(url=url, timeout_s=0.01),
+        "timed out": dict(url=url, timeout_s=0.01, max_tokens=1),  # 1: the server is not
+        # kept busy long by answers nobody waits for
         "unparseable answer": dict(url=url, constrain=False, max_tokens=4),  # free text
     }
     for kind, kw in cases.items():
         lines: list[str] = []
-        m = _method(kw.pop("url"), tmp_path / kind, lines, **kw)
+        m = _method(kw.pop("url"), lines, tmp_path / kind, slow_s=3600, **kw)
         preds = list(m.predictions(log))
         assert len(preds) == len(log.utterances)  # the rest of the run is intact
         failed = [p for p in preds if p.error]
@@ -213,9 +231,75 @@ def test_refused_timed_out_malformed_and_slow_each_one_line(server, short_log, t
         body = r.read()
     with pytest.raises(AnswerFailure, match="malformed answer: no choices"):
         completion_text(body)
-    # Slow answers are kept, and said once each.
+    # Slow answers are kept, and said once each (the answers of the test above, cached
+    # with the seconds they took).
     lines = []
-    m = _method(url, tmp_path / "slow", lines, slow_s=1e-6)
+    m = _method(url, lines, slow_s=1e-6)
     preds = list(m.predictions(log))
     assert not any(p.error for p in preds) and m.stats.slow == 4
     assert len(lines) == 4 and all("slow answer" in x for x in lines)
+
+
+# --- eval, replay and diff with the LLM beside the model ----------------------------------
+def test_eval_puts_the_llm_beside_the_model_with_times(server, short_log, tmp_path, answers,
+                                                       capsys):
+    from mhri_replay.cli import main
+
+    url, _ = server
+    out = tmp_path / "table.json"
+    assert main(["eval", str(short_log), "--llm-url", url, "--llm-model", "smollm2",
+                 "--json", str(out), "--predictions", str(tmp_path / "p.csv")]) == 0
+    table = json.loads(out.read_text())
+    methods = table["methods"]
+    assert list(methods)[1:] == ["llm:smollm2", "gaze_rule", "majority"]
+    model, llm = methods[list(methods)[0]], methods["llm:smollm2"]
+    for row in (model, llm):
+        assert 0 < row["model ms (median)"] <= row["model ms (p99)"]
+        assert row["n"] == 4  # the human utterances, all annotated
+    assert "speaker accuracy" in model and "speaker accuracy" not in llm
+    assert llm["no decision"] == 0 and table["llm"]["prompt"] == "whom_to_respond.v1"
+    printed = capsys.readouterr().out
+    assert "llm:smollm2" in printed and "p99" in printed and "asked" in printed
+
+
+def test_a_dead_endpoint_leaves_the_run_intact(short_log, tmp_path, answers, capsys):
+    from mhri_replay.cli import main
+
+    out = tmp_path / "table.json"
+    dead = f"http://127.0.0.1:{_free_port()}/v1"
+    assert main(["eval", str(short_log), "--llm-url", dead, "--json", str(out)]) == 0
+    llm = json.loads(out.read_text())["methods"]["llm:smollm2"]
+    assert llm["no decision"] == llm["n"] == 4 and llm["AC"] == 0.0
+    err = capsys.readouterr().err.strip().splitlines()
+    refused = [x for x in err if "connection refused" in x]
+    assert len(refused) == 4 and all(x.startswith("warning: ") for x in refused), err
+
+
+def test_replay_shows_the_llms_failures(short_log, tmp_path, answers, capsys):
+    from test_replay import read_rrd, temporal
+
+    from mhri_replay.cli import main
+    from mhri_replay.constants import ENTITY_FAILURES
+
+    out = tmp_path / "llm.rrd"
+    dead = f"http://127.0.0.1:{_free_port()}/v1"
+    assert main([str(short_log), "--llm-url", dead, "--save", str(out)]) == 0
+    rows = read_rrd(out)
+    failures = sorted(p for p in rows if p.startswith(f"/{ENTITY_FAILURES}/"))
+    assert len(failures) == 4  # the annotated human utterances, none decided
+    texts = [temporal(rows, p, "TextLog:text")["TextLog:text"].iloc[0][0] for p in failures]
+    assert all("no decision (connection refused" in t for t in texts), texts
+    assert "gave no decision" in capsys.readouterr().out
+
+
+def test_diff_of_the_model_and_the_llm(server, short_log, tmp_path, answers, capsys):
+    from mhri_replay.cli import main
+
+    url, _ = server
+    assert main(["diff", str(short_log), "--llm-url", url, "--save",
+                 str(tmp_path / "d.rrd"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["models"][1] == "llm:smollm2" and d["scored"] == 4
+    m = d["mcnemar"]
+    assert 0.0 <= m["p_value"] <= 1.0 and m["a_only"] + m["b_only"] <= d["disagreements"]
+    assert (tmp_path / "d.rrd").stat().st_size > 0

@@ -43,15 +43,18 @@ def card(u: ReplayedUtterance) -> str:
     """Markdown card of an utterance: truth against prediction."""
     a = u.annotation
 
-    def row(name: str, true: str, pred: str) -> str:
+    def row(name: str, true: str, pred: str | None) -> str:
+        if pred is None:  # a method that does not decide this (an LLM: speaker, listeners)
+            return f"| {name} | {true} | – |"
         mark = "" if a is None else (" ✓" if true == pred else " ✗")
         return f"| {name} | {true} | {pred}{mark} |"
 
+    scene = u.speaker is not None
     title = f"### {u.utterance.id}: {u.utterance.speaker or '?'}\n\n> {u.utterance.text}\n\n"
     rows = ["| | annotated | predicted |", "|---|---|---|",
             row("speaker", a.speaker if a else "–", u.speaker),
             row("listeners", ", ".join(sorted(a.listeners)) if a else "–",
-                ", ".join(sorted(u.listeners)) or NONE_CLASS),
+                (", ".join(sorted(u.listeners)) or NONE_CLASS) if scene else None),
             row("response", u.true_response or "–", u.response)]
     tail = ""
     if u.gaze_category:
