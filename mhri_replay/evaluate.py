@@ -2,7 +2,8 @@
 
 A scored utterance is a human utterance with an annotation. AC (G != L) is the
 response accuracy on misaligned ones (Look w/o Speak, Speak w/o Look), AC (G = L) on
-aligned ones (Consistency), AC on all scored utterances: an average over utterances,
+aligned ones (Consistency), AC on all scored utterances (those without an annotated
+gaze, as in a dialogue transcript, count in AC only): an average over utterances,
 not the mean of the two columns (the paper's 59.5 for the gaze rule follows only that
 way). A decision is right when it names exactly the annotated set (or "none").
 The table also has the gaze if-then rule (``mhri_replay.baselines``) and the
@@ -18,7 +19,7 @@ import pandas as pd
 
 from .baselines import gaze_rule
 from .checkpoint import LoadedModel
-from .constants import ROBOT_ID
+from .constants import ROBOT_ID, ROLE_ROBOT
 from .errors import InputError
 from .inputs import slot_ids
 from .llm import LlmMethod
@@ -35,10 +36,11 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
     label columns only (for the baselines)."""
     utts, anns = log.labels()
     by_id = {p.utterance_id: p for p in preds or []}
+    robots = {ROBOT_ID} | {p.id for p in log.info.participants if p.role == ROLE_ROBOT}
     rows = []
     for i, u in enumerate(utts):
         a = anns.get(u.id)
-        if a is None or a.speaker == ROBOT_ID or a.gaze_category is None:
+        if a is None or a.speaker in robots:
             continue
         p = by_id.get(u.id)
         true = response_name(a.respond_to)
@@ -46,7 +48,8 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
                "start_s": log.rel_s(u.start_ns), "end_s": log.rel_s(u.end_ns), "text": u.text,
                "speaker_true": a.speaker, "listeners_true": "+".join(sorted(a.listeners)),
                "gaze_target": a.gaze_target, "gaze_category": a.gaze_category,
-               "aligned": a.gaze_category == GAZE_CONSISTENCY, "response_true": true,
+               "aligned": None if a.gaze_category is None else
+               a.gaze_category == GAZE_CONSISTENCY, "response_true": true,
                "gaze_rule_pred": response_name(gaze_rule(a))}
         if p is not None:
             pred = NO_DECISION if p.error else response_name(p.respond_to)
@@ -74,7 +77,8 @@ def table_one(df: pd.DataFrame) -> dict[str, Any]:
     def pct(x: pd.Series) -> float | None:
         return float(100.0 * x.mean()) if len(x) else None
 
-    mis, ali = df[~df["aligned"]], df[df["aligned"]]
+    # A log without gaze annotations (no category) counts in AC only.
+    mis, ali = df[df["aligned"].eq(False)], df[df["aligned"].eq(True)]
     out: dict[str, Any] = {"AC (G != L)": pct(mis["correct"]), "AC (G = L)": pct(ali["correct"]),
                            "AC": pct(df["correct"]), "n (G != L)": len(mis),
                            "n (G = L)": len(ali), "n": len(df)}

@@ -154,13 +154,16 @@ class LocalChat:
         enc = self.tokenizer.apply_chat_template(messages, add_generation_prompt=True,
                                                  return_tensors="pt", return_dict=True)
         n_prompt = int(enc["input_ids"].shape[1])
-        allowed = None if choices is None else allowed_tokens(
-            [self.tokenizer.encode(c, add_special_tokens=False) for c in choices],
-            self.tokenizer.eos_token_id, n_prompt)
+        eos = self.tokenizer.eos_token_id
         with self._lock, torch_threads(self.threads), torch.inference_mode():
+            if choices is not None:
+                trie = option_trie([self.tokenizer.encode(c, add_special_tokens=False)
+                                    for c in choices], eos)
+                ids = constrained_greedy(self.model, enc["input_ids"][0].tolist(), trie, eos,
+                                         max_tokens)
+                return self.tokenizer.decode(ids, skip_special_tokens=True), "stop", n_prompt
             out = self.model.generate(**enc, max_new_tokens=max_tokens, do_sample=False,
-                                      pad_token_id=self.tokenizer.eos_token_id,
-                                      prefix_allowed_tokens_fn=allowed)
+                                      pad_token_id=eos)
         new = out[0, n_prompt:]
         finish = "length" if len(new) >= max_tokens and int(new[-1]) != \
             self.tokenizer.eos_token_id else "stop"
@@ -176,23 +179,49 @@ class LocalChat:
         return Reply(text, time.perf_counter() - t0)
 
 
-def allowed_tokens(options: list[list[int]], eos: int, n_prompt: int):
-    """``prefix_allowed_tokens_fn`` for ``generate``: after the prompt, only tokens that
-    continue one of ``options`` (token ids), then the end-of-sequence token. The model
-    still chooses: greedy among the continuations it is allowed."""
+def option_trie(options: list[list[int]], eos: int) -> dict:
+    """The options' token ids as a trie (token -> subtree); each option ends in ``eos``."""
     trie: dict = {}
     for ids in options:
         node = trie
         for t in ids:
             node = node.setdefault(t, {})
         node[eos] = {}
+    return trie
 
-    def fn(batch_id: int, input_ids) -> list[int]:
-        node = trie
-        for t in input_ids[n_prompt:].tolist():
-            node = node.get(t)
-            if node is None:  # past the end of an option: only the end is left
-                return [eos]
-        return list(node) or [eos]
 
-    return fn
+def constrained_greedy(model, prompt: list[int], trie: dict, eos: int, max_tokens: int,
+                       ) -> list[int]:
+    """Greedy decoding that can only spell one of the trie's options: at each branch
+    the model's likeliest allowed token. Tokens without an alternative (the JSON
+    around a class name) are appended without asking, several in one forward pass,
+    so an answer costs a forward pass per branch, not per token; the result is what
+    greedy generation masked to the allowed tokens gives."""
+    import inspect
+
+    import torch
+
+    params = inspect.signature(model.forward).parameters
+    cache_kw = "cache" if "cache" in params else "past_key_values"  # renamed in transformers 5
+    last_only = {"logits_to_keep": 1} if "logits_to_keep" in params else {}  # (V,) not (T, V)
+    out_ids: list[int] = []
+    pending, past, node = list(prompt), None, trie
+    while len(out_ids) < max_tokens:
+        while len(node) == 1 and eos not in node and len(out_ids) < max_tokens:
+            (t, node), = node.items()  # forced: the only continuation
+            out_ids.append(t)
+            pending.append(t)
+        if list(node) == [eos] or len(out_ids) >= max_tokens:
+            break
+        out = model(input_ids=torch.tensor([pending]), use_cache=True, **{cache_kw: past},
+                    **last_only)
+        past, pending = out.past_key_values, []
+        logits = out.logits[0, -1]  # (V,)
+        allowed = list(node)
+        t = allowed[int(torch.argmax(logits[allowed]))]
+        if t == eos:
+            break
+        out_ids.append(t)
+        pending.append(t)
+        node = node[t]
+    return out_ids

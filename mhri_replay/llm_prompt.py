@@ -87,7 +87,7 @@ class PromptTemplate:
 
 def gaze_text(ann: Annotation | None) -> str:
     """The annotated gaze of an utterance, as the prompt shows it ("" when unannotated)."""
-    if ann is None or not ann.gaze_target:
+    if ann is None or not ann.gaze_target or "gaze" in ann.extra.get("unannotated", ()):
         return ""
     target = "nobody in particular" if ann.gaze_target == GAZE_NONE else ann.gaze_target
     cat = GAZE_CATEGORY_NAMES.get(ann.gaze_category or "", "")
