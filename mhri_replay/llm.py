@@ -111,8 +111,6 @@ class LlmMethod:
     """The LLM as a method beside the model: ``name``, ``check_fits`` and
     ``predictions(log)``; ``echo(line, err=True)`` prints the one-line reports."""
 
-    reference = None  # no t-SNE reference map: an LLM has no fused features
-
     def __init__(self, cfg: LlmConfig, chat: Chat | None = None,
                  echo: Callable[..., None] | None = None):
         self.cfg = cfg

@@ -171,6 +171,8 @@ class LocalChat:
 
     def chat(self, messages: list[dict[str, str]], max_tokens: int, timeout_s: float,
              schema: dict | None = None) -> Reply:
+        """``Chat.chat`` in this process; ``timeout_s`` does not apply (a generation is
+        not interrupted: its time is reported, and a slow one said as such)."""
         choices = None if schema is None else schema_choices(schema)
         if schema is not None and choices is None:
             raise LlmError("the offline model follows only enum schemas", self.where)

@@ -11,6 +11,7 @@ most 1 MB, at most 200 messages, 1..256 new tokens).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 import uuid
@@ -79,7 +80,7 @@ def check_request(body: dict[str, Any], served: str
             response_choices(body))
 
 
-def make_handler(chat: LocalChat, echo=click.echo) -> type[BaseHTTPRequestHandler]:
+def make_handler(chat: LocalChat) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.1"
 
@@ -88,11 +89,13 @@ def make_handler(chat: LocalChat, echo=click.echo) -> type[BaseHTTPRequestHandle
 
         def _send(self, status: int, payload: dict[str, Any]) -> None:
             data = json.dumps(payload).encode()
-            self.send_response(status)
-            self.send_header("Content-Type", "application/json")
-            self.send_header("Content-Length", str(len(data)))
-            self.end_headers()
-            self.wfile.write(data)
+            # A client that stopped waiting (its time-out) is not told anything.
+            with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+                self.send_response(status)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
 
         def _error(self, status: int, message: str) -> None:
             self._send(status, {"error": {"message": message, "type": "invalid_request_error",
@@ -137,7 +140,7 @@ def make_handler(chat: LocalChat, echo=click.echo) -> type[BaseHTTPRequestHandle
 def serve(chat: LocalChat, port: int, echo=click.echo) -> None:
     """Serve ``chat`` on 127.0.0.1:``port`` (0: a free port) until interrupted."""
     try:
-        server = ThreadingHTTPServer((HOST, port), make_handler(chat, echo))
+        server = ThreadingHTTPServer((HOST, port), make_handler(chat))
     except OSError as e:
         raise LlmError(f"cannot listen on {HOST}:{port} ({e.strerror or e})", "--port",
                        "choose a free port, or 0 for any") from None

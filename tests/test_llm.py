@@ -13,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 import urllib.request
 from pathlib import Path
 
@@ -101,15 +102,20 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def server():
+def server(tmp_path_factory):
     """``mhri-replay llm-server`` on a free port; yields its base URL."""
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "mhri_replay", "llm-server", "--port",
-                             str(port)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    log = tmp_path_factory.mktemp("server") / "server.log"  # a file: a pipe nobody reads
+    with open(log, "w") as out:  # could fill up and stall the server
+        proc = subprocess.Popen([sys.executable, "-m", "mhri_replay", "llm-server", "--port",
+                                 str(port)], stdout=out, stderr=subprocess.STDOUT,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
-        line = proc.stdout.readline()  # the model loads first (about 30 s converting, once)
-        assert line.startswith("serving smollm2 on http://127.0.0.1:"), line + proc.stdout.read()
+        deadline = time.monotonic() + 600  # the model loads first (30 s converting, once)
+        while "serving" not in log.read_text() and time.monotonic() < deadline:
+            assert proc.poll() is None, log.read_text()
+            time.sleep(0.2)
+        assert f"serving smollm2 on http://127.0.0.1:{port}/v1" in log.read_text()
         yield f"http://127.0.0.1:{port}/v1", port
     finally:
         proc.send_signal(signal.SIGINT)
@@ -303,3 +309,27 @@ def test_diff_of_the_model_and_the_llm(server, short_log, tmp_path, answers, cap
     m = d["mcnemar"]
     assert 0.0 <= m["p_value"] <= 1.0 and m["a_only"] + m["b_only"] <= d["disagreements"]
     assert (tmp_path / "d.rrd").stat().st_size > 0
+
+
+def test_eval_on_a_real_hospital_conversation(server, tmp_path, answers):
+    """The first turns of a real mpgt conversation (ARI, a patient and a companion),
+    imported as a dialogue transcript: the robot answered a human turn when ARI speaks
+    next. No gaze annotations: the turns count in AC only."""
+    from conftest import SHARED_REAL
+
+    from mhri_replay.cli import main
+
+    lines = (SHARED_REAL / "mpgt" / "convo1.txt").read_text().splitlines()[:6]
+    (tmp_path / "convo1_start.txt").write_text("\n".join(lines) + "\n")
+    (tmp_path / "people.csv").write_text(
+        "id,role,name,aliases\nA,human,left,LP;LC\nB,human,right,RP;RC\nrobot,robot,ARI,\n")
+    log = tmp_path / "convo1.mcap"
+    assert main(["record", "import", "-p", str(tmp_path / "people.csv"), "--blank-video",
+                 "64x48@2", "-t", str(tmp_path / "convo1_start.txt"),
+                 "--respond-from-next-turn", "-o", str(log)]) == 0
+    out = tmp_path / "table.json"
+    assert main(["eval", str(log), "--llm-url", server[0], "--json", str(out)]) == 0
+    llm = json.loads(out.read_text())["methods"]["llm:smollm2"]
+    humans = sum(not x.startswith("ARI:") for x in lines)
+    assert llm["n"] == humans == 4 and llm["n (G != L)"] == llm["n (G = L)"] == 0
+    assert llm["AC"] is not None and llm["no decision"] == 0
