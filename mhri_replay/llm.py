@@ -160,7 +160,7 @@ class LlmMethod:
                 t0 = time.perf_counter()
                 messages = render(self.template, log.info, robot, classes,
                                   seen[len(seen) - self.cfg.history:] if self.cfg.history
-                                  else [], (u, a))
+                                  else [], (u, a), utterances[0].start_ns)
                 build_s = time.perf_counter() - t0
                 answer, seconds, error = self._decide(messages, classes, log, u.id)
             seen.append((u, a))

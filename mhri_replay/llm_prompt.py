@@ -101,10 +101,13 @@ def speaker_of(u: Utterance, ann: Annotation | None) -> str:
 
 def render(template: PromptTemplate, info: SessionInfo, robot: str, classes: list[str],
            history: list[tuple[Utterance, Annotation | None]],
-           current: tuple[Utterance, Annotation | None]) -> list[Message]:
+           current: tuple[Utterance, Annotation | None], origin_ns: int | None = None,
+           ) -> list[Message]:
     """The chat messages for ``current`` given the utterances before it (oldest first;
-    the caller bounds how many) and the session's start (for the times shown)."""
-    origin = history[0][0].start_ns if history else current[0].start_ns
+    the caller bounds how many); times are shown from ``origin_ns`` (default: the first
+    utterance shown)."""
+    origin = origin_ns if origin_ns is not None else \
+        (history[0][0].start_ns if history else current[0].start_ns)
     lines = [f"[{(u.start_ns - origin) / 1e9:.1f} s] {speaker_of(u, a)}: {u.text}"
              + (f" {gaze_text(a)}" if gaze_text(a) else "") for u, a in history]
     people = [f"- {p.id}: {'the robot' if p.id == robot else 'a person'}"
