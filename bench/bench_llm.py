@@ -10,7 +10,8 @@ imported as dialogue transcripts with ``--respond-from-next-turn``), the model a
 LLM decide every utterance, one log after the other in the same process; printed: AC
 (G != L), AC (G = L), AC, the LLM's answers that named no class ("no decision"), and
 the median and p99 seconds a decision of each (the model: its streaming step with
-feature extraction; the LLM: the answer, with building the prompt), with their ratio.
+feature extraction; the LLM: the answer, with building the prompt), with their ratio,
+and the exact McNemar test of the two on the same utterances (as ``diff`` does).
 Answers are not cached unless ``--cache`` is given, so the times are measured here.
 Without ``--llm-url`` the offline model runs in this process (one torch thread).
 """
@@ -25,6 +26,7 @@ from pathlib import Path
 
 from mhri_replay.checkpoint import load_checkpoint
 from mhri_replay.cli import main as cli
+from mhri_replay.diff import McNemar
 from mhri_replay.evaluate import evaluate_logs
 from mhri_replay.llm import LlmConfig, LlmMethod
 from mhri_replay.log_reader import find_logs
@@ -49,7 +51,16 @@ def import_mpgt(folder: Path, n: int, out: Path) -> list[Path]:
     return logs
 
 
-def report(title: str, table: dict, model: str, llm: str, wall_s: float) -> None:
+def mcnemar(df, a: str, b: str) -> McNemar:
+    """The exact McNemar test of ``diff`` on the paired decisions of methods a and b."""
+    ra = df[df["method"] == a].set_index(["session", "utterance_id"])["correct"]
+    rb = df[df["method"] == b].set_index(["session", "utterance_id"])["correct"]
+    ra, rb = ra.astype(bool), rb.reindex(ra.index).astype(bool)
+    return McNemar(int((ra & ~rb).sum()), int((rb & ~ra).sum()))
+
+
+def report(title: str, table: dict, model: str, llm: str, wall_s: float, test: McNemar,
+           ) -> None:
     rows = table["methods"]
     print(f"\n{title} ({rows[model]['n']} scored utterances, {rows[model]['n (G != L)']} "
           f"G != L; {wall_s:.0f} s wall)")
@@ -67,6 +78,8 @@ def report(title: str, table: dict, model: str, llm: str, wall_s: float) -> None
     ratio = rows[llm]["total ms (median)"] / rows[model]["total ms (median)"]
     print(f"LLM / model, median time a decision: {ratio:.0f}x; LLM answers: "
           f"{table['llm']['answers']}")
+    print(f"exact McNemar: model only right {test.a_only}, LLM only right {test.b_only}, "
+          f"p = {test.p_value:.3g}")
 
 
 def main() -> None:
@@ -98,11 +111,11 @@ def main() -> None:
         for name, paths in sets:
             llm = LlmMethod(cfg)  # fresh answer counts for each set
             t0 = time.perf_counter()
-            _, table = evaluate_logs(lm, paths, llm)
+            df, table = evaluate_logs(lm, paths, llm)
             report(f"{name}: {len(paths)} logs, model {lm.name} and {llm.name} "
                    f"({llm.chat.where}, prompt {llm.template.name}, history {cfg.history}, "
                    f"{'free text' if args.free else 'JSON schema'})", table, lm.name,
-                   llm.name, time.perf_counter() - t0)
+                   llm.name, time.perf_counter() - t0, mcnemar(df, lm.name, llm.name))
             out[name] = table
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
