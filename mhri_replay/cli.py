@@ -32,8 +32,10 @@ COMMANDS = {
                 "Salvage the whole chunks of a cut-off or damaged log."),
     "train": ("mhri_replay.commands:train_command",
               "Train a whom-to-respond model on a corpus of logs."),
-    "eval": ("mhri_replay.commands:eval_command", "Evaluate a model on logs: the paper's Table I."),
-    "diff": ("mhri_replay.diff:diff_command", "Compare two models on the same logs."),
+    "eval": ("mhri_replay.commands:eval_command",
+             "Evaluate a model (and the LLM method) on logs: the paper's Table I."),
+    "diff": ("mhri_replay.diff:diff_command",
+             "Compare two models, or a model and the LLM method, on the same logs."),
     "llm-server": ("mhri_replay.llm_server:llm_server_command",
                    "Serve the offline language model on 127.0.0.1 (OpenAI-compatible)."),
 }

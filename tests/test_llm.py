@@ -94,6 +94,21 @@ def test_answer_cache_is_atomic_and_survives_damage(tmp_path):
     assert cache.get("cd" * 32) is None
 
 
+@pytest.mark.parametrize(("args", "expected"), [
+    (["--llm-url", "ftp://127.0.0.1/v1"], "is not an http(s) URL"),
+    (["--llm", "--llm-history", "-1"], "--llm-history: history of -1 utterances"),
+    (["--llm", "--llm-timeout", "0"], "--llm-timeout: time-out of 0.0 s"),
+    (["--llm", "--llm-model", "/no/such/model.gguf"], "is neither 'smollm2', a .gguf file"),
+    (["--llm", "--llm-prompt", "/no/such/prompt.txt"], "no prompt file")])
+def test_bad_llm_options_give_one_line(tmp_path, capsys, args, expected):
+    from mhri_replay.cli import main
+
+    log = write_log(tmp_path / "s.mcap", seconds=2).path
+    assert main(["eval", str(log), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert expected in err and "\n" not in err and "Traceback" not in err, err
+
+
 # --- a real server -------------------------------------------------------------------------
 def _free_port() -> int:
     with socket.socket() as s:
