@@ -231,8 +231,9 @@ def test_refused_timed_out_malformed_and_slow_each_one_line(server, short_log, t
     log = SessionLog(short_log)
     cases = {
         "connection refused": dict(url=f"http://127.0.0.1:{_free_port()}/v1"),
-        "timed out": dict(url=url, timeout_s=0.01, max_tokens=1),  # 1: the server is not
-        # kept busy long by answers nobody waits for
+        # One free token: the server is not kept busy long by answers nobody waits for
+        # (with the schema, one token is the forced '{"', given without the model).
+        "timed out": dict(url=url, timeout_s=0.01, max_tokens=1, constrain=False),
         "unparseable answer": dict(url=url, constrain=False, max_tokens=4),  # free text
     }
     for kind, kw in cases.items():
