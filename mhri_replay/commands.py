@@ -20,11 +20,13 @@ from .checkpoint import load_checkpoint, save_checkpoint
 from .crossval import VARIANT_LABELS, VARIANTS, cross_validate
 from .dataset import corpus_fingerprint
 from .errors import ConfigError, InputError
-from .evaluate import AVERAGING
+from .evaluate import AVERAGING, evaluate_logs
 from .features import HFFrozenVideo, TextEncoder
 from .features import text_encoder as make_text_encoder
 from .features import video_encoder as make_video_encoder
 from .inputs import FrameConfig
+from .llm import LlmMethod
+from .llm_options import LLM_HELP, llm_options
 from .losses import LossConfig
 from .model import ModelConfig
 from .runner import RunConfig, run_options
@@ -52,12 +54,15 @@ EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
     mhri-replay eval 'fleet/*/*.mcap' day.txt --workers 2 --predictions rows.parquet
     mhri-replay eval s3://bucket/day/ --ray                 a local Ray cluster
     mhri-replay eval s3://bucket/day/ --ray=ray://head:10001
+    mhri-replay eval corpus/ --llm                 the model and the offline LLM, side by side
+    mhri-replay eval corpus/ --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
 
 The corpus is folders, globs, list files (.txt: one log a line) and logs, local or as
 URIs pyarrow understands (s3://...). One session a task on a local process pool (one
 worker a CPU unless --workers says) or on Ray; the per-utterance rows stream into one
 Parquet table. A damaged log, or a worker that dies, is reported in one line and
-skipped; the rest is scored.
+skipped; the rest is scored. With the LLM method the logs run in this process, the
+model and the LLM one log after the other, so both are timed in the same run.
 
 A scored utterance is a human utterance with an annotation. AC (G != L) is the
 response accuracy on misaligned ones (Look w/o Speak, Speak w/o Look), AC (G = L) on
@@ -65,8 +70,10 @@ aligned ones (Consistency), AC on all scored utterances: an average over utteran
 not the mean of the two columns. A decision is right when it names exactly the
 annotated set (or "none"). The table also has the gaze if-then rule and the majority
 class of the training set, speaker accuracy and listener F1 of the scene recognition,
-and the median time a decision.
-"""
+and the median and 99th percentile time a decision (model: the network's step, total:
+with feature extraction; for an LLM: the answer's round trip, total: with building the
+prompt), all measured in the same run.
+""" + LLM_HELP
 
 
 NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class"}
@@ -74,12 +81,15 @@ NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class"}
 
 def print_table(table: dict[str, Any], title: str) -> None:
     cols = ["AC (G != L)", "AC (G = L)", "AC", "speaker accuracy", "listener F1",
-            "model ms (median)", "total ms (median)"]
+            "model ms (median)", "model ms (p99)", "total ms (median)", "total ms (p99)"]
+    if any("no decision" in row for row in table["methods"].values()):
+        cols.append("no decision")
     click.echo(f"\nTable I — {title}")
     click.echo(f"{'method':38s}" + "".join(f"{c:>19s}" for c in cols))
     for name, row in table["methods"].items():
-        cells = "".join(f"{row[c]:19.2f}" if row.get(c) is not None else f"{'-':>19s}"
-                        for c in cols)
+        cells = "".join(f"{row[c]:19.2f}" if isinstance(row.get(c), float)
+                        else f"{row[c]:19d}" if isinstance(row.get(c), int)
+                        else f"{'-':>19s}" for c in cols)
         click.echo(f"{NAMES.get(name, VARIANT_LABELS.get(name, name)):38s}{cells}")
     any_row = next(iter(table["methods"].values()))
     click.echo(f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
@@ -221,7 +231,8 @@ def write_predictions_csv(rows: Path, out: str) -> None:
 @click.option("--predictions", type=click.Path(dir_okay=False),
               help="Write per-utterance predictions (.csv or .parquet).")
 @run_options
-def eval_command(corpus, model_path, json_path, predictions, run: RunConfig) -> int:
+@llm_options
+def eval_command(corpus, model_path, json_path, predictions, run: RunConfig, llm_config) -> int:
     import tempfile
 
     from .corpus_eval import score_corpus
@@ -234,6 +245,16 @@ def eval_command(corpus, model_path, json_path, predictions, run: RunConfig) -> 
         if target:
             check_output(target, where=where)
     lm = load_checkpoint(model_path)
+    if llm_config is not None:
+        # The LLM beside the model, in this process: both timed in the same run, and one
+        # loaded language model (or one endpoint) serves every log.
+        llm = LlmMethod(llm_config)
+        df, table = evaluate_logs(lm, list(corpus), llm)
+        print_table(table, f"model {lm.name} and {llm.name} on {table['logs']} logs")
+        click.echo(f"{llm.name} ({llm.chat.where}, prompt {llm.template.name}): "
+                   f"{llm.stats.line()}")
+        write_outputs(table, df, json_path, predictions)
+        return 0
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         direct = predictions is not None and predictions.endswith(".parquet")
         rows = Path(predictions) if direct else Path(tmp) / "rows.parquet"

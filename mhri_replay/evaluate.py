@@ -2,7 +2,8 @@
 
 A scored utterance is a human utterance with an annotation. AC (G != L) is the
 response accuracy on misaligned ones (Look w/o Speak, Speak w/o Look), AC (G = L) on
-aligned ones (Consistency), AC on all scored utterances: an average over utterances,
+aligned ones (Consistency), AC on all scored utterances (those without an annotated
+gaze, as in a dialogue transcript, count in AC only): an average over utterances,
 not the mean of the two columns (the paper's 59.5 for the gaze rule follows only that
 way). A decision is right when it names exactly the annotated set (or "none").
 The table also has the gaze if-then rule (``mhri_replay.baselines``) and the
@@ -20,12 +21,13 @@ import pandas as pd
 
 from .baselines import gaze_rule
 from .checkpoint import LoadedModel
-from .constants import ROBOT_ID
+from .constants import ROBOT_ID, ROLE_ROBOT
 from .errors import InputError
 from .inputs import slot_ids
+from .llm import LlmMethod
 from .log_reader import SessionLog, find_logs
 from .predict import Prediction, predict_log
-from .vocabulary import GAZE_CONSISTENCY, class_name, failure_text, response_name
+from .vocabulary import GAZE_CONSISTENCY, NO_DECISION, class_name, failure_text, response_name
 
 AVERAGING = ("AC is the accuracy over all scored utterances (human utterances with an "
              "annotation), not the mean of AC (G != L) and AC (G = L)")
@@ -36,10 +38,11 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
     label columns only (for the baselines)."""
     utts, anns = log.labels()
     by_id = {p.utterance_id: p for p in preds or []}
+    robots = {ROBOT_ID} | {p.id for p in log.info.participants if p.role == ROLE_ROBOT}
     rows = []
     for i, u in enumerate(utts):
         a = anns.get(u.id)
-        if a is None or a.speaker == ROBOT_ID or a.gaze_category is None:
+        if a is None or a.speaker in robots:
             continue
         p = by_id.get(u.id)
         true = response_name(a.respond_to)
@@ -47,16 +50,17 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
                "start_s": log.rel_s(u.start_ns), "end_s": log.rel_s(u.end_ns), "text": u.text,
                "speaker_true": a.speaker, "listeners_true": "+".join(sorted(a.listeners)),
                "gaze_target": a.gaze_target, "gaze_category": a.gaze_category,
-               "aligned": a.gaze_category == GAZE_CONSISTENCY, "response_true": true,
+               "aligned": None if a.gaze_category is None else
+               a.gaze_category == GAZE_CONSISTENCY, "response_true": true,
                "gaze_rule_pred": response_name(gaze_rule(a))}
         if p is not None:
-            pred = response_name(p.respond_to)
+            pred = NO_DECISION if p.error else response_name(p.respond_to)
             row.update(speaker_pred=p.speaker, listeners_pred="+".join(sorted(p.listeners)),
                        response_pred=pred, correct=pred == true,
                        speaker_correct=p.speaker == a.speaker,
                        listeners_correct=set(p.listeners) == set(a.listeners),
-                       failure=failure_text(true, pred), model_seconds=p.model_seconds,
-                       total_seconds=p.total_seconds)
+                       failure=failure_text(true, pred, p.error), no_decision=bool(p.error),
+                       model_seconds=p.model_seconds, total_seconds=p.total_seconds)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -71,6 +75,10 @@ class TableOne:
     ok_mis: int = 0
     n_ali: int = 0
     ok_ali: int = 0
+    n_none: int = 0  # rows without a gaze category
+    ok_none: int = 0
+    decision_rows: int = 0  # rows that say whether a decision was given (the LLM's)
+    no_decision: int = 0
     scene_rows: int = 0  # rows with the scene recognition (a baseline's have none)
     speaker_ok: int = 0
     tp: int = 0  # listeners, over utterance x participant
@@ -81,14 +89,24 @@ class TableOne:
 
     @property
     def n(self) -> int:
-        return self.n_mis + self.n_ali
+        return self.n_mis + self.n_ali + self.n_none
 
     def add(self, df: pd.DataFrame) -> TableOne:
-        aligned, correct = df["aligned"].astype(bool), df["correct"].astype(bool)
-        self.n_mis += int((~aligned).sum())
-        self.ok_mis += int((correct & ~aligned).sum())
-        self.n_ali += int(aligned.sum())
-        self.ok_ali += int((correct & aligned).sum())
+        # By the gaze category: a row without one (a dialogue transcript, say) counts in
+        # AC and in its own column, never as misaligned.
+        category, correct = df["gaze_category"], df["correct"].astype(bool)
+        ali = (category == GAZE_CONSISTENCY).to_numpy(bool)
+        none = category.isna().to_numpy(bool)
+        mis = ~ali & ~none
+        self.n_mis += int(mis.sum())
+        self.ok_mis += int((correct & mis).sum())
+        self.n_ali += int(ali.sum())
+        self.ok_ali += int((correct & ali).sum())
+        self.n_none += int(none.sum())
+        self.ok_none += int((correct & none).sum())
+        if "no_decision" in df and df["no_decision"].notna().all():
+            self.decision_rows += len(df)
+            self.no_decision += int(df["no_decision"].astype(bool).sum())
         if "speaker_pred" in df and df["speaker_pred"].notna().all():
             self.scene_rows += len(df)
             self.speaker_ok += int(df["speaker_correct"].astype(bool).sum())
@@ -110,16 +128,20 @@ class TableOne:
 
         out: dict[str, Any] = {"AC (G != L)": pct(self.ok_mis, self.n_mis),
                                "AC (G = L)": pct(self.ok_ali, self.n_ali),
-                               "AC": pct(self.ok_mis + self.ok_ali, self.n),
-                               "n (G != L)": self.n_mis, "n (G = L)": self.n_ali, "n": self.n}
+                               "AC (no gaze)": pct(self.ok_none, self.n_none),
+                               "AC": pct(self.ok_mis + self.ok_ali + self.ok_none, self.n),
+                               "n (G != L)": self.n_mis, "n (G = L)": self.n_ali,
+                               "n (no gaze)": self.n_none, "n": self.n}
         if self.scene_rows == self.n:
             out["speaker accuracy"] = pct(self.speaker_ok, self.n)
             out["listener F1"] = 100.0 * 2 * self.tp / max(2 * self.tp + self.fp + self.fn, 1)
-        for col, label in (("model_seconds", "model ms (median)"),
-                           ("total_seconds", "total ms (median)")):
+        for col, name in (("model_seconds", "model"), ("total_seconds", "total")):
             values = np.concatenate(self.seconds[col]) if self.seconds[col] else np.zeros(0)
-            if not np.isnan(values).any():
-                out[label] = float(1e3 * np.median(values)) if len(values) else None
+            if len(values) and not np.isnan(values).any():
+                out[f"{name} ms (median)"] = float(1e3 * np.median(values))
+                out[f"{name} ms (p99)"] = float(1e3 * np.quantile(values, 0.99))
+        if self.n and self.decision_rows == self.n:
+            out["no decision"] = self.no_decision
         return out
 
 
@@ -137,7 +159,7 @@ def baseline_rows(df: pd.DataFrame, pred_col: str | None, majority: pd.Series | 
     base["correct"] = base["response_pred"] == base["response_true"]
     base["failure"] = [failure_text(t, p) for t, p in zip(base["response_true"], base["response_pred"],
                                                      strict=True)]
-    for col in ("model_seconds", "total_seconds"):
+    for col in ("model_seconds", "total_seconds", "no_decision"):
         base.pop(col) if col in base else None
     return base
 
@@ -173,15 +195,41 @@ def session_rows(lm: LoadedModel, log: SessionLog) -> pd.DataFrame:
     return with_baselines(df.assign(method=lm.name), {df["session"].iloc[0]: majority})
 
 
-def evaluate_logs(lm: LoadedModel, paths: list[str]) -> tuple[pd.DataFrame, dict[str, Any]]:
+def method_predictions(method: LoadedModel | LlmMethod, log: SessionLog) -> list[Prediction]:
+    """A method's decisions on a log, one per utterance: the model's streaming
+    predictions, or the LLM's answers."""
+    if isinstance(method, LlmMethod):
+        return list(method.predictions(log))
+    return list(predict_log(method, log))
+
+
+def evaluate_logs(lm: LoadedModel, paths: list[str], llm: LlmMethod | None = None,
+                  ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Table I of ``lm`` on the logs of ``paths`` in this process, with its rows (each
-    log's, in turn); ``corpus_eval`` runs the same on workers."""
+    log's, in turn); with ``llm`` the LLM method beside it, both timed in the same run,
+    one log after the other. ``corpus_eval`` runs the model alone on workers."""
     logs = find_logs(paths)
     if not logs:
         raise InputError("no session logs given", " ".join(paths))
-    df = pd.concat([session_rows(lm, SessionLog(p)) for p in logs], ignore_index=True)
-    return df, {**tables(df), "model": str(lm.path), "logs": len(logs)}
+    opened = [SessionLog(p) for p in logs]
+    for log in opened:  # refuse misfits before any work
+        lm.check_fits(log.info, log.where)
+        if not log.has_annotations:
+            raise InputError("the log has no annotations to score against", log.where,
+                             "evaluate on annotated logs; replay shows unannotated ones")
+    frames, llm_frames = [], []
+    for log in opened:
+        frames.append(session_rows(lm, log))
+        if llm is not None:
+            llm_frames.append(score_session(log, method_predictions(llm, log))
+                              .assign(method=llm.name))
+    df = pd.concat(frames + llm_frames, ignore_index=True)
+    extra = {} if llm is None else {"llm": {"model": llm.name, "where": llm.chat.where,
+                                            "prompt": llm.template.name,
+                                            "prompt_sha256": llm.template.sha256,
+                                            "answers": llm.stats.line()}}
+    return df, {**tables(df), "model": str(lm.path), "logs": len(logs), **extra}
 
 
-__all__ = ["TableOne", "evaluate_logs", "score_session", "session_rows", "table_one",
-           "tables", "with_baselines"]
+__all__ = ["TableOne", "evaluate_logs", "method_predictions", "score_session", "session_rows",
+           "table_one", "tables", "with_baselines"]
