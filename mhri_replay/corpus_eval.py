@@ -34,11 +34,12 @@ SCHEMA = pa.schema(
      ("listeners_correct", pa.bool_()), ("failure", pa.string()),
      # the model's probability of its own response decision and of the annotated one
      ("response_p", pa.float64()), ("response_true_p", pa.float64()),
-     ("model_seconds", pa.float64()), ("total_seconds", pa.float64()),
+     ("no_decision", pa.bool_()), ("model_seconds", pa.float64()), ("total_seconds", pa.float64()),
      ("method", pa.string())])
 # What Table I reads of the table.
-TALLY_COLUMNS = ("method", "aligned", "correct", "speaker_pred", "speaker_correct",
-                 "listeners_true", "listeners_pred", "model_seconds", "total_seconds")
+TALLY_COLUMNS = ("method", "gaze_category", "correct", "speaker_pred", "speaker_correct",
+                 "listeners_true", "listeners_pred", "no_decision", "model_seconds",
+                 "total_seconds")
 BATCH_ROWS = 8_192  # rows read back at a time: a few MB
 
 

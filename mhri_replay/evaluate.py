@@ -224,6 +224,9 @@ def evaluate_logs(lm: LoadedModel, paths: list[str], llm: LlmMethod | None = Non
             llm_frames.append(score_session(log, method_predictions(llm, log))
                               .assign(method=llm.name))
     df = pd.concat(frames + llm_frames, ignore_index=True)
+    if llm is not None:  # the two methods side by side, then the baselines
+        rank = df["method"].map({lm.name: 0, llm.name: 1}).fillna(2).to_numpy()
+        df = df.iloc[np.argsort(rank, kind="stable")].reset_index(drop=True)
     extra = {} if llm is None else {"llm": {"model": llm.name, "where": llm.chat.where,
                                             "prompt": llm.template.name,
                                             "prompt_sha256": llm.template.sha256,
