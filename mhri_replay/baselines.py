@@ -1,4 +1,7 @@
-"""The gaze if-then rule of the paper's baseline, and its accuracy.
+"""The gaze if-then rule of the paper's baseline, and its accuracy; the text rule.
+
+The text rule, a baseline for transcripts without gaze: respond to the speaker iff
+the turn names the robot (its name or "robot") or ends with '?'.
 
 The rule: the robot responds to the speaker when the speaker's annotated gaze target
 is the robot, and does not respond otherwise. It sees only the dominant gaze; the
@@ -14,6 +17,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from .constants import ROBOT_ID
+from .inputs import names_robot
 from .log_format import Annotation
 from .vocabulary import GAZE_CONSISTENCY, GAZE_LOOK_WITHOUT_SPEAK, GAZE_SPEAK_WITHOUT_LOOK
 
@@ -25,6 +29,11 @@ def gaze_rule(ann: Annotation) -> tuple[str, ...]:
     if ann.speaker != ROBOT_ID and ann.gaze_target == ROBOT_ID:
         return (ann.speaker,)
     return ()
+
+
+def text_rule(text: str, speaker: str, robot: frozenset[str]) -> tuple[str, ...]:
+    """Predicted respond_to: (speaker,) if the turn names the robot or ends with '?'."""
+    return (speaker,) if names_robot(text, robot) or text.rstrip().endswith("?") else ()
 
 
 @dataclass(frozen=True)

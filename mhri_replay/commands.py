@@ -76,11 +76,13 @@ prompt), all measured in the same run.
 """ + LLM_HELP
 
 
-NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class"}
+NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
+         "text_rule": "text rule (names the robot or '?')"}
 
 
 def print_table(table: dict[str, Any], title: str) -> None:
-    cols = ["AC (G != L)", "AC (G = L)", "AC", "speaker accuracy", "listener F1",
+    cols = ["AC (G != L)", "AC (G = L)", "AC (no gaze)", "AC", "respond acc.",
+            "speaker accuracy", "listener F1",
             "model ms (median)", "model ms (p99)", "total ms (median)", "total ms (p99)"]
     if any("no decision" in row for row in table["methods"].values()):
         cols.append("no decision")
@@ -91,9 +93,13 @@ def print_table(table: dict[str, Any], title: str) -> None:
                         else f"{row[c]:19d}" if isinstance(row.get(c), int)
                         else f"{'-':>19s}" for c in cols)
         click.echo(f"{NAMES.get(name, VARIANT_LABELS.get(name, name)):38s}{cells}")
-    any_row = next(iter(table["methods"].values()))
+    any_row = next(iter(table["methods"].values()), None)
+    if any_row is None:
+        click.echo("no scored utterances")
+        return
     click.echo(f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
-               f"{any_row['n (G = L)']} G = L); {AVERAGING}.")
+               f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "
+               f"annotation); {AVERAGING}.")
 
 
 def write_outputs(table: dict[str, Any], df: pd.DataFrame, json_path: str | None,
@@ -230,9 +236,13 @@ def write_predictions_csv(rows: Path, out: str) -> None:
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the table.")
 @click.option("--predictions", type=click.Path(dir_okay=False),
               help="Write per-utterance predictions (.csv or .parquet).")
+@click.option("--hide-speaker", is_flag=True,
+              help="Leave the transcript's speaker out of the model's inputs (as if the "
+                   "transcript did not say who spoke).")
 @run_options
 @llm_options
-def eval_command(corpus, model_path, json_path, predictions, run: RunConfig, llm_config) -> int:
+def eval_command(corpus, model_path, json_path, predictions, hide_speaker, run: RunConfig,
+                 llm_config) -> int:
     import tempfile
 
     from .corpus_eval import score_corpus
@@ -249,7 +259,7 @@ def eval_command(corpus, model_path, json_path, predictions, run: RunConfig, llm
         # The LLM beside the model, in this process: both timed in the same run, and one
         # loaded language model (or one endpoint) serves every log.
         llm = LlmMethod(llm_config)
-        df, table = evaluate_logs(lm, list(corpus), llm)
+        df, table = evaluate_logs(lm, list(corpus), llm, hide_speaker)
         print_table(table, f"model {lm.name} and {llm.name} on {table['logs']} logs")
         click.echo(f"{llm.name} ({llm.chat.where}, prompt {llm.template.name}): "
                    f"{llm.stats.line()}")
@@ -258,7 +268,7 @@ def eval_command(corpus, model_path, json_path, predictions, run: RunConfig, llm
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         direct = predictions is not None and predictions.endswith(".parquet")
         rows = Path(predictions) if direct else Path(tmp) / "rows.parquet"
-        report, table = score_corpus(lm, list(corpus), rows, run)
+        report, table = score_corpus(lm, list(corpus), rows, run, hide_speaker)
         click.echo(report.line(), err=True)
         print_table(table, f"model {lm.name} on {table['logs']} logs")
         if json_path:

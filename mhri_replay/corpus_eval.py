@@ -27,8 +27,10 @@ SCHEMA = pa.schema(
     [("session", pa.string()), ("utterance_id", pa.string()), ("index", pa.int64()),
      ("start_s", pa.float64()), ("end_s", pa.float64()), ("text", pa.string()),
      ("speaker_true", pa.string()), ("listeners_true", pa.string()),
+     ("listeners_annotated", pa.bool_()),
      ("gaze_target", pa.string()), ("gaze_category", pa.string()), ("aligned", pa.bool_()),
      ("response_true", pa.string()), ("gaze_rule_pred", pa.string()),
+     ("text_rule_pred", pa.string()),
      ("speaker_pred", pa.string()), ("listeners_pred", pa.string()),
      ("response_pred", pa.string()), ("correct", pa.bool_()), ("speaker_correct", pa.bool_()),
      ("listeners_correct", pa.bool_()), ("failure", pa.string()),
@@ -38,8 +40,8 @@ SCHEMA = pa.schema(
      ("method", pa.string())])
 # What Table I reads of the table.
 TALLY_COLUMNS = ("method", "gaze_category", "correct", "speaker_pred", "speaker_correct",
-                 "listeners_true", "listeners_pred", "no_decision", "model_seconds",
-                 "total_seconds")
+                 "listeners_true", "listeners_pred", "listeners_annotated", "response_true",
+                 "response_pred", "no_decision", "model_seconds", "total_seconds")
 BATCH_ROWS = 8_192  # rows read back at a time: a few MB
 
 
@@ -51,15 +53,16 @@ class EvalTask:
     name: str  # the model's name, its file's stem
     checkpoint: bytes = field(repr=False)
     digest: str = ""  # sha256 of ``checkpoint``: what the workers' prepared model is keyed by
+    hide_speaker: bool = False  # leave the transcript's speaker out of the model's inputs
     schema: pa.Schema = field(default=SCHEMA, compare=False, repr=False)
 
     @classmethod
-    def of(cls, path: str | Path) -> EvalTask:
+    def of(cls, path: str | Path, hide_speaker: bool = False) -> EvalTask:
         data = Path(path).read_bytes()
-        return cls(Path(path).stem, data, hashlib.sha256(data).hexdigest())
+        return cls(Path(path).stem, data, hashlib.sha256(data).hexdigest(), hide_speaker)
 
     def key(self) -> Hashable:
-        return ("eval", self.digest)
+        return ("eval", self.digest, self.hide_speaker)
 
     def prepare(self) -> Any:
         from .checkpoint import load_checkpoint
@@ -73,7 +76,7 @@ class EvalTask:
         from .evaluate import session_rows
         from .log_reader import SessionLog
 
-        df = session_rows(lm, SessionLog(path))
+        df = session_rows(lm, SessionLog(path), self.hide_speaker)
         return pa.Table.from_pandas(df.reindex(columns=SCHEMA.names), schema=SCHEMA,
                                     preserve_index=False)
 
@@ -87,8 +90,8 @@ def tally_parquet(path: str | Path) -> dict[str, TableOne]:
     return tally
 
 
-def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig
-                 ) -> tuple[RunReport, dict[str, Any]]:
+def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig,
+                 hide_speaker: bool = False) -> tuple[RunReport, dict[str, Any]]:
     """Score every log of ``corpus`` (folders, globs, list files, URIs) with the loaded
     model ``lm`` into the Parquet table ``out``, as ``run`` says; returns the run's
     report and Table I (as ``evaluate.tables`` gives it). A corpus of one log is scored
@@ -97,7 +100,7 @@ def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig
     single = len(entries) == 1
     if single:
         run = RunConfig(workers=0, progress=run.progress)
-    report = run_corpus(entries, EvalTask.of(lm.path), out, run,
+    report = run_corpus(entries, EvalTask.of(lm.path, hide_speaker), out, run,
                         on_skip=(lambda entry, why: None) if single else None)
     if not report.done:
         why = report.skipped[0][1]

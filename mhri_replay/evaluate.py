@@ -6,8 +6,9 @@ aligned ones (Consistency), AC on all scored utterances (those without an annota
 gaze, as in a dialogue transcript, count in AC only): an average over utterances,
 not the mean of the two columns (the paper's 59.5 for the gaze rule follows only that
 way). A decision is right when it names exactly the annotated set (or "none").
-The table also has the gaze if-then rule (``mhri_replay.baselines``) and the
-majority class of the training set, speaker accuracy and listener F1 (micro, over
+"respond acc." counts only whether a decision responds at all. The table also has the
+gaze if-then rule, the text rule (``mhri_replay.baselines``) and the majority class of
+the training set, speaker accuracy and listener F1 (micro, over
 utterance x participant) of the scene recognition, and the median time a decision.
 """
 
@@ -19,15 +20,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .baselines import gaze_rule
+from .baselines import gaze_rule, text_rule
 from .checkpoint import LoadedModel
 from .constants import ROBOT_ID, ROLE_ROBOT
 from .errors import InputError
-from .inputs import slot_ids
+from .inputs import robot_names, slot_ids
 from .llm import LlmMethod
 from .log_reader import SessionLog, find_logs
 from .predict import Prediction, predict_log
-from .vocabulary import GAZE_CONSISTENCY, NO_DECISION, class_name, failure_text, response_name
+from .vocabulary import (GAZE_CONSISTENCY, NO_DECISION, NONE_CLASS, class_name, failure_text,
+                         response_name)
 
 AVERAGING = ("AC is the accuracy over all scored utterances (human utterances with an "
              "annotation), not the mean of AC (G != L) and AC (G = L)")
@@ -39,6 +41,7 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
     utts, anns = log.labels()
     by_id = {p.utterance_id: p for p in preds or []}
     robots = {ROBOT_ID} | {p.id for p in log.info.participants if p.role == ROLE_ROBOT}
+    names = robot_names(log.info)
     rows = []
     for i, u in enumerate(utts):
         a = anns.get(u.id)
@@ -49,10 +52,12 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
         row = {"session": log.info.session_id or log.path.stem, "utterance_id": u.id, "index": i,
                "start_s": log.rel_s(u.start_ns), "end_s": log.rel_s(u.end_ns), "text": u.text,
                "speaker_true": a.speaker, "listeners_true": "+".join(sorted(a.listeners)),
+               "listeners_annotated": "listeners" not in (a.extra or {}).get("unannotated", ()),
                "gaze_target": a.gaze_target, "gaze_category": a.gaze_category,
                "aligned": None if a.gaze_category is None else
                a.gaze_category == GAZE_CONSISTENCY, "response_true": true,
-               "gaze_rule_pred": response_name(gaze_rule(a))}
+               "gaze_rule_pred": response_name(gaze_rule(a)),
+               "text_rule_pred": response_name(text_rule(u.text, a.speaker, names))}
         if p is not None:
             pred = NO_DECISION if p.error else response_name(p.respond_to)
             row.update(speaker_pred=p.speaker, listeners_pred="+".join(sorted(p.listeners)),
@@ -77,9 +82,11 @@ class TableOne:
     ok_ali: int = 0
     n_none: int = 0  # rows without a gaze category
     ok_none: int = 0
+    respond_ok: int = 0  # rows whose decision is right about responding at all
     decision_rows: int = 0  # rows that say whether a decision was given (the LLM's)
     no_decision: int = 0
     scene_rows: int = 0  # rows with the scene recognition (a baseline's have none)
+    listener_rows: int = 0  # of those, rows with annotated listeners
     speaker_ok: int = 0
     tp: int = 0  # listeners, over utterance x participant
     fp: int = 0
@@ -104,13 +111,20 @@ class TableOne:
         self.ok_ali += int((correct & ali).sum())
         self.n_none += int(none.sum())
         self.ok_none += int((correct & none).sum())
+        if "response_pred" in df:
+            self.respond_ok += int(((df["response_pred"] != NONE_CLASS)
+                                    == (df["response_true"] != NONE_CLASS)).sum())
         if "no_decision" in df and df["no_decision"].notna().all():
             self.decision_rows += len(df)
             self.no_decision += int(df["no_decision"].astype(bool).sum())
         if "speaker_pred" in df and df["speaker_pred"].notna().all():
             self.scene_rows += len(df)
             self.speaker_ok += int(df["speaker_correct"].astype(bool).sum())
-            for t, p in zip(df["listeners_true"], df["listeners_pred"], strict=True):
+            known = (df["listeners_annotated"].astype(bool) if "listeners_annotated" in df
+                     else pd.Series(True, index=df.index))
+            self.listener_rows += int(known.sum())
+            for t, p in zip(df["listeners_true"][known], df["listeners_pred"][known],
+                            strict=True):
                 ts, ps = set(filter(None, t.split("+"))), set(filter(None, p.split("+")))
                 self.tp += len(ts & ps)
                 self.fp += len(ps - ts)
@@ -130,11 +144,13 @@ class TableOne:
                                "AC (G = L)": pct(self.ok_ali, self.n_ali),
                                "AC (no gaze)": pct(self.ok_none, self.n_none),
                                "AC": pct(self.ok_mis + self.ok_ali + self.ok_none, self.n),
+                               "respond acc.": pct(self.respond_ok, self.n),
                                "n (G != L)": self.n_mis, "n (G = L)": self.n_ali,
                                "n (no gaze)": self.n_none, "n": self.n}
         if self.scene_rows == self.n:
             out["speaker accuracy"] = pct(self.speaker_ok, self.n)
-            out["listener F1"] = 100.0 * 2 * self.tp / max(2 * self.tp + self.fp + self.fn, 1)
+            out["listener F1"] = (100.0 * 2 * self.tp / max(2 * self.tp + self.fp + self.fn, 1)
+                                  if self.listener_rows else None)
         for col, name in (("model_seconds", "model"), ("total_seconds", "total")):
             values = np.concatenate(self.seconds[col]) if self.seconds[col] else np.zeros(0)
             if len(values) and not np.isnan(values).any():
@@ -165,11 +181,14 @@ def baseline_rows(df: pd.DataFrame, pred_col: str | None, majority: pd.Series | 
 
 
 def with_baselines(model_rows: pd.DataFrame, majority_of: dict[str, str]) -> pd.DataFrame:
-    """Add the gaze-rule and majority rows for the sessions of the first method."""
+    """Add the gaze-rule, text-rule and majority rows for the sessions of the first method."""
+    if model_rows.empty:
+        return model_rows
     first = model_rows[model_rows["method"] == model_rows["method"].iloc[0]]
     gaze = baseline_rows(first, "gaze_rule_pred", None).assign(method="gaze_rule")
+    text = baseline_rows(first, "text_rule_pred", None).assign(method="text_rule")
     maj = baseline_rows(first, None, first["session"].map(majority_of)).assign(method="majority")
-    return pd.concat([model_rows, gaze, maj], ignore_index=True)
+    return pd.concat([model_rows, gaze, text, maj], ignore_index=True)
 
 
 def tables(df: pd.DataFrame) -> dict[str, Any]:
@@ -177,14 +196,14 @@ def tables(df: pd.DataFrame) -> dict[str, Any]:
             "methods": {m: table_one(g) for m, g in df.groupby("method", sort=False)}}
 
 
-def session_rows(lm: LoadedModel, log: SessionLog) -> pd.DataFrame:
+def session_rows(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False) -> pd.DataFrame:
     """One log's scored rows: the model's, then the gaze rule's and the majority class's,
     with the probability the model gave its own decision and the annotated one."""
     lm.check_fits(log.info, log.where)
     if not log.has_annotations:
         raise InputError("the log has no annotations to score against", log.where,
                          "evaluate on annotated logs; replay shows unannotated ones")
-    preds = list(predict_log(lm, log))
+    preds = list(predict_log(lm, log, hide_speaker))
     df = score_session(log, preds)
     if df.empty:
         return df
@@ -204,7 +223,7 @@ def method_predictions(method: LoadedModel | LlmMethod, log: SessionLog) -> list
 
 
 def evaluate_logs(lm: LoadedModel, paths: list[str], llm: LlmMethod | None = None,
-                  ) -> tuple[pd.DataFrame, dict[str, Any]]:
+                  hide_speaker: bool = False) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Table I of ``lm`` on the logs of ``paths`` in this process, with its rows (each
     log's, in turn); with ``llm`` the LLM method beside it, both timed in the same run,
     one log after the other. ``corpus_eval`` runs the model alone on workers."""
@@ -219,7 +238,7 @@ def evaluate_logs(lm: LoadedModel, paths: list[str], llm: LlmMethod | None = Non
                              "evaluate on annotated logs; replay shows unannotated ones")
     frames, llm_frames = [], []
     for log in opened:
-        frames.append(session_rows(lm, log))
+        frames.append(session_rows(lm, log, hide_speaker))
         if llm is not None:
             llm_frames.append(score_session(log, method_predictions(llm, log))
                               .assign(method=llm.name))
@@ -231,7 +250,8 @@ def evaluate_logs(lm: LoadedModel, paths: list[str], llm: LlmMethod | None = Non
                                             "prompt": llm.template.name,
                                             "prompt_sha256": llm.template.sha256,
                                             "answers": llm.stats.line()}}
-    return df, {**tables(df), "model": str(lm.path), "logs": len(logs), **extra}
+    return df, {**tables(df), "model": str(lm.path), "logs": len(logs),
+                "speaker": "hidden" if hide_speaker else "from the transcript", **extra}
 
 
 __all__ = ["TableOne", "evaluate_logs", "method_predictions", "score_session", "session_rows",

@@ -17,8 +17,9 @@ from typing import Any
 
 import click
 
-from .constants import CAMERA_TOPICS
+from .constants import CAMERA_TOPICS, ROBOT_ID, ROLE_ROBOT
 from .errors import LogError
+from .log_format import Annotation
 from .log_reader import Recovery, SessionLog
 from .vocabulary import GAZE_CATEGORY_NAMES
 
@@ -55,6 +56,7 @@ def inspect_log(path: str | Path) -> LogReport:
     log = SessionLog(path)
     warnings = list(log.warnings)
     utts, anns = log.labels()
+    robots = {ROBOT_ID, *(p.id for p in log.info.participants if p.role == ROLE_ROBOT)}
     # Video gaps and utterances with no frames: one streaming pass over the cameras,
     # keeping only the capture times.
     times: dict[str, list[int]] = {c: [] for c in CAMERA_TOPICS}
@@ -84,9 +86,7 @@ def inspect_log(path: str | Path) -> LogReport:
                             f"(first: {missing[0]})")
     labels = {
         "speaker": Counter(a.speaker for a in anns.values()),
-        "gaze_category": Counter(GAZE_CATEGORY_NAMES.get(a.gaze_category, "robot utterance")
-                                 if a.gaze_category else "robot utterance"
-                                 for a in anns.values()),
+        "gaze_category": Counter(gaze_label(a, robots) for a in anns.values()),
         "respond": Counter(("yes: " + "+".join(a.respond_to)) if a.respond else "no"
                            for a in anns.values()),
         "listeners": Counter("+".join(a.listeners) or "(none)" for a in anns.values()),
@@ -103,6 +103,16 @@ def inspect_log(path: str | Path) -> LogReport:
         labels={k: dict(sorted(v.items(), key=lambda kv: -kv[1])) for k, v in labels.items()},
         warnings=warnings, recovery=log.recovery,
     )
+
+
+def gaze_label(a: Annotation, robots: set[str]) -> str:
+    """How ``info`` counts an annotation's gaze category: the robot's turns have none;
+    a human turn without one was not annotated for gaze (a dialogue transcript)."""
+    if a.speaker in robots:
+        return "robot utterance"
+    if a.gaze_category is None:
+        return "no gaze annotation"
+    return GAZE_CATEGORY_NAMES.get(a.gaze_category, a.gaze_category)
 
 
 def format_report(r: LogReport) -> str:

@@ -12,6 +12,7 @@ in the order the session metadata lists them.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -26,6 +27,7 @@ from .vocabulary import MAX_HUMANS, ROBOT_SLOT
 
 CAMERAS = (CAMERA_SCENE, CAMERA_EYE)  # the model's camera order
 N_TIMING = 4
+UNKNOWN_SPEAKER = -1  # the transcript does not say who spoke
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,78 @@ def slot_ids(info: SessionInfo) -> list[str]:
                          f"{MAX_HUMANS}", info.session_id, "split the session or drop people")
     robot = [p.id for p in info.participants if p.role == ROLE_ROBOT]
     return [robot[0] if robot else ROBOT_ID, *humans]
+
+
+# -- text: the words that carry addressing -------------------------------------------------
+#
+# A transcript's own names tie a model to one robot and one group ("Sota", "Ken"), so the
+# model reads the text with the robot's names replaced by "robot" and the humans' by
+# "name", and gets which human a turn names as a per-slot flag beside a few cues that
+# transfer between settings: a question mark (manual transcripts keep it; ASR usually
+# drops it), second person, a name.
+
+_TOKEN = re.compile(r"[a-z0-9']+|\?")
+ROBOT_WORD, NAME_WORD = "robot", "name"
+SECOND_PERSON = frozenset({"you", "your", "you're", "yours", "yourself", "you'll", "you've"})
+CUES = ("question", "ends with '?'", "names the robot", "second person", "names a human")
+N_CUES = len(CUES)
+
+
+def _name_words(name: str, pid: str) -> str | None:
+    """The word a participant is called by in speech: the first word of its name, when
+    it has one (an unnamed participant's name is its id) of at least 2 letters."""
+    words = _TOKEN.findall(name.casefold())
+    if not words or name == pid or len(words[0]) < 2 or words[0] == "?":
+        return None
+    return words[0]
+
+
+def robot_names(info: SessionInfo) -> frozenset[str]:
+    """The words that name the robot: "robot" and the robot's name."""
+    named = (_name_words(p.name, p.id) for p in info.participants if p.role == ROLE_ROBOT)
+    return frozenset({ROBOT_WORD, *filter(None, named)})
+
+
+def human_names(info: SessionInfo) -> list[str | None]:
+    """The word each human slot is called by (None: unnamed)."""
+    return [_name_words(p.name, p.id) for p in info.humans[:MAX_HUMANS]]
+
+
+@dataclass(frozen=True)
+class TextCues:
+    text: str  # the model's text: lower case, '?' kept, names replaced
+    cues: np.ndarray  # (N_CUES,) float32 0/1, in CUES order
+    named: np.ndarray  # (MAX_HUMANS,) float32 0/1: the turn names human slot h
+
+
+def text_cues(text: str, robot: frozenset[str], humans: list[str | None]) -> TextCues:
+    """What the model reads of a turn's words (see the comment above)."""
+    tokens = _TOKEN.findall(text.casefold())
+    named = np.zeros(MAX_HUMANS, np.float32)
+    out = []
+    for tok in tokens:
+        if tok in robot:
+            out.append(ROBOT_WORD)
+        elif tok in humans:
+            named[humans.index(tok)] = 1.0
+            out.append(NAME_WORD)
+        else:
+            out.append(tok)
+    cues = np.array([("?" in tokens), bool(tokens) and tokens[-1] == "?",
+                     ROBOT_WORD in out, any(t in SECOND_PERSON for t in tokens),
+                     named.any()], np.float32)
+    return TextCues(" ".join(out), cues, named)
+
+
+def names_robot(text: str, robot: frozenset[str]) -> bool:
+    return any(t in robot for t in _TOKEN.findall(text.casefold()))
+
+
+def placeholder_video(info: SessionInfo) -> bool:
+    """The log's cameras are all placeholders (an import with --blank-video): its frames
+    carry nothing, and the model leaves them out."""
+    placeholders = info.extra.get("placeholder_video") if isinstance(info.extra, dict) else None
+    return isinstance(placeholders, list) and set(CAMERAS) <= set(placeholders)
 
 
 def timing_features(start_s: float, end_s: float, prev_end_s: float | None) -> np.ndarray:
@@ -158,7 +232,10 @@ class UtteranceInputs:
     heads: np.ndarray  # (2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none)
     timing: np.ndarray  # (N_TIMING,) float32
     is_robot: bool  # the transcript says the robot spoke (an input: the robot knows its turns)
-    text: str
+    speaker: int  # the transcript's speaker as a slot, UNKNOWN_SPEAKER when it has none
+    text: str  # the model's text (``text_cues``)
+    cues: np.ndarray  # (N_CUES,) float32
+    named: np.ndarray  # (MAX_HUMANS,) float32
 
 
 class SessionInputs:
@@ -170,6 +247,9 @@ class SessionInputs:
         self.ids = slot_ids(info)
         self.boxes = [head_boxes(info, cam) for cam in CAMERAS]
         self.humans = [p.id for p in info.humans[:MAX_HUMANS]]
+        self.slot = {pid: i for i, pid in enumerate(self.ids)}
+        self.robot_names, self.human_names = robot_names(info), human_names(info)
+        self.video_absent = placeholder_video(info)
         self.origin_ns: int | None = None  # start of the session's first utterance
         self.prev_end_s: float | None = None  # latest end of the utterances so far
 
@@ -185,5 +265,8 @@ class SessionInputs:
         start_s, end_s = (u.start_ns - self.origin_ns) / 1e9, (u.end_ns - self.origin_ns) / 1e9
         timing = timing_features(start_s, end_s, self.prev_end_s)
         self.prev_end_s = end_s if self.prev_end_s is None else max(self.prev_end_s, end_s)
+        words = text_cues(u.text, self.robot_names, self.human_names)
         return UtteranceInputs(np.stack([d[0] for d in decoded]), np.stack([d[1] for d in decoded]),
-                               timing, u.speaker == self.ids[ROBOT_SLOT], u.text)
+                               timing, u.speaker == self.ids[ROBOT_SLOT],
+                               self.slot.get(u.speaker or "", UNKNOWN_SPEAKER), words.text,
+                               words.cues, words.named)

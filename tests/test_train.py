@@ -49,7 +49,7 @@ def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Table I" in out and "gaze if-then rule" in out and "majority class" in out
     t = json.loads(table.read_text())
-    assert set(t["methods"]) == {"full", "text_only", "gaze_rule", "majority"}
+    assert set(t["methods"]) == {"full", "text_only", "gaze_rule", "text_rule", "majority"}
     assert t["methods"]["gaze_rule"]["AC"] == pytest.approx(100.0)  # the fixture's gaze is exact
     df = pd.read_csv(preds)
     assert {"session", "utterance_id", "response_true", "response_pred", "correct", "failure",
@@ -62,7 +62,7 @@ def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     e = json.loads((tmp_path / "e.json").read_text())
     assert e["methods"]["m"]["n"] == e["methods"]["gaze_rule"]["n"] > 0
     assert e["methods"]["m"]["model ms (median)"] > 0
-    assert len(pd.read_parquet(tmp_path / "e.parquet")) == 3 * e["methods"]["m"]["n"]
+    assert len(pd.read_parquet(tmp_path / "e.parquet")) == 4 * e["methods"]["m"]["n"]
 
 
 def test_bad_arguments_give_one_line(logs, capsys):
