@@ -4,6 +4,7 @@
 Examples:
     mhri-replay record synth --sessions 60 --seed 0 --out corpus/
     mhri-replay record synth --sessions 5 --humans 3 --out /tmp/three/
+    mhri-replay record synth --sessions 120 --humans 1-4 --out /tmp/mixed/
     mhri-replay record synth --sessions 60 --config hold_rate=0.3 --config word_error_rate=0.2
     mhri-replay record synth --samples --seed 7 --out sample_logs/
 """
@@ -18,6 +19,7 @@ from pathlib import Path
 import click
 
 from mhri_replay.constants import SCENARIO_CASUAL, SCENARIO_TASK
+from mhri_replay.errors import InputError
 
 from .config import SimConfig, parse_overrides
 from .stats import SessionSummary, corpus_stats, format_stats
@@ -88,8 +90,9 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
               help="Same seed, same bytes.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder for the .mcap files (session_000.mcap, ...).")
-@click.option("--humans", type=click.IntRange(1, 4), default=None,
-              help="Humans a session (default 2).")
+@click.option("--humans", default=None, metavar="N|LO-HI",
+              help="Humans a session (default 2), or a range such as 1-4: each session "
+                   "then has LO to HI humans, drawn from the seed and its index.")
 @click.option("--casual-share", type=click.FloatRange(0, 1), default=None,
               help="Share of casual sessions (default 0.167).")
 @click.option("--config", "overrides", multiple=True, metavar="KEY=VALUE",
@@ -99,12 +102,18 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
                    "task_02, casual_01); --sessions is ignored.")
 @click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
               help="Sessions written in parallel.")
-def synth_command(n_sessions: int, seed: int, out: Path, humans: int | None,
+def synth_command(n_sessions: int, seed: int, out: Path, humans: str | None,
                   casual_share: float | None, overrides: tuple[str, ...], samples: bool,
                   jobs: int) -> None:
     pairs = [f"seed={seed}", *overrides]
     if humans is not None:
-        pairs.append(f"humans={humans}")
+        lo, sep, hi = humans.strip().partition("-")
+        if not (lo.isdigit() and (not sep or hi.isdigit())):
+            raise InputError(f"--humans {humans}", "--humans", "give a count such as 2 or a "
+                             "range such as 1-4")
+        pairs.append(f"humans={lo}")
+        if sep:
+            pairs.append(f"humans_max={hi}")
     if casual_share is not None:
         pairs.append(f"casual_share={casual_share}")
     cfg = parse_overrides(SimConfig(), pairs)

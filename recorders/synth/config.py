@@ -23,6 +23,12 @@ class SimConfig:
     """Seeds everything; a session's randomness depends only on (seed, session index)."""
     humans: int = 2
     """Humans a session (1-4); the paper has two."""
+    humans_max: int = 0
+    """Above ``humans``: each session has ``humans`` to ``humans_max`` humans, drawn from
+    (seed, session index) (``--humans 1-4``); 0 = every session has ``humans``."""
+    manual_transcripts: float = 0.0
+    """Share of sessions whose transcript is a manual one (the words as said, cased,
+    questions ending in '?') rather than ASR output; drawn from (seed, session index)."""
     casual_share: float = 0.167
     """Share of casual (open chat) sessions; the paper: 10 of 60 = 16.7 %."""
 
@@ -162,6 +168,8 @@ class SimConfig:
 
         if not 1 <= self.humans <= MAX_HUMANS:
             raise bad("humans", f"must be between 1 and {MAX_HUMANS}")
+        if self.humans_max and not self.humans <= self.humans_max <= MAX_HUMANS:
+            raise bad("humans_max", f"must be 0 or between humans and {MAX_HUMANS}")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in ("seed",):

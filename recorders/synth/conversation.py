@@ -47,8 +47,9 @@ class _Builder:
     """Appends turns; knows the humans, their names and the config's cue rates."""
 
     def __init__(self, cfg: SimConfig, rng: np.random.Generator, humans: list[str],
-                 names: dict[str, str]):
+                 names: dict[str, str], question_marks: bool = False):
         self.cfg, self.rng, self.humans, self.names = cfg, rng, humans, names
+        self.question_marks = question_marks  # a manual transcript: questions end in '?'
         self.turns: list[Turn] = []
 
     def chance(self, p: float) -> bool:
@@ -75,14 +76,15 @@ class _Builder:
         text = phrase(intent, self.rng, partner_name=partner_name, to_robot=to_robot,
                       addressing_p=cfg.addressing_words_robot if to_robot
                       else cfg.addressing_words_other,
-                      hold=hold, hold_p=cfg.hold_marker, disfluency_p=cfg.disfluency)
+                      hold=hold, hold_p=cfg.hold_marker, disfluency_p=cfg.disfluency,
+                      question_mark=self.question_marks)
         turn = Turn(speaker, listeners, intent, text, about_robot=intent in ABOUT_ROBOT,
                     held=hold)
         self.turns.append(turn)
         return turn
 
     def robot(self, intent: str, to: list[str]) -> Turn:
-        text = phrase(intent, self.rng)
+        text = phrase(intent, self.rng, question_mark=self.question_marks)
         turn = Turn(ROBOT_ID, tuple(sorted(to)), intent, text)
         self.turns.append(turn)
         return turn
@@ -207,10 +209,12 @@ def _closing(b: _Builder) -> None:
 
 
 def build_script(cfg: SimConfig, rng: np.random.Generator, scenario: str, humans: list[str],
-                 names: dict[str, str], min_turns: int = 0) -> list[Turn]:
+                 names: dict[str, str], min_turns: int = 0, question_marks: bool = False,
+                 ) -> list[Turn]:
     """The turns of one session, in order. ``min_turns`` asks for more request blocks
-    (or casual questions) until the session has at least that many turns."""
-    b = _Builder(cfg, rng, humans, names)
+    (or casual questions) until the session has at least that many turns;
+    ``question_marks`` ends questions in '?' (a manual transcript; no random draws)."""
+    b = _Builder(cfg, rng, humans, names, question_marks)
     _opening(b)
     if scenario == SCENARIO_CASUAL:
         _casual_body(b)

@@ -238,12 +238,25 @@ def fill(template: str, rng: np.random.Generator, partner_name: str = "hey") -> 
     return _SLOT.sub(value, template)
 
 
+# A template is a question when it starts with one of these (or is a side question,
+# said with a rising voice); a manual transcript ends it in '?'.
+QUESTION_STARTS = frozenset(
+    ["where", "what", "what's", "where's", "which", "how", "when", "who", "why", "is", "are", "do", "does", "did", "can", "could", "would", "will", "should", "shall", "may", "have", "wasn't", "didn't"])
+
+
+def is_question(intent: str, template_words: list[str]) -> bool:
+    return intent == "side_question" or template_words[0].lower() in QUESTION_STARTS
+
+
 def phrase(intent: str, rng: np.random.Generator, *, partner_name: str = "hey",
            to_robot: bool = False, addressing_p: float = 0.0, hold: bool = False,
-           hold_p: float = 0.0, disfluency_p: float = 0.0) -> str:
-    """One utterance of ``intent``: a template, its slots, and the text cues it carries."""
+           hold_p: float = 0.0, disfluency_p: float = 0.0, question_mark: bool = False) -> str:
+    """One utterance of ``intent``: a template, its slots, and the text cues it carries.
+    ``question_mark`` ends a question in '?' (before a hold marker); it draws nothing
+    from ``rng``, so the words are the same either way."""
     bank = BANKS[intent]
     words = fill(bank[int(rng.integers(len(bank)))], rng, partner_name).split()
+    question = question_mark and is_question(intent, words)
     if rng.random() < addressing_p:
         bank_a = ADDRESSING_WORDS if to_robot else ADDRESSING_WORDS_OTHER
         words = bank_a[int(rng.integers(len(bank_a)))].split() + words
@@ -255,6 +268,8 @@ def phrase(intent: str, rng: np.random.Generator, *, partner_name: str = "hey",
             words.insert(at, words[at - 1])
         else:
             words.insert(at, FILLERS[int(rng.integers(len(FILLERS)))])
+    if question:
+        words[-1] += "?"
     if hold and rng.random() < hold_p:
         words = words + HOLD_MARKERS[int(rng.integers(len(HOLD_MARKERS)))].split()
     return " ".join(words)

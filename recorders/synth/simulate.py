@@ -23,6 +23,7 @@ from mhri_replay.constants import (
     ROLE_ROBOT,
     SCENARIO_CASUAL,
     SCENARIO_TASK,
+    SOURCE_MANUAL,
     SOURCE_SIMULATED,
 )
 from mhri_replay.log_format import Annotation, Camera, Participant, SessionInfo, Utterance
@@ -80,8 +81,18 @@ def corpus_scenarios(cfg: SimConfig, n_sessions: int) -> list[str]:
     return [SCENARIO_CASUAL if i in casual else SCENARIO_TASK for i in range(n_sessions)]
 
 
-def _layout(cfg: SimConfig, rng: np.random.Generator) -> dict[str, Person]:
-    n = cfg.humans
+def session_extras(cfg: SimConfig, index: int) -> tuple[int, bool]:
+    """The session's number of humans and whether its transcript is manual. Drawn from a
+    stream of their own, and only when asked for, so that the default corpus is the same
+    bytes as before these knobs existed."""
+    if not cfg.humans_max and not cfg.manual_transcripts:
+        return cfg.humans, False
+    rng = np.random.default_rng([cfg.seed, index, 7_919])
+    n = int(rng.integers(cfg.humans, max(cfg.humans, cfg.humans_max) + 1))
+    return n, bool(rng.random() < cfg.manual_transcripts)
+
+
+def _layout(cfg: SimConfig, rng: np.random.Generator, n: int) -> dict[str, Person]:
     lo, hi = cfg.human_bearing
     if n == 1:
         bearings = [float(rng.uniform(-10, 10))]
@@ -142,9 +153,10 @@ def simulate_session(cfg: SimConfig, index: int, scenario: str = SCENARIO_TASK,
                      min_turns: int = 0) -> SimSession:
     """Decide one session: who is where, what is said when, where everyone looks."""
     r_script, r_gaze, r_asr, r_scene = session_rngs(cfg.seed, index)
-    people = _layout(cfg, r_scene)
+    n_humans, manual = session_extras(cfg, index)
+    people = _layout(cfg, r_scene, n_humans)
     humans = [p for p in people if p != ROBOT_ID]
-    turns = build_script(cfg, r_script, scenario, humans, NAMES, min_turns)
+    turns = build_script(cfg, r_script, scenario, humans, NAMES, min_turns, manual)
     times, overlaps = _schedule(turns, cfg, r_script)
     targets = [GAZE_NONE if t.is_robot else dominant_target(t, cfg, r_gaze) for t in turns]
     timelines = plan_timelines(turns, times, targets, humans, cfg, r_gaze)
@@ -166,8 +178,11 @@ def simulate_session(cfg: SimConfig, index: int, scenario: str = SCENARIO_TASK,
                 turn.speaker == far and len(humans) > 1)
             text, err = corrupt(turn.text, min(rate, 0.9), VOCABULARY, r_asr)
             confidence = float(np.clip(1.0 - err + r_asr.normal(0, 0.05), 0.05, 1.0))
+        if manual:  # the words as said; the ASR draws above still run, keeping the streams
+            text, confidence = turn.text, 1.0
         start_ns, end_ns = epoch_ns + int(round(t0 * 1e9)), epoch_ns + int(round(t1 * 1e9))
-        utterances.append(Utterance(uid, start_ns, end_ns, turn.speaker, text, SOURCE_SIMULATED,
+        utterances.append(Utterance(uid, start_ns, end_ns, turn.speaker, text,
+                                    SOURCE_MANUAL if manual else SOURCE_SIMULATED,
                                     round(confidence, 3)))
         truth = response_label(turns, i)
         label, slipped = truth, False
