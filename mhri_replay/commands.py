@@ -17,7 +17,7 @@ import click
 import pandas as pd
 
 from .checkpoint import load_checkpoint, save_checkpoint
-from .crossval import VARIANT_LABELS, VARIANTS, cross_validate
+from .crossval import VARIANTS, cross_validate, method_label
 from .dataset import corpus_fingerprint
 from .errors import ConfigError, InputError
 from .evaluate import AVERAGING, evaluate_logs
@@ -51,6 +51,7 @@ EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
 \b
     mhri-replay eval corpus/ --model model.pt
     mhri-replay eval sample_logs/ --json table.json --predictions preds.csv
+    mhri-replay eval convo*.mcap --hide-speaker      speaker unknown to the model
     mhri-replay eval 'fleet/*/*.mcap' day.txt --workers 2 --predictions rows.parquet
     mhri-replay eval s3://bucket/day/ --ray                 a local Ray cluster
     mhri-replay eval s3://bucket/day/ --ray=ray://head:10001
@@ -87,12 +88,12 @@ def print_table(table: dict[str, Any], title: str) -> None:
     if any("no decision" in row for row in table["methods"].values()):
         cols.append("no decision")
     click.echo(f"\nTable I — {title}")
-    click.echo(f"{'method':38s}" + "".join(f"{c:>19s}" for c in cols))
+    click.echo(f"{'method':56s}" + "".join(f"{c:>18s}" for c in cols))
     for name, row in table["methods"].items():
-        cells = "".join(f"{row[c]:19.2f}" if isinstance(row.get(c), float)
-                        else f"{row[c]:19d}" if isinstance(row.get(c), int)
-                        else f"{'-':>19s}" for c in cols)
-        click.echo(f"{NAMES.get(name, VARIANT_LABELS.get(name, name)):38s}{cells}")
+        cells = "".join(f"{row[c]:18.2f}" if isinstance(row.get(c), float)
+                        else f"{row[c]:18d}" if isinstance(row.get(c), int)
+                        else f"{'-':>18s}" for c in cols)
+        click.echo(f"{NAMES.get(name, method_label(name)):56s}{cells}")
     any_row = next(iter(table["methods"].values()), None)
     if any_row is None:
         click.echo("no scored utterances")
@@ -171,6 +172,10 @@ def _size(text: str) -> tuple[int, int]:
 @click.option("--dropout", type=float, default=ModelConfig.dropout, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--threads", type=int, default=TrainConfig.threads, show_default=True)
+@click.option("--hide-speaker", type=float, default=TrainConfig.hide_speaker, show_default=True,
+              help="Chance a training session is seen without the transcript's speaker.")
+@click.option("--blank-video", type=float, default=TrainConfig.blank_video, show_default=True,
+              help="Chance a training session is seen as if its video were a placeholder.")
 @click.option("--frames", "k", type=int, default=FrameConfig.frames_per_camera, show_default=True,
               help="Frames a camera an utterance.")
 @click.option("--size", default=f"{FrameConfig.width}x{FrameConfig.height}", show_default=True,
@@ -190,6 +195,7 @@ def _size(text: str) -> tuple[int, int]:
               help="Write per-utterance CV predictions (.csv or .parquet).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
+                  hide_speaker, blank_video,
                   k, size, head_crop, text_encoder, video_encoder, no_multitask, no_kl_speaker,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
@@ -201,7 +207,8 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
                          f"choose from {', '.join(VARIANTS)} or all")
     w, h = _size(size)
     frames = FrameConfig(k, w, h, head_crop)
-    tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads)
+    tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads,
+                     hide_speaker=hide_speaker, blank_video=blank_video)
     lc = LossConfig(multitask=not no_multitask, kl_speaker=not no_kl_speaker,
                     kl_response=not no_kl_response)
     if not 0.0 <= dropout < 1.0:

@@ -3,7 +3,9 @@
 Each variant (the full model, one modality, the ablation (a)-(e)) is trained on k-1
 folds of sessions and streamed over the held-out fold; the rows of all folds make
 one table, beside the gaze if-then rule and the majority class of each training set.
-A session is a group: its utterances never fall into two folds.
+A session is a group: its utterances never fall into two folds. Every variant is
+scored twice on the same folds: with the transcript's speaker as the model's input
+(method ``NAME``) and with it hidden (``NAME:speaker_unknown``).
 """
 
 from __future__ import annotations
@@ -45,6 +47,15 @@ VARIANT_LABELS = {
 }
 
 
+SPEAKER_UNKNOWN = ":speaker_unknown"  # suffix of a method scored without the transcript's speaker
+
+
+def method_label(method: str) -> str:
+    name, _, hidden = method.partition(":")
+    label = VARIANT_LABELS.get(name, name)
+    return f"{label}, speaker unknown" if hidden else label
+
+
 def folds_of(n: int, k: int, seed: int) -> list[np.ndarray]:
     """k folds of session indices (a session is a group: never split)."""
     if not 2 <= k <= n:
@@ -74,12 +85,16 @@ def cross_validate(sessions: list[SessionData], frames: FrameConfig, text: TextE
             for i in test:
                 preds = predict_session(lm, sessions[i], logs[i].info)
                 frames_out.append(score_session(logs[i], preds).assign(method=name, fold=f))
+                hidden = predict_session(lm, sessions[i], logs[i].info, hide_speaker=True)
+                frames_out.append(score_session(logs[i], hidden).assign(
+                    method=name + SPEAKER_UNKNOWN, fold=f))
                 if v == 0:
-                    rows = frames_out[-1]
+                    rows = frames_out[-2]
                     majority_of[rows["session"].iloc[0] if len(rows) else ""] = class_name(
                         lm.classes[lm.priors.majority_class()], sessions[i].ids)
     df = with_baselines(pd.concat(frames_out, ignore_index=True), majority_of)
     return df, {**tables(df), "folds": folds, "sessions": len(sessions)}
 
 
-__all__ = ["VARIANTS", "VARIANT_LABELS", "cross_validate", "folds_of"]
+__all__ = ["SPEAKER_UNKNOWN", "VARIANTS", "VARIANT_LABELS", "cross_validate", "folds_of",
+           "method_label"]

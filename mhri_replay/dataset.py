@@ -20,11 +20,12 @@ import numpy as np
 
 from .cache import cache_path, file_sha256, save_npz
 from .errors import ModelError
-from .inputs import CAMERAS, N_TIMING, FrameConfig, SessionInputs
+from .inputs import CAMERAS, N_CUES, N_TIMING, FrameConfig, SessionInputs
 from .log_reader import SessionLog
 from .vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
 
 IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)
+INPUTS_VERSION = 2  # of the cached arrays: 2 added the transcript's speaker and text cues
 
 
 @dataclass
@@ -36,7 +37,7 @@ class SessionData:
     fingerprint: str  # sha256 of the log's bytes
     ids: list[str]  # slot -> participant id (len 1 + humans)
     utterance_ids: list[str]
-    texts: list[str]
+    texts: list[str]  # the model's text of each utterance (inputs.text_cues)
     frames: np.ndarray  # (T, 2, K, H, W) uint8
     heads: np.ndarray  # (T, 2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none)
     timing: np.ndarray  # (T, N_TIMING) float32
@@ -47,6 +48,10 @@ class SessionData:
     labelled: np.ndarray  # (T,) bool, has an annotation
     response: np.ndarray  # (T,) human-slot sets as bitmasks (bit s = slot s), -1 unlabelled
     addresses_robot: np.ndarray  # (T,) bool, label: the robot is a listener
+    known_speaker: np.ndarray  # (T,) int64 the transcript's speaker slot (an input), -1 unknown
+    cues: np.ndarray  # (T, N_CUES) float32 text cues (inputs.text_cues)
+    named: np.ndarray  # (T, MAX_HUMANS) float32 the turn names human slot h
+    video_absent: bool  # the log's video is a placeholder
     extra: dict[str, list] = field(default_factory=dict)  # gaze labels for evaluation
 
     @property
@@ -63,7 +68,7 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
     path = Path(path)
     log = SessionLog(path)
     fp = file_sha256(path)
-    cpath = cache_path(fp, "session", asdict(cfg))
+    cpath = cache_path(fp, "session", {**asdict(cfg), "inputs": INPUTS_VERSION})
     if cache and cpath.exists():
         try:
             with np.load(cpath, allow_pickle=False) as z:
@@ -72,18 +77,21 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
                                    meta["utterance_ids"], meta["texts"], z["frames"], z["heads"],
                                    z["timing"], z["is_robot"], z["speaker"], z["listeners"],
                                    z["labelled"], z["response"], z["addresses_robot"],
-                                   meta["extra"])
+                                   z["known_speaker"], z["cues"], z["named"],
+                                   bool(meta["video_absent"]), meta["extra"])
         except (OSError, ValueError, KeyError):
             pass  # a damaged cache entry is rebuilt below
     data = _read_session(log, fp, cfg)
     if cache:
         meta = {"session_id": data.session_id, "ids": data.ids, "utterance_ids":
-                data.utterance_ids, "texts": data.texts, "extra": data.extra}
+                data.utterance_ids, "texts": data.texts, "extra": data.extra,
+                "video_absent": data.video_absent}
         save_npz(cpath, meta=np.array(json.dumps(meta)), frames=data.frames, heads=data.heads,
                  timing=data.timing,
                  is_robot=data.is_robot, speaker=data.speaker, listeners=data.listeners,
                  labelled=data.labelled, response=data.response,
-                 addresses_robot=data.addresses_robot)
+                 addresses_robot=data.addresses_robot, known_speaker=data.known_speaker,
+                 cues=data.cues, named=data.named)
     return data
 
 
@@ -104,11 +112,16 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     labelled = np.zeros(t_len, bool)
     response = np.full(t_len, -1, np.int64)
     addresses_robot = np.zeros(t_len, bool)
+    known_speaker = np.zeros(t_len, np.int64)
+    cues = np.zeros((t_len, N_CUES), np.float32)
+    named = np.zeros((t_len, MAX_HUMANS), np.float32)
+    texts = [""] * t_len
     extra: dict[str, list] = {"gaze_target": [], "gaze_category": []}
     for w in log.windows(CAMERAS):
         a, i = w.annotation, w.index
         x = make_inputs(w)
         frames[i], heads[i], timing[i], is_robot[i] = x.frames, x.heads, x.timing, x.is_robot
+        known_speaker[i], cues[i], named[i], texts[i] = x.speaker, x.cues, x.named, x.text
         extra["gaze_target"].append(a.gaze_target if a else "")
         extra["gaze_category"].append(a.gaze_category if a else None)
         if a is None:
@@ -121,8 +134,9 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
         if speaker[i] != ROBOT_SLOT:  # robot turns have no response target
             response[i] = sum(1 << slot[p] for p in a.respond_to)
     return SessionData(log.info.session_id or log.path.stem, str(log.path), fp, ids,
-                       [u.id for u in utts], [u.text for u in utts], frames, heads, timing,
-                       is_robot, speaker, listeners, labelled, response, addresses_robot, extra)
+                       [u.id for u in utts], texts, frames, heads, timing, is_robot, speaker,
+                       listeners, labelled, response, addresses_robot, known_speaker, cues, named,
+                       make_inputs.video_absent, extra)
 
 
 def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.ndarray:

@@ -28,8 +28,14 @@ from .inputs import robot_names, slot_ids
 from .llm import LlmMethod
 from .log_reader import SessionLog, find_logs
 from .predict import Prediction, predict_log
-from .vocabulary import (GAZE_CONSISTENCY, NO_DECISION, NONE_CLASS, class_name, failure_text,
-                         response_name)
+from .vocabulary import (
+    GAZE_CONSISTENCY,
+    NO_DECISION,
+    NONE_CLASS,
+    class_name,
+    failure_text,
+    response_name,
+)
 
 AVERAGING = ("AC is the accuracy over all scored utterances (human utterances with an "
              "annotation), not the mean of AC (G != L) and AC (G = L)")

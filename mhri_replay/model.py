@@ -1,7 +1,9 @@
 """The whom-to-respond model (Zhu, Miyoshi, Okafuji 2025, section III), top-down.
 
-    utterance n: frames of both cameras, each human's head crops, text, timing
-      -> slot tokens: one a human from its head crops of both cameras     (B, T, P, D)
+    utterance n: frames of both cameras, each human's head crops, text, timing, the
+      transcript's speaker when it has one, text cues (a '?', the robot named, ...)
+      -> slot tokens: one a human from its head crops of both cameras, whether the
+         transcript says h spoke and whether the turn names h               (B, T, P, D)
       -> Fusion: text queries cross-attend over the frame and slot tokens (B, T, D)
       -> M_s: a GPT-2-style causal transformer over the utterances          (B, T, D)
               heads, one a slot: human h's speaker and listener logits from
@@ -11,6 +13,9 @@
               state, and for each human an "address h" score from [slot token h, state,
               P(speaker = h), P(listener: robot), P(listener: h)]; a set of humans scores
               the sum over its members' and non-members' terms
+
+A log whose video is a placeholder (``video_absent``) adds nothing through the video
+paths: the model then decides from the words, the timing and who spoke, and is told so.
 
 Causal: the outputs at utterance n depend on utterances 1..n only; ``step`` runs one
 utterance at a time with cached keys and values and gives the same outputs as
@@ -31,7 +36,7 @@ from torch import nn
 
 from .errors import ConfigError, ModelError
 from .features import SmallCNN, cnn_grid
-from .inputs import N_TIMING, FrameConfig
+from .inputs import N_CUES, N_TIMING, FrameConfig
 from .vocabulary import MAX_HUMANS, N_SLOTS, response_classes
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
@@ -88,6 +93,25 @@ class ModelConfig:
             self.video_tokens = 2 * h * w
 
 
+@dataclass
+class UtteranceContext:
+    """What a log says of its utterances beyond video, text and timing: the transcript's
+    speaker slot (B, T) int64, -1 unknown; text cues (B, T, N_CUES) and the named human
+    slots (B, T, P) float 0/1; whether the video is a placeholder (B,) bool."""
+
+    speaker: torch.Tensor
+    cues: torch.Tensor
+    named: torch.Tensor
+    video_absent: torch.Tensor
+
+    @classmethod
+    def unknown(cls, b: int, t: int, device: torch.device | None = None) -> UtteranceContext:
+        return cls(torch.full((b, t), -1, dtype=torch.long, device=device),
+                   torch.zeros(b, t, N_CUES, device=device),
+                   torch.zeros(b, t, MAX_HUMANS, device=device),
+                   torch.zeros(b, dtype=torch.bool, device=device))
+
+
 # -- slot tokens and fusion ----------------------------------------------------------------
 
 class SlotEncoder(nn.Module):
@@ -135,18 +159,31 @@ class Fusion(nn.Module):
             self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, d), nn.GELU(), nn.Linear(d, d))
         self.timing_proj = nn.Linear(N_TIMING, d)
         self.robot_turn = nn.Embedding(2, d)  # the robot knows its own turns
+        self.speaker_emb = nn.Embedding(N_SLOTS + 1, d)  # 0: unknown, 1 + slot: the transcript's
+        self.cue_proj = nn.Linear(N_CUES, d)
+        self.video_absent_emb = nn.Embedding(2, d)
+        self.slot_spoke = nn.Parameter(torch.randn(d) * 0.02)  # the transcript says h spoke
+        self.slot_named = nn.Parameter(torch.randn(d) * 0.02)  # the turn names h
         self.ln = nn.LayerNorm(d)
         self.drop = nn.Dropout(cfg.dropout)
 
     def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
                 is_robot: torch.Tensor, heads: torch.Tensor | None = None,
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+                context: UtteranceContext | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The utterance vectors (B, T, D) and the slot tokens (B, T, P, D)."""
         b, t = timing.shape[:2]
-        x = self.timing_proj(timing) + self.robot_turn(is_robot.long())  # (B, T, D)
-        slots = self.slot_emb.expand(b * t, -1, -1)  # (B*T, P, D)
+        c = context if context is not None else UtteranceContext.unknown(b, t, timing.device)
+        seen = (~c.video_absent).float()[:, None, None]  # (B, 1, 1) 0: the video is a placeholder
+        x = (self.timing_proj(timing) + self.robot_turn(is_robot.long())
+             + self.speaker_emb(c.speaker + 1) + self.cue_proj(c.cues)
+             + self.video_absent_emb(c.video_absent.long())[:, None])  # (B, T, D)
+        humans = torch.arange(1, MAX_HUMANS + 1, device=timing.device)
+        spoke = (c.speaker[..., None] == humans).float()  # (B, T, P)
+        flags = spoke[..., None] * self.slot_spoke + c.named[..., None] * self.slot_named
+        slots = self.slot_emb.expand(b * t, -1, -1) + flags.flatten(0, 1)  # (B*T, P, D)
         if self.faces is not None and heads is not None:
-            slots = slots + self.faces(heads.flatten(0, 1))  # (B*T, P, D)
+            faces = self.faces(heads.flatten(0, 1)).view(b, t, MAX_HUMANS, -1)  # (B, T, P, D)
+            slots = slots + (faces * seen[..., None]).flatten(0, 1)
         slots = self.ln_s(slots)
         q_text = self.text_proj(text) if self.cfg.use_text else None  # (B, T, D)
         if q_text is not None:
@@ -159,7 +196,7 @@ class Fusion(nn.Module):
             q = self.queries.expand(b * t, -1, -1)  # (B*T, Q, D)
             if q_text is not None:
                 q = q + q_text.reshape(b * t, 1, -1)
-            x = x + self.cross_attend(q, kv).mean(1).view(b, t, -1)
+            x = x + self.cross_attend(q, kv).mean(1).view(b, t, -1) * seen
         slots = self.drop(slots).view(b, t, MAX_HUMANS, -1)  # (B, T, P, D)
         return self.drop(self.ln(x)), slots
 
@@ -305,22 +342,24 @@ class WhomToRespond(nn.Module):
 
     def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
                 is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
-                heads: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                heads: torch.Tensor | None = None, context: UtteranceContext | None = None,
+                ) -> dict[str, torch.Tensor]:
         """A whole batch of sessions, causally. video (B, T, 2, K, H, W) uint8 or
         (B, T, Nv, Dv); text (B, T, Dt); timing (B, T, 4); is_robot (B, T);
         slot_mask (B, S) bool; class_mask (B, R) bool; heads (B, T, 2, P, K, c, c) uint8
-        when the model uses head crops."""
-        x, slots = self.fusion(video, text, timing, is_robot, heads)
+        when the model uses head crops; context (``UtteranceContext``) None: nothing known."""
+        x, slots = self.fusion(video, text, timing, is_robot, heads, context)
         h, _ = self.backbone(x)
         return self.heads(h, slots, slot_mask, class_mask)
 
     def step(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
              is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
              past: KVCache | None, start: int, heads: torch.Tensor | None = None,
+             context: UtteranceContext | None = None,
              ) -> tuple[dict[str, torch.Tensor], KVCache]:
         """The next utterance(s) of a session given the cache of the ones before: inputs
         as in forward with T new utterances at positions start..start+T-1."""
-        x, slots = self.fusion(video, text, timing, is_robot, heads)
+        x, slots = self.fusion(video, text, timing, is_robot, heads, context)
         h, present = self.backbone(x, start, past)
         return self.heads(h, slots, slot_mask, class_mask), present
 

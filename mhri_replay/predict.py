@@ -25,9 +25,10 @@ from .checkpoint import LoadedModel
 from .dataset import SessionData
 from .errors import ModelError
 from .features import HFFrozenVideo, TextEncoder, text_features, video_features
-from .inputs import CAMERAS, SessionInputs
+from .inputs import CAMERAS, UNKNOWN_SPEAKER, SessionInputs
 from .log_format import SessionInfo
 from .log_reader import SessionLog, UtteranceWindow
+from .model import UtteranceContext
 from .streaming import StreamingStep
 from .vocabulary import N_SLOTS
 
@@ -79,29 +80,46 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
                    ) -> dict[str, torch.Tensor]:
     """A cached session's model inputs (T utterances): video (T, 2, K, H, W) uint8 frames
     or (T, Nv, Dv) frozen features, heads (T, 2, P, K, c, c), text (T, Dt), timing
-    (T, 4), is_robot (T,)."""
+    (T, 4), is_robot (T,), known_speaker (T,), cues (T, N_CUES), named (T, P) and
+    video_absent (a 0-d bool)."""
     if video is None:
         frames = torch.from_numpy(data.frames)
     else:
         frames = torch.from_numpy(video_features(data.path, data.fingerprint, video))
     return {"video": frames, "heads": torch.from_numpy(data.heads),
             "text": torch.from_numpy(text_features(data.texts, data.path, data.fingerprint, text)),
-            "timing": torch.from_numpy(data.timing), "is_robot": torch.from_numpy(data.is_robot)}
+            "timing": torch.from_numpy(data.timing), "is_robot": torch.from_numpy(data.is_robot),
+            "known_speaker": torch.from_numpy(data.known_speaker),
+            "cues": torch.from_numpy(data.cues), "named": torch.from_numpy(data.named),
+            "video_absent": torch.tensor(data.video_absent)}
+
+
+def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
+    """The UtteranceContext of batched inputs: known_speaker (B, T), cues (B, T, N_CUES),
+    named (B, T, P), video_absent (B,)."""
+    return UtteranceContext(x["known_speaker"].long(), x["cues"].float(), x["named"].float(),
+                            x["video_absent"].bool())
 
 
 class StreamingPredictor:
-    """One per session; feed it the session's utterance windows in order."""
+    """One per session; feed it the session's utterance windows in order.
+    ``hide_speaker`` leaves the transcript's speaker out (the speaker-unknown condition)."""
 
-    def __init__(self, lm: LoadedModel, info: SessionInfo, where: str = ""):
+    def __init__(self, lm: LoadedModel, info: SessionInfo, where: str = "",
+                 hide_speaker: bool = False):
         lm.check_fits(info, where or info.session_id)
         self.lm = lm
+        self.hide_speaker = hide_speaker
         self.make_inputs = SessionInputs(info, lm.frames, where)
         self.ids = self.make_inputs.ids
         self.n = len(self.ids)
-        self.names = lm.class_names(self.ids)
+        # Classes naming slots the session does not fill are impossible (class_mask); they
+        # get placeholder names so that the names line up with the model's classes.
+        self.names = lm.class_names(self.ids + [f"slot {k}" for k in range(self.n, N_SLOTS)])
         self.slot_mask, self.class_mask = masks(self.n - 1, lm.classes)
         self.valid = [k for k, ok in enumerate(self.class_mask.tolist()) if ok]
-        self.stepper = StreamingStep(lm.model, self.slot_mask, self.class_mask)
+        self.stepper = StreamingStep(lm.model, self.slot_mask, self.class_mask,
+                                     self.make_inputs.video_absent)
         self.position = 0
 
     def inputs(self, window: UtteranceWindow) -> dict[str, torch.Tensor]:
@@ -113,7 +131,10 @@ class StreamingPredictor:
             video = torch.from_numpy(x.frames)  # (2, K, H, W)
         return {"video": video, "heads": torch.from_numpy(x.heads),
                 "text": torch.from_numpy(self.lm.text.encode([x.text])[0]),
-                "timing": torch.from_numpy(x.timing), "is_robot": torch.tensor(x.is_robot)}
+                "timing": torch.from_numpy(x.timing), "is_robot": torch.tensor(x.is_robot),
+                "known_speaker": torch.tensor(x.speaker), "cues": torch.from_numpy(x.cues),
+                "named": torch.from_numpy(x.named),
+                "video_absent": torch.tensor(self.make_inputs.video_absent)}
 
     def step(self, window: UtteranceWindow) -> Prediction:
         t0 = time.perf_counter()
@@ -130,8 +151,10 @@ class StreamingPredictor:
                              "split the session into shorter logs")
         t0 = time.perf_counter()
         with torch.inference_mode():
+            speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
             out = self.stepper(x["video"], x["text"].float(), x["timing"].float(),
-                               bool(x["is_robot"]), x["heads"])
+                               bool(x["is_robot"]), x["heads"], speaker, x["cues"].float(),
+                               x["named"].float())
             p_spk = out["speaker_logits"].softmax(-1).numpy()  # (S,)
             p_lis = torch.sigmoid(out["listener_logits"]).numpy()  # (S,)
             p_rsp = out["response_logits"].softmax(-1).numpy()  # (R,)
@@ -151,24 +174,28 @@ class StreamingPredictor:
             bool(respond_to), respond_to, scene, resp, model_s, model_s + extract_seconds)
 
 
-def predict_log(lm: LoadedModel, log: SessionLog) -> Iterator[Prediction]:
+def predict_log(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False,
+                ) -> Iterator[Prediction]:
     """Stream a log's utterance windows through a fresh StreamingPredictor (timed with
     feature extraction)."""
-    predictor = StreamingPredictor(lm, log.info, log.where)
+    predictor = StreamingPredictor(lm, log.info, log.where, hide_speaker)
     with torch_threads(STREAMING_THREADS):
         for window in log.windows(CAMERAS):
             yield predictor.step(window)
 
 
-def predict_session(lm: LoadedModel, data: SessionData, info: SessionInfo) -> list[Prediction]:
+def predict_session(lm: LoadedModel, data: SessionData, info: SessionInfo,
+                    hide_speaker: bool = False) -> list[Prediction]:
     """Streaming predictions of a cached session: the same inputs as ``predict_log``
     gives, from the cache (model time only; ``total_seconds`` is NaN, not timed)."""
     x = session_inputs(data, lm.text, lm.video)
-    sp = StreamingPredictor(lm, info, data.path)
+    absent = x.pop("video_absent")
+    sp = StreamingPredictor(lm, info, data.path, hide_speaker)
     with torch_threads(STREAMING_THREADS):
-        return [sp.step_inputs(uid, {k: v[t] for k, v in x.items()}, float("nan"))
+        return [sp.step_inputs(uid, {**{k: v[t] for k, v in x.items()}, "video_absent": absent},
+                               float("nan"))
                 for t, uid in enumerate(data.utterance_ids)]
 
 
-__all__ = ["Prediction", "StreamingPredictor", "masks", "predict_log",
+__all__ = ["Prediction", "StreamingPredictor", "context_of", "masks", "predict_log",
            "predict_session", "session_inputs", "torch_threads"]

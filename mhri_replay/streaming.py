@@ -57,7 +57,8 @@ class StreamingStep:
     """A session's decisions, one utterance a call; holds the session's key/value cache."""
 
     @torch.no_grad()
-    def __init__(self, model: WhomToRespond, slot_mask: torch.Tensor, class_mask: torch.Tensor):
+    def __init__(self, model: WhomToRespond, slot_mask: torch.Tensor, class_mask: torch.Tensor,
+                 video_absent: bool = False):
         cfg = model.cfg
         f = model.fusion
         d, h = cfg.d_model, cfg.n_head
@@ -65,9 +66,16 @@ class StreamingStep:
         self.position = 0
         # -- fusion: timing, robot turn, text ------------------------------------------
         self.w_timing, b_timing = _lin(f.timing_proj)  # (4, D), (D,)
-        self.turn = f.robot_turn.weight.detach() + b_timing  # (2, D): robot spoke or not
+        # (2, D): robot spoke or not, with the session's constant placeholder-video embedding
+        self.turn = (f.robot_turn.weight.detach() + b_timing
+                     + f.video_absent_emb.weight.detach()[int(video_absent)])
+        self.speaker_emb = f.speaker_emb.weight.detach()  # (S + 1, D): 0 unknown, 1 + slot
+        self.w_cue, b_cue = _lin(f.cue_proj)  # (N_CUES, D)
+        self.speaker_emb = self.speaker_emb + b_cue
+        self.slot_spoke, self.slot_named = f.slot_spoke.detach(), f.slot_named.detach()  # (D,)
         self.ln = f.ln
-        self.video = cfg.use_video
+        # A placeholder video adds nothing through the frames and the head crops.
+        self.video = cfg.use_video and not video_absent
         self.text = cfg.use_text
         if cfg.use_text:
             self.w_text1, self.b_text1 = _lin(f.text_proj[0])  # (Dt, D), (D,)
@@ -77,8 +85,8 @@ class StreamingStep:
         elif cfg.use_text:
             self.w_text2, self.b_text2 = w2, b2
         # -- slot tokens: embeddings, and the head-crop encoder -----------------------
-        self.faces = f.faces
-        if f.faces is not None:
+        self.faces = f.faces if not video_absent else None
+        if self.faces is not None:
             c1, c2 = f.faces.net[0], f.faces.net[2]
             # conv(x / 127.5 - 1, zero padding) = conv_{w / 127.5}(x, padding 127.5) - sum(w)
             w1 = c1.weight.detach()
@@ -94,10 +102,10 @@ class StreamingStep:
             self.face_mid = torch.zeros(n, self.half + 2, self.half + 2, ch)
         self.slot_emb = f.slot_emb.detach()  # (P, D)
         self.ln_s = f.ln_s
-        self.const_slots = f.ln_s(self.slot_emb) if f.faces is None else None  # (P, D)
+        self.const_slots = f.ln_s(self.slot_emb) if self.faces is None else None  # (P, D)
         # The slots past the session's humans always see empty (zero) crops.
         self.humans = int(slot_mask[1:].sum())
-        if f.faces is not None:
+        if self.faces is not None:
             crop, k = cfg.frames.head_crop, cfg.frames.frames_per_camera
             zeros = torch.zeros(1, 2, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
             self.empty_slots = f.ln_s(f.faces(zeros)[0] + self.slot_emb)  # (P, D)
@@ -194,9 +202,10 @@ class StreamingStep:
         z = torch.baddbmm(self.b_mix, cols.view(cams, -1, cols.shape[-1]), self.w_mix).relu_()
         return z.view(-1, z.shape[-1])  # (2*h*w, C)
 
-    def slot_tokens(self, heads: torch.Tensor) -> torch.Tensor:
+    def slot_tokens(self, heads: torch.Tensor, flags: torch.Tensor | None) -> torch.Tensor:
         """(2, P, K, c, c) uint8 head crops -> (P, D) tokens, as SlotEncoder + slot
-        embedding + layer norm."""
+        embedding (+ the spoke / named flags (P, D), zero past the session's humans) +
+        layer norm."""
         cams, people = heads.shape[0], self.humans  # the session's humans only
         face_in, face_mid = self.face_in[:cams * people], self.face_mid[:cams * people]
         # crops in (person, camera) order, channels last: one strided, converting copy
@@ -208,25 +217,42 @@ class StreamingStep:
         q = self.quarter
         y = y.view(people, cams, q, q, -1).permute(0, 1, 4, 2, 3)  # (P, 2, ch, s, s)
         tokens = torch.addmm(self.b_face, y.reshape(people, -1), self.w_face)  # (humans, D)
-        return torch.cat([self.ln_s(tokens + self.slot_emb[:people]), self.empty_slots[people:]])
+        tokens = tokens + self.slot_emb[:people]
+        if flags is not None:
+            tokens = tokens + flags[:people]
+        return torch.cat([self.ln_s(tokens), self.empty_slots[people:]])
 
     @torch.inference_mode()
     def __call__(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
-                 is_robot: bool, heads: torch.Tensor | None) -> dict[str, torch.Tensor]:
+                 is_robot: bool, heads: torch.Tensor | None, speaker: int = -1,
+                 cues: torch.Tensor | None = None, named: torch.Tensor | None = None,
+                 ) -> dict[str, torch.Tensor]:
         """One utterance: video (2, K, H, W) uint8 or (Nv, Dv); text (Dt,) float; timing
         (4,) float; heads (2, P, K, c, c) uint8, zero past the session's humans (as
-        ``inputs.decode_frames`` makes them). Outputs as ``WhomToRespond.step``'s,
-        without the batch and time axes: logits (S,), (S,), (R,); features (D,)."""
+        ``inputs.decode_frames`` makes them); the transcript's speaker slot (-1 unknown),
+        text cues (N_CUES,) and named humans (P,) (``model.UtteranceContext``). Outputs
+        as ``WhomToRespond.step``'s, without the batch and time axes: logits (S,), (S,),
+        (R,); features (D,)."""
         t = self.position
         if t >= self.cfg.n_positions:
             raise ModelError(f"the session has more than {self.cfg.n_positions} utterances, "
                              "the most this model holds (n_positions)", None,
                              "split the session into shorter logs")
         d = self.d
-        x = torch.addmm(self.turn[int(is_robot)], timing[None], self.w_timing)[0]  # (D,)
+        cues = torch.zeros(self.w_cue.shape[0]) if cues is None else cues
+        named = torch.zeros(MAX_HUMANS) if named is None else named
+        x = torch.addmm(self.turn[int(is_robot)] + self.speaker_emb[speaker + 1], timing[None],
+                        self.w_timing)[0] + cues @ self.w_cue  # (D,)
+        spoke = torch.zeros(MAX_HUMANS)
+        if 1 <= speaker <= MAX_HUMANS:
+            spoke[speaker - 1] = 1.0
+        flags = spoke[:, None] * self.slot_spoke + named[:, None] * self.slot_named  # (P, D)
+        flagged = bool(spoke.any() or named.any())
         # slot tokens (P, D)
         if self.faces is not None and heads is not None:
-            slots = self.slot_tokens(heads)
+            slots = self.slot_tokens(heads, flags if flagged else None)
+        elif flagged:
+            slots = self.ln_s(self.slot_emb + flags)
         else:
             slots = self.const_slots if self.const_slots is not None else self.ln_s(self.slot_emb)
         text_keys = None
@@ -256,11 +282,12 @@ class StreamingStep:
             x = x + torch.addmm(b_out, F.gelu(torch.addmm(b_fc, ln_2(x), w_fc)), w_out)
         h = self.ln_f(x)  # (1, D)
         self.position = t + 1
-        return self.heads(h, slots)
+        return self.heads(h, slots, cues, spoke, named)
 
-    def heads(self, h: torch.Tensor, slots: torch.Tensor) -> dict[str, torch.Tensor]:
-        """M_s heads and M_r, as ``WhomToRespond.heads``, on the state h (1, D) and the
-        slot tokens (P, D)."""
+    def heads(self, h: torch.Tensor, slots: torch.Tensor, cues: torch.Tensor,
+              spoke: torch.Tensor, named: torch.Tensor) -> dict[str, torch.Tensor]:
+        """M_s heads and M_r, as ``WhomToRespond.heads``, on the state h (1, D), the
+        slot tokens (P, D), the text cues (N_CUES,) and the spoke / named flags (P,)."""
         robot, slot_state, state = torch.addmm(self.b_h, h, self.w_h).split(self.split_h, 1)
         by_slot = slots @ self.w_slots  # (P, 2D): slot head's | address MLP's share
         d = self.d
@@ -269,11 +296,12 @@ class StreamingStep:
         speaker_logits, listener_logits = scene.unbind(1)  # (S,) each
         p_speaker = speaker_logits.softmax(0)
         p_listeners = torch.sigmoid(listener_logits)
-        r = F.gelu(torch.addmm(self.b_resp, torch.cat([state[0], p_speaker, p_listeners])[None],
+        r = F.gelu(torch.addmm(self.b_resp,
+                               torch.cat([state[0], p_speaker, p_listeners, cues])[None],
                                self.w_resp))  # (1, D)
         r0, r1 = torch.addmm(self.b_respond, r, self.w_respond)[0].unbind()
         cue = torch.stack([p_speaker[1:], p_listeners[:1].expand(MAX_HUMANS),
-                           p_listeners[1:]], 1)  # (P, 3)
+                           p_listeners[1:], spoke, named], 1)  # (P, N_ADDRESS_CUES)
         pre = torch.addmm(by_slot[:, d:] + state @ self.w_addr_state + self.b_addr1, cue,
                           self.w_addr_cue)  # (P, D)
         ab = torch.addmm(self.b_addr2, F.gelu(pre), self.w_addr2) * self.present_humans  # (P, 2)

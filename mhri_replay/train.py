@@ -25,7 +25,7 @@ from .inputs import FrameConfig
 from .log_reader import SessionLog, find_logs
 from .losses import LossConfig, total_loss
 from .model import ModelConfig, WhomToRespond
-from .predict import masks, predict_session, session_inputs, torch_threads
+from .predict import context_of, masks, predict_session, session_inputs, torch_threads
 from .priors import Priors, fit_priors, prior_rows
 from .tsne import MIN_REFERENCE_POINTS, fit_reference
 from .vocabulary import ROBOT_SLOT, response_classes
@@ -46,8 +46,15 @@ class TrainConfig:
     grad_clip: float = 1.0
     seed: int = 0
     threads: int = 2  # this project's CPUs; torch's default would oversubscribe shared cores
+    hide_speaker: float = 0.5  # chance a session is seen without the transcript's speaker, so
+    # that one model serves transcripts that name the speaker and those that do not
+    blank_video: float = 0.25  # chance a session is seen as if its video were a placeholder
+    # (a transcript imported with --blank-video): the model must not need the video
 
     def __post_init__(self) -> None:
+        if not (0.0 <= self.hide_speaker <= 1.0 and 0.0 <= self.blank_video <= 1.0):
+            raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}",
+                              "train", "both are chances: use 0..1")
         if self.lr <= 0 or self.epochs < 1 or self.batch_size < 1 or not 1 <= self.threads <= 256:
             raise ConfigError(f"lr={self.lr}, epochs={self.epochs}, batch_size={self.batch_size}, "
                               f"threads={self.threads}", "train",
@@ -78,7 +85,8 @@ def training_item(data: SessionData, text: TextEncoder, video: HFFrozenVideo | N
             "response_prior": torch.from_numpy(rsp_prior)}
 
 
-PAD = {"speaker": IGNORE, "response": IGNORE}
+PAD = {"speaker": IGNORE, "response": IGNORE, "known_speaker": -1}
+PER_SESSION = ("slot_mask", "class_mask", "video_absent")  # stacked, not padded
 
 
 def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
@@ -86,7 +94,7 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     t_max = max(len(it["timing"]) for it in items)
     out = {}
     for key in items[0]:
-        if key in ("slot_mask", "class_mask"):
+        if key in PER_SESSION:
             out[key] = torch.stack([it[key] for it in items])
             continue
         rows = []
@@ -100,7 +108,17 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
 
 def run_model(model: WhomToRespond, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return model(batch["video"], batch["text"], batch["timing"], batch["is_robot"],
-                 batch["slot_mask"], batch["class_mask"], batch["heads"])
+                 batch["slot_mask"], batch["class_mask"], batch["heads"], context_of(batch))
+
+
+def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Generator,
+            ) -> dict[str, torch.Tensor]:
+    """Hide the transcript's speaker and blank the video of random sessions of a batch."""
+    b = len(batch["timing"])
+    hide = torch.from_numpy(rng.random(b) < tc.hide_speaker)  # (B,)
+    blank = torch.from_numpy(rng.random(b) < tc.blank_video)  # (B,)
+    return {**batch, "known_speaker": batch["known_speaker"].masked_fill(hide[:, None], -1),
+            "video_absent": batch["video_absent"] | blank}
 
 
 def model_config(frames: FrameConfig, text: TextEncoder, video: HFFrozenVideo | None,
@@ -121,6 +139,7 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
 
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
+    rng_augment = np.random.default_rng([tc.seed, 1])  # its own stream: the order stays put
     model = WhomToRespond(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     history: list[dict[str, float]] = []
@@ -131,7 +150,8 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
         order = rng.permutation(len(items))
         n_batches = 0
         for i in range(0, len(order), tc.batch_size):
-            batch = collate([items[j] for j in order[i:i + tc.batch_size]])
+            batch = augment(collate([items[j] for j in order[i:i + tc.batch_size]]), tc,
+                            rng_augment)
             loss, parts = total_loss(run_model(model, batch), batch, lc)
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -49,7 +49,8 @@ def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Table I" in out and "gaze if-then rule" in out and "majority class" in out
     t = json.loads(table.read_text())
-    assert set(t["methods"]) == {"full", "text_only", "gaze_rule", "text_rule", "majority"}
+    assert set(t["methods"]) == {"full", "full:speaker_unknown", "text_only",
+                              "text_only:speaker_unknown", "gaze_rule", "text_rule", "majority"}
     assert t["methods"]["gaze_rule"]["AC"] == pytest.approx(100.0)  # the fixture's gaze is exact
     df = pd.read_csv(preds)
     assert {"session", "utterance_id", "response_true", "response_pred", "correct", "failure",

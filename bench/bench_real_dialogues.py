@@ -1,0 +1,97 @@
+"""The model on the 29 real mpgt hospital conversations (../shared/data/real/mpgt/).
+
+    python bench/bench_real_dialogues.py [--model mhri_replay/models/default.pt] [--cv]
+                                         [--text-encoder hashed:512] [--out DIR]
+
+Imports every conversation with the dialogue format (docs/import.md: one
+`Speaker: text` line a turn, 2.5 s turns, 0.5 s gaps, placeholder video, the response
+from who speaks next), then prints:
+- the model (default: the shipped one, trained on the simulator only) on all of them,
+  with the transcript's speaker and with it hidden: exact response accuracy ("AC"),
+  respond / do-not-respond accuracy and speaker accuracy, beside never-respond (the
+  majority class of the simulator, "none") and the text rule ("respond to the
+  speaker iff the turn names the robot or ends with '?'");
+- with --cv, 6-fold cross-validation grouped by conversation, trained on the
+  conversations themselves (text and timing; the video is a placeholder, which the
+  model leaves out), against the same baselines.
+
+The same figures come from the commands it runs: `mhri-replay record import ...`,
+`mhri-replay eval DIR [--hide-speaker]` and `mhri-replay train DIR --folds 6`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+from mhri_replay.cli import main as cli
+
+MPGT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "mpgt"
+PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
+ROWS = (("model", None), ("never respond", "majority"), ("text rule", "text_rule"))
+COLS = ("AC", "respond acc.", "speaker accuracy")
+
+
+def run(args: list[str]) -> None:
+    rc = cli(args)
+    if rc:
+        raise SystemExit(f"failed ({rc}): mhri-replay {' '.join(args)}")
+
+
+def import_all(out: Path) -> Path:
+    people = out / "mpgt_people.csv"
+    people.write_text(PEOPLE)
+    logs = out / "logs"
+    for f in sorted(MPGT.glob("convo*.txt")):
+        run(["record", "import", "-p", str(people), "--blank-video", "64x48@1", "-t", str(f),
+             "--respond-from-next-turn", "--force", "-o", str(logs / f"{f.stem}.mcap")])
+    return logs
+
+
+def show(title: str, methods: dict, model_key: str) -> None:
+    print(f"\n{title}")
+    print(f"{'':34s}" + "".join(f"{c:>18s}" for c in COLS))
+    for label, key in ROWS:
+        row = methods[key or model_key]
+        print(f"{label:34s}" + "".join(f"{row[c]:17.1f}%" if row.get(c) is not None
+                                       else f"{'-':>18s}" for c in COLS))
+    print(f"n = {methods[model_key]['n']} human turns")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default=None, help="default: the shipped model")
+    ap.add_argument("--cv", action="store_true", help="also the 6-fold cross-validation")
+    ap.add_argument("--text-encoder", default="hashed:512", help="for --cv")
+    ap.add_argument("--out", default=None, help="keep the logs and tables here")
+    args = ap.parse_args()
+    root = Path(args.out or tempfile.mkdtemp(prefix="mpgt-"))
+    root.mkdir(parents=True, exist_ok=True)
+    logs = import_all(root)
+    model = ["--model", args.model] if args.model else []
+    for hidden in (False, True):
+        table = root / f"eval{'_hidden' if hidden else ''}.json"
+        run(["eval", str(logs), *model, "--json", str(table), *(["--hide-speaker"] * hidden)])
+        t = json.loads(table.read_text())
+        name = next(iter(t["methods"]))
+        show(f"model '{name}' on the 29 conversations, speaker "
+             f"{'hidden' if hidden else 'from the transcript'}", t["methods"], name)
+    if args.cv:
+        table = root / "cv.json"
+        # The video is a placeholder: the smallest frames keep the run short, and the
+        # model leaves them out anyway.
+        run(["train", str(logs), "--folds", "6", "--variants", "full", "--size", "32x24",
+             "--frames", "1", "--head-crop", "0", "--threads", "1", "--text-encoder",
+             args.text_encoder, "--json", str(table), "--no-progress"])
+        t = json.loads(table.read_text())
+        for key in ("full", "full:speaker_unknown"):
+            show(f"6-fold cross-validation by conversation ({args.text_encoder}), "
+                 f"speaker {'hidden' if key.endswith('unknown') else 'from the transcript'}",
+                 t["methods"], key)
+    print(f"\nlogs and tables in {root}")
+
+
+if __name__ == "__main__":
+    main()

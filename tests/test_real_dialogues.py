@@ -1,0 +1,100 @@
+"""The model on real conversations: mpgt dialogue transcripts imported, cross-validated
+with real training, evaluated and replayed; the transcript's speaker and the text cues
+as the model reads them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mhri_replay.cli import main
+from mhri_replay.inputs import CUES, text_cues
+from mhri_replay.log_reader import SessionLog
+
+MPGT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "mpgt"
+PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
+CONVOS = ("convo1", "convo2", "convo3", "convo4")
+
+
+@pytest.fixture(scope="module")
+def convos(tmp_path_factory) -> dict:
+    root = tmp_path_factory.mktemp("mpgt")
+    people = root / "people.csv"
+    people.write_text(PEOPLE)
+    logs = root / "logs"
+    for name in CONVOS:
+        assert main(["record", "import", "-p", str(people), "--blank-video", "32x24@1", "-t",
+                     str(MPGT / f"{name}.txt"), "--respond-from-next-turn", "-o",
+                     str(logs / f"{name}.mcap")]) == 0
+    model, table = root / "m.pt", root / "cv.json"
+    assert main(["train", str(logs), "--folds", "2", "--epochs", "2", "--size", "32x24",
+                 "--frames", "1", "--head-crop", "0", "--threads", "1", "--no-progress",
+                 "--json", str(table), "--out", str(model)]) == 0
+    return {"root": root, "logs": logs, "model": model, "cv": json.loads(table.read_text())}
+
+
+def human_turns(path: Path) -> int:
+    utts, anns = SessionLog(path).labels()
+    return sum(anns[u.id].speaker != "robot" for u in utts)
+
+
+def test_cross_validation_scores_every_human_turn_without_gaze(convos):
+    methods = convos["cv"]["methods"]
+    n = sum(human_turns(p) for p in sorted(convos["logs"].glob("*.mcap")))
+    assert {"full", "full:speaker_unknown", "gaze_rule", "text_rule", "majority"} <= set(methods)
+    for row in methods.values():
+        assert row["n"] == row["n (no gaze)"] == n > 0
+        assert row["n (G != L)"] == row["n (G = L)"] == 0
+        assert row["AC (G != L)"] is None and row["AC"] == pytest.approx(row["AC (no gaze)"])
+    # Speakers come from the transcript: known, the model names them.
+    assert methods["full"]["speaker accuracy"] > methods["full:speaker_unknown"]["speaker accuracy"]
+    assert methods["full"]["listener F1"] is None  # listeners were not annotated
+
+
+def test_eval_and_info_of_a_real_conversation(convos, capsys, tmp_path):
+    log = convos["logs"] / "convo1.mcap"
+    assert main(["info", str(log)]) == 0
+    out = capsys.readouterr().out
+    assert "no gaze annotation 21" in out and "robot utterance 15" in out
+    table = tmp_path / "e.json"
+    assert main(["eval", str(log), "--model", str(convos["model"]), "--json", str(table),
+                 "--predictions", str(tmp_path / "p.csv")]) == 0
+    assert "text rule" in capsys.readouterr().out
+    e = json.loads(table.read_text())
+    assert e["methods"]["text_rule"]["n (no gaze)"] == 21
+    # The text rule by hand: respond to the speaker iff the turn names ARI or ends in '?'.
+    df = pd.read_csv(tmp_path / "p.csv")
+    rule = df[df["method"] == "text_rule"]
+    expected = [s if ("ari" in t.lower().replace(",", " ").replace(".", " ").split()
+                      or t.rstrip().endswith("?")) else "none"
+                for t, s in zip(rule["text"], rule["speaker_true"], strict=True)]
+    assert list(rule["response_pred"]) == expected
+
+
+def test_replay_of_a_real_conversation(convos, tmp_path):
+    from test_replay import read_rrd
+
+    out = tmp_path / "convo2.rrd"
+    assert main([str(convos["logs"] / "convo2.mcap"), "--model", str(convos["model"]),
+                 "--save", str(out)]) == 0
+    rows = read_rrd(out)
+    n = len(SessionLog(convos["logs"] / "convo2.mcap").utterances)
+    transcript = [k for k in rows if k.startswith("/transcript")]
+    assert transcript and sum(len(rows[k]) for k in transcript) >= n
+
+
+def test_text_cues_map_names_to_the_robot_and_the_slots():
+    robot, humans = frozenset({"robot", "ari"}), ["ken", None, "yui", None]
+    c = text_cues("Ken, ask ARI where the lift is?", robot, humans)
+    assert c.text == "name ask robot where the lift is ?"
+    assert dict(zip(CUES, c.cues.tolist(), strict=True)) == {
+        "question": 1.0, "ends with '?'": 1.0, "names the robot": 1.0, "second person": 0.0,
+        "names a human": 1.0}
+    assert c.named.tolist() == [1.0, 0.0, 0.0, 0.0]
+    plain = text_cues("thank you yui", robot, humans)
+    assert plain.cues[0] == plain.cues[2] == 0.0 and plain.cues[3] == 1.0
+    assert np.flatnonzero(plain.named).tolist() == [2]
