@@ -37,6 +37,7 @@ TRAIN_HELP = """Train a whom-to-respond model on a corpus, with cross-validation
 \b
     mhri-replay train corpus/ --out model.pt                   train on every log
     mhri-replay train corpus/ --folds 6 --out model.pt         6-fold CV (Table I), then train
+    mhri-replay train corpus/ --folds 6 --jobs 3 --threads 1   the folds in 3 processes
     mhri-replay train corpus/ --folds 6 --variants all --json table.json
                                     CV of the model, text-only, video-only and the
                                     ablation (a)-(e) next to the gaze rule and majority
@@ -123,7 +124,7 @@ def train_and_save(paths: list[str], out: str | None, folds: int, variants: list
                    frames: FrameConfig, text: TextEncoder, video: HFFrozenVideo | None,
                    tc: TrainConfig, lc: LossConfig, json_path: str | None,
                    predictions: str | None, progress: bool, model_base: dict | None = None,
-                   ) -> dict[str, Any]:
+                   jobs: int = 1) -> dict[str, Any]:
     """``mhri-replay train``: cross-validate (with ``folds``), then train on every log and
     save (with ``out``); returns the metrics."""
     sessions = load_corpus(paths, frames, progress)
@@ -133,7 +134,7 @@ def train_and_save(paths: list[str], out: str | None, folds: int, variants: list
     if folds:
         t0 = time.perf_counter()
         df, table = cross_validate(sessions, frames, text, video, tc, lc, folds, variants,
-                                   progress, model_base)
+                                   progress, model_base, jobs)
         table["cv_wall_seconds"] = time.perf_counter() - t0
         print_table(table, f"{folds}-fold cross-validation by session, {len(sessions)} sessions")
         write_outputs(table, df, json_path, predictions)
@@ -193,9 +194,11 @@ def _size(text: str) -> tuple[int, int]:
               help="Write the CV table as JSON.")
 @click.option("--predictions", type=click.Path(dir_okay=False),
               help="Write per-utterance CV predictions (.csv or .parquet).")
+@click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
+              help="With --folds: folds trained in parallel processes (each with --threads).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
-                  hide_speaker, blank_video,
+                  hide_speaker, blank_video, jobs,
                   k, size, head_crop, text_encoder, video_encoder, no_multitask, no_kl_speaker,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
@@ -217,7 +220,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     text = make_text_encoder(text_encoder)
     video = make_video_encoder(video_encoder, frames.frames_per_camera)
     train_and_save(list(corpus), out, folds, names, frames, text, video, tc, lc, json_path,
-                   predictions, progress, {"dropout": dropout})
+                   predictions, progress, {"dropout": dropout}, jobs)
     return 0
 
 

@@ -10,9 +10,10 @@
               [slot token h, state]; the robot's from the state
       -> M_r: response decision from the state, the slot tokens and M_s's speaker and
               listener distributions (kept differentiable): "respond at all" from the
-              state, and for each human an "address h" score from [slot token h, state,
-              P(speaker = h), P(listener: robot), P(listener: h)]; a set of humans scores
-              the sum over its members' and non-members' terms
+              state, the distributions and the text cues, and for each human an
+              "address h" score from [slot token h, state, P(speaker = h), P(listener:
+              robot), P(listener: h), the transcript says h spoke, the turn names h]; a
+              set of humans scores the sum over its members' and non-members' terms
 
 A log whose video is a placeholder (``video_absent``) adds nothing through the video
 paths: the model then decides from the words, the timing and who spoke, and is told so.
@@ -40,6 +41,9 @@ from .inputs import N_CUES, N_TIMING, FrameConfig
 from .vocabulary import MAX_HUMANS, N_SLOTS, response_classes
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
+# M_r's per-human cues: P(speaker = h), P(listener: robot), P(listener: h), the transcript
+# says h spoke, the turn names h
+N_ADDRESS_CUES = 5
 
 KVCache = list[tuple[torch.Tensor, torch.Tensor]]  # per layer: (B, H, T, D/H) keys, values
 
@@ -272,14 +276,16 @@ class WhomToRespond(nn.Module):
         # M_s heads: the robot's from the state, human h's from [slot token h, state]
         self.robot_head = nn.Linear(d, 2)  # speaker logit | listener logit
         self.slot_head = nn.Sequential(nn.Linear(2 * d, d), nn.GELU(), nn.Linear(d, 2))
-        # M_r: "respond at all" from the narrow state and the distributions; "address h"
-        # from [slot token h, narrow state, P(speaker = h), P(listener: robot), P(listener: h)]
+        # M_r: "respond at all" from the narrow state, the distributions and the text cues;
+        # "address h" from [slot token h, narrow state, the N_ADDRESS_CUES of h]. The cues
+        # go straight in: through the narrow state a few hundred turns do not teach them
         rs = cfg.response_state
         self.response_state = nn.Linear(d, rs)
-        self.response_mlp = nn.Sequential(nn.Linear(rs + 2 * N_SLOTS, d), nn.GELU())
+        self.response_mlp = nn.Sequential(nn.Linear(rs + 2 * N_SLOTS + N_CUES, d), nn.GELU())
         self.response_drop = nn.Dropout(cfg.dropout)
         self.respond_head = nn.Linear(d, 2)  # r0 ("none") | r1 (some set)
-        self.address_mlp = nn.Sequential(nn.Linear(d + rs + 3, d), nn.GELU(), nn.Linear(d, 2))
+        self.address_mlp = nn.Sequential(nn.Linear(d + rs + N_ADDRESS_CUES, d), nn.GELU(),
+                                         nn.Linear(d, 2))
         humans = cfg.n_responses.bit_length() - 1
         member = torch.zeros(cfg.n_responses, MAX_HUMANS)  # (R, P) 1: human in the class
         for k, c in enumerate(response_classes(humans)):
@@ -299,7 +305,8 @@ class WhomToRespond(nn.Module):
             nn.init.zeros_(m.bias)
 
     def heads(self, h: torch.Tensor, slots: torch.Tensor, slot_mask: torch.Tensor,
-              class_mask: torch.Tensor) -> dict[str, torch.Tensor]:
+              class_mask: torch.Tensor, context: UtteranceContext | None = None,
+              ) -> dict[str, torch.Tensor]:
         """M_s heads and M_r on the backbone's states h (B, T, D) and the slot tokens
         (B, T, P, D)."""
         b, t, d = h.shape
@@ -311,10 +318,13 @@ class WhomToRespond(nn.Module):
         p_speaker = speaker_logits.softmax(-1)  # (B, T, S)
         p_listeners = torch.sigmoid(listener_logits)  # (B, T, S), 0 for absent slots
         state = self.response_state(self.response_drop(h))  # (B, T, rs)
-        r = self.response_mlp(torch.cat([state, p_speaker, p_listeners], -1))  # (B, T, D)
+        c = context if context is not None else UtteranceContext.unknown(b, t, h.device)
+        r = self.response_mlp(torch.cat([state, p_speaker, p_listeners, c.cues], -1))  # (B, T, D)
         r0, r1 = self.respond_head(self.response_drop(r)).unbind(-1)  # (B, T) each
+        humans = torch.arange(1, MAX_HUMANS + 1, device=h.device)
         cue = torch.stack([p_speaker[..., 1:], p_listeners[..., :1].expand(-1, -1, MAX_HUMANS),
-                           p_listeners[..., 1:]], -1)  # (B, T, P, 3)
+                           p_listeners[..., 1:], (c.speaker[..., None] == humans).float(),
+                           c.named], -1)  # (B, T, P, N_ADDRESS_CUES)
         rs = state[:, :, None].expand(-1, -1, MAX_HUMANS, -1)  # (B, T, P, rs)
         ab = self.address_mlp(torch.cat([slots, rs, cue], -1))  # (B, T, P, 2)
         ab = ab * slot_mask[:, None, 1:, None]  # absent humans add nothing
@@ -350,7 +360,7 @@ class WhomToRespond(nn.Module):
         when the model uses head crops; context (``UtteranceContext``) None: nothing known."""
         x, slots = self.fusion(video, text, timing, is_robot, heads, context)
         h, _ = self.backbone(x)
-        return self.heads(h, slots, slot_mask, class_mask)
+        return self.heads(h, slots, slot_mask, class_mask, context)
 
     def step(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
              is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
@@ -361,5 +371,5 @@ class WhomToRespond(nn.Module):
         as in forward with T new utterances at positions start..start+T-1."""
         x, slots = self.fusion(video, text, timing, is_robot, heads, context)
         h, present = self.backbone(x, start, past)
-        return self.heads(h, slots, slot_mask, class_mask), present
+        return self.heads(h, slots, slot_mask, class_mask, context), present
 

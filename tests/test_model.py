@@ -14,12 +14,12 @@ from model_fixtures import write_corpus  # noqa: E402
 
 from mhri_replay.dataset import IGNORE, load_session, response_targets  # noqa: E402
 from mhri_replay.errors import ConfigError  # noqa: E402
-from mhri_replay.inputs import FrameConfig  # noqa: E402
-from mhri_replay.model import ModelConfig, WhomToRespond  # noqa: E402
+from mhri_replay.inputs import N_CUES, FrameConfig  # noqa: E402
+from mhri_replay.model import ModelConfig, UtteranceContext, WhomToRespond  # noqa: E402
 from mhri_replay.predict import masks  # noqa: E402
 from mhri_replay.priors import START, context, fit_priors  # noqa: E402
 from mhri_replay.streaming import StreamingStep  # noqa: E402
-from mhri_replay.vocabulary import N_SLOTS, response_classes  # noqa: E402
+from mhri_replay.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
 
 K, H, W, TEXT = 2, 24, 32, 16
 
@@ -155,3 +155,47 @@ def test_priors_are_the_training_sets_counts(tiny):
             if y != IGNORE:
                 rsp[int(data.addresses_robot[t]), int(robot_last[t]), y] += 1
     torch.testing.assert_close(priors.response, torch.tensor(rsp / rsp.sum(-1, keepdims=True)).float())
+
+
+def known_context(b: int, t: int, absent: bool) -> UtteranceContext:
+    g = torch.Generator().manual_seed(1)
+    speaker = torch.randint(-1, 3, (b, t), generator=g)  # -1 unknown, 0 robot, 1-2 humans
+    cues = (torch.rand(b, t, N_CUES, generator=g) < 0.5).float()
+    named = torch.zeros(b, t, MAX_HUMANS)
+    named[:, ::2, 1] = 1.0
+    return UtteranceContext(speaker, cues, named, torch.full((b,), absent))
+
+
+@pytest.mark.parametrize("absent", [False, True])
+def test_streaming_equals_full_sequence_with_speaker_and_cues(absent):
+    model = small_model()
+    x = inputs()
+    c = known_context(2, 6, absent)
+    with torch.inference_mode():
+        full = model(*x, None, c)
+        past, steps = None, []
+        for t in range(6):
+            ct = UtteranceContext(c.speaker[:, t:t + 1], c.cues[:, t:t + 1], c.named[:, t:t + 1],
+                                  c.video_absent)
+            out, past = model.step(*(z[:, t:t + 1] for z in x[:4]), x[4], x[5], past, t, None, ct)
+            steps.append(out)
+        unknown = model(*x)
+    for k in KEYS:
+        torch.testing.assert_close(torch.cat([s[k] for s in steps], 1), full[k], atol=1e-5,
+                                   rtol=1e-5)
+    assert not torch.allclose(full["response_logits"], unknown["response_logits"])
+
+
+def test_placeholder_video_is_left_out():
+    torch.manual_seed(0)
+    model = WhomToRespond(ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2,
+                                      text_dim=TEXT, frames=FrameConfig(K, W, H, head_crop=8))
+                          ).eval()
+    x = list(inputs(b=1))
+    heads = torch.randint(0, 256, (1, 6, 2, MAX_HUMANS, K, 8, 8), dtype=torch.uint8)
+    other = [255 - x[0], *x[1:]]
+    with torch.inference_mode():
+        outs = [model(*v, 255 - heads if v is other else heads, known_context(1, 6, absent))
+                for absent in (True, False) for v in (x, other)]
+    torch.testing.assert_close(outs[0]["response_logits"], outs[1]["response_logits"])
+    assert not torch.allclose(outs[2]["response_logits"], outs[3]["response_logits"])
