@@ -67,7 +67,8 @@ CROP = 8
                                   {"video": "features", "video_dim": 12, "video_tokens": 4}],
                          ids=["full", "text_only", "video_only", "frozen_features"])
 @pytest.mark.parametrize("humans", [1, 2])
-def test_folded_streaming_step_equals_full_sequence(over, humans):
+@pytest.mark.parametrize("known", ["unknown", "speaker_and_cues", "placeholder_video"])
+def test_folded_streaming_step_equals_full_sequence(over, humans, known):
     """StreamingStep, the step streaming runs, gives forward's outputs utterance by utterance."""
     torch.manual_seed(0)
     cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
@@ -80,11 +81,15 @@ def test_folded_streaming_step_equals_full_sequence(over, humans):
     heads = torch.randint(0, 256, (b, t, 2, 4, K, CROP, CROP), dtype=torch.uint8)
     heads[:, :, :, humans:] = 0  # as inputs.decode_frames: no crops past the session's humans
     slot_mask, class_mask = masks(humans, response_classes(2))
+    c = UtteranceContext.unknown(b, t)
+    if known != "unknown":
+        c = known_context(b, t, known == "placeholder_video")
+        c.speaker.clamp_(max=humans)  # only the session's slots
     with torch.inference_mode():
-        full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads)
-        step = StreamingStep(model, slot_mask, class_mask)
-        steps = [step(video[0, i], text[0, i], timing[0, i], bool(is_robot[0, i]), heads[0, i])
-                 for i in range(t)]
+        full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads, c)
+        step = StreamingStep(model, slot_mask, class_mask, bool(c.video_absent[0]))
+        steps = [step(video[0, i], text[0, i], timing[0, i], bool(is_robot[0, i]), heads[0, i],
+                      int(c.speaker[0, i]), c.cues[0, i], c.named[0, i]) for i in range(t)]
     for k in KEYS:
         torch.testing.assert_close(torch.stack([s[k] for s in steps]), full[k][0],
                                    atol=1e-5, rtol=1e-5)
@@ -162,7 +167,7 @@ def known_context(b: int, t: int, absent: bool) -> UtteranceContext:
     speaker = torch.randint(-1, 3, (b, t), generator=g)  # -1 unknown, 0 robot, 1-2 humans
     cues = (torch.rand(b, t, N_CUES, generator=g) < 0.5).float()
     named = torch.zeros(b, t, MAX_HUMANS)
-    named[:, ::2, 1] = 1.0
+    named[:, ::2, 0] = 1.0
     return UtteranceContext(speaker, cues, named, torch.full((b,), absent))
 
 
