@@ -64,7 +64,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=None, help="default: the shipped model")
     ap.add_argument("--cv", action="store_true", help="also the 6-fold cross-validation")
-    ap.add_argument("--text-encoder", default="hashed:512", help="for --cv")
+    ap.add_argument("--text-encoder", default="hashed:64", help="for --cv")
+    ap.add_argument("--dropout", default="0.3", help="for --cv")
+    ap.add_argument("--jobs", default="3", help="for --cv: folds in parallel processes")
     ap.add_argument("--out", default=None, help="keep the logs and tables here")
     args = ap.parse_args()
     root = Path(args.out or tempfile.mkdtemp(prefix="mpgt-"))
@@ -81,10 +83,13 @@ def main() -> None:
     if args.cv:
         table = root / "cv.json"
         # The video is a placeholder: the smallest frames keep the run short, and the
-        # model leaves them out anyway.
-        run(["train", str(logs), "--folds", "6", "--variants", "full", "--size", "32x24",
-             "--frames", "1", "--head-crop", "0", "--threads", "1", "--text-encoder",
-             args.text_encoder, "--json", str(table), "--no-progress"])
+        # model leaves them out anyway. 24 conversations a fold are few: at the defaults
+        # (10 epochs of batches of 8) the model makes 30 steps and stays at never-respond,
+        # so more, smaller steps; a narrow text path with more dropout over-fits less.
+        run(["train", str(logs), "--folds", "6", "--jobs", args.jobs, "--variants", "full",
+             "--size", "32x24", "--frames", "1", "--head-crop", "0", "--threads", "1",
+             "--epochs", "30", "--batch-size", "4", "--lr", "2e-3", "--dropout", args.dropout,
+             "--text-encoder", args.text_encoder, "--json", str(table), "--no-progress"])
         t = json.loads(table.read_text())
         for key in ("full", "full:speaker_unknown"):
             show(f"6-fold cross-validation by conversation ({args.text_encoder}), "
