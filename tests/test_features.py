@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_session  # noqa: E402
 
 from mhri_replay.cache import cache_path  # noqa: E402
-from mhri_replay.dataset import load_session  # noqa: E402
+from mhri_replay.dataset import INPUTS_VERSION, load_session  # noqa: E402
 from mhri_replay.errors import ModelError  # noqa: E402
 from mhri_replay.features import (  # noqa: E402
     HashedNgramText,
@@ -81,7 +81,8 @@ def test_session_cache_is_keyed_by_content_and_settings(tmp_path, monkeypatch):
     log = write_session(tmp_path / "s.mcap", seed=1, n_utts=5)
     cfg = FrameConfig(2, 32, 24)
     a = load_session(log, cfg)
-    assert cache_path(a.fingerprint, "session", cfg.__dict__).is_file()
+    key = {**cfg.__dict__, "inputs": INPUTS_VERSION}  # the cached arrays' version too
+    assert cache_path(a.fingerprint, "session", key).is_file()
     b = load_session(log, cfg)
     np.testing.assert_array_equal(a.frames, b.frames)
     assert a.texts == b.texts and a.frames.shape == (5, 2, 2, 24, 32)

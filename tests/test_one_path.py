@@ -44,7 +44,8 @@ def test_training_cache_and_streaming_give_identical_inputs(path, model, cache):
             assert set(step) == set(rows)
             for key, value in step.items():
                 assert value.dtype == rows[key].dtype, (key, t)
-                assert torch.equal(value, rows[key][t]), (path.name, key, t)
+                row = rows[key] if rows[key].dim() == 0 else rows[key][t]  # 0-d: a session's
+                assert torch.equal(value, row), (path.name, key, t)
     assert [w.utterance.id for w in windows] == decoded.utterance_ids
     assert streaming.ids == decoded.ids
 
