@@ -51,9 +51,10 @@ SPEAKER_UNKNOWN = ":speaker_unknown"  # suffix of a method scored without the tr
 
 
 def method_label(method: str) -> str:
-    name, _, hidden = method.partition(":")
-    label = VARIANT_LABELS.get(name, name)
-    return f"{label}, speaker unknown" if hidden else label
+    if method.endswith(SPEAKER_UNKNOWN):
+        name = method.removesuffix(SPEAKER_UNKNOWN)
+        return f"{VARIANT_LABELS.get(name, name)}, speaker unknown"
+    return VARIANT_LABELS.get(method, method)
 
 
 def folds_of(n: int, k: int, seed: int) -> list[np.ndarray]:

@@ -54,10 +54,10 @@ def test_the_worst_are_recorded_with_their_context(mined):
     _, ranked, rrd = mined
     worst = ranked.head(TOP)
     sessions = list(dict.fromkeys(worst.session))
-    recordings = RrdReader(rrd).recordings()
-    assert [r.recording_id.split(":")[0] for r in recordings] == sessions
-    for k, session in enumerate(sessions):
-        rows = read_rrd(rrd, k)
+    recordings = [r.recording_id.split(":")[0] for r in RrdReader(rrd).recordings()]
+    assert sorted(recordings) == sorted(sessions)  # the reader's order need not be the writer's
+    for session in sessions:
+        rows = read_rrd(rrd, recordings.index(session))
         logged = sorted(p.rsplit("/", 1)[1] for p in rows if p.startswith(f"/{ENTITY_FAILURES}/"))
         assert logged == sorted(worst[worst.session == session].utterance_id)
         shown = set(rows["/transcript"]["utterance"].dropna().astype(int))

@@ -273,7 +273,7 @@ def test_eval_puts_the_llm_beside_the_model_with_times(server, short_log, tmp_pa
                  "--json", str(out), "--predictions", str(tmp_path / "p.csv")]) == 0
     table = json.loads(out.read_text())
     methods = table["methods"]
-    assert list(methods)[1:] == ["llm:smollm2", "gaze_rule", "majority"]
+    assert list(methods)[1:] == ["llm:smollm2", "gaze_rule", "text_rule", "majority"]
     model, llm = methods[list(methods)[0]], methods["llm:smollm2"]
     for row in (model, llm):
         assert 0 < row["model ms (median)"] <= row["model ms (p99)"]
