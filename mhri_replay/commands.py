@@ -17,7 +17,7 @@ import click
 import pandas as pd
 
 from .checkpoint import load_checkpoint, save_checkpoint
-from .crossval import VARIANT_LABELS, VARIANTS, cross_validate
+from .crossval import VARIANTS, cross_validate, method_label
 from .dataset import corpus_fingerprint
 from .errors import ConfigError, InputError
 from .evaluate import AVERAGING, evaluate_logs
@@ -37,6 +37,7 @@ TRAIN_HELP = """Train a whom-to-respond model on a corpus, with cross-validation
 \b
     mhri-replay train corpus/ --out model.pt                   train on every log
     mhri-replay train corpus/ --folds 6 --out model.pt         6-fold CV (Table I), then train
+    mhri-replay train corpus/ --folds 6 --jobs 3 --threads 1   the folds in 3 processes
     mhri-replay train corpus/ --folds 6 --variants all --json table.json
                                     CV of the model, text-only, video-only and the
                                     ablation (a)-(e) next to the gaze rule and majority
@@ -51,6 +52,7 @@ EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
 \b
     mhri-replay eval corpus/ --model model.pt
     mhri-replay eval sample_logs/ --json table.json --predictions preds.csv
+    mhri-replay eval convo*.mcap --hide-speaker      speaker unknown to the model
     mhri-replay eval 'fleet/*/*.mcap' day.txt --workers 2 --predictions rows.parquet
     mhri-replay eval s3://bucket/day/ --ray                 a local Ray cluster
     mhri-replay eval s3://bucket/day/ --ray=ray://head:10001
@@ -76,24 +78,30 @@ prompt), all measured in the same run.
 """ + LLM_HELP
 
 
-NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class"}
+NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
+         "text_rule": "text rule (names the robot or '?')"}
 
 
 def print_table(table: dict[str, Any], title: str) -> None:
-    cols = ["AC (G != L)", "AC (G = L)", "AC", "speaker accuracy", "listener F1",
+    cols = ["AC (G != L)", "AC (G = L)", "AC (no gaze)", "AC", "respond acc.",
+            "speaker accuracy", "listener F1",
             "model ms (median)", "model ms (p99)", "total ms (median)", "total ms (p99)"]
     if any("no decision" in row for row in table["methods"].values()):
         cols.append("no decision")
     click.echo(f"\nTable I — {title}")
-    click.echo(f"{'method':38s}" + "".join(f"{c:>19s}" for c in cols))
+    click.echo(f"{'method':56s}" + "".join(f"{c:>18s}" for c in cols))
     for name, row in table["methods"].items():
-        cells = "".join(f"{row[c]:19.2f}" if isinstance(row.get(c), float)
-                        else f"{row[c]:19d}" if isinstance(row.get(c), int)
-                        else f"{'-':>19s}" for c in cols)
-        click.echo(f"{NAMES.get(name, VARIANT_LABELS.get(name, name)):38s}{cells}")
-    any_row = next(iter(table["methods"].values()))
+        cells = "".join(f"{row[c]:18.2f}" if isinstance(row.get(c), float)
+                        else f"{row[c]:18d}" if isinstance(row.get(c), int)
+                        else f"{'-':>18s}" for c in cols)
+        click.echo(f"{NAMES.get(name, method_label(name)):56s}{cells}")
+    any_row = next(iter(table["methods"].values()), None)
+    if any_row is None:
+        click.echo("no scored utterances")
+        return
     click.echo(f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
-               f"{any_row['n (G = L)']} G = L); {AVERAGING}.")
+               f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "
+               f"annotation); {AVERAGING}.")
 
 
 def write_outputs(table: dict[str, Any], df: pd.DataFrame, json_path: str | None,
@@ -116,7 +124,7 @@ def train_and_save(paths: list[str], out: str | None, folds: int, variants: list
                    frames: FrameConfig, text: TextEncoder, video: HFFrozenVideo | None,
                    tc: TrainConfig, lc: LossConfig, json_path: str | None,
                    predictions: str | None, progress: bool, model_base: dict | None = None,
-                   ) -> dict[str, Any]:
+                   jobs: int = 1) -> dict[str, Any]:
     """``mhri-replay train``: cross-validate (with ``folds``), then train on every log and
     save (with ``out``); returns the metrics."""
     sessions = load_corpus(paths, frames, progress)
@@ -126,7 +134,7 @@ def train_and_save(paths: list[str], out: str | None, folds: int, variants: list
     if folds:
         t0 = time.perf_counter()
         df, table = cross_validate(sessions, frames, text, video, tc, lc, folds, variants,
-                                   progress, model_base)
+                                   progress, model_base, jobs)
         table["cv_wall_seconds"] = time.perf_counter() - t0
         print_table(table, f"{folds}-fold cross-validation by session, {len(sessions)} sessions")
         write_outputs(table, df, json_path, predictions)
@@ -165,6 +173,10 @@ def _size(text: str) -> tuple[int, int]:
 @click.option("--dropout", type=float, default=ModelConfig.dropout, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--threads", type=int, default=TrainConfig.threads, show_default=True)
+@click.option("--hide-speaker", type=float, default=TrainConfig.hide_speaker, show_default=True,
+              help="Chance a training session is seen without the transcript's speaker.")
+@click.option("--blank-video", type=float, default=TrainConfig.blank_video, show_default=True,
+              help="Chance a training session is seen as if its video were a placeholder.")
 @click.option("--frames", "k", type=int, default=FrameConfig.frames_per_camera, show_default=True,
               help="Frames a camera an utterance.")
 @click.option("--size", default=f"{FrameConfig.width}x{FrameConfig.height}", show_default=True,
@@ -182,8 +194,11 @@ def _size(text: str) -> tuple[int, int]:
               help="Write the CV table as JSON.")
 @click.option("--predictions", type=click.Path(dir_okay=False),
               help="Write per-utterance CV predictions (.csv or .parquet).")
+@click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
+              help="With --folds: folds trained in parallel processes (each with --threads).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
+                  hide_speaker, blank_video, jobs,
                   k, size, head_crop, text_encoder, video_encoder, no_multitask, no_kl_speaker,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
@@ -195,7 +210,8 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
                          f"choose from {', '.join(VARIANTS)} or all")
     w, h = _size(size)
     frames = FrameConfig(k, w, h, head_crop)
-    tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads)
+    tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads,
+                     hide_speaker=hide_speaker, blank_video=blank_video)
     lc = LossConfig(multitask=not no_multitask, kl_speaker=not no_kl_speaker,
                     kl_response=not no_kl_response)
     if not 0.0 <= dropout < 1.0:
@@ -204,7 +220,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     text = make_text_encoder(text_encoder)
     video = make_video_encoder(video_encoder, frames.frames_per_camera)
     train_and_save(list(corpus), out, folds, names, frames, text, video, tc, lc, json_path,
-                   predictions, progress, {"dropout": dropout})
+                   predictions, progress, {"dropout": dropout}, jobs)
     return 0
 
 
@@ -230,9 +246,13 @@ def write_predictions_csv(rows: Path, out: str) -> None:
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the table.")
 @click.option("--predictions", type=click.Path(dir_okay=False),
               help="Write per-utterance predictions (.csv or .parquet).")
+@click.option("--hide-speaker", is_flag=True,
+              help="Leave the transcript's speaker out of the model's inputs (as if the "
+                   "transcript did not say who spoke).")
 @run_options
 @llm_options
-def eval_command(corpus, model_path, json_path, predictions, run: RunConfig, llm_config) -> int:
+def eval_command(corpus, model_path, json_path, predictions, hide_speaker, run: RunConfig,
+                 llm_config) -> int:
     import tempfile
 
     from .corpus_eval import score_corpus
@@ -249,7 +269,7 @@ def eval_command(corpus, model_path, json_path, predictions, run: RunConfig, llm
         # The LLM beside the model, in this process: both timed in the same run, and one
         # loaded language model (or one endpoint) serves every log.
         llm = LlmMethod(llm_config)
-        df, table = evaluate_logs(lm, list(corpus), llm)
+        df, table = evaluate_logs(lm, list(corpus), llm, hide_speaker)
         print_table(table, f"model {lm.name} and {llm.name} on {table['logs']} logs")
         click.echo(f"{llm.name} ({llm.chat.where}, prompt {llm.template.name}): "
                    f"{llm.stats.line()}")
@@ -258,7 +278,7 @@ def eval_command(corpus, model_path, json_path, predictions, run: RunConfig, llm
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         direct = predictions is not None and predictions.endswith(".parquet")
         rows = Path(predictions) if direct else Path(tmp) / "rows.parquet"
-        report, table = score_corpus(lm, list(corpus), rows, run)
+        report, table = score_corpus(lm, list(corpus), rows, run, hide_speaker)
         click.echo(report.line(), err=True)
         print_table(table, f"model {lm.name} on {table['logs']} logs")
         if json_path:

@@ -14,12 +14,12 @@ from model_fixtures import write_corpus  # noqa: E402
 
 from mhri_replay.dataset import IGNORE, load_session, response_targets  # noqa: E402
 from mhri_replay.errors import ConfigError  # noqa: E402
-from mhri_replay.inputs import FrameConfig  # noqa: E402
-from mhri_replay.model import ModelConfig, WhomToRespond  # noqa: E402
+from mhri_replay.inputs import N_CUES, FrameConfig  # noqa: E402
+from mhri_replay.model import ModelConfig, UtteranceContext, WhomToRespond  # noqa: E402
 from mhri_replay.predict import masks  # noqa: E402
 from mhri_replay.priors import START, context, fit_priors  # noqa: E402
 from mhri_replay.streaming import StreamingStep  # noqa: E402
-from mhri_replay.vocabulary import N_SLOTS, response_classes  # noqa: E402
+from mhri_replay.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
 
 K, H, W, TEXT = 2, 24, 32, 16
 
@@ -67,7 +67,8 @@ CROP = 8
                                   {"video": "features", "video_dim": 12, "video_tokens": 4}],
                          ids=["full", "text_only", "video_only", "frozen_features"])
 @pytest.mark.parametrize("humans", [1, 2])
-def test_folded_streaming_step_equals_full_sequence(over, humans):
+@pytest.mark.parametrize("known", ["unknown", "speaker_and_cues", "placeholder_video"])
+def test_folded_streaming_step_equals_full_sequence(over, humans, known):
     """StreamingStep, the step streaming runs, gives forward's outputs utterance by utterance."""
     torch.manual_seed(0)
     cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
@@ -80,11 +81,15 @@ def test_folded_streaming_step_equals_full_sequence(over, humans):
     heads = torch.randint(0, 256, (b, t, 2, 4, K, CROP, CROP), dtype=torch.uint8)
     heads[:, :, :, humans:] = 0  # as inputs.decode_frames: no crops past the session's humans
     slot_mask, class_mask = masks(humans, response_classes(2))
+    c = UtteranceContext.unknown(b, t)
+    if known != "unknown":
+        c = known_context(b, t, known == "placeholder_video")
+        c.speaker.clamp_(max=humans)  # only the session's slots
     with torch.inference_mode():
-        full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads)
-        step = StreamingStep(model, slot_mask, class_mask)
-        steps = [step(video[0, i], text[0, i], timing[0, i], bool(is_robot[0, i]), heads[0, i])
-                 for i in range(t)]
+        full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads, c)
+        step = StreamingStep(model, slot_mask, class_mask, bool(c.video_absent[0]))
+        steps = [step(video[0, i], text[0, i], timing[0, i], bool(is_robot[0, i]), heads[0, i],
+                      int(c.speaker[0, i]), c.cues[0, i], c.named[0, i]) for i in range(t)]
     for k in KEYS:
         torch.testing.assert_close(torch.stack([s[k] for s in steps]), full[k][0],
                                    atol=1e-5, rtol=1e-5)
@@ -155,3 +160,47 @@ def test_priors_are_the_training_sets_counts(tiny):
             if y != IGNORE:
                 rsp[int(data.addresses_robot[t]), int(robot_last[t]), y] += 1
     torch.testing.assert_close(priors.response, torch.tensor(rsp / rsp.sum(-1, keepdims=True)).float())
+
+
+def known_context(b: int, t: int, absent: bool) -> UtteranceContext:
+    g = torch.Generator().manual_seed(1)
+    speaker = torch.randint(-1, 3, (b, t), generator=g)  # -1 unknown, 0 robot, 1-2 humans
+    cues = (torch.rand(b, t, N_CUES, generator=g) < 0.5).float()
+    named = torch.zeros(b, t, MAX_HUMANS)
+    named[:, ::2, 0] = 1.0
+    return UtteranceContext(speaker, cues, named, torch.full((b,), absent))
+
+
+@pytest.mark.parametrize("absent", [False, True])
+def test_streaming_equals_full_sequence_with_speaker_and_cues(absent):
+    model = small_model()
+    x = inputs()
+    c = known_context(2, 6, absent)
+    with torch.inference_mode():
+        full = model(*x, None, c)
+        past, steps = None, []
+        for t in range(6):
+            ct = UtteranceContext(c.speaker[:, t:t + 1], c.cues[:, t:t + 1], c.named[:, t:t + 1],
+                                  c.video_absent)
+            out, past = model.step(*(z[:, t:t + 1] for z in x[:4]), x[4], x[5], past, t, None, ct)
+            steps.append(out)
+        unknown = model(*x)
+    for k in KEYS:
+        torch.testing.assert_close(torch.cat([s[k] for s in steps], 1), full[k], atol=1e-5,
+                                   rtol=1e-5)
+    assert not torch.allclose(full["response_logits"], unknown["response_logits"])
+
+
+def test_placeholder_video_is_left_out():
+    torch.manual_seed(0)
+    model = WhomToRespond(ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2,
+                                      text_dim=TEXT, frames=FrameConfig(K, W, H, head_crop=8))
+                          ).eval()
+    x = list(inputs(b=1))
+    heads = torch.randint(0, 256, (1, 6, 2, MAX_HUMANS, K, 8, 8), dtype=torch.uint8)
+    other = [255 - x[0], *x[1:]]
+    with torch.inference_mode():
+        outs = [model(*v, 255 - heads if v is other else heads, known_context(1, 6, absent))
+                for absent in (True, False) for v in (x, other)]
+    torch.testing.assert_close(outs[0]["response_logits"], outs[1]["response_logits"])
+    assert not torch.allclose(outs[2]["response_logits"], outs[3]["response_logits"])
