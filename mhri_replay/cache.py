@@ -15,6 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import OutputError
+from .outputs import atomic_path
+
 # Bump when the arrays written to the cache change meaning.
 CACHE_VERSION = 3  # 3: head crops from face tracks where a log has no calibration
 
@@ -38,7 +41,11 @@ def cache_path(fingerprint: str, kind: str, params: dict) -> Path:
 
 
 def save_npz(path: Path, **arrays: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)  # readers never see half a file
+    """Write a cache entry through ``mhri_replay.outputs`` (readers never see half a file).
+    The cache only saves time: when it cannot be written (a full disk, a read-only
+    home) the entry is left out and the command goes on."""
+    try:
+        with atomic_path(path) as tmp:
+            np.savez(tmp, **arrays)
+    except OutputError:
+        pass

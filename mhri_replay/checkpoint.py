@@ -11,20 +11,33 @@ input: ``torch.load(..., weights_only=True)`` refuses anything that would run co
 from __future__ import annotations
 
 import pickle
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from .constants import ROBOT_ID
-from .errors import MhriError, ModelError
+from .constants import ROBOT_ID, TSNE_MAPS
+from .errors import MhriError, ModelError, printable
 from .features import HFFrozenVideo, TextEncoder, text_encoder, video_encoder
 from .inputs import FrameConfig, slot_ids
+from .limits import (
+    MAX_CHECKPOINT_BYTES,
+    MAX_MODEL_LAYERS,
+    MAX_MODEL_PARAMETERS,
+    MAX_MODEL_WIDTH,
+    MAX_POSITIONS,
+    MAX_REFERENCE_POINTS,
+    MAX_TEXT_DIM,
+    MAX_VIDEO_TOKENS,
+    finite_in,
+)
 from .log_format import SessionInfo
 from .model import ModelConfig, WhomToRespond
+from .outputs import atomic_path
 from .priors import Priors
-from .vocabulary import class_name, response_classes
+from .vocabulary import MAX_HUMANS, N_SLOTS, class_name, response_classes
 
 FORMAT = "mhri-replay-model"
 FORMAT_VERSION = 1
@@ -73,7 +86,11 @@ class LoadedModel:
         return "cnn" if self.video is None else self.video.spec
 
     def class_names(self, ids: list[str]) -> list[str]:
-        return [class_name(c, ids) for c in self.classes]
+        """The name of each response class in a session whose slots are ``ids``. A session
+        with fewer humans than the model cannot have some classes (they are masked out);
+        they keep a placeholder name of their slots."""
+        padded = [*ids, *(f"(slot {s})" for s in range(len(ids), N_SLOTS))]
+        return [class_name(c, padded) for c in self.classes]
 
     def check_fits(self, info: SessionInfo, where: str) -> None:
         """Refuse a log whose participants fall outside the model's label space."""
@@ -91,9 +108,10 @@ class LoadedModel:
         slot_ids(info)
 
 
-def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, Any]) -> Path:
+def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, Any],
+                    inputs: Iterable[str | Path] = ()) -> Path:
+    """Write the model file through ``mhri_replay.outputs`` (never onto ``inputs``)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     model_args = asdict(lm.config)
     del model_args["frames"]  # stored as "frames"
     ckpt = {
@@ -107,9 +125,8 @@ def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, A
     }
     if lm.reference is not None:
         ckpt["reference"] = lm.reference
-    tmp = path.with_suffix(".tmp")
-    torch.save(ckpt, tmp)
-    tmp.replace(path)
+    with atomic_path(path, inputs, "--out") as tmp:
+        torch.save(ckpt, tmp)
     return path
 
 
@@ -117,6 +134,10 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     where = str(path)
     if not path.is_file():
         raise ModelError("no such model file", where, "give a .pt written by mhri-replay train")
+    if path.stat().st_size > MAX_CHECKPOINT_BYTES:
+        raise ModelError(f"the file is {path.stat().st_size:,} bytes, over the "
+                         f"{MAX_CHECKPOINT_BYTES:,} byte limit of a checkpoint", where,
+                         "use a model written by mhri-replay train")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError,
@@ -138,28 +159,130 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     return ckpt
 
 
+# Integer sizes of model_args and their bounds (checked before anything is built).
+_SIZES = {
+    "d_model": (1, MAX_MODEL_WIDTH), "n_head": (1, MAX_MODEL_LAYERS),
+    "n_layer": (1, MAX_MODEL_LAYERS), "n_queries": (1, MAX_MODEL_LAYERS),
+    "n_positions": (1, MAX_POSITIONS), "text_dim": (1, MAX_TEXT_DIM),
+    "video_dim": (1, MAX_MODEL_WIDTH), "video_tokens": (1, MAX_VIDEO_TOKENS),
+    "response_state": (1, MAX_MODEL_WIDTH), "n_responses": (2, 2 ** MAX_HUMANS),
+}
+_REFERENCE_KEYS = tuple(f"{m}_{k}" for m in TSNE_MAPS for k in ("features", "embedding", "labels"))
+
+
+def _bad(what: str, where: str) -> ModelError:
+    return ModelError(what, where, "the file is damaged or not from mhri-replay train; retrain it")
+
+
+def _whole(value: Any, lo: int, hi: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
+
+
+def check_declared(ckpt: dict[str, Any], where: str) -> None:
+    """Every size and type the checkpoint declares, checked before anything is built from
+    it: a file of a few MB may not ask for gigabytes (docs/model.md, 'Limits')."""
+    for key, kind in (("model", dict), ("model_args", dict), ("frames", dict),
+                      ("priors", dict), ("text_encoder", str), ("video_encoder", str)):
+        if not isinstance(ckpt[key], kind):
+            raise _bad(f"'{key}' is a {type(ckpt[key]).__name__}, not a {kind.__name__}", where)
+    if not _whole(ckpt["max_humans"], 1, MAX_HUMANS):
+        raise _bad(f"max_humans {printable(ckpt['max_humans'], 40)} is not a whole number in "
+                   f"1..{MAX_HUMANS}", where)
+    args = ckpt["model_args"]
+    for key, (lo, hi) in _SIZES.items():
+        if key in args and not _whole(args[key], lo, hi):
+            raise _bad(f"model_args {key}={printable(args[key], 40)} is out of range "
+                       f"({lo}..{hi})", where)
+    if not finite_in(args.get("dropout", 0.0), 0.0, 1.0):
+        raise _bad(f"model_args dropout={printable(args.get('dropout'), 40)} is out of range",
+                   where)
+    for name, t in ckpt["model"].items():
+        if not isinstance(t, torch.Tensor):
+            raise _bad(f"weight '{printable(name, 80)}' is not a tensor", where)
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise ModelError(f"weight '{printable(name, 80)}' holds NaN or infinite values",
+                             where, "training diverged; retrain with a lower --lr")
+    for name in ("speaker_transition", "response"):
+        t = ckpt["priors"].get(name)
+        if not isinstance(t, torch.Tensor) or not t.is_floating_point() \
+                or not bool(torch.isfinite(t).all()) or bool((t < 0).any()):
+            raise _bad(f"priors '{name}' is missing or not a tensor of counts", where)
+    ref = ckpt.get("reference")
+    if ref is not None:
+        _check_reference(ref, args.get("d_model"), where)
+
+
+def _check_reference(ref: Any, d_model: int | None, where: str) -> None:
+    missing = [k for k in _REFERENCE_KEYS if not isinstance(ref, dict)
+               or not isinstance(ref.get(k), torch.Tensor)]
+    if missing:
+        raise _bad(f"the t-SNE reference map lacks {', '.join(missing)}", where)
+    for m in TSNE_MAPS:
+        feats, emb, labels = (ref[f"{m}_{k}"] for k in ("features", "embedding", "labels"))
+        n = feats.shape[0] if feats.dim() == 2 else -1
+        ok = (0 < n <= MAX_REFERENCE_POINTS and feats.shape[1] == d_model
+              and tuple(emb.shape) == (n, 2) and tuple(labels.shape) == (n,)
+              and not labels.is_floating_point()
+              and bool(torch.isfinite(feats).all()) and bool(torch.isfinite(emb).all()))
+        if not ok:
+            raise _bad(f"the t-SNE reference map '{m}' has inconsistent shapes or values "
+                       f"(features {tuple(feats.shape)}, embedding {tuple(emb.shape)}, labels "
+                       f"{tuple(labels.shape)}; at most {MAX_REFERENCE_POINTS} points of "
+                       f"{d_model} values)", where)
+
+
+def _build(cfg: ModelConfig, where: str) -> WhomToRespond:
+    """The network, after counting its parameters on the meta device (no memory)."""
+    with torch.device("meta"):
+        n = sum(p.numel() for p in WhomToRespond(cfg).parameters())
+    if n > MAX_MODEL_PARAMETERS:
+        raise _bad(f"the model it describes has {n:,} parameters, over the limit of "
+                   f"{MAX_MODEL_PARAMETERS:,}", where)
+    return WhomToRespond(cfg)
+
+
 def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
     """A model ready to predict (eval mode); None means the shipped default model."""
     path = default_model_path() if path is None else Path(path)
     ckpt = read_checkpoint(path)
     where = str(path)
+    check_declared(ckpt, where)
     try:
         frames = FrameConfig(**ckpt["frames"])
         args = {k: v for k, v in ckpt["model_args"].items() if k not in _FRAME_ARGS}
         cfg = ModelConfig(**args, frames=frames)
-        model = WhomToRespond(cfg)
+        model = _build(cfg, where)
         model.load_state_dict(ckpt["model"])
+    except ModelError:
+        raise
     except (TypeError, ValueError, RuntimeError, KeyError, MhriError) as e:
         raise ModelError(f"the weights do not fit the model it describes ({e})", where,
                          "the file is damaged or from another version; retrain it") from None
-    max_humans = int(ckpt["max_humans"])
+    max_humans = ckpt["max_humans"]
     classes = response_classes(max_humans)
-    stored = [tuple(c) for c in ckpt.get("response_classes", [list(c) for c in classes])]
+    stored = ckpt.get("response_classes", [list(c) for c in classes])
+    try:
+        stored = [tuple(c) for c in stored]
+    except TypeError:
+        stored = None
     if stored != classes or cfg.n_responses != len(classes):
         raise ModelError("the checkpoint's response classes do not match its human count", where,
                          "the file is damaged; retrain it")
+    priors = Priors.from_dict(ckpt["priors"])
+    if tuple(priors.speaker_transition.shape) != (N_SLOTS + 1, N_SLOTS) \
+            or tuple(priors.response.shape) != (2, 2, len(classes)):
+        raise _bad(f"priors of shapes {tuple(priors.speaker_transition.shape)} and "
+                   f"{tuple(priors.response.shape)} do not fit {N_SLOTS} slots and "
+                   f"{len(classes)} response classes", where)
     model.eval()
-    video = video_encoder(ckpt["video_encoder"], frames.frames_per_camera)
-    return LoadedModel(path.stem, model, text_encoder(ckpt["text_encoder"]), video, max_humans,
-                       Priors.from_dict(ckpt["priors"]), path, ckpt.get("metrics", {}),
-                       ckpt.get("corpus", {}), ckpt.get("reference"))
+    try:
+        text = text_encoder(ckpt["text_encoder"])
+        video = video_encoder(ckpt["video_encoder"], frames.frames_per_camera)
+    except MhriError as e:
+        raise ModelError(f"its encoder cannot be used: {e.what}", where,
+                         e.hint or "retrain it") from None
+    if getattr(text, "dim", cfg.text_dim) != cfg.text_dim:
+        raise _bad(f"text encoder '{text.spec}' gives {text.dim} values, the model reads "
+                   f"{cfg.text_dim}", where)
+    return LoadedModel(path.stem, model, text, video, max_humans, priors, path,
+                       ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))

@@ -14,8 +14,12 @@ as the first argument means ``replay``. User errors print one line and exit with
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 
 import click
 
@@ -89,10 +93,52 @@ def cli() -> None:
     """
 
 
+class Stopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised like Ctrl-C so that every command's cleanup runs (a
+    served viewer stopped, temporary files and folders removed)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def stop_signals_raise() -> Iterator[None]:
+    """While a command runs, SIGTERM and SIGHUP raise ``Stopped`` (once: a second signal
+    during the cleanup does not cut it short). Only the main thread can set handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    raised = False
+
+    def handler(signum: int, _frame) -> None:
+        nonlocal raised
+        if not raised:
+            raised = True
+            raise Stopped(signum)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def clear_progress_bars() -> None:
+    """Close the progress bars an error left open, so that its line starts a line of its
+    own (a bar left by leave=False would otherwise have the error glued to it)."""
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
+        bar.close()
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
-        rv = cli.main(args=argv, prog_name="mhri-replay", standalone_mode=False)
+        with stop_signals_raise():
+            rv = cli.main(args=argv, prog_name="mhri-replay", standalone_mode=False)
     except MhriError as e:
+        clear_progress_bars()
         click.echo(f"error: {e}", err=True)
         return e.exit_code
     except click.exceptions.Exit as e:
@@ -103,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     except click.Abort:
         click.echo("aborted", err=True)
         return 130
+    except Stopped as e:
+        click.echo(f"stopped by {e}", err=True)
+        return 128 + e.signum
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
         return 130

@@ -27,8 +27,11 @@ from .features import video_encoder as make_video_encoder
 from .inputs import FrameConfig
 from .llm import LlmMethod
 from .llm_options import LLM_HELP, llm_options
+from .log_reader import find_logs
 from .losses import LossConfig
 from .model import ModelConfig
+from .outputs import check_output, write_text
+from .replay import RESULT_SUFFIXES, export_results
 from .runner import RunConfig, run_options
 from .train import TrainConfig, fit, load_corpus, reference_map
 
@@ -104,19 +107,26 @@ def print_table(table: dict[str, Any], title: str) -> None:
                f"annotation); {AVERAGING}.")
 
 
+def check_outputs(inputs: list[str], **targets: str | None) -> None:
+    """Every output path of a command checked (and its folder made) before the work:
+    none may be an input, a folder or a device; predictions end in .csv or .parquet."""
+    logs = find_logs(inputs) if inputs else []
+    for option, target in targets.items():
+        if target:
+            check_output(target, logs, f"--{option}")
+    predictions = targets.get("predictions")
+    if predictions and Path(predictions).suffix not in RESULT_SUFFIXES:
+        raise InputError(f"unknown predictions format: {predictions}", "--predictions",
+                         "end the file name in .csv or .parquet")
+
+
 def write_outputs(table: dict[str, Any], df: pd.DataFrame, json_path: str | None,
                   predictions: str | None) -> None:
     if json_path:
-        Path(json_path).write_text(json.dumps(table, indent=2))
+        write_text(json_path, json.dumps(table, indent=2), where="--json")
         click.echo(f"wrote {json_path}")
     if predictions:
-        if predictions.endswith(".parquet"):
-            df.to_parquet(predictions, index=False)
-        elif predictions.endswith(".csv"):
-            df.to_csv(predictions, index=False)
-        else:
-            raise InputError(f"unknown predictions format: {predictions}", "--predictions",
-                             "end the file name in .csv or .parquet")
+        export_results(df, Path(predictions), where="--predictions")
         click.echo(f"wrote {predictions}")
 
 
@@ -145,7 +155,7 @@ def train_and_save(paths: list[str], out: str | None, folds: int, variants: list
         train = lm.metrics["train"]
         lm.metrics, lm.corpus = {**metrics, "train": train}, corpus
         lm.reference = reference_map(lm, sessions, tc.seed)
-        save_checkpoint(out, lm, {"train": asdict(tc), "loss": asdict(lc)})
+        save_checkpoint(out, lm, {"train": asdict(tc), "loss": asdict(lc)}, find_logs(paths))
         click.echo(f"wrote {out} (final loss {train['loss']:.4f}, "
                    f"{train['train_seconds']:.0f} s)")
         metrics["train"] = train
@@ -162,7 +172,7 @@ def _size(text: str) -> tuple[int, int]:
 
 @click.command("train", help=TRAIN_HELP)
 @click.argument("corpus", nargs=-1, required=True, type=click.Path())
-@click.option("--out", type=click.Path(dir_okay=False), help="Write the trained model here (.pt).")
+@click.option("--out", type=click.Path(), help="Write the trained model here (.pt).")
 @click.option("--folds", type=int, default=0, help="Cross-validate with this many folds first.")
 @click.option("--variants", default="full", show_default=True,
               help="With --folds: comma-separated variants to cross-validate, or 'all' "
@@ -190,9 +200,9 @@ def _size(text: str) -> tuple[int, int]:
 @click.option("--no-multitask", is_flag=True, help="Ablation: drop L_s (speaker, listeners).")
 @click.option("--no-kl-speaker", is_flag=True, help="Ablation: drop the speaker KL term.")
 @click.option("--no-kl-response", is_flag=True, help="Ablation: drop the response KL term.")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False),
+@click.option("--json", "json_path", type=click.Path(),
               help="Write the CV table as JSON.")
-@click.option("--predictions", type=click.Path(dir_okay=False),
+@click.option("--predictions", type=click.Path(),
               help="Write per-utterance CV predictions (.csv or .parquet).")
 @click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
               help="With --folds: folds trained in parallel processes (each with --threads).")
@@ -203,6 +213,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
         raise InputError("nothing to do", "train", "give --out model.pt, --folds N, or both")
+    check_outputs(list(corpus), out=out, json=json_path, predictions=predictions)
     names = list(VARIANTS) if variants == "all" else [v.strip() for v in variants.split(",")]
     bad = [v for v in names if v not in VARIANTS]
     if bad:
@@ -243,8 +254,8 @@ def write_predictions_csv(rows: Path, out: str) -> None:
 @click.argument("corpus", nargs=-1, required=True)
 @click.option("--model", "model_path", type=click.Path(dir_okay=False),
               help="Model file (.pt); the shipped default model when left out.")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the table.")
-@click.option("--predictions", type=click.Path(dir_okay=False),
+@click.option("--json", "json_path", type=click.Path(), help="Write the table.")
+@click.option("--predictions", type=click.Path(),
               help="Write per-utterance predictions (.csv or .parquet).")
 @click.option("--hide-speaker", is_flag=True,
               help="Leave the transcript's speaker out of the model's inputs (as if the "
@@ -256,14 +267,14 @@ def eval_command(corpus, model_path, json_path, predictions, hide_speaker, run: 
     import tempfile
 
     from .corpus_eval import score_corpus
-    from .outputs import check_output, write_text
 
     if predictions and not predictions.endswith(PREDICTION_SUFFIXES):
         raise InputError(f"unknown predictions format: {predictions}", "--predictions",
                          "end the file name in .csv or .parquet")
+    logs = [c for c in corpus if Path(c).is_file()]  # files named: none may be an output
     for target, where in ((json_path, "--json"), (predictions, "--predictions")):
         if target:
-            check_output(target, where=where)
+            check_output(target, logs, where=where)
     lm = load_checkpoint(model_path)
     if llm_config is not None:
         # The LLM beside the model, in this process: both timed in the same run, and one

@@ -107,6 +107,10 @@ def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig,
         raise InputError(why if single else f"no log could be scored ({len(entries)} "
                          f"skipped); the first: {why}")
     methods = {m: t.row() for m, t in tally_parquet(out).items()}
+    if not methods:
+        from .evaluate import nothing_to_score
+
+        raise nothing_to_score([e for e in corpus])
     return report, {"averaging": AVERAGING, "methods": methods, "model": str(lm.path),
                     "logs": report.done, "skipped": [list(s) for s in report.skipped]}
 

@@ -18,14 +18,13 @@ import pandas as pd
 
 from .dataset import SessionData
 from .errors import InputError
-from .evaluate import score_session, tables, with_baselines
+from .evaluate import majority_name, score_session, tables, with_baselines
 from .features import HFFrozenVideo, TextEncoder
 from .inputs import FrameConfig
 from .log_reader import SessionLog
 from .losses import LossConfig
 from .predict import predict_session
 from .train import TrainConfig, fit
-from .vocabulary import class_name
 
 # Ablation and modality variants: (ModelConfig overrides, LossConfig overrides).
 # (f) of the paper's ablation is the full model.
@@ -115,8 +114,8 @@ def run_fold(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder
         hidden = predict_session(lm, sessions[i], info, hide_speaker=True)
         rows += [known, score_session(SessionLog(sessions[i].path), hidden).assign(
             method=name + SPEAKER_UNKNOWN, fold=fold)]
-        majority_of[known["session"].iloc[0] if len(known) else ""] = class_name(
-            lm.classes[lm.priors.majority_class()], sessions[i].ids)
+        majority_of[known["session"].iloc[0] if len(known) else ""] = \
+            majority_name(lm, sessions[i].ids)
     return rows, majority_of
 
 

@@ -20,6 +20,7 @@ import click
 from .errors import InputError
 from .llm_options import LLM_HELP, llm_options
 from .log_reader import find_logs
+from .outputs import check_output
 from .sample_logs import FOLDER as SAMPLE_LOGS
 
 if TYPE_CHECKING:
@@ -93,7 +94,7 @@ def diff_models(models: Sequence[LoadedModel | LlmMethod], logs: Sequence[str | 
     from .evaluate import table_one
     from .log_reader import SessionLog
     from .replay import replay_session, write_rrd_parts
-    from .viz.recording import new_recording, record_diff
+    from .viz.recording import new_recording, record_diff, save_recording
 
     names = display_names(models)
     paths = find_logs(logs)
@@ -131,11 +132,9 @@ def diff_models(models: Sequence[LoadedModel | LlmMethod], logs: Sequence[str | 
         def write(part: str, item) -> None:
             ra, rb, diffs = item
             rec = new_recording(f"diff:{ra.recording_id}:{rb.model}")
-            rec.save(part)
-            record_diff(rec, (ra, rb), names, diffs)
-            rec.flush()
+            save_recording(rec, part, lambda: record_diff(rec, (ra, rb), names, diffs))
 
-        write_rrd_parts(recordings, out, write)
+        write_rrd_parts(recordings, out, write, [*logs, *(m.path for m in models if m.path)])
     return DiffResult(names, rows, tables, test)
 
 
@@ -196,6 +195,8 @@ def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | 
                          "give a path ending in .rrd")
     if not logs:
         logs = (SAMPLE_LOGS,)
+    if save is not None:
+        check_output(save, [*find_logs(logs), *models], "--save")  # before minutes of work
     loaded: list = [load_checkpoint(m) for m in models]
     if llm_config is not None:
         loaded.append(LlmMethod(llm_config))

@@ -6,6 +6,23 @@ do; the command line prints it as one line and exits with its ``exit_code``.
 
 from __future__ import annotations
 
+# Longest part (what, where, hint) of an error line: a crafted file may quote megabytes.
+MAX_PART_CHARS = 400
+
+
+def printable(text: object, limit: int | None = None) -> str:
+    """``text`` safe to print on a terminal: control and format characters (escape
+    sequences, newlines, carriage returns, bidirectional overrides) are shown escaped,
+    as ``\\x1b`` or ``\\u202e``, and a text longer than ``limit`` characters is cut
+    with its length noted. Everything that echoes a file's content goes through here."""
+    s = str(text)
+    if limit is not None and len(s) > limit:
+        s = f"{s[:limit]}... ({len(s):,} characters)"
+    if s.isprintable():
+        return s
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in s)
+
 
 class MhriError(Exception):
     """Base of every user-facing error. ``str(err)`` is the one line shown."""
@@ -20,10 +37,11 @@ class MhriError(Exception):
 
     def format(self) -> str:
         # One line, always: messages of other libraries quoted in ``what`` may hold newlines.
-        what = " ".join(self.what.split())
-        parts = [f"{self.where}: {what}" if self.where else what]
+        what = printable(" ".join(str(self.what).split()), MAX_PART_CHARS)
+        where = printable(self.where, MAX_PART_CHARS) if self.where else None
+        parts = [f"{where}: {what}" if where else what]
         if self.hint:
-            parts.append(self.hint)
+            parts.append(printable(self.hint, MAX_PART_CHARS))
         return " — ".join(parts)
 
 

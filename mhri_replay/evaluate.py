@@ -41,6 +41,14 @@ AVERAGING = ("AC is the accuracy over all scored utterances (human utterances wi
              "annotation), not the mean of AC (G != L) and AC (G = L)")
 
 
+SCORE_COLUMNS = ("session", "utterance_id", "index", "start_s", "end_s", "text", "speaker_true",
+                 "listeners_true", "gaze_target", "gaze_category", "aligned", "response_true",
+                 "gaze_rule_pred")
+PREDICTION_COLUMNS = ("speaker_pred", "listeners_pred", "response_pred", "correct",
+                      "speaker_correct", "listeners_correct", "failure", "model_seconds",
+                      "total_seconds")
+
+
 def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFrame:
     """One row per scored utterance (see the module docstring). ``preds`` None gives the
     label columns only (for the baselines)."""
@@ -73,6 +81,9 @@ def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFra
                        failure=failure_text(true, pred, p.error), no_decision=bool(p.error),
                        model_seconds=p.model_seconds, total_seconds=p.total_seconds)
         rows.append(row)
+    if not rows:  # no scored utterance (only robot turns annotated, say): the columns still
+        return pd.DataFrame(columns=list(SCORE_COLUMNS if preds is None
+                                         else SCORE_COLUMNS + PREDICTION_COLUMNS))
     return pd.DataFrame(rows)
 
 
@@ -186,6 +197,14 @@ def baseline_rows(df: pd.DataFrame, pred_col: str | None, majority: pd.Series | 
     return base
 
 
+def majority_name(lm: LoadedModel, ids: list[str]) -> str:
+    """The majority baseline's decision in a session whose slots are ``ids``: the most
+    frequent training class among those the session can have (it may have fewer humans
+    than the model)."""
+    fits = [k for k, c in enumerate(lm.classes) if all(s < len(ids) for s in c)]
+    return class_name(lm.classes[lm.priors.majority_class(fits)], ids)
+
+
 def with_baselines(model_rows: pd.DataFrame, majority_of: dict[str, str]) -> pd.DataFrame:
     """Add the gaze-rule, text-rule and majority rows for the sessions of the first method."""
     if model_rows.empty:
@@ -216,8 +235,17 @@ def session_rows(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False) -
     probs = {p.utterance_id: p.response_probs for p in preds}
     for col, of in (("response_p", "response_pred"), ("response_true_p", "response_true")):
         df[col] = [probs[u].get(r, np.nan) for u, r in zip(df.utterance_id, df[of], strict=True)]
-    majority = class_name(lm.classes[lm.priors.majority_class()], slot_ids(log.info))
+    majority = majority_name(lm, slot_ids(log.info))
     return with_baselines(df.assign(method=lm.name), {df["session"].iloc[0]: majority})
+
+
+def nothing_to_score(logs: list) -> InputError:
+    """The error of logs whose annotations score nothing (only robot turns annotated,
+    or no gaze annotated)."""
+    return InputError("no human utterance of the logs has an annotation with a gaze "
+                      "category: there is nothing to score", " ".join(map(str, logs)),
+                      "annotate human utterances (listeners, gaze, respond); replay shows "
+                      "unannotated logs")
 
 
 def method_predictions(method: LoadedModel | LlmMethod, log: SessionLog) -> list[Prediction]:
@@ -249,6 +277,8 @@ def evaluate_logs(lm: LoadedModel, paths: list[str], llm: LlmMethod | None = Non
             llm_frames.append(score_session(log, method_predictions(llm, log))
                               .assign(method=llm.name))
     df = pd.concat(frames + llm_frames, ignore_index=True)
+    if df.empty:
+        raise nothing_to_score(logs)
     if llm is not None:  # the two methods side by side, then the baselines
         rank = df["method"].map({lm.name: 0, llm.name: 1}).fillna(2).to_numpy()
         df = df.iloc[np.argsort(rank, kind="stable")].reset_index(drop=True)

@@ -34,6 +34,7 @@ from torch import nn
 from .cache import cache_path, save_npz
 from .errors import ConfigError, ModelError
 from .inputs import CAMERAS, pick
+from .limits import MAX_TEXT_DIM
 from .log_reader import SessionLog
 
 # -- text ------------------------------------------------------------------------------
@@ -48,9 +49,9 @@ class HashedNgramText:
     cached = False
 
     def __init__(self, dim: int = 512):
-        if not 16 <= dim <= 1 << 16:
+        if not 16 <= dim <= MAX_TEXT_DIM:
             raise ConfigError(f"hashed text dim={dim} is out of range", "--text-encoder",
-                              "use hashed:16 .. hashed:65536")
+                              f"use hashed:16 .. hashed:{MAX_TEXT_DIM}")
         self.dim = dim
         self.spec = f"hashed:{dim}"
 

@@ -18,13 +18,15 @@ from typing import Any
 import click
 
 from .constants import CAMERA_TOPICS, ROBOT_ID, ROLE_ROBOT
-from .errors import LogError
+from .errors import LogError, printable
 from .log_format import Annotation
 from .log_reader import Recovery, SessionLog
 from .vocabulary import GAZE_CATEGORY_NAMES
 
 # A camera gap longer than this many frame periods is reported.
 GAP_FRAMES = 3.0
+# Longest line of a report: names and warnings come from the file.
+MAX_LINE_CHARS = 1000
 
 
 @dataclass
@@ -136,7 +138,8 @@ def format_report(r: LogReport) -> str:
         lines.extend(f"    ! {w}" for w in r.warnings)
     else:
         lines.append("  warnings: none")
-    return "\n".join(lines)
+    # Names, ids and warnings come from the file: escape what a terminal would act on.
+    return "\n".join(printable(line, MAX_LINE_CHARS) for line in lines)
 
 
 @click.command("info", help=__doc__)

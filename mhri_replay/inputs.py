@@ -210,7 +210,8 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
     for i, f in enumerate(pick(frames, k)):
         img = cv2.imdecode(np.frombuffer(f.data, np.uint8), cv2.IMREAD_GRAYSCALE)
         if img is None:
-            raise LogError(f"a frame of camera '{f.camera}' is not a decodable image", where,
+            raise LogError(f"the frame of camera '{f.camera}' logged at {f.t_ns} ns is not a "
+                           "decodable image", where,
                            "the log is damaged; run `mhri-replay recover` or re-record")
         out[i] = cv2.resize(img, (cfg.width, cfg.height), interpolation=cv2.INTER_AREA)
         at = boxes or [None] * MAX_HUMANS
@@ -219,7 +220,14 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
         for h, box in enumerate(at):
             if box is not None and c:
                 u, v, half = box
-                patch = cv2.getRectSubPix(img, (int(2 * half), int(2 * half)), (u, v))
+                rows, cols = img.shape
+                # A box larger than the frame (a camera very close, a long lens) is the frame:
+                # the crop never allocates more than the image itself.
+                half = min(half, max(rows, cols) / 2)
+                if not (-half <= u <= cols + half and -half <= v <= rows + half):
+                    continue  # the head is outside the frame (OpenCV crashes on far centres)
+                side = max(1, int(2 * half))
+                patch = cv2.getRectSubPix(img, (side, side), (u, v))
                 heads[h, i] = cv2.resize(patch, (c, c), interpolation=cv2.INTER_AREA)
     return out, heads
 

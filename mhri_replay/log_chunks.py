@@ -62,6 +62,10 @@ class Cut(Damaged):
     """The file ends inside a record."""
 
 
+class Unsupported(Damaged):
+    """A record that is whole but uses what this reader does not read (a compression)."""
+
+
 @dataclass(frozen=True)
 class ChunkRef:
     """Where a chunk lies and what it holds. ``channel_ids`` is None when unknown."""
@@ -129,9 +133,11 @@ def decompress(compression: str, data: bytes, size: int, offset: int) -> bytes:
                       f"{MAX_CHUNK_BYTES} byte limit", offset)
     if compression == "":
         return data
+    if compression == "lz4":
+        return _decompress_lz4(data, size, offset)
     if compression != "zstd":
-        raise Damaged(f"chunk compression '{compression}' is not supported "
-                      "(session logs use zstd)", offset)
+        raise Unsupported(f"chunk compression '{compression}' is not one of MCAP's (zstd, "
+                          "lz4)", offset)
     import zstandard
 
     try:
@@ -143,6 +149,20 @@ def decompress(compression: str, data: bytes, size: int, offset: int) -> bytes:
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     except (zstandard.ZstdError, MemoryError, ValueError) as e:
         raise Damaged(f"chunk does not decompress ({type(e).__name__}: {e})", offset) from None
+
+
+def _decompress_lz4(data: bytes, size: int, offset: int) -> bytes:
+    """An LZ4 frame (MCAP's other compression), never decompressed past ``size``."""
+    import lz4.frame
+
+    try:
+        d = lz4.frame.LZ4FrameDecompressor()
+        out = d.decompress(data, max_length=size)
+        if not d.eof and len(out) >= size:
+            raise Damaged(f"lz4 frame holds more than the {size} bytes the chunk claims", offset)
+        return out
+    except RuntimeError as e:  # lz4 reports every bad frame as RuntimeError
+        raise Damaged(f"chunk does not decompress (lz4: {e})", offset) from None
 
 
 def parse_chunk(body: bytes, offset: int) -> ChunkContents:

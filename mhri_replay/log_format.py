@@ -16,6 +16,7 @@ messages' ``log_time``.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -25,9 +26,24 @@ import numpy as np
 from . import __version__
 from .constants import LOG_FORMAT_VERSION, ROLE_HUMAN, ROLE_ROBOT, SCENARIOS, TRANSCRIPT_SOURCES
 from .errors import LogError
+from .limits import (
+    MAX_FOCAL_PX,
+    MAX_FPS,
+    MAX_IMAGE_SIDE,
+    MAX_JSON_MESSAGE_BYTES,
+    MAX_LABEL_CHARS,
+    MAX_PARTICIPANTS,
+    MAX_POSITION_M,
+    MAX_TIME_NS,
+    MAX_UTTERANCE_CHARS,
+)
 from .vocabulary import GAZE_CATEGORIES, GAZE_NONE
 
 _PARTICIPANT_ID = {"type": "string", "pattern": "^[A-Za-z0-9_.-]{1,32}$"}
+_TIME_NS = {"type": "integer", "minimum": 0, "maximum": MAX_TIME_NS}
+_IDS = {"type": "array", "items": _PARTICIPANT_ID, "uniqueItems": True,
+        "maxItems": MAX_PARTICIPANTS}
+_LABEL = {"type": "string", "maxLength": MAX_LABEL_CHARS}
 
 UTTERANCE_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -35,12 +51,13 @@ UTTERANCE_SCHEMA: dict[str, Any] = {
     "description": "One utterance of the transcript. Times in ns since the Unix epoch.",
     "type": "object",
     "properties": {
-        "id": {"type": "string", "minLength": 1, "description": "unique in the session"},
-        "start_ns": {"type": "integer", "minimum": 0},
-        "end_ns": {"type": "integer", "minimum": 0},
+        "id": {"type": "string", "minLength": 1, "maxLength": MAX_LABEL_CHARS,
+               "description": "unique in the session"},
+        "start_ns": _TIME_NS,
+        "end_ns": _TIME_NS,
         "speaker": {"oneOf": [_PARTICIPANT_ID, {"type": "null"}],
                     "description": "participant id, null if not known"},
-        "text": {"type": "string"},
+        "text": {"type": "string", "maxLength": MAX_UTTERANCE_CHARS},
         "source": {"enum": list(TRANSCRIPT_SOURCES)},
         "confidence": {"oneOf": [{"type": "number", "minimum": 0, "maximum": 1},
                                  {"type": "null"}]},
@@ -55,15 +72,15 @@ ANNOTATION_SCHEMA: dict[str, Any] = {
     "description": "Labels of one utterance: who spoke to whom, the gaze, the response.",
     "type": "object",
     "properties": {
-        "utterance_id": {"type": "string", "minLength": 1},
+        "utterance_id": {"type": "string", "minLength": 1, "maxLength": MAX_LABEL_CHARS},
         "speaker": _PARTICIPANT_ID,
-        "listeners": {"type": "array", "items": _PARTICIPANT_ID},
+        "listeners": _IDS,
         "gaze_target": {"type": "string", "description": "participant id or 'none'"},
         "gaze_category": {"oneOf": [{"enum": list(GAZE_CATEGORIES)}, {"type": "null"}],
                           "description": "null for robot utterances"},
         "respond": {"type": "boolean",
                     "description": "does the robot take the next turn after this utterance"},
-        "respond_to": {"type": "array", "items": _PARTICIPANT_ID,
+        "respond_to": {**_IDS,
                        "description": "humans the robot addresses; empty when respond is false"},
         "extra": {"type": "object", "description": "tool-specific fields, free form"},
     },
@@ -85,26 +102,32 @@ CAPTURE_STATS_SCHEMA: dict[str, Any] = {
     "required": ["frames_captured", "frames_dropped"],
 }
 
-_XYZ = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+_XYZ = {"type": "array", "items": {"type": "number", "minimum": -MAX_POSITION_M,
+                                   "maximum": MAX_POSITION_M}, "minItems": 3, "maxItems": 3}
+_PIXELS = {"type": "number", "minimum": -4 * MAX_IMAGE_SIDE, "maximum": 4 * MAX_IMAGE_SIDE}
 # The session metadata's JSON values (docs/log-format.md, 'Session metadata').
 PARTICIPANTS_SCHEMA: dict[str, Any] = {
     "type": "array",
+    "maxItems": MAX_PARTICIPANTS,
     "items": {
         "type": "object",
-        "properties": {"id": _PARTICIPANT_ID, "role": {"type": "string"},
-                       "name": {"type": "string"}, "position": _XYZ},
+        "properties": {"id": _PARTICIPANT_ID, "role": _LABEL, "name": _LABEL, "position": _XYZ},
         "required": ["id", "role"],
     },
 }
 CAMERAS_SCHEMA: dict[str, Any] = {
     "type": "array",
+    "maxItems": 16,
     "items": {
         "type": "object",
         "properties": {
-            "name": {"type": "string"}, "topic": {"type": "string"},
-            "width": {"type": "integer", "minimum": 1}, "height": {"type": "integer", "minimum": 1},
-            "fps": {"type": "number", "minimum": 0}, "description": {"type": "string"},
-            **{k: {"type": "number"} for k in ("fx", "fy", "cx", "cy")},
+            "name": _LABEL, "topic": _LABEL,
+            "width": {"type": "integer", "minimum": 1, "maximum": MAX_IMAGE_SIDE},
+            "height": {"type": "integer", "minimum": 1, "maximum": MAX_IMAGE_SIDE},
+            "fps": {"type": "number", "minimum": 0, "maximum": MAX_FPS},
+            "description": {"type": "string", "maxLength": 4096},
+            **{k: {"type": "number", "minimum": 0, "maximum": MAX_FOCAL_PX} for k in ("fx", "fy")},
+            **{k: _PIXELS for k in ("cx", "cy")},
             "position": _XYZ, "look_at": _XYZ,
         },
         "required": ["name", "topic", "width", "height", "fps"],
@@ -121,11 +144,31 @@ _VALIDATORS = {
 }
 
 
+def _not_json(constant: str) -> Any:
+    raise ValueError(f"{constant} is not a JSON number")
+
+
+def _finite(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"{text} is too large for a number")
+    return value
+
+
+def loads_json(data: str | bytes) -> Any:
+    """``json.loads`` as the standard has it: NaN, Infinity and numbers that overflow to
+    infinity (1e400) are errors, not floats that would slip past every range check."""
+    return json.loads(data, parse_constant=_not_json, parse_float=_finite)
+
+
 def decode_json(schema_name: str, data: bytes, where: str) -> dict[str, Any]:
     """Parse and validate one JSON message; raise LogError saying what does not fit."""
+    if len(data) > MAX_JSON_MESSAGE_BYTES:
+        raise LogError(f"message of {len(data):,} bytes is over the {MAX_JSON_MESSAGE_BYTES:,} "
+                       "byte limit of a JSON message", where, "see docs/log-format.md, 'Limits'")
     try:
-        obj = json.loads(data)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        obj = loads_json(data)
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:
         raise LogError(f"message is not valid JSON ({e})", where,
                        "the log is damaged or was written by another tool") from None
     err = jsonschema.exceptions.best_match(_VALIDATORS[schema_name].iter_errors(obj))
@@ -134,6 +177,17 @@ def decode_json(schema_name: str, data: bytes, where: str) -> dict[str, Any]:
         raise LogError(f"{what_of(schema_name)}: {path}: {err.message}", where,
                        "see docs/log-format.md for the expected fields")
     return obj
+
+
+def check_format_version(version: str, where: str) -> None:
+    """Refuse a log of a format version this reader does not know. Versions are
+    ``MAJOR[.MINOR]``: a newer minor version only adds fields, which are ignored."""
+    major = str(version).split(".", 1)[0]
+    if not major.isdigit() or int(major) != int(LOG_FORMAT_VERSION):
+        newer = major.isdigit() and int(major) > int(LOG_FORMAT_VERSION)
+        raise LogError(f"log format version '{version}' is not version {LOG_FORMAT_VERSION}, "
+                       "the one this reader knows", where,
+                       "upgrade mhri-replay" if newer else "see docs/log-format.md")
 
 
 def what_of(schema_name: str) -> str:
@@ -283,14 +337,18 @@ class SessionInfo:
             if key not in md:
                 raise LogError(f"session metadata has no '{key}'", where,
                                "see docs/log-format.md, 'Session metadata'")
+            if len(md[key]) > MAX_JSON_MESSAGE_BYTES:
+                raise LogError(f"session metadata '{key}' is over the {MAX_JSON_MESSAGE_BYTES:,} "
+                               "byte limit", where, "see docs/log-format.md, 'Limits'")
             try:
-                return json.loads(md[key])
-            except (json.JSONDecodeError, RecursionError) as e:
+                return loads_json(md[key])
+            except (ValueError, RecursionError) as e:
                 raise LogError(f"session metadata '{key}' is not JSON ({e})", where) from None
 
         def checked(key: str) -> Any:
             return decode_json(key, md[key].encode() if key in md else b"", where)
 
+        check_format_version(md.get("format_version", LOG_FORMAT_VERSION), where)
         field_json("participants")
         field_json("cameras")
         extra = field_json("extra") if "extra" in md else {}

@@ -16,6 +16,7 @@ import heapq
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import IO
 
@@ -25,6 +26,7 @@ from google.protobuf.message import DecodeError
 from .constants import (
     CAMERA_TOPICS,
     FACE_TOPICS,
+    LOG_FORMAT_VERSION,
     METADATA_SESSION,
     REQUIRED_TOPICS,
     ROLE_HUMAN,
@@ -37,6 +39,7 @@ from .constants import (
 )
 from .errors import LogError
 from .face_format import FaceBox, decode_faces
+from .limits import MAX_IMAGE_SIDE, MAX_SESSION_S, MAX_TIME_NS, MAX_UTTERANCES
 from .log_chunks import (
     MCAP_MAGIC,
     OP_CHANNEL,
@@ -44,6 +47,7 @@ from .log_chunks import (
     OP_MESSAGE,
     ChunkRef,
     Damaged,
+    Unsupported,
     parse_chunk,
     read_record_at,
 )
@@ -101,8 +105,69 @@ def decode_frame(msg: LogMessage, where: str | Callable[[], str]) -> Frame:
         raise LogError(f"{SCHEMA_COMPRESSED_IMAGE} message holds no image data",
                        where if isinstance(where, str) else where(),
                        "see docs/log-format.md, 'Cameras'")
+    check_image(img.data, where)
     return Frame(CAMERA_OF_TOPIC.get(msg.topic, msg.topic), msg.log_time_ns, img.data,
                  img.format or "jpeg")
+
+
+def jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a JPEG's frame header (SOFn), or None when the bytes are not
+    a JPEG whose markers lead to one. Markers only: a few microseconds, no decoding."""
+    n, pos = len(data), 2
+    if data[:2] != b"\xff\xd8":
+        return None
+    while pos + 4 <= n:
+        if data[pos] != 0xFF:
+            return None
+        marker = data[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if marker == 0x01 or 0xD0 <= marker <= 0xD8:  # markers without a length
+            pos += 2
+            continue
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            if pos + 9 > n:
+                return None
+            return (int.from_bytes(data[pos + 7:pos + 9], "big"),
+                    int.from_bytes(data[pos + 5:pos + 7], "big"))
+        length = int.from_bytes(data[pos + 2:pos + 4], "big")
+        if length < 2:
+            return None
+        pos += 2 + length
+    return None
+
+
+def image_size(data: bytes) -> tuple[int, int] | None:
+    """The size an image's header states: JPEG by its markers, anything else through
+    Pillow (which reads the header only); None when it is no image either knows."""
+    size = jpeg_size(data)
+    if size is not None or data[:2] == b"\xff\xd8":
+        return size
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(BytesIO(data)) as im:
+            return im.size
+    except Image.DecompressionBombError:
+        return MAX_IMAGE_SIDE + 1, MAX_IMAGE_SIDE + 1  # far more pixels than allowed
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
+        return None
+
+
+def check_image(data: bytes, where: str | Callable[[], str]) -> None:
+    """Read an image's header (not its pixels) and refuse one that no decoder could
+    read or whose stated size is past ``MAX_IMAGE_SIDE``, before anything decodes it."""
+    size = image_size(data)
+    if size is None:
+        raise LogError("the frame is not an image that can be decoded (no JPEG frame header, "
+                       "no format Pillow knows)", where if isinstance(where, str) else where(),
+                       "the log is damaged or was written by another tool")
+    w, h = size
+    if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
+        raise LogError(f"the frame's header claims {w}x{h} pixels, over the limit of "
+                       f"{MAX_IMAGE_SIDE} a side", where if isinstance(where, str) else where(),
+                       "see docs/log-format.md, 'Limits'")
 
 
 class SessionLog(LogIndex):
@@ -144,9 +209,26 @@ class SessionLog(LogIndex):
                            "the file is MCAP but not a session log; see docs/log-format.md")
         self.info = SessionInfo.from_metadata(md, f"{self.where}: metadata {METADATA_SESSION}")
         self._check_topics()
+        self._check_times()
+        if self.info.format_version != LOG_FORMAT_VERSION:
+            self.warnings.append(f"written in log format version {self.info.format_version}; "
+                                 f"this reader knows {LOG_FORMAT_VERSION}: newer fields are "
+                                 "ignored")
         if self.recovery is not None:
             self.warnings.append(self.recovery.describe(self.duration_s))
         self._labels: tuple[list[Utterance], dict[str, Annotation]] | None = None
+
+    def _check_times(self) -> None:
+        """Log times past int64 (which numpy and Rerun use) or spanning more than a session
+        may last are one error here, not an overflow or a huge timeline later."""
+        if self.end_ns > MAX_TIME_NS or self.start_ns > self.end_ns:
+            raise LogError(f"message log times reach {self.end_ns} ns, past the latest time a "
+                           f"log may hold ({MAX_TIME_NS} ns, the year 2262)", self.where,
+                           "a clock or the file is wrong; see docs/log-format.md, 'Limits'")
+        if self.end_ns - self.start_ns > MAX_SESSION_S * 1e9:
+            raise LogError(f"the messages span {(self.end_ns - self.start_ns) / 1e9:.0f} s, more "
+                           f"than the {MAX_SESSION_S} s a session may last", self.where,
+                           "a message time is wrong; see docs/log-format.md, 'Limits'")
 
     def _check_topics(self) -> None:
         by_topic = {ch.topic: ch for ch in self._channels.values()}
@@ -220,11 +302,18 @@ class SessionLog(LogIndex):
                     if rec[0] not in self._channels:
                         raise Damaged(f"message on channel {rec[0]}, which no channel record "
                                       "defines", chunk.offset)
+                    if rec[1] > MAX_TIME_NS:
+                        raise Damaged(f"message log time {rec[1]} ns is past the latest a log "
+                                      f"may hold ({MAX_TIME_NS})", chunk.offset)
                     out.append(rec)
                 elif op == OP_CHANNEL and isinstance(rec, Channel) and \
                         rec.id not in self._channels:
                     self._add_channel(rec, chunk.offset)
             return out
+        except Unsupported as e:
+            raise LogError(e.what, f"{self.where}: chunk at byte {e.offset}",
+                           "rewrite the log with zstd or lz4 chunks (e.g. `mcap convert`)"
+                           ) from None
         except Damaged as e:
             raise LogError(f"the log is damaged: {e.what}",
                            f"{self.where}: chunk at byte {e.offset}",
@@ -279,6 +368,9 @@ class SessionLog(LogIndex):
                     raise LogError(f"topic has schema '{msg.schema}', expected {SCHEMA_UTTERANCE}",
                                    where)
                 utts.append(Utterance.from_dict(decode_json(SCHEMA_UTTERANCE, msg.data, where)))
+                if len(utts) > MAX_UTTERANCES:
+                    raise LogError(f"the transcript holds more than {MAX_UTTERANCES} utterances",
+                                   where, "split the session; see docs/log-format.md, 'Limits'")
             else:
                 if msg.schema != SCHEMA_ANNOTATION:
                     raise LogError(f"topic has schema '{msg.schema}', expected {SCHEMA_ANNOTATION}",

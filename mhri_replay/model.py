@@ -38,6 +38,7 @@ from torch import nn
 from .errors import ConfigError, ModelError
 from .features import SmallCNN, cnn_grid
 from .inputs import N_CUES, N_TIMING, FrameConfig
+from .limits import MAX_POSITIONS
 from .vocabulary import MAX_HUMANS, N_SLOTS, response_classes
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
@@ -90,8 +91,8 @@ class ModelConfig:
                       f"use 2**humans classes ('none' and every set of 1..{MAX_HUMANS} humans)")
         if not 0.0 <= self.dropout < 1.0:
             raise bad(f"dropout={self.dropout}", "use 0 <= dropout < 1")
-        if not 1 <= self.n_positions <= 1 << 16:
-            raise bad(f"n_positions={self.n_positions}", "use 1..65536 utterances")
+        if not 1 <= self.n_positions <= MAX_POSITIONS:
+            raise bad(f"n_positions={self.n_positions}", f"use 1..{MAX_POSITIONS} utterances")
         if self.video == "cnn":
             h, w = cnn_grid(self.frames.height, self.frames.width)
             self.video_tokens = 2 * h * w

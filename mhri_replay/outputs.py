@@ -82,6 +82,26 @@ def check_output(target: str | Path, inputs: Iterable[str | Path] = (),
     return real
 
 
+def check_folder(folder: str | Path, where: str | None = None) -> Path:
+    """An output folder (a corpus, a set of parts): created when missing, refused with
+    one line when it cannot be, or when the path is a file. Each file written into it
+    goes through ``atomic_path``."""
+    folder = Path(folder)
+    where = where or str(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"'{folder}' is a file, not a folder", where,
+                          "give a folder path (it is created when missing)") from None
+    except OSError as e:
+        raise OutputError(f"cannot create the folder '{folder}' ({e.strerror})", where,
+                          "give a folder path in a writable place") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"the folder '{folder}' is not writable", where,
+                          "give a folder path in a writable place")
+    return folder
+
+
 def _fsync(path: Path, directory: bool = False) -> None:
     fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
     try:
@@ -101,8 +121,10 @@ def no_space(e: OSError) -> bool:
 
 @contextmanager
 def atomic_path(target: str | Path, inputs: Iterable[str | Path] = (),
-                where: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path to write; on success it replaces ``target`` atomically."""
+                where: str | None = None, may_skip: bool = False) -> Iterator[Path]:
+    """Yield a temporary path to write; on success it replaces ``target`` atomically.
+    With ``may_skip`` a body that leaves no file there (it found nothing to write, or
+    removed what it wrote) leaves the target as it was."""
     target = Path(target)
     where = where or str(target)
     real = check_output(target, inputs, where)
@@ -110,6 +132,8 @@ def atomic_path(target: str | Path, inputs: Iterable[str | Path] = (),
     try:
         yield tmp
         if not tmp.exists():
+            if may_skip:
+                return
             raise OutputError("nothing was written", where, "this is a bug; please report it")
         _fsync(tmp)
         os.replace(tmp, real)
@@ -151,4 +175,4 @@ def write_bytes(target: str | Path, data: bytes, inputs: Iterable[str | Path] = 
     return Path(target)
 
 
-__all__ = ["atomic_open", "atomic_path", "check_output", "write_bytes", "write_text"]
+__all__ = ["atomic_open", "atomic_path", "check_folder", "check_output", "write_bytes", "write_text"]

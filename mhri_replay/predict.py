@@ -179,6 +179,11 @@ def predict_log(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False,
     """Stream a log's utterance windows through a fresh StreamingPredictor (timed with
     feature extraction)."""
     predictor = StreamingPredictor(lm, log.info, log.where, hide_speaker)
+    n, limit = len(log.utterances), lm.config.n_positions
+    if n > limit:  # refused before any work, not at utterance limit + 1
+        raise ModelError(f"the log has {n} utterances; model '{lm.name}' holds at most {limit} "
+                         "utterances a session (n_positions)", log.where,
+                         "split the session into shorter logs")
     with torch_threads(STREAMING_THREADS):
         for window in log.windows(CAMERAS):
             yield predictor.step(window)

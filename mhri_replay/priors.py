@@ -12,6 +12,7 @@ row is restricted to the slots and classes of the session and renormalised.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,9 +36,13 @@ class Priors:
     def from_dict(cls, d: dict[str, torch.Tensor]) -> Priors:
         return cls(d["speaker_transition"].float(), d["response"].float())
 
-    def majority_class(self) -> int:
-        """The most frequent response class of the training set (the majority baseline)."""
-        return int(self.response.sum((0, 1)).argmax())
+    def majority_class(self, allowed: Sequence[int] | None = None) -> int:
+        """The most frequent response class of the training set (the majority baseline),
+        among ``allowed`` class indices when given (the classes a session can have)."""
+        counts = self.response.sum((0, 1))
+        if allowed is None:
+            return int(counts.argmax())
+        return max(allowed, key=lambda k: float(counts[k]))
 
 
 def context(data: SessionData) -> tuple[np.ndarray, np.ndarray]:

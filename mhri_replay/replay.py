@@ -26,6 +26,7 @@ from .inputs import slot_ids
 from .llm import LlmMethod
 from .llm_options import LLM_HELP, llm_options
 from .log_reader import SessionLog, find_logs
+from .outputs import atomic_path, check_output
 from .predict import Prediction
 from .replayed import ReplayedUtterance, SessionReplay, TsneMap
 from .tsne import place
@@ -99,6 +100,8 @@ def replay_session(model: LoadedModel | LlmMethod, log: SessionLog, seed: int = 
     preds = method_predictions(model, log)
     utterances, annotations = log.labels()
     scores = score_session(log, preds) if annotations else None
+    if scores is not None and scores.empty:
+        scores = None  # only robot turns annotated: nothing to score
     failures = {} if scores is None else dict(zip(scores.utterance_id, scores.failure,
                                                   strict=True))
     gaze = {} if scores is None else dict(zip(scores.utterance_id, scores.gaze_category,
@@ -119,24 +122,29 @@ def replay_session(model: LoadedModel | LlmMethod, log: SessionLog, seed: int = 
     return replay, scores
 
 
-def write_rrd_parts(items: Sequence[T], out: Path, write: Callable[[str, T], None]) -> Path:
+def write_rrd_parts(items: Sequence[T], out: Path, write: Callable[[str, T], None],
+                    inputs: Sequence[str | Path] = (), where: str = "--save") -> Path:
     """``write(part_path, item)`` records each item to its own .rrd; the parts are merged
-    into ``out``, one recording each. The parts live next to ``out`` until merged."""
+    into ``out``, one recording each, through ``mhri_replay.outputs``. The parts live in
+    a temporary folder next to ``out`` until merged, and go with it on any failure."""
     from .viz.viewer import merge
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out.parent, prefix=".mhri-replay-") as tmp:
+    real = check_output(out, inputs, where)
+    with tempfile.TemporaryDirectory(dir=real.parent, prefix=".mhri-replay-") as tmp, \
+            atomic_path(out, inputs, where) as dest:
         parts = [Path(tmp) / f"{i:03d}.rrd" for i in range(len(items))]
         for part, item in zip(parts, items, strict=True):
             write(str(part), item)
-        return merge(parts, out)
+        merge(parts, dest)
+    return out
 
 
 def write_rrd(replays: Sequence[SessionReplay], out: Path, failures_only: bool = False) -> Path:
     """Write the sessions' recordings to ``out``, one recording per session."""
     from .viz.recording import save_session
 
-    return write_rrd_parts(replays, out, lambda part, r: save_session(r, part, failures_only))
+    return write_rrd_parts(replays, out, lambda part, r: save_session(r, part, failures_only),
+                           [r.log.path for r in replays])
 
 
 @dataclass
@@ -208,14 +216,17 @@ def summary(scores: pd.DataFrame | None) -> str:
     return "\n".join(lines)
 
 
-def export_results(df: pd.DataFrame, path: Path) -> Path:
-    if path.suffix == ".parquet":
-        df.to_parquet(path, index=False)
-    elif path.suffix == ".csv":
-        df.to_csv(path, index=False)
-    else:
-        raise InputError(f"cannot export to '{path.suffix}'", str(path),
+def export_results(df: pd.DataFrame, path: Path, inputs: Sequence[str | Path] = (),
+                   where: str = "--export") -> Path:
+    """Write the per-utterance rows as .parquet or .csv through ``mhri_replay.outputs``."""
+    if path.suffix not in RESULT_SUFFIXES:
+        raise InputError(f"cannot export to '{path.suffix}'", where,
                          f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}")
+    with atomic_path(path, inputs, where) as tmp:
+        if path.suffix == ".parquet":
+            df.to_parquet(tmp, index=False)
+        else:
+            df.to_csv(tmp, index=False)
     return path
 
 
@@ -240,6 +251,10 @@ def default_output(logs: Sequence[SessionLog]) -> Path:
 @click.option("--save", type=click.Path(path_type=Path), default=None,
               help="Write the recording to this .rrd file.")
 @click.option("--serve", is_flag=True, help="Serve the web viewer on 127.0.0.1.")
+@click.option("--web-port", type=click.IntRange(1, 65535), default=9090, show_default=True,
+              help="Port of the web viewer (--serve).")
+@click.option("--grpc-port", type=click.IntRange(1, 65535), default=9876, show_default=True,
+              help="Port the web viewer reads the recording from (--serve).")
 @click.option("--export", "export_path", type=click.Path(path_type=Path), default=None,
               help="Write per-utterance results (.parquet or .csv).")
 @click.option("--failures-only", is_flag=True,
@@ -248,8 +263,8 @@ def default_output(logs: Sequence[SessionLog]) -> Path:
               help="Seed of the t-SNE placement.")
 @llm_options
 def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path | None,
-                   serve: bool, export_path: Path | None, failures_only: bool,
-                   seed: int, llm_config) -> int:
+                   serve: bool, web_port: int, grpc_port: int, export_path: Path | None,
+                   failures_only: bool, seed: int, llm_config) -> int:
     """Replay session logs through a model (or the LLM method) in Rerun.
 
     \b
@@ -267,7 +282,7 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
     With a display the native viewer opens; with none and neither --save nor
     --serve, the recording is saved next to the first log.
     """
-    from .viz.viewer import has_display, open_native, serve_until_interrupted
+    from .viz.viewer import check_ports, has_display, open_native, serve_until_interrupted
 
     if save is not None and save.suffix != ".rrd":
         raise InputError(f"'{save.name}' is not an .rrd file name", "--save",
@@ -275,6 +290,11 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
     if export_path is not None and export_path.suffix not in RESULT_SUFFIXES:
         raise InputError(f"cannot export to '{export_path.suffix}'", "--export",
                          f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}")
+    if serve:
+        check_ports(web_port, grpc_port)  # before minutes of work
+    for target, option in ((save, "--save"), (export_path, "--export")):
+        if target is not None:
+            check_output(target, logs, option)
     opened = open_logs(logs)  # logs first: a wrong path is cheaper to report than a model load
     if llm_config is not None:
         if model_path is not None:
@@ -304,9 +324,9 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
         if isinstance(model, LlmMethod):
             click.echo(f"{model.name} ({model.chat.where}): {model.stats.line()}")
         if export_path is not None:
-            click.echo(f"results: {export_results(results_frame(result.sessions), export_path)}")
+            click.echo(f"results: {export_results(results_frame(result.sessions), export_path, logs)}")
         if serve:
-            serve_until_interrupted(out, click.echo)
+            serve_until_interrupted(out, click.echo, web_port, grpc_port)
         elif live:
             open_native(out)
             click.echo(f"opened {out} in the Rerun viewer")

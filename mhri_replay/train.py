@@ -22,6 +22,7 @@ from .dataset import IGNORE, SessionData, load_session, response_targets
 from .errors import ConfigError, InputError, ModelError
 from .features import HFFrozenVideo, TextEncoder
 from .inputs import FrameConfig
+from .limits import finite_in
 from .log_reader import SessionLog, find_logs
 from .losses import LossConfig, total_loss
 from .model import ModelConfig, WhomToRespond
@@ -55,10 +56,12 @@ class TrainConfig:
         if not (0.0 <= self.hide_speaker <= 1.0 and 0.0 <= self.blank_video <= 1.0):
             raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}",
                               "train", "both are chances: use 0..1")
-        if self.lr <= 0 or self.epochs < 1 or self.batch_size < 1 or not 1 <= self.threads <= 256:
+        if not (finite_in(self.lr, 1e-12, 10.0) and 1 <= self.epochs <= 100_000
+                and 1 <= self.batch_size <= 100_000 and 1 <= self.threads <= 256):
             raise ConfigError(f"lr={self.lr}, epochs={self.epochs}, batch_size={self.batch_size}, "
                               f"threads={self.threads}", "train",
-                              "need lr > 0, epochs >= 1, batch_size >= 1, threads 1..256")
+                              "need lr in (0, 10], epochs and batch_size 1..100000, threads "
+                              "1..256")
 
 
 def load_corpus(paths: list[str | Path], frames: FrameConfig, progress: bool = True,

@@ -159,7 +159,7 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
               help="Session time of a file's zero (transcript, annotations); repeatable.")
 @click.option("--force", is_flag=True, help="Write the log even with problems, leaving out the "
                                             "utterances and annotations at fault.")
-@click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--out", "-o", type=click.Path(path_type=Path),
               help="The new log.")
 @click.option("--in-place", is_flag=True, help="Replace SESSION itself (atomically).")
 def annotate_command(session: Path, participants: Path | None, offsets: tuple[str, ...],

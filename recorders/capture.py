@@ -50,8 +50,10 @@ from mhri_replay.constants import (
     SCENARIO_CASUAL,
     SCENARIOS,
 )
-from mhri_replay.errors import InputError
+from mhri_replay.errors import InputError, OutputError
+from mhri_replay.limits import MAX_FPS, MAX_SESSION_S, finite_in
 from mhri_replay.log_format import Camera, Participant, SessionInfo
+from mhri_replay.outputs import check_output, no_space
 
 CHUNK_SECONDS = 0.8  # with the reorder hold-back, a kill loses about a second at most
 REORDER_NS = 100_000_000  # frames of two cameras meet in the writer at most this far apart
@@ -92,15 +94,20 @@ class CaptureConfig:
         Participant("B", ROLE_HUMAN, "B"))
 
     def __post_init__(self) -> None:
-        if not 0 < self.fps <= 240:
-            raise InputError(f"frame rate {self.fps} is out of range", "--fps", "give (0, 240]")
+        if not finite_in(self.fps, 1e-3, MAX_FPS):
+            raise InputError(f"frame rate {self.fps} is out of range", "--fps",
+                             f"give (0, {MAX_FPS:.0f}]")
         if not 10 <= self.quality <= 100:
             raise InputError(f"JPEG quality {self.quality} is out of range", "--quality",
                              "give 10-100")
         if self.queue_frames < 2:
             raise InputError("the queue must hold at least 2 frames", "--queue")
-        if self.duration_s is not None and self.duration_s <= 0:
-            raise InputError("the duration must be positive", "--duration")
+        if self.queue_frames > 100_000:
+            raise InputError(f"a queue of {self.queue_frames} frames is too long", "--queue",
+                             "give at most 100000")
+        if self.duration_s is not None and not finite_in(self.duration_s, 1e-3, MAX_SESSION_S):
+            raise InputError(f"duration {self.duration_s} is out of range", "--duration",
+                             f"give seconds in (0, {MAX_SESSION_S}]")
         if self.scenario not in SCENARIOS:
             raise InputError(f"scenario '{self.scenario}' is not one of {SCENARIOS}", "--scenario")
 
@@ -375,7 +382,13 @@ def _writer_loop(cfg: CaptureConfig, info: SessionInfo, q: queue.Queue, stats: C
 
 
 def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None) -> CaptureStats:
-    """Record until the duration is up, a source ends, or Ctrl-C / SIGTERM."""
+    """Record until the duration is up, a source ends, or Ctrl-C / SIGTERM.
+
+    The log is written under its own name as it is recorded (not through a temporary
+    file): a recorder that is killed, or a disk that fills, leaves every whole chunk
+    where the user looks for it. The target is checked like every output first."""
+    check_output(cfg.out, [Path(x) for x in (cfg.scene, cfg.eye, cfg.mic or "")
+                           if x and Path(x).is_file()], "--out")
     clock = Clock()
     sources = {name: Source(spec, cfg.fps, cfg.size)
                for name, spec in (("scene", cfg.scene), ("robot_eye", cfg.eye))}
@@ -436,7 +449,14 @@ def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     if errors:
-        raise errors[0]
+        e = errors[0]
+        if isinstance(e, OSError) and no_space(e):
+            # What was recorded stays: the log holds every whole chunk written so far.
+            raise OutputError(f"no space left writing the log ({e.strerror}); it holds what "
+                              "was recorded up to its last whole chunk", str(cfg.out),
+                              f"free some space, then `mhri-replay recover {cfg.out} -o "
+                              "finished.mcap`") from None
+        raise e
     stats.seconds = (clock.now_ns() - t0) / 1e9
     return stats
 
@@ -456,7 +476,7 @@ def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None
 @click.option("--scenario", type=click.Choice(SCENARIOS), default=SCENARIO_CASUAL,
               show_default=True)
 @click.option("--session-id", help="[default: the output file's name]")
-@click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option("--out", "-o", type=click.Path(path_type=Path), required=True)
 def capture_command(scene: str, eye: str, mic: str | None, size: str | None, fps: float,
                     quality: int, queue_frames: int, duration: float | None, scenario: str,
                     session_id: str | None, out: Path) -> int:

@@ -30,7 +30,7 @@ from mhri_replay.audio import read_audio
 from mhri_replay.constants import TOPIC_AUDIO
 from mhri_replay.log_format import Annotation, Utterance
 from mhri_replay.log_reader import SessionLog
-from mhri_replay.outputs import atomic_path
+from mhri_replay.outputs import atomic_open, atomic_path, check_output
 from mhri_replay.vocabulary import GAZE_NONE
 
 from .formats.annotations import TierMapping
@@ -58,7 +58,7 @@ def _unannotated(a: Annotation, name: str) -> bool:
 def export_csv(log: SessionLog, out: Path) -> int:
     utts, anns = log.labels()
     t0 = session_zero(log)
-    with open(out, "w", newline="", encoding="utf-8") as f:
+    with atomic_open(out, "w", [log.path], "--out", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(CSV_COLUMNS)
         for i, u in enumerate(utts, 1):
@@ -125,7 +125,7 @@ def export_eaf(log: SessionLog, out: Path) -> int:
         # ELAN resolves the relative path first: the pair can be moved together.
         eaf.add_linked_file(wav.resolve().as_uri(), relpath=f"./{wav.name}", mimetype="audio/x-wav",
                             time_origin=origin)
-    with atomic_path(out, [log.path]) as tmp:
+    with atomic_path(out, [log.path], "--out") as tmp:
         eaf.to_file(str(tmp), pretty=True)
     return len(utts)
 
@@ -159,10 +159,11 @@ def export_audio(log: SessionLog, wav: Path, t0: int, inputs: list[Path]) -> int
 @click.command("export", help=__doc__)
 @click.argument("session", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--to", "fmt", type=click.Choice(["csv", "eaf"]), required=True)
-@click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--out", "-o", type=click.Path(path_type=Path),
               help="[default: the log's name with .csv or .eaf]")
 def export_command(session: Path, fmt: str, out: Path | None) -> int:
     out = out or session.with_suffix(f".{fmt}")
+    check_output(out, [session], "--out")
     log = SessionLog(session)
     n = (export_csv if fmt == "csv" else export_eaf)(log, out)
     audio = fmt == "eaf" and TOPIC_AUDIO in log.topics and log.topics[TOPIC_AUDIO].count

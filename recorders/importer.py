@@ -47,6 +47,7 @@ from mhri_replay.constants import (
     SCENARIOS,
 )
 from mhri_replay.errors import InputError
+from mhri_replay.limits import MAX_SESSION_S, MAX_START_S, MAX_TIME_NS, finite_in
 from mhri_replay.log_format import Camera, SessionInfo
 from mhri_replay.log_reader import SessionLog
 
@@ -122,7 +123,7 @@ class ImportSources:
     def paths(self) -> list[Path]:
         """Every input file, so that the output can never be one of them."""
         return [p for p in (self.participants, self.scene, self.eye, self.audio,
-                            *self.labels.inputs(), self.calibration) if p is not None]
+                            *self.labels.files_read(), self.calibration) if p is not None]
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.offsets) - set(MEDIA_OFFSETS))
@@ -243,6 +244,12 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
         end = max([audio_end, *(c.end_ns for c in cands), *(b for _, b in spans)])
         spans.append((t0, end))
     span = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (t0, t0)
+    if span[1] - span[0] > MAX_SESSION_S * 1e9 or min(span[0], t0) < 0 \
+            or span[1] > MAX_TIME_NS:
+        raise InputError(f"the session would span {(span[1] - span[0]) / 1e9:.0f} s from "
+                         f"{span[0] / 1e9:.0f} s (Unix time)", str(out),
+                         f"a session lasts at most {MAX_SESSION_S} s, from 1970 to 2262: check "
+                         "--offset, --start and the media's lengths")
     utts, anns = build_labels(src.labels, cands, records, fmt, roster, span, t0, problems)
     media_missing = len(videos) < sum(1 for o in CAMERA_OPTION.values() if getattr(src, o)) \
         or (src.audio is not None and wav is None)
@@ -333,17 +340,20 @@ def _start(value: str | None) -> int | None:
     if value is None:
         return None
     try:
-        return round(float(value) * 1e9)
+        seconds = float(value)
     except ValueError:
-        pass
-    try:
-        dt = datetime.fromisoformat(value.replace("Z", "+00:00"))
-    except ValueError:
-        raise InputError(f"'{value}' is neither Unix seconds nor an ISO 8601 time", "--start",
-                         "e.g. --start 2024-05-01T10:00:00Z") from None
-    if dt.tzinfo is None:
-        dt = dt.replace(tzinfo=timezone.utc)
-    return round(dt.timestamp() * 1000) * 1_000_000
+        try:
+            dt = datetime.fromisoformat(value.replace("Z", "+00:00"))
+        except ValueError:
+            raise InputError(f"'{value}' is neither Unix seconds nor an ISO 8601 time",
+                             "--start", "e.g. --start 2024-05-01T10:00:00Z") from None
+        if dt.tzinfo is None:
+            dt = dt.replace(tzinfo=timezone.utc)
+        seconds = dt.timestamp()
+    if not finite_in(seconds, 0, MAX_START_S):
+        raise InputError(f"start '{value}' is out of range", "--start",
+                         f"give a time from 1970 to 2262 (Unix seconds 0 to {MAX_START_S:.0f})")
+    return round(seconds * 1000) * 1_000_000
 
 
 _file = click.Path(exists=True, dir_okay=False, path_type=Path)
@@ -377,7 +387,7 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 @click.option("--faces/--no-faces", default=True, show_default=True,
               help="Find and follow the faces of real video (not of --blank-video frames).")
 @face_options
-@click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option("--out", "-o", type=click.Path(path_type=Path), required=True)
 def import_command(participants: Path, scene: Path | None, eye: Path | None, audio: Path | None,
                    offsets: tuple[str, ...], start: str | None, size: str | None,
                    fps: float | None, quality: int, blank_video: str | None, scenario: str,

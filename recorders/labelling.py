@@ -18,6 +18,7 @@ import click
 
 from mhri_replay.constants import SOURCE_ASR, SOURCE_MANUAL, TRANSCRIPT_SOURCES
 from mhri_replay.errors import InputError
+from mhri_replay.limits import MAX_SESSION_S, finite_in
 from mhri_replay.log_format import Annotation, Utterance
 
 from .formats.annotations import AnnRecord, TierMapping, read_eaf, read_table_csv
@@ -35,6 +36,7 @@ from .formats.transcripts import (
     FORMATS,
     DialogueTiming,
     Segment,
+    bounded,
     combine_turns_and_words,
     detect_format,
     read_transcript,
@@ -53,6 +55,7 @@ class LabelSources:
     transcript_format: str | None = None
     transcript_source: str | None = None  # default: "asr" for Whisper/Google, else "manual"
     tier_mapping: TierMapping = field(default_factory=TierMapping)
+    tier_mapping_file: Path | None = None  # where tier_mapping came from, if a file
     dialogue: DialogueTiming = field(default_factory=DialogueTiming)
     respond_from_next_turn: bool = False  # derive every response from who speaks next
     offsets: dict[str, float] = field(default_factory=dict)
@@ -84,6 +87,10 @@ class LabelSources:
 
     def inputs(self) -> list[Path]:
         return [*self.transcripts, *([self.annotations] if self.annotations else [])]
+
+    def files_read(self) -> list[Path]:
+        """Every file read for the labels (the tier mapping too): no output may be one."""
+        return [*self.inputs(), *([self.tier_mapping_file] if self.tier_mapping_file else [])]
 
     def describe(self) -> dict[str, Any]:
         """What went in, for the log's metadata."""
@@ -137,9 +144,11 @@ def _candidates(src: LabelSources, t0: int, segs: list[Segment], eaf_segs: list[
     if records and len(timed) < len(records):
         problems.add(str(src.annotations), "no transcript given, and not every row has start "
                      "and end: give --transcript, or start and end columns")
+    kept = {s.where for s in bounded([Segment(r.where, r.start_s, r.end_s, r.speaker,
+                                              r.text or "") for r in timed], problems)}
     return [Candidate(Segment(r.where, r.start_s, r.end_s, r.speaker, r.text or ""),
                        off + round(r.start_s * 1e9), off + round(r.end_s * 1e9), origin=r)
-            for r in timed]
+            for r in timed if r.where in kept]
 
 
 def read_candidates(src: LabelSources, roster: Roster, t0: int, problems: Problems,
@@ -193,6 +202,9 @@ def parse_offsets(values: tuple[str, ...], known: tuple[str, ...]) -> dict[str, 
             raise InputError(f"'{v}' is not SOURCE=SECONDS", "--offset",
                              f"e.g. --offset {known[0]}=0.25 (sources: {', '.join(known)})"
                              ) from None
+        if not finite_in(out[name.strip()], -MAX_SESSION_S, MAX_SESSION_S):
+            raise InputError(f"offset '{v}' is out of range", "--offset",
+                             f"give seconds between -{MAX_SESSION_S} and {MAX_SESSION_S}")
     unknown = sorted(set(out) - set(known))
     if unknown:
         raise InputError(f"unknown offset source {unknown}", "--offset",
@@ -265,6 +277,6 @@ def label_sources(offsets: dict[str, float], *, transcripts: tuple[Path, ...],
         transcripts=transcripts, annotations=annotations, transcript_format=transcript_format,
         transcript_source=transcript_source,
         tier_mapping=_mapping(tier_mapping, speaker_tiers, addressee_tier, codes, gaze_tier,
-                              response_tier),
+                              response_tier), tier_mapping_file=tier_mapping,
         dialogue=DialogueTiming(turn_seconds, gap_seconds),
         respond_from_next_turn=respond_from_next_turn, offsets=offsets)

@@ -48,6 +48,7 @@ from mhri_replay.log_chunks import (
     parse_chunk,
     parse_record,
 )
+from mhri_replay.outputs import atomic_path, check_output
 
 EXIT_ALL, EXIT_SOME, EXIT_NONE = 0, 3, 1
 CHUNK_SECONDS = 1.0  # as the session writer: a cut loses at most about a second
@@ -230,20 +231,31 @@ class _Output:
 
 
 def recover(src: str | Path, dst: str | Path) -> RecoveryReport:
-    """Copy every whole, CRC-checked chunk of ``src`` into a new log at ``dst``."""
-    from mcap.records import Attachment, Channel, Header, Metadata, Schema
+    """Copy every whole, CRC-checked chunk of ``src`` into a new log at ``dst``
+    (through ``mhri_replay.outputs``: never onto ``src`` or a device, and nothing is
+    left behind when the disk fills)."""
 
     src, dst = Path(src), Path(dst)
     if not src.is_file():
         raise InputError("no such file", str(src), "check the path")
-    if src.resolve() == dst.resolve():
-        raise InputError("the output would overwrite the damaged log", str(dst),
-                         "give another output path with -o")
+    check_output(dst, [src], "--out")
     report = RecoveryReport(str(src), bytes_total=src.stat().st_size)
     if report.bytes_total == 0:
         report.ended = "cut: the file is empty"
         return report
-    partial = dst.with_name(dst.name + ".partial")
+    with atomic_path(dst, [src], "--out", may_skip=True) as partial:
+        _scan(src, partial, report)
+        if report.messages == 0:
+            partial.unlink(missing_ok=True)  # nothing recovered: no output
+            return report
+    report.output = str(dst)
+    return report
+
+
+def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
+    """Read ``src`` record by record into the new log ``partial``, filling ``report``."""
+    from mcap.records import Attachment, Channel, Header, Metadata, Schema
+
     with open(src, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         size = len(mm)
         pos = len(MCAP_MAGIC) if mm[:len(MCAP_MAGIC)] == MCAP_MAGIC else 0
@@ -323,17 +335,11 @@ def recover(src: str | Path, dst: str | Path) -> RecoveryReport:
                 pos = nxt
         finally:
             out.finish()
-    if report.messages == 0:
-        partial.unlink(missing_ok=True)
-        return report
-    partial.replace(dst)
-    report.output = str(dst)
-    return report
 
 
 @click.command("recover", help=__doc__)
 @click.argument("broken", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path), required=True,
+@click.option("--out", "-o", type=click.Path(path_type=Path), required=True,
               help="Where to write the recovered log.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 def recover_command(broken: Path, out: Path, as_json: bool) -> int:

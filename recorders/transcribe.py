@@ -99,7 +99,7 @@ def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
               help="Speech probability above which audio is speech.")
 @click.option("--max-speech", type=float, default=VadConfig.max_speech_s, show_default=True,
               help="Seconds; longer speech is cut at its longest pause.")
-@click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--out", "-o", type=click.Path(path_type=Path),
               help="The new log.")
 @click.option("--in-place", is_flag=True, help="Replace SESSION itself (atomically).")
 def transcribe_command(session: Path, engine: str, language: str, vad_threshold: float,

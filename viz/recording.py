@@ -236,9 +236,19 @@ def new_recording(recording_id: str) -> rr.RecordingStream:
     return rr.RecordingStream(RERUN_APP_ID, recording_id=recording_id)
 
 
+def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) -> None:
+    """Run ``log()`` into ``rec`` and write the recording to ``path``. The bytes come
+    through a binary stream and are written here, so that a full disk or a file-size
+    limit is an OSError (rerun's own file sink, ``rec.save``, waits forever in flush
+    when its write fails)."""
+    stream = rec.binary_stream()
+    log()
+    data = stream.read(flush=True) or b""
+    with open(path, "wb") as f:
+        f.write(data)
+
+
 def save_session(replay: SessionReplay, path: str, failures_only: bool = False) -> None:
     """Record one session into its own .rrd file."""
     rec = new_recording(replay.recording_id)
-    rec.save(path)
-    record_session(rec, replay, failures_only)
-    rec.flush()
+    save_recording(rec, path, lambda: record_session(rec, replay, failures_only))

@@ -8,11 +8,14 @@ is served beyond this machine.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -48,8 +51,10 @@ def merge(parts: Sequence[Path], out: Path) -> Path:
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        raise InputError(f"rerun rrd merge failed: {last}", str(out),
-                         "check free disk space and that the folder is writable")
+        # A full disk or a file-size limit is the usual cause; the caller's output policy
+        # turns OSError into its one line and removes what was written.
+        raise OSError(errno.ENOSPC if "space" in last.lower() or "too large" in last.lower()
+                      else errno.EIO, f"rerun rrd merge failed: {last}", str(out))
     return out
 
 
@@ -69,25 +74,84 @@ def start_web_viewer(rrd: Path | None, web_port: int = WEB_VIEWER_PORT,
                             start_new_session=True)
 
 
-def stop_viewer(proc: subprocess.Popen) -> None:
-    """Stop a viewer started by ``start_web_viewer`` and every process it started."""
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def stop_viewer(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """Stop a viewer started by ``start_web_viewer`` and every process it started: its
+    process group, asked to terminate, then killed if anything of it is left."""
     for sig in (signal.SIGTERM, signal.SIGKILL):
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, sig)
-        try:
-            proc.wait(timeout=10)
+        deadline = time.monotonic() + timeout_s
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=timeout_s)
+        while _group_alive(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if proc.poll() is not None and not _group_alive(proc.pid):
             return
-        except subprocess.TimeoutExpired:
-            continue
 
 
-def serve_until_interrupted(rrd: Path, echo) -> None:
-    proc = start_web_viewer(rrd)
-    echo(f"serving on {web_url()} (Ctrl-C stops)")
+def port_free(port: int) -> bool:
+    """Can this process listen on 127.0.0.1:``port``? (A port in TIME_WAIT counts as free,
+    as it does for the viewer.)"""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((LOOPBACK, port))
+        except OSError:
+            return False
+    return True
+
+
+def _answers(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.5)
+        return s.connect_ex((LOOPBACK, port)) == 0
+
+
+def check_ports(web_port: int, grpc_port: int) -> None:
+    """Refuse ports that another process holds (a viewer left running, say)."""
+    for port, option in ((web_port, "--web-port"), (grpc_port, "--grpc-port")):
+        if not port_free(port):
+            raise InputError(f"port {port} on {LOOPBACK} is already in use (another viewer "
+                             "still running?)", option,
+                             f"stop what holds it, or give {option} with a free port")
+
+
+def serve_until_interrupted(rrd: Path, echo, web_port: int = WEB_VIEWER_PORT,
+                            grpc_port: int = GRPC_PORT, start_timeout_s: float = 60.0) -> None:
+    """Serve ``rrd`` until Ctrl-C, SIGTERM or SIGHUP (the command line turns each into
+    KeyboardInterrupt), then stop the server and every process it started.
+
+    "serving on" is printed only once the server this call started answers on both
+    ports: a port that another process holds (a viewer left running, say) is refused
+    before starting, and a server that exits at start is reported with its last line."""
+    check_ports(web_port, grpc_port)
+    proc = start_web_viewer(rrd, web_port, grpc_port)
     try:
+        deadline = time.monotonic() + start_timeout_s
+        while not (_answers(web_port) and _answers(grpc_port)):
+            if proc.poll() is not None:
+                last = (proc.stderr.read().decode(errors="replace").strip().splitlines()
+                        or ["no output"])[-1] if proc.stderr else "no output"
+                raise InputError(f"the rerun web viewer exited at start: {last}", "--serve",
+                                 "check that the ports are free (--web-port, --grpc-port)")
+            if time.monotonic() > deadline:
+                raise InputError(f"the rerun web viewer did not answer in {start_timeout_s:.0f} s",
+                                 "--serve", "try again; check `rerun --version`")
+            time.sleep(0.1)
+        echo(f"serving on {web_url(web_port, grpc_port)} (Ctrl-C stops)")
         proc.wait()
     except KeyboardInterrupt:
-        pass
+        echo("stopped serving")
     finally:
         stop_viewer(proc)
 

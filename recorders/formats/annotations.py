@@ -28,20 +28,20 @@ from __future__ import annotations
 
 import csv
 import fnmatch
-import json
 import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from mhri_replay.errors import InputError
+from mhri_replay.log_format import loads_json
 from mhri_replay.vocabulary import (
     GAZE_CATEGORIES,
     GAZE_NONE,
 )
 
-from .problems import Problems
-from .transcripts import Segment, parse_time
+from .problems import Problems, csv_rows, read_input_text
+from .transcripts import Segment, bounded, parse_time
 
 _SPLIT = re.compile(r"[;,+\s]+")
 _NO = {"", "no", "none", "-", "0", "false", "n"}
@@ -108,6 +108,15 @@ class TierMapping:
     """Whom the robot answers after the utterance: ids, or ``no``."""
 
     def __post_init__(self) -> None:
+        for name in ("speaker_tiers", "addressee_tier", "gaze_tier", "response_tier"):
+            if not isinstance(getattr(self, name), str):
+                raise InputError(f"{name} must be a string, not {type(getattr(self, name)).__name__}",
+                                 "tier mapping", "see docs/import.md, 'Tier mapping'")
+        if not isinstance(self.addressee_codes, dict) or not all(
+                isinstance(k, str) and isinstance(v, list) and all(isinstance(g, str) for g in v)
+                for k, v in self.addressee_codes.items()):
+            raise InputError("addressee_codes must map codes to lists of participant patterns",
+                             "tier mapping", 'e.g. {"C": ["CHI"], "A": ["FA*", "MA*"]}')
         try:
             re.compile(self.speaker_tiers)
         except re.error as e:
@@ -120,23 +129,28 @@ class TierMapping:
             except (KeyError, IndexError, ValueError):
                 raise InputError(f"{name} '{template}' may only use the placeholder {{speaker}}",
                                  "tier mapping", "e.g. 'xds@{speaker}'") from None
-        if not all(isinstance(v, list) for v in self.addressee_codes.values()):
-            raise InputError("addressee_codes values must be lists of participant patterns",
-                             "tier mapping", 'e.g. {"C": ["CHI"], "A": ["FA*", "MA*"]}')
 
     @classmethod
     def from_file(cls, path: Path) -> TierMapping:
         """A mapping from JSON or TOML with any of the fields above."""
+        problems = Problems()
+        text = read_input_text(path, problems, "tier mapping", "utf-8")
+        if text is None:
+            raise InputError(next(iter(problems)).what, str(path),
+                             "give a JSON or TOML file; see docs/import.md")
         try:
             if path.suffix.lower() == ".toml":
                 import tomllib
 
-                data = tomllib.loads(path.read_text(encoding="utf-8"))
+                data = tomllib.loads(text)
             else:
-                data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as e:
-            raise InputError(f"cannot read the tier mapping ({e})", str(path),
-                             "give a JSON or TOML file; see docs/import.md") from None
+                data = loads_json(text)
+        except (ValueError, RecursionError) as e:
+            raise InputError(f"cannot read the tier mapping ({e or 'nested too deeply'})",
+                             str(path), "give a JSON or TOML file; see docs/import.md") from None
+        if not isinstance(data, dict):
+            raise InputError("the tier mapping must be an object of keys", str(path),
+                             "see docs/import.md, 'Tier mapping'")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -160,13 +174,11 @@ def _respond(value: str) -> tuple[str, ...] | None:
 
 
 def read_table_csv(path: Path, problems: Problems) -> list[AnnRecord]:
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        problems.add(str(path), f"cannot read the annotations ({e})")
+    text = read_input_text(path, problems, "annotations")
+    if text is None:
         return []
     reader = csv.reader(text.splitlines())
-    header = next(reader, [])
+    header = next(csv_rows(reader, str(path), problems), [])
     col: dict[str, int] = {}
     for i, h in enumerate(header):
         h = " ".join(h.strip().lower().replace("_", " ").split())
@@ -179,7 +191,7 @@ def read_table_csv(path: Path, problems: Problems) -> list[AnnRecord]:
                      f"{', '.join(missing)} (Table III columns: {', '.join(REQUIRED_COLUMNS)})")
         return []
     out = []
-    for row in reader:
+    for row in csv_rows(reader, str(path), problems):
         where = f"{path}:{reader.line_num}"
         if not any(c.strip() for c in row):
             continue
@@ -234,8 +246,10 @@ def read_eaf(path: Path, mapping: TierMapping,
     one of the mapped child tiers annotates."""
     import pympi
 
+    text = read_input_text(path, problems, "ELAN file", "utf-8")
+    if text is None:
+        return [], []
     try:
-        text = path.read_text(encoding="utf-8")
         eaf = pympi.Elan.Eaf(str(path))
     except Exception as e:  # noqa: BLE001 - pympi passes on XML and file errors as they come
         problems.add(str(path), f"not an ELAN file pympi can read ({type(e).__name__}: {e})")
@@ -254,7 +268,10 @@ def read_eaf(path: Path, mapping: TierMapping,
 
     def ms(slot: str) -> float | None:
         v = eaf.timeslots.get(slot)
-        return None if v is None else v / 1000.0
+        try:
+            return None if v is None else parse_time(v / 1000.0)
+        except (TypeError, ValueError):
+            return None  # reported as unaligned: no usable time
 
     def child_values(template: str, tid: str,
                      spans: dict[str, tuple[float, float]]) -> dict[str, tuple[str, str]]:
@@ -327,4 +344,4 @@ def read_eaf(path: Path, mapping: TierMapping,
                     continue
             records.append(AnnRecord(where, None, start, end, label, None, listeners, gaze,
                                      None, respond_to, extra))
-    return segments, records
+    return bounded(segments, problems), records

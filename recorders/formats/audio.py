@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mhri_replay.errors import InputError
+from mhri_replay.limits import MAX_AUDIO_CHANNELS, MAX_SAMPLE_RATE, MAX_SESSION_S
 
 BLOCK_S = 0.1  # a block a tenth of a second: the replay's audio lags by at most that
 
@@ -39,9 +40,23 @@ def probe_wav(path: Path) -> WavInfo:
     except (wave.Error, EOFError) as e:
         raise InputError(f"not a PCM WAV file the wave module can read ({e})", str(path),
                          "convert it to 16-bit PCM WAV (e.g. sox in.flac -b 16 out.wav)") from None
-    if info.sample_width not in (1, 2, 3, 4) or info.sample_rate <= 0:
+    if info.sample_width not in (1, 2, 3, 4):
         raise InputError(f"unsupported sample width {info.sample_width} bytes", str(path),
                          "convert it to 16-bit PCM WAV")
+    if not (0 < info.sample_rate <= MAX_SAMPLE_RATE and 0 < info.channels <= MAX_AUDIO_CHANNELS):
+        raise InputError(f"the header states {info.sample_rate} Hz and {info.channels} "
+                         "channels", str(path), f"give at most {MAX_SAMPLE_RATE} Hz and "
+                         f"{MAX_AUDIO_CHANNELS} channels")
+    # The header's length is a claim; the bytes in the file are what there is.
+    held = max(0, path.stat().st_size - 44) // (info.sample_width * info.channels)
+    if info.frames > held:
+        raise InputError(f"the header claims {info.duration_s:.1f} s of audio, the file holds "
+                         f"at most {held / info.sample_rate:.1f} s", str(path),
+                         "the file is cut off or its header is wrong: rewrite it (e.g. sox "
+                         "in.wav out.wav)")
+    if info.duration_s > MAX_SESSION_S:
+        raise InputError(f"{info.duration_s:.0f} s of audio is longer than a session may last "
+                         f"({MAX_SESSION_S} s)", str(path), "split the recording")
     return info
 
 

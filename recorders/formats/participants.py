@@ -23,10 +23,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mhri_replay.constants import ROLE_HUMAN, ROLE_ROBOT
-from mhri_replay.log_format import Participant
+from mhri_replay.limits import MAX_LABEL_CHARS, MAX_PARTICIPANTS, MAX_POSITION_M, finite_in
+from mhri_replay.log_format import Participant, loads_json
 from mhri_replay.vocabulary import GAZE_NONE
 
-from .problems import Problems
+from .problems import Problems, csv_rows, read_input_text
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.-]{1,32}$")  # the log format's participant id
 
@@ -64,17 +65,18 @@ class Roster:
 
 def load_participants(path: Path, problems: Problems) -> Roster:
     """Read a participant list; problems (with line numbers) go to ``problems``."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        problems.add(str(path), f"cannot read the participant list ({e})")
+    text = read_input_text(path, problems, "participant list")
+    if text is None:
         return Roster([])
     rows: list[tuple[str, dict]] = []
     if path.suffix.lower() == ".json":
         try:
-            data = json.loads(text)
+            data = loads_json(text)
         except json.JSONDecodeError as e:
             problems.add(f"{path}:{e.lineno}", f"not valid JSON ({e.msg})")
+            return Roster([])
+        except (ValueError, RecursionError) as e:
+            problems.add(str(path), f"not usable JSON ({e or 'nested too deeply'})")
             return Roster([])
         if not isinstance(data, list) or not all(isinstance(d, dict) for d in data):
             problems.add(str(path), "expected a JSON list of objects with id, role, name")
@@ -82,14 +84,18 @@ def load_participants(path: Path, problems: Problems) -> Roster:
         rows = [(f"{path}: [{i}]", d) for i, d in enumerate(data)]
     else:
         reader = csv.DictReader(text.splitlines())
-        header = [h.strip().lower() for h in reader.fieldnames or []]
+        try:
+            header = [h.strip().lower() for h in reader.fieldnames or []]
+        except csv.Error as e:
+            problems.add(f"{path}:1", f"cannot read the CSV header ({e})")
+            return Roster([])
         missing = [c for c in ("id", "role") if c not in header]
         if missing:
             problems.add(f"{path}:1", f"missing column{'s' * (len(missing) > 1)} "
                          f"{', '.join(missing)} (columns: id, role, name, aliases)")
             return Roster([])
         reader.fieldnames = header
-        for row in reader:
+        for row in csv_rows(reader, str(path), problems):
             d: dict = {k: (v or "").strip() for k, v in row.items() if k}
             d["aliases"] = [a.strip() for a in d.get("aliases", "").split(";") if a.strip()]
             if any(d.get(k) for k in ("x", "y", "z")):
@@ -114,13 +120,26 @@ def load_participants(path: Path, problems: Problems) -> Roster:
             continue
         try:
             position = tuple(float(v) for v in d.get("position", (0, 0, 0)))
-            if len(position) != 3:
+            if len(position) != 3 or not all(finite_in(v, -MAX_POSITION_M, MAX_POSITION_M)
+                                             for v in position):
                 raise ValueError
         except (TypeError, ValueError):
-            problems.add(where, f"participant '{pid}' position must be three numbers (x, y, z)")
+            problems.add(where, f"participant '{pid}' position must be three numbers (x, y, z), "
+                         f"metres within {MAX_POSITION_M:.0f} of the robot")
             continue
-        name = str(d.get("name") or pid)
-        extra = [str(a) for a in d.get("aliases", [])]
+        name, extra = d.get("name") or pid, d.get("aliases", [])
+        if not isinstance(name, str) or not isinstance(extra, list) \
+                or not all(isinstance(a, str) for a in extra):
+            problems.add(where, f"participant '{pid}': name must be text and aliases a list of "
+                         "text")
+            continue
+        if any(len(lb) > MAX_LABEL_CHARS for lb in (name, *extra)):
+            problems.add(where, f"participant '{pid}': a name or alias is over "
+                         f"{MAX_LABEL_CHARS} characters")
+            continue
+        if len(participants) == MAX_PARTICIPANTS:
+            problems.add(where, f"more than {MAX_PARTICIPANTS} participants")
+            break
         clash = [lb for lb in (pid, *extra) if lb in seen]
         if clash:
             problems.add(where, f"'{clash[0]}' already names a participant at {seen[clash[0]]}")

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
-from mhri_replay.errors import InputError
+from mhri_replay.errors import MAX_PART_CHARS, InputError, printable
+from mhri_replay.limits import MAX_INPUT_FILE_BYTES
 
 
 @dataclass(frozen=True)
@@ -14,7 +17,7 @@ class Problem:
     what: str
 
     def __str__(self) -> str:
-        return f"{self.where}: {self.what}"
+        return printable(f"{self.where}: {self.what}", 2 * MAX_PART_CHARS)
 
 
 class Problems:
@@ -34,6 +37,33 @@ class Problems:
 
     def __bool__(self) -> bool:
         return bool(self._items)
+
+
+def read_input_text(path: Path, problems: Problems, what: str,
+                    encoding: str = "utf-8-sig") -> str | None:
+    """The text of an input file read whole (a transcript, a participant list, a table),
+    or None with the reason in ``problems``; a file past ``MAX_INPUT_FILE_BYTES`` is not
+    read at all."""
+    try:
+        size = path.stat().st_size
+        if size > MAX_INPUT_FILE_BYTES:
+            problems.add(str(path), f"the {what} is {size:,} bytes, over the "
+                         f"{MAX_INPUT_FILE_BYTES:,} byte limit of an input file")
+            return None
+        return path.read_text(encoding=encoding)
+    except (OSError, UnicodeDecodeError) as e:
+        problems.add(str(path), f"cannot read the {what} ({e})")
+        return None
+
+
+def csv_rows(rows: Iterator, where: str, problems: Problems) -> Iterator:
+    """The rows of a ``csv`` reader; a row the csv module refuses (a field over its
+    128 KiB limit, a NUL byte) ends the file with one problem at its line."""
+    try:
+        yield from rows
+    except csv.Error as e:
+        line = getattr(rows, "line_num", 0)
+        problems.add(f"{where}:{line}", f"cannot read this CSV row ({e})")
 
 
 def _file_line(p: Problem) -> tuple[str, int]:

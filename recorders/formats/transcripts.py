@@ -35,8 +35,10 @@ from pathlib import Path
 from typing import Any
 
 from mhri_replay.errors import InputError
+from mhri_replay.limits import MAX_LABEL_CHARS, MAX_SESSION_S, MAX_UTTERANCE_CHARS, MAX_UTTERANCES
+from mhri_replay.log_format import loads_json
 
-from .problems import Problems
+from .problems import Problems, csv_rows, read_input_text
 
 GOOGLE_PAUSE_S = 1.0  # a pause this long between one speaker's words starts a new utterance
 FORMATS = ("vtt", "srt", "rttm", "stm", "whisper", "google", "csv", "dialogue")
@@ -61,7 +63,8 @@ class Segment:
 
 def parse_time(value: Any) -> float:
     """Seconds from ``12.5``, ``"12.5"``, ``"00:01:02.500"``, ``"01:02,5"``, ``"1.400s"``
-    or ``{"seconds": 1, "nanos": 400000000}``; ValueError otherwise."""
+    or ``{"seconds": 1, "nanos": 400000000}``; ValueError otherwise, also for a time
+    that is not finite, negative or past ``MAX_SESSION_S``."""
     if isinstance(value, bool):
         raise ValueError(value)
     if isinstance(value, int | float):
@@ -79,6 +82,8 @@ def parse_time(value: Any) -> float:
             t = t * 60 + float(p)
     if not math.isfinite(t) or t < 0:
         raise ValueError(value)
+    if t > MAX_SESSION_S:
+        raise ValueError(f"{value} is past the {MAX_SESSION_S} s a session may last")
     return t
 
 
@@ -100,11 +105,8 @@ def _cue_lines(text: str) -> list[int]:
 
 
 def _read(path: Path, problems: Problems) -> str | None:
-    try:
-        return path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        problems.add(str(path), f"cannot read the transcript ({e})")
-        return None
+    return read_input_text(path, problems, "transcript")
+
 
 
 def read_vtt(path: Path, problems: Problems) -> list[Segment]:
@@ -126,7 +128,12 @@ def read_vtt(path: Path, problems: Problems) -> list[Segment]:
         where = f"{path}:{lines[k] if k < len(lines) else '?'}"
         speaker, body = (cap.voice.strip(), " ".join(cap.text.split())) if cap.voice \
             else split_speaker(cap.raw_text)
-        out.append(Segment(where, parse_time(cap.start), parse_time(cap.end), speaker, body))
+        try:
+            start, end = parse_time(cap.start), parse_time(cap.end)
+        except ValueError as e:
+            problems.add(where, f"cue time is not usable ({e})")
+            continue
+        out.append(Segment(where, start, end, speaker, body))
     return out
 
 
@@ -147,8 +154,12 @@ def read_srt(path: Path, problems: Problems) -> list[Segment]:
     for k, sub in enumerate(subs):
         where = f"{path}:{lines[k] if k < len(lines) else '?'}"
         speaker, body = split_speaker(sub.content)
-        out.append(Segment(where, sub.start.total_seconds(), sub.end.total_seconds(), speaker,
-                           body))
+        try:
+            start, end = parse_time(sub.start.total_seconds()), parse_time(sub.end.total_seconds())
+        except ValueError as e:
+            problems.add(where, f"cue time is not usable ({e})")
+            continue
+        out.append(Segment(where, start, end, speaker, body))
     return out
 
 
@@ -204,10 +215,12 @@ def _load_json(path: Path, problems: Problems) -> Any:
     if text is None:
         return None
     try:
-        return json.loads(text)
+        return loads_json(text)
     except json.JSONDecodeError as e:
         problems.add(f"{path}:{e.lineno}", f"not valid JSON ({e.msg})")
-        return None
+    except (ValueError, RecursionError) as e:
+        problems.add(str(path), f"not usable JSON ({e or 'nested too deeply'})")
+    return None
 
 
 def read_whisper(path: Path, problems: Problems) -> list[Segment]:
@@ -220,14 +233,19 @@ def read_whisper(path: Path, problems: Problems) -> list[Segment]:
     out = []
     for i, s in enumerate(data["segments"]):
         where = f"{path}: segments[{i}]"
+        if not isinstance(s, dict):
+            problems.add(where, "a segment must be a JSON object")
+            continue
         try:
             start, end = parse_time(s["start"]), parse_time(s["end"])
         except (KeyError, TypeError, ValueError):
-            problems.add(where, "segment needs numeric 'start' and 'end' (seconds)")
+            problems.add(where, "segment needs numeric 'start' and 'end' (seconds, at most "
+                         f"{MAX_SESSION_S})")
             continue
-        conf = None
-        if isinstance(s.get("avg_logprob"), int | float):
-            conf = min(1.0, max(0.0, math.exp(s["avg_logprob"])))
+        lp = s.get("avg_logprob")
+        # A log-probability is at most 0; anything above is clipped to a confidence of 1.
+        conf = math.exp(min(0.0, lp)) if isinstance(lp, int | float) and \
+            not isinstance(lp, bool) and math.isfinite(lp) else None
         speaker = s.get("speaker")
         out.append(Segment(where, start, end, str(speaker) if speaker is not None else None,
                            str(s.get("text", "")).strip(), conf))
@@ -260,6 +278,12 @@ def _speaker_runs(words: list[tuple[str, float, float, str | None, str, float | 
     return runs
 
 
+def confidence(value: Any) -> float | None:
+    """A confidence in [0, 1] as given, else None (a file's NaN, 7 or "high")."""
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and 0 <= value <= 1
+    return float(value) if ok else None
+
+
 def read_google(path: Path, problems: Problems) -> list[Segment]:
     data = _load_json(path, problems)
     if data is None:
@@ -268,7 +292,16 @@ def read_google(path: Path, problems: Problems) -> list[Segment]:
     if not isinstance(results, list):
         problems.add(str(path), "Google Speech-to-Text JSON needs a 'results' list")
         return []
-    alts = [(r.get("alternatives") or [{}])[0] for r in results]
+    if not all(isinstance(r, dict) for r in results):
+        problems.add(str(path), "every entry of 'results' must be a JSON object")
+        return []
+    alts = [r["alternatives"][0] if isinstance(r.get("alternatives"), list)
+            and r["alternatives"] else {} for r in results]
+    if not all(isinstance(a, dict) and isinstance(a.get("words", []), list)
+               and all(isinstance(w, dict) for w in a.get("words", [])) for a in alts):
+        problems.add(str(path), "every result's first alternative must be an object whose "
+                     "'words' are objects")
+        return []
     # With diarization the last result carries every word with its speaker.
     diarized = [i for i, a in enumerate(alts) if any(_word_speaker(w) for w in a.get("words", []))]
     out: list[Segment] = []
@@ -282,12 +315,13 @@ def read_google(path: Path, problems: Problems) -> list[Segment]:
                 problems.add(where, "word needs 'startTime' and 'endTime' like \"1.400s\"")
                 continue
             words.append((where, start, end, _word_speaker(w) if diarized else None,
-                          str(w.get("word", "")), w.get("confidence")))
+                          str(w.get("word", "")), confidence(w.get("confidence"))))
         for run in _speaker_runs(words):
-            confs = [c for *_, c in run if isinstance(c, int | float)]
+            confs = [c for *_, c in run if c is not None]
             out.append(Segment(run[0][0], run[0][1], run[-1][2], run[0][3],
                                " ".join(w[4] for w in run),
-                               sum(confs) / len(confs) if confs else alts[i].get("confidence")))
+                               sum(confs) / len(confs) if confs
+                               else confidence(alts[i].get("confidence"))))
         if not words and alts[i].get("transcript") and "resultEndTime" in results[i]:
             # No word times: the result spans from the previous result's end to its own.
             try:
@@ -296,7 +330,8 @@ def read_google(path: Path, problems: Problems) -> list[Segment]:
                 problems.add(f"{path}: results[{i}]", "resultEndTime is not a time like \"4.5s\"")
                 continue
             out.append(Segment(f"{path}: results[{i}]", out[-1].end_s if out else 0.0, end, None,
-                               alts[i]["transcript"].strip(), alts[i].get("confidence")))
+                               str(alts[i]["transcript"]).strip(),
+                               confidence(alts[i].get("confidence"))))
     return out
 
 
@@ -305,7 +340,11 @@ def read_csv(path: Path, problems: Problems) -> list[Segment]:
     if text is None:
         return []
     reader = csv.DictReader(text.splitlines())
-    header = [h.strip().lower() for h in reader.fieldnames or []]
+    try:
+        header = [h.strip().lower() for h in reader.fieldnames or []]
+    except csv.Error as e:
+        problems.add(f"{path}:1", f"cannot read the CSV header ({e})")
+        return []
     missing = [c for c in ("start", "end", "text") if c not in header]
     if missing:
         problems.add(f"{path}:1", f"missing column{'s' * (len(missing) > 1)} {', '.join(missing)} "
@@ -313,7 +352,7 @@ def read_csv(path: Path, problems: Problems) -> list[Segment]:
         return []
     reader.fieldnames = header
     out = []
-    for row in reader:
+    for row in csv_rows(reader, str(path), problems):
         where = f"{path}:{reader.line_num}"
         try:
             start, end = parse_time(row["start"]), parse_time(row["end"])
@@ -395,8 +434,31 @@ def read_transcript(path: Path, problems: Problems, fmt: str | None = None,
                     timing: DialogueTiming = DialogueTiming()) -> list[Segment]:
     fmt = fmt or detect_format(path, problems)
     if fmt == "dialogue":
-        return read_dialogue(path, problems, timing)
-    return READERS[fmt](path, problems) if fmt else []
+        return bounded(read_dialogue(path, problems, timing), problems)
+    return bounded(READERS[fmt](path, problems), problems) if fmt else []
+
+
+def bounded(segs: list[Segment], problems: Problems) -> list[Segment]:
+    """The segments within the limits of a log (docs/import.md, 'Limits'); each one past
+    them is a problem at its line. Times are already at most ``MAX_SESSION_S`` each."""
+    out = []
+    for s in segs:
+        if s.end_s > MAX_SESSION_S:
+            problems.add(s.where, f"ends at {s.end_s:.0f} s, past the {MAX_SESSION_S} s a "
+                         "session may last")
+        elif len(s.text) > MAX_UTTERANCE_CHARS:
+            problems.add(s.where, f"the text has {len(s.text):,} characters, over the "
+                         f"{MAX_UTTERANCE_CHARS:,} of an utterance")
+        elif s.speaker is not None and len(s.speaker) > MAX_LABEL_CHARS:
+            problems.add(s.where, f"the speaker label has {len(s.speaker):,} characters, over "
+                         f"{MAX_LABEL_CHARS}")
+        else:
+            out.append(s)
+    if len(out) > MAX_UTTERANCES:
+        problems.add(out[MAX_UTTERANCES].where, f"more than {MAX_UTTERANCES:,} utterances: "
+                     "split the session")
+        out = out[:MAX_UTTERANCES]
+    return out
 
 
 def combine_turns_and_words(turns: list[Segment], words: list[Segment],

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mhri_replay.errors import InputError
+from mhri_replay.limits import MAX_FPS, MAX_IMAGE_SIDE, MAX_SESSION_S, finite_in
 
 Frame = tuple[int, bytes]  # (t_ns, jpeg)
 
@@ -34,12 +35,13 @@ class VideoSettings:
         if (self.width is None) != (self.height is None):
             raise InputError("give both width and height, or neither", "--size",
                              "e.g. --size 640x480")
-        if self.width is not None and not (16 <= self.width <= 8192 and 16 <= self.height <= 8192):
+        if self.width is not None and not (16 <= self.width <= MAX_IMAGE_SIDE
+                                           and 16 <= self.height <= MAX_IMAGE_SIDE):
             raise InputError(f"size {self.width}x{self.height} is out of range", "--size",
-                             "each side between 16 and 8192 pixels")
-        if self.fps is not None and not 0 < self.fps <= 240:
+                             f"each side between 16 and {MAX_IMAGE_SIDE} pixels")
+        if self.fps is not None and not finite_in(self.fps, 1e-3, MAX_FPS):
             raise InputError(f"frame rate {self.fps} is out of range", "--fps",
-                             "give a rate in (0, 240]")
+                             f"give a rate in (0, {MAX_FPS:.0f}]")
         if not 10 <= self.quality <= 100:
             raise InputError(f"JPEG quality {self.quality} is out of range", "--quality",
                              "give a value between 10 and 100")
@@ -102,6 +104,12 @@ def probe(path: Path) -> VideoInfo:
     if not 0 < fps <= 1000:
         raise InputError(f"the video states no usable frame rate ({fps})", str(path),
                          "re-mux it with a frame rate (e.g. ffmpeg -r 30)")
+    if w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE:
+        raise InputError(f"frames of {w}x{h} are over the {MAX_IMAGE_SIDE} pixel limit a side",
+                         str(path), "give --size to re-encode smaller")
+    if n / fps > MAX_SESSION_S:
+        raise InputError(f"the video claims {n / fps:.0f} s, longer than a session may last "
+                         f"({MAX_SESSION_S} s)", str(path), "split the recording")
     return VideoInfo(path, w, h, fps, n)
 
 

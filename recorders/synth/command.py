@@ -11,7 +11,6 @@ Examples:
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ import click
 
 from mhri_replay.constants import SCENARIO_CASUAL, SCENARIO_TASK
 from mhri_replay.errors import InputError
+from mhri_replay.outputs import atomic_path, check_folder
 
 from .config import SimConfig, parse_overrides
 from .stats import SessionSummary, corpus_stats, format_stats
@@ -47,14 +47,13 @@ def plan_jobs(cfg: SimConfig, n_sessions: int, samples: bool) -> list[Job]:
 
 
 def run_job(cfg: SimConfig, job: Job, out: Path) -> tuple[SessionSummary, int]:
-    """Simulate and write one session (via a .part file, renamed when complete)."""
+    """Simulate and write one session (through ``mhri_replay.outputs``: a temporary file
+    renamed when complete, removed on any failure)."""
     from .simulate import simulate_session, write_session
 
     sim = simulate_session(cfg, job.index, job.scenario, job.min_turns)
-    path = out / f"{job.name}.mcap"
-    part = path.with_suffix(".mcap.part")
-    counts = write_session(sim, cfg, part)
-    os.replace(part, path)
+    with atomic_path(out / f"{job.name}.mcap", where="--out") as part:
+        counts = write_session(sim, cfg, part)
     return (SessionSummary(sim.duration_s, job.scenario, sim.utterances, sim.annotations),
             sum(counts.values()))
 
@@ -64,7 +63,7 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
     """Write the corpus; returns the session summaries and the frames written."""
     from tqdm import tqdm
 
-    out.mkdir(parents=True, exist_ok=True)
+    check_folder(out, "--out")
     plan = plan_jobs(cfg, n_sessions, samples)
     bar = tqdm(total=len(plan), unit="session", disable=not progress)
     results: list[tuple[SessionSummary, int]] = []
@@ -88,7 +87,7 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
               show_default=True, help="Sessions to write (the paper has 60).")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Same seed, same bytes.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+@click.option("--out", type=click.Path(path_type=Path), required=True,
               help="Folder for the .mcap files (session_000.mcap, ...).")
 @click.option("--humans", default=None, metavar="N|LO-HI",
               help="Humans a session (default 2), or a range such as 1-4: each session "
