@@ -150,9 +150,11 @@ def main(argv: list[str] | None = None) -> int:
         click.echo("aborted", err=True)
         return 130
     except Stopped as e:
+        clear_progress_bars()
         click.echo(f"stopped by {e}", err=True)
         return 128 + e.signum
     except KeyboardInterrupt:
+        clear_progress_bars()
         click.echo("interrupted", err=True)
         return 130
     return rv if isinstance(rv, int) else 0
