@@ -97,7 +97,7 @@ def save_worst(lm, worst: pa.Table, out: Path) -> Path:
 @click.argument("corpus", nargs=-1, required=True)
 @click.option("--model", "model_path", type=click.Path(dir_okay=False),
               help="Model file (.pt); the shipped default model when left out.")
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--out", type=click.Path(path_type=Path),
               help="Write every failure, ranked, to this .parquet file.")
 @click.option("--top", type=int, default=20, show_default=True,
               help="Failures listed, and recorded with --save.")

@@ -219,7 +219,7 @@ def face_settings(faces_rate: float, faces_side: int, faces_gap: float,
 
 @click.command("faces", help=__doc__)
 @click.argument("log_path", metavar="LOG", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path), required=True,
+@click.option("--out", "-o", type=click.Path(path_type=Path), required=True,
               help="The new log (never the input).")
 @click.option("--camera", "cameras", multiple=True, type=click.Choice(list(CAMERA_TOPICS)),
               help="Cameras to track [default: those with recorded video].")
