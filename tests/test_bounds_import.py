@@ -184,8 +184,8 @@ def test_any_csv_transcript_imports_or_is_one_report(tmp_path_factory, cues):
 
 
 def test_a_table_iii_with_an_empty_gaze_column_evaluates_to_one_line(tmp_path, capsys):
-    """A missing field never produces a traceback: the import keeps the rows, replay shows
-    them, eval says there is nothing it can score."""
+    """A missing field never produces a traceback: the import keeps the rows and eval
+    scores them in the column of rows without a gaze category."""
     (tmp_path / "t.csv").write_text("start,end,speaker,text\n0,1,A,hello robot\n"
                                     "1.5,2.5,robot,hi\n3,4,B,where is it\n")
     (tmp_path / "a.csv").write_text("index,content,speaker,listeners,gaze,respond\n"
@@ -196,6 +196,6 @@ def test_a_table_iii_with_an_empty_gaze_column_evaluates_to_one_line(tmp_path, c
                          str(tmp_path / "a.csv"), "--start", "0", "-o", str(out))
     assert rc == 0, err
     rc = main(["eval", str(out)])
-    err = capsys.readouterr().err
-    assert rc == 2 and "nothing to score" in err and "Traceback" not in err
-    assert err.rsplit("\r", 1)[-1].count("\n") == 1
+    captured = capsys.readouterr()
+    assert rc == 0 and "Traceback" not in captured.err, captured.err
+    assert "n = 2 scored utterances" in captured.out
