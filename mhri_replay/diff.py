@@ -196,7 +196,8 @@ def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | 
     if not logs:
         logs = (SAMPLE_LOGS,)
     if save is not None:
-        check_output(save, [*find_logs(logs), *models], "--save")  # before minutes of work
+        # before minutes of work; None is the bundled model
+        check_output(save, [*find_logs(logs), *(m for m in models if m is not None)], "--save")
     loaded: list = [load_checkpoint(m) for m in models]
     if llm_config is not None:
         loaded.append(LlmMethod(llm_config))
