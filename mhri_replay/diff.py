@@ -134,7 +134,8 @@ def diff_models(models: Sequence[LoadedModel | LlmMethod], logs: Sequence[str | 
             rec = new_recording(f"diff:{ra.recording_id}:{rb.model}")
             save_recording(rec, part, lambda: record_diff(rec, (ra, rb), names, diffs))
 
-        write_rrd_parts(recordings, out, write, [*logs, *(m.path for m in models if m.path)])
+        write_rrd_parts(recordings, out, write, [*logs, *(m.path for m in models
+                                                          if getattr(m, "path", None))])
     return DiffResult(names, rows, tables, test)
 
 
