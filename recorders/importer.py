@@ -96,7 +96,10 @@ class BlankVideo:
         except ValueError:
             raise InputError(f"'{spec}' is not WxH@fps", "--blank-video",
                              "e.g. --blank-video 320x240@10") from None
-        VideoSettings(out.width, out.height, out.fps)  # same range checks
+        try:
+            VideoSettings(out.width, out.height, out.fps)  # same range checks
+        except InputError as err:  # said of --size and --fps: name the option given
+            raise InputError(err.what, "--blank-video", err.hint) from None
         return out
 
 

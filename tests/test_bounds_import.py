@@ -114,6 +114,7 @@ def test_an_option_out_of_range_is_one_line(tmp_path, capsys, option):
     rc, err = run_import(tmp_path, capsys, "-t", str(tmp_path / "t.csv"), *option,
                          "-o", str(tmp_path / "out.mcap"))
     assert rc == 2 and err.count("\n") == 1 and err.startswith("error: "), err
+    assert option[0] in err, err  # the option at fault is named, not another one
     assert_nothing_left(tmp_path)
 
 
