@@ -187,6 +187,12 @@ def _size(text: str) -> tuple[int, int]:
               help="Chance a training session is seen without the transcript's speaker.")
 @click.option("--blank-video", type=float, default=TrainConfig.blank_video, show_default=True,
               help="Chance a training session is seen as if its video were a placeholder.")
+@click.option("--audio-cues", is_flag=True,
+              help="The model also reads the microphone's voice activity in each utterance "
+                   "(speech fraction, speech at its end, whether there is a microphone).")
+@click.option("--drop-mic", type=float, default=TrainConfig.drop_mic, show_default=True,
+              help="With --audio-cues: chance a training session is seen without its "
+                   "microphone.")
 @click.option("--frames", "k", type=int, default=FrameConfig.frames_per_camera, show_default=True,
               help="Frames a camera an utterance.")
 @click.option("--size", default=f"{FrameConfig.width}x{FrameConfig.height}", show_default=True,
@@ -208,7 +214,7 @@ def _size(text: str) -> tuple[int, int]:
               help="With --folds: folds trained in parallel processes (each with --threads).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
-                  hide_speaker, blank_video, jobs,
+                  hide_speaker, blank_video, audio_cues, drop_mic, jobs,
                   k, size, head_crop, text_encoder, video_encoder, no_multitask, no_kl_speaker,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
@@ -222,7 +228,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     w, h = _size(size)
     frames = FrameConfig(k, w, h, head_crop)
     tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads,
-                     hide_speaker=hide_speaker, blank_video=blank_video)
+                     hide_speaker=hide_speaker, blank_video=blank_video, drop_mic=drop_mic)
     lc = LossConfig(multitask=not no_multitask, kl_speaker=not no_kl_speaker,
                     kl_response=not no_kl_response)
     if not 0.0 <= dropout < 1.0:
@@ -231,7 +237,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     text = make_text_encoder(text_encoder)
     video = make_video_encoder(video_encoder, frames.frames_per_camera)
     train_and_save(list(corpus), out, folds, names, frames, text, video, tc, lc, json_path,
-                   predictions, progress, {"dropout": dropout}, jobs)
+                   predictions, progress, {"dropout": dropout, "audio_cues": audio_cues}, jobs)
     return 0
 
 

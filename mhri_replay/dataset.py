@@ -22,10 +22,12 @@ from .cache import cache_path, file_sha256, save_npz
 from .errors import ModelError
 from .inputs import CAMERAS, N_CUES, N_TIMING, FrameConfig, SessionInputs
 from .log_reader import SessionLog
+from .vad import N_AUDIO, speech_activity
 from .vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
 
 IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)
-INPUTS_VERSION = 2  # of the cached arrays: 2 added the transcript's speaker and text cues
+INPUTS_VERSION = 3  # of the cached arrays: 2 added the transcript's speaker and text cues,
+# 3 the audio cues
 
 
 @dataclass
@@ -51,6 +53,7 @@ class SessionData:
     known_speaker: np.ndarray  # (T,) int64 the transcript's speaker slot (an input), -1 unknown
     cues: np.ndarray  # (T, N_CUES) float32 text cues (inputs.text_cues)
     named: np.ndarray  # (T, MAX_HUMANS) float32 the turn names human slot h
+    audio: np.ndarray  # (T, N_AUDIO) float32 audio cues (vad.AUDIO_CUES; zeros: no microphone)
     video_absent: bool  # the log's video is a placeholder
     extra: dict[str, list] = field(default_factory=dict)  # gaze labels for evaluation
 
@@ -77,7 +80,7 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
                                    meta["utterance_ids"], meta["texts"], z["frames"], z["heads"],
                                    z["timing"], z["is_robot"], z["speaker"], z["listeners"],
                                    z["labelled"], z["response"], z["addresses_robot"],
-                                   z["known_speaker"], z["cues"], z["named"],
+                                   z["known_speaker"], z["cues"], z["named"], z["audio"],
                                    bool(meta["video_absent"]), meta["extra"])
         except (OSError, ValueError, KeyError):
             pass  # a damaged cache entry is rebuilt below
@@ -91,12 +94,12 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
                  is_robot=data.is_robot, speaker=data.speaker, listeners=data.listeners,
                  labelled=data.labelled, response=data.response,
                  addresses_robot=data.addresses_robot, known_speaker=data.known_speaker,
-                 cues=data.cues, named=data.named)
+                 cues=data.cues, named=data.named, audio=data.audio)
     return data
 
 
 def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
-    make_inputs = SessionInputs(log.info, cfg, log.where)
+    make_inputs = SessionInputs(log.info, cfg, log.where, speech_activity(log))
     ids = make_inputs.ids
     slot = {pid: i for i, pid in enumerate(ids)}
     utts, _ = log.labels()
@@ -115,6 +118,7 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     known_speaker = np.zeros(t_len, np.int64)
     cues = np.zeros((t_len, N_CUES), np.float32)
     named = np.zeros((t_len, MAX_HUMANS), np.float32)
+    audio = np.zeros((t_len, N_AUDIO), np.float32)
     texts = [""] * t_len
     extra: dict[str, list] = {"gaze_target": [], "gaze_category": []}
     for w in log.windows(CAMERAS):
@@ -122,6 +126,7 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
         x = make_inputs(w)
         frames[i], heads[i], timing[i], is_robot[i] = x.frames, x.heads, x.timing, x.is_robot
         known_speaker[i], cues[i], named[i], texts[i] = x.speaker, x.cues, x.named, x.text
+        audio[i] = x.audio
         extra["gaze_target"].append(a.gaze_target if a else "")
         extra["gaze_category"].append(a.gaze_category if a else None)
         if a is None:
@@ -136,7 +141,7 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     return SessionData(log.info.session_id or log.path.stem, str(log.path), fp, ids,
                        [u.id for u in utts], texts, frames, heads, timing, is_robot, speaker,
                        listeners, labelled, response, addresses_robot, known_speaker, cues, named,
-                       make_inputs.video_absent, extra)
+                       audio, make_inputs.video_absent, extra)
 
 
 def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""One utterance of a log -> the model's inputs: frames, head crops, timing, who spoke.
+"""One utterance of a log -> the model's inputs: frames, head crops, timing, who spoke,
+what the microphone heard.
 
 ``SessionInputs`` is the one path from an utterance window to model inputs; the
 training cache (``dataset.load_session``) and streaming (``predict.StreamingPredictor``)
@@ -23,6 +24,7 @@ from .errors import ConfigError, LogError, ModelError
 from .face_format import FaceBox
 from .log_format import SessionInfo
 from .log_reader import Frame, UtteranceWindow
+from .vad import SpeechActivity, no_microphone
 from .vocabulary import MAX_HUMANS, ROBOT_SLOT
 
 CAMERAS = (CAMERA_SCENE, CAMERA_EYE)  # the model's camera order
@@ -244,12 +246,15 @@ class UtteranceInputs:
     text: str  # the model's text (``text_cues``)
     cues: np.ndarray  # (N_CUES,) float32
     named: np.ndarray  # (MAX_HUMANS,) float32
+    audio: np.ndarray  # (N_AUDIO,) float32 audio cues (``vad.AUDIO_CUES``; zeros: no microphone)
 
 
 class SessionInputs:
-    """Call it on a session's utterance windows in order: each gives its UtteranceInputs."""
+    """Call it on a session's utterance windows in order: each gives its UtteranceInputs.
+    ``speech`` is the log's voice activity (``vad.speech_activity``; None: no microphone)."""
 
-    def __init__(self, info: SessionInfo, cfg: FrameConfig, where: str = ""):
+    def __init__(self, info: SessionInfo, cfg: FrameConfig, where: str = "",
+                 speech: SpeechActivity | None = None):
         self.cfg = cfg
         self.where = where or info.session_id
         self.ids = slot_ids(info)
@@ -258,6 +263,7 @@ class SessionInputs:
         self.slot = {pid: i for i, pid in enumerate(self.ids)}
         self.robot_names, self.human_names = robot_names(info), human_names(info)
         self.video_absent = placeholder_video(info)
+        self.speech = speech
         self.origin_ns: int | None = None  # start of the session's first utterance
         self.prev_end_s: float | None = None  # latest end of the utterances so far
 
@@ -274,7 +280,8 @@ class SessionInputs:
         timing = timing_features(start_s, end_s, self.prev_end_s)
         self.prev_end_s = end_s if self.prev_end_s is None else max(self.prev_end_s, end_s)
         words = text_cues(u.text, self.robot_names, self.human_names)
+        audio = self.speech.cues(u.start_ns, u.end_ns) if self.speech else no_microphone()
         return UtteranceInputs(np.stack([d[0] for d in decoded]), np.stack([d[1] for d in decoded]),
                                timing, u.speaker == self.ids[ROBOT_SLOT],
                                self.slot.get(u.speaker or "", UNKNOWN_SPEAKER), words.text,
-                               words.cues, words.named)
+                               words.cues, words.named, audio)

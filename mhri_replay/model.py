@@ -2,6 +2,8 @@
 
     utterance n: frames of both cameras, each human's head crops, text, timing, the
       transcript's speaker when it has one, text cues (a '?', the robot named, ...)
+      and, in a model trained with audio cues, what the microphone heard (the speech
+      fraction of the window, speech in its last 0.5 s, whether there is a microphone)
       -> slot tokens: one a human from its head crops of both cameras, whether the
          transcript says h spoke and whether the turn names h               (B, T, P, D)
       -> Fusion: text queries cross-attend over the frame and slot tokens (B, T, D)
@@ -39,6 +41,7 @@ from .errors import ConfigError, ModelError
 from .features import SmallCNN, cnn_grid
 from .inputs import N_CUES, N_TIMING, FrameConfig
 from .limits import MAX_POSITIONS
+from .vad import N_AUDIO
 from .vocabulary import MAX_HUMANS, N_SLOTS, response_classes
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
@@ -72,6 +75,13 @@ class ModelConfig:
     response_state: int = 4  # M_r sees this narrow projection of the state beside P(speaker)
     # and P(listeners): with about a thousand labelled utterances a full-width state lets it
     # memorise sessions instead of leaning on the scene recognition
+    audio_cues: bool = False  # the N_AUDIO audio cues join the text cues (off: the models
+    # trained before they existed load and decide as they did)
+
+    @property
+    def n_cues(self) -> int:
+        """Length of the cue vector: the text cues, then the audio cues when used."""
+        return N_CUES + N_AUDIO * self.audio_cues
 
     def __post_init__(self) -> None:
         def bad(what: str, hint: str) -> ConfigError:
@@ -102,12 +112,22 @@ class ModelConfig:
 class UtteranceContext:
     """What a log says of its utterances beyond video, text and timing: the transcript's
     speaker slot (B, T) int64, -1 unknown; text cues (B, T, N_CUES) and the named human
-    slots (B, T, P) float 0/1; whether the video is a placeholder (B,) bool."""
+    slots (B, T, P) float 0/1; whether the video is a placeholder (B,) bool; the audio
+    cues (B, T, N_AUDIO) float (``vad.AUDIO_CUES``; None or zeros: no microphone)."""
 
     speaker: torch.Tensor
     cues: torch.Tensor
     named: torch.Tensor
     video_absent: torch.Tensor
+    audio: torch.Tensor | None = None
+
+    def model_cues(self, cfg: ModelConfig) -> torch.Tensor:
+        """(B, T, cfg.n_cues): the text cues, then the audio cues if the model reads them."""
+        if not cfg.audio_cues:
+            return self.cues
+        audio = self.audio if self.audio is not None else self.cues.new_zeros(
+            *self.cues.shape[:-1], N_AUDIO)
+        return torch.cat([self.cues, audio], -1)
 
     @classmethod
     def unknown(cls, b: int, t: int, device: torch.device | None = None) -> UtteranceContext:
@@ -165,7 +185,7 @@ class Fusion(nn.Module):
         self.timing_proj = nn.Linear(N_TIMING, d)
         self.robot_turn = nn.Embedding(2, d)  # the robot knows its own turns
         self.speaker_emb = nn.Embedding(N_SLOTS + 1, d)  # 0: unknown, 1 + slot: the transcript's
-        self.cue_proj = nn.Linear(N_CUES, d)
+        self.cue_proj = nn.Linear(cfg.n_cues, d)
         self.video_absent_emb = nn.Embedding(2, d)
         self.slot_spoke = nn.Parameter(torch.randn(d) * 0.02)  # the transcript says h spoke
         self.slot_named = nn.Parameter(torch.randn(d) * 0.02)  # the turn names h
@@ -180,7 +200,7 @@ class Fusion(nn.Module):
         c = context if context is not None else UtteranceContext.unknown(b, t, timing.device)
         seen = (~c.video_absent).float()[:, None, None]  # (B, 1, 1) 0: the video is a placeholder
         x = (self.timing_proj(timing) + self.robot_turn(is_robot.long())
-             + self.speaker_emb(c.speaker + 1) + self.cue_proj(c.cues)
+             + self.speaker_emb(c.speaker + 1) + self.cue_proj(c.model_cues(self.cfg))
              + self.video_absent_emb(c.video_absent.long())[:, None])  # (B, T, D)
         humans = torch.arange(1, MAX_HUMANS + 1, device=timing.device)
         spoke = (c.speaker[..., None] == humans).float()  # (B, T, P)
@@ -282,7 +302,7 @@ class WhomToRespond(nn.Module):
         # go straight in: through the narrow state a few hundred turns do not teach them
         rs = cfg.response_state
         self.response_state = nn.Linear(d, rs)
-        self.response_mlp = nn.Sequential(nn.Linear(rs + 2 * N_SLOTS + N_CUES, d), nn.GELU())
+        self.response_mlp = nn.Sequential(nn.Linear(rs + 2 * N_SLOTS + cfg.n_cues, d), nn.GELU())
         self.response_drop = nn.Dropout(cfg.dropout)
         self.respond_head = nn.Linear(d, 2)  # r0 ("none") | r1 (some set)
         self.address_mlp = nn.Sequential(nn.Linear(d + rs + N_ADDRESS_CUES, d), nn.GELU(),
@@ -320,7 +340,8 @@ class WhomToRespond(nn.Module):
         p_listeners = torch.sigmoid(listener_logits)  # (B, T, S), 0 for absent slots
         state = self.response_state(self.response_drop(h))  # (B, T, rs)
         c = context if context is not None else UtteranceContext.unknown(b, t, h.device)
-        r = self.response_mlp(torch.cat([state, p_speaker, p_listeners, c.cues], -1))  # (B, T, D)
+        r = self.response_mlp(torch.cat([state, p_speaker, p_listeners, c.model_cues(self.cfg)], -1)
+                              )  # (B, T, D)
         r0, r1 = self.respond_head(self.response_drop(r)).unbind(-1)  # (B, T) each
         humans = torch.arange(1, MAX_HUMANS + 1, device=h.device)
         cue = torch.stack([p_speaker[..., 1:], p_listeners[..., :1].expand(-1, -1, MAX_HUMANS),

@@ -30,6 +30,7 @@ from .log_format import SessionInfo
 from .log_reader import SessionLog, UtteranceWindow
 from .model import UtteranceContext
 from .streaming import StreamingStep
+from .vad import SpeechActivity, speech_activity
 from .vocabulary import N_SLOTS
 
 # One decision is a few small ops: a second thread only adds synchronisation, which on
@@ -80,8 +81,8 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
                    ) -> dict[str, torch.Tensor]:
     """A cached session's model inputs (T utterances): video (T, 2, K, H, W) uint8 frames
     or (T, Nv, Dv) frozen features, heads (T, 2, P, K, c, c), text (T, Dt), timing
-    (T, 4), is_robot (T,), known_speaker (T,), cues (T, N_CUES), named (T, P) and
-    video_absent (a 0-d bool)."""
+    (T, 4), is_robot (T,), known_speaker (T,), cues (T, N_CUES), named (T, P), audio
+    (T, N_AUDIO) and video_absent (a 0-d bool)."""
     if video is None:
         frames = torch.from_numpy(data.frames)
     else:
@@ -91,26 +92,28 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
             "timing": torch.from_numpy(data.timing), "is_robot": torch.from_numpy(data.is_robot),
             "known_speaker": torch.from_numpy(data.known_speaker),
             "cues": torch.from_numpy(data.cues), "named": torch.from_numpy(data.named),
-            "video_absent": torch.tensor(data.video_absent)}
+            "audio": torch.from_numpy(data.audio), "video_absent": torch.tensor(data.video_absent)}
 
 
 def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
     """The UtteranceContext of batched inputs: known_speaker (B, T), cues (B, T, N_CUES),
-    named (B, T, P), video_absent (B,)."""
+    named (B, T, P), video_absent (B,), audio (B, T, N_AUDIO)."""
     return UtteranceContext(x["known_speaker"].long(), x["cues"].float(), x["named"].float(),
-                            x["video_absent"].bool())
+                            x["video_absent"].bool(), x["audio"].float())
 
 
 class StreamingPredictor:
     """One per session; feed it the session's utterance windows in order.
-    ``hide_speaker`` leaves the transcript's speaker out (the speaker-unknown condition)."""
+    ``hide_speaker`` leaves the transcript's speaker out (the speaker-unknown condition);
+    ``speech`` is the log's voice activity (``vad.speech_activity``), which a model with
+    audio cues reads (None: no microphone)."""
 
     def __init__(self, lm: LoadedModel, info: SessionInfo, where: str = "",
-                 hide_speaker: bool = False):
+                 hide_speaker: bool = False, speech: SpeechActivity | None = None):
         lm.check_fits(info, where or info.session_id)
         self.lm = lm
         self.hide_speaker = hide_speaker
-        self.make_inputs = SessionInputs(info, lm.frames, where)
+        self.make_inputs = SessionInputs(info, lm.frames, where, speech)
         self.ids = self.make_inputs.ids
         self.n = len(self.ids)
         # Classes naming slots the session does not fill are impossible (class_mask); they
@@ -133,7 +136,7 @@ class StreamingPredictor:
                 "text": torch.from_numpy(self.lm.text.encode([x.text])[0]),
                 "timing": torch.from_numpy(x.timing), "is_robot": torch.tensor(x.is_robot),
                 "known_speaker": torch.tensor(x.speaker), "cues": torch.from_numpy(x.cues),
-                "named": torch.from_numpy(x.named),
+                "named": torch.from_numpy(x.named), "audio": torch.from_numpy(x.audio),
                 "video_absent": torch.tensor(self.make_inputs.video_absent)}
 
     def step(self, window: UtteranceWindow) -> Prediction:
@@ -152,8 +155,11 @@ class StreamingPredictor:
         t0 = time.perf_counter()
         with torch.inference_mode():
             speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
+            cues = x["cues"].float()
+            if self.lm.config.audio_cues:
+                cues = torch.cat([cues, x["audio"].float()])  # (N_CUES + N_AUDIO,)
             out = self.stepper(x["video"], x["text"].float(), x["timing"].float(),
-                               bool(x["is_robot"]), x["heads"], speaker, x["cues"].float(),
+                               bool(x["is_robot"]), x["heads"], speaker, cues,
                                x["named"].float())
             p_spk = out["speaker_logits"].softmax(-1).numpy()  # (S,)
             p_lis = torch.sigmoid(out["listener_logits"]).numpy()  # (S,)
@@ -178,7 +184,10 @@ def predict_log(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False,
                 ) -> Iterator[Prediction]:
     """Stream a log's utterance windows through a fresh StreamingPredictor (timed with
     feature extraction)."""
-    predictor = StreamingPredictor(lm, log.info, log.where, hide_speaker)
+    # Voice activity only for a model that reads it: the others decide as they did before
+    # it existed, and need no readable microphone.
+    speech = speech_activity(log) if lm.config.audio_cues else None
+    predictor = StreamingPredictor(lm, log.info, log.where, hide_speaker, speech)
     n, limit = len(log.utterances), lm.config.n_positions
     if n > limit:  # refused before any work, not at utterance limit + 1
         raise ModelError(f"the log has {n} utterances; model '{lm.name}' holds at most {limit} "

@@ -51,11 +51,13 @@ class TrainConfig:
     # that one model serves transcripts that name the speaker and those that do not
     blank_video: float = 0.25  # chance a session is seen as if its video were a placeholder
     # (a transcript imported with --blank-video): the model must not need the video
+    drop_mic: float = 0.25  # chance a session with a microphone is seen without it, so that
+    # a model with audio cues also knows logs that have none
 
     def __post_init__(self) -> None:
-        if not (0.0 <= self.hide_speaker <= 1.0 and 0.0 <= self.blank_video <= 1.0):
-            raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}",
-                              "train", "both are chances: use 0..1")
+        if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic)):
+            raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}, "
+                              f"drop_mic={self.drop_mic}", "train", "all are chances: use 0..1")
         if not (finite_in(self.lr, 1e-12, 10.0) and 1 <= self.epochs <= 100_000
                 and 1 <= self.batch_size <= 100_000 and 1 <= self.threads <= 256):
             raise ConfigError(f"lr={self.lr}, epochs={self.epochs}, batch_size={self.batch_size}, "
@@ -116,12 +118,17 @@ def run_model(model: WhomToRespond, batch: dict[str, torch.Tensor]) -> dict[str,
 
 def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Generator,
             ) -> dict[str, torch.Tensor]:
-    """Hide the transcript's speaker and blank the video of random sessions of a batch."""
+    """Hide the transcript's speaker, blank the video and drop the microphone of random
+    sessions of a batch."""
     b = len(batch["timing"])
     hide = torch.from_numpy(rng.random(b) < tc.hide_speaker)  # (B,)
     blank = torch.from_numpy(rng.random(b) < tc.blank_video)  # (B,)
-    return {**batch, "known_speaker": batch["known_speaker"].masked_fill(hide[:, None], -1),
-            "video_absent": batch["video_absent"] | blank}
+    out = {**batch, "known_speaker": batch["known_speaker"].masked_fill(hide[:, None], -1),
+           "video_absent": batch["video_absent"] | blank}
+    if batch["audio"].any():  # drawn only then: a corpus without audio trains as before
+        mute = torch.from_numpy(rng.random(b) < tc.drop_mic)  # (B,)
+        out["audio"] = batch["audio"].masked_fill(mute[:, None, None], 0.0)
+    return out
 
 
 def model_config(frames: FrameConfig, text: TextEncoder, video: HFFrozenVideo | None,

@@ -5,6 +5,11 @@ downloaded) scores every 32 ms window of 16 kHz audio and joins the windows abov
 threshold into speech segments. The defaults are Silero's own, except that a stretch
 of speech longer than ``max_speech_s`` is cut at its longest pause, so that one
 segment rarely holds several people's turns.
+
+``speech_activity`` gives a log's speech segments on the log's clock: the replay
+draws them as a timeline, and a model trained with audio cues reads, for each
+utterance's window, the share of it that is speech and whether its last 0.5 s is,
+beside a flag that says whether the log has a microphone at all.
 """
 
 from __future__ import annotations
@@ -15,8 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .audio import SPEECH_RATE
+from .audio import SPEECH_RATE, read_audio
+from .constants import TOPIC_AUDIO
 from .errors import InputError
+from .log_reader import SessionLog
 
 HINT = "pip install silero-vad (it comes with mhri-replay: pip install -e .)"
 
@@ -77,3 +84,54 @@ class Vad:
             speech_pad_ms=round(c.speech_pad_s * 1000))
         # In samples: exact, where return_seconds would round to 0.1 s.
         return [(s["start"] / SPEECH_RATE, s["end"] / SPEECH_RATE) for s in spans]
+
+
+# -- a log's speech, as the model and the replay see it --------------------------------------
+
+AUDIO_CUES = ("has a microphone", "speech fraction", "speech in the last 0.5 s")
+N_AUDIO = len(AUDIO_CUES)
+END_S = 0.5  # the end of an utterance: did its speaker still speak, or was the floor free?
+
+
+@dataclass(frozen=True)
+class SpeechActivity:
+    """Where a log's microphone holds speech, on the log's clock."""
+
+    segments_ns: np.ndarray  # (N, 2) int64 log times of the speech segments, in order
+    start_ns: int  # the span the microphone covers
+    end_ns: int
+
+    def fraction(self, t0_ns: int, t1_ns: int) -> float:
+        """Share of [t0, t1] that is speech; for an empty span, whether t0 is in speech."""
+        if t1_ns <= t0_ns:
+            s = self.segments_ns
+            return float(bool(((s[:, 0] <= t0_ns) & (t0_ns < s[:, 1])).any()))
+        lo = np.maximum(self.segments_ns[:, 0], t0_ns)
+        hi = np.minimum(self.segments_ns[:, 1], t1_ns)
+        return float(np.clip(hi - lo, 0, None).sum() / (t1_ns - t0_ns))
+
+    def cues(self, t0_ns: int, t1_ns: int) -> np.ndarray:
+        """(N_AUDIO,) float32 in AUDIO_CUES order for an utterance's window [t0, t1]; all 0
+        (no microphone) where the recording does not reach the window."""
+        if t1_ns < self.start_ns or t0_ns > self.end_ns:
+            return np.zeros(N_AUDIO, np.float32)
+        last = max(t0_ns, t1_ns - round(END_S * 1e9))
+        return np.array([1.0, self.fraction(t0_ns, t1_ns), self.fraction(last, t1_ns)],
+                        np.float32)
+
+
+def no_microphone() -> np.ndarray:
+    """The audio cues of an utterance without a microphone: the model is told so."""
+    return np.zeros(N_AUDIO, np.float32)
+
+
+def speech_activity(log: SessionLog, vad: Vad | None = None) -> SpeechActivity | None:
+    """The speech on the log's microphone (None: the log has none); LogError when the
+    audio cannot be read."""
+    if TOPIC_AUDIO not in log.topics or log.topics[TOPIC_AUDIO].count == 0:
+        return None
+    audio = read_audio(log)
+    spans = (vad or Vad()).segments(audio.samples)
+    segments = np.array([(audio.time_ns(a), audio.time_ns(b)) for a, b in spans],
+                        np.int64).reshape(-1, 2)
+    return SpeechActivity(segments, audio.start_ns, audio.time_ns(audio.duration_s))

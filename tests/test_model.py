@@ -19,6 +19,7 @@ from mhri_replay.model import ModelConfig, UtteranceContext, WhomToRespond  # no
 from mhri_replay.predict import masks  # noqa: E402
 from mhri_replay.priors import START, context, fit_priors  # noqa: E402
 from mhri_replay.streaming import StreamingStep  # noqa: E402
+from mhri_replay.vad import N_AUDIO  # noqa: E402
 from mhri_replay.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
 
 K, H, W, TEXT = 2, 24, 32, 16
@@ -64,8 +65,9 @@ CROP = 8
 
 
 @pytest.mark.parametrize("over", [{}, {"use_video": False}, {"use_text": False},
-                                  {"video": "features", "video_dim": 12, "video_tokens": 4}],
-                         ids=["full", "text_only", "video_only", "frozen_features"])
+                                  {"video": "features", "video_dim": 12, "video_tokens": 4},
+                                  {"audio_cues": True}],
+                         ids=["full", "text_only", "video_only", "frozen_features", "audio_cues"])
 @pytest.mark.parametrize("humans", [1, 2])
 @pytest.mark.parametrize("known", ["unknown", "speaker_and_cues", "placeholder_video"])
 def test_folded_streaming_step_equals_full_sequence(over, humans, known):
@@ -89,7 +91,8 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
         full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads, c)
         step = StreamingStep(model, slot_mask, class_mask, bool(c.video_absent[0]))
         steps = [step(video[0, i], text[0, i], timing[0, i], bool(is_robot[0, i]), heads[0, i],
-                      int(c.speaker[0, i]), c.cues[0, i], c.named[0, i]) for i in range(t)]
+                      int(c.speaker[0, i]), c.model_cues(cfg)[0, i], c.named[0, i])
+                 for i in range(t)]
     for k in KEYS:
         torch.testing.assert_close(torch.stack([s[k] for s in steps]), full[k][0],
                                    atol=1e-5, rtol=1e-5)
@@ -168,12 +171,15 @@ def known_context(b: int, t: int, absent: bool) -> UtteranceContext:
     cues = (torch.rand(b, t, N_CUES, generator=g) < 0.5).float()
     named = torch.zeros(b, t, MAX_HUMANS)
     named[:, ::2, 0] = 1.0
-    return UtteranceContext(speaker, cues, named, torch.full((b,), absent))
+    audio = torch.rand(b, t, N_AUDIO, generator=g)
+    audio[..., 0] = 1.0  # a microphone
+    return UtteranceContext(speaker, cues, named, torch.full((b,), absent), audio)
 
 
 @pytest.mark.parametrize("absent", [False, True])
-def test_streaming_equals_full_sequence_with_speaker_and_cues(absent):
-    model = small_model()
+@pytest.mark.parametrize("audio", [False, True], ids=["text_cues", "audio_cues"])
+def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
+    model = small_model(audio_cues=audio)
     x = inputs()
     c = known_context(2, 6, absent)
     with torch.inference_mode():
@@ -181,7 +187,7 @@ def test_streaming_equals_full_sequence_with_speaker_and_cues(absent):
         past, steps = None, []
         for t in range(6):
             ct = UtteranceContext(c.speaker[:, t:t + 1], c.cues[:, t:t + 1], c.named[:, t:t + 1],
-                                  c.video_absent)
+                                  c.video_absent, c.audio[:, t:t + 1])
             out, past = model.step(*(z[:, t:t + 1] for z in x[:4]), x[4], x[5], past, t, None, ct)
             steps.append(out)
         unknown = model(*x)
@@ -189,6 +195,11 @@ def test_streaming_equals_full_sequence_with_speaker_and_cues(absent):
         torch.testing.assert_close(torch.cat([s[k] for s in steps], 1), full[k], atol=1e-5,
                                    rtol=1e-5)
     assert not torch.allclose(full["response_logits"], unknown["response_logits"])
+    if audio:  # the microphone moves the decisions of a model that reads it
+        muted = UtteranceContext(c.speaker, c.cues, c.named, c.video_absent)
+        with torch.inference_mode():
+            deaf = model(*x, None, muted)
+        assert not torch.allclose(full["response_logits"], deaf["response_logits"])
 
 
 def test_placeholder_video_is_left_out():
