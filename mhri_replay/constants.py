@@ -62,6 +62,7 @@ ENTITY_ARROWS_PRED = "cameras/scene/addressing/predicted"
 ENTITY_HEADS = "cameras/scene/participants"
 ENTITY_FACES = "faces"  # cameras/<camera>/faces: one box per tracked face, labelled
 ENTITY_AUDIO = "audio"  # the session's microphone, playable in the viewer
+ENTITY_SPEECH = "speech"  # voice activity on the microphone: 1 in speech, 0 out of it
 ENTITY_TRANSCRIPT = "transcript"
 ENTITY_FAILURES = "failures"  # failures/<utterance id>: one warning each
 ENTITY_CURRENT = "utterance"  # text document: truth against prediction of the current one

@@ -19,6 +19,7 @@ from mhri_replay.constants import (
     ENTITY_FAILURES,
     ENTITY_MODELS,
     ENTITY_SCORES,
+    ENTITY_SPEECH,
     ENTITY_TRANSCRIPT,
     ENTITY_TRUTH,
     ENTITY_TSNE,
@@ -61,6 +62,8 @@ def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
     ))
     if has_audio:
         right.append(rrb.AudioView(origin=ENTITY_AUDIO, name="Microphone"))
+        right.append(rrb.TimeSeriesView(origin=ENTITY_SPEECH, name="Voice activity",
+                                        axis_y=rrb.ScalarAxis(range=(-0.05, 1.05))))
     middle = rrb.Vertical(
         rrb.TextDocumentView(origin=ENTITY_CURRENT, name="Current utterance"),
         rrb.Tabs(*_scores(with_truth=has_truth)),

@@ -25,6 +25,7 @@ from mhri_replay.constants import (
     ENTITY_FAILURES,
     ENTITY_HEADS,
     ENTITY_SCORES,
+    ENTITY_SPEECH,
     ENTITY_TRANSCRIPT,
     ENTITY_TRUTH,
     ENTITY_TSNE,
@@ -35,6 +36,7 @@ from mhri_replay.constants import (
 from mhri_replay.face_format import FaceBox
 from mhri_replay.log_format import Camera, SessionInfo
 from mhri_replay.log_reader import Frame
+from mhri_replay.vad import SpeechActivity
 from mhri_replay.vocabulary import NONE_CLASS
 
 TRUE_COLOR = (46, 204, 113)  # annotated addressing: green
@@ -149,6 +151,29 @@ def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, wav: bytes) -> N
     on the session timeline, so that it stays in step with the cameras."""
     rec.set_time(TIMELINE_SESSION, duration=(t_ns - clock.start_ns) / 1e9)
     rec.log(ENTITY_AUDIO, rr.AssetAudio(contents=wav, media_type="audio/wav"))
+
+
+def log_speech(rec: rr.RecordingStream, clock: Clock, speech: SpeechActivity) -> None:
+    """The microphone's voice activity as a step series on the session timeline: 1 in a
+    speech segment, 0 out of one, from the recording's first sample to its last."""
+    edge = 1_000  # ns: each step rises and falls within a microsecond
+    merged: list[list[int]] = []  # segments that touch (a long turn cut in two) as one
+    for s, e in speech.segments_ns.tolist():
+        if merged and s <= merged[-1][1] + 2 * edge:
+            merged[-1][1] = max(merged[-1][1], e)
+        else:
+            merged.append([s, e])
+    times, values = [speech.start_ns], [0.0]
+    for s, e in merged:
+        times += [max(times[-1], s - edge), s, e, e + edge]
+        values += [0.0, 1.0, 1.0, 0.0]
+    times.append(max(speech.end_ns, times[-1]))
+    values.append(0.0)
+    rec.send_columns(
+        ENTITY_SPEECH,
+        indexes=[rr.TimeColumn(TIMELINE_SESSION,
+                               duration=[(t - clock.start_ns) / 1e9 for t in times])],
+        columns=rr.Scalars.columns(scalars=values))
 
 
 def log_note(rec: rr.RecordingStream, path: str, message: str) -> None:

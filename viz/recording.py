@@ -28,6 +28,7 @@ from mhri_replay.errors import LogError
 from mhri_replay.face_format import FaceBox
 from mhri_replay.log_reader import Frame, SessionLog
 from mhri_replay.replayed import ReplayedUtterance, SessionReplay
+from mhri_replay.vad import speech_activity
 from mhri_replay.vocabulary import GAZE_CATEGORY_NAMES, NONE_CLASS
 
 from . import log_rerun as lr
@@ -125,9 +126,10 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.send_recording_name(f"{log.info.session_id or log.path.stem} ({log.path.name})")
-    audio = None
+    audio, speech = None, None
     try:
-        audio = session_wav(log) if log.topics.get(TOPIC_AUDIO) else None
+        if log.topics.get(TOPIC_AUDIO):
+            audio, speech = session_wav(log), speech_activity(log)
     except LogError as e:
         lr.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
     rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
@@ -198,6 +200,8 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
                              boxes, colors)
     if audio is not None:
         lr.log_audio(rec, clock, *audio)
+    if speech is not None:
+        lr.log_speech(rec, clock, speech)
     for camera, frames, index in _frame_batches(log, starts, spans):
         lr.log_frames(rec, clock, camera, frames, index)
 
