@@ -117,15 +117,15 @@ def run_model(model: WhomToRespond, batch: dict[str, torch.Tensor]) -> dict[str,
 
 
 def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Generator,
-            ) -> dict[str, torch.Tensor]:
-    """Hide the transcript's speaker, blank the video and drop the microphone of random
-    sessions of a batch."""
+            audio: bool = False) -> dict[str, torch.Tensor]:
+    """Hide the transcript's speaker, blank the video and, for a model that reads the
+    audio cues (``audio``), drop the microphone of random sessions of a batch."""
     b = len(batch["timing"])
     hide = torch.from_numpy(rng.random(b) < tc.hide_speaker)  # (B,)
     blank = torch.from_numpy(rng.random(b) < tc.blank_video)  # (B,)
     out = {**batch, "known_speaker": batch["known_speaker"].masked_fill(hide[:, None], -1),
            "video_absent": batch["video_absent"] | blank}
-    if batch["audio"].any():  # drawn only then: a corpus without audio trains as before
+    if audio and batch["audio"].any():  # drawn only then: the other models train as before
         mute = torch.from_numpy(rng.random(b) < tc.drop_mic)  # (B,)
         out["audio"] = batch["audio"].masked_fill(mute[:, None, None], 0.0)
     return out
@@ -161,7 +161,7 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
         n_batches = 0
         for i in range(0, len(order), tc.batch_size):
             batch = augment(collate([items[j] for j in order[i:i + tc.batch_size]]), tc,
-                            rng_augment)
+                            rng_augment, cfg.audio_cues)
             loss, parts = total_loss(run_model(model, batch), batch, lc)
             opt.zero_grad(set_to_none=True)
             loss.backward()

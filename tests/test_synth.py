@@ -220,3 +220,39 @@ def test_synth_command_bad_config_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "hold_rate=2.0" in err and "probability" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else(tmp_path,
+                                                                                 capsys):
+    from conftest import SHARED_REAL
+
+    from mhri_replay.constants import TOPIC_AUDIO
+    from mhri_replay.vad import speech_activity
+
+    args = ["record", "synth", "--sessions", "1", "--seed", "2", "--config", "fps=4"]
+    plain, heard = tmp_path / "plain", tmp_path / "mic"
+    wav = SHARED_REAL / "pyannote_sample.wav"
+    assert main([*args, "--out", str(plain)]) == 0
+    assert main([*args, "--out", str(heard), "--mic", str(wav)]) == 0
+    a, b = SessionLog(plain / "session_000.mcap"), SessionLog(heard / "session_000.mcap")
+    assert TOPIC_AUDIO not in a.topics
+    assert [(m.topic, m.log_time_ns, m.data) for m in b.messages() if m.topic != TOPIC_AUDIO] \
+        == [(m.topic, m.log_time_ns, m.data) for m in a.messages()]
+    assert b.info.extra["microphone"]["source"] == wav.name
+    assert {k: v for k, v in b.info.extra.items() if k != "microphone"} == a.info.extra
+    # Silero hears speech in the utterances and little between them.
+    speech = speech_activity(b)
+    cues = np.stack([speech.cues(u.start_ns, u.end_ns) for u in b.utterances])
+    assert (cues[:, 0] == 1).all() and cues[:, 1].mean() > 0.9
+    talk = sum(u.end_ns - u.start_ns for u in b.utterances)
+    heard_ns = int((speech.segments_ns[:, 1] - speech.segments_ns[:, 0]).sum())
+    assert heard_ns < 1.1 * talk
+    # The same seed, the same bytes; a recording that is not 16 kHz mono speech is one line.
+    again = tmp_path / "again"
+    assert main([*args, "--out", str(again), "--mic", str(wav)]) == 0
+    assert (again / "session_000.mcap").read_bytes() == (heard / "session_000.mcap").read_bytes()
+    capsys.readouterr()
+    assert main([*args, "--out", str(tmp_path / "bad"), "--mic",
+                 str(SHARED_REAL / "faces" / "two_people_head_pose.gif")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "WAV" in err

@@ -7,6 +7,8 @@ Examples:
     mhri-replay record synth --sessions 120 --humans 1-4 --out /tmp/mixed/
     mhri-replay record synth --sessions 60 --config hold_rate=0.3 --config word_error_rate=0.2
     mhri-replay record synth --samples --seed 7 --out sample_logs/
+    mhri-replay record synth --sessions 60 --seed 0 --mic ../shared/data/real/pyannote_sample.wav \
+        --out corpus_mic/
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from mhri_replay.errors import InputError
 from mhri_replay.outputs import atomic_path, check_folder
 
 from .config import SimConfig, parse_overrides
+from .microphone import SpeechPool, speech_pool
 from .stats import SessionSummary, corpus_stats, format_stats
 
 # The sample logs: (file name, scenario, minimum turns). The first is the 3-minute
@@ -46,20 +49,22 @@ def plan_jobs(cfg: SimConfig, n_sessions: int, samples: bool) -> list[Job]:
     return [Job(f"session_{i:03d}", i, s) for i, s in enumerate(corpus_scenarios(cfg, n_sessions))]
 
 
-def run_job(cfg: SimConfig, job: Job, out: Path) -> tuple[SessionSummary, int]:
+def run_job(cfg: SimConfig, job: Job, out: Path, mic: SpeechPool | None = None,
+            ) -> tuple[SessionSummary, int]:
     """Simulate and write one session (through ``mhri_replay.outputs``: a temporary file
     renamed when complete, removed on any failure)."""
     from .simulate import simulate_session, write_session
 
     sim = simulate_session(cfg, job.index, job.scenario, job.min_turns)
     with atomic_path(out / f"{job.name}.mcap", where="--out") as part:
-        counts = write_session(sim, cfg, part)
+        counts = write_session(sim, cfg, part, mic)
     return (SessionSummary(sim.duration_s, job.scenario, sim.utterances, sim.annotations),
             sum(counts.values()))
 
 
 def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False,
-               jobs: int = 1, progress: bool = True) -> tuple[list[SessionSummary], int]:
+               jobs: int = 1, progress: bool = True, mic: SpeechPool | None = None,
+               ) -> tuple[list[SessionSummary], int]:
     """Write the corpus; returns the session summaries and the frames written."""
     from tqdm import tqdm
 
@@ -69,13 +74,14 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
     results: list[tuple[SessionSummary, int]] = []
     if jobs <= 1:
         for job in plan:
-            results.append(run_job(cfg, job, out))
+            results.append(run_job(cfg, job, out, mic))
             bar.update()
     else:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(jobs) as pool:
-            for r in pool.map(run_job, [cfg] * len(plan), plan, [out] * len(plan)):
+            for r in pool.map(run_job, [cfg] * len(plan), plan, [out] * len(plan),
+                              [mic] * len(plan)):
                 results.append(r)
                 bar.update()
     bar.close()
@@ -101,9 +107,13 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
                    "task_02, casual_01); --sessions is ignored.")
 @click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
               help="Sessions written in parallel.")
+@click.option("--mic", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Give the sessions a microphone: the speech of this real 16 kHz mono WAV "
+                   "laid where each person speaks (recorders/synth/microphone.py); without "
+                   "it the files are as before.")
 def synth_command(n_sessions: int, seed: int, out: Path, humans: str | None,
                   casual_share: float | None, overrides: tuple[str, ...], samples: bool,
-                  jobs: int) -> None:
+                  jobs: int, mic: Path | None) -> None:
     pairs = [f"seed={seed}", *overrides]
     if humans is not None:
         lo, sep, hi = humans.strip().partition("-")
@@ -116,8 +126,9 @@ def synth_command(n_sessions: int, seed: int, out: Path, humans: str | None,
     if casual_share is not None:
         pairs.append(f"casual_share={casual_share}")
     cfg = parse_overrides(SimConfig(), pairs)
+    pool = speech_pool(mic) if mic is not None else None
     started = time.perf_counter()
-    summaries, frames = synthesize(cfg, out, n_sessions, samples, jobs)
+    summaries, frames = synthesize(cfg, out, n_sessions, samples, jobs, mic=pool)
     took = time.perf_counter() - started
     size = sum(p.stat().st_size for p in out.glob("*.mcap"))
     click.echo(f"wrote {len(summaries)} sessions to {out}/ ({frames:,} frames, "

@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import datetime as dt
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from mhri_replay.audio import SPEECH_RATE
 from mhri_replay.constants import (
     CAMERA_TOPICS,
     ROBOT_ID,
@@ -34,6 +35,7 @@ from .asr import corrupt, session_wer
 from .config import SimConfig
 from .conversation import Turn, build_script, response_label
 from .gaze import Timelines, dominant_target, plan_timelines
+from .microphone import SpeechPool, blocks, mic_track
 from .phrases import BANKS
 from .render import Person, Renderer, make_cameras
 
@@ -224,17 +226,29 @@ def _session_info(cfg: SimConfig, index: int, scenario: str, people: dict[str, P
                               "word_error_rate": round(wer, 4), "sim_config": asdict(cfg)})
 
 
-def write_session(sim: SimSession, cfg: SimConfig, path: str | os.PathLike) -> dict[str, int]:
-    """Render and write one session; returns the frames written per camera."""
+def write_session(sim: SimSession, cfg: SimConfig, path: str | os.PathLike,
+                  mic: SpeechPool | None = None) -> dict[str, int]:
+    """Render and write one session, with a microphone when ``mic`` gives the voices
+    (``microphone.py``); returns the frames written per camera."""
     renderer = Renderer(cfg, sim.people, sim.timelines, sim.n_frames,
                         session_rngs(cfg.seed, sim.index)[3])
     labels = sorted(sim.utterances, key=lambda u: (u.end_ns, u.start_ns))
     counts = {name: 0 for name in CAMERA_TOPICS}
     j = 0
+    info, audio = sim.info, []
+    if mic is not None:
+        info = replace(info, extra={**info.extra, "microphone": mic.describe()})
+        track = mic_track(mic, sim.utterances, sim.people, sim.epoch_ns, sim.duration_s,
+                          cfg.seed, sim.index)
+        audio = blocks(track, sim.epoch_ns)
+    a = 0
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with SessionWriter(path, sim.info) as w:
+    with SessionWriter(path, info) as w:
         for k in range(sim.n_frames):
             t_ns = sim.epoch_ns + int(round(k * 1e9 / cfg.fps))
+            while a < len(audio) and audio[a][0] <= t_ns:
+                w.write_audio(*audio[a], SPEECH_RATE)
+                a += 1
             while j < len(labels) and labels[j].end_ns <= t_ns:
                 w.write_utterance(labels[j])
                 w.write_annotation(sim.annotations[labels[j].id], labels[j].end_ns)
@@ -242,6 +256,8 @@ def write_session(sim: SimSession, cfg: SimConfig, path: str | os.PathLike) -> d
             for name in CAMERA_TOPICS:
                 w.write_image(name, t_ns, renderer.render(name, k))
                 counts[name] += 1
+        for t_ns, pcm in audio[a:]:
+            w.write_audio(t_ns, pcm, SPEECH_RATE)
         for u in labels[j:]:
             w.write_utterance(u)
             w.write_annotation(sim.annotations[u.id], u.end_ns)
