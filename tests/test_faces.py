@@ -303,6 +303,29 @@ def test_face_tracks_give_per_person_head_crops_without_calibration(gif_log, tmp
         assert not real[:, cam, 2:].any()  # no third or fourth human
 
 
+def test_the_shipped_model_decides_differently_on_the_real_clip_than_on_a_placeholder(
+        gif_log, tmp_path):
+    from mhri_replay.checkpoint import load_checkpoint
+    from mhri_replay.predict import predict_log
+
+    people, vtt = _inputs(tmp_path)
+    blank = tmp_path / "blank.mcap"
+    assert main(["record", "import", "-p", str(people), "--blank-video", "480x270@12.5", "-t",
+                 str(vtt), "-o", str(blank)]) == 0
+    lm = load_checkpoint()
+
+    def probs(path: Path, hide: bool) -> np.ndarray:
+        return np.array([[*p.speaker_probs.values(), *p.listener_probs.values(),
+                          *p.response_probs.values()]
+                         for p in predict_log(lm, SessionLog(path), hide_speaker=hide)])
+
+    for hide in (False, True):
+        real, placeholder = probs(gif_log, hide), probs(blank, hide)
+        assert real.shape == placeholder.shape == (2, 3 + 3 + 4)
+        # The frames and the tracked faces move the decisions (0.46-0.64 at most here).
+        assert np.abs(real - placeholder).max() > 0.2, hide
+
+
 def test_session_audio_keeps_its_blocks_in_step_across_a_gap(tmp_path, make_log):
     import io
     import wave
