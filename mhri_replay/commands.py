@@ -193,6 +193,9 @@ def _size(text: str) -> tuple[int, int]:
 @click.option("--drop-mic", type=float, default=TrainConfig.drop_mic, show_default=True,
               help="With --audio-cues: chance a training session is seen without its "
                    "microphone.")
+@click.option("--mouth-cues", is_flag=True,
+              help="The model also reads each human's mouth motion across an utterance's "
+                   "head crops.")
 @click.option("--frames", "k", type=int, default=FrameConfig.frames_per_camera, show_default=True,
               help="Frames a camera an utterance.")
 @click.option("--size", default=f"{FrameConfig.width}x{FrameConfig.height}", show_default=True,
@@ -214,7 +217,7 @@ def _size(text: str) -> tuple[int, int]:
               help="With --folds: folds trained in parallel processes (each with --threads).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
-                  hide_speaker, blank_video, audio_cues, drop_mic, jobs,
+                  hide_speaker, blank_video, audio_cues, drop_mic, mouth_cues, jobs,
                   k, size, head_crop, text_encoder, video_encoder, no_multitask, no_kl_speaker,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
@@ -237,7 +240,8 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     text = make_text_encoder(text_encoder)
     video = make_video_encoder(video_encoder, frames.frames_per_camera)
     train_and_save(list(corpus), out, folds, names, frames, text, video, tc, lc, json_path,
-                   predictions, progress, {"dropout": dropout, "audio_cues": audio_cues}, jobs)
+                   predictions, progress, {"dropout": dropout, "audio_cues": audio_cues,
+                    "mouth_cues": mouth_cues}, jobs)
     return 0
 
 

@@ -234,6 +234,35 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
     return out, heads
 
 
+# The mouth in a head crop (rows, columns as shares of the side): below the centre, where
+# the calibrated 0.32 m box and a widened face box both put it.
+MOUTH_ROWS, MOUTH_COLS = (0.55, 0.85), (0.3, 0.7)
+UPPER_ROWS = (0.15, 0.45)  # the eyes and brow: move with the head, not with speech
+MOTION_SCALE = 16.0  # grey levels of mean frame-to-frame change that make a cue of 1
+
+
+def mouth_motion(heads: np.ndarray) -> np.ndarray:
+    """(..., 2, P, K, c, c) uint8 head crops -> (..., P) float32 in [0, 1]: how much each
+    human's mouth region changes from frame to frame beyond what the upper face does
+    (a head turning moves both), averaged over the cameras that see the human; 0 where
+    no camera does or the crops are off."""
+    *lead, cams, people, k, c, _ = heads.shape
+    if c == 0 or k < 2:
+        return np.zeros((*lead, people), np.float32)
+
+    def change(rows: tuple[float, float], cols: tuple[float, float]) -> np.ndarray:
+        r0, r1 = int(rows[0] * c), max(int(rows[0] * c) + 1, int(rows[1] * c))
+        c0, c1 = int(cols[0] * c), max(int(cols[0] * c) + 1, int(cols[1] * c))
+        region = heads[..., r0:r1, c0:c1].astype(np.float32)  # (..., 2, P, K, h, w)
+        return np.abs(np.diff(region, axis=-3)).mean((-3, -2, -1))  # (..., 2, P)
+
+    motion = np.clip(change(MOUTH_ROWS, MOUTH_COLS) - change(UPPER_ROWS, MOUTH_COLS), 0, None)
+    seen = heads.reshape(*lead, cams, people, -1).any(-1)  # (..., 2, P) a crop was cut
+    n = seen.sum(-2)  # (..., P)
+    total = (motion * seen).sum(-2) / np.maximum(n, 1)
+    return np.clip(total / MOTION_SCALE, 0, 1).astype(np.float32)
+
+
 @dataclass
 class UtteranceInputs:
     """The model's inputs of one utterance, before the text and video encoders."""

@@ -77,11 +77,13 @@ class ModelConfig:
     # memorise sessions instead of leaning on the scene recognition
     audio_cues: bool = False  # the N_AUDIO audio cues join the text cues (off: the models
     # trained before they existed load and decide as they did)
+    mouth_cues: bool = False  # and each human's mouth motion (inputs.mouth_motion)
 
     @property
     def n_cues(self) -> int:
-        """Length of the cue vector: the text cues, then the audio cues when used."""
-        return N_CUES + N_AUDIO * self.audio_cues
+        """Length of the cue vector: the text cues, then the audio cues and the mouth
+        motion of each human slot when used."""
+        return N_CUES + N_AUDIO * self.audio_cues + MAX_HUMANS * self.mouth_cues
 
     def __post_init__(self) -> None:
         def bad(what: str, hint: str) -> ConfigError:
@@ -113,21 +115,28 @@ class UtteranceContext:
     """What a log says of its utterances beyond video, text and timing: the transcript's
     speaker slot (B, T) int64, -1 unknown; text cues (B, T, N_CUES) and the named human
     slots (B, T, P) float 0/1; whether the video is a placeholder (B,) bool; the audio
-    cues (B, T, N_AUDIO) float (``vad.AUDIO_CUES``; None or zeros: no microphone)."""
+    cues (B, T, N_AUDIO) float (``vad.AUDIO_CUES``; None or zeros: no microphone); each
+    human's mouth motion (B, T, P) float (``inputs.mouth_motion``; None: none seen)."""
 
     speaker: torch.Tensor
     cues: torch.Tensor
     named: torch.Tensor
     video_absent: torch.Tensor
     audio: torch.Tensor | None = None
+    mouth: torch.Tensor | None = None
 
     def model_cues(self, cfg: ModelConfig) -> torch.Tensor:
-        """(B, T, cfg.n_cues): the text cues, then the audio cues if the model reads them."""
-        if not cfg.audio_cues:
-            return self.cues
-        audio = self.audio if self.audio is not None else self.cues.new_zeros(
-            *self.cues.shape[:-1], N_AUDIO)
-        return torch.cat([self.cues, audio], -1)
+        """(B, T, cfg.n_cues): the text cues, then the audio cues and the mouth motion if
+        the model reads them (no mouth motion from a placeholder video)."""
+        parts = [self.cues]
+        for used, extra, n in ((cfg.audio_cues, self.audio, N_AUDIO),
+                               (cfg.mouth_cues, self.mouth, MAX_HUMANS)):
+            if used:
+                parts.append(extra if extra is not None
+                             else self.cues.new_zeros(*self.cues.shape[:-1], n))
+        if cfg.mouth_cues:
+            parts[-1] = parts[-1] * (~self.video_absent).float()[:, None, None]
+        return torch.cat(parts, -1) if len(parts) > 1 else self.cues
 
     @classmethod
     def unknown(cls, b: int, t: int, device: torch.device | None = None) -> UtteranceContext:

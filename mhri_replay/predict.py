@@ -25,7 +25,7 @@ from .checkpoint import LoadedModel
 from .dataset import SessionData
 from .errors import ModelError
 from .features import HFFrozenVideo, TextEncoder, text_features, video_features
-from .inputs import CAMERAS, UNKNOWN_SPEAKER, SessionInputs
+from .inputs import CAMERAS, UNKNOWN_SPEAKER, SessionInputs, mouth_motion
 from .log_format import SessionInfo
 from .log_reader import SessionLog, UtteranceWindow
 from .model import UtteranceContext
@@ -82,7 +82,7 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
     """A cached session's model inputs (T utterances): video (T, 2, K, H, W) uint8 frames
     or (T, Nv, Dv) frozen features, heads (T, 2, P, K, c, c), text (T, Dt), timing
     (T, 4), is_robot (T,), known_speaker (T,), cues (T, N_CUES), named (T, P), audio
-    (T, N_AUDIO) and video_absent (a 0-d bool)."""
+    (T, N_AUDIO), mouth (T, P) and video_absent (a 0-d bool)."""
     if video is None:
         frames = torch.from_numpy(data.frames)
     else:
@@ -92,14 +92,15 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
             "timing": torch.from_numpy(data.timing), "is_robot": torch.from_numpy(data.is_robot),
             "known_speaker": torch.from_numpy(data.known_speaker),
             "cues": torch.from_numpy(data.cues), "named": torch.from_numpy(data.named),
-            "audio": torch.from_numpy(data.audio), "video_absent": torch.tensor(data.video_absent)}
+            "audio": torch.from_numpy(data.audio), "mouth": torch.from_numpy(mouth_motion(data.heads)),
+            "video_absent": torch.tensor(data.video_absent)}
 
 
 def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
     """The UtteranceContext of batched inputs: known_speaker (B, T), cues (B, T, N_CUES),
-    named (B, T, P), video_absent (B,), audio (B, T, N_AUDIO)."""
+    named (B, T, P), video_absent (B,), audio (B, T, N_AUDIO), mouth (B, T, P)."""
     return UtteranceContext(x["known_speaker"].long(), x["cues"].float(), x["named"].float(),
-                            x["video_absent"].bool(), x["audio"].float())
+                            x["video_absent"].bool(), x["audio"].float(), x["mouth"].float())
 
 
 class StreamingPredictor:
@@ -137,6 +138,7 @@ class StreamingPredictor:
                 "timing": torch.from_numpy(x.timing), "is_robot": torch.tensor(x.is_robot),
                 "known_speaker": torch.tensor(x.speaker), "cues": torch.from_numpy(x.cues),
                 "named": torch.from_numpy(x.named), "audio": torch.from_numpy(x.audio),
+                "mouth": torch.from_numpy(mouth_motion(x.heads)),
                 "video_absent": torch.tensor(self.make_inputs.video_absent)}
 
     def step(self, window: UtteranceWindow) -> Prediction:
@@ -158,6 +160,9 @@ class StreamingPredictor:
             cues = x["cues"].float()
             if self.lm.config.audio_cues:
                 cues = torch.cat([cues, x["audio"].float()])  # (N_CUES + N_AUDIO,)
+            if self.lm.config.mouth_cues:  # (..., P): none from a placeholder video
+                seen = not self.make_inputs.video_absent
+                cues = torch.cat([cues, x["mouth"].float() * seen])
             out = self.stepper(x["video"], x["text"].float(), x["timing"].float(),
                                bool(x["is_robot"]), x["heads"], speaker, cues,
                                x["named"].float())

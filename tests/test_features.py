@@ -149,3 +149,24 @@ def test_minilm_text_encoder_when_installed():
     x = enc.encode(["where is the shoe store", "where can i find shoes", "i like the weather"])
     assert x.shape == (3, 384)
     assert x[0] @ x[1] > x[0] @ x[2]
+
+
+def test_mouth_motion_sees_a_moving_mouth_not_a_moving_head():
+    from mhri_replay.inputs import mouth_motion
+
+    rng = np.random.default_rng(0)
+    k, c = 4, 24
+    face = rng.integers(60, 200, (c, c)).astype(np.uint8)
+    heads = np.zeros((2, 4, k, c, c), np.uint8)  # (cameras, P, K, c, c)
+    heads[:, 0] = face  # human 1: still
+    heads[:, 1] = face  # human 2: the mouth opens and closes
+    heads[:, 1, 1::2, 15:20, 8:16] = 20
+    heads[:, 2] = [np.roll(face, 3 * i, axis=1) for i in range(k)]  # human 3: turns its head
+    m = mouth_motion(heads)
+    assert m.shape == (4,) and m[0] == 0 and m[3] == 0  # human 4: no crops
+    assert m[1] > 0.5 and m[2] < 0.25 * m[1]
+    # Batched over utterances, the same values; one camera alone counts as much as two.
+    np.testing.assert_array_equal(mouth_motion(np.stack([heads, heads])), np.stack([m, m]))
+    one = heads.copy()
+    one[1] = 0
+    np.testing.assert_allclose(mouth_motion(one), m)

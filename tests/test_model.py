@@ -66,8 +66,9 @@ CROP = 8
 
 @pytest.mark.parametrize("over", [{}, {"use_video": False}, {"use_text": False},
                                   {"video": "features", "video_dim": 12, "video_tokens": 4},
-                                  {"audio_cues": True}],
-                         ids=["full", "text_only", "video_only", "frozen_features", "audio_cues"])
+                                  {"audio_cues": True, "mouth_cues": True}],
+                         ids=["full", "text_only", "video_only", "frozen_features",
+                              "audio_and_mouth_cues"])
 @pytest.mark.parametrize("humans", [1, 2])
 @pytest.mark.parametrize("known", ["unknown", "speaker_and_cues", "placeholder_video"])
 def test_folded_streaming_step_equals_full_sequence(over, humans, known):
@@ -173,13 +174,14 @@ def known_context(b: int, t: int, absent: bool) -> UtteranceContext:
     named[:, ::2, 0] = 1.0
     audio = torch.rand(b, t, N_AUDIO, generator=g)
     audio[..., 0] = 1.0  # a microphone
-    return UtteranceContext(speaker, cues, named, torch.full((b,), absent), audio)
+    mouth = torch.rand(b, t, MAX_HUMANS, generator=g)
+    return UtteranceContext(speaker, cues, named, torch.full((b,), absent), audio, mouth)
 
 
 @pytest.mark.parametrize("absent", [False, True])
-@pytest.mark.parametrize("audio", [False, True], ids=["text_cues", "audio_cues"])
+@pytest.mark.parametrize("audio", [False, True], ids=["text_cues", "audio_and_mouth_cues"])
 def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
-    model = small_model(audio_cues=audio)
+    model = small_model(audio_cues=audio, mouth_cues=audio)
     x = inputs()
     c = known_context(2, 6, absent)
     with torch.inference_mode():
@@ -187,7 +189,7 @@ def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
         past, steps = None, []
         for t in range(6):
             ct = UtteranceContext(c.speaker[:, t:t + 1], c.cues[:, t:t + 1], c.named[:, t:t + 1],
-                                  c.video_absent, c.audio[:, t:t + 1])
+                                  c.video_absent, c.audio[:, t:t + 1], c.mouth[:, t:t + 1])
             out, past = model.step(*(z[:, t:t + 1] for z in x[:4]), x[4], x[5], past, t, None, ct)
             steps.append(out)
         unknown = model(*x)
@@ -195,11 +197,14 @@ def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
         torch.testing.assert_close(torch.cat([s[k] for s in steps], 1), full[k], atol=1e-5,
                                    rtol=1e-5)
     assert not torch.allclose(full["response_logits"], unknown["response_logits"])
-    if audio:  # the microphone moves the decisions of a model that reads it
-        muted = UtteranceContext(c.speaker, c.cues, c.named, c.video_absent)
-        with torch.inference_mode():
-            deaf = model(*x, None, muted)
-        assert not torch.allclose(full["response_logits"], deaf["response_logits"])
+    if audio:  # the microphone and the mouths move the decisions of a model that reads them
+        for muted in (UtteranceContext(c.speaker, c.cues, c.named, c.video_absent, None, c.mouth),
+                      UtteranceContext(c.speaker, c.cues, c.named, c.video_absent, c.audio)):
+            with torch.inference_mode():
+                other = model(*x, None, muted)
+            moved = not torch.allclose(full["response_logits"], other["response_logits"])
+            # A placeholder video shows no mouths: only the microphone's absence is seen.
+            assert moved == (muted.audio is None or not absent)
 
 
 def test_placeholder_video_is_left_out():
