@@ -15,7 +15,9 @@ files. Then, in the same run:
   tracks linked, assigned, interpolated to every frame);
 - import with faces (what ``record import`` does by default on real video).
 
-Targets: the faces pass at least 5x real time, import with faces at least 3x.
+Targets: the faces pass at least 5x real time, import with faces at least 3x. The CPU
+time (all threads) is printed beside the wall time: the two cameras run in two threads,
+so a quiet machine's second core shows as wall time below the CPU time.
 
 ``--sweep`` first runs the detector alone on every frame of the real clip at several
 detection sizes and score thresholds: frames with both faces found, and frames a
@@ -24,6 +26,7 @@ second (how the defaults were chosen).
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -149,6 +152,8 @@ def main(seconds: float, rate: float, side: int, sweep: bool) -> None:
             print(f"  {name:22} {wall:7.2f} {dur / wall:12.1f} {CPU[key]:7.2f} "
                   f"{dur / CPU[key]:12.1f}{note}")
         print(f"  {with_faces.faces}")
+        print("  load average (1, 5, 15 min) at the end: "
+              + ", ".join(f"{v:.1f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores")
 
 
 if __name__ == "__main__":
