@@ -66,3 +66,34 @@ def test_decisions_from_the_cache_equal_streaming_and_replay_equals_eval(path, m
     assert len(evaluated) > 0
     by_id = {u.utterance.id: u.response for u in replayed.utterances}
     assert {uid: by_id[uid] for uid in evaluated.index} == evaluated.to_dict()
+
+
+def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_path, cache):
+    """Simulated sessions with a real microphone: the cues a model trained with them reads
+    in streaming equal those of the training cache, and they move its decisions."""
+    from conftest import SHARED_REAL
+
+    from mhri_replay.cli import main
+
+    corpus = tmp_path / "corpus"
+    assert main(["record", "synth", "--sessions", "2", "--seed", "5", "--config", "fps=4",
+                 "--config", "request_blocks=1,1", "--config", "casual_questions=1,1",
+                 "--mic", str(SHARED_REAL / "pyannote_sample.wav"), "--out", str(corpus)]) == 0
+    out = tmp_path / "cues.pt"
+    assert main(["train", str(corpus), "--out", str(out), "--epochs", "2", "--threads", "1",
+                 "--audio-cues", "--mouth-cues", "--no-progress"]) == 0
+    lm = load_checkpoint(out)
+    assert lm.config.audio_cues and lm.config.mouth_cues
+    path = corpus / "session_000.mcap"
+    log = SessionLog(path)
+    data = load_session(path, lm.frames)
+    assert data.audio[:, 0].all() and data.audio[:, 1].mean() > 0.9  # the speech is heard
+    streamed = list(predict_log(lm, log))
+    from_cache = predict_session(lm, data, log.info)
+    for a, b in zip(from_cache, streamed, strict=True):
+        assert a.response_probs == pytest.approx(b.response_probs, abs=1e-6)
+    # The same log without its microphone: the decisions move.
+    data.audio[:] = 0
+    deaf = predict_session(lm, data, log.info)
+    assert any(a.response_probs != pytest.approx(b.response_probs, abs=1e-4)
+               for a, b in zip(deaf, from_cache, strict=True))
