@@ -33,7 +33,7 @@ from mhri_replay.log_format import SessionInfo
 from mhri_replay.log_reader import SessionLog
 from mhri_replay.log_rewrite import NewMessage, rewrite_log
 
-from .face_detector import DetectorSettings, FaceDetector, one_omp_thread
+from .face_detector import DetectorSettings, FaceDetector
 from .face_tracks import Track, TrackSettings, assign, boxes_at, link
 
 
@@ -146,7 +146,7 @@ def find_faces(log: SessionLog, settings: FaceSettings,
     cams = list(real_cameras(log.info) if cameras is None else cameras)
     by_name = {c.name: c for c in log.info.cameras}
     period_ns = 1e9 / settings.tracks.rate_hz
-    with one_omp_thread(), ThreadPoolExecutor(max(1, len(cams))) as pool:
+    with ThreadPoolExecutor(max(1, len(cams))) as pool:
         passes = list(pool.map(lambda c: _camera_keys(SessionLog(log.path), c, settings), cams))
     out = []
     for cam, (times, keys) in zip(cams, passes, strict=True):
