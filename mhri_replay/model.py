@@ -95,6 +95,9 @@ class ModelConfig:
         if not (self.use_text or self.use_video):
             raise bad("use_text and use_video are both off: the model would see nothing but "
                       "timing", "keep at least one")
+        for name in ("audio_cues", "mouth_cues", "use_text", "use_video"):
+            if not isinstance(getattr(self, name), bool):
+                raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
         if self.video not in ("cnn", "features"):
             raise bad(f"video='{self.video}'", "use 'cnn' or 'features'")
         if self.n_responses < 2 or self.n_responses & (self.n_responses - 1) \
