@@ -157,12 +157,10 @@ class StreamingPredictor:
         t0 = time.perf_counter()
         with torch.inference_mode():
             speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
-            cues = x["cues"].float()
-            if self.lm.config.audio_cues:
-                cues = torch.cat([cues, x["audio"].float()])  # (N_CUES + N_AUDIO,)
-            if self.lm.config.mouth_cues:  # (..., P): none from a placeholder video
-                seen = not self.make_inputs.video_absent
-                cues = torch.cat([cues, x["mouth"].float() * seen])
+            one = {k: x[k][None, None] for k in ("known_speaker", "cues", "named", "audio",
+                                                  "mouth")}  # as a batch of one utterance
+            cues = context_of({**one, "video_absent": torch.tensor(
+                [self.make_inputs.video_absent])}).model_cues(self.lm.config)[0, 0]  # (n_cues,)
             out = self.stepper(x["video"], x["text"].float(), x["timing"].float(),
                                bool(x["is_robot"]), x["heads"], speaker, cues,
                                x["named"].float())
