@@ -44,6 +44,8 @@ TRAIN_HELP = """Train a whom-to-respond model on a corpus, with cross-validation
     mhri-replay train corpus/ --folds 6 --variants all --json table.json
                                     CV of the model, text-only, video-only and the
                                     ablation (a)-(e) next to the gaze rule and majority
+    mhri-replay train corpus_mic/ --audio-cues --out model.pt  also read the microphone's
+                                    voice activity (a corpus from record synth --mic)
 
 Defaults are the paper's (AdamW, batch 8 sessions, dropout 0.1, lambda_s = lambda_r =
 0.01) but for the learning rate, 1e-3 (--lr 1e-4 is the paper's), and 10 epochs
