@@ -1,4 +1,5 @@
-"""One utterance of a log -> the model's inputs: frames, head crops, timing, who spoke.
+"""One utterance of a log -> the model's inputs: frames, head crops, timing, who spoke,
+what the microphone heard.
 
 ``SessionInputs`` is the one path from an utterance window to model inputs; the
 training cache (``dataset.load_session``) and streaming (``predict.StreamingPredictor``)
@@ -23,6 +24,7 @@ from .errors import ConfigError, LogError, ModelError
 from .face_format import FaceBox
 from .log_format import SessionInfo
 from .log_reader import Frame, UtteranceWindow
+from .vad import SpeechActivity, no_microphone
 from .vocabulary import MAX_HUMANS, ROBOT_SLOT
 
 CAMERAS = (CAMERA_SCENE, CAMERA_EYE)  # the model's camera order
@@ -232,6 +234,35 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
     return out, heads
 
 
+# The mouth in a head crop (rows, columns as shares of the side): below the centre, where
+# the calibrated 0.32 m box and a widened face box both put it.
+MOUTH_ROWS, MOUTH_COLS = (0.55, 0.85), (0.3, 0.7)
+UPPER_ROWS = (0.15, 0.45)  # the eyes and brow: move with the head, not with speech
+MOTION_SCALE = 16.0  # grey levels of mean frame-to-frame change that make a cue of 1
+
+
+def mouth_motion(heads: np.ndarray) -> np.ndarray:
+    """(..., 2, P, K, c, c) uint8 head crops -> (..., P) float32 in [0, 1]: how much each
+    human's mouth region changes from frame to frame beyond what the upper face does
+    (a head turning moves both), averaged over the cameras that see the human; 0 where
+    no camera does or the crops are off."""
+    *lead, cams, people, k, c, _ = heads.shape
+    if c == 0 or k < 2:
+        return np.zeros((*lead, people), np.float32)
+
+    def change(rows: tuple[float, float], cols: tuple[float, float]) -> np.ndarray:
+        r0, r1 = int(rows[0] * c), max(int(rows[0] * c) + 1, int(rows[1] * c))
+        c0, c1 = int(cols[0] * c), max(int(cols[0] * c) + 1, int(cols[1] * c))
+        region = heads[..., r0:r1, c0:c1].astype(np.float32)  # (..., 2, P, K, h, w)
+        return np.abs(np.diff(region, axis=-3)).mean((-3, -2, -1))  # (..., 2, P)
+
+    motion = np.clip(change(MOUTH_ROWS, MOUTH_COLS) - change(UPPER_ROWS, MOUTH_COLS), 0, None)
+    seen = heads.reshape(*lead, cams, people, -1).any(-1)  # (..., 2, P) a crop was cut
+    n = seen.sum(-2)  # (..., P)
+    total = (motion * seen).sum(-2) / np.maximum(n, 1)
+    return np.clip(total / MOTION_SCALE, 0, 1).astype(np.float32)
+
+
 @dataclass
 class UtteranceInputs:
     """The model's inputs of one utterance, before the text and video encoders."""
@@ -244,12 +275,15 @@ class UtteranceInputs:
     text: str  # the model's text (``text_cues``)
     cues: np.ndarray  # (N_CUES,) float32
     named: np.ndarray  # (MAX_HUMANS,) float32
+    audio: np.ndarray  # (N_AUDIO,) float32 audio cues (``vad.AUDIO_CUES``; zeros: no microphone)
 
 
 class SessionInputs:
-    """Call it on a session's utterance windows in order: each gives its UtteranceInputs."""
+    """Call it on a session's utterance windows in order: each gives its UtteranceInputs.
+    ``speech`` is the log's voice activity (``vad.speech_activity``; None: no microphone)."""
 
-    def __init__(self, info: SessionInfo, cfg: FrameConfig, where: str = ""):
+    def __init__(self, info: SessionInfo, cfg: FrameConfig, where: str = "",
+                 speech: SpeechActivity | None = None):
         self.cfg = cfg
         self.where = where or info.session_id
         self.ids = slot_ids(info)
@@ -258,6 +292,7 @@ class SessionInputs:
         self.slot = {pid: i for i, pid in enumerate(self.ids)}
         self.robot_names, self.human_names = robot_names(info), human_names(info)
         self.video_absent = placeholder_video(info)
+        self.speech = speech
         self.origin_ns: int | None = None  # start of the session's first utterance
         self.prev_end_s: float | None = None  # latest end of the utterances so far
 
@@ -274,7 +309,8 @@ class SessionInputs:
         timing = timing_features(start_s, end_s, self.prev_end_s)
         self.prev_end_s = end_s if self.prev_end_s is None else max(self.prev_end_s, end_s)
         words = text_cues(u.text, self.robot_names, self.human_names)
+        audio = self.speech.cues(u.start_ns, u.end_ns) if self.speech else no_microphone()
         return UtteranceInputs(np.stack([d[0] for d in decoded]), np.stack([d[1] for d in decoded]),
                                timing, u.speaker == self.ids[ROBOT_SLOT],
                                self.slot.get(u.speaker or "", UNKNOWN_SPEAKER), words.text,
-                               words.cues, words.named)
+                               words.cues, words.named, audio)

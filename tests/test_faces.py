@@ -175,6 +175,15 @@ def test_replay_draws_labelled_boxes_arrows_from_the_tracks_and_plays_the_audio(
     wav = WAV.read_bytes()
     assert blob[:4] == b"RIFF" and abs(len(blob) - len(wav)) < 0.01 * len(wav)
     assert sum(1 for _ in log.messages([TOPIC_AUDIO])) > 0
+    # Voice activity beside it, on the same timeline: a 0/1 step series whose speech
+    # covers what the reference turns of that recording cover (0.749 of its 30 s).
+    speech = rows["/speech"]
+    speech = speech[speech["Scalars:scalars"].notna()].sort_values("session_time")
+    t = speech["session_time"].dt.total_seconds().to_numpy()
+    v = np.array([float(x[0]) for x in speech["Scalars:scalars"]])
+    assert set(v) == {0.0, 1.0} and t[-1] - t[0] == pytest.approx(30.0, abs=0.1)
+    on = (v[:-1] == 1) & (v[1:] == 1)
+    assert np.diff(t)[on].sum() / (t[-1] - t[0]) == pytest.approx(0.749, abs=0.03)
 
 
 def test_record_faces_copies_every_message_and_never_touches_the_input(tmp_path, make_log):
@@ -292,6 +301,29 @@ def test_face_tracks_give_per_person_head_crops_without_calibration(gif_log, tmp
         # A's and B's crops are pictures (not blank), and different people.
         assert a.std() > 15 and b.std() > 15 and abs(a.mean() - b.mean()) + np.abs(a - b).mean() > 10
         assert not real[:, cam, 2:].any()  # no third or fourth human
+
+
+def test_the_shipped_model_decides_differently_on_the_real_clip_than_on_a_placeholder(
+        gif_log, tmp_path):
+    from mhri_replay.checkpoint import load_checkpoint
+    from mhri_replay.predict import predict_log
+
+    people, vtt = _inputs(tmp_path)
+    blank = tmp_path / "blank.mcap"
+    assert main(["record", "import", "-p", str(people), "--blank-video", "480x270@12.5", "-t",
+                 str(vtt), "-o", str(blank)]) == 0
+    lm = load_checkpoint()
+
+    def probs(path: Path, hide: bool) -> np.ndarray:
+        return np.array([[*p.speaker_probs.values(), *p.listener_probs.values(),
+                          *p.response_probs.values()]
+                         for p in predict_log(lm, SessionLog(path), hide_speaker=hide)])
+
+    for hide in (False, True):
+        real, placeholder = probs(gif_log, hide), probs(blank, hide)
+        assert real.shape == placeholder.shape == (2, 3 + 3 + 4)
+        # The frames and the tracked faces move the decisions (0.46-0.64 at most here).
+        assert np.abs(real - placeholder).max() > 0.2, hide
 
 
 def test_session_audio_keeps_its_blocks_in_step_across_a_gap(tmp_path, make_log):
