@@ -50,6 +50,8 @@ MAX_WORKERS = 1024
 # own on this machine it must use the loopback address only. Read when ray is imported.
 RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 RAY_HINT = "install the Ray extra: pip install 'mhri-replay[ray]'"
+# The thread counts of the native libraries a task may use (OpenMP: torch; BLAS).
+ONE_THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
 class SessionTask(Protocol):
@@ -106,6 +108,11 @@ class RunReport:
     seconds: float = 0.0  # the whole run, the start of the workers included
     startup_s: float = 0.0  # starting the workers (a pool, or a Ray cluster or connection)
     where: str = ""  # the workers, in words
+    # CPU seconds (user + system, all threads): the workers' tasks (their sessions and
+    # the task's ``prepare``), and this process during the run (receiving the rows,
+    # writing the table, the pool's or Ray's threads); not the workers' start-up.
+    worker_cpu_s: float = 0.0
+    driver_cpu_s: float = 0.0
 
     @property
     def done(self) -> int:
@@ -113,27 +120,45 @@ class RunReport:
 
     def line(self) -> str:
         rate = self.sessions / self.seconds if self.seconds > 0 else float("nan")
+        n = max(1, self.sessions)
         return (f"{self.done} of {self.sessions} sessions, {self.rows} rows in "
                 f"{self.seconds:.1f} s ({rate:.2f} sessions/s; {self.startup_s:.1f} s to "
-                f"start the workers) on {self.where}"
+                f"start the workers) on {self.where}; CPU s a session: "
+                f"{self.worker_cpu_s / n:.4f} in the workers, {self.driver_cpu_s / n:.4f} here"
                 + (f"; {len(self.skipped)} skipped" if self.skipped else ""))
 
 
 # -- in a worker ------------------------------------------------------------------------
+# A session's outcome: its rows with the ``log`` column, or why it was skipped; and the
+# CPU seconds the worker spent on it.
+Outcome = tuple[pa.Table | str, float]
 _PREPARED: dict[Hashable, Any] = {}  # this process's prepared task, at most one
 _TASK: list[SessionTask] = []  # a pool worker's task, given once when it starts
 
 
 def _install(task: SessionTask) -> None:
+    one_thread()
     _TASK[:] = [task]
 
 
-def _run_installed(entry: str) -> pa.Table | str:
+def one_thread() -> None:
+    """Native libraries of this worker on one thread each: the workers are the
+    parallelism. A second thread a worker (torch's, for one) only competes with the
+    other workers for the cores; Ray starts its workers so (OMP_NUM_THREADS=1)."""
+    os.environ.update(dict.fromkeys(ONE_THREAD_ENV, "1"))  # for libraries imported later
+    torch = sys.modules.get("torch")  # already imported by the pool's forkserver
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+def _run_installed(entry: str) -> Outcome:
     return run_session(_TASK[0], entry)
 
 
-def run_session(task: SessionTask, entry: str) -> pa.Table | str:
-    """One session in a worker: its rows with the ``log`` column, or why it was skipped."""
+def run_session(task: SessionTask, entry: str) -> Outcome:
+    """One session in a worker: its rows with the ``log`` column, or why it was skipped,
+    and the CPU seconds it took (the task's ``prepare`` included, the first time)."""
+    cpu0 = time.process_time()
     key = task.key()
     if key not in _PREPARED:
         _PREPARED.clear()
@@ -142,8 +167,9 @@ def run_session(task: SessionTask, entry: str) -> pa.Table | str:
         with local_log(entry) as path:
             table = task.rows(_PREPARED[key], path)
     except MhriError as e:
-        return str(e)
-    return table.add_column(0, LOG_COLUMN, pa.array([entry] * table.num_rows, pa.string()))
+        return str(e), time.process_time() - cpu0
+    table = table.add_column(0, LOG_COLUMN, pa.array([entry] * table.num_rows, pa.string()))
+    return table, time.process_time() - cpu0
 
 
 # -- backends: submit(entry) -> a handle; wait(handles) -> the finished ones -------------
@@ -153,6 +179,8 @@ def _unexpected(e: BaseException) -> str:
 
 
 class _InProcess:
+    here = True  # the sessions run in this process, on its CPU time
+
     def __init__(self, task: SessionTask):
         self.task, self.where = task, "this process"
 
@@ -164,7 +192,7 @@ class _InProcess:
     def wait(self, handles) -> list:
         return list(handles)
 
-    def result(self, handle) -> pa.Table | str:
+    def result(self, handle) -> Outcome:
         return handle.result()
 
     def close(self, ok: bool) -> None:
@@ -173,6 +201,8 @@ class _InProcess:
 
 class _Pool(_InProcess):
     """Pebble's process pool: a worker that dies fails its own session only."""
+
+    here = False
 
     def __init__(self, task: SessionTask, workers: int):
         import multiprocessing as mp
@@ -195,15 +225,15 @@ class _Pool(_InProcess):
     def wait(self, handles) -> list:
         return list(cf.wait(handles, return_when=cf.FIRST_COMPLETED).done)
 
-    def result(self, handle) -> pa.Table | str:
+    def result(self, handle) -> Outcome:
         from pebble import ProcessExpired
 
         try:
             return handle.result()
         except ProcessExpired as e:
-            return f"the worker died ({died(e.exitcode)})"
+            return f"the worker died ({died(e.exitcode)})", 0.0
         except Exception as e:  # a bug in a task must not lose the other sessions
-            return _unexpected(e)
+            return _unexpected(e), 0.0
 
     def close(self, ok: bool) -> None:
         if ok:
@@ -233,6 +263,8 @@ def import_ray(local: bool):
 
 class _Ray:
     """Ray tasks over the log paths; each fetches and reads its own log."""
+
+    here = False
 
     def __init__(self, task: SessionTask, address: str, workers: int | None):
         local = address == "local"
@@ -266,14 +298,14 @@ class _Ray:
             ready += more
         return ready
 
-    def result(self, handle) -> pa.Table | str:
+    def result(self, handle) -> Outcome:
         exc = self.ray.exceptions
         try:
             return self.ray.get(handle)
         except (exc.WorkerCrashedError, exc.NodeDiedError, exc.ObjectLostError) as e:
-            return f"the worker died ({type(e).__name__})"
+            return f"the worker died ({type(e).__name__})", 0.0
         except exc.RayTaskError as e:
-            return _unexpected(e.cause if e.cause is not None else e)
+            return _unexpected(e.cause if e.cause is not None else e), 0.0
 
     def close(self, ok: bool) -> None:
         if self.owned:
@@ -299,7 +331,7 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
 
     schema = task.schema.insert(0, pa.field(LOG_COLUMN, pa.string()))
     report = RunReport(len(entries))
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     backend = _backend(task, cfg)
     report.where, report.startup_s = backend.where, time.perf_counter() - t0
     # disable=None: no bar when stderr is not a terminal (a log file, CI)
@@ -312,7 +344,7 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
         with atomic_path(out, inputs=[e for e in entries if not is_uri(e)]) as tmp, \
                 pq.ParquetWriter(tmp, schema) as writer:
             pending: dict[Any, int] = {}
-            finished: dict[int, pa.Table | str] = {}
+            finished: dict[int, Outcome] = {}
             buffered: list[pa.Table] = []
             n_buffered = next_submit = next_write = 0
             while next_write < len(entries):
@@ -322,7 +354,8 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
                 for handle in backend.wait(pending):
                     finished[pending.pop(handle)] = backend.result(handle)
                 while next_write in finished:
-                    result = finished.pop(next_write)
+                    result, cpu_s = finished.pop(next_write)
+                    report.worker_cpu_s += cpu_s
                     if isinstance(result, str):
                         report.skipped.append((entries[next_write], result))
                         say(entries[next_write], result)
@@ -343,6 +376,7 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
         backend.close(ok)
         bar.close()
     report.seconds = time.perf_counter() - t0
+    report.driver_cpu_s = time.process_time() - cpu0 - (report.worker_cpu_s if backend.here else 0)
     return report
 
 

@@ -1,12 +1,16 @@
-"""A corpus task whose worker dies on chosen sessions: the way to show that a dead
-worker costs its own session only. Ray pickles it by value (see the tests)."""
+"""Corpus tasks for the tests: one whose worker dies on chosen sessions (the way to
+show that a dead worker costs its own session only), one that says how its worker
+runs. Ray pickles them by value (see the tests)."""
 
 from __future__ import annotations
 
 import os
 import signal
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import pyarrow as pa
 
 from mhri_replay.corpus_eval import EvalTask
 
@@ -19,3 +23,28 @@ class DyingEvalTask(EvalTask):
         if DIE_MARK in path.stem:
             os.kill(os.getpid(), signal.SIGKILL)
         return super().rows(lm, path)
+
+
+@dataclass(frozen=True)
+class WorkerTask:
+    """One row a session: the worker's process id and torch's thread count there, after
+    ``BUSY_S`` of CPU time, which the run's report must count."""
+
+    BUSY_S = 0.05
+    schema: pa.Schema = field(default=pa.schema([("pid", pa.int64()), ("threads", pa.int64())]),
+                              compare=False)
+
+    def key(self) -> str:
+        return "worker"
+
+    def prepare(self) -> None:
+        return None
+
+    def rows(self, _: None, path: Path) -> pa.Table:
+        import torch
+
+        end = time.process_time() + self.BUSY_S
+        while time.process_time() < end:
+            pass
+        return pa.table({"pid": [os.getpid()], "threads": [torch.get_num_threads()]},
+                        schema=self.schema)

@@ -161,6 +161,25 @@ def test_a_worker_that_dies_costs_its_session_only(corpus, cluster, tmp_path, wh
     assert report.done == 3 and report.skipped == seen
 
 
+@pytest.mark.parametrize("where", ["pool", "ray"])
+def test_workers_run_torch_on_one_thread_and_their_cpu_is_counted(corpus, cluster, tmp_path,
+                                                                   where):
+    import torch
+
+    _, logs = corpus
+    entries = resolve_corpus([str(logs)])
+    cfg = RunConfig(workers=2, progress=False) if where == "pool" else \
+        RunConfig(ray="local", progress=False)
+    threads = torch.get_num_threads()
+    report = run_corpus(entries, corpus_tasks.WorkerTask(), tmp_path / "rows.parquet", cfg)
+    t = pq.read_table(tmp_path / "rows.parquet")
+    assert t.column(LOG_COLUMN).to_pylist() == entries
+    assert set(t.column("threads").to_pylist()) == {1}  # the workers are the parallelism
+    assert torch.get_num_threads() == threads  # and this process is left as it was
+    assert report.worker_cpu_s >= len(entries) * corpus_tasks.WorkerTask.BUSY_S
+    assert report.driver_cpu_s > 0 and "CPU s a session: " in report.line()
+
+
 def test_bad_run_settings_are_one_line_errors():
     with pytest.raises(InputError, match="--workers"):
         RunConfig(workers=-1)
