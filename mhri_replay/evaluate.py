@@ -183,17 +183,19 @@ def table_one(df: pd.DataFrame) -> dict[str, Any]:
     return TableOne().add(df).row()
 
 
+# The model's own columns, which a baseline's rows leave out.
+MODEL_ONLY = ("model_seconds", "total_seconds", "no_decision")
+
+
 def baseline_rows(df: pd.DataFrame, pred_col: str | None, majority: pd.Series | None,
                   ) -> pd.DataFrame:
     """Rows scored by the gaze rule (pred_col) or a majority class (majority)."""
-    base = df[[c for c in df.columns if not c.endswith("_pred") or c == pred_col]].copy()
-    pred = base.pop(pred_col) if pred_col else majority
-    base["response_pred"] = pred.to_numpy()
+    pred = (df[pred_col] if pred_col else majority).to_numpy()
+    # one selection of the columns kept (column by column, pandas copies the frame a time)
+    base = df[[c for c in df.columns if not c.endswith("_pred") and c not in MODEL_ONLY]].copy()
+    base["response_pred"] = pred
     base["correct"] = base["response_pred"] == base["response_true"]
-    base["failure"] = [failure_text(t, p) for t, p in zip(base["response_true"], base["response_pred"],
-                                                     strict=True)]
-    for col in ("model_seconds", "total_seconds", "no_decision"):
-        base.pop(col) if col in base else None
+    base["failure"] = [failure_text(t, p) for t, p in zip(base["response_true"], pred, strict=True)]
     return base
 
 
