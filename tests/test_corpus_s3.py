@@ -1,5 +1,6 @@
 """A corpus in an S3-compatible object store: Moto's S3 server on 127.0.0.1, read
-through pyarrow's S3 filesystem; the logs are fetched and read by the project's reader."""
+through pyarrow's S3 filesystem; the logs are fetched and read by the project's reader,
+in this process or by the workers of a real local Ray cluster."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import write_log
 from moto.server import ThreadedMotoServer
+from test_corpus import assert_same_rows
 
 from mhri_replay.cli import main
 from mhri_replay.corpus import resolve_corpus
@@ -65,3 +67,21 @@ def test_eval_of_the_store_equals_eval_of_the_same_logs_on_disk(store, tmp_path,
     a = pq.read_table(tmp_path / "s3.parquet").drop_columns(["log", *TIMES])
     b = pq.read_table(tmp_path / "disk.parquet").drop_columns(["log", *TIMES])
     assert a.num_rows > 0 and a.equals(b)
+
+
+def test_ray_workers_fetch_the_logs_from_the_store(store, tmp_path, capsys):
+    """``--ray``: the command names the logs, each Ray task fetches its own from the store
+    (the cluster's workers get the store's credentials from the environment)."""
+    local, q = store
+    assert main(["eval", f"s3://fleet/day/?{q}", "--predictions", str(tmp_path / "s3.parquet"),
+                 "--ray"]) == 0
+    err = capsys.readouterr().err
+    assert "on Ray at 127.0.0.1:" in err
+    assert [line.split(": ")[0] for line in err.splitlines() if line.startswith("skipped")] == \
+        [f"skipped s3://fleet/day/s1_damaged.mcap?{q}"]
+    assert main(["eval", str(local / "s0.mcap"), str(local / "s2.mcap"), "--workers", "0",
+                 "--predictions", str(tmp_path / "disk.parquet")]) == 0
+    a = pq.read_table(tmp_path / "s3.parquet")
+    assert a.column("log").unique().to_pylist() == [f"s3://fleet/day/s{k}.mcap?{q}" for k in (0, 2)]
+    b = pq.read_table(tmp_path / "disk.parquet")
+    assert_same_rows(*(t.drop_columns(["log", *TIMES]) for t in (a, b)))
