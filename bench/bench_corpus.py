@@ -7,7 +7,9 @@
 
 The corpus of ``--sessions`` logs is made from the logs of ``--logs`` by hard links
 under distinct names (``s00000.mcap``, ...; one real simulated log appears
-``sessions / len(logs)`` times): simulating 1,000 new sessions costs about 25
+``sessions / len(logs)`` times) in a temporary folder under ``--work`` (the system's
+temporary folder by default; copies where it is on another filesystem than the logs,
+which are never written to): simulating 1,000 new sessions costs about 25
 CPU-minutes. The operating system caches the few distinct files, so reading costs
 less than from a cold disk or an object store; the model's work is the same.
 
@@ -19,9 +21,13 @@ time; the runner's sessions/s after its workers are up (and the time to start th
 the scaling of 2 workers over 1 and Ray's overhead over the pool of 2, both measured
 in the same run; the size of the Parquet table; peak RSS of the command's own process (what must stay flat in the
 corpus size) and of the whole tree (RSS counts pages shared between processes once
-a process); CPU seconds a session (user + system of the whole tree, start-up
-included: what a core costs a session whatever the load). The machine's load average is printed before and after: on a shared
-machine the scaling shows the cores we got, not only the code.
+a process); CPU seconds a session (user + system): of the whole tree, start-up
+included (what a core costs a session whatever the load), and its split as the runner
+measures it, the workers' tasks (``workers``) and the command's own process during the
+run (``driver``: receiving the rows, writing the table, the pool's or Ray's threads);
+the rest of the tree's figure is start-up (imports, the forkserver, Ray's daemons) and
+the command's reading back of Table I. The machine's load average is printed before
+and after: on a shared machine the scaling shows the cores we got, not only the code.
 """
 
 from __future__ import annotations
@@ -47,7 +53,8 @@ CONFIGS = {  # name -> extra eval options
     "ray2": ["--workers", "2", "--ray"],
 }
 REPORT = re.compile(r"(\d+) of (\d+) sessions, (\d+) rows in ([\d.]+) s \(([\d.]+) sessions/s; "
-                    r"([\d.]+) s to start the workers\)")
+                    r"([\d.]+) s to start the workers\) on .*; CPU s a session: ([\d.]+) in the "
+                    r"workers, ([\d.]+) here")
 
 
 def make_corpus(logs: list[Path], n: int, folder: Path) -> Path:
@@ -116,13 +123,14 @@ def run_eval(corpus: Path, model: str | None, extra: list[str], out: Path) -> di
     m = REPORT.search(stderr) or REPORT.search(stdout)
     if m is None:
         raise SystemExit(f"no run report in the output of {' '.join(cmd)}:\n{stderr[-2000:]}")
-    done, sessions, rows, seconds, _, startup = m.groups()
+    done, sessions, rows, seconds, _, startup, workers_cpu, driver_cpu = m.groups()
     work = float(seconds) - float(startup)
     return {"wall": wall, "sessions": int(sessions), "done": int(done), "rows": int(rows),
             "startup": float(startup), "work": work, "rate": int(sessions) / work,
             "own_mb": sampler.own_mb, "tree_mb": sampler.tree_mb,
             "processes": sampler.processes, "table_mb": out.stat().st_size / 2**20,
-            "cpu_per_session": sampler.cpu_total_s / int(sessions)}
+            "cpu_per_session": sampler.cpu_total_s / int(sessions),
+            "workers_cpu": float(workers_cpu), "driver_cpu": float(driver_cpu)}
 
 
 @click.command()
@@ -133,13 +141,17 @@ def run_eval(corpus: Path, model: str | None, extra: list[str], out: Path) -> di
               help="Checkpoint (default: the bundled model).")
 @click.option("--only", type=click.Choice(list(CONFIGS)), multiple=True,
               help="Run only these configurations (repeatable).")
-def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...]) -> None:
+@click.option("--work", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              default=None, help="Where to make the corpus's links [default: the system's "
+                                 "temporary folder].")
+def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...],
+         work: Path | None) -> None:
     sources = sorted(logs.glob("*.mcap"))
     if not sources:
         raise SystemExit(f"{logs}: no .mcap files")
     names = list(only) or list(CONFIGS)
     load0 = os.getloadavg()
-    with tempfile.TemporaryDirectory(prefix="bench-corpus-", dir=logs) as tmp:
+    with tempfile.TemporaryDirectory(prefix="bench-corpus-", dir=work) as tmp:
         corpus = make_corpus(sources, sessions, Path(tmp) / "corpus")
         results = {n: run_eval(corpus, model, CONFIGS[n], Path(tmp) / f"{n}.parquet")
                    for n in names}
@@ -148,16 +160,22 @@ def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...]) ->
           f"of {logs}, hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; load average "
           f"{load0[0]:.2f} before, {load1[0]:.2f} after (1 min)")
     print(f"{'':8s}{'wall s':>9s}{'start s':>9s}{'sessions/s':>12s}{'rows':>9s}"
-          f"{'table MB':>10s}{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}{'CPU s/session':>15s}")
+          f"{'table MB':>10s}{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}"
+          f"{'CPU s/session: tree':>21s}{'workers':>9s}{'driver':>8s}")
     for n, r in results.items():
         print(f"{n:8s}{r['wall']:9.1f}{r['startup']:9.1f}{r['rate']:12.2f}{r['rows']:9d}"
               f"{r['table_mb']:10.2f}{r['own_mb']:9.0f}{r['tree_mb']:9.0f}{r['processes']:7d}"
-              f"{r['cpu_per_session']:15.3f}")
+              f"{r['cpu_per_session']:21.4f}{r['workers_cpu']:9.4f}{r['driver_cpu']:8.4f}")
     if "pool1" in results and "pool2" in results:
         s = results["pool2"]["rate"] / results["pool1"]["rate"]
         w = results["pool1"]["wall"] / results["pool2"]["wall"]
         print(f"scaling, 2 workers over 1: {s:.2f}x sessions/s ({w:.2f}x wall); target "
               f"{TARGET_SCALING}x: {'met' if s >= TARGET_SCALING else 'not met'}")
+        one, two = results["pool1"], results["pool2"]
+        print(f"CPU s a session, pool of 2 against 1: workers {two['workers_cpu']:.4f} / "
+              f"{one['workers_cpu']:.4f} ({two['workers_cpu'] / one['workers_cpu']:.2f}x), "
+              f"driver {two['driver_cpu']:.4f} / {one['driver_cpu']:.4f}, whole tree "
+              f"{two['cpu_per_session']:.4f} / {one['cpu_per_session']:.4f}")
     if "pool2" in results and "ray2" in results:
         p, r = results["pool2"], results["ray2"]
         print(f"Ray over the pool of 2: {r['rate'] / p['rate']:.2f}x sessions/s, "
