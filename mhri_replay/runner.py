@@ -108,9 +108,9 @@ class RunReport:
     seconds: float = 0.0  # the whole run, the start of the workers included
     startup_s: float = 0.0  # starting the workers (a pool, or a Ray cluster or connection)
     where: str = ""  # the workers, in words
-    # CPU seconds (user + system, all threads): the workers' tasks (their sessions and
-    # the task's ``prepare``), and this process during the run (receiving the rows,
-    # writing the table, the pool's or Ray's threads); not the workers' start-up.
+    # CPU seconds (user + system, all threads): the workers' sessions (and on Ray the
+    # task's ``prepare``, done with a worker's first session), and this process during
+    # the run (receiving the rows, writing the table, the pool's or Ray's threads).
     worker_cpu_s: float = 0.0
     driver_cpu_s: float = 0.0
 
@@ -155,17 +155,26 @@ def _run_installed(entry: str) -> Outcome:
     return run_session(_TASK[0], entry)
 
 
-def run_session(task: SessionTask, entry: str) -> Outcome:
-    """One session in a worker: its rows with the ``log`` column, or why it was skipped,
-    and the CPU seconds it took (the task's ``prepare`` included, the first time)."""
-    cpu0 = time.process_time()
+def _prepare_installed() -> None:
+    _prepared(_TASK[0])
+
+
+def _prepared(task: SessionTask) -> Any:
     key = task.key()
     if key not in _PREPARED:
         _PREPARED.clear()
         _PREPARED[key] = task.prepare()
+    return _PREPARED[key]
+
+
+def run_session(task: SessionTask, entry: str) -> Outcome:
+    """One session in a worker: its rows with the ``log`` column, or why it was skipped,
+    and the CPU seconds it took (the task's ``prepare`` included, if it was not done)."""
+    cpu0 = time.process_time()
+    prepared = _prepared(task)
     try:
         with local_log(entry) as path:
-            table = task.rows(_PREPARED[key], path)
+            table = task.rows(prepared, path)
     except MhriError as e:
         return str(e), time.process_time() - cpu0
     table = table.add_column(0, LOG_COLUMN, pa.array([entry] * table.num_rows, pa.string()))
@@ -218,6 +227,11 @@ class _Pool(_InProcess):
         self.pool = ProcessPool(max_workers=workers, initializer=_install, initargs=(task,),
                                 context=ctx)
         self.where = f"a pool of {workers} local process{'es' if workers > 1 else ''}"
+        # Start the workers and prepare the task in each now, so that what the run
+        # reports as start-up is that, and sessions/s the sessions alone. A failing
+        # ``prepare`` is left for the sessions to report.
+        for fut in [self.pool.schedule(_prepare_installed) for _ in range(workers)]:
+            fut.exception()
 
     def submit(self, entry: str) -> cf.Future:
         return self.pool.schedule(_run_installed, (entry,))
