@@ -15,6 +15,10 @@ at most ``4 x workers`` sessions are in flight or waiting for an earlier one, so
 is flat in the corpus size. A damaged log (a ``MhriError`` from the reader), a worker
 that dies, or an unexpected error is reported in one line and the session skipped;
 the rest is kept, and the skipped sessions are listed in the table's metadata.
+
+A pool worker runs torch (and OpenMP, BLAS) on one thread, as Ray's workers do: the
+workers are the parallelism. The report counts the CPU seconds a session in the
+workers (around each session, in the worker) and in this process during the run.
 """
 
 from __future__ import annotations
@@ -137,11 +141,11 @@ _TASK: list[SessionTask] = []  # a pool worker's task, given once when it starts
 
 
 def _install(task: SessionTask) -> None:
-    one_thread()
+    _one_thread()
     _TASK[:] = [task]
 
 
-def one_thread() -> None:
+def _one_thread() -> None:
     """Native libraries of this worker on one thread each: the workers are the
     parallelism. A second thread a worker (torch's, for one) only competes with the
     other workers for the cores; Ray starts its workers so (OMP_NUM_THREADS=1)."""
