@@ -128,7 +128,7 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
 
     from mhri_replay.checkpoint import load_checkpoint
     from mhri_replay.errors import MhriError
-    from mhri_replay.predict import torch_threads
+    from mhri_replay.predict import compute_threads
 
     rng = np.random.default_rng(seed)
     tmp = Path(tempfile.mkdtemp(prefix="bench-fuzz-"))
@@ -143,7 +143,7 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     signal.signal(signal.SIGALRM, _alarm)
     started = time.perf_counter()
     path = tmp / "case.mcap"
-    with torch_threads(1):
+    with compute_threads(1):
         for i in range(cases):
             kind = ("hostile", "mutated", "cut")[int(rng.choice(3, p=[0.6, 0.25, 0.15]))]
             counts[kind] += 1

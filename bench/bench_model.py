@@ -31,7 +31,8 @@ import torch
 from mhri_replay.checkpoint import load_checkpoint
 from mhri_replay.inputs import CAMERAS
 from mhri_replay.log_reader import SessionLog, find_logs
-from mhri_replay.predict import StreamingPredictor, torch_threads
+from mhri_replay.predict import StreamingPredictor, compute_threads
+from mhri_replay.streaming import sigmoid, softmax
 
 
 class Clock:
@@ -66,15 +67,12 @@ def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, 
 
 
 def folded_step(sp: StreamingPredictor, x: dict[str, torch.Tensor]):
-    """The step streaming runs now (StreamingStep), with the same post-processing."""
-    with torch.inference_mode():
-        out = sp.stepper(x["video"], x["text"].float(), x["timing"].float(),
-                         bool(x["is_robot"]), x["heads"])
-        p_rsp = out["response_logits"].softmax(-1).numpy()
-        out["speaker_logits"].softmax(-1).numpy()
-        torch.sigmoid(out["listener_logits"]).numpy()
-        out["scene_feature"].numpy().copy()
-        out["response_feature"].numpy().copy()
+    """The step streaming runs now (StreamingStep, numpy), with the same post-processing."""
+    out = sp.stepper(x["video"].numpy(), x["text"].numpy(), x["timing"].numpy(),
+                     bool(x["is_robot"]), x["heads"].numpy())
+    p_rsp = softmax(out["response_logits"])
+    softmax(out["speaker_logits"])
+    sigmoid(out["listener_logits"])
     return p_rsp
 
 
@@ -142,7 +140,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--sessions", type=int, default=10)
     args = ap.parse_args()
-    with torch_threads(args.threads):
+    with compute_threads(args.threads):
         run(args)
 
 

@@ -157,34 +157,36 @@ class SmallCNN(nn.Module):
         return y.transpose(2, 3).flatten(1, 2)  # (N, 2*h*w, C)
 
 
-_PIXEL_GROUPS = {2: torch.int16, 4: torch.int32}  # ``size`` pixels of a patch row as one element
+_PIXEL_GROUPS = {2: np.int16, 4: np.int32}  # ``size`` pixels of a patch row as one element
 
 
-def patches(x: torch.Tensor, size: int) -> torch.Tensor:
+def patches(x: np.ndarray, size: int) -> np.ndarray:
     """(..., C, H, W) uint8 -> (..., H/size, W/size, C*size*size): non-overlapping square
     patches of pixels, flattened (C, row, column), as a stride-``size`` convolution with
     a ``size`` kernel sees them; rows and columns past a multiple are dropped. The
     ``size`` bytes of a patch row move as one int16 / int32, about 4x faster than
     moving single bytes."""
-    if x.dtype != torch.uint8 or size not in _PIXEL_GROUPS:
+    if x.dtype != np.uint8 or size not in _PIXEL_GROUPS:
         raise TypeError(f"patches of uint8 pixels, size 2 or 4 (got {x.dtype}, {size})")
     *lead, c, h, w = x.shape
     h, w, n = h // size, w // size, len(lead)
-    x = x[..., : h * size, : w * size].contiguous()
-    rows = x.view(_PIXEL_GROUPS[size]).view(*lead, c, h, size, w)  # an element: a patch row
-    rows = rows.permute(*range(n), n + 1, n + 3, n, n + 2).contiguous()  # (..., h, w, C, size)
-    return rows.view(torch.uint8).view(*lead, h, w, c * size * size)
+    x = np.ascontiguousarray(x[..., : h * size, : w * size])
+    rows = x.view(_PIXEL_GROUPS[size]).reshape(*lead, c, h, size, w)  # an element: a patch row
+    rows = rows.transpose(*range(n), n + 1, n + 3, n, n + 2)  # (..., h, w, C, size)
+    rows = np.ascontiguousarray(rows)
+    return rows.view(np.uint8).reshape(*lead, h, w, c * size * size)
 
 
-def windows3x3(padded: torch.Tensor) -> torch.Tensor:
+def windows3x3(padded: np.ndarray) -> np.ndarray:
     """(N, H+2, W+2, C) channels-last map with its padding of 1 -> (N, ceil(H/2),
     ceil(W/2), 9*C): the 3x3 windows (rows, columns, C) a stride-2 convolution reads,
     gathered."""
     n, hp, wp, c = padded.shape
     oh, ow = (hp - 1) // 2, (wp - 1) // 2
-    s_n, s_h, s_w, s_c = padded.stride()
-    return padded.as_strided((n, oh, ow, 3, 3, c), (s_n, 2 * s_h, 2 * s_w, s_h, s_w, s_c)
-                             ).reshape(n, oh, ow, 9 * c)
+    s_n, s_h, s_w, s_c = padded.strides
+    return np.lib.stride_tricks.as_strided(
+        padded, (n, oh, ow, 3, 3, c), (s_n, 2 * s_h, 2 * s_w, s_h, s_w, s_c), writeable=False
+    ).reshape(n, oh, ow, 9 * c)
 
 
 # -- video: a frozen pretrained model -------------------------------------------------------

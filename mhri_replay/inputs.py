@@ -215,7 +215,8 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
             raise LogError(f"the frame of camera '{f.camera}' logged at {f.t_ns} ns is not a "
                            "decodable image", where,
                            "the log is damaged; run `mhri-replay recover` or re-record")
-        out[i] = cv2.resize(img, (cfg.width, cfg.height), interpolation=cv2.INTER_AREA)
+        # dst: resized straight into the output, no copy
+        cv2.resize(img, (cfg.width, cfg.height), dst=out[i], interpolation=cv2.INTER_AREA)
         at = boxes or [None] * MAX_HUMANS
         if tracked is not None and c and any(b is None for b in at):
             at = [b if b is not None else t for b, t in zip(at, tracked(f.t_ns), strict=False)]
@@ -230,7 +231,7 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
                     continue  # the head is outside the frame (OpenCV crashes on far centres)
                 side = max(1, int(2 * half))
                 patch = cv2.getRectSubPix(img, (side, side), (u, v))
-                heads[h, i] = cv2.resize(patch, (c, c), interpolation=cv2.INTER_AREA)
+                cv2.resize(patch, (c, c), dst=heads[h, i], interpolation=cv2.INTER_AREA)
     return out, heads
 
 

@@ -149,13 +149,13 @@ class LocalChat:
         ``choices``, constrained to be exactly one of them (``allowed_tokens``)."""
         import torch
 
-        from .predict import torch_threads
+        from .predict import compute_threads
 
         enc = self.tokenizer.apply_chat_template(messages, add_generation_prompt=True,
                                                  return_tensors="pt", return_dict=True)
         n_prompt = int(enc["input_ids"].shape[1])
         eos = self.tokenizer.eos_token_id
-        with self._lock, torch_threads(self.threads), torch.inference_mode():
+        with self._lock, compute_threads(self.threads), torch.inference_mode():
             if choices is not None:
                 trie = option_trie([self.tokenizer.encode(c, add_special_tokens=False)
                                     for c in choices], eos)

@@ -29,26 +29,32 @@ from .inputs import CAMERAS, UNKNOWN_SPEAKER, SessionInputs, mouth_motion
 from .log_format import SessionInfo
 from .log_reader import SessionLog, UtteranceWindow
 from .model import UtteranceContext
-from .streaming import StreamingStep
+from .streaming import StreamingStep, sigmoid, softmax
 from .vad import SpeechActivity, speech_activity
 from .vocabulary import N_SLOTS
 
-# One decision is a few small ops: a second thread only adds synchronisation, which on
-# shared cores costs milliseconds a step (0.3 s for a 3-minute session on one thread
-# against 1.3-2.5 s on two).
+# One decision is a few small ops and 160x120 images: a second thread only adds
+# synchronisation, which on shared cores costs milliseconds a step (0.3 s for a
+# 3-minute session on one thread against 1.3-2.5 s on two).
 STREAMING_THREADS = 1
 
 
 @contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """torch's intra-op thread count set to ``n`` for the block, and restored after it:
-    the one way the project sets threads (training, streaming, benchmarks)."""
-    before = torch.get_num_threads()
+def compute_threads(n: int) -> Iterator[None]:
+    """torch's intra-op thread count and OpenCV's set to ``n`` for the block, and
+    restored after it: the one way the project sets threads (training, streaming,
+    benchmarks). OpenCV's own pool would otherwise split each frame's decoding and
+    resizing over the cores, which at these sizes costs more than it saves."""
+    import cv2
+
+    before, before_cv = torch.get_num_threads(), cv2.getNumThreads()
     torch.set_num_threads(n)
+    cv2.setNumThreads(n)
     try:
         yield
     finally:
         torch.set_num_threads(before)
+        cv2.setNumThreads(before_cv)
 
 
 @dataclass
@@ -146,6 +152,18 @@ class StreamingPredictor:
         x = self.inputs(window)
         return self.step_inputs(window.utterance.id, x, time.perf_counter() - t0)
 
+    def model_cues(self, x: dict[str, torch.Tensor]) -> np.ndarray:
+        """(n_cues,) the cue vector the model reads, through ``UtteranceContext.model_cues``
+        as in training. A model without audio or mouth cues reads the text cues as they
+        are (what model_cues gives it), taken without building a context a decision."""
+        cfg = self.lm.config
+        if not (cfg.audio_cues or cfg.mouth_cues):
+            return x["cues"].numpy()
+        one = {k: x[k][None, None] for k in ("known_speaker", "cues", "named", "audio",
+                                              "mouth")}  # as a batch of one utterance
+        context = context_of({**one, "video_absent": torch.tensor([self.make_inputs.video_absent])})
+        return context.model_cues(cfg)[0, 0].numpy()
+
     def step_inputs(self, utterance_id: str, x: dict[str, torch.Tensor],
                     extract_seconds: float = 0.0) -> Prediction:
         """One step from one utterance's inputs (the keys of ``inputs``)."""
@@ -155,20 +173,14 @@ class StreamingPredictor:
                              "utterances a session (n_positions)", self.make_inputs.where,
                              "split the session into shorter logs")
         t0 = time.perf_counter()
-        with torch.inference_mode():
-            speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
-            one = {k: x[k][None, None] for k in ("known_speaker", "cues", "named", "audio",
-                                                  "mouth")}  # as a batch of one utterance
-            cues = context_of({**one, "video_absent": torch.tensor(
-                [self.make_inputs.video_absent])}).model_cues(self.lm.config)[0, 0]  # (n_cues,)
-            out = self.stepper(x["video"], x["text"].float(), x["timing"].float(),
-                               bool(x["is_robot"]), x["heads"], speaker, cues,
-                               x["named"].float())
-            p_spk = out["speaker_logits"].softmax(-1).numpy()  # (S,)
-            p_lis = torch.sigmoid(out["listener_logits"]).numpy()  # (S,)
-            p_rsp = out["response_logits"].softmax(-1).numpy()  # (R,)
-            scene = out["scene_feature"].numpy().copy()
-            resp = out["response_feature"].numpy().copy()
+        speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
+        out = self.stepper(x["video"].numpy(), x["text"].numpy(), x["timing"].numpy(),
+                           bool(x["is_robot"]), x["heads"].numpy(), speaker,
+                           self.model_cues(x), x["named"].numpy())
+        p_spk = softmax(out["speaker_logits"])  # (S,)
+        p_lis = sigmoid(out["listener_logits"])  # (S,)
+        p_rsp = softmax(out["response_logits"])  # (R,)
+        scene, resp = out["scene_feature"], out["response_feature"]
         model_s = time.perf_counter() - t0
         index, self.position = self.position, self.position + 1
         best = max(self.valid, key=lambda k: p_rsp[k])
@@ -196,7 +208,7 @@ def predict_log(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False,
         raise ModelError(f"the log has {n} utterances; model '{lm.name}' holds at most {limit} "
                          "utterances a session (n_positions)", log.where,
                          "split the session into shorter logs")
-    with torch_threads(STREAMING_THREADS):
+    with compute_threads(STREAMING_THREADS):
         for window in log.windows(CAMERAS):
             yield predictor.step(window)
 
@@ -208,11 +220,11 @@ def predict_session(lm: LoadedModel, data: SessionData, info: SessionInfo,
     x = session_inputs(data, lm.text, lm.video)
     absent = x.pop("video_absent")
     sp = StreamingPredictor(lm, info, data.path, hide_speaker)
-    with torch_threads(STREAMING_THREADS):
+    with compute_threads(STREAMING_THREADS):
         return [sp.step_inputs(uid, {**{k: v[t] for k, v in x.items()}, "video_absent": absent},
                                float("nan"))
                 for t, uid in enumerate(data.utterance_ids)]
 
 
 __all__ = ["Prediction", "StreamingPredictor", "context_of", "masks", "predict_log",
-           "predict_session", "session_inputs", "torch_threads"]
+           "predict_session", "session_inputs", "compute_threads"]

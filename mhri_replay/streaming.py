@@ -1,9 +1,10 @@
-"""The model's streaming step, folded: one utterance of one session at a time.
+"""The model's streaming step, folded: one utterance of one session at a time, in numpy.
 
 ``WhomToRespond.step`` runs the modules of ``model.py`` as training does, batched,
 through about 150 small torch ops; at d_model 64 nearly all of a decision's time is
-per-op dispatch. ``StreamingStep`` computes the same outputs for B = 1, T = 1 (eval
-mode: no dropout) from constants folded once from the trained weights:
+per-op dispatch (5-25 us a torch op on a (64,) vector, about 1 us a numpy op).
+``StreamingStep`` computes the same outputs for B = 1, T = 1 (eval mode: no dropout)
+in numpy, from constants folded once from the trained weights:
 
 - the SmallCNN's 4x4 stride-4 stem is a product over pixel patches, with the [-1, 1]
   pixel scaling folded into its weights; the 3x3 stride-2 convolutions (the CNN's
@@ -16,41 +17,107 @@ mode: no dropout) from constants folded once from the trained weights:
   bias adds the same to every score and drops out of the softmax); the attention
   is averaged over the queries before the values are taken, and the value and output
   projections are one matrix;
+- a layer norm that feeds a linear map has its scale and shift folded into the map
+  (the backbone's ln_1 and ln_2); the timing and text-cue projections are one matrix,
+  the robot-turn embedding, the placeholder-video embedding and the biases are summed
+  once, and so are the positions and the fusion norm's shift;
 - the backbone's keys and values go into buffers allocated once a session (no
-  concatenation a step), and the attention scale is folded into the queries; the
-  timing projection, the robot-turn embedding and the biases are summed once;
+  concatenation a step), and the attention scale is folded into the queries;
   every linear map that reads the same vector is one matrix
   (the state's robot head, slot-head half and narrow response state; the slot
   tokens' two heads); the masks are precomputed for the session, and so are the slot
   tokens past its humans (their crops are always empty).
 
-The outputs equal ``forward`` over the whole session up to float rounding
-(tests/test_model.py); ``bench/bench_model.py`` times both steps in the same run.
-Shapes: S = 5 slots, P = 4 humans, R response classes, K frames a camera, Nv video
-tokens, D = d_model, H heads, Q queries.
+The sizes come from the weights and the config (text cues, response state, heads,
+layers), so a model with other sizes runs unchanged. The outputs equal ``forward``
+over the whole session up to float rounding (tests/test_model.py);
+``bench/bench_model.py`` times both steps in the same run. Shapes: S = 5 slots,
+P = 4 humans, R response classes, K frames a camera, Nv video tokens, D = d_model,
+H heads, Q queries.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
-import torch.nn.functional as F
+from scipy.special import erf, expit
 
 from .errors import ModelError
 from .features import patches, windows3x3
 from .model import NEG, WhomToRespond
 from .vocabulary import MAX_HUMANS
 
-
-def _windows_weight(w: torch.Tensor) -> torch.Tensor:
-    """A 3x3 convolution's weight (out, in, 3, 3) as (9*in, out) for ``windows3x3``."""
-    return w.detach().permute(2, 3, 1, 0).reshape(-1, w.shape[0]).contiguous()
+F32 = np.float32
+_SQRT_HALF = F32(math.sqrt(0.5))
 
 
-def _lin(layer: torch.nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
+def _np(t: torch.Tensor) -> np.ndarray:
+    """A float32 copy (never a view: folding changes it in place, the model stays as it is)."""
+    return np.array(t.detach().float().numpy(), dtype=F32, order="C")
+
+
+def _lin(layer: torch.nn.Linear) -> tuple[np.ndarray, np.ndarray]:
     """(in, out) weight, ready for ``x @ w``, and the bias."""
-    return layer.weight.detach().T.contiguous(), layer.bias.detach().clone()
+    return _np(layer.weight.T), _np(layer.bias)
+
+
+def _folded_norm(ln: torch.nn.LayerNorm, w: np.ndarray, b: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``ln`` then ``x @ w + b`` as ``normed(x) @ w' + b'``: the norm's scale and shift
+    folded into the map."""
+    g, beta = _np(ln.weight), _np(ln.bias)
+    return np.ascontiguousarray(g[:, None] * w), beta @ w + b
+
+
+def _windows_weight(w: torch.Tensor) -> np.ndarray:
+    """A 3x3 convolution's weight (out, in, 3, 3) as (9*in, out) for ``windows3x3``."""
+    return _np(w.permute(2, 3, 1, 0).reshape(-1, w.shape[0]))
+
+
+def normed(x: np.ndarray, eps: float) -> np.ndarray:
+    """Layer norm over the last axis without its scale and shift. Row sums as products
+    with a constant vector: numpy's ``mean`` costs more than the arithmetic at D = 64."""
+    d = x.shape[-1]
+    if x.ndim == 1:
+        x = x - x.sum() / d
+        return x * (1 / np.sqrt(np.dot(x, x) / d + eps))
+    mean = np.full(d, 1 / d, F32)
+    x = x - (x @ mean)[..., None]
+    return x / np.sqrt((x * x) @ mean + eps)[..., None]
+
+
+class _Norm:
+    """A LayerNorm's scale, shift and eps, applied in numpy."""
+
+    def __init__(self, ln: torch.nn.LayerNorm):
+        self.g, self.b, self.eps = _np(ln.weight), _np(ln.bias), ln.eps
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        y = normed(x, self.eps)
+        y *= self.g
+        y += self.b
+        return y
+
+
+def gelu(x: np.ndarray) -> np.ndarray:
+    """torch's exact (erf) GELU."""
+    return x * (erf(x * _SQRT_HALF) + 1) * F32(0.5)
+
+
+def softmax(x: np.ndarray) -> np.ndarray:
+    """Softmax over the last axis."""
+    e = np.exp(x - x.max(-1, keepdims=True))
+    return e / e.sum(-1, keepdims=True)
+
+
+def sigmoid(x: np.ndarray) -> np.ndarray:
+    return expit(x)  # no overflow warning at NEG
+
+
+def relu_(x: np.ndarray) -> np.ndarray:
+    return np.maximum(x, 0, out=x)
 
 
 class StreamingStep:
@@ -64,16 +131,19 @@ class StreamingStep:
         d, h = cfg.d_model, cfg.n_head
         self.cfg, self.d, self.h, self.dh = cfg, d, h, d // h
         self.position = 0
-        # -- fusion: timing, robot turn, text ------------------------------------------
-        self.w_timing, b_timing = _lin(f.timing_proj)  # (4, D), (D,)
-        # (2, D): robot spoke or not, with the session's constant placeholder-video embedding
-        self.turn = (f.robot_turn.weight.detach() + b_timing
-                     + f.video_absent_emb.weight.detach()[int(video_absent)])
-        self.speaker_emb = f.speaker_emb.weight.detach()  # (S + 1, D): 0 unknown, 1 + slot
-        self.w_cue, b_cue = _lin(f.cue_proj)  # (N_CUES, D)
-        self.speaker_emb = self.speaker_emb + b_cue
-        self.slot_spoke, self.slot_named = f.slot_spoke.detach(), f.slot_named.detach()  # (D,)
-        self.ln = f.ln
+        # -- fusion: timing and text cues, robot turn, speaker, text ---------------------
+        w_timing, b_timing = _lin(f.timing_proj)  # (4, D), (D,)
+        w_cue, b_cue = _lin(f.cue_proj)  # (N_CUES, D)
+        self.n_timing, self.n_cues = w_timing.shape[0], w_cue.shape[0]
+        self.w_in = np.concatenate([w_timing, w_cue])  # (4 + N_CUES, D): [timing, cues]
+        self.x_in = np.zeros(self.w_in.shape[0], F32)
+        # (2, D): robot spoke or not, with the session's constant placeholder-video
+        # embedding and the biases
+        self.turn = (_np(f.robot_turn.weight) + b_timing + b_cue
+                     + _np(f.video_absent_emb.weight)[int(video_absent)])
+        self.speaker_emb = _np(f.speaker_emb.weight)  # (S + 1, D): 0 unknown, 1 + slot
+        self.slot_spoke, self.slot_named = _np(f.slot_spoke), _np(f.slot_named)  # (D,)
+        self.ln = _Norm(f.ln)
         # A placeholder video adds nothing through the frames and the head crops.
         self.video = cfg.use_video and not video_absent
         self.text = cfg.use_text
@@ -85,90 +155,78 @@ class StreamingStep:
         elif cfg.use_text:
             self.w_text2, self.b_text2 = w2, b2
         # -- slot tokens: embeddings, and the head-crop encoder -----------------------
-        self.faces = f.faces if not video_absent else None
-        if self.faces is not None:
-            c1, c2 = f.faces.net[0], f.faces.net[2]
-            # conv(x / 127.5 - 1, zero padding) = conv_{w / 127.5}(x, padding 127.5) - sum(w)
-            w1 = c1.weight.detach()
-            self.w_face1 = _windows_weight(w1 / 127.5)  # (9K, ch)
-            self.b_face1 = c1.bias.detach() - w1.sum((1, 2, 3))
-            self.w_face2, self.b_face2 = _windows_weight(c2.weight), c2.bias.detach()  # (9ch, ch)
-            self.w_face, self.b_face = _lin(f.faces.proj)  # (2*ch*s*s, D)
-            crop, k, ch = cfg.frames.head_crop, cfg.frames.frames_per_camera, c1.out_channels
-            self.half, self.quarter = (crop + 1) // 2, (crop + 3) // 4  # after each convolution
-            n = 2 * MAX_HUMANS
-            # Padded channels-last inputs of the two convolutions, borders set once.
-            self.face_in = torch.full((n, crop + 2, crop + 2, k), 127.5)
-            self.face_mid = torch.zeros(n, self.half + 2, self.half + 2, ch)
-        self.slot_emb = f.slot_emb.detach()  # (P, D)
-        self.ln_s = f.ln_s
-        self.const_slots = f.ln_s(self.slot_emb) if self.faces is None else None  # (P, D)
         # The slots past the session's humans always see empty (zero) crops.
         self.humans = int(slot_mask[1:].sum())
-        if self.faces is not None:
-            crop, k = cfg.frames.head_crop, cfg.frames.frames_per_camera
-            zeros = torch.zeros(1, 2, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
-            self.empty_slots = f.ln_s(f.faces(zeros)[0] + self.slot_emb)  # (P, D)
+        self.slot_emb = _np(f.slot_emb)  # (P, D)
+        self.ln_s = _Norm(f.ln_s)
+        self.has_faces = f.faces is not None and not video_absent
+        self.const_slots = self.ln_s(self.slot_emb)  # (P, D): no crops, no flags
+        if self.has_faces:
+            self._fold_faces(model)
         # -- backbone ----------------------------------------------------------------
-        self.wpe = model.wpe.weight.detach()  # (n_positions, D)
+        # the positions with the fusion norm's shift: x = normed(x) * g + wpe_b[t]
+        self.wpe_b = _np(model.wpe.weight) + self.ln.b  # (n_positions, D)
         self.blocks = []
         for b in model.blocks:
             w_qkv, b_qkv = _lin(b.attn.qkv)  # (D, 3D): the attention scale folded into q
             w_qkv[:, :d] /= math.sqrt(self.dh)
             b_qkv[:d] /= math.sqrt(self.dh)
-            self.blocks.append((b.ln_1, w_qkv, b_qkv, *_lin(b.attn.proj), b.ln_2,
-                                *_lin(b.mlp[0]), *_lin(b.mlp[2])))
-        n = cfg.n_positions
-        self.keys = torch.zeros(cfg.n_layer, h, n, self.dh)  # (L, H, n_positions, D/H)
-        self.values = torch.zeros_like(self.keys)
-        self.ln_f = model.ln_f
+            w_fc, b_fc = _lin(b.mlp[0])
+            self.blocks.append((b.ln_1.eps, *_folded_norm(b.ln_1, w_qkv, b_qkv),
+                                *_lin(b.attn.proj),
+                                b.ln_2.eps, *_folded_norm(b.ln_2, w_fc, b_fc), *_lin(b.mlp[2])))
+        self.keys = np.zeros((cfg.n_layer, h, cfg.n_positions, self.dh), F32)  # (L, H, n, D/H)
+        self.values = np.zeros_like(self.keys)
+        self.ln_f = _Norm(model.ln_f)
         # -- heads -------------------------------------------------------------------
-        rs = cfg.response_state
         w_robot, b_robot = _lin(model.robot_head)  # (D, 2)
         w_slot1, b_slot1 = _lin(model.slot_head[0])  # (2D, D): [slot token, state]
         w_state, b_state = _lin(model.response_state)  # (D, rs)
+        rs = w_state.shape[1]
         # Everything that reads the state h: robot head | slot head's state half | state.
-        self.w_h = torch.cat([w_robot, w_slot1[d:], w_state], 1)  # (D, 2 + D + rs)
-        self.b_h = torch.cat([b_robot, b_slot1, b_state])
-        self.split_h = (2, d, rs)
-        w_addr1, b_addr1 = _lin(model.address_mlp[0])  # (D + rs + 3, D): [slot, state, cue]
+        self.w_h = np.concatenate([w_robot, w_slot1[d:], w_state], 1)  # (D, 2 + D + rs)
+        self.b_h = np.concatenate([b_robot, b_slot1, b_state])
+        w_addr1, b_addr1 = _lin(model.address_mlp[0])  # (D + rs + cues, D): [slot, state, cue]
         # Everything that reads a slot token: slot head's slot half | address MLP's.
-        self.w_slots = torch.cat([w_slot1[:d], w_addr1[:d]], 1)  # (D, 2D)
-        self.w_addr_state, self.w_addr_cue = w_addr1[d:d + rs], w_addr1[d + rs:]  # (rs, D), (3, D)
+        self.w_slots = np.concatenate([w_slot1[:d], w_addr1[:d]], 1)  # (D, 2D)
+        self.w_addr_state, self.w_addr_cue = w_addr1[d:d + rs], w_addr1[d + rs:]
         self.b_addr1 = b_addr1
+        self.cue = np.zeros((MAX_HUMANS, self.w_addr_cue.shape[0]), F32)  # (P, N_ADDRESS_CUES)
         self.w_slot2, self.b_slot2 = _lin(model.slot_head[2])  # (D, 2)
         self.w_addr2, self.b_addr2 = _lin(model.address_mlp[2])  # (D, 2)
-        self.w_resp, self.b_resp = _lin(model.response_mlp[0])  # (rs + 2S, D)
+        self.w_resp, self.b_resp = _lin(model.response_mlp[0])  # (rs + 2S + N_CUES, D)
+        self.resp_in = np.zeros(self.w_resp.shape[0], F32)  # [state, P(speaker), P(lis), cues]
         self.w_respond, self.b_respond = _lin(model.respond_head)  # (D, 2)
-        member = model.member  # (R, P)
+        member = _np(model.member)  # (R, P)
         # sets = a @ member.T + not_a @ (1 - member).T, with [a, not_a] interleaved (P, 2)
-        self.w_sets = torch.stack([member.T, (1 - member).T], 1).reshape(2 * MAX_HUMANS, -1)
-        self.absent_slots = ~slot_mask  # (S,)
-        self.present_humans = slot_mask[1:, None].float()  # (P, 1)
-        self.impossible = ~class_mask  # (R,)
+        self.w_sets = np.stack([member.T, (1 - member).T], 1).reshape(2 * MAX_HUMANS, -1)
+        self.absent_slots = ~slot_mask.numpy()  # (S,)
+        self.present_humans = slot_mask[1:, None].float().numpy()  # (P, 1)
+        self.impossible = ~class_mask.numpy()  # (R,)
 
-    def _fold_video(self, model: WhomToRespond, w_text2: torch.Tensor | None,
-                    b_text2: torch.Tensor | None) -> None:
+    def _fold_video(self, model: WhomToRespond, w_text2: np.ndarray | None,
+                    b_text2: np.ndarray | None) -> None:
         f = model.fusion
         d, h, dh = self.d, self.h, self.dh
-        self.cnn = f.cnn
+        self.cnn = f.cnn is not None
         if f.cnn is not None:
             stem, conv2 = f.cnn.net[0], f.cnn.net[2]
             cams = f.cnn.n_cameras
             w = stem.weight.detach()  # (cams*ch, K, 4, 4), one group a camera
             # conv(x / 127.5 - 1) = conv_{w / 127.5}(x) - sum(w): the stem has no padding
-            self.w_stem = (w / 127.5).reshape(cams, -1, w[0].numel()).transpose(1, 2)  # (2, 16K, ch)
-            self.b_stem = (stem.bias.detach() - w.sum((1, 2, 3))).reshape(cams, 1, -1)
+            self.w_stem = _np((w / 127.5).reshape(cams, -1, w[0].numel()).transpose(1, 2))
+            self.b_stem = _np((stem.bias.detach() - w.sum((1, 2, 3))).reshape(cams, 1, -1))
             w2 = conv2.weight.detach()  # (cams*C, ch, 3, 3)
-            self.w_mix = _windows_weight(w2).reshape(-1, cams, w2.shape[0] // cams
-                                                     ).transpose(0, 1).contiguous()  # (2, 9ch, C)
-            self.b_mix = conv2.bias.detach().reshape(cams, 1, -1)
+            self.w_mix = np.ascontiguousarray(
+                _windows_weight(w2).reshape(-1, cams, w2.shape[0] // cams).transpose(1, 0, 2)
+            )  # (2, 9ch, C)
+            self.b_mix = _np(conv2.bias.reshape(cams, 1, -1))
             self.grid = (model.cfg.frames.height // 4, model.cfg.frames.width // 4)
-            self.mix_in = torch.zeros(cams, self.grid[0] + 2, self.grid[1] + 2,
-                                      stem.out_channels // cams)  # padded, channels last
+            self.mix_in = np.zeros((cams, self.grid[0] + 2, self.grid[1] + 2,
+                                    stem.out_channels // cams), F32)  # padded, channels last
         self.w_video, b_video = _lin(f.video_proj)  # (Cv, D)
-        self.b_video = b_video + f.video_pos.detach()  # (Nv, D)
-        self.ln_v = f.ln_v
+        self.b_video = b_video + _np(f.video_pos)  # (Nv, D)
+        self.ln_v = _Norm(f.ln_v)
         scale = 1.0 / math.sqrt(dh)
         wq, bq = f.q_proj.weight.detach(), f.q_proj.bias.detach()  # (D, D): out x in
         wk = f.kv_proj.weight.detach()[:d].reshape(h, dh, d)  # (H, D/H, D)
@@ -178,135 +236,164 @@ class StreamingStep:
         # onto the keys, is q_h @ W_k,h = (W_q x + b_q)_h @ W_k,h.
         onto_keys = torch.einsum("hie,hid->hed", wq.reshape(h, dh, d), wk) * scale  # (H, D, D)
         q0 = f.queries.detach() @ wq.T + bq  # (Q, D)
-        self.q_keys = torch.einsum("qhi,hid->hqd", q0.reshape(-1, h, dh), wk) * scale  # (H, Q, D)
-        # The text's share, the same for every query: (W_q q_text)_h @ W_k,h.
+        self.q_keys = _np(torch.einsum("qhi,hid->hqd", q0.reshape(-1, h, dh), wk) * scale)
+        # (H, Q, D); the text's share, the same for every query: (W_q q_text)_h @ W_k,h
         text_keys = onto_keys.permute(1, 0, 2).reshape(d, h * d)  # (D, H*D)
         # The output of head h is W_o[:, h] (W_v,h ctx_h + b_v,h): one (H*D, D) matrix.
-        self.w_ctx = torch.einsum("ehi,hid->hde", wo.reshape(d, h, dh),
-                                  wv.reshape(h, dh, d)).reshape(h * d, d)  # (H*D, D)
-        self.b_ctx = wo @ bv + bo  # (D,)
+        self.w_ctx = _np(torch.einsum("ehi,hid->hde", wo.reshape(d, h, dh),
+                                      wv.reshape(h, dh, d)).reshape(h * d, d))  # (H*D, D)
+        self.b_ctx = _np(wo @ bv + bo)  # (D,)
         if w_text2 is not None:
             # The text MLP's last layer gives q_text (D) and its query share (H*D) at once.
-            self.w_text2 = torch.cat([w_text2, w_text2 @ text_keys], 1)  # (D, D + H*D)
-            self.b_text2 = torch.cat([b_text2, b_text2 @ text_keys])
+            keys = _np(text_keys)
+            self.w_text2 = np.concatenate([w_text2, w_text2 @ keys], 1)  # (D, D + H*D)
+            self.b_text2 = np.concatenate([b_text2, b_text2 @ keys])
 
-    def video_tokens(self, video: torch.Tensor) -> torch.Tensor:
+    def _fold_faces(self, model: WhomToRespond) -> None:
+        cfg, f = model.cfg, model.fusion
+        c1, c2 = f.faces.net[0], f.faces.net[2]
+        # conv(x / 127.5 - 1, zero padding) = conv_{w / 127.5}(x, padding 127.5) - sum(w)
+        w1 = c1.weight.detach()
+        self.w_face1 = _windows_weight(w1 / 127.5)  # (9K, ch)
+        self.b_face1 = _np(c1.bias.detach() - w1.sum((1, 2, 3)))
+        self.w_face2, self.b_face2 = _windows_weight(c2.weight), _np(c2.bias)  # (9ch, ch)
+        crop, k, ch = cfg.frames.head_crop, cfg.frames.frames_per_camera, c1.out_channels
+        self.half, self.quarter = (crop + 1) // 2, (crop + 3) // 4  # after each convolution
+        q, cams = self.quarter, 2
+        # The projection's rows, (camera, channel, row, column), reordered to the
+        # channels-last maps' (camera, row, column, channel).
+        w_face, self.b_face = _lin(f.faces.proj)  # (2*ch*s*s, D)
+        self.w_face = np.ascontiguousarray(
+            w_face.reshape(cams, ch, q, q, -1).transpose(0, 2, 3, 1, 4).reshape(w_face.shape))
+        n = cams * self.humans
+        # Padded channels-last inputs of the two convolutions, borders set once.
+        self.face_in = np.full((n, crop + 2, crop + 2, k), 127.5, F32)
+        self.face_mid = np.zeros((n, self.half + 2, self.half + 2, ch), F32)
+        zeros = torch.zeros(1, cams, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
+        self.empty_faces = _np(f.faces(zeros)[0]) + self.slot_emb  # (P, D)
+
+    def video_tokens(self, video: np.ndarray) -> np.ndarray:
         """(2, K, H, W) uint8 frames -> (Nv, C) tokens, as SmallCNN: its 4x4 stride-4 stem
         on pixel patches, its 3x3 stride-2 convolution on gathered windows."""
         cams = video.shape[0]
         (h1, w1), mix_in = self.grid, self.mix_in
-        x = patches(video, 4).float().view(cams, h1 * w1, -1)  # (2, h1*w1, 16K) pixel values
-        y = torch.baddbmm(self.b_stem, x, self.w_stem).relu_()  # (2, h1*w1, ch)
-        mix_in[:, 1:-1, 1:-1] = y.view(cams, h1, w1, -1)
+        x = patches(video, 4).reshape(cams, h1 * w1, -1).astype(F32)  # (2, h1*w1, 16K) pixels
+        y = relu_(np.matmul(x, self.w_stem) + self.b_stem)  # (2, h1*w1, ch)
+        mix_in[:, 1:-1, 1:-1] = y.reshape(cams, h1, w1, -1)
         cols = windows3x3(mix_in)  # (2, h, w, 9ch)
-        z = torch.baddbmm(self.b_mix, cols.view(cams, -1, cols.shape[-1]), self.w_mix).relu_()
-        return z.view(-1, z.shape[-1])  # (2*h*w, C)
+        z = relu_(np.matmul(cols.reshape(cams, -1, cols.shape[-1]), self.w_mix) + self.b_mix)
+        return z.reshape(-1, z.shape[-1])  # (2*h*w, C)
 
-    def slot_tokens(self, heads: torch.Tensor, flags: torch.Tensor | None) -> torch.Tensor:
-        """(2, P, K, c, c) uint8 head crops -> (P, D) tokens, as SlotEncoder + slot
-        embedding (+ the spoke / named flags (P, D), zero past the session's humans) +
-        layer norm."""
-        cams, people = heads.shape[0], self.humans  # the session's humans only
-        face_in, face_mid = self.face_in[:cams * people], self.face_mid[:cams * people]
+    def face_tokens(self, heads: np.ndarray) -> np.ndarray:
+        """(2, P, K, c, c) uint8 head crops -> (humans, D), as SlotEncoder, of the session's
+        humans only, with their slot embeddings."""
+        cams, people = heads.shape[0], self.humans
+        face_in, face_mid = self.face_in, self.face_mid
         # crops in (person, camera) order, channels last: one strided, converting copy
-        face_in.view(people, cams, *face_in.shape[1:])[:, :, 1:-1, 1:-1] = \
-            heads[:, :people].permute(1, 0, 3, 4, 2)
-        y = torch.addmm(self.b_face1, windows3x3(face_in).flatten(0, 2), self.w_face1).relu_()
-        face_mid[:, 1:-1, 1:-1] = y.view(people * cams, self.half, self.half, -1)
-        y = torch.addmm(self.b_face2, windows3x3(face_mid).flatten(0, 2), self.w_face2).relu_()
-        q = self.quarter
-        y = y.view(people, cams, q, q, -1).permute(0, 1, 4, 2, 3)  # (P, 2, ch, s, s)
-        tokens = torch.addmm(self.b_face, y.reshape(people, -1), self.w_face)  # (humans, D)
-        tokens = tokens + self.slot_emb[:people]
-        if flags is not None:
-            tokens = tokens + flags[:people]
-        return torch.cat([self.ln_s(tokens), self.empty_slots[people:]])
+        face_in.reshape(people, cams, *face_in.shape[1:])[:, :, 1:-1, 1:-1] = \
+            heads[:, :people].transpose(1, 0, 3, 4, 2)
+        cols = windows3x3(face_in)
+        y = relu_(cols.reshape(-1, cols.shape[-1]) @ self.w_face1 + self.b_face1)
+        face_mid[:, 1:-1, 1:-1] = y.reshape(people * cams, self.half, self.half, -1)
+        cols = windows3x3(face_mid)
+        y = relu_(cols.reshape(-1, cols.shape[-1]) @ self.w_face2 + self.b_face2)
+        tokens = y.reshape(people, -1) @ self.w_face  # (humans, D): (camera, row, col, ch)
+        tokens += self.b_face
+        tokens += self.slot_emb[:people]
+        return tokens
 
-    @torch.inference_mode()
-    def __call__(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
-                 is_robot: bool, heads: torch.Tensor | None, speaker: int = -1,
-                 cues: torch.Tensor | None = None, named: torch.Tensor | None = None,
-                 ) -> dict[str, torch.Tensor]:
-        """One utterance: video (2, K, H, W) uint8 or (Nv, Dv); text (Dt,) float; timing
-        (4,) float; heads (2, P, K, c, c) uint8, zero past the session's humans (as
+    def __call__(self, video: np.ndarray, text: np.ndarray, timing: np.ndarray,
+                 is_robot: bool, heads: np.ndarray | None, speaker: int = -1,
+                 cues: np.ndarray | None = None, named: np.ndarray | None = None,
+                 ) -> dict[str, np.ndarray]:
+        """One utterance: video (2, K, H, W) uint8 or (Nv, Dv); text (Dt,) float32; timing
+        (4,) float32; heads (2, P, K, c, c) uint8, zero past the session's humans (as
         ``inputs.decode_frames`` makes them); the transcript's speaker slot (-1 unknown),
         text cues (N_CUES,) and named humans (P,) (``model.UtteranceContext``). Outputs
-        as ``WhomToRespond.step``'s, without the batch and time axes: logits (S,), (S,),
-        (R,); features (D,)."""
+        as ``WhomToRespond.step``'s, without the batch and time axes, float32: logits
+        (S,), (S,), (R,); features (D,)."""
         t = self.position
         if t >= self.cfg.n_positions:
             raise ModelError(f"the session has more than {self.cfg.n_positions} utterances, "
                              "the most this model holds (n_positions)", None,
                              "split the session into shorter logs")
         d = self.d
-        cues = torch.zeros(self.w_cue.shape[0]) if cues is None else cues
-        named = torch.zeros(MAX_HUMANS) if named is None else named
-        x = torch.addmm(self.turn[int(is_robot)] + self.speaker_emb[speaker + 1], timing[None],
-                        self.w_timing)[0] + cues @ self.w_cue  # (D,)
-        spoke = torch.zeros(MAX_HUMANS)
+        x_in = self.x_in  # [timing, cues]
+        x_in[:self.n_timing] = timing
+        x_in[self.n_timing:] = 0.0 if cues is None else cues
+        cues = x_in[self.n_timing:]
+        x = x_in @ self.w_in + self.turn[int(is_robot)] + self.speaker_emb[speaker + 1]  # (D,)
+        spoke = np.zeros(MAX_HUMANS, F32)
         if 1 <= speaker <= MAX_HUMANS:
             spoke[speaker - 1] = 1.0
-        flags = spoke[:, None] * self.slot_spoke + named[:, None] * self.slot_named  # (P, D)
+        named = np.zeros(MAX_HUMANS, F32) if named is None else named
         flagged = bool(spoke.any() or named.any())
-        # slot tokens (P, D)
-        if self.faces is not None and heads is not None:
-            slots = self.slot_tokens(heads, flags if flagged else None)
+        # slot tokens (P, D): from the crops, else the embeddings; with the flags
+        if self.has_faces and heads is not None and self.humans:
+            tokens = self.empty_faces.copy()
+            tokens[:self.humans] = self.face_tokens(heads)
         elif flagged:
-            slots = self.ln_s(self.slot_emb + flags)
+            tokens = self.slot_emb.copy()
         else:
-            slots = self.const_slots if self.const_slots is not None else self.ln_s(self.slot_emb)
+            tokens = None  # the constant slots
+        if flagged:
+            tokens += spoke[:, None] * self.slot_spoke + named[:, None] * self.slot_named
+        slots = self.const_slots if tokens is None else self.ln_s(tokens)
         text_keys = None
         if self.text:
-            a = F.gelu(torch.addmm(self.b_text1, text[None], self.w_text1))  # (1, D)
-            out = torch.addmm(self.b_text2, a, self.w_text2)[0]  # (D [+ H*D])
-            x = x + out[:d]
-            text_keys = out[d:]
+            out = gelu(text @ self.w_text1 + self.b_text1) @ self.w_text2 + self.b_text2
+            x += out[:d]
+            text_keys = out[d:]  # (H*D,) when the model has video
         if self.video:
-            tokens = video.float() if self.cnn is None else self.video_tokens(video)  # (Nv, Cv)
-            kv = torch.cat([self.ln_v(torch.addmm(self.b_video, tokens, self.w_video)), slots])
-            q = self.q_keys if text_keys is None else self.q_keys + text_keys.view(self.h, 1, d)
-            att = torch.softmax(q @ kv.T, -1).mean(1)  # (H, Nv+P), averaged over the queries
-            x = x + torch.addmm(self.b_ctx, (att @ kv).view(1, -1), self.w_ctx)[0]
-        x = self.ln(x) + self.wpe[t]  # (D,)
+            tokens = video.astype(F32) if not self.cnn else self.video_tokens(video)  # (Nv, Cv)
+            kv = np.concatenate([self.ln_v(tokens @ self.w_video + self.b_video), slots])
+            q = self.q_keys if text_keys is None else self.q_keys + text_keys.reshape(self.h, 1, d)
+            att = softmax(q @ kv.T).mean(1)  # (H, Nv+P), averaged over the queries
+            x += (att @ kv).reshape(-1) @ self.w_ctx + self.b_ctx
+        x = normed(x, self.ln.eps) * self.ln.g + self.wpe_b[t]  # (D,)
         # backbone: GPT-2 blocks over the cached keys and values
-        x = x[None]  # (1, D)
-        for i, (ln_1, w_qkv, b_qkv, w_proj, b_proj, ln_2, w_fc, b_fc, w_out, b_out) in \
+        h, dh = self.h, self.dh
+        for i, (eps_1, w_qkv, b_qkv, w_proj, b_proj, eps_2, w_fc, b_fc, w_out, b_out) in \
                 enumerate(self.blocks):
-            q, k, v = torch.addmm(b_qkv, ln_1(x), w_qkv).view(3, self.h, 1, self.dh)
+            q, k, v = (normed(x, eps_1) @ w_qkv + b_qkv).reshape(3, h, 1, dh)
             keys, values = self.keys[i, :, :t + 1], self.values[i, :, :t + 1]  # (H, t+1, D/H)
             keys[:, t:] = k
             values[:, t:] = v
             # one query: softmax(q K^T) V, the scale already in q
-            y = torch.softmax(q @ keys.transpose(1, 2), -1) @ values  # (H, 1, D/H)
-            x = x + torch.addmm(b_proj, y.view(1, d), w_proj)
-            x = x + torch.addmm(b_out, F.gelu(torch.addmm(b_fc, ln_2(x), w_fc)), w_out)
-        h = self.ln_f(x)  # (1, D)
+            y = softmax(q @ keys.transpose(0, 2, 1)) @ values  # (H, 1, D/H)
+            x = x + y.reshape(d) @ w_proj + b_proj
+            x = x + gelu(normed(x, eps_2) @ w_fc + b_fc) @ w_out + b_out
         self.position = t + 1
-        return self.heads(h, slots, cues, spoke, named)
+        return self.heads(self.ln_f(x), slots, cues, spoke, named)
 
-    def heads(self, h: torch.Tensor, slots: torch.Tensor, cues: torch.Tensor,
-              spoke: torch.Tensor, named: torch.Tensor) -> dict[str, torch.Tensor]:
-        """M_s heads and M_r, as ``WhomToRespond.heads``, on the state h (1, D), the
+    def heads(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray,
+              spoke: np.ndarray, named: np.ndarray) -> dict[str, np.ndarray]:
+        """M_s heads and M_r, as ``WhomToRespond.heads``, on the state h (D,), the
         slot tokens (P, D), the text cues (N_CUES,) and the spoke / named flags (P,)."""
-        robot, slot_state, state = torch.addmm(self.b_h, h, self.w_h).split(self.split_h, 1)
-        by_slot = slots @ self.w_slots  # (P, 2D): slot head's | address MLP's share
         d = self.d
-        per_human = torch.addmm(self.b_slot2, F.gelu(by_slot[:, :d] + slot_state), self.w_slot2)
-        scene = torch.cat([robot, per_human]).masked_fill_(self.absent_slots[:, None], NEG)
-        speaker_logits, listener_logits = scene.unbind(1)  # (S,) each
-        p_speaker = speaker_logits.softmax(0)
-        p_listeners = torch.sigmoid(listener_logits)
-        r = F.gelu(torch.addmm(self.b_resp,
-                               torch.cat([state[0], p_speaker, p_listeners, cues])[None],
-                               self.w_resp))  # (1, D)
-        r0, r1 = torch.addmm(self.b_respond, r, self.w_respond)[0].unbind()
-        cue = torch.stack([p_speaker[1:], p_listeners[:1].expand(MAX_HUMANS),
-                           p_listeners[1:], spoke, named], 1)  # (P, N_ADDRESS_CUES)
-        pre = torch.addmm(by_slot[:, d:] + state @ self.w_addr_state + self.b_addr1, cue,
-                          self.w_addr_cue)  # (P, D)
-        ab = torch.addmm(self.b_addr2, F.gelu(pre), self.w_addr2) * self.present_humans  # (P, 2)
-        sets = ab.view(1, -1) @ self.w_sets + r1  # (1, R)
-        response_logits = torch.cat([r0[None], sets[0, 1:]]).masked_fill_(self.impossible, NEG)
+        by_h = h @ self.w_h + self.b_h  # (2 + D + rs,): robot | slot head's state half | state
+        state = by_h[2 + d:]
+        by_slot = slots @ self.w_slots  # (P, 2D): slot head's | address MLP's share
+        per_human = gelu(by_slot[:, :d] + by_h[2:2 + d]) @ self.w_slot2 + self.b_slot2  # (P, 2)
+        scene = np.concatenate([by_h[None, :2], per_human])  # (S, 2)
+        scene[self.absent_slots] = NEG
+        speaker_logits, listener_logits = scene[:, 0].copy(), scene[:, 1].copy()  # (S,) each
+        p_speaker = softmax(speaker_logits)
+        p_listeners = sigmoid(listener_logits)
+        rs, s = state.shape[0], p_speaker.shape[0]
+        resp_in = self.resp_in
+        resp_in[:rs], resp_in[rs:rs + s], resp_in[rs + s:rs + 2 * s] = state, p_speaker, p_listeners
+        resp_in[rs + 2 * s:] = cues
+        r = gelu(resp_in @ self.w_resp + self.b_resp)  # (D,)
+        r0, r1 = r @ self.w_respond + self.b_respond
+        cue = self.cue  # (P, N_ADDRESS_CUES)
+        cue[:, 0], cue[:, 1], cue[:, 2] = p_speaker[1:], p_listeners[0], p_listeners[1:]
+        cue[:, 3], cue[:, 4] = spoke, named
+        pre = by_slot[:, d:] + (state @ self.w_addr_state + self.b_addr1) + cue @ self.w_addr_cue
+        ab = (gelu(pre) @ self.w_addr2 + self.b_addr2) * self.present_humans  # (P, 2)
+        response_logits = ab.reshape(-1) @ self.w_sets + r1  # (R,)
+        response_logits[0] = r0
+        response_logits[self.impossible] = NEG
         return {"speaker_logits": speaker_logits, "listener_logits": listener_logits,
-                "response_logits": response_logits, "scene_feature": h[0],
-                "response_feature": r[0]}
+                "response_logits": response_logits, "scene_feature": h,
+                "response_feature": r}

@@ -26,7 +26,7 @@ from .limits import finite_in
 from .log_reader import SessionLog, find_logs
 from .losses import LossConfig, total_loss
 from .model import ModelConfig, WhomToRespond
-from .predict import context_of, masks, predict_session, session_inputs, torch_threads
+from .predict import compute_threads, context_of, masks, predict_session, session_inputs
 from .priors import Priors, fit_priors, prior_rows
 from .tsne import MIN_REFERENCE_POINTS, fit_reference
 from .vocabulary import ROBOT_SLOT, response_classes
@@ -192,7 +192,7 @@ def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
     priors = fit_priors(sessions, classes)
     items = [training_item(s, text, video, classes, priors) for s in sessions]
     t0 = time.perf_counter()
-    with torch_threads(tc.threads):
+    with compute_threads(tc.threads):
         model, history = train_model(items, cfg, tc, lc, desc, progress)
     seconds = time.perf_counter() - t0
     return LoadedModel(name, model, text, video, max_humans, priors,

@@ -58,11 +58,11 @@ def test_small_cnn_tokens():
 
 @pytest.mark.parametrize("size", [2, 4])
 def test_pixel_patches_are_the_plain_rearrangement(size):
-    x = torch.randint(0, 256, (2, 3, 4, 18, 26), dtype=torch.uint8)  # 26: a ragged edge
+    x = np.random.default_rng(size).integers(0, 256, (2, 3, 4, 18, 26), np.uint8)  # 26: ragged
     h, w = 18 // size, 26 // size
     plain = x[..., : h * size, : w * size].reshape(2, 3, 4, h, size, w, size)
-    plain = plain.permute(0, 1, 3, 5, 2, 4, 6).reshape(2, 3, h, w, 4 * size * size)
-    assert torch.equal(patches(x, size), plain)
+    plain = plain.transpose(0, 1, 3, 5, 2, 4, 6).reshape(2, 3, h, w, 4 * size * size)
+    assert np.array_equal(patches(x, size), plain)
 
 
 @pytest.mark.parametrize("side", [7, 8])
@@ -71,7 +71,8 @@ def test_gathered_windows_times_the_weight_is_the_stride_2_convolution(side):
     x = torch.randn(3, 5, side, side + 3, generator=g)  # (N, C, H, W)
     w = torch.randn(6, 5, 3, 3, generator=g)
     padded = torch.nn.functional.pad(x.permute(0, 2, 3, 1), (0, 0, 1, 1, 1, 1))
-    got = windows3x3(padded) @ w.permute(2, 3, 1, 0).reshape(45, 6)  # (N, h, w, out)
+    got = windows3x3(padded.numpy()) @ w.permute(2, 3, 1, 0).reshape(45, 6).numpy()  # (N, h, w, out)
+    got = torch.from_numpy(got)
     want = torch.nn.functional.conv2d(x, w, stride=2, padding=1).permute(0, 2, 3, 1)
     torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
 

@@ -90,12 +90,16 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
         c.speaker.clamp_(max=humans)  # only the session's slots
     with torch.inference_mode():
         full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads, c)
+        before = {k: v.clone() for k, v in model.state_dict().items()}
         step = StreamingStep(model, slot_mask, class_mask, bool(c.video_absent[0]))
-        steps = [step(video[0, i], text[0, i], timing[0, i], bool(is_robot[0, i]), heads[0, i],
-                      int(c.speaker[0, i]), c.model_cues(cfg)[0, i], c.named[0, i])
-                 for i in range(t)]
+        assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items()), \
+            "folding changed the model's weights"
+        cues = c.model_cues(cfg)
+        steps = [step(video[0, i].numpy(), text[0, i].numpy(), timing[0, i].numpy(),
+                      bool(is_robot[0, i]), heads[0, i].numpy(), int(c.speaker[0, i]),
+                      cues[0, i].numpy(), c.named[0, i].numpy()) for i in range(t)]
     for k in KEYS:
-        torch.testing.assert_close(torch.stack([s[k] for s in steps]), full[k][0],
+        torch.testing.assert_close(torch.from_numpy(np.stack([s[k] for s in steps])), full[k][0],
                                    atol=1e-5, rtol=1e-5)
 
 
