@@ -179,14 +179,14 @@ def patches(x: np.ndarray, size: int) -> np.ndarray:
 
 def windows3x3(padded: np.ndarray) -> np.ndarray:
     """(N, H+2, W+2, C) channels-last map with its padding of 1 -> (N, ceil(H/2),
-    ceil(W/2), 9*C): the 3x3 windows (rows, columns, C) a stride-2 convolution reads,
-    gathered."""
+    ceil(W/2), 3, 3, C): the 3x3 windows (rows, columns, C) a stride-2 convolution
+    reads, as a read-only view of ``padded``: made once for a buffer, it is gathered
+    (copied) by each ``reshape(..., 9 * C)`` of it, which sees the buffer's contents then."""
     n, hp, wp, c = padded.shape
     oh, ow = (hp - 1) // 2, (wp - 1) // 2
     s_n, s_h, s_w, s_c = padded.strides
     return np.lib.stride_tricks.as_strided(
-        padded, (n, oh, ow, 3, 3, c), (s_n, 2 * s_h, 2 * s_w, s_h, s_w, s_c), writeable=False
-    ).reshape(n, oh, ow, 9 * c)
+        padded, (n, oh, ow, 3, 3, c), (s_n, 2 * s_h, 2 * s_w, s_h, s_w, s_c), writeable=False)
 
 
 # -- video: a frozen pretrained model -------------------------------------------------------

@@ -39,9 +39,11 @@ RECORD_HEAD = 9  # opcode (1) + length (8)
 FOOTER_BYTES = RECORD_HEAD + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 DATA_END_BYTES = RECORD_HEAD + 4
 MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
-_U32 = struct.Struct("<I")
-_U64 = struct.Struct("<Q")
+FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, crc
+CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
+U32 = struct.Struct("<I")
+U64 = struct.Struct("<Q")
+COMPRESSIONS = ("", "zstd", "lz4")  # the chunk compressions of the MCAP specification
 
 # A chunk may not claim more than this uncompressed. The project's writer closes a
 # chunk at 1 MiB; other writers use up to tens of MiB. The bound keeps a damaged
@@ -84,26 +86,34 @@ class ChunkContents:
     records: list[tuple[int, Any]]  # (opcode, Schema | Channel | (channel id, log time, data))
 
 
+def read_record(f: IO[bytes], pos: int, end: int, wanted: frozenset[int] | None = None
+                ) -> tuple[int, int, bytes]:
+    """(opcode, length, body) of the record at ``pos``, which must fit in [pos, end) of
+    ``f`` (a file or an mmap); the body of a record whose opcode is not ``wanted`` is
+    skipped unread (b"")."""
+    f.seek(pos)
+    head = f.read(RECORD_HEAD)
+    if len(head) < RECORD_HEAD or pos + RECORD_HEAD > end:
+        raise Cut("the file ends inside a record header", pos)
+    opcode, length = head[0], U64.unpack_from(head, 1)[0]
+    if length > end - pos - RECORD_HEAD:
+        raise Cut(f"record 0x{opcode:02x} claims {length} bytes; only "
+                  f"{end - pos - RECORD_HEAD} are left", pos)
+    if wanted is not None and opcode not in wanted:
+        return opcode, length, b""
+    body = f.read(length)
+    if len(body) != length:
+        raise Cut("the file ends inside a record", pos)
+    return opcode, length, body
+
+
 def iter_records(f: IO[bytes], start: int, end: int,
                  wanted: frozenset[int] | None = None) -> Iterator[tuple[int, int, bytes]]:
     """Yield (offset, opcode, body) for the records in [start, end) of ``f``. Bodies of
     records whose opcode is not ``wanted`` are skipped unread (and yielded as b"")."""
     pos = start
     while pos < end:
-        f.seek(pos)
-        head = f.read(RECORD_HEAD)
-        if len(head) < RECORD_HEAD or pos + RECORD_HEAD > end:
-            raise Cut("the file ends inside a record header", pos)
-        opcode, length = head[0], _U64.unpack_from(head, 1)[0]
-        if length > end - pos - RECORD_HEAD:
-            raise Cut(f"record 0x{opcode:02x} claims {length} bytes; only "
-                      f"{end - pos - RECORD_HEAD} are left", pos)
-        if wanted is None or opcode in wanted:
-            body = f.read(length)
-            if len(body) != length:
-                raise Cut("the file ends inside a record", pos)
-        else:
-            body = b""
+        opcode, length, body = read_record(f, pos, end, wanted)
         yield pos, opcode, body
         pos += RECORD_HEAD + length
 
@@ -135,9 +145,9 @@ def decompress(compression: str, data: bytes, size: int, offset: int) -> bytes:
         return data
     if compression == "lz4":
         return _decompress_lz4(data, size, offset)
-    if compression != "zstd":
-        raise Unsupported(f"chunk compression '{compression}' is not one of MCAP's (zstd, "
-                          "lz4)", offset)
+    if compression not in COMPRESSIONS:
+        raise Unsupported(f"chunk compression '{compression}' is not one of MCAP's "
+                          f"({', '.join(filter(None, COMPRESSIONS))})", offset)
     import zstandard
 
     try:
@@ -170,11 +180,11 @@ def parse_chunk(body: bytes, offset: int) -> ChunkContents:
     from mcap.records import Channel, Schema
 
     n = len(body)
-    if n < _CHUNK_HEAD.size + 4:
+    if n < CHUNK_HEAD.size + 4:
         raise Damaged("chunk record too short", offset)
-    start_ns, end_ns, size, crc = _CHUNK_HEAD.unpack_from(body, 0)
-    pos = _CHUNK_HEAD.size
-    clen = _U32.unpack_from(body, pos)[0]
+    start_ns, end_ns, size, crc = CHUNK_HEAD.unpack_from(body, 0)
+    pos = CHUNK_HEAD.size
+    clen = U32.unpack_from(body, pos)[0]
     pos += 4
     if clen > n - pos - 8:
         raise Damaged("chunk compression name runs past the record", offset)
@@ -183,7 +193,7 @@ def parse_chunk(body: bytes, offset: int) -> ChunkContents:
     except UnicodeDecodeError:
         raise Damaged("chunk compression name is not UTF-8", offset) from None
     pos += clen
-    dlen = _U64.unpack_from(body, pos)[0]
+    dlen = U64.unpack_from(body, pos)[0]
     pos += 8
     if dlen != n - pos:
         raise Damaged(f"chunk data length {dlen} does not fit the record ({n - pos})", offset)
@@ -198,7 +208,7 @@ def parse_chunk(body: bytes, offset: int) -> ChunkContents:
     while pos < n:
         if n - pos < RECORD_HEAD:
             raise Damaged("chunk ends inside a record header", offset)
-        opcode, length = data[pos], _U64.unpack_from(data, pos + 1)[0]
+        opcode, length = data[pos], U64.unpack_from(data, pos + 1)[0]
         pos += RECORD_HEAD
         if length > n - pos:
             raise Damaged(f"record 0x{opcode:02x} in chunk runs past the chunk's end", offset)

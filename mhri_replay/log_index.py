@@ -9,7 +9,6 @@ bounded (``log_chunks``), so a damaged file ends in ``LogError`` or ``Damaged``.
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 from typing import IO, Any
 
@@ -17,6 +16,7 @@ from .constants import METADATA_SESSION
 from .errors import LogError
 from .log_chunks import (
     DATA_END_BYTES,
+    FOOTER,
     FOOTER_BYTES,
     MCAP_MAGIC,
     OP_CHANNEL,
@@ -40,8 +40,6 @@ from .log_chunks import (
     parse_record,
     read_record_at,
 )
-
-_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, crc
 
 
 @dataclass(frozen=True)
@@ -113,7 +111,7 @@ class LogIndex:
         tail = f.read(FOOTER_BYTES + len(MCAP_MAGIC))
         if tail[FOOTER_BYTES:] != MCAP_MAGIC:
             return "it does not end with the MCAP magic bytes: the recording was cut off"
-        opcode, length, summary_start, _, summary_crc = _FOOTER.unpack_from(tail)
+        opcode, length, summary_start, _, summary_crc = FOOTER.unpack_from(tail)
         if opcode != OP_FOOTER or length != FOOTER_BYTES - 9:
             return "no footer record before the closing magic bytes"
         if summary_start == 0:
@@ -123,7 +121,7 @@ class LogIndex:
         f.seek(summary_start)
         summary = f.read(footer_at - summary_start)
         try:
-            check_crc(summary + tail[:_FOOTER.size - 4], summary_crc, "summary", summary_start)
+            check_crc(summary + tail[:FOOTER.size - 4], summary_crc, "summary", summary_start)
             stats = None
             channels, chunk_indexes, metadata_at = [], [], []
             for offset, op, body in iter_records(OffsetBytes(summary, summary_start),

@@ -42,7 +42,7 @@ import math
 
 import numpy as np
 import torch
-from scipy.special import erf, expit
+from scipy.special import expit, ndtr
 
 from .errors import ModelError
 from .features import patches, windows3x3
@@ -50,7 +50,6 @@ from .model import NEG, WhomToRespond
 from .vocabulary import MAX_HUMANS
 
 F32 = np.float32
-_SQRT_HALF = F32(math.sqrt(0.5))
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
@@ -102,8 +101,8 @@ class _Norm:
 
 
 def gelu(x: np.ndarray) -> np.ndarray:
-    """torch's exact (erf) GELU."""
-    return x * (erf(x * _SQRT_HALF) + 1) * F32(0.5)
+    """torch's exact (erf) GELU: x times the normal distribution function at x."""
+    return x * ndtr(x)
 
 
 def softmax(x: np.ndarray) -> np.ndarray:
@@ -224,6 +223,7 @@ class StreamingStep:
             self.grid = (model.cfg.frames.height // 4, model.cfg.frames.width // 4)
             self.mix_in = np.zeros((cams, self.grid[0] + 2, self.grid[1] + 2,
                                     stem.out_channels // cams), F32)  # padded, channels last
+            self.mix_windows = windows3x3(self.mix_in)  # a view: read when reshaped
         self.w_video, b_video = _lin(f.video_proj)  # (Cv, D)
         self.b_video = b_video + _np(f.video_pos)  # (Nv, D)
         self.ln_v = _Norm(f.ln_v)
@@ -239,9 +239,12 @@ class StreamingStep:
         self.q_keys = _np(torch.einsum("qhi,hid->hqd", q0.reshape(-1, h, dh), wk) * scale)
         # (H, Q, D); the text's share, the same for every query: (W_q q_text)_h @ W_k,h
         text_keys = onto_keys.permute(1, 0, 2).reshape(d, h * d)  # (D, H*D)
-        # The output of head h is W_o[:, h] (W_v,h ctx_h + b_v,h): one (H*D, D) matrix.
+        # The output of head h is W_o[:, h] (W_v,h ctx_h + b_v,h): one (H*D, D) matrix,
+        # divided by the number of queries, whose outputs are averaged: the step sums
+        # the attention over the queries instead.
         self.w_ctx = _np(torch.einsum("ehi,hid->hde", wo.reshape(d, h, dh),
-                                      wv.reshape(h, dh, d)).reshape(h * d, d))  # (H*D, D)
+                                      wv.reshape(h, dh, d)).reshape(h * d, d)
+                         / f.queries.shape[0])  # (H*D, D)
         self.b_ctx = _np(wo @ bv + bo)  # (D,)
         if w_text2 is not None:
             # The text MLP's last layer gives q_text (D) and its query share (H*D) at once.
@@ -269,6 +272,7 @@ class StreamingStep:
         # Padded channels-last inputs of the two convolutions, borders set once.
         self.face_in = np.full((n, crop + 2, crop + 2, k), 127.5, F32)
         self.face_mid = np.zeros((n, self.half + 2, self.half + 2, ch), F32)
+        self.face_windows = windows3x3(self.face_in), windows3x3(self.face_mid)  # views
         zeros = torch.zeros(1, cams, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
         self.empty_faces = _np(f.faces(zeros)[0]) + self.slot_emb  # (P, D)
 
@@ -278,10 +282,14 @@ class StreamingStep:
         cams = video.shape[0]
         (h1, w1), mix_in = self.grid, self.mix_in
         x = patches(video, 4).reshape(cams, h1 * w1, -1).astype(F32)  # (2, h1*w1, 16K) pixels
-        y = relu_(np.matmul(x, self.w_stem) + self.b_stem)  # (2, h1*w1, ch)
+        y = np.matmul(x, self.w_stem)  # (2, h1*w1, ch)
+        y += self.b_stem
+        relu_(y)
         mix_in[:, 1:-1, 1:-1] = y.reshape(cams, h1, w1, -1)
-        cols = windows3x3(mix_in)  # (2, h, w, 9ch)
-        z = relu_(np.matmul(cols.reshape(cams, -1, cols.shape[-1]), self.w_mix) + self.b_mix)
+        cols = self.mix_windows.reshape(cams, -1, self.w_mix.shape[1])  # (2, h*w, 9ch)
+        z = np.matmul(cols, self.w_mix)  # (2, h*w, C)
+        z += self.b_mix
+        relu_(z)
         return z.reshape(-1, z.shape[-1])  # (2*h*w, C)
 
     def face_tokens(self, heads: np.ndarray) -> np.ndarray:
@@ -292,11 +300,13 @@ class StreamingStep:
         # crops in (person, camera) order, channels last: one strided, converting copy
         face_in.reshape(people, cams, *face_in.shape[1:])[:, :, 1:-1, 1:-1] = \
             heads[:, :people].transpose(1, 0, 3, 4, 2)
-        cols = windows3x3(face_in)
-        y = relu_(cols.reshape(-1, cols.shape[-1]) @ self.w_face1 + self.b_face1)
-        face_mid[:, 1:-1, 1:-1] = y.reshape(people * cams, self.half, self.half, -1)
-        cols = windows3x3(face_mid)
-        y = relu_(cols.reshape(-1, cols.shape[-1]) @ self.w_face2 + self.b_face2)
+        first, second = self.face_windows
+        y = first.reshape(-1, self.w_face1.shape[0]) @ self.w_face1
+        y += self.b_face1
+        face_mid[:, 1:-1, 1:-1] = relu_(y).reshape(people * cams, self.half, self.half, -1)
+        y = second.reshape(-1, self.w_face2.shape[0]) @ self.w_face2
+        y += self.b_face2
+        relu_(y)
         tokens = y.reshape(people, -1) @ self.w_face  # (humans, D): (camera, row, col, ch)
         tokens += self.b_face
         tokens += self.slot_emb[:people]
@@ -348,7 +358,7 @@ class StreamingStep:
             tokens = video.astype(F32) if not self.cnn else self.video_tokens(video)  # (Nv, Cv)
             kv = np.concatenate([self.ln_v(tokens @ self.w_video + self.b_video), slots])
             q = self.q_keys if text_keys is None else self.q_keys + text_keys.reshape(self.h, 1, d)
-            att = softmax(q @ kv.T).mean(1)  # (H, Nv+P), averaged over the queries
+            att = softmax(q @ kv.T).sum(1)  # (H, Nv+P), summed over the queries
             x += (att @ kv).reshape(-1) @ self.w_ctx + self.b_ctx
         x = normed(x, self.ln.eps) * self.ln.g + self.wpe_b[t]  # (D,)
         # backbone: GPT-2 blocks over the cached keys and values

@@ -30,6 +30,9 @@ import click
 
 from mhri_replay.errors import InputError
 from mhri_replay.log_chunks import (
+    CHUNK_HEAD,
+    COMPRESSIONS,
+    FOOTER,
     FOOTER_BYTES,
     MCAP_MAGIC,
     MESSAGE_HEAD,
@@ -44,16 +47,18 @@ from mhri_replay.log_chunks import (
     OP_SCHEMA,
     OP_STATISTICS,
     RECORD_HEAD,
+    U32,
+    U64,
     Damaged,
+    iter_records,
     parse_chunk,
     parse_record,
+    read_record,
 )
 from mhri_replay.outputs import atomic_path, check_output
 
 EXIT_ALL, EXIT_SOME, EXIT_NONE = 0, 3, 1
 CHUNK_SECONDS = 1.0  # as the session writer: a cut loses at most about a second
-_COMPRESSIONS = (b"", b"zstd", b"lz4")
-_U64 = struct.Struct("<Q")
 
 
 @dataclass
@@ -110,22 +115,21 @@ def _plausible(mm: mmap.mmap, pos: int, chunk_only: bool = False) -> bool:
     if pos + RECORD_HEAD > size:
         return False
     op = mm[pos]
-    length = _U64.unpack_from(mm, pos + 1)[0]
+    length = U64.unpack_from(mm, pos + 1)[0]
     if not (OP_HEADER <= op <= OP_DATA_END) or length > size - pos - RECORD_HEAD:
         return False
     if op != OP_CHUNK:
         return not chunk_only
-    body = pos + RECORD_HEAD
-    if length < 32:
+    name = pos + RECORD_HEAD + CHUNK_HEAD.size + U32.size  # the chunk's compression name
+    if length < CHUNK_HEAD.size + U32.size:
         return False
-    clen = struct.unpack_from("<I", mm, body + 28)[0]
-    return clen <= 8 and bytes(mm[body + 32:body + 32 + clen]) in _COMPRESSIONS
+    clen = U32.unpack_from(mm, name - U32.size)[0]
+    return clen <= 8 and bytes(mm[name:name + clen]) in {c.encode() for c in COMPRESSIONS}
 
 
 def _body(mm: mmap.mmap, pos: int) -> bytes:
     """The body of the record at ``pos`` (its length already checked by _plausible)."""
-    length = _U64.unpack_from(mm, pos + 1)[0]
-    return bytes(mm[pos + RECORD_HEAD:pos + RECORD_HEAD + length])
+    return read_record(mm, pos, len(mm))[2]
 
 
 def _resync(mm: mmap.mmap, start: int) -> int | None:
@@ -149,21 +153,19 @@ def _summary(mm: mmap.mmap) -> tuple[list[Any], int | None]:
     foot = size - len(MCAP_MAGIC) - FOOTER_BYTES
     if foot < 0 or mm[size - len(MCAP_MAGIC):] != MCAP_MAGIC or mm[foot] != OP_FOOTER:
         return [], None
-    summary_start = _U64.unpack_from(mm, foot + RECORD_HEAD)[0]
+    summary_start = FOOTER.unpack_from(mm, foot)[2]
     records: list[Any] = []
     count = None
-    pos = summary_start
     try:
-        while summary_start and pos < foot:
-            op, body = mm[pos], _body(mm, pos)
+        for pos, op, body in iter_records(mm, summary_start, foot if summary_start else 0,
+                                          frozenset({OP_SCHEMA, OP_CHANNEL, OP_STATISTICS})):
             if op == OP_SCHEMA:
                 records.append(parse_record(Schema, body, pos))
             elif op == OP_CHANNEL:
                 records.append(parse_record(Channel, body, pos))
             elif op == OP_STATISTICS:
                 count = parse_record(Statistics, body, pos).message_count
-            pos += RECORD_HEAD + len(body)
-    except (Damaged, struct.error, IndexError):
+    except (Damaged, struct.error):
         return records, None
     return records, count
 

@@ -71,8 +71,8 @@ def test_gathered_windows_times_the_weight_is_the_stride_2_convolution(side):
     x = torch.randn(3, 5, side, side + 3, generator=g)  # (N, C, H, W)
     w = torch.randn(6, 5, 3, 3, generator=g)
     padded = torch.nn.functional.pad(x.permute(0, 2, 3, 1), (0, 0, 1, 1, 1, 1))
-    got = windows3x3(padded.numpy()) @ w.permute(2, 3, 1, 0).reshape(45, 6).numpy()  # (N, h, w, out)
-    got = torch.from_numpy(got)
+    windows = windows3x3(padded.numpy()).reshape(3, (side + 1) // 2, (side + 4) // 2, 45)
+    got = torch.from_numpy(windows @ w.permute(2, 3, 1, 0).reshape(45, 6).numpy())  # (N, h, w, out)
     want = torch.nn.functional.conv2d(x, w, stride=2, padding=1).permute(0, 2, 3, 1)
     torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
 
