@@ -5,8 +5,10 @@
 
 Over the utterances of the given logs, in the same run and on the same inputs:
 
-- ``StreamingStep`` (what ``StreamingPredictor`` runs): model only, and with feature
-  extraction (JPEG decoding, downsampling, head crops, text hashing);
+- ``StreamingStep`` (what ``StreamingPredictor`` runs, in numpy): model only, and with
+  feature extraction (JPEG decoding, downsampling, head crops, text hashing), and where
+  the time goes: its SmallCNN and head-crop parts, and the two parts of the features,
+  each timed again on the same inputs right after the decision;
 - the previous step, as a baseline: the checkpoint's model through ``WhomToRespond.step``
   with its key/value cache (the path streaming took before ``StreamingStep``), and the
   whole session recomputed at every utterance (no cache).
@@ -76,15 +78,31 @@ def folded_step(sp: StreamingPredictor, x: dict[str, torch.Tensor]):
     return p_rsp
 
 
+def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, torch.Tensor]
+               ) -> None:
+    """The parts of one decision, again on its inputs (SessionInputs keeps only the time
+    origin and the latest end, which a second call on the same window leaves as they are)."""
+    step, (cnn, faces, frames, text) = sp.stepper, parts.values()
+    if step.video and step.cnn:
+        cnn.time(step.video_tokens, x["video"].numpy())
+    if step.has_faces and step.humans:
+        faces.time(step.face_tokens, x["heads"].numpy())
+    made = frames.time(sp.make_inputs, w)
+    text.time(sp.lm.text.encode, [made.text])
+
+
 def run(args: argparse.Namespace) -> None:
     lm = load_checkpoint(args.model)
     new_model, new_total, old_model, recompute = Clock(), Clock(), Clock(), Clock()
+    # where the time goes: parts timed again on the same inputs right after the step
+    parts = {"  of which the SmallCNN's tokens": Clock(), "  of which the head-crop tokens": Clock(),
+             "  features: frames, crops, cues": Clock(), "  features: text encoder": Clock()}
     max_diff = 0.0
     for path in find_logs([args.logs])[: args.sessions]:
         log = SessionLog(path)
         windows = list(log.windows(CAMERAS))
         for warm in (True, False):  # a warm-up pass, then the timed one
-            kept = {c: len(c.wall) for c in (new_model, new_total, old_model)}
+            kept = {c: len(c.wall) for c in (new_model, new_total, old_model, *parts.values())}
             sp = StreamingPredictor(lm, log.info)
             past, inputs = None, []
             for t, w in enumerate(windows):
@@ -97,6 +115,7 @@ def run(args: argparse.Namespace) -> None:
                 # The previous step on the same inputs, interleaved so both meet the same load.
                 p_old, past = old_model.time(previous_step, lm, sp, x, past, t)
                 max_diff = max(max_diff, float(np.abs(p_new - p_old)[sp.valid].max()))
+                time_parts(parts, sp, w, x)
                 inputs.append(x)
             if warm:
                 for c, n in kept.items():
@@ -120,6 +139,9 @@ def run(args: argparse.Namespace) -> None:
     print(f"model {lm.path.name}, {len(new_model.wall)} decisions, {args.threads} thread(s)")
     row("folded step, model only", new_model)
     row("folded step, with features", new_total)
+    for name, c in parts.items():
+        if c.wall:
+            row(name, c)
     row("previous step, model only", old_model)
     row("no cache (recompute all)", recompute)
     for what, a, b in (("wall", old_model.wall, new_model.wall),

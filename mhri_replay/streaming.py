@@ -358,7 +358,8 @@ class StreamingStep:
             tokens = video.astype(F32) if not self.cnn else self.video_tokens(video)  # (Nv, Cv)
             kv = np.concatenate([self.ln_v(tokens @ self.w_video + self.b_video), slots])
             q = self.q_keys if text_keys is None else self.q_keys + text_keys.reshape(self.h, 1, d)
-            att = softmax(q @ kv.T).sum(1)  # (H, Nv+P), summed over the queries
+            scores = q.reshape(-1, d) @ kv.T  # (H*Q, Nv+P): one product for all heads
+            att = softmax(scores).reshape(self.h, -1, kv.shape[0]).sum(1)  # (H, Nv+P)
             x += (att @ kv).reshape(-1) @ self.w_ctx + self.b_ctx
         x = normed(x, self.ln.eps) * self.ln.g + self.wpe_b[t]  # (D,)
         # backbone: GPT-2 blocks over the cached keys and values
