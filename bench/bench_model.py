@@ -3,12 +3,14 @@
     python bench/bench_model.py [--model mhri_replay/models/default.pt] [--logs corpus/]
                                 [--threads 1] [--sessions 10]
 
-Over the utterances of the given logs, in the same run and on the same inputs:
+Over the utterances of the given logs, in the same run and on the same inputs, each
+step over a whole session as streaming runs it (decision after decision), the steps
+alternating session by session:
 
 - ``StreamingStep`` (what ``StreamingPredictor`` runs, in numpy): model only, and with
   feature extraction (JPEG decoding, downsampling, head crops, text hashing), and where
   the time goes: its SmallCNN and head-crop parts, and the two parts of the features,
-  each timed again on the same inputs right after the decision;
+  each timed again on the same inputs;
 - the previous step, as a baseline: the checkpoint's model through ``WhomToRespond.step``
   with its key/value cache (the path streaming took before ``StreamingStep``), and the
   whole session recomputed at every utterance (no cache).
@@ -94,7 +96,7 @@ def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, 
 def run(args: argparse.Namespace) -> None:
     lm = load_checkpoint(args.model)
     new_model, new_total, old_model, recompute = Clock(), Clock(), Clock(), Clock()
-    # where the time goes: parts timed again on the same inputs right after the step
+    # where the time goes: the parts timed again on the same inputs, after both steps
     parts = {"  of which the SmallCNN's tokens": Clock(), "  of which the head-crop tokens": Clock(),
              "  features: frames, crops, cues": Clock(), "  features: text encoder": Clock()}
     max_diff = 0.0
@@ -105,18 +107,23 @@ def run(args: argparse.Namespace) -> None:
             kept = {c: len(c.wall) for c in (new_model, new_total, old_model, *parts.values())}
             sp = StreamingPredictor(lm, log.info)
             past, inputs = None, []
-            for t, w in enumerate(windows):
+            # Each step runs over the session as streaming runs it, decision after decision,
+            # and the two alternate session by session, so both meet the same load.
+            p_new = []
+            for w in windows:
                 # The folded step, with extraction (total) and without (model).
                 w0, c0 = time.perf_counter(), time.thread_time()
                 x = sp.inputs(w)
-                p_new = new_model.time(folded_step, sp, x)
+                p_new.append(new_model.time(folded_step, sp, x))
                 new_total.cpu.append(time.thread_time() - c0)
                 new_total.wall.append(time.perf_counter() - w0)
-                # The previous step on the same inputs, interleaved so both meet the same load.
-                p_old, past = old_model.time(previous_step, lm, sp, x, past, t)
-                max_diff = max(max_diff, float(np.abs(p_new - p_old)[sp.valid].max()))
-                time_parts(parts, sp, w, x)
                 inputs.append(x)
+            for t, x in enumerate(inputs):
+                # The previous step on the same inputs.
+                p_old, past = old_model.time(previous_step, lm, sp, x, past, t)
+                max_diff = max(max_diff, float(np.abs(p_new[t] - p_old)[sp.valid].max()))
+            for w, x in zip(windows, inputs, strict=True):
+                time_parts(parts, sp, w, x)
             if warm:
                 for c, n in kept.items():
                     del c.wall[n:], c.cpu[n:]
