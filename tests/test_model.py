@@ -224,3 +224,14 @@ def test_placeholder_video_is_left_out():
                 for absent in (True, False) for v in (x, other)]
     torch.testing.assert_close(outs[0]["response_logits"], outs[1]["response_logits"])
     assert not torch.allclose(outs[2]["response_logits"], outs[3]["response_logits"])
+
+
+def test_compute_threads_sets_torch_and_opencv_and_restores_them():
+    import cv2
+
+    from mhri_replay.predict import compute_threads
+
+    before = torch.get_num_threads(), cv2.getNumThreads()
+    with compute_threads(1):
+        assert (torch.get_num_threads(), cv2.getNumThreads()) == (1, 1)
+    assert (torch.get_num_threads(), cv2.getNumThreads()) == before
