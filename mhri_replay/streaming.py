@@ -79,9 +79,9 @@ def normed(x: np.ndarray, eps: float) -> np.ndarray:
     """Layer norm over the last axis without its scale and shift. Row sums as products
     with a constant vector: numpy's ``mean`` costs more than the arithmetic at D = 64."""
     d = x.shape[-1]
-    if x.ndim == 1:
-        x = x - x.sum() / d
-        return x * (1 / np.sqrt(np.dot(x, x) / d + eps))
+    if x.ndim == 1:  # the scalars as Python floats: a numpy scalar op costs about 1 us
+        x = x - float(x.sum()) / d
+        return x * (1.0 / math.sqrt(float(np.dot(x, x)) / d + eps))
     mean = np.full(d, 1 / d, F32)
     x = x - (x @ mean)[..., None]
     return x / np.sqrt((x * x) @ mean + eps)[..., None]
@@ -136,12 +136,13 @@ class StreamingStep:
         self.n_timing, self.n_cues = w_timing.shape[0], w_cue.shape[0]
         self.w_in = np.concatenate([w_timing, w_cue])  # (4 + N_CUES, D): [timing, cues]
         self.x_in = np.zeros(self.w_in.shape[0], F32)
-        # (2, D): robot spoke or not, with the session's constant placeholder-video
-        # embedding and the biases
-        self.turn = (_np(f.robot_turn.weight) + b_timing + b_cue
-                     + _np(f.video_absent_emb.weight)[int(video_absent)])
-        self.speaker_emb = _np(f.speaker_emb.weight)  # (S + 1, D): 0 unknown, 1 + slot
-        self.slot_spoke, self.slot_named = _np(f.slot_spoke), _np(f.slot_named)  # (D,)
+        # (2, S + 1, D): robot spoke or not, by the transcript's speaker (0 unknown,
+        # 1 + slot), with the session's constant placeholder-video embedding and the biases
+        turn = (_np(f.robot_turn.weight) + b_timing + b_cue
+                + _np(f.video_absent_emb.weight)[int(video_absent)])
+        self.x_base = turn[:, None] + _np(f.speaker_emb.weight)[None]
+        # the transcript says h spoke | the turn names h, as a (2, D) map of the flags (P, 2)
+        self.w_flags = np.stack([_np(f.slot_spoke), _np(f.slot_named)])
         self.ln = _Norm(f.ln)
         # A placeholder video adds nothing through the frames and the head crops.
         self.video = cfg.use_video and not video_absent
@@ -182,15 +183,18 @@ class StreamingStep:
         w_slot1, b_slot1 = _lin(model.slot_head[0])  # (2D, D): [slot token, state]
         w_state, b_state = _lin(model.response_state)  # (D, rs)
         rs = w_state.shape[1]
-        # Everything that reads the state h: robot head | slot head's state half | state.
-        self.w_h = np.concatenate([w_robot, w_slot1[d:], w_state], 1)  # (D, 2 + D + rs)
-        self.b_h = np.concatenate([b_robot, b_slot1, b_state])
         w_addr1, b_addr1 = _lin(model.address_mlp[0])  # (D + rs + cues, D): [slot, state, cue]
+        w_addr_state = w_addr1[d:d + rs]  # (rs, D)
+        # Everything that reads the state h: robot head | slot head's state half | state |
+        # the address MLP's share of the state, through the state.
+        self.w_h = np.concatenate([w_robot, w_slot1[d:], w_state, w_state @ w_addr_state], 1)
+        self.b_h = np.concatenate([b_robot, b_slot1, b_state, b_state @ w_addr_state + b_addr1])
+        self.split_h = (2, 2 + d, 2 + d + rs)  # where the columns of w_h change meaning
         # Everything that reads a slot token: slot head's slot half | address MLP's.
         self.w_slots = np.concatenate([w_slot1[:d], w_addr1[:d]], 1)  # (D, 2D)
-        self.w_addr_state, self.w_addr_cue = w_addr1[d:d + rs], w_addr1[d + rs:]
-        self.b_addr1 = b_addr1
-        self.cue = np.zeros((MAX_HUMANS, self.w_addr_cue.shape[0]), F32)  # (P, N_ADDRESS_CUES)
+        self.w_addr_cue = w_addr1[d + rs:]  # (N_ADDRESS_CUES, D)
+        # M_r's per-human cues (P, N_ADDRESS_CUES), the last two the flags (spoke, named)
+        self.cue = np.zeros((MAX_HUMANS, self.w_addr_cue.shape[0]), F32)
         self.w_slot2, self.b_slot2 = _lin(model.slot_head[2])  # (D, 2)
         self.w_addr2, self.b_addr2 = _lin(model.address_mlp[2])  # (D, 2)
         self.w_resp, self.b_resp = _lin(model.response_mlp[0])  # (rs + 2S + N_CUES, D)
@@ -332,12 +336,13 @@ class StreamingStep:
         x_in[:self.n_timing] = timing
         x_in[self.n_timing:] = 0.0 if cues is None else cues
         cues = x_in[self.n_timing:]
-        x = x_in @ self.w_in + self.turn[int(is_robot)] + self.speaker_emb[speaker + 1]  # (D,)
-        spoke = np.zeros(MAX_HUMANS, F32)
+        x = x_in @ self.w_in + self.x_base[int(is_robot), speaker + 1]  # (D,)
+        flags = self.cue[:, -2:]  # (P, 2): the transcript says h spoke, the turn names h
+        flags[:, 0] = 0.0
         if 1 <= speaker <= MAX_HUMANS:
-            spoke[speaker - 1] = 1.0
-        named = np.zeros(MAX_HUMANS, F32) if named is None else named
-        flagged = bool(spoke.any() or named.any())
+            flags[speaker - 1, 0] = 1.0
+        flags[:, 1] = 0.0 if named is None else named
+        flagged = bool(flags.any())
         # slot tokens (P, D): from the crops, else the embeddings; with the flags
         if self.has_faces and heads is not None and self.humans:
             tokens = self.empty_faces.copy()
@@ -347,7 +352,7 @@ class StreamingStep:
         else:
             tokens = None  # the constant slots
         if flagged:
-            tokens += spoke[:, None] * self.slot_spoke + named[:, None] * self.slot_named
+            tokens += flags @ self.w_flags
         slots = self.const_slots if tokens is None else self.ln_s(tokens)
         text_keys = None
         if self.text:
@@ -375,20 +380,22 @@ class StreamingStep:
             x = x + y.reshape(d) @ w_proj + b_proj
             x = x + gelu(normed(x, eps_2) @ w_fc + b_fc) @ w_out + b_out
         self.position = t + 1
-        return self.heads(self.ln_f(x), slots, cues, spoke, named)
+        return self.heads(self.ln_f(x), slots, cues)
 
-    def heads(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray,
-              spoke: np.ndarray, named: np.ndarray) -> dict[str, np.ndarray]:
+    def heads(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray
+              ) -> dict[str, np.ndarray]:
         """M_s heads and M_r, as ``WhomToRespond.heads``, on the state h (D,), the
-        slot tokens (P, D), the text cues (N_CUES,) and the spoke / named flags (P,)."""
+        slot tokens (P, D) and the text cues (N_CUES,); the spoke / named flags are
+        already in ``self.cue``."""
         d = self.d
-        by_h = h @ self.w_h + self.b_h  # (2 + D + rs,): robot | slot head's state half | state
-        state = by_h[2 + d:]
+        by_h = h @ self.w_h + self.b_h
+        i, j, k = self.split_h
+        robot, slot_state, state, addr_state = by_h[:i], by_h[i:j], by_h[j:k], by_h[k:]
         by_slot = slots @ self.w_slots  # (P, 2D): slot head's | address MLP's share
-        per_human = gelu(by_slot[:, :d] + by_h[2:2 + d]) @ self.w_slot2 + self.b_slot2  # (P, 2)
-        scene = np.concatenate([by_h[None, :2], per_human])  # (S, 2)
+        per_human = gelu(by_slot[:, :d] + slot_state) @ self.w_slot2 + self.b_slot2  # (P, 2)
+        scene = np.concatenate([robot[None], per_human])  # (S, 2), a new array each step
         scene[self.absent_slots] = NEG
-        speaker_logits, listener_logits = scene[:, 0].copy(), scene[:, 1].copy()  # (S,) each
+        speaker_logits, listener_logits = scene[:, 0], scene[:, 1]  # (S,) each
         p_speaker = softmax(speaker_logits)
         p_listeners = sigmoid(listener_logits)
         rs, s = state.shape[0], p_speaker.shape[0]
@@ -399,8 +406,7 @@ class StreamingStep:
         r0, r1 = r @ self.w_respond + self.b_respond
         cue = self.cue  # (P, N_ADDRESS_CUES)
         cue[:, 0], cue[:, 1], cue[:, 2] = p_speaker[1:], p_listeners[0], p_listeners[1:]
-        cue[:, 3], cue[:, 4] = spoke, named
-        pre = by_slot[:, d:] + (state @ self.w_addr_state + self.b_addr1) + cue @ self.w_addr_cue
+        pre = by_slot[:, d:] + addr_state + cue @ self.w_addr_cue
         ab = (gelu(pre) @ self.w_addr2 + self.b_addr2) * self.present_humans  # (P, 2)
         response_logits = ab.reshape(-1) @ self.w_sets + r1  # (R,)
         response_logits[0] = r0
