@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -148,16 +149,21 @@ def timing_features(start_s: float, end_s: float, prev_end_s: float | None) -> n
     overlap flag, time since the first utterance; scaled to about unit range.
     ``start_s`` and ``end_s`` are seconds since the session's first utterance."""
     gap = 0.0 if prev_end_s is None else start_s - prev_end_s
-    return np.array([(end_s - start_s) / 5.0, float(np.clip(gap, -3.0, 6.0)) / 2.0,
+    return np.array([(end_s - start_s) / 5.0, min(max(gap, -3.0), 6.0) / 2.0,
                      float(gap < 0), start_s / 300.0], dtype=np.float32)
+
+
+@lru_cache(maxsize=1024)
+def _spread(n: int, k: int) -> tuple[int, ...]:
+    # once for each window length: np.linspace costs more than the rest of a pick
+    return tuple(np.linspace(0, n - 1, k).round().astype(int).tolist())
 
 
 def pick(frames: list[Frame], k: int) -> list[Frame]:
     """k frames spread evenly over the window, the first and the last included."""
     if not frames:
         return []
-    idx = np.linspace(0, len(frames) - 1, k).round().astype(int)
-    return [frames[i] for i in idx]
+    return [frames[i] for i in _spread(len(frames), k)]
 
 
 HeadBox = tuple[float, float, float]  # (u, v, half side) in pixels
