@@ -133,7 +133,7 @@ class StreamingStep:
         # -- fusion: timing and text cues, robot turn, speaker, text ---------------------
         w_timing, b_timing = _lin(f.timing_proj)  # (4, D), (D,)
         w_cue, b_cue = _lin(f.cue_proj)  # (N_CUES, D)
-        self.n_timing, self.n_cues = w_timing.shape[0], w_cue.shape[0]
+        self.n_timing = w_timing.shape[0]  # the cues follow: as many as cue_proj reads
         self.w_in = np.concatenate([w_timing, w_cue])  # (4 + N_CUES, D): [timing, cues]
         self.x_in = np.zeros(self.w_in.shape[0], F32)
         # (2, S + 1, D): robot spoke or not, by the transcript's speaker (0 unknown,
