@@ -3,10 +3,14 @@
     python bench/bench_model.py [--model mhri_replay/models/default.pt] [--logs corpus/]
                                 [--threads 1] [--sessions 10]
 
-Over the utterances of the given logs, in the same run and on the same inputs:
+Over the utterances of the given logs, in the same run and on the same inputs, each
+step over a whole session as streaming runs it (decision after decision), the steps
+alternating session by session:
 
-- ``StreamingStep`` (what ``StreamingPredictor`` runs): model only, and with feature
-  extraction (JPEG decoding, downsampling, head crops, text hashing);
+- ``StreamingStep`` (what ``StreamingPredictor`` runs, in numpy): model only, and with
+  feature extraction (JPEG decoding, downsampling, head crops, text hashing), and where
+  the time goes: its SmallCNN and head-crop parts, and the two parts of the features,
+  each timed again on the same inputs;
 - the previous step, as a baseline: the checkpoint's model through ``WhomToRespond.step``
   with its key/value cache (the path streaming took before ``StreamingStep``), and the
   whole session recomputed at every utterance (no cache).
@@ -31,7 +35,8 @@ import torch
 from mhri_replay.checkpoint import load_checkpoint
 from mhri_replay.inputs import CAMERAS
 from mhri_replay.log_reader import SessionLog, find_logs
-from mhri_replay.predict import StreamingPredictor, torch_threads
+from mhri_replay.predict import StreamingPredictor, compute_threads
+from mhri_replay.streaming import sigmoid, softmax
 
 
 class Clock:
@@ -66,40 +71,59 @@ def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, 
 
 
 def folded_step(sp: StreamingPredictor, x: dict[str, torch.Tensor]):
-    """The step streaming runs now (StreamingStep), with the same post-processing."""
-    with torch.inference_mode():
-        out = sp.stepper(x["video"], x["text"].float(), x["timing"].float(),
-                         bool(x["is_robot"]), x["heads"])
-        p_rsp = out["response_logits"].softmax(-1).numpy()
-        out["speaker_logits"].softmax(-1).numpy()
-        torch.sigmoid(out["listener_logits"]).numpy()
-        out["scene_feature"].numpy().copy()
-        out["response_feature"].numpy().copy()
+    """The step streaming runs now (StreamingStep, numpy), with the same post-processing."""
+    out = sp.stepper(x["video"].numpy(), x["text"].numpy(), x["timing"].numpy(),
+                     bool(x["is_robot"]), x["heads"].numpy())
+    p_rsp = softmax(out["response_logits"])
+    softmax(out["speaker_logits"])
+    sigmoid(out["listener_logits"])
     return p_rsp
+
+
+def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, torch.Tensor]
+               ) -> None:
+    """The parts of one decision, again on its inputs (SessionInputs keeps only the time
+    origin and the latest end, which a second call on the same window leaves as they are)."""
+    step, (cnn, faces, frames, text) = sp.stepper, parts.values()
+    if step.video and step.cnn:
+        cnn.time(step.video_tokens, x["video"].numpy())
+    if step.has_faces and step.humans:
+        faces.time(step.face_tokens, x["heads"].numpy())
+    made = frames.time(sp.make_inputs, w)
+    text.time(sp.lm.text.encode, [made.text])
 
 
 def run(args: argparse.Namespace) -> None:
     lm = load_checkpoint(args.model)
     new_model, new_total, old_model, recompute = Clock(), Clock(), Clock(), Clock()
+    # where the time goes: the parts timed again on the same inputs, after both steps
+    parts = {"  of which the SmallCNN's tokens": Clock(), "  of which the head-crop tokens": Clock(),
+             "  features: frames, crops, cues": Clock(), "  features: text encoder": Clock()}
     max_diff = 0.0
     for path in find_logs([args.logs])[: args.sessions]:
         log = SessionLog(path)
         windows = list(log.windows(CAMERAS))
         for warm in (True, False):  # a warm-up pass, then the timed one
-            kept = {c: len(c.wall) for c in (new_model, new_total, old_model)}
+            kept = {c: len(c.wall) for c in (new_model, new_total, old_model, *parts.values())}
             sp = StreamingPredictor(lm, log.info)
             past, inputs = None, []
-            for t, w in enumerate(windows):
+            # Each step runs over the session as streaming runs it, decision after decision,
+            # and the two alternate session by session, so both meet the same load.
+            p_new = []
+            for w in windows:
                 # The folded step, with extraction (total) and without (model).
                 w0, c0 = time.perf_counter(), time.thread_time()
                 x = sp.inputs(w)
-                p_new = new_model.time(folded_step, sp, x)
+                p_new.append(new_model.time(folded_step, sp, x))
                 new_total.cpu.append(time.thread_time() - c0)
                 new_total.wall.append(time.perf_counter() - w0)
-                # The previous step on the same inputs, interleaved so both meet the same load.
-                p_old, past = old_model.time(previous_step, lm, sp, x, past, t)
-                max_diff = max(max_diff, float(np.abs(p_new - p_old)[sp.valid].max()))
                 inputs.append(x)
+            for t, x in enumerate(inputs):
+                # The previous step on the same inputs.
+                p_old, past = old_model.time(previous_step, lm, sp, x, past, t)
+                max_diff = max(max_diff, float(np.abs(p_new[t] - p_old)[sp.valid].max()))
+            for w, x in zip(windows, inputs, strict=True):
+                time_parts(parts, sp, w, x)
             if warm:
                 for c, n in kept.items():
                     del c.wall[n:], c.cpu[n:]
@@ -122,6 +146,9 @@ def run(args: argparse.Namespace) -> None:
     print(f"model {lm.path.name}, {len(new_model.wall)} decisions, {args.threads} thread(s)")
     row("folded step, model only", new_model)
     row("folded step, with features", new_total)
+    for name, c in parts.items():
+        if c.wall:
+            row(name, c)
     row("previous step, model only", old_model)
     row("no cache (recompute all)", recompute)
     for what, a, b in (("wall", old_model.wall, new_model.wall),
@@ -142,7 +169,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--sessions", type=int, default=10)
     args = ap.parse_args()
-    with torch_threads(args.threads):
+    with compute_threads(args.threads):
         run(args)
 
 

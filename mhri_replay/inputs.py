@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -148,16 +149,21 @@ def timing_features(start_s: float, end_s: float, prev_end_s: float | None) -> n
     overlap flag, time since the first utterance; scaled to about unit range.
     ``start_s`` and ``end_s`` are seconds since the session's first utterance."""
     gap = 0.0 if prev_end_s is None else start_s - prev_end_s
-    return np.array([(end_s - start_s) / 5.0, float(np.clip(gap, -3.0, 6.0)) / 2.0,
+    return np.array([(end_s - start_s) / 5.0, min(max(gap, -3.0), 6.0) / 2.0,
                      float(gap < 0), start_s / 300.0], dtype=np.float32)
+
+
+@lru_cache(maxsize=1024)
+def _spread(n: int, k: int) -> tuple[int, ...]:
+    # once for each window length: np.linspace costs more than the rest of a pick
+    return tuple(np.linspace(0, n - 1, k).round().astype(int).tolist())
 
 
 def pick(frames: list[Frame], k: int) -> list[Frame]:
     """k frames spread evenly over the window, the first and the last included."""
     if not frames:
         return []
-    idx = np.linspace(0, len(frames) - 1, k).round().astype(int)
-    return [frames[i] for i in idx]
+    return [frames[i] for i in _spread(len(frames), k)]
 
 
 HeadBox = tuple[float, float, float]  # (u, v, half side) in pixels
@@ -215,7 +221,8 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
             raise LogError(f"the frame of camera '{f.camera}' logged at {f.t_ns} ns is not a "
                            "decodable image", where,
                            "the log is damaged; run `mhri-replay recover` or re-record")
-        out[i] = cv2.resize(img, (cfg.width, cfg.height), interpolation=cv2.INTER_AREA)
+        # dst: resized straight into the output, no copy
+        cv2.resize(img, (cfg.width, cfg.height), dst=out[i], interpolation=cv2.INTER_AREA)
         at = boxes or [None] * MAX_HUMANS
         if tracked is not None and c and any(b is None for b in at):
             at = [b if b is not None else t for b, t in zip(at, tracked(f.t_ns), strict=False)]
@@ -230,7 +237,7 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
                     continue  # the head is outside the frame (OpenCV crashes on far centres)
                 side = max(1, int(2 * half))
                 patch = cv2.getRectSubPix(img, (side, side), (u, v))
-                heads[h, i] = cv2.resize(patch, (c, c), interpolation=cv2.INTER_AREA)
+                cv2.resize(patch, (c, c), dst=heads[h, i], interpolation=cv2.INTER_AREA)
     return out, heads
 
 
