@@ -15,6 +15,7 @@ from typing import Any
 
 import click
 import pandas as pd
+from click.core import ParameterSource
 
 from .checkpoint import load_checkpoint, save_checkpoint
 from .crossval import VARIANTS, cross_validate, method_label
@@ -42,6 +43,9 @@ TRAIN_HELP = """Train a whom-to-respond model on a corpus, with cross-validation
     mhri-replay train corpus/ --folds 6 --out model.pt         6-fold CV (Table I), then train
     mhri-replay train corpus/ --folds 6 --jobs 3 --threads 1   the folds in 3 processes
     mhri-replay train corpus/ --folds 6 --variants all --json table.json
+    mhri-replay train real/ --folds 6 --init mhri_replay/models/default.pt --epochs 5
+                                    fine-tune a model (its frames, encoders and
+                                    architecture) on each fold of a small real corpus
                                     CV of the model, text-only, video-only and the
                                     ablation (a)-(e) next to the gaze rule and majority
     mhri-replay train corpus_mic/ --audio-cues --out model.pt  also read the microphone's
@@ -217,9 +221,13 @@ def _size(text: str) -> tuple[int, int]:
               help="Write per-utterance CV predictions (.csv or .parquet).")
 @click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
               help="With --folds: folds trained in parallel processes (each with --threads).")
+@click.option("--init", "init", type=click.Path(dir_okay=False),
+              help="Start from this model's weights (fine-tuning): its frames, encoders, cues "
+                   "and architecture replace --frames/--size/--head-crop/--*-encoder/"
+                   "--*-cues.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
-                  hide_speaker, blank_video, audio_cues, drop_mic, mouth_cues, jobs,
+                  hide_speaker, blank_video, audio_cues, drop_mic, mouth_cues, jobs, init,
                   k, size, head_crop, text_encoder, video_encoder, no_multitask, no_kl_speaker,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
@@ -233,18 +241,46 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     w, h = _size(size)
     frames = FrameConfig(k, w, h, head_crop)
     tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads,
-                     hide_speaker=hide_speaker, blank_video=blank_video, drop_mic=drop_mic)
+                     hide_speaker=hide_speaker, blank_video=blank_video, drop_mic=drop_mic,
+                     init=init or "")
     lc = LossConfig(multitask=not no_multitask, kl_speaker=not no_kl_speaker,
                     kl_response=not no_kl_response)
     if not 0.0 <= dropout < 1.0:
         raise ConfigError(f"--dropout {dropout} is out of range", "--dropout",
                           "use 0 <= dropout < 1")
-    text = make_text_encoder(text_encoder)
-    video = make_video_encoder(video_encoder, frames.frames_per_camera)
+    model_base: dict[str, Any] = {"dropout": dropout}
+    if init:  # the model file's inputs, audio and mouth cues included
+        ctx = click.get_current_context()
+        given = [flag for p, flag in INIT_REPLACES.items()
+                 if ctx.get_parameter_source(p) is not ParameterSource.DEFAULT]
+        if given:
+            raise InputError(f"{', '.join(given)} with --init", "--init",
+                             "leave them out: the frames, encoders and cues come from the "
+                             "model file")
+        base = load_checkpoint(init)
+        frames, text, video = base.frames, base.text, base.video
+        model_base = {**architecture(base.config), **model_base}
+    else:
+        text = make_text_encoder(text_encoder)
+        video = make_video_encoder(video_encoder, frames.frames_per_camera)
+        model_base |= {"audio_cues": audio_cues, "mouth_cues": mouth_cues}
     train_and_save(list(corpus), out, folds, names, frames, text, video, tc, lc, json_path,
-                   predictions, progress, {"dropout": dropout, "audio_cues": audio_cues,
-                    "mouth_cues": mouth_cues}, jobs)
+                   predictions, progress, model_base, jobs)
     return 0
+
+
+# The options --init takes from its model file (parameter -> option).
+INIT_REPLACES = {"k": "--frames", "size": "--size", "head_crop": "--head-crop",
+                 "text_encoder": "--text-encoder", "video_encoder": "--video-encoder",
+                 "audio_cues": "--audio-cues", "mouth_cues": "--mouth-cues"}
+
+
+def architecture(cfg: ModelConfig) -> dict[str, Any]:
+    """The ModelConfig fields a fine-tuned model keeps from the model it starts from: all
+    but those its frames and encoders set (given apart), its response classes (the
+    corpus's) and dropout (an option)."""
+    return {k: v for k, v in asdict(cfg).items() if k not in (
+        "frames", "n_responses", "dropout", "video", "video_dim", "video_tokens", "text_dim")}
 
 
 PREDICTION_SUFFIXES = (".parquet", ".csv")

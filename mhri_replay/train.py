@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .checkpoint import LoadedModel
+from .checkpoint import LoadedModel, load_checkpoint
 from .dataset import IGNORE, SessionData, load_session, response_targets
 from .errors import ConfigError, InputError, ModelError
 from .features import HFFrozenVideo, TextEncoder
@@ -53,6 +53,8 @@ class TrainConfig:
     # (a transcript imported with --blank-video): the model must not need the video
     drop_mic: float = 0.25  # chance a session with a microphone is seen without it, so that
     # a model with audio cues also knows logs that have none
+    init: str = ""  # a model file whose weights training starts from ("": fresh weights):
+    # fine-tuning on a small real corpus a model pretrained on the simulator
 
     def __post_init__(self) -> None:
         if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic)):
@@ -151,6 +153,8 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
     rng = np.random.default_rng(tc.seed)
     rng_augment = np.random.default_rng([tc.seed, 1])  # its own stream: the order stays put
     model = WhomToRespond(cfg)
+    if tc.init:
+        start_from(model, tc.init)
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     history: list[dict[str, float]] = []
     bar = tqdm(range(tc.epochs), desc=desc, unit="epoch", disable=not progress, leave=False)
@@ -173,6 +177,18 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
         history.append({k: v / n_batches for k, v in sums.items()})
         bar.set_postfix(loss=f"{history[-1]['loss']:.3f}")
     return model.eval(), history
+
+
+def start_from(model: WhomToRespond, path: str) -> None:
+    """Load the weights of the model file ``path`` into ``model`` (same architecture; the
+    response classes are not weights, so a 4-human model fine-tunes on 2-human logs)."""
+    try:
+        model.load_state_dict(load_checkpoint(path).model.state_dict())
+    except RuntimeError as e:
+        first = str(e).splitlines()[1].strip() if len(str(e).splitlines()) > 1 else str(e)
+        raise ModelError(f"its weights do not fit the model being trained ({first})", path,
+                         "train with --init and no --size/--frames/--head-crop/--text-encoder"
+                         "/--video-encoder: they come from the model file") from None
 
 
 def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,

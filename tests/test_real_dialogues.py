@@ -98,3 +98,34 @@ def test_text_cues_map_names_to_the_robot_and_the_slots():
     plain = text_cues("thank you yui", robot, humans)
     assert plain.cues[0] == plain.cues[2] == 0.0 and plain.cues[3] == 1.0
     assert np.flatnonzero(plain.named).tolist() == [2]
+
+
+def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, capsys):
+    import torch
+
+    from mhri_replay.checkpoint import load_checkpoint
+    from mhri_replay.model import WhomToRespond
+
+    out, table = tmp_path / "ft.pt", tmp_path / "ft.json"
+    assert main(["train", str(convos["logs"]), "--init", str(convos["model"]), "--folds", "2",
+                 "--epochs", "1", "--lr", "1e-4", "--seed", "1", "--threads", "1", "--no-progress",
+                 "--json", str(table), "--out", str(out)]) == 0
+    assert json.loads(table.read_text())["methods"]["full"]["n"] > 0
+    base, tuned = load_checkpoint(convos["model"]), load_checkpoint(out)
+    assert tuned.frames == base.frames and tuned.text.spec == base.text.spec
+    # One epoch at a small lr moves the weights a little from the model's; fresh weights of
+    # that seed are far from them.
+    torch.manual_seed(1)
+    fresh = WhomToRespond(base.config).state_dict()
+    wb, wt = base.model.state_dict(), tuned.model.state_dict()
+
+    def dist(w):
+        return max(float((w[k] - wb[k]).abs().max()) for k in wb if wb[k].is_floating_point())
+
+    assert 0 < dist(wt) < 0.05 < dist(fresh)
+    capsys.readouterr()
+    assert main(["train", str(convos["logs"]), "--init", str(convos["model"]), "--size",
+                 "64x48", "--out", str(tmp_path / "x.pt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--size" in err[0] and "--init" in err[0]
+    assert not (tmp_path / "x.pt").exists()
