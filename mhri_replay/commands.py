@@ -43,13 +43,13 @@ TRAIN_HELP = """Train a whom-to-respond model on a corpus, with cross-validation
     mhri-replay train corpus/ --folds 6 --out model.pt         6-fold CV (Table I), then train
     mhri-replay train corpus/ --folds 6 --jobs 3 --threads 1   the folds in 3 processes
     mhri-replay train corpus/ --folds 6 --variants all --json table.json
-    mhri-replay train real/ --folds 6 --init mhri_replay/models/default.pt --epochs 5
-                                    fine-tune a model (its frames, encoders and
-                                    architecture) on each fold of a small real corpus
                                     CV of the model, text-only, video-only and the
                                     ablation (a)-(e) next to the gaze rule and majority
     mhri-replay train corpus_mic/ --audio-cues --out model.pt  also read the microphone's
                                     voice activity (a corpus from record synth --mic)
+    mhri-replay train real/ --folds 6 --init mhri_replay/models/default.pt --epochs 5
+                                    fine-tune a model (its frames, encoders, cues and
+                                    architecture) on each fold of a small real corpus
 
 Defaults are the paper's (AdamW, batch 8 sessions, dropout 0.1, lambda_s = lambda_r =
 0.01) but for the learning rate, 1e-3 (--lr 1e-4 is the paper's), and 10 epochs
