@@ -49,7 +49,10 @@ def test_a_signal_stops_the_server_and_removes_its_folder(tmp_path, small_log, s
     web, grpc = _free_port(), _free_port()
     tmpdir = tmp_path / "tmp"
     tmpdir.mkdir()
-    env = {**os.environ, "TMPDIR": str(tmpdir), "DISPLAY": "", "WAYLAND_DISPLAY": ""}
+    # torch keeps its compiler cache under TMPDIR (torch._dynamo, imported when the model's
+    # parameters are counted on the meta device): a cache meant to stay, kept apart here.
+    env = {**os.environ, "TMPDIR": str(tmpdir), "DISPLAY": "", "WAYLAND_DISPLAY": "",
+           "TORCHINDUCTOR_CACHE_DIR": str(tmp_path / "torch-cache")}
     proc = subprocess.Popen([sys.executable, "-m", "mhri_replay", str(small_log), "--serve",
                              "--web-port", str(web), "--grpc-port", str(grpc)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
