@@ -187,8 +187,8 @@ def start_from(model: WhomToRespond, path: str) -> None:
     except RuntimeError as e:
         first = str(e).splitlines()[1].strip() if len(str(e).splitlines()) > 1 else str(e)
         raise ModelError(f"its weights do not fit the model being trained ({first})", path,
-                         "train with --init and no --size/--frames/--head-crop/--text-encoder"
-                         "/--video-encoder: they come from the model file") from None
+                         "train with --init and no --size/--frames/--head-crop/--*-encoder/"
+                         "--*-cues: they come from the model file") from None
 
 
 def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
