@@ -26,8 +26,8 @@ from .vad import N_AUDIO, speech_activity
 from .vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
 
 IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)
-INPUTS_VERSION = 3  # of the cached arrays: 2 added the transcript's speaker and text cues,
-# 3 the audio cues
+INPUTS_VERSION = 4  # of the cached arrays: 2 added the transcript's speaker and text cues,
+# 3 the audio cues, 4 frames resized with INTER_LINEAR
 
 
 @dataclass
