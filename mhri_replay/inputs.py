@@ -276,8 +276,9 @@ def mouth_motion(heads: np.ndarray) -> np.ndarray:
 class UtteranceInputs:
     """The model's inputs of one utterance, before the text and video encoders."""
 
-    frames: np.ndarray  # (2, K, H, W) uint8 grey, cameras in CAMERAS order
-    heads: np.ndarray  # (2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none)
+    frames: np.ndarray | None  # (2, K, H, W) uint8 grey, cameras in CAMERAS order
+    heads: np.ndarray | None  # (2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none);
+    # both None when the frames are not decoded (``SessionInputs(decode=False)``)
     timing: np.ndarray  # (N_TIMING,) float32
     is_robot: bool  # the transcript says the robot spoke (an input: the robot knows its turns)
     speaker: int  # the transcript's speaker as a slot, UNKNOWN_SPEAKER when it has none
@@ -289,11 +290,14 @@ class UtteranceInputs:
 
 class SessionInputs:
     """Call it on a session's utterance windows in order: each gives its UtteranceInputs.
-    ``speech`` is the log's voice activity (``vad.speech_activity``; None: no microphone)."""
+    ``speech`` is the log's voice activity (``vad.speech_activity``; None: no microphone);
+    ``decode=False`` leaves the frames undecoded (a model that reads neither frames, head
+    crops nor mouths)."""
 
     def __init__(self, info: SessionInfo, cfg: FrameConfig, where: str = "",
-                 speech: SpeechActivity | None = None):
+                 speech: SpeechActivity | None = None, decode: bool = True):
         self.cfg = cfg
+        self.decode = decode
         self.where = where or info.session_id
         self.ids = slot_ids(info)
         self.boxes = [head_boxes(info, cam) for cam in CAMERAS]
@@ -311,7 +315,7 @@ class SessionInputs:
         decoded = [decode_frames(window.frames.get(cam, []), self.cfg, where, boxes,
                                  tracked_boxes(window.faces[cam], self.humans)
                                  if cam in window.faces else None)
-                   for cam, boxes in zip(CAMERAS, self.boxes, strict=True)]
+                   for cam, boxes in zip(CAMERAS, self.boxes, strict=True)] if self.decode else []
         if self.origin_ns is None:
             self.origin_ns = u.start_ns
         start_s, end_s = (u.start_ns - self.origin_ns) / 1e9, (u.end_ns - self.origin_ns) / 1e9
@@ -319,7 +323,8 @@ class SessionInputs:
         self.prev_end_s = end_s if self.prev_end_s is None else max(self.prev_end_s, end_s)
         words = text_cues(u.text, self.robot_names, self.human_names)
         audio = self.speech.cues(u.start_ns, u.end_ns) if self.speech else no_microphone()
-        return UtteranceInputs(np.stack([d[0] for d in decoded]), np.stack([d[1] for d in decoded]),
-                               timing, u.speaker == self.ids[ROBOT_SLOT],
+        frames = np.stack([d[0] for d in decoded]) if decoded else None
+        heads = np.stack([d[1] for d in decoded]) if decoded else None
+        return UtteranceInputs(frames, heads, timing, u.speaker == self.ids[ROBOT_SLOT],
                                self.slot.get(u.speaker or "", UNKNOWN_SPEAKER), words.text,
                                words.cues, words.named, audio)

@@ -28,7 +28,7 @@ from .features import HFFrozenVideo, TextEncoder, text_features, video_features
 from .inputs import CAMERAS, UNKNOWN_SPEAKER, SessionInputs, mouth_motion
 from .log_format import SessionInfo
 from .log_reader import SessionLog, UtteranceWindow
-from .model import UtteranceContext
+from .model import ModelConfig, UtteranceContext
 from .streaming import StreamingStep, sigmoid, softmax
 from .vad import SpeechActivity, speech_activity
 from .vocabulary import N_SLOTS
@@ -102,6 +102,18 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
             "video_absent": torch.tensor(data.video_absent)}
 
 
+def model_reads(cfg: ModelConfig) -> frozenset[str]:
+    """The keys of ``session_inputs`` a model with this config reads: streaming computes
+    only these (the mouth motion of a model without mouth cues costs 0.04 ms a decision,
+    the hashed text of a model without text 0.03 ms)."""
+    keys = {"timing", "is_robot", "known_speaker", "cues", "named", "video_absent"}
+    for used, names in ((cfg.use_text, ("text",)), (cfg.use_video, ("video", "heads")),
+                        (cfg.audio_cues, ("audio",)), (cfg.mouth_cues, ("mouth",))):
+        if used:
+            keys.update(names)
+    return frozenset(keys)
+
+
 def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
     """The UtteranceContext of batched inputs: known_speaker (B, T), cues (B, T, N_CUES),
     named (B, T, P), video_absent (B,), audio (B, T, N_AUDIO), mouth (B, T, P)."""
@@ -120,7 +132,10 @@ class StreamingPredictor:
         lm.check_fits(info, where or info.session_id)
         self.lm = lm
         self.hide_speaker = hide_speaker
-        self.make_inputs = SessionInputs(info, lm.frames, where, speech)
+        self.reads = model_reads(lm.config)
+        # the frames are decoded for the video, the head crops and the mouths alone
+        self.make_inputs = SessionInputs(info, lm.frames, where, speech,
+                                         decode=bool(self.reads & {"video", "heads", "mouth"}))
         self.ids = self.make_inputs.ids
         self.n = len(self.ids)
         # Classes naming slots the session does not fill are impossible (class_mask); they
@@ -133,19 +148,25 @@ class StreamingPredictor:
         self.position = 0
 
     def inputs(self, window: UtteranceWindow) -> dict[str, torch.Tensor]:
-        """One utterance's model inputs, as ``session_inputs`` gives them for row t."""
-        x = self.make_inputs(window)
-        if self.lm.video is not None:
-            video = torch.from_numpy(self.lm.video.encode_window(window))  # (Nv, Dv)
-        else:
-            video = torch.from_numpy(x.frames)  # (2, K, H, W)
-        return {"video": video, "heads": torch.from_numpy(x.heads),
-                "text": torch.from_numpy(self.lm.text.encode([x.text])[0]),
-                "timing": torch.from_numpy(x.timing), "is_robot": torch.tensor(x.is_robot),
-                "known_speaker": torch.tensor(x.speaker), "cues": torch.from_numpy(x.cues),
-                "named": torch.from_numpy(x.named), "audio": torch.from_numpy(x.audio),
-                "mouth": torch.from_numpy(mouth_motion(x.heads)),
-                "video_absent": torch.tensor(self.make_inputs.video_absent)}
+        """One utterance's model inputs, as ``session_inputs`` gives them for row t: the
+        keys the model reads (``model_reads``), no others."""
+        x, reads = self.make_inputs(window), self.reads
+        out = {"timing": torch.from_numpy(x.timing), "is_robot": torch.tensor(x.is_robot),
+               "known_speaker": torch.tensor(x.speaker), "cues": torch.from_numpy(x.cues),
+               "named": torch.from_numpy(x.named),
+               "video_absent": torch.tensor(self.make_inputs.video_absent)}
+        if "video" in reads:
+            out["video"] = torch.from_numpy(self.lm.video.encode_window(window)  # (Nv, Dv)
+                                            if self.lm.video is not None
+                                            else x.frames)  # (2, K, H, W)
+            out["heads"] = torch.from_numpy(x.heads)
+        if "text" in reads:
+            out["text"] = torch.from_numpy(self.lm.text.encode([x.text])[0])
+        if "audio" in reads:
+            out["audio"] = torch.from_numpy(x.audio)
+        if "mouth" in reads:
+            out["mouth"] = torch.from_numpy(mouth_motion(x.heads))
+        return out
 
     def step(self, window: UtteranceWindow) -> Prediction:
         t0 = time.perf_counter()
@@ -159,14 +180,17 @@ class StreamingPredictor:
         cfg = self.lm.config
         if not (cfg.audio_cues or cfg.mouth_cues):
             return x["cues"].numpy()
-        one = {k: x[k][None, None] for k in ("known_speaker", "cues", "named", "audio",
-                                              "mouth")}  # as a batch of one utterance
-        context = context_of({**one, "video_absent": torch.tensor([self.make_inputs.video_absent])})
+        one = {k: x[k][None, None].float() if k in self.reads else None
+               for k in ("cues", "audio", "mouth")}  # as a batch of one utterance
+        context = UtteranceContext(x["known_speaker"][None, None].long(), one["cues"],
+                                   x["named"][None, None].float(),
+                                   torch.tensor([self.make_inputs.video_absent]),
+                                   one["audio"], one["mouth"])
         return context.model_cues(cfg)[0, 0].numpy()
 
     def step_inputs(self, utterance_id: str, x: dict[str, torch.Tensor],
                     extract_seconds: float = 0.0) -> Prediction:
-        """One step from one utterance's inputs (the keys of ``inputs``)."""
+        """One step from one utterance's inputs (the keys of ``inputs``; others unread)."""
         if self.position >= self.lm.config.n_positions:
             raise ModelError(f"utterance '{utterance_id}' is number {self.position + 1}; model "
                              f"'{self.lm.name}' holds at most {self.lm.config.n_positions} "
@@ -174,9 +198,10 @@ class StreamingPredictor:
                              "split the session into shorter logs")
         t0 = time.perf_counter()
         speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
-        out = self.stepper(x["video"].numpy(), x["text"].numpy(), x["timing"].numpy(),
-                           bool(x["is_robot"]), x["heads"].numpy(), speaker,
-                           self.model_cues(x), x["named"].numpy())
+        video, text, heads = (x[k].numpy() if k in self.reads else None
+                              for k in ("video", "text", "heads"))
+        out = self.stepper(video, text, x["timing"].numpy(), bool(x["is_robot"]), heads,
+                           speaker, self.model_cues(x), x["named"].numpy())
         p_spk = softmax(out["speaker_logits"])  # (S,)
         p_lis = sigmoid(out["listener_logits"])  # (S,)
         p_rsp = softmax(out["response_logits"])  # (R,)
@@ -226,5 +251,5 @@ def predict_session(lm: LoadedModel, data: SessionData, info: SessionInfo,
                 for t, uid in enumerate(data.utterance_ids)]
 
 
-__all__ = ["Prediction", "StreamingPredictor", "context_of", "masks", "predict_log",
+__all__ = ["Prediction", "StreamingPredictor", "context_of", "masks", "model_reads", "predict_log",
            "predict_session", "session_inputs", "compute_threads"]

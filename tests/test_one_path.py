@@ -12,7 +12,13 @@ from mhri_replay.dataset import load_session
 from mhri_replay.evaluate import evaluate_logs
 from mhri_replay.inputs import CAMERAS
 from mhri_replay.log_reader import SessionLog
-from mhri_replay.predict import StreamingPredictor, predict_log, predict_session, session_inputs
+from mhri_replay.predict import (
+    StreamingPredictor,
+    model_reads,
+    predict_log,
+    predict_session,
+    session_inputs,
+)
 from mhri_replay.replay import replay_session
 
 LOGS = sorted(SAMPLE_LOGS.glob("*.mcap"))
@@ -28,26 +34,30 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("MHRI_CACHE", str(tmp_path / "cache"))
 
 
-@pytest.mark.parametrize("path", LOGS, ids=lambda p: p.name)
-def test_training_cache_and_streaming_give_identical_inputs(path, model, cache):
-    log = SessionLog(path)
-    decoded = load_session(path, model.frames)  # decodes the log and writes the cache
-    cached = load_session(path, model.frames)  # reads the cache entry back
-    streaming = StreamingPredictor(model, log.info, log.where)
+def assert_identical_inputs(lm, log, datas, speech=None):
+    """Every input the model reads, streamed, equals the training cache's row of it."""
     windows = list(log.windows(CAMERAS))
-    assert len(windows) == len(decoded) == len(cached) > 0
-    for data in (decoded, cached):
-        rows = session_inputs(data, model.text, model.video)
-        fresh = StreamingPredictor(model, log.info, log.where)
+    for data in datas:
+        assert len(windows) == len(data) > 0
+        rows = session_inputs(data, lm.text, lm.video)
+        fresh = StreamingPredictor(lm, log.info, log.where, speech=speech)
         for t, w in enumerate(windows):
             step = fresh.inputs(w)
-            assert set(step) == set(rows)
+            assert set(step) == model_reads(lm.config) <= set(rows)  # what it reads, no more
             for key, value in step.items():
                 assert value.dtype == rows[key].dtype, (key, t)
                 row = rows[key] if rows[key].dim() == 0 else rows[key][t]  # 0-d: a session's
-                assert torch.equal(value, row), (path.name, key, t)
-    assert [w.utterance.id for w in windows] == decoded.utterance_ids
-    assert streaming.ids == decoded.ids
+                assert torch.equal(value, row), (log.where, key, t)
+        assert [w.utterance.id for w in windows] == data.utterance_ids
+        assert fresh.ids == data.ids
+
+
+@pytest.mark.parametrize("path", LOGS, ids=lambda p: p.name)
+def test_training_cache_and_streaming_give_identical_inputs(path, model, cache):
+    assert not model.config.mouth_cues and "mouth" not in model_reads(model.config)
+    decoded = load_session(path, model.frames)  # decodes the log and writes the cache
+    cached = load_session(path, model.frames)  # reads the cache entry back
+    assert_identical_inputs(model, SessionLog(path), (decoded, cached))
 
 
 @pytest.mark.parametrize("path", LOGS, ids=lambda p: p.name)
@@ -74,6 +84,7 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     from conftest import SHARED_REAL
 
     from mhri_replay.cli import main
+    from mhri_replay.vad import speech_activity
 
     corpus = tmp_path / "corpus"
     assert main(["record", "synth", "--sessions", "2", "--seed", "5", "--config", "fps=4",
@@ -88,6 +99,8 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     log = SessionLog(path)
     data = load_session(path, lm.frames)
     assert data.audio[:, 0].all() and data.audio[:, 1].mean() > 0.9  # the speech is heard
+    assert {"audio", "mouth", "heads"} <= model_reads(lm.config)
+    assert_identical_inputs(lm, log, (data,), speech_activity(log))
     streamed = list(predict_log(lm, log))
     from_cache = predict_session(lm, data, log.info)
     for a, b in zip(from_cache, streamed, strict=True):
