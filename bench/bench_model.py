@@ -57,11 +57,12 @@ class Clock:
 def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, position: int):
     """The step as streaming ran it before StreamingStep: the model's modules over a
     batch of one, keys and values concatenated onto the cache; same post-processing."""
+    video, text, heads = (x[k][None, None] if k in x else None for k in ("video", "text", "heads"))
     with torch.inference_mode():
         out, past = lm.model.step(
-            x["video"][None, None], x["text"][None, None].float(),
+            video, None if text is None else text.float(),
             x["timing"][None, None].float(), x["is_robot"].reshape(1, 1),
-            sp.slot_mask[None], sp.class_mask[None], past, position, x["heads"][None, None])
+            sp.slot_mask[None], sp.class_mask[None], past, position, heads)
         p_rsp = out["response_logits"][0, 0].softmax(-1).numpy()
         out["speaker_logits"][0, 0].softmax(-1).numpy()
         torch.sigmoid(out["listener_logits"][0, 0]).numpy()
@@ -72,8 +73,9 @@ def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, 
 
 def folded_step(sp: StreamingPredictor, x: dict[str, torch.Tensor]):
     """The step streaming runs now (StreamingStep, numpy), with the same post-processing."""
-    out = sp.stepper(x["video"].numpy(), x["text"].numpy(), x["timing"].numpy(),
-                     bool(x["is_robot"]), x["heads"].numpy())
+    # None: an input the model does not read (``predict.model_reads``), not computed
+    video, text, heads = (x[k].numpy() if k in x else None for k in ("video", "text", "heads"))
+    out = sp.stepper(video, text, x["timing"].numpy(), bool(x["is_robot"]), heads)
     p_rsp = softmax(out["response_logits"])
     softmax(out["speaker_logits"])
     sigmoid(out["listener_logits"])
@@ -132,9 +134,11 @@ def run(args: argparse.Namespace) -> None:
         sm, cm = sp.slot_mask[None], sp.class_mask[None]
         with torch.inference_mode():
             for n in range(1, len(windows) + 1):
-                recompute.time(lm.model, batch["video"][:, :n], batch["text"][:, :n].float(),
+                video, text, heads = (batch[k][:, :n] if k in batch else None
+                                      for k in ("video", "text", "heads"))
+                recompute.time(lm.model, video, None if text is None else text.float(),
                                batch["timing"][:, :n].float(), batch["is_robot"][:, :n], sm, cm,
-                               batch["heads"][:, :n])
+                               heads)
 
     def ms(x: list[float], q: float) -> float:
         return 1e3 * float(np.percentile(x, q))
