@@ -110,3 +110,26 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     deaf = predict_session(lm, data, log.info)
     assert any(a.response_probs != pytest.approx(b.response_probs, abs=1e-4)
                for a, b in zip(deaf, from_cache, strict=True))
+
+
+@pytest.mark.parametrize("off", ["use_video", "use_text"])
+def test_a_model_without_video_or_text_streams_only_what_it_reads(off, model, cache):
+    """The shipped model's config without video (its frames are then never decoded in
+    streaming) or without text: the inputs it reads and its decisions equal the cache's."""
+    from dataclasses import replace
+
+    from mhri_replay.model import WhomToRespond
+
+    torch.manual_seed(0)
+    lm = replace(model, model=WhomToRespond(replace(model.config, **{off: False})).eval(),
+                 reference=None)
+    path = LOGS[0]
+    log = SessionLog(path)
+    data = load_session(path, lm.frames)
+    assert_identical_inputs(lm, log, (data,))
+    assert StreamingPredictor(lm, log.info).make_inputs.decode == (off != "use_video")
+    streamed = list(predict_log(lm, log))
+    from_cache = predict_session(lm, data, log.info)
+    assert [p.respond_to for p in from_cache] == [p.respond_to for p in streamed]
+    for a, b in zip(from_cache, streamed, strict=True):
+        assert a.response_probs == pytest.approx(b.response_probs, abs=1e-6)
