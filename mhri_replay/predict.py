@@ -39,19 +39,34 @@ from .vocabulary import N_SLOTS
 STREAMING_THREADS = 1
 
 
+_BLAS: list = []  # threadpoolctl's controller, made once the native libraries are loaded
+
+
+def _blas():
+    from threadpoolctl import ThreadpoolController
+
+    if not _BLAS:
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0]
+
+
 @contextmanager
 def compute_threads(n: int) -> Iterator[None]:
-    """torch's intra-op thread count and OpenCV's set to ``n`` for the block, and
-    restored after it: the one way the project sets threads (training, streaming,
-    benchmarks). OpenCV's own pool would otherwise split each frame's decoding and
-    resizing over the cores, which at these sizes costs more than it saves."""
+    """torch's intra-op thread count, OpenCV's and the BLAS libraries' (numpy's OpenBLAS,
+    the one OpenCV bundles) set to ``n`` for the block, and restored after it: the one
+    way the project sets threads (training, streaming, benchmarks). OpenCV's own pool
+    would otherwise split each frame's decoding and resizing over the cores, which at
+    these sizes costs more than it saves; and the folded step's small numpy products
+    would wake a second BLAS thread that only spins (in a pool of two workers on two
+    cores, it halved the sessions a second)."""
     import cv2
 
     before, before_cv = torch.get_num_threads(), cv2.getNumThreads()
     torch.set_num_threads(n)
     cv2.setNumThreads(n)
     try:
-        yield
+        with _blas().limit(limits=n, user_api="blas"):
+            yield
     finally:
         torch.set_num_threads(before)
         cv2.setNumThreads(before_cv)

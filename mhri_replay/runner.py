@@ -149,10 +149,15 @@ def _one_thread() -> None:
     """Native libraries of this worker on one thread each: the workers are the
     parallelism. A second thread a worker (torch's, for one) only competes with the
     other workers for the cores; Ray starts its workers so (OMP_NUM_THREADS=1)."""
+    from threadpoolctl import threadpool_limits
+
     os.environ.update(dict.fromkeys(ONE_THREAD_ENV, "1"))  # for libraries imported later
     torch = sys.modules.get("torch")  # already imported by the pool's forkserver
     if torch is not None:
         torch.set_num_threads(1)
+    # The BLAS pools numpy and OpenCV started in the forkserver, before the variables
+    # above were set: a second BLAS thread a worker cost a pool of two half its speed.
+    threadpool_limits(1)
 
 
 def _run_installed(entry: str) -> Outcome:

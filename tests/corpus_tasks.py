@@ -27,11 +27,13 @@ class DyingEvalTask(EvalTask):
 
 @dataclass(frozen=True)
 class WorkerTask:
-    """One row a session: the worker's process id and torch's thread count there, after
-    ``BUSY_S`` of CPU time, which the run's report must count."""
+    """One row a session: the worker's process id, torch's thread count there and the
+    largest of its BLAS libraries' (numpy's OpenBLAS, OpenCV's), after ``BUSY_S`` of CPU
+    time, which the run's report must count."""
 
     BUSY_S = 0.05
-    schema: pa.Schema = field(default=pa.schema([("pid", pa.int64()), ("threads", pa.int64())]),
+    schema: pa.Schema = field(default=pa.schema([("pid", pa.int64()), ("threads", pa.int64()),
+                                                 ("blas_threads", pa.int64())]),
                               compare=False)
 
     def key(self) -> str:
@@ -41,10 +43,14 @@ class WorkerTask:
         return None
 
     def rows(self, _: None, path: Path) -> pa.Table:
+        import cv2  # noqa: F401  (its bundled OpenBLAS, as a real task has it)
+        import numpy  # noqa: F401
         import torch
+        from threadpoolctl import threadpool_info
 
         end = time.process_time() + self.BUSY_S
         while time.process_time() < end:
             pass
-        return pa.table({"pid": [os.getpid()], "threads": [torch.get_num_threads()]},
-                        schema=self.schema)
+        blas = max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+        return pa.table({"pid": [os.getpid()], "threads": [torch.get_num_threads()],
+                         "blas_threads": [blas]}, schema=self.schema)

@@ -162,8 +162,8 @@ def test_a_worker_that_dies_costs_its_session_only(corpus, cluster, tmp_path, wh
 
 
 @pytest.mark.parametrize("where", ["pool", "ray"])
-def test_workers_run_torch_on_one_thread_and_their_cpu_is_counted(corpus, cluster, tmp_path,
-                                                                   where):
+def test_workers_run_torch_and_blas_on_one_thread_and_their_cpu_is_counted(
+        corpus, cluster, tmp_path, where):
     import torch
 
     _, logs = corpus
@@ -175,6 +175,7 @@ def test_workers_run_torch_on_one_thread_and_their_cpu_is_counted(corpus, cluste
     t = pq.read_table(tmp_path / "rows.parquet")
     assert t.column(LOG_COLUMN).to_pylist() == entries
     assert set(t.column("threads").to_pylist()) == {1}  # the workers are the parallelism
+    assert set(t.column("blas_threads").to_pylist()) == {1}  # BLAS too, not only torch
     assert torch.get_num_threads() == threads  # and this process is left as it was
     assert report.worker_cpu_s >= len(entries) * corpus_tasks.WorkerTask.BUSY_S
     assert report.driver_cpu_s > 0 and "CPU s a session: " in report.line()

@@ -226,12 +226,18 @@ def test_placeholder_video_is_left_out():
     assert not torch.allclose(outs[2]["response_logits"], outs[3]["response_logits"])
 
 
-def test_compute_threads_sets_torch_and_opencv_and_restores_them():
+def test_compute_threads_sets_torch_opencv_and_blas_and_restores_them():
     import cv2
+    from threadpoolctl import threadpool_info
 
     from mhri_replay.predict import compute_threads
 
-    before = torch.get_num_threads(), cv2.getNumThreads()
+    def blas() -> list[int]:
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = torch.get_num_threads(), cv2.getNumThreads(), blas()
+    assert before[2], "numpy's BLAS is loaded, so there is a BLAS pool to set"
     with compute_threads(1):
         assert (torch.get_num_threads(), cv2.getNumThreads()) == (1, 1)
-    assert (torch.get_num_threads(), cv2.getNumThreads()) == before
+        assert set(blas()) == {1}
+    assert (torch.get_num_threads(), cv2.getNumThreads(), blas()) == before
