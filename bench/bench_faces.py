@@ -11,14 +11,12 @@ files. Then, in the same run:
 
 - import without faces (``--no-faces``), and decoding alone: every JPEG frame of that
   log decoded by OpenCV (the floor under any pass over the frames);
-- the faces pass over the log (``find_faces``: key frames decoded and detected, the
-  two cameras in two threads, tracks linked, assigned, interpolated to every frame),
-  and the same pass one camera after the other (the baseline of the threads);
+- the faces pass over the log (``find_faces``: key frames decoded and detected, one
+  camera after the other, tracks linked, assigned, interpolated to every frame);
 - import with faces (what ``record import`` does by default on real video).
 
 Targets: the faces pass at least 5x real time, import with faces at least 3x. The CPU
-time (all threads) is printed beside the wall time: the two cameras run in two threads,
-so a quiet machine's second core shows as wall time below the CPU time.
+time (all threads) is printed beside the wall time.
 
 ``--sweep`` first runs the detector alone on every frame of the real clip at several
 detection sizes and score thresholds: frames with both faces found, and frames a
@@ -36,7 +34,7 @@ import click
 import numpy as np
 from mhri_replay.recorders.face_detector import DetectorSettings
 from mhri_replay.recorders.face_tracks import TrackSettings
-from mhri_replay.recorders.faces import FaceSettings, find_faces, real_cameras
+from mhri_replay.recorders.faces import FaceSettings, find_faces
 from mhri_replay.recorders.importer import ImportSources, import_session
 from mhri_replay.recorders.labelling import LabelSources
 
@@ -134,9 +132,6 @@ def main(seconds: float, rate: float, side: int, sweep: bool) -> None:
         log = SessionLog(plain.path)
         n, t_decode = timed(lambda: decode_all(log), "decode")
         found, t_faces = timed(lambda: find_faces(log, settings), "faces")
-        # The baseline of the two threads: the same pass, one camera after the other.
-        _, t_turn = timed(lambda: [find_faces(log, settings, [c])
-                                   for c in real_cameras(log.info)], "turn")
         with_faces, t_import = timed(lambda: import_session(sources(settings),
                                                             folder / "faces.mcap"), "import")
         dur = log.duration_s
@@ -148,8 +143,6 @@ def main(seconds: float, rate: float, side: int, sweep: bool) -> None:
                 ("faces pass", t_faces, "faces",
                  f"  {t_faces / t_decode:.1f}x decoding alone; target >= {FACES_TARGET:g}x; "
                  f"both faces in {100 * min(both):.0f} % of the frames"),
-                ("faces, camera by camera", t_turn, "turn",
-                 f"  the two-thread pass is {t_turn / t_faces:.2f}x faster in wall time"),
                 ("import without faces", t_plain, "plain", ""),
                 ("import with faces", t_import, "import",
                  f"  {t_import / t_plain:.2f}x import without; target >= {IMPORT_TARGET:g}x"))

@@ -137,17 +137,15 @@ def _camera_keys(log: SessionLog, camera: str, settings: FaceSettings,
 
 def find_faces(log: SessionLog, settings: FaceSettings,
                cameras: Sequence[str] | None = None) -> list[CameraFaces]:
-    """Detect, track and assign the faces of ``cameras`` (default: those with real video).
-    The cameras run in threads of their own, each with its own reader of the log: JPEG
-    decoding and the detector release the interpreter, so two cameras use two cores."""
-    from concurrent.futures import ThreadPoolExecutor
-
+    """Detect, track and assign the faces of ``cameras`` (default: those with real video),
+    one camera after the other: two threads, one a camera, were measured slower on two
+    quiet cores (0.84x in wall time, 1 s more CPU for 30 s of video: the detector's
+    threads compete; bench/bench_faces.py)."""
     settings.check(log.info, log.where)
     cams = list(real_cameras(log.info) if cameras is None else cameras)
     by_name = {c.name: c for c in log.info.cameras}
     period_ns = 1e9 / settings.tracks.rate_hz
-    with ThreadPoolExecutor(max(1, len(cams))) as pool:
-        passes = list(pool.map(lambda c: _camera_keys(SessionLog(log.path), c, settings), cams))
+    passes = [_camera_keys(log, c, settings) for c in cams]
     out = []
     for cam, (times, keys) in zip(cams, passes, strict=True):
         tracks = link(keys, settings.tracks)
