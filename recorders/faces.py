@@ -110,47 +110,35 @@ def _decode(data: bytes, longer_side: int, side: int) -> tuple[np.ndarray, int]:
     return image, factor
 
 
-KeyFrames = list[tuple[int, np.ndarray, np.ndarray]]  # (log time, boxes (N, 4), scores (N,))
-
-
-def _camera_keys(log: SessionLog, camera: str, settings: FaceSettings,
-                 ) -> tuple[list[int], KeyFrames]:
-    """One camera's frame times, and its key frames decoded and detected."""
-    cam = next(c for c in log.info.cameras if c.name == camera)
-    detector = FaceDetector(settings.detector)
-    period_ns = 1e9 / settings.tracks.rate_hz
-    times: list[int] = []
-    keys: KeyFrames = []
-    due: float | None = None
-    for frame in log.frames([camera]):
-        t = frame.t_ns
-        times.append(t)
-        due = t if due is None else due
-        if t + 1 < due:  # not the first frame of a key-frame period
-            continue
-        due = due + period_ns * (1 + np.floor((t + 1 - due) / period_ns))
-        image, factor = _decode(frame.data, max(cam.width, cam.height), settings.detector.side)
-        boxes, scores = detector.detect(image)
-        keys.append((t, boxes * factor, scores))
-    return times, keys
-
-
 def find_faces(log: SessionLog, settings: FaceSettings,
                cameras: Sequence[str] | None = None) -> list[CameraFaces]:
     """Detect, track and assign the faces of ``cameras`` (default: those with real video),
-    one camera after the other: two threads, one a camera, were measured slower on two
-    quiet cores (0.84x in wall time, 1 s more CPU for 30 s of video: the detector's
-    threads compete; bench/bench_faces.py)."""
+    in one pass over the log. (A thread a camera was measured slower on two quiet cores:
+    0.84x in wall time, the detector's threads compete; bench/bench_faces.py.)"""
     settings.check(log.info, log.where)
     cams = list(real_cameras(log.info) if cameras is None else cameras)
-    by_name = {c.name: c for c in log.info.cameras}
+    detector = FaceDetector(settings.detector)
     period_ns = 1e9 / settings.tracks.rate_hz
-    passes = [_camera_keys(log, c, settings) for c in cams]
+    by_name = {c.name: c for c in log.info.cameras}
+    times: dict[str, list[int]] = {c: [] for c in cams}
+    keys: dict[str, list[tuple[int, np.ndarray, np.ndarray]]] = {c: [] for c in cams}
+    next_key: dict[str, float] = {}
+    for frame in log.frames(cams):
+        cam, t = frame.camera, frame.t_ns
+        times[cam].append(t)
+        due = next_key.setdefault(cam, t)
+        if t + 1 < due:  # not the first frame of a key-frame period
+            continue
+        next_key[cam] = due + period_ns * (1 + np.floor((t + 1 - due) / period_ns))
+        image, factor = _decode(frame.data, max(by_name[cam].width, by_name[cam].height),
+                                settings.detector.side)
+        boxes, scores = detector.detect(image)
+        keys[cam].append((t, boxes * factor, scores))
     out = []
-    for cam, (times, keys) in zip(cams, passes, strict=True):
-        tracks = link(keys, settings.tracks)
+    for cam in cams:
+        tracks = link(keys[cam], settings.tracks)
         assign(tracks, by_name[cam], log.info.humans, settings.order_of(cam))
-        out.append(CameraFaces(cam, times, tracks, len(keys), period_ns / 2))
+        out.append(CameraFaces(cam, times[cam], tracks, len(keys[cam]), period_ns / 2))
     return out
 
 
