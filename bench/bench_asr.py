@@ -29,11 +29,11 @@ from pathlib import Path
 
 import click
 import numpy as np
-from mhri_replay.recorders.transcribe import transcribe_audio
 
-from mhri_replay.asr import load_engine
-from mhri_replay.audio import SPEECH_RATE, Audio, resample
-from mhri_replay.vad import Vad
+from mhri_replay.engine.asr import load_engine
+from mhri_replay.inputs.audio import SPEECH_RATE, Audio, resample
+from mhri_replay.inputs.vad import Vad
+from mhri_replay.recorders.transcribe import transcribe_audio
 
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
 FRAME_S = 0.01

@@ -24,11 +24,11 @@ from pathlib import Path
 
 import click
 import numpy as np
+
+from mhri_replay.core.constants import TOPIC_CAPTURE_STATS
+from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.capture import CaptureConfig, capture, synthetic_pattern
 from mhri_replay.recorders.formats.video import encode_jpeg, parse_size
-
-from mhri_replay.constants import TOPIC_CAPTURE_STATS
-from mhri_replay.log_reader import SessionLog
 
 
 def encode_headroom(size: tuple[int, int], seconds: float, quality: int) -> float:

@@ -32,13 +32,13 @@ from pathlib import Path
 
 import click
 import numpy as np
+
+from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.face_detector import DetectorSettings
 from mhri_replay.recorders.face_tracks import TrackSettings
 from mhri_replay.recorders.faces import FaceSettings, find_faces
 from mhri_replay.recorders.importer import ImportSources, import_session
 from mhri_replay.recorders.labelling import LabelSources
-
-from mhri_replay.log_reader import SessionLog
 
 GIF = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "faces" / \
     "two_people_head_pose.gif"

@@ -55,10 +55,10 @@ def peak_mb() -> float:
 
 
 def run_case(path: Path, model, steps: collections.Counter) -> None:
-    from mhri_replay.evaluate import evaluate_logs
-    from mhri_replay.info import inspect_log
-    from mhri_replay.log_reader import SessionLog
-    from mhri_replay.replay import replay_session
+    from mhri_replay.apps.info import inspect_log
+    from mhri_replay.apps.replay import replay_session
+    from mhri_replay.engine.evaluate import evaluate_logs
+    from mhri_replay.logs.reader import SessionLog
 
     inspect_log(path)
     steps["info"] += 1
@@ -87,8 +87,8 @@ def cut_losses(folder: Path, seconds: float, cuts: int) -> list[float]:
     from there back to the last message the reader gets from the cut file."""
     from conftest import write_log
 
-    from mhri_replay.errors import MhriError
-    from mhri_replay.log_reader import SessionLog
+    from mhri_replay.core.errors import MhriError
+    from mhri_replay.logs.reader import SessionLog
 
     made = write_log(folder / "whole.mcap", seconds=seconds, fps=10.0, size=(64, 48))
     data = made.path.read_bytes()
@@ -126,9 +126,9 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     from hostile import hostile_log
     from tiny_models import tiny_corpus, train_tiny
 
-    from mhri_replay.checkpoint import load_checkpoint
-    from mhri_replay.errors import MhriError
-    from mhri_replay.predict import compute_threads
+    from mhri_replay.core.errors import MhriError
+    from mhri_replay.model.checkpoint import load_checkpoint
+    from mhri_replay.model.predict import compute_threads
 
     rng = np.random.default_rng(seed)
     tmp = Path(tempfile.mkdtemp(prefix="bench-fuzz-"))

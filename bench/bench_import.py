@@ -23,6 +23,7 @@ from pathlib import Path
 
 import click
 import numpy as np
+
 from mhri_replay.recorders.formats.video import VideoSettings, probe
 from mhri_replay.recorders.importer import ImportSources, import_session
 from mhri_replay.recorders.labelling import LabelSources

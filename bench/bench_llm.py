@@ -24,12 +24,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from mhri_replay.checkpoint import load_checkpoint
+from mhri_replay.apps.diff import McNemar
 from mhri_replay.cli import main as cli
-from mhri_replay.diff import McNemar
-from mhri_replay.evaluate import evaluate_logs
-from mhri_replay.llm import LlmConfig, LlmMethod
-from mhri_replay.log_reader import find_logs
+from mhri_replay.engine.evaluate import evaluate_logs
+from mhri_replay.llm.method import LlmConfig, LlmMethod
+from mhri_replay.logs.reader import find_logs
+from mhri_replay.model.checkpoint import load_checkpoint
 
 MPGT_PEOPLE = "id,role,name,aliases\nA,human,left,LP;LC\nB,human,right,RP;RC\nrobot,robot,ARI,\n"
 

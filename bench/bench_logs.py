@@ -1,7 +1,7 @@
 """Reader throughput and simulator speed.
 
 \b
-    python bench/bench_logs.py                      # sample_logs/*.mcap, or a simulated log
+    python bench/bench_logs.py                      # mhri_replay/sample_logs/*.mcap, or a simulated log
     python bench/bench_logs.py LOG.mcap [...] --repeat 3 --sessions 3
 
 Reader: SessionLog.frames() (protobuf-decoded frames) and .windows() (per-utterance
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import click
 
-from mhri_replay.constants import CAMERA_TOPICS
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.core.constants import CAMERA_TOPICS
+from mhri_replay.logs.reader import SessionLog
 
 
 def best_of(repeat: int, fn) -> tuple[float, int]:
@@ -98,7 +98,7 @@ def simulated_log(folder: Path) -> list[Path]:
 @click.option("--repeat", default=3, show_default=True, help="Runs per reader; best counts.")
 @click.option("--sessions", default=3, show_default=True, help="Sessions to simulate.")
 def main(logs: tuple[Path, ...], repeat: int, sessions: int) -> None:
-    from mhri_replay.log_reader import find_logs
+    from mhri_replay.logs.reader import find_logs
 
     repo = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:

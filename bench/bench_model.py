@@ -32,11 +32,11 @@ import time
 import numpy as np
 import torch
 
-from mhri_replay.checkpoint import load_checkpoint
-from mhri_replay.inputs import CAMERAS
-from mhri_replay.log_reader import SessionLog, find_logs
-from mhri_replay.predict import StreamingPredictor, compute_threads
-from mhri_replay.streaming import sigmoid, softmax
+from mhri_replay.inputs.session import CAMERAS
+from mhri_replay.logs.reader import SessionLog, find_logs
+from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.predict import StreamingPredictor, compute_threads
+from mhri_replay.model.streaming import sigmoid, softmax
 
 
 class Clock:

@@ -1,12 +1,12 @@
 """Replay to .rrd: wall time, peak memory and recording size against the log.
 
 \b
-    python bench/bench_replay.py                          # sample_logs/task_01.mcap, default model
+    python bench/bench_replay.py                          # mhri_replay/sample_logs/task_01.mcap, default model
     python bench/bench_replay.py LOG.mcap --model m.pt --repeat 3
 
 Each measurement runs in a fresh process (so peak RSS is its own): a bare iteration
 of every message of the file with the mcap library (the baseline), and
-``mhri_replay.replay.replay()`` of the same log with the model to a .rrd (the
+``mhri_replay.apps.replay.replay()`` of the same log with the model to a .rrd (the
 streaming predictions, t-SNE placement and the Rerun recording, with the model
 loaded first and not timed; the imports of rerun and openTSNE, paid once a process,
 are timed apart). Figures: best wall time of --repeat runs and its ratio
@@ -45,18 +45,18 @@ def _bare(path: str, q) -> None:
 
 
 def _replay(path: str, model: str | None, out: str, q) -> None:
-    from mhri_replay.checkpoint import load_checkpoint
-    from mhri_replay.replay import replay
+    from mhri_replay.apps.replay import replay
+    from mhri_replay.model.checkpoint import load_checkpoint
 
     lm = load_checkpoint(model)
     base = _peak_mb()
     t = time.perf_counter()
     # Imported once a process, before the first session: timed apart from the replay.
-    import mhri_replay.viz.recording  # noqa: F401
     import openTSNE  # noqa: F401
     import rerun  # noqa: F401
 
-    import mhri_replay.evaluate  # noqa: F401
+    import mhri_replay.engine.evaluate  # noqa: F401
+    import mhri_replay.viz.recording  # noqa: F401
     imports = time.perf_counter() - t
     t = time.perf_counter()
     replay([path], lm, out)
@@ -86,7 +86,7 @@ def main(log: str | None, model: str | None, repeat: int) -> None:
         bare = min((run(_bare, str(path)) for _ in range(repeat)), key=lambda r: r[0])
         rep = min((run(_replay, str(path), model, out) for _ in range(repeat)),
                   key=lambda r: r[0])
-    from mhri_replay.log_reader import SessionLog
+    from mhri_replay.logs.reader import SessionLog
 
     duration = SessionLog(path).duration_s
     print(f"log: {path.name}, {duration:.0f} s of session, {size / 1e6:.2f} MB, "

@@ -23,7 +23,7 @@ from pathlib import Path
 import click
 import pyarrow as pa
 
-from mhri_replay.corpus_eval import SCHEMA
+from mhri_replay.engine.corpus_eval import SCHEMA
 
 ROWS = 40  # a session of the simulated corpus: 13 scored utterances x 3 methods
 
@@ -56,7 +56,7 @@ class RowsTask:
 
 
 def _run(n: int, workers: int, q) -> None:
-    from mhri_replay.runner import RunConfig, run_corpus
+    from mhri_replay.engine.runner import RunConfig, run_corpus
 
     with tempfile.TemporaryDirectory() as tmp:
         entries = [str(Path(tmp) / f"s{i:06d}.mcap") for i in range(n)]  # never read

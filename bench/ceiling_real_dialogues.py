@@ -31,9 +31,9 @@ from sklearn.feature_extraction.text import HashingVectorizer
 from sklearn.linear_model import LogisticRegressionCV
 from sklearn.model_selection import GroupKFold
 
-from mhri_replay.crossval import folds_of
-from mhri_replay.inputs import human_names, robot_names, text_cues
-from mhri_replay.log_reader import SessionLog, find_logs
+from mhri_replay.engine.crossval import folds_of
+from mhri_replay.inputs.session import human_names, robot_names, text_cues
+from mhri_replay.logs.reader import SessionLog, find_logs
 
 
 def turns(logs: Path) -> tuple[list[dict], list[int]]:

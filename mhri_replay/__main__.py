@@ -1,3 +1,3 @@
-from .cli import run
+from mhri_replay.cli import run
 
 run()

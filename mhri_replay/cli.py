@@ -23,27 +23,27 @@ from collections.abc import Iterator
 
 import click
 
-from . import __version__
-from .errors import MhriError
+from mhri_replay import __version__
+from mhri_replay.core.errors import MhriError
 
 # name -> ("module:attribute", one-line help); each module owns its command.
 COMMANDS = {
-    "replay": ("mhri_replay.replay:replay_command",
+    "replay": ("mhri_replay.apps.replay:replay_command",
                "Replay session logs through a model in Rerun (the default command)."),
-    "info": ("mhri_replay.info:info_command", "Show what a session log holds, with warnings."),
+    "info": ("mhri_replay.apps.info:info_command", "Show what a session log holds, with warnings."),
     "record": ("mhri_replay.recorders.cli:record_group",
                "Write session logs: simulate, import, export, capture."),
     "recover": ("mhri_replay.recorders.recover:recover_command",
                 "Salvage the whole chunks of a cut-off or damaged log."),
-    "train": ("mhri_replay.commands:train_command",
+    "train": ("mhri_replay.apps.commands:train_command",
               "Train a whom-to-respond model on a corpus of logs."),
-    "eval": ("mhri_replay.commands:eval_command",
+    "eval": ("mhri_replay.apps.commands:eval_command",
              "Evaluate a model (and the LLM method) on logs: the paper's Table I."),
-    "diff": ("mhri_replay.diff:diff_command",
+    "diff": ("mhri_replay.apps.diff:diff_command",
              "Compare two models, or a model and the LLM method, on the same logs."),
-    "llm-server": ("mhri_replay.llm_server:llm_server_command",
+    "llm-server": ("mhri_replay.apps.llm_server:llm_server_command",
                    "Serve the offline language model on 127.0.0.1 (OpenAI-compatible)."),
-    "failures": ("mhri_replay.failures:failures_command",
+    "failures": ("mhri_replay.apps.failures:failures_command",
                  "List every failure across a corpus, the confident mistakes first."),
 }
 
@@ -86,8 +86,8 @@ def cli() -> None:
 
     \b
     Examples:
-      mhri-replay sample_logs/task_01.mcap          replay a session in Rerun
-      mhri-replay info sample_logs/task_01.mcap     what a log holds
+      mhri-replay mhri_replay/sample_logs/task_01.mcap          replay a session in Rerun
+      mhri-replay info mhri_replay/sample_logs/task_01.mcap     what a log holds
       mhri-replay record synth --sessions 60 --seed 0 --out corpus/
       mhri-replay diff --model a.pt --model b.pt
     """

@@ -53,10 +53,10 @@ def write_log(path: Path, seconds: float = 4.0, fps: float = 10.0, size=(64, 48)
               seed: int = 0, utterance_s: float = 1.2, chunk_seconds: float = 1.0) -> MadeLog:
     """Both cameras at ``fps``, one utterance every ``utterance_s`` s rotating over the
     humans and the robot, an annotation for each, written in log-time order."""
-    from mhri_replay.constants import SOURCE_SIMULATED
-    from mhri_replay.log_format import Annotation, Camera, Participant, SessionInfo, Utterance
-    from mhri_replay.log_writer import SessionWriter
-    from mhri_replay.vocabulary import GAZE_CATEGORIES
+    from mhri_replay.core.constants import SOURCE_SIMULATED
+    from mhri_replay.core.vocabulary import GAZE_CATEGORIES
+    from mhri_replay.logs.format import Annotation, Camera, Participant, SessionInfo, Utterance
+    from mhri_replay.logs.writer import SessionWriter
 
     rng = np.random.default_rng(seed)
     ids = [chr(ord("A") + k) for k in range(humans)]

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from mhri_replay.corpus_eval import EvalTask
+from mhri_replay.engine.corpus_eval import EvalTask
 
 DIE_MARK = "die"  # a log whose name holds this kills the worker that reads it
 

@@ -45,13 +45,13 @@ def pick(rng: np.random.Generator, options: list[Any], sane: float = 0.9) -> Any
 
 def write_raw(writer: Any, log_time_ns: int, record: Any) -> None:
     """An utterance or annotation written without the writer's schema check."""
-    from mhri_replay.constants import (
+    from mhri_replay.core.constants import (
         SCHEMA_ANNOTATION,
         SCHEMA_UTTERANCE,
         TOPIC_ANNOTATIONS,
         TOPIC_TRANSCRIPT,
     )
-    from mhri_replay.log_format import Utterance
+    from mhri_replay.logs.format import Utterance
 
     topic, schema = (TOPIC_TRANSCRIPT, SCHEMA_UTTERANCE) if isinstance(record, Utterance) \
         else (TOPIC_ANNOTATIONS, SCHEMA_ANNOTATION)
@@ -60,9 +60,9 @@ def write_raw(writer: Any, log_time_ns: int, record: Any) -> None:
 
 def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
     """Write one hostile case to ``path``; returns what was drawn."""
-    from mhri_replay.log_format import Annotation, Camera, Participant, SessionInfo, Utterance
-    from mhri_replay.log_writer import SessionWriter
-    from mhri_replay.vocabulary import GAZE_CATEGORIES
+    from mhri_replay.core.vocabulary import GAZE_CATEGORIES
+    from mhri_replay.logs.format import Annotation, Camera, Participant, SessionInfo, Utterance
+    from mhri_replay.logs.writer import SessionWriter
 
     n_humans = int(pick(rng, [2, 0, 1, 3, 4, 5, 8], 0.7))
     ids = [f"H{k}" for k in range(n_humans)]

@@ -14,10 +14,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mhri_replay.constants import CAMERA_EYE, CAMERA_SCENE
-from mhri_replay.log_format import Annotation, Camera, Participant, SessionInfo, Utterance
-from mhri_replay.log_writer import SessionWriter
-from mhri_replay.vocabulary import GAZE_CONSISTENCY, GAZE_NONE
+from mhri_replay.core.constants import CAMERA_EYE, CAMERA_SCENE
+from mhri_replay.core.vocabulary import GAZE_CONSISTENCY, GAZE_NONE
+from mhri_replay.logs.format import Annotation, Camera, Participant, SessionInfo, Utterance
+from mhri_replay.logs.writer import SessionWriter
 
 T0 = 1_700_000_000_000_000_000
 FPS = 5

@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from mhri_replay.cli import main
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.logs.reader import SessionLog
 
 LABEL_TOPICS = ("/transcript", "/annotations")
 

@@ -16,14 +16,14 @@ from mcap.writer import Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from mhri_replay.cli import main
-from mhri_replay.constants import (
+from mhri_replay.core.constants import (
     METADATA_SESSION,
     TOPIC_ANNOTATIONS,
     TOPIC_EYE_CAMERA,
     TOPIC_SCENE_CAMERA,
     TOPIC_TRANSCRIPT,
 )
-from mhri_replay.log_format import ANNOTATION_SCHEMA, UTTERANCE_SCHEMA, schema_bytes
+from mhri_replay.logs.format import ANNOTATION_SCHEMA, UTTERANCE_SCHEMA, schema_bytes
 
 
 def run_info(capsys, path) -> tuple[int, str, str]:

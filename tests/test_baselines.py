@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from mhri_replay.baselines import gaze_rule, gaze_rule_accuracy
-from mhri_replay.log_format import Annotation
+from mhri_replay.engine.baselines import gaze_rule, gaze_rule_accuracy
+from mhri_replay.logs.format import Annotation
 
 
 def ann(speaker, gaze, category, respond_to=(), listeners=("robot",)):

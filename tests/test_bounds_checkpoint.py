@@ -14,9 +14,9 @@ from conftest import write_log
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mhri_replay.checkpoint import default_model_path, load_checkpoint
 from mhri_replay.cli import main
-from mhri_replay.errors import ModelError
+from mhri_replay.core.errors import ModelError
+from mhri_replay.model.checkpoint import default_model_path, load_checkpoint
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mhri_replay.cli import main
-from mhri_replay.limits import MAX_SESSION_S
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.core.limits import MAX_SESSION_S
+from mhri_replay.logs.reader import SessionLog
 
 PEOPLE = "id,role,name,aliases\nA,human,Diane,speaker90\nB,human,Sheila,\nrobot,robot,Pepper,\n"
 

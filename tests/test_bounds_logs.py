@@ -14,9 +14,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mhri_replay.cli import main
-from mhri_replay.errors import MhriError
-from mhri_replay.log_format import Annotation, Camera, Participant, SessionInfo, Utterance
-from mhri_replay.log_writer import SessionWriter
+from mhri_replay.core.errors import MhriError
+from mhri_replay.logs.format import Annotation, Camera, Participant, SessionInfo, Utterance
+from mhri_replay.logs.writer import SessionWriter
 
 PEOPLE = (Participant("A", "human", "A", (1.5, -0.3, 0.0)),
           Participant("B", "human", "B", (1.5, 0.3, 0.0)), Participant("robot", "robot", "R"))
@@ -132,11 +132,11 @@ def test_any_hostile_log_reads_replays_and_evaluates_or_is_one_error(tmp_path_fa
     """hostile.py draws names with escape sequences, long texts, extreme cameras and
     times, odd participant counts; each either goes through info, replay and eval or
     stops with an MhriError."""
-    from mhri_replay.checkpoint import load_checkpoint
-    from mhri_replay.evaluate import evaluate_logs
-    from mhri_replay.info import inspect_log
-    from mhri_replay.log_reader import SessionLog
-    from mhri_replay.replay import replay_session
+    from mhri_replay.apps.info import inspect_log
+    from mhri_replay.apps.replay import replay_session
+    from mhri_replay.engine.evaluate import evaluate_logs
+    from mhri_replay.logs.reader import SessionLog
+    from mhri_replay.model.checkpoint import load_checkpoint
 
     path = tmp_path_factory.mktemp("hostile") / "h.mcap"
     drawn = hostile_log(path, np.random.default_rng(seed))
@@ -151,8 +151,8 @@ def test_any_hostile_log_reads_replays_and_evaluates_or_is_one_error(tmp_path_fa
 
 
 def test_the_limits_are_documented(repo):
-    """Each limit is defined once (mhri_replay.limits) and named in the docs."""
-    from mhri_replay.limits import LIMITS
+    """Each limit is defined once (mhri_replay.core.limits) and named in the docs."""
+    from mhri_replay.core.limits import LIMITS
 
     docs = "".join((repo / "docs" / f).read_text() for f in ("log-format.md", "import.md",
                                                              "model.md"))

@@ -9,11 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from mhri_replay.recorders.capture import CaptureConfig, capture
 from test_import import REAL, make_video
 
-from mhri_replay.constants import TOPIC_CAPTURE_STATS
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.core.constants import TOPIC_CAPTURE_STATS
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.recorders.capture import CaptureConfig, capture
 
 
 def final_stats(log: SessionLog) -> dict:

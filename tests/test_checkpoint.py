@@ -11,11 +11,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_corpus, write_session  # noqa: E402
 
-from mhri_replay.checkpoint import load_checkpoint  # noqa: E402
 from mhri_replay.cli import main  # noqa: E402
-from mhri_replay.errors import ModelError  # noqa: E402
-from mhri_replay.log_reader import SessionLog  # noqa: E402
-from mhri_replay.predict import predict_log  # noqa: E402
+from mhri_replay.core.errors import ModelError  # noqa: E402
+from mhri_replay.logs.reader import SessionLog  # noqa: E402
+from mhri_replay.model.checkpoint import load_checkpoint  # noqa: E402
+from mhri_replay.model.predict import predict_log  # noqa: E402
 
 
 @pytest.fixture

@@ -12,13 +12,13 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import write_log
 
-from mhri_replay.checkpoint import load_checkpoint
-from mhri_replay.corpus import local_log, resolve_corpus
-from mhri_replay.corpus_eval import SCHEMA, EvalTask, tally_parquet
-from mhri_replay.errors import InputError
-from mhri_replay.evaluate import TableOne, session_rows
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.runner import LOG_COLUMN, RunConfig, import_ray, run_corpus, skipped_of
+from mhri_replay.core.errors import InputError
+from mhri_replay.engine.corpus_eval import SCHEMA, EvalTask, tally_parquet
+from mhri_replay.engine.evaluate import TableOne, session_rows
+from mhri_replay.engine.runner import LOG_COLUMN, RunConfig, import_ray, run_corpus, skipped_of
+from mhri_replay.logs.corpus import local_log, resolve_corpus
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import load_checkpoint
 
 # Decision times differ between any two runs; everything else must be equal, the model's
 # probabilities to float32 rounding: Ray starts its workers with OMP_NUM_THREADS=1, and
@@ -104,14 +104,14 @@ def test_a_uri_is_fetched_through_pyarrow_and_read_by_the_project_reader(corpus)
 
 def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cluster,
                                                                       tmp_path, monkeypatch):
-    import mhri_replay.runner
+    import mhri_replay.engine.runner
 
     _, logs = corpus
     entries = [e for e in resolve_corpus([str(logs)]) if "die" not in e]
     task = EvalTask.of(model_path())
     seen: list[tuple[str, str]] = []
     # one row group a session in one process, the default (one for all) on Ray
-    monkeypatch.setattr(mhri_replay.runner, "ROW_GROUP_BYTES", 1)
+    monkeypatch.setattr(mhri_replay.engine.runner, "ROW_GROUP_BYTES", 1)
     one = run_corpus(entries, task, tmp_path / "one.parquet", RunConfig(workers=0, progress=False),
                      on_skip=lambda e, why: seen.append((e, why)))
     monkeypatch.undo()
@@ -192,7 +192,7 @@ def test_eval_command_on_a_corpus_with_a_damaged_log(corpus, cluster, tmp_path, 
     import json
 
     from mhri_replay.cli import main
-    from mhri_replay.evaluate import evaluate_logs
+    from mhri_replay.engine.evaluate import evaluate_logs
 
     _, logs = corpus
     listing = tmp_path / "corpus.txt"  # every log but the one that kills its worker

@@ -14,7 +14,7 @@ from moto.server import ThreadedMotoServer
 from test_corpus import assert_same_rows
 
 from mhri_replay.cli import main
-from mhri_replay.corpus import resolve_corpus
+from mhri_replay.logs.corpus import resolve_corpus
 
 TIMES = ["model_seconds", "total_seconds"]
 AWS = {"AWS_ACCESS_KEY_ID": "test", "AWS_SECRET_ACCESS_KEY": "test",

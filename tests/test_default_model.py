@@ -6,9 +6,9 @@ import math
 
 from conftest import SAMPLE_LOGS
 
-from mhri_replay.checkpoint import default_model_path, load_checkpoint
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.predict import predict_log
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import default_model_path, load_checkpoint
+from mhri_replay.model.predict import predict_log
 
 
 def test_shipped_model_predicts_every_utterance_of_a_sample_log():

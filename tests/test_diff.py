@@ -7,17 +7,17 @@ import subprocess
 
 import pytest
 from conftest import write_log
-from mhri_replay.viz.viewer import rerun_cli
 from rerun.chunk import RrdReader
 from scipy.stats import binomtest
 from tiny_models import tiny_corpus, train_tiny
 
-from mhri_replay.checkpoint import load_checkpoint
+from mhri_replay.apps.diff import McNemar, diff_models
 from mhri_replay.cli import main
-from mhri_replay.diff import McNemar, diff_models
-from mhri_replay.evaluate import score_session
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.predict import predict_log
+from mhri_replay.engine.evaluate import score_session
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.predict import predict_log
+from mhri_replay.viz.viewer import rerun_cli
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from pathlib import Path
 from test_import import REAL, TABLE, VTT, make_video, write
 
 from mhri_replay.cli import main
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.logs.reader import SessionLog
 
 NS = 1_000_000_000
 

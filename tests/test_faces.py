@@ -10,16 +10,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import SHARED_REAL
-from mhri_replay.recorders.face_tracks import Track, TrackSettings, assign, boxes_at, link
-from mhri_replay.recorders.faces import FaceSettings, find_faces
 from test_replay import read_rrd
 
 from mhri_replay.cli import main
-from mhri_replay.constants import FACE_TOPICS, TOPIC_AUDIO
-from mhri_replay.errors import LogError
-from mhri_replay.face_format import FaceBox, decode_faces, encode_faces
-from mhri_replay.log_format import Camera, Participant
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.core.constants import FACE_TOPICS, TOPIC_AUDIO
+from mhri_replay.core.errors import LogError
+from mhri_replay.logs.face_format import FaceBox, decode_faces, encode_faces
+from mhri_replay.logs.format import Camera, Participant
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.recorders.face_tracks import Track, TrackSettings, assign, boxes_at, link
+from mhri_replay.recorders.faces import FaceSettings, find_faces
 
 GIF = SHARED_REAL / "faces" / "two_people_head_pose.gif"  # a woman left, a man right, 56 frames
 WAV = SHARED_REAL / "pyannote_sample.wav"
@@ -281,7 +281,7 @@ def test_calibration_at_import_from_opencv_yaml(tmp_path):
 
 
 def test_face_tracks_give_per_person_head_crops_without_calibration(gif_log, tmp_path):
-    from mhri_replay.inputs import CAMERAS, FrameConfig, SessionInputs
+    from mhri_replay.inputs.session import CAMERAS, FrameConfig, SessionInputs
 
     people, vtt = _inputs(tmp_path)
     blank = tmp_path / "blank.mcap"
@@ -305,8 +305,8 @@ def test_face_tracks_give_per_person_head_crops_without_calibration(gif_log, tmp
 
 def test_the_shipped_model_decides_differently_on_the_real_clip_than_on_a_placeholder(
         gif_log, tmp_path):
-    from mhri_replay.checkpoint import load_checkpoint
-    from mhri_replay.predict import predict_log
+    from mhri_replay.model.checkpoint import load_checkpoint
+    from mhri_replay.model.predict import predict_log
 
     people, vtt = _inputs(tmp_path)
     blank = tmp_path / "blank.mcap"
@@ -330,9 +330,8 @@ def test_session_audio_keeps_its_blocks_in_step_across_a_gap(tmp_path, make_log)
     import io
     import wave
 
+    from mhri_replay.logs.writer import SessionWriter
     from mhri_replay.viz.audio import session_wav
-
-    from mhri_replay.log_writer import SessionWriter
 
     made = make_log(tmp_path, seconds=2, annotate=False)
     out = tmp_path / "gap.mcap"

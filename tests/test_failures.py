@@ -9,12 +9,12 @@ from conftest import write_log
 from rerun.chunk import RrdReader
 from test_replay import read_rrd
 
-from mhri_replay.checkpoint import load_checkpoint
 from mhri_replay.cli import main
-from mhri_replay.constants import ENTITY_FAILURES
-from mhri_replay.evaluate import session_rows
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.vocabulary import failure_kind
+from mhri_replay.core.constants import ENTITY_FAILURES
+from mhri_replay.core.vocabulary import failure_kind
+from mhri_replay.engine.evaluate import session_rows
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import load_checkpoint
 
 TOP = 3
 

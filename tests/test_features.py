@@ -13,10 +13,12 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_session  # noqa: E402
 
-from mhri_replay.cache import cache_path  # noqa: E402
-from mhri_replay.dataset import INPUTS_VERSION, load_session  # noqa: E402
-from mhri_replay.errors import ModelError  # noqa: E402
-from mhri_replay.features import (  # noqa: E402
+from mhri_replay.core.errors import ModelError  # noqa: E402
+from mhri_replay.inputs.dataset import INPUTS_VERSION, load_session  # noqa: E402
+from mhri_replay.inputs.session import FrameConfig, head_boxes  # noqa: E402
+from mhri_replay.logs.cache import cache_path  # noqa: E402
+from mhri_replay.logs.format import Camera, Participant, SessionInfo  # noqa: E402
+from mhri_replay.model.features import (  # noqa: E402
     HashedNgramText,
     HFFrozenVideo,
     SmallCNN,
@@ -27,8 +29,6 @@ from mhri_replay.features import (  # noqa: E402
     video_features,
     windows3x3,
 )
-from mhri_replay.inputs import FrameConfig, head_boxes  # noqa: E402
-from mhri_replay.log_format import Camera, Participant, SessionInfo  # noqa: E402
 
 
 def test_hashed_text_is_deterministic_normalised_and_telling():
@@ -153,7 +153,7 @@ def test_minilm_text_encoder_when_installed():
 
 
 def test_mouth_motion_sees_a_moving_mouth_not_a_moving_head():
-    from mhri_replay.inputs import mouth_motion
+    from mhri_replay.inputs.session import mouth_motion
 
     rng = np.random.default_rng(0)
     k, c = 4, 24

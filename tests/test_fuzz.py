@@ -12,9 +12,9 @@ import struct
 import numpy as np
 import pytest
 
-from mhri_replay.errors import MhriError
-from mhri_replay.info import inspect_log
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.apps.info import inspect_log
+from mhri_replay.core.errors import MhriError
+from mhri_replay.logs.reader import SessionLog
 
 CASE_SECONDS = 5  # a case is a ~20 KB file; anything near this bound is a hang
 

@@ -7,13 +7,13 @@ import json
 
 import pytest
 from conftest import write_log
-from mhri_replay.recorders.synth.config import SimConfig
-from mhri_replay.recorders.synth.simulate import session_extras, simulate_session
 
 from mhri_replay.cli import main
-from mhri_replay.constants import SCENARIO_TASK, SOURCE_MANUAL, SOURCE_SIMULATED
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.vocabulary import response_classes, response_name
+from mhri_replay.core.constants import SCENARIO_TASK, SOURCE_MANUAL, SOURCE_SIMULATED
+from mhri_replay.core.vocabulary import response_classes, response_name
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.recorders.synth.config import SimConfig
+from mhri_replay.recorders.synth.simulate import session_extras, simulate_session
 
 
 def test_mixed_group_sizes_and_manual_transcripts_are_drawn_per_session():

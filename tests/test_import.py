@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mhri_replay.recorders.formats.problems import Problems
-from mhri_replay.recorders.formats.transcripts import read_transcript
 
 from mhri_replay.cli import main
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.vocabulary import GAZE_CONSISTENCY, GAZE_LOOK_WITHOUT_SPEAK
+from mhri_replay.core.vocabulary import GAZE_CONSISTENCY, GAZE_LOOK_WITHOUT_SPEAK
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.recorders.formats.problems import Problems
+from mhri_replay.recorders.formats.transcripts import read_transcript
 
 REAL = Path(__file__).parent / "data" / "real"
 NS = 1_000_000_000

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 from collections import Counter
 
+from mhri_replay.apps.info import inspect_log
 from mhri_replay.cli import main
-from mhri_replay.info import inspect_log
-from mhri_replay.log_writer import SessionWriter
+from mhri_replay.logs.writer import SessionWriter
 
 
 def test_info_report(tmp_path, make_log, capsys):

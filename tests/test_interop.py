@@ -12,15 +12,15 @@ from pathlib import Path
 import pytest
 from conftest import REPO, SAMPLE_LOGS
 
-from mhri_replay.constants import CAMERA_TOPICS
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.core.constants import CAMERA_TOPICS
+from mhri_replay.logs.reader import SessionLog
 
 RERUN = shutil.which("rerun") or str(REPO / ".venv" / "bin" / "rerun")
 TS_READER = REPO / "tests" / "ts_reader"
 SAMPLES = sorted(SAMPLE_LOGS.glob("*.mcap"))
 # While the sample logs are being made, their tests skip; once any exists, all run.
 SAMPLE_PARAMS = [pytest.param(p, id=p.name) for p in SAMPLES] or [pytest.param(
-    None, marks=pytest.mark.skip(reason="sample_logs/ holds no .mcap yet"), id="no-samples")]
+    None, marks=pytest.mark.skip(reason="mhri_replay/sample_logs/ holds no .mcap yet"), id="no-samples")]
 
 
 @pytest.fixture(scope="module")

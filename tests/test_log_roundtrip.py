@@ -4,16 +4,16 @@ from __future__ import annotations
 
 from foxglove_schemas_protobuf.RawAudio_pb2 import RawAudio
 
-from mhri_replay.constants import (
+from mhri_replay.core.constants import (
     TOPIC_ANNOTATIONS,
     TOPIC_AUDIO,
     TOPIC_EYE_CAMERA,
     TOPIC_SCENE_CAMERA,
     TOPIC_TRANSCRIPT,
 )
-from mhri_replay.log_format import SessionInfo
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.log_writer import SessionWriter
+from mhri_replay.logs.format import SessionInfo
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.logs.writer import SessionWriter
 
 
 def test_roundtrip_field_by_field(tmp_path, make_log):
@@ -106,7 +106,7 @@ def test_the_format_page_matches_the_code(repo):
     import json
     import re
 
-    from mhri_replay.log_format import ANNOTATION_SCHEMA, CAPTURE_STATS_SCHEMA, UTTERANCE_SCHEMA
+    from mhri_replay.logs.format import ANNOTATION_SCHEMA, CAPTURE_STATS_SCHEMA, UTTERANCE_SCHEMA
 
     page = (repo / "docs" / "log-format.md").read_text()
     blocks = [json.loads(b) for b in re.findall(r"```json\n(.*?)\n```", page, re.S)]

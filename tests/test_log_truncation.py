@@ -11,8 +11,8 @@ from mcap.reader import SeekingReader
 from mcap.records import Message
 from mcap.stream_reader import breakup_chunk
 
-from mhri_replay.errors import LogError
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.core.errors import LogError
+from mhri_replay.logs.reader import SessionLog
 
 
 def _chunk_messages(path):

@@ -7,10 +7,10 @@ import math
 import pytest
 import torch
 
-from mhri_replay.dataset import IGNORE
-from mhri_replay.errors import ConfigError
-from mhri_replay.losses import LossConfig, listener_bce, masked_ce, masked_kl, total_loss
-from mhri_replay.model import NEG
+from mhri_replay.core.errors import ConfigError
+from mhri_replay.inputs.dataset import IGNORE
+from mhri_replay.model.losses import LossConfig, listener_bce, masked_ce, masked_kl, total_loss
+from mhri_replay.model.network import NEG
 
 
 def test_masked_ce_matches_direct_computation():

@@ -12,15 +12,15 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_corpus  # noqa: E402
 
-from mhri_replay.dataset import IGNORE, load_session, response_targets  # noqa: E402
-from mhri_replay.errors import ConfigError  # noqa: E402
-from mhri_replay.inputs import N_CUES, FrameConfig  # noqa: E402
-from mhri_replay.model import ModelConfig, UtteranceContext, WhomToRespond  # noqa: E402
-from mhri_replay.predict import masks  # noqa: E402
-from mhri_replay.priors import START, context, fit_priors  # noqa: E402
-from mhri_replay.streaming import StreamingStep  # noqa: E402
-from mhri_replay.vad import N_AUDIO  # noqa: E402
-from mhri_replay.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
+from mhri_replay.core.errors import ConfigError  # noqa: E402
+from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
+from mhri_replay.inputs.dataset import IGNORE, load_session, response_targets  # noqa: E402
+from mhri_replay.inputs.session import N_CUES, FrameConfig  # noqa: E402
+from mhri_replay.inputs.vad import N_AUDIO  # noqa: E402
+from mhri_replay.model.network import ModelConfig, UtteranceContext, WhomToRespond  # noqa: E402
+from mhri_replay.model.predict import masks  # noqa: E402
+from mhri_replay.model.priors import START, context, fit_priors  # noqa: E402
+from mhri_replay.model.streaming import StreamingStep  # noqa: E402
 
 K, H, W, TEXT = 2, 24, 32, 16
 
@@ -230,7 +230,7 @@ def test_compute_threads_sets_torch_opencv_and_blas_and_restores_them():
     import cv2
     from threadpoolctl import threadpool_info
 
-    from mhri_replay.predict import compute_threads
+    from mhri_replay.model.predict import compute_threads
 
     def blas() -> list[int]:
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]

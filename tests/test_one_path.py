@@ -7,19 +7,19 @@ import pytest
 import torch
 from conftest import SAMPLE_LOGS
 
-from mhri_replay.checkpoint import load_checkpoint
-from mhri_replay.dataset import load_session
-from mhri_replay.evaluate import evaluate_logs
-from mhri_replay.inputs import CAMERAS
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.predict import (
+from mhri_replay.apps.replay import replay_session
+from mhri_replay.engine.evaluate import evaluate_logs
+from mhri_replay.inputs.dataset import load_session
+from mhri_replay.inputs.session import CAMERAS
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.predict import (
     StreamingPredictor,
     model_reads,
     predict_log,
     predict_session,
     session_inputs,
 )
-from mhri_replay.replay import replay_session
 
 LOGS = sorted(SAMPLE_LOGS.glob("*.mcap"))
 
@@ -84,7 +84,7 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     from conftest import SHARED_REAL
 
     from mhri_replay.cli import main
-    from mhri_replay.vad import speech_activity
+    from mhri_replay.inputs.vad import speech_activity
 
     corpus = tmp_path / "corpus"
     assert main(["record", "synth", "--sessions", "2", "--seed", "5", "--config", "fps=4",
@@ -118,7 +118,7 @@ def test_a_model_without_video_or_text_streams_only_what_it_reads(off, model, ca
     streaming) or without text: the inputs it reads and its decisions equal the cache's."""
     from dataclasses import replace
 
-    from mhri_replay.model import WhomToRespond
+    from mhri_replay.model.network import WhomToRespond
 
     torch.manual_seed(0)
     lm = replace(model, model=WhomToRespond(replace(model.config, **{off: False})).eval(),

@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from mhri_replay.cli import main
-from mhri_replay.inputs import CUES, text_cues
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.inputs.session import CUES, text_cues
+from mhri_replay.logs.reader import SessionLog
 
 MPGT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "mpgt"
 PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
@@ -103,8 +103,8 @@ def test_text_cues_map_names_to_the_robot_and_the_slots():
 def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, capsys):
     import torch
 
-    from mhri_replay.checkpoint import load_checkpoint
-    from mhri_replay.model import WhomToRespond
+    from mhri_replay.model.checkpoint import load_checkpoint
+    from mhri_replay.model.network import WhomToRespond
 
     out, table = tmp_path / "ft.pt", tmp_path / "ft.json"
     assert main(["train", str(convos["logs"]), "--init", str(convos["model"]), "--folds", "2",

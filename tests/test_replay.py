@@ -10,19 +10,19 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import write_log
-from mhri_replay.viz.log_rerun import entity_part
-from mhri_replay.viz.viewer import rerun_cli
 from tiny_models import tiny_corpus, train_tiny
 
-from mhri_replay.checkpoint import load_checkpoint
+from mhri_replay.apps.replay import replay
 from mhri_replay.cli import main
-from mhri_replay.constants import ENTITY_FAILURES, TSNE_MAPS
-from mhri_replay.evaluate import evaluate_logs
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.predict import predict_log
-from mhri_replay.replay import replay
-from mhri_replay.tsne import place
-from mhri_replay.vocabulary import response_name
+from mhri_replay.core.constants import ENTITY_FAILURES, TSNE_MAPS
+from mhri_replay.core.vocabulary import response_name
+from mhri_replay.engine.evaluate import evaluate_logs
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.predict import predict_log
+from mhri_replay.model.tsne import place
+from mhri_replay.viz.log_rerun import entity_part
+from mhri_replay.viz.viewer import rerun_cli
 
 
 def read_rrd(path: Path, recording: int = 0) -> dict[str, pd.DataFrame]:

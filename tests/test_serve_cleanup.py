@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 from conftest import write_log
-from mhri_replay.viz.viewer import port_free, start_web_viewer, stop_viewer
 
 from mhri_replay.cli import main
+from mhri_replay.viz.viewer import port_free, start_web_viewer, stop_viewer
 
 
 def _free_port() -> int:

@@ -8,6 +8,20 @@ import json
 import cv2
 import numpy as np
 import pytest
+
+from mhri_replay.cli import main
+from mhri_replay.core.constants import (
+    CAMERA_EYE,
+    CAMERA_SCENE,
+    ROBOT_ID,
+    SCENARIO_CASUAL,
+    SCENARIO_TASK,
+    SOURCE_SIMULATED,
+)
+from mhri_replay.core.errors import InputError
+from mhri_replay.core.vocabulary import GAZE_CATEGORIES
+from mhri_replay.logs.format import Annotation, Utterance
+from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.synth.config import SimConfig, parse_overrides
 from mhri_replay.recorders.synth.conversation import response_label
 from mhri_replay.recorders.synth.simulate import (
@@ -16,20 +30,6 @@ from mhri_replay.recorders.synth.simulate import (
     write_session,
 )
 from mhri_replay.recorders.synth.stats import SessionSummary, corpus_stats, format_stats
-
-from mhri_replay.cli import main
-from mhri_replay.constants import (
-    CAMERA_EYE,
-    CAMERA_SCENE,
-    ROBOT_ID,
-    SCENARIO_CASUAL,
-    SCENARIO_TASK,
-    SOURCE_SIMULATED,
-)
-from mhri_replay.errors import InputError
-from mhri_replay.log_format import Annotation, Utterance
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.vocabulary import GAZE_CATEGORIES
 
 SHORT = {"request_blocks": (1, 1), "casual_questions": (1, 1), "fps": 5.0}
 
@@ -226,8 +226,8 @@ def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else
                                                                                  capsys):
     from conftest import SHARED_REAL
 
-    from mhri_replay.constants import TOPIC_AUDIO
-    from mhri_replay.vad import speech_activity
+    from mhri_replay.core.constants import TOPIC_AUDIO
+    from mhri_replay.inputs.vad import speech_activity
 
     args = ["record", "synth", "--sessions", "1", "--seed", "2", "--config", "fps=4"]
     plain, heard = tmp_path / "plain", tmp_path / "mic"

@@ -14,9 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mhri_replay.cli import main
-from mhri_replay.errors import LogError, printable
-from mhri_replay.log_format import Camera, Participant, SessionInfo, Utterance
-from mhri_replay.log_writer import SessionWriter
+from mhri_replay.core.errors import LogError, printable
+from mhri_replay.logs.format import Camera, Participant, SessionInfo, Utterance
+from mhri_replay.logs.writer import SessionWriter
 
 EVIL = ["\x1b[2J\x1b[31mred", "two\nlines", "\rback", "\u202eevil", "\x07bell", "\x9b31m",
         "tab\there"]

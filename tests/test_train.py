@@ -14,11 +14,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_corpus  # noqa: E402
 
 from mhri_replay.cli import main  # noqa: E402
-from mhri_replay.dataset import load_session  # noqa: E402
-from mhri_replay.features import text_encoder  # noqa: E402
-from mhri_replay.inputs import FrameConfig  # noqa: E402
-from mhri_replay.losses import LossConfig  # noqa: E402
-from mhri_replay.train import TrainConfig, fit  # noqa: E402
+from mhri_replay.engine.train import TrainConfig, fit  # noqa: E402
+from mhri_replay.inputs.dataset import load_session  # noqa: E402
+from mhri_replay.inputs.session import FrameConfig  # noqa: E402
+from mhri_replay.model.features import text_encoder  # noqa: E402
+from mhri_replay.model.losses import LossConfig  # noqa: E402
 
 
 @pytest.fixture

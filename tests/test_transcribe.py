@@ -13,8 +13,8 @@ import pytest
 from test_annotate import everything
 
 from mhri_replay.cli import main
-from mhri_replay.constants import TOPIC_AUDIO
-from mhri_replay.log_reader import SessionLog
+from mhri_replay.core.constants import TOPIC_AUDIO
+from mhri_replay.logs.reader import SessionLog
 
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
 CLIP = (6.5, 9.9)  # s of pyannote_sample.wav: four turns of two speakers
@@ -207,8 +207,8 @@ def test_audio_blocks_follow_each_other_and_a_pause_is_silence(tmp_path: Path, m
     a block stamped well after the previous one ends starts after silence."""
     import numpy as np
 
-    from mhri_replay.audio import read_audio
-    from mhri_replay.log_writer import SessionWriter
+    from mhri_replay.inputs.audio import read_audio
+    from mhri_replay.logs.writer import SessionWriter
 
     info = make_log(tmp_path, "video.mcap", seconds=4.0).info
     rng = np.random.default_rng(0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mhri_replay.tsne import fit_reference, place
+from mhri_replay.model.tsne import fit_reference, place
 
 CENTRES = (0.0, 6.0, 12.0)
 

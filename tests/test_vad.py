@@ -9,9 +9,9 @@ import pytest
 from conftest import SHARED_REAL
 
 from mhri_replay.cli import main
-from mhri_replay.inputs import CAMERAS, FrameConfig, SessionInputs
-from mhri_replay.log_reader import SessionLog
-from mhri_replay.vad import N_AUDIO, SpeechActivity, Vad, speech_activity
+from mhri_replay.inputs.session import CAMERAS, FrameConfig, SessionInputs
+from mhri_replay.inputs.vad import N_AUDIO, SpeechActivity, Vad, speech_activity
+from mhri_replay.logs.reader import SessionLog
 
 PYANNOTE = SHARED_REAL / "pyannote_sample.wav"
 AMI = SHARED_REAL / "ami_meeting" / "IB4002_clip.wav"  # four people, a real meeting

@@ -1,0 +1,93 @@
+"""Every bound on a number that comes from a file or an option, defined once.
+
+A log, a transcript, a WAV header or a checkpoint can claim anything; each claim is
+checked against these bounds before it sizes an allocation, a loop or a file, and a
+claim past a bound is one error line that names it. docs/log-format.md and
+docs/import.md list them for users; ``python -m mhri_replay.core.limits`` prints them.
+
+The bounds are generous for real sessions (the paper's are 3-10 minutes, 2-4
+humans, 320x240 video) and small enough that the worst a file can ask for fits
+in well under a gigabyte.
+"""
+
+from __future__ import annotations
+
+import math
+
+# --- time -----------------------------------------------------------------------------------
+MAX_SESSION_S = 24 * 3600
+"""Longest session: the span of a log's messages, and any time or duration in an import
+(a transcript's times, a WAV's length, an offset, the placeholder video's span)."""
+MAX_TIME_NS = 2**63 - 1
+"""Latest log time, in ns since the Unix epoch (year 2262): what int64 holds, as numpy,
+Arrow and Rerun store times."""
+MAX_START_S = MAX_TIME_NS / 1e9 - MAX_SESSION_S
+"""Latest session start an import may be given (``--start``), in Unix seconds."""
+
+# --- text -----------------------------------------------------------------------------------
+MAX_UTTERANCE_CHARS = 10_000
+"""Longest utterance text, in characters (a minute of fast speech is about 1,000)."""
+MAX_JSON_MESSAGE_BYTES = 1 << 20
+"""Largest JSON message of a log (an utterance, an annotation, capture statistics)."""
+MAX_LABEL_CHARS = 256
+"""Longest participant name, alias, session id or speaker label."""
+MAX_INPUT_FILE_BYTES = 256 << 20
+"""Largest text file an import reads whole: a transcript, a participant list, a tier
+mapping, a Table III CSV or an ELAN file."""
+
+# --- counts ---------------------------------------------------------------------------------
+MAX_PARTICIPANTS = 64
+"""Most participants a log or a participant list may name."""
+MAX_UTTERANCES = 100_000
+"""Most utterances in one log or import (a model reads at most its ``n_positions``)."""
+
+# --- images and cameras ---------------------------------------------------------------------
+MAX_IMAGE_SIDE = 8192
+"""Widest and tallest camera frame, in pixels: a frame's header is checked before it is
+decoded, and an import's --size and --blank-video sizes are held to it."""
+MAX_FPS = 240.0
+"""Highest frame rate a camera may state or an import may keep."""
+MAX_FOCAL_PX = 1e6
+"""Largest focal length (fx, fy) a camera may state, in pixels (about 120x its width for
+an 8192-pixel frame: a telescope)."""
+MAX_POSITION_M = 1000.0
+"""Farthest a participant or camera may stand from the robot, in metres, on each axis."""
+
+# --- audio ----------------------------------------------------------------------------------
+MAX_SAMPLE_RATE = 384_000
+"""Highest audio sample rate, in Hz."""
+MAX_AUDIO_CHANNELS = 32
+"""Most audio channels."""
+
+# --- checkpoints ----------------------------------------------------------------------------
+MAX_CHECKPOINT_BYTES = 1 << 30
+"""Largest checkpoint file read."""
+MAX_MODEL_PARAMETERS = 100_000_000
+"""Most parameters a checkpoint's model_args may build (400 MB of float32)."""
+MAX_MODEL_WIDTH = 4096
+"""Largest model dimension a checkpoint may declare: d_model, the video feature size, the
+response state."""
+MAX_MODEL_LAYERS = 32
+"""Most transformer layers (or heads) a checkpoint may declare."""
+MAX_POSITIONS = 1 << 16
+"""Most utterance positions a model may have (its longest session, ``n_positions``)."""
+MAX_TEXT_DIM = 1 << 16
+"""Largest text feature size: hashed text buckets (``hashed:DIM``), a model's ``text_dim``."""
+MAX_VIDEO_TOKENS = 1 << 14
+"""Most video tokens an utterance (the CNN of 512x512 frames makes 8,192)."""
+MAX_REFERENCE_POINTS = 100_000
+"""Most points of a checkpoint's t-SNE reference map."""
+
+
+def finite_in(value: float, lo: float, hi: float) -> bool:
+    """``lo <= value <= hi`` and finite (NaN and the infinities are never in range)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) \
+        and math.isfinite(value) and lo <= value <= hi
+
+
+LIMITS = {name: value for name, value in globals().items()
+          if name.startswith("MAX_") and isinstance(value, int | float)}
+
+if __name__ == "__main__":
+    for name, value in LIMITS.items():
+        print(f"{name:<24} {value:,}")

@@ -1,0 +1,251 @@
+"""Training: one model on a corpus of logs, and the t-SNE reference map it ships with.
+
+Defaults are the paper's (AdamW, batch 8 sessions, dropout 0.1, lambda_s = lambda_r =
+0.01) but for the learning rate, 1e-3 (--lr 1e-4 is the paper's), and 10 epochs
+(--epochs 30 is the paper's); see docs/model.md. Runs are seeded and reproducible on a
+CPU. ``fit`` gives a ``checkpoint.LoadedModel``; the ``train`` command (``commands``)
+cross-validates (``crossval``) and saves it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mhri_replay.core.errors import ConfigError, InputError, ModelError
+from mhri_replay.core.limits import finite_in
+from mhri_replay.core.vocabulary import ROBOT_SLOT, response_classes
+from mhri_replay.inputs.dataset import IGNORE, SessionData, load_session, response_targets
+from mhri_replay.inputs.session import FrameConfig
+from mhri_replay.logs.reader import SessionLog, find_logs
+from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint
+from mhri_replay.model.features import HFFrozenVideo, TextEncoder
+from mhri_replay.model.losses import LossConfig, total_loss
+from mhri_replay.model.network import ModelConfig, WhomToRespond
+from mhri_replay.model.predict import (
+    compute_threads,
+    context_of,
+    masks,
+    predict_session,
+    session_inputs,
+)
+from mhri_replay.model.priors import Priors, fit_priors, prior_rows
+from mhri_replay.model.tsne import MIN_REFERENCE_POINTS, fit_reference
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation. Paper values: AdamW, lr 1e-4, batch 8, 30 epochs; here lr is 1e-3:
+    a batch is 8 sessions, so an epoch of a 50-session fold is only 7 steps, and at 1e-4
+    the model measured no better than the majority class; and 10 epochs: at 1e-3 the
+    per-slot M_r over-fits the training sessions after that (6-fold CV: 65.0 % AC at 10
+    epochs, 61.8 % at 15; docs/model.md)."""
+
+    lr: float = 1e-3
+    batch_size: int = 8  # sessions a batch
+    epochs: int = 10  # the paper's 30 over-fit the per-slot M_r here (docs/model.md)
+    weight_decay: float = 0.01  # AdamW's usual default
+    grad_clip: float = 1.0
+    seed: int = 0
+    threads: int = 2  # this project's CPUs; torch's default would oversubscribe shared cores
+    hide_speaker: float = 0.5  # chance a session is seen without the transcript's speaker, so
+    # that one model serves transcripts that name the speaker and those that do not
+    blank_video: float = 0.25  # chance a session is seen as if its video were a placeholder
+    # (a transcript imported with --blank-video): the model must not need the video
+    drop_mic: float = 0.25  # chance a session with a microphone is seen without it, so that
+    # a model with audio cues also knows logs that have none
+    init: str = ""  # a model file whose weights training starts from ("": fresh weights):
+    # fine-tuning on a small real corpus a model pretrained on the simulator
+
+    def __post_init__(self) -> None:
+        if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic)):
+            raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}, "
+                              f"drop_mic={self.drop_mic}", "train", "all are chances: use 0..1")
+        if not (finite_in(self.lr, 1e-12, 10.0) and 1 <= self.epochs <= 100_000
+                and 1 <= self.batch_size <= 100_000 and 1 <= self.threads <= 256):
+            raise ConfigError(f"lr={self.lr}, epochs={self.epochs}, batch_size={self.batch_size}, "
+                              f"threads={self.threads}", "train",
+                              "need lr in (0, 10], epochs and batch_size 1..100000, threads "
+                              "1..256")
+
+
+def load_corpus(paths: list[str | Path], frames: FrameConfig, progress: bool = True,
+                ) -> list[SessionData]:
+    from tqdm import tqdm
+
+    logs = find_logs(paths)
+    if not logs:
+        raise InputError("no session logs given", " ".join(map(str, paths)))
+    return [load_session(p, frames) for p in tqdm(logs, desc="logs", unit="log",
+                                                  leave=False, disable=not progress)]
+
+
+def training_item(data: SessionData, text: TextEncoder, video: HFFrozenVideo | None,
+                  classes: list[tuple[int, ...]], priors: Priors) -> dict[str, torch.Tensor]:
+    """A session's model inputs (``predict.session_inputs``), masks and targets."""
+    spk_prior, rsp_prior = prior_rows(priors, data)
+    slot_mask, class_mask = masks(data.n_humans, classes)
+    return {**session_inputs(data, text, video), "slot_mask": slot_mask,
+            "class_mask": class_mask, "speaker": torch.from_numpy(data.speaker),
+            "listeners": torch.from_numpy(data.listeners),
+            "response": torch.from_numpy(response_targets(data, classes)),
+            "speaker_prior": torch.from_numpy(spk_prior),
+            "response_prior": torch.from_numpy(rsp_prior)}
+
+
+PAD = {"speaker": IGNORE, "response": IGNORE, "known_speaker": -1}
+PER_SESSION = ("slot_mask", "class_mask", "video_absent")  # stacked, not padded
+
+
+def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """Pad sessions to the longest (at the end, so causal attention never sees padding)."""
+    t_max = max(len(it["timing"]) for it in items)
+    out = {}
+    for key in items[0]:
+        if key in PER_SESSION:
+            out[key] = torch.stack([it[key] for it in items])
+            continue
+        rows = []
+        for it in items:
+            x = it[key]
+            pad = torch.full((t_max - len(x), *x.shape[1:]), PAD.get(key, 0), dtype=x.dtype)
+            rows.append(torch.cat([x, pad]))
+        out[key] = torch.stack(rows)
+    return out
+
+
+def run_model(model: WhomToRespond, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return model(batch["video"], batch["text"], batch["timing"], batch["is_robot"],
+                 batch["slot_mask"], batch["class_mask"], batch["heads"], context_of(batch))
+
+
+def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Generator,
+            audio: bool = False) -> dict[str, torch.Tensor]:
+    """Hide the transcript's speaker, blank the video and, for a model that reads the
+    audio cues (``audio``), drop the microphone of random sessions of a batch."""
+    b = len(batch["timing"])
+    hide = torch.from_numpy(rng.random(b) < tc.hide_speaker)  # (B,)
+    blank = torch.from_numpy(rng.random(b) < tc.blank_video)  # (B,)
+    out = {**batch, "known_speaker": batch["known_speaker"].masked_fill(hide[:, None], -1),
+           "video_absent": batch["video_absent"] | blank}
+    if audio and batch["audio"].any():  # drawn only then: the other models train as before
+        mute = torch.from_numpy(rng.random(b) < tc.drop_mic)  # (B,)
+        out["audio"] = batch["audio"].masked_fill(mute[:, None, None], 0.0)
+    return out
+
+
+def model_config(frames: FrameConfig, text: TextEncoder, video: HFFrozenVideo | None,
+                 n_classes: int, **overrides: Any) -> ModelConfig:
+    base = ModelConfig(n_responses=n_classes, text_dim=text.dim, frames=frames)
+    if video is not None:
+        base = replace(base, video="features", video_dim=video.dim,
+                       video_tokens=2 * frames.frames_per_camera if not video.clip_mode else 2)
+    return replace(base, **overrides)
+
+
+def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: TrainConfig,
+                lc: LossConfig, desc: str = "train", progress: bool = True,
+                ) -> tuple[WhomToRespond, list[dict[str, float]]]:
+    """Train a fresh model on prepared sessions; returns it (eval mode) and the history
+    (mean loss parts an epoch)."""
+    from tqdm import tqdm
+
+    torch.manual_seed(tc.seed)
+    rng = np.random.default_rng(tc.seed)
+    rng_augment = np.random.default_rng([tc.seed, 1])  # its own stream: the order stays put
+    model = WhomToRespond(cfg)
+    if tc.init:
+        start_from(model, tc.init)
+    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    history: list[dict[str, float]] = []
+    bar = tqdm(range(tc.epochs), desc=desc, unit="epoch", disable=not progress, leave=False)
+    for _ in bar:
+        model.train()
+        sums: dict[str, float] = {}
+        order = rng.permutation(len(items))
+        n_batches = 0
+        for i in range(0, len(order), tc.batch_size):
+            batch = augment(collate([items[j] for j in order[i:i + tc.batch_size]]), tc,
+                            rng_augment, cfg.audio_cues)
+            loss, parts = total_loss(run_model(model, batch), batch, lc)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+            opt.step()
+            n_batches += 1
+            for k, v in {"loss": float(loss.detach()), **parts}.items():
+                sums[k] = sums.get(k, 0.0) + v
+        history.append({k: v / n_batches for k, v in sums.items()})
+        bar.set_postfix(loss=f"{history[-1]['loss']:.3f}")
+    return model.eval(), history
+
+
+def start_from(model: WhomToRespond, path: str) -> None:
+    """Load the weights of the model file ``path`` into ``model`` (same architecture; the
+    response classes are not weights, so a 4-human model fine-tunes on 2-human logs)."""
+    try:
+        model.load_state_dict(load_checkpoint(path).model.state_dict())
+    except RuntimeError as e:
+        first = str(e).splitlines()[1].strip() if len(str(e).splitlines()) > 1 else str(e)
+        raise ModelError(f"its weights do not fit the model being trained ({first})", path,
+                         "train with --init and no --size/--frames/--head-crop/--*-encoder/"
+                         "--*-cues: they come from the model file") from None
+
+
+def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
+        video: HFFrozenVideo | None, tc: TrainConfig, lc: LossConfig,
+        model_overrides: dict | None = None, name: str = "model", desc: str = "train",
+        progress: bool = True) -> LoadedModel:
+    """A model trained on ``sessions``; ``metrics["train"]`` holds the last epoch's loss
+    parts and the training time, ``metrics["history"]`` every epoch's."""
+    max_humans = max(s.n_humans for s in sessions)
+    classes = response_classes(max_humans)
+    cfg = model_config(frames, text, video, len(classes), **(model_overrides or {}))
+    longest = max(sessions, key=len)
+    if len(longest) > cfg.n_positions:
+        raise ModelError(f"the session has {len(longest)} utterances; the model holds at most "
+                         f"{cfg.n_positions} (n_positions)", longest.path,
+                         "split the session into shorter logs")
+    priors = fit_priors(sessions, classes)
+    items = [training_item(s, text, video, classes, priors) for s in sessions]
+    t0 = time.perf_counter()
+    with compute_threads(tc.threads):
+        model, history = train_model(items, cfg, tc, lc, desc, progress)
+    seconds = time.perf_counter() - t0
+    return LoadedModel(name, model, text, video, max_humans, priors,
+                       metrics={"train": {**history[-1], "train_seconds": seconds},
+                                "history": history})
+
+
+def reference_map(lm: LoadedModel, sessions: list[SessionData], seed: int,
+                  ) -> dict[str, torch.Tensor] | None:
+    """The t-SNE reference map of the training corpus over its scored utterances: the
+    fused features (N, D), their 2-D embedding (N, 2) and their true classes (N,), for
+    the scene (speaker slots) and the response (response classes); None when fewer
+    than MIN_REFERENCE_POINTS utterances are scored."""
+    scene, resp, spk, rsp = [], [], [], []
+    for data in sessions:
+        targets = response_targets(data, lm.classes)
+        for t, p in enumerate(predict_session(lm, data, SessionLog(data.path).info)):
+            if targets[t] < 0 or data.speaker[t] == ROBOT_SLOT:
+                continue
+            scene.append(p.scene_feature)
+            resp.append(p.response_feature)
+            spk.append(int(data.speaker[t]))
+            rsp.append(int(targets[t]))
+    if len(scene) < MIN_REFERENCE_POINTS:
+        return None
+    sf, rf = np.stack(scene), np.stack(resp)
+    return {"scene_features": torch.from_numpy(sf), "response_features": torch.from_numpy(rf),
+            "scene_embedding": torch.from_numpy(fit_reference(sf, seed)),
+            "response_embedding": torch.from_numpy(fit_reference(rf, seed)),
+            "scene_labels": torch.tensor(spk), "response_labels": torch.tensor(rsp)}
+
+
+__all__ = ["TrainConfig", "collate", "fit", "load_corpus", "reference_map", "train_model",
+           "training_item"]

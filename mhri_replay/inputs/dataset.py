@@ -1,0 +1,166 @@
+"""The training cache: session logs -> per-session arrays for the model.
+
+A session becomes a ``SessionData``: for each utterance the inputs of
+``inputs.SessionInputs`` (frames, head crops, timing, who spoke, text) and, when the
+log is annotated, its labels in slot form (``vocabulary``).
+
+Decoding JPEG is the slow part, so decoded sessions are cached on disk (``cache``),
+keyed by the sha256 of the log's bytes and the preprocessing settings:
+cross-validation, ablations and replays of the same log decode it once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mhri_replay.core.errors import ModelError
+from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
+from mhri_replay.inputs.session import CAMERAS, N_CUES, N_TIMING, FrameConfig, SessionInputs
+from mhri_replay.inputs.vad import N_AUDIO, speech_activity
+from mhri_replay.logs.cache import cache_path, file_sha256, save_npz
+from mhri_replay.logs.reader import SessionLog
+
+IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)
+INPUTS_VERSION = 4  # of the cached arrays: 2 added the transcript's speaker and text cues,
+# 3 the audio cues, 4 frames resized with INTER_LINEAR
+
+
+@dataclass
+class SessionData:
+    """One session in model form. T utterances, S = N_SLOTS slots, K frames a camera."""
+
+    session_id: str
+    path: str
+    fingerprint: str  # sha256 of the log's bytes
+    ids: list[str]  # slot -> participant id (len 1 + humans)
+    utterance_ids: list[str]
+    texts: list[str]  # the model's text of each utterance (inputs.text_cues)
+    frames: np.ndarray  # (T, 2, K, H, W) uint8
+    heads: np.ndarray  # (T, 2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none)
+    timing: np.ndarray  # (T, N_TIMING) float32
+    is_robot: np.ndarray  # (T,) bool, the transcript says the robot spoke (an input: the
+    # robot knows its own turns without labels)
+    speaker: np.ndarray  # (T,) int64 slot, IGNORE when unlabelled
+    listeners: np.ndarray  # (T, S) float32 0/1, rows of unlabelled utterances are 0
+    labelled: np.ndarray  # (T,) bool, has an annotation
+    response: np.ndarray  # (T,) human-slot sets as bitmasks (bit s = slot s), -1 unlabelled
+    addresses_robot: np.ndarray  # (T,) bool, label: the robot is a listener
+    known_speaker: np.ndarray  # (T,) int64 the transcript's speaker slot (an input), -1 unknown
+    cues: np.ndarray  # (T, N_CUES) float32 text cues (inputs.text_cues)
+    named: np.ndarray  # (T, MAX_HUMANS) float32 the turn names human slot h
+    audio: np.ndarray  # (T, N_AUDIO) float32 audio cues (vad.AUDIO_CUES; zeros: no microphone)
+    video_absent: bool  # the log's video is a placeholder
+    extra: dict[str, list] = field(default_factory=dict)  # gaze labels for evaluation
+
+    @property
+    def n_humans(self) -> int:
+        return len(self.ids) - 1
+
+    def __len__(self) -> int:
+        return len(self.utterance_ids)
+
+
+def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool = True,
+                 ) -> SessionData:
+    """A log as a SessionData, decoded once and cached (see the module docstring)."""
+    path = Path(path)
+    log = SessionLog(path)
+    fp = file_sha256(path)
+    cpath = cache_path(fp, "session", {**asdict(cfg), "inputs": INPUTS_VERSION})
+    if cache and cpath.exists():
+        try:
+            with np.load(cpath, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                return SessionData(meta["session_id"], str(path), fp, meta["ids"],
+                                   meta["utterance_ids"], meta["texts"], z["frames"], z["heads"],
+                                   z["timing"], z["is_robot"], z["speaker"], z["listeners"],
+                                   z["labelled"], z["response"], z["addresses_robot"],
+                                   z["known_speaker"], z["cues"], z["named"], z["audio"],
+                                   bool(meta["video_absent"]), meta["extra"])
+        except (OSError, ValueError, KeyError):
+            pass  # a damaged cache entry is rebuilt below
+    data = _read_session(log, fp, cfg)
+    if cache:
+        meta = {"session_id": data.session_id, "ids": data.ids, "utterance_ids":
+                data.utterance_ids, "texts": data.texts, "extra": data.extra,
+                "video_absent": data.video_absent}
+        save_npz(cpath, meta=np.array(json.dumps(meta)), frames=data.frames, heads=data.heads,
+                 timing=data.timing,
+                 is_robot=data.is_robot, speaker=data.speaker, listeners=data.listeners,
+                 labelled=data.labelled, response=data.response,
+                 addresses_robot=data.addresses_robot, known_speaker=data.known_speaker,
+                 cues=data.cues, named=data.named, audio=data.audio)
+    return data
+
+
+def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
+    make_inputs = SessionInputs(log.info, cfg, log.where, speech_activity(log))
+    ids = make_inputs.ids
+    slot = {pid: i for i, pid in enumerate(ids)}
+    utts, _ = log.labels()
+    t_len = len(utts)
+    frames = np.zeros((t_len, len(CAMERAS), cfg.frames_per_camera, cfg.height, cfg.width),
+                      np.uint8)
+    heads = np.zeros((t_len, len(CAMERAS), MAX_HUMANS, cfg.frames_per_camera, cfg.head_crop,
+                      cfg.head_crop), np.uint8)
+    timing = np.zeros((t_len, N_TIMING), np.float32)
+    is_robot = np.zeros(t_len, bool)
+    speaker = np.full(t_len, IGNORE, np.int64)
+    listeners = np.zeros((t_len, N_SLOTS), np.float32)
+    labelled = np.zeros(t_len, bool)
+    response = np.full(t_len, -1, np.int64)
+    addresses_robot = np.zeros(t_len, bool)
+    known_speaker = np.zeros(t_len, np.int64)
+    cues = np.zeros((t_len, N_CUES), np.float32)
+    named = np.zeros((t_len, MAX_HUMANS), np.float32)
+    audio = np.zeros((t_len, N_AUDIO), np.float32)
+    texts = [""] * t_len
+    extra: dict[str, list] = {"gaze_target": [], "gaze_category": []}
+    for w in log.windows(CAMERAS):
+        a, i = w.annotation, w.index
+        x = make_inputs(w)
+        frames[i], heads[i], timing[i], is_robot[i] = x.frames, x.heads, x.timing, x.is_robot
+        known_speaker[i], cues[i], named[i], texts[i] = x.speaker, x.cues, x.named, x.text
+        audio[i] = x.audio
+        extra["gaze_target"].append(a.gaze_target if a else "")
+        extra["gaze_category"].append(a.gaze_category if a else None)
+        if a is None:
+            continue
+        labelled[i] = True
+        speaker[i] = slot[a.speaker]
+        for p in a.listeners:
+            listeners[i, slot[p]] = 1.0
+        addresses_robot[i] = ids[ROBOT_SLOT] in a.listeners
+        if speaker[i] != ROBOT_SLOT:  # robot turns have no response target
+            response[i] = sum(1 << slot[p] for p in a.respond_to)
+    return SessionData(log.info.session_id or log.path.stem, str(log.path), fp, ids,
+                       [u.id for u in utts], texts, frames, heads, timing, is_robot, speaker,
+                       listeners, labelled, response, addresses_robot, known_speaker, cues, named,
+                       audio, make_inputs.video_absent, extra)
+
+
+def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.ndarray:
+    """(T,) class index of each utterance's response label; IGNORE for robot turns and
+    unlabelled utterances (the multi-ignore rule)."""
+    index = {sum(1 << s for s in c): k for k, c in enumerate(classes)}
+    out = np.full(len(data), IGNORE, np.int64)
+    for t, m in enumerate(data.response):
+        if m < 0:
+            continue
+        if int(m) not in index:
+            raise ModelError(f"utterance '{data.utterance_ids[t]}' is labelled to respond to "
+                             f"{class_name(mask_to_slots(int(m)), data.ids)}, which is not a "
+                             f"response class of the model", data.path,
+                             "train a model on logs with as many humans as these")
+        out[t] = index[int(m)]
+    return out
+
+
+def corpus_fingerprint(sessions: list[SessionData]) -> str:
+    """sha256 over the sorted log fingerprints: the same logs give the same value."""
+    return hashlib.sha256("".join(sorted(s.fingerprint for s in sessions)).encode()).hexdigest()

@@ -1,0 +1,130 @@
+"""Asking a chat model: an OpenAI-compatible endpoint, or the offline model in-process.
+
+``HttpChat`` posts to ``URL/chat/completions`` of any OpenAI-compatible server (a
+llama.cpp or vLLM server, ``mhri-replay llm-server``, a hosted service), greedy
+(temperature 0) with a small ``max_tokens``; the key, if the endpoint needs one, comes
+from an environment variable only (``MHRI_LLM_API_KEY``), never from a file or a log.
+``LocalChat`` (``llm_local``) runs the offline model in this process behind the same
+``chat(messages)``.
+
+A request that fails raises ``AnswerFailure`` with one line saying what happened: a
+time-out, a refused connection, an HTTP error status, a body that is not a chat
+completion. The caller records it as that utterance's failure and goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from mhri_replay.core.errors import LlmError
+
+API_KEY_ENV = "MHRI_LLM_API_KEY"
+MAX_BODY_BYTES = 1 << 20  # a chat completion of a few tokens is a few hundred bytes
+
+
+class AnswerFailure(Exception):
+    """One request that gave no answer; ``str()`` is the one line shown."""
+
+
+@dataclass(frozen=True)
+class Reply:
+    text: str
+    seconds: float  # wall time of the request (the generation, for the offline model)
+
+
+class Chat(Protocol):
+    """What the LLM method needs of a model: a name for tables, who it is for the
+    cache key, where it runs for messages, and one greedy chat turn."""
+
+    name: str
+    identity: dict[str, Any]
+    where: str
+
+    def chat(self, messages: list[dict[str, str]], max_tokens: int, timeout_s: float,
+             schema: dict | None = None) -> Reply:
+        """One greedy turn; ``schema``: the JSON schema the answer must follow."""
+        ...
+
+
+def check_url(url: str) -> str:
+    """``url`` without a trailing slash; refuses anything but http(s) with a host."""
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise LlmError(f"'{url}' is not an http(s) URL", "--llm-url",
+                       "give the endpoint's base URL, e.g. http://127.0.0.1:8080/v1")
+    return url.rstrip("/")
+
+
+def completion_text(body: bytes) -> str:
+    """The assistant's text of an OpenAI chat completion; ``AnswerFailure`` otherwise."""
+    try:
+        d = json.loads(body)
+    except (ValueError, RecursionError):
+        raise AnswerFailure(f"malformed answer: not JSON ({body[:80]!r})") from None
+    try:
+        content = d["choices"][0]["message"]["content"]
+    except (KeyError, IndexError, TypeError):
+        raise AnswerFailure("malformed answer: no choices[0].message.content in "
+                            f"{json.dumps(d)[:120]}") from None
+    if not isinstance(content, str):
+        raise AnswerFailure(f"malformed answer: content is {type(content).__name__}, not text")
+    return content
+
+
+class HttpChat:
+    """A model behind an OpenAI-compatible chat endpoint."""
+
+    def __init__(self, url: str, model: str, key_env: str = API_KEY_ENV):
+        self.url = check_url(url)
+        if not model:
+            raise LlmError("no model name given for the endpoint", "--llm-model",
+                           "give the name the server knows the model by")
+        self.name = model
+        self.where = f"{self.url} ({model})"
+        self.identity = {"endpoint": self.url, "model": model}
+        self._key = os.environ.get(key_env) or None
+
+    def chat(self, messages: list[dict[str, str]], max_tokens: int, timeout_s: float,
+             schema: dict | None = None) -> Reply:
+        request: dict[str, Any] = {"model": self.name, "messages": messages,
+                                   "max_tokens": max_tokens, "temperature": 0, "stream": False}
+        if schema is not None:
+            request["response_format"] = {"type": "json_schema", "json_schema": {
+                "name": "answer", "strict": True, "schema": schema}}
+        body = json.dumps(request).encode()
+        headers = {"Content-Type": "application/json"}
+        if self._key:
+            headers["Authorization"] = f"Bearer {self._key}"
+        req = urllib.request.Request(f"{self.url}/chat/completions", body, headers)
+        t0 = time.perf_counter()
+        try:
+            with urllib.request.urlopen(req, timeout=timeout_s) as resp:
+                data = resp.read(MAX_BODY_BYTES + 1)
+        except urllib.error.HTTPError as e:
+            detail = e.read(200).decode("utf-8", "replace").strip()
+            raise AnswerFailure(f"HTTP {e.code} {e.reason}" + (f": {detail}" if detail else "")
+                                ) from None
+        except TimeoutError:
+            raise AnswerFailure(f"timed out: no answer within {timeout_s:g} s") from None
+        except urllib.error.URLError as e:
+            if isinstance(e.reason, TimeoutError):
+                raise AnswerFailure(f"timed out: no answer within {timeout_s:g} s") from None
+            if isinstance(e.reason, ConnectionRefusedError):
+                raise AnswerFailure("connection refused: is the server running?") from None
+            raise AnswerFailure(f"cannot reach the endpoint ({e.reason})") from None
+        except (ConnectionError, OSError) as e:
+            raise AnswerFailure(f"the connection failed ({e})") from None
+        seconds = time.perf_counter() - t0
+        if seconds > timeout_s:
+            raise AnswerFailure(f"timed out: the answer took {seconds:.1f} s, more than "
+                                f"{timeout_s:g} s")
+        if len(data) > MAX_BODY_BYTES:
+            raise AnswerFailure(f"malformed answer: more than {MAX_BODY_BYTES} bytes")
+        return Reply(completion_text(data), seconds)

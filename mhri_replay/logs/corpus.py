@@ -1,0 +1,184 @@
+"""A corpus of session logs: which files it names, and a local copy of each to read.
+
+A corpus is given as any mix of
+
+- a folder: the ``.mcap`` files directly inside it, sorted;
+- a glob: ``corpus/day-*/*.mcap`` (``**`` recurses on local disks; in a URI only the
+  last part of the path may hold wildcards, ``*`` and ``[...]``: a ``?`` there starts
+  the URI's query);
+- a list file (``.txt`` or ``.list``): one log a line, ``#`` starts a comment, a
+  relative entry is relative to the list file's folder;
+- a single ``.mcap`` file.
+
+Every path can be local or a URI that ``pyarrow.fs`` understands (``s3://bucket/day/``,
+with the usual AWS variables, or ``s3://bucket/day/?endpoint_override=host:9000`` for
+an S3-compatible store). The project's own reader does the reading: a remote log is
+fetched to a local temporary file first (``local_log``), so a damaged remote log is
+met by the same bounded reader, and the same one-line error, as a local one.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import glob
+import os
+import posixpath
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+from mhri_replay.core.errors import InputError, LogError
+
+LOG_SUFFIX = ".mcap"
+LIST_SUFFIXES = (".txt", ".list")
+GLOB_CHARS = frozenset("*?[")
+# A list file is names, one a line: 64 MiB holds a million long paths, and bounds what
+# a wrong file (a log given as a list, say) can make us read.
+MAX_LIST_BYTES = 64 << 20
+# A remote log is copied in pieces this big, so a fetch holds 8 MiB whatever the log's size.
+FETCH_CHUNK = 8 << 20
+
+
+def is_uri(spec: str) -> bool:
+    return "://" in spec
+
+
+def _filesystem(spec: str):
+    """(pyarrow filesystem, path on it) of a local path or a URI."""
+    import pyarrow.fs as pafs
+
+    if not is_uri(spec):
+        return pafs.LocalFileSystem(), os.path.abspath(os.path.expanduser(spec))
+    try:
+        return pafs.FileSystem.from_uri(spec)
+    except (ValueError, NotImplementedError, OSError) as e:  # pyarrow.ArrowInvalid is a ValueError
+        raise InputError(f"not a filesystem path pyarrow can open ({e})", spec,
+                         "give a local path or a URI such as s3://bucket/folder/") from None
+
+
+def _uri(spec: str, path: str) -> str:
+    """The corpus entry for ``path`` on the filesystem of ``spec``: a plain path for local
+    files, else the URI's scheme (and query, which carries options such as the endpoint)."""
+    if not is_uri(spec):
+        return path
+    scheme, rest = spec.split("://", 1)
+    query = rest.split("?", 1)[1] if "?" in rest else ""
+    return f"{scheme}://{path}" + (f"?{query}" if query else "")
+
+
+def _list_dir(fs, path: str, pattern: str = "*" + LOG_SUFFIX) -> list[str]:
+    import pyarrow.fs as pafs
+
+    infos = fs.get_file_info(pafs.FileSelector(path, recursive=False))
+    return sorted(i.path for i in infos
+                  if i.type == pafs.FileType.File and fnmatch.fnmatch(i.base_name, pattern))
+
+
+def _read_list(fs, path: str, spec: str) -> list[str]:
+    size = fs.get_file_info(path).size
+    if size > MAX_LIST_BYTES:
+        raise InputError(f"list file of {size} bytes (at most {MAX_LIST_BYTES})", spec,
+                         "a list file names one log a line; give the logs or a folder")
+    with fs.open_input_stream(path) as f:
+        raw = f.read()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError("list file is not UTF-8 text", spec,
+                         "a list file names one log a line") from None
+    base = posixpath.dirname(path) if is_uri(spec) else os.path.dirname(path)
+    out = []
+    for line in text.splitlines():
+        entry = line.split("#", 1)[0].strip()
+        if not entry:
+            continue
+        if is_uri(entry) or os.path.isabs(entry):
+            out.append(entry)
+        else:
+            join = posixpath if is_uri(spec) else os.path
+            out.append(_uri(spec, join.normpath(join.join(base, entry))))
+    return out
+
+
+def _glob_uri(spec: str) -> list[str]:
+    """The files a URI with wildcards in its last part names (a ``?`` in a URI starts its
+    query, so the wildcards there are ``*`` and ``[...]``)."""
+    scheme, rest = spec.split("://", 1)
+    path, _, query = rest.partition("?")
+    parent, pattern = path.rsplit("/", 1) if "/" in path else ("", path)
+    if GLOB_CHARS & set(parent):
+        raise InputError("a remote glob may have wildcards in its last part only", spec,
+                         "list the folders, or give a list file")
+    fs, folder = _filesystem(f"{scheme}://{parent}/" + (f"?{query}" if query else ""))
+    return [_uri(spec, p) for p in _list_dir(fs, folder, pattern)]
+
+
+def _expand(spec: str) -> list[str]:
+    import pyarrow.fs as pafs
+
+    if is_uri(spec) and GLOB_CHARS & set(spec.split("://", 1)[1].partition("?")[0]):
+        found = _glob_uri(spec)
+    elif not is_uri(spec) and GLOB_CHARS & set(spec):
+        found = sorted(p for p in glob.glob(os.path.abspath(os.path.expanduser(spec)),
+                                            recursive=True) if os.path.isfile(p))
+    else:
+        found = None
+    if found is not None:
+        if not found:
+            raise InputError("the glob matches no files", spec, "check the pattern")
+        return found
+    fs, path = _filesystem(spec)
+    info = fs.get_file_info(path)
+    if info.type == pafs.FileType.Directory:
+        found = [_uri(spec, p) for p in _list_dir(fs, path)]
+        if not found:
+            raise LogError(f"folder holds no {LOG_SUFFIX} files", spec)
+        return found
+    if info.type == pafs.FileType.NotFound:
+        raise InputError("no such file or folder", spec, "check the path")
+    if path.endswith(LIST_SUFFIXES):
+        return _read_list(fs, path, spec)
+    return [_uri(spec, path)]
+
+
+def resolve_corpus(specs: Sequence[str]) -> list[str]:
+    """The logs a corpus names, in the order given (see the module docstring); an entry
+    named twice is kept once, where it first appears."""
+    seen: dict[str, None] = {}
+    for spec in map(str, specs):
+        try:
+            entries = _expand(spec)
+        except OSError as e:  # a store that cannot be listed or read: network, credentials
+            raise InputError(f"cannot read the corpus ({' '.join(str(e).split())})", spec,
+                             "check the path, and for a store its URI and credentials") from None
+        for entry in entries:
+            seen.setdefault(entry, None)
+    if not seen:
+        raise InputError("no session logs given", " ".join(map(str, specs)))
+    return list(seen)
+
+
+@contextmanager
+def local_log(entry: str) -> Iterator[Path]:
+    """A local path to read the log ``entry``: the file itself when it is local, else a
+    temporary copy, removed afterwards."""
+    if not is_uri(entry):
+        yield Path(entry)
+        return
+    fs, path = _filesystem(entry)
+    fd, tmp = tempfile.mkstemp(prefix="mhri-replay-", suffix=LOG_SUFFIX)
+    try:
+        try:
+            with os.fdopen(fd, "wb") as dst, fs.open_input_stream(path) as src:
+                shutil.copyfileobj(src, dst, FETCH_CHUNK)
+        except OSError as e:
+            raise LogError(f"cannot fetch the log ({e})", entry,
+                           "check the URI and the credentials of its store") from None
+        yield Path(tmp)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+__all__ = ["local_log", "resolve_corpus"]

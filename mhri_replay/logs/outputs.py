@@ -1,0 +1,178 @@
+"""One output-path policy for every command that writes a file.
+
+- The target's folder is created when missing; a folder that cannot be created gives
+  one line, the same everywhere.
+- A target that exists and is not a regular file (a folder, a device such as
+  /dev/full, a FIFO, a socket) is refused: nothing is renamed over it. A symbolic link
+  is followed, and what it points to must be a regular file or not exist.
+- A target that is one of the command's inputs is refused, so nothing read is lost.
+- The file is written under a temporary name in the target's folder, flushed to disk
+  (fsync) and renamed over the target in one step; on any failure (a full disk, a
+  file-size limit, an error, Ctrl-C) the temporary file is removed and the target is
+  left as it was.
+
+    with atomic_path("out/model.pt", inputs=[corpus]) as tmp:
+        torch.save(obj, tmp)            # writers that take a path
+    with atomic_open("table.csv", "w") as f:
+        f.write(text)                   # writers that take a file object
+
+``check_output`` runs the same checks up front, so a command can refuse a bad target
+before doing minutes of work.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import secrets
+import stat
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO
+
+from mhri_replay.core.errors import OutputError
+
+# errno values that mean "no room": the disk, a quota, or a file-size limit (ulimit -f).
+_NO_SPACE = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
+
+
+def _real(path: Path) -> Path:
+    """The path a write would land on: symbolic links followed, relative made absolute."""
+    return Path(os.path.realpath(path))
+
+
+def check_output(target: str | Path, inputs: Iterable[str | Path] = (),
+                 where: str | None = None) -> Path:
+    """Check ``target`` against the policy (see the module docstring) and create its
+    folder; returns the resolved target. ``where`` names the option in errors."""
+    target = Path(target)
+    where = where or str(target)
+    real = _real(target)
+    try:
+        st = os.stat(real)
+    except (FileNotFoundError, NotADirectoryError):
+        st = None  # a parent that is a file is reported below
+    except OSError as e:
+        raise OutputError(f"cannot use '{target}' as an output ({e.strerror})", where,
+                          "give a writable file path") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise OutputError(f"'{target}' is {kind}; refusing to write onto it", where,
+                          "give a path to a new or regular file")
+    for src in inputs:
+        src = Path(src)
+        same = _real(src) == real
+        if not same and st is not None and src.exists():
+            try:
+                same = os.path.samefile(src, real)
+            except OSError:
+                same = False
+        if same:
+            raise OutputError(f"'{target}' is also an input; writing it would destroy it", where,
+                              "give another output path")
+    try:
+        real.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"cannot create the folder '{real.parent}' ({e.strerror})", where,
+                          "give an output path in a writable folder") from None
+    if not real.parent.is_dir():
+        raise OutputError(f"'{real.parent}' is not a folder", where,
+                          "give an output path in a writable folder")
+    return real
+
+
+def check_folder(folder: str | Path, where: str | None = None) -> Path:
+    """An output folder (a corpus, a set of parts): created when missing, refused with
+    one line when it cannot be, or when the path is a file. Each file written into it
+    goes through ``atomic_path``."""
+    folder = Path(folder)
+    where = where or str(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"'{folder}' is a file, not a folder", where,
+                          "give a folder path (it is created when missing)") from None
+    except OSError as e:
+        raise OutputError(f"cannot create the folder '{folder}' ({e.strerror})", where,
+                          "give a folder path in a writable place") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"the folder '{folder}' is not writable", where,
+                          "give a folder path in a writable place")
+    return folder
+
+
+def _fsync(path: Path, directory: bool = False) -> None:
+    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def temp_name(real: Path) -> Path:
+    """A hidden sibling of ``real`` that keeps its suffix (some writers look at it)."""
+    return real.with_name(f".{real.stem}.{secrets.token_hex(4)}.tmp{real.suffix}")
+
+
+def no_space(e: OSError) -> bool:
+    return e.errno in _NO_SPACE
+
+
+@contextmanager
+def atomic_path(target: str | Path, inputs: Iterable[str | Path] = (),
+                where: str | None = None, may_skip: bool = False) -> Iterator[Path]:
+    """Yield a temporary path to write; on success it replaces ``target`` atomically.
+    With ``may_skip`` a body that leaves no file there (it found nothing to write, or
+    removed what it wrote) leaves the target as it was."""
+    target = Path(target)
+    where = where or str(target)
+    real = check_output(target, inputs, where)
+    tmp = temp_name(real)
+    try:
+        yield tmp
+        if not tmp.exists():
+            if may_skip:
+                return
+            raise OutputError("nothing was written", where, "this is a bug; please report it")
+        _fsync(tmp)
+        os.replace(tmp, real)
+        _fsync(real.parent, directory=True)
+    except OSError as e:
+        if no_space(e):
+            raise OutputError(f"no space left to write '{target}' ({e.strerror})", where,
+                              "free some disk space (or raise the file-size limit) and run "
+                              "again; nothing was written") from None
+        if e.filename is not None and Path(e.filename) not in (tmp, real, real.parent):
+            raise  # not about the output: the caller's own error (an input, say)
+        raise OutputError(f"cannot write '{target}' ({e.strerror or e})", where,
+                          "give an output path in a writable folder") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+@contextmanager
+def atomic_open(target: str | Path, mode: str = "wb", inputs: Iterable[str | Path] = (),
+                where: str | None = None, **kwargs) -> Iterator[IO]:
+    """``open(target, mode)`` through ``atomic_path``; ``mode`` is "w" or "wb"."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open mode {mode!r}: use 'w' or 'wb'")
+    with atomic_path(target, inputs, where) as tmp, open(tmp, mode, **kwargs) as f:
+        yield f
+
+
+def write_text(target: str | Path, text: str, inputs: Iterable[str | Path] = (),
+               where: str | None = None) -> Path:
+    with atomic_open(target, "w", inputs, where, encoding="utf-8") as f:
+        f.write(text)
+    return Path(target)
+
+
+def write_bytes(target: str | Path, data: bytes, inputs: Iterable[str | Path] = (),
+                where: str | None = None) -> Path:
+    with atomic_open(target, "wb", inputs, where) as f:
+        f.write(data)
+    return Path(target)
+
+
+__all__ = ["atomic_open", "atomic_path", "check_folder", "check_output", "write_bytes", "write_text"]

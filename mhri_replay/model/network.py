@@ -1,0 +1,409 @@
+"""The whom-to-respond model (Zhu, Miyoshi, Okafuji 2025, section III), top-down.
+
+    utterance n: frames of both cameras, each human's head crops, text, timing, the
+      transcript's speaker when it has one, text cues (a '?', the robot named, ...)
+      and, in a model trained with audio cues, what the microphone heard (the speech
+      fraction of the window, speech in its last 0.5 s, whether there is a microphone)
+      -> slot tokens: one a human from its head crops of both cameras, whether the
+         transcript says h spoke and whether the turn names h               (B, T, P, D)
+      -> Fusion: text queries cross-attend over the frame and slot tokens (B, T, D)
+      -> M_s: a GPT-2-style causal transformer over the utterances          (B, T, D)
+              heads, one a slot: human h's speaker and listener logits from
+              [slot token h, state]; the robot's from the state
+      -> M_r: response decision from the state, the slot tokens and M_s's speaker and
+              listener distributions (kept differentiable): "respond at all" from the
+              state, the distributions and the text cues, and for each human an
+              "address h" score from [slot token h, state, P(speaker = h), P(listener:
+              robot), P(listener: h), the transcript says h spoke, the turn names h]; a
+              set of humans scores the sum over its members' and non-members' terms
+
+A log whose video is a placeholder (``video_absent``) adds nothing through the video
+paths: the model then decides from the words, the timing and who spoke, and is told so.
+
+Causal: the outputs at utterance n depend on utterances 1..n only; ``step`` runs one
+utterance at a time with cached keys and values and gives the same outputs as
+``forward`` over the whole session.
+
+The slot parts are per utterance, so the cache holds only the transformer's keys and
+values. Shapes: B sessions, T utterances, S = 5 slots (robot + 4 humans), P = 4 humans,
+R response classes, K frames a camera, Nv video tokens an utterance, D = d_model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mhri_replay.core.errors import ConfigError, ModelError
+from mhri_replay.core.limits import MAX_POSITIONS
+from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes
+from mhri_replay.inputs.session import N_CUES, N_TIMING, FrameConfig
+from mhri_replay.inputs.vad import N_AUDIO
+from mhri_replay.model.features import SmallCNN, cnn_grid
+
+NEG = -1e9  # logit of an absent slot or an impossible response class
+# M_r's per-human cues: P(speaker = h), P(listener: robot), P(listener: h), the transcript
+# says h spoke, the turn names h
+N_ADDRESS_CUES = 5
+
+KVCache = list[tuple[torch.Tensor, torch.Tensor]]  # per layer: (B, H, T, D/H) keys, values
+
+
+@dataclass
+class ModelConfig:
+    """Architecture. The paper uses a GPT-2 backbone with dropout 0.1 over frozen
+    InternVideo2 and text features; here everything is small enough to train on a CPU
+    in minutes (about 0.3 M parameters with the CNNs)."""
+
+    n_responses: int = 4  # "none", A, B, A+B for two humans
+    d_model: int = 64
+    n_head: int = 4
+    n_layer: int = 2
+    n_queries: int = 4  # text-conditioned queries over the frame tokens
+    dropout: float = 0.1  # paper
+    n_positions: int = 512  # longest session, in utterances
+    text_dim: int = 512
+    video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
+    video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
+    video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
+    frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens
+    use_text: bool = True
+    use_video: bool = True
+    response_state: int = 4  # M_r sees this narrow projection of the state beside P(speaker)
+    # and P(listeners): with about a thousand labelled utterances a full-width state lets it
+    # memorise sessions instead of leaning on the scene recognition
+    audio_cues: bool = False  # the N_AUDIO audio cues join the text cues (off: the models
+    # trained before they existed load and decide as they did)
+    mouth_cues: bool = False  # and each human's mouth motion (inputs.mouth_motion)
+
+    @property
+    def n_cues(self) -> int:
+        """Length of the cue vector: the text cues, then the audio cues and the mouth
+        motion of each human slot when used."""
+        return N_CUES + N_AUDIO * self.audio_cues + MAX_HUMANS * self.mouth_cues
+
+    def __post_init__(self) -> None:
+        def bad(what: str, hint: str) -> ConfigError:
+            return ConfigError(what, "model configuration", hint)
+
+        if self.d_model % self.n_head:
+            raise bad(f"d_model={self.d_model} is not a multiple of n_head={self.n_head}",
+                      "choose n_head dividing d_model")
+        if not (self.use_text or self.use_video):
+            raise bad("use_text and use_video are both off: the model would see nothing but "
+                      "timing", "keep at least one")
+        for name in ("audio_cues", "mouth_cues", "use_text", "use_video"):
+            if not isinstance(getattr(self, name), bool):
+                raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
+        if self.video not in ("cnn", "features"):
+            raise bad(f"video='{self.video}'", "use 'cnn' or 'features'")
+        if self.n_responses < 2 or self.n_responses & (self.n_responses - 1) \
+                or self.n_responses > 2 ** MAX_HUMANS:
+            raise bad(f"n_responses={self.n_responses}",
+                      f"use 2**humans classes ('none' and every set of 1..{MAX_HUMANS} humans)")
+        if not 0.0 <= self.dropout < 1.0:
+            raise bad(f"dropout={self.dropout}", "use 0 <= dropout < 1")
+        if not 1 <= self.n_positions <= MAX_POSITIONS:
+            raise bad(f"n_positions={self.n_positions}", f"use 1..{MAX_POSITIONS} utterances")
+        if self.video == "cnn":
+            h, w = cnn_grid(self.frames.height, self.frames.width)
+            self.video_tokens = 2 * h * w
+
+
+@dataclass
+class UtteranceContext:
+    """What a log says of its utterances beyond video, text and timing: the transcript's
+    speaker slot (B, T) int64, -1 unknown; text cues (B, T, N_CUES) and the named human
+    slots (B, T, P) float 0/1; whether the video is a placeholder (B,) bool; the audio
+    cues (B, T, N_AUDIO) float (``vad.AUDIO_CUES``; None or zeros: no microphone); each
+    human's mouth motion (B, T, P) float (``inputs.mouth_motion``; None: none seen)."""
+
+    speaker: torch.Tensor
+    cues: torch.Tensor
+    named: torch.Tensor
+    video_absent: torch.Tensor
+    audio: torch.Tensor | None = None
+    mouth: torch.Tensor | None = None
+
+    def model_cues(self, cfg: ModelConfig) -> torch.Tensor:
+        """(B, T, cfg.n_cues): the text cues, then the audio cues and the mouth motion if
+        the model reads them (no mouth motion from a placeholder video)."""
+        parts = [self.cues]
+        for used, extra, n in ((cfg.audio_cues, self.audio, N_AUDIO),
+                               (cfg.mouth_cues, self.mouth, MAX_HUMANS)):
+            if used:
+                parts.append(extra if extra is not None
+                             else self.cues.new_zeros(*self.cues.shape[:-1], n))
+        if cfg.mouth_cues:
+            parts[-1] = parts[-1] * (~self.video_absent).float()[:, None, None]
+        return torch.cat(parts, -1) if len(parts) > 1 else self.cues
+
+    @classmethod
+    def unknown(cls, b: int, t: int, device: torch.device | None = None) -> UtteranceContext:
+        return cls(torch.full((b, t), -1, dtype=torch.long, device=device),
+                   torch.zeros(b, t, N_CUES, device=device),
+                   torch.zeros(b, t, MAX_HUMANS, device=device),
+                   torch.zeros(b, dtype=torch.bool, device=device))
+
+
+# -- slot tokens and fusion ----------------------------------------------------------------
+
+class SlotEncoder(nn.Module):
+    """(N, 2, P, K, c, c) uint8 head crops -> (N, P, D) one token a human. Two stride-2
+    convolutions over the K stacked frames keep the crop's layout (a head turned to the
+    robot and one turned away differ in where the face is, which an average over the crop
+    would lose); the two cameras' maps are flattened together into the token."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        ch, side = 16, (cfg.frames.head_crop + 3) // 4  # two stride-2 convolutions: ceil(c / 4)
+        self.net = nn.Sequential(
+            nn.Conv2d(cfg.frames.frames_per_camera, ch, 3, 2, 1), nn.ReLU(),
+            nn.Conv2d(ch, ch, 3, 2, 1), nn.ReLU())
+        self.proj = nn.Linear(2 * ch * side * side, cfg.d_model)
+
+    def forward(self, heads: torch.Tensor) -> torch.Tensor:
+        n, cams, people = heads.shape[:3]
+        x = heads.transpose(1, 2).flatten(0, 2).float() / 127.5 - 1.0  # (N*P*2, K, c, c)
+        y = self.net(x).view(n, people, -1)  # (N, P, 2*ch*c/4*c/4)
+        return self.proj(y)  # (N, P, D)
+
+
+class Fusion(nn.Module):
+    """One vector per utterance from its video tokens, text and timing, and one token a
+    human from its head crops and its slot."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        d = cfg.d_model
+        self.cfg = cfg
+        self.slot_emb = nn.Parameter(torch.randn(MAX_HUMANS, d) * 0.02)
+        self.ln_s = nn.LayerNorm(d)
+        self.faces = SlotEncoder(cfg) if cfg.use_video and cfg.frames.head_crop else None
+        if cfg.use_video:
+            self.cnn = SmallCNN(cfg.frames.frames_per_camera, cfg.video_dim) if cfg.video == "cnn" else None
+            self.video_proj = nn.Linear(cfg.video_dim, d)
+            self.video_pos = nn.Parameter(torch.zeros(cfg.video_tokens, d))
+            self.queries = nn.Parameter(torch.randn(cfg.n_queries, d) * 0.02)
+            self.q_proj = nn.Linear(d, d)
+            self.kv_proj = nn.Linear(d, 2 * d)
+            self.out_proj = nn.Linear(d, d)
+            self.ln_v = nn.LayerNorm(d)
+        if cfg.use_text:
+            self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.timing_proj = nn.Linear(N_TIMING, d)
+        self.robot_turn = nn.Embedding(2, d)  # the robot knows its own turns
+        self.speaker_emb = nn.Embedding(N_SLOTS + 1, d)  # 0: unknown, 1 + slot: the transcript's
+        self.cue_proj = nn.Linear(cfg.n_cues, d)
+        self.video_absent_emb = nn.Embedding(2, d)
+        self.slot_spoke = nn.Parameter(torch.randn(d) * 0.02)  # the transcript says h spoke
+        self.slot_named = nn.Parameter(torch.randn(d) * 0.02)  # the turn names h
+        self.ln = nn.LayerNorm(d)
+        self.drop = nn.Dropout(cfg.dropout)
+
+    def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
+                is_robot: torch.Tensor, heads: torch.Tensor | None = None,
+                context: UtteranceContext | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The utterance vectors (B, T, D) and the slot tokens (B, T, P, D)."""
+        b, t = timing.shape[:2]
+        c = context if context is not None else UtteranceContext.unknown(b, t, timing.device)
+        seen = (~c.video_absent).float()[:, None, None]  # (B, 1, 1) 0: the video is a placeholder
+        x = (self.timing_proj(timing) + self.robot_turn(is_robot.long())
+             + self.speaker_emb(c.speaker + 1) + self.cue_proj(c.model_cues(self.cfg))
+             + self.video_absent_emb(c.video_absent.long())[:, None])  # (B, T, D)
+        humans = torch.arange(1, MAX_HUMANS + 1, device=timing.device)
+        spoke = (c.speaker[..., None] == humans).float()  # (B, T, P)
+        flags = spoke[..., None] * self.slot_spoke + c.named[..., None] * self.slot_named
+        slots = self.slot_emb.expand(b * t, -1, -1) + flags.flatten(0, 1)  # (B*T, P, D)
+        if self.faces is not None and heads is not None:
+            faces = self.faces(heads.flatten(0, 1)).view(b, t, MAX_HUMANS, -1)  # (B, T, P, D)
+            slots = slots + (faces * seen[..., None]).flatten(0, 1)
+        slots = self.ln_s(slots)
+        q_text = self.text_proj(text) if self.cfg.use_text else None  # (B, T, D)
+        if q_text is not None:
+            x = x + q_text
+        if self.cfg.use_video:
+            flat = video.flatten(0, 1)  # (B*T, 2, K, H, W) frames or (B*T, Nv, Dv) features
+            tokens = self.cnn(flat) if self.cnn is not None else flat.float()  # (B*T, Nv, Cv)
+            kv = self.ln_v(self.video_proj(tokens) + self.video_pos)  # (B*T, Nv, D)
+            kv = torch.cat([kv, slots], 1)  # (B*T, Nv+P, D)
+            q = self.queries.expand(b * t, -1, -1)  # (B*T, Q, D)
+            if q_text is not None:
+                q = q + q_text.reshape(b * t, 1, -1)
+            x = x + self.cross_attend(q, kv).mean(1).view(b, t, -1) * seen
+        slots = self.drop(slots).view(b, t, MAX_HUMANS, -1)  # (B, T, P, D)
+        return self.drop(self.ln(x)), slots
+
+    def cross_attend(self, q: torch.Tensor, kv: torch.Tensor) -> torch.Tensor:
+        """Multi-head attention of queries (N, Q, D) over video tokens (N, Nv, D)."""
+        n, nq, d = q.shape
+        h = self.cfg.n_head
+        q = self.q_proj(q).view(n, nq, h, d // h).transpose(1, 2)  # (N, H, Q, D/H)
+        k, v = self.kv_proj(kv).view(n, -1, 2, h, d // h).permute(2, 0, 3, 1, 4)  # (N, H, Nv, D/H)
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.cfg.dropout if self.training
+                                           else 0.0)  # (N, H, Q, D/H)
+        return self.out_proj(y.transpose(1, 2).reshape(n, nq, d))  # (N, Q, D)
+
+
+# -- M_s backbone: GPT-2-style causal blocks with a key/value cache ----------------------------
+
+class CausalSelfAttention(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.n_head = cfg.n_head
+        self.qkv = nn.Linear(cfg.d_model, 3 * cfg.d_model)
+        self.proj = nn.Linear(cfg.d_model, cfg.d_model)
+        self.dropout = cfg.dropout
+        self.resid_drop = nn.Dropout(cfg.dropout)
+
+    def forward(self, x: torch.Tensor, past: tuple[torch.Tensor, torch.Tensor] | None = None,
+                ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        b, t, d = x.shape
+        q, k, v = self.qkv(x).split(d, dim=2)  # each (B, T, D)
+        q, k, v = (z.view(b, t, self.n_head, d // self.n_head).transpose(1, 2)
+                   for z in (q, k, v))  # (B, H, T, D/H)
+        if past is not None:
+            k, v = torch.cat([past[0], k], 2), torch.cat([past[1], v], 2)  # (B, H, P+T, D/H)
+        # A cached step (T new queries after P past keys) sees all past keys: causal
+        # masking is only needed among the new positions.
+        if t == 1:
+            y = F.scaled_dot_product_attention(q, k, v)
+        else:
+            p = k.shape[2] - t
+            mask = torch.ones(t, p + t, dtype=torch.bool, device=x.device).tril(p)  # (T, P+T)
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask,
+                                               dropout_p=self.dropout if self.training else 0.0)
+        y = y.transpose(1, 2).reshape(b, t, d)  # (B, T, D)
+        return self.resid_drop(self.proj(y)), (k, v)
+
+
+class Block(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.ln_1 = nn.LayerNorm(cfg.d_model)
+        self.attn = CausalSelfAttention(cfg)
+        self.ln_2 = nn.LayerNorm(cfg.d_model)
+        self.mlp = nn.Sequential(nn.Linear(cfg.d_model, 4 * cfg.d_model), nn.GELU(),
+                                 nn.Linear(4 * cfg.d_model, cfg.d_model), nn.Dropout(cfg.dropout))
+
+    def forward(self, x, past=None):
+        a, present = self.attn(self.ln_1(x), past)
+        x = x + a
+        return x + self.mlp(self.ln_2(x)), present
+
+
+# -- the whole model ------------------------------------------------------------------------
+
+class WhomToRespond(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.fusion = Fusion(cfg)
+        self.wpe = nn.Embedding(cfg.n_positions, d)
+        self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.n_layer))
+        self.ln_f = nn.LayerNorm(d)
+        # M_s heads: the robot's from the state, human h's from [slot token h, state]
+        self.robot_head = nn.Linear(d, 2)  # speaker logit | listener logit
+        self.slot_head = nn.Sequential(nn.Linear(2 * d, d), nn.GELU(), nn.Linear(d, 2))
+        # M_r: "respond at all" from the narrow state, the distributions and the text cues;
+        # "address h" from [slot token h, narrow state, the N_ADDRESS_CUES of h]. The cues
+        # go straight in: through the narrow state a few hundred turns do not teach them
+        rs = cfg.response_state
+        self.response_state = nn.Linear(d, rs)
+        self.response_mlp = nn.Sequential(nn.Linear(rs + 2 * N_SLOTS + cfg.n_cues, d), nn.GELU())
+        self.response_drop = nn.Dropout(cfg.dropout)
+        self.respond_head = nn.Linear(d, 2)  # r0 ("none") | r1 (some set)
+        self.address_mlp = nn.Sequential(nn.Linear(d + rs + N_ADDRESS_CUES, d), nn.GELU(),
+                                         nn.Linear(d, 2))
+        humans = cfg.n_responses.bit_length() - 1
+        member = torch.zeros(cfg.n_responses, MAX_HUMANS)  # (R, P) 1: human in the class
+        for k, c in enumerate(response_classes(humans)):
+            member[k, [s - 1 for s in c]] = 1.0
+        self.register_buffer("member", member, persistent=False)
+        self.apply(self._init)
+
+    @staticmethod
+    def _init(m: nn.Module) -> None:
+        if isinstance(m, nn.Linear):
+            nn.init.normal_(m.weight, std=0.02)
+            nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.Embedding):
+            nn.init.normal_(m.weight, std=0.02)
+        elif isinstance(m, nn.Conv2d):
+            nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+            nn.init.zeros_(m.bias)
+
+    def heads(self, h: torch.Tensor, slots: torch.Tensor, slot_mask: torch.Tensor,
+              class_mask: torch.Tensor, context: UtteranceContext | None = None,
+              ) -> dict[str, torch.Tensor]:
+        """M_s heads and M_r on the backbone's states h (B, T, D) and the slot tokens
+        (B, T, P, D)."""
+        b, t, d = h.shape
+        hs = h[:, :, None].expand(-1, -1, MAX_HUMANS, -1)  # (B, T, P, D)
+        per_human = self.slot_head(torch.cat([slots, hs], -1))  # (B, T, P, 2)
+        scene = torch.cat([self.robot_head(h)[:, :, None], per_human], 2)  # (B, T, S, 2)
+        scene = scene.masked_fill(~slot_mask[:, None, :, None], NEG)
+        speaker_logits, listener_logits = scene.unbind(-1)  # (B, T, S) each
+        p_speaker = speaker_logits.softmax(-1)  # (B, T, S)
+        p_listeners = torch.sigmoid(listener_logits)  # (B, T, S), 0 for absent slots
+        state = self.response_state(self.response_drop(h))  # (B, T, rs)
+        c = context if context is not None else UtteranceContext.unknown(b, t, h.device)
+        r = self.response_mlp(torch.cat([state, p_speaker, p_listeners, c.model_cues(self.cfg)], -1)
+                              )  # (B, T, D)
+        r0, r1 = self.respond_head(self.response_drop(r)).unbind(-1)  # (B, T) each
+        humans = torch.arange(1, MAX_HUMANS + 1, device=h.device)
+        cue = torch.stack([p_speaker[..., 1:], p_listeners[..., :1].expand(-1, -1, MAX_HUMANS),
+                           p_listeners[..., 1:], (c.speaker[..., None] == humans).float(),
+                           c.named], -1)  # (B, T, P, N_ADDRESS_CUES)
+        rs = state[:, :, None].expand(-1, -1, MAX_HUMANS, -1)  # (B, T, P, rs)
+        ab = self.address_mlp(torch.cat([slots, rs, cue], -1))  # (B, T, P, 2)
+        ab = ab * slot_mask[:, None, 1:, None]  # absent humans add nothing
+        a, not_a = ab.unbind(-1)  # (B, T, P): h addressed | h not addressed
+        sets = r1[..., None] + a @ self.member.T + not_a @ (1 - self.member).T  # (B, T, R)
+        response_logits = torch.cat([r0[..., None], sets[..., 1:]], -1)  # (B, T, R)
+        response_logits = response_logits.masked_fill(~class_mask[:, None, :], NEG)
+        return {"speaker_logits": speaker_logits, "listener_logits": listener_logits,
+                "response_logits": response_logits, "scene_feature": h, "response_feature": r}
+
+    def backbone(self, x: torch.Tensor, start: int = 0, past: KVCache | None = None,
+                 ) -> tuple[torch.Tensor, KVCache]:
+        t = x.shape[1]
+        if start + t > self.cfg.n_positions:
+            raise ModelError(f"the session has more than {self.cfg.n_positions} utterances, the "
+                             "most this model holds (n_positions)", None,
+                             "split the session into shorter logs")
+        pos = torch.arange(start, start + t, device=x.device)
+        x = x + self.wpe(pos)  # (B, T, D)
+        presents: KVCache = []
+        for i, block in enumerate(self.blocks):
+            x, kv = block(x, None if past is None else past[i])
+            presents.append(kv)
+        return self.ln_f(x), presents  # (B, T, D)
+
+    def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
+                is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
+                heads: torch.Tensor | None = None, context: UtteranceContext | None = None,
+                ) -> dict[str, torch.Tensor]:
+        """A whole batch of sessions, causally. video (B, T, 2, K, H, W) uint8 or
+        (B, T, Nv, Dv); text (B, T, Dt); timing (B, T, 4); is_robot (B, T);
+        slot_mask (B, S) bool; class_mask (B, R) bool; heads (B, T, 2, P, K, c, c) uint8
+        when the model uses head crops; context (``UtteranceContext``) None: nothing known."""
+        x, slots = self.fusion(video, text, timing, is_robot, heads, context)
+        h, _ = self.backbone(x)
+        return self.heads(h, slots, slot_mask, class_mask, context)
+
+    def step(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
+             is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
+             past: KVCache | None, start: int, heads: torch.Tensor | None = None,
+             context: UtteranceContext | None = None,
+             ) -> tuple[dict[str, torch.Tensor], KVCache]:
+        """The next utterance(s) of a session given the cache of the ones before: inputs
+        as in forward with T new utterances at positions start..start+T-1."""
+        x, slots = self.fusion(video, text, timing, is_robot, heads, context)
+        h, present = self.backbone(x, start, past)
+        return self.heads(h, slots, slot_mask, class_mask, context), present
+

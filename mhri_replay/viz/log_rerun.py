@@ -1,0 +1,295 @@
+"""Typed ``log_*`` functions that put one replayed session into a Rerun recording.
+
+Every function takes the ``RecordingStream`` it writes to (never the global one) and
+sets both timelines itself: ``session_time`` (seconds since the session's first
+message) and ``utterance`` (the utterance's index). Entity paths come from
+``mhri_replay.core.constants``. Camera images are the logged JPEG bytes, never decoded.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import rerun as rr
+
+from mhri_replay.core.constants import (
+    ENTITY_ARROWS_PRED,
+    ENTITY_ARROWS_TRUE,
+    ENTITY_AUDIO,
+    ENTITY_CAMERAS,
+    ENTITY_CURRENT,
+    ENTITY_FACES,
+    ENTITY_FAILURES,
+    ENTITY_HEADS,
+    ENTITY_SCORES,
+    ENTITY_SPEECH,
+    ENTITY_TRANSCRIPT,
+    ENTITY_TRUTH,
+    ENTITY_TSNE,
+    ROBOT_ID,
+    TIMELINE_SESSION,
+    TIMELINE_UTTERANCE,
+)
+from mhri_replay.core.vocabulary import NONE_CLASS
+from mhri_replay.inputs.vad import SpeechActivity
+from mhri_replay.logs.face_format import FaceBox
+from mhri_replay.logs.format import Camera, SessionInfo
+from mhri_replay.logs.reader import Frame
+
+TRUE_COLOR = (46, 204, 113)  # annotated addressing: green
+PRED_COLOR = (231, 76, 160)  # predicted addressing: magenta
+FAILURE_COLOR = (230, 50, 50)
+CURRENT_COLOR = (255, 230, 40)
+NONE_COLOR = (140, 140, 140)
+# Participant colours in session order; the robot is always grey.
+PALETTE = ((31, 119, 180), (255, 127, 14), (148, 103, 189), (23, 190, 207), (188, 189, 34))
+# Frames go to the viewer in batches of this many, one send_columns call each.
+FRAME_BATCH = 64
+
+
+@dataclass(frozen=True)
+class Clock:
+    """Maps log times (ns since the epoch) onto the recording's two timelines."""
+
+    start_ns: int
+
+    def set(self, rec: rr.RecordingStream, t_ns: int, index: int) -> None:
+        rec.set_time(TIMELINE_SESSION, duration=(t_ns - self.start_ns) / 1e9)
+        rec.set_time(TIMELINE_UTTERANCE, sequence=index)
+
+
+def entity_part(name: str) -> str:
+    """One entity path part from a free-form id (utterance ids may hold any character)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "_"
+
+
+def class_colors(classes: Sequence[str]) -> dict[str, tuple[int, int, int]]:
+    """Stable colours: the robot and 'none' grey, the others from the palette in order."""
+    out: dict[str, tuple[int, int, int]] = {}
+    k = 0
+    for c in classes:
+        if c in (ROBOT_ID, NONE_CLASS):
+            out[c] = NONE_COLOR
+        else:
+            out[c] = PALETTE[k % len(PALETTE)]
+            k += 1
+    return out
+
+
+# -- static setup ---------------------------------------------------------------------------
+def log_styles(rec: rr.RecordingStream, kind: str, classes: Sequence[str],
+               prefix: str = "", with_truth: bool = True) -> None:
+    """Series styles of one decision ("speaker", "listeners", "response"): a line per class
+    for the predicted probability, a dot per class at 1 where the annotation says so."""
+    colors = class_colors(classes)
+    for c in classes:
+        rec.log(f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}",
+                rr.SeriesLines(colors=colors[c], names=f"P({c})", widths=2.0), static=True)
+        if with_truth:
+            rec.log(f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}",
+                    rr.SeriesPoints(colors=colors[c], names=f"true {c}", marker_sizes=4.0,
+                                    markers="circle"), static=True)
+
+
+def log_tsne_classes(rec: rr.RecordingStream, map_name: str, classes: Sequence[str]) -> None:
+    """The class names and colours of one t-SNE map, as an annotation context."""
+    colors = class_colors(classes)
+    rec.log(f"{ENTITY_TSNE}/{map_name}",
+            rr.AnnotationContext([(i, c, colors[c]) for i, c in enumerate(classes)]), static=True)
+
+
+# -- cameras --------------------------------------------------------------------------------
+def log_frames(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequence[Frame],
+               utterance_index: Sequence[int]) -> None:
+    """A batch of one camera's frames, passing the JPEG bytes through."""
+    if not frames:
+        return
+    rec.send_columns(
+        ENTITY_CAMERAS[camera],
+        indexes=[rr.TimeColumn(TIMELINE_SESSION,
+                               duration=[(f.t_ns - clock.start_ns) / 1e9 for f in frames]),
+                 rr.TimeColumn(TIMELINE_UTTERANCE, sequence=list(utterance_index))],
+        columns=rr.EncodedImage.columns(blob=[f.data for f in frames],
+                                        media_type=[f"image/{f.format}" for f in frames]))
+
+
+def project_heads(info: SessionInfo, camera: Camera) -> dict[str, tuple[float, float]]:
+    """Image positions (pixels) of the participants' heads, through the camera's pinhole.
+
+    Without intrinsics, or for a participant behind the camera, heads are spread
+    evenly across the image's upper third in session order.
+    """
+    ids = info.participant_ids
+    out = {}
+    for i, p in enumerate(info.participants):
+        uvd = camera.project(p.position)
+        out[p.id] = (uvd[0], uvd[1]) if uvd is not None and uvd[2] > 1e-3 else \
+            (camera.width * (i + 1) / (len(ids) + 1), camera.height / 3)
+    return out
+
+
+def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, index: int,
+              boxes: Sequence[FaceBox], colors: dict[str, tuple[int, int, int]]) -> None:
+    """One frame's tracked faces on ``camera``: a box each, labelled participant and track,
+    in the participant's colour (grey when unassigned)."""
+    clock.set(rec, t_ns, index)
+    path = f"{ENTITY_CAMERAS[camera]}/{ENTITY_FACES}"
+    if not boxes:
+        rec.log(path, rr.Clear(recursive=False))
+        return
+    rec.log(path, rr.Boxes2D(mins=[(b.x, b.y) for b in boxes], sizes=[(b.w, b.h) for b in boxes],
+                             labels=[b.label for b in boxes], show_labels=True,
+                             colors=[colors.get(b.participant or "", NONE_COLOR) for b in boxes],
+                             radii=rr.components.Radius.ui_points(1.5)))
+
+
+def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, wav: bytes) -> None:
+    """The session's microphone as one WAV asset, playing from ``t_ns`` (its first sample)
+    on the session timeline, so that it stays in step with the cameras."""
+    rec.set_time(TIMELINE_SESSION, duration=(t_ns - clock.start_ns) / 1e9)
+    rec.log(ENTITY_AUDIO, rr.AssetAudio(contents=wav, media_type="audio/wav"))
+
+
+def log_speech(rec: rr.RecordingStream, clock: Clock, speech: SpeechActivity) -> None:
+    """The microphone's voice activity as a step series on the session timeline: 1 in a
+    speech segment, 0 out of one, from the recording's first sample to its last."""
+    edge = 1_000  # ns: each step rises and falls within a microsecond
+    merged: list[list[int]] = []  # segments that touch (a long turn cut in two) as one
+    for s, e in speech.segments_ns.tolist():
+        if merged and s <= merged[-1][1] + 2 * edge:
+            merged[-1][1] = max(merged[-1][1], e)
+        else:
+            merged.append([s, e])
+    times, values = [speech.start_ns], [0.0]
+    for s, e in merged:
+        times += [max(times[-1], s - edge), s, e, e + edge]
+        values += [0.0, 1.0, 1.0, 0.0]
+    times.append(max(speech.end_ns, times[-1]))
+    values.append(0.0)
+    rec.send_columns(
+        ENTITY_SPEECH,
+        indexes=[rr.TimeColumn(TIMELINE_SESSION,
+                               duration=[(t - clock.start_ns) / 1e9 for t in times])],
+        columns=rr.Scalars.columns(scalars=values))
+
+
+def log_note(rec: rr.RecordingStream, path: str, message: str) -> None:
+    rec.log(path, rr.TextLog(message, level=rr.TextLogLevel.WARN), static=True)
+
+
+def log_heads(rec: rr.RecordingStream, heads: dict[str, tuple[float, float]]) -> None:
+    colors = class_colors(list(heads))
+    rec.log(ENTITY_HEADS, rr.Points2D(list(heads.values()), labels=list(heads),
+                                      colors=[colors[p] for p in heads],
+                                      radii=rr.components.Radius.ui_points(4.0)), static=True)
+
+
+def log_addressing(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
+                   heads: dict[str, tuple[float, float]], speaker: str | None,
+                   listeners: Sequence[str], predicted: bool, prefix: str = "") -> None:
+    """Arrows from the speaker's head to each listener's head on the scene camera."""
+    clock.set(rec, t_ns, index)
+    path = prefix + (ENTITY_ARROWS_PRED if predicted else ENTITY_ARROWS_TRUE)
+    targets = [p for p in listeners if p in heads and p != speaker]
+    if speaker not in heads or not targets:
+        rec.log(path, rr.Clear(recursive=False))
+        return
+    origin = np.asarray(heads[speaker])
+    # Predicted arrows are drawn a few pixels lower so both stay visible when they agree.
+    shift = np.array([0.0, 3.0 if predicted else 0.0])
+    vectors = [np.asarray(heads[p]) - origin for p in targets]
+    rec.log(path, rr.Arrows2D(origins=[origin + shift] * len(targets), vectors=vectors,
+                              colors=PRED_COLOR if predicted else TRUE_COLOR,
+                              labels=["predicted" if predicted else "true"] * len(targets),
+                              show_labels=False, radii=rr.components.Radius.ui_points(1.5)))
+
+
+def clear_addressing(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
+                     prefix: str = "") -> None:
+    clock.set(rec, t_ns, index)
+    for path in (ENTITY_ARROWS_TRUE, ENTITY_ARROWS_PRED):
+        rec.log(prefix + path, rr.Clear(recursive=False))
+
+
+# -- transcript, decisions, failures ----------------------------------------------------
+def log_transcript(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
+                   utterance_id: str, speaker: str | None, text: str) -> None:
+    """One transcript entry, at the utterance's start."""
+    clock.set(rec, t_ns, index)
+    rec.log(ENTITY_TRANSCRIPT, rr.TextLog(f"[{utterance_id}] {speaker or '?'}: {text}",
+                                          level=rr.TextLogLevel.INFO))
+
+
+def log_scores(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, kind: str,
+               probs: dict[str, float], prefix: str = "") -> None:
+    """Predicted class probabilities of one decision, at the time it is made."""
+    clock.set(rec, t_ns, index)
+    for c, p in probs.items():
+        rec.log(f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}", rr.Scalars(float(p)))
+
+
+def log_truth(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, kind: str,
+              classes: Sequence[str], true: Sequence[str]) -> None:
+    """The annotated classes of one decision as 1 (true) or 0 per class."""
+    clock.set(rec, t_ns, index)
+    for c in classes:
+        rec.log(f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}", rr.Scalars(1.0 if c in true else 0.0))
+
+
+def log_current(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
+                markdown: str, path: str = ENTITY_CURRENT) -> None:
+    """The card of the current utterance: truth against prediction."""
+    clock.set(rec, t_ns, index)
+    rec.log(path, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN))
+
+
+def log_warning(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, root: str,
+                utterance_id: str, message: str) -> None:
+    """A warning under ``root/<utterance id>``: a failure, or a disagreement in a diff."""
+    clock.set(rec, t_ns, index)
+    rec.log(f"{root}/{entity_part(utterance_id)}",
+            rr.TextLog(f"[{utterance_id}] {message}", level=rr.TextLogLevel.WARN))
+
+
+def log_failure(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
+                utterance_id: str, message: str) -> None:
+    log_warning(rec, clock, t_ns, index, ENTITY_FAILURES, utterance_id, message)
+
+
+# -- t-SNE ----------------------------------------------------------------------------------
+def log_tsne_map(rec: rr.RecordingStream, map_name: str, reference: np.ndarray,
+                 reference_labels: np.ndarray, points: np.ndarray, labels: np.ndarray,
+                 hover: Sequence[str], failed: np.ndarray) -> None:
+    """One projection: the reference corpus faint, the session's utterances on top (class
+    ids = true class, hover text = the utterance), failures ringed in red."""
+    root = f"{ENTITY_TSNE}/{map_name}"
+    if len(reference):
+        rec.log(f"{root}/reference",
+                rr.Points2D(reference, class_ids=np.asarray(reference_labels, dtype=np.uint16),
+                            radii=rr.components.Radius.ui_points(2.0), draw_order=10.0),
+                static=True)
+    rec.log(f"{root}/session",
+            rr.Points2D(points, class_ids=np.asarray(labels, dtype=np.uint16),
+                        labels=list(hover), show_labels=False,
+                        radii=rr.components.Radius.ui_points(5.0), draw_order=30.0),
+            static=True)
+    failed = np.asarray(failed, dtype=bool)
+    rec.log(f"{root}/failures",
+            rr.Points2D(points[failed], colors=FAILURE_COLOR,
+                        labels=[h for h, f in zip(hover, failed, strict=True) if f],
+                        show_labels=False, radii=rr.components.Radius.ui_points(8.0),
+                        draw_order=20.0),
+            static=True)
+
+
+def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
+                     map_name: str, point: np.ndarray, hover: str) -> None:
+    """The current utterance's point, highlighted as time moves: a yellow ring drawn
+    behind the session's points and around the red failure rings."""
+    clock.set(rec, t_ns, index)
+    rec.log(f"{ENTITY_TSNE}/{map_name}/current",
+            rr.Points2D([point], colors=CURRENT_COLOR, labels=[hover], show_labels=True,
+                        radii=rr.components.Radius.ui_points(11.0), draw_order=25.0))

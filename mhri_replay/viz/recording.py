@@ -1,0 +1,257 @@
+"""One replayed session as a Rerun recording: cameras, transcript, decisions, failures, t-SNE.
+
+``record_session`` composes the ``log_*`` functions of ``log_rerun`` over a session
+whose predictions are already made (the model runs in streaming mode before). It
+reads the log's frames once more, streaming, and passes their bytes through.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import rerun as rr
+
+from mhri_replay.core.constants import (
+    CAMERA_SCENE,
+    CAMERA_TOPICS,
+    ENTITY_AUDIO,
+    ENTITY_CURRENT,
+    ENTITY_DISAGREEMENTS,
+    ENTITY_MODELS,
+    RERUN_APP_ID,
+    TOPIC_AUDIO,
+    TSNE_MAPS,
+)
+from mhri_replay.core.errors import LogError
+from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, NONE_CLASS
+from mhri_replay.engine.replay_records import ReplayedUtterance, SessionReplay
+from mhri_replay.inputs.vad import speech_activity
+from mhri_replay.logs.face_format import FaceBox
+from mhri_replay.logs.reader import Frame, SessionLog
+from mhri_replay.viz import log_rerun as lr
+from mhri_replay.viz.audio import session_wav
+from mhri_replay.viz.blueprint import diff_blueprint, replay_blueprint
+
+# Frames this long after a failure's end stay in a --failures-only replay (the reaction).
+CONTEXT_AFTER_NS = 1_000_000_000
+DECISIONS = ("speaker", "listeners", "response")
+
+
+def card(u: ReplayedUtterance) -> str:
+    """Markdown card of an utterance: truth against prediction."""
+    a = u.annotation
+
+    def row(name: str, true: str, pred: str | None) -> str:
+        if pred is None:  # a method that does not decide this (an LLM: speaker, listeners)
+            return f"| {name} | {true} | – |"
+        mark = "" if a is None else (" ✓" if true == pred else " ✗")
+        return f"| {name} | {true} | {pred}{mark} |"
+
+    scene = u.speaker is not None
+    title = f"### {u.utterance.id}: {u.utterance.speaker or '?'}\n\n> {u.utterance.text}\n\n"
+    rows = ["| | annotated | predicted |", "|---|---|---|",
+            row("speaker", a.speaker if a else "–", u.speaker),
+            row("listeners", ", ".join(sorted(a.listeners)) if a else "–",
+                (", ".join(sorted(u.listeners)) or NONE_CLASS) if scene else None),
+            row("response", u.true_response or "–", u.response)]
+    tail = ""
+    if u.gaze_category:
+        tail += f"\n\ngaze: **{GAZE_CATEGORY_NAMES.get(u.gaze_category, u.gaze_category)}**"
+    if u.failure:
+        tail += f"\n\n**failure:** {u.failure}"
+    elif a is None:
+        tail += "\n\nno annotation: prediction only"
+    return title + "\n".join(rows) + tail
+
+
+def _frame_batches(log: SessionLog, starts: list[int], keep: list[tuple[int, int]] | None,
+                   cameras: Sequence[str] = tuple(CAMERA_TOPICS)):
+    """(camera, frames, utterance index of each) in batches; ``keep``: time spans to keep."""
+    pending: dict[str, tuple[list[Frame], list[int]]] = {c: ([], []) for c in cameras}
+    for frame in log.frames(cameras):
+        if keep is not None and not any(lo <= frame.t_ns <= hi for lo, hi in keep):
+            continue
+        frames, index = pending[frame.camera]
+        frames.append(frame)
+        index.append(max(0, bisect.bisect_right(starts, frame.t_ns) - 1))
+        if len(frames) >= lr.FRAME_BATCH:
+            yield frame.camera, frames, index
+            pending[frame.camera] = ([], [])
+    for camera, (frames, index) in pending.items():
+        yield camera, frames, index
+
+
+Heads = Callable[[int], dict[str, tuple[float, float]]]  # time ns -> participant -> (u, v)
+
+
+def heads_over_time(static: dict[str, tuple[float, float]],
+                    faces: Sequence[tuple[int, list[FaceBox]]]) -> Heads:
+    """Where each participant's head is at a time: the centre of their tracked face in the
+    scene camera's frame nearest that time, else ``static`` (the calibration's projection
+    or the evenly spread guess)."""
+    times = [t for t, _ in faces]
+
+    def at(t_ns: int) -> dict[str, tuple[float, float]]:
+        out = dict(static)
+        if times:
+            k = bisect.bisect_left(times, t_ns)
+            k = min(range(max(0, k - 1), min(len(times), k + 1)),
+                    key=lambda j: abs(times[j] - t_ns))
+            out.update({b.participant: b.center for b in faces[k][1] if b.participant})
+        return out
+
+    return at
+
+
+def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance,
+                  heads: Heads, prefix: str = "") -> None:
+    """The model's decision on ``u``, at the utterance's end (when the robot makes it)."""
+    t, i = u.utterance.end_ns, u.index
+    lr.log_scores(rec, clock, t, i, "speaker", u.speaker_probs, prefix)
+    lr.log_scores(rec, clock, t, i, "listeners", u.listener_probs, prefix)
+    lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
+    lr.log_addressing(rec, clock, t, i, heads(t), u.speaker, u.listeners, predicted=True,
+                      prefix=prefix)
+    lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
+
+
+def record_session(rec: rr.RecordingStream, replay: SessionReplay,
+                   failures_only: bool = False) -> None:
+    """Log ``replay`` into ``rec`` (an open recording with its sink set)."""
+    log, utts = replay.log, replay.utterances
+    clock = lr.Clock(log.start_ns)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    rec.send_recording_name(f"{log.info.session_id or log.path.stem} ({log.path.name})")
+    audio, speech = None, None
+    try:
+        if log.topics.get(TOPIC_AUDIO):
+            audio, speech = session_wav(log), speech_activity(log)
+    except LogError as e:
+        lr.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
+    rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
+                                        has_audio=audio is not None))
+
+    first = utts[0] if utts else None
+    classes = {
+        "speaker": list(first.speaker_probs) if first else [],
+        "listeners": list(first.listener_probs) if first else [],
+        "response": list(first.response_probs) if first else [],
+    }
+    for kind in DECISIONS:
+        lr.log_styles(rec, kind, classes[kind], with_truth=replay.has_truth)
+    scene = next((c for c in log.info.cameras if c.name == CAMERA_SCENE), None)
+    static = lr.project_heads(log.info, scene) if scene is not None else {}
+    faces: dict[str, list[tuple[int, list[FaceBox]]]] = {c: [] for c in log.face_cameras}
+    for cam, t, boxes in log.faces():
+        faces[cam].append((t, boxes))
+    if static and not faces.get(CAMERA_SCENE):
+        lr.log_heads(rec, static)
+    heads = heads_over_time(static, faces.get(CAMERA_SCENE, []))
+
+    keep_idx = replay.context() if failures_only else None
+    shown = [u for u in utts if keep_idx is None or u.index in keep_idx]
+    for u in shown:
+        a, s = u.annotation, u.utterance
+        lr.clear_addressing(rec, clock, s.start_ns, u.index)
+        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text)
+        if a is not None:
+            lr.log_addressing(rec, clock, s.start_ns, u.index, heads(s.start_ns), a.speaker,
+                              a.listeners, predicted=False)
+            lr.log_truth(rec, clock, s.start_ns, u.index, "speaker", classes["speaker"],
+                         [a.speaker])
+            lr.log_truth(rec, clock, s.start_ns, u.index, "listeners", classes["listeners"],
+                         a.listeners)
+            lr.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
+                         [u.true_response])
+        log_decisions(rec, clock, u, heads)
+        if u.failure:
+            lr.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)
+
+    for name in TSNE_MAPS:
+        m = replay.tsne.get(name)
+        if m is None:
+            continue
+        idx = np.array([u.index for u in shown], dtype=np.int64)
+        lr.log_tsne_classes(rec, name, m.classes)
+        failed = np.array([bool(u.failure) for u in shown], dtype=bool)
+        lr.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
+                        m.labels[idx], [u.hover for u in shown], failed)
+        for u in shown:
+            lr.log_tsne_current(rec, clock, u.utterance.end_ns, u.index, name,
+                                m.points[u.index], u.hover)
+
+    # The small entities go to the sink before the video, so a viewer that loads the
+    # file in order shows decisions, transcript and t-SNE at once.
+    rec.flush()
+    starts = [u.utterance.start_ns for u in utts]
+    spans = None
+    if keep_idx is not None:
+        spans = [(utts[i].utterance.start_ns, utts[i].utterance.end_ns + CONTEXT_AFTER_NS)
+                 for i in sorted(keep_idx)]
+    colors = lr.class_colors(log.info.participant_ids)
+    for camera, per_frame in faces.items():
+        for t, boxes in per_frame:
+            if spans is None or any(lo <= t <= hi for lo, hi in spans):
+                lr.log_faces(rec, clock, camera, t, max(0, bisect.bisect_right(starts, t) - 1),
+                             boxes, colors)
+    if audio is not None:
+        lr.log_audio(rec, clock, *audio)
+    if speech is not None:
+        lr.log_speech(rec, clock, speech)
+    for camera, frames, index in _frame_batches(log, starts, spans):
+        lr.log_frames(rec, clock, camera, frames, index)
+
+
+def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
+                names: Sequence[str], disagreements: dict[str, str]) -> None:
+    """Several models' replays of one session side by side, under ``models/<name>/``;
+    ``disagreements``: utterance id -> what differs, logged as warnings."""
+    log = replays[0].log
+    clock = lr.Clock(log.start_ns)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    rec.send_recording_name(f"diff {' vs '.join(names)}: {log.info.session_id or log.path.stem}")
+    rec.send_blueprint(diff_blueprint([lr.entity_part(n) for n in names]))
+    first = replays[0].utterances
+    for replay, name in zip(replays, names, strict=True):
+        prefix = f"{ENTITY_MODELS}/{lr.entity_part(name)}/"
+        lr.log_styles(rec, "response", list(first[0].response_probs) if first else [],
+                      prefix=prefix, with_truth=False)
+        for u in replay.utterances:
+            t, i = u.utterance.end_ns, u.index
+            lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
+            lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
+    for u in first:
+        s = u.utterance
+        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text)
+        if s.id in disagreements:
+            lr.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
+                           disagreements[s.id])
+    starts = [u.utterance.start_ns for u in first]
+    for camera, frames, index in _frame_batches(log, starts, None, cameras=(CAMERA_SCENE,)):
+        lr.log_frames(rec, clock, camera, frames, index)
+
+
+def new_recording(recording_id: str) -> rr.RecordingStream:
+    return rr.RecordingStream(RERUN_APP_ID, recording_id=recording_id)
+
+
+def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) -> None:
+    """Run ``log()`` into ``rec`` and write the recording to ``path``. The bytes come
+    through a binary stream and are written here, so that a full disk or a file-size
+    limit is an OSError (rerun's own file sink, ``rec.save``, waits forever in flush
+    when its write fails)."""
+    stream = rec.binary_stream()
+    log()
+    data = stream.read(flush=True) or b""
+    with open(path, "wb") as f:
+        f.write(data)
+
+
+def save_session(replay: SessionReplay, path: str, failures_only: bool = False) -> None:
+    """Record one session into its own .rrd file."""
+    rec = new_recording(replay.recording_id)
+    save_recording(rec, path, lambda: record_session(rec, replay, failures_only))
