@@ -7,7 +7,7 @@ against its STM, and seconds of compute per minute of audio.
     python bench/bench_asr.py --wav x.wav --rttm x.rttm --stm x.stm
 
 Runs the code of `record transcribe` (``transcribe_audio``: Silero VAD, then the engine
-on each speech segment) on the 30 s two-speaker sample of ../shared/data/real/.
+on each speech segment) on the 30 s two-speaker sample of tests/data/real/.
 
 - VAD: frame-level (10 ms) precision, recall and F1 of the speech segments against
   the union of the RTTM's speaker turns.
@@ -35,7 +35,7 @@ from mhri_replay.inputs.audio import SPEECH_RATE, Audio, resample
 from mhri_replay.inputs.vad import Vad
 from mhri_replay.recorders.transcribe import transcribe_audio
 
-REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
+REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "real"
 FRAME_S = 0.01
 
 

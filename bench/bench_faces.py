@@ -5,7 +5,7 @@
     python bench/bench_faces.py --seconds 60 --rate 8
 
 Makes the inputs in a temporary folder: the real clip
-../shared/data/real/faces/two_people_head_pose.gif (two people turning their heads)
+tests/data/real/faces/two_people_head_pose.gif (two people turning their heads)
 scaled to 640x360 on a 640x480 frame, played forth and back at 30 fps, as two mp4v
 files. Then, in the same run:
 
@@ -40,7 +40,7 @@ from mhri_replay.recorders.faces import FaceSettings, find_faces
 from mhri_replay.recorders.importer import ImportSources, import_session
 from mhri_replay.recorders.labelling import LabelSources
 
-GIF = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "faces" / \
+GIF = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "faces" / \
     "two_people_head_pose.gif"
 FACES_TARGET, IMPORT_TARGET = 5.0, 3.0
 

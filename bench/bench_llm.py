@@ -1,7 +1,7 @@
 """The LLM method beside the model: Table I and the time a decision, in one run.
 
     python bench/bench_llm.py --logs out/heldout/ [--sessions 10]
-                              [--mpgt ../shared/data/real/mpgt --conversations 29]
+                              [--mpgt tests/data/real/mpgt --conversations 29]
                               [--llm-url http://127.0.0.1:8080/v1 --llm-model smollm2]
                               [--model m.pt] [--history 10] [--free] [--json out.json]
 

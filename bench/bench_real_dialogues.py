@@ -1,4 +1,4 @@
-"""The model on the 29 real mpgt hospital conversations (../shared/data/real/mpgt/).
+"""The model on the 29 real mpgt hospital conversations (tests/data/real/mpgt/).
 
     python bench/bench_real_dialogues.py [--model mhri_replay/models/default.pt] [--cv]
                                          [--text-encoder hashed:512] [--out DIR]
@@ -28,7 +28,7 @@ from pathlib import Path
 
 from mhri_replay.cli import main as cli
 
-MPGT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "mpgt"
+MPGT = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "mpgt"
 PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
 ROWS = (("model", None), ("never respond", "majority"), ("text rule", "text_rule"))
 COLS = ("AC", "respond acc.", "speaker accuracy")

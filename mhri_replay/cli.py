@@ -15,7 +15,6 @@ as the first argument means ``replay``. User errors print one line and exit with
 from __future__ import annotations
 
 import contextlib
-import importlib
 import signal
 import sys
 import threading
@@ -24,6 +23,7 @@ from collections.abc import Iterator
 import click
 
 from mhri_replay import __version__
+from mhri_replay.apps.lazy_group import LazyGroup
 from mhri_replay.core.errors import MhriError
 
 # name -> ("module:attribute", one-line help); each module owns its command.
@@ -31,13 +31,13 @@ COMMANDS = {
     "replay": ("mhri_replay.apps.replay:replay_command",
                "Replay session logs through a model in Rerun (the default command)."),
     "info": ("mhri_replay.apps.info:info_command", "Show what a session log holds, with warnings."),
-    "record": ("mhri_replay.recorders.cli:record_group",
+    "record": ("mhri_replay.apps.record:record_group",
                "Write session logs: simulate, import, export, capture."),
     "recover": ("mhri_replay.recorders.recover:recover_command",
                 "Salvage the whole chunks of a cut-off or damaged log."),
-    "train": ("mhri_replay.apps.commands:train_command",
+    "train": ("mhri_replay.apps.train:train_command",
               "Train a whom-to-respond model on a corpus of logs."),
-    "eval": ("mhri_replay.apps.commands:eval_command",
+    "eval": ("mhri_replay.apps.eval:eval_command",
              "Evaluate a model (and the LLM method) on logs: the paper's Table I."),
     "diff": ("mhri_replay.apps.diff:diff_command",
              "Compare two models, or a model and the LLM method, on the same logs."),
@@ -46,28 +46,6 @@ COMMANDS = {
     "failures": ("mhri_replay.apps.failures:failures_command",
                  "List every failure across a corpus, the confident mistakes first."),
 }
-
-
-class LazyGroup(click.Group):
-    """A group whose subcommands are imported only when used; help lists them from
-    ``commands`` without importing anything."""
-
-    def __init__(self, *args, commands: dict[str, tuple[str, str]], **kwargs):
-        super().__init__(*args, **kwargs)
-        self.lazy_commands = commands
-
-    def list_commands(self, ctx: click.Context) -> list[str]:
-        return list(self.lazy_commands)
-
-    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
-        if name not in self.lazy_commands:
-            return None
-        module, attr = self.lazy_commands[name][0].split(":")
-        return getattr(importlib.import_module(module), attr)
-
-    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
-        with formatter.section("Commands"):
-            formatter.write_dl([(n, h) for n, (_, h) in self.lazy_commands.items()])
 
 
 class MainGroup(LazyGroup):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_REAL
+from conftest import REAL
 from test_replay import read_rrd
 
 from mhri_replay.cli import main
@@ -21,8 +21,8 @@ from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.face_tracks import Track, TrackSettings, assign, boxes_at, link
 from mhri_replay.recorders.faces import FaceSettings, find_faces
 
-GIF = SHARED_REAL / "faces" / "two_people_head_pose.gif"  # a woman left, a man right, 56 frames
-WAV = SHARED_REAL / "pyannote_sample.wav"
+GIF = REAL / "faces" / "two_people_head_pose.gif"  # a woman left, a man right, 56 frames
+WAV = REAL / "pyannote_sample.wav"
 
 
 def _inputs(folder: Path) -> tuple[Path, Path]:

@@ -325,7 +325,7 @@ def test_asr_transcript_is_marked(tmp_path: Path, pair: Path) -> None:
 
 
 # --- plain dialogue transcripts: the 29 real mpgt conversations ------------------------------
-MPGT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "mpgt"
+MPGT = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "mpgt"
 MPGT_PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
 
 

@@ -331,11 +331,11 @@ def test_eval_on_a_real_hospital_conversation(server, tmp_path, answers):
     """The first turns of a real mpgt conversation (ARI, a patient and a companion),
     imported as a dialogue transcript: the robot answered a human turn when ARI speaks
     next. No gaze annotations: the turns count in AC only."""
-    from conftest import SHARED_REAL
+    from conftest import REAL
 
     from mhri_replay.cli import main
 
-    lines = (SHARED_REAL / "mpgt" / "convo1.txt").read_text().splitlines()[:6]
+    lines = (REAL / "mpgt" / "convo1.txt").read_text().splitlines()[:6]
     (tmp_path / "convo1_start.txt").write_text("\n".join(lines) + "\n")
     (tmp_path / "people.csv").write_text(
         "id,role,name,aliases\nA,human,left,LP;LC\nB,human,right,RP;RC\nrobot,robot,ARI,\n")

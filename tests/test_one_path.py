@@ -7,7 +7,6 @@ import pytest
 import torch
 from conftest import SAMPLE_LOGS
 
-from mhri_replay.apps.replay import replay_session
 from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.inputs.dataset import load_session
 from mhri_replay.inputs.session import CAMERAS
@@ -20,6 +19,7 @@ from mhri_replay.model.predict import (
     predict_session,
     session_inputs,
 )
+from mhri_replay.viz.replayer import replay_session
 
 LOGS = sorted(SAMPLE_LOGS.glob("*.mcap"))
 
@@ -81,7 +81,7 @@ def test_decisions_from_the_cache_equal_streaming_and_replay_equals_eval(path, m
 def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_path, cache):
     """Simulated sessions with a real microphone: the cues a model trained with them reads
     in streaming equal those of the training cache, and they move its decisions."""
-    from conftest import SHARED_REAL
+    from conftest import REAL
 
     from mhri_replay.cli import main
     from mhri_replay.inputs.vad import speech_activity
@@ -89,7 +89,7 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     corpus = tmp_path / "corpus"
     assert main(["record", "synth", "--sessions", "2", "--seed", "5", "--config", "fps=4",
                  "--config", "request_blocks=1,1", "--config", "casual_questions=1,1",
-                 "--mic", str(SHARED_REAL / "pyannote_sample.wav"), "--out", str(corpus)]) == 0
+                 "--mic", str(REAL / "pyannote_sample.wav"), "--out", str(corpus)]) == 0
     out = tmp_path / "cues.pt"
     assert main(["train", str(corpus), "--out", str(out), "--epochs", "2", "--threads", "1",
                  "--audio-cues", "--mouth-cues", "--no-progress"]) == 0

@@ -15,7 +15,7 @@ from mhri_replay.cli import main
 from mhri_replay.inputs.session import CUES, text_cues
 from mhri_replay.logs.reader import SessionLog
 
-MPGT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "mpgt"
+MPGT = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "mpgt"
 PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
 CONVOS = ("convo1", "convo2", "convo3", "convo4")
 

@@ -12,7 +12,6 @@ import pytest
 from conftest import write_log
 from tiny_models import tiny_corpus, train_tiny
 
-from mhri_replay.apps.replay import replay
 from mhri_replay.cli import main
 from mhri_replay.core.constants import ENTITY_FAILURES, TSNE_MAPS
 from mhri_replay.core.vocabulary import response_name
@@ -22,6 +21,7 @@ from mhri_replay.model.checkpoint import load_checkpoint
 from mhri_replay.model.predict import predict_log
 from mhri_replay.model.tsne import place
 from mhri_replay.viz.log_rerun import entity_part
+from mhri_replay.viz.replayer import replay
 from mhri_replay.viz.viewer import rerun_cli
 
 

@@ -224,14 +224,14 @@ def test_synth_command_bad_config_is_one_line(tmp_path, capsys):
 
 def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else(tmp_path,
                                                                                  capsys):
-    from conftest import SHARED_REAL
+    from conftest import REAL
 
     from mhri_replay.core.constants import TOPIC_AUDIO
     from mhri_replay.inputs.vad import speech_activity
 
     args = ["record", "synth", "--sessions", "1", "--seed", "2", "--config", "fps=4"]
     plain, heard = tmp_path / "plain", tmp_path / "mic"
-    wav = SHARED_REAL / "pyannote_sample.wav"
+    wav = REAL / "pyannote_sample.wav"
     assert main([*args, "--out", str(plain)]) == 0
     assert main([*args, "--out", str(heard), "--mic", str(wav)]) == 0
     a, b = SessionLog(plain / "session_000.mcap"), SessionLog(heard / "session_000.mcap")
@@ -253,6 +253,6 @@ def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else
     assert (again / "session_000.mcap").read_bytes() == (heard / "session_000.mcap").read_bytes()
     capsys.readouterr()
     assert main([*args, "--out", str(tmp_path / "bad"), "--mic",
-                 str(SHARED_REAL / "faces" / "two_people_head_pose.gif")]) == 2
+                 str(REAL / "faces" / "two_people_head_pose.gif")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "WAV" in err

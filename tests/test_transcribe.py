@@ -16,7 +16,7 @@ from mhri_replay.cli import main
 from mhri_replay.core.constants import TOPIC_AUDIO
 from mhri_replay.logs.reader import SessionLog
 
-REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
+REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "real"
 CLIP = (6.5, 9.9)  # s of pyannote_sample.wav: four turns of two speakers
 WHO = {"Diane": "A", "Sheila": "B"}  # capture's participants are robot, A and B
 

@@ -6,15 +6,15 @@ import wave
 
 import numpy as np
 import pytest
-from conftest import SHARED_REAL
+from conftest import REAL
 
 from mhri_replay.cli import main
 from mhri_replay.inputs.session import CAMERAS, FrameConfig, SessionInputs
 from mhri_replay.inputs.vad import N_AUDIO, SpeechActivity, Vad, speech_activity
 from mhri_replay.logs.reader import SessionLog
 
-PYANNOTE = SHARED_REAL / "pyannote_sample.wav"
-AMI = SHARED_REAL / "ami_meeting" / "IB4002_clip.wav"  # four people, a real meeting
+PYANNOTE = REAL / "pyannote_sample.wav"
+AMI = REAL / "ami_meeting" / "IB4002_clip.wav"  # four people, a real meeting
 FRAME_S = 0.01
 
 
@@ -39,7 +39,7 @@ def vad() -> Vad:
 def test_speech_against_the_real_reference_turns(vad):
     samples = _samples(PYANNOTE)
     seconds = len(samples) / 16000
-    turns = [line.split() for line in (SHARED_REAL / "pyannote_sample.rttm").read_text()
+    turns = [line.split() for line in (REAL / "pyannote_sample.rttm").read_text()
              .splitlines()]
     truth = _frames([(float(t[3]), float(t[3]) + float(t[4])) for t in turns], seconds)
     found = _frames(vad.segments(samples), seconds)
@@ -71,7 +71,7 @@ def test_an_imported_real_recording_gives_each_utterance_its_speech(tmp_path, va
     people = tmp_path / "people.csv"
     people.write_text("id,role,name,aliases\nA,human,A,speaker90\nB,human,B,speaker91\n"
                       "robot,robot,robot,\n")
-    rttm = SHARED_REAL / "pyannote_sample.rttm"
+    rttm = REAL / "pyannote_sample.rttm"
     out = tmp_path / "s.mcap"
     assert main(["record", "import", "-p", str(people), "--blank-video", "64x48@2", "-t",
                  str(rttm), "--audio", str(PYANNOTE),

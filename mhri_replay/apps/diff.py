@@ -91,10 +91,10 @@ def diff_models(models: Sequence[LoadedModel | LlmMethod], logs: Sequence[str | 
     """Both models on every log; with ``out``, also the side-by-side recording."""
     import pandas as pd
 
-    from mhri_replay.apps.replay import replay_session, write_rrd_parts
     from mhri_replay.engine.evaluate import table_one
     from mhri_replay.logs.reader import SessionLog
     from mhri_replay.viz.recording import new_recording, record_diff, save_recording
+    from mhri_replay.viz.replayer import replay_session, write_rrd_parts
 
     names = display_names(models)
     paths = find_logs(logs)

@@ -27,9 +27,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from mhri_replay.apps.options import run_options
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, failure_kind
-from mhri_replay.engine.runner import LOG_COLUMN, RunConfig, run_options
+from mhri_replay.engine.runner import LOG_COLUMN, RunConfig
 
 COLUMNS = ("rank", LOG_COLUMN, "session", "utterance_id", "index", "start_s", "end_s", "text",
            "kind", "gaze_category", "response_true", "response_pred", "response_p",
@@ -70,10 +71,10 @@ def format_table(t: pa.Table, top: int) -> str:
 def save_worst(lm, worst: pa.Table, out: Path) -> Path:
     """One .rrd of the sessions of ``worst``, each holding only its failures of ``worst``
     and the utterance before each (``SessionReplay.context``), worst session first."""
-    from mhri_replay.apps.replay import replay_session, write_rrd
     from mhri_replay.logs.corpus import is_uri, local_log
     from mhri_replay.logs.outputs import atomic_path
     from mhri_replay.logs.reader import SessionLog
+    from mhri_replay.viz.replayer import replay_session, write_rrd
 
     chosen: dict[str, set[str]] = {}
     for entry, uid in zip(worst.column(LOG_COLUMN).to_pylist(),

@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import click
 
+from mhri_replay.engine.runner import RunConfig
 from mhri_replay.llm.local import OFFLINE_MODEL
 from mhri_replay.llm.method import LlmConfig
 
@@ -70,3 +71,23 @@ def llm_options(f: Callable) -> Callable:
     for option in reversed(_OPTIONS):
         wrapper = option(wrapper)
     return wrapper
+
+
+def run_options(command: Callable) -> Callable:
+    """The options of a command that runs over a corpus: ``--workers``, ``--ray``,
+    ``--progress/--no-progress``; the command gets ``run: RunConfig``."""
+    @click.option("--workers", type=int, default=None,
+                  help="Processes of the local pool, or the CPUs of a local Ray cluster "
+                       "[default: one a CPU; 0: in this process].")
+    @click.option("--ray", "ray_address", is_flag=False, flag_value="local", default=None,
+                  metavar="[ADDRESS]",
+                  help="Run on Ray: alone, a local cluster on 127.0.0.1; with an address "
+                       "(ray://head:10001, auto), a running one. Put it last, or write "
+                       "--ray=ADDRESS. Needs the ray extra.")
+    @click.option("--progress/--no-progress", default=True, show_default=True,
+                  help="A progress bar with sessions/s on stderr (when it is a terminal).")
+    @functools.wraps(command)
+    def wrapped(*args, workers, ray_address, progress, **kwargs):
+        return command(*args, run=RunConfig(workers, ray_address, progress), **kwargs)
+
+    return wrapped

@@ -403,34 +403,10 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
     return report
 
 
-def run_options(command: Callable) -> Callable:
-    """The options of a command that runs over a corpus: ``--workers``, ``--ray``,
-    ``--progress/--no-progress``; the command gets ``run: RunConfig``."""
-    import functools
-
-    import click
-
-    @click.option("--workers", type=int, default=None,
-                  help="Processes of the local pool, or the CPUs of a local Ray cluster "
-                       "[default: one a CPU; 0: in this process].")
-    @click.option("--ray", "ray_address", is_flag=False, flag_value="local", default=None,
-                  metavar="[ADDRESS]",
-                  help="Run on Ray: alone, a local cluster on 127.0.0.1; with an address "
-                       "(ray://head:10001, auto), a running one. Put it last, or write "
-                       "--ray=ADDRESS. Needs the ray extra.")
-    @click.option("--progress/--no-progress", default=True, show_default=True,
-                  help="A progress bar with sessions/s on stderr (when it is a terminal).")
-    @functools.wraps(command)
-    def wrapped(*args, workers, ray_address, progress, **kwargs):
-        return command(*args, run=RunConfig(workers, ray_address, progress), **kwargs)
-
-    return wrapped
-
-
 def skipped_of(path: str | Path) -> list[tuple[str, str]]:
     """The (log, reason) pairs a run skipped, from its table's metadata."""
     meta = pq.read_metadata(path).metadata or {}
     return [tuple(x) for x in json.loads(meta.get(SKIPPED_KEY, b"[]"))]
 
 
-__all__ = ["RunConfig", "RunReport", "SessionTask", "run_corpus", "run_options", "skipped_of"]
+__all__ = ["RunConfig", "RunReport", "SessionTask", "run_corpus", "skipped_of"]

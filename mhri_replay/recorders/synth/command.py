@@ -7,7 +7,7 @@ Examples:
     mhri-replay record synth --sessions 120 --humans 1-4 --out /tmp/mixed/
     mhri-replay record synth --sessions 60 --config hold_rate=0.3 --config word_error_rate=0.2
     mhri-replay record synth --samples --seed 7 --out mhri_replay/sample_logs/
-    mhri-replay record synth --sessions 60 --seed 0 --mic ../shared/data/real/pyannote_sample.wav \
+    mhri-replay record synth --sessions 60 --seed 0 --mic tests/data/real/pyannote_sample.wav \
         --out corpus_mic/
 """
 

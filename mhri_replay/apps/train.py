@@ -1,33 +1,22 @@
-"""The ``train`` and ``eval`` commands: thin click commands over the engine.
-
-``train`` cross-validates (``crossval``) and trains (``train``); ``eval`` scores a model
-on logs (``evaluate``). Both print the paper's Table I and write it as JSON, and the
-per-utterance rows as CSV or Parquet.
-"""
+"""``mhri-replay train``: cross-validation (``engine.crossval``) and training
+(``engine.train``), Table I printed and written as JSON, the model saved."""
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import click
-import pandas as pd
 from click.core import ParameterSource
 
-from mhri_replay.apps.options import LLM_HELP, llm_options
-from mhri_replay.apps.replay import RESULT_SUFFIXES, export_results
+from mhri_replay.apps.tables import check_outputs, print_table, write_outputs
 from mhri_replay.core.errors import ConfigError, InputError
-from mhri_replay.engine.crossval import VARIANTS, cross_validate, method_label
-from mhri_replay.engine.evaluate import AVERAGING, evaluate_logs
-from mhri_replay.engine.runner import RunConfig, run_options
+from mhri_replay.engine.crossval import VARIANTS, cross_validate
 from mhri_replay.engine.train import TrainConfig, fit, load_corpus, reference_map
 from mhri_replay.inputs.dataset import corpus_fingerprint
 from mhri_replay.inputs.session import FrameConfig
-from mhri_replay.llm.method import LlmMethod
-from mhri_replay.logs.outputs import check_output, write_text
 from mhri_replay.logs.reader import find_logs
 from mhri_replay.model.checkpoint import load_checkpoint, save_checkpoint
 from mhri_replay.model.features import HFFrozenVideo, TextEncoder
@@ -55,85 +44,6 @@ Defaults are the paper's (AdamW, batch 8 sessions, dropout 0.1, lambda_s = lambd
 0.01) but for the learning rate, 1e-3 (--lr 1e-4 is the paper's), and 10 epochs
 (--epochs 30 is the paper's); see docs/model.md. Runs are seeded and reproducible on a CPU.
 """
-
-EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
-
-\b
-    mhri-replay eval corpus/ --model model.pt
-    mhri-replay eval mhri_replay/sample_logs/ --json table.json --predictions preds.csv
-    mhri-replay eval convo*.mcap --hide-speaker      speaker unknown to the model
-    mhri-replay eval 'fleet/*/*.mcap' day.txt --workers 2 --predictions rows.parquet
-    mhri-replay eval s3://bucket/day/ --ray                 a local Ray cluster
-    mhri-replay eval s3://bucket/day/ --ray=ray://head:10001
-    mhri-replay eval corpus/ --llm                 the model and the offline LLM, side by side
-    mhri-replay eval corpus/ --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
-
-The corpus is folders, globs, list files (.txt: one log a line) and logs, local or as
-URIs pyarrow understands (s3://...). One session a task on a local process pool (one
-worker a CPU unless --workers says) or on Ray; the per-utterance rows stream into one
-Parquet table. A damaged log, or a worker that dies, is reported in one line and
-skipped; the rest is scored. With the LLM method the logs run in this process, the
-model and the LLM one log after the other, so both are timed in the same run.
-
-A scored utterance is a human utterance with an annotation. AC (G != L) is the
-response accuracy on misaligned ones (Look w/o Speak, Speak w/o Look), AC (G = L) on
-aligned ones (Consistency), AC on all scored utterances: an average over utterances,
-not the mean of the two columns. A decision is right when it names exactly the
-annotated set (or "none"). The table also has the gaze if-then rule and the majority
-class of the training set, speaker accuracy and listener F1 of the scene recognition,
-and the median and 99th percentile time a decision (model: the network's step, total:
-with feature extraction; for an LLM: the answer's round trip, total: with building the
-prompt), all measured in the same run.
-""" + LLM_HELP
-
-
-NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
-         "text_rule": "text rule (names the robot or '?')"}
-
-
-def print_table(table: dict[str, Any], title: str) -> None:
-    cols = ["AC (G != L)", "AC (G = L)", "AC (no gaze)", "AC", "respond acc.",
-            "speaker accuracy", "listener F1",
-            "model ms (median)", "model ms (p99)", "total ms (median)", "total ms (p99)"]
-    if any("no decision" in row for row in table["methods"].values()):
-        cols.append("no decision")
-    click.echo(f"\nTable I — {title}")
-    click.echo(f"{'method':56s}" + "".join(f"{c:>18s}" for c in cols))
-    for name, row in table["methods"].items():
-        cells = "".join(f"{row[c]:18.2f}" if isinstance(row.get(c), float)
-                        else f"{row[c]:18d}" if isinstance(row.get(c), int)
-                        else f"{'-':>18s}" for c in cols)
-        click.echo(f"{NAMES.get(name, method_label(name)):56s}{cells}")
-    any_row = next(iter(table["methods"].values()), None)
-    if any_row is None:
-        click.echo("no scored utterances")
-        return
-    click.echo(f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
-               f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "
-               f"annotation); {AVERAGING}.")
-
-
-def check_outputs(inputs: list[str], **targets: str | None) -> None:
-    """Every output path of a command checked (and its folder made) before the work:
-    none may be an input, a folder or a device; predictions end in .csv or .parquet."""
-    logs = find_logs(inputs) if inputs else []
-    for option, target in targets.items():
-        if target:
-            check_output(target, logs, f"--{option}")
-    predictions = targets.get("predictions")
-    if predictions and Path(predictions).suffix not in RESULT_SUFFIXES:
-        raise InputError(f"unknown predictions format: {predictions}", "--predictions",
-                         "end the file name in .csv or .parquet")
-
-
-def write_outputs(table: dict[str, Any], df: pd.DataFrame, json_path: str | None,
-                  predictions: str | None) -> None:
-    if json_path:
-        write_text(json_path, json.dumps(table, indent=2), where="--json")
-        click.echo(f"wrote {json_path}")
-    if predictions:
-        export_results(df, Path(predictions), where="--predictions")
-        click.echo(f"wrote {predictions}")
 
 
 def train_and_save(paths: list[str], out: str | None, folds: int, variants: list[str],
@@ -281,73 +191,3 @@ def architecture(cfg: ModelConfig) -> dict[str, Any]:
     corpus's) and dropout (an option)."""
     return {k: v for k, v in asdict(cfg).items() if k not in (
         "frames", "n_responses", "dropout", "video", "video_dim", "video_tokens", "text_dim")}
-
-
-PREDICTION_SUFFIXES = (".parquet", ".csv")
-
-
-def write_predictions_csv(rows: Path, out: str) -> None:
-    """The runner's Parquet table as CSV, a batch at a time (as ``write_outputs`` writes it)."""
-    import pyarrow.parquet as pq
-
-    from mhri_replay.engine.corpus_eval import BATCH_ROWS
-    from mhri_replay.logs.outputs import atomic_open
-
-    with atomic_open(out, "w", where="--predictions", newline="") as f:
-        for k, batch in enumerate(pq.ParquetFile(rows).iter_batches(BATCH_ROWS)):
-            batch.to_pandas().to_csv(f, header=k == 0, index=False)
-
-
-@click.command("eval", help=EVAL_HELP)
-@click.argument("corpus", nargs=-1, required=True)
-@click.option("--model", "model_path", type=click.Path(dir_okay=False),
-              help="Model file (.pt); the shipped default model when left out.")
-@click.option("--json", "json_path", type=click.Path(), help="Write the table.")
-@click.option("--predictions", type=click.Path(),
-              help="Write per-utterance predictions (.csv or .parquet).")
-@click.option("--hide-speaker", is_flag=True,
-              help="Leave the transcript's speaker out of the model's inputs (as if the "
-                   "transcript did not say who spoke).")
-@run_options
-@llm_options
-def eval_command(corpus, model_path, json_path, predictions, hide_speaker, run: RunConfig,
-                 llm_config) -> int:
-    import tempfile
-
-    from mhri_replay.engine.corpus_eval import score_corpus
-
-    if predictions and not predictions.endswith(PREDICTION_SUFFIXES):
-        raise InputError(f"unknown predictions format: {predictions}", "--predictions",
-                         "end the file name in .csv or .parquet")
-    logs = [c for c in corpus if Path(c).is_file()]  # files named: none may be an output
-    for target, where in ((json_path, "--json"), (predictions, "--predictions")):
-        if target:
-            check_output(target, logs, where=where)
-    lm = load_checkpoint(model_path)
-    if llm_config is not None:
-        # The LLM beside the model, in this process: both timed in the same run, and one
-        # loaded language model (or one endpoint) serves every log.
-        llm = LlmMethod(llm_config)
-        df, table = evaluate_logs(lm, list(corpus), llm, hide_speaker)
-        print_table(table, f"model {lm.name} and {llm.name} on {table['logs']} logs")
-        click.echo(f"{llm.name} ({llm.chat.where}, prompt {llm.template.name}): "
-                   f"{llm.stats.line()}")
-        write_outputs(table, df, json_path, predictions)
-        return 0
-    with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
-        direct = predictions is not None and predictions.endswith(".parquet")
-        rows = Path(predictions) if direct else Path(tmp) / "rows.parquet"
-        report, table = score_corpus(lm, list(corpus), rows, run, hide_speaker)
-        click.echo(report.line(), err=True)
-        print_table(table, f"model {lm.name} on {table['logs']} logs")
-        if json_path:
-            write_text(json_path, json.dumps(table, indent=2), where="--json")
-            click.echo(f"wrote {json_path}")
-        if predictions and not direct:
-            write_predictions_csv(rows, predictions)
-        if predictions:
-            click.echo(f"wrote {predictions}")
-    return 0
-
-
-__all__ = ["eval_command", "print_table", "train_and_save", "train_command", "write_outputs"]

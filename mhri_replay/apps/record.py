@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import click
 
-from mhri_replay.cli import LazyGroup
+from mhri_replay.apps.lazy_group import LazyGroup
 
 RECORD_COMMANDS = {
     "synth": ("mhri_replay.recorders.synth.command:synth_command",

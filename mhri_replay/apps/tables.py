@@ -1,0 +1,81 @@
+"""The tables and outputs the train and eval commands share: Table I printed, the
+command's output paths checked before the work, the table and the rows written."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import click
+import pandas as pd
+
+from mhri_replay.core.errors import InputError
+from mhri_replay.engine.crossval import method_label
+from mhri_replay.engine.evaluate import AVERAGING
+from mhri_replay.logs.outputs import check_output, write_text
+from mhri_replay.logs.reader import find_logs
+from mhri_replay.viz.replayer import RESULT_SUFFIXES, export_results
+
+NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
+         "text_rule": "text rule (names the robot or '?')"}
+
+
+def print_table(table: dict[str, Any], title: str) -> None:
+    cols = ["AC (G != L)", "AC (G = L)", "AC (no gaze)", "AC", "respond acc.",
+            "speaker accuracy", "listener F1",
+            "model ms (median)", "model ms (p99)", "total ms (median)", "total ms (p99)"]
+    if any("no decision" in row for row in table["methods"].values()):
+        cols.append("no decision")
+    click.echo(f"\nTable I — {title}")
+    click.echo(f"{'method':56s}" + "".join(f"{c:>18s}" for c in cols))
+    for name, row in table["methods"].items():
+        cells = "".join(f"{row[c]:18.2f}" if isinstance(row.get(c), float)
+                        else f"{row[c]:18d}" if isinstance(row.get(c), int)
+                        else f"{'-':>18s}" for c in cols)
+        click.echo(f"{NAMES.get(name, method_label(name)):56s}{cells}")
+    any_row = next(iter(table["methods"].values()), None)
+    if any_row is None:
+        click.echo("no scored utterances")
+        return
+    click.echo(f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
+               f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "
+               f"annotation); {AVERAGING}.")
+
+
+def check_outputs(inputs: list[str], **targets: str | None) -> None:
+    """Every output path of a command checked (and its folder made) before the work:
+    none may be an input, a folder or a device; predictions end in .csv or .parquet."""
+    logs = find_logs(inputs) if inputs else []
+    for option, target in targets.items():
+        if target:
+            check_output(target, logs, f"--{option}")
+    predictions = targets.get("predictions")
+    if predictions and Path(predictions).suffix not in RESULT_SUFFIXES:
+        raise InputError(f"unknown predictions format: {predictions}", "--predictions",
+                         "end the file name in .csv or .parquet")
+
+
+def write_outputs(table: dict[str, Any], df: pd.DataFrame, json_path: str | None,
+                  predictions: str | None) -> None:
+    if json_path:
+        write_text(json_path, json.dumps(table, indent=2), where="--json")
+        click.echo(f"wrote {json_path}")
+    if predictions:
+        export_results(df, Path(predictions), where="--predictions")
+        click.echo(f"wrote {predictions}")
+
+
+PREDICTION_SUFFIXES = (".parquet", ".csv")
+
+
+def write_predictions_csv(rows: Path, out: str) -> None:
+    """The runner's Parquet table as CSV, a batch at a time (as ``write_outputs`` writes it)."""
+    import pyarrow.parquet as pq
+
+    from mhri_replay.engine.corpus_eval import BATCH_ROWS
+    from mhri_replay.logs.outputs import atomic_open
+
+    with atomic_open(out, "w", where="--predictions", newline="") as f:
+        for k, batch in enumerate(pq.ParquetFile(rows).iter_batches(BATCH_ROWS)):
+            batch.to_pandas().to_csv(f, header=k == 0, index=False)
