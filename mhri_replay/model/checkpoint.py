@@ -49,7 +49,7 @@ _FRAME_ARGS = ("frames_per_camera", "frame_height", "frame_width", "head_crop")
 
 
 def default_model_path() -> Path:
-    return Path(__file__).resolve().parent / "models" / "default.pt"
+    return Path(__file__).resolve().parents[1] / "models" / "default.pt"
 
 
 @dataclass
