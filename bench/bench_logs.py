@@ -102,7 +102,7 @@ def main(logs: tuple[Path, ...], repeat: int, sessions: int) -> None:
 
     repo = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
-        paths = find_logs(logs) if logs else sorted((repo / "sample_logs").glob("*.mcap"))
+        paths = find_logs(logs) if logs else sorted((repo / "mhri_replay" / "sample_logs").glob("*.mcap"))
         if not paths:
             print("no sample logs: reading a freshly simulated one")
             paths = simulated_log(Path(tmp))

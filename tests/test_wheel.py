@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO, SAMPLE_LOGS
 
-SOURCES = ("pyproject.toml", "README.md", "mhri_replay", "recorders", "viz", "sample_logs")
+SOURCES = ("pyproject.toml", "README.md", "mhri_replay")
 
 
 @pytest.fixture(scope="module")
