@@ -25,21 +25,15 @@ temporary file renamed over it when complete: a failure leaves the log as it was
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from dataclasses import dataclass, replace
-from datetime import datetime, timezone
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import click
 
-from mhri_replay.core.constants import CAMERA_TOPICS, TOPIC_ANNOTATIONS, TOPIC_TRANSCRIPT
+from mhri_replay.core.constants import CAMERA_TOPICS
 from mhri_replay.core.errors import InputError
-from mhri_replay.logs.format import Annotation, SessionInfo, Utterance
-from mhri_replay.logs.outputs import check_output
 from mhri_replay.logs.reader import SessionLog
-from mhri_replay.logs.rewrite import label_messages, rewrite_log
-from mhri_replay.recorders.export import session_zero
 from mhri_replay.recorders.formats.labels import Candidate
 from mhri_replay.recorders.formats.participants import Roster, load_participants
 from mhri_replay.recorders.formats.problems import InputProblems, Problems
@@ -52,6 +46,12 @@ from mhri_replay.recorders.labelling import (
     label_sources,
     parse_offsets,
     read_candidates,
+)
+from mhri_replay.recorders.relabel import (
+    relabelled_info,
+    resolve_output,
+    session_zero,
+    write_labels,
 )
 
 
@@ -70,17 +70,6 @@ class AnnotateReport:
                 f"{self.copied} other messages copied as they were")
 
 
-def resolve_output(log_path: Path, out: Path | None, in_place: bool,
-                   inputs: Iterable[Path] = ()) -> Path:
-    """-o OUT or --in-place, exactly one; checked against the inputs before any work."""
-    if in_place == (out is not None):
-        raise InputError("give -o OUT for a new log, or --in-place to replace the log",
-                         "--out", "e.g. -o annotated.mcap")
-    target = log_path if out is None else out
-    check_output(target, [*inputs, *([] if out is None else [log_path])], "--out")
-    return target
-
-
 def video_span(log: SessionLog) -> tuple[int, int]:
     """First and last camera frame (ns): where utterances may lie."""
     stats = [log.topics[t] for t in CAMERA_TOPICS.values() if t in log.topics]
@@ -95,26 +84,6 @@ def transcript_candidates(log: SessionLog, t0: int) -> list[Candidate]:
                               (u.end_ns - t0) / 1e9, u.speaker, u.text, u.confidence,
                               u.source), u.start_ns, u.end_ns)
             for u in log.utterances]
-
-
-def relabelled_info(log: SessionLog, t0: int, roster: Roster | None, what: dict[str, Any],
-                    key: str) -> SessionInfo:
-    """The log's session metadata with the new participants (if any), the clock's zero
-    the labels count from, and under ``extra[key]`` what relabelled it and when."""
-    extra = dict(log.info.extra)
-    extra.setdefault("t0_ns", t0)
-    extra[key] = {**what, "at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-    info = replace(log.info, extra=extra)
-    return replace(info, participants=tuple(roster.participants)) if roster else info
-
-
-def write_labels(log: SessionLog, out: Path, utts: list[Utterance], anns: dict[str, Annotation],
-                 info: SessionInfo, inputs: list[Path], in_place: bool) -> int:
-    """Replace the log's transcript and annotations; the number of messages copied."""
-    report = rewrite_log(log, out, (TOPIC_TRANSCRIPT, TOPIC_ANNOTATIONS),
-                         label_messages(utts, anns), info, inputs, in_place, "--out")
-    SessionLog(out).labels()  # the reader's own checks, on what was written
-    return report.copied
 
 
 def annotate_log(path: Path, src: LabelSources, out: Path, participants: Path | None = None,
