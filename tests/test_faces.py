@@ -175,15 +175,18 @@ def test_replay_draws_labelled_boxes_arrows_from_the_tracks_and_plays_the_audio(
     wav = WAV.read_bytes()
     assert blob[:4] == b"RIFF" and abs(len(blob) - len(wav)) < 0.01 * len(wav)
     assert sum(1 for _ in log.messages([TOPIC_AUDIO])) > 0
-    # Voice activity beside it, on the same timeline: a 0/1 step series whose speech
-    # covers what the reference turns of that recording cover (0.749 of its 30 s).
+    # Voice activity beside it, on the same timeline: a 0/1 step line (each value held
+    # until the next point) whose speech covers what the reference turns of that
+    # recording cover (0.749 of its 30 s).
     speech = rows["/speech"]
+    style = speech[speech["SeriesLines:interpolation_mode"].notna()]
+    assert [int(x[0]) for x in style["SeriesLines:interpolation_mode"]] == [2]  # StepAfter
     speech = speech[speech["Scalars:scalars"].notna()].sort_values("session_time")
     t = speech["session_time"].dt.total_seconds().to_numpy()
     v = np.array([float(x[0]) for x in speech["Scalars:scalars"]])
     assert set(v) == {0.0, 1.0} and t[-1] - t[0] == pytest.approx(30.0, abs=0.1)
-    on = (v[:-1] == 1) & (v[1:] == 1)
-    assert np.diff(t)[on].sum() / (t[-1] - t[0]) == pytest.approx(0.749, abs=0.03)
+    assert (v[1:] != v[:-1]).all()  # steps only: every point changes the value
+    assert np.diff(t)[v[:-1] == 1].sum() / (t[-1] - t[0]) == pytest.approx(0.749, abs=0.03)
 
 
 def test_record_faces_copies_every_message_and_never_touches_the_input(tmp_path, make_log):

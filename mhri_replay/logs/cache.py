@@ -26,6 +26,11 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("MHRI_CACHE") or Path.home() / ".cache" / "mhri-replay")
 
 
+def cache_root() -> Path:
+    """The cache's folder: ``$MHRI_CACHE`` or ~/.cache/mhri-replay."""
+    return _cache_dir()
+
+
 def file_sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

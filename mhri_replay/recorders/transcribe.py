@@ -1,37 +1,56 @@
-"""``mhri-replay record transcribe``: the speech in a log's audio, as its transcript.
+"""``mhri-replay record transcribe``: the speech in a log's audio, as its transcript, with
+who spoke.
 
 \b
 Examples:
   mhri-replay record transcribe capture.mcap -o transcribed.mcap
-  mhri-replay record transcribe capture.mcap --in-place
-  mhri-replay record transcribe capture.mcap --engine whisper:~/models/whisper-small \\
-      -o transcribed.mcap
+  mhri-replay record transcribe capture.mcap --in-place --speakers 3
+  mhri-replay record transcribe capture.mcap --engine whisper-small -o transcribed.mcap
+  mhri-replay record transcribe capture.mcap --engine pocketsphinx -o transcribed.mcap
 
 \b
-Voice activity detection (Silero VAD) finds the speech in /audio/mic; each segment
-is recognised offline by the engine, pocketsphinx (the default: its English model
-ships in its wheel) or a Whisper model in a local folder (whisper:FOLDER, extra hf).
-Every segment becomes an utterance with source "asr", its times, the engine's
-confidence and no speaker (the model's scene recognition predicts who spoke); what the
-engine returns is kept as it is, empty text included. The log's transcript and its
-annotations (which belong to the old utterances) are replaced; everything else is
-copied byte for byte. `record export --to eaf` then gives the file to correct in
-ELAN, and `record annotate` brings the corrections back.
+Voice activity detection (Silero VAD) finds the speech in /audio/mic. The engine
+recognises it offline: Whisper base (the default) or small through faster-whisper,
+their weights from their wheels, or pocketsphinx (the small fallback), or a local
+Whisper folder (faster-whisper:FOLDER; whisper:FOLDER through transformers, extra
+hf). Whisper's words are cut into utterances at pauses and where the voice changes.
+Every utterance gets a speaker and a confidence: by voice (Resemblyzer's speaker
+embeddings clustered into at most --speakers voices, default the log's humans), by
+face where the log has face tracks (whose mouth moves while the VAD hears speech),
+both fused where it has both. Voices map to the tracked participants; without face
+tracks they are new participants S1..SN, added to the session metadata. The replay
+flags attributions below --low-confidence. Utterances have source "asr" and the
+engine's confidence; what the engine returns is kept as it is, empty text included.
+The log's transcript and its annotations (which belong to the old utterances) are
+replaced; everything else is copied byte for byte. `record export --to eaf` then
+gives the file to correct in ELAN, and `record annotate` brings the corrections back.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import click
+import numpy as np
 
-from mhri_replay.core.constants import SOURCE_ASR
-from mhri_replay.engine.asr import DEFAULT_ENGINE, ENGINES, Recogniser, load_engine
+from mhri_replay.core.constants import ROLE_HUMAN, SOURCE_ASR
+from mhri_replay.core.errors import InputError
+from mhri_replay.core.limits import MAX_PARTICIPANTS
+from mhri_replay.engine.asr import DEFAULT_ENGINE, ENGINES, Recogniser, Word, load_engine
+from mhri_replay.engine.speakers import (
+    Mouths,
+    SpeakerConfig,
+    VoiceEncoder,
+    Voices,
+    fuse,
+    mouths,
+    voices,
+)
 from mhri_replay.inputs.audio import Audio, read_audio
 from mhri_replay.inputs.vad import Vad, VadConfig
-from mhri_replay.logs.format import Utterance
+from mhri_replay.logs.format import Participant, SessionInfo, Utterance
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.relabel import (
     relabelled_info,
@@ -39,6 +58,9 @@ from mhri_replay.recorders.relabel import (
     session_zero,
     write_labels,
 )
+
+PAUSE_S = 0.5  # a silence between words this long ends an utterance
+MAX_UTTERANCE_S = 15.0  # and one never runs longer (Whisper's own segments are up to 30 s)
 
 
 @dataclass(frozen=True)
@@ -50,46 +72,147 @@ class TranscribeReport:
     audio_s: float
     vad_s: float  # compute seconds
     asr_s: float
+    speakers_s: float
+    by: str
+    speakers: int
+    low: int  # attributions below the low-confidence mark
 
     def describe(self) -> str:
-        per_min = (self.vad_s + self.asr_s) / (self.audio_s / 60) if self.audio_s else 0.0
+        total = self.vad_s + self.asr_s + self.speakers_s
+        per_min = total / (self.audio_s / 60) if self.audio_s else 0.0
         return (f"wrote {self.path}: {self.utterances} utterances ({self.empty} without words) "
-                f"from {self.audio_s:.1f} s of audio, replacing {self.replaced[0]} utterances "
-                f"and {self.replaced[1]} annotations; VAD {self.vad_s:.1f} s, recognition "
-                f"{self.asr_s:.1f} s ({per_min:.1f} s a minute of audio)")
+                f"from {self.audio_s:.1f} s of audio, {self.speakers} speakers by {self.by} "
+                f"({self.low} attributions of low confidence), replacing {self.replaced[0]} "
+                f"utterances and {self.replaced[1]} annotations; VAD {self.vad_s:.1f} s, "
+                f"recognition {self.asr_s:.1f} s, speakers {self.speakers_s:.1f} s "
+                f"({per_min:.1f} s a minute of audio)")
 
 
-def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser,
-                     first_id: int = 1) -> tuple[list[Utterance], float, float]:
-    """Utterances of the speech in ``audio``, and the VAD's and the engine's seconds."""
+@dataclass(frozen=True)
+class Transcript:
+    utterances: list[Utterance]
+    speaker_confidence: dict[str, float]  # utterance id -> the attribution's confidence
+    voices: int
+    by: str  # "voice", "face" or "voice+face"
+    new_speakers: list[str]  # ids of the voices that are new participants
+    vad_s: float  # compute seconds
+    asr_s: float
+    speakers_s: float
+
+
+def utterance_words(words: list[Word], voice: Voices, per_word: bool) -> list[list[Word]]:
+    """Words grouped into utterances: cut at a pause, where the voice changes and at
+    MAX_UTTERANCE_S. A segment engine's words are its segments: each one on its own."""
+    if not per_word:
+        return [[w] for w in words]
+    groups: list[list[Word]] = []
+    label = None
+    for w in words:
+        now = int(voice.of(w.start_s, w.end_s).argmax()) if voice.count > 1 else 0
+        g = groups[-1] if groups else None
+        if g is None or w.start_s - g[-1].end_s >= PAUSE_S or now != label or \
+                w.end_s - g[0].start_s > MAX_UTTERANCE_S:
+            groups.append([w])
+        else:
+            g.append(w)
+        label = now
+    return groups
+
+
+def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, most_speakers: int = 2,
+                     people: list[str] | None = None, face: Mouths | None = None,
+                     cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
+                     first_id: int = 1) -> Transcript:
+    """The utterances of the speech in ``audio``, each with a speaker: a voice S1..SN, or
+    one of ``people`` (the participants with face tracks) where ``face`` is given."""
     t = time.perf_counter()
-    segments = vad.segments(audio.samples)
+    speech = vad.segments(audio.samples)
     vad_s = time.perf_counter() - t
-    utts = []
     t = time.perf_counter()
-    for k, (a, b) in enumerate(segments):
-        got = engine.recognise(audio.samples[round(a * audio.sample_rate):
-                                             round(b * audio.sample_rate)])
-        utts.append(Utterance(f"u{first_id + k:04d}", audio.time_ns(a), audio.time_ns(b), None,
-                              got.text, SOURCE_ASR, got.confidence))
-    return utts, vad_s, time.perf_counter() - t
+    words = engine.words(audio.samples, speech)
+    asr_s = time.perf_counter() - t
+    t = time.perf_counter()
+    voice = voices(audio.samples, speech, most_speakers, cfg, encoder)
+    groups = utterance_words(words, voice, getattr(engine, "per_word", False))
+    spans = [(g[0].start_s, g[-1].end_s) for g in groups]
+    pv = [voice.of(a, b) for a, b in spans]
+    seen = face is not None and people and any(p in face.series for p in people)
+    pf = [face.posterior(audio.time_ns(a), audio.time_ns(b), people) if seen else None
+          for a, b in spans]
+    if seen and any(f is not None for f in pf):
+        if voice.count > 1:
+            _, post = fuse(pv, pf, [b - a for a, b in spans])
+            by = "voice+face"
+        else:
+            post = [f if f is not None else np.ones(len(people)) / len(people) for f in pf]
+            by = "face"
+        names, new = list(people), []
+    else:
+        # Voices in the order they first speak: S1 is the first voice heard.
+        order = list(dict.fromkeys(int(p.argmax()) for p in pv))
+        order += [k for k in range(voice.count) if k not in order]
+        post = [p[order] for p in pv]
+        names = new = [f"S{k + 1}" for k in range(voice.count)]
+        by = "voice"
+    utts, conf = [], {}
+    for k, (g, (a, b), p) in enumerate(zip(groups, spans, post, strict=True)):
+        uid = f"u{first_id + k:04d}"
+        scores = [w.confidence for w in g if w.confidence is not None]
+        utts.append(Utterance(uid, audio.time_ns(a), audio.time_ns(b), names[int(p.argmax())],
+                              "".join(w.text for w in g).strip(), SOURCE_ASR,
+                              float(np.mean(scores)) if scores else None))
+        conf[uid] = round(float(p.max()), 3)
+    used = {u.speaker for u in utts}
+    return Transcript(utts, conf, voice.count, by, [n for n in new if n in used], vad_s, asr_s,
+                      time.perf_counter() - t)
+
+
+def with_speakers(info: SessionInfo, new: list[str]) -> tuple[SessionInfo, dict[str, str]]:
+    """The metadata with the new voices as participants, their ids made unique against the
+    log's own: (info, voice name -> participant id)."""
+    taken = {p.id for p in info.participants}
+    ids = {}
+    for name in new:
+        pid, k = name, 1
+        while pid in taken:
+            pid, k = f"{name}_{k}", k + 1
+        taken.add(pid)
+        ids[name] = pid
+    if len(taken) > MAX_PARTICIPANTS:
+        raise InputError(f"{len(taken)} participants with the new voices (at most "
+                         f"{MAX_PARTICIPANTS})", "--speakers", "give fewer --speakers")
+    added = tuple(Participant(ids[n], ROLE_HUMAN, f"Speaker {n[1:]}") for n in new)
+    return replace(info, participants=(*info.participants, *added)), ids
 
 
 def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
                    language: str | None = "en", vad_config: VadConfig | None = None,
-                   in_place: bool = False) -> TranscribeReport:
+                   in_place: bool = False, speakers: int | None = None,
+                   speaker_config: SpeakerConfig | None = None) -> TranscribeReport:
     log = SessionLog(path)
     audio = read_audio(log)
     engine = load_engine(engine_spec, language)
     vad = Vad(vad_config)
-    utts, vad_s, asr_s = transcribe_audio(audio, vad, engine)
+    humans = [p.id for p in log.info.humans]
+    most = speakers or len(humans) or 2
+    face = mouths(log) if log.face_cameras else None
+    cfg = speaker_config or SpeakerConfig()
+    tr = transcribe_audio(audio, vad, engine, most, humans, face, cfg)
     what = {"engine": engine.name, "language": language, "vad": "silero-vad",
-            "vad_config": asdict(vad.config), "segments": len(utts)}
+            "vad_config": asdict(vad.config), "segments": len(tr.utterances)}
     info = relabelled_info(log, session_zero(log), None, what, "transcribed")
+    info, ids = with_speakers(info, tr.new_speakers)
+    utts = [replace(u, speaker=ids.get(u.speaker, u.speaker)) for u in tr.utterances]
+    info.extra["transcribed"]["speakers"] = {
+        "by": tr.by, "encoder": "resemblyzer", "most": most, "voices": tr.voices,
+        "new_participants": list(ids.values()), "low_confidence": cfg.low_confidence,
+        "confidence": tr.speaker_confidence}
     before = (len(log.utterances), len(log.annotations))
     write_labels(log, out, utts, {}, info, [], in_place)
+    low = sum(c < cfg.low_confidence for c in tr.speaker_confidence.values())
     return TranscribeReport(out, len(utts), sum(1 for u in utts if not u.text), before,
-                            audio.duration_s, vad_s, asr_s)
+                            audio.duration_s, tr.vad_s, tr.asr_s, tr.speakers_s, tr.by,
+                            len({u.speaker for u in utts}), low)
 
 
 @click.command("transcribe", help=__doc__)
@@ -102,13 +225,20 @@ def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
               help="Speech probability above which audio is speech.")
 @click.option("--max-speech", type=float, default=VadConfig.max_speech_s, show_default=True,
               help="Seconds; longer speech is cut at its longest pause.")
+@click.option("--speakers", type=click.IntRange(1, 16), metavar="N",
+              help="How many people speak, at most [default: the log's humans].")
+@click.option("--low-confidence", type=click.FloatRange(0, 1), show_default=True,
+              default=SpeakerConfig.low_confidence,
+              help="Attributions below this are flagged in the replay.")
 @click.option("--out", "-o", type=click.Path(path_type=Path),
               help="The new log.")
 @click.option("--in-place", is_flag=True, help="Replace SESSION itself (atomically).")
 def transcribe_command(session: Path, engine: str, language: str, vad_threshold: float,
-                       max_speech: float, out: Path | None, in_place: bool) -> int:
+                       max_speech: float, speakers: int | None, low_confidence: float,
+                       out: Path | None, in_place: bool) -> int:
     target = resolve_output(session, out, in_place)
     config = VadConfig(threshold=vad_threshold, max_speech_s=max_speech)
-    report = transcribe_log(session, target, engine, language, config, in_place)
+    report = transcribe_log(session, target, engine, language, config, in_place, speakers,
+                            SpeakerConfig(low_confidence=low_confidence))
     click.echo(report.describe())
     return 0

@@ -154,21 +154,30 @@ def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, wav: bytes) -> N
 
 
 def log_speech(rec: rr.RecordingStream, clock: Clock, speech: SpeechActivity) -> None:
-    """The microphone's voice activity as a step series on the session timeline: 1 in a
-    speech segment, 0 out of one, from the recording's first sample to its last."""
-    edge = 1_000  # ns: each step rises and falls within a microsecond
+    """The microphone's voice activity as a 0/1 step line on the session timeline: a 1 at
+    each speech segment's start and a 0 at its end, held until the next point (the
+    series' StepAfter interpolation; joined by straight lines, a zoomed-out plot of
+    steps a microsecond wide averaged them into a ramp), from the recording's first
+    sample to its last."""
     merged: list[list[int]] = []  # segments that touch (a long turn cut in two) as one
     for s, e in speech.segments_ns.tolist():
-        if merged and s <= merged[-1][1] + 2 * edge:
+        if merged and s <= merged[-1][1]:
             merged[-1][1] = max(merged[-1][1], e)
         else:
             merged.append([s, e])
     times, values = [speech.start_ns], [0.0]
     for s, e in merged:
-        times += [max(times[-1], s - edge), s, e, e + edge]
-        values += [0.0, 1.0, 1.0, 0.0]
-    times.append(max(speech.end_ns, times[-1]))
-    values.append(0.0)
+        if s <= times[-1]:  # speech from the first sample on
+            times.pop()
+            values.pop()
+        times += [s, e]
+        values += [1.0, 0.0]
+    if speech.end_ns > times[-1]:
+        times.append(speech.end_ns)
+        values.append(0.0)
+    rec.log(ENTITY_SPEECH, rr.SeriesLines(names="speech", widths=2.0,
+                                          interpolation_mode="StepAfter",
+                                          aggregation_policy="Off"), static=True)
     rec.send_columns(
         ENTITY_SPEECH,
         indexes=[rr.TimeColumn(TIMELINE_SESSION,
@@ -215,12 +224,25 @@ def clear_addressing(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: in
 
 
 # -- transcript, decisions, failures ----------------------------------------------------
+def speaker_label(speaker: str | None, name: str | None) -> str:
+    """A speaker as the transcript shows it: the id, and the name beside it when it says
+    more ("A (Diane)")."""
+    if speaker is None:
+        return "?"
+    return f"{speaker} ({name})" if name and name != speaker else speaker
+
+
 def log_transcript(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                   utterance_id: str, speaker: str | None, text: str) -> None:
-    """One transcript entry, at the utterance's start."""
+                   utterance_id: str, speaker: str | None, text: str, name: str | None = None,
+                   doubt: float | None = None) -> None:
+    """One transcript entry, at the utterance's start; ``doubt``: the confidence of an
+    attribution of low confidence, shown and logged as a warning."""
     clock.set(rec, t_ns, index)
-    rec.log(ENTITY_TRANSCRIPT, rr.TextLog(f"[{utterance_id}] {speaker or '?'}: {text}",
-                                          level=rr.TextLogLevel.INFO))
+    line = f"[{utterance_id}] {speaker_label(speaker, name)}: {text}"
+    if doubt is not None:
+        line += f"  (speaker uncertain: {doubt:.2f})"
+    rec.log(ENTITY_TRANSCRIPT, rr.TextLog(line, level=rr.TextLogLevel.INFO if doubt is None
+                                          else rr.TextLogLevel.WARN))
 
 
 def log_scores(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, kind: str,

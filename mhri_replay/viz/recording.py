@@ -29,6 +29,7 @@ from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, NONE_CLASS
 from mhri_replay.engine.replay_records import ReplayedUtterance, SessionReplay
 from mhri_replay.inputs.vad import speech_activity
 from mhri_replay.logs.face_format import FaceBox
+from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import Frame, SessionLog
 from mhri_replay.viz import log_rerun as lr
 from mhri_replay.viz.audio import session_wav
@@ -39,7 +40,18 @@ CONTEXT_AFTER_NS = 1_000_000_000
 DECISIONS = ("speaker", "listeners", "response")
 
 
-def card(u: ReplayedUtterance) -> str:
+def speaker_doubts(info: SessionInfo) -> dict[str, float]:
+    """Utterance id -> the confidence of its speaker's attribution, for those below the
+    mark ``record transcribe`` stored in the metadata (values out of [0, 1] ignored)."""
+    spk = info.extra.get("transcribed", {}).get("speakers", {})
+    conf, mark = spk.get("confidence"), spk.get("low_confidence")
+    if not isinstance(conf, dict) or not isinstance(mark, (int, float)):
+        return {}
+    return {k: float(c) for k, c in conf.items()
+            if isinstance(c, (int, float)) and 0 <= c <= 1 and c < mark}
+
+
+def card(u: ReplayedUtterance, names: dict[str, str] | None = None) -> str:
     """Markdown card of an utterance: truth against prediction."""
     a = u.annotation
 
@@ -50,7 +62,8 @@ def card(u: ReplayedUtterance) -> str:
         return f"| {name} | {true} | {pred}{mark} |"
 
     scene = u.speaker is not None
-    title = f"### {u.utterance.id}: {u.utterance.speaker or '?'}\n\n> {u.utterance.text}\n\n"
+    who = lr.speaker_label(u.utterance.speaker, (names or {}).get(u.utterance.speaker or ""))
+    title = f"### {u.utterance.id}: {who}\n\n> {u.utterance.text}\n\n"
     rows = ["| | annotated | predicted |", "|---|---|---|",
             row("speaker", a.speaker if a else "–", u.speaker),
             row("listeners", ", ".join(sorted(a.listeners)) if a else "–",
@@ -106,7 +119,7 @@ def heads_over_time(static: dict[str, tuple[float, float]],
 
 
 def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance,
-                  heads: Heads, prefix: str = "") -> None:
+                  heads: Heads, prefix: str = "", names: dict[str, str] | None = None) -> None:
     """The model's decision on ``u``, at the utterance's end (when the robot makes it)."""
     t, i = u.utterance.end_ns, u.index
     lr.log_scores(rec, clock, t, i, "speaker", u.speaker_probs, prefix)
@@ -114,7 +127,7 @@ def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance
     lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
     lr.log_addressing(rec, clock, t, i, heads(t), u.speaker, u.listeners, predicted=True,
                       prefix=prefix)
-    lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
+    lr.log_current(rec, clock, t, i, card(u, names), path=f"{prefix}{ENTITY_CURRENT}")
 
 
 def record_session(rec: rr.RecordingStream, replay: SessionReplay,
@@ -153,10 +166,12 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
 
     keep_idx = replay.context() if failures_only else None
     shown = [u for u in utts if keep_idx is None or u.index in keep_idx]
+    names, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
     for u in shown:
         a, s = u.annotation, u.utterance
         lr.clear_addressing(rec, clock, s.start_ns, u.index)
-        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text)
+        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
+                          names.get(s.speaker or ""), doubts.get(s.id))
         if a is not None:
             lr.log_addressing(rec, clock, s.start_ns, u.index, heads(s.start_ns), a.speaker,
                               a.listeners, predicted=False)
@@ -166,7 +181,7 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
                          a.listeners)
             lr.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
                          [u.true_response])
-        log_decisions(rec, clock, u, heads)
+        log_decisions(rec, clock, u, heads, names=names)
         if u.failure:
             lr.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)
 
@@ -224,9 +239,11 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
             t, i = u.utterance.end_ns, u.index
             lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
             lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
+    names, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
     for u in first:
         s = u.utterance
-        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text)
+        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
+                          names.get(s.speaker or ""), doubts.get(s.id))
         if s.id in disagreements:
             lr.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
                            disagreements[s.id])

@@ -1,0 +1,291 @@
+"""Who spoke: each stretch of transcribed speech gets a speaker and a confidence.
+
+By voice: Resemblyzer's speaker encoder (a 3-layer LSTM, its weights ``pretrained.pt``
+inside the wheel, loaded with ``weights_only``) embeds 1.5 s windows every 0.25 s of
+the VAD's speech. The windows are clustered by spectral clustering of their cosine
+affinities (each row pruned to its 30 % nearest, as in Park et al. 2019, "Auto-tuning
+spectral clustering for speaker diarization"), into as many voices as the eigengap
+finds, at most the number of people given (``--speakers N``, or the log's humans):
+a person who never speaks gets no voice. Each window's posterior over the voices is a
+softmax of its similarity to the voices' centroids.
+
+By face: where the log has face tracks (assigned to participants), each participant's
+mouth motion (``inputs.session.mouth_motion`` on the tracked head crops, the mouth
+region's change beyond the upper face's) while the span is speech, against their
+motion in the whole log: the one whose mouth moves most speaks.
+
+Both: the voices are mapped one-to-one to the participants whose mouths move while
+they speak (the assignment with the most face evidence), and each span's posterior is
+the product of its voice and face posteriors. Without face tracks, the voices are new
+participants S1..SN. The confidence is the chosen speaker's posterior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mhri_replay.core.errors import InputError
+from mhri_replay.inputs.audio import SPEECH_RATE
+
+Span = tuple[float, float]  # (start, end) seconds into the recording
+HINT = "pip install resemblyzer librosa (they come with mhri-replay)"
+N_FFT, HOP = 400, 160  # Resemblyzer's 25 ms frames every 10 ms at 16 kHz
+
+
+@dataclass(frozen=True)
+class SpeakerConfig:
+    window_s: float = 1.5
+    """Seconds of speech an embedding reads (Resemblyzer's partials are 1.6 s)."""
+    hop_s: float = 0.25
+    """Seconds between windows: the resolution of a change of speaker."""
+    prune: float = 0.3
+    """Share of each window's nearest neighbours kept in the affinity (Park et al. 2019)."""
+    sharpness: float = 10.0
+    """Softmax scale of the cosine similarity to the voices' centroids."""
+    low_confidence: float = 0.6
+    """An attribution below this is flagged in the replay."""
+
+    def __post_init__(self) -> None:
+        if not 0.5 <= self.window_s <= 10 or not 0.05 <= self.hop_s <= self.window_s:
+            raise InputError(f"speaker windows of {self.window_s} s every {self.hop_s} s",
+                             "--speaker-window", "windows of 0.5-10 s, a hop up to a window")
+
+
+@dataclass(frozen=True)
+class Voices:
+    """The voice windows of a recording: their centres, and each one's voice posterior."""
+
+    centres_s: np.ndarray  # (W,) float
+    posterior: np.ndarray  # (W, K) float, rows sum to 1
+
+    @property
+    def count(self) -> int:
+        return self.posterior.shape[1]
+
+    def of(self, a: float, b: float) -> np.ndarray:
+        """(K,) the voice posterior of [a, b]: the mean of its windows' (the nearest one's
+        for a span shorter than the hop)."""
+        if not len(self.centres_s):
+            return np.ones(max(self.count, 1)) / max(self.count, 1)
+        inside = (self.centres_s >= a) & (self.centres_s <= b)
+        if not inside.any():
+            inside = np.abs(self.centres_s - (a + b) / 2) == np.abs(
+                self.centres_s - (a + b) / 2).min()
+        p = self.posterior[inside].mean(0)
+        return p / p.sum()
+
+    def label_at(self, t: float) -> int:
+        return int(self.posterior[np.abs(self.centres_s - t).argmin()].argmax())
+
+
+class VoiceEncoder:
+    """Resemblyzer's encoder on the CPU, loaded once: its layers as its VoiceEncoder has
+    them, the wheel's ``pretrained.pt`` read as tensors only, and its input (40 mel bands
+    of 25 ms frames every 10 ms, librosa's filters on a centred STFT) computed here: the
+    same numbers as ``resemblyzer.wav_to_mel_spectrogram`` within 1e-6, without the
+    seconds librosa's own STFT takes to compile on its first call."""
+
+    def __init__(self) -> None:
+        from importlib.util import find_spec
+
+        spec = find_spec("resemblyzer")
+        weights = Path(next(iter(spec.submodule_search_locations or ()), "")) / \
+            "pretrained.pt" if spec else None
+        try:
+            import librosa
+        except ImportError:
+            weights = None
+        if weights is None or not weights.is_file():
+            raise InputError("speaker attribution needs resemblyzer (its encoder's weights) "
+                             "and librosa", "--speakers", HINT)
+        import torch
+
+        self._torch = torch
+        self._bands = librosa.filters.mel(sr=SPEECH_RATE, n_fft=N_FFT, n_mels=40).T  # (201, 40)
+        self._lstm = torch.nn.LSTM(40, 256, 3, batch_first=True)
+        self._linear = torch.nn.Linear(256, 256)
+        state = torch.load(str(weights), map_location="cpu", weights_only=True)["model_state"]
+        for name, module in (("lstm", self._lstm), ("linear", self._linear)):
+            module.load_state_dict({k.split(".", 1)[1]: v for k, v in state.items()
+                                    if k.startswith(name + ".")})
+            module.eval()
+
+    def mel(self, x: np.ndarray) -> np.ndarray:
+        """(N,) float32 at 16 kHz -> (frames, 40) mel power, as Resemblyzer computes it."""
+        x = np.pad(x, N_FFT // 2)  # centred frames, zero padded (librosa's default)
+        frames = np.lib.stride_tricks.sliding_window_view(x, N_FFT)[::HOP]  # (F, 400)
+        window = np.hanning(N_FFT + 1)[:-1]  # periodic Hann
+        power = np.abs(np.fft.rfft(frames * window, axis=1)) ** 2  # (F, 201)
+        return (power @ self._bands).astype(np.float32)
+
+    def embed(self, chunks: list[np.ndarray]) -> np.ndarray:
+        """Equal-length (N,) float32 chunks at 16 kHz -> (W, 256) unit embeddings."""
+        torch = self._torch
+        mels = torch.from_numpy(np.stack([self.mel(c) for c in chunks]))  # (W, frames, 40)
+        with torch.inference_mode():
+            _, (hidden, _) = self._lstm(mels)  # hidden: (layers, W, 256)
+            e = torch.relu(self._linear(hidden[-1]))  # (W, 256)
+            return torch.nn.functional.normalize(e, dim=1).numpy()
+
+
+def windows(speech: list[Span], cfg: SpeakerConfig) -> list[Span]:
+    """Windows over the speech: every hop inside each segment, the last at its end; a
+    segment shorter than a window gets one, centred on it."""
+    out = []
+    for a, b in speech:
+        if b - a <= cfg.window_s:
+            c = (a + b) / 2
+            out.append((c - cfg.window_s / 2, c + cfg.window_s / 2))
+            continue
+        starts = np.arange(a, b - cfg.window_s + 1e-9, cfg.hop_s)
+        out += [(s, s + cfg.window_s) for s in starts]
+        if b - (starts[-1] + cfg.window_s) > cfg.hop_s / 2:
+            out.append((b - cfg.window_s, b))
+    return out
+
+
+def cluster(embeddings: np.ndarray, most: int, prune: float) -> np.ndarray:
+    """(W, D) unit embeddings -> (W,) labels 0..K-1, K <= most from the eigengap of the
+    pruned affinity's normalised Laplacian."""
+    w = len(embeddings)
+    if most <= 1 or w < 3:
+        return np.zeros(w, int)
+    from sklearn.cluster import SpectralClustering
+
+    sim = np.clip(embeddings @ embeddings.T, 0, None)  # (W, W)
+    keep = max(2, round(prune * w))
+    cut = np.sort(sim, axis=1)[:, -keep][:, None]
+    aff = np.where(sim >= cut, sim, 0.0)
+    aff = (aff + aff.T) / 2
+    d = aff.sum(1)
+    lap = np.eye(w) - aff / np.sqrt(np.outer(d, d))
+    eig = np.sort(np.linalg.eigvalsh(lap))[:min(most, w - 1) + 1]
+    k = int(np.argmax(np.diff(eig)) + 1)
+    if k == 1:
+        return np.zeros(w, int)
+    return SpectralClustering(k, affinity="precomputed", random_state=0).fit_predict(aff)
+
+
+def voices(samples: np.ndarray, speech: list[Span], most: int,
+           cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None) -> Voices:
+    """The voices in (N,) float32 16 kHz audio, at most ``most`` of them."""
+    cfg = cfg or SpeakerConfig()
+    spans = windows(speech, cfg)
+    if not spans:
+        return Voices(np.zeros(0), np.zeros((0, 1)))
+    n = round(cfg.window_s * SPEECH_RATE)
+    chunks = []
+    for a, _ in spans:
+        s = max(0, round(a * SPEECH_RATE))
+        c = samples[s:s + n]
+        chunks.append(np.pad(c, (0, n - len(c))).astype(np.float32))
+    emb = (encoder or VoiceEncoder()).embed(chunks)  # (W, 256)
+    labels = cluster(emb, most, cfg.prune)
+    k = labels.max() + 1
+    for _ in range(5):  # centroids and labels to a fixed point
+        cent = np.stack([emb[labels == j].mean(0) for j in range(k)])  # (K, 256)
+        cent /= np.linalg.norm(cent, axis=1, keepdims=True)
+        new = (emb @ cent.T).argmax(1)
+        if (new == labels).all() or len(set(new)) < k:
+            break
+        labels = new
+    logits = cfg.sharpness * (emb @ cent.T)  # (W, K)
+    post = np.exp(logits - logits.max(1, keepdims=True))
+    return Voices(np.array([(a + b) / 2 for a, b in spans]), post / post.sum(1, keepdims=True))
+
+
+def fuse(voice: list[np.ndarray], face: list[np.ndarray | None], durations: list[float]
+         ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Voices mapped to the participants of the face evidence, and each span's posterior
+    over those participants. ``voice``: (K,) a span; ``face``: (P,) a span (None: not
+    seen). Returns (K,) the participant of each voice (-1: none) and (P,) posteriors."""
+    from scipy.optimize import linear_sum_assignment
+
+    k = len(voice[0])
+    p = next(len(f) for f in face if f is not None)
+    evidence = np.zeros((k, p))  # how much each voice's speech moves each one's mouth
+    for v, f, d in zip(voice, face, durations, strict=True):
+        if f is not None:
+            evidence += d * np.outer(v, f)
+    rows, cols = linear_sum_assignment(-evidence)
+    mapping = -np.ones(k, int)
+    mapping[rows] = cols
+    out = []
+    for v, f in zip(voice, face, strict=True):
+        pv = np.full(p, 1e-3)  # a participant without a voice of their own
+        for j, q in enumerate(mapping):
+            if q >= 0:
+                pv[q] = v[j]
+        post = pv * (f if f is not None else 1.0)
+        out.append(post / post.sum())
+    return mapping, out
+
+
+# -- by face: whose mouth moves -----------------------------------------------------------
+
+CROP = 32  # px side of the head crops the mouth motion is read from
+FACE_SHARPNESS = 20.0  # softmax scale of the mouth motion above each one's usual
+
+
+@dataclass(frozen=True)
+class Mouths:
+    """Each tracked participant's mouth motion over the log: (T,) times (ns) and (T,)
+    motion in [0, 1] (``inputs.session.mouth_motion`` between a track's frames)."""
+
+    series: dict[str, tuple[np.ndarray, np.ndarray]]
+
+    def posterior(self, a_ns: int, b_ns: int, people: list[str]) -> np.ndarray | None:
+        """(P,) over ``people``: whose mouth moves most in [a, b] beyond their usual;
+        None where no one's face is seen then."""
+        score = np.full(len(people), -np.inf)
+        for i, p in enumerate(people):
+            if p not in self.series:
+                continue
+            t, m = self.series[p]
+            inside = (t >= a_ns) & (t <= b_ns)
+            if inside.any():
+                score[i] = m[inside].mean() - np.median(m)
+        if not np.isfinite(score).any():
+            return None
+        e = np.exp(FACE_SHARPNESS * (score - score[np.isfinite(score)].max()))  # 0 unseen
+        e = np.where(np.isfinite(score), e, 0.0) + 1e-3
+        return e / e.sum()
+
+
+def mouths(log) -> Mouths:
+    """The mouth motion of every participant a face track is assigned to, over all the
+    cameras with tracks (``log``: a SessionLog)."""
+    import cv2
+
+    from mhri_replay.inputs.session import FACE_TO_HEAD, mouth_motion
+
+    series: dict[str, list[tuple[int, float]]] = {}
+    for camera in log.face_cameras:
+        boxes = {t: b for _, t, b in log.faces([camera])}
+        last: dict[tuple[str, int], np.ndarray] = {}  # (participant, track) -> crop
+        for frame in log.frames([camera]):
+            faces = [b for b in boxes.get(frame.t_ns, ()) if b.participant]
+            if not faces:
+                continue
+            img = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                continue
+            seen = {}
+            for b in faces:
+                side = max(2, int(FACE_TO_HEAD * max(b.w, b.h)))
+                if side > 4 * max(img.shape):
+                    continue
+                patch = cv2.getRectSubPix(img, (side, side), b.center)
+                crop = cv2.resize(patch, (CROP, CROP), interpolation=cv2.INTER_AREA)
+                key = (b.participant, b.track)
+                if key in last:
+                    pair = np.stack([last[key], crop])[None, None]  # (1, 1, 2, c, c)
+                    series.setdefault(b.participant, []).append(
+                        (frame.t_ns, float(mouth_motion(pair)[0, 0])))
+                seen[key] = crop
+            last = seen
+    return Mouths({p: (np.array([t for t, _ in v], np.int64), np.array([m for _, m in v]))
+                   for p, v in series.items()})
