@@ -1,7 +1,9 @@
 """From a captured session to a replayable one, on the real pyannote sample: capture
-(synthetic cameras, the real WAV as the microphone), transcribe (Silero VAD and
-pocketsphinx, their models from their wheels), export to ELAN, a correction as a person
-makes it in ELAN, annotate, then eval and replay with the shipped model."""
+(synthetic cameras, the real WAV as the microphone), transcribe (Silero VAD, Whisper
+base through faster-whisper and Resemblyzer's voices, their weights from their wheels),
+replay, export to ELAN, a correction as a person makes it in ELAN, annotate, then eval
+and replay with the shipped model. Then who spoke: by voice on the real sample, by face
+and voice on a log whose tracked faces move their mouths as the sample's speakers talk."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from test_annotate import everything
+from test_replay import read_rrd
 
 from mhri_replay.cli import main
 from mhri_replay.core.constants import TOPIC_AUDIO
@@ -49,8 +52,10 @@ def correct_in_elan(exported: Path, fixed: Path, audio_at_s: float) -> None:
     import pympi
 
     eaf = pympi.Elan.Eaf(str(exported))
-    assert "unknown" in eaf.tiers  # the speaker is not known after transcription
-    eaf.remove_tier("unknown")
+    machine = [t for t in eaf.tiers if t.startswith("S")]
+    assert machine  # a tier a voice: S1, S2 (new participants of the transcription)
+    for tier in machine:
+        eaf.remove_tier(tier)
     for pid in ("A", "B"):
         eaf.add_tier(pid, ling="transcription", part=pid)
         for child in ("xds", "gaze", "respond"):
@@ -84,14 +89,34 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
     zero = log.info.extra["t0_ns"]
     asr = [(u, (u.start_ns - audio_start) / 1e9, (u.end_ns - audio_start) / 1e9)
            for u in log.utterances]
-    assert asr and all(u.source == "asr" and u.speaker is None for u, _, _ in asr)
+    assert asr and all(u.source == "asr" for u, _, _ in asr)
     assert all(u.confidence is None or 0 <= u.confidence <= 1 for u, _, _ in asr)
     assert any(u.text for u, _, _ in asr)
-    # The VAD found every turn of the reference: each overlaps a transcribed segment.
+    # Every utterance has a speaker: a voice, a new participant beside robot, A and B.
+    speakers = log.info.extra["transcribed"]["speakers"]
+    new = speakers["new_participants"]
+    assert speakers["by"] == "voice" and set(new) <= {"S1", "S2"}
+    assert [p.id for p in log.info.participants] == ["robot", "A", "B", *new]
+    assert {u.speaker for u, _, _ in asr} == set(new)
+    assert set(speakers["confidence"]) == {u.id for u, _, _ in asr}
+    assert all(0 < c <= 1 for c in speakers["confidence"].values())
+    # Whisper's words: "Hello? Hello? Oh, hello. I didn't know you were there."
+    words = " ".join(u.text for u, _, _ in asr).lower()
+    assert "hello" in words and "know you were there" in words, words
+    # The VAD found every turn of the reference: each overlaps a transcribed utterance.
     for _, a, b, text in stm_turns():
         assert any(min(b, e) > max(a, s) for _, s, e in asr), (a, b, text)
     assert everything(tr) == everything(cap)  # cameras, audio, stats: byte for byte
-    assert log.info.extra["transcribed"]["engine"].startswith("pocketsphinx")
+    assert log.info.extra["transcribed"]["engine"].startswith("whisper-base")
+
+    # Replayed as it is: the transcript view names each speaker beside its id.
+    rrd = tmp_path / "transcribed.rrd"
+    assert main([str(tr), "--save", str(rrd)]) == 0
+    shown = read_rrd(rrd)["/transcript"].dropna(subset=["TextLog:text"])
+    lines = [str(x[0]) for x in shown.sort_values("session_time")["TextLog:text"]]
+    assert len(lines) == len(asr)
+    assert all(f"] {u.speaker} (Speaker {u.speaker[1:]}): " in line
+               for (u, _, _), line in zip(asr, lines, strict=True)), lines
 
     eaf = tmp_path / "transcribed.eaf"
     assert main(["record", "export", str(tr), "--to", "eaf", "-o", str(eaf)]) == 0
@@ -126,6 +151,148 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
     rrd = tmp_path / "annotated.rrd"
     assert main([str(final), "--save", str(rrd)]) == 0
     assert rrd.stat().st_size > 0
+
+
+def rttm_turns(a: float, b: float) -> list[tuple[str, float, float]]:
+    """(speaker, start, end) of the sample's reference turns inside [a, b], clip time."""
+    out = []
+    for line in (REAL / "pyannote_sample.rttm").read_text().splitlines():
+        f = line.split()
+        s, e = float(f[3]), float(f[3]) + float(f[4])
+        if e > a and s < b:
+            out.append((f[7], max(s, a) - a, min(e, b) - a))
+    return out
+
+
+@pytest.mark.parametrize("clustered", [3000, 16])
+def test_voices_on_the_real_sample_follow_its_two_speakers(clustered, monkeypatch) -> None:
+    """Three long turns (A B A) of the real sample: the second voice is another's, the
+    first and the third the same one's; the eigengap finds two voices, not the four
+    allowed. With 16 windows clustered at most (a long recording's stride), the same."""
+    import numpy as np
+
+    from mhri_replay.engine import speakers
+    from mhri_replay.engine.speakers import voices
+    from mhri_replay.inputs.vad import Vad
+
+    monkeypatch.setattr(speakers, "MAX_CLUSTERED", clustered)
+    a, b = 10.6, 21.4
+    with wave.open(str(REAL / "pyannote_sample.wav")) as w:
+        w.setpos(round(a * 16000))
+        x = np.frombuffer(w.readframes(round((b - a) * 16000)), "<i2").astype(np.float32) / 32768
+    got = voices(x, Vad().segments(x), most=4)
+    assert got.count == 2
+    right = total = 0
+    labels = {}
+    for who, s, e in rttm_turns(a, b):
+        if e - s < 2:
+            continue  # the short overlaps
+        inside = (got.centres_s > s + 0.5) & (got.centres_s < e - 0.5)
+        votes = got.posterior[inside].argmax(1)
+        labels.setdefault(who, set()).add(int(np.bincount(votes).argmax()))
+        right += (votes == np.bincount(votes).argmax()).sum()
+        total += len(votes)
+    assert all(len(v) == 1 for v in labels.values()) and len(set.union(*labels.values())) == 2
+    assert right / total > 0.9
+
+
+def test_pocketsphinx_stays_as_the_small_fallback(tmp_path: Path) -> None:
+    from mhri_replay.recorders.capture import CaptureConfig, capture
+
+    clip = cut_wav(REAL / "pyannote_sample.wav", tmp_path / "clip.wav", *CLIP)
+    cap = tmp_path / "capture.mcap"
+    capture(CaptureConfig("synthetic:32x24@2", "synthetic:32x24@2", cap, mic=str(clip),
+                          duration_s=CLIP[1] - CLIP[0] + 0.3), lambda line: None)
+    out = tmp_path / "ps.mcap"
+    assert main(["record", "transcribe", str(cap), "--engine", "pocketsphinx",
+                 "--speakers", "2", "-o", str(out)]) == 0
+    log = SessionLog(out)
+    assert log.info.extra["transcribed"]["engine"].startswith("pocketsphinx")
+    assert log.utterances and all(u.speaker in ("S1", "S2") for u in log.utterances)
+    # A CTranslate2 folder without a model is one line, and nothing is written.
+    assert main(["record", "transcribe", str(cap), "--engine", f"faster-whisper:{tmp_path}",
+                 "-o", str(tmp_path / "x.mcap")]) == 2
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def talking_faces_log(path: Path, a: float, b: float) -> Path:
+    """The real sample's [a, b] as the microphone, and a scene camera that sees two faces
+    (A left, B right) whose mouths move while the RTTM says that person speaks, with
+    their face tracks; the other camera sees the same."""
+    import cv2
+    import numpy as np
+
+    from mhri_replay.core.constants import FACE_TOPICS, SCHEMA_IMAGE_ANNOTATIONS
+    from mhri_replay.logs.face_format import FaceBox, encode_faces, faces_schema
+    from mhri_replay.logs.format import Camera, Participant, SessionInfo
+    from mhri_replay.logs.rewrite import NewMessage, rewrite_log
+    from mhri_replay.logs.writer import SessionWriter
+
+    t0, fps, size = 1_700_000_000_000_000_000, 10, (160, 80)
+    with wave.open(str(REAL / "pyannote_sample.wav")) as w:
+        w.setpos(round(a * 16000))
+        pcm = w.readframes(round((b - a) * 16000))
+    turns = rttm_turns(a, b)
+    who = {"speaker90": "A", "speaker91": "B"}  # by the order they first speak
+    people = (Participant("robot", "robot", "Robot"), Participant("A", "human", "Diane"),
+              Participant("B", "human", "Sheila"))
+    cams = tuple(Camera(n, t, *size, fps) for n, t in (("scene", "/camera/scene/compressed"),
+                                                      ("robot_eye",
+                                                       "/camera/robot_eye/compressed")))
+    info = SessionInfo("talking", "casual", people, cams, source="simulated")
+    rng = np.random.default_rng(0)
+    boxes = [FaceBox(1, "A", 20, 15, 40, 40, 0.9), FaceBox(2, "B", 100, 15, 40, 40, 0.9)]
+    raw = path.with_suffix(".raw.mcap")
+    times = [t0 + k * 100_000_000 for k in range(int((b - a) * fps))]
+    with SessionWriter(raw, info) as wr:
+        for k, t in enumerate(times):
+            s = k / fps
+            img = np.full((size[1], size[0]), 60, np.uint8)
+            for box in boxes:
+                x, y = int(box.x), int(box.y)
+                img[y:y + 40, x:x + 40] = 170  # the face
+                speaking = any(p == box.participant and s0 <= s <= s1
+                               for p, s0, s1 in ((who[x_], s0, s1) for x_, s0, s1 in turns))
+                # The mouth: in the lower half of the (widened) head box, dark, opening
+                # and closing while its person speaks.
+                img[y + 30:y + 30 + (int(rng.integers(1, 9)) if speaking else 2),
+                    x + 12:x + 28] = 40
+            ok, jpg = cv2.imencode(".jpg", img)
+            for cam in ("scene", "robot_eye"):
+                wr.write_image(cam, t, jpg.tobytes())
+            if k % 1 == 0:
+                wr.write_audio(t, pcm[k * 3200:(k + 1) * 3200], 16000)
+    log = SessionLog(raw)
+    schema = faces_schema()
+    added = [NewMessage(t, FACE_TOPICS[cam], SCHEMA_IMAGE_ANNOTATIONS, schema,
+                        encode_faces(t, boxes), "protobuf", "protobuf")
+             for t in times for cam in ("scene", "robot_eye")]
+    rewrite_log(log, path, (), added, info)
+    return path
+
+
+def test_face_and_voice_name_the_tracked_participants(tmp_path: Path) -> None:
+    """With face tracks, the voices become the participants whose mouths move while they
+    speak, no new participants are added, and the attributions follow the RTTM."""
+    a, b = 6.5, 15.0
+    log_path = talking_faces_log(tmp_path / "faces.mcap", a, b)
+    out = tmp_path / "out.mcap"
+    assert main(["record", "transcribe", str(log_path), "-o", str(out)]) == 0
+    log = SessionLog(out)
+    spk = log.info.extra["transcribed"]["speakers"]
+    assert spk["by"] == "voice+face" and spk["new_participants"] == []
+    assert [p.id for p in log.info.participants] == ["robot", "A", "B"]
+    ref = {"speaker90": "A", "speaker91": "B"}
+    start = log.start_ns
+    right = total = 0.0
+    for u in log.utterances:
+        s, e = (u.start_ns - start) / 1e9, (u.end_ns - start) / 1e9
+        assert u.speaker in ("A", "B")
+        for who, s0, s1 in rttm_turns(a, b):
+            overlap = max(0.0, min(e, s1) - max(s, s0))
+            total += overlap
+            right += overlap * (ref[who] == u.speaker)
+    assert right / total > 0.8, (right, total)
 
 
 def byte_symbols() -> list[str]:
@@ -187,7 +354,7 @@ def test_whisper_from_a_local_folder(tmp_path: Path) -> None:
     assert done.info.extra["transcribed"]["engine"] == "whisper whisper"
     assert len(done.utterances) >= 1  # the two "Hello?"s, found by the VAD
     # Whatever a random model says is kept, with a confidence from its token scores.
-    assert all(u.source == "asr" and u.speaker is None and 0 < u.confidence <= 1
+    assert all(u.source == "asr" and u.speaker in ("S1", "S2") and 0 < u.confidence <= 1
                for u in done.utterances)
     assert everything(out) == everything(log)
     assert main(["record", "transcribe", str(log), "--engine", f"whisper:{tmp_path}",
@@ -228,3 +395,34 @@ def test_audio_blocks_follow_each_other_and_a_pause_is_silence(tmp_path: Path, m
     want = np.concatenate([*blocks[:10], np.zeros(16000, np.int16), *blocks[10:]]) / 32768
     assert audio.start_ns == t0 and audio.sample_rate == 16000
     assert np.array_equal(audio.samples, want.astype(np.float32))
+
+
+def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None:
+    """Below the stored mark an utterance's transcript line says the speaker is uncertain,
+    as a warning; numbers out of [0, 1] in the metadata are ignored."""
+    import rerun as rr
+
+    from mhri_replay.logs.format import Participant, SessionInfo
+    from mhri_replay.viz import log_rerun as lr
+    from mhri_replay.viz.recording import speaker_doubts
+
+    info = SessionInfo("s", "casual", (Participant("S1", "human", "Speaker 1"),), (),
+                       extra={"transcribed": {"speakers": {
+                           "low_confidence": 0.6,
+                           "confidence": {"u1": 0.9, "u2": 0.41, "u3": -2, "u4": "x"}}}})
+    assert speaker_doubts(info) == {"u2": 0.41}
+    assert speaker_doubts(SessionInfo("s", "casual", (), ())) == {}
+    rec = rr.RecordingStream("test", recording_id="doubt")
+    path = tmp_path / "t.rrd"
+    rec.save(str(path))
+    clock = lr.Clock(0)
+    for k, uid in enumerate(("u1", "u2")):
+        lr.log_transcript(rec, clock, k * 1_000_000_000, k, uid, "S1", "hello", "Speaker 1",
+                          speaker_doubts(info).get(uid))
+    rec.flush()
+    del rec
+    rows = read_rrd(path)["/transcript"].dropna(subset=["TextLog:text"]).sort_values(
+        "session_time")
+    assert [str(x[0]) for x in rows["TextLog:text"]] == [
+        "[u1] S1 (Speaker 1): hello", "[u2] S1 (Speaker 1): hello  (speaker uncertain: 0.41)"]
+    assert [str(x[0]) for x in rows["TextLog:level"]] == ["INFO", "WARN"]

@@ -33,6 +33,10 @@ from mhri_replay.inputs.audio import SPEECH_RATE
 Span = tuple[float, float]  # (start, end) seconds into the recording
 HINT = "pip install resemblyzer librosa (they come with mhri-replay)"
 N_FFT, HOP = 400, 160  # Resemblyzer's 25 ms frames every 10 ms at 16 kHz
+BATCH = 256  # windows embedded at once
+# Windows clustered at most (their affinity matrix: 72 MB); a longer recording's windows
+# are clustered at an even stride and the rest join the nearest voice.
+MAX_CLUSTERED = 3000
 
 
 @dataclass(frozen=True)
@@ -122,13 +126,17 @@ class VoiceEncoder:
         return (power @ self._bands).astype(np.float32)
 
     def embed(self, chunks: list[np.ndarray]) -> np.ndarray:
-        """Equal-length (N,) float32 chunks at 16 kHz -> (W, 256) unit embeddings."""
+        """Equal-length (N,) float32 chunks at 16 kHz -> (W, 256) unit embeddings, BATCH
+        windows at a time (a batch's mels: 6 MB)."""
         torch = self._torch
-        mels = torch.from_numpy(np.stack([self.mel(c) for c in chunks]))  # (W, frames, 40)
-        with torch.inference_mode():
-            _, (hidden, _) = self._lstm(mels)  # hidden: (layers, W, 256)
-            e = torch.relu(self._linear(hidden[-1]))  # (W, 256)
-            return torch.nn.functional.normalize(e, dim=1).numpy()
+        out = [np.zeros((0, 256), np.float32)]
+        for k in range(0, len(chunks), BATCH):
+            mels = torch.from_numpy(np.stack([self.mel(c) for c in chunks[k:k + BATCH]]))
+            with torch.inference_mode():  # mels: (B, frames, 40)
+                _, (hidden, _) = self._lstm(mels)  # hidden: (layers, B, 256)
+                e = torch.relu(self._linear(hidden[-1]))  # (B, 256)
+                out.append(torch.nn.functional.normalize(e, dim=1).numpy())
+        return np.concatenate(out)
 
 
 def windows(speech: list[Span], cfg: SpeakerConfig) -> list[Span]:
@@ -169,6 +177,12 @@ def cluster(embeddings: np.ndarray, most: int, prune: float) -> np.ndarray:
     return SpectralClustering(k, affinity="precomputed", random_state=0).fit_predict(aff)
 
 
+def centroids(emb: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
+    """(K, D) unit mean embeddings of the labels 0..k-1 (each has members)."""
+    cent = np.stack([emb[labels == j].mean(0) for j in range(k)])
+    return cent / np.linalg.norm(cent, axis=1, keepdims=True)
+
+
 def voices(samples: np.ndarray, speech: list[Span], most: int,
            cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None) -> Voices:
     """The voices in (N,) float32 16 kHz audio, at most ``most`` of them."""
@@ -183,15 +197,18 @@ def voices(samples: np.ndarray, speech: list[Span], most: int,
         c = samples[s:s + n]
         chunks.append(np.pad(c, (0, n - len(c))).astype(np.float32))
     emb = (encoder or VoiceEncoder()).embed(chunks)  # (W, 256)
-    labels = cluster(emb, most, cfg.prune)
-    k = labels.max() + 1
-    for _ in range(5):  # centroids and labels to a fixed point
-        cent = np.stack([emb[labels == j].mean(0) for j in range(k)])  # (K, 256)
-        cent /= np.linalg.norm(cent, axis=1, keepdims=True)
-        new = (emb @ cent.T).argmax(1)
-        if (new == labels).all() or len(set(new)) < k:
+    stride = -(-len(emb) // MAX_CLUSTERED)
+    some = cluster(emb[::stride], most, cfg.prune)
+    k = some.max() + 1
+    cent = centroids(emb[::stride], some, k)  # (K, 256)
+    for _ in range(5):  # labels and centroids to a fixed point, every voice kept
+        labels = (emb @ cent.T).argmax(1)
+        if len(set(labels.tolist())) < k:
             break
-        labels = new
+        new = centroids(emb, labels, k)
+        if np.allclose(new, cent):
+            break
+        cent = new
     logits = cfg.sharpness * (emb @ cent.T)  # (W, K)
     post = np.exp(logits - logits.max(1, keepdims=True))
     return Voices(np.array([(a + b) / 2 for a, b in spans]), post / post.sum(1, keepdims=True))
@@ -284,7 +301,7 @@ def mouths(log) -> Mouths:
                 if key in last:
                     pair = np.stack([last[key], crop])[None, None]  # (1, 1, 2, c, c)
                     series.setdefault(b.participant, []).append(
-                        (frame.t_ns, float(mouth_motion(pair)[0, 0])))
+                        (frame.t_ns, float(mouth_motion(pair)[0])))
                 seen[key] = crop
             last = seen
     return Mouths({p: (np.array([t for t, _ in v], np.int64), np.array([m for _, m in v]))
