@@ -5,14 +5,15 @@ inside the wheel, loaded with ``weights_only``) embeds 1.5 s windows every 0.25 
 the VAD's speech. The windows are clustered by spectral clustering of their cosine
 affinities (each row pruned to its 30 % nearest, as in Park et al. 2019, "Auto-tuning
 spectral clustering for speaker diarization"), into as many voices as the eigengap
-finds, at most the number of people given (``--speakers N``, or the log's humans):
-a person who never speaks gets no voice. Each window's posterior over the voices is a
+finds, at least two and at most the number of people given (``--speakers N``, or the
+log's humans): a person who never speaks gets no voice. Each window's posterior over the voices is a
 softmax of its similarity to the voices' centroids.
 
 By face: where the log has face tracks (assigned to participants), each participant's
 mouth motion (``inputs.session.mouth_motion`` on the tracked head crops, the mouth
-region's change beyond the upper face's) while the span is speech, against their
-motion in the whole log: the one whose mouth moves most speaks.
+region's change beyond the upper face's) while the span is speech, above their mouth
+at rest (a low percentile of their motion over the log): the one whose mouth moves
+most speaks.
 
 Both: the voices are mapped one-to-one to the participants whose mouths move while
 they speak (the assignment with the most face evidence), and each span's posterior is
@@ -156,8 +157,8 @@ def windows(speech: list[Span], cfg: SpeakerConfig) -> list[Span]:
 
 
 def cluster(embeddings: np.ndarray, most: int, prune: float) -> np.ndarray:
-    """(W, D) unit embeddings -> (W,) labels 0..K-1, K <= most from the eigengap of the
-    pruned affinity's normalised Laplacian."""
+    """(W, D) unit embeddings -> (W,) labels 0..K-1, 2 <= K <= most from the eigengap of
+    the pruned affinity's normalised Laplacian (one voice when ``most`` is 1)."""
     w = len(embeddings)
     if most <= 1 or w < 3:
         return np.zeros(w, int)
@@ -171,9 +172,9 @@ def cluster(embeddings: np.ndarray, most: int, prune: float) -> np.ndarray:
     d = aff.sum(1)
     lap = np.eye(w) - aff / np.sqrt(np.outer(d, d))
     eig = np.sort(np.linalg.eigvalsh(lap))[:min(most, w - 1) + 1]
-    k = int(np.argmax(np.diff(eig)) + 1)
-    if k == 1:
-        return np.zeros(w, int)
+    # Two voices at least: the log's people are several (a conversation), and a short
+    # one's affinities are often connected enough for the first gap to be the largest.
+    k = int(np.argmax(np.diff(eig)[1:]) + 2) if len(eig) > 2 else 2
     return SpectralClustering(k, affinity="precomputed", random_state=0).fit_predict(aff)
 
 
@@ -244,7 +245,10 @@ def fuse(voice: list[np.ndarray], face: list[np.ndarray | None], durations: list
 # -- by face: whose mouth moves -----------------------------------------------------------
 
 CROP = 32  # px side of the head crops the mouth motion is read from
-FACE_SHARPNESS = 20.0  # softmax scale of the mouth motion above each one's usual
+FACE_SHARPNESS = 20.0  # softmax scale of the mouth motion above each one's rest
+# A participant's mouth at rest: this percentile of their motion over the log (not the
+# median, which is speech for one who talks more than half the time).
+REST_PERCENTILE = 10
 
 
 @dataclass(frozen=True)
@@ -255,7 +259,7 @@ class Mouths:
     series: dict[str, tuple[np.ndarray, np.ndarray]]
 
     def posterior(self, a_ns: int, b_ns: int, people: list[str]) -> np.ndarray | None:
-        """(P,) over ``people``: whose mouth moves most in [a, b] beyond their usual;
+        """(P,) over ``people``: whose mouth moves most in [a, b] beyond its rest;
         None where no one's face is seen then."""
         score = np.full(len(people), -np.inf)
         for i, p in enumerate(people):
@@ -264,7 +268,7 @@ class Mouths:
             t, m = self.series[p]
             inside = (t >= a_ns) & (t <= b_ns)
             if inside.any():
-                score[i] = m[inside].mean() - np.median(m)
+                score[i] = m[inside].mean() - np.percentile(m, REST_PERCENTILE)
         if not np.isfinite(score).any():
             return None
         e = np.exp(FACE_SHARPNESS * (score - score[np.isfinite(score)].max()))  # 0 unseen

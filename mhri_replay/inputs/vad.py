@@ -75,13 +75,21 @@ class Vad:
         from silero_vad import get_speech_timestamps
 
         c = self.config
-        spans = get_speech_timestamps(
-            torch.from_numpy(np.ascontiguousarray(samples, np.float32)), self._model,
-            threshold=c.threshold, sampling_rate=SPEECH_RATE,
-            min_speech_duration_ms=round(c.min_speech_s * 1000),
-            max_speech_duration_s=c.max_speech_s,
-            min_silence_duration_ms=round(c.min_silence_s * 1000),
-            speech_pad_ms=round(c.speech_pad_s * 1000))
+        # One intra-op thread: the model steps through 32 ms windows one by one, and a
+        # second thread only synchronises (30 s of audio: 1.3 s on one, 52 s on two
+        # threads of a loaded 2-core machine, load 15).
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            spans = get_speech_timestamps(
+                torch.from_numpy(np.ascontiguousarray(samples, np.float32)), self._model,
+                threshold=c.threshold, sampling_rate=SPEECH_RATE,
+                min_speech_duration_ms=round(c.min_speech_s * 1000),
+                max_speech_duration_s=c.max_speech_s,
+                min_silence_duration_ms=round(c.min_silence_s * 1000),
+                speech_pad_ms=round(c.speech_pad_s * 1000))
+        finally:
+            torch.set_num_threads(threads)
         # In samples: exact, where return_seconds would round to 0.1 s.
         return [(s["start"] / SPEECH_RATE, s["end"] / SPEECH_RATE) for s in spans]
 

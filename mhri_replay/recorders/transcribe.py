@@ -5,15 +5,14 @@ who spoke.
 Examples:
   mhri-replay record transcribe capture.mcap -o transcribed.mcap
   mhri-replay record transcribe capture.mcap --in-place --speakers 3
-  mhri-replay record transcribe capture.mcap --engine whisper-small -o transcribed.mcap
   mhri-replay record transcribe capture.mcap --engine pocketsphinx -o transcribed.mcap
 
 \b
 Voice activity detection (Silero VAD) finds the speech in /audio/mic. The engine
-recognises it offline: Whisper base (the default) or small through faster-whisper,
-their weights from their wheels, or pocketsphinx (the small fallback), or a local
-Whisper folder (faster-whisper:FOLDER; whisper:FOLDER through transformers, extra
-hf). Whisper's words are cut into utterances at pauses and where the voice changes.
+recognises it offline: Whisper base (the default) through faster-whisper, its
+weights from their wheels (whisper-small where its wheels hold the whole model), or
+pocketsphinx (the small fallback), or a local Whisper folder (faster-whisper:FOLDER;
+whisper:FOLDER through transformers, extra hf). Whisper's words are cut into utterances at pauses and where the voice changes.
 Every utterance gets a speaker and a confidence: by voice (Resemblyzer's speaker
 embeddings clustered into at most --speakers voices, default the log's humans), by
 face where the log has face tracks (whose mouth moves while the VAD hears speech),
@@ -43,7 +42,6 @@ from mhri_replay.engine.speakers import (
     Mouths,
     SpeakerConfig,
     VoiceEncoder,
-    Voices,
     fuse,
     mouths,
     voices,
@@ -60,6 +58,7 @@ from mhri_replay.recorders.relabel import (
 )
 
 PAUSE_S = 0.5  # a silence between words this long ends an utterance
+FACE_MARGIN_S = 0.15  # a word's mouths are read this much around it (10 fps: 3 frames)
 MAX_UTTERANCE_S = 15.0  # and one never runs longer (Whisper's own segments are up to 30 s)
 
 
@@ -100,22 +99,32 @@ class Transcript:
     speakers_s: float
 
 
-def utterance_words(words: list[Word], voice: Voices, per_word: bool) -> list[list[Word]]:
-    """Words grouped into utterances: cut at a pause, where the voice changes and at
-    MAX_UTTERANCE_S. A segment engine's words are its segments: each one on its own."""
+def smooth(labels: list[int], words: list[Word]) -> list[int]:
+    """A word whose speaker differs from both its neighbours' (the same one), with no
+    pause around it, takes theirs: one word is too short to tell a voice by."""
+    out = list(labels)
+    for k in range(1, len(words) - 1):
+        if labels[k - 1] == labels[k + 1] != labels[k] and \
+                words[k].start_s - words[k - 1].end_s < PAUSE_S and \
+                words[k + 1].start_s - words[k].end_s < PAUSE_S:
+            out[k] = labels[k - 1]
+    return out
+
+
+def utterance_words(words: list[Word], labels: list[int], per_word: bool
+                    ) -> list[list[int]]:
+    """Indices of the words of each utterance: cut at a pause, where the speaker changes
+    and at MAX_UTTERANCE_S. A segment engine's words are its segments: each one alone."""
     if not per_word:
-        return [[w] for w in words]
-    groups: list[list[Word]] = []
-    label = None
-    for w in words:
-        now = int(voice.of(w.start_s, w.end_s).argmax()) if voice.count > 1 else 0
+        return [[k] for k in range(len(words))]
+    groups: list[list[int]] = []
+    for k, w in enumerate(words):
         g = groups[-1] if groups else None
-        if g is None or w.start_s - g[-1].end_s >= PAUSE_S or now != label or \
-                w.end_s - g[0].start_s > MAX_UTTERANCE_S:
-            groups.append([w])
+        if g is None or w.start_s - words[g[-1]].end_s >= PAUSE_S or \
+                labels[k] != labels[g[-1]] or w.end_s - words[g[0]].start_s > MAX_UTTERANCE_S:
+            groups.append([k])
         else:
-            g.append(w)
-        label = now
+            g.append(k)
     return groups
 
 
@@ -124,7 +133,12 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, most_speakers: 
                      cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
                      first_id: int = 1) -> Transcript:
     """The utterances of the speech in ``audio``, each with a speaker: a voice S1..SN, or
-    one of ``people`` (the participants with face tracks) where ``face`` is given."""
+    one of ``people`` (the participants with face tracks) where ``face`` is given.
+
+    Each word gets a posterior over the speakers (its voice windows', its mouths' over
+    the word and FACE_MARGIN_S around it, or both fused); the words are cut into
+    utterances where the most likely speaker changes, and an utterance's posterior is
+    the mean of its words' (weighted by their durations)."""
     t = time.perf_counter()
     speech = vad.segments(audio.samples)
     vad_s = time.perf_counter() - t
@@ -133,13 +147,13 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, most_speakers: 
     asr_s = time.perf_counter() - t
     t = time.perf_counter()
     voice = voices(audio.samples, speech, most_speakers, cfg, encoder)
-    groups = utterance_words(words, voice, getattr(engine, "per_word", False))
-    spans = [(g[0].start_s, g[-1].end_s) for g in groups]
+    spans = [(w.start_s, w.end_s) for w in words]
     pv = [voice.of(a, b) for a, b in spans]
-    seen = face is not None and people and any(p in face.series for p in people)
-    pf = [face.posterior(audio.time_ns(a), audio.time_ns(b), people) if seen else None
-          for a, b in spans]
-    if seen and any(f is not None for f in pf):
+    people = people or []
+    seen = face is not None and any(p in face.series for p in people)
+    pf = [face.posterior(audio.time_ns(a - FACE_MARGIN_S), audio.time_ns(b + FACE_MARGIN_S),
+                         people) if face is not None and seen else None for a, b in spans]
+    if any(f is not None for f in pf):
         if voice.count > 1:
             _, post = fuse(pv, pf, [b - a for a, b in spans])
             by = "voice+face"
@@ -154,14 +168,19 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, most_speakers: 
         post = [p[order] for p in pv]
         names = new = [f"S{k + 1}" for k in range(voice.count)]
         by = "voice"
+    labels = smooth([int(p.argmax()) for p in post], words)
     utts, conf = [], {}
-    for k, (g, (a, b), p) in enumerate(zip(groups, spans, post, strict=True)):
+    for k, g in enumerate(utterance_words(words, labels, engine.per_word)):
         uid = f"u{first_id + k:04d}"
-        scores = [w.confidence for w in g if w.confidence is not None]
-        utts.append(Utterance(uid, audio.time_ns(a), audio.time_ns(b), names[int(p.argmax())],
-                              "".join(w.text for w in g).strip(), SOURCE_ASR,
+        weight = np.array([max(spans[i][1] - spans[i][0], 0.05) for i in g])
+        p = np.average(np.stack([post[i] for i in g]), axis=0, weights=weight)
+        who = int(np.bincount([labels[i] for i in g], weights=weight,
+                              minlength=len(names)).argmax())
+        scores = [words[i].confidence for i in g if words[i].confidence is not None]
+        utts.append(Utterance(uid, audio.time_ns(spans[g[0]][0]), audio.time_ns(spans[g[-1]][1]),
+                              names[who], "".join(words[i].text for i in g).strip(), SOURCE_ASR,
                               float(np.mean(scores)) if scores else None))
-        conf[uid] = round(float(p.max()), 3)
+        conf[uid] = round(float(p[who]), 3)
     used = {u.speaker for u in utts}
     return Transcript(utts, conf, voice.count, by, [n for n in new if n in used], vad_s, asr_s,
                       time.perf_counter() - t)
