@@ -72,9 +72,12 @@ def test_both_camera_streams_pass_the_jpeg_bytes_through(world):
 
 
 def test_one_transcript_entry_per_utterance(world):
+    """Each speaker's name beside its id ("A (Person A)")."""
     df = temporal(world["rows"], "/transcript", "TextLog:text")
     utts = world["made"].utterances
-    assert [t[0] for t in df["TextLog:text"]] == [f"[{u.id}] {u.speaker}: {u.text}" for u in utts]
+    names = {p.id: p.name for p in world["made"].info.participants}
+    assert [t[0] for t in df["TextLog:text"]] == [f"[{u.id}] {u.speaker} ({names[u.speaker]}): "
+                                                  f"{u.text}" for u in utts]
     assert list(df["utterance"]) == list(range(len(utts)))
 
 

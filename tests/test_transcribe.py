@@ -426,3 +426,22 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     assert [str(x[0]) for x in rows["TextLog:text"]] == [
         "[u1] S1 (Speaker 1): hello", "[u2] S1 (Speaker 1): hello  (speaker uncertain: 0.41)"]
     assert [str(x[0]) for x in rows["TextLog:level"]] == ["INFO", "WARN"]
+
+
+def test_the_packaged_whisper_is_joined_once_into_the_cache(tmp_path: Path, monkeypatch) -> None:
+    from mhri_replay.engine.asr import packaged_whisper
+
+    monkeypatch.setenv("MHRI_CACHE", str(tmp_path / "cache"))
+    folder = packaged_whisper("whisper-base")
+    assert folder.parent == tmp_path / "cache" / "whisper"
+    model = folder / "model.bin"
+    assert int(folder.name.rsplit("-", 1)[1]) == model.stat().st_size > 100_000_000
+    assert {"config.json", "tokenizer.json", "vocabulary.json"} <= {f.name for f in
+                                                                    folder.iterdir()}
+    stamp = model.stat().st_mtime_ns
+    assert packaged_whisper("whisper-base") == folder and model.stat().st_mtime_ns == stamp
+    # A model.bin cut short (a full disk, a kill) is joined again.
+    with open(model, "r+b") as f:
+        f.truncate(1000)
+    assert packaged_whisper("whisper-base") == folder
+    assert model.stat().st_size == int(folder.name.rsplit("-", 1)[1])
