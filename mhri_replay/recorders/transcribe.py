@@ -177,8 +177,10 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, most_speakers: 
         who = int(np.bincount([labels[i] for i in g], weights=weight,
                               minlength=len(names)).argmax())
         scores = [words[i].confidence for i in g if words[i].confidence is not None]
-        utts.append(Utterance(uid, audio.time_ns(spans[g[0]][0]), audio.time_ns(spans[g[-1]][1]),
-                              names[who], "".join(words[i].text for i in g).strip(), SOURCE_ASR,
+        a, b = min(spans[i][0] for i in g), max(spans[i][1] for i in g)  # word times may
+        a = max(a, 0.0)  # overlap a little, or start before the signal when padded
+        utts.append(Utterance(uid, audio.time_ns(a), audio.time_ns(max(a, b)), names[who],
+                              "".join(words[i].text for i in g).strip(), SOURCE_ASR,
                               float(np.mean(scores)) if scores else None))
         conf[uid] = round(float(p[who]), 3)
     used = {u.speaker for u in utts}
