@@ -35,6 +35,19 @@ MAX_INPUT_FILE_BYTES = 256 << 20
 """Largest text file an import reads whole: a transcript, a participant list, a tier
 mapping, a Table III CSV or an ELAN file."""
 
+MAX_LOG_BYTES = 1 << 40
+"""Largest session log opened (1 TiB: days of 4K video); a log is read chunk by chunk, so
+this bounds nothing in memory, only what a path may name."""
+MAX_MEDIA_BYTES = 1 << 40
+"""Largest video or WAV file an import opens (it is read a frame or a block at a time)."""
+MAX_CALIBRATION_BYTES = 1 << 20
+"""Largest camera calibration file (a few matrices)."""
+MAX_LIST_BYTES = 64 << 20
+"""Largest corpus list file: a million long paths."""
+MAX_CACHE_ENTRY_BYTES = 4 << 30
+"""Largest decoded-session cache entry opened; its arrays are checked against the
+entry's honest size (what its utterances need) before any is read."""
+
 # --- counts ---------------------------------------------------------------------------------
 MAX_PARTICIPANTS = 64
 """Most participants a log or a participant list may name."""
@@ -58,6 +71,11 @@ MAX_SAMPLE_RATE = 384_000
 """Highest audio sample rate, in Hz."""
 MAX_AUDIO_CHANNELS = 32
 """Most audio channels."""
+MAX_AUDIO_SAMPLES = 1 << 26
+"""Most samples a microphone signal is laid out to, at its recorded rate (256 MB of
+float32: 70 minutes at 16 kHz, 23 at 48 kHz); a longer one is split first."""
+MAX_AUDIO_BLOCK_BYTES = 16 << 20
+"""Largest audio block of a log (a second of 32 channels at 192 kHz is 12 MB)."""
 
 # --- checkpoints ----------------------------------------------------------------------------
 MAX_CHECKPOINT_BYTES = 1 << 30

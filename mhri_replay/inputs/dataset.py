@@ -22,7 +22,15 @@ from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
 from mhri_replay.inputs.session import CAMERAS, N_CUES, N_TIMING, FrameConfig, SessionInputs
 from mhri_replay.inputs.vad import N_AUDIO, speech_activity
-from mhri_replay.logs.cache import cache_path, file_sha256, save_npz
+from mhri_replay.logs.cache import (
+    BadEntry,
+    cache_path,
+    discard,
+    file_sha256,
+    load_npz,
+    meta_json,
+    save_npz,
+)
 from mhri_replay.logs.reader import SessionLog
 
 IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)
@@ -72,18 +80,10 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
     log = SessionLog(path)
     fp = file_sha256(path)
     cpath = cache_path(fp, "session", {**asdict(cfg), "inputs": INPUTS_VERSION})
-    if cache and cpath.exists():
-        try:
-            with np.load(cpath, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                return SessionData(meta["session_id"], str(path), fp, meta["ids"],
-                                   meta["utterance_ids"], meta["texts"], z["frames"], z["heads"],
-                                   z["timing"], z["is_robot"], z["speaker"], z["listeners"],
-                                   z["labelled"], z["response"], z["addresses_robot"],
-                                   z["known_speaker"], z["cues"], z["named"], z["audio"],
-                                   bool(meta["video_absent"]), meta["extra"])
-        except (OSError, ValueError, KeyError):
-            pass  # a damaged cache entry is rebuilt below
+    if cache:
+        cached = _cached_session(cpath, log, path, fp, cfg)
+        if cached is not None:
+            return cached
     data = _read_session(log, fp, cfg)
     if cache:
         meta = {"session_id": data.session_id, "ids": data.ids, "utterance_ids":
@@ -96,6 +96,68 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
                  addresses_robot=data.addresses_robot, known_speaker=data.known_speaker,
                  cues=data.cues, named=data.named, audio=data.audio)
     return data
+
+
+def _meta_ok(meta: dict) -> bool:
+    t = meta.get("utterance_ids")
+
+    def strings(v: object) -> bool:
+        return isinstance(v, list) and len(v) == len(t) and all(isinstance(x, str) for x in v)
+    extra = meta.get("extra")
+    return (isinstance(t, list) and isinstance(meta.get("session_id"), str)
+            and isinstance(meta.get("video_absent"), bool) and strings(t)
+            and strings(meta.get("texts"))
+            and isinstance(meta.get("ids"), list) and 2 <= len(meta["ids"]) <= N_SLOTS
+            and all(isinstance(x, str) for x in meta["ids"])
+            and isinstance(extra, dict) and set(extra) == {"gaze_target", "gaze_category"}
+            and strings(extra["gaze_target"]) and isinstance(extra["gaze_category"], list)
+            and len(extra["gaze_category"]) == len(t)
+            and all(x is None or isinstance(x, str) for x in extra["gaze_category"]))
+
+
+def _check_values(z: dict[str, np.ndarray], n_ids: int) -> None:
+    """Slots within the session's participants and finite numbers: what the model indexes
+    and adds with."""
+    def within(name: str, lo: int, hi: int, also: int | None = None) -> None:
+        v = z[name]
+        ok = (v >= lo) & (v < hi) if also is None else ((v >= lo) & (v < hi)) | (v == also)
+        if not ok.all():
+            raise BadEntry(f"array '{name}' holds values out of range")
+    within("speaker", 0, n_ids, IGNORE)
+    within("known_speaker", -1, n_ids)
+    within("response", -1, 1 << n_ids)
+    for name in ("timing", "listeners", "cues", "named", "audio"):
+        if not np.isfinite(z[name]).all():
+            raise BadEntry(f"array '{name}' holds a value that is not finite")
+
+
+def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: FrameConfig
+                    ) -> SessionData | None:
+    """The cache entry of a session when it passes every check (``logs.cache``): arrays
+    of the shapes the log's utterances and ``cfg`` make, metadata of the right types."""
+    t = len(log.labels()[0])  # the honest size: the log's own utterances
+    k, c = cfg.frames_per_camera, cfg.head_crop
+    spec = {"meta": ("U", ()), "frames": ("u1", (t, len(CAMERAS), k, cfg.height, cfg.width)),
+            "heads": ("u1", (t, len(CAMERAS), MAX_HUMANS, k, c, c)),
+            "timing": ("<f4", (t, N_TIMING)), "is_robot": ("?", (t,)),
+            "speaker": ("<i8", (t,)), "listeners": ("<f4", (t, N_SLOTS)),
+            "labelled": ("?", (t,)), "response": ("<i8", (t,)),
+            "addresses_robot": ("?", (t,)), "known_speaker": ("<i8", (t,)),
+            "cues": ("<f4", (t, N_CUES)), "named": ("<f4", (t, MAX_HUMANS)),
+            "audio": ("<f4", (t, N_AUDIO))}
+    z = load_npz(cpath, spec)
+    if z is None:
+        return None
+    try:
+        meta = meta_json(str(z["meta"]), lambda m: _meta_ok(m) and len(m["utterance_ids"]) == t)
+        _check_values(z, len(meta["ids"]))
+    except BadEntry as e:
+        return discard(cpath, str(e))
+    return SessionData(meta["session_id"], str(path), fp, meta["ids"], meta["utterance_ids"],
+                       meta["texts"], z["frames"], z["heads"], z["timing"], z["is_robot"],
+                       z["speaker"], z["listeners"], z["labelled"], z["response"],
+                       z["addresses_robot"], z["known_speaker"], z["cues"], z["named"],
+                       z["audio"], meta["video_absent"], meta["extra"])
 
 
 def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:

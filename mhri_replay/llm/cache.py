@@ -7,11 +7,13 @@ run, or one after a crash, finds every answer already given and does not ask aga
 Only replies are kept: a time-out or a refused connection is asked again next time.
 An entry is written under a temporary name, flushed and renamed into place, so a
 reader never sees half of one and several processes can share the cache; a damaged
-entry is ignored (and overwritten by the next answer).
+entry (not a regular file, too big, not an answer) is discarded with one warning line
+and asked again.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -20,10 +22,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mhri_replay.logs.cache import _cache_dir
+from mhri_replay.core.errors import MhriError
+from mhri_replay.core.files import read_input
+from mhri_replay.core.limits import finite_in
+from mhri_replay.logs.cache import _cache_dir, warn
 
 CACHE_VERSION = 1
 MAX_ENTRY_BYTES = 64 * 1024  # an entry is a short reply and a few numbers
+MAX_ANSWER_SECONDS = 24 * 3600.0
 
 
 @dataclass(frozen=True)
@@ -49,14 +55,33 @@ class AnswerCache:
         return self.root / key[:2] / f"{key}.json"
 
     def get(self, key: str) -> CachedAnswer | None:
+        """The answer stored under ``key``; None when there is none. An entry that is
+        not a regular file of at most ``MAX_ENTRY_BYTES`` holding a JSON object with a
+        text reply and a finite time is discarded with a one-line warning (and asked
+        again)."""
         p = self.path(key)
+        if not os.path.lexists(p):
+            return None
         try:
-            if p.stat().st_size > MAX_ENTRY_BYTES:
-                return None
-            d = json.loads(p.read_text(encoding="utf-8"))
-            return CachedAnswer(str(d["reply"]), float(d["seconds"]))
-        except (OSError, ValueError, KeyError, TypeError):
-            return None  # missing or damaged: ask again
+            d = json.loads(read_input(p, "answer cache entry", MAX_ENTRY_BYTES)
+                           .decode("utf-8"))
+            reply, seconds = d["reply"], d["seconds"]
+            if not isinstance(reply, str) or not finite_in(seconds, 0, MAX_ANSWER_SECONDS):
+                raise TypeError("a reply that is not text, or a time out of range")
+            return CachedAnswer(reply, float(seconds))
+        except MhriError as e:
+            return self._discard(p, e.what)
+        except (ValueError, KeyError, TypeError, RecursionError) as e:  # UnicodeError too
+            return self._discard(p, f"not an answer ({type(e).__name__})")
+        except OSError as e:
+            return self._discard(p, e.strerror or str(e))
+
+    @staticmethod
+    def _discard(p: Path, reason: str) -> None:
+        warn(f"{p}: damaged answer cache entry ({reason}); discarded and asked again")
+        with contextlib.suppress(OSError):
+            p.unlink()
+        return None
 
     def put(self, key: str, answer: CachedAnswer, about: dict[str, Any]) -> None:
         """Store ``answer`` (``about``: what was asked of whom, for a reader of the file).

@@ -23,39 +23,80 @@ import fnmatch
 import glob
 import os
 import posixpath
-import shutil
 import tempfile
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from mhri_replay.core.errors import InputError, LogError
+from mhri_replay.core.errors import InputError, LogError, printable
+from mhri_replay.core.files import check_input, read_input
+from mhri_replay.core.limits import MAX_LIST_BYTES, MAX_LOG_BYTES
 
 LOG_SUFFIX = ".mcap"
 LIST_SUFFIXES = (".txt", ".list")
 GLOB_CHARS = frozenset("*?[")
-# A list file is names, one a line: 64 MiB holds a million long paths, and bounds what
-# a wrong file (a log given as a list, say) can make us read.
-MAX_LIST_BYTES = 64 << 20
 # A remote log is copied in pieces this big, so a fetch holds 8 MiB whatever the log's size.
 FETCH_CHUNK = 8 << 20
+# The stores a corpus may name; any other scheme (file://, gs://, http://) is refused at
+# once rather than met by a client that waits on a metadata server or reads a device.
+REMOTE_SCHEMES = ("s3", "file")  # file://: local, through the same checks as a path
+DEFAULT_REMOTE_TIMEOUT_S = 30.0
+FETCH_DEADLINE_FACTOR = 20  # a whole log's fetch: 20 request deadlines (10 min by default)
+MAX_ENTRY_CHARS = 4096  # PATH_MAX: a longer line of a list file is no path
 
 
 def is_uri(spec: str) -> bool:
     return "://" in spec
 
 
+def remote_timeout_s() -> float:
+    """Seconds a remote store has to answer one request (``$MHRI_REMOTE_TIMEOUT``,
+    default 30); a request is not tried again, so a store that accepts the connection
+    and never answers costs this long, once."""
+    raw = os.environ.get("MHRI_REMOTE_TIMEOUT", "")
+    try:
+        value = float(raw) if raw else DEFAULT_REMOTE_TIMEOUT_S
+    except ValueError:
+        value = -1.0
+    if not 0 < value <= 3600:
+        raise InputError(f"MHRI_REMOTE_TIMEOUT={raw!r} is not a number of seconds in (0, 3600]",
+                         "MHRI_REMOTE_TIMEOUT", "unset it, or give e.g. 30")
+    return value
+
+
+def _check_scheme(spec: str) -> None:
+    scheme = spec.split("://", 1)[0].lower()
+    if scheme not in REMOTE_SCHEMES:
+        raise InputError(f"the URI scheme '{printable(scheme, 20)}' is not supported", "corpus",
+                         f"give a local path, or a URI of {', '.join(REMOTE_SCHEMES)}")
+
+
+def _local(fs) -> bool:
+    import pyarrow.fs as pafs
+
+    return isinstance(fs, pafs.LocalFileSystem)
+
+
 def _filesystem(spec: str):
-    """(pyarrow filesystem, path on it) of a local path or a URI."""
+    """(pyarrow filesystem, path on it) of a local path or a URI. A remote store's
+    requests have a deadline (``remote_timeout_s``) and are not retried."""
     import pyarrow.fs as pafs
 
     if not is_uri(spec):
         return pafs.LocalFileSystem(), os.path.abspath(os.path.expanduser(spec))
+    _check_scheme(spec)
     try:
-        return pafs.FileSystem.from_uri(spec)
+        fs, path = pafs.FileSystem.from_uri(spec)
     except (ValueError, NotImplementedError, OSError) as e:  # pyarrow.ArrowInvalid is a ValueError
         raise InputError(f"not a filesystem path pyarrow can open ({e})", spec,
                          "give a local path or a URI such as s3://bucket/folder/") from None
+    if isinstance(fs, pafs.S3FileSystem):
+        options = fs.__reduce__()[1][0]  # what the URI set: region, endpoint, scheme, ...
+        t = remote_timeout_s()
+        fs = pafs.S3FileSystem(**{**options, "connect_timeout": t, "request_timeout": t,
+                                  "retry_strategy": pafs.AwsStandardS3RetryStrategy(1)})
+    return fs, path
 
 
 def _uri(spec: str, path: str) -> str:
@@ -77,12 +118,22 @@ def _list_dir(fs, path: str, pattern: str = "*" + LOG_SUFFIX) -> list[str]:
 
 
 def _read_list(fs, path: str, spec: str) -> list[str]:
-    size = fs.get_file_info(path).size
-    if size > MAX_LIST_BYTES:
-        raise InputError(f"list file of {size} bytes (at most {MAX_LIST_BYTES})", spec,
-                         "a list file names one log a line; give the logs or a folder")
-    with fs.open_input_stream(path) as f:
-        raw = f.read()
+    """The logs a list file names. A local one is opened by ``core.files`` (a regular
+    file, at most ``MAX_LIST_BYTES``). A line that is not the path of a log (a NUL byte,
+    longer than a path can be, not ending in .mcap) is refused by its number, without
+    echoing it: a list file may be any file, a secret one included."""
+    if not _local(fs):
+        size = fs.get_file_info(path).size
+        if size is None or size > MAX_LIST_BYTES:
+            raise InputError(f"list file of {size} bytes (at most {MAX_LIST_BYTES})", spec,
+                             "a list file names one log a line; give the logs or a folder")
+        with fs.open_input_stream(path) as f:
+            raw = f.read(MAX_LIST_BYTES + 1)
+        if len(raw) > MAX_LIST_BYTES:
+            raise InputError(f"list file of more than {MAX_LIST_BYTES} bytes", spec,
+                             "a list file names one log a line; give the logs or a folder")
+    else:
+        raw = read_input(path, "list file", MAX_LIST_BYTES)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -90,11 +141,19 @@ def _read_list(fs, path: str, spec: str) -> list[str]:
                          "a list file names one log a line") from None
     base = posixpath.dirname(path) if is_uri(spec) else os.path.dirname(path)
     out = []
-    for line in text.splitlines():
+    for number, line in enumerate(text.splitlines(), 1):
         entry = line.split("#", 1)[0].strip()
         if not entry:
             continue
-        if is_uri(entry) or os.path.isabs(entry):
+        if "\0" in entry or len(entry) > MAX_ENTRY_CHARS \
+                or not entry.partition("?")[0].endswith(LOG_SUFFIX):
+            raise InputError(f"line {number} of the list file is not the path of a "
+                             f"{LOG_SUFFIX} log (not shown)", spec,
+                             "a list file names one .mcap log a line; '#' starts a comment")
+        if is_uri(entry):
+            _check_scheme(entry)
+            out.append(entry)
+        elif os.path.isabs(entry):
             out.append(entry)
         else:
             join = posixpath if is_uri(spec) else os.path
@@ -148,6 +207,9 @@ def resolve_corpus(specs: Sequence[str]) -> list[str]:
     named twice is kept once, where it first appears."""
     seen: dict[str, None] = {}
     for spec in map(str, specs):
+        if "\0" in spec:
+            raise InputError("a corpus path holds a NUL byte", printable(spec, 200),
+                             "give the path of a log, a folder, a glob or a list file")
         try:
             entries = _expand(spec)
         except OSError as e:  # a store that cannot be listed or read: network, credentials
@@ -168,11 +230,21 @@ def local_log(entry: str) -> Iterator[Path]:
         yield Path(entry)
         return
     fs, path = _filesystem(entry)
+    if _local(fs):  # file://: a regular file, as any local log
+        check_input(path, "session log", MAX_LOG_BYTES, LogError)
+    started = time.monotonic()
     fd, tmp = tempfile.mkstemp(prefix="mhri-replay-", suffix=LOG_SUFFIX)
     try:
         try:
+            deadline = time.monotonic() + FETCH_DEADLINE_FACTOR * remote_timeout_s()
             with os.fdopen(fd, "wb") as dst, fs.open_input_stream(path) as src:
-                shutil.copyfileobj(src, dst, FETCH_CHUNK)
+                while block := src.read(FETCH_CHUNK):
+                    dst.write(block)
+                    if time.monotonic() > deadline:
+                        raise LogError("the store sends the log too slowly: it was not "
+                                       f"fetched within {deadline - started:.0f} s", entry,
+                                       "check the store's network; MHRI_REMOTE_TIMEOUT "
+                                       "sets the deadline")
         except OSError as e:
             raise LogError(f"cannot fetch the log ({e})", entry,
                            "check the URI and the credentials of its store") from None

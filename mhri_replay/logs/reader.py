@@ -13,6 +13,7 @@ record reading is ``log_chunks``.
 from __future__ import annotations
 
 import heapq
+import io
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -38,7 +39,14 @@ from mhri_replay.core.constants import (
     TOPIC_TRANSCRIPT,
 )
 from mhri_replay.core.errors import LogError
-from mhri_replay.core.limits import MAX_IMAGE_SIDE, MAX_SESSION_S, MAX_TIME_NS, MAX_UTTERANCES
+from mhri_replay.core.files import check_input, open_input
+from mhri_replay.core.limits import (
+    MAX_IMAGE_SIDE,
+    MAX_LOG_BYTES,
+    MAX_SESSION_S,
+    MAX_TIME_NS,
+    MAX_UTTERANCES,
+)
 from mhri_replay.core.vocabulary import GAZE_NONE
 from mhri_replay.logs.chunks import (
     MCAP_MAGIC,
@@ -179,12 +187,10 @@ class SessionLog(LogIndex):
         self.where = str(self.path)
         self.warnings: list[str] = []
         self.recovery: Recovery | None = None
-        if not self.path.exists():
-            raise LogError("no such file", self.where, "check the path")
         if self.path.is_dir():
             raise LogError("is a folder, not a session log", self.where,
                            "give the .mcap files inside it")
-        self.size = self.path.stat().st_size
+        self.size = check_input(self.path, "session log", MAX_LOG_BYTES, LogError)
         if self.size == 0:
             raise LogError("the file is empty", self.where,
                            "the recording was never written; nothing to read")
@@ -192,7 +198,7 @@ class SessionLog(LogIndex):
         self.topics = {}
         self.start_ns = self.end_ns = 0
         try:
-            with open(self.path, "rb") as f:
+            with self._open() as f:
                 if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
                     raise LogError("not an MCAP file (it does not start with the MCAP magic "
                                    "bytes)", self.where,
@@ -217,6 +223,10 @@ class SessionLog(LogIndex):
         if self.recovery is not None:
             self.warnings.append(self.recovery.describe(self.duration_s))
         self._labels: tuple[list[Utterance], dict[str, Annotation]] | None = None
+
+    def _open(self) -> IO[bytes]:
+        """The log opened for reading through ``core.files`` (a regular file, buffered)."""
+        return io.BufferedReader(open_input(self.path, "session log", MAX_LOG_BYTES, LogError))
 
     def _check_times(self) -> None:
         """Log times past int64 (which numpy and Rerun use) or spanning more than a session
@@ -275,7 +285,7 @@ class SessionLog(LogIndex):
                         key=lambda c: (c.start_ns, c.offset))
         heap: list[tuple[int, int, int, bytes]] = []
         seq = 0
-        with open(self.path, "rb") as f:
+        with self._open() as f:
             for chunk in chunks:
                 while heap and heap[0][0] < chunk.start_ns:
                     yield self._message(heapq.heappop(heap))

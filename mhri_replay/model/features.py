@@ -34,7 +34,7 @@ from torch import nn
 from mhri_replay.core.errors import ConfigError, ModelError
 from mhri_replay.core.limits import MAX_TEXT_DIM
 from mhri_replay.inputs.session import CAMERAS, pick
-from mhri_replay.logs.cache import cache_path, save_npz
+from mhri_replay.logs.cache import cache_path, discard, load_npz, save_npz
 from mhri_replay.logs.reader import SessionLog
 
 # -- text ------------------------------------------------------------------------------
@@ -292,16 +292,17 @@ def video_encoder(spec: str, frames_per_camera: int = 4) -> HFFrozenVideo | None
 
 # -- frozen features of a log, cached -------------------------------------------------------
 
-def cached_features(path: str, fingerprint: str, encoder, compute) -> np.ndarray:
-    """``compute()`` once per (log content, encoder identity); stored as .npz."""
+def cached_features(path: str, fingerprint: str, encoder, compute,
+                    shape: tuple[int, ...]) -> np.ndarray:
+    """``compute()`` once per (log content, encoder identity); stored as .npz. An entry
+    that is not float32 of ``shape``, or holds a value that is not finite, is rebuilt."""
     identity = getattr(encoder, "identity", encoder.spec)
     cpath = cache_path(fingerprint, "features", {"encoder": identity})
-    if cpath.exists():
-        try:
-            with np.load(cpath, allow_pickle=False) as z:
-                return z["features"]
-        except (OSError, ValueError, KeyError):
-            pass  # rebuilt below
+    z = load_npz(cpath, {"features": ("<f4", shape)})
+    if z is not None:
+        if np.isfinite(z["features"]).all():
+            return z["features"]
+        discard(cpath, "features that are not finite")
     feats = compute()
     save_npz(cpath, features=feats)
     return feats
@@ -311,11 +312,14 @@ def text_features(texts: list[str], path: str, fingerprint: str, enc: TextEncode
     """(T, dim) float32 text features of a session."""
     if not enc.cached:
         return enc.encode(texts)
-    return cached_features(path, fingerprint, enc, lambda: enc.encode(texts))
+    return cached_features(path, fingerprint, enc, lambda: enc.encode(texts),
+                           (len(texts), enc.dim))
 
 
 def video_features(path: str, fingerprint: str, enc: HFFrozenVideo) -> np.ndarray:
     """(T, tokens, D) float32 frozen video features of a session."""
     def compute() -> np.ndarray:
         return np.stack([enc.encode_window(w) for w in SessionLog(path).windows(CAMERAS)])
-    return cached_features(path, fingerprint, enc, compute)
+    t = len(SessionLog(path).labels()[0])
+    tokens = 2 if enc.clip_mode else 2 * enc.k
+    return cached_features(path, fingerprint, enc, compute, (t, tokens, enc.dim))

@@ -6,13 +6,22 @@ written as 16-bit; floating-point WAVs are not (convert them, e.g. with sox).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import wave
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.limits import MAX_AUDIO_CHANNELS, MAX_SAMPLE_RATE, MAX_SESSION_S
+from mhri_replay.core.files import check_input, open_input
+from mhri_replay.core.limits import (
+    MAX_AUDIO_CHANNELS,
+    MAX_MEDIA_BYTES,
+    MAX_SAMPLE_RATE,
+    MAX_SESSION_S,
+)
 
 BLOCK_S = 0.1  # a block a tenth of a second: the replay's audio lags by at most that
 
@@ -30,11 +39,18 @@ class WavInfo:
         return self.frames / self.sample_rate
 
 
+@contextmanager
+def _open_wav(path: Path) -> Iterator[wave.Wave_read]:
+    """``wave`` reading a file opened by ``core.files`` (a regular file, sized)."""
+    with io.BufferedReader(open_input(path, "audio file", MAX_MEDIA_BYTES)) as f, \
+            contextlib.closing(wave.open(f, "rb")) as w:
+        yield w
+
+
 def probe_wav(path: Path) -> WavInfo:
-    if not path.exists():
-        raise InputError("no such audio file", str(path), "check the path")
+    size = check_input(path, "audio file", MAX_MEDIA_BYTES)
     try:
-        with wave.open(str(path), "rb") as w:
+        with _open_wav(path) as w:
             info = WavInfo(path, w.getframerate(), w.getnchannels(), w.getsampwidth(),
                            w.getnframes())
     except (wave.Error, EOFError) as e:
@@ -48,7 +64,7 @@ def probe_wav(path: Path) -> WavInfo:
                          "channels", str(path), f"give at most {MAX_SAMPLE_RATE} Hz and "
                          f"{MAX_AUDIO_CHANNELS} channels")
     # The header's length is a claim; the bytes in the file are what there is.
-    held = max(0, path.stat().st_size - 44) // (info.sample_width * info.channels)
+    held = max(0, size - 44) // (info.sample_width * info.channels)
     if info.frames > held:
         raise InputError(f"the header claims {info.duration_s:.1f} s of audio, the file holds "
                          f"at most {held / info.sample_rate:.1f} s", str(path),
@@ -76,7 +92,7 @@ def read_blocks(info: WavInfo, t0_ns: int,
                 block_s: float = BLOCK_S) -> Iterator[tuple[int, bytes]]:
     """(t_ns, pcm-s16 interleaved) blocks; ``t0_ns`` is the session time of the first sample."""
     per_block = max(1, round(info.sample_rate * block_s))
-    with wave.open(str(info.path), "rb") as w:
+    with _open_wav(info.path) as w:
         done = 0
         while done < info.frames:
             raw = w.readframes(per_block)

@@ -7,7 +7,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from mhri_replay.core.errors import MAX_PART_CHARS, InputError, printable
+from mhri_replay.core.errors import MAX_PART_CHARS, InputError, MhriError, printable
+from mhri_replay.core.files import read_input
 from mhri_replay.core.limits import MAX_INPUT_FILE_BYTES
 
 
@@ -42,18 +43,20 @@ class Problems:
 def read_input_text(path: Path, problems: Problems, what: str,
                     encoding: str = "utf-8-sig") -> str | None:
     """The text of an input file read whole (a transcript, a participant list, a table),
-    or None with the reason in ``problems``; a file past ``MAX_INPUT_FILE_BYTES`` is not
+    or None with the reason in ``problems``. The file is opened by ``core.files``: a FIFO,
+    a device or a folder is refused, and a file past ``MAX_INPUT_FILE_BYTES`` is not
     read at all."""
     try:
-        size = path.stat().st_size
-        if size > MAX_INPUT_FILE_BYTES:
-            problems.add(str(path), f"the {what} is {size:,} bytes, over the "
-                         f"{MAX_INPUT_FILE_BYTES:,} byte limit of an input file")
-            return None
-        return path.read_text(encoding=encoding)
-    except (OSError, UnicodeDecodeError) as e:
+        data = read_input(path, what, MAX_INPUT_FILE_BYTES)
+        # Universal newlines, as open(..., "r") reads text.
+        return data.decode(encoding).replace("\r\n", "\n").replace("\r", "\n")
+    except MhriError as e:
+        problems.add(str(path), e.what)
+    except OSError as e:
+        problems.add(str(path), f"cannot read the {what} ({e.strerror or e})")
+    except UnicodeDecodeError as e:
         problems.add(str(path), f"cannot read the {what} ({e})")
-        return None
+    return None
 
 
 def csv_rows(rows: Iterator, where: str, problems: Problems) -> Iterator:

@@ -16,7 +16,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.limits import MAX_FPS, MAX_IMAGE_SIDE, MAX_SESSION_S, finite_in
+from mhri_replay.core.files import check_input
+from mhri_replay.core.limits import (
+    MAX_FPS,
+    MAX_IMAGE_SIDE,
+    MAX_MEDIA_BYTES,
+    MAX_SESSION_S,
+    finite_in,
+)
 
 Frame = tuple[int, bytes]  # (t_ns, jpeg)
 
@@ -74,8 +81,7 @@ class VideoInfo:
 def _open(path: Path):
     import cv2
 
-    if not path.exists():
-        raise InputError("no such video file", str(path), "check the path")
+    check_input(path, "video file", MAX_MEDIA_BYTES)  # a regular file, before OpenCV sees it
     cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
         raise InputError("OpenCV cannot open this video", str(path),
