@@ -24,6 +24,8 @@ from pathlib import Path
 
 from mhri_replay.core.constants import CAMERA_TOPICS
 from mhri_replay.core.errors import InputError
+from mhri_replay.core.files import read_input
+from mhri_replay.core.limits import MAX_CALIBRATION_BYTES
 from mhri_replay.logs.format import Camera
 
 HINT = "see docs/import.md, 'Camera calibration'"
@@ -60,18 +62,32 @@ class Calibration:
         return out
 
 
+def _number(node, key: str, where: str) -> float:
+    if not (node.isInt() or node.isReal()):
+        raise InputError(f"'{key}' holds something that is not a number", where, HINT)
+    return float(node.real())
+
+
 def _numbers(node, key: str, n: int, where: str) -> list[float]:
+    """``n`` numbers from a sequence, an ``!!opencv-matrix`` map or (``n`` = 1) a scalar.
+    A matrix's rows, cols and data are read as nodes and checked against ``n`` before
+    anything is built (OpenCV's own ``mat()`` would allocate what rows x cols claim)."""
     if node.isNone():
         raise InputError(f"'{key}' is missing", where, HINT)
+    if node.isMap():  # an !!opencv-matrix: {rows, cols, dt, data}
+        rows, cols = (_number(node.getNode(k), f"{key}.{k}", where) for k in ("rows", "cols"))
+        node = node.getNode("data")
+        if rows * cols != n or not node.isSeq():
+            raise InputError(f"'{key}' must be a matrix of {n} numbers, not {rows:g}x{cols:g}",
+                             where, HINT)
     if node.isSeq():
-        vals = [node.at(i).real() for i in range(node.size())]
-    elif node.isMap():  # an !!opencv-matrix
-        m = node.mat()
-        vals = [] if m is None else [float(v) for v in m.reshape(-1)]
+        if node.size() != n:
+            raise InputError(f"'{key}' must hold {n} numbers, not {node.size()}", where, HINT)
+        vals = [_number(node.at(i), key, where) for i in range(n)]
+    elif n == 1:
+        vals = [_number(node, key, where)]
     else:
-        vals = [node.real()]
-    if len(vals) != n:
-        raise InputError(f"'{key}' must hold {n} numbers, not {len(vals)}", where, HINT)
+        raise InputError(f"'{key}' must hold {n} numbers, not 1", where, HINT)
     if not all(math.isfinite(v) for v in vals):
         raise InputError(f"'{key}' holds a value that is not finite ({vals})", where, HINT)
     return vals
@@ -115,14 +131,20 @@ def _camera(node, name: str, path: Path) -> Calibration:
 
 
 def load_calibration(path: Path) -> dict[str, Calibration]:
-    """Camera name -> calibration, for the cameras the file names."""
+    """Camera name -> calibration, for the cameras the file names. The file is read by
+    ``core.files`` (a regular file of at most ``MAX_CALIBRATION_BYTES``) and parsed from
+    memory; an error of OpenCV's parser is one line, never a traceback."""
     import cv2
 
     where = str(path)
-    if path.stat().st_size > 1 << 20:
-        raise InputError("the calibration file is larger than 1 MB", where, HINT)
     try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        text = read_input(path, "calibration file", MAX_CALIBRATION_BYTES).decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError("the calibration file is not UTF-8 text", where, HINT) from None
+    try:
+        fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY
+                             | (cv2.FILE_STORAGE_FORMAT_JSON if path.suffix == ".json"
+                                else 0))
     except (cv2.error, SystemError):  # OpenCV 5 wraps its parse errors in SystemError
         raise InputError("not an OpenCV YAML or JSON file OpenCV can parse", where,
                          HINT) from None
@@ -130,14 +152,19 @@ def load_calibration(path: Path) -> dict[str, Calibration]:
         if not fs.isOpened():
             raise InputError("not an OpenCV YAML or JSON file", where, HINT)
         root = fs.root()
+        if not root.isMap():
+            raise InputError("the calibration file is not a map of cameras", where, HINT)
         keys = list(root.keys())  # a FileNode's names, not a dict
         names = [n for n in keys if n in CAMERA_TOPICS]
         unknown = [n for n in keys if n not in CAMERA_TOPICS]
         if unknown:
-            raise InputError(f"unknown camera {unknown}", where,
+            raise InputError(f"unknown camera {unknown[:8]}", where,
                              f"cameras: {', '.join(CAMERA_TOPICS)}")
         if not names:
             raise InputError("the file calibrates no camera", where, HINT)
         return {n: _camera(root.getNode(n), n, path) for n in names}
+    except (cv2.error, SystemError) as e:
+        raise InputError(f"OpenCV cannot read a value of the calibration file "
+                         f"({' '.join(str(e).split())[-160:]})", where, HINT) from None
     finally:
         fs.release()
