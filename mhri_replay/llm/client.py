@@ -8,22 +8,28 @@ from an environment variable only (``MHRI_LLM_API_KEY``), never from a file or a
 ``chat(messages)``.
 
 A request that fails raises ``AnswerFailure`` with one line saying what happened: a
-time-out, a refused connection, an HTTP error status, a body that is not a chat
-completion. The caller records it as that utterance's failure and goes on.
+time-out, a refused connection, an HTTP error status, a redirect, a malformed HTTP reply
+(a bad status line, a header line past 64 KiB, more than 100 headers), a body that is
+not a chat completion. The caller records it as that utterance's failure ("no
+decision") and goes on. ``--llm-timeout`` is a deadline for the whole request, not only
+for each read of the socket, and a reply is read to at most ``MAX_BODY_BYTES``.
+Redirects are never followed, so the key is sent to the endpoint's host only.
 """
 
 from __future__ import annotations
 
+import contextlib
+import http.client
 import json
 import os
+import socket
+import threading
 import time
-import urllib.error
 import urllib.parse
-import urllib.request
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from mhri_replay.core.errors import LlmError
+from mhri_replay.core.errors import LlmError, printable
 
 API_KEY_ENV = "MHRI_LLM_API_KEY"
 MAX_BODY_BYTES = 1 << 20  # a chat completion of a few tokens is a few hundred bytes
@@ -102,29 +108,66 @@ class HttpChat:
         headers = {"Content-Type": "application/json"}
         if self._key:
             headers["Authorization"] = f"Bearer {self._key}"
-        req = urllib.request.Request(f"{self.url}/chat/completions", body, headers)
         t0 = time.perf_counter()
-        try:
-            with urllib.request.urlopen(req, timeout=timeout_s) as resp:
-                data = resp.read(MAX_BODY_BYTES + 1)
-        except urllib.error.HTTPError as e:
-            detail = e.read(200).decode("utf-8", "replace").strip()
-            raise AnswerFailure(f"HTTP {e.code} {e.reason}" + (f": {detail}" if detail else "")
-                                ) from None
-        except TimeoutError:
-            raise AnswerFailure(f"timed out: no answer within {timeout_s:g} s") from None
-        except urllib.error.URLError as e:
-            if isinstance(e.reason, TimeoutError):
-                raise AnswerFailure(f"timed out: no answer within {timeout_s:g} s") from None
-            if isinstance(e.reason, ConnectionRefusedError):
-                raise AnswerFailure("connection refused: is the server running?") from None
-            raise AnswerFailure(f"cannot reach the endpoint ({e.reason})") from None
-        except (ConnectionError, OSError) as e:
-            raise AnswerFailure(f"the connection failed ({e})") from None
+        status, reason, location, data = self._post("/chat/completions", body, headers,
+                                                    timeout_s)
         seconds = time.perf_counter() - t0
-        if seconds > timeout_s:
-            raise AnswerFailure(f"timed out: the answer took {seconds:.1f} s, more than "
-                                f"{timeout_s:g} s")
+        if 300 <= status < 400:
+            to = f" to {printable(location, 120)}" if location else ""
+            raise AnswerFailure(f"the endpoint answered {status} {reason}, a redirect{to}; "
+                                "redirects are not followed (give the final URL)")
+        if status >= 400 or status < 200:
+            detail = data[:200].decode("utf-8", "replace").strip()
+            raise AnswerFailure(f"HTTP {status} {reason}" + (f": {detail}" if detail else ""))
         if len(data) > MAX_BODY_BYTES:
             raise AnswerFailure(f"malformed answer: more than {MAX_BODY_BYTES} bytes")
         return Reply(completion_text(data), seconds)
+
+    def _post(self, path: str, body: bytes, headers: dict[str, str], timeout_s: float
+              ) -> tuple[int, str, str | None, bytes]:
+        """(status, reason, Location, at most MAX_BODY_BYTES + 1 bytes of body) of one POST,
+        within ``timeout_s`` in all: a timer shuts the socket when the deadline passes, so
+        a server that trickles its answer a byte at a time is cut off too. Redirects are
+        not followed (the key is never sent anywhere else)."""
+        parts = urllib.parse.urlsplit(self.url)
+        cls = http.client.HTTPSConnection if parts.scheme == "https" else http.client.HTTPConnection
+        try:
+            conn = cls(parts.hostname, parts.port, timeout=timeout_s)
+        except (http.client.InvalidURL, ValueError) as e:
+            raise AnswerFailure(f"the endpoint URL cannot be used ({e})") from None
+        expired = threading.Event()
+
+        def cut() -> None:
+            expired.set()
+            sock = conn.sock
+            if sock is not None:
+                with contextlib.suppress(OSError):
+                    sock.shutdown(socket.SHUT_RDWR)
+
+        timer = threading.Timer(timeout_s, cut)
+        timer.daemon = True
+        timer.start()
+        try:
+            conn.request("POST", parts.path.rstrip("/") + path, body, headers)
+            resp = conn.getresponse()
+            data = resp.read(MAX_BODY_BYTES + 1)
+            return resp.status, resp.reason, resp.getheader("Location"), data
+        except TimeoutError:
+            raise AnswerFailure(f"timed out: no answer within {timeout_s:g} s") from None
+        except ConnectionRefusedError:
+            raise AnswerFailure("connection refused: is the server running?") from None
+        except (http.client.HTTPException, ValueError) as e:
+            if expired.is_set():
+                raise AnswerFailure(f"timed out: no whole answer within {timeout_s:g} s"
+                                    ) from None
+            what = " ".join(f"{type(e).__name__} {e}".split())
+            raise AnswerFailure(f"the endpoint {self.url} answered with a malformed HTTP reply "
+                                f"({printable(what, 120)})") from None
+        except OSError as e:
+            if expired.is_set():
+                raise AnswerFailure(f"timed out: no whole answer within {timeout_s:g} s"
+                                    ) from None
+            raise AnswerFailure(f"the connection failed ({e.strerror or e})") from None
+        finally:
+            timer.cancel()
+            conn.close()
