@@ -116,6 +116,10 @@ def converted_folder(gguf: Path, sha: str) -> Path:
     return out
 
 
+class PromptTooLong(Exception):
+    """A prompt of more tokens than a caller allows; ``args[0]``: its token count."""
+
+
 class LocalChat:
     """A causal language model in this process, behind ``Chat.chat``. One generation at
     a time (a lock), so a server may share it between connections."""
@@ -144,9 +148,14 @@ class LocalChat:
         self._lock = threading.Lock()
 
     def generate(self, messages: list[dict[str, str]], max_tokens: int,
-                 choices: list[str] | None = None) -> tuple[str, str, int]:
+                 choices: list[str] | None = None, max_prompt_tokens: int | None = None,
+                 deadline: float | None = None) -> tuple[str, str, int]:
         """(the reply, "stop" or "length", prompt tokens) of a greedy generation; with
-        ``choices``, constrained to be exactly one of them (``allowed_tokens``)."""
+        ``choices``, constrained to be exactly one of them (``allowed_tokens``).
+        A prompt of more than ``max_prompt_tokens`` raises ``PromptTooLong`` before
+        anything is generated; ``deadline`` (``time.monotonic()``) bounds the wait for
+        the model and the generation ("length" when it cut the answer short), and a
+        wait past it raises TimeoutError."""
         import torch
 
         from mhri_replay.model.predict import compute_threads
@@ -154,16 +163,29 @@ class LocalChat:
         enc = self.tokenizer.apply_chat_template(messages, add_generation_prompt=True,
                                                  return_tensors="pt", return_dict=True)
         n_prompt = int(enc["input_ids"].shape[1])
+        if max_prompt_tokens is not None and n_prompt > max_prompt_tokens:
+            raise PromptTooLong(n_prompt)
         eos = self.tokenizer.eos_token_id
-        with self._lock, compute_threads(self.threads), torch.inference_mode():
-            if choices is not None:
-                trie = option_trie([self.tokenizer.encode(c, add_special_tokens=False)
-                                    for c in choices], eos)
-                ids = constrained_greedy(self.model, enc["input_ids"][0].tolist(), trie, eos,
-                                         max_tokens)
-                return self.tokenizer.decode(ids, skip_special_tokens=True), "stop", n_prompt
-            out = self.model.generate(**enc, max_new_tokens=max_tokens, do_sample=False,
-                                      pad_token_id=eos)
+        wait = -1 if deadline is None else max(0.0, deadline - time.monotonic())
+        if not self._lock.acquire(timeout=wait):
+            raise TimeoutError("the model was busy until the deadline")
+        try:
+            with compute_threads(self.threads), torch.inference_mode():
+                return self._generate(enc, n_prompt, eos, max_tokens, choices, deadline)
+        finally:
+            self._lock.release()
+
+    def _generate(self, enc, n_prompt: int, eos: int, max_tokens: int,
+                  choices: list[str] | None, deadline: float | None) -> tuple[str, str, int]:
+        if choices is not None:
+            trie = option_trie([self.tokenizer.encode(c, add_special_tokens=False)
+                                for c in choices], eos)
+            ids = constrained_greedy(self.model, enc["input_ids"][0].tolist(), trie, eos,
+                                     max_tokens, deadline)
+            return self.tokenizer.decode(ids, skip_special_tokens=True), "stop", n_prompt
+        timed = {} if deadline is None else {"max_time": max(0.01, deadline - time.monotonic())}
+        out = self.model.generate(**enc, max_new_tokens=max_tokens, do_sample=False,
+                                  pad_token_id=eos, **timed)
         new = out[0, n_prompt:]
         finish = "length" if len(new) >= max_tokens and int(new[-1]) != \
             self.tokenizer.eos_token_id else "stop"
@@ -193,7 +215,7 @@ def option_trie(options: list[list[int]], eos: int) -> dict:
 
 
 def constrained_greedy(model, prompt: list[int], trie: dict, eos: int, max_tokens: int,
-                       ) -> list[int]:
+                       deadline: float | None = None) -> list[int]:
     """Greedy decoding that can only spell one of the trie's options: at each branch
     the model's likeliest allowed token. Tokens without an alternative (the JSON
     around a class name) are appended without asking, several in one forward pass,
@@ -209,6 +231,8 @@ def constrained_greedy(model, prompt: list[int], trie: dict, eos: int, max_token
     out_ids: list[int] = []
     pending, past, node = list(prompt), None, trie
     while len(out_ids) < max_tokens:
+        if deadline is not None and out_ids and time.monotonic() > deadline:
+            break  # cut short: the answer so far, as a length limit would
         while len(node) == 1 and eos not in node and len(out_ids) < max_tokens:
             (t, node), = node.items()  # forced: the only continuation
             out_ids.append(t)
