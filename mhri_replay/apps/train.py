@@ -14,7 +14,7 @@ from click.core import ParameterSource
 from mhri_replay.apps.tables import check_outputs, print_table, write_outputs
 from mhri_replay.core.errors import ConfigError, InputError
 from mhri_replay.engine.crossval import VARIANTS, cross_validate
-from mhri_replay.engine.train import TrainConfig, fit, load_corpus, reference_map
+from mhri_replay.engine.train import TrainConfig, check_weights, fit, load_corpus, reference_map
 from mhri_replay.inputs.dataset import corpus_fingerprint
 from mhri_replay.inputs.session import FrameConfig
 from mhri_replay.logs.reader import find_logs
@@ -168,6 +168,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
                              "leave them out: the frames, encoders and cues come from the "
                              "model file")
         base = load_checkpoint(init)
+        check_weights(base.model, init)
         frames, text, video = base.frames, base.text, base.video
         model_base = {**architecture(base.config), **model_base}
     else:

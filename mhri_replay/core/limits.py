@@ -93,6 +93,13 @@ MAX_TEXT_DIM = 1 << 16
 """Largest text feature size: hashed text buckets (``hashed:DIM``), a model's ``text_dim``."""
 MAX_VIDEO_TOKENS = 1 << 14
 """Most video tokens an utterance (the CNN of 512x512 frames makes 8,192)."""
+MAX_UTTERANCE_FRAME_BYTES = 4 << 20
+"""Most bytes of decoded frames and head crops a model's frame sampling may ask for an
+utterance (the default, 4 frames of 96x72 and 24-pixel crops, is 92 KB; 32 frames of
+512x512 would be 16 MB, and a session of them gigabytes)."""
+MAX_DECODED_SESSION_BYTES = 1 << 30
+"""Most bytes of decoded frames one session may take in memory (utterances times the
+frame bytes above); a longer session is split first."""
 MAX_REFERENCE_POINTS = 100_000
 """Most points of a checkpoint's t-SNE reference map."""
 

@@ -9,6 +9,7 @@ cross-validates (``crossval``) and saves it.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -17,7 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from mhri_replay.core.errors import ConfigError, InputError, ModelError
+from mhri_replay.core.errors import ConfigError, InputError, ModelError, printable
 from mhri_replay.core.limits import finite_in
 from mhri_replay.core.vocabulary import ROBOT_SLOT, response_classes
 from mhri_replay.inputs.dataset import IGNORE, SessionData, load_session, response_targets
@@ -36,6 +37,8 @@ from mhri_replay.model.predict import (
 )
 from mhri_replay.model.priors import Priors, fit_priors, prior_rows
 from mhri_replay.model.tsne import MIN_REFERENCE_POINTS, fit_reference
+
+MAX_WEIGHT_ABS = 1e4  # no weight of a trained model comes near; 1e30 overflows float32 at once
 
 
 @dataclass
@@ -81,8 +84,38 @@ def load_corpus(paths: list[str | Path], frames: FrameConfig, progress: bool = T
     logs = find_logs(paths)
     if not logs:
         raise InputError("no session logs given", " ".join(map(str, paths)))
-    return [load_session(p, frames) for p in tqdm(logs, desc="logs", unit="log",
-                                                  leave=False, disable=not progress)]
+    sessions = []
+    for p in tqdm(logs, desc="logs", unit="log", leave=False, disable=not progress):
+        data = load_session(p, frames)
+        if len(data) == 0:  # nothing to learn from, and nothing to pad to
+            print(f"skipped {printable(p, 400)}: the log has no utterances", file=sys.stderr)
+            continue
+        sessions.append(data)
+    if not sessions:
+        raise InputError("none of the logs has an utterance", " ".join(map(str, paths))[:400],
+                         "train on logs with transcripts")
+    return sessions
+
+
+def check_weights(model: torch.nn.Module, where: str) -> None:
+    """Refuse weights that are not finite or past ``MAX_WEIGHT_ABS`` (a trained model's
+    are under 100): training from them gives NaN losses, not a model."""
+    for name, p in model.state_dict().items():
+        if p.is_floating_point() and p.numel() and not (
+                torch.isfinite(p).all() and float(p.abs().max()) <= MAX_WEIGHT_ABS):
+            raise ModelError(f"weight '{name}' holds values that are not finite or over "
+                             f"{MAX_WEIGHT_ABS:g}", where,
+                             "start from a model written by mhri-replay train")
+
+
+def check_features(items: list[dict[str, torch.Tensor]], sessions: list[SessionData]) -> None:
+    """Refuse a session whose model inputs hold a value that is not finite."""
+    for item, data in zip(items, sessions, strict=True):
+        for key, x in item.items():
+            if x.is_floating_point() and not torch.isfinite(x).all():
+                raise ModelError(f"the model input '{key}' holds a value that is not finite",
+                                 data.path, "the log or its cache entry is damaged; check it "
+                                 "with mhri-replay info")
 
 
 def training_item(data: SessionData, text: TextEncoder, video: HFFrozenVideo | None,
@@ -181,6 +214,9 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
             for k, v in {"loss": float(loss.detach()), **parts}.items():
                 sums[k] = sums.get(k, 0.0) + v
         history.append({k: v / n_batches for k, v in sums.items()})
+        if not np.isfinite(history[-1]["loss"]):
+            raise ModelError(f"training diverged: the loss is {history[-1]['loss']} at epoch "
+                             f"{len(history)}", desc, "lower --lr, or start from other weights")
         bar.set_postfix(loss=f"{history[-1]['loss']:.3f}")
     return model.eval(), history
 
@@ -188,8 +224,10 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
 def start_from(model: WhomToRespond, path: str) -> None:
     """Load the weights of the model file ``path`` into ``model`` (same architecture; the
     response classes are not weights, so a 4-human model fine-tunes on 2-human logs)."""
+    base = load_checkpoint(path).model
+    check_weights(base, path)
     try:
-        model.load_state_dict(load_checkpoint(path).model.state_dict())
+        model.load_state_dict(base.state_dict())
     except RuntimeError as e:
         first = str(e).splitlines()[1].strip() if len(str(e).splitlines()) > 1 else str(e)
         raise ModelError(f"its weights do not fit the model being trained ({first})", path,
@@ -213,6 +251,7 @@ def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
                          "split the session into shorter logs")
     priors = fit_priors(sessions, classes)
     items = [training_item(s, text, video, classes, priors) for s in sessions]
+    check_features(items, sessions)
     t0 = time.perf_counter()
     with compute_threads(tc.threads):
         model, history = train_model(items, cfg, tc, lc, desc, progress)

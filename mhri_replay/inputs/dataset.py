@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from mhri_replay.core.errors import ModelError
+from mhri_replay.core.limits import MAX_DECODED_SESSION_BYTES
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
 from mhri_replay.inputs.session import CAMERAS, N_CUES, N_TIMING, FrameConfig, SessionInputs
 from mhri_replay.inputs.vad import N_AUDIO, speech_activity
@@ -166,6 +167,11 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     slot = {pid: i for i, pid in enumerate(ids)}
     utts, _ = log.labels()
     t_len = len(utts)
+    if t_len * cfg.utterance_bytes > MAX_DECODED_SESSION_BYTES:
+        raise ModelError(f"decoding {t_len} utterances at {cfg.frames_per_camera} frames of "
+                         f"{cfg.width}x{cfg.height} takes {t_len * cfg.utterance_bytes:,} bytes, "
+                         f"over the {MAX_DECODED_SESSION_BYTES:,} byte limit of a session",
+                         log.where, "split the session, or use a model with smaller frames")
     frames = np.zeros((t_len, len(CAMERAS), cfg.frames_per_camera, cfg.height, cfg.width),
                       np.uint8)
     heads = np.zeros((t_len, len(CAMERAS), MAX_HUMANS, cfg.frames_per_camera, cfg.head_crop,

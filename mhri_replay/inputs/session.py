@@ -22,6 +22,7 @@ import numpy as np
 
 from mhri_replay.core.constants import CAMERA_EYE, CAMERA_SCENE, ROBOT_ID, ROLE_ROBOT
 from mhri_replay.core.errors import ConfigError, LogError, ModelError
+from mhri_replay.core.limits import MAX_UTTERANCE_FRAME_BYTES
 from mhri_replay.core.vocabulary import MAX_HUMANS, ROBOT_SLOT
 from mhri_replay.inputs.vad import SpeechActivity, no_microphone
 from mhri_replay.logs.face_format import FaceBox
@@ -60,6 +61,18 @@ class FrameConfig:
         if self.head_crop and not 8 <= self.head_crop <= 128:
             raise ConfigError(f"head_crop={self.head_crop} is out of range", "--head-crop",
                               "use 0 (off) or 8..128 pixels")
+        if self.utterance_bytes > MAX_UTTERANCE_FRAME_BYTES:
+            raise ConfigError(f"{self.frames_per_camera} frames of {self.width}x{self.height} "
+                              f"with {self.head_crop}-pixel head crops take "
+                              f"{self.utterance_bytes:,} bytes an utterance, over the "
+                              f"{MAX_UTTERANCE_FRAME_BYTES:,} byte limit", "--frames",
+                              "use fewer or smaller frames")
+
+    @property
+    def utterance_bytes(self) -> int:
+        """Bytes of one utterance's decoded frames and head crops (both cameras)."""
+        k = self.frames_per_camera
+        return 2 * k * (self.width * self.height + MAX_HUMANS * self.head_crop ** 2)
 
 
 def slot_ids(info: SessionInfo) -> list[str]:
