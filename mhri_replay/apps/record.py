@@ -15,7 +15,7 @@ RECORD_COMMANDS = {
               "Simulate sessions with the paper's structure (the benchmark corpus)."),
     "import": ("mhri_replay.recorders.importer:import_command",
                "Import camera files, audio, a transcript and annotations into a log."),
-    "faces": ("mhri_replay.recorders.faces:faces_command",
+    "faces": ("mhri_replay.recorders.faces_command:faces_command",
               "Find and follow the faces of a log's cameras into a new log."),
     "export": ("mhri_replay.recorders.export:export_command",
                "Write a log's annotations back out as CSV or ELAN .eaf."),

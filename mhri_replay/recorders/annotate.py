@@ -39,7 +39,6 @@ from mhri_replay.logs.format import Annotation, SessionInfo, Utterance
 from mhri_replay.logs.outputs import check_output
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.logs.rewrite import label_messages, rewrite_log
-from mhri_replay.recorders.export import session_zero
 from mhri_replay.recorders.formats.labels import Candidate
 from mhri_replay.recorders.formats.participants import Roster, load_participants
 from mhri_replay.recorders.formats.problems import InputProblems, Problems
@@ -52,6 +51,7 @@ from mhri_replay.recorders.labelling import (
     label_sources,
     parse_offsets,
     read_candidates,
+    session_zero,
 )
 
 

@@ -34,6 +34,7 @@ from mhri_replay.logs.outputs import atomic_open, atomic_path, check_output
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.formats.annotations import TierMapping
 from mhri_replay.recorders.formats.labels import UNKNOWN_SPEAKER
+from mhri_replay.recorders.labelling import session_zero
 
 CSV_COLUMNS = ("index", "start", "end", "content", "speaker", "listeners", "gaze",
                "gaze_category", "respond")
@@ -42,12 +43,6 @@ CSV_COLUMNS = ("index", "start", "end", "content", "speaker", "listeners", "gaze
 def _seconds(t_ns: int, t0: int) -> str:
     d = t_ns - t0
     return f"{d / 1e9:.3f}" if d % 1_000_000 == 0 else f"{d / 1e9:.9f}"
-
-
-def session_zero(log: SessionLog) -> int:
-    """The time the import counted from; a log not imported counts from its first message."""
-    t0 = log.info.extra.get("t0_ns")
-    return t0 if isinstance(t0, int) else log.start_ns
 
 
 def _unannotated(a: Annotation, name: str) -> bool:

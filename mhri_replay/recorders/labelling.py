@@ -20,6 +20,7 @@ from mhri_replay.core.constants import SOURCE_ASR, SOURCE_MANUAL, TRANSCRIPT_SOU
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.limits import MAX_SESSION_S, finite_in
 from mhri_replay.logs.format import Annotation, Utterance
+from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.formats.annotations import (
     AnnRecord,
     TierMapping,
@@ -193,6 +194,12 @@ def build_labels(src: LabelSources, cands: list[Candidate], records: list[AnnRec
         if ann is not None:
             anns[uid] = ann
     return utts, anns
+
+
+def session_zero(log: SessionLog) -> int:
+    """The time the import counted from; a log not imported counts from its first message."""
+    t0 = log.info.extra.get("t0_ns")
+    return t0 if isinstance(t0, int) else log.start_ns
 
 
 def parse_offsets(values: tuple[str, ...], known: tuple[str, ...]) -> dict[str, float]:

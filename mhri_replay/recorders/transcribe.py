@@ -34,7 +34,7 @@ from mhri_replay.inputs.vad import Vad, VadConfig
 from mhri_replay.logs.format import Utterance
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.annotate import relabelled_info, resolve_output, write_labels
-from mhri_replay.recorders.export import session_zero
+from mhri_replay.recorders.labelling import session_zero
 
 
 @dataclass(frozen=True)
