@@ -381,6 +381,47 @@ def _writer_loop(cfg: CaptureConfig, info: SessionInfo, q: queue.Queue, stats: C
         f.close()
 
 
+def _capture_info(cfg: CaptureConfig, sources: dict[str, Source], t0: int) -> SessionInfo:
+    cameras = tuple(Camera(name, CAMERA_TOPICS[name], *(cfg.size or s.size), s.fps,
+                           f"captured from {s.spec}") for name, s in sources.items())
+    return SessionInfo(cfg.session_id or cfg.out.stem, cfg.scenario, cfg.participants, cameras,
+                       source="capture",
+                       created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                       extra={"t0_ns": t0, "clock": "monotonic", "mic": cfg.mic})
+
+
+def _wait_for_end(cfg: CaptureConfig, stats: CaptureStats, stop: threading.Event,
+                  ended: dict[str, threading.Event], errors: list[BaseException]) -> None:
+    """Until the duration is up, a source ends, an error, SIGTERM (``stop``) or Ctrl-C;
+    what stopped it goes to ``stats.stopped_by``."""
+    deadline = None if cfg.duration_s is None else time.monotonic() + cfg.duration_s
+    try:
+        while not stop.is_set() and not errors:
+            if any(e.is_set() for e in ended.values()):
+                stats.stopped_by = "a camera ended"
+                break
+            if deadline is not None and time.monotonic() >= deadline:
+                stats.stopped_by = "duration"
+                break
+            stop.wait(0.05)
+        else:
+            stats.stopped_by = stats.stopped_by or ("an error" if errors else "SIGTERM")
+    except KeyboardInterrupt:
+        stats.stopped_by = "Ctrl-C"
+
+
+def _raise_first(errors: list[BaseException], out: Path) -> None:
+    """The first error of a thread, a full disk said as what to do."""
+    e = errors[0]
+    if isinstance(e, OSError) and no_space(e):
+        # What was recorded stays: the log holds every whole chunk written so far.
+        raise OutputError(f"no space left writing the log ({e.strerror}); it holds what "
+                          "was recorded up to its last whole chunk", str(out),
+                          f"free some space, then `mhri-replay recover {out} -o "
+                          "finished.mcap`") from None
+    raise e
+
+
 def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None) -> CaptureStats:
     """Record until the duration is up, a source ends, or Ctrl-C / SIGTERM.
 
@@ -394,12 +435,7 @@ def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None
                for name, spec in (("scene", cfg.scene), ("robot_eye", cfg.eye))}
     mic = Mic(cfg.mic) if cfg.mic else None
     t0 = clock.now_ns()
-    cameras = tuple(Camera(name, CAMERA_TOPICS[name], *(cfg.size or s.size), s.fps,
-                           f"captured from {s.spec}") for name, s in sources.items())
-    info = SessionInfo(cfg.session_id or cfg.out.stem, cfg.scenario, cfg.participants, cameras,
-                       source="capture",
-                       created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                       extra={"t0_ns": t0, "clock": "monotonic", "mic": cfg.mic})
+    info = _capture_info(cfg, sources, t0)
     q: queue.Queue = queue.Queue(maxsize=cfg.queue_frames)
     stats = CaptureStats()
     stop, done = threading.Event(), threading.Event()
@@ -426,20 +462,8 @@ def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None
     writer.start()
     for r in readers:
         r.start()
-    deadline = None if cfg.duration_s is None else time.monotonic() + cfg.duration_s
     try:
-        while not stop.is_set() and not errors:
-            if any(e.is_set() for e in ended.values()):
-                stats.stopped_by = "a camera ended"
-                break
-            if deadline is not None and time.monotonic() >= deadline:
-                stats.stopped_by = "duration"
-                break
-            stop.wait(0.05)
-        else:
-            stats.stopped_by = stats.stopped_by or ("an error" if errors else "SIGTERM")
-    except KeyboardInterrupt:
-        stats.stopped_by = "Ctrl-C"
+        _wait_for_end(cfg, stats, stop, ended, errors)
     finally:
         stop.set()
         for r in readers:
@@ -449,14 +473,7 @@ def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     if errors:
-        e = errors[0]
-        if isinstance(e, OSError) and no_space(e):
-            # What was recorded stays: the log holds every whole chunk written so far.
-            raise OutputError(f"no space left writing the log ({e.strerror}); it holds what "
-                              "was recorded up to its last whole chunk", str(cfg.out),
-                              f"free some space, then `mhri-replay recover {cfg.out} -o "
-                              "finished.mcap`") from None
-        raise e
+        _raise_first(errors, cfg.out)
     stats.seconds = (clock.now_ns() - t0) / 1e9
     return stats
 

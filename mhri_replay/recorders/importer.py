@@ -208,17 +208,10 @@ def _tagged(kind: str, items: Iterator[tuple[int, Any]]) -> Iterator[tuple[int, 
         yield t, kind, payload
 
 
-def import_session(src: ImportSources, out: Path, force: bool = False) -> ImportReport:
-    """Check every input, then write the log; InputProblems lists all that is wrong."""
-    from mhri_replay.logs.outputs import check_output
-    from mhri_replay.logs.writer import SessionWriter
-    from mhri_replay.recorders.formats.audio import probe_wav, read_blocks
+def _probe_media(src: ImportSources, problems: Problems) -> tuple[dict[str, VideoInfo], Any]:
+    """The videos and the WAV file, each problem of theirs added to ``problems``."""
+    from mhri_replay.recorders.formats.audio import probe_wav
 
-    t_start = time.perf_counter()
-    check_output(out, inputs=src.paths, where="--out")  # before any work
-    calibration = load_calibration(src.calibration) if src.calibration else {}
-    problems = Problems()
-    roster = load_participants(src.participants, problems)
     videos: dict[str, VideoInfo] = {}
     for cam, option in CAMERA_OPTION.items():
         path = getattr(src, option)
@@ -233,9 +226,13 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
             wav = probe_wav(src.audio)
         except InputError as e:
             problems.add(e.where or str(src.audio), f"{e.what} ({e.hint})")
-    t0 = session_start(src, videos, wav.duration_s if wav else 0.0)
-    cands, records, fmt = read_candidates(src.labels, roster, t0, problems)
+    return videos, wav
 
+
+def _session_span(src: ImportSources, t0: int, videos: dict[str, VideoInfo], wav: Any,
+                  cands: list, out: Path) -> tuple[int, int]:
+    """First and last nanosecond of the session: the media, and for placeholder video also
+    the audio and the transcript; refused past the limits of a session."""
     spans = [(t0 + src.offset_ns(CAMERA_OPTION[cam]),
               t0 + src.offset_ns(CAMERA_OPTION[cam]) + round((v.frames - 1) * 1e9 / v.fps))
              for cam, v in videos.items()]
@@ -251,17 +248,16 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
                          f"{span[0] / 1e9:.0f} s (Unix time)", str(out),
                          f"a session lasts at most {MAX_SESSION_S} s, from 1970 to 2262: check "
                          "--offset, --start and the media's lengths")
-    utts, anns = build_labels(src.labels, cands, records, fmt, roster, span, t0, problems)
-    media_missing = len(videos) < sum(1 for o in CAMERA_OPTION.values() if getattr(src, o)) \
-        or (src.audio is not None and wav is None)
-    if problems and (not force or media_missing):
-        raise InputProblems(problems)  # a media file that cannot be read stops even --force
-    if not utts:
-        raise InputError("no utterance is left to write", str(out), "fix the problems listed")
+    return span
 
-    info = SessionInfo(
+
+def _session_info(src: ImportSources, out: Path, participants: tuple, t0: int,
+                  videos: dict[str, VideoInfo], calibration: dict[str, Calibration],
+                  problems: Problems) -> SessionInfo:
+    """The log's metadata, with where every input came from."""
+    return SessionInfo(
         session_id=src.session_id or out.stem, scenario=src.scenario,
-        participants=tuple(roster.participants), cameras=_cameras(src, videos, calibration),
+        participants=participants, cameras=_cameras(src, videos, calibration),
         source="imported", created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
         extra={"t0_ns": t0, "offsets": {**src.offsets, **src.labels.offsets},
                "inputs": {k: str(v) for k, v in (("scene", src.scene), ("eye", src.eye),
@@ -270,6 +266,13 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
                "transcripts": [str(p) for p in src.labels.transcripts],
                "placeholder_video": sorted(set(CAMERA_TOPICS) - set(videos)),
                "problems_ignored": [str(p) for p in problems]})
+
+
+def _streams(src: ImportSources, t0: int, span: tuple[int, int], videos: dict[str, VideoInfo],
+             wav: Any, utts: list) -> list[Iterator[tuple[int, str, Any]]]:
+    """Every message to write, as (time, kind, payload) streams each in time order: the
+    cameras' frames (read or placeholders), the audio blocks, the utterances."""
+    from mhri_replay.recorders.formats.audio import read_blocks
 
     streams: list[Iterator[tuple[int, str, Any]]] = []
     for cam in CAMERA_TOPICS:
@@ -283,53 +286,84 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
     if wav is not None:
         streams.append(_tagged("audio", read_blocks(wav, t0 + src.offset_ns("audio"))))
     streams.append((u.end_ns, "utterance", u) for u in sorted(utts, key=lambda u: u.end_ns))
+    return streams
 
-    faces = src.faces is not None and bool(videos)
-    if faces:
-        src.faces.check(info, "--faces-assign")
+
+def _write_log(path: Path, info: SessionInfo, streams: list[Iterator[tuple[int, str, Any]]],
+               anns: dict, wav: Any) -> tuple[dict[str, int], int]:
+    """The streams merged in time order into a log at ``path``; the frames a camera and
+    the audio blocks written."""
+    from mhri_replay.logs.writer import SessionWriter
+
     counts = {cam: 0 for cam in CAMERA_TOPICS}
     n_audio = 0
+    with SessionWriter(path, info) as w:
+        for t, kind, payload in heapq.merge(*streams, key=lambda item: item[0]):
+            if kind == "utterance":
+                w.write_utterance(payload)
+                if payload.id in anns:
+                    w.write_annotation(anns[payload.id], payload.end_ns)
+            elif kind == "audio":
+                w.write_audio(t, payload, wav.sample_rate, wav.channels)
+                n_audio += 1
+            else:
+                w.write_image(kind, t, payload)
+                counts[kind] += 1
+    return counts, n_audio
 
-    def write(path: Path) -> None:
-        nonlocal n_audio
-        with SessionWriter(path, info) as w:
-            for t, kind, payload in heapq.merge(*streams, key=lambda item: item[0]):
-                if kind == "utterance":
-                    w.write_utterance(payload)
-                    if payload.id in anns:
-                        w.write_annotation(anns[payload.id], payload.end_ns)
-                elif kind == "audio":
-                    w.write_audio(t, payload, wav.sample_rate, wav.channels)
-                    n_audio += 1
-                else:
-                    w.write_image(kind, t, payload)
-                    counts[kind] += 1
 
+def _add_faces(src: ImportSources, raw: Path, out: Path, info: SessionInfo,
+               cameras: list[str]) -> str:
+    """The log at ``raw`` copied to ``out`` with the faces of ``cameras`` added; what the
+    pass found."""
+    from mhri_replay.logs.rewrite import rewrite_log
+    from mhri_replay.recorders.faces import face_messages, find_faces, summary, with_faces_info
+
+    log = SessionLog(raw)
+    result = find_faces(log, src.faces, cameras)
+    rewrite_log(log, out, FACE_TOPICS.values(), face_messages(result),
+                with_faces_info(info, result, src.faces), inputs=src.paths, where="--out")
+    return summary(result)
+
+
+def import_session(src: ImportSources, out: Path, force: bool = False) -> ImportReport:
+    """Check every input, then write the log; InputProblems lists all that is wrong."""
+    from mhri_replay.logs.outputs import atomic_path, check_output, temp_name
+
+    t_start = time.perf_counter()
+    check_output(out, inputs=src.paths, where="--out")  # before any work
+    calibration = load_calibration(src.calibration) if src.calibration else {}
+    problems = Problems()
+    roster = load_participants(src.participants, problems)
+    videos, wav = _probe_media(src, problems)
+    t0 = session_start(src, videos, wav.duration_s if wav else 0.0)
+    cands, records, fmt = read_candidates(src.labels, roster, t0, problems)
+    span = _session_span(src, t0, videos, wav, cands, out)
+    utts, anns = build_labels(src.labels, cands, records, fmt, roster, span, t0, problems)
+    media_missing = len(videos) < sum(1 for o in CAMERA_OPTION.values() if getattr(src, o)) \
+        or (src.audio is not None and wav is None)
+    if problems and (not force or media_missing):
+        raise InputProblems(problems)  # a media file that cannot be read stops even --force
+    if not utts:
+        raise InputError("no utterance is left to write", str(out), "fix the problems listed")
+
+    info = _session_info(src, out, tuple(roster.participants), t0, videos, calibration,
+                         problems)
+    streams = _streams(src, t0, span, videos, wav, utts)
     found = ""
-    if faces:
+    if src.faces is not None and videos:
+        src.faces.check(info, "--faces-assign")
         # The faces pass reads the frames as logged: the log is written once without
         # them (beside the output, removed after), then copied with them added.
-        from mhri_replay.logs.outputs import temp_name
-        from mhri_replay.logs.rewrite import rewrite_log
-        from mhri_replay.recorders.faces import face_messages, find_faces, summary, with_faces_info
-
         raw = temp_name(check_output(out, inputs=src.paths, where="--out"))
         try:
-            write(raw)
-            log = SessionLog(raw)
-            cams = [c for c in CAMERA_TOPICS if c in videos]
-            result = find_faces(log, src.faces, cams)
-            rewrite_log(log, out, FACE_TOPICS.values(), face_messages(result),
-                        with_faces_info(info, result, src.faces), inputs=src.paths,
-                        where="--out")
-            found = summary(result)
+            counts, n_audio = _write_log(raw, info, streams, anns, wav)
+            found = _add_faces(src, raw, out, info, [c for c in CAMERA_TOPICS if c in videos])
         finally:
             raw.unlink(missing_ok=True)
     else:
-        from mhri_replay.logs.outputs import atomic_path
-
         with atomic_path(out, inputs=src.paths, where="--out") as tmp:
-            write(tmp)
+            counts, n_audio = _write_log(tmp, info, streams, anns, wav)
     log = SessionLog(out)
     log.labels()  # the reader's own checks, on what was written
     return ImportReport(out, len(utts), len(anns), counts, n_audio, log.duration_s,

@@ -254,33 +254,78 @@ def recover(src: str | Path, dst: str | Path) -> RecoveryReport:
     return report
 
 
-def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
-    """Read ``src`` record by record into the new log ``partial``, filling ``report``."""
-    from mcap.records import Attachment, Channel, Header, Metadata, Schema
+def _start_output(mm: mmap.mmap, partial: Path, report: RecoveryReport) -> tuple[_Output, int]:
+    """The new log, with the header's profile and the summary's schemas and channels when
+    they survived; the offset of the first record after the magic."""
+    from mcap.records import Header, Schema
 
+    pos = len(MCAP_MAGIC) if mm[:len(MCAP_MAGIC)] == MCAP_MAGIC else 0
+    header = None
+    if _plausible(mm, pos) and mm[pos] == OP_HEADER:
+        try:
+            header = parse_record(Header, _body(mm, pos), pos)
+        except Damaged:
+            report.unreadable.append(f"{pos}: the header record is damaged")
+    out = _Output(partial, header.profile if header else "",
+                  header.library if header else "mhri-replay recover")
+    summary_records, report.expected_messages = _summary(mm)
+    for rec in summary_records:
+        (out.schema if isinstance(rec, Schema) else out.channel)(rec)
+    return out, pos
+
+
+def _take(out: _Output, report: RecoveryReport, channel_id: int, log_time: int,
+          data: bytes) -> None:
+    if out.message(channel_id, log_time, data):
+        report.messages += 1
+        report.first_ns = min(report.first_ns or log_time, log_time)
+        report.last_ns = max(report.last_ns or log_time, log_time)
+    else:
+        report.messages_orphaned += 1
+
+
+def _copy_record(op: int, body: bytes, pos: int, out: _Output, report: RecoveryReport) -> bool:
+    """One record into the new log; True where it ends the data (data end, footer).
+    Raises Damaged or struct.error for a record that does not parse."""
+    from mcap.records import Attachment, Channel, Metadata, Schema
+
+    if op == OP_CHUNK:
+        contents = parse_chunk(body, pos)
+        report.chunks_recovered += 1
+        for kind, rec in contents.records:
+            if kind == OP_SCHEMA:
+                out.schema(rec)
+            elif kind == OP_CHANNEL:
+                out.channel(rec)
+            else:
+                _take(out, report, *rec)
+    elif op == OP_SCHEMA:
+        out.schema(parse_record(Schema, body, pos))
+    elif op == OP_CHANNEL:
+        out.channel(parse_record(Channel, body, pos))
+    elif op == OP_MESSAGE:
+        channel_id, _seq, log_time, _pub = MESSAGE_HEAD.unpack_from(body, 0)
+        _take(out, report, channel_id, log_time, body[MESSAGE_HEAD.size:])
+    elif op == OP_METADATA:
+        md = parse_record(Metadata, body, pos)
+        out.metadata(md.name, dict(md.metadata))
+        report.metadata += 1
+    elif op == OP_ATTACHMENT:
+        out.attachment(parse_record(Attachment, body, pos))
+        report.attachments += 1
+    elif op in (OP_DATA_END, OP_FOOTER):
+        report.ended = "data end" if op == OP_DATA_END else "footer"
+        return True
+    return False
+
+
+def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
+    """Read ``src`` record by record into the new log ``partial``, filling ``report``:
+    past bytes that hold no record to the next chunk that checks out, past a record
+    that does not parse to the next one (or, if its length is damaged, the next chunk)."""
     with open(src, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         size = len(mm)
-        pos = len(MCAP_MAGIC) if mm[:len(MCAP_MAGIC)] == MCAP_MAGIC else 0
-        header = None
-        if _plausible(mm, pos) and mm[pos] == OP_HEADER:
-            try:
-                header = parse_record(Header, _body(mm, pos), pos)
-            except Damaged:
-                report.unreadable.append(f"{pos}: the header record is damaged")
-        out = _Output(partial, header.profile if header else "",
-                      header.library if header else "mhri-replay recover")
-        summary_records, report.expected_messages = _summary(mm)
-        for rec in summary_records:
-            (out.schema if isinstance(rec, Schema) else out.channel)(rec)
-
-        def take(channel_id: int, log_time: int, data: bytes) -> None:
-            if out.message(channel_id, log_time, data):
-                report.messages += 1
-                report.first_ns = min(report.first_ns or log_time, log_time)
-                report.last_ns = max(report.last_ns or log_time, log_time)
-            else:
-                report.messages_orphaned += 1
-
+        out, pos = _start_output(mm, partial, report)
         try:
             while True:
                 if pos >= size:
@@ -297,32 +342,7 @@ def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
                 op, body = mm[pos], _body(mm, pos)
                 nxt = pos + RECORD_HEAD + len(body)
                 try:
-                    if op == OP_CHUNK:
-                        contents = parse_chunk(body, pos)
-                        report.chunks_recovered += 1
-                        for kind, rec in contents.records:
-                            if kind == OP_SCHEMA:
-                                out.schema(rec)
-                            elif kind == OP_CHANNEL:
-                                out.channel(rec)
-                            else:
-                                take(*rec)
-                    elif op == OP_SCHEMA:
-                        out.schema(parse_record(Schema, body, pos))
-                    elif op == OP_CHANNEL:
-                        out.channel(parse_record(Channel, body, pos))
-                    elif op == OP_MESSAGE:
-                        channel_id, _seq, log_time, _pub = MESSAGE_HEAD.unpack_from(body, 0)
-                        take(channel_id, log_time, body[MESSAGE_HEAD.size:])
-                    elif op == OP_METADATA:
-                        md = parse_record(Metadata, body, pos)
-                        out.metadata(md.name, dict(md.metadata))
-                        report.metadata += 1
-                    elif op == OP_ATTACHMENT:
-                        out.attachment(parse_record(Attachment, body, pos))
-                        report.attachments += 1
-                    elif op in (OP_DATA_END, OP_FOOTER):
-                        report.ended = "data end" if op == OP_DATA_END else "footer"
+                    if _copy_record(op, body, pos, out, report):
                         break
                 except (Damaged, struct.error) as e:
                     what = e.what if isinstance(e, Damaged) else f"bad record ({e})"

@@ -239,6 +239,125 @@ def _annotation_lines(text: str) -> dict[str, int]:
     return lines
 
 
+@dataclass
+class _Eaf:
+    """An ELAN file as pympi reads it, with the line of each annotation for problems."""
+
+    path: Path
+    eaf: Any  # pympi.Elan.Eaf
+    lines: dict[str, int]
+
+    def where(self, aid: str) -> str:
+        return f"{self.path}:{self.lines.get(aid, '?')}"
+
+    def seconds(self, slot: str) -> float | None:
+        v = self.eaf.timeslots.get(slot)
+        try:
+            return None if v is None else parse_time(v / 1000.0)
+        except (TypeError, ValueError):
+            return None  # reported as unaligned: no usable time
+
+    def child_values(self, template: str, tid: str,
+                     spans: dict[str, tuple[float, float]]) -> dict[str, tuple[str, str]]:
+        """utterance annotation id -> (value, where) from the child tier, if it exists: a
+        reference to the utterance, or the aligned annotation that overlaps it most."""
+        child = template.format(speaker=tid)
+        if child not in self.eaf.tiers:
+            return {}
+        aligned, refs, _attrs, _order = self.eaf.tiers[child]
+        out = {ref: (str(v or "").strip(), self.where(aid))
+               for aid, (ref, v, *_rest) in refs.items()}
+        for aid, (s1, s2, v, *_rest) in aligned.items():
+            a, b = self.seconds(s1), self.seconds(s2)
+            if a is None or b is None:
+                continue
+            best = max(spans, key=lambda u: min(b, spans[u][1]) - max(a, spans[u][0]),
+                       default=None)
+            if best is not None and min(b, spans[best][1]) > max(a, spans[best][0]):
+                out[best] = (str(v or "").strip(), self.where(aid))
+        return out
+
+
+def _speaker_tiers(doc: _Eaf, mapping: TierMapping, problems: Problems) -> dict[str, str]:
+    """Top-level tiers that match ``speaker_tiers``: tier id -> speaker label."""
+    pattern = re.compile(mapping.speaker_tiers)
+    out: dict[str, str] = {}
+    for tid, (_aligned, _refs, attrs, _order) in doc.eaf.tiers.items():
+        m = pattern.fullmatch(tid)
+        if m and "PARENT_REF" not in attrs:
+            out[tid] = m.groupdict().get("speaker") or tid
+    if not out:
+        problems.add(str(doc.path), f"no tier matches speaker_tiers '{mapping.speaker_tiers}' "
+                     f"(tiers: {', '.join(doc.eaf.tiers)})")
+    return out
+
+
+def _tier_segments(doc: _Eaf, tid: str, label: str, segments: list[Segment],
+                   problems: Problems) -> dict[str, tuple[float, float]]:
+    """A speaker tier's utterances appended to ``segments``; annotation id -> (start, end)."""
+    spans: dict[str, tuple[float, float]] = {}
+    for aid, (s1, s2, value, *_rest) in doc.eaf.tiers[tid][0].items():
+        start, end = doc.seconds(s1), doc.seconds(s2)
+        if start is None or end is None:
+            problems.add(doc.where(aid), f"annotation {aid} on tier {tid} has a time slot "
+                         "without a time (unaligned); align it in ELAN")
+            continue
+        spans[aid] = (start, end)
+        segments.append(Segment(doc.where(aid), start, end, label, str(value or "").strip()))
+    return spans
+
+
+def _listeners(value: str, label: str, labels: list[str], mapping: TierMapping,
+               extra: dict[str, Any]) -> tuple[str, ...]:
+    """The addressees an addressee tier's value names: an addressee code spread over the
+    file's speakers (noted in ``extra``), else participant ids."""
+    # A speaker of the file is named as such, also where it spells a code
+    # (participants A and B against ACLEW's A "adult" and B "both").
+    if value in mapping.addressee_codes and value not in labels:
+        extra["addressee_code"] = value
+        globs = mapping.addressee_codes[value]
+        listeners = tuple(lb for lb in labels if lb != label
+                          and any(fnmatch.fnmatchcase(lb, g) for g in globs))
+        return listeners + tuple(g for g in globs if not any(c in g for c in "*?[")
+                                 and g not in labels and g != label)
+    if value.lower() not in _NO:
+        # Not a code: participant ids, checked against the list by the importer.
+        return split_ids(value)
+    return ()
+
+
+def _tier_records(doc: _Eaf, tid: str, label: str, labels: list[str],
+                  spans: dict[str, tuple[float, float]], mapping: TierMapping,
+                  problems: Problems) -> list[AnnRecord]:
+    """An annotation for every utterance of a speaker tier that a child tier annotates."""
+    addressees = doc.child_values(mapping.addressee_tier, tid, spans)
+    gazes = doc.child_values(mapping.gaze_tier, tid, spans)
+    responses = doc.child_values(mapping.response_tier, tid, spans)
+    records = []
+    for aid, (start, end) in spans.items():
+        if aid not in addressees and aid not in gazes and aid not in responses:
+            continue
+        extra: dict[str, Any] = {"tier": tid}
+        listeners: tuple[str, ...] = ()
+        if aid not in addressees:
+            extra["unannotated"] = ["listeners"]
+        else:
+            listeners = _listeners(addressees[aid][0], label, labels, mapping, extra)
+        gaze = gazes[aid][0] if aid in gazes else None
+        if gaze is not None and gaze.lower() in _NO:
+            gaze = GAZE_NONE
+        respond_to: tuple[str, ...] | None = None
+        if aid in responses:
+            respond_to = _respond(responses[aid][0])
+            if respond_to is None:
+                problems.add(responses[aid][1], f"response '{responses[aid][0]}' says yes "
+                             "but not to whom: give the ids the robot answers")
+                continue
+        records.append(AnnRecord(doc.where(aid), None, start, end, label, None, listeners,
+                                 gaze, None, respond_to, extra))
+    return records
+
+
 def read_eaf(path: Path, mapping: TierMapping,
              problems: Problems) -> tuple[list[Segment], list[AnnRecord]]:
     """Utterances from the speaker tiers, and an annotation for every utterance that
@@ -253,94 +372,12 @@ def read_eaf(path: Path, mapping: TierMapping,
     except Exception as e:  # noqa: BLE001 - pympi passes on XML and file errors as they come
         problems.add(str(path), f"not an ELAN file pympi can read ({type(e).__name__}: {e})")
         return [], []
-    lines = _annotation_lines(text)
-    pattern = re.compile(mapping.speaker_tiers)
-    speaker_tiers: dict[str, str] = {}  # tier id -> speaker label
-    for tid, (_aligned, _refs, attrs, _order) in eaf.tiers.items():
-        m = pattern.fullmatch(tid)
-        if m and "PARENT_REF" not in attrs:
-            speaker_tiers[tid] = m.groupdict().get("speaker") or tid
-    if not speaker_tiers:
-        problems.add(str(path), f"no tier matches speaker_tiers '{mapping.speaker_tiers}' "
-                     f"(tiers: {', '.join(eaf.tiers)})")
+    doc = _Eaf(path, eaf, _annotation_lines(text))
+    speaker_tiers = _speaker_tiers(doc, mapping, problems)
     labels = sorted(set(speaker_tiers.values()))
-
-    def ms(slot: str) -> float | None:
-        v = eaf.timeslots.get(slot)
-        try:
-            return None if v is None else parse_time(v / 1000.0)
-        except (TypeError, ValueError):
-            return None  # reported as unaligned: no usable time
-
-    def child_values(template: str, tid: str,
-                     spans: dict[str, tuple[float, float]]) -> dict[str, tuple[str, str]]:
-        """utterance annotation id -> (value, where) from the child tier, if it exists."""
-        child = template.format(speaker=tid)
-        if child not in eaf.tiers:
-            return {}
-        aligned, refs, _attrs, _order = eaf.tiers[child]
-        out = {ref: (str(v or "").strip(), f"{path}:{lines.get(aid, '?')}")
-               for aid, (ref, v, *_rest) in refs.items()}
-        for aid, (s1, s2, v, *_rest) in aligned.items():
-            a, b = ms(s1), ms(s2)
-            if a is None or b is None:
-                continue
-            best = max(spans, key=lambda u: min(b, spans[u][1]) - max(a, spans[u][0]),
-                       default=None)
-            if best is not None and min(b, spans[best][1]) > max(a, spans[best][0]):
-                out[best] = (str(v or "").strip(), f"{path}:{lines.get(aid, '?')}")
-        return out
-
     segments: list[Segment] = []
     records: list[AnnRecord] = []
     for tid, label in speaker_tiers.items():
-        aligned = eaf.tiers[tid][0]
-        spans: dict[str, tuple[float, float]] = {}
-        for aid, (s1, s2, value, *_rest) in aligned.items():
-            where = f"{path}:{lines.get(aid, '?')}"
-            start, end = ms(s1), ms(s2)
-            if start is None or end is None:
-                problems.add(where, f"annotation {aid} on tier {tid} has a time slot without "
-                             "a time (unaligned); align it in ELAN")
-                continue
-            spans[aid] = (start, end)
-            segments.append(Segment(where, start, end, label, str(value or "").strip()))
-        addressees = child_values(mapping.addressee_tier, tid, spans)
-        gazes = child_values(mapping.gaze_tier, tid, spans)
-        responses = child_values(mapping.response_tier, tid, spans)
-        for aid, (start, end) in spans.items():
-            if aid not in addressees and aid not in gazes and aid not in responses:
-                continue
-            where = f"{path}:{lines.get(aid, '?')}"
-            extra: dict[str, Any] = {"tier": tid}
-            listeners: tuple[str, ...] = ()
-            if aid not in addressees:
-                extra["unannotated"] = ["listeners"]
-            else:
-                value = addressees[aid][0]
-                # A speaker of the file is named as such, also where it spells a code
-                # (participants A and B against ACLEW's A "adult" and B "both").
-                if value in mapping.addressee_codes and value not in labels:
-                    extra["addressee_code"] = value
-                    listeners = tuple(
-                        lb for lb in labels if lb != label
-                        and any(fnmatch.fnmatchcase(lb, g) for g in mapping.addressee_codes[value]))
-                    listeners += tuple(g for g in mapping.addressee_codes[value]
-                                       if not any(c in g for c in "*?[") and g not in labels
-                                       and g != label)
-                elif value.lower() not in _NO:
-                    # Not a code: participant ids, checked against the list by the importer.
-                    listeners = split_ids(value)
-            gaze = gazes[aid][0] if aid in gazes else None
-            if gaze is not None and gaze.lower() in _NO:
-                gaze = GAZE_NONE
-            respond_to: tuple[str, ...] | None = None
-            if aid in responses:
-                respond_to = _respond(responses[aid][0])
-                if respond_to is None:
-                    problems.add(responses[aid][1], f"response '{responses[aid][0]}' says yes "
-                                 "but not to whom: give the ids the robot answers")
-                    continue
-            records.append(AnnRecord(where, None, start, end, label, None, listeners, gaze,
-                                     None, respond_to, extra))
+        spans = _tier_segments(doc, tid, label, segments, problems)
+        records += _tier_records(doc, tid, label, labels, spans, mapping, problems)
     return bounded(segments, problems), records

@@ -62,91 +62,111 @@ class Roster:
         return sorted(self._exact)
 
 
+def _json_rows(path: Path, text: str, problems: Problems) -> list[tuple[str, dict]] | None:
+    """(where, object) for each entry of a JSON list; None when the file is not one."""
+    try:
+        data = loads_json(text)
+    except json.JSONDecodeError as e:
+        problems.add(f"{path}:{e.lineno}", f"not valid JSON ({e.msg})")
+        return None
+    except (ValueError, RecursionError) as e:
+        problems.add(str(path), f"not usable JSON ({e or 'nested too deeply'})")
+        return None
+    if not isinstance(data, list) or not all(isinstance(d, dict) for d in data):
+        problems.add(str(path), "expected a JSON list of objects with id, role, name")
+        return None
+    return [(f"{path}: [{i}]", d) for i, d in enumerate(data)]
+
+
+def _csv_rows(path: Path, text: str, problems: Problems) -> list[tuple[str, dict]] | None:
+    """(where, row) for each CSV row, aliases split and x, y, z gathered as ``position``;
+    None when the header is unusable."""
+    reader = csv.DictReader(text.splitlines())
+    try:
+        header = [h.strip().lower() for h in reader.fieldnames or []]
+    except csv.Error as e:
+        problems.add(f"{path}:1", f"cannot read the CSV header ({e})")
+        return None
+    missing = [c for c in ("id", "role") if c not in header]
+    if missing:
+        problems.add(f"{path}:1", f"missing column{'s' * (len(missing) > 1)} "
+                     f"{', '.join(missing)} (columns: id, role, name, aliases)")
+        return None
+    reader.fieldnames = header
+    rows = []
+    for row in csv_rows(reader, str(path), problems):
+        d: dict = {k: (v or "").strip() for k, v in row.items() if k}
+        d["aliases"] = [a.strip() for a in d.get("aliases", "").split(";") if a.strip()]
+        if any(d.get(k) for k in ("x", "y", "z")):
+            d["position"] = [d.get(k) or 0 for k in ("x", "y", "z")]
+        rows.append((f"{path}:{reader.line_num}", d))
+    return rows
+
+
+def _participant(where: str, d: dict, problems: Problems) -> tuple[Participant, list[str]] | None:
+    """One row as a participant and its aliases, each field checked; None if one is wrong."""
+    pid, role = str(d.get("id", "")).strip(), str(d.get("role", "")).strip().lower()
+    if not ID_PATTERN.match(pid):
+        problems.add(where, f"participant id '{pid}' must be 1-32 letters, digits, '_', '.' "
+                     "or '-'")
+        return None
+    if pid == GAZE_NONE:
+        problems.add(where, f"participant id '{GAZE_NONE}' is reserved for 'no gaze target'")
+        return None
+    if role not in (ROLE_HUMAN, ROLE_ROBOT):
+        problems.add(where, f"participant '{pid}' has role '{role}', expected "
+                     f"'{ROLE_HUMAN}' or '{ROLE_ROBOT}'")
+        return None
+    try:
+        position = tuple(float(v) for v in d.get("position", (0, 0, 0)))
+        if len(position) != 3 or not all(finite_in(v, -MAX_POSITION_M, MAX_POSITION_M)
+                                         for v in position):
+            raise ValueError
+    except (TypeError, ValueError):
+        problems.add(where, f"participant '{pid}' position must be three numbers (x, y, z), "
+                     f"metres within {MAX_POSITION_M:.0f} of the robot")
+        return None
+    name, extra = d.get("name") or pid, d.get("aliases", [])
+    if not isinstance(name, str) or not isinstance(extra, list) \
+            or not all(isinstance(a, str) for a in extra):
+        problems.add(where, f"participant '{pid}': name must be text and aliases a list of "
+                     "text")
+        return None
+    if any(len(lb) > MAX_LABEL_CHARS for lb in (name, *extra)):
+        problems.add(where, f"participant '{pid}': a name or alias is over "
+                     f"{MAX_LABEL_CHARS} characters")
+        return None
+    return Participant(pid, role, name, position), extra  # type: ignore[arg-type]
+
+
 def load_participants(path: Path, problems: Problems) -> Roster:
     """Read a participant list; problems (with line numbers) go to ``problems``."""
     text = read_input_text(path, problems, "participant list")
     if text is None:
         return Roster([])
-    rows: list[tuple[str, dict]] = []
-    if path.suffix.lower() == ".json":
-        try:
-            data = loads_json(text)
-        except json.JSONDecodeError as e:
-            problems.add(f"{path}:{e.lineno}", f"not valid JSON ({e.msg})")
-            return Roster([])
-        except (ValueError, RecursionError) as e:
-            problems.add(str(path), f"not usable JSON ({e or 'nested too deeply'})")
-            return Roster([])
-        if not isinstance(data, list) or not all(isinstance(d, dict) for d in data):
-            problems.add(str(path), "expected a JSON list of objects with id, role, name")
-            return Roster([])
-        rows = [(f"{path}: [{i}]", d) for i, d in enumerate(data)]
-    else:
-        reader = csv.DictReader(text.splitlines())
-        try:
-            header = [h.strip().lower() for h in reader.fieldnames or []]
-        except csv.Error as e:
-            problems.add(f"{path}:1", f"cannot read the CSV header ({e})")
-            return Roster([])
-        missing = [c for c in ("id", "role") if c not in header]
-        if missing:
-            problems.add(f"{path}:1", f"missing column{'s' * (len(missing) > 1)} "
-                         f"{', '.join(missing)} (columns: id, role, name, aliases)")
-            return Roster([])
-        reader.fieldnames = header
-        for row in csv_rows(reader, str(path), problems):
-            d: dict = {k: (v or "").strip() for k, v in row.items() if k}
-            d["aliases"] = [a.strip() for a in d.get("aliases", "").split(";") if a.strip()]
-            if any(d.get(k) for k in ("x", "y", "z")):
-                d["position"] = [d.get(k) or 0 for k in ("x", "y", "z")]
-            rows.append((f"{path}:{reader.line_num}", d))
-
+    read = _json_rows if path.suffix.lower() == ".json" else _csv_rows
+    rows = read(path, text, problems)
+    if rows is None:
+        return Roster([])
     participants: list[Participant] = []
     aliases: dict[str, list[str]] = {}
     seen: dict[str, str] = {}  # label -> where it was first given
     for where, d in rows:
-        pid, role = str(d.get("id", "")).strip(), str(d.get("role", "")).strip().lower()
-        if not ID_PATTERN.match(pid):
-            problems.add(where, f"participant id '{pid}' must be 1-32 letters, digits, '_', '.' "
-                         "or '-'")
-            continue
-        if pid == GAZE_NONE:
-            problems.add(where, f"participant id '{GAZE_NONE}' is reserved for 'no gaze target'")
-            continue
-        if role not in (ROLE_HUMAN, ROLE_ROBOT):
-            problems.add(where, f"participant '{pid}' has role '{role}', expected "
-                         f"'{ROLE_HUMAN}' or '{ROLE_ROBOT}'")
-            continue
-        try:
-            position = tuple(float(v) for v in d.get("position", (0, 0, 0)))
-            if len(position) != 3 or not all(finite_in(v, -MAX_POSITION_M, MAX_POSITION_M)
-                                             for v in position):
-                raise ValueError
-        except (TypeError, ValueError):
-            problems.add(where, f"participant '{pid}' position must be three numbers (x, y, z), "
-                         f"metres within {MAX_POSITION_M:.0f} of the robot")
-            continue
-        name, extra = d.get("name") or pid, d.get("aliases", [])
-        if not isinstance(name, str) or not isinstance(extra, list) \
-                or not all(isinstance(a, str) for a in extra):
-            problems.add(where, f"participant '{pid}': name must be text and aliases a list of "
-                         "text")
-            continue
-        if any(len(lb) > MAX_LABEL_CHARS for lb in (name, *extra)):
-            problems.add(where, f"participant '{pid}': a name or alias is over "
-                         f"{MAX_LABEL_CHARS} characters")
+        one = _participant(where, d, problems)
+        if one is None:
             continue
         if len(participants) == MAX_PARTICIPANTS:
             problems.add(where, f"more than {MAX_PARTICIPANTS} participants")
             break
-        clash = [lb for lb in (pid, *extra) if lb in seen]
+        person, extra = one
+        clash = [lb for lb in (person.id, *extra) if lb in seen]
         if clash:
             problems.add(where, f"'{clash[0]}' already names a participant at {seen[clash[0]]}")
             continue
-        for lb in (pid, *extra):
+        for lb in (person.id, *extra):
             seen[lb] = where
-        participants.append(Participant(pid, role, name, position))  # type: ignore[arg-type]
-        aliases[pid] = extra
+        participants.append(person)
+        aliases[person.id] = extra
     if rows and not participants:
         problems.add(str(path), "no usable participant in the list")
     elif not rows:
