@@ -29,7 +29,7 @@ import csv
 import json
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -103,9 +103,21 @@ def split_speaker(text: str) -> tuple[str | None, str]:
     return None, plain
 
 
-def _cue_lines(text: str) -> list[int]:
-    """1-based line numbers of the timing lines, in order: cue k's line is the k-th."""
-    return [i + 1 for i, line in enumerate(text.splitlines()) if "-->" in line]
+def _cue_segments(path: Path, text: str, problems: Problems,
+                  cues: Iterable[tuple[Any, Any, str | None, str]]) -> list[Segment]:
+    """The segments of subtitle cues (start, end, speaker, text), in file order; each is
+    placed at its timing line (``-->``): cue k's line is the k-th."""
+    lines = [i + 1 for i, line in enumerate(text.splitlines()) if "-->" in line]
+    out = []
+    for k, (start, end, speaker, body) in enumerate(cues):
+        where = f"{path}:{lines[k] if k < len(lines) else '?'}"
+        try:
+            start_s, end_s = parse_time(start), parse_time(end)
+        except ValueError as e:
+            problems.add(where, f"cue time is not usable ({e})")
+            continue
+        out.append(Segment(where, start_s, end_s, speaker, body))
+    return out
 
 
 def _read(path: Path, problems: Problems) -> str | None:
@@ -126,19 +138,10 @@ def read_vtt(path: Path, problems: Problems) -> list[Segment]:
     except Exception as e:  # noqa: BLE001 - webvtt raises several error types on bad files
         problems.add(f"{path}:1", f"not a WebVTT file webvtt-py can read ({e})")
         return []
-    lines = _cue_lines(text)
-    out = []
-    for k, cap in enumerate(captions):
-        where = f"{path}:{lines[k] if k < len(lines) else '?'}"
-        speaker, body = (cap.voice.strip(), " ".join(cap.text.split())) if cap.voice \
-            else split_speaker(cap.raw_text)
-        try:
-            start, end = parse_time(cap.start), parse_time(cap.end)
-        except ValueError as e:
-            problems.add(where, f"cue time is not usable ({e})")
-            continue
-        out.append(Segment(where, start, end, speaker, body))
-    return out
+    return _cue_segments(path, text, problems, (
+        (cap.start, cap.end, *((cap.voice.strip(), " ".join(cap.text.split())) if cap.voice
+                               else split_speaker(cap.raw_text)))
+        for cap in captions))
 
 
 def read_srt(path: Path, problems: Problems) -> list[Segment]:
@@ -153,18 +156,9 @@ def read_srt(path: Path, problems: Problems) -> list[Segment]:
         line = text[:getattr(e, "actual_start", 0)].count("\n") + 1
         problems.add(f"{path}:{line}", f"not an SRT file the srt library can read ({e})")
         return []
-    lines = _cue_lines(text)
-    out = []
-    for k, sub in enumerate(subs):
-        where = f"{path}:{lines[k] if k < len(lines) else '?'}"
-        speaker, body = split_speaker(sub.content)
-        try:
-            start, end = parse_time(sub.start.total_seconds()), parse_time(sub.end.total_seconds())
-        except ValueError as e:
-            problems.add(where, f"cue time is not usable ({e})")
-            continue
-        out.append(Segment(where, start, end, speaker, body))
-    return out
+    return _cue_segments(path, text, problems, (
+        (sub.start.total_seconds(), sub.end.total_seconds(), *split_speaker(sub.content))
+        for sub in subs))
 
 
 def read_rttm(path: Path, problems: Problems) -> list[Segment]:
