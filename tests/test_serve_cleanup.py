@@ -16,7 +16,7 @@ import pytest
 from conftest import write_log
 
 from mhri_replay.cli import main
-from mhri_replay.viz.viewer import port_free, start_web_viewer, stop_viewer
+from mhri_replay.viz.viewer import group_alive, port_free, start_web_viewer, stop_viewer
 
 
 def _free_port() -> int:
@@ -29,14 +29,6 @@ def _answers(port: int) -> bool:
     with socket.socket() as s:
         s.settimeout(0.5)
         return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-        return True
-    except ProcessLookupError:
-        return False
 
 
 @pytest.fixture(scope="module")
@@ -98,4 +90,4 @@ def test_a_second_serve_refuses_a_port_it_does_not_own(tmp_path, small_log, caps
         assert stale.poll() is None  # the other server is not touched
     finally:
         stop_viewer(stale)
-    assert not _group_alive(stale.pid), "stop_viewer left a process of the group"
+    assert not group_alive(stale.pid), "stop_viewer left a process of the group"

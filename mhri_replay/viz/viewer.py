@@ -74,7 +74,8 @@ def start_web_viewer(rrd: Path | None, web_port: int = WEB_VIEWER_PORT,
                             start_new_session=True)
 
 
-def _group_alive(pgid: int) -> bool:
+def group_alive(pgid: int) -> bool:
+    """Is any process of the group left (one we may not signal counts as alive)?"""
     try:
         os.killpg(pgid, 0)
         return True
@@ -93,9 +94,9 @@ def stop_viewer(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
         deadline = time.monotonic() + timeout_s
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(timeout=timeout_s)
-        while _group_alive(proc.pid) and time.monotonic() < deadline:
+        while group_alive(proc.pid) and time.monotonic() < deadline:
             time.sleep(0.05)
-        if proc.poll() is not None and not _group_alive(proc.pid):
+        if proc.poll() is not None and not group_alive(proc.pid):
             return
 
 
