@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import bisect
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -117,42 +118,33 @@ def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance
     lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
 
 
-def record_session(rec: rr.RecordingStream, replay: SessionReplay,
-                   failures_only: bool = False) -> None:
-    """Log ``replay`` into ``rec`` (an open recording with its sink set)."""
-    log, utts = replay.log, replay.utterances
-    clock = lr.Clock(log.start_ns)
-    rec.set_log_time_enabled(False)
-    rec.set_log_tick_enabled(False)
-    rec.send_recording_name(f"{log.info.session_id or log.path.stem} ({log.path.name})")
-    audio, speech = None, None
+def _session_audio(rec: rr.RecordingStream, log: SessionLog) -> tuple[Any, Any]:
+    """The log's audio and speech activity, (None, None) without audio; audio that cannot
+    be read is left out with a note in the recording."""
     try:
         if log.topics.get(TOPIC_AUDIO):
-            audio, speech = session_wav(log), speech_activity(log)
+            return session_wav(log), speech_activity(log)
     except LogError as e:
         lr.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
-    rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
-                                        has_audio=audio is not None))
+    return None, None
 
-    first = utts[0] if utts else None
-    classes = {
-        "speaker": list(first.speaker_probs) if first else [],
-        "listeners": list(first.listener_probs) if first else [],
-        "response": list(first.response_probs) if first else [],
-    }
-    for kind in DECISIONS:
-        lr.log_styles(rec, kind, classes[kind], with_truth=replay.has_truth)
+
+def _scene_heads(rec: rr.RecordingStream, log: SessionLog,
+                 faces: dict[str, list[tuple[int, list[FaceBox]]]]
+                 ) -> Callable[[int], dict[str, tuple[float, float]]]:
+    """Where each participant's head is in the scene camera at a time: the face tracks,
+    else the calibration's projection (logged once, as static)."""
     scene = next((c for c in log.info.cameras if c.name == CAMERA_SCENE), None)
     static = lr.project_heads(log.info, scene) if scene is not None else {}
-    faces: dict[str, list[tuple[int, list[FaceBox]]]] = {c: [] for c in log.face_cameras}
-    for cam, t, boxes in log.faces():
-        faces[cam].append((t, boxes))
     if static and not faces.get(CAMERA_SCENE):
         lr.log_heads(rec, static)
-    heads = heads_over_time(static, faces.get(CAMERA_SCENE, []))
+    return heads_over_time(static, faces.get(CAMERA_SCENE, []))
 
-    keep_idx = replay.context() if failures_only else None
-    shown = [u for u in utts if keep_idx is None or u.index in keep_idx]
+
+def _log_utterances(rec: rr.RecordingStream, clock: lr.Clock, shown: list[ReplayedUtterance],
+                    classes: dict[str, list[str]], heads: Callable) -> None:
+    """Each utterance's transcript line, its annotation (arrows and truth), the model's
+    decisions and its failure."""
     for u in shown:
         a, s = u.annotation, u.utterance
         lr.clear_addressing(rec, clock, s.start_ns, u.index)
@@ -170,6 +162,10 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
         if u.failure:
             lr.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)
 
+
+def _log_tsne(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
+              shown: list[ReplayedUtterance]) -> None:
+    """The t-SNE maps: the reference corpus, the session's points, the current one."""
     for name in TSNE_MAPS:
         m = replay.tsne.get(name)
         if m is None:
@@ -183,14 +179,15 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
             lr.log_tsne_current(rec, clock, u.utterance.end_ns, u.index, name,
                                 m.points[u.index], u.hover)
 
-    # The small entities go to the sink before the video, so a viewer that loads the
-    # file in order shows decisions, transcript and t-SNE at once.
-    rec.flush()
+
+def _log_media(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
+               spans: list[tuple[int, int]] | None,
+               faces: dict[str, list[tuple[int, list[FaceBox]]]], audio: Any,
+               speech: Any) -> None:
+    """Face boxes, audio, speech activity and the camera frames (within ``spans`` when
+    given)."""
+    log, utts = replay.log, replay.utterances
     starts = [u.utterance.start_ns for u in utts]
-    spans = None
-    if keep_idx is not None:
-        spans = [(utts[i].utterance.start_ns, utts[i].utterance.end_ns + CONTEXT_AFTER_NS)
-                 for i in sorted(keep_idx)]
     colors = lr.class_colors(log.info.participant_ids)
     for camera, per_frame in faces.items():
         for t, boxes in per_frame:
@@ -203,6 +200,46 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
         lr.log_speech(rec, clock, speech)
     for camera, frames, index in _frame_batches(log, starts, spans):
         lr.log_frames(rec, clock, camera, frames, index)
+
+
+def record_session(rec: rr.RecordingStream, replay: SessionReplay,
+                   failures_only: bool = False) -> None:
+    """Log ``replay`` into ``rec`` (an open recording with its sink set)."""
+    log, utts = replay.log, replay.utterances
+    clock = lr.Clock(log.start_ns)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    rec.send_recording_name(f"{log.info.session_id or log.path.stem} ({log.path.name})")
+    audio, speech = _session_audio(rec, log)
+    rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
+                                        has_audio=audio is not None))
+
+    first = utts[0] if utts else None
+    classes = {
+        "speaker": list(first.speaker_probs) if first else [],
+        "listeners": list(first.listener_probs) if first else [],
+        "response": list(first.response_probs) if first else [],
+    }
+    for kind in DECISIONS:
+        lr.log_styles(rec, kind, classes[kind], with_truth=replay.has_truth)
+    faces: dict[str, list[tuple[int, list[FaceBox]]]] = {c: [] for c in log.face_cameras}
+    for cam, t, boxes in log.faces():
+        faces[cam].append((t, boxes))
+    heads = _scene_heads(rec, log, faces)
+
+    keep_idx = replay.context() if failures_only else None
+    shown = [u for u in utts if keep_idx is None or u.index in keep_idx]
+    _log_utterances(rec, clock, shown, classes, heads)
+    _log_tsne(rec, clock, replay, shown)
+
+    # The small entities go to the sink before the video, so a viewer that loads the
+    # file in order shows decisions, transcript and t-SNE at once.
+    rec.flush()
+    spans = None
+    if keep_idx is not None:
+        spans = [(utts[i].utterance.start_ns, utts[i].utterance.end_ns + CONTEXT_AFTER_NS)
+                 for i in sorted(keep_idx)]
+    _log_media(rec, clock, replay, spans, faces, audio, speech)
 
 
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
