@@ -19,6 +19,7 @@ from mhri_replay.core.errors import InputError
 from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.engine.runner import RunConfig
 from mhri_replay.llm.method import LlmMethod
+from mhri_replay.logs.corpus import local_inputs
 from mhri_replay.logs.outputs import check_output, write_text
 from mhri_replay.model.checkpoint import load_checkpoint
 
@@ -74,10 +75,10 @@ def eval_command(corpus, model_path, json_path, predictions, hide_speaker, run: 
     if predictions and not predictions.endswith(PREDICTION_SUFFIXES):
         raise InputError(f"unknown predictions format: {predictions}", "--predictions",
                          "end the file name in .csv or .parquet")
-    logs = [c for c in corpus if Path(c).is_file()]  # files named: none may be an output
+    inputs = local_inputs(corpus, model_path)  # none may be an output
     for target, where in ((json_path, "--json"), (predictions, "--predictions")):
         if target:
-            check_output(target, logs, where=where)
+            check_output(target, inputs, where=where)
     lm = load_checkpoint(model_path)
     if llm_config is not None:
         # The LLM beside the model, in this process: both timed in the same run, and one

@@ -107,6 +107,7 @@ def save_worst(lm, worst: pa.Table, out: Path) -> Path:
 @run_options
 def failures_command(corpus, model_path, out, top, save, run: RunConfig) -> int:
     from mhri_replay.engine.corpus_eval import score_corpus
+    from mhri_replay.logs.corpus import local_inputs
     from mhri_replay.logs.outputs import atomic_path, check_output
     from mhri_replay.model.checkpoint import load_checkpoint
 
@@ -119,9 +120,10 @@ def failures_command(corpus, model_path, out, top, save, run: RunConfig) -> int:
     if save is not None and save.suffix != ".rrd":
         raise InputError(f"'{save.name}' is not an .rrd file name", "--save",
                          "give a path ending in .rrd")
+    inputs = local_inputs(corpus, model_path)
     for target, where in ((out, "--out"), (save, "--save")):
         if target is not None:
-            check_output(target, where=where)
+            check_output(target, inputs, where=where)
     lm = load_checkpoint(model_path)
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         rows = Path(tmp) / "rows.parquet"
@@ -133,7 +135,7 @@ def failures_command(corpus, model_path, out, top, save, run: RunConfig) -> int:
                f"of {report.done} sessions; the {min(top, ranked.num_rows)} most confident:")
     click.echo(format_table(ranked, top))
     if out is not None:
-        with atomic_path(out, where="--out") as tmp_out:
+        with atomic_path(out, inputs, where="--out") as tmp_out:
             pq.write_table(ranked, tmp_out)
         click.echo(f"wrote {out}")
     if save is not None and ranked.num_rows:

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import contextlib
 import json
+import select
+import socket
 import threading
 import time
 import uuid
@@ -35,7 +37,7 @@ from typing import Any
 import click
 
 from mhri_replay.core.errors import LlmError
-from mhri_replay.llm.local import OFFLINE_MODEL, LocalChat, PromptTooLong
+from mhri_replay.llm.local import OFFLINE_MODEL, ClientGone, LocalChat, PromptTooLong
 from mhri_replay.llm.prompt import schema_choices
 
 HOST = "127.0.0.1"  # loopback only, by design
@@ -44,7 +46,7 @@ MAX_REQUEST_BYTES = 1 << 20
 MAX_PROMPT_TOKENS = 2048  # the LLM method's prompts are a few hundred tokens
 CHARS_PER_TOKEN = 16  # no token spells more: a cheap bound before the tokenizer runs
 REQUEST_TIMEOUT_S = 60.0
-MAX_WAITING = 4  # requests waiting for the model; more are told to come back (503)
+MAX_WAITING = 8  # requests waiting for the model; more are told to come back (503)
 READ_TIMEOUT_S = 10  # to send a request's headers and body
 MAX_MESSAGES = 200
 MAX_NEW_TOKENS = 256
@@ -146,6 +148,14 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
                 return True
             return False
 
+        def _gone(self) -> bool:
+            """The client closed its connection (a time-out on its side)."""
+            try:
+                ready, _, _ = select.select([self.connection], [], [], 0)
+                return bool(ready) and not self.connection.recv(1, socket.MSG_PEEK)
+            except OSError:
+                return True
+
         def do_GET(self) -> None:  # noqa: N802 (stdlib name)
             if self._foreign():
                 return None
@@ -188,7 +198,9 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
                                         "try again later")
             try:
                 text, finish, n_prompt = chat.generate(messages, max_tokens, choices,
-                                                       max_prompt_tokens, deadline)
+                                                       max_prompt_tokens, deadline, self._gone)
+            except ClientGone:
+                return None  # nobody is waiting for the answer
             except PromptTooLong as e:
                 return self._error(413, f"the prompt is {e.args[0]} tokens, more than the "
                                         f"{max_prompt_tokens} this server takes")

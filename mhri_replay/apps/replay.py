@@ -14,6 +14,7 @@ import click
 from mhri_replay.apps.options import LLM_HELP, llm_options
 from mhri_replay.core.errors import InputError
 from mhri_replay.llm.method import LlmMethod
+from mhri_replay.logs.corpus import local_inputs
 from mhri_replay.logs.outputs import check_output
 from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint
 from mhri_replay.viz.replayer import (
@@ -82,7 +83,7 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
         check_ports(web_port, grpc_port)  # before minutes of work
     for target, option in ((save, "--save"), (export_path, "--export")):
         if target is not None:
-            check_output(target, logs, option)
+            check_output(target, local_inputs(logs, model_path), option)
     opened = open_logs(logs)  # logs first: a wrong path is cheaper to report than a model load
     if llm_config is not None:
         if model_path is not None:

@@ -13,8 +13,8 @@ import pandas as pd
 from mhri_replay.core.errors import InputError
 from mhri_replay.engine.crossval import method_label
 from mhri_replay.engine.evaluate import AVERAGING
+from mhri_replay.logs.corpus import local_inputs
 from mhri_replay.logs.outputs import check_output, write_text
-from mhri_replay.logs.reader import find_logs
 from mhri_replay.viz.replayer import RESULT_SUFFIXES, export_results
 
 NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
@@ -43,10 +43,12 @@ def print_table(table: dict[str, Any], title: str) -> None:
                f"annotation); {AVERAGING}.")
 
 
-def check_outputs(inputs: list[str], **targets: str | None) -> None:
+def check_outputs(inputs: list[str], files: tuple[str | None, ...] = (),
+                  **targets: str | None) -> None:
     """Every output path of a command checked (and its folder made) before the work:
-    none may be an input, a folder or a device; predictions end in .csv or .parquet."""
-    logs = find_logs(inputs) if inputs else []
+    none may be an input (a log of the corpus, a list file, one of ``files``: model
+    files), a folder or a device; predictions end in .csv or .parquet."""
+    logs = local_inputs(inputs, *files)
     for option, target in targets.items():
         if target:
             check_output(target, logs, f"--{option}")

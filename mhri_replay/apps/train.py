@@ -142,7 +142,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
         raise InputError("nothing to do", "train", "give --out model.pt, --folds N, or both")
-    check_outputs(list(corpus), out=out, json=json_path, predictions=predictions)
+    check_outputs(list(corpus), (init,), out=out, json=json_path, predictions=predictions)
     names = list(VARIANTS) if variants == "all" else [v.strip() for v in variants.split(",")]
     bad = [v for v in names if v not in VARIANTS]
     if bad:

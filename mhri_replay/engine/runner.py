@@ -50,6 +50,9 @@ ROW_GROUP_BYTES = 4 << 20
 # Sessions in flight or finished but waiting for an earlier one, per worker.
 WINDOW_PER_WORKER = 4
 MAX_WORKERS = 1024
+# A generous estimate of one pool worker's resident memory while it runs a session
+# (torch, the model, a decoded session): what --workers is capped by.
+WORKER_BYTES = 1 << 30
 # Ray decides the node's address from the route to the outside; for a cluster of its
 # own on this machine it must use the loopback address only. Read when ray is imported.
 RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
@@ -335,12 +338,40 @@ class _Ray:
             self.ray.shutdown()
 
 
+def available_bytes() -> int | None:
+    """Memory this machine can still give (MemAvailable of /proc/meminfo); None elsewhere."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def capped_workers(asked: int, echo=None) -> int:
+    """``asked`` processes, at most one a CPU and as many as the free memory holds at
+    ``WORKER_BYTES`` each (at least one); a cap is said in one line on stderr."""
+    cpus = os.cpu_count() or 1
+    free = available_bytes()
+    by_memory = max(1, free // WORKER_BYTES) if free is not None else asked
+    n = max(1, min(asked, cpus, by_memory))
+    if n < asked:
+        memory = f", {free / 2**30:.1f} GiB free at about {WORKER_BYTES / 2**30:.1f} GiB a " \
+                 "worker" if free is not None else ""
+        (echo or (lambda line: print(line, file=sys.stderr)))(
+            f"--workers {asked} capped to {n} ({cpus} CPUs{memory})")
+    return n
+
+
 def _backend(task: SessionTask, cfg: RunConfig):
     if cfg.ray is not None:
-        return _Ray(task, cfg.ray, cfg.workers)
+        local = cfg.ray == "local" and cfg.workers is not None
+        return _Ray(task, cfg.ray, capped_workers(cfg.workers) if local else cfg.workers)
     if cfg.n_workers == 0:
         return _InProcess(task)
-    return _Pool(task, cfg.n_workers)
+    return _Pool(task, capped_workers(cfg.n_workers))
 
 
 # -- the driver ----------------------------------------------------------------------------

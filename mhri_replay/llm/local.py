@@ -20,6 +20,7 @@ import secrets
 import shutil
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -120,6 +121,10 @@ class PromptTooLong(Exception):
     """A prompt of more tokens than a caller allows; ``args[0]``: its token count."""
 
 
+class ClientGone(Exception):
+    """The client of a request left before the model was free for it."""
+
+
 class LocalChat:
     """A causal language model in this process, behind ``Chat.chat``. One generation at
     a time (a lock), so a server may share it between connections."""
@@ -149,13 +154,15 @@ class LocalChat:
 
     def generate(self, messages: list[dict[str, str]], max_tokens: int,
                  choices: list[str] | None = None, max_prompt_tokens: int | None = None,
-                 deadline: float | None = None) -> tuple[str, str, int]:
+                 deadline: float | None = None, gone: Callable[[], bool] | None = None,
+                 ) -> tuple[str, str, int]:
         """(the reply, "stop" or "length", prompt tokens) of a greedy generation; with
         ``choices``, constrained to be exactly one of them (``allowed_tokens``).
         A prompt of more than ``max_prompt_tokens`` raises ``PromptTooLong`` before
         anything is generated; ``deadline`` (``time.monotonic()``) bounds the wait for
         the model and the generation ("length" when it cut the answer short), and a
-        wait past it raises TimeoutError."""
+        wait past it raises TimeoutError; ``gone()`` true once the model is free (the
+        client stopped waiting) raises ``ClientGone``, and nothing is generated."""
         import torch
 
         from mhri_replay.model.predict import compute_threads
@@ -170,6 +177,8 @@ class LocalChat:
         if not self._lock.acquire(timeout=wait):
             raise TimeoutError("the model was busy until the deadline")
         try:
+            if gone is not None and gone():
+                raise ClientGone()
             with compute_threads(self.threads), torch.inference_mode():
                 return self._generate(enc, n_prompt, eos, max_tokens, choices, deadline)
         finally:

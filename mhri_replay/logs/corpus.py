@@ -19,6 +19,7 @@ met by the same bounded reader, and the same one-line error, as a local one.
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
 import glob
 import os
@@ -222,6 +223,21 @@ def resolve_corpus(specs: Sequence[str]) -> list[str]:
     return list(seen)
 
 
+def local_inputs(specs: Sequence[str | Path], *files: str | Path | None) -> list[Path]:
+    """Every local file a command reads, for the output policy (``logs.outputs``): the
+    corpus specs that are files (logs, list files), the logs that folders, globs and
+    list files name, and ``files`` (model files, transcripts; None is left out). A spec
+    that cannot be resolved adds only itself: the command reports it when it reads it."""
+    out = [Path(f) for f in files if f is not None]
+    for spec in map(str, specs):
+        if is_uri(spec):
+            continue
+        out.append(Path(spec))
+        with contextlib.suppress(InputError, LogError, OSError, ValueError):  # reported later
+            out += [Path(e) for e in resolve_corpus([spec]) if not is_uri(e)]
+    return out
+
+
 @contextmanager
 def local_log(entry: str) -> Iterator[Path]:
     """A local path to read the log ``entry``: the file itself when it is local, else a
@@ -253,4 +269,4 @@ def local_log(entry: str) -> Iterator[Path]:
         Path(tmp).unlink(missing_ok=True)
 
 
-__all__ = ["local_log", "resolve_corpus"]
+__all__ = ["local_inputs", "local_log", "resolve_corpus"]

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import fnmatch
+import io
 import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -254,7 +255,7 @@ class _Eaf:
         v = self.eaf.timeslots.get(slot)
         try:
             return None if v is None else parse_time(v / 1000.0)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # a 300-digit TIME_VALUE
             return None  # reported as unaligned: no usable time
 
     def child_values(self, template: str, tid: str,
@@ -276,6 +277,30 @@ class _Eaf:
             if best is not None and min(b, spans[best][1]) > max(a, spans[best][0]):
                 out[best] = (str(v or "").strip(), self.where(aid))
         return out
+
+
+def _hierarchy_ok(doc: _Eaf, problems: Problems) -> bool:
+    """Every PARENT_REF names a tier, and following parents ends at a top-level tier: a
+    tier in a cycle, or under a missing parent, would drop its utterances unseen."""
+    parents = {tid: attrs.get("PARENT_REF") for tid, (_a, _r, attrs, _o) in doc.eaf.tiers.items()}
+    ok = True
+    for tid in parents:
+        chain, cur = [tid], parents[tid]
+        while cur is not None:
+            if cur not in parents:
+                problems.add(str(doc.path), f"tier '{tid}' has the parent '{cur}', which is not "
+                             "a tier of the file; fix the tier's parent in ELAN")
+                ok = False
+                break
+            if cur in chain:
+                problems.add(str(doc.path), "the tier parents form a cycle ("
+                             f"{' -> '.join([*chain[chain.index(cur):], cur])}); give the tiers "
+                             "a top-level parent in ELAN")
+                ok = False
+                break
+            chain.append(cur)
+            cur = parents[cur]
+    return ok
 
 
 def _speaker_tiers(doc: _Eaf, mapping: TierMapping, problems: Problems) -> dict[str, str]:
@@ -368,11 +393,14 @@ def read_eaf(path: Path, mapping: TierMapping,
     if text is None:
         return [], []
     try:
-        eaf = pympi.Elan.Eaf(str(path))
+        # The text already read (a regular file, bounded), not the path read again.
+        eaf = pympi.Elan.Eaf(io.BytesIO(text.encode("utf-8")))
     except Exception as e:  # noqa: BLE001 - pympi passes on XML and file errors as they come
         problems.add(str(path), f"not an ELAN file pympi can read ({type(e).__name__}: {e})")
         return [], []
     doc = _Eaf(path, eaf, _annotation_lines(text))
+    if not _hierarchy_ok(doc, problems):
+        return [], []
     speaker_tiers = _speaker_tiers(doc, mapping, problems)
     labels = sorted(set(speaker_tiers.values()))
     segments: list[Segment] = []

@@ -68,26 +68,34 @@ class Segment:
 def parse_time(value: Any) -> float:
     """Seconds from ``12.5``, ``"12.5"``, ``"00:01:02.500"``, ``"01:02,5"``, ``"1.400s"``
     or ``{"seconds": 1, "nanos": 400000000}``; ValueError otherwise, also for a time
-    that is not finite, negative or past ``MAX_SESSION_S``."""
-    if isinstance(value, bool):
-        raise ValueError(value)
-    if isinstance(value, int | float):
-        t = float(value)
-    elif isinstance(value, dict):
-        t = float(value.get("seconds", 0)) + float(value.get("nanos", 0)) / 1e9
-    else:
-        s = str(value).strip().replace(",", ".")
-        s = s[:-1] if s.endswith("s") else s
-        parts = s.split(":")
-        if not 1 <= len(parts) <= 3 or any(not p for p in parts):
-            raise ValueError(value)
-        t = 0.0
-        for p in parts:
-            t = t * 60 + float(p)
+    that is not finite, negative, past ``MAX_SESSION_S`` or too large for a float (an
+    integer of hundreds of digits)."""
+    try:
+        t = _seconds(value)
+    except OverflowError:
+        raise ValueError("a time too large for a number") from None
     if not math.isfinite(t) or t < 0:
         raise ValueError(value)
     if t > MAX_SESSION_S:
         raise ValueError(f"{value} is past the {MAX_SESSION_S} s a session may last")
+    return t
+
+
+def _seconds(value: Any) -> float:
+    if isinstance(value, bool):
+        raise ValueError(value)
+    if isinstance(value, int | float):
+        return float(value)
+    if isinstance(value, dict):
+        return float(value.get("seconds", 0)) + float(value.get("nanos", 0)) / 1e9
+    s = str(value).strip().replace(",", ".")
+    s = s[:-1] if s.endswith("s") else s
+    parts = s.split(":")
+    if not 1 <= len(parts) <= 3 or any(not p for p in parts):
+        raise ValueError(value)
+    t = 0.0
+    for p in parts:
+        t = t * 60 + float(p)
     return t
 
 
