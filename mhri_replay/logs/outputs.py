@@ -26,6 +26,7 @@ import errno
 import os
 import secrets
 import stat
+import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -79,7 +80,20 @@ def check_output(target: str | Path, inputs: Iterable[str | Path] = (),
     if not real.parent.is_dir():
         raise OutputError(f"'{real.parent}' is not a folder", where,
                           "give an output path in a writable folder")
+    _probe(real.parent, target, where)
     return real
+
+
+def _probe(folder: Path, target: Path, where: str) -> None:
+    """Create and remove a hidden file in ``folder``: the one sure test that the file
+    can be written there (permissions alone do not tell /proc or a read-only mount)."""
+    try:
+        fd, name = tempfile.mkstemp(dir=folder, prefix=".mhri-replay-probe-")
+    except OSError as e:
+        raise OutputError(f"cannot write '{target}' ({e.strerror or e})", where,
+                          "give an output path in a writable folder") from None
+    os.close(fd)
+    os.unlink(name)
 
 
 def check_folder(folder: str | Path, where: str | None = None) -> Path:
