@@ -1,4 +1,5 @@
-"""Fuzzing info, replay and eval with hostile and damaged logs; and what a cut-off keeps.
+"""Fuzzing the readers of untrusted files: logs (info, replay, eval), the caches and
+corpus list files; and what a cut-off log keeps.
 
 \b
     python bench/bench_fuzz.py --cases 10000              # the full run
@@ -10,11 +11,20 @@ Cases, drawn with a seed, in one process with a per-case watchdog (SIGALRM):
   header claiming 65000x65000, log times near 2^64, format version 99, only robot
   turns annotated, respond_to naming one id twice, 0 to 8 humans, ...);
 - mutated: a small valid log with 1-16 bytes overwritten at random;
-- cut: a small valid log cut off at a random byte.
-Each case runs ``info`` (inspect_log), replay (replay_session, t-SNE placement included)
-and eval (evaluate_logs) with a tiny model, as the commands do. A case ends normally or in
-an MhriError; anything else is a traceback, a case past --timeout seconds is a hang.
-Peak memory is the process's maximum resident set (ru_maxrss).
+- cut: a small valid log cut off at a random byte;
+- cache: the decoded-session cache entry of a valid log damaged (bytes overwritten, cut
+  off, arrays of another shape or dtype, an array missing or added, metadata of other
+  types or deeply nested, values out of range, a FIFO or /dev/zero in its place), or an
+  LLM answer cache entry damaged the same ways;
+- list: a corpus list file of random lines (log paths, NUL bytes, very long lines, URIs
+  of any scheme, comments, invalid UTF-8, binary), resolved as a corpus.
+Each log case runs ``info`` (inspect_log), replay (replay_session, t-SNE placement
+included) and eval (evaluate_logs) with a tiny model, as the commands do. A cache case
+loads the session (load_session) or the answer (AnswerCache.get): it must come back
+rebuilt (the log's own utterances) or absent, with at most one warning line. A list case
+runs resolve_corpus. A case ends normally or in an MhriError; anything else is a
+traceback, a case past --timeout seconds is a hang. Peak memory is the process's maximum
+resident set (ru_maxrss).
 
 The cut-off measure writes one --cut-seconds log with the project's writer and cuts it
 at --cuts evenly spaced bytes. A cut stands for a recorder stopped while it wrote the
@@ -25,6 +35,9 @@ the last message the reader gets (the target: under a second, the writer's chunk
 from __future__ import annotations
 
 import collections
+import contextlib
+import io
+import json
 import os
 import resource
 import signal
@@ -79,6 +92,113 @@ def damaged(base: bytes, rng: np.random.Generator, kind: str) -> bytes:
     return bytes(data)
 
 
+def damaged_entry(data: bytes, arrays: dict[str, np.ndarray], rng: np.random.Generator,
+                  ) -> bytes | str:
+    """A damaged copy of a decoded-session cache entry (its bytes ``data``, its arrays);
+    "fifo" or "devzero" for an entry that is not a regular file."""
+    kind = str(rng.choice(["bytes", "cut", "shape", "dtype", "missing", "extra", "meta_types",
+                           "meta_deep", "values", "fifo", "devzero"]))
+    if kind in ("bytes", "cut"):
+        return damaged(data, rng, "cut" if kind == "cut" else "mutated")
+    if kind in ("fifo", "devzero"):
+        return kind
+    out = dict(arrays)
+    name = str(rng.choice(sorted(k for k in arrays if k != "meta")))
+    meta = json.loads(str(arrays["meta"]))
+    if kind == "shape":
+        out[name] = np.zeros((int(rng.integers(0, 40)),) + arrays[name].shape[1:],
+                             arrays[name].dtype)
+    elif kind == "dtype":
+        out[name] = arrays[name].astype(str(rng.choice(["<f8", "<i4", "u1", "<U3"])))
+    elif kind == "missing":
+        del out[name]
+    elif kind == "extra":
+        out["evil"] = np.zeros(3)
+    elif kind == "meta_types":
+        key = str(rng.choice(sorted(meta)))
+        meta[key] = [None, 7, "x", {"a": [1]}, [[1]], 1e308][int(rng.integers(6))]
+        out["meta"] = np.array(json.dumps(meta))
+    elif kind == "meta_deep":
+        depth = int(rng.integers(9, 200_000))
+        out["meta"] = np.array("[" * depth + "]" * depth)
+    else:  # values out of range: a slot past the participants, NaN
+        v = arrays[name].copy()
+        if v.size:
+            v.reshape(-1)[0] = np.nan if v.dtype.kind == "f" else 99
+        out[name] = v
+    buf = io.BytesIO()
+    np.savez(buf, **out)
+    return buf.getvalue()
+
+
+def put_entry(path: Path, blob: bytes | str) -> None:
+    path.unlink(missing_ok=True)
+    if blob == "fifo":
+        os.mkfifo(path)
+    elif blob == "devzero":
+        path.symlink_to("/dev/zero")
+    else:
+        path.write_bytes(blob)
+
+
+def cache_case(rng: np.random.Generator, cache: dict, steps: collections.Counter) -> None:
+    """One damaged cache entry read back: the session rebuilt, or the answer absent."""
+    from mhri_replay.inputs.dataset import load_session
+    from mhri_replay.llm.cache import AnswerCache, CachedAnswer
+
+    err = io.StringIO()
+    if rng.random() < 0.7:
+        put_entry(cache["entry"], damaged_entry(cache["data"], cache["arrays"], rng))
+        with contextlib.redirect_stderr(err):
+            got = load_session(cache["log"])
+        if len(got) != cache["utterances"]:
+            raise AssertionError(f"rebuilt with {len(got)} utterances, not "
+                                 f"{cache['utterances']}")
+        steps["session cache"] += 1
+    else:
+        answers = AnswerCache(cache["llm_root"])
+        key = "ab" + "0" * 62
+        answers.put(key, CachedAnswer('{"respond_to": "A"}', 0.5), {"model": "m"})
+        blob = answers.path(key).read_bytes()
+        kind = int(rng.integers(4))
+        put_entry(answers.path(key), ["fifo", "devzero", damaged(blob, rng, "mutated"),
+                                      ("[" * int(rng.integers(1, 100_000))).encode()][kind])
+        with contextlib.redirect_stderr(err):
+            answers.get(key)
+        steps["answer cache"] += 1
+    warned = err.getvalue().splitlines()
+    if len(warned) > 1 or any(not x.startswith("warning: ") for x in warned):
+        raise AssertionError(f"not one warning line: {warned[:3]}")
+    steps["cache warnings"] += len(warned)
+
+
+LIST_LINES = ["{log}", "relative.mcap", "../../etc/passwd", "a\0b.mcap", "x" * 5000 + ".mcap",
+              "file:///dev/zero", "gs://bucket/x.mcap", "s3://bucket/day/x.mcap",
+              "http://example.com/x.mcap", "# a comment", "   ", "\x1b[31mred.mcap",
+              "C:\\logs\\x.mcap", "~/x.mcap", "/dev/zero", "{log} # trailing comment",
+              "zz://" + "y" * 300]
+
+
+def list_case(rng: np.random.Generator, folder: Path, log: Path,
+              steps: collections.Counter) -> None:
+    from mhri_replay.logs.corpus import resolve_corpus
+
+    # Most lines good (a log, a comment, a blank), some of anything: half the files name
+    # only logs, and the rest must be refused by a line number.
+    lines = [(LIST_LINES[int(rng.integers(len(LIST_LINES)))] if rng.random() < 0.08
+              else str(rng.choice(["{log}", "# a comment", "", "{log} # trailing comment"]))
+              ).format(log=log) for _ in range(int(rng.integers(0, 12)))]
+    raw = "\n".join(lines).encode("utf-8", "surrogateescape")
+    if rng.random() < 0.2:
+        raw = damaged(raw or b"x", rng, "mutated")
+    if rng.random() < 0.05:
+        raw = rng.bytes(int(rng.integers(1, 4096)))
+    path = folder / "corpus.txt"
+    path.write_bytes(raw)
+    resolve_corpus([str(path)])
+    steps["list"] += 1
+
+
 def cut_losses(folder: Path, seconds: float, cuts: int) -> list[float]:
     """Seconds of log time lost, for each of ``cuts`` evenly spaced cuts of one log.
 
@@ -111,6 +231,24 @@ def cut_losses(folder: Path, seconds: float, cuts: int) -> list[float]:
     return lost
 
 
+KINDS = ("hostile", "mutated", "cut", "cache", "list")
+KIND_P = (0.45, 0.15, 0.1, 0.2, 0.1)
+
+
+def seed_caches(tmp: Path, log: Path) -> dict:
+    """A decoded-session cache entry of ``log`` under its own $MHRI_CACHE, and what it
+    held, for the cache cases to damage."""
+    from mhri_replay.inputs.dataset import load_session
+
+    os.environ["MHRI_CACHE"] = str(tmp / "cache")
+    n = len(load_session(log))
+    (entry,) = (tmp / "cache" / "session").glob("*.npz")
+    with np.load(entry) as z:
+        arrays = {k: z[k] for k in z.files}
+    return {"log": log, "entry": entry, "data": entry.read_bytes(), "arrays": arrays,
+            "utterances": n, "llm_root": tmp / "cache" / "llm"}
+
+
 @click.command()
 @click.option("--cases", type=click.IntRange(1), default=1000, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -133,7 +271,9 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     rng = np.random.default_rng(seed)
     tmp = Path(tempfile.mkdtemp(prefix="bench-fuzz-"))
     model = load_checkpoint(train_tiny(tiny_corpus(tmp / "corpus"), tmp / "m.pt", seed=0))
-    base = write_log(tmp / "base.mcap", seconds=3, size=(32, 24)).path.read_bytes()
+    base_log = write_log(tmp / "base.mcap", seconds=3, size=(32, 24)).path
+    base = base_log.read_bytes()
+    cache = seed_caches(tmp, base_log)
     counts: collections.Counter = collections.Counter()
     steps: collections.Counter = collections.Counter()
     errors: collections.Counter = collections.Counter()
@@ -145,18 +285,23 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     path = tmp / "case.mcap"
     with compute_threads(1):
         for i in range(cases):
-            kind = ("hostile", "mutated", "cut")[int(rng.choice(3, p=[0.6, 0.25, 0.15]))]
+            kind = KINDS[int(rng.choice(len(KINDS), p=KIND_P))]
             counts[kind] += 1
             label = f"case {i} ({kind})"
             t = time.perf_counter()
             signal.alarm(timeout)
             try:
-                if kind == "hostile":
-                    drawn = hostile_log(path, rng)
-                    label += f" {drawn}"
+                if kind == "cache":
+                    cache_case(rng, cache, steps)
+                elif kind == "list":
+                    list_case(rng, tmp, base_log, steps)
                 else:
-                    path.write_bytes(damaged(base, rng, kind))
-                run_case(path, model, steps)
+                    if kind == "hostile":
+                        drawn = hostile_log(path, rng)
+                        label += f" {drawn}"
+                    else:
+                        path.write_bytes(damaged(base, rng, kind))
+                    run_case(path, model, steps)
                 counts["accepted"] += 1
             except MhriError as e:
                 errors[type(e).__name__] += 1
@@ -179,7 +324,9 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     print(f"cases: {cases} ({', '.join(f'{k} {v}' for k, v in sorted(counts.items()))}) "
           f"in {wall:.0f} s ({cases / wall:.1f} cases/s), one process, seed {seed}")
     print(f"  ran to the end: info {steps['info']}, replay {steps['replay']}, "
-          f"eval {steps['eval']}")
+          f"eval {steps['eval']}; session cache {steps['session cache']} (rebuilt), answer "
+          f"cache {steps['answer cache']}, {steps['cache warnings']} one-line warnings; "
+          f"list files {steps['list']}")
     print(f"  one-line errors: {', '.join(f'{k} {v}' for k, v in errors.most_common())}")
     print(f"  tracebacks: {len(escapes)}")
     for e in escapes[:5]:

@@ -137,3 +137,77 @@ def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
     return {"humans": n_humans, "fx": fx, "claimed": claimed, "t0": t0, "utterances": n_utts,
             "version": info.format_version, "only_robot": only_robot,
             "names": json.dumps([p.name for p in parts])[:80]}
+
+
+# --- the hostile-input suite (tests/test_hostile.py) ---------------------------------------
+
+def rewrite_log(made: Any, path: Path, blocks: list[tuple[int, bytes, int]] = (),
+                utterances: bool = True) -> Path:
+    """``made`` (conftest.write_log) written again with the audio ``blocks`` (log time,
+    pcm-s16, stated rate) and, with ``utterances`` False, a declared but empty
+    transcript."""
+    from mhri_replay.logs.writer import SessionWriter
+
+    events: list[tuple[int, int, str, Any]] = [(t, 0, "frame", (c, t, j))
+                                               for c, t, j in made.frames]
+    events += [(t, 1, "audio", (t, pcm, rate)) for t, pcm, rate in blocks]
+    if utterances:
+        events += [(u.end_ns, 2, "utt", u) for u in made.utterances]
+    events.sort(key=lambda e: (e[0], e[1]))
+    with SessionWriter(path, made.info) as wr:
+        wr.declare_transcript()
+        for _, _, kind, x in events:
+            if kind == "frame":
+                wr.write_image(*x)
+            elif kind == "audio":
+                wr.write_audio(*x)
+            else:
+                wr.write_utterance(x)
+                wr.write_annotation(made.annotations[x.id], x.end_ns)
+    return path
+
+
+def raw_http_server(reply: bytes, trickle_s: float = 0.0) -> tuple[int, list[bytes]]:
+    """A server on 127.0.0.1 that answers every connection with the bytes ``reply`` (a
+    byte each ``trickle_s`` seconds when given) and closes it; returns its port and the
+    requests it got. It lives as long as the test process (daemon threads)."""
+    import socket
+    import threading
+    import time
+
+    got: list[bytes] = []
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)
+
+    def answer(conn: socket.socket) -> None:
+        with conn:
+            try:
+                conn.settimeout(30)
+                got.append(conn.recv(1 << 16))
+                if reply is None:
+                    time.sleep(3600)  # accepts and never answers
+                if trickle_s:
+                    for b in reply:
+                        conn.sendall(bytes([b]))
+                        time.sleep(trickle_s)
+                else:
+                    conn.sendall(reply)
+            except OSError:
+                pass
+
+    def loop() -> None:
+        while True:
+            conn, _ = srv.accept()
+            threading.Thread(target=answer, args=(conn,), daemon=True).start()
+
+    threading.Thread(target=loop, daemon=True).start()
+    return srv.getsockname()[1], got
+
+
+def completion(content: str) -> bytes:
+    """An HTTP/1.1 reply holding an OpenAI chat completion of ``content``."""
+    body = json.dumps({"choices": [{"index": 0, "message": {"role": "assistant",
+                                                            "content": content}}]}).encode()
+    return (b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: "
+            + str(len(body)).encode() + b"\r\nConnection: close\r\n\r\n" + body)

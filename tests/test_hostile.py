@@ -1,0 +1,517 @@
+"""Hostile inputs, one case or more for each class of issue 23's table, each run as the
+command line runs it, in a subprocess under a memory limit (RLIMIT_AS, as ``ulimit -v``).
+
+The cases run in a few subprocesses (tests/hostile_cli.py runs many command lines in
+one), so the suite stays fast. A refused input must give one line (``error: ...``; an
+import's problems are the one line and one line a problem), exit code 2 and no
+traceback; where the run is meant to go on (an LLM endpoint's bad replies, a damaged
+cache, --workers over the CPUs) it must exit 0 with the one-line warnings. A case that
+allocates past the limit fails with a MemoryError traceback, and a hang is one too.
+"""
+
+from __future__ import annotations
+
+import http.client
+import io
+import json
+import os
+import resource
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import T0_NS, write_log
+from hostile import completion, raw_http_server, rewrite_log
+
+from mhri_replay.model.checkpoint import default_model_path
+
+HERE = Path(__file__).parent
+REAL = HERE / "data" / "real"
+MEMORY_LIMIT = 3 << 30  # virtual memory of a case process: torch and a model need ~1.5 GB
+SECRET = "s3cr3t-hunter2"
+
+
+def limited() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
+
+
+def run_cases(cases: list[dict], folder: Path, timeout: float = 600) -> dict[str, dict]:
+    """The cases' results by name, run in one subprocess under the memory limit."""
+    spec, out = folder / "cases.json", folder / "results.json"
+    spec.write_text(json.dumps(cases))
+    proc = subprocess.run([sys.executable, str(HERE / "hostile_cli.py"), str(spec), str(out)],
+                          cwd=HERE.parent, preexec_fn=limited, capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "TQDM_DISABLE": "1"})
+    results = {r["name"]: r for r in json.loads(out.read_text())} if out.exists() else {}
+    assert len(results) == len(cases), proc.stderr[-3000:]
+    return results
+
+
+def one_line_error(r: dict, *phrases: str, problems: bool = False) -> None:
+    assert r["escaped"] is None, f"{r['name']}: {r['escaped']}"
+    lines = r["stderr"].strip().splitlines()
+    assert r["rc"] == 2, (r["name"], r["rc"], r["stderr"][-2000:])
+    assert "Traceback" not in r["stderr"]
+    errors = [x for x in lines if x.startswith("error: ")]
+    if problems:  # "error: N problems in the inputs ..." and a line a problem
+        assert len(errors) == 1 and lines[0] == errors[0], (r["name"], lines)
+        assert all(x.startswith("  ") for x in lines[1:]), (r["name"], lines)
+    else:
+        assert lines == errors and len(errors) == 1, (r["name"], lines)
+    for p in phrases:
+        assert p in r["stderr"], (r["name"], p, r["stderr"])
+
+
+def goes_on(r: dict, phrase: str) -> list[str]:
+    """A run that goes on: exit 0, no traceback, ``phrase`` in one-line warnings."""
+    assert r["escaped"] is None, f"{r['name']}: {r['escaped']}"
+    assert r["rc"] == 0, (r["name"], r["rc"], r["stderr"][-2000:])
+    assert "Traceback" not in r["stderr"]
+    said = [x for x in r["stderr"].splitlines() if phrase in x]
+    assert said, (r["name"], phrase, r["stderr"][-2000:])
+    return said
+
+
+def case(name: str, *argv: str, timeout: float = 60, **env: str) -> dict:
+    return {"name": name, "argv": list(argv), "timeout": timeout, "env": env}
+
+
+# --- inputs ---------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def world(tmp_path_factory) -> dict:
+    """Every hostile file and server of the suite."""
+    d = tmp_path_factory.mktemp("hostile")
+    w: dict = {"dir": d}
+    made = write_log(d / "good.mcap", seconds=4)
+    w["good"] = made.path
+    w["short"] = write_log(d / "short.mcap", seconds=6.5).path
+    # Audio that lies: a rate of 8 kHz with 0.1 s blocks of 48 kHz; a 5-hour gap; one
+    # 100 MB block.
+    noise = np.random.default_rng(0).normal(0, 800, 4800).astype("<i2").tobytes()
+    w["audio_rate"] = rewrite_log(made, d / "audio_rate.mcap",
+                                  [(T0_NS + k * 100_000_000, noise, 8000) for k in range(30)])
+    w["audio_gap"] = rewrite_log(made, d / "audio_gap.mcap",
+                                 [(T0_NS, noise[:3200], 16000),
+                                  (T0_NS + 5 * 3600 * 10**9, noise[:3200], 16000)])
+    w["audio_block"] = rewrite_log(made, d / "audio_block.mcap",
+                                   [(T0_NS, bytes(100 << 20), 16000)])
+    w["no_utterances"] = rewrite_log(made, d / "no_utterances.mcap", utterances=False)
+    # Files that are not regular.
+    for name in ("fifo.txt", "fifo.yml", "fifo.mp4", "fifo.mcap"):
+        os.mkfifo(d / name)
+    (d / "zero.eaf").symlink_to("/dev/zero")
+    people = d / "people.csv"
+    people.write_text("id,role,name\nA,human,woman\nB,human,man\nrobot,robot,robot\n")
+    w["people"] = people
+    vtt = d / "t.vtt"
+    vtt.write_text("WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n\n"
+                   "00:00:02.500 --> 00:00:04.000\n<v B>Hi, how are you?\n")
+    w["vtt"] = vtt
+    # Corpus list files.
+    (d / "nul.txt").write_text(f"{made.path}\nlogs/a\0b.mcap\n")
+    (d / "long.txt").write_text("x" * 100_000 + ".mcap\n")
+    (d / "devzero.txt").write_text("file:///dev/zero\n")
+    (d / "gs.txt").write_text("gs://bucket/day/s0.mcap\n")
+    secret = d / "secret.conf"
+    secret.write_text(f"password = {SECRET}\napi_key={SECRET}\n")
+    (d / "secret.txt").symlink_to(secret)
+    # ELAN: a 300-digit TIME_VALUE; a parent cycle (UC3 -> xds@UC3 -> UC3).
+    eaf = (REAL / "childproject_example.eaf").read_text(encoding="utf-8")
+    (d / "huge_time.eaf").write_text(eaf.replace('TIME_VALUE="3150"', f'TIME_VALUE="{"9" * 300}"'),
+                                     encoding="utf-8")
+    (d / "cycle.eaf").write_text(eaf.replace(
+        'PARTICIPANT="UC3" TIER_ID="UC3"', 'PARENT_REF="xds@UC3" PARTICIPANT="UC3" TIER_ID="UC3"'),
+        encoding="utf-8")
+    kids = "".join(f"{s},human,{s}\n" for s in ("CHI", "FA1", "FA2", "UC1", "UC2", "UC3"))
+    (d / "kids.csv").write_text("id,role,name\n" + kids)
+    # Calibration files.
+    cam = {"fx": 500, "fy": 500, "cx": 32, "cy": 24, "position": [0, 0, 1], "look_at": [1, 0, 1]}
+    matrix = "%YAML:1.0\nscene:\n  camera_matrix: !!opencv-matrix\n    {}\n  position: [0, 0, 1]\n" \
+             "  look_at: [1, 0, 1]\n"
+    for name, text in {
+        "cal_list.json": "[1, 2, 3]",
+        "cal_type.json": json.dumps({"scene": {**cam, "fx": "abc"}}),
+        "cal_count.yml": matrix.format("rows: 3\n    cols: 3\n    dt: d\n    data: [1, 2, 3]"),
+        "cal_20gb.yml": matrix.format("rows: 50000\n    cols: 50000\n    dt: d\n    data: [1]"),
+        "cal_nosize.yml": matrix.format("dt: d\n    data: [1, 0, 3, 0, 1, 3, 0, 0, 1]"),
+    }.items():
+        (d / name).write_text(text)
+    # Whisper JSON whose start is a 300-digit integer.
+    (d / "whisper.json").write_text('{"segments": [{"start": ' + "9" * 300 + ', "end": 2.0, '
+                                    '"text": "hello", "speaker": "A"}]}')
+    # Model files: a copy of the shipped model, one claiming huge frames, one of 1e30 weights.
+    shutil.copy(default_model_path(), d / "m.pt")
+    ckpt = torch.load(default_model_path(), map_location="cpu", weights_only=True)
+    torch.save({**ckpt, "frames": {**ckpt["frames"], "frames_per_camera": 32, "width": 512,
+                                   "height": 512}}, d / "huge_frames.pt")
+    torch.save({**ckpt, "model": {k: torch.full_like(v, 1e30) if v.is_floating_point() else v
+                                  for k, v in ckpt["model"].items()}}, d / "weights_1e30.pt")
+    # Servers: replies an LLM endpoint must not be trusted with.
+    w["bad_status"], _ = raw_http_server(b"HTXP/9 what is this\r\n\r\n")
+    w["long_header"], _ = raw_http_server(b"HTTP/1.1 200 OK\r\nX-A: " + b"a" * 70_000 + b"\r\n\r\n")
+    w["many_headers"], _ = raw_http_server(b"HTTP/1.1 200 OK\r\n" + b"".join(
+        b"X-%d: 1\r\n" % i for i in range(150)) + b"\r\n")
+    w["trickle"], _ = raw_http_server(completion('{"respond_to": "none"}'), trickle_s=0.5)
+    w["other_host"], w["other_got"] = raw_http_server(completion('{"respond_to": "A"}'))
+    w["redirect"], _ = raw_http_server(
+        b"HTTP/1.1 302 Found\r\nLocation: http://localhost:%d/v1/chat/completions\r\n"
+        b"Content-Length: 0\r\n\r\n" % w["other_host"])
+    w["good_llm"], _ = raw_http_server(completion('{"respond_to": "none"}'))
+    w["silent"], _ = raw_http_server(None)  # an S3 endpoint that never answers
+    return w
+
+
+def cli_cases(w: dict) -> list[dict]:
+    d, good = w["dir"], str(w["good"])
+    imp = ["record", "import", "-p", str(w["people"]), "--blank-video", "64x48@5"]
+    llm = ["eval", str(w["short"]), "--workers", "0", "--llm-model", "m", "--llm-timeout", "3",
+           "--no-llm-cache", "--llm-url"]
+    return [
+        # audio in a log
+        case("audio_rate", "record", "transcribe", str(w["audio_rate"]), "-o", str(d / "o1.mcap")),
+        case("audio_gap", "record", "transcribe", str(w["audio_gap"]), "-o", str(d / "o2.mcap")),
+        case("audio_block", "record", "transcribe", str(w["audio_block"]), "-o",
+             str(d / "o3.mcap")),
+        # files that are not regular
+        case("fifo_list", "eval", str(d / "fifo.txt"), "--workers", "0"),
+        case("fifo_calibration", *imp, "-t", str(w["vtt"]), "--calibration", str(d / "fifo.yml"),
+             "-o", str(d / "o4.mcap")),
+        case("devzero_eaf", "record", "annotate", good, "-a", str(d / "zero.eaf"), "-o",
+             str(d / "o5.mcap")),
+        case("fifo_scene", "record", "import", "-p", str(w["people"]), "--scene",
+             str(d / "fifo.mp4"), "--blank-video", "64x48@5", "-t", str(w["vtt"]), "-o",
+             str(d / "o6.mcap")),
+        case("fifo_train", "train", str(d / "fifo.mcap"), "--out", str(d / "o7.pt"),
+             "--epochs", "1", "--no-progress"),
+        # corpus list entries
+        *(case(f"list_{n}", "eval", str(d / f"{n}.txt"), "--workers", "0")
+          for n in ("nul", "long", "devzero", "gs")),
+        case("uri_devzero", "eval", "file:///dev/zero", "--workers", "0"),
+        case("uri_gs", "eval", "gs://bucket/day/", "--workers", "0"),
+        # ELAN time values and tier parents
+        case("eaf_huge_time", "record", "import", "-p", str(d / "kids.csv"), "--blank-video",
+             "16x16@1", "-a", str(d / "huge_time.eaf"), "-o", str(d / "o8.mcap")),
+        case("eaf_cycle", "record", "import", "-p", str(d / "kids.csv"), "--blank-video",
+             "16x16@1", "-a", str(d / "cycle.eaf"), "-o", str(d / "o9.mcap")),
+        # camera calibration files
+        *(case(f"calibration_{n}", *imp, "-t", str(w["vtt"]), "--calibration", str(d / f"cal_{n}"),
+               "-o", str(d / f"cal_{n}.mcap"))
+          for n in ("list.json", "type.json", "count.yml", "20gb.yml", "nosize.yml")),
+        # the LLM endpoint's replies; a redirect to another host, with a key
+        *(case(f"llm_{n}", *llm, f"http://127.0.0.1:{w[n]}/v1", timeout=120)
+          for n in ("bad_status", "long_header", "many_headers", "trickle")),
+        case("llm_redirect", *llm, f"http://127.0.0.1:{w['redirect']}/v1",
+             MHRI_LLM_API_KEY=SECRET),
+        # output onto an input
+        case("eval_json_onto_model", "eval", good, "--workers", "0", "--model", str(d / "m.pt"),
+             "--json", str(d / "m.pt")),
+        case("train_out_onto_init", "train", good, "--init", str(d / "m.pt"), "--out",
+             str(d / "m.pt"), "--no-progress"),
+        case("train_json_onto_init", "train", good, "--init", str(d / "m.pt"), "--folds", "2",
+             "--json", str(d / "m.pt"), "--no-progress"),
+        case("eval_json_onto_listed_log", "eval", str(d / "listed.txt"), "--workers", "0",
+             "--json", good),
+        # corpus list file: a symlink to a secret file
+        case("list_secret", "eval", str(d / "secret.txt"), "--workers", "0"),
+        # an S3 endpoint that accepts the connection and never answers
+        case("s3_silent", "eval", f"s3://bucket/day/s0.mcap?endpoint_override=127.0.0.1:"
+             f"{w['silent']}&scheme=http&region=us-east-1", "--workers", "0",
+             MHRI_REMOTE_TIMEOUT="2", AWS_ACCESS_KEY_ID="x", AWS_SECRET_ACCESS_KEY="y",
+             AWS_EC2_METADATA_DISABLED="true"),
+        # --workers 1000 on this machine
+        case("workers_1000", "eval", good, "--workers", "1000", timeout=180),
+        # training
+        case("train_no_utterances", "train", str(w["no_utterances"]), good, "--out",
+             str(d / "o10.pt"), "--epochs", "1", "--no-progress", timeout=180),
+        case("train_only_empty", "train", str(w["no_utterances"]), "--out", str(d / "o11.pt"),
+             "--epochs", "1", "--no-progress"),
+        case("init_huge_frames", "train", good, "--init", str(d / "huge_frames.pt"), "--out",
+             str(d / "o12.pt"), "--no-progress"),
+        case("init_1e30", "train", good, "--init", str(d / "weights_1e30.pt"), "--out",
+             str(d / "o13.pt"), "--epochs", "1", "--no-progress"),
+        # the two old cases
+        case("whisper_300_digits", *imp, "-t", str(d / "whisper.json"), "-o", str(d / "o14.mcap")),
+        case("save_proc", good, "--save", "/proc/o.rrd"),
+    ]
+
+
+@pytest.fixture(scope="module")
+def results(world, tmp_path_factory) -> dict[str, dict]:
+    (world["dir"] / "listed.txt").write_text(f"{world['good']}\n")
+    cache = tmp_path_factory.mktemp("cache")
+    cases = cli_cases(world)
+    for c in cases:
+        c["env"].setdefault("MHRI_CACHE", str(cache))
+    return run_cases(cases, tmp_path_factory.mktemp("run"))
+
+
+def test_audio_that_lies_is_one_line(results):
+    one_line_error(results["audio_rate"], "sample rate is wrong")
+    one_line_error(results["audio_gap"], "samples")
+    one_line_error(results["audio_block"])
+
+
+def test_files_that_are_not_regular_are_one_line(results):
+    one_line_error(results["fifo_list"], "FIFO")
+    one_line_error(results["fifo_calibration"], "FIFO")
+    one_line_error(results["devzero_eaf"], "a device", problems=True)
+    one_line_error(results["fifo_scene"], "FIFO", problems=True)
+    one_line_error(results["fifo_train"], "FIFO")
+
+
+def test_corpus_list_entries_and_uris_are_one_line(results):
+    for name in ("list_nul", "list_long", "list_devzero", "list_gs"):
+        one_line_error(results[name], "not the path of a .mcap log" if name != "list_devzero"
+                       else "")
+    one_line_error(results["uri_devzero"], "not a regular file")
+    one_line_error(results["uri_gs"], "'gs' is not supported")
+    assert results["uri_gs"]["seconds"] < 10
+
+
+def test_elan_times_and_hierarchy_are_clear_errors(results):
+    one_line_error(results["eaf_huge_time"], problems=True)
+    one_line_error(results["eaf_cycle"], "cycle (UC3 -> xds@UC3 -> UC3)", problems=True)
+
+
+def test_calibration_files_are_one_line_without_opencv_errors(results):
+    for name, phrase in (("list.json", "not a map"), ("type.json", "not a number"),
+                         ("count.yml", "9 numbers"), ("20gb.yml", "50000x50000"),
+                         ("nosize.yml", "rows")):
+        r = results[f"calibration_{name}"]
+        one_line_error(r, phrase)
+        assert "cv2" not in r["stderr"]
+
+
+def test_bad_llm_replies_are_no_decision_and_the_run_goes_on(results):
+    for name, phrase in (("bad_status", "malformed HTTP reply (BadStatusLine"),
+                         ("long_header", "malformed HTTP reply (LineTooLong"),
+                         ("many_headers", "more than 100 headers"),
+                         ("trickle", "timed out")):
+        r = results[f"llm_{name}"]
+        said = goes_on(r, phrase)
+        assert len(said) == 4 and all(x.startswith("warning: ") for x in said), said
+    # --llm-timeout 3 is a deadline for the whole answer: 4 answers, not 4 x 90 s
+    assert results["llm_trickle"]["seconds"] < 60
+
+
+def test_a_redirect_is_not_followed_and_the_key_stays(results, world):
+    said = goes_on(results["llm_redirect"], "redirects are not followed")
+    assert len(said) == 4
+    assert not world["other_got"], world["other_got"]
+    assert SECRET not in results["llm_redirect"]["stderr"]
+
+
+def test_no_output_onto_an_input(results, world):
+    before = default_model_path().read_bytes()
+    for name in ("eval_json_onto_model", "train_out_onto_init", "train_json_onto_init",
+                 "eval_json_onto_listed_log"):
+        one_line_error(results[name], "is also an input")
+    assert (world["dir"] / "m.pt").read_bytes() == before
+    assert world["good"].stat().st_size > 0
+
+
+def test_a_list_file_is_not_echoed(results):
+    r = results["list_secret"]
+    one_line_error(r, "not shown")
+    assert SECRET not in r["stderr"] + r["stdout"]
+
+
+def test_a_silent_store_has_a_deadline(results):
+    one_line_error(results["s3_silent"])
+    assert results["s3_silent"]["seconds"] < 30
+
+
+def test_workers_are_capped(results):
+    said = goes_on(results["workers_1000"], "--workers 1000 capped to")
+    assert len(said) == 1
+
+
+def test_training_refuses_what_it_cannot_learn_from(results):
+    said = goes_on(results["train_no_utterances"], "no utterances")
+    assert len(said) == 1 and said[0].startswith("skipped "), said
+    one_line_error(results["train_only_empty"], "none of the logs has an utterance")
+    one_line_error(results["init_huge_frames"], "over the")
+    one_line_error(results["init_1e30"], "not finite or over")
+
+
+def test_the_two_old_cases(results):
+    one_line_error(results["whisper_300_digits"], problems=True)
+    one_line_error(results["save_proc"], "/proc/o.rrd")
+
+
+# --- caches ---------------------------------------------------------------------------------
+def _npz_bytes(arrays: dict) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _huge_header(entry: bytes) -> bytes:
+    """The entry with its 'frames' array's header claiming 10^18 bytes (a valid header)."""
+    import zipfile
+
+    src = zipfile.ZipFile(io.BytesIO(entry))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "frames.npy":
+                header = io.BytesIO()
+                np.lib.format.write_array_header_1_0(header, {
+                    "descr": "|u1", "fortran_order": False, "shape": (10**6,) * 3})
+                data = header.getvalue() + data[128:]
+            dst.writestr(info.filename, data)
+    return buf.getvalue()
+
+
+def _bomb(size: int = 3 << 30) -> bytes:
+    """A zip of one 'frames.npy' member that inflates to ``size`` bytes of zeros (an
+    honest header, CRC and sizes) in a few MB. The deflate stream is one fully flushed
+    64 MiB block repeated, so it is built in a second, not by compressing 3 GB."""
+    import struct
+    import zlib
+
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "|u1", "fortran_order": False,
+                                                 "shape": (size,)})
+    head = header.getvalue()
+    block = bytes(64 << 20)
+    n, rest = divmod(size, len(block))
+    c = zlib.compressobj(1, zlib.DEFLATED, -15)
+    first = c.compress(head) + c.flush(zlib.Z_FULL_FLUSH)
+    c2 = zlib.compressobj(1, zlib.DEFLATED, -15)
+    repeat = c2.compress(block) + c2.flush(zlib.Z_FULL_FLUSH)
+    tail = c2.compress(bytes(rest)) + c2.flush(zlib.Z_FINISH)
+    data = first + repeat * n + tail
+    crc = zlib.crc32(head)
+    for _ in range(n):
+        crc = zlib.crc32(block, crc)
+    crc = zlib.crc32(bytes(rest), crc)
+    name, total = b"frames.npy", len(head) + size
+    local = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, 0, 0, crc, len(data), total,
+                        len(name), 0) + name
+    central = struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", 20, 20, 0, 8, 0, 0, crc,
+                          len(data), total, len(name), 0, 0, 0, 0, 0, 0) + name
+    end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, 1, 1, len(central),
+                      len(local) + len(data), 0)
+    return local + data + central + end
+
+
+def test_damaged_caches_are_rebuilt_with_one_warning(world, tmp_path):
+    """A decoded-session entry and LLM answers are written by a first run, damaged in
+    every way the issue lists, and a second run (each case with its own damage) warns
+    once, rebuilds and exits 0."""
+    good = str(world["good"])
+    seed = tmp_path / "seed"
+    train = ["train", good, "--out", str(tmp_path / "m.pt"), "--epochs", "1", "--no-progress"]
+    llm = ["eval", good, "--workers", "0", "--llm-model", "m", "--llm-url",
+           f"http://127.0.0.1:{world['good_llm']}/v1"]
+    first = run_cases([case("seed_session", *train, MHRI_CACHE=str(seed)),
+                       case("seed_llm", *llm, MHRI_CACHE=str(seed))], tmp_path / "first")
+    assert all(r["rc"] == 0 for r in first.values()), first
+    (entry,) = (seed / "session").glob("*.npz")
+    answers = sorted((seed / "llm").rglob("*.json"))
+    assert answers
+    data = entry.read_bytes()
+    with np.load(entry) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta"]))
+    damage = {
+        "truncated": data[:len(data) // 2],
+        "huge_shape": _huge_header(data),
+        "wrong_shape": _npz_bytes({**arrays, "timing": arrays["timing"][:, :1]}),
+        "wrong_meta_types": _npz_bytes({**arrays, "meta": np.array(json.dumps(
+            {**meta, "ids": 7, "texts": {"a": 1}}))}),
+        "deep_meta": _npz_bytes({**arrays, "meta": np.array("[" * 100_000 + "]" * 100_000)}),
+        "zip_bomb": _bomb(),
+    }
+    cases = []
+    for name, blob in damage.items():
+        cache = tmp_path / name
+        shutil.copytree(seed, cache)
+        (cache / "session" / entry.name).write_bytes(blob)
+        cases.append(case(f"session_{name}", *train, MHRI_CACHE=str(cache)))
+    for name in ("fifo", "devzero", "garbage", "deep"):
+        cache = tmp_path / f"llm_{name}"
+        shutil.copytree(seed, cache)
+        for a in cache.joinpath("llm").rglob("*.json"):
+            a.unlink()
+            if name == "fifo":
+                os.mkfifo(a)
+            elif name == "devzero":
+                a.symlink_to("/dev/zero")
+            else:
+                a.write_text("[" * 30_000 if name == "deep" else "\x00\xff" * 20_000)
+        cases.append(case(f"llm_cache_{name}", *llm, MHRI_CACHE=str(cache)))
+    second = run_cases(cases, tmp_path / "second")
+    for name in damage:
+        said = goes_on(second[f"session_{name}"], "damaged cache entry")
+        assert len(said) == 1 and said[0].startswith("warning: "), said
+    for name in ("fifo", "devzero", "garbage", "deep"):
+        said = goes_on(second[f"llm_cache_{name}"], "damaged answer cache entry")
+        assert len(said) == len(answers), said
+
+
+# --- llm-server -----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """``mhri-replay llm-server`` under the memory limit, on a free port."""
+    pytest.importorskip("transformers")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp_path_factory.mktemp("server") / "server.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "mhri_replay", "llm-server", "--port",
+                                 str(port), "--request-timeout", "20"], stdout=out,
+                                stderr=subprocess.STDOUT, preexec_fn=limited,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        deadline = time.monotonic() + 600
+        while "serving" not in log.read_text() and time.monotonic() < deadline:
+            assert proc.poll() is None, log.read_text()
+            time.sleep(0.2)
+        yield port
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+        assert "Traceback" not in log.read_text()
+
+
+def _ask(port: int, body: bytes, headers: dict[str, str], timeout: float = 60):
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=timeout)
+    try:
+        conn.request("POST", "/v1/chat/completions", body, headers)
+        r = conn.getresponse()
+        return r.status, json.loads(r.read())
+    finally:
+        conn.close()
+
+
+def test_the_server_holds_its_ground(server):
+    port = server
+    msgs = [{"role": "user", "content": "A says: robot, where is the lift? Whom do you answer?"}]
+    ok = json.dumps({"messages": msgs, "max_tokens": 4}).encode()
+    js = {"Content-Type": "application/json"}
+    # A prompt of about 8k tokens (a body near 1 MB) is refused before generating, at once.
+    long = json.dumps({"messages": [{"role": "user", "content": "word " * 8000}],
+                       "max_tokens": 4}).encode()
+    t0 = time.monotonic()
+    status, d = _ask(port, long, js)
+    assert status == 413 and "tokens" in d["error"]["message"]
+    huge = json.dumps({"messages": [{"role": "user", "content": "w" * 900_000}]}).encode()
+    assert _ask(port, huge, js)[0] == 413
+    assert time.monotonic() - t0 < 30
+    # ... and the next normal request is answered.
+    assert _ask(port, ok, js, timeout=60)[0] == 200
+    # A web page: text/plain, another Host (DNS rebinding), another Origin.
+    assert _ask(port, ok, {"Content-Type": "text/plain"})[0] == 415
+    assert _ask(port, ok, {**js, "Host": f"evil.example:{port}"})[0] == 403
+    assert _ask(port, ok, {**js, "Origin": "http://evil.example"})[0] == 403
+    assert _ask(port, ok, {**js, "Origin": f"http://localhost:{port}"})[0] == 200
