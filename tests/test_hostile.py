@@ -225,7 +225,7 @@ def cli_cases(w: dict) -> list[dict]:
              MHRI_REMOTE_TIMEOUT="2", AWS_ACCESS_KEY_ID="x", AWS_SECRET_ACCESS_KEY="y",
              AWS_EC2_METADATA_DISABLED="true"),
         # --workers 1000 on this machine
-        case("workers_1000", "eval", good, "--workers", "1000", timeout=180),
+        case("workers_1000", "eval", good, str(w["short"]), "--workers", "1000", timeout=180),
         # training
         case("train_no_utterances", "train", str(w["no_utterances"]), good, "--out",
              str(d / "o10.pt"), "--epochs", "1", "--no-progress", timeout=180),
@@ -266,9 +266,11 @@ def test_files_that_are_not_regular_are_one_line(results):
 
 
 def test_corpus_list_entries_and_uris_are_one_line(results):
-    for name in ("list_nul", "list_long", "list_devzero", "list_gs"):
-        one_line_error(results[name], "not the path of a .mcap log" if name != "list_devzero"
-                       else "")
+    for name in ("list_nul", "list_long"):
+        one_line_error(results[name], "line 2 of the list file is not the path" if name ==
+                       "list_nul" else "line 1 of the list file is not the path")
+    one_line_error(results["list_devzero"], "line 1 of the list file is not the path")
+    one_line_error(results["list_gs"], "gs.txt: line 1", "'gs' is not supported")
     one_line_error(results["uri_devzero"], "not a regular file")
     one_line_error(results["uri_gs"], "'gs' is not supported")
     assert results["uri_gs"]["seconds"] < 10

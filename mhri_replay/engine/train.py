@@ -84,16 +84,17 @@ def load_corpus(paths: list[str | Path], frames: FrameConfig, progress: bool = T
     logs = find_logs(paths)
     if not logs:
         raise InputError("no session logs given", " ".join(map(str, paths)))
-    sessions = []
+    sessions, empty = [], []
     for p in tqdm(logs, desc="logs", unit="log", leave=False, disable=not progress):
         data = load_session(p, frames)
-        if len(data) == 0:  # nothing to learn from, and nothing to pad to
-            print(f"skipped {printable(p, 400)}: the log has no utterances", file=sys.stderr)
-            continue
-        sessions.append(data)
+        # A log without utterances has nothing to learn from (and nothing to pad to).
+        (sessions if len(data) else empty).append(data)
     if not sessions:
         raise InputError("none of the logs has an utterance", " ".join(map(str, paths))[:400],
                          "train on logs with transcripts")
+    for data in empty:
+        print(f"skipped {printable(data.path, 400)}: the log has no utterances",
+              file=sys.stderr)
     return sessions
 
 

@@ -66,10 +66,10 @@ def remote_timeout_s() -> float:
     return value
 
 
-def _check_scheme(spec: str) -> None:
+def _check_scheme(spec: str, where: str = "corpus") -> None:
     scheme = spec.split("://", 1)[0].lower()
     if scheme not in REMOTE_SCHEMES:
-        raise InputError(f"the URI scheme '{printable(scheme, 20)}' is not supported", "corpus",
+        raise InputError(f"the URI scheme '{printable(scheme, 20)}' is not supported", where,
                          f"give a local path, or a URI of {', '.join(REMOTE_SCHEMES)}")
 
 
@@ -152,7 +152,7 @@ def _read_list(fs, path: str, spec: str) -> list[str]:
                              f"{LOG_SUFFIX} log (not shown)", spec,
                              "a list file names one .mcap log a line; '#' starts a comment")
         if is_uri(entry):
-            _check_scheme(entry)
+            _check_scheme(entry, f"{spec}: line {number}")
             out.append(entry)
         elif os.path.isabs(entry):
             out.append(entry)

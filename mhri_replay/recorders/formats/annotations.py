@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import csv
 import fnmatch
-import io
 import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -393,8 +392,7 @@ def read_eaf(path: Path, mapping: TierMapping,
     if text is None:
         return [], []
     try:
-        # The text already read (a regular file, bounded), not the path read again.
-        eaf = pympi.Elan.Eaf(io.BytesIO(text.encode("utf-8")))
+        eaf = pympi.Elan.Eaf(str(path))  # pympi takes a path: the file checked just above
     except Exception as e:  # noqa: BLE001 - pympi passes on XML and file errors as they come
         problems.add(str(path), f"not an ELAN file pympi can read ({type(e).__name__}: {e})")
         return [], []
