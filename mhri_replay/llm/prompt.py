@@ -19,6 +19,7 @@ from pathlib import Path
 from string import Template
 
 from mhri_replay.core.errors import InputError
+from mhri_replay.core.files import read_input
 from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, GAZE_NONE, NONE_CLASS
 from mhri_replay.logs.format import Annotation, SessionInfo, Utterance
 
@@ -49,13 +50,10 @@ class PromptTemplate:
             name, where = Path(DEFAULT_PROMPT).stem, DEFAULT_PROMPT
         else:
             p = Path(path)
-            if not p.is_file():
+            if not p.exists():
                 raise InputError(f"no prompt file '{p}'", "--llm-prompt",
                                  "give a text file like mhri_replay/prompts/" + DEFAULT_PROMPT)
-            if p.stat().st_size > MAX_PROMPT_BYTES:
-                raise InputError(f"the prompt file is {p.stat().st_size} bytes, more than "
-                                 f"{MAX_PROMPT_BYTES}", str(p), "a prompt is a page of text")
-            raw, name, where = p.read_bytes(), p.stem, str(p)
+            raw, name, where = read_input(p, "prompt file", MAX_PROMPT_BYTES), p.stem, str(p)
         try:
             text = raw.decode("utf-8")
         except UnicodeDecodeError:

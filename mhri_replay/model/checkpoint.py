@@ -10,6 +10,7 @@ input: ``torch.load(..., weights_only=True)`` refuses anything that would run co
 
 from __future__ import annotations
 
+import io
 import pickle
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
@@ -20,6 +21,7 @@ import torch
 
 from mhri_replay.core.constants import ROBOT_ID, TSNE_MAPS
 from mhri_replay.core.errors import MhriError, ModelError, printable
+from mhri_replay.core.files import open_input
 from mhri_replay.core.limits import (
     MAX_CHECKPOINT_BYTES,
     MAX_MODEL_LAYERS,
@@ -132,14 +134,11 @@ def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, A
 
 def read_checkpoint(path: Path) -> dict[str, Any]:
     where = str(path)
-    if not path.is_file():
+    if not path.exists():
         raise ModelError("no such model file", where, "give a .pt written by mhri-replay train")
-    if path.stat().st_size > MAX_CHECKPOINT_BYTES:
-        raise ModelError(f"the file is {path.stat().st_size:,} bytes, over the "
-                         f"{MAX_CHECKPOINT_BYTES:,} byte limit of a checkpoint", where,
-                         "use a model written by mhri-replay train")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    try:  # a regular file, sized first (core.files), read from the descriptor checked
+        with open_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError) as f:
+            ckpt = torch.load(io.BufferedReader(f), map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError,
             ImportError, TypeError) as e:
         raise ModelError("is not a mhri-replay checkpoint or carries arbitrary Python objects; "

@@ -28,7 +28,8 @@ from typing import Any
 
 import click
 
-from mhri_replay.core.errors import InputError
+from mhri_replay.core.files import check_input, open_input
+from mhri_replay.core.limits import MAX_LOG_BYTES
 from mhri_replay.logs.chunks import (
     CHUNK_HEAD,
     COMPRESSIONS,
@@ -238,10 +239,9 @@ def recover(src: str | Path, dst: str | Path) -> RecoveryReport:
     left behind when the disk fills)."""
 
     src, dst = Path(src), Path(dst)
-    if not src.is_file():
-        raise InputError("no such file", str(src), "check the path")
+    size = check_input(src, "session log", MAX_LOG_BYTES)  # a regular file, or one line
     check_output(dst, [src], "--out")
-    report = RecoveryReport(str(src), bytes_total=src.stat().st_size)
+    report = RecoveryReport(str(src), bytes_total=size)
     if report.bytes_total == 0:
         report.ended = "cut: the file is empty"
         return report
@@ -323,7 +323,8 @@ def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
     """Read ``src`` record by record into the new log ``partial``, filling ``report``:
     past bytes that hold no record to the next chunk that checks out, past a record
     that does not parse to the next one (or, if its length is damaged, the next chunk)."""
-    with open(src, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+    with open_input(src, "session log", MAX_LOG_BYTES) as f, \
+            mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         size = len(mm)
         out, pos = _start_output(mm, partial, report)
         try:
