@@ -43,6 +43,7 @@ def limited() -> None:
 
 def run_cases(cases: list[dict], folder: Path, timeout: float = 600) -> dict[str, dict]:
     """The cases' results by name, run in one subprocess under the memory limit."""
+    folder.mkdir(parents=True, exist_ok=True)
     spec, out = folder / "cases.json", folder / "results.json"
     spec.write_text(json.dumps(cases))
     proc = subprocess.run([sys.executable, str(HERE / "hostile_cli.py"), str(spec), str(out)],
@@ -405,6 +406,19 @@ def _bomb(size: int = 3 << 30) -> bytes:
     return local + data + central + end
 
 
+def _beside(bomb: bytes, entry: bytes) -> bytes:
+    """The bomb as the 'frames' member of an entry otherwise whole (``entry``'s other
+    arrays appended)."""
+    import zipfile
+
+    buf = io.BytesIO(bomb)
+    with zipfile.ZipFile(io.BytesIO(entry)) as src, zipfile.ZipFile(buf, "a") as dst:
+        for info in src.infolist():
+            if info.filename != "frames.npy":
+                dst.writestr(info.filename, src.read(info))
+    return buf.getvalue()
+
+
 def test_damaged_caches_are_rebuilt_with_one_warning(world, tmp_path):
     """A decoded-session entry and LLM answers are written by a first run, damaged in
     every way the issue lists, and a second run (each case with its own damage) warns
@@ -431,7 +445,7 @@ def test_damaged_caches_are_rebuilt_with_one_warning(world, tmp_path):
         "wrong_meta_types": _npz_bytes({**arrays, "meta": np.array(json.dumps(
             {**meta, "ids": 7, "texts": {"a": 1}}))}),
         "deep_meta": _npz_bytes({**arrays, "meta": np.array("[" * 100_000 + "]" * 100_000)}),
-        "zip_bomb": _bomb(),
+        "zip_bomb": _beside(_bomb(), data),
     }
     cases = []
     for name, blob in damage.items():

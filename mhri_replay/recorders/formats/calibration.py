@@ -74,12 +74,18 @@ def _numbers(node, key: str, n: int, where: str) -> list[float]:
     anything is built (OpenCV's own ``mat()`` would allocate what rows x cols claim)."""
     if node.isNone():
         raise InputError(f"'{key}' is missing", where, HINT)
-    if node.isMap():  # an !!opencv-matrix: {rows, cols, dt, data}
-        rows, cols = (_number(node.getNode(k), f"{key}.{k}", where) for k in ("rows", "cols"))
+    if node.isMap():  # !!opencv-matrix {rows, cols, dt, data}, !!opencv-nd-matrix {sizes, ...}
+        sizes = node.getNode("sizes")
+        if sizes.isSeq():
+            if sizes.size() > 8:
+                raise InputError(f"'{key}' has {sizes.size()} dimensions", where, HINT)
+            dims = [_number(sizes.at(i), f"{key}.sizes", where) for i in range(sizes.size())]
+        else:
+            dims = [_number(node.getNode(k), f"{key}.{k}", where) for k in ("rows", "cols")]
         node = node.getNode("data")
-        if rows * cols != n or not node.isSeq():
-            raise InputError(f"'{key}' must be a matrix of {n} numbers, not {rows:g}x{cols:g}",
-                             where, HINT)
+        if math.prod(dims) != n or not node.isSeq():
+            raise InputError(f"'{key}' must be a matrix of {n} numbers, not "
+                             f"{'x'.join(f'{d:g}' for d in dims)}", where, HINT)
     if node.isSeq():
         if node.size() != n:
             raise InputError(f"'{key}' must hold {n} numbers, not {node.size()}", where, HINT)
