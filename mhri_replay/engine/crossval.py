@@ -82,8 +82,11 @@ def cross_validate(sessions: list[SessionData], frames: FrameConfig, text: TextE
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
+        from mhri_replay.engine.runner import capped_workers
+
         paths = [s.path for s in sessions]
         specs = (text.spec, "cnn" if video is None else video.spec)
+        jobs = capped_workers(jobs, option="--jobs")
         with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
             results = list(pool.map(_fold_in_process, [(paths, frames, specs, tc, lc,
                                                         model_base, *task) for task in tasks]))

@@ -350,7 +350,7 @@ def available_bytes() -> int | None:
     return None
 
 
-def capped_workers(asked: int, echo=None) -> int:
+def capped_workers(asked: int, echo=None, option: str = "--workers") -> int:
     """``asked`` processes, at most one a CPU and as many as the free memory holds at
     ``WORKER_BYTES`` each (at least one); a cap is said in one line on stderr."""
     cpus = os.cpu_count() or 1
@@ -361,7 +361,7 @@ def capped_workers(asked: int, echo=None) -> int:
         memory = f", {free / 2**30:.1f} GiB free at about {WORKER_BYTES / 2**30:.1f} GiB a " \
                  "worker" if free is not None else ""
         (echo or (lambda line: print(line, file=sys.stderr)))(
-            f"--workers {asked} capped to {n} ({cpus} CPUs{memory})")
+            f"{option} {asked} capped to {n} ({cpus} CPUs{memory})")
     return n
 
 
