@@ -23,3 +23,30 @@ def test_shipped_model_predicts_every_utterance_of_a_sample_log():
         assert p.speaker in log.info.participant_ids
         assert p.respond == bool(p.respond_to)
     assert model.reference, "the shipped model carries no t-SNE reference map"
+
+
+def test_model_options_take_a_bundled_model_by_name(tmp_path, monkeypatch, capsys):
+    """`--model default` wherever a model is taken, `--model NAME` for any model of the
+    package's models/ folder; a name that is neither a file nor bundled is one line."""
+    import shutil
+
+    from mhri_replay.cli import main
+    from mhri_replay.model import checkpoint
+
+    assert checkpoint.model_file("default") == default_model_path()
+    assert checkpoint.model_file("default.pt") == default_model_path()
+    assert "default" in checkpoint.bundled_models()
+    log = str(SAMPLE_LOGS / "casual_01.mcap")
+    assert main(["eval", log, "--model", "default", "--workers", "1", "--no-progress"]) == 0
+    models = tmp_path / "models"
+    models.mkdir()
+    shipped = default_model_path()
+    shutil.copy(shipped, models / "second.pt")
+    monkeypatch.setattr(checkpoint, "MODELS_DIR", models)
+    assert main(["diff", "--model", "second", "--model", str(shipped), log,
+                 "--save", str(tmp_path / "d.rrd"), "--json"]) == 0
+    capsys.readouterr()
+    assert main(["failures", log, "--model", "nosuch", "--top", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "nosuch" in err and "bundled model: second" in err, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err

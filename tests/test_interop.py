@@ -18,9 +18,11 @@ from mhri_replay.logs.reader import SessionLog
 RERUN = shutil.which("rerun") or str(REPO / ".venv" / "bin" / "rerun")
 TS_READER = REPO / "tests" / "ts_reader"
 SAMPLES = sorted(SAMPLE_LOGS.glob("*.mcap"))
-# While the sample logs are being made, their tests skip; once any exists, all run.
-SAMPLE_PARAMS = [pytest.param(p, id=p.name) for p in SAMPLES] or [pytest.param(
-    None, marks=pytest.mark.skip(reason="mhri_replay/sample_logs/ holds no .mcap yet"), id="no-samples")]
+SAMPLE_PARAMS = [pytest.param(p, id=p.name) for p in SAMPLES]
+
+
+def test_the_sample_logs_are_there():
+    assert len(SAMPLES) >= 3, f"the package's sample logs are missing from {SAMPLE_LOGS}"
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO, SAMPLE_LOGS
 
-SOURCES = ("pyproject.toml", "README.md", "mhri_replay", "recorders", "viz", "sample_logs")
+SOURCES = ("pyproject.toml", "README.md", "mhri_replay")
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,9 @@ def installed(tmp_path_factory) -> Path:
                     str(src)], check=True, capture_output=True, timeout=300)
     wheel = next((root / "dist").glob("mhri_replay-*.whl"))
     names = set(zipfile.ZipFile(wheel).namelist())
-    for log in SAMPLE_LOGS.glob("*.mcap"):
+    logs = sorted(SAMPLE_LOGS.glob("*.mcap"))
+    assert logs, f"no sample log in {SAMPLE_LOGS}"
+    for log in logs:
         assert f"mhri_replay/sample_logs/{log.name}" in names
     assert "mhri_replay/models/default.pt" in names
     site = root / "site"

@@ -164,7 +164,8 @@ def format_report(result: DiffResult) -> str:
 @click.command("diff", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, type=click.Path(path_type=Path))
 @click.option("--model", "models", multiple=True, type=click.Path(path_type=Path),
-              help="A checkpoint; give two, or one (default: the bundled model) with --llm.")
+              help="A model (a .pt file, or 'default' for the one shipped in the package); "
+                   "give two, or one with --llm [default with --llm: 'default'].")
 @click.option("--save", type=click.Path(path_type=Path), default=None,
               help="Recording of both models side by side (default: diff_A_B.rrd here).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
@@ -183,7 +184,7 @@ def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | 
       mhri-replay diff --model a.pt --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
     """
     from mhri_replay.llm.method import LlmMethod
-    from mhri_replay.model.checkpoint import load_checkpoint
+    from mhri_replay.model.checkpoint import load_checkpoint, model_file
 
     wanted = 1 if llm_config is not None else 2
     if llm_config is not None and not models:
@@ -196,10 +197,10 @@ def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | 
                          "give a path ending in .rrd")
     if not logs:
         logs = (SAMPLE_LOGS,)
+    files = [model_file(m) for m in models]
     if save is not None:
-        # before minutes of work; None is the bundled model
-        check_output(save, [*find_logs(logs), *(m for m in models if m is not None)], "--save")
-    loaded: list = [load_checkpoint(m) for m in models]
+        check_output(save, [*find_logs(logs), *files], "--save")  # before minutes of work
+    loaded: list = [load_checkpoint(m) for m in files]
     if llm_config is not None:
         loaded.append(LlmMethod(llm_config))
     names = display_names(loaded)

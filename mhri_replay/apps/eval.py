@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from mhri_replay.apps.options import LLM_HELP, llm_options, run_options
+from mhri_replay.apps.options import LLM_HELP, MODEL_HELP, llm_options, run_options
 from mhri_replay.apps.tables import (
     PREDICTION_SUFFIXES,
     print_table,
@@ -55,8 +55,7 @@ prompt), all measured in the same run.
 
 @click.command("eval", help=EVAL_HELP)
 @click.argument("corpus", nargs=-1, required=True)
-@click.option("--model", "model_path", type=click.Path(dir_okay=False),
-              help="Model file (.pt); the shipped default model when left out.")
+@click.option("--model", "model_path", type=click.Path(dir_okay=False), help=MODEL_HELP)
 @click.option("--json", "json_path", type=click.Path(), help="Write the table.")
 @click.option("--predictions", type=click.Path(),
               help="Write per-utterance predictions (.csv or .parquet).")

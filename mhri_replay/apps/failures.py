@@ -27,7 +27,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from mhri_replay.apps.options import run_options
+from mhri_replay.apps.options import MODEL_HELP, run_options
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, failure_kind
 from mhri_replay.engine.runner import LOG_COLUMN, RunConfig
@@ -96,8 +96,7 @@ def save_worst(lm, worst: pa.Table, out: Path) -> Path:
 
 @click.command("failures", help=__doc__)
 @click.argument("corpus", nargs=-1, required=True)
-@click.option("--model", "model_path", type=click.Path(dir_okay=False),
-              help="Model file (.pt); the shipped default model when left out.")
+@click.option("--model", "model_path", type=click.Path(dir_okay=False), help=MODEL_HELP)
 @click.option("--out", type=click.Path(path_type=Path),
               help="Write every failure, ranked, to this .parquet file.")
 @click.option("--top", type=int, default=20, show_default=True,

@@ -28,6 +28,9 @@ its key from $MHRI_LLM_API_KEY. Answers are cached under $MHRI_CACHE/llm, so a r
 asks only what it has not asked.
 """
 
+MODEL_HELP = ("A model: a .pt file written by `mhri-replay train`, or the name of one shipped "
+              "in the package ('default', the default).")
+
 _OPTIONS = [
     click.option("--llm", "llm_on", is_flag=True,
                  help="Use the LLM method with the offline model (or --llm-model)."),

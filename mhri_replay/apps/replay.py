@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from mhri_replay.apps.options import LLM_HELP, llm_options
+from mhri_replay.apps.options import LLM_HELP, MODEL_HELP, llm_options
 from mhri_replay.core.errors import InputError
 from mhri_replay.llm.method import LlmMethod
 from mhri_replay.logs.outputs import check_output
@@ -30,7 +30,7 @@ from mhri_replay.viz.replayer import (
 @click.command("replay", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--model", "model_path", type=click.Path(path_type=Path), default=None,
-              help="Checkpoint to replay with (default: the bundled model).")
+              help=MODEL_HELP)
 @click.option("--save", type=click.Path(path_type=Path), default=None,
               help="Write the recording to this .rrd file.")
 @click.option("--serve", is_flag=True, help="Serve the web viewer on 127.0.0.1.")

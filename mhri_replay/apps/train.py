@@ -36,7 +36,7 @@ TRAIN_HELP = """Train a whom-to-respond model on a corpus, with cross-validation
                                     ablation (a)-(e) next to the gaze rule and majority
     mhri-replay train corpus_mic/ --audio-cues --out model.pt  also read the microphone's
                                     voice activity (a corpus from record synth --mic)
-    mhri-replay train real/ --folds 6 --init mhri_replay/models/default.pt --epochs 5
+    mhri-replay train real/ --folds 6 --init default --epochs 5
                                     fine-tune a model (its frames, encoders, cues and
                                     architecture) on each fold of a small real corpus
 
@@ -132,7 +132,8 @@ def _size(text: str) -> tuple[int, int]:
 @click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
               help="With --folds: folds trained in parallel processes (each with --threads).")
 @click.option("--init", "init", type=click.Path(dir_okay=False),
-              help="Start from this model's weights (fine-tuning): its frames, encoders, cues "
+              help="Start from this model's weights (fine-tuning; a .pt file, or 'default' "
+                   "for the one shipped in the package): its frames, encoders, cues "
                    "and architecture replace --frames/--size/--head-crop/--*-encoder/"
                    "--*-cues.")
 @click.option("--progress/--no-progress", default=True, show_default=True)

@@ -48,8 +48,33 @@ REQUIRED = ("format", "version", "model", "model_args", "frames", "text_encoder"
 _FRAME_ARGS = ("frames_per_camera", "frame_height", "frame_width", "head_crop")
 
 
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # the models in the package
+DEFAULT_MODEL = "default"
+
+
 def default_model_path() -> Path:
-    return Path(__file__).resolve().parents[1] / "models" / "default.pt"
+    return MODELS_DIR / f"{DEFAULT_MODEL}.pt"
+
+
+def bundled_models() -> list[str]:
+    """The names of the models shipped in the package (``--model NAME``)."""
+    return sorted(p.stem for p in MODELS_DIR.glob("*.pt"))
+
+
+def model_file(spec: str | Path | None) -> Path:
+    """The checkpoint ``--model`` names: None is the default model; a file that exists is
+    itself; else the name of a bundled model (``default``, or ``default.pt``)."""
+    if spec is None:
+        return default_model_path()
+    path = Path(spec)
+    if path.is_file():
+        return path
+    bundled = MODELS_DIR / (path.name if path.suffix == ".pt" else f"{path.name}.pt")
+    if str(path) in (path.name, path.stem) and bundled.is_file():
+        return bundled
+    raise ModelError("no such model file, nor a bundled model of that name", str(spec),
+                     "give a .pt written by mhri-replay train, or a bundled model: "
+                     + ", ".join(bundled_models()))
 
 
 @dataclass
@@ -242,8 +267,9 @@ def _build(cfg: ModelConfig, where: str) -> WhomToRespond:
 
 
 def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
-    """A model ready to predict (eval mode); None means the shipped default model."""
-    path = default_model_path() if path is None else Path(path)
+    """A model ready to predict (eval mode): a file, or a bundled model by name (None: the
+    default model; see ``model_file``)."""
+    path = model_file(path)
     ckpt = read_checkpoint(path)
     where = str(path)
     check_declared(ckpt, where)
