@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import write_log
+from conftest import REPO, write_log
 from tiny_models import tiny_corpus, train_tiny
 
 from mhri_replay.cli import main
@@ -182,7 +182,11 @@ def test_no_option_and_no_display_saves_next_to_the_log(world, capsys, monkeypat
     made = write_log(tmp_path / "here.mcap", seconds=4, seed=5)
     assert main([str(made.path), "--model", str(world["model"])]) == 0
     assert (tmp_path / "here.rrd").is_file()
-    assert f"rerun {tmp_path / 'here.rrd'}" in capsys.readouterr().out
+    hint = capsys.readouterr().out.splitlines()[-1]
+    assert hint.startswith(f"open it with: rerun {tmp_path / 'here.rrd'}") and "--serve" in hint
+    # The README's quick start says the same: `rerun FILE`, or `--serve`.
+    readme = (REPO / "README.md").read_text()
+    assert "(`rerun mhri_replay/sample_logs/task_01.rrd`, or `--serve`" in readme
 
 
 def test_truncated_log_replays_what_it_holds(world, capsys, tmp_path):

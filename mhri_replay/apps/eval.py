@@ -25,6 +25,7 @@ from mhri_replay.model.checkpoint import load_checkpoint
 EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
 
 \b
+Examples:
     mhri-replay eval corpus/ --model model.pt
     mhri-replay eval mhri_replay/sample_logs/ --json table.json --predictions preds.csv
     mhri-replay eval convo*.mcap --hide-speaker      speaker unknown to the model

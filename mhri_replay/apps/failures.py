@@ -1,18 +1,19 @@
-"""``mhri-replay failures CORPUS``: every wrong response decision across a corpus, ranked.
+"""Every wrong response decision across a corpus, ranked.
 
 \b
+Examples:
     mhri-replay failures corpus/ --model model.pt
-    mhri-replay failures corpus/ --out failures.parquet --save worst.rrd --top 20
+    mhri-replay failures mhri_replay/sample_logs/ --out failures.parquet --save worst.rrd --top 5
     mhri-replay failures 'fleet/2026-12-*/*.mcap' day.txt --workers 2
     mhri-replay failures s3://bucket/day/ --ray ray://head:10001
 
-The model runs over the corpus like ``eval`` (one session a task, on a local process
+The model runs over the corpus like `eval` (one session a task, on a local process
 pool or on Ray); a failure is a scored utterance whose response decision is not the
 annotated one. They are ranked with the confident mistakes first: by the probability
 the model gave its wrong decision, highest first (ties: the lowest probability of the
-right one). The table lists the first ``--top``; ``--out`` writes them all (Parquet);
-``--save`` writes one Rerun recording of the worst ``--top``, each session with only
-those failures and the utterance before each (what led to it), to open with ``rerun``.
+right one). The table lists the first `--top`; `--out` writes them all (Parquet);
+`--save` writes one Rerun recording of the worst `--top`, each session with only
+those failures and the utterance before each (what led to it), to open with `rerun`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``mhri-replay info SESSION.mcap``: what a log holds, and what looks wrong in it.
+"""What a log holds, and what looks wrong in it.
 
 \b
 Examples:

@@ -53,9 +53,9 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
     \b
     Examples:
       mhri-replay mhri_replay/sample_logs/task_01.mcap
-      mhri-replay mhri_replay/sample_logs/ --model model.pt --save replay.rrd
+      mhri-replay mhri_replay/sample_logs/ --model default --save replay.rrd
       mhri-replay session.mcap --serve            web viewer on 127.0.0.1:9090
-      mhri-replay session.mcap --export results.csv --failures-only
+      mhri-replay mhri_replay/sample_logs/task_02.mcap --export results.csv --failures-only
       mhri-replay mhri_replay/sample_logs/task_01.mcap --llm --save llm.rrd
                                  the offline LLM's decisions; its failures, unparseable
                                  answers and time-outs included, under failures/
@@ -121,6 +121,6 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
         else:
             click.echo(f"saved {out}")
             if save is None:
-                click.echo(f"open it with: rerun {out}   (or on a remote machine: "
-                           f"rerun --web-viewer --bind 127.0.0.1 {out})")
+                click.echo(f"open it with: rerun {out}   (or replay with --serve for the web "
+                           "viewer on 127.0.0.1)")
     return 0

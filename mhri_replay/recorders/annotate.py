@@ -1,4 +1,4 @@
-"""``mhri-replay record annotate``: add or replace the transcript and annotations of a log.
+"""Add or replace the transcript and annotations of a log.
 
 \b
 Examples:

@@ -1,4 +1,4 @@
-"""``mhri-replay record capture``: record live from two cameras (and a microphone).
+"""Record live from two cameras (and a microphone).
 
 \b
 Examples:

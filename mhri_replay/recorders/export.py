@@ -1,9 +1,9 @@
-"""``mhri-replay record export``: a log's transcript and annotations as Table III CSV or ELAN.
+"""A log's transcript and annotations as Table III CSV or ELAN.
 
 \b
 Examples:
-  mhri-replay record export session.mcap --to csv -o session.csv
-  mhri-replay record export session.mcap --to eaf -o session.eaf
+  mhri-replay record export mhri_replay/sample_logs/task_01.mcap --to csv -o task_01.csv
+  mhri-replay record export mhri_replay/sample_logs/task_01.mcap --to eaf -o task_01.eaf
 
 \b
 Times are seconds from the session start that the import used (or the log's first

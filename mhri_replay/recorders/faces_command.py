@@ -1,5 +1,5 @@
-"""``mhri-replay record faces``: find and follow the faces of a log's cameras, and store
-them beside each camera (``/camera/<camera>/faces``, ``foxglove.ImageAnnotations``).
+"""Find and follow the faces of a log's cameras, and store
+them beside each camera (`/camera/<camera>/faces`, `foxglove.ImageAnnotations`).
 
 \b
 Examples:

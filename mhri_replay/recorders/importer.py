@@ -1,4 +1,4 @@
-"""``mhri-replay record import``: camera files, audio, a transcript and annotations -> a log.
+"""Camera files, audio, a transcript and annotations -> a log.
 
 \b
 Examples:

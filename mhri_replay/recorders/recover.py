@@ -1,4 +1,4 @@
-"""``mhri-replay recover``: salvage the whole chunks of a cut-off or damaged log.
+"""Salvage the whole chunks of a cut-off or damaged log.
 
 \b
 Examples:

@@ -1,4 +1,4 @@
-"""``mhri-replay record transcribe``: the speech in a log's audio, as its transcript.
+"""The speech in a log's audio, as its transcript.
 
 \b
 Examples:

@@ -1,13 +1,14 @@
-"""``mhri-replay record synth``: simulate sessions with the paper's structure.
+"""Simulate sessions with the paper's structure.
 
 \b
 Examples:
     mhri-replay record synth --sessions 60 --seed 0 --out corpus/
-    mhri-replay record synth --sessions 5 --humans 3 --out /tmp/three/
-    mhri-replay record synth --sessions 120 --humans 1-4 --out /tmp/mixed/
-    mhri-replay record synth --sessions 60 --config hold_rate=0.3 --config word_error_rate=0.2
+    mhri-replay record synth --sessions 2 --humans 3 --out three/
+    mhri-replay record synth --sessions 120 --humans 1-4 --out mixed/
+    mhri-replay record synth --sessions 60 --config hold_rate=0.3 --config word_error_rate=0.2 \\
+        --out held/
     mhri-replay record synth --samples --seed 7 --out mhri_replay/sample_logs/
-    mhri-replay record synth --sessions 60 --seed 0 --mic tests/data/real/pyannote_sample.wav \
+    mhri-replay record synth --sessions 60 --seed 0 --mic tests/data/real/pyannote_sample.wav \\
         --out corpus_mic/
 """
 
