@@ -119,3 +119,28 @@ def make_log():
         return write_log(Path(folder) / name, **kw)
 
     return make
+
+
+# --- what a viewer lists for a multi-session .rrd ------------------------------------------
+_PANEL_STATES = {1: "hidden", 2: "collapsed", 3: "expanded"}  # rerun's PanelState
+
+
+def recordings_panel(path: Path) -> tuple[list[str], list[str]]:
+    """The recordings' names as the viewer lists them, and the state of the blueprint
+    panel (where that list is) in each blueprint of the file, read with Rerun's reader."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    names, states = [], []
+    for store in reader.recordings():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch()
+            if chunk.entity_path == "/__properties" and "RecordingInfo:name" in batch.schema.names:
+                names += [str(v[0]) for v in batch.column("RecordingInfo:name").to_pylist()]
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            if chunk.entity_path == "/blueprint_panel":
+                batch = chunk.to_record_batch()
+                states += [_PANEL_STATES[v[0] if isinstance(v, list) else v]
+                           for v in batch.column("PanelBlueprint:state").to_pylist()]
+    return names, states

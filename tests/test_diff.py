@@ -6,7 +6,7 @@ import json
 import subprocess
 
 import pytest
-from conftest import write_log
+from conftest import recordings_panel, write_log
 from rerun.chunk import RrdReader
 from scipy.stats import binomtest
 from tiny_models import tiny_corpus, train_tiny
@@ -65,6 +65,9 @@ def test_disagreements_and_mcnemar_match_a_direct_computation(pair):
     # The recording: one per log, the disagreements flagged, verified by Rerun's CLI.
     reader = RrdReader(out)
     assert len(reader.recordings()) == len(logs)
+    names, states = recordings_panel(out)  # every session in the open recordings list
+    assert [n.split(" ")[0] for n in names] == [p.stem for p in logs], names
+    assert all(n.endswith(": a vs b") for n in names) and states == ["expanded"] * len(logs)
     flagged = 0
     for store in reader.recordings():
         for chunk in reader.stream(store=store):

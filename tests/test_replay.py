@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import REPO, write_log
+from conftest import REPO, recordings_panel, write_log
 from tiny_models import tiny_corpus, train_tiny
 
 from mhri_replay.cli import main
@@ -174,6 +174,12 @@ def test_several_logs_make_one_recording_each(world, tmp_path):
     for k, made in enumerate((a, b)):
         assert len(temporal(read_rrd(out, k), "/transcript", "TextLog:text")) == \
             len(made.utterances)
+    # Every session is reachable: the recordings list stays open, each named by its
+    # file first (the list cuts long names short); one session keeps the panels closed.
+    names, states = recordings_panel(out)
+    assert [n.split(" ")[0] for n in names] == ["a", "b"] and states == ["expanded"] * 2
+    one = replay([a.path], world["model"], tmp_path / "a.rrd").path
+    assert recordings_panel(one)[1] == ["collapsed"]
 
 
 def test_no_option_and_no_display_saves_next_to_the_log(world, capsys, monkeypatch, tmp_path):

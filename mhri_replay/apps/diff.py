@@ -132,7 +132,8 @@ def diff_models(models: Sequence[LoadedModel | LlmMethod], logs: Sequence[str | 
         def write(part: str, item) -> None:
             ra, rb, diffs = item
             rec = new_recording(f"diff:{ra.recording_id}:{rb.model}")
-            save_recording(rec, part, lambda: record_diff(rec, (ra, rb), names, diffs))
+            save_recording(rec, part, lambda: record_diff(rec, (ra, rb), names, diffs,
+                                                          several=len(recordings) > 1))
 
         write_rrd_parts(recordings, out, write, [*logs, *(m.path for m in models
                                                           if getattr(m, "path", None))])

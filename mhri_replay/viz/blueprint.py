@@ -49,8 +49,17 @@ def _scores(prefix: str = "", with_truth: bool = True) -> list[rrb.TimeSeriesVie
     return views
 
 
+def _side_panels(several: bool) -> tuple[list, bool]:
+    """The side panels and whether to collapse them: all collapsed for one session; for
+    a file of several, the recordings list (the blueprint panel) open, so that every
+    session is one click away."""
+    if not several:
+        return [], True
+    return [rrb.BlueprintPanel(state="expanded"), rrb.SelectionPanel(state="collapsed")], False
+
+
 def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
-                     has_audio: bool = False) -> rrb.Blueprint:
+                     has_audio: bool = False, several: bool = False) -> rrb.Blueprint:
     right: list = []
     if has_tsne:
         right.append(rrb.Tabs(*[rrb.Spatial2DView(origin=f"{ENTITY_TSNE}/{m}",
@@ -69,16 +78,19 @@ def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
         rrb.Tabs(*_scores(with_truth=has_truth)),
         row_shares=[1, 2],
     )
+    panels, collapse = _side_panels(several)
     return rrb.Blueprint(
         rrb.Horizontal(_cameras(), middle, rrb.Vertical(*right), column_shares=[2, 2, 2]),
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),
-        collapse_panels=True,
+        *panels,
+        collapse_panels=collapse,
     )
 
 
-def diff_blueprint(model_names: Sequence[str]) -> rrb.Blueprint:
+def diff_blueprint(model_names: Sequence[str], several: bool = False) -> rrb.Blueprint:
     """Both models side by side: each one's card and response probabilities, the
-    disagreements and the transcript below."""
+    disagreements and the transcript below; ``several``: the file holds several
+    sessions, listed in the open recordings panel."""
     columns = [
         rrb.Vertical(
             rrb.TextDocumentView(origin=f"{ENTITY_MODELS}/{name}/{ENTITY_CURRENT}", name=name),
@@ -86,6 +98,7 @@ def diff_blueprint(model_names: Sequence[str]) -> rrb.Blueprint:
         )
         for name in model_names
     ]
+    panels, collapse = _side_panels(several)
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(rrb.Spatial2DView(origin=ENTITY_CAMERAS["scene"], name="Scene camera"),
@@ -95,5 +108,6 @@ def diff_blueprint(model_names: Sequence[str]) -> rrb.Blueprint:
             row_shares=[3, 1],
         ),
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),
-        collapse_panels=True,
+        *panels,
+        collapse_panels=collapse,
     )

@@ -202,17 +202,26 @@ def _log_media(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
         lr.log_frames(rec, clock, camera, frames, index)
 
 
+def recording_name(log: SessionLog, suffix: str = "") -> str:
+    """A recording's name in the viewer's recordings list: the log's file name first
+    (what tells a corpus's sessions apart; the list cuts long names short), its session
+    id after it where that differs."""
+    sid = log.info.session_id
+    return log.path.stem + (f" ({sid})" if sid and sid != log.path.stem else "") + suffix
+
+
 def record_session(rec: rr.RecordingStream, replay: SessionReplay,
-                   failures_only: bool = False) -> None:
-    """Log ``replay`` into ``rec`` (an open recording with its sink set)."""
+                   failures_only: bool = False, several: bool = False) -> None:
+    """Log ``replay`` into ``rec`` (an open recording with its sink set); ``several``: it
+    is one of several sessions in one file."""
     log, utts = replay.log, replay.utterances
     clock = lr.Clock(log.start_ns)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    rec.send_recording_name(f"{log.info.session_id or log.path.stem} ({log.path.name})")
+    rec.send_recording_name(recording_name(log))
     audio, speech = _session_audio(rec, log)
     rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
-                                        has_audio=audio is not None))
+                                        has_audio=audio is not None, several=several))
 
     first = utts[0] if utts else None
     classes = {
@@ -243,15 +252,16 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
 
 
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
-                names: Sequence[str], disagreements: dict[str, str]) -> None:
+                names: Sequence[str], disagreements: dict[str, str],
+                several: bool = False) -> None:
     """Several models' replays of one session side by side, under ``models/<name>/``;
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
     clock = lr.Clock(log.start_ns)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    rec.send_recording_name(f"diff {' vs '.join(names)}: {log.info.session_id or log.path.stem}")
-    rec.send_blueprint(diff_blueprint([lr.entity_part(n) for n in names]))
+    rec.send_recording_name(recording_name(log, f": {' vs '.join(names)}"))
+    rec.send_blueprint(diff_blueprint([lr.entity_part(n) for n in names], several))
     first = replays[0].utterances
     for replay, name in zip(replays, names, strict=True):
         prefix = f"{ENTITY_MODELS}/{lr.entity_part(name)}/"
@@ -288,7 +298,8 @@ def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) 
         f.write(data)
 
 
-def save_session(replay: SessionReplay, path: str, failures_only: bool = False) -> None:
+def save_session(replay: SessionReplay, path: str, failures_only: bool = False,
+                 several: bool = False) -> None:
     """Record one session into its own .rrd file."""
     rec = new_recording(replay.recording_id)
-    save_recording(rec, path, lambda: record_session(rec, replay, failures_only))
+    save_recording(rec, path, lambda: record_session(rec, replay, failures_only, several))

@@ -146,7 +146,9 @@ def write_rrd(replays: Sequence[SessionReplay], out: Path, failures_only: bool =
     """Write the sessions' recordings to ``out``, one recording per session."""
     from mhri_replay.viz.recording import save_session
 
-    return write_rrd_parts(replays, out, lambda part, r: save_session(r, part, failures_only),
+    several = len(replays) > 1
+    return write_rrd_parts(replays, out,
+                           lambda part, r: save_session(r, part, failures_only, several),
                            [r.log.path for r in replays])
 
 
