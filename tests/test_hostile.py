@@ -531,3 +531,25 @@ def test_the_server_holds_its_ground(server):
     assert _ask(port, ok, {**js, "Host": f"evil.example:{port}"})[0] == 403
     assert _ask(port, ok, {**js, "Origin": "http://evil.example"})[0] == 403
     assert _ask(port, ok, {**js, "Origin": f"http://localhost:{port}"})[0] == 200
+
+
+# --- the one opener -------------------------------------------------------------------------
+def test_the_opener_bounds_every_read(tmp_path):
+    """Sized before reading, and a file that grows past its limit while it is read is an
+    error, not a read past the limit (the opener is what every reader above uses)."""
+    from mhri_replay.core.errors import InputError
+    from mhri_replay.core.files import open_input, read_input
+
+    f = tmp_path / "t.txt"
+    f.write_bytes(b"x" * 100)
+    assert read_input(f, "transcript", 100) == b"x" * 100
+    with pytest.raises(InputError, match="is 100 bytes, over the 99 byte limit"):
+        read_input(f, "transcript", 99)
+    with open_input(f, "transcript", 150) as r:
+        f.write_bytes(b"y" * 400)  # the same inode, grown
+        with pytest.raises(InputError, match="grew while it was read"):
+            r.read()
+    with pytest.raises(InputError, match="a folder"):
+        read_input(tmp_path, "transcript", 100)
+    with pytest.raises(InputError, match="NUL|null"):
+        read_input(str(f) + "\0", "transcript", 100)

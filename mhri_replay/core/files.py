@@ -25,11 +25,11 @@ from mhri_replay.core.errors import InputError, MhriError
 
 
 class BoundedReader(io.RawIOBase):
-    """A read-only binary file that yields at most ``limit`` bytes; reading past them
-    raises ``error`` (the file grew past its limit while it was read)."""
+    """A read-only binary file whose bytes past ``limit`` are never returned: reading
+    there raises ``error`` (the file grew past its limit while it was read)."""
 
     def __init__(self, raw: io.FileIO, limit: int, error: MhriError):
-        self._raw, self._left, self._error = raw, limit, error
+        self._raw, self._limit, self._error = raw, limit, error
 
     def readable(self) -> bool:
         return True
@@ -41,22 +41,16 @@ class BoundedReader(io.RawIOBase):
         return self._raw.fileno()
 
     def readinto(self, b) -> int:
-        want = len(b)
-        if want > self._left:
+        left = self._limit - self._raw.tell()
+        if left <= 0:
             # One byte past the limit tells a file at its limit from one over it.
-            extra = self._raw.read(1) if self._left == 0 else b""
-            if extra:
+            if len(b) and self._raw.read(1):
                 raise self._error
-            want = self._left
-        n = self._raw.readinto(memoryview(b)[:want]) if want else 0
-        self._left -= n
-        return n
+            return 0
+        return self._raw.readinto(memoryview(b)[:min(len(b), left)])
 
     def seek(self, offset: int, whence: int = 0) -> int:
-        before = self._raw.tell()
-        pos = self._raw.seek(offset, whence)
-        self._left += before - pos
-        return pos
+        return self._raw.seek(offset, whence)
 
     def tell(self) -> int:
         return self._raw.tell()
@@ -103,11 +97,11 @@ def _open_fd(path: Path, what: str, error: type[MhriError]) -> tuple[int, int]:
     return fd, st.st_size
 
 
-def _too_big(what: str, size: int | str, limit: int, where: str,
+def _too_big(what: str, size: int | None, limit: int, where: str,
              error: type[MhriError]) -> MhriError:
-    return error(f"the {what} is {size if isinstance(size, str) else f'{size:,}'} bytes, over "
-                 f"the {limit:,} byte limit of a {what}", where,
-                 "see docs/import.md, 'Limits'")
+    said = f"is {size:,} bytes, over" if size is not None else "grew while it was read, past"
+    return error(f"the {what} {said} the {limit:,} byte limit of a {what}", where,
+                 "see docs/untrusted-input.md")
 
 
 def open_input(path: str | Path, what: str, limit: int,
@@ -120,7 +114,7 @@ def open_input(path: str | Path, what: str, limit: int,
         os.close(fd)
         raise _too_big(what, size, limit, str(path), error)
     raw = io.FileIO(fd, "rb", closefd=True)
-    return BoundedReader(raw, limit, _too_big(what, "more than", limit, str(path), error))
+    return BoundedReader(raw, limit, _too_big(what, None, limit, str(path), error))
 
 
 def read_input(path: str | Path, what: str, limit: int,
