@@ -239,7 +239,20 @@ def cli_cases(w: dict) -> list[dict]:
         # the two old cases
         case("whisper_300_digits", *imp, "-t", str(d / "whisper.json"), "-o", str(d / "o14.mcap")),
         case("save_proc", good, "--save", "/proc/o.rrd"),
+        # caches for test_damaged_caches_...: a decoded session and LLM answers
+        case("seed_session", *seed_train(w), MHRI_CACHE=str(d / "seed")),
+        case("seed_llm", *seed_llm(w), MHRI_CACHE=str(d / "seed")),
     ]
+
+
+def seed_train(w: dict) -> list[str]:
+    return ["train", str(w["good"]), "--out", str(w["dir"] / "seed.pt"), "--epochs", "1",
+            "--no-progress"]
+
+
+def seed_llm(w: dict) -> list[str]:
+    return ["eval", str(w["good"]), "--workers", "0", "--llm-model", "m", "--llm-url",
+            f"http://127.0.0.1:{w['good_llm']}/v1"]
 
 
 @pytest.fixture(scope="module")
@@ -419,18 +432,13 @@ def _beside(bomb: bytes, entry: bytes) -> bytes:
     return buf.getvalue()
 
 
-def test_damaged_caches_are_rebuilt_with_one_warning(world, tmp_path):
-    """A decoded-session entry and LLM answers are written by a first run, damaged in
-    every way the issue lists, and a second run (each case with its own damage) warns
-    once, rebuilds and exits 0."""
-    good = str(world["good"])
-    seed = tmp_path / "seed"
-    train = ["train", good, "--out", str(tmp_path / "m.pt"), "--epochs", "1", "--no-progress"]
-    llm = ["eval", good, "--workers", "0", "--llm-model", "m", "--llm-url",
-           f"http://127.0.0.1:{world['good_llm']}/v1"]
-    first = run_cases([case("seed_session", *train, MHRI_CACHE=str(seed)),
-                       case("seed_llm", *llm, MHRI_CACHE=str(seed))], tmp_path / "first")
-    assert all(r["rc"] == 0 for r in first.values()), first
+def test_damaged_caches_are_rebuilt_with_one_warning(results, world, tmp_path):
+    """A decoded-session entry and LLM answers, written by the first run (``results``),
+    are damaged in every way the issue lists, and a second run (each case with its own
+    damage) warns once, rebuilds and exits 0."""
+    assert results["seed_session"]["rc"] == results["seed_llm"]["rc"] == 0, results["seed_llm"]
+    seed = world["dir"] / "seed"
+    train, llm = seed_train(world), seed_llm(world)
     (entry,) = (seed / "session").glob("*.npz")
     answers = sorted((seed / "llm").rglob("*.json"))
     assert answers
