@@ -173,7 +173,7 @@ def _respond(value: str) -> tuple[str, ...] | None:
 
 
 def read_table_csv(path: Path, problems: Problems) -> list[AnnRecord]:
-    text = read_input_text(path, problems, "annotations")
+    text = read_input_text(path, problems, "annotation file")
     if text is None:
         return []
     reader = csv.reader(text.splitlines())
