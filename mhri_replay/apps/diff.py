@@ -185,7 +185,7 @@ def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | 
       mhri-replay diff --model a.pt --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
     """
     from mhri_replay.llm.method import LlmMethod
-    from mhri_replay.model.checkpoint import load_checkpoint, model_file
+    from mhri_replay.model.checkpoint import load_checkpoint
 
     wanted = 1 if llm_config is not None else 2
     if llm_config is not None and not models:
@@ -198,10 +198,10 @@ def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | 
                          "give a path ending in .rrd")
     if not logs:
         logs = (SAMPLE_LOGS,)
-    files = [model_file(m) for m in models]
     if save is not None:
-        check_output(save, [*find_logs(logs), *files], "--save")  # before minutes of work
-    loaded: list = [load_checkpoint(m) for m in files]
+        # before minutes of work; None is the bundled model
+        check_output(save, [*find_logs(logs), *(m for m in models if m is not None)], "--save")
+    loaded: list = [load_checkpoint(m) for m in models]
     if llm_config is not None:
         loaded.append(LlmMethod(llm_config))
     names = display_names(loaded)
