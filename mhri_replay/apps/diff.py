@@ -132,7 +132,8 @@ def diff_models(models: Sequence[LoadedModel | LlmMethod], logs: Sequence[str | 
         def write(part: str, item) -> None:
             ra, rb, diffs = item
             rec = new_recording(f"diff:{ra.recording_id}:{rb.model}")
-            save_recording(rec, part, lambda: record_diff(rec, (ra, rb), names, diffs))
+            save_recording(rec, part, lambda: record_diff(rec, (ra, rb), names, diffs,
+                                                          several=len(recordings) > 1))
 
         write_rrd_parts(recordings, out, write, [*logs, *(m.path for m in models
                                                           if getattr(m, "path", None))])
@@ -164,7 +165,8 @@ def format_report(result: DiffResult) -> str:
 @click.command("diff", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, type=click.Path(path_type=Path))
 @click.option("--model", "models", multiple=True, type=click.Path(path_type=Path),
-              help="A checkpoint; give two, or one (default: the bundled model) with --llm.")
+              help="A model (a .pt file, or 'default' for the one shipped in the package); "
+                   "give two, or one with --llm [default with --llm: 'default'].")
 @click.option("--save", type=click.Path(path_type=Path), default=None,
               help="Recording of both models side by side (default: diff_A_B.rrd here).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from mhri_replay.apps.options import LLM_HELP, llm_options, run_options
+from mhri_replay.apps.options import LLM_HELP, MODEL_HELP, llm_options, run_options
 from mhri_replay.apps.tables import (
     PREDICTION_SUFFIXES,
     print_table,
@@ -19,12 +19,14 @@ from mhri_replay.core.errors import InputError
 from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.engine.runner import RunConfig
 from mhri_replay.llm.method import LlmMethod
+from mhri_replay.logs.corpus import local_inputs
 from mhri_replay.logs.outputs import check_output, write_text
 from mhri_replay.model.checkpoint import load_checkpoint
 
 EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
 
 \b
+Examples:
     mhri-replay eval corpus/ --model model.pt
     mhri-replay eval mhri_replay/sample_logs/ --json table.json --predictions preds.csv
     mhri-replay eval convo*.mcap --hide-speaker      speaker unknown to the model
@@ -55,8 +57,7 @@ prompt), all measured in the same run.
 
 @click.command("eval", help=EVAL_HELP)
 @click.argument("corpus", nargs=-1, required=True)
-@click.option("--model", "model_path", type=click.Path(dir_okay=False),
-              help="Model file (.pt); the shipped default model when left out.")
+@click.option("--model", "model_path", type=click.Path(dir_okay=False), help=MODEL_HELP)
 @click.option("--json", "json_path", type=click.Path(), help="Write the table.")
 @click.option("--predictions", type=click.Path(),
               help="Write per-utterance predictions (.csv or .parquet).")
@@ -74,10 +75,10 @@ def eval_command(corpus, model_path, json_path, predictions, hide_speaker, run: 
     if predictions and not predictions.endswith(PREDICTION_SUFFIXES):
         raise InputError(f"unknown predictions format: {predictions}", "--predictions",
                          "end the file name in .csv or .parquet")
-    logs = [c for c in corpus if Path(c).is_file()]  # files named: none may be an output
+    inputs = local_inputs(corpus, model_path)  # none may be an output
     for target, where in ((json_path, "--json"), (predictions, "--predictions")):
         if target:
-            check_output(target, logs, where=where)
+            check_output(target, inputs, where=where)
     lm = load_checkpoint(model_path)
     if llm_config is not None:
         # The LLM beside the model, in this process: both timed in the same run, and one

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import click
 
-from mhri_replay.apps.options import LLM_HELP, llm_options
+from mhri_replay.apps.options import LLM_HELP, MODEL_HELP, llm_options
 from mhri_replay.core.errors import InputError
 from mhri_replay.llm.method import LlmMethod
+from mhri_replay.logs.corpus import local_inputs
 from mhri_replay.logs.outputs import check_output
 from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint
 from mhri_replay.viz.replayer import (
@@ -30,7 +31,7 @@ from mhri_replay.viz.replayer import (
 @click.command("replay", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--model", "model_path", type=click.Path(path_type=Path), default=None,
-              help="Checkpoint to replay with (default: the bundled model).")
+              help=MODEL_HELP)
 @click.option("--save", type=click.Path(path_type=Path), default=None,
               help="Write the recording to this .rrd file.")
 @click.option("--serve", is_flag=True, help="Serve the web viewer on 127.0.0.1.")
@@ -53,9 +54,9 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
     \b
     Examples:
       mhri-replay mhri_replay/sample_logs/task_01.mcap
-      mhri-replay mhri_replay/sample_logs/ --model model.pt --save replay.rrd
+      mhri-replay mhri_replay/sample_logs/ --model default --save replay.rrd
       mhri-replay session.mcap --serve            web viewer on 127.0.0.1:9090
-      mhri-replay session.mcap --export results.csv --failures-only
+      mhri-replay mhri_replay/sample_logs/task_02.mcap --export results.csv --failures-only
       mhri-replay mhri_replay/sample_logs/task_01.mcap --llm --save llm.rrd
                                  the offline LLM's decisions; its failures, unparseable
                                  answers and time-outs included, under failures/
@@ -82,7 +83,7 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
         check_ports(web_port, grpc_port)  # before minutes of work
     for target, option in ((save, "--save"), (export_path, "--export")):
         if target is not None:
-            check_output(target, logs, option)
+            check_output(target, local_inputs(logs, model_path), option)
     opened = open_logs(logs)  # logs first: a wrong path is cheaper to report than a model load
     if llm_config is not None:
         if model_path is not None:
@@ -121,6 +122,6 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
         else:
             click.echo(f"saved {out}")
             if save is None:
-                click.echo(f"open it with: rerun {out}   (or on a remote machine: "
-                           f"rerun --web-viewer --bind 127.0.0.1 {out})")
+                click.echo(f"open it with: rerun {out}   (or replay with --serve for the web "
+                           "viewer on 127.0.0.1)")
     return 0

@@ -14,7 +14,7 @@ from click.core import ParameterSource
 from mhri_replay.apps.tables import check_outputs, print_table, write_outputs
 from mhri_replay.core.errors import ConfigError, InputError
 from mhri_replay.engine.crossval import VARIANTS, cross_validate
-from mhri_replay.engine.train import TrainConfig, fit, load_corpus, reference_map
+from mhri_replay.engine.train import TrainConfig, check_weights, fit, load_corpus, reference_map
 from mhri_replay.inputs.dataset import corpus_fingerprint
 from mhri_replay.inputs.session import FrameConfig
 from mhri_replay.logs.reader import find_logs
@@ -36,7 +36,7 @@ TRAIN_HELP = """Train a whom-to-respond model on a corpus, with cross-validation
                                     ablation (a)-(e) next to the gaze rule and majority
     mhri-replay train corpus_mic/ --audio-cues --out model.pt  also read the microphone's
                                     voice activity (a corpus from record synth --mic)
-    mhri-replay train real/ --folds 6 --init mhri_replay/models/default.pt --epochs 5
+    mhri-replay train real/ --folds 6 --init default --epochs 5
                                     fine-tune a model (its frames, encoders, cues and
                                     architecture) on each fold of a small real corpus
 
@@ -132,7 +132,8 @@ def _size(text: str) -> tuple[int, int]:
 @click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
               help="With --folds: folds trained in parallel processes (each with --threads).")
 @click.option("--init", "init", type=click.Path(dir_okay=False),
-              help="Start from this model's weights (fine-tuning): its frames, encoders, cues "
+              help="Start from this model's weights (fine-tuning; a .pt file, or 'default' "
+                   "for the one shipped in the package): its frames, encoders, cues "
                    "and architecture replace --frames/--size/--head-crop/--*-encoder/"
                    "--*-cues.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
@@ -142,7 +143,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
                   no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
         raise InputError("nothing to do", "train", "give --out model.pt, --folds N, or both")
-    check_outputs(list(corpus), out=out, json=json_path, predictions=predictions)
+    check_outputs(list(corpus), (init,), out=out, json=json_path, predictions=predictions)
     names = list(VARIANTS) if variants == "all" else [v.strip() for v in variants.split(",")]
     bad = [v for v in names if v not in VARIANTS]
     if bad:
@@ -168,6 +169,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
                              "leave them out: the frames, encoders and cues come from the "
                              "model file")
         base = load_checkpoint(init)
+        check_weights(base.model, init)
         frames, text, video = base.frames, base.text, base.video
         model_base = {**architecture(base.config), **model_base}
     else:

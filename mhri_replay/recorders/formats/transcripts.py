@@ -29,7 +29,7 @@ import csv
 import json
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -68,26 +68,34 @@ class Segment:
 def parse_time(value: Any) -> float:
     """Seconds from ``12.5``, ``"12.5"``, ``"00:01:02.500"``, ``"01:02,5"``, ``"1.400s"``
     or ``{"seconds": 1, "nanos": 400000000}``; ValueError otherwise, also for a time
-    that is not finite, negative or past ``MAX_SESSION_S``."""
-    if isinstance(value, bool):
-        raise ValueError(value)
-    if isinstance(value, int | float):
-        t = float(value)
-    elif isinstance(value, dict):
-        t = float(value.get("seconds", 0)) + float(value.get("nanos", 0)) / 1e9
-    else:
-        s = str(value).strip().replace(",", ".")
-        s = s[:-1] if s.endswith("s") else s
-        parts = s.split(":")
-        if not 1 <= len(parts) <= 3 or any(not p for p in parts):
-            raise ValueError(value)
-        t = 0.0
-        for p in parts:
-            t = t * 60 + float(p)
+    that is not finite, negative, past ``MAX_SESSION_S`` or too large for a float (an
+    integer of hundreds of digits)."""
+    try:
+        t = _seconds(value)
+    except OverflowError:
+        raise ValueError("a time too large for a number") from None
     if not math.isfinite(t) or t < 0:
         raise ValueError(value)
     if t > MAX_SESSION_S:
         raise ValueError(f"{value} is past the {MAX_SESSION_S} s a session may last")
+    return t
+
+
+def _seconds(value: Any) -> float:
+    if isinstance(value, bool):
+        raise ValueError(value)
+    if isinstance(value, int | float):
+        return float(value)
+    if isinstance(value, dict):
+        return float(value.get("seconds", 0)) + float(value.get("nanos", 0)) / 1e9
+    s = str(value).strip().replace(",", ".")
+    s = s[:-1] if s.endswith("s") else s
+    parts = s.split(":")
+    if not 1 <= len(parts) <= 3 or any(not p for p in parts):
+        raise ValueError(value)
+    t = 0.0
+    for p in parts:
+        t = t * 60 + float(p)
     return t
 
 
@@ -103,9 +111,21 @@ def split_speaker(text: str) -> tuple[str | None, str]:
     return None, plain
 
 
-def _cue_lines(text: str) -> list[int]:
-    """1-based line numbers of the timing lines, in order: cue k's line is the k-th."""
-    return [i + 1 for i, line in enumerate(text.splitlines()) if "-->" in line]
+def _cue_segments(path: Path, text: str, problems: Problems,
+                  cues: Iterable[tuple[Any, Any, str | None, str]]) -> list[Segment]:
+    """The segments of subtitle cues (start, end, speaker, text), in file order; each is
+    placed at its timing line (``-->``): cue k's line is the k-th."""
+    lines = [i + 1 for i, line in enumerate(text.splitlines()) if "-->" in line]
+    out = []
+    for k, (start, end, speaker, body) in enumerate(cues):
+        where = f"{path}:{lines[k] if k < len(lines) else '?'}"
+        try:
+            start_s, end_s = parse_time(start), parse_time(end)
+        except ValueError as e:
+            problems.add(where, f"cue time is not usable ({e})")
+            continue
+        out.append(Segment(where, start_s, end_s, speaker, body))
+    return out
 
 
 def _read(path: Path, problems: Problems) -> str | None:
@@ -126,19 +146,10 @@ def read_vtt(path: Path, problems: Problems) -> list[Segment]:
     except Exception as e:  # noqa: BLE001 - webvtt raises several error types on bad files
         problems.add(f"{path}:1", f"not a WebVTT file webvtt-py can read ({e})")
         return []
-    lines = _cue_lines(text)
-    out = []
-    for k, cap in enumerate(captions):
-        where = f"{path}:{lines[k] if k < len(lines) else '?'}"
-        speaker, body = (cap.voice.strip(), " ".join(cap.text.split())) if cap.voice \
-            else split_speaker(cap.raw_text)
-        try:
-            start, end = parse_time(cap.start), parse_time(cap.end)
-        except ValueError as e:
-            problems.add(where, f"cue time is not usable ({e})")
-            continue
-        out.append(Segment(where, start, end, speaker, body))
-    return out
+    return _cue_segments(path, text, problems, (
+        (cap.start, cap.end, *((cap.voice.strip(), " ".join(cap.text.split())) if cap.voice
+                               else split_speaker(cap.raw_text)))
+        for cap in captions))
 
 
 def read_srt(path: Path, problems: Problems) -> list[Segment]:
@@ -153,18 +164,9 @@ def read_srt(path: Path, problems: Problems) -> list[Segment]:
         line = text[:getattr(e, "actual_start", 0)].count("\n") + 1
         problems.add(f"{path}:{line}", f"not an SRT file the srt library can read ({e})")
         return []
-    lines = _cue_lines(text)
-    out = []
-    for k, sub in enumerate(subs):
-        where = f"{path}:{lines[k] if k < len(lines) else '?'}"
-        speaker, body = split_speaker(sub.content)
-        try:
-            start, end = parse_time(sub.start.total_seconds()), parse_time(sub.end.total_seconds())
-        except ValueError as e:
-            problems.add(where, f"cue time is not usable ({e})")
-            continue
-        out.append(Segment(where, start, end, speaker, body))
-    return out
+    return _cue_segments(path, text, problems, (
+        (sub.start.total_seconds(), sub.end.total_seconds(), *split_speaker(sub.content))
+        for sub in subs))
 
 
 def read_rttm(path: Path, problems: Problems) -> list[Segment]:
