@@ -79,7 +79,7 @@ def run(target, *args) -> tuple:
               help="Checkpoint (default: the bundled model).")
 @click.option("--repeat", type=int, default=3, show_default=True)
 def main(log: str | None, model: str | None, repeat: int) -> None:
-    path = Path(log or REPO / "sample_logs" / "task_01.mcap")
+    path = Path(log or REPO / "mhri_replay" / "sample_logs" / "task_01.mcap")
     size = path.stat().st_size
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "replay.rrd")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SAMPLE_LOGS = REPO / "sample_logs"
+SAMPLE_LOGS = REPO / "mhri_replay" / "sample_logs"
 REAL = REPO / "tests" / "data" / "real"  # real files made outside this project (README there)
 
 

@@ -21,14 +21,13 @@ from mhri_replay.logs.format import Camera, Participant, SessionInfo  # noqa: E4
 from mhri_replay.model.features import (  # noqa: E402
     HashedNgramText,
     HFFrozenVideo,
-    SmallCNN,
-    cnn_grid,
     patches,
     text_encoder,
     video_encoder,
     video_features,
     windows3x3,
 )
+from mhri_replay.model.network import SmallCNN, cnn_grid  # noqa: E402
 
 
 def test_hashed_text_is_deterministic_normalised_and_telling():

@@ -159,15 +159,15 @@ def test_priors_are_the_training_sets_counts(tiny):
         prev = [START] + [int(s) for s in data.speaker[:-1]]
         for p, s in zip(prev, data.speaker, strict=True):
             counts[p, s] += 1
-    torch.testing.assert_close(priors.speaker_transition,
-                               torch.tensor(counts / counts.sum(1, keepdims=True)).float())
+    np.testing.assert_allclose(priors.speaker_transition, counts / counts.sum(1, keepdims=True),
+                               rtol=1e-6)
     rsp = np.ones((2, 2, len(classes)))
     for data in tiny:
         _, robot_last = context(data)
         for t, y in enumerate(response_targets(data, classes)):
             if y != IGNORE:
                 rsp[int(data.addresses_robot[t]), int(robot_last[t]), y] += 1
-    torch.testing.assert_close(priors.response, torch.tensor(rsp / rsp.sum(-1, keepdims=True)).float())
+    np.testing.assert_allclose(priors.response, rsp / rsp.sum(-1, keepdims=True), rtol=1e-6)
 
 
 def known_context(b: int, t: int, absent: bool) -> UtteranceContext:

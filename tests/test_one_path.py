@@ -3,6 +3,7 @@ same inputs and the same decisions, and a replayed decision is eval's decision."
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from conftest import SAMPLE_LOGS
@@ -44,7 +45,8 @@ def assert_identical_inputs(lm, log, datas, speech=None):
         for t, w in enumerate(windows):
             step = fresh.inputs(w)
             assert set(step) == model_reads(lm.config) <= set(rows)  # what it reads, no more
-            for key, value in step.items():
+            for key, value in step.items():  # arrays, as the folded step reads them
+                value = torch.from_numpy(np.asarray(value))
                 assert value.dtype == rows[key].dtype, (key, t)
                 row = rows[key] if rows[key].dim() == 0 else rows[key][t]  # 0-d: a session's
                 assert torch.equal(value, row), (log.where, key, t)

@@ -6,17 +6,22 @@ sampling (``frames``), the encoders' specs, the label vocabularies (slots and
 response classes), the priors, the training corpus fingerprint, the training and
 cross-validation metrics and the t-SNE ``reference`` map. Model files are untrusted
 input: ``torch.load(..., weights_only=True)`` refuses anything that would run code.
+
+A ``.safetensors`` model file (``model.weights``) holds the same model folded for
+streaming, with no torch needed to read it: ``load_checkpoint`` reads either, and
+imports torch only for a ``.pt``.
 """
 
 from __future__ import annotations
 
 import pickle
+import sys
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import torch
+import numpy as np
 
 from mhri_replay.core.constants import ROBOT_ID, TSNE_MAPS
 from mhri_replay.core.errors import MhriError, ModelError, printable
@@ -35,10 +40,17 @@ from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, class_name, respons
 from mhri_replay.inputs.session import FrameConfig, slot_ids
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.outputs import atomic_path
+from mhri_replay.model.config import ModelConfig
 from mhri_replay.model.features import HFFrozenVideo, TextEncoder, text_encoder, video_encoder
-from mhri_replay.model.network import ModelConfig, WhomToRespond
 from mhri_replay.model.priors import Priors
 
+if TYPE_CHECKING:
+    import torch
+
+    from mhri_replay.model.network import WhomToRespond
+    from mhri_replay.model.streaming import Folded
+
+WEIGHTS_SUFFIX = ".safetensors"  # a weights-only model file (model.weights)
 FORMAT = "mhri-replay-model"
 FORMAT_VERSION = 1
 REQUIRED = ("format", "version", "model", "model_args", "frames", "text_encoder",
@@ -49,17 +61,24 @@ _FRAME_ARGS = ("frames_per_camera", "frame_height", "frame_width", "head_crop")
 
 
 def default_model_path() -> Path:
+    """The shipped model's torch checkpoint (training from it, ``train --init``)."""
     return Path(__file__).resolve().parents[1] / "models" / "default.pt"
+
+
+def default_weights_path() -> Path:
+    """The shipped model folded for streaming (``model.weights``): what a replay loads."""
+    return default_model_path().with_suffix(".safetensors")
 
 
 @dataclass
 class LoadedModel:
     """A model in use: the network, the encoders that make its inputs, its label space
     and what it was trained on. ``load_checkpoint`` gives one, and so does training
-    (``train.fit``), which ``save_checkpoint`` writes."""
+    (``train.fit``), which ``save_checkpoint`` writes. A weights-only file gives one
+    without the network (``model`` None) and with its folded step (``weights``)."""
 
     name: str
-    model: WhomToRespond  # in eval mode
+    model: WhomToRespond | None  # in eval mode; None: read from a weights-only file
     text: TextEncoder
     video: HFFrozenVideo | None  # None: the model's own SmallCNN on frames
     max_humans: int
@@ -67,15 +86,28 @@ class LoadedModel:
     path: Path | None = None  # the file it was loaded from
     metrics: dict[str, Any] = field(default_factory=dict)  # training and CV figures
     corpus: dict[str, Any] = field(default_factory=dict)  # fingerprint and size of its corpus
-    reference: dict[str, torch.Tensor] | None = None  # the t-SNE reference map
+    reference: dict[str, torch.Tensor | np.ndarray] | None = None  # the t-SNE reference map
+    weights: Folded | None = None  # the folded step of a weights-only file
+    model_config: ModelConfig | None = None  # its configuration (else the network's)
 
     @property
     def config(self) -> ModelConfig:
-        return self.model.cfg
+        return self.model.cfg if self.model is not None else self.model_config
+
+    @property
+    def folded(self) -> Folded:
+        """The streaming step's constants: folded now from the network where there is one
+        (a network can change in training, so it is folded again for each session), else
+        as read from a weights-only file."""
+        if self.model is None:
+            return self.weights
+        from mhri_replay.model.streaming import Folded
+
+        return Folded(self.model)
 
     @property
     def frames(self) -> FrameConfig:
-        return self.model.cfg.frames
+        return self.config.frames
 
     @property
     def classes(self) -> list[tuple[int, ...]]:
@@ -111,6 +143,8 @@ class LoadedModel:
 def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, Any],
                     inputs: Iterable[str | Path] = ()) -> Path:
     """Write the model file through ``mhri_replay.logs.outputs`` (never onto ``inputs``)."""
+    import torch
+
     path = Path(path)
     model_args = asdict(lm.config)
     del model_args["frames"]  # stored as "frames"
@@ -130,7 +164,8 @@ def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, A
     return path
 
 
-def read_checkpoint(path: Path) -> dict[str, Any]:
+def check_file(path: Path) -> None:
+    """A model file that exists and is within the size limit."""
     where = str(path)
     if not path.is_file():
         raise ModelError("no such model file", where, "give a .pt written by mhri-replay train")
@@ -138,6 +173,13 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
         raise ModelError(f"the file is {path.stat().st_size:,} bytes, over the "
                          f"{MAX_CHECKPOINT_BYTES:,} byte limit of a checkpoint", where,
                          "use a model written by mhri-replay train")
+
+
+def read_checkpoint(path: Path) -> dict[str, Any]:
+    import torch
+
+    where = str(path)
+    check_file(path)
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError,
@@ -178,11 +220,11 @@ def _whole(value: Any, lo: int, hi: int) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
 
 
-def check_declared(ckpt: dict[str, Any], where: str) -> None:
-    """Every size and type the checkpoint declares, checked before anything is built from
-    it: a file of a few MB may not ask for gigabytes (docs/model.md, 'Limits')."""
-    for key, kind in (("model", dict), ("model_args", dict), ("frames", dict),
-                      ("priors", dict), ("text_encoder", str), ("video_encoder", str)):
+def check_args(ckpt: dict[str, Any], where: str) -> None:
+    """The declared sizes and types of a checkpoint or a weights-only file, other than its
+    arrays: a file of a few MB may not ask for gigabytes (docs/model.md, 'Limits')."""
+    for key, kind in (("model_args", dict), ("frames", dict), ("priors", dict),
+                      ("text_encoder", str), ("video_encoder", str)):
         if not isinstance(ckpt[key], kind):
             raise _bad(f"'{key}' is a {type(ckpt[key]).__name__}, not a {kind.__name__}", where)
     if not _whole(ckpt["max_humans"], 1, MAX_HUMANS):
@@ -196,34 +238,51 @@ def check_declared(ckpt: dict[str, Any], where: str) -> None:
     if not finite_in(args.get("dropout", 0.0), 0.0, 1.0):
         raise _bad(f"model_args dropout={printable(args.get('dropout'), 40)} is out of range",
                    where)
-    for name, t in ckpt["model"].items():
-        if not isinstance(t, torch.Tensor):
-            raise _bad(f"weight '{printable(name, 80)}' is not a tensor", where)
-        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
-            raise ModelError(f"weight '{printable(name, 80)}' holds NaN or infinite values",
-                             where, "training diverged; retrain with a lower --lr")
     for name in ("speaker_transition", "response"):
         t = ckpt["priors"].get(name)
-        if not isinstance(t, torch.Tensor) or not t.is_floating_point() \
-                or not bool(torch.isfinite(t).all()) or bool((t < 0).any()):
+        a = np.asarray(t) if _is_array(t) else None
+        if a is None or a.dtype.kind != "f" or not np.isfinite(a).all() or (a < 0).any():
             raise _bad(f"priors '{name}' is missing or not a tensor of counts", where)
     ref = ckpt.get("reference")
     if ref is not None:
         _check_reference(ref, args.get("d_model"), where)
 
 
+def _is_array(t: Any) -> bool:
+    torch = sys.modules.get("torch")  # a tensor can only come from a loaded torch
+    return isinstance(t, np.ndarray) or (torch is not None and isinstance(t, torch.Tensor))
+
+
+def check_declared(ckpt: dict[str, Any], where: str) -> None:
+    """Every size and type the checkpoint declares, checked before anything is built from
+    it (``check_args``), and its weights."""
+    import torch
+
+    if not isinstance(ckpt["model"], dict):
+        raise _bad(f"'model' is a {type(ckpt['model']).__name__}, not a dict", where)
+    check_args(ckpt, where)
+    for name, t in ckpt["model"].items():
+        if not isinstance(t, torch.Tensor):
+            raise _bad(f"weight '{printable(name, 80)}' is not a tensor", where)
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise ModelError(f"weight '{printable(name, 80)}' holds NaN or infinite values",
+                             where, "training diverged; retrain with a lower --lr")
+
+
 def _check_reference(ref: Any, d_model: int | None, where: str) -> None:
     missing = [k for k in _REFERENCE_KEYS if not isinstance(ref, dict)
-               or not isinstance(ref.get(k), torch.Tensor)]
+               or not _is_array(ref.get(k))]
     if missing:
         raise _bad(f"the t-SNE reference map lacks {', '.join(missing)}", where)
     for m in TSNE_MAPS:
-        feats, emb, labels = (ref[f"{m}_{k}"] for k in ("features", "embedding", "labels"))
-        n = feats.shape[0] if feats.dim() == 2 else -1
+        feats, emb, labels = (np.asarray(ref[f"{m}_{k}"])
+                              for k in ("features", "embedding", "labels"))
+        n = feats.shape[0] if feats.ndim == 2 else -1
         ok = (0 < n <= MAX_REFERENCE_POINTS and feats.shape[1] == d_model
               and tuple(emb.shape) == (n, 2) and tuple(labels.shape) == (n,)
-              and not labels.is_floating_point()
-              and bool(torch.isfinite(feats).all()) and bool(torch.isfinite(emb).all()))
+              and labels.dtype.kind in "iu" and feats.dtype.kind == "f"
+              and emb.dtype.kind == "f"
+              and bool(np.isfinite(feats).all()) and bool(np.isfinite(emb).all()))
         if not ok:
             raise _bad(f"the t-SNE reference map '{m}' has inconsistent shapes or values "
                        f"(features {tuple(feats.shape)}, embedding {tuple(emb.shape)}, labels "
@@ -233,6 +292,10 @@ def _check_reference(ref: Any, d_model: int | None, where: str) -> None:
 
 def _build(cfg: ModelConfig, where: str) -> WhomToRespond:
     """The network, after counting its parameters on the meta device (no memory)."""
+    import torch
+
+    from mhri_replay.model.network import WhomToRespond
+
     with torch.device("meta"):
         n = sum(p.numel() for p in WhomToRespond(cfg).parameters())
     if n > MAX_MODEL_PARAMETERS:
@@ -241,25 +304,22 @@ def _build(cfg: ModelConfig, where: str) -> WhomToRespond:
     return WhomToRespond(cfg)
 
 
-def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
-    """A model ready to predict (eval mode); None means the shipped default model."""
-    path = default_model_path() if path is None else Path(path)
-    ckpt = read_checkpoint(path)
-    where = str(path)
-    check_declared(ckpt, where)
+def model_config(ckpt: dict[str, Any], where: str) -> ModelConfig:
+    """The configuration a checkpoint or a weights-only file declares (checked first)."""
     try:
         frames = FrameConfig(**ckpt["frames"])
         args = {k: v for k, v in ckpt["model_args"].items() if k not in _FRAME_ARGS}
-        cfg = ModelConfig(**args, frames=frames)
-        model = _build(cfg, where)
-        model.load_state_dict(ckpt["model"])
-    except ModelError:
-        raise
-    except (TypeError, ValueError, RuntimeError, KeyError, MhriError) as e:
-        raise ModelError(f"the weights do not fit the model it describes ({e})", where,
+        return ModelConfig(**args, frames=frames)
+    except (TypeError, ValueError, KeyError, MhriError) as e:
+        raise ModelError(f"the model it describes is not valid ({e})", where,
                          "the file is damaged or from another version; retrain it") from None
-    max_humans = ckpt["max_humans"]
-    classes = response_classes(max_humans)
+
+
+def model_parts(ckpt: dict[str, Any], cfg: ModelConfig, where: str
+                ) -> tuple[Priors, TextEncoder, HFFrozenVideo | None]:
+    """The label space, priors and encoders of a checkpoint or a weights-only file,
+    checked against its configuration."""
+    classes = response_classes(ckpt["max_humans"])
     stored = ckpt.get("response_classes", [list(c) for c in classes])
     try:
         stored = [tuple(c) for c in stored]
@@ -274,15 +334,39 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
         raise _bad(f"priors of shapes {tuple(priors.speaker_transition.shape)} and "
                    f"{tuple(priors.response.shape)} do not fit {N_SLOTS} slots and "
                    f"{len(classes)} response classes", where)
-    model.eval()
     try:
         text = text_encoder(ckpt["text_encoder"])
-        video = video_encoder(ckpt["video_encoder"], frames.frames_per_camera)
+        video = video_encoder(ckpt["video_encoder"], cfg.frames.frames_per_camera)
     except MhriError as e:
         raise ModelError(f"its encoder cannot be used: {e.what}", where,
                          e.hint or "retrain it") from None
     if getattr(text, "dim", cfg.text_dim) != cfg.text_dim:
         raise _bad(f"text encoder '{text.spec}' gives {text.dim} values, the model reads "
                    f"{cfg.text_dim}", where)
-    return LoadedModel(path.stem, model, text, video, max_humans, priors, path,
+    return priors, text, video
+
+
+def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
+    """A model ready to predict (eval mode); None means the shipped default model (its
+    weights-only file: no torch). A ``.safetensors`` file is read by ``model.weights``."""
+    path = default_weights_path() if path is None else Path(path)
+    if path.suffix == WEIGHTS_SUFFIX:
+        from mhri_replay.model.weights import read_weights
+
+        return read_weights(path)
+    ckpt = read_checkpoint(path)
+    where = str(path)
+    check_declared(ckpt, where)
+    cfg = model_config(ckpt, where)
+    try:
+        model = _build(cfg, where)
+        model.load_state_dict(ckpt["model"])
+    except ModelError:
+        raise
+    except (TypeError, ValueError, RuntimeError, KeyError, MhriError) as e:
+        raise ModelError(f"the weights do not fit the model it describes ({e})", where,
+                         "the file is damaged or from another version; retrain it") from None
+    priors, text, video = model_parts(ckpt, cfg, where)
+    model.eval()
+    return LoadedModel(path.stem, model, text, video, ckpt["max_humans"], priors, path,
                        ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))

@@ -1,7 +1,7 @@
 """Feature encoders: what the model sees of an utterance's video and text.
 
 Video
-- ``SmallCNN``: a small convolutional net over the downsampled grey frames of both
+- ``SmallCNN`` (in ``model.network``, as it is part of the network): a small convolutional net over the downsampled grey frames of both
   cameras, trained jointly with the model (the default: it needs no pretrained
   weights). The K frames of a camera are stacked as channels, so the first layer
   sees motion (a mouth opening and closing) as well as pose.
@@ -26,16 +26,18 @@ import hashlib
 import re
 import zlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from torch import nn
 
 from mhri_replay.core.errors import ConfigError, ModelError
 from mhri_replay.core.limits import MAX_TEXT_DIM
 from mhri_replay.inputs.session import CAMERAS, pick
 from mhri_replay.logs.cache import cache_path, save_npz
 from mhri_replay.logs.reader import SessionLog
+
+if TYPE_CHECKING:
+    import torch
 
 # -- text ------------------------------------------------------------------------------
 
@@ -105,6 +107,8 @@ class MiniLMText:
         self.model = SentenceTransformer(path, device="cpu", local_files_only=True)
 
     def encode(self, texts: list[str]) -> np.ndarray:
+        import torch
+
         with torch.inference_mode():
             return self.model.encode(list(texts), batch_size=64, convert_to_numpy=True,
                                      normalize_embeddings=True).astype(np.float32)  # (N, 384)
@@ -127,35 +131,7 @@ def text_encoder(spec: str = "hashed:512") -> TextEncoder:
                      "use hashed:512, minilm or minilm:/path/to/folder")
 
 
-# -- video: the small CNN, trained with the model -------------------------------------------
-
-def cnn_grid(height: int, width: int) -> tuple[int, int]:
-    """Token grid of SmallCNN: a 4x4 stride-4 stem, then a stride-2 convolution."""
-    height, width = height // 4, width // 4
-    return (height + 1) // 2, (width + 1) // 2
-
-
-class SmallCNN(nn.Module):
-    """(N, 2, K, H, W) uint8 -> (N, 2*h*w, C) tokens; 64x48 frames give an 8x6 grid of
-    tokens a camera. The cameras' views differ, so each has its own filters: grouped
-    convolutions run both in one call, which with ReLU and a patch stem keeps a
-    streaming step near 0.3 ms on one CPU thread."""
-
-    def __init__(self, frames_per_camera: int, channels: int = 32, n_cameras: int = len(CAMERAS)):
-        super().__init__()
-        c, g = n_cameras, n_cameras
-        self.n_cameras = n_cameras
-        self.net = nn.Sequential(
-            nn.Conv2d(c * frames_per_camera, c * 24, 4, 4, groups=g), nn.ReLU(),
-            nn.Conv2d(c * 24, c * channels, 3, 2, 1, groups=g), nn.ReLU())
-
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        n = frames.shape[0]
-        x = frames.flatten(1, 2).float() / 127.5 - 1.0  # (N, 2K, H, W) in [-1, 1]
-        y = self.net(x.contiguous(memory_format=torch.channels_last))  # (N, 2C, h, w)
-        y = y.view(n, self.n_cameras, -1, y.shape[-2] * y.shape[-1])  # (N, 2, C, h*w)
-        return y.transpose(2, 3).flatten(1, 2)  # (N, 2*h*w, C)
-
+# -- video: the small CNN's inputs, in numpy (the CNN is in model/network.py) ----------------
 
 _PIXEL_GROUPS = {2: np.int16, 4: np.int32}  # ``size`` pixels of a patch row as one element
 
@@ -226,6 +202,8 @@ class HFFrozenVideo:
                 digest.update(f.name.encode() + f.read_bytes())
         self.spec = f"hf:{self.path}"
         self.identity = f"{self.spec}#{digest.hexdigest()[:16]}:k{self.k}"
+        import torch
+
         with torch.inference_mode():
             self.dim = int(self.encode_frames([[np.zeros((8, 8, 3), np.uint8)]] * 2).shape[-1])
 
@@ -240,6 +218,7 @@ class HFFrozenVideo:
 
     def _pixels(self, images: list[np.ndarray]) -> torch.Tensor:
         import cv2
+        import torch
 
         x = np.stack([cv2.resize(im, (self.size, self.size), interpolation=cv2.INTER_AREA)
                       for im in images]).astype(np.float32) / 255.0  # (N, S, S, 3)
@@ -247,6 +226,8 @@ class HFFrozenVideo:
         return torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()  # (N, 3, S, S)
 
     def _pool(self, pixels: torch.Tensor) -> torch.Tensor:
+        import torch
+
         m = self.model
         if hasattr(m, "get_image_features"):
             out = m.get_image_features(pixel_values=pixels)
@@ -262,6 +243,8 @@ class HFFrozenVideo:
             imgs = frames or [np.zeros((self.size, self.size, 3), np.uint8)]
             idx = np.linspace(0, len(imgs) - 1, self.k).round().astype(int)
             clips.append(self._pixels([imgs[i] for i in idx]))  # (K, 3, S, S)
+        import torch
+
         with torch.inference_mode():
             if self.clip_mode:
                 feats = self._pool(torch.stack(clips))  # (2, D)

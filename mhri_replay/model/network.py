@@ -31,86 +31,25 @@ R response classes, K frames a camera, Nv video tokens an utterance, D = d_model
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mhri_replay.core.errors import ConfigError, ModelError
-from mhri_replay.core.limits import MAX_POSITIONS
+from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes
-from mhri_replay.inputs.session import N_CUES, N_TIMING, FrameConfig
+from mhri_replay.inputs.session import CAMERAS, N_CUES, N_TIMING
 from mhri_replay.inputs.vad import N_AUDIO
-from mhri_replay.model.features import SmallCNN, cnn_grid
+from mhri_replay.model.config import NEG, ModelConfig, cnn_grid
 
-NEG = -1e9  # logit of an absent slot or an impossible response class
+__all__ = ["NEG", "ModelConfig", "SmallCNN", "UtteranceContext", "WhomToRespond", "cnn_grid"]
+
 # M_r's per-human cues: P(speaker = h), P(listener: robot), P(listener: h), the transcript
 # says h spoke, the turn names h
 N_ADDRESS_CUES = 5
 
 KVCache = list[tuple[torch.Tensor, torch.Tensor]]  # per layer: (B, H, T, D/H) keys, values
-
-
-@dataclass
-class ModelConfig:
-    """Architecture. The paper uses a GPT-2 backbone with dropout 0.1 over frozen
-    InternVideo2 and text features; here everything is small enough to train on a CPU
-    in minutes (about 0.3 M parameters with the CNNs)."""
-
-    n_responses: int = 4  # "none", A, B, A+B for two humans
-    d_model: int = 64
-    n_head: int = 4
-    n_layer: int = 2
-    n_queries: int = 4  # text-conditioned queries over the frame tokens
-    dropout: float = 0.1  # paper
-    n_positions: int = 512  # longest session, in utterances
-    text_dim: int = 512
-    video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
-    video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
-    video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
-    frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens
-    use_text: bool = True
-    use_video: bool = True
-    response_state: int = 4  # M_r sees this narrow projection of the state beside P(speaker)
-    # and P(listeners): with about a thousand labelled utterances a full-width state lets it
-    # memorise sessions instead of leaning on the scene recognition
-    audio_cues: bool = False  # the N_AUDIO audio cues join the text cues (off: the models
-    # trained before they existed load and decide as they did)
-    mouth_cues: bool = False  # and each human's mouth motion (inputs.mouth_motion)
-
-    @property
-    def n_cues(self) -> int:
-        """Length of the cue vector: the text cues, then the audio cues and the mouth
-        motion of each human slot when used."""
-        return N_CUES + N_AUDIO * self.audio_cues + MAX_HUMANS * self.mouth_cues
-
-    def __post_init__(self) -> None:
-        def bad(what: str, hint: str) -> ConfigError:
-            return ConfigError(what, "model configuration", hint)
-
-        if self.d_model % self.n_head:
-            raise bad(f"d_model={self.d_model} is not a multiple of n_head={self.n_head}",
-                      "choose n_head dividing d_model")
-        if not (self.use_text or self.use_video):
-            raise bad("use_text and use_video are both off: the model would see nothing but "
-                      "timing", "keep at least one")
-        for name in ("audio_cues", "mouth_cues", "use_text", "use_video"):
-            if not isinstance(getattr(self, name), bool):
-                raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
-        if self.video not in ("cnn", "features"):
-            raise bad(f"video='{self.video}'", "use 'cnn' or 'features'")
-        if self.n_responses < 2 or self.n_responses & (self.n_responses - 1) \
-                or self.n_responses > 2 ** MAX_HUMANS:
-            raise bad(f"n_responses={self.n_responses}",
-                      f"use 2**humans classes ('none' and every set of 1..{MAX_HUMANS} humans)")
-        if not 0.0 <= self.dropout < 1.0:
-            raise bad(f"dropout={self.dropout}", "use 0 <= dropout < 1")
-        if not 1 <= self.n_positions <= MAX_POSITIONS:
-            raise bad(f"n_positions={self.n_positions}", f"use 1..{MAX_POSITIONS} utterances")
-        if self.video == "cnn":
-            h, w = cnn_grid(self.frames.height, self.frames.width)
-            self.video_tokens = 2 * h * w
 
 
 @dataclass
@@ -149,7 +88,29 @@ class UtteranceContext:
                    torch.zeros(b, dtype=torch.bool, device=device))
 
 
-# -- slot tokens and fusion ----------------------------------------------------------------
+# -- video tokens, slot tokens and fusion ----------------------------------------------------------------
+
+class SmallCNN(nn.Module):
+    """(N, 2, K, H, W) uint8 -> (N, 2*h*w, C) tokens; 64x48 frames give an 8x6 grid of
+    tokens a camera (``cnn_grid``). The cameras' views differ, so each has its own
+    filters: grouped convolutions run both in one call, which with ReLU and a patch stem
+    keeps a streaming step near 0.3 ms on one CPU thread."""
+
+    def __init__(self, frames_per_camera: int, channels: int = 32, n_cameras: int = len(CAMERAS)):
+        super().__init__()
+        c, g = n_cameras, n_cameras
+        self.n_cameras = n_cameras
+        self.net = nn.Sequential(
+            nn.Conv2d(c * frames_per_camera, c * 24, 4, 4, groups=g), nn.ReLU(),
+            nn.Conv2d(c * 24, c * channels, 3, 2, 1, groups=g), nn.ReLU())
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        n = frames.shape[0]
+        x = frames.flatten(1, 2).float() / 127.5 - 1.0  # (N, 2K, H, W) in [-1, 1]
+        y = self.net(x.contiguous(memory_format=torch.channels_last))  # (N, 2C, h, w)
+        y = y.view(n, self.n_cameras, -1, y.shape[-2] * y.shape[-1])  # (N, 2, C, h*w)
+        return y.transpose(2, 3).flatten(1, 2)  # (N, 2*h*w, C)
+
 
 class SlotEncoder(nn.Module):
     """(N, 2, P, K, c, c) uint8 head crops -> (N, P, D) one token a human. Two stride-2

@@ -13,25 +13,31 @@ encoder if the model uses one.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from mhri_replay.core.errors import ModelError
-from mhri_replay.core.vocabulary import N_SLOTS
+from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
 from mhri_replay.inputs.dataset import SessionData
 from mhri_replay.inputs.session import CAMERAS, UNKNOWN_SPEAKER, SessionInputs, mouth_motion
-from mhri_replay.inputs.vad import SpeechActivity, speech_activity
+from mhri_replay.inputs.vad import N_AUDIO, SpeechActivity, speech_activity
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import SessionLog, UtteranceWindow
 from mhri_replay.model.checkpoint import LoadedModel
+from mhri_replay.model.config import ModelConfig
 from mhri_replay.model.features import HFFrozenVideo, TextEncoder, text_features, video_features
-from mhri_replay.model.network import ModelConfig, UtteranceContext
 from mhri_replay.model.streaming import StreamingStep, sigmoid, softmax
+
+if TYPE_CHECKING:
+    import torch
+
+    from mhri_replay.model.network import UtteranceContext
 
 # One decision is a few small ops and 160x120 images: a second thread only adds
 # synchronisation, which on shared cores costs milliseconds a step (0.3 s for a
@@ -58,17 +64,21 @@ def compute_threads(n: int) -> Iterator[None]:
     would otherwise split each frame's decoding and resizing over the cores, which at
     these sizes costs more than it saves; and the folded step's small numpy products
     would wake a second BLAS thread that only spins (in a pool of two workers on two
-    cores, it halved the sessions a second)."""
+    cores, it halved the sessions a second). torch only where it is already loaded:
+    the folded step runs without it."""
     import cv2
 
-    before, before_cv = torch.get_num_threads(), cv2.getNumThreads()
-    torch.set_num_threads(n)
+    torch = sys.modules.get("torch")
+    before, before_cv = (torch.get_num_threads() if torch else 0), cv2.getNumThreads()
+    if torch:
+        torch.set_num_threads(n)
     cv2.setNumThreads(n)
     try:
         with _blas().limit(limits=n, user_api="blas"):
             yield
     finally:
-        torch.set_num_threads(before)
+        if torch:
+            torch.set_num_threads(before)
         cv2.setNumThreads(before_cv)
 
 
@@ -90,12 +100,20 @@ class Prediction:
     error: str = ""  # why the method gave no decision (an LLM's failed answer); "" when it did
 
 
-def masks(n_humans: int, classes: list[tuple[int, ...]]) -> tuple[torch.Tensor, torch.Tensor]:
-    """(S,) present slots and (R,) possible response classes of a session."""
-    slot_mask = torch.zeros(N_SLOTS, dtype=torch.bool)
+def session_masks(n_humans: int, classes: list[tuple[int, ...]]) -> tuple[np.ndarray, np.ndarray]:
+    """(S,) present slots and (R,) possible response classes of a session, bool."""
+    slot_mask = np.zeros(N_SLOTS, dtype=bool)
     slot_mask[: 1 + n_humans] = True
-    class_mask = torch.tensor([all(s <= n_humans for s in c) for c in classes])
+    class_mask = np.array([all(s <= n_humans for s in c) for c in classes], dtype=bool)
     return slot_mask, class_mask
+
+
+def masks(n_humans: int, classes: list[tuple[int, ...]]) -> tuple[torch.Tensor, torch.Tensor]:
+    """``session_masks`` as tensors, for the network."""
+    import torch
+
+    slot_mask, class_mask = session_masks(n_humans, classes)
+    return torch.from_numpy(slot_mask), torch.from_numpy(class_mask)
 
 
 def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | None,
@@ -104,6 +122,8 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
     or (T, Nv, Dv) frozen features, heads (T, 2, P, K, c, c), text (T, Dt), timing
     (T, 4), is_robot (T,), known_speaker (T,), cues (T, N_CUES), named (T, P), audio
     (T, N_AUDIO), mouth (T, P) and video_absent (a 0-d bool)."""
+    import torch
+
     if video is None:
         frames = torch.from_numpy(data.frames)
     else:
@@ -132,6 +152,8 @@ def model_reads(cfg: ModelConfig) -> frozenset[str]:
 def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
     """The UtteranceContext of batched inputs: known_speaker (B, T), cues (B, T, N_CUES),
     named (B, T, P), video_absent (B,), audio (B, T, N_AUDIO), mouth (B, T, P)."""
+    from mhri_replay.model.network import UtteranceContext
+
     return UtteranceContext(x["known_speaker"].long(), x["cues"].float(), x["named"].float(),
                             x["video_absent"].bool(), x["audio"].float(), x["mouth"].float())
 
@@ -156,31 +178,29 @@ class StreamingPredictor:
         # Classes naming slots the session does not fill are impossible (class_mask); they
         # get placeholder names so that the names line up with the model's classes.
         self.names = lm.class_names(self.ids + [f"slot {k}" for k in range(self.n, N_SLOTS)])
-        self.slot_mask, self.class_mask = masks(self.n - 1, lm.classes)
+        self.slot_mask, self.class_mask = session_masks(self.n - 1, lm.classes)
         self.valid = [k for k, ok in enumerate(self.class_mask.tolist()) if ok]
-        self.stepper = StreamingStep(lm.model, self.slot_mask, self.class_mask,
-                                     self.make_inputs.video_absent)
+        self.stepper = StreamingStep(lm.folded, self.slot_mask, self.class_mask,
+                                     self.make_inputs.video_absent, lm.config)
         self.position = 0
 
-    def inputs(self, window: UtteranceWindow) -> dict[str, torch.Tensor]:
-        """One utterance's model inputs, as ``session_inputs`` gives them for row t: the
-        keys the model reads (``model_reads``), no others."""
+    def inputs(self, window: UtteranceWindow) -> dict[str, np.ndarray]:
+        """One utterance's model inputs, as ``session_inputs`` gives them for row t (as
+        arrays): the keys the model reads (``model_reads``), no others."""
         x, reads = self.make_inputs(window), self.reads
-        out = {"timing": torch.from_numpy(x.timing), "is_robot": torch.tensor(x.is_robot),
-               "known_speaker": torch.tensor(x.speaker), "cues": torch.from_numpy(x.cues),
-               "named": torch.from_numpy(x.named),
-               "video_absent": torch.tensor(self.make_inputs.video_absent)}
+        out = {"timing": x.timing, "is_robot": np.asarray(x.is_robot),
+               "known_speaker": np.asarray(x.speaker), "cues": x.cues, "named": x.named,
+               "video_absent": np.asarray(self.make_inputs.video_absent)}
         if "video" in reads:
-            out["video"] = torch.from_numpy(self.lm.video.encode_window(window)  # (Nv, Dv)
-                                            if self.lm.video is not None
-                                            else x.frames)  # (2, K, H, W)
-            out["heads"] = torch.from_numpy(x.heads)
+            out["video"] = (self.lm.video.encode_window(window)  # (Nv, Dv)
+                            if self.lm.video is not None else x.frames)  # (2, K, H, W)
+            out["heads"] = x.heads
         if "text" in reads:
-            out["text"] = torch.from_numpy(self.lm.text.encode([x.text])[0])
+            out["text"] = self.lm.text.encode([x.text])[0]
         if "audio" in reads:
-            out["audio"] = torch.from_numpy(x.audio)
+            out["audio"] = x.audio
         if "mouth" in reads:
-            out["mouth"] = torch.from_numpy(mouth_motion(x.heads))
+            out["mouth"] = mouth_motion(x.heads)
         return out
 
     def step(self, window: UtteranceWindow) -> Prediction:
@@ -188,22 +208,25 @@ class StreamingPredictor:
         x = self.inputs(window)
         return self.step_inputs(window.utterance.id, x, time.perf_counter() - t0)
 
-    def model_cues(self, x: dict[str, torch.Tensor]) -> np.ndarray:
-        """(n_cues,) the cue vector the model reads, through ``UtteranceContext.model_cues``
-        as in training. A model without audio or mouth cues reads the text cues as they
-        are (what model_cues gives it), taken without building a context a decision."""
-        cfg = self.lm.config
+    def model_cues(self, x: dict[str, np.ndarray]) -> np.ndarray:
+        """(n_cues,) the cue vector the model reads, as ``UtteranceContext.model_cues``
+        makes it in training: the text cues, then the audio cues and the mouth motion
+        (none from a placeholder video) where the model reads them, zeros where the
+        log has none."""
+        cfg, cues = self.lm.config, np.asarray(x["cues"], np.float32)
         if not (cfg.audio_cues or cfg.mouth_cues):
-            return x["cues"].numpy()
-        one = {k: x[k][None, None].float() if k in self.reads else None
-               for k in ("cues", "audio", "mouth")}  # as a batch of one utterance
-        context = UtteranceContext(x["known_speaker"][None, None].long(), one["cues"],
-                                   x["named"][None, None].float(),
-                                   torch.tensor([self.make_inputs.video_absent]),
-                                   one["audio"], one["mouth"])
-        return context.model_cues(cfg)[0, 0].numpy()
+            return cues
+        parts = [cues]
+        if cfg.audio_cues:
+            parts.append(np.asarray(x["audio"], np.float32) if "audio" in x
+                         else np.zeros(N_AUDIO, np.float32))
+        if cfg.mouth_cues:
+            mouth = (np.asarray(x["mouth"], np.float32) if "mouth" in x
+                     else np.zeros(MAX_HUMANS, np.float32))
+            parts.append(mouth * np.float32(not self.make_inputs.video_absent))
+        return np.concatenate(parts)
 
-    def step_inputs(self, utterance_id: str, x: dict[str, torch.Tensor],
+    def step_inputs(self, utterance_id: str, x: dict[str, np.ndarray | torch.Tensor],
                     extract_seconds: float = 0.0) -> Prediction:
         """One step from one utterance's inputs (the keys of ``inputs``; others unread)."""
         if self.position >= self.lm.config.n_positions:
@@ -213,10 +236,10 @@ class StreamingPredictor:
                              "split the session into shorter logs")
         t0 = time.perf_counter()
         speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
-        video, text, heads = (x[k].numpy() if k in self.reads else None
+        video, text, heads = (np.asarray(x[k]) if k in self.reads else None
                               for k in ("video", "text", "heads"))
-        out = self.stepper(video, text, x["timing"].numpy(), bool(x["is_robot"]), heads,
-                           speaker, self.model_cues(x), x["named"].numpy())
+        out = self.stepper(video, text, np.asarray(x["timing"]), bool(x["is_robot"]), heads,
+                           speaker, self.model_cues(x), np.asarray(x["named"]))
         p_spk = softmax(out["speaker_logits"])  # (S,)
         p_lis = sigmoid(out["listener_logits"])  # (S,)
         p_rsp = softmax(out["response_logits"])  # (R,)
@@ -267,4 +290,4 @@ def predict_session(lm: LoadedModel, data: SessionData, info: SessionInfo,
 
 
 __all__ = ["Prediction", "StreamingPredictor", "context_of", "masks", "model_reads", "predict_log",
-           "predict_session", "session_inputs", "compute_threads"]
+           "predict_session", "session_inputs", "session_masks", "compute_threads"]

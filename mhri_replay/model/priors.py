@@ -16,7 +16,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from mhri_replay.core.vocabulary import N_SLOTS, ROBOT_SLOT
 from mhri_replay.inputs.dataset import IGNORE, SessionData, response_targets
@@ -26,15 +25,23 @@ START = N_SLOTS  # row of the speaker table for the session's first utterance
 
 @dataclass
 class Priors:
-    speaker_transition: torch.Tensor  # (S + 1, S): row = previous speaker slot, or START
-    response: torch.Tensor  # (2, 2, R): [addresses robot, robot spoke last] -> P(class)
+    speaker_transition: np.ndarray  # (S + 1, S) float32: row = previous speaker slot, or START
+    response: np.ndarray  # (2, 2, R) float32: [addresses robot, robot spoke last] -> P(class)
 
-    def to_dict(self) -> dict[str, torch.Tensor]:
-        return {"speaker_transition": self.speaker_transition, "response": self.response}
+    def to_dict(self) -> dict:
+        """As tensors, for a torch checkpoint."""
+        import torch
+
+        return {"speaker_transition": torch.from_numpy(self.speaker_transition),
+                "response": torch.from_numpy(self.response)}
 
     @classmethod
-    def from_dict(cls, d: dict[str, torch.Tensor]) -> Priors:
-        return cls(d["speaker_transition"].float(), d["response"].float())
+    def from_dict(cls, d: dict) -> Priors:
+        """From a checkpoint's tensors or a weights-only file's arrays."""
+        def array(t) -> np.ndarray:
+            return np.array(t.numpy() if hasattr(t, "numpy") else t, np.float32)
+
+        return cls(array(d["speaker_transition"]), array(d["response"]))
 
     def majority_class(self, allowed: Sequence[int] | None = None) -> int:
         """The most frequent response class of the training set (the majority baseline),
@@ -70,14 +77,14 @@ def fit_priors(sessions: list[SessionData], classes: list[tuple[int, ...]]) -> P
                 rsp[int(data.addresses_robot[t]), int(robot_last[t]), targets[t]] += 1
     spk /= spk.sum(1, keepdims=True)
     rsp /= rsp.sum(-1, keepdims=True)
-    return Priors(torch.tensor(spk, dtype=torch.float32), torch.tensor(rsp, dtype=torch.float32))
+    return Priors(spk.astype(np.float32), rsp.astype(np.float32))
 
 
 def prior_rows(priors: Priors, data: SessionData) -> tuple[np.ndarray, np.ndarray]:
     """Per-utterance prior rows of a session: (T, S) speaker and (T, R) response, each
     restricted to the session's slots and classes by the caller's masks."""
     prev, robot_last = context(data)
-    spk = priors.speaker_transition.numpy()[prev]  # (T, S)
-    rsp = priors.response.numpy()[data.addresses_robot.astype(int), robot_last.astype(int)]
+    spk = priors.speaker_transition[prev]  # (T, S)
+    rsp = priors.response[data.addresses_robot.astype(int), robot_last.astype(int)]
     return spk.astype(np.float32), rsp.astype(np.float32)
 

@@ -39,15 +39,20 @@ H heads, Q queries.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 from scipy.special import expit, ndtr
 
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS
+from mhri_replay.model.config import NEG, ModelConfig
 from mhri_replay.model.features import patches, windows3x3
-from mhri_replay.model.network import NEG, WhomToRespond
+
+if TYPE_CHECKING:
+    import torch
+
+    from mhri_replay.model.network import WhomToRespond
 
 F32 = np.float32
 
@@ -90,8 +95,12 @@ def normed(x: np.ndarray, eps: float) -> np.ndarray:
 class _Norm:
     """A LayerNorm's scale, shift and eps, applied in numpy."""
 
-    def __init__(self, ln: torch.nn.LayerNorm):
-        self.g, self.b, self.eps = _np(ln.weight), _np(ln.bias), ln.eps
+    def __init__(self, g: np.ndarray, b: np.ndarray, eps: float):
+        self.g, self.b, self.eps = g, b, eps
+
+    @classmethod
+    def of(cls, ln: torch.nn.LayerNorm) -> _Norm:
+        return cls(_np(ln.weight), _np(ln.bias), ln.eps)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         y = normed(x, self.eps)
@@ -118,34 +127,43 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
 def relu_(x: np.ndarray) -> np.ndarray:
     return np.maximum(x, 0, out=x)
 
+class Folded:
+    """The constants of the step, folded once from a trained network: arrays, numbers
+    and norms, the same for every session (``StreamingStep`` adds a session's masks
+    and buffers). Its attributes are what ``model.weights`` writes and reads back, so
+    whatever is folded here travels with the weights-only file, with no list to keep."""
 
-class StreamingStep:
-    """A session's decisions, one utterance a call; holds the session's key/value cache."""
+    def __init__(self, model: WhomToRespond):
+        import torch
 
-    @torch.no_grad()
-    def __init__(self, model: WhomToRespond, slot_mask: torch.Tensor, class_mask: torch.Tensor,
-                 video_absent: bool = False):
+        with torch.no_grad():
+            self._fold(model)
+
+    @classmethod
+    def of(cls, constants: dict) -> Folded:
+        """Folded constants as read back from a weights-only file (``model.weights``)."""
+        folded = cls.__new__(cls)
+        vars(folded).update(constants)
+        return folded
+
+    def _fold(self, model: WhomToRespond) -> None:
         cfg = model.cfg
         f = model.fusion
         d, h = cfg.d_model, cfg.n_head
-        self.cfg, self.d, self.h, self.dh = cfg, d, h, d // h
-        self.position = 0
+        self.d, self.h, self.dh = d, h, d // h
         # -- fusion: timing and text cues, robot turn, speaker, text ---------------------
         w_timing, b_timing = _lin(f.timing_proj)  # (4, D), (D,)
         w_cue, b_cue = _lin(f.cue_proj)  # (N_CUES, D)
         self.n_timing = w_timing.shape[0]  # the cues follow: as many as cue_proj reads
         self.w_in = np.concatenate([w_timing, w_cue])  # (4 + N_CUES, D): [timing, cues]
-        self.x_in = np.zeros(self.w_in.shape[0], F32)
         # (2, S + 1, D): robot spoke or not, by the transcript's speaker (0 unknown,
         # 1 + slot), with the session's constant placeholder-video embedding and the biases
-        turn = (_np(f.robot_turn.weight) + b_timing + b_cue
-                + _np(f.video_absent_emb.weight)[int(video_absent)])
-        self.x_base = turn[:, None] + _np(f.speaker_emb.weight)[None]
+        self.turn = _np(f.robot_turn.weight) + b_timing + b_cue  # (2, D)
+        self.absent_emb = _np(f.video_absent_emb.weight)  # (2, D)
+        self.speaker_emb = _np(f.speaker_emb.weight)  # (S + 1, D)
         # the transcript says h spoke | the turn names h, as a (2, D) map of the flags (P, 2)
         self.w_flags = np.stack([_np(f.slot_spoke), _np(f.slot_named)])
-        self.ln = _Norm(f.ln)
-        # A placeholder video adds nothing through the frames and the head crops.
-        self.video = cfg.use_video and not video_absent
+        self.ln = _Norm.of(f.ln)
         self.text = cfg.use_text
         if cfg.use_text:
             self.w_text1, self.b_text1 = _lin(f.text_proj[0])  # (Dt, D), (D,)
@@ -155,13 +173,11 @@ class StreamingStep:
         elif cfg.use_text:
             self.w_text2, self.b_text2 = w2, b2
         # -- slot tokens: embeddings, and the head-crop encoder -----------------------
-        # The slots past the session's humans always see empty (zero) crops.
-        self.humans = int(slot_mask[1:].sum())
         self.slot_emb = _np(f.slot_emb)  # (P, D)
-        self.ln_s = _Norm(f.ln_s)
-        self.has_faces = f.faces is not None and not video_absent
+        self.ln_s = _Norm.of(f.ln_s)
+        self.face_encoder = f.faces is not None
         self.const_slots = self.ln_s(self.slot_emb)  # (P, D): no crops, no flags
-        if self.has_faces:
+        if self.face_encoder:
             self._fold_faces(model)
         # -- backbone ----------------------------------------------------------------
         # the positions with the fusion norm's shift: x = normed(x) * g + wpe_b[t]
@@ -175,9 +191,7 @@ class StreamingStep:
             self.blocks.append((b.ln_1.eps, *_folded_norm(b.ln_1, w_qkv, b_qkv),
                                 *_lin(b.attn.proj),
                                 b.ln_2.eps, *_folded_norm(b.ln_2, w_fc, b_fc), *_lin(b.mlp[2])))
-        self.keys = np.zeros((cfg.n_layer, h, cfg.n_positions, self.dh), F32)  # (L, H, n, D/H)
-        self.values = np.zeros_like(self.keys)
-        self.ln_f = _Norm(model.ln_f)
+        self.ln_f = _Norm.of(model.ln_f)
         # -- heads -------------------------------------------------------------------
         w_robot, b_robot = _lin(model.robot_head)  # (D, 2)
         w_slot1, b_slot1 = _lin(model.slot_head[0])  # (2D, D): [slot token, state]
@@ -193,22 +207,18 @@ class StreamingStep:
         # Everything that reads a slot token: slot head's slot half | address MLP's.
         self.w_slots = np.concatenate([w_slot1[:d], w_addr1[:d]], 1)  # (D, 2D)
         self.w_addr_cue = w_addr1[d + rs:]  # (N_ADDRESS_CUES, D)
-        # M_r's per-human cues (P, N_ADDRESS_CUES), the last two the flags (spoke, named)
-        self.cue = np.zeros((MAX_HUMANS, self.w_addr_cue.shape[0]), F32)
         self.w_slot2, self.b_slot2 = _lin(model.slot_head[2])  # (D, 2)
         self.w_addr2, self.b_addr2 = _lin(model.address_mlp[2])  # (D, 2)
         self.w_resp, self.b_resp = _lin(model.response_mlp[0])  # (rs + 2S + N_CUES, D)
-        self.resp_in = np.zeros(self.w_resp.shape[0], F32)  # [state, P(speaker), P(lis), cues]
         self.w_respond, self.b_respond = _lin(model.respond_head)  # (D, 2)
         member = _np(model.member)  # (R, P)
         # sets = a @ member.T + not_a @ (1 - member).T, with [a, not_a] interleaved (P, 2)
         self.w_sets = np.stack([member.T, (1 - member).T], 1).reshape(2 * MAX_HUMANS, -1)
-        self.absent_slots = ~slot_mask.numpy()  # (S,)
-        self.present_humans = slot_mask[1:, None].float().numpy()  # (P, 1)
-        self.impossible = ~class_mask.numpy()  # (R,)
 
     def _fold_video(self, model: WhomToRespond, w_text2: np.ndarray | None,
                     b_text2: np.ndarray | None) -> None:
+        import torch
+
         f = model.fusion
         d, h, dh = self.d, self.h, self.dh
         self.cnn = f.cnn is not None
@@ -225,12 +235,9 @@ class StreamingStep:
             )  # (2, 9ch, C)
             self.b_mix = _np(conv2.bias.reshape(cams, 1, -1))
             self.grid = (model.cfg.frames.height // 4, model.cfg.frames.width // 4)
-            self.mix_in = np.zeros((cams, self.grid[0] + 2, self.grid[1] + 2,
-                                    stem.out_channels // cams), F32)  # padded, channels last
-            self.mix_windows = windows3x3(self.mix_in)  # a view: read when reshaped
         self.w_video, b_video = _lin(f.video_proj)  # (Cv, D)
         self.b_video = b_video + _np(f.video_pos)  # (Nv, D)
-        self.ln_v = _Norm(f.ln_v)
+        self.ln_v = _Norm.of(f.ln_v)
         scale = 1.0 / math.sqrt(dh)
         wq, bq = f.q_proj.weight.detach(), f.q_proj.bias.detach()  # (D, D): out x in
         wk = f.kv_proj.weight.detach()[:d].reshape(h, dh, d)  # (H, D/H, D)
@@ -257,6 +264,8 @@ class StreamingStep:
             self.b_text2 = np.concatenate([b_text2, b_text2 @ keys])
 
     def _fold_faces(self, model: WhomToRespond) -> None:
+        import torch
+
         cfg, f = model.cfg, model.fusion
         c1, c2 = f.faces.net[0], f.faces.net[2]
         # conv(x / 127.5 - 1, zero padding) = conv_{w / 127.5}(x, padding 127.5) - sum(w)
@@ -272,13 +281,56 @@ class StreamingStep:
         w_face, self.b_face = _lin(f.faces.proj)  # (2*ch*s*s, D)
         self.w_face = np.ascontiguousarray(
             w_face.reshape(cams, ch, q, q, -1).transpose(0, 2, 3, 1, 4).reshape(w_face.shape))
-        n = cams * self.humans
-        # Padded channels-last inputs of the two convolutions, borders set once.
-        self.face_in = np.full((n, crop + 2, crop + 2, k), 127.5, F32)
-        self.face_mid = np.zeros((n, self.half + 2, self.half + 2, ch), F32)
-        self.face_windows = windows3x3(self.face_in), windows3x3(self.face_mid)  # views
         zeros = torch.zeros(1, cams, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
         self.empty_faces = _np(f.faces(zeros)[0]) + self.slot_emb  # (P, D)
+
+
+class StreamingStep:
+    """A session's decisions, one utterance a call; holds the session's key/value cache.
+    ``folded``: the network's constants (``Folded``, or a network to fold); ``cfg`` its
+    configuration (default: the network's); masks (S,) and (R,) bool."""
+
+    def __init__(self, folded: Folded | WhomToRespond, slot_mask, class_mask,
+                 video_absent: bool = False, cfg: ModelConfig | None = None):
+        if not isinstance(folded, Folded):
+            cfg = cfg or folded.cfg
+            folded = Folded(folded)
+        if cfg is None:
+            raise TypeError("the configuration of folded constants is not known: pass cfg")
+        vars(self).update(vars(folded))  # shared read-only constants
+        slot_mask, class_mask = np.asarray(slot_mask, bool), np.asarray(class_mask, bool)
+        self.cfg, self.position = cfg, 0
+        self.x_in = np.zeros(self.w_in.shape[0], F32)
+        # (2, S + 1, D): robot spoke or not, by the transcript's speaker (0 unknown,
+        # 1 + slot), with the session's constant placeholder-video embedding and the biases
+        turn = self.turn + self.absent_emb[int(video_absent)]
+        self.x_base = turn[:, None] + self.speaker_emb[None]
+        # A placeholder video adds nothing through the frames and the head crops.
+        self.video = cfg.use_video and not video_absent
+        # The slots past the session's humans always see empty (zero) crops.
+        self.humans = int(slot_mask[1:].sum())
+        self.has_faces = self.face_encoder and not video_absent
+        if self.video and self.cnn:
+            cams = self.w_stem.shape[0]
+            self.mix_in = np.zeros((cams, self.grid[0] + 2, self.grid[1] + 2,
+                                    self.w_stem.shape[2]), F32)  # padded, channels last
+            self.mix_windows = windows3x3(self.mix_in)  # a view: read when reshaped
+        if self.has_faces:
+            n, crop = 2 * self.humans, cfg.frames.head_crop
+            # Padded channels-last inputs of the two convolutions, borders set once.
+            self.face_in = np.full((n, crop + 2, crop + 2, cfg.frames.frames_per_camera),
+                                   127.5, F32)
+            self.face_mid = np.zeros((n, self.half + 2, self.half + 2,
+                                      self.w_face1.shape[1]), F32)
+            self.face_windows = windows3x3(self.face_in), windows3x3(self.face_mid)  # views
+        self.keys = np.zeros((cfg.n_layer, self.h, cfg.n_positions, self.dh), F32)  # (L, H, n, D/H)
+        self.values = np.zeros_like(self.keys)
+        # M_r's per-human cues (P, N_ADDRESS_CUES), the last two the flags (spoke, named)
+        self.cue = np.zeros((MAX_HUMANS, self.w_addr_cue.shape[0]), F32)
+        self.resp_in = np.zeros(self.w_resp.shape[0], F32)  # [state, P(speaker), P(lis), cues]
+        self.absent_slots = ~slot_mask  # (S,)
+        self.present_humans = slot_mask[1:, None].astype(F32)  # (P, 1)
+        self.impossible = ~class_mask  # (R,)
 
     def video_tokens(self, video: np.ndarray) -> np.ndarray:
         """(2, K, H, W) uint8 frames -> (Nv, C) tokens, as SmallCNN: its 4x4 stride-4 stem

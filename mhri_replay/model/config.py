@@ -1,0 +1,82 @@
+"""The model's configuration, without torch: what a checkpoint's ``model_args`` and a
+weights-only file describe, read by the network (``model.network``) and by its folded
+streaming step (``model.streaming``) alike."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mhri_replay.core.errors import ConfigError
+from mhri_replay.core.limits import MAX_POSITIONS
+from mhri_replay.core.vocabulary import MAX_HUMANS
+from mhri_replay.inputs.session import N_CUES, FrameConfig
+from mhri_replay.inputs.vad import N_AUDIO
+
+NEG = -1e9  # logit of an absent slot or an impossible response class
+
+
+def cnn_grid(height: int, width: int) -> tuple[int, int]:
+    """Token grid of SmallCNN: a 4x4 stride-4 stem, then a stride-2 convolution."""
+    height, width = height // 4, width // 4
+    return (height + 1) // 2, (width + 1) // 2
+
+
+@dataclass
+class ModelConfig:
+    """Architecture. The paper uses a GPT-2 backbone with dropout 0.1 over frozen
+    InternVideo2 and text features; here everything is small enough to train on a CPU
+    in minutes (about 0.3 M parameters with the CNNs)."""
+
+    n_responses: int = 4  # "none", A, B, A+B for two humans
+    d_model: int = 64
+    n_head: int = 4
+    n_layer: int = 2
+    n_queries: int = 4  # text-conditioned queries over the frame tokens
+    dropout: float = 0.1  # paper
+    n_positions: int = 512  # longest session, in utterances
+    text_dim: int = 512
+    video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
+    video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
+    video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
+    frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens
+    use_text: bool = True
+    use_video: bool = True
+    response_state: int = 4  # M_r sees this narrow projection of the state beside P(speaker)
+    # and P(listeners): with about a thousand labelled utterances a full-width state lets it
+    # memorise sessions instead of leaning on the scene recognition
+    audio_cues: bool = False  # the N_AUDIO audio cues join the text cues (off: the models
+    # trained before they existed load and decide as they did)
+    mouth_cues: bool = False  # and each human's mouth motion (inputs.mouth_motion)
+
+    @property
+    def n_cues(self) -> int:
+        """Length of the cue vector: the text cues, then the audio cues and the mouth
+        motion of each human slot when used."""
+        return N_CUES + N_AUDIO * self.audio_cues + MAX_HUMANS * self.mouth_cues
+
+    def __post_init__(self) -> None:
+        def bad(what: str, hint: str) -> ConfigError:
+            return ConfigError(what, "model configuration", hint)
+
+        if self.d_model % self.n_head:
+            raise bad(f"d_model={self.d_model} is not a multiple of n_head={self.n_head}",
+                      "choose n_head dividing d_model")
+        if not (self.use_text or self.use_video):
+            raise bad("use_text and use_video are both off: the model would see nothing but "
+                      "timing", "keep at least one")
+        for name in ("audio_cues", "mouth_cues", "use_text", "use_video"):
+            if not isinstance(getattr(self, name), bool):
+                raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
+        if self.video not in ("cnn", "features"):
+            raise bad(f"video='{self.video}'", "use 'cnn' or 'features'")
+        if self.n_responses < 2 or self.n_responses & (self.n_responses - 1) \
+                or self.n_responses > 2 ** MAX_HUMANS:
+            raise bad(f"n_responses={self.n_responses}",
+                      f"use 2**humans classes ('none' and every set of 1..{MAX_HUMANS} humans)")
+        if not 0.0 <= self.dropout < 1.0:
+            raise bad(f"dropout={self.dropout}", "use 0 <= dropout < 1")
+        if not 1 <= self.n_positions <= MAX_POSITIONS:
+            raise bad(f"n_positions={self.n_positions}", f"use 1..{MAX_POSITIONS} utterances")
+        if self.video == "cnn":
+            h, w = cnn_grid(self.frames.height, self.frames.width)
+            self.video_tokens = 2 * h * w

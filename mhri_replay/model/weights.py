@@ -1,0 +1,253 @@
+"""Weights-only model files: the folded streaming step, read without torch.
+
+A replay runs the model's folded step (``streaming.StreamingStep``), which is numpy;
+reading a torch checkpoint to fold it costs the import of torch, seconds on a loaded
+machine. ``export_weights`` writes a model as a safetensors file instead: the step's
+folded constants (every attribute of ``streaming.Folded``, whatever it holds: no list
+of names to keep when the model gains a part), the priors and the t-SNE reference map
+as arrays, and the rest of the checkpoint (configuration, encoders, label space,
+corpus, metrics) as JSON in the file's metadata, with the structure of the folded
+constants (numbers, tuples, lists, norms) beside it. ``read_weights`` gives a
+``LoadedModel`` without a network that predicts as the checkpoint does
+(tests/test_weights.py).
+
+The file is untrusted input: safetensors reads no code and checks its own header;
+here the file size, every declared size and type (``checkpoint.check_args``), the
+arrays' types and values, the structure's depth and names are checked, and the
+step is run once on empty inputs before the model is handed out, so that arrays of
+the wrong shapes are one clear error and not a failure in the middle of a replay.
+
+    mhri-replay fold model.pt --out model.safetensors
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mhri_replay.core.errors import ModelError, printable
+from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
+from mhri_replay.logs.outputs import atomic_path
+from mhri_replay.model.checkpoint import (
+    LoadedModel,
+    _bad,
+    check_args,
+    check_file,
+    model_config,
+    model_parts,
+)
+from mhri_replay.model.streaming import Folded, StreamingStep, _Norm
+
+FORMAT = "mhri-replay-weights"
+FORMAT_VERSION = 1
+META_KEY = "mhri_replay"
+# What the metadata carries from a checkpoint, beside the arrays.
+_PLAIN = ("model_args", "frames", "text_encoder", "video_encoder", "max_humans",
+          "response_classes", "metrics", "corpus")
+_DTYPES = ("float32", "bool", "int64")  # what a folded step, priors and a map hold
+_MAX_DEPTH = 4  # the folded constants: a list of tuples of arrays at most, and a norm
+_MAX_NODES = 10_000
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+# -- a tree of arrays and numbers <-> flat arrays and a JSON structure ------------------
+def _flatten(value: Any, name: str, arrays: dict[str, np.ndarray]) -> Any:
+    """The JSON structure of ``value``; its arrays go into ``arrays`` under dotted names."""
+    if isinstance(value, np.ndarray):
+        arrays[name] = np.ascontiguousarray(value)
+        return {"array": name}
+    if isinstance(value, _Norm):
+        return {"norm": [_flatten(value.g, f"{name}.g", arrays),
+                         _flatten(value.b, f"{name}.b", arrays), float(value.eps)]}
+    if isinstance(value, bool | int | float):
+        return value
+    if isinstance(value, list | tuple):
+        kind = "list" if isinstance(value, list) else "tuple"
+        return {kind: [_flatten(v, f"{name}.{i}", arrays) for i, v in enumerate(value)]}
+    if isinstance(value, dict):
+        return {"dict": {k: _flatten(v, f"{name}.{k}", arrays) for k, v in value.items()}}
+    raise TypeError(f"'{name}' is a {type(value).__name__}: only arrays, numbers, tuples, "
+                    "lists, dicts and norms can be written")
+
+
+class _Reader:
+    """Builds the tree back from its structure, checking each node; counts the nodes."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], where: str):
+        self.arrays, self.where, self.nodes, self.used = arrays, where, 0, set()
+
+    def __call__(self, spec: Any, depth: int = 0) -> Any:
+        self.nodes += 1
+        if depth > _MAX_DEPTH or self.nodes > _MAX_NODES:
+            raise _bad(f"the folded step is nested deeper than {_MAX_DEPTH} or has over "
+                       f"{_MAX_NODES} parts", self.where)
+        if isinstance(spec, bool | int):
+            return spec
+        if isinstance(spec, float):
+            if not math.isfinite(spec):
+                raise _bad(f"the folded step holds the number {spec}", self.where)
+            return spec
+        if isinstance(spec, dict) and len(spec) == 1:
+            (kind, body), = spec.items()
+            if kind == "array" and isinstance(body, str) and body in self.arrays:
+                self.used.add(body)
+                return self.arrays[body]
+            if kind in ("list", "tuple") and isinstance(body, list):
+                items = [self(v, depth + 1) for v in body]
+                return items if kind == "list" else tuple(items)
+            if kind == "dict" and isinstance(body, dict):
+                return {str(k): self(v, depth + 1) for k, v in body.items()}
+            if kind == "norm" and isinstance(body, list) and len(body) == 3:
+                g, b, eps = (self(v, depth + 1) for v in body)
+                if isinstance(g, np.ndarray) and isinstance(b, np.ndarray) \
+                        and isinstance(eps, float) and eps > 0:
+                    return _Norm(g, b, eps)
+        raise _bad(f"the folded step's structure has an entry it cannot read "
+                   f"({printable(json.dumps(spec)[:80], 80)})", self.where)
+
+
+# -- writing --------------------------------------------------------------------------------
+def export_weights(lm: LoadedModel, path: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write ``lm`` (a model with its network: a loaded checkpoint or a trained one) as a
+    weights-only file through ``mhri_replay.logs.outputs``."""
+    path = Path(path)
+    if lm.model is None:
+        raise ModelError("the model has no network to fold (it was read from a weights-only "
+                         "file)", str(lm.path), "give the .pt it was exported from")
+    from dataclasses import asdict
+
+    arrays: dict[str, np.ndarray] = {}
+    step = {k: v for k, v in vars(lm.folded).items()}
+    model_args = asdict(lm.config)
+    del model_args["frames"]
+    meta = {"format": FORMAT, "version": FORMAT_VERSION, "name": lm.name,
+            "model_args": model_args, "frames": asdict(lm.frames),
+            "text_encoder": lm.text.spec, "video_encoder": lm.video_spec,
+            "max_humans": lm.max_humans, "response_classes": [list(c) for c in lm.classes],
+            "metrics": lm.metrics, "corpus": lm.corpus,
+            "source_sha256": file_sha256(lm.path) if lm.path and lm.path.is_file() else None,
+            "step": _flatten(step, "step", arrays),
+            "priors": _flatten({k: np.asarray(v, np.float32) for k, v in
+                                (("speaker_transition", lm.priors.speaker_transition),
+                                 ("response", lm.priors.response))}, "priors", arrays)}
+    if lm.reference is not None:
+        meta["reference"] = _flatten({k: np.asarray(v) for k, v in lm.reference.items()},
+                                     "reference", arrays)
+    from safetensors.numpy import save_file
+
+    with atomic_path(path, inputs, "--out") as tmp:
+        save_file(arrays, str(tmp), metadata={META_KEY: json.dumps(meta)})
+    return path
+
+
+# -- reading --------------------------------------------------------------------------------
+def _read_arrays(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    from safetensors import SafetensorError, safe_open
+
+    where = str(path)
+    check_file(path)
+    try:
+        with safe_open(str(path), framework="numpy") as f:
+            meta = (f.metadata() or {}).get(META_KEY)
+            names = list(f.keys())
+            if meta is None:
+                raise _bad("the file has no mhri-replay metadata", where)
+            bad = [n for n in names if f.get_slice(n).get_dtype().lower() not in
+                   ("f32", "bool", "i64")]
+            if bad:
+                raise _bad(f"array '{printable(bad[0], 80)}' is not of type "
+                           f"{', '.join(_DTYPES)}", where)
+            arrays = {n: f.get_tensor(n) for n in names}
+    except SafetensorError as e:
+        raise ModelError(f"is not a safetensors file ({printable(str(e), 120)})", where,
+                         "use a file written by mhri-replay fold") from None
+    try:
+        meta = json.loads(meta)
+    except ValueError:
+        meta = None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise _bad("the file's metadata is not a mhri-replay weights description", where)
+    if meta.get("version") != FORMAT_VERSION:
+        raise ModelError(f"weights version {printable(meta.get('version'), 20)} is not "
+                         f"{FORMAT_VERSION}", where,
+                         "export it again with this version: mhri-replay fold MODEL.pt")
+    for name, a in arrays.items():
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise ModelError(f"array '{printable(name, 80)}' holds NaN or infinite values",
+                             where, "training diverged; retrain with a lower --lr")
+    return meta, arrays
+
+
+def _probe(step: StreamingStep, where: str) -> None:
+    """One step on empty inputs of the sizes the configuration declares: arrays that
+    do not fit each other fail here, as one error."""
+    cfg = step.cfg
+    fr = cfg.frames
+    k, crop = fr.frames_per_camera, fr.head_crop
+    video = (np.zeros((2, k, fr.height, fr.width), np.uint8) if cfg.video == "cnn"
+             else np.zeros((cfg.video_tokens, cfg.video_dim), np.float32))
+    heads = np.zeros((2, MAX_HUMANS, k, crop, crop), np.uint8)
+    out = step(video, np.zeros(cfg.text_dim, np.float32), np.zeros(4, np.float32), False,
+               heads, -1, np.zeros(cfg.n_cues, np.float32), np.zeros(MAX_HUMANS, np.float32))
+    want = {"speaker_logits": (N_SLOTS,), "listener_logits": (N_SLOTS,),
+            "response_logits": (cfg.n_responses,), "scene_feature": (cfg.d_model,)}
+    for key, shape in want.items():
+        if np.shape(out[key]) != shape or not np.isfinite(out[key]).all():
+            raise _bad(f"its step gives {key} of shape {np.shape(out[key])}, not {shape}",
+                       where)
+
+
+def read_weights(path: str | Path) -> LoadedModel:
+    """A model ready to predict, from a weights-only file; no torch."""
+    path = Path(path)
+    where = str(path)
+    meta, arrays = _read_arrays(path)
+    missing = [k for k in (*_PLAIN, "step", "priors") if k not in meta]
+    if missing:
+        raise _bad(f"the file lacks {', '.join(missing)}", where)
+    read = _Reader(arrays, where)
+    plain = {k: meta[k] for k in _PLAIN}
+    plain["priors"] = read(meta["priors"])
+    if not isinstance(plain["priors"], dict):
+        raise _bad("'priors' is not a set of arrays", where)
+    reference = read(meta["reference"]) if meta.get("reference") is not None else None
+    if reference is not None:
+        plain["reference"] = reference
+    check_args(plain, where)
+    cfg = model_config(plain, where)
+    priors, text, video = model_parts(plain, cfg, where)
+    step = read(meta["step"])
+    unused = set(arrays) - read.used
+    if unused:
+        raise _bad(f"the file holds arrays it does not use ({printable(sorted(unused)[0], 80)})",
+                   where)
+    reserved = set(dir(StreamingStep))
+    if not isinstance(step, dict) or any(not k.isidentifier() or k.startswith("_")
+                                         or k in reserved for k in step):
+        raise _bad("the folded step's names are not plain attribute names", where)
+    folded = Folded.of(step)
+    slots = np.ones(N_SLOTS, bool)
+    try:
+        _probe(StreamingStep(folded, slots, np.ones(cfg.n_responses, bool), False, cfg), where)
+    except ModelError:
+        raise
+    except (AttributeError, KeyError, TypeError, ValueError, IndexError) as e:
+        raise ModelError(f"the folded step does not fit the model it describes "
+                         f"({printable(str(e), 120)})", where,
+                         "export it again: mhri-replay fold MODEL.pt") from None
+    return LoadedModel(str(meta.get("name") or path.stem), None, text, video,
+                       plain["max_humans"], priors, path, meta["metrics"] or {},
+                       meta["corpus"] or {}, reference, folded, cfg)
