@@ -62,3 +62,43 @@ def test_place_rejects_features_of_another_model(reference):
 def test_fit_needs_a_few_points():
     with pytest.raises(ValueError, match="at least"):
         fit_reference(np.zeros((2, 4), np.float32))
+
+
+def test_place_is_opentsnes_transform(reference):
+    """``place`` is openTSNE's TSNEEmbedding.transform in numpy: the same neighbours, P
+    and gradient (openTSNE's exact one, theta 0), and so the same points; openTSNE's
+    Barnes-Hut default lands within a small fraction of the map."""
+    from openTSNE import TSNEEmbedding
+    from openTSNE.tsne import kl_divergence_bh
+
+    from mhri_replay.model.tsne import (
+        TsneConfig,
+        _affinities,
+        _conditional_p,
+        _neighbours,
+        tsne_gradient,
+    )
+
+    x, _, emb = reference
+    new, _ = clusters(5, seed=7)
+    x64, new64 = x.astype(np.float64), new.astype(np.float64)
+    aff = _affinities(x64, 0, TsneConfig())
+    p_open, nb, _ = aff.to_new(new64, perplexity=5, return_distances=True)
+    idx, d2 = _neighbours(x64, new64, nb.shape[1])
+    assert np.array_equal(np.sort(idx, 1), np.sort(nb, 1))
+    p = _conditional_p(d2, 5.0)
+    np.testing.assert_allclose(p, np.take_along_axis(p_open.toarray(), idx, 1), atol=1e-9)
+    grid = emb.astype(np.float64) - (emb.max(0) + emb.min(0)) / 2
+    # off the reference points: openTSNE's tree skips a point where the new one is
+    y = np.median(grid[idx], axis=1) + 1e-3
+    _, g_open = kl_divergence_bh(np.ascontiguousarray(y), p_open, dof=1,
+                                 bh_params={"theta": 0.0}, reference_embedding=grid)
+    np.testing.assert_allclose(tsne_gradient(y, grid, idx, p), g_open, atol=1e-10)
+
+    centre = (emb.max(0) + emb.min(0)) / 2
+    placed = place(x, emb, new)
+    for theta, tol in ((0.0, 1e-4), (0.5, 0.01 * np.ptp(emb, 0).max())):
+        ref = TSNEEmbedding(emb.astype(np.float64), aff, negative_gradient_method="bh",
+                            theta=theta, random_state=0)
+        theirs = np.asarray(ref.transform(new64, perplexity=5, k=25, n_iter=250)) + centre
+        assert np.abs(placed - theirs).max() < tol, theta

@@ -13,7 +13,6 @@ from collections.abc import Callable
 
 import click
 
-from mhri_replay.engine.runner import RunConfig
 from mhri_replay.llm.local import OFFLINE_MODEL
 from mhri_replay.llm.method import LlmConfig
 
@@ -88,6 +87,8 @@ def run_options(command: Callable) -> Callable:
                   help="A progress bar with sessions/s on stderr (when it is a terminal).")
     @functools.wraps(command)
     def wrapped(*args, workers, ray_address, progress, **kwargs):
+        from mhri_replay.engine.runner import RunConfig  # pyarrow: for corpus runs only
+
         return command(*args, run=RunConfig(workers, ray_address, progress), **kwargs)
 
     return wrapped

@@ -2,10 +2,17 @@
 
 A session has about twenty utterances, too few for a t-SNE of their own. The model
 ships a reference map fitted on its training corpus (``fit_reference``, run at the
-end of training); replay places a session's utterances into that map with openTSNE's
-transform (``place``), which optimises only the new points against the fixed
-reference. Both are deterministic for a seed: exact nearest neighbours (the corpus is
-a few thousand points at most), Barnes-Hut gradients and one thread.
+end of training, with openTSNE); replay places a session's utterances into that map
+(``place``) as openTSNE's ``TSNEEmbedding.transform`` does, which optimises only the
+new points against the fixed reference: each starts at the median of its nearest
+reference points and follows the t-SNE gradient against them, with openTSNE's
+defaults for the task (perplexity 5, 250 steps at learning rate 0.1, exaggeration
+1.5, momentum 0.8, gains, gradients clipped to 0.25). ``place`` is that procedure in
+numpy with exact gradients (openTSNE's Barnes-Hut approximates them): a replay then
+needs neither openTSNE nor scikit-learn, whose imports cost 2 s of a 3-s replay on a
+loaded machine; tests/test_tsne.py holds it to openTSNE's gradient and placement.
+Both are deterministic: exact nearest neighbours (the corpus is a few thousand
+points at most) and one thread.
 """
 
 from __future__ import annotations
@@ -80,15 +87,67 @@ def fit_reference(features: np.ndarray, seed: int = 0,
     return np.asarray(emb, dtype=np.float32)  # (N, 2)
 
 
+def _neighbours(ref: np.ndarray, new: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(M, k) indices of each new point's k nearest reference points, nearest first, and
+    the squared distances (exact, as openTSNE's ``method="exact"``)."""
+    d2 = (new * new).sum(1)[:, None] - 2 * new @ ref.T + (ref * ref).sum(1)[None]  # (M, N)
+    idx = np.argsort(d2, axis=1, kind="stable")[:, :k]
+    return idx, np.maximum(np.take_along_axis(d2, idx, 1), 0.0)
+
+
+def _conditional_p(d2: np.ndarray, perplexity: float) -> np.ndarray:
+    """(M, k) Gaussian affinities of each row of squared distances, with the precision
+    found by bisection so that the row's perplexity is ``perplexity`` (each row sums to 1:
+    openTSNE's point-wise normalisation of new points)."""
+    target = np.log(perplexity)
+    m = len(d2)
+    beta, lo, hi = np.ones(m), np.zeros(m), np.full(m, np.inf)
+    d = d2 - d2[:, :1]  # shifted by the nearest: the same P, no underflow
+    for _ in range(100):
+        p = np.exp(-d * beta[:, None])
+        s = p.sum(1)
+        entropy = np.log(s) + beta * (d * p).sum(1) / s
+        high = entropy > target  # too flat: sharpen
+        lo = np.where(high, beta, lo)
+        hi = np.where(high, hi, beta)
+        beta = np.where(np.isinf(hi), beta * 2, (lo + hi) / 2)
+        if np.abs(entropy - target).max() < 1e-8:
+            break
+    return p / s[:, None]
+
+
+def tsne_gradient(y: np.ndarray, ref: np.ndarray, idx: np.ndarray, p: np.ndarray,
+                  ref_sq: np.ndarray | None = None) -> np.ndarray:
+    """(M, 2) KL gradient of new points ``y`` against the fixed reference map ``ref``
+    (N, 2), Student-t kernel, each new point's kernel normalised over the reference
+    alone (as openTSNE's for a partial embedding): attraction along the P of its
+    neighbours ``idx`` (M, k), repulsion from every reference point. The repulsion
+    sum_j q_ij^2 (y_i - r_j) is y_i sum_j q_ij^2 - (q^2 @ r)_i: two products, no
+    (M, N, 2) array. ``ref_sq``: the reference's squared norms (N,), if known."""
+    ref_sq = (ref * ref).sum(1) if ref_sq is None else ref_sq
+    q = y @ (-2 * ref.T)  # (M, N), turned in place into 1 / (1 + |y_i - r_j|^2)
+    q += (y * y).sum(1)[:, None]
+    q += ref_sq
+    np.maximum(q, 0.0, out=q)
+    q += 1.0
+    np.reciprocal(q, out=q)
+    norm = q.sum(1)[:, None]
+    q *= q
+    repulsion = (y * q.sum(1)[:, None] - q @ ref) / norm  # (M, 2)
+    diff = y[:, None, :] - ref[idx]  # (M, k, 2)
+    w = p / (1.0 + (diff * diff).sum(-1))  # (M, k): P times the kernel
+    return np.einsum("mk,mkc->mc", w, diff) - repulsion
+
+
 def place(ref_features: np.ndarray, ref_embedding: np.ndarray, new_features: np.ndarray,
           seed: int = 0, config: TsneConfig | None = None) -> np.ndarray:
-    """Place ``new_features`` (M, D) into the reference map; returns (M, 2) float32.
+    """Place ``new_features`` (M, D) into the reference map; returns (M, 2) float32, in
+    the reference map's coordinates.
 
     The reference points stay where ``fit_reference`` put them; each new point starts
     at the median of its nearest reference points and is optimised against them.
+    ``seed`` is kept for the callers: the placement has nothing random.
     """
-    from openTSNE import TSNEEmbedding
-
     config = config or TsneConfig()
     ref = _as_matrix(ref_features, "ref_features")  # (N, D)
     ref_emb = _as_matrix(ref_embedding, "ref_embedding")  # (N, 2)
@@ -100,9 +159,29 @@ def place(ref_features: np.ndarray, ref_embedding: np.ndarray, new_features: np.
                          f"{ref.shape[1]}; the features come from another model")
     if len(new) == 0:
         return np.zeros((0, 2), dtype=np.float32)
-    emb = TSNEEmbedding(ref_emb, _affinities(ref, seed, config), negative_gradient_method="bh",
-                        random_state=seed)
     perplexity = _perplexity(len(ref) + 1, config.place_perplexity)
-    placed = emb.transform(new, perplexity=perplexity, k=min(25, len(ref)),
-                           n_iter=config.place_iterations)
-    return np.asarray(placed, dtype=np.float32)  # (M, 2)
+    k = min(len(ref), int(3 * perplexity))  # openTSNE's neighbours of a new point
+    idx, d2 = _neighbours(ref, new, k)
+    p = _conditional_p(d2, perplexity) * PLACE_EXAGGERATION  # (M, k)
+    centre = (ref_emb.max(0) + ref_emb.min(0)) / 2  # openTSNE optimises about it
+    grid = ref_emb - centre
+    y = np.median(grid[idx[:, :PLACE_INIT_NEIGHBOURS]], axis=1)  # (M, 2)
+    update, gains = np.zeros_like(y), np.ones_like(y)
+    grid_sq = (grid * grid).sum(1)
+    for _ in range(config.place_iterations):
+        g = tsne_gradient(y, grid, idx, p, grid_sq)
+        norm = np.linalg.norm(g, axis=1)
+        g *= np.minimum(1.0, PLACE_MAX_GRAD_NORM / (norm + 1e-6))[:, None]
+        flipped = np.sign(update) != np.sign(g)
+        gains = np.where(flipped, gains + 0.2, gains * 0.8 + 0.01)
+        update = PLACE_MOMENTUM * update - PLACE_LEARNING_RATE * gains * g
+        y += update
+    return (y + centre).astype(np.float32)  # (M, 2)
+
+
+# openTSNE's TSNEEmbedding.transform defaults (openTSNE 1.0)
+PLACE_INIT_NEIGHBOURS = 25
+PLACE_EXAGGERATION = 1.5
+PLACE_LEARNING_RATE = 0.1
+PLACE_MOMENTUM = 0.8
+PLACE_MAX_GRAD_NORM = 0.25
