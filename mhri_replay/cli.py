@@ -45,6 +45,8 @@ COMMANDS = {
                    "Serve the offline language model on 127.0.0.1 (OpenAI-compatible)."),
     "failures": ("mhri_replay.apps.failures:failures_command",
                  "List every failure across a corpus, the confident mistakes first."),
+    "fold": ("mhri_replay.apps.fold:fold_command",
+             "Write a model's weights-only file, which loads without torch."),
 }
 
 

@@ -25,6 +25,7 @@ from mhri_replay.viz.replayer import (
     results_frame,
     summary,
 )
+from mhri_replay.viz.video import CAMERA_FORMATS
 
 
 @click.command("replay", epilog=LLM_HELP)
@@ -44,10 +45,13 @@ from mhri_replay.viz.replayer import (
               help="Log only the failure cases and the utterance before each.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the t-SNE placement.")
+@click.option("--cameras", type=click.Choice(CAMERA_FORMATS), default="video", show_default=True,
+              help="The cameras in the recording: an H.264 stream a camera (small, quick to "
+                   "open), or the log's JPEG frames as they are.")
 @llm_options
 def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path | None,
                    serve: bool, web_port: int, grpc_port: int, export_path: Path | None,
-                   failures_only: bool, seed: int, llm_config) -> int:
+                   failures_only: bool, seed: int, cameras: str, llm_config) -> int:
     """Replay session logs through a model (or the LLM method) in Rerun.
 
     \b
@@ -107,7 +111,7 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
             out = Path(tempfile.gettempdir()) / default_output(opened).name
         else:
             out = default_output(opened)
-        result = replay(opened, model, out, failures_only, seed)
+        result = replay(opened, model, out, failures_only, seed, cameras)
         click.echo(summary(result.scores))
         if isinstance(model, LlmMethod):
             click.echo(f"{model.name} ({model.chat.where}): {model.stats.line()}")

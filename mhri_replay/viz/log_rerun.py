@@ -38,6 +38,7 @@ from mhri_replay.inputs.vad import SpeechActivity
 from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import Camera, SessionInfo
 from mhri_replay.logs.reader import Frame
+from mhri_replay.viz.video import Sample
 
 TRUE_COLOR = (46, 204, 113)  # annotated addressing: green
 PRED_COLOR = (231, 76, 160)  # predicted addressing: magenta
@@ -114,6 +115,26 @@ def log_frames(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Seque
                  rr.TimeColumn(TIMELINE_UTTERANCE, sequence=list(utterance_index))],
         columns=rr.EncodedImage.columns(blob=[f.data for f in frames],
                                         media_type=[f"image/{f.format}" for f in frames]))
+
+
+def log_video_stream(rec: rr.RecordingStream, camera: str) -> None:
+    """A camera's entity as an H.264 video stream (static: the codec never changes)."""
+    rec.log(ENTITY_CAMERAS[camera], rr.VideoStream(codec=rr.VideoCodec.H264), static=True)
+
+
+def log_video(rec: rr.RecordingStream, clock: Clock, camera: str, samples: Sequence[Sample],
+              utterance_index: Sequence[int]) -> None:
+    """A batch of one camera's encoded frames (``viz.video``), a sample at each frame's
+    time."""
+    if not samples:
+        return
+    rec.send_columns(
+        ENTITY_CAMERAS[camera],
+        indexes=[rr.TimeColumn(TIMELINE_SESSION,
+                               duration=[(s.t_ns - clock.start_ns) / 1e9 for s in samples]),
+                 rr.TimeColumn(TIMELINE_UTTERANCE, sequence=list(utterance_index))],
+        columns=rr.VideoStream.columns(sample=[np.frombuffer(s.data, np.uint8) for s in samples],
+                                       is_keyframe=[s.keyframe for s in samples]))
 
 
 def project_heads(info: SessionInfo, camera: Camera) -> dict[str, tuple[float, float]]:

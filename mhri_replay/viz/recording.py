@@ -8,7 +8,9 @@ reads the log's frames once more, streaming, and passes their bytes through.
 from __future__ import annotations
 
 import bisect
+from collections import deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 import rerun as rr
@@ -33,6 +35,7 @@ from mhri_replay.logs.reader import Frame, SessionLog
 from mhri_replay.viz import log_rerun as lr
 from mhri_replay.viz.audio import session_wav
 from mhri_replay.viz.blueprint import diff_blueprint, replay_blueprint
+from mhri_replay.viz.video import H264Stream
 
 # Frames this long after a failure's end stay in a --failures-only replay (the reaction).
 CONTEXT_AFTER_NS = 1_000_000_000
@@ -117,9 +120,51 @@ def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance
     lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
 
 
+def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, starts: list[int],
+                spans: list[tuple[int, int]] | None, cameras: str = "video",
+                names: Sequence[str] = tuple(CAMERA_TOPICS)) -> None:
+    """The log's camera frames (within ``spans`` when given): ``cameras`` "video", an
+    H.264 stream a camera (``viz.video``); "jpeg", each frame as logged. Each camera is
+    encoded on a thread of its own (the JPEG decoder and the encoder release the GIL),
+    its batches in order, a few at a time, while the log is read on."""
+    if cameras == "jpeg":
+        for camera, frames, index in _frame_batches(log, starts, spans, names):
+            lr.log_frames(rec, clock, camera, frames, index)
+        return
+    streams: dict[str, tuple[H264Stream, ThreadPoolExecutor]] = {}
+    pending: deque[tuple[str, Future, list[int]]] = deque()
+
+    def log_next() -> None:
+        camera, done, index = pending.popleft()
+        lr.log_video(rec, clock, camera, done.result(), index)
+
+    try:
+        for camera, frames, index in _frame_batches(log, starts, spans, names):
+            if not frames:
+                continue
+            if camera not in streams:
+                spec = next((c for c in log.info.cameras if c.name == camera), None)
+                streams[camera] = (H264Stream(spec.fps if spec else 0.0,
+                                              f"{log.where}: {camera}"),
+                                   ThreadPoolExecutor(1, thread_name_prefix=f"encode-{camera}"))
+                lr.log_video_stream(rec, camera)
+            stream, pool = streams[camera]
+            batch = [(f.t_ns, f.data) for f in frames]
+            pending.append((camera, pool.submit(lambda s=stream, b=batch: list(s.encode(b))),
+                            index))
+            while len(pending) > 2 * len(streams):
+                log_next()
+        while pending:
+            log_next()
+    finally:
+        for _, pool in streams.values():
+            pool.shutdown(cancel_futures=True)
+
+
 def record_session(rec: rr.RecordingStream, replay: SessionReplay,
-                   failures_only: bool = False) -> None:
-    """Log ``replay`` into ``rec`` (an open recording with its sink set)."""
+                   failures_only: bool = False, cameras: str = "video") -> None:
+    """Log ``replay`` into ``rec`` (an open recording with its sink set); ``cameras``:
+    how the frames are held (``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
     clock = lr.Clock(log.start_ns)
     rec.set_log_time_enabled(False)
@@ -201,12 +246,12 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
         lr.log_audio(rec, clock, *audio)
     if speech is not None:
         lr.log_speech(rec, clock, speech)
-    for camera, frames, index in _frame_batches(log, starts, spans):
-        lr.log_frames(rec, clock, camera, frames, index)
+    log_cameras(rec, clock, log, starts, spans, cameras)
 
 
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
-                names: Sequence[str], disagreements: dict[str, str]) -> None:
+                names: Sequence[str], disagreements: dict[str, str],
+                cameras: str = "video") -> None:
     """Several models' replays of one session side by side, under ``models/<name>/``;
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
@@ -231,8 +276,7 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
             lr.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
                            disagreements[s.id])
     starts = [u.utterance.start_ns for u in first]
-    for camera, frames, index in _frame_batches(log, starts, None, cameras=(CAMERA_SCENE,)):
-        lr.log_frames(rec, clock, camera, frames, index)
+    log_cameras(rec, clock, log, starts, None, cameras, names=(CAMERA_SCENE,))
 
 
 def new_recording(recording_id: str) -> rr.RecordingStream:
@@ -251,7 +295,8 @@ def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) 
         f.write(data)
 
 
-def save_session(replay: SessionReplay, path: str, failures_only: bool = False) -> None:
+def save_session(replay: SessionReplay, path: str, failures_only: bool = False,
+                 cameras: str = "video") -> None:
     """Record one session into its own .rrd file."""
     rec = new_recording(replay.recording_id)
-    save_recording(rec, path, lambda: record_session(rec, replay, failures_only))
+    save_recording(rec, path, lambda: record_session(rec, replay, failures_only, cameras))

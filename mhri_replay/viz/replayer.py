@@ -142,11 +142,14 @@ def write_rrd_parts(items: Sequence[T], out: Path, write: Callable[[str, T], Non
     return out
 
 
-def write_rrd(replays: Sequence[SessionReplay], out: Path, failures_only: bool = False) -> Path:
-    """Write the sessions' recordings to ``out``, one recording per session."""
+def write_rrd(replays: Sequence[SessionReplay], out: Path, failures_only: bool = False,
+              cameras: str = "video") -> Path:
+    """Write the sessions' recordings to ``out``, one recording per session; ``cameras``:
+    "video" (an H.264 stream a camera) or "jpeg" (the frames as logged)."""
     from mhri_replay.viz.recording import save_session
 
-    return write_rrd_parts(replays, out, lambda part, r: save_session(r, part, failures_only),
+    return write_rrd_parts(replays, out,
+                           lambda part, r: save_session(r, part, failures_only, cameras),
                            [r.log.path for r in replays])
 
 
@@ -159,9 +162,9 @@ class ReplayResult:
 
 def replay(logs: Sequence[SessionLog | str | Path],
            model: LoadedModel | LlmMethod | str | Path | None, out: str | Path,
-           failures_only: bool = False, seed: int = 0) -> ReplayResult:
+           failures_only: bool = False, seed: int = 0, cameras: str = "video") -> ReplayResult:
     """Replay ``logs`` through ``model`` (a path, or None for the default model; or the
-    LLM method) into the Rerun recording ``out``."""
+    LLM method) into the Rerun recording ``out``; ``cameras`` as ``write_rrd``."""
     import pandas as pd
 
     loaded = model if isinstance(model, LoadedModel | LlmMethod) else load_checkpoint(model)
@@ -169,7 +172,7 @@ def replay(logs: Sequence[SessionLog | str | Path],
     results = [replay_session(loaded, log, seed) for log in opened]
     scored = [scores for _, scores in results if scores is not None]
     sessions = [r for r, _ in results]
-    return ReplayResult(write_rrd(sessions, Path(out), failures_only), sessions,
+    return ReplayResult(write_rrd(sessions, Path(out), failures_only, cameras), sessions,
                         pd.concat(scored, ignore_index=True) if scored else None)
 
 

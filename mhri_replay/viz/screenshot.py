@@ -11,13 +11,16 @@ to compile its shaders on the software rasteriser, and saves a PNG.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import http.server
 import shutil
 import socket
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 from urllib.parse import quote
 
 from mhri_replay.core.errors import InputError
@@ -64,9 +67,10 @@ def _serve_folder(folder: Path, port: int) -> http.server.ThreadingHTTPServer:
     return httpd
 
 
-def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 900),
-               settle_s: float = 60.0) -> Path:
-    """Save a PNG of the web viewer showing ``rrd``; returns its path.
+@contextlib.contextmanager
+def viewer_page(rrd: str | Path, size: tuple[int, int] = (1400, 900)) -> Iterator[Any]:
+    """A Playwright page of the web viewer loading ``rrd``, served on 127.0.0.1: the page
+    has just been asked for (``page.goto`` returned) when the block starts.
 
     The page loads the file over HTTP from 127.0.0.1 (much faster than streaming it
     through the viewer's gRPC proxy on a software rasteriser).
@@ -80,7 +84,7 @@ def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 
     if chromium is None:
         raise InputError("no chromium browser found", "screenshot",
                          "install one, e.g. apt-get install chromium")
-    rrd, png = Path(rrd).resolve(), Path(png)
+    rrd = Path(rrd).resolve()
     web_port, grpc_port, file_port = _free_port(), _free_port(), _free_port()
     httpd = _serve_folder(rrd.parent, file_port)
     server = start_web_viewer(None, web_port, grpc_port)
@@ -89,15 +93,25 @@ def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 
         file_url = quote(f"http://{LOOPBACK}:{file_port}/{rrd.name}", safe="")
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": size[0], "height": size[1]})
-            page.goto(f"http://{LOOPBACK}:{web_port}?url={file_url}")
-            page.wait_for_timeout(settle_s * 1000)
-            png.parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(png))
-            browser.close()
+            try:
+                page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+                page.goto(f"http://{LOOPBACK}:{web_port}?url={file_url}")
+                yield page
+            finally:
+                browser.close()
     finally:
         stop_viewer(server)
         httpd.shutdown()
+
+
+def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 900),
+               settle_s: float = 60.0) -> Path:
+    """Save a PNG of the web viewer showing ``rrd`` after ``settle_s``; returns its path."""
+    png = Path(png)
+    with viewer_page(rrd, size) as page:
+        page.wait_for_timeout(settle_s * 1000)
+        png.parent.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(png))
     return png
 
 

@@ -1,0 +1,104 @@
+"""A camera's frames as an H.264 stream for Rerun's ``VideoStream``.
+
+A log holds a JPEG a frame; logged as they are, a 640x480 capture at 30 fps makes a
+recording twice the size of its log, which a web viewer downloads and decodes frame
+by frame before it shows anything. Encoded as one H.264 stream a camera (libx264
+through PyAV, whose wheels carry the codec, as LeRobot encodes its datasets' cameras),
+the recording is a fraction of the log, and the viewer decodes it with the browser's
+own video decoder (WebCodecs) or, natively, with FFmpeg.
+
+Each frame becomes one sample at its own time on the timelines: the encoder runs
+with no delay and no B-frames (``tune=zerolatency``; Rerun's video streams do not
+take B-frames), so a frame goes in and its packet comes out, and seeking to a time
+shows that frame. A key frame every ``KEYFRAME_S`` seconds bounds what the viewer
+decodes to seek. Frames of a size other than the stream's first (a camera that
+changed its size) are scaled to it; odd sizes are padded to even ones, as 4:2:0
+chroma needs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from mhri_replay.core.errors import LogError
+
+CAMERA_FORMATS = ("video", "jpeg")  # how a recording holds the cameras (--cameras)
+KEYFRAME_S = 2.0  # seconds between key frames: what a seek decodes at most
+CRF = 28  # x264's constant quality: 23 is its default, 28 is smaller and still clear
+PRESET = "veryfast"  # of x264's: speed against size; ultrafast doubles the size
+
+
+@dataclass
+class Sample:
+    t_ns: int  # the frame's capture time
+    data: bytes  # the H.264 access unit (Annex B)
+    keyframe: bool
+
+
+def _decode(data: bytes, where: str) -> np.ndarray:
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise LogError("a camera frame is not a readable image", where,
+                       "replay with --cameras jpeg to pass the frames through as logged")
+    return img  # (H, W, 3) BGR
+
+
+class H264Stream:
+    """One camera's encoder; ``encode`` takes frames (time, JPEG bytes) and gives their
+    samples, one a frame, in order."""
+
+    def __init__(self, fps: float, where: str):
+        self.fps = fps if fps and 0 < fps <= 1000 else 30.0
+        self.where = where
+        self.ctx = None
+        self.size: tuple[int, int] | None = None  # (width, height) of the stream
+        self.frames = 0
+
+    def _open(self, width: int, height: int) -> None:
+        import av
+
+        self.size = (width + width % 2, height + height % 2)
+        ctx = av.CodecContext.create("libx264", "w")
+        ctx.width, ctx.height = self.size
+        ctx.pix_fmt = "yuv420p"
+        ctx.framerate = Fraction(self.fps).limit_denominator(1000)
+        ctx.time_base = 1 / ctx.framerate  # pts: frame numbers (the times go to Rerun)
+        ctx.max_b_frames = 0
+        keyint = max(1, round(KEYFRAME_S * self.fps))
+        ctx.options = {"preset": PRESET, "tune": "zerolatency", "crf": str(CRF),
+                       "x264-params": f"keyint={keyint}:min-keyint={keyint}:scenecut=0"
+                                      ":repeat-headers=1:threads=1"}
+        ctx.open()
+        self.ctx = ctx
+
+    def _frame(self, img: np.ndarray):
+        import av
+        import cv2
+
+        h, w = img.shape[:2]
+        if self.size is None:
+            self._open(w, h)
+        sw, sh = self.size
+        if (w, h) != (sw, sh):
+            if (w + w % 2, h + h % 2) == (sw, sh):  # odd: pad a row or column
+                img = cv2.copyMakeBorder(img, 0, sh - h, 0, sw - w, cv2.BORDER_REPLICATE)
+            else:
+                img = cv2.resize(img, (sw, sh), interpolation=cv2.INTER_AREA)
+        return av.VideoFrame.from_ndarray(img, format="bgr24")
+
+    def encode(self, frames: Sequence[tuple[int, bytes]]) -> Iterator[Sample]:
+        for t_ns, data in frames:
+            frame = self._frame(_decode(data, self.where))
+            frame.pts = self.frames
+            self.frames += 1
+            packets = self.ctx.encode(frame)
+            if len(packets) != 1:  # zerolatency: one packet a frame, at once
+                raise LogError(f"the encoder gave {len(packets)} packets for a frame",
+                               self.where, "replay with --cameras jpeg")
+            yield Sample(t_ns, bytes(packets[0]), bool(packets[0].is_keyframe))

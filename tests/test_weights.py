@@ -1,0 +1,175 @@
+"""Weights-only model files: the folded step read back without torch, as untrusted input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from conftest import SAMPLE_LOGS
+from safetensors.numpy import load_file, save_file
+
+from mhri_replay.cli import main
+from mhri_replay.core.errors import ModelError
+from mhri_replay.inputs.session import CAMERAS
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import default_model_path, default_weights_path, load_checkpoint
+from mhri_replay.model.network import UtteranceContext
+from mhri_replay.model.predict import StreamingPredictor, predict_log
+from mhri_replay.model.streaming import Folded, _Norm
+from mhri_replay.model.weights import META_KEY, export_weights, file_sha256, read_weights
+
+LOG = SAMPLE_LOGS / "task_01.mcap"
+# A fresh interpreter: the shipped model's decisions on the sample log, and whether torch
+# was imported on the way.
+TORCH_FREE = f"""
+import json, sys
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.predict import predict_log
+preds = list(predict_log(load_checkpoint(), SessionLog({str(LOG)!r})))
+print(json.dumps({{"torch": "torch" in sys.modules,
+                   "response": [p.response_probs for p in preds],
+                   "speaker": [p.speaker_probs for p in preds]}}))
+"""
+
+
+@pytest.fixture(scope="module")
+def checkpoint():
+    return load_checkpoint(default_model_path())
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b)
+    if isinstance(a, _Norm):
+        return isinstance(b, _Norm) and _same((a.g, a.b, a.eps), (b.g, b.b, b.eps))
+    if isinstance(a, list | tuple):
+        return type(a) is type(b) and len(a) == len(b) and all(map(_same, a, b))
+    return a == b
+
+
+def test_the_shipped_weights_are_the_shipped_checkpoint_folded(checkpoint):
+    """Every folded constant of the shipped .pt, whatever the step holds, is in the shipped
+    .safetensors (re-export after retraining: mhri-replay fold, as its message says)."""
+    shipped = read_weights(default_weights_path())
+    hint = ("re-export it: mhri-replay fold mhri_replay/models/default.pt "
+            "--out mhri_replay/models/default.safetensors")
+    with open(default_weights_path(), "rb") as f:
+        n = int.from_bytes(f.read(8), "little")
+        meta = json.loads(json.loads(f.read(n))["__metadata__"][META_KEY])
+    assert meta["source_sha256"] == file_sha256(default_model_path()), hint
+    fresh = vars(Folded(checkpoint.model))
+    assert fresh.keys() == vars(shipped.weights).keys(), hint
+    for k, v in fresh.items():
+        assert _same(v, vars(shipped.weights)[k]), (k, hint)
+    assert shipped.config == checkpoint.config and shipped.classes == checkpoint.classes
+    for k, v in checkpoint.reference.items():
+        assert np.array_equal(shipped.reference[k], v.numpy())
+
+
+def test_the_torch_free_step_decides_as_the_torch_model():
+    """The shipped weights, in a process that never imports torch, give the decisions of
+    the torch network run over the whole session (forward), utterance by utterance."""
+    out = subprocess.run([sys.executable, "-c", TORCH_FREE], capture_output=True, text=True,
+                         check=True)
+    free = json.loads(out.stdout)
+    assert free["torch"] is False
+    lm = load_checkpoint(default_model_path())
+    log = SessionLog(LOG)
+    sp = StreamingPredictor(lm, log.info, log.where)
+    rows = [sp.inputs(w) for w in log.windows(CAMERAS)]
+    x = {k: torch.stack([torch.from_numpy(np.asarray(r[k])) for r in rows])[None]
+         for k in rows[0] if k != "video_absent"}  # (1, T, ...)
+    x["video_absent"] = torch.tensor([bool(rows[0]["video_absent"])])
+    with torch.inference_mode():
+        full = lm.model(x["video"], x["text"].float(), x["timing"].float(), x["is_robot"],
+                        torch.from_numpy(sp.slot_mask)[None],
+                        torch.from_numpy(sp.class_mask)[None], x["heads"],
+                        UtteranceContext(x["known_speaker"].long(), x["cues"].float(),
+                                         x["named"].float(), x["video_absent"]))
+    response = full["response_logits"][0].softmax(-1).numpy()  # (T, R)
+    speaker = full["speaker_logits"][0].softmax(-1).numpy()  # (T, S)
+    assert len(free["response"]) == len(rows) > 0
+    for t, (r, s) in enumerate(zip(free["response"], free["speaker"], strict=True)):
+        assert list(r.values()) == pytest.approx(response[t, sp.valid].tolist(), abs=1e-5)
+        assert list(s.values()) == pytest.approx(speaker[t, :sp.n].tolist(), abs=1e-5)
+
+
+def test_fold_command_round_trips(tmp_path, checkpoint):
+    out = tmp_path / "m.safetensors"
+    assert main(["fold", str(default_model_path()), "--out", str(out)]) == 0
+    log = SessionLog(LOG)
+    a = list(predict_log(load_checkpoint(out), log))
+    b = list(predict_log(checkpoint, log))
+    assert [p.response_probs for p in a] == [p.response_probs for p in b]
+    assert main(["fold", str(out), "--out", str(tmp_path / "n.safetensors")]) == 2
+    assert main(["fold", str(default_model_path()), "--out", str(tmp_path / "m.pt")]) == 2
+
+
+# -- untrusted input ----------------------------------------------------------------------
+def _rewrite(src, dst, arrays=None, meta=None):
+    """``src``'s arrays and metadata, changed by the two callbacks, written to ``dst``."""
+    tensors = load_file(str(src))
+    with open(src, "rb") as f:
+        n = int.from_bytes(f.read(8), "little")
+        info = json.loads(json.loads(f.read(n))["__metadata__"][META_KEY])
+    tensors = arrays(tensors) if arrays else tensors
+    info = meta(info) if meta else info
+    save_file(tensors, str(dst), metadata={META_KEY: json.dumps(info)})
+    return dst
+
+
+def _set(d, **kw):
+    d.update(kw)
+    return d
+
+
+def _with(tensors, name, value):
+    tensors[name] = value
+    return tensors
+
+
+CASES = {
+    "not safetensors": (lambda p: p.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{}garbage"),
+                        "not a safetensors"),
+    "no metadata": (lambda p: save_file({"a": np.zeros(2, np.float32)}, str(p)),
+                    "no mhri-replay metadata"),
+    "wrong version": (lambda p: _rewrite(default_weights_path(), p,
+                                         meta=lambda m: _set(m, version=99)), "version 99"),
+    "a NaN": (lambda p: _rewrite(default_weights_path(), p, arrays=lambda t: _with(
+        t, "step.w_in", np.full_like(t["step.w_in"], np.nan))), "NaN"),
+    "a wrong shape": (lambda p: _rewrite(default_weights_path(), p, arrays=lambda t: _with(
+        t, "step.w_in", np.zeros((3, 3), np.float32))), "does not fit"),
+    "an array it does not use": (lambda p: _rewrite(default_weights_path(), p,
+                                                    arrays=lambda t: _with(
+                                                        t, "extra", np.zeros(1, np.float32))),
+                                 "does not use"),
+    "a float64 array": (lambda p: _rewrite(default_weights_path(), p, arrays=lambda t: _with(
+        t, "step.w_in", t["step.w_in"].astype(np.float64))), "not of type"),
+    "a huge declared size": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
+        m, model_args={**m["model_args"], "d_model": 1 << 40})), "out of range"),
+    "a method's name": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
+        m, step={"dict": {**m["step"]["dict"], "heads": 1}})), "plain attribute names"),
+    "a deep structure": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
+        m, step={"dict": {**m["step"]["dict"], "x": {"list": [{"list": [{"list": [
+            {"list": [{"list": [1]}]}]}]}]}}})), "nested deeper"),
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=list(CASES))
+def test_a_bad_weights_file_is_one_clear_error(case, tmp_path):
+    make, message = CASES[case]
+    path = tmp_path / "bad.safetensors"
+    make(path)
+    with pytest.raises(ModelError, match=message):
+        read_weights(path)
+    assert main([str(LOG), "--model", str(path), "--save", str(tmp_path / "x.rrd")]) == 2
+
+
+def test_export_refuses_a_model_without_its_network(tmp_path):
+    with pytest.raises(ModelError, match="no network"):
+        export_weights(read_weights(default_weights_path()), tmp_path / "x.safetensors")
