@@ -34,7 +34,7 @@ import torch
 
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog, find_logs
-from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.checkpoint import default_model_path, load_checkpoint
 from mhri_replay.model.predict import StreamingPredictor, compute_threads
 from mhri_replay.model.streaming import sigmoid, softmax
 
@@ -54,6 +54,10 @@ class Clock:
         return out
 
 
+def as_tensors(x: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    return {k: torch.from_numpy(np.asarray(v)) for k, v in x.items()}
+
+
 def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, position: int):
     """The step as streaming ran it before StreamingStep: the model's modules over a
     batch of one, keys and values concatenated onto the cache; same post-processing."""
@@ -62,7 +66,8 @@ def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, 
         out, past = lm.model.step(
             video, None if text is None else text.float(),
             x["timing"][None, None].float(), x["is_robot"].reshape(1, 1),
-            sp.slot_mask[None], sp.class_mask[None], past, position, heads)
+            torch.from_numpy(sp.slot_mask)[None], torch.from_numpy(sp.class_mask)[None], past,
+            position, heads)
         p_rsp = out["response_logits"][0, 0].softmax(-1).numpy()
         out["speaker_logits"][0, 0].softmax(-1).numpy()
         torch.sigmoid(out["listener_logits"][0, 0]).numpy()
@@ -71,32 +76,32 @@ def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, 
     return p_rsp, past
 
 
-def folded_step(sp: StreamingPredictor, x: dict[str, torch.Tensor]):
+def folded_step(sp: StreamingPredictor, x: dict[str, np.ndarray]):
     """The step streaming runs now (StreamingStep, numpy), with the same post-processing."""
     # None: an input the model does not read (``predict.model_reads``), not computed
-    video, text, heads = (x[k].numpy() if k in x else None for k in ("video", "text", "heads"))
-    out = sp.stepper(video, text, x["timing"].numpy(), bool(x["is_robot"]), heads)
+    video, text, heads = (x.get(k) for k in ("video", "text", "heads"))
+    out = sp.stepper(video, text, x["timing"], bool(x["is_robot"]), heads)
     p_rsp = softmax(out["response_logits"])
     softmax(out["speaker_logits"])
     sigmoid(out["listener_logits"])
     return p_rsp
 
 
-def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, torch.Tensor]
+def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, np.ndarray]
                ) -> None:
     """The parts of one decision, again on its inputs (SessionInputs keeps only the time
     origin and the latest end, which a second call on the same window leaves as they are)."""
     step, (cnn, faces, frames, text) = sp.stepper, parts.values()
     if step.video and step.cnn:
-        cnn.time(step.video_tokens, x["video"].numpy())
+        cnn.time(step.video_tokens, x["video"])
     if step.has_faces and step.humans:
-        faces.time(step.face_tokens, x["heads"].numpy())
+        faces.time(step.face_tokens, x["heads"])
     made = frames.time(sp.make_inputs, w)
     text.time(sp.lm.text.encode, [made.text])
 
 
 def run(args: argparse.Namespace) -> None:
-    lm = load_checkpoint(args.model)
+    lm = load_checkpoint(args.model or default_model_path())  # the network: its previous step
     new_model, new_total, old_model, recompute = Clock(), Clock(), Clock(), Clock()
     # where the time goes: the parts timed again on the same inputs, after both steps
     parts = {"  of which the SmallCNN's tokens": Clock(), "  of which the head-crop tokens": Clock(),
@@ -122,7 +127,7 @@ def run(args: argparse.Namespace) -> None:
                 inputs.append(x)
             for t, x in enumerate(inputs):
                 # The previous step on the same inputs.
-                p_old, past = old_model.time(previous_step, lm, sp, x, past, t)
+                p_old, past = old_model.time(previous_step, lm, sp, as_tensors(x), past, t)
                 max_diff = max(max_diff, float(np.abs(p_new[t] - p_old)[sp.valid].max()))
             for w, x in zip(windows, inputs, strict=True):
                 time_parts(parts, sp, w, x)
@@ -130,8 +135,9 @@ def run(args: argparse.Namespace) -> None:
                 for c, n in kept.items():
                     del c.wall[n:], c.cpu[n:]
         # Baseline without a cache: the whole prefix recomputed for each decision.
-        batch = {k: torch.stack([x[k] for x in inputs])[None] for k in inputs[0]}  # (1, T, ...)
-        sm, cm = sp.slot_mask[None], sp.class_mask[None]
+        batch = {k: torch.stack([as_tensors(x)[k] for x in inputs])[None]
+                 for k in inputs[0]}  # (1, T, ...)
+        sm, cm = torch.from_numpy(sp.slot_mask)[None], torch.from_numpy(sp.class_mask)[None]
         with torch.inference_mode():
             for n in range(1, len(windows) + 1):
                 video, text, heads = (batch[k][:, :n] if k in batch else None

@@ -8,7 +8,7 @@ Each measurement runs in a fresh process (so peak RSS is its own): a bare iterat
 of every message of the file with the mcap library (the baseline), and
 ``mhri_replay.viz.replayer.replay()`` of the same log with the model to a .rrd (the
 streaming predictions, t-SNE placement and the Rerun recording, with the model
-loaded first and not timed; the imports of rerun and openTSNE, paid once a process,
+loaded first and not timed; the imports of rerun and the scoring, paid once a process,
 are timed apart). Figures: best wall time of --repeat runs and its ratio
 to the bare iteration, peak RSS above the process's import baseline, and the .rrd
 size as a ratio to the log's size. Targets: under 5 s for the 3-minute sample
@@ -52,7 +52,6 @@ def _replay(path: str, model: str | None, out: str, q) -> None:
     base = _peak_mb()
     t = time.perf_counter()
     # Imported once a process, before the first session: timed apart from the replay.
-    import openTSNE  # noqa: F401
     import rerun  # noqa: F401
 
     import mhri_replay.engine.evaluate  # noqa: F401
@@ -95,7 +94,7 @@ def main(log: str | None, model: str | None, repeat: int) -> None:
     print(f"{'bare mcap iteration (baseline)':34s}{bare[0]:9.3f}{1.0:8.1f}{bare[1]:10.1f}")
     print(f"{'replay() to .rrd with the model':34s}{rep[0]:9.3f}{rep[0] / bare[0]:8.1f}"
           f"{rep[1]:10.1f}")
-    print(f"{'  + imports (rerun, openTSNE), once':34s}{rep[3]:9.3f}")
+    print(f"{'  + imports (rerun, scoring), once':34s}{rep[3]:9.3f}")
     ok_t = "meets" if rep[0] < TARGET_S else "misses"
     print(f"replay wall time {rep[0]:.2f} s {ok_t} the target of {TARGET_S:.0f} s "
           f"({duration / rep[0]:.0f}x real time)")

@@ -60,8 +60,50 @@ def test_rrd_verifies(world):
     assert proc.returncode == 0, proc.stderr
 
 
-def test_both_camera_streams_pass_the_jpeg_bytes_through(world):
+def _bgr(jpeg: bytes) -> np.ndarray:
+    import cv2
+
+    return cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR).astype(np.float32)
+
+
+def test_both_cameras_are_h264_streams_a_sample_a_frame(world):
+    """The default: each camera one H.264 stream, a sample at each frame's time (seeking
+    to a frame's time shows that frame), key frames every KEYFRAME_S; decoded by FFmpeg
+    (PyAV), sample k is frame k of the log."""
+    import av
+    import rerun as rr
+
+    from mhri_replay.viz.video import KEYFRAME_S
+
     rows, made = world["rows"], world["made"]
+    start, fps = SessionLog(made.path).start_ns, made.info.cameras[0].fps
+    for camera in ("scene", "robot_eye"):
+        codec = rows[f"/cameras/{camera}"]["VideoStream:codec"].dropna()
+        assert [int(c[0]) for c in codec] == [rr.VideoCodec.H264.value]
+        df = temporal(rows, f"/cameras/{camera}", "VideoStream:sample").sort_values("session_time")
+        sent = [(t, j) for c, t, j in made.frames if c == camera]
+        assert len(df) == len(sent) > 0
+        assert [round(t.value) for t in df["session_time"]] == [t - start for t, _ in sent]
+        keys = [bool(k[0]) for k in df["VideoStream:is_keyframe"]]
+        assert keys[0] and sum(keys) == -(-len(sent) // round(KEYFRAME_S * fps))
+        decoder = av.CodecContext.create("h264", "r")
+        decoded = [f.to_ndarray(format="bgr24").astype(np.float32)
+                   for s in df["VideoStream:sample"]
+                   for f in decoder.decode(av.Packet(bytes(np.asarray(s[0], np.uint8))))]
+        decoded += [f.to_ndarray(format="bgr24").astype(np.float32) for f in decoder.decode(None)]
+        assert len(decoded) == len(sent)
+        logged = [_bgr(j) for _, j in sent]
+        for k, img in enumerate(decoded):
+            err = {i: float(np.abs(img - logged[i]).mean())
+                   for i in (k - 1, k, k + 1) if 0 <= i < len(logged)}
+            assert min(err, key=err.get) == k and err[k] < 6, (camera, k, err)
+
+
+def test_cameras_jpeg_passes_the_jpeg_bytes_through(world, tmp_path):
+    out = tmp_path / "jpeg.rrd"
+    assert main([str(world["made"].path), "--model", str(world["model"]), "--save", str(out),
+                 "--cameras", "jpeg"]) == 0
+    rows, made = read_rrd(out), world["made"]
     for camera in ("scene", "robot_eye"):
         df = temporal(rows, f"/cameras/{camera}", "EncodedImage:blob")
         sent = [(t, j) for c, t, j in made.frames if c == camera]

@@ -152,6 +152,8 @@ CASES = {
         t, "step.w_in", t["step.w_in"].astype(np.float64))), "not of type"),
     "a huge declared size": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, model_args={**m["model_args"], "d_model": 1 << 40})), "out of range"),
+    "more positions than it holds": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
+        m, model_args={**m["model_args"], "n_positions": 65536})), "positions of width"),
     "a method's name": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, step={"dict": {**m["step"]["dict"], "heads": 1}})), "plain attribute names"),
     "a deep structure": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO, SAMPLE_LOGS
 
-SOURCES = ("pyproject.toml", "README.md", "mhri_replay", "recorders", "viz", "sample_logs")
+SOURCES = ("pyproject.toml", "README.md", "mhri_replay")
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +38,7 @@ def installed(tmp_path_factory) -> Path:
     for log in SAMPLE_LOGS.glob("*.mcap"):
         assert f"mhri_replay/sample_logs/{log.name}" in names
     assert "mhri_replay/models/default.pt" in names
+    assert "mhri_replay/models/default.safetensors" in names
     site = root / "site"
     subprocess.run([*pip, "install", "--no-deps", "--no-index", "--target", str(site),
                     str(wheel)], check=True, capture_output=True, timeout=300)
@@ -63,3 +64,9 @@ def test_diff_without_logs_runs_from_an_installed_wheel(installed, tmp_path):
     report = json.loads(r.stdout)
     assert report["scored"] > 0 and report["disagreements"] == 0
     assert (tmp_path / "d.rrd").stat().st_size > 0
+    # the default model, from the wheel's weights-only file, replays without torch
+    r = run_installed(installed, tmp_path, "-c",
+                      "import sys; from mhri_replay.cli import main; import mhri_replay.sample_logs "
+                      "as s; rc = main([str(s.FOLDER / 'task_01.mcap'), '--save', 'r.rrd']); "
+                      "print(rc, 'torch' in sys.modules)")
+    assert r.returncode == 0 and r.stdout.split()[-2:] == ["0", "False"], r.stderr

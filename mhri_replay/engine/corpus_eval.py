@@ -54,12 +54,14 @@ class EvalTask:
     checkpoint: bytes = field(repr=False)
     digest: str = ""  # sha256 of ``checkpoint``: what the workers' prepared model is keyed by
     hide_speaker: bool = False  # leave the transcript's speaker out of the model's inputs
+    suffix: str = ".pt"  # of the model file: a torch checkpoint, or a weights-only file
     schema: pa.Schema = field(default=SCHEMA, compare=False, repr=False)
 
     @classmethod
     def of(cls, path: str | Path, hide_speaker: bool = False) -> EvalTask:
         data = Path(path).read_bytes()
-        return cls(Path(path).stem, data, hashlib.sha256(data).hexdigest(), hide_speaker)
+        return cls(Path(path).stem, data, hashlib.sha256(data).hexdigest(), hide_speaker,
+                   Path(path).suffix)
 
     def key(self) -> Hashable:
         return ("eval", self.digest, self.hide_speaker)
@@ -68,9 +70,9 @@ class EvalTask:
         from mhri_replay.model.checkpoint import load_checkpoint
 
         with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
-            path = Path(tmp) / f"{self.name}.pt"  # the stem is the model's name
+            path = Path(tmp) / f"{self.name}{self.suffix}"  # the stem is the model's name
             path.write_bytes(self.checkpoint)
-            return load_checkpoint(path)  # predict_log streams on one torch thread
+            return load_checkpoint(path)  # predict_log streams on one thread
 
     def rows(self, lm, path: Path) -> pa.Table:
         from mhri_replay.engine.evaluate import session_rows

@@ -238,6 +238,13 @@ def read_weights(path: str | Path) -> LoadedModel:
     if not isinstance(step, dict) or any(not k.isidentifier() or k.startswith("_")
                                          or k in reserved for k in step):
         raise _bad("the folded step's names are not plain attribute names", where)
+    # The session's key/value cache is sized by the declared layers, positions and width:
+    # they must be those of the arrays the file holds before anything is allocated.
+    wpe, blocks = step.get("wpe_b"), step.get("blocks")
+    if not (isinstance(wpe, np.ndarray) and wpe.shape == (cfg.n_positions, cfg.d_model)
+            and isinstance(blocks, list) and len(blocks) == cfg.n_layer):
+        raise _bad(f"the folded step does not hold the {cfg.n_layer} layers and "
+                   f"{cfg.n_positions} positions of width {cfg.d_model} it declares", where)
     folded = Folded.of(step)
     slots = np.ones(N_SLOTS, bool)
     try:
