@@ -2,7 +2,9 @@
 
     python bench/bench_first_picture.py                    # command time and sizes
     python bench/bench_first_picture.py --viewer           # and the web viewer's first frame
-    python bench/bench_first_picture.py --repeat 5 --capture-s 25
+    python bench/bench_first_picture.py --repeat 5 --capture-s 30
+    git archive restructure | tar -x -C /tmp/before   # a previous version, beside this one:
+    python bench/bench_first_picture.py --only-command --baseline /tmp/before
 
 Three parts, each with its baselines measured in the same run:
 
@@ -55,21 +57,27 @@ def mhri() -> str:
     return exe
 
 
-def timed(cmd: list[str], cwd: Path) -> float:
+def timed(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> float:
     t = time.perf_counter()
-    subprocess.run(cmd, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    subprocess.run(cmd, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                   env=env)
     return time.perf_counter() - t
 
 
-def command_times(repeat: int, tmp: Path) -> None:
+def command_times(repeat: int, tmp: Path, baseline: Path | None) -> None:
     runs = {"python -c pass": [sys.executable, "-c", "pass"],
             "bare mcap iteration": [sys.executable, "-c", BARE, str(SAMPLE)],
             "mhri-replay task_01 --save x.rrd": [mhri(), str(SAMPLE), "--save",
                                                  str(tmp / "x.rrd")]}
+    env = {}
+    if baseline is not None:  # the same command from another source tree, first on the path
+        runs["  the same, from --baseline"] = [sys.executable, "-m", "mhri_replay", str(SAMPLE),
+                                               "--save", str(tmp / "b.rrd")]
+        env["  the same, from --baseline"] = {**os.environ, "PYTHONPATH": str(baseline)}
     times: dict[str, list[float]] = {k: [] for k in runs}
     for _ in range(repeat):  # in turn, so that all meet the same load
         for name, cmd in runs.items():
-            times[name].append(timed(cmd, tmp))
+            times[name].append(timed(cmd, tmp, env.get(name)))
     base = statistics.median(times["python -c pass"])
     print(f"1. the replay command, {repeat} runs each in turn (load {load()})")
     print(f"   {'':34s}{'median s':>9s}{'best s':>8s}{'x pass':>8s}")
@@ -144,6 +152,10 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--capture-s", type=float, default=25.0)
     ap.add_argument("--viewer", action="store_true", help="time the web viewer too")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="a source tree of another version (git archive REF | tar -x -C DIR) "
+                         "whose replay command is timed beside this one")
+    ap.add_argument("--only-command", action="store_true", help="part 1 alone")
     ap.add_argument("--viewer-timeout", type=float, default=60.0)
     ap.add_argument("--out", type=Path, default=Path("bench-first-picture"),
                     help="folder for the viewer's screenshots")
@@ -151,7 +163,9 @@ def main() -> None:
     print(f"load average {load()}")
     with tempfile.TemporaryDirectory(prefix="bench-first-picture-") as t:
         tmp = Path(t)
-        command_times(args.repeat, tmp)
+        command_times(args.repeat, tmp, args.baseline)
+        if args.only_command:
+            return
         capture, imported = make_logs(tmp, args.capture_s)
         print(f"2. recording sizes (load {load()})")
         rrds = replay_sizes(f"capture {args.capture_s:.0f} s", capture, tmp)
