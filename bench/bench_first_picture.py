@@ -1,10 +1,10 @@
 """Time to the first picture: the replay command as a user runs it, recording sizes, the web viewer.
 
     python bench/bench_first_picture.py                    # command time and sizes
-    python bench/bench_first_picture.py --viewer           # and the web viewer's first frame
+    python bench/bench_first_picture.py --parts 1,2,3      # and the web viewer's first frame
     python bench/bench_first_picture.py --repeat 5 --capture-s 30
     git archive restructure | tar -x -C /tmp/before   # a previous version, beside this one:
-    python bench/bench_first_picture.py --only-command --baseline /tmp/before
+    python bench/bench_first_picture.py --parts 1 --baseline /tmp/before
 
 Three parts, each with its baselines measured in the same run:
 
@@ -18,10 +18,11 @@ Three parts, each with its baselines measured in the same run:
    synthetic 640x480 cameras at 30 fps, --capture-s seconds) and for imported real
    video (``record import --scene V --eye V`` of
    tests/data/real/faces/two_people_head_pose.gif). Target: at most 0.5x the log.
-3. (--viewer) The web viewer on the capture's recordings, in the system chromium
+3. (--parts 3) The web viewer on the capture's recordings, in the system chromium
    through Playwright: seconds from asking for the page until a camera frame shows
-   (the synthetic pattern's yellow bar is on screen), video against JPEG. Target: at
-   most 10 s. The last screenshot of each is saved next to --out.
+   (the synthetic pattern's yellow bar is on screen), video against JPEG, beside a
+   recording of one frame alone (the viewer's own start on a software rasteriser).
+   Target: at most 10 s. The last screenshot of each is saved in --out.
 
 The machine is shared: the load average is printed before and after.
 """
@@ -131,6 +132,22 @@ def yellow_shown(png: bytes) -> bool:
     return int(((r > 200) & (g > 200) & (b < 90)).sum()) > 200
 
 
+def one_frame(capture: Path, tmp: Path) -> Path:
+    """A recording of the capture's first scene frame alone: what the viewer takes to
+    start and show one picture, the floor under the other two."""
+    import rerun as rr
+
+    from mhri_replay.logs.reader import SessionLog
+
+    frame = next(iter(SessionLog(capture).frames(["scene"])))
+    out = tmp / "one-frame.rrd"
+    rec = rr.RecordingStream("mhri-replay", recording_id="one-frame")
+    stream = rec.binary_stream()
+    rec.log("cameras/scene", rr.EncodedImage(contents=frame.data, media_type="image/jpeg"))
+    out.write_bytes(stream.read(flush=True) or b"")
+    return out
+
+
 def first_frame(rrd: Path, timeout_s: float, png_out: Path) -> float | None:
     from mhri_replay.viz.screenshot import viewer_page
 
@@ -151,11 +168,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--capture-s", type=float, default=25.0)
-    ap.add_argument("--viewer", action="store_true", help="time the web viewer too")
+    ap.add_argument("--parts", default="1,2", help="which parts to run, e.g. 1,2,3 (3: the "
+                    "web viewer)")
     ap.add_argument("--baseline", type=Path, default=None,
                     help="a source tree of another version (git archive REF | tar -x -C DIR) "
                          "whose replay command is timed beside this one")
-    ap.add_argument("--only-command", action="store_true", help="part 1 alone")
     ap.add_argument("--viewer-timeout", type=float, default=60.0)
     ap.add_argument("--out", type=Path, default=Path("bench-first-picture"),
                     help="folder for the viewer's screenshots")
@@ -163,23 +180,26 @@ def main() -> None:
     print(f"load average {load()}")
     with tempfile.TemporaryDirectory(prefix="bench-first-picture-") as t:
         tmp = Path(t)
-        command_times(args.repeat, tmp, args.baseline)
-        if args.only_command:
+        parts = set(args.parts.split(","))
+        if "1" in parts:
+            command_times(args.repeat, tmp, args.baseline)
+        if not parts & {"2", "3"}:
             return
         capture, imported = make_logs(tmp, args.capture_s)
         print(f"2. recording sizes (load {load()})")
         rrds = replay_sizes(f"capture {args.capture_s:.0f} s", capture, tmp)
         replay_sizes("imported real video", imported, tmp)
-        if args.viewer:
+        if "3" in parts:
             args.out.mkdir(parents=True, exist_ok=True)
             print(f"3. the web viewer's first camera frame (load {load()})")
-            for cameras, rrd in rrds.items():
-                png = args.out / f"first-frame-{cameras}.png"
+            floor = {"one JPEG frame alone (the viewer's start)": one_frame(capture, tmp)}
+            for cameras, rrd in {**floor, **rrds}.items():
+                png = args.out / f"first-frame-{cameras.split()[0]}.png"
                 s = first_frame(rrd, args.viewer_timeout, png)
                 shown = (f"{s:.1f} s, {'meets' if s <= TARGET_VIEWER_S else 'misses'} the "
                          f"target of {TARGET_VIEWER_S:.0f} s" if s is not None
                          else f"not within {args.viewer_timeout:.0f} s")
-                print(f"   capture --cameras {cameras:5s} ({rrd.stat().st_size / 1e6:.1f} MB): "
+                print(f"   {cameras:5s} ({rrd.stat().st_size / 1e6:.1f} MB): "
                       f"first frame {shown}; screenshot {png}")
     print(f"load average {load()}")
 
