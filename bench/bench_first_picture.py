@@ -21,7 +21,8 @@ Three parts, each with its baselines measured in the same run:
 3. (--parts 3) The web viewer on the capture's recordings, in the system chromium
    through Playwright: seconds from asking for the page until a camera frame shows
    (the synthetic pattern's yellow bar is on screen), video against JPEG, beside a
-   recording of one frame alone (the viewer's own start on a software rasteriser).
+   recording of one frame alone (the viewer's own start on a software rasteriser),
+   timed once with a cold browser and once warm.
    Target: at most 10 s. The last screenshot of each is saved in --out.
 
 The machine is shared: the load average is printed before and after.
@@ -192,9 +193,12 @@ def main() -> None:
         if "3" in parts:
             args.out.mkdir(parents=True, exist_ok=True)
             print(f"3. the web viewer's first camera frame (load {load()})")
-            floor = {"one JPEG frame alone (the viewer's start)": one_frame(capture, tmp)}
+            one = one_frame(capture, tmp)
+            # The browser's first start compiles the viewer and fills its caches: once
+            # untimed-as-such, then the floor and the two recordings warm.
+            floor = {"one frame alone, cold browser": one, "one frame alone (floor)": one}
             for cameras, rrd in {**floor, **rrds}.items():
-                png = args.out / f"first-frame-{cameras.split()[0]}.png"
+                png = args.out / f"first-frame-{len(list(args.out.iterdir()))}.png"
                 s = first_frame(rrd, args.viewer_timeout, png)
                 shown = (f"{s:.1f} s, {'meets' if s <= TARGET_VIEWER_S else 'misses'} the "
                          f"target of {TARGET_VIEWER_S:.0f} s" if s is not None

@@ -11,20 +11,22 @@ scored twice on the same folds: with the transcript's speaker as the model's inp
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from mhri_replay.core.errors import InputError
 from mhri_replay.engine.evaluate import majority_name, score_session, tables, with_baselines
-from mhri_replay.engine.train import TrainConfig, fit
 from mhri_replay.inputs.dataset import SessionData
 from mhri_replay.inputs.session import FrameConfig
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.model.features import HFFrozenVideo, TextEncoder
-from mhri_replay.model.losses import LossConfig
 from mhri_replay.model.predict import predict_session
+
+if TYPE_CHECKING:  # training imports torch: only where a fold is trained
+    from mhri_replay.engine.train import TrainConfig
+    from mhri_replay.model.losses import LossConfig
 
 # Ablation and modality variants: (ModelConfig overrides, LossConfig overrides).
 # (f) of the paper's ablation is the full model.
@@ -103,6 +105,8 @@ def run_fold(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder
     model_over, loss_over = VARIANTS[name]
     held_out = set(test)
     train = [s for i, s in enumerate(sessions) if i not in held_out]
+    from mhri_replay.engine.train import fit
+
     lm = fit(train, frames, text, video, tc, replace(lc, **loss_over),
              {**(model_base or {}), **model_over}, name=name,
              desc=f"{name} fold {fold + 1}", progress=progress)

@@ -28,7 +28,10 @@ in numpy, from constants folded once from the trained weights:
   tokens' two heads); the masks are precomputed for the session, and so are the slot
   tokens past its humans (their crops are always empty).
 
-The sizes come from the weights and the config (text cues, response state, heads,
+``Folded`` holds the constants, folded from a network (torch, imported there only) or
+read back from a weights-only file (``model.weights``), the same for every session;
+``StreamingStep`` adds a session's masks, buffers and cache to them and needs no
+torch. The sizes come from the weights and the config (text cues, response state, heads,
 layers), so a model with other sizes runs unchanged. The outputs equal ``forward``
 over the whole session up to float rounding (tests/test_model.py);
 ``bench/bench_model.py`` times both steps in the same run. Shapes: S = 5 slots,
@@ -126,6 +129,7 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
 
 def relu_(x: np.ndarray) -> np.ndarray:
     return np.maximum(x, 0, out=x)
+
 
 class Folded:
     """The constants of the step, folded once from a trained network: arrays, numbers
