@@ -153,6 +153,9 @@ def test_replay_draws_labelled_boxes_arrows_from_the_tracks_and_plays_the_audio(
     log = SessionLog(gif_log)
     truth = {t: boxes for cam, t, boxes in log.faces(["scene"])}
     for camera in ("scene", "robot_eye"):
+        # 480 x 270 video: an H.264 stream a camera, under its boxes
+        samples = rows[f"/cameras/{camera}"]["VideoStream:sample"].dropna()
+        assert len(samples) == 56
         df = rows[f"/cameras/{camera}/faces"]
         df = df[df["Boxes2D:half_sizes"].notna()]
         assert len(df) == 56

@@ -66,16 +66,19 @@ def _bgr(jpeg: bytes) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR).astype(np.float32)
 
 
-def test_both_cameras_are_h264_streams_a_sample_a_frame(world):
-    """The default: each camera one H.264 stream, a sample at each frame's time (seeking
-    to a frame's time shows that frame), key frames every KEYFRAME_S; decoded by FFmpeg
-    (PyAV), sample k is frame k of the log."""
+def test_both_cameras_are_h264_streams_a_sample_a_frame(world, tmp_path):
+    """--cameras video: each camera one H.264 stream, a sample at each frame's time
+    (seeking to a frame's time shows that frame), key frames every KEYFRAME_S; decoded by
+    FFmpeg (PyAV), sample k is frame k of the log."""
     import av
     import rerun as rr
 
     from mhri_replay.viz.video import KEYFRAME_S
 
-    rows, made = world["rows"], world["made"]
+    out = tmp_path / "video.rrd"
+    assert main([str(world["made"].path), "--model", str(world["model"]), "--save", str(out),
+                 "--cameras", "video"]) == 0
+    rows, made = read_rrd(out), world["made"]
     start, fps = SessionLog(made.path).start_ns, made.info.cameras[0].fps
     for camera in ("scene", "robot_eye"):
         codec = rows[f"/cameras/{camera}"]["VideoStream:codec"].dropna()
@@ -99,11 +102,16 @@ def test_both_cameras_are_h264_streams_a_sample_a_frame(world):
             assert min(err, key=err.get) == k and err[k] < 6, (camera, k, err)
 
 
-def test_cameras_jpeg_passes_the_jpeg_bytes_through(world, tmp_path):
-    out = tmp_path / "jpeg.rrd"
-    assert main([str(world["made"].path), "--model", str(world["model"]), "--save", str(out),
-                 "--cameras", "jpeg"]) == 0
-    rows, made = read_rrd(out), world["made"]
+def test_small_frames_pass_the_jpeg_bytes_through(world):
+    """The default (--cameras auto) on 64 x 48 frames, as --cameras jpeg on any: the log's
+    JPEG bytes, a frame each; from 320 x 240 up, auto is video."""
+    from mhri_replay.viz.video import camera_format
+
+    assert [camera_format("auto", w, h) for w, h in ((64, 48), (160, 120), (320, 240),
+                                                     (480, 270), (640, 480))] == \
+        ["jpeg", "jpeg", "video", "video", "video"]
+    assert camera_format("jpeg", 640, 480) == "jpeg" and camera_format("video", 64, 48) == "video"
+    rows, made = world["rows"], world["made"]
     for camera in ("scene", "robot_eye"):
         df = temporal(rows, f"/cameras/{camera}", "EncodedImage:blob")
         sent = [(t, j) for c, t, j in made.frames if c == camera]

@@ -45,9 +45,11 @@ from mhri_replay.viz.video import CAMERA_FORMATS
               help="Log only the failure cases and the utterance before each.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the t-SNE placement.")
-@click.option("--cameras", type=click.Choice(CAMERA_FORMATS), default="video", show_default=True,
+@click.option("--cameras", type=click.Choice(CAMERA_FORMATS), default="auto", show_default=True,
               help="The cameras in the recording: an H.264 stream a camera (small, quick to "
-                   "open), or the log's JPEG frames as they are.")
+                   "open), the log's JPEG frames as they are, or auto: video for frames of "
+                   "320x240 and larger, JPEG below (encoding small frames costs more time "
+                   "than it saves).")
 @llm_options
 def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path | None,
                    serve: bool, web_port: int, grpc_port: int, export_path: Path | None,

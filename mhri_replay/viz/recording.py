@@ -35,7 +35,7 @@ from mhri_replay.logs.reader import Frame, SessionLog
 from mhri_replay.viz import log_rerun as lr
 from mhri_replay.viz.audio import session_wav
 from mhri_replay.viz.blueprint import diff_blueprint, replay_blueprint
-from mhri_replay.viz.video import H264Stream
+from mhri_replay.viz.video import H264Stream, camera_format
 
 # Frames this long after a failure's end stay in a --failures-only replay (the reaction).
 CONTEXT_AFTER_NS = 1_000_000_000
@@ -121,16 +121,14 @@ def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance
 
 
 def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, starts: list[int],
-                spans: list[tuple[int, int]] | None, cameras: str = "video",
+                spans: list[tuple[int, int]] | None, cameras: str = "auto",
                 names: Sequence[str] = tuple(CAMERA_TOPICS)) -> None:
-    """The log's camera frames (within ``spans`` when given): ``cameras`` "video", an
-    H.264 stream a camera (``viz.video``); "jpeg", each frame as logged. Each camera is
-    encoded on a thread of its own (the JPEG decoder and the encoder release the GIL),
-    its batches in order, a few at a time, while the log is read on."""
-    if cameras == "jpeg":
-        for camera, frames, index in _frame_batches(log, starts, spans, names):
-            lr.log_frames(rec, clock, camera, frames, index)
-        return
+    """The log's camera frames (within ``spans`` when given), each camera as
+    ``viz.video.camera_format`` says: "video", an H.264 stream (``viz.video``); "jpeg",
+    each frame as logged. Each stream is encoded on a thread of its own (the JPEG decoder
+    and the encoder release the GIL), its batches in order, a few at a time, while the
+    log is read on."""
+    specs = {c.name: c for c in log.info.cameras}
     streams: dict[str, tuple[H264Stream, ThreadPoolExecutor]] = {}
     pending: deque[tuple[str, Future, list[int]]] = deque()
 
@@ -140,10 +138,12 @@ def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, start
 
     try:
         for camera, frames, index in _frame_batches(log, starts, spans, names):
-            if not frames:
+            spec = specs.get(camera)
+            size = (spec.width, spec.height) if spec else (0, 0)
+            if camera_format(cameras, *size) == "jpeg" or not frames:
+                lr.log_frames(rec, clock, camera, frames, index)
                 continue
             if camera not in streams:
-                spec = next((c for c in log.info.cameras if c.name == camera), None)
                 streams[camera] = (H264Stream(spec.fps if spec else 0.0,
                                               f"{log.where}: {camera}"),
                                    ThreadPoolExecutor(1, thread_name_prefix=f"encode-{camera}"))
@@ -162,7 +162,7 @@ def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, start
 
 
 def record_session(rec: rr.RecordingStream, replay: SessionReplay,
-                   failures_only: bool = False, cameras: str = "video") -> None:
+                   failures_only: bool = False, cameras: str = "auto") -> None:
     """Log ``replay`` into ``rec`` (an open recording with its sink set); ``cameras``:
     how the frames are held (``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
@@ -251,7 +251,7 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
 
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
                 names: Sequence[str], disagreements: dict[str, str],
-                cameras: str = "video") -> None:
+                cameras: str = "auto") -> None:
     """Several models' replays of one session side by side, under ``models/<name>/``;
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
@@ -296,7 +296,7 @@ def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) 
 
 
 def save_session(replay: SessionReplay, path: str, failures_only: bool = False,
-                 cameras: str = "video") -> None:
+                 cameras: str = "auto") -> None:
     """Record one session into its own .rrd file."""
     rec = new_recording(replay.recording_id)
     save_recording(rec, path, lambda: record_session(rec, replay, failures_only, cameras))

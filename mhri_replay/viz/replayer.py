@@ -143,9 +143,10 @@ def write_rrd_parts(items: Sequence[T], out: Path, write: Callable[[str, T], Non
 
 
 def write_rrd(replays: Sequence[SessionReplay], out: Path, failures_only: bool = False,
-              cameras: str = "video") -> Path:
+              cameras: str = "auto") -> Path:
     """Write the sessions' recordings to ``out``, one recording per session; ``cameras``:
-    "video" (an H.264 stream a camera) or "jpeg" (the frames as logged)."""
+    "video" (an H.264 stream a camera), "jpeg" (the frames as logged) or "auto" (video
+    for frames of 320 x 240 and larger: ``viz.video.camera_format``)."""
     from mhri_replay.viz.recording import save_session
 
     return write_rrd_parts(replays, out,
@@ -162,7 +163,7 @@ class ReplayResult:
 
 def replay(logs: Sequence[SessionLog | str | Path],
            model: LoadedModel | LlmMethod | str | Path | None, out: str | Path,
-           failures_only: bool = False, seed: int = 0, cameras: str = "video") -> ReplayResult:
+           failures_only: bool = False, seed: int = 0, cameras: str = "auto") -> ReplayResult:
     """Replay ``logs`` through ``model`` (a path, or None for the default model; or the
     LLM method) into the Rerun recording ``out``; ``cameras`` as ``write_rrd``."""
     import pandas as pd

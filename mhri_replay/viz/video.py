@@ -26,7 +26,19 @@ import numpy as np
 
 from mhri_replay.core.errors import LogError
 
-CAMERA_FORMATS = ("video", "jpeg")  # how a recording holds the cameras (--cameras)
+CAMERA_FORMATS = ("auto", "video", "jpeg")  # how a recording holds the cameras (--cameras)
+# "auto": H.264 for frames of at least this many pixels (320 x 240), the log's JPEGs below.
+# A 640 x 480 capture's JPEGs make a recording 2.2 times its log, which a viewer is slow to
+# open; the simulator's 160 x 120 frames make one 0.76 times its log, and encoding them
+# (3,600 frames for the 3-minute sample) costs more time than the smaller file saves.
+AUTO_VIDEO_PIXELS = 320 * 240
+
+
+def camera_format(cameras: str, width: int, height: int) -> str:
+    """What ``--cameras`` gives a camera of this frame size: "video" or "jpeg"."""
+    if cameras != "auto":
+        return cameras
+    return "video" if width * height >= AUTO_VIDEO_PIXELS else "jpeg"
 KEYFRAME_S = 2.0  # seconds between key frames: what a seek decodes at most
 CRF = 28  # x264's constant quality: 23 is its default, 28 is smaller and still clear
 PRESET = "veryfast"  # of x264's: speed against size; ultrafast doubles the size
