@@ -7,6 +7,9 @@ through PyAV, whose wheels carry the codec, as LeRobot encodes its datasets' cam
 the recording is a fraction of the log, and the viewer decodes it with the browser's
 own video decoder (WebCodecs) or, natively, with FFmpeg.
 
+``--cameras auto`` (the default) encodes cameras of 320 x 240 and larger; smaller
+frames stay the log's JPEGs (``camera_format``).
+
 Each frame becomes one sample at its own time on the timelines: the encoder runs
 with no delay and no B-frames (``tune=zerolatency``; Rerun's video streams do not
 take B-frames), so a frame goes in and its packet comes out, and seeking to a time
