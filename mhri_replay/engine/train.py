@@ -24,7 +24,7 @@ from mhri_replay.core.vocabulary import ROBOT_SLOT, response_classes
 from mhri_replay.inputs.dataset import IGNORE, SessionData, load_session, response_targets
 from mhri_replay.inputs.session import FrameConfig
 from mhri_replay.logs.reader import SessionLog, find_logs
-from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint
+from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint, model_file
 from mhri_replay.model.features import HFFrozenVideo, TextEncoder
 from mhri_replay.model.losses import LossConfig, total_loss
 from mhri_replay.model.network import ModelConfig, WhomToRespond
@@ -225,7 +225,7 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
 def start_from(model: WhomToRespond, path: str) -> None:
     """Load the weights of the model file ``path`` into ``model`` (same architecture; the
     response classes are not weights, so a 4-human model fine-tunes on 2-human logs)."""
-    base = load_checkpoint(path).model
+    base = load_checkpoint(model_file(path, torch_checkpoint=True)).model
     check_weights(base, path)
     try:
         model.load_state_dict(base.state_dict())

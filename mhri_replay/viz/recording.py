@@ -8,7 +8,9 @@ reads the log's frames once more, streaming, and passes their bytes through.
 from __future__ import annotations
 
 import bisect
+from collections import deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -35,6 +37,7 @@ from mhri_replay.logs.reader import Frame, SessionLog
 from mhri_replay.viz import log_rerun as lr
 from mhri_replay.viz.audio import session_wav
 from mhri_replay.viz.blueprint import diff_blueprint, replay_blueprint
+from mhri_replay.viz.video import H264Stream, camera_format
 
 # Frames this long after a failure's end stay in a --failures-only replay (the reaction).
 CONTEXT_AFTER_NS = 1_000_000_000
@@ -131,6 +134,47 @@ def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance
     lr.log_current(rec, clock, t, i, card(u, names), path=f"{prefix}{ENTITY_CURRENT}")
 
 
+def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, starts: list[int],
+                spans: list[tuple[int, int]] | None, cameras: str = "auto",
+                names: Sequence[str] = tuple(CAMERA_TOPICS)) -> None:
+    """The log's camera frames (within ``spans`` when given), each camera as
+    ``viz.video.camera_format`` says: "video", an H.264 stream (``viz.video``); "jpeg",
+    each frame as logged. Each stream is encoded on a thread of its own (the JPEG decoder
+    and the encoder release the GIL), its batches in order, a few at a time, while the
+    log is read on."""
+    specs = {c.name: c for c in log.info.cameras}
+    streams: dict[str, tuple[H264Stream, ThreadPoolExecutor]] = {}
+    pending: deque[tuple[str, Future, list[int]]] = deque()
+
+    def log_next() -> None:
+        camera, done, index = pending.popleft()
+        lr.log_video(rec, clock, camera, done.result(), index)
+
+    try:
+        for camera, frames, index in _frame_batches(log, starts, spans, names):
+            spec = specs.get(camera)
+            size = (spec.width, spec.height) if spec else (0, 0)
+            if camera_format(cameras, *size) == "jpeg" or not frames:
+                lr.log_frames(rec, clock, camera, frames, index)
+                continue
+            if camera not in streams:
+                streams[camera] = (H264Stream(spec.fps if spec else 0.0,
+                                              f"{log.where}: {camera}"),
+                                   ThreadPoolExecutor(1, thread_name_prefix=f"encode-{camera}"))
+                lr.log_video_stream(rec, camera)
+            stream, pool = streams[camera]
+            batch = [(f.t_ns, f.data) for f in frames]
+            pending.append((camera, pool.submit(lambda s=stream, b=batch: list(s.encode(b))),
+                            index))
+            while len(pending) > 2 * len(streams):
+                log_next()
+        while pending:
+            log_next()
+    finally:
+        for _, pool in streams.values():
+            pool.shutdown(cancel_futures=True)
+
+
 def _session_audio(rec: rr.RecordingStream, log: SessionLog) -> tuple[Any, Any]:
     """The log's audio and speech activity, (None, None) without audio; audio that cannot
     be read is left out with a note in the recording."""
@@ -199,9 +243,9 @@ def _log_tsne(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
 def _log_media(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
                spans: list[tuple[int, int]] | None,
                faces: dict[str, list[tuple[int, list[FaceBox]]]], audio: Any,
-               speech: Any) -> None:
+               speech: Any, cameras: str = "auto") -> None:
     """Face boxes, audio, speech activity and the camera frames (within ``spans`` when
-    given)."""
+    given; ``cameras``: how the frames are held, ``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
     starts = [u.utterance.start_ns for u in utts]
     colors = lr.class_colors(log.info.participant_ids)
@@ -214,8 +258,7 @@ def _log_media(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
         lr.log_audio(rec, clock, *audio)
     if speech is not None:
         lr.log_speech(rec, clock, speech)
-    for camera, frames, index in _frame_batches(log, starts, spans):
-        lr.log_frames(rec, clock, camera, frames, index)
+    log_cameras(rec, clock, log, starts, spans, cameras)
 
 
 def recording_name(log: SessionLog, suffix: str = "") -> str:
@@ -227,9 +270,11 @@ def recording_name(log: SessionLog, suffix: str = "") -> str:
 
 
 def record_session(rec: rr.RecordingStream, replay: SessionReplay,
-                   failures_only: bool = False, several: bool = False) -> None:
+                   failures_only: bool = False, several: bool = False,
+                   cameras: str = "auto") -> None:
     """Log ``replay`` into ``rec`` (an open recording with its sink set); ``several``: it
-    is one of several sessions in one file."""
+    is one of several sessions in one file; ``cameras``: how the frames are held
+    (``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
     clock = lr.Clock(log.start_ns)
     rec.set_log_time_enabled(False)
@@ -264,12 +309,12 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     if keep_idx is not None:
         spans = [(utts[i].utterance.start_ns, utts[i].utterance.end_ns + CONTEXT_AFTER_NS)
                  for i in sorted(keep_idx)]
-    _log_media(rec, clock, replay, spans, faces, audio, speech)
+    _log_media(rec, clock, replay, spans, faces, audio, speech, cameras)
 
 
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
                 names: Sequence[str], disagreements: dict[str, str],
-                several: bool = False) -> None:
+                several: bool = False, cameras: str = "auto") -> None:
     """Several models' replays of one session side by side, under ``models/<name>/``;
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
@@ -287,17 +332,16 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
             t, i = u.utterance.end_ns, u.index
             lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
             lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
-    names, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
+    people, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
     for u in first:
         s = u.utterance
         lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
-                          names.get(s.speaker or ""), doubts.get(s.id))
+                          people.get(s.speaker or ""), doubts.get(s.id))
         if s.id in disagreements:
             lr.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
                            disagreements[s.id])
     starts = [u.utterance.start_ns for u in first]
-    for camera, frames, index in _frame_batches(log, starts, None, cameras=(CAMERA_SCENE,)):
-        lr.log_frames(rec, clock, camera, frames, index)
+    log_cameras(rec, clock, log, starts, None, cameras, names=(CAMERA_SCENE,))
 
 
 def new_recording(recording_id: str) -> rr.RecordingStream:
@@ -317,7 +361,8 @@ def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) 
 
 
 def save_session(replay: SessionReplay, path: str, failures_only: bool = False,
-                 several: bool = False) -> None:
+                 several: bool = False, cameras: str = "auto") -> None:
     """Record one session into its own .rrd file."""
     rec = new_recording(replay.recording_id)
-    save_recording(rec, path, lambda: record_session(rec, replay, failures_only, several))
+    save_recording(rec, path, lambda: record_session(rec, replay, failures_only, several,
+                                                     cameras))
