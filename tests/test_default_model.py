@@ -33,7 +33,10 @@ def test_model_options_take_a_bundled_model_by_name(tmp_path, monkeypatch, capsy
     from mhri_replay.cli import main
     from mhri_replay.model import checkpoint
 
-    assert checkpoint.model_file("default") == default_model_path()
+    # a bundled name is its weights-only file (no torch), its .pt where training asks
+    assert checkpoint.model_file("default") == checkpoint.default_weights_path()
+    assert checkpoint.model_file(None) == checkpoint.default_weights_path()
+    assert checkpoint.model_file("default", torch_checkpoint=True) == default_model_path()
     assert checkpoint.model_file("default.pt") == default_model_path()
     assert "default" in checkpoint.bundled_models()
     log = str(SAMPLE_LOGS / "casual_01.mcap")
