@@ -21,6 +21,12 @@ time (all threads) is printed beside the wall time.
 ``--sweep`` first runs the detector alone on every frame of the real clip at several
 detection sizes and score thresholds: frames with both faces found, and frames a
 second (how the defaults were chosen).
+
+``--faults`` first measures, on every frame of the real clip at the default settings,
+the faults the simulator gives its faces topics (docs/simulator.md, 'Faces topics'):
+missed detections, detections beyond the two faces, the jitter of the boxes and of
+the five landmarks (the second difference over three frames, which removes smooth
+motion, divided by sqrt(6), as a share of the box height) and the scores.
 """
 
 from __future__ import annotations
@@ -82,6 +88,37 @@ def run_sweep() -> None:
                   f"{sum(n > 2 for n in found)}, {len(frames) / secs:5.1f} frames/s")
 
 
+def run_faults() -> None:
+    import cv2
+
+    from mhri_replay.recorders.face_detector import FaceDetector
+
+    cap = cv2.VideoCapture(str(GIF))
+    frames = []
+    while (ok := cap.read())[0]:
+        frames.append(ok[1])
+    cap.release()
+    det = FaceDetector()
+    found = [det.detect(f) for f in frames]
+    n = [len(b) for b, _, _ in found]
+    print(f"faults on {GIF.name} ({len(frames)} frames, detection on each): missed "
+          f"{sum(max(0, 2 - k) for k in n)} of {2 * len(frames)}, extra detections "
+          f"{sum(max(0, k - 2) for k in n)}")
+    for side, who in ((0, "left (woman)"), (1, "right (man)")):
+        rows = []
+        for boxes, scores, points in found:
+            if len(boxes) < 2:
+                continue
+            k = np.argsort(boxes[:, 0])[side]
+            rows.append(np.r_[boxes[k], scores[k], points[k]])
+        a = np.array(rows)
+        jitter = (a[:-2] - 2 * a[1:-1] + a[2:]).std(0) / np.sqrt(6) / a[:, 3].mean()
+        print(f"  {who}: box jitter x, y, w, h " + ", ".join(f"{100 * v:.1f} %" for v in
+                                                           jitter[:4])
+              + f"; landmarks {100 * jitter[5:].mean():.1f} %; score {a[:, 4].min():.2f}-"
+              f"{a[:, 4].max():.2f} (mean {a[:, 4].mean():.2f})")
+
+
 CPU = {}  # name -> CPU seconds of this process (all threads) of the last timed run
 
 
@@ -110,7 +147,11 @@ def decode_all(log: SessionLog) -> int:
               help="Key frames a second.")
 @click.option("--side", type=int, default=DetectorSettings.side, show_default=True)
 @click.option("--sweep", is_flag=True, help="First the detector alone on the real clip.")
-def main(seconds: float, rate: float, side: int, sweep: bool) -> None:
+@click.option("--faults", is_flag=True, help="First the faults of the detector on the real "
+                                             "clip (the simulator's rates).")
+def main(seconds: float, rate: float, side: int, sweep: bool, faults: bool) -> None:
+    if faults:
+        run_faults()
     if sweep:
         run_sweep()
     settings = FaceSettings(DetectorSettings(side=side), TrackSettings(rate_hz=rate))

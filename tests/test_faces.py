@@ -125,7 +125,7 @@ def test_calibration_decides_who_is_who():
 def test_a_face_hidden_for_less_than_the_gap_keeps_its_track():
     def frame(t: int, xs: list[float]):
         return t, np.array([[x, 50, 40, 40] for x in xs], float).reshape(-1, 4), \
-            np.full(len(xs), 0.9)
+            np.full(len(xs), 0.9), np.zeros((len(xs), 10))
 
     ms = 1_000_000
     # Two faces; the right one is hidden for 0.5 s (key frames at 4 Hz), moving on meanwhile.

@@ -6,14 +6,17 @@ at the box's top-left corner reading ``"<participant> #<track>"`` (``"? #<track>
 for a track no participant was assigned to). Both carry the same three metadata
 pairs, ``participant``, ``track`` and ``score``, so that a reader needs no text
 parsing, and Foxglove's and Rerun's own importers show the boxes and labels as they
-are. The message's timestamp (and every annotation's) is the frame's capture time.
-docs/log-format.md, 'Faces', is the full description.
+are. A face with landmarks has a third annotation, a ``PointsAnnotation`` of type
+POINTS: the five landmarks (``LANDMARKS``, in that order, the frame's pixels), with
+the same metadata and ``part`` = ``landmarks``. The message's timestamp (and every
+annotation's) is the frame's capture time. docs/log-format.md, 'Faces', is the full
+description.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
@@ -29,6 +32,12 @@ _COLORS = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.58, 0.4, 0.74), (0.09, 0.75,
            (0.74, 0.74, 0.13))
 # A frame holds at most this many faces; more means a damaged or foreign message.
 MAX_FACES = 64
+# The five landmarks of a face, in the order the detector gives them (libfacedetection):
+# left and right as seen in the image.
+LANDMARKS = ("eye (image left)", "eye (image right)", "nose tip", "mouth corner (image left)",
+             "mouth corner (image right)")
+N_LANDMARKS = len(LANDMARKS)
+PART_LANDMARKS = "landmarks"
 
 
 def faces_schema() -> bytes:
@@ -49,6 +58,7 @@ class FaceBox:
     w: float
     h: float
     score: float
+    landmarks: tuple[float, ...] | None = None  # x0, y0, ..., x4, y4 (LANDMARKS), pixels
 
     @property
     def label(self) -> str:
@@ -57,6 +67,33 @@ class FaceBox:
     @property
     def center(self) -> tuple[float, float]:
         return self.x + self.w / 2, self.y + self.h / 2
+
+    @property
+    def pose(self) -> tuple[float, float, float] | None:
+        """``head_pose`` of the landmarks; None without landmarks."""
+        return None if self.landmarks is None else head_pose(self.landmarks)
+
+
+def head_pose(landmarks: tuple[float, ...]) -> tuple[float, float, float]:
+    """Head-pose proxies from the five landmarks (``LANDMARKS``): yaw, pitch and mouth.
+
+    - yaw in [-1, 1]: (|nose - eye L| - |nose - eye R|) / (|nose - eye L| + |nose - eye R|),
+      eyes as seen in the image: 0 facing the camera, positive turned towards the image's
+      right (the nose nearer the right eye), near +-1 in profile;
+    - pitch in [-1, 1]: where the nose sits between the eyes' and the mouth's heights,
+      0 at 0.5 of the way, positive looking down (the nose nearer the mouth);
+    - mouth: the mouth's drop below the nose, over the eye-to-mouth height (it grows as
+      the mouth opens).
+    Ratios of distances, so they do not depend on the face's size in the image."""
+    ex0, ey0, ex1, ey1, nx, ny, mx0, my0, mx1, my1 = landmarks
+    d0 = math.hypot(nx - ex0, ny - ey0)
+    d1 = math.hypot(nx - ex1, ny - ey1)
+    yaw = (d0 - d1) / max(d0 + d1, 1e-6)
+    eye_y, mouth_y = (ey0 + ey1) / 2, (my0 + my1) / 2
+    span = max(mouth_y - eye_y, 1e-6)
+    pitch = min(1.0, max(-1.0, 2.0 * ((ny - eye_y) / span - 0.5)))
+    mouth = min(1.0, max(0.0, (mouth_y - ny) / span))
+    return yaw, pitch, mouth
 
 
 def encode_faces(t_ns: int, boxes: list[FaceBox]) -> bytes:
@@ -76,7 +113,17 @@ def encode_faces(t_ns: int, boxes: list[FaceBox]) -> bytes:
         t.text_color.r, t.text_color.g, t.text_color.b, t.text_color.a = 1, 1, 1, 1
         t.background_color.r, t.background_color.g, t.background_color.b = r, g, bl
         t.background_color.a = 0.8
-        for target in (p, t):
+        targets = [p, t]
+        if b.landmarks is not None:
+            lm = msg.points.add(type=PointsAnnotation.Type.POINTS, thickness=4.0)
+            lm.timestamp.FromNanoseconds(t_ns)
+            for x, y in zip(b.landmarks[0::2], b.landmarks[1::2], strict=True):
+                lm.points.add(x=x, y=y)
+            lm.outline_color.r, lm.outline_color.g, lm.outline_color.b = 1.0, 0.95, 0.2
+            lm.outline_color.a = 1.0
+            lm.metadata.add(key="part", value=PART_LANDMARKS)
+            targets.append(lm)
+        for target in targets:
             for k, v in meta:
                 target.metadata.add(key=k, value=v)
     return msg.SerializeToString()
@@ -90,9 +137,11 @@ def decode_faces(data: bytes, where: str) -> list[FaceBox]:
     except (DecodeError, RuntimeError, ValueError) as e:
         raise LogError(f"message does not match {SCHEMA_IMAGE_ANNOTATIONS} ({e})", where,
                        "the log is damaged or was written by another tool") from None
-    if len(msg.points) > MAX_FACES:
-        raise LogError(f"{len(msg.points)} faces in one frame (at most {MAX_FACES})", where)
-    out = []
+    if len(msg.points) > 2 * MAX_FACES:
+        raise LogError(f"{len(msg.points)} face annotations in one frame (at most "
+                       f"{2 * MAX_FACES}: {MAX_FACES} faces)", where)
+    out: list[FaceBox] = []
+    landmarks: dict[int, tuple[float, ...]] = {}
     for k, p in enumerate(msg.points):
         meta = {kv.key: kv.value for kv in p.metadata}
         xs, ys = [q.x for q in p.points], [q.y for q in p.points]
@@ -101,10 +150,20 @@ def decode_faces(data: bytes, where: str) -> list[FaceBox]:
         except (KeyError, ValueError):
             raise LogError(f"face {k} has no usable 'track' metadata", where,
                            "see docs/log-format.md, 'Faces'") from None
+        if meta.get("part") == PART_LANDMARKS:
+            if len(xs) != N_LANDMARKS or not all(map(math.isfinite, xs + ys)):
+                raise LogError(f"the landmarks of face {k} are not {N_LANDMARKS} finite points",
+                               where, "see docs/log-format.md, 'Faces'")
+            landmarks[track] = tuple(v for xy in zip(xs, ys, strict=True) for v in xy)
+            continue
         if len(xs) != 4 or not all(map(math.isfinite, xs + ys)) or not 0 <= score <= 1:
             raise LogError(f"face {k} is not a box of four finite corners with a score in "
                            "[0, 1]", where, "see docs/log-format.md, 'Faces'")
         participant = meta.get("participant", UNASSIGNED)
         out.append(FaceBox(track, None if participant == UNASSIGNED else participant,
                            min(xs), min(ys), max(xs) - min(xs), max(ys) - min(ys), score))
+    if len(out) > MAX_FACES:
+        raise LogError(f"{len(out)} faces in one frame (at most {MAX_FACES})", where)
+    if landmarks:
+        out = [replace(b, landmarks=landmarks.get(b.track)) for b in out]
     return out

@@ -21,11 +21,13 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from mhri_replay.core.constants import (
     CAMERA_TOPICS,
+    FACE_TOPICS,
     MCAP_PROFILE,
     METADATA_SESSION,
     SCHEMA_ANNOTATION,
     SCHEMA_CAPTURE_STATS,
     SCHEMA_COMPRESSED_IMAGE,
+    SCHEMA_IMAGE_ANNOTATIONS,
     SCHEMA_RAW_AUDIO,
     SCHEMA_UTTERANCE,
     TOPIC_ANNOTATIONS,
@@ -33,6 +35,7 @@ from mhri_replay.core.constants import (
     TOPIC_CAPTURE_STATS,
     TOPIC_TRANSCRIPT,
 )
+from mhri_replay.logs.face_format import FaceBox, encode_faces, faces_schema
 from mhri_replay.logs.format import (
     ANNOTATION_SCHEMA,
     CAPTURE_STATS_SCHEMA,
@@ -87,6 +90,8 @@ class SessionWriter:
                 enc, data = "protobuf", build_file_descriptor_set(CompressedImage).SerializeToString()
             elif name == SCHEMA_RAW_AUDIO:
                 enc, data = "protobuf", build_file_descriptor_set(RawAudio).SerializeToString()
+            elif name == SCHEMA_IMAGE_ANNOTATIONS:
+                enc, data = "protobuf", faces_schema()
             else:
                 schema = {SCHEMA_UTTERANCE: UTTERANCE_SCHEMA, SCHEMA_ANNOTATION: ANNOTATION_SCHEMA,
                           SCHEMA_CAPTURE_STATS: CAPTURE_STATS_SCHEMA}[name]
@@ -124,6 +129,12 @@ class SessionWriter:
         msg = CompressedImage(data=jpeg, format=fmt, frame_id=self._camera_frames[camera])
         msg.timestamp.FromNanoseconds(t_ns)
         self._add(CAMERA_TOPICS[camera], SCHEMA_COMPRESSED_IMAGE, t_ns, msg.SerializeToString())
+
+    def write_faces(self, camera: str, t_ns: int, boxes: list[FaceBox]) -> None:
+        """The tracked faces of one camera frame (``face_format``), logged at its time."""
+        if camera not in FACE_TOPICS:
+            raise ValueError(f"camera {camera!r} is not one of {sorted(FACE_TOPICS)}")
+        self._add(FACE_TOPICS[camera], SCHEMA_IMAGE_ANNOTATIONS, t_ns, encode_faces(t_ns, boxes))
 
     def write_audio(self, t_ns: int, pcm_s16: bytes, sample_rate: int, channels: int = 1) -> None:
         """One block of little-endian interleaved 16-bit PCM starting at ``t_ns``."""

@@ -75,14 +75,16 @@ def one_omp_thread() -> Iterator[None]:
 
 
 class FaceDetector:
-    """``detect(image)`` -> boxes (N, 4) as x, y, w, h in the image's pixels, and scores (N,)
-    in [0, 1]. ``image``: (H, W, 3) uint8 BGR, as OpenCV decodes it."""
+    """``detect(image)`` -> boxes (N, 4) as x, y, w, h in the image's pixels, scores (N,)
+    in [0, 1] and landmarks (N, 10): the five points of ``face_format.LANDMARKS`` as x0,
+    y0, ..., x4, y4 in the image's pixels. ``image``: (H, W, 3) uint8 BGR, as OpenCV
+    decodes it."""
 
     def __init__(self, settings: DetectorSettings | None = None):
         self.settings = settings or DetectorSettings()
         self._detect = _yuface().detect
 
-    def detect(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def detect(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         import cv2
 
         h, w = image.shape[:2]
@@ -91,7 +93,8 @@ class FaceDetector:
             image, (max(1, round(w * scale)), max(1, round(h * scale))),
             interpolation=cv2.INTER_AREA)
         with one_omp_thread():
-            confs, boxes, _ = self._detect(np.ascontiguousarray(small),
-                                           conf=self.settings.min_score)
+            confs, boxes, points = self._detect(np.ascontiguousarray(small),
+                                                conf=self.settings.min_score)
         boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) / scale  # (N, 4) xywh
-        return boxes, np.asarray(confs, dtype=np.float64).reshape(-1) / 100.0  # (N,)
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 10) / scale  # (N, 10)
+        return boxes, np.asarray(confs, dtype=np.float64).reshape(-1) / 100.0, points

@@ -14,8 +14,8 @@ lower rate and fills the frames between by interpolating each track's box:
    their positions, else as listed; ``--faces-assign`` overrides it). Tracks seen at
    the same time get distinct participants, matched to the targets by Hungarian
    assignment on distance (in x only without calibration: that keeps their order).
-3. ``boxes_at``: each track's box at any frame time, interpolated between its key
-   frames (held for half a key-frame period beyond its first and last).
+3. ``boxes_at``: each track's box and five landmarks at any frame time, interpolated
+   between its key frames (held for half a key-frame period beyond its first and last).
 """
 
 from __future__ import annotations
@@ -61,6 +61,7 @@ class Track:
     times: list[int] = field(default_factory=list)  # key-frame times, ns, increasing
     boxes: list[np.ndarray] = field(default_factory=list)  # (4,) x, y, w, h each
     scores: list[float] = field(default_factory=list)
+    landmarks: list[np.ndarray] = field(default_factory=list)  # (10,) each (LANDMARKS)
     participant: str | None = None
 
     @property
@@ -87,13 +88,14 @@ def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1e-9), 0.0)
 
 
-def link(keyframes: Sequence[tuple[int, np.ndarray, np.ndarray]],
+def link(keyframes: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
          settings: TrackSettings) -> list[Track]:
-    """Tracks from (time ns, boxes (N, 4), scores (N,)) of each key frame, in time order.
-    Track ids count from 1 in order of first appearance, left to right."""
+    """Tracks from (time ns, boxes (N, 4), scores (N,), landmarks (N, 10)) of each key
+    frame, in time order. Track ids count from 1 in order of first appearance, left to
+    right."""
     gap_ns = settings.max_gap_s * 1e9
     tracks: list[Track] = []
-    for t, boxes, scores in keyframes:
+    for t, boxes, scores, points in keyframes:
         open_ = [tr for tr in tracks if t - tr.times[-1] <= gap_ns + 1]
         matched: set[int] = set()
         if open_ and len(boxes):
@@ -105,9 +107,10 @@ def link(keyframes: Sequence[tuple[int, np.ndarray, np.ndarray]],
                     tr.times.append(t)
                     tr.boxes.append(boxes[c])
                     tr.scores.append(float(scores[c]))
+                    tr.landmarks.append(points[c])
                     matched.add(int(c))
         for c in sorted(set(range(len(boxes))) - matched, key=lambda c: boxes[c][0]):
-            tracks.append(Track(0, [t], [boxes[c]], [float(scores[c])]))
+            tracks.append(Track(0, [t], [boxes[c]], [float(scores[c])], [points[c]]))
     kept = [tr for tr in tracks if len(tr.times) >= settings.min_hits]
     for k, tr in enumerate(kept):
         tr.id = k + 1
@@ -139,22 +142,25 @@ def assign(tracks: list[Track], camera: Camera, humans: Sequence[Participant],
     """Set each track's participant (None where every participant is taken by a track
     seen at the same time); ``order``: participant ids left to right, overriding."""
     goal, calibrated = targets(camera, humans, order)
+    pids = list(goal)
+    points = np.stack([goal[pid] for pid in pids])  # (F, 2)
     pending = sorted(tracks, key=lambda tr: -len(tr.times))
     done: list[Track] = []
     while pending:
         first = pending[0]
         group = [tr for tr in pending if tr.overlaps(first)]
-        taken = {tr.participant for tr in done if tr.participant and
-                 any(tr.overlaps(g) for g in group)}
-        free = [pid for pid in goal if pid not in taken]
-        if free:
-            centers = np.stack([tr.center for tr in group])  # (G, 2)
-            points = np.stack([goal[pid] for pid in free])  # (F, 2)
-            diff = centers[:, None, :] - points[None, :, :]  # (G, F, 2)
-            cost = np.linalg.norm(diff, axis=2) if calibrated else np.abs(diff[..., 0])
-            rows, cols = linear_sum_assignment(cost)
+        centers = np.stack([tr.center for tr in group])  # (G, 2)
+        diff = centers[:, None, :] - points[None, :, :]  # (G, F, 2)
+        cost = np.linalg.norm(diff, axis=2) if calibrated else np.abs(diff[..., 0])
+        # a participant is taken for a track by a track already assigned at the same time
+        taken = np.array([[any(d.participant == pid and d.overlaps(tr) for d in done)
+                           for pid in pids] for tr in group])  # (G, F)
+        cost = np.where(taken, np.inf, cost)
+        if np.isfinite(cost).any():
+            rows, cols = linear_sum_assignment(np.where(taken, 1e12, cost))
             for r, c in zip(rows, cols, strict=True):
-                group[r].participant = free[c]
+                if not taken[r, c]:
+                    group[r].participant = pids[c]
         resolved = [tr for tr in group if tr.participant is not None] or [first]
         for tr in resolved:
             pending.remove(tr)
@@ -171,13 +177,15 @@ def boxes_at(tracks: Sequence[Track], t_ns: int, hold_ns: float) -> list[FaceBox
             continue
         i = int(np.searchsorted(tr.times, t_ns, side="right"))  # times[i-1] <= t < times[i]
         if i == 0:
-            box, score = tr.boxes[0], tr.scores[0]
+            box, score, points = tr.boxes[0], tr.scores[0], tr.landmarks[0]
         elif i == len(tr.times):
-            box, score = tr.boxes[-1], tr.scores[-1]
+            box, score, points = tr.boxes[-1], tr.scores[-1], tr.landmarks[-1]
         else:
             ta, tb = tr.times[i - 1], tr.times[i]
             w = (t_ns - ta) / (tb - ta)
             box = (1 - w) * tr.boxes[i - 1] + w * tr.boxes[i]
+            points = (1 - w) * tr.landmarks[i - 1] + w * tr.landmarks[i]
             score = tr.scores[i - 1] if w < 0.5 else tr.scores[i]
-        out.append(FaceBox(tr.id, tr.participant, *(float(v) for v in box), min(1.0, score)))
+        out.append(FaceBox(tr.id, tr.participant, *(float(v) for v in box), min(1.0, score),
+                           tuple(round(float(v), 2) for v in points)))
     return out

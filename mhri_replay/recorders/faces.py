@@ -120,7 +120,7 @@ def find_faces(log: SessionLog, settings: FaceSettings,
     period_ns = 1e9 / settings.tracks.rate_hz
     by_name = {c.name: c for c in log.info.cameras}
     times: dict[str, list[int]] = {c: [] for c in cams}
-    keys: dict[str, list[tuple[int, np.ndarray, np.ndarray]]] = {c: [] for c in cams}
+    keys: dict[str, list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]] = {c: [] for c in cams}
     next_key: dict[str, float] = {}
     for frame in log.frames(cams):
         cam, t = frame.camera, frame.t_ns
@@ -131,8 +131,8 @@ def find_faces(log: SessionLog, settings: FaceSettings,
         next_key[cam] = due + period_ns * (1 + np.floor((t + 1 - due) / period_ns))
         image, factor = _decode(frame.data, max(by_name[cam].width, by_name[cam].height),
                                 settings.detector.side)
-        boxes, scores = detector.detect(image)
-        keys[cam].append((t, boxes * factor, scores))
+        boxes, scores, points = detector.detect(image)
+        keys[cam].append((t, boxes * factor, scores, points * factor))
     out = []
     for cam in cams:
         tracks = link(keys[cam], settings.tracks)
