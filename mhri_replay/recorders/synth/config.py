@@ -58,6 +58,22 @@ class SimConfig:
     """Moderate, so that a 3-minute session stays near 2 MB."""
     pixel_noise: float = 2.0
     """Standard deviation of the per-frame pixel noise (0-255 scale)."""
+
+    # --- the faces topics, as the faces pass would see the 3-D heads (docs/simulator.md) --
+    faces_jitter: float = 0.015
+    """Noise of a detected box's position and size, as a share of its height (measured on
+    the real clip, detection on every frame: 0.6-2.1 %)."""
+    faces_landmark_jitter: float = 0.01
+    """Noise of each landmark, as a share of the box's height (real clip: 0.7-1.2 %)."""
+    faces_miss: float = 0.03
+    """Chance a visible face is missed on a key frame (real clip: 0 of 112; 0.03 is the
+    95 % upper bound of that count)."""
+    faces_stray_per_min: float = 1.0
+    """Spurious detections that last long enough to become a track, a minute a camera."""
+    faces_switch_per_min: float = 0.5
+    """Identity switches (two people's tracks swapped for 1-3 s), a minute a camera."""
+    faces_min_px: float = 6.0
+    """Faces shorter than this (pixels) are not found."""
     lighting_jitter: float = 0.08
     """Per-session brightness change, +- this fraction."""
     passer_by_rate: float = 0.02
@@ -209,6 +225,7 @@ _SIZES = {"scene_size", "eye_size", "gaze_about_robot"}  # pairs, not ranges
 _NOT_PROBABILITIES = {
     "robot_height", "scene_distance", "scene_camera_height", "scene_fov_deg", "eye_fov_deg",
     "fps", "pixel_noise", "utterance_median_s", "utterance_sigma", "human_gap_s",
+    "faces_stray_per_min", "faces_switch_per_min", "faces_min_px",
 }
 
 

@@ -243,6 +243,7 @@ class Renderer:
         self.params = [int(cv2.IMWRITE_JPEG_QUALITY), cfg.jpeg_quality]
         angles = {pid: head_angles(p, people, timelines, times, cfg) for pid, p in people.items()}
         levels = {pid: mouth_levels(pid, timelines.mouths, times, rng) for pid in people}
+        self.people, self.angles, self.levels = people, angles, levels  # for the faces topics
         self.tracks: dict[str, list[_HeadTracks]] = {}
         self.backgrounds: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         for name, cam in self.cams.items():

@@ -33,6 +33,7 @@ from mhri_replay.logs.writer import SessionWriter
 from mhri_replay.recorders.synth.asr import corrupt, session_wer
 from mhri_replay.recorders.synth.config import SimConfig
 from mhri_replay.recorders.synth.conversation import Turn, build_script, response_label
+from mhri_replay.recorders.synth.faces import simulated_faces
 from mhri_replay.recorders.synth.gaze import Timelines, dominant_target, plan_timelines
 from mhri_replay.recorders.synth.microphone import SpeechPool, blocks, mic_track
 from mhri_replay.recorders.synth.phrases import BANKS
@@ -69,9 +70,10 @@ class SimSession:
 
 
 def session_rngs(seed: int, index: int) -> list[np.random.Generator]:
-    """Independent streams for the script, the gaze, the ASR and the rendering, so a
-    change of rendering knobs leaves the labels as they were."""
-    return [np.random.default_rng(s) for s in np.random.SeedSequence([seed, index]).spawn(4)]
+    """Independent streams for the script, the gaze, the ASR, the rendering and the faces
+    topics, so a change of rendering knobs leaves the labels as they were (and the faces
+    topics leave the frames as they were)."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence([seed, index]).spawn(5)]
 
 
 def corpus_scenarios(cfg: SimConfig, n_sessions: int) -> list[str]:
@@ -153,7 +155,7 @@ def _noisy_label(truth: tuple[str, ...], speaker: str, humans: list[str],
 def simulate_session(cfg: SimConfig, index: int, scenario: str = SCENARIO_TASK,
                      min_turns: int = 0) -> SimSession:
     """Decide one session: who is where, what is said when, where everyone looks."""
-    r_script, r_gaze, r_asr, r_scene = session_rngs(cfg.seed, index)
+    r_script, r_gaze, r_asr, r_scene, _ = session_rngs(cfg.seed, index)
     n_humans, manual = session_extras(cfg, index)
     people = _layout(cfg, r_scene, n_humans)
     humans = [p for p in people if p != ROBOT_ID]
@@ -225,16 +227,21 @@ def _session_info(cfg: SimConfig, index: int, scenario: str, people: dict[str, P
                               "word_error_rate": round(wer, 4), "sim_config": asdict(cfg)})
 
 
+# The session metadata's "faces" entry, as the faces pass writes one.
+FACES_INFO = {"detector": "simulated from the 3-D heads (recorders/synth/faces.py)"}
+
+
 def write_session(sim: SimSession, cfg: SimConfig, path: str | os.PathLike,
                   mic: SpeechPool | None = None) -> dict[str, int]:
     """Render and write one session, with a microphone when ``mic`` gives the voices
     (``microphone.py``); returns the frames written per camera."""
-    renderer = Renderer(cfg, sim.people, sim.timelines, sim.n_frames,
-                        session_rngs(cfg.seed, sim.index)[3])
+    rngs = session_rngs(cfg.seed, sim.index)
+    renderer = Renderer(cfg, sim.people, sim.timelines, sim.n_frames, rngs[3])
+    faces = simulated_faces(renderer, sim.info, cfg, sim.n_frames, sim.epoch_ns, rngs[4])
     labels = sorted(sim.utterances, key=lambda u: (u.end_ns, u.start_ns))
     counts = {name: 0 for name in CAMERA_TOPICS}
     j = 0
-    info, audio = sim.info, []
+    info, audio = replace(sim.info, extra={**sim.info.extra, "faces": FACES_INFO}), []
     if mic is not None:
         info = replace(info, extra={**info.extra, "microphone": mic.describe()})
         track = mic_track(mic, sim.utterances, sim.people, sim.epoch_ns, sim.duration_s,
@@ -254,6 +261,7 @@ def write_session(sim: SimSession, cfg: SimConfig, path: str | os.PathLike,
                 j += 1
             for name in CAMERA_TOPICS:
                 w.write_image(name, t_ns, renderer.render(name, k))
+                w.write_faces(name, t_ns, faces[name][k])
                 counts[name] += 1
         for t_ns, pcm in audio[a:]:
             w.write_audio(t_ns, pcm, SPEECH_RATE)
