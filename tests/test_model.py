@@ -15,7 +15,7 @@ from model_fixtures import write_corpus  # noqa: E402
 from mhri_replay.core.errors import ConfigError  # noqa: E402
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
 from mhri_replay.inputs.dataset import IGNORE, load_session, response_targets  # noqa: E402
-from mhri_replay.inputs.session import N_CUES, FrameConfig  # noqa: E402
+from mhri_replay.inputs.session import N_CUES, N_PERSON_FEATURES, FrameConfig  # noqa: E402
 from mhri_replay.inputs.vad import N_AUDIO  # noqa: E402
 from mhri_replay.model.network import ModelConfig, UtteranceContext, WhomToRespond  # noqa: E402
 from mhri_replay.model.predict import masks  # noqa: E402
@@ -66,9 +66,11 @@ CROP = 8
 
 @pytest.mark.parametrize("over", [{}, {"use_video": False}, {"use_text": False},
                                   {"video": "features", "video_dim": 12, "video_tokens": 4},
-                                  {"audio_cues": True, "mouth_cues": True}],
+                                  {"audio_cues": True, "mouth_cues": True},
+                                  {"people": "faces", "video": "none"},
+                                  {"people": "faces", "video": "cnn"}],
                          ids=["full", "text_only", "video_only", "frozen_features",
-                              "audio_and_mouth_cues"])
+                              "audio_and_mouth_cues", "faces", "faces_and_frames"])
 @pytest.mark.parametrize("humans", [1, 2])
 @pytest.mark.parametrize("known", ["unknown", "speaker_and_cues", "placeholder_video"])
 def test_folded_streaming_step_equals_full_sequence(over, humans, known):
@@ -83,6 +85,9 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
         video = torch.randn(b, t, cfg.video_tokens, cfg.video_dim)
     heads = torch.randint(0, 256, (b, t, 2, 4, K, CROP, CROP), dtype=torch.uint8)
     heads[:, :, :, humans:] = 0  # as inputs.decode_frames: no crops past the session's humans
+    if cfg.people == "faces":  # face features (inputs.faces), zero past the session's humans
+        heads = torch.randn(b, t, 4, N_PERSON_FEATURES)
+        heads[:, :, humans:] = 0
     slot_mask, class_mask = masks(humans, response_classes(2))
     c = UtteranceContext.unknown(b, t)
     if known != "unknown":

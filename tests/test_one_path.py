@@ -99,7 +99,7 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     log = SessionLog(path)
     data = load_session(path, lm.frames)
     assert data.audio[:, 0].all() and data.audio[:, 1].mean() > 0.9  # the speech is heard
-    assert {"audio", "mouth", "heads"} <= model_reads(lm.config)
+    assert {"audio", "mouth", "faces"} <= model_reads(lm.config)
     assert_identical_inputs(lm, log, (data,), speech_activity(log))
     streamed = list(predict_log(lm, log))
     from_cache = predict_session(lm, data, log.info)
@@ -114,8 +114,7 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
 
 @pytest.mark.parametrize("off", ["use_video", "use_text"])
 def test_a_model_without_video_or_text_streams_only_what_it_reads(off, model, cache):
-    """The shipped model's config without video (its frames are then never decoded in
-    streaming) or without text: the inputs it reads and its decisions equal the cache's."""
+    """The shipped model's config without video (the faces topics) or without text: the inputs it reads and its decisions equal the cache's."""
     from dataclasses import replace
 
     from mhri_replay.model.network import WhomToRespond
@@ -127,7 +126,8 @@ def test_a_model_without_video_or_text_streams_only_what_it_reads(off, model, ca
     log = SessionLog(path)
     data = load_session(path, lm.frames)
     assert_identical_inputs(lm, log, (data,))
-    assert StreamingPredictor(lm, log.info).make_inputs.decode == (off != "use_video")
+    # the shipped model reads people through the faces topics: no frame is decoded
+    assert not StreamingPredictor(lm, log.info).make_inputs.decode
     streamed = list(predict_log(lm, log))
     from_cache = predict_session(lm, data, log.info)
     assert [p.respond_to for p in from_cache] == [p.respond_to for p in streamed]

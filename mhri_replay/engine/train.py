@@ -31,6 +31,7 @@ from mhri_replay.model.predict import (
     compute_threads,
     context_of,
     masks,
+    people_of,
     predict_session,
     session_inputs,
 )
@@ -121,7 +122,8 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
 
 def run_model(model: WhomToRespond, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return model(batch["video"], batch["text"], batch["timing"], batch["is_robot"],
-                 batch["slot_mask"], batch["class_mask"], batch["heads"], context_of(batch))
+                 batch["slot_mask"], batch["class_mask"], people_of(model.cfg, batch),
+                 context_of(batch))
 
 
 def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Generator,
@@ -139,12 +141,12 @@ def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Gene
     return out
 
 
-def model_config(frames: FrameConfig, text: TextEncoder, video: HFFrozenVideo | None,
+def model_config(frames: FrameConfig, text: TextEncoder, encoder: HFFrozenVideo | None,
                  n_classes: int, **overrides: Any) -> ModelConfig:
     base = ModelConfig(n_responses=n_classes, text_dim=text.dim, frames=frames)
-    if video is not None:
-        base = replace(base, video="features", video_dim=video.dim,
-                       video_tokens=2 * frames.frames_per_camera if not video.clip_mode else 2)
+    if encoder is not None:
+        base = replace(base, video="features", video_dim=encoder.dim,
+                       video_tokens=2 * frames.frames_per_camera if not encoder.clip_mode else 2)
     return replace(base, **overrides)
 
 

@@ -20,14 +20,21 @@ import numpy as np
 
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
-from mhri_replay.inputs.session import CAMERAS, N_CUES, N_TIMING, FrameConfig, SessionInputs
+from mhri_replay.inputs.session import (
+    CAMERAS,
+    N_CUES,
+    N_PERSON_FEATURES,
+    N_TIMING,
+    FrameConfig,
+    SessionInputs,
+)
 from mhri_replay.inputs.vad import N_AUDIO, speech_activity
 from mhri_replay.logs.cache import cache_path, file_sha256, save_npz
 from mhri_replay.logs.reader import SessionLog
 
 IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)
-INPUTS_VERSION = 4  # of the cached arrays: 2 added the transcript's speaker and text cues,
-# 3 the audio cues, 4 frames resized with INTER_LINEAR
+INPUTS_VERSION = 5  # of the cached arrays: 2 added the transcript's speaker and text cues,
+# 3 the audio cues, 4 frames resized with INTER_LINEAR, 5 the face features
 
 
 @dataclass
@@ -54,6 +61,7 @@ class SessionData:
     cues: np.ndarray  # (T, N_CUES) float32 text cues (inputs.text_cues)
     named: np.ndarray  # (T, MAX_HUMANS) float32 the turn names human slot h
     audio: np.ndarray  # (T, N_AUDIO) float32 audio cues (vad.AUDIO_CUES; zeros: no microphone)
+    faces: np.ndarray  # (T, MAX_HUMANS, N_PERSON_FEATURES) float32 (inputs.faces; zeros: none)
     video_absent: bool  # the log's video is a placeholder
     extra: dict[str, list] = field(default_factory=dict)  # gaze labels for evaluation
 
@@ -81,7 +89,7 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
                                    z["timing"], z["is_robot"], z["speaker"], z["listeners"],
                                    z["labelled"], z["response"], z["addresses_robot"],
                                    z["known_speaker"], z["cues"], z["named"], z["audio"],
-                                   bool(meta["video_absent"]), meta["extra"])
+                                   z["faces"], bool(meta["video_absent"]), meta["extra"])
         except (OSError, ValueError, KeyError):
             pass  # a damaged cache entry is rebuilt below
     data = _read_session(log, fp, cfg)
@@ -94,7 +102,7 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
                  is_robot=data.is_robot, speaker=data.speaker, listeners=data.listeners,
                  labelled=data.labelled, response=data.response,
                  addresses_robot=data.addresses_robot, known_speaker=data.known_speaker,
-                 cues=data.cues, named=data.named, audio=data.audio)
+                 cues=data.cues, named=data.named, audio=data.audio, faces=data.faces)
     return data
 
 
@@ -104,10 +112,10 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     slot = {pid: i for i, pid in enumerate(ids)}
     utts, _ = log.labels()
     t_len = len(utts)
-    frames = np.zeros((t_len, len(CAMERAS), cfg.frames_per_camera, cfg.height, cfg.width),
-                      np.uint8)
-    heads = np.zeros((t_len, len(CAMERAS), MAX_HUMANS, cfg.frames_per_camera, cfg.head_crop,
-                      cfg.head_crop), np.uint8)
+    k, crop = cfg.frames_per_camera, cfg.head_crop if cfg.pixels else 0
+    frames = np.zeros((t_len, len(CAMERAS), k, cfg.height, cfg.width) if cfg.pixels
+                      else (t_len, len(CAMERAS), 0, 0, 0), np.uint8)  # no pixels: empty
+    heads = np.zeros((t_len, len(CAMERAS), MAX_HUMANS, k, crop, crop), np.uint8)
     timing = np.zeros((t_len, N_TIMING), np.float32)
     is_robot = np.zeros(t_len, bool)
     speaker = np.full(t_len, IGNORE, np.int64)
@@ -119,14 +127,17 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     cues = np.zeros((t_len, N_CUES), np.float32)
     named = np.zeros((t_len, MAX_HUMANS), np.float32)
     audio = np.zeros((t_len, N_AUDIO), np.float32)
+    faces = np.zeros((t_len, MAX_HUMANS, N_PERSON_FEATURES), np.float32)
     texts = [""] * t_len
     extra: dict[str, list] = {"gaze_target": [], "gaze_category": []}
     for w in log.windows(CAMERAS):
         a, i = w.annotation, w.index
         x = make_inputs(w)
-        frames[i], heads[i], timing[i], is_robot[i] = x.frames, x.heads, x.timing, x.is_robot
+        if cfg.pixels:
+            frames[i], heads[i] = x.frames, x.heads
+        timing[i], is_robot[i] = x.timing, x.is_robot
         known_speaker[i], cues[i], named[i], texts[i] = x.speaker, x.cues, x.named, x.text
-        audio[i] = x.audio
+        audio[i], faces[i] = x.audio, x.faces
         extra["gaze_target"].append(a.gaze_target if a else "")
         extra["gaze_category"].append(a.gaze_category if a else None)
         if a is None:
@@ -141,7 +152,7 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     return SessionData(log.info.session_id or log.path.stem, str(log.path), fp, ids,
                        [u.id for u in utts], texts, frames, heads, timing, is_robot, speaker,
                        listeners, labelled, response, addresses_robot, known_speaker, cues, named,
-                       audio, make_inputs.video_absent, extra)
+                       audio, faces, make_inputs.video_absent, extra)
 
 
 def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.ndarray:

@@ -23,12 +23,14 @@ import numpy as np
 from mhri_replay.core.constants import CAMERA_EYE, CAMERA_SCENE, ROBOT_ID, ROLE_ROBOT
 from mhri_replay.core.errors import ConfigError, LogError, ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS, ROBOT_SLOT
+from mhri_replay.inputs.faces import N_FACE_FEATURES, face_features
 from mhri_replay.inputs.vad import SpeechActivity, no_microphone
 from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import Frame, UtteranceWindow
 
 CAMERAS = (CAMERA_SCENE, CAMERA_EYE)  # the model's camera order
+N_PERSON_FEATURES = len(CAMERAS) * N_FACE_FEATURES  # a human's face features (inputs.faces)
 N_TIMING = 4
 UNKNOWN_SPEAKER = -1  # the transcript does not say who spoke
 
@@ -49,6 +51,8 @@ class FrameConfig:
     head_crop: int = 24  # side of a head crop in pixels (0: none). Heads are cut out of the
     # full-resolution frames where the session's camera calibration and participant
     # positions project them: in a downsampled frame a head is a few pixels, its yaw lost
+    pixels: bool = True  # False: the frames are not decoded at all (a model that reads
+    # people through the faces topics, ``inputs.faces``, and no pixels)
 
     def __post_init__(self) -> None:
         if not 1 <= self.frames_per_camera <= 32:
@@ -286,6 +290,7 @@ class UtteranceInputs:
     cues: np.ndarray  # (N_CUES,) float32
     named: np.ndarray  # (MAX_HUMANS,) float32
     audio: np.ndarray  # (N_AUDIO,) float32 audio cues (``vad.AUDIO_CUES``; zeros: no microphone)
+    faces: np.ndarray  # (MAX_HUMANS, N_PERSON_FEATURES) float32 (``inputs.faces``; zeros: none)
 
 
 class SessionInputs:
@@ -305,6 +310,7 @@ class SessionInputs:
         self.slot = {pid: i for i, pid in enumerate(self.ids)}
         self.robot_names, self.human_names = robot_names(info), human_names(info)
         self.video_absent = placeholder_video(info)
+        self.sizes = {c.name: (c.width, c.height) for c in info.cameras}
         self.speech = speech
         self.origin_ns: int | None = None  # start of the session's first utterance
         self.prev_end_s: float | None = None  # latest end of the utterances so far
@@ -315,7 +321,8 @@ class SessionInputs:
         decoded = [decode_frames(window.frames.get(cam, []), self.cfg, where, boxes,
                                  tracked_boxes(window.faces[cam], self.humans)
                                  if cam in window.faces else None)
-                   for cam, boxes in zip(CAMERAS, self.boxes, strict=True)] if self.decode else []
+                   for cam, boxes in zip(CAMERAS, self.boxes, strict=True)] \
+            if self.decode and self.cfg.pixels else []
         if self.origin_ns is None:
             self.origin_ns = u.start_ns
         start_s, end_s = (u.start_ns - self.origin_ns) / 1e9, (u.end_ns - self.origin_ns) / 1e9
@@ -325,6 +332,8 @@ class SessionInputs:
         audio = self.speech.cues(u.start_ns, u.end_ns) if self.speech else no_microphone()
         frames = np.stack([d[0] for d in decoded]) if decoded else None
         heads = np.stack([d[1] for d in decoded]) if decoded else None
+        times = {c: [f.t_ns for f in window.frames.get(c, ())] for c in CAMERAS}
+        faces = face_features(window.faces, times, CAMERAS, self.humans, self.sizes)
         return UtteranceInputs(frames, heads, timing, u.speaker == self.ids[ROBOT_SLOT],
                                self.slot.get(u.speaker or "", UNKNOWN_SPEAKER), words.text,
-                               words.cues, words.named, audio)
+                               words.cues, words.named, audio, faces)

@@ -83,7 +83,9 @@ class LoadedModel:
 
     @property
     def video_spec(self) -> str:
-        return "cnn" if self.video is None else self.video.spec
+        if self.video is not None:
+            return self.video.spec
+        return "none" if self.config.video == "none" else "cnn"
 
     def class_names(self, ids: list[str]) -> list[str]:
         """The name of each response class in a session whose slots are ``ids``. A session
@@ -164,7 +166,7 @@ _SIZES = {
     "d_model": (1, MAX_MODEL_WIDTH), "n_head": (1, MAX_MODEL_LAYERS),
     "n_layer": (1, MAX_MODEL_LAYERS), "n_queries": (1, MAX_MODEL_LAYERS),
     "n_positions": (1, MAX_POSITIONS), "text_dim": (1, MAX_TEXT_DIM),
-    "video_dim": (1, MAX_MODEL_WIDTH), "video_tokens": (1, MAX_VIDEO_TOKENS),
+    "video_dim": (1, MAX_MODEL_WIDTH), "video_tokens": (0, MAX_VIDEO_TOKENS),
     "response_state": (1, MAX_MODEL_WIDTH), "n_responses": (2, 2 ** MAX_HUMANS),
 }
 _REFERENCE_KEYS = tuple(f"{m}_{k}" for m in TSNE_MAPS for k in ("features", "embedding", "labels"))

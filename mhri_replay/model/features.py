@@ -281,13 +281,14 @@ class HFFrozenVideo:
 
 
 def video_encoder(spec: str, frames_per_camera: int = 4) -> HFFrozenVideo | None:
-    """``cnn`` (None: the model's own SmallCNN) or ``hf:/local/folder``."""
-    if spec == "cnn":
+    """``cnn`` (None: the model's own SmallCNN), ``none`` (None: no frames; the people
+    through the faces topics) or ``hf:/local/folder``."""
+    if spec in ("cnn", "none"):
         return None
     if spec.startswith("hf:"):
         return HFFrozenVideo(spec[3:], frames_per_camera)
     raise ModelError(f"unknown video encoder '{spec}'", "--video-encoder",
-                     "use cnn or hf:/path/to/a/local/hugging-face/folder")
+                     "use none, cnn or hf:/path/to/a/local/hugging-face/folder")
 
 
 # -- frozen features of a log, cached -------------------------------------------------------

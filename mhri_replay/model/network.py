@@ -1,11 +1,14 @@
 """The whom-to-respond model (Zhu, Miyoshi, Okafuji 2025, section III), top-down.
 
-    utterance n: frames of both cameras, each human's head crops, text, timing, the
+    utterance n: each human as the faces pass sees them in both cameras (the face
+      features of inputs.faces; or, in the frames variants, frames of both cameras and
+      each human's head crops), text, timing, the
       transcript's speaker when it has one, text cues (a '?', the robot named, ...)
       and, in a model trained with audio cues, what the microphone heard (the speech
       fraction of the window, speech in its last 0.5 s, whether there is a microphone)
-      -> slot tokens: one a human from its head crops of both cameras, whether the
-         transcript says h spoke and whether the turn names h               (B, T, P, D)
+      -> slot tokens: one a human from its face features (or head crops) of both
+         cameras, whether the transcript says h spoke and whether the turn names h
+                                                                            (B, T, P, D)
       -> Fusion: text queries cross-attend over the frame and slot tokens (B, T, D)
       -> M_s: a GPT-2-style causal transformer over the utterances          (B, T, D)
               heads, one a slot: human h's speaker and listener logits from
@@ -40,7 +43,7 @@ from torch import nn
 from mhri_replay.core.errors import ConfigError, ModelError
 from mhri_replay.core.limits import MAX_POSITIONS
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes
-from mhri_replay.inputs.session import N_CUES, N_TIMING, FrameConfig
+from mhri_replay.inputs.session import N_CUES, N_PERSON_FEATURES, N_TIMING, FrameConfig
 from mhri_replay.inputs.vad import N_AUDIO
 from mhri_replay.model.features import SmallCNN, cnn_grid
 
@@ -66,7 +69,10 @@ class ModelConfig:
     dropout: float = 0.1  # paper
     n_positions: int = 512  # longest session, in utterances
     text_dim: int = 512
-    video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
+    video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim);
+    # "none": no frame tokens (the people's slot tokens are the video)
+    people: str = "crops"  # a human's slot token from "crops": head crops (SlotEncoder), or
+    # "faces": the faces pass's tracks and landmarks (FaceEncoder over inputs.faces)
     video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
     video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
     frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens
@@ -98,8 +104,10 @@ class ModelConfig:
         for name in ("audio_cues", "mouth_cues", "use_text", "use_video"):
             if not isinstance(getattr(self, name), bool):
                 raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
-        if self.video not in ("cnn", "features"):
-            raise bad(f"video='{self.video}'", "use 'cnn' or 'features'")
+        if self.video not in ("cnn", "features", "none"):
+            raise bad(f"video='{self.video}'", "use 'cnn', 'features' or 'none'")
+        if self.people not in ("crops", "faces"):
+            raise bad(f"people='{self.people}'", "use 'crops' or 'faces'")
         if self.n_responses < 2 or self.n_responses & (self.n_responses - 1) \
                 or self.n_responses > 2 ** MAX_HUMANS:
             raise bad(f"n_responses={self.n_responses}",
@@ -111,6 +119,8 @@ class ModelConfig:
         if self.video == "cnn":
             h, w = cnn_grid(self.frames.height, self.frames.width)
             self.video_tokens = 2 * h * w
+        elif self.video == "none":
+            self.video_tokens = 0
 
 
 @dataclass
@@ -172,6 +182,19 @@ class SlotEncoder(nn.Module):
         return self.proj(y)  # (N, P, D)
 
 
+class FaceEncoder(nn.Module):
+    """(N, P, N_PERSON_FEATURES) face features (``inputs.faces``) -> (N, P, D) one token a
+    human: what a face detector and tracker see of them in both cameras."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(N_PERSON_FEATURES, cfg.d_model), nn.GELU(),
+                                 nn.Linear(cfg.d_model, cfg.d_model))
+
+    def forward(self, faces: torch.Tensor) -> torch.Tensor:
+        return self.net(faces.float())
+
+
 class Fusion(nn.Module):
     """One vector per utterance from its video tokens, text and timing, and one token a
     human from its head crops and its slot."""
@@ -182,11 +205,16 @@ class Fusion(nn.Module):
         self.cfg = cfg
         self.slot_emb = nn.Parameter(torch.randn(MAX_HUMANS, d) * 0.02)
         self.ln_s = nn.LayerNorm(d)
-        self.faces = SlotEncoder(cfg) if cfg.use_video and cfg.frames.head_crop else None
+        self.faces: nn.Module | None = None
+        if cfg.use_video and cfg.people == "faces":
+            self.faces = FaceEncoder(cfg)
+        elif cfg.use_video and cfg.frames.head_crop:
+            self.faces = SlotEncoder(cfg)
         if cfg.use_video:
             self.cnn = SmallCNN(cfg.frames.frames_per_camera, cfg.video_dim) if cfg.video == "cnn" else None
-            self.video_proj = nn.Linear(cfg.video_dim, d)
-            self.video_pos = nn.Parameter(torch.zeros(cfg.video_tokens, d))
+            if cfg.video != "none":
+                self.video_proj = nn.Linear(cfg.video_dim, d)
+                self.video_pos = nn.Parameter(torch.zeros(cfg.video_tokens, d))
             self.queries = nn.Parameter(torch.randn(cfg.n_queries, d) * 0.02)
             self.q_proj = nn.Linear(d, d)
             self.kv_proj = nn.Linear(d, 2 * d)
@@ -226,10 +254,12 @@ class Fusion(nn.Module):
         if q_text is not None:
             x = x + q_text
         if self.cfg.use_video:
-            flat = video.flatten(0, 1)  # (B*T, 2, K, H, W) frames or (B*T, Nv, Dv) features
-            tokens = self.cnn(flat) if self.cnn is not None else flat.float()  # (B*T, Nv, Cv)
-            kv = self.ln_v(self.video_proj(tokens) + self.video_pos)  # (B*T, Nv, D)
-            kv = torch.cat([kv, slots], 1)  # (B*T, Nv+P, D)
+            kv = slots  # (B*T, P, D): the people alone without frame tokens
+            if self.cfg.video != "none":
+                flat = video.flatten(0, 1)  # (B*T, 2, K, H, W) frames or (B*T, Nv, Dv) features
+                tokens = self.cnn(flat) if self.cnn is not None else flat.float()  # (B*T, Nv, Cv)
+                kv = self.ln_v(self.video_proj(tokens) + self.video_pos)  # (B*T, Nv, D)
+                kv = torch.cat([kv, slots], 1)  # (B*T, Nv+P, D)
             q = self.queries.expand(b * t, -1, -1)  # (B*T, Q, D)
             if q_text is not None:
                 q = q + q_text.reshape(b * t, 1, -1)
@@ -390,8 +420,9 @@ class WhomToRespond(nn.Module):
                 ) -> dict[str, torch.Tensor]:
         """A whole batch of sessions, causally. video (B, T, 2, K, H, W) uint8 or
         (B, T, Nv, Dv); text (B, T, Dt); timing (B, T, 4); is_robot (B, T);
-        slot_mask (B, S) bool; class_mask (B, R) bool; heads (B, T, 2, P, K, c, c) uint8
-        when the model uses head crops; context (``UtteranceContext``) None: nothing known."""
+        slot_mask (B, S) bool; class_mask (B, R) bool; heads: the people, (B, T, 2, P, K,
+        c, c) uint8 head crops (``people="crops"``) or (B, T, P, N_PERSON_FEATURES) face
+        features (``people="faces"``); context (``UtteranceContext``) None: nothing known."""
         x, slots = self.fusion(video, text, timing, is_robot, heads, context)
         h, _ = self.backbone(x)
         return self.heads(h, slots, slot_mask, class_mask, context)

@@ -114,7 +114,7 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
             "known_speaker": torch.from_numpy(data.known_speaker),
             "cues": torch.from_numpy(data.cues), "named": torch.from_numpy(data.named),
             "audio": torch.from_numpy(data.audio), "mouth": torch.from_numpy(mouth_motion(data.heads)),
-            "video_absent": torch.tensor(data.video_absent)}
+            "faces": torch.from_numpy(data.faces), "video_absent": torch.tensor(data.video_absent)}
 
 
 def model_reads(cfg: ModelConfig) -> frozenset[str]:
@@ -122,11 +122,19 @@ def model_reads(cfg: ModelConfig) -> frozenset[str]:
     only these (the mouth motion of a model without mouth cues costs 0.04 ms a decision,
     the hashed text of a model without text 0.03 ms)."""
     keys = {"timing", "is_robot", "known_speaker", "cues", "named", "video_absent"}
-    for used, names in ((cfg.use_text, ("text",)), (cfg.use_video, ("video", "heads")),
+    for used, names in ((cfg.use_text, ("text",)),
+                        (cfg.use_video and cfg.video != "none", ("video",)),
+                        (cfg.use_video and cfg.people == "crops", ("heads",)),
+                        (cfg.use_video and cfg.people == "faces", ("faces",)),
                         (cfg.audio_cues, ("audio",)), (cfg.mouth_cues, ("mouth",))):
         if used:
             keys.update(names)
     return frozenset(keys)
+
+
+def people_of(cfg: ModelConfig, x: dict[str, torch.Tensor]) -> torch.Tensor | None:
+    """The people input the model reads: head crops or face features (``model_reads``)."""
+    return x.get("faces" if cfg.people == "faces" else "heads")
 
 
 def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
@@ -174,7 +182,10 @@ class StreamingPredictor:
             out["video"] = torch.from_numpy(self.lm.video.encode_window(window)  # (Nv, Dv)
                                             if self.lm.video is not None
                                             else x.frames)  # (2, K, H, W)
+        if "heads" in reads:
             out["heads"] = torch.from_numpy(x.heads)
+        if "faces" in reads:
+            out["faces"] = torch.from_numpy(x.faces)
         if "text" in reads:
             out["text"] = torch.from_numpy(self.lm.text.encode([x.text])[0])
         if "audio" in reads:
@@ -213,8 +224,9 @@ class StreamingPredictor:
                              "split the session into shorter logs")
         t0 = time.perf_counter()
         speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
-        video, text, heads = (x[k].numpy() if k in self.reads else None
-                              for k in ("video", "text", "heads"))
+        video, text = (x[k].numpy() if k in self.reads else None for k in ("video", "text"))
+        people = people_of(self.lm.config, {k: v for k, v in x.items() if k in self.reads})
+        heads = None if people is None else people.numpy()
         out = self.stepper(video, text, x["timing"].numpy(), bool(x["is_robot"]), heads,
                            speaker, self.model_cues(x), x["named"].numpy())
         p_spk = softmax(out["speaker_logits"])  # (S,)

@@ -160,8 +160,11 @@ class StreamingStep:
         self.slot_emb = _np(f.slot_emb)  # (P, D)
         self.ln_s = _Norm(f.ln_s)
         self.has_faces = f.faces is not None and not video_absent
+        self.face_features = cfg.people == "faces"
         self.const_slots = self.ln_s(self.slot_emb)  # (P, D): no crops, no flags
-        if self.has_faces:
+        if self.has_faces and self.face_features:
+            self._fold_face_features(model)
+        elif self.has_faces:
             self._fold_faces(model)
         # -- backbone ----------------------------------------------------------------
         # the positions with the fusion norm's shift: x = normed(x) * g + wpe_b[t]
@@ -212,6 +215,7 @@ class StreamingStep:
         f = model.fusion
         d, h, dh = self.d, self.h, self.dh
         self.cnn = f.cnn is not None
+        self.frame_tokens = model.cfg.video != "none"
         if f.cnn is not None:
             stem, conv2 = f.cnn.net[0], f.cnn.net[2]
             cams = f.cnn.n_cameras
@@ -228,8 +232,9 @@ class StreamingStep:
             self.mix_in = np.zeros((cams, self.grid[0] + 2, self.grid[1] + 2,
                                     stem.out_channels // cams), F32)  # padded, channels last
             self.mix_windows = windows3x3(self.mix_in)  # a view: read when reshaped
-        self.w_video, b_video = _lin(f.video_proj)  # (Cv, D)
-        self.b_video = b_video + _np(f.video_pos)  # (Nv, D)
+        if self.frame_tokens:
+            self.w_video, b_video = _lin(f.video_proj)  # (Cv, D)
+            self.b_video = b_video + _np(f.video_pos)  # (Nv, D)
         self.ln_v = _Norm(f.ln_v)
         scale = 1.0 / math.sqrt(dh)
         wq, bq = f.q_proj.weight.detach(), f.q_proj.bias.detach()  # (D, D): out x in
@@ -280,6 +285,20 @@ class StreamingStep:
         zeros = torch.zeros(1, cams, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
         self.empty_faces = _np(f.faces(zeros)[0]) + self.slot_emb  # (P, D)
 
+    def _fold_face_features(self, model: WhomToRespond) -> None:
+        net = model.fusion.faces.net
+        self.w_feat1, self.b_feat1 = _lin(net[0])  # (F, D)
+        self.w_feat2, self.b_feat2 = _lin(net[2])  # (D, D)
+        self.b_feat2 = self.b_feat2 + self.slot_emb[:self.humans]  # (humans, D)
+        # the slots past the session's humans see zero features
+        self.empty_faces = (gelu(self.b_feat1) @ self.w_feat2 + _np(net[2].bias)
+                            + self.slot_emb)  # (P, D)
+
+    def feature_tokens(self, faces: np.ndarray) -> np.ndarray:
+        """(P, F) face features -> (humans, D), as FaceEncoder, with the slot embeddings."""
+        return gelu(faces[:self.humans] @ self.w_feat1 + self.b_feat1) @ self.w_feat2 \
+            + self.b_feat2
+
     def video_tokens(self, video: np.ndarray) -> np.ndarray:
         """(2, K, H, W) uint8 frames -> (Nv, C) tokens, as SmallCNN: its 4x4 stride-4 stem
         on pixel patches, its 3x3 stride-2 convolution on gathered windows."""
@@ -320,9 +339,10 @@ class StreamingStep:
                  is_robot: bool, heads: np.ndarray | None, speaker: int = -1,
                  cues: np.ndarray | None = None, named: np.ndarray | None = None,
                  ) -> dict[str, np.ndarray]:
-        """One utterance: video (2, K, H, W) uint8 or (Nv, Dv); text (Dt,) float32; timing
-        (4,) float32; heads (2, P, K, c, c) uint8, zero past the session's humans (as
-        ``inputs.decode_frames`` makes them); the transcript's speaker slot (-1 unknown),
+        """One utterance: video (2, K, H, W) uint8 or (Nv, Dv) (unread without frame
+        tokens); text (Dt,) float32; timing (4,) float32; heads: the people, (2, P, K, c,
+        c) uint8 head crops, zero past the session's humans (as ``inputs.decode_frames``
+        makes them), or (P, F) face features (``inputs.faces``); the transcript's speaker slot (-1 unknown),
         text cues (N_CUES,) and named humans (P,) (``model.UtteranceContext``). Outputs
         as ``WhomToRespond.step``'s, without the batch and time axes, float32: logits
         (S,), (S,), (R,); features (D,)."""
@@ -346,7 +366,8 @@ class StreamingStep:
         # slot tokens (P, D): from the crops, else the embeddings; with the flags
         if self.has_faces and heads is not None and self.humans:
             tokens = self.empty_faces.copy()
-            tokens[:self.humans] = self.face_tokens(heads)
+            tokens[:self.humans] = (self.feature_tokens(heads) if self.face_features
+                                    else self.face_tokens(heads))
         elif flagged:
             tokens = self.slot_emb.copy()
         else:
@@ -360,8 +381,12 @@ class StreamingStep:
             x += out[:d]
             text_keys = out[d:]  # (H*D,) when the model has video
         if self.video:
-            tokens = video.astype(F32) if not self.cnn else self.video_tokens(video)  # (Nv, Cv)
-            kv = np.concatenate([self.ln_v(tokens @ self.w_video + self.b_video), slots])
+            if self.frame_tokens:
+                tokens = video.astype(F32) if not self.cnn else self.video_tokens(video)
+                kv = np.concatenate([self.ln_v(tokens @ self.w_video + self.b_video), slots])
+            else:
+                kv = slots  # (P, D): the people are the video
+
             q = self.q_keys if text_keys is None else self.q_keys + text_keys.reshape(self.h, 1, d)
             scores = q.reshape(-1, d) @ kv.T  # (H*Q, Nv+P): one product for all heads
             att = softmax(scores).reshape(self.h, -1, kv.shape[0]).sum(1)  # (H, Nv+P)

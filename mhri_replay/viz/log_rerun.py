@@ -44,6 +44,8 @@ PRED_COLOR = (231, 76, 160)  # predicted addressing: magenta
 FAILURE_COLOR = (230, 50, 50)
 CURRENT_COLOR = (255, 230, 40)
 NONE_COLOR = (140, 140, 140)
+LANDMARK_COLOR = (255, 235, 40)  # the landmarks and the head-pose arrow: bright on any face
+ENTITY_LANDMARKS, ENTITY_POSE = "landmarks", "head_pose"  # under cameras/<camera>/faces
 # Participant colours in session order; the robot is always grey.
 PALETTE = ((31, 119, 180), (255, 127, 14), (148, 103, 189), (23, 190, 207), (188, 189, 34))
 # Frames go to the viewer in batches of this many, one send_columns call each.
@@ -131,19 +133,49 @@ def project_heads(info: SessionInfo, camera: Camera) -> dict[str, tuple[float, f
     return out
 
 
+def face_label(b: FaceBox) -> str:
+    """A face's label: participant and track, and its head pose where it has landmarks
+    (``face_format.head_pose``: yaw > 0 turned towards the image's right, pitch > 0
+    looking down)."""
+    pose = b.pose
+    if pose is None:
+        return b.label
+    yaw, pitch, _ = pose
+    return f"{b.label}  yaw {yaw:+.2f} pitch {pitch:+.2f}"
+
+
 def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, index: int,
               boxes: Sequence[FaceBox], colors: dict[str, tuple[int, int, int]]) -> None:
-    """One frame's tracked faces on ``camera``: a box each, labelled participant and track,
-    in the participant's colour (grey when unassigned)."""
+    """One frame's tracked faces on ``camera``: a box each, labelled participant, track and
+    head pose, in the participant's colour (grey when unassigned); the five landmarks as
+    points and the head pose as an arrow from the nose (yaw across, pitch down, in face
+    widths) where the faces pass gave landmarks."""
     clock.set(rec, t_ns, index)
     path = f"{ENTITY_CAMERAS[camera]}/{ENTITY_FACES}"
     if not boxes:
-        rec.log(path, rr.Clear(recursive=False))
+        rec.log(path, rr.Clear(recursive=True))
         return
     rec.log(path, rr.Boxes2D(mins=[(b.x, b.y) for b in boxes], sizes=[(b.w, b.h) for b in boxes],
-                             labels=[b.label for b in boxes], show_labels=True,
+                             labels=[face_label(b) for b in boxes], show_labels=True,
                              colors=[colors.get(b.participant or "", NONE_COLOR) for b in boxes],
-                             radii=rr.components.Radius.ui_points(1.5)))
+                             radii=rr.components.Radius.ui_points(2.0)))
+    marked = [b for b in boxes if b.landmarks is not None]
+    if not marked:
+        rec.log(f"{path}/{ENTITY_LANDMARKS}", rr.Clear(recursive=False))
+        rec.log(f"{path}/{ENTITY_POSE}", rr.Clear(recursive=False))
+        return
+    points = [(x, y) for b in marked for x, y in zip(b.landmarks[0::2], b.landmarks[1::2],
+                                                     strict=True)]
+    rec.log(f"{path}/{ENTITY_LANDMARKS}",
+            rr.Points2D(points, colors=[LANDMARK_COLOR] * len(points),
+                        radii=rr.components.Radius.ui_points(3.0)))
+    poses = [b.pose for b in marked]
+    rec.log(f"{path}/{ENTITY_POSE}",
+            rr.Arrows2D(origins=[(b.landmarks[4], b.landmarks[5]) for b in marked],
+                        vectors=[(yaw * b.w, pitch * b.w / 2) for b, (yaw, pitch, _) in
+                                 zip(marked, poses, strict=True)],
+                        colors=[LANDMARK_COLOR] * len(marked),
+                        radii=rr.components.Radius.ui_points(2.0)))
 
 
 def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, wav: bytes) -> None:
