@@ -103,6 +103,10 @@ def _size(text: str) -> tuple[int, int]:
               help="Chance a training session is seen without the transcript's speaker.")
 @click.option("--blank-video", type=float, default=TrainConfig.blank_video, show_default=True,
               help="Chance a training session is seen as if its video were a placeholder.")
+@click.option("--shuffle-faces", type=float, default=TrainConfig.shuffle_faces,
+              show_default=True,
+              help="Chance a training session is seen with another session's face features "
+                   "(people who say nothing about who is addressed).")
 @click.option("--audio-cues", is_flag=True,
               help="The model also reads the microphone's voice activity in each utterance "
                    "(speech fraction, speech at its end, whether there is a microphone).")
@@ -144,7 +148,8 @@ def _size(text: str) -> tuple[int, int]:
                    "--*-cues.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
-                  hide_speaker, blank_video, audio_cues, drop_mic, mouth_cues, jobs, init,
+                  hide_speaker, blank_video, shuffle_faces, audio_cues, drop_mic, mouth_cues,
+                  jobs, init,
                   k, size, head_crop, text_encoder, video_encoder, people, no_multitask,
                   no_kl_speaker, no_kl_response, json_path, predictions, progress) -> int:
     if not out and not folds:
@@ -161,6 +166,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     frames = FrameConfig(k, w, h, head_crop, pixels)
     tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads,
                      hide_speaker=hide_speaker, blank_video=blank_video, drop_mic=drop_mic,
+                     shuffle_faces=shuffle_faces,
                      init=init or "")
     lc = LossConfig(multitask=not no_multitask, kl_speaker=not no_kl_speaker,
                     kl_response=not no_kl_response)

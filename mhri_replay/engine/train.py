@@ -60,11 +60,15 @@ class TrainConfig:
     # (a transcript imported with --blank-video): the model must not need the video
     drop_mic: float = 0.25  # chance a session with a microphone is seen without it, so that
     # a model with audio cues also knows logs that have none
+    shuffle_faces: float = 0.5  # chance a session is seen with another session's face
+    # features (people who say nothing about who is addressed, as a real camera placed
+    # unlike the simulator's may show): the model must not answer from faces alone
     init: str = ""  # a model file whose weights training starts from ("": fresh weights):
     # fine-tuning on a small real corpus a model pretrained on the simulator
 
     def __post_init__(self) -> None:
-        if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic)):
+        if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic,
+                                              self.shuffle_faces)):
             raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}, "
                               f"drop_mic={self.drop_mic}", "train", "all are chances: use 0..1")
         if not (finite_in(self.lr, 1e-12, 10.0) and 1 <= self.epochs <= 100_000
@@ -135,6 +139,11 @@ def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Gene
     blank = torch.from_numpy(rng.random(b) < tc.blank_video)  # (B,)
     out = {**batch, "known_speaker": batch["known_speaker"].masked_fill(hide[:, None], -1),
            "video_absent": batch["video_absent"] | blank}
+    if "faces" in batch and b > 1 and tc.shuffle_faces > 0:
+        swap = torch.from_numpy(rng.random(b) < tc.shuffle_faces)  # (B,)
+        other = (torch.arange(b) + 1 + torch.from_numpy(rng.integers(0, b - 1, b))) % b
+        out["faces"] = torch.where(swap[:, None, None, None], batch["faces"][other],
+                                   batch["faces"])
     if audio and batch["audio"].any():  # drawn only then: the other models train as before
         mute = torch.from_numpy(rng.random(b) < tc.drop_mic)  # (B,)
         out["audio"] = batch["audio"].masked_fill(mute[:, None, None], 0.0)
