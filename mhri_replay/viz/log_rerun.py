@@ -46,6 +46,8 @@ CURRENT_COLOR = (255, 230, 40)
 NONE_COLOR = (140, 140, 140)
 LANDMARK_COLOR = (255, 235, 40)  # the landmarks and the head-pose arrow: bright on any face
 ENTITY_LANDMARKS, ENTITY_POSE = "landmarks", "head_pose"  # under cameras/<camera>/faces
+ENTITY_LABELS = "labels"
+LABEL_COLOR = (15, 15, 15)
 # Participant colours in session order; the robot is always grey.
 PALETTE = ((31, 119, 180), (255, 127, 14), (148, 103, 189), (23, 190, 207), (188, 189, 34))
 # Frames go to the viewer in batches of this many, one send_columns call each.
@@ -156,9 +158,15 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, ind
         rec.log(path, rr.Clear(recursive=True))
         return
     rec.log(path, rr.Boxes2D(mins=[(b.x, b.y) for b in boxes], sizes=[(b.w, b.h) for b in boxes],
-                             labels=[face_label(b) for b in boxes], show_labels=True,
                              colors=[colors.get(b.participant or "", NONE_COLOR) for b in boxes],
                              radii=rr.components.Radius.ui_points(2.0)))
+    # The labels on points of their own below each box, in near-black: on the viewer's
+    # light label chips a box colour's text was hard to read, and a box's label is
+    # wrapped to the box's width.
+    rec.log(f"{path}/{ENTITY_LABELS}",
+            rr.Points2D([(b.x, b.y + b.h + 2) for b in boxes], labels=[face_label(b) for b in boxes],
+                        show_labels=True, colors=[LABEL_COLOR] * len(boxes),
+                        radii=rr.components.Radius.ui_points(1.0)))
     marked = [b for b in boxes if b.landmarks is not None]
     if not marked:
         rec.log(f"{path}/{ENTITY_LANDMARKS}", rr.Clear(recursive=False))
