@@ -35,7 +35,7 @@ import torch
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.checkpoint import load_checkpoint
-from mhri_replay.model.predict import StreamingPredictor, compute_threads
+from mhri_replay.model.predict import StreamingPredictor, compute_threads, people_of
 from mhri_replay.model.streaming import sigmoid, softmax
 
 
@@ -57,7 +57,9 @@ class Clock:
 def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, position: int):
     """The step as streaming ran it before StreamingStep: the model's modules over a
     batch of one, keys and values concatenated onto the cache; same post-processing."""
-    video, text, heads = (x[k][None, None] if k in x else None for k in ("video", "text", "heads"))
+    video, text = (x[k][None, None] if k in x else None for k in ("video", "text"))
+    people = people_of(lm.config, x)  # head crops or face features
+    heads = None if people is None else people[None, None]
     with torch.inference_mode():
         out, past = lm.model.step(
             video, None if text is None else text.float(),
@@ -74,8 +76,10 @@ def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, 
 def folded_step(sp: StreamingPredictor, x: dict[str, torch.Tensor]):
     """The step streaming runs now (StreamingStep, numpy), with the same post-processing."""
     # None: an input the model does not read (``predict.model_reads``), not computed
-    video, text, heads = (x[k].numpy() if k in x else None for k in ("video", "text", "heads"))
-    out = sp.stepper(video, text, x["timing"].numpy(), bool(x["is_robot"]), heads)
+    video, text = (x[k].numpy() if k in x else None for k in ("video", "text"))
+    people = people_of(sp.lm.config, x)  # head crops or face features
+    out = sp.stepper(video, text, x["timing"].numpy(), bool(x["is_robot"]),
+                     None if people is None else people.numpy())
     p_rsp = softmax(out["response_logits"])
     softmax(out["speaker_logits"])
     sigmoid(out["listener_logits"])
@@ -90,7 +94,8 @@ def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, 
     if step.video and step.cnn:
         cnn.time(step.video_tokens, x["video"].numpy())
     if step.has_faces and step.humans:
-        faces.time(step.face_tokens, x["heads"].numpy())
+        people = people_of(sp.lm.config, x).numpy()
+        faces.time(step.feature_tokens if step.face_features else step.face_tokens, people)
     made = frames.time(sp.make_inputs, w)
     text.time(sp.lm.text.encode, [made.text])
 
@@ -99,8 +104,10 @@ def run(args: argparse.Namespace) -> None:
     lm = load_checkpoint(args.model)
     new_model, new_total, old_model, recompute = Clock(), Clock(), Clock(), Clock()
     # where the time goes: the parts timed again on the same inputs, after both steps
-    parts = {"  of which the SmallCNN's tokens": Clock(), "  of which the head-crop tokens": Clock(),
-             "  features: frames, crops, cues": Clock(), "  features: text encoder": Clock()}
+    parts = {"  of which the SmallCNN's tokens": Clock(),
+             "  of which the people's tokens": Clock(),
+             "  features: frames, crops or faces, cues": Clock(),
+             "  features: text encoder": Clock()}
     max_diff = 0.0
     for path in find_logs([args.logs])[: args.sessions]:
         log = SessionLog(path)
@@ -134,8 +141,10 @@ def run(args: argparse.Namespace) -> None:
         sm, cm = sp.slot_mask[None], sp.class_mask[None]
         with torch.inference_mode():
             for n in range(1, len(windows) + 1):
-                video, text, heads = (batch[k][:, :n] if k in batch else None
-                                      for k in ("video", "text", "heads"))
+                video, text = (batch[k][:, :n] if k in batch else None
+                               for k in ("video", "text"))
+                people = people_of(lm.config, batch)
+                heads = None if people is None else people[:, :n]
                 recompute.time(lm.model, video, None if text is None else text.float(),
                                batch["timing"][:, :n].float(), batch["is_robot"][:, :n], sm, cm,
                                heads)

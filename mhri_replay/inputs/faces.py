@@ -49,6 +49,27 @@ TURN_SCALE = 10.0
 END_S = 1.0
 
 
+def _rows(boxes: list[FaceBox], w: int, h: int) -> np.ndarray:
+    """(n, 6) float32 x, y, score, yaw, pitch, mouth of faces, the pose as
+    ``face_format.head_pose`` gives it (0 without landmarks), all faces at once."""
+    box = np.array([(b.x, b.y, b.w, b.h, b.score) for b in boxes], np.float64)  # (n, 5)
+    out = np.zeros((len(boxes), 6), np.float64)
+    out[:, 0] = 2 * (box[:, 0] + box[:, 2] / 2) / w - 1
+    out[:, 1] = 2 * (box[:, 1] + box[:, 3] / 2) / h - 1
+    out[:, 2] = box[:, 4]
+    marked = [k for k, b in enumerate(boxes) if b.landmarks is not None]
+    if marked:
+        lm = np.array([boxes[k].landmarks for k in marked], np.float64)  # (m, 10)
+        ex0, ey0, ex1, ey1, nx, ny, mx0, my0, mx1, my1 = lm.T
+        d0, d1 = np.hypot(nx - ex0, ny - ey0), np.hypot(nx - ex1, ny - ey1)
+        eye_y, mouth_y = (ey0 + ey1) / 2, (my0 + my1) / 2
+        span = np.maximum(mouth_y - eye_y, 1e-6)
+        out[marked, 3] = (d0 - d1) / np.maximum(d0 + d1, 1e-6)
+        out[marked, 4] = np.clip(2.0 * ((ny - eye_y) / span - 0.5), -1.0, 1.0)
+        out[marked, 5] = np.clip((mouth_y - ny) / span, 0.0, 1.0)
+    return out.astype(np.float32)
+
+
 def camera_features(faces: dict[int, list[FaceBox]] | None, times: Sequence[int],
                     humans: Sequence[str], size: tuple[int, int]) -> np.ndarray:
     """(MAX_HUMANS, N_FACE_FEATURES) float32 of one camera over one window: ``faces`` the
@@ -61,29 +82,31 @@ def camera_features(faces: dict[int, list[FaceBox]] | None, times: Sequence[int]
     w, h = max(size[0], 1), max(size[1], 1)
     end = stamps[-1] - END_S * 1e9
     n_end = sum(t >= end for t in stamps)
-    for slot, pid in enumerate(humans[:MAX_HUMANS]):
-        rows = []  # (x, y, score, yaw, pitch, mouth) of each frame it is seen, in order
-        at_end = []  # whether each of those frames is in the last END_S seconds
-        for t in stamps:
-            box = next((b for b in faces.get(t, ()) if b.participant == pid), None)
-            if box is None:
-                continue
-            cx, cy = box.center
-            pose = box.pose or (0.0, 0.0, 0.0)
-            rows.append((2 * cx / w - 1, 2 * cy / h - 1, box.score, *pose))
-            at_end.append(t >= end)
+    slot_of = {pid: k for k, pid in enumerate(humans[:MAX_HUMANS])}
+    seen: list[list[FaceBox]] = [[] for _ in slot_of]  # per slot, in time order
+    ends: list[list[bool]] = [[] for _ in slot_of]  # whether each is in the last END_S s
+    for t in stamps:  # one pass over the window's faces
+        taken = set()
+        for box in faces.get(t, ()):
+            slot = slot_of.get(box.participant)
+            if slot is None or slot in taken:
+                continue  # unassigned, another session's id, or the slot's second box
+            taken.add(slot)
+            seen[slot].append(box)
+            ends[slot].append(t >= end)
+    for slot, boxes in enumerate(seen):
         f = out[slot]
         f[0] = 1.0
-        if not rows:
+        if not boxes:
             continue
-        a = np.clip(np.array(rows, np.float32), -4, 4)  # (n, 6)
-        f[1] = len(rows) / len(stamps)
+        a = np.clip(_rows(boxes, w, h), -4, 4)  # (n, 6): x, y, score, yaw, pitch, mouth
+        f[1] = len(boxes) / len(stamps)
         f[2:7] = a[:, :5].mean(0)
         f[7] = float(np.abs(a[:, 3]).mean())
         if len(a) > 1:
             f[8] = min(1.0, TURN_SCALE * float(np.abs(np.diff(a[:, 3])).mean()))
             f[9] = min(1.0, MOUTH_SCALE * float(np.abs(np.diff(a[:, 5])).mean()))
-        e = a[np.array(at_end)]
+        e = a[np.array(ends[slot])]
         if len(e):
             f[10] = len(e) / max(n_end, 1)
             f[11:14] = e[:, 2:5].mean(0)
