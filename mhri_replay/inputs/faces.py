@@ -83,8 +83,9 @@ def camera_features(faces: dict[int, list[FaceBox]] | None, times: Sequence[int]
     end = stamps[-1] - END_S * 1e9
     n_end = sum(t >= end for t in stamps)
     slot_of = {pid: k for k, pid in enumerate(humans[:MAX_HUMANS])}
-    seen: list[list[FaceBox]] = [[] for _ in slot_of]  # per slot, in time order
-    ends: list[list[bool]] = [[] for _ in slot_of]  # whether each is in the last END_S s
+    chosen: list[FaceBox] = []
+    slots: list[int] = []
+    ends: list[bool] = []  # whether each is in the last END_S s
     for t in stamps:  # one pass over the window's faces
         taken = set()
         for box in faces.get(t, ()):
@@ -92,25 +93,42 @@ def camera_features(faces: dict[int, list[FaceBox]] | None, times: Sequence[int]
             if slot is None or slot in taken:
                 continue  # unassigned, another session's id, or the slot's second box
             taken.add(slot)
-            seen[slot].append(box)
-            ends[slot].append(t >= end)
-    for slot, boxes in enumerate(seen):
-        f = out[slot]
-        f[0] = 1.0
-        if not boxes:
-            continue
-        a = np.clip(_rows(boxes, w, h), -4, 4)  # (n, 6): x, y, score, yaw, pitch, mouth
-        f[1] = len(boxes) / len(stamps)
-        f[2:7] = a[:, :5].mean(0)
-        f[7] = float(np.abs(a[:, 3]).mean())
-        if len(a) > 1:
-            f[8] = min(1.0, TURN_SCALE * float(np.abs(np.diff(a[:, 3])).mean()))
-            f[9] = min(1.0, MOUTH_SCALE * float(np.abs(np.diff(a[:, 5])).mean()))
-        e = a[np.array(ends[slot])]
-        if len(e):
-            f[10] = len(e) / max(n_end, 1)
-            f[11:14] = e[:, 2:5].mean(0)
-            f[14] = float(np.abs(e[:, 3]).mean())
+            chosen.append(box)
+            slots.append(slot)
+            ends.append(t >= end)
+    for slot in range(len(slot_of)):
+        out[slot, 0] = 1.0
+    if not chosen:
+        out[len(humans):] = 0.0
+        return out
+    # every slot at once: the faces grouped by slot, in time order within each
+    order = np.argsort(np.array(slots), kind="stable")
+    a = np.clip(_rows(chosen, w, h), -4, 4)[order]  # (n, 6): x, y, score, yaw, pitch, mouth
+    s_of, at_end = np.array(slots)[order], np.array(ends)[order]
+    p = MAX_HUMANS
+    count = np.bincount(s_of, minlength=p).astype(np.float64)  # (P,)
+
+    def mean(values: np.ndarray, where: np.ndarray, n: np.ndarray) -> np.ndarray:
+        return np.bincount(s_of[where], values[where], minlength=p) / np.maximum(n, 1)
+
+    every = np.ones(len(a), bool)
+    seen = count > 0
+    out[:, 1] = np.where(seen, count / len(stamps), 0.0)
+    for k in range(5):
+        out[:, 2 + k] = mean(a[:, k], every, count)
+    out[:, 7] = mean(np.abs(a[:, 3]), every, count)
+    same = s_of[1:] == s_of[:-1]  # consecutive faces of one slot
+    pairs = np.bincount(s_of[1:][same], minlength=p).astype(np.float64)
+    for col, k, scale in ((8, 3, TURN_SCALE), (9, 5, MOUTH_SCALE)):
+        change = np.abs(np.diff(a[:, k]))[same]
+        total = np.bincount(s_of[1:][same], change, minlength=p)
+        out[:, col] = np.where(pairs > 0, np.minimum(1.0, scale * total / np.maximum(pairs, 1)),
+                               0.0)
+    n_at_end = np.bincount(s_of[at_end], minlength=p).astype(np.float64)
+    out[:, 10] = n_at_end / max(n_end, 1)
+    for j, k in enumerate((2, 3, 4)):
+        out[:, 11 + j] = mean(a[:, k], at_end, n_at_end)
+    out[:, 14] = mean(np.abs(a[:, 3]), at_end, n_at_end)
     out[len(humans):] = 0.0
     return out
 
