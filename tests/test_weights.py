@@ -18,7 +18,7 @@ from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.model.checkpoint import default_model_path, default_weights_path, load_checkpoint
 from mhri_replay.model.network import UtteranceContext
-from mhri_replay.model.predict import StreamingPredictor, predict_log
+from mhri_replay.model.predict import StreamingPredictor, people_of, predict_log
 from mhri_replay.model.streaming import Folded, _Norm
 from mhri_replay.model.weights import META_KEY, export_weights, file_sha256, read_weights
 
@@ -86,9 +86,10 @@ def test_the_torch_free_step_decides_as_the_torch_model():
          for k in rows[0] if k != "video_absent"}  # (1, T, ...)
     x["video_absent"] = torch.tensor([bool(rows[0]["video_absent"])])
     with torch.inference_mode():
-        full = lm.model(x["video"], x["text"].float(), x["timing"].float(), x["is_robot"],
+        # the frames only where the model has frame tokens; the people as it reads them
+        full = lm.model(x.get("video"), x["text"].float(), x["timing"].float(), x["is_robot"],
                         torch.from_numpy(sp.slot_mask)[None],
-                        torch.from_numpy(sp.class_mask)[None], x["heads"],
+                        torch.from_numpy(sp.class_mask)[None], people_of(lm.config, x),
                         UtteranceContext(x["known_speaker"].long(), x["cues"].float(),
                                          x["named"].float(), x["video_absent"]))
     response = full["response_logits"][0].softmax(-1).numpy()  # (T, R)
@@ -175,3 +176,27 @@ def test_a_bad_weights_file_is_one_clear_error(case, tmp_path):
 def test_export_refuses_a_model_without_its_network(tmp_path):
     with pytest.raises(ModelError, match="no network"):
         export_weights(read_weights(default_weights_path()), tmp_path / "x.safetensors")
+
+
+@pytest.mark.parametrize("over", [{"people": "crops", "video": "cnn"},
+                                  {"people": "faces", "video": "cnn"},
+                                  {"people": "faces", "video": "none"}],
+                         ids=["crops_and_frames", "faces_and_frames", "faces"])
+def test_each_kind_of_people_and_video_round_trips(over, tmp_path, checkpoint):
+    """A network reading head crops or face features, with frame tokens or without,
+    written as a weights-only file and read back, decides as the network does."""
+    from dataclasses import replace
+
+    from mhri_replay.model.network import WhomToRespond
+
+    torch.manual_seed(0)
+    frames = replace(checkpoint.frames, pixels=True, head_crop=16)
+    cfg = replace(checkpoint.config, frames=frames, **over)
+    lm = replace(checkpoint, model=WhomToRespond(cfg).eval(), path=None)
+    path = export_weights(lm, tmp_path / "m.safetensors")
+    back = read_weights(path)
+    assert back.config == cfg
+    log = SessionLog(LOG)
+    a, b = list(predict_log(back, log)), list(predict_log(lm, log))
+    assert len(a) == len(b) > 0
+    assert [p.response_probs for p in a] == [p.response_probs for p in b]

@@ -21,7 +21,14 @@ import numpy as np
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.limits import MAX_DECODED_SESSION_BYTES
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
-from mhri_replay.inputs.session import CAMERAS, N_CUES, N_TIMING, FrameConfig, SessionInputs
+from mhri_replay.inputs.session import (
+    CAMERAS,
+    N_CUES,
+    N_PERSON_FEATURES,
+    N_TIMING,
+    FrameConfig,
+    SessionInputs,
+)
 from mhri_replay.inputs.vad import N_AUDIO, speech_activity
 from mhri_replay.logs.cache import (
     BadEntry,
@@ -35,8 +42,8 @@ from mhri_replay.logs.cache import (
 from mhri_replay.logs.reader import SessionLog
 
 IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)
-INPUTS_VERSION = 4  # of the cached arrays: 2 added the transcript's speaker and text cues,
-# 3 the audio cues, 4 frames resized with INTER_LINEAR
+INPUTS_VERSION = 5  # of the cached arrays: 2 added the transcript's speaker and text cues,
+# 3 the audio cues, 4 frames resized with INTER_LINEAR, 5 the face features
 
 
 @dataclass
@@ -49,7 +56,7 @@ class SessionData:
     ids: list[str]  # slot -> participant id (len 1 + humans)
     utterance_ids: list[str]
     texts: list[str]  # the model's text of each utterance (inputs.text_cues)
-    frames: np.ndarray  # (T, 2, K, H, W) uint8
+    frames: np.ndarray  # (T, 2, K, H, W) uint8 (empty without FrameConfig.pixels)
     heads: np.ndarray  # (T, 2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none)
     timing: np.ndarray  # (T, N_TIMING) float32
     is_robot: np.ndarray  # (T,) bool, the transcript says the robot spoke (an input: the
@@ -63,6 +70,7 @@ class SessionData:
     cues: np.ndarray  # (T, N_CUES) float32 text cues (inputs.text_cues)
     named: np.ndarray  # (T, MAX_HUMANS) float32 the turn names human slot h
     audio: np.ndarray  # (T, N_AUDIO) float32 audio cues (vad.AUDIO_CUES; zeros: no microphone)
+    faces: np.ndarray  # (T, MAX_HUMANS, N_PERSON_FEATURES) float32 (inputs.faces; zeros: none)
     video_absent: bool  # the log's video is a placeholder
     extra: dict[str, list] = field(default_factory=dict)  # gaze labels for evaluation
 
@@ -95,7 +103,7 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
                  is_robot=data.is_robot, speaker=data.speaker, listeners=data.listeners,
                  labelled=data.labelled, response=data.response,
                  addresses_robot=data.addresses_robot, known_speaker=data.known_speaker,
-                 cues=data.cues, named=data.named, audio=data.audio)
+                 cues=data.cues, named=data.named, audio=data.audio, faces=data.faces)
     return data
 
 
@@ -127,9 +135,19 @@ def _check_values(z: dict[str, np.ndarray], n_ids: int) -> None:
     within("speaker", 0, n_ids, IGNORE)
     within("known_speaker", -1, n_ids)
     within("response", -1, 1 << n_ids)
-    for name in ("timing", "listeners", "cues", "named", "audio"):
+    for name in ("timing", "listeners", "cues", "named", "audio", "faces"):
         if not np.isfinite(z[name]).all():
             raise BadEntry(f"array '{name}' holds a value that is not finite")
+
+
+def pixel_shapes(t: int, cfg: FrameConfig) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The shapes of a session's frames and head crops: (T, 2, K, H, W) and
+    (T, 2, P, K, c, c), empty (no frame decoded) where ``cfg.pixels`` is off."""
+    k = cfg.frames_per_camera
+    if not cfg.pixels:
+        return (t, len(CAMERAS), 0, 0, 0), (t, len(CAMERAS), MAX_HUMANS, k, 0, 0)
+    c = cfg.head_crop
+    return (t, len(CAMERAS), k, cfg.height, cfg.width), (t, len(CAMERAS), MAX_HUMANS, k, c, c)
 
 
 def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: FrameConfig
@@ -137,15 +155,15 @@ def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: Fram
     """The cache entry of a session when it passes every check (``logs.cache``): arrays
     of the shapes the log's utterances and ``cfg`` make, metadata of the right types."""
     t = len(log.labels()[0])  # the honest size: the log's own utterances
-    k, c = cfg.frames_per_camera, cfg.head_crop
-    spec = {"meta": ("U", ()), "frames": ("u1", (t, len(CAMERAS), k, cfg.height, cfg.width)),
-            "heads": ("u1", (t, len(CAMERAS), MAX_HUMANS, k, c, c)),
+    frames, heads = pixel_shapes(t, cfg)
+    spec = {"meta": ("U", ()), "frames": ("u1", frames), "heads": ("u1", heads),
             "timing": ("<f4", (t, N_TIMING)), "is_robot": ("?", (t,)),
             "speaker": ("<i8", (t,)), "listeners": ("<f4", (t, N_SLOTS)),
             "labelled": ("?", (t,)), "response": ("<i8", (t,)),
             "addresses_robot": ("?", (t,)), "known_speaker": ("<i8", (t,)),
             "cues": ("<f4", (t, N_CUES)), "named": ("<f4", (t, MAX_HUMANS)),
-            "audio": ("<f4", (t, N_AUDIO))}
+            "audio": ("<f4", (t, N_AUDIO)),
+            "faces": ("<f4", (t, MAX_HUMANS, N_PERSON_FEATURES))}
     z = load_npz(cpath, spec)
     if z is None:
         return None
@@ -158,7 +176,7 @@ def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: Fram
                        meta["texts"], z["frames"], z["heads"], z["timing"], z["is_robot"],
                        z["speaker"], z["listeners"], z["labelled"], z["response"],
                        z["addresses_robot"], z["known_speaker"], z["cues"], z["named"],
-                       z["audio"], meta["video_absent"], meta["extra"])
+                       z["audio"], z["faces"], meta["video_absent"], meta["extra"])
 
 
 def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
@@ -167,15 +185,14 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     slot = {pid: i for i, pid in enumerate(ids)}
     utts, _ = log.labels()
     t_len = len(utts)
-    if t_len * cfg.utterance_bytes > MAX_DECODED_SESSION_BYTES:
+    decoded = cfg.utterance_bytes if cfg.pixels else 0  # no pixels: no frame decoded
+    if t_len * decoded > MAX_DECODED_SESSION_BYTES:
         raise ModelError(f"decoding {t_len} utterances at {cfg.frames_per_camera} frames of "
-                         f"{cfg.width}x{cfg.height} takes {t_len * cfg.utterance_bytes:,} bytes, "
+                         f"{cfg.width}x{cfg.height} takes {t_len * decoded:,} bytes, "
                          f"over the {MAX_DECODED_SESSION_BYTES:,} byte limit of a session",
                          log.where, "split the session, or use a model with smaller frames")
-    frames = np.zeros((t_len, len(CAMERAS), cfg.frames_per_camera, cfg.height, cfg.width),
-                      np.uint8)
-    heads = np.zeros((t_len, len(CAMERAS), MAX_HUMANS, cfg.frames_per_camera, cfg.head_crop,
-                      cfg.head_crop), np.uint8)
+    frames_shape, heads_shape = pixel_shapes(t_len, cfg)
+    frames, heads = np.zeros(frames_shape, np.uint8), np.zeros(heads_shape, np.uint8)
     timing = np.zeros((t_len, N_TIMING), np.float32)
     is_robot = np.zeros(t_len, bool)
     speaker = np.full(t_len, IGNORE, np.int64)
@@ -187,14 +204,17 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     cues = np.zeros((t_len, N_CUES), np.float32)
     named = np.zeros((t_len, MAX_HUMANS), np.float32)
     audio = np.zeros((t_len, N_AUDIO), np.float32)
+    faces = np.zeros((t_len, MAX_HUMANS, N_PERSON_FEATURES), np.float32)
     texts = [""] * t_len
     extra: dict[str, list] = {"gaze_target": [], "gaze_category": []}
     for w in log.windows(CAMERAS):
         a, i = w.annotation, w.index
         x = make_inputs(w)
-        frames[i], heads[i], timing[i], is_robot[i] = x.frames, x.heads, x.timing, x.is_robot
+        if cfg.pixels:
+            frames[i], heads[i] = x.frames, x.heads
+        timing[i], is_robot[i] = x.timing, x.is_robot
         known_speaker[i], cues[i], named[i], texts[i] = x.speaker, x.cues, x.named, x.text
-        audio[i] = x.audio
+        audio[i], faces[i] = x.audio, x.faces
         extra["gaze_target"].append(a.gaze_target if a else "")
         extra["gaze_category"].append(a.gaze_category if a else None)
         if a is None:
@@ -209,7 +229,7 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     return SessionData(log.info.session_id or log.path.stem, str(log.path), fp, ids,
                        [u.id for u in utts], texts, frames, heads, timing, is_robot, speaker,
                        listeners, labelled, response, addresses_robot, known_speaker, cues, named,
-                       audio, make_inputs.video_absent, extra)
+                       audio, faces, make_inputs.video_absent, extra)
 
 
 def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.ndarray:

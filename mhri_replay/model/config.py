@@ -35,7 +35,10 @@ class ModelConfig:
     dropout: float = 0.1  # paper
     n_positions: int = 512  # longest session, in utterances
     text_dim: int = 512
-    video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
+    video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim);
+    # "none": no frame tokens (the people's slot tokens are the video)
+    people: str = "crops"  # a human's slot token from "crops": head crops (SlotEncoder), or
+    # "faces": the faces pass's tracks and landmarks (FaceEncoder over inputs.faces)
     video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
     video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
     frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens
@@ -67,8 +70,10 @@ class ModelConfig:
         for name in ("audio_cues", "mouth_cues", "use_text", "use_video"):
             if not isinstance(getattr(self, name), bool):
                 raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
-        if self.video not in ("cnn", "features"):
-            raise bad(f"video='{self.video}'", "use 'cnn' or 'features'")
+        if self.video not in ("cnn", "features", "none"):
+            raise bad(f"video='{self.video}'", "use 'cnn', 'features' or 'none'")
+        if self.people not in ("crops", "faces"):
+            raise bad(f"people='{self.people}'", "use 'crops' or 'faces'")
         if self.n_responses < 2 or self.n_responses & (self.n_responses - 1) \
                 or self.n_responses > 2 ** MAX_HUMANS:
             raise bad(f"n_responses={self.n_responses}",
@@ -80,3 +85,5 @@ class ModelConfig:
         if self.video == "cnn":
             h, w = cnn_grid(self.frames.height, self.frames.width)
             self.video_tokens = 2 * h * w
+        elif self.video == "none":
+            self.video_tokens = 0

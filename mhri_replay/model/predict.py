@@ -18,7 +18,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -134,7 +134,7 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
             "known_speaker": torch.from_numpy(data.known_speaker),
             "cues": torch.from_numpy(data.cues), "named": torch.from_numpy(data.named),
             "audio": torch.from_numpy(data.audio), "mouth": torch.from_numpy(mouth_motion(data.heads)),
-            "video_absent": torch.tensor(data.video_absent)}
+            "faces": torch.from_numpy(data.faces), "video_absent": torch.tensor(data.video_absent)}
 
 
 def model_reads(cfg: ModelConfig) -> frozenset[str]:
@@ -142,11 +142,20 @@ def model_reads(cfg: ModelConfig) -> frozenset[str]:
     only these (the mouth motion of a model without mouth cues costs 0.04 ms a decision,
     the hashed text of a model without text 0.03 ms)."""
     keys = {"timing", "is_robot", "known_speaker", "cues", "named", "video_absent"}
-    for used, names in ((cfg.use_text, ("text",)), (cfg.use_video, ("video", "heads")),
+    for used, names in ((cfg.use_text, ("text",)),
+                        (cfg.use_video and cfg.video != "none", ("video",)),
+                        (cfg.use_video and cfg.people == "crops", ("heads",)),
+                        (cfg.use_video and cfg.people == "faces", ("faces",)),
                         (cfg.audio_cues, ("audio",)), (cfg.mouth_cues, ("mouth",))):
         if used:
             keys.update(names)
     return frozenset(keys)
+
+
+def people_of(cfg: ModelConfig, x: dict[str, Any]) -> Any:
+    """The people input the model reads (a tensor or an array, as ``x`` holds them): head
+    crops or face features (``model_reads``); None where ``x`` has none."""
+    return x.get("faces" if cfg.people == "faces" else "heads")
 
 
 def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
@@ -194,7 +203,10 @@ class StreamingPredictor:
         if "video" in reads:
             out["video"] = (self.lm.video.encode_window(window)  # (Nv, Dv)
                             if self.lm.video is not None else x.frames)  # (2, K, H, W)
+        if "heads" in reads:
             out["heads"] = x.heads
+        if "faces" in reads:
+            out["faces"] = x.faces
         if "text" in reads:
             out["text"] = self.lm.text.encode([x.text])[0]
         if "audio" in reads:
@@ -236,8 +248,9 @@ class StreamingPredictor:
                              "split the session into shorter logs")
         t0 = time.perf_counter()
         speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
-        video, text, heads = (np.asarray(x[k]) if k in self.reads else None
-                              for k in ("video", "text", "heads"))
+        video, text = (np.asarray(x[k]) if k in self.reads else None for k in ("video", "text"))
+        people = people_of(self.lm.config, {k: v for k, v in x.items() if k in self.reads})
+        heads = None if people is None else np.asarray(people)
         out = self.stepper(video, text, np.asarray(x["timing"]), bool(x["is_robot"]), heads,
                            speaker, self.model_cues(x), np.asarray(x["named"]))
         p_spk = softmax(out["speaker_logits"])  # (S,)

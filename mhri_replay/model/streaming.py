@@ -26,7 +26,10 @@ in numpy, from constants folded once from the trained weights:
   every linear map that reads the same vector is one matrix
   (the state's robot head, slot-head half and narrow response state; the slot
   tokens' two heads); the masks are precomputed for the session, and so are the slot
-  tokens past its humans (their crops are always empty).
+  tokens past its humans (their crops and face features are always empty);
+- the face-feature encoder (``people="faces"``) is its two-layer MLP, with the slot
+  embeddings in its last bias; a model without frame tokens (``video="none"``)
+  attends over the slot tokens alone.
 
 ``Folded`` holds the constants, folded from a network (torch, imported there only) or
 read back from a weights-only file (``model.weights``), the same for every session;
@@ -181,7 +184,9 @@ class Folded:
         self.ln_s = _Norm.of(f.ln_s)
         self.face_encoder = f.faces is not None
         self.const_slots = self.ln_s(self.slot_emb)  # (P, D): no crops, no flags
-        if self.face_encoder:
+        if self.face_encoder and cfg.people == "faces":
+            self._fold_face_features(model)
+        elif self.face_encoder:
             self._fold_faces(model)
         # -- backbone ----------------------------------------------------------------
         # the positions with the fusion norm's shift: x = normed(x) * g + wpe_b[t]
@@ -239,8 +244,9 @@ class Folded:
             )  # (2, 9ch, C)
             self.b_mix = _np(conv2.bias.reshape(cams, 1, -1))
             self.grid = (model.cfg.frames.height // 4, model.cfg.frames.width // 4)
-        self.w_video, b_video = _lin(f.video_proj)  # (Cv, D)
-        self.b_video = b_video + _np(f.video_pos)  # (Nv, D)
+        if model.cfg.video != "none":  # frame tokens
+            self.w_video, b_video = _lin(f.video_proj)  # (Cv, D)
+            self.b_video = b_video + _np(f.video_pos)  # (Nv, D)
         self.ln_v = _Norm.of(f.ln_v)
         scale = 1.0 / math.sqrt(dh)
         wq, bq = f.q_proj.weight.detach(), f.q_proj.bias.detach()  # (D, D): out x in
@@ -288,6 +294,14 @@ class Folded:
         zeros = torch.zeros(1, cams, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
         self.empty_faces = _np(f.faces(zeros)[0]) + self.slot_emb  # (P, D)
 
+    def _fold_face_features(self, model: WhomToRespond) -> None:
+        net = model.fusion.faces.net
+        self.w_feat1, self.b_feat1 = _lin(net[0])  # (F, D)
+        self.w_feat2, b_feat2 = _lin(net[2])  # (D, D)
+        self.b_feat2 = b_feat2 + self.slot_emb  # (P, D): with each slot's embedding
+        # the slots past the session's humans see zero features
+        self.empty_faces = gelu(self.b_feat1) @ self.w_feat2 + self.b_feat2  # (P, D)
+
 
 class StreamingStep:
     """A session's decisions, one utterance a call; holds the session's key/value cache.
@@ -314,12 +328,16 @@ class StreamingStep:
         # The slots past the session's humans always see empty (zero) crops.
         self.humans = int(slot_mask[1:].sum())
         self.has_faces = self.face_encoder and not video_absent
+        # the people as face features (FaceEncoder) or head crops (SlotEncoder); frame
+        # tokens unless the model has none (cfg.video "none": the people are the video)
+        self.face_features = cfg.people == "faces"
+        self.frame_tokens = cfg.video != "none"
         if self.video and self.cnn:
             cams = self.w_stem.shape[0]
             self.mix_in = np.zeros((cams, self.grid[0] + 2, self.grid[1] + 2,
                                     self.w_stem.shape[2]), F32)  # padded, channels last
             self.mix_windows = windows3x3(self.mix_in)  # a view: read when reshaped
-        if self.has_faces:
+        if self.has_faces and not self.face_features:
             n, crop = 2 * self.humans, cfg.frames.head_crop
             # Padded channels-last inputs of the two convolutions, borders set once.
             self.face_in = np.full((n, crop + 2, crop + 2, cfg.frames.frames_per_camera),
@@ -372,14 +390,23 @@ class StreamingStep:
         tokens += self.slot_emb[:people]
         return tokens
 
+    def feature_tokens(self, faces: np.ndarray) -> np.ndarray:
+        """(P, F) face features -> (humans, D), as FaceEncoder, of the session's humans
+        only, with their slot embeddings."""
+        people = self.humans
+        return gelu(faces[:people] @ self.w_feat1 + self.b_feat1) @ self.w_feat2 \
+            + self.b_feat2[:people]
+
     def __call__(self, video: np.ndarray, text: np.ndarray, timing: np.ndarray,
                  is_robot: bool, heads: np.ndarray | None, speaker: int = -1,
                  cues: np.ndarray | None = None, named: np.ndarray | None = None,
                  ) -> dict[str, np.ndarray]:
-        """One utterance: video (2, K, H, W) uint8 or (Nv, Dv); text (Dt,) float32; timing
-        (4,) float32; heads (2, P, K, c, c) uint8, zero past the session's humans (as
-        ``inputs.decode_frames`` makes them); the transcript's speaker slot (-1 unknown),
-        text cues (N_CUES,) and named humans (P,) (``model.UtteranceContext``). Outputs
+        """One utterance: video (2, K, H, W) uint8 or (Nv, Dv) (unread without frame
+        tokens); text (Dt,) float32; timing (4,) float32; heads: the people, (2, P, K, c,
+        c) uint8 head crops, zero past the session's humans (as ``inputs.decode_frames``
+        makes them), or (P, F) face features (``inputs.faces``); the transcript's speaker
+        slot (-1 unknown), text cues (N_CUES,) and named humans (P,)
+        (``model.UtteranceContext``). Outputs
         as ``WhomToRespond.step``'s, without the batch and time axes, float32: logits
         (S,), (S,), (R,); features (D,)."""
         t = self.position
@@ -402,7 +429,8 @@ class StreamingStep:
         # slot tokens (P, D): from the crops, else the embeddings; with the flags
         if self.has_faces and heads is not None and self.humans:
             tokens = self.empty_faces.copy()
-            tokens[:self.humans] = self.face_tokens(heads)
+            tokens[:self.humans] = (self.feature_tokens(heads) if self.face_features
+                                    else self.face_tokens(heads))
         elif flagged:
             tokens = self.slot_emb.copy()
         else:
@@ -416,8 +444,11 @@ class StreamingStep:
             x += out[:d]
             text_keys = out[d:]  # (H*D,) when the model has video
         if self.video:
-            tokens = video.astype(F32) if not self.cnn else self.video_tokens(video)  # (Nv, Cv)
-            kv = np.concatenate([self.ln_v(tokens @ self.w_video + self.b_video), slots])
+            if self.frame_tokens:
+                tokens = video.astype(F32) if not self.cnn else self.video_tokens(video)
+                kv = np.concatenate([self.ln_v(tokens @ self.w_video + self.b_video), slots])
+            else:
+                kv = slots  # (P, D): the people are the video
             q = self.q_keys if text_keys is None else self.q_keys + text_keys.reshape(self.h, 1, d)
             scores = q.reshape(-1, d) @ kv.T  # (H*Q, Nv+P): one product for all heads
             att = softmax(scores).reshape(self.h, -1, kv.shape[0]).sum(1)  # (H, Nv+P)

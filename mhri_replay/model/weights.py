@@ -33,6 +33,7 @@ import numpy as np
 
 from mhri_replay.core.errors import ModelError, printable
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
+from mhri_replay.inputs.session import N_PERSON_FEATURES
 from mhri_replay.logs.outputs import atomic_path
 from mhri_replay.model.checkpoint import (
     LoadedModel,
@@ -199,7 +200,8 @@ def _probe(step: StreamingStep, where: str) -> None:
     k, crop = fr.frames_per_camera, fr.head_crop
     video = (np.zeros((2, k, fr.height, fr.width), np.uint8) if cfg.video == "cnn"
              else np.zeros((cfg.video_tokens, cfg.video_dim), np.float32))
-    heads = np.zeros((2, MAX_HUMANS, k, crop, crop), np.uint8)
+    heads = (np.zeros((MAX_HUMANS, N_PERSON_FEATURES), np.float32) if cfg.people == "faces"
+             else np.zeros((2, MAX_HUMANS, k, crop, crop), np.uint8))  # the people
     out = step(video, np.zeros(cfg.text_dim, np.float32), np.zeros(4, np.float32), False,
                heads, -1, np.zeros(cfg.n_cues, np.float32), np.zeros(MAX_HUMANS, np.float32))
     want = {"speaker_logits": (N_SLOTS,), "listener_logits": (N_SLOTS,),
