@@ -1,9 +1,9 @@
 """Feature encoders: what the model sees of an utterance's video and text.
 
-Video
+Video (the shipped recipe reads none: people through the faces topics, ``inputs.faces``)
 - ``SmallCNN``: a small convolutional net over the downsampled grey frames of both
-  cameras, trained jointly with the model (the default: it needs no pretrained
-  weights). The K frames of a camera are stacked as channels, so the first layer
+  cameras, trained jointly with the model (``--video-encoder cnn``: it needs no
+  pretrained weights). The K frames of a camera are stacked as channels, so the first layer
   sees motion (a mouth opening and closing) as well as pose.
 - ``HFFrozenVideo``: a frozen pretrained image or video model loaded from a local
   Hugging Face folder the user gives (CLIP, ViT, VideoMAE, ...; the ``[hf]`` extra).
