@@ -160,9 +160,9 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, ind
     rec.log(path, rr.Boxes2D(mins=[(b.x, b.y) for b in boxes], sizes=[(b.w, b.h) for b in boxes],
                              colors=[colors.get(b.participant or "", NONE_COLOR) for b in boxes],
                              radii=rr.components.Radius.ui_points(2.0)))
-    # The labels on points of their own below each box, in near-black: on the viewer's
-    # light label chips a box colour's text was hard to read, and a box's label is
-    # wrapped to the box's width.
+    # The labels on points of their own below each box, coloured near-black, which the
+    # viewer draws as white text on a dark chip (a box's own label was the box's colour
+    # on a light chip, hard to read, and wrapped to the box's width).
     rec.log(f"{path}/{ENTITY_LABELS}",
             rr.Points2D([(b.x, b.y + b.h + 2) for b in boxes], labels=[face_label(b) for b in boxes],
                         show_labels=True, colors=[LABEL_COLOR] * len(boxes),
