@@ -100,7 +100,7 @@ def test_the_detector_gives_a_box_and_five_landmarks_a_face_on_the_real_clip():
     eyes above its mouth corners inside the box, the left eye left of the right one."""
     import cv2
 
-    from mhri_replay.recorders.face_detector import _facedetect_cnn, detect_faces
+    from mhri_replay.recorders.face_detector import _facedetect_cnn, detect_faces, one_omp_thread
 
     fn = _facedetect_cnn()
     cap = cv2.VideoCapture(str(GIF))
@@ -109,7 +109,8 @@ def test_the_detector_gives_a_box_and_five_landmarks_a_face_on_the_real_clip():
         frames += 1
         if frames % 4:
             continue
-        scores, boxes, marks = detect_faces(fn, ok[1], 0.5)
+        with one_omp_thread():  # as FaceDetector.detect: torch's OpenMP team is slow here
+            scores, boxes, marks = detect_faces(fn, ok[1], 0.5)
         assert scores.shape == (2,) and boxes.shape == (2, 4) and marks.shape == (2, 10)
         assert (scores > 50).all() and (scores <= 100).all()
         for (x, y, w, h), m in zip(boxes, marks, strict=True):
