@@ -1,7 +1,6 @@
-"""``mhri-replay fold MODEL.pt --out MODEL.safetensors``: a model's weights-only file.
+"""A model's weights-only file: its streaming step folded once and written as safetensors.
 
-The model's streaming step folded once (``model.streaming.Folded``) and written with
-its configuration, priors and t-SNE map as safetensors (``model.weights``): replay,
+The file holds the folded step with its configuration, priors and t-SNE map; replay,
 eval and diff read it without torch, in a fraction of the time a .pt takes to load.
 
 \b

@@ -1,5 +1,4 @@
-"""``mhri-replay record transcribe``: the speech in a log's audio, as its transcript, with
-who spoke.
+"""The speech in a log's audio, as its transcript, with who spoke.
 
 \b
 Examples:
