@@ -35,6 +35,7 @@ import torch
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.network import turn_context
 from mhri_replay.model.predict import StreamingPredictor, compute_threads
 from mhri_replay.model.streaming import sigmoid, softmax
 
@@ -54,15 +55,17 @@ class Clock:
         return out
 
 
-def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, position: int):
+def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, position: int,
+                  turn: torch.Tensor | None):
     """The step as streaming ran it before StreamingStep: the model's modules over a
-    batch of one, keys and values concatenated onto the cache; same post-processing."""
+    batch of one, keys and values concatenated onto the cache; same post-processing.
+    ``turn``: the wide path's turn context of the utterance (1, 1, N_TURN_CONTEXT)."""
     video, text, heads = (x[k][None, None] if k in x else None for k in ("video", "text", "heads"))
     with torch.inference_mode():
         out, past = lm.model.step(
             video, None if text is None else text.float(),
             x["timing"][None, None].float(), x["is_robot"].reshape(1, 1),
-            sp.slot_mask[None], sp.class_mask[None], past, position, heads)
+            sp.slot_mask[None], sp.class_mask[None], past, position, heads, turn=turn)
         p_rsp = out["response_logits"][0, 0].softmax(-1).numpy()
         out["speaker_logits"][0, 0].softmax(-1).numpy()
         torch.sigmoid(out["listener_logits"][0, 0]).numpy()
@@ -120,9 +123,14 @@ def run(args: argparse.Namespace) -> None:
                 new_total.cpu.append(time.thread_time() - c0)
                 new_total.wall.append(time.perf_counter() - w0)
                 inputs.append(x)
+            # the wide path's turn context, from the robot's turns (no cues: the folded
+            # step is given none here either)
+            robot = torch.tensor([[bool(x["is_robot"]) for x in inputs]])
+            turns = turn_context(robot, torch.zeros(1, len(inputs), lm.config.n_cues))
             for t, x in enumerate(inputs):
                 # The previous step on the same inputs.
-                p_old, past = old_model.time(previous_step, lm, sp, x, past, t)
+                p_old, past = old_model.time(previous_step, lm, sp, x, past, t,
+                                             turns[:, t:t + 1] if lm.model.wide is not None else None)
                 max_diff = max(max_diff, float(np.abs(p_new[t] - p_old)[sp.valid].max()))
             for w, x in zip(windows, inputs, strict=True):
                 time_parts(parts, sp, w, x)

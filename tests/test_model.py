@@ -12,12 +12,19 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_corpus  # noqa: E402
 
-from mhri_replay.core.errors import ConfigError  # noqa: E402
+from mhri_replay.core.errors import ConfigError, ModelError  # noqa: E402
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
 from mhri_replay.inputs.dataset import IGNORE, load_session, response_targets  # noqa: E402
 from mhri_replay.inputs.session import N_CUES, FrameConfig  # noqa: E402
 from mhri_replay.inputs.vad import N_AUDIO  # noqa: E402
-from mhri_replay.model.network import ModelConfig, UtteranceContext, WhomToRespond  # noqa: E402
+from mhri_replay.model.network import (  # noqa: E402
+    CUE_ENDS_WITH_QUESTION,
+    TURNS_SINCE_CLIP,
+    ModelConfig,
+    UtteranceContext,
+    WhomToRespond,
+    turn_context,
+)
 from mhri_replay.model.predict import masks  # noqa: E402
 from mhri_replay.model.priors import START, context, fit_priors  # noqa: E402
 from mhri_replay.model.streaming import StreamingStep  # noqa: E402
@@ -66,9 +73,12 @@ CROP = 8
 
 @pytest.mark.parametrize("over", [{}, {"use_video": False}, {"use_text": False},
                                   {"video": "features", "video_dim": 12, "video_tokens": 4},
-                                  {"audio_cues": True, "mouth_cues": True}],
+                                  {"audio_cues": True, "mouth_cues": True},
+                                  {"wide": True}, {"wide": True, "wide_text": True}, {"wide": True, "use_text": False},
+                                  {"wide": True, "audio_cues": True, "mouth_cues": True}],
                          ids=["full", "text_only", "video_only", "frozen_features",
-                              "audio_and_mouth_cues"])
+                              "audio_and_mouth_cues", "wide", "wide_text", "wide_video_only",
+                              "wide_audio_and_mouth_cues"])
 @pytest.mark.parametrize("humans", [1, 2])
 @pytest.mark.parametrize("known", ["unknown", "speaker_and_cues", "placeholder_video"])
 def test_folded_streaming_step_equals_full_sequence(over, humans, known):
@@ -77,6 +87,8 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
     cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
                       frames=FrameConfig(K, W, H, head_crop=CROP), **over)
     model = WhomToRespond(cfg).eval()
+    if model.wide is not None:  # weights as large as a trained wide path's: a wrong input shows
+        torch.nn.init.normal_(model.wide.weight, std=1.0)
     b, t = 1, 7
     video, text, timing, is_robot, _, _ = inputs(b, t, seed=humans)
     if cfg.video == "features":
@@ -101,6 +113,47 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
     for k in KEYS:
         torch.testing.assert_close(torch.from_numpy(np.stack([s[k] for s in steps])), full[k][0],
                                    atol=1e-5, rtol=1e-5)
+
+
+def test_turn_context_counts_the_turns_since_the_robot_spoke():
+    """TURN_CONTEXT from the robot's turns: previous turn the robot's, turns since it
+    spoke (clipped at 5, scaled; 1 before it ever spoke), its last turn ended with '?'."""
+    is_robot = torch.tensor([[0, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0]]).bool()
+    cues = torch.zeros(1, 11, N_CUES)
+    cues[0, 1, CUE_ENDS_WITH_QUESTION] = 1.0  # the robot's first turn asks, its second not
+    cues[0, 2, CUE_ENDS_WITH_QUESTION] = 1.0  # a human's question is not the robot's
+    ctx = turn_context(is_robot, cues)[0]
+    assert ctx[:, 0].tolist() == [0, 0, 1, 0, 0, 1, 0, 0, 0, 0, 0]
+    assert (ctx[:, 1] * TURNS_SINCE_CLIP).round().tolist() == [5, 5, 1, 2, 3, 1, 2, 3, 4, 5, 5]
+    assert ctx[:, 2].tolist() == [0, 0, 1, 1, 1, 0, 0, 0, 0, 0, 0]
+
+
+def test_wide_path_moves_only_the_respond_logit_and_old_models_have_none():
+    model = small_model(wide=True)
+    assert small_model().wide is None and "wide.weight" not in small_model().state_dict()
+    x = inputs()
+    c = known_context(2, 6, False)
+    with torch.inference_mode():
+        before = model(*x, None, c)["response_logits"]
+        model.wide.bias += 3.0
+        after = model(*x, None, c)["response_logits"]
+    moved = after - before  # (B, T, R): the sets of humans by +3, "none" not at all
+    torch.testing.assert_close(moved[..., 0], torch.zeros_like(moved[..., 0]))
+    torch.testing.assert_close(moved[..., 1:], torch.full_like(moved[..., 1:], 3.0))
+    with pytest.raises(ModelError):  # the cached step needs the turn context
+        model.step(*(z[:, :1] for z in x[:4]), x[4], x[5], None, 0)
+    turn = turn_context(x[3], c.model_cues(model.cfg))
+    with torch.inference_mode():
+        full = model(*x, None, c)
+        past, steps = None, []
+        for t in range(6):
+            ct = UtteranceContext(c.speaker[:, t:t + 1], c.cues[:, t:t + 1], c.named[:, t:t + 1],
+                                  c.video_absent, c.audio[:, t:t + 1], c.mouth[:, t:t + 1])
+            out, past = model.step(*(z[:, t:t + 1] for z in x[:4]), x[4], x[5], past, t, None,
+                                   ct, turn[:, t:t + 1])
+            steps.append(out)
+    torch.testing.assert_close(torch.cat([s["response_logits"] for s in steps], 1),
+                               full["response_logits"], atol=1e-5, rtol=1e-5)
 
 
 def test_decision_n_uses_only_utterances_up_to_n():

@@ -20,12 +20,17 @@
 A log whose video is a placeholder (``video_absent``) adds nothing through the video
 paths: the model then decides from the words, the timing and who spoke, and is told so.
 
-Causal: the outputs at utterance n depend on utterances 1..n only; ``step`` runs one
-utterance at a time with cached keys and values and gives the same outputs as
-``forward`` over the whole session.
+A model trained with ``wide`` also has a linear path from the text features, the
+cues and the turn context (``TURN_CONTEXT``: what the session says before the turn)
+straight to the "respond at all" logit, beside the transformer: on a few hundred real
+turns it learns what a logistic regression on the same inputs learns.
 
-The slot parts are per utterance, so the cache holds only the transformer's keys and
-values. Shapes: B sessions, T utterances, S = 5 slots (robot + 4 humans), P = 4 humans,
+Causal: the outputs at utterance n depend on utterances 1..n only. ``forward`` over a
+whole session is the oracle; streaming runs the folded numpy step of
+``model/streaming.py``, which reads the layout constants below (the cue columns, the
+per-human address cues and their flags, the inputs of the wide path) and is tied to
+``forward`` by tests/test_model.py and tests/test_one_path.py. ``step`` (torch, with a
+key/value cache) is kept only as the tests' reference for the cache. Shapes: B sessions, T utterances, S = 5 slots (robot + 4 humans), P = 4 humans,
 R response classes, K frames a camera, Nv video tokens an utterance, D = d_model.
 """
 
@@ -40,14 +45,30 @@ from torch import nn
 from mhri_replay.core.errors import ConfigError, ModelError
 from mhri_replay.core.limits import MAX_POSITIONS
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes
-from mhri_replay.inputs.session import N_CUES, N_TIMING, FrameConfig
+from mhri_replay.inputs.session import CUES, N_CUES, N_TIMING, FrameConfig
 from mhri_replay.inputs.vad import N_AUDIO
 from mhri_replay.model.features import SmallCNN, cnn_grid
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
-# M_r's per-human cues: P(speaker = h), P(listener: robot), P(listener: h), the transcript
-# says h spoke, the turn names h
-N_ADDRESS_CUES = 5
+
+# -- the layout this file shares with model/streaming.py ----------------------------------
+# The cue vector (``ModelConfig.n_cues``): the text cues in inputs.session.CUES order,
+# then the audio cues and each human's mouth motion when the model reads them.
+CUE_ENDS_WITH_QUESTION = CUES.index("ends with '?'")
+# M_r's per-human cues, in this order; the last two are the flags the transcript and the
+# words give (``ADDRESS_FLAGS``), the others M_s's distributions.
+ADDRESS_CUES = ("P(speaker = h)", "P(listener: robot)", "P(listener: h)",
+                "the transcript says h spoke", "the turn names h")
+N_ADDRESS_CUES = len(ADDRESS_CUES)
+ADDRESS_FLAGS = slice(N_ADDRESS_CUES - 2, N_ADDRESS_CUES)  # (spoke, named)
+# What the session says before a turn, computed from the robot's turns (no new input):
+# the previous turn was the robot's; turns since the robot last spoke, clipped at
+# TURNS_SINCE_CLIP and scaled to 0..1 (1: it has not spoken); the robot's last turn
+# ended with '?'. The wide path reads [text features, cues, TURN_CONTEXT].
+TURN_CONTEXT = ("previous turn the robot's", "turns since the robot spoke",
+                "the robot's last turn ended with '?'")
+N_TURN_CONTEXT = len(TURN_CONTEXT)
+TURNS_SINCE_CLIP = 5
 
 KVCache = list[tuple[torch.Tensor, torch.Tensor]]  # per layer: (B, H, T, D/H) keys, values
 
@@ -78,6 +99,16 @@ class ModelConfig:
     audio_cues: bool = False  # the N_AUDIO audio cues join the text cues (off: the models
     # trained before they existed load and decide as they did)
     mouth_cues: bool = False  # and each human's mouth motion (inputs.mouth_motion)
+    wide: bool = False  # a linear path from [cues, turn context] to the "respond at all"
+    # logit (off: the models trained before it existed load as they were)
+    wide_text: bool = False  # the wide path also reads the text features
+
+    @property
+    def n_wide(self) -> int:
+        """Inputs of the wide path: the text features (when the model reads text), the
+        cue vector and the turn context; 0 without it."""
+        text = self.text_dim * (self.use_text and self.wide_text)
+        return (text + self.n_cues + N_TURN_CONTEXT) * self.wide
 
     @property
     def n_cues(self) -> int:
@@ -95,7 +126,7 @@ class ModelConfig:
         if not (self.use_text or self.use_video):
             raise bad("use_text and use_video are both off: the model would see nothing but "
                       "timing", "keep at least one")
-        for name in ("audio_cues", "mouth_cues", "use_text", "use_video"):
+        for name in ("audio_cues", "mouth_cues", "use_text", "use_video", "wide", "wide_text"):
             if not isinstance(getattr(self, name), bool):
                 raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
         if self.video not in ("cnn", "features"):
@@ -147,6 +178,23 @@ class UtteranceContext:
                    torch.zeros(b, t, N_CUES, device=device),
                    torch.zeros(b, t, MAX_HUMANS, device=device),
                    torch.zeros(b, dtype=torch.bool, device=device))
+
+
+def turn_context(is_robot: torch.Tensor, cues: torch.Tensor) -> torch.Tensor:
+    """(B, T, N_TURN_CONTEXT) ``TURN_CONTEXT`` of each utterance from is_robot (B, T) and
+    the text cues (B, T, >= N_CUES) of the utterances before it; the streaming step keeps
+    the same three numbers as it goes (``StreamingStep.turn``)."""
+    b, t = is_robot.shape
+    idx = torch.arange(t, device=is_robot.device).expand(b, t)
+    robot_at = torch.where(is_robot.bool(), idx, torch.full_like(idx, -1))
+    last = robot_at.cummax(1).values  # (B, T) the robot's last turn up to t
+    before = torch.cat([last.new_full((b, 1), -1), last[:, :-1]], 1)  # strictly before t
+    spoke = before >= 0
+    since = torch.where(spoke, idx - before, torch.full_like(idx, TURNS_SINCE_CLIP))
+    asked = cues[..., CUE_ENDS_WITH_QUESTION].gather(1, before.clamp_min(0)) * spoke
+    return torch.stack([((before == idx - 1) & spoke).float(),
+                        since.clamp_max(TURNS_SINCE_CLIP).float() / TURNS_SINCE_CLIP,
+                        asked.float()], -1)
 
 
 # -- slot tokens and fusion ----------------------------------------------------------------
@@ -319,6 +367,8 @@ class WhomToRespond(nn.Module):
         self.respond_head = nn.Linear(d, 2)  # r0 ("none") | r1 (some set)
         self.address_mlp = nn.Sequential(nn.Linear(d + rs + N_ADDRESS_CUES, d), nn.GELU(),
                                          nn.Linear(d, 2))
+        # the wide path: [text features, cues, turn context] -> "respond at all"
+        self.wide = nn.Linear(cfg.n_wide, 1) if cfg.wide else None
         humans = cfg.n_responses.bit_length() - 1
         member = torch.zeros(cfg.n_responses, MAX_HUMANS)  # (R, P) 1: human in the class
         for k, c in enumerate(response_classes(humans)):
@@ -339,9 +389,9 @@ class WhomToRespond(nn.Module):
 
     def heads(self, h: torch.Tensor, slots: torch.Tensor, slot_mask: torch.Tensor,
               class_mask: torch.Tensor, context: UtteranceContext | None = None,
-              ) -> dict[str, torch.Tensor]:
+              wide_in: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """M_s heads and M_r on the backbone's states h (B, T, D) and the slot tokens
-        (B, T, P, D)."""
+        (B, T, P, D); ``wide_in`` (B, T, n_wide) the wide path's inputs (``wide_inputs``)."""
         b, t, d = h.shape
         hs = h[:, :, None].expand(-1, -1, MAX_HUMANS, -1)  # (B, T, P, D)
         per_human = self.slot_head(torch.cat([slots, hs], -1))  # (B, T, P, 2)
@@ -355,10 +405,12 @@ class WhomToRespond(nn.Module):
         r = self.response_mlp(torch.cat([state, p_speaker, p_listeners, c.model_cues(self.cfg)], -1)
                               )  # (B, T, D)
         r0, r1 = self.respond_head(self.response_drop(r)).unbind(-1)  # (B, T) each
+        if self.wide is not None and wide_in is not None:
+            r1 = r1 + self.wide(wide_in)[..., 0]
         humans = torch.arange(1, MAX_HUMANS + 1, device=h.device)
         cue = torch.stack([p_speaker[..., 1:], p_listeners[..., :1].expand(-1, -1, MAX_HUMANS),
                            p_listeners[..., 1:], (c.speaker[..., None] == humans).float(),
-                           c.named], -1)  # (B, T, P, N_ADDRESS_CUES)
+                           c.named], -1)  # (B, T, P, N_ADDRESS_CUES): ADDRESS_CUES
         rs = state[:, :, None].expand(-1, -1, MAX_HUMANS, -1)  # (B, T, P, rs)
         ab = self.address_mlp(torch.cat([slots, rs, cue], -1))  # (B, T, P, 2)
         ab = ab * slot_mask[:, None, 1:, None]  # absent humans add nothing
@@ -394,16 +446,43 @@ class WhomToRespond(nn.Module):
         when the model uses head crops; context (``UtteranceContext``) None: nothing known."""
         x, slots = self.fusion(video, text, timing, is_robot, heads, context)
         h, _ = self.backbone(x)
-        return self.heads(h, slots, slot_mask, class_mask, context)
+        return self.heads(h, slots, slot_mask, class_mask, context,
+                          self.wide_inputs(text, is_robot, context))
+
+    def wide_inputs(self, text: torch.Tensor, is_robot: torch.Tensor,
+                    context: UtteranceContext | None) -> torch.Tensor | None:
+        """(B, T, n_wide) [text features (with ``wide_text``), cues, turn context], or
+        None without the wide path. The turn context comes from the whole session so
+        far (``step`` is given it)."""
+        if self.wide is None:
+            return None
+        b, t = is_robot.shape
+        c = context if context is not None else UtteranceContext.unknown(b, t, is_robot.device)
+        cues = c.model_cues(self.cfg)
+        parts = [text.float()] if self.cfg.use_text and self.cfg.wide_text else []
+        return torch.cat([*parts, cues, turn_context(is_robot, cues)], -1)
 
     def step(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
              is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
              past: KVCache | None, start: int, heads: torch.Tensor | None = None,
-             context: UtteranceContext | None = None,
+             context: UtteranceContext | None = None, turn: torch.Tensor | None = None,
              ) -> tuple[dict[str, torch.Tensor], KVCache]:
-        """The next utterance(s) of a session given the cache of the ones before: inputs
-        as in forward with T new utterances at positions start..start+T-1."""
+        """The tests' reference for the key/value cache (streaming runs
+        ``streaming.StreamingStep``; forward is the oracle): the next utterance(s) of a
+        session given the cache of the ones before, inputs as in forward with T new
+        utterances at positions start..start+T-1. A model with the wide path also needs
+        ``turn`` (B, T, N_TURN_CONTEXT): ``turn_context`` of the session so far, its last
+        T rows (the utterances before ``start`` are not in the cache's inputs)."""
+        wide_in = None
+        if self.wide is not None:
+            if turn is None:
+                raise ModelError("step of a model with the wide path without its turn context",
+                                 None, "pass turn=turn_context(...) of the session so far")
+            b, t = is_robot.shape
+            c = context if context is not None else UtteranceContext.unknown(b, t, is_robot.device)
+            parts = [text.float()] if self.cfg.use_text and self.cfg.wide_text else []
+            wide_in = torch.cat([*parts, c.model_cues(self.cfg), turn], -1)
         x, slots = self.fusion(video, text, timing, is_robot, heads, context)
         h, present = self.backbone(x, start, past)
-        return self.heads(h, slots, slot_mask, class_mask, context), present
+        return self.heads(h, slots, slot_mask, class_mask, context, wide_in), present
 

@@ -1,7 +1,7 @@
 """The model's streaming step, folded: one utterance of one session at a time, in numpy.
 
-``WhomToRespond.step`` runs the modules of ``model.py`` as training does, batched,
-through about 150 small torch ops; at d_model 64 nearly all of a decision's time is
+``WhomToRespond.forward`` (model/network.py) runs the modules as training does,
+batched, through about 150 small torch ops; at d_model 64 nearly all of a decision's time is
 per-op dispatch (5-25 us a torch op on a (64,) vector, about 1 us a numpy op).
 ``StreamingStep`` computes the same outputs for B = 1, T = 1 (eval mode: no dropout)
 in numpy, from constants folded once from the trained weights:
@@ -28,8 +28,14 @@ in numpy, from constants folded once from the trained weights:
   tokens' two heads); the masks are precomputed for the session, and so are the slot
   tokens past its humans (their crops are always empty).
 
-The sizes come from the weights and the config (text cues, response state, heads,
-layers), so a model with other sizes runs unchanged. The outputs equal ``forward``
+- the wide path's share of the text features is one more column of the text MLP's
+  first layer; the turn context it reads (``network.TURN_CONTEXT``) is kept as the
+  session goes: the robot's last turn and whether it ended with '?'.
+
+The layout of the vectors (the cue columns, the per-human address cues with the flags
+last, the wide path's inputs) is ``model/network.py``'s, through the constants it
+names there. The sizes come from the weights and the config (text cues, response
+state, heads, layers), so a model with other sizes runs unchanged. The outputs equal ``forward``
 over the whole session up to float rounding (tests/test_model.py);
 ``bench/bench_model.py`` times both steps in the same run. Shapes: S = 5 slots,
 P = 4 humans, R response classes, K frames a camera, Nv video tokens, D = d_model,
@@ -47,7 +53,15 @@ from scipy.special import expit, ndtr
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS
 from mhri_replay.model.features import patches, windows3x3
-from mhri_replay.model.network import NEG, WhomToRespond
+from mhri_replay.model.network import (
+    ADDRESS_CUES,
+    ADDRESS_FLAGS,
+    CUE_ENDS_WITH_QUESTION,
+    N_TURN_CONTEXT,
+    NEG,
+    TURNS_SINCE_CLIP,
+    WhomToRespond,
+)
 
 F32 = np.float32
 
@@ -150,6 +164,7 @@ class StreamingStep:
         if cfg.use_text:
             self.w_text1, self.b_text1 = _lin(f.text_proj[0])  # (Dt, D), (D,)
             w2, b2 = _lin(f.text_proj[2])  # (D, D), (D,)
+        self._fold_wide(model)
         if cfg.use_video:
             self._fold_video(model, w2 if cfg.use_text else None, b2 if cfg.use_text else None)
         elif cfg.use_text:
@@ -193,8 +208,9 @@ class StreamingStep:
         # Everything that reads a slot token: slot head's slot half | address MLP's.
         self.w_slots = np.concatenate([w_slot1[:d], w_addr1[:d]], 1)  # (D, 2D)
         self.w_addr_cue = w_addr1[d + rs:]  # (N_ADDRESS_CUES, D)
-        # M_r's per-human cues (P, N_ADDRESS_CUES), the last two the flags (spoke, named)
-        self.cue = np.zeros((MAX_HUMANS, self.w_addr_cue.shape[0]), F32)
+        # M_r's per-human cues (P, N_ADDRESS_CUES) in network.ADDRESS_CUES order: M_s's
+        # three distributions, then the flags (spoke, named) at ADDRESS_FLAGS
+        self.cue = np.zeros((MAX_HUMANS, len(ADDRESS_CUES)), F32)
         self.w_slot2, self.b_slot2 = _lin(model.slot_head[2])  # (D, 2)
         self.w_addr2, self.b_addr2 = _lin(model.address_mlp[2])  # (D, 2)
         self.w_resp, self.b_resp = _lin(model.response_mlp[0])  # (rs + 2S + N_CUES, D)
@@ -206,6 +222,29 @@ class StreamingStep:
         self.absent_slots = ~slot_mask.numpy()  # (S,)
         self.present_humans = slot_mask[1:, None].float().numpy()  # (P, 1)
         self.impossible = ~class_mask.numpy()  # (R,)
+
+    def _fold_wide(self, model: WhomToRespond) -> None:
+        """The wide path [text features, cues, turn context] -> "respond at all": its text
+        share as a last column of the text MLP's first layer (one product for both)."""
+        self.wide = model.wide is not None
+        self.last_robot, self.robot_asked = -1, 0.0  # the turn context's state
+        if not self.wide:
+            return
+        w, self.b_wide = _lin(model.wide)  # (n_wide, 1)
+        w = w[:, 0]
+        dt = model.cfg.text_dim if model.cfg.use_text and model.cfg.wide_text else 0
+        if dt:
+            self.w_text1 = np.ascontiguousarray(np.concatenate([self.w_text1, w[:dt, None]], 1))
+            self.b_text1 = np.concatenate([self.b_text1, np.zeros(1, F32)])
+        self.w_wide_cue = w[dt:len(w) - N_TURN_CONTEXT]  # (n_cues,)
+        self.w_wide_turn = w[len(w) - N_TURN_CONTEXT:]  # (N_TURN_CONTEXT,)
+
+    def turn(self, t: int) -> tuple[float, float, float]:
+        """``network.TURN_CONTEXT`` of utterance t, as ``network.turn_context`` gives it."""
+        if self.last_robot < 0:
+            return 0.0, 1.0, 0.0
+        since = min(t - self.last_robot, TURNS_SINCE_CLIP) / TURNS_SINCE_CLIP
+        return float(self.last_robot == t - 1), since, self.robot_asked
 
     def _fold_video(self, model: WhomToRespond, w_text2: np.ndarray | None,
                     b_text2: np.ndarray | None) -> None:
@@ -337,7 +376,7 @@ class StreamingStep:
         x_in[self.n_timing:] = 0.0 if cues is None else cues
         cues = x_in[self.n_timing:]
         x = x_in @ self.w_in + self.x_base[int(is_robot), speaker + 1]  # (D,)
-        flags = self.cue[:, -2:]  # (P, 2): the transcript says h spoke, the turn names h
+        flags = self.cue[:, ADDRESS_FLAGS]  # (P, 2): the transcript says h spoke, the turn names h
         flags[:, 0] = 0.0
         if 1 <= speaker <= MAX_HUMANS:
             flags[speaker - 1, 0] = 1.0
@@ -355,8 +394,18 @@ class StreamingStep:
             tokens += flags @ self.w_flags
         slots = self.const_slots if tokens is None else self.ln_s(tokens)
         text_keys = None
+        wide = 0.0
+        if self.wide:
+            wide = float(self.b_wide[0] + cues @ self.w_wide_cue
+                         + np.dot(self.turn(t), self.w_wide_turn))
+            if is_robot:
+                self.last_robot, self.robot_asked = t, float(cues[CUE_ENDS_WITH_QUESTION])
         if self.text:
-            out = gelu(text @ self.w_text1 + self.b_text1) @ self.w_text2 + self.b_text2
+            pre = text @ self.w_text1 + self.b_text1
+            if self.wide and self.w_text1.shape[1] > d:
+                wide += float(pre[d])
+                pre = pre[:d]
+            out = gelu(pre) @ self.w_text2 + self.b_text2
             x += out[:d]
             text_keys = out[d:]  # (H*D,) when the model has video
         if self.video:
@@ -380,13 +429,13 @@ class StreamingStep:
             x = x + y.reshape(d) @ w_proj + b_proj
             x = x + gelu(normed(x, eps_2) @ w_fc + b_fc) @ w_out + b_out
         self.position = t + 1
-        return self.heads(self.ln_f(x), slots, cues)
+        return self.heads(self.ln_f(x), slots, cues, wide)
 
-    def heads(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray
+    def heads(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray, wide: float = 0.0
               ) -> dict[str, np.ndarray]:
         """M_s heads and M_r, as ``WhomToRespond.heads``, on the state h (D,), the
-        slot tokens (P, D) and the text cues (N_CUES,); the spoke / named flags are
-        already in ``self.cue``."""
+        slot tokens (P, D), the text cues (N_CUES,) and the wide path's logit; the
+        spoke / named flags are already in ``self.cue``."""
         d = self.d
         by_h = h @ self.w_h + self.b_h
         i, j, k = self.split_h
@@ -404,6 +453,7 @@ class StreamingStep:
         resp_in[rs + 2 * s:] = cues
         r = gelu(resp_in @ self.w_resp + self.b_resp)  # (D,)
         r0, r1 = r @ self.w_respond + self.b_respond
+        r1 += wide
         cue = self.cue  # (P, N_ADDRESS_CUES)
         cue[:, 0], cue[:, 1], cue[:, 2] = p_speaker[1:], p_listeners[0], p_listeners[1:]
         pre = by_slot[:, d:] + addr_state + cue @ self.w_addr_cue
