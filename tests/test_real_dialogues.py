@@ -129,3 +129,43 @@ def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--size" in err[0] and "--init" in err[0]
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
+    """The wide path begins as a logistic regression of "respond at all" on the cues and
+    the turn context, its L2 strength chosen by an inner CV: on these real turns a
+    question ending in '?' raises the respond logit, and the path alone predicts the
+    training turns better than never responding."""
+    from mhri_replay.core.vocabulary import response_classes
+    from mhri_replay.engine.train import (
+        LINEAR_CS,
+        collate,
+        linear_start,
+        load_corpus,
+        model_config,
+        training_item,
+    )
+    from mhri_replay.inputs.session import FrameConfig
+    from mhri_replay.model.features import text_encoder
+    from mhri_replay.model.network import CUE_ENDS_WITH_QUESTION, WhomToRespond
+    from mhri_replay.model.predict import context_of
+    from mhri_replay.model.priors import fit_priors
+
+    frames = FrameConfig(1, 32, 24, 0)
+    sessions = load_corpus([str(convos["logs"])], frames, progress=False)
+    classes, text = response_classes(2), text_encoder("hashed:64")
+    priors = fit_priors(sessions, classes)
+    items = [training_item(s, text, None, classes, priors) for s in sessions]
+    model = WhomToRespond(model_config(frames, text, None, len(classes), wide=True))
+    assert linear_start(model, items, 0) in LINEAR_CS
+    w = model.wide.weight[0]
+    assert w[CUE_ENDS_WITH_QUESTION] > 0
+    right = total = answered = 0
+    for it in items:
+        b = collate([it])
+        logit = model.wide(model.wide_inputs(b["text"], b["is_robot"], context_of(b)))[0, :, 0]
+        scored = (it["response"] >= 0) & ~it["is_robot"].bool()
+        y = it["response"][scored] != 0
+        right += int(((logit[scored] > 0) == y).sum())
+        total, answered = total + int(scored.sum()), answered + int(y.sum())
+    assert right / total > max(answered, total - answered) / total

@@ -50,28 +50,34 @@ def train_and_save(paths: list[str], out: str | None, folds: int, variants: list
                    frames: FrameConfig, text: TextEncoder, video: HFFrozenVideo | None,
                    tc: TrainConfig, lc: LossConfig, json_path: str | None,
                    predictions: str | None, progress: bool, model_base: dict | None = None,
-                   jobs: int = 1) -> dict[str, Any]:
-    """``mhri-replay train``: cross-validate (with ``folds``), then train on every log and
+                   jobs: int = 1, also: list[str] | None = None) -> dict[str, Any]:
+    """``mhri-replay train``: cross-validate (with ``folds``; the logs of ``also`` in every
+    training fold, never held out), then train on every log, ``also``'s included, and
     save (with ``out``); returns the metrics."""
     sessions = load_corpus(paths, frames, progress)
+    extra = load_corpus(also, frames, progress) if also else []
     corpus = {"fingerprint": corpus_fingerprint(sessions), "sessions": len(sessions),
               "utterances": int(sum(len(s) for s in sessions))}
     metrics: dict[str, Any] = {}
     if folds:
         t0 = time.perf_counter()
         df, table = cross_validate(sessions, frames, text, video, tc, lc, folds, variants,
-                                   progress, model_base, jobs)
+                                   progress, model_base, jobs, extra)
         table["cv_wall_seconds"] = time.perf_counter() - t0
         print_table(table, f"{folds}-fold cross-validation by session, {len(sessions)} sessions")
         write_outputs(table, df, json_path, predictions)
         metrics["cv"] = table
     if out:
+        sessions = sessions + extra
+        corpus = {"fingerprint": corpus_fingerprint(sessions), "sessions": len(sessions),
+                  "utterances": int(sum(len(s) for s in sessions))}
         lm = fit(sessions, frames, text, video, tc, lc, model_base, name=Path(out).stem,
                  desc="final model", progress=progress)
         train = lm.metrics["train"]
         lm.metrics, lm.corpus = {**metrics, "train": train}, corpus
         lm.reference = reference_map(lm, sessions, tc.seed)
-        save_checkpoint(out, lm, {"train": asdict(tc), "loss": asdict(lc)}, find_logs(paths))
+        save_checkpoint(out, lm, {"train": asdict(tc), "loss": asdict(lc)},
+                        find_logs([*paths, *(also or [])]))
         click.echo(f"wrote {out} (final loss {train['loss']:.4f}, "
                    f"{train['train_seconds']:.0f} s)")
         metrics["train"] = train
@@ -135,11 +141,26 @@ def _size(text: str) -> tuple[int, int]:
               help="Start from this model's weights (fine-tuning): its frames, encoders, cues "
                    "and architecture replace --frames/--size/--head-crop/--*-encoder/"
                    "--*-cues.")
+@click.option("--also", multiple=True, type=click.Path(),
+              help="Logs (a folder or files) in every training fold, never held out nor "
+                   "scored: e.g. a simulated corpus beside a real one cross-validated; the "
+                   "final model (--out) trains on them too.")
+@click.option("--wide/--no-wide", default=True, show_default=True,
+              help="A linear path from the cues and the turn context (previous turn the "
+                   "robot's, turns since it spoke, its last turn asked) straight to the "
+                   "respond logit, beside the transformer.")
+@click.option("--wide-text", is_flag=True,
+              help="With --wide: the wide path also reads the text features.")
+@click.option("--linear-start/--no-linear-start", default=TrainConfig.linear_start,
+              show_default=True,
+              help="With --wide: start the wide path from a logistic regression on the "
+                   "training set (L2 strength by an inner CV grouped by session).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
                   hide_speaker, blank_video, audio_cues, drop_mic, mouth_cues, jobs, init,
                   k, size, head_crop, text_encoder, video_encoder, no_multitask, no_kl_speaker,
-                  no_kl_response, json_path, predictions, progress) -> int:
+                  no_kl_response, json_path, predictions, also, wide, wide_text, linear_start,
+                  progress) -> int:
     if not out and not folds:
         raise InputError("nothing to do", "train", "give --out model.pt, --folds N, or both")
     check_outputs(list(corpus), out=out, json=json_path, predictions=predictions)
@@ -152,7 +173,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     frames = FrameConfig(k, w, h, head_crop)
     tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads,
                      hide_speaker=hide_speaker, blank_video=blank_video, drop_mic=drop_mic,
-                     init=init or "")
+                     init=init or "", linear_start=linear_start)
     lc = LossConfig(multitask=not no_multitask, kl_speaker=not no_kl_speaker,
                     kl_response=not no_kl_response)
     if not 0.0 <= dropout < 1.0:
@@ -173,16 +194,18 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     else:
         text = make_text_encoder(text_encoder)
         video = make_video_encoder(video_encoder, frames.frames_per_camera)
-        model_base |= {"audio_cues": audio_cues, "mouth_cues": mouth_cues}
+        model_base |= {"audio_cues": audio_cues, "mouth_cues": mouth_cues, "wide": wide,
+                       "wide_text": wide_text}
     train_and_save(list(corpus), out, folds, names, frames, text, video, tc, lc, json_path,
-                   predictions, progress, model_base, jobs)
+                   predictions, progress, model_base, jobs, list(also))
     return 0
 
 
 # The options --init takes from its model file (parameter -> option).
 INIT_REPLACES = {"k": "--frames", "size": "--size", "head_crop": "--head-crop",
                  "text_encoder": "--text-encoder", "video_encoder": "--video-encoder",
-                 "audio_cues": "--audio-cues", "mouth_cues": "--mouth-cues"}
+                 "audio_cues": "--audio-cues", "mouth_cues": "--mouth-cues", "wide": "--wide",
+                 "wide_text": "--wide-text"}
 
 
 def architecture(cfg: ModelConfig) -> dict[str, Any]:

@@ -67,42 +67,50 @@ def folds_of(n: int, k: int, seed: int) -> list[np.ndarray]:
 def cross_validate(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
                    video: HFFrozenVideo | None, tc: TrainConfig, lc: LossConfig, folds: int,
                    variants: list[str], progress: bool, model_base: dict | None = None,
-                   jobs: int = 1) -> tuple[pd.DataFrame, dict[str, Any]]:
+                   jobs: int = 1, also: list[SessionData] | None = None,
+                   ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Per-utterance CV predictions of each variant (column ``method``, ``fold``) with the
     gaze rule and the majority class, and their tables. Test sessions stream from their
     cached arrays, so the times are model-only (``eval`` on logs times extraction too).
-    ``jobs`` > 1 trains the folds in that many processes (each with ``tc.threads``
-    threads); the rows are the same as one process gives."""
+    ``also``: sessions in every training fold, never held out (a simulated corpus beside
+    real folds). ``jobs`` > 1 trains the folds in that many processes (each with
+    ``tc.threads`` threads); the rows are the same as one process gives."""
     split = folds_of(len(sessions), folds, tc.seed)
+    also = also or []
     tasks = [(name, f, test.tolist()) for name in variants for f, test in enumerate(split)]
     if jobs <= 1:
-        results = [run_fold(sessions, frames, text, video, tc, lc, model_base, *task, progress)
-                   for task in tasks]
+        results = [run_fold(sessions, frames, text, video, tc, lc, model_base, *task, progress,
+                            also) for task in tasks]
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
         paths = [s.path for s in sessions]
+        also_paths = [s.path for s in also]
         specs = (text.spec, "cnn" if video is None else video.spec)
         with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
             results = list(pool.map(_fold_in_process, [(paths, frames, specs, tc, lc,
-                                                        model_base, *task) for task in tasks]))
+                                                        model_base, *task, also_paths)
+                                                       for task in tasks]))
     frames_out = [df for rows, _ in results for df in rows]
     majority_of = {k: v for (name, _, _), (_, maj) in zip(tasks, results, strict=True)
                    if name == variants[0] for k, v in maj.items()}
     df = with_baselines(pd.concat(frames_out, ignore_index=True), majority_of)
-    return df, {**tables(df), "folds": folds, "sessions": len(sessions)}
+    return df, {**tables(df), "folds": folds, "sessions": len(sessions),
+                "also_trained_on": len(also)}
 
 
 def run_fold(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
              video: HFFrozenVideo | None, tc: TrainConfig, lc: LossConfig,
              model_base: dict | None, name: str, fold: int, test: list[int],
-             progress: bool = False) -> tuple[list[pd.DataFrame], dict[str, str]]:
-    """One variant on one fold: trained on the other sessions, scored on ``test`` with the
-    transcript's speaker and without it; and the majority class of each test session."""
+             progress: bool = False, also: list[SessionData] | None = None,
+             ) -> tuple[list[pd.DataFrame], dict[str, str]]:
+    """One variant on one fold: trained on the other sessions (and ``also``), scored on
+    ``test`` with the transcript's speaker and without it; and the majority class of
+    each test session."""
     model_over, loss_over = VARIANTS[name]
     held_out = set(test)
-    train = [s for i, s in enumerate(sessions) if i not in held_out]
+    train = [s for i, s in enumerate(sessions) if i not in held_out] + list(also or [])
     lm = fit(train, frames, text, video, tc, replace(lc, **loss_over),
              {**(model_base or {}), **model_over}, name=name,
              desc=f"{name} fold {fold + 1}", progress=progress)
@@ -123,11 +131,11 @@ def _fold_in_process(args: tuple) -> tuple[list[pd.DataFrame], dict[str, str]]:
     from mhri_replay.inputs.dataset import load_session
     from mhri_replay.model.features import text_encoder, video_encoder
 
-    paths, frames, (text_spec, video_spec), tc, lc, model_base, name, fold, test = args
+    paths, frames, (text_spec, video_spec), tc, lc, model_base, name, fold, test, also = args
     sessions = [load_session(p, frames) for p in paths]  # cached: the order is the caller's
     return run_fold(sessions, frames, text_encoder(text_spec),
                     video_encoder(video_spec, frames.frames_per_camera), tc, lc, model_base,
-                    name, fold, test)
+                    name, fold, test, also=[load_session(p, frames) for p in also])
 
 
 __all__ = ["SPEAKER_UNKNOWN", "VARIANTS", "VARIANT_LABELS", "cross_validate", "folds_of",

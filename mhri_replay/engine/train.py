@@ -61,6 +61,8 @@ class TrainConfig:
     # a model with audio cues also knows logs that have none
     init: str = ""  # a model file whose weights training starts from ("": fresh weights):
     # fine-tuning on a small real corpus a model pretrained on the simulator
+    linear_start: bool = True  # a model with the wide path starts it from a logistic
+    # regression on the training set (``linear_start``); off: from random weights
 
     def __post_init__(self) -> None:
         if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic)):
@@ -161,6 +163,8 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
     model = WhomToRespond(cfg)
     if tc.init:
         start_from(model, tc.init)
+    elif model.wide is not None and tc.linear_start:
+        linear_start(model, items, tc.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     history: list[dict[str, float]] = []
     bar = tqdm(range(tc.epochs), desc=desc, unit="epoch", disable=not progress, leave=False)
@@ -183,6 +187,53 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
         history.append({k: v / n_batches for k, v in sums.items()})
         bar.set_postfix(loss=f"{history[-1]['loss']:.3f}")
     return model.eval(), history
+
+
+LINEAR_CS = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)  # inverse L2 strengths tried by the inner CV
+
+
+@torch.no_grad()
+def linear_start(model: WhomToRespond, items: list[dict[str, torch.Tensor]], seed: int,
+                 ) -> float | None:
+    """Start the wide path from a logistic regression of "respond at all" on its inputs
+    over the training set's scored human turns, its L2 strength chosen by an inner 5-fold
+    CV grouped by session (scikit-learn): the network begins where a linear model of its
+    own inputs ends, and learns what that misses. Logs with a placeholder video (imported
+    transcripts) and logs with video weigh the same in the fit, so that a few real
+    conversations count beside a large simulated corpus. Returns the C chosen (None: too
+    few turns or one class only; the path keeps its random start)."""
+    import warnings
+
+    from sklearn.linear_model import LogisticRegressionCV
+    from sklearn.model_selection import GroupKFold
+
+    xs, ys, groups, kinds = [], [], [], []
+    for g, it in enumerate(items):
+        batch = collate([it])
+        x = model.wide_inputs(batch["text"], batch["is_robot"], context_of(batch))[0]
+        scored = (it["response"] != IGNORE) & ~it["is_robot"].bool()
+        xs.append(x[scored].numpy())
+        ys.append((it["response"][scored] != 0).numpy())
+        groups += [g] * int(scored.sum())
+        kinds += [bool(it["video_absent"])] * int(scored.sum())
+    x, y, groups, kinds = np.concatenate(xs), np.concatenate(ys), np.array(groups), np.array(kinds)
+    n_groups = len(set(groups.tolist()))
+    if len(y) < 20 or y.all() or not y.any() or n_groups < 2:
+        return None
+    weight = np.ones(len(y))
+    for kind in (False, True):  # each kind of log weighs half when both are there
+        share = (kinds == kind).mean()
+        if 0 < share < 1:
+            weight[kinds == kind] = 0.5 / share
+    inner = list(GroupKFold(min(5, n_groups)).split(x, y, groups))
+    lr = LogisticRegressionCV(Cs=list(LINEAR_CS), cv=inner, max_iter=2000, scoring="accuracy",
+                              random_state=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # convergence and API notices
+        lr.fit(x, y, sample_weight=weight)
+    model.wide.weight.copy_(torch.from_numpy(lr.coef_.astype(np.float32)))
+    model.wide.bias.copy_(torch.from_numpy(lr.intercept_.astype(np.float32)))
+    return float(lr.C_[0])
 
 
 def start_from(model: WhomToRespond, path: str) -> None:
