@@ -4,6 +4,7 @@ with the project's reader; expectations come from parsing the sources here, simp
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import wave
 import xml.etree.ElementTree as ET
@@ -17,6 +18,11 @@ from mhri_replay.core.vocabulary import GAZE_CONSISTENCY, GAZE_LOOK_WITHOUT_SPEA
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.formats.problems import Problems
 from mhri_replay.recorders.formats.transcripts import read_transcript
+from mhri_replay.recorders.synth.stats import (
+    MPGT_CONVERSATION,
+    SessionSummary,
+    conversation_stats,
+)
 
 REAL = Path(__file__).parent / "data" / "real"
 NS = 1_000_000_000
@@ -335,6 +341,7 @@ def test_every_mpgt_conversation_imports(tmp_path: Path) -> None:
     assert len(files) == 29
     who = {"LP": "A", "LC": "A", "RP": "B", "RC": "B", "ARI": "robot"}
     turns_total = answered_total = 0
+    summaries = []
     for k, f in enumerate(files):
         # Independent parse: everything before the first " # " is "SPEAKER: text".
         turns = [line.split(" # ")[0].split(": ", 1) for line in f.read_text().splitlines()
@@ -353,6 +360,7 @@ def test_every_mpgt_conversation_imports(tmp_path: Path) -> None:
             pytest.approx([i * (turn + gap) for i in range(len(turns))])
         assert [u.duration_s for u in utts] == pytest.approx([turn] * len(turns))
         assert len(anns) == len(utts)
+        summaries.append(SessionSummary(0.0, "task", utts, anns, frozenset({"robot", "ari"})))
         for i, u in enumerate(utts):
             a = anns[u.id]
             answered = turns[i][0] != "ARI" and i + 1 < len(turns) and turns[i + 1][0] == "ARI"
@@ -364,3 +372,9 @@ def test_every_mpgt_conversation_imports(tmp_path: Path) -> None:
     human = 768 - 279  # the files' own counts: 768 turns, 279 of them ARI's
     assert turns_total == 768 and human == 489
     assert 0 < answered_total < human
+    # The real conversation's statistics `record synth` prints beside the simulator's.
+    real = conversation_stats(summaries)
+    for f in dataclasses.fields(real):
+        assert getattr(real, f.name) == pytest.approx(getattr(MPGT_CONVERSATION, f.name),
+                                                      abs=0.05 if "pct" in f.name else 0.005), f.name
+    assert real.answered_pct == pytest.approx(100 * answered_total / human)

@@ -24,7 +24,13 @@ from mhri_replay.core.errors import InputError
 from mhri_replay.logs.outputs import atomic_path, check_folder
 from mhri_replay.recorders.synth.config import SimConfig, parse_overrides
 from mhri_replay.recorders.synth.microphone import SpeechPool, speech_pool
-from mhri_replay.recorders.synth.stats import SessionSummary, corpus_stats, format_stats
+from mhri_replay.recorders.synth.stats import (
+    SessionSummary,
+    conversation_stats,
+    corpus_stats,
+    format_conversation,
+    format_stats,
+)
 
 # The sample logs: (file name, scenario, minimum turns). The first is the 3-minute
 # session the replay benchmark uses.
@@ -133,3 +139,4 @@ def synth_command(n_sessions: int, seed: int, out: Path, humans: str | None,
     click.echo(f"wrote {len(summaries)} sessions to {out}/ ({frames:,} frames, "
                f"{size / 1e6:.1f} MB, {took:.0f} s)")
     click.echo(format_stats(corpus_stats(summaries)))
+    click.echo(format_conversation(conversation_stats(summaries)))

@@ -88,8 +88,10 @@ class SimConfig:
     """When the robot opened: chance it offers help after the humans greet it back."""
     request_blocks: tuple[int, int] = (1, 3)
     """Range of request blocks in a task session."""
-    hold_rate: float = 0.25
-    """Chance that a later request to the robot is held by a human continuation."""
+    hold_rate: float = 0.15
+    """Chance that a later request to the robot is held by a human continuation (0.25
+    before the real mpgt dialogues, where 71 % of questions are answered: 0.15 moves the
+    simulator's 47 % to 52 % with the gaze rule still at the paper's figures)."""
     hold_rate_first: float = 0.60
     """Chance that the session's first request is held (first requests are held more)."""
     discussion_turns: tuple[int, int] = (1, 2)
@@ -102,16 +104,22 @@ class SimConfig:
     """Chance the robot takes up an indirect need proactively."""
     ack: float = 0.5
     """Chance the requester acknowledges the robot's answer."""
-    ack_reply: float = 0.55
-    """Chance the robot replies to an acknowledgement ("okay, thanks")."""
+    ack_reply: float = 0.4
+    """Chance the robot replies to an acknowledgement ("okay, thanks"); 0.55 before the
+    real mpgt dialogues, where the robot answers 52 % of thanks (the simulator 77 %)."""
     followup: float = 0.25
     """Chance of a follow-up question to the robot after the discussion."""
+    closing_thanks_both: float = 0.5
+    """Chance that the partner thanks the robot too at the end, before its goodbye (the
+    first thanks then goes unanswered); 0.25 before the real mpgt dialogues, where a
+    thanks is often followed by the other person's."""
     casual_questions: tuple[int, int] = (3, 5)
     """Range of questions to the robot in a casual session."""
     casual_reaction: float = 0.35
     """Chance the robot reacts to a comment about it between the humans."""
-    respond_to_both: float = 0.25
-    """Chance a robot answer addresses both humans when both took part in the request."""
+    respond_to_both: float = 0.2
+    """Chance a robot answer addresses both humans when both took part in the request
+    (0.25 before closing_thanks_both rose: the multi-listener share stays near 10 %)."""
     multi_listener_human: float = 0.06
     """Chance a human turn to the robot is also addressed to the partner."""
 

@@ -198,7 +198,7 @@ def _closing(b: _Builder) -> None:
     thanker = b.pick(b.humans)
     partner = b.partner(thanker)
     b.human(thanker, "thanks" if b.chance(0.7) else "bye_robot", partner)
-    if partner is not None and b.chance(0.25):
+    if partner is not None and b.chance(b.cfg.closing_thanks_both):
         b.human(partner, "thanks", thanker)
         b.robot("robot_bye", b.humans)
     else:

@@ -1,12 +1,14 @@
-"""Corpus statistics beside the paper's (section IV-A and Table I)."""
+"""Corpus statistics beside the paper's (section IV-A and Table I), and the conversation
+beside the real mpgt dialogues' (tests/data/real/mpgt: who answers what)."""
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from mhri_replay.core.constants import SCENARIO_CASUAL
+from mhri_replay.core.constants import ROBOT_ID, SCENARIO_CASUAL
 from mhri_replay.core.vocabulary import GAZE_CATEGORIES, GAZE_CATEGORY_NAMES
 from mhri_replay.engine.baselines import PAPER_GAZE_RULE, RuleAccuracy, gaze_rule_accuracy
 from mhri_replay.logs.format import Annotation, Utterance
@@ -21,6 +23,9 @@ class SessionSummary:
     scenario: str
     utterances: list[Utterance]
     annotations: dict[str, Annotation]
+    robot_words: frozenset[str] = field(default=frozenset({"robot", "sota"}))
+    """The words that name the robot (the simulator's robot is Sota)."""
+    robot_id: str = ROBOT_ID
 
 
 @dataclass(frozen=True)
@@ -94,4 +99,105 @@ def format_stats(st: CorpusStats) -> str:
     lines += [f"{name:{width}}{ours:>14}{paper:>12}" for name, ours, paper in rows]
     lines.append("gaze rule 'all' is averaged over all scored (human) utterances, as in the "
                  "paper's 59.5 %.")
+    return "\n".join(lines)
+
+
+# -- the conversation: what the robot answers ------------------------------------------------
+
+_WORD = re.compile(r"[a-z0-9']+|\?")
+
+
+@dataclass(frozen=True)
+class ConversationStats:
+    """Over the human turns with a response label; percentages, None where no turn counts.
+    The response label of both corpora is whether the robot takes the next turn."""
+
+    human_turns: int
+    questions_pct: float | None  # human turns ending with '?' (manual transcripts only)
+    question_answered_pct: float | None  # of those, answered
+    thanks_pct: float | None  # human turns that thank ("thank you", "thanks")
+    thanks_answered_pct: float | None
+    names_robot_pct: float | None  # human turns that name the robot
+    names_robot_answered_pct: float | None
+    answered_pct: float | None  # all human turns answered
+    human_to_human_pct: float | None  # human turns another human's turn follows
+    after_robot_pct: float | None  # human turns right after the robot's
+    mean_turns_since_robot: float | None  # human turns since the robot last spoke, this one
+    # included (1: right after it), over the turns after its first
+
+
+def conversation_stats(sessions: Iterable[SessionSummary]) -> ConversationStats:
+    rows = []  # (answered, ends '?', thanks, names robot, next is human, turns since robot)
+    for s in sessions:
+        since = None
+        utts = s.utterances
+        for i, u in enumerate(utts):
+            if u.speaker == s.robot_id:
+                since = 0
+                continue
+            since = None if since is None else since + 1
+            ann = s.annotations.get(u.id)
+            if ann is None:
+                continue
+            words = _WORD.findall(u.text.casefold())
+            nxt = utts[i + 1].speaker if i + 1 < len(utts) else None
+            rows.append((ann.respond, bool(words) and words[-1] == "?",
+                         any(w.startswith("thank") for w in words),
+                         any(w in s.robot_words for w in words),
+                         nxt is not None and nxt != s.robot_id, since))
+
+    def pct(flags: list[bool]) -> float | None:
+        return 100.0 * sum(flags) / len(flags) if flags else None
+
+    def answered(k: int) -> float | None:
+        return pct([r[0] for r in rows if r[k]])
+
+    since = [r[5] for r in rows if r[5] is not None]
+    return ConversationStats(
+        human_turns=len(rows), questions_pct=pct([r[1] for r in rows]),
+        question_answered_pct=answered(1), thanks_pct=pct([r[2] for r in rows]),
+        thanks_answered_pct=answered(2), names_robot_pct=pct([r[3] for r in rows]),
+        names_robot_answered_pct=answered(3), answered_pct=pct([r[0] for r in rows]),
+        human_to_human_pct=pct([r[4] for r in rows]), after_robot_pct=pct([v == 1 for v in since]),
+        mean_turns_since_robot=sum(since) / len(since) if since else None)
+
+
+# The 29 real mpgt dialogues (tests/data/real/mpgt, MIT), imported as
+# bench/bench_real_dialogues.py imports them (the response: whether ARI speaks next);
+# tests/test_synth.py recomputes these from the files.
+MPGT_CONVERSATION = ConversationStats(
+    human_turns=489, questions_pct=44.6, question_answered_pct=71.1, thanks_pct=11.5,
+    thanks_answered_pct=51.8, names_robot_pct=4.7, names_robot_answered_pct=73.9,
+    answered_pct=49.7, human_to_human_pct=47.6, after_robot_pct=54.1,
+    mean_turns_since_robot=2.27)
+
+
+def format_conversation(st: ConversationStats, real: ConversationStats = MPGT_CONVERSATION,
+                        ) -> str:
+    """The simulated conversation beside the real dialogues' (the paper gives none of these)."""
+    def p(v: float | None) -> str:
+        return "-" if v is None else f"{v:.1f} %"
+
+    def n(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f}"
+
+    rows = [("human turns", str(st.human_turns), str(real.human_turns)),
+            ("ending with '?'", p(st.questions_pct), p(real.questions_pct)),
+            ("  of those answered", p(st.question_answered_pct), p(real.question_answered_pct)),
+            ("thanking", p(st.thanks_pct), p(real.thanks_pct)),
+            ("  of those answered", p(st.thanks_answered_pct), p(real.thanks_answered_pct)),
+            ("naming the robot", p(st.names_robot_pct), p(real.names_robot_pct)),
+            ("  of those answered", p(st.names_robot_answered_pct),
+             p(real.names_robot_answered_pct)),
+            ("answered (all)", p(st.answered_pct), p(real.answered_pct)),
+            ("human-to-human (a human speaks next)", p(st.human_to_human_pct),
+             p(real.human_to_human_pct)),
+            ("right after the robot's turn", p(st.after_robot_pct), p(real.after_robot_pct)),
+            ("mean human turns since the robot spoke", n(st.mean_turns_since_robot),
+             n(real.mean_turns_since_robot))]
+    width = max(len(r[0]) for r in rows) + 2
+    lines = [f"{'conversation (human turns)':{width}}{'this corpus':>14}{'mpgt (real)':>14}"]
+    lines += [f"{name:{width}}{ours:>14}{theirs:>14}" for name, ours, theirs in rows]
+    lines.append("'?' is counted on manual transcripts only (ASR output has none); mpgt: the "
+                 "29 real dialogues of tests/data/real/mpgt.")
     return "\n".join(lines)
