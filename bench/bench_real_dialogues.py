@@ -1,7 +1,7 @@
 """The model on the 29 real mpgt hospital conversations (tests/data/real/mpgt/).
 
-    python bench/bench_real_dialogues.py [--model mhri_replay/models/default.pt] [--cv]
-                                         [--text-encoder hashed:512] [--out DIR]
+    python bench/bench_real_dialogues.py [--model mhri_replay/models/default.pt]
+                                         [--cv [--sim DIR]] [--cv-real-only] [--out DIR]
 
 Imports every conversation with the dialogue format (docs/import.md: one
 `Speaker: text` line a turn, 2.5 s turns, 0.5 s gaps, placeholder video, the response
@@ -11,12 +11,16 @@ from who speaks next), then prints:
   respond / do-not-respond accuracy and speaker accuracy, beside never-respond (the
   majority class of the simulator, "none") and the text rule ("respond to the
   speaker iff the turn names the robot or ends with '?'");
-- with --cv, 6-fold cross-validation grouped by conversation, trained on the
-  conversations themselves (text and timing; the video is a placeholder, which the
-  model leaves out), against the same baselines.
+- with --cv, 6-fold cross-validation grouped by conversation with the shipped model's
+  recipe (bench/train_shipped.py): the simulated corpus (--sim DIR, else written) in
+  every training fold beside the real training folds, the held-out conversations
+  scored, against the same baselines;
+- with --cv-real-only, the same folds trained on the conversations alone (text and
+  timing; the video is a placeholder, which the model leaves out), with small
+  frames and more, smaller steps (below).
 
 The same figures come from the commands it runs: `mhri-replay record import ...`,
-`mhri-replay eval DIR [--hide-speaker]` and `mhri-replay train DIR --folds 6`.
+`mhri-replay eval DIR [--hide-speaker]` and `mhri-replay train DIR --folds 6 [--also SIM]`.
 """
 
 from __future__ import annotations
@@ -63,10 +67,14 @@ def show(title: str, methods: dict, model_key: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=None, help="default: the shipped model")
-    ap.add_argument("--cv", action="store_true", help="also the 6-fold cross-validation")
-    ap.add_argument("--text-encoder", default="hashed:64", help="for --cv")
-    ap.add_argument("--dropout", default="0.3", help="for --cv")
-    ap.add_argument("--jobs", default="3", help="for --cv: folds in parallel processes")
+    ap.add_argument("--cv", action="store_true",
+                    help="also the 6-fold cross-validation with the shipped recipe")
+    ap.add_argument("--sim", default=None, help="for --cv: the simulated corpus (else written)")
+    ap.add_argument("--cv-real-only", action="store_true",
+                    help="also the 6-fold cross-validation trained on mpgt alone")
+    ap.add_argument("--text-encoder", default="hashed:64", help="for --cv-real-only")
+    ap.add_argument("--dropout", default="0.3", help="for --cv-real-only")
+    ap.add_argument("--jobs", default="3", help="for the CVs: folds in parallel processes")
     ap.add_argument("--out", default=None, help="keep the logs and tables here")
     args = ap.parse_args()
     root = Path(args.out or tempfile.mkdtemp(prefix="mpgt-"))
@@ -81,6 +89,17 @@ def main() -> None:
         show(f"model '{name}' on the 29 conversations, speaker "
              f"{'hidden' if hidden else 'from the transcript'}", t["methods"], name)
     if args.cv:
+        from train_shipped import cross_validate, sim_corpus
+
+        table = root / "cv_shipped.json"
+        cross_validate(logs, sim_corpus(args.sim, root), table, int(args.jobs))
+        t = json.loads(table.read_text())
+        for key in ("full", "full:speaker_unknown"):
+            show("6-fold cross-validation by conversation, the shipped recipe (the simulated "
+                 f"corpus in every training fold), speaker "
+                 f"{'hidden' if key.endswith('unknown') else 'from the transcript'}",
+                 t["methods"], key)
+    if args.cv_real_only:
         table = root / "cv.json"
         # The video is a placeholder: the smallest frames keep the run short, and the
         # model leaves them out anyway. 24 conversations a fold are few: at the defaults
