@@ -104,11 +104,14 @@ def main() -> None:
         # The video is a placeholder: the smallest frames keep the run short, and the
         # model leaves them out anyway. 24 conversations a fold are few: at the defaults
         # (10 epochs of batches of 8) the model makes 30 steps and stays at never-respond,
-        # so more, smaller steps; a narrow text path with more dropout over-fits less.
+        # so more, smaller steps; a narrow text path with more dropout over-fits less;
+        # the wide path from the cues and the turn context, and early stopping on a fifth
+        # of the training conversations (66.9 % without them, 68.5 % with them).
         run(["train", str(logs), "--folds", "6", "--jobs", args.jobs, "--variants", "full",
              "--size", "32x24", "--frames", "1", "--head-crop", "0", "--threads", "1",
              "--epochs", "30", "--batch-size", "4", "--lr", "2e-3", "--dropout", args.dropout,
-             "--text-encoder", args.text_encoder, "--json", str(table), "--no-progress"])
+             "--text-encoder", args.text_encoder, "--wide", "--validation", "0.2",
+             "--json", str(table), "--no-progress"])
         t = json.loads(table.read_text())
         for key in ("full", "full:speaker_unknown"):
             show(f"6-fold cross-validation by conversation ({args.text_encoder}), "

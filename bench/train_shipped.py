@@ -8,9 +8,10 @@
 2. The 29 real mpgt conversations (tests/data/real/mpgt, MIT), imported as dialogue
    transcripts (``bench_real_dialogues.import_all``: the response is whether ARI speaks
    next, the video a placeholder).
-3. `mhri-replay train` on both with the training defaults (``TRAIN``: the wide path from
-   the cues and the turn context, started from a logistic regression whose L2 strength
-   an inner CV on the training set chooses).
+3. `mhri-replay train` on both (``TRAIN``): the wide path from the cues and the turn
+   context, started from a logistic regression whose L2 strength an inner CV on the
+   training set chooses, and early stopping on a fifth of the training sessions; the
+   rest the training defaults.
 
 With --cv, step 3 is `mhri-replay train MPGT --folds 6 --also SIM ...`: 6 folds by
 conversation, the whole simulated corpus in every training fold, the held-out real
@@ -27,7 +28,10 @@ from bench_real_dialogues import import_all, run
 
 SIM = ["record", "synth", "--sessions", "120", "--seed", "1", "--humans", "1-4",
        "--config", "manual_transcripts=0.5"]
-TRAIN = ["--threads", "1", "--no-progress"]  # everything else: the train command's defaults
+# The wide path (started from a logistic regression) and early stopping on a fifth of the
+# training sessions, of each kind (simulated, real) in proportion; the rest the train
+# command's defaults (10 epochs, lr 1e-3, batches of 8, hashed:512, dropout 0.1).
+TRAIN = ["--wide", "--validation", "0.2", "--threads", "1", "--no-progress"]
 
 
 def sim_corpus(sim: str | None, work: Path) -> Path:

@@ -14,6 +14,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_corpus  # noqa: E402
 
 from mhri_replay.cli import main  # noqa: E402
+from mhri_replay.core.errors import ConfigError  # noqa: E402
 from mhri_replay.engine.train import TrainConfig, fit  # noqa: E402
 from mhri_replay.inputs.dataset import load_session  # noqa: E402
 from mhri_replay.inputs.session import FrameConfig  # noqa: E402
@@ -70,3 +71,32 @@ def test_bad_arguments_give_one_line(logs, capsys):
     assert main(["train", str(logs), "--folds", "2", "--variants", "nope"]) == 2
     assert "unknown variant" in capsys.readouterr().err
     assert main(["train", str(logs)]) == 2
+
+
+def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(logs):
+    from mhri_replay.core.vocabulary import response_classes
+    from mhri_replay.engine.train import (
+        early_stopping_split,
+        held_out_accuracy,
+        model_config,
+        train_model,
+        training_item,
+    )
+    from mhri_replay.model.priors import fit_priors
+
+    frames, text = FrameConfig(2, 48, 32), text_encoder("hashed:64")
+    sessions = [load_session(p, frames) for p in sorted(logs.glob("*.mcap"))]
+    classes = response_classes(max(s.n_humans for s in sessions))
+    priors = fit_priors(sessions, classes)
+    items = [training_item(s, text, None, classes, priors) for s in sessions]
+    train, held = early_stopping_split(items, 0.25, 0)
+    assert len(held) == 1 and len(train) == 3 and not any(h is t for h in held for t in train)
+    cfg = model_config(frames, text, None, len(classes), wide=True)
+    tc = TrainConfig(lr=3e-3, epochs=6, batch_size=2, threads=1, validation=0.25)
+    model, history = train_model(items, cfg, tc, LossConfig(), progress=False)
+    scores = [h["held_out_accuracy"] for h in history]
+    best = history[-1]["best_held_out_accuracy"]
+    assert 0 <= history[-1]["best_epoch"] <= 6 and best >= max(scores)
+    assert held_out_accuracy(model, held) == pytest.approx(best)  # the kept weights score it
+    with pytest.raises(ConfigError):
+        TrainConfig(validation=1.0)

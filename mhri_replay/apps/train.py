@@ -145,12 +145,15 @@ def _size(text: str) -> tuple[int, int]:
               help="Logs (a folder or files) in every training fold, never held out nor "
                    "scored: e.g. a simulated corpus beside a real one cross-validated; the "
                    "final model (--out) trains on them too.")
-@click.option("--wide/--no-wide", default=True, show_default=True,
+@click.option("--wide", is_flag=True,
               help="A linear path from the cues and the turn context (previous turn the "
                    "robot's, turns since it spoke, its last turn asked) straight to the "
-                   "respond logit, beside the transformer.")
+                   "respond logit, beside the transformer (the shipped model has it).")
 @click.option("--wide-text", is_flag=True,
               help="With --wide: the wide path also reads the text features.")
+@click.option("--validation", type=float, default=TrainConfig.validation, show_default=True,
+              help="Share of the training sessions held out for early stopping: the epoch "
+                   "that scores them best is kept (0: off).")
 @click.option("--linear-start/--no-linear-start", default=TrainConfig.linear_start,
               show_default=True,
               help="With --wide: start the wide path from a logistic regression on the "
@@ -159,8 +162,8 @@ def _size(text: str) -> tuple[int, int]:
 def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
                   hide_speaker, blank_video, audio_cues, drop_mic, mouth_cues, jobs, init,
                   k, size, head_crop, text_encoder, video_encoder, no_multitask, no_kl_speaker,
-                  no_kl_response, json_path, predictions, also, wide, wide_text, linear_start,
-                  progress) -> int:
+                  no_kl_response, json_path, predictions, also, wide, wide_text, validation,
+                  linear_start, progress) -> int:
     if not out and not folds:
         raise InputError("nothing to do", "train", "give --out model.pt, --folds N, or both")
     check_outputs(list(corpus), out=out, json=json_path, predictions=predictions)
@@ -173,7 +176,7 @@ def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout,
     frames = FrameConfig(k, w, h, head_crop)
     tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads,
                      hide_speaker=hide_speaker, blank_video=blank_video, drop_mic=drop_mic,
-                     init=init or "", linear_start=linear_start)
+                     init=init or "", linear_start=linear_start, validation=validation)
     lc = LossConfig(multitask=not no_multitask, kl_speaker=not no_kl_speaker,
                     kl_response=not no_kl_response)
     if not 0.0 <= dropout < 1.0:

@@ -63,8 +63,14 @@ class TrainConfig:
     # fine-tuning on a small real corpus a model pretrained on the simulator
     linear_start: bool = True  # a model with the wide path starts it from a logistic
     # regression on the training set (``linear_start``); off: from random weights
+    validation: float = 0.0  # share of the training sessions held out for early stopping
+    # (``early_stopping_split``): the weights of the epoch (0: the start) that scores them
+    # best are kept; 0: none held out, the last epoch's weights
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.validation < 1.0:
+            raise ConfigError(f"validation={self.validation}", "train",
+                              "a share of the training sessions: use 0 (off) .. below 1")
         if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic)):
             raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}, "
                               f"drop_mic={self.drop_mic}", "train", "all are chances: use 0..1")
@@ -154,12 +160,18 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
                 lc: LossConfig, desc: str = "train", progress: bool = True,
                 ) -> tuple[WhomToRespond, list[dict[str, float]]]:
     """Train a fresh model on prepared sessions; returns it (eval mode) and the history
-    (mean loss parts an epoch)."""
+    (mean loss parts an epoch; with ``tc.validation``, the held-out accuracy too, and the
+    weights of the best epoch)."""
+    import copy
+
     from tqdm import tqdm
 
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
     rng_augment = np.random.default_rng([tc.seed, 1])  # its own stream: the order stays put
+    held: list[dict[str, torch.Tensor]] = []
+    if tc.validation:
+        items, held = early_stopping_split(items, tc.validation, tc.seed)
     model = WhomToRespond(cfg)
     if tc.init:
         start_from(model, tc.init)
@@ -167,8 +179,10 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
         linear_start(model, items, tc.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     history: list[dict[str, float]] = []
+    best = (held_out_accuracy(model, held), 0, copy.deepcopy(model.state_dict())) if held \
+        else None
     bar = tqdm(range(tc.epochs), desc=desc, unit="epoch", disable=not progress, leave=False)
-    for _ in bar:
+    for epoch in bar:
         model.train()
         sums: dict[str, float] = {}
         order = rng.permutation(len(items))
@@ -185,8 +199,54 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
             for k, v in {"loss": float(loss.detach()), **parts}.items():
                 sums[k] = sums.get(k, 0.0) + v
         history.append({k: v / n_batches for k, v in sums.items()})
+        if best is not None:
+            acc = held_out_accuracy(model, held)
+            history[-1]["held_out_accuracy"] = acc
+            if acc > best[0]:
+                best = (acc, epoch + 1, copy.deepcopy(model.state_dict()))
         bar.set_postfix(loss=f"{history[-1]['loss']:.3f}")
+    if best is not None:
+        model.load_state_dict(best[2])
+        history[-1] = {**history[-1], "best_epoch": best[1], "best_held_out_accuracy": best[0]}
     return model.eval(), history
+
+
+def early_stopping_split(items: list[dict[str, torch.Tensor]], share: float, seed: int,
+                         ) -> tuple[list[dict[str, torch.Tensor]], list[dict[str, torch.Tensor]]]:
+    """The training sessions and the ``share`` held out, drawn from (seed), as many of
+    each kind (logs with video, logs whose video is a placeholder) in proportion, at
+    least one of a kind that has two or more."""
+    rng = np.random.default_rng([seed, 2])
+    train, held = [], []
+    for kind in (False, True):
+        idx = [i for i, it in enumerate(items) if bool(it["video_absent"]) == kind]
+        n = min(len(idx) - 1, max(1, round(share * len(idx)))) if len(idx) > 1 else 0
+        picked = set(rng.choice(idx, n, replace=False).tolist()) if n else set()
+        train += [items[i] for i in idx if i not in picked]
+        held += [items[i] for i in idx if i in picked]
+    return train, held
+
+
+@torch.no_grad()
+def held_out_accuracy(model: WhomToRespond, items: list[dict[str, torch.Tensor]]) -> float:
+    """Exact response accuracy on the scored human turns of ``items``, with the
+    transcript's speaker and with it hidden, each kind of log (video or placeholder)
+    weighing the same."""
+    was_training = model.training
+    model.eval()
+    by_kind: dict[bool, list[float]] = {}
+    for it in items:
+        batch = collate([it])
+        for hide in (False, True):
+            b = {**batch, "known_speaker": batch["known_speaker"].masked_fill(
+                torch.tensor(hide), -1)}
+            pred = run_model(model, b)["response_logits"][0].argmax(-1)
+            scored = (it["response"] != IGNORE) & ~it["is_robot"].bool()
+            if scored.any():
+                hits = (pred[scored] == it["response"][scored]).float()
+                by_kind.setdefault(bool(it["video_absent"]), []).extend(hits.tolist())
+    model.train(was_training)
+    return float(np.mean([np.mean(v) for v in by_kind.values()])) if by_kind else 0.0
 
 
 LINEAR_CS = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)  # inverse L2 strengths tried by the inner CV
