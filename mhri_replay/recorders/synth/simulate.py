@@ -45,7 +45,8 @@ LEAD_S = 0.5  # video before the first and after the last utterance
 SKIN = ((150, 180, 220), (120, 155, 200), (95, 125, 170), (165, 195, 230))
 HAIR = ((30, 30, 35), (40, 60, 90), (25, 25, 25), (60, 90, 130))
 SHIRT = ((170, 90, 40), (50, 60, 170), (60, 140, 60), (140, 60, 140))
-VOCABULARY = sorted({w for bank in BANKS.values() for t in bank for w in t.split()
+# The words an ASR substitution draws from, lower case as a recogniser writes them.
+VOCABULARY = sorted({w.lower() for bank in BANKS.values() for t in bank for w in t.split()
                      if "{" not in w})
 
 
