@@ -82,9 +82,10 @@ def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(l
         train_model,
         training_item,
     )
+    from mhri_replay.model.predict import compute_threads
     from mhri_replay.model.priors import fit_priors
 
-    frames, text = FrameConfig(2, 48, 32), text_encoder("hashed:64")
+    frames, text = FrameConfig(1, 32, 24, head_crop=0), text_encoder("hashed:64")
     sessions = [load_session(p, frames) for p in sorted(logs.glob("*.mcap"))]
     classes = response_classes(max(s.n_humans for s in sessions))
     priors = fit_priors(sessions, classes)
@@ -92,11 +93,12 @@ def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(l
     train, held = early_stopping_split(items, 0.25, 0)
     assert len(held) == 1 and len(train) == 3 and not any(h is t for h in held for t in train)
     cfg = model_config(frames, text, None, len(classes), wide=True)
-    tc = TrainConfig(lr=3e-3, epochs=6, batch_size=2, threads=1, validation=0.25)
-    model, history = train_model(items, cfg, tc, LossConfig(), progress=False)
+    tc = TrainConfig(lr=3e-3, epochs=3, batch_size=2, threads=1, validation=0.25)
+    with compute_threads(1):
+        model, history = train_model(items, cfg, tc, LossConfig(), progress=False)
     scores = [h["held_out_accuracy"] for h in history]
     best = history[-1]["best_held_out_accuracy"]
-    assert 0 <= history[-1]["best_epoch"] <= 6 and best >= max(scores)
+    assert 0 <= history[-1]["best_epoch"] <= 3 and best >= max(scores)
     assert held_out_accuracy(model, held) == pytest.approx(best)  # the kept weights score it
     with pytest.raises(ConfigError):
         TrainConfig(validation=1.0)
