@@ -1,9 +1,9 @@
 """Feature encoders: what the model sees of an utterance's video and text.
 
-Video
+Video (the shipped recipe reads none: people through the faces topics, ``inputs.faces``)
 - ``SmallCNN``: a small convolutional net over the downsampled grey frames of both
-  cameras, trained jointly with the model (the default: it needs no pretrained
-  weights). The K frames of a camera are stacked as channels, so the first layer
+  cameras, trained jointly with the model (``--video-encoder cnn``: it needs no
+  pretrained weights). The K frames of a camera are stacked as channels, so the first layer
   sees motion (a mouth opening and closing) as well as pose.
 - ``HFFrozenVideo``: a frozen pretrained image or video model loaded from a local
   Hugging Face folder the user gives (CLIP, ViT, VideoMAE, ...; the ``[hf]`` extra).
@@ -281,13 +281,14 @@ class HFFrozenVideo:
 
 
 def video_encoder(spec: str, frames_per_camera: int = 4) -> HFFrozenVideo | None:
-    """``cnn`` (None: the model's own SmallCNN) or ``hf:/local/folder``."""
-    if spec == "cnn":
+    """``cnn`` (None: the model's own SmallCNN), ``none`` (None: no frames; the people
+    through the faces topics) or ``hf:/local/folder``."""
+    if spec in ("cnn", "none"):
         return None
     if spec.startswith("hf:"):
         return HFFrozenVideo(spec[3:], frames_per_camera)
     raise ModelError(f"unknown video encoder '{spec}'", "--video-encoder",
-                     "use cnn or hf:/path/to/a/local/hugging-face/folder")
+                     "use none, cnn or hf:/path/to/a/local/hugging-face/folder")
 
 
 # -- frozen features of a log, cached -------------------------------------------------------
