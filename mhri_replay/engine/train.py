@@ -68,8 +68,16 @@ class TrainConfig:
     # unlike the simulator's may show): the model must not answer from faces alone
     init: str = ""  # a model file whose weights training starts from ("": fresh weights):
     # fine-tuning on a small real corpus a model pretrained on the simulator
+    linear_start: bool = True  # a model with the wide path starts it from a logistic
+    # regression on the training set (``linear_start``); off: from random weights
+    validation: float = 0.0  # share of the training sessions held out for early stopping
+    # (``early_stopping_split``): the weights of the epoch (0: the start) that scores them
+    # best are kept; 0: none held out, the last epoch's weights
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.validation < 1.0:
+            raise ConfigError(f"validation={self.validation}", "train",
+                              "a share of the training sessions: use 0 (off) .. below 1")
         if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic,
                                               self.shuffle_faces)):
             raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}, "
@@ -198,19 +206,29 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
                 lc: LossConfig, desc: str = "train", progress: bool = True,
                 ) -> tuple[WhomToRespond, list[dict[str, float]]]:
     """Train a fresh model on prepared sessions; returns it (eval mode) and the history
-    (mean loss parts an epoch)."""
+    (mean loss parts an epoch; with ``tc.validation``, the held-out accuracy too, and the
+    weights of the best epoch)."""
+    import copy
+
     from tqdm import tqdm
 
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
     rng_augment = np.random.default_rng([tc.seed, 1])  # its own stream: the order stays put
+    held: list[dict[str, torch.Tensor]] = []
+    if tc.validation:
+        items, held = early_stopping_split(items, tc.validation, tc.seed)
     model = WhomToRespond(cfg)
     if tc.init:
         start_from(model, tc.init)
+    elif model.wide is not None and tc.linear_start:
+        linear_start(model, items, tc.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     history: list[dict[str, float]] = []
+    best = (held_out_accuracy(model, held), 0, copy.deepcopy(model.state_dict())) if held \
+        else None
     bar = tqdm(range(tc.epochs), desc=desc, unit="epoch", disable=not progress, leave=False)
-    for _ in bar:
+    for epoch in bar:
         model.train()
         sums: dict[str, float] = {}
         order = rng.permutation(len(items))
@@ -230,8 +248,101 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
         if not np.isfinite(history[-1]["loss"]):
             raise ModelError(f"training diverged: the loss is {history[-1]['loss']} at epoch "
                              f"{len(history)}", desc, "lower --lr, or start from other weights")
+        if best is not None:
+            acc = held_out_accuracy(model, held)
+            history[-1]["held_out_accuracy"] = acc
+            if acc > best[0]:
+                best = (acc, epoch + 1, copy.deepcopy(model.state_dict()))
         bar.set_postfix(loss=f"{history[-1]['loss']:.3f}")
+    if best is not None:
+        model.load_state_dict(best[2])
+        history[-1] = {**history[-1], "best_epoch": best[1], "best_held_out_accuracy": best[0]}
     return model.eval(), history
+
+
+def early_stopping_split(items: list[dict[str, torch.Tensor]], share: float, seed: int,
+                         ) -> tuple[list[dict[str, torch.Tensor]], list[dict[str, torch.Tensor]]]:
+    """The training sessions and the ``share`` held out, drawn from (seed), as many of
+    each kind (logs with video, logs whose video is a placeholder) in proportion, at
+    least one of a kind that has two or more."""
+    rng = np.random.default_rng([seed, 2])
+    train, held = [], []
+    for kind in (False, True):
+        idx = [i for i, it in enumerate(items) if bool(it["video_absent"]) == kind]
+        n = min(len(idx) - 1, max(1, round(share * len(idx)))) if len(idx) > 1 else 0
+        picked = set(rng.choice(idx, n, replace=False).tolist()) if n else set()
+        train += [items[i] for i in idx if i not in picked]
+        held += [items[i] for i in idx if i in picked]
+    return train, held
+
+
+@torch.no_grad()
+def held_out_accuracy(model: WhomToRespond, items: list[dict[str, torch.Tensor]]) -> float:
+    """Exact response accuracy on the scored human turns of ``items``, with the
+    transcript's speaker and with it hidden, each kind of log (video or placeholder)
+    weighing the same."""
+    was_training = model.training
+    model.eval()
+    by_kind: dict[bool, list[float]] = {}
+    for it in items:
+        batch = collate([it])
+        for hide in (False, True):
+            b = {**batch, "known_speaker": batch["known_speaker"].masked_fill(
+                torch.tensor(hide), -1)}
+            pred = run_model(model, b)["response_logits"][0].argmax(-1)
+            scored = (it["response"] != IGNORE) & ~it["is_robot"].bool()
+            if scored.any():
+                hits = (pred[scored] == it["response"][scored]).float()
+                by_kind.setdefault(bool(it["video_absent"]), []).extend(hits.tolist())
+    model.train(was_training)
+    return float(np.mean([np.mean(v) for v in by_kind.values()])) if by_kind else 0.0
+
+
+LINEAR_CS = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)  # inverse L2 strengths tried by the inner CV
+
+
+@torch.no_grad()
+def linear_start(model: WhomToRespond, items: list[dict[str, torch.Tensor]], seed: int,
+                 ) -> float | None:
+    """Start the wide path from a logistic regression of "respond at all" on its inputs
+    over the training set's scored human turns, its L2 strength chosen by an inner 5-fold
+    CV grouped by session (scikit-learn): the network begins where a linear model of its
+    own inputs ends, and learns what that misses. Logs with a placeholder video (imported
+    transcripts) and logs with video weigh the same in the fit, so that a few real
+    conversations count beside a large simulated corpus. Returns the C chosen (None: too
+    few turns or one class only; the path keeps its random start)."""
+    import warnings
+
+    from sklearn.linear_model import LogisticRegressionCV
+    from sklearn.model_selection import GroupKFold
+
+    xs, ys, groups, kinds = [], [], [], []
+    for g, it in enumerate(items):
+        batch = collate([it])
+        x = model.wide_inputs(batch["text"], batch["is_robot"], context_of(batch))[0]
+        scored = (it["response"] != IGNORE) & ~it["is_robot"].bool()
+        xs.append(x[scored].numpy())
+        ys.append((it["response"][scored] != 0).numpy())
+        groups += [g] * int(scored.sum())
+        kinds += [bool(it["video_absent"])] * int(scored.sum())
+    x, y, groups, kinds = np.concatenate(xs), np.concatenate(ys), np.array(groups), np.array(kinds)
+    n_groups = len(set(groups.tolist()))
+    if len(y) < 20 or y.all() or not y.any() or n_groups < 2:
+        return None
+    weight = np.ones(len(y))
+    for kind in (False, True):  # each kind of log weighs half when both are there
+        share = (kinds == kind).mean()
+        if 0 < share < 1:
+            weight[kinds == kind] = 0.5 / share
+    inner = list(GroupKFold(min(5, n_groups)).split(x, y, groups))
+    lr = LogisticRegressionCV(Cs=list(LINEAR_CS), cv=inner, max_iter=2000, scoring="accuracy",
+                              random_state=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # convergence and API notices
+        lr.fit(x, y, sample_weight=weight)
+    model.wide.weight.copy_(torch.from_numpy(lr.coef_.astype(np.float32)))
+    model.wide.bias.copy_(torch.from_numpy(lr.intercept_.astype(np.float32)))
+    return float(lr.C_[0])
 
 
 def start_from(model: WhomToRespond, path: str) -> None:

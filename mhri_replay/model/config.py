@@ -9,10 +9,29 @@ from dataclasses import dataclass, field
 from mhri_replay.core.errors import ConfigError
 from mhri_replay.core.limits import MAX_POSITIONS
 from mhri_replay.core.vocabulary import MAX_HUMANS
-from mhri_replay.inputs.session import N_CUES, FrameConfig
+from mhri_replay.inputs.session import CUES, N_CUES, FrameConfig
 from mhri_replay.inputs.vad import N_AUDIO
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
+
+# -- the layout model/network.py and model/streaming.py share ---------------------------
+# The cue vector (``ModelConfig.n_cues``): the text cues in inputs.session.CUES order,
+# then the audio cues and each human's mouth motion when the model reads them.
+CUE_ENDS_WITH_QUESTION = CUES.index("ends with '?'")
+# M_r's per-human cues, in this order; the last two are the flags the transcript and the
+# words give (``ADDRESS_FLAGS``), the others M_s's distributions.
+ADDRESS_CUES = ("P(speaker = h)", "P(listener: robot)", "P(listener: h)",
+                "the transcript says h spoke", "the turn names h")
+N_ADDRESS_CUES = len(ADDRESS_CUES)
+ADDRESS_FLAGS = slice(N_ADDRESS_CUES - 2, N_ADDRESS_CUES)  # (spoke, named)
+# What the session says before a turn, computed from the robot's turns (no new input):
+# the previous turn was the robot's; turns since the robot last spoke, clipped at
+# TURNS_SINCE_CLIP and scaled to 0..1 (1: it has not spoken); the robot's last turn
+# ended with '?'. The wide path reads [text features, cues, TURN_CONTEXT].
+TURN_CONTEXT = ("previous turn the robot's", "turns since the robot spoke",
+                "the robot's last turn ended with '?'")
+N_TURN_CONTEXT = len(TURN_CONTEXT)
+TURNS_SINCE_CLIP = 5
 
 
 def cnn_grid(height: int, width: int) -> tuple[int, int]:
@@ -50,6 +69,16 @@ class ModelConfig:
     audio_cues: bool = False  # the N_AUDIO audio cues join the text cues (off: the models
     # trained before they existed load and decide as they did)
     mouth_cues: bool = False  # and each human's mouth motion (inputs.mouth_motion)
+    wide: bool = False  # a linear path from [cues, turn context] to the "respond at all"
+    # logit (off: the models trained before it existed load as they were)
+    wide_text: bool = False  # the wide path also reads the text features
+
+    @property
+    def n_wide(self) -> int:
+        """Inputs of the wide path: the text features (when the model reads text), the
+        cue vector and the turn context; 0 without it."""
+        text = self.text_dim * (self.use_text and self.wide_text)
+        return (text + self.n_cues + N_TURN_CONTEXT) * self.wide
 
     @property
     def n_cues(self) -> int:
@@ -67,7 +96,7 @@ class ModelConfig:
         if not (self.use_text or self.use_video):
             raise bad("use_text and use_video are both off: the model would see nothing but "
                       "timing", "keep at least one")
-        for name in ("audio_cues", "mouth_cues", "use_text", "use_video"):
+        for name in ("audio_cues", "mouth_cues", "use_text", "use_video", "wide", "wide_text"):
             if not isinstance(getattr(self, name), bool):
                 raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
         if self.video not in ("cnn", "features", "none"):
