@@ -180,8 +180,10 @@ def test_export_refuses_a_model_without_its_network(tmp_path):
 
 @pytest.mark.parametrize("over", [{"people": "crops", "video": "cnn"},
                                   {"people": "faces", "video": "cnn"},
-                                  {"people": "faces", "video": "none"}],
-                         ids=["crops_and_frames", "faces_and_frames", "faces"])
+                                  {"people": "faces", "video": "none"},
+                                  {"people": "faces", "video": "none", "wide": True,
+                                   "wide_text": True}],
+                         ids=["crops_and_frames", "faces_and_frames", "faces", "faces_wide"])
 def test_each_kind_of_people_and_video_round_trips(over, tmp_path, checkpoint):
     """A network reading head crops or face features, with frame tokens or without,
     written as a weights-only file and read back, decides as the network does."""
@@ -192,7 +194,10 @@ def test_each_kind_of_people_and_video_round_trips(over, tmp_path, checkpoint):
     torch.manual_seed(0)
     frames = replace(checkpoint.frames, pixels=True, head_crop=16)
     cfg = replace(checkpoint.config, frames=frames, **over)
-    lm = replace(checkpoint, model=WhomToRespond(cfg).eval(), path=None)
+    model = WhomToRespond(cfg).eval()
+    if model.wide is not None:  # as large as a trained wide path's: a wrong input shows
+        torch.nn.init.normal_(model.wide.weight, std=1.0)
+    lm = replace(checkpoint, model=model, path=None)
     path = export_weights(lm, tmp_path / "m.safetensors")
     back = read_weights(path)
     assert back.config == cfg

@@ -30,10 +30,12 @@ turns it learns what a logistic regression on the same inputs learns.
 
 Causal: the outputs at utterance n depend on utterances 1..n only. ``forward`` over a
 whole session is the oracle; streaming runs the folded numpy step of
-``model/streaming.py``, which reads the layout constants below (the cue columns, the
-per-human address cues and their flags, the inputs of the wide path) and is tied to
-``forward`` by tests/test_model.py and tests/test_one_path.py. ``step`` (torch, with a
-key/value cache) is kept only as the tests' reference for the cache. Shapes: B sessions, T utterances, S = 5 slots (robot + 4 humans), P = 4 humans,
+``model/streaming.py``, which reads the layout constants of ``model/config.py``
+(re-exported here: the cue columns, the per-human address cues and their flags, the
+inputs of the wide path) and is tied to ``forward`` by tests/test_model.py and
+tests/test_one_path.py. ``step`` (torch, with a key/value cache) is kept only as the
+tests' reference for the cache. Shapes: B sessions, T utterances, S = 5 slots (robot +
+4 humans), P = 4 humans,
 R response classes, K frames a camera, Nv video tokens an utterance, D = d_model.
 """
 
@@ -132,7 +134,7 @@ class SmallCNN(nn.Module):
 def turn_context(is_robot: torch.Tensor, cues: torch.Tensor) -> torch.Tensor:
     """(B, T, N_TURN_CONTEXT) ``TURN_CONTEXT`` of each utterance from is_robot (B, T) and
     the text cues (B, T, >= N_CUES) of the utterances before it; the streaming step keeps
-    the same three numbers as it goes (``StreamingStep.turn``)."""
+    the same three numbers as it goes (``StreamingStep.turn_context``)."""
     b, t = is_robot.shape
     idx = torch.arange(t, device=is_robot.device).expand(b, t)
     robot_at = torch.where(is_robot.bool(), idx, torch.full_like(idx, -1))
