@@ -102,3 +102,23 @@ def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(l
     assert held_out_accuracy(model, held) == pytest.approx(best)  # the kept weights score it
     with pytest.raises(ConfigError):
         TrainConfig(validation=1.0)
+
+
+def test_a_real_transcript_given_another_sessions_faces_is_seen_as_filmed():
+    import numpy as np
+    import torch
+
+    from mhri_replay.engine.train import augment
+
+    faces = torch.zeros(2, 3, 4, 5)
+    faces[1] = 1.0  # the second session has video and faces; the first is a transcript
+    batch = {"timing": torch.zeros(2, 3, 4), "known_speaker": torch.ones(2, 3, dtype=torch.long),
+             "video_absent": torch.tensor([True, False]), "faces": faces,
+             "audio": torch.zeros(2, 3, 3)}
+    tc = TrainConfig(hide_speaker=0.0, blank_video=0.0, shuffle_faces=1.0)
+    out = augment(batch, tc, np.random.default_rng(0))
+    assert out["faces"][0].eq(1.0).all() and out["faces"][1].eq(0.0).all()  # swapped
+    assert out["video_absent"].tolist() == [False, False]  # the transcript seen as filmed
+    kept = augment(batch, TrainConfig(hide_speaker=0.0, blank_video=0.0, shuffle_faces=0.0),
+                   np.random.default_rng(0))
+    assert kept["video_absent"].tolist() == [True, False] and torch.equal(kept["faces"], faces)

@@ -152,6 +152,12 @@ def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Gene
         other = (torch.arange(b) + 1 + torch.from_numpy(rng.integers(0, b - 1, b))) % b
         out["faces"] = torch.where(swap[:, None, None, None], batch["faces"][other],
                                    batch["faces"])
+        # A real transcript (its video a placeholder) given the faces of a session with
+        # video is seen as if filmed: people who say nothing about who is addressed,
+        # beside real words
+        absent = batch["video_absent"]
+        filmed = swap & absent & ~absent[other] & ~blank
+        out["video_absent"] = out["video_absent"] & ~filmed
     if audio and batch["audio"].any():  # drawn only then: the other models train as before
         mute = torch.from_numpy(rng.random(b) < tc.drop_mic)  # (B,)
         out["audio"] = batch["audio"].masked_fill(mute[:, None, None], 0.0)
