@@ -247,6 +247,9 @@ def read_weights(path: str | Path) -> LoadedModel:
             and isinstance(blocks, list) and len(blocks) == cfg.n_layer):
         raise _bad(f"the folded step does not hold the {cfg.n_layer} layers and "
                    f"{cfg.n_positions} positions of width {cfg.d_model} it declares", where)
+    if step.get("wide", False) is not cfg.wide:  # absent from files folded before it
+        raise _bad(f"the folded step {'lacks' if cfg.wide else 'has'} the wide path its "
+                   f"configuration says it {'has' if cfg.wide else 'lacks'}", where)
     folded = Folded.of(step)
     slots = np.ones(N_SLOTS, bool)
     try:
