@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import shutil
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
@@ -70,14 +71,15 @@ class Recogniser(Protocol):
         ...
 
 
-class SegmentRecogniser:
+class SegmentRecogniser(ABC):
     """An engine that recognises one speech segment at a time: one Word a segment."""
 
     name = "segments"
     per_word = False
 
+    @abstractmethod
     def recognise(self, samples: np.ndarray) -> Recognised:
-        raise NotImplementedError
+        """The words of one speech segment (16 kHz mono float samples)."""
 
     def words(self, samples: np.ndarray, speech: list[Span]) -> list[Word]:
         out = []

@@ -35,7 +35,7 @@ from mhri_replay.core.errors import ModelError, printable
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
 from mhri_replay.inputs.session import N_PERSON_FEATURES
 from mhri_replay.logs.outputs import atomic_path
-from mhri_replay.model.checkpoint import (
+from mhri_replay.model.loaded import (
     LoadedModel,
     _bad,
     check_args,
