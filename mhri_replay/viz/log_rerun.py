@@ -107,6 +107,13 @@ def log_tsne_classes(rec: rr.RecordingStream, map_name: str, classes: Sequence[s
 
 
 # -- cameras --------------------------------------------------------------------------------
+def _frame_times(clock: Clock, t_ns: Sequence[int], utterance_index: Sequence[int]
+                 ) -> list[rr.TimeColumn]:
+    """The time columns of a batch of camera frames: session time and utterance index."""
+    return [rr.TimeColumn(TIMELINE_SESSION, duration=[(t - clock.start_ns) / 1e9 for t in t_ns]),
+            rr.TimeColumn(TIMELINE_UTTERANCE, sequence=list(utterance_index))]
+
+
 def log_frames(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequence[Frame],
                utterance_index: Sequence[int]) -> None:
     """A batch of one camera's frames, passing the JPEG bytes through."""
@@ -114,9 +121,7 @@ def log_frames(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Seque
         return
     rec.send_columns(
         ENTITY_CAMERAS[camera],
-        indexes=[rr.TimeColumn(TIMELINE_SESSION,
-                               duration=[(f.t_ns - clock.start_ns) / 1e9 for f in frames]),
-                 rr.TimeColumn(TIMELINE_UTTERANCE, sequence=list(utterance_index))],
+        indexes=_frame_times(clock, [f.t_ns for f in frames], utterance_index),
         columns=rr.EncodedImage.columns(blob=[f.data for f in frames],
                                         media_type=[f"image/{f.format}" for f in frames]))
 
@@ -134,9 +139,7 @@ def log_video(rec: rr.RecordingStream, clock: Clock, camera: str, samples: Seque
         return
     rec.send_columns(
         ENTITY_CAMERAS[camera],
-        indexes=[rr.TimeColumn(TIMELINE_SESSION,
-                               duration=[(s.t_ns - clock.start_ns) / 1e9 for s in samples]),
-                 rr.TimeColumn(TIMELINE_UTTERANCE, sequence=list(utterance_index))],
+        indexes=_frame_times(clock, [s.t_ns for s in samples], utterance_index),
         columns=rr.VideoStream.columns(sample=[np.frombuffer(s.data, np.uint8) for s in samples],
                                        is_keyframe=[s.keyframe for s in samples]))
 
