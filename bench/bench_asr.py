@@ -37,9 +37,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from mhri_replay.engine.asr import FasterWhisper, load_engine, packaged_whisper
 from mhri_replay.inputs.audio import SPEECH_RATE, Audio, resample
 from mhri_replay.inputs.vad import Vad
+from mhri_replay.recorders.asr import FasterWhisper, load_engine, packaged_whisper
 from mhri_replay.recorders.transcribe import transcribe_audio
 
 REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "real"

@@ -265,8 +265,8 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     from tiny_models import tiny_corpus, train_tiny
 
     from mhri_replay.core.errors import MhriError
+    from mhri_replay.core.threads import compute_threads
     from mhri_replay.model.checkpoint import load_checkpoint
-    from mhri_replay.model.predict import compute_threads
 
     rng = np.random.default_rng(seed)
     tmp = Path(tempfile.mkdtemp(prefix="bench-fuzz-"))

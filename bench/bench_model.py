@@ -32,11 +32,12 @@ import time
 import numpy as np
 import torch
 
+from mhri_replay.core.threads import compute_threads
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.checkpoint import default_model_path, load_checkpoint
 from mhri_replay.model.network import turn_context
-from mhri_replay.model.predict import StreamingPredictor, compute_threads, people_of
+from mhri_replay.model.predict import StreamingPredictor, people_of
 from mhri_replay.model.streaming import sigmoid, softmax
 
 

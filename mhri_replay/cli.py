@@ -33,7 +33,7 @@ COMMANDS = {
     "info": ("mhri_replay.apps.info:info_command", "Show what a session log holds, with warnings."),
     "record": ("mhri_replay.apps.record:record_group",
                "Write session logs: simulate, import, export, capture."),
-    "recover": ("mhri_replay.recorders.recover:recover_command",
+    "recover": ("mhri_replay.apps.recover:recover_command",
                 "Salvage the whole chunks of a cut-off or damaged log."),
     "train": ("mhri_replay.apps.train:train_command",
               "Train a whom-to-respond model on a corpus of logs."),

@@ -13,12 +13,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_session  # noqa: E402
 
+from mhri_replay.core.cache import cache_path  # noqa: E402
 from mhri_replay.core.errors import ModelError  # noqa: E402
 from mhri_replay.inputs.dataset import INPUTS_VERSION, load_session  # noqa: E402
-from mhri_replay.inputs.session import FrameConfig, head_boxes  # noqa: E402
-from mhri_replay.logs.cache import cache_path  # noqa: E402
-from mhri_replay.logs.format import Camera, Participant, SessionInfo  # noqa: E402
-from mhri_replay.model.features import (  # noqa: E402
+from mhri_replay.inputs.encoders import (  # noqa: E402
     HashedNgramText,
     HFFrozenVideo,
     patches,
@@ -27,6 +25,8 @@ from mhri_replay.model.features import (  # noqa: E402
     video_features,
     windows3x3,
 )
+from mhri_replay.inputs.session import FrameConfig, head_boxes  # noqa: E402
+from mhri_replay.logs.format import Camera, Participant, SessionInfo  # noqa: E402
 from mhri_replay.model.network import SmallCNN, cnn_grid  # noqa: E402
 
 

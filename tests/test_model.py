@@ -291,7 +291,7 @@ def test_compute_threads_sets_torch_opencv_and_blas_and_restores_them():
     import cv2
     from threadpoolctl import threadpool_info
 
-    from mhri_replay.model.predict import compute_threads
+    from mhri_replay.core.threads import compute_threads
 
     def blas() -> list[int]:
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]

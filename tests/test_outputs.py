@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from mhri_replay.core.errors import OutputError
-from mhri_replay.logs.outputs import atomic_open, atomic_path, check_output, write_text
+from mhri_replay.core.outputs import atomic_open, atomic_path, check_output, write_text
 
 
 def leftovers(folder: Path) -> list[str]:
@@ -71,7 +71,7 @@ def test_a_file_size_limit_gives_one_line_and_no_partial_file(tmp_path):
     code = (
         "import resource, sys\n"
         "resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))\n"
-        "from mhri_replay.logs.outputs import write_bytes\n"
+        "from mhri_replay.core.outputs import write_bytes\n"
         "from mhri_replay.core.errors import OutputError\n"
         "try:\n"
         f"    write_bytes({str(tmp_path / 'big.bin')!r}, b'x' * 100000)\n"

@@ -145,8 +145,8 @@ def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
         model_config,
         training_item,
     )
+    from mhri_replay.inputs.encoders import text_encoder
     from mhri_replay.inputs.session import FrameConfig
-    from mhri_replay.model.features import text_encoder
     from mhri_replay.model.network import CUE_ENDS_WITH_QUESTION, WhomToRespond
     from mhri_replay.model.predict import context_of
     from mhri_replay.model.priors import fit_priors

@@ -18,8 +18,8 @@ from mhri_replay.cli import main
 from mhri_replay.core.constants import CAMERA_TOPICS, ROLE_HUMAN, ROLE_ROBOT
 from mhri_replay.logs.format import Camera, Participant, SessionInfo, Utterance
 from mhri_replay.logs.reader import SessionLog
+from mhri_replay.logs.recover import recover
 from mhri_replay.logs.writer import SessionWriter
-from mhri_replay.recorders.recover import recover
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 NS = 1_000_000_000

@@ -17,8 +17,8 @@ from mhri_replay.cli import main  # noqa: E402
 from mhri_replay.core.errors import ConfigError  # noqa: E402
 from mhri_replay.engine.train import TrainConfig, fit  # noqa: E402
 from mhri_replay.inputs.dataset import load_session  # noqa: E402
+from mhri_replay.inputs.encoders import text_encoder  # noqa: E402
 from mhri_replay.inputs.session import FrameConfig  # noqa: E402
-from mhri_replay.model.features import text_encoder  # noqa: E402
 from mhri_replay.model.losses import LossConfig  # noqa: E402
 
 
@@ -74,6 +74,7 @@ def test_bad_arguments_give_one_line(logs, capsys):
 
 
 def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(logs):
+    from mhri_replay.core.threads import compute_threads
     from mhri_replay.core.vocabulary import response_classes
     from mhri_replay.engine.train import (
         early_stopping_split,
@@ -82,7 +83,6 @@ def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(l
         train_model,
         training_item,
     )
-    from mhri_replay.model.predict import compute_threads
     from mhri_replay.model.priors import fit_priors
 
     frames, text = FrameConfig(1, 32, 24, head_crop=0), text_encoder("hashed:64")

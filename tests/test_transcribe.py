@@ -171,9 +171,9 @@ def test_voices_on_the_real_sample_follow_its_two_speakers(clustered, monkeypatc
     allowed. With 16 windows clustered at most (a long recording's stride), the same."""
     import numpy as np
 
-    from mhri_replay.engine import speakers
-    from mhri_replay.engine.speakers import voices
     from mhri_replay.inputs.vad import Vad
+    from mhri_replay.recorders import speakers
+    from mhri_replay.recorders.speakers import voices
 
     monkeypatch.setattr(speakers, "MAX_CLUSTERED", clustered)
     a, b = 10.6, 21.4
@@ -429,7 +429,7 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
 
 
 def test_the_packaged_whisper_is_joined_once_into_the_cache(tmp_path: Path, monkeypatch) -> None:
-    from mhri_replay.engine.asr import packaged_whisper
+    from mhri_replay.recorders.asr import packaged_whisper
 
     monkeypatch.setenv("MHRI_CACHE", str(tmp_path / "cache"))
     folder = packaged_whisper("whisper-base")

@@ -19,7 +19,7 @@ import click
 
 from mhri_replay.apps.options import LLM_HELP, llm_options
 from mhri_replay.core.errors import InputError
-from mhri_replay.logs.outputs import check_output
+from mhri_replay.core.outputs import check_output
 from mhri_replay.logs.reader import find_logs
 from mhri_replay.sample_logs import FOLDER as SAMPLE_LOGS
 

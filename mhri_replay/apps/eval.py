@@ -16,11 +16,11 @@ from mhri_replay.apps.tables import (
     write_predictions_csv,
 )
 from mhri_replay.core.errors import InputError
+from mhri_replay.core.outputs import check_output, write_text
 from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.engine.runner import RunConfig
 from mhri_replay.llm.method import LlmMethod
 from mhri_replay.logs.corpus import local_inputs
-from mhri_replay.logs.outputs import check_output, write_text
 from mhri_replay.model.checkpoint import load_checkpoint
 
 EVAL_HELP = """Evaluate a model on logs: the paper's Table I.

@@ -72,8 +72,8 @@ def format_table(t: pa.Table, top: int) -> str:
 def save_worst(lm, worst: pa.Table, out: Path) -> Path:
     """One .rrd of the sessions of ``worst``, each holding only its failures of ``worst``
     and the utterance before each (``SessionReplay.context``), worst session first."""
+    from mhri_replay.core.outputs import atomic_path
     from mhri_replay.logs.corpus import is_uri, local_log
-    from mhri_replay.logs.outputs import atomic_path
     from mhri_replay.logs.reader import SessionLog
     from mhri_replay.viz.replayer import replay_session, write_rrd
 
@@ -106,9 +106,9 @@ def save_worst(lm, worst: pa.Table, out: Path) -> Path:
               help="Write the worst --top failures, with their context, to this .rrd.")
 @run_options
 def failures_command(corpus, model_path, out, top, save, run: RunConfig) -> int:
+    from mhri_replay.core.outputs import atomic_path, check_output
     from mhri_replay.engine.corpus_eval import score_corpus
     from mhri_replay.logs.corpus import local_inputs
-    from mhri_replay.logs.outputs import atomic_path, check_output
     from mhri_replay.model.checkpoint import load_checkpoint
 
     if not 1 <= top <= MAX_TOP:

@@ -13,9 +13,9 @@ import click
 
 from mhri_replay.apps.options import LLM_HELP, MODEL_HELP, llm_options
 from mhri_replay.core.errors import InputError
+from mhri_replay.core.outputs import check_output
 from mhri_replay.llm.method import LlmMethod
 from mhri_replay.logs.corpus import local_inputs
-from mhri_replay.logs.outputs import check_output
 from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint
 from mhri_replay.viz.replayer import (
     RESULT_SUFFIXES,

@@ -11,10 +11,10 @@ import click
 import pandas as pd
 
 from mhri_replay.core.errors import InputError
+from mhri_replay.core.outputs import check_output, write_text
 from mhri_replay.engine.crossval import method_label
 from mhri_replay.engine.evaluate import AVERAGING
 from mhri_replay.logs.corpus import local_inputs
-from mhri_replay.logs.outputs import check_output, write_text
 from mhri_replay.viz.replayer import RESULT_SUFFIXES, export_results
 
 NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
@@ -75,8 +75,8 @@ def write_predictions_csv(rows: Path, out: str) -> None:
     """The runner's Parquet table as CSV, a batch at a time (as ``write_outputs`` writes it)."""
     import pyarrow.parquet as pq
 
+    from mhri_replay.core.outputs import atomic_open
     from mhri_replay.engine.corpus_eval import BATCH_ROWS
-    from mhri_replay.logs.outputs import atomic_open
 
     with atomic_open(out, "w", where="--predictions", newline="") as f:
         for k, batch in enumerate(pq.ParquetFile(rows).iter_batches(BATCH_ROWS)):

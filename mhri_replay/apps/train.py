@@ -16,12 +16,12 @@ from mhri_replay.core.errors import ConfigError, InputError
 from mhri_replay.engine.crossval import VARIANTS, cross_validate
 from mhri_replay.engine.train import TrainConfig, check_weights, fit, load_corpus, reference_map
 from mhri_replay.inputs.dataset import corpus_fingerprint
+from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder
+from mhri_replay.inputs.encoders import text_encoder as make_text_encoder
+from mhri_replay.inputs.encoders import video_encoder as make_video_encoder
 from mhri_replay.inputs.session import FrameConfig
 from mhri_replay.logs.reader import find_logs
 from mhri_replay.model.checkpoint import load_checkpoint, save_checkpoint
-from mhri_replay.model.features import HFFrozenVideo, TextEncoder
-from mhri_replay.model.features import text_encoder as make_text_encoder
-from mhri_replay.model.features import video_encoder as make_video_encoder
 from mhri_replay.model.losses import LossConfig
 from mhri_replay.model.network import ModelConfig
 

@@ -58,7 +58,7 @@ class ModelError(MhriError):
 
 
 class OutputError(MhriError):
-    """An output path that cannot or must not be written (see ``mhri_replay.logs.outputs``)."""
+    """An output path that cannot or must not be written (see ``mhri_replay.core.outputs``)."""
 
 
 class ConfigError(MhriError):

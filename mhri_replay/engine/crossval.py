@@ -19,9 +19,9 @@ import pandas as pd
 from mhri_replay.core.errors import InputError
 from mhri_replay.engine.evaluate import majority_name, score_session, tables, with_baselines
 from mhri_replay.inputs.dataset import SessionData
+from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder
 from mhri_replay.inputs.session import FrameConfig
 from mhri_replay.logs.reader import SessionLog
-from mhri_replay.model.features import HFFrozenVideo, TextEncoder
 from mhri_replay.model.predict import predict_session
 
 if TYPE_CHECKING:  # training imports torch: only where a fold is trained
@@ -136,7 +136,7 @@ def run_fold(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder
 
 def _fold_in_process(args: tuple) -> tuple[list[pd.DataFrame], dict[str, str]]:
     from mhri_replay.inputs.dataset import load_session
-    from mhri_replay.model.features import text_encoder, video_encoder
+    from mhri_replay.inputs.encoders import text_encoder, video_encoder
 
     paths, frames, (text_spec, video_spec), tc, lc, model_base, name, fold, test, also = args
     sessions = [load_session(p, frames) for p in paths]  # cached: the order is the caller's

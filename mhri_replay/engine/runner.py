@@ -38,8 +38,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mhri_replay.core.errors import InputError, MhriError
+from mhri_replay.core.outputs import atomic_path
+from mhri_replay.core.threads import one_thread_for_good
 from mhri_replay.logs.corpus import is_uri, local_log
-from mhri_replay.logs.outputs import atomic_path
 
 LOG_COLUMN = "log"
 SKIPPED_KEY = b"mhri-replay.skipped"
@@ -58,7 +59,6 @@ WORKER_BYTES = 1 << 30
 RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 RAY_HINT = "install the Ray extra: pip install 'mhri-replay[ray]'"
 # The thread counts of the native libraries a task may use (OpenMP: torch; BLAS).
-ONE_THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
 class SessionTask(Protocol):
@@ -144,23 +144,8 @@ _TASK: list[SessionTask] = []  # a pool worker's task, given once when it starts
 
 
 def _install(task: SessionTask) -> None:
-    _one_thread()
+    one_thread_for_good()
     _TASK[:] = [task]
-
-
-def _one_thread() -> None:
-    """Native libraries of this worker on one thread each: the workers are the
-    parallelism. A second thread a worker (torch's, for one) only competes with the
-    other workers for the cores; Ray starts its workers so (OMP_NUM_THREADS=1)."""
-    from threadpoolctl import threadpool_limits
-
-    os.environ.update(dict.fromkeys(ONE_THREAD_ENV, "1"))  # for libraries imported later
-    torch = sys.modules.get("torch")  # already imported by the pool's forkserver
-    if torch is not None:
-        torch.set_num_threads(1)
-    # The BLAS pools numpy and OpenCV started in the forkserver, before the variables
-    # above were set: a second BLAS thread a worker cost a pool of two half its speed.
-    threadpool_limits(1)
 
 
 def _run_installed(entry: str) -> Outcome:

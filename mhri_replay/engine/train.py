@@ -20,16 +20,16 @@ import torch
 
 from mhri_replay.core.errors import ConfigError, InputError, ModelError, printable
 from mhri_replay.core.limits import finite_in
+from mhri_replay.core.threads import compute_threads
 from mhri_replay.core.vocabulary import ROBOT_SLOT, response_classes
 from mhri_replay.inputs.dataset import IGNORE, SessionData, load_session, response_targets
+from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder
 from mhri_replay.inputs.session import FrameConfig
 from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint, model_file
-from mhri_replay.model.features import HFFrozenVideo, TextEncoder
 from mhri_replay.model.losses import LossConfig, total_loss
 from mhri_replay.model.network import ModelConfig, WhomToRespond
 from mhri_replay.model.predict import (
-    compute_threads,
     context_of,
     masks,
     people_of,

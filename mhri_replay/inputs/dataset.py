@@ -18,6 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from mhri_replay.core.cache import (
+    BadEntry,
+    cache_path,
+    discard,
+    file_sha256,
+    load_npz,
+    meta_json,
+    save_npz,
+)
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.limits import MAX_DECODED_SESSION_BYTES
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
@@ -30,15 +39,6 @@ from mhri_replay.inputs.session import (
     SessionInputs,
 )
 from mhri_replay.inputs.vad import N_AUDIO, speech_activity
-from mhri_replay.logs.cache import (
-    BadEntry,
-    cache_path,
-    discard,
-    file_sha256,
-    load_npz,
-    meta_json,
-    save_npz,
-)
 from mhri_replay.logs.reader import SessionLog
 
 IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)

@@ -22,6 +22,7 @@ import numpy as np
 
 from mhri_replay.core.constants import TOPIC_AUDIO
 from mhri_replay.core.errors import InputError
+from mhri_replay.core.threads import compute_threads
 from mhri_replay.inputs.audio import SPEECH_RATE, read_audio
 from mhri_replay.logs.reader import SessionLog
 
@@ -78,9 +79,7 @@ class Vad:
         # One intra-op thread: the model steps through 32 ms windows one by one, and a
         # second thread only synchronises (30 s of audio: 1.3 s on one, 52 s on two
         # threads of a loaded 2-core machine, load 15).
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
+        with compute_threads(1):
             spans = get_speech_timestamps(
                 torch.from_numpy(np.ascontiguousarray(samples, np.float32)), self._model,
                 threshold=c.threshold, sampling_rate=SPEECH_RATE,
@@ -88,8 +87,6 @@ class Vad:
                 max_speech_duration_s=c.max_speech_s,
                 min_silence_duration_ms=round(c.min_silence_s * 1000),
                 speech_pad_ms=round(c.speech_pad_s * 1000))
-        finally:
-            torch.set_num_threads(threads)
         # In samples: exact, where return_seconds would round to 0.1 s.
         return [(s["start"] / SPEECH_RATE, s["end"] / SPEECH_RATE) for s in spans]
 

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from mhri_replay.core.cache import _cache_dir, warn
 from mhri_replay.core.errors import MhriError
 from mhri_replay.core.files import read_input
 from mhri_replay.core.limits import finite_in
-from mhri_replay.logs.cache import _cache_dir, warn
 
 CACHE_VERSION = 1
 MAX_ENTRY_BYTES = 64 * 1024  # an entry is a short reply and a few numbers

@@ -7,7 +7,7 @@ the topics it replaces, and merges new messages in by log time. The session meta
 is written anew (``info``). Chunks close every second of log time, zstd with CRCs, as
 the session writer makes them, so a cut-off copy keeps all but its last second.
 
-The file is written through ``mhri_replay.logs.outputs``: a temporary file in the target's
+The file is written through ``mhri_replay.core.outputs``: a temporary file in the target's
 folder, renamed over the target only when complete and flushed to disk, and never onto
 an input unless ``in_place`` says so (then the rename replaces the log in one step,
 and a failure or a kill before it leaves the log as it was).
@@ -29,6 +29,7 @@ from mhri_replay.core.constants import (
     TOPIC_TRANSCRIPT,
 )
 from mhri_replay.core.errors import LogError
+from mhri_replay.core.outputs import atomic_path, check_output
 from mhri_replay.logs.format import (
     ANNOTATION_SCHEMA,
     UTTERANCE_SCHEMA,
@@ -38,7 +39,6 @@ from mhri_replay.logs.format import (
     decode_json,
     schema_bytes,
 )
-from mhri_replay.logs.outputs import atomic_path, check_output
 from mhri_replay.logs.reader import SessionLog
 
 CHUNK_NS = 1_000_000_000  # as SessionWriter: a cut-off file loses at most its last second

@@ -27,7 +27,7 @@ from mhri_replay.core.limits import (
     MAX_CHECKPOINT_BYTES,
     MAX_MODEL_PARAMETERS,
 )
-from mhri_replay.logs.outputs import atomic_path
+from mhri_replay.core.outputs import atomic_path
 from mhri_replay.model.config import ModelConfig
 from mhri_replay.model.loaded import (
     LoadedModel,
@@ -92,7 +92,7 @@ def default_weights_path() -> Path:
 
 def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, Any],
                     inputs: Iterable[str | Path] = ()) -> Path:
-    """Write the model file through ``mhri_replay.logs.outputs`` (never onto ``inputs``)."""
+    """Write the model file through ``mhri_replay.core.outputs`` (never onto ``inputs``)."""
     import torch
 
     path = Path(path)

@@ -26,10 +26,10 @@ from mhri_replay.core.limits import (
     finite_in,
 )
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, class_name, response_classes
+from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder, text_encoder, video_encoder
 from mhri_replay.inputs.session import FrameConfig, slot_ids
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.model.config import ModelConfig
-from mhri_replay.model.features import HFFrozenVideo, TextEncoder, text_encoder, video_encoder
 from mhri_replay.model.priors import Priors
 
 if TYPE_CHECKING:

@@ -13,25 +13,24 @@ encoder if the model uses one.
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from mhri_replay.core.errors import ModelError
+from mhri_replay.core.threads import compute_threads
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
 from mhri_replay.inputs.dataset import SessionData
+from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder, text_features, video_features
 from mhri_replay.inputs.session import CAMERAS, UNKNOWN_SPEAKER, SessionInputs, mouth_motion
 from mhri_replay.inputs.vad import N_AUDIO, SpeechActivity, speech_activity
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import SessionLog, UtteranceWindow
 from mhri_replay.model.checkpoint import LoadedModel
 from mhri_replay.model.config import ModelConfig
-from mhri_replay.model.features import HFFrozenVideo, TextEncoder, text_features, video_features
 from mhri_replay.model.streaming import StreamingStep, sigmoid, softmax
 
 if TYPE_CHECKING:
@@ -43,43 +42,6 @@ if TYPE_CHECKING:
 # synchronisation, which on shared cores costs milliseconds a step (0.3 s for a
 # 3-minute session on one thread against 1.3-2.5 s on two).
 STREAMING_THREADS = 1
-
-
-_BLAS: list = []  # threadpoolctl's controller, made once the native libraries are loaded
-
-
-def _blas():
-    from threadpoolctl import ThreadpoolController
-
-    if not _BLAS:
-        _BLAS.append(ThreadpoolController())
-    return _BLAS[0]
-
-
-@contextmanager
-def compute_threads(n: int) -> Iterator[None]:
-    """torch's intra-op thread count, OpenCV's and the BLAS libraries' (numpy's OpenBLAS,
-    the one OpenCV bundles) set to ``n`` for the block, and restored after it: the one
-    way the project sets threads (training, streaming, benchmarks). OpenCV's own pool
-    would otherwise split each frame's decoding and resizing over the cores, which at
-    these sizes costs more than it saves; and the folded step's small numpy products
-    would wake a second BLAS thread that only spins (in a pool of two workers on two
-    cores, it halved the sessions a second). torch only where it is already loaded:
-    the folded step runs without it."""
-    import cv2
-
-    torch = sys.modules.get("torch")
-    before, before_cv = (torch.get_num_threads() if torch else 0), cv2.getNumThreads()
-    if torch:
-        torch.set_num_threads(n)
-    cv2.setNumThreads(n)
-    try:
-        with _blas().limit(limits=n, user_api="blas"):
-            yield
-    finally:
-        if torch:
-            torch.set_num_threads(before)
-        cv2.setNumThreads(before_cv)
 
 
 @dataclass

@@ -59,6 +59,7 @@ from scipy.special import expit, ndtr
 
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS
+from mhri_replay.inputs.encoders import patches, windows3x3
 from mhri_replay.model.config import (
     ADDRESS_CUES,
     ADDRESS_FLAGS,
@@ -68,7 +69,6 @@ from mhri_replay.model.config import (
     TURNS_SINCE_CLIP,
     ModelConfig,
 )
-from mhri_replay.model.features import patches, windows3x3
 
 if TYPE_CHECKING:
     import torch

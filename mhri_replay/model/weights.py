@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from mhri_replay.core.errors import ModelError, printable
+from mhri_replay.core.outputs import atomic_path
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
 from mhri_replay.inputs.session import N_PERSON_FEATURES
-from mhri_replay.logs.outputs import atomic_path
 from mhri_replay.model.loaded import (
     LoadedModel,
     _bad,
@@ -123,7 +123,7 @@ class _Reader:
 # -- writing --------------------------------------------------------------------------------
 def export_weights(lm: LoadedModel, path: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
     """Write ``lm`` (a model with its network: a loaded checkpoint or a trained one) as a
-    weights-only file through ``mhri_replay.logs.outputs``."""
+    weights-only file through ``mhri_replay.core.outputs``."""
     path = Path(path)
     if lm.model is None:
         raise ModelError("the model has no network to fold (it was read from a weights-only "

@@ -52,8 +52,8 @@ from mhri_replay.core.constants import (
 )
 from mhri_replay.core.errors import InputError, OutputError
 from mhri_replay.core.limits import MAX_FPS, MAX_SESSION_S, finite_in
+from mhri_replay.core.outputs import check_output, no_space
 from mhri_replay.logs.format import Camera, Participant, SessionInfo
-from mhri_replay.logs.outputs import check_output, no_space
 
 CHUNK_SECONDS = 0.8  # with the reorder hold-back, a kill loses about a second at most
 REORDER_NS = 100_000_000  # frames of two cameras meet in the writer at most this far apart

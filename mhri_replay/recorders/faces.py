@@ -163,7 +163,7 @@ def with_faces_info(info: SessionInfo, found: Sequence[CameraFaces],
 def add_faces(log: SessionLog, out: Path, settings: FaceSettings,
               cameras: Sequence[str] | None = None) -> list[CameraFaces]:
     """Write ``log`` with its face tracks to ``out`` (a new file, atomically)."""
-    from mhri_replay.logs.outputs import check_output
+    from mhri_replay.core.outputs import check_output
 
     check_output(out, inputs=[log.path], where="--out")  # before minutes of work
     found = find_faces(log, settings, cameras)

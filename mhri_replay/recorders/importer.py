@@ -328,7 +328,7 @@ def _add_faces(src: ImportSources, raw: Path, out: Path, info: SessionInfo,
 
 def import_session(src: ImportSources, out: Path, force: bool = False) -> ImportReport:
     """Check every input, then write the log; InputProblems lists all that is wrong."""
-    from mhri_replay.logs.outputs import atomic_path, check_output, temp_name
+    from mhri_replay.core.outputs import atomic_path, check_output, temp_name
 
     t_start = time.perf_counter()
     check_output(out, inputs=src.paths, where="--out")  # before any work

@@ -14,8 +14,8 @@ from typing import Any
 
 from mhri_replay.core.constants import TOPIC_ANNOTATIONS, TOPIC_TRANSCRIPT
 from mhri_replay.core.errors import InputError
+from mhri_replay.core.outputs import check_output
 from mhri_replay.logs.format import Annotation, SessionInfo, Utterance
-from mhri_replay.logs.outputs import check_output
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.logs.rewrite import label_messages, rewrite_log
 from mhri_replay.recorders.formats.participants import Roster

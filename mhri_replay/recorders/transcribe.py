@@ -36,24 +36,24 @@ import numpy as np
 from mhri_replay.core.constants import ROLE_HUMAN, SOURCE_ASR
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.limits import MAX_PARTICIPANTS
-from mhri_replay.engine.asr import DEFAULT_ENGINE, ENGINES, Recogniser, Word, load_engine
-from mhri_replay.engine.speakers import (
+from mhri_replay.inputs.audio import Audio, read_audio
+from mhri_replay.inputs.vad import Vad, VadConfig
+from mhri_replay.logs.format import Participant, SessionInfo, Utterance
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.recorders.asr import DEFAULT_ENGINE, ENGINES, Recogniser, Word, load_engine
+from mhri_replay.recorders.relabel import (
+    relabelled_info,
+    resolve_output,
+    session_zero,
+    write_labels,
+)
+from mhri_replay.recorders.speakers import (
     Mouths,
     SpeakerConfig,
     VoiceEncoder,
     fuse,
     mouths,
     voices,
-)
-from mhri_replay.inputs.audio import Audio, read_audio
-from mhri_replay.inputs.vad import Vad, VadConfig
-from mhri_replay.logs.format import Participant, SessionInfo, Utterance
-from mhri_replay.logs.reader import SessionLog
-from mhri_replay.recorders.relabel import (
-    relabelled_info,
-    resolve_output,
-    session_zero,
-    write_labels,
 )
 
 PAUSE_S = 0.5  # a silence between words this long ends an utterance

@@ -20,6 +20,7 @@ import numpy as np
 
 from mhri_replay.core.constants import TSNE_MAPS
 from mhri_replay.core.errors import InputError
+from mhri_replay.core.outputs import atomic_path, check_output
 from mhri_replay.core.vocabulary import (
     FAILURE_KINDS,
     GAZE_CATEGORIES,
@@ -33,7 +34,6 @@ from mhri_replay.engine.evaluate import method_predictions, score_session
 from mhri_replay.engine.replay_records import ReplayedUtterance, SessionReplay, TsneMap
 from mhri_replay.inputs.session import slot_ids
 from mhri_replay.llm.method import LlmMethod
-from mhri_replay.logs.outputs import atomic_path, check_output
 from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint
 from mhri_replay.model.predict import Prediction
@@ -128,7 +128,7 @@ def replay_session(model: LoadedModel | LlmMethod, log: SessionLog, seed: int = 
 def write_rrd_parts(items: Sequence[T], out: Path, write: Callable[[str, T], None],
                     inputs: Sequence[str | Path] = (), where: str = "--save") -> Path:
     """``write(part_path, item)`` records each item to its own .rrd; the parts are merged
-    into ``out``, one recording each, through ``mhri_replay.logs.outputs``. The parts live in
+    into ``out``, one recording each, through ``mhri_replay.core.outputs``. The parts live in
     a temporary folder next to ``out`` until merged, and go with it on any failure."""
     from mhri_replay.viz.viewer import merge
 
@@ -226,7 +226,7 @@ def summary(scores: pd.DataFrame | None) -> str:
 
 def export_results(df: pd.DataFrame, path: Path, inputs: Sequence[str | Path] = (),
                    where: str = "--export") -> Path:
-    """Write the per-utterance rows as .parquet or .csv through ``mhri_replay.logs.outputs``."""
+    """Write the per-utterance rows as .parquet or .csv through ``mhri_replay.core.outputs``."""
     if path.suffix not in RESULT_SUFFIXES:
         raise InputError(f"cannot export to '{path.suffix}'", where,
                          f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}")

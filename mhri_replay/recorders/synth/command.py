@@ -22,7 +22,7 @@ import click
 
 from mhri_replay.core.constants import SCENARIO_CASUAL, SCENARIO_TASK
 from mhri_replay.core.errors import InputError
-from mhri_replay.logs.outputs import atomic_path, check_folder
+from mhri_replay.core.outputs import atomic_path, check_folder
 from mhri_replay.recorders.synth.config import SimConfig, parse_overrides
 from mhri_replay.recorders.synth.microphone import SpeechPool, speech_pool
 from mhri_replay.recorders.synth.stats import (
@@ -57,7 +57,7 @@ def plan_jobs(cfg: SimConfig, n_sessions: int, samples: bool) -> list[Job]:
 
 def run_job(cfg: SimConfig, job: Job, out: Path, mic: SpeechPool | None = None,
             ) -> tuple[SessionSummary, int]:
-    """Simulate and write one session (through ``mhri_replay.logs.outputs``: a temporary file
+    """Simulate and write one session (through ``mhri_replay.core.outputs``: a temporary file
     renamed when complete, removed on any failure)."""
     from mhri_replay.recorders.synth.simulate import simulate_session, write_session
 

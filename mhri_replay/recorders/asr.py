@@ -196,8 +196,8 @@ def packaged_whisper(name: str) -> Path:
     """The folder of a packaged Whisper model, its two parts joined once into the cache."""
     from importlib.util import find_spec
 
-    from mhri_replay.logs.cache import cache_root
-    from mhri_replay.logs.outputs import atomic_path
+    from mhri_replay.core.cache import cache_root
+    from mhri_replay.core.outputs import atomic_path
 
     parts = []
     wheels = " ".join(m.replace("_", "-") for m in PACKAGED_WHISPER[name])

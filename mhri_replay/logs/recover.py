@@ -1,35 +1,24 @@
-"""Salvage the whole chunks of a cut-off or damaged log.
+"""Salvage the whole chunks of a cut-off or damaged log (the ``recover`` command is
+``apps/recover.py``).
 
-\b
-Examples:
-  mhri-replay recover broken.mcap -o fixed.mcap
-  mhri-replay recover broken.mcap -o fixed.mcap --json     the report as JSON
-
-\b
 The file is read record by record. A chunk whose CRC fails or that does not
 decompress is skipped; where a damaged length leaves no record to continue from,
 the scan searches forward for the next chunk that checks out. Schemas and channels
 come from the chunks and, when the file's end survived, from its summary. What is
 recovered is written as a new, indexed log (chunks of about a second, zstd, CRCs).
-
-\b
-Exit status: 0 everything was recovered; 3 some was lost (a cut-off end, a skipped
-chunk, unreadable bytes); 1 nothing could be recovered (no output is written).
 """
 
 from __future__ import annotations
 
-import json
 import mmap
 import struct
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import click
-
 from mhri_replay.core.files import check_input, open_input
 from mhri_replay.core.limits import MAX_LOG_BYTES
+from mhri_replay.core.outputs import atomic_path, check_output
 from mhri_replay.logs.chunks import (
     CHUNK_HEAD,
     COMPRESSIONS,
@@ -56,7 +45,6 @@ from mhri_replay.logs.chunks import (
     parse_record,
     read_record,
 )
-from mhri_replay.logs.outputs import atomic_path, check_output
 
 EXIT_ALL, EXIT_SOME, EXIT_NONE = 0, 3, 1
 CHUNK_SECONDS = 1.0  # as the session writer: a cut loses at most about a second
@@ -235,7 +223,7 @@ class _Output:
 
 def recover(src: str | Path, dst: str | Path) -> RecoveryReport:
     """Copy every whole, CRC-checked chunk of ``src`` into a new log at ``dst``
-    (through ``mhri_replay.logs.outputs``: never onto ``src`` or a device, and nothing is
+    (through ``mhri_replay.core.outputs``: never onto ``src`` or a device, and nothing is
     left behind when the disk fills)."""
 
     src, dst = Path(src), Path(dst)
@@ -359,16 +347,3 @@ def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
         finally:
             out.finish()
 
-
-@click.command("recover", help=__doc__)
-@click.argument("broken", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--out", "-o", type=click.Path(path_type=Path), required=True,
-              help="Where to write the recovered log.")
-@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def recover_command(broken: Path, out: Path, as_json: bool) -> int:
-    report = recover(broken, out)
-    if as_json:
-        click.echo(json.dumps({**asdict(report), "exit_code": report.exit_code}, indent=2))
-    else:
-        click.echo(report.describe())
-    return report.exit_code

@@ -31,10 +31,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mhri_replay.core.cache import cache_path, discard, load_npz, save_npz
 from mhri_replay.core.errors import ConfigError, ModelError
 from mhri_replay.core.limits import MAX_TEXT_DIM
 from mhri_replay.inputs.session import CAMERAS, pick
-from mhri_replay.logs.cache import cache_path, discard, load_npz, save_npz
 from mhri_replay.logs.reader import SessionLog
 
 if TYPE_CHECKING:

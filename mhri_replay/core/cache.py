@@ -30,7 +30,7 @@ import numpy as np
 from mhri_replay.core.errors import LogError, MhriError, OutputError, printable
 from mhri_replay.core.files import open_input
 from mhri_replay.core.limits import MAX_CACHE_ENTRY_BYTES, MAX_LOG_BYTES
-from mhri_replay.logs.outputs import atomic_path
+from mhri_replay.core.outputs import atomic_path
 
 # An array's expected dtype and shape; None in a shape is any length up to the bound.
 ArraySpec = tuple[str, tuple[int | None, ...]]
@@ -167,7 +167,7 @@ def cache_path(fingerprint: str, kind: str, params: dict) -> Path:
 
 
 def save_npz(path: Path, **arrays: np.ndarray) -> None:
-    """Write a cache entry through ``mhri_replay.logs.outputs`` (readers never see half a file).
+    """Write a cache entry through ``mhri_replay.core.outputs`` (readers never see half a file).
     The cache only saves time: when it cannot be written (a full disk, a read-only
     home) the entry is left out and the command goes on."""
     try:
