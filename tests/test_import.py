@@ -378,3 +378,30 @@ def test_every_mpgt_conversation_imports(tmp_path: Path) -> None:
         assert getattr(real, f.name) == pytest.approx(getattr(MPGT_CONVERSATION, f.name),
                                                       abs=0.05 if "pct" in f.name else 0.005), f.name
     assert real.answered_pct == pytest.approx(100 * answered_total / human)
+
+
+def test_next_turn_labels_come_from_the_source_before_anything_is_dropped(
+        tmp_path: Path, capsys) -> None:
+    """The 4.4-s real clip holds only the first turn of the real convo1 ("LP: Hello
+    ARI."); the robot's reply, outside the video, is left out with --force, and still
+    says that the robot answered A: the export gives respond A, not "no"."""
+    people = write(tmp_path / "mpgt.csv", MPGT_PEOPLE)
+    gif, convo = REAL / "faces" / "two_people_head_pose.gif", MPGT / "convo1.txt"
+    out = tmp_path / "c1.mcap"
+    assert main(["record", "import", "-p", str(people), "--scene", str(gif), "--eye", str(gif),
+                 "-t", str(convo), "--respond-from-next-turn", "--force", "--no-faces",
+                 "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    turns = [line.split(" # ")[0].split(": ", 1) for line in convo.read_text().splitlines()
+             if line.strip()]
+    assert turns[0][0] == "LP" and turns[1][0] == "ARI"  # the source: ARI answers LP (A)
+    log = SessionLog(out)
+    utts, anns = log.labels()
+    assert [u.text for u in utts] == [turns[0][1].strip()]
+    a = anns[utts[0].id]
+    assert (a.respond, a.respond_to) == (True, ("A",))
+    assert main(["record", "export", str(out), "--to", "csv", "-o", str(tmp_path / "c1.csv")]) == 0
+    rows = (tmp_path / "c1.csv").read_text().splitlines()
+    assert rows[1].endswith(",A") and rows[1].startswith("1,0.000,2.500,Hello ARI.,A,")
+    # A dialogue that does not fit the video names the options that set its times.
+    assert "--turn-seconds" in err and "--gap-seconds" in err

@@ -174,7 +174,12 @@ def build_labels(src: LabelSources, cands: list[Candidate], records: list[AnnRec
                  problems: Problems) -> tuple[list[Utterance], dict[str, Annotation]]:
     """Check the candidates against the roster and the recording's ``span`` (ns), link
     and make their annotations; utterances at fault are left out (and listed)."""
-    check_utterances(cands, roster, span, t0, problems)
+    hint = "check the offsets"
+    if fmt == "dialogue" and src.transcripts:
+        hint = (f"the dialogue's times are assumed, {src.dialogue.turn_s:g} s a turn and "
+                f"{src.dialogue.gap_s:g} s between turns: shorten them with --turn-seconds "
+                "and --gap-seconds, or check the offsets")
+    check_utterances(cands, roster, span, t0, problems, hint)
     if src.respond_from_next_turn:
         records = next_turn_records(cands, roster)
     linked = link_annotations(cands, records, roster, t0 + src.offset_ns("annotations"),

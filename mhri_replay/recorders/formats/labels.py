@@ -39,7 +39,10 @@ class Candidate:
 
 
 def check_utterances(cands: list[Candidate], roster: Roster, span: tuple[int, int], t0: int,
-                      problems: Problems) -> None:
+                      problems: Problems, outside_hint: str = "check the offsets") -> None:
+    """Speakers resolved, times checked against the session and the video's ``span``;
+    a candidate at fault is marked bad. ``outside_hint``: what to do about an utterance
+    outside the video (a dialogue's times are assumed: its turn and gap lengths)."""
     lo, hi = span
     last_of: dict[str, Candidate] = {}
     for c in cands:
@@ -58,7 +61,7 @@ def check_utterances(cands: list[Candidate], roster: Roster, span: tuple[int, in
             c.bad = True
         elif c.start_ns < lo - RECORDING_SLACK_NS or c.end_ns > hi + RECORDING_SLACK_NS:
             problems.add(c.seg.where, f"utterance ({rel}) lies outside the video "
-                         f"({(lo - t0) / 1e9:.2f}-{(hi - t0) / 1e9:.2f} s); check the offsets")
+                         f"({(lo - t0) / 1e9:.2f}-{(hi - t0) / 1e9:.2f} s); {outside_hint}")
             c.bad = True
         if c.speaker is not None and not c.bad:
             prev = last_of.get(c.speaker)
@@ -106,19 +109,24 @@ def link_annotations(cands: list[Candidate], records: list[AnnRecord], roster: R
 
 
 def next_turn_records(cands: list[Candidate], roster: Roster) -> list[AnnRecord]:
-    """The response of every utterance from who speaks next: a human utterance followed
-    by one of the robot's is one the robot answered (respond to that human); anything
-    else is not. Listeners and gaze are not annotated. Run after ``check_utterances``
-    (speakers resolved); the candidates are in start order."""
+    """The response of every utterance from who speaks next in the source transcript: a
+    human utterance followed by one of the robot's is one the robot answered (respond to
+    that human); anything else is not. The next turn is the source's, whether or not it
+    is kept in the log (one outside the video still says that the robot answered); where
+    its speaker is not known the response is not annotated. Listeners and gaze are not
+    annotated. Run after ``check_utterances`` (speakers resolved); the candidates are in
+    start order."""
     robots = {p.id for p in roster.participants if p.role == ROLE_ROBOT}
-    speakers = [c.speaker for c in cands if not c.bad and c.speaker is not None]
     out = []
-    k = 0
     for pos, c in enumerate(cands):
         if c.bad or c.speaker is None:
             continue
-        k += 1
-        answered = c.speaker in roster.humans and k < len(speakers) and speakers[k] in robots
+        following = cands[pos + 1] if pos + 1 < len(cands) else None
+        if following is not None and following.speaker is None and \
+                c.speaker in roster.humans:
+            continue  # who spoke next is not known: nor is the response
+        answered = c.speaker in roster.humans and following is not None and \
+            following.speaker in robots
         out.append(AnnRecord(c.seg.where, pos + 1, None, None, c.seg.speaker, None, (), None,
                              None, (c.speaker,) if answered else (),
                              {"derived": "respond from the next turn",
