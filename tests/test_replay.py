@@ -281,3 +281,35 @@ def test_bad_input_is_one_line_and_exit_2(world, capsys, tmp_path, case):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ")
     assert not (tmp_path / "x.rrd").exists()
+
+
+def test_unannotated_listeners_show_as_unknown_not_as_a_miss(tmp_path, capsys):
+    """The real clip with the first turns of the real convo1, responses from the next
+    turn: the listeners are not annotated, so the card says so, with no mark, and no
+    listeners truth is plotted; the response is annotated and marked."""
+    from conftest import REAL
+
+    people = tmp_path / "people.csv"
+    people.write_text("id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n")
+    convo = tmp_path / "convo1_start.txt"
+    convo.write_text("\n".join((REAL / "mpgt" / "convo1.txt").read_text().splitlines()[:3]))
+    gif, log, out = REAL / "faces" / "two_people_head_pose.gif", tmp_path / "c.mcap", \
+        tmp_path / "c.rrd"
+    assert main(["record", "import", "-p", str(people), "--scene", str(gif), "--eye", str(gif),
+                 "-t", str(convo), "--turn-seconds", "1", "--gap-seconds", "0.2",
+                 "--respond-from-next-turn", "--no-faces", "-o", str(log)]) == 0
+    assert main([str(log), "--model", "default", "--save", str(out)]) == 0
+    rows = read_rrd(out)
+    cards = [c[0] for c in temporal(rows, "/utterance", "TextDocument:text")["TextDocument:text"]]
+    assert len(cards) == 3
+    for c in cards:
+        listeners = next(r for r in c.splitlines() if r.startswith("| listeners |"))
+        assert listeners.split("|")[2].strip() == "*not annotated*", c
+        assert "✗" not in listeners and "✓" not in listeners and "(blank)" not in c
+        response = next(r for r in c.splitlines() if r.startswith("| response |"))
+        assert response.rstrip(" |").endswith(("✓", "✗")), c
+    def plotted(prefix: str) -> int:  # scalars logged (the series' styles are static)
+        return sum(int(df["Scalars:scalars"].notna().sum()) for p, df in rows.items()
+                   if p.startswith(prefix) and "Scalars:scalars" in df)
+
+    assert plotted("/truth/listeners/") == 0 and plotted("/truth/response/") > 0

@@ -32,7 +32,7 @@ from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, NONE_CLASS
 from mhri_replay.engine.replay_records import ReplayedUtterance, SessionReplay
 from mhri_replay.inputs.vad import speech_activity
 from mhri_replay.logs.face_format import FaceBox
-from mhri_replay.logs.format import SessionInfo
+from mhri_replay.logs.format import Annotation, SessionInfo
 from mhri_replay.logs.reader import Frame, SessionLog
 from mhri_replay.viz import log_rerun as lr
 from mhri_replay.viz.audio import session_wav
@@ -55,24 +55,41 @@ def speaker_doubts(info: SessionInfo) -> dict[str, float]:
             if isinstance(c, (int, float)) and 0 <= c <= 1 and c < mark}
 
 
-def card(u: ReplayedUtterance, names: dict[str, str] | None = None) -> str:
-    """Markdown card of an utterance: truth against prediction."""
-    a = u.annotation
+# What the card shows where the truth is not known: no annotation, or a field the
+# annotation leaves out (``extra.unannotated``, e.g. listeners of a dialogue transcript).
+NOT_ANNOTATED = "not annotated"
 
-    def row(name: str, true: str, pred: str | None) -> str:
+
+def unannotated(a: Annotation | None) -> set[str]:
+    """The fields an annotation leaves out (``extra.unannotated``)."""
+    return set((a.extra or {}).get("unannotated", ())) if a is not None else set()
+
+
+def card(u: ReplayedUtterance, names: dict[str, str] | None = None) -> str:
+    """Markdown card of an utterance: truth against prediction; the response first, the
+    decision the replay is about. A field whose truth is not known shows as not
+    annotated, with no mark: unknown truth is never a miss."""
+    a = u.annotation
+    unknown = unannotated(a)
+
+    def row(name: str, true: str | None, pred: str | None) -> str:
         if pred is None:  # a method that does not decide this (an LLM: speaker, listeners)
-            return f"| {name} | {true} | – |"
-        mark = "" if a is None else (" ✓" if true == pred else " ✗")
-        return f"| {name} | {true} | {pred}{mark} |"
+            return f"| {name} | {true or NOT_ANNOTATED} | – |"
+        if true is None:
+            return f"| {name} | *{NOT_ANNOTATED}* | {pred} |"
+        return f"| {name} | {true} | {pred}{' ✓' if true == pred else ' ✗'} |"
 
     scene = u.speaker is not None
     who = lr.speaker_label(u.utterance.speaker, (names or {}).get(u.utterance.speaker or ""))
     title = f"### {u.utterance.id}: {who}\n\n> {u.utterance.text}\n\n"
+    listeners = None if a is None or "listeners" in unknown else \
+        (", ".join(sorted(a.listeners)) or NONE_CLASS)
+    response = None if "respond" in unknown else u.true_response
     rows = ["| | annotated | predicted |", "|---|---|---|",
-            row("speaker", a.speaker if a else "–", u.speaker),
-            row("listeners", ", ".join(sorted(a.listeners)) if a else "–",
-                (", ".join(sorted(u.listeners)) or NONE_CLASS) if scene else None),
-            row("response", u.true_response or "–", u.response)]
+            row("response", response, u.response),
+            row("speaker", a.speaker if a else None, u.speaker),
+            row("listeners", listeners,
+                (", ".join(sorted(u.listeners)) or NONE_CLASS) if scene else None)]
     tail = ""
     if u.gaze_category:
         tail += f"\n\ngaze: **{GAZE_CATEGORY_NAMES.get(u.gaze_category, u.gaze_category)}**"
@@ -214,10 +231,13 @@ def _log_utterances(rec: rr.RecordingStream, clock: lr.Clock, info: SessionInfo,
                               a.listeners, predicted=False)
             lr.log_truth(rec, clock, s.start_ns, u.index, "speaker", classes["speaker"],
                          [a.speaker])
-            lr.log_truth(rec, clock, s.start_ns, u.index, "listeners", classes["listeners"],
-                         a.listeners)
-            lr.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
-                         [u.true_response])
+            unknown = unannotated(a)  # no truth plotted where it is not known
+            if "listeners" not in unknown:
+                lr.log_truth(rec, clock, s.start_ns, u.index, "listeners",
+                             classes["listeners"], a.listeners)
+            if "respond" not in unknown:
+                lr.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
+                             [u.true_response])
         log_decisions(rec, clock, u, heads, names=names)
         if u.failure:
             lr.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)
