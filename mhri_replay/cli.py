@@ -50,11 +50,22 @@ COMMANDS = {
 }
 
 
+def _looks_like_a_path(arg: str) -> bool:
+    """A log, a folder, a glob, a list file or a URI, rather than a (mistyped) command:
+    it exists, or has a path's marks (a separator, a suffix, a wildcard, a scheme)."""
+    from pathlib import Path
+
+    return any(ch in arg for ch in "/\\.*?[:~") or Path(arg).exists()
+
+
 class MainGroup(LazyGroup):
-    """A first argument that is no command means ``replay``."""
+    """A first argument that is no command means ``replay`` where it reads as a path;
+    a bare word that is no command and no file is a mistyped command (``replays``)."""
 
     def resolve_command(self, ctx: click.Context, args: list[str]):
         if args and args[0] not in self.lazy_commands and not args[0].startswith("-"):
+            if not _looks_like_a_path(args[0]):
+                raise self.unknown(ctx, args[0], "command, file or folder")
             args = ["replay", *args]
         return super().resolve_command(ctx, args)
 

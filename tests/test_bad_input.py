@@ -232,3 +232,18 @@ def test_deeply_nested_json_message(tmp_path, made, capsys):
     p = foreign_log(tmp_path / "deep.mcap", made, utterance=lambda d: [[[[[[[[[[[]]]]]]]]]]])
     rc, _, err = run_info(capsys, p)
     assert_one_error(rc, err, p, "mhri.Utterance")
+
+
+@pytest.mark.parametrize("argv, nearest", [
+    (["replays", "foo"], "'replay'"), (["evl", "corpus/"], "'eval'"),
+    (["record", "imprt"], "'import'"), (["frobnicate"], "the commands: replay")])
+def test_mistyped_command_suggests_the_command(tmp_path, monkeypatch, capsys, argv, nearest):
+    """A bare word that is no command and no file is a mistyped command, not a missing
+    log; a path (one that exists, or with a suffix or a separator) still means replay."""
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "no command" in err and nearest in err and "no such file" not in err, err
+    assert "Traceback" not in err
+    assert main(["replays.mcap"]) == 2  # a log's name: the replay says it is missing
+    assert "no such file" in capsys.readouterr().err

@@ -3,6 +3,7 @@ every command without importing torch or rerun."""
 
 from __future__ import annotations
 
+import difflib
 import importlib
 
 import click
@@ -24,6 +25,18 @@ class LazyGroup(click.Group):
             return None
         module, attr = self.lazy_commands[name][0].split(":")
         return getattr(importlib.import_module(module), attr)
+
+    def unknown(self, ctx: click.Context, name: str, what: str = "command") -> click.UsageError:
+        """The error for a command name that is none of the group's, with the nearest."""
+        close = difflib.get_close_matches(name, list(self.lazy_commands), n=1, cutoff=0.6)
+        hint = f"did you mean '{close[0]}'?" if close else \
+            f"the commands: {', '.join(self.lazy_commands)}"
+        return click.UsageError(f"no {what} '{name}': {hint} (--help lists the commands)", ctx)
+
+    def resolve_command(self, ctx: click.Context, args: list[str]):
+        if args and args[0] not in self.lazy_commands and not args[0].startswith("-"):
+            raise self.unknown(ctx, args[0])
+        return super().resolve_command(ctx, args)
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         with formatter.section("Commands"):
