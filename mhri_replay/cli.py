@@ -5,7 +5,7 @@
     mhri-replay record synth --sessions 60 --out corpus/
     mhri-replay train CORPUS --out model.pt
     mhri-replay eval CORPUS --model model.pt
-    mhri-replay diff --model a.pt --model b.pt [LOGS ...]
+    mhri-replay diff --model default --model b.pt [LOGS ...]
     mhri-replay failures CORPUS --model model.pt --save worst.rrd --top 20
 
 Subcommands are imported when used, so ``info`` does not pay for torch. A bare path
@@ -32,7 +32,8 @@ COMMANDS = {
                "Replay session logs through a model in Rerun (the default command)."),
     "info": ("mhri_replay.apps.info:info_command", "Show what a session log holds, with warnings."),
     "record": ("mhri_replay.apps.record:record_group",
-               "Write session logs: simulate, import, export, capture."),
+               "Write session logs: synth, import, faces, export, capture, annotate, "
+               "transcribe."),
     "recover": ("mhri_replay.apps.recover:recover_command",
                 "Salvage the whole chunks of a cut-off or damaged log."),
     "train": ("mhri_replay.apps.train:train_command",
@@ -80,7 +81,7 @@ def cli() -> None:
       mhri-replay mhri_replay/sample_logs/task_01.mcap          replay a session in Rerun
       mhri-replay info mhri_replay/sample_logs/task_01.mcap     what a log holds
       mhri-replay record synth --sessions 60 --seed 0 --out corpus/
-      mhri-replay diff --model a.pt --model b.pt
+      mhri-replay diff --model default --model b.pt  (b.pt: mhri-replay train ... --out b.pt)
     """
 
 

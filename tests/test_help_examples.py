@@ -143,3 +143,21 @@ def test_example_runs_as_written(example, scratch, monkeypatch, capsys):
     assert code == 0, f"{example}\n{out.out[-2000:]}\n{out.err[-2000:]}"
     if target:
         (scratch / target).write_text(out.out)
+
+
+@pytest.mark.slow
+def test_diff_help_says_how_to_get_a_second_model_and_runs(scratch, monkeypatch, capsys):
+    """diff's first examples, in order: train a second model, then compare it with the
+    bundled one, both as written."""
+    monkeypatch.chdir(scratch)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setenv("MHRI_CACHE", str(scratch / "cache"))
+    train, diff = examples(helps()["mhri-replay diff"])[:2]
+    assert train.startswith("mhri-replay train ") and "--out b.pt" in train
+    assert diff == "mhri-replay diff --model default --model b.pt"
+    for example in (train, diff):
+        code = main(shlex.split(example)[1:])
+        out = capsys.readouterr()
+        assert code == 0, f"{example}\n{out.out[-2000:]}\n{out.err[-2000:]}"
+    assert "McNemar" in out.out

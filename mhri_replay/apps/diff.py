@@ -176,11 +176,16 @@ def diff_command(logs: tuple[Path, ...], models: tuple[Path, ...], save: Path | 
     """Compare two models, or a model and the LLM method, on the same logs (default:
     the bundled sample logs).
 
+    A second model: 'default' is the bundled one; the first example trains another
+    on the sample logs in seconds (train on your own logs, or on a corpus from
+    'record synth', for one worth comparing).
+
     \b
     Examples:
-      mhri-replay diff --model a.pt --model b.pt
-      mhri-replay diff --model a.pt --model b.pt corpus/ --save diff.rrd
-      mhri-replay diff --model a.pt --model b.pt --json > diff.json
+      mhri-replay train mhri_replay/sample_logs --epochs 2 --out b.pt   a second model
+      mhri-replay diff --model default --model b.pt
+      mhri-replay diff --model default --model b.pt corpus/ --save diff.rrd
+      mhri-replay diff --model default --model b.pt --json > diff.json
       mhri-replay diff --llm corpus/             the bundled model against the offline LLM
       mhri-replay diff --model a.pt --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
     """
