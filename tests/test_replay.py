@@ -313,3 +313,18 @@ def test_unannotated_listeners_show_as_unknown_not_as_a_miss(tmp_path, capsys):
                    if p.startswith(prefix) and "Scalars:scalars" in df)
 
     assert plotted("/truth/listeners/") == 0 and plotted("/truth/response/") > 0
+
+
+def test_failures_only_filters_the_export_and_the_summary_adds_up(world, capsys, tmp_path):
+    export = tmp_path / "failures.csv"
+    assert main([str(world["made"].path), "--model", str(world["model"]), "--save",
+                 str(tmp_path / "f.rrd"), "--export", str(export), "--failures-only"]) == 0
+    out = capsys.readouterr().out
+    df = pd.read_csv(export)
+    failures = [p for p in world["rows"] if p.startswith(f"/{ENTITY_FAILURES}/")]
+    assert len(df) == len(failures) > 0 and df.failure.notna().all()
+    # The rows by gaze category, "no gaze annotation" among them, add up to "all".
+    table = out.split("\n\n")[0].splitlines()[1:]
+    counts = {line[:18].strip(): int(line[18:24]) for line in table}
+    assert "no gaze annotation" in counts
+    assert sum(n for k, n in counts.items() if k != "all") == counts["all"]

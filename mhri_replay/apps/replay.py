@@ -43,7 +43,8 @@ from mhri_replay.viz.video import CAMERA_FORMATS
 @click.option("--export", "export_path", type=click.Path(path_type=Path), default=None,
               help="Write per-utterance results (.parquet or .csv).")
 @click.option("--failures-only", is_flag=True,
-              help="Log only the failure cases and the utterance before each.")
+              help="Log only the failure cases and the utterance before each; with "
+                   "--export, export only the failures.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the t-SNE placement.")
 @click.option("--cameras", type=click.Choice(CAMERA_FORMATS), default="auto", show_default=True,
@@ -119,7 +120,10 @@ def replay_command(logs: tuple[Path, ...], model_path: Path | None, save: Path |
         if isinstance(model, LlmMethod):
             click.echo(f"{model.name} ({model.chat.where}): {model.stats.line()}")
         if export_path is not None:
-            click.echo(f"results: {export_results(results_frame(result.sessions), export_path, logs)}")
+            rows = results_frame(result.sessions)
+            if failures_only:  # the failures alone, as the recording shows them
+                rows = rows[rows.failure != ""]
+            click.echo(f"results: {export_results(rows, export_path, logs)}")
         if serve:
             serve_until_interrupted(out, click.echo, web_port, grpc_port)
         elif live:

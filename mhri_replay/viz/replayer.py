@@ -212,6 +212,9 @@ def summary(scores: pd.DataFrame | None) -> str:
         sel = scores[scores.gaze_category == cat]
         acc = f"{100 * sel.correct.mean():8.1f}%" if len(sel) else f"{'-':>9}"
         lines.append(f"{GAZE_CATEGORY_NAMES[cat]:<18} {len(sel):>5} {acc}")
+    bare = scores[~scores.gaze_category.isin(GAZE_CATEGORIES)]  # e.g. a dialogue's turns
+    acc = f"{100 * bare.correct.mean():8.1f}%" if len(bare) else f"{'-':>9}"
+    lines.append(f"{'no gaze annotation':<18} {len(bare):>5} {acc}")
     lines.append(f"{'all':<18} {len(scores):>5} {100 * scores.correct.mean():8.1f}%")
     wrong = scores[~scores.correct.astype(bool)]
     lines.append("")
