@@ -328,3 +328,50 @@ def test_failures_only_filters_the_export_and_the_summary_adds_up(world, capsys,
     counts = {line[:18].strip(): int(line[18:24]) for line in table}
     assert "no gaze annotation" in counts
     assert sum(n for k, n in counts.items() if k != "all") == counts["all"]
+
+
+def _blueprint(path: Path) -> dict[str, dict]:
+    """Blueprint entity -> its components (first value each), with Rerun's reader."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    out: dict[str, dict] = defaultdict(dict)
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch()
+            for name in batch.schema.names:
+                if ":" in name:
+                    values = [v for v in batch.column(name).to_pylist() if v is not None]
+                    if values:
+                        out[chunk.entity_path.lstrip("/")][name.split(":", 1)[1]] = values[-1]
+    return out
+
+
+def test_sample_replay_shows_the_response_row_in_the_card_view(tmp_path):
+    """The sample's replay, read back: the card's view holds the card's entity, whose
+    first row is the response decision (seen without scrolling), in a view a share of
+    at least 2/5 of its column; the response plot's legend sits over the empty time the
+    axis opens before the session's start."""
+    from conftest import SAMPLE_LOGS
+
+    from mhri_replay.core.constants import ENTITY_CURRENT
+
+    out = tmp_path / "sample.rrd"
+    assert main([str(SAMPLE_LOGS / "task_01.mcap"), "--cameras", "jpeg", "--save", str(out)]) == 0
+    bp = _blueprint(out)
+    views = {k: v for k, v in bp.items() if k.startswith("view/") and "/" not in k[5:]}
+    card = next(k for k, v in views.items() if v["display_name"] == ["Current utterance"])
+    assert views[card]["space_origin"] == [ENTITY_CURRENT]
+    assert bp[f"{card}/ViewContents"]["query"] == ["$origin/**"]
+    column = next(v for k, v in bp.items() if k.startswith("container/")
+                  and card in v.get("contents", []))
+    shares = column["row_shares"]
+    assert shares[column["contents"].index(card)] / sum(shares) >= 0.4
+    rows = read_rrd(out)
+    cards = [c[0] for c in temporal(rows, f"/{ENTITY_CURRENT}", "TextDocument:text")
+             ["TextDocument:text"]]
+    assert cards and all(c.split("|---|---|---|\n")[1].startswith("| response |") for c in cards)
+    response = next(k for k, v in views.items() if v["display_name"] == ["Response decision"])
+    assert bp[f"{response}/PlotLegend"]["corner"] == [1]  # LeftTop
+    assert bp[f"{response}/TimeAxis"]["view_range"][0]["start"] < 0
+    assert bp[f"{response}/ViewContents"]["query"] == ["scores/response/**", "truth/response/**"]

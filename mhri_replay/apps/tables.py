@@ -4,6 +4,7 @@ command's output paths checked before the work, the table and the rows written."
 from __future__ import annotations
 
 import json
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,29 @@ NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
          "text_rule": "text rule (names the robot or '?')"}
 
 
+# The printed table fits this many columns: wider, its columns wrap into blocks, each
+# with the methods' names (a terminal of 100 columns shows every block whole).
+TABLE_WIDTH = 100
+
+
+def _col_w(name: str) -> int:
+    return max(len(name), 7) + 2  # room for 100.00 and a gap
+
+
+def _blocks(cols: list[str], name_w: int, width: int = TABLE_WIDTH) -> list[list[str]]:
+    """The columns packed in order into blocks that fit ``width`` beside the names."""
+    blocks: list[list[str]] = [[]]
+    used = name_w
+    for c in cols:
+        w = _col_w(c)
+        if blocks[-1] and used + w > width:
+            blocks.append([])
+            used = name_w
+        blocks[-1].append(c)
+        used += w
+    return blocks
+
+
 def print_table(table: dict[str, Any], title: str) -> None:
     cols = ["AC (G != L)", "AC (G = L)", "AC (no gaze)", "AC", "respond acc.",
             "speaker accuracy", "listener F1",
@@ -28,19 +52,25 @@ def print_table(table: dict[str, Any], title: str) -> None:
     if any("no decision" in row for row in table["methods"].values()):
         cols.append("no decision")
     click.echo(f"\nTable I — {title}")
-    click.echo(f"{'method':56s}" + "".join(f"{c:>18s}" for c in cols))
-    for name, row in table["methods"].items():
-        cells = "".join(f"{row[c]:18.2f}" if isinstance(row.get(c), float)
-                        else f"{row[c]:18d}" if isinstance(row.get(c), int)
-                        else f"{'-':>18s}" for c in cols)
-        click.echo(f"{NAMES.get(name, method_label(name)):56s}{cells}")
+    names = {name: NAMES.get(name, method_label(name))[:48] for name in table["methods"]}
+    name_w = max([len("method"), *map(len, names.values())]) + 2
+    for k, block in enumerate(_blocks(cols, name_w)):
+        if k:
+            click.echo("")
+        click.echo(f"{'method':{name_w}s}" + "".join(f"{c:>{_col_w(c)}s}" for c in block))
+        for name, row in table["methods"].items():
+            cells = "".join(f"{row[c]:{_col_w(c)}.2f}" if isinstance(row.get(c), float)
+                            else f"{row[c]:{_col_w(c)}d}" if isinstance(row.get(c), int)
+                            else f"{'-':>{_col_w(c)}s}" for c in block)
+            click.echo(f"{names[name]:{name_w}s}{cells}")
     any_row = next(iter(table["methods"].values()), None)
     if any_row is None:
         click.echo("no scored utterances")
         return
-    click.echo(f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
-               f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "
-               f"annotation); {AVERAGING}.")
+    click.echo(textwrap.fill(
+        f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
+        f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "
+        f"annotation); {AVERAGING}.", TABLE_WIDTH))
 
 
 def check_outputs(inputs: list[str], files: tuple[str | None, ...] = (),

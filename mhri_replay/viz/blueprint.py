@@ -9,7 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import rerun as rr
 import rerun.blueprint as rrb
+import rerun.blueprint.archetypes as rrba
+import rerun.blueprint.encodings as rrbe
 
 from mhri_replay.core.constants import (
     ENTITY_AUDIO,
@@ -38,15 +41,39 @@ def _cameras() -> rrb.Vertical:
     )
 
 
-def _scores(prefix: str = "", with_truth: bool = True) -> list[rrb.TimeSeriesView]:
+# The plots' legends sit in their top-left corner over empty time: the time axis opens
+# this share of the session before its start, so that no line runs under the legend.
+LEGEND_ROOM = 0.45
+
+
+def _time_axis(duration_s: float | None) -> rrb.TimeAxis | None:
+    if not duration_s or duration_s <= 0:
+        return None
+    return rrb.TimeAxis(view_range=rr.TimeRange(
+        start=rr.TimeRangeBoundary.absolute(seconds=-LEGEND_ROOM * duration_s),
+        end=rr.TimeRangeBoundary.absolute(seconds=1.02 * duration_s)))
+
+
+def _scores(prefix: str = "", with_truth: bool = True,
+            duration_s: float | None = None) -> list[rrb.TimeSeriesView]:
     views = []
     for kind, title in DECISIONS:
         contents = [f"{prefix}{ENTITY_SCORES}/{kind}/**"]
         if with_truth:
             contents.append(f"{ENTITY_TRUTH}/{kind}/**")
         views.append(rrb.TimeSeriesView(origin="/", contents=contents, name=title,
-                                        axis_y=rrb.ScalarAxis(range=(-0.05, 1.05))))
+                                        axis_y=rrb.ScalarAxis(range=(-0.05, 1.05)),
+                                        axis_x=_time_axis(duration_s),
+                                        plot_legend=rrb.PlotLegend("LeftTop")))
     return views
+
+
+def _text_log(origin: str, name: str) -> rrb.TextLogView:
+    """A text log of its bodies alone (each begins with its utterance id): the entity
+    path, level and time columns would leave the text a third of the panel's width."""
+    return rrb.TextLogView(origin=origin, name=name, columns=rrba.TextLogColumns(
+        timeline_columns=[rrbe.TimelineColumn(TIMELINE_SESSION, visible=False)],
+        text_log_columns=[rrbe.TextLogColumn("body")]))
 
 
 def _side_panels(several: bool) -> tuple[list, bool]:
@@ -59,15 +86,19 @@ def _side_panels(several: bool) -> tuple[list, bool]:
 
 
 def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
-                     has_audio: bool = False, several: bool = False) -> rrb.Blueprint:
+                     has_audio: bool = False, several: bool = False,
+                     duration_s: float | None = None) -> rrb.Blueprint:
+    """At 1400x900 each view shows what it is for: the current utterance's card (the
+    response first) over the decisions' probabilities, their legends over the empty time
+    before the session's start (``duration_s``); the transcript and failures full width."""
     right: list = []
     if has_tsne:
         right.append(rrb.Tabs(*[rrb.Spatial2DView(origin=f"{ENTITY_TSNE}/{m}",
                                                   name=f"t-SNE: {m}")
                                 for m in TSNE_MAPS]))
     right.append(rrb.Tabs(
-        rrb.TextLogView(origin=ENTITY_TRANSCRIPT, name="Transcript"),
-        *([rrb.TextLogView(origin=ENTITY_FAILURES, name="Failures")] if has_truth else []),
+        _text_log(ENTITY_TRANSCRIPT, "Transcript"),
+        *([_text_log(ENTITY_FAILURES, "Failures")] if has_truth else []),
     ))
     if has_audio:
         right.append(rrb.AudioView(origin=ENTITY_AUDIO, name="Microphone"))
@@ -75,12 +106,12 @@ def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
                                         axis_y=rrb.ScalarAxis(range=(-0.05, 1.05))))
     middle = rrb.Vertical(
         rrb.TextDocumentView(origin=ENTITY_CURRENT, name="Current utterance"),
-        rrb.Tabs(*_scores(with_truth=has_truth)),
-        row_shares=[1, 2],
+        rrb.Tabs(*_scores(with_truth=has_truth, duration_s=duration_s)),
+        row_shares=[2, 3],
     )
     panels, collapse = _side_panels(several)
     return rrb.Blueprint(
-        rrb.Horizontal(_cameras(), middle, rrb.Vertical(*right), column_shares=[2, 2, 2]),
+        rrb.Horizontal(_cameras(), middle, rrb.Vertical(*right), column_shares=[3, 4, 4]),
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),
         *panels,
         collapse_panels=collapse,
@@ -103,8 +134,8 @@ def diff_blueprint(model_names: Sequence[str], several: bool = False) -> rrb.Blu
         rrb.Vertical(
             rrb.Horizontal(rrb.Spatial2DView(origin=ENTITY_CAMERAS["scene"], name="Scene camera"),
                            *columns),
-            rrb.Horizontal(rrb.TextLogView(origin=ENTITY_DISAGREEMENTS, name="Disagreements"),
-                           rrb.TextLogView(origin=ENTITY_TRANSCRIPT, name="Transcript")),
+            rrb.Horizontal(_text_log(ENTITY_DISAGREEMENTS, "Disagreements"),
+                           _text_log(ENTITY_TRANSCRIPT, "Transcript")),
             row_shares=[3, 1],
         ),
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),

@@ -47,6 +47,9 @@ CURRENT_COLOR = (255, 230, 40)
 NONE_COLOR = (140, 140, 140)
 LANDMARK_COLOR = (255, 235, 40)  # the landmarks and the head-pose arrow: bright on any face
 ENTITY_LANDMARKS, ENTITY_POSE = "landmarks", "head_pose"  # under cameras/<camera>/faces
+# The head-pose arrow's length: face widths a radian of yaw (half that for pitch); at 1,
+# a head turned 0.2 rad drew an arrow a fifth of its face wide, a few pixels.
+POSE_ARROW = 3.0
 ENTITY_LABELS = "labels"
 LABEL_COLOR = (15, 15, 15)
 # Participant colours in session order; the robot is always grey.
@@ -204,7 +207,8 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, ind
     poses = [b.pose for b in marked]
     rec.log(f"{path}/{ENTITY_POSE}",
             rr.Arrows2D(origins=[(b.landmarks[4], b.landmarks[5]) for b in marked],
-                        vectors=[(yaw * b.w, pitch * b.w / 2) for b, (yaw, pitch, _) in
+                        vectors=[(POSE_ARROW * yaw * b.w, POSE_ARROW * pitch * b.w / 2)
+                                 for b, (yaw, pitch, _) in
                                  zip(marked, poses, strict=True)],
                         colors=[LANDMARK_COLOR] * len(marked),
                         radii=rr.components.Radius.ui_points(2.0)))
@@ -377,5 +381,10 @@ def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: in
     behind the session's points and around the red failure rings."""
     clock.set(rec, t_ns, index)
     rec.log(f"{ENTITY_TSNE}/{map_name}/current",
-            rr.Points2D([point], colors=CURRENT_COLOR, labels=[hover], show_labels=True,
+            rr.Points2D([point], colors=CURRENT_COLOR,
                         radii=rr.components.Radius.ui_points(11.0), draw_order=25.0))
+    # Its label on a point of its own, near-black: the viewer draws it as white text on
+    # a dark chip (in the ring's yellow it was yellow on white).
+    rec.log(f"{ENTITY_TSNE}/{map_name}/current/label",
+            rr.Points2D([point], colors=LABEL_COLOR, labels=[hover], show_labels=True,
+                        radii=rr.components.Radius.ui_points(1.0), draw_order=26.0))

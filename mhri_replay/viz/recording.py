@@ -302,7 +302,8 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     rec.send_recording_name(recording_name(log))
     audio, speech = _session_audio(rec, log)
     rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
-                                        has_audio=audio is not None, several=several))
+                                        has_audio=audio is not None, several=several,
+                                        duration_s=log.duration_s))
 
     first = utts[0] if utts else None
     classes = {

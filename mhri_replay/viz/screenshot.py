@@ -104,12 +104,44 @@ def viewer_page(rrd: str | Path, size: tuple[int, int] = (1400, 900)) -> Iterato
         httpd.shutdown()
 
 
+# Where the time panel's controls sit in the page with the default blueprint (the time
+# panel expanded at the bottom), as fractions of its width and height: the viewer draws
+# on a canvas, so they are reached by position. Measured at 1400x900.
+TIME_FIELD = (0.29, 0.848)  # the current time, editable
+PLAY_BUTTON = (0.0193, 0.849)  # play / pause
+
+
+def _time_pixels(page: Any, size: tuple[int, int]) -> bytes:
+    x, y = TIME_FIELD[0] * size[0], TIME_FIELD[1] * size[1]
+    return page.screenshot(clip={"x": x - 70, "y": y - 10, "width": 140, "height": 20})
+
+
+def seek(page: Any, at_s: float, size: tuple[int, int]) -> None:
+    """Put the time cursor at ``at_s`` on the session timeline, paused: type it into the
+    current-time field, then pause if the time still moves."""
+    for _ in range(3):
+        page.mouse.dblclick(TIME_FIELD[0] * size[0], TIME_FIELD[1] * size[1])
+        page.keyboard.press("Control+A")
+        page.keyboard.type(f"{at_s:g}s")
+        page.keyboard.press("Enter")
+        page.wait_for_timeout(1500)
+        before = _time_pixels(page, size)
+        page.wait_for_timeout(1500)
+        if _time_pixels(page, size) == before:
+            return  # paused there
+        page.mouse.click(PLAY_BUTTON[0] * size[0], PLAY_BUTTON[1] * size[1])
+
+
 def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 900),
-               settle_s: float = 60.0) -> Path:
-    """Save a PNG of the web viewer showing ``rrd`` after ``settle_s``; returns its path."""
+               settle_s: float = 60.0, at_s: float | None = None) -> Path:
+    """Save a PNG of the web viewer showing ``rrd`` after ``settle_s`` (at ``at_s`` s on
+    the session timeline, if given); returns its path."""
     png = Path(png)
     with viewer_page(rrd, size) as page:
         page.wait_for_timeout(settle_s * 1000)
+        if at_s is not None:
+            seek(page, at_s, size)
+            page.wait_for_timeout(10_000)
         png.parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(png))
     return png
@@ -122,8 +154,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--width", type=int, default=1400)
     ap.add_argument("--height", type=int, default=900)
     ap.add_argument("--settle", type=float, default=60.0, help="seconds to let the viewer load")
+    ap.add_argument("--at", type=float, default=None,
+                    help="seconds on the session timeline to put the time cursor at")
     args = ap.parse_args(argv)
-    print(screenshot(args.rrd, args.png, (args.width, args.height), args.settle))
+    print(screenshot(args.rrd, args.png, (args.width, args.height), args.settle, args.at))
     return 0
 
 
