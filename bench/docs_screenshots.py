@@ -42,7 +42,7 @@ def _mhri(*args: str) -> None:
 def sample(tmp: Path) -> tuple[Path, float]:
     out = tmp / "sample.rrd"
     _mhri(str(REPO / "mhri_replay" / "sample_logs" / "task_01.mcap"), "--save", str(out))
-    return out, 47.0  # u009, B asks the robot
+    return out, 41.8  # just after u007, B asks the robot (answered: B)
 
 
 def clip(tmp: Path) -> tuple[Path, float]:

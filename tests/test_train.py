@@ -49,6 +49,9 @@ def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "Table I" in out and "gaze if-then rule" in out and "majority class" in out
+    # The table wraps by design: every line fits 100 columns, every column is printed.
+    assert max(map(len, out.splitlines())) <= 100
+    assert all(c in out for c in ("AC (G != L)", "listener F1", "total ms (p99)"))
     t = json.loads(table.read_text())
     assert set(t["methods"]) == {"full", "full:speaker_unknown", "text_only",
                               "text_only:speaker_unknown", "gaze_rule", "text_rule", "majority"}
