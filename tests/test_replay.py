@@ -375,3 +375,20 @@ def test_sample_replay_shows_the_response_row_in_the_card_view(tmp_path):
     assert bp[f"{response}/PlotLegend"]["corner"] == [1]  # LeftTop
     assert bp[f"{response}/TimeAxis"]["view_range"][0]["start"] < 0
     assert bp[f"{response}/ViewContents"]["query"] == ["scores/response/**", "truth/response/**"]
+
+
+def test_identical_replays_give_identical_recordings(world, tmp_path):
+    """The rows gather into chunks by size, never by the clock: two replays of one log
+    hold the same chunks, byte for byte in their data (the blueprint's views carry ids
+    of their own), and the file sizes differ by no more than those ids."""
+    from rerun.chunk import RrdReader
+
+    def chunks(path: Path) -> list[tuple[str, int, int]]:
+        reader = RrdReader(path)
+        return [(c.entity_path, c.to_record_batch().num_rows, c.to_record_batch().nbytes)
+                for c in reader.stream(store=reader.recordings()[0])]
+
+    a = replay([world["made"].path], world["model"], tmp_path / "a.rrd").path
+    b = replay([world["made"].path], world["model"], tmp_path / "b.rrd").path
+    assert chunks(a) == chunks(b)
+    assert abs(a.stat().st_size - b.stat().st_size) < 2000

@@ -365,8 +365,16 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     log_cameras(rec, clock, log, starts, None, cameras, names=(CAMERA_SCENE,))
 
 
+# The recording's rows are gathered into chunks by size alone, never by a clock: the
+# SDK's default also cuts a chunk every 200 ms of wall time, so that identical runs gave
+# recordings of different sizes (and thousands of small chunks for the viewer to take
+# in). Nothing is viewed live: the recording is written whole, then opened.
+BATCHER = {"flush_tick": 1e6, "flush_num_bytes": 2 * 1024 * 1024}
+
+
 def new_recording(recording_id: str) -> rr.RecordingStream:
-    return rr.RecordingStream(RERUN_APP_ID, recording_id=recording_id)
+    return rr.RecordingStream(RERUN_APP_ID, recording_id=recording_id,
+                              batcher_config=rr.ChunkBatcherConfig(**BATCHER))
 
 
 def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) -> None:
