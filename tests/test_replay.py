@@ -379,8 +379,8 @@ def test_sample_replay_shows_the_response_row_in_the_card_view(tmp_path):
 
 def test_identical_replays_give_identical_recordings(world, tmp_path):
     """The rows gather into chunks by size, never by the clock: two replays of one log
-    hold the same chunks, byte for byte in their data (the blueprint's views carry ids
-    of their own), and the file sizes differ by no more than those ids."""
+    hold the same chunks, and the blueprint the same ids, so that the files' sizes
+    differ by less than a kilobyte."""
     from rerun.chunk import RrdReader
 
     def chunks(path: Path) -> list[tuple[str, int, int]]:
@@ -390,5 +390,7 @@ def test_identical_replays_give_identical_recordings(world, tmp_path):
 
     a = replay([world["made"].path], world["model"], tmp_path / "a.rrd").path
     b = replay([world["made"].path], world["model"], tmp_path / "b.rrd").path
-    assert chunks(a) == chunks(b)
-    assert abs(a.stat().st_size - b.stat().st_size) < 2000
+    assert sorted(chunks(a)) == sorted(chunks(b))  # written in the order they are done
+    # What is left: each row's id holds the time it was logged (the SDK's), and so
+    # compresses a little differently from run to run.
+    assert abs(a.stat().st_size - b.stat().st_size) < 1000

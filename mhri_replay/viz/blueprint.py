@@ -7,6 +7,7 @@ t-SNE maps over the transcript and the failures.
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Sequence
 
 import rerun as rr
@@ -85,6 +86,24 @@ def _side_panels(several: bool) -> tuple[list, bool]:
     return [rrb.BlueprintPanel(state="expanded"), rrb.SelectionPanel(state="collapsed")], False
 
 
+def _fixed_ids(blueprint: rrb.Blueprint) -> rrb.Blueprint:
+    """Every container and view given an id by its place in the layout instead of a
+    random one, so that identical runs write identical blueprints (and files)."""
+    k = 0
+
+    def visit(part) -> None:
+        nonlocal k
+        k += 1
+        part.id = uuid.uuid5(uuid.NAMESPACE_URL, f"mhri-replay/blueprint/{k}")
+        if isinstance(part, rrb.Container):
+            for child in part.contents:
+                visit(child)
+
+    if hasattr(blueprint, "root_container"):
+        visit(blueprint.root_container)
+    return blueprint
+
+
 def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
                      has_audio: bool = False, several: bool = False,
                      duration_s: float | None = None) -> rrb.Blueprint:
@@ -110,12 +129,12 @@ def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
         row_shares=[2, 3],
     )
     panels, collapse = _side_panels(several)
-    return rrb.Blueprint(
+    return _fixed_ids(rrb.Blueprint(
         rrb.Horizontal(_cameras(), middle, rrb.Vertical(*right), column_shares=[3, 4, 4]),
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),
         *panels,
         collapse_panels=collapse,
-    )
+    ))
 
 
 def diff_blueprint(model_names: Sequence[str], several: bool = False) -> rrb.Blueprint:
@@ -130,7 +149,7 @@ def diff_blueprint(model_names: Sequence[str], several: bool = False) -> rrb.Blu
         for name in model_names
     ]
     panels, collapse = _side_panels(several)
-    return rrb.Blueprint(
+    return _fixed_ids(rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(rrb.Spatial2DView(origin=ENTITY_CAMERAS["scene"], name="Scene camera"),
                            *columns),
@@ -141,4 +160,4 @@ def diff_blueprint(model_names: Sequence[str], several: bool = False) -> rrb.Blu
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),
         *panels,
         collapse_panels=collapse,
-    )
+    ))
