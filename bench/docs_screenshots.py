@@ -70,7 +70,7 @@ SHOTS = {"sample": (sample, "replay.png"), "clip": (clip, "faces.png"),
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", action="append", choices=sorted(SHOTS))
-    ap.add_argument("--settle", type=float, default=180.0,
+    ap.add_argument("--settle", type=float, default=240.0,
                     help="seconds to let the viewer load each recording")
     ap.add_argument("--out", type=Path, default=REPO / "docs")
     args = ap.parse_args()
