@@ -1,11 +1,13 @@
 """A screenshot of the Rerun web viewer on a recording, headless, for the docs.
 
     python -m mhri_replay.viz.screenshot replay.rrd docs/replay.png
+    python -m mhri_replay.viz.screenshot replay.rrd shot.png --settle 240 --at 41.8
 
 Starts the rerun CLI's web viewer on 127.0.0.1, has it load the recording from a
 static file server on 127.0.0.1, opens it in the system's chromium through Playwright (``pip install 'mhri-replay[screenshot]'``;
 Playwright drives the installed browser, it downloads none), waits for the viewer
-to compile its shaders on the software rasteriser, and saves a PNG.
+to compile its shaders on the software rasteriser (and, with ``--at``, puts the time
+cursor there, paused), and saves a PNG.
 """
 
 from __future__ import annotations
