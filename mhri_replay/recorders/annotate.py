@@ -18,7 +18,8 @@ else from the log's first message; --offset transcript=S moves them.
 \b
 Without a transcript file, annotations by index (Table III) or --respond-from-next-turn
 label the log's own transcript. Cameras, audio and every other message are copied
-byte for byte; the session metadata is kept, with the participants of -p if given.
+byte for byte; the session metadata is kept, with the participants of -p if given
+(their aliases kept in it: a later annotate without -p resolves them the same way).
 The new log is written to -o, or with --in-place over the log itself through a
 temporary file renamed over it when complete: a failure leaves the log as it was.
 """
@@ -35,7 +36,7 @@ from mhri_replay.core.constants import CAMERA_TOPICS
 from mhri_replay.core.errors import InputError
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.formats.labels import Candidate
-from mhri_replay.recorders.formats.participants import Roster, load_participants
+from mhri_replay.recorders.formats.participants import load_participants
 from mhri_replay.recorders.formats.problems import InputProblems, Problems
 from mhri_replay.recorders.formats.transcripts import Segment
 from mhri_replay.recorders.labelling import (
@@ -48,6 +49,7 @@ from mhri_replay.recorders.labelling import (
     read_candidates,
 )
 from mhri_replay.recorders.relabel import (
+    log_roster,
     relabelled_info,
     resolve_output,
     session_zero,
@@ -96,7 +98,7 @@ def annotate_log(path: Path, src: LabelSources, out: Path, participants: Path | 
     roster = load_participants(participants, problems) if participants else None
     if problems:
         raise InputProblems(problems)
-    people = roster or Roster(list(log.info.participants))
+    people = roster or log_roster(log)
     t0 = session_zero(log)
     existing = transcript_candidates(log, t0)
     cands, records, fmt = read_candidates(src, people, t0, problems, existing)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import heapq
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -72,6 +72,7 @@ from mhri_replay.recorders.labelling import (
     parse_offsets,
     read_candidates,
 )
+from mhri_replay.recorders.relabel import with_aliases
 
 MEDIA_OFFSETS = ("scene", "eye", "audio")
 OFFSET_SOURCES = (*MEDIA_OFFSETS, *LABEL_OFFSETS)
@@ -349,6 +350,7 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
 
     info = _session_info(src, out, tuple(roster.participants), t0, videos, calibration,
                          problems)
+    info = replace(info, extra=with_aliases(info.extra, roster))  # annotate resolves them later
     streams = _streams(src, t0, span, videos, wav, utts)
     found = ""
     if src.faces is not None and videos:

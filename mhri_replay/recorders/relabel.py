@@ -38,11 +38,43 @@ def session_zero(log: SessionLog) -> int:
     return t0 if isinstance(t0, int) else log.start_ns
 
 
+ALIASES = "aliases"  # extra key: participant id -> the other labels files use for them
+
+
+def stored_aliases(info: SessionInfo) -> dict[str, list[str]]:
+    """The aliases a participant list gave the log's participants (``extra["aliases"]``),
+    those of participants it still has; anything malformed is ignored."""
+    raw = info.extra.get(ALIASES)
+    ids = {p.id for p in info.participants}
+    if not isinstance(raw, dict):
+        return {}
+    return {k: [a for a in v if isinstance(a, str)] for k, v in raw.items()
+            if k in ids and isinstance(v, list)}
+
+
+def log_roster(log: SessionLog) -> Roster:
+    """The log's participants with the aliases stored with them: what a file's speaker
+    labels resolve against when no participant list is given again."""
+    return Roster(list(log.info.participants), stored_aliases(log.info))
+
+
+def with_aliases(extra: dict[str, Any], roster: Roster) -> dict[str, Any]:
+    """``extra`` with the roster's aliases stored (none given: the key removed)."""
+    out = {k: v for k, v in extra.items() if k != ALIASES}
+    kept = {k: list(v) for k, v in roster.aliases.items() if v}
+    if kept:
+        out[ALIASES] = kept
+    return out
+
+
 def relabelled_info(log: SessionLog, t0: int, roster: Roster | None, what: dict[str, Any],
                     key: str) -> SessionInfo:
-    """The log's session metadata with the new participants (if any), the clock's zero
-    the labels count from, and under ``extra[key]`` what relabelled it and when."""
+    """The log's session metadata with the new participants (if any) and their aliases,
+    the clock's zero the labels count from, and under ``extra[key]`` what relabelled it
+    and when."""
     extra = dict(log.info.extra)
+    if roster:
+        extra = with_aliases(extra, roster)
     extra.setdefault("t0_ns", t0)
     extra[key] = {**what, "at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     info = replace(log.info, extra=extra)

@@ -1,13 +1,16 @@
 """Who spoke: each stretch of transcribed speech gets a speaker and a confidence.
 
-By voice: Resemblyzer's speaker encoder (a 3-layer LSTM, its weights ``pretrained.pt``
-inside the wheel, loaded with ``weights_only``) embeds 1.5 s windows every 0.25 s of
-the VAD's speech. The windows are clustered by spectral clustering of their cosine
-affinities (each row pruned to its 30 % nearest, as in Park et al. 2019, "Auto-tuning
-spectral clustering for speaker diarization"), into as many voices as the eigengap
-finds, at least two and at most the number of people given (``--speakers N``, or the
-log's humans): a person who never speaks gets no voice. Each window's posterior over the voices is a
-softmax of its similarity to the voices' centroids.
+By voice (a diarization): Resemblyzer's speaker encoder (a 3-layer LSTM, its weights
+``pretrained.pt`` inside the wheel, loaded with ``weights_only``) embeds 1.5 s windows
+every 0.25 s inside the VAD's speech. Agglomerative clustering of the windows (average
+linkage on their cosine distance) is cut at the first level with as many voices as
+given (``--speakers N``) or as the eigengap of their pruned affinity finds (Park et al.
+2019). A cluster of a few
+windows is no voice, nor one whose centroid is the mix of two others' (overlapped
+speech of two people lies between their voices): their windows go to the nearest voice,
+so an overlap is given to the voice that dominates it. The centroids are refined to a
+fixed point, then every 10 ms frame of speech is re-segmented from the mean similarity
+of the windows that cover it, and its posterior over the voices is a softmax of that.
 
 By face: where the log has face tracks (assigned to participants), each participant's
 mouth motion (``inputs.session.mouth_motion`` on the tracked head crops, the mouth
@@ -47,7 +50,15 @@ class SpeakerConfig:
     hop_s: float = 0.25
     """Seconds between windows: the resolution of a change of speaker."""
     prune: float = 0.3
-    """Share of each window's nearest neighbours kept in the affinity (Park et al. 2019)."""
+    """Share of each window's nearest neighbours kept in the affinity whose eigengap
+    estimates the number of voices (Park et al. 2019)."""
+    most: int = 8
+    """The most voices the eigengap may find."""
+    min_windows: int = 5
+    """A cluster of fewer windows (1.25 s of speech at the default hop) is no voice of
+    its own: its windows join the nearest voice (a cough, a laugh, a short overlap).
+    Chosen on the AMI clip of tests/data/real (5 against 2 or 3), the pyannote sample
+    held out."""
     sharpness: float = 10.0
     """Softmax scale of the cosine similarity to the voices' centroids."""
     low_confidence: float = 0.6
@@ -57,22 +68,27 @@ class SpeakerConfig:
         if not 0.5 <= self.window_s <= 10 or not 0.05 <= self.hop_s <= self.window_s:
             raise InputError(f"speaker windows of {self.window_s} s every {self.hop_s} s",
                              "--speaker-window", "windows of 0.5-10 s, a hop up to a window")
+        if not 0 < self.prune <= 1 or self.min_windows < 1 or self.most < 1:
+            raise InputError(f"speaker clustering prune={self.prune}, min_windows="
+                             f"{self.min_windows}, most={self.most}", "SpeakerConfig",
+                             "a prune in (0, 1], at least one window and one voice")
 
 
 @dataclass(frozen=True)
 class Voices:
-    """The voice windows of a recording: their centres, and each one's voice posterior."""
+    """Who speaks when: 10 ms frames of the speech (their centres) and each one's voice
+    posterior, re-segmented from the windows that cover it."""
 
-    centres_s: np.ndarray  # (W,) float
-    posterior: np.ndarray  # (W, K) float, rows sum to 1
+    centres_s: np.ndarray  # (F,) float
+    posterior: np.ndarray  # (F, K) float, rows sum to 1
 
     @property
     def count(self) -> int:
         return self.posterior.shape[1]
 
     def of(self, a: float, b: float) -> np.ndarray:
-        """(K,) the voice posterior of [a, b]: the mean of its windows' (the nearest one's
-        for a span shorter than the hop)."""
+        """(K,) the voice posterior of [a, b]: the mean of its frames' (the nearest one's
+        for a span with no speech frame)."""
         if not len(self.centres_s):
             return np.ones(max(self.count, 1)) / max(self.count, 1)
         inside = (self.centres_s >= a) & (self.centres_s <= b)
@@ -84,6 +100,23 @@ class Voices:
 
     def label_at(self, t: float) -> int:
         return int(self.posterior[np.abs(self.centres_s - t).argmin()].argmax())
+
+    def turns(self) -> list[tuple[float, float, int]]:
+        """(start, end, voice) of the runs of frames with the same most likely voice."""
+        if not len(self.centres_s):
+            return []
+        lab = self.posterior.argmax(1)
+        out: list[tuple[float, float, int]] = []
+        for t, k in zip(self.centres_s, lab, strict=True):
+            a, b = t - FRAME_S / 2, t + FRAME_S / 2
+            if out and out[-1][2] == k and a - out[-1][1] < FRAME_S / 2:
+                out[-1] = (out[-1][0], b, int(k))
+            else:
+                out.append((a, b, int(k)))
+        return out
+
+
+FRAME_S = 0.01  # the re-segmentation's frames
 
 
 class VoiceEncoder:
@@ -156,15 +189,52 @@ def windows(speech: list[Span], cfg: SpeakerConfig) -> list[Span]:
     return out
 
 
-def cluster(embeddings: np.ndarray, most: int, prune: float) -> np.ndarray:
-    """(W, D) unit embeddings -> (W,) labels 0..K-1, 2 <= K <= most from the eigengap of
-    the pruned affinity's normalised Laplacian (one voice when ``most`` is 1)."""
-    w = len(embeddings)
-    if most <= 1 or w < 3:
-        return np.zeros(w, int)
-    from sklearn.cluster import SpectralClustering
+def unit(x: np.ndarray) -> np.ndarray:
+    return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
-    sim = np.clip(embeddings @ embeddings.T, 0, None)  # (W, W)
+
+def mixes(cent: np.ndarray) -> tuple[int, float]:
+    """The centroid best explained as the mix of two others, and by how much: its cosine
+    to their normalised sum beyond its cosine to the nearer of the two (-1: none)."""
+    best, margin = -1, 0.0
+    k = len(cent)
+    for c in range(k):
+        for a in range(k):
+            for b in range(a + 1, k):
+                if c in (a, b):
+                    continue
+                m = cent[c] @ unit(cent[a] + cent[b]) - max(cent[c] @ cent[a], cent[c] @ cent[b])
+                if m > margin:
+                    best, margin = c, float(m)
+    return best, margin
+
+
+def voice_centroids(emb: np.ndarray, labels: np.ndarray, min_windows: int) -> list[np.ndarray]:
+    """The centroids of the clusters that are voices: those of ``min_windows`` windows or
+    more (at least the largest one), less any that is the mix of two others (overlapped
+    speech of two voices lies between theirs), largest first."""
+    ids, sizes = np.unique(labels, return_counts=True)
+    big = [i for i, n in zip(ids, sizes, strict=True) if n >= min_windows] or \
+        [ids[sizes.argmax()]]
+    big.sort(key=lambda i: -int((labels == i).sum()))
+    cent = [unit(emb[labels == i].mean(0)) for i in big]
+    while len(cent) > 2:
+        c, _ = mixes(np.stack(cent))
+        if c < 0:
+            break
+        cent.pop(c)
+    return cent
+
+
+def eigengap(emb: np.ndarray, prune: float, most: int) -> int:
+    """How many voices (W, D) unit embeddings hold: the largest gap between the first
+    ``most`` + 1 eigenvalues of the normalised Laplacian of their cosine affinity, each
+    row pruned to its ``prune`` share of nearest neighbours (Park et al. 2019,
+    "Auto-tuning spectral clustering for speaker diarization")."""
+    w = len(emb)
+    if w < 3:
+        return 1
+    sim = np.clip(emb @ emb.T, 0, None)  # (W, W)
     keep = max(2, round(prune * w))
     cut = np.sort(sim, axis=1)[:, -keep][:, None]
     aff = np.where(sim >= cut, sim, 0.0)
@@ -172,21 +242,59 @@ def cluster(embeddings: np.ndarray, most: int, prune: float) -> np.ndarray:
     d = aff.sum(1)
     lap = np.eye(w) - aff / np.sqrt(np.outer(d, d))
     eig = np.sort(np.linalg.eigvalsh(lap))[:min(most, w - 1) + 1]
-    # Two voices at least: the log's people are several (a conversation), and a short
-    # one's affinities are often connected enough for the first gap to be the largest.
-    k = int(np.argmax(np.diff(eig)[1:]) + 2) if len(eig) > 2 else 2
-    return SpectralClustering(k, affinity="precomputed", random_state=0).fit_predict(aff)
+    return int(np.argmax(np.diff(eig)) + 1)
 
 
-def centroids(emb: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
-    """(K, D) unit mean embeddings of the labels 0..k-1 (each has members)."""
-    cent = np.stack([emb[labels == j].mean(0) for j in range(k)])
-    return cent / np.linalg.norm(cent, axis=1, keepdims=True)
+def cluster(emb: np.ndarray, count: int | None, cfg: SpeakerConfig) -> np.ndarray:
+    """(W, D) unit embeddings -> (K, D) unit centroids of ``count`` voices (None: as many
+    as the eigengap finds): agglomerative clustering (average linkage on the cosine
+    distance) cut at the first level that has that many voices, small clusters and
+    mixes of two voices being none (``voice_centroids``)."""
+    w = len(emb)
+    count = count or eigengap(emb, cfg.prune, cfg.most)
+    if count == 1 or w < 2:
+        return unit(emb.mean(0, keepdims=True))
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    tree = linkage(emb, "average", metric="cosine")
+    cent: list[np.ndarray] = []
+    for m in range(count, w + 1):
+        cent = voice_centroids(emb, fcluster(tree, m, "maxclust"), cfg.min_windows)
+        if len(cent) >= count:
+            break
+    return np.stack(cent[:count])
 
 
-def voices(samples: np.ndarray, speech: list[Span], most: int,
+def resegment(spans: list[Span], sim: np.ndarray, speech: list[Span]
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Frames of FRAME_S inside the speech, each with the mean similarity to the voices of
+    the windows that cover it (the nearest window's where none does): (F,) centres and
+    (F, K) similarities. A boundary moves to where the covering windows change their mind,
+    not to the nearest window's centre."""
+    centres = np.concatenate([np.arange(a + FRAME_S / 2, b, FRAME_S) for a, b in speech]
+                             or [np.zeros(0)])
+    starts = np.array([a for a, _ in spans])
+    ends = np.array([b for _, b in spans])
+    acc = np.zeros((len(centres), sim.shape[1]))
+    cnt = np.zeros(len(centres))
+    # windows are in time order: each covers a contiguous run of frames
+    lo = np.searchsorted(centres, starts)
+    hi = np.searchsorted(centres, ends)
+    for i, j, s in zip(lo, hi, sim, strict=True):
+        acc[i:j] += s
+        cnt[i:j] += 1
+    none = cnt == 0
+    if none.any():
+        mid = (starts + ends) / 2
+        near = np.abs(centres[none, None] - mid[None]).argmin(1)
+        acc[none], cnt[none] = sim[near], 1
+    return centres, acc / cnt[:, None]
+
+
+def voices(samples: np.ndarray, speech: list[Span], count: int | None = None,
            cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None) -> Voices:
-    """The voices in (N,) float32 16 kHz audio, at most ``most`` of them."""
+    """The voices in (N,) float32 16 kHz audio: ``count`` of them, or as many as the
+    clustering finds when it is None."""
     cfg = cfg or SpeakerConfig()
     spans = windows(speech, cfg)
     if not spans:
@@ -199,20 +307,20 @@ def voices(samples: np.ndarray, speech: list[Span], most: int,
         chunks.append(np.pad(c, (0, n - len(c))).astype(np.float32))
     emb = (encoder or VoiceEncoder()).embed(chunks)  # (W, 256)
     stride = -(-len(emb) // MAX_CLUSTERED)
-    some = cluster(emb[::stride], most, cfg.prune)
-    k = some.max() + 1
-    cent = centroids(emb[::stride], some, k)  # (K, 256)
+    cent = cluster(emb[::stride], count, cfg)  # (K, 256)
+    k = len(cent)
     for _ in range(5):  # labels and centroids to a fixed point, every voice kept
         labels = (emb @ cent.T).argmax(1)
         if len(set(labels.tolist())) < k:
             break
-        new = centroids(emb, labels, k)
+        new = unit(np.stack([emb[labels == j].mean(0) for j in range(k)]))
         if np.allclose(new, cent):
             break
         cent = new
-    logits = cfg.sharpness * (emb @ cent.T)  # (W, K)
+    centres, sim = resegment(spans, emb @ cent.T, speech)  # (F,), (F, K)
+    logits = cfg.sharpness * sim
     post = np.exp(logits - logits.max(1, keepdims=True))
-    return Voices(np.array([(a + b) / 2 for a, b in spans]), post / post.sum(1, keepdims=True))
+    return Voices(centres, post / post.sum(1, keepdims=True))
 
 
 def fuse(voice: list[np.ndarray], face: list[np.ndarray | None], durations: list[float]

@@ -12,11 +12,13 @@ recognises it offline: Whisper base (the default) through faster-whisper, its
 weights from their wheels (whisper-small where its wheels hold the whole model), or
 pocketsphinx (the small fallback), or a local Whisper folder (faster-whisper:FOLDER;
 whisper:FOLDER through transformers, extra hf). Whisper's words are cut into utterances at pauses and where the voice changes.
-Every utterance gets a speaker and a confidence: by voice (Resemblyzer's speaker
-embeddings clustered into at most --speakers voices, default the log's humans), by
-face where the log has face tracks (whose mouth moves while the VAD hears speech),
+Every utterance gets a speaker and a confidence: by voice (a diarization of
+Resemblyzer's speaker embeddings into --speakers voices, default as many as it finds),
+by face where the log has face tracks (whose mouth moves while the VAD hears speech),
 both fused where it has both. Voices map to the tracked participants; without face
-tracks they are new participants S1..SN, added to the session metadata. The replay
+tracks they are new participants S1..SN (named by -p people.csv where a row's id or
+alias is S1...). The log keeps only the people it found: the humans whose face
+tracks it has and the voices it heard (a capture's placeholders A and B go). The replay
 flags attributions below --low-confidence. Utterances have source "asr" and the
 engine's confidence; what the engine returns is kept as it is, empty text included.
 The log's transcript and its annotations (which belong to the old utterances) are
@@ -41,10 +43,14 @@ from mhri_replay.inputs.vad import Vad, VadConfig
 from mhri_replay.logs.format import Participant, SessionInfo, Utterance
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.asr import DEFAULT_ENGINE, ENGINES, Recogniser, Word, load_engine
+from mhri_replay.recorders.formats.participants import Roster, load_participants
+from mhri_replay.recorders.formats.problems import InputProblems, Problems
 from mhri_replay.recorders.relabel import (
     relabelled_info,
     resolve_output,
     session_zero,
+    stored_aliases,
+    with_aliases,
     write_labels,
 )
 from mhri_replay.recorders.speakers import (
@@ -127,12 +133,13 @@ def utterance_words(words: list[Word], labels: list[int], per_word: bool
     return groups
 
 
-def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, most_speakers: int = 2,
+def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, speakers: int | None = None,
                      people: list[str] | None = None, face: Mouths | None = None,
                      cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
                      first_id: int = 1) -> Transcript:
     """The utterances of the speech in ``audio``, each with a speaker: a voice S1..SN, or
     one of ``people`` (the participants with face tracks) where ``face`` is given.
+    ``speakers``: how many voices there are (None: as many as the clustering finds).
 
     Each word gets a posterior over the speakers (its voice windows', its mouths' over
     the word and FACE_MARGIN_S around it, or both fused); the words are cut into
@@ -145,7 +152,7 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, most_speakers: 
     words = engine.words(audio.samples, speech)
     asr_s = time.perf_counter() - t
     t = time.perf_counter()
-    voice = voices(audio.samples, speech, most_speakers, cfg, encoder)
+    voice = voices(audio.samples, speech, speakers, cfg, encoder)
     spans = [(w.start_s, w.end_s) for w in words]
     pv = [voice.of(a, b) for a, b in spans]
     people = people or []
@@ -187,48 +194,80 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, most_speakers: 
                       time.perf_counter() - t)
 
 
-def with_speakers(info: SessionInfo, new: list[str]) -> tuple[SessionInfo, dict[str, str]]:
-    """The metadata with the new voices as participants, their ids made unique against the
-    log's own: (info, voice name -> participant id)."""
-    taken = {p.id for p in info.participants}
-    ids = {}
-    for name in new:
-        pid, k = name, 1
-        while pid in taken:
-            pid, k = f"{name}_{k}", k + 1
+def participants_after(info: SessionInfo, heard: list[str], seen: set[str],
+                       roster: Roster | None) -> tuple[SessionInfo, dict[str, str]]:
+    """The metadata with the people the capture found: its robots, the humans whose face
+    tracks it has (``seen``), and the voices ``heard`` without a face (S1..SN), each
+    named by the participant list where it names them (by id or alias: ``S1``); the
+    placeholders nobody saw or heard are gone. Returns (info, voice -> participant id)."""
+    keep = [p for p in info.participants if p.role != ROLE_HUMAN or p.id in seen]
+    taken = {p.id for p in keep}
+    named = {p.id: p for p in roster.participants} if roster else {}
+    ids: dict[str, str] = {}
+    added: list[Participant] = []
+    for name in heard:
+        pid = roster.resolve(name) if roster else None
+        if pid is not None and pid not in taken and named[pid].role == ROLE_HUMAN:
+            added.append(named[pid])
+        else:
+            pid, k = name, 1
+            while pid in taken:
+                pid, k = f"{name}_{k}", k + 1
+            added.append(Participant(pid, ROLE_HUMAN, f"Speaker {name[1:]}"))
         taken.add(pid)
         ids[name] = pid
     if len(taken) > MAX_PARTICIPANTS:
         raise InputError(f"{len(taken)} participants with the new voices (at most "
                          f"{MAX_PARTICIPANTS})", "--speakers", "give fewer --speakers")
-    added = tuple(Participant(ids[n], ROLE_HUMAN, f"Speaker {n[1:]}") for n in new)
-    return replace(info, participants=(*info.participants, *added)), ids
+    people = (*keep, *added)
+    aliases = {pid: list(v) for pid, v in stored_aliases(info).items() if pid in taken}
+    if roster:
+        for pid, v in roster.aliases.items():
+            if pid in ids.values() and v:
+                aliases[pid] = list(v)
+    extra = with_aliases(info.extra, Roster(list(people), aliases))
+    return replace(info, participants=people, extra=extra), ids
+
+
+def seen_participants(log: SessionLog) -> set[str]:
+    """The participants some face track of the log is assigned to."""
+    if not log.face_cameras:
+        return set()
+    return {b.participant for _, _, b in log.faces() if b.participant}
 
 
 def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
                    language: str | None = "en", vad_config: VadConfig | None = None,
                    in_place: bool = False, speakers: int | None = None,
-                   speaker_config: SpeakerConfig | None = None) -> TranscribeReport:
+                   speaker_config: SpeakerConfig | None = None,
+                   participants: Path | None = None) -> TranscribeReport:
     log = SessionLog(path)
+    roster = None
+    if participants is not None:
+        problems = Problems()
+        roster = load_participants(participants, problems)
+        if problems:
+            raise InputProblems(problems)
     audio = read_audio(log)
     engine = load_engine(engine_spec, language)
     vad = Vad(vad_config)
-    humans = [p.id for p in log.info.humans]
-    most = speakers or len(humans) or 2
-    face = mouths(log) if log.face_cameras else None
+    seen = seen_participants(log)
+    tracked = [p.id for p in log.info.humans if p.id in seen]
+    face = mouths(log) if tracked else None
     cfg = speaker_config or SpeakerConfig()
-    tr = transcribe_audio(audio, vad, engine, most, humans, face, cfg)
+    tr = transcribe_audio(audio, vad, engine, speakers, tracked, face, cfg)
     what = {"engine": engine.name, "language": language, "vad": "silero-vad",
             "vad_config": asdict(vad.config), "segments": len(tr.utterances)}
     info = relabelled_info(log, session_zero(log), None, what, "transcribed")
-    info, ids = with_speakers(info, tr.new_speakers)
+    info, ids = participants_after(info, tr.new_speakers, seen, roster)
     utts = [replace(u, speaker=ids.get(u.speaker, u.speaker)) for u in tr.utterances]
     info.extra["transcribed"]["speakers"] = {
-        "by": tr.by, "encoder": "resemblyzer", "most": most, "voices": tr.voices,
-        "new_participants": list(ids.values()), "low_confidence": cfg.low_confidence,
-        "confidence": tr.speaker_confidence}
+        "by": tr.by, "encoder": "resemblyzer", "given": speakers, "voices": tr.voices,
+        "new_participants": list(ids.values()), "voice_names": ids,
+        "low_confidence": cfg.low_confidence, "confidence": tr.speaker_confidence}
     before = (len(log.utterances), len(log.annotations))
-    write_labels(log, out, utts, {}, info, [], in_place)
+    write_labels(log, out, utts, {}, info, [*([participants] if participants else [])],
+                 in_place)
     low = sum(c < cfg.low_confidence for c in tr.speaker_confidence.values())
     return TranscribeReport(out, len(utts), sum(1 for u in utts if not u.text), before,
                             audio.duration_s, tr.vad_s, tr.asr_s, tr.speakers_s, tr.by,
@@ -246,7 +285,11 @@ def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
 @click.option("--max-speech", type=float, default=VadConfig.max_speech_s, show_default=True,
               help="Seconds; longer speech is cut at its longest pause.")
 @click.option("--speakers", type=click.IntRange(1, 16), metavar="N",
-              help="How many people speak, at most [default: the log's humans].")
+              help="How many people speak [default: as many voices as are found].")
+@click.option("--participants", "-p", type=click.Path(exists=True, dir_okay=False,
+                                                       path_type=Path),
+              help="Participant list (CSV or JSON) naming the voices: a row whose id or "
+                   "alias is S1 is the first voice heard.")
 @click.option("--low-confidence", type=click.FloatRange(0, 1), show_default=True,
               default=SpeakerConfig.low_confidence,
               help="Attributions below this are flagged in the replay.")
@@ -254,11 +297,12 @@ def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
               help="The new log.")
 @click.option("--in-place", is_flag=True, help="Replace SESSION itself (atomically).")
 def transcribe_command(session: Path, engine: str, language: str, vad_threshold: float,
-                       max_speech: float, speakers: int | None, low_confidence: float,
+                       max_speech: float, speakers: int | None,
+                       participants: Path | None, low_confidence: float,
                        out: Path | None, in_place: bool) -> int:
-    target = resolve_output(session, out, in_place)
+    target = resolve_output(session, out, in_place, [participants] if participants else [])
     config = VadConfig(threshold=vad_threshold, max_speech_s=max_speech)
     report = transcribe_log(session, target, engine, language, config, in_place, speakers,
-                            SpeakerConfig(low_confidence=low_confidence))
+                            SpeakerConfig(low_confidence=low_confidence), participants)
     click.echo(report.describe())
     return 0
