@@ -1,5 +1,5 @@
-"""Speech and speakers on real meetings: voice activity against the RTTM, word error rate
-against the STM, who spoke against the RTTM, and the speed on two cores.
+"""Speech and speakers on real meetings: the standard scores of `record transcribe` on
+every real recording with reference speaker turns in tests/data/real, and its speed.
 
 \b
     python bench/bench_asr.py                                  # both real recordings
@@ -7,29 +7,50 @@ against the STM, who spoke against the RTTM, and the speed on two cores.
     python bench/bench_asr.py --wav x.wav --rttm x.rttm [--stm x.stm] [--offset S] \\
         [--speakers N]
 
-Runs the code of `record transcribe` (``transcribe_audio``: Silero VAD, the engine,
-Resemblyzer's voices) on the 30 s two-speaker pyannote sample and the 19.5 s clip of
-the four-person AMI meeting IB4002 (tests/data/real/), each as its own meeting.
+Runs the code of `record transcribe` (``hear``: Silero VAD and the engine, once a
+recording; ``attribute``: Resemblyzer's voices and the utterances) on the 30 s
+two-speaker pyannote sample and the 19.5 s clip of the four-person AMI meeting IB4002
+(tests/data/real/), each as its own meeting, with the number of voices given (the
+reference's speakers in the recording) and estimated (the eigengap).
 
 - VAD: frame-level (10 ms) F1 of the speech segments against the RTTM's turns.
 - WER: jiwer's word error rate of all the words in time order against the STM's,
-  lower-cased without punctuation. Baseline in the same run: pocketsphinx.
+  lower-cased without punctuation. Baseline: pocketsphinx (--engine whisper-base
+  --engine pocketsphinx; not by default, it takes 1-2x real time here).
+- Diarization, scored by pyannote.metrics: DER with a collar of 0.25 s on either side
+  of every reference boundary (md-eval's 0.25; pyannote.metrics' collar=0.5 is the
+  whole width), overlapped speech included and excluded, DER with no collar and
+  overlap included (the "full" scoring of pyannote 3.1's published 18.8 % on AMI,
+  headset mix), and JER (collar 0.25 s). Of the voices (10 ms frames inside the VAD's
+  speech) and of the utterances the log gets (their spans, the gaps between words
+  missed).
+- cpWER (meeteval): each reference speaker's words against each voice's, under the
+  best one-to-one mapping, where the recording has a reference transcript (the AMI
+  clip has none).
 - Attribution: the share of transcribed speech time (10 ms frames inside an utterance
   and inside a reference turn) whose speaker is right under the best one-to-one mapping
   of the utterances' speakers to the RTTM's (Hungarian on the overlap; a frame where
-  two people speak is right for either). Also: how much of the reference speech the
-  utterances cover. Baseline: every utterance given the most talkative voice.
+  two people speak is right for either).
+- Baselines in the same run: "one voice", every utterance given the most talkative
+  voice, scored the same way.
 - Speed: wall-clock seconds of the VAD, the engine and the voices, against the audio's
   duration (real time: 1x); the process is pinned to two cores, the engine and torch
-  to two threads.
+  to two threads. Beside it, ``python -c pass`` and a bare MCAP iteration of the
+  sample log, timed in the same run (a shared machine: all are upper bounds).
 - The AMI clip's offset in the whole meeting's RTTM is not documented: it is found by
   matching the VAD's speech to the RTTM's at every 10 ms from 1000 to 1060 s.
+
+What was learnt on what: the clustering's smallest voice (SpeakerConfig.min_windows)
+was chosen on the AMI clip; the pyannote sample was held out. The eigengap's pruning
+(0.3) is Park et al.'s.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import subprocess
+import sys
 import time
 import wave
 from pathlib import Path
@@ -40,11 +61,20 @@ import numpy as np
 from mhri_replay.inputs.audio import SPEECH_RATE, Audio, resample
 from mhri_replay.inputs.vad import Vad
 from mhri_replay.recorders.asr import FasterWhisper, load_engine, packaged_whisper
-from mhri_replay.recorders.transcribe import transcribe_audio
+from mhri_replay.recorders.speakers import VoiceEncoder
+from mhri_replay.recorders.transcribe import Transcript, attribute, hear
 
-REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "real"
+REPO = Path(__file__).resolve().parents[1]
+REAL = REPO / "tests" / "data" / "real"
+SAMPLE = REPO / "mhri_replay" / "sample_logs" / "task_01.mcap"
+BARE = ("import sys; from mcap.reader import make_reader\n"
+        "with open(sys.argv[1], 'rb') as f: print(sum(1 for _ in make_reader(f).iter_messages()))")
 FRAME_S = 0.01
 THREADS = 2
+COLLAR_S = 0.25  # either side of a reference boundary (md-eval's -c 0.25)
+PYANNOTE_AMI_DER = 0.188  # pyannote/speaker-diarization-3.1, AMI headset mix, full scoring
+
+Turn = tuple[float, float, str]
 
 
 def read_wav(path: Path) -> Audio:
@@ -57,8 +87,7 @@ def read_wav(path: Path) -> Audio:
                  SPEECH_RATE, 0)
 
 
-def rttm_turns(path: Path, offset: float = 0.0, duration: float | None = None
-               ) -> list[tuple[float, float, str]]:
+def rttm_turns(path: Path, offset: float = 0.0, duration: float | None = None) -> list[Turn]:
     """(start, end, speaker) of the turns, shifted by -offset and cut to [0, duration]."""
     out = []
     for line in path.read_text().splitlines():
@@ -71,10 +100,11 @@ def rttm_turns(path: Path, offset: float = 0.0, duration: float | None = None
     return out
 
 
-def stm_words(path: Path) -> str:
+def stm_rows(path: Path) -> list[tuple[float, str, str]]:
+    """(start, speaker, text) of the STM's segments in time order."""
     rows = [line.split(maxsplit=5) for line in path.read_text().splitlines()
             if line.strip() and not line.startswith(";;")]
-    return " ".join(r[5] for r in sorted(rows, key=lambda r: float(r[3])) if len(r) > 5)
+    return sorted((float(r[3]), r[2], r[5]) for r in rows if len(r) > 5)
 
 
 def normalise(text: str) -> str:
@@ -94,16 +124,57 @@ def f1(hyp: np.ndarray, ref: np.ndarray) -> float:
     return 2 * tp / max(float(hyp.sum() + ref.sum()), 1.0)
 
 
-def wer(reference: str, hypothesis: str) -> float:
+def needs(module: str):
     try:
-        import jiwer
+        return __import__(module, fromlist=["_"])
     except ImportError:
-        raise click.UsageError('the WER needs jiwer: pip install -e ".[dev]"') from None
-    return jiwer.wer(normalise(reference), normalise(hypothesis))
+        raise click.UsageError(f'the scores need {module}: pip install -e ".[dev]"') from None
 
 
-def attribution(utts: list[tuple[float, float, str]], turns: list[tuple[float, float, str]],
-                seconds: float) -> tuple[float, float]:
+def wer(reference: str, hypothesis: str) -> float:
+    return needs("jiwer").wer(normalise(reference), normalise(hypothesis))
+
+
+def annotation(turns: list[Turn]):
+    core = needs("pyannote.core")
+    out = core.Annotation()
+    for k, (a, b, who) in enumerate(turns):
+        if b > a:
+            out[core.Segment(a, b), k] = who
+    return out
+
+
+def diarization_scores(ref: list[Turn], hyp: list[Turn], seconds: float) -> dict[str, float]:
+    """DER (collar 0.25 s, overlap in / out; no collar), JER, by pyannote.metrics, over
+    the whole recording."""
+    metrics = needs("pyannote.metrics.diarization")
+    core = needs("pyannote.core")
+    r, h = annotation(ref), annotation(hyp)
+    uem = core.Timeline([core.Segment(0, seconds)])
+    width = 2 * COLLAR_S  # pyannote.metrics' collar is the whole width around a boundary
+    return {"DER": metrics.DiarizationErrorRate(collar=width)(r, h, uem=uem),
+            "DER no overlap": metrics.DiarizationErrorRate(collar=width, skip_overlap=True)(
+                r, h, uem=uem),
+            "DER full": metrics.DiarizationErrorRate()(r, h, uem=uem),
+            "JER": metrics.JaccardErrorRate(collar=width)(r, h, uem=uem)}
+
+
+def cpwer(reference: list[tuple[float, str, str]], utts: list[tuple[float, str, str]]) -> float:
+    """Concatenated minimum-permutation WER (meeteval): per speaker, the words in time
+    order; hypothesis speakers mapped one-to-one to the reference's at the lowest WER."""
+    wer_ = needs("meeteval.wer")
+
+    def by_speaker(rows):
+        out: dict[str, list[str]] = {}
+        for _, who, text in sorted(rows):
+            out.setdefault(who, []).append(normalise(text))
+        return {k: " ".join(w for w in v if w) for k, v in out.items()}
+
+    return float(wer_.cp_word_error_rate(by_speaker(reference), by_speaker(utts),
+                                         reference_sort=False, hypothesis_sort=False).error_rate)
+
+
+def attribution(utts: list[Turn], turns: list[Turn], seconds: float) -> tuple[float, float]:
     """(share of transcribed speech time with the right speaker, share of the reference
     speech inside an utterance)."""
     from scipy.optimize import linear_sum_assignment
@@ -139,32 +210,75 @@ def engine_of(spec: str):
     return load_engine(spec)
 
 
-def measure(spec: str, name: str, audio: Audio, turns, reference: str | None,
-            speakers: int) -> None:
-    t = time.perf_counter()
-    engine = engine_of(spec)
-    load_s = time.perf_counter() - t
-    tr = transcribe_audio(audio, Vad(), engine, speakers)
-    utts = [((u.start_ns - audio.start_ns) / 1e9, (u.end_ns - audio.start_ns) / 1e9, u.speaker)
-            for u in tr.utterances]
-    right, covered = attribution(utts, turns, audio.duration_s)
-    total = tr.vad_s + tr.asr_s + tr.speakers_s
-    # Baseline: every utterance by the voice that speaks longest.
-    talk = max({s for *_, s in utts}, key=lambda s: sum(b - a for a, b, x in utts if x == s))
-    one, _ = attribution([(a, b, talk) for a, b, _ in utts], turns, audio.duration_s)
-    low = sum(c < 0.6 for c in tr.speaker_confidence.values())
-    print(f"  {engine.name} on {name} (loaded in {load_s:.1f} s)")
+def voice_turns(tr: Transcript) -> list[Turn]:
+    """The diarization's turns (10 ms frames of speech), named as the utterances are."""
+    order = tr.voice_order or list(range(tr.voices))
+    return [(a, b, f"S{order.index(k) + 1}") for a, b, k in tr.voice.turns()]
+
+
+def row(name: str, s: dict[str, float], right: float | None, cp: float | None) -> str:
+    cells = [f"{s['DER']:6.1%}", f"{s['DER no overlap']:6.1%}", f"{s['DER full']:6.1%}",
+             f"{s['JER']:6.1%}", f"{cp:6.1%}" if cp is not None else "     -",
+             f"{right:6.1%}" if right is not None else "     -"]
+    return f"      {name:<30}" + "  ".join(cells)
+
+
+def measure(engine, name: str, audio: Audio, turns: list[Turn],
+            reference: list[tuple[float, str, str]] | None, given: int,
+            encoder: VoiceEncoder) -> None:
+    heard = hear(audio, Vad(), engine)
+    print(f"  {engine.name} on {name}: VAD {heard.vad_s:.2f} s, recognition "
+          f"{heard.asr_s:.2f} s for {audio.duration_s:.1f} s of audio")
     if reference is not None:
-        hyp = " ".join(u.text for u in tr.utterances)
-        print(f"    WER {wer(reference, hyp):.3f}  ({len(utts)} utterances)")
+        hyp = " ".join(w.text for w in heard.words)
+        print(f"    WER {wer(' '.join(t for *_, t in reference), hyp):.3f}")
         print(f"    hypothesis: {normalise(hyp)}")
-    print(f"    speaker right for {right:.1%} of the transcribed speech ({tr.voices} voices "
-          f"of at most {speakers}; one voice for all: {one:.1%}); the utterances cover "
-          f"{covered:.1%} of the reference speech; {low} of {len(utts)} attributions "
-          "below 0.6")
-    print(f"    compute: VAD {tr.vad_s:.2f} s, recognition {tr.asr_s:.2f} s, voices "
-          f"{tr.speakers_s:.2f} s for {audio.duration_s:.1f} s of audio: "
-          f"{audio.duration_s / total:.2f}x real time")
+    print(f"      {'':<30}{'DER':>6}  {'no ovl':>6}  {'full':>6}  {'JER':>6}  {'cpWER':>6}  "
+          f"{'right':>6}   (DER: collar {COLLAR_S} s; full: no collar, overlap in)")
+    for count in (given, None):
+        tr = attribute(audio, heard, count, encoder=encoder)
+        utts = [((u.start_ns - audio.start_ns) / 1e9, (u.end_ns - audio.start_ns) / 1e9,
+                 u.speaker) for u in tr.utterances]
+        texts = [((u.start_ns - audio.start_ns) / 1e9, u.speaker, u.text)
+                 for u in tr.utterances]
+        right, covered = attribution(utts, turns, audio.duration_s)
+        talk = max({s for *_, s in utts}, key=lambda s: sum(b - a for a, b, x in utts if x == s))
+        one = [(a, b, talk) for a, b, _ in utts]
+        one_right, _ = attribution(one, turns, audio.duration_s)
+        cp = cp_one = None
+        if reference is not None:
+            cp = cpwer(reference, texts)
+            cp_one = cpwer(reference, [(t, talk, x) for t, _, x in texts])
+        low = sum(c < 0.6 for c in tr.speaker_confidence.values())
+        label = f"given {given}" if count else "estimated"
+        print(f"    voices {label}: {tr.voices} found (reference: {given}); speakers "
+              f"{tr.speakers_s:.2f} s; the utterances cover {covered:.1%} of the reference "
+              f"speech; {low} of {len(utts)} attributions below 0.6")
+        print(row("voices (10 ms frames)", diarization_scores(turns, voice_turns(tr), audio.duration_s), None,
+                  None))
+        print(row("utterances", diarization_scores(turns, utts, audio.duration_s), right, cp))
+        print(row("one voice (most talkative)", diarization_scores(turns, one, audio.duration_s), one_right,
+                  cp_one))
+        print(f"      attribution {right:.1%} against one voice's {one_right:.1%} "
+              f"({(right - one_right) * 100:+.1f} points)")
+        total = heard.vad_s + heard.asr_s + tr.speakers_s
+        print(f"      transcription with speakers: {total:.2f} s for {audio.duration_s:.1f} s: "
+              f"{audio.duration_s / total:.2f}x real time")
+    if "AMI" in name:
+        print(f"    pyannote.audio 3.1 publishes {PYANNOTE_AMI_DER:.1%} DER on AMI (headset "
+              "mix, full scoring: compare with the 'full' column; its test set, whole "
+              "meetings)")
+
+
+def process_times() -> str:
+    out = []
+    for label, cmd in (("python -c pass", [sys.executable, "-c", "pass"]),
+                       ("bare mcap iteration of task_01", [sys.executable, "-c", BARE,
+                                                           str(SAMPLE)])):
+        t = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        out.append(f"{label} {time.perf_counter() - t:.2f} s")
+    return "; ".join(out)
 
 
 @click.command()
@@ -172,41 +286,50 @@ def measure(spec: str, name: str, audio: Audio, turns, reference: str | None,
 @click.option("--rttm", type=click.Path(exists=True, path_type=Path))
 @click.option("--stm", type=click.Path(exists=True, path_type=Path))
 @click.option("--offset", type=float, default=0.0, help="Seconds of the WAV's start in the RTTM.")
-@click.option("--speakers", type=int, default=2, show_default=True)
+@click.option("--speakers", type=int, help="The count given [default: the RTTM's in the WAV].")
 @click.option("--engine", "engines", multiple=True,
-              help="Engines to measure [default: whisper-base and pocketsphinx].")
-def main(wav: Path | None, rttm: Path | None, stm: Path | None, offset: float, speakers: int,
-         engines: tuple[str, ...]) -> None:
+              help="Engines to measure [default: whisper-base; pocketsphinx is the WER\x27s "
+                   "baseline].")
+def main(wav: Path | None, rttm: Path | None, stm: Path | None, offset: float,
+         speakers: int | None, engines: tuple[str, ...]) -> None:
     import torch
 
     if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > THREADS:
         os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:THREADS])
     torch.set_num_threads(THREADS)
     print(f"load average {os.getloadavg()[0]:.1f} on {len(os.sched_getaffinity(0))} cores "
-          "(a shared machine: timings are upper bounds)")
-    engines = engines or ("whisper-base", "pocketsphinx")
+          f"(a shared machine: timings are upper bounds); {process_times()}")
+    engines = engines or ("whisper-base",)
     if wav:
         if rttm is None:
             raise click.UsageError("--wav needs --rttm")
-        cases = [(wav.name, wav, rttm, stm, offset, speakers)]
+        cases = [(wav.name, wav, rttm, stm, offset)]
     else:
         ami = REAL / "ami_meeting"
         clip = read_wav(ami / "IB4002_clip.wav")
         at, score = find_offset(clip, ami / "IB4002_full_meeting.rttm", 1000, 1060)
         print(f"IB4002 clip: the VAD's speech matches the meeting's RTTM best at {at:.2f} s "
               f"(F1 {score:.3f})")
-        cases = [("pyannote_sample (2 speakers)", REAL / "pyannote_sample.wav",
-                  REAL / "pyannote_sample.rttm", REAL / "pyannote_sample.stm", 0.0, 2),
-                 ("AMI IB4002 clip (4 people)", ami / "IB4002_clip.wav",
-                  ami / "IB4002_full_meeting.rttm", None, at, 4)]
-    for name, w, r, s, off, n in cases:
+        cases = [("pyannote_sample (held out)", REAL / "pyannote_sample.wav",
+                  REAL / "pyannote_sample.rttm", REAL / "pyannote_sample.stm", 0.0),
+                 ("AMI IB4002 clip (4 people; min_windows chosen on it)",
+                  ami / "IB4002_clip.wav", ami / "IB4002_full_meeting.rttm", None, at)]
+    t = time.perf_counter()
+    encoder = VoiceEncoder()
+    print(f"speaker encoder loaded in {time.perf_counter() - t:.2f} s")
+    for name, w, r, s, off in cases:
         audio = read_wav(w)
         turns = rttm_turns(r, off, audio.duration_s)
+        given = speakers or len({t[2] for t in turns})
         speech = frames(Vad().segments(audio.samples), audio.duration_s)
-        print(f"\n{name}: {audio.duration_s:.1f} s, {len({t[2] for t in turns})} speakers in "
-              f"the reference; VAD F1 {f1(speech, frames(turns, audio.duration_s)):.3f}")
+        print(f"\n{name}: {audio.duration_s:.1f} s, {given} speakers in the reference; "
+              f"VAD F1 {f1(speech, frames(turns, audio.duration_s)):.3f}"
+              + ("; no reference transcript (no WER, no cpWER)" if s is None else ""))
         for spec in engines:
-            measure(spec, name, audio, turns, stm_words(s) if s else None, n)
+            t = time.perf_counter()
+            engine = engine_of(spec)
+            print(f"  {spec} loaded in {time.perf_counter() - t:.1f} s")
+            measure(engine, name, audio, turns, stm_rows(s) if s else None, given, encoder)
 
 
 if __name__ == "__main__":

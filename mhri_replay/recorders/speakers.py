@@ -41,6 +41,7 @@ BATCH = 256  # windows embedded at once
 # Windows clustered at most (their affinity matrix: 72 MB); a longer recording's windows
 # are clustered at an even stride and the rest join the nearest voice.
 MAX_CLUSTERED = 3000
+MAX_LEVELS = 20  # the clustering looks for N voices among at most 20 N clusters
 
 
 @dataclass(frozen=True)
@@ -257,12 +258,14 @@ def cluster(emb: np.ndarray, count: int | None, cfg: SpeakerConfig) -> np.ndarra
     from scipy.cluster.hierarchy import fcluster, linkage
 
     tree = linkage(emb, "average", metric="cosine")
-    cent: list[np.ndarray] = []
-    for m in range(count, w + 1):
+    best: list[np.ndarray] = []  # the first level with the most voices, up to count
+    for m in range(count, min(w, MAX_LEVELS * count) + 1):  # deeper: clusters too small
         cent = voice_centroids(emb, fcluster(tree, m, "maxclust"), cfg.min_windows)
-        if len(cent) >= count:
+        if len(cent) > len(best):
+            best = cent
+        if len(best) >= count:
             break
-    return np.stack(cent[:count])
+    return np.stack(best[:count])
 
 
 def resegment(spans: list[Span], sim: np.ndarray, speech: list[Span]

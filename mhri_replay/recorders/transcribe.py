@@ -57,6 +57,7 @@ from mhri_replay.recorders.speakers import (
     Mouths,
     SpeakerConfig,
     VoiceEncoder,
+    Voices,
     fuse,
     mouths,
     voices,
@@ -102,6 +103,8 @@ class Transcript:
     vad_s: float  # compute seconds
     asr_s: float
     speakers_s: float
+    voice: Voices | None = None  # the diarization the speakers come from
+    voice_order: list[int] | None = None  # voice k is named S{order.index(k) + 1}
 
 
 def smooth(labels: list[int], words: list[Word]) -> list[int]:
@@ -133,24 +136,48 @@ def utterance_words(words: list[Word], labels: list[int], per_word: bool
     return groups
 
 
+@dataclass(frozen=True)
+class Heard:
+    """What the VAD and the engine found, before anyone is said to have spoken it."""
+
+    speech: list[tuple[float, float]]
+    words: list[Word]
+    per_word: bool
+    vad_s: float  # compute seconds
+    asr_s: float
+
+
+def hear(audio: Audio, vad: Vad, engine: Recogniser) -> Heard:
+    t = time.perf_counter()
+    speech = vad.segments(audio.samples)
+    vad_s = time.perf_counter() - t
+    t = time.perf_counter()
+    words = engine.words(audio.samples, speech)
+    return Heard(speech, words, engine.per_word, vad_s, time.perf_counter() - t)
+
+
 def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, speakers: int | None = None,
                      people: list[str] | None = None, face: Mouths | None = None,
                      cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
                      first_id: int = 1) -> Transcript:
     """The utterances of the speech in ``audio``, each with a speaker: a voice S1..SN, or
     one of ``people`` (the participants with face tracks) where ``face`` is given.
-    ``speakers``: how many voices there are (None: as many as the clustering finds).
+    ``speakers``: how many voices there are (None: as many as the clustering finds)."""
+    return attribute(audio, hear(audio, vad, engine), speakers, people, face, cfg, encoder,
+                     first_id)
 
-    Each word gets a posterior over the speakers (its voice windows', its mouths' over
+
+def attribute(audio: Audio, heard: Heard, speakers: int | None = None,
+              people: list[str] | None = None, face: Mouths | None = None,
+              cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
+              first_id: int = 1) -> Transcript:
+    """The words heard cut into utterances, each with its speaker.
+
+    Each word gets a posterior over the speakers (its voice frames', its mouths' over
     the word and FACE_MARGIN_S around it, or both fused); the words are cut into
     utterances where the most likely speaker changes, and an utterance's posterior is
     the mean of its words' (weighted by their durations)."""
-    t = time.perf_counter()
-    speech = vad.segments(audio.samples)
-    vad_s = time.perf_counter() - t
-    t = time.perf_counter()
-    words = engine.words(audio.samples, speech)
-    asr_s = time.perf_counter() - t
+    speech, words, vad_s, asr_s = heard.speech, heard.words, heard.vad_s, heard.asr_s
     t = time.perf_counter()
     voice = voices(audio.samples, speech, speakers, cfg, encoder)
     spans = [(w.start_s, w.end_s) for w in words]
@@ -176,7 +203,7 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, speakers: int |
         by = "voice"
     labels = smooth([int(p.argmax()) for p in post], words)
     utts, conf = [], {}
-    for k, g in enumerate(utterance_words(words, labels, engine.per_word)):
+    for k, g in enumerate(utterance_words(words, labels, heard.per_word)):
         uid = f"u{first_id + k:04d}"
         weight = np.array([max(spans[i][1] - spans[i][0], 0.05) for i in g])
         p = np.average(np.stack([post[i] for i in g]), axis=0, weights=weight)
@@ -191,7 +218,7 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, speakers: int |
         conf[uid] = round(float(p[who]), 3)
     used = {u.speaker for u in utts}
     return Transcript(utts, conf, voice.count, by, [n for n in new if n in used], vad_s, asr_s,
-                      time.perf_counter() - t)
+                      time.perf_counter() - t, voice, order if by == "voice" else None)
 
 
 def participants_after(info: SessionInfo, heard: list[str], seen: set[str],
