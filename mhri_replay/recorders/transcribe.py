@@ -260,7 +260,7 @@ def seen_participants(log: SessionLog) -> set[str]:
     """The participants some face track of the log is assigned to."""
     if not log.face_cameras:
         return set()
-    return {b.participant for _, _, b in log.faces() if b.participant}
+    return {b.participant for _, _, boxes in log.faces() for b in boxes if b.participant}
 
 
 def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
