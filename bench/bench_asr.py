@@ -27,8 +27,8 @@ reference's speakers in the recording) and estimated (the eigengap).
 - cpWER (meeteval): each reference speaker's words against each voice's, under the
   best one-to-one mapping, where the recording has a reference transcript (the AMI
   clip has none).
-- Attribution: the share of transcribed speech time (10 ms frames inside an utterance
-  and inside a reference turn) whose speaker is right under the best one-to-one mapping
+- Attribution ("right"): the share of transcribed speech time (10 ms frames inside an
+  utterance, or a voice's frame, and inside a reference turn) whose speaker is right under the best one-to-one mapping
   of the utterances' speakers to the RTTM's (Hungarian on the overlap; a frame where
   two people speak is right for either).
 - Baselines in the same run: "one voice", every utterance given the most talkative
@@ -254,8 +254,10 @@ def measure(engine, name: str, audio: Audio, turns: list[Turn],
         print(f"    voices {label}: {tr.voices} found (reference: {given}); speakers "
               f"{tr.speakers_s:.2f} s; the utterances cover {covered:.1%} of the reference "
               f"speech; {low} of {len(utts)} attributions below 0.6")
-        print(row("voices (10 ms frames)", diarization_scores(turns, voice_turns(tr), audio.duration_s), None,
-                  None))
+        frames_right, _ = attribution(voice_turns(tr), turns, audio.duration_s)
+        print(row("voices (10 ms frames)", diarization_scores(turns, voice_turns(tr),
+                                                              audio.duration_s),
+                  frames_right, None))
         print(row("utterances", diarization_scores(turns, utts, audio.duration_s), right, cp))
         print(row("one voice (most talkative)", diarization_scores(turns, one, audio.duration_s), one_right,
                   cp_one))
