@@ -23,7 +23,9 @@ live and logged on /capture/stats once a second.
 Ctrl-C (or SIGTERM) stops the capture and finishes the log. Chunks are closed every
 0.8 s and written unbuffered, so a recorder that is killed loses at most its last
 chunk: `mhri-replay recover` gets back the rest. The log has a transcript topic
-with no utterances yet.
+with no utterances yet, and two placeholder participants, A and B: `record faces`
+assigns face tracks to them, and `record transcribe` keeps only those seen and adds
+the voices it hears (S1..SN), so the log ends with the people it found.
 """
 
 from __future__ import annotations
