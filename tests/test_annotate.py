@@ -172,3 +172,32 @@ def test_a_kill_mid_write_leaves_the_old_log_or_the_new_one(tmp_path: Path, make
         assert proc.returncode == 0 and SessionLog(made.path).annotations
     else:
         assert proc.returncode == -signal.SIGKILL, "killed while writing, the log untouched"
+
+
+def test_annotate_without_a_participant_list_keeps_its_aliases(tmp_path: Path) -> None:
+    """The aliases of the list given to import (speaker90 is Diane, A) stay with the log:
+    annotate without -p resolves the real RTTM's labels by them; a label nobody has is
+    still refused."""
+    real = Path(__file__).resolve().parent / "data" / "real"
+    people = tmp_path / "people.csv"
+    people.write_text("id,role,name,aliases\nA,human,Diane,speaker90\nB,human,Sheila,speaker91\n"
+                      "robot,robot,Pepper,\n")
+    log = tmp_path / "imported.mcap"
+    assert main(["record", "import", "-p", str(people), "--blank-video", "16x16@2",
+                 "--audio", str(real / "pyannote_sample.wav"),
+                 "-t", str(real / "pyannote_sample.stm"), "-o", str(log)]) == 0
+    assert SessionLog(log).info.extra["aliases"] == {"A": ["speaker90"], "B": ["speaker91"]}
+    out = tmp_path / "annotated.mcap"
+    assert main(["record", "annotate", str(log), "-t", str(real / "pyannote_sample.rttm"),
+                 "-o", str(out)]) == 0
+    done = SessionLog(out)
+    want = {"speaker90": "A", "speaker91": "B"}
+    turns = sorted((float(f[3]), want[f[7]]) for f in (
+        line.split() for line in (real / "pyannote_sample.rttm").read_text().splitlines()))
+    assert [u.speaker for u in done.utterances] == [w for _, w in turns]
+    assert done.info.extra["aliases"] == {"A": ["speaker90"], "B": ["speaker91"]}
+    stranger = tmp_path / "stranger.rttm"
+    stranger.write_text("SPEAKER x 1 1.00 0.50 <NA> <NA> speaker77 <NA> <NA>\n")
+    assert main(["record", "annotate", str(log), "-t", str(stranger),
+                 "-o", str(tmp_path / "x.mcap")]) == 2
+    assert not (tmp_path / "x.mcap").exists()

@@ -519,3 +519,15 @@ def test_the_packaged_whisper_is_joined_once_into_the_cache(tmp_path: Path, monk
         f.truncate(1000)
     assert packaged_whisper("whisper-base") == folder
     assert model.stat().st_size == int(folder.name.rsplit("-", 1)[1])
+
+
+def test_a_bad_participant_list_is_one_line_before_any_work(tmp_path: Path, make_log,
+                                                            capsys) -> None:
+    made = make_log(tmp_path, seconds=2.0)
+    bad = tmp_path / "people.csv"
+    bad.write_text("id,role\nS1,alien\n")
+    assert main(["record", "transcribe", str(made.path), "-p", str(bad),
+                 "-o", str(tmp_path / "t.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "Traceback" not in err
+    assert not (tmp_path / "t.mcap").exists()
