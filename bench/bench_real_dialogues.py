@@ -30,28 +30,10 @@ import json
 import tempfile
 from pathlib import Path
 
-from mhri_replay.cli import main as cli
+from mpgt import import_all, run
 
-MPGT = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "mpgt"
-PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
 ROWS = (("model", None), ("never respond", "majority"), ("text rule", "text_rule"))
 COLS = ("AC", "respond acc.", "speaker accuracy")
-
-
-def run(args: list[str]) -> None:
-    rc = cli(args)
-    if rc:
-        raise SystemExit(f"failed ({rc}): mhri-replay {' '.join(args)}")
-
-
-def import_all(out: Path) -> Path:
-    people = out / "mpgt_people.csv"
-    people.write_text(PEOPLE)
-    logs = out / "logs"
-    for f in sorted(MPGT.glob("convo*.txt")):
-        run(["record", "import", "-p", str(people), "--blank-video", "64x48@1", "-t", str(f),
-             "--respond-from-next-turn", "--force", "-o", str(logs / f"{f.stem}.mcap")])
-    return logs
 
 
 def show(title: str, methods: dict, model_key: str) -> None:

@@ -25,7 +25,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from bench_real_dialogues import import_all
+from mpgt import import_all
 from scipy.sparse import csr_matrix, hstack
 from sklearn.feature_extraction.text import HashingVectorizer
 from sklearn.linear_model import LogisticRegressionCV

@@ -24,14 +24,15 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from bench_real_dialogues import import_all, run
+from mpgt import import_all, run
 
 SIM = ["record", "synth", "--sessions", "120", "--seed", "1", "--humans", "1-4",
        "--config", "manual_transcripts=0.5"]
-# The wide path (started from a logistic regression) and early stopping on a fifth of the
-# training sessions, of each kind (simulated, real) in proportion; the rest the train
-# command's defaults (10 epochs, lr 1e-3, batches of 8, hashed:512, dropout 0.1).
-TRAIN = ["--wide", "--validation", "0.2", "--threads", "1", "--no-progress"]
+# The train command's defaults are the recipe (ModelConfig, TrainConfig): the wide path
+# (started from a logistic regression) and early stopping on a fifth of the training
+# sessions, of each kind (simulated, real) in proportion, 10 epochs, lr 1e-3, batches of
+# 8, hashed:512, dropout 0.1; one thread, as the shipped model was trained.
+TRAIN = ["--threads", "1", "--no-progress"]
 
 
 def sim_corpus(sim: str | None, work: Path) -> Path:

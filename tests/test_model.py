@@ -30,12 +30,15 @@ from mhri_replay.model.priors import START, context, fit_priors  # noqa: E402
 from mhri_replay.model.streaming import StreamingStep  # noqa: E402
 
 K, H, W, TEXT = 2, 24, 32, 16
+# The frames through the CNN, head crops and no wide path (not the shipped defaults), so
+# that every input of the network is exercised; ``over`` turns parts off or on.
+PIXELS = {"video": "cnn", "people": "crops", "wide": False}
 
 
 def small_model(**over) -> WhomToRespond:
     torch.manual_seed(0)
     cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
-                      frames=FrameConfig(K, W, H, head_crop=0), **over)
+                      frames=FrameConfig(K, W, H, head_crop=0), **{**PIXELS, **over})
     return WhomToRespond(cfg).eval()
 
 
@@ -90,7 +93,7 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
     """StreamingStep, the step streaming runs, gives forward's outputs utterance by utterance."""
     torch.manual_seed(0)
     cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
-                      frames=FrameConfig(K, W, H, head_crop=CROP), **over)
+                      frames=FrameConfig(K, W, H, head_crop=CROP), **{**PIXELS, **over})
     model = WhomToRespond(cfg).eval()
     if model.wide is not None:  # weights as large as a trained wide path's: a wrong input shows
         torch.nn.init.normal_(model.wide.weight, std=1.0)
@@ -275,8 +278,8 @@ def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
 def test_placeholder_video_is_left_out():
     torch.manual_seed(0)
     model = WhomToRespond(ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2,
-                                      text_dim=TEXT, frames=FrameConfig(K, W, H, head_crop=8))
-                          ).eval()
+                                      text_dim=TEXT, frames=FrameConfig(K, W, H, head_crop=8),
+                                      **PIXELS)).eval()
     x = list(inputs(b=1))
     heads = torch.randint(0, 256, (1, 6, 2, MAX_HUMANS, K, 8, 8), dtype=torch.uint8)
     other = [255 - x[0], *x[1:]]

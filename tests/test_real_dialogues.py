@@ -147,7 +147,7 @@ def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
     )
     from mhri_replay.inputs.encoders import text_encoder
     from mhri_replay.inputs.session import FrameConfig
-    from mhri_replay.model.network import CUE_ENDS_WITH_QUESTION, WhomToRespond
+    from mhri_replay.model.network import CUE_ENDS_WITH_QUESTION, ModelConfig, WhomToRespond
     from mhri_replay.model.predict import context_of
     from mhri_replay.model.priors import fit_priors
 
@@ -156,7 +156,8 @@ def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
     classes, text = response_classes(2), text_encoder("hashed:64")
     priors = fit_priors(sessions, classes)
     items = [training_item(s, text, None, classes, priors) for s in sessions]
-    model = WhomToRespond(model_config(frames, text, None, len(classes), wide=True))
+    model = WhomToRespond(model_config(ModelConfig(video="cnn", people="crops"), frames, text,
+                                       None, len(classes)))
     assert linear_start(model, items, 0) in LINEAR_CS
     w = model.wide.weight[0]
     assert w[CUE_ENDS_WITH_QUESTION] > 0

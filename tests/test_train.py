@@ -19,6 +19,7 @@ from mhri_replay.engine.train import TrainConfig, fit  # noqa: E402
 from mhri_replay.inputs.dataset import load_session  # noqa: E402
 from mhri_replay.inputs.encoders import text_encoder  # noqa: E402
 from mhri_replay.inputs.session import FrameConfig  # noqa: E402
+from mhri_replay.model.config import ModelConfig  # noqa: E402
 from mhri_replay.model.losses import LossConfig  # noqa: E402
 
 
@@ -32,11 +33,13 @@ def logs(tmp_path, monkeypatch) -> Path:
 def test_short_training_lowers_the_loss_and_is_reproducible(logs):
     frames, text = FrameConfig(2, 48, 32), text_encoder()
     sessions = [load_session(p, frames) for p in sorted(logs.glob("*.mcap"))]
-    tc = TrainConfig(lr=3e-3, epochs=15, batch_size=2, threads=1)
-    history = fit(sessions, frames, text, None, tc, LossConfig(), progress=False).metrics["history"]
+    tc = TrainConfig(lr=3e-3, epochs=15, batch_size=2, threads=1, validation=0.0)
+    cfg = ModelConfig(video="cnn", people="crops", wide=False)  # the frames through the CNN
+    history = fit(sessions, frames, text, None, tc, LossConfig(), cfg,
+                  progress=False).metrics["history"]
     first, last = history[0]["loss"], history[-1]["loss"]
     assert last < 0.8 * first, (first, last)
-    again = fit(sessions, frames, text, None, tc, LossConfig(), progress=False)
+    again = fit(sessions, frames, text, None, tc, LossConfig(), cfg, progress=False)
     assert again.metrics["train"]["loss"] == pytest.approx(last, rel=1e-5)
 
 
@@ -92,7 +95,8 @@ def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(l
     items = [training_item(s, text, None, classes, priors) for s in sessions]
     train, held = early_stopping_split(items, 0.25, 0)
     assert len(held) == 1 and len(train) == 3 and not any(h is t for h in held for t in train)
-    cfg = model_config(frames, text, None, len(classes), wide=True)
+    cfg = model_config(ModelConfig(video="cnn", people="crops"), frames, text, None,
+                       len(classes))
     tc = TrainConfig(lr=3e-3, epochs=3, batch_size=2, threads=1, validation=0.25)
     with compute_threads(1):
         model, history = train_model(items, cfg, tc, LossConfig(), progress=False)

@@ -22,13 +22,14 @@ from mhri_replay.inputs.dataset import SessionData
 from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder
 from mhri_replay.inputs.session import FrameConfig
 from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.config import ModelConfig
 from mhri_replay.model.predict import predict_session
 
 if TYPE_CHECKING:  # training imports torch: only where a fold is trained
     from mhri_replay.engine.train import TrainConfig
     from mhri_replay.model.losses import LossConfig
 
-# Ablation and modality variants: (ModelConfig overrides, LossConfig overrides).
+# Ablation and modality variants: (ModelConfig fields replaced, LossConfig fields replaced).
 # (f) of the paper's ablation is the full model.
 VARIANTS: dict[str, tuple[dict, dict]] = {
     "full": ({}, {}),
@@ -68,7 +69,7 @@ def folds_of(n: int, k: int, seed: int) -> list[np.ndarray]:
 
 def cross_validate(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
                    video: HFFrozenVideo | None, tc: TrainConfig, lc: LossConfig, folds: int,
-                   variants: list[str], progress: bool, model_base: dict | None = None,
+                   variants: list[str], progress: bool, base: ModelConfig | None = None,
                    jobs: int = 1, also: list[SessionData] | None = None,
                    ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Per-utterance CV predictions of each variant (column ``method``, ``fold``) with the
@@ -81,7 +82,7 @@ def cross_validate(sessions: list[SessionData], frames: FrameConfig, text: TextE
     also = also or []
     tasks = [(name, f, test.tolist()) for name in variants for f, test in enumerate(split)]
     if jobs <= 1:
-        results = [run_fold(sessions, frames, text, video, tc, lc, model_base, *task, progress,
+        results = [run_fold(sessions, frames, text, video, tc, lc, base, *task, progress,
                             also) for task in tasks]
     else:
         import multiprocessing as mp
@@ -95,7 +96,7 @@ def cross_validate(sessions: list[SessionData], frames: FrameConfig, text: TextE
         jobs = capped_workers(jobs, option="--jobs")
         with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
             results = list(pool.map(_fold_in_process, [(paths, frames, specs, tc, lc,
-                                                        model_base, *task, also_paths)
+                                                        base, *task, also_paths)
                                                        for task in tasks]))
     frames_out = [df for rows, _ in results for df in rows]
     majority_of = {k: v for (name, _, _), (_, maj) in zip(tasks, results, strict=True)
@@ -107,7 +108,7 @@ def cross_validate(sessions: list[SessionData], frames: FrameConfig, text: TextE
 
 def run_fold(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
              video: HFFrozenVideo | None, tc: TrainConfig, lc: LossConfig,
-             model_base: dict | None, name: str, fold: int, test: list[int],
+             base: ModelConfig | None, name: str, fold: int, test: list[int],
              progress: bool = False, also: list[SessionData] | None = None,
              ) -> tuple[list[pd.DataFrame], dict[str, str]]:
     """One variant on one fold: trained on the other sessions (and ``also``), scored on
@@ -119,7 +120,7 @@ def run_fold(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder
     from mhri_replay.engine.train import fit
 
     lm = fit(train, frames, text, video, tc, replace(lc, **loss_over),
-             {**(model_base or {}), **model_over}, name=name,
+             replace(base or ModelConfig(), **model_over), name=name,
              desc=f"{name} fold {fold + 1}", progress=progress)
     rows, majority_of = [], {}
     for i in test:
@@ -138,10 +139,10 @@ def _fold_in_process(args: tuple) -> tuple[list[pd.DataFrame], dict[str, str]]:
     from mhri_replay.inputs.dataset import load_session
     from mhri_replay.inputs.encoders import text_encoder, video_encoder
 
-    paths, frames, (text_spec, video_spec), tc, lc, model_base, name, fold, test, also = args
+    paths, frames, (text_spec, video_spec), tc, lc, base, name, fold, test, also = args
     sessions = [load_session(p, frames) for p in paths]  # cached: the order is the caller's
     return run_fold(sessions, frames, text_encoder(text_spec),
-                    video_encoder(video_spec, frames.frames_per_camera), tc, lc, model_base,
+                    video_encoder(video_spec, frames.frames_per_camera), tc, lc, base,
                     name, fold, test, also=[load_session(p, frames) for p in also])
 
 

@@ -13,7 +13,6 @@ import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -44,7 +43,8 @@ MAX_WEIGHT_ABS = 1e4  # no weight of a trained model comes near; 1e30 overflows 
 
 @dataclass
 class TrainConfig:
-    """Optimisation. Paper values: AdamW, lr 1e-4, batch 8, 30 epochs; here lr is 1e-3:
+    """Optimisation; the defaults are the shipped model's recipe (with ``ModelConfig``'s).
+    Paper values: AdamW, lr 1e-4, batch 8, 30 epochs; here lr is 1e-3:
     a batch is 8 sessions, so an epoch of a 50-session fold is only 7 steps, and at 1e-4
     the model measured no better than the majority class; and 10 epochs: at 1e-3 the
     per-slot M_r over-fits the training sessions after that (6-fold CV: 65.0 % AC at 10
@@ -70,7 +70,7 @@ class TrainConfig:
     # fine-tuning on a small real corpus a model pretrained on the simulator
     linear_start: bool = True  # a model with the wide path starts it from a logistic
     # regression on the training set (``linear_start``); off: from random weights
-    validation: float = 0.0  # share of the training sessions held out for early stopping
+    validation: float = 0.2  # share of the training sessions held out for early stopping
     # (``early_stopping_split``): the weights of the epoch (0: the start) that scores them
     # best are kept; 0: none held out, the last epoch's weights
 
@@ -199,13 +199,15 @@ def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Gene
     return out
 
 
-def model_config(frames: FrameConfig, text: TextEncoder, encoder: HFFrozenVideo | None,
-                 n_classes: int, **overrides: Any) -> ModelConfig:
-    base = ModelConfig(n_responses=n_classes, text_dim=text.dim, frames=frames)
+def model_config(base: ModelConfig, frames: FrameConfig, text: TextEncoder,
+                 encoder: HFFrozenVideo | None, n_classes: int) -> ModelConfig:
+    """``base`` with what the corpus and the encoders set: the response classes, the text
+    features' size, the frame sampling and, for a frozen video encoder, its tokens."""
+    cfg = replace(base, n_responses=n_classes, text_dim=text.dim, frames=frames)
     if encoder is not None:
-        base = replace(base, video="features", video_dim=encoder.dim,
-                       video_tokens=2 * frames.frames_per_camera if not encoder.clip_mode else 2)
-    return replace(base, **overrides)
+        cfg = replace(cfg, video="features", video_dim=encoder.dim,
+                      video_tokens=2 * frames.frames_per_camera if not encoder.clip_mode else 2)
+    return cfg
 
 
 def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: TrainConfig,
@@ -367,13 +369,15 @@ def start_from(model: WhomToRespond, path: str) -> None:
 
 def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
         video: HFFrozenVideo | None, tc: TrainConfig, lc: LossConfig,
-        model_overrides: dict | None = None, name: str = "model", desc: str = "train",
+        base: ModelConfig | None = None, name: str = "model", desc: str = "train",
         progress: bool = True) -> LoadedModel:
-    """A model trained on ``sessions``; ``metrics["train"]`` holds the last epoch's loss
-    parts and the training time, ``metrics["history"]`` every epoch's."""
+    """A model of configuration ``base`` (default: ``ModelConfig()``, the shipped recipe's;
+    ``model_config`` sets its classes, text size, frames and frozen video tokens) trained
+    on ``sessions``; ``metrics["train"]`` holds the last epoch's loss parts and the
+    training time, ``metrics["history"]`` every epoch's."""
     max_humans = max(s.n_humans for s in sessions)
     classes = response_classes(max_humans)
-    cfg = model_config(frames, text, video, len(classes), **(model_overrides or {}))
+    cfg = model_config(base or ModelConfig(), frames, text, video, len(classes))
     longest = max(sessions, key=len)
     if len(longest) > cfg.n_positions:
         raise ModelError(f"the session has {len(longest)} utterances; the model holds at most "

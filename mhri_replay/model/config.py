@@ -40,9 +40,17 @@ def cnn_grid(height: int, width: int) -> tuple[int, int]:
     return (height + 1) // 2, (width + 1) // 2
 
 
+# What a model file means by a field it does not state: the files written before the
+# field existed (or before its default became the shipped recipe's) had these values.
+UNSTATED = {"video": "cnn", "people": "crops", "wide": False, "wide_text": False,
+            "audio_cues": False, "mouth_cues": False}
+
+
 @dataclass
 class ModelConfig:
-    """Architecture. The paper uses a GPT-2 backbone with dropout 0.1 over frozen
+    """Architecture; the defaults are the shipped model's recipe (no frames, people
+    through the faces pass, the wide path; the training half is ``engine.train``'s
+    ``TrainConfig``). The paper uses a GPT-2 backbone with dropout 0.1 over frozen
     InternVideo2 and text features; here everything is small enough to train on a CPU
     in minutes (about 0.3 M parameters with the CNNs)."""
 
@@ -54,10 +62,10 @@ class ModelConfig:
     dropout: float = 0.1  # paper
     n_positions: int = 512  # longest session, in utterances
     text_dim: int = 512
-    video: str = "cnn"  # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim);
-    # "none": no frame tokens (the people's slot tokens are the video)
-    people: str = "crops"  # a human's slot token from "crops": head crops (SlotEncoder), or
-    # "faces": the faces pass's tracks and landmarks (FaceEncoder over inputs.faces)
+    video: str = "none"  # "none": no frame tokens (the people's slot tokens are the video);
+    # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
+    people: str = "faces"  # a human's slot token from "faces": the faces pass's tracks and
+    # landmarks (FaceEncoder over inputs.faces), or "crops": head crops (SlotEncoder)
     video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
     video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
     frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens
@@ -69,8 +77,8 @@ class ModelConfig:
     audio_cues: bool = False  # the N_AUDIO audio cues join the text cues (off: the models
     # trained before they existed load and decide as they did)
     mouth_cues: bool = False  # and each human's mouth motion (inputs.mouth_motion)
-    wide: bool = False  # a linear path from [cues, turn context] to the "respond at all"
-    # logit (off: the models trained before it existed load as they were)
+    wide: bool = True  # a linear path from [cues, turn context] to the "respond at all"
+    # logit (a model file that does not state it has none: ``UNSTATED``)
     wide_text: bool = False  # the wide path also reads the text features
 
     @property

@@ -29,7 +29,7 @@ from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, class_name, respons
 from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder, text_encoder, video_encoder
 from mhri_replay.inputs.session import FrameConfig, slot_ids
 from mhri_replay.logs.format import SessionInfo
-from mhri_replay.model.config import ModelConfig
+from mhri_replay.model.config import UNSTATED, ModelConfig
 from mhri_replay.model.priors import Priors
 
 if TYPE_CHECKING:
@@ -175,7 +175,7 @@ def model_config(ckpt: dict[str, Any], where: str) -> ModelConfig:
     try:
         frames = FrameConfig(**ckpt["frames"])
         args = {k: v for k, v in ckpt["model_args"].items() if k not in _FRAME_ARGS}
-        return ModelConfig(**args, frames=frames)
+        return ModelConfig(**{**UNSTATED, **args}, frames=frames)
     except (TypeError, ValueError, KeyError, MhriError) as e:
         raise ModelError(f"the model it describes is not valid ({e})", where,
                          "the file is damaged or from another version; retrain it") from None
