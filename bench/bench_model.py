@@ -11,14 +11,14 @@ alternating session by session:
   feature extraction (JPEG decoding, downsampling, head crops, text hashing), and where
   the time goes: its SmallCNN and head-crop parts, and the two parts of the features,
   each timed again on the same inputs;
-- the previous step, as a baseline: the checkpoint's model through ``WhomToRespond.step``
-  with its key/value cache (the path streaming took before ``StreamingStep``), and the
-  whole session recomputed at every utterance (no cache).
+- the baseline: the checkpoint's network (``WhomToRespond.forward``, torch) over the
+  session so far, recomputed at every utterance (no cache), whose last row is the
+  same decision.
 
 Median and p99 a decision, in wall-clock time and in the thread's CPU time (which a
 shared machine inflates less: it leaves out the time other processes hold the core),
-the speed-up, and the largest difference between the two steps' response
-probabilities (they compute the same function). Targets: at most 1 ms a decision,
+the speed-up, and the largest difference between the two's response probabilities
+(they compute the same function). Targets: at most 1 ms a decision,
 model only, and 1.5 ms with feature extraction, on one thread (the paper's GPU
 figure is about 10 ms). The cross-validation wall time is printed by
 ``mhri-replay train --folds 6``.
@@ -36,7 +36,6 @@ from mhri_replay.core.threads import compute_threads
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.checkpoint import default_model_path, load_checkpoint
-from mhri_replay.model.network import turn_context
 from mhri_replay.model.predict import StreamingPredictor, people_of
 from mhri_replay.model.streaming import sigmoid, softmax
 
@@ -58,28 +57,6 @@ class Clock:
 
 def as_tensors(x: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
     return {k: torch.from_numpy(np.asarray(v)) for k, v in x.items()}
-
-
-def previous_step(lm, sp: StreamingPredictor, x: dict[str, torch.Tensor], past, position: int,
-                  turn: torch.Tensor | None):
-    """The step as streaming ran it before StreamingStep: the model's modules over a
-    batch of one, keys and values concatenated onto the cache; same post-processing.
-    ``turn``: the wide path's turn context of the utterance (1, 1, N_TURN_CONTEXT)."""
-    video, text = (x[k][None, None] if k in x else None for k in ("video", "text"))
-    people = people_of(lm.config, x)  # head crops or face features
-    heads = None if people is None else people[None, None]
-    with torch.inference_mode():
-        out, past = lm.model.step(
-            video, None if text is None else text.float(),
-            x["timing"][None, None].float(), x["is_robot"].reshape(1, 1),
-            torch.from_numpy(sp.slot_mask)[None], torch.from_numpy(sp.class_mask)[None], past,
-            position, heads, turn=turn)
-        p_rsp = out["response_logits"][0, 0].softmax(-1).numpy()
-        out["speaker_logits"][0, 0].softmax(-1).numpy()
-        torch.sigmoid(out["listener_logits"][0, 0]).numpy()
-        out["scene_feature"][0, 0].numpy().copy()
-        out["response_feature"][0, 0].numpy().copy()
-    return p_rsp, past
 
 
 def folded_step(sp: StreamingPredictor, x: dict[str, np.ndarray]):
@@ -109,8 +86,8 @@ def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, 
 
 
 def run(args: argparse.Namespace) -> None:
-    lm = load_checkpoint(args.model or default_model_path())  # the network: its previous step
-    new_model, new_total, old_model, recompute = Clock(), Clock(), Clock(), Clock()
+    lm = load_checkpoint(args.model or default_model_path())  # the network: the baseline
+    new_model, new_total, recompute = Clock(), Clock(), Clock()
     # where the time goes: the parts timed again on the same inputs, after both steps
     parts = {"  of which the SmallCNN's tokens": Clock(),
              "  of which the people's tokens": Clock(),
@@ -121,9 +98,9 @@ def run(args: argparse.Namespace) -> None:
         log = SessionLog(path)
         windows = list(log.windows(CAMERAS))
         for warm in (True, False):  # a warm-up pass, then the timed one
-            kept = {c: len(c.wall) for c in (new_model, new_total, old_model, *parts.values())}
+            kept = {c: len(c.wall) for c in (new_model, new_total, *parts.values())}
             sp = StreamingPredictor(lm, log.info)
-            past, inputs = None, []
+            inputs = []
             # Each step runs over the session as streaming runs it, decision after decision,
             # and the two alternate session by session, so both meet the same load.
             p_new = []
@@ -135,15 +112,6 @@ def run(args: argparse.Namespace) -> None:
                 new_total.cpu.append(time.thread_time() - c0)
                 new_total.wall.append(time.perf_counter() - w0)
                 inputs.append(x)
-            # the wide path's turn context, from the robot's turns (no cues: the folded
-            # step is given none here either)
-            robot = torch.tensor([[bool(x["is_robot"]) for x in inputs]])
-            turns = turn_context(robot, torch.zeros(1, len(inputs), lm.config.n_cues))
-            for t, x in enumerate(inputs):
-                # The previous step on the same inputs.
-                p_old, past = old_model.time(previous_step, lm, sp, as_tensors(x), past, t,
-                                             turns[:, t:t + 1] if lm.model.wide is not None else None)
-                max_diff = max(max_diff, float(np.abs(p_new[t] - p_old)[sp.valid].max()))
             for w, x in zip(windows, inputs, strict=True):
                 time_parts(parts, sp, w, x)
             if warm:
@@ -159,9 +127,12 @@ def run(args: argparse.Namespace) -> None:
                                for k in ("video", "text"))
                 people = people_of(lm.config, batch)
                 heads = None if people is None else people[:, :n]
-                recompute.time(lm.model, video, None if text is None else text.float(),
-                               batch["timing"][:, :n].float(), batch["is_robot"][:, :n], sm, cm,
-                               heads)
+                # no cues nor speaker: the folded step is given none here either
+                out = recompute.time(lm.model, video, None if text is None else text.float(),
+                                     batch["timing"][:, :n].float(), batch["is_robot"][:, :n],
+                                     sm, cm, heads)
+                p_old = out["response_logits"][0, n - 1].softmax(-1).numpy()
+                max_diff = max(max_diff, float(np.abs(p_new[n - 1] - p_old)[sp.valid].max()))
 
     def ms(x: list[float], q: float) -> float:
         return 1e3 * float(np.percentile(x, q))
@@ -176,13 +147,13 @@ def run(args: argparse.Namespace) -> None:
     for name, c in parts.items():
         if c.wall:
             row(name, c)
-    row("previous step, model only", old_model)
     row("no cache (recompute all)", recompute)
-    for what, a, b in (("wall", old_model.wall, new_model.wall),
-                       ("CPU", old_model.cpu, new_model.cpu)):
-        print(f"speed-up of the folded step over the previous one ({what}, medians): "
+    for what, a, b in (("wall", recompute.wall, new_model.wall),
+                       ("CPU", recompute.cpu, new_model.cpu)):
+        print(f"speed-up of the folded step over recomputing all ({what}, medians): "
               f"{np.median(a) / np.median(b):.2f}x")
-    print(f"largest difference of the response probabilities, folded vs previous: {max_diff:.2e}")
+    print(f"largest difference of the response probabilities, folded vs recomputed: "
+          f"{max_diff:.2e}")
     for what, c, target in (("model only", new_model, 1.0), ("with features", new_total, 1.5)):
         met = {k: ms(v, 50) <= target for k, v in (("wall", c.wall), ("CPU", c.cpu))}
         print(f"target {what} <= {target} ms median: wall {'met' if met['wall'] else 'NOT met'}, "

@@ -12,7 +12,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from model_fixtures import write_corpus  # noqa: E402
 
-from mhri_replay.core.errors import ConfigError, ModelError  # noqa: E402
+from mhri_replay.core.errors import ConfigError  # noqa: E402
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
 from mhri_replay.inputs.dataset import IGNORE, load_session, response_targets  # noqa: E402
 from mhri_replay.inputs.session import N_CUES, N_PERSON_FEATURES, FrameConfig  # noqa: E402
@@ -27,7 +27,7 @@ from mhri_replay.model.network import (  # noqa: E402
 )
 from mhri_replay.model.predict import masks  # noqa: E402
 from mhri_replay.model.priors import START, context, fit_priors  # noqa: E402
-from mhri_replay.model.streaming import StreamingStep  # noqa: E402
+from mhri_replay.model.streaming import StreamingStep, model_cues  # noqa: E402
 
 K, H, W, TEXT = 2, 24, 32, 16
 # The frames through the CNN, head crops and no wide path (not the shipped defaults), so
@@ -54,21 +54,6 @@ def inputs(b: int = 2, t: int = 6, seed: int = 0):
 
 KEYS = ("speaker_logits", "listener_logits", "response_logits", "scene_feature",
         "response_feature")
-
-
-@pytest.mark.parametrize("over", [{}, {"use_video": False}, {"use_text": False}])
-def test_streaming_with_kv_cache_equals_full_sequence(over):
-    model = small_model(**over)
-    x = inputs()
-    with torch.inference_mode():
-        full = model(*x)
-        past, steps = None, []
-        for t in range(x[0].shape[1]):
-            out, past = model.step(*(z[:, t:t + 1] for z in x[:4]), x[4], x[5], past, t)
-            steps.append(out)
-    for k in KEYS:
-        streamed = torch.cat([s[k] for s in steps], 1)
-        torch.testing.assert_close(streamed, full[k], atol=1e-5, rtol=1e-5)
 
 
 CROP = 8
@@ -151,20 +136,6 @@ def test_wide_path_moves_only_the_respond_logit_and_old_models_have_none():
     moved = after - before  # (B, T, R): the sets of humans by +3, "none" not at all
     torch.testing.assert_close(moved[..., 0], torch.zeros_like(moved[..., 0]))
     torch.testing.assert_close(moved[..., 1:], torch.full_like(moved[..., 1:], 3.0))
-    with pytest.raises(ModelError):  # the cached step needs the turn context
-        model.step(*(z[:, :1] for z in x[:4]), x[4], x[5], None, 0)
-    turn = turn_context(x[3], c.model_cues(model.cfg))
-    with torch.inference_mode():
-        full = model(*x, None, c)
-        past, steps = None, []
-        for t in range(6):
-            ct = UtteranceContext(c.speaker[:, t:t + 1], c.cues[:, t:t + 1], c.named[:, t:t + 1],
-                                  c.video_absent, c.audio[:, t:t + 1], c.mouth[:, t:t + 1])
-            out, past = model.step(*(z[:, t:t + 1] for z in x[:4]), x[4], x[5], past, t, None,
-                                   ct, turn[:, t:t + 1])
-            steps.append(out)
-    torch.testing.assert_close(torch.cat([s["response_logits"] for s in steps], 1),
-                               full["response_logits"], atol=1e-5, rtol=1e-5)
 
 
 def test_decision_n_uses_only_utterances_up_to_n():
@@ -246,24 +217,41 @@ def known_context(b: int, t: int, absent: bool) -> UtteranceContext:
     return UtteranceContext(speaker, cues, named, torch.full((b,), absent), audio, mouth)
 
 
-@pytest.mark.parametrize("absent", [False, True])
+@pytest.mark.parametrize("absent", [False, True], ids=["video", "placeholder_video"])
 @pytest.mark.parametrize("audio", [False, True], ids=["text_cues", "audio_and_mouth_cues"])
 def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
-    model = small_model(audio_cues=audio, mouth_cues=audio)
+    """The numpy streaming step given the numpy cues (``streaming.model_cues``, as a
+    replay makes them from one utterance's inputs) gives forward's outputs; its turn
+    context and wide path are the torch ones (``turn_context``, ``wide_inputs``)."""
+    model = small_model(audio_cues=audio, mouth_cues=audio, wide=True)
+    torch.nn.init.normal_(model.wide.weight, std=1.0)  # as large as a trained wide path's
     x = inputs()
     c = known_context(2, 6, absent)
     with torch.inference_mode():
         full = model(*x, None, c)
-        past, steps = None, []
-        for t in range(6):
-            ct = UtteranceContext(c.speaker[:, t:t + 1], c.cues[:, t:t + 1], c.named[:, t:t + 1],
-                                  c.video_absent, c.audio[:, t:t + 1], c.mouth[:, t:t + 1])
-            out, past = model.step(*(z[:, t:t + 1] for z in x[:4]), x[4], x[5], past, t, None, ct)
-            steps.append(out)
         unknown = model(*x)
-    for k in KEYS:
-        torch.testing.assert_close(torch.cat([s[k] for s in steps], 1), full[k], atol=1e-5,
-                                   rtol=1e-5)
+        cues_torch = c.model_cues(model.cfg)  # (B, T, n_cues)
+        turns = turn_context(x[3], cues_torch)  # (B, T, N_TURN_CONTEXT)
+        wide = model.wide(model.wide_inputs(x[1], x[3], c))[..., 0]  # (B, T)
+    for b in range(2):
+        step = StreamingStep(model, x[4][b], x[5][b], absent)
+        outs = []
+        for t in range(6):
+            cues = model_cues(model.cfg, c.cues[b, t].numpy(), c.audio[b, t].numpy(),
+                              c.mouth[b, t].numpy(), absent)
+            np.testing.assert_allclose(cues, cues_torch[b, t].numpy(), rtol=0, atol=0)
+            np.testing.assert_allclose(step.turn_context(t), turns[b, t].numpy(), atol=1e-6)
+            assert step.wide_logit(cues, t) == pytest.approx(float(wide[b, t]), abs=1e-4)
+            outs.append(step(x[0][b, t].numpy(), x[1][b, t].numpy(), x[2][b, t].numpy(),
+                             bool(x[3][b, t]), None, int(c.speaker[b, t]), cues,
+                             c.named[b, t].numpy()))
+        for k in KEYS:
+            torch.testing.assert_close(torch.from_numpy(np.stack([o[k] for o in outs])),
+                                       full[k][b], atol=1e-5, rtol=1e-5)
+    if audio:  # without a microphone or mouths the numpy cues are zeros there, as torch's
+        none = model_cues(model.cfg, c.cues[0, 0].numpy(), None, None, absent)
+        zeros = UtteranceContext(c.speaker, c.cues, c.named, c.video_absent)
+        np.testing.assert_array_equal(none, zeros.model_cues(model.cfg)[0, 0].numpy())
     assert not torch.allclose(full["response_logits"], unknown["response_logits"])
     if audio:  # the microphone and the mouths move the decisions of a model that reads them
         for muted in (UtteranceContext(c.speaker, c.cues, c.named, c.video_absent, None, c.mouth),

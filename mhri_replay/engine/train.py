@@ -21,6 +21,7 @@ from mhri_replay.core.errors import ConfigError, InputError, ModelError, printab
 from mhri_replay.core.limits import finite_in
 from mhri_replay.core.threads import compute_threads
 from mhri_replay.core.vocabulary import ROBOT_SLOT, response_classes
+from mhri_replay.inputs import contract as C
 from mhri_replay.inputs.dataset import IGNORE, SessionData, load_session, response_targets
 from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder
 from mhri_replay.inputs.session import FrameConfig
@@ -138,21 +139,21 @@ def training_item(data: SessionData, text: TextEncoder, video: HFFrozenVideo | N
     """A session's model inputs (``predict.session_inputs``), masks and targets."""
     spk_prior, rsp_prior = prior_rows(priors, data)
     slot_mask, class_mask = masks(data.n_humans, classes)
-    return {**session_inputs(data, text, video), "slot_mask": slot_mask,
-            "class_mask": class_mask, "speaker": torch.from_numpy(data.speaker),
-            "listeners": torch.from_numpy(data.listeners),
-            "response": torch.from_numpy(response_targets(data, classes)),
-            "speaker_prior": torch.from_numpy(spk_prior),
-            "response_prior": torch.from_numpy(rsp_prior)}
+    return {**session_inputs(data, text, video), C.SLOT_MASK: slot_mask,
+            C.CLASS_MASK: class_mask, C.SPEAKER: torch.from_numpy(data.speaker),
+            C.LISTENERS: torch.from_numpy(data.listeners),
+            C.RESPONSE: torch.from_numpy(response_targets(data, classes)),
+            C.SPEAKER_PRIOR: torch.from_numpy(spk_prior),
+            C.RESPONSE_PRIOR: torch.from_numpy(rsp_prior)}
 
 
-PAD = {"speaker": IGNORE, "response": IGNORE, "known_speaker": -1}
-PER_SESSION = ("slot_mask", "class_mask", "video_absent")  # stacked, not padded
+PAD = {C.SPEAKER: IGNORE, C.RESPONSE: IGNORE, C.KNOWN_SPEAKER: -1}
+PER_SESSION = (*C.PER_SESSION_TARGETS, *C.PER_SESSION)  # stacked, not padded
 
 
 def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     """Pad sessions to the longest (at the end, so causal attention never sees padding)."""
-    t_max = max(len(it["timing"]) for it in items)
+    t_max = max(len(it[C.TIMING]) for it in items)
     out = {}
     for key in items[0]:
         if key in PER_SESSION:
@@ -168,8 +169,8 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
 
 
 def run_model(model: WhomToRespond, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    return model(batch["video"], batch["text"], batch["timing"], batch["is_robot"],
-                 batch["slot_mask"], batch["class_mask"], people_of(model.cfg, batch),
+    return model(batch[C.VIDEO], batch[C.TEXT], batch[C.TIMING], batch[C.IS_ROBOT],
+                 batch[C.SLOT_MASK], batch[C.CLASS_MASK], people_of(model.cfg, batch),
                  context_of(batch))
 
 
@@ -177,25 +178,25 @@ def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Gene
             audio: bool = False) -> dict[str, torch.Tensor]:
     """Hide the transcript's speaker, blank the video and, for a model that reads the
     audio cues (``audio``), drop the microphone of random sessions of a batch."""
-    b = len(batch["timing"])
+    b = len(batch[C.TIMING])
     hide = torch.from_numpy(rng.random(b) < tc.hide_speaker)  # (B,)
     blank = torch.from_numpy(rng.random(b) < tc.blank_video)  # (B,)
-    out = {**batch, "known_speaker": batch["known_speaker"].masked_fill(hide[:, None], -1),
-           "video_absent": batch["video_absent"] | blank}
-    if "faces" in batch and b > 1 and tc.shuffle_faces > 0:
+    out = {**batch, C.KNOWN_SPEAKER: batch[C.KNOWN_SPEAKER].masked_fill(hide[:, None], -1),
+           C.VIDEO_ABSENT: batch[C.VIDEO_ABSENT] | blank}
+    if C.FACES in batch and b > 1 and tc.shuffle_faces > 0:
         swap = torch.from_numpy(rng.random(b) < tc.shuffle_faces)  # (B,)
         other = (torch.arange(b) + 1 + torch.from_numpy(rng.integers(0, b - 1, b))) % b
-        out["faces"] = torch.where(swap[:, None, None, None], batch["faces"][other],
-                                   batch["faces"])
+        out[C.FACES] = torch.where(swap[:, None, None, None], batch[C.FACES][other],
+                                   batch[C.FACES])
         # A real transcript (its video a placeholder) given the faces of a session with
         # video is seen as if filmed: people who say nothing about who is addressed,
         # beside real words
-        absent = batch["video_absent"]
+        absent = batch[C.VIDEO_ABSENT]
         filmed = swap & absent & ~absent[other] & ~blank
-        out["video_absent"] = out["video_absent"] & ~filmed
-    if audio and batch["audio"].any():  # drawn only then: the other models train as before
+        out[C.VIDEO_ABSENT] = out[C.VIDEO_ABSENT] & ~filmed
+    if audio and batch[C.AUDIO].any():  # drawn only then: the other models train as before
         mute = torch.from_numpy(rng.random(b) < tc.drop_mic)  # (B,)
-        out["audio"] = batch["audio"].masked_fill(mute[:, None, None], 0.0)
+        out[C.AUDIO] = batch[C.AUDIO].masked_fill(mute[:, None, None], 0.0)
     return out
 
 
@@ -276,7 +277,7 @@ def early_stopping_split(items: list[dict[str, torch.Tensor]], share: float, see
     rng = np.random.default_rng([seed, 2])
     train, held = [], []
     for kind in (False, True):
-        idx = [i for i, it in enumerate(items) if bool(it["video_absent"]) == kind]
+        idx = [i for i, it in enumerate(items) if bool(it[C.VIDEO_ABSENT]) == kind]
         n = min(len(idx) - 1, max(1, round(share * len(idx)))) if len(idx) > 1 else 0
         picked = set(rng.choice(idx, n, replace=False).tolist()) if n else set()
         train += [items[i] for i in idx if i not in picked]
@@ -295,13 +296,13 @@ def held_out_accuracy(model: WhomToRespond, items: list[dict[str, torch.Tensor]]
     for it in items:
         batch = collate([it])
         for hide in (False, True):
-            b = {**batch, "known_speaker": batch["known_speaker"].masked_fill(
+            b = {**batch, C.KNOWN_SPEAKER: batch[C.KNOWN_SPEAKER].masked_fill(
                 torch.tensor(hide), -1)}
             pred = run_model(model, b)["response_logits"][0].argmax(-1)
-            scored = (it["response"] != IGNORE) & ~it["is_robot"].bool()
+            scored = (it[C.RESPONSE] != IGNORE) & ~it[C.IS_ROBOT].bool()
             if scored.any():
-                hits = (pred[scored] == it["response"][scored]).float()
-                by_kind.setdefault(bool(it["video_absent"]), []).extend(hits.tolist())
+                hits = (pred[scored] == it[C.RESPONSE][scored]).float()
+                by_kind.setdefault(bool(it[C.VIDEO_ABSENT]), []).extend(hits.tolist())
     model.train(was_training)
     return float(np.mean([np.mean(v) for v in by_kind.values()])) if by_kind else 0.0
 
@@ -327,12 +328,12 @@ def linear_start(model: WhomToRespond, items: list[dict[str, torch.Tensor]], see
     xs, ys, groups, kinds = [], [], [], []
     for g, it in enumerate(items):
         batch = collate([it])
-        x = model.wide_inputs(batch["text"], batch["is_robot"], context_of(batch))[0]
-        scored = (it["response"] != IGNORE) & ~it["is_robot"].bool()
+        x = model.wide_inputs(batch[C.TEXT], batch[C.IS_ROBOT], context_of(batch))[0]
+        scored = (it[C.RESPONSE] != IGNORE) & ~it[C.IS_ROBOT].bool()
         xs.append(x[scored].numpy())
-        ys.append((it["response"][scored] != 0).numpy())
+        ys.append((it[C.RESPONSE][scored] != 0).numpy())
         groups += [g] * int(scored.sum())
-        kinds += [bool(it["video_absent"])] * int(scored.sum())
+        kinds += [bool(it[C.VIDEO_ABSENT])] * int(scored.sum())
     x, y, groups, kinds = np.concatenate(xs), np.concatenate(ys), np.array(groups), np.array(kinds)
     n_groups = len(set(groups.tolist()))
     if len(y) < 20 or y.all() or not y.any() or n_groups < 2:
@@ -379,10 +380,7 @@ def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
     classes = response_classes(max_humans)
     cfg = model_config(base or ModelConfig(), frames, text, video, len(classes))
     longest = max(sessions, key=len)
-    if len(longest) > cfg.n_positions:
-        raise ModelError(f"the session has {len(longest)} utterances; the model holds at most "
-                         f"{cfg.n_positions} (n_positions)", longest.path,
-                         "split the session into shorter logs")
+    C.check_length(len(longest), cfg.n_positions, longest.path)
     priors = fit_priors(sessions, classes)
     items = [training_item(s, text, video, classes, priors) for s in sessions]
     check_features(items, sessions)

@@ -30,6 +30,7 @@ from mhri_replay.core.cache import (
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.limits import MAX_DECODED_SESSION_BYTES
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
+from mhri_replay.inputs import contract as C
 from mhri_replay.inputs.session import (
     CAMERAS,
     N_CUES,
@@ -37,6 +38,7 @@ from mhri_replay.inputs.session import (
     N_TIMING,
     FrameConfig,
     SessionInputs,
+    mouth_motion,
 )
 from mhri_replay.inputs.vad import N_AUDIO, speech_activity
 from mhri_replay.logs.reader import SessionLog
@@ -247,6 +249,22 @@ def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.nd
                              "train a model on logs with as many humans as these")
         out[t] = index[int(m)]
     return out
+
+
+def model_inputs(data: SessionData, text, video=None) -> dict[str, np.ndarray]:
+    """A cached session's model inputs (``contract.INPUTS``, T utterances) as arrays:
+    the frames, or a frozen encoder's features (``video``, an ``encoders.HFFrozenVideo``;
+    None: the frames), the ``text`` encoder's features, and the session's other columns."""
+    from mhri_replay.inputs.encoders import text_features, video_features
+
+    frames = data.frames if video is None else video_features(data.path, data.fingerprint,
+                                                              video)
+    return {C.VIDEO: frames, C.HEADS: data.heads,
+            C.TEXT: text_features(data.texts, data.path, data.fingerprint, text),
+            C.TIMING: data.timing, C.IS_ROBOT: data.is_robot,
+            C.KNOWN_SPEAKER: data.known_speaker, C.CUES: data.cues, C.NAMED: data.named,
+            C.AUDIO: data.audio, C.MOUTH: mouth_motion(data.heads), C.FACES: data.faces,
+            C.VIDEO_ABSENT: np.asarray(data.video_absent)}
 
 
 def corpus_fingerprint(sessions: list[SessionData]) -> str:

@@ -33,8 +33,7 @@ whole session is the oracle; streaming runs the folded numpy step of
 ``model/streaming.py``, which reads the layout constants of ``model/config.py``
 (re-exported here: the cue columns, the per-human address cues and their flags, the
 inputs of the wide path) and is tied to ``forward`` by tests/test_model.py and
-tests/test_one_path.py. ``step`` (torch, with a key/value cache) is kept only as the
-tests' reference for the cache. Shapes: B sessions, T utterances, S = 5 slots (robot +
+tests/test_one_path.py. Shapes: B sessions, T utterances, S = 5 slots (robot +
 4 humans), P = 4 humans,
 R response classes, K frames a camera, Nv video tokens an utterance, D = d_model.
 """
@@ -47,8 +46,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes
+from mhri_replay.inputs.contract import check_length
 from mhri_replay.inputs.session import CAMERAS, N_CUES, N_PERSON_FEATURES, N_TIMING
 from mhri_replay.inputs.vad import N_AUDIO
 from mhri_replay.model.config import (
@@ -67,9 +66,6 @@ from mhri_replay.model.config import (
 __all__ = ["ADDRESS_CUES", "ADDRESS_FLAGS", "CUE_ENDS_WITH_QUESTION", "N_ADDRESS_CUES",
            "N_TURN_CONTEXT", "NEG", "TURNS_SINCE_CLIP", "TURN_CONTEXT", "ModelConfig",
            "SmallCNN", "UtteranceContext", "WhomToRespond", "cnn_grid", "turn_context"]
-
-
-KVCache = list[tuple[torch.Tensor, torch.Tensor]]  # per layer: (B, H, T, D/H) keys, values
 
 
 @dataclass
@@ -267,7 +263,7 @@ class Fusion(nn.Module):
         return self.out_proj(y.transpose(1, 2).reshape(n, nq, d))  # (N, Q, D)
 
 
-# -- M_s backbone: GPT-2-style causal blocks with a key/value cache ----------------------------
+# -- M_s backbone: GPT-2-style causal blocks ----------------------------------------------------
 
 class CausalSelfAttention(nn.Module):
     def __init__(self, cfg: ModelConfig):
@@ -278,25 +274,19 @@ class CausalSelfAttention(nn.Module):
         self.dropout = cfg.dropout
         self.resid_drop = nn.Dropout(cfg.dropout)
 
-    def forward(self, x: torch.Tensor, past: tuple[torch.Tensor, torch.Tensor] | None = None,
-                ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, t, d = x.shape
         q, k, v = self.qkv(x).split(d, dim=2)  # each (B, T, D)
         q, k, v = (z.view(b, t, self.n_head, d // self.n_head).transpose(1, 2)
                    for z in (q, k, v))  # (B, H, T, D/H)
-        if past is not None:
-            k, v = torch.cat([past[0], k], 2), torch.cat([past[1], v], 2)  # (B, H, P+T, D/H)
-        # A cached step (T new queries after P past keys) sees all past keys: causal
-        # masking is only needed among the new positions.
         if t == 1:
             y = F.scaled_dot_product_attention(q, k, v)
         else:
-            p = k.shape[2] - t
-            mask = torch.ones(t, p + t, dtype=torch.bool, device=x.device).tril(p)  # (T, P+T)
+            mask = torch.ones(t, t, dtype=torch.bool, device=x.device).tril(0)  # (T, T)
             y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask,
                                                dropout_p=self.dropout if self.training else 0.0)
         y = y.transpose(1, 2).reshape(b, t, d)  # (B, T, D)
-        return self.resid_drop(self.proj(y)), (k, v)
+        return self.resid_drop(self.proj(y))
 
 
 class Block(nn.Module):
@@ -308,10 +298,9 @@ class Block(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(cfg.d_model, 4 * cfg.d_model), nn.GELU(),
                                  nn.Linear(4 * cfg.d_model, cfg.d_model), nn.Dropout(cfg.dropout))
 
-    def forward(self, x, past=None):
-        a, present = self.attn(self.ln_1(x), past)
-        x = x + a
-        return x + self.mlp(self.ln_2(x)), present
+    def forward(self, x):
+        x = x + self.attn(self.ln_1(x))
+        return x + self.mlp(self.ln_2(x))
 
 
 # -- the whole model ------------------------------------------------------------------------
@@ -392,20 +381,13 @@ class WhomToRespond(nn.Module):
         return {"speaker_logits": speaker_logits, "listener_logits": listener_logits,
                 "response_logits": response_logits, "scene_feature": h, "response_feature": r}
 
-    def backbone(self, x: torch.Tensor, start: int = 0, past: KVCache | None = None,
-                 ) -> tuple[torch.Tensor, KVCache]:
+    def backbone(self, x: torch.Tensor) -> torch.Tensor:
         t = x.shape[1]
-        if start + t > self.cfg.n_positions:
-            raise ModelError(f"the session has more than {self.cfg.n_positions} utterances, the "
-                             "most this model holds (n_positions)", None,
-                             "split the session into shorter logs")
-        pos = torch.arange(start, start + t, device=x.device)
-        x = x + self.wpe(pos)  # (B, T, D)
-        presents: KVCache = []
-        for i, block in enumerate(self.blocks):
-            x, kv = block(x, None if past is None else past[i])
-            presents.append(kv)
-        return self.ln_f(x), presents  # (B, T, D)
+        check_length(t, self.cfg.n_positions, None)
+        x = x + self.wpe(torch.arange(t, device=x.device))  # (B, T, D)
+        for block in self.blocks:
+            x = block(x)
+        return self.ln_f(x)  # (B, T, D)
 
     def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
                 is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
@@ -417,7 +399,7 @@ class WhomToRespond(nn.Module):
         c, c) uint8 head crops (``people="crops"``) or (B, T, P, N_PERSON_FEATURES) face
         features (``people="faces"``); context (``UtteranceContext``) None: nothing known."""
         x, slots = self.fusion(video, text, timing, is_robot, heads, context)
-        h, _ = self.backbone(x)
+        h = self.backbone(x)
         return self.heads(h, slots, slot_mask, class_mask, context,
                           self.wide_inputs(text, is_robot, context))
 
@@ -425,7 +407,7 @@ class WhomToRespond(nn.Module):
                     context: UtteranceContext | None) -> torch.Tensor | None:
         """(B, T, n_wide) [text features (with ``wide_text``), cues, turn context], or
         None without the wide path. The turn context comes from the whole session so
-        far (``step`` is given it)."""
+        far (the streaming step keeps it as it goes: ``StreamingStep.turn_context``)."""
         if self.wide is None:
             return None
         b, t = is_robot.shape
@@ -433,28 +415,3 @@ class WhomToRespond(nn.Module):
         cues = c.model_cues(self.cfg)
         parts = [text.float()] if self.cfg.use_text and self.cfg.wide_text else []
         return torch.cat([*parts, cues, turn_context(is_robot, cues)], -1)
-
-    def step(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
-             is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
-             past: KVCache | None, start: int, heads: torch.Tensor | None = None,
-             context: UtteranceContext | None = None, turn: torch.Tensor | None = None,
-             ) -> tuple[dict[str, torch.Tensor], KVCache]:
-        """The tests' reference for the key/value cache (streaming runs
-        ``streaming.StreamingStep``; forward is the oracle): the next utterance(s) of a
-        session given the cache of the ones before, inputs as in forward with T new
-        utterances at positions start..start+T-1. A model with the wide path also needs
-        ``turn`` (B, T, N_TURN_CONTEXT): ``turn_context`` of the session so far, its last
-        T rows (the utterances before ``start`` are not in the cache's inputs)."""
-        wide_in = None
-        if self.wide is not None:
-            if turn is None:
-                raise ModelError("step of a model with the wide path without its turn context",
-                                 None, "pass turn=turn_context(...) of the session so far")
-            b, t = is_robot.shape
-            c = context if context is not None else UtteranceContext.unknown(b, t, is_robot.device)
-            parts = [text.float()] if self.cfg.use_text and self.cfg.wide_text else []
-            wide_in = torch.cat([*parts, c.model_cues(self.cfg), turn], -1)
-        x, slots = self.fusion(video, text, timing, is_robot, heads, context)
-        h, present = self.backbone(x, start, past)
-        return self.heads(h, slots, slot_mask, class_mask, context, wide_in), present
-

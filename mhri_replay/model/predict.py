@@ -20,18 +20,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mhri_replay.core.errors import ModelError
 from mhri_replay.core.threads import compute_threads
-from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
-from mhri_replay.inputs.dataset import SessionData
-from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder, text_features, video_features
+from mhri_replay.core.vocabulary import N_SLOTS
+from mhri_replay.inputs import contract as C
+from mhri_replay.inputs.dataset import SessionData, model_inputs
+from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder
 from mhri_replay.inputs.session import CAMERAS, UNKNOWN_SPEAKER, SessionInputs, mouth_motion
-from mhri_replay.inputs.vad import N_AUDIO, SpeechActivity, speech_activity
+from mhri_replay.inputs.vad import SpeechActivity, speech_activity
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import SessionLog, UtteranceWindow
 from mhri_replay.model.checkpoint import LoadedModel
 from mhri_replay.model.config import ModelConfig
-from mhri_replay.model.streaming import StreamingStep, sigmoid, softmax
+from mhri_replay.model.streaming import StreamingStep, model_cues, sigmoid, softmax
 
 if TYPE_CHECKING:
     import torch
@@ -80,44 +80,32 @@ def masks(n_humans: int, classes: list[tuple[int, ...]]) -> tuple[torch.Tensor, 
 
 def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | None,
                    ) -> dict[str, torch.Tensor]:
-    """A cached session's model inputs (T utterances): video (T, 2, K, H, W) uint8 frames
-    or (T, Nv, Dv) frozen features, heads (T, 2, P, K, c, c), text (T, Dt), timing
-    (T, 4), is_robot (T,), known_speaker (T,), cues (T, N_CUES), named (T, P), audio
-    (T, N_AUDIO), mouth (T, P) and video_absent (a 0-d bool)."""
+    """A cached session's model inputs (``contract.INPUTS``, T utterances) as tensors:
+    ``dataset.model_inputs``."""
     import torch
 
-    if video is None:
-        frames = torch.from_numpy(data.frames)
-    else:
-        frames = torch.from_numpy(video_features(data.path, data.fingerprint, video))
-    return {"video": frames, "heads": torch.from_numpy(data.heads),
-            "text": torch.from_numpy(text_features(data.texts, data.path, data.fingerprint, text)),
-            "timing": torch.from_numpy(data.timing), "is_robot": torch.from_numpy(data.is_robot),
-            "known_speaker": torch.from_numpy(data.known_speaker),
-            "cues": torch.from_numpy(data.cues), "named": torch.from_numpy(data.named),
-            "audio": torch.from_numpy(data.audio), "mouth": torch.from_numpy(mouth_motion(data.heads)),
-            "faces": torch.from_numpy(data.faces), "video_absent": torch.tensor(data.video_absent)}
+    return {k: torch.from_numpy(v) for k, v in model_inputs(data, text, video).items()}
 
 
 def model_reads(cfg: ModelConfig) -> frozenset[str]:
-    """The keys of ``session_inputs`` a model with this config reads: streaming computes
+    """The inputs (``contract.INPUTS``) a model with this config reads: streaming computes
     only these (the mouth motion of a model without mouth cues costs 0.04 ms a decision,
     the hashed text of a model without text 0.03 ms)."""
-    keys = {"timing", "is_robot", "known_speaker", "cues", "named", "video_absent"}
-    for used, names in ((cfg.use_text, ("text",)),
-                        (cfg.use_video and cfg.video != "none", ("video",)),
-                        (cfg.use_video and cfg.people == "crops", ("heads",)),
-                        (cfg.use_video and cfg.people == "faces", ("faces",)),
-                        (cfg.audio_cues, ("audio",)), (cfg.mouth_cues, ("mouth",))):
+    keys = {C.TIMING, C.IS_ROBOT, C.KNOWN_SPEAKER, C.CUES, C.NAMED, C.VIDEO_ABSENT}
+    for used, name in ((cfg.use_text, C.TEXT),
+                       (cfg.use_video and cfg.video != "none", C.VIDEO),
+                       (cfg.use_video and cfg.people == "crops", C.HEADS),
+                       (cfg.use_video and cfg.people == "faces", C.FACES),
+                       (cfg.audio_cues, C.AUDIO), (cfg.mouth_cues, C.MOUTH)):
         if used:
-            keys.update(names)
+            keys.add(name)
     return frozenset(keys)
 
 
 def people_of(cfg: ModelConfig, x: dict[str, Any]) -> Any:
     """The people input the model reads (a tensor or an array, as ``x`` holds them): head
     crops or face features (``model_reads``); None where ``x`` has none."""
-    return x.get("faces" if cfg.people == "faces" else "heads")
+    return x.get(C.FACES if cfg.people == "faces" else C.HEADS)
 
 
 def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
@@ -125,8 +113,8 @@ def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
     named (B, T, P), video_absent (B,), audio (B, T, N_AUDIO), mouth (B, T, P)."""
     from mhri_replay.model.network import UtteranceContext
 
-    return UtteranceContext(x["known_speaker"].long(), x["cues"].float(), x["named"].float(),
-                            x["video_absent"].bool(), x["audio"].float(), x["mouth"].float())
+    return UtteranceContext(x[C.KNOWN_SPEAKER].long(), x[C.CUES].float(), x[C.NAMED].float(),
+                            x[C.VIDEO_ABSENT].bool(), x[C.AUDIO].float(), x[C.MOUTH].float())
 
 
 class StreamingPredictor:
@@ -143,7 +131,7 @@ class StreamingPredictor:
         self.reads = model_reads(lm.config)
         # the frames are decoded for the video, the head crops and the mouths alone
         self.make_inputs = SessionInputs(info, lm.frames, where, speech,
-                                         decode=bool(self.reads & {"video", "heads", "mouth"}))
+                                         decode=bool(self.reads & {C.VIDEO, C.HEADS, C.MOUTH}))
         self.ids = self.make_inputs.ids
         self.n = len(self.ids)
         # Classes naming slots the session does not fill are impossible (class_mask); they
@@ -159,22 +147,22 @@ class StreamingPredictor:
         """One utterance's model inputs, as ``session_inputs`` gives them for row t (as
         arrays): the keys the model reads (``model_reads``), no others."""
         x, reads = self.make_inputs(window), self.reads
-        out = {"timing": x.timing, "is_robot": np.asarray(x.is_robot),
-               "known_speaker": np.asarray(x.speaker), "cues": x.cues, "named": x.named,
-               "video_absent": np.asarray(self.make_inputs.video_absent)}
-        if "video" in reads:
-            out["video"] = (self.lm.video.encode_window(window)  # (Nv, Dv)
+        out = {C.TIMING: x.timing, C.IS_ROBOT: np.asarray(x.is_robot),
+               C.KNOWN_SPEAKER: np.asarray(x.speaker), C.CUES: x.cues, C.NAMED: x.named,
+               C.VIDEO_ABSENT: np.asarray(self.make_inputs.video_absent)}
+        if C.VIDEO in reads:
+            out[C.VIDEO] = (self.lm.video.encode_window(window)  # (Nv, Dv)
                             if self.lm.video is not None else x.frames)  # (2, K, H, W)
-        if "heads" in reads:
-            out["heads"] = x.heads
-        if "faces" in reads:
-            out["faces"] = x.faces
-        if "text" in reads:
-            out["text"] = self.lm.text.encode([x.text])[0]
-        if "audio" in reads:
-            out["audio"] = x.audio
-        if "mouth" in reads:
-            out["mouth"] = mouth_motion(x.heads)
+        if C.HEADS in reads:
+            out[C.HEADS] = x.heads
+        if C.FACES in reads:
+            out[C.FACES] = x.faces
+        if C.TEXT in reads:
+            out[C.TEXT] = self.lm.text.encode([x.text])[0]
+        if C.AUDIO in reads:
+            out[C.AUDIO] = x.audio
+        if C.MOUTH in reads:
+            out[C.MOUTH] = mouth_motion(x.heads)
         return out
 
     def step(self, window: UtteranceWindow) -> Prediction:
@@ -183,38 +171,21 @@ class StreamingPredictor:
         return self.step_inputs(window.utterance.id, x, time.perf_counter() - t0)
 
     def model_cues(self, x: dict[str, np.ndarray]) -> np.ndarray:
-        """(n_cues,) the cue vector the model reads, as ``UtteranceContext.model_cues``
-        makes it in training: the text cues, then the audio cues and the mouth motion
-        (none from a placeholder video) where the model reads them, zeros where the
-        log has none."""
-        cfg, cues = self.lm.config, np.asarray(x["cues"], np.float32)
-        if not (cfg.audio_cues or cfg.mouth_cues):
-            return cues
-        parts = [cues]
-        if cfg.audio_cues:
-            parts.append(np.asarray(x["audio"], np.float32) if "audio" in x
-                         else np.zeros(N_AUDIO, np.float32))
-        if cfg.mouth_cues:
-            mouth = (np.asarray(x["mouth"], np.float32) if "mouth" in x
-                     else np.zeros(MAX_HUMANS, np.float32))
-            parts.append(mouth * np.float32(not self.make_inputs.video_absent))
-        return np.concatenate(parts)
+        """(n_cues,) the cue vector the model reads (``streaming.model_cues``)."""
+        return model_cues(self.lm.config, x[C.CUES], x.get(C.AUDIO), x.get(C.MOUTH),
+                          self.make_inputs.video_absent)
 
     def step_inputs(self, utterance_id: str, x: dict[str, np.ndarray | torch.Tensor],
                     extract_seconds: float = 0.0) -> Prediction:
         """One step from one utterance's inputs (the keys of ``inputs``; others unread)."""
-        if self.position >= self.lm.config.n_positions:
-            raise ModelError(f"utterance '{utterance_id}' is number {self.position + 1}; model "
-                             f"'{self.lm.name}' holds at most {self.lm.config.n_positions} "
-                             "utterances a session (n_positions)", self.make_inputs.where,
-                             "split the session into shorter logs")
+        C.check_length(self.position + 1, self.lm.config.n_positions, self.make_inputs.where)
         t0 = time.perf_counter()
-        speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x["known_speaker"])
-        video, text = (np.asarray(x[k]) if k in self.reads else None for k in ("video", "text"))
+        speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x[C.KNOWN_SPEAKER])
+        video, text = (np.asarray(x[k]) if k in self.reads else None for k in (C.VIDEO, C.TEXT))
         people = people_of(self.lm.config, {k: v for k, v in x.items() if k in self.reads})
         heads = None if people is None else np.asarray(people)
-        out = self.stepper(video, text, np.asarray(x["timing"]), bool(x["is_robot"]), heads,
-                           speaker, self.model_cues(x), np.asarray(x["named"]))
+        out = self.stepper(video, text, np.asarray(x[C.TIMING]), bool(x[C.IS_ROBOT]), heads,
+                           speaker, self.model_cues(x), np.asarray(x[C.NAMED]))
         p_spk = softmax(out["speaker_logits"])  # (S,)
         p_lis = sigmoid(out["listener_logits"])  # (S,)
         p_rsp = softmax(out["response_logits"])  # (R,)
@@ -241,11 +212,8 @@ def predict_log(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False,
     # it existed, and need no readable microphone.
     speech = speech_activity(log) if lm.config.audio_cues else None
     predictor = StreamingPredictor(lm, log.info, log.where, hide_speaker, speech)
-    n, limit = len(log.utterances), lm.config.n_positions
-    if n > limit:  # refused before any work, not at utterance limit + 1
-        raise ModelError(f"the log has {n} utterances; model '{lm.name}' holds at most {limit} "
-                         "utterances a session (n_positions)", log.where,
-                         "split the session into shorter logs")
+    # refused before any work, not at utterance n_positions + 1
+    C.check_length(len(log.utterances), lm.config.n_positions, log.where)
     with compute_threads(STREAMING_THREADS):
         for window in log.windows(CAMERAS):
             yield predictor.step(window)
@@ -256,10 +224,10 @@ def predict_session(lm: LoadedModel, data: SessionData, info: SessionInfo,
     """Streaming predictions of a cached session: the same inputs as ``predict_log``
     gives, from the cache (model time only; ``total_seconds`` is NaN, not timed)."""
     x = session_inputs(data, lm.text, lm.video)
-    absent = x.pop("video_absent")
+    absent = x.pop(C.VIDEO_ABSENT)
     sp = StreamingPredictor(lm, info, data.path, hide_speaker)
     with compute_threads(STREAMING_THREADS):
-        return [sp.step_inputs(uid, {**{k: v[t] for k, v in x.items()}, "video_absent": absent},
+        return [sp.step_inputs(uid, {**{k: v[t] for k, v in x.items()}, C.VIDEO_ABSENT: absent},
                                float("nan"))
                 for t, uid in enumerate(data.utterance_ids)]
 

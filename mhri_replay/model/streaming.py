@@ -57,9 +57,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.special import expit, ndtr
 
-from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS
+from mhri_replay.inputs.contract import check_length
 from mhri_replay.inputs.encoders import patches, windows3x3
+from mhri_replay.inputs.vad import N_AUDIO
 from mhri_replay.model.config import (
     ADDRESS_CUES,
     ADDRESS_FLAGS,
@@ -143,6 +144,24 @@ def softmax(x: np.ndarray) -> np.ndarray:
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
     return expit(x)  # no overflow warning at NEG
+
+
+def model_cues(cfg: ModelConfig, cues: np.ndarray, audio: np.ndarray | None = None,
+               mouth: np.ndarray | None = None, video_absent: bool = False) -> np.ndarray:
+    """(n_cues,) the cue vector a model reads, as ``network.UtteranceContext.model_cues``
+    makes it in training: the text cues (N_CUES,), then the audio cues (N_AUDIO,) and the
+    mouth motion (P,) (none from a placeholder video) where the model reads them, zeros
+    where the log has none (None)."""
+    cues = np.asarray(cues, F32)
+    if not (cfg.audio_cues or cfg.mouth_cues):
+        return cues
+    parts = [cues]
+    if cfg.audio_cues:
+        parts.append(np.asarray(audio, F32) if audio is not None else np.zeros(N_AUDIO, F32))
+    if cfg.mouth_cues:
+        m = np.asarray(mouth, F32) if mouth is not None else np.zeros(MAX_HUMANS, F32)
+        parts.append(m * F32(not video_absent))
+    return np.concatenate(parts)
 
 
 def relu_(x: np.ndarray) -> np.ndarray:
@@ -396,6 +415,13 @@ class StreamingStep:
         since = min(t - self.last_robot, TURNS_SINCE_CLIP) / TURNS_SINCE_CLIP
         return float(self.last_robot == t - 1), since, self.robot_asked
 
+    def wide_logit(self, cues: np.ndarray, t: int) -> float:
+        """The wide path's share of the respond logit from the cue vector (n_cues,) and
+        the turn context of utterance t (the text features' share, with ``wide_text``,
+        comes with the text MLP's first layer)."""
+        return float(self.b_wide[0] + cues @ self.w_wide_cue
+                     + np.dot(self.turn_context(t), self.w_wide_turn))
+
     def video_tokens(self, video: np.ndarray) -> np.ndarray:
         """(2, K, H, W) uint8 frames -> (Nv, C) tokens, as SmallCNN: its 4x4 stride-4 stem
         on pixel patches, its 3x3 stride-2 convolution on gathered windows."""
@@ -449,13 +475,10 @@ class StreamingStep:
         makes them), or (P, F) face features (``inputs.faces``); the transcript's speaker
         slot (-1 unknown), text cues (N_CUES,) and named humans (P,)
         (``model.UtteranceContext``). Outputs
-        as ``WhomToRespond.step``'s, without the batch and time axes, float32: logits
-        (S,), (S,), (R,); features (D,)."""
+        as ``WhomToRespond.forward``'s for this utterance, without the batch and time
+        axes, float32: logits (S,), (S,), (R,); features (D,)."""
         t = self.position
-        if t >= self.cfg.n_positions:
-            raise ModelError(f"the session has more than {self.cfg.n_positions} utterances, "
-                             "the most this model holds (n_positions)", None,
-                             "split the session into shorter logs")
+        check_length(t + 1, self.cfg.n_positions, None)
         d = self.d
         x_in = self.x_in  # [timing, cues]
         x_in[:self.n_timing] = timing
@@ -483,8 +506,7 @@ class StreamingStep:
         text_keys = None
         wide = 0.0
         if self.wide:
-            wide = float(self.b_wide[0] + cues @ self.w_wide_cue
-                         + np.dot(self.turn_context(t), self.w_wide_turn))
+            wide = self.wide_logit(cues, t)
             if is_robot:
                 self.last_robot, self.robot_asked = t, float(cues[CUE_ENDS_WITH_QUESTION])
         if self.text:
