@@ -63,7 +63,7 @@ def folded_step(sp: StreamingPredictor, x: dict[str, np.ndarray]):
     """The step streaming runs now (StreamingStep, numpy), with the same post-processing."""
     # None: an input the model does not read (``predict.model_reads``), not computed
     video, text = (x.get(k) for k in ("video", "text"))
-    people = people_of(sp.lm.config, x)  # head crops or face features
+    people = people_of(sp.loaded.config, x)  # head crops or face features
     out = sp.stepper(video, text, x["timing"], bool(x["is_robot"]), people)
     p_rsp = softmax(out["response_logits"])
     softmax(out["speaker_logits"])
@@ -80,13 +80,13 @@ def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, 
         cnn.time(step.video_tokens, x["video"])
     if step.has_faces and step.humans:
         faces.time(step.feature_tokens if step.face_features else step.face_tokens,
-                   people_of(sp.lm.config, x))
+                   people_of(sp.loaded.config, x))
     made = frames.time(sp.make_inputs, w)
-    text.time(sp.lm.text.encode, [made.text])
+    text.time(sp.loaded.text.encode, [made.text])
 
 
 def run(args: argparse.Namespace) -> None:
-    lm = load_checkpoint(args.model or default_model_path())  # the network: the baseline
+    loaded = load_checkpoint(args.model or default_model_path())  # the network: the baseline
     new_model, new_total, recompute = Clock(), Clock(), Clock()
     # where the time goes: the parts timed again on the same inputs, after both steps
     parts = {"  of which the SmallCNN's tokens": Clock(),
@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> None:
         windows = list(log.windows(CAMERAS))
         for warm in (True, False):  # a warm-up pass, then the timed one
             kept = {c: len(c.wall) for c in (new_model, new_total, *parts.values())}
-            sp = StreamingPredictor(lm, log.info)
+            sp = StreamingPredictor(loaded, log.info)
             inputs = []
             # Each step runs over the session as streaming runs it, decision after decision,
             # and the two alternate session by session, so both meet the same load.
@@ -125,10 +125,10 @@ def run(args: argparse.Namespace) -> None:
             for n in range(1, len(windows) + 1):
                 video, text = (batch[k][:, :n] if k in batch else None
                                for k in ("video", "text"))
-                people = people_of(lm.config, batch)
+                people = people_of(loaded.config, batch)
                 heads = None if people is None else people[:, :n]
                 # no cues nor speaker: the folded step is given none here either
-                out = recompute.time(lm.model, video, None if text is None else text.float(),
+                out = recompute.time(loaded.model, video, None if text is None else text.float(),
                                      batch["timing"][:, :n].float(), batch["is_robot"][:, :n],
                                      sm, cm, heads)
                 p_old = out["response_logits"][0, n - 1].softmax(-1).numpy()
@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> None:
         print(f"{name:34s} wall median {ms(c.wall, 50):7.3f} p99 {ms(c.wall, 99):7.3f} ms"
               f"   CPU median {ms(c.cpu, 50):7.3f} p99 {ms(c.cpu, 99):7.3f} ms")
 
-    print(f"model {lm.path.name}, {len(new_model.wall)} decisions, {args.threads} thread(s)")
+    print(f"model {loaded.path.name}, {len(new_model.wall)} decisions, {args.threads} thread(s)")
     row("folded step, model only", new_model)
     row("folded step, with features", new_total)
     for name, c in parts.items():

@@ -35,16 +35,16 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("MHRI_CACHE", str(tmp_path / "cache"))
 
 
-def assert_identical_inputs(lm, log, datas, speech=None):
+def assert_identical_inputs(loaded, log, datas, speech=None):
     """Every input the model reads, streamed, equals the training cache's row of it."""
     windows = list(log.windows(CAMERAS))
     for data in datas:
         assert len(windows) == len(data) > 0
-        rows = session_inputs(data, lm.text, lm.video)
-        fresh = StreamingPredictor(lm, log.info, log.where, speech=speech)
+        rows = session_inputs(data, loaded.text, loaded.video)
+        fresh = StreamingPredictor(loaded, log.info, log.where, speech=speech)
         for t, w in enumerate(windows):
             step = fresh.inputs(w)
-            assert set(step) == model_reads(lm.config) <= set(rows)  # what it reads, no more
+            assert set(step) == model_reads(loaded.config) <= set(rows)  # what it reads, no more
             for key, value in step.items():  # arrays, as the folded step reads them
                 value = torch.from_numpy(np.asarray(value))
                 assert value.dtype == rows[key].dtype, (key, t)
@@ -95,21 +95,21 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     out = tmp_path / "cues.pt"
     assert main(["train", str(corpus), "--out", str(out), "--epochs", "2", "--threads", "1",
                  "--audio-cues", "--mouth-cues", "--no-progress"]) == 0
-    lm = load_checkpoint(out)
-    assert lm.config.audio_cues and lm.config.mouth_cues
+    loaded = load_checkpoint(out)
+    assert loaded.config.audio_cues and loaded.config.mouth_cues
     path = corpus / "session_000.mcap"
     log = SessionLog(path)
-    data = load_session(path, lm.frames)
+    data = load_session(path, loaded.frames)
     assert data.audio[:, 0].all() and data.audio[:, 1].mean() > 0.9  # the speech is heard
-    assert {"audio", "mouth", "faces"} <= model_reads(lm.config)
-    assert_identical_inputs(lm, log, (data,), speech_activity(log))
-    streamed = list(predict_log(lm, log))
-    from_cache = predict_session(lm, data, log.info)
+    assert {"audio", "mouth", "faces"} <= model_reads(loaded.config)
+    assert_identical_inputs(loaded, log, (data,), speech_activity(log))
+    streamed = list(predict_log(loaded, log))
+    from_cache = predict_session(loaded, data, log.info)
     for a, b in zip(from_cache, streamed, strict=True):
         assert a.response_probs == pytest.approx(b.response_probs, abs=1e-6)
     # The same log without its microphone: the decisions move.
     data.audio[:] = 0
-    deaf = predict_session(lm, data, log.info)
+    deaf = predict_session(loaded, data, log.info)
     assert any(a.response_probs != pytest.approx(b.response_probs, abs=1e-4)
                for a, b in zip(deaf, from_cache, strict=True))
 
@@ -122,16 +122,16 @@ def test_a_model_without_video_or_text_streams_only_what_it_reads(off, model, ca
     from mhri_replay.model.network import WhomToRespond
 
     torch.manual_seed(0)
-    lm = replace(model, model=WhomToRespond(replace(model.config, **{off: False})).eval(),
+    loaded = replace(model, model=WhomToRespond(replace(model.config, **{off: False})).eval(),
                  reference=None)
     path = LOGS[0]
     log = SessionLog(path)
-    data = load_session(path, lm.frames)
-    assert_identical_inputs(lm, log, (data,))
+    data = load_session(path, loaded.frames)
+    assert_identical_inputs(loaded, log, (data,))
     # the shipped model reads people through the faces topics: no frame is decoded
-    assert not StreamingPredictor(lm, log.info).make_inputs.decode
-    streamed = list(predict_log(lm, log))
-    from_cache = predict_session(lm, data, log.info)
+    assert not StreamingPredictor(loaded, log.info).make_inputs.decode
+    streamed = list(predict_log(loaded, log))
+    from_cache = predict_session(loaded, data, log.info)
     assert [p.respond_to for p in from_cache] == [p.respond_to for p in streamed]
     for a, b in zip(from_cache, streamed, strict=True):
         assert a.response_probs == pytest.approx(b.response_probs, abs=1e-6)

@@ -78,18 +78,18 @@ def test_the_torch_free_step_decides_as_the_torch_model():
                          check=True)
     free = json.loads(out.stdout)
     assert free["torch"] is False
-    lm = load_checkpoint(default_model_path())
+    loaded = load_checkpoint(default_model_path())
     log = SessionLog(LOG)
-    sp = StreamingPredictor(lm, log.info, log.where)
+    sp = StreamingPredictor(loaded, log.info, log.where)
     rows = [sp.inputs(w) for w in log.windows(CAMERAS)]
     x = {k: torch.stack([torch.from_numpy(np.asarray(r[k])) for r in rows])[None]
          for k in rows[0] if k != "video_absent"}  # (1, T, ...)
     x["video_absent"] = torch.tensor([bool(rows[0]["video_absent"])])
     with torch.inference_mode():
         # the frames only where the model has frame tokens; the people as it reads them
-        full = lm.model(x.get("video"), x["text"].float(), x["timing"].float(), x["is_robot"],
+        full = loaded.model(x.get("video"), x["text"].float(), x["timing"].float(), x["is_robot"],
                         torch.from_numpy(sp.slot_mask)[None],
-                        torch.from_numpy(sp.class_mask)[None], people_of(lm.config, x),
+                        torch.from_numpy(sp.class_mask)[None], people_of(loaded.config, x),
                         UtteranceContext(x["known_speaker"].long(), x["cues"].float(),
                                          x["named"].float(), x["video_absent"]))
     response = full["response_logits"][0].softmax(-1).numpy()  # (T, R)
@@ -199,11 +199,11 @@ def test_each_kind_of_people_and_video_round_trips(over, tmp_path, checkpoint):
     model = WhomToRespond(cfg).eval()
     if model.wide is not None:  # as large as a trained wide path's: a wrong input shows
         torch.nn.init.normal_(model.wide.weight, std=1.0)
-    lm = replace(checkpoint, model=model, path=None)
-    path = export_weights(lm, tmp_path / "m.safetensors")
+    loaded = replace(checkpoint, model=model, path=None)
+    path = export_weights(loaded, tmp_path / "m.safetensors")
     back = read_weights(path)
     assert back.config == cfg
     log = SessionLog(LOG)
-    a, b = list(predict_log(back, log)), list(predict_log(lm, log))
+    a, b = list(predict_log(back, log)), list(predict_log(loaded, log))
     assert len(a) == len(b) > 0
     assert [p.response_probs for p in a] == [p.response_probs for p in b]

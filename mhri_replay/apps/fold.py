@@ -35,7 +35,7 @@ def fold_command(model_path: Path, out: Path) -> int:
         raise InputError(f"'{model_path.name}' is already a weights-only file", str(model_path),
                          "give the .pt written by mhri-replay train")
     export_weights(load_checkpoint(model_path), out, [model_path])
-    lm = read_weights(out)  # read back as a replay will read it
-    click.echo(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): model '{lm.name}', "
-               f"d_model {lm.config.d_model}, {lm.config.n_layer} layers")
+    loaded = read_weights(out)  # read back as a replay will read it
+    click.echo(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): model '{loaded.name}', "
+               f"d_model {loaded.config.d_model}, {loaded.config.n_layer} layers")
     return 0

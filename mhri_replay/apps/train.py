@@ -74,12 +74,12 @@ def train_and_save(paths: list[str], out: str | None, folds: int, variants: list
         sessions = sessions + extra
         corpus = {"fingerprint": corpus_fingerprint(sessions), "sessions": len(sessions),
                   "utterances": int(sum(len(s) for s in sessions))}
-        lm = fit(sessions, frames, text, video, tc, lc, base, name=Path(out).stem,
+        loaded = fit(sessions, frames, text, video, tc, lc, base, name=Path(out).stem,
                  desc="final model", progress=progress)
-        train = lm.metrics["train"]
-        lm.metrics, lm.corpus = {**metrics, "train": train}, corpus
-        lm.reference = reference_map(lm, sessions, tc.seed)
-        save_checkpoint(out, lm, {"train": asdict(tc), "loss": asdict(lc)},
+        train = loaded.metrics["train"]
+        loaded.metrics, loaded.corpus = {**metrics, "train": train}, corpus
+        loaded.reference = reference_map(loaded, sessions, tc.seed)
+        save_checkpoint(out, loaded, {"train": asdict(tc), "loss": asdict(lc)},
                         find_logs([*paths, *(also or [])]))
         click.echo(f"wrote {out} (final loss {train['loss']:.4f}, "
                    f"{train['train_seconds']:.0f} s)")

@@ -119,19 +119,19 @@ def run_fold(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder
     train = [s for i, s in enumerate(sessions) if i not in held_out] + list(also or [])
     from mhri_replay.engine.train import fit
 
-    lm = fit(train, frames, text, video, tc, replace(lc, **loss_over),
+    loaded = fit(train, frames, text, video, tc, replace(lc, **loss_over),
              replace(base or ModelConfig(), **model_over), name=name,
              desc=f"{name} fold {fold + 1}", progress=progress)
     rows, majority_of = [], {}
     for i in test:
         info = SessionLog(sessions[i].path).info
         known = score_session(SessionLog(sessions[i].path),
-                              predict_session(lm, sessions[i], info)).assign(method=name, fold=fold)
-        hidden = predict_session(lm, sessions[i], info, hide_speaker=True)
+                              predict_session(loaded, sessions[i], info)).assign(method=name, fold=fold)
+        hidden = predict_session(loaded, sessions[i], info, hide_speaker=True)
         rows += [known, score_session(SessionLog(sessions[i].path), hidden).assign(
             method=name + SPEAKER_UNKNOWN, fold=fold)]
         majority_of[known["session"].iloc[0] if len(known) else ""] = \
-            majority_name(lm, sessions[i].ids)
+            majority_name(loaded, sessions[i].ids)
     return rows, majority_of
 
 

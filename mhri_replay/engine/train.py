@@ -393,7 +393,7 @@ def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
                                 "history": history})
 
 
-def reference_map(lm: LoadedModel, sessions: list[SessionData], seed: int,
+def reference_map(loaded: LoadedModel, sessions: list[SessionData], seed: int,
                   ) -> dict[str, torch.Tensor] | None:
     """The t-SNE reference map of the training corpus over its scored utterances: the
     fused features (N, D), their 2-D embedding (N, 2) and their true classes (N,), for
@@ -401,8 +401,8 @@ def reference_map(lm: LoadedModel, sessions: list[SessionData], seed: int,
     than MIN_REFERENCE_POINTS utterances are scored."""
     scene, resp, spk, rsp = [], [], [], []
     for data in sessions:
-        targets = response_targets(data, lm.classes)
-        for t, p in enumerate(predict_session(lm, data, SessionLog(data.path).info)):
+        targets = response_targets(data, loaded.classes)
+        for t, p in enumerate(predict_session(loaded, data, SessionLog(data.path).info)):
             if targets[t] < 0 or data.speaker[t] == ROBOT_SLOT:
                 continue
             scene.append(p.scene_feature)

@@ -90,25 +90,25 @@ def default_weights_path() -> Path:
 
 
 
-def save_checkpoint(path: str | Path, lm: LoadedModel, train_config: dict[str, Any],
+def save_checkpoint(path: str | Path, loaded: LoadedModel, train_config: dict[str, Any],
                     inputs: Iterable[str | Path] = ()) -> Path:
     """Write the model file through ``mhri_replay.core.outputs`` (never onto ``inputs``)."""
     import torch
 
     path = Path(path)
-    model_args = asdict(lm.config)
+    model_args = asdict(loaded.config)
     del model_args["frames"]  # stored as "frames"
     ckpt = {
         "format": FORMAT, "version": FORMAT_VERSION,
-        "model": {k: v.detach().clone() for k, v in lm.model.state_dict().items()},
-        "model_args": model_args, "frames": asdict(lm.frames),
-        "text_encoder": lm.text.spec, "video_encoder": lm.video_spec,
-        "max_humans": lm.max_humans, "priors": lm.priors.to_dict(),
-        "response_classes": [list(c) for c in lm.classes],
-        "corpus": lm.corpus, "metrics": lm.metrics, "train_config": train_config,
+        "model": {k: v.detach().clone() for k, v in loaded.model.state_dict().items()},
+        "model_args": model_args, "frames": asdict(loaded.frames),
+        "text_encoder": loaded.text.spec, "video_encoder": loaded.video_spec,
+        "max_humans": loaded.max_humans, "priors": loaded.priors.to_dict(),
+        "response_classes": [list(c) for c in loaded.classes],
+        "corpus": loaded.corpus, "metrics": loaded.metrics, "train_config": train_config,
     }
-    if lm.reference is not None:
-        ckpt["reference"] = lm.reference
+    if loaded.reference is not None:
+        ckpt["reference"] = loaded.reference
     with atomic_path(path, inputs, "--out") as tmp:
         torch.save(ckpt, tmp)
     return path

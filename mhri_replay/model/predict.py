@@ -123,24 +123,24 @@ class StreamingPredictor:
     ``speech`` is the log's voice activity (``vad.speech_activity``), which a model with
     audio cues reads (None: no microphone)."""
 
-    def __init__(self, lm: LoadedModel, info: SessionInfo, where: str = "",
+    def __init__(self, loaded: LoadedModel, info: SessionInfo, where: str = "",
                  hide_speaker: bool = False, speech: SpeechActivity | None = None):
-        lm.check_fits(info, where or info.session_id)
-        self.lm = lm
+        loaded.check_fits(info, where or info.session_id)
+        self.loaded = loaded
         self.hide_speaker = hide_speaker
-        self.reads = model_reads(lm.config)
+        self.reads = model_reads(loaded.config)
         # the frames are decoded for the video, the head crops and the mouths alone
-        self.make_inputs = SessionInputs(info, lm.frames, where, speech,
+        self.make_inputs = SessionInputs(info, loaded.frames, where, speech,
                                          decode=bool(self.reads & {C.VIDEO, C.HEADS, C.MOUTH}))
         self.ids = self.make_inputs.ids
         self.n = len(self.ids)
         # Classes naming slots the session does not fill are impossible (class_mask); they
         # get placeholder names so that the names line up with the model's classes.
-        self.names = lm.class_names(self.ids + [f"slot {k}" for k in range(self.n, N_SLOTS)])
-        self.slot_mask, self.class_mask = session_masks(self.n - 1, lm.classes)
+        self.names = loaded.class_names(self.ids + [f"slot {k}" for k in range(self.n, N_SLOTS)])
+        self.slot_mask, self.class_mask = session_masks(self.n - 1, loaded.classes)
         self.valid = [k for k, ok in enumerate(self.class_mask.tolist()) if ok]
-        self.stepper = StreamingStep(lm.folded, self.slot_mask, self.class_mask,
-                                     self.make_inputs.video_absent, lm.config)
+        self.stepper = StreamingStep(loaded.folded, self.slot_mask, self.class_mask,
+                                     self.make_inputs.video_absent, loaded.config)
         self.position = 0
 
     def inputs(self, window: UtteranceWindow) -> dict[str, np.ndarray]:
@@ -151,14 +151,14 @@ class StreamingPredictor:
                C.KNOWN_SPEAKER: np.asarray(x.speaker), C.CUES: x.cues, C.NAMED: x.named,
                C.VIDEO_ABSENT: np.asarray(self.make_inputs.video_absent)}
         if C.VIDEO in reads:
-            out[C.VIDEO] = (self.lm.video.encode_window(window)  # (Nv, Dv)
-                            if self.lm.video is not None else x.frames)  # (2, K, H, W)
+            out[C.VIDEO] = (self.loaded.video.encode_window(window)  # (Nv, Dv)
+                            if self.loaded.video is not None else x.frames)  # (2, K, H, W)
         if C.HEADS in reads:
             out[C.HEADS] = x.heads
         if C.FACES in reads:
             out[C.FACES] = x.faces
         if C.TEXT in reads:
-            out[C.TEXT] = self.lm.text.encode([x.text])[0]
+            out[C.TEXT] = self.loaded.text.encode([x.text])[0]
         if C.AUDIO in reads:
             out[C.AUDIO] = x.audio
         if C.MOUTH in reads:
@@ -172,17 +172,17 @@ class StreamingPredictor:
 
     def model_cues(self, x: dict[str, np.ndarray]) -> np.ndarray:
         """(n_cues,) the cue vector the model reads (``streaming.model_cues``)."""
-        return model_cues(self.lm.config, x[C.CUES], x.get(C.AUDIO), x.get(C.MOUTH),
+        return model_cues(self.loaded.config, x[C.CUES], x.get(C.AUDIO), x.get(C.MOUTH),
                           self.make_inputs.video_absent)
 
     def step_inputs(self, utterance_id: str, x: dict[str, np.ndarray | torch.Tensor],
                     extract_seconds: float = 0.0) -> Prediction:
         """One step from one utterance's inputs (the keys of ``inputs``; others unread)."""
-        C.check_length(self.position + 1, self.lm.config.n_positions, self.make_inputs.where)
+        C.check_length(self.position + 1, self.loaded.config.n_positions, self.make_inputs.where)
         t0 = time.perf_counter()
         speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x[C.KNOWN_SPEAKER])
         video, text = (np.asarray(x[k]) if k in self.reads else None for k in (C.VIDEO, C.TEXT))
-        people = people_of(self.lm.config, {k: v for k, v in x.items() if k in self.reads})
+        people = people_of(self.loaded.config, {k: v for k, v in x.items() if k in self.reads})
         heads = None if people is None else np.asarray(people)
         out = self.stepper(video, text, np.asarray(x[C.TIMING]), bool(x[C.IS_ROBOT]), heads,
                            speaker, self.model_cues(x), np.asarray(x[C.NAMED]))
@@ -193,7 +193,7 @@ class StreamingPredictor:
         model_s = time.perf_counter() - t0
         index, self.position = self.position, self.position + 1
         best = max(self.valid, key=lambda k: p_rsp[k])
-        respond_to = tuple(sorted(self.ids[s] for s in self.lm.classes[best]))
+        respond_to = tuple(sorted(self.ids[s] for s in self.loaded.classes[best]))
         return Prediction(
             utterance_id, index,
             {self.ids[s]: float(p_spk[s]) for s in range(self.n)},
@@ -204,28 +204,28 @@ class StreamingPredictor:
             bool(respond_to), respond_to, scene, resp, model_s, model_s + extract_seconds)
 
 
-def predict_log(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False,
+def predict_log(loaded: LoadedModel, log: SessionLog, hide_speaker: bool = False,
                 ) -> Iterator[Prediction]:
     """Stream a log's utterance windows through a fresh StreamingPredictor (timed with
     feature extraction)."""
     # Voice activity only for a model that reads it: the others decide as they did before
     # it existed, and need no readable microphone.
-    speech = speech_activity(log) if lm.config.audio_cues else None
-    predictor = StreamingPredictor(lm, log.info, log.where, hide_speaker, speech)
+    speech = speech_activity(log) if loaded.config.audio_cues else None
+    predictor = StreamingPredictor(loaded, log.info, log.where, hide_speaker, speech)
     # refused before any work, not at utterance n_positions + 1
-    C.check_length(len(log.utterances), lm.config.n_positions, log.where)
+    C.check_length(len(log.utterances), loaded.config.n_positions, log.where)
     with compute_threads(STREAMING_THREADS):
         for window in log.windows(CAMERAS):
             yield predictor.step(window)
 
 
-def predict_session(lm: LoadedModel, data: SessionData, info: SessionInfo,
+def predict_session(loaded: LoadedModel, data: SessionData, info: SessionInfo,
                     hide_speaker: bool = False) -> list[Prediction]:
     """Streaming predictions of a cached session: the same inputs as ``predict_log``
     gives, from the cache (model time only; ``total_seconds`` is NaN, not timed)."""
-    x = session_inputs(data, lm.text, lm.video)
+    x = session_inputs(data, loaded.text, loaded.video)
     absent = x.pop(C.VIDEO_ABSENT)
-    sp = StreamingPredictor(lm, info, data.path, hide_speaker)
+    sp = StreamingPredictor(loaded, info, data.path, hide_speaker)
     with compute_threads(STREAMING_THREADS):
         return [sp.step_inputs(uid, {**{k: v[t] for k, v in x.items()}, C.VIDEO_ABSENT: absent},
                                float("nan"))

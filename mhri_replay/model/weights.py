@@ -121,31 +121,31 @@ class _Reader:
 
 
 # -- writing --------------------------------------------------------------------------------
-def export_weights(lm: LoadedModel, path: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
-    """Write ``lm`` (a model with its network: a loaded checkpoint or a trained one) as a
+def export_weights(loaded: LoadedModel, path: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write ``loaded`` (a model with its network: a loaded checkpoint or a trained one) as a
     weights-only file through ``mhri_replay.core.outputs``."""
     path = Path(path)
-    if lm.model is None:
+    if loaded.model is None:
         raise ModelError("the model has no network to fold (it was read from a weights-only "
-                         "file)", str(lm.path), "give the .pt it was exported from")
+                         "file)", str(loaded.path), "give the .pt it was exported from")
     from dataclasses import asdict
 
     arrays: dict[str, np.ndarray] = {}
-    step = {k: v for k, v in vars(lm.folded).items()}
-    model_args = asdict(lm.config)
+    step = {k: v for k, v in vars(loaded.folded).items()}
+    model_args = asdict(loaded.config)
     del model_args["frames"]
-    meta = {"format": FORMAT, "version": FORMAT_VERSION, "name": lm.name,
-            "model_args": model_args, "frames": asdict(lm.frames),
-            "text_encoder": lm.text.spec, "video_encoder": lm.video_spec,
-            "max_humans": lm.max_humans, "response_classes": [list(c) for c in lm.classes],
-            "metrics": lm.metrics, "corpus": lm.corpus,
-            "source_sha256": file_sha256(lm.path) if lm.path and lm.path.is_file() else None,
+    meta = {"format": FORMAT, "version": FORMAT_VERSION, "name": loaded.name,
+            "model_args": model_args, "frames": asdict(loaded.frames),
+            "text_encoder": loaded.text.spec, "video_encoder": loaded.video_spec,
+            "max_humans": loaded.max_humans, "response_classes": [list(c) for c in loaded.classes],
+            "metrics": loaded.metrics, "corpus": loaded.corpus,
+            "source_sha256": file_sha256(loaded.path) if loaded.path and loaded.path.is_file() else None,
             "step": _flatten(step, "step", arrays),
             "priors": _flatten({k: np.asarray(v, np.float32) for k, v in
-                                (("speaker_transition", lm.priors.speaker_transition),
-                                 ("response", lm.priors.response))}, "priors", arrays)}
-    if lm.reference is not None:
-        meta["reference"] = _flatten({k: np.asarray(v) for k, v in lm.reference.items()},
+                                (("speaker_transition", loaded.priors.speaker_transition),
+                                 ("response", loaded.priors.response))}, "priors", arrays)}
+    if loaded.reference is not None:
+        meta["reference"] = _flatten({k: np.asarray(v) for k, v in loaded.reference.items()},
                                      "reference", arrays)
     from safetensors.numpy import save_file
 
