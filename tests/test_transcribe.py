@@ -403,7 +403,7 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     import rerun as rr
 
     from mhri_replay.logs.format import Participant, SessionInfo
-    from mhri_replay.viz import log_rerun as lr
+    from mhri_replay.viz import log_rerun
     from mhri_replay.viz.recording import speaker_doubts
 
     info = SessionInfo("s", "casual", (Participant("S1", "human", "Speaker 1"),), (),
@@ -415,9 +415,9 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     rec = rr.RecordingStream("test", recording_id="doubt")
     path = tmp_path / "t.rrd"
     rec.save(str(path))
-    clock = lr.Clock(0)
+    clock = log_rerun.Clock(0)
     for k, uid in enumerate(("u1", "u2")):
-        lr.log_transcript(rec, clock, k * 1_000_000_000, k, uid, "S1", "hello", "Speaker 1",
+        log_rerun.log_transcript(rec, clock, k * 1_000_000_000, k, uid, "S1", "hello", "Speaker 1",
                           speaker_doubts(info).get(uid))
     rec.flush()
     del rec

@@ -34,7 +34,7 @@ from mhri_replay.inputs.vad import speech_activity
 from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import Frame, SessionLog
-from mhri_replay.viz import log_rerun as lr
+from mhri_replay.viz import log_rerun
 from mhri_replay.viz.audio import session_wav
 from mhri_replay.viz.blueprint import diff_blueprint, replay_blueprint
 from mhri_replay.viz.video import H264Stream, camera_format
@@ -66,7 +66,7 @@ def card(u: ReplayedUtterance, names: dict[str, str] | None = None) -> str:
         return f"| {name} | {true} | {pred}{mark} |"
 
     scene = u.speaker is not None
-    who = lr.speaker_label(u.utterance.speaker, (names or {}).get(u.utterance.speaker or ""))
+    who = log_rerun.speaker_label(u.utterance.speaker, (names or {}).get(u.utterance.speaker or ""))
     title = f"### {u.utterance.id}: {who}\n\n> {u.utterance.text}\n\n"
     rows = ["| | annotated | predicted |", "|---|---|---|",
             row("speaker", a.speaker if a else "–", u.speaker),
@@ -93,7 +93,7 @@ def _frame_batches(log: SessionLog, starts: list[int], keep: list[tuple[int, int
         frames, index = pending[frame.camera]
         frames.append(frame)
         index.append(max(0, bisect.bisect_right(starts, frame.t_ns) - 1))
-        if len(frames) >= lr.FRAME_BATCH:
+        if len(frames) >= log_rerun.FRAME_BATCH:
             yield frame.camera, frames, index
             pending[frame.camera] = ([], [])
     for camera, (frames, index) in pending.items():
@@ -122,19 +122,19 @@ def heads_over_time(static: dict[str, tuple[float, float]],
     return at
 
 
-def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance,
+def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock, u: ReplayedUtterance,
                   heads: Heads, prefix: str = "", names: dict[str, str] | None = None) -> None:
     """The model's decision on ``u``, at the utterance's end (when the robot makes it)."""
     t, i = u.utterance.end_ns, u.index
-    lr.log_scores(rec, clock, t, i, "speaker", u.speaker_probs, prefix)
-    lr.log_scores(rec, clock, t, i, "listeners", u.listener_probs, prefix)
-    lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
-    lr.log_addressing(rec, clock, t, i, heads(t), u.speaker, u.listeners, predicted=True,
+    log_rerun.log_scores(rec, clock, t, i, "speaker", u.speaker_probs, prefix)
+    log_rerun.log_scores(rec, clock, t, i, "listeners", u.listener_probs, prefix)
+    log_rerun.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
+    log_rerun.log_addressing(rec, clock, t, i, heads(t), u.speaker, u.listeners, predicted=True,
                       prefix=prefix)
-    lr.log_current(rec, clock, t, i, card(u, names), path=f"{prefix}{ENTITY_CURRENT}")
+    log_rerun.log_current(rec, clock, t, i, card(u, names), path=f"{prefix}{ENTITY_CURRENT}")
 
 
-def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, starts: list[int],
+def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog, starts: list[int],
                 spans: list[tuple[int, int]] | None, cameras: str = "auto",
                 names: Sequence[str] = tuple(CAMERA_TOPICS)) -> None:
     """The log's camera frames (within ``spans`` when given), each camera as
@@ -148,20 +148,20 @@ def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, start
 
     def log_next() -> None:
         camera, done, index = pending.popleft()
-        lr.log_video(rec, clock, camera, done.result(), index)
+        log_rerun.log_video(rec, clock, camera, done.result(), index)
 
     try:
         for camera, frames, index in _frame_batches(log, starts, spans, names):
             spec = specs.get(camera)
             size = (spec.width, spec.height) if spec else (0, 0)
             if camera_format(cameras, *size) == "jpeg" or not frames:
-                lr.log_frames(rec, clock, camera, frames, index)
+                log_rerun.log_frames(rec, clock, camera, frames, index)
                 continue
             if camera not in streams:
                 streams[camera] = (H264Stream(spec.fps if spec else 0.0,
                                               f"{log.where}: {camera}"),
                                    ThreadPoolExecutor(1, thread_name_prefix=f"encode-{camera}"))
-                lr.log_video_stream(rec, camera)
+                log_rerun.log_video_stream(rec, camera)
             stream, pool = streams[camera]
             batch = [(f.t_ns, f.data) for f in frames]
             pending.append((camera, pool.submit(lambda s=stream, b=batch: list(s.encode(b))),
@@ -182,7 +182,7 @@ def _session_audio(rec: rr.RecordingStream, log: SessionLog) -> tuple[Any, Any]:
         if log.topics.get(TOPIC_AUDIO):
             return session_wav(log), speech_activity(log)
     except LogError as e:
-        lr.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
+        log_rerun.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
     return None, None
 
 
@@ -192,13 +192,13 @@ def _scene_heads(rec: rr.RecordingStream, log: SessionLog,
     """Where each participant's head is in the scene camera at a time: the face tracks,
     else the calibration's projection (logged once, as static)."""
     scene = next((c for c in log.info.cameras if c.name == CAMERA_SCENE), None)
-    static = lr.project_heads(log.info, scene) if scene is not None else {}
+    static = log_rerun.project_heads(log.info, scene) if scene is not None else {}
     if static and not faces.get(CAMERA_SCENE):
-        lr.log_heads(rec, static)
+        log_rerun.log_heads(rec, static)
     return heads_over_time(static, faces.get(CAMERA_SCENE, []))
 
 
-def _log_utterances(rec: rr.RecordingStream, clock: lr.Clock, info: SessionInfo,
+def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: SessionInfo,
                     shown: list[ReplayedUtterance], classes: dict[str, list[str]],
                     heads: Callable) -> None:
     """Each utterance's transcript line (names beside ids, uncertain speakers flagged), its
@@ -206,24 +206,24 @@ def _log_utterances(rec: rr.RecordingStream, clock: lr.Clock, info: SessionInfo,
     names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
     for u in shown:
         a, s = u.annotation, u.utterance
-        lr.clear_addressing(rec, clock, s.start_ns, u.index)
-        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
+        log_rerun.clear_addressing(rec, clock, s.start_ns, u.index)
+        log_rerun.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
                           names.get(s.speaker or ""), doubts.get(s.id))
         if a is not None:
-            lr.log_addressing(rec, clock, s.start_ns, u.index, heads(s.start_ns), a.speaker,
+            log_rerun.log_addressing(rec, clock, s.start_ns, u.index, heads(s.start_ns), a.speaker,
                               a.listeners, predicted=False)
-            lr.log_truth(rec, clock, s.start_ns, u.index, "speaker", classes["speaker"],
+            log_rerun.log_truth(rec, clock, s.start_ns, u.index, "speaker", classes["speaker"],
                          [a.speaker])
-            lr.log_truth(rec, clock, s.start_ns, u.index, "listeners", classes["listeners"],
+            log_rerun.log_truth(rec, clock, s.start_ns, u.index, "listeners", classes["listeners"],
                          a.listeners)
-            lr.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
+            log_rerun.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
                          [u.true_response])
         log_decisions(rec, clock, u, heads, names=names)
         if u.failure:
-            lr.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)
+            log_rerun.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)
 
 
-def _log_tsne(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
+def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
               shown: list[ReplayedUtterance]) -> None:
     """The t-SNE maps: the reference corpus, the session's points, the current one."""
     for name in TSNE_MAPS:
@@ -231,16 +231,16 @@ def _log_tsne(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
         if m is None:
             continue
         idx = np.array([u.index for u in shown], dtype=np.int64)
-        lr.log_tsne_classes(rec, name, m.classes)
+        log_rerun.log_tsne_classes(rec, name, m.classes)
         failed = np.array([bool(u.failure) for u in shown], dtype=bool)
-        lr.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
+        log_rerun.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
                         m.labels[idx], [u.hover for u in shown], failed)
         for u in shown:
-            lr.log_tsne_current(rec, clock, u.utterance.end_ns, u.index, name,
+            log_rerun.log_tsne_current(rec, clock, u.utterance.end_ns, u.index, name,
                                 m.points[u.index], u.hover)
 
 
-def _log_media(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
+def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
                spans: list[tuple[int, int]] | None,
                faces: dict[str, list[tuple[int, list[FaceBox]]]], audio: Any,
                speech: Any, cameras: str = "auto") -> None:
@@ -248,16 +248,16 @@ def _log_media(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
     given; ``cameras``: how the frames are held, ``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
     starts = [u.utterance.start_ns for u in utts]
-    colors = lr.class_colors(log.info.participant_ids)
+    colors = log_rerun.class_colors(log.info.participant_ids)
     for camera, per_frame in faces.items():
         for t, boxes in per_frame:
             if spans is None or any(lo <= t <= hi for lo, hi in spans):
-                lr.log_faces(rec, clock, camera, t, max(0, bisect.bisect_right(starts, t) - 1),
+                log_rerun.log_faces(rec, clock, camera, t, max(0, bisect.bisect_right(starts, t) - 1),
                              boxes, colors)
     if audio is not None:
-        lr.log_audio(rec, clock, *audio)
+        log_rerun.log_audio(rec, clock, *audio)
     if speech is not None:
-        lr.log_speech(rec, clock, speech)
+        log_rerun.log_speech(rec, clock, speech)
     log_cameras(rec, clock, log, starts, spans, cameras)
 
 
@@ -276,7 +276,7 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     is one of several sessions in one file; ``cameras``: how the frames are held
     (``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
-    clock = lr.Clock(log.start_ns)
+    clock = log_rerun.Clock(log.start_ns)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.send_recording_name(recording_name(log))
@@ -291,7 +291,7 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
         "response": list(first.response_probs) if first else [],
     }
     for kind in DECISIONS:
-        lr.log_styles(rec, kind, classes[kind], with_truth=replay.has_truth)
+        log_rerun.log_styles(rec, kind, classes[kind], with_truth=replay.has_truth)
     faces: dict[str, list[tuple[int, list[FaceBox]]]] = {c: [] for c in log.face_cameras}
     for cam, t, boxes in log.faces():
         faces[cam].append((t, boxes))
@@ -318,27 +318,27 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     """Several models' replays of one session side by side, under ``models/<name>/``;
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
-    clock = lr.Clock(log.start_ns)
+    clock = log_rerun.Clock(log.start_ns)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.send_recording_name(recording_name(log, f": {' vs '.join(names)}"))
-    rec.send_blueprint(diff_blueprint([lr.entity_part(n) for n in names], several))
+    rec.send_blueprint(diff_blueprint([log_rerun.entity_part(n) for n in names], several))
     first = replays[0].utterances
     for replay, name in zip(replays, names, strict=True):
-        prefix = f"{ENTITY_MODELS}/{lr.entity_part(name)}/"
-        lr.log_styles(rec, "response", list(first[0].response_probs) if first else [],
+        prefix = f"{ENTITY_MODELS}/{log_rerun.entity_part(name)}/"
+        log_rerun.log_styles(rec, "response", list(first[0].response_probs) if first else [],
                       prefix=prefix, with_truth=False)
         for u in replay.utterances:
             t, i = u.utterance.end_ns, u.index
-            lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
-            lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
+            log_rerun.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
+            log_rerun.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
     people, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
     for u in first:
         s = u.utterance
-        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
+        log_rerun.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
                           people.get(s.speaker or ""), doubts.get(s.id))
         if s.id in disagreements:
-            lr.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
+            log_rerun.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
                            disagreements[s.id])
     starts = [u.utterance.start_ns for u in first]
     log_cameras(rec, clock, log, starts, None, cameras, names=(CAMERA_SCENE,))
