@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -110,17 +111,20 @@ def recording_digest(path: Path) -> tuple[str, int, int]:
 
 def corpora(work: Path) -> tuple[Path, Path]:
     corpus, mic = work / "corpus", work / "corpus_mic"
-    if not corpus.exists():
-        mhri("record", "synth", "--sessions", "12", "--seed", "7", "--out", str(corpus))
-    if not mic.exists():
-        mhri("record", "synth", "--sessions", "6", "--seed", "8", "--mic", str(MIC),
-             "--out", str(mic))
+    for folder, args in ((corpus, ["--sessions", "12", "--seed", "7"]),
+                         (mic, ["--sessions", "6", "--seed", "8", "--mic", str(MIC)])):
+        if not folder.exists():  # written whole, then renamed: a cut-off run leaves none
+            part = folder.with_name(folder.name + ".part")
+            shutil.rmtree(part, ignore_errors=True)
+            mhri("record", "synth", *args, "--out", str(part))
+            part.rename(folder)
     return corpus, mic
 
 
 def plain_flags() -> list[str]:
     """The train options of a model without the wide path nor early stopping, spelled
-    the same before and after --wide/--validation took the recipe's defaults."""
+    the same before and after --wide/--validation took the recipe's defaults (before,
+    there was no --no-wide: no wide path was the default)."""
     helptext = subprocess.run([sys.executable, "-m", "mhri_replay", "train", "--help"],
                               capture_output=True, text=True).stdout
     return ["--no-wide"] * ("--no-wide" in helptext) + ["--validation", "0"]
@@ -131,6 +135,8 @@ def main() -> int:
     ap.add_argument("--out", required=True, help="write the results and digests here")
     ap.add_argument("--work", default="/tmp/bench_house", help="the corpora (kept)")
     ap.add_argument("--compare", help="an earlier --out: its digests beside these")
+    ap.add_argument("--runs", default="recipe,plain,pixels", help="the trainings to run")
+    ap.add_argument("--no-replay", action="store_true", help="leave the replays out")
     args = ap.parse_args()
     out, work = Path(args.out), Path(args.work)
     out.mkdir(parents=True, exist_ok=True)
@@ -150,9 +156,12 @@ def main() -> int:
             "plain": (corpus, plain_flags()),
             "pixels": (mic, ["--folds", "2", "--epochs", "3", "--video-encoder", "cnn",
                              "--people", "crops", "--audio-cues", "--mouth-cues",
-                             "--validation", "0"])}
+                             *plain_flags()])}
+    chosen = args.runs.split(",")
     digests: dict[str, str] = {}
     for name, (logs, flags) in runs.items():
+        if name not in chosen:
+            continue
         model = out / f"{name}.pt"
         s = mhri("train", str(logs), *COMMON, *flags, "--json", str(out / f"{name}.json"),
                  "--predictions", str(out / f"{name}_cv.csv"), "--out", str(model))
@@ -168,20 +177,22 @@ def main() -> int:
                  "--predictions", str(out / f"{name}_eval.csv"))
         digests[f"{name}: eval predictions"] = predictions_digest(out / f"{name}_eval.csv")
         print(f"  eval ({s:.0f} s)")
-    for name, model in (("default", "default"), ("pixels", str(out / "pixels.pt"))):
+    replays = [] if args.no_replay else [("default", "default")] + (
+        [("pixels", str(out / "pixels.pt"))] if "pixels" in chosen else [])
+    for name, model in replays:
         rrd = out / f"task_01_{name}.rrd"
         s = mhri(str(SAMPLE), "--model", model, "--save", str(rrd))
         digests[f"replay task_01 ({name} model)"], entities, rows = recording_digest(rrd)
         print(f"\nreplay task_01 with the {name} model ({s:.0f} s): {entities} entities, "
               f"{rows} rows read back")
-    (out / "digests.json").write_text(json.dumps(digests, indent=1))
     before = json.loads((Path(args.compare) / "digests.json").read_text()) if args.compare \
         else {}
+    (out / "digests.json").write_text(json.dumps(digests, indent=1))
     print(f"\n{'result':40s} {'digest':>18s}" + (f" {'earlier':>18s}" if before else ""))
     same = True
     for k, v in digests.items():
         mark = ""
-        if before:
+        if args.compare:
             same &= before.get(k) == v
             mark = f" {before.get(k, '-'):>18s} {'same' if before.get(k) == v else 'DIFFERENT'}"
         print(f"{k:40s} {v:>18s}{mark}")

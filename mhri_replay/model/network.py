@@ -218,7 +218,7 @@ class Fusion(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
 
     def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
-                is_robot: torch.Tensor, heads: torch.Tensor | None = None,
+                is_robot: torch.Tensor, people: torch.Tensor | None = None,
                 context: UtteranceContext | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The utterance vectors (B, T, D) and the slot tokens (B, T, P, D)."""
         b, t = timing.shape[:2]
@@ -231,8 +231,8 @@ class Fusion(nn.Module):
         spoke = (c.speaker[..., None] == humans).float()  # (B, T, P)
         flags = spoke[..., None] * self.slot_spoke + c.named[..., None] * self.slot_named
         slots = self.slot_emb.expand(b * t, -1, -1) + flags.flatten(0, 1)  # (B*T, P, D)
-        if self.faces is not None and heads is not None:
-            faces = self.faces(heads.flatten(0, 1)).view(b, t, MAX_HUMANS, -1)  # (B, T, P, D)
+        if self.faces is not None and people is not None:
+            faces = self.faces(people.flatten(0, 1)).view(b, t, MAX_HUMANS, -1)  # (B, T, P, D)
             slots = slots + (faces * seen[..., None]).flatten(0, 1)
         slots = self.ln_s(slots)
         q_text = self.text_proj(text) if self.cfg.use_text else None  # (B, T, D)
@@ -347,9 +347,9 @@ class WhomToRespond(nn.Module):
             nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
             nn.init.zeros_(m.bias)
 
-    def heads(self, h: torch.Tensor, slots: torch.Tensor, slot_mask: torch.Tensor,
-              class_mask: torch.Tensor, context: UtteranceContext | None = None,
-              wide_in: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def decide(self, h: torch.Tensor, slots: torch.Tensor, slot_mask: torch.Tensor,
+               class_mask: torch.Tensor, context: UtteranceContext | None = None,
+               wide_in: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """M_s heads and M_r on the backbone's states h (B, T, D) and the slot tokens
         (B, T, P, D); ``wide_in`` (B, T, n_wide) the wide path's inputs (``wide_inputs``)."""
         b, t, d = h.shape
@@ -391,16 +391,16 @@ class WhomToRespond(nn.Module):
 
     def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
                 is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
-                heads: torch.Tensor | None = None, context: UtteranceContext | None = None,
+                people: torch.Tensor | None = None, context: UtteranceContext | None = None,
                 ) -> dict[str, torch.Tensor]:
         """A whole batch of sessions, causally. video (B, T, 2, K, H, W) uint8 or
         (B, T, Nv, Dv); text (B, T, Dt); timing (B, T, 4); is_robot (B, T);
-        slot_mask (B, S) bool; class_mask (B, R) bool; heads: the people, (B, T, 2, P, K,
+        slot_mask (B, S) bool; class_mask (B, R) bool; people: (B, T, 2, P, K,
         c, c) uint8 head crops (``people="crops"``) or (B, T, P, N_PERSON_FEATURES) face
         features (``people="faces"``); context (``UtteranceContext``) None: nothing known."""
-        x, slots = self.fusion(video, text, timing, is_robot, heads, context)
+        x, slots = self.fusion(video, text, timing, is_robot, people, context)
         h = self.backbone(x)
-        return self.heads(h, slots, slot_mask, class_mask, context,
+        return self.decide(h, slots, slot_mask, class_mask, context,
                           self.wide_inputs(text, is_robot, context))
 
     def wide_inputs(self, text: torch.Tensor, is_robot: torch.Tensor,

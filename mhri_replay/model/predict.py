@@ -183,8 +183,8 @@ class StreamingPredictor:
         speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x[C.KNOWN_SPEAKER])
         video, text = (np.asarray(x[k]) if k in self.reads else None for k in (C.VIDEO, C.TEXT))
         people = people_of(self.loaded.config, {k: v for k, v in x.items() if k in self.reads})
-        heads = None if people is None else np.asarray(people)
-        out = self.stepper(video, text, np.asarray(x[C.TIMING]), bool(x[C.IS_ROBOT]), heads,
+        people = None if people is None else np.asarray(people)
+        out = self.stepper(video, text, np.asarray(x[C.TIMING]), bool(x[C.IS_ROBOT]), people,
                            speaker, self.model_cues(x), np.asarray(x[C.NAMED]))
         p_spk = softmax(out["speaker_logits"])  # (S,)
         p_lis = sigmoid(out["listener_logits"])  # (S,)

@@ -466,11 +466,11 @@ class StreamingStep:
             + self.b_feat2[:people]
 
     def __call__(self, video: np.ndarray, text: np.ndarray, timing: np.ndarray,
-                 is_robot: bool, heads: np.ndarray | None, speaker: int = -1,
+                 is_robot: bool, people: np.ndarray | None, speaker: int = -1,
                  cues: np.ndarray | None = None, named: np.ndarray | None = None,
                  ) -> dict[str, np.ndarray]:
         """One utterance: video (2, K, H, W) uint8 or (Nv, Dv) (unread without frame
-        tokens); text (Dt,) float32; timing (4,) float32; heads: the people, (2, P, K, c,
+        tokens); text (Dt,) float32; timing (4,) float32; people: (2, P, K, c,
         c) uint8 head crops, zero past the session's humans (as ``inputs.decode_frames``
         makes them), or (P, F) face features (``inputs.faces``); the transcript's speaker
         slot (-1 unknown), text cues (N_CUES,) and named humans (P,)
@@ -492,10 +492,10 @@ class StreamingStep:
         flags[:, 1] = 0.0 if named is None else named
         flagged = bool(flags.any())
         # slot tokens (P, D): from the crops, else the embeddings; with the flags
-        if self.has_faces and heads is not None and self.humans:
+        if self.has_faces and people is not None and self.humans:
             tokens = self.empty_faces.copy()
-            tokens[:self.humans] = (self.feature_tokens(heads) if self.face_features
-                                    else self.face_tokens(heads))
+            tokens[:self.humans] = (self.feature_tokens(people) if self.face_features
+                                    else self.face_tokens(people))
         elif flagged:
             tokens = self.slot_emb.copy()
         else:
@@ -541,11 +541,11 @@ class StreamingStep:
             x = x + y.reshape(d) @ w_proj + b_proj
             x = x + gelu(normed(x, eps_2) @ w_fc + b_fc) @ w_out + b_out
         self.position = t + 1
-        return self.heads(self.ln_f(x), slots, cues, wide)
+        return self.decide(self.ln_f(x), slots, cues, wide)
 
-    def heads(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray, wide: float = 0.0
-              ) -> dict[str, np.ndarray]:
-        """M_s heads and M_r, as ``WhomToRespond.heads``, on the state h (D,), the
+    def decide(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray, wide: float = 0.0
+               ) -> dict[str, np.ndarray]:
+        """M_s heads and M_r, as ``WhomToRespond.decide``, on the state h (D,), the
         slot tokens (P, D), the text cues (N_CUES,) and the wide path's logit; the
         spoke / named flags are already in ``self.cue``."""
         d = self.d
