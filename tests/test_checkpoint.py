@@ -9,7 +9,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from model_fixtures import write_corpus, write_session  # noqa: E402
+from factory import write_corpus, write_session  # noqa: E402
 
 from mhri_replay.cli import main  # noqa: E402
 from mhri_replay.core.errors import ModelError  # noqa: E402

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from model_fixtures import write_session  # noqa: E402
+from factory import write_session  # noqa: E402
 
 from mhri_replay.core.cache import cache_path  # noqa: E402
 from mhri_replay.core.errors import ModelError  # noqa: E402

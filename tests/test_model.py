@@ -10,7 +10,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from model_fixtures import write_corpus  # noqa: E402
+from factory import write_corpus  # noqa: E402
 
 from mhri_replay.core.errors import ConfigError  # noqa: E402
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from model_fixtures import write_corpus  # noqa: E402
+from factory import write_corpus  # noqa: E402
 
 from mhri_replay.cli import main  # noqa: E402
 from mhri_replay.core.errors import ConfigError  # noqa: E402
