@@ -139,7 +139,7 @@ def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
             "names": json.dumps([p.name for p in parts])[:80]}
 
 
-# --- the hostile-input suite (tests/test_hostile.py) ---------------------------------------
+# --- the hostile-input suite (tests/apps/test_hostile.py) ---------------------------------------
 
 def rewrite_log(made: Any, path: Path, blocks: list[tuple[int, bytes, int]] = (),
                 utterances: bool = True) -> Path:

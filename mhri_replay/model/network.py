@@ -32,8 +32,8 @@ Causal: the outputs at utterance n depend on utterances 1..n only. ``forward`` o
 whole session is the oracle; streaming runs the folded numpy step of
 ``model/streaming.py``, which reads the layout constants of ``model/config.py``
 (re-exported here: the cue columns, the per-human address cues and their flags, the
-inputs of the wide path) and is tied to ``forward`` by tests/test_model.py and
-tests/test_one_path.py. Shapes: B sessions, T utterances, S = 5 slots (robot +
+inputs of the wide path) and is tied to ``forward`` by tests/model/test_model.py and
+tests/inputs/test_one_path.py. Shapes: B sessions, T utterances, S = 5 slots (robot +
 4 humans), P = 4 humans,
 R response classes, K frames a camera, Nv video tokens an utterance, D = d_model.
 """

@@ -43,7 +43,7 @@ with the flags last, the wide path's inputs) is ``model/config.py``'s, through t
 constants it names there (re-exported by ``model/network.py``). The sizes come from the
 weights and the config (text cues, response state, heads, layers), so a model with other
 sizes runs unchanged. The outputs equal ``forward``
-over the whole session up to float rounding (tests/test_model.py);
+over the whole session up to float rounding (tests/model/test_model.py);
 ``bench/bench_model.py`` times both steps in the same run. Shapes: S = 5 slots,
 P = 4 humans, R response classes, K frames a camera, Nv video tokens, D = d_model,
 H heads, Q queries.

@@ -10,7 +10,7 @@ defaults for the task (perplexity 5, 250 steps at learning rate 0.1, exaggeratio
 1.5, momentum 0.8, gains, gradients clipped to 0.25). ``place`` is that procedure in
 numpy with exact gradients (openTSNE's Barnes-Hut approximates them): a replay then
 needs neither openTSNE nor scikit-learn, whose imports cost 2 s of a 3-s replay on a
-loaded machine; tests/test_tsne.py holds it to openTSNE's gradient and placement.
+loaded machine; tests/model/test_tsne.py holds it to openTSNE's gradient and placement.
 Both are deterministic: exact nearest neighbours (the corpus is a few thousand
 points at most) and one thread.
 """

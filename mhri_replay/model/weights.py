@@ -9,7 +9,7 @@ as arrays, and the rest of the checkpoint (configuration, encoders, label space,
 corpus, metrics) as JSON in the file's metadata, with the structure of the folded
 constants (numbers, tuples, lists, norms) beside it. ``read_weights`` gives a
 ``LoadedModel`` without a network that predicts as the checkpoint does
-(tests/test_weights.py).
+(tests/model/test_weights.py).
 
 The file is untrusted input: safetensors reads no code and checks its own header;
 here the file size, every declared size and type (``checkpoint.check_args``), the

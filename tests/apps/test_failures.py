@@ -6,8 +6,8 @@ from __future__ import annotations
 import pyarrow.parquet as pq
 import pytest
 from conftest import write_log
+from readback import read_rrd
 from rerun.chunk import RrdReader
-from test_replay import read_rrd
 
 from mhri_replay.cli import main
 from mhri_replay.core.constants import ENTITY_FAILURES

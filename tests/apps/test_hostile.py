@@ -31,7 +31,7 @@ from hostile import completion, raw_http_server, rewrite_log
 
 from mhri_replay.model.checkpoint import default_model_path
 
-HERE = Path(__file__).parent
+HERE = Path(__file__).resolve().parents[1]  # tests/: hostile.py and hostile_cli.py
 REAL = HERE / "data" / "real"
 MEMORY_LIMIT = 3 << 30  # virtual memory of a case process: torch and a model need ~1.5 GB
 SECRET = "s3cr3t-hunter2"

@@ -15,7 +15,7 @@ from mhri_replay.cli import main
 from mhri_replay.inputs.session import CUES, text_cues
 from mhri_replay.logs.reader import SessionLog
 
-MPGT = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "mpgt"
+MPGT = Path(__file__).resolve().parents[2] / "tests" / "data" / "real" / "mpgt"
 PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
 CONVOS = ("convo1", "convo2", "convo3", "convo4")
 
@@ -76,7 +76,7 @@ def test_eval_and_info_of_a_real_conversation(convos, capsys, tmp_path):
 
 
 def test_replay_of_a_real_conversation(convos, tmp_path):
-    from test_replay import read_rrd
+    from readback import read_rrd
 
     out = tmp_path / "convo2.rrd"
     assert main([str(convos["logs"] / "convo2.mcap"), "--model", str(convos["model"]),

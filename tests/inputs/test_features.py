@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
 from factory import write_session  # noqa: E402
 
 from mhri_replay.core.cache import cache_path  # noqa: E402

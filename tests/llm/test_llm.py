@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 from conftest import write_log
-from test_serve import _listening
+from readback import listening as _listening
 
 from mhri_replay.core.errors import InputError
 from mhri_replay.llm.cache import AnswerCache, CachedAnswer
@@ -298,7 +298,7 @@ def test_a_dead_endpoint_leaves_the_run_intact(short_log, tmp_path, answers, cap
 
 
 def test_replay_shows_the_llms_failures(short_log, tmp_path, answers, capsys):
-    from test_replay import read_rrd, temporal
+    from readback import read_rrd, temporal
 
     from mhri_replay.cli import main
     from mhri_replay.core.constants import ENTITY_FAILURES

@@ -59,7 +59,7 @@ def tiny(tmp_path_factory):
     import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).parent))
+    sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
     from conftest import write_log
 
     made = write_log(tmp_path_factory.mktemp("fuzz") / "tiny.mcap", seconds=3, fps=5,

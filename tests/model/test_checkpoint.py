@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
 from factory import write_corpus, write_session  # noqa: E402
 
 from mhri_replay.cli import main  # noqa: E402

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
 from factory import write_corpus  # noqa: E402
 
 from mhri_replay.core.errors import ConfigError  # noqa: E402

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import REAL
-from test_replay import read_rrd
+from readback import read_rrd
 
 from mhri_replay.cli import main
 from mhri_replay.core.constants import FACE_TOPICS, TOPIC_AUDIO

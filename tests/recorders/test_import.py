@@ -24,7 +24,7 @@ from mhri_replay.recorders.synth.stats import (
     conversation_stats,
 )
 
-REAL = Path(__file__).parent / "data" / "real"
+REAL = Path(__file__).resolve().parents[1] / "data" / "real"
 NS = 1_000_000_000
 
 
@@ -331,7 +331,7 @@ def test_asr_transcript_is_marked(tmp_path: Path, pair: Path) -> None:
 
 
 # --- plain dialogue transcripts: the 29 real mpgt conversations ------------------------------
-MPGT = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "mpgt"
+MPGT = Path(__file__).resolve().parents[2] / "tests" / "data" / "real" / "mpgt"
 MPGT_PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
 
 

@@ -12,14 +12,14 @@ import wave
 from pathlib import Path
 
 import pytest
+from readback import read_rrd
 from test_annotate import everything
-from test_replay import read_rrd
 
 from mhri_replay.cli import main
 from mhri_replay.core.constants import TOPIC_AUDIO
 from mhri_replay.logs.reader import SessionLog
 
-REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "real"
+REAL = Path(__file__).resolve().parents[2] / "tests" / "data" / "real"
 CLIP = (6.5, 9.9)  # s of pyannote_sample.wav: four turns of two speakers
 WHO = {"Diane": "A", "Sheila": "B"}  # capture's participants are robot, A and B
 

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import subprocess
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from conftest import REPO, recordings_panel, write_log
+from readback import read_rrd, temporal
 from tiny_models import tiny_corpus, train_tiny
 
 from mhri_replay.cli import main
@@ -23,26 +23,6 @@ from mhri_replay.model.tsne import place
 from mhri_replay.viz.log_rerun import entity_part
 from mhri_replay.viz.replayer import replay
 from mhri_replay.viz.viewer import rerun_cli
-
-
-def read_rrd(path: Path, recording: int = 0) -> dict[str, pd.DataFrame]:
-    """Entity path -> its rows (all chunks of one recording), with Rerun's reader."""
-    from rerun.chunk import RrdReader
-
-    reader = RrdReader(path)
-    store = reader.recordings()[recording]
-    parts: dict[str, list[pd.DataFrame]] = defaultdict(list)
-    for chunk in reader.stream(store=store):
-        parts[chunk.entity_path].append(chunk.to_record_batch().to_pandas())
-    return {k: pd.concat(v, ignore_index=True) for k, v in parts.items()}
-
-
-def temporal(rows: dict[str, pd.DataFrame], entity: str, column: str) -> pd.DataFrame:
-    df = rows[entity]
-    df = df[df[column].notna()]
-    if "utterance" in df:
-        df = df[df["utterance"].notna()].sort_values(["utterance", "session_time"])
-    return df
 
 
 @pytest.fixture(scope="module")

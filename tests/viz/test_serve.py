@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import socket
 import time
-from pathlib import Path
+
+from readback import listening as _listening
 
 from mhri_replay.viz.viewer import start_web_viewer, stop_viewer
 
@@ -13,20 +14,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _listening(port: int) -> list[str]:
-    """Local addresses (hex, as the kernel writes them) listening on ``port``."""
-    found = []
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        if not Path(table).exists():
-            continue
-        for line in Path(table).read_text().splitlines()[1:]:
-            local, state = line.split()[1], line.split()[3]
-            addr, hex_port = local.rsplit(":", 1)
-            if state == "0A" and int(hex_port, 16) == port:  # 0A: LISTEN
-                found.append(addr)
-    return found
 
 
 def test_web_viewer_binds_loopback_only_and_stops():

@@ -164,7 +164,7 @@ def conversation_stats(sessions: Iterable[SessionSummary]) -> ConversationStats:
 
 # The 29 real mpgt dialogues (tests/data/real/mpgt, MIT), imported as
 # bench/bench_real_dialogues.py imports them (the response: whether ARI speaks next);
-# tests/test_synth.py recomputes these from the files.
+# tests/recorders/test_synth.py recomputes these from the files.
 MPGT_CONVERSATION = ConversationStats(
     human_turns=489, questions_pct=44.6, question_answered_pct=71.1, thanks_pct=11.5,
     thanks_answered_pct=51.8, names_robot_pct=4.7, names_robot_answered_pct=73.9,
