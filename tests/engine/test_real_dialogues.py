@@ -33,7 +33,8 @@ def convos(tmp_path_factory) -> dict:
     model, table = root / "m.pt", root / "cv.json"
     assert main(["train", str(logs), "--folds", "2", "--epochs", "2", "--size", "32x24",
                  "--frames", "1", "--head-crop", "0", "--threads", "1", "--no-progress",
-                 "--json", str(table), "--out", str(model)]) == 0
+                 # two training conversations a fold: none to spare for early stopping
+                 "--no-wide", "--validation", "0", "--json", str(table), "--out", str(model)]) == 0
     return {"root": root, "logs": logs, "model": model, "cv": json.loads(table.read_text())}
 
 
@@ -109,7 +110,7 @@ def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, 
     out, table = tmp_path / "ft.pt", tmp_path / "ft.json"
     assert main(["train", str(convos["logs"]), "--init", str(convos["model"]), "--folds", "2",
                  "--epochs", "1", "--lr", "1e-4", "--seed", "1", "--threads", "1", "--no-progress",
-                 "--json", str(table), "--out", str(out)]) == 0
+                 "--validation", "0", "--json", str(table), "--out", str(out)]) == 0
     assert json.loads(table.read_text())["methods"]["full"]["n"] > 0
     base, tuned = load_checkpoint(convos["model"]), load_checkpoint(out)
     assert tuned.frames == base.frames and tuned.text.spec == base.text.spec
