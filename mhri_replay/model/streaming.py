@@ -43,7 +43,7 @@ with the flags last, the wide path's inputs) is ``model/config.py``'s, through t
 constants it names there (re-exported by ``model/network.py``). The sizes come from the
 weights and the config (text cues, response state, heads, layers), so a model with other
 sizes runs unchanged. The outputs equal ``forward``
-over the whole session up to float rounding (tests/test_model.py);
+over the whole session up to float rounding (tests/model/test_model.py);
 ``bench/bench_model.py`` times both steps in the same run. Shapes: S = 5 slots,
 P = 4 humans, R response classes, K frames a camera, Nv video tokens, D = d_model,
 H heads, Q queries.
@@ -57,9 +57,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.special import expit, ndtr
 
-from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS
+from mhri_replay.inputs.contract import check_length
 from mhri_replay.inputs.encoders import patches, windows3x3
+from mhri_replay.inputs.vad import N_AUDIO
 from mhri_replay.model.config import (
     ADDRESS_CUES,
     ADDRESS_FLAGS,
@@ -143,6 +144,24 @@ def softmax(x: np.ndarray) -> np.ndarray:
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
     return expit(x)  # no overflow warning at NEG
+
+
+def model_cues(cfg: ModelConfig, cues: np.ndarray, audio: np.ndarray | None = None,
+               mouth: np.ndarray | None = None, video_absent: bool = False) -> np.ndarray:
+    """(n_cues,) the cue vector a model reads, as ``network.UtteranceContext.model_cues``
+    makes it in training: the text cues (N_CUES,), then the audio cues (N_AUDIO,) and the
+    mouth motion (P,) (none from a placeholder video) where the model reads them, zeros
+    where the log has none (None)."""
+    cues = np.asarray(cues, F32)
+    if not (cfg.audio_cues or cfg.mouth_cues):
+        return cues
+    parts = [cues]
+    if cfg.audio_cues:
+        parts.append(np.asarray(audio, F32) if audio is not None else np.zeros(N_AUDIO, F32))
+    if cfg.mouth_cues:
+        m = np.asarray(mouth, F32) if mouth is not None else np.zeros(MAX_HUMANS, F32)
+        parts.append(m * F32(not video_absent))
+    return np.concatenate(parts)
 
 
 def relu_(x: np.ndarray) -> np.ndarray:
@@ -396,6 +415,13 @@ class StreamingStep:
         since = min(t - self.last_robot, TURNS_SINCE_CLIP) / TURNS_SINCE_CLIP
         return float(self.last_robot == t - 1), since, self.robot_asked
 
+    def wide_logit(self, cues: np.ndarray, t: int) -> float:
+        """The wide path's share of the respond logit from the cue vector (n_cues,) and
+        the turn context of utterance t (the text features' share, with ``wide_text``,
+        comes with the text MLP's first layer)."""
+        return float(self.b_wide[0] + cues @ self.w_wide_cue
+                     + np.dot(self.turn_context(t), self.w_wide_turn))
+
     def video_tokens(self, video: np.ndarray) -> np.ndarray:
         """(2, K, H, W) uint8 frames -> (Nv, C) tokens, as SmallCNN: its 4x4 stride-4 stem
         on pixel patches, its 3x3 stride-2 convolution on gathered windows."""
@@ -440,22 +466,19 @@ class StreamingStep:
             + self.b_feat2[:people]
 
     def __call__(self, video: np.ndarray, text: np.ndarray, timing: np.ndarray,
-                 is_robot: bool, heads: np.ndarray | None, speaker: int = -1,
+                 is_robot: bool, people: np.ndarray | None, speaker: int = -1,
                  cues: np.ndarray | None = None, named: np.ndarray | None = None,
                  ) -> dict[str, np.ndarray]:
         """One utterance: video (2, K, H, W) uint8 or (Nv, Dv) (unread without frame
-        tokens); text (Dt,) float32; timing (4,) float32; heads: the people, (2, P, K, c,
+        tokens); text (Dt,) float32; timing (4,) float32; people: (2, P, K, c,
         c) uint8 head crops, zero past the session's humans (as ``inputs.decode_frames``
         makes them), or (P, F) face features (``inputs.faces``); the transcript's speaker
         slot (-1 unknown), text cues (N_CUES,) and named humans (P,)
         (``model.UtteranceContext``). Outputs
-        as ``WhomToRespond.step``'s, without the batch and time axes, float32: logits
-        (S,), (S,), (R,); features (D,)."""
+        as ``WhomToRespond.forward``'s for this utterance, without the batch and time
+        axes, float32: logits (S,), (S,), (R,); features (D,)."""
         t = self.position
-        if t >= self.cfg.n_positions:
-            raise ModelError(f"the session has more than {self.cfg.n_positions} utterances, "
-                             "the most this model holds (n_positions)", None,
-                             "split the session into shorter logs")
+        check_length(t + 1, self.cfg.n_positions, None)
         d = self.d
         x_in = self.x_in  # [timing, cues]
         x_in[:self.n_timing] = timing
@@ -469,10 +492,10 @@ class StreamingStep:
         flags[:, 1] = 0.0 if named is None else named
         flagged = bool(flags.any())
         # slot tokens (P, D): from the crops, else the embeddings; with the flags
-        if self.has_faces and heads is not None and self.humans:
+        if self.has_faces and people is not None and self.humans:
             tokens = self.empty_faces.copy()
-            tokens[:self.humans] = (self.feature_tokens(heads) if self.face_features
-                                    else self.face_tokens(heads))
+            tokens[:self.humans] = (self.feature_tokens(people) if self.face_features
+                                    else self.face_tokens(people))
         elif flagged:
             tokens = self.slot_emb.copy()
         else:
@@ -483,8 +506,7 @@ class StreamingStep:
         text_keys = None
         wide = 0.0
         if self.wide:
-            wide = float(self.b_wide[0] + cues @ self.w_wide_cue
-                         + np.dot(self.turn_context(t), self.w_wide_turn))
+            wide = self.wide_logit(cues, t)
             if is_robot:
                 self.last_robot, self.robot_asked = t, float(cues[CUE_ENDS_WITH_QUESTION])
         if self.text:
@@ -519,11 +541,11 @@ class StreamingStep:
             x = x + y.reshape(d) @ w_proj + b_proj
             x = x + gelu(normed(x, eps_2) @ w_fc + b_fc) @ w_out + b_out
         self.position = t + 1
-        return self.heads(self.ln_f(x), slots, cues, wide)
+        return self.decide(self.ln_f(x), slots, cues, wide)
 
-    def heads(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray, wide: float = 0.0
-              ) -> dict[str, np.ndarray]:
-        """M_s heads and M_r, as ``WhomToRespond.heads``, on the state h (D,), the
+    def decide(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray, wide: float = 0.0
+               ) -> dict[str, np.ndarray]:
+        """M_s heads and M_r, as ``WhomToRespond.decide``, on the state h (D,), the
         slot tokens (P, D), the text cues (N_CUES,) and the wide path's logit; the
         spoke / named flags are already in ``self.cue``."""
         d = self.d

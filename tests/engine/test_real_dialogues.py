@@ -15,7 +15,7 @@ from mhri_replay.cli import main
 from mhri_replay.inputs.session import CUES, text_cues
 from mhri_replay.logs.reader import SessionLog
 
-MPGT = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "mpgt"
+MPGT = Path(__file__).resolve().parents[2] / "tests" / "data" / "real" / "mpgt"
 PEOPLE = "id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n"
 CONVOS = ("convo1", "convo2", "convo3", "convo4")
 
@@ -33,7 +33,8 @@ def convos(tmp_path_factory) -> dict:
     model, table = root / "m.pt", root / "cv.json"
     assert main(["train", str(logs), "--folds", "2", "--epochs", "2", "--size", "32x24",
                  "--frames", "1", "--head-crop", "0", "--threads", "1", "--no-progress",
-                 "--json", str(table), "--out", str(model)]) == 0
+                 # two training conversations a fold: none to spare for early stopping
+                 "--no-wide", "--validation", "0", "--json", str(table), "--out", str(model)]) == 0
     return {"root": root, "logs": logs, "model": model, "cv": json.loads(table.read_text())}
 
 
@@ -76,7 +77,7 @@ def test_eval_and_info_of_a_real_conversation(convos, capsys, tmp_path):
 
 
 def test_replay_of_a_real_conversation(convos, tmp_path):
-    from test_replay import read_rrd
+    from readback import read_rrd
 
     out = tmp_path / "convo2.rrd"
     assert main([str(convos["logs"] / "convo2.mcap"), "--model", str(convos["model"]),
@@ -109,7 +110,7 @@ def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, 
     out, table = tmp_path / "ft.pt", tmp_path / "ft.json"
     assert main(["train", str(convos["logs"]), "--init", str(convos["model"]), "--folds", "2",
                  "--epochs", "1", "--lr", "1e-4", "--seed", "1", "--threads", "1", "--no-progress",
-                 "--json", str(table), "--out", str(out)]) == 0
+                 "--validation", "0", "--json", str(table), "--out", str(out)]) == 0
     assert json.loads(table.read_text())["methods"]["full"]["n"] > 0
     base, tuned = load_checkpoint(convos["model"]), load_checkpoint(out)
     assert tuned.frames == base.frames and tuned.text.spec == base.text.spec
@@ -147,7 +148,7 @@ def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
     )
     from mhri_replay.inputs.encoders import text_encoder
     from mhri_replay.inputs.session import FrameConfig
-    from mhri_replay.model.network import CUE_ENDS_WITH_QUESTION, WhomToRespond
+    from mhri_replay.model.network import CUE_ENDS_WITH_QUESTION, ModelConfig, WhomToRespond
     from mhri_replay.model.predict import context_of
     from mhri_replay.model.priors import fit_priors
 
@@ -156,7 +157,8 @@ def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
     classes, text = response_classes(2), text_encoder("hashed:64")
     priors = fit_priors(sessions, classes)
     items = [training_item(s, text, None, classes, priors) for s in sessions]
-    model = WhomToRespond(model_config(frames, text, None, len(classes), wide=True))
+    model = WhomToRespond(model_config(ModelConfig(video="cnn", people="crops"), frames, text,
+                                       None, len(classes)))
     assert linear_start(model, items, 0) in LINEAR_CS
     w = model.wide.weight[0]
     assert w[CUE_ENDS_WITH_QUESTION] > 0

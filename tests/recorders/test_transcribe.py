@@ -12,14 +12,14 @@ import wave
 from pathlib import Path
 
 import pytest
+from readback import read_rrd
 from test_annotate import everything
-from test_replay import read_rrd
 
 from mhri_replay.cli import main
 from mhri_replay.core.constants import TOPIC_AUDIO
 from mhri_replay.logs.reader import SessionLog
 
-REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "real"
+REAL = Path(__file__).resolve().parents[2] / "tests" / "data" / "real"
 CLIP = (6.5, 9.9)  # s of pyannote_sample.wav: four turns of two speakers
 WHO = {"Diane": "A", "Sheila": "B"}  # the people named in the corrections
 
@@ -477,7 +477,7 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     import rerun as rr
 
     from mhri_replay.logs.format import Participant, SessionInfo
-    from mhri_replay.viz import log_rerun as lr
+    from mhri_replay.viz import log_rerun
     from mhri_replay.viz.recording import speaker_doubts
 
     info = SessionInfo("s", "casual", (Participant("S1", "human", "Speaker 1"),), (),
@@ -489,9 +489,9 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     rec = rr.RecordingStream("test", recording_id="doubt")
     path = tmp_path / "t.rrd"
     rec.save(str(path))
-    clock = lr.Clock(0)
+    clock = log_rerun.Clock(0)
     for k, uid in enumerate(("u1", "u2")):
-        lr.log_transcript(rec, clock, k * 1_000_000_000, k, uid, "S1", "hello", "Speaker 1",
+        log_rerun.log_transcript(rec, clock, k * 1_000_000_000, k, uid, "S1", "hello", "Speaker 1",
                           speaker_doubts(info).get(uid))
     rec.flush()
     del rec
