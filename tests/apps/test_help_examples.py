@@ -100,13 +100,15 @@ def test_help_is_plain_click_text():
 @pytest.fixture(scope="module")
 def scratch(tmp_path_factory):
     """A working folder like the repository root: mhri_replay/ with copies of the sample
-    logs (commands write beside them) and links to the rest of the package (worker
-    processes import it from here, as from a checkout), and the real test files."""
+    logs and the bundled models (commands write beside them: `fold`'s example writes
+    mhri_replay/models/default.safetensors, which must never reach the checkout's) and
+    links to the rest of the package (worker processes import it from here, as from a
+    checkout), and the real test files."""
     root = tmp_path_factory.mktemp("examples")
     pkg = root / "mhri_replay"
     pkg.mkdir()
     for entry in (REPO / "mhri_replay").iterdir():
-        if entry.name == "sample_logs":
+        if entry.name in ("sample_logs", "models"):
             shutil.copytree(entry, pkg / entry.name,
                             ignore=shutil.ignore_patterns("*.rrd", "__pycache__"))
         elif entry.name != "__pycache__":
