@@ -170,44 +170,71 @@ def face_label(b: FaceBox) -> str:
     return f"{b.label}  yaw {yaw:+.2f} pitch {pitch:+.2f}"
 
 
-def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, index: int,
-              boxes: Sequence[FaceBox], colors: dict[str, tuple[int, int, int]]) -> None:
-    """One frame's tracked faces on ``camera``: a box each, labelled participant, track and
-    head pose, in the participant's colour (grey when unassigned); the five landmarks as
-    points and the head pose as an arrow from the nose (yaw across, pitch down, in face
-    widths) where the faces pass gave landmarks."""
-    clock.set(rec, t_ns, index)
-    path = f"{ENTITY_CAMERAS[camera]}/{ENTITY_FACES}"
-    if not boxes:
-        rec.log(path, rr.Clear(recursive=True))
+def _rgba(colors: np.ndarray) -> np.ndarray:
+    """(n, 3) uint8 RGB -> n packed 0xRRGGBBAA, opaque (what Rerun's colour component holds)."""
+    c = np.asarray(colors, np.uint32).reshape(-1, 3)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | np.uint32(0xFF)
+
+
+FaceFrame = tuple[int, int, Sequence[FaceBox]]  # (time ns, utterance index, the frame's faces)
+
+
+def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequence[FaceFrame],
+              colors: dict[str, tuple[int, int, int]]) -> None:
+    """The tracked faces on ``camera``, one row a frame in one ``send_columns`` call an
+    entity: a box each, labelled participant, track and head pose, in the participant's
+    colour (grey when unassigned); the five landmarks as points and the head pose as an
+    arrow from the nose (yaw across, pitch down, in face widths) where the faces pass
+    gave landmarks. A frame without faces (or without landmarks) is an empty row, which
+    the viewer draws as nothing, as it drew the ``Clear`` once logged there."""
+    if not frames:
         return
-    rec.log(path, rr.Boxes2D(mins=[(b.x, b.y) for b in boxes], sizes=[(b.w, b.h) for b in boxes],
-                             colors=[colors.get(b.participant or "", NONE_COLOR) for b in boxes],
-                             radii=rr.components.Radius.ui_points(2.0)))
+    path = f"{ENTITY_CAMERAS[camera]}/{ENTITY_FACES}"
+    n_frames = len(frames)
+    times = _frame_times(clock, [t for t, _, _ in frames], [i for _, i, _ in frames])
+    boxes = [b for _, _, bs in frames for b in bs]
+    per_frame = np.array([len(bs) for _, _, bs in frames], np.int64)
+    xywh = np.array([(b.x, b.y, b.w, b.h) for b in boxes], np.float64).reshape(-1, 4)
+    half = xywh[:, 2:] / 2
+    box_colors = _rgba(np.array([colors.get(b.participant or "", NONE_COLOR) for b in boxes],
+                                np.uint8).reshape(-1, 3))
+
+    def splat(value: float) -> np.ndarray:  # one value a frame, for all its instances
+        return np.full(n_frames, value, np.float32)
+
+    rec.send_columns(path, indexes=times, columns=[
+        *rr.Boxes2D.columns(half_sizes=half, centers=xywh[:, :2] + half,
+                            colors=box_colors).partition(per_frame),
+        *rr.Boxes2D.columns(radii=splat(rr.components.Radius.ui_points(2.0)))])
     # The labels on points of their own below each box, coloured near-black, which the
     # viewer draws as white text on a dark chip (a box's own label was the box's colour
     # on a light chip, hard to read, and wrapped to the box's width).
-    rec.log(f"{path}/{ENTITY_LABELS}",
-            rr.Points2D([(b.x, b.y + b.h + 2) for b in boxes], labels=[face_label(b) for b in boxes],
-                        show_labels=True, colors=[LABEL_COLOR] * len(boxes),
-                        radii=rr.components.Radius.ui_points(1.0)))
+    below = np.column_stack([xywh[:, 0], xywh[:, 1] + xywh[:, 3] + 2])
+    rec.send_columns(f"{path}/{ENTITY_LABELS}", indexes=times, columns=[
+        *rr.Points2D.columns(positions=below, labels=[face_label(b) for b in boxes],
+                             colors=np.full(len(boxes), _rgba(LABEL_COLOR)[0], np.uint32)
+                             ).partition(per_frame),
+        *rr.Points2D.columns(show_labels=np.ones(n_frames, bool),
+                             radii=splat(rr.components.Radius.ui_points(1.0)))])
     marked = [b for b in boxes if b.landmarks is not None]
-    if not marked:
-        rec.log(f"{path}/{ENTITY_LANDMARKS}", rr.Clear(recursive=False))
-        rec.log(f"{path}/{ENTITY_POSE}", rr.Clear(recursive=False))
-        return
-    points = [(x, y) for b in marked for x, y in zip(b.landmarks[0::2], b.landmarks[1::2],
-                                                     strict=True)]
-    rec.log(f"{path}/{ENTITY_LANDMARKS}",
-            rr.Points2D(points, colors=[LANDMARK_COLOR] * len(points),
-                        radii=rr.components.Radius.ui_points(3.0)))
-    poses = [b.pose for b in marked]
-    rec.log(f"{path}/{ENTITY_POSE}",
-            rr.Arrows2D(origins=[(b.landmarks[4], b.landmarks[5]) for b in marked],
-                        vectors=[(yaw * b.w, pitch * b.w / 2) for b, (yaw, pitch, _) in
-                                 zip(marked, poses, strict=True)],
-                        colors=[LANDMARK_COLOR] * len(marked),
-                        radii=rr.components.Radius.ui_points(2.0)))
+    per_frame_marked = np.array([sum(b.landmarks is not None for b in bs) for _, _, bs in frames],
+                                np.int64)
+    lm = np.array([b.landmarks for b in marked], np.float64).reshape(-1, 10)
+    pose = np.array([b.pose[:2] for b in marked], np.float64).reshape(-1, 2)
+    width = np.array([b.w for b in marked], np.float64)
+    landmark = _rgba(LANDMARK_COLOR)[0]
+    rec.send_columns(f"{path}/{ENTITY_LANDMARKS}", indexes=times, columns=[
+        *rr.Points2D.columns(positions=lm.reshape(-1, 2),
+                             colors=np.full(5 * len(marked), landmark, np.uint32)
+                             ).partition(5 * per_frame_marked),
+        *rr.Points2D.columns(radii=splat(rr.components.Radius.ui_points(3.0)))])
+    rec.send_columns(f"{path}/{ENTITY_POSE}", indexes=times, columns=[
+        *rr.Arrows2D.columns(origins=lm[:, 4:6],
+                             vectors=np.column_stack([pose[:, 0] * width,
+                                                      pose[:, 1] * width / 2]),
+                             colors=np.full(len(marked), landmark, np.uint32)
+                             ).partition(per_frame_marked),
+        *rr.Arrows2D.columns(radii=splat(rr.components.Radius.ui_points(2.0)))])
 
 
 def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, wav: bytes) -> None:

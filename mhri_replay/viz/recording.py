@@ -250,10 +250,10 @@ def _log_media(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
     starts = [u.utterance.start_ns for u in utts]
     colors = lr.class_colors(log.info.participant_ids)
     for camera, per_frame in faces.items():
-        for t, boxes in per_frame:
-            if spans is None or any(lo <= t <= hi for lo, hi in spans):
-                lr.log_faces(rec, clock, camera, t, max(0, bisect.bisect_right(starts, t) - 1),
-                             boxes, colors)
+        lr.log_faces(rec, clock, camera,
+                     [(t, max(0, bisect.bisect_right(starts, t) - 1), boxes)
+                      for t, boxes in per_frame
+                      if spans is None or any(lo <= t <= hi for lo, hi in spans)], colors)
     if audio is not None:
         lr.log_audio(rec, clock, *audio)
     if speech is not None:
