@@ -8,7 +8,6 @@ import bisect
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
 import pytest
 from conftest import SAMPLE_LOGS
 
@@ -122,7 +121,7 @@ def same(got: dict[str, list], want: dict[str, list]) -> bool:
         if len(fg) != len(fw):
             return False
         for a, b in zip(fg, fw, strict=True):
-            if isinstance(b, str) or isinstance(b, bool):
+            if isinstance(b, (str, bool)):
                 if a != b:
                     return False
             elif abs(float(a) - float(b)) > 1e-3:
