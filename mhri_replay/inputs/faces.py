@@ -33,7 +33,10 @@ Cameras in ``CAMERAS`` order, so a human's vector is ``2 * N_FACE_FEATURES`` lon
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
+from itertools import chain
+from operator import attrgetter
 
 import numpy as np
 
@@ -49,94 +52,110 @@ TURN_SCALE = 10.0
 END_S = 1.0
 
 
-def _rows(boxes: list[FaceBox], w: int, h: int) -> np.ndarray:
-    """(n, 6) float32 x, y, score, yaw, pitch, mouth of faces, the pose as
-    ``face_format.head_pose`` gives it (0 without landmarks), all faces at once."""
-    box = np.array([(b.x, b.y, b.w, b.h, b.score) for b in boxes], np.float64)  # (n, 5)
-    out = np.zeros((len(boxes), 6), np.float64)
-    out[:, 0] = 2 * (box[:, 0] + box[:, 2] / 2) / w - 1
-    out[:, 1] = 2 * (box[:, 1] + box[:, 3] / 2) / h - 1
-    out[:, 2] = box[:, 4]
-    marked = [k for k, b in enumerate(boxes) if b.landmarks is not None]
-    if marked:
-        lm = np.array([boxes[k].landmarks for k in marked], np.float64)  # (m, 10)
+_BOX = attrgetter("x", "y", "w", "h", "score")
+_NO_MARKS = (0.0,) * 10
+# the aggregated columns of a face: x, y, score, yaw, pitch, |yaw| (means over the
+# window), then score, yaw, pitch, |yaw| again at the window's end, the end flag, a 1
+_X, _Y, _SCORE, _YAW, _PITCH, _MOUTH = range(6)
+
+
+def _rows(boxes: list[FaceBox], w: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """(n, 6) float64 x, y, score, yaw, pitch, mouth of faces (``w``, ``h``: each face's
+    image size), the pose as ``face_format.head_pose`` gives it (0 without landmarks), all
+    faces at once, rounded to float32 and clipped to [-4, 4] as the model reads them."""
+    n = len(boxes)
+    box = np.fromiter(chain.from_iterable(map(_BOX, boxes)), np.float64, 5 * n).reshape(n, 5)
+    out = np.zeros((n, 6), np.float64)
+    out[:, _X] = 2 * (box[:, 0] + box[:, 2] / 2) / w - 1
+    out[:, _Y] = 2 * (box[:, 1] + box[:, 3] / 2) / h - 1
+    out[:, _SCORE] = box[:, 4]
+    marks = [b.landmarks for b in boxes]
+    if any(m is not None for m in marks):
+        lm = np.fromiter(chain.from_iterable(m or _NO_MARKS for m in marks), np.float64,
+                         10 * n).reshape(n, 10)
         ex0, ey0, ex1, ey1, nx, ny, mx0, my0, mx1, my1 = lm.T
         d0, d1 = np.hypot(nx - ex0, ny - ey0), np.hypot(nx - ex1, ny - ey1)
         eye_y, mouth_y = (ey0 + ey1) / 2, (my0 + my1) / 2
         span = np.maximum(mouth_y - eye_y, 1e-6)
-        out[marked, 3] = (d0 - d1) / np.maximum(d0 + d1, 1e-6)
-        out[marked, 4] = np.clip(2.0 * ((ny - eye_y) / span - 0.5), -1.0, 1.0)
-        out[marked, 5] = np.clip((mouth_y - ny) / span, 0.0, 1.0)
-    return out.astype(np.float32)
-
-
-def camera_features(faces: dict[int, list[FaceBox]] | None, times: Sequence[int],
-                    humans: Sequence[str], size: tuple[int, int]) -> np.ndarray:
-    """(MAX_HUMANS, N_FACE_FEATURES) float32 of one camera over one window: ``faces`` the
-    window's faces messages (frame time -> faces; None: none), ``times`` its frame times,
-    ``humans`` the participant of each human slot, ``size`` the camera's (width, height)."""
-    out = np.zeros((MAX_HUMANS, N_FACE_FEATURES), np.float32)
-    if not faces:
-        return out
-    stamps = sorted(set(times) | set(faces)) if times else sorted(faces)
-    w, h = max(size[0], 1), max(size[1], 1)
-    end = stamps[-1] - END_S * 1e9
-    n_end = sum(t >= end for t in stamps)
-    slot_of = {pid: k for k, pid in enumerate(humans[:MAX_HUMANS])}
-    chosen: list[FaceBox] = []
-    slots: list[int] = []
-    ends: list[bool] = []  # whether each is in the last END_S s
-    for t in stamps:  # one pass over the window's faces
-        taken = set()
-        for box in faces.get(t, ()):
-            slot = slot_of.get(box.participant)
-            if slot is None or slot in taken:
-                continue  # unassigned, another session's id, or the slot's second box
-            taken.add(slot)
-            chosen.append(box)
-            slots.append(slot)
-            ends.append(t >= end)
-    for slot in range(len(slot_of)):
-        out[slot, 0] = 1.0
-    if not chosen:
-        out[len(humans):] = 0.0
-        return out
-    # every slot at once: the faces grouped by slot, in time order within each
-    order = np.argsort(np.array(slots), kind="stable")
-    a = np.clip(_rows(chosen, w, h), -4, 4)[order]  # (n, 6): x, y, score, yaw, pitch, mouth
-    s_of, at_end = np.array(slots)[order], np.array(ends)[order]
-    p = MAX_HUMANS
-    count = np.bincount(s_of, minlength=p).astype(np.float64)  # (P,)
-
-    def mean(values: np.ndarray, where: np.ndarray, n: np.ndarray) -> np.ndarray:
-        return np.bincount(s_of[where], values[where], minlength=p) / np.maximum(n, 1)
-
-    every = np.ones(len(a), bool)
-    seen = count > 0
-    out[:, 1] = np.where(seen, count / len(stamps), 0.0)
-    for k in range(5):
-        out[:, 2 + k] = mean(a[:, k], every, count)
-    out[:, 7] = mean(np.abs(a[:, 3]), every, count)
-    same = s_of[1:] == s_of[:-1]  # consecutive faces of one slot
-    pairs = np.bincount(s_of[1:][same], minlength=p).astype(np.float64)
-    for col, k, scale in ((8, 3, TURN_SCALE), (9, 5, MOUTH_SCALE)):
-        change = np.abs(np.diff(a[:, k]))[same]
-        total = np.bincount(s_of[1:][same], change, minlength=p)
-        out[:, col] = np.where(pairs > 0, np.minimum(1.0, scale * total / np.maximum(pairs, 1)),
-                               0.0)
-    n_at_end = np.bincount(s_of[at_end], minlength=p).astype(np.float64)
-    out[:, 10] = n_at_end / max(n_end, 1)
-    for j, k in enumerate((2, 3, 4)):
-        out[:, 11 + j] = mean(a[:, k], at_end, n_at_end)
-    out[:, 14] = mean(np.abs(a[:, 3]), at_end, n_at_end)
-    out[len(humans):] = 0.0
-    return out
+        out[:, _YAW] = (d0 - d1) / np.maximum(d0 + d1, 1e-6)
+        out[:, _PITCH] = np.clip(2.0 * ((ny - eye_y) / span - 0.5), -1.0, 1.0)
+        out[:, _MOUTH] = np.clip((mouth_y - ny) / span, 0.0, 1.0)
+        out[:, _YAW:] *= np.fromiter((m is not None for m in marks), bool, n)[:, None]
+    return np.clip(out.astype(np.float32), -4, 4).astype(np.float64)
 
 
 def face_features(faces: dict[str, dict[int, list[FaceBox]]],
                   times: dict[str, Sequence[int]], cameras: Sequence[str],
                   humans: Sequence[str], sizes: dict[str, tuple[int, int]]) -> np.ndarray:
     """(MAX_HUMANS, len(cameras) * N_FACE_FEATURES) float32: each human's features of each
-    camera (``camera_features``), cameras in the order given."""
-    return np.concatenate([camera_features(faces.get(c), times.get(c, ()), humans,
-                                           sizes.get(c, (1, 1))) for c in cameras], axis=1)
+    camera, cameras in the order given, over one window: ``faces`` the window's faces
+    messages of each camera (frame time -> faces), ``times`` its frame times, ``humans``
+    the participant of each human slot, ``sizes`` each camera's (width, height).
+
+    One pass of Python over the window's boxes (the first box of each slot in a frame:
+    unassigned boxes, another session's ids and a slot's second box are left out), then
+    every camera and slot at once on arrays: a group a (camera, slot), the sums as one
+    product with the faces' one-hot groups."""
+    p, n_cam = MAX_HUMANS, len(cameras)
+    out = np.zeros((n_cam, p, N_FACE_FEATURES), np.float32)
+    slot_of = {pid: k for k, pid in enumerate(humans[:MAX_HUMANS])}
+    n_stamps, n_end = np.ones(n_cam), np.ones(n_cam)
+    chosen: list[FaceBox] = []
+    group: list[int] = []  # camera * P + slot of each chosen face
+    ends: list[bool] = []  # whether it is in the window's last END_S s
+    for c, cam in enumerate(cameras):
+        frames = faces.get(cam)
+        if not frames:
+            continue  # no faces pass for it, or no frame: all 0
+        out[c, :len(slot_of), 0] = 1.0
+        at = sorted(frames)
+        stamps = sorted(set(times.get(cam, ())).union(at))
+        end = stamps[-1] - END_S * 1e9
+        n_stamps[c], n_end[c] = len(stamps), max(len(stamps) - bisect.bisect_left(stamps, end), 1)
+        for t in at:
+            taken = 0
+            for box in frames[t]:
+                slot = slot_of.get(box.participant)
+                if slot is None or taken >> slot & 1:
+                    continue
+                taken |= 1 << slot
+                chosen.append(box)
+                group.append(c * p + slot)
+                ends.append(t >= end)
+    if chosen:
+        g = np.array(group)
+        size = np.array([sizes.get(cam, (1, 1)) for cam in cameras], np.float64)
+        size = np.maximum(size, 1)[g // p]  # (n, 2): each face's image size
+        a = _rows(chosen, size[:, 0], size[:, 1])
+        at_end = np.array(ends, np.float64)
+        turned = np.abs(a[:, _YAW])
+        cols = np.column_stack([a[:, :_MOUTH], turned, (a[:, [_SCORE, _YAW, _PITCH]]
+                                                        * at_end[:, None]),
+                                turned * at_end, at_end, np.ones(len(a))])
+        one = np.eye(n_cam * p)[g]  # (n, G)
+        sums = one.T @ cols  # (G, 12)
+        count, count_end = sums[:, 11], sums[:, 10]
+        # frame-to-frame changes of yaw and mouth: consecutive faces of one group in time
+        order = np.argsort(g, kind="stable")
+        same = g[order][1:] == g[order][:-1]
+        change = np.abs(np.diff(a[order][:, [_YAW, _MOUTH]], axis=0))[same]
+        moved = one[order][1:][same].T @ np.column_stack([change, np.ones(len(change))])
+        per = sums.reshape(n_cam, p, 12)
+        cnt, cnt_end = count.reshape(n_cam, p, 1), count_end.reshape(n_cam, p, 1)
+        out[:, :, 1] = cnt[..., 0] / n_stamps[:, None]
+        out[:, :, 2:8] = per[..., :6] / np.maximum(cnt, 1)
+        pairs = moved[:, 2:].reshape(n_cam, p, 1)
+        out[:, :, 8:10] = np.minimum(1.0, np.array([TURN_SCALE, MOUTH_SCALE])
+                                     * moved[:, :2].reshape(n_cam, p, 2)
+                                     / np.maximum(pairs, 1))
+        out[:, :, 10] = cnt_end[..., 0] / n_end[:, None]
+        out[:, :, 11:15] = per[..., 6:10] / np.maximum(cnt_end, 1)
+    out[:, len(humans):] = 0.0
+    return out.transpose(1, 0, 2).reshape(p, n_cam * N_FACE_FEATURES)
+
+
+def camera_features(faces: dict[int, list[FaceBox]] | None, times: Sequence[int],
+                    humans: Sequence[str], size: tuple[int, int]) -> np.ndarray:
+    """(MAX_HUMANS, N_FACE_FEATURES) float32 of one camera over one window
+    (``face_features`` of that camera alone; ``faces`` None: none)."""
+    return face_features({"c": faces or {}}, {"c": times}, ["c"], humans, {"c": size})
