@@ -55,7 +55,6 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.special import expit, ndtr
 
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.vocabulary import MAX_HUMANS
@@ -132,6 +131,9 @@ class _Norm:
 
 def gelu(x: np.ndarray) -> np.ndarray:
     """torch's exact (erf) GELU: x times the normal distribution function at x."""
+    from scipy.special import ndtr  # imported on first use: a command that runs no step
+    # (its --help, a log's info) does not pay for scipy
+
     return x * ndtr(x)
 
 
@@ -142,6 +144,8 @@ def softmax(x: np.ndarray) -> np.ndarray:
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
+    from scipy.special import expit
+
     return expit(x)  # no overflow warning at NEG
 
 

@@ -24,7 +24,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from mhri_replay.core.errors import InputError
 from mhri_replay.logs.face_format import FaceBox
@@ -93,6 +92,8 @@ def link(keyframes: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
     """Tracks from (time ns, boxes (N, 4), scores (N,), landmarks (N, 10)) of each key
     frame, in time order. Track ids count from 1 in order of first appearance, left to
     right."""
+    from scipy.optimize import linear_sum_assignment  # (0.3 s to import: on use)
+
     gap_ns = settings.max_gap_s * 1e9
     tracks: list[Track] = []
     for t, boxes, scores, points in keyframes:
@@ -141,6 +142,8 @@ def assign(tracks: list[Track], camera: Camera, humans: Sequence[Participant],
            order: Sequence[str] | None = None) -> None:
     """Set each track's participant (None where every participant is taken by a track
     seen at the same time); ``order``: participant ids left to right, overriding."""
+    from scipy.optimize import linear_sum_assignment
+
     goal, calibrated = targets(camera, humans, order)
     pids = list(goal)
     points = np.stack([goal[pid] for pid in pids])  # (F, 2)
