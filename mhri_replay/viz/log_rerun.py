@@ -323,40 +323,73 @@ def speaker_label(speaker: str | None, name: str | None) -> str:
     return f"{speaker} ({name})" if name and name != speaker else speaker
 
 
+def transcript_line(utterance_id: str, speaker: str | None, text: str,
+                    name: str | None = None, doubt: float | None = None) -> str:
+    line = f"[{utterance_id}] {speaker_label(speaker, name)}: {text}"
+    if doubt is not None:
+        line += f"  (speaker uncertain: {doubt:.2f})"
+    return line
+
+
+def log_transcripts(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+                    index: Sequence[int], lines: Sequence[str], warn: Sequence[bool]) -> None:
+    """Transcript entries (``transcript_line``), each at its utterance's start, in one
+    call; ``warn``: an attribution of low confidence, logged as a warning."""
+    if not lines:
+        return
+    rec.send_columns(ENTITY_TRANSCRIPT, indexes=_frame_times(clock, t_ns, index),
+                     columns=rr.TextLog.columns(
+                         text=list(lines), level=[rr.TextLogLevel.WARN if w else
+                                                  rr.TextLogLevel.INFO for w in warn]))
+
+
 def log_transcript(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
                    utterance_id: str, speaker: str | None, text: str, name: str | None = None,
                    doubt: float | None = None) -> None:
     """One transcript entry, at the utterance's start; ``doubt``: the confidence of an
     attribution of low confidence, shown and logged as a warning."""
-    clock.set(rec, t_ns, index)
-    line = f"[{utterance_id}] {speaker_label(speaker, name)}: {text}"
-    if doubt is not None:
-        line += f"  (speaker uncertain: {doubt:.2f})"
-    rec.log(ENTITY_TRANSCRIPT, rr.TextLog(line, level=rr.TextLogLevel.INFO if doubt is None
-                                          else rr.TextLogLevel.WARN))
+    log_transcripts(rec, clock, [t_ns], [index],
+                    [transcript_line(utterance_id, speaker, text, name, doubt)],
+                    [doubt is not None])
 
 
-def log_scores(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, kind: str,
-               probs: dict[str, float], prefix: str = "") -> None:
-    """Predicted class probabilities of one decision, at the time it is made."""
-    clock.set(rec, t_ns, index)
-    for c, p in probs.items():
-        rec.log(f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}", rr.Scalars(float(p)))
+def _series(rec: rr.RecordingStream, clock: Clock, path: str, t_ns: Sequence[int],
+            index: Sequence[int], values: Sequence[float]) -> None:
+    if values:
+        rec.send_columns(path, indexes=_frame_times(clock, t_ns, index),
+                         columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)))
 
 
-def log_truth(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, kind: str,
-              classes: Sequence[str], true: Sequence[str]) -> None:
-    """The annotated classes of one decision as 1 (true) or 0 per class."""
-    clock.set(rec, t_ns, index)
+def log_scores(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+               index: Sequence[int], kind: str, probs: Sequence[dict[str, float]],
+               prefix: str = "") -> None:
+    """Predicted class probabilities of a series of decisions, each at the time it is
+    made: a series a class, in one call each."""
+    classes = list(dict.fromkeys(c for p in probs for c in p))
     for c in classes:
-        rec.log(f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}", rr.Scalars(1.0 if c in true else 0.0))
+        at = [k for k, p in enumerate(probs) if c in p]
+        _series(rec, clock, f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}",
+                [t_ns[k] for k in at], [index[k] for k in at], [float(probs[k][c]) for k in at])
 
 
-def log_current(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                markdown: str, path: str = ENTITY_CURRENT) -> None:
-    """The card of the current utterance: truth against prediction."""
-    clock.set(rec, t_ns, index)
-    rec.log(path, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN))
+def log_truth(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+              index: Sequence[int], kind: str, classes: Sequence[str],
+              true: Sequence[Sequence[str]]) -> None:
+    """The annotated classes of a series of decisions as 1 (true) or 0 per class."""
+    for c in classes:
+        _series(rec, clock, f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}", t_ns, index,
+                [1.0 if c in t else 0.0 for t in true])
+
+
+def log_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+                index: Sequence[int], markdown: Sequence[str], path: str = ENTITY_CURRENT
+                ) -> None:
+    """The cards of the utterances, each from its decision on: truth against prediction."""
+    if markdown:
+        rec.send_columns(path, indexes=_frame_times(clock, t_ns, index),
+                         columns=rr.TextDocument.columns(
+                             text=list(markdown), media_type=[rr.MediaType.MARKDOWN] *
+                             len(markdown)))
 
 
 def log_warning(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, root: str,
@@ -398,11 +431,18 @@ def log_tsne_map(rec: rr.RecordingStream, map_name: str, reference: np.ndarray,
             static=True)
 
 
-def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                     map_name: str, point: np.ndarray, hover: str) -> None:
-    """The current utterance's point, highlighted as time moves: a yellow ring drawn
-    behind the session's points and around the red failure rings."""
-    clock.set(rec, t_ns, index)
-    rec.log(f"{ENTITY_TSNE}/{map_name}/current",
-            rr.Points2D([point], colors=CURRENT_COLOR, labels=[hover], show_labels=True,
-                        radii=rr.components.Radius.ui_points(11.0), draw_order=25.0))
+def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+                     index: Sequence[int], map_name: str, points: np.ndarray,
+                     hover: Sequence[str]) -> None:
+    """Each utterance's point, highlighted from its decision on as time moves: a yellow
+    ring drawn behind the session's points and around the red failure rings."""
+    n = len(hover)
+    if not n:
+        return
+    rec.send_columns(f"{ENTITY_TSNE}/{map_name}/current", indexes=_frame_times(clock, t_ns, index),
+                     columns=rr.Points2D.columns(
+                         positions=np.asarray(points, np.float32).reshape(n, 2),
+                         colors=np.full(n, _rgba(CURRENT_COLOR)[0], np.uint32),
+                         labels=list(hover), show_labels=np.ones(n, bool),
+                         radii=np.full(n, rr.components.Radius.ui_points(11.0), np.float32),
+                         draw_order=np.full(n, 25.0, np.float32)))

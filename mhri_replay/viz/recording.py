@@ -122,16 +122,16 @@ def heads_over_time(static: dict[str, tuple[float, float]],
     return at
 
 
-def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, u: ReplayedUtterance,
-                  heads: Heads, prefix: str = "", names: dict[str, str] | None = None) -> None:
-    """The model's decision on ``u``, at the utterance's end (when the robot makes it)."""
-    t, i = u.utterance.end_ns, u.index
-    lr.log_scores(rec, clock, t, i, "speaker", u.speaker_probs, prefix)
-    lr.log_scores(rec, clock, t, i, "listeners", u.listener_probs, prefix)
-    lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
-    lr.log_addressing(rec, clock, t, i, heads(t), u.speaker, u.listeners, predicted=True,
-                      prefix=prefix)
-    lr.log_current(rec, clock, t, i, card(u, names), path=f"{prefix}{ENTITY_CURRENT}")
+def log_decisions(rec: rr.RecordingStream, clock: lr.Clock, utts: Sequence[ReplayedUtterance],
+                  prefix: str = "", names: dict[str, str] | None = None) -> None:
+    """The model's decisions on ``utts``, each at its utterance's end (when the robot
+    makes it): the class probabilities and the cards, as columns."""
+    t, i = [u.utterance.end_ns for u in utts], [u.index for u in utts]
+    lr.log_scores(rec, clock, t, i, "speaker", [u.speaker_probs for u in utts], prefix)
+    lr.log_scores(rec, clock, t, i, "listeners", [u.listener_probs for u in utts], prefix)
+    lr.log_scores(rec, clock, t, i, "response", [u.response_probs for u in utts], prefix)
+    lr.log_current(rec, clock, t, i, [card(u, names) for u in utts],
+                   path=f"{prefix}{ENTITY_CURRENT}")
 
 
 def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, starts: list[int],
@@ -202,25 +202,35 @@ def _log_utterances(rec: rr.RecordingStream, clock: lr.Clock, info: SessionInfo,
                     shown: list[ReplayedUtterance], classes: dict[str, list[str]],
                     heads: Callable) -> None:
     """Each utterance's transcript line (names beside ids, uncertain speakers flagged), its
-    annotation (arrows and truth), the model's decisions and its failure."""
+    annotation (arrows and truth), the model's decisions and its failure; the series and
+    texts as columns, one call an entity, the arrows (cleared at each start) one by one."""
     names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
     for u in shown:
         a, s = u.annotation, u.utterance
         lr.clear_addressing(rec, clock, s.start_ns, u.index)
-        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
-                          names.get(s.speaker or ""), doubts.get(s.id))
         if a is not None:
             lr.log_addressing(rec, clock, s.start_ns, u.index, heads(s.start_ns), a.speaker,
                               a.listeners, predicted=False)
-            lr.log_truth(rec, clock, s.start_ns, u.index, "speaker", classes["speaker"],
-                         [a.speaker])
-            lr.log_truth(rec, clock, s.start_ns, u.index, "listeners", classes["listeners"],
-                         a.listeners)
-            lr.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
-                         [u.true_response])
-        log_decisions(rec, clock, u, heads, names=names)
+        lr.log_addressing(rec, clock, s.end_ns, u.index, heads(s.end_ns), u.speaker,
+                          u.listeners, predicted=True)
+    lr.log_transcripts(rec, clock, [u.utterance.start_ns for u in shown],
+                       [u.index for u in shown],
+                       [lr.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
+                                           names.get(u.utterance.speaker or ""),
+                                           doubts.get(u.utterance.id)) for u in shown],
+                       [u.utterance.id in doubts for u in shown])
+    annotated = [u for u in shown if u.annotation is not None]
+    t, i = [u.utterance.start_ns for u in annotated], [u.index for u in annotated]
+    lr.log_truth(rec, clock, t, i, "speaker", classes["speaker"],
+                 [[u.annotation.speaker] for u in annotated])
+    lr.log_truth(rec, clock, t, i, "listeners", classes["listeners"],
+                 [u.annotation.listeners for u in annotated])
+    lr.log_truth(rec, clock, t, i, "response", classes["response"],
+                 [[u.true_response] for u in annotated])
+    log_decisions(rec, clock, shown, names=names)
+    for u in shown:
         if u.failure:
-            lr.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)
+            lr.log_failure(rec, clock, u.utterance.end_ns, u.index, u.utterance.id, u.failure)
 
 
 def _log_tsne(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
@@ -235,9 +245,8 @@ def _log_tsne(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
         failed = np.array([bool(u.failure) for u in shown], dtype=bool)
         lr.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
                         m.labels[idx], [u.hover for u in shown], failed)
-        for u in shown:
-            lr.log_tsne_current(rec, clock, u.utterance.end_ns, u.index, name,
-                                m.points[u.index], u.hover)
+        lr.log_tsne_current(rec, clock, [u.utterance.end_ns for u in shown], idx.tolist(), name,
+                            m.points[idx], [u.hover for u in shown])
 
 
 def _log_media(rec: rr.RecordingStream, clock: lr.Clock, replay: SessionReplay,
@@ -328,15 +337,20 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
         prefix = f"{ENTITY_MODELS}/{lr.entity_part(name)}/"
         lr.log_styles(rec, "response", list(first[0].response_probs) if first else [],
                       prefix=prefix, with_truth=False)
-        for u in replay.utterances:
-            t, i = u.utterance.end_ns, u.index
-            lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
-            lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
+        t = [u.utterance.end_ns for u in replay.utterances]
+        i = [u.index for u in replay.utterances]
+        lr.log_scores(rec, clock, t, i, "response", [u.response_probs for u in replay.utterances],
+                      prefix)
+        lr.log_current(rec, clock, t, i, [card(u) for u in replay.utterances],
+                       path=f"{prefix}{ENTITY_CURRENT}")
     people, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
+    lr.log_transcripts(rec, clock, [u.utterance.start_ns for u in first], [u.index for u in first],
+                       [lr.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
+                                           people.get(u.utterance.speaker or ""),
+                                           doubts.get(u.utterance.id)) for u in first],
+                       [u.utterance.id in doubts for u in first])
     for u in first:
         s = u.utterance
-        lr.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
-                          people.get(s.speaker or ""), doubts.get(s.id))
         if s.id in disagreements:
             lr.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
                            disagreements[s.id])
