@@ -114,6 +114,7 @@ _KEYS = ["d_model", "n_head", "n_layer", "n_queries", "n_positions", "text_dim",
 @given(key=st.sampled_from(_KEYS),
        value=st.one_of(st.integers(-2, 2**40), st.floats(allow_nan=True), st.text(max_size=5),
                        st.none(), st.booleans()))
+@pytest.mark.slow
 def test_any_declared_size_loads_or_is_one_model_error(tmp_path_factory, base, key, value):
     """A declared size of any value: the model loads (it fits its weights) or the load
     is one ModelError, found before anything of that size is built."""

@@ -152,6 +152,7 @@ def test_import_onto_its_own_transcript_is_refused(tmp_path, capsys):
               st.integers(min_value=-10**30, max_value=10**30)),
     st.floats(min_value=0, max_value=1e6), st.sampled_from(["A", "B", "robot", "Z", ""]),
     st.text(max_size=40)), min_size=1, max_size=6))
+@pytest.mark.slow
 def test_any_csv_transcript_imports_or_is_one_report(tmp_path_factory, cues):
     """Valid-but-extreme and plainly wrong CSV transcripts: the import writes a log the
     reader accepts, or stops with its problems listed; never a traceback, never a log

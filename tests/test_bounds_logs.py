@@ -127,6 +127,7 @@ def test_a_session_with_fewer_humans_than_the_model_replays_and_evaluates(tmp_pa
 
 @settings(max_examples=8, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@pytest.mark.slow
 @given(seed=st.integers(0, 2**32 - 1))
 def test_any_hostile_log_reads_replays_and_evaluates_or_is_one_error(tmp_path_factory, seed):
     """hostile.py draws names with escape sequences, long texts, extreme cameras and

@@ -36,6 +36,7 @@ class Payload:
         return (print, ("this would run on load",))
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trips_with_weights_only(trained):
     path, logs = trained
     raw = torch.load(path, map_location="cpu", weights_only=True)
@@ -53,6 +54,7 @@ def test_checkpoint_round_trips_with_weights_only(trained):
         torch.testing.assert_close(v, raw["model"][k])
 
 
+@pytest.mark.slow
 def test_checkpoint_with_arbitrary_objects_is_refused(trained, tmp_path):
     path, _ = trained
     ckpt = torch.load(path, weights_only=True)
@@ -74,6 +76,7 @@ def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path):
         load_checkpoint(other)
 
 
+@pytest.mark.slow
 def test_label_space_mismatch_is_refused_with_a_clear_message(trained, tmp_path, capsys):
     path, _ = trained
     three = write_session(tmp_path / "three.mcap", seed=5, n_utts=6, humans=3)

@@ -102,6 +102,7 @@ def test_a_uri_is_fetched_through_pyarrow_and_read_by_the_project_reader(corpus)
             session_rows(lm, SessionLog(logs / "s0.mcap")).drop(columns=list(TIMES)))
 
 
+@pytest.mark.slow
 def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cluster,
                                                                       tmp_path, monkeypatch):
     import mhri_replay.engine.runner
@@ -144,6 +145,7 @@ def but_times(tally: dict[str, TableOne]) -> dict:
     return {m: {k: v for k, v in t.row().items() if " ms " not in k} for m, t in tally.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["pool", "ray"])
 def test_a_worker_that_dies_costs_its_session_only(corpus, cluster, tmp_path, where):
     _, logs = corpus
@@ -161,6 +163,7 @@ def test_a_worker_that_dies_costs_its_session_only(corpus, cluster, tmp_path, wh
     assert report.done == 3 and report.skipped == seen
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["pool", "ray"])
 def test_workers_run_torch_and_blas_on_one_thread_and_their_cpu_is_counted(
         corpus, cluster, tmp_path, where):
@@ -188,6 +191,7 @@ def test_bad_run_settings_are_one_line_errors():
         RunConfig(workers=0, ray="local")
 
 
+@pytest.mark.slow
 def test_eval_command_on_a_corpus_with_a_damaged_log(corpus, cluster, tmp_path, capsys):
     import json
 

@@ -16,6 +16,8 @@ from test_corpus import assert_same_rows
 from mhri_replay.cli import main
 from mhri_replay.logs.corpus import resolve_corpus
 
+pytestmark = pytest.mark.slow  # an S3 server for the module
+
 TIMES = ["model_seconds", "total_seconds"]
 AWS = {"AWS_ACCESS_KEY_ID": "test", "AWS_SECRET_ACCESS_KEY": "test",
        "AWS_EC2_METADATA_DISABLED": "true"}

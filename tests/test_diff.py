@@ -43,6 +43,7 @@ def direct(model_path, logs) -> dict[tuple[str, str], tuple[str, bool]]:
     return out
 
 
+@pytest.mark.slow
 def test_disagreements_and_mcnemar_match_a_direct_computation(pair):
     root, a, b, logs = pair
     out = root / "diff.rrd"
@@ -84,6 +85,7 @@ def test_mcnemar_without_discordant_pairs_is_one():
     assert McNemar(6, 0).p_value == pytest.approx(2 * 0.5 ** 6)
 
 
+@pytest.mark.slow
 def test_json_for_scripts(pair, capsys):
     root, a, b, logs = pair
     out = root / "cli.rrd"
@@ -97,6 +99,7 @@ def test_json_for_scripts(pair, capsys):
     assert m["p_value"] == pytest.approx(binomtest(m["a_only"], n, 0.5).pvalue if n else 1.0)
 
 
+@pytest.mark.slow
 def test_text_report(pair, capsys):
     root, a, b, logs = pair
     assert main(["diff", "--model", str(a), "--model", str(b), str(logs[0]), "--save",
@@ -105,6 +108,7 @@ def test_text_report(pair, capsys):
     assert "AC (G != L)" in text and "disagreements:" in text and "exact McNemar" in text
 
 
+@pytest.mark.slow
 def test_needs_two_models(pair, capsys):
     _, a, _, logs = pair
     assert main(["diff", "--model", str(a), str(logs[0])]) == 2

@@ -16,6 +16,8 @@ from mhri_replay.apps.info import inspect_log
 from mhri_replay.core.errors import MhriError
 from mhri_replay.logs.reader import SessionLog
 
+pytestmark = pytest.mark.slow  # fuzzing
+
 CASE_SECONDS = 5  # a case is a ~20 KB file; anything near this bound is a hang
 
 

@@ -72,6 +72,7 @@ def mixed(tmp_path_factory):
     return {"root": root, "models": models, "one": one, "three": three, "four": four}
 
 
+@pytest.mark.slow
 def test_a_mixed_model_evaluates_replays_and_diffs_every_size(mixed, tmp_path, capsys):
     a, b = mixed["models"]
     table = tmp_path / "t.json"
@@ -90,6 +91,7 @@ def test_a_mixed_model_evaluates_replays_and_diffs_every_size(mixed, tmp_path, c
     assert d["scored"] == n
 
 
+@pytest.mark.slow
 def test_more_humans_than_the_model_was_made_for_is_one_line(mixed, capsys):
     for cmd in (["eval", str(mixed["four"])], [str(mixed["four"])]):
         assert main([*cmd, "--model", str(mixed["models"][0])]) == 2

@@ -128,6 +128,7 @@ def test_enough_examples_run_here():
         assert why is None or ("sample_logs" not in why and "models/" not in why), (ex, why)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("example", RUNNABLE)
 def test_example_runs_as_written(example, scratch, monkeypatch, capsys):
     monkeypatch.chdir(scratch)

@@ -31,6 +31,8 @@ from hostile import completion, raw_http_server, rewrite_log
 
 from mhri_replay.model.checkpoint import default_model_path
 
+pytestmark = pytest.mark.slow  # hostile files, servers, trainings and transcriptions
+
 HERE = Path(__file__).parent
 REAL = HERE / "data" / "real"
 MEMORY_LIMIT = 3 << 30  # virtual memory of a case process: torch and a model need ~1.5 GB

@@ -151,6 +151,7 @@ def _post(url: str, body: dict) -> tuple[int, dict]:
         return e.code, json.loads(e.read())
 
 
+@pytest.mark.slow
 def test_server_listens_on_loopback_only_and_follows_the_schema(server):
     url, port = server
     assert set(_listening(port)) == {"0100007F"}
@@ -198,6 +199,7 @@ def short_log(tmp_path_factory):
     return write_log(tmp_path_factory.mktemp("llm") / "short.mcap", seconds=6.5).path
 
 
+@pytest.mark.slow
 def test_decisions_are_cached_and_a_rerun_asks_nothing(server, short_log, answers):
     url, _ = server
     log = SessionLog(short_log)
@@ -225,6 +227,7 @@ def test_decisions_are_cached_and_a_rerun_asks_nothing(server, short_log, answer
     assert sum(p.model_seconds == q.model_seconds for p, q in zip(first, second, strict=True)) >= 4
 
 
+@pytest.mark.slow
 def test_refused_timed_out_malformed_and_slow_each_one_line(server, short_log, tmp_path,
                                                            answers):
     url, _ = server
@@ -263,6 +266,7 @@ def test_refused_timed_out_malformed_and_slow_each_one_line(server, short_log, t
 
 
 # --- eval, replay and diff with the LLM beside the model ----------------------------------
+@pytest.mark.slow
 def test_eval_puts_the_llm_beside_the_model_with_times(server, short_log, tmp_path, answers,
                                                        capsys):
     from mhri_replay.cli import main
@@ -314,6 +318,7 @@ def test_replay_shows_the_llms_failures(short_log, tmp_path, answers, capsys):
     assert "gave no decision" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_diff_of_the_model_and_the_llm(server, short_log, tmp_path, answers, capsys):
     from mhri_replay.cli import main
 
@@ -327,6 +332,7 @@ def test_diff_of_the_model_and_the_llm(server, short_log, tmp_path, answers, cap
     assert (tmp_path / "d.rrd").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_eval_on_a_real_hospital_conversation(server, tmp_path, answers):
     """The first turns of a real mpgt conversation (ARI, a patient and a companion),
     imported as a dialogue transcript: the robot answered a human turn when ARI speaks

@@ -80,6 +80,7 @@ def test_decisions_from_the_cache_equal_streaming_and_replay_equals_eval(path, m
     assert {uid: by_id[uid] for uid in evaluated.index} == evaluated.to_dict()
 
 
+@pytest.mark.slow
 def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_path, cache):
     """Simulated sessions with a real microphone: the cues a model trained with them reads
     in streaming equal those of the training cache, and they move its decisions."""

@@ -42,6 +42,7 @@ def human_turns(path: Path) -> int:
     return sum(anns[u.id].speaker != "robot" for u in utts)
 
 
+@pytest.mark.slow
 def test_cross_validation_scores_every_human_turn_without_gaze(convos):
     methods = convos["cv"]["methods"]
     n = sum(human_turns(p) for p in sorted(convos["logs"].glob("*.mcap")))
@@ -55,6 +56,7 @@ def test_cross_validation_scores_every_human_turn_without_gaze(convos):
     assert methods["full"]["listener F1"] is None  # listeners were not annotated
 
 
+@pytest.mark.slow
 def test_eval_and_info_of_a_real_conversation(convos, capsys, tmp_path):
     log = convos["logs"] / "convo1.mcap"
     assert main(["info", str(log)]) == 0
@@ -75,6 +77,7 @@ def test_eval_and_info_of_a_real_conversation(convos, capsys, tmp_path):
     assert list(rule["response_pred"]) == expected
 
 
+@pytest.mark.slow
 def test_replay_of_a_real_conversation(convos, tmp_path):
     from test_replay import read_rrd
 
@@ -100,6 +103,7 @@ def test_text_cues_map_names_to_the_robot_and_the_slots():
     assert np.flatnonzero(plain.named).tolist() == [2]
 
 
+@pytest.mark.slow
 def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, capsys):
     import torch
 
@@ -131,6 +135,7 @@ def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, 
     assert not (tmp_path / "x.pt").exists()
 
 
+@pytest.mark.slow
 def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
     """The wide path begins as a logistic regression of "respond at all" on the cues and
     the turn context, its L2 strength chosen by an inner CV: on these real turns a

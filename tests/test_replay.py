@@ -24,6 +24,8 @@ from mhri_replay.viz.log_rerun import entity_part
 from mhri_replay.viz.replayer import replay
 from mhri_replay.viz.viewer import rerun_cli
 
+pytestmark = pytest.mark.slow  # its module fixture trains a model
+
 
 def read_rrd(path: Path, recording: int = 0) -> dict[str, pd.DataFrame]:
     """Entity path -> its rows (all chunks of one recording), with Rerun's reader."""

@@ -6,7 +6,11 @@ import socket
 import time
 from pathlib import Path
 
+import pytest
+
 from mhri_replay.viz.viewer import start_web_viewer, stop_viewer
+
+pytestmark = pytest.mark.slow  # a web-viewer server
 
 
 def _free_port() -> int:

@@ -18,6 +18,8 @@ from conftest import write_log
 from mhri_replay.cli import main
 from mhri_replay.viz.viewer import group_alive, port_free, start_web_viewer, stop_viewer
 
+pytestmark = pytest.mark.slow  # web-viewer servers
+
 
 def _free_port() -> int:
     with socket.socket() as s:

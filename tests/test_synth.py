@@ -204,6 +204,7 @@ def test_corpus_stats_on_hand_made_sessions():
     assert "59.5 %" in text and "averaged over all scored" in text
 
 
+@pytest.mark.slow
 def test_synth_command_writes_a_corpus_and_prints_stats(tmp_path, capsys):
     out = tmp_path / "corpus"
     rc = main(["record", "synth", "--sessions", "2", "--seed", "1", "--out", str(out),
@@ -222,6 +223,7 @@ def test_synth_command_bad_config_is_one_line(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else(tmp_path,
                                                                                  capsys):
     from conftest import REAL

@@ -29,6 +29,7 @@ def logs(tmp_path, monkeypatch) -> Path:
     return tmp_path / "logs"
 
 
+@pytest.mark.slow
 def test_short_training_lowers_the_loss_and_is_reproducible(logs):
     frames, text = FrameConfig(2, 48, 32), text_encoder()
     sessions = [load_session(p, frames) for p in sorted(logs.glob("*.mcap"))]
@@ -40,6 +41,7 @@ def test_short_training_lowers_the_loss_and_is_reproducible(logs):
     assert again.metrics["train"]["loss"] == pytest.approx(last, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     table, preds, model = tmp_path / "t.json", tmp_path / "p.csv", tmp_path / "m.pt"
     rc = main(["train", str(logs), "--folds", "2", "--epochs", "2", "--size", "48x32",
@@ -67,12 +69,14 @@ def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     assert len(pd.read_parquet(tmp_path / "e.parquet")) == 4 * e["methods"]["m"]["n"]
 
 
+@pytest.mark.slow
 def test_bad_arguments_give_one_line(logs, capsys):
     assert main(["train", str(logs), "--folds", "2", "--variants", "nope"]) == 2
     assert "unknown variant" in capsys.readouterr().err
     assert main(["train", str(logs)]) == 2
 
 
+@pytest.mark.slow
 def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(logs):
     from mhri_replay.core.threads import compute_threads
     from mhri_replay.core.vocabulary import response_classes

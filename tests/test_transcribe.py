@@ -72,6 +72,7 @@ def correct_in_elan(exported: Path, fixed: Path, audio_at_s: float) -> None:
     eaf.to_file(str(fixed))
 
 
+@pytest.mark.slow
 def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> None:
     from mhri_replay.recorders.capture import CaptureConfig, capture
 
@@ -164,6 +165,7 @@ def rttm_turns(a: float, b: float) -> list[tuple[str, float, float]]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("clustered", [3000, 16])
 def test_voices_on_the_real_sample_follow_its_two_speakers(clustered, monkeypatch) -> None:
     """Three long turns (A B A) of the real sample: the second voice is another's, the
@@ -196,6 +198,7 @@ def test_voices_on_the_real_sample_follow_its_two_speakers(clustered, monkeypatc
     assert right / total > 0.9
 
 
+@pytest.mark.slow
 def test_pocketsphinx_stays_as_the_small_fallback(tmp_path: Path) -> None:
     from mhri_replay.recorders.capture import CaptureConfig, capture
 
@@ -271,6 +274,7 @@ def talking_faces_log(path: Path, a: float, b: float) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_face_and_voice_name_the_tracked_participants(tmp_path: Path) -> None:
     """With face tracks, the voices become the participants whose mouths move while they
     speak, no new participants are added, and the attributions follow the RTTM."""
@@ -338,6 +342,7 @@ def tiny_whisper(folder: Path) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_whisper_from_a_local_folder(tmp_path: Path) -> None:
     folder = tiny_whisper(tmp_path / "whisper")
     clip = cut_wav(REAL / "pyannote_sample.wav", tmp_path / "clip.wav", 6.5, 8.3)
@@ -428,6 +433,7 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     assert [str(x[0]) for x in rows["TextLog:level"]] == ["INFO", "WARN"]
 
 
+@pytest.mark.slow
 def test_the_packaged_whisper_is_joined_once_into_the_cache(tmp_path: Path, monkeypatch) -> None:
     from mhri_replay.recorders.asr import packaged_whisper
 
