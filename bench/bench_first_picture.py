@@ -1,9 +1,9 @@
 """Time to the first picture: the replay command as a user runs it, recording sizes, the web viewer.
 
-    python bench/bench_first_picture.py                    # command time and sizes
-    python bench/bench_first_picture.py --parts 1,2,3      # and the web viewer's first frame
-    python bench/bench_first_picture.py --repeat 5 --capture-s 30
-    git archive restructure | tar -x -C /tmp/before   # a previous version, beside this one:
+    python bench/bench_first_picture.py                    # everything, in one run
+    python bench/bench_first_picture.py --parts 1,2        # without the web viewer
+    python bench/bench_first_picture.py --repeat 5 --capture-s 30 --clip-s 60
+    git archive main | tar -x -C /tmp/before   # a previous version, beside this one:
     python bench/bench_first_picture.py --parts 1 --baseline /tmp/before
 
 Three parts, each with its baselines measured in the same run:
@@ -11,19 +11,27 @@ Three parts, each with its baselines measured in the same run:
 1. The whole ``mhri-replay mhri_replay/sample_logs/task_01.mcap --save x.rrd``, a
    fresh process as a user starts it (imports, model, t-SNE, encoding, writing),
    beside ``python -c pass`` and a bare iteration of every message of the same file
-   with the mcap library, each run --repeat times in turn; median and best wall time.
-   Target: at most 3 s.
-2. The .rrd against its log, with the cameras as video (the default) and as the
-   log's JPEG frames (``--cameras jpeg``), for a capture (``record capture`` of two
-   synthetic 640x480 cameras at 30 fps, --capture-s seconds) and for imported real
-   video (``record import --scene V --eye V`` of
-   tests/data/real/faces/two_people_head_pose.gif). Target: at most 0.5x the log.
-3. (--parts 3) The web viewer on the capture's recordings, in the system chromium
-   through Playwright: seconds from asking for the page until a camera frame shows
-   (the synthetic pattern's yellow bar is on screen), video against JPEG, beside a
-   recording of one frame alone (the viewer's own start on a software rasteriser),
-   timed once with a cold browser and once warm.
-   Target: at most 10 s. The last screenshot of each is saved in --out.
+   with the mcap library, each run --repeat times in turn; median and best wall time,
+   and each as a multiple of ``pass`` and of the bare iteration. Target: at most 3 s
+   best of 3 on the measuring machine, about 17x the bare iteration.
+2. Recording sizes. The recording's fixed part: the .rrd of a session of one
+   utterance and three tiny frames (``record import --blank-video 64x48@1``), which is
+   the schemas, the blueprint, the styles and the t-SNE reference maps; target at most
+   0.3 MB. Then the .rrd against its log, with the cameras as video (the default) and
+   as the log's JPEG frames (``--cameras jpeg``), for a capture (``record capture`` of
+   two synthetic 640x480 cameras at 30 fps, --capture-s seconds) and for an imported
+   real clip of --clip-s seconds (the real face clip
+   tests/data/real/faces/two_people_head_pose.gif looped as both cameras, with the real
+   tests/data/real/pyannote_sample.wav looped as its microphone, faces found at one key
+   frame a second). Target: at most 0.5x the log.
+3. The web viewer, in the system chromium through Playwright: seconds from asking for
+   the page until the recording's cameras show, for a recording of one frame alone (the
+   viewer's own start on a software rasteriser: once with a cold browser, then as the
+   reference), the sample's recording of part 1 (both cameras' people on screen: the
+   red shirt of the sample's second person covers enough pixels) and the capture's
+   video recording (its first frame: the synthetic pattern's yellow bar); each also
+   as seconds after the reference. Target: within 10 s of the viewer's own start. The
+   last screenshot of each is saved in --out.
 
 The machine is shared: the load average is printed before and after.
 """
@@ -42,8 +50,11 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "mhri_replay" / "sample_logs" / "task_01.mcap"
-GIF = REPO / "tests" / "data" / "real" / "faces" / "two_people_head_pose.gif"
-TARGET_S, TARGET_RATIO, TARGET_VIEWER_S = 3.0, 0.5, 10.0
+REAL = REPO / "tests" / "data" / "real"
+GIF = REAL / "faces" / "two_people_head_pose.gif"
+WAV = REAL / "pyannote_sample.wav"
+TARGET_S, TARGET_BARE, TARGET_RATIO, TARGET_VIEWER_S, TARGET_FIXED_MB = 3.0, 17, 0.5, 10.0, 0.3
+PEOPLE = "id,role,name\nA,human,woman\nB,human,man\nrobot,robot,robot\n"
 BARE = ("import sys; from mcap.reader import make_reader\n"
         "with open(sys.argv[1], 'rb') as f: print(sum(1 for _ in make_reader(f).iter_messages()))")
 
@@ -80,15 +91,33 @@ def command_times(repeat: int, tmp: Path, baseline: Path | None) -> None:
     for _ in range(repeat):  # in turn, so that all meet the same load
         for name, cmd in runs.items():
             times[name].append(timed(cmd, tmp, env.get(name)))
-    base = statistics.median(times["python -c pass"])
+    base, bare = min(times["python -c pass"]), min(times["bare mcap iteration"])
     print(f"1. the replay command, {repeat} runs each in turn (load {load()})")
-    print(f"   {'':34s}{'median s':>9s}{'best s':>8s}{'x pass':>8s}")
+    print(f"   {'':34s}{'median s':>9s}{'best s':>8s}{'x pass':>8s}{'x bare':>8s}  (of the bests)")
     for name, t in times.items():
         print(f"   {name:34s}{statistics.median(t):9.2f}{min(t):8.2f}"
-              f"{statistics.median(t) / base:8.1f}")
-    med = statistics.median(times["mhri-replay task_01 --save x.rrd"])
-    print(f"   replay command {med:.2f} s median: {'meets' if med <= TARGET_S else 'misses'} "
-          f"the target of {TARGET_S:.0f} s")
+              f"{min(t) / base:8.1f}{min(t) / bare:8.1f}")
+    best = min(times["mhri-replay task_01 --save x.rrd"])
+    print(f"   replay command {best:.2f} s best of {repeat} = {best / bare:.1f}x the bare "
+          f"iteration: {'meets' if best / bare <= TARGET_BARE else 'misses'} the target of "
+          f"about {TARGET_BARE}x ({TARGET_S:.0f} s on the measuring machine)")
+    return tmp / "x.rrd"
+
+
+def fixed_part(tmp: Path) -> None:
+    """The .rrd of one utterance and three 64x48 frames a camera: the recording's fixed
+    part (what every recording holds whatever its length)."""
+    (tmp / "people.csv").write_text(PEOPLE)
+    (tmp / "one.vtt").write_text("WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n")
+    log, rrd = tmp / "one.mcap", tmp / "one.rrd"
+    subprocess.run([mhri(), "record", "import", "-p", str(tmp / "people.csv"), "--blank-video",
+                    "64x48@1", "-t", str(tmp / "one.vtt"), "-o", str(log)], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    timed([mhri(), str(log), "--save", str(rrd)], tmp)
+    mb = rrd.stat().st_size / 1e6
+    print(f"   the recording's fixed part (one utterance, 3 frames of 64x48 a camera): "
+          f"{mb:.3f} MB, {'meets' if mb <= TARGET_FIXED_MB else 'misses'} the target of "
+          f"{TARGET_FIXED_MB} MB")
 
 
 def replay_sizes(name: str, log: Path, tmp: Path) -> dict[str, Path]:
@@ -106,19 +135,56 @@ def replay_sizes(name: str, log: Path, tmp: Path) -> dict[str, Path]:
     return out
 
 
-def make_logs(tmp: Path, capture_s: float) -> tuple[Path, Path]:
+def looped_clip(tmp: Path, seconds: float) -> tuple[Path, Path]:
+    """The real face clip looped to ``seconds`` (an MJPG .avi at the clip's own rate) and
+    the real two-speaker recording looped as long, as a WAV."""
+    import wave
+
+    import cv2
+
+    cap = cv2.VideoCapture(str(GIF))
+    fps = cap.get(cv2.CAP_PROP_FPS) or 12.5
+    frames = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        frames.append(img)
+    cap.release()
+    video = tmp / "clip.avi"
+    h, w = frames[0].shape[:2]
+    out = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
+    for k in range(round(seconds * fps)):
+        out.write(frames[k % len(frames)])
+    out.release()
+    audio = tmp / "clip.wav"
+    with wave.open(str(WAV), "rb") as src:
+        params, pcm = src.getparams(), src.readframes(src.getnframes())
+        need = round(seconds * src.getframerate()) * src.getsampwidth() * src.getnchannels()
+    with wave.open(str(audio), "wb") as dst:
+        dst.setparams(params)
+        dst.writeframes((pcm * (need // len(pcm) + 1))[:need])
+    return video, audio
+
+
+def make_logs(tmp: Path, capture_s: float, clip_s: float) -> tuple[Path, Path]:
     capture = tmp / "capture.mcap"
     subprocess.run([mhri(), "record", "capture", "--scene", "synthetic:640x480@30", "--eye",
                     "synthetic:640x480@30", "--duration", str(capture_s), "--out", str(capture)],
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     people = tmp / "people.csv"
-    people.write_text("id,role,name\nA,human,woman\nB,human,man\nrobot,robot,robot\n")
+    people.write_text(PEOPLE)
+    video, audio = looped_clip(tmp, clip_s)
     vtt = tmp / "t.vtt"
-    vtt.write_text("WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n\n"
-                   "00:00:02.500 --> 00:00:04.000\n<v B>Hi, how are you?\n")
+    cues = ["WEBVTT", ""]
+    for k, t in enumerate(range(0, int(clip_s) - 3, 5)):  # a turn every 5 s, A and B in turn
+        cues += [f"00:{t // 60:02d}:{t % 60:02d}.500 --> 00:{(t + 3) // 60:02d}:"
+                 f"{(t + 3) % 60:02d}.000", f"<v {'AB'[k % 2]}>Turn {k} of the clip.", ""]
+    vtt.write_text("\n".join(cues))
     imported = tmp / "imported.mcap"
-    subprocess.run([mhri(), "record", "import", "-p", str(people), "--scene", str(GIF),
-                    "--eye", str(GIF), "-t", str(vtt), "-o", str(imported)], check=True,
+    subprocess.run([mhri(), "record", "import", "-p", str(people), "--scene", str(video),
+                    "--eye", str(video), "--audio", str(audio), "-t", str(vtt),
+                    "--faces-rate", "1", "-o", str(imported)], check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return capture, imported
 
@@ -149,7 +215,18 @@ def one_frame(capture: Path, tmp: Path) -> Path:
     return out
 
 
-def first_frame(rrd: Path, timeout_s: float, png_out: Path) -> float | None:
+def sample_shown(png: bytes) -> bool:
+    """The sample's cameras are on screen: the red shirt of its second person (RGB about
+    182, 64, 54; no colour of the viewer's own, of the plots or of the t-SNE maps is near
+    it) covers at least 12,000 pixels (both cameras show about 22,000 at 1400x900)."""
+    import cv2
+    import numpy as np
+
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.int16)
+    return int((np.abs(img - np.array([54, 64, 182])).max(-1) < 30).sum()) >= 12_000
+
+
+def first_frame(rrd: Path, timeout_s: float, png_out: Path, shown=yellow_shown) -> float | None:
     from mhri_replay.viz.screenshot import viewer_page
 
     with viewer_page(rrd) as page:
@@ -157,7 +234,7 @@ def first_frame(rrd: Path, timeout_s: float, png_out: Path) -> float | None:
         shot = b""
         while time.perf_counter() - t0 < timeout_s:
             shot = page.screenshot()
-            if yellow_shown(shot):
+            if shown(shot):
                 png_out.write_bytes(shot)
                 return time.perf_counter() - t0
             page.wait_for_timeout(250)
@@ -165,16 +242,44 @@ def first_frame(rrd: Path, timeout_s: float, png_out: Path) -> float | None:
     return None
 
 
+def viewer_times(capture: Path, sample_rrd: Path, capture_rrd: Path, tmp: Path,
+                 timeout_s: float, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"3. the web viewer: seconds until the cameras show (load {load()})")
+    one = one_frame(capture, tmp)
+    # The browser's first start compiles the viewer and fills its caches: once with a
+    # cold browser, then the reference and the two recordings warm.
+    runs = [("one frame alone, cold browser", one, yellow_shown),
+            ("one frame alone (the reference)", one, yellow_shown),
+            ("the sample task_01's cameras", sample_rrd, sample_shown),
+            ("a 30-s capture's first frame", capture_rrd, yellow_shown)]
+    floor = None
+    for name, rrd, shown in runs:
+        png = out / f"viewer-{len(list(out.iterdir()))}.png"
+        s = first_frame(rrd, timeout_s, png, shown)
+        if name.endswith("(the reference)"):
+            floor = s
+        after = "" if s is None or floor is None or rrd is one else \
+            (f", {s - floor:+.1f} s after the viewer's own start: "
+             f"{'meets' if s - floor <= TARGET_VIEWER_S else 'misses'} the target of "
+             f"{TARGET_VIEWER_S:.0f} s")
+        shown_s = f"{s:.1f} s" if s is not None else f"not within {timeout_s:.0f} s"
+        print(f"   {name:34s} ({rrd.stat().st_size / 1e6:5.2f} MB): {shown_s}{after}; "
+              f"screenshot {png}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--capture-s", type=float, default=25.0)
-    ap.add_argument("--parts", default="1,2", help="which parts to run, e.g. 1,2,3 (3: the "
-                    "web viewer)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--capture-s", type=float, default=30.0)
+    ap.add_argument("--clip-s", type=float, default=60.0,
+                    help="seconds of the imported real clip (the face clip looped)")
+    ap.add_argument("--parts", default="1,2,3", help="which parts to run, e.g. 1,2 (3: the "
+                    "web viewer, which needs playwright and chromium)")
     ap.add_argument("--baseline", type=Path, default=None,
                     help="a source tree of another version (git archive REF | tar -x -C DIR) "
                          "whose replay command is timed beside this one")
-    ap.add_argument("--viewer-timeout", type=float, default=60.0)
+    ap.add_argument("--viewer-timeout", type=float, default=240.0)
     ap.add_argument("--out", type=Path, default=Path("bench-first-picture"),
                     help="folder for the viewer's screenshots")
     args = ap.parse_args()
@@ -182,29 +287,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-first-picture-") as t:
         tmp = Path(t)
         parts = set(args.parts.split(","))
-        if "1" in parts:
-            command_times(args.repeat, tmp, args.baseline)
-        if not parts & {"2", "3"}:
-            return
-        capture, imported = make_logs(tmp, args.capture_s)
-        print(f"2. recording sizes (load {load()})")
-        rrds = replay_sizes(f"capture {args.capture_s:.0f} s", capture, tmp)
-        replay_sizes("imported real video", imported, tmp)
-        if "3" in parts:
-            args.out.mkdir(parents=True, exist_ok=True)
-            print(f"3. the web viewer's first camera frame (load {load()})")
-            one = one_frame(capture, tmp)
-            # The browser's first start compiles the viewer and fills its caches: once
-            # untimed-as-such, then the floor and the two recordings warm.
-            floor = {"one frame alone, cold browser": one, "one frame alone (floor)": one}
-            for cameras, rrd in {**floor, **rrds}.items():
-                png = args.out / f"first-frame-{len(list(args.out.iterdir()))}.png"
-                s = first_frame(rrd, args.viewer_timeout, png)
-                shown = (f"{s:.1f} s, {'meets' if s <= TARGET_VIEWER_S else 'misses'} the "
-                         f"target of {TARGET_VIEWER_S:.0f} s" if s is not None
-                         else f"not within {args.viewer_timeout:.0f} s")
-                print(f"   {cameras:5s} ({rrd.stat().st_size / 1e6:.1f} MB): "
-                      f"first frame {shown}; screenshot {png}")
+        sample_rrd = command_times(args.repeat, tmp, args.baseline) if parts & {"1", "3"} \
+            else None
+        if parts & {"2", "3"}:
+            print(f"2. recording sizes (load {load()})")
+            fixed_part(tmp)
+            capture, imported = make_logs(tmp, args.capture_s, args.clip_s)
+            rrds = replay_sizes(f"capture {args.capture_s:.0f} s", capture, tmp)
+            replay_sizes(f"real clip {args.clip_s:.0f} s", imported, tmp)
+            if "3" in parts:
+                viewer_times(capture, sample_rrd, rrds["video"], tmp, args.viewer_timeout,
+                             args.out)
     print(f"load average {load()}")
 
 

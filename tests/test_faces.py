@@ -212,10 +212,25 @@ def test_replay_draws_labelled_boxes_landmarks_pose_arrows_and_plays_the_audio(g
         tip = origin + np.asarray(list(row["Arrows2D:vectors"][0]), float)
         assert np.allclose(origin, boxes[speaker], atol=1) and np.allclose(tip, boxes[listener],
                                                                             atol=1)
+    # The microphone as FLAC: the session's samples exactly (lossless), about as many as
+    # the real recording's, in about a third of a WAV's bytes.
+    import io
+
+    import av
+
+    from mhri_replay.viz.audio import session_wav
+
     audio = rows["/audio"]
     blob = bytes(np.asarray(audio["AssetAudio:blob"].dropna().iloc[0][0], dtype=np.uint8))
-    wav = WAV.read_bytes()
-    assert blob[:4] == b"RIFF" and abs(len(blob) - len(wav)) < 0.01 * len(wav)
+    assert blob[:4] == b"fLaC"
+    assert [str(x[0]) for x in audio["AssetAudio:media_type"].dropna()] == ["audio/flac"]
+    with av.open(io.BytesIO(blob)) as c:
+        played = np.concatenate([f.to_ndarray().reshape(-1) for f in c.decode(audio=0)])
+    _, wav = session_wav(log)
+    pcm = np.frombuffer(wav[44:], "<i2")
+    assert np.array_equal(played, pcm) and len(blob) < 0.5 * len(wav)
+    n_real = (len(WAV.read_bytes()) - 44) // 2
+    assert abs(len(played) - n_real) < 0.01 * n_real
     assert sum(1 for _ in log.messages([TOPIC_AUDIO])) > 0
     # Voice activity beside it, on the same timeline: a 0/1 step line (each value held
     # until the next point) whose speech covers what the reference turns of that

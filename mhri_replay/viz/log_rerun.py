@@ -237,11 +237,13 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequen
         *rr.Arrows2D.columns(radii=splat(rr.components.Radius.ui_points(2.0)))])
 
 
-def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, wav: bytes) -> None:
-    """The session's microphone as one WAV asset, playing from ``t_ns`` (its first sample)
-    on the session timeline, so that it stays in step with the cameras."""
+def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, data: bytes,
+              media_type: str = "audio/wav") -> None:
+    """The session's microphone as one audio asset (FLAC or WAV), playing from ``t_ns``
+    (its first sample) on the session timeline, so that it stays in step with the
+    cameras."""
     rec.set_time(TIMELINE_SESSION, duration=(t_ns - clock.start_ns) / 1e9)
-    rec.log(ENTITY_AUDIO, rr.AssetAudio(contents=wav, media_type="audio/wav"))
+    rec.log(ENTITY_AUDIO, rr.AssetAudio(contents=data, media_type=media_type))
 
 
 def log_speech(rec: rr.RecordingStream, clock: Clock, speech: SpeechActivity) -> None:

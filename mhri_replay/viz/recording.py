@@ -35,7 +35,7 @@ from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import Frame, SessionLog
 from mhri_replay.viz import log_rerun as lr
-from mhri_replay.viz.audio import session_wav
+from mhri_replay.viz.audio import session_audio
 from mhri_replay.viz.blueprint import diff_blueprint, replay_blueprint
 from mhri_replay.viz.video import H264Stream, camera_format
 
@@ -180,7 +180,7 @@ def _session_audio(rec: rr.RecordingStream, log: SessionLog) -> tuple[Any, Any]:
     be read is left out with a note in the recording."""
     try:
         if log.topics.get(TOPIC_AUDIO):
-            return session_wav(log), speech_activity(log)
+            return session_audio(log), speech_activity(log)
     except LogError as e:
         lr.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
     return None, None
