@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from test_import import REAL, make_video
 
 from mhri_replay.core.constants import TOPIC_CAPTURE_STATS
@@ -45,6 +46,7 @@ def test_capture_from_files_and_wav(tmp_path: Path) -> None:
     assert lines and "dropped" in lines[0]
 
 
+@pytest.mark.slow
 def test_ctrl_c_finishes_the_log(tmp_path: Path) -> None:
     out = tmp_path / "live.mcap"
     proc = subprocess.Popen(

@@ -97,6 +97,7 @@ def test_face_features_say_seen_where_and_how_turned():
     assert not f[2:].any() and not f[:, N_FACE_FEATURES:].any()  # no such human, no eye faces
 
 
+@pytest.mark.slow
 def test_the_simulator_writes_faces_topics_with_landmarks_that_follow_the_heads(tmp_path):
     from mhri_replay.cli import main
 

@@ -122,6 +122,7 @@ def test_nothing_to_recover(tmp_path: Path, capsys) -> None:
     assert "nothing could be recovered" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_killed_capture_loses_at_most_a_second(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
     proc = subprocess.Popen(

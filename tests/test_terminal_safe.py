@@ -61,6 +61,7 @@ def test_an_error_line_quoting_the_file_is_escaped_and_short(tmp_path, capsys):
     assert max(len(line) for line in err.splitlines()) < 1000
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(what=st.text(), where=st.text(), hint=st.text())
 def test_every_error_is_one_printable_line(what, where, hint):

@@ -22,6 +22,7 @@ def reference() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return x, y, fit_reference(x, seed=0)
 
 
+@pytest.mark.slow
 def test_fit_is_deterministic_for_a_seed(reference):
     x, _, emb = reference
     assert emb.shape == (len(x), 2) and emb.dtype == np.float32
@@ -29,6 +30,7 @@ def test_fit_is_deterministic_for_a_seed(reference):
     assert not np.array_equal(emb, fit_reference(x, seed=1))
 
 
+@pytest.mark.slow
 def test_fit_keeps_clusters_apart(reference):
     _, y, emb = reference
     centroids = np.stack([emb[y == k].mean(0) for k in range(len(CENTRES))])
@@ -39,6 +41,7 @@ def test_fit_keeps_clusters_apart(reference):
     assert min(gaps) > 2 * spread
 
 
+@pytest.mark.slow
 def test_place_puts_new_points_in_their_cluster(reference):
     x, y, emb = reference
     new, new_y = clusters(5, seed=7)
@@ -52,6 +55,7 @@ def test_place_puts_new_points_in_their_cluster(reference):
     assert np.array_equal(emb, fit_reference(x, seed=0))
 
 
+@pytest.mark.slow
 def test_place_rejects_features_of_another_model(reference):
     x, _, emb = reference
     with pytest.raises(ValueError, match="dimensions"):
@@ -64,6 +68,7 @@ def test_fit_needs_a_few_points():
         fit_reference(np.zeros((2, 4), np.float32))
 
 
+@pytest.mark.slow
 def test_place_is_opentsnes_transform(reference):
     """``place`` is openTSNE's TSNEEmbedding.transform in numpy: the same neighbours, P
     and gradient (openTSNE's exact one, theta 0), and so the same points; openTSNE's
