@@ -167,11 +167,16 @@ def looped_clip(tmp: Path, seconds: float) -> tuple[Path, Path]:
     return video, audio
 
 
-def make_logs(tmp: Path, capture_s: float, clip_s: float) -> tuple[Path, Path]:
+def make_capture(tmp: Path, capture_s: float) -> Path:
     capture = tmp / "capture.mcap"
     subprocess.run([mhri(), "record", "capture", "--scene", "synthetic:640x480@30", "--eye",
                     "synthetic:640x480@30", "--duration", str(capture_s), "--out", str(capture)],
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return capture
+
+
+def make_logs(tmp: Path, capture_s: float, clip_s: float) -> tuple[Path, Path]:
+    capture = make_capture(tmp, capture_s)
     people = tmp / "people.csv"
     people.write_text(PEOPLE)
     video, audio = looped_clip(tmp, clip_s)
@@ -233,7 +238,11 @@ def first_frame(rrd: Path, timeout_s: float, png_out: Path, shown=yellow_shown) 
         t0 = time.perf_counter()
         shot = b""
         while time.perf_counter() - t0 < timeout_s:
-            shot = page.screenshot()
+            try:  # a loaded software rasteriser can take longer than Playwright's 30 s
+                shot = page.screenshot(timeout=timeout_s * 1000)
+            except Exception as e:  # noqa: BLE001 (Playwright's TimeoutError)
+                print(f"   (screenshot failed: {str(e).splitlines()[0]})")
+                continue
             if shown(shot):
                 png_out.write_bytes(shot)
                 return time.perf_counter() - t0
@@ -287,17 +296,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-first-picture-") as t:
         tmp = Path(t)
         parts = set(args.parts.split(","))
-        sample_rrd = command_times(args.repeat, tmp, args.baseline) if parts & {"1", "3"} \
-            else None
-        if parts & {"2", "3"}:
+        sample_rrd = tmp / "x.rrd"
+        if "1" in parts:
+            command_times(args.repeat, tmp, args.baseline)
+        elif "3" in parts:  # the sample's recording alone, for the viewer
+            timed([mhri(), str(SAMPLE), "--save", str(sample_rrd)], tmp)
+        if "2" in parts:
             print(f"2. recording sizes (load {load()})")
             fixed_part(tmp)
             capture, imported = make_logs(tmp, args.capture_s, args.clip_s)
-            rrds = replay_sizes(f"capture {args.capture_s:.0f} s", capture, tmp)
+            capture_rrd = replay_sizes(f"capture {args.capture_s:.0f} s", capture, tmp)["video"]
             replay_sizes(f"real clip {args.clip_s:.0f} s", imported, tmp)
-            if "3" in parts:
-                viewer_times(capture, sample_rrd, rrds["video"], tmp, args.viewer_timeout,
-                             args.out)
+        elif "3" in parts:  # the capture and its video recording alone, for the viewer
+            capture, capture_rrd = make_capture(tmp, args.capture_s), tmp / "capture-video.rrd"
+            timed([mhri(), str(capture), "--save", str(capture_rrd), "--cameras", "video"], tmp)
+        if "3" in parts:
+            viewer_times(capture, sample_rrd, capture_rrd, tmp, args.viewer_timeout, args.out)
     print(f"load average {load()}")
 
 
