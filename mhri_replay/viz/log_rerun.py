@@ -159,11 +159,11 @@ def project_heads(info: SessionInfo, camera: Camera) -> dict[str, tuple[float, f
     return out
 
 
-def face_label(b: FaceBox) -> str:
+def face_label(b: FaceBox, pose: tuple[float, float, float] | None = None) -> str:
     """A face's label: participant and track, and its head pose where it has landmarks
     (``face_format.head_pose``: yaw > 0 turned towards the image's right, pitch > 0
-    looking down)."""
-    pose = b.pose
+    looking down; ``pose``: ``b.pose`` where already known)."""
+    pose = b.pose if pose is None else pose
     if pose is None:
         return b.label
     yaw, pitch, _ = pose
@@ -210,8 +210,10 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequen
     # viewer draws as white text on a dark chip (a box's own label was the box's colour
     # on a light chip, hard to read, and wrapped to the box's width).
     below = np.column_stack([xywh[:, 0], xywh[:, 1] + xywh[:, 3] + 2])
+    poses = [b.pose for b in boxes]  # (yaw, pitch, mouth) or None, once a face
     rec.send_columns(f"{path}/{ENTITY_LABELS}", indexes=times, columns=[
-        *rr.Points2D.columns(positions=below, labels=[face_label(b) for b in boxes],
+        *rr.Points2D.columns(positions=below,
+                             labels=[face_label(b, p) for b, p in zip(boxes, poses, strict=True)],
                              colors=np.full(len(boxes), _rgba(LABEL_COLOR)[0], np.uint32)
                              ).partition(per_frame),
         *rr.Points2D.columns(show_labels=np.ones(n_frames, bool),
@@ -220,7 +222,7 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequen
     per_frame_marked = np.array([sum(b.landmarks is not None for b in bs) for _, _, bs in frames],
                                 np.int64)
     lm = np.array([b.landmarks for b in marked], np.float64).reshape(-1, 10)
-    pose = np.array([b.pose[:2] for b in marked], np.float64).reshape(-1, 2)
+    pose = np.array([p[:2] for p in poses if p is not None], np.float64).reshape(-1, 2)
     width = np.array([b.w for b in marked], np.float64)
     landmark = _rgba(LANDMARK_COLOR)[0]
     rec.send_columns(f"{path}/{ENTITY_LANDMARKS}", indexes=times, columns=[
