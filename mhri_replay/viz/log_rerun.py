@@ -162,63 +162,93 @@ def project_heads(info: SessionInfo, camera: Camera) -> dict[str, tuple[float, f
     return out
 
 
-def face_label(b: FaceBox) -> str:
+def face_label(b: FaceBox, pose: tuple[float, float, float] | None = None) -> str:
     """A face's label: participant and track, and its head pose where it has landmarks
     (``face_format.head_pose``: yaw > 0 turned towards the image's right, pitch > 0
-    looking down)."""
-    pose = b.pose
+    looking down; ``pose``: ``b.pose`` where already known)."""
+    pose = b.pose if pose is None else pose
     if pose is None:
         return b.label
     yaw, pitch, _ = pose
     return f"{b.label}  yaw {yaw:+.2f} pitch {pitch:+.2f}"
 
 
-def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, index: int,
-              boxes: Sequence[FaceBox], colors: dict[str, tuple[int, int, int]]) -> None:
-    """One frame's tracked faces on ``camera``: a box each, labelled participant, track and
-    head pose, in the participant's colour (grey when unassigned); the five landmarks as
-    points and the head pose as an arrow from the nose (yaw across, pitch down, in face
-    widths) where the faces pass gave landmarks."""
-    clock.set(rec, t_ns, index)
-    path = f"{ENTITY_CAMERAS[camera]}/{ENTITY_FACES}"
-    if not boxes:
-        rec.log(path, rr.Clear(recursive=True))
+def _rgba(colors: np.ndarray) -> np.ndarray:
+    """(n, 3) uint8 RGB -> n packed 0xRRGGBBAA, opaque (what Rerun's colour component holds)."""
+    c = np.asarray(colors, np.uint32).reshape(-1, 3)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | np.uint32(0xFF)
+
+
+FaceFrame = tuple[int, int, Sequence[FaceBox]]  # (time ns, utterance index, the frame's faces)
+
+
+def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequence[FaceFrame],
+              colors: dict[str, tuple[int, int, int]]) -> None:
+    """The tracked faces on ``camera``, one row a frame in one ``send_columns`` call an
+    entity: a box each, labelled participant, track and head pose, in the participant's
+    colour (grey when unassigned); the five landmarks as points and the head pose as an
+    arrow from the nose (yaw across, pitch down, in face widths) where the faces pass
+    gave landmarks. A frame without faces (or without landmarks) is an empty row, which
+    the viewer draws as nothing, as it drew the ``Clear`` once logged there."""
+    if not frames:
         return
-    rec.log(path, rr.Boxes2D(mins=[(b.x, b.y) for b in boxes], sizes=[(b.w, b.h) for b in boxes],
-                             colors=[colors.get(b.participant or "", NONE_COLOR) for b in boxes],
-                             radii=rr.components.Radius.ui_points(2.0)))
+    path = f"{ENTITY_CAMERAS[camera]}/{ENTITY_FACES}"
+    n_frames = len(frames)
+    times = _frame_times(clock, [t for t, _, _ in frames], [i for _, i, _ in frames])
+    boxes = [b for _, _, bs in frames for b in bs]
+    per_frame = np.array([len(bs) for _, _, bs in frames], np.int64)
+    xywh = np.array([(b.x, b.y, b.w, b.h) for b in boxes], np.float64).reshape(-1, 4)
+    half = xywh[:, 2:] / 2
+    box_colors = _rgba(np.array([colors.get(b.participant or "", NONE_COLOR) for b in boxes],
+                                np.uint8).reshape(-1, 3))
+
+    def splat(value: float) -> np.ndarray:  # one value a frame, for all its instances
+        return np.full(n_frames, value, np.float32)
+
+    rec.send_columns(path, indexes=times, columns=[
+        *rr.Boxes2D.columns(half_sizes=half, centers=xywh[:, :2] + half,
+                            colors=box_colors).partition(per_frame),
+        *rr.Boxes2D.columns(radii=splat(rr.components.Radius.ui_points(2.0)))])
     # The labels on points of their own below each box, coloured near-black, which the
     # viewer draws as white text on a dark chip (a box's own label was the box's colour
     # on a light chip, hard to read, and wrapped to the box's width).
-    rec.log(f"{path}/{ENTITY_LABELS}",
-            rr.Points2D([(b.x, b.y + b.h + 2) for b in boxes], labels=[face_label(b) for b in boxes],
-                        show_labels=True, colors=[LABEL_COLOR] * len(boxes),
-                        radii=rr.components.Radius.ui_points(1.0)))
+    below = np.column_stack([xywh[:, 0], xywh[:, 1] + xywh[:, 3] + 2])
+    poses = [b.pose for b in boxes]  # (yaw, pitch, mouth) or None, once a face
+    rec.send_columns(f"{path}/{ENTITY_LABELS}", indexes=times, columns=[
+        *rr.Points2D.columns(positions=below,
+                             labels=[face_label(b, p) for b, p in zip(boxes, poses, strict=True)],
+                             colors=np.full(len(boxes), _rgba(LABEL_COLOR)[0], np.uint32)
+                             ).partition(per_frame),
+        *rr.Points2D.columns(show_labels=np.ones(n_frames, bool),
+                             radii=splat(rr.components.Radius.ui_points(1.0)))])
     marked = [b for b in boxes if b.landmarks is not None]
-    if not marked:
-        rec.log(f"{path}/{ENTITY_LANDMARKS}", rr.Clear(recursive=False))
-        rec.log(f"{path}/{ENTITY_POSE}", rr.Clear(recursive=False))
-        return
-    points = [(x, y) for b in marked for x, y in zip(b.landmarks[0::2], b.landmarks[1::2],
-                                                     strict=True)]
-    rec.log(f"{path}/{ENTITY_LANDMARKS}",
-            rr.Points2D(points, colors=[LANDMARK_COLOR] * len(points),
-                        radii=rr.components.Radius.ui_points(3.0)))
-    poses = [b.pose for b in marked]
-    rec.log(f"{path}/{ENTITY_POSE}",
-            rr.Arrows2D(origins=[(b.landmarks[4], b.landmarks[5]) for b in marked],
-                        vectors=[(POSE_ARROW * yaw * b.w, POSE_ARROW * pitch * b.w / 2)
-                                 for b, (yaw, pitch, _) in
-                                 zip(marked, poses, strict=True)],
-                        colors=[LANDMARK_COLOR] * len(marked),
-                        radii=rr.components.Radius.ui_points(2.0)))
+    per_frame_marked = np.array([sum(b.landmarks is not None for b in bs) for _, _, bs in frames],
+                                np.int64)
+    lm = np.array([b.landmarks for b in marked], np.float64).reshape(-1, 10)
+    pose = np.array([p[:2] for p in poses if p is not None], np.float64).reshape(-1, 2)
+    width = np.array([b.w for b in marked], np.float64)
+    landmark = _rgba(LANDMARK_COLOR)[0]
+    rec.send_columns(f"{path}/{ENTITY_LANDMARKS}", indexes=times, columns=[
+        *rr.Points2D.columns(positions=lm.reshape(-1, 2),
+                             colors=np.full(5 * len(marked), landmark, np.uint32)
+                             ).partition(5 * per_frame_marked),
+        *rr.Points2D.columns(radii=splat(rr.components.Radius.ui_points(3.0)))])
+    rec.send_columns(f"{path}/{ENTITY_POSE}", indexes=times, columns=[
+        *rr.Arrows2D.columns(origins=lm[:, 4:6],
+                             vectors=POSE_ARROW * np.column_stack([pose[:, 0] * width,
+                                                      pose[:, 1] * width / 2]),
+                             colors=np.full(len(marked), landmark, np.uint32)
+                             ).partition(per_frame_marked),
+        *rr.Arrows2D.columns(radii=splat(rr.components.Radius.ui_points(2.0)))])
 
 
-def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, wav: bytes) -> None:
-    """The session's microphone as one WAV asset, playing from ``t_ns`` (its first sample)
-    on the session timeline, so that it stays in step with the cameras."""
+def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, data: bytes,
+              media_type: str = "audio/wav") -> None:
+    """The session's microphone as one audio asset (FLAC or WAV), playing from ``t_ns``
+    (its first sample) on the session timeline, so that it stays in step with the
+    cameras."""
     rec.set_time(TIMELINE_SESSION, duration=(t_ns - clock.start_ns) / 1e9)
-    rec.log(ENTITY_AUDIO, rr.AssetAudio(contents=wav, media_type="audio/wav"))
+    rec.log(ENTITY_AUDIO, rr.AssetAudio(contents=data, media_type=media_type))
 
 
 def log_speech(rec: rr.RecordingStream, clock: Clock, speech: SpeechActivity) -> None:
@@ -300,40 +330,73 @@ def speaker_label(speaker: str | None, name: str | None) -> str:
     return f"{speaker} ({name})" if name and name != speaker else speaker
 
 
+def transcript_line(utterance_id: str, speaker: str | None, text: str,
+                    name: str | None = None, doubt: float | None = None) -> str:
+    line = f"[{utterance_id}] {speaker_label(speaker, name)}: {text}"
+    if doubt is not None:
+        line += f"  (speaker uncertain: {doubt:.2f})"
+    return line
+
+
+def log_transcripts(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+                    index: Sequence[int], lines: Sequence[str], warn: Sequence[bool]) -> None:
+    """Transcript entries (``transcript_line``), each at its utterance's start, in one
+    call; ``warn``: an attribution of low confidence, logged as a warning."""
+    if not lines:
+        return
+    rec.send_columns(ENTITY_TRANSCRIPT, indexes=_frame_times(clock, t_ns, index),
+                     columns=rr.TextLog.columns(
+                         text=list(lines), level=[rr.TextLogLevel.WARN if w else
+                                                  rr.TextLogLevel.INFO for w in warn]))
+
+
 def log_transcript(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
                    utterance_id: str, speaker: str | None, text: str, name: str | None = None,
                    doubt: float | None = None) -> None:
     """One transcript entry, at the utterance's start; ``doubt``: the confidence of an
     attribution of low confidence, shown and logged as a warning."""
-    clock.set(rec, t_ns, index)
-    line = f"[{utterance_id}] {speaker_label(speaker, name)}: {text}"
-    if doubt is not None:
-        line += f"  (speaker uncertain: {doubt:.2f})"
-    rec.log(ENTITY_TRANSCRIPT, rr.TextLog(line, level=rr.TextLogLevel.INFO if doubt is None
-                                          else rr.TextLogLevel.WARN))
+    log_transcripts(rec, clock, [t_ns], [index],
+                    [transcript_line(utterance_id, speaker, text, name, doubt)],
+                    [doubt is not None])
 
 
-def log_scores(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, kind: str,
-               probs: dict[str, float], prefix: str = "") -> None:
-    """Predicted class probabilities of one decision, at the time it is made."""
-    clock.set(rec, t_ns, index)
-    for c, p in probs.items():
-        rec.log(f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}", rr.Scalars(float(p)))
+def _series(rec: rr.RecordingStream, clock: Clock, path: str, t_ns: Sequence[int],
+            index: Sequence[int], values: Sequence[float]) -> None:
+    if values:
+        rec.send_columns(path, indexes=_frame_times(clock, t_ns, index),
+                         columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)))
 
 
-def log_truth(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, kind: str,
-              classes: Sequence[str], true: Sequence[str]) -> None:
-    """The annotated classes of one decision as 1 (true) or 0 per class."""
-    clock.set(rec, t_ns, index)
+def log_scores(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+               index: Sequence[int], kind: str, probs: Sequence[dict[str, float]],
+               prefix: str = "") -> None:
+    """Predicted class probabilities of a series of decisions, each at the time it is
+    made: a series a class, in one call each."""
+    classes = list(dict.fromkeys(c for p in probs for c in p))
     for c in classes:
-        rec.log(f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}", rr.Scalars(1.0 if c in true else 0.0))
+        at = [k for k, p in enumerate(probs) if c in p]
+        _series(rec, clock, f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}",
+                [t_ns[k] for k in at], [index[k] for k in at], [float(probs[k][c]) for k in at])
 
 
-def log_current(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                markdown: str, path: str = ENTITY_CURRENT) -> None:
-    """The card of the current utterance: truth against prediction."""
-    clock.set(rec, t_ns, index)
-    rec.log(path, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN))
+def log_truth(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+              index: Sequence[int], kind: str, classes: Sequence[str],
+              true: Sequence[Sequence[str]]) -> None:
+    """The annotated classes of a series of decisions as 1 (true) or 0 per class."""
+    for c in classes:
+        _series(rec, clock, f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}", t_ns, index,
+                [1.0 if c in t else 0.0 for t in true])
+
+
+def log_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+                index: Sequence[int], markdown: Sequence[str], path: str = ENTITY_CURRENT
+                ) -> None:
+    """The cards of the utterances, each from its decision on: truth against prediction."""
+    if markdown:
+        rec.send_columns(path, indexes=_frame_times(clock, t_ns, index),
+                         columns=rr.TextDocument.columns(
+                             text=list(markdown), media_type=[rr.MediaType.MARKDOWN] *
+                             len(markdown)))
 
 
 def log_warning(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, root: str,
@@ -375,16 +438,28 @@ def log_tsne_map(rec: rr.RecordingStream, map_name: str, reference: np.ndarray,
             static=True)
 
 
-def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                     map_name: str, point: np.ndarray, hover: str) -> None:
-    """The current utterance's point, highlighted as time moves: a yellow ring drawn
-    behind the session's points and around the red failure rings."""
-    clock.set(rec, t_ns, index)
-    rec.log(f"{ENTITY_TSNE}/{map_name}/current",
-            rr.Points2D([point], colors=CURRENT_COLOR,
-                        radii=rr.components.Radius.ui_points(11.0), draw_order=25.0))
-    # Its label on a point of its own, near-black: the viewer draws it as white text on
-    # a dark chip (in the ring's yellow it was yellow on white).
-    rec.log(f"{ENTITY_TSNE}/{map_name}/current/label",
-            rr.Points2D([point], colors=LABEL_COLOR, labels=[hover], show_labels=True,
-                        radii=rr.components.Radius.ui_points(1.0), draw_order=26.0))
+def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+                     index: Sequence[int], map_name: str, points: np.ndarray,
+                     hover: Sequence[str]) -> None:
+    """Each utterance's point, highlighted from its decision on as time moves: a yellow
+    ring drawn behind the session's points and around the red failure rings; its hover
+    text on a point of its own, near-black, which the viewer draws as white text on a
+    dark chip (in the ring's yellow it was yellow on white)."""
+    n = len(hover)
+    if not n:
+        return
+    times = _frame_times(clock, t_ns, index)
+    positions = np.asarray(points, np.float32).reshape(n, 2)
+    rec.send_columns(f"{ENTITY_TSNE}/{map_name}/current", indexes=times,
+                     columns=rr.Points2D.columns(
+                         positions=positions,
+                         colors=np.full(n, _rgba(CURRENT_COLOR)[0], np.uint32),
+                         radii=np.full(n, rr.components.Radius.ui_points(11.0), np.float32),
+                         draw_order=np.full(n, 25.0, np.float32)))
+    rec.send_columns(f"{ENTITY_TSNE}/{map_name}/current/label", indexes=times,
+                     columns=rr.Points2D.columns(
+                         positions=positions,
+                         colors=np.full(n, _rgba(LABEL_COLOR)[0], np.uint32),
+                         labels=list(hover), show_labels=np.ones(n, bool),
+                         radii=np.full(n, rr.components.Radius.ui_points(1.0), np.float32),
+                         draw_order=np.full(n, 26.0, np.float32)))

@@ -35,7 +35,7 @@ from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import Annotation, SessionInfo
 from mhri_replay.logs.reader import Frame, SessionLog
 from mhri_replay.viz import log_rerun
-from mhri_replay.viz.audio import session_wav
+from mhri_replay.viz.audio import session_audio
 from mhri_replay.viz.blueprint import diff_blueprint, replay_blueprint
 from mhri_replay.viz.video import H264Stream, camera_format
 
@@ -139,16 +139,16 @@ def heads_over_time(static: dict[str, tuple[float, float]],
     return at
 
 
-def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock, u: ReplayedUtterance,
-                  heads: Heads, prefix: str = "", names: dict[str, str] | None = None) -> None:
-    """The model's decision on ``u``, at the utterance's end (when the robot makes it)."""
-    t, i = u.utterance.end_ns, u.index
-    log_rerun.log_scores(rec, clock, t, i, "speaker", u.speaker_probs, prefix)
-    log_rerun.log_scores(rec, clock, t, i, "listeners", u.listener_probs, prefix)
-    log_rerun.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
-    log_rerun.log_addressing(rec, clock, t, i, heads(t), u.speaker, u.listeners, predicted=True,
-                      prefix=prefix)
-    log_rerun.log_current(rec, clock, t, i, card(u, names), path=f"{prefix}{ENTITY_CURRENT}")
+def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock, utts: Sequence[ReplayedUtterance],
+                  prefix: str = "", names: dict[str, str] | None = None) -> None:
+    """The model's decisions on ``utts``, each at its utterance's end (when the robot
+    makes it): the class probabilities and the cards, as columns."""
+    t, i = [u.utterance.end_ns for u in utts], [u.index for u in utts]
+    log_rerun.log_scores(rec, clock, t, i, "speaker", [u.speaker_probs for u in utts], prefix)
+    log_rerun.log_scores(rec, clock, t, i, "listeners", [u.listener_probs for u in utts], prefix)
+    log_rerun.log_scores(rec, clock, t, i, "response", [u.response_probs for u in utts], prefix)
+    log_rerun.log_current(rec, clock, t, i, [card(u, names) for u in utts],
+                   path=f"{prefix}{ENTITY_CURRENT}")
 
 
 def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog, starts: list[int],
@@ -197,7 +197,7 @@ def _session_audio(rec: rr.RecordingStream, log: SessionLog) -> tuple[Any, Any]:
     be read is left out with a note in the recording."""
     try:
         if log.topics.get(TOPIC_AUDIO):
-            return session_wav(log), speech_activity(log)
+            return session_audio(log), speech_activity(log)
     except LogError as e:
         log_rerun.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
     return None, None
@@ -219,28 +219,39 @@ def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: Sessi
                     shown: list[ReplayedUtterance], classes: dict[str, list[str]],
                     heads: Callable) -> None:
     """Each utterance's transcript line (names beside ids, uncertain speakers flagged), its
-    annotation (arrows and truth), the model's decisions and its failure."""
+    annotation (arrows and truth), the model's decisions and its failure; the series and
+    texts as columns, one call an entity, the arrows (cleared at each start) one by one."""
     names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
     for u in shown:
         a, s = u.annotation, u.utterance
         log_rerun.clear_addressing(rec, clock, s.start_ns, u.index)
-        log_rerun.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
-                          names.get(s.speaker or ""), doubts.get(s.id))
         if a is not None:
             log_rerun.log_addressing(rec, clock, s.start_ns, u.index, heads(s.start_ns), a.speaker,
                               a.listeners, predicted=False)
-            log_rerun.log_truth(rec, clock, s.start_ns, u.index, "speaker", classes["speaker"],
-                         [a.speaker])
-            unknown = unannotated(a)  # no truth plotted where it is not known
-            if "listeners" not in unknown:
-                log_rerun.log_truth(rec, clock, s.start_ns, u.index, "listeners",
-                             classes["listeners"], a.listeners)
-            if "respond" not in unknown:
-                log_rerun.log_truth(rec, clock, s.start_ns, u.index, "response", classes["response"],
-                             [u.true_response])
-        log_decisions(rec, clock, u, heads, names=names)
+        log_rerun.log_addressing(rec, clock, s.end_ns, u.index, heads(s.end_ns), u.speaker,
+                          u.listeners, predicted=True)
+    log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in shown],
+                       [u.index for u in shown],
+                       [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
+                                           names.get(u.utterance.speaker or ""),
+                                           doubts.get(u.utterance.id)) for u in shown],
+                       [u.utterance.id in doubts for u in shown])
+    annotated = [u for u in shown if u.annotation is not None]
+    t, i = [u.utterance.start_ns for u in annotated], [u.index for u in annotated]
+    log_rerun.log_truth(rec, clock, t, i, "speaker", classes["speaker"],
+                 [[u.annotation.speaker] for u in annotated])
+    for field, values in (("listeners", lambda u: u.annotation.listeners),
+                          ("response", lambda u: [u.true_response])):
+        # No truth plotted where the annotation leaves the field out.
+        known = [u for u in annotated
+                 if ("respond" if field == "response" else field) not in unannotated(u.annotation)]
+        log_rerun.log_truth(rec, clock, [u.utterance.start_ns for u in known],
+                            [u.index for u in known], field, classes[field],
+                            [values(u) for u in known])
+    log_decisions(rec, clock, shown, names=names)
+    for u in shown:
         if u.failure:
-            log_rerun.log_failure(rec, clock, s.end_ns, u.index, s.id, u.failure)
+            log_rerun.log_failure(rec, clock, u.utterance.end_ns, u.index, u.utterance.id, u.failure)
 
 
 def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
@@ -255,9 +266,8 @@ def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionRe
         failed = np.array([bool(u.failure) for u in shown], dtype=bool)
         log_rerun.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
                         m.labels[idx], [u.hover for u in shown], failed)
-        for u in shown:
-            log_rerun.log_tsne_current(rec, clock, u.utterance.end_ns, u.index, name,
-                                m.points[u.index], u.hover)
+        log_rerun.log_tsne_current(rec, clock, [u.utterance.end_ns for u in shown], idx.tolist(), name,
+                            m.points[idx], [u.hover for u in shown])
 
 
 def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
@@ -270,10 +280,10 @@ def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionR
     starts = [u.utterance.start_ns for u in utts]
     colors = log_rerun.class_colors(log.info.participant_ids)
     for camera, per_frame in faces.items():
-        for t, boxes in per_frame:
-            if spans is None or any(lo <= t <= hi for lo, hi in spans):
-                log_rerun.log_faces(rec, clock, camera, t, max(0, bisect.bisect_right(starts, t) - 1),
-                             boxes, colors)
+        log_rerun.log_faces(rec, clock, camera,
+                     [(t, max(0, bisect.bisect_right(starts, t) - 1), boxes)
+                      for t, boxes in per_frame
+                      if spans is None or any(lo <= t <= hi for lo, hi in spans)], colors)
     if audio is not None:
         log_rerun.log_audio(rec, clock, *audio)
     if speech is not None:
@@ -349,15 +359,20 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
         prefix = f"{ENTITY_MODELS}/{log_rerun.entity_part(name)}/"
         log_rerun.log_styles(rec, "response", list(first[0].response_probs) if first else [],
                       prefix=prefix, with_truth=False)
-        for u in replay.utterances:
-            t, i = u.utterance.end_ns, u.index
-            log_rerun.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
-            log_rerun.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
+        t = [u.utterance.end_ns for u in replay.utterances]
+        i = [u.index for u in replay.utterances]
+        log_rerun.log_scores(rec, clock, t, i, "response", [u.response_probs for u in replay.utterances],
+                      prefix)
+        log_rerun.log_current(rec, clock, t, i, [card(u) for u in replay.utterances],
+                       path=f"{prefix}{ENTITY_CURRENT}")
     people, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
+    log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in first], [u.index for u in first],
+                       [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
+                                           people.get(u.utterance.speaker or ""),
+                                           doubts.get(u.utterance.id)) for u in first],
+                       [u.utterance.id in doubts for u in first])
     for u in first:
         s = u.utterance
-        log_rerun.log_transcript(rec, clock, s.start_ns, u.index, s.id, s.speaker, s.text,
-                          people.get(s.speaker or ""), doubts.get(s.id))
         if s.id in disagreements:
             log_rerun.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
                            disagreements[s.id])

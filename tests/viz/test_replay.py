@@ -25,6 +25,8 @@ from mhri_replay.viz.log_rerun import entity_part
 from mhri_replay.viz.replayer import replay
 from mhri_replay.viz.viewer import rerun_cli
 
+pytestmark = pytest.mark.slow  # its module fixture trains a model
+
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):

@@ -7,7 +7,11 @@ import time
 
 from readback import listening as _listening
 
+import pytest
+
 from mhri_replay.viz.viewer import start_web_viewer, stop_viewer
+
+pytestmark = pytest.mark.slow  # a web-viewer server
 
 
 def _free_port() -> int:
