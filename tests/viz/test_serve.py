@@ -5,9 +5,8 @@ from __future__ import annotations
 import socket
 import time
 
-from readback import listening as _listening
-
 import pytest
+from readback import listening as _listening
 
 from mhri_replay.viz.viewer import start_web_viewer, stop_viewer
 

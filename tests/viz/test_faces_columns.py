@@ -102,7 +102,8 @@ def expected(boxes: list[FaceBox], colors: dict[str, tuple[int, int, int]]) -> d
         "points": [((b.landmarks[k], b.landmarks[k + 1]), yellow, -3.0)
                    for b in marked for k in range(0, 10, 2)],
         "arrows": [((b.landmarks[4], b.landmarks[5]),
-                    (head_pose(b.landmarks)[0] * b.w, head_pose(b.landmarks)[1] * b.w / 2),
+                    (lr.POSE_ARROW * head_pose(b.landmarks)[0] * b.w,
+                     lr.POSE_ARROW * head_pose(b.landmarks)[1] * b.w / 2),
                     yellow, -2.0) for b in marked],
     }
 
