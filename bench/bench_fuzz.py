@@ -70,8 +70,8 @@ def peak_mb() -> float:
 def run_case(path: Path, model, steps: collections.Counter) -> None:
     from mhri_replay.apps.info import inspect_log
     from mhri_replay.engine.evaluate import evaluate_logs
+    from mhri_replay.engine.replay import replay_session
     from mhri_replay.logs.reader import SessionLog
-    from mhri_replay.viz.replayer import replay_session
 
     inspect_log(path)
     steps["info"] += 1

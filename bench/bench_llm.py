@@ -24,8 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from mhri_replay.apps.diff import McNemar
 from mhri_replay.cli import main as cli
+from mhri_replay.engine.compare import McNemar
 from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.llm.method import LlmConfig, LlmMethod
 from mhri_replay.logs.reader import find_logs
@@ -53,6 +53,7 @@ def import_mpgt(folder: Path, n: int, out: Path) -> list[Path]:
 
 def mcnemar(df, a: str, b: str) -> McNemar:
     """The exact McNemar test of ``diff`` on the paired decisions of methods a and b."""
+    df = df[df["scored"].astype(bool)]
     ra = df[df["method"] == a].set_index(["session", "utterance_id"])["correct"]
     rb = df[df["method"] == b].set_index(["session", "utterance_id"])["correct"]
     ra, rb = ra.astype(bool), rb.reindex(ra.index).astype(bool)

@@ -94,7 +94,7 @@ def scores(model: str | None, logs: Path, hidden: bool) -> dict[str, float]:
 
     lm = load_checkpoint(model)
     df, _ = evaluate_logs(lm, [str(logs)], hide_speaker=hidden)
-    rows = df[df.method == lm.name]
+    rows = df[(df.method == lm.name) & df.scored]
     return {"n": len(rows), "AC": 100 * float(rows.correct.mean()),
             "answered": 100 * float((rows.response_pred != "none").mean()),
             "truth answered": 100 * float((rows.response_true != "none").mean())}

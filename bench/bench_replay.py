@@ -6,7 +6,7 @@
 
 Each measurement runs in a fresh process (so peak RSS is its own): a bare iteration
 of every message of the file with the mcap library (the baseline), and
-``mhri_replay.viz.replayer.replay()`` of the same log with the model to a .rrd (the
+``mhri_replay.apps.replay.replay()`` of the same log with the model to a .rrd (the
 streaming predictions, t-SNE placement and the Rerun recording, with the model
 loaded first and not timed; the imports of rerun and the scoring, paid once a process,
 are timed apart). Figures: best wall time of --repeat runs and its ratio
@@ -45,8 +45,8 @@ def _bare(path: str, q) -> None:
 
 
 def _replay(path: str, model: str | None, out: str, q) -> None:
+    from mhri_replay.apps.replay import replay
     from mhri_replay.model.checkpoint import load_checkpoint
-    from mhri_replay.viz.replayer import replay
 
     lm = load_checkpoint(model)
     base = _peak_mb()

@@ -134,9 +134,9 @@ def test_any_hostile_log_reads_replays_and_evaluates_or_is_one_error(tmp_path_fa
     stops with an MhriError."""
     from mhri_replay.apps.info import inspect_log
     from mhri_replay.engine.evaluate import evaluate_logs
+    from mhri_replay.engine.replay import replay_session
     from mhri_replay.logs.reader import SessionLog
     from mhri_replay.model.checkpoint import load_checkpoint
-    from mhri_replay.viz.replayer import replay_session
 
     path = tmp_path_factory.mktemp("hostile") / "h.mcap"
     drawn = hostile_log(path, np.random.default_rng(seed))

@@ -98,8 +98,8 @@ def test_a_uri_is_fetched_through_pyarrow_and_read_by_the_project_reader(corpus)
     assert not fetched.exists()
     lm = load_checkpoint(None)
     with local_log(uri) as path:
-        assert session_rows(lm, SessionLog(path)).drop(columns=list(TIMES)).equals(
-            session_rows(lm, SessionLog(logs / "s0.mcap")).drop(columns=list(TIMES)))
+        assert session_rows(lm, SessionLog(path)).drop(columns=[*TIMES, "log"]).equals(
+            session_rows(lm, SessionLog(logs / "s0.mcap")).drop(columns=[*TIMES, "log"]))
 
 
 def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cluster,
@@ -123,7 +123,7 @@ def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cl
     a, b = rows_of(tmp_path / "one.parquet"), rows_of(tmp_path / "ray.parquet")
     assert a.num_rows == one.rows == on_ray.rows > 0
     assert_same_rows(a, b)
-    assert a.schema.names == [LOG_COLUMN, *SCHEMA.names[:-3], "method"]
+    assert a.schema.names == [LOG_COLUMN, *(n for n in SCHEMA.names if n not in TIMES)]
     # the damaged log: one line naming it, skipped by both, in the table's metadata
     assert [e for e, _ in seen] == [str(logs / "s1_damaged.mcap")]
     assert "s1_damaged.mcap" in seen[0][1] and "\n" not in seen[0][1]

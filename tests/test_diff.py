@@ -11,12 +11,14 @@ from rerun.chunk import RrdReader
 from scipy.stats import binomtest
 from tiny_models import tiny_corpus, train_tiny
 
-from mhri_replay.apps.diff import McNemar, diff_models
 from mhri_replay.cli import main
+from mhri_replay.engine.compare import McNemar, compare_methods
 from mhri_replay.engine.evaluate import score_session
+from mhri_replay.engine.methods import as_method
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.model.checkpoint import load_checkpoint
 from mhri_replay.model.predict import predict_log
+from mhri_replay.viz.replayer import write_diff
 from mhri_replay.viz.viewer import rerun_cli
 
 
@@ -46,7 +48,9 @@ def direct(model_path, logs) -> dict[tuple[str, str], tuple[str, bool]]:
 def test_disagreements_and_mcnemar_match_a_direct_computation(pair):
     root, a, b, logs = pair
     out = root / "diff.rrd"
-    result = diff_models([load_checkpoint(a), load_checkpoint(b)], logs, out)
+    result = compare_methods([as_method(load_checkpoint(a)), as_method(load_checkpoint(b))],
+                             logs)
+    write_diff(result, out)
     da, db = direct(a, logs), direct(b, logs)
     assert da.keys() == db.keys() and len(result.rows) == len(da)
     disagree = {k for k in da if da[k][0] != db[k][0]}
@@ -109,4 +113,4 @@ def test_needs_two_models(pair, capsys):
     _, a, _, logs = pair
     assert main(["diff", "--model", str(a), str(logs[0])]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "exactly two" in err[0]
+    assert len(err) == 1 and "two or more" in err[0]

@@ -39,7 +39,7 @@ def test_every_failure_is_listed_the_confident_first(mined):
     wrong = set()
     for k in range(3):
         df = session_rows(lm, SessionLog(root / "logs" / f"s{k}.mcap"))
-        df = df[(df.method == lm.name) & ~df.correct]
+        df = df[(df.method == lm.name) & df.scored & (df.correct == False)]  # noqa: E712
         wrong |= set(zip(df.session, df.utterance_id, strict=True))
     assert wrong and set(zip(ranked.session, ranked.utterance_id, strict=True)) == wrong
     assert len(ranked) == len(wrong) and list(ranked["rank"]) == list(range(1, len(wrong) + 1))

@@ -9,6 +9,7 @@ import torch
 from conftest import SAMPLE_LOGS
 
 from mhri_replay.engine.evaluate import evaluate_logs
+from mhri_replay.engine.replay import replay_session
 from mhri_replay.inputs.dataset import load_session
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog
@@ -20,7 +21,6 @@ from mhri_replay.model.predict import (
     predict_session,
     session_inputs,
 )
-from mhri_replay.viz.replayer import replay_session
 
 LOGS = sorted(SAMPLE_LOGS.glob("*.mcap"))
 

@@ -12,6 +12,7 @@ import pytest
 from conftest import REPO, recordings_panel, write_log
 from tiny_models import tiny_corpus, train_tiny
 
+from mhri_replay.apps.replay import replay
 from mhri_replay.cli import main
 from mhri_replay.core.constants import ENTITY_FAILURES, TSNE_MAPS
 from mhri_replay.core.vocabulary import response_name
@@ -21,7 +22,6 @@ from mhri_replay.model.checkpoint import load_checkpoint
 from mhri_replay.model.predict import predict_log
 from mhri_replay.model.tsne import place
 from mhri_replay.viz.log_rerun import entity_part
-from mhri_replay.viz.replayer import replay
 from mhri_replay.viz.viewer import rerun_cli
 
 
@@ -154,7 +154,7 @@ def test_as_many_failure_entries_as_eval_counts(world):
     levels = [lvl[0] for df in entries for lvl in df["TextLog:level"].dropna()]
     model = load_checkpoint(world["model"])
     df, _ = evaluate_logs(model, [str(world["made"].path)])
-    wrong = df[(df.method == model.name) & ~df.correct.astype(bool)]
+    wrong = df[(df.method == model.name) & df.scored & (df.correct == False)]  # noqa: E712
     assert levels == ["WARN"] * len(wrong)
     texts = sorted(t[0] for df in entries for t in df["TextLog:text"].dropna())
     assert texts == sorted(f"[{u}] {f}" for u, f in zip(wrong.utterance_id, wrong.failure,

@@ -8,9 +8,10 @@ from pathlib import Path
 
 import click
 
-from mhri_replay.apps.options import LLM_HELP, MODEL_HELP, llm_options, run_options
+from mhri_replay.apps.options import BY_HELP, LLM_HELP, MODEL_HELP, llm_options, run_options
 from mhri_replay.apps.tables import (
     PREDICTION_SUFFIXES,
+    print_slices,
     print_table,
     write_outputs,
     write_predictions_csv,
@@ -19,9 +20,7 @@ from mhri_replay.core.errors import InputError
 from mhri_replay.core.outputs import check_output, write_text
 from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.engine.runner import RunConfig
-from mhri_replay.llm.method import LlmMethod
 from mhri_replay.logs.corpus import local_inputs
-from mhri_replay.model.checkpoint import load_checkpoint
 
 EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
 
@@ -34,7 +33,16 @@ Examples:
     mhri-replay eval s3://bucket/day/ --ray                 a local Ray cluster
     mhri-replay eval s3://bucket/day/ --ray=ray://head:10001
     mhri-replay eval corpus/ --llm                 the model and the offline LLM, side by side
+    mhri-replay eval mhri_replay/sample_logs/ --model rule:text --by scenario
+    mhri-replay eval mhri_replay/sample_logs/ --model predictions:preds.csv
+                                                   a table written before, scored again
+    mhri-replay eval corpus/ --model default --model python:mymethods:Mine
     mhri-replay eval corpus/ --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
+
+--model SPEC takes any method (docs/methods.md); a single network runs on the corpus
+runner below, other methods and several methods run in this process. --by KEY breaks
+Table I down by scenario, group_size, transcript, video, gaze_category or any
+session-metadata key, with the counts.
 
 The corpus is folders, globs, list files (.txt: one log a line) and logs, local or as
 URIs pyarrow understands (s3://...). One session a task on a local process pool (one
@@ -57,45 +65,62 @@ prompt), all measured in the same run.
 
 @click.command("eval", help=EVAL_HELP)
 @click.argument("corpus", nargs=-1, required=True)
-@click.option("--model", "model_path", type=click.Path(dir_okay=False), help=MODEL_HELP)
+@click.option("--model", "model_specs", multiple=True, metavar="SPEC",
+              help=MODEL_HELP + " Repeat it to score several side by side.")
 @click.option("--json", "json_path", type=click.Path(), help="Write the table.")
 @click.option("--predictions", type=click.Path(),
-              help="Write per-utterance predictions (.csv or .parquet).")
+              help="Write the per-utterance result table (.csv or .parquet; "
+                   "docs/results.md), which --model predictions:FILE reads back.")
 @click.option("--hide-speaker", is_flag=True,
               help="Leave the transcript's speaker out of the model's inputs (as if the "
                    "transcript did not say who spoke).")
+@click.option("--by", "by", multiple=True, metavar="KEY", help=BY_HELP)
 @run_options
 @llm_options
-def eval_command(corpus, model_path, json_path, predictions, hide_speaker, run: RunConfig,
+def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, run: RunConfig,
                  llm_config) -> int:
     import tempfile
 
     from mhri_replay.engine.corpus_eval import score_corpus
+    from mhri_replay.engine.methods import local_files, resolve_methods
+    from mhri_replay.engine.results import check_slices
 
     if predictions and not predictions.endswith(PREDICTION_SUFFIXES):
         raise InputError(f"unknown predictions format: {predictions}", "--predictions",
                          "end the file name in .csv or .parquet")
-    inputs = local_inputs(corpus, model_path)  # none may be an output
+    check_slices(by)
+    by = tuple(dict.fromkeys(by))
+    spec_files = [s for s in model_specs if ":" not in s]
+    inputs = local_inputs(corpus, *spec_files)  # none may be an output
     for target, where in ((json_path, "--json"), (predictions, "--predictions")):
         if target:
             check_output(target, inputs, where=where)
-    lm = load_checkpoint(model_path)
-    if llm_config is not None:
-        # The LLM beside the model, in this process: both timed in the same run, and one
-        # loaded language model (or one endpoint) serves every log.
-        llm = LlmMethod(llm_config)
-        df, table = evaluate_logs(lm, list(corpus), llm, hide_speaker)
-        print_table(table, f"model {lm.name} and {llm.name} on {table['logs']} logs")
-        click.echo(f"{llm.name} ({llm.chat.where}, prompt {llm.template.name}): "
-                   f"{llm.stats.line()}")
+    methods = resolve_methods(model_specs or [None], llm_config, hide_speaker)
+    for target, where in ((json_path, "--json"), (predictions, "--predictions")):
+        if target:
+            check_output(target, [*inputs, *local_files(methods)], where=where)
+    title = " and ".join(m.name for m in methods)
+    task = methods[0].corpus_task(by) if len(methods) == 1 else None
+    if task is None:
+        # In this process, the methods one after the other on each log: all timed in the
+        # same run, and one loaded language model (or one endpoint) serves every log.
+        df, table = evaluate_logs(methods, list(corpus), hide_speaker=hide_speaker, by=by)
+        if by:
+            from mhri_replay.engine.slices import slices
+
+            table["slices"] = slices(df, by)
+        print_table(table, f"{title} on {table['logs']} logs")
+        for m in methods:
+            if (line := m.report()) is not None:
+                click.echo(line)
         write_outputs(table, df, json_path, predictions)
         return 0
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         direct = predictions is not None and predictions.endswith(".parquet")
         rows = Path(predictions) if direct else Path(tmp) / "rows.parquet"
-        report, table = score_corpus(lm, list(corpus), rows, run, hide_speaker)
+        report, table = score_corpus(task, list(corpus), rows, run, hide_speaker, by)
         click.echo(report.line(), err=True)
-        print_table(table, f"model {lm.name} on {table['logs']} logs")
+        print_table(table, f"model {title} on {table['logs']} logs")
         if json_path:
             write_text(json_path, json.dumps(table, indent=2), where="--json")
             click.echo(f"wrote {json_path}")
@@ -103,4 +128,6 @@ def eval_command(corpus, model_path, json_path, predictions, hide_speaker, run: 
             write_predictions_csv(rows, predictions)
         if predictions:
             click.echo(f"wrote {predictions}")
+        if table.get("slices"):
+            print_slices(table)
     return 0

@@ -27,8 +27,14 @@ its key from $MHRI_LLM_API_KEY. Answers are cached under $MHRI_CACHE/llm, so a r
 asks only what it has not asked.
 """
 
-MODEL_HELP = ("A model: a .pt file written by `mhri-replay train`, or the name of one shipped "
-              "in the package ('default', the default).")
+MODEL_HELP = ("A method: default (the shipped model), a bundled NAME, PATH.pt or "
+              "PATH.safetensors (a network), rule:gaze|text|majority|never, llm or "
+              "llm:URL#MODEL, predictions:FILE.parquet|csv (a result table, as eval "
+              "--predictions writes), python:MODULE:FACTORY (your own class; see "
+              "docs/methods.md).")
+BY_HELP = ("Break the tables down by a slice: scenario, group_size, transcript (manual or "
+           "asr), video (seen or not), gaze_category, or any session-metadata key "
+           "(repeatable).")
 
 _OPTIONS = [
     click.option("--llm", "llm_on", is_flag=True,

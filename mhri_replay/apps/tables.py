@@ -14,8 +14,8 @@ from mhri_replay.core.errors import InputError
 from mhri_replay.core.outputs import check_output, write_text
 from mhri_replay.engine.crossval import method_label
 from mhri_replay.engine.evaluate import AVERAGING
+from mhri_replay.engine.results import RESULT_SUFFIXES, export_results
 from mhri_replay.logs.corpus import local_inputs
-from mhri_replay.viz.replayer import RESULT_SUFFIXES, export_results
 
 NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
          "text_rule": "text rule (names the robot or '?')"}
@@ -66,9 +66,21 @@ def write_outputs(table: dict[str, Any], df: pd.DataFrame, json_path: str | None
     if predictions:
         export_results(df, Path(predictions), where="--predictions")
         click.echo(f"wrote {predictions}")
+    if table.get("slices"):
+        print_slices(table)
 
 
-PREDICTION_SUFFIXES = (".parquet", ".csv")
+def print_slices(table: dict[str, Any]) -> None:
+    from mhri_replay.engine.slices import format_slices
+
+    records = table["slices"]
+    by = [k for k in records[0] if k not in ("method", "n", "AC (G != L)", "AC (G = L)",
+                                              "AC (no gaze)", "AC")]
+    click.echo(format_slices(records, by, {k: NAMES.get(k, method_label(k)) for k in
+                                           {r["method"] for r in records}}))
+
+
+PREDICTION_SUFFIXES = RESULT_SUFFIXES
 
 
 def write_predictions_csv(rows: Path, out: str) -> None:

@@ -20,26 +20,14 @@ import pyarrow.parquet as pq
 
 from mhri_replay.core.errors import InputError
 from mhri_replay.engine.evaluate import AVERAGING, TableOne
+from mhri_replay.engine.results import result_schema
 from mhri_replay.engine.runner import RunConfig, RunReport, run_corpus
 from mhri_replay.logs.corpus import resolve_corpus
 
-SCHEMA = pa.schema(
-    [("session", pa.string()), ("utterance_id", pa.string()), ("index", pa.int64()),
-     ("start_s", pa.float64()), ("end_s", pa.float64()), ("text", pa.string()),
-     ("speaker_true", pa.string()), ("listeners_true", pa.string()),
-     ("listeners_annotated", pa.bool_()),
-     ("gaze_target", pa.string()), ("gaze_category", pa.string()), ("aligned", pa.bool_()),
-     ("response_true", pa.string()), ("gaze_rule_pred", pa.string()),
-     ("text_rule_pred", pa.string()),
-     ("speaker_pred", pa.string()), ("listeners_pred", pa.string()),
-     ("response_pred", pa.string()), ("correct", pa.bool_()), ("speaker_correct", pa.bool_()),
-     ("listeners_correct", pa.bool_()), ("failure", pa.string()),
-     # the model's probability of its own response decision and of the annotated one
-     ("response_p", pa.float64()), ("response_true_p", pa.float64()),
-     ("no_decision", pa.bool_()), ("model_seconds", pa.float64()), ("total_seconds", pa.float64()),
-     ("method", pa.string())])
+# The one result table (``results``) without its ``log`` column, which the runner adds.
+SCHEMA = result_schema(with_log=False)
 # What Table I reads of the table.
-TALLY_COLUMNS = ("method", "gaze_category", "correct", "speaker_pred", "speaker_correct",
+TALLY_COLUMNS = ("method", "scored", "gaze_category", "correct", "speaker_pred", "speaker_correct",
                  "listeners_true", "listeners_pred", "listeners_annotated", "response_true",
                  "response_pred", "no_decision", "model_seconds", "total_seconds")
 BATCH_ROWS = 8_192  # rows read back at a time: a few MB
@@ -55,13 +43,16 @@ class EvalTask:
     digest: str = ""  # sha256 of ``checkpoint``: what the workers' prepared model is keyed by
     hide_speaker: bool = False  # leave the transcript's speaker out of the model's inputs
     suffix: str = ".pt"  # of the model file: a torch checkpoint, or a weights-only file
+    by: tuple[str, ...] = ()  # session-metadata keys asked for as slices: a column each
     schema: pa.Schema = field(default=SCHEMA, compare=False, repr=False)
+    source: str = field(default="", compare=False)  # the model file's path, as given
 
     @classmethod
-    def of(cls, path: str | Path, hide_speaker: bool = False) -> EvalTask:
+    def of(cls, path: str | Path, hide_speaker: bool = False, by: tuple[str, ...] = ()
+           ) -> EvalTask:
         data = Path(path).read_bytes()
         return cls(Path(path).stem, data, hashlib.sha256(data).hexdigest(), hide_speaker,
-                   Path(path).suffix)
+                   Path(path).suffix, tuple(by), result_schema(by, with_log=False), str(path))
 
     def key(self) -> Hashable:
         return ("eval", self.digest, self.hide_speaker)
@@ -78,43 +69,59 @@ class EvalTask:
         from mhri_replay.engine.evaluate import session_rows
         from mhri_replay.logs.reader import SessionLog
 
-        df = session_rows(lm, SessionLog(path), self.hide_speaker)
-        return pa.Table.from_pandas(df.reindex(columns=SCHEMA.names), schema=SCHEMA,
+        df = session_rows(lm, SessionLog(path), self.hide_speaker, self.by)
+        return pa.Table.from_pandas(df.reindex(columns=self.schema.names), schema=self.schema,
                                     preserve_index=False)
 
 
-def tally_parquet(path: str | Path) -> dict[str, TableOne]:
-    """Table I of each method of a runner's table, in the order the methods appear."""
-    tally: dict[str, TableOne] = {}
-    for batch in pq.ParquetFile(path).iter_batches(BATCH_ROWS, columns=list(TALLY_COLUMNS)):
-        for name, g in batch.to_pandas().groupby("method", sort=False):
-            tally.setdefault(str(name), TableOne()).add(g)
+def tally_parquet(path: str | Path, by: tuple[str, ...] = ()) -> dict[Any, TableOne]:
+    """Table I of each method of a runner's table, in the order the methods appear;
+    with ``by``, of each (method, *slice values) instead."""
+    tally: dict[Any, TableOne] = {}
+    columns = list(dict.fromkeys([*TALLY_COLUMNS, *by]))
+    for batch in pq.ParquetFile(path).iter_batches(BATCH_ROWS, columns=columns):
+        df = batch.to_pandas()
+        if by:
+            df[list(by)] = df[list(by)].astype(object).where(df[list(by)].notna(), "(none)")
+        keys = ["method", *by]
+        for name, g in df.groupby(keys if by else "method", sort=False):
+            key = str(name) if not by else tuple(str(v) for v in name)
+            tally.setdefault(key, TableOne()).add(g)
     return tally
 
 
 def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig,
-                 hide_speaker: bool = False) -> tuple[RunReport, dict[str, Any]]:
+                 hide_speaker: bool = False, by: tuple[str, ...] = (),
+                 ) -> tuple[RunReport, dict[str, Any]]:
     """Score every log of ``corpus`` (folders, globs, list files, URIs) with the loaded
-    model ``lm`` into the Parquet table ``out``, as ``run`` says; returns the run's
+    model ``lm`` (or the ``EvalTask`` a method made: ``Method.corpus_task``) into the
+    Parquet table ``out``, as ``run`` says; returns the run's
     report and Table I (as ``evaluate.tables`` gives it). A corpus of one log is scored
     in this process, and what is wrong with it is the command's error."""
     entries = resolve_corpus(corpus)
     single = len(entries) == 1
     if single:
         run = RunConfig(workers=0, progress=run.progress)
-    report = run_corpus(entries, EvalTask.of(lm.path, hide_speaker), out, run,
+    task = lm if isinstance(lm, EvalTask) else EvalTask.of(lm.path, hide_speaker, by)
+    by = task.by
+    report = run_corpus(entries, task, out, run,
                         on_skip=(lambda entry, why: None) if single else None)
     if not report.done:
         why = report.skipped[0][1]
         raise InputError(why if single else f"no log could be scored ({len(entries)} "
                          f"skipped); the first: {why}")
     methods = {m: t.row() for m, t in tally_parquet(out).items()}
-    if not methods:
+    if not methods or not any(t["n"] for t in methods.values()):
         from mhri_replay.engine.evaluate import nothing_to_score
 
         raise nothing_to_score([e for e in corpus])
-    return report, {"averaging": AVERAGING, "methods": methods, "model": str(lm.path),
-                    "logs": report.done, "skipped": [list(s) for s in report.skipped]}
+    table = {"averaging": AVERAGING, "methods": methods, "model": task.source,
+             "logs": report.done, "skipped": [list(s) for s in report.skipped]}
+    if by:
+        from mhri_replay.engine.slices import slice_table
+
+        table["slices"] = slice_table(tally_parquet(out, tuple(by)), by)
+    return report, table
 
 
 __all__ = ["SCHEMA", "EvalTask", "score_corpus", "tally_parquet"]

@@ -14,77 +14,34 @@ utterance x participant) of the scene recognition, and the median time a decisio
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from mhri_replay.core.constants import ROBOT_ID, ROLE_ROBOT
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.vocabulary import (
     GAZE_CONSISTENCY,
-    NO_DECISION,
     NONE_CLASS,
-    class_name,
     failure_text,
-    response_name,
 )
-from mhri_replay.engine.baselines import gaze_rule, text_rule
-from mhri_replay.inputs.session import robot_names, slot_ids
-from mhri_replay.llm.method import LlmMethod
+from mhri_replay.engine.methods import Method, as_method, majority_name  # noqa: F401
+from mhri_replay.engine.results import result_rows, scored_rows
+from mhri_replay.inputs.session import slot_ids
 from mhri_replay.logs.reader import SessionLog, find_logs
-from mhri_replay.model.checkpoint import LoadedModel
-from mhri_replay.model.predict import Prediction, predict_log
+from mhri_replay.model.loaded import LoadedModel
+from mhri_replay.model.predict import Prediction
 
 AVERAGING = ("AC is the accuracy over all scored utterances (human utterances with an "
              "annotation), not the mean of AC (G != L) and AC (G = L)")
 
 
-SCORE_COLUMNS = ("session", "utterance_id", "index", "start_s", "end_s", "text", "speaker_true",
-                 "listeners_true", "gaze_target", "gaze_category", "aligned", "response_true",
-                 "gaze_rule_pred")
-PREDICTION_COLUMNS = ("speaker_pred", "listeners_pred", "response_pred", "correct",
-                      "speaker_correct", "listeners_correct", "failure", "model_seconds",
-                      "total_seconds")
-
-
 def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFrame:
-    """One row per scored utterance (see the module docstring). ``preds`` None gives the
-    label columns only (for the baselines)."""
-    utts, anns = log.labels()
-    by_id = {p.utterance_id: p for p in preds or []}
-    robots = {ROBOT_ID} | {p.id for p in log.info.participants if p.role == ROLE_ROBOT}
-    names = robot_names(log.info)
-    rows = []
-    for i, u in enumerate(utts):
-        a = anns.get(u.id)
-        if a is None or a.speaker in robots:
-            continue
-        p = by_id.get(u.id)
-        true = response_name(a.respond_to)
-        row = {"session": log.info.session_id or log.path.stem, "utterance_id": u.id, "index": i,
-               "start_s": log.rel_s(u.start_ns), "end_s": log.rel_s(u.end_ns), "text": u.text,
-               "speaker_true": a.speaker, "listeners_true": "+".join(sorted(a.listeners)),
-               "listeners_annotated": "listeners" not in (a.extra or {}).get("unannotated", ()),
-               "gaze_target": a.gaze_target, "gaze_category": a.gaze_category,
-               "aligned": None if a.gaze_category is None else
-               a.gaze_category == GAZE_CONSISTENCY, "response_true": true,
-               "gaze_rule_pred": response_name(gaze_rule(a)),
-               "text_rule_pred": response_name(text_rule(u.text, a.speaker, names))}
-        if p is not None:
-            pred = NO_DECISION if p.error else response_name(p.respond_to)
-            row.update(speaker_pred=p.speaker, listeners_pred="+".join(sorted(p.listeners)),
-                       response_pred=pred, correct=pred == true,
-                       speaker_correct=p.speaker == a.speaker,
-                       listeners_correct=set(p.listeners) == set(a.listeners),
-                       failure=failure_text(true, pred, p.error), no_decision=bool(p.error),
-                       model_seconds=p.model_seconds, total_seconds=p.total_seconds)
-        rows.append(row)
-    if not rows:  # no scored utterance (only robot turns annotated, say): the columns still
-        return pd.DataFrame(columns=list(SCORE_COLUMNS if preds is None
-                                         else SCORE_COLUMNS + PREDICTION_COLUMNS))
-    return pd.DataFrame(rows)
+    """The scored rows of the one result table (``results.result_rows``): human
+    utterances with an annotation. ``preds`` None gives the label columns only."""
+    return scored_rows(result_rows(log, preds))
 
 
 @dataclass
@@ -116,6 +73,7 @@ class TableOne:
         return self.n_mis + self.n_ali + self.n_none
 
     def add(self, df: pd.DataFrame) -> TableOne:
+        df = scored_rows(df)  # the robot's turns and unannotated utterances are not counted
         # By the gaze category: a row without one (a dialogue transcript, say) counts in
         # AC and in its own column, never as misaligned.
         category, correct = df["gaze_category"], df["correct"].astype(bool)
@@ -194,24 +152,20 @@ def baseline_rows(df: pd.DataFrame, pred_col: str | None, majority: pd.Series | 
     # one selection of the columns kept (column by column, pandas copies the frame a time)
     base = df[[c for c in df.columns if not c.endswith("_pred") and c not in MODEL_ONLY]].copy()
     base["response_pred"] = pred
+    for col in ("response_p", "response_true_p", "response_probs"):
+        base[col] = None
     base["correct"] = base["response_pred"] == base["response_true"]
     base["failure"] = [failure_text(t, p) for t, p in zip(base["response_true"], pred, strict=True)]
     return base
-
-
-def majority_name(lm: LoadedModel, ids: list[str]) -> str:
-    """The majority baseline's decision in a session whose slots are ``ids``: the most
-    frequent training class among those the session can have (it may have fewer humans
-    than the model)."""
-    fits = [k for k, c in enumerate(lm.classes) if all(s < len(ids) for s in c)]
-    return class_name(lm.classes[lm.priors.majority_class(fits)], ids)
 
 
 def with_baselines(model_rows: pd.DataFrame, majority_of: dict[str, str]) -> pd.DataFrame:
     """Add the gaze-rule, text-rule and majority rows for the sessions of the first method."""
     if model_rows.empty:
         return model_rows
-    first = model_rows[model_rows["method"] == model_rows["method"].iloc[0]]
+    first = scored_rows(model_rows[model_rows["method"] == model_rows["method"].iloc[0]])
+    if first.empty:
+        return model_rows
     gaze = baseline_rows(first, "gaze_rule_pred", None).assign(method="gaze_rule")
     text = baseline_rows(first, "text_rule_pred", None).assign(method="text_rule")
     maj = baseline_rows(first, None, first["session"].map(majority_of)).assign(method="majority")
@@ -223,22 +177,26 @@ def tables(df: pd.DataFrame) -> dict[str, Any]:
             "methods": {m: table_one(g) for m, g in df.groupby("method", sort=False)}}
 
 
-def session_rows(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False) -> pd.DataFrame:
-    """One log's scored rows: the model's, then the gaze rule's and the majority class's,
-    with the probability the model gave its own decision and the annotated one."""
-    lm.check_fits(log.info, log.where)
+def method_rows(method: Method, log: SessionLog, by: Sequence[str] = (),
+                speech: Any = None) -> pd.DataFrame:
+    """One log's rows of the one result table for ``method`` (every utterance)."""
+    return result_rows(log, list(method.predictions(log, speech)), method.name, by)
+
+
+def session_rows(lm: LoadedModel | Method, log: SessionLog, hide_speaker: bool = False,
+                 by: Sequence[str] = ()) -> pd.DataFrame:
+    """One log's rows: the method's (a loaded network's, ``hide_speaker`` as asked),
+    then the gaze rule's, the text rule's and the majority class's on its scored rows."""
+    method = as_method(lm, hide_speaker)
+    method.check(log)
     if not log.has_annotations:
         raise InputError("the log has no annotations to score against", log.where,
                          "evaluate on annotated logs; replay shows unannotated ones")
-    preds = list(predict_log(lm, log, hide_speaker))
-    df = score_session(log, preds)
-    if df.empty:
+    df = method_rows(method, log, by)
+    if not scored_rows(df).shape[0]:
         return df
-    probs = {p.utterance_id: p.response_probs for p in preds}
-    for col, of in (("response_p", "response_pred"), ("response_true_p", "response_true")):
-        df[col] = [probs[u].get(r, np.nan) for u, r in zip(df.utterance_id, df[of], strict=True)]
-    majority = majority_name(lm, slot_ids(log.info))
-    return with_baselines(df.assign(method=lm.name), {df["session"].iloc[0]: majority})
+    majority = method.majority(slot_ids(log.info))
+    return with_baselines(df, {df["session"].iloc[0]: majority})
 
 
 def nothing_to_score(logs: list) -> InputError:
@@ -250,47 +208,55 @@ def nothing_to_score(logs: list) -> InputError:
                       "unannotated logs")
 
 
-def method_predictions(method: LoadedModel | LlmMethod, log: SessionLog) -> list[Prediction]:
-    """A method's decisions on a log, one per utterance: the model's streaming
-    predictions, or the LLM's answers."""
-    if isinstance(method, LlmMethod):
-        return list(method.predictions(log))
-    return list(predict_log(method, log))
+def method_predictions(method: Method, log: SessionLog) -> list[Prediction]:
+    """A method's decisions on a log, one per utterance."""
+    return list(method.predictions(log))
 
 
-def evaluate_logs(lm: LoadedModel, paths: list[str], llm: LlmMethod | None = None,
-                  hide_speaker: bool = False) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Table I of ``lm`` on the logs of ``paths`` in this process, with its rows (each
-    log's, in turn); with ``llm`` the LLM method beside it, both timed in the same run,
-    one log after the other. ``corpus_eval`` runs the model alone on workers."""
+def evaluate_logs(methods: LoadedModel | Method | Sequence[LoadedModel | Method],
+                  paths: list[str], llm: Method | None = None, hide_speaker: bool = False,
+                  by: Sequence[str] = ()) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Table I of ``methods`` on the logs of ``paths`` in this process, with their rows
+    (every utterance of each log, method after method, then the baselines on the first
+    method's scored rows); ``llm``: one more method after them (the ``--llm`` options).
+    All are timed in the same run, one log after the other. ``corpus_eval`` runs a
+    network alone on workers."""
+    listed = [as_method(m, hide_speaker) for m in
+              (methods if isinstance(methods, list | tuple) else [methods])]
+    if llm is not None:
+        listed.append(llm)
     logs = find_logs(paths)
     if not logs:
         raise InputError("no session logs given", " ".join(paths))
     opened = [SessionLog(p) for p in logs]
     for log in opened:  # refuse misfits before any work
-        lm.check_fits(log.info, log.where)
+        for m in listed:
+            m.check(log)
         if not log.has_annotations:
             raise InputError("the log has no annotations to score against", log.where,
                              "evaluate on annotated logs; replay shows unannotated ones")
-    frames, llm_frames = [], []
+    frames: list[list[pd.DataFrame]] = [[] for _ in listed]
     for log in opened:
-        frames.append(session_rows(lm, log, hide_speaker))
-        if llm is not None:
-            llm_frames.append(score_session(log, method_predictions(llm, log))
-                              .assign(method=llm.name))
-    df = pd.concat(frames + llm_frames, ignore_index=True)
-    if df.empty:
+        for k, m in enumerate(listed):
+            frames[k].append(session_rows(m, log, by=by) if k == 0 else
+                             method_rows(m, log, by))
+    df = pd.concat([f for per in frames for f in per], ignore_index=True)
+    if scored_rows(df).empty:
         raise nothing_to_score(logs)
-    if llm is not None:  # the two methods side by side, then the baselines
-        rank = df["method"].map({lm.name: 0, llm.name: 1}).fillna(2).to_numpy()
-        df = df.iloc[np.argsort(rank, kind="stable")].reset_index(drop=True)
-    extra = {} if llm is None else {"llm": {"model": llm.name, "where": llm.chat.where,
-                                            "prompt": llm.template.name,
-                                            "prompt_sha256": llm.template.sha256,
-                                            "answers": llm.stats.line()}}
-    return df, {**tables(df), "model": str(lm.path), "logs": len(logs),
-                "speaker": "hidden" if hide_speaker else "from the transcript", **extra}
+    # the methods in the order given, then the baselines
+    rank = {m.name: k for k, m in enumerate(listed)}
+    order = df["method"].map(rank).fillna(len(listed)).to_numpy()
+    df = df.iloc[np.argsort(order, kind="stable")].reset_index(drop=True)
+    extra = {}
+    for m in listed[1:]:
+        line = m.report()
+        if line:
+            extra.setdefault("reports", []).append(line)
+    first = listed[0]
+    return df, {**tables(df), "model": str(first.files[0]) if first.files else first.name,
+                "logs": len(logs), "speaker": "hidden" if hide_speaker else
+                "from the transcript", **extra}
 
 
-__all__ = ["TableOne", "evaluate_logs", "method_predictions", "score_session", "session_rows",
-           "table_one", "tables", "with_baselines"]
+__all__ = ["TableOne", "as_method", "evaluate_logs", "method_predictions", "method_rows",
+           "score_session", "session_rows", "table_one", "tables", "with_baselines"]

@@ -4,6 +4,7 @@ t-SNE maps; the records that ``replay`` makes and the viewer (``viz``) draws."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +58,12 @@ class SessionReplay:
     log: SessionLog
     utterances: list[ReplayedUtterance]
     tsne: dict[str, TsneMap] = field(default_factory=dict)  # keys from TSNE_MAPS
-    model: str = ""  # the model's name, part of the recording id
+    model: str = ""  # the method's name, part of the recording id
+    rows: Any = None  # the one result table's rows of the session (``engine.results``)
+    speech: Any = None  # the log's voice activity (``inputs.vad.SpeechActivity``), computed
+    # once for the method and the recording; None without a microphone
+    speech_note: str = ""  # why the voice activity is left out, where it could not be read
+    decides_only: bool = False  # the method gives decisions without probabilities
 
     @property
     def recording_id(self) -> str:

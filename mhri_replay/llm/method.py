@@ -123,8 +123,35 @@ class LlmMethod:
         self.identity = {**self.chat.identity, "max_tokens": cfg.max_tokens,
                          "temperature": 0, "constrain": cfg.constrain}
 
+    # The method protocol (``engine.methods.Method``): no files, no t-SNE map.
+    files: tuple = ()
+    reference = None
+
     def check_fits(self, info: SessionInfo, where: str) -> None:
         slot_ids(info)  # refuses more humans than the model's slots, as the model does
+
+    def check(self, log: SessionLog) -> None:
+        self.check_fits(log.info, log.where)
+
+    def class_names(self, ids: list[str]) -> list[str]:
+        return [class_name(c, ids) for c in response_classes(len(ids) - 1)]
+
+    def majority(self, ids: list[str]) -> str:
+        """The shipped model's majority class (the LLM has no training set)."""
+        from mhri_replay.model.checkpoint import load_checkpoint
+
+        lm = load_checkpoint(None)
+        fits = [k for k, c in enumerate(lm.classes) if all(s < len(ids) for s in c)]
+        return class_name(lm.classes[lm.priors.majority_class(fits)], ids)
+
+    def report(self) -> str:
+        return f"{self.name} ({self.chat.where}): {self.stats.line()}"
+
+    def notes(self) -> list[str]:
+        return []  # no fused features: the replay has no t-SNE views, as its help says
+
+    def corpus_task(self, by: tuple = ()) -> None:
+        return None  # one loaded language model (or one endpoint) serves every log here
 
     def ask(self, messages: list[dict[str, str]], classes: list[str]) -> tuple[str, float]:
         """(the reply, seconds it took): from the cache, or asked and cached."""
@@ -146,8 +173,9 @@ class LlmMethod:
                 self.cache = None
         return reply.text, reply.seconds
 
-    def predictions(self, log: SessionLog) -> Iterator[Prediction]:
-        """One decision per utterance of ``log``, in order, each from utterances 1..n."""
+    def predictions(self, log: SessionLog, speech=None) -> Iterator[Prediction]:
+        """One decision per utterance of ``log``, in order, each from utterances 1..n
+        (``speech``, the voice activity, is not in the prompt)."""
         ids, classes = session_classes(log.info)
         robot = ids[0]
         utterances, annotations = log.labels()

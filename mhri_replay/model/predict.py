@@ -234,12 +234,15 @@ class StreamingPredictor:
 
 
 def predict_log(lm: LoadedModel, log: SessionLog, hide_speaker: bool = False,
-                ) -> Iterator[Prediction]:
+                speech: SpeechActivity | None = None) -> Iterator[Prediction]:
     """Stream a log's utterance windows through a fresh StreamingPredictor (timed with
-    feature extraction)."""
+    feature extraction); ``speech``: the log's voice activity where the caller has it."""
     # Voice activity only for a model that reads it: the others decide as they did before
     # it existed, and need no readable microphone.
-    speech = speech_activity(log) if lm.config.audio_cues else None
+    if not lm.config.audio_cues:
+        speech = None
+    elif speech is None:
+        speech = speech_activity(log)
     predictor = StreamingPredictor(lm, log.info, log.where, hide_speaker, speech)
     n, limit = len(log.utterances), lm.config.n_positions
     if n > limit:  # refused before any work, not at utterance limit + 1

@@ -23,14 +23,14 @@ from mhri_replay.core.constants import (
     ENTITY_CURRENT,
     ENTITY_DISAGREEMENTS,
     ENTITY_MODELS,
+    ENTITY_TRUTH,
     RERUN_APP_ID,
     TOPIC_AUDIO,
     TSNE_MAPS,
 )
 from mhri_replay.core.errors import LogError
-from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, NONE_CLASS
+from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, NO_DECISION, NONE_CLASS
 from mhri_replay.engine.replay_records import ReplayedUtterance, SessionReplay
-from mhri_replay.inputs.vad import speech_activity
 from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import Frame, SessionLog
@@ -175,12 +175,17 @@ def log_cameras(rec: rr.RecordingStream, clock: lr.Clock, log: SessionLog, start
             pool.shutdown(cancel_futures=True)
 
 
-def _session_audio(rec: rr.RecordingStream, log: SessionLog) -> tuple[Any, Any]:
-    """The log's audio and speech activity, (None, None) without audio; audio that cannot
-    be read is left out with a note in the recording."""
+def _session_audio(rec: rr.RecordingStream, replay: SessionReplay) -> tuple[Any, Any]:
+    """The log's audio and its speech activity (computed with the replay, carried on
+    it), (None, None) without audio; audio that cannot be read is left out with a note
+    in the recording."""
+    log = replay.log
+    if replay.speech_note:
+        lr.log_note(rec, ENTITY_AUDIO, replay.speech_note)
+        return None, None
     try:
         if log.topics.get(TOPIC_AUDIO):
-            return session_wav(log), speech_activity(log)
+            return session_wav(log), replay.speech
     except LogError as e:
         lr.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
     return None, None
@@ -280,7 +285,7 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.send_recording_name(recording_name(log))
-    audio, speech = _session_audio(rec, log)
+    audio, speech = _session_audio(rec, replay)
     rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
                                         has_audio=audio is not None, several=several))
 
@@ -312,10 +317,24 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     _log_media(rec, clock, replay, spans, faces, audio, speech, cameras)
 
 
+ENTITY_DECISION = "decision"  # diff: models/<name>/decision, one entry an utterance
+
+
+def decision_line(u: ReplayedUtterance) -> str:
+    """A method's decision on ``u`` as one line, against the annotation where there is one."""
+    line = f"[{u.utterance.id}] {u.response}"
+    if u.true_response is not None:
+        line += f"  (annotated {u.true_response}: {'right' if u.response == u.true_response else 'wrong'})"
+    return line
+
+
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
                 names: Sequence[str], disagreements: dict[str, str],
                 several: bool = False, cameras: str = "auto") -> None:
-    """Several models' replays of one session side by side, under ``models/<name>/``;
+    """Several methods' replays of one session side by side, each under
+    ``models/<name>/``: its card, its decision (``decision``) and its response
+    probabilities (a method that gives none: its decision as 1, the other classes 0),
+    against the annotated response (``truth/response``) on the same timeline;
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
     clock = lr.Clock(log.start_ns)
@@ -324,14 +343,38 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     rec.send_recording_name(recording_name(log, f": {' vs '.join(names)}"))
     rec.send_blueprint(diff_blueprint([lr.entity_part(n) for n in names], several))
     first = replays[0].utterances
+    classes: list[str] = []
+    for replay in replays:  # every class any method names, in the order they come
+        for u in replay.utterances:
+            for c in (*u.response_probs, u.response):
+                if c not in classes and c != NO_DECISION:
+                    classes.append(c)
+    truth = [u for u in first if u.annotation is not None]
+    for c in (u.true_response for u in truth):
+        if c not in classes:
+            classes.append(c)
+    if truth:
+        colors = lr.class_colors(classes)
+        for c in classes:  # the truth's style alone (``log_styles`` pairs it with lines)
+            rec.log(f"{ENTITY_TRUTH}/response/{lr.entity_part(c)}",
+                    rr.SeriesPoints(colors=colors[c], names=f"true {c}", marker_sizes=4.0,
+                                    markers="circle"), static=True)
+        for u in truth:
+            lr.log_truth(rec, clock, u.utterance.start_ns, u.index, "response", classes,
+                         [u.true_response])
     for replay, name in zip(replays, names, strict=True):
         prefix = f"{ENTITY_MODELS}/{lr.entity_part(name)}/"
-        lr.log_styles(rec, "response", list(first[0].response_probs) if first else [],
-                      prefix=prefix, with_truth=False)
+        shown = list(dict.fromkeys([*(c for u in replay.utterances for c in u.response_probs),
+                                    *([] if not replay.decides_only else classes)]))
+        lr.log_styles(rec, "response", shown, prefix=prefix, with_truth=False)
         for u in replay.utterances:
             t, i = u.utterance.end_ns, u.index
-            lr.log_scores(rec, clock, t, i, "response", u.response_probs, prefix)
+            probs = u.response_probs or {c: float(c == u.response) for c in shown}
+            lr.log_scores(rec, clock, t, i, "response", probs, prefix)
             lr.log_current(rec, clock, t, i, card(u), path=f"{prefix}{ENTITY_CURRENT}")
+            wrong = u.true_response is not None and u.response != u.true_response
+            rec.log(f"{prefix}{ENTITY_DECISION}", rr.TextLog(
+                decision_line(u), level=rr.TextLogLevel.WARN if wrong else rr.TextLogLevel.INFO))
     people, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
     for u in first:
         s = u.utterance

@@ -1,0 +1,519 @@
+"""Methods: anything that decides whom the robot responds to, one protocol for all.
+
+A method is given a session's utterances as they arrive (a log, streamed in order)
+and returns, for each utterance, a ``Prediction``: the response class probabilities,
+or a decision with no probabilities (``response_probs`` empty), optionally the speaker
+and listeners it recognised and fused features for the t-SNE view. Every command
+(``replay``, ``diff``, ``eval``, ``failures``) takes any method through
+``--model SPEC``, resolved here by ``resolve_method``:
+
+    default | NAME | PATH.pt | PATH.safetensors    the network (``NetworkMethod``)
+    rule:gaze | rule:text | rule:majority | rule:never
+    llm | llm:URL#MODEL                            the LLM method (``llm.method``)
+    predictions:FILE.parquet | FILE.csv            a result table (``PredictionsMethod``)
+    python:MODULE:FACTORY                          a user's own class (``UserMethod``)
+
+docs/methods.md has the protocol and an example of ``python:``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+from mhri_replay.core.errors import InputError, MhriError
+from mhri_replay.core.vocabulary import NO_DECISION, NONE_CLASS, class_name
+from mhri_replay.engine.baselines import gaze_rule, text_rule
+from mhri_replay.inputs.session import robot_names, slot_ids
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.predict import Prediction
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from mhri_replay.inputs.vad import SpeechActivity
+    from mhri_replay.llm.method import LlmConfig
+    from mhri_replay.model.loaded import LoadedModel
+
+RULES = ("gaze", "text", "majority", "never")
+SPEC_HELP = ("A method: default, a bundled NAME, PATH.pt or PATH.safetensors (a network), "
+             "rule:gaze|text|majority|never, llm or llm:URL#MODEL, "
+             "predictions:FILE.parquet|csv (a result table), python:MODULE:FACTORY "
+             "(docs/methods.md).")
+
+
+@runtime_checkable
+class Method(Protocol):
+    """What every command asks of a method."""
+
+    name: str  # shown in tables and recordings
+    files: tuple[Path, ...]  # the files it reads (none may be a command's output)
+    reference: dict[str, Any] | None  # a t-SNE reference map (a network's), or None
+
+    def check(self, log: SessionLog) -> None:
+        """Refuse, before any work, a log the method cannot decide on (one MhriError)."""
+
+    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
+                    ) -> Iterator[Prediction]:
+        """One decision per utterance of ``log``, in order, each from utterances 1..n;
+        ``speech``: the log's voice activity where the caller computed it."""
+
+    def class_names(self, ids: list[str]) -> list[str]:
+        """The response class names of a session whose slots are ``ids`` (t-SNE labels)."""
+
+    def majority(self, ids: list[str]) -> str:
+        """The majority baseline's class in a session whose slots are ``ids``."""
+
+    def report(self) -> str | None:
+        """One line on what a run did (the LLM's answers, a table's missing rows)."""
+
+    def notes(self) -> list[str]:
+        """What a replay with it will lack (a network without a t-SNE map), said first."""
+
+    def corpus_task(self, by: tuple[str, ...] = ()) -> Any:
+        """A ``runner.SessionTask`` that scores a log on the corpus runner's workers, for a
+        method that can travel there (a network: as its file's bytes); None: it runs in
+        this process."""
+
+
+def majority_name(lm: LoadedModel, ids: list[str]) -> str:
+    """The majority baseline's decision in a session whose slots are ``ids``: the most
+    frequent training class among those the session can have (it may have fewer humans
+    than the model)."""
+    fits = [k for k, c in enumerate(lm.classes) if all(s < len(ids) for s in c)]
+    return class_name(lm.classes[lm.priors.majority_class(fits)], ids)
+
+
+_DEFAULT: list[LoadedModel] = []
+
+
+def default_model() -> LoadedModel:
+    """The shipped model, loaded once a process (its weights-only file: no torch)."""
+    if not _DEFAULT:
+        from mhri_replay.model.checkpoint import load_checkpoint
+
+        _DEFAULT.append(load_checkpoint(None))
+    return _DEFAULT[0]
+
+
+class MethodBase:
+    """Defaults of the protocol for methods without a network: no files, no t-SNE map,
+    the humans' classes by name, the shipped model's majority class."""
+
+    name = "method"
+    files: tuple[Path, ...] = ()
+    reference = None
+
+    def check(self, log: SessionLog) -> None:
+        slot_ids(log.info)  # refuses more humans than the model's slots
+
+    def class_names(self, ids: list[str]) -> list[str]:
+        from mhri_replay.core.vocabulary import response_classes
+
+        return [class_name(c, ids) for c in response_classes(len(ids) - 1)]
+
+    def majority(self, ids: list[str]) -> str:
+        return majority_name(default_model(), ids)
+
+    def report(self) -> str | None:
+        return None
+
+    def notes(self) -> list[str]:
+        return []
+
+    def corpus_task(self, by: tuple[str, ...] = ()) -> Any:
+        return None
+
+
+@dataclass
+class NetworkMethod(MethodBase):
+    """The project's network (a .pt checkpoint or a weights-only .safetensors file),
+    streamed as ``model.predict.predict_log`` does."""
+
+    model: LoadedModel
+    hide_speaker: bool = False
+
+    def __post_init__(self) -> None:
+        self.name = self.model.name
+        self.files = (self.model.path,) if self.model.path else ()
+        self.reference = self.model.reference
+
+    def check(self, log: SessionLog) -> None:
+        self.model.check_fits(log.info, log.where)
+
+    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
+                    ) -> Iterator[Prediction]:
+        from mhri_replay.model.predict import predict_log
+
+        return predict_log(self.model, log, self.hide_speaker, speech=speech)
+
+    def class_names(self, ids: list[str]) -> list[str]:
+        return self.model.class_names(ids)
+
+    def majority(self, ids: list[str]) -> str:
+        return majority_name(self.model, ids)
+
+    def notes(self) -> list[str]:
+        if self.model.reference:
+            return []
+        return [f"{self.model.path}: the checkpoint has no t-SNE reference map; the replay "
+                "has no t-SNE views"]
+
+    def corpus_task(self, by: tuple[str, ...] = ()):
+        """The task that scores a log on the corpus runner's workers (``corpus_eval``)."""
+        from mhri_replay.engine.corpus_eval import EvalTask
+
+        return EvalTask.of(self.model.path, self.hide_speaker, by)
+
+
+def decision(utterance_id: str, index: int, respond_to: Iterable[str] = (),
+             probs: dict[str, float] | None = None, seconds: float = 0.0, error: str = "",
+             speaker: str | None = None, listeners: Iterable[str] = ()) -> Prediction:
+    """A ``Prediction`` of a method that gives a decision (and maybe probabilities) but
+    no scene recognition and no fused features."""
+    to = tuple(sorted(respond_to)) if not error else ()
+    return Prediction(utterance_id=utterance_id, index=index, speaker_probs={},
+                      listener_probs={}, response_probs=dict(probs or {}), speaker=speaker,
+                      listeners=tuple(listeners), respond=bool(to), respond_to=to,
+                      scene_feature=None, response_feature=None, model_seconds=seconds,
+                      total_seconds=seconds, error=error)
+
+
+class RuleMethod(MethodBase):
+    """A rule as a method: ``gaze`` (respond to the speaker who looks at the robot: it
+    reads the annotated gaze, the paper's if-then baseline), ``text`` (respond to the
+    speaker when the turn names the robot or ends with '?'), ``majority`` (the shipped
+    model's most frequent training class), ``never`` (never respond). A decision with
+    no probabilities; the robot's own turns are "none"."""
+
+    def __init__(self, rule: str):
+        if rule not in RULES:
+            raise InputError(f"no rule '{rule}'", "--model",
+                             f"give one of {', '.join('rule:' + r for r in RULES)}")
+        self.rule = rule
+        self.name = f"rule:{rule}"
+
+    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
+                    ) -> Iterator[Prediction]:
+        from mhri_replay.engine.results import robot_ids
+
+        utterances, annotations = log.labels()
+        robots, names, ids = robot_ids(log), robot_names(log.info), slot_ids(log.info)
+        majority = self.majority(ids) if self.rule == "majority" else ""
+        for i, u in enumerate(utterances):
+            t0 = time.perf_counter()
+            a = annotations.get(u.id)
+            to: tuple[str, ...] = ()
+            error = ""
+            if u.speaker in robots:
+                pass  # the robot does not respond to itself
+            elif self.rule == "gaze":
+                if a is None:
+                    error = "no annotation: the gaze rule reads the annotated gaze"
+                else:
+                    to = gaze_rule(a)
+            elif self.rule == "text":
+                to = text_rule(u.text, a.speaker if a else (u.speaker or ""), names)
+            elif self.rule == "majority":
+                to = () if majority == NONE_CLASS else tuple(majority.split("+"))
+            yield decision(u.id, i, to, seconds=time.perf_counter() - t0, error=error)
+
+
+# -- a table of predictions ------------------------------------------------------------------
+KEY_COLUMNS = ("session", "log")  # one of them names the log of a row
+
+
+class PredictionsMethod(MethodBase):
+    """Per-utterance decisions of any system, read from a result table (the one that
+    ``eval --predictions`` and ``replay --export`` write; docs/results.md): rows keyed
+    by ``session`` (the session id, or the log's file stem) or ``log`` (its path; the
+    file name is compared) and ``utterance_id``, the decision in ``response_pred``
+    (``respond_to`` is read as its alias), optional ``response_probs`` (JSON: class ->
+    probability), ``speaker_pred``, ``listeners_pred``, ``model_seconds`` and
+    ``total_seconds``. A table of several methods is read for its first one, or for
+    ``FILE#METHOD``. A human turn without a row is "no decision", counted."""
+
+    def __init__(self, spec: str):
+        path, _, wanted = spec.partition("#")
+        self.path = Path(path)
+        self.where = f"--model predictions:{spec}"
+        self.files = (self.path,)
+        df = _read_table(self.path, self.where)
+        if "method" in df.columns and len(df):
+            methods = list(dict.fromkeys(df["method"].astype(str)))
+            method = wanted or methods[0]
+            if method not in methods:
+                raise InputError(f"the table has no rows of method '{method}'", self.where,
+                                 f"its methods: {', '.join(methods)}")
+            df = df[df["method"].astype(str) == method]
+        elif wanted:
+            raise InputError(f"the table has no 'method' column to pick '{wanted}' from",
+                             self.where, "leave out #METHOD")
+        self.name = f"predictions:{self.path.stem}"
+        self.key = "session" if "session" in df.columns else "log"
+        keys = df[self.key].astype(str) if self.key == "session" else \
+            df["log"].astype(str).map(lambda p: Path(p).name)
+        self.rows: dict[str, dict[str, dict[str, Any]]] = {}
+        for k, rec in zip(keys, df.to_dict("records"), strict=True):
+            uid = str(rec["utterance_id"])
+            per = self.rows.setdefault(k, {})
+            if uid in per:
+                raise InputError(f"two rows for utterance '{uid}' of '{k}'", self.where,
+                                 "give one prediction an utterance")
+            per[uid] = rec
+        self.missing = 0  # human turns without a prediction, over the run
+        self.missing_logs: list[str] = []
+
+    def _rows_of(self, log: SessionLog) -> dict[str, dict[str, Any]]:
+        key = (log.info.session_id or log.path.stem) if self.key == "session" else log.path.name
+        rows = self.rows.get(key)
+        if rows is None and self.key == "session":
+            rows = self.rows.get(log.path.stem)
+        return rows or {}
+
+    def check(self, log: SessionLog) -> None:
+        super().check(log)
+        rows = self._rows_of(log)
+        utterances, _ = log.labels()
+        known = {u.id for u in utterances}
+        unknown = sorted(set(rows) - known)
+        if unknown:
+            shown = ", ".join(unknown[:10]) + (f" and {len(unknown) - 10} more"
+                                               if len(unknown) > 10 else "")
+            raise InputError(f"{len(unknown)} utterances of the table are not in the log "
+                             f"{log.where}: {shown}", self.where,
+                             "give the table of these logs (keyed by session and "
+                             "utterance_id)")
+        people = set(log.info.participant_ids)
+        for uid, rec in rows.items():
+            pred = _decision_of(rec)
+            if pred in (NONE_CLASS, NO_DECISION, ""):
+                continue
+            strangers = [p for p in pred.split("+") if p not in people]
+            if strangers:
+                raise InputError(f"utterance '{uid}' is answered to '{strangers[0]}', who is "
+                                 f"not in the session (participants: "
+                                 f"{', '.join(sorted(people))})", self.where,
+                                 "name the session's participant ids in response_pred")
+
+    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
+                    ) -> Iterator[Prediction]:
+        from mhri_replay.engine.results import robot_ids
+
+        rows = self._rows_of(log)
+        robots = robot_ids(log)
+        utterances, _ = log.labels()
+        missing = 0
+        for i, u in enumerate(utterances):
+            rec = rows.get(u.id)
+            if rec is None:
+                if u.speaker in robots:
+                    yield decision(u.id, i)
+                else:
+                    missing += 1
+                    yield decision(u.id, i, error="no prediction in the table")
+                continue
+            pred = _decision_of(rec)
+            probs = _probs(rec.get("response_probs"), self.where, u.id)
+            error = ""
+            if pred == NO_DECISION:
+                error = str(rec.get("failure") or "no decision in the table")
+                error = error.removeprefix("no decision: ")
+            to = () if pred in (NONE_CLASS, NO_DECISION, "") else tuple(pred.split("+"))
+            speaker = _text(rec.get("speaker_pred"))
+            listeners = _text(rec.get("listeners_pred"))
+            p = decision(u.id, i, to, probs, error=error, speaker=speaker,
+                         listeners=filter(None, (listeners or "").split("+")))
+            p.model_seconds = _number(rec.get("model_seconds"))
+            p.total_seconds = _number(rec.get("total_seconds"))
+            yield p
+        if missing:
+            self.missing += missing
+            self.missing_logs.append(log.where)
+
+    def report(self) -> str | None:
+        if not self.missing:
+            return f"{self.name}: every human turn has a prediction in {self.path}"
+        return (f"{self.name}: {self.missing} human turns of {len(self.missing_logs)} logs "
+                f"have no prediction in {self.path}: scored as no decision")
+
+
+def _read_table(path: Path, where: str) -> pd.DataFrame:
+    from mhri_replay.engine.results import read_results
+
+    df = read_results(path, where)
+    if "respond_to" in df.columns and "response_pred" not in df.columns:
+        df = df.rename(columns={"respond_to": "response_pred"})
+    missing = [c for c in ("utterance_id", "response_pred") if c not in df.columns]
+    if not any(k in df.columns for k in KEY_COLUMNS):
+        missing.append("session (or log)")
+    if missing:
+        raise InputError(f"the table has no column {', '.join(repr(c) for c in missing)}",
+                         where, "a predictions table has session (or log), utterance_id and "
+                         "response_pred: see docs/results.md")
+    return df
+
+
+def _text(value: Any) -> str | None:
+    if value is None or (isinstance(value, float) and value != value):
+        return None
+    return str(value)
+
+
+def _decision_of(rec: dict[str, Any]) -> str:
+    return (_text(rec.get("response_pred")) or "").strip()
+
+
+def _number(value: Any) -> float:
+    try:
+        return float(value) if value not in (None, "") else float("nan")
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _probs(value: Any, where: str, uid: str) -> dict[str, float]:
+    text = _text(value)
+    if not text:
+        return {}
+    try:
+        probs = json.loads(text)
+        if not isinstance(probs, dict):
+            raise ValueError("not an object")
+        return {str(k): float(v) for k, v in probs.items()}
+    except (ValueError, TypeError) as e:
+        raise InputError(f"utterance '{uid}': response_probs is not a JSON object of class "
+                         f"-> probability ({e})", where, "see docs/results.md") from None
+
+
+# -- a user's own class --------------------------------------------------------------------
+class UserMethod(MethodBase):
+    """A user's object (``python:MODULE:FACTORY``, ``FACTORY()`` gives it) with ``name``
+    and ``predictions(log)``, yielding ``Prediction``s (``decision`` makes one); the
+    other parts of the protocol are optional (``MethodBase``'s where left out)."""
+
+    def __init__(self, spec: str):
+        module, _, factory = spec.rpartition(":")
+        where = f"--model python:{spec}"
+        if not module or not factory:
+            raise InputError("a python method is python:MODULE:FACTORY", where,
+                             "name an importable module and a callable in it")
+        try:
+            mod = importlib.import_module(module)
+        except Exception as e:  # noqa: BLE001 - the user's module: any error is its own
+            raise InputError(f"cannot import {module} ({type(e).__name__}: {e})", where,
+                             "put the module on PYTHONPATH") from None
+        make = getattr(mod, factory, None)
+        if not callable(make):
+            raise InputError(f"{module} has no callable '{factory}'", where,
+                             "name the factory (a class or a function) that makes the method")
+        try:
+            self.obj = make()
+        except Exception as e:  # noqa: BLE001
+            raise InputError(f"{factory}() failed ({type(e).__name__}: {e})", where) from None
+        if not callable(getattr(self.obj, "predictions", None)):
+            raise InputError(f"{factory}() gives no object with predictions(log)", where,
+                             "see docs/methods.md")
+        self.where = where
+        self.name = str(getattr(self.obj, "name", factory))
+        for part in ("reference", "files"):
+            if hasattr(self.obj, part):
+                setattr(self, part, getattr(self.obj, part))
+
+    def check(self, log: SessionLog) -> None:
+        (getattr(self.obj, "check", None) or super().check)(log)
+
+    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
+                    ) -> Iterator[Prediction]:
+        try:
+            for p in self.obj.predictions(log):
+                if not isinstance(p, Prediction):
+                    raise TypeError(f"it yielded a {type(p).__name__}, not a Prediction")
+                yield p
+        except MhriError:
+            raise
+        except Exception as e:  # noqa: BLE001
+            raise InputError(f"the method failed on {log.where} ({type(e).__name__}: {e})",
+                             self.where) from None
+
+    def class_names(self, ids: list[str]) -> list[str]:
+        own = getattr(self.obj, "class_names", None)
+        return own(ids) if own else super().class_names(ids)
+
+    def report(self) -> str | None:
+        own = getattr(self.obj, "report", None)
+        return own() if own else None
+
+
+# -- the resolver ----------------------------------------------------------------------------
+@dataclass
+class Resolver:
+    """``--model SPEC`` to a method; ``llm``: the configuration the ``--llm*`` options
+    made (None: the defaults), which ``llm`` and ``llm:URL#MODEL`` start from."""
+
+    llm: LlmConfig | None = None
+    hide_speaker: bool = False
+    made: list[Method] = field(default_factory=list)
+
+    def __call__(self, spec: str | Path | None) -> Method:
+        s = "default" if spec is None else str(spec)
+        kind, _, rest = s.partition(":")
+        if kind == "rule" and rest:
+            method: Method = RuleMethod(rest)
+        elif s == "llm" or (kind == "llm" and rest):
+            method = self.llm_method(rest)
+        elif kind == "predictions" and rest:
+            method = PredictionsMethod(rest)
+        elif kind == "python" and rest:
+            method = UserMethod(rest)
+        else:
+            from mhri_replay.model.checkpoint import load_checkpoint
+
+            method = NetworkMethod(load_checkpoint(None if s == "default" else spec),
+                                   self.hide_speaker)
+        self.made.append(method)
+        return method
+
+    def llm_method(self, rest: str = "") -> Method:
+        from mhri_replay.llm.method import LlmConfig, LlmMethod
+
+        cfg = self.llm or LlmConfig()
+        if rest:
+            url, _, model = rest.partition("#")
+            cfg = dataclasses.replace(cfg, url=url or None, model=model or cfg.model)
+        return LlmMethod(cfg)
+
+
+def resolve_methods(specs: Iterable[str | Path | None], llm: LlmConfig | None = None,
+                    hide_speaker: bool = False) -> list[Method]:
+    """The methods of ``--model`` (repeatable), then the LLM of the ``--llm*`` options
+    where given and no spec named it."""
+    resolve = Resolver(llm, hide_speaker)
+    specs = list(specs)
+    methods = [resolve(s) for s in specs]
+    if llm is not None and not any(str(s).split(":")[0] == "llm" for s in specs):
+        methods.append(resolve.llm_method())
+    return methods
+
+
+def as_method(m: Any, hide_speaker: bool = False) -> Method:
+    """A method as it is; a loaded network (``LoadedModel``, what training and the
+    Python API hand around) as its ``NetworkMethod``."""
+    from mhri_replay.model.loaded import LoadedModel
+
+    return NetworkMethod(m, hide_speaker) if isinstance(m, LoadedModel) else m
+
+
+def local_files(methods: Iterable[Method]) -> list[Path]:
+    """The files the methods read (none may be an output)."""
+    return [Path(f) for m in methods for f in m.files]
+
+
+__all__ = ["Method", "MethodBase", "as_method", "NetworkMethod", "PredictionsMethod", "Resolver",
+           "RuleMethod", "SPEC_HELP", "UserMethod", "decision", "default_model",
+           "local_files", "majority_name", "resolve_methods"]

@@ -1,0 +1,72 @@
+"""Slices: Table I broken down by a session's scenario, group size, transcript source
+(manual or asr), whether its cameras were seen, the gaze category, or any key of the
+session metadata (``--by KEY``, repeatable: the groups of every key together), with
+the count of scored utterances in each."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+from mhri_replay.engine.evaluate import TableOne
+from mhri_replay.engine.results import scored_rows
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+COLUMNS = ("AC (G != L)", "AC (G = L)", "AC (no gaze)", "AC")
+
+
+def tally_frame(df: pd.DataFrame, by: Sequence[str]) -> dict[tuple[str, ...], TableOne]:
+    """(method, *values of ``by``) -> Table I of a result table's scored rows."""
+    df = scored_rows(df)
+    if df.empty:
+        return {}
+    keys = list(by)
+    df = df.copy()
+    df[keys] = df[keys].astype(object).where(df[keys].notna(), "(none)")
+    out: dict[tuple[str, ...], TableOne] = {}
+    for method in df["method"].unique():  # the methods in their order, each one's slices sorted
+        for name, g in df[df["method"] == method].groupby(keys, sort=True):
+            values = name if isinstance(name, tuple) else (name,)
+            out[(str(method), *(str(v) for v in values))] = TableOne().add(g)
+    return out
+
+
+def slice_table(tally: dict[Any, TableOne], by: Sequence[str]) -> list[dict[str, Any]]:
+    """One record a (method, slice): the slice values, n and the accuracies."""
+    out = []
+    for key, t in tally.items():
+        method, *values = key
+        row = t.row()
+        out.append({"method": method, **dict(zip(by, values, strict=True)), "n": row["n"],
+                    **{c: row[c] for c in COLUMNS}})
+    return out
+
+
+def slices(df: pd.DataFrame, by: Sequence[str]) -> list[dict[str, Any]]:
+    """``slice_table`` of a result table held in memory."""
+    return slice_table(tally_frame(df, by), by)
+
+
+def format_slices(records: list[dict[str, Any]], by: Sequence[str],
+                  names: dict[str, str] | None = None) -> str:
+    """The slices as a plain-text table, method by method."""
+    if not records:
+        return "no scored utterances to slice"
+    width = {k: max(len(k), *(len(str(r[k])) for r in records)) for k in by}
+    mw = max(len("method"), *(len((names or {}).get(r["method"], r["method"]))
+                              for r in records))
+    head = f"{'method':<{mw}} " + " ".join(f"{k:<{width[k]}}" for k in by)
+    lines = [f"\nslices by {', '.join(by)}",
+             head + f" {'n':>6}" + "".join(f"{c:>13}" for c in COLUMNS)]
+    for r in records:
+        cells = "".join(f"{r[c]:12.1f}%" if r[c] is not None else f"{'-':>13}"
+                        for c in COLUMNS)
+        name = (names or {}).get(r["method"], r["method"])
+        lines.append(f"{name:<{mw}} " + " ".join(f"{str(r[k]):<{width[k]}}" for k in by)
+                     + f" {r['n']:>6}{cells}")
+    return "\n".join(lines)
+
+
+__all__ = ["format_slices", "slice_table", "slices", "tally_frame"]
