@@ -34,9 +34,13 @@ def tally_frame(df: pd.DataFrame, by: Sequence[str]) -> dict[tuple[str, ...], Ta
 
 
 def slice_table(tally: dict[Any, TableOne], by: Sequence[str]) -> list[dict[str, Any]]:
-    """One record a (method, slice): the slice values, n and the accuracies."""
+    """One record a (method, slice): the slice values, n and the accuracies; the methods
+    in the order they first come, each one's slices sorted."""
+    order: dict[str, int] = {}
+    for key in tally:
+        order.setdefault(key[0], len(order))
     out = []
-    for key, t in tally.items():
+    for key, t in sorted(tally.items(), key=lambda kv: (order[kv[0][0]], kv[0][1:])):
         method, *values = key
         row = t.row()
         out.append({"method": method, **dict(zip(by, values, strict=True)), "n": row["n"],
