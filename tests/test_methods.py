@@ -335,3 +335,51 @@ def test_no_isinstance_dispatch_on_methods_in_the_commands():
     tables = ast.parse((REPO / "mhri_replay" / "apps" / "tables.py").read_text())
     imported = {n.module for n in ast.walk(tables) if isinstance(n, ast.ImportFrom)}
     assert not any(m and m.startswith("mhri_replay.viz") for m in imported)
+
+
+@pytest.mark.slow
+def test_voice_activity_is_computed_once_a_replay_and_carried_on_the_records(tmp_path,
+                                                                            monkeypatch):
+    """A model that reads audio cues, on a session with a real microphone: the replay runs
+    Silero VAD once, the decisions read it and the recording draws the same segments."""
+    from conftest import REAL
+
+    import mhri_replay.inputs.vad as vad
+    import mhri_replay.model.predict as predict
+    from mhri_replay.apps.replay import replay
+    from mhri_replay.logs.reader import SessionLog
+    from mhri_replay.model.checkpoint import load_checkpoint
+
+    corpus = tmp_path / "corpus"
+    assert main(["record", "synth", "--sessions", "1", "--seed", "5", "--config", "fps=4",
+                 "--config", "request_blocks=1,1", "--config", "casual_questions=1,1",
+                 "--mic", str(REAL / "pyannote_sample.wav"), "--out", str(corpus)]) == 0
+    model = tmp_path / "cues.pt"
+    assert main(["train", str(corpus), "--out", str(model), "--epochs", "1", "--threads", "1",
+                 "--audio-cues", "--no-progress"]) == 0
+    lm = load_checkpoint(model)
+    assert lm.config.audio_cues
+    calls = []
+    real = vad.speech_activity
+
+    def counted(log):
+        calls.append(log.where)
+        return real(log)
+
+    monkeypatch.setattr(vad, "speech_activity", counted)
+    monkeypatch.setattr(predict, "speech_activity", counted)
+    path = corpus / "session_000.mcap"
+    result = replay([path], lm, tmp_path / "r.rrd", cameras="jpeg")
+    assert len(calls) == 1  # once: the method and the recording share it
+    speech = result.sessions[0].speech
+    assert speech is not None and len(speech.segments_ns)
+    # the decisions are those of the model given its own voice activity
+    direct = list(predict.predict_log(lm, SessionLog(path), speech=real(SessionLog(path))))
+    assert [u.response for u in result.sessions[0].utterances] == [
+        "+".join(sorted(p.respond_to)) or "none" for p in direct]
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(tmp_path / "r.rrd")
+    points = sum(c.num_rows for c in reader.stream(store=reader.recordings()[0])
+                 if c.entity_path == "/speech")
+    assert points >= 2 * len(speech.segments_ns)  # a rise and a fall a segment
