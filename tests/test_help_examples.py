@@ -77,6 +77,9 @@ def inputs(argv: list[str]) -> list[str]:
     for prev, arg in zip(["", *argv], argv, strict=False):
         if arg.startswith("-") or prev in OUTPUT_OPTIONS or prev == ">":
             continue
+        if arg.startswith("predictions:"):  # --model predictions:FILE reads FILE
+            out.append(arg.split(":", 1)[1].split("#")[0])
+            continue
         if ":" not in arg and "=" not in arg and _PATHLIKE.fullmatch(arg):
             out.append(arg)
     return out
