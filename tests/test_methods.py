@@ -383,3 +383,40 @@ def test_voice_activity_is_computed_once_a_replay_and_carried_on_the_records(tmp
     points = sum(c.num_rows for c in reader.stream(store=reader.recordings()[0])
                  if c.entity_path == "/speech")
     assert points >= 2 * len(speech.segments_ns)  # a rise and a fall a segment
+
+
+def test_a_rule_replays_as_a_method_in_its_own_right(tmp_path, capsys):
+    """replay --model rule:text: its decisions drawn as the response plot (1 on the
+    decided class, 0 on the others), its failures, no t-SNE map; read back."""
+    from conftest import write_log
+    from rerun.chunk import RrdReader
+
+    from mhri_replay.engine.methods import resolve_methods
+    from mhri_replay.logs.reader import SessionLog
+
+    made = write_log(tmp_path / "s.mcap", seconds=8, seed=3, utterance_s=1.0)
+    rrd = tmp_path / "rule.rrd"
+    assert main([str(made.path), "--model", "rule:text", "--save", str(rrd), "--cameras",
+                 "jpeg", "--export", str(tmp_path / "rule.csv")]) == 0
+    capsys.readouterr()
+    log = SessionLog(made.path)
+    preds = list(resolve_methods(["rule:text"])[0].predictions(log))
+    decided = {p.utterance_id: "+".join(p.respond_to) or "none" for p in preds}
+    reader = RrdReader(rrd)
+    values: dict[str, list[float]] = defaultdict(list)
+    paths = set()
+    for chunk in reader.stream(store=reader.recordings()[0]):
+        paths.add(chunk.entity_path)
+        if chunk.entity_path.startswith("/scores/response/"):
+            df = chunk.to_record_batch().to_pandas()
+            if "Scalars:scalars" in df:
+                cls = chunk.entity_path.rsplit("/", 1)[1]
+                values[cls] += [float(v[0]) for v in df["Scalars:scalars"].dropna()]
+    assert values, sorted(paths)
+    for cls, vs in values.items():  # one value an utterance, 1 where it decided cls
+        assert len(vs) == len(preds) and set(vs) <= {0.0, 1.0}
+        assert sum(vs) == sum(d == cls for d in decided.values())
+    assert not any(p.startswith("/tsne") for p in paths)
+    rows = pd.read_csv(tmp_path / "rule.csv")
+    assert list(rows.method.unique()) == ["rule:text"]
+    assert dict(zip(rows.utterance_id, rows.response_pred, strict=True)) == decided

@@ -247,11 +247,9 @@ def evaluate_logs(methods: LoadedModel | Method | Sequence[LoadedModel | Method]
     rank = {m.name: k for k, m in enumerate(listed)}
     order = df["method"].map(rank).fillna(len(listed)).to_numpy()
     df = df.iloc[np.argsort(order, kind="stable")].reset_index(drop=True)
-    extra = {}
-    for m in listed[1:]:
-        line = m.report()
-        if line:
-            extra.setdefault("reports", []).append(line)
+    extra: dict[str, Any] = {}
+    for m in listed:
+        extra.update(m.describe())
     first = listed[0]
     return df, {**tables(df), "model": str(first.files[0]) if first.files else first.name,
                 "logs": len(logs), "speaker": "hidden" if hide_speaker else

@@ -76,6 +76,9 @@ class Method(Protocol):
     def notes(self) -> list[str]:
         """What a replay with it will lack (a network without a t-SNE map), said first."""
 
+    def describe(self) -> dict[str, Any]:
+        """Entries for ``eval --json``'s table after a run (the LLM's prompt and answers)."""
+
     def corpus_task(self, by: tuple[str, ...] = ()) -> Any:
         """A ``runner.SessionTask`` that scores a log on the corpus runner's workers, for a
         method that can travel there (a network: as its file's bytes); None: it runs in
@@ -129,6 +132,9 @@ class MethodBase:
 
     def corpus_task(self, by: tuple[str, ...] = ()) -> Any:
         return None
+
+    def describe(self) -> dict[str, Any]:
+        return {}
 
 
 @dataclass
@@ -336,6 +342,9 @@ class PredictionsMethod(MethodBase):
         if missing:
             self.missing += missing
             self.missing_logs.append(log.where)
+
+    def describe(self) -> dict[str, Any]:
+        return {"predictions": {"file": str(self.path), "without_prediction": self.missing}}
 
     def report(self) -> str | None:
         if not self.missing:

@@ -145,10 +145,16 @@ class LlmMethod:
         return class_name(lm.classes[lm.priors.majority_class(fits)], ids)
 
     def report(self) -> str:
-        return f"{self.name} ({self.chat.where}): {self.stats.line()}"
+        return (f"{self.name} ({self.chat.where}, prompt {self.template.name}): "
+                f"{self.stats.line()}")
 
     def notes(self) -> list[str]:
         return []  # no fused features: the replay has no t-SNE views, as its help says
+
+    def describe(self) -> dict:
+        return {"llm": {"model": self.name, "where": self.chat.where,
+                        "prompt": self.template.name, "prompt_sha256": self.template.sha256,
+                        "answers": self.stats.line()}}
 
     def corpus_task(self, by: tuple = ()) -> None:
         return None  # one loaded language model (or one endpoint) serves every log here

@@ -11,6 +11,7 @@ import bisect
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -289,6 +290,11 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
                                         has_audio=audio is not None, several=several))
 
+    if replay.decides_only:  # a rule, a table without probabilities: its decision as 1
+        names = response_classes_of([replay])
+        utts = [replace(u, response_probs={c: float(c == u.response) for c in names})
+                for u in utts]
+        replay = replace(replay, utterances=utts)
     first = utts[0] if utts else None
     classes = {
         "speaker": list(first.speaker_probs) if first else [],
@@ -317,6 +323,18 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     _log_media(rec, clock, replay, spans, faces, audio, speech, cameras)
 
 
+def response_classes_of(replays: Sequence[SessionReplay]) -> list[str]:
+    """Every response class the replays' methods name (probabilities or decisions) or the
+    annotation does, in the order they come: the classes of a plot of decisions."""
+    classes: list[str] = []
+    for replay in replays:
+        for u in replay.utterances:
+            for c in (*u.response_probs, u.response, u.true_response):
+                if c is not None and c not in classes and c != NO_DECISION:
+                    classes.append(c)
+    return classes
+
+
 ENTITY_DECISION = "decision"  # diff: models/<name>/decision, one entry an utterance
 
 
@@ -343,16 +361,8 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     rec.send_recording_name(recording_name(log, f": {' vs '.join(names)}"))
     rec.send_blueprint(diff_blueprint([lr.entity_part(n) for n in names], several))
     first = replays[0].utterances
-    classes: list[str] = []
-    for replay in replays:  # every class any method names, in the order they come
-        for u in replay.utterances:
-            for c in (*u.response_probs, u.response):
-                if c not in classes and c != NO_DECISION:
-                    classes.append(c)
+    classes = response_classes_of(replays)
     truth = [u for u in first if u.annotation is not None]
-    for c in (u.true_response for u in truth):
-        if c not in classes:
-            classes.append(c)
     if truth:
         colors = lr.class_colors(classes)
         for c in classes:  # the truth's style alone (``log_styles`` pairs it with lines)
