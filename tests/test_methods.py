@@ -290,7 +290,11 @@ def test_slices_by_session_metadata_and_gaze_with_counts(written, capsys):
     assert sum(s["n"] for s in d["slices"] if s["method"] == "rule:never") == d["scored"]
     assert main(["failures", str(SAMPLE_LOGS), "--model", "rule:text", "--by",
                  "transcript"]) == 0
-    assert "slices by transcript" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "slices by transcript" in text
+    failed = int(re.search(r"(\d+) failures of rule:text", text).group(1))
+    row = next(x for x in text.splitlines() if x.startswith("rule:text") and "manual" in x)
+    assert int(row.split()[3]) == failed  # the wrong decisions of the slice: every failure
     assert "not a slice" in one_line_error(capsys, ["eval", str(SAMPLE_LOGS), "--by", "text"])
 
 

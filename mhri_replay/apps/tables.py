@@ -74,8 +74,8 @@ def print_slices(table: dict[str, Any]) -> None:
     from mhri_replay.engine.slices import format_slices
 
     records = table["slices"]
-    by = [k for k in records[0] if k not in ("method", "n", "AC (G != L)", "AC (G = L)",
-                                              "AC (no gaze)", "AC")]
+    by = [k for k in records[0] if k not in ("method", "n", "wrong", "AC (G != L)",
+                                              "AC (G = L)", "AC (no gaze)", "AC")]
     click.echo(format_slices(records, by, {k: NAMES.get(k, method_label(k)) for k in
                                            {r["method"] for r in records}}))
 

@@ -43,8 +43,9 @@ def slice_table(tally: dict[Any, TableOne], by: Sequence[str]) -> list[dict[str,
     for key, t in sorted(tally.items(), key=lambda kv: (order[kv[0][0]], kv[0][1:])):
         method, *values = key
         row = t.row()
+        wrong = t.n - (t.ok_mis + t.ok_ali + t.ok_none)
         out.append({"method": method, **dict(zip(by, values, strict=True)), "n": row["n"],
-                    **{c: row[c] for c in COLUMNS}})
+                    "wrong": wrong, **{c: row[c] for c in COLUMNS}})
     return out
 
 
@@ -63,13 +64,13 @@ def format_slices(records: list[dict[str, Any]], by: Sequence[str],
                               for r in records))
     head = f"{'method':<{mw}} " + " ".join(f"{k:<{width[k]}}" for k in by)
     lines = [f"\nslices by {', '.join(by)}",
-             head + f" {'n':>6}" + "".join(f"{c:>13}" for c in COLUMNS)]
+             head + f" {'n':>6} {'wrong':>6}" + "".join(f"{c:>13}" for c in COLUMNS)]
     for r in records:
         cells = "".join(f"{r[c]:12.1f}%" if r[c] is not None else f"{'-':>13}"
                         for c in COLUMNS)
         name = (names or {}).get(r["method"], r["method"])
         lines.append(f"{name:<{mw}} " + " ".join(f"{str(r[k]):<{width[k]}}" for k in by)
-                     + f" {r['n']:>6}{cells}")
+                     + f" {r['n']:>6} {r['wrong']:>6}{cells}")
     return "\n".join(lines)
 
 
