@@ -205,12 +205,15 @@ class StreamingPredictor:
 
 
 def predict_log(loaded: LoadedModel, log: SessionLog, hide_speaker: bool = False,
-                ) -> Iterator[Prediction]:
+                speech: SpeechActivity | None = None) -> Iterator[Prediction]:
     """Stream a log's utterance windows through a fresh StreamingPredictor (timed with
-    feature extraction)."""
+    feature extraction); ``speech``: the log's voice activity where the caller has it."""
     # Voice activity only for a model that reads it: the others decide as they did before
     # it existed, and need no readable microphone.
-    speech = speech_activity(log) if loaded.config.audio_cues else None
+    if not loaded.config.audio_cues:
+        speech = None
+    elif speech is None:
+        speech = speech_activity(log)
     predictor = StreamingPredictor(loaded, log.info, log.where, hide_speaker, speech)
     # refused before any work, not at utterance n_positions + 1
     C.check_length(len(log.utterances), loaded.config.n_positions, log.where)

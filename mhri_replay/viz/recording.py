@@ -11,6 +11,7 @@ import bisect
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -23,14 +24,14 @@ from mhri_replay.core.constants import (
     ENTITY_CURRENT,
     ENTITY_DISAGREEMENTS,
     ENTITY_MODELS,
+    ENTITY_TRUTH,
     RERUN_APP_ID,
     TOPIC_AUDIO,
     TSNE_MAPS,
 )
 from mhri_replay.core.errors import LogError
-from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, NONE_CLASS
+from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, NO_DECISION, NONE_CLASS
 from mhri_replay.engine.replay_records import ReplayedUtterance, SessionReplay
-from mhri_replay.inputs.vad import speech_activity
 from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import Annotation, SessionInfo
 from mhri_replay.logs.reader import Frame, SessionLog
@@ -192,12 +193,17 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
             pool.shutdown(cancel_futures=True)
 
 
-def _session_audio(rec: rr.RecordingStream, log: SessionLog) -> tuple[Any, Any]:
-    """The log's audio and speech activity, (None, None) without audio; audio that cannot
-    be read is left out with a note in the recording."""
+def _session_audio(rec: rr.RecordingStream, replay: SessionReplay) -> tuple[Any, Any]:
+    """The log's audio and its speech activity (computed with the replay, carried on
+    it), (None, None) without audio; audio that cannot be read is left out with a note
+    in the recording."""
+    log = replay.log
+    if replay.speech_note:
+        log_rerun.log_note(rec, ENTITY_AUDIO, replay.speech_note)
+        return None, None
     try:
         if log.topics.get(TOPIC_AUDIO):
-            return session_audio(log), speech_activity(log)
+            return session_audio(log), replay.speech
     except LogError as e:
         log_rerun.log_note(rec, ENTITY_AUDIO, f"audio left out: {e}")
     return None, None
@@ -310,11 +316,16 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.send_recording_name(recording_name(log))
-    audio, speech = _session_audio(rec, log)
+    audio, speech = _session_audio(rec, replay)
     rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
                                         has_audio=audio is not None, several=several,
                                         duration_s=log.duration_s))
 
+    if replay.decides_only:  # a rule, a table without probabilities: its decision as 1
+        names = response_classes_of([replay])
+        utts = [replace(u, response_probs={c: float(c == u.response) for c in names})
+                for u in utts]
+        replay = replace(replay, utterances=utts)
     first = utts[0] if utts else None
     classes = {
         "speaker": list(first.speaker_probs) if first else [],
@@ -343,10 +354,36 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     _log_media(rec, clock, replay, spans, faces, audio, speech, cameras)
 
 
+def response_classes_of(replays: Sequence[SessionReplay]) -> list[str]:
+    """Every response class the replays' methods name (probabilities or decisions) or the
+    annotation does, in the order they come: the classes of a plot of decisions."""
+    classes: list[str] = []
+    for replay in replays:
+        for u in replay.utterances:
+            for c in (*u.response_probs, u.response, u.true_response):
+                if c is not None and c not in classes and c != NO_DECISION:
+                    classes.append(c)
+    return classes
+
+
+ENTITY_DECISION = "decision"  # diff: models/<name>/decision, one entry an utterance
+
+
+def decision_line(u: ReplayedUtterance) -> str:
+    """A method's decision on ``u`` as one line, against the annotation where there is one."""
+    line = f"[{u.utterance.id}] {u.response}"
+    if u.true_response is not None:
+        line += f"  (annotated {u.true_response}: {'right' if u.response == u.true_response else 'wrong'})"
+    return line
+
+
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
                 names: Sequence[str], disagreements: dict[str, str],
                 several: bool = False, cameras: str = "auto") -> None:
-    """Several models' replays of one session side by side, under ``models/<name>/``;
+    """Several methods' replays of one session side by side, each under
+    ``models/<name>/``: its card, its decision (``decision``) and its response
+    probabilities (a method that gives none: its decision as 1, the other classes 0),
+    against the annotated response (``truth/response``) on the same timeline;
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
     clock = log_rerun.Clock(log.start_ns)
@@ -355,16 +392,35 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     rec.send_recording_name(recording_name(log, f": {' vs '.join(names)}"))
     rec.send_blueprint(diff_blueprint([log_rerun.entity_part(n) for n in names], several))
     first = replays[0].utterances
+    classes = response_classes_of(replays)
+    truth = [u for u in first if u.annotation is not None
+             and "respond" not in unannotated(u.annotation)]
+    if truth:
+        colors = log_rerun.class_colors(classes)
+        for c in classes:  # the truth's style alone (``log_styles`` pairs it with lines)
+            rec.log(f"{ENTITY_TRUTH}/response/{log_rerun.entity_part(c)}",
+                    rr.SeriesPoints(colors=colors[c], names=f"true {c}", marker_sizes=4.0,
+                                    markers="circle"), static=True)
+        log_rerun.log_truth(rec, clock, [u.utterance.start_ns for u in truth],
+                            [u.index for u in truth], "response", classes,
+                            [[u.true_response] for u in truth])
     for replay, name in zip(replays, names, strict=True):
         prefix = f"{ENTITY_MODELS}/{log_rerun.entity_part(name)}/"
-        log_rerun.log_styles(rec, "response", list(first[0].response_probs) if first else [],
-                      prefix=prefix, with_truth=False)
-        t = [u.utterance.end_ns for u in replay.utterances]
-        i = [u.index for u in replay.utterances]
-        log_rerun.log_scores(rec, clock, t, i, "response", [u.response_probs for u in replay.utterances],
-                      prefix)
-        log_rerun.log_current(rec, clock, t, i, [card(u) for u in replay.utterances],
-                       path=f"{prefix}{ENTITY_CURRENT}")
+        shown = list(dict.fromkeys([*(c for u in replay.utterances for c in u.response_probs),
+                                    *([] if not replay.decides_only else classes)]))
+        log_rerun.log_styles(rec, "response", shown, prefix=prefix, with_truth=False)
+        utts = replay.utterances
+        t, i = [u.utterance.end_ns for u in utts], [u.index for u in utts]
+        log_rerun.log_scores(rec, clock, t, i, "response",
+                             [u.response_probs or {c: float(c == u.response) for c in shown}
+                              for u in utts], prefix)
+        log_rerun.log_current(rec, clock, t, i, [card(u) for u in utts],
+                              path=f"{prefix}{ENTITY_CURRENT}")
+        for u in utts:
+            clock.set(rec, u.utterance.end_ns, u.index)
+            wrong = u.true_response is not None and u.response != u.true_response
+            rec.log(f"{prefix}{ENTITY_DECISION}", rr.TextLog(
+                decision_line(u), level=rr.TextLogLevel.WARN if wrong else rr.TextLogLevel.INFO))
     people, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
     log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in first], [u.index for u in first],
                        [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
