@@ -16,7 +16,7 @@ from conftest import recordings_panel
 from mhri_replay.cli import main
 from mhri_replay.sample_logs import FOLDER as SAMPLE_LOGS
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SAMPLES = sorted(Path(SAMPLE_LOGS).glob("*.mcap"))
 
 
