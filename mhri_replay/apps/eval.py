@@ -81,7 +81,7 @@ def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, 
                  llm_config) -> int:
     import tempfile
 
-    from mhri_replay.engine.corpus_eval import score_corpus
+    from mhri_replay.engine.corpus_eval import corpus_task, score_corpus
     from mhri_replay.engine.methods import local_files, resolve_methods
     from mhri_replay.engine.results import check_slices
 
@@ -100,7 +100,7 @@ def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, 
         if target:
             check_output(target, [*inputs, *local_files(methods)], where=where)
     title = " and ".join(m.name for m in methods)
-    task = methods[0].corpus_task(by) if len(methods) == 1 else None
+    task = corpus_task(methods[0], by) if len(methods) == 1 else None
     if task is None:
         # In this process, the methods one after the other on each log: all timed in the
         # same run, and one loaded language model (or one endpoint) serves every log.

@@ -46,7 +46,7 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
 
     from mhri_replay.apps.tables import print_slices
     from mhri_replay.core.outputs import atomic_path, check_output
-    from mhri_replay.engine.corpus_eval import score_corpus
+    from mhri_replay.engine.corpus_eval import corpus_task, score_corpus
     from mhri_replay.engine.methods import local_files, resolve_methods
     from mhri_replay.engine.results import check_slices
     from mhri_replay.logs.corpus import local_inputs
@@ -69,7 +69,7 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
             check_output(target, inputs, where=where)
     method = resolve_methods([model_spec])[0]
     inputs = [*inputs, *local_files([method])]
-    task = method.corpus_task(by)
+    task = corpus_task(method, by)
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         rows = Path(tmp) / "rows.parquet"
         if task is not None:

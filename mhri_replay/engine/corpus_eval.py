@@ -74,6 +74,14 @@ class EvalTask:
                                     preserve_index=False)
 
 
+def corpus_task(method, by: tuple[str, ...] = ()) -> EvalTask | None:
+    """The task that scores a log with ``method`` (an ``engine.methods.Method``) on the
+    corpus runner's workers, for a method that can travel there; None: it runs in this
+    process."""
+    travels = method.corpus_model()
+    return None if travels is None else EvalTask.of(travels[0], travels[1], by)
+
+
 def tally_parquet(path: str | Path, by: tuple[str, ...] = ()) -> dict[Any, TableOne]:
     """Table I of each method of a runner's table, in the order the methods appear;
     with ``by``, of each (method, *slice values) instead."""
@@ -94,7 +102,7 @@ def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig,
                  hide_speaker: bool = False, by: tuple[str, ...] = (),
                  ) -> tuple[RunReport, dict[str, Any]]:
     """Score every log of ``corpus`` (folders, globs, list files, URIs) with the loaded
-    model ``lm`` (or the ``EvalTask`` a method made: ``Method.corpus_task``) into the
+    model ``lm`` (or the ``EvalTask`` of a method: ``corpus_task``) into the
     Parquet table ``out``, as ``run`` says; returns the run's
     report and Table I (as ``evaluate.tables`` gives it). A corpus of one log is scored
     in this process, and what is wrong with it is the command's error."""

@@ -79,10 +79,10 @@ class Method(Protocol):
     def describe(self) -> dict[str, Any]:
         """Entries for ``eval --json``'s table after a run (the LLM's prompt and answers)."""
 
-    def corpus_task(self, by: tuple[str, ...] = ()) -> Any:
-        """A ``runner.SessionTask`` that scores a log on the corpus runner's workers, for a
-        method that can travel there (a network: as its file's bytes); None: it runs in
-        this process."""
+    def corpus_model(self) -> tuple[Path, bool] | None:
+        """(the model file, whether the speaker is hidden) for a method that can travel to
+        the corpus runner's workers (a network: as its file's bytes,
+        ``corpus_eval.corpus_task``); None: it runs in this process."""
 
 
 def majority_name(lm: LoadedModel, ids: list[str]) -> str:
@@ -130,7 +130,7 @@ class MethodBase:
     def notes(self) -> list[str]:
         return []
 
-    def corpus_task(self, by: tuple[str, ...] = ()) -> Any:
+    def corpus_model(self) -> tuple[Path, bool] | None:
         return None
 
     def describe(self) -> dict[str, Any]:
@@ -171,11 +171,8 @@ class NetworkMethod(MethodBase):
         return [f"{self.model.path}: the checkpoint has no t-SNE reference map; the replay "
                 "has no t-SNE views"]
 
-    def corpus_task(self, by: tuple[str, ...] = ()):
-        """The task that scores a log on the corpus runner's workers (``corpus_eval``)."""
-        from mhri_replay.engine.corpus_eval import EvalTask
-
-        return EvalTask.of(self.model.path, self.hide_speaker, by)
+    def corpus_model(self) -> tuple[Path, bool] | None:
+        return Path(self.model.path), self.hide_speaker
 
 
 def decision(utterance_id: str, index: int, respond_to: Iterable[str] = (),
