@@ -72,7 +72,8 @@ def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     e = json.loads((tmp_path / "e.json").read_text())
     assert e["methods"]["m"]["n"] == e["methods"]["gaze_rule"]["n"] > 0
     assert e["methods"]["m"]["model ms (median)"] > 0
-    assert len(pd.read_parquet(tmp_path / "e.parquet")) == 4 * e["methods"]["m"]["n"]
+    rows = pd.read_parquet(tmp_path / "e.parquet")
+    assert len(rows[rows.scored]) == 4 * e["methods"]["m"]["n"]  # every utterance, scored or not
 
 
 @pytest.mark.slow

@@ -158,7 +158,7 @@ CASES = {
     "the wide path dropped": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, step={"dict": {**m["step"]["dict"], "wide": False}})), "wide path"),
     "a method's name": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
-        m, step={"dict": {**m["step"]["dict"], "heads": 1}})), "plain attribute names"),
+        m, step={"dict": {**m["step"]["dict"], "decide": 1}})), "plain attribute names"),
     "a deep structure": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, step={"dict": {**m["step"]["dict"], "x": {"list": [{"list": [{"list": [
             {"list": [{"list": [1]}]}]}]}]}}})), "nested deeper"),

@@ -178,7 +178,7 @@ def test_annotate_without_a_participant_list_keeps_its_aliases(tmp_path: Path) -
     """The aliases of the list given to import (speaker90 is Diane, A) stay with the log:
     annotate without -p resolves the real RTTM's labels by them; a label nobody has is
     still refused."""
-    real = Path(__file__).resolve().parent / "data" / "real"
+    real = Path(__file__).resolve().parents[1] / "data" / "real"
     people = tmp_path / "people.csv"
     people.write_text("id,role,name,aliases\nA,human,Diane,speaker90\nB,human,Sheila,speaker91\n"
                       "robot,robot,Pepper,\n")
