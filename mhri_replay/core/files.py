@@ -11,14 +11,18 @@ more than the limit, even from a file that grows while it is read.
     with open_input(path, "transcript", MAX_INPUT_FILE_BYTES) as f:   # binary, bounded
         data = f.read()
     text = read_input(path, "participant list", limit).decode("utf-8")
-    size = check_input(path, "video", limit)     # for readers that take a path (OpenCV)
+    with descriptor_path(path, "video", limit) as name:   # a library that takes a name
+        cv2.VideoCapture(name)                              # gets the checked descriptor
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import stat
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from mhri_replay.core.errors import InputError, MhriError
@@ -132,4 +136,41 @@ def check_input(path: str | Path, what: str, limit: int,
         return os.fstat(f.fileno()).st_size
 
 
-__all__ = ["BoundedReader", "check_input", "open_input", "read_input"]
+def json_depth(text: str | bytes) -> int:
+    """How deep the brackets of a JSON text nest, strings left out: what ``json.loads``
+    would recurse into, counted without recursing (a file of 100,000 ``[`` is a
+    RecursionError there, a number here)."""
+    import re
+
+    import numpy as np
+
+    raw = text.encode("utf-8", "surrogatepass") if isinstance(text, str) else text
+    bare = re.sub(rb'"(?:[^"\\]|\\.)*"', b"", raw)
+    b = np.frombuffer(bare, np.uint8)
+    steps = np.isin(b, (91, 123)).astype(np.int32) - np.isin(b, (93, 125))
+    return int(np.cumsum(steps).max()) if len(steps) else 0
+
+
+@contextlib.contextmanager
+def descriptor_path(path: str | Path, what: str, limit: int,
+                    error: type[MhriError] = InputError) -> Iterator[str]:
+    """A name of ``path``'s open, checked descriptor (``open_input``), for a library
+    that takes a file name and opens it itself (OpenCV, PyAV): ``/proc/self/fd/N``
+    opens the inode that was checked, never the path again, so a path swapped for a
+    FIFO after the check cannot reach the library. Where there is no /proc, a private
+    copy read from the descriptor. Errors must name ``path``, not this name."""
+    with open_input(path, what, limit, error) as f:
+        proc = f"/proc/self/fd/{f.fileno()}"
+        if os.path.exists(proc):
+            yield proc
+            return
+        with tempfile.TemporaryDirectory(prefix="mhri-input-") as tmp:
+            out = Path(tmp) / ("input" + Path(path).suffix[:16])
+            with open(out, "xb") as dst:
+                while block := f.read(1 << 20):
+                    dst.write(block)
+            yield str(out)
+
+
+__all__ = ["BoundedReader", "check_input", "json_depth", "open_input", "descriptor_path",
+           "read_input"]

@@ -125,8 +125,43 @@ def _fsync(path: Path, directory: bool = False) -> None:
 
 
 def temp_name(real: Path) -> Path:
-    """A hidden sibling of ``real`` that keeps its suffix (some writers look at it)."""
-    return real.with_name(f".{real.stem}.{secrets.token_hex(4)}.tmp{real.suffix}")
+    """A hidden sibling of ``real`` that keeps its suffix (some writers look at it) and
+    names the writing process (``clean_leftovers``)."""
+    return real.with_name(f".{real.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{real.suffix}")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True  # another user's process, or a number that is no pid: keep it
+    return True
+
+
+def clean_leftovers(real: Path) -> list[Path]:
+    """Remove the temporary files of ``real`` left by a writer that was killed before it
+    could (SIGKILL, a power cut): ``temp_name``'s of a process that is no longer
+    running, regular files only. A live writer's file is kept."""
+    removed = []
+    prefix, suffix = f".{real.stem}.", f".tmp{real.suffix}"
+    try:
+        names = [e for e in os.scandir(real.parent)
+                 if e.name.startswith(prefix) and e.name.endswith(suffix)]
+    except OSError:
+        return removed
+    for e in names:
+        pid, dash, token = e.name[len(prefix):len(e.name) - len(suffix)].partition("-")
+        if not (dash and pid.isascii() and pid.isdigit() and len(token) == 8
+                and e.is_file(follow_symlinks=False)) or _alive(int(pid)):
+            continue
+        try:
+            os.unlink(e.path)
+            removed.append(Path(e.path))
+        except OSError:
+            pass
+    return removed
 
 
 def no_space(e: OSError) -> bool:
@@ -142,6 +177,7 @@ def atomic_path(target: str | Path, inputs: Iterable[str | Path] = (),
     target = Path(target)
     where = where or str(target)
     real = check_output(target, inputs, where)
+    clean_leftovers(real)  # of a run of this command that was killed while it wrote
     tmp = temp_name(real)
     try:
         yield tmp

@@ -37,6 +37,7 @@ from mhri_replay.inputs.session import (
     N_TIMING,
     FrameConfig,
     SessionInputs,
+    slot_ids,
 )
 from mhri_replay.inputs.vad import N_AUDIO, speech_activity
 from mhri_replay.logs.reader import SessionLog
@@ -170,6 +171,7 @@ def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: Fram
     try:
         meta = meta_json(str(z["meta"]), lambda m: _meta_ok(m) and len(m["utterance_ids"]) == t)
         _check_values(z, len(meta["ids"]))
+        _check_labels(z, meta, log)
     except BadEntry as e:
         return discard(cpath, str(e))
     return SessionData(meta["session_id"], str(path), fp, meta["ids"], meta["utterance_ids"],
@@ -177,6 +179,34 @@ def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: Fram
                        z["speaker"], z["listeners"], z["labelled"], z["response"],
                        z["addresses_robot"], z["known_speaker"], z["cues"], z["named"],
                        z["audio"], z["faces"], meta["video_absent"], meta["extra"])
+
+
+def _check_labels(z: dict[str, np.ndarray], meta: dict, log: SessionLog) -> None:
+    """The entry's labels against the log's own (a few hundred utterances: cheap): a
+    well-formed entry that contradicts its log (its slots, utterances, speakers,
+    listeners or responses) is damaged, so every training on it would fail or learn
+    wrong labels."""
+    ids = slot_ids(log.info)
+    utts, anns = log.labels()
+    if meta["ids"] != ids or meta["utterance_ids"] != [u.id for u in utts]:
+        raise BadEntry("its participants or utterances are not the log's")
+    slot = {pid: i for i, pid in enumerate(ids)}
+    for i, u in enumerate(utts):
+        a = anns.get(u.id)
+        speaker = IGNORE if a is None else slot[a.speaker]
+        listeners = np.zeros(N_SLOTS, np.float32)
+        response = -1
+        if a is not None:
+            listeners[[slot[p] for p in a.listeners]] = 1.0
+            if speaker != ROBOT_SLOT:
+                response = sum(1 << slot[p] for p in a.respond_to)
+        if (bool(z["labelled"][i]) != (a is not None) or int(z["speaker"][i]) != speaker
+                or int(z["response"][i]) != response
+                or not np.array_equal(z["listeners"][i], listeners)
+                or bool(z["addresses_robot"][i]) != bool(a is not None and ids[ROBOT_SLOT]
+                                                         in a.listeners)
+                or bool(z["is_robot"][i]) != (u.speaker == ids[ROBOT_SLOT])):
+            raise BadEntry(f"its labels of utterance {i + 1} contradict the log's")
 
 
 def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:

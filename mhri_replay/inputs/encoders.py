@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mhri_replay.core.cache import cache_path, discard, load_npz, save_npz
-from mhri_replay.core.errors import ConfigError, ModelError
+from mhri_replay.core.errors import ConfigError, ModelError, printable
 from mhri_replay.core.limits import MAX_TEXT_DIM
 from mhri_replay.inputs.session import CAMERAS, pick
 from mhri_replay.logs.reader import SessionLog
@@ -122,13 +122,15 @@ def text_encoder(spec: str = "hashed:512") -> TextEncoder:
     """``hashed:DIM``, ``minilm`` (the packaged weights) or ``minilm:/local/folder``."""
     name, _, arg = spec.partition(":")
     if name == "hashed":
-        if not (arg or "512").isdigit():
-            raise ConfigError(f"text encoder '{spec}': the size is not a number", "--text-encoder",
+        size = arg or "512"
+        if not (size.isascii() and size.isdigit() and len(size) <= 6):
+            raise ConfigError(f"text encoder '{printable(spec, 40)}': the size is not a "
+                              f"number of at most 6 digits", "--text-encoder",
                               "use hashed:DIM, e.g. hashed:512")
         return HashedNgramText(int(arg or 512))
     if name == "minilm":
         return MiniLMText(arg or None)
-    raise ModelError(f"unknown text encoder '{spec}'", "--text-encoder",
+    raise ModelError(f"unknown text encoder '{printable(spec, 80)}'", "--text-encoder",
                      "use hashed:512, minilm or minilm:/path/to/folder")
 
 

@@ -25,6 +25,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from mhri_replay.core.constants import SCHEMA_IMAGE_ANNOTATIONS
 from mhri_replay.core.errors import LogError
+from mhri_replay.core.limits import MAX_IMAGE_SIDE
 
 UNASSIGNED = "?"
 # Box outline and label colours, RGBA in [0, 1]: one per track, cycling.
@@ -38,6 +39,15 @@ LANDMARKS = ("eye (image left)", "eye (image right)", "nose tip", "mouth corner 
              "mouth corner (image right)")
 N_LANDMARKS = len(LANDMARKS)
 PART_LANDMARKS = "landmarks"
+# A face's corners and landmarks lie in the frame, or up to a frame's width beyond its
+# edge (a face cut by the border): in pixels, within +-MAX_FACE_COORD; a value past it
+# (1e308) would overflow the head pose into NaN.
+MAX_FACE_COORD = 2 * MAX_IMAGE_SIDE
+MAX_TRACK = 2**31 - 1
+
+
+def _in_frame(values: list[float]) -> bool:
+    return all(math.isfinite(v) and -MAX_FACE_COORD <= v <= MAX_FACE_COORD for v in values)
 
 
 def faces_schema() -> bytes:
@@ -150,15 +160,20 @@ def decode_faces(data: bytes, where: str) -> list[FaceBox]:
         except (KeyError, ValueError):
             raise LogError(f"face {k} has no usable 'track' metadata", where,
                            "see docs/log-format.md, 'Faces'") from None
+        if not 0 <= track <= MAX_TRACK:
+            raise LogError(f"face {k} has a track id out of 0..{MAX_TRACK}", where,
+                           "see docs/log-format.md, 'Faces'")
         if meta.get("part") == PART_LANDMARKS:
-            if len(xs) != N_LANDMARKS or not all(map(math.isfinite, xs + ys)):
-                raise LogError(f"the landmarks of face {k} are not {N_LANDMARKS} finite points",
-                               where, "see docs/log-format.md, 'Faces'")
+            if len(xs) != N_LANDMARKS or not _in_frame(xs + ys):
+                raise LogError(f"the landmarks of face {k} are not {N_LANDMARKS} finite points "
+                               f"within {MAX_FACE_COORD} pixels of the frame", where,
+                               "see docs/log-format.md, 'Faces'")
             landmarks[track] = tuple(v for xy in zip(xs, ys, strict=True) for v in xy)
             continue
-        if len(xs) != 4 or not all(map(math.isfinite, xs + ys)) or not 0 <= score <= 1:
-            raise LogError(f"face {k} is not a box of four finite corners with a score in "
-                           "[0, 1]", where, "see docs/log-format.md, 'Faces'")
+        if len(xs) != 4 or not _in_frame(xs + ys) or not 0 <= score <= 1:
+            raise LogError(f"face {k} is not a box of four finite corners within "
+                           f"{MAX_FACE_COORD} pixels of the frame with a score in [0, 1]",
+                           where, "see docs/log-format.md, 'Faces'")
         participant = meta.get("participant", UNASSIGNED)
         out.append(FaceBox(track, None if participant == UNASSIGNED else participant,
                            min(xs), min(ys), max(xs) - min(xs), max(ys) - min(ys), score))

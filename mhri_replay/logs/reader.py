@@ -38,7 +38,7 @@ from mhri_replay.core.constants import (
     TOPIC_SCHEMAS,
     TOPIC_TRANSCRIPT,
 )
-from mhri_replay.core.errors import LogError
+from mhri_replay.core.errors import LogError, printable
 from mhri_replay.core.files import check_input, open_input
 from mhri_replay.core.limits import (
     MAX_IMAGE_SIDE,
@@ -46,6 +46,7 @@ from mhri_replay.core.limits import (
     MAX_SESSION_S,
     MAX_TIME_NS,
     MAX_UTTERANCES,
+    MAX_WINDOW_MESSAGES,
 )
 from mhri_replay.core.vocabulary import GAZE_NONE
 from mhri_replay.logs.chunks import (
@@ -460,11 +461,22 @@ class SessionLog(LogIndex):
                 nxt += 1
 
         face_of = {FACE_TOPICS[c]: c for c in cameras if FACE_TOPICS[c] in self.topics}
+        held: dict[int, int] = {}  # messages each open window holds (MAX_WINDOW_MESSAGES)
+
+        def hold(w: UtteranceWindow, topic: str, t_ns: int) -> None:
+            held[w.index] = n = held.get(w.index, 0) + 1
+            if n > MAX_WINDOW_MESSAGES:
+                raise LogError(f"utterance '{printable(w.utterance.id, 80)}' spans more than "
+                               f"{MAX_WINDOW_MESSAGES:,} camera frames and faces messages",
+                               self.where_at(topic, t_ns),
+                               "the log is damaged or crafted; see docs/untrusted-input.md")
+
         for msg in self.messages([*(TOPIC_OF_CAMERA[c] for c in cameras), *face_of]):
             if msg.topic in face_of:  # logged after its frame, so the window is open
                 t, boxes = msg.log_time_ns, None
                 for w in pending:
                     if w.utterance.start_ns <= t <= w.utterance.end_ns:
+                        hold(w, msg.topic, t)
                         if boxes is None:
                             boxes = decode_faces(msg.data, self.where_at(msg.topic, t))
                         w.faces.setdefault(face_of[msg.topic], {})[t] = boxes
@@ -472,9 +484,11 @@ class SessionLog(LogIndex):
             frame = decode_frame(msg, lambda m=msg: self.where_at(m.topic, m.log_time_ns))
             open_until(frame.t_ns)
             while pending and pending[0].utterance.end_ns < frame.t_ns:
+                held.pop(pending[0].index, None)
                 yield pending.popleft()
             for w in pending:
                 if w.utterance.start_ns <= frame.t_ns <= w.utterance.end_ns:
+                    hold(w, msg.topic, frame.t_ns)
                     w.frames[frame.camera].append(frame)
         open_until(max((u.end_ns for u in utts), default=0))
         yield from pending

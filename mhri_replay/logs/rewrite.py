@@ -16,6 +16,7 @@ and a failure or a kill before it leaves the log as it was).
 from __future__ import annotations
 
 import heapq
+import io
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +30,8 @@ from mhri_replay.core.constants import (
     TOPIC_TRANSCRIPT,
 )
 from mhri_replay.core.errors import LogError
+from mhri_replay.core.files import open_input
+from mhri_replay.core.limits import MAX_LOG_BYTES
 from mhri_replay.core.outputs import atomic_path, check_output
 from mhri_replay.logs.format import (
     ANNOTATION_SCHEMA,
@@ -87,8 +90,10 @@ def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
     check_output(out, others, where)
     new = sorted(added, key=lambda m: m.log_time_ns)
     counts = {"copied": 0, "dropped": 0, "added": 0}
-    with open(log.path, "rb") as src, atomic_path(out, others, where) as tmp, \
-            open(tmp, "wb") as dst:
+    # The log through core.files (a regular file: a path swapped for a FIFO since the log
+    # was indexed is one error, not a read that never ends).
+    with io.BufferedReader(open_input(log.path, "session log", MAX_LOG_BYTES, LogError)) as src, \
+            atomic_path(out, others, where) as tmp, open(tmp, "wb") as dst:
         reader = SeekingReader(src, validate_crcs=True)
         header = reader.get_header()
         summary = reader.get_summary()

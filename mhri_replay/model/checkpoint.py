@@ -15,7 +15,7 @@ imports torch only for a ``.pt``.
 from __future__ import annotations
 
 import io
-import pickle
+import os
 from collections.abc import Iterable
 from dataclasses import asdict
 from pathlib import Path
@@ -64,13 +64,17 @@ def bundled_models() -> list[str]:
 
 
 def model_file(spec: str | Path | None, torch_checkpoint: bool = False) -> Path:
-    """The model file ``--model`` names: None is the default model; a path is itself (its
-    reader says what is wrong with it); a bare name that is no file here is a bundled
-    model (``default``, ``default.pt``): its weights-only file, which loads without
-    torch, unless ``torch_checkpoint`` (training from it) asks for the .pt."""
-    path = Path(DEFAULT_MODEL if spec is None else spec)
-    bare = str(path) == path.name
-    if path.exists() or not bare:
+    """The model file ``--model`` names: None is the default model; a bare name
+    (``default``: no folder separator, no .pt or .safetensors suffix) is a bundled model
+    only, never a file of that name in the working folder (which anyone may have put
+    there): its weights-only file, which loads without torch, unless
+    ``torch_checkpoint`` (training from it) asks for the .pt. A path (a separator or a
+    model suffix: ``./default``, ``model.pt``) is itself, and its reader says what is
+    wrong with it; a bare ``NAME.pt`` that is no file is the bundled one."""
+    text = DEFAULT_MODEL if spec is None else str(spec)
+    path = Path(text)
+    looks_like_path = "/" in text or os.sep in text or path.suffix in MODEL_SUFFIXES
+    if looks_like_path and (path.exists() or text != path.name):
         return path
     stem = path.stem if path.suffix in MODEL_SUFFIXES else path.name
     order = ((path.suffix,) if path.suffix in MODEL_SUFFIXES
@@ -78,9 +82,10 @@ def model_file(spec: str | Path | None, torch_checkpoint: bool = False) -> Path:
     for suffix in order:
         if (MODELS_DIR / f"{stem}{suffix}").is_file():
             return MODELS_DIR / f"{stem}{suffix}"
-    raise ModelError("no such model file, nor a bundled model of that name", str(spec),
-                     "give a .pt written by mhri-replay train, or a bundled model: "
-                     + ", ".join(bundled_models()))
+    raise ModelError("no such model file, nor a bundled model of that name",
+                     printable(text, 200),
+                     "give a path (./NAME for a file in this folder, or a .pt written by "
+                     "mhri-replay train), or a bundled model: " + ", ".join(bundled_models()))
 
 
 def default_weights_path() -> Path:
@@ -125,8 +130,9 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     try:  # a regular file, sized first (core.files), read from the descriptor checked
         with open_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError) as f:
             ckpt = torch.load(io.BufferedReader(f), map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError,
-            ImportError, TypeError) as e:
+    except MhriError:
+        raise
+    except Exception as e:  # noqa: BLE001 - torch's loader on any bytes (IndexError, ...)
         raise ModelError("is not a mhri-replay checkpoint or carries arbitrary Python objects; "
                          "refusing to load it", where,
                          f"only plain tensors and values are accepted ({type(e).__name__}); "
@@ -212,5 +218,5 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
                          "the file is damaged or from another version; retrain it") from None
     priors, text, video = model_parts(ckpt, cfg, where)
     model.eval()
-    return LoadedModel(path.stem, model, text, video, ckpt["max_humans"], priors, path,
+    return LoadedModel(printable(path.stem, 80), model, text, video, ckpt["max_humans"], priors, path,
                        ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))

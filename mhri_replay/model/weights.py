@@ -25,13 +25,15 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mhri_replay.core.errors import ModelError, printable
+from mhri_replay.core.files import json_depth, open_input, read_input
+from mhri_replay.core.limits import MAX_CHECKPOINT_BYTES
 from mhri_replay.core.outputs import atomic_path
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
 from mhri_replay.inputs.session import N_PERSON_FEATURES
@@ -39,7 +41,6 @@ from mhri_replay.model.loaded import (
     LoadedModel,
     _bad,
     check_args,
-    check_file,
     model_config,
     model_parts,
 )
@@ -58,7 +59,7 @@ _MAX_NODES = 10_000
 
 def file_sha256(path: Path) -> str:
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    with open_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError) as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
@@ -155,29 +156,43 @@ def export_weights(lm: LoadedModel, path: str | Path, inputs: Iterable[str | Pat
 
 
 # -- reading --------------------------------------------------------------------------------
+_MAX_META_DEPTH = 32  # the metadata's JSON: a configuration, metrics, the folded structure
+
+
 def _read_arrays(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    from safetensors import SafetensorError, safe_open
+    """The metadata and arrays of a weights-only file, from its bytes read once through
+    ``core.files`` (safetensors never opens the path: a path swapped for a FIFO after the
+    check cannot hang it)."""
+    from safetensors import SafetensorError
+    from safetensors.numpy import load
 
     where = str(path)
-    check_file(path)
-    try:
-        with safe_open(str(path), framework="numpy") as f:
-            meta = (f.metadata() or {}).get(META_KEY)
-            names = list(f.keys())
-            if meta is None:
-                raise _bad("the file has no mhri-replay metadata", where)
-            bad = [n for n in names if f.get_slice(n).get_dtype().lower() not in
-                   ("f32", "bool", "i64")]
-            if bad:
-                raise _bad(f"array '{printable(bad[0], 80)}' is not of type "
-                           f"{', '.join(_DTYPES)}", where)
-            arrays = {n: f.get_tensor(n) for n in names}
-    except SafetensorError as e:
+    if not path.exists():
+        raise ModelError("no such model file", where, "give a .pt written by mhri-replay train")
+    data = read_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError)
+    n = int.from_bytes(data[:8], "little") if len(data) >= 8 else -1
+    if not 2 <= n <= len(data) - 8:
+        raise ModelError("is not a safetensors file (its header length does not fit the "
+                         "file)", where, "use a file written by mhri-replay fold")
+    try:  # safetensors checks the header and every array's extent before anything is read
+        arrays = load(data)
+        header = json.loads(data[8:8 + n])
+    except (SafetensorError, ValueError, RecursionError) as e:
         raise ModelError(f"is not a safetensors file ({printable(str(e), 120)})", where,
                          "use a file written by mhri-replay fold") from None
+    meta = (header.get("__metadata__") or {}).get(META_KEY) if isinstance(header, dict) \
+        else None
+    if not isinstance(meta, str):
+        raise _bad("the file has no mhri-replay metadata", where)
+    bad = [k for k, a in arrays.items() if a.dtype.name not in _DTYPES]
+    if bad:
+        raise _bad(f"array '{printable(bad[0], 80)}' is not of type {', '.join(_DTYPES)}",
+                   where)
+    if json_depth(meta) > _MAX_META_DEPTH:
+        raise _bad(f"the file's metadata is nested deeper than {_MAX_META_DEPTH} levels", where)
     try:
         meta = json.loads(meta)
-    except ValueError:
+    except (ValueError, RecursionError):
         meta = None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise _bad("the file's metadata is not a mhri-replay weights description", where)
@@ -192,24 +207,40 @@ def _read_arrays(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     return meta, arrays
 
 
-def _probe(step: StreamingStep, where: str) -> None:
-    """One step on empty inputs of the sizes the configuration declares: arrays that
-    do not fit each other fail here, as one error."""
-    cfg = step.cfg
-    fr = cfg.frames
-    k, crop = fr.frames_per_camera, fr.head_crop
-    video = (np.zeros((2, k, fr.height, fr.width), np.uint8) if cfg.video == "cnn"
-             else np.zeros((cfg.video_tokens, cfg.video_dim), np.float32))
-    heads = (np.zeros((MAX_HUMANS, N_PERSON_FEATURES), np.float32) if cfg.people == "faces"
-             else np.zeros((2, MAX_HUMANS, k, crop, crop), np.uint8))  # the people
-    out = step(video, np.zeros(cfg.text_dim, np.float32), np.zeros(4, np.float32), False,
-               heads, -1, np.zeros(cfg.n_cues, np.float32), np.zeros(MAX_HUMANS, np.float32))
-    want = {"speaker_logits": (N_SLOTS,), "listener_logits": (N_SLOTS,),
-            "response_logits": (cfg.n_responses,), "scene_feature": (cfg.d_model,)}
-    for key, shape in want.items():
-        if np.shape(out[key]) != shape or not np.isfinite(out[key]).all():
-            raise _bad(f"its step gives {key} of shape {np.shape(out[key])}, not {shape}",
-                       where)
+# The extreme inputs a step may meet: face features are clipped to [-4, 4]
+# (``inputs.faces``), the others lie in [-1, 1] or [0, 1]; pixels in 0..255.
+_PROBES = ((0.0, 0), (4.0, 255), (-4.0, 255))
+
+
+def _probe(make_step: Callable[[], StreamingStep], where: str) -> None:
+    """Steps on empty inputs and on the extreme inputs of the sizes the configuration
+    declares (``_PROBES``): arrays that do not fit each other fail here, as one error,
+    and so do weights that are finite but overflow (3e38) on an input a log may hold."""
+    for fill, pixel in _PROBES:
+        step = make_step()
+        cfg = step.cfg
+        fr = cfg.frames
+        k, crop = fr.frames_per_camera, fr.head_crop
+        unit = float(np.sign(fill))
+        video = (np.full((2, k, fr.height, fr.width), pixel, np.uint8) if cfg.video == "cnn"
+                 else np.full((cfg.video_tokens, cfg.video_dim), unit, np.float32))
+        heads = (np.full((MAX_HUMANS, N_PERSON_FEATURES), fill, np.float32)
+                 if cfg.people == "faces"
+                 else np.full((2, MAX_HUMANS, k, crop, crop), pixel, np.uint8))  # the people
+        with np.errstate(all="ignore"):
+            out = step(video, np.full(cfg.text_dim, unit, np.float32),
+                       np.full(4, abs(unit), np.float32), False, heads, -1,
+                       np.full(cfg.n_cues, abs(unit), np.float32),
+                       np.full(MAX_HUMANS, abs(unit), np.float32))
+        want = {"speaker_logits": (N_SLOTS,), "listener_logits": (N_SLOTS,),
+                "response_logits": (cfg.n_responses,), "scene_feature": (cfg.d_model,)}
+        for key, shape in want.items():
+            if np.shape(out[key]) != shape:
+                raise _bad(f"its step gives {key} of shape {np.shape(out[key])}, not {shape}",
+                           where)
+            if not np.isfinite(out[key]).all():
+                raise _bad(f"its step gives {key} that are not finite on inputs of "
+                           f"{fill:g} (its weights overflow)", where)
 
 
 def read_weights(path: str | Path) -> LoadedModel:
@@ -253,13 +284,14 @@ def read_weights(path: str | Path) -> LoadedModel:
     folded = Folded.of(step)
     slots = np.ones(N_SLOTS, bool)
     try:
-        _probe(StreamingStep(folded, slots, np.ones(cfg.n_responses, bool), False, cfg), where)
+        _probe(lambda: StreamingStep(folded, slots, np.ones(cfg.n_responses, bool), False, cfg),
+               where)
     except ModelError:
         raise
     except (AttributeError, KeyError, TypeError, ValueError, IndexError) as e:
         raise ModelError(f"the folded step does not fit the model it describes "
                          f"({printable(str(e), 120)})", where,
                          "export it again: mhri-replay fold MODEL.pt") from None
-    return LoadedModel(str(meta.get("name") or path.stem), None, text, video,
+    return LoadedModel(printable(meta.get("name") or path.stem, 80), None, text, video,
                        plain["max_humans"], priors, path, meta["metrics"] or {},
                        meta["corpus"] or {}, reference, folded, cfg)

@@ -28,6 +28,8 @@ from fractions import Fraction
 import numpy as np
 
 from mhri_replay.core.errors import LogError
+from mhri_replay.core.limits import MAX_VIDEO_PIXELS
+from mhri_replay.logs.reader import image_size
 
 CAMERA_FORMATS = ("auto", "video", "jpeg")  # how a recording holds the cameras (--cameras)
 # "auto": H.264 for frames of at least this many pixels (320 x 240), the log's JPEGs below.
@@ -41,7 +43,7 @@ def camera_format(cameras: str, width: int, height: int) -> str:
     """What ``--cameras`` gives a camera of this frame size: "video" or "jpeg"."""
     if cameras != "auto":
         return cameras
-    return "video" if width * height >= AUTO_VIDEO_PIXELS else "jpeg"
+    return "video" if AUTO_VIDEO_PIXELS <= width * height <= MAX_VIDEO_PIXELS else "jpeg"
 KEYFRAME_S = 2.0  # seconds between key frames: what a seek decodes at most
 CRF = 28  # x264's constant quality: 23 is its default, 28 is smaller and still clear
 PRESET = "veryfast"  # of x264's: speed against size; ultrafast doubles the size
@@ -57,7 +59,16 @@ class Sample:
 def _decode(data: bytes, where: str) -> np.ndarray:
     import cv2
 
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    size = image_size(data)  # the header's, before a pixel is decoded
+    if size is not None and size[0] * size[1] > MAX_VIDEO_PIXELS:
+        raise LogError(f"a camera frame of {size[0]}x{size[1]} is over the "
+                       f"{MAX_VIDEO_PIXELS:,} pixels a video stream is encoded at", where,
+                       "replay with --cameras jpeg to pass the frames through as logged")
+
+    try:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error:
+        img = None
     if img is None:
         raise LogError("a camera frame is not a readable image", where,
                        "replay with --cameras jpeg to pass the frames through as logged")
@@ -108,11 +119,17 @@ class H264Stream:
         return av.VideoFrame.from_ndarray(img, format="bgr24")
 
     def encode(self, frames: Sequence[tuple[int, bytes]]) -> Iterator[Sample]:
+        import av
+
         for t_ns, data in frames:
-            frame = self._frame(_decode(data, self.where))
-            frame.pts = self.frames
-            self.frames += 1
-            packets = self.ctx.encode(frame)
+            try:
+                frame = self._frame(_decode(data, self.where))
+                frame.pts = self.frames
+                self.frames += 1
+                packets = self.ctx.encode(frame)
+            except av.FFmpegError as e:
+                raise LogError(f"the H.264 encoder cannot take a frame ({type(e).__name__})",
+                               self.where, "replay with --cameras jpeg") from None
             if len(packets) != 1:  # zerolatency: one packet a frame, at once
                 raise LogError(f"the encoder gave {len(packets)} packets for a frame",
                                self.where, "replay with --cameras jpeg")

@@ -401,7 +401,9 @@ def read_dialogue(path: Path, problems: Problems,
             continue
         m = _PREFIX.match(body)
         if m is None:
-            problems.add(f"{path}:{n}", f"'{body[:40]}' is not a 'Speaker: text' turn")
+            # Where, not what: a file given by mistake (a key file) is not echoed.
+            problems.add(f"{path}:{n}", "the line is not a 'Speaker: text' turn (its text "
+                         "is not shown); a dialogue transcript has one turn a line")
             continue
         start = len(out) * (timing.turn_s + timing.gap_s)
         out.append(Segment(f"{path}:{n}", start, start + timing.turn_s, m.group(1).strip(),

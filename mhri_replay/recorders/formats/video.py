@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.files import check_input
+from mhri_replay.core.files import descriptor_path
 from mhri_replay.core.limits import (
     MAX_FPS,
     MAX_IMAGE_SIDE,
@@ -81,8 +81,10 @@ class VideoInfo:
 def _open(path: Path):
     import cv2
 
-    check_input(path, "video file", MAX_MEDIA_BYTES)  # a regular file, before OpenCV sees it
-    cap = cv2.VideoCapture(str(path))
+    # OpenCV opens the descriptor checked by core.files (a regular file), never the path
+    # again: a path swapped for a FIFO after the check cannot hang it.
+    with descriptor_path(path, "video file", MAX_MEDIA_BYTES) as name:
+        cap = cv2.VideoCapture(name)
     if not cap.isOpened():
         raise InputError("OpenCV cannot open this video", str(path),
                          "convert it to mp4 (H.264 or MPEG-4) or avi (MJPEG)")
