@@ -17,9 +17,23 @@ Cases, drawn with a seed, in one process with a per-case watchdog (SIGALRM):
   types or deeply nested, values out of range, a FIFO or /dev/zero in its place), or an
   LLM answer cache entry damaged the same ways;
 - list: a corpus list file of random lines (log paths, NUL bytes, very long lines, URIs
-  of any scheme, comments, invalid UTF-8, binary), resolved as a corpus.
+  of any scheme, comments, invalid UTF-8, binary), resolved as a corpus;
+- faces: a valid log with face topics of drawn values (within the frame, at the bounds,
+  1e308, NaN, infinities), counts (0 to 200 annotations a frame, up to 25,000 messages
+  in one utterance) and sizes (0 to 12 points an annotation, track ids and scores of any
+  text), run as a log case;
+- weights: the shipped weights-only file damaged: its header JSON (bytes, the length,
+  nesting, a name with escapes, the text encoder's size, types), an array's shape, dtype
+  or values (3e38, NaN); loaded (load_checkpoint) and, when it loads, run on a log;
+- whisper: a Whisper folder (the packaged model's JSON files) with a FIFO, /dev/zero, a
+  file missing, a nested or damaged JSON file, a 100 GiB sparse model file, a garbage
+  model.bin; loaded by load_engine (faster-whisper:FOLDER and whisper:FOLDER);
+- frames: a log of JPEG frames of drawn sizes (up to 8000 x 8000) and headers that lie,
+  encoded as H.264 as ``--cameras video`` does (viz.video.H264Stream).
 Each log case runs ``info`` (inspect_log), replay (replay_session, t-SNE placement
-included) and eval (evaluate_logs) with a tiny model, as the commands do. A cache case
+included) and eval (evaluate_logs) with a tiny model, as the commands do; a faces case
+also with the shipped model (which reads the face features), and its probabilities
+must be finite. A cache case
 loads the session (load_session) or the answer (AnswerCache.get): it must come back
 rebuilt (the log's own utterances) or absent, with at most one warning line. A list case
 runs resolve_corpus. A case ends normally or in an MhriError; anything else is a
@@ -231,8 +245,210 @@ def cut_losses(folder: Path, seconds: float, cuts: int) -> list[float]:
     return lost
 
 
-KINDS = ("hostile", "mutated", "cut", "cache", "list")
-KIND_P = (0.45, 0.15, 0.1, 0.2, 0.1)
+KINDS = ("hostile", "mutated", "cut", "cache", "list", "faces", "weights", "whisper", "frames")
+KIND_P = (0.25, 0.1, 0.07, 0.13, 0.07, 0.15, 0.12, 0.06, 0.05)
+
+FACE_VALUES = [10.0, 0.0, -5.0, 16384.0, -16384.0, 16385.0, 1e308, -1e308, float("nan"),
+               float("inf"), -float("inf"), 3e38, 1e-300]
+
+
+def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
+               steps: collections.Counter) -> None:
+    """A valid log with drawn faces messages, run as a log case; the shipped model's
+    probabilities must be finite."""
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+    from hostile import rewrite_log
+
+    from mhri_replay.engine.evaluate import evaluate_logs
+
+    def value() -> float:
+        return (float(rng.uniform(-10, 60)) if rng.random() < 0.85
+                else float(FACE_VALUES[int(rng.integers(len(FACE_VALUES)))]))
+
+    ids = [p.id for p in made.info.participants] + ["?", "nobody", "\x1b[31m"]
+    messages = []
+    u = made.utterances[int(rng.integers(len(made.utterances)))]
+    flood = rng.random() < 0.03
+    n_msgs = int(rng.integers(20_000, 25_000)) if flood else int(rng.integers(0, 60))
+    one = None
+    for k in range(n_msgs):
+        t = (u.start_ns + k * 10_000) if flood else int(rng.integers(made.frames[0][1],
+                                                                     made.frames[-1][1]))
+        if one is not None and flood:
+            messages.append(("scene", t, one))
+            continue
+        msg = ImageAnnotations()
+        for _ in range(int(pick_count(rng))):
+            landmarks = rng.random() < 0.4
+            p = msg.points.add(type=PointsAnnotation.Type.POINTS if landmarks
+                               else PointsAnnotation.Type.LINE_LOOP)
+            n = (5 if landmarks else 4) if rng.random() < 0.9 else int(rng.integers(0, 13))
+            for _ in range(n):
+                p.points.add(x=value(), y=value())
+            track = str(int(rng.integers(0, 4))) if rng.random() < 0.95 else str(
+                rng.choice(["-1", "x", "9" * 30, "1e3", ""]))
+            for key, v in (("participant", str(rng.choice(ids))), ("track", track),
+                           ("score", str(rng.choice(["0.9", "1", "2", "nan", "-0", "x"]))
+                            if rng.random() < 0.1 else "0.8")):
+                p.metadata.add(key=key, value=v)
+            if landmarks:
+                p.metadata.add(key="part", value="landmarks")
+        data = msg.SerializeToString()
+        if rng.random() < 0.03:
+            data = damaged(data or b"\x00", rng, "mutated")
+        one = data
+        messages.append((str(rng.choice(["scene", "robot_eye"])), t, data))
+    rewrite_log(made, path, faces=messages)
+    run_case(path, model, steps)
+    rows, _ = evaluate_logs(shipped, [str(path)])
+    steps["faces (shipped model)"] += 1
+    if "response_p" in rows and not np.isfinite(rows["response_p"].to_numpy(float)).all():
+        raise AssertionError("the shipped model's probabilities are not finite")
+
+
+def pick_count(rng: np.random.Generator) -> int:
+    return int(rng.integers(0, 4)) if rng.random() < 0.95 else int(rng.choice([0, 64, 65, 129,
+                                                                               200]))
+
+
+def weights_case(rng: np.random.Generator, weights: dict, path: Path, log: Path,
+                 steps: collections.Counter) -> None:
+    """The shipped weights-only file damaged one way, loaded and (when it loads) run."""
+    from safetensors.numpy import save_file
+
+    from mhri_replay.engine.evaluate import evaluate_logs
+    from mhri_replay.model.checkpoint import load_checkpoint
+    from mhri_replay.model.weights import META_KEY
+
+    kind = str(rng.choice(["bytes", "cut", "length", "meta_json", "meta_deep", "meta_value",
+                           "name", "hashed", "shape", "dtype", "values"]))
+    meta, arrays = json.loads(weights["meta"]), dict(weights["arrays"])
+    raw_meta = None
+    if kind in ("bytes", "cut"):
+        path.write_bytes(damaged(weights["data"], rng, "cut" if kind == "cut" else "mutated"))
+    elif kind == "length":
+        data = bytearray(weights["data"])
+        data[:8] = int(rng.choice([0, 1, 2**63, len(data), len(data) - 7])).to_bytes(8, "little")
+        path.write_bytes(bytes(data))
+    else:
+        if kind == "meta_json":
+            raw_meta = damaged(weights["meta"].encode(), rng, "mutated").decode("utf-8", "replace")
+        elif kind == "meta_deep":
+            depth = int(rng.integers(30, 200_000))
+            raw_meta = "[" * depth + "]" * depth
+        elif kind == "meta_value":
+            key = str(rng.choice(sorted(meta)))
+            meta[key] = [None, 7, "x", {"a": [1]}, [[1]], 1e308, -1, "9" * 5000][
+                int(rng.integers(8))]
+        elif kind == "name":
+            meta["name"] = "\x1b]0;title\x07\n" + "x" * int(rng.integers(0, 5000))
+        elif kind == "hashed":
+            meta["text_encoder"] = "hashed:" + str(rng.choice(["9" * 5000, "0", "²", "-1",
+                                                               "65537", "16"]))
+        else:
+            name = str(rng.choice(sorted(arrays)))
+            a = arrays[name]
+            if kind == "shape":
+                arrays[name] = np.zeros((int(rng.integers(0, 300)),) + a.shape[1:], a.dtype)
+            elif kind == "dtype":
+                arrays[name] = a.astype(str(rng.choice(["<f8", "<i4", "u1", "<f2"])))
+            else:
+                v = a.copy()
+                if v.dtype.kind == "f" and v.size:
+                    v.reshape(-1)[int(rng.integers(v.size))] = float(rng.choice(
+                        [3e38, -3e38, 1e30, np.nan, np.inf]))
+                    if rng.random() < 0.5:
+                        v[...] = float(rng.choice([3e38, 1e20]))
+                arrays[name] = v
+        save_file(arrays, str(path), metadata={META_KEY: raw_meta or json.dumps(meta)})
+    lm = load_checkpoint(path)
+    steps["weights loaded"] += 1
+    evaluate_logs(lm, [str(log)])
+    steps["weights run"] += 1
+
+
+def whisper_case(rng: np.random.Generator, source: Path, folder: Path,
+                 steps: collections.Counter) -> None:
+    """A Whisper folder damaged one way, loaded by load_engine."""
+    import shutil
+
+    from mhri_replay.recorders.asr import load_engine
+
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir()
+    for f in source.glob("*.json"):
+        shutil.copy(f, folder / f.name)
+    (folder / "model.bin").write_bytes(rng.bytes(int(rng.integers(0, 4096))))
+    names = sorted(p.name for p in folder.iterdir())
+    name = str(rng.choice(names))
+    kind = str(rng.choice(["fifo", "devzero", "missing", "deep", "json", "sparse", "none"]))
+    target = folder / name
+    if kind in ("fifo", "devzero", "missing"):
+        target.unlink()
+        if kind == "fifo":
+            os.mkfifo(target)
+        elif kind == "devzero":
+            target.symlink_to("/dev/zero")
+    elif kind == "deep":
+        depth = int(rng.integers(50, 200_000))
+        (folder / "config.json").write_text("[" * depth + "]" * depth)
+    elif kind == "json":
+        (folder / name).write_bytes(damaged((folder / name).read_bytes() or b"{}", rng,
+                                            "mutated"))
+    elif kind == "sparse":
+        with open(folder / str(rng.choice(["model.bin", "model.safetensors"])), "wb") as f:
+            f.truncate(100 << 30)
+    engine = str(rng.choice(["faster-whisper", "whisper"]))
+    load_engine(f"{engine}:{folder}")
+    steps["whisper loaded"] += 1
+
+
+def frames_case(rng: np.random.Generator, folder: Path, steps: collections.Counter) -> None:
+    """JPEG frames of drawn sizes (and headers that lie) encoded as --cameras video does."""
+    import cv2
+    from hostile import jpeg
+
+    from mhri_replay.viz.video import H264Stream
+
+    frames = []
+    for k in range(int(rng.integers(1, 4))):
+        w, h = (int(rng.integers(2, 700)), int(rng.integers(2, 500))) if rng.random() < 0.85 \
+            else [(4097, 2305), (4096, 2304), (8000, 8000), (1, 1), (8192, 8192)][
+                int(rng.integers(5))]
+        if rng.random() < 0.2:
+            data = jpeg(32, 24, (w, h))  # a header that lies
+        else:
+            ok, buf = cv2.imencode(".jpg", np.zeros((h, w, 3), np.uint8))
+            data = buf.tobytes()
+        if rng.random() < 0.05:
+            data = damaged(data, rng, "mutated")
+        frames.append((k * 100_000_000, data))
+    list(H264Stream(float(rng.choice([10.0, 0.0, 1e6])), "fuzz").encode(frames))
+    steps["frames encoded"] += 1
+
+
+def shipped_weights() -> dict:
+    """The shipped weights-only file: its bytes, metadata text and arrays."""
+    from safetensors import safe_open
+
+    from mhri_replay.model.checkpoint import default_weights_path
+    from mhri_replay.model.weights import META_KEY
+
+    path = default_weights_path()
+    with safe_open(str(path), "numpy") as f:
+        return {"data": path.read_bytes(), "meta": f.metadata()[META_KEY],
+                "arrays": {k: f.get_tensor(k) for k in f.keys()}}  # noqa: SIM118
+
+
+def packaged_whisper_files() -> Path:
+    """The folder of the packaged Whisper model's JSON files."""
+    from importlib.util import find_spec
+
+    from mhri_replay.recorders.asr import PACKAGED_WHISPER
+
+    spec = find_spec(PACKAGED_WHISPER["whisper-base"][1])
+    return Path(next(iter(spec.submodule_search_locations))) / "data"
 
 
 def seed_caches(tmp: Path, log: Path) -> dict:
@@ -271,9 +487,13 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     rng = np.random.default_rng(seed)
     tmp = Path(tempfile.mkdtemp(prefix="bench-fuzz-"))
     model = load_checkpoint(train_tiny(tiny_corpus(tmp / "corpus"), tmp / "m.pt", seed=0))
-    base_log = write_log(tmp / "base.mcap", seconds=3, size=(32, 24)).path
+    made = write_log(tmp / "base.mcap", seconds=3, size=(32, 24))
+    base_log = made.path
     base = base_log.read_bytes()
     cache = seed_caches(tmp, base_log)
+    shipped = load_checkpoint(None)
+    weights = shipped_weights()
+    whisper_source = packaged_whisper_files()
     counts: collections.Counter = collections.Counter()
     steps: collections.Counter = collections.Counter()
     errors: collections.Counter = collections.Counter()
@@ -295,6 +515,14 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
                     cache_case(rng, cache, steps)
                 elif kind == "list":
                     list_case(rng, tmp, base_log, steps)
+                elif kind == "faces":
+                    faces_case(rng, made, path, model, shipped, steps)
+                elif kind == "weights":
+                    weights_case(rng, weights, tmp / "case.safetensors", base_log, steps)
+                elif kind == "whisper":
+                    whisper_case(rng, whisper_source, tmp / "whisper", steps)
+                elif kind == "frames":
+                    frames_case(rng, tmp, steps)
                 else:
                     if kind == "hostile":
                         drawn = hostile_log(path, rng)
@@ -309,7 +537,8 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
                 hangs.append(label)
             except Exception:  # noqa: BLE001 - what the benchmark counts
                 escapes.append(f"{label}\n{traceback.format_exc(limit=-3)}")
-                (tmp / f"escape-{i}.mcap").write_bytes(path.read_bytes())
+                if path.exists():
+                    (tmp / f"escape-{i}.mcap").write_bytes(path.read_bytes())
             finally:
                 signal.alarm(0)
             took = time.perf_counter() - t
@@ -326,7 +555,10 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     print(f"  ran to the end: info {steps['info']}, replay {steps['replay']}, "
           f"eval {steps['eval']}; session cache {steps['session cache']} (rebuilt), answer "
           f"cache {steps['answer cache']}, {steps['cache warnings']} one-line warnings; "
-          f"list files {steps['list']}")
+          f"list files {steps['list']}; faces with the shipped model "
+          f"{steps['faces (shipped model)']} (finite); weights files loaded "
+          f"{steps['weights loaded']}, run {steps['weights run']}; Whisper folders loaded "
+          f"{steps['whisper loaded']}; frame sets encoded {steps['frames encoded']}")
     print(f"  one-line errors: {', '.join(f'{k} {v}' for k, v in errors.most_common())}")
     print(f"  tracebacks: {len(escapes)}")
     for e in escapes[:5]:

@@ -142,15 +142,18 @@ def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
 # --- the hostile-input suite (tests/test_hostile.py) ---------------------------------------
 
 def rewrite_log(made: Any, path: Path, blocks: list[tuple[int, bytes, int]] = (),
-                utterances: bool = True) -> Path:
+                utterances: bool = True, faces: list[tuple[str, int, bytes]] = ()) -> Path:
     """``made`` (conftest.write_log) written again with the audio ``blocks`` (log time,
-    pcm-s16, stated rate) and, with ``utterances`` False, a declared but empty
-    transcript."""
+    pcm-s16, stated rate), the raw faces messages ``faces`` (camera, log time, the
+    message's bytes: ``face_message``) and, with ``utterances`` False, a declared but
+    empty transcript."""
+    from mhri_replay.core.constants import FACE_TOPICS, SCHEMA_IMAGE_ANNOTATIONS
     from mhri_replay.logs.writer import SessionWriter
 
     events: list[tuple[int, int, str, Any]] = [(t, 0, "frame", (c, t, j))
                                                for c, t, j in made.frames]
     events += [(t, 1, "audio", (t, pcm, rate)) for t, pcm, rate in blocks]
+    events += [(t, 0, "faces", (c, t, data)) for c, t, data in faces]
     if utterances:
         events += [(u.end_ns, 2, "utt", u) for u in made.utterances]
     events.sort(key=lambda e: (e[0], e[1]))
@@ -161,10 +164,36 @@ def rewrite_log(made: Any, path: Path, blocks: list[tuple[int, bytes, int]] = ()
                 wr.write_image(*x)
             elif kind == "audio":
                 wr.write_audio(*x)
+            elif kind == "faces":
+                c, t, data = x
+                wr._add(FACE_TOPICS[c], SCHEMA_IMAGE_ANNOTATIONS, t, data)
             else:
                 wr.write_utterance(x)
                 wr.write_annotation(made.annotations[x.id], x.end_ns)
     return path
+
+
+def face_message(t_ns: int, corners: list[tuple[float, float]], participant: str,
+                 landmarks: list[tuple[float, float]] | None = None) -> bytes:
+    """One faces message of one face, its values as given (a log another tool wrote:
+    the project's writer would not write a value out of range)."""
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+
+    msg = ImageAnnotations()
+    parts = [(PointsAnnotation.Type.LINE_LOOP, corners, None)]
+    if landmarks is not None:
+        parts.append((PointsAnnotation.Type.POINTS, landmarks, "landmarks"))
+    for kind, points, part in parts:
+        p = msg.points.add(type=kind)
+        p.timestamp.FromNanoseconds(t_ns)
+        for x, y in points:
+            p.points.add(x=x, y=y)
+        for k, v in (("participant", participant), ("track", "1"), ("score", "0.9")):
+            p.metadata.add(key=k, value=v)
+        if part:
+            p.metadata.add(key="part", value=part)
+    return msg.SerializeToString()
 
 
 def raw_http_server(reply: bytes, trickle_s: float = 0.0) -> tuple[int, list[bytes]]:

@@ -32,6 +32,9 @@ def run(case: dict) -> dict:
     env = case.get("env", {})
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
+    cwd = os.getcwd()
+    if case.get("cwd"):
+        os.chdir(case["cwd"])
     err, out = io.StringIO(), io.StringIO()
     rc, escaped = None, None
     t0 = time.monotonic()
@@ -45,6 +48,7 @@ def run(case: dict) -> dict:
         escaped = traceback.format_exc(limit=-4)
     finally:
         signal.alarm(0)
+        os.chdir(cwd)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)

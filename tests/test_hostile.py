@@ -11,6 +11,7 @@ allocates past the limit fails with a MemoryError traceback, and a hang is one t
 
 from __future__ import annotations
 
+import dataclasses
 import http.client
 import io
 import json
@@ -41,13 +42,18 @@ def limited() -> None:
     resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
 
 
-def run_cases(cases: list[dict], folder: Path, timeout: float = 600) -> dict[str, dict]:
+def run_cases(cases: list[dict], folder: Path, timeout: float = 600,
+              memory: int = MEMORY_LIMIT) -> dict[str, dict]:
     """The cases' results by name, run in one subprocess under the memory limit."""
     folder.mkdir(parents=True, exist_ok=True)
     spec, out = folder / "cases.json", folder / "results.json"
     spec.write_text(json.dumps(cases))
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+
     proc = subprocess.run([sys.executable, str(HERE / "hostile_cli.py"), str(spec), str(out)],
-                          cwd=HERE.parent, preexec_fn=limited, capture_output=True, text=True,
+                          cwd=HERE.parent, preexec_fn=limit, capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, "TQDM_DISABLE": "1"})
     results = {r["name"]: r for r in json.loads(out.read_text())} if out.exists() else {}
     assert len(results) == len(cases), proc.stderr[-3000:]
@@ -454,6 +460,10 @@ def test_damaged_caches_are_rebuilt_with_one_warning(results, world, tmp_path):
             {**meta, "ids": 7, "texts": {"a": 1}}))}),
         "deep_meta": _npz_bytes({**arrays, "meta": np.array("[" * 100_000 + "]" * 100_000)}),
         "zip_bomb": _beside(_bomb(), data),
+        # well-formed, every value in range, but its labels are not the log's
+        "contradicting_labels": _npz_bytes({**arrays, "speaker": np.where(
+            arrays["speaker"] >= 0, (arrays["speaker"] + 1) % len(meta["ids"]),
+            arrays["speaker"])}),
     }
     cases = []
     for name, blob in damage.items():
@@ -477,6 +487,9 @@ def test_damaged_caches_are_rebuilt_with_one_warning(results, world, tmp_path):
     for name in damage:
         said = goes_on(second[f"session_{name}"], "damaged cache entry")
         assert len(said) == 1 and said[0].startswith("warning: "), said
+    assert "contradict the log's" in second["session_contradicting_labels"]["stderr"]
+    with np.load(tmp_path / "contradicting_labels" / "session" / entry.name) as z:
+        assert np.array_equal(z["speaker"], arrays["speaker"])  # rebuilt from the log
     for name in ("fifo", "devzero", "garbage", "deep"):
         said = goes_on(second[f"llm_cache_{name}"], "damaged answer cache entry")
         assert len(said) == len(answers), said
@@ -541,6 +554,60 @@ def test_the_server_holds_its_ground(server):
     assert _ask(port, ok, {**js, "Origin": f"http://localhost:{port}"})[0] == 200
 
 
+def _trickle(port: int, every_s: float, limit_s: float) -> float:
+    """Seconds until the server closes a connection that sends its request a byte every
+    ``every_s`` (bounded: gives up after ``limit_s``)."""
+    body = json.dumps({"messages": [{"role": "user", "content": "hi"}]}).encode()
+    req = (f"POST /v1/chat/completions HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+           f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+           ).encode() + body
+    t0 = time.monotonic()
+    with socket.create_connection(("127.0.0.1", port), timeout=limit_s) as s:
+        for k in range(len(req)):
+            if time.monotonic() - t0 > limit_s:
+                break
+            try:
+                s.sendall(req[k:k + 1])
+            except OSError:
+                break  # closed by the server
+            s.settimeout(every_s)
+            try:
+                if s.recv(1, socket.MSG_PEEK) == b"":
+                    break
+            except TimeoutError:
+                pass
+            except OSError:
+                break
+    return time.monotonic() - t0
+
+
+def test_the_server_bounds_a_request_however_it_is_sent(server):
+    """Issue 32: a request trickled a byte a second is cut at the 10-s read deadline (not
+    a time-out a packet); a schema of 150 nested objects is refused at once, and a
+    normal request is answered after both."""
+    from mhri_replay.apps.llm_server import READ_TIMEOUT_S
+
+    port = server
+    took = _trickle(port, 1.0, 40)
+    assert took < READ_TIMEOUT_S + 5, took
+    schema: dict = {"type": "string", "enum": [f"v{k}" for k in range(50)]}
+    for k in range(150):
+        schema = {"type": "object", "properties": {f"p{k}": schema}}
+    body = json.dumps({"messages": [{"role": "user", "content": "hi"}], "max_tokens": 4,
+                       "response_format": {"type": "json_schema",
+                                           "json_schema": {"schema": schema}}}).encode()
+    t0 = time.monotonic()
+    status, d = _ask(port, body, {"Content-Type": "application/json"})
+    assert status == 400 and time.monotonic() - t0 < 10, (status, d)
+    enum = json.dumps({"messages": [{"role": "user", "content": "hi"}], "max_tokens": 4,
+                       "response_format": {"type": "json_schema", "json_schema": {"schema": {
+                           "type": "string", "enum": [f"v{k}" for k in range(5000)]}}}})
+    assert _ask(port, enum.encode(), {"Content-Type": "application/json"})[0] == 413
+    msgs = [{"role": "user", "content": "Whom do you answer?"}]
+    assert _ask(port, json.dumps({"messages": msgs, "max_tokens": 4}).encode(),
+                {"Content-Type": "application/json"})[0] == 200
+
+
 # --- the one opener -------------------------------------------------------------------------
 def test_the_opener_bounds_every_read(tmp_path):
     """Sized before reading, and a file that grows past its limit while it is read is an
@@ -561,3 +628,345 @@ def test_the_opener_bounds_every_read(tmp_path):
         read_input(tmp_path, "transcript", 100)
     with pytest.raises(InputError, match="NUL|null"):
         read_input(str(f) + "\0", "transcript", 100)
+
+
+# --- the fourth round: weights files, face topics, Whisper folders, video, the race ----------
+def _weights_with(path: Path, meta_change=None, arrays_change=None, raw_meta: str | None = None
+                  ) -> Path:
+    """A copy of the shipped weights-only file with its metadata or arrays changed."""
+    from safetensors import safe_open
+    from safetensors.numpy import save_file
+
+    from mhri_replay.model.checkpoint import default_weights_path
+    from mhri_replay.model.weights import META_KEY
+
+    with safe_open(str(default_weights_path()), "numpy") as f:
+        meta = json.loads(f.metadata()[META_KEY])
+        arrays = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - not a dict
+    if meta_change:
+        meta_change(meta)
+    if arrays_change:
+        arrays_change(arrays)
+    save_file(arrays, str(path), metadata={META_KEY: raw_meta or json.dumps(meta)})
+    return path
+
+
+def _jpeg_of(width: int, height: int) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.zeros((height, width, 3), np.uint8))
+    return buf.tobytes()
+
+
+@pytest.fixture(scope="module")
+def round4(tmp_path_factory) -> dict:
+    """The fourth round's hostile files."""
+    from hostile import face_message
+
+
+    d = tmp_path_factory.mktemp("round4")
+    w: dict = {"dir": d}
+    made = write_log(d / "good.mcap", seconds=4)
+    w["good"] = made.path
+    u = made.utterances[0]
+    mid = (u.start_ns + u.end_ns) // 2
+    box = [(10.0, 10.0), (30.0, 10.0), (30.0, 30.0), (10.0, 30.0)]
+    marks = [(15.0, 15.0), (25.0, 15.0), (20.0, 20.0), (16.0, 26.0), (24.0, 26.0)]
+    # 2: landmarks at +-1e308 (finite, but the head pose overflows); values at the bound
+    w["faces_1e308"] = rewrite_log(made, d / "faces_1e308.mcap", faces=[
+        ("scene", mid, face_message(mid, box, "A", [(1e308, -1e308)] * 5))])
+    w["faces_edge"] = rewrite_log(made, d / "faces_edge.mcap", faces=[
+        ("scene", mid + k, face_message(mid + k, [(-16000.0, -16000.0), (16000.0, -16000.0),
+                                                  (16000.0, 16000.0), (-16000.0, 16000.0)],
+                                        "A", [(16000.0, -16000.0)] * 5)) for k in range(3)])
+    # 5: 30,000 faces messages in one utterance (a 4 MB log)
+    one = face_message(mid, box, "A", marks)
+    w["faces_many"] = rewrite_log(made, d / "faces_many.mcap", faces=[
+        ("scene", u.start_ns + k * 20_000, one) for k in range(30_000)])
+    # 5: frames of 8000x8000 (inside the 8192 limit a side) replayed as H.264
+    big = _jpeg_of(8000, 8000)
+    cams = tuple(dataclasses.replace(c, width=8000, height=8000, cx=4000, cy=4000)
+                 for c in made.info.cameras)
+    info = dataclasses.replace(made.info, cameras=cams)
+    w["frames_8000"] = rewrite_log(
+        type(made)(made.path, info, [(c, t, big) for c, t, _ in made.frames],
+                   made.utterances, made.annotations, []), d / "frames_8000.mcap")
+    # 1: a planted 'default' in the working folder: a checkpoint, a FIFO, a folder
+    for name in ("planted", "fifo", "folder", "clean"):
+        (d / name).mkdir()
+    ckpt = torch.load(default_model_path(), map_location="cpu", weights_only=True)
+    torch.save({**ckpt, "model": {k: torch.zeros_like(v) for k, v in ckpt["model"].items()}},
+               d / "planted" / "default")
+    os.mkfifo(d / "fifo" / "default")
+    (d / "folder" / "default").mkdir()
+    # 2, 6, 7: weights files
+    _weights_with(d / "w_3e38.safetensors",
+                  arrays_change=lambda a: a.__setitem__("step.w_feat1",
+                                                        np.full_like(a["step.w_feat1"], 3e38)))
+    _weights_with(d / "w_deep.safetensors", raw_meta="[" * 100_000 + "]" * 100_000)
+    _weights_with(d / "w_hashed.safetensors",
+                  meta_change=lambda m: m.__setitem__("text_encoder", "hashed:" + "9" * 5000))
+    _weights_with(d / "w_name.safetensors",
+                  meta_change=lambda m: m.__setitem__("name", "\x1b]0;pwned\x07\nINJECTED \x1b[2J"))
+    # 4: Whisper folders (the packaged model's files, damaged)
+    from importlib.util import find_spec
+
+    from mhri_replay.recorders.asr import PACKAGED_WHISPER
+
+    pkg = Path(next(iter(find_spec(PACKAGED_WHISPER["whisper-base"][1])
+                         .submodule_search_locations))) / "data"
+    for name in ("fw_fifo", "fw_notok", "fw_deep", "hf_deep", "hf_sparse"):
+        (d / name).mkdir()
+        for f in pkg.glob("*.json"):
+            shutil.copy(f, d / name / f.name)
+        (d / name / "model.bin").write_bytes(b"\0" * 1024)
+    (d / "fw_fifo" / "config.json").unlink()
+    os.mkfifo(d / "fw_fifo" / "config.json")
+    (d / "fw_notok" / "tokenizer.json").unlink()
+    for name in ("fw_deep", "hf_deep"):
+        (d / name / "config.json").write_text("[" * 100_000 + "]" * 100_000)
+    with open(d / "hf_sparse" / "model.safetensors", "wb") as f:
+        f.truncate(100 << 30)  # 100 GiB, sparse
+    w["audio_log"] = write_log(d / "audio.mcap", seconds=3, audio=True).path
+    # 10: a key file given as a dialogue transcript; 11: a leftover of a killed --in-place
+    (d / "key.txt").write_text(f"api_key={SECRET}\npassword = {SECRET}\n")
+    people = d / "people.csv"
+    people.write_text("id,role,name\nA,human,woman\nB,human,man\nrobot,robot,robot\n")
+    w["people"] = people
+    shutil.copy(made.path, d / "inplace.mcap")
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    w["leftover"] = d / f".inplace.{dead.pid}-0123abcd.tmp.mcap"
+    w["leftover"].write_bytes(b"half a log")
+    w["live_leftover"] = d / f".inplace.{os.getpid()}-4567cdef.tmp.mcap"
+    w["live_leftover"].write_bytes(b"a writer still at work")
+    vtt = d / "t.vtt"
+    vtt.write_text("WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n")
+    w["vtt"] = vtt
+    return w
+
+
+def round4_cases(w: dict) -> list[dict]:
+    d, good = w["dir"], str(w["good"])
+    ev = ["eval", good, "--workers", "0"]
+    tr = ["record", "transcribe", str(w["audio_log"]), "-o"]
+    return [
+        # 1
+        {**case("planted_default", *ev, "--predictions", str(d / "p_planted.csv")),
+         "cwd": str(d / "planted")},
+        {**case("clean_default", *ev, "--predictions", str(d / "p_clean.csv")),
+         "cwd": str(d / "clean")},
+        {**case("fifo_default", *ev), "cwd": str(d / "fifo")},
+        {**case("folder_default", *ev), "cwd": str(d / "folder")},
+        {**case("dot_slash_fifo", *ev, "--model", "./default"), "cwd": str(d / "fifo")},
+        case("unknown_bundled", *ev, "--model", "nosuchmodel"),
+        # 2
+        case("faces_1e308", "eval", str(w["faces_1e308"]), "--workers", "0"),
+        case("faces_edge", "eval", str(w["faces_edge"]), "--workers", "0", "--predictions",
+             str(d / "p_edge.csv")),
+        case("weights_3e38", *ev, "--model", str(d / "w_3e38.safetensors")),
+        # 5
+        case("faces_many", "eval", str(w["faces_many"]), "--workers", "0", timeout=120),
+        case("frames_8000_video", str(w["frames_8000"]), "--cameras", "video", "--save",
+             str(d / "o8000.rrd"), timeout=120),
+        # 6
+        case("weights_deep", *ev, "--model", str(d / "w_deep.safetensors")),
+        case("weights_hashed", *ev, "--model", str(d / "w_hashed.safetensors")),
+        case("model_passwd", *ev, "--model", "/etc/passwd"),
+        # 7
+        case("weights_name", *ev, "--model", str(d / "w_name.safetensors")),
+        # 4
+        *(case(f"whisper_{n}", *tr, str(d / f"o_{n}.mcap"), "--engine",
+               f"{'faster-whisper' if n.startswith('fw') else 'whisper'}:{d / n}")
+          for n in ("fw_fifo", "fw_notok", "fw_deep", "hf_deep", "hf_sparse")),
+        # 10
+        case("dialogue_key", "record", "import", "-p", str(w["people"]), "--blank-video",
+             "16x16@1", "-t", str(d / "key.txt"), "-o", str(d / "o_key.mcap")),
+        # 11
+        case("inplace", "record", "annotate", str(d / "inplace.mcap"), "-t", str(w["vtt"]),
+             "--in-place"),
+    ]
+
+
+@pytest.fixture(scope="module")
+def results4(round4, tmp_path_factory) -> dict[str, dict]:
+    cache = tmp_path_factory.mktemp("cache4")
+    cases = round4_cases(round4)
+    for c in cases:
+        c["env"].setdefault("MHRI_CACHE", str(cache))
+    # The video case in a process of its own, under the issue's 4 GB (a replay's viewer
+    # threads reserve more address space than 3 GB leaves them beside torch).
+    alone = [c for c in cases if c["name"] == "frames_8000_video"]
+    rest = [c for c in cases if c not in alone]
+    return {**run_cases(rest, tmp_path_factory.mktemp("run4")),
+            **run_cases(alone, tmp_path_factory.mktemp("run4v"), memory=4 << 30)}
+
+
+def _response_p(path: Path) -> np.ndarray:
+    import csv
+
+    with open(path, newline="") as f:
+        return np.array([float(r["response_p"]) for r in csv.DictReader(f)])
+
+
+def test_a_bundled_name_is_never_a_file_of_the_working_folder(results4, round4):
+    d = round4["dir"]
+    for name in ("planted_default", "clean_default", "fifo_default", "folder_default"):
+        r = results4[name]
+        assert r["escaped"] is None and r["rc"] == 0, (name, r["stderr"][-2000:])
+    # the planted checkpoint (all weights zero) would predict otherwise
+    planted, clean = _response_p(d / "p_planted.csv"), _response_p(d / "p_clean.csv")
+    assert len(clean) and np.array_equal(planted, clean)
+    scores = [[line.split()[:8] for line in results4[n]["stdout"].splitlines()[:5]]
+              for n in ("planted_default", "clean_default")]
+    assert scores[0] == scores[1], scores
+    one_line_error(results4["dot_slash_fifo"], "FIFO")
+    one_line_error(results4["unknown_bundled"], "nor a bundled model", "./NAME")
+
+
+def test_face_values_and_weights_give_finite_results_or_one_line(results4, round4):
+    one_line_error(results4["faces_1e308"], "landmarks", "within")
+    r = results4["faces_edge"]
+    assert r["escaped"] is None and r["rc"] == 0, r["stderr"][-2000:]
+    p = _response_p(round4["dir"] / "p_edge.csv")
+    assert len(p) and np.isfinite(p).all(), p
+    one_line_error(results4["weights_3e38"], "not finite", "overflow")
+
+
+def test_memory_from_small_logs_is_one_line(results4):
+    one_line_error(results4["faces_many"], "20,000 camera frames and faces messages")
+    one_line_error(results4["frames_8000_video"], "8000x8000", "--cameras jpeg")
+
+
+def test_crafted_weights_metadata_is_one_line(results4):
+    one_line_error(results4["weights_deep"], "nested deeper")
+    one_line_error(results4["weights_hashed"], "at most 6 digits")
+    one_line_error(results4["model_passwd"], "not a mhri-replay checkpoint")
+
+
+def test_a_name_from_a_weights_file_reaches_the_terminal_printable(results4):
+    r = results4["weights_name"]
+    assert r["escaped"] is None and r["rc"] == 0, r["stderr"][-2000:]
+    out = r["stdout"] + r["stderr"]
+    assert "\x1b" not in out and "\x07" not in out
+    assert not any(line.startswith("INJECTED") for line in out.splitlines())
+    assert "\\x1b]0;pwned" in out
+
+
+def test_whisper_folders_are_one_line(results4):
+    one_line_error(results4["whisper_fw_fifo"], "FIFO")
+    one_line_error(results4["whisper_fw_notok"], "no tokenizer.json")
+    for name in ("whisper_fw_deep", "whisper_hf_deep"):
+        one_line_error(results4[name], "nested deeper")
+    one_line_error(results4["whisper_hf_sparse"], "over the")
+
+
+def test_a_dialogue_transcript_is_not_echoed(results4):
+    r = results4["dialogue_key"]
+    one_line_error(r, "key.txt:1", "not shown", problems=True)
+    assert SECRET not in r["stderr"] + r["stdout"]
+
+
+def test_in_place_leftovers_of_a_killed_run_are_removed(results4, round4):
+    r = results4["inplace"]
+    assert r["escaped"] is None and r["rc"] == 0, r["stderr"][-2000:]
+    assert not round4["leftover"].exists()
+    assert round4["live_leftover"].exists()  # a writer that still runs keeps its file
+    assert not [p for p in round4["dir"].glob(".inplace.*") if p != round4["live_leftover"]]
+
+
+@pytest.mark.slow
+def test_the_whisper_cache_is_rebuilt_with_one_warning(round4, tmp_path):
+    """A FIFO in the tool's own Whisper cache, and a damaged model.bin in it: each run
+    warns once, rebuilds the cache and transcribes."""
+    seed = tmp_path / "seed"
+    first = run_cases([case("seed", "record", "transcribe", str(round4["audio_log"]), "-o",
+                            str(tmp_path / "o0.mcap"), MHRI_CACHE=str(seed), timeout=300)],
+                      tmp_path / "first")
+    assert first["seed"]["rc"] == 0, first["seed"]["stderr"][-2000:]
+    (folder,) = (seed / "whisper").iterdir()
+    cases = []
+    for name in ("fifo", "model_bin", "cut"):
+        cache = tmp_path / name
+        shutil.copytree(seed, cache)
+        f = cache / "whisper" / folder.name
+        if name == "fifo":
+            (f / "vocabulary.json").unlink()
+            os.mkfifo(f / "vocabulary.json")
+        elif name == "model_bin":
+            st = (f / "model.bin").stat()
+            with open(f / "model.bin", "r+b") as out:
+                out.write(b"\xff" * 100)
+            os.utime(f / "model.bin", ns=(st.st_atime_ns, st.st_mtime_ns))  # hide it
+        else:
+            os.truncate(f / "model.bin", 1000)
+        cases.append(case(name, "record", "transcribe", str(round4["audio_log"]), "-o",
+                          str(tmp_path / f"o_{name}.mcap"), MHRI_CACHE=str(cache),
+                          timeout=300))
+    second = run_cases(cases, tmp_path / "second")
+    for name in ("fifo", "model_bin", "cut"):
+        said = goes_on(second[name], "damaged Whisper cache")
+        assert len(said) == 1 and said[0].startswith("warning: "), said
+
+
+@pytest.mark.slow
+def test_a_path_swapped_for_a_fifo_never_hangs(round4, tmp_path):
+    """The race of issue 32: while the commands run, a thread swaps each input between a
+    regular file and a FIFO (rename, as fast as it can). Every run ends, with its result
+    or one line, never waiting on the FIFO: each library gets the descriptor checked."""
+    import threading
+
+    from mhri_replay.model.checkpoint import default_weights_path
+
+    d = tmp_path
+    swapped = {"model.safetensors": default_weights_path().read_bytes(),
+               "good.mcap": round4["good"].read_bytes(),
+               "scene.avi": _avi(d / "made.avi")}
+    for name, data in swapped.items():
+        (d / f"real.{name}").write_bytes(data)
+        shutil.copy(d / f"real.{name}", d / name)
+        os.mkfifo(d / f"fifo.{name}")
+    stop = threading.Event()
+
+    def swap() -> None:
+        k = 0
+        while not stop.is_set():
+            for name in swapped:  # a new link to the file or the FIFO, renamed over the path
+                tmp = d / f".swap.{name}"
+                os.link(d / f"{'fifo' if k % 2 else 'real'}.{name}", tmp)
+                os.replace(tmp, d / name)
+            k += 1
+            time.sleep(0.002)
+
+    cases = []
+    for k in range(6):
+        cases.append(case(f"weights_{k}", "eval", str(round4["good"]), "--workers", "0",
+                          "--model", str(d / "model.safetensors"), timeout=60))
+        cases.append(case(f"annotate_{k}", "record", "annotate", str(d / "good.mcap"), "-t",
+                          str(round4["vtt"]), "-o", str(d / f"a{k}.mcap"), timeout=60))
+        cases.append(case(f"scene_{k}", "record", "import", "-p", str(round4["people"]),
+                          "--scene", str(d / "scene.avi"), "-t", str(round4["vtt"]), "-o",
+                          str(d / f"s{k}.mcap"), timeout=60))
+    t = threading.Thread(target=swap, daemon=True)
+    t.start()
+    try:
+        got = run_cases(cases, d / "run", timeout=900)
+    finally:
+        stop.set()
+        t.join()
+    for name, r in got.items():
+        assert r["escaped"] is None, (name, r["escaped"])  # a hang is "hang"
+        assert "Traceback" not in r["stderr"]
+        if r["rc"] != 0:
+            errors = [x for x in r["stderr"].splitlines() if x.startswith("error: ")]
+            assert r["rc"] == 2 and len(errors) == 1, (name, r["stderr"][-1500:])
+
+
+def _avi(path: Path) -> bytes:
+    import cv2
+
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    for i in range(30):
+        w.write(np.full((48, 64, 3), i * 8, np.uint8))
+    w.release()
+    return path.read_bytes()

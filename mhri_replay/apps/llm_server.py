@@ -13,7 +13,11 @@ request can hold (its prompt and answer in the model's cache) is bounded.
 One slow request cannot starve the others: each has a deadline (``--request-timeout``,
 waiting for the model included; a generation past it is cut short, finish_reason
 "length"), at most ``MAX_WAITING`` wait for the model (more get 503 at once), and a
-connection that sends its request slowly is dropped after ``READ_TIMEOUT_S``.
+connection that sends its request slowly is dropped ``READ_TIMEOUT_S`` after its
+request began, however slowly it trickles (one deadline for the request line, the
+headers and the body, not a time-out a packet), at most ``MAX_CONNECTIONS`` are open
+at once, and a ``response_format`` schema is one level of at most ``MAX_CHOICES``
+answers, so the work a request asks for before generating is bounded too.
 
 A web page the user opens cannot drive it (as Jupyter's Host and Origin checks and
 Ollama's allowed origins guard theirs): the Host header must name 127.0.0.1 or
@@ -47,7 +51,10 @@ MAX_PROMPT_TOKENS = 2048  # the LLM method's prompts are a few hundred tokens
 CHARS_PER_TOKEN = 16  # no token spells more: a cheap bound before the tokenizer runs
 REQUEST_TIMEOUT_S = 60.0
 MAX_WAITING = 8  # requests waiting for the model; more are told to come back (503)
-READ_TIMEOUT_S = 10  # to send a request's headers and body
+READ_TIMEOUT_S = 10  # to send a request's headers and body, however slowly it trickles
+MAX_CONNECTIONS = 32  # open at once; more are closed at once
+MAX_CHOICES = 64  # answers a response_format's enum may list (a class a group of humans)
+MAX_CHOICE_CHARS = 256
 MAX_MESSAGES = 200
 MAX_NEW_TOKENS = 256
 DEFAULT_NEW_TOKENS = 16
@@ -73,6 +80,9 @@ def response_choices(body: dict[str, Any]) -> list[str] | None:
     if choices is None:
         raise BadRequest(400, "this server follows only a string enum schema, or an object "
                               "with one string enum property")
+    if len(choices) > MAX_CHOICES or any(len(c) > MAX_CHOICE_CHARS for c in choices):
+        raise BadRequest(413, f"the schema's enum may list at most {MAX_CHOICES} answers of "
+                              f"at most {MAX_CHOICE_CHARS} characters")
     return choices
 
 
@@ -120,6 +130,31 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
         def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 (stdlib name)
             pass  # one line a request would drown the run's own output
 
+        def handle_one_request(self) -> None:
+            """One request, whose request line, headers and body must all arrive within
+            READ_TIMEOUT_S (``timeout`` alone bounds each wait for a packet: a byte every
+            few seconds would hold the connection for minutes); an idle keep-alive
+            connection is closed after it too."""
+            self._cut_off = False
+            self._timer = threading.Timer(READ_TIMEOUT_S, self._cut)
+            self._timer.daemon = True
+            self._timer.start()
+            try:
+                super().handle_one_request()
+            finally:
+                self._timer.cancel()
+            if self._cut_off:
+                self.close_connection = True
+
+        def _cut(self) -> None:
+            self._cut_off = True
+            with contextlib.suppress(OSError):
+                self.connection.shutdown(socket.SHUT_RDWR)
+
+        def _read(self) -> None:
+            """The request has been read: generating is bounded by its own deadline."""
+            self._timer.cancel()
+
         def _send(self, status: int, payload: dict[str, Any]) -> None:
             data = json.dumps(payload).encode()
             # A client that stopped waiting (its time-out) is not told anything.
@@ -157,6 +192,7 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
                 return True
 
         def do_GET(self) -> None:  # noqa: N802 (stdlib name)
+            self._read()
             if self._foreign():
                 return None
             if self.path.rstrip("/") != "/v1/models":
@@ -181,7 +217,12 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
             if not 0 < length <= MAX_REQUEST_BYTES:
                 return self._error(413, f"the body must be 1..{MAX_REQUEST_BYTES} bytes")
             try:
-                body = json.loads(self.rfile.read(length))
+                raw = self.rfile.read(length)
+                self._read()
+                if self._cut_off or len(raw) < length:
+                    self.close_connection = True
+                    return None  # cut off at READ_TIMEOUT_S: the connection is closed
+                body = json.loads(raw)
                 messages, max_tokens, choices = check_request(body, chat.name)
             except (ValueError, RecursionError):
                 return self._error(400, "the body is not JSON")
@@ -221,12 +262,38 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
     return Handler
 
 
+class BoundedServer(ThreadingHTTPServer):
+    """A thread a connection, at most MAX_CONNECTIONS at once (more are closed)."""
+
+    daemon_threads = True
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self._slots = threading.BoundedSemaphore(MAX_CONNECTIONS)
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        if not self._slots.acquire(blocking=False):
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
+
+
 def serve(chat: LocalChat, port: int, echo=click.echo, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
           request_timeout_s: float = REQUEST_TIMEOUT_S) -> None:
     """Serve ``chat`` on 127.0.0.1:``port`` (0: a free port) until interrupted."""
     try:
-        server = ThreadingHTTPServer((HOST, port), make_handler(chat, max_prompt_tokens,
-                                                                request_timeout_s))
+        server = BoundedServer((HOST, port), make_handler(chat, max_prompt_tokens,
+                                                          request_timeout_s))
     except OSError as e:
         raise LlmError(f"cannot listen on {HOST}:{port} ({e.strerror or e})", "--port",
                        "choose a free port, or 0 for any") from None

@@ -138,6 +138,10 @@ def schema_choices(schema: object) -> list[str] | None:
     props = schema.get("properties")
     if schema.get("type") == "object" and isinstance(props, dict) and len(props) == 1:
         (key, inner), = props.items()
+        # One level: the property is a string enum itself (a schema of 150 nested objects
+        # would cost minutes of work for nothing the LLM method asks).
+        if not isinstance(inner, dict) or inner.get("type") != "string":
+            return None
         values = schema_choices(inner)
         return None if values is None else [json.dumps({key: json.loads(v)}) for v in values]
     enum = schema.get("enum")

@@ -119,11 +119,12 @@ class H264Stream:
         return av.VideoFrame.from_ndarray(img, format="bgr24")
 
     def encode(self, frames: Sequence[tuple[int, bytes]]) -> Iterator[Sample]:
-        import av
-
         for t_ns, data in frames:
+            img = _decode(data, self.where)  # its size checked by the header first
+            import av
+
             try:
-                frame = self._frame(_decode(data, self.where))
+                frame = self._frame(img)
                 frame.pts = self.frames
                 self.frames += 1
                 packets = self.ctx.encode(frame)
