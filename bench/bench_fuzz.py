@@ -262,8 +262,10 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
 
     from mhri_replay.engine.evaluate import evaluate_logs
 
+    wild = rng.random() < 0.5  # half the logs hold only values a camera gives
+
     def value() -> float:
-        return (float(rng.uniform(-10, 60)) if rng.random() < 0.85
+        return (float(rng.uniform(-10, 60)) if not wild or rng.random() < 0.995
                 else float(FACE_VALUES[int(rng.integers(len(FACE_VALUES)))]))
 
     ids = [p.id for p in made.info.participants] + ["?", "nobody", "\x1b[31m"]
@@ -279,23 +281,24 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
             messages.append(("scene", t, one))
             continue
         msg = ImageAnnotations()
-        for _ in range(int(pick_count(rng))):
+        for _ in range(pick_count(rng, wild)):
             landmarks = rng.random() < 0.4
             p = msg.points.add(type=PointsAnnotation.Type.POINTS if landmarks
                                else PointsAnnotation.Type.LINE_LOOP)
-            n = (5 if landmarks else 4) if rng.random() < 0.9 else int(rng.integers(0, 13))
+            n = (5 if landmarks else 4) if not wild or rng.random() < 0.9 \
+                else int(rng.integers(0, 13))
             for _ in range(n):
                 p.points.add(x=value(), y=value())
-            track = str(int(rng.integers(0, 4))) if rng.random() < 0.95 else str(
+            track = str(int(rng.integers(0, 4))) if not wild or rng.random() < 0.95 else str(
                 rng.choice(["-1", "x", "9" * 30, "1e3", ""]))
             for key, v in (("participant", str(rng.choice(ids))), ("track", track),
                            ("score", str(rng.choice(["0.9", "1", "2", "nan", "-0", "x"]))
-                            if rng.random() < 0.1 else "0.8")):
+                            if wild and rng.random() < 0.1 else "0.8")):
                 p.metadata.add(key=key, value=v)
             if landmarks:
                 p.metadata.add(key="part", value="landmarks")
         data = msg.SerializeToString()
-        if rng.random() < 0.03:
+        if wild and rng.random() < 0.03:
             data = damaged(data or b"\x00", rng, "mutated")
         one = data
         messages.append((str(rng.choice(["scene", "robot_eye"])), t, data))
@@ -307,9 +310,10 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
         raise AssertionError("the shipped model's probabilities are not finite")
 
 
-def pick_count(rng: np.random.Generator) -> int:
-    return int(rng.integers(0, 4)) if rng.random() < 0.95 else int(rng.choice([0, 64, 65, 129,
-                                                                               200]))
+def pick_count(rng: np.random.Generator, wild: bool) -> int:
+    if not wild or rng.random() < 0.95:
+        return int(rng.integers(0, 4))
+    return int(rng.choice([0, 64, 65, 129, 200]))
 
 
 def weights_case(rng: np.random.Generator, weights: dict, path: Path, log: Path,
@@ -404,6 +408,9 @@ def whisper_case(rng: np.random.Generator, source: Path, folder: Path,
     steps["whisper loaded"] += 1
 
 
+_JPEGS: dict[tuple[int, int], bytes] = {}
+
+
 def frames_case(rng: np.random.Generator, folder: Path, steps: collections.Counter) -> None:
     """JPEG frames of drawn sizes (and headers that lie) encoded as --cameras video does."""
     import cv2
@@ -416,11 +423,12 @@ def frames_case(rng: np.random.Generator, folder: Path, steps: collections.Count
         w, h = (int(rng.integers(2, 700)), int(rng.integers(2, 500))) if rng.random() < 0.85 \
             else [(4097, 2305), (4096, 2304), (8000, 8000), (1, 1), (8192, 8192)][
                 int(rng.integers(5))]
-        if rng.random() < 0.2:
-            data = jpeg(32, 24, (w, h))  # a header that lies
+        if rng.random() < 0.2 or w * h > 4096 * 2304:
+            data = jpeg(32, 24, (w, h))  # a header that lies (the size is what is checked)
         else:
-            ok, buf = cv2.imencode(".jpg", np.zeros((h, w, 3), np.uint8))
-            data = buf.tobytes()
+            if (w, h) not in _JPEGS:
+                _JPEGS[(w, h)] = cv2.imencode(".jpg", np.zeros((h, w, 3), np.uint8))[1].tobytes()
+            data = _JPEGS[(w, h)]
         if rng.random() < 0.05:
             data = damaged(data, rng, "mutated")
         frames.append((k * 100_000_000, data))
@@ -500,6 +508,11 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     escapes: list[str] = []
     hangs: list[str] = []
     slowest = (0.0, "")
+    # The Whisper libraries imported once, before the cases are timed (a first import
+    # of transformers takes longer than a case may on a loaded machine).
+    for module in ("faster_whisper", "transformers"):
+        with contextlib.suppress(ImportError):
+            __import__(module)
     signal.signal(signal.SIGALRM, _alarm)
     started = time.perf_counter()
     path = tmp / "case.mcap"

@@ -141,10 +141,16 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
             self._timer.start()
             try:
                 super().handle_one_request()
+            except OSError:  # cut off at the deadline, or the client went away
+                self.close_connection = True
             finally:
                 self._timer.cancel()
             if self._cut_off:
                 self.close_connection = True
+
+        def finish(self) -> None:
+            with contextlib.suppress(OSError):  # a connection cut off or closed by the client
+                super().finish()
 
         def _cut(self) -> None:
             self._cut_off = True

@@ -218,5 +218,11 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
                          "the file is damaged or from another version; retrain it") from None
     priors, text, video = model_parts(ckpt, cfg, where)
     model.eval()
-    return LoadedModel(printable(path.stem, 80), model, text, video, ckpt["max_humans"], priors, path,
-                       ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))
+    lm = LoadedModel(printable(path.stem, 80), model, text, video, ckpt["max_humans"], priors,
+                     path, ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))
+    from mhri_replay.model.weights import probe_step
+
+    # Weights that are finite but overflow on the inputs a log may hold (3e38) would give
+    # NaN probabilities and "none" everywhere, exit 0: one error here instead.
+    probe_step(lm.folded, lm.config, where)
+    return lm

@@ -239,8 +239,24 @@ def _probe(make_step: Callable[[], StreamingStep], where: str) -> None:
                 raise _bad(f"its step gives {key} of shape {np.shape(out[key])}, not {shape}",
                            where)
             if not np.isfinite(out[key]).all():
-                raise _bad(f"its step gives {key} that are not finite on inputs of "
-                           f"{fill:g} (its weights overflow)", where)
+                raise _bad(f"its step gives {key} values that are not finite or overflow on "
+                           f"inputs of {fill:g} (weights too large for the inputs a log "
+                           "may hold)", where)
+
+
+def probe_step(folded: Folded, cfg: Any, where: str) -> None:
+    """``_probe`` of a folded step, its failures one ModelError (a weights-only file's, or
+    a checkpoint's folded at load)."""
+    slots = np.ones(N_SLOTS, bool)
+    try:
+        _probe(lambda: StreamingStep(folded, slots, np.ones(cfg.n_responses, bool), False, cfg),
+               where)
+    except ModelError:
+        raise
+    except (AttributeError, KeyError, TypeError, ValueError, IndexError) as e:
+        raise ModelError(f"the folded step does not fit the model it describes "
+                         f"({printable(str(e), 120)})", where,
+                         "export it again: mhri-replay fold MODEL.pt") from None
 
 
 def read_weights(path: str | Path) -> LoadedModel:
@@ -282,16 +298,7 @@ def read_weights(path: str | Path) -> LoadedModel:
         raise _bad(f"the folded step {'lacks' if cfg.wide else 'has'} the wide path its "
                    f"configuration says it {'has' if cfg.wide else 'lacks'}", where)
     folded = Folded.of(step)
-    slots = np.ones(N_SLOTS, bool)
-    try:
-        _probe(lambda: StreamingStep(folded, slots, np.ones(cfg.n_responses, bool), False, cfg),
-               where)
-    except ModelError:
-        raise
-    except (AttributeError, KeyError, TypeError, ValueError, IndexError) as e:
-        raise ModelError(f"the folded step does not fit the model it describes "
-                         f"({printable(str(e), 120)})", where,
-                         "export it again: mhri-replay fold MODEL.pt") from None
+    probe_step(folded, cfg, where)
     return LoadedModel(printable(meta.get("name") or path.stem, 80), None, text, video,
                        plain["max_humans"], priors, path, meta["metrics"] or {},
                        meta["corpus"] or {}, reference, folded, cfg)
