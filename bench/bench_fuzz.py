@@ -373,7 +373,7 @@ def weights_case(rng: np.random.Generator, weights: dict, path: Path, log: Path,
 
 
 def whisper_case(rng: np.random.Generator, source: Path, folder: Path,
-                 steps: collections.Counter) -> None:
+                 steps: collections.Counter, drawn: dict) -> None:
     """A Whisper folder damaged one way, loaded by load_engine."""
     import shutil
 
@@ -404,6 +404,7 @@ def whisper_case(rng: np.random.Generator, source: Path, folder: Path,
         with open(folder / str(rng.choice(["model.bin", "model.safetensors"])), "wb") as f:
             f.truncate(100 << 30)
     engine = str(rng.choice(["faster-whisper", "whisper"]))
+    drawn.update(engine=engine, file=name, damage=kind)
     load_engine(f"{engine}:{folder}")
     steps["whisper loaded"] += 1
 
@@ -480,10 +481,12 @@ def seed_caches(tmp: Path, log: Path) -> dict:
               help="Seconds a case may take before it counts as a hang.")
 @click.option("--cuts", type=click.IntRange(0), default=360, show_default=True)
 @click.option("--cut-seconds", type=float, default=60.0, show_default=True)
+@click.option("--kinds", default=",".join(KINDS), show_default=True,
+              help="The kinds of case to draw (comma-separated), at their shares.")
 @click.option("--report-every", type=click.IntRange(1), default=1000, show_default=True,
               help="Print the counts so far every this many cases.")
 def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
-         report_every: int) -> None:
+         kinds: str, report_every: int) -> None:
     from conftest import write_log
     from hostile import hostile_log
     from tiny_models import tiny_corpus, train_tiny
@@ -493,6 +496,11 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     from mhri_replay.model.checkpoint import load_checkpoint
 
     rng = np.random.default_rng(seed)
+    chosen = set(kinds.split(","))
+    shares = np.array([p if k in chosen else 0.0 for k, p in zip(KINDS, KIND_P, strict=True)])
+    if not shares.sum():
+        raise click.BadParameter(f"none of {', '.join(KINDS)}", param_hint="--kinds")
+    shares /= shares.sum()
     tmp = Path(tempfile.mkdtemp(prefix="bench-fuzz-"))
     model = load_checkpoint(train_tiny(tiny_corpus(tmp / "corpus"), tmp / "m.pt", seed=0))
     made = write_log(tmp / "base.mcap", seconds=3, size=(32, 24))
@@ -510,17 +518,18 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     slowest = (0.0, "")
     # The Whisper libraries imported once, before the cases are timed (a first import
     # of transformers takes longer than a case may on a loaded machine).
-    for module in ("faster_whisper", "transformers"):
-        with contextlib.suppress(ImportError):
-            __import__(module)
+    with contextlib.suppress(ImportError):
+        import faster_whisper  # noqa: F401
+        from transformers import WhisperForConditionalGeneration, WhisperProcessor  # noqa: F401
     signal.signal(signal.SIGALRM, _alarm)
     started = time.perf_counter()
     path = tmp / "case.mcap"
     with compute_threads(1):
         for i in range(cases):
-            kind = KINDS[int(rng.choice(len(KINDS), p=KIND_P))]
+            kind = KINDS[int(rng.choice(len(KINDS), p=shares))]
             counts[kind] += 1
             label = f"case {i} ({kind})"
+            label_of: dict = {}
             t = time.perf_counter()
             signal.alarm(timeout)
             try:
@@ -533,7 +542,7 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
                 elif kind == "weights":
                     weights_case(rng, weights, tmp / "case.safetensors", base_log, steps)
                 elif kind == "whisper":
-                    whisper_case(rng, whisper_source, tmp / "whisper", steps)
+                    whisper_case(rng, whisper_source, tmp / "whisper", steps, label_of)
                 elif kind == "frames":
                     frames_case(rng, tmp, steps)
                 else:
@@ -547,9 +556,9 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
             except MhriError as e:
                 errors[type(e).__name__] += 1
             except Hang:
-                hangs.append(label)
+                hangs.append(f"{label} {label_of}" if label_of else label)
             except Exception:  # noqa: BLE001 - what the benchmark counts
-                escapes.append(f"{label}\n{traceback.format_exc(limit=-3)}")
+                escapes.append(f"{label} {label_of or ''}\n{traceback.format_exc(limit=-3)}")
                 if path.exists():
                     (tmp / f"escape-{i}.mcap").write_bytes(path.read_bytes())
             finally:

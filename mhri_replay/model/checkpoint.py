@@ -220,9 +220,14 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
     model.eval()
     lm = LoadedModel(printable(path.stem, 80), model, text, video, ckpt["max_humans"], priors,
                      path, ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))
+    import numpy as np
+
     from mhri_replay.model.weights import probe_step
 
     # Weights that are finite but overflow on the inputs a log may hold (3e38) would give
-    # NaN probabilities and "none" everywhere, exit 0: one error here instead.
-    probe_step(lm.folded, lm.config, where)
+    # NaN probabilities and "none" everywhere, exit 0: one error here instead (folding
+    # such weights overflows already: no warning lines, the error says it).
+    with np.errstate(all="ignore"):
+        folded = lm.folded
+    probe_step(folded, lm.config, where)
     return lm
