@@ -767,6 +767,8 @@ def round4_cases(w: dict) -> list[dict]:
         case("weights_3e38", *ev, "--model", str(d / "w_3e38.safetensors")),
         # 5
         case("faces_many", "eval", str(w["faces_many"]), "--workers", "0", timeout=120),
+        case("faces_many_replay", str(w["faces_many"]), "--save", str(d / "o_many.rrd"),
+             timeout=120),
         case("frames_8000_video", str(w["frames_8000"]), "--cameras", "video", "--save",
              str(d / "o8000.rrd"), timeout=120),
         # 6
@@ -834,7 +836,8 @@ def test_face_values_and_weights_give_finite_results_or_one_line(results4, round
 
 
 def test_memory_from_small_logs_is_one_line(results4):
-    one_line_error(results4["faces_many"], "20,000 camera frames and faces messages")
+    for name in ("faces_many", "faces_many_replay"):
+        one_line_error(results4[name], "20,000 camera frames and faces messages")
     one_line_error(results4["frames_8000_video"], "8000x8000", "--cameras jpeg")
 
 
