@@ -557,8 +557,10 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
                 errors[type(e).__name__] += 1
             except Hang:
                 hangs.append(f"{label} {label_of}" if label_of else label)
+                print(f"  hang: {hangs[-1][:200]}", flush=True)
             except Exception:  # noqa: BLE001 - what the benchmark counts
                 escapes.append(f"{label} {label_of or ''}\n{traceback.format_exc(limit=-3)}")
+                print(f"  traceback: {escapes[-1][:600]}", flush=True)
                 if path.exists():
                     (tmp / f"escape-{i}.mcap").write_bytes(path.read_bytes())
             finally:

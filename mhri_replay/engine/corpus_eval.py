@@ -59,7 +59,13 @@ class EvalTask:
 
     @classmethod
     def of(cls, path: str | Path, hide_speaker: bool = False) -> EvalTask:
-        data = Path(path).read_bytes()
+        from mhri_replay.core.errors import ModelError
+        from mhri_replay.core.files import read_input
+        from mhri_replay.core.limits import MAX_CHECKPOINT_BYTES
+
+        # Through core.files: a model file swapped for a FIFO since it was loaded is one
+        # line, not a read that waits for ever (the workers check these bytes again).
+        data = read_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError)
         return cls(Path(path).stem, data, hashlib.sha256(data).hexdigest(), hide_speaker,
                    Path(path).suffix)
 
