@@ -248,6 +248,7 @@ def cut_losses(folder: Path, seconds: float, cuts: int) -> list[float]:
 KINDS = ("hostile", "mutated", "cut", "cache", "list", "faces", "weights", "whisper", "frames")
 KIND_P = (0.25, 0.1, 0.07, 0.13, 0.07, 0.15, 0.12, 0.06, 0.05)
 
+_FLOOD: list[bytes] = []  # the log of 20,500 faces messages in one utterance, once written
 FACE_VALUES = [10.0, 0.0, -5.0, 16384.0, -16384.0, 16385.0, 1e308, -1e308, float("nan"),
                float("inf"), -float("inf"), 3e38, 1e-300]
 
@@ -272,7 +273,11 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
     messages = []
     u = made.utterances[int(rng.integers(len(made.utterances)))]
     flood = rng.random() < 0.03
-    n_msgs = int(rng.integers(20_000, 25_000)) if flood else int(rng.integers(0, 60))
+    if flood and _FLOOD:  # the flood log is written once (the reading is what is tried)
+        path.write_bytes(_FLOOD[0])
+        run_case(path, model, steps)
+        return
+    n_msgs = 20_500 if flood else int(rng.integers(0, 60))
     one = None
     for k in range(n_msgs):
         t = (u.start_ns + k * 10_000) if flood else int(rng.integers(made.frames[0][1],
@@ -303,6 +308,8 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
         one = data
         messages.append((str(rng.choice(["scene", "robot_eye"])), t, data))
     rewrite_log(made, path, faces=messages)
+    if flood:
+        _FLOOD.append(path.read_bytes())
     run_case(path, model, steps)
     rows, _ = evaluate_logs(shipped, [str(path)])
     steps["faces (shipped model)"] += 1
@@ -424,7 +431,9 @@ def frames_case(rng: np.random.Generator, folder: Path, steps: collections.Count
         w, h = (int(rng.integers(2, 700)), int(rng.integers(2, 500))) if rng.random() < 0.85 \
             else [(4097, 2305), (4096, 2304), (8000, 8000), (1, 1), (8192, 8192)][
                 int(rng.integers(5))]
-        if rng.random() < 0.2 or w * h > 4096 * 2304:
+        # Real pixels up to 1920 x 1080; larger sizes by their header only (the size is
+        # checked there: an encoder of 4096 x 2304 frames takes 290 MB more, measured).
+        if rng.random() < 0.2 or w * h > 1920 * 1080:
             data = jpeg(32, 24, (w, h))  # a header that lies (the size is what is checked)
         else:
             if (w, h) not in _JPEGS:

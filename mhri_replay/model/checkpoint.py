@@ -160,6 +160,9 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
 
 
 
+MAX_STEP_ABS = 1e4  # as training's bound on weights (engine.train.MAX_WEIGHT_ABS)
+
+
 def check_declared(ckpt: dict[str, Any], where: str) -> None:
     """Every size and type the checkpoint declares, checked before anything is built from
     it (``check_args``), and its weights."""
@@ -174,6 +177,9 @@ def check_declared(ckpt: dict[str, Any], where: str) -> None:
         if t.is_floating_point() and not bool(torch.isfinite(t).all()):
             raise ModelError(f"weight '{printable(name, 80)}' holds NaN or infinite values",
                              where, "training diverged; retrain with a lower --lr")
+        if t.is_floating_point() and t.numel() and float(t.abs().max()) > MAX_STEP_ABS:
+            raise _bad(f"weight '{printable(name, 80)}' holds values that are not finite or "
+                       f"over {MAX_STEP_ABS:g} (a trained model's are under 10)", where)
 
 
 

@@ -156,6 +156,7 @@ def export_weights(lm: LoadedModel, path: str | Path, inputs: Iterable[str | Pat
 
 
 # -- reading --------------------------------------------------------------------------------
+MAX_STEP_ABS = 1e4  # as training's bound on weights (engine.train.MAX_WEIGHT_ABS)
 _MAX_META_DEPTH = 32  # the metadata's JSON: a configuration, metrics, the folded structure
 
 
@@ -204,6 +205,10 @@ def _read_arrays(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         if a.dtype.kind == "f" and not np.isfinite(a).all():
             raise ModelError(f"array '{printable(name, 80)}' holds NaN or infinite values",
                              where, "training diverged; retrain with a lower --lr")
+        if name.startswith("step.") and a.dtype.kind == "f" and a.size \
+                and float(np.abs(a).max()) > MAX_STEP_ABS:
+            raise _bad(f"array '{printable(name, 80)}' holds values over {MAX_STEP_ABS:g} (a "
+                       "trained model's are under 10)", where)
     return meta, arrays
 
 
