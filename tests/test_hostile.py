@@ -832,7 +832,7 @@ def test_face_values_and_weights_give_finite_results_or_one_line(results4, round
     assert r["escaped"] is None and r["rc"] == 0, r["stderr"][-2000:]
     p = _response_p(round4["dir"] / "p_edge.csv")
     assert len(p) and np.isfinite(p).all(), p
-    one_line_error(results4["weights_3e38"], "not finite", "overflow")
+    one_line_error(results4["weights_3e38"], "step.w_feat1", "over 10000")
 
 
 def test_memory_from_small_logs_is_one_line(results4):
