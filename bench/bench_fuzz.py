@@ -527,9 +527,13 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     slowest = (0.0, "")
     # The Whisper libraries imported once, before the cases are timed (a first import
     # of transformers takes longer than a case may on a loaded machine).
-    with contextlib.suppress(ImportError):
-        import faster_whisper  # noqa: F401
-        from transformers import WhisperForConditionalGeneration, WhisperProcessor  # noqa: F401
+    if "whisper" in chosen:  # transformers alone is 165 MB of the process's peak
+        with contextlib.suppress(ImportError):
+            import faster_whisper  # noqa: F401
+            from transformers import (
+                WhisperForConditionalGeneration,  # noqa: F401
+                WhisperProcessor,  # noqa: F401
+            )
     signal.signal(signal.SIGALRM, _alarm)
     started = time.perf_counter()
     path = tmp / "case.mcap"
