@@ -429,10 +429,10 @@ def frames_case(rng: np.random.Generator, folder: Path, steps: collections.Count
     frames = []
     for k in range(int(rng.integers(1, 4))):
         w, h = (int(rng.integers(2, 700)), int(rng.integers(2, 500))) if rng.random() < 0.85 \
-            else [(4097, 2305), (4096, 2304), (8000, 8000), (1, 1), (8192, 8192)][
-                int(rng.integers(5))]
+            else [(2049, 1089), (1920, 1080), (2048, 1088), (4096, 2304), (8000, 8000),
+                  (1, 1), (8192, 8192)][int(rng.integers(7))]
         # Real pixels up to 1920 x 1080; larger sizes by their header only (the size is
-        # checked there: an encoder of 4096 x 2304 frames takes 290 MB more, measured).
+        # checked there, before a pixel is decoded).
         if rng.random() < 0.2 or w * h > 1920 * 1080:
             data = jpeg(32, 24, (w, h))  # a header that lies (the size is what is checked)
         else:

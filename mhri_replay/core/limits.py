@@ -104,11 +104,12 @@ MAX_WINDOW_MESSAGES = 20_000
 """Most camera frames and faces messages one utterance's window may hold, both cameras
 together (a minute of two 60 fps cameras with their faces is 14,400): a small log of
 100,000 faces messages in one utterance is refused, not held."""
-MAX_VIDEO_PIXELS = 36_864 * 256
+MAX_VIDEO_PIXELS = 8_704 * 256
 """Largest frame a replay encodes as H.264 (``--cameras video``), in pixels: H.264 level
-5.2's 36,864 macroblocks (4096 x 2304; what browsers decode). A larger frame is refused
-by its header before it is decoded (an 8000 x 8000 frame is 192 MB decoded, and the
-encoder's buffers several times that); ``--cameras auto`` keeps such a camera's JPEGs."""
+4.2's 8,704 macroblocks (1920 x 1080, 2048 x 1088). A larger frame is refused by its
+header before it is decoded (an 8000 x 8000 frame is 192 MB decoded, and the encoder's
+buffers several times that: a 4096 x 2304 stream took 290 MB more, measured), and
+``--cameras auto`` keeps such a camera's JPEGs."""
 MAX_REFERENCE_POINTS = 100_000
 """Most points of a checkpoint's t-SNE reference map."""
 
