@@ -810,7 +810,10 @@ def _response_p(path: Path) -> np.ndarray:
     import csv
 
     with open(path, newline="") as f:
-        return np.array([float(r["response_p"]) for r in csv.DictReader(f)])
+        # a row an utterance and method: the model's scored rows (the rules beside it give
+        # decisions without probabilities)
+        return np.array([float(r["response_p"]) for r in csv.DictReader(f)
+                         if r["scored"] == "True" and r["response_p"] != ""])
 
 
 def test_a_bundled_name_is_never_a_file_of_the_working_folder(results4, round4):
