@@ -74,6 +74,10 @@ class SimConfig:
     """Identity switches (two people's tracks swapped for 1-3 s), a minute a camera."""
     faces_min_px: float = 6.0
     """Faces shorter than this (pixels) are not found."""
+    faces_rate_hz: float = 0.0
+    """Key frames the faces pass detects a second (``record faces --faces-rate``); 0: the
+    pass's default (3 a second). The fps gives landmarks on every frame: mouth motion at
+    the camera's rate, not aliased at 3 Hz (docs/model.md, 'Where the points are lost')."""
     lighting_jitter: float = 0.08
     """Per-session brightness change, +- this fraction."""
     passer_by_rate: float = 0.02
@@ -233,7 +237,7 @@ _SIZES = {"scene_size", "eye_size", "gaze_about_robot"}  # pairs, not ranges
 _NOT_PROBABILITIES = {
     "robot_height", "scene_distance", "scene_camera_height", "scene_fov_deg", "eye_fov_deg",
     "fps", "pixel_noise", "utterance_median_s", "utterance_sigma", "human_gap_s",
-    "faces_stray_per_min", "faces_switch_per_min", "faces_min_px",
+    "faces_stray_per_min", "faces_switch_per_min", "faces_min_px", "faces_rate_hz",
 }
 
 

@@ -80,7 +80,7 @@ def _stray(cam: CameraModel, rng: np.random.Generator) -> tuple[np.ndarray, np.n
 def simulated_faces(renderer: Renderer, info: SessionInfo, cfg: SimConfig, n_frames: int,
                     epoch_ns: int, rng: np.random.Generator) -> dict[str, list[list[FaceBox]]]:
     """Camera -> the tracked faces of each frame (``n_frames`` of them)."""
-    settings = TrackSettings()
+    settings = TrackSettings(rate_hz=cfg.faces_rate_hz) if cfg.faces_rate_hz else TrackSettings()
     period = 1.0 / settings.rate_hz
     times = np.arange(n_frames) / cfg.fps
     keys, due = [], 0.0
