@@ -145,7 +145,9 @@ def header(keys: tuple[str, ...]) -> str:
 
 
 def sim_command(args: argparse.Namespace) -> dict:
-    train_set = load(args.train, args.oracle_gaze)
+    if args.members:  # the seeds' models, trained already (one a seed, in order)
+        args.seeds = args.seeds[:len(args.members)]
+    train_set = [] if args.members else load(args.train, args.oracle_gaze)
     tests = {t: load([t], args.oracle_gaze) for t in args.test}
     out: dict = {"tests": {}}
     keys = ("G!=L", "G=L", "AC", "respond", "spk hidden")
@@ -159,8 +161,9 @@ def sim_command(args: argparse.Namespace) -> dict:
             df = scored(ss, {i: predictions(lm, s, False) for i, s in enumerate(ss)})
             dh = scored(ss, {i: predictions(lm, s, True) for i, s in enumerate(ss)})
             per_test[t][name] = {**figures(df), "spk hidden": speaker_acc(dh)}
-    for seed in args.seeds:
-        lm = train(train_set, args, seed)
+    members = [load_checkpoint(m) for m in args.members] if args.members else None
+    for k, seed in enumerate(args.seeds):
+        lm = members[k] if members else train(train_set, args, seed)
         for t, ss in tests.items():
             for hide in (False, True):
                 per_test[t]["hidden" if hide else "known"].append(
@@ -301,10 +304,12 @@ def main() -> None:
         p.add_argument("--text-encoder", default="hashed:512")
         p.add_argument("--json", default=None)
         if name == "sim":
-            p.add_argument("--train", nargs="+", required=True)
+            p.add_argument("--train", nargs="*", default=[])
             p.add_argument("--test", nargs="+", required=True)
             p.add_argument("--oracle-gaze", action="store_true")
             p.add_argument("--model", nargs="*", default=[], help="existing models to score too")
+            p.add_argument("--members", nargs="*", default=[],
+                           help="the seeds' models, trained already (instead of training)")
         else:
             p.add_argument("--logs", nargs="+", required=True)
         if name == "mpgt":

@@ -88,18 +88,18 @@ def figures(sim: Path, mpgt: Path, tests: list[Path], work: Path, model: str | N
                           shuffle_faces=0.5, hide_speaker=0.5, blank_video=0.25, wide=True,
                           text_encoder="hashed:512", seeds=list(SEEDS), oracle_gaze=False,
                           model=[model] if model else [], json=None)
-    print("\n== (1) unseen simulated sessions: the recipe trained on the simulator and mpgt ==")
-    gap.sim_command(ap.Namespace(**vars(recipe), train=[str(sim), str(mpgt)],
-                                 test=[str(t) for t in tests]))
-    print("\n== (2) mpgt, 6-fold CV by conversation, the simulator in every training fold ==")
-    gap.mpgt_command(ap.Namespace(**vars(recipe), logs=[str(mpgt)], also=[str(sim)]))
-    print("\n== (3) real video against placeholder video, the model of each seed ==")
-    models = []
+    models = []  # the recipe's model of each seed (seed 0's is the shipped one)
     for seed in SEEDS:
         m = work / f"seed{seed}.pt"
         if not m.is_file():
             run(["train", str(sim), str(mpgt), *TRAIN, "--seed", str(seed), "--out", str(m)])
         models.append(str(m))
+    print("\n== (1) unseen simulated sessions: the recipe trained on the simulator and mpgt ==")
+    gap.sim_command(ap.Namespace(**vars(recipe), train=[], members=models,
+                                 test=[str(t) for t in tests]))
+    print("\n== (2) mpgt, 6-fold CV by conversation, the simulator in every training fold ==")
+    gap.mpgt_command(ap.Namespace(**vars(recipe), logs=[str(mpgt)], also=[str(sim)]))
+    print("\n== (3) real video against placeholder video, the model of each seed ==")
     (work / "faces").mkdir(parents=True, exist_ok=True)
     blank, real, _ = bench_real_faces.import_both(work / "faces")
     deltas = {False: [], True: []}
