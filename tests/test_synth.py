@@ -256,3 +256,42 @@ def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else
                  str(REAL / "faces" / "two_people_head_pose.gif")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "WAV" in err
+
+
+def _mouth_changes(cfg, who):
+    """The simulated faces pass's mouth proxy of ``who`` in the eye camera: its mean
+    frame-to-frame change while ``who`` speaks and while silent."""
+    from mhri_replay.inputs.faces import _rows
+    from mhri_replay.recorders.synth.faces import simulated_faces
+    from mhri_replay.recorders.synth.render import Renderer
+    from mhri_replay.recorders.synth.simulate import session_rngs
+
+    sim = simulate_session(cfg, 0, SCENARIO_TASK)
+    rngs = session_rngs(cfg.seed, 0)
+    r = Renderer(cfg, sim.people, sim.timelines, sim.n_frames, rngs[3])
+    faces = simulated_faces(r, sim.info, cfg, sim.n_frames, sim.epoch_ns, rngs[4])[CAMERA_EYE]
+    mouth = np.full(sim.n_frames, np.nan)
+    for k, boxes in enumerate(faces):
+        mine = [b for b in boxes if b.participant == who]
+        if mine:
+            mouth[k] = _rows(mine[:1], 128, 96)[0, 5]
+    t = np.arange(1, sim.n_frames) / cfg.fps
+    speaking = np.zeros(len(t), bool)
+    for u in sim.utterances:
+        if u.speaker == who:
+            speaking |= (t >= (u.start_ns - sim.epoch_ns) / 1e9 + 0.4) & \
+                        (t <= (u.end_ns - sim.epoch_ns) / 1e9 - 0.6)
+    change = np.abs(np.diff(mouth))
+    ok = ~np.isnan(change)
+    return np.mean(change[ok & speaking]), np.mean(change[ok & ~speaking])
+
+
+def test_faces_at_the_frame_rate_see_the_mouth_move():
+    """Landmarks detected on every frame (faces_rate_hz = fps) follow a speaking mouth;
+    on the pass's 3 Hz key frames the 4-6 Hz mouth is under-sampled and smoothed."""
+    quiet = dict(seed=5, fps=10.0, faces_jitter=0.0, faces_landmark_jitter=0.0,
+                 faces_miss=0.0, faces_stray_per_min=0.0, faces_switch_per_min=0.0)
+    fast_speaking, fast_silent = _mouth_changes(short_config(**quiet, faces_rate_hz=10.0), "A")
+    slow_speaking, _ = _mouth_changes(short_config(**quiet), "A")
+    assert fast_speaking > 2.0 * fast_silent
+    assert fast_speaking > 1.5 * slow_speaking
