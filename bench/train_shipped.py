@@ -90,7 +90,7 @@ def figures(sim: Path, mpgt: Path, tests: list[Path], work: Path, model: str | N
                           model=[model] if model else [], json=None)
     models = []  # the recipe's model of each seed (seed 0's is the shipped one)
     for seed in SEEDS:
-        m = work / f"seed{seed}.pt"
+        m = Path(model) if model and seed == 0 else work / f"seed{seed}.pt"  # --out: seed 0
         if not m.is_file():
             run(["train", str(sim), str(mpgt), *TRAIN, "--seed", str(seed), "--out", str(m)])
         models.append(str(m))
