@@ -71,11 +71,11 @@ class EvalTask:
             path.write_bytes(self.checkpoint)
             return load_checkpoint(path)  # predict_log streams on one thread
 
-    def rows(self, lm, path: Path) -> pa.Table:
+    def rows(self, loaded, path: Path) -> pa.Table:
         from mhri_replay.engine.evaluate import session_rows
         from mhri_replay.logs.reader import SessionLog
 
-        df = session_rows(lm, SessionLog(path), self.hide_speaker, self.by)
+        df = session_rows(loaded, SessionLog(path), self.hide_speaker, self.by)
         return pa.Table.from_pandas(df.reindex(columns=self.schema.names), schema=self.schema,
                                     preserve_index=False)
 
@@ -104,11 +104,11 @@ def tally_parquet(path: str | Path, by: tuple[str, ...] = ()) -> dict[Any, Table
     return tally
 
 
-def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig,
+def score_corpus(loaded, corpus: list[str], out: str | Path, run: RunConfig,
                  hide_speaker: bool = False, by: tuple[str, ...] = (),
                  ) -> tuple[RunReport, dict[str, Any]]:
     """Score every log of ``corpus`` (folders, globs, list files, URIs) with the loaded
-    model ``lm`` (or the ``EvalTask`` of a method: ``corpus_task``) into the
+    model ``loaded`` (or the ``EvalTask`` of a method: ``corpus_task``) into the
     Parquet table ``out``, as ``run`` says; returns the run's
     report and Table I (as ``evaluate.tables`` gives it). A corpus of one log is scored
     in this process, and what is wrong with it is the command's error."""
@@ -116,7 +116,7 @@ def score_corpus(lm, corpus: list[str], out: str | Path, run: RunConfig,
     single = len(entries) == 1
     if single:
         run = RunConfig(workers=0, progress=run.progress)
-    task = lm if isinstance(lm, EvalTask) else EvalTask.of(lm.path, hide_speaker, by)
+    task = loaded if isinstance(loaded, EvalTask) else EvalTask.of(loaded.path, hide_speaker, by)
     by = task.by
     report = run_corpus(entries, task, out, run,
                         on_skip=(lambda entry, why: None) if single else None)

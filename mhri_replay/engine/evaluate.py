@@ -183,11 +183,11 @@ def method_rows(method: Method, log: SessionLog, by: Sequence[str] = (),
     return result_rows(log, list(method.predictions(log, speech)), method.name, by)
 
 
-def session_rows(lm: LoadedModel | Method, log: SessionLog, hide_speaker: bool = False,
+def session_rows(loaded: LoadedModel | Method, log: SessionLog, hide_speaker: bool = False,
                  by: Sequence[str] = ()) -> pd.DataFrame:
     """One log's rows: the method's (a loaded network's, ``hide_speaker`` as asked),
     then the gaze rule's, the text rule's and the majority class's on its scored rows."""
-    method = as_method(lm, hide_speaker)
+    method = as_method(loaded, hide_speaker)
     method.check(log)
     if not log.has_annotations:
         raise InputError("the log has no annotations to score against", log.where,

@@ -85,12 +85,12 @@ class Method(Protocol):
         ``corpus_eval.corpus_task``); None: it runs in this process."""
 
 
-def majority_name(lm: LoadedModel, ids: list[str]) -> str:
+def majority_name(loaded: LoadedModel, ids: list[str]) -> str:
     """The majority baseline's decision in a session whose slots are ``ids``: the most
     frequent training class among those the session can have (it may have fewer humans
     than the model)."""
-    fits = [k for k, c in enumerate(lm.classes) if all(s < len(ids) for s in c)]
-    return class_name(lm.classes[lm.priors.majority_class(fits)], ids)
+    fits = [k for k, c in enumerate(loaded.classes) if all(s < len(ids) for s in c)]
+    return class_name(loaded.classes[loaded.priors.majority_class(fits)], ids)
 
 
 _DEFAULT: list[LoadedModel] = []

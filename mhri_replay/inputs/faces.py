@@ -71,9 +71,9 @@ def _rows(boxes: list[FaceBox], w: np.ndarray, h: np.ndarray) -> np.ndarray:
     out[:, _SCORE] = box[:, 4]
     marks = [b.landmarks for b in boxes]
     if any(m is not None for m in marks):
-        lm = np.fromiter(chain.from_iterable(m or _NO_MARKS for m in marks), np.float64,
+        landmarks = np.fromiter(chain.from_iterable(m or _NO_MARKS for m in marks), np.float64,
                          10 * n).reshape(n, 10)
-        ex0, ey0, ex1, ey1, nx, ny, mx0, my0, mx1, my1 = lm.T
+        ex0, ey0, ex1, ey1, nx, ny, mx0, my0, mx1, my1 = landmarks.T
         d0, d1 = np.hypot(nx - ex0, ny - ey0), np.hypot(nx - ex1, ny - ey1)
         eye_y, mouth_y = (ey0 + ey1) / 2, (my0 + my1) / 2
         span = np.maximum(mouth_y - eye_y, 1e-6)

@@ -140,9 +140,9 @@ class LlmMethod:
         """The shipped model's majority class (the LLM has no training set)."""
         from mhri_replay.model.checkpoint import load_checkpoint
 
-        lm = load_checkpoint(None)
-        fits = [k for k, c in enumerate(lm.classes) if all(s < len(ids) for s in c)]
-        return class_name(lm.classes[lm.priors.majority_class(fits)], ids)
+        loaded = load_checkpoint(None)
+        fits = [k for k, c in enumerate(loaded.classes) if all(s < len(ids) for s in c)]
+        return class_name(loaded.classes[loaded.priors.majority_class(fits)], ids)
 
     def report(self) -> str:
         return (f"{self.name} ({self.chat.where}, prompt {self.template.name}): "

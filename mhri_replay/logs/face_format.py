@@ -125,14 +125,14 @@ def encode_faces(t_ns: int, boxes: list[FaceBox]) -> bytes:
         t.background_color.a = 0.8
         targets = [p, t]
         if b.landmarks is not None:
-            lm = msg.points.add(type=PointsAnnotation.Type.POINTS, thickness=4.0)
-            lm.timestamp.FromNanoseconds(t_ns)
+            marks = msg.points.add(type=PointsAnnotation.Type.POINTS, thickness=4.0)
+            marks.timestamp.FromNanoseconds(t_ns)
             for x, y in zip(b.landmarks[0::2], b.landmarks[1::2], strict=True):
-                lm.points.add(x=x, y=y)
-            lm.outline_color.r, lm.outline_color.g, lm.outline_color.b = 1.0, 0.95, 0.2
-            lm.outline_color.a = 1.0
-            lm.metadata.add(key="part", value=PART_LANDMARKS)
-            targets.append(lm)
+                marks.points.add(x=x, y=y)
+            marks.outline_color.r, marks.outline_color.g, marks.outline_color.b = 1.0, 0.95, 0.2
+            marks.outline_color.a = 1.0
+            marks.metadata.add(key="part", value=PART_LANDMARKS)
+            targets.append(marks)
         for target in targets:
             for k, v in meta:
                 target.metadata.add(key=k, value=v)

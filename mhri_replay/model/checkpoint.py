@@ -224,7 +224,7 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
                          "the file is damaged or from another version; retrain it") from None
     priors, text, video = model_parts(ckpt, cfg, where)
     model.eval()
-    lm = LoadedModel(printable(path.stem, 80), model, text, video, ckpt["max_humans"], priors,
+    loaded = LoadedModel(printable(path.stem, 80), model, text, video, ckpt["max_humans"], priors,
                      path, ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))
     import numpy as np
 
@@ -234,6 +234,6 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
     # NaN probabilities and "none" everywhere, exit 0: one error here instead (folding
     # such weights overflows already: no warning lines, the error says it).
     with np.errstate(all="ignore"):
-        folded = lm.folded
-    probe_step(folded, lm.config, where)
-    return lm
+        folded = loaded.folded
+    probe_step(folded, loaded.config, where)
+    return loaded

@@ -224,17 +224,17 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequen
     marked = [b for b in boxes if b.landmarks is not None]
     per_frame_marked = np.array([sum(b.landmarks is not None for b in bs) for _, _, bs in frames],
                                 np.int64)
-    lm = np.array([b.landmarks for b in marked], np.float64).reshape(-1, 10)
+    landmarks = np.array([b.landmarks for b in marked], np.float64).reshape(-1, 10)
     pose = np.array([p[:2] for p in poses if p is not None], np.float64).reshape(-1, 2)
     width = np.array([b.w for b in marked], np.float64)
     landmark = _rgba(LANDMARK_COLOR)[0]
     rec.send_columns(f"{path}/{ENTITY_LANDMARKS}", indexes=times, columns=[
-        *rr.Points2D.columns(positions=lm.reshape(-1, 2),
+        *rr.Points2D.columns(positions=landmarks.reshape(-1, 2),
                              colors=np.full(5 * len(marked), landmark, np.uint32)
                              ).partition(5 * per_frame_marked),
         *rr.Points2D.columns(radii=splat(rr.components.Radius.ui_points(3.0)))])
     rec.send_columns(f"{path}/{ENTITY_POSE}", indexes=times, columns=[
-        *rr.Arrows2D.columns(origins=lm[:, 4:6],
+        *rr.Arrows2D.columns(origins=landmarks[:, 4:6],
                              vectors=POSE_ARROW * np.column_stack([pose[:, 0] * width,
                                                       pose[:, 1] * width / 2]),
                              colors=np.full(len(marked), landmark, np.uint32)

@@ -14,7 +14,7 @@ from conftest import SAMPLE_LOGS
 from mhri_replay.cli import main
 from mhri_replay.logs.face_format import FaceBox, head_pose
 from mhri_replay.logs.reader import SessionLog
-from mhri_replay.viz import log_rerun as lr
+from mhri_replay.viz import log_rerun
 
 PARTS = ("", "/labels", "/landmarks", "/head_pose")
 
@@ -91,19 +91,19 @@ def shown(rrd: Path, camera: str) -> tuple[dict[int, dict[str, list]], dict[str,
 def expected(boxes: list[FaceBox], colors: dict[str, tuple[int, int, int]]) -> dict[str, list]:
     """What the viewer must show of one frame's faces, from the log's boxes."""
     marked = [b for b in boxes if b.landmarks is not None]
-    yellow = _rgba(lr.LANDMARK_COLOR)
+    yellow = _rgba(log_rerun.LANDMARK_COLOR)
     return {
         "boxes": [((b.x + b.w / 2, b.y + b.h / 2), (b.w / 2, b.h / 2),
-                   _rgba(colors.get(b.participant or "", lr.NONE_COLOR))) for b in boxes],
+                   _rgba(colors.get(b.participant or "", log_rerun.NONE_COLOR))) for b in boxes],
         "box_radii": [-2.0] * len(boxes),  # ui points: negative radii
-        "labels": [((b.x, b.y + b.h + 2), lr.face_label(b), _rgba(lr.LABEL_COLOR))
+        "labels": [((b.x, b.y + b.h + 2), log_rerun.face_label(b), _rgba(log_rerun.LABEL_COLOR))
                    for b in boxes],
         "show_labels": [True] * len(boxes),
         "points": [((b.landmarks[k], b.landmarks[k + 1]), yellow, -3.0)
                    for b in marked for k in range(0, 10, 2)],
         "arrows": [((b.landmarks[4], b.landmarks[5]),
-                    (lr.POSE_ARROW * head_pose(b.landmarks)[0] * b.w,
-                     lr.POSE_ARROW * head_pose(b.landmarks)[1] * b.w / 2),
+                    (log_rerun.POSE_ARROW * head_pose(b.landmarks)[0] * b.w,
+                     log_rerun.POSE_ARROW * head_pose(b.landmarks)[1] * b.w / 2),
                     yellow, -2.0) for b in marked],
     }
 
@@ -140,7 +140,7 @@ def sample_rrd(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("camera", ["scene", "robot_eye"])
 def test_every_frame_of_the_sample_shows_the_faces_the_log_holds(sample_rrd, camera):
     log = SessionLog(SAMPLE_LOGS / "task_01.mcap")
-    colors = lr.class_colors(log.info.participant_ids)
+    colors = log_rerun.class_colors(log.info.participant_ids)
     truth = {t - log.start_ns: boxes for cam, t, boxes in log.faces([camera]) if cam == camera}
     got, chunks = shown(sample_rrd, camera)
     assert sorted(got) == sorted(truth)  # a row a frame, at the frame's time
@@ -162,8 +162,8 @@ def test_frames_without_faces_or_landmarks_show_none_and_unassigned_faces_are_gr
     frames = [[a, lone], [], [lone], [a], []]
     rec = rr.RecordingStream("mhri-replay", recording_id="faces-columns")
     stream = rec.binary_stream()
-    colors = lr.class_colors(["A", "B"])
-    lr.log_faces(rec, lr.Clock(0), "scene", [(k * 100_000_000, k // 2, boxes)
+    colors = log_rerun.class_colors(["A", "B"])
+    log_rerun.log_faces(rec, log_rerun.Clock(0), "scene", [(k * 100_000_000, k // 2, boxes)
                                              for k, boxes in enumerate(frames)], colors)
     out = tmp_path / "f.rrd"
     out.write_bytes(stream.read(flush=True) or b"")
@@ -171,5 +171,5 @@ def test_frames_without_faces_or_landmarks_show_none_and_unassigned_faces_are_gr
     assert sorted(got) == [k * 100_000_000 for k in range(len(frames))]
     for k, boxes in enumerate(frames):
         assert same(got[k * 100_000_000], expected(boxes, colors)), (k, got[k * 100_000_000])
-    assert got[200_000_000]["boxes"][0][2] == _rgba(lr.NONE_COLOR)
+    assert got[200_000_000]["boxes"][0][2] == _rgba(log_rerun.NONE_COLOR)
     assert got[100_000_000] == {key: [] for key in got[100_000_000]}
