@@ -58,7 +58,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from mhri_replay.inputs.audio import SPEECH_RATE, Audio, resample
+from mhri_replay.inputs.microphone import SPEECH_RATE, Audio, resample
 from mhri_replay.inputs.vad import Vad
 from mhri_replay.recorders.asr import FasterWhisper, load_engine, packaged_whisper
 from mhri_replay.recorders.speakers import VoiceEncoder

@@ -42,7 +42,7 @@ import numpy as np
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.face_detector import DetectorSettings
 from mhri_replay.recorders.face_tracks import TrackSettings
-from mhri_replay.recorders.faces import FaceSettings, find_faces
+from mhri_replay.recorders.faces_pass import FaceSettings, find_faces
 from mhri_replay.recorders.importer import ImportSources, import_session
 from mhri_replay.recorders.labelling import LabelSources
 

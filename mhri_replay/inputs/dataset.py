@@ -73,7 +73,7 @@ class SessionData:
     cues: np.ndarray  # (T, N_CUES) float32 text cues (inputs.text_cues)
     named: np.ndarray  # (T, MAX_HUMANS) float32 the turn names human slot h
     audio: np.ndarray  # (T, N_AUDIO) float32 audio cues (vad.AUDIO_CUES; zeros: no microphone)
-    faces: np.ndarray  # (T, MAX_HUMANS, N_PERSON_FEATURES) float32 (inputs.faces; zeros: none)
+    faces: np.ndarray  # (T, MAX_HUMANS, N_PERSON_FEATURES) float32 (inputs.face_features; zeros: none)
     video_absent: bool  # the log's video is a placeholder
     extra: dict[str, list] = field(default_factory=dict)  # gaze labels for evaluation
 

@@ -1,6 +1,6 @@
 """Feature encoders: what the model sees of an utterance's video and text.
 
-Video (the shipped recipe reads none: people through the faces topics, ``inputs.faces``)
+Video (the shipped recipe reads none: people through the faces topics, ``inputs.face_features``)
 - ``SmallCNN`` (in ``model.network``, as it is part of the network): a small
   convolutional net over the downsampled grey frames of both cameras, trained jointly
   with the model (``--video-encoder cnn``: it needs no pretrained weights). The K

@@ -24,14 +24,14 @@ from mhri_replay.core.constants import CAMERA_EYE, CAMERA_SCENE, ROBOT_ID, ROLE_
 from mhri_replay.core.errors import ConfigError, LogError, ModelError
 from mhri_replay.core.limits import MAX_UTTERANCE_FRAME_BYTES
 from mhri_replay.core.vocabulary import MAX_HUMANS, ROBOT_SLOT
-from mhri_replay.inputs.faces import N_FACE_FEATURES, face_features
+from mhri_replay.inputs.face_features import N_FACE_FEATURES, face_features
 from mhri_replay.inputs.vad import SpeechActivity, no_microphone
 from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import Frame, UtteranceWindow
 
 CAMERAS = (CAMERA_SCENE, CAMERA_EYE)  # the model's camera order
-N_PERSON_FEATURES = len(CAMERAS) * N_FACE_FEATURES  # a human's face features (inputs.faces)
+N_PERSON_FEATURES = len(CAMERAS) * N_FACE_FEATURES  # a human's face features (inputs.face_features)
 N_TIMING = 4
 UNKNOWN_SPEAKER = -1  # the transcript does not say who spoke
 
@@ -53,7 +53,7 @@ class FrameConfig:
     # full-resolution frames where the session's camera calibration and participant
     # positions project them: in a downsampled frame a head is a few pixels, its yaw lost
     pixels: bool = True  # False: the frames are not decoded at all (a model that reads
-    # people through the faces topics, ``inputs.faces``, and no pixels)
+    # people through the faces topics, ``inputs.face_features``, and no pixels)
 
     def __post_init__(self) -> None:
         if not isinstance(self.pixels, bool):
@@ -307,7 +307,7 @@ class UtteranceInputs:
     cues: np.ndarray  # (N_CUES,) float32
     named: np.ndarray  # (MAX_HUMANS,) float32
     audio: np.ndarray  # (N_AUDIO,) float32 audio cues (``vad.AUDIO_CUES``; zeros: no microphone)
-    faces: np.ndarray  # (MAX_HUMANS, N_PERSON_FEATURES) float32 (``inputs.faces``; zeros: none)
+    faces: np.ndarray  # (MAX_HUMANS, N_PERSON_FEATURES) float32 (``inputs.face_features``; zeros: none)
 
 
 class SessionInputs:

@@ -23,7 +23,7 @@ import numpy as np
 from mhri_replay.core.constants import TOPIC_AUDIO
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.threads import compute_threads
-from mhri_replay.inputs.audio import SPEECH_RATE, read_audio
+from mhri_replay.inputs.microphone import SPEECH_RATE, read_audio
 from mhri_replay.logs.reader import SessionLog
 
 HINT = "pip install silero-vad (it comes with mhri-replay: pip install -e .)"

@@ -1,7 +1,7 @@
 """The whom-to-respond model (Zhu, Miyoshi, Okafuji 2025, section III), top-down.
 
     utterance n: each human as the faces pass sees them in both cameras (the face
-      features of inputs.faces; or, in the frames variants, frames of both cameras and
+      features of inputs.face_features; or, in the frames variants, frames of both cameras and
       each human's head crops), text, timing, the
       transcript's speaker when it has one, text cues (a '?', the robot named, ...)
       and, in a model trained with audio cues, what the microphone heard (the speech
@@ -168,7 +168,7 @@ class SlotEncoder(nn.Module):
 
 
 class FaceEncoder(nn.Module):
-    """(N, P, N_PERSON_FEATURES) face features (``inputs.faces``) -> (N, P, D) one token a
+    """(N, P, N_PERSON_FEATURES) face features (``inputs.face_features``) -> (N, P, D) one token a
     human: what a face detector and tracker see of them in both cameras."""
 
     def __init__(self, cfg: ModelConfig):

@@ -476,7 +476,7 @@ class StreamingStep:
         """One utterance: video (2, K, H, W) uint8 or (Nv, Dv) (unread without frame
         tokens); text (Dt,) float32; timing (4,) float32; people: (2, P, K, c,
         c) uint8 head crops, zero past the session's humans (as ``inputs.decode_frames``
-        makes them), or (P, F) face features (``inputs.faces``); the transcript's speaker
+        makes them), or (P, F) face features (``inputs.face_features``); the transcript's speaker
         slot (-1 unknown), text cues (N_CUES,) and named humans (P,)
         (``model.UtteranceContext``). Outputs
         as ``WhomToRespond.forward``'s for this utterance, without the batch and time

@@ -213,7 +213,7 @@ def _read_arrays(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 
 
 # The extreme inputs a step may meet: face features are clipped to [-4, 4]
-# (``inputs.faces``), the others lie in [-1, 1] or [0, 1]; pixels in 0..255.
+# (``inputs.face_features``), the others lie in [-1, 1] or [0, 1]; pixels in 0..255.
 _PROBES = ((0.0, 0), (4.0, 255), (-4.0, 255))
 
 

@@ -42,7 +42,7 @@ import numpy as np
 from mhri_replay.core.cache import warn
 from mhri_replay.core.errors import InputError, MhriError, printable
 from mhri_replay.core.files import json_depth, open_input
-from mhri_replay.inputs.audio import SPEECH_RATE
+from mhri_replay.inputs.microphone import SPEECH_RATE
 
 DEFAULT_ENGINE = "whisper-base"
 # The packaged Whisper models: the two wheels that hold each one's parts.

@@ -29,7 +29,7 @@ import click
 from mhri_replay.core.constants import TOPIC_AUDIO
 from mhri_replay.core.outputs import atomic_open, atomic_path, check_output
 from mhri_replay.core.vocabulary import GAZE_NONE
-from mhri_replay.inputs.audio import read_audio
+from mhri_replay.inputs.microphone import read_audio
 from mhri_replay.logs.format import Annotation, Utterance
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.formats.annotations import TierMapping

@@ -25,7 +25,7 @@ import click
 
 from mhri_replay.core.constants import CAMERA_TOPICS
 from mhri_replay.logs.reader import SessionLog
-from mhri_replay.recorders.faces import add_faces, face_options, face_settings, summary
+from mhri_replay.recorders.faces_pass import add_faces, face_options, face_settings, summary
 
 
 @click.command("faces", help=__doc__)

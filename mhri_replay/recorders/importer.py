@@ -50,7 +50,7 @@ from mhri_replay.core.errors import InputError
 from mhri_replay.core.limits import MAX_SESSION_S, MAX_START_S, MAX_TIME_NS, finite_in
 from mhri_replay.logs.format import Camera, SessionInfo
 from mhri_replay.logs.reader import SessionLog
-from mhri_replay.recorders.faces import FaceSettings, face_options, face_settings
+from mhri_replay.recorders.faces_pass import FaceSettings, face_options, face_settings
 from mhri_replay.recorders.formats.calibration import Calibration, load_calibration
 from mhri_replay.recorders.formats.participants import load_participants
 from mhri_replay.recorders.formats.problems import InputProblems, Problems
@@ -318,7 +318,7 @@ def _add_faces(src: ImportSources, raw: Path, out: Path, info: SessionInfo,
     """The log at ``raw`` copied to ``out`` with the faces of ``cameras`` added; what the
     pass found."""
     from mhri_replay.logs.rewrite import rewrite_log
-    from mhri_replay.recorders.faces import face_messages, find_faces, summary, with_faces_info
+    from mhri_replay.recorders.faces_pass import face_messages, find_faces, summary, with_faces_info
 
     log = SessionLog(raw)
     result = find_faces(log, src.faces, cameras)

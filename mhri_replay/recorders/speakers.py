@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from mhri_replay.core.errors import InputError
-from mhri_replay.inputs.audio import SPEECH_RATE
+from mhri_replay.inputs.microphone import SPEECH_RATE
 
 Span = tuple[float, float]  # (start, end) seconds into the recording
 HINT = "pip install resemblyzer librosa (they come with mhri-replay)"

@@ -38,7 +38,7 @@ import numpy as np
 from mhri_replay.core.constants import ROLE_HUMAN, SOURCE_ASR
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.limits import MAX_PARTICIPANTS
-from mhri_replay.inputs.audio import Audio, read_audio
+from mhri_replay.inputs.microphone import Audio, read_audio
 from mhri_replay.inputs.vad import Vad, VadConfig
 from mhri_replay.logs.format import Participant, SessionInfo, Utterance
 from mhri_replay.logs.reader import SessionLog

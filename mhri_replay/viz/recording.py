@@ -36,7 +36,7 @@ from mhri_replay.logs.face_format import FaceBox
 from mhri_replay.logs.format import Annotation, SessionInfo
 from mhri_replay.logs.reader import Frame, SessionLog
 from mhri_replay.viz import log_rerun
-from mhri_replay.viz.audio import session_audio
+from mhri_replay.viz.audio_asset import session_audio
 from mhri_replay.viz.blueprint import diff_blueprint, replay_blueprint
 from mhri_replay.viz.video import H264Stream, camera_format
 

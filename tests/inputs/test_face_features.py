@@ -9,7 +9,7 @@ import pytest
 from conftest import REAL
 
 from mhri_replay.core.errors import LogError
-from mhri_replay.inputs.faces import FACE_FEATURES, N_FACE_FEATURES, face_features
+from mhri_replay.inputs.face_features import FACE_FEATURES, N_FACE_FEATURES, face_features
 from mhri_replay.inputs.session import CAMERAS, FrameConfig, SessionInputs
 from mhri_replay.logs.face_format import FaceBox, decode_faces, encode_faces, head_pose
 from mhri_replay.logs.reader import SessionLog

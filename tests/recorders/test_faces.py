@@ -19,7 +19,7 @@ from mhri_replay.logs.face_format import FaceBox, decode_faces, encode_faces
 from mhri_replay.logs.format import Camera, Participant
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.face_tracks import Track, TrackSettings, assign, boxes_at, link
-from mhri_replay.recorders.faces import FaceSettings, find_faces
+from mhri_replay.recorders.faces_pass import FaceSettings, find_faces
 
 GIF = REAL / "faces" / "two_people_head_pose.gif"  # a woman left, a man right, 56 frames
 WAV = REAL / "pyannote_sample.wav"
@@ -218,7 +218,7 @@ def test_replay_draws_labelled_boxes_landmarks_pose_arrows_and_plays_the_audio(g
 
     import av
 
-    from mhri_replay.viz.audio import session_wav
+    from mhri_replay.viz.audio_asset import session_wav
 
     audio = rows["/audio"]
     blob = bytes(np.asarray(audio["AssetAudio:blob"].dropna().iloc[0][0], dtype=np.uint8))
@@ -392,7 +392,7 @@ def test_session_audio_keeps_its_blocks_in_step_across_a_gap(tmp_path, make_log)
     import wave
 
     from mhri_replay.logs.writer import SessionWriter
-    from mhri_replay.viz.audio import session_wav
+    from mhri_replay.viz.audio_asset import session_wav
 
     made = make_log(tmp_path, seconds=2, annotate=False)
     out = tmp_path / "gap.mcap"

@@ -263,8 +263,8 @@ def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else
 def _mouth_changes(cfg, who):
     """The simulated faces pass's mouth proxy of ``who`` in the eye camera: its mean
     frame-to-frame change while ``who`` speaks and while silent."""
-    from mhri_replay.inputs.faces import _rows
-    from mhri_replay.recorders.synth.faces import simulated_faces
+    from mhri_replay.inputs.face_features import _rows
+    from mhri_replay.recorders.synth.face_topics import simulated_faces
     from mhri_replay.recorders.synth.render import Renderer
     from mhri_replay.recorders.synth.simulate import session_rngs
 

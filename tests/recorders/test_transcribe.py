@@ -453,7 +453,7 @@ def test_audio_blocks_follow_each_other_and_a_pause_is_silence(tmp_path: Path, m
     a block stamped well after the previous one ends starts after silence."""
     import numpy as np
 
-    from mhri_replay.inputs.audio import read_audio
+    from mhri_replay.inputs.microphone import read_audio
     from mhri_replay.logs.writer import SessionWriter
 
     info = make_log(tmp_path, "video.mcap", seconds=4.0).info

@@ -23,7 +23,7 @@ import numpy as np
 
 from mhri_replay.core.constants import ROBOT_ID
 from mhri_replay.core.errors import InputError
-from mhri_replay.inputs.audio import SPEECH_RATE
+from mhri_replay.inputs.microphone import SPEECH_RATE
 from mhri_replay.recorders.formats.audio import probe_wav, read_blocks
 
 MIC_STREAM = 104_729  # the microphone's random stream: (seed, session index, this)

@@ -27,13 +27,13 @@ from mhri_replay.core.constants import (
     SOURCE_SIMULATED,
 )
 from mhri_replay.core.vocabulary import GAZE_NONE, gaze_category
-from mhri_replay.inputs.audio import SPEECH_RATE
+from mhri_replay.inputs.microphone import SPEECH_RATE
 from mhri_replay.logs.format import Annotation, Camera, Participant, SessionInfo, Utterance
 from mhri_replay.logs.writer import SessionWriter
 from mhri_replay.recorders.synth.asr import corrupt, session_wer
 from mhri_replay.recorders.synth.config import SimConfig
 from mhri_replay.recorders.synth.conversation import Turn, build_script, response_label
-from mhri_replay.recorders.synth.faces import simulated_faces
+from mhri_replay.recorders.synth.face_topics import simulated_faces
 from mhri_replay.recorders.synth.gaze import Timelines, dominant_target, plan_timelines
 from mhri_replay.recorders.synth.microphone import SpeechPool, blocks, mic_track
 from mhri_replay.recorders.synth.phrases import BANKS
@@ -229,7 +229,7 @@ def _session_info(cfg: SimConfig, index: int, scenario: str, people: dict[str, P
 
 
 # The session metadata's "faces" entry, as the faces pass writes one.
-FACES_INFO = {"detector": "simulated from the 3-D heads (recorders/synth/faces.py)"}
+FACES_INFO = {"detector": "simulated from the 3-D heads (recorders/synth/face_topics.py)"}
 
 
 def write_session(sim: SimSession, cfg: SimConfig, path: str | os.PathLike,

@@ -1,6 +1,6 @@
 """The session's microphone as one audio file, for the viewer's audio view.
 
-``mhri_replay.inputs.audio.read_audio`` lays the blocks out on the log's clock (as the voice
+``mhri_replay.inputs.microphone.read_audio`` lays the blocks out on the log's clock (as the voice
 activity detector reads them), here at the recorded rate, mono; the file plays from
 the first block's log time, so that the sound stays in step with the cameras. The
 recording holds it as FLAC (``session_audio``): the same 16-bit samples as the WAV
@@ -14,7 +14,7 @@ import wave
 
 import numpy as np
 
-from mhri_replay.inputs.audio import read_audio
+from mhri_replay.inputs.microphone import read_audio
 from mhri_replay.logs.reader import SessionLog
 
 
