@@ -16,7 +16,7 @@ description.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
@@ -47,7 +47,8 @@ MAX_TRACK = 2**31 - 1
 
 
 def _in_frame(values: list[float]) -> bool:
-    return all(math.isfinite(v) and -MAX_FACE_COORD <= v <= MAX_FACE_COORD for v in values)
+    # NaN fails both comparisons and an infinity the bound: only finite values pass
+    return all(-MAX_FACE_COORD <= v <= MAX_FACE_COORD for v in values)
 
 
 def faces_schema() -> bytes:
@@ -150,7 +151,7 @@ def decode_faces(data: bytes, where: str) -> list[FaceBox]:
     if len(msg.points) > 2 * MAX_FACES:
         raise LogError(f"{len(msg.points)} face annotations in one frame (at most "
                        f"{2 * MAX_FACES}: {MAX_FACES} faces)", where)
-    out: list[FaceBox] = []
+    boxes: list[tuple] = []  # FaceBox's fields but the landmarks, which may come after
     landmarks: dict[int, tuple[float, ...]] = {}
     for k, p in enumerate(msg.points):
         meta = {kv.key: kv.value for kv in p.metadata}
@@ -175,10 +176,9 @@ def decode_faces(data: bytes, where: str) -> list[FaceBox]:
                            f"{MAX_FACE_COORD} pixels of the frame with a score in [0, 1]",
                            where, "see docs/log-format.md, 'Faces'")
         participant = meta.get("participant", UNASSIGNED)
-        out.append(FaceBox(track, None if participant == UNASSIGNED else participant,
-                           min(xs), min(ys), max(xs) - min(xs), max(ys) - min(ys), score))
-    if len(out) > MAX_FACES:
-        raise LogError(f"{len(out)} faces in one frame (at most {MAX_FACES})", where)
-    if landmarks:
-        out = [replace(b, landmarks=landmarks.get(b.track)) for b in out]
-    return out
+        x0, y0 = min(xs), min(ys)
+        boxes.append((track, None if participant == UNASSIGNED else participant,
+                      x0, y0, max(xs) - x0, max(ys) - y0, score))
+    if len(boxes) > MAX_FACES:
+        raise LogError(f"{len(boxes)} faces in one frame (at most {MAX_FACES})", where)
+    return [FaceBox(*b, landmarks.get(b[0])) for b in boxes]
