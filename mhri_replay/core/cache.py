@@ -59,9 +59,11 @@ def cache_root() -> Path:
     return _cache_dir()
 
 
-def file_sha256(path: Path) -> str:
+def file_sha256(path: Path, what: str = "session log", limit: int = MAX_LOG_BYTES,
+                error: type[MhriError] = LogError) -> str:
+    """The SHA-256 of a file read through the checked opener (``core.files``), in blocks."""
     h = hashlib.sha256()
-    with open_input(path, "session log", MAX_LOG_BYTES, LogError) as f:
+    with open_input(path, what, limit, error) as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()

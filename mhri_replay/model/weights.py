@@ -22,7 +22,6 @@ the wrong shapes are one clear error and not a failure in the middle of a replay
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from collections.abc import Callable, Iterable
@@ -31,8 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from mhri_replay.core.cache import file_sha256 as _sha256
 from mhri_replay.core.errors import ModelError, printable
-from mhri_replay.core.files import json_depth, open_input, read_input
+from mhri_replay.core.files import json_depth, read_input
 from mhri_replay.core.limits import MAX_CHECKPOINT_BYTES
 from mhri_replay.core.outputs import atomic_path
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
@@ -58,11 +58,8 @@ _MAX_NODES = 10_000
 
 
 def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError) as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    """The SHA-256 of a model file (``core.cache.file_sha256`` with a model file's bound)."""
+    return _sha256(path, "model file", MAX_CHECKPOINT_BYTES, ModelError)
 
 
 # -- a tree of arrays and numbers <-> flat arrays and a JSON structure ------------------
