@@ -53,7 +53,9 @@ def export_csv(log: SessionLog, out: Path) -> int:
     utts, anns = log.labels()
     t0 = session_zero(log)
     with atomic_open(out, "w", [log.path], "--out", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
+        # LF, as every other text file the tool writes (the csv module's default is CRLF,
+        # which a `sed` or `grep` on the export silently misses).
+        w = csv.writer(f, lineterminator="\n")
         w.writerow(CSV_COLUMNS)
         for i, u in enumerate(utts, 1):
             row = [i, _seconds(u.start_ns, t0), _seconds(u.end_ns, t0), u.text, u.speaker or ""]

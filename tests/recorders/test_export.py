@@ -61,3 +61,29 @@ def test_csv_round_trip(tmp_path: Path) -> None:
     assert main([*common, "-t", str(tmp_path / "t.vtt"), "-a", str(out), "-o",
                  str(tmp_path / "third.mcap")]) == 0
     assert labels(tmp_path / "third.mcap") == labels(first)
+
+
+def test_csv_export_ends_its_lines_with_lf(tmp_path: Path) -> None:
+    """The CSV ends every line with LF, not the csv module's CRLF: a line-based tool
+    (`sed 's/,no$/,none/'`, `grep ',B$'`) sees the last field as written. A real ELAN file
+    imported, then exported, and the bundled sample log."""
+    kids = write(tmp_path / "kids.csv", "id,role,name\n" + "".join(
+        f"{s},human,{s}\n" for s in ("CHI", "FA1", "FA2", "UC1", "UC2", "UC3")))
+    real = tmp_path / "real.mcap"
+    assert main(["record", "import", "-p", str(kids), "--blank-video", "16x16@1", "-a",
+                 str(REAL / "childproject_example.eaf"), "-o", str(real)]) == 0
+    sample = Path(__file__).resolve().parents[2] / "mhri_replay/sample_logs/task_01.mcap"
+    for log in (real, sample):
+        out = tmp_path / f"{log.stem}.csv"
+        assert main(["record", "export", str(log), "--to", "csv", "-o", str(out)]) == 0
+        data = out.read_bytes()
+        assert b"\r" not in data, f"{log.name}: CR in the export"
+        lines = data.decode().split("\n")
+        assert lines[-1] == "" and len(lines) > 2
+        header = lines[0].split(",")
+        assert header[-1] == "respond"
+        # Every row's last field is the respond column, as a line tool reads it.
+        rows = list(csv.DictReader(out.open(newline="")))
+        assert len(rows) == len(lines) - 2
+        assert all(line.rsplit(",", 1)[-1] == r["respond"]
+                   for line, r in zip(lines[1:-1], rows, strict=True) if "\n" not in r["content"])
