@@ -15,8 +15,9 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from mhri_replay.core.errors import InputError
@@ -127,15 +128,50 @@ def check_ports(web_port: int, grpc_port: int) -> None:
                              f"stop what holds it, or give {option} with a free port")
 
 
+@contextlib.contextmanager
+def interruptible() -> Iterator[None]:
+    """While serving, Ctrl-C (SIGINT) raises KeyboardInterrupt even where this process was
+    started with SIGINT ignored (a job a shell started in the background, or any parent
+    that ignores it: Python then leaves it ignored), and so do SIGTERM and SIGHUP where
+    the caller set no handler of its own (the command line sets its own). Once: a second
+    signal during the cleanup does not cut it short. The handlers before are put back
+    afterwards. Only the main thread can set handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    raised = False
+
+    def stop(signum: int, _frame) -> None:
+        nonlocal raised
+        if not raised:
+            raised = True
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    sigs = [signal.SIGINT] + [sig for sig in (signal.SIGTERM, signal.SIGHUP)
+                              if not callable(signal.getsignal(sig))]
+    previous = {sig: signal.signal(sig, stop) for sig in sigs}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
 def serve_until_interrupted(rrd: Path, echo, web_port: int = WEB_VIEWER_PORT,
                             grpc_port: int = GRPC_PORT, start_timeout_s: float = 60.0) -> None:
-    """Serve ``rrd`` until Ctrl-C, SIGTERM or SIGHUP (the command line turns each into
-    KeyboardInterrupt), then stop the server and every process it started.
+    """Serve ``rrd`` until Ctrl-C, SIGTERM or SIGHUP (each raises KeyboardInterrupt here,
+    whatever the parent left them as: ``interruptible``), then stop the server and every
+    process it started.
 
     "serving on" is printed only once the server this call started answers on both
     ports: a port that another process holds (a viewer left running, say) is refused
     before starting, and a server that exits at start is reported with its last line."""
     check_ports(web_port, grpc_port)
+    with interruptible():
+        _serve(rrd, echo, web_port, grpc_port, start_timeout_s)
+
+
+def _serve(rrd: Path, echo, web_port: int, grpc_port: int, start_timeout_s: float) -> None:
     proc = start_web_viewer(rrd, web_port, grpc_port)
     try:
         deadline = time.monotonic() + start_timeout_s
