@@ -884,14 +884,15 @@ def test_in_place_leftovers_of_a_killed_run_are_removed(results4, round4):
 
 
 @pytest.mark.slow
-def test_the_whisper_cache_is_rebuilt_with_one_warning(round4, tmp_path):
+def test_the_whisper_cache_is_rebuilt_with_one_warning(round4, tmp_path, monkeypatch):
     """A FIFO in the tool's own Whisper cache, and a damaged model.bin in it: each run
-    warns once, rebuilds the cache and transcribes."""
+    warns once, rebuilds the cache and transcribes. The cache is the one `record
+    transcribe` makes, joined here in this process (no transcription needed for it)."""
+    from mhri_replay.recorders.asr import packaged_whisper
+
     seed = tmp_path / "seed"
-    first = run_cases([case("seed", "record", "transcribe", str(round4["audio_log"]), "-o",
-                            str(tmp_path / "o0.mcap"), MHRI_CACHE=str(seed), timeout=300)],
-                      tmp_path / "first")
-    assert first["seed"]["rc"] == 0, first["seed"]["stderr"][-2000:]
+    monkeypatch.setenv("MHRI_CACHE", str(seed))
+    packaged_whisper("whisper-base")
     (folder,) = (seed / "whisper").iterdir()
     cases = []
     for name in ("fifo", "model_bin", "cut"):
