@@ -130,6 +130,15 @@ def python_blocks(text: str) -> list[str]:
     return [body for lang, body in blocks(text) if lang == "python"]
 
 
+def split(cmd: str) -> list[str]:
+    """The command's words, as the shell splits them (plain words where it cannot: a
+    loop or a quote across lines, which then counts as not accounted for)."""
+    try:
+        return shlex.split(cmd)
+    except ValueError:
+        return cmd.split()
+
+
 ALL = commands(README.read_text())
 HELP_RUNS = set(RUNNABLE)
 
@@ -145,7 +154,7 @@ def outputs(argv: list[str]) -> list[str]:
 
 def read_later(i: int) -> set[str]:
     """The files that README commands after the i-th one read."""
-    return {a for cmd in ALL[i + 1:] for a in inputs(shlex.split(cmd)[1:])}
+    return {a for cmd in ALL[i + 1:] for a in inputs(split(cmd)[1:])}
 
 
 def where(i: int, cmd: str) -> str:
@@ -156,12 +165,12 @@ def where(i: int, cmd: str) -> str:
         return "elsewhere"
     if not cmd.startswith("mhri-replay "):
         return "none"
-    argv = shlex.split(cmd)[1:]
+    argv = split(cmd)[1:]
     if cmd in HELP_RUNS and not set(outputs(argv)) & read_later(i):
         return "help"
     if any(re.search(rf"(^|\s){re.escape(m)}(\s|=|$)", cmd) for m in NOT_HERE):
         return "none"
-    written = {o for c in ALL[:i] for o in outputs(shlex.split(c)[1:])}
+    written = {o for c in ALL[:i] for o in outputs(split(c)[1:])}
     missing = [a for a in inputs(argv) if not (REPO / a).exists() and a not in written]
     return "none" if missing else "here"
 

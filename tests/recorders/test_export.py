@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import pytest
 from test_import import REAL, TABLE, VTT, make_video, write
 
 from mhri_replay.cli import main
@@ -23,12 +24,21 @@ def labels(path: Path) -> tuple[list, dict]:
                  a.respond_to, a.extra) for k, a in anns.items()})
 
 
-def test_elan_round_trip(tmp_path: Path) -> None:
-    kids = write(tmp_path / "kids.csv", "id,role,name\n" + "".join(
+@pytest.fixture(scope="module")
+def real_eaf(tmp_path_factory) -> tuple[Path, list[str]]:
+    """The real ELAN file imported (a log, and the import's arguments before -a)."""
+    d = tmp_path_factory.mktemp("eaf")
+    kids = write(d / "kids.csv", "id,role,name\n" + "".join(
         f"{s},human,{s}\n" for s in ("CHI", "FA1", "FA2", "UC1", "UC2", "UC3")))
-    first, again = tmp_path / "first.mcap", tmp_path / "again.mcap"
+    first = d / "first.mcap"
     base = ["record", "import", "-p", str(kids), "--blank-video", "16x16@1"]
     assert main([*base, "-a", str(REAL / "childproject_example.eaf"), "-o", str(first)]) == 0
+    return first, base
+
+
+def test_elan_round_trip(tmp_path: Path, real_eaf) -> None:
+    first, base = real_eaf
+    again = tmp_path / "again.mcap"
     eaf = tmp_path / "out.eaf"
     assert main(["record", "export", str(first), "--to", "eaf", "-o", str(eaf)]) == 0
     assert main([*base, "-a", str(eaf), "-o", str(again)]) == 0
@@ -63,15 +73,11 @@ def test_csv_round_trip(tmp_path: Path) -> None:
     assert labels(tmp_path / "third.mcap") == labels(first)
 
 
-def test_csv_export_ends_its_lines_with_lf(tmp_path: Path) -> None:
+def test_csv_export_ends_its_lines_with_lf(tmp_path: Path, real_eaf) -> None:
     """The CSV ends every line with LF, not the csv module's CRLF: a line-based tool
     (`sed 's/,no$/,none/'`, `grep ',B$'`) sees the last field as written. A real ELAN file
     imported, then exported, and the bundled sample log."""
-    kids = write(tmp_path / "kids.csv", "id,role,name\n" + "".join(
-        f"{s},human,{s}\n" for s in ("CHI", "FA1", "FA2", "UC1", "UC2", "UC3")))
-    real = tmp_path / "real.mcap"
-    assert main(["record", "import", "-p", str(kids), "--blank-video", "16x16@1", "-a",
-                 str(REAL / "childproject_example.eaf"), "-o", str(real)]) == 0
+    real, _ = real_eaf
     sample = Path(__file__).resolve().parents[2] / "mhri_replay/sample_logs/task_01.mcap"
     for log in (real, sample):
         out = tmp_path / f"{log.stem}.csv"
