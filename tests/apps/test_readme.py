@@ -206,6 +206,39 @@ def test_the_tests_named_for_readme_commands_exist():
         assert re.search(rf"^def {re.escape(name)}\(", (REPO / path).read_text(), re.M), test
 
 
+def _anchors(page: Path) -> set[str]:
+    """The heading anchors of a Markdown page, as GitHub makes them."""
+    out = set()
+    for line in page.read_text().splitlines():
+        if line.startswith("#"):
+            title = line.lstrip("#").strip().lower()
+            out.add(re.sub(r"[^\w\- ]", "", title).replace(" ", "-"))
+    return out
+
+
+# Pages the README links to that another change brings (issue 38's Python API). Once the
+# page is here, the test below asks for its entry to go.
+PENDING = {"docs/python.md"}
+
+
+def test_the_readme_links_and_pictures_resolve():
+    """Every relative link and picture of the README names a file of the repository, and
+    a #part of a page names one of its headings."""
+    links = re.findall(r"\]\(([^)\s]+)\)", README.read_text())
+    local = [link for link in links if not re.match(r"[a-z]+://", link)]
+    assert local
+    for name in PENDING:
+        assert not (REPO / name).exists(), f"{name} is here now: take it out of PENDING"
+    for link in local:
+        path, _, part = link.partition("#")
+        if path in PENDING:
+            continue
+        target = REPO / path
+        assert target.exists(), f"README links to {link}: no such file"
+        if part:
+            assert part in _anchors(target), f"README links to {link}: no such heading"
+
+
 def test_ci_runs_the_readme_test_command():
     """`.ci/run` installs as the test command does and runs the same pytest line (its
     --quiet and --silent aside)."""
