@@ -40,10 +40,6 @@ MEMORY_LIMIT = 3 << 30  # virtual memory of a case process: torch and a model ne
 SECRET = "s3cr3t-hunter2"
 
 
-def limited() -> None:
-    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
-
-
 def run_cases(cases: list[dict], folder: Path, timeout: float = 600,
               memory: int = MEMORY_LIMIT) -> dict[str, dict]:
     """The cases' results by name, run in one subprocess under the memory limit."""
@@ -499,28 +495,9 @@ def test_damaged_caches_are_rebuilt_with_one_warning(results, world, tmp_path):
 
 # --- llm-server -----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    """``mhri-replay llm-server`` under the memory limit, on a free port."""
-    pytest.importorskip("transformers")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    log = tmp_path_factory.mktemp("server") / "server.log"
-    with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "mhri_replay", "llm-server", "--port",
-                                 str(port), "--request-timeout", "20"], stdout=out,
-                                stderr=subprocess.STDOUT, preexec_fn=limited,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    try:
-        deadline = time.monotonic() + 600
-        while "serving" not in log.read_text() and time.monotonic() < deadline:
-            assert proc.poll() is None, log.read_text()
-            time.sleep(0.2)
-        yield port
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
-        assert "Traceback" not in log.read_text()
+def server(llm_server) -> int:
+    """The run's one ``mhri-replay llm-server`` (conftest), under the memory limit; its port."""
+    return llm_server[1]
 
 
 def _ask(port: int, body: bytes, headers: dict[str, str], timeout: float = 60):
