@@ -53,6 +53,9 @@ MAX_PARTICIPANTS = 64
 """Most participants a log or a participant list may name."""
 MAX_UTTERANCES = 100_000
 """Most utterances in one log or import (a model reads at most its ``n_positions``)."""
+MAX_BAG_FACE_BOXES = 1 << 22
+"""Most ROS4HRI face boxes (``/humans/faces/<id>/roi`` messages) a bag import holds in
+memory, about 200 MB (four faces at 30 fps for nine hours)."""
 
 # --- images and cameras ---------------------------------------------------------------------
 MAX_IMAGE_SIDE = 8192

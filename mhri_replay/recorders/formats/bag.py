@@ -1,0 +1,826 @@
+"""ROS bags in (ROS 2 MCAP or SQLite3, ROS 1 ``.bag``), what a session log is made of out.
+
+Read with ``rosbags`` (pure Python; the message definitions come from the bag itself,
+or, for a bag that stores none, from ROS 2's standard types and those of ``_EXTRA_MSGS``).
+``open_bag`` reads the bag's index and, once, its small topics (speech, audio
+information, face boxes) and the header stamps of its camera topics; the frames and
+the audio blocks are read again as the log is written (``BagCamera.frames``,
+``BagAudio.blocks``), one topic a reader, so that two cameras import in parallel.
+
+What maps to what (docs/import.md, 'ROS bags'):
+
+- cameras: ``sensor_msgs/CompressedImage`` (JPEG kept as it is, PNG re-encoded) and
+  ``sensor_msgs/Image`` (``RAW_ENCODINGS``) topics, chosen by ``--scene-topic`` /
+  ``--eye-topic`` or guessed from their names (``guess_cameras``);
+- audio: ``audio_common_msgs/AudioData`` with its ``AudioInfo``, or
+  ``AudioDataStamped``: 16-bit little-endian PCM;
+- speech: ROS4HRI ``hri_msgs/LiveSpeech`` finals on ``/humans/voices/<id>/speech`` (the
+  voice id is the speaker), or ``std_msgs/String`` messages on ``--speech-topic``;
+- faces: ROS4HRI ``hri_msgs/NormalizedRegionOfInterest2D`` on ``/humans/faces/<id>/roi``
+  (the face id is the track);
+- times: a message's header stamp where it has one (and it is set), else the time the
+  bag received it.
+
+Every number from the bag is checked against ``core.limits`` before it sizes anything:
+the file sizes before the bag is opened, the message counts of the index before a
+message is decoded, an image's stated size before its pixels, an audio block's length.
+"""
+
+from __future__ import annotations
+
+import bisect
+import contextlib
+import re
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mhri_replay.core.constants import CAMERA_EYE, CAMERA_SCENE
+from mhri_replay.core.errors import InputError
+from mhri_replay.core.files import check_input
+from mhri_replay.core.limits import (
+    MAX_AUDIO_BLOCK_BYTES,
+    MAX_AUDIO_CHANNELS,
+    MAX_BAG_FACE_BOXES,
+    MAX_FPS,
+    MAX_IMAGE_SIDE,
+    MAX_MEDIA_BYTES,
+    MAX_SAMPLE_RATE,
+    MAX_SESSION_S,
+    MAX_UTTERANCE_CHARS,
+    MAX_UTTERANCES,
+)
+from mhri_replay.recorders.formats.transcripts import Segment
+
+COMPRESSED_IMAGE = "sensor_msgs/CompressedImage"
+RAW_IMAGE = "sensor_msgs/Image"
+IMAGE_TYPES = (COMPRESSED_IMAGE, RAW_IMAGE)
+STRING = "std_msgs/String"
+LIVE_SPEECH = "hri_msgs/LiveSpeech"
+FACE_ROI = "hri_msgs/NormalizedRegionOfInterest2D"
+AUDIO_DATA = "audio_common_msgs/AudioData"
+AUDIO_STAMPED = "audio_common_msgs/AudioDataStamped"
+AUDIO_INFO = "audio_common_msgs/AudioInfo"
+AUDIO_TYPES = (AUDIO_DATA, AUDIO_STAMPED)
+SPEECH_TYPES = (LIVE_SPEECH, STRING)
+
+VOICE_TOPIC = re.compile(r"^/humans/voices/([^/]+)/speech$")
+FACE_TOPIC = re.compile(r"^/humans/faces/([^/]+)/roi$")
+# sensor_msgs/Image encodings read: (channels, bytes a channel, OpenCV's order)
+RAW_ENCODINGS = {"rgb8": (3, 1, "rgb"), "bgr8": (3, 1, "bgr"), "rgba8": (4, 1, "rgba"),
+                 "bgra8": (4, 1, "bgra"), "mono8": (1, 1, "mono"), "8UC1": (1, 1, "mono"),
+                 "8UC3": (3, 1, "bgr"), "mono16": (1, 2, "mono"), "16UC1": (1, 2, "mono")}
+# Words in a camera topic's name that say which camera it is (guess_cameras).
+_SCENE_WORDS = ("scene", "room", "external", "overview", "static", "ceiling", "wall", "tripod")
+_EYE_WORDS = ("eye", "head", "robot", "front", "xtion", "torso")
+_BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+HINT = "see docs/import.md, 'ROS bags'"
+
+# The ROS4HRI and audio_common definitions, for a bag that stores no definitions (a
+# ROS 2 SQLite3 bag before Iron): fields as in ros4hri/hri_msgs (BSD) and
+# ros-drivers/audio_common (BSD).
+_EXTRA_MSGS = {
+    "hri_msgs/msg/LiveSpeech": "std_msgs/Header header\nstring incremental\nstring final\n"
+                               "float64 confidence\nstring language\n",
+    "hri_msgs/msg/NormalizedRegionOfInterest2D": "std_msgs/Header header\nfloat32 xmin\n"
+                                                 "float32 ymin\nfloat32 xmax\nfloat32 ymax\n"
+                                                 "float32 c\n",
+    "audio_common_msgs/msg/AudioData": "uint8[] data\n",
+    "audio_common_msgs/msg/AudioDataStamped": "std_msgs/Header header\n"
+                                              "audio_common_msgs/AudioData audio\n",
+    "audio_common_msgs/msg/AudioInfo": "uint8 channels\nuint32 sample_rate\n"
+                                       "string sample_format\nuint32 bitrate\n"
+                                       "string coding_format\n",
+}
+
+
+def ros_type(msgtype: str) -> str:
+    """``sensor_msgs/msg/Image`` (ROS 2) and ``sensor_msgs/Image`` (ROS 1) -> the latter."""
+    return msgtype.replace("/msg/", "/")
+
+
+def is_bag(path: str | Path) -> bool:
+    """A rosbag2 folder, a ``.bag`` or ``.db3`` file, or an MCAP file whose profile is
+    ``ros1`` or ``ros2`` (a session log's is ``mhri``): read from its header only."""
+    p = Path(path)
+    if p.is_dir():
+        return (p / "metadata.yaml").is_file()
+    if p.suffix in (".bag", ".db3"):
+        return True
+    if p.suffix != ".mcap" or not p.is_file():
+        return False
+    return mcap_profile(p) in ("ros1", "ros2")
+
+
+def mcap_profile(path: Path) -> str | None:
+    """The profile of an MCAP file's Header record, None when it has none (8-byte magic,
+    opcode 1, a uint64 length, then the profile as a uint32-length string)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(8 + 1 + 8 + 4 + 64)
+    except OSError:
+        return None
+    if head[:8] != b"\x89MCAP0\r\n" or len(head) < 21 or head[8] != 1:
+        return None
+    n = int.from_bytes(head[17:21], "little")
+    return head[21:21 + n].decode("utf-8", "replace") if n <= 64 else None
+
+
+def _storage_files(path: Path) -> list[Path]:
+    """The files a bag reads, each checked (a regular file, at most MAX_MEDIA_BYTES)
+    before rosbags opens any: a folder's are the ones its metadata names."""
+    if not path.exists():
+        raise InputError("no such bag", str(path), "give a rosbag2 folder, a .mcap, a .db3 or "
+                         "a ROS 1 .bag")
+    if not path.is_dir():
+        if path.suffix not in _BAG_SUFFIXES:
+            raise InputError(f"'{path.suffix}' is not a bag's suffix", str(path),
+                             "give a rosbag2 folder (with metadata.yaml), a .mcap, a .db3 or "
+                             "a ROS 1 .bag")
+        check_input(path, "bag", MAX_MEDIA_BYTES)
+        return [path]
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        raise InputError("the folder has no metadata.yaml", str(path),
+                         "give the folder `ros2 bag record` wrote, or one of its .mcap / .db3 "
+                         "files")
+    from ruamel.yaml import YAML, YAMLError
+
+    from mhri_replay.core.files import read_input
+    from mhri_replay.core.limits import MAX_INPUT_FILE_BYTES
+
+    text = read_input(meta, "bag metadata", MAX_INPUT_FILE_BYTES)
+    try:
+        doc = YAML(typ="safe").load(text)
+        names = doc["rosbag2_bagfile_information"]["relative_file_paths"]
+        files = [path / Path(str(n)).name for n in names]
+    except (YAMLError, KeyError, TypeError, ValueError) as e:
+        raise InputError(f"the metadata does not parse as rosbag2's ({type(e).__name__})",
+                         str(meta), "rewrite it with `ros2 bag reindex`") from None
+    missing = [f.name for f in files if not f.is_file()]
+    if missing:
+        raise InputError(f"the metadata names files that are not there: {', '.join(missing)}",
+                         str(meta), "copy the whole bag folder, or run `ros2 bag reindex` on "
+                         "what is left")
+    for f in files:
+        check_input(f, "bag file", MAX_MEDIA_BYTES)
+    return files
+
+
+def _reader_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags (and what it reads with) raises on a damaged or foreign bag."""
+    import struct
+
+    import apsw
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.serde import SerdeError
+    from rosbags.typesys import TypesysError
+
+    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError, apsw.Error,
+            struct.error, EOFError, UnicodeDecodeError, ValueError, KeyError, IndexError,
+            AssertionError, OSError)
+
+
+class _Bag:
+    """``rosbags`` AnyReaders over a bag's storage files, their errors one InputError line.
+
+    A rosbag2 folder's files are each read as a bag of their own (their own index and
+    definitions) and merged by time: rosbags' folder reader matches a file's topics to
+    those of metadata.yaml by their QoS too, and yields nothing where the two disagree
+    (ros2/rosbag2's own talker recording does). A folder of compressed files goes
+    through the folder reader, which decompresses them."""
+
+    def __init__(self, path: Path, files: list[Path] | None = None):
+        from rosbags.highlevel import AnyReader
+
+        self.path = path
+        self.errors = _reader_errors()
+        files = files if files is not None else _storage_files(path)
+        parts = files if all(f.suffix in (".mcap", ".db3", ".bag") for f in files) else [path]
+        self.readers: list[Any] = []
+        try:
+            for part in parts:
+                reader = AnyReader([part], default_typestore=_typestore())
+                reader.open()
+                self.readers.append(reader)
+        except self.errors as e:
+            self.close()
+            raise self.error(e) from None
+
+    def error(self, e: BaseException, topic: str | None = None) -> InputError:
+        what = str(e).strip() or type(e).__name__
+        where = f"{self.path}: {topic}" if topic else str(self.path)
+        return InputError(f"the bag cannot be read ({what[:300]})", where,
+                          "the file is cut off, damaged or not a ROS bag: check it with "
+                          "`ros2 bag info` (ROS 1: `rosbag info`), or `ros2 bag reindex` it")
+
+    @property
+    def connections(self) -> list[Any]:
+        return [c for r in self.readers for c in r.connections]
+
+    def messages(self, topics: list[str]) -> Iterator[tuple[str, str, int, Any]]:
+        """(topic, ROS type, receive time ns, decoded message) of ``topics``, in time order."""
+        import heapq
+
+        def one(reader: Any) -> Iterator[tuple[int, Any, Any, bytes]]:
+            conns = [c for c in reader.connections if c.topic in topics]
+            if conns:
+                for conn, t, raw in reader.messages(connections=conns):
+                    yield t, conn, reader, raw
+
+        it = heapq.merge(*(one(r) for r in self.readers), key=lambda x: x[0])
+        topic = None
+        while True:
+            try:
+                t, conn, reader, raw = next(it)
+                topic = conn.topic
+                msg = reader.deserialize(raw, conn.msgtype)
+            except StopIteration:
+                return
+            except self.errors as e:
+                raise self.error(e, topic) from None
+            yield conn.topic, ros_type(conn.msgtype), t, msg
+
+    def close(self) -> None:
+        for r in self.readers:
+            with contextlib.suppress(*self.errors):
+                r.close()
+        self.readers = []
+
+
+def _typestore() -> Any:
+    """ROS 2's standard types and ``_EXTRA_MSGS``: for a bag that stores no definitions."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.LATEST)
+    extra: dict = {}
+    for name, text in _EXTRA_MSGS.items():
+        extra.update(get_types_from_msg(text, name))
+    store.register(extra)
+    return store
+
+
+@dataclass(frozen=True)
+class BagTopic:
+    topic: str
+    msgtype: str  # as ros_type() writes it
+    count: int
+
+
+@dataclass
+class BagOptions:
+    """Which topics to take; None: guessed (cameras, audio) or found (ROS4HRI speech)."""
+
+    path: Path
+    scene_topic: str | None = None
+    eye_topic: str | None = None
+    speech_topic: str | None = None
+    audio_topic: str | None = None
+    faces: bool = True  # the ROS4HRI face boxes, where the bag has them
+
+
+def stamp_ns(msg: Any, received_ns: int) -> int:
+    """A message's header stamp in ns, else (no header, or an unset stamp) its receive time."""
+    header = getattr(msg, "header", None)
+    stamp = getattr(header, "stamp", None)
+    if stamp is None:
+        return received_ns
+    t = int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", 0))
+    return t if t > 0 else received_ns
+
+
+def _image_kind(msgtype: str, msg: Any, where: str) -> str:
+    """"jpeg", "png" or a RAW_ENCODINGS key; an unknown encoding is refused."""
+    if msgtype == RAW_IMAGE:
+        if msg.encoding not in RAW_ENCODINGS:
+            raise InputError(f"unknown image encoding '{msg.encoding}'", where,
+                             f"sensor_msgs/Image encodings read: {', '.join(RAW_ENCODINGS)}; "
+                             "or record the camera's compressed topic")
+        return msg.encoding
+    fmt = str(msg.format).lower()
+    data = bytes(msg.data[:8])
+    if "jpeg" in fmt or "jpg" in fmt or (not fmt and data[:2] == b"\xff\xd8"):
+        return "jpeg"
+    if "png" in fmt or (not fmt and data[:4] == b"\x89PNG"):
+        return "png"
+    raise InputError(f"unknown image encoding '{msg.format}'", where,
+                     "sensor_msgs/CompressedImage is read as JPEG or PNG; re-record with "
+                     "image_transport's compressed (not theora or h264) plugin")
+
+
+def _raw_size(msg: Any, where: str) -> tuple[int, int]:
+    """A raw image's stated size, checked against the bytes it carries."""
+    w, h, step = int(msg.width), int(msg.height), int(msg.step)
+    if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
+        raise InputError(f"an image of {w}x{h} pixels, over the limit of {MAX_IMAGE_SIDE} a "
+                         "side (or empty)", where, "see docs/log-format.md, 'Limits'")
+    channels, width, _ = RAW_ENCODINGS[msg.encoding]
+    if step < w * channels * width or len(msg.data) < step * h:
+        raise InputError(f"a {w}x{h} {msg.encoding} image of {len(msg.data)} bytes (step {step})"
+                         ": fewer than its size needs", where, "the message is damaged")
+    return w, h
+
+
+def _jpeg_of(kind: str, msg: Any, size: tuple[int, int] | None, quality: int) -> bytes:
+    """One frame as the log's JPEG; a JPEG is kept byte for byte unless it is resized."""
+    import cv2
+    import numpy as np
+
+    from mhri_replay.recorders.formats.video import encode_jpeg
+
+    if kind == "jpeg" and size is None:
+        return bytes(msg.data)
+    if kind in ("jpeg", "png"):
+        image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
+        if image is None:
+            raise InputError(f"a {kind} frame that OpenCV cannot decode", "bag",
+                             "the message is damaged")
+    else:
+        channels, width, order = RAW_ENCODINGS[kind]
+        dtype = np.dtype(">u2" if width == 2 and msg.is_bigendian else "<u2") if width == 2 \
+            else np.dtype(np.uint8)
+        rows = np.frombuffer(msg.data, np.uint8)[:msg.step * msg.height].reshape(msg.height,
+                                                                                  msg.step)
+        px = rows[:, :msg.width * channels * width].copy().view(dtype)
+        image = px.reshape(msg.height, msg.width, channels)
+        if width == 2:
+            image = (image >> 8).astype(np.uint8)
+        conv = {"rgb": cv2.COLOR_RGB2BGR, "rgba": cv2.COLOR_RGBA2BGR, "bgra": cv2.COLOR_BGRA2BGR,
+                "mono": cv2.COLOR_GRAY2BGR}.get(order)
+        image = cv2.cvtColor(image, conv) if conv is not None else image
+    if size is not None and (image.shape[1], image.shape[0]) != size:
+        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    return encode_jpeg(image, quality)
+
+
+@dataclass
+class BagCamera:
+    """A camera topic of a bag: its frames' times (header stamps) were read by open_bag."""
+
+    path: Path
+    topic: str
+    msgtype: str
+    width: int
+    height: int
+    times: list[int]  # ns, as logged, in bag order
+    why: str  # how the topic was chosen
+
+    @property
+    def frames_count(self) -> int:
+        return len(self.times)
+
+    @property
+    def fps(self) -> float:
+        if len(self.times) < 2:
+            return 1.0
+        span = (max(self.times) - min(self.times)) / 1e9
+        return min(MAX_FPS, (len(self.times) - 1) / span) if span > 0 else 1.0
+
+    @property
+    def origin(self) -> str:
+        return f"imported from {self.path.name}, topic {self.topic}"
+
+    def span(self) -> tuple[int, int]:
+        return min(self.times), max(self.times)
+
+    def frames(self, width: int | None, height: int | None, fps: float | None,
+               quality: int) -> Iterator[tuple[int, bytes]]:
+        """(t_ns, jpeg) in time order; at most ``fps`` (the first frame of each period)."""
+        size = None if width is None or (width, height) == (self.width, self.height) \
+            else (width, height)
+        period = 1e9 / fps if fps and fps < self.fps else 0.0
+        next_t: float | None = None
+        bag = _Bag(self.path)
+        try:
+            for topic, _, received, msg in bag.messages([self.topic]):
+                where = f"{self.path}: {topic}"
+                t = stamp_ns(msg, received)
+                if period:
+                    if next_t is not None and t + 1e3 < next_t:
+                        continue
+                    next_t = (next_t or t) + period * max(1, int((t - (next_t or t)) // period)
+                                                          + 1)
+                kind = _image_kind(self.msgtype, msg, where)
+                if kind in RAW_ENCODINGS:
+                    _raw_size(msg, where)
+                else:
+                    _check_compressed(msg, where)
+                yield t, _jpeg_of(kind, msg, size, quality)
+        finally:
+            bag.close()
+
+
+def _check_compressed(msg: Any, where: str) -> tuple[int, int]:
+    from mhri_replay.core.errors import LogError
+    from mhri_replay.logs.reader import check_image, image_size
+
+    data = bytes(msg.data)
+    try:
+        check_image(data, where)
+    except LogError as e:
+        raise InputError(e.what, where, "the message is damaged") from None
+    size = image_size(data)
+    assert size is not None  # checked
+    return size
+
+
+@dataclass
+class BagAudio:
+    """An audio topic: 16-bit little-endian PCM at ``sample_rate``, ``channels``."""
+
+    path: Path
+    topic: str
+    sample_rate: int
+    channels: int
+    start_ns: int
+    end_ns: int
+    stamped: bool
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) / 1e9
+
+    def blocks(self) -> Iterator[tuple[int, bytes]]:
+        """(time of the first sample, pcm-s16) blocks. An unstamped block is received when
+        its last sample is in: its first sample lies its length before."""
+        bag = _Bag(self.path)
+        frame = 2 * self.channels
+        try:
+            for topic, _, received, msg in bag.messages([self.topic]):
+                data = bytes((msg.audio if self.stamped else msg).data)
+                _check_block(len(data), frame, f"{self.path}: {topic}")
+                if not data:
+                    continue
+                t = stamp_ns(msg, received) if self.stamped else \
+                    received - round(len(data) // frame * 1e9 / self.sample_rate)
+                yield t, data
+        finally:
+            bag.close()
+
+
+def _check_block(n: int, frame: int, where: str) -> None:
+    if n > MAX_AUDIO_BLOCK_BYTES:
+        raise InputError(f"an audio block of {n:,} bytes, over the {MAX_AUDIO_BLOCK_BYTES:,} "
+                         "byte limit", where, "see docs/log-format.md, 'Limits'")
+    if n % frame:
+        raise InputError(f"an audio block of {n} bytes is not whole 16-bit frames of the "
+                         "AudioInfo's channels", where, "check the audio topic's AudioInfo")
+
+
+@dataclass(frozen=True)
+class FaceTrack:
+    """One ROS4HRI face: its boxes (normalised xmin, ymin, xmax, ymax, confidence) by time."""
+
+    face_id: str
+    track: int
+    times: list[int]
+    boxes: list[tuple[float, float, float, float, float]]
+
+    def at(self, t_ns: int, tolerance_ns: float) -> tuple[float, float, float, float, float] | None:
+        """The box nearest ``t_ns``, when within ``tolerance_ns``."""
+        k = bisect.bisect_left(self.times, t_ns)
+        best = min((j for j in (k - 1, k) if 0 <= j < len(self.times)),
+                   key=lambda j: abs(self.times[j] - t_ns), default=None)
+        if best is None or abs(self.times[best] - t_ns) > tolerance_ns:
+            return None
+        return self.boxes[best]
+
+
+@dataclass
+class BagPlan:
+    """What an import takes from a bag, and why."""
+
+    path: Path
+    kind: str  # "ROS 2 bag (MCAP)", ...
+    start_ns: int
+    end_ns: int
+    topics: list[BagTopic]
+    cameras: dict[str, BagCamera] = field(default_factory=dict)
+    audio: BagAudio | None = None
+    speech: list[Segment] = field(default_factory=list)
+    speech_times: list[tuple[int, int]] = field(default_factory=list)  # ns, per segment
+    speech_topics: list[str] = field(default_factory=list)
+    voices: list[str] = field(default_factory=list)  # ROS4HRI voice ids, as first heard
+    faces: list[FaceTrack] = field(default_factory=list)
+    faces_camera: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def topic(self, name: str) -> BagTopic | None:
+        return next((t for t in self.topics if t.topic == name), None)
+
+    def summary(self) -> dict[str, Any]:
+        """For the log's metadata: which topic went where."""
+        return {"bag": str(self.path), "kind": self.kind,
+                "cameras": {c: v.topic for c, v in self.cameras.items()},
+                "audio": self.audio.topic if self.audio else None,
+                "speech": self.speech_topics,
+                "faces": {str(f.track): f.face_id for f in self.faces},
+                "notes": self.notes}
+
+
+def bag_kind(path: Path, files: list[Path]) -> str:
+    suffix = files[0].suffix if files else path.suffix
+    return {".bag": "ROS 1 bag", ".db3": "ROS 2 bag (SQLite3 storage)",
+            ".mcap": "ROS 2 bag (MCAP storage)"}.get(suffix, "ROS bag")
+
+
+def read_topics(path: Path) -> tuple[str, int, int, list[BagTopic]]:
+    """(kind, start ns, end ns, topics with their types and counts) from the bag's index."""
+    files = _storage_files(path)
+    bag = _Bag(path, files)
+    try:
+        counts: dict[tuple[str, str], int] = {}
+        for c in bag.connections:
+            key = (c.topic, ros_type(c.msgtype))
+            counts[key] = counts.get(key, 0) + int(c.msgcount)
+        topics = [BagTopic(t, m, n) for (t, m), n in sorted(counts.items())]
+        full = [r for r in bag.readers if r.message_count]
+        start = min((int(r.start_time) for r in full), default=0)
+        end = max((int(r.end_time) for r in full), default=0)
+    except bag.errors as e:
+        raise bag.error(e) from None
+    finally:
+        bag.close()
+    return bag_kind(path, files), start, end, topics
+
+
+def _typed(plan: BagPlan, name: str, option: str, types: tuple[str, ...]) -> BagTopic:
+    """The topic ``name`` as asked with ``option``: there, and of one of ``types``."""
+    t = plan.topic(name)
+    if t is None:
+        have = ", ".join(x.topic for x in plan.topics if x.msgtype in types) or "none"
+        raise InputError(f"the bag has no topic '{name}'", f"{plan.path} ({option})",
+                         f"topics of type {' or '.join(types)} in it: {have}")
+    if t.msgtype not in types:
+        raise InputError(f"topic '{name}' holds {t.msgtype}, not {' or '.join(types)}",
+                         f"{plan.path} ({option})", "`mhri-replay info BAG` lists the topics "
+                         "and their types")
+    return t
+
+
+def guess_cameras(plan: BagPlan, opts: BagOptions) -> dict[str, tuple[BagTopic, str]]:
+    """camera -> (topic, why). Asked topics first; then the image topics by the words of
+    their names; a camera with both a raw and a compressed topic counts once (the
+    compressed one: smaller, and JPEG is kept as it is)."""
+    chosen: dict[str, tuple[BagTopic, str]] = {}
+    for cam, name, option in ((CAMERA_SCENE, opts.scene_topic, "--scene-topic"),
+                              (CAMERA_EYE, opts.eye_topic, "--eye-topic")):
+        if name is not None:
+            chosen[cam] = (_typed(plan, name, option, IMAGE_TYPES), f"asked with {option}")
+    images = [t for t in plan.topics if t.msgtype in IMAGE_TYPES and t.count > 0
+              and "depth" not in t.topic.lower()]
+    bases: dict[str, BagTopic] = {}
+    for t in images:
+        base = t.topic.removesuffix("/compressed")
+        if base not in bases or t.msgtype == COMPRESSED_IMAGE:
+            bases[base] = t
+    taken = {t.topic.removesuffix("/compressed") for t, _ in chosen.values()}
+    free = [t for b, t in sorted(bases.items()) if b not in taken]
+    for cam, words in ((CAMERA_SCENE, _SCENE_WORDS), (CAMERA_EYE, _EYE_WORDS)):
+        if cam in chosen:
+            continue
+        named = [t for t in free if any(w in t.topic.lower() for w in words)]
+        if len(named) == 1:
+            chosen[cam] = (named[0], f"its name says {cam}")
+            free.remove(named[0])
+    missing = [c for c in (CAMERA_EYE, CAMERA_SCENE) if c not in chosen]
+    if len(free) == 1 and len(missing) == 1:
+        chosen[missing[0]] = (free[0], "the one image topic left")
+    elif len(free) == 1 and len(missing) == 2:
+        chosen[CAMERA_EYE] = (free[0], "the bag's only image topic: a robot records its own "
+                                       "camera")
+    elif len(free) >= 2 and missing:
+        for cam, t in zip(missing, free, strict=False):
+            chosen[cam] = (t, f"no name said which: the {'first' if cam == missing[0] else 'next'}"
+                              " image topic in name order (choose with --scene-topic / "
+                              "--eye-topic)")
+    return chosen
+
+
+def _check_count(t: BagTopic, limit: int, what: str, where: Path) -> None:
+    if t.count > limit:
+        raise InputError(f"topic '{t.topic}' holds {t.count:,} {what}, over the limit of "
+                         f"{limit:,}", str(where), "see docs/log-format.md, 'Limits'")
+
+
+def open_bag(opts: BagOptions) -> BagPlan:
+    """The bag's index read, the topics chosen, the small ones read whole and the camera
+    topics' stamps read: everything ``record import --bag`` needs before it writes."""
+    kind, start, end, topics = read_topics(opts.path)
+    plan = BagPlan(opts.path, kind, start, end, topics)
+    if end - start > MAX_SESSION_S * 1e9:
+        raise InputError(f"the bag spans {(end - start) / 1e9:.0f} s, longer than a session may "
+                         f"last ({MAX_SESSION_S} s)", str(opts.path), "split it with "
+                         "`ros2 bag convert` (ROS 1: `rosbag filter`)")
+    cams = guess_cameras(plan, opts)
+    speech = _speech_topics(plan, opts)
+    audio = _audio_topic(plan, opts)
+    info_topics = [t.topic for t in topics if t.msgtype == AUDIO_INFO]
+    face_topics = [t for t in topics if t.msgtype == FACE_ROI and FACE_TOPIC.match(t.topic)] \
+        if opts.faces else []
+    n_boxes = sum(t.count for t in face_topics)
+    if n_boxes > MAX_BAG_FACE_BOXES:
+        raise InputError(f"the bag holds {n_boxes:,} face boxes, over the limit of "
+                         f"{MAX_BAG_FACE_BOXES:,}", str(opts.path),
+                         "import with --no-faces, or split the bag")
+    # One pass over the small topics and the cameras' stamps.
+    wanted = [*(t.topic for t, _ in cams.values()), *(t.topic for t in speech),
+              *([audio.topic] if audio else []), *info_topics, *(t.topic for t in face_topics)]
+    cam_of = {t.topic: cam for cam, (t, _) in cams.items()}
+    times: dict[str, list[int]] = {c: [] for c in cams}
+    sizes: dict[str, tuple[int, int]] = {}
+    pending: dict[str, int] = {}  # voice topic -> start of the utterance being heard
+    boxes: dict[str, tuple[list[int], list]] = {t.topic: ([], []) for t in face_topics}
+    frame_ids: dict[str, str] = {}
+    audio_info: Any = None
+    audio_span: list[tuple[int, int]] = []  # (time, bytes) of the first and the last block
+    audio_bytes = 0
+    bag = _Bag(opts.path)
+    try:
+        for topic, msgtype, received, msg in bag.messages(sorted(set(wanted))):
+            where = f"{opts.path}: {topic}"
+            if topic in cam_of:
+                cam = cam_of[topic]
+                if not times[cam]:
+                    k = _image_kind(msgtype, msg, where)
+                    sizes[cam] = _raw_size(msg, where) if k in RAW_ENCODINGS \
+                        else _check_compressed(msg, where)
+                    frame_ids[cam] = str(getattr(msg.header, "frame_id", ""))
+                times[cam].append(stamp_ns(msg, received))
+            elif msgtype in SPEECH_TYPES:
+                _speech_message(plan, topic, msgtype, received, msg, pending, where)
+            elif msgtype == AUDIO_INFO:
+                audio_info = audio_info or msg
+            elif audio is not None and topic == audio.topic:
+                n = len(msg.audio.data if msgtype == AUDIO_STAMPED else msg.data)
+                _check_block(n, 1, where)
+                block = (stamp_ns(msg, received), n)
+                audio_span = [audio_span[0] if audio_span else block, block]
+                audio_bytes += n
+            elif topic in boxes:
+                ts, bs = boxes[topic]
+                ts.append(stamp_ns(msg, received))
+                bs.append((float(msg.xmin), float(msg.ymin), float(msg.xmax), float(msg.ymax),
+                           float(msg.c)))
+                frame_ids.setdefault(topic, str(msg.header.frame_id))
+    finally:
+        bag.close()
+    for cam, (t, why) in cams.items():
+        if not times[cam]:
+            continue
+        w, h = sizes[cam]
+        plan.cameras[cam] = BagCamera(opts.path, t.topic, t.msgtype, w, h, times[cam], why)
+        plan.notes.append(f"{cam} camera: {t.topic} ({t.msgtype}, {t.count} frames; {why})")
+    if audio is not None:
+        plan.audio = _audio_of(plan, audio, audio_info, audio_span, audio_bytes)
+    _faces_of(plan, boxes, frame_ids)
+    return plan
+
+
+def _speech_topics(plan: BagPlan, opts: BagOptions) -> list[BagTopic]:
+    if opts.speech_topic is not None:
+        t = _typed(plan, opts.speech_topic, "--speech-topic", SPEECH_TYPES)
+        _check_count(t, MAX_UTTERANCES, "messages", plan.path)
+        plan.notes.append(f"speech: {t.topic} ({t.msgtype}; asked with --speech-topic)")
+        plan.speech_topics = [t.topic]
+        return [t]
+    voices = [t for t in plan.topics if t.msgtype == LIVE_SPEECH and VOICE_TOPIC.match(t.topic)]
+    if sum(t.count for t in voices) > MAX_UTTERANCES:
+        raise InputError(f"the voices' speech topics hold {sum(t.count for t in voices):,} "
+                         f"messages, over the limit of {MAX_UTTERANCES:,}", str(plan.path),
+                         "see docs/log-format.md, 'Limits'")
+    if voices:
+        plan.notes.append(f"speech: the LiveSpeech finals of {len(voices)} ROS4HRI voices "
+                          f"({', '.join(t.topic for t in voices)})")
+    plan.speech_topics = [t.topic for t in voices]
+    return voices
+
+
+def _speech_message(plan: BagPlan, topic: str, msgtype: str, received: int, msg: Any,
+                    pending: dict[str, int], where: str) -> None:
+    """A String is one utterance at its receive time; a LiveSpeech final ends one that
+    began with the voice's first incremental result after its previous final."""
+    t = stamp_ns(msg, received)
+    if msgtype == STRING:
+        text, speaker, start, conf = str(msg.data), None, t, None
+    else:
+        final = str(msg.final).strip()
+        if not final:
+            if str(msg.incremental).strip():
+                pending.setdefault(topic, t)
+            return
+        m = VOICE_TOPIC.match(topic)
+        speaker = m.group(1) if m else None
+        if speaker is not None and speaker not in plan.voices:
+            plan.voices.append(speaker)
+        text, start = final, min(pending.pop(topic, t), t)
+        c = float(msg.confidence)
+        conf = c if 0.0 < c <= 1.0 else None  # 0: not given
+    k = len(plan.speech) + 1
+    if len(text) > MAX_UTTERANCE_CHARS:
+        raise InputError(f"speech message {k} holds {len(text):,} characters, over the limit of "
+                         f"{MAX_UTTERANCE_CHARS:,}", where, "see docs/log-format.md, 'Limits'")
+    plan.speech.append(Segment(f"{where}#{k}", (start - plan.start_ns) / 1e9,
+                               (t - plan.start_ns) / 1e9, speaker, text, conf,
+                               "asr" if msgtype == LIVE_SPEECH else None))
+    plan.speech_times.append((start, t))
+
+
+def _audio_topic(plan: BagPlan, opts: BagOptions) -> BagTopic | None:
+    if opts.audio_topic is not None:
+        return _typed(plan, opts.audio_topic, "--audio-topic", AUDIO_TYPES)
+    found = [t for t in plan.topics if t.msgtype in AUDIO_TYPES and t.count > 0]
+    return found[0] if found else None
+
+
+def _audio_of(plan: BagPlan, t: BagTopic, info: Any, span: list[tuple[int, int]],
+              total_bytes: int) -> BagAudio | None:
+    where = f"{plan.path}: {t.topic}"
+    if info is None:
+        raise InputError("the audio topic has no audio_common_msgs/AudioInfo beside it (its "
+                         "rate, channels and sample format)", where,
+                         "record the audio node's audio_info topic too, or give the WAV "
+                         "recorded beside the bag with --audio")
+    rate, channels = int(info.sample_rate), int(info.channels)
+    fmt, coding = str(info.sample_format).upper(), str(info.coding_format).lower()
+    if coding not in ("wave", "raw", "pcm", "") or fmt not in ("S16LE", "S16"):
+        raise InputError(f"audio coded as '{info.coding_format}' {info.sample_format}", where,
+                         "16-bit little-endian PCM is read (audio_capture's format:=wave "
+                         "sample_format:=S16LE); or give a WAV with --audio")
+    if not (0 < rate <= MAX_SAMPLE_RATE and 0 < channels <= MAX_AUDIO_CHANNELS):
+        raise InputError(f"the AudioInfo states {rate} Hz and {channels} channels", where,
+                         f"at most {MAX_SAMPLE_RATE} Hz and {MAX_AUDIO_CHANNELS} channels")
+    if not span:
+        return None
+    stamped = t.msgtype == AUDIO_STAMPED
+
+    def length_ns(n: int) -> int:
+        return round(n // (2 * channels) * 1e9 / rate)
+
+    (first, first_n), (last, last_n) = span
+    start = first if stamped else first - length_ns(first_n)
+    end = last + length_ns(last_n) if stamped else last
+    plan.notes.append(f"audio: {t.topic} ({t.msgtype}, {rate} Hz, {channels} channel"
+                      f"{'s' if channels > 1 else ''}, {length_ns(total_bytes) / 1e9:.1f} s)")
+    return BagAudio(plan.path, t.topic, rate, channels, start, end, stamped)
+
+
+def _faces_of(plan: BagPlan, boxes: dict[str, tuple[list[int], list]],
+              frame_ids: dict[str, str]) -> None:
+    """The ROS4HRI face tracks, numbered in the order they were first seen, on the camera
+    whose frames share their frame_id (else the robot's eye camera)."""
+    tracks = [(ts, bs, FACE_TOPIC.match(topic).group(1), topic)  # type: ignore[union-attr]
+              for topic, (ts, bs) in boxes.items() if ts]
+    if not tracks or not plan.cameras:
+        return
+    tracks.sort(key=lambda x: min(x[0]))
+    for k, (ts, bs, face_id, _) in enumerate(tracks, start=1):
+        order = sorted(range(len(ts)), key=ts.__getitem__)
+        plan.faces.append(FaceTrack(face_id, k, [ts[i] for i in order], [bs[i] for i in order]))
+    roi_frame = frame_ids.get(tracks[0][3], "")
+    by_frame = [c for c, cam in plan.cameras.items() if roi_frame and
+                frame_ids.get(c) == roi_frame]
+    if by_frame:
+        plan.faces_camera, why = by_frame[0], f"their frame_id '{roi_frame}' is its images'"
+    else:
+        plan.faces_camera = CAMERA_EYE if CAMERA_EYE in plan.cameras else next(iter(plan.cameras))
+        why = "ROS4HRI runs on the robot's camera" if plan.faces_camera == CAMERA_EYE \
+            else "the bag's one camera"
+    plan.notes.append(f"faces: {len(plan.faces)} ROS4HRI faces (/humans/faces/<id>/roi) on the "
+                      f"{plan.faces_camera} camera ({why}); face id -> track "
+                      + ", ".join(f"{f.face_id} #{f.track}" for f in plan.faces))
+
+
+@dataclass(frozen=True)
+class BagFaces:
+    """A bag's ROS4HRI faces as the log's, on ``camera`` frames of ``width`` x ``height``
+    pixels; ``resolve`` maps a face id to a participant (None: unassigned)."""
+
+    plan: BagPlan
+    camera: str
+    width: int
+    height: int
+    fps: float
+    resolve: Callable[[str], str | None]
+
+    def at(self, t_ns: int) -> list:
+        """The FaceBoxes of the frame at ``t_ns``: each track's box nearest in time,
+        within half a frame period (ROS4HRI stamps a box with its image's stamp)."""
+        from mhri_replay.logs.face_format import MAX_FACES, FaceBox
+
+        tol = 0.5e9 / self.fps if self.fps > 0 else 5e7
+        out = []
+        for f in self.plan.faces:
+            box = f.at(t_ns, tol)
+            if box is None:
+                continue
+            x0, y0, x1, y1, c = (min(1.0, max(0.0, v)) if v == v else 0.0 for v in box)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            out.append(FaceBox(f.track, self.resolve(f.face_id), x0 * self.width,
+                               y0 * self.height, (x1 - x0) * self.width,
+                               (y1 - y0) * self.height, c))
+        return out[:MAX_FACES]
