@@ -4,6 +4,7 @@
 Examples:
   mhri-replay info mhri_replay/sample_logs/task_01.mcap
   mhri-replay info --json mhri_replay/sample_logs/task_01.mcap
+  mhri-replay info robot_bag/        a ROS bag: its topics, and the line that imports it
 """
 
 from __future__ import annotations
@@ -142,17 +143,35 @@ def format_report(r: LogReport) -> str:
     return "\n".join(printable(line, MAX_LINE_CHARS) for line in lines)
 
 
+def format_bag(r: dict[str, Any]) -> str:
+    """A ROS bag's report: what it is, its topics with their types and counts, and the
+    ``record import --bag`` line that would import it."""
+    from datetime import datetime, timezone
+
+    start = datetime.fromtimestamp(r["start_ns"] / 1e9, timezone.utc).isoformat(
+        timespec="seconds") if r["start_ns"] else "-"
+    lines = [r["path"], f"  {r['kind']} · {r['duration_s']:.1f} s from {start} · "
+                        f"{r['messages']} messages", "  topics:"]
+    lines += [f"    {t['topic']:<40} {t['type']:<40} {t['count']:>6} msgs" for t in r["topics"]]
+    lines += ["  import it with:", f"    {r['import']}"]
+    return "\n".join(printable(line, MAX_LINE_CHARS) for line in lines)
+
+
 @click.command("info", help=__doc__)
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the reports as JSON.")
 def info_command(logs: tuple[Path, ...], as_json: bool) -> int:
     from mhri_replay.logs.reader import find_logs
+    from mhri_replay.recorders.formats.bag import bag_report, is_bag
 
-    reports = [inspect_log(p) for p in find_logs(logs)]
+    bags = [bag_report(p) for p in logs if is_bag(p)]
+    rest = [p for p in logs if not is_bag(p)]
+    reports = [inspect_log(p) for p in find_logs(rest)] if rest else []
     if as_json:
-        click.echo(json.dumps([report_dict(r) for r in reports], indent=2))
+        click.echo(json.dumps([*bags, *(report_dict(r) for r in reports)], indent=2))
     else:
-        click.echo("\n\n".join(format_report(r) for r in reports))
+        click.echo("\n\n".join([*(format_bag(b) for b in bags),
+                                  *(format_report(r) for r in reports)]))
     # A log read only up to its last whole chunk is shown, then counted as an error.
     errors = [e for e in (r.incomplete_error() for r in reports) if e is not None]
     for e in errors:

@@ -374,7 +374,7 @@ def _add_faces(src: ImportSources, raw: Path, out: Path, info: SessionInfo,
 
     log = SessionLog(raw)
     result = find_faces(log, src.faces, cameras)
-    rewrite_log(log, out, FACE_TOPICS.values(), face_messages(result),
+    rewrite_log(log, out, [FACE_TOPICS[c] for c in cameras], face_messages(result),
                 with_faces_info(info, result, src.faces), inputs=src.paths, where="--out")
     return summary(result)
 

@@ -214,8 +214,9 @@ class _Bag:
         what = str(e).strip() or type(e).__name__
         where = f"{self.path}: {topic}" if topic else str(self.path)
         return InputError(f"the bag cannot be read ({what[:300]})", where,
-                          "the file is cut off, damaged or not a ROS bag: check it with "
-                          "`ros2 bag info` (ROS 1: `rosbag info`), or `ros2 bag reindex` it")
+                          "the file is cut off, damaged or not a ROS bag: `ros2 bag info` "
+                          "(ROS 1: `rosbag info`) says which; `ros2 bag reindex` (`rosbag "
+                          "reindex`) rebuilds a lost index")
 
     @property
     def connections(self) -> list[Any]:
@@ -824,3 +825,37 @@ class BagFaces:
                                y0 * self.height, (x1 - x0) * self.width,
                                (y1 - y0) * self.height, c))
         return out[:MAX_FACES]
+
+
+def import_line(path: Path, topics: list[BagTopic], kind: str = "") -> str:
+    """The ``record import --bag`` command that imports the bag as ``info`` would guess it:
+    its cameras by name, its ROS4HRI voices or else its one String topic, placeholder
+    frames for a camera it lacks."""
+    import shlex
+
+    plan = BagPlan(path, kind, 0, 0, topics)
+    cams = guess_cameras(plan, BagOptions(path))
+    args = ["mhri-replay", "record", "import", "--bag", shlex.quote(str(path))]
+    for cam, option in ((CAMERA_SCENE, "--scene-topic"), (CAMERA_EYE, "--eye-topic")):
+        if cam in cams:
+            args += [option, shlex.quote(cams[cam][0].topic)]
+    voices = [t for t in topics if t.msgtype == LIVE_SPEECH and VOICE_TOPIC.match(t.topic)]
+    strings = [t for t in topics if t.msgtype == STRING and t.count > 0]
+    if not voices and len(strings) == 1:
+        args += ["--speech-topic", shlex.quote(strings[0].topic)]
+    if len(cams) < 2:
+        args += ["--blank-video", "320x240@10"]
+    name = (path.name if path.is_dir() else path.stem) or "session"
+    args += ["-o", shlex.quote(f"{name}.mcap")]
+    return " ".join(args)
+
+
+def bag_report(path: Path) -> dict[str, Any]:
+    """What ``mhri-replay info`` says of a bag: its kind, span, topics and import line."""
+    kind, start, end, topics = read_topics(path)
+    return {"path": str(path), "kind": kind, "start_ns": start,
+            "duration_s": round((end - start) / 1e9, 3) if end > start else 0.0,
+            "messages": sum(t.count for t in topics),
+            "topics": [{"topic": t.topic, "type": t.msgtype, "count": t.count}
+                       for t in topics],
+            "import": import_line(path, topics, kind)}
