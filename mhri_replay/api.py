@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from mhri_replay.core.errors import MhriError
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -232,5 +234,5 @@ def _paths(logs: PathLike | Log | Iterable[PathLike | Log]) -> list[str]:
     return [str(x.path if isinstance(x, Log) else x) for x in _items(logs)]
 
 
-__all__ = ["Evaluation", "Log", "evaluate", "import_bag", "open_log", "open_logs", "replay",
+__all__ = ["Evaluation", "Log", "MhriError", "evaluate", "import_bag", "open_log", "open_logs", "replay",
            "show"]
