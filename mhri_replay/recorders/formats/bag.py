@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import bisect
 import contextlib
+import functools
 import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -252,8 +253,10 @@ class _Bag:
         self.readers = []
 
 
+@functools.cache
 def _typestore() -> Any:
-    """ROS 2's standard types and ``_EXTRA_MSGS``: for a bag that stores no definitions."""
+    """ROS 2's standard types and ``_EXTRA_MSGS``: for a bag that stores no definitions
+    (built once: each reader only reads it)."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.LATEST)
@@ -399,11 +402,12 @@ class BagCamera:
             for topic, _, received, msg in bag.messages([self.topic]):
                 where = f"{self.path}: {topic}"
                 t = stamp_ns(msg, received)
-                if period:
-                    if next_t is not None and t + 1e3 < next_t:
+                if period:  # the first frame of each output period, as for video
+                    if next_t is not None and t < next_t - 1e3:
                         continue
-                    next_t = (next_t or t) + period * max(1, int((t - (next_t or t)) // period)
-                                                          + 1)
+                    next_t = t if next_t is None else next_t
+                    while next_t <= t + 1e3:
+                        next_t += period
                 kind = _image_kind(self.msgtype, msg, where)
                 if kind in RAW_ENCODINGS:
                     _raw_size(msg, where)
