@@ -8,6 +8,7 @@ the real talker bags through the mcap library and sqlite3."""
 
 from __future__ import annotations
 
+import csv
 import shutil
 import sqlite3
 from pathlib import Path
@@ -230,3 +231,38 @@ def test_bad_bags_are_one_line_and_nothing_is_written(imported, tmp_path: Path, 
     # a camera missing, no placeholder asked
     _refused(["record", "import", "--bag", str(ROS2 / "talker_mcap"), "--speech-topic",
               "/topic"], out, capsys, "no scene camera video", "--blank-video")
+
+
+def test_bag_with_annotations_and_a_wav_beside_it(imported, tmp_path: Path) -> None:
+    """-a as for any import (a Table III CSV linked by index to the bag's speech); --audio
+    a WAV recorded beside the bag, its zero at the bag's start; evaluated as any log."""
+    import wave
+
+    s = real_session()
+    bag = imported["ros1"][0]
+    people = tmp_path / "people.csv"
+    people.write_text(bags.PEOPLE)
+    who = {"Diane": "A", "Sheila": "B"}
+    table = tmp_path / "table3.csv"
+    with table.open("w", newline="") as f:
+        rows = csv.writer(f)
+        rows.writerow(["index", "content", "speaker", "listeners", "gaze", "respond"])
+        for k, (w, _, _, text) in enumerate(s.utterances, start=1):
+            rows.writerow([k, text, who[w], "B" if who[w] == "A" else "A", "robot",
+                           "A" if k == 5 else "no"])
+    wav = tmp_path / "mic.wav"
+    with wave.open(str(wav), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(16000)
+        w.writeframes(s.pcm[::-1].tobytes())  # not the bag's audio: which one was taken shows
+    out = tmp_path / "annotated.mcap"
+    assert main(["record", "import", "--bag", str(bag), "-p", str(people), "-a", str(table),
+                 "--audio", str(wav), "--no-faces", "-o", str(out)]) == 0
+    log = SessionLog(out)
+    anns = log.annotations
+    assert len(anns) == 5 and [anns[u.id].respond_to for u in log.utterances][-1] == ("A",)
+    pcm = b"".join(RawAudio.FromString(m.data).data for m in log.messages([TOPIC_AUDIO]))
+    assert pcm == s.pcm[::-1].tobytes()
+    assert next(log.messages([TOPIC_AUDIO])).log_time_ns == T0
+    assert main(["eval", str(out), "--model", "rule:gaze"]) == 0
