@@ -266,3 +266,55 @@ def test_bag_with_annotations_and_a_wav_beside_it(imported, tmp_path: Path) -> N
     assert pcm == s.pcm[::-1].tobytes()
     assert next(log.messages([TOPIC_AUDIO])).log_time_ns == T0
     assert main(["eval", str(out), "--model", "rule:gaze"]) == 0
+
+
+def test_cameras_are_guessed_from_their_names_and_said_why() -> None:
+    from mhri_replay.recorders.formats.bag import BagOptions, BagPlan, BagTopic, guess_cameras
+
+    def guess(*topics: tuple[str, str], **asked: str) -> dict[str, tuple[str, str]]:
+        plan = BagPlan(Path("b"), "", 0, 0, [BagTopic(t, m, 5) for t, m in topics])
+        return {c: (t.topic, why) for c, (t, why) in
+                guess_cameras(plan, BagOptions(Path("b"), **asked)).items()}
+
+    raw, jpeg = "sensor_msgs/Image", "sensor_msgs/CompressedImage"
+    # a camera's raw and compressed topics count once (the compressed); depth is left out
+    g = guess(("/xtion/rgb/image_raw", raw), ("/xtion/rgb/image_raw/compressed", jpeg),
+              ("/xtion/depth/image_raw", raw), ("/room/cam/image", raw))
+    assert g == {"scene": ("/room/cam/image", "its name says scene"),
+                 "robot_eye": ("/xtion/rgb/image_raw/compressed", "its name says robot_eye")}
+    # one image topic: the robot's own camera
+    assert guess(("/cam/image", raw))["robot_eye"][0] == "/cam/image"
+    assert "scene" not in guess(("/cam/image", raw))
+    # names that tell nothing: name order, and the options named
+    g = guess(("/b/image", jpeg), ("/a/image", jpeg))
+    assert g["scene"][0] == "/a/image" and g["robot_eye"][0] == "/b/image"
+    assert "--scene-topic" in g["scene"][1]
+    # asked topics win; the other is guessed around them
+    g = guess(("/head/image", jpeg), ("/wall/image", jpeg), eye_topic="/wall/image")
+    assert g == {"robot_eye": ("/wall/image", "asked with --eye-topic"),
+                 "scene": ("/head/image", "the one image topic left")}
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "mono16",
+                                      "8UC3", "16UC1"])
+def test_raw_image_encodings_become_the_jpeg_of_their_pixels(encoding: str) -> None:
+    from types import SimpleNamespace
+
+    from mhri_replay.recorders.formats.bag import RAW_ENCODINGS, _jpeg_of, _raw_size
+
+    bgr = real_session().frames[0][:64, :96]  # (H, W, 3) of the real clip
+    gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    px = {"rgb8": bgr[:, :, ::-1], "bgr8": bgr, "8UC3": bgr, "mono8": gray,
+          "rgba8": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGBA),
+          "bgra8": cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA),
+          "mono16": gray.astype("<u2") << 8, "16UC1": gray.astype("<u2") << 8}[encoding]
+    channels, width, _ = RAW_ENCODINGS[encoding]
+    step = 96 * channels * width + 4  # rows padded, as drivers do
+    rows = np.zeros((64, step), np.uint8)
+    rows[:, :96 * channels * width] = np.ascontiguousarray(px).view(np.uint8).reshape(64, -1)
+    msg = SimpleNamespace(width=96, height=64, step=step, encoding=encoding, is_bigendian=0,
+                          data=rows.reshape(-1))
+    assert _raw_size(msg, "t") == (96, 64)
+    want = bgr if channels >= 3 else cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+    assert _jpeg_of(encoding, msg, None, 80) == cv2.imencode(
+        ".jpg", np.ascontiguousarray(want), [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()

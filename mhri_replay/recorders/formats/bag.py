@@ -28,14 +28,16 @@ message is decoded, an image's stated size before its pixels, an audio block's l
 
 from __future__ import annotations
 
-import bisect
 import contextlib
 import functools
 import re
+from array import array
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from mhri_replay.core.constants import CAMERA_EYE, CAMERA_SCENE
 from mhri_replay.core.errors import InputError
@@ -306,6 +308,10 @@ def _image_kind(msgtype: str, msg: Any, where: str) -> str:
         return msg.encoding
     fmt = str(msg.format).lower()
     data = bytes(msg.data[:8])
+    if "compresseddepth" in fmt:
+        raise InputError(f"unknown image encoding '{msg.format}' (a depth image)", where,
+                         "give a colour camera's topic: sensor_msgs/CompressedImage JPEG or "
+                         "PNG, or sensor_msgs/Image")
     if "jpeg" in fmt or "jpg" in fmt or (not fmt and data[:2] == b"\xff\xd8"):
         return "jpeg"
     if "png" in fmt or (not fmt and data[:4] == b"\x89PNG"):
@@ -331,7 +337,6 @@ def _raw_size(msg: Any, where: str) -> tuple[int, int]:
 def _jpeg_of(kind: str, msg: Any, size: tuple[int, int] | None, quality: int) -> bytes:
     """One frame as the log's JPEG; a JPEG is kept byte for byte unless it is resized."""
     import cv2
-    import numpy as np
 
     from mhri_replay.recorders.formats.video import encode_jpeg
 
@@ -369,7 +374,7 @@ class BagCamera:
     msgtype: str
     width: int
     height: int
-    times: list[int]  # ns, as logged, in bag order
+    times: array  # ns, as logged, in bag order (int64: 8 bytes a frame)
     why: str  # how the topic was chosen
 
     @property
@@ -477,21 +482,24 @@ def _check_block(n: int, frame: int, where: str) -> None:
 
 @dataclass(frozen=True)
 class FaceTrack:
-    """One ROS4HRI face: its boxes (normalised xmin, ymin, xmax, ymax, confidence) by time."""
+    """One ROS4HRI face: its boxes by time, ``times`` (N,) int64 ns sorted and ``boxes``
+    (N, 5) float64 normalised xmin, ymin, xmax, ymax and confidence."""
 
     face_id: str
     track: int
-    times: list[int]
-    boxes: list[tuple[float, float, float, float, float]]
+    times: np.ndarray
+    boxes: np.ndarray
 
-    def at(self, t_ns: int, tolerance_ns: float) -> tuple[float, float, float, float, float] | None:
+    def at(self, t_ns: int, tolerance_ns: float) -> tuple[float, ...] | None:
         """The box nearest ``t_ns``, when within ``tolerance_ns``."""
-        k = bisect.bisect_left(self.times, t_ns)
-        best = min((j for j in (k - 1, k) if 0 <= j < len(self.times)),
-                   key=lambda j: abs(self.times[j] - t_ns), default=None)
-        if best is None or abs(self.times[best] - t_ns) > tolerance_ns:
+        k = int(np.searchsorted(self.times, t_ns))
+        near = [j for j in (k - 1, k) if 0 <= j < len(self.times)]
+        if not near:
             return None
-        return self.boxes[best]
+        best = min(near, key=lambda j: abs(int(self.times[j]) - t_ns))
+        if abs(int(self.times[best]) - t_ns) > tolerance_ns:
+            return None
+        return tuple(float(v) for v in self.boxes[best])
 
 
 @dataclass
@@ -591,7 +599,7 @@ def guess_cameras(plan: BagPlan, opts: BagOptions) -> dict[str, tuple[BagTopic, 
         if len(named) == 1:
             chosen[cam] = (named[0], f"its name says {cam}")
             free.remove(named[0])
-    missing = [c for c in (CAMERA_EYE, CAMERA_SCENE) if c not in chosen]
+    missing = [c for c in (CAMERA_SCENE, CAMERA_EYE) if c not in chosen]
     if len(free) == 1 and len(missing) == 1:
         chosen[missing[0]] = (free[0], "the one image topic left")
     elif len(free) == 1 and len(missing) == 2:
@@ -634,11 +642,15 @@ def open_bag(opts: BagOptions) -> BagPlan:
     # One pass over the small topics and the cameras' stamps.
     wanted = [*(t.topic for t, _ in cams.values()), *(t.topic for t in speech),
               *([audio.topic] if audio else []), *info_topics, *(t.topic for t in face_topics)]
+    for t, _ in cams.values():
+        _check_count(t, round(MAX_SESSION_S * MAX_FPS), "frames", opts.path)
     cam_of = {t.topic: cam for cam, (t, _) in cams.items()}
-    times: dict[str, list[int]] = {c: [] for c in cams}
+    times: dict[str, array] = {c: array("q") for c in cams}
     sizes: dict[str, tuple[int, int]] = {}
     pending: dict[str, int] = {}  # voice topic -> start of the utterance being heard
-    boxes: dict[str, tuple[list[int], list]] = {t.topic: ([], []) for t in face_topics}
+    # compact, as they wait for their frames: 48 bytes a box
+    boxes: dict[str, tuple[array, array]] = {t.topic: (array("q"), array("d"))
+                                             for t in face_topics}
     frame_ids: dict[str, str] = {}
     audio_info: Any = None
     audio_span: list[tuple[int, int]] = []  # (time, bytes) of the first and the last block
@@ -668,7 +680,7 @@ def open_bag(opts: BagOptions) -> BagPlan:
             elif topic in boxes:
                 ts, bs = boxes[topic]
                 ts.append(stamp_ns(msg, received))
-                bs.append((float(msg.xmin), float(msg.ymin), float(msg.xmax), float(msg.ymax),
+                bs.extend((float(msg.xmin), float(msg.ymin), float(msg.xmax), float(msg.ymax),
                            float(msg.c)))
                 frame_ids.setdefault(topic, str(msg.header.frame_id))
     finally:
@@ -773,7 +785,7 @@ def _audio_of(plan: BagPlan, t: BagTopic, info: Any, span: list[tuple[int, int]]
     return BagAudio(plan.path, t.topic, rate, channels, start, end, stamped)
 
 
-def _faces_of(plan: BagPlan, boxes: dict[str, tuple[list[int], list]],
+def _faces_of(plan: BagPlan, boxes: dict[str, tuple[array, array]],
               frame_ids: dict[str, str]) -> None:
     """The ROS4HRI face tracks, numbered in the order they were first seen, on the camera
     whose frames share their frame_id (else the robot's eye camera)."""
@@ -783,8 +795,10 @@ def _faces_of(plan: BagPlan, boxes: dict[str, tuple[list[int], list]],
         return
     tracks.sort(key=lambda x: min(x[0]))
     for k, (ts, bs, face_id, _) in enumerate(tracks, start=1):
-        order = sorted(range(len(ts)), key=ts.__getitem__)
-        plan.faces.append(FaceTrack(face_id, k, [ts[i] for i in order], [bs[i] for i in order]))
+        t = np.frombuffer(ts, np.int64)
+        order = np.argsort(t, kind="stable")
+        plan.faces.append(FaceTrack(face_id, k, t[order],
+                                    np.frombuffer(bs, np.float64).reshape(-1, 5)[order]))
     roi_frame = frame_ids.get(tracks[0][3], "")
     by_frame = [c for c, cam in plan.cameras.items() if roi_frame and
                 frame_ids.get(c) == roi_frame]
