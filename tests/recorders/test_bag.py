@@ -171,13 +171,16 @@ def test_info_names_a_bag_and_prints_its_import_line(imported, capsys) -> None:
 
 
 # --- bad bags: one line, exit 2, nothing written ----------------------------------------------
-def _tiny_bag(path: Path, form: str, eye: dict | None = None, msgdef: str | None = None) -> Path:
-    """Two frames of an eye camera whose Image fields ``eye`` overrides."""
+def _tiny_bag(path: Path, form: str, eye: dict | None = None, msgdef: str | None = None,
+              first: int = 0) -> Path:
+    """Two frames of an eye camera whose Image fields ``eye`` overrides (from frame
+    ``first``: 1 leaves the first frame good, the fault further on)."""
     w = BagWriter(path, form)
     for k in range(2):
         t = T0 + k * NS // 10
         fields = {"header": w.header(t, "eye"), "height": 4, "width": 4, "encoding": "bgr8",
-                  "is_bigendian": 0, "step": 12, "data": np.zeros(48, np.uint8), **(eye or {})}
+                  "is_bigendian": 0, "step": 12, "data": np.zeros(48, np.uint8),
+                  **((eye or {}) if k >= first else {})}
         w.write("/eye/image_raw", "sensor_msgs/msg/Image", t,
                 w.msg("sensor_msgs/msg/Image", **fields), msgdef=msgdef)
     w.close()
@@ -190,7 +193,7 @@ def _refused(args: list[str], out: Path, capsys, *words: str) -> str:
     assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err, err
     for word in words:
         assert word in err, err
-    assert not out.exists() and not list(out.parent.glob(f"*{out.stem}*.tmp*"))
+    assert not [p.name for p in out.parent.iterdir() if out.stem in p.name]  # no temp either
     return err
 
 
@@ -208,6 +211,9 @@ def test_bad_bags_are_one_line_and_nothing_is_written(imported, tmp_path: Path, 
     yuv = _tiny_bag(tmp_path / "yuv", "mcap", {"encoding": "yuv422", "step": 8,
                                                "data": np.zeros(32, np.uint8)})
     _refused([*base, str(yuv)], out, capsys, "unknown image encoding 'yuv422'")
+    # ... also when the first frame was good: found as the log is written, nothing kept
+    late = _tiny_bag(tmp_path / "late.bag", "ros1", {"data": np.zeros(20, np.uint8)}, first=1)
+    _refused([*base, str(late)], out, capsys, "4x4 bgr8 image of 20 bytes")
     # sizes past the log format's limits, refused before any pixel is allocated
     huge = _tiny_bag(tmp_path / "huge.bag", "ros1", {"width": 100_000, "height": 1,
                                                      "step": 300_000})
