@@ -82,9 +82,21 @@ def real_session() -> RealSession:
     return _SESSION
 
 
-def typestore(ros1: bool):
+# audio_common's ROS 2 rewrite (mgonzs13/audio_common): AudioStamped, the format inside
+AUDIO_V2 = {
+    "audio_common_msgs/msg/AudioInfo": "int8 format\nint32 channels\nint32 rate\nint32 chunk\n",
+    "audio_common_msgs/msg/AudioData": "float32[] float32_data\nint32[] int32_data\n"
+                                       "int16[] int16_data\nint8[] int8_data\n"
+                                       "uint8[] uint8_data\n",
+    "audio_common_msgs/msg/Audio": "audio_common_msgs/AudioInfo info\n"
+                                   "audio_common_msgs/AudioData audio_data\n",
+    "audio_common_msgs/msg/AudioStamped": "std_msgs/Header header\naudio_common_msgs/Audio audio\n",
+}
+
+
+def typestore(ros1: bool, audio_v2: bool = False):
     """The distribution's types with ROS4HRI's (from the real .msg files) and
-    audio_common's."""
+    audio_common's (ros-drivers', or with ``audio_v2`` the ROS 2 rewrite's)."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     from mhri_replay.recorders.formats.bag import _EXTRA_MSGS
@@ -94,9 +106,10 @@ def typestore(ros1: bool):
     for name in ("LiveSpeech", "NormalizedRegionOfInterest2D"):
         types.update(get_types_from_msg((HRI_MSGS / f"{name}.msg").read_text(),
                                         f"hri_msgs/msg/{name}"))
-    for name, text in _EXTRA_MSGS.items():
-        if name.startswith("audio_common_msgs"):
-            types.update(get_types_from_msg(text, name))
+    audio = AUDIO_V2 if audio_v2 else {k: v for k, v in _EXTRA_MSGS.items()
+                                       if k.startswith("audio_common_msgs")}
+    for name, text in audio.items():
+        types.update(get_types_from_msg(text, name))
     store.register(types)
     return store
 
@@ -104,13 +117,13 @@ def typestore(ros1: bool):
 class BagWriter:
     """One writer over rosbags' ROS 1 and ROS 2 writers: connections by topic."""
 
-    def __init__(self, path: Path, form: str):
+    def __init__(self, path: Path, form: str, audio_v2: bool = False):
         from rosbags.rosbag1 import Writer as Writer1
         from rosbags.rosbag2 import StoragePlugin
         from rosbags.rosbag2 import Writer as Writer2
 
         self.ros1 = form == "ros1"
-        self.store = typestore(self.ros1)
+        self.store = typestore(self.ros1, audio_v2)
         if self.ros1:
             self.w = Writer1(path)
         else:

@@ -324,3 +324,43 @@ def test_raw_image_encodings_become_the_jpeg_of_their_pixels(encoding: str) -> N
     want = bgr if channels >= 3 else cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
     assert _jpeg_of(encoding, msg, None, 80) == cv2.imencode(
         ".jpg", np.ascontiguousarray(want), [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()
+
+
+@pytest.mark.parametrize("fmt", [8, 1], ids=["paInt16", "paFloat32"])
+def test_audio_stamped_of_the_ros2_audio_common(tmp_path: Path, fmt: int) -> None:
+    """audio_common's ROS 2 AudioStamped: the samples in a typed array, the format (PyAudio's
+    constants), rate and channels in every message; a String topic as the speech."""
+    s = real_session()
+    pcm = s.pcm[:16000]
+    w = BagWriter(tmp_path / "v2", "mcap", audio_v2=True)
+    for k in range(0, len(pcm), bags.BLOCK):
+        block = pcm[k:k + bags.BLOCK]
+        t = T0 + round(k * NS / 16000)
+        data = {"int16_data": block} if fmt == 8 else \
+            {"float32_data": (block / 32768.0).astype(np.float32)}
+        arrays = {f: np.zeros(0, d) for f, d in (("float32_data", np.float32),
+                                                 ("int32_data", np.int32),
+                                                 ("int16_data", np.int16),
+                                                 ("int8_data", np.int8),
+                                                 ("uint8_data", np.uint8))}
+        audio = w.msg("audio_common_msgs/msg/Audio",
+                      info=w.msg("audio_common_msgs/msg/AudioInfo", format=fmt, channels=1,
+                                 rate=16000, chunk=len(block)),
+                      audio_data=w.msg("audio_common_msgs/msg/AudioData",
+                                       **{**arrays, **data}))
+        w.write("/audio", "audio_common_msgs/msg/AudioStamped", t,
+                w.msg("audio_common_msgs/msg/AudioStamped", header=w.header(t), audio=audio))
+    w.write("/said", "std_msgs/msg/String", T0 + NS // 2,
+            w.msg("std_msgs/msg/String", data="one second of the sample"))
+    w.close()
+    out = tmp_path / "v2.mcap"
+    assert main(["record", "import", "--bag", str(tmp_path / "v2"), "--speech-topic", "/said",
+                 "--blank-video", "64x48@10", "-o", str(out)]) == 0
+    log = SessionLog(out)
+    got = np.frombuffer(b"".join(RawAudio.FromString(m.data).data
+                                 for m in log.messages([TOPIC_AUDIO])), "<i2")
+    if fmt == 8:  # the samples as they were
+        assert np.array_equal(got, pcm)
+    else:  # float in [-1, 1] scaled by 32767: within one step of the int16 it came from
+        assert len(got) == len(pcm) and np.abs(got.astype(int) - pcm.astype(int)).max() <= 1
+    assert [u.text for u in log.utterances] == ["one second of the sample"]

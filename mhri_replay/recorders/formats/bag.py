@@ -13,7 +13,8 @@ What maps to what (docs/import.md, 'ROS bags'):
   ``sensor_msgs/Image`` (``RAW_ENCODINGS``) topics, chosen by ``--scene-topic`` /
   ``--eye-topic`` or guessed from their names (``guess_cameras``);
 - audio: ``audio_common_msgs/AudioData`` with its ``AudioInfo``, or
-  ``AudioDataStamped``: 16-bit little-endian PCM;
+  ``AudioDataStamped`` (16-bit little-endian PCM), or the ROS 2 audio_common's
+  ``AudioStamped`` (the samples' format in each message), written as 16-bit PCM;
 - speech: ROS4HRI ``hri_msgs/LiveSpeech`` finals on ``/humans/voices/<id>/speech`` (the
   voice id is the speaker), or ``std_msgs/String`` messages on ``--speech-topic``;
 - faces: ROS4HRI ``hri_msgs/NormalizedRegionOfInterest2D`` on ``/humans/faces/<id>/roi``
@@ -65,7 +66,12 @@ FACE_ROI = "hri_msgs/NormalizedRegionOfInterest2D"
 AUDIO_DATA = "audio_common_msgs/AudioData"
 AUDIO_STAMPED = "audio_common_msgs/AudioDataStamped"
 AUDIO_INFO = "audio_common_msgs/AudioInfo"
-AUDIO_TYPES = (AUDIO_DATA, AUDIO_STAMPED)
+# audio_common's ROS 2 rewrite (mgonzs13/audio_common): the samples and their format in
+# each message (audio.info.format: PyAudio's constants; audio.audio_data: a typed array)
+AUDIO_STAMPED_V2 = "audio_common_msgs/AudioStamped"
+AUDIO_TYPES = (AUDIO_DATA, AUDIO_STAMPED, AUDIO_STAMPED_V2)
+PA_FORMATS = {1: "float32_data", 2: "int32_data", 8: "int16_data", 16: "int8_data",
+              32: "uint8_data"}  # paFloat32, paInt32, paInt16, paInt8, paUInt8
 SPEECH_TYPES = (LIVE_SPEECH, STRING)
 
 VOICE_TOPIC = re.compile(r"^/humans/voices/([^/]+)/speech$")
@@ -447,7 +453,7 @@ class BagAudio:
     channels: int
     start_ns: int
     end_ns: int
-    stamped: bool
+    msgtype: str
 
     @property
     def duration_s(self) -> float:
@@ -459,16 +465,47 @@ class BagAudio:
         bag = _Bag(self.path)
         frame = 2 * self.channels
         try:
-            for topic, _, received, msg in bag.messages([self.topic]):
-                data = bytes((msg.audio if self.stamped else msg).data)
-                _check_block(len(data), frame, f"{self.path}: {topic}")
+            for topic, msgtype, received, msg in bag.messages([self.topic]):
+                where = f"{self.path}: {topic}"
+                data = pcm_s16(msgtype, msg, where)
+                _check_block(len(data), frame, where)
                 if not data:
                     continue
-                t = stamp_ns(msg, received) if self.stamped else \
+                t = stamp_ns(msg, received) if msgtype != AUDIO_DATA else \
                     received - round(len(data) // frame * 1e9 / self.sample_rate)
                 yield t, data
         finally:
             bag.close()
+
+
+def _samples(msg: Any, where: str) -> Any:
+    """An AudioStamped message's samples: the array its format names, bounded."""
+    fmt = int(msg.audio.info.format)
+    if fmt not in PA_FORMATS:
+        raise InputError(f"audio format {fmt} (PyAudio's constants) is not read", where,
+                         "record paInt16 (8), paFloat32 (1), paInt32 (2), paInt8 (16) or "
+                         "paUInt8 (32)")
+    data = getattr(msg.audio.audio_data, PA_FORMATS[fmt])
+    _check_block(len(data) * data.itemsize, 1, where)
+    return data
+
+
+def pcm_s16(msgtype: str, msg: Any, where: str) -> bytes:
+    """An audio message's samples as little-endian 16-bit PCM (the log's ``pcm-s16``)."""
+    if msgtype == AUDIO_DATA:
+        return bytes(msg.data)
+    if msgtype == AUDIO_STAMPED:
+        return bytes(msg.audio.data)
+    x = _samples(msg, where)
+    if x.dtype == np.float32:
+        return (np.clip(np.nan_to_num(x), -1.0, 1.0) * 32767).astype("<i2").tobytes()
+    if x.dtype == np.int32:
+        return (x >> 16).astype("<i2").tobytes()
+    if x.dtype == np.int8:
+        return (x.astype(np.int16) << 8).astype("<i2").tobytes()
+    if x.dtype == np.uint8:
+        return ((x.astype(np.int16) - 128) << 8).astype("<i2").tobytes()
+    return x.astype("<i2").tobytes()
 
 
 def _check_block(n: int, frame: int, where: str) -> None:
@@ -672,7 +709,11 @@ def open_bag(opts: BagOptions) -> BagPlan:
             elif msgtype == AUDIO_INFO:
                 audio_info = audio_info or msg
             elif audio is not None and topic == audio.topic:
-                n = len(msg.audio.data if msgtype == AUDIO_STAMPED else msg.data)
+                if msgtype == AUDIO_STAMPED_V2:  # its format in every message
+                    audio_info = audio_info or _info_v2(msg, where)
+                    n = 2 * len(_samples(msg, where))
+                else:
+                    n = len(msg.audio.data if msgtype == AUDIO_STAMPED else msg.data)
                 _check_block(n, 1, where)
                 block = (stamp_ns(msg, received), n)
                 audio_span = [audio_span[0] if audio_span else block, block]
@@ -772,7 +813,7 @@ def _audio_of(plan: BagPlan, t: BagTopic, info: Any, span: list[tuple[int, int]]
                          f"at most {MAX_SAMPLE_RATE} Hz and {MAX_AUDIO_CHANNELS} channels")
     if not span:
         return None
-    stamped = t.msgtype == AUDIO_STAMPED
+    stamped = t.msgtype != AUDIO_DATA
 
     def length_ns(n: int) -> int:
         return round(n // (2 * channels) * 1e9 / rate)
@@ -782,7 +823,18 @@ def _audio_of(plan: BagPlan, t: BagTopic, info: Any, span: list[tuple[int, int]]
     end = last + length_ns(last_n) if stamped else last
     plan.notes.append(f"audio: {t.topic} ({t.msgtype}, {rate} Hz, {channels} channel"
                       f"{'s' if channels > 1 else ''}, {length_ns(total_bytes) / 1e9:.1f} s)")
-    return BagAudio(plan.path, t.topic, rate, channels, start, end, stamped)
+    return BagAudio(plan.path, t.topic, rate, channels, start, end, t.msgtype)
+
+
+def _info_v2(msg: Any, where: str) -> Any:
+    """An AudioStamped message's rate and channels as an AudioInfo (its samples become
+    16-bit PCM)."""
+    from types import SimpleNamespace
+
+    _samples(msg, where)  # its format known
+    return SimpleNamespace(sample_rate=int(msg.audio.info.rate),
+                           channels=int(msg.audio.info.channels), sample_format="S16LE",
+                           coding_format="wave")
 
 
 def _faces_of(plan: BagPlan, boxes: dict[str, tuple[array, array]],
