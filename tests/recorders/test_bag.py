@@ -364,3 +364,19 @@ def test_audio_stamped_of_the_ros2_audio_common(tmp_path: Path, fmt: int) -> Non
     else:  # float in [-1, 1] scaled by 32767: within one step of the int16 it came from
         assert len(got) == len(pcm) and np.abs(got.astype(int) - pcm.astype(int)).max() <= 1
     assert [u.text for u in log.utterances] == ["one second of the sample"]
+
+
+def test_a_sqlite3_bag_without_definitions_reads_with_the_standard_types(tmp_path: Path) -> None:
+    """Bags before ROS 2 Iron store no message definitions: the real talker bag with its
+    definitions deleted reads with ROS 2's standard types (rosbags' typestore)."""
+    folder = tmp_path / "talker"
+    shutil.copytree(ROS2 / "talker_sqlite3", folder)
+    (folder / "talker.db3").chmod(0o644)
+    con = sqlite3.connect(folder / "talker.db3")
+    con.execute("DELETE FROM message_definitions")
+    con.commit()
+    con.close()
+    out = tmp_path / "talker.mcap"
+    assert main(["record", "import", "--bag", str(folder), "--speech-topic", "/topic",
+                 "--blank-video", "64x48@10", "-o", str(out)]) == 0
+    assert [u.text for u in SessionLog(out).utterances] == [s for _, s in talker_strings_db3()]
