@@ -207,9 +207,9 @@ class ImportReport:
 
 def session_start(src: ImportSources, videos: dict[str, VideoInfo], audio_s: float,
                   bag_start: int | None = None) -> int:
-    """``--start``, else a bag's start, else the first media file's modification time
-    less its duration (about when the recording began), else the first transcript's;
-    whole milliseconds."""
+    """``--start``, else a bag's start (its first message, to the nanosecond), else the
+    first media file's modification time less its duration (about when the recording
+    began), else the first transcript's, in whole milliseconds."""
     if src.start_ns is not None:
         return src.start_ns
     if src.bag is not None and bag_start is not None:
