@@ -218,6 +218,23 @@ def test_bad_bags_are_one_line_and_nothing_is_written(imported, tmp_path: Path, 
     huge = _tiny_bag(tmp_path / "huge.bag", "ros1", {"width": 100_000, "height": 1,
                                                      "step": 300_000})
     _refused([*base, str(huge)], out, capsys, "100000x1", "8192")
+    # an MCAP chunk that claims a terabyte uncompressed: refused before rosbags inflates it
+    bomb = tmp_path / "bomb.mcap"
+    data = bytearray(next(imported["ros2-mcap"][0].glob("*.mcap")).read_bytes())
+    pos = 8
+    while data[pos] != 0x06:  # the first chunk record
+        pos += 9 + int.from_bytes(data[pos + 1:pos + 9], "little")
+    data[pos + 9 + 16:pos + 9 + 24] = (1 << 40).to_bytes(8, "little")
+    bomb.write_bytes(data)
+    _refused([*base, str(bomb)], out, capsys, "claims 1,099,511,627,776 bytes uncompressed")
+    # ... and a ROS 1 chunk (its header's size field)
+    bomb1 = tmp_path / "bomb.bag"
+    data = bytearray(imported["ros1"][0].read_bytes())
+    at = data.index(b"\x04\x00\x00\x00op=\x05")  # the first chunk's header
+    size_at = data.index(b"size=", at) + 5
+    data[size_at:size_at + 4] = (0xFFFFFFFF).to_bytes(4, "little")
+    bomb1.write_bytes(data)
+    _refused([*base, str(bomb1)], out, capsys, "claims 4,294,967,295 bytes uncompressed")
     # a definition that does not parse
     bad_def = _tiny_bag(tmp_path / "bad_def", "mcap", msgdef="this is ### not a definition")
     _refused([*base, str(bad_def)], out, capsys, "the bag cannot be read")

@@ -148,6 +148,10 @@ def _storage_files(path: Path) -> list[Path]:
                              "give a rosbag2 folder (with metadata.yaml), a .mcap, a .db3 or "
                              "a ROS 1 .bag")
         check_input(path, "bag", MAX_MEDIA_BYTES)
+        if path.suffix == ".mcap":
+            check_mcap_chunks(path)
+        elif path.suffix == ".bag":
+            check_ros1_chunks(path)
         return [path]
     meta = path / "metadata.yaml"
     if not meta.is_file():
@@ -174,7 +178,75 @@ def _storage_files(path: Path) -> list[Path]:
                          "what is left")
     for f in files:
         check_input(f, "bag file", MAX_MEDIA_BYTES)
+        if f.suffix == ".mcap":
+            check_mcap_chunks(f)
     return files
+
+
+def check_mcap_chunks(path: Path) -> None:
+    """Every chunk an MCAP bag file holds claims at most ``MAX_CHUNK_BYTES`` uncompressed,
+    before rosbags decompresses one: the records' headers are walked, seeking past their
+    bodies (a read of 37 bytes a chunk)."""
+    from mhri_replay.logs.chunks import (
+        CHUNK_HEAD,
+        MAX_CHUNK_BYTES,
+        OP_CHUNK,
+        OP_DATA_END,
+        OP_FOOTER,
+        RECORD_HEAD,
+        U64,
+    )
+
+    with path.open("rb") as f:
+        end = f.seek(0, 2)
+        pos = 8  # the magic
+        while pos + RECORD_HEAD <= end:
+            f.seek(pos)
+            head = f.read(RECORD_HEAD)
+            opcode, length = head[0], U64.unpack_from(head, 1)[0]
+            if opcode in (OP_DATA_END, OP_FOOTER):
+                return
+            if opcode == OP_CHUNK and length >= CHUNK_HEAD.size:
+                size = CHUNK_HEAD.unpack(f.read(CHUNK_HEAD.size))[2]
+                if size > MAX_CHUNK_BYTES:
+                    raise InputError(f"a chunk at byte {pos} claims {size:,} bytes "
+                                     f"uncompressed, over the {MAX_CHUNK_BYTES:,} byte limit",
+                                     str(path), "the file is damaged, or written with chunks "
+                                     "larger than a reader holds: rewrite it with `ros2 bag "
+                                     "convert`")
+            pos += RECORD_HEAD + length
+
+
+def check_ros1_chunks(path: Path) -> None:
+    """Every chunk of a ROS 1 bag claims at most ``MAX_CHUNK_BYTES`` uncompressed (its
+    header's ``size``), before rosbags decompresses one: the records' headers are read,
+    their data skipped. A record is a header (a uint32 length, then ``name=value`` fields
+    each with a uint32 length) and its data (a uint32 length, the bytes)."""
+    from mhri_replay.logs.chunks import MAX_CHUNK_BYTES
+
+    with path.open("rb") as f:
+        end = f.seek(0, 2)
+        pos = f.seek(13)  # "#ROSBAG V2.0\n"
+        while pos + 8 <= end:
+            n = int.from_bytes(f.read(4), "little")
+            if n > min(end - pos, 1 << 20):
+                return  # damaged: rosbags' own check says so
+            header = f.read(n)
+            fields, k = {}, 0
+            while k + 4 <= len(header):
+                m = int.from_bytes(header[k:k + 4], "little")
+                name, _, value = header[k + 4:k + 4 + m].partition(b"=")
+                fields[name] = value
+                k += 4 + m
+            if fields.get(b"op") == b"\x05" and len(fields.get(b"size", b"")) == 4:
+                size = int.from_bytes(fields[b"size"], "little")
+                if size > MAX_CHUNK_BYTES:
+                    raise InputError(f"a chunk at byte {pos} claims {size:,} bytes "
+                                     f"uncompressed, over the {MAX_CHUNK_BYTES:,} byte limit",
+                                     str(path), "the file is damaged: `rosbag check` and "
+                                     "`rosbag reindex` tell and mend")
+            data = int.from_bytes(f.read(4), "little")
+            pos = f.seek(pos + 4 + n + 4 + data)
 
 
 def _reader_errors() -> tuple[type[BaseException], ...]:
