@@ -54,11 +54,15 @@ def test_a_log_as_objects_and_frames() -> None:
                                                                  SAMPLES.glob("*.mcap"))
 
 
-def test_evaluate_is_the_eval_command(tmp_path: Path) -> None:
-    """The same Table I as `mhri-replay eval --json` with the same methods (timings aside)."""
-    ev = mr.evaluate(SAMPLES, models=["default", "rule:gaze"])
+@pytest.mark.parametrize("models", [["default", "rule:gaze"], ["default"]],
+                         ids=["in-process", "corpus-runner"])
+def test_evaluate_is_the_eval_command(tmp_path: Path, models: list[str]) -> None:
+    """The same Table I as `mhri-replay eval --json` with the same methods (timings
+    aside): the command's in-process path is the API's; a single network, which the
+    command scores on its corpus runner, comes out the same."""
+    ev = mr.evaluate(SAMPLES, models=models)
     out = tmp_path / "t.json"
-    assert main(["eval", str(SAMPLES), "--model", "default", "--model", "rule:gaze",
+    assert main(["eval", str(SAMPLES), *(a for m in models for a in ("--model", m)),
                  "--json", str(out)]) == 0
     table = json.loads(out.read_text())
 
@@ -69,7 +73,7 @@ def test_evaluate_is_the_eval_command(tmp_path: Path) -> None:
     assert accuracies(ev.summary["methods"]) == accuracies(table["methods"])
     assert list(ev.table.index) == list(table["methods"])
     assert ev.table.loc["default", "AC"] == pytest.approx(table["methods"]["default"]["AC"])
-    assert set(ev.rows.method) >= {"default", "rule:gaze"} and ev.rows.scored.any()
+    assert set(ev.rows.method) >= set(models) and ev.rows.scored.any()
 
 
 def test_replay_and_import_bag(tmp_path: Path) -> None:
