@@ -164,6 +164,25 @@ def image_size(data: bytes) -> tuple[int, int] | None:
         return None
 
 
+BAG_HINT = ("`mhri-replay info` on it prints the `record import --bag` line that makes a "
+            "session log of it (docs/import.md, 'ROS bags')")
+
+
+def mcap_profile(path: Path) -> str | None:
+    """The profile of an MCAP file's Header record (``mhri`` for a session log, ``ros2``
+    or ``ros1`` for a ROS bag), None when it has none: the 8-byte magic, opcode 1, a
+    uint64 length, then the profile as a uint32-length string (at most 64 bytes read)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(8 + 1 + 8 + 4 + 64)
+    except OSError:
+        return None
+    if head[:8] != MCAP_MAGIC or len(head) < 21 or head[8] != 1:
+        return None
+    n = int.from_bytes(head[17:21], "little")
+    return head[21:21 + n].decode("utf-8", "replace") if n <= 64 else None
+
+
 def check_image(data: bytes, where: str | Callable[[], str]) -> None:
     """Read an image's header (not its pixels) and refuse one that no decoder could
     read or whose stated size is past ``MAX_IMAGE_SIDE``, before anything decodes it."""
@@ -201,6 +220,8 @@ class SessionLog(LogIndex):
         try:
             with self._open() as f:
                 if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                    if self.path.suffix in (".bag", ".db3"):
+                        raise LogError("a ROS bag, not a session log", self.where, BAG_HINT)
                     raise LogError("not an MCAP file (it does not start with the MCAP magic "
                                    "bytes)", self.where,
                                    "give a session log written by mhri-replay (.mcap)")
@@ -212,6 +233,8 @@ class SessionLog(LogIndex):
             raise LogError(f"cannot read the file ({e.strerror})", self.where) from None
         md = self._metadata.get(METADATA_SESSION)
         if md is None:
+            if mcap_profile(self.path) in ("ros1", "ros2"):
+                raise LogError("a ROS bag, not a session log", self.where, BAG_HINT)
             raise LogError(f"no '{METADATA_SESSION}' metadata record", self.where,
                            "the file is MCAP but not a session log; see docs/log-format.md")
         self.info = SessionInfo.from_metadata(md, f"{self.where}: metadata {METADATA_SESSION}")

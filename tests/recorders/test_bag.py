@@ -168,6 +168,10 @@ def test_info_names_a_bag_and_prints_its_import_line(imported, capsys) -> None:
     assert rep["kind"] == "ROS 2 bag (SQLite3 storage)"
     assert {"topic": "/topic", "type": "std_msgs/String", "count": 10} in rep["topics"]
     assert "--speech-topic /topic" in rep["import"] and "--blank-video" in rep["import"]
+    # a bag given where a log is wanted says what to do
+    for given in (imported["ros1"][0], next(imported["ros2-mcap"][0].glob("*.mcap"))):
+        assert main(["replay", str(given), "--save", str(bag.parent / "x.rrd")]) == 2
+        assert "a ROS bag, not a session log" in capsys.readouterr().err
 
 
 # --- bad bags: one line, exit 2, nothing written ----------------------------------------------

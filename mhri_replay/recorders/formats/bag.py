@@ -119,21 +119,9 @@ def is_bag(path: str | Path) -> bool:
         return True
     if p.suffix != ".mcap" or not p.is_file():
         return False
+    from mhri_replay.logs.reader import mcap_profile
+
     return mcap_profile(p) in ("ros1", "ros2")
-
-
-def mcap_profile(path: Path) -> str | None:
-    """The profile of an MCAP file's Header record, None when it has none (8-byte magic,
-    opcode 1, a uint64 length, then the profile as a uint32-length string)."""
-    try:
-        with path.open("rb") as f:
-            head = f.read(8 + 1 + 8 + 4 + 64)
-    except OSError:
-        return None
-    if head[:8] != b"\x89MCAP0\r\n" or len(head) < 21 or head[8] != 1:
-        return None
-    n = int.from_bytes(head[17:21], "little")
-    return head[21:21 + n].decode("utf-8", "replace") if n <= 64 else None
 
 
 def _storage_files(path: Path) -> list[Path]:
