@@ -4,7 +4,7 @@ A small surface over the functions the commands call, for a notebook or a script
 
     log = mr.open_log("session.mcap")         # a log: .utterances, .annotations, .participants
     log.frame("utterances")                   # ... or each as a pandas DataFrame
-    ev = mr.evaluate(["corpus/"], models=["default", "rule:gaze"])
+    ev = mr.evaluate(["default", "rule:gaze"], ["corpus/"])
     ev.rows, ev.table                         # the results table, Table I (DataFrames)
     rec = mr.replay("session.mcap", save="session.rrd")   # a Rerun recording
     mr.show(rec)                              # inline in Jupyter (extra: notebook)
@@ -126,9 +126,9 @@ class Evaluation:
     summary: dict[str, Any]
 
 
-def evaluate(logs: PathLike | Log | Iterable[PathLike | Log],
-             models: Sequence[str | Path | None] | str | Path | None = None,
-             hide_speaker: bool = False, by: Sequence[str] = ()) -> Evaluation:
+def evaluate(models: Sequence[str | Path | None] | str | Path | None,
+             logs: PathLike | Log | Iterable[PathLike | Log], *, hide_speaker: bool = False,
+             by: Sequence[str] = ()) -> Evaluation:
     """Score ``models`` (``--model`` specs: ``default``, a model file, ``rule:gaze``,
     ``predictions:FILE``, ``python:module:Class``, ...; None: the shipped model) on the
     annotated ``logs``, as ``mhri-replay eval`` does in one process (every method timed

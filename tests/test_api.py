@@ -60,7 +60,7 @@ def test_evaluate_is_the_eval_command(tmp_path: Path, models: list[str]) -> None
     """The same Table I as `mhri-replay eval --json` with the same methods (timings
     aside): the command's in-process path is the API's; a single network, which the
     command scores on its corpus runner, comes out the same."""
-    ev = mr.evaluate(SAMPLES, models=models)
+    ev = mr.evaluate(models, SAMPLES)
     out = tmp_path / "t.json"
     assert main(["eval", str(SAMPLES), *(a for m in models for a in ("--model", m)),
                  "--json", str(out)]) == 0
