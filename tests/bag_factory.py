@@ -99,14 +99,14 @@ def typestore(ros1: bool, audio_v2: bool = False):
     audio_common's (ros-drivers', or with ``audio_v2`` the ROS 2 rewrite's)."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    from mhri_replay.recorders.formats.bag import _EXTRA_MSGS
+    from mhri_replay.recorders.formats.bag_files import EXTRA_MSGS
 
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.LATEST)
     types: dict = {}
     for name in ("LiveSpeech", "NormalizedRegionOfInterest2D"):
         types.update(get_types_from_msg((HRI_MSGS / f"{name}.msg").read_text(),
                                         f"hri_msgs/msg/{name}"))
-    audio = AUDIO_V2 if audio_v2 else {k: v for k, v in _EXTRA_MSGS.items()
+    audio = AUDIO_V2 if audio_v2 else {k: v for k, v in EXTRA_MSGS.items()
                                        if k.startswith("audio_common_msgs")}
     for name, text in audio.items():
         types.update(get_types_from_msg(text, name))

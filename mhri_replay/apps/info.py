@@ -162,7 +162,8 @@ def format_bag(r: dict[str, Any]) -> str:
 @click.option("--json", "as_json", is_flag=True, help="Print the reports as JSON.")
 def info_command(logs: tuple[Path, ...], as_json: bool) -> int:
     from mhri_replay.logs.reader import find_logs
-    from mhri_replay.recorders.formats.bag import bag_report, is_bag
+    from mhri_replay.recorders.formats.bag import bag_report
+    from mhri_replay.recorders.formats.bag_files import is_bag
 
     bags = [bag_report(p) for p in logs if is_bag(p)]
     rest = [p for p in logs if not is_bag(p)]

@@ -327,7 +327,7 @@ def test_cameras_are_guessed_from_their_names_and_said_why() -> None:
 def test_raw_image_encodings_become_the_jpeg_of_their_pixels(encoding: str) -> None:
     from types import SimpleNamespace
 
-    from mhri_replay.recorders.formats.bag import RAW_ENCODINGS, _jpeg_of, _raw_size
+    from mhri_replay.recorders.formats.bag_messages import RAW_ENCODINGS, jpeg_of, raw_size
 
     bgr = real_session().frames[0][:64, :96]  # (H, W, 3) of the real clip
     gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
@@ -341,9 +341,9 @@ def test_raw_image_encodings_become_the_jpeg_of_their_pixels(encoding: str) -> N
     rows[:, :96 * channels * width] = np.ascontiguousarray(px).view(np.uint8).reshape(64, -1)
     msg = SimpleNamespace(width=96, height=64, step=step, encoding=encoding, is_bigendian=0,
                           data=rows.reshape(-1))
-    assert _raw_size(msg, "t") == (96, 64)
+    assert raw_size(msg, "t") == (96, 64)
     want = bgr if channels >= 3 else cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
-    assert _jpeg_of(encoding, msg, None, 80) == cv2.imencode(
+    assert jpeg_of(encoding, msg, None, 80) == cv2.imencode(
         ".jpg", np.ascontiguousarray(want), [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()
 
 

@@ -1,7 +1,8 @@
 """ROS bags in (ROS 2 MCAP or SQLite3, ROS 1 ``.bag``), what a session log is made of out.
 
-Read with ``rosbags`` (pure Python; the message definitions come from the bag itself,
-or, for a bag that stores none, from ROS 2's standard types and those of ``_EXTRA_MSGS``).
+Read with ``rosbags`` (``bag_files``: the files opened and bounded; ``bag_messages``: a
+message's frame, samples or time as the log holds them); the message definitions come
+from the bag itself, or, for a bag that stores none, from ROS 2's standard types.
 ``open_bag`` reads the bag's index and, once, its small topics (speech, audio
 information, face boxes) and the header stamps of its camera topics; the frames and
 the audio blocks are read again as the log is written (``BagCamera.frames``,
@@ -29,8 +30,6 @@ message is decoded, an image's stated size before its pixels, an audio block's l
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import re
 from array import array
 from collections.abc import Callable, Iterator
@@ -42,304 +41,55 @@ import numpy as np
 
 from mhri_replay.core.constants import CAMERA_EYE, CAMERA_SCENE
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.files import check_input
 from mhri_replay.core.limits import (
-    MAX_AUDIO_BLOCK_BYTES,
     MAX_AUDIO_CHANNELS,
     MAX_BAG_FACE_BOXES,
     MAX_FPS,
-    MAX_IMAGE_SIDE,
-    MAX_MEDIA_BYTES,
     MAX_SAMPLE_RATE,
     MAX_SESSION_S,
     MAX_UTTERANCE_CHARS,
     MAX_UTTERANCES,
 )
+from mhri_replay.recorders.formats.bag_files import (
+    BagReader,
+    BagTopic,
+    read_topics,
+)
+from mhri_replay.recorders.formats.bag_messages import (
+    AUDIO_DATA,
+    AUDIO_INFO,
+    AUDIO_STAMPED,
+    AUDIO_STAMPED_V2,
+    AUDIO_TYPES,
+    COMPRESSED_IMAGE,
+    FACE_ROI,
+    IMAGE_TYPES,
+    LIVE_SPEECH,
+    RAW_ENCODINGS,
+    SPEECH_TYPES,
+    STRING,
+    audio_stamped_samples,
+    check_block,
+    check_compressed,
+    image_kind,
+    jpeg_of,
+    pcm_s16,
+    raw_size,
+    stamp_ns,
+)
 from mhri_replay.recorders.formats.transcripts import Segment
 
-COMPRESSED_IMAGE = "sensor_msgs/CompressedImage"
-RAW_IMAGE = "sensor_msgs/Image"
-IMAGE_TYPES = (COMPRESSED_IMAGE, RAW_IMAGE)
-STRING = "std_msgs/String"
-LIVE_SPEECH = "hri_msgs/LiveSpeech"
-FACE_ROI = "hri_msgs/NormalizedRegionOfInterest2D"
-AUDIO_DATA = "audio_common_msgs/AudioData"
-AUDIO_STAMPED = "audio_common_msgs/AudioDataStamped"
-AUDIO_INFO = "audio_common_msgs/AudioInfo"
-# audio_common's ROS 2 rewrite (mgonzs13/audio_common): the samples and their format in
-# each message (audio.info.format: PyAudio's constants; audio.audio_data: a typed array)
-AUDIO_STAMPED_V2 = "audio_common_msgs/AudioStamped"
-AUDIO_TYPES = (AUDIO_DATA, AUDIO_STAMPED, AUDIO_STAMPED_V2)
-PA_FORMATS = {1: "float32_data", 2: "int32_data", 8: "int16_data", 16: "int8_data",
-              32: "uint8_data"}  # paFloat32, paInt32, paInt16, paInt8, paUInt8
-SPEECH_TYPES = (LIVE_SPEECH, STRING)
-
 VOICE_TOPIC = re.compile(r"^/humans/voices/([^/]+)/speech$")
+
+
 FACE_TOPIC = re.compile(r"^/humans/faces/([^/]+)/roi$")
-# sensor_msgs/Image encodings read: (channels, bytes a channel, OpenCV's order)
-RAW_ENCODINGS = {"rgb8": (3, 1, "rgb"), "bgr8": (3, 1, "bgr"), "rgba8": (4, 1, "rgba"),
-                 "bgra8": (4, 1, "bgra"), "mono8": (1, 1, "mono"), "8UC1": (1, 1, "mono"),
-                 "8UC3": (3, 1, "bgr"), "mono16": (1, 2, "mono"), "16UC1": (1, 2, "mono")}
+
+
 # Words in a camera topic's name that say which camera it is (guess_cameras).
 _SCENE_WORDS = ("scene", "room", "external", "overview", "static", "ceiling", "wall", "tripod")
+
+
 _EYE_WORDS = ("eye", "head", "robot", "front", "xtion", "torso")
-_BAG_SUFFIXES = (".bag", ".mcap", ".db3")
-HINT = "see docs/import.md, 'ROS bags'"
-
-# The ROS4HRI and audio_common definitions, for a bag that stores no definitions (a
-# ROS 2 SQLite3 bag before Iron): fields as in ros4hri/hri_msgs (BSD) and
-# ros-drivers/audio_common (BSD).
-_EXTRA_MSGS = {
-    "hri_msgs/msg/LiveSpeech": "std_msgs/Header header\nstring incremental\nstring final\n"
-                               "float64 confidence\nstring language\n",
-    "hri_msgs/msg/NormalizedRegionOfInterest2D": "std_msgs/Header header\nfloat32 xmin\n"
-                                                 "float32 ymin\nfloat32 xmax\nfloat32 ymax\n"
-                                                 "float32 c\n",
-    "audio_common_msgs/msg/AudioData": "uint8[] data\n",
-    "audio_common_msgs/msg/AudioDataStamped": "std_msgs/Header header\n"
-                                              "audio_common_msgs/AudioData audio\n",
-    "audio_common_msgs/msg/AudioInfo": "uint8 channels\nuint32 sample_rate\n"
-                                       "string sample_format\nuint32 bitrate\n"
-                                       "string coding_format\n",
-}
-
-
-def ros_type(msgtype: str) -> str:
-    """``sensor_msgs/msg/Image`` (ROS 2) and ``sensor_msgs/Image`` (ROS 1) -> the latter."""
-    return msgtype.replace("/msg/", "/")
-
-
-def is_bag(path: str | Path) -> bool:
-    """A rosbag2 folder, a ``.bag`` or ``.db3`` file, or an MCAP file whose profile is
-    ``ros1`` or ``ros2`` (a session log's is ``mhri``): read from its header only."""
-    p = Path(path)
-    if p.is_dir():
-        return (p / "metadata.yaml").is_file()
-    if p.suffix in (".bag", ".db3"):
-        return True
-    if p.suffix != ".mcap" or not p.is_file():
-        return False
-    from mhri_replay.logs.reader import mcap_profile
-
-    return mcap_profile(p) in ("ros1", "ros2")
-
-
-def _storage_files(path: Path) -> list[Path]:
-    """The files a bag reads, each checked (a regular file, at most MAX_MEDIA_BYTES)
-    before rosbags opens any: a folder's are the ones its metadata names."""
-    if not path.exists():
-        raise InputError("no such bag", str(path), "give a rosbag2 folder, a .mcap, a .db3 or "
-                         "a ROS 1 .bag")
-    if not path.is_dir():
-        if path.suffix not in _BAG_SUFFIXES:
-            raise InputError(f"'{path.suffix}' is not a bag's suffix", str(path),
-                             "give a rosbag2 folder (with metadata.yaml), a .mcap, a .db3 or "
-                             "a ROS 1 .bag")
-        check_input(path, "bag", MAX_MEDIA_BYTES)
-        if path.suffix == ".mcap":
-            check_mcap_chunks(path)
-        elif path.suffix == ".bag":
-            check_ros1_chunks(path)
-        return [path]
-    meta = path / "metadata.yaml"
-    if not meta.is_file():
-        raise InputError("the folder has no metadata.yaml", str(path),
-                         "give the folder `ros2 bag record` wrote, or one of its .mcap / .db3 "
-                         "files")
-    from ruamel.yaml import YAML, YAMLError
-
-    from mhri_replay.core.files import read_input
-    from mhri_replay.core.limits import MAX_INPUT_FILE_BYTES
-
-    text = read_input(meta, "bag metadata", MAX_INPUT_FILE_BYTES)
-    try:
-        doc = YAML(typ="safe").load(text)
-        names = doc["rosbag2_bagfile_information"]["relative_file_paths"]
-        files = [path / Path(str(n)).name for n in names]
-    except (YAMLError, KeyError, TypeError, ValueError) as e:
-        raise InputError(f"the metadata does not parse as rosbag2's ({type(e).__name__})",
-                         str(meta), "rewrite it with `ros2 bag reindex`") from None
-    missing = [f.name for f in files if not f.is_file()]
-    if missing:
-        raise InputError(f"the metadata names files that are not there: {', '.join(missing)}",
-                         str(meta), "copy the whole bag folder, or run `ros2 bag reindex` on "
-                         "what is left")
-    for f in files:
-        check_input(f, "bag file", MAX_MEDIA_BYTES)
-        if f.suffix == ".mcap":
-            check_mcap_chunks(f)
-    return files
-
-
-def check_mcap_chunks(path: Path) -> None:
-    """Every chunk an MCAP bag file holds claims at most ``MAX_CHUNK_BYTES`` uncompressed,
-    before rosbags decompresses one: the records' headers are walked, seeking past their
-    bodies (a read of 37 bytes a chunk)."""
-    from mhri_replay.logs.chunks import (
-        CHUNK_HEAD,
-        MAX_CHUNK_BYTES,
-        OP_CHUNK,
-        OP_DATA_END,
-        OP_FOOTER,
-        RECORD_HEAD,
-        U64,
-    )
-
-    with path.open("rb") as f:
-        end = f.seek(0, 2)
-        pos = 8  # the magic
-        while pos + RECORD_HEAD <= end:
-            f.seek(pos)
-            head = f.read(RECORD_HEAD)
-            opcode, length = head[0], U64.unpack_from(head, 1)[0]
-            if opcode in (OP_DATA_END, OP_FOOTER):
-                return
-            if opcode == OP_CHUNK and length >= CHUNK_HEAD.size:
-                size = CHUNK_HEAD.unpack(f.read(CHUNK_HEAD.size))[2]
-                if size > MAX_CHUNK_BYTES:
-                    raise InputError(f"a chunk at byte {pos} claims {size:,} bytes "
-                                     f"uncompressed, over the {MAX_CHUNK_BYTES:,} byte limit",
-                                     str(path), "the file is damaged, or written with chunks "
-                                     "larger than a reader holds: rewrite it with `ros2 bag "
-                                     "convert`")
-            pos += RECORD_HEAD + length
-
-
-def check_ros1_chunks(path: Path) -> None:
-    """Every chunk of a ROS 1 bag claims at most ``MAX_CHUNK_BYTES`` uncompressed (its
-    header's ``size``), before rosbags decompresses one: the records' headers are read,
-    their data skipped. A record is a header (a uint32 length, then ``name=value`` fields
-    each with a uint32 length) and its data (a uint32 length, the bytes)."""
-    from mhri_replay.logs.chunks import MAX_CHUNK_BYTES
-
-    with path.open("rb") as f:
-        end = f.seek(0, 2)
-        pos = f.seek(13)  # "#ROSBAG V2.0\n"
-        while pos + 8 <= end:
-            n = int.from_bytes(f.read(4), "little")
-            if n > min(end - pos, 1 << 20):
-                return  # damaged: rosbags' own check says so
-            header = f.read(n)
-            fields, k = {}, 0
-            while k + 4 <= len(header):
-                m = int.from_bytes(header[k:k + 4], "little")
-                name, _, value = header[k + 4:k + 4 + m].partition(b"=")
-                fields[name] = value
-                k += 4 + m
-            if fields.get(b"op") == b"\x05" and len(fields.get(b"size", b"")) == 4:
-                size = int.from_bytes(fields[b"size"], "little")
-                if size > MAX_CHUNK_BYTES:
-                    raise InputError(f"a chunk at byte {pos} claims {size:,} bytes "
-                                     f"uncompressed, over the {MAX_CHUNK_BYTES:,} byte limit",
-                                     str(path), "the file is damaged: `rosbag check` and "
-                                     "`rosbag reindex` tell and mend")
-            data = int.from_bytes(f.read(4), "little")
-            pos = f.seek(pos + 4 + n + 4 + data)
-
-
-def _reader_errors() -> tuple[type[BaseException], ...]:
-    """What rosbags (and what it reads with) raises on a damaged or foreign bag."""
-    import struct
-
-    import apsw
-    from rosbags.highlevel import AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.rosbag2 import ReaderError as Reader2Error
-    from rosbags.serde import SerdeError
-    from rosbags.typesys import TypesysError
-
-    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError, apsw.Error,
-            struct.error, EOFError, UnicodeDecodeError, ValueError, KeyError, IndexError,
-            AssertionError, OSError)
-
-
-class _Bag:
-    """``rosbags`` AnyReaders over a bag's storage files, their errors one InputError line.
-
-    A rosbag2 folder's files are each read as a bag of their own (their own index and
-    definitions) and merged by time: rosbags' folder reader matches a file's topics to
-    those of metadata.yaml by their QoS too, and yields nothing where the two disagree
-    (ros2/rosbag2's own talker recording does). A folder of compressed files goes
-    through the folder reader, which decompresses them."""
-
-    def __init__(self, path: Path, files: list[Path] | None = None):
-        from rosbags.highlevel import AnyReader
-
-        self.path = path
-        self.errors = _reader_errors()
-        files = files if files is not None else _storage_files(path)
-        parts = files if all(f.suffix in (".mcap", ".db3", ".bag") for f in files) else [path]
-        self.readers: list[Any] = []
-        try:
-            for part in parts:
-                reader = AnyReader([part], default_typestore=_typestore())
-                reader.open()
-                self.readers.append(reader)
-        except self.errors as e:
-            self.close()
-            raise self.error(e) from None
-
-    def error(self, e: BaseException, topic: str | None = None) -> InputError:
-        what = str(e).strip() or type(e).__name__
-        where = f"{self.path}: {topic}" if topic else str(self.path)
-        return InputError(f"the bag cannot be read ({what[:300]})", where,
-                          "the file is cut off, damaged or not a ROS bag: `ros2 bag info` "
-                          "(ROS 1: `rosbag info`) says which; `ros2 bag reindex` (`rosbag "
-                          "reindex`) rebuilds a lost index")
-
-    @property
-    def connections(self) -> list[Any]:
-        return [c for r in self.readers for c in r.connections]
-
-    def messages(self, topics: list[str]) -> Iterator[tuple[str, str, int, Any]]:
-        """(topic, ROS type, receive time ns, decoded message) of ``topics``, in time order."""
-        import heapq
-
-        def one(reader: Any) -> Iterator[tuple[int, Any, Any, bytes]]:
-            conns = [c for c in reader.connections if c.topic in topics]
-            if conns:
-                for conn, t, raw in reader.messages(connections=conns):
-                    yield t, conn, reader, raw
-
-        it = heapq.merge(*(one(r) for r in self.readers), key=lambda x: x[0])
-        topic = None
-        while True:
-            try:
-                t, conn, reader, raw = next(it)
-                topic = conn.topic
-                msg = reader.deserialize(raw, conn.msgtype)
-            except StopIteration:
-                return
-            except self.errors as e:
-                raise self.error(e, topic) from None
-            yield conn.topic, ros_type(conn.msgtype), t, msg
-
-    def close(self) -> None:
-        for r in self.readers:
-            with contextlib.suppress(*self.errors):
-                r.close()
-        self.readers = []
-
-
-@functools.cache
-def _typestore() -> Any:
-    """ROS 2's standard types and ``_EXTRA_MSGS``: for a bag that stores no definitions
-    (built once: each reader only reads it)."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-    store = get_typestore(Stores.LATEST)
-    extra: dict = {}
-    for name, text in _EXTRA_MSGS.items():
-        extra.update(get_types_from_msg(text, name))
-    store.register(extra)
-    return store
-
-
-@dataclass(frozen=True)
-class BagTopic:
-    topic: str
-    msgtype: str  # as ros_type() writes it
-    count: int
 
 
 @dataclass
@@ -352,83 +102,6 @@ class BagOptions:
     speech_topic: str | None = None
     audio_topic: str | None = None
     faces: bool = True  # the ROS4HRI face boxes, where the bag has them
-
-
-def stamp_ns(msg: Any, received_ns: int) -> int:
-    """A message's header stamp in ns, else (no header, or an unset stamp) its receive time."""
-    header = getattr(msg, "header", None)
-    stamp = getattr(header, "stamp", None)
-    if stamp is None:
-        return received_ns
-    t = int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", 0))
-    return t if t > 0 else received_ns
-
-
-def _image_kind(msgtype: str, msg: Any, where: str) -> str:
-    """"jpeg", "png" or a RAW_ENCODINGS key; an unknown encoding is refused."""
-    if msgtype == RAW_IMAGE:
-        if msg.encoding not in RAW_ENCODINGS:
-            raise InputError(f"unknown image encoding '{msg.encoding}'", where,
-                             f"sensor_msgs/Image encodings read: {', '.join(RAW_ENCODINGS)}; "
-                             "or record the camera's compressed topic")
-        return msg.encoding
-    fmt = str(msg.format).lower()
-    data = bytes(msg.data[:8])
-    if "compresseddepth" in fmt:
-        raise InputError(f"unknown image encoding '{msg.format}' (a depth image)", where,
-                         "give a colour camera's topic: sensor_msgs/CompressedImage JPEG or "
-                         "PNG, or sensor_msgs/Image")
-    if "jpeg" in fmt or "jpg" in fmt or (not fmt and data[:2] == b"\xff\xd8"):
-        return "jpeg"
-    if "png" in fmt or (not fmt and data[:4] == b"\x89PNG"):
-        return "png"
-    raise InputError(f"unknown image encoding '{msg.format}'", where,
-                     "sensor_msgs/CompressedImage is read as JPEG or PNG; re-record with "
-                     "image_transport's compressed (not theora or h264) plugin")
-
-
-def _raw_size(msg: Any, where: str) -> tuple[int, int]:
-    """A raw image's stated size, checked against the bytes it carries."""
-    w, h, step = int(msg.width), int(msg.height), int(msg.step)
-    if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
-        raise InputError(f"an image of {w}x{h} pixels, over the limit of {MAX_IMAGE_SIDE} a "
-                         "side (or empty)", where, "see docs/log-format.md, 'Limits'")
-    channels, width, _ = RAW_ENCODINGS[msg.encoding]
-    if step < w * channels * width or len(msg.data) < step * h:
-        raise InputError(f"a {w}x{h} {msg.encoding} image of {len(msg.data)} bytes (step {step})"
-                         ": fewer than its size needs", where, "the message is damaged")
-    return w, h
-
-
-def _jpeg_of(kind: str, msg: Any, size: tuple[int, int] | None, quality: int) -> bytes:
-    """One frame as the log's JPEG; a JPEG is kept byte for byte unless it is resized."""
-    import cv2
-
-    from mhri_replay.recorders.formats.video import encode_jpeg
-
-    if kind == "jpeg" and size is None:
-        return bytes(msg.data)
-    if kind in ("jpeg", "png"):
-        image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
-        if image is None:
-            raise InputError(f"a {kind} frame that OpenCV cannot decode", "bag",
-                             "the message is damaged")
-    else:
-        channels, width, order = RAW_ENCODINGS[kind]
-        dtype = np.dtype(">u2" if width == 2 and msg.is_bigendian else "<u2") if width == 2 \
-            else np.dtype(np.uint8)
-        rows = np.frombuffer(msg.data, np.uint8)[:msg.step * msg.height].reshape(msg.height,
-                                                                                  msg.step)
-        px = rows[:, :msg.width * channels * width].copy().view(dtype)
-        image = px.reshape(msg.height, msg.width, channels)
-        if width == 2:
-            image = (image >> 8).astype(np.uint8)
-        conv = {"rgb": cv2.COLOR_RGB2BGR, "rgba": cv2.COLOR_RGBA2BGR, "bgra": cv2.COLOR_BGRA2BGR,
-                "mono": cv2.COLOR_GRAY2BGR}.get(order)
-        image = cv2.cvtColor(image, conv) if conv is not None else image
-    if size is not None and (image.shape[1], image.shape[0]) != size:
-        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-    return encode_jpeg(image, quality)
 
 
 @dataclass
@@ -468,7 +141,7 @@ class BagCamera:
             else (width, height)
         period = 1e9 / fps if fps and fps < self.fps else 0.0
         next_t: float | None = None
-        bag = _Bag(self.path)
+        bag = BagReader(self.path)
         try:
             for topic, _, received, msg in bag.messages([self.topic]):
                 where = f"{self.path}: {topic}"
@@ -479,28 +152,14 @@ class BagCamera:
                     next_t = t if next_t is None else next_t
                     while next_t <= t + 1e3:
                         next_t += period
-                kind = _image_kind(self.msgtype, msg, where)
+                kind = image_kind(self.msgtype, msg, where)
                 if kind in RAW_ENCODINGS:
-                    _raw_size(msg, where)
+                    raw_size(msg, where)
                 else:
-                    _check_compressed(msg, where)
-                yield t, _jpeg_of(kind, msg, size, quality)
+                    check_compressed(msg, where)
+                yield t, jpeg_of(kind, msg, size, quality)
         finally:
             bag.close()
-
-
-def _check_compressed(msg: Any, where: str) -> tuple[int, int]:
-    from mhri_replay.core.errors import LogError
-    from mhri_replay.logs.reader import check_image, image_size
-
-    data = bytes(msg.data)
-    try:
-        check_image(data, where)
-    except LogError as e:
-        raise InputError(e.what, where, "the message is damaged") from None
-    size = image_size(data)
-    assert size is not None  # checked
-    return size
 
 
 @dataclass
@@ -522,13 +181,13 @@ class BagAudio:
     def blocks(self) -> Iterator[tuple[int, bytes]]:
         """(time of the first sample, pcm-s16) blocks. An unstamped block is received when
         its last sample is in: its first sample lies its length before."""
-        bag = _Bag(self.path)
+        bag = BagReader(self.path)
         frame = 2 * self.channels
         try:
             for topic, msgtype, received, msg in bag.messages([self.topic]):
                 where = f"{self.path}: {topic}"
                 data = pcm_s16(msgtype, msg, where)
-                _check_block(len(data), frame, where)
+                check_block(len(data), frame, where)
                 if not data:
                     continue
                 t = stamp_ns(msg, received) if msgtype != AUDIO_DATA else \
@@ -536,45 +195,6 @@ class BagAudio:
                 yield t, data
         finally:
             bag.close()
-
-
-def _samples(msg: Any, where: str) -> Any:
-    """An AudioStamped message's samples: the array its format names, bounded."""
-    fmt = int(msg.audio.info.format)
-    if fmt not in PA_FORMATS:
-        raise InputError(f"audio format {fmt} (PyAudio's constants) is not read", where,
-                         "record paInt16 (8), paFloat32 (1), paInt32 (2), paInt8 (16) or "
-                         "paUInt8 (32)")
-    data = getattr(msg.audio.audio_data, PA_FORMATS[fmt])
-    _check_block(len(data) * data.itemsize, 1, where)
-    return data
-
-
-def pcm_s16(msgtype: str, msg: Any, where: str) -> bytes:
-    """An audio message's samples as little-endian 16-bit PCM (the log's ``pcm-s16``)."""
-    if msgtype == AUDIO_DATA:
-        return bytes(msg.data)
-    if msgtype == AUDIO_STAMPED:
-        return bytes(msg.audio.data)
-    x = _samples(msg, where)
-    if x.dtype == np.float32:
-        return (np.clip(np.nan_to_num(x), -1.0, 1.0) * 32767).astype("<i2").tobytes()
-    if x.dtype == np.int32:
-        return (x >> 16).astype("<i2").tobytes()
-    if x.dtype == np.int8:
-        return (x.astype(np.int16) << 8).astype("<i2").tobytes()
-    if x.dtype == np.uint8:
-        return ((x.astype(np.int16) - 128) << 8).astype("<i2").tobytes()
-    return x.astype("<i2").tobytes()
-
-
-def _check_block(n: int, frame: int, where: str) -> None:
-    if n > MAX_AUDIO_BLOCK_BYTES:
-        raise InputError(f"an audio block of {n:,} bytes, over the {MAX_AUDIO_BLOCK_BYTES:,} "
-                         "byte limit", where, "see docs/log-format.md, 'Limits'")
-    if n % frame:
-        raise InputError(f"an audio block of {n} bytes is not whole 16-bit frames of the "
-                         "AudioInfo's channels", where, "check the audio topic's AudioInfo")
 
 
 @dataclass(frozen=True)
@@ -629,32 +249,6 @@ class BagPlan:
                 "speech": self.speech_topics,
                 "faces": {str(f.track): f.face_id for f in self.faces},
                 "notes": self.notes}
-
-
-def bag_kind(path: Path, files: list[Path]) -> str:
-    suffix = files[0].suffix if files else path.suffix
-    return {".bag": "ROS 1 bag", ".db3": "ROS 2 bag (SQLite3 storage)",
-            ".mcap": "ROS 2 bag (MCAP storage)"}.get(suffix, "ROS bag")
-
-
-def read_topics(path: Path) -> tuple[str, int, int, list[BagTopic]]:
-    """(kind, start ns, end ns, topics with their types and counts) from the bag's index."""
-    files = _storage_files(path)
-    bag = _Bag(path, files)
-    try:
-        counts: dict[tuple[str, str], int] = {}
-        for c in bag.connections:
-            key = (c.topic, ros_type(c.msgtype))
-            counts[key] = counts.get(key, 0) + int(c.msgcount)
-        topics = [BagTopic(t, m, n) for (t, m), n in sorted(counts.items())]
-        full = [r for r in bag.readers if r.message_count]
-        start = min((int(r.start_time) for r in full), default=0)
-        end = max((int(r.end_time) for r in full), default=0)
-    except bag.errors as e:
-        raise bag.error(e) from None
-    finally:
-        bag.close()
-    return bag_kind(path, files), start, end, topics
 
 
 def _typed(plan: BagPlan, name: str, option: str, types: tuple[str, ...]) -> BagTopic:
@@ -752,16 +346,16 @@ def open_bag(opts: BagOptions) -> BagPlan:
     audio_info: Any = None
     audio_span: list[tuple[int, int]] = []  # (time, bytes) of the first and the last block
     audio_bytes = 0
-    bag = _Bag(opts.path)
+    bag = BagReader(opts.path)
     try:
         for topic, msgtype, received, msg in bag.messages(sorted(set(wanted))):
             where = f"{opts.path}: {topic}"
             if topic in cam_of:
                 cam = cam_of[topic]
                 if not times[cam]:
-                    k = _image_kind(msgtype, msg, where)
-                    sizes[cam] = _raw_size(msg, where) if k in RAW_ENCODINGS \
-                        else _check_compressed(msg, where)
+                    k = image_kind(msgtype, msg, where)
+                    sizes[cam] = raw_size(msg, where) if k in RAW_ENCODINGS \
+                        else check_compressed(msg, where)
                     frame_ids[cam] = str(getattr(msg.header, "frame_id", ""))
                 times[cam].append(stamp_ns(msg, received))
             elif msgtype in SPEECH_TYPES:
@@ -771,10 +365,10 @@ def open_bag(opts: BagOptions) -> BagPlan:
             elif audio is not None and topic == audio.topic:
                 if msgtype == AUDIO_STAMPED_V2:  # its format in every message
                     audio_info = audio_info or _info_v2(msg, where)
-                    n = 2 * len(_samples(msg, where))
+                    n = 2 * len(audio_stamped_samples(msg, where))
                 else:
                     n = len(msg.audio.data if msgtype == AUDIO_STAMPED else msg.data)
-                _check_block(n, 1, where)
+                check_block(n, 1, where)
                 block = (stamp_ns(msg, received), n)
                 audio_span = [audio_span[0] if audio_span else block, block]
                 audio_bytes += n
@@ -891,7 +485,7 @@ def _info_v2(msg: Any, where: str) -> Any:
     16-bit PCM)."""
     from types import SimpleNamespace
 
-    _samples(msg, where)  # its format known
+    audio_stamped_samples(msg, where)  # its format known
     return SimpleNamespace(sample_rate=int(msg.audio.info.rate),
                            channels=int(msg.audio.info.channels), sample_format="S16LE",
                            coding_format="wave")
