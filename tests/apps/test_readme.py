@@ -73,8 +73,14 @@ ELSEWHERE: dict[str, tuple[str, str | None]] = {
     r"^mhri-replay llm-server$": (
         "serves until Ctrl-C; the server started and asked",
         "tests/llm/test_llm.py::test_server_listens_on_loopback_only_and_follows_the_schema"),
-    # Issue 38's lines: a robot's bag of the user's.
-    r"^mhri-replay record import --bag ": ("the user's robot bag", None),
+    # A robot's bag of the user's: real rosbag2 recordings and bags written from the real
+    # clip are imported (and `info` prints the import line, which is run) in the bag tests.
+    r"^mhri-replay info my_robot_bag/": (
+        "the user's robot bag; info on real and written bags, its printed line run",
+        "tests/recorders/test_bag.py::test_info_names_a_bag_and_prints_its_import_line"),
+    r"^mhri-replay record import --bag ": (
+        "the user's robot bag; the real rosbag2 recordings imported",
+        "tests/recorders/test_bag.py::test_real_rosbag2_strings_import_at_their_receive_times"),
 }
 # The README's test command, part by part, as .ci/run must run it.
 TEST_COMMAND = (
@@ -218,7 +224,7 @@ def _anchors(page: Path) -> set[str]:
 
 # Pages the README links to that another change brings (issue 38's Python API). Once the
 # page is here, the test below asks for its entry to go.
-PENDING = {"docs/python.md"}
+PENDING: set[str] = set()
 
 
 def test_the_readme_links_and_pictures_resolve():
