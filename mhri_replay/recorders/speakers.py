@@ -3,14 +3,18 @@
 By voice (a diarization): Resemblyzer's speaker encoder (a 3-layer LSTM, its weights
 ``pretrained.pt`` inside the wheel, loaded with ``weights_only``) embeds 1.5 s windows
 every 0.25 s inside the VAD's speech. Agglomerative clustering of the windows (average
-linkage on their cosine distance) is cut at the first level with as many voices as
-given (``--speakers N``) or as the eigengap of their pruned affinity finds (Park et al.
-2019). A cluster of a few
+linkage on their cosine distance) proposes 1, 2, ... voices, up to the count given
+(``--speakers N`` is "at most N") or ``most``; each proposal is refined to a fixed point,
+and a voice the transcript barely hears (fewer than ``min_share`` of the words) is no
+voice: its windows join the nearest voice (an overlap of two or three people, which
+Whisper writes as one stretched word of the loudest, forms a voice of its own). A
+proposal with more voices is taken only while each new voice earns its cost: it raises
+the windows' summed cosine similarity to their voice by ``voice_cost`` (a penalised
+count, as BIC is: one voice unless the audio says otherwise). A cluster of a few
 windows is no voice, nor one whose centroid is the mix of two others' (overlapped
-speech of two people lies between their voices): their windows go to the nearest voice,
-so an overlap is given to the voice that dominates it. The centroids are refined to a
-fixed point, then every 10 ms frame of speech is re-segmented from the mean similarity
-of the windows that cover it, and its posterior over the voices is a softmax of that.
+speech of two people lies between their voices). Then every 10 ms frame of speech is
+re-segmented from the mean similarity of the windows that cover it, and its posterior
+over the voices is a softmax of that.
 
 By face: where the log has face tracks (assigned to participants), each participant's
 mouth motion (``inputs.session.mouth_motion`` on the tracked head crops, the mouth
@@ -50,11 +54,21 @@ class SpeakerConfig:
     """Seconds of speech an embedding reads (Resemblyzer's partials are 1.6 s)."""
     hop_s: float = 0.25
     """Seconds between windows: the resolution of a change of speaker."""
-    prune: float = 0.3
-    """Share of each window's nearest neighbours kept in the affinity whose eigengap
-    estimates the number of voices (Park et al. 2019)."""
     most: int = 8
-    """The most voices the eigengap may find."""
+    """The most voices found where no count is given."""
+    voice_cost: float = 0.7
+    """What a voice must earn: the summed cosine similarity of the windows (at the
+    default hop; scaled by 0.25 / hop) to their voice must rise by this much for each
+    voice added. Chosen on cuts of the pyannote sample (tests/data/real), the AMI clip
+    held out: one speaker's 7-10 s alone stayed one voice (their splits raised it by
+    0.46-0.53) and a 2 s turn of the other in 9.7 s of the first was found (0.86);
+    0.7 is the middle."""
+    min_share: float = 0.1
+    """A voice holding fewer than this share of the words (of the windows where no
+    words are given) is no voice: its windows join the nearest one. Chosen on the AMI
+    clip (its three-person overlap forms a voice of 3 words in 47, a person's holds 15),
+    the pyannote sample held out (36 and 39 words of 75: any share up to 0.48 is the
+    same there)."""
     min_windows: int = 5
     """A cluster of fewer windows (1.25 s of speech at the default hop) is no voice of
     its own: its windows join the nearest voice (a cough, a laugh, a short overlap).
@@ -69,10 +83,12 @@ class SpeakerConfig:
         if not 0.5 <= self.window_s <= 10 or not 0.05 <= self.hop_s <= self.window_s:
             raise InputError(f"speaker windows of {self.window_s} s every {self.hop_s} s",
                              "--speaker-window", "windows of 0.5-10 s, a hop up to a window")
-        if not 0 < self.prune <= 1 or self.min_windows < 1 or self.most < 1:
-            raise InputError(f"speaker clustering prune={self.prune}, min_windows="
-                             f"{self.min_windows}, most={self.most}", "SpeakerConfig",
-                             "a prune in (0, 1], at least one window and one voice")
+        if not 0 <= self.min_share < 1 or self.voice_cost < 0 or self.min_windows < 1 or \
+                self.most < 1:
+            raise InputError(f"speaker clustering min_share={self.min_share}, voice_cost="
+                             f"{self.voice_cost}, min_windows={self.min_windows}, most="
+                             f"{self.most}", "SpeakerConfig",
+                             "a share in [0, 1), a cost >= 0, at least one window and voice")
 
 
 @dataclass(frozen=True)
@@ -190,6 +206,13 @@ def windows(speech: list[Span], cfg: SpeakerConfig) -> list[Span]:
     return out
 
 
+def nearest(sorted_t: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(len(t),) the index of the value of ``sorted_t`` (ascending) nearest each of t."""
+    i = np.clip(np.searchsorted(sorted_t, t), 1, max(len(sorted_t) - 1, 1))
+    left = np.abs(t - sorted_t[i - 1]) <= np.abs(sorted_t[np.minimum(i, len(sorted_t) - 1)] - t)
+    return np.where(left, i - 1, np.minimum(i, len(sorted_t) - 1))
+
+
 def unit(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
@@ -227,45 +250,92 @@ def voice_centroids(emb: np.ndarray, labels: np.ndarray, min_windows: int) -> li
     return cent
 
 
-def eigengap(emb: np.ndarray, prune: float, most: int) -> int:
-    """How many voices (W, D) unit embeddings hold: the largest gap between the first
-    ``most`` + 1 eigenvalues of the normalised Laplacian of their cosine affinity, each
-    row pruned to its ``prune`` share of nearest neighbours (Park et al. 2019,
-    "Auto-tuning spectral clustering for speaker diarization")."""
-    w = len(emb)
-    if w < 3:
-        return 1
-    sim = np.clip(emb @ emb.T, 0, None)  # (W, W)
-    keep = max(2, round(prune * w))
-    cut = np.sort(sim, axis=1)[:, -keep][:, None]
-    aff = np.where(sim >= cut, sim, 0.0)
-    aff = (aff + aff.T) / 2
-    d = aff.sum(1)
-    lap = np.eye(w) - aff / np.sqrt(np.outer(d, d))
-    eig = np.sort(np.linalg.eigvalsh(lap))[:min(most, w - 1) + 1]
-    return int(np.argmax(np.diff(eig)) + 1)
+def refine(emb: np.ndarray, cent: np.ndarray) -> np.ndarray:
+    """Labels and centroids to a fixed point (at most 5 rounds), every voice kept."""
+    k = len(cent)
+    for _ in range(5):
+        labels = (emb @ cent.T).argmax(1)
+        if len(set(labels.tolist())) < k:
+            break
+        new = unit(np.stack([emb[labels == j].mean(0) for j in range(k)]))
+        if np.allclose(new, cent):
+            break
+        cent = new
+    return cent
 
 
-def cluster(emb: np.ndarray, count: int | None, cfg: SpeakerConfig) -> np.ndarray:
-    """(W, D) unit embeddings -> (K, D) unit centroids of ``count`` voices (None: as many
-    as the eigengap finds): agglomerative clustering (average linkage on the cosine
-    distance) cut at the first level that has that many voices, small clusters and
-    mixes of two voices being none (``voice_centroids``)."""
-    w = len(emb)
-    count = count or eigengap(emb, cfg.prune, cfg.most)
-    if count == 1 or w < 2:
-        return unit(emb.mean(0, keepdims=True))
-    from scipy.cluster.hierarchy import fcluster, linkage
+def heard(emb: np.ndarray, cent: np.ndarray, said: np.ndarray | None) -> np.ndarray:
+    """(K,) how much of the transcript each voice holds: the words whose nearest window
+    is nearest that voice (``said``: each word's window), or the windows (None)."""
+    labels = (emb @ cent.T).argmax(1)
+    return np.bincount(labels if said is None else labels[said], minlength=len(cent))
 
-    tree = linkage(emb, "average", metric="cosine")
-    best: list[np.ndarray] = []  # the first level with the most voices, up to count
-    for m in range(count, min(w, MAX_LEVELS * count) + 1):  # deeper: clusters too small
+
+def audible(emb: np.ndarray, cent: np.ndarray, said: np.ndarray | None,
+            min_share: float) -> np.ndarray:
+    """The voices less any the transcript barely hears (below ``min_share`` of it), the
+    quietest first, the rest refined after each."""
+    while len(cent) > 1:
+        share = heard(emb, cent, said)
+        j = int(share.argmin())
+        if share[j] >= min_share * max(share.sum(), 1):
+            break
+        cent = refine(emb, np.delete(cent, j, 0))
+    return cent
+
+
+def proposal(emb: np.ndarray, tree: np.ndarray, count: int, cfg: SpeakerConfig
+             ) -> list[np.ndarray]:
+    """The centroids of the first level of the tree with ``count`` voices (small
+    clusters and mixes of two voices being none, ``voice_centroids``), or of the most
+    found among its first MAX_LEVELS * count levels."""
+    from scipy.cluster.hierarchy import fcluster
+
+    best: list[np.ndarray] = []
+    for m in range(count, min(len(emb), MAX_LEVELS * count) + 1):  # deeper: too small
         cent = voice_centroids(emb, fcluster(tree, m, "maxclust"), cfg.min_windows)
         if len(cent) > len(best):
             best = cent
         if len(best) >= count:
             break
-    return np.stack(best[:count])
+    return best[:count]
+
+
+def cluster(emb: np.ndarray, count: int | None, cfg: SpeakerConfig,
+            said: np.ndarray | None = None) -> np.ndarray:
+    """(W, D) unit embeddings -> (K, D) unit centroids of at most ``count`` voices (None:
+    ``cfg.most``): agglomerative clustering (average linkage on the cosine distance) cut
+    at 1, 2, ... voices, each cut refined and rid of the voices the transcript barely
+    hears (``audible``; ``said``: each word's window), the cut with more voices taken
+    while each added voice raises the windows' summed similarity to their voice by
+    ``cfg.voice_cost`` (at a hop of 0.25 s). The tree is built on at most
+    MAX_CLUSTERED windows at an even stride."""
+    best = unit(emb.mean(0, keepdims=True))
+    score = float((emb @ best[0]).sum())
+    top = min(count or cfg.most, len(emb))
+    if top < 2:
+        return best
+    from scipy.cluster.hierarchy import linkage
+
+    stride = -(-len(emb) // MAX_CLUSTERED)
+    tree = linkage(emb[::stride], "average", metric="cosine")
+    cost = cfg.voice_cost * 0.25 / cfg.hop_s
+    stale = 0
+    for k in range(2, top + 1):
+        cent = proposal(emb[::stride], tree, k, cfg)
+        if len(cent) < k:
+            break  # no deeper cut has k voices
+        cent = audible(emb, refine(emb, np.stack(cent)), said, cfg.min_share)
+        if len(cent) <= len(best):
+            stale += 1  # the new voice was barely heard: one more cut, then stop
+            if stale == 2:
+                break
+            continue
+        gain = float((emb @ cent.T).max(1).sum()) - score
+        if gain < cost * (len(cent) - len(best)):
+            break
+        best, score, stale = cent, score + gain, 0
+    return best
 
 
 def resegment(spans: list[Span], sim: np.ndarray, speech: list[Span]
@@ -295,9 +365,11 @@ def resegment(spans: list[Span], sim: np.ndarray, speech: list[Span]
 
 
 def voices(samples: np.ndarray, speech: list[Span], count: int | None = None,
-           cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None) -> Voices:
-    """The voices in (N,) float32 16 kHz audio: ``count`` of them, or as many as the
-    clustering finds when it is None."""
+           cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
+           words: list[Span] | None = None) -> Voices:
+    """The voices in (N,) float32 16 kHz audio: at most ``count`` of them (None: at
+    most ``cfg.most``), as many as earn their cost. ``words``: the transcript's words,
+    whose share a voice must hold (None: the windows')."""
     cfg = cfg or SpeakerConfig()
     spans = windows(speech, cfg)
     if not spans:
@@ -309,17 +381,11 @@ def voices(samples: np.ndarray, speech: list[Span], count: int | None = None,
         c = samples[s:s + n]
         chunks.append(np.pad(c, (0, n - len(c))).astype(np.float32))
     emb = (encoder or VoiceEncoder()).embed(chunks)  # (W, 256)
-    stride = -(-len(emb) // MAX_CLUSTERED)
-    cent = cluster(emb[::stride], count, cfg)  # (K, 256)
-    k = len(cent)
-    for _ in range(5):  # labels and centroids to a fixed point, every voice kept
-        labels = (emb @ cent.T).argmax(1)
-        if len(set(labels.tolist())) < k:
-            break
-        new = unit(np.stack([emb[labels == j].mean(0) for j in range(k)]))
-        if np.allclose(new, cent):
-            break
-        cent = new
+    said = None
+    if words:  # each word's window: the one whose centre is nearest the word's
+        said = nearest(np.array([(a + b) / 2 for a, b in spans]),
+                       np.array([(a + b) / 2 for a, b in words]))
+    cent = refine(emb, cluster(emb, count, cfg, said))  # (K, 256)
     centres, sim = resegment(spans, emb @ cent.T, speech)  # (F,), (F, K)
     logits = cfg.sharpness * sim
     post = np.exp(logits - logits.max(1, keepdims=True))

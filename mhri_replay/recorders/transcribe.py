@@ -179,8 +179,8 @@ def attribute(audio: Audio, heard: Heard, speakers: int | None = None,
     the mean of its words' (weighted by their durations)."""
     speech, words, vad_s, asr_s = heard.speech, heard.words, heard.vad_s, heard.asr_s
     t = time.perf_counter()
-    voice = voices(audio.samples, speech, speakers, cfg, encoder)
     spans = [(w.start_s, w.end_s) for w in words]
+    voice = voices(audio.samples, speech, speakers, cfg, encoder, spans)
     pv = [voice.of(a, b) for a, b in spans]
     people = people or []
     seen = face is not None and any(p in face.series for p in people)
