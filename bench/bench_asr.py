@@ -71,7 +71,7 @@ import numpy as np
 from mhri_replay.inputs.microphone import SPEECH_RATE, Audio, resample
 from mhri_replay.inputs.vad import Vad
 from mhri_replay.recorders.asr import FasterWhisper, load_engine, packaged_whisper
-from mhri_replay.recorders.speakers import VoiceEncoder
+from mhri_replay.recorders.speakers import SpeakerConfig, VoiceEncoder
 from mhri_replay.recorders.transcribe import Transcript, attribute, hear
 
 REPO = Path(__file__).resolve().parents[1]
@@ -284,6 +284,21 @@ def measure(engine, name: str, audio: Audio, turns: list[Turn],
                         tr.voices, right, one_right,
                         diarization_scores(turns, voice_turns(tr), audio.duration_s)["DER full"],
                         audio.duration_s / total))
+    print("    the settings chosen elsewhere, moved across the range their clip allowed "
+          "(right, count given / estimated):")
+    for cost, share, why in ((0.54, 0.1, "voice_cost: lowest the pyannote cuts allow"),
+                             (0.85, 0.1, "voice_cost: highest the pyannote cuts allow"),
+                             (0.7, 0.08, "min_share: lowest the AMI clip allows"),
+                             (0.7, 0.3, "min_share: highest the AMI clip allows")):
+        got = []
+        for count in (given, None):
+            tr = attribute(audio, heard, count, cfg=SpeakerConfig(voice_cost=cost,
+                                                                  min_share=share),
+                           encoder=encoder)
+            utts = [((u.start_ns - audio.start_ns) / 1e9, (u.end_ns - audio.start_ns) / 1e9,
+                     u.speaker) for u in tr.utterances]
+            got.append(f"{attribution(utts, turns, audio.duration_s)[0]:.1%} ({tr.voices})")
+        print(f"      voice_cost {cost}, min_share {share} ({why}): {' / '.join(got)}")
     if "AMI" in name:
         print(f"    pyannote.audio 3.1 publishes {PYANNOTE_AMI_DER:.1%} DER on AMI (headset "
               "mix, full scoring: compare with the 'full' column; its test set, whole "
@@ -365,7 +380,7 @@ def cuts(encoder: VoiceEncoder) -> None:
             right = both[rows, cols].sum() / inside.sum()
             one = np.bincount(ref[inside]).max() / inside.sum()
             print(f"  {name:<34}{'at most ' + str(given) if count else 'estimated':<12}"
-                  f"{len(ids)} speakers, {v.count} voices: right {right:6.1%}, trivial "
+                  f"{len(ids)} in the cut, {v.count} found: right {right:6.1%}, trivial "
                   f"{one:6.1%} ({role})")
 
 

@@ -60,8 +60,8 @@ class SpeakerConfig:
     """What a voice must earn: the summed cosine similarity of the windows (at the
     default hop; scaled by 0.25 / hop) to their voice must rise by this much for each
     voice added. Chosen on cuts of the pyannote sample (tests/data/real), the AMI clip
-    held out: one speaker's 7-10 s alone stayed one voice (their splits raised it by
-    0.46-0.53) and a 2 s turn of the other in 9.7 s of the first was found (0.86);
+    held out: one speaker's 10 s alone stayed one voice (their splits raised it by
+    0.46-0.53) and a 2 s turn of the other in 9.9 s of the first was found (0.86);
     0.7 is the middle."""
     min_share: float = 0.1
     """A voice holding fewer than this share of the words (of the windows where no

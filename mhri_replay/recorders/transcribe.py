@@ -13,7 +13,8 @@ weights from their wheels (whisper-small where its wheels hold the whole model),
 pocketsphinx (the small fallback), or a local Whisper folder (faster-whisper:FOLDER;
 whisper:FOLDER through transformers, extra hf). Whisper's words are cut into utterances at pauses and where the voice changes.
 Every utterance gets a speaker and a confidence: by voice (a diarization of
-Resemblyzer's speaker embeddings into --speakers voices, default as many as it finds),
+Resemblyzer's speaker embeddings into at most --speakers voices, default 8, each voice
+taken only where the audio earns it and the transcript hears it),
 by face where the log has face tracks (whose mouth moves while the VAD hears speech),
 both fused where it has both. Voices map to the tracked participants; without face
 tracks they are new participants S1..SN (named by -p people.csv where a row's id or
@@ -81,13 +82,16 @@ class TranscribeReport:
     by: str
     speakers: int
     low: int  # attributions below the low-confidence mark
+    agree: int | None = None  # utterances whose mouths and voice say the same (by both)
 
     def describe(self) -> str:
         total = self.vad_s + self.asr_s + self.speakers_s
         per_min = total / (self.audio_s / 60) if self.audio_s else 0.0
+        both = "" if self.agree is None else \
+            f"; mouths and voice agree on {self.agree} of {self.utterances}"
         return (f"wrote {self.path}: {self.utterances} utterances ({self.empty} without words) "
                 f"from {self.audio_s:.1f} s of audio, {self.speakers} speakers by {self.by} "
-                f"({self.low} attributions of low confidence), replacing {self.replaced[0]} "
+                f"({self.low} attributions of low confidence{both}), replacing {self.replaced[0]} "
                 f"utterances and {self.replaced[1]} annotations; VAD {self.vad_s:.1f} s, "
                 f"recognition {self.asr_s:.1f} s, speakers {self.speakers_s:.1f} s "
                 f"({per_min:.1f} s a minute of audio)")
@@ -105,6 +109,9 @@ class Transcript:
     speakers_s: float
     voice: Voices | None = None  # the diarization the speakers come from
     voice_order: list[int] | None = None  # voice k is named S{order.index(k) + 1}
+    # utterance id -> {"voice": who the voice says, "face": who the mouths say (None: no
+    # face seen), "used": "both" where they agree, else the one the transcript took}
+    sources: dict[str, dict[str, str | None]] | None = None
 
 
 def smooth(labels: list[int], words: list[Word]) -> list[int]:
@@ -162,7 +169,7 @@ def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, speakers: int |
                      first_id: int = 1) -> Transcript:
     """The utterances of the speech in ``audio``, each with a speaker: a voice S1..SN, or
     one of ``people`` (the participants with face tracks) where ``face`` is given.
-    ``speakers``: how many voices there are (None: as many as the clustering finds)."""
+    ``speakers``: at most how many voices there are (None: at most 8)."""
     return attribute(audio, hear(audio, vad, engine), speakers, people, face, cfg, encoder,
                      first_id)
 
@@ -186,9 +193,10 @@ def attribute(audio: Audio, heard: Heard, speakers: int | None = None,
     seen = face is not None and any(p in face.series for p in people)
     pf = [face.posterior(audio.time_ns(a - FACE_MARGIN_S), audio.time_ns(b + FACE_MARGIN_S),
                          people) if face is not None and seen else None for a, b in spans]
+    mapping = None
     if any(f is not None for f in pf):
         if voice.count > 1:
-            _, post = fuse(pv, pf, [b - a for a, b in spans])
+            mapping, post = fuse(pv, pf, [b - a for a, b in spans])
             by = "voice+face"
         else:
             post = [f if f is not None else np.ones(len(people)) / len(people) for f in pf]
@@ -202,7 +210,7 @@ def attribute(audio: Audio, heard: Heard, speakers: int | None = None,
         names = new = [f"S{k + 1}" for k in range(voice.count)]
         by = "voice"
     labels = smooth([int(p.argmax()) for p in post], words)
-    utts, conf = [], {}
+    utts, conf, sources = [], {}, {}
     for k, g in enumerate(utterance_words(words, labels, heard.per_word)):
         uid = f"u{first_id + k:04d}"
         weight = np.array([max(spans[i][1] - spans[i][0], 0.05) for i in g])
@@ -216,9 +224,29 @@ def attribute(audio: Audio, heard: Heard, speakers: int | None = None,
                               "".join(words[i].text for i in g).strip(), SOURCE_ASR,
                               float(np.mean(scores)) if scores else None))
         conf[uid] = round(float(p[who]), 3)
+        if mapping is not None:
+            sources[uid] = agreement(g, weight, pv, pf, mapping, names, names[who])
     used = {u.speaker for u in utts}
     return Transcript(utts, conf, voice.count, by, [n for n in new if n in used], vad_s, asr_s,
-                      time.perf_counter() - t, voice, order if by == "voice" else None)
+                      time.perf_counter() - t, voice, order if by == "voice" else None,
+                      sources if mapping is not None else None)
+
+
+def agreement(group: list[int], weight: np.ndarray, pv: list[np.ndarray],
+              pf: list[np.ndarray | None], mapping: np.ndarray, names: list[str],
+              chosen: str) -> dict[str, str | None]:
+    """Who the voice and who the mouths say spoke an utterance (its words' posteriors,
+    weighted by their durations), and which the transcript used: "both" where they
+    agree, else "voice" or "face" (or "fused" where the product of the two chose a
+    third)."""
+    v = int(np.average(np.stack([pv[i] for i in group]), axis=0, weights=weight).argmax())
+    by_voice = names[mapping[v]] if mapping[v] >= 0 else None
+    seen = [(pf[i], w) for i, w in zip(group, weight, strict=True) if pf[i] is not None]
+    by_face = names[int(np.average(np.stack([f for f, _ in seen]), axis=0,
+                                   weights=[w for _, w in seen]).argmax())] if seen else None
+    used = "both" if chosen == by_voice == by_face else "voice" if chosen == by_voice else \
+        "face" if chosen == by_face else "fused"
+    return {"voice": by_voice, "face": by_face, "used": used}
 
 
 def participants_after(info: SessionInfo, heard: list[str], seen: set[str],
@@ -291,14 +319,17 @@ def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
     info.extra["transcribed"]["speakers"] = {
         "by": tr.by, "encoder": "resemblyzer", "given": speakers, "voices": tr.voices,
         "new_participants": list(ids.values()), "voice_names": ids,
-        "low_confidence": cfg.low_confidence, "confidence": tr.speaker_confidence}
+        "low_confidence": cfg.low_confidence, "confidence": tr.speaker_confidence,
+        **({"sources": tr.sources} if tr.sources is not None else {})}
     before = (len(log.utterances), len(log.annotations))
     write_labels(log, out, utts, {}, info, [*([participants] if participants else [])],
                  in_place)
     low = sum(c < cfg.low_confidence for c in tr.speaker_confidence.values())
     return TranscribeReport(out, len(utts), sum(1 for u in utts if not u.text), before,
                             audio.duration_s, tr.vad_s, tr.asr_s, tr.speakers_s, tr.by,
-                            len({u.speaker for u in utts}), low)
+                            len({u.speaker for u in utts}), low,
+                            None if tr.sources is None else
+                            sum(v["used"] == "both" for v in tr.sources.values()))
 
 
 @click.command("transcribe", help=__doc__)
@@ -312,7 +343,8 @@ def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
 @click.option("--max-speech", type=float, default=VadConfig.max_speech_s, show_default=True,
               help="Seconds; longer speech is cut at its longest pause.")
 @click.option("--speakers", type=click.IntRange(1, 16), metavar="N",
-              help="How many people speak [default: as many voices as are found].")
+              help="At most how many people speak: fewer voices where the audio does not "
+                   "earn more [default: at most 8].")
 @click.option("--participants", "-p", type=click.Path(exists=True, dir_okay=False,
                                                        path_type=Path),
               help="Participant list (CSV or JSON) naming the voices: a row whose id or "

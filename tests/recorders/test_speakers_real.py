@@ -115,7 +115,7 @@ def test_who_spoke_beats_the_trivial_answer_by_ten_points_on_average(scored, how
 
 @pytest.mark.slow
 def test_one_person_alone_stays_one_voice_when_two_are_given() -> None:
-    """Speaker90's turns alone (10.2 s of the real sample, joined): at most two voices
+    """Speaker90's turns alone (9.4 s of the real sample, joined): at most two voices
     means one here. With a 2 s turn of the other inside, two, each the right one's."""
     from mhri_replay.inputs.vad import Vad
     from mhri_replay.recorders.speakers import voices

@@ -186,8 +186,7 @@ def test_a_capture_with_speech_and_no_faces_has_its_voices_as_people(tmp_path: P
     people = tmp_path / "people.csv"
     people.write_text("id,role,name,aliases\nD,human,Diane,S1;speaker90\n")
     tr = tmp_path / "transcribed.mcap"
-    # Two voices given: in 8.5 s with short turns of the second speaker the eigengap
-    # alone says three (docs/import.md, "Transcribe").
+    # At most two voices given (docs/import.md, "Transcribe").
     assert main(["record", "transcribe", str(cap), "--speakers", "2", "-p", str(people),
                  "-o", str(tr)]) == 0
     log = SessionLog(tr)
@@ -371,6 +370,16 @@ def test_face_and_voice_name_the_tracked_participants(tmp_path: Path) -> None:
             total += overlap
             right += overlap * (ref[who] == u.speaker)
     assert right / total > 0.8, (right, total)
+    # Per utterance, who the voice and who the mouths say, and which the transcript used.
+    sources = spk["sources"]
+    assert set(sources) == {u.id for u in log.utterances}
+    for u in log.utterances:
+        s = sources[u.id]
+        assert s["used"] in ("both", "voice", "face", "fused")
+        assert {s["voice"], s["face"]} <= {"A", "B", None}
+        assert s["used"] != "both" or s["voice"] == s["face"] == u.speaker
+        assert s["used"] not in ("voice", "face") or s[s["used"]] == u.speaker
+    assert sum(s["used"] == "both" for s in sources.values()) >= len(sources) / 2
 
 
 def byte_symbols() -> list[str]:
