@@ -219,18 +219,19 @@ def unit(x: np.ndarray) -> np.ndarray:
 
 def mixes(cent: np.ndarray) -> tuple[int, float]:
     """The centroid best explained as the mix of two others, and by how much: its cosine
-    to their normalised sum beyond its cosine to the nearer of the two (-1: none)."""
-    best, margin = -1, 0.0
+    to their normalised sum beyond its cosine to the nearer of the two (-1: none). All
+    triples at once: (K, K, K) cosines, K the centroids."""
     k = len(cent)
-    for c in range(k):
-        for a in range(k):
-            for b in range(a + 1, k):
-                if c in (a, b):
-                    continue
-                m = cent[c] @ unit(cent[a] + cent[b]) - max(cent[c] @ cent[a], cent[c] @ cent[b])
-                if m > margin:
-                    best, margin = c, float(m)
-    return best, margin
+    if k < 3:
+        return -1, 0.0
+    a, b = np.triu_indices(k, 1)  # the pairs
+    mix = cent @ unit(cent[a] + cent[b]).T  # (K, pairs) cosine to each pair's mix
+    sim = cent @ cent.T
+    margin = mix - np.maximum(sim[:, a], sim[:, b])
+    margin[(np.arange(k)[:, None] == a) | (np.arange(k)[:, None] == b)] = -np.inf
+    c, p = np.unravel_index(int(np.argmax(margin)), margin.shape)
+    m = float(margin[c, p])
+    return (int(c), m) if m > 0 else (-1, 0.0)
 
 
 def voice_centroids(emb: np.ndarray, labels: np.ndarray, min_windows: int) -> list[np.ndarray]:
@@ -284,18 +285,24 @@ def audible(emb: np.ndarray, cent: np.ndarray, said: np.ndarray | None,
     return cent
 
 
-def proposal(emb: np.ndarray, tree: np.ndarray, count: int, cfg: SpeakerConfig
-             ) -> list[np.ndarray]:
+def proposal(emb: np.ndarray, tree: np.ndarray, count: int, cfg: SpeakerConfig,
+             levels: dict[int, list[np.ndarray]]) -> list[np.ndarray]:
     """The centroids of the first level of the tree with ``count`` voices (small
     clusters and mixes of two voices being none, ``voice_centroids``), or of the most
-    found among its first MAX_LEVELS * count levels."""
+    found among its first MAX_LEVELS * count levels. ``levels``: the voices of the
+    levels seen so far (the cuts for count + 1 go through the same levels)."""
     from scipy.cluster.hierarchy import fcluster
 
     best: list[np.ndarray] = []
     for m in range(count, min(len(emb), MAX_LEVELS * count) + 1):  # deeper: too small
-        cent = voice_centroids(emb, fcluster(tree, m, "maxclust"), cfg.min_windows)
-        if len(cent) > len(best):
-            best = cent
+        if m not in levels:
+            labels = fcluster(tree, m, "maxclust")
+            big = int((np.bincount(labels) >= cfg.min_windows).sum())
+            if big <= len(best):  # the mix test only removes: this level cannot do better
+                continue
+            levels[m] = voice_centroids(emb, labels, cfg.min_windows)
+        if len(levels[m]) > len(best):
+            best = levels[m]
         if len(best) >= count:
             break
     return best[:count]
@@ -320,9 +327,9 @@ def cluster(emb: np.ndarray, count: int | None, cfg: SpeakerConfig,
     stride = -(-len(emb) // MAX_CLUSTERED)
     tree = linkage(emb[::stride], "average", metric="cosine")
     cost = cfg.voice_cost * 0.25 / cfg.hop_s
-    stale = 0
+    stale, levels = 0, {}
     for k in range(2, top + 1):
-        cent = proposal(emb[::stride], tree, k, cfg)
+        cent = proposal(emb[::stride], tree, k, cfg, levels)
         if len(cent) < k:
             break  # no deeper cut has k voices
         cent = audible(emb, refine(emb, np.stack(cent)), said, cfg.min_share)
