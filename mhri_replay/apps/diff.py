@@ -49,7 +49,7 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
       mhri-replay diff --model a.pt --llm-url http://127.0.0.1:8080/v1 --llm-model smollm2
     """
     from mhri_replay.engine.compare import compare_methods, display_names, format_report
-    from mhri_replay.engine.methods import local_files, resolve_methods
+    from mhri_replay.engine.methods import local_files, resolve_methods, spec_files
     from mhri_replay.engine.results import check_slices
     from mhri_replay.viz.replayer import write_diff
 
@@ -58,7 +58,8 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
         models = ("default",)  # the bundled model against the LLM
     wanted = 1 if llm_config is not None else 2
     if len(models) < wanted:
-        raise InputError(f"{len(models)} methods given", "--model",
+        n = len(models)
+        raise InputError(f"{n} method{'' if n == 1 else 's'} given", "--model",
                          "give two or more: --model default --model rule:text, or one "
                          "with --llm")
     if save is not None and save.suffix != ".rrd":
@@ -67,7 +68,7 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
     if not logs:
         logs = (SAMPLE_LOGS,)
     if save is not None:  # before minutes of work
-        check_output(save, [*find_logs(logs), *(m for m in models if ":" not in m)], "--save")
+        check_output(save, [*find_logs(logs), *spec_files(models)], "--save")
     methods = resolve_methods(models, llm_config)
     names = display_names(methods)
     out = save or Path("diff_" + "_".join(names) + ".rrd")

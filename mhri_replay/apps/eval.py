@@ -11,14 +11,13 @@ import click
 from mhri_replay.apps.options import BY_HELP, LLM_HELP, MODEL_HELP, llm_options, run_options
 from mhri_replay.apps.tables import (
     PREDICTION_SUFFIXES,
+    count,
     print_slices,
     print_table,
-    write_outputs,
     write_predictions_csv,
 )
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.outputs import check_output, write_text
-from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.engine.runner import RunConfig
 from mhri_replay.logs.corpus import local_inputs
 
@@ -42,12 +41,15 @@ Examples:
 --model SPEC takes any method (docs/methods.md); a single network runs on the corpus
 runner below, other methods and several methods run in this process. --by KEY breaks
 Table I down by scenario, group_size, transcript, video, gaze_category or any
-session-metadata key, with the counts.
+session-metadata key, with the counts. A table of predictions (predictions:FILE) keeps
+the times it holds: Table I marks them as the file's (*), not measured in this run.
 
 The corpus is folders, globs, list files (.txt: one log a line) and logs, local or as
 URIs pyarrow understands (s3://...). One session a task on a local process pool (one
-worker a CPU unless --workers says) or on Ray; the per-utterance rows stream into one
-Parquet table. A damaged log, or a worker that dies, is reported in one line and
+worker a CPU unless --workers says; a corpus of fewer than two logs a worker runs in
+this process unless --workers or --ray is given) or on Ray; the result rows stream into
+one Parquet table: a row an utterance and method (every utterance for the method, the
+scored ones for each baseline). A damaged log, or a worker that dies, is reported in one line and
 skipped; the rest is scored. With the LLM method the logs run in this process, the
 model and the LLM one log after the other, so both are timed in the same run.
 
@@ -81,8 +83,8 @@ def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, 
                  llm_config) -> int:
     import tempfile
 
-    from mhri_replay.engine.corpus_eval import corpus_task, score_corpus
-    from mhri_replay.engine.methods import local_files, resolve_methods
+    from mhri_replay.engine.corpus_eval import ROWS_ARE, score_methods
+    from mhri_replay.engine.methods import local_files, resolve_methods, spec_files
     from mhri_replay.engine.results import check_slices
 
     if predictions and not predictions.endswith(PREDICTION_SUFFIXES):
@@ -90,8 +92,7 @@ def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, 
                          "end the file name in .csv or .parquet")
     check_slices(by)
     by = tuple(dict.fromkeys(by))
-    spec_files = [s for s in model_specs if ":" not in s]
-    inputs = local_inputs(corpus, *spec_files)  # none may be an output
+    inputs = local_inputs(corpus, *spec_files(model_specs))  # none may be an output
     for target, where in ((json_path, "--json"), (predictions, "--predictions")):
         if target:
             check_output(target, inputs, where=where)
@@ -100,27 +101,16 @@ def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, 
         if target:
             check_output(target, [*inputs, *local_files(methods)], where=where)
     title = " and ".join(m.name for m in methods)
-    task = corpus_task(methods[0], by) if len(methods) == 1 else None
-    if task is None:
-        # In this process, the methods one after the other on each log: all timed in the
-        # same run, and one loaded language model (or one endpoint) serves every log.
-        df, table = evaluate_logs(methods, list(corpus), hide_speaker=hide_speaker, by=by)
-        if by:
-            from mhri_replay.engine.slices import slices
-
-            table["slices"] = slices(df, by)
-        print_table(table, f"{title} on {table['logs']} logs")
-        for m in methods:
-            if (line := m.report()) is not None:
-                click.echo(line)
-        write_outputs(table, df, json_path, predictions)
-        return 0
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         direct = predictions is not None and predictions.endswith(".parquet")
         rows = Path(predictions) if direct else Path(tmp) / "rows.parquet"
-        report, table = score_corpus(task, list(corpus), rows, run, hide_speaker, by)
-        click.echo(report.line(), err=True)
-        print_table(table, f"model {title} on {table['logs']} logs")
+        report, table = score_methods(methods, list(corpus), rows, run, hide_speaker, by)
+        if report is not None:
+            click.echo(report.line(ROWS_ARE), err=True)
+        print_table(table, f"{title} on {count(table['logs'], 'log')}")
+        for m in methods:
+            if (line := m.report()) is not None:
+                click.echo(line)
         if json_path:
             write_text(json_path, json.dumps(table, indent=2), where="--json")
             click.echo(f"wrote {json_path}")

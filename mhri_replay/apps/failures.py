@@ -47,7 +47,7 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
     from mhri_replay.apps.tables import print_slices
     from mhri_replay.core.outputs import atomic_path, check_output
     from mhri_replay.engine.corpus_eval import corpus_task, score_corpus
-    from mhri_replay.engine.methods import local_files, resolve_methods
+    from mhri_replay.engine.methods import local_files, resolve_methods, spec_files
     from mhri_replay.engine.results import check_slices
     from mhri_replay.logs.corpus import local_inputs
 
@@ -62,8 +62,7 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
                          "give a path ending in .rrd")
     check_slices(by)
     by = tuple(dict.fromkeys(by))
-    inputs = local_inputs(corpus, *([model_spec] if model_spec and ":" not in model_spec
-                                    else []))
+    inputs = local_inputs(corpus, *spec_files([model_spec]))
     for target, where in ((out, "--out"), (save, "--save")):
         if target is not None:
             check_output(target, inputs, where=where)

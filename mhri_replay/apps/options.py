@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import click
 
+from mhri_replay.engine.methods import MODEL_HELP  # the kinds of --model, from their registry
 from mhri_replay.llm.local import OFFLINE_MODEL
 from mhri_replay.llm.method import LlmConfig
 
@@ -27,11 +28,6 @@ its key from $MHRI_LLM_API_KEY. Answers are cached under $MHRI_CACHE/llm, so a r
 asks only what it has not asked.
 """
 
-MODEL_HELP = ("A method: default (the shipped model), a bundled NAME, PATH.pt or "
-              "PATH.safetensors (a network), rule:gaze|text|majority|never, llm or "
-              "llm:URL#MODEL, predictions:FILE.parquet|csv (a result table, as eval "
-              "--predictions writes), python:MODULE:FACTORY (your own class; see "
-              "docs/methods.md).")
 BY_HELP = ("Break the tables down by a slice: scenario, group_size, transcript (manual or "
            "asr), video (seen or not), gaze_category, or any session-metadata key "
            "(repeatable).")
@@ -101,3 +97,6 @@ def run_options(command: Callable) -> Callable:
         return command(*args, run=RunConfig(workers, ray_address, progress), **kwargs)
 
     return wrapped
+
+
+__all__ = ["BY_HELP", "LLM_HELP", "MODEL_HELP", "llm_options", "run_options"]

@@ -17,7 +17,7 @@ import click
 from mhri_replay.apps.options import LLM_HELP, MODEL_HELP, llm_options
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.outputs import check_output
-from mhri_replay.engine.methods import Method, local_files, resolve_methods
+from mhri_replay.engine.methods import Method, local_files, resolve_methods, spec_files
 from mhri_replay.engine.replay import (
     default_output,
     open_logs,
@@ -134,10 +134,9 @@ def replay_command(logs: tuple[Path, ...], model_spec: str | None, save: Path | 
         raise InputError("both --model and an LLM option given", "--model",
                          "replay one method at a time; `mhri-replay diff --model "
                          f"{model_spec} --llm` shows both side by side")
-    spec_files = [] if model_spec is None or ":" in model_spec else [model_spec]
     for target, option in ((save, "--save"), (export_path, "--export")):
         if target is not None:
-            check_output(target, local_inputs(logs, *spec_files), option)
+            check_output(target, local_inputs(logs, *spec_files([model_spec])), option)
     opened = open_logs(logs, click.echo)  # logs first: a wrong path is cheaper to report
     method = resolve_methods([] if llm_config is not None else [model_spec], llm_config)[0]
     for target, option in ((save, "--save"), (export_path, "--export")):

@@ -14,12 +14,17 @@ import pandas as pd
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.outputs import check_output, write_text
 from mhri_replay.engine.crossval import method_label
-from mhri_replay.engine.evaluate import AVERAGING
+from mhri_replay.engine.evaluate import AVERAGING, TIMES_FROM
 from mhri_replay.engine.results import RESULT_SUFFIXES, export_results
 from mhri_replay.logs.corpus import local_inputs
 
 NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
          "text_rule": "text rule (names the robot or '?')"}
+
+
+def count(n: int, word: str, words: str | None = None) -> str:
+    """``n`` and the word, in the plural unless one: "1 log", "3 logs"."""
+    return f"{n} {word if n == 1 else words or word + 's'}"
 
 
 # The printed table fits this many columns: wider, its columns wrap into blocks, each
@@ -59,7 +64,10 @@ def print_table(table: dict[str, Any], title: str) -> None:
             click.echo("")
         click.echo(f"{'method':{name_w}s}" + "".join(f"{c:>{_col_w(c)}s}" for c in block))
         for name, row in table["methods"].items():
-            cells = "".join(f"{row[c]:{_col_w(c)}.2f}" if isinstance(row.get(c), float)
+            read = TIMES_FROM in row  # its times are a file's, not measured in this run
+            cells = "".join(f"{row[c]:{_col_w(c) - 1}.2f}*" if isinstance(row.get(c), float)
+                            and read and " ms " in c
+                            else f"{row[c]:{_col_w(c)}.2f}" if isinstance(row.get(c), float)
                             else f"{row[c]:{_col_w(c)}d}" if isinstance(row.get(c), int)
                             else f"{'-':>{_col_w(c)}s}" for c in block)
             click.echo(f"{names[name]:{name_w}s}{cells}")
@@ -67,6 +75,11 @@ def print_table(table: dict[str, Any], title: str) -> None:
     if any_row is None:
         click.echo("no scored utterances")
         return
+    for name, row in table["methods"].items():
+        if TIMES_FROM in row:
+            click.echo(textwrap.fill(f"* the times of {names[name]} are those written in "
+                                     f"{row[TIMES_FROM]}, not measured in this run.",
+                                     TABLE_WIDTH))
     click.echo(textwrap.fill(
         f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
         f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "

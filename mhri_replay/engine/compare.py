@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from mhri_replay.core.errors import InputError
 from mhri_replay.engine.methods import Method
 from mhri_replay.engine.replay_records import SessionReplay
+from mhri_replay.engine.results import check_metadata_keys
 from mhri_replay.logs.reader import SessionLog, find_logs
 
 if TYPE_CHECKING:
@@ -113,6 +114,7 @@ def compare_methods(methods: Sequence[Method], logs: Sequence[str | Path],
     if not paths:
         raise InputError("no session logs given", "diff", "give .mcap files or folders")
     opened = [SessionLog(p) for p in paths]
+    check_metadata_keys(opened, by)
     for log in opened:
         for m in methods:
             m.check(log)

@@ -8,9 +8,8 @@ Table I (``evaluate.TableOne``), so the rows of a corpus are never held at once.
 
 from __future__ import annotations
 
-import hashlib
-import tempfile
-from collections.abc import Hashable
+import contextlib
+from collections.abc import Hashable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,11 +17,13 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from mhri_replay.core.errors import InputError
+from mhri_replay.core.errors import InputError, MhriError
 from mhri_replay.engine.evaluate import AVERAGING, TableOne
-from mhri_replay.engine.results import result_schema
+from mhri_replay.engine.methods import Method, NetworkBytes, Portable
+from mhri_replay.engine.results import check_metadata_keys, result_schema
 from mhri_replay.engine.runner import RunConfig, RunReport, run_corpus
 from mhri_replay.logs.corpus import resolve_corpus
+from mhri_replay.logs.reader import SessionLog
 
 # The one result table (``results``) without its ``log`` column, which the runner adds.
 SCHEMA = result_schema(with_log=False)
@@ -31,61 +32,59 @@ TALLY_COLUMNS = ("method", "scored", "gaze_category", "correct", "speaker_pred",
                  "listeners_true", "listeners_pred", "listeners_annotated", "response_true",
                  "response_pred", "no_decision", "model_seconds", "total_seconds")
 BATCH_ROWS = 8_192  # rows read back at a time: a few MB
+# What a row of the table is, for the run's report line.
+ROWS_ARE = ("result rows (one an utterance and method: every utterance for the method, the "
+            "scored ones for each baseline)")
 
 
 @dataclass(frozen=True)
 class EvalTask:
-    """Score one log with a checkpoint and the two baselines. The checkpoint travels as
-    its bytes, so the workers of a cluster need no copy of the file."""
+    """Score one log with a method packed for the workers (``methods.Portable``: a
+    network travels as its model file's bytes, so the workers of a cluster need no copy
+    of the file) and the baselines."""
 
-    name: str  # the model's name, its file's stem
-    checkpoint: bytes = field(repr=False)
-    digest: str = ""  # sha256 of ``checkpoint``: what the workers' prepared model is keyed by
-    hide_speaker: bool = False  # leave the transcript's speaker out of the model's inputs
-    suffix: str = ".pt"  # of the model file: a torch checkpoint, or a weights-only file
+    method: Portable
     by: tuple[str, ...] = ()  # session-metadata keys asked for as slices: a column each
     schema: pa.Schema = field(default=SCHEMA, compare=False, repr=False)
-    source: str = field(default="", compare=False)  # the model file's path, as given
 
     @classmethod
     def of(cls, path: str | Path, hide_speaker: bool = False, by: tuple[str, ...] = ()
            ) -> EvalTask:
-        from mhri_replay.core.errors import ModelError
-        from mhri_replay.core.files import read_input
-        from mhri_replay.core.limits import MAX_CHECKPOINT_BYTES
+        """The task of a model file."""
+        return cls.of_method(NetworkBytes.of(path, hide_speaker), by)
 
-        # Through core.files: a model file swapped for a FIFO since it was loaded is one
-        # line, not a read that waits for ever (the workers check these bytes again).
-        data = read_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError)
-        return cls(Path(path).stem, data, hashlib.sha256(data).hexdigest(), hide_speaker,
-                   Path(path).suffix, tuple(by), result_schema(by, with_log=False), str(path))
+    @classmethod
+    def of_method(cls, method: Portable, by: tuple[str, ...] = ()) -> EvalTask:
+        return cls(method, tuple(by), result_schema(by, with_log=False))
+
+    @property
+    def name(self) -> str:
+        return self.method.name
+
+    @property
+    def source(self) -> str:
+        return self.method.source
 
     def key(self) -> Hashable:
-        return ("eval", self.digest, self.hide_speaker)
+        return ("eval", self.method.digest)
 
     def prepare(self) -> Any:
-        from mhri_replay.model.checkpoint import load_checkpoint
+        return self.method.build()
 
-        with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
-            path = Path(tmp) / f"{self.name}{self.suffix}"  # the stem is the model's name
-            path.write_bytes(self.checkpoint)
-            return load_checkpoint(path)  # predict_log streams on one thread
-
-    def rows(self, loaded, path: Path) -> pa.Table:
+    def rows(self, method, path: Path) -> pa.Table:
         from mhri_replay.engine.evaluate import session_rows
         from mhri_replay.logs.reader import SessionLog
 
-        df = session_rows(loaded, SessionLog(path), self.hide_speaker, self.by)
+        df = session_rows(method, SessionLog(path), by=self.by)
         return pa.Table.from_pandas(df.reindex(columns=self.schema.names), schema=self.schema,
                                     preserve_index=False)
 
 
-def corpus_task(method, by: tuple[str, ...] = ()) -> EvalTask | None:
-    """The task that scores a log with ``method`` (an ``engine.methods.Method``) on the
-    corpus runner's workers, for a method that can travel there; None: it runs in this
-    process."""
-    travels = method.corpus_model()
-    return None if travels is None else EvalTask.of(travels[0], travels[1], by)
+def corpus_task(method: Method, by: tuple[str, ...] = ()) -> EvalTask | None:
+    """The task that scores a log with ``method`` on the corpus runner's workers, for a
+    method that can travel there (``Method.portable``); None: it runs in this process."""
+    packed = method.portable()
+    return None if packed is None else EvalTask.of_method(packed, by)
 
 
 def tally_parquet(path: str | Path, by: tuple[str, ...] = ()) -> dict[Any, TableOne]:
@@ -104,6 +103,22 @@ def tally_parquet(path: str | Path, by: tuple[str, ...] = ()) -> dict[Any, Table
     return tally
 
 
+# A pool's workers each start a Python with torch and load the method (seconds each, the
+# issue's 3 sample logs spent 11 of 20 s starting 2): with fewer logs than this many a
+# worker, a run whose --workers is not given runs in this process.
+SMALL_CORPUS_PER_WORKER = 2
+
+
+def _local_logs(entries: list[str]) -> Iterator[SessionLog]:
+    """The corpus's local logs that open (the runner reports the others)."""
+    from mhri_replay.logs.corpus import is_uri
+
+    for entry in entries:
+        if not is_uri(entry):
+            with contextlib.suppress(MhriError, OSError):
+                yield SessionLog(entry)
+
+
 def score_corpus(loaded, corpus: list[str], out: str | Path, run: RunConfig,
                  hide_speaker: bool = False, by: tuple[str, ...] = (),
                  ) -> tuple[RunReport, dict[str, Any]]:
@@ -111,13 +126,17 @@ def score_corpus(loaded, corpus: list[str], out: str | Path, run: RunConfig,
     model ``loaded`` (or the ``EvalTask`` of a method: ``corpus_task``) into the
     Parquet table ``out``, as ``run`` says; returns the run's
     report and Table I (as ``evaluate.tables`` gives it). A corpus of one log is scored
-    in this process, and what is wrong with it is the command's error."""
+    in this process, and what is wrong with it is the command's error; a small one
+    (``SMALL_CORPUS_PER_WORKER``) too, unless ``run`` names its workers or Ray."""
     entries = resolve_corpus(corpus)
     single = len(entries) == 1
-    if single:
+    small = (run.workers is None and run.ray is None
+             and len(entries) < SMALL_CORPUS_PER_WORKER * run.n_workers)
+    if single or small:
         run = RunConfig(workers=0, progress=run.progress)
     task = loaded if isinstance(loaded, EvalTask) else EvalTask.of(loaded.path, hide_speaker, by)
     by = task.by
+    check_metadata_keys(_local_logs(entries), by)  # before the run: a mistyped --by key
     report = run_corpus(entries, task, out, run,
                         on_skip=(lambda entry, why: None) if single else None)
     if not report.done:
@@ -130,7 +149,8 @@ def score_corpus(loaded, corpus: list[str], out: str | Path, run: RunConfig,
 
         raise nothing_to_score([e for e in corpus])
     table = {"averaging": AVERAGING, "methods": methods, "model": task.source,
-             "logs": report.done, "skipped": [list(s) for s in report.skipped]}
+             "logs": report.done, "skipped": [list(s) for s in report.skipped],
+             "speaker": "hidden" if hide_speaker else "from the transcript"}
     if by:
         from mhri_replay.engine.slices import slice_table
 
@@ -138,4 +158,34 @@ def score_corpus(loaded, corpus: list[str], out: str | Path, run: RunConfig,
     return report, table
 
 
-__all__ = ["SCHEMA", "EvalTask", "score_corpus", "tally_parquet"]
+def score_methods(methods: list[Method], corpus: list[str], out: str | Path, run: RunConfig,
+                  hide_speaker: bool = False, by: tuple[str, ...] = (),
+                  ) -> tuple[RunReport | None, dict[str, Any]]:
+    """Table I of ``methods`` on ``corpus``, their rows in the Parquet table ``out``
+    (the runner's, with the baselines'): one method that travels (``corpus_task``) on
+    the corpus runner, as ``run`` says (its report returned); any other method, or
+    several, in this process, one log after the other, so that all are timed in the same
+    run and one loaded language model serves every log (no report). The same table,
+    slices and rows either way."""
+    task = corpus_task(methods[0], by) if len(methods) == 1 else None
+    if task is not None:
+        return score_corpus(task, corpus, out, run, hide_speaker, by)
+    from mhri_replay.core.outputs import atomic_path
+    from mhri_replay.engine.evaluate import evaluate_logs
+
+    df, table = evaluate_logs(methods, corpus, hide_speaker=hide_speaker, by=by)
+    extra = [c for c in df.columns if c not in result_schema().names]
+    schema = result_schema(extra)
+    with atomic_path(out, where="--predictions") as tmp:
+        pq.write_table(pa.Table.from_pandas(df.reindex(columns=schema.names), schema=schema,
+                                            preserve_index=False), tmp)
+    table["skipped"] = []
+    if by:
+        from mhri_replay.engine.slices import slice_table
+
+        table["slices"] = slice_table(tally_parquet(out, tuple(by)), by)
+    return None, table
+
+
+__all__ = ["ROWS_ARE", "SCHEMA", "SMALL_CORPUS_PER_WORKER", "EvalTask", "corpus_task", "score_corpus",
+           "score_methods", "tally_parquet"]

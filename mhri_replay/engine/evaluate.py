@@ -28,12 +28,15 @@ from mhri_replay.core.vocabulary import (
     failure_text,
 )
 from mhri_replay.engine.methods import Method, as_method, majority_name  # noqa: F401
-from mhri_replay.engine.results import result_rows, scored_rows
+from mhri_replay.engine.results import check_metadata_keys, result_rows, scored_rows
 from mhri_replay.inputs.session import slot_ids
 from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.loaded import LoadedModel
 from mhri_replay.model.predict import Prediction
 
+# The key of a Table I row whose times were read (from a table of predictions), not
+# measured in this run: the file they come from.
+TIMES_FROM = "times from"
 AVERAGING = ("AC is the accuracy over all scored utterances (human utterances with an "
              "annotation), not the mean of AC (G != L) and AC (G = L)")
 
@@ -229,6 +232,7 @@ def evaluate_logs(methods: LoadedModel | Method | Sequence[LoadedModel | Method]
     if not logs:
         raise InputError("no session logs given", " ".join(paths))
     opened = [SessionLog(p) for p in logs]
+    check_metadata_keys(opened, by)
     for log in opened:  # refuse misfits before any work
         for m in listed:
             m.check(log)
@@ -250,11 +254,15 @@ def evaluate_logs(methods: LoadedModel | Method | Sequence[LoadedModel | Method]
     extra: dict[str, Any] = {}
     for m in listed:
         extra.update(m.describe())
+    table = tables(df)
+    for m in listed:
+        if not getattr(m, "timed", True) and m.name in table["methods"]:
+            table["methods"][m.name][TIMES_FROM] = " ".join(map(str, m.files)) or m.name
     first = listed[0]
-    return df, {**tables(df), "model": str(first.files[0]) if first.files else first.name,
+    return df, {**table, "model": str(first.files[0]) if first.files else first.name,
                 "logs": len(logs), "speaker": "hidden" if hide_speaker else
                 "from the transcript", **extra}
 
 
-__all__ = ["TableOne", "as_method", "evaluate_logs", "method_predictions", "method_rows",
+__all__ = ["TIMES_FROM", "TableOne", "as_method", "evaluate_logs", "method_predictions", "method_rows",
            "score_session", "session_rows", "table_one", "tables", "with_baselines"]

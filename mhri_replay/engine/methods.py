@@ -5,7 +5,8 @@ and returns, for each utterance, a ``Prediction``: the response class probabilit
 or a decision with no probabilities (``response_probs`` empty), optionally the speaker
 and listeners it recognised and fused features for the t-SNE view. Every command
 (``replay``, ``diff``, ``eval``, ``failures``) takes any method through
-``--model SPEC``, resolved here by ``resolve_method``:
+``--model SPEC``, resolved here by ``Resolver`` from one table of kinds (``KINDS``: a
+prefix, its help, what makes it and which files it reads):
 
     default | NAME | PATH.pt | PATH.safetensors    the network (``NetworkMethod``)
     rule:gaze | rule:text | rule:majority | rule:never
@@ -19,10 +20,13 @@ docs/methods.md has the protocol and an example of ``python:``.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib
+import inspect
 import json
+import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
@@ -42,10 +46,6 @@ if TYPE_CHECKING:
     from mhri_replay.model.loaded import LoadedModel
 
 RULES = ("gaze", "text", "majority", "never")
-SPEC_HELP = ("A method: default, a bundled NAME, PATH.pt or PATH.safetensors (a network), "
-             "rule:gaze|text|majority|never, llm or llm:URL#MODEL, "
-             "predictions:FILE.parquet|csv (a result table), python:MODULE:FACTORY "
-             "(docs/methods.md).")
 
 
 @runtime_checkable
@@ -79,10 +79,23 @@ class Method(Protocol):
     def describe(self) -> dict[str, Any]:
         """Entries for ``eval --json``'s table after a run (the LLM's prompt and answers)."""
 
-    def corpus_model(self) -> tuple[Path, bool] | None:
-        """(the model file, whether the speaker is hidden) for a method that can travel to
-        the corpus runner's workers (a network: as its file's bytes,
-        ``corpus_eval.corpus_task``); None: it runs in this process."""
+    def portable(self) -> Portable | None:
+        """The method as it travels to the corpus runner's workers (pickled to a process
+        or a Ray cluster, rebuilt there by ``Portable.build``); None: it runs in this
+        process, one log after the other (``corpus_eval.corpus_task``)."""
+
+
+@runtime_checkable
+class Portable(Protocol):
+    """A method packed for the corpus runner's workers: a value that pickles, keyed by its
+    content (what the workers' prepared method is cached by)."""
+
+    name: str  # the method's name, as the tables show it
+    digest: str  # of everything ``build`` reads
+    source: str  # what it was made from (a model file's path), for the tables
+
+    def build(self) -> Method:
+        """The method again, on a worker."""
 
 
 def majority_name(loaded: LoadedModel, ids: list[str]) -> str:
@@ -112,6 +125,9 @@ class MethodBase:
     name = "method"
     files: tuple[Path, ...] = ()
     reference = None
+    # Whether its decisions' times are measured as it runs; False: read from a file (a
+    # table's), which Table I marks as the file's.
+    timed = True
 
     def check(self, log: SessionLog) -> None:
         slot_ids(log.info)  # refuses more humans than the model's slots
@@ -130,7 +146,7 @@ class MethodBase:
     def notes(self) -> list[str]:
         return []
 
-    def corpus_model(self) -> tuple[Path, bool] | None:
+    def portable(self) -> Portable | None:
         return None
 
     def describe(self) -> dict[str, Any]:
@@ -171,8 +187,43 @@ class NetworkMethod(MethodBase):
         return [f"{self.model.path}: the checkpoint has no t-SNE reference map; the replay "
                 "has no t-SNE views"]
 
-    def corpus_model(self) -> tuple[Path, bool] | None:
-        return Path(self.model.path), self.hide_speaker
+    def portable(self) -> Portable | None:
+        return NetworkBytes.of(self.model.path, self.hide_speaker) if self.model.path else None
+
+
+@dataclass(frozen=True)
+class NetworkBytes:
+    """A network as it travels to the corpus runner's workers: its model file's bytes (the
+    workers of a cluster need no copy of the file) and whether the speaker is hidden."""
+
+    name: str  # the model's name, its file's stem
+    data: bytes = field(repr=False)
+    suffix: str = ".pt"  # of the model file: a torch checkpoint, or a weights-only file
+    hide_speaker: bool = False  # leave the transcript's speaker out of the model's inputs
+    source: str = field(default="", compare=False)  # the model file's path, as given
+    digest: str = ""  # sha256 of ``data`` and the speaker option
+
+    @classmethod
+    def of(cls, path: str | Path, hide_speaker: bool = False) -> NetworkBytes:
+        from mhri_replay.core.errors import ModelError
+        from mhri_replay.core.files import read_input
+        from mhri_replay.core.limits import MAX_CHECKPOINT_BYTES
+
+        # Through core.files: a model file swapped for a FIFO since it was loaded is one
+        # line, not a read that waits for ever (the workers check these bytes again).
+        data = read_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError)
+        digest = hashlib.sha256(data).hexdigest() + (":hidden" if hide_speaker else "")
+        return cls(Path(path).stem, data, Path(path).suffix, hide_speaker, str(path), digest)
+
+    def build(self) -> NetworkMethod:
+        from mhri_replay.model.checkpoint import load_checkpoint
+
+        with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
+            path = Path(tmp) / f"{self.name}{self.suffix}"  # the stem is the model's name
+            path.write_bytes(self.data)
+            loaded = load_checkpoint(path)  # predict_log streams on one thread
+        loaded.path = Path(self.source)  # the tables name the file given, not the copy
+        return NetworkMethod(loaded, self.hide_speaker)
 
 
 def decision(utterance_id: str, index: int, respond_to: Iterable[str] = (),
@@ -241,6 +292,8 @@ class PredictionsMethod(MethodBase):
     probability), ``speaker_pred``, ``listeners_pred``, ``model_seconds`` and
     ``total_seconds``. A table of several methods is read for its first one, or for
     ``FILE#METHOD``. A human turn without a row is "no decision", counted."""
+
+    timed = False  # its model and total seconds are the table's
 
     def __init__(self, spec: str):
         path, _, wanted = spec.partition("#")
@@ -426,6 +479,7 @@ class UserMethod(MethodBase):
             raise InputError(f"{factory}() gives no object with predictions(log)", where,
                              "see docs/methods.md")
         self.where = where
+        self.takes_speech = _takes_speech(self.obj.predictions)
         self.name = str(getattr(self.obj, "name", factory))
         for part in ("reference", "files"):
             if hasattr(self.obj, part):
@@ -437,7 +491,8 @@ class UserMethod(MethodBase):
     def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
                     ) -> Iterator[Prediction]:
         try:
-            for p in self.obj.predictions(log):
+            args = (log, speech) if self.takes_speech else (log,)
+            for p in self.obj.predictions(*args):
                 if not isinstance(p, Prediction):
                     raise TypeError(f"it yielded a {type(p).__name__}, not a Prediction")
                 yield p
@@ -456,7 +511,78 @@ class UserMethod(MethodBase):
         return own() if own else None
 
 
-# -- the resolver ----------------------------------------------------------------------------
+def _takes_speech(predictions: Callable) -> bool:
+    """Whether a user's ``predictions`` has the protocol's second parameter (``speech``;
+    docs/methods.md), or only ``log``."""
+    try:
+        params = inspect.signature(predictions).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.kind is p.VAR_POSITIONAL for p in params) or len(
+        [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
+
+
+# -- the kinds of --model SPEC -------------------------------------------------------------
+@dataclass(frozen=True)
+class Kind:
+    """One kind of ``--model SPEC``: ``PREFIX:REST`` (the network: any spec of no other
+    prefix), how it is written and what it is (the commands' help), what makes its method
+    from ``REST``, and which local files ``REST`` names (no command writes over them)."""
+
+    prefix: str  # "" for the network
+    usage: str
+    help: str
+    make: Callable[[Resolver, str], Method]
+    files: Callable[[str], tuple[Path, ...]] = lambda rest: ()
+
+
+def _network(resolve: Resolver, spec: str) -> Method:
+    from mhri_replay.model.checkpoint import load_checkpoint
+
+    if Path(spec).suffix.lower() in (".csv", ".parquet"):
+        raise InputError(f"'{spec}' is a table, not a model file", "--model",
+                         f"to score the decisions it holds, give --model predictions:{spec}")
+    return NetworkMethod(load_checkpoint(None if spec == "default" else spec),
+                         resolve.hide_speaker)
+
+
+KINDS: dict[str, Kind] = {k.prefix: k for k in (
+    Kind("", "default, a bundled NAME, PATH.pt or PATH.safetensors",
+         "a network; default: the shipped model", _network,
+         lambda spec: () if spec == "default" else (Path(spec),)),
+    Kind("rule", "rule:" + "|".join(RULES), "a rule", lambda _, rest: RuleMethod(rest)),
+    Kind("llm", "llm or llm:URL#MODEL", "the LLM method, as the --llm* options set it",
+         lambda resolve, rest: resolve.llm_method(rest)),
+    Kind("predictions", "predictions:FILE.parquet|csv",
+         "a result table, as eval --predictions writes", lambda _, rest: PredictionsMethod(rest),
+         lambda rest: (Path(rest.partition("#")[0]),)),
+    Kind("python", "python:MODULE:FACTORY", "your own class; see docs/methods.md",
+         lambda _, rest: UserMethod(rest)),
+)}
+
+MODEL_HELP = "A method: " + "; ".join(f"{k.usage} ({k.help})" for k in KINDS.values()) + "."
+
+
+def kind_of(spec: str | Path | None) -> tuple[Kind, str]:
+    """The kind of a ``--model`` spec and the rest of it after ``PREFIX:`` (None:
+    the default network; ``llm`` alone: the LLM method)."""
+    s = "default" if spec is None else str(spec)
+    prefix, colon, rest = s.partition(":")
+    if s == "llm" or (colon and prefix in KINDS and prefix):
+        return KINDS[prefix], rest
+    return KINDS[""], s
+
+
+def spec_files(specs: Iterable[str | Path | None]) -> list[Path]:
+    """The local files ``--model`` specs name (model files, tables), before any is read:
+    what a command's outputs may not be."""
+    out: list[Path] = []
+    for spec in specs:
+        kind, rest = kind_of(spec)
+        out += kind.files(rest)
+    return out
+
+
 @dataclass
 class Resolver:
     """``--model SPEC`` to a method; ``llm``: the configuration the ``--llm*`` options
@@ -467,21 +593,8 @@ class Resolver:
     made: list[Method] = field(default_factory=list)
 
     def __call__(self, spec: str | Path | None) -> Method:
-        s = "default" if spec is None else str(spec)
-        kind, _, rest = s.partition(":")
-        if kind == "rule" and rest:
-            method: Method = RuleMethod(rest)
-        elif s == "llm" or (kind == "llm" and rest):
-            method = self.llm_method(rest)
-        elif kind == "predictions" and rest:
-            method = PredictionsMethod(rest)
-        elif kind == "python" and rest:
-            method = UserMethod(rest)
-        else:
-            from mhri_replay.model.checkpoint import load_checkpoint
-
-            method = NetworkMethod(load_checkpoint(None if s == "default" else spec),
-                                   self.hide_speaker)
+        kind, rest = kind_of(spec)
+        method = kind.make(self, rest)
         self.made.append(method)
         return method
 
@@ -502,7 +615,7 @@ def resolve_methods(specs: Iterable[str | Path | None], llm: LlmConfig | None = 
     resolve = Resolver(llm, hide_speaker)
     specs = list(specs)
     methods = [resolve(s) for s in specs]
-    if llm is not None and not any(str(s).split(":")[0] == "llm" for s in specs):
+    if llm is not None and not any(kind_of(s)[0].prefix == "llm" for s in specs):
         methods.append(resolve.llm_method())
     return methods
 
@@ -520,6 +633,7 @@ def local_files(methods: Iterable[Method]) -> list[Path]:
     return [Path(f) for m in methods for f in m.files]
 
 
-__all__ = ["Method", "MethodBase", "as_method", "NetworkMethod", "PredictionsMethod", "Resolver",
-           "RuleMethod", "SPEC_HELP", "UserMethod", "decision", "default_model",
-           "local_files", "majority_name", "resolve_methods"]
+__all__ = ["KINDS", "MODEL_HELP", "Kind", "Method", "MethodBase", "NetworkBytes",
+           "NetworkMethod", "Portable", "PredictionsMethod", "Resolver", "RuleMethod",
+           "UserMethod", "as_method", "decision", "default_model", "kind_of", "local_files",
+           "majority_name", "resolve_methods", "spec_files"]

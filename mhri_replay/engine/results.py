@@ -14,7 +14,7 @@ session metadata (a column of its own, named by the key).
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -79,7 +79,7 @@ def metadata_value(log: SessionLog, key: str) -> str:
     """A session-metadata key's value as text (nested keys with dots: ``a.b``); "(none)"
     when the session does not have it."""
     info = log.info
-    if key in ("session_id", "scenario", "source", "tool", "created", "format_version"):
+    if key in INFO_KEYS:
         return str(getattr(info, key)) or "(none)"
     value: Any = info.extra
     for part in key.split("."):
@@ -87,6 +87,45 @@ def metadata_value(log: SessionLog, key: str) -> str:
             return "(none)"
         value = value[part]
     return value if isinstance(value, str) else json.dumps(value, sort_keys=True)
+
+
+INFO_KEYS = ("session_id", "scenario", "source", "tool", "created", "format_version")
+
+
+def metadata_keys(log: SessionLog, nested: bool = True) -> list[str]:
+    """The session-metadata keys a log has, nested ones with dots (``a.b``) unless
+    ``nested`` is False."""
+    keys = [k for k in INFO_KEYS if getattr(log.info, k, "")]
+
+    def walk(value: dict, prefix: str) -> None:
+        for k, v in value.items():
+            keys.append(prefix + str(k))
+            if nested and isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+
+    walk(log.info.extra, "")
+    return keys
+
+
+def check_metadata_keys(logs: Iterable[SessionLog], by: Sequence[str],
+                        where: str = "--by") -> None:
+    """Refuse a slice key (no built-in one) that no log has in its session metadata,
+    naming the keys they have: a mistyped key would give one "(none)" slice."""
+    wanted = [k for k in by if k not in SLICE_KEYS]
+    if not wanted:
+        return
+    seen: dict[str, None] = {}
+    top: dict[str, None] = {}
+    for log in logs:
+        seen.update(dict.fromkeys(metadata_keys(log)))
+        top.update(dict.fromkeys(metadata_keys(log, nested=False)))
+        wanted = [k for k in wanted if k not in seen]
+        if not wanted:
+            return
+    keys = ", ".join(k for k in top if k not in SLICE_KEYS) or "(none)"
+    raise InputError(f"no log has the session-metadata key '{wanted[0]}'", where,
+                     f"slice by {', '.join(SLICE_KEYS)} or a key of the logs' metadata: "
+                     f"{keys} (a nested one as KEY.SUBKEY)")
 
 
 def session_columns(log: SessionLog, by: Sequence[str] = ()) -> dict[str, Any]:

@@ -125,10 +125,11 @@ class RunReport:
     def done(self) -> int:
         return self.sessions - len(self.skipped)
 
-    def line(self) -> str:
+    def line(self, rows_are: str = "rows") -> str:
+        """The run in one line; ``rows_are``: what a row of the task's table is."""
         rate = self.sessions / self.seconds if self.seconds > 0 else float("nan")
         n = max(1, self.sessions)
-        return (f"{self.done} of {self.sessions} sessions, {self.rows} rows in "
+        return (f"{self.done} of {self.sessions} sessions, {self.rows} {rows_are} in "
                 f"{self.seconds:.1f} s ({rate:.2f} sessions/s; {self.startup_s:.1f} s to "
                 f"start the workers) on {self.where}; CPU s a session: "
                 f"{self.worker_cpu_s / n:.4f} in the workers, {self.driver_cpu_s / n:.4f} here"

@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES
 from mhri_replay.engine.evaluate import TableOne
 from mhri_replay.engine.results import scored_rows
 
@@ -42,9 +43,14 @@ def slice_table(tally: dict[Any, TableOne], by: Sequence[str]) -> list[dict[str,
     out = []
     for key, t in sorted(tally.items(), key=lambda kv: (order[kv[0][0]], kv[0][1:])):
         method, *values = key
+        if not t.n:
+            continue  # a group of rows none of which is scored (the robot's turns)
         row = t.row()
         wrong = t.n - (t.ok_mis + t.ok_ali + t.ok_none)
-        out.append({"method": method, **dict(zip(by, values, strict=True)), "n": row["n"],
+        # The gaze categories by the names every other table gives them (Table I's)
+        shown = [GAZE_CATEGORY_NAMES.get(v, v) if k == "gaze_category" else v
+                 for k, v in zip(by, values, strict=True)]
+        out.append({"method": method, **dict(zip(by, shown, strict=True)), "n": row["n"],
                     "wrong": wrong, **{c: row[c] for c in COLUMNS}})
     return out
 

@@ -156,7 +156,7 @@ class LlmMethod:
                         "prompt": self.template.name, "prompt_sha256": self.template.sha256,
                         "answers": self.stats.line()}}
 
-    def corpus_model(self) -> None:
+    def portable(self) -> None:
         return None  # one loaded language model (or one endpoint) serves every log here
 
     def ask(self, messages: list[dict[str, str]], classes: list[str]) -> tuple[str, float]:
