@@ -3,10 +3,15 @@
     mhri-replay SESSION.mcap [MORE.mcap | DIR ...]   replay logs through the model in Rerun
     mhri-replay info SESSION.mcap                    what a log holds
     mhri-replay record synth --sessions 60 --out corpus/
+    mhri-replay recover broken.mcap -o fixed.mcap
     mhri-replay train CORPUS --out model.pt
-    mhri-replay eval CORPUS --model model.pt
-    mhri-replay diff --model default --model b.pt [LOGS ...]
+    mhri-replay eval CORPUS --model model.pt [--model rule:text ...]
+    mhri-replay diff --model default --model b.pt [--model ...] [LOGS ...]
     mhri-replay failures CORPUS --model model.pt --save worst.rrd --top 20
+    mhri-replay llm-server --port 8080
+    mhri-replay fold model.pt --out model.safetensors
+
+(``COMMANDS`` below has each one's line of help.)
 
 Subcommands are imported when used, so ``info`` does not pay for torch. A bare path
 as the first argument means ``replay``. User errors print one line and exit with 2.
@@ -39,9 +44,10 @@ COMMANDS = {
     "train": ("mhri_replay.apps.train:train_command",
               "Train a whom-to-respond model on a corpus of logs."),
     "eval": ("mhri_replay.apps.eval:eval_command",
-             "Evaluate a model (and the LLM method) on logs: the paper's Table I."),
+             "Score one or more methods on annotated logs: the paper's Table I."),
     "diff": ("mhri_replay.apps.diff:diff_command",
-             "Compare two models, or a model and the LLM method, on the same logs."),
+             "Compare two or more methods on the same logs, with a recording of where "
+             "they disagree."),
     "llm-server": ("mhri_replay.apps.llm_server:llm_server_command",
                    "Serve the offline language model on 127.0.0.1 (OpenAI-compatible)."),
     "failures": ("mhri_replay.apps.failures:failures_command",

@@ -26,7 +26,7 @@ import click
 
 from mhri_replay.apps.options import BY_HELP, MODEL_HELP, run_options
 from mhri_replay.core.errors import InputError
-from mhri_replay.engine.failures import MAX_TOP, format_table, in_process_rows, rank_failures
+from mhri_replay.engine.failures import MAX_TOP, format_table, rank_failures
 from mhri_replay.engine.runner import RunConfig
 
 
@@ -46,7 +46,7 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
 
     from mhri_replay.apps.tables import print_slices
     from mhri_replay.core.outputs import atomic_path, check_output
-    from mhri_replay.engine.corpus_eval import corpus_task, score_corpus
+    from mhri_replay.engine.corpus_eval import ROWS_ARE, score_methods
     from mhri_replay.engine.methods import local_files, resolve_methods, spec_files
     from mhri_replay.engine.results import check_slices
     from mhri_replay.logs.corpus import local_inputs
@@ -68,22 +68,13 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
             check_output(target, inputs, where=where)
     method = resolve_methods([model_spec])[0]
     inputs = [*inputs, *local_files([method])]
-    task = corpus_task(method, by)
     with tempfile.TemporaryDirectory(prefix="mhri-replay-") as tmp:
         rows = Path(tmp) / "rows.parquet"
-        if task is not None:
-            report, table = score_corpus(task, list(corpus), rows, run, by=by)
-            click.echo(report.line(), err=True)
-            done = report.done
-        else:
-            table = in_process_rows([method], list(corpus), rows, by)
-            done = table["logs"]
+        report, table = score_methods([method], list(corpus), rows, run, by=by)
+        if report is not None:
+            click.echo(report.line(ROWS_ARE), err=True)
+        done = table["logs"]
         ranked = rank_failures(rows, method.name)
-        if by and "slices" not in table:
-            from mhri_replay.engine.corpus_eval import tally_parquet
-            from mhri_replay.engine.slices import slice_table
-
-            table["slices"] = slice_table(tally_parquet(rows, by), by)
     n_scored = table["methods"][method.name]["n"]
     click.echo(f"{ranked.num_rows} failures of {method.name} in {n_scored} scored utterances "
                f"of {done} sessions; the {min(top, ranked.num_rows)} most confident:")

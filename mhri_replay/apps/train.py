@@ -1,27 +1,24 @@
-"""``mhri-replay train``: cross-validation (``engine.crossval``) and training
-(``engine.train``), Table I printed and written as JSON, the model saved."""
+"""``mhri-replay train``: the options made a typed run (``engine.train_run.TrainRun``:
+cross-validation and training), Table I printed and written as JSON, the model saved."""
 
 from __future__ import annotations
 
-import time
-from dataclasses import asdict, replace
-from pathlib import Path
+import sys
+from dataclasses import dataclass, replace
 from typing import Any
 
 import click
 from click.core import ParameterSource
 
-from mhri_replay.apps.tables import check_outputs, print_table, write_outputs
-from mhri_replay.core.errors import ConfigError, InputError
-from mhri_replay.engine.crossval import VARIANTS, cross_validate
-from mhri_replay.engine.train import TrainConfig, check_weights, fit, load_corpus, reference_map
-from mhri_replay.inputs.dataset import corpus_fingerprint
-from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder
+from mhri_replay.apps.tables import check_outputs, count, print_table, write_outputs
+from mhri_replay.core.errors import InputError
+from mhri_replay.engine.crossval import VARIANTS
+from mhri_replay.engine.train import TrainConfig, check_weights
+from mhri_replay.engine.train_run import TrainRun
 from mhri_replay.inputs.encoders import text_encoder as make_text_encoder
 from mhri_replay.inputs.encoders import video_encoder as make_video_encoder
 from mhri_replay.inputs.session import FrameConfig
-from mhri_replay.logs.reader import find_logs
-from mhri_replay.model.checkpoint import load_checkpoint, save_checkpoint
+from mhri_replay.model.checkpoint import load_checkpoint
 from mhri_replay.model.losses import LossConfig
 from mhri_replay.model.network import ModelConfig
 
@@ -47,44 +44,6 @@ early stopping on a fifth of the training sessions; and the paper's optimisation
 learning rate, 1e-3 (--lr 1e-4 is the paper's), and 10 epochs (--epochs 30 is the
 paper's); see docs/model.md. Runs are seeded and reproducible on a CPU.
 """
-
-
-def train_and_save(paths: list[str], out: str | None, folds: int, variants: list[str],
-                   frames: FrameConfig, text: TextEncoder, video: HFFrozenVideo | None,
-                   tc: TrainConfig, lc: LossConfig, json_path: str | None,
-                   predictions: str | None, progress: bool, base: ModelConfig | None = None,
-                   jobs: int = 1, also: list[str] | None = None) -> dict[str, Any]:
-    """``mhri-replay train``: cross-validate (with ``folds``; the logs of ``also`` in every
-    training fold, never held out), then train on every log, ``also``'s included, and
-    save (with ``out``); returns the metrics."""
-    sessions = load_corpus(paths, frames, progress)
-    extra = load_corpus(also, frames, progress) if also else []
-    corpus = {"fingerprint": corpus_fingerprint(sessions), "sessions": len(sessions),
-              "utterances": int(sum(len(s) for s in sessions))}
-    metrics: dict[str, Any] = {}
-    if folds:
-        t0 = time.perf_counter()
-        df, table = cross_validate(sessions, frames, text, video, tc, lc, folds, variants,
-                                   progress, base, jobs, extra)
-        table["cv_wall_seconds"] = time.perf_counter() - t0
-        print_table(table, f"{folds}-fold cross-validation by session, {len(sessions)} sessions")
-        write_outputs(table, df, json_path, predictions)
-        metrics["cv"] = table
-    if out:
-        sessions = sessions + extra
-        corpus = {"fingerprint": corpus_fingerprint(sessions), "sessions": len(sessions),
-                  "utterances": int(sum(len(s) for s in sessions))}
-        loaded = fit(sessions, frames, text, video, tc, lc, base, name=Path(out).stem,
-                 desc="final model", progress=progress)
-        train = loaded.metrics["train"]
-        loaded.metrics, loaded.corpus = {**metrics, "train": train}, corpus
-        loaded.reference = reference_map(loaded, sessions, tc.seed)
-        save_checkpoint(out, loaded, {"train": asdict(tc), "loss": asdict(lc)},
-                        find_logs([*paths, *(also or [])]))
-        click.echo(f"wrote {out} (final loss {train['loss']:.4f}, "
-                   f"{train['train_seconds']:.0f} s)")
-        metrics["train"] = train
-    return metrics
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -173,57 +132,120 @@ def _size(text: str) -> tuple[int, int]:
               show_default=True,
               help="With --wide: start the wide path from a logistic regression on the "
                    "training set (L2 strength by an inner CV grouped by session).")
-@click.option("--progress/--no-progress", default=True, show_default=True)
-def train_command(corpus, out, folds, variants, epochs, lr, batch_size, dropout, seed, threads,
-                  hide_speaker, blank_video, shuffle_faces, audio_cues, drop_mic, mouth_cues,
-                  jobs, init,
-                  k, size, head_crop, text_encoder, video_encoder, people, no_multitask,
-                  no_kl_speaker, no_kl_response, json_path, predictions, also, wide, wide_text,
-                  validation, linear_start, progress) -> int:
-    if not out and not folds:
+@click.option("--progress/--no-progress", default=True, show_default=True,
+              help="Progress bars on stderr (when it is a terminal).")
+def train_command(**options: Any) -> int:
+    opts = TrainOptions(**options)
+    if not opts.out and not opts.folds:
         raise InputError("nothing to do", "train", "give --out model.pt, --folds N, or both")
-    check_outputs(list(corpus), (init,), out=out, json=json_path, predictions=predictions)
-    names = list(VARIANTS) if variants == "all" else [v.strip() for v in variants.split(",")]
-    bad = [v for v in names if v not in VARIANTS]
-    if bad:
-        raise InputError(f"unknown variant(s) {', '.join(bad)}", "--variants",
-                         f"choose from {', '.join(VARIANTS)} or all")
-    w, h = _size(size)
-    # No frame is decoded for a model that reads neither frames nor head crops (nor mouths)
-    pixels = not (video_encoder == "none" and people == "faces" and not mouth_cues)
-    frames = FrameConfig(k, w, h, head_crop, pixels)
-    tc = TrainConfig(lr=lr, batch_size=batch_size, epochs=epochs, seed=seed, threads=threads,
-                     hide_speaker=hide_speaker, blank_video=blank_video, drop_mic=drop_mic,
-                     shuffle_faces=shuffle_faces,
-                     init=init or "", linear_start=linear_start, validation=validation)
-    lc = LossConfig(multitask=not no_multitask, kl_speaker=not no_kl_speaker,
-                    kl_response=not no_kl_response)
-    if not 0.0 <= dropout < 1.0:
-        raise ConfigError(f"--dropout {dropout} is out of range", "--dropout",
-                          "use 0 <= dropout < 1")
-    if init:  # the model file's inputs, audio and mouth cues included
-        ctx = click.get_current_context()
-        given = [flag for p, flag in INIT_REPLACES.items()
-                 if ctx.get_parameter_source(p) is not ParameterSource.DEFAULT]
-        if given:
-            raise InputError(f"{', '.join(given)} with --init", "--init",
-                             "leave them out: the frames, encoders and cues come from the "
-                             "model file")
-        base = load_checkpoint(init)
-        check_weights(base.model, init)
-        frames, text, video = base.frames, base.text, base.video
-        # Its architecture, its frame and encoder fields set again by fit from the same
-        # frames and encoders; the response classes are the corpus's
-        cfg = replace(base.config, dropout=dropout)
-    else:
-        text = make_text_encoder(text_encoder)
-        video = make_video_encoder(video_encoder, frames.frames_per_camera)
-        cfg = ModelConfig(dropout=dropout, audio_cues=audio_cues, mouth_cues=mouth_cues,
-                          people=people, wide=wide, wide_text=wide_text,
-                          video=video_encoder if video is None else "features")
-    train_and_save(list(corpus), out, folds, names, frames, text, video, tc, lc, json_path,
-                   predictions, progress, cfg, jobs, list(also))
+    check_outputs(list(opts.corpus), (opts.init,), out=opts.out, json=opts.json_path,
+                  predictions=opts.predictions)
+    run = opts.run()
+    run.load()
+    metrics: dict[str, Any] = {}
+    if run.folds:
+        df, table = run.cross_validate()
+        print_table(table, f"{run.folds}-fold cross-validation by session, "
+                           f"{count(len(run.sessions), 'session')}")
+        write_outputs(table, df, opts.json_path, opts.predictions)
+        metrics["cv"] = table
+    if opts.out:
+        train = run.fit_and_save(opts.out, metrics)
+        click.echo(f"wrote {opts.out} (final loss {train['loss']:.4f}, "
+                   f"{train['train_seconds']:.0f} s)")
     return 0
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """``train``'s options as click parses them (the parameters' names); ``run`` makes
+    the typed run (``engine.train_run.TrainRun``) of them."""
+
+    corpus: tuple[str, ...]
+    out: str | None
+    folds: int
+    variants: str
+    epochs: int
+    lr: float
+    batch_size: int
+    dropout: float
+    seed: int
+    threads: int
+    hide_speaker: float
+    blank_video: float
+    shuffle_faces: float
+    audio_cues: bool
+    drop_mic: float
+    mouth_cues: bool
+    k: int
+    size: str
+    head_crop: int
+    text_encoder: str
+    video_encoder: str
+    people: str
+    no_multitask: bool
+    no_kl_speaker: bool
+    no_kl_response: bool
+    json_path: str | None
+    predictions: str | None
+    jobs: int
+    init: str | None
+    also: tuple[str, ...]
+    wide: bool
+    wide_text: bool
+    validation: float
+    linear_start: bool
+    progress: bool
+
+    def variant_names(self) -> list[str]:
+        names = (list(VARIANTS) if self.variants == "all"
+                 else [v.strip() for v in self.variants.split(",")])
+        bad = [v for v in names if v not in VARIANTS]
+        if bad:
+            raise InputError(f"unknown variant(s) {', '.join(bad)}", "--variants",
+                             f"choose from {', '.join(VARIANTS)} or all")
+        return names
+
+    def run(self) -> TrainRun:
+        names = self.variant_names()
+        w, h = _size(self.size)
+        # No frame is decoded for a model that reads neither frames nor head crops (nor
+        # mouths)
+        pixels = not (self.video_encoder == "none" and self.people == "faces"
+                      and not self.mouth_cues)
+        frames = FrameConfig(self.k, w, h, self.head_crop, pixels)
+        tc = TrainConfig(lr=self.lr, batch_size=self.batch_size, epochs=self.epochs,
+                         seed=self.seed, threads=self.threads, hide_speaker=self.hide_speaker,
+                         blank_video=self.blank_video, drop_mic=self.drop_mic,
+                         shuffle_faces=self.shuffle_faces, init=self.init or "",
+                         linear_start=self.linear_start, validation=self.validation)
+        lc = LossConfig(multitask=not self.no_multitask, kl_speaker=not self.no_kl_speaker,
+                        kl_response=not self.no_kl_response)
+        if self.init:  # the model file's inputs, audio and mouth cues included
+            ctx = click.get_current_context()
+            given = [flag for p, flag in INIT_REPLACES.items()
+                     if ctx.get_parameter_source(p) is not ParameterSource.DEFAULT]
+            if given:
+                raise InputError(f"{', '.join(given)} with --init", "--init",
+                                 "leave them out: the frames, encoders and cues come from "
+                                 "the model file")
+            base = load_checkpoint(self.init)
+            check_weights(base.model, self.init)
+            frames, text, video = base.frames, base.text, base.video
+            # Its architecture, its frame and encoder fields set again by fit from the same
+            # frames and encoders; the response classes are the corpus's
+            cfg = replace(base.config, dropout=self.dropout)
+        else:
+            text = make_text_encoder(self.text_encoder)
+            video = make_video_encoder(self.video_encoder, frames.frames_per_camera)
+            cfg = ModelConfig(dropout=self.dropout, audio_cues=self.audio_cues,
+                              mouth_cues=self.mouth_cues, people=self.people, wide=self.wide,
+                              wide_text=self.wide_text,
+                              video=self.video_encoder if video is None else "features")
+        # Bars only on a terminal: through a pipe they are carriage-return noise
+        progress = self.progress and sys.stderr.isatty()
+        return TrainRun(list(self.corpus), frames, text, video, cfg, tc, lc, self.folds, names,
+                        list(self.also), self.jobs, progress)
 
 
 # The options --init takes from its model file (parameter -> option).

@@ -60,20 +60,4 @@ def format_table(t: pa.Table, top: int) -> str:
 
 
 
-def in_process_rows(methods, corpus: list[str], out: Path, by: tuple[str, ...] = (),
-                    ) -> dict:
-    """Score a method that does not travel to the corpus runner's workers (a rule, a
-    table, the LLM, a user's class) in this process, into the Parquet table ``out`` as
-    the runner writes it; returns Table I."""
-    from mhri_replay.engine.evaluate import evaluate_logs
-    from mhri_replay.engine.results import result_schema
-
-    df, table = evaluate_logs(list(methods), corpus, by=by)
-    extra = [c for c in df.columns if c not in result_schema().names]
-    pq.write_table(pa.Table.from_pandas(df.reindex(columns=result_schema(extra).names),
-                                        schema=result_schema(extra), preserve_index=False),
-                   out)
-    return table
-
-
-__all__ = ["COLUMNS", "MAX_TOP", "format_table", "in_process_rows", "rank_failures"]
+__all__ = ["COLUMNS", "MAX_TOP", "format_table", "rank_failures"]
