@@ -30,3 +30,18 @@ def make() -> QuestionsOnly:
 
 def broken():
     raise RuntimeError("this factory fails")
+
+
+class SpeechSeen(QuestionsOnly):
+    """QuestionsOnly that keeps the voice activity each call was given (``SEEN``)."""
+
+    name = "speech-seen"
+    SEEN: list = []
+
+    def predictions(self, log, speech=None):
+        SpeechSeen.SEEN.append(speech)
+        yield from super().predictions(log, speech)
+
+
+def speech_seen() -> SpeechSeen:
+    return SpeechSeen()

@@ -424,3 +424,63 @@ def test_a_rule_replays_as_a_method_in_its_own_right(tmp_path, capsys):
     rows = pd.read_csv(tmp_path / "rule.csv")
     assert list(rows.method.unique()) == ["rule:text"]
     assert dict(zip(rows.utterance_id, rows.response_pred, strict=True)) == decided
+
+
+def test_the_registry_of_kinds_is_the_help_of_every_command():
+    """Each kind of --model is one entry of engine.methods.KINDS, and the --model help of
+    the four commands that take a method is written from it."""
+    from mhri_replay.apps.diff import diff_command
+    from mhri_replay.apps.eval import eval_command
+    from mhri_replay.apps.failures import failures_command
+    from mhri_replay.apps.replay import replay_command
+    from mhri_replay.engine import methods
+
+    assert set(methods.KINDS) == {"", "rule", "llm", "predictions", "python"}
+    assert not hasattr(methods, "SPEC_HELP")
+    for command in (replay_command, diff_command, eval_command, failures_command):
+        help_text = next(p.help for p in command.params if p.name.startswith("model"))
+        for kind in methods.KINDS.values():
+            assert f"{kind.usage} ({kind.help})" in help_text, (command.name, kind.prefix)
+        # and the kind of each spec it names is that entry
+    for spec, prefix in (("default", ""), ("m.pt", ""), ("C:/m.pt", ""), ("rule:text", "rule"),
+                         ("llm", "llm"), ("llm:http://127.0.0.1:9/v1#m", "llm"),
+                         ("predictions:p.csv", "predictions"),
+                         ("python:method_example:make", "python")):
+        assert methods.kind_of(spec)[0].prefix == prefix, spec
+
+
+def test_spec_files_finds_the_files_of_each_kind(tmp_path, capsys):
+    from mhri_replay.engine.methods import KINDS, kind_of, spec_files
+
+    cases = {"default": [], "m.pt": [Path("m.pt")], "a/m.safetensors": [Path("a/m.safetensors")],
+             "rule:gaze": [], "llm:http://127.0.0.1:9/v1#m": [],
+             "predictions:t.csv#default": [Path("t.csv")], "python:method_example:make": []}
+    assert {kind_of(s)[0].prefix for s in cases} == set(KINDS)  # every kind
+    for spec, files in cases.items():
+        assert spec_files([spec]) == files, spec
+    assert spec_files([None, "rule:text"]) == []
+    # a table given as --model is no output of the same command, before any work
+    table = tmp_path / "t.csv"
+    table.write_text("session,utterance_id,response_pred\n")
+    err = one_line_error(capsys, ["failures", str(SAMPLE_LOGS), "--model",
+                                  f"predictions:{table}", "--out", str(table)])
+    assert "--out" in err
+
+
+def test_a_python_method_is_given_the_logs_voice_activity(make_log, tmp_path):
+    """docs/methods.md: predictions(log, speech) gets the log's voice activity where the
+    caller computed it (a replay computes it once, for the method and the recording)."""
+    import method_example
+
+    from mhri_replay.engine.methods import resolve_methods
+    from mhri_replay.engine.replay import replay_session
+    from mhri_replay.inputs.vad import SpeechActivity
+    from mhri_replay.logs.reader import SessionLog
+
+    made = make_log(tmp_path, audio=True, seconds=3.0)
+    method = resolve_methods(["python:method_example:speech_seen"])[0]
+    method_example.SpeechSeen.SEEN.clear()
+    replay, _ = replay_session(method, SessionLog(made.path), tsne=False)
+    assert len(method_example.SpeechSeen.SEEN) == 1
+    given = method_example.SpeechSeen.SEEN[0]
+    assert isinstance(given, SpeechActivity) and given is replay.speech
