@@ -240,7 +240,7 @@ def first_frame(rrd: Path, timeout_s: float, png_out: Path, shown=yellow_shown) 
         while time.perf_counter() - t0 < timeout_s:
             try:  # a loaded software rasteriser can take longer than Playwright's 30 s
                 shot = page.screenshot(timeout=timeout_s * 1000)
-            except Exception as e:  # noqa: BLE001 (Playwright's TimeoutError)
+            except Exception as e:  # Playwright's TimeoutError
                 print(f"   (screenshot failed: {str(e).splitlines()[0]})")
                 continue
             if shown(shot):

@@ -571,7 +571,7 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
             except Hang:
                 hangs.append(f"{label} {label_of}" if label_of else label)
                 print(f"  hang: {hangs[-1][:200]}", flush=True)
-            except Exception:  # noqa: BLE001 - what the benchmark counts
+            except Exception:  # what the benchmark counts
                 escapes.append(f"{label} {label_of or ''}\n{traceback.format_exc(limit=-3)}")
                 print(f"  traceback: {escapes[-1][:600]}", flush=True)
                 if path.exists():

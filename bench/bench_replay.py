@@ -54,7 +54,7 @@ def _replay(path: str, model: str | None, out: str, q) -> None:
     # Imported once a process, before the first session: timed apart from the replay.
     import rerun  # noqa: F401
 
-    import mhri_replay.engine.evaluate  # noqa: F401
+    import mhri_replay.engine.evaluate
     import mhri_replay.viz.recording  # noqa: F401
     imports = time.perf_counter() - t
     t = time.perf_counter()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from factory import T0_NS, MadeLog, write_log  # noqa: F401  (tests import them from here)
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_LOGS = REPO / "mhri_replay" / "sample_logs"
@@ -17,7 +18,6 @@ def repo() -> Path:
 
 
 # --- the synthetic logs: tests/factory.py (write_log, and write_corpus for the model) -------
-from factory import T0_NS, MadeLog, write_log  # noqa: E402,F401  (tests import them from here)
 
 
 @pytest.fixture

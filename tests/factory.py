@@ -31,10 +31,10 @@ class MadeLog:
     """A log written by ``make_log`` and everything that went into it."""
 
     path: Path
-    info: Any
+    info: SessionInfo
     frames: list[tuple[str, int, bytes]]  # (camera, capture time, jpeg), in write order
-    utterances: list[Any]
-    annotations: dict[str, Any]
+    utterances: list[Utterance]
+    annotations: dict[str, Annotation]  # by utterance id
     audio: list[tuple[int, bytes]] = field(default_factory=list)
 
 

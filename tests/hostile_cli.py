@@ -44,7 +44,7 @@ def run(case: dict) -> dict:
             rc = main(case["argv"])
     except Hang:
         escaped = "hang"
-    except BaseException:  # noqa: BLE001 - what the suite looks for
+    except BaseException:  # what the suite looks for
         escaped = traceback.format_exc(limit=-4)
     finally:
         signal.alarm(0)

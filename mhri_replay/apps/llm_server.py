@@ -127,7 +127,7 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
         protocol_version = "HTTP/1.1"
         timeout = READ_TIMEOUT_S  # a client that trickles its request is dropped
 
-        def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 (stdlib name)
+        def log_message(self, format: str, *args: Any) -> None:  # stdlib name
             pass  # one line a request would drown the run's own output
 
         def handle_one_request(self) -> None:
@@ -197,7 +197,7 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
             except OSError:
                 return True
 
-        def do_GET(self) -> None:  # noqa: N802 (stdlib name)
+        def do_GET(self) -> None:  # stdlib name
             self._read()
             if self._foreign():
                 return None
@@ -206,7 +206,7 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
             self._send(200, {"object": "list", "data": [
                 {"id": chat.name, "object": "model", "owned_by": "mhri-replay"}]})
 
-        def do_POST(self) -> None:  # noqa: N802 (stdlib name)
+        def do_POST(self) -> None:  # stdlib name
             deadline = time.monotonic() + request_timeout_s
             if self._foreign():
                 return None

@@ -464,7 +464,7 @@ class UserMethod(MethodBase):
                              "name an importable module and a callable in it")
         try:
             mod = importlib.import_module(module)
-        except Exception as e:  # noqa: BLE001 - the user's module: any error is its own
+        except Exception as e:  # the user's module: any error is its own
             raise InputError(f"cannot import {module} ({type(e).__name__}: {e})", where,
                              "put the module on PYTHONPATH") from None
         make = getattr(mod, factory, None)
@@ -473,7 +473,7 @@ class UserMethod(MethodBase):
                              "name the factory (a class or a function) that makes the method")
         try:
             self.obj = make()
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             raise InputError(f"{factory}() failed ({type(e).__name__}: {e})", where) from None
         if not callable(getattr(self.obj, "predictions", None)):
             raise InputError(f"{factory}() gives no object with predictions(log)", where,
@@ -498,7 +498,7 @@ class UserMethod(MethodBase):
                 yield p
         except MhriError:
             raise
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             raise InputError(f"the method failed on {log.where} ({type(e).__name__}: {e})",
                              self.where) from None
 

@@ -269,7 +269,7 @@ def read_results(path: str | Path, where: str) -> pd.DataFrame:
             df = pd.read_parquet(path)
         else:
             df = pd.read_csv(path, dtype=str, keep_default_na=False)
-    except Exception as e:  # noqa: BLE001 - any reader failure is the file's
+    except Exception as e:  # any reader failure is the file's
         raise InputError(f"cannot read the table ({type(e).__name__}: {e})", where,
                          "give a .parquet or .csv file as docs/results.md describes") from None
     return df

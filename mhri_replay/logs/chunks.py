@@ -133,7 +133,7 @@ def parse_record(cls: type, body: bytes, offset: int) -> Any:
 
     try:
         return cls.read(ReadDataStream(BytesIO(body)))
-    except Exception as e:  # noqa: BLE001 - mcap raises struct/EOF/Unicode/Value errors
+    except Exception as e:  # mcap raises struct/EOF/Unicode/Value errors
         raise Damaged(f"bad {cls.__name__} record ({type(e).__name__})", offset) from None
 
 

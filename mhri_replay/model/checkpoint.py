@@ -132,7 +132,7 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
             ckpt = torch.load(io.BufferedReader(f), map_location="cpu", weights_only=True)
     except MhriError:
         raise
-    except Exception as e:  # noqa: BLE001 - torch's loader on any bytes (IndexError, ...)
+    except Exception as e:  # torch's loader on any bytes (IndexError, ...)
         raise ModelError("is not a mhri-replay checkpoint or carries arbitrary Python objects; "
                          "refusing to load it", where,
                          f"only plain tensors and values are accepted ({type(e).__name__}); "

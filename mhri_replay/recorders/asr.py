@@ -200,7 +200,7 @@ class Whisper(SegmentRecogniser):
                 view, local_files_only=True).eval()
         except MhriError:
             raise
-        except Exception as e:  # noqa: BLE001 - transformers on any folder's bytes
+        except Exception as e:  # transformers on any folder's bytes
             raise InputError(f"cannot load a Whisper model from it ({type(e).__name__}: "
                              f"{printable(str(e).replace(str(view), ''), 160)})", str(folder),
                              "give a folder with a Whisper model, its feature extractor "
@@ -245,7 +245,7 @@ class FasterWhisper:
                                            cpu_threads=threads, local_files_only=True)
             except MhriError:
                 raise
-            except Exception as e:  # noqa: BLE001 - CTranslate2 on any folder's bytes
+            except Exception as e:  # CTranslate2 on any folder's bytes
                 raise InputError(f"cannot load a Whisper model from it ({type(e).__name__}: "
                                  f"{printable(str(e).replace(str(view), ''), 160)})",
                                  str(folder), "give a folder converted for faster-whisper"

@@ -377,7 +377,7 @@ def _writer_loop(cfg: CaptureConfig, info: SessionInfo, q: queue.Queue, stats: C
                     break
                 release(now - REORDER_NS)
             w.write_capture_stats(clock.now_ns(), dict(stats.captured), dict(stats.dropped), 0)
-    except BaseException as e:  # noqa: BLE001 - handed to the main thread
+    except BaseException as e:  # handed to the main thread
         errors.append(e)
     finally:
         f.close()

@@ -48,7 +48,7 @@ def session_audio(log: SessionLog) -> tuple[int, bytes, str]:
     if len(pcm):
         try:
             return start, flac_bytes(pcm, rate), "audio/flac"
-        except Exception:  # noqa: BLE001 (PyAV's errors have no one base): the WAV, as before
+        except Exception:  # PyAV's errors have no one base: the WAV, as before
             pass
     return start, _wav_bytes(pcm, rate), "audio/wav"
 

@@ -10,12 +10,16 @@ import sys
 import pytest
 from conftest import REPO
 
+# lint-imports of the working folder, its cache off (it would write .import_linter_cache/)
+LINT_IMPORTS = ("import sys; from importlinter.cli import lint_imports_command; "
+                "sys.argv = ['lint-imports', '--no-cache']; lint_imports_command()")
+
 
 def test_import_contracts_hold():
     pytest.importorskip("importlinter", reason="the dev extra's import-linter is not installed")
-    run = subprocess.run([sys.executable, "-c", "from importlinter.cli import lint_imports_command;"
-                          "lint_imports_command()"], cwd=REPO, capture_output=True, text=True,
-                         timeout=120)
+    # --no-cache: nothing written into the repository (.import_linter_cache/)
+    run = subprocess.run([sys.executable, "-c", LINT_IMPORTS], cwd=REPO, capture_output=True,
+                         text=True, timeout=120)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
     assert "0 broken" in run.stdout
 
@@ -33,9 +37,8 @@ def test_a_broken_layer_is_caught(tmp_path):
     with open(pkg / "logs" / "chunks.py", "a") as f:
         f.write("\nfrom mhri_replay.model import network  # noqa: E402,F401\n")
     run = subprocess.run([sys.executable, "-c", "import sys; sys.path.insert(0, '.');"
-                          "from importlinter.cli import lint_imports_command;"
-                          "lint_imports_command()"], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=120)
+                          + LINT_IMPORTS], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=120)
     assert run.returncode != 0
     assert "mhri_replay.logs.chunks -> mhri_replay.model.network" in run.stdout
 

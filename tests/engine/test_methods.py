@@ -60,7 +60,9 @@ def test_a_predictions_table_read_back_gives_the_same_table_one(written, capsys,
     name = f"predictions:{rows[suffix].stem}"
     assert list(again) == [name, "gaze_rule", "text_rule", "majority"]
     table = rows["tables"][suffix]  # the run that wrote this table
-    assert again[name] == table["default"]  # every column, the times and listener F1 too
+    # every column, the times (marked as the table's) and listener F1 too
+    assert again[name].pop("times from") == str(rows[suffix])
+    assert again[name] == table["default"]
     for base in ("gaze_rule", "text_rule", "majority"):
         assert again[base] == table[base]
     assert table["default"]["n"] > 50 and table["default"]["speaker accuracy"] is not None

@@ -4,23 +4,20 @@ print Table I and write their outputs."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from factory import write_corpus
 
-sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
-from factory import write_corpus  # noqa: E402
-
-from mhri_replay.cli import main  # noqa: E402
-from mhri_replay.core.errors import ConfigError  # noqa: E402
-from mhri_replay.engine.train import TrainConfig, fit  # noqa: E402
-from mhri_replay.inputs.dataset import load_session  # noqa: E402
-from mhri_replay.inputs.encoders import text_encoder  # noqa: E402
-from mhri_replay.inputs.session import FrameConfig  # noqa: E402
-from mhri_replay.model.config import ModelConfig  # noqa: E402
-from mhri_replay.model.losses import LossConfig  # noqa: E402
+from mhri_replay.cli import main
+from mhri_replay.core.errors import ConfigError
+from mhri_replay.engine.train import TrainConfig, fit
+from mhri_replay.inputs.dataset import load_session
+from mhri_replay.inputs.encoders import text_encoder
+from mhri_replay.inputs.session import FrameConfig
+from mhri_replay.model.config import ModelConfig
+from mhri_replay.model.losses import LossConfig
 
 
 @pytest.fixture

@@ -3,20 +3,17 @@ MiniLM when installed, and the on-disk caches."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from factory import write_session
 
-sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
-from factory import write_session  # noqa: E402
-
-from mhri_replay.core.cache import cache_path  # noqa: E402
-from mhri_replay.core.errors import ModelError  # noqa: E402
-from mhri_replay.inputs.dataset import INPUTS_VERSION, load_session  # noqa: E402
-from mhri_replay.inputs.encoders import (  # noqa: E402
+from mhri_replay.core.cache import cache_path
+from mhri_replay.core.errors import ModelError
+from mhri_replay.inputs.dataset import INPUTS_VERSION, load_session
+from mhri_replay.inputs.encoders import (
     HashedNgramText,
     HFFrozenVideo,
     patches,
@@ -25,9 +22,9 @@ from mhri_replay.inputs.encoders import (  # noqa: E402
     video_features,
     windows3x3,
 )
-from mhri_replay.inputs.session import FrameConfig, head_boxes  # noqa: E402
-from mhri_replay.logs.format import Camera, Participant, SessionInfo  # noqa: E402
-from mhri_replay.model.network import SmallCNN, cnn_grid  # noqa: E402
+from mhri_replay.inputs.session import FrameConfig, head_boxes
+from mhri_replay.logs.format import Camera, Participant, SessionInfo
+from mhri_replay.model.network import SmallCNN, cnn_grid
 
 
 def test_hashed_text_is_deterministic_normalised_and_telling():

@@ -48,7 +48,7 @@ def check(path, data: bytes, label: str) -> None:
         pass
     except Hang:
         pytest.fail(f"{label}: reading took over {CASE_SECONDS} s")
-    except Exception as e:  # noqa: BLE001 - any other exception is the failure looked for
+    except Exception as e:  # any other exception is the failure looked for
         (path.parent / f"escape-{label}.mcap").write_bytes(data)
         pytest.fail(f"{label}: {type(e).__name__} escaped: {e}")
     finally:
@@ -58,10 +58,6 @@ def check(path, data: bytes, label: str) -> None:
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
     from conftest import write_log
 
     made = write_log(tmp_path_factory.mktemp("fuzz") / "tiny.mcap", seconds=3, fps=5,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -15,7 +16,10 @@ from conftest import REPO, SAMPLE_LOGS
 from mhri_replay.core.constants import CAMERA_TOPICS
 from mhri_replay.logs.reader import SessionLog
 
-RERUN = shutil.which("rerun") or str(REPO / ".venv" / "bin" / "rerun")
+# Rerun's CLI: the one beside this Python (a virtual environment not activated), else the
+# one on the PATH
+_BESIDE = Path(sys.executable).with_name("rerun")
+RERUN = str(_BESIDE) if _BESIDE.is_file() else shutil.which("rerun") or "rerun"
 TS_READER = REPO / "tests" / "ts_reader"
 SAMPLES = sorted(SAMPLE_LOGS.glob("*.mcap"))
 SAMPLE_PARAMS = [pytest.param(p, id=p.name) for p in SAMPLES]

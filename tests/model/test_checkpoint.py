@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from factory import write_corpus, write_session
 
-sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
-from factory import write_corpus, write_session  # noqa: E402
-
-from mhri_replay.cli import main  # noqa: E402
-from mhri_replay.core.errors import ModelError  # noqa: E402
-from mhri_replay.logs.reader import SessionLog  # noqa: E402
-from mhri_replay.model.checkpoint import load_checkpoint  # noqa: E402
-from mhri_replay.model.predict import predict_log  # noqa: E402
+from mhri_replay.cli import main
+from mhri_replay.core.errors import ModelError
+from mhri_replay.logs.reader import SessionLog
+from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.predict import predict_log
 
 
 @pytest.fixture

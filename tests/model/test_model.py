@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
+from factory import write_corpus
 
-sys.path.insert(0, str(Path(__file__).parents[1]))  # tests/: its shared modules
-from factory import write_corpus  # noqa: E402
-
-from mhri_replay.core.errors import ConfigError  # noqa: E402
-from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
-from mhri_replay.inputs.dataset import IGNORE, load_session, response_targets  # noqa: E402
-from mhri_replay.inputs.session import N_CUES, N_PERSON_FEATURES, FrameConfig  # noqa: E402
-from mhri_replay.inputs.vad import N_AUDIO  # noqa: E402
-from mhri_replay.model.network import (  # noqa: E402
+from mhri_replay.core.errors import ConfigError
+from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes
+from mhri_replay.inputs.dataset import IGNORE, load_session, response_targets
+from mhri_replay.inputs.session import N_CUES, N_PERSON_FEATURES, FrameConfig
+from mhri_replay.inputs.vad import N_AUDIO
+from mhri_replay.model.network import (
     CUE_ENDS_WITH_QUESTION,
     TURNS_SINCE_CLIP,
     ModelConfig,
@@ -25,9 +20,9 @@ from mhri_replay.model.network import (  # noqa: E402
     WhomToRespond,
     turn_context,
 )
-from mhri_replay.model.predict import masks  # noqa: E402
-from mhri_replay.model.priors import START, context, fit_priors  # noqa: E402
-from mhri_replay.model.streaming import StreamingStep, model_cues  # noqa: E402
+from mhri_replay.model.predict import masks
+from mhri_replay.model.priors import START, context, fit_priors
+from mhri_replay.model.streaming import StreamingStep, model_cues
 
 K, H, W, TEXT = 2, 24, 32, 16
 # The frames through the CNN, head crops and no wide path (not the shipped defaults), so

@@ -19,19 +19,19 @@ from mhri_replay.core.constants import ENTITY_FAILURES, TSNE_MAPS
 from mhri_replay.core.vocabulary import response_name
 from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.logs.reader import SessionLog
-from mhri_replay.model.checkpoint import load_checkpoint
+from mhri_replay.model.checkpoint import default_weights_path, load_checkpoint
 from mhri_replay.model.predict import predict_log
 from mhri_replay.model.tsne import place
 from mhri_replay.viz.log_rerun import entity_part
 from mhri_replay.viz.viewer import rerun_cli
 
-pytestmark = pytest.mark.slow  # its module fixture trains a model
-
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
+    """A session replayed with the shipped model (no training: these tests are quick),
+    read back."""
     root = tmp_path_factory.mktemp("replay")
-    model = train_tiny(tiny_corpus(root / "corpus"), root / "m.pt", seed=0)
+    model = default_weights_path()  # the shipped model, as a replay loads it
     made = write_log(root / "session.mcap", seconds=12, seed=7, utterance_s=1.0)
     rrd = replay([made.path], model, root / "session.rrd").path
     return {"root": root, "model": model, "made": made, "rrd": rrd, "rows": read_rrd(rrd)}
@@ -153,7 +153,8 @@ def test_tsne_points_for_every_utterance(world):
         assert len(pos) == len(made.utterances)
         ref = model.reference
         feats = np.stack([getattr(p, f"{name}_feature") for p in preds])
-        again = place(ref[f"{name}_features"].numpy(), ref[f"{name}_embedding"].numpy(), feats)
+        again = place(np.asarray(ref[f"{name}_features"]), np.asarray(ref[f"{name}_embedding"]),
+                      feats)
         np.testing.assert_allclose(np.stack(pos), again, rtol=1e-5)
         ref_pos = rows[f"/tsne/{name}/reference"]["Points2D:positions"].dropna().iloc[0]
         assert len(ref_pos) == len(ref[f"{name}_embedding"])
@@ -205,8 +206,9 @@ def test_several_logs_make_one_recording_each(world, tmp_path):
     out = replay([a.path, b.path], world["model"], tmp_path / "ab.rrd").path
     from rerun.chunk import RrdReader
 
+    stem = Path(world["model"]).stem  # the model's name
     assert [r.recording_id for r in RrdReader(out).recordings()] == \
-        [f"{a.info.session_id}:m", f"{b.info.session_id}:m"]
+        [f"{a.info.session_id}:{stem}", f"{b.info.session_id}:{stem}"]
     for k, made in enumerate((a, b)):
         assert len(temporal(read_rrd(out, k), "/transcript", "TextLog:text")) == \
             len(made.utterances)
@@ -248,11 +250,15 @@ def _bad_model(tmp_path: Path) -> list[str]:
     return ["--model", str(bad)]
 
 
-@pytest.mark.parametrize("case", ["not_mcap", "missing", "bad_model", "four_humans"])
+@pytest.mark.parametrize("case", ["not_mcap", "missing", "bad_model",
+                                  pytest.param("four_humans", marks=pytest.mark.slow)])
 def test_bad_input_is_one_line_and_exit_2(world, capsys, tmp_path, case):
     log = write_log(tmp_path / "ok.mcap", seconds=4, seed=1,
                     humans=4 if case == "four_humans" else 2).path
-    args = [str(log), "--model", str(world["model"]), "--save", str(tmp_path / "x.rrd")]
+    model = world["model"]
+    if case == "four_humans":  # more humans than a model trained on two-human sessions
+        model = train_tiny(tiny_corpus(tmp_path / "corpus"), tmp_path / "m.pt", seed=0)
+    args = [str(log), "--model", str(model), "--save", str(tmp_path / "x.rrd")]
     if case == "not_mcap":
         (tmp_path / "notes.mcap").write_text("hello")
         args[0] = str(tmp_path / "notes.mcap")

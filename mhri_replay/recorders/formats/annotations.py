@@ -393,7 +393,7 @@ def read_eaf(path: Path, mapping: TierMapping,
         return [], []
     try:
         eaf = pympi.Elan.Eaf(str(path))  # pympi takes a path: the file checked just above
-    except Exception as e:  # noqa: BLE001 - pympi passes on XML and file errors as they come
+    except Exception as e:  # pympi passes on XML and file errors as they come
         problems.add(str(path), f"not an ELAN file pympi can read ({type(e).__name__}: {e})")
         return [], []
     doc = _Eaf(path, eaf, _annotation_lines(text))

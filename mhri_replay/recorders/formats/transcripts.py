@@ -143,7 +143,7 @@ def read_vtt(path: Path, problems: Problems) -> list[Segment]:
         return []
     try:
         captions = list(webvtt.from_buffer(io.StringIO(text)))
-    except Exception as e:  # noqa: BLE001 - webvtt raises several error types on bad files
+    except Exception as e:  # webvtt raises several error types on bad files
         problems.add(f"{path}:1", f"not a WebVTT file webvtt-py can read ({e})")
         return []
     return _cue_segments(path, text, problems, (

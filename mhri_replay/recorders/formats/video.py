@@ -202,7 +202,7 @@ def in_thread(frames: Iterator[Frame], depth: int = 64) -> Iterator[Frame]:
                 if not put(item):
                     return
             put(_END)
-        except BaseException as e:  # noqa: BLE001 - handed to the consumer
+        except BaseException as e:  # handed to the consumer
             put(e)
 
     t = threading.Thread(target=work, daemon=True)
