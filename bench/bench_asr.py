@@ -28,7 +28,8 @@ reference's speakers in the recording) and estimated (the eigengap).
   best one-to-one mapping, where the recording has a reference transcript (the AMI
   clip has none).
 - Attribution ("right"): the share of transcribed speech time (10 ms frames inside an
-  utterance, or a voice's frame, and inside a reference turn) whose speaker is right under the best one-to-one mapping
+  utterance, or a voice's frame, and inside a reference turn) whose speaker is right under the best
+  one-to-one mapping
   of the utterances' speakers to the RTTM's (Hungarian on the overlap; a frame where
   two people speak is right for either).
 - Baselines in the same run: "one voice", every utterance given the most talkative
@@ -259,8 +260,8 @@ def measure(engine, name: str, audio: Audio, turns: list[Turn],
                                                               audio.duration_s),
                   frames_right, None))
         print(row("utterances", diarization_scores(turns, utts, audio.duration_s), right, cp))
-        print(row("one voice (most talkative)", diarization_scores(turns, one, audio.duration_s), one_right,
-                  cp_one))
+        print(row("one voice (most talkative)", diarization_scores(turns, one, audio.duration_s),
+                  one_right, cp_one))
         print(f"      attribution {right:.1%} against one voice's {one_right:.1%} "
               f"({(right - one_right) * 100:+.1f} points)")
         total = heard.vad_s + heard.asr_s + tr.speakers_s

@@ -64,8 +64,9 @@ def main(seconds: float, size: str, quality: int) -> None:
         log = SessionLog(out)
         last = json.loads(list(log.messages([TOPIC_CAPTURE_STATS]))[-1].data)
         expected = 30 * stats.seconds
-        frames = {c: log.topics[t].count for c, t in (("scene", "/camera/scene/compressed"),
-                                                       ("robot_eye", "/camera/robot_eye/compressed"))}
+        topics = (("scene", "/camera/scene/compressed"),
+                  ("robot_eye", "/camera/robot_eye/compressed"))
+        frames = {c: log.topics[t].count for c, t in topics}
         print(f"capture: {stats.seconds:.1f} s, frames written {frames} (30 fps would be "
               f"{expected:.0f} each), audio blocks {stats.audio_blocks}, "
               f"{out.stat().st_size / 1e6:.0f} MB")

@@ -19,7 +19,8 @@ stops), in a fresh process whose process tree (the workers, the forkserver, Ray'
 raylet and workers) is sampled with psutil every 0.2 s. Figures: the command's wall
 time; the runner's sessions/s after its workers are up (and the time to start them);
 the scaling of 2 workers over 1 and Ray's overhead over the pool of 2, both measured
-in the same run; the size of the Parquet table; peak RSS of the command's own process (what must stay flat in the
+in the same run; the size of the Parquet table; peak RSS of the command's own process (what must
+stay flat in the
 corpus size) and of the whole tree (RSS counts pages shared between processes once
 a process); CPU seconds a session (user + system): of the whole tree, start-up
 included (what a core costs a session whatever the load), and its split as the runner
@@ -157,7 +158,8 @@ def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...],
                    for n in names}
     load1 = os.getloadavg()
     print(f"eval of {sessions} sessions ({min(sessions, len(sources))} distinct simulated logs "
-          f"of {logs}, hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; load average "
+          f"of {logs}, hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; "
+          "load average "
           f"{load0[0]:.2f} before, {load1[0]:.2f} after (1 min)")
     print(f"{'':8s}{'wall s':>9s}{'start s':>9s}{'sessions/s':>12s}{'rows':>9s}"
           f"{'table MB':>10s}{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}"

@@ -125,7 +125,8 @@ def main(minutes: float, quality: int, inputs: Path | None) -> None:
         print(f"CPU: {cpu:.1f} s on all threads ({cpu / report.seconds:.2f} cores busy on "
               f"average; load average {os.getloadavg()[0]:.1f} on {cores} cores); with the "
               f"cores free that is {seconds * cores / cpu:.1f}x real time")
-        print(f"target >= {TARGET_SPEED:.0f}x real time: {'met' if speed >= TARGET_SPEED else 'MISSED'}")
+        met = "met" if speed >= TARGET_SPEED else "MISSED"
+        print(f"target >= {TARGET_SPEED:.0f}x real time: {met}")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Reader throughput and simulator speed.
 
 \b
-    python bench/bench_logs.py                      # mhri_replay/sample_logs/*.mcap, or a simulated log
+    python bench/bench_logs.py                 # mhri_replay/sample_logs/*.mcap, or a simulated log
     python bench/bench_logs.py LOG.mcap [...] --repeat 3 --sessions 3
 
 Reader: SessionLog.frames() (protobuf-decoded frames) and .windows() (per-utterance
@@ -102,7 +102,8 @@ def main(logs: tuple[Path, ...], repeat: int, sessions: int) -> None:
 
     repo = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
-        paths = find_logs(logs) if logs else sorted((repo / "mhri_replay" / "sample_logs").glob("*.mcap"))
+        samples = repo / "mhri_replay" / "sample_logs"
+        paths = find_logs(logs) if logs else sorted(samples.glob("*.mcap"))
         if not paths:
             print("no sample logs: reading a freshly simulated one")
             paths = simulated_log(Path(tmp))

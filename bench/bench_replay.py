@@ -1,7 +1,7 @@
 """Replay to .rrd: wall time, peak memory and recording size against the log.
 
 \b
-    python bench/bench_replay.py                          # mhri_replay/sample_logs/task_01.mcap, default model
+    python bench/bench_replay.py          # mhri_replay/sample_logs/task_01.mcap, default model
     python bench/bench_replay.py LOG.mcap --model m.pt --repeat 3
 
 Each measurement runs in a fresh process (so peak RSS is its own): a bare iteration

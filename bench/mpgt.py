@@ -5,7 +5,8 @@ Each conversation is imported with the dialogue format (docs/import.md: one
 `Speaker: text` line a turn, placeholder video, the response from who speaks next), as
 the shell does it:
 
-    printf 'id,role,name,aliases\\nA,human,,LP;LC\\nB,human,,RP;RC\\nrobot,robot,ARI,\\n' > people.csv
+    printf 'id,role,name,aliases\\nA,human,,LP;LC\\nB,human,,RP;RC\\nrobot,robot,ARI,\\n' \\
+        > people.csv
     for f in tests/data/real/mpgt/convo*.txt; do
       mhri-replay record import -p people.csv --blank-video 64x48@1 -t "$f" \\
         --respond-from-next-turn -o "mpgt/$(basename "$f" .txt).mcap"

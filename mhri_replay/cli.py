@@ -77,7 +77,8 @@ class MainGroup(LazyGroup):
         return super().resolve_command(ctx, args)
 
 
-@click.group(cls=MainGroup, commands=COMMANDS, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=MainGroup, commands=COMMANDS,
+             context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="mhri-replay")
 def cli() -> None:
     """Replay and analyse multi-party human-robot interaction sessions.

@@ -67,8 +67,8 @@ def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
     n_humans = int(pick(rng, [2, 0, 1, 3, 4, 5, 8], 0.7))
     ids = [f"H{k}" for k in range(n_humans)]
     parts = tuple([Participant(p, "human", pick(rng, NAMES, 0.8),
-                               (pick(rng, [1.5, 0.11, 999.0, -3.0]), pick(rng, [0.3 * k, 1e9, -0.2 * k, 900.0]),
-                                0.0))
+                               (pick(rng, [1.5, 0.11, 999.0, -3.0]),
+                                pick(rng, [0.3 * k, 1e9, -0.2 * k, 900.0]), 0.0))
                    for k, p in enumerate(ids)] + [Participant("robot", "robot", "Robot")])
     fx = pick(rng, FX, 0.5)
     claimed = pick(rng, [None, (65000, 65000), (9000, 10), (0, 0)])

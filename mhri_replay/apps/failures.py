@@ -9,7 +9,8 @@ Examples:
 
 Any method (--model SPEC: a network, a rule, a predictions table, the LLM, your own
 class) runs over the corpus like `eval` (a network one session a task, on a local
-process pool or on Ray; the others in this process); a failure is a scored utterance whose response decision is not the
+process pool or on Ray; the others in this process); a failure is a scored utterance whose response
+decision is not the
 annotated one. They are ranked with the confident mistakes first: by the probability
 the method gave its wrong decision, highest first (ties: the lowest probability of the
 right one). The table lists the first `--top`; `--out` writes them all (Parquet);

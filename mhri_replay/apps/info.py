@@ -132,7 +132,8 @@ def format_report(r: LogReport) -> str:
     lines.append(f"  utterances: {r.utterances} ({r.annotated} annotated)")
     for name, counts in r.labels.items():
         if counts:
-            lines.append(f"    {name + ':':<15} " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+            lines.append(f"    {name + ':':<15} "
+                         + ", ".join(f"{k} {v}" for k, v in counts.items()))
     if r.warnings:
         lines.append(f"  warnings ({len(r.warnings)}):")
         lines.extend(f"    ! {w}" for w in r.warnings)

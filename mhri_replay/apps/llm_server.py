@@ -4,7 +4,8 @@ One loaded model answers many runs: start the server once, then point ``eval``,
 ``replay`` and ``diff`` at it with ``--llm-url``. It speaks the part of the OpenAI
 chat API the LLM method uses (``POST /v1/chat/completions``, ``GET /v1/models``),
 always greedy, one generation at a time, with structured output for enum schemas
-(``response_format`` json_schema: the answer is constrained to one of the values), and listens on 127.0.0.1 only: nothing is
+(``response_format`` json_schema: the answer is constrained to one of the values), and listens on
+127.0.0.1 only: nothing is
 served to other machines. Requests are checked before they size anything (body at
 most 1 MB, at most 200 messages, 1..256 new tokens, a prompt of at most
 ``--max-prompt-tokens`` tokens, counted before anything is generated), so what one

@@ -49,7 +49,8 @@ def replay(logs: Sequence[SessionLog | str | Path],
            out: str | Path, failures_only: bool = False, seed: int = 0,
            cameras: str = "auto") -> ReplayResult:
     """Replay ``logs`` through ``method`` (a loaded network is its method; a SPEC as
-    ``--model`` takes it; None: the default model) into the Rerun recording ``out``; ``cameras`` as ``write_rrd``."""
+    ``--model`` takes it; None: the default model) into the Rerun recording ``out``; ``cameras`` as
+    ``write_rrd``."""
     import pandas as pd
 
     from mhri_replay.engine.methods import as_method

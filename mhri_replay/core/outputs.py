@@ -225,4 +225,5 @@ def write_bytes(target: str | Path, data: bytes, inputs: Iterable[str | Path] = 
     return Path(target)
 
 
-__all__ = ["atomic_open", "atomic_path", "check_folder", "check_output", "write_bytes", "write_text"]
+__all__ = ["atomic_open", "atomic_path", "check_folder", "check_output", "write_bytes",
+           "write_text"]

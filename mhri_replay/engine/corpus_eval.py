@@ -187,5 +187,5 @@ def score_methods(methods: list[Method], corpus: list[str], out: str | Path, run
     return None, table
 
 
-__all__ = ["ROWS_ARE", "SCHEMA", "SMALL_CORPUS_PER_WORKER", "EvalTask", "corpus_task", "score_corpus",
-           "score_methods", "tally_parquet"]
+__all__ = ["ROWS_ARE", "SCHEMA", "SMALL_CORPUS_PER_WORKER", "EvalTask", "corpus_task",
+           "score_corpus", "score_methods", "tally_parquet"]

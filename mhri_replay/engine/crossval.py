@@ -126,7 +126,8 @@ def run_fold(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder
     for i in test:
         info = SessionLog(sessions[i].path).info
         known = score_session(SessionLog(sessions[i].path),
-                              predict_session(loaded, sessions[i], info)).assign(method=name, fold=fold)
+                              predict_session(loaded, sessions[i], info),
+                              ).assign(method=name, fold=fold)
         hidden = predict_session(loaded, sessions[i], info, hide_speaker=True)
         rows += [known, score_session(SessionLog(sessions[i].path), hidden).assign(
             method=name + SPEAKER_UNKNOWN, fold=fold)]

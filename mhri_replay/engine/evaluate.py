@@ -264,5 +264,6 @@ def evaluate_logs(methods: LoadedModel | Method | Sequence[LoadedModel | Method]
                 "from the transcript", **extra}
 
 
-__all__ = ["TIMES_FROM", "TableOne", "as_method", "evaluate_logs", "method_predictions", "method_rows",
-           "score_session", "session_rows", "table_one", "tables", "with_baselines"]
+__all__ = ["TIMES_FROM", "TableOne", "as_method", "evaluate_logs", "method_predictions",
+           "method_rows", "score_session", "session_rows", "table_one", "tables",
+           "with_baselines"]

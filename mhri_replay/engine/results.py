@@ -255,7 +255,8 @@ def export_results(df: pd.DataFrame, path: Path, inputs: Sequence[str | Path] = 
 
 def read_results(path: str | Path, where: str) -> pd.DataFrame:
     """A result table (.parquet or .csv) as written by ``export_results`` or another
-    system, every column as text except the numbers and flags the schema types."""
+    system: a Parquet table's columns as its schema types them, a CSV's every column as
+    text (``str``; its reader, the predictions method, converts the numbers it uses)."""
     import pandas as pd
 
     path = Path(path)

@@ -73,7 +73,8 @@ class SessionData:
     cues: np.ndarray  # (T, N_CUES) float32 text cues (inputs.text_cues)
     named: np.ndarray  # (T, MAX_HUMANS) float32 the turn names human slot h
     audio: np.ndarray  # (T, N_AUDIO) float32 audio cues (vad.AUDIO_CUES; zeros: no microphone)
-    faces: np.ndarray  # (T, MAX_HUMANS, N_PERSON_FEATURES) float32 (inputs.face_features; zeros: none)
+    # (T, MAX_HUMANS, N_PERSON_FEATURES) float32 (inputs.face_features; zeros: none)
+    faces: np.ndarray
     video_absent: bool  # the log's video is a placeholder
     extra: dict[str, list] = field(default_factory=dict)  # gaze labels for evaluation
 
@@ -155,7 +156,7 @@ def pixel_shapes(t: int, cfg: FrameConfig) -> tuple[tuple[int, ...], tuple[int, 
 
 def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: FrameConfig
                     ) -> SessionData | None:
-    """The cache entry of a session when it passes every check (``logs.cache``): arrays
+    """The cache entry of a session when it passes every check (``core.cache``): arrays
     of the shapes the log's utterances and ``cfg`` make, metadata of the right types."""
     t = len(log.labels()[0])  # the honest size: the log's own utterances
     frames, heads = pixel_shapes(t, cfg)

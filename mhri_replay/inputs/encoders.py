@@ -261,7 +261,8 @@ class HFFrozenVideo:
         cams = []
         for cam in CAMERAS:
             imgs = [cv2.cvtColor(cv2.imdecode(np.frombuffer(f.data, np.uint8), cv2.IMREAD_COLOR),
-                                 cv2.COLOR_BGR2RGB) for f in pick(window.frames.get(cam, []), self.k)]
+                                 cv2.COLOR_BGR2RGB)
+                    for f in pick(window.frames.get(cam, []), self.k)]
             cams.append([im for im in imgs if im is not None])
         return self.encode_frames(cams)
 

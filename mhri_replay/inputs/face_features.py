@@ -154,8 +154,3 @@ def face_features(faces: dict[str, dict[int, list[FaceBox]]],
     return out.transpose(1, 0, 2).reshape(p, n_cam * N_FACE_FEATURES)
 
 
-def camera_features(faces: dict[int, list[FaceBox]] | None, times: Sequence[int],
-                    humans: Sequence[str], size: tuple[int, int]) -> np.ndarray:
-    """(MAX_HUMANS, N_FACE_FEATURES) float32 of one camera over one window
-    (``face_features`` of that camera alone; ``faces`` None: none)."""
-    return face_features({"c": faces or {}}, {"c": times}, ["c"], humans, {"c": size})

@@ -210,6 +210,23 @@ def head_boxes(info: SessionInfo, camera: str) -> list[HeadBox | None]:
 FACE_TO_HEAD = 1.6
 
 
+def head_patch(img: np.ndarray, box: HeadBox) -> np.ndarray | None:
+    """The square of ``img`` (H, W) a head box covers, at its full resolution; None when
+    the head is outside the frame (OpenCV crashes on far centres). A box larger than the
+    frame (a camera very close, a long lens) is the frame: the crop never allocates more
+    than the image itself. The one crop of the model's head crops and of the speakers'
+    mouth motion."""
+    import cv2
+
+    u, v, half = box
+    rows, cols = img.shape[:2]
+    half = min(half, max(rows, cols) / 2)
+    if not (-half <= u <= cols + half and -half <= v <= rows + half):
+        return None
+    side = max(1, int(2 * half))
+    return cv2.getRectSubPix(img, (side, side), (u, v))
+
+
 def tracked_boxes(faces: dict[int, list[FaceBox]], humans: list[str]
                   ) -> Callable[[int], list[HeadBox | None]]:
     """Head boxes from a camera's face tracks: at a frame time, each human's tracked face
@@ -250,16 +267,8 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
         if tracked is not None and c and any(b is None for b in at):
             at = [b if b is not None else t for b, t in zip(at, tracked(f.t_ns), strict=False)]
         for h, box in enumerate(at):
-            if box is not None and c:
-                u, v, half = box
-                rows, cols = img.shape
-                # A box larger than the frame (a camera very close, a long lens) is the frame:
-                # the crop never allocates more than the image itself.
-                half = min(half, max(rows, cols) / 2)
-                if not (-half <= u <= cols + half and -half <= v <= rows + half):
-                    continue  # the head is outside the frame (OpenCV crashes on far centres)
-                side = max(1, int(2 * half))
-                patch = cv2.getRectSubPix(img, (side, side), (u, v))
+            patch = head_patch(img, box) if box is not None and c else None
+            if patch is not None:
                 cv2.resize(patch, (c, c), dst=heads[h, i], interpolation=cv2.INTER_AREA)
     return out, heads
 
@@ -307,7 +316,8 @@ class UtteranceInputs:
     cues: np.ndarray  # (N_CUES,) float32
     named: np.ndarray  # (MAX_HUMANS,) float32
     audio: np.ndarray  # (N_AUDIO,) float32 audio cues (``vad.AUDIO_CUES``; zeros: no microphone)
-    faces: np.ndarray  # (MAX_HUMANS, N_PERSON_FEATURES) float32 (``inputs.face_features``; zeros: none)
+    # (MAX_HUMANS, N_PERSON_FEATURES) float32 (``inputs.face_features``; zeros: none)
+    faces: np.ndarray
 
 
 class SessionInputs:

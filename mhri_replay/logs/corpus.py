@@ -224,7 +224,7 @@ def resolve_corpus(specs: Sequence[str]) -> list[str]:
 
 
 def local_inputs(specs: Sequence[str | Path], *files: str | Path | None) -> list[Path]:
-    """Every local file a command reads, for the output policy (``logs.outputs``): the
+    """Every local file a command reads, for the output policy (``core.outputs``): the
     corpus specs that are files (logs, list files), the logs that folders, globs and
     list files name, and ``files`` (model files, transcripts; None is left out). A spec
     that cannot be resolved adds only itself: the command reports it when it reads it."""

@@ -87,7 +87,8 @@ class SessionWriter:
     def _schema(self, name: str) -> int:
         if name not in self._schemas:
             if name == SCHEMA_COMPRESSED_IMAGE:
-                enc, data = "protobuf", build_file_descriptor_set(CompressedImage).SerializeToString()
+                enc = "protobuf"
+                data = build_file_descriptor_set(CompressedImage).SerializeToString()
             elif name == SCHEMA_RAW_AUDIO:
                 enc, data = "protobuf", build_file_descriptor_set(RawAudio).SerializeToString()
             elif name == SCHEMA_IMAGE_ANNOTATIONS:

@@ -14,9 +14,7 @@ import numpy as np
 
 from mhri_replay.core.constants import ROBOT_ID, TSNE_MAPS
 from mhri_replay.core.errors import MhriError, ModelError, printable
-from mhri_replay.core.files import check_input
 from mhri_replay.core.limits import (
-    MAX_CHECKPOINT_BYTES,
     MAX_MODEL_LAYERS,
     MAX_MODEL_WIDTH,
     MAX_POSITIONS,
@@ -114,14 +112,6 @@ class LoadedModel:
             raise ModelError("the log has no human participants; there is no one to respond to",
                              where, "check the session metadata's participants")
         slot_ids(info)
-
-
-def check_file(path: Path) -> None:
-    """A model file that exists and is within the size limit."""
-    where = str(path)
-    if not path.exists():
-        raise ModelError("no such model file", where, "give a .pt written by mhri-replay train")
-    check_input(path, "model file", MAX_CHECKPOINT_BYTES, ModelError)
 
 
 # Integer sizes of model_args and their bounds (checked before anything is built).

@@ -104,7 +104,7 @@ class UtteranceContext:
                    torch.zeros(b, dtype=torch.bool, device=device))
 
 
-# -- video tokens, slot tokens and fusion ----------------------------------------------------------------
+# -- video tokens, slot tokens and fusion ------------------------------------------------------
 
 class SmallCNN(nn.Module):
     """(N, 2, K, H, W) uint8 -> (N, 2*h*w, C) tokens; 64x48 frames give an 8x6 grid of
@@ -181,8 +181,11 @@ class FaceEncoder(nn.Module):
 
 
 class Fusion(nn.Module):
-    """One vector per utterance from its video tokens, text and timing, and one token a
-    human from its head crops and its slot."""
+    """One vector per utterance from its timing, the robot's own turn, the transcript's
+    speaker, the cues and the text, plus what learned queries (with the text) cross-attend
+    to in the video tokens and the humans' tokens; and one token a human: its slot, the
+    transcript's flags (it spoke, the turn names it) and its face features (the faces
+    topics) or head crops."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -196,7 +199,8 @@ class Fusion(nn.Module):
         elif cfg.use_video and cfg.frames.head_crop:
             self.faces = SlotEncoder(cfg)
         if cfg.use_video:
-            self.cnn = SmallCNN(cfg.frames.frames_per_camera, cfg.video_dim) if cfg.video == "cnn" else None
+            self.cnn = (SmallCNN(cfg.frames.frames_per_camera, cfg.video_dim)
+                        if cfg.video == "cnn" else None)
             if cfg.video != "none":
                 self.video_proj = nn.Linear(cfg.video_dim, d)
                 self.video_pos = nn.Parameter(torch.zeros(cfg.video_tokens, d))
@@ -253,7 +257,8 @@ class Fusion(nn.Module):
         return self.drop(self.ln(x)), slots
 
     def cross_attend(self, q: torch.Tensor, kv: torch.Tensor) -> torch.Tensor:
-        """Multi-head attention of queries (N, Q, D) over video tokens (N, Nv, D)."""
+        """Multi-head attention of queries (N, Q, D) over key/value tokens (N, Nk, D): the
+        video tokens and the humans' tokens (the humans' alone without frame tokens)."""
         n, nq, d = q.shape
         h = self.cfg.n_head
         q = self.q_proj(q).view(n, nq, h, d // h).transpose(1, 2)  # (N, H, Q, D/H)

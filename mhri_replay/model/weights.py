@@ -119,7 +119,8 @@ class _Reader:
 
 
 # -- writing --------------------------------------------------------------------------------
-def export_weights(loaded: LoadedModel, path: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
+def export_weights(loaded: LoadedModel, path: str | Path, inputs: Iterable[str | Path] = (),
+                   ) -> Path:
     """Write ``loaded`` (a model with its network: a loaded checkpoint or a trained one) as a
     weights-only file through ``mhri_replay.core.outputs``."""
     path = Path(path)
@@ -137,7 +138,8 @@ def export_weights(loaded: LoadedModel, path: str | Path, inputs: Iterable[str |
             "text_encoder": loaded.text.spec, "video_encoder": loaded.video_spec,
             "max_humans": loaded.max_humans, "response_classes": [list(c) for c in loaded.classes],
             "metrics": loaded.metrics, "corpus": loaded.corpus,
-            "source_sha256": file_sha256(loaded.path) if loaded.path and loaded.path.is_file() else None,
+            "source_sha256": (file_sha256(loaded.path) if loaded.path and loaded.path.is_file()
+                              else None),
             "step": _flatten(step, "step", arrays),
             "priors": _flatten({k: np.asarray(v, np.float32) for k, v in
                                 (("speaker_transition", loaded.priors.speaker_transition),

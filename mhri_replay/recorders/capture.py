@@ -16,7 +16,8 @@ file played as if live. Every frame is stamped on one monotonic clock when it is
 read, JPEG-encoded by its camera's thread and handed to one writer thread through
 a bounded queue; a frame that finds the queue full, or that a camera skipped
 (a gap of more than 1.5 frame periods: a file or generated source lets its
-reader fall behind by 4 frames, as a camera driver's buffers do), counts as dropped. The counts are shown
+reader fall behind by 4 frames, as a camera driver's buffers do), counts as dropped. The counts are
+shown
 live and logged on /capture/stats once a second.
 
 \b

@@ -68,7 +68,7 @@ class SpeakerConfig:
     def __post_init__(self) -> None:
         if not 0.5 <= self.window_s <= 10 or not 0.05 <= self.hop_s <= self.window_s:
             raise InputError(f"speaker windows of {self.window_s} s every {self.hop_s} s",
-                             "--speaker-window", "windows of 0.5-10 s, a hop up to a window")
+                             "SpeakerConfig", "windows of 0.5-10 s, a hop up to a window")
         if not 0 < self.prune <= 1 or self.min_windows < 1 or self.most < 1:
             raise InputError(f"speaker clustering prune={self.prune}, min_windows="
                              f"{self.min_windows}, most={self.most}", "SpeakerConfig",
@@ -392,7 +392,7 @@ def mouths(log) -> Mouths:
     cameras with tracks (``log``: a SessionLog)."""
     import cv2
 
-    from mhri_replay.inputs.session import FACE_TO_HEAD, mouth_motion
+    from mhri_replay.inputs.session import FACE_TO_HEAD, head_patch, mouth_motion
 
     series: dict[str, list[tuple[int, float]]] = {}
     for camera in log.face_cameras:
@@ -407,10 +407,9 @@ def mouths(log) -> Mouths:
                 continue
             seen = {}
             for b in faces:
-                side = max(2, int(FACE_TO_HEAD * max(b.w, b.h)))
-                if side > 4 * max(img.shape):
+                patch = head_patch(img, (*b.center, max(1.0, FACE_TO_HEAD * max(b.w, b.h) / 2)))
+                if patch is None:
                     continue
-                patch = cv2.getRectSubPix(img, (side, side), b.center)
                 crop = cv2.resize(patch, (CROP, CROP), interpolation=cv2.INTER_AREA)
                 key = (b.participant, b.track)
                 if key in last:

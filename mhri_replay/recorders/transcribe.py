@@ -11,7 +11,8 @@ Voice activity detection (Silero VAD) finds the speech in /audio/mic. The engine
 recognises it offline: Whisper base (the default) through faster-whisper, its
 weights from their wheels (whisper-small where its wheels hold the whole model), or
 pocketsphinx (the small fallback), or a local Whisper folder (faster-whisper:FOLDER;
-whisper:FOLDER through transformers, extra hf). Whisper's words are cut into utterances at pauses and where the voice changes.
+whisper:FOLDER through transformers, extra hf). Whisper's words are cut into utterances at pauses
+and where the voice changes.
 Every utterance gets a speaker and a confidence: by voice (a diarization of
 Resemblyzer's speaker embeddings into --speakers voices, default as many as it finds),
 by face where the log has face tracks (whose mouth moves while the VAD hears speech),

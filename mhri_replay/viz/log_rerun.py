@@ -350,16 +350,6 @@ def log_transcripts(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
                                                   rr.TextLogLevel.INFO for w in warn]))
 
 
-def log_transcript(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                   utterance_id: str, speaker: str | None, text: str, name: str | None = None,
-                   doubt: float | None = None) -> None:
-    """One transcript entry, at the utterance's start; ``doubt``: the confidence of an
-    attribution of low confidence, shown and logged as a warning."""
-    log_transcripts(rec, clock, [t_ns], [index],
-                    [transcript_line(utterance_id, speaker, text, name, doubt)],
-                    [doubt is not None])
-
-
 def _series(rec: rr.RecordingStream, clock: Clock, path: str, t_ns: Sequence[int],
             index: Sequence[int], values: Sequence[float]) -> None:
     if values:

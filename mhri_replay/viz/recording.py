@@ -140,8 +140,9 @@ def heads_over_time(static: dict[str, tuple[float, float]],
     return at
 
 
-def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock, utts: Sequence[ReplayedUtterance],
-                  prefix: str = "", names: dict[str, str] | None = None) -> None:
+def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock,
+                  utts: Sequence[ReplayedUtterance], prefix: str = "",
+                  names: dict[str, str] | None = None) -> None:
     """The model's decisions on ``utts``, each at its utterance's end (when the robot
     makes it): the class probabilities and the cards, as columns."""
     t, i = [u.utterance.end_ns for u in utts], [u.index for u in utts]
@@ -221,13 +222,36 @@ def _scene_heads(rec: rr.RecordingStream, log: SessionLog,
     return heads_over_time(static, faces.get(CAMERA_SCENE, []))
 
 
+def _log_transcript(rec: rr.RecordingStream, clock: log_rerun.Clock, info: SessionInfo,
+                   utts: Sequence[ReplayedUtterance]) -> None:
+    """The utterances' transcript lines, each at its start: names beside ids, uncertain
+    speakers flagged."""
+    names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
+    lines = [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
+                                       names.get(u.utterance.speaker or ""),
+                                       doubts.get(u.utterance.id)) for u in utts]
+    log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in utts],
+                              [u.index for u in utts], lines,
+                              [u.utterance.id in doubts for u in utts])
+
+
+def start_recording(rec: rr.RecordingStream, log: SessionLog, suffix: str = "",
+                    ) -> log_rerun.Clock:
+    """What every recording of a session begins with: its clock from the log's start, only
+    the log's own timelines, its name in the viewer's list (``recording_name``)."""
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    rec.send_recording_name(recording_name(log, suffix))
+    return log_rerun.Clock(log.start_ns)
+
+
 def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: SessionInfo,
                     shown: list[ReplayedUtterance], classes: dict[str, list[str]],
                     heads: Callable) -> None:
     """Each utterance's transcript line (names beside ids, uncertain speakers flagged), its
     annotation (arrows and truth), the model's decisions and its failure; the series and
     texts as columns, one call an entity, the arrows (cleared at each start) one by one."""
-    names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
+    names = {p.id: p.name for p in info.participants}
     for u in shown:
         a, s = u.annotation, u.utterance
         log_rerun.clear_addressing(rec, clock, s.start_ns, u.index)
@@ -236,12 +260,7 @@ def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: Sessi
                               a.listeners, predicted=False)
         log_rerun.log_addressing(rec, clock, s.end_ns, u.index, heads(s.end_ns), u.speaker,
                           u.listeners, predicted=True)
-    log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in shown],
-                       [u.index for u in shown],
-                       [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
-                                           names.get(u.utterance.speaker or ""),
-                                           doubts.get(u.utterance.id)) for u in shown],
-                       [u.utterance.id in doubts for u in shown])
+    _log_transcript(rec, clock, info, shown)
     annotated = [u for u in shown if u.annotation is not None]
     t, i = [u.utterance.start_ns for u in annotated], [u.index for u in annotated]
     log_rerun.log_truth(rec, clock, t, i, "speaker", classes["speaker"],
@@ -257,7 +276,8 @@ def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: Sessi
     log_decisions(rec, clock, shown, names=names)
     for u in shown:
         if u.failure:
-            log_rerun.log_failure(rec, clock, u.utterance.end_ns, u.index, u.utterance.id, u.failure)
+            log_rerun.log_failure(rec, clock, u.utterance.end_ns, u.index, u.utterance.id,
+                                  u.failure)
 
 
 def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
@@ -272,8 +292,8 @@ def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionRe
         failed = np.array([bool(u.failure) for u in shown], dtype=bool)
         log_rerun.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
                         m.labels[idx], [u.hover for u in shown], failed)
-        log_rerun.log_tsne_current(rec, clock, [u.utterance.end_ns for u in shown], idx.tolist(), name,
-                            m.points[idx], [u.hover for u in shown])
+        log_rerun.log_tsne_current(rec, clock, [u.utterance.end_ns for u in shown],
+                                   idx.tolist(), name, m.points[idx], [u.hover for u in shown])
 
 
 def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
@@ -312,10 +332,7 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     is one of several sessions in one file; ``cameras``: how the frames are held
     (``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
-    clock = log_rerun.Clock(log.start_ns)
-    rec.set_log_time_enabled(False)
-    rec.set_log_tick_enabled(False)
-    rec.send_recording_name(recording_name(log))
+    clock = start_recording(rec, log)
     audio, speech = _session_audio(rec, replay)
     rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
                                         has_audio=audio is not None, several=several,
@@ -373,7 +390,8 @@ def decision_line(u: ReplayedUtterance) -> str:
     """A method's decision on ``u`` as one line, against the annotation where there is one."""
     line = f"[{u.utterance.id}] {u.response}"
     if u.true_response is not None:
-        line += f"  (annotated {u.true_response}: {'right' if u.response == u.true_response else 'wrong'})"
+        right = "right" if u.response == u.true_response else "wrong"
+        line += f"  (annotated {u.true_response}: {right})"
     return line
 
 
@@ -386,10 +404,7 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     against the annotated response (``truth/response``) on the same timeline;
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
-    clock = log_rerun.Clock(log.start_ns)
-    rec.set_log_time_enabled(False)
-    rec.set_log_tick_enabled(False)
-    rec.send_recording_name(recording_name(log, f": {' vs '.join(names)}"))
+    clock = start_recording(rec, log, f": {' vs '.join(names)}")
     rec.send_blueprint(diff_blueprint([log_rerun.entity_part(n) for n in names], several))
     first = replays[0].utterances
     classes = response_classes_of(replays)
@@ -421,12 +436,7 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
             wrong = u.true_response is not None and u.response != u.true_response
             rec.log(f"{prefix}{ENTITY_DECISION}", rr.TextLog(
                 decision_line(u), level=rr.TextLogLevel.WARN if wrong else rr.TextLogLevel.INFO))
-    people, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
-    log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in first], [u.index for u in first],
-                       [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
-                                           people.get(u.utterance.speaker or ""),
-                                           doubts.get(u.utterance.id)) for u in first],
-                       [u.utterance.id in doubts for u in first])
+    _log_transcript(rec, clock, log.info, first)
     for u in first:
         s = u.utterance
         if s.id in disagreements:

@@ -4,7 +4,8 @@
     python -m mhri_replay.viz.screenshot replay.rrd shot.png --settle 240 --at 41.8
 
 Starts the rerun CLI's web viewer on 127.0.0.1, has it load the recording from a
-static file server on 127.0.0.1, opens it in the system's chromium through Playwright (``pip install 'mhri-replay[screenshot]'``;
+static file server on 127.0.0.1, opens it in the system's chromium through Playwright (``pip
+install 'mhri-replay[screenshot]'``;
 Playwright drives the installed browser, it downloads none), waits for the viewer
 to compile its shaders on the software rasteriser (and, with ``--at``, puts the time
 cursor there, paused), and saves a PNG.

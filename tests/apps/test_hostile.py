@@ -141,8 +141,8 @@ def world(tmp_path_factory) -> dict:
     (d / "kids.csv").write_text("id,role,name\n" + kids)
     # Calibration files.
     cam = {"fx": 500, "fy": 500, "cx": 32, "cy": 24, "position": [0, 0, 1], "look_at": [1, 0, 1]}
-    matrix = "%YAML:1.0\nscene:\n  camera_matrix: !!opencv-matrix\n    {}\n  position: [0, 0, 1]\n" \
-             "  look_at: [1, 0, 1]\n"
+    matrix = "%YAML:1.0\nscene:\n  camera_matrix: !!opencv-matrix\n    {}\n" \
+             "  position: [0, 0, 1]\n  look_at: [1, 0, 1]\n"
     for name, text in {
         "cal_list.json": "[1, 2, 3]",
         "cal_type.json": json.dumps({"scene": {**cam, "fx": "abc"}}),

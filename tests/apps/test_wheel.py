@@ -68,7 +68,8 @@ def test_diff_without_logs_runs_from_an_installed_wheel(installed, tmp_path):
     assert (tmp_path / "d.rrd").stat().st_size > 0
     # the default model, from the wheel's weights-only file, replays without torch
     r = run_installed(installed, tmp_path, "-c",
-                      "import sys; from mhri_replay.cli import main; import mhri_replay.sample_logs "
-                      "as s; rc = main([str(s.FOLDER / 'task_01.mcap'), '--save', 'r.rrd']); "
+                      "import sys; from mhri_replay.cli import main; "
+                      "import mhri_replay.sample_logs as s; "
+                      "rc = main([str(s.FOLDER / 'task_01.mcap'), '--save', 'r.rrd']); "
                       "print(rc, 'torch' in sys.modules)")
     assert r.returncode == 0 and r.stdout.split()[-2:] == ["0", "False"], r.stderr

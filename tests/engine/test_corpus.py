@@ -219,7 +219,8 @@ def test_eval_command_on_a_corpus_with_a_damaged_log(corpus, cluster, tmp_path, 
         for method, row in direct["methods"].items():
             assert {k: v for k, v in table["methods"][method].items() if " ms " not in k} == \
                 {k: v for k, v in row.items() if " ms " not in k}
-    assert main(["eval", str(listing), "--predictions", str(tmp_path / "rows.csv"), "--workers", "0"]) == 0
+    assert main(["eval", str(listing), "--predictions", str(tmp_path / "rows.csv"),
+                 "--workers", "0"]) == 0
     import pandas as pd
 
     assert len(pd.read_csv(tmp_path / "rows.csv")) == rows_of(tmp_path / "one.parquet").num_rows

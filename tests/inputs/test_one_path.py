@@ -117,7 +117,8 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
 
 @pytest.mark.parametrize("off", ["use_video", "use_text"])
 def test_a_model_without_video_or_text_streams_only_what_it_reads(off, model, cache):
-    """The shipped model's config without video (the faces topics) or without text: the inputs it reads and its decisions equal the cache's."""
+    """The shipped model's config without video (the faces topics) or without text: the
+    inputs it reads and its decisions equal the cache's."""
     from dataclasses import replace
 
     from mhri_replay.model.network import WhomToRespond

@@ -70,7 +70,8 @@ def test_windows_hold_the_frames_of_each_utterance(tmp_path, make_log):
         assert u == made.utterances[w.index]
         assert w.annotation == made.annotations[u.id]
         for cam in ("scene", "robot_eye"):
-            expected = [(t, j) for c, t, j in made.frames if c == cam and u.start_ns <= t <= u.end_ns]
+            expected = [(t, j) for c, t, j in made.frames
+                        if c == cam and u.start_ns <= t <= u.end_ns]
             assert [(f.t_ns, f.data) for f in w.frames[cam]] == expected and expected
 
 

@@ -83,7 +83,8 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
         video = torch.randn(b, t, cfg.video_tokens, cfg.video_dim)
     heads = torch.randint(0, 256, (b, t, 2, 4, K, CROP, CROP), dtype=torch.uint8)
     heads[:, :, :, humans:] = 0  # as inputs.decode_frames: no crops past the session's humans
-    if cfg.people == "faces":  # face features (inputs.face_features), zero past the session's humans
+    # face features (inputs.face_features), zero past the session's humans
+    if cfg.people == "faces":
         heads = torch.randn(b, t, 4, N_PERSON_FEATURES)
         heads[:, :, humans:] = 0
     slot_mask, class_mask = masks(humans, response_classes(2))

@@ -153,8 +153,9 @@ CASES = {
         t, "step.w_in", t["step.w_in"].astype(np.float64))), "not of type"),
     "a huge declared size": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, model_args={**m["model_args"], "d_model": 1 << 40})), "out of range"),
-    "more positions than it holds": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
-        m, model_args={**m["model_args"], "n_positions": 65536})), "positions of width"),
+    "more positions than it holds": (lambda p: _rewrite(
+        default_weights_path(), p, meta=lambda m: _set(
+            m, model_args={**m["model_args"], "n_positions": 65536})), "positions of width"),
     "the wide path dropped": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, step={"dict": {**m["step"]["dict"], "wide": False}})), "wide path"),
     "a method's name": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(

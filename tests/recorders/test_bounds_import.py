@@ -146,7 +146,8 @@ def test_import_onto_its_own_transcript_is_refused(tmp_path, capsys):
     assert t.read_bytes() == before
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=15, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(cues=st.lists(st.tuples(
     st.one_of(st.floats(allow_nan=True, allow_infinity=True),
               st.integers(min_value=-10**30, max_value=10**30)),

@@ -53,7 +53,8 @@ def test_csv_round_trip(tmp_path: Path) -> None:
     assert [r["content"] for r in rows] == ["Hello robot", "Hi! What can I do for you?",
                                             "Where is the lab?"]
     assert [(r["start"], r["listeners"], r["gaze"], r["respond"]) for r in rows] == [
-        ("0.200", "robot", "robot", "no"), ("1.000", "A;B", "A", "no"), ("1.700", "robot", "A", "B")]
+        ("0.200", "robot", "robot", "no"), ("1.000", "A;B", "A", "no"),
+        ("1.700", "robot", "A", "B")]
     # The export is a transcript and annotations at once.
     assert main([*common, "-a", str(out), "-o", str(again)]) == 0
     assert labels(again) == labels(first)

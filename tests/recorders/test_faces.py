@@ -359,7 +359,8 @@ def test_face_tracks_give_per_person_head_crops_without_calibration(gif_log, tmp
     for cam in range(2):
         a, b = real[:, cam, 0].astype(float), real[:, cam, 1].astype(float)
         # A's and B's crops are pictures (not blank), and different people.
-        assert a.std() > 15 and b.std() > 15 and abs(a.mean() - b.mean()) + np.abs(a - b).mean() > 10
+        assert a.std() > 15 and b.std() > 15
+        assert abs(a.mean() - b.mean()) + np.abs(a - b).mean() > 10
         assert not real[:, cam, 2:].any()  # no third or fourth human
 
 

@@ -375,8 +375,9 @@ def test_every_mpgt_conversation_imports(tmp_path: Path) -> None:
     # The real conversation's statistics `record synth` prints beside the simulator's.
     real = conversation_stats(summaries)
     for f in dataclasses.fields(real):
+        tolerance = 0.05 if "pct" in f.name else 0.005
         assert getattr(real, f.name) == pytest.approx(getattr(MPGT_CONVERSATION, f.name),
-                                                      abs=0.05 if "pct" in f.name else 0.005), f.name
+                                                      abs=tolerance), f.name
     assert real.answered_pct == pytest.approx(100 * answered_total / human)
 
 

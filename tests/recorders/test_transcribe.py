@@ -495,9 +495,11 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     path = tmp_path / "t.rrd"
     rec.save(str(path))
     clock = log_rerun.Clock(0)
-    for k, uid in enumerate(("u1", "u2")):
-        log_rerun.log_transcript(rec, clock, k * 1_000_000_000, k, uid, "S1", "hello", "Speaker 1",
-                          speaker_doubts(info).get(uid))
+    doubts, ids = speaker_doubts(info), ("u1", "u2")
+    log_rerun.log_transcripts(rec, clock, [0, 1_000_000_000], [0, 1],
+                              [log_rerun.transcript_line(uid, "S1", "hello", "Speaker 1",
+                                                         doubts.get(uid)) for uid in ids],
+                              [uid in doubts for uid in ids])
     rec.flush()
     del rec
     rows = read_rrd(path)["/transcript"].dropna(subset=["TextLog:text"]).sort_values(

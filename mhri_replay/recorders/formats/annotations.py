@@ -109,7 +109,8 @@ class TierMapping:
     def __post_init__(self) -> None:
         for name in ("speaker_tiers", "addressee_tier", "gaze_tier", "response_tier"):
             if not isinstance(getattr(self, name), str):
-                raise InputError(f"{name} must be a string, not {type(getattr(self, name)).__name__}",
+                given = type(getattr(self, name)).__name__
+                raise InputError(f"{name} must be a string, not {given}",
                                  "tier mapping", "see docs/import.md, 'Tier mapping'")
         if not isinstance(self.addressee_codes, dict) or not all(
                 isinstance(k, str) and isinstance(v, list) and all(isinstance(g, str) for g in v)

@@ -107,7 +107,8 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
 @click.option("--casual-share", type=click.FloatRange(0, 1), default=None,
               help="Share of casual sessions (default 0.167).")
 @click.option("--config", "overrides", multiple=True, metavar="KEY=VALUE",
-              help="Set any simulator knob (see mhri_replay/recorders/synth/config.py); repeatable.")
+              help="Set any simulator knob (see mhri_replay/recorders/synth/config.py); "
+                   "repeatable.")
 @click.option("--samples", is_flag=True,
               help="Write the three sample sessions instead (task_01 of about 3 minutes, "
                    "task_02, casual_01); --sessions is ignored.")
@@ -115,8 +116,8 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
               help="Sessions written in parallel.")
 @click.option("--mic", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Give the sessions a microphone: the speech of this real 16 kHz mono WAV "
-                   "laid where each person speaks (mhri_replay/recorders/synth/microphone.py); without "
-                   "it the files are as before.")
+                   "laid where each person speaks (mhri_replay/recorders/synth/microphone.py); "
+                   "without it the files are as before.")
 def synth_command(n_sessions: int, seed: int, out: Path, humans: str | None,
                   casual_share: float | None, overrides: tuple[str, ...], samples: bool,
                   jobs: int, mic: Path | None) -> None:

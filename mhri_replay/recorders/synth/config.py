@@ -1,7 +1,8 @@
 """Every knob of the scenario simulator, in one typed, documented, self-checking config.
 
 Defaults reproduce the paper's corpus (Zhu, Miyoshi, Okafuji 2025, section IV-A) and
-the calibration in the simulator spec (docs/simulator.md): 60 sessions, about 82 minutes, about 1,111
+the calibration in the simulator spec (docs/simulator.md): 60 sessions, about 82 minutes, about
+1,111
 utterances, 16.7 % casual sessions, about 10 % multi-listener utterances, 15-20 %
 misaligned gaze, and a gaze if-then rule near 30.0 / 65.5 / 59.5 %. Each cue is only
 partly reliable; its reliability is a knob here so that it can be recalibrated.

@@ -118,7 +118,8 @@ def plan_timelines(turns: list[Turn], times: list[tuple[float, float]], targets:
                 tl.gaze[h].append(GazeSegment(t1 - 0.6, nxt.speaker))
             # A small mouth opening just before speaking (or, rarely, without speaking).
             about_to_speak = nxt is not None and nxt.speaker == h and not turn.is_robot
-            if rng.random() < (cfg.pre_speech_hit if about_to_speak else cfg.pre_speech_false_alarm):
+            hit = cfg.pre_speech_hit if about_to_speak else cfg.pre_speech_false_alarm
+            if rng.random() < hit:
                 tl.mouths.append(MouthEvent(h, max(t0, t1 - 0.5), t1 + 0.1, 0.0, 0.0))
     for segs in tl.gaze.values():
         segs.sort(key=lambda s: s.t0)

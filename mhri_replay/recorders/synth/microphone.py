@@ -46,7 +46,8 @@ class SpeechPool:
     def describe(self) -> dict[str, object]:
         return {"source": self.source, "sha256": self.sha256,
                 "speech_s": round(len(self.samples) / SPEECH_RATE, 3),
-                "how": "real speech laid over each utterance (mhri_replay/recorders/synth/microphone.py)"}
+                "how": "real speech laid over each utterance "
+                       "(mhri_replay/recorders/synth/microphone.py)"}
 
 
 def speech_pool(path: Path) -> SpeechPool:

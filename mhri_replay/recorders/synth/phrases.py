@@ -241,7 +241,9 @@ def fill(template: str, rng: np.random.Generator, partner_name: str = "hey") -> 
 # A template is a question when it starts with one of these (or is a side question,
 # said with a rising voice); a manual transcript ends it in '?'.
 QUESTION_STARTS = frozenset(
-    ["where", "what", "what's", "where's", "which", "how", "when", "who", "why", "is", "are", "do", "does", "did", "can", "could", "would", "will", "should", "shall", "may", "have", "wasn't", "didn't"])
+    ["where", "what", "what's", "where's", "which", "how", "when", "who", "why", "is", "are",
+     "do", "does", "did", "can", "could", "would", "will", "should", "shall", "may", "have",
+     "wasn't", "didn't"])
 
 
 def is_question(intent: str, template_words: list[str]) -> bool:

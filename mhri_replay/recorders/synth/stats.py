@@ -79,7 +79,8 @@ def format_stats(st: CorpusStats) -> str:
         ("minutes recorded", f"{st.minutes:.1f}", ""),
         ("utterances", f"{st.utterances}", f"~{PAPER['utterances']:,}"),
         ("utterances a session", f"{st.utterances / max(1, st.sessions):.1f}", "~18.5"),
-        ("mean utterance length", f"{st.mean_utterance_s:.2f} s", f"~{PAPER['mean_utterance_s']} s"),
+        ("mean utterance length", f"{st.mean_utterance_s:.2f} s",
+         f"~{PAPER['mean_utterance_s']} s"),
         ("casual sessions", f"{st.casual_pct:.1f} %", f"{PAPER['casual_pct']} %"),
         ("multi-listener utterances", f"{st.multi_listener_pct:.1f} %", "~10 %"),
     ]
