@@ -1,7 +1,7 @@
 """Replay to .rrd: wall time, peak memory and recording size against the log.
 
 \b
-    python bench/bench_replay.py                          # mhri_replay/sample_logs/task_01.mcap, default model
+    python bench/bench_replay.py          # mhri_replay/sample_logs/task_01.mcap, default model
     python bench/bench_replay.py LOG.mcap --model m.pt --repeat 3
 
 Each measurement runs in a fresh process (so peak RSS is its own): a bare iteration
@@ -54,7 +54,7 @@ def _replay(path: str, model: str | None, out: str, q) -> None:
     # Imported once a process, before the first session: timed apart from the replay.
     import rerun  # noqa: F401
 
-    import mhri_replay.engine.evaluate  # noqa: F401
+    import mhri_replay.engine.evaluate
     import mhri_replay.viz.recording  # noqa: F401
     imports = time.perf_counter() - t
     t = time.perf_counter()

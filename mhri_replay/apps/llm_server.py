@@ -4,7 +4,8 @@ One loaded model answers many runs: start the server once, then point ``eval``,
 ``replay`` and ``diff`` at it with ``--llm-url``. It speaks the part of the OpenAI
 chat API the LLM method uses (``POST /v1/chat/completions``, ``GET /v1/models``),
 always greedy, one generation at a time, with structured output for enum schemas
-(``response_format`` json_schema: the answer is constrained to one of the values), and listens on 127.0.0.1 only: nothing is
+(``response_format`` json_schema: the answer is constrained to one of the values), and listens on
+127.0.0.1 only: nothing is
 served to other machines. Requests are checked before they size anything (body at
 most 1 MB, at most 200 messages, 1..256 new tokens, a prompt of at most
 ``--max-prompt-tokens`` tokens, counted before anything is generated), so what one
@@ -127,7 +128,7 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
         protocol_version = "HTTP/1.1"
         timeout = READ_TIMEOUT_S  # a client that trickles its request is dropped
 
-        def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 (stdlib name)
+        def log_message(self, format: str, *args: Any) -> None:  # stdlib name
             pass  # one line a request would drown the run's own output
 
         def handle_one_request(self) -> None:
@@ -197,7 +198,7 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
             except OSError:
                 return True
 
-        def do_GET(self) -> None:  # noqa: N802 (stdlib name)
+        def do_GET(self) -> None:  # stdlib name
             self._read()
             if self._foreign():
                 return None
@@ -206,7 +207,7 @@ def make_handler(chat: LocalChat, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
             self._send(200, {"object": "list", "data": [
                 {"id": chat.name, "object": "model", "owned_by": "mhri-replay"}]})
 
-        def do_POST(self) -> None:  # noqa: N802 (stdlib name)
+        def do_POST(self) -> None:  # stdlib name
             deadline = time.monotonic() + request_timeout_s
             if self._foreign():
                 return None

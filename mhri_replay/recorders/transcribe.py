@@ -11,7 +11,8 @@ Voice activity detection (Silero VAD) finds the speech in /audio/mic. The engine
 recognises it offline: Whisper base (the default) through faster-whisper, its
 weights from their wheels (whisper-small where its wheels hold the whole model), or
 pocketsphinx (the small fallback), or a local Whisper folder (faster-whisper:FOLDER;
-whisper:FOLDER through transformers, extra hf). Whisper's words are cut into utterances at pauses and where the voice changes.
+whisper:FOLDER through transformers, extra hf). Whisper's words are cut into utterances at pauses
+and where the voice changes.
 Every utterance gets a speaker and a confidence: by voice (a diarization of
 Resemblyzer's speaker embeddings into at most --speakers voices, default 8, each voice
 taken only where the audio earns it and the transcript hears it),

@@ -109,7 +109,8 @@ class TierMapping:
     def __post_init__(self) -> None:
         for name in ("speaker_tiers", "addressee_tier", "gaze_tier", "response_tier"):
             if not isinstance(getattr(self, name), str):
-                raise InputError(f"{name} must be a string, not {type(getattr(self, name)).__name__}",
+                given = type(getattr(self, name)).__name__
+                raise InputError(f"{name} must be a string, not {given}",
                                  "tier mapping", "see docs/import.md, 'Tier mapping'")
         if not isinstance(self.addressee_codes, dict) or not all(
                 isinstance(k, str) and isinstance(v, list) and all(isinstance(g, str) for g in v)
@@ -393,7 +394,7 @@ def read_eaf(path: Path, mapping: TierMapping,
         return [], []
     try:
         eaf = pympi.Elan.Eaf(str(path))  # pympi takes a path: the file checked just above
-    except Exception as e:  # noqa: BLE001 - pympi passes on XML and file errors as they come
+    except Exception as e:  # pympi passes on XML and file errors as they come
         problems.add(str(path), f"not an ELAN file pympi can read ({type(e).__name__}: {e})")
         return [], []
     doc = _Eaf(path, eaf, _annotation_lines(text))
