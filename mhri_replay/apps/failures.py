@@ -13,8 +13,10 @@ process pool or on Ray; the others in this process); a failure is a scored utter
 annotated one. They are ranked with the confident mistakes first: by the probability
 the method gave its wrong decision, highest first (ties: the lowest probability of the
 right one). The table lists the first `--top`; `--out` writes them all (Parquet);
-`--save` writes one Rerun recording of the worst `--top`, each session with only
-those failures and the utterance before each (what led to it), to open with `rerun`.
+`--save` writes one Rerun recording of the worst `--top`, to open with `rerun`: one
+step of its `failure` timeline a failure, in the order listed (across sessions), each
+with its card, both cameras at its decision, the transcript around it and the response
+probabilities of its window.
 """
 
 from __future__ import annotations
@@ -99,9 +101,14 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
             pq.write_table(ranked, tmp_out)
         click.echo(f"wrote {out}")
     if save is not None and ranked.num_rows:
+        from mhri_replay.engine.failures import replay_worst
+        from mhri_replay.logs.corpus import is_uri
         from mhri_replay.viz.replayer import write_worst
 
-        click.echo(f"saved {write_worst(method, ranked.slice(0, top), save)}")
+        worst = ranked.slice(0, top)
+        logs = [e for e in dict.fromkeys(worst.column("log").to_pylist()) if not is_uri(e)]
+        with replay_worst(method, worst) as failures:
+            click.echo(f"saved {write_worst(failures, save, logs)}")
     return 0
 
 

@@ -56,6 +56,7 @@ TRANSCRIPT_SOURCES = (SOURCE_ASR, SOURCE_MANUAL, SOURCE_SIMULATED)
 RERUN_APP_ID = "mhri-replay"
 TIMELINE_SESSION = "session_time"  # duration since the session's first message
 TIMELINE_UTTERANCE = "utterance"  # sequence: the utterance's index in its session
+TIMELINE_FAILURE = "failure"  # sequence: a failure's rank (failures --save), 1 = worst
 ENTITY_CAMERAS = {CAMERA_SCENE: "cameras/scene", CAMERA_EYE: "cameras/robot_eye"}
 ENTITY_ARROWS_TRUE = "cameras/scene/addressing/true"  # speaker -> listeners, annotated
 ENTITY_ARROWS_PRED = "cameras/scene/addressing/predicted"
@@ -72,6 +73,10 @@ ENTITY_TSNE = "tsne"  # tsne/{scene,response}/{reference,session,failures,curren
 TSNE_MAPS = ("scene", "response")
 ENTITY_MODELS = "models"  # diff: models/<name>/... one subtree per model
 ENTITY_DISAGREEMENTS = "disagreements"  # diff: disagreements/<utterance id>
+ENTITY_LANES = "decisions"  # diff: decisions/<k>_<row>: a lane of response decisions each
+ENTITY_LEGEND = "classes"  # diff: the class colours, once, as a text document
+ENTITY_RANKING = "ranking"  # failures --save: the ranked list, the current one marked
+ENTITY_WINDOW = "window"  # failures --save: the response probabilities around the failure
 
 # (schema name, message encoding) each known topic must have.
 TOPIC_SCHEMAS = {

@@ -85,7 +85,8 @@ class Comparison:
                         "p_value": self.mcnemar.p_value},
             "pairs": [{"a": a, "b": b, "a_only": m.a_only, "b_only": m.b_only,
                        "p_value": m.p_value} for (a, b), m in self.pairs.items()],
-            "utterances": [{"session": r["session"], "utterance_id": r["utterance_id"],
+            "utterances": [{"log": r["log"], "session": r["session"],
+                            "utterance_id": r["utterance_id"],
                             "true": r["response_true"],
                             **{n: r[f"pred:{n}"] for n in self.names},
                             "right": [n for n in self.names if r[f"correct:{n}"]]
@@ -136,7 +137,7 @@ def compare_methods(methods: Sequence[Method], logs: Sequence[str | Path],
                 echo(f"note: {log.where}: no annotations; its disagreements are recorded "
                      f"but not scored", err=True)
             continue
-        base = scored[0][["session", "utterance_id", "gaze_category", "aligned",
+        base = scored[0][["log", "session", "utterance_id", "gaze_category", "aligned",
                           "response_true"]].copy()
         for name, s in zip(names, scored, strict=True):
             base[f"pred:{name}"] = s["response_pred"].to_numpy()
@@ -175,8 +176,8 @@ def format_report(result: Comparison) -> str:
                  f"{d['right']['neither']})")
     for u in d["utterances"]:
         preds = ", ".join(f"{n}: {u[n]}" for n in result.names)
-        lines.append(f"  {u['session']} {u['utterance_id']}: annotated {u['true']}, {preds}"
-                     f" — right: {', '.join(u['right'])}")
+        lines.append(f"  {Path(u['log']).name} {u['utterance_id']}: annotated {u['true']}, "
+                     f"{preds} — right: {', '.join(u['right'])}")
     for p in d["pairs"]:
         lines.append(f"exact McNemar: {p['a']} only right {p['a_only']}, {p['b']} only right "
                      f"{p['b_only']}, p = {p['p_value']:.4g}")

@@ -9,6 +9,9 @@ table (``engine.results``) are read into memory.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pyarrow as pa
@@ -16,6 +19,8 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, failure_kind
+from mhri_replay.engine.methods import Method
+from mhri_replay.engine.replay_records import ReplayedUtterance, SessionReplay
 from mhri_replay.engine.runner import LOG_COLUMN
 
 COLUMNS = ("rank", LOG_COLUMN, "session", "utterance_id", "index", "start_s", "end_s", "text",
@@ -76,4 +81,50 @@ def in_process_rows(methods, corpus: list[str], out: Path, by: tuple[str, ...] =
     return table
 
 
-__all__ = ["COLUMNS", "MAX_TOP", "format_table", "in_process_rows", "rank_failures"]
+@dataclass(frozen=True)
+class RankedFailure:
+    """One of the worst failures, as ``rank_failures`` ranked it, with its session's replay
+    by the method (``viz.replayer.write_worst`` draws these, one step a failure)."""
+
+    rank: int  # 1 = worst
+    log: str  # the corpus entry (a path or a URI), as the table names it
+    replay: SessionReplay  # the whole session, every failure but those ranked unmarked
+    index: int  # the failure's place in ``replay.utterances``
+
+    @property
+    def utterance(self) -> ReplayedUtterance:
+        return self.replay.utterances[self.index]
+
+
+@contextmanager
+def replay_worst(method: Method, worst: pa.Table) -> Iterator[list[RankedFailure]]:
+    """The failures of ``worst`` (a slice of ``rank_failures``), in its order, each with its
+    session replayed by ``method`` once a session (a remote log fetched for as long as the
+    block runs: the recording reads its frames)."""
+    from mhri_replay.engine.replay import replay_session
+    from mhri_replay.logs.corpus import local_log
+    from mhri_replay.logs.reader import SessionLog
+
+    rows = worst.select(["rank", LOG_COLUMN, "utterance_id"]).to_pylist()
+    chosen: dict[str, set[str]] = {}
+    for r in rows:
+        chosen.setdefault(r[LOG_COLUMN], set()).add(r["utterance_id"])
+    with ExitStack() as stack:
+        replays: dict[str, SessionReplay] = {}
+        for entry, uids in chosen.items():
+            log = SessionLog(stack.enter_context(local_log(entry)))
+            r, _ = replay_session(method, log, speech=False)
+            r.utterances = [u if u.utterance.id in uids else replace(u, failure="")
+                            for u in r.utterances]
+            replays[entry] = r
+        out = []
+        for r in rows:
+            replay = replays[r[LOG_COLUMN]]
+            index = next(k for k, u in enumerate(replay.utterances)
+                         if u.utterance.id == r["utterance_id"])
+            out.append(RankedFailure(r["rank"], r[LOG_COLUMN], replay, index))
+        yield out
+
+
+__all__ = ["COLUMNS", "MAX_TOP", "RankedFailure", "format_table", "in_process_rows",
+           "rank_failures", "replay_worst"]

@@ -21,12 +21,17 @@ from mhri_replay.core.constants import (
     ENTITY_CURRENT,
     ENTITY_DISAGREEMENTS,
     ENTITY_FAILURES,
+    ENTITY_LANES,
+    ENTITY_LEGEND,
     ENTITY_MODELS,
+    ENTITY_RANKING,
     ENTITY_SCORES,
     ENTITY_SPEECH,
     ENTITY_TRANSCRIPT,
     ENTITY_TRUTH,
     ENTITY_TSNE,
+    ENTITY_WINDOW,
+    TIMELINE_FAILURE,
     TIMELINE_SESSION,
     TSNE_MAPS,
 )
@@ -137,22 +142,44 @@ def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
     ))
 
 
-def diff_blueprint(model_names: Sequence[str], several: bool = False) -> rrb.Blueprint:
-    """Both models side by side: each one's card and response probabilities, the
-    disagreements and the transcript below; ``several``: the file holds several
-    sessions, listed in the open recordings panel."""
-    columns = [
-        rrb.Vertical(
-            rrb.TextDocumentView(origin=f"{ENTITY_MODELS}/{name}/{ENTITY_CURRENT}", name=name),
-            _scores(prefix=f"{ENTITY_MODELS}/{name}/")[0],
-        )
-        for name in model_names
-    ]
+def _whole_session(duration_s: float | None) -> rrb.TimeAxis | None:
+    if not duration_s or duration_s <= 0:
+        return None
+    return rrb.TimeAxis(view_range=rr.TimeRange(
+        start=rr.TimeRangeBoundary.absolute(seconds=0.0),
+        end=rr.TimeRangeBoundary.absolute(seconds=duration_s)))
+
+
+def diff_blueprint(model_names: Sequence[str], several: bool = False,
+                   duration_s: float | None = None) -> rrb.Blueprint:
+    """N methods in one picture: a lane a method under the annotated lane and over the lane
+    of where they differ, on one time axis over the whole session (``duration_s``), each
+    utterance's decision a mark in its class's colour; the colours once, below the lanes;
+    each method's probabilities one tab away; the scene camera, each method's card, the
+    disagreements and the transcript beside and below. ``several``: the file holds
+    several sessions, listed in the open recordings panel."""
+    axis = _whole_session(duration_s)
+    lanes = rrb.StateTimelineView(origin=ENTITY_LANES, name="Response decisions",
+                                  time_view=axis)
+    probabilities = rrb.Vertical(*[
+        rrb.TimeSeriesView(origin="/", name=f"{name}: response probabilities",
+                           contents=[f"{ENTITY_MODELS}/{name}/{ENTITY_SCORES}/response/**",
+                                     f"{ENTITY_TRUTH}/response/**"],
+                           axis_y=rrb.ScalarAxis(range=(-0.05, 1.05)), axis_x=axis,
+                           plot_legend=rrb.PlotLegend(visible=False))
+        for name in model_names], name="Probabilities")
+    cards = rrb.Tabs(*[rrb.TextDocumentView(origin=f"{ENTITY_MODELS}/{name}/{ENTITY_CURRENT}",
+                                            name=name) for name in model_names])
     panels, collapse = _side_panels(several)
     return _fixed_ids(rrb.Blueprint(
         rrb.Vertical(
-            rrb.Horizontal(rrb.Spatial2DView(origin=ENTITY_CAMERAS["scene"], name="Scene camera"),
-                           *columns),
+            rrb.Horizontal(
+                rrb.Vertical(rrb.Tabs(lanes, probabilities, active_tab=0),
+                             rrb.TextDocumentView(origin=ENTITY_LEGEND, name="Classes"),
+                             row_shares=[9, 1]),
+                rrb.Vertical(rrb.Spatial2DView(origin=ENTITY_CAMERAS["scene"],
+                                               name="Scene camera"), cards),
+                column_shares=[5, 2]),
             rrb.Horizontal(_text_log(ENTITY_DISAGREEMENTS, "Disagreements"),
                            _text_log(ENTITY_TRANSCRIPT, "Transcript")),
             row_shares=[3, 1],
@@ -160,4 +187,33 @@ def diff_blueprint(model_names: Sequence[str], several: bool = False) -> rrb.Blu
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),
         *panels,
         collapse_panels=collapse,
+    ))
+
+
+# The failures recording's window plot (``viz.worst``): seconds from the failure's decision
+# across (WINDOW_X units a second), probability up (WINDOW_Y units from 0 to 1).
+WINDOW_S = (-8.0, 1.0)
+WINDOW_X, WINDOW_Y = 10.0, 50.0
+
+
+def worst_blueprint() -> rrb.Blueprint:
+    """The worst failures, one step of the ``failure`` timeline each: the cameras at the
+    failure's decision; its card over the probabilities of its window; the transcript
+    around it over the ranked list."""
+    lo, hi = WINDOW_S
+    window = rrb.Spatial2DView(origin=ENTITY_WINDOW, name="Response probabilities around it",
+                               visual_bounds=rrb.VisualBounds2D(
+                                   x_range=(WINDOW_X * lo - 6, WINDOW_X * hi + 4),
+                                   y_range=(-4, WINDOW_Y * 1.2)))
+    return _fixed_ids(rrb.Blueprint(
+        rrb.Horizontal(
+            _cameras(),
+            rrb.Vertical(rrb.TextDocumentView(origin=ENTITY_CURRENT, name="Failure"), window,
+                         row_shares=[3, 2]),
+            rrb.Vertical(rrb.TextDocumentView(origin=ENTITY_TRANSCRIPT,
+                                              name="Transcript around it"),
+                         rrb.TextDocumentView(origin=ENTITY_RANKING, name="Failures, ranked")),
+            column_shares=[3, 4, 4]),
+        rrb.TimePanel(timeline=TIMELINE_FAILURE, expanded=True, play_state="paused"),
+        collapse_panels=True,
     ))

@@ -54,6 +54,10 @@ ENTITY_LABELS = "labels"
 LABEL_COLOR = (15, 15, 15)
 # Participant colours in session order; the robot is always grey.
 PALETTE = ((31, 119, 180), (255, 127, 14), (148, 103, 189), (23, 190, 207), (188, 189, 34))
+COLOR_NAMES = {NONE_COLOR: "grey", PALETTE[0]: "blue", PALETTE[1]: "orange",
+               PALETTE[2]: "purple", PALETTE[3]: "cyan", PALETTE[4]: "olive",
+               FAILURE_COLOR: "red"}
+DIFFER = "differ"  # the state of a diff's disagreement lane where the methods differ
 # Frames go to the viewer in batches of this many, one send_columns call each.
 FRAME_BATCH = 64
 
@@ -410,6 +414,32 @@ def log_warning(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, ro
 def log_failure(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
                 utterance_id: str, message: str) -> None:
     log_warning(rec, clock, t_ns, index, ENTITY_FAILURES, utterance_id, message)
+
+
+# -- the diff's lanes ---------------------------------------------------------------------
+def log_lane(rec: rr.RecordingStream, clock: Clock, path: str,
+             spans: Sequence[tuple[int, int, int, str]],
+             colors: dict[str, tuple[int, int, int]]) -> None:
+    """One lane of a state timeline: each span (start ns, end ns, utterance index, state)
+    a mark in its state's colour (``colors``), nothing between spans; in one call."""
+    rec.log(path, rr.StateConfiguration(values=list(colors), colors=_rgba(
+        np.array(list(colors.values()), np.uint8))), static=True)
+    times, index, states = [], [], []
+    for k, (start, end, i, state) in enumerate(spans):
+        nxt = spans[k + 1][0] if k + 1 < len(spans) else None
+        times += [start, end if nxt is None else min(end, nxt)]
+        index += [i, i]
+        states += [state, ""]  # "": the state ends (a gap until the next span)
+    if times:
+        rec.send_columns(path, indexes=_frame_times(clock, times, index),
+                         columns=rr.StateChange.columns(state=states))
+
+
+def legend_text(colors: dict[str, tuple[int, int, int]], extra: str = "") -> str:
+    """The class colours as one line of markdown (the lanes' legend, shown once)."""
+    parts = [f"**{c}** {COLOR_NAMES.get(rgb, f'rgb{rgb}')}"
+             for c, rgb in colors.items()]
+    return "Response classes: " + " · ".join(parts) + (f" · {extra}" if extra else "")
 
 
 # -- t-SNE ----------------------------------------------------------------------------------

@@ -23,6 +23,8 @@ from mhri_replay.core.constants import (
     ENTITY_AUDIO,
     ENTITY_CURRENT,
     ENTITY_DISAGREEMENTS,
+    ENTITY_LANES,
+    ENTITY_LEGEND,
     ENTITY_MODELS,
     ENTITY_TRUTH,
     RERUN_APP_ID,
@@ -377,6 +379,42 @@ def decision_line(u: ReplayedUtterance) -> str:
     return line
 
 
+def lane_path(k: int, n: int, name: str) -> str:
+    """The entity of lane ``k`` of ``n``: numbered, as the viewer orders lanes by name."""
+    return f"{ENTITY_LANES}/{k:0{len(str(n - 1))}d}_{log_rerun.entity_part(name)}"
+
+
+def log_lanes(rec: rr.RecordingStream, clock: log_rerun.Clock,
+              replays: Sequence[SessionReplay], names: Sequence[str], classes: list[str],
+              differ: set[str]) -> None:
+    """The diff's one picture: a lane of the annotated response, a lane a method, a lane of
+    where they differ; each utterance's decision a mark over the utterance's span in its
+    class's colour, the colours named once (``ENTITY_LEGEND``)."""
+    first = replays[0].utterances
+    shown = [*classes, *([NO_DECISION] if any(u.response == NO_DECISION for r in replays
+                                              for u in r.utterances) else [])]
+    colors = log_rerun.class_colors(shown)
+    n = len(replays) + 2
+
+    def spans(utts, state) -> list[tuple[int, int, int, str]]:
+        return [(u.utterance.start_ns, u.utterance.end_ns, u.index, st) for u in utts
+                if (st := state(u)) is not None]
+
+    truth = spans(first, lambda u: None if "respond" in unannotated(u.annotation)
+                  else u.true_response)
+    log_rerun.log_lane(rec, clock, lane_path(0, n, "annotated"), truth, colors)
+    for k, (replay, name) in enumerate(zip(replays, names, strict=True), start=1):
+        log_rerun.log_lane(rec, clock, lane_path(k, n, name),
+                           spans(replay.utterances, lambda u: u.response), colors)
+    log_rerun.log_lane(rec, clock, lane_path(n - 1, n, "disagreements"),
+                       spans(first, lambda u: log_rerun.DIFFER if u.utterance.id in differ
+                             else None), {log_rerun.DIFFER: log_rerun.FAILURE_COLOR})
+    rec.log(ENTITY_LEGEND, rr.TextDocument(log_rerun.legend_text(
+        colors, f"**{log_rerun.DIFFER}** red: the methods decide differently (each mark "
+                f"spans its utterance; the annotated lane is the truth)"),
+        media_type=rr.MediaType.MARKDOWN), static=True)
+
+
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
                 names: Sequence[str], disagreements: dict[str, str],
                 several: bool = False, cameras: str = "auto") -> None:
@@ -390,9 +428,11 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.send_recording_name(recording_name(log, f": {' vs '.join(names)}"))
-    rec.send_blueprint(diff_blueprint([log_rerun.entity_part(n) for n in names], several))
+    rec.send_blueprint(diff_blueprint([log_rerun.entity_part(n) for n in names], several,
+                                      duration_s=log.duration_s))
     first = replays[0].utterances
     classes = response_classes_of(replays)
+    log_lanes(rec, clock, replays, names, classes, set(disagreements))
     truth = [u for u in first if u.annotation is not None
              and "respond" not in unannotated(u.annotation)]
     if truth:
@@ -429,9 +469,9 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
                        [u.utterance.id in doubts for u in first])
     for u in first:
         s = u.utterance
-        if s.id in disagreements:
+        if s.id in disagreements:  # named by the log's file, which a person opens
             log_rerun.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
-                           disagreements[s.id])
+                                  f"{log.path.name}: {disagreements[s.id]}")
     starts = [u.utterance.start_ns for u in first]
     log_cameras(rec, clock, log, starts, None, cameras, names=(CAMERA_SCENE,))
 

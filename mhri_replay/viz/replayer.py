@@ -2,15 +2,15 @@
 
 The work (the method's decisions, scoring, t-SNE placement) is done in ``engine``
 (``engine.replay``, ``engine.compare``, ``engine.failures``); here its records
-(``engine.replay_records``) are drawn by ``viz.recording``, one recording a session,
-merged into one file through ``mhri_replay.core.outputs``.
+(``engine.replay_records``, ``engine.failures.RankedFailure``) are drawn by
+``viz.recording`` (one recording a session, merged into one file through
+``mhri_replay.core.outputs``) and ``viz.worst`` (the worst failures, one recording).
 """
 
 from __future__ import annotations
 
 import tempfile
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
@@ -18,10 +18,9 @@ from mhri_replay.core.outputs import atomic_path, check_output
 from mhri_replay.engine.replay_records import SessionReplay
 
 if TYPE_CHECKING:
-    import pyarrow as pa
 
     from mhri_replay.engine.compare import Comparison
-    from mhri_replay.engine.methods import Method
+    from mhri_replay.engine.failures import RankedFailure
 
 T = TypeVar("T")
 
@@ -73,32 +72,16 @@ def write_diff(result: Comparison, out: Path, inputs: Sequence[str | Path] = ())
     return write_rrd_parts(result.sessions, out, write, inputs)
 
 
-def write_worst(method: Method, worst: pa.Table, out: Path) -> Path:
-    """One .rrd of the sessions of ``worst`` (ranked failures, ``engine.failures``), each
-    holding only its failures of ``worst`` and the utterance before each
-    (``SessionReplay.context``), worst session first."""
-    from contextlib import ExitStack
+def write_worst(failures: Sequence[RankedFailure], out: Path,
+                inputs: Sequence[str | Path] = ()) -> Path:
+    """One recording of ``failures`` (``engine.failures.replay_worst``, ranked, worst
+    first), one step of the ``failure`` timeline each (``viz.worst.record_worst``)."""
+    from mhri_replay.viz.recording import new_recording, save_recording
+    from mhri_replay.viz.worst import record_worst
 
-    from mhri_replay.engine.replay import replay_session
-    from mhri_replay.engine.runner import LOG_COLUMN
-    from mhri_replay.logs.corpus import is_uri, local_log
-    from mhri_replay.logs.reader import SessionLog
-
-    chosen: dict[str, set[str]] = {}
-    for entry, uid in zip(worst.column(LOG_COLUMN).to_pylist(),
-                          worst.column("utterance_id").to_pylist(), strict=True):
-        chosen.setdefault(entry, set()).add(uid)
-    with ExitStack() as stack:
-        replays = []
-        for entry, uids in chosen.items():
-            log = SessionLog(stack.enter_context(local_log(entry)))
-            r, _ = replay_session(method, log)
-            r.utterances = [u if u.utterance.id in uids else replace(u, failure="")
-                            for u in r.utterances]
-            replays.append(r)
-        with atomic_path(out, inputs=[e for e in chosen if not is_uri(e)],
-                         where="--save") as tmp:
-            write_rrd(replays, tmp, failures_only=True)
+    with atomic_path(out, inputs, where="--save") as tmp:
+        rec = new_recording(f"failures:{failures[0].replay.model if failures else ''}")
+        save_recording(rec, str(tmp), lambda: record_worst(rec, failures))
     return out
 
 
