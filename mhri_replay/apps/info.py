@@ -54,6 +54,27 @@ class LogReport:
                         "its whole chunks were read; `mhri-replay recover` writes a finished log")
 
 
+# A camera that starts or ends this long (and more than GAP_FRAMES frames) away from the
+# session's start or end is reported: a short clip in a long session shows no picture
+# for the rest of it.
+LATE_EDGE_S = 1.0
+
+
+def camera_span_warnings(name: str, first_s: float, last_s: float, duration_s: float,
+                         period_s: float) -> list[str]:
+    """Warnings for a camera whose frames (first and last, seconds into the session) begin
+    long after the session's start or end long before its end."""
+    edge = max(LATE_EDGE_S, GAP_FRAMES * period_s)
+    out = []
+    if first_s > edge:
+        out.append(f"{name} starts {first_s:.2f} s into the session: the replay shows no "
+                   f"frame before it")
+    if duration_s - last_s > edge:
+        out.append(f"{name} ends at {last_s:.2f} s, {duration_s - last_s:.2f} s before the "
+                   f"session ({duration_s:.2f} s): the replay shows no frame after it")
+    return out
+
+
 def inspect_log(path: str | Path) -> LogReport:
     log = SessionLog(path)
     warnings = list(log.warnings)
@@ -74,6 +95,10 @@ def inspect_log(path: str | Path) -> LogReport:
     for camera, ts in times.items():
         if not ts:
             warnings.append(f"{CAMERA_TOPICS.get(camera, camera)} holds no frames")
+            continue
+        warnings += camera_span_warnings(CAMERA_TOPICS.get(camera, camera), log.rel_s(ts[0]),
+                                         log.rel_s(ts[-1]), log.duration_s,
+                                         periods.get(camera, 1e8) / 1e9)
     for u in utts:
         if not any(bisect_right(ts, u.end_ns) > bisect_left(ts, u.start_ns)
                    for ts in times.values()):

@@ -65,6 +65,7 @@ ENTITY_FACES = "faces"  # cameras/<camera>/faces: one box per tracked face, labe
 ENTITY_AUDIO = "audio"  # the session's microphone, playable in the viewer
 ENTITY_SPEECH = "speech"  # voice activity on the microphone: 1 in speech, 0 out of it
 ENTITY_TRANSCRIPT = "transcript"
+ENTITY_TRANSCRIPT_RECENT = "transcript_recent"  # text document: the last lines, wrapped
 ENTITY_FAILURES = "failures"  # failures/<utterance id>: one warning each
 ENTITY_CURRENT = "utterance"  # text document: truth against prediction of the current one
 ENTITY_SCORES = "scores"  # scores/{speaker,listeners,response}/<class>: probabilities

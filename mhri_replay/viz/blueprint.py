@@ -28,6 +28,7 @@ from mhri_replay.core.constants import (
     ENTITY_SCORES,
     ENTITY_SPEECH,
     ENTITY_TRANSCRIPT,
+    ENTITY_TRANSCRIPT_RECENT,
     ENTITY_TRUTH,
     ENTITY_TSNE,
     ENTITY_WINDOW,
@@ -82,6 +83,13 @@ def _text_log(origin: str, name: str) -> rrb.TextLogView:
         text_log_columns=[rrbe.TextLogColumn("body")]))
 
 
+def _transcript() -> list:
+    """The transcript's tabs: its last lines wrapped to the panel (a text document), and
+    the whole of it as a text log (rows as wide as their text)."""
+    return [rrb.TextDocumentView(origin=ENTITY_TRANSCRIPT_RECENT, name="Transcript"),
+            _text_log(ENTITY_TRANSCRIPT, "Full transcript")]
+
+
 def _side_panels(several: bool) -> tuple[list, bool]:
     """The side panels and whether to collapse them: all collapsed for one session; for
     a file of several, the recordings list (the blueprint panel) open, so that every
@@ -114,20 +122,28 @@ def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
                      duration_s: float | None = None) -> rrb.Blueprint:
     """At 1400x900 each view shows what it is for: the current utterance's card (the
     response first) over the decisions' probabilities, their legends over the empty time
-    before the session's start (``duration_s``); the transcript and failures full width."""
+    before the session's start (``duration_s``); the t-SNE maps over the transcript (the
+    failures and the microphone in its tabs), each half the column's height; the voice
+    activity under the cameras, over the whole session, with no legend over its trace."""
     right: list = []
     if has_tsne:
         right.append(rrb.Tabs(*[rrb.Spatial2DView(origin=f"{ENTITY_TSNE}/{m}",
                                                   name=f"t-SNE: {m}")
                                 for m in TSNE_MAPS]))
     right.append(rrb.Tabs(
-        _text_log(ENTITY_TRANSCRIPT, "Transcript"),
+        *_transcript(),
         *([_text_log(ENTITY_FAILURES, "Failures")] if has_truth else []),
+        *([rrb.AudioView(origin=ENTITY_AUDIO, name="Microphone")] if has_audio else []),
     ))
+    left = _cameras()
     if has_audio:
-        right.append(rrb.AudioView(origin=ENTITY_AUDIO, name="Microphone"))
-        right.append(rrb.TimeSeriesView(origin=ENTITY_SPEECH, name="Voice activity",
-                                        axis_y=rrb.ScalarAxis(range=(-0.05, 1.05))))
+        left = rrb.Vertical(
+            *left.contents,
+            rrb.TimeSeriesView(origin=ENTITY_SPEECH, name="Voice activity",
+                               axis_y=rrb.ScalarAxis(range=(-0.05, 1.05)),
+                               axis_x=_whole_session(duration_s),
+                               plot_legend=rrb.PlotLegend(visible=False)),
+            row_shares=[3, 3, 2])
     middle = rrb.Vertical(
         rrb.TextDocumentView(origin=ENTITY_CURRENT, name="Current utterance"),
         rrb.Tabs(*_scores(with_truth=has_truth, duration_s=duration_s)),
@@ -135,7 +151,7 @@ def replay_blueprint(has_truth: bool = True, has_tsne: bool = True,
     )
     panels, collapse = _side_panels(several)
     return _fixed_ids(rrb.Blueprint(
-        rrb.Horizontal(_cameras(), middle, rrb.Vertical(*right), column_shares=[3, 4, 4]),
+        rrb.Horizontal(left, middle, rrb.Vertical(*right), column_shares=[3, 4, 4]),
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),
         *panels,
         collapse_panels=collapse,
@@ -181,7 +197,7 @@ def diff_blueprint(model_names: Sequence[str], several: bool = False,
                                                name="Scene camera"), cards),
                 column_shares=[5, 2]),
             rrb.Horizontal(_text_log(ENTITY_DISAGREEMENTS, "Disagreements"),
-                           _text_log(ENTITY_TRANSCRIPT, "Transcript")),
+                           rrb.Tabs(*_transcript())),
             row_shares=[3, 1],
         ),
         rrb.TimePanel(timeline=TIMELINE_SESSION, expanded=True),

@@ -27,6 +27,7 @@ from mhri_replay.core.constants import (
     ENTITY_SCORES,
     ENTITY_SPEECH,
     ENTITY_TRANSCRIPT,
+    ENTITY_TRANSCRIPT_RECENT,
     ENTITY_TRUTH,
     ENTITY_TSNE,
     ROBOT_ID,
@@ -151,6 +152,14 @@ def log_video(rec: rr.RecordingStream, clock: Clock, camera: str, samples: Seque
                                        is_keyframe=[s.keyframe for s in samples]))
 
 
+def clear_camera(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int,
+                 index: int) -> None:
+    """From ``t_ns`` on, ``camera`` shows no frame and no faces (its frames have ended)."""
+    clock.set(rec, t_ns, index)
+    rec.log(ENTITY_CAMERAS[camera], rr.Clear(recursive=False))
+    rec.log(f"{ENTITY_CAMERAS[camera]}/{ENTITY_FACES}", rr.Clear(recursive=True))
+
+
 def project_heads(info: SessionInfo, camera: Camera) -> dict[str, tuple[float, float]]:
     """Image positions (pixels) of the participants' heads, through the camera's pinhole.
 
@@ -174,7 +183,24 @@ def face_label(b: FaceBox, pose: tuple[float, float, float] | None = None) -> st
     if pose is None:
         return b.label
     yaw, pitch, _ = pose
-    return f"{b.label}  yaw {yaw:+.2f} pitch {pitch:+.2f}"
+    # One short line each: on one line the chip was wider than the face, and ran past
+    # the panel's edge for a face near the image's.
+    return f"{b.label}\nyaw {yaw:+.2f}\npitch {pitch:+.2f}"
+
+
+# About this many image pixels a label character takes in a camera panel at 1400x900
+# (the viewer draws labels at a fixed size; a 480-pixel-wide image shows about 380 wide).
+LABEL_CHAR_PX = 8.0
+
+
+def face_label_anchor(b: FaceBox, label: str, image_width: float | None) -> tuple[float, float]:
+    """Where a face's label goes: below the box, centred on it, moved in so that the label
+    (centred on its point) stays inside the image (``image_width``, when known)."""
+    x, y = b.x + b.w / 2, b.y + b.h + 2
+    if image_width:
+        half = min(image_width / 2, LABEL_CHAR_PX * max(map(len, label.split("\n"))) / 2 + 4)
+        x = min(max(x, half), image_width - half)
+    return x, y
 
 
 def _rgba(colors: np.ndarray) -> np.ndarray:
@@ -187,7 +213,8 @@ FaceFrame = tuple[int, int, Sequence[FaceBox]]  # (time ns, utterance index, the
 
 
 def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequence[FaceFrame],
-              colors: dict[str, tuple[int, int, int]]) -> None:
+              colors: dict[str, tuple[int, int, int]], image_width: float | None = None
+              ) -> None:
     """The tracked faces on ``camera``, one row a frame in one ``send_columns`` call an
     entity: a box each, labelled participant, track and head pose, in the participant's
     colour (grey when unassigned); the five landmarks as points and the head pose as an
@@ -216,11 +243,13 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequen
     # The labels on points of their own below each box, coloured near-black, which the
     # viewer draws as white text on a dark chip (a box's own label was the box's colour
     # on a light chip, hard to read, and wrapped to the box's width).
-    below = np.column_stack([xywh[:, 0], xywh[:, 1] + xywh[:, 3] + 2])
     poses = [b.pose for b in boxes]  # (yaw, pitch, mouth) or None, once a face
+    labels = [face_label(b, p) for b, p in zip(boxes, poses, strict=True)]
+    below = np.array([face_label_anchor(b, t, image_width) for b, t in
+                      zip(boxes, labels, strict=True)], np.float64).reshape(-1, 2)
     rec.send_columns(f"{path}/{ENTITY_LABELS}", indexes=times, columns=[
         *rr.Points2D.columns(positions=below,
-                             labels=[face_label(b, p) for b, p in zip(boxes, poses, strict=True)],
+                             labels=labels,
                              colors=np.full(len(boxes), _rgba(LABEL_COLOR)[0], np.uint32)
                              ).partition(per_frame),
         *rr.Points2D.columns(show_labels=np.ones(n_frames, bool),
@@ -354,6 +383,27 @@ def log_transcripts(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
                                                   rr.TextLogLevel.INFO for w in warn]))
 
 
+RECENT_LINES = 8  # transcript lines the wrapped view shows, the current one last
+
+
+def markdown_escape(text: str) -> str:
+    """``text`` shown as it is in markdown (a transcript's words are never markup)."""
+    return re.sub(r"([\\`*_{}\[\]()#+\-.!|<>~])", r"\\\1", text)
+
+
+def log_recent_transcript(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
+                          index: Sequence[int], lines: Sequence[str]) -> None:
+    """At each utterance's start, the transcript's last ``RECENT_LINES`` lines up to it as a
+    text document, the current one in bold: a document wraps its lines to the panel's
+    width, where a text log's rows ran past its edge."""
+    if not lines:
+        return
+    escaped = [markdown_escape(x) for x in lines]
+    docs = ["\n\n".join([*escaped[max(0, k - RECENT_LINES + 1):k], f"**{escaped[k]}**"])
+            for k in range(len(lines))]
+    log_current(rec, clock, t_ns, index, docs, path=ENTITY_TRANSCRIPT_RECENT)
+
+
 def log_transcript(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
                    utterance_id: str, speaker: str | None, text: str, name: str | None = None,
                    doubt: float | None = None) -> None:
@@ -443,6 +493,13 @@ def legend_text(colors: dict[str, tuple[int, int, int]], extra: str = "") -> str
 
 
 # -- t-SNE ----------------------------------------------------------------------------------
+TSNE_LABEL_CHARS = 56  # the current utterance's label on a t-SNE map, cut to this length
+
+
+def short_label(text: str, n: int = TSNE_LABEL_CHARS) -> str:
+    return text if len(text) <= n else text[:n - 1] + "…"
+
+
 def log_tsne_map(rec: rr.RecordingStream, map_name: str, reference: np.ndarray,
                  reference_labels: np.ndarray, points: np.ndarray, labels: np.ndarray,
                  hover: Sequence[str], failed: np.ndarray) -> None:
@@ -468,18 +525,31 @@ def log_tsne_map(rec: rr.RecordingStream, map_name: str, reference: np.ndarray,
             static=True)
 
 
+def tsne_label_anchor(*maps: np.ndarray) -> tuple[float, float]:
+    """Where a map's current-utterance label goes: centred above all its points (the 2D
+    view's y grows downwards), so that the label covers none of them."""
+    pts = np.concatenate([np.asarray(m, np.float64).reshape(-1, 2) for m in maps])
+    if not len(pts):
+        return 0.0, 0.0
+    lo, hi = pts.min(0), pts.max(0)
+    return float((lo[0] + hi[0]) / 2), float(lo[1] - 0.12 * max(hi[1] - lo[1], 1e-6))
+
+
 def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
                      index: Sequence[int], map_name: str, points: np.ndarray,
-                     hover: Sequence[str]) -> None:
+                     hover: Sequence[str], anchor: tuple[float, float] | None = None) -> None:
     """Each utterance's point, highlighted from its decision on as time moves: a yellow
     ring drawn behind the session's points and around the red failure rings; its hover
-    text on a point of its own, near-black, which the viewer draws as white text on a
-    dark chip (in the ring's yellow it was yellow on white)."""
+    text on a point of its own at ``anchor`` (``tsne_label_anchor``: above the map, off
+    its points), near-black, which the viewer draws as white text on a dark chip (in the
+    ring's yellow it was yellow on white)."""
     n = len(hover)
     if not n:
         return
     times = _frame_times(clock, t_ns, index)
     positions = np.asarray(points, np.float32).reshape(n, 2)
+    at = np.tile(np.asarray(anchor if anchor is not None else tsne_label_anchor(positions),
+                            np.float32), (n, 1))
     rec.send_columns(f"{ENTITY_TSNE}/{map_name}/current", indexes=times,
                      columns=rr.Points2D.columns(
                          positions=positions,
@@ -488,8 +558,9 @@ def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
                          draw_order=np.full(n, 25.0, np.float32)))
     rec.send_columns(f"{ENTITY_TSNE}/{map_name}/current/label", indexes=times,
                      columns=rr.Points2D.columns(
-                         positions=positions,
+                         positions=at,
                          colors=np.full(n, _rgba(LABEL_COLOR)[0], np.uint32),
-                         labels=list(hover), show_labels=np.ones(n, bool),
+                         labels=[short_label(h) for h in hover],
+                         show_labels=np.ones(n, bool),
                          radii=np.full(n, rr.components.Radius.ui_points(1.0), np.float32),
                          draw_order=np.full(n, 26.0, np.float32)))

@@ -154,6 +154,11 @@ def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock, utts: Sequenc
                    path=f"{prefix}{ENTITY_CURRENT}")
 
 
+# A camera whose last frame is more than this many frame periods before the session's end
+# is cleared one period after it (``apps.info`` warns of it).
+ENDED_FRAMES = 3
+
+
 def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog, starts: list[int],
                 spans: list[tuple[int, int]] | None, cameras: str = "auto",
                 names: Sequence[str] = tuple(CAMERA_TOPICS)) -> None:
@@ -163,6 +168,7 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
     and the encoder release the GIL), its batches in order, a few at a time, while the
     log is read on."""
     specs = {c.name: c for c in log.info.cameras}
+    last: dict[str, tuple[int, int]] = {}  # camera -> its last frame's time and utterance
     streams: dict[str, tuple[H264Stream, ThreadPoolExecutor]] = {}
     pending: deque[tuple[str, Future, list[int]]] = deque()
 
@@ -174,6 +180,8 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
         for camera, frames, index in _frame_batches(log, starts, spans, names):
             spec = specs.get(camera)
             size = (spec.width, spec.height) if spec else (0, 0)
+            if frames:
+                last[camera] = (frames[-1].t_ns, index[-1])
             if camera_format(cameras, *size) == "jpeg" or not frames:
                 log_rerun.log_frames(rec, clock, camera, frames, index)
                 continue
@@ -193,6 +201,12 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
     finally:
         for _, pool in streams.values():
             pool.shutdown(cancel_futures=True)
+    if spans is None:  # a camera that ends before the session shows nothing after it
+        for camera, (t_ns, index) in last.items():
+            spec = specs.get(camera)
+            period = int(1e9 / spec.fps) if spec and 0 < spec.fps <= 1000 else 100_000_000
+            if log.end_ns - t_ns > ENDED_FRAMES * period:
+                log_rerun.clear_camera(rec, clock, camera, t_ns + period, index)
 
 
 def _session_audio(rec: rr.RecordingStream, replay: SessionReplay) -> tuple[Any, Any]:
@@ -223,13 +237,26 @@ def _scene_heads(rec: rr.RecordingStream, log: SessionLog,
     return heads_over_time(static, faces.get(CAMERA_SCENE, []))
 
 
+def _log_transcript(rec: rr.RecordingStream, clock: log_rerun.Clock, info: SessionInfo,
+                    shown: Sequence[ReplayedUtterance]) -> None:
+    """The transcript lines (names beside ids, uncertain speakers flagged), each at its
+    utterance's start: as a text log, and the last few wrapped in a text document."""
+    names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
+    t, i = [u.utterance.start_ns for u in shown], [u.index for u in shown]
+    lines = [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
+                                       names.get(u.utterance.speaker or ""),
+                                       doubts.get(u.utterance.id)) for u in shown]
+    log_rerun.log_transcripts(rec, clock, t, i, lines, [u.utterance.id in doubts for u in shown])
+    log_rerun.log_recent_transcript(rec, clock, t, i, lines)
+
+
 def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: SessionInfo,
                     shown: list[ReplayedUtterance], classes: dict[str, list[str]],
                     heads: Callable) -> None:
     """Each utterance's transcript line (names beside ids, uncertain speakers flagged), its
     annotation (arrows and truth), the model's decisions and its failure; the series and
     texts as columns, one call an entity, the arrows (cleared at each start) one by one."""
-    names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
+    names = {p.id: p.name for p in info.participants}
     for u in shown:
         a, s = u.annotation, u.utterance
         log_rerun.clear_addressing(rec, clock, s.start_ns, u.index)
@@ -238,12 +265,7 @@ def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: Sessi
                               a.listeners, predicted=False)
         log_rerun.log_addressing(rec, clock, s.end_ns, u.index, heads(s.end_ns), u.speaker,
                           u.listeners, predicted=True)
-    log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in shown],
-                       [u.index for u in shown],
-                       [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
-                                           names.get(u.utterance.speaker or ""),
-                                           doubts.get(u.utterance.id)) for u in shown],
-                       [u.utterance.id in doubts for u in shown])
+    _log_transcript(rec, clock, info, shown)
     annotated = [u for u in shown if u.annotation is not None]
     t, i = [u.utterance.start_ns for u in annotated], [u.index for u in annotated]
     log_rerun.log_truth(rec, clock, t, i, "speaker", classes["speaker"],
@@ -274,8 +296,9 @@ def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionRe
         failed = np.array([bool(u.failure) for u in shown], dtype=bool)
         log_rerun.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
                         m.labels[idx], [u.hover for u in shown], failed)
-        log_rerun.log_tsne_current(rec, clock, [u.utterance.end_ns for u in shown], idx.tolist(), name,
-                            m.points[idx], [u.hover for u in shown])
+        log_rerun.log_tsne_current(rec, clock, [u.utterance.end_ns for u in shown],
+                                   idx.tolist(), name, m.points[idx], [u.hover for u in shown],
+                                   log_rerun.tsne_label_anchor(m.reference, m.points[idx]))
 
 
 def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
@@ -287,11 +310,13 @@ def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionR
     log, utts = replay.log, replay.utterances
     starts = [u.utterance.start_ns for u in utts]
     colors = log_rerun.class_colors(log.info.participant_ids)
+    widths = {c.name: c.width for c in log.info.cameras}
     for camera, per_frame in faces.items():
         log_rerun.log_faces(rec, clock, camera,
-                     [(t, max(0, bisect.bisect_right(starts, t) - 1), boxes)
-                      for t, boxes in per_frame
-                      if spans is None or any(lo <= t <= hi for lo, hi in spans)], colors)
+                            [(t, max(0, bisect.bisect_right(starts, t) - 1), boxes)
+                             for t, boxes in per_frame
+                             if spans is None or any(lo <= t <= hi for lo, hi in spans)],
+                            colors, widths.get(camera))
     if audio is not None:
         log_rerun.log_audio(rec, clock, *audio)
     if speech is not None:
@@ -461,12 +486,7 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
             wrong = u.true_response is not None and u.response != u.true_response
             rec.log(f"{prefix}{ENTITY_DECISION}", rr.TextLog(
                 decision_line(u), level=rr.TextLogLevel.WARN if wrong else rr.TextLogLevel.INFO))
-    people, doubts = {p.id: p.name for p in log.info.participants}, speaker_doubts(log.info)
-    log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in first], [u.index for u in first],
-                       [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
-                                           people.get(u.utterance.speaker or ""),
-                                           doubts.get(u.utterance.id)) for u in first],
-                       [u.utterance.id in doubts for u in first])
+    _log_transcript(rec, clock, log.info, first)
     for u in first:
         s = u.utterance
         if s.id in disagreements:  # named by the log's file, which a person opens
