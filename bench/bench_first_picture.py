@@ -27,11 +27,12 @@ Three parts, each with its baselines measured in the same run:
 3. The web viewer, in the system chromium through Playwright: seconds from asking for
    the page until the recording's cameras show, for a recording of one frame alone (the
    viewer's own start on a software rasteriser: once with a cold browser, then as the
-   reference), the sample's recording of part 1 (both cameras' people on screen: the
-   red shirt of the sample's second person covers enough pixels) and the capture's
-   video recording (its first frame: the synthetic pattern's yellow bar); each also
-   as seconds after the reference. Target: within 10 s of the viewer's own start. The
-   last screenshot of each is saved in --out.
+   reference), the sample's recording of part 1 (H.264 under --cameras auto) and the
+   same with --cameras jpeg (the baseline: 1,821 JPEGs a camera), a real clip, a 3-way
+   diff of the sample (a picture in the scene camera's view) and the capture's video
+   recording (its first frame: the synthetic pattern's yellow bar); each also as
+   seconds after the reference. Target: within 10 s of the viewer's own start, at a
+   load under 2. The last screenshot of each is saved in --out.
 
 The machine is shared: the load average is printed before and after.
 """
@@ -220,15 +221,26 @@ def one_frame(capture: Path, tmp: Path) -> Path:
     return out
 
 
-def sample_shown(png: bytes) -> bool:
-    """The sample's cameras are on screen: the red shirt of its second person (RGB about
-    182, 64, 54; no colour of the viewer's own, of the plots or of the t-SNE maps is near
-    it) covers at least 12,000 pixels (both cameras show about 22,000 at 1400x900)."""
-    import cv2
-    import numpy as np
+# Where the scene camera's view lies at 1400x900 (x0, y0, x1, y1) in each layout: the
+# replay's left column (its upper third with a microphone, whose voice activity sits under
+# the cameras), the diff's right column.
+SCENE_REPLAY, SCENE_REPLAY_AUDIO, SCENE_DIFF = (10, 70, 370, 380), (10, 70, 370, 290), \
+    (1010, 70, 1390, 280)
 
-    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.int16)
-    return int((np.abs(img - np.array([54, 64, 182])).max(-1) < 30).sum()) >= 12_000
+
+def scene_shown(rect: tuple[int, int, int, int]):
+    """A test of a screenshot: the camera's view (``rect``) holds a picture, i.e. at least
+    30 % of its pixels are off the empty view's white (the face boxes, their labels and
+    the addressing arrows, which come before the frames, cover under 10 %)."""
+    def shown(png: bytes) -> bool:
+        import cv2
+        import numpy as np
+
+        img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.int16)
+        x0, y0, x1, y1 = rect
+        return float((np.abs(img[y0:y1, x0:x1] - 255).max(-1) > 24).mean()) >= 0.3
+
+    return shown
 
 
 def first_frame(rrd: Path, timeout_s: float, png_out: Path, shown=yellow_shown) -> float | None:
@@ -251,30 +263,57 @@ def first_frame(rrd: Path, timeout_s: float, png_out: Path, shown=yellow_shown) 
     return None
 
 
+def viewer_recordings(tmp: Path, capture: Path, sample_rrd: Path, capture_rrd: Path
+                      ) -> list[tuple[str, Path, object]]:
+    """The recordings the viewer is timed on, each with its test of a shown picture: the
+    sample as video (the default) and as JPEG (the baseline), a real clip (the real face
+    clip as both cameras with the real two-speaker audio, as ``docs_screenshots`` makes
+    it), a 3-way diff of the sample, and the capture."""
+    examples = REPO / "docs" / "examples"
+    sample_jpeg, clip_log, clip_rrd, diff_rrd = (tmp / "sample-jpeg.rrd", tmp / "clip.mcap",
+                                                 tmp / "clip.rrd", tmp / "diff3.rrd")
+    timed([mhri(), str(SAMPLE), "--save", str(sample_jpeg), "--cameras", "jpeg"], tmp)
+    subprocess.run([mhri(), "record", "import", "-p", str(examples / "clip_people.csv"),
+                    "--scene", str(GIF), "--eye", str(GIF), "-t", str(examples / "clip.vtt"),
+                    "-a", str(examples / "clip_table.csv"), "--audio", str(WAV), "-o",
+                    str(clip_log)], check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    timed([mhri(), str(clip_log), "--save", str(clip_rrd)], tmp)
+    timed([mhri(), "diff", "--model", "default", "--model", "rule:gaze", "--model", "rule:text",
+           str(SAMPLE), "--save", str(diff_rrd)], tmp)
+    one = one_frame(capture, tmp)
+    return [("one frame alone, cold browser", one, yellow_shown),
+            ("one frame alone (the reference)", one, yellow_shown),
+            ("the sample, --cameras jpeg", sample_jpeg, scene_shown(SCENE_REPLAY)),
+            ("the sample (auto: H.264)", sample_rrd, scene_shown(SCENE_REPLAY)),
+            ("a real clip (4.5 s in 30 s)", clip_rrd, scene_shown(SCENE_REPLAY_AUDIO)),
+            ("a 3-way diff of the sample", diff_rrd, scene_shown(SCENE_DIFF)),
+            ("a 30-s capture's first frame", capture_rrd, yellow_shown)]
+
+
 def viewer_times(capture: Path, sample_rrd: Path, capture_rrd: Path, tmp: Path,
                  timeout_s: float, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    print(f"3. the web viewer: seconds until the cameras show (load {load()})")
-    one = one_frame(capture, tmp)
+    runs = viewer_recordings(tmp, capture, sample_rrd, capture_rrd)
+    base = timed([sys.executable, "-c", "pass"], tmp)
+    bare = timed([sys.executable, "-c", BARE, str(SAMPLE)], tmp)
+    print(f"3. the web viewer: seconds until the cameras show (load {load()}; python -c pass "
+          f"{base:.2f} s, a bare iteration of the sample {bare:.2f} s)")
     # The browser's first start compiles the viewer and fills its caches: once with a
-    # cold browser, then the reference and the two recordings warm.
-    runs = [("one frame alone, cold browser", one, yellow_shown),
-            ("one frame alone (the reference)", one, yellow_shown),
-            ("the sample task_01's cameras", sample_rrd, sample_shown),
-            ("a 30-s capture's first frame", capture_rrd, yellow_shown)]
+    # cold browser, then the reference and the recordings warm.
     floor = None
-    for name, rrd, shown in runs:
-        png = out / f"viewer-{len(list(out.iterdir()))}.png"
+    for k, (name, rrd, shown) in enumerate(runs):
+        png = out / f"viewer-{k}.png"
         s = first_frame(rrd, timeout_s, png, shown)
         if name.endswith("(the reference)"):
             floor = s
-        after = "" if s is None or floor is None or rrd is one else \
-            (f", {s - floor:+.1f} s after the viewer's own start: "
+        after = "" if s is None or floor is None or k < 2 else \
+            (f", {s - floor:+.1f} s after the viewer's own start ({floor:.1f} s): "
              f"{'meets' if s - floor <= TARGET_VIEWER_S else 'misses'} the target of "
              f"{TARGET_VIEWER_S:.0f} s")
         shown_s = f"{s:.1f} s" if s is not None else f"not within {timeout_s:.0f} s"
         print(f"   {name:34s} ({rrd.stat().st_size / 1e6:5.2f} MB): {shown_s}{after}; "
-              f"screenshot {png}")
+              f"load {load()}; screenshot {png}", flush=True)
 
 
 def main() -> None:

@@ -41,3 +41,30 @@ def listening(port: int) -> list[str]:
             if state == "0A" and int(hex_port, 16) == port:  # 0A: LISTEN
                 found.append(addr)
     return found
+
+
+def read_blueprint(path: Path, k: int = 0) -> dict[str, dict]:
+    """Entity path -> component -> value (its last row's), of the file's ``k``-th
+    blueprint, with Rerun's reader (Arrow rows: some blueprint columns are unions that
+    pandas cannot hold)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    out: dict[str, dict] = defaultdict(dict)
+    for chunk in reader.stream(store=reader.blueprints()[k]):
+        for row in chunk.to_record_batch().to_pylist():
+            out[chunk.entity_path].update({c: v for c, v in row.items()
+                                           if v is not None and not c.startswith("rerun.")})
+    return dict(out)
+
+
+def views(blueprint: dict[str, dict]) -> dict[str, dict]:
+    """Display name -> the view's components, with ``path`` (its entity in the blueprint)."""
+    return {v["ViewBlueprint:display_name"][0]: {**v, "path": p} for p, v in blueprint.items()
+            if "ViewBlueprint:class_identifier" in v}
+
+
+def parent(blueprint: dict[str, dict], path: str) -> dict:
+    """The container that holds the view or container ``path``."""
+    key = path.lstrip("/")
+    return next(c for c in blueprint.values() if key in c.get("ContainerBlueprint:contents", ()))

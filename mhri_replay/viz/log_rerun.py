@@ -472,8 +472,11 @@ def log_lane(rec: rr.RecordingStream, clock: Clock, path: str,
              colors: dict[str, tuple[int, int, int]]) -> None:
     """One lane of a state timeline: each span (start ns, end ns, utterance index, state)
     a mark in its state's colour (``colors``), nothing between spans; in one call."""
-    rec.log(path, rr.StateConfiguration(values=list(colors), colors=_rgba(
-        np.array(list(colors.values()), np.uint8))), static=True)
+    # RGBA tuples: packed integers in a numpy array were taken for something else (the
+    # viewer drew its own palette).
+    rec.log(path, rr.StateConfiguration(values=list(colors),
+                                        colors=[(*rgb, 255) for rgb in colors.values()]),
+            static=True)
     times, index, states = [], [], []
     for k, (start, end, i, state) in enumerate(spans):
         nxt = spans[k + 1][0] if k + 1 < len(spans) else None

@@ -190,6 +190,10 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
                                               f"{log.where}: {camera}"),
                                    ThreadPoolExecutor(1, thread_name_prefix=f"encode-{camera}"))
                 log_rerun.log_video_stream(rec, camera)
+                # Rows logged one by one wait in the batcher while columns go out at
+                # once: without this the stream's codec came at the end of the file,
+                # after every sample, and the viewer showed no frame until it had all.
+                rec.flush()
             stream, pool = streams[camera]
             batch = [(f.t_ns, f.data) for f in frames]
             pending.append((camera, pool.submit(lambda s=stream, b=batch: list(s.encode(b))),
@@ -493,6 +497,7 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
             log_rerun.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
                                   f"{log.path.name}: {disagreements[s.id]}")
     starts = [u.utterance.start_ns for u in first]
+    rec.flush()  # the lanes, cards and styles before the video (``record_session``)
     log_cameras(rec, clock, log, starts, None, cameras, names=(CAMERA_SCENE,))
 
 

@@ -3,14 +3,17 @@ computation; the worst N recorded, each with its context, read back with Rerun's
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from conftest import write_log
-from readback import read_rrd
+from readback import read_blueprint, read_rrd
 from rerun.chunk import RrdReader
 
 from mhri_replay.cli import main
-from mhri_replay.core.constants import ENTITY_FAILURES
+from mhri_replay.core.constants import TIMELINE_FAILURE
 from mhri_replay.core.vocabulary import failure_kind
 from mhri_replay.engine.evaluate import session_rows
 from mhri_replay.logs.reader import SessionLog
@@ -50,19 +53,41 @@ def test_every_failure_is_listed_the_confident_first(mined):
     assert ranked.gaze_category.notna().all() and "junk" not in " ".join(ranked.log)
 
 
-def test_the_worst_are_recorded_with_their_context(mined):
-    _, ranked, rrd = mined
+def test_the_worst_are_one_step_each_in_rank_order(mined):
+    """--save: one recording whose ``failure`` timeline has one step a failure, in the
+    order listed, across sessions; at each step the card, the cameras (the last frame at
+    or before its decision), the transcript around it, the ranked list and the window
+    plot are that failure's; the viewer opens on that timeline."""
+    root, ranked, rrd = mined
     worst = ranked.head(TOP)
-    sessions = list(dict.fromkeys(worst.session))
-    recordings = [r.recording_id.split(":")[0] for r in RrdReader(rrd).recordings()]
-    assert sorted(recordings) == sorted(sessions)  # the reader's order need not be the writer's
-    for session in sessions:
-        rows = read_rrd(rrd, recordings.index(session))
-        logged = sorted(p.rsplit("/", 1)[1] for p in rows if p.startswith(f"/{ENTITY_FAILURES}/"))
-        assert logged == sorted(worst[worst.session == session].utterance_id)
-        shown = set(rows["/transcript"]["utterance"].dropna().astype(int))
-        idx = set(worst[worst.session == session]["index"])
-        assert shown == {i for f in idx for i in (f - 1, f) if i >= 0}
+    assert len(RrdReader(rrd).recordings()) == 1
+    rows = read_rrd(rrd)
+
+    def at_steps(path: str, column: str) -> dict[int, object]:
+        df = rows[path].dropna(subset=[column])
+        return {int(k): v for k, v in zip(df["failure"], df[column], strict=True)}
+
+    cards = at_steps("/utterance", "TextDocument:text")
+    assert sorted(cards) == list(worst["rank"]) == list(range(1, TOP + 1))
+    text = at_steps("/transcript", "TextDocument:text")
+    listed = at_steps("/ranking", "TextDocument:text")
+    scene = at_steps("/cameras/scene", "EncodedImage:blob")
+    window = at_steps("/window/utterances", "Points2D:labels")
+    for r in worst.itertuples():
+        log = SessionLog(r.log)
+        card = str(cards[r.rank][0])
+        assert card.startswith(f"**Failure {r.rank}** of the {TOP} worst · {Path(r.log).name}")
+        assert f"### {r.utterance_id}:" in card
+        bold = [x for x in str(text[r.rank][0]).split("\n\n") if x.startswith("**")]
+        assert len(bold) == 1 and f"[{r.utterance_id}]" in bold[0]
+        assert f"**▶ {r.rank}** | {Path(r.log).name} | {r.utterance_id} |" in str(
+            listed[r.rank][0])
+        end_ns = log.start_ns + round(r.end_s * 1e9)
+        frames = [f for f in log.frames(["scene"]) if f.t_ns <= end_ns + 1000]
+        assert bytes(np.asarray(scene[r.rank][0], np.uint8)) == frames[-1].data
+        assert f"{r.utterance_id} ✗" in [str(x) for x in window[r.rank]]
+    blueprint = read_blueprint(rrd)
+    assert blueprint["/time_panel"]["TimePanelBlueprint:timeline"] == [TIMELINE_FAILURE]
 
 
 def test_bad_options_are_one_line(mined, capsys):
