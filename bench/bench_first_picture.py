@@ -229,14 +229,17 @@ SCENE_REPLAY, SCENE_REPLAY_AUDIO, SCENE_DIFF = (10, 70, 370, 380), (10, 70, 370,
 
 
 def scene_shown(rect: tuple[int, int, int, int]):
-    """A test of a screenshot: the camera's view (``rect``) holds a picture, i.e. at least
-    30 % of its pixels are off the empty view's white (the face boxes, their labels and
-    the addressing arrows, which come before the frames, cover under 10 %)."""
+    """A test of a screenshot: the viewer is up (its light top bar, not the dark loading
+    page) and the camera's view (``rect``) holds a picture, i.e. at least 30 % of its
+    pixels are off the empty view's white (the face boxes, their labels and the
+    addressing arrows, which come before the frames, cover under 10 %)."""
     def shown(png: bytes) -> bool:
         import cv2
         import numpy as np
 
         img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.int16)
+        if float(img[2:30, 400:1000].mean()) < 200:  # the loading page, or no viewer yet
+            return False
         x0, y0, x1, y1 = rect
         return float((np.abs(img[y0:y1, x0:x1] - 255).max(-1) > 24).mean()) >= 0.3
 

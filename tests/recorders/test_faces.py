@@ -193,7 +193,7 @@ def test_replay_draws_labelled_boxes_landmarks_pose_arrows_and_plays_the_audio(g
         assert len(labels) == 56
         texts = [str(lbl) for row in labels["Points2D:labels"] for lbl in row]
         assert {" ".join(t.split()[:2]) for t in texts} == {"A #1", "B #2"}
-        assert all(" yaw " in t and " pitch " in t for t in texts)
+        assert all("\nyaw " in t and "\npitch " in t for t in texts)
         marks = rows[f"/cameras/{camera}/faces/landmarks"]
         marks = marks[marks["Points2D:positions"].notna()]
         assert len(marks) == 56 and all(len(row) == 10 for row in marks["Points2D:positions"])

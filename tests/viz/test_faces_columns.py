@@ -88,7 +88,8 @@ def shown(rrd: Path, camera: str) -> tuple[dict[int, dict[str, list]], dict[str,
     return out, dict(chunks)
 
 
-def expected(boxes: list[FaceBox], colors: dict[str, tuple[int, int, int]]) -> dict[str, list]:
+def expected(boxes: list[FaceBox], colors: dict[str, tuple[int, int, int]],
+             width: float | None = None) -> dict[str, list]:
     """What the viewer must show of one frame's faces, from the log's boxes."""
     marked = [b for b in boxes if b.landmarks is not None]
     yellow = _rgba(log_rerun.LANDMARK_COLOR)
@@ -96,8 +97,8 @@ def expected(boxes: list[FaceBox], colors: dict[str, tuple[int, int, int]]) -> d
         "boxes": [((b.x + b.w / 2, b.y + b.h / 2), (b.w / 2, b.h / 2),
                    _rgba(colors.get(b.participant or "", log_rerun.NONE_COLOR))) for b in boxes],
         "box_radii": [-2.0] * len(boxes),  # ui points: negative radii
-        "labels": [((b.x, b.y + b.h + 2), log_rerun.face_label(b), _rgba(log_rerun.LABEL_COLOR))
-                   for b in boxes],
+        "labels": [(log_rerun.face_label_anchor(b, log_rerun.face_label(b), width),
+                    log_rerun.face_label(b), _rgba(log_rerun.LABEL_COLOR)) for b in boxes],
         "show_labels": [True] * len(boxes),
         "points": [((b.landmarks[k], b.landmarks[k + 1]), yellow, -3.0)
                    for b in marked for k in range(0, 10, 2)],
@@ -144,7 +145,8 @@ def test_every_frame_of_the_sample_shows_the_faces_the_log_holds(sample_rrd, cam
     truth = {t - log.start_ns: boxes for cam, t, boxes in log.faces([camera]) if cam == camera}
     got, chunks = shown(sample_rrd, camera)
     assert sorted(got) == sorted(truth)  # a row a frame, at the frame's time
-    bad = [t for t, boxes in truth.items() if not same(got[t], expected(boxes, colors))]
+    width = next(c.width for c in log.info.cameras if c.name == camera)
+    bad = [t for t, boxes in truth.items() if not same(got[t], expected(boxes, colors, width))]
     assert not bad, f"{len(bad)} frames differ, first at {bad[0]} ns: {got[bad[0]]}"
     # the log has frames without faces and frames with an unassigned face: both shown
     assert any(not b for b in truth.values()) or camera == "robot_eye"

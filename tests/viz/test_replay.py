@@ -85,16 +85,19 @@ def test_both_cameras_are_h264_streams_a_sample_a_frame(world, tmp_path):
             assert min(err, key=err.get) == k and err[k] < 6, (camera, k, err)
 
 
-def test_small_frames_pass_the_jpeg_bytes_through(world):
-    """The default (--cameras auto) on 64 x 48 frames, as --cameras jpeg on any: the log's
-    JPEG bytes, a frame each; from 320 x 240 up, auto is video."""
+def test_jpeg_passes_the_bytes_through(world, tmp_path):
+    """--cameras jpeg: the log's JPEG bytes, a frame each; the default (auto) is video for
+    every camera of a stated frame size, the simulator's small ones included."""
     from mhri_replay.viz.video import camera_format
 
     assert [camera_format("auto", w, h) for w, h in ((64, 48), (160, 120), (320, 240),
-                                                     (480, 270), (640, 480))] == \
-        ["jpeg", "jpeg", "video", "video", "video"]
+                                                     (640, 480), (0, 0), (10_000, 10_000))] == \
+        ["video", "video", "video", "video", "jpeg", "jpeg"]
     assert camera_format("jpeg", 640, 480) == "jpeg" and camera_format("video", 64, 48) == "video"
-    rows, made = world["rows"], world["made"]
+    out = tmp_path / "jpeg.rrd"
+    assert main([str(world["made"].path), "--model", str(world["model"]), "--save", str(out),
+                 "--cameras", "jpeg"]) == 0
+    rows, made = read_rrd(out), world["made"]
     for camera in ("scene", "robot_eye"):
         df = temporal(rows, f"/cameras/{camera}", "EncodedImage:blob")
         sent = [(t, j) for c, t, j in made.frames if c == camera]
