@@ -27,8 +27,9 @@ Three parts, each with its baselines measured in the same run:
 3. The web viewer, in the system chromium through Playwright: seconds from asking for
    the page until the recording's cameras show, for a recording of one frame alone (the
    viewer's own start on a software rasteriser: once with a cold browser, then as the
-   reference), the sample's recording of part 1 (H.264 under --cameras auto) and the
-   same with --cameras jpeg (the baseline: 1,821 JPEGs a camera), a real clip, a 3-way
+   reference), the sample's recording of part 1 (its 1,821 JPEGs a camera, as
+   --cameras auto keeps 160 x 120 frames) and the same as H.264 (--cameras video), a
+   real clip, a 3-way
    diff of the sample (a picture in the scene camera's view) and the capture's video
    recording (its first frame: the synthetic pattern's yellow bar); each also as
    seconds after the reference. Target: within 10 s of the viewer's own start, at a
@@ -273,9 +274,9 @@ def viewer_recordings(tmp: Path, capture: Path, sample_rrd: Path, capture_rrd: P
     clip as both cameras with the real two-speaker audio, as ``docs_screenshots`` makes
     it), a 3-way diff of the sample, and the capture."""
     examples = REPO / "docs" / "examples"
-    sample_jpeg, clip_log, clip_rrd, diff_rrd = (tmp / "sample-jpeg.rrd", tmp / "clip.mcap",
-                                                 tmp / "clip.rrd", tmp / "diff3.rrd")
-    timed([mhri(), str(SAMPLE), "--save", str(sample_jpeg), "--cameras", "jpeg"], tmp)
+    sample_video, clip_log, clip_rrd, diff_rrd = (tmp / "sample-video.rrd", tmp / "clip.mcap",
+                                                  tmp / "clip.rrd", tmp / "diff3.rrd")
+    timed([mhri(), str(SAMPLE), "--save", str(sample_video), "--cameras", "video"], tmp)
     subprocess.run([mhri(), "record", "import", "-p", str(examples / "clip_people.csv"),
                     "--scene", str(GIF), "--eye", str(GIF), "-t", str(examples / "clip.vtt"),
                     "-a", str(examples / "clip_table.csv"), "--audio", str(WAV), "-o",
@@ -287,8 +288,8 @@ def viewer_recordings(tmp: Path, capture: Path, sample_rrd: Path, capture_rrd: P
     one = one_frame(capture, tmp)
     return [("one frame alone, cold browser", one, yellow_shown),
             ("one frame alone (the reference)", one, yellow_shown),
-            ("the sample, --cameras jpeg", sample_jpeg, scene_shown(SCENE_REPLAY)),
-            ("the sample (auto: H.264)", sample_rrd, scene_shown(SCENE_REPLAY)),
+            ("the sample (auto: its JPEGs)", sample_rrd, scene_shown(SCENE_REPLAY)),
+            ("the sample, --cameras video", sample_video, scene_shown(SCENE_REPLAY)),
             ("a real clip (4.5 s in 30 s)", clip_rrd, scene_shown(SCENE_REPLAY_AUDIO)),
             ("a 3-way diff of the sample", diff_rrd, scene_shown(SCENE_DIFF)),
             ("a 30-s capture's first frame", capture_rrd, yellow_shown)]

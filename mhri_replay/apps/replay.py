@@ -88,8 +88,8 @@ def replay(logs: Sequence[SessionLog | str | Path],
               help="Seed of the t-SNE placement.")
 @click.option("--cameras", type=click.Choice(CAMERA_FORMATS), default="auto", show_default=True,
               help="The cameras in the recording: an H.264 stream a camera (small, quick to "
-                   "open in the viewer), the log's JPEG frames as they are, or auto: video "
-                   "for every camera of a stated frame size.")
+                   "open), the log's JPEG frames as they are, or auto: video for frames of "
+                   "320x240 and larger, JPEG below (small frames show sooner as JPEG).")
 @llm_options
 def replay_command(logs: tuple[Path, ...], model_spec: str | None, save: Path | None,
                    serve: bool, web_port: int, grpc_port: int, export_path: Path | None,

@@ -46,7 +46,7 @@ def write_rrd(replays: Sequence[SessionReplay], out: Path, failures_only: bool =
               cameras: str = "auto") -> Path:
     """Write the sessions' recordings to ``out``, one recording per session; ``cameras``:
     "video" (an H.264 stream a camera), "jpeg" (the frames as logged) or "auto" (video
-    for every camera of a stated frame size: ``viz.video.camera_format``)."""
+    for frames of 320 x 240 and larger: ``viz.video.camera_format``)."""
     from mhri_replay.viz.recording import save_session
 
     several = len(replays) > 1

@@ -118,13 +118,14 @@ def _time_pixels(page: Any, size: tuple[int, int]) -> bytes:
     return page.screenshot(clip={"x": x - 70, "y": y - 10, "width": 140, "height": 20})
 
 
-def seek(page: Any, at_s: float, size: tuple[int, int]) -> None:
-    """Put the time cursor at ``at_s`` on the session timeline, paused: type it into the
-    current-time field, then pause if the time still moves."""
+def seek(page: Any, at: float | str, size: tuple[int, int]) -> None:
+    """Put the time cursor at ``at`` on the timeline shown, paused: seconds (a float), or
+    what to type as it is (a step of a sequence timeline: "2"); typed into the
+    current-time field, then paused if the time still moves."""
     for _ in range(3):
         page.mouse.dblclick(TIME_FIELD[0] * size[0], TIME_FIELD[1] * size[1])
         page.keyboard.press("Control+A")
-        page.keyboard.type(f"{at_s:g}s")
+        page.keyboard.type(at if isinstance(at, str) else f"{at:g}s")
         page.keyboard.press("Enter")
         page.wait_for_timeout(1500)
         before = _time_pixels(page, size)
@@ -135,9 +136,9 @@ def seek(page: Any, at_s: float, size: tuple[int, int]) -> None:
 
 
 def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 900),
-               settle_s: float = 60.0, at_s: float | None = None) -> Path:
-    """Save a PNG of the web viewer showing ``rrd`` after ``settle_s`` (at ``at_s`` s on
-    the session timeline, if given); returns its path."""
+               settle_s: float = 60.0, at_s: float | str | None = None) -> Path:
+    """Save a PNG of the web viewer showing ``rrd`` after ``settle_s`` (at ``at_s`` on the
+    timeline shown, if given: ``seek``); returns its path."""
     png = Path(png)
     with viewer_page(rrd, size) as page:
         page.wait_for_timeout(settle_s * 1000)

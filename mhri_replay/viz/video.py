@@ -7,11 +7,8 @@ through PyAV, whose wheels carry the codec, as LeRobot encodes its datasets' cam
 the recording is a fraction of the log, and the viewer decodes it with the browser's
 own video decoder (WebCodecs) or, natively, with FFmpeg.
 
-``--cameras auto`` (the default) encodes every camera whose frame size the log states
-(up to ``MAX_VIDEO_PIXELS``), the simulator's 160 x 120 ones included: the web viewer
-took 40 s and more to show the sample's 1,821 JPEGs a camera, each an image of its own
-to take in, where one video stream a camera shows at once; ``--cameras jpeg`` keeps the
-log's JPEGs (``camera_format``).
+``--cameras auto`` (the default) encodes cameras of 320 x 240 and larger; smaller
+frames stay the log's JPEGs (``camera_format``).
 
 Each frame becomes one sample at its own time on the timelines: the encoder runs
 with no delay and no B-frames (``tune=zerolatency``; Rerun's video streams do not
@@ -35,15 +32,20 @@ from mhri_replay.core.limits import MAX_VIDEO_PIXELS
 from mhri_replay.logs.reader import image_size
 
 CAMERA_FORMATS = ("auto", "video", "jpeg")  # how a recording holds the cameras (--cameras)
+# "auto": H.264 for frames of at least this many pixels (320 x 240), the log's JPEGs below.
+# A 640 x 480 capture's JPEGs make a recording 2.2 times its log, which a viewer is slow to
+# open. The simulator's 160 x 120 frames make one 0.76 times its log; encoded, the sample
+# took longer to replay (11.3 s against 9.2 s at load 14) and its cameras showed later in
+# the web viewer (+48.0 s after the viewer's own start against +16.6 s as JPEG, load 13:
+# bench/bench_first_picture.py --parts 3), so they stay JPEG.
+AUTO_VIDEO_PIXELS = 320 * 240
 
 
 def camera_format(cameras: str, width: int, height: int) -> str:
-    """What ``--cameras`` gives a camera of this frame size: "video" or "jpeg". "auto":
-    H.264 for any stated size up to ``MAX_VIDEO_PIXELS``; a camera of no stated size (or
-    one too large to encode) keeps the log's JPEGs."""
+    """What ``--cameras`` gives a camera of this frame size: "video" or "jpeg"."""
     if cameras != "auto":
         return cameras
-    return "video" if 0 < width * height <= MAX_VIDEO_PIXELS else "jpeg"
+    return "video" if AUTO_VIDEO_PIXELS <= width * height <= MAX_VIDEO_PIXELS else "jpeg"
 KEYFRAME_S = 2.0  # seconds between key frames: what a seek decodes at most
 CRF = 28  # x264's constant quality: 23 is its default, 28 is smaller and still clear
 PRESET = "veryfast"  # of x264's: speed against size; ultrafast doubles the size

@@ -86,13 +86,13 @@ def test_both_cameras_are_h264_streams_a_sample_a_frame(world, tmp_path):
 
 
 def test_jpeg_passes_the_bytes_through(world, tmp_path):
-    """--cameras jpeg: the log's JPEG bytes, a frame each; the default (auto) is video for
-    every camera of a stated frame size, the simulator's small ones included."""
+    """--cameras jpeg: the log's JPEG bytes, a frame each; the default (auto) is JPEG below
+    320 x 240, video from there up to the largest size a stream is encoded at."""
     from mhri_replay.viz.video import camera_format
 
     assert [camera_format("auto", w, h) for w, h in ((64, 48), (160, 120), (320, 240),
                                                      (640, 480), (0, 0), (10_000, 10_000))] == \
-        ["video", "video", "video", "video", "jpeg", "jpeg"]
+        ["jpeg", "jpeg", "video", "video", "jpeg", "jpeg"]
     assert camera_format("jpeg", 640, 480) == "jpeg" and camera_format("video", 64, 48) == "video"
     out = tmp_path / "jpeg.rrd"
     assert main([str(world["made"].path), "--model", str(world["model"]), "--save", str(out),
