@@ -192,7 +192,7 @@ def diff_blueprint(model_names: Sequence[str], several: bool = False,
             rrb.Horizontal(
                 rrb.Vertical(rrb.Tabs(lanes, probabilities, active_tab=0),
                              rrb.TextDocumentView(origin=ENTITY_LEGEND, name="Classes"),
-                             row_shares=[9, 1]),
+                             row_shares=[5, 1]),
                 rrb.Vertical(rrb.Spatial2DView(origin=ENTITY_CAMERAS["scene"],
                                                name="Scene camera"), cards),
                 column_shares=[5, 2]),
@@ -209,7 +209,7 @@ def diff_blueprint(model_names: Sequence[str], several: bool = False,
 # The failures recording's window plot (``viz.worst``): seconds from the failure's decision
 # across (WINDOW_X units a second), probability up (WINDOW_Y units from 0 to 1).
 WINDOW_S = (-8.0, 1.0)
-WINDOW_X, WINDOW_Y = 10.0, 50.0
+WINDOW_X, WINDOW_Y = 10.0, 40.0
 
 
 def worst_blueprint() -> rrb.Blueprint:
@@ -217,10 +217,11 @@ def worst_blueprint() -> rrb.Blueprint:
     failure's decision; its card over the probabilities of its window; the transcript
     around it over the ranked list."""
     lo, hi = WINDOW_S
-    window = rrb.Spatial2DView(origin=ENTITY_WINDOW, name="Response probabilities around it",
+    window = rrb.Spatial2DView(origin=ENTITY_WINDOW,
+                               name="Response probabilities around it (rings: annotated)",
                                visual_bounds=rrb.VisualBounds2D(
-                                   x_range=(WINDOW_X * lo - 6, WINDOW_X * hi + 4),
-                                   y_range=(-4, WINDOW_Y * 1.2)))
+                                   x_range=(WINDOW_X * lo - 6, WINDOW_X * hi + 24),
+                                   y_range=(-0.25 * WINDOW_Y, WINDOW_Y * 1.25)))
     return _fixed_ids(rrb.Blueprint(
         rrb.Horizontal(
             _cameras(),

@@ -56,7 +56,7 @@ def _log_axes(rec: rr.RecordingStream) -> None:
                                                      draw_order=1.0), static=True)
     ticks = [(_xy(lo, p), f"{p:g}") for p in (0.0, 0.5, 1.0)]
     ticks += [((_xy(t, 0.0)[0], WINDOW_Y * 1.12), f"{t:+g} s" if t else "decision")
-              for t in np.arange(np.ceil(lo), hi + 1e-9, 2.0)]
+              for t in np.arange(np.ceil(lo), hi + 1e-9, 2.0)]  # under the 0 line
     rec.log(f"{ENTITY_WINDOW}/ticks", rr.Points2D(
         [p for p, _ in ticks], labels=[t for _, t in ticks], show_labels=True,
         colors=log_rerun.LABEL_COLOR, radii=rr.components.Radius.ui_points(0.5)), static=True)
@@ -91,8 +91,17 @@ def _log_window(rec: rr.RecordingStream, f: RankedFailure, classes: Sequence[str
         [_xy(tk, 1.0) for tk, _ in truth], colors=[colors[c] for _, c in truth],
         labels=[f"annotated {c}" for _, c in truth], show_labels=False,
         radii=rr.components.Radius.ui_points(8.0), draw_order=10.0))
-    rec.log(f"{ENTITY_WINDOW}/utterances", rr.Points2D(
-        [(_xy(tk, 0.0)[0], WINDOW_Y * 1.05) for tk in t],
+    # The decided and the annotated class named at the failure's decision, beside it.
+    probs = _probs(u)
+    named = {u.response: "decided", **({u.true_response: "annotated"}
+                                       if u.true_response in probs else {})}
+    rec.log(f"{ENTITY_WINDOW}/named", rr.Points2D(
+        [(_xy(0.0, 0.0)[0] + 18, _xy(0.0, probs.get(c, 0.0))[1]) for c in named],
+        labels=[f"{c} {probs.get(c, 0.0):.2f} ({what})" for c, what in named.items()],
+        show_labels=True, colors=[colors.get(c, log_rerun.NONE_COLOR) for c in named],
+        radii=rr.components.Radius.ui_points(0.5)))
+    rec.log(f"{ENTITY_WINDOW}/utterances", rr.Points2D(  # above the 1 line
+        [(_xy(tk, 0.0)[0], -0.12 * WINDOW_Y) for tk in t],
         labels=[w.utterance.id + (" ✗" if w is u else "") for w in inside], show_labels=True,
         colors=[log_rerun.FAILURE_COLOR if w is u else log_rerun.LABEL_COLOR for w in inside],
         radii=rr.components.Radius.ui_points(1.0)))
