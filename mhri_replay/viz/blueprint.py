@@ -221,7 +221,7 @@ def worst_blueprint() -> rrb.Blueprint:
                                name="Response probabilities around it (rings: annotated)",
                                visual_bounds=rrb.VisualBounds2D(
                                    x_range=(WINDOW_X * lo - 6, WINDOW_X * hi + 24),
-                                   y_range=(-0.25 * WINDOW_Y, WINDOW_Y * 1.25)))
+                                   y_range=(-0.32 * WINDOW_Y, WINDOW_Y * 1.22)))
     return _fixed_ids(rrb.Blueprint(
         rrb.Horizontal(
             _cameras(),

@@ -101,7 +101,7 @@ def _log_window(rec: rr.RecordingStream, f: RankedFailure, classes: Sequence[str
         show_labels=True, colors=[colors.get(c, log_rerun.NONE_COLOR) for c in named],
         radii=rr.components.Radius.ui_points(0.5)))
     rec.log(f"{ENTITY_WINDOW}/utterances", rr.Points2D(  # above the 1 line
-        [(_xy(tk, 0.0)[0], -0.12 * WINDOW_Y) for tk in t],
+        [(_xy(tk, 0.0)[0], -0.22 * WINDOW_Y) for tk in t],
         labels=[w.utterance.id + (" ✗" if w is u else "") for w in inside], show_labels=True,
         colors=[log_rerun.FAILURE_COLOR if w is u else log_rerun.LABEL_COLOR for w in inside],
         radii=rr.components.Radius.ui_points(1.0)))
