@@ -90,8 +90,7 @@ def replay(logs: Sequence[SessionLog | str | Path],
 @click.option("--cameras", type=click.Choice(CAMERA_FORMATS), default="auto", show_default=True,
               help="The cameras in the recording: an H.264 stream a camera (small, quick to "
                    "open), the log's JPEG frames as they are, or auto: video for frames of "
-                   "320x240 and larger, JPEG below (encoding small frames costs more time "
-                   "than it saves).")
+                   "320x240 and larger, JPEG below (small frames show sooner as JPEG).")
 @llm_options
 def replay_command(logs: tuple[Path, ...], model_spec: str | None, save: Path | None,
                    serve: bool, web_port: int, grpc_port: int, export_path: Path | None,

@@ -23,6 +23,8 @@ from mhri_replay.core.constants import (
     ENTITY_AUDIO,
     ENTITY_CURRENT,
     ENTITY_DISAGREEMENTS,
+    ENTITY_LANES,
+    ENTITY_LEGEND,
     ENTITY_MODELS,
     ENTITY_TRUTH,
     RERUN_APP_ID,
@@ -153,6 +155,11 @@ def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock,
                    path=f"{prefix}{ENTITY_CURRENT}")
 
 
+# A camera whose last frame is more than this many frame periods before the session's end
+# is cleared one period after it (``apps.info`` warns of it).
+ENDED_FRAMES = 3
+
+
 def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog, starts: list[int],
                 spans: list[tuple[int, int]] | None, cameras: str = "auto",
                 names: Sequence[str] = tuple(CAMERA_TOPICS)) -> None:
@@ -162,6 +169,7 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
     and the encoder release the GIL), its batches in order, a few at a time, while the
     log is read on."""
     specs = {c.name: c for c in log.info.cameras}
+    last: dict[str, tuple[int, int]] = {}  # camera -> its last frame's time and utterance
     streams: dict[str, tuple[H264Stream, ThreadPoolExecutor]] = {}
     pending: deque[tuple[str, Future, list[int]]] = deque()
 
@@ -173,6 +181,8 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
         for camera, frames, index in _frame_batches(log, starts, spans, names):
             spec = specs.get(camera)
             size = (spec.width, spec.height) if spec else (0, 0)
+            if frames:
+                last[camera] = (frames[-1].t_ns, index[-1])
             if camera_format(cameras, *size) == "jpeg" or not frames:
                 log_rerun.log_frames(rec, clock, camera, frames, index)
                 continue
@@ -181,6 +191,10 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
                                               f"{log.where}: {camera}"),
                                    ThreadPoolExecutor(1, thread_name_prefix=f"encode-{camera}"))
                 log_rerun.log_video_stream(rec, camera)
+                # Rows logged one by one wait in the batcher while columns go out at
+                # once: without this the stream's codec came at the end of the file,
+                # after every sample, and the viewer showed no frame until it had all.
+                rec.flush()
             stream, pool = streams[camera]
             batch = [(f.t_ns, f.data) for f in frames]
             pending.append((camera, pool.submit(lambda s=stream, b=batch: list(s.encode(b))),
@@ -192,6 +206,12 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
     finally:
         for _, pool in streams.values():
             pool.shutdown(cancel_futures=True)
+    if spans is None:  # a camera that ends before the session shows nothing after it
+        for camera, (t_ns, index) in last.items():
+            spec = specs.get(camera)
+            period = int(1e9 / spec.fps) if spec and 0 < spec.fps <= 1000 else 100_000_000
+            if log.end_ns - t_ns > ENDED_FRAMES * period:
+                log_rerun.clear_camera(rec, clock, camera, t_ns + period, index)
 
 
 def _session_audio(rec: rr.RecordingStream, replay: SessionReplay) -> tuple[Any, Any]:
@@ -223,16 +243,16 @@ def _scene_heads(rec: rr.RecordingStream, log: SessionLog,
 
 
 def _log_transcript(rec: rr.RecordingStream, clock: log_rerun.Clock, info: SessionInfo,
-                   utts: Sequence[ReplayedUtterance]) -> None:
-    """The utterances' transcript lines, each at its start: names beside ids, uncertain
-    speakers flagged."""
+                    shown: Sequence[ReplayedUtterance]) -> None:
+    """The transcript lines (names beside ids, uncertain speakers flagged), each at its
+    utterance's start: as a text log, and the last few wrapped in a text document."""
     names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
+    t, i = [u.utterance.start_ns for u in shown], [u.index for u in shown]
     lines = [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
                                        names.get(u.utterance.speaker or ""),
-                                       doubts.get(u.utterance.id)) for u in utts]
-    log_rerun.log_transcripts(rec, clock, [u.utterance.start_ns for u in utts],
-                              [u.index for u in utts], lines,
-                              [u.utterance.id in doubts for u in utts])
+                                       doubts.get(u.utterance.id)) for u in shown]
+    log_rerun.log_transcripts(rec, clock, t, i, lines, [u.utterance.id in doubts for u in shown])
+    log_rerun.log_recent_transcript(rec, clock, t, i, lines)
 
 
 def start_recording(rec: rr.RecordingStream, log: SessionLog, suffix: str = "",
@@ -293,7 +313,8 @@ def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionRe
         log_rerun.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
                         m.labels[idx], [u.hover for u in shown], failed)
         log_rerun.log_tsne_current(rec, clock, [u.utterance.end_ns for u in shown],
-                                   idx.tolist(), name, m.points[idx], [u.hover for u in shown])
+                                   idx.tolist(), name, m.points[idx], [u.hover for u in shown],
+                                   log_rerun.tsne_label_anchor(m.reference, m.points[idx]))
 
 
 def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
@@ -305,11 +326,13 @@ def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionR
     log, utts = replay.log, replay.utterances
     starts = [u.utterance.start_ns for u in utts]
     colors = log_rerun.class_colors(log.info.participant_ids)
+    widths = {c.name: c.width for c in log.info.cameras}
     for camera, per_frame in faces.items():
         log_rerun.log_faces(rec, clock, camera,
-                     [(t, max(0, bisect.bisect_right(starts, t) - 1), boxes)
-                      for t, boxes in per_frame
-                      if spans is None or any(lo <= t <= hi for lo, hi in spans)], colors)
+                            [(t, max(0, bisect.bisect_right(starts, t) - 1), boxes)
+                             for t, boxes in per_frame
+                             if spans is None or any(lo <= t <= hi for lo, hi in spans)],
+                            colors, widths.get(camera))
     if audio is not None:
         log_rerun.log_audio(rec, clock, *audio)
     if speech is not None:
@@ -395,6 +418,42 @@ def decision_line(u: ReplayedUtterance) -> str:
     return line
 
 
+def lane_path(k: int, n: int, name: str) -> str:
+    """The entity of lane ``k`` of ``n``: numbered, as the viewer orders lanes by name."""
+    return f"{ENTITY_LANES}/{k:0{len(str(n - 1))}d}_{log_rerun.entity_part(name)}"
+
+
+def log_lanes(rec: rr.RecordingStream, clock: log_rerun.Clock,
+              replays: Sequence[SessionReplay], names: Sequence[str], classes: list[str],
+              differ: set[str]) -> None:
+    """The diff's one picture: a lane of the annotated response, a lane a method, a lane of
+    where they differ; each utterance's decision a mark over the utterance's span in its
+    class's colour, the colours named once (``ENTITY_LEGEND``)."""
+    first = replays[0].utterances
+    shown = [*classes, *([NO_DECISION] if any(u.response == NO_DECISION for r in replays
+                                              for u in r.utterances) else [])]
+    colors = log_rerun.class_colors(shown)
+    n = len(replays) + 2
+
+    def spans(utts, state) -> list[tuple[int, int, int, str]]:
+        return [(u.utterance.start_ns, u.utterance.end_ns, u.index, st) for u in utts
+                if (st := state(u)) is not None]
+
+    truth = spans(first, lambda u: None if "respond" in unannotated(u.annotation)
+                  else u.true_response)
+    log_rerun.log_lane(rec, clock, lane_path(0, n, "annotated"), truth, colors)
+    for k, (replay, name) in enumerate(zip(replays, names, strict=True), start=1):
+        log_rerun.log_lane(rec, clock, lane_path(k, n, name),
+                           spans(replay.utterances, lambda u: u.response), colors)
+    log_rerun.log_lane(rec, clock, lane_path(n - 1, n, "disagreements"),
+                       spans(first, lambda u: log_rerun.DIFFER if u.utterance.id in differ
+                             else None), {log_rerun.DIFFER: log_rerun.FAILURE_COLOR})
+    rec.log(ENTITY_LEGEND, rr.TextDocument(log_rerun.legend_text(
+        colors, f"**{log_rerun.DIFFER}** red: the methods decide differently (each mark "
+                f"spans its utterance; the annotated lane is the truth)"),
+        media_type=rr.MediaType.MARKDOWN), static=True)
+
+
 def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
                 names: Sequence[str], disagreements: dict[str, str],
                 several: bool = False, cameras: str = "auto") -> None:
@@ -405,9 +464,11 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
     clock = start_recording(rec, log, f": {' vs '.join(names)}")
-    rec.send_blueprint(diff_blueprint([log_rerun.entity_part(n) for n in names], several))
+    rec.send_blueprint(diff_blueprint([log_rerun.entity_part(n) for n in names], several,
+                                      duration_s=log.duration_s))
     first = replays[0].utterances
     classes = response_classes_of(replays)
+    log_lanes(rec, clock, replays, names, classes, set(disagreements))
     truth = [u for u in first if u.annotation is not None
              and "respond" not in unannotated(u.annotation)]
     if truth:
@@ -439,10 +500,11 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     _log_transcript(rec, clock, log.info, first)
     for u in first:
         s = u.utterance
-        if s.id in disagreements:
+        if s.id in disagreements:  # named by the log's file, which a person opens
             log_rerun.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
-                           disagreements[s.id])
+                                  f"{log.path.name}: {disagreements[s.id]}")
     starts = [u.utterance.start_ns for u in first]
+    rec.flush()  # the lanes, cards and styles before the video (``record_session``)
     log_cameras(rec, clock, log, starts, None, cameras, names=(CAMERA_SCENE,))
 
 

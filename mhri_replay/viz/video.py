@@ -34,8 +34,10 @@ from mhri_replay.logs.reader import image_size
 CAMERA_FORMATS = ("auto", "video", "jpeg")  # how a recording holds the cameras (--cameras)
 # "auto": H.264 for frames of at least this many pixels (320 x 240), the log's JPEGs below.
 # A 640 x 480 capture's JPEGs make a recording 2.2 times its log, which a viewer is slow to
-# open; the simulator's 160 x 120 frames make one 0.76 times its log, and encoding them
-# (3,600 frames for the 3-minute sample) costs more time than the smaller file saves.
+# open. The simulator's 160 x 120 frames make one 0.76 times its log; encoded, the sample
+# took longer to replay (11.3 s against 9.2 s at load 14) and its cameras showed later in
+# the web viewer (+48.0 s after the viewer's own start against +16.6 s as JPEG, load 13:
+# bench/bench_first_picture.py --parts 3), so they stay JPEG.
 AUTO_VIDEO_PIXELS = 320 * 240
 
 
