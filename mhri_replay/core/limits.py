@@ -29,6 +29,9 @@ MAX_UTTERANCE_CHARS = 10_000
 """Longest utterance text, in characters (a minute of fast speech is about 1,000)."""
 MAX_JSON_MESSAGE_BYTES = 1 << 20
 """Largest JSON message of a log (an utterance, an annotation, capture statistics)."""
+MAX_DECISION_S = 3600.0
+"""Longest a method may say one decision took, in seconds (``model_seconds``,
+``total_seconds`` of a predictions table or a ``python:`` method)."""
 MAX_LABEL_CHARS = 256
 """Longest participant name, alias, session id or speaker label."""
 MAX_INPUT_FILE_BYTES = 256 << 20
@@ -47,6 +50,22 @@ MAX_LIST_BYTES = 64 << 20
 MAX_CACHE_ENTRY_BYTES = 4 << 30
 """Largest decoded-session cache entry opened; its arrays are checked against the
 entry's honest size (what its utterances need) before any is read."""
+
+# --- result tables (``--model predictions:FILE``) -------------------------------------------
+MAX_TABLE_BYTES = 256 << 20
+"""Largest predictions table file opened (.parquet or .csv): a million rows of every column."""
+MAX_TABLE_ROWS = 2_000_000
+"""Most rows of a predictions table (a row an utterance and method: 20,000 sessions of 100)."""
+MAX_TABLE_COLUMNS = 1024
+"""Most columns a predictions table may have (36 and the --by keys)."""
+MAX_TABLE_ROW_GROUPS = 100_000
+"""Most row groups of a Parquet predictions table."""
+MAX_TABLE_READ_BYTES = 512 << 20
+"""Most bytes the columns read of a predictions table may hold once decoded (the
+Parquet file's own statement, checked before they are read)."""
+MAX_CELL_CHARS = 64 << 10
+"""Longest cell of a predictions table that is read (an utterance id, a decision,
+response_probs JSON of a few classes)."""
 
 # --- counts ---------------------------------------------------------------------------------
 MAX_PARTICIPANTS = 64

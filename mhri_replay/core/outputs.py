@@ -225,4 +225,40 @@ def write_bytes(target: str | Path, data: bytes, inputs: Iterable[str | Path] = 
     return Path(target)
 
 
-__all__ = ["atomic_open", "atomic_path", "check_folder", "check_output", "write_bytes", "write_text"]
+# -- CSV cells a spreadsheet would run ------------------------------------------------------
+# A cell that begins with one of these is a formula to Excel, LibreOffice and Google
+# Sheets (OWASP's "CSV injection"): ``=cmd|' /C calc'!A0`` in a transcript would run.
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_cell(text: str) -> str:
+    """``text`` as a CSV cell no spreadsheet runs: one that begins with a formula
+    character is written after a ``'`` (shown, not run), and one that begins with ``'``
+    before such a character or another ``'`` gets one more, so ``cell_text`` gives back
+    every text exactly."""
+    if text[:1] in FORMULA_START or (text[:1] == "'" and text[1:2] in (*FORMULA_START, "'")
+                                    and len(text) > 1):
+        return "'" + text
+    return text
+
+
+def cell_text(cell: str) -> str:
+    """The text ``spreadsheet_cell`` made ``cell`` from (what ``record import`` and a
+    predictions table read back)."""
+    if cell[:1] == "'" and len(cell) > 1 and cell[1] in (*FORMULA_START, "'"):
+        return cell[1:]
+    return cell
+
+
+def spreadsheet_safe(df):
+    """A copy of a pandas frame whose text cells are ``spreadsheet_cell``s (numbers stay
+    numbers: ``-1.5`` in a float column is not text)."""
+    out = df.copy()
+    for c in out.columns:
+        if out[c].dtype == object:
+            out[c] = out[c].map(lambda v: spreadsheet_cell(v) if isinstance(v, str) else v)
+    return out
+
+
+__all__ = ["FORMULA_START", "atomic_open", "atomic_path", "cell_text", "check_folder",
+           "check_output", "spreadsheet_cell", "spreadsheet_safe", "write_bytes", "write_text"]

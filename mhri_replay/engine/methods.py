@@ -22,14 +22,21 @@ import dataclasses
 import importlib
 import json
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
-from mhri_replay.core.errors import InputError, MhriError
-from mhri_replay.core.vocabulary import NO_DECISION, NONE_CLASS, class_name
+from mhri_replay.core.errors import InputError, MhriError, printable
+from mhri_replay.core.files import json_depth
+from mhri_replay.core.vocabulary import NO_DECISION, NONE_CLASS, class_name, response_classes
 from mhri_replay.engine.baselines import gaze_rule, text_rule
+from mhri_replay.engine.method_output import (
+    OutputCheck,
+    check_probabilities,
+    check_seconds,
+    shown_ids,
+)
 from mhri_replay.inputs.session import robot_names, slot_ids
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.model.predict import Prediction
@@ -230,6 +237,7 @@ class RuleMethod(MethodBase):
 
 # -- a table of predictions ------------------------------------------------------------------
 KEY_COLUMNS = ("session", "log")  # one of them names the log of a row
+MAX_PROBS_DEPTH = 4  # response_probs is one object of numbers
 
 
 class PredictionsMethod(MethodBase):
@@ -252,13 +260,13 @@ class PredictionsMethod(MethodBase):
             methods = list(dict.fromkeys(df["method"].astype(str)))
             method = wanted or methods[0]
             if method not in methods:
-                raise InputError(f"the table has no rows of method '{method}'", self.where,
-                                 f"its methods: {', '.join(methods)}")
+                raise InputError(f"the table has no rows of method '{printable(method, 80)}'",
+                                 self.where, f"its methods: {shown_ids(methods)}")
             df = df[df["method"].astype(str) == method]
         elif wanted:
             raise InputError(f"the table has no 'method' column to pick '{wanted}' from",
                              self.where, "leave out #METHOD")
-        self.name = f"predictions:{self.path.stem}"
+        self.name = printable(f"predictions:{self.path.stem}", 80)
         self.key = "session" if "session" in df.columns else "log"
         keys = df[self.key].astype(str) if self.key == "session" else \
             df["log"].astype(str).map(lambda p: Path(p).name)
@@ -267,7 +275,8 @@ class PredictionsMethod(MethodBase):
             uid = str(rec["utterance_id"])
             per = self.rows.setdefault(k, {})
             if uid in per:
-                raise InputError(f"two rows for utterance '{uid}' of '{k}'", self.where,
+                raise InputError(f"two rows for utterance '{printable(uid, 40)}' of "
+                                 f"'{printable(k, 80)}'", self.where,
                                  "give one prediction an utterance")
             per[uid] = rec
         self.missing = 0  # human turns without a prediction, over the run
@@ -283,27 +292,15 @@ class PredictionsMethod(MethodBase):
     def check(self, log: SessionLog) -> None:
         super().check(log)
         rows = self._rows_of(log)
-        utterances, _ = log.labels()
-        known = {u.id for u in utterances}
-        unknown = sorted(set(rows) - known)
+        out = OutputCheck(log, self.where)
+        unknown = sorted(set(rows) - set(out.order))
         if unknown:
-            shown = ", ".join(unknown[:10]) + (f" and {len(unknown) - 10} more"
-                                               if len(unknown) > 10 else "")
             raise InputError(f"{len(unknown)} utterances of the table are not in the log "
-                             f"{log.where}: {shown}", self.where,
+                             f"{log.where}: {shown_ids(unknown)}", self.where,
                              "give the table of these logs (keyed by session and "
                              "utterance_id)")
-        people = set(log.info.participant_ids)
-        for uid, rec in rows.items():
-            pred = _decision_of(rec)
-            if pred in (NONE_CLASS, NO_DECISION, ""):
-                continue
-            strangers = [p for p in pred.split("+") if p not in people]
-            if strangers:
-                raise InputError(f"utterance '{uid}' is answered to '{strangers[0]}', who is "
-                                 f"not in the session (participants: "
-                                 f"{', '.join(sorted(people))})", self.where,
-                                 "name the session's participant ids in response_pred")
+        for uid, rec in rows.items():  # every value checked before any work
+            _row_prediction(rec, uid, 0, out, self.where)
 
     def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
                     ) -> Iterator[Prediction]:
@@ -312,6 +309,7 @@ class PredictionsMethod(MethodBase):
         rows = self._rows_of(log)
         robots = robot_ids(log)
         utterances, _ = log.labels()
+        out = OutputCheck(log, self.where)
         missing = 0
         for i, u in enumerate(utterances):
             rec = rows.get(u.id)
@@ -322,20 +320,7 @@ class PredictionsMethod(MethodBase):
                     missing += 1
                     yield decision(u.id, i, error="no prediction in the table")
                 continue
-            pred = _decision_of(rec)
-            probs = _probs(rec.get("response_probs"), self.where, u.id)
-            error = ""
-            if pred == NO_DECISION:
-                error = str(rec.get("failure") or "no decision in the table")
-                error = error.removeprefix("no decision: ")
-            to = () if pred in (NONE_CLASS, NO_DECISION, "") else tuple(pred.split("+"))
-            speaker = _text(rec.get("speaker_pred"))
-            listeners = _text(rec.get("listeners_pred"))
-            p = decision(u.id, i, to, probs, error=error, speaker=speaker,
-                         listeners=filter(None, (listeners or "").split("+")))
-            p.model_seconds = _number(rec.get("model_seconds"))
-            p.total_seconds = _number(rec.get("total_seconds"))
-            yield p
+            yield _row_prediction(rec, u.id, i, out, self.where)
         if missing:
             self.missing += missing
             self.missing_logs.append(log.where)
@@ -350,10 +335,17 @@ class PredictionsMethod(MethodBase):
                 f"have no prediction in {self.path}: scored as no decision")
 
 
+# The columns a predictions table is read for (only these are read: a table's text
+# column may be large).
+TABLE_COLUMNS = ("method", "session", "log", "utterance_id", "response_pred", "respond_to",
+                 "response_probs", "speaker_pred", "listeners_pred", "model_seconds",
+                 "total_seconds", "failure")
+
+
 def _read_table(path: Path, where: str) -> pd.DataFrame:
     from mhri_replay.engine.results import read_results
 
-    df = read_results(path, where)
+    df = read_results(path, where, TABLE_COLUMNS)
     if "respond_to" in df.columns and "response_pred" not in df.columns:
         df = df.rename(columns={"respond_to": "response_pred"})
     missing = [c for c in ("utterance_id", "response_pred") if c not in df.columns]
@@ -366,6 +358,30 @@ def _read_table(path: Path, where: str) -> pd.DataFrame:
     return df
 
 
+def _row_prediction(rec: dict[str, Any], uid: str, index: int, out: OutputCheck,
+                    where: str) -> Prediction:
+    """A table row's decision, every value checked (``OutputCheck``: the same checks as a
+    ``python:`` method's output)."""
+    what = f"utterance '{printable(uid, 40)}'"
+    pred = _decision_of(rec)
+    error = ""
+    if pred == NO_DECISION:
+        error = str(rec.get("failure") or "no decision in the table")
+        error = error.removeprefix("no decision: ")
+    to = () if pred in (NONE_CLASS, NO_DECISION, "") else out.response(pred.split("+"), uid)
+    probs = check_probabilities(_probs(rec.get("response_probs"), where, uid), out.classes,
+                                what, where)
+    speaker = _text(rec.get("speaker_pred"))
+    listeners = _text(rec.get("listeners_pred"))
+    p = decision(uid, index, to, probs, error=error, speaker=speaker,
+                 listeners=filter(None, (listeners or "").split("+")))
+    p.model_seconds = check_seconds(_number(rec.get("model_seconds"), what, where),
+                                    f"{what}: model_seconds", where)
+    p.total_seconds = check_seconds(_number(rec.get("total_seconds"), what, where),
+                                    f"{what}: total_seconds", where)
+    return p
+
+
 def _text(value: Any) -> str | None:
     if value is None or (isinstance(value, float) and value != value):
         return None
@@ -376,84 +392,181 @@ def _decision_of(rec: dict[str, Any]) -> str:
     return (_text(rec.get("response_pred")) or "").strip()
 
 
-def _number(value: Any) -> float:
-    try:
-        return float(value) if value not in (None, "") else float("nan")
-    except (TypeError, ValueError):
+def _number(value: Any, what: str, where: str) -> float:
+    if value is None or value == "" or (isinstance(value, float) and value != value):
         return float("nan")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what}: '{printable(value, 40)}' is not a number of seconds",
+                         where, "give seconds as a number, or leave the cell empty") from None
 
 
-def _probs(value: Any, where: str, uid: str) -> dict[str, float]:
+def _probs(value: Any, where: str, uid: str) -> dict[str, Any]:
     text = _text(value)
     if not text:
         return {}
+    what = f"utterance '{printable(uid, 40)}': response_probs"
+    if json_depth(text) > MAX_PROBS_DEPTH:
+        raise InputError(f"{what} is nested deeper than {MAX_PROBS_DEPTH} levels", where,
+                         "give a JSON object of class -> probability")
     try:
         probs = json.loads(text)
-        if not isinstance(probs, dict):
-            raise ValueError("not an object")
-        return {str(k): float(v) for k, v in probs.items()}
-    except (ValueError, TypeError) as e:
-        raise InputError(f"utterance '{uid}': response_probs is not a JSON object of class "
-                         f"-> probability ({e})", where, "see docs/results.md") from None
+    except (ValueError, RecursionError) as e:
+        raise InputError(f"{what} is not a JSON object of class -> probability "
+                         f"({printable(str(e), 80)})", where, "see docs/results.md") from None
+    if not isinstance(probs, dict):
+        raise InputError(f"{what} is not a JSON object of class -> probability (a "
+                         f"{type(probs).__name__})", where, "see docs/results.md")
+    return probs
 
 
 # -- a user's own class --------------------------------------------------------------------
 class UserMethod(MethodBase):
     """A user's object (``python:MODULE:FACTORY``, ``FACTORY()`` gives it) with ``name``
     and ``predictions(log)``, yielding ``Prediction``s (``decision`` makes one); the
-    other parts of the protocol are optional (``MethodBase``'s where left out)."""
+    other parts of the protocol (``check``, ``class_names``, ``majority``, ``report``,
+    ``notes``, ``describe``, ``reference``, ``files``) are its own where it has them,
+    ``MethodBase``'s where left out. The user's code is trusted to run, not to be right:
+    any failure of it, in any part, is one line naming the method, and its output is
+    checked as a predictions table's is (``engine.method_output``)."""
 
     def __init__(self, spec: str):
         module, _, factory = spec.rpartition(":")
         where = f"--model python:{spec}"
+        self.where = where
         if not module or not factory:
             raise InputError("a python method is python:MODULE:FACTORY", where,
                              "name an importable module and a callable in it")
         try:
             mod = importlib.import_module(module)
         except Exception as e:  # noqa: BLE001 - the user's module: any error is its own
-            raise InputError(f"cannot import {module} ({type(e).__name__}: {e})", where,
+            raise InputError(f"cannot import {module} ({_failure(e)})", where,
                              "put the module on PYTHONPATH") from None
         make = getattr(mod, factory, None)
         if not callable(make):
             raise InputError(f"{module} has no callable '{factory}'", where,
                              "name the factory (a class or a function) that makes the method")
-        try:
-            self.obj = make()
-        except Exception as e:  # noqa: BLE001
-            raise InputError(f"{factory}() failed ({type(e).__name__}: {e})", where) from None
-        if not callable(getattr(self.obj, "predictions", None)):
+        self.obj = self._call(f"{factory}()", make)
+        if not callable(self._get("predictions")):
             raise InputError(f"{factory}() gives no object with predictions(log)", where,
                              "see docs/methods.md")
-        self.where = where
-        self.name = str(getattr(self.obj, "name", factory))
-        for part in ("reference", "files"):
-            if hasattr(self.obj, part):
-                setattr(self, part, getattr(self.obj, part))
+        name = self._get("name", factory)
+        if not isinstance(name, str) or not name.strip():
+            raise InputError(f"its name is {printable(repr(name), 40)}, not a text", where,
+                             "give the method a name (a short text)")
+        self.name = printable(name, 80)
+        self.reference = self._get("reference", None)
+        if self.reference is not None and not isinstance(self.reference, dict):
+            raise InputError(f"its reference is a {type(self.reference).__name__}, not a map",
+                             where, "give no reference, or a t-SNE reference map")
+        files = self._get("files", ())
+        try:
+            self.files = tuple(Path(f) for f in files)
+        except TypeError:
+            raise InputError("its files are not a list of paths", where,
+                             "give files as a tuple of paths") from None
+        self.missing = 0
+        self.missing_logs: list[str] = []
+
+    def _get(self, part: str, default: Any = None) -> Any:
+        """The object's ``part`` (a property that raises is the method's failure)."""
+        return self._call(part, getattr, self.obj, part, default)
+
+    def _call(self, part: str, f: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return f(*args)
+        except MhriError:
+            raise
+        except Exception as e:  # noqa: BLE001 - the user's code: any error is its own
+            raise InputError(f"the method's {part} failed ({_failure(e)})", self.where,
+                             "fix the method (docs/methods.md)") from None
+
+    def _own(self, part: str, *args: Any) -> tuple[bool, Any]:
+        own = self._get(part)
+        if own is None:
+            return False, None
+        if not callable(own):
+            raise InputError(f"its {part} is a {type(own).__name__}, not a method",
+                             self.where, "see docs/methods.md")
+        return True, self._call(f"{part}()", own, *args)
 
     def check(self, log: SessionLog) -> None:
-        (getattr(self.obj, "check", None) or super().check)(log)
+        has, _ = self._own("check", log)
+        if not has:
+            super().check(log)
 
     def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
                     ) -> Iterator[Prediction]:
+        out = OutputCheck(log, self.where)
         try:
-            for p in self.obj.predictions(log):
-                if not isinstance(p, Prediction):
-                    raise TypeError(f"it yielded a {type(p).__name__}, not a Prediction")
-                yield p
-        except MhriError:
+            yielded = list(self._call("predictions()", lambda: list(
+                self.obj.predictions(log))))
+            checked = list(out.stream(yielded, "the method gave no decision"))
+        except InputError as e:
+            if e.where == self.where:
+                raise InputError(f"{log.where}: {e.what}", self.where, e.hint) from None
             raise
-        except Exception as e:  # noqa: BLE001
-            raise InputError(f"the method failed on {log.where} ({type(e).__name__}: {e})",
-                             self.where) from None
+        if out.missing:
+            self.missing += out.missing
+            self.missing_logs.append(log.where)
+        yield from checked
 
     def class_names(self, ids: list[str]) -> list[str]:
-        own = getattr(self.obj, "class_names", None)
-        return own(ids) if own else super().class_names(ids)
+        has, names = self._own("class_names", ids)
+        if not has:
+            return super().class_names(ids)
+        if not isinstance(names, list | tuple) or not all(isinstance(n, str) for n in names):
+            raise InputError("its class_names() is not a list of texts", self.where,
+                             "see docs/methods.md")
+        return [printable(n, 80) for n in names]
+
+    def majority(self, ids: list[str]) -> str:
+        has, name = self._own("majority", ids)
+        if not has:
+            return super().majority(ids)
+        classes = {class_name(c, ids) for c in response_classes(len(ids) - 1)}
+        if name not in classes:
+            raise InputError(f"its majority() is {printable(repr(name), 40)}, not a response "
+                             f"class of the session ({shown_ids(sorted(classes))})", self.where,
+                             "give a class name: none, A, A+B")
+        return name
 
     def report(self) -> str | None:
-        own = getattr(self.obj, "report", None)
-        return own() if own else None
+        has, line = self._own("report")
+        lost = (f"{self.name}: {self.missing} utterances of {len(self.missing_logs)} logs got "
+                "no prediction from the method: scored as no decision") if self.missing else None
+        if has and line is not None and not isinstance(line, str):
+            raise InputError(f"its report() is a {type(line).__name__}, not a text", self.where,
+                             "give one line, or None")
+        lines = [printable(" ".join(line.split()), 400)] if has and line else []
+        return "; ".join([*lines, *([lost] if lost else [])]) or None
+
+    def notes(self) -> list[str]:
+        has, notes = self._own("notes")
+        if not has or notes is None:
+            return []
+        if isinstance(notes, str) or not all(isinstance(n, str) for n in notes):
+            raise InputError("its notes() is not a list of texts", self.where,
+                             "give a list of lines")
+        return [printable(" ".join(n.split()), 400) for n in notes]
+
+    def describe(self) -> dict[str, Any]:
+        has, d = self._own("describe")
+        if not has or d is None:
+            return {}
+        if not isinstance(d, dict):
+            raise InputError(f"its describe() is a {type(d).__name__}, not a map", self.where,
+                             "give a map of JSON values")
+        try:  # what eval --json writes: JSON, finite numbers only
+            return json.loads(json.dumps(d, allow_nan=False, default=str))
+        except (ValueError, TypeError, RecursionError) as e:
+            raise InputError(f"its describe() is not JSON ({_failure(e)})", self.where,
+                             "give a map of JSON values (finite numbers)") from None
+
+
+def _failure(e: BaseException) -> str:
+    return f"{type(e).__name__}: {printable(' '.join(str(e).split()), 160)}"
 
 
 # -- the resolver ----------------------------------------------------------------------------

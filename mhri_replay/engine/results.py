@@ -22,7 +22,7 @@ import numpy as np
 
 from mhri_replay.core.constants import ROBOT_ID, ROLE_ROBOT
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.outputs import atomic_path
+from mhri_replay.core.outputs import atomic_path, spreadsheet_safe
 from mhri_replay.core.vocabulary import (
     GAZE_CONSISTENCY,
     NO_DECISION,
@@ -210,30 +210,24 @@ def export_results(df: pd.DataFrame, path: Path, inputs: Sequence[str | Path] = 
             pq.write_table(pa.Table.from_pandas(df, schema=result_schema(extra),
                                                 preserve_index=False), tmp)
         else:
-            df.to_csv(tmp, index=False)
+            spreadsheet_safe(df).to_csv(tmp, index=False)
     return path
 
 
-def read_results(path: str | Path, where: str) -> pd.DataFrame:
+def read_results(path: str | Path, where: str, columns: Sequence[str] | None = None
+                 ) -> pd.DataFrame:
     """A result table (.parquet or .csv) as written by ``export_results`` or another
-    system, every column as text except the numbers and flags the schema types."""
-    import pandas as pd
+    system, every column as text except the numbers and flags the schema types;
+    ``columns``: only these, where the table has them. The file is untrusted
+    (``engine.table_reader``): opened through ``core.files``, its rows, columns, row
+    groups and cells bounded by ``core.limits`` before they are read."""
+    from mhri_replay.engine.table_reader import read_table
 
     path = Path(path)
     if path.suffix not in RESULT_SUFFIXES:
         raise InputError(f"a predictions table is .parquet or .csv, not '{path.suffix}'",
                          where, "see docs/results.md")
-    if not path.is_file():
-        raise InputError("no such file", where, "give the table eval --predictions wrote")
-    try:
-        if path.suffix == ".parquet":
-            df = pd.read_parquet(path)
-        else:
-            df = pd.read_csv(path, dtype=str, keep_default_na=False)
-    except Exception as e:  # noqa: BLE001 - any reader failure is the file's
-        raise InputError(f"cannot read the table ({type(e).__name__}: {e})", where,
-                         "give a .parquet or .csv file as docs/results.md describes") from None
-    return df
+    return read_table(path, where, columns)
 
 
 __all__ = ["COLUMNS", "COLUMN_NAMES", "RESULT_SUFFIXES", "SLICE_KEYS", "check_slices",

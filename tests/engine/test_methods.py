@@ -238,7 +238,7 @@ def test_a_bad_table_is_one_line_and_exit_2(written, tmp_path, capsys, case):
     edit, expected = {
         "missing column": (lambda df: df.drop(columns=["response_pred"]), "'response_pred'"),
         "unknown utterance": (unknown, "utterances of the table are not in the log"),
-        "wrong participant": (stranger, "'Z', who is not in the session"),
+        "wrong participant": (stranger, "'Z', who is not a human of the session"),
         "no key": (lambda df: df.drop(columns=["session", "log"]), "session (or log)"),
         "not json": (not_json, "response_probs is not a JSON object"),
     }[case]
