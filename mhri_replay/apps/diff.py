@@ -8,14 +8,13 @@ truth on one timeline.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
 from mhri_replay.apps.options import BY_HELP, LLM_HELP, MODEL_HELP, llm_options
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.outputs import check_output
+from mhri_replay.core.outputs import check_output, json_text
 from mhri_replay.logs.reader import find_logs
 from mhri_replay.sample_logs import FOLDER as SAMPLE_LOGS
 
@@ -54,9 +53,10 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
     from mhri_replay.viz.replayer import write_diff
 
     check_slices(by)
-    if llm_config is not None and not models:
+    asked = llm_config is not None and llm_config.asked  # --llm, --llm-url, --llm-model
+    if asked and not models:
         models = ("default",)  # the bundled model against the LLM
-    wanted = 1 if llm_config is not None else 2
+    wanted = 1 if asked else 2
     if len(models) < wanted:
         raise InputError(f"{len(models)} methods given", "--model",
                          "give two or more: --model default --model rule:text, or one "
@@ -77,7 +77,7 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
     result = compare_methods(methods, logs, tuple(dict.fromkeys(by)), echo=click.echo)
     write_diff(result, out, inputs)
     if as_json:
-        click.echo(json.dumps({**result.to_dict(), "recording": str(out)}, indent=2))
+        click.echo(json_text({**result.to_dict(), "recording": str(out)}))
     else:
         click.echo(format_report(result))
         if result.slices is not None:

@@ -3,7 +3,6 @@ and ``engine.corpus_eval``): Table I, per-utterance rows as CSV or Parquet."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -17,7 +16,7 @@ from mhri_replay.apps.tables import (
     write_predictions_csv,
 )
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.outputs import check_output, write_text
+from mhri_replay.core.outputs import check_output, json_text, write_text
 from mhri_replay.engine.evaluate import evaluate_logs
 from mhri_replay.engine.runner import RunConfig
 from mhri_replay.logs.corpus import local_inputs
@@ -122,7 +121,7 @@ def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, 
         click.echo(report.line(), err=True)
         print_table(table, f"model {title} on {table['logs']} logs")
         if json_path:
-            write_text(json_path, json.dumps(table, indent=2), where="--json")
+            write_text(json_path, json_text(table), where="--json")
             click.echo(f"wrote {json_path}")
         if predictions and not direct:
             write_predictions_csv(rows, predictions)

@@ -3,7 +3,10 @@
 ``--llm`` asks the offline model (SmolLM2-135M-Instruct, in this process);
 ``--llm-url URL --llm-model NAME`` asks any OpenAI-compatible endpoint instead (a key,
 if it needs one, from the environment variable MHRI_LLM_API_KEY). The command
-receives ``llm_config``: an ``LlmConfig``, or None when neither is given.
+receives ``llm_config``: an ``LlmConfig``, or None when none of the --llm-* options is
+given. The settings (--llm-timeout, --no-llm-cache, ...) apply to ``--model llm`` and
+``--model llm:URL#MODEL`` too: the config then has ``asked`` False (the options did not
+ask for the method, only set it up).
 """
 
 from __future__ import annotations
@@ -68,12 +71,13 @@ def llm_options(f: Callable) -> Callable:
     @functools.wraps(f)
     def wrapper(*args, llm_on, llm_url, llm_model, llm_prompt, llm_history, llm_timeout,
                 llm_slow, llm_max_tokens, llm_threads, llm_free, no_llm_cache, **kwargs):
-        cfg = None
-        if llm_on or llm_url or llm_model:
-            cfg = LlmConfig(url=llm_url, model=llm_model or OFFLINE_MODEL, prompt=llm_prompt,
-                            history=llm_history, max_tokens=llm_max_tokens,
-                            timeout_s=llm_timeout, slow_s=llm_slow, threads=llm_threads,
-                            constrain=not llm_free, cache=not no_llm_cache)
+        asked = bool(llm_on or llm_url or llm_model)
+        cfg = LlmConfig(url=llm_url, model=llm_model or OFFLINE_MODEL, prompt=llm_prompt,
+                        history=llm_history, max_tokens=llm_max_tokens,
+                        timeout_s=llm_timeout, slow_s=llm_slow, threads=llm_threads,
+                        constrain=not llm_free, cache=not no_llm_cache, asked=asked)
+        if not asked and cfg == LlmConfig(asked=False):
+            cfg = None  # nothing given: the defaults
         return f(*args, llm_config=cfg, **kwargs)
 
     for option in reversed(_OPTIONS):

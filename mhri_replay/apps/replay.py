@@ -130,7 +130,8 @@ def replay_command(logs: tuple[Path, ...], model_spec: str | None, save: Path | 
                          f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}")
     if serve:
         check_ports(web_port, grpc_port)  # before minutes of work
-    if llm_config is not None and model_spec is not None:
+    asked = llm_config is not None and llm_config.asked  # --llm, --llm-url, --llm-model
+    if asked and model_spec is not None:
         raise InputError("both --model and an LLM option given", "--model",
                          "replay one method at a time; `mhri-replay diff --model "
                          f"{model_spec} --llm` shows both side by side")
@@ -139,7 +140,7 @@ def replay_command(logs: tuple[Path, ...], model_spec: str | None, save: Path | 
         if target is not None:
             check_output(target, local_inputs(logs, *spec_files), option)
     opened = open_logs(logs, click.echo)  # logs first: a wrong path is cheaper to report
-    method = resolve_methods([] if llm_config is not None else [model_spec], llm_config)[0]
+    method = resolve_methods([] if asked else [model_spec], llm_config)[0]
     for target, option in ((save, "--save"), (export_path, "--export")):
         if target is not None:  # the method's own files (a table) are no output either
             check_output(target, [*local_inputs(logs), *local_files([method])], option)

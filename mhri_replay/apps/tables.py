@@ -3,7 +3,6 @@ command's output paths checked before the work, the table and the rows written."
 
 from __future__ import annotations
 
-import json
 import textwrap
 from pathlib import Path
 from typing import Any
@@ -11,8 +10,8 @@ from typing import Any
 import click
 import pandas as pd
 
-from mhri_replay.core.errors import InputError
-from mhri_replay.core.outputs import check_output, write_text
+from mhri_replay.core.errors import InputError, printable
+from mhri_replay.core.outputs import check_output, json_text, write_text
 from mhri_replay.engine.crossval import method_label
 from mhri_replay.engine.evaluate import AVERAGING
 from mhri_replay.engine.results import RESULT_SUFFIXES, export_results
@@ -52,7 +51,8 @@ def print_table(table: dict[str, Any], title: str) -> None:
     if any("no decision" in row for row in table["methods"].values()):
         cols.append("no decision")
     click.echo(f"\nTable I — {title}")
-    names = {name: NAMES.get(name, method_label(name))[:48] for name in table["methods"]}
+    names = {name: printable(NAMES.get(name, method_label(name)), 48)[:48]
+             for name in table["methods"]}
     name_w = max([len("method"), *map(len, names.values())]) + 2
     for k, block in enumerate(_blocks(cols, name_w)):
         if k:
@@ -91,7 +91,7 @@ def check_outputs(inputs: list[str], files: tuple[str | None, ...] = (),
 def write_outputs(table: dict[str, Any], df: pd.DataFrame, json_path: str | None,
                   predictions: str | None) -> None:
     if json_path:
-        write_text(json_path, json.dumps(table, indent=2), where="--json")
+        write_text(json_path, json_text(table), where="--json")
         click.echo(f"wrote {json_path}")
     if predictions:
         export_results(df, Path(predictions), where="--predictions")
@@ -117,9 +117,9 @@ def write_predictions_csv(rows: Path, out: str) -> None:
     """The runner's Parquet table as CSV, a batch at a time (as ``write_outputs`` writes it)."""
     import pyarrow.parquet as pq
 
-    from mhri_replay.core.outputs import atomic_open
+    from mhri_replay.core.outputs import atomic_open, spreadsheet_safe
     from mhri_replay.engine.corpus_eval import BATCH_ROWS
 
     with atomic_open(out, "w", where="--predictions", newline="") as f:
         for k, batch in enumerate(pq.ParquetFile(rows).iter_batches(BATCH_ROWS)):
-            batch.to_pandas().to_csv(f, header=k == 0, index=False)
+            spreadsheet_safe(batch.to_pandas()).to_csv(f, header=k == 0, index=False)

@@ -225,6 +225,27 @@ def write_bytes(target: str | Path, data: bytes, inputs: Iterable[str | Path] = 
     return Path(target)
 
 
+# -- JSON that is JSON ------------------------------------------------------------------------
+def json_text(value: object, indent: int | None = 2) -> str:
+    """``value`` as JSON text that every reader takes: a NaN or an infinity (a method's
+    number, a mean of nothing) is ``null``, never Python's bare ``NaN``/``Infinity``."""
+    import json
+    import math
+
+    def finite(v: object) -> object:
+        if isinstance(v, float):
+            return v if math.isfinite(v) else None
+        if isinstance(v, dict):
+            return {k: finite(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [finite(x) for x in v]
+        if hasattr(v, "item") and callable(v.item) and getattr(v, "shape", None) == ():
+            return finite(v.item())  # a numpy scalar
+        return v
+
+    return json.dumps(finite(value), indent=indent, allow_nan=False, default=str)
+
+
 # -- CSV cells a spreadsheet would run ------------------------------------------------------
 # A cell that begins with one of these is a formula to Excel, LibreOffice and Google
 # Sheets (OWASP's "CSV injection"): ``=cmd|' /C calc'!A0`` in a transcript would run.
@@ -261,4 +282,4 @@ def spreadsheet_safe(df):
 
 
 __all__ = ["FORMULA_START", "atomic_open", "atomic_path", "cell_text", "check_folder",
-           "check_output", "spreadsheet_cell", "spreadsheet_safe", "write_bytes", "write_text"]
+           "check_output", "json_text", "spreadsheet_cell", "spreadsheet_safe", "write_bytes", "write_text"]

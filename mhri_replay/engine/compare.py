@@ -16,7 +16,7 @@ from itertools import combinations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mhri_replay.core.errors import InputError
+from mhri_replay.core.errors import InputError, printable
 from mhri_replay.engine.methods import Method
 from mhri_replay.engine.replay_records import SessionReplay
 from mhri_replay.logs.reader import SessionLog, find_logs
@@ -162,23 +162,27 @@ def compare_methods(methods: Sequence[Method], logs: Sequence[str | Path],
 def format_report(result: Comparison) -> str:
     d = result.to_dict()
     cols = ("AC (G != L)", "AC (G = L)", "AC")
-    width = max(24, *(len(n) + 2 for n in result.names))
+    # Names, sessions, utterance ids and decisions come from files: printable first.
+    shown = {n: printable(n, 80) for n in result.names}
+    width = max(24, *(len(n) + 2 for n in shown.values()))
     lines = [f"{'method':<{width}}" + "".join(f"{c:>13}" for c in cols)]
     for name in result.names:
         t = result.tables[name]
-        lines.append(f"{name:<{width}}" + "".join(
+        lines.append(f"{shown[name]:<{width}}" + "".join(
             f"{t[c]:12.1f}%" if t[c] is not None else f"{'-':>13}" for c in cols))
     lines.append(f"n = {d['scored']} scored utterances")
     lines.append("")
-    counts = ", ".join(f"{n} right: {d['right'][n]}" for n in result.names)
+    counts = ", ".join(f"{shown[n]} right: {d['right'][n]}" for n in result.names)
     lines.append(f"disagreements: {d['disagreements']}  ({counts}, neither: "
                  f"{d['right']['neither']})")
     for u in d["utterances"]:
-        preds = ", ".join(f"{n}: {u[n]}" for n in result.names)
-        lines.append(f"  {u['session']} {u['utterance_id']}: annotated {u['true']}, {preds}"
-                     f" — right: {', '.join(u['right'])}")
+        preds = ", ".join(f"{shown[n]}: {printable(u[n], 80)}" for n in result.names)
+        right = ", ".join(shown.get(n, n) for n in u["right"])
+        lines.append(f"  {printable(u['session'], 80)} {printable(u['utterance_id'], 40)}: "
+                     f"annotated {printable(u['true'], 80)}, {preds} — right: {right}")
     for p in d["pairs"]:
-        lines.append(f"exact McNemar: {p['a']} only right {p['a_only']}, {p['b']} only right "
+        lines.append(f"exact McNemar: {shown.get(p['a'], p['a'])} only right {p['a_only']}, "
+                     f"{shown.get(p['b'], p['b'])} only right "
                      f"{p['b_only']}, p = {p['p_value']:.4g}")
     return "\n".join(lines)
 

@@ -15,6 +15,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from mhri_replay.core.errors import printable
 from mhri_replay.core.vocabulary import GAZE_CATEGORY_NAMES, failure_kind
 from mhri_replay.engine.runner import LOG_COLUMN
 
@@ -51,11 +52,15 @@ def format_table(t: pa.Table, top: int) -> str:
     lines = [f"{'rank':>5} {'session':<16} {'utterance':<10} {'kind':<30} {'gaze':<15} "
              f"{'conf':>5} {'annotated -> decided':<22} text"]
     for r in head:
-        gaze = GAZE_CATEGORY_NAMES.get(r["gaze_category"], r["gaze_category"] or "-")
-        text = r["text"] if len(r["text"]) <= 40 else r["text"][:39] + "…"
-        lines.append(f"{r['rank']:>5} {r['session'][:16]:<16} {r['utterance_id'][:10]:<10} "
-                     f"{r['kind']:<30} {gaze:<15} {_conf(r['response_p'])} "
-                     f"{r['response_true'] + ' -> ' + r['response_pred']:<22} {text}")
+        # Every cell from the log is made printable (core.errors.printable, as info does)
+        # before it is cut to its width: an escape or a newline cannot leave its cell.
+        cell = {k: printable(r[k] or "") for k in ("session", "utterance_id", "text",
+                                                  "response_true", "response_pred")}
+        gaze = printable(GAZE_CATEGORY_NAMES.get(r["gaze_category"], r["gaze_category"] or "-"))
+        text = cell["text"] if len(cell["text"]) <= 40 else cell["text"][:39] + "…"
+        lines.append(f"{r['rank']:>5} {cell['session'][:16]:<16} {cell['utterance_id'][:10]:<10} "
+                     f"{r['kind']:<30} {gaze[:15]:<15} {_conf(r['response_p'])} "
+                     f"{cell['response_true'] + ' -> ' + cell['response_pred']:<22} {text}")
     return "\n".join(lines)
 
 

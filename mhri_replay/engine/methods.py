@@ -615,7 +615,8 @@ def resolve_methods(specs: Iterable[str | Path | None], llm: LlmConfig | None = 
     resolve = Resolver(llm, hide_speaker)
     specs = list(specs)
     methods = [resolve(s) for s in specs]
-    if llm is not None and not any(str(s).split(":")[0] == "llm" for s in specs):
+    if llm is not None and llm.asked and not any(str(s).split(":")[0] == "llm"
+                                                 for s in specs):
         methods.append(resolve.llm_method())
     return methods
 

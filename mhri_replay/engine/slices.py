@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from mhri_replay.core.errors import printable
 from mhri_replay.engine.evaluate import TableOne
 from mhri_replay.engine.results import scored_rows
 
@@ -59,17 +60,20 @@ def format_slices(records: list[dict[str, Any]], by: Sequence[str],
     """The slices as a plain-text table, method by method."""
     if not records:
         return "no scored utterances to slice"
-    width = {k: max(len(k), *(len(str(r[k])) for r in records)) for k in by}
-    mw = max(len("method"), *(len((names or {}).get(r["method"], r["method"]))
-                              for r in records))
-    head = f"{'method':<{mw}} " + " ".join(f"{k:<{width[k]}}" for k in by)
-    lines = [f"\nslices by {', '.join(by)}",
+    # Slice values and keys come from the logs' metadata: printable before they are sized.
+    shown = [{**r, **{k: printable(r[k], 80) for k in by},
+              "method": printable((names or {}).get(r["method"], r["method"]), 80)}
+             for r in records]
+    keys = {k: printable(k, 80) for k in by}
+    width = {k: max(len(keys[k]), *(len(r[k]) for r in shown)) for k in by}
+    mw = max(len("method"), *(len(r["method"]) for r in shown))
+    head = f"{'method':<{mw}} " + " ".join(f"{keys[k]:<{width[k]}}" for k in by)
+    lines = [f"\nslices by {', '.join(keys.values())}",
              head + f" {'n':>6} {'wrong':>6}" + "".join(f"{c:>13}" for c in COLUMNS)]
-    for r in records:
+    for r in shown:
         cells = "".join(f"{r[c]:12.1f}%" if r[c] is not None else f"{'-':>13}"
                         for c in COLUMNS)
-        name = (names or {}).get(r["method"], r["method"])
-        lines.append(f"{name:<{mw}} " + " ".join(f"{str(r[k]):<{width[k]}}" for k in by)
+        lines.append(f"{r['method']:<{mw}} " + " ".join(f"{r[k]:<{width[k]}}" for k in by)
                      + f" {r['n']:>6} {r['wrong']:>6}{cells}")
     return "\n".join(lines)
 

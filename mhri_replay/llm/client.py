@@ -59,12 +59,28 @@ class Chat(Protocol):
         ...
 
 
+def without_userinfo(url: str) -> str:
+    """``url`` without its user information (``http://user:pw@host/`` -> ``http://host/``):
+    the URL that is shown, written to ``--json`` and keyed in the answer cache."""
+    try:
+        parts = urllib.parse.urlsplit(url)
+    except ValueError:
+        return url.rpartition("@")[2]
+    if "@" not in parts.netloc:
+        return url
+    return urllib.parse.urlunsplit(parts._replace(netloc=parts.netloc.rpartition("@")[2]))
+
+
 def check_url(url: str) -> str:
     """``url`` without a trailing slash; refuses anything but http(s) with a host."""
-    parts = urllib.parse.urlsplit(url)
-    if parts.scheme not in ("http", "https") or not parts.hostname:
-        raise LlmError(f"'{url}' is not an http(s) URL", "--llm-url",
-                       "give the endpoint's base URL, e.g. http://127.0.0.1:8080/v1")
+    try:
+        parts = urllib.parse.urlsplit(url)
+        host = parts.hostname
+    except ValueError:
+        parts, host = None, None
+    if parts is None or parts.scheme not in ("http", "https") or not host:
+        raise LlmError(f"'{printable(without_userinfo(url), 200)}' is not an http(s) URL",
+                       "--llm-url", "give the endpoint's base URL, e.g. http://127.0.0.1:8080/v1")
     return url.rstrip("/")
 
 
@@ -88,7 +104,18 @@ class HttpChat:
     """A model behind an OpenAI-compatible chat endpoint."""
 
     def __init__(self, url: str, model: str, key_env: str = API_KEY_ENV):
-        self.url = check_url(url)
+        full = check_url(url)
+        parts = urllib.parse.urlsplit(full)
+        # User information in the URL is a credential: sent as Basic authentication
+        # (where no key is set), never shown, written or keyed.
+        self._basic = None
+        if parts.username is not None:
+            import base64
+
+            pair = f"{urllib.parse.unquote(parts.username)}:" \
+                   f"{urllib.parse.unquote(parts.password or '')}"
+            self._basic = base64.b64encode(pair.encode()).decode("ascii")
+        self.url = without_userinfo(full)
         if not model:
             raise LlmError("no model name given for the endpoint", "--llm-model",
                            "give the name the server knows the model by")
@@ -108,17 +135,22 @@ class HttpChat:
         headers = {"Content-Type": "application/json"}
         if self._key:
             headers["Authorization"] = f"Bearer {self._key}"
+        elif self._basic:
+            headers["Authorization"] = f"Basic {self._basic}"
         t0 = time.perf_counter()
         status, reason, location, data = self._post("/chat/completions", body, headers,
                                                     timeout_s)
         seconds = time.perf_counter() - t0
         if 300 <= status < 400:
             to = f" to {printable(location, 120)}" if location else ""
-            raise AnswerFailure(f"the endpoint answered {status} {reason}, a redirect{to}; "
+            raise AnswerFailure(f"the endpoint answered {status} {printable(reason, 80)}, a "
+                                f"redirect{to}; "
                                 "redirects are not followed (give the final URL)")
         if status >= 400 or status < 200:
-            detail = data[:200].decode("utf-8", "replace").strip()
-            raise AnswerFailure(f"HTTP {status} {reason}" + (f": {detail}" if detail else ""))
+            # The reason phrase and the body are the peer's: printable, one line.
+            detail = printable(" ".join(data[:200].decode("utf-8", "replace").split()), 200)
+            raise AnswerFailure(f"HTTP {status} {printable(reason, 80)}"
+                                + (f": {detail}" if detail else ""))
         if len(data) > MAX_BODY_BYTES:
             raise AnswerFailure(f"malformed answer: more than {MAX_BODY_BYTES} bytes")
         return Reply(completion_text(data), seconds)
@@ -151,6 +183,8 @@ class HttpChat:
             conn.request("POST", parts.path.rstrip("/") + path, body, headers)
             resp = conn.getresponse()
             data = resp.read(MAX_BODY_BYTES + 1)
+            if expired.is_set():  # cut at the deadline: what was read is part of an answer
+                raise AnswerFailure(f"timed out: no whole answer within {timeout_s:g} s")
             return resp.status, resp.reason, resp.getheader("Location"), data
         except TimeoutError:
             raise AnswerFailure(f"timed out: no answer within {timeout_s:g} s") from None

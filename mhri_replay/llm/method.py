@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
-from mhri_replay.core.errors import LlmError
+from mhri_replay.core.errors import LlmError, printable
 from mhri_replay.core.vocabulary import NONE_CLASS, class_name, response_classes
 from mhri_replay.inputs.session import slot_ids
 from mhri_replay.llm.cache import AnswerCache, CachedAnswer, answer_key
@@ -54,6 +54,8 @@ class LlmConfig:
     slow_s: float = 10.0  # an answer slower than this is kept and reported
     threads: int = 1  # torch threads of the offline model
     cache: bool = True
+    asked: bool = True  # False: only the settings of the --llm-* options, for the
+    # --model llm and llm:URL#MODEL specs; the options did not ask for the method itself
 
     def __post_init__(self) -> None:
         if not 0 <= self.history <= 1000:
@@ -209,7 +211,7 @@ class LlmMethod:
     def _decide(self, messages, classes: list[str], log: SessionLog, uid: str,
                 ) -> tuple[str, float, str]:
         """(class, seconds, "") or ("", seconds, the failure) for one utterance."""
-        where = f"{log.where}: utterance '{uid}': {self.chat.where}"
+        where = f"{log.where}: utterance '{printable(uid, 40)}': {self.chat.where}"
         t0 = time.perf_counter()
         try:
             reply, seconds = self.ask(messages, classes)

@@ -27,7 +27,7 @@ from pathlib import Path
 import click
 
 from mhri_replay.core.constants import TOPIC_AUDIO
-from mhri_replay.core.outputs import atomic_open, atomic_path, check_output
+from mhri_replay.core.outputs import atomic_open, atomic_path, check_output, spreadsheet_cell
 from mhri_replay.core.vocabulary import GAZE_NONE
 from mhri_replay.inputs.microphone import read_audio
 from mhri_replay.logs.format import Annotation, Utterance
@@ -65,7 +65,7 @@ def export_csv(log: SessionLog, out: Path) -> int:
                         "" if _unannotated(a, "gaze") else a.gaze_target,
                         a.gaze_category or "",
                         "" if _unannotated(a, "respond") else ";".join(a.respond_to) or "no"]
-            w.writerow(row)
+            w.writerow([spreadsheet_cell(c) if isinstance(c, str) else c for c in row])
     return len(utts)
 
 

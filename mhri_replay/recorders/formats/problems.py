@@ -10,6 +10,7 @@ from pathlib import Path
 from mhri_replay.core.errors import MAX_PART_CHARS, InputError, MhriError, printable
 from mhri_replay.core.files import read_input
 from mhri_replay.core.limits import MAX_INPUT_FILE_BYTES
+from mhri_replay.core.outputs import cell_text
 
 
 @dataclass(frozen=True)
@@ -60,10 +61,16 @@ def read_input_text(path: Path, problems: Problems, what: str,
 
 
 def csv_rows(rows: Iterator, where: str, problems: Problems) -> Iterator:
-    """The rows of a ``csv`` reader; a row the csv module refuses (a field over its
-    128 KiB limit, a NUL byte) ends the file with one problem at its line."""
+    """The rows of a ``csv`` reader, each cell as the text it was written from (a cell
+    ``record export`` neutralised for spreadsheets, ``'=...``, is ``=...`` again:
+    ``core.outputs.cell_text``); a row the csv module refuses (a field over its 128 KiB
+    limit, a NUL byte) ends the file with one problem at its line."""
     try:
-        yield from rows
+        for row in rows:
+            if isinstance(row, dict):
+                yield {k: cell_text(v) if isinstance(v, str) else v for k, v in row.items()}
+            else:
+                yield [cell_text(v) if isinstance(v, str) else v for v in row]
     except csv.Error as e:
         line = getattr(rows, "line_num", 0)
         problems.add(f"{where}:{line}", f"cannot read this CSV row ({e})")
