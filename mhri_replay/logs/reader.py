@@ -254,6 +254,20 @@ class SessionLog(LogIndex):
                 raise LogError(f"topic {topic} has schema '{ch.schema}' with encoding "
                                f"'{ch.encoding}', expected '{expected[0]}' with '{expected[1]}'",
                                self.where, "see docs/log-format.md, 'Topics'")
+        # Faces messages counted before any is decoded (the index's counts, or the scan's):
+        # a faces message belongs to a frame, so a camera's may outnumber its frames by at
+        # most one window's worth (a 10 MB log of 100,000 was decoded for 79 s and 1.1 GB
+        # before the window's bound refused it).
+        for camera, topic in FACE_TOPICS.items():
+            faces = self.topics.get(topic)
+            frames = self.topics.get(TOPIC_OF_CAMERA[camera])
+            n_frames = frames.count if frames is not None else 0
+            if faces is not None and faces.count > n_frames + MAX_WINDOW_MESSAGES:
+                raise LogError(f"topic {topic} holds {faces.count:,} faces messages for "
+                               f"{n_frames:,} camera frames (one a frame, and at most "
+                               f"{MAX_WINDOW_MESSAGES:,} camera frames and faces messages "
+                               "more)", self.where,
+                               "the log is damaged or crafted; see docs/untrusted-input.md")
 
     # -- properties ------------------------------------------------------------------------
     @property

@@ -47,7 +47,7 @@ from mhri_replay.core.constants import (
     SCENARIOS,
 )
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.limits import MAX_SESSION_S, MAX_START_S, MAX_TIME_NS, finite_in
+from mhri_replay.core.limits import MAX_FPS, MAX_SESSION_S, MAX_START_S, MAX_TIME_NS, finite_in
 from mhri_replay.logs.format import Camera, SessionInfo
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.recorders.faces_pass import FaceSettings, face_options, face_settings
@@ -197,8 +197,15 @@ def _cameras(src: ImportSources, videos: dict[str, VideoInfo],
                               "placeholder: no video was recorded (--blank-video)"))
         else:
             s = src.video
+            fps = min(s.fps or info.fps, info.fps)
+            if not finite_in(fps, 0.0, MAX_FPS) or fps <= 0:
+                # Said of the video, before the log is written: the camera's metadata
+                # would refuse it naming the log's hidden temporary file.
+                raise InputError(f"the video states {info.fps:g} frames a second, over the "
+                                 f"{MAX_FPS:g} a camera may keep", str(info.path),
+                                 f"give --fps {min(30.0, MAX_FPS):g} to keep fewer frames")
             out.append(Camera(cam, topic, s.width or info.width, s.height or info.height,
-                              min(s.fps or info.fps, info.fps), f"imported from {info.path.name}"))
+                              fps, f"imported from {info.path.name}"))
         if cam in calibration:
             out[-1] = calibration[cam].applied(out[-1], str(src.calibration))
     return tuple(out)

@@ -587,7 +587,7 @@ def test_the_server_bounds_a_request_however_it_is_sent(server):
     """Issue 32: a request trickled a byte a second is cut at the 10-s read deadline (not
     a time-out a packet); a schema of 150 nested objects is refused at once, and a
     normal request is answered after both."""
-    from mhri_replay.apps.llm_server import READ_TIMEOUT_S
+    from mhri_replay.llm.server import READ_TIMEOUT_S
 
     port = server
     took = _trickle(port, 1.0, 40)
