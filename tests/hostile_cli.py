@@ -33,6 +33,8 @@ def run(case: dict) -> dict:
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     cwd = os.getcwd()
+    path = list(sys.path)
+    sys.path[:0] = case.get("pythonpath", [])  # python: methods' modules
     if case.get("cwd"):
         os.chdir(case["cwd"])
     err, out = io.StringIO(), io.StringIO()
@@ -49,6 +51,7 @@ def run(case: dict) -> dict:
     finally:
         signal.alarm(0)
         os.chdir(cwd)
+        sys.path[:] = path
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)

@@ -18,6 +18,17 @@ from mhri_replay.core.outputs import check_output, json_text
 from mhri_replay.logs.reader import find_logs
 from mhri_replay.sample_logs import FOLDER as SAMPLE_LOGS
 
+MAX_NAME_BYTES = 255  # a file name's longest on ext4, XFS, APFS and NTFS
+
+
+def default_recording(names: list[str]) -> Path:
+    """``diff_A_B.rrd`` in this folder; the number of methods where the names would make
+    a file name past ``MAX_NAME_BYTES`` (20 methods do)."""
+    name = ("diff_" + "_".join(names) + ".rrd").replace(":", "-").replace("/", "-")
+    if len(name.encode("utf-8", "surrogateescape")) > MAX_NAME_BYTES:
+        name = f"diff_{len(names)}_methods.rrd"
+    return Path(name)
+
 
 @click.command("diff", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, type=click.Path(path_type=Path))
@@ -70,8 +81,7 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
         check_output(save, [*find_logs(logs), *(m for m in models if ":" not in m)], "--save")
     methods = resolve_methods(models, llm_config)
     names = display_names(methods)
-    out = save or Path("diff_" + "_".join(names) + ".rrd")
-    out = out.with_name(out.name.replace(":", "-"))
+    out = save or default_recording(names)
     inputs = [*find_logs(logs), *local_files(methods)]
     check_output(out, inputs, "--save")
     result = compare_methods(methods, logs, tuple(dict.fromkeys(by)), echo=click.echo)

@@ -274,9 +274,11 @@ def cell_text(cell: str) -> str:
 def spreadsheet_safe(df):
     """A copy of a pandas frame whose text cells are ``spreadsheet_cell``s (numbers stay
     numbers: ``-1.5`` in a float column is not text)."""
+    from pandas.api.types import is_object_dtype, is_string_dtype
+
     out = df.copy()
     for c in out.columns:
-        if out[c].dtype == object:
+        if is_object_dtype(out[c]) or is_string_dtype(out[c]):
             out[c] = out[c].map(lambda v: spreadsheet_cell(v) if isinstance(v, str) else v)
     return out
 

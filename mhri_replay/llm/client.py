@@ -168,11 +168,12 @@ class HttpChat:
         except (http.client.InvalidURL, ValueError) as e:
             raise AnswerFailure(f"the endpoint URL cannot be used ({e})") from None
         expired = threading.Event()
+        held: list[socket.socket] = []  # the socket, kept: a response that closes the
+        # connection takes it from ``conn`` once its headers are read
 
         def cut() -> None:
             expired.set()
-            sock = conn.sock
-            if sock is not None:
+            for sock in [*held, *([conn.sock] if conn.sock is not None else [])]:
                 with contextlib.suppress(OSError):
                     sock.shutdown(socket.SHUT_RDWR)
 
@@ -180,6 +181,10 @@ class HttpChat:
         timer.daemon = True
         timer.start()
         try:
+            conn.connect()
+            held.append(conn.sock)
+            if expired.is_set():  # the deadline passed while it connected
+                cut()
             conn.request("POST", parts.path.rstrip("/") + path, body, headers)
             resp = conn.getresponse()
             data = resp.read(MAX_BODY_BYTES + 1)

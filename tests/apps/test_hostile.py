@@ -978,3 +978,518 @@ def _avi(path: Path) -> bytes:
         w.write(np.full((48, 64, 3), i * 8, np.uint8))
     w.release()
     return path.read_bytes()
+
+
+# --- the fifth round: methods from outside (tables, plug-ins, endpoints) -------------------
+ESC = "\x1b]0;pwned\x07"  # sets a terminal's title
+FORGED = "\nFORGED 1 row"  # a newline that would start a table row of its own
+FORMULA = "=cmd|' /C calc'!A0"
+
+PLUGIN = '''
+from mhri_replay.engine.methods import decision
+
+
+class Base:
+    name = "plug"
+
+    def predictions(self, log):
+        utts, _ = log.labels()
+        return [decision(u.id, i) for i, u in enumerate(utts)]
+
+
+class Notes(Base):
+    def notes(self):
+        return ["NOTE-FROM-THE-PLUGIN"]
+
+    def describe(self):
+        return {"plugin": {"said": "DESCRIBED-BY-THE-PLUGIN"}}
+
+    def majority(self, ids):
+        return "none"
+
+
+class CheckRaises(Base):
+    def check(self, log):
+        raise KeyError("no such thing")
+
+
+class ReportRaises(Base):
+    def report(self):
+        raise ValueError("report broke")
+
+
+class NameRaises(Base):
+    @property
+    def name(self):
+        raise RuntimeError("name broke")
+
+
+class WrongTypes(Base):
+    def predictions(self, log):
+        ps = super().predictions(log)
+        ps[0].response_probs = "not a map"
+        return ps
+
+
+class Short(Base):
+    def predictions(self, log):
+        return super().predictions(log)[:3]
+
+
+class Unknown(Base):
+    def predictions(self, log):
+        return super().predictions(log) + [decision("u999-nobody", 99)]
+
+
+class Twice(Base):
+    def predictions(self, log):
+        ps = super().predictions(log)
+        return ps + ps[:1]
+
+
+class Stranger(Base):
+    def predictions(self, log):
+        utts, _ = log.labels()
+        return [decision(u.id, i, ("robot",)) for i, u in enumerate(utts)]
+'''
+
+
+def _table(path: Path, made, edit=None, fmt: str = "csv") -> Path:
+    """A predictions table of ``made``'s log (every utterance 'none'), changed by
+    ``edit(rows)``."""
+    import pandas as pd
+
+    rows = [{"session": made.info.session_id, "utterance_id": u.id, "response_pred": "none",
+             "response_probs": json.dumps({"none": 0.7, "A": 0.2, "B": 0.1}),
+             "model_seconds": 0.01, "total_seconds": 0.02} for u in made.utterances]
+    if edit:
+        edit(rows)
+    df = pd.DataFrame(rows)
+    if fmt == "csv":
+        df.to_csv(path, index=False)
+    else:
+        df.to_parquet(path, index=False)
+    return path
+
+
+def _crafted(made, path: Path) -> Path:
+    """``made`` with a crafted session id, metadata value, utterance ids and texts."""
+    from mhri_replay.logs.format import Utterance  # noqa: F401 - the records replaced
+
+    info = dataclasses.replace(made.info, session_id="s" + ESC + FORGED,
+                               extra={**made.info.extra, "site": "lab" + ESC + FORGED})
+    utts, anns = [], {}
+    for k, u in enumerate(made.utterances):
+        uid = f"u{k}{ESC}" if k % 2 else u.id
+        text = [FORMULA, ESC + "hello" + FORGED, "+1 plus", "@SUM(A1)", "-2", "'=quoted"][k % 6]
+        utts.append(dataclasses.replace(u, id=uid, text=text))
+        anns[uid] = dataclasses.replace(made.annotations[u.id], utterance_id=uid)
+    return rewrite_log(type(made)(made.path, info, made.frames, utts, anns, []), path)
+
+
+@pytest.fixture(scope="module")
+def round5(tmp_path_factory) -> dict:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    d = tmp_path_factory.mktemp("hostile5")
+    w: dict = {"dir": d}
+    made = write_log(d / "good.mcap", seconds=8)
+    w["made"], w["good"] = made, made.path
+    w["crafted"] = _crafted(made, d / "crafted.mcap")
+    people = d / "people.csv"
+    people.write_text("id,role,name\nA,human,Person A\nB,human,Person B\nrobot,robot,Robot\n")
+    w["people"] = people
+    # 5: tables that are not regular files, and tables that ask for more than they hold
+    os.mkfifo(d / "fifo.csv")
+    (d / "folder.parquet").mkdir()
+    (d / "zero.csv").symlink_to("/dev/zero")
+    with open(d / "sparse.csv", "wb") as f:
+        f.truncate(1 << 30)  # 1 GiB, sparse
+    (d / "wide.csv").write_text(",".join(f"c{k}" for k in range(5000)) + "\n")
+    big = "x" * (1 << 20)  # one megabyte, 2,000 times: a dictionary page and indices
+    pq.write_table(pa.table({"session": [made.info.session_id] * 2000,
+                             "utterance_id": [f"u{k}" for k in range(2000)],
+                             "response_pred": pa.array([big] * 2000).dictionary_encode()}),
+                   d / "bomb.parquet", compression="zstd", use_dictionary=True)
+    w["bomb_size"] = (d / "bomb.parquet").stat().st_size
+    # 6, 7: impossible values
+    first = lambda key, value: lambda rows: rows[1].__setitem__(key, value)  # noqa: E731
+    bad = {
+        "nan": first("response_probs", '{"none": NaN, "A": 0.5, "B": 0.5}'),
+        "inf": first("response_probs", '{"none": Infinity, "A": 0.0, "B": 0.0}'),
+        "negative": first("response_probs", '{"none": -0.5, "A": 1.0, "B": 0.5}'),
+        "huge": first("response_probs", '{"none": 1e308, "A": 0.0, "B": 0.0}'),
+        "sum": first("response_probs", '{"none": 0.2, "A": 0.2, "B": 0.2}'),
+        "timing": first("model_seconds", -1e300),
+        "twice": first("response_pred", "A+A"),
+        "robot": first("response_pred", "robot"),
+        "deep": first("response_probs", "[" * 30_000 + "]" * 30_000),
+    }
+    for name, edit in bad.items():
+        _table(d / f"t_{name}.csv", made, edit)
+    _table(d / "t_good.csv", made)
+    # 8, 9: python: methods
+    (d / "plugins").mkdir()
+    (d / "plugins" / "hostile_plugins.py").write_text(PLUGIN)
+    # 10: a video that states 100,000 frames a second
+    import cv2
+
+    vw = cv2.VideoWriter(str(d / "fast.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 100_000,
+                         (64, 48))
+    for i in range(20):
+        vw.write(np.full((48, 64, 3), i * 8, np.uint8))
+    vw.release()
+    vtt = d / "t.vtt"
+    vtt.write_text("WEBVTT\n\n00:00:00.000 --> 00:00:00.000\n<v A>Hi.\n")
+    w["vtt"] = vtt
+    # 13: 100,000 faces messages in a small log
+    from hostile import face_message
+
+    u = made.utterances[1]
+    one = face_message(u.start_ns, [(4.0, 4.0), (20.0, 4.0), (20.0, 20.0), (4.0, 20.0)], "A",
+                       [(10.0, 10.0)] * 5)
+    w["faces_100k"] = rewrite_log(made, d / "faces_100k.mcap", faces=[
+        ("scene", u.start_ns + k * 2_000, one) for k in range(100_000)])
+    # 1, 3, 4, 12: endpoints
+    w["escape_llm"], _ = raw_http_server(
+        b"HTTP/1.1 500 " + ESC.encode() + b"\r\nContent-Type: text/plain\r\nContent-Length: 30"
+        b"\r\nConnection: close\r\n\r\n" + (ESC + "\nFORGED body...").encode()[:30])
+    w["silent"], _ = raw_http_server(None)
+    w["counting"], w["counted"] = raw_http_server(completion('{"respond_to": "none"}'))
+    w["secret_llm"], w["secret_got"] = raw_http_server(b"HTTP/1.1 503 Busy\r\nContent-Length: 0"
+                                                       b"\r\nConnection: close\r\n\r\n")
+    body = json.dumps({"choices": [{"index": 0, "message": {
+        "role": "assistant", "content": '{"respond_to": "none"}'}}]}).encode()
+    w["slow_body"], _ = _headers_then_trickle(
+        b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: "
+        + str(len(body)).encode() + b"\r\nConnection: close\r\n\r\n", body, 0.5)
+    return w
+
+
+def _headers_then_trickle(head: bytes, body: bytes, every_s: float) -> tuple[int, list]:
+    """A server that sends ``head`` at once, then ``body`` a byte each ``every_s``."""
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)
+
+    def answer(conn: socket.socket) -> None:
+        with conn:
+            try:
+                conn.settimeout(30)
+                conn.recv(1 << 16)
+                conn.sendall(head)
+                for b in body:
+                    conn.sendall(bytes([b]))
+                    time.sleep(every_s)
+            except OSError:
+                pass
+
+    def loop() -> None:
+        while True:
+            conn, _ = srv.accept()
+            threading.Thread(target=answer, args=(conn,), daemon=True).start()
+
+    threading.Thread(target=loop, daemon=True).start()
+    return srv.getsockname()[1], []
+
+
+def round5_cases(w: dict) -> list[dict]:
+    d, good, crafted = w["dir"], str(w["good"]), str(w["crafted"])
+    ev = ["eval", good, "--workers", "0"]
+    url = "http://127.0.0.1:{}/v1"
+    plug = str(d / "plugins")
+
+    def py(name: str, *argv: str, cls: str) -> dict:
+        return {**case(name, *argv, "--model", f"python:hostile_plugins:{cls}"),
+                "pythonpath": [plug]}
+
+    return [
+        # 1: escapes from a log and from a peer
+        case("esc_failures", "failures", crafted, "--workers", "0", "--model", "rule:never",
+             "--by", "site"),
+        case("esc_diff", "diff", crafted, "--model", "rule:never", "--model", "rule:text",
+             "--save", str(d / "o_diff.rrd"), "--by", "site"),
+        case("esc_eval_by", "eval", crafted, "--workers", "0", "--by", "site"),
+        case("esc_llm", *ev, "--llm-url", url.format(w["escape_llm"]), "--llm-model", "m",
+             "--no-llm-cache", "--llm-timeout", "5"),
+        # 2: formulas into every CSV writer; and back
+        case("csv_eval", "eval", crafted, "--workers", "0", "--predictions",
+             str(d / "o_eval.csv")),
+        case("csv_replay", crafted, "--export", str(d / "o_replay.csv"), "--save",
+             str(d / "o_replay.rrd"), "--cameras", "jpeg"),
+        case("csv_export", "record", "export", crafted, "--to", "csv", "-o",
+             str(d / "o_export.csv")),
+        # 3: --model llm:URL#MODEL takes --llm-timeout and --no-llm-cache
+        case("llm_timeout", *ev, "--model", f"llm:{url.format(w['silent'])}#m",
+             "--llm-timeout", "2", "--no-llm-cache", timeout=120),
+        case("llm_cache_seed", *ev, "--model", f"llm:{url.format(w['counting'])}#m"),
+        case("llm_no_cache", *ev, "--model", f"llm:{url.format(w['counting'])}#m",
+             "--no-llm-cache"),
+        # 4: credentials in the URL
+        case("llm_secret", *ev, "--model",
+             f"llm:http://user:{SECRET}@127.0.0.1:{w['secret_llm']}/v1#m", "--json",
+             str(d / "o_secret.json"), MHRI_CACHE=str(d / "cache_secret")),
+        # 5: tables
+        *(case(f"table_{n}", *ev, "--model", f"predictions:{d / n}")
+          for n in ("fifo.csv", "folder.parquet", "zero.csv", "sparse.csv", "wide.csv",
+                    "bomb.parquet")),
+        # 6, 7: impossible values; --json of a method without probabilities
+        *(case(f"values_{n}", *ev, "--model", f"predictions:{d / f't_{n}.csv'}")
+          for n in ("nan", "inf", "negative", "huge", "sum", "timing", "twice", "robot",
+                    "deep")),
+        case("json_valid", *ev, "--model", "rule:never", "--json", str(d / "o_valid.json")),
+        # 8, 9: python: methods
+        *(py(f"py_{cls}", *ev, cls=cls)
+          for cls in ("CheckRaises", "ReportRaises", "NameRaises", "WrongTypes", "Short",
+                      "Unknown", "Twice", "Stranger")),
+        py("py_notes_json", *ev, "--json", str(d / "o_notes.json"), cls="Notes"),
+        py("py_notes_replay", good, "--save", str(d / "o_notes.rrd"), "--cameras", "jpeg",
+           cls="Notes"),
+        # 10: a video of 100,000 frames a second
+        case("video_100k_fps", "record", "import", "-p", str(w["people"]), "--scene",
+             str(d / "fast.avi"), "--blank-video", "64x48@5", "-t", str(w["vtt"]), "-o",
+             str(d / "o_fast.mcap"), "--force"),
+        # 12: 20 methods without --save; a body cut at the deadline
+        {**case("diff_20", "diff", good, *(a for _ in range(20)
+                                          for a in ("--model", "rule:majority"))),
+         "cwd": str(d)},
+        case("llm_slow_body", *ev, "--llm-url", url.format(w["slow_body"]), "--llm-model",
+             "m", "--no-llm-cache", "--llm-timeout", "3", timeout=120),
+        # 13: 100,000 faces messages
+        case("faces_100k", "eval", str(w["faces_100k"]), "--workers", "0"),
+    ]
+
+
+@pytest.fixture(scope="module")
+def results5(round5, tmp_path_factory) -> dict[str, dict]:
+    cache = tmp_path_factory.mktemp("cache5")
+    cases = round5_cases(round5)
+    for c in cases:
+        c["env"].setdefault("MHRI_CACHE", str(cache))
+    # The cases that write a recording in a process of their own, under the issue's 4 GB
+    # (Rerun's threads reserve more address space than 3 GB leaves them beside torch).
+    rec = {"esc_diff", "csv_replay", "py_notes_replay", "diff_20", "video_100k_fps"}
+    out = run_cases([c for c in cases if c["name"] not in rec], tmp_path_factory.mktemp("run5"))
+    for c in cases:  # one a process: a process's recordings add up
+        if c["name"] in rec:
+            out.update(run_cases([c], tmp_path_factory.mktemp("run5r"), memory=4 << 30))
+    return out
+
+
+def _clean(r: dict) -> str:
+    """A case's output, checked to hold no terminal control and no forged line."""
+    out = r["stdout"] + r["stderr"]
+    assert "\x1b" not in out and "\x07" not in out, (r["name"], out[-1500:])
+    assert not any(line.startswith("FORGED") for line in out.splitlines()), r["name"]
+    return out
+
+
+def test_what_a_log_or_a_peer_says_is_printed_printable(results5):
+    for name in ("esc_failures", "esc_diff", "esc_eval_by", "esc_llm"):
+        r = results5[name]
+        assert r["escaped"] is None and r["rc"] == 0, (name, r["stderr"][-2000:])
+        assert "Traceback" not in r["stderr"]
+        out = _clean(r)
+        assert "\\x1b]0;pwned\\x07" in out, (name, out[-2000:])
+    said = goes_on(results5["esc_llm"], "HTTP 500")
+    assert len(said) >= 4 and all(x.startswith("warning: ") for x in said), said
+
+
+def test_no_csv_writer_writes_a_formula_and_import_reads_the_text_back(results5, round5,
+                                                                       tmp_path):
+    import csv
+
+    d = round5["dir"]
+    for name in ("csv_eval", "csv_replay", "csv_export"):
+        r = results5[name]
+        assert r["escaped"] is None and r["rc"] == 0, (name, r["stderr"][-2000:])
+    for out in ("o_eval.csv", "o_replay.csv", "o_export.csv"):
+        with open(d / out, newline="", encoding="utf-8") as f:
+            cells = [c for row in csv.reader(f) for c in row]
+        assert cells and not [c for c in cells if c[:1] in ("=", "+", "@", "\t", "\r")
+                              or (c[:1] == "-" and not _number(c))], (out, cells[:40])
+    # the export imports back to the same texts (the neutralising undone)
+    again = run_cases([case("import_back", "record", "import", "-p", str(round5["people"]),
+                            "--blank-video", "64x48@5", "-a", str(d / "o_export.csv"),
+                            "-o", str(tmp_path / "again.mcap"))], tmp_path / "run")
+    r = again["import_back"]
+    assert r["rc"] == 0, r["stderr"][-2000:]
+    from mhri_replay.logs.reader import SessionLog
+
+    texts = [u.text for u in SessionLog(tmp_path / "again.mcap").labels()[0]]
+    want = [u.text for u in SessionLog(round5["crafted"]).labels()[0]]
+    # every neutralised text exactly (a text with a newline is another matter: the import
+    # reads a CSV line by line)
+    assert len(texts) == len(want)
+    assert [t for t, x in zip(texts, want, strict=True) if "\n" not in x] == \
+        [x for x in want if "\n" not in x]
+    assert FORMULA in texts and "'=quoted" in texts and "+1 plus" in texts
+
+
+def _number(cell: str) -> bool:
+    try:
+        float(cell)
+        return True
+    except ValueError:
+        return False
+
+
+def test_llm_specs_take_the_llm_options(results5, round5):
+    r = results5["llm_timeout"]
+    said = goes_on(r, "within 2 s")
+    assert r["seconds"] < 60, r["seconds"]  # 6 utterances at 2 s, not at 60
+    assert len(said) >= 4
+    seeded = results5["llm_cache_seed"]
+    assert seeded["rc"] == 0, seeded["stderr"][-2000:]
+    r = results5["llm_no_cache"]
+    assert r["rc"] == 0, r["stderr"][-2000:]
+    # each human turn asked by the first run, and again by the second (none from the cache)
+    humans = sum(u.speaker != "robot" for u in round5["made"].utterances)
+    assert humans and len(round5["counted"]) == 2 * humans, (humans, len(round5["counted"]))
+
+
+def test_credentials_in_an_endpoint_url_are_never_shown_or_stored(results5, round5):
+    r = results5["llm_secret"]
+    goes_on(r, "HTTP 503")
+    assert SECRET not in r["stdout"] + r["stderr"]
+    assert SECRET not in (round5["dir"] / "o_secret.json").read_text()
+    cached = [f for f in (round5["dir"] / "cache_secret").rglob("*") if f.is_file()]
+    assert not [f for f in cached if SECRET in f.read_text(errors="replace") + str(f)]
+    sent = b"".join(round5["secret_got"])
+    assert b"Authorization: Basic " in sent and SECRET.encode() not in sent.split(b"\r\n")[0]
+
+
+def test_predictions_tables_are_opened_checked_and_bounded(results5, round5):
+    one_line_error(results5["table_fifo.csv"], "FIFO")
+    one_line_error(results5["table_folder.parquet"], "a folder")
+    one_line_error(results5["table_zero.csv"], "a device")
+    one_line_error(results5["table_sparse.csv"], "over the 268,435,456 byte limit")
+    one_line_error(results5["table_wide.csv"], "5,000 columns")
+    assert round5["bomb_size"] < 100_000
+    one_line_error(results5["table_bomb.parquet"], "byte")
+    for name in ("table_sparse.csv", "table_bomb.parquet"):
+        assert results5[name]["seconds"] < 20, (name, results5[name]["seconds"])
+
+
+def test_impossible_values_are_refused_and_json_is_json(results5, round5):
+    for name, phrase in (("nan", "not a number in [0, 1]"), ("inf", "not a number in [0, 1]"),
+                         ("negative", "not a number in [0, 1]"),
+                         ("huge", "not a number in [0, 1]"), ("sum", "sum to 0.6"),
+                         ("timing", "model_seconds is -1e+300"), ("twice", "one human twice"),
+                         ("robot", "'robot', who is not a human"),
+                         ("deep", "nested deeper")):
+        one_line_error(results5[f"values_{name}"], phrase)
+    r = results5["json_valid"]
+    assert r["rc"] == 0, r["stderr"][-2000:]
+
+    def bare(token: str) -> None:
+        raise AssertionError(f"bare {token} in --json")
+
+    json.loads((round5["dir"] / "o_valid.json").read_text(), parse_constant=bare)
+
+
+def test_python_methods_fail_in_one_line_and_their_output_is_checked(results5):
+    for name, phrase in (("CheckRaises", "check() failed (KeyError"),
+                         ("ReportRaises", "report() failed (ValueError: report broke)"),
+                         ("NameRaises", "name failed (RuntimeError: name broke)"),
+                         ("WrongTypes", "response_probs is a str"),
+                         ("Unknown", "'u999-nobody' is not in the log"),
+                         ("Twice", "two decisions for utterance"),
+                         ("Stranger", "'robot', who is not a human")):
+        one_line_error(results5[f"py_{name}"], phrase, "--model python:hostile_plugins:")
+    r = results5["py_Short"]
+    assert r["rc"] == 0 and r["escaped"] is None, r["stderr"][-2000:]
+    assert "got no prediction from the method: scored as no decision" in r["stdout"]
+
+
+def test_a_python_methods_notes_and_describe_reach_the_output(results5, round5):
+    r = results5["py_notes_json"]
+    assert r["rc"] == 0, r["stderr"][-2000:]
+    table = json.loads((round5["dir"] / "o_notes.json").read_text())
+    assert table["plugin"] == {"said": "DESCRIBED-BY-THE-PLUGIN"}
+    r = results5["py_notes_replay"]
+    assert r["rc"] == 0, r["stderr"][-2000:]
+    assert "note: NOTE-FROM-THE-PLUGIN" in r["stderr"]
+
+
+def test_a_video_of_100000_fps_is_refused_naming_the_video(results5):
+    r = results5["video_100k_fps"]
+    one_line_error(r, "fast.avi", problems=r["stderr"].count("\n") > 1)
+    assert ".tmp.mcap" not in r["stderr"]
+
+
+def test_the_minor_ones(results5, round5):
+    r = results5["diff_20"]
+    assert r["rc"] == 0, r["stderr"][-2000:]
+    assert (round5["dir"] / "diff_20_methods.rrd").exists()
+    said = goes_on(results5["llm_slow_body"], "timed out")
+    assert not any("not JSON" in x for x in said), said
+
+
+def test_faces_messages_are_counted_before_they_are_decoded(results5):
+    r = results5["faces_100k"]
+    one_line_error(r, "100,000 faces messages")
+    assert r["seconds"] < 10, r["seconds"]
+
+
+def test_the_server_shares_its_connection_slots(server):
+    """Issue 40: 40 connections that send nothing (all 32 slots and more) do not keep a
+    normal request out: idle slots are reclaimed for it; a 503 says when to come back;
+    an answer of 256 characters is within the schema's limit."""
+    from mhri_replay.llm.server import MAX_CHOICE_CHARS
+
+    port = server
+    idle = [socket.create_connection(("127.0.0.1", port), timeout=10) for _ in range(40)]
+    try:
+        time.sleep(0.5)
+        msgs = [{"role": "user", "content": "Whom do you answer?"}]
+        t0 = time.monotonic()
+        for _ in range(3):
+            status, _ = _ask(port, json.dumps({"messages": msgs, "max_tokens": 2}).encode(),
+                             {"Content-Type": "application/json"}, timeout=60)
+            assert status == 200
+        assert time.monotonic() - t0 < 60
+    finally:
+        for s in idle:
+            s.close()
+    enum = {"type": "string", "enum": ["a" * MAX_CHOICE_CHARS, "b"]}
+    body = json.dumps({"messages": msgs, "max_tokens": 2, "response_format": {
+        "type": "json_schema", "json_schema": {"schema": enum}}}).encode()
+    assert _ask(port, body, {"Content-Type": "application/json"})[0] == 200
+
+
+def test_a_connection_that_finds_no_slot_gets_503_with_retry_after():
+    """The slots of ``llm.server.ChatServer`` (no model needed: nothing is generated).
+    Busy connections are never closed for a newcomer: one past the slots gets 503 with
+    Retry-After; a peer over its share gives way with its own idle connection."""
+    import threading
+
+    from mhri_replay.llm.server import MAX_CONNECTIONS, MAX_PEER_CONNECTIONS, ChatServer
+
+    srv = ChatServer(None, 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    port = srv.server_address[1]
+    held = []
+    try:
+        for _ in range(MAX_CONNECTIONS):
+            held.append(socket.create_connection(("127.0.0.1", port), timeout=10))
+        deadline = time.monotonic() + 10
+        while len(srv.slots) < MAX_PEER_CONNECTIONS and time.monotonic() < deadline:
+            time.sleep(0.05)
+        # one peer (this process) holds its share; its longest idle gave way to the rest
+        assert len(srv.slots) == MAX_PEER_CONNECTIONS, len(srv.slots)
+        for slot in list(srv.slots.values()):
+            slot.idle_since = None  # busy: answering a request
+        late = socket.create_connection(("127.0.0.1", port), timeout=10)
+        reply = late.recv(4096).decode()
+        assert reply.startswith("HTTP/1.1 503"), reply
+        assert "Retry-After: 1" in reply
+        late.close()
+    finally:
+        for s in held:
+            s.close()
+        srv.shutdown()
+        srv.server_close()
