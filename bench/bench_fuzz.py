@@ -29,7 +29,17 @@ Cases, drawn with a seed, in one process with a per-case watchdog (SIGALRM):
   file missing, a nested or damaged JSON file, a 100 GiB sparse model file, a garbage
   model.bin; loaded by load_engine (faster-whisper:FOLDER and whisper:FOLDER);
 - frames: a log of JPEG frames of drawn sizes (up to 8000 x 8000) and headers that lie,
-  encoded as H.264 as ``--cameras video`` does (viz.video.H264Stream).
+  encoded as H.264 as ``--cameras video`` does (viz.video.H264Stream);
+- table: a predictions table of the base log with drawn cells (decisions such as A+A or
+  robot, NaN/inf/negative/1e308 probabilities, deep JSON, timings of -1e300, escapes,
+  formulas, 70,000-character cells), rows dropped or repeated, as CSV or Parquet, bytes
+  overwritten; read by ``--model predictions:FILE``, checked and scored;
+- plugin: a ``python:`` method whose parts (check, name, report, notes, describe,
+  majority, class_names) raise or return the wrong types, and whose predictions carry
+  unknown or repeated ids, strangers, wrong-typed fields, impossible values;
+- endpoint: the LLM method against a local endpoint whose answers are drawn (contents,
+  mutated or cut bodies, lengths that lie, bad status lines, 120 headers, escapes in the
+  reason phrase, a trickle past the deadline); every warning line must be printable.
 Each log case runs ``info`` (inspect_log), replay (replay_session, t-SNE placement
 included) and eval (evaluate_logs) with a tiny model, as the commands do; a faces case
 also with the shipped model (which reads the face features), and its probabilities
@@ -245,8 +255,9 @@ def cut_losses(folder: Path, seconds: float, cuts: int) -> list[float]:
     return lost
 
 
-KINDS = ("hostile", "mutated", "cut", "cache", "list", "faces", "weights", "whisper", "frames")
-KIND_P = (0.25, 0.1, 0.07, 0.13, 0.07, 0.15, 0.12, 0.06, 0.05)
+KINDS = ("hostile", "mutated", "cut", "cache", "list", "faces", "weights", "whisper", "frames",
+         "table", "plugin", "endpoint")
+KIND_P = (0.17, 0.07, 0.05, 0.09, 0.05, 0.1, 0.08, 0.04, 0.03, 0.12, 0.1, 0.1)
 
 _FLOOD: list[bytes] = []  # the log of 20,500 faces messages in one utterance, once written
 FACE_VALUES = [10.0, 0.0, -5.0, 16384.0, -16384.0, 16385.0, 1e308, -1e308, float("nan"),
@@ -446,6 +457,230 @@ def frames_case(rng: np.random.Generator, folder: Path, steps: collections.Count
     steps["frames encoded"] += 1
 
 
+# --- methods from outside: predictions tables, python: outputs, endpoint answers -------------
+CELLS = ["none", "A", "B", "A+B", "B+A", "A+A", "robot", "Z", "no decision", "", "\x1b]0;t\x07",
+         "=cmd|' /C calc'!A0", "-1", "x" * 70_000, "\nFORGED", "nan"]
+PROBS = ['{"none": 0.7, "A": 0.2, "B": 0.1}', '{"none": NaN, "A": 1}', '{"none": Infinity}',
+         '{"none": -1, "A": 2}', '{"none": 1e308}', '{"none": 0.2}', '{"Z": 1.0}', "[1, 2]",
+         '"text"', "{not json", "[" * 50_000, '{"none": "0.5", "A": 0.5}', "", "null",
+         '{"none": 1.0, "none ": 0.0}', "{" * 40 + "}" * 40]
+SECONDS = [0.01, 0.0, -1.0, -1e300, 1e300, float("nan"), float("inf"), "abc", "", 3600.0,
+           3601.0]
+
+
+def _cell(rng: np.random.Generator, options: list, sane: float = 0.85):
+    return options[0] if rng.random() < sane else options[int(rng.integers(len(options)))]
+
+
+def table_case(rng: np.random.Generator, folder: Path, made, steps: collections.Counter) -> None:
+    """A predictions table of the base log with drawn cells (decisions, probabilities,
+    timings, ids, escapes, formulas, long cells), rows dropped or repeated, the columns
+    sometimes missing, as CSV or Parquet, sometimes with bytes overwritten; read by
+    ``--model predictions:FILE``, checked against the log, and scored."""
+    import pandas as pd
+
+    from mhri_replay.engine.methods import PredictionsMethod
+    from mhri_replay.engine.results import result_rows
+    from mhri_replay.logs.reader import SessionLog
+
+    rows = []
+    for u in made.utterances:
+        rows.append({"session": _cell(rng, [made.info.session_id, "other", "\x1b[2J"], 0.95),
+                     "utterance_id": _cell(rng, [u.id, "u999", "", u.id + "\n"], 0.95),
+                     "response_pred": _cell(rng, CELLS), "response_probs": _cell(rng, PROBS),
+                     "model_seconds": _cell(rng, SECONDS), "total_seconds": _cell(rng, SECONDS)})
+    if rng.random() < 0.2 and rows:
+        rows = [rows[int(k)] for k in rng.integers(0, len(rows), int(rng.integers(0, 12)))]
+    df = pd.DataFrame(rows)
+    if rng.random() < 0.1 and len(df.columns):
+        df = df.drop(columns=[df.columns[int(rng.integers(len(df.columns)))]])
+    parquet = rng.random() < 0.4
+    path = folder / ("case.parquet" if parquet else "case.csv")
+    if parquet:
+        df.astype(str).to_parquet(path, index=False)
+    else:
+        df.to_csv(path, index=False)
+    if rng.random() < 0.15:
+        path.write_bytes(damaged(path.read_bytes(), rng, "mutated"))
+    method = PredictionsMethod(str(path))
+    log = SessionLog(made.path)
+    method.check(log)
+    preds = list(method.predictions(log))
+    result_rows(log, preds, method.name)
+    method.report()
+    steps["table scored"] += 1
+
+
+PLUGIN_STATE: dict = {}
+
+
+class _Plugin:
+    """A python: method whose parts and outputs are drawn (PLUGIN_STATE)."""
+
+    def __init__(self):
+        st = PLUGIN_STATE
+        if st.get("init_raises"):
+            raise RuntimeError("the factory failed")
+        self.st = st
+
+    def __getattr__(self, part):
+        st = self.__dict__.get("st", {})
+        if part in st.get("raises", ()):
+            raise ValueError(f"{part} broke")
+        if part in st.get("odd", {}):
+            return st["odd"][part]
+        raise AttributeError(part)
+
+    def predictions(self, log):
+        from mhri_replay.engine.methods import decision
+
+        rng = self.st["rng"]
+        utts, _ = log.labels()
+        out = []
+        for i, u in enumerate(utts):
+            if rng.random() < 0.05:
+                continue  # left out
+            to = _cell(rng, [(), ("A",), ("B",), ("A", "A"), ("robot",), ("Z",), "A", (1,)])
+            p = decision(u.id if rng.random() > 0.03 else "u999", i, to if isinstance(to, tuple)
+                         else ())
+            if not isinstance(to, tuple):
+                p.respond_to = to
+            if rng.random() < 0.2:
+                p.response_probs = _cell(rng, [{"none": 0.5, "A": 0.5}, {"none": float("nan")},
+                                              {"none": 2.0}, {"Q": 1.0}, "x", {"none": "1"},
+                                              {1: 1.0}])
+            if rng.random() < 0.1:
+                p.model_seconds = _cell(rng, [0.1, -5.0, float("inf"), "slow", None])
+            if rng.random() < 0.05:
+                p.error = _cell(rng, ["", 5, None])
+            out.append(p if rng.random() > 0.02 else "not a prediction")
+        if rng.random() < 0.05 and out:
+            out.append(out[0])
+        if st_raise := self.st.get("predictions_raise"):
+            raise st_raise
+        return out
+
+
+def plugin_case(rng: np.random.Generator, made, steps: collections.Counter) -> None:
+    """A python: method (this module's ``_Plugin``) with drawn failures in its parts
+    (check, name, report, notes, describe, majority, class_names raising or of the wrong
+    type) and drawn outputs (ids, responses, probabilities, timings of any type and
+    value), run as the commands run it."""
+    import types
+
+    from mhri_replay.engine.methods import UserMethod
+    from mhri_replay.engine.results import result_rows
+    from mhri_replay.logs.reader import SessionLog
+
+    parts = ("check", "name", "report", "notes", "describe", "majority", "class_names",
+             "files", "reference")
+    PLUGIN_STATE.clear()
+    PLUGIN_STATE.update(
+        rng=rng, init_raises=rng.random() < 0.03,
+        raises={p for p in parts if rng.random() < 0.04},
+        odd={p: _cell(rng, [None, 5, "text", ["a", 1], {"k": float("nan")}, lambda *a: 7,
+                            lambda *a: ["x"], lambda *a: {"k": object()}], 0.0)
+             for p in parts if rng.random() < 0.06},
+        predictions_raise=KeyError("boom") if rng.random() < 0.03 else None)
+    mod = types.ModuleType("fuzz_plugin")
+    mod.make = _Plugin
+    sys.modules["fuzz_plugin"] = mod
+    method = UserMethod("fuzz_plugin:make")
+    log = SessionLog(made.path)
+    method.check(log)
+    preds = list(method.predictions(log))
+    result_rows(log, preds, method.name)
+    method.report()
+    method.notes()
+    method.describe()
+    ids = ["robot", "A", "B"]
+    method.class_names(ids)
+    method.majority(ids)
+    steps["plugin scored"] += 1
+
+
+ENDPOINT: dict = {"reply": b""}
+REPLY_HEADS = [b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n", b"HTTP/1.1 500 \x1b]0;t\x07\r\n",
+               b"HTTP/1.1 302 Found\r\nLocation: http://evil/\r\n", b"HTTP/1.0 200\r\n",
+               b"HTXP/9 what\r\n", b"HTTP/1.1 200 OK\r\n" + b"X: 1\r\n" * 120]
+
+
+def endpoint_server() -> int:
+    """A server on 127.0.0.1 answering each request with ENDPOINT['reply'] (and, with
+    ENDPOINT['trickle'], a byte at a time); its port."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(64)
+
+    def answer(conn) -> None:
+        with conn:
+            try:
+                conn.settimeout(5)
+                conn.recv(1 << 16)
+                reply, trickle = ENDPOINT["reply"], ENDPOINT.get("trickle", 0.0)
+                if trickle:
+                    for k in range(0, len(reply), 16):
+                        conn.sendall(reply[k:k + 16])
+                        time.sleep(trickle)
+                else:
+                    conn.sendall(reply)
+            except OSError:
+                pass
+
+    def loop() -> None:
+        while True:
+            conn, _ = srv.accept()
+            threading.Thread(target=answer, args=(conn,), daemon=True).start()
+
+    threading.Thread(target=loop, daemon=True).start()
+    return srv.getsockname()[1]
+
+
+def endpoint_case(rng: np.random.Generator, port: int, made, steps: collections.Counter) -> None:
+    """The LLM method on the base log against an endpoint whose answers are drawn: chat
+    completions of drawn content (a class, JSON, escapes, deep nesting, wrong types), bodies
+    mutated or cut, bad status lines and headers, lengths that lie, a trickle past the
+    deadline. Each answer must be a decision or one warning line ("no decision")."""
+    import json as _json
+
+    from mhri_replay.llm.method import LlmConfig, LlmMethod
+    from mhri_replay.logs.reader import SessionLog
+
+    content = _cell(rng, ['{"respond_to": "none"}', '{"respond_to": "A"}', "A", "B+A",
+                          '{"respond_to": 5}', "\x1b]0;t\x07", "[" * 5000, "x" * 5000,
+                          '{"respond_to": "none", "x": 1}', ""], 0.5)
+    doc: object = {"choices": [{"index": 0, "message": {"role": "assistant",
+                                                        "content": content}}]}
+    if rng.random() < 0.15:
+        doc = _cell(rng, [{"choices": []}, {"choices": [{"message": {"content": 7}}]}, [],
+                          "x", {"choices": [{"message": None}]}], 0.0)
+    body = _json.dumps(doc).encode()
+    if rng.random() < 0.15:
+        body = damaged(body, rng, "mutated")
+    if rng.random() < 0.1:
+        body = body[:int(rng.integers(0, len(body) + 1))]
+    if rng.random() < 0.05:
+        body = b"[" * 200_000
+    head = _cell(rng, REPLY_HEADS, 0.8)
+    length = len(body) if rng.random() > 0.1 else int(rng.integers(0, 2 * len(body) + 2))
+    ENDPOINT["reply"] = head + b"Content-Length: %d\r\nConnection: close\r\n\r\n" % length \
+        + body
+    ENDPOINT["trickle"] = 0.3 if rng.random() < 0.02 else 0.0
+    said: list[str] = []
+    method = LlmMethod(LlmConfig(url=f"http://127.0.0.1:{port}/v1", model="m", cache=False,
+                                 timeout_s=1.0), echo=lambda line, err=False: said.append(line))
+    log = SessionLog(made.path)
+    method.check(log)
+    preds = list(method.predictions(log))
+    for line in said:
+        if "\n" in line or "\x1b" in line or "\x07" in line:
+            raise AssertionError(f"an endpoint's answer reached a warning raw: {line[:200]!r}")
+    steps["endpoint answers"] += len(preds)
+
+
 def shipped_weights() -> dict:
     """The shipped weights-only file: its bytes, metadata text and arrays."""
     from safetensors import safe_open
@@ -534,6 +769,7 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
                 WhisperForConditionalGeneration,  # noqa: F401
                 WhisperProcessor,  # noqa: F401
             )
+    endpoint_port = endpoint_server()
     signal.signal(signal.SIGALRM, _alarm)
     started = time.perf_counter()
     path = tmp / "case.mcap"
@@ -558,6 +794,12 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
                     whisper_case(rng, whisper_source, tmp / "whisper", steps, label_of)
                 elif kind == "frames":
                     frames_case(rng, tmp, steps)
+                elif kind == "table":
+                    table_case(rng, tmp, made, steps)
+                elif kind == "plugin":
+                    plugin_case(rng, made, steps)
+                elif kind == "endpoint":
+                    endpoint_case(rng, endpoint_port, made, steps)
                 else:
                     if kind == "hostile":
                         drawn = hostile_log(path, rng)
@@ -595,7 +837,9 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
           f"list files {steps['list']}; faces with the shipped model "
           f"{steps['faces (shipped model)']} (finite); weights files loaded "
           f"{steps['weights loaded']}, run {steps['weights run']}; Whisper folders loaded "
-          f"{steps['whisper loaded']}; frame sets encoded {steps['frames encoded']}")
+          f"{steps['whisper loaded']}; frame sets encoded {steps['frames encoded']}; "
+          f"predictions tables scored {steps['table scored']}; python: methods scored "
+          f"{steps['plugin scored']}; endpoint answers {steps['endpoint answers']}")
     print(f"  one-line errors: {', '.join(f'{k} {v}' for k, v in errors.most_common())}")
     print(f"  tracebacks: {len(escapes)}")
     for e in escapes[:5]:

@@ -526,7 +526,7 @@ class UserMethod(MethodBase):
         if not has:
             return super().majority(ids)
         classes = {class_name(c, ids) for c in response_classes(len(ids) - 1)}
-        if name not in classes:
+        if not isinstance(name, str) or name not in classes:
             raise InputError(f"its majority() is {printable(repr(name), 40)}, not a response "
                              f"class of the session ({shown_ids(sorted(classes))})", self.where,
                              "give a class name: none, A, A+B")
@@ -546,7 +546,7 @@ class UserMethod(MethodBase):
         has, notes = self._own("notes")
         if not has or notes is None:
             return []
-        if isinstance(notes, str) or not all(isinstance(n, str) for n in notes):
+        if not isinstance(notes, list | tuple) or not all(isinstance(n, str) for n in notes):
             raise InputError("its notes() is not a list of texts", self.where,
                              "give a list of lines")
         return [printable(" ".join(n.split()), 400) for n in notes]
