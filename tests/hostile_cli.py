@@ -1,6 +1,7 @@
 """Run command lines in this one process, as ``mhri-replay ARGS`` would, and write one
 result a case: the exit code, stderr, stdout, seconds, and any exception that escaped
-the command line's own handling (a traceback). Used by tests/apps/test_hostile.py, which
+the command line's own handling (a traceback). A case may give ``env``, ``cwd`` and
+``pythonpath`` (folders put first on ``sys.path`` for it: a ``python:`` method's module). Used by tests/apps/test_hostile.py, which
 starts this under a memory limit (RLIMIT_AS) so that a case allocating gigabytes fails.
 
     python tests/hostile_cli.py cases.json results.json

@@ -128,7 +128,13 @@ def _parquet(path: Path, where: str, columns: Sequence[str] | None) -> pd.DataFr
         except Exception as e:  # noqa: BLE001
             raise InputError(f"cannot read the table ({type(e).__name__}: "
                              f"{printable(str(e), 160)})", where, HINT) from None
-    return _check_text(t, where).to_pandas()
+    import pyarrow as pa
+
+    try:  # a damaged file's dictionary indices may point past its dictionary
+        return _check_text(t, where).to_pandas()
+    except (pa.ArrowException, ValueError, TypeError) as e:
+        raise InputError(f"cannot read the table ({type(e).__name__}: "
+                         f"{printable(str(e), 160)})", where, HINT) from None
 
 
 def _csv(path: Path, where: str, columns: Sequence[str] | None) -> pd.DataFrame:
