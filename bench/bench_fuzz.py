@@ -324,7 +324,12 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
     run_case(path, model, steps)
     rows, _ = evaluate_logs(shipped, [str(path)])
     steps["faces (shipped model)"] += 1
-    if "response_p" in rows and not np.isfinite(rows["response_p"].to_numpy(float)).all():
+    # The model's own rows with probabilities (the baselines beside it have none: NaN).
+    own = rows[(rows["method"] == shipped.name) & rows["response_probs"].notna()] \
+        if "response_p" in rows else rows.iloc[:0]
+    probs = [v for text in own["response_probs"] for v in json.loads(text).values()]
+    if not np.isfinite(own["response_p"].to_numpy(float)).all() \
+            or not np.isfinite(np.asarray(probs, float)).all():
         raise AssertionError("the shipped model's probabilities are not finite")
 
 
