@@ -1,6 +1,7 @@
 """Run command lines in this one process, as ``mhri-replay ARGS`` would, and write one
 result a case: the exit code, stderr, stdout, seconds, and any exception that escaped
-the command line's own handling (a traceback). Used by tests/apps/test_hostile.py, which
+the command line's own handling (a traceback). A case may give ``env``, ``cwd`` and
+``pythonpath`` (folders put first on ``sys.path`` for it: a ``python:`` method's module). Used by tests/apps/test_hostile.py, which
 starts this under a memory limit (RLIMIT_AS) so that a case allocating gigabytes fails.
 
     python tests/hostile_cli.py cases.json results.json
@@ -33,6 +34,8 @@ def run(case: dict) -> dict:
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     cwd = os.getcwd()
+    path = list(sys.path)
+    sys.path[:0] = case.get("pythonpath", [])  # python: methods' modules
     if case.get("cwd"):
         os.chdir(case["cwd"])
     err, out = io.StringIO(), io.StringIO()
@@ -49,6 +52,7 @@ def run(case: dict) -> dict:
     finally:
         signal.alarm(0)
         os.chdir(cwd)
+        sys.path[:] = path
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)

@@ -8,16 +8,26 @@ truth on one timeline.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
 from mhri_replay.apps.options import BY_HELP, LLM_HELP, MODEL_HELP, llm_options
 from mhri_replay.core.errors import InputError
-from mhri_replay.core.outputs import check_output
+from mhri_replay.core.outputs import check_output, json_text
 from mhri_replay.logs.reader import find_logs
 from mhri_replay.sample_logs import FOLDER as SAMPLE_LOGS
+
+MAX_NAME_BYTES = 255  # a file name's longest on ext4, XFS, APFS and NTFS
+
+
+def default_recording(names: list[str]) -> Path:
+    """``diff_A_B.rrd`` in this folder; the number of methods where the names would make
+    a file name past ``MAX_NAME_BYTES`` (20 methods do)."""
+    name = ("diff_" + "_".join(names) + ".rrd").replace(":", "-").replace("/", "-")
+    if len(name.encode("utf-8", "surrogateescape")) > MAX_NAME_BYTES:
+        name = f"diff_{len(names)}_methods.rrd"
+    return Path(name)
 
 
 @click.command("diff", epilog=LLM_HELP)
@@ -54,9 +64,10 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
     from mhri_replay.viz.replayer import write_diff
 
     check_slices(by)
-    if llm_config is not None and not models:
+    asked = llm_config is not None and llm_config.asked  # --llm, --llm-url, --llm-model
+    if asked and not models:
         models = ("default",)  # the bundled model against the LLM
-    wanted = 1 if llm_config is not None else 2
+    wanted = 1 if asked else 2
     if len(models) < wanted:
         n = len(models)
         raise InputError(f"{n} method{'' if n == 1 else 's'} given", "--model",
@@ -71,14 +82,13 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
         check_output(save, [*find_logs(logs), *spec_files(models)], "--save")
     methods = resolve_methods(models, llm_config)
     names = display_names(methods)
-    out = save or Path("diff_" + "_".join(names) + ".rrd")
-    out = out.with_name(out.name.replace(":", "-"))
+    out = save or default_recording(names)
     inputs = [*find_logs(logs), *local_files(methods)]
     check_output(out, inputs, "--save")
     result = compare_methods(methods, logs, tuple(dict.fromkeys(by)), echo=click.echo)
     write_diff(result, out, inputs)
     if as_json:
-        click.echo(json.dumps({**result.to_dict(), "recording": str(out)}, indent=2))
+        click.echo(json_text({**result.to_dict(), "recording": str(out)}))
     else:
         click.echo(format_report(result))
         if result.slices is not None:

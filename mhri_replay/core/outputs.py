@@ -225,5 +225,64 @@ def write_bytes(target: str | Path, data: bytes, inputs: Iterable[str | Path] = 
     return Path(target)
 
 
-__all__ = ["atomic_open", "atomic_path", "check_folder", "check_output", "write_bytes",
+# -- JSON that is JSON ------------------------------------------------------------------------
+def json_text(value: object, indent: int | None = 2) -> str:
+    """``value`` as JSON text that every reader takes: a NaN or an infinity (a method's
+    number, a mean of nothing) is ``null``, never Python's bare ``NaN``/``Infinity``."""
+    import json
+    import math
+
+    def finite(v: object) -> object:
+        if isinstance(v, float):
+            return v if math.isfinite(v) else None
+        if isinstance(v, dict):
+            return {k: finite(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [finite(x) for x in v]
+        if hasattr(v, "item") and callable(v.item) and getattr(v, "shape", None) == ():
+            return finite(v.item())  # a numpy scalar
+        return v
+
+    return json.dumps(finite(value), indent=indent, allow_nan=False, default=str)
+
+
+# -- CSV cells a spreadsheet would run ------------------------------------------------------
+# A cell that begins with one of these is a formula to Excel, LibreOffice and Google
+# Sheets (OWASP's "CSV injection"): ``=cmd|' /C calc'!A0`` in a transcript would run.
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_cell(text: str) -> str:
+    """``text`` as a CSV cell no spreadsheet runs: one that begins with a formula
+    character is written after a ``'`` (shown, not run), and one that begins with ``'``
+    before such a character or another ``'`` gets one more, so ``cell_text`` gives back
+    every text exactly."""
+    if text[:1] in FORMULA_START or (text[:1] == "'" and text[1:2] in (*FORMULA_START, "'")
+                                    and len(text) > 1):
+        return "'" + text
+    return text
+
+
+def cell_text(cell: str) -> str:
+    """The text ``spreadsheet_cell`` made ``cell`` from (what ``record import`` and a
+    predictions table read back)."""
+    if cell[:1] == "'" and len(cell) > 1 and cell[1] in (*FORMULA_START, "'"):
+        return cell[1:]
+    return cell
+
+
+def spreadsheet_safe(df):
+    """A copy of a pandas frame whose text cells are ``spreadsheet_cell``s (numbers stay
+    numbers: ``-1.5`` in a float column is not text)."""
+    from pandas.api.types import is_object_dtype, is_string_dtype
+
+    out = df.copy()
+    for c in out.columns:
+        if is_object_dtype(out[c]) or is_string_dtype(out[c]):
+            out[c] = out[c].map(lambda v: spreadsheet_cell(v) if isinstance(v, str) else v)
+    return out
+
+
+__all__ = ["FORMULA_START", "atomic_open", "atomic_path", "cell_text", "check_folder",
+           "check_output", "json_text", "spreadsheet_cell", "spreadsheet_safe", "write_bytes",
            "write_text"]
