@@ -33,10 +33,11 @@ import numpy as np
 import torch
 
 from mhri_replay.core.threads import compute_threads
+from mhri_replay.inputs import contract as C
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.checkpoint import default_model_path, load_checkpoint
-from mhri_replay.model.predict import StreamingPredictor, people_of
+from mhri_replay.model.predict import StreamingPredictor
 from mhri_replay.model.streaming import sigmoid, softmax
 
 
@@ -59,12 +60,14 @@ def as_tensors(x: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
     return {k: torch.from_numpy(np.asarray(v)) for k, v in x.items()}
 
 
+BARE = (C.VIDEO, C.TEXT, C.TIMING, C.IS_ROBOT, C.HEADS, C.FACES)  # what both steps are given
+
+
 def folded_step(sp: StreamingPredictor, x: dict[str, np.ndarray]):
     """The step streaming runs now (StreamingStep, numpy), with the same post-processing."""
-    # None: an input the model does not read (``predict.model_reads``), not computed
-    video, text = (x.get(k) for k in ("video", "text"))
-    people = people_of(sp.loaded.config, x)  # head crops or face features
-    out = sp.stepper(video, text, x["timing"], bool(x["is_robot"]), people)
+    # an input the model does not read (``predict.model_reads``) is not computed; no cues
+    # nor speaker: the baseline is given none either
+    out = sp.stepper({k: v for k, v in x.items() if k in BARE})
     p_rsp = softmax(out["response_logits"])
     softmax(out["speaker_logits"])
     sigmoid(out["listener_logits"])
@@ -80,7 +83,7 @@ def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, 
         cnn.time(step.video_tokens, x["video"])
     if step.has_faces and step.humans:
         faces.time(step.feature_tokens if step.face_features else step.face_tokens,
-                   people_of(sp.loaded.config, x))
+                   x[C.FACES if step.face_features else C.HEADS])
     made = frames.time(sp.make_inputs, w)
     text.time(sp.loaded.text.encode, [made.text])
 
@@ -123,14 +126,9 @@ def run(args: argparse.Namespace) -> None:
         sm, cm = torch.from_numpy(sp.slot_mask)[None], torch.from_numpy(sp.class_mask)[None]
         with torch.inference_mode():
             for n in range(1, len(windows) + 1):
-                video, text = (batch[k][:, :n] if k in batch else None
-                               for k in ("video", "text"))
-                people = people_of(loaded.config, batch)
-                heads = None if people is None else people[:, :n]
                 # no cues nor speaker: the folded step is given none here either
-                out = recompute.time(loaded.model, video, None if text is None else text.float(),
-                                     batch["timing"][:, :n].float(), batch["is_robot"][:, :n],
-                                     sm, cm, heads)
+                prefix = {k: v[:, :n] for k, v in batch.items() if k in BARE}
+                out = recompute.time(loaded.model, prefix, sm, cm)
                 p_old = out["response_logits"][0, n - 1].softmax(-1).numpy()
                 max_diff = max(max_diff, float(np.abs(p_new[n - 1] - p_old)[sp.valid].max()))
 

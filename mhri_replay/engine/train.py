@@ -29,13 +29,7 @@ from mhri_replay.logs.reader import SessionLog, find_logs
 from mhri_replay.model.checkpoint import LoadedModel, load_checkpoint, model_file
 from mhri_replay.model.losses import LossConfig, total_loss
 from mhri_replay.model.network import ModelConfig, WhomToRespond
-from mhri_replay.model.predict import (
-    context_of,
-    masks,
-    people_of,
-    predict_session,
-    session_inputs,
-)
+from mhri_replay.model.predict import masks, predict_session, session_inputs
 from mhri_replay.model.priors import Priors, fit_priors, prior_rows
 from mhri_replay.model.tsne import MIN_REFERENCE_POINTS, fit_reference
 
@@ -125,10 +119,14 @@ def check_weights(model: torch.nn.Module, where: str) -> None:
 
 
 def check_features(items: list[dict[str, torch.Tensor]], sessions: list[SessionData]) -> None:
-    """Refuse a session whose model inputs hold a value that is not finite."""
+    """Refuse a session whose model inputs are not of their dtype and shape
+    (``contract.Input.check``) or hold a value that is not finite."""
     for item, data in zip(items, sessions, strict=True):
         for key, x in item.items():
-            if x.is_floating_point() and not torch.isfinite(x).all():
+            schema = C.INPUTS.get(key)
+            if schema is not None:
+                schema.check(x, 0 if schema.per_session else 1, None, data.path)
+            elif x.is_floating_point() and not torch.isfinite(x).all():
                 raise ModelError(f"the model input '{key}' holds a value that is not finite",
                                  data.path, "the log or its cache entry is damaged; check it "
                                  "with mhri-replay info")
@@ -147,31 +145,28 @@ def training_item(data: SessionData, text: TextEncoder, video: HFFrozenVideo | N
             C.RESPONSE_PRIOR: torch.from_numpy(rsp_prior)}
 
 
-PAD = {C.SPEAKER: IGNORE, C.RESPONSE: IGNORE, C.KNOWN_SPEAKER: -1}
-PER_SESSION = (*C.PER_SESSION_TARGETS, *C.PER_SESSION)  # stacked, not padded
-
-
 def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
-    """Pad sessions to the longest (at the end, so causal attention never sees padding)."""
+    """Pad sessions to the longest (at the end, so causal attention never sees padding),
+    each input and target with its ``fill``; the per-session ones are stacked."""
     t_max = max(len(it[C.TIMING]) for it in items)
+    once = C.per_session()
     out = {}
     for key in items[0]:
-        if key in PER_SESSION:
+        if key in once:
             out[key] = torch.stack([it[key] for it in items])
             continue
         rows = []
         for it in items:
             x = it[key]
-            pad = torch.full((t_max - len(x), *x.shape[1:]), PAD.get(key, 0), dtype=x.dtype)
+            pad = torch.full((t_max - len(x), *x.shape[1:]), C.fill(key), dtype=x.dtype)
             rows.append(torch.cat([x, pad]))
         out[key] = torch.stack(rows)
     return out
 
 
 def run_model(model: WhomToRespond, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    return model(batch[C.VIDEO], batch[C.TEXT], batch[C.TIMING], batch[C.IS_ROBOT],
-                 batch[C.SLOT_MASK], batch[C.CLASS_MASK], people_of(model.cfg, batch),
-                 context_of(batch))
+    """The network on a batch (``collate``): its inputs and masks by name."""
+    return model(batch, batch[C.SLOT_MASK], batch[C.CLASS_MASK])
 
 
 def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Generator,
@@ -328,7 +323,7 @@ def linear_start(model: WhomToRespond, items: list[dict[str, torch.Tensor]], see
     xs, ys, groups, kinds = [], [], [], []
     for g, it in enumerate(items):
         batch = collate([it])
-        x = model.wide_inputs(batch[C.TEXT], batch[C.IS_ROBOT], context_of(batch))[0]
+        x = model.wide_inputs(batch)[0]
         scored = (it[C.RESPONSE] != IGNORE) & ~it[C.IS_ROBOT].bool()
         xs.append(x[scored].numpy())
         ys.append((it[C.RESPONSE][scored] != 0).numpy())

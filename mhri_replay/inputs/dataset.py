@@ -29,29 +29,24 @@ from mhri_replay.core.cache import (
 )
 from mhri_replay.core.errors import ModelError
 from mhri_replay.core.limits import MAX_DECODED_SESSION_BYTES
-from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
+from mhri_replay.core.vocabulary import N_SLOTS, ROBOT_SLOT, class_name, mask_to_slots
 from mhri_replay.inputs import contract as C
-from mhri_replay.inputs.session import (
-    CAMERAS,
-    N_CUES,
-    N_PERSON_FEATURES,
-    N_TIMING,
-    FrameConfig,
-    SessionInputs,
-    mouth_motion,
-    slot_ids,
-)
-from mhri_replay.inputs.vad import N_AUDIO, speech_activity
+from mhri_replay.inputs.contract import IGNORE
+from mhri_replay.inputs.session import CAMERAS, FrameConfig, SessionInputs, slot_ids
+from mhri_replay.inputs.vad import speech_activity
 from mhri_replay.logs.reader import SessionLog
 
-IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabelled)
 INPUTS_VERSION = 5  # of the cached arrays: 2 added the transcript's speaker and text cues,
-# 3 the audio cues, 4 frames resized with INTER_LINEAR, 5 the face features
+# 3 the audio cues, 4 frames resized with INTER_LINEAR, 5 the face features. The columns
+# themselves are ``contract.cached()``: a new or changed one is a new key (``schema_key``)
 
 
 @dataclass
 class SessionData:
-    """One session in model form. T utterances, S = N_SLOTS slots, K frames a camera."""
+    """One session in model form. T utterances, S = N_SLOTS slots; its arrays are the
+    cache's columns by name (``contract.cached()``: the inputs the log gives, shapes and
+    types in ``contract.INPUTS``, and the labels, ``contract.LABELS``), also read as
+    attributes (``data.speaker``)."""
 
     session_id: str
     path: str
@@ -59,23 +54,14 @@ class SessionData:
     ids: list[str]  # slot -> participant id (len 1 + humans)
     utterance_ids: list[str]
     texts: list[str]  # the model's text of each utterance (inputs.text_cues)
-    frames: np.ndarray  # (T, 2, K, H, W) uint8 (empty without FrameConfig.pixels)
-    heads: np.ndarray  # (T, 2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none)
-    timing: np.ndarray  # (T, N_TIMING) float32
-    is_robot: np.ndarray  # (T,) bool, the transcript says the robot spoke (an input: the
-    # robot knows its own turns without labels)
-    speaker: np.ndarray  # (T,) int64 slot, IGNORE when unlabelled
-    listeners: np.ndarray  # (T, S) float32 0/1, rows of unlabelled utterances are 0
-    labelled: np.ndarray  # (T,) bool, has an annotation
-    response: np.ndarray  # (T,) human-slot sets as bitmasks (bit s = slot s), -1 unlabelled
-    addresses_robot: np.ndarray  # (T,) bool, label: the robot is a listener
-    known_speaker: np.ndarray  # (T,) int64 the transcript's speaker slot (an input), -1 unknown
-    cues: np.ndarray  # (T, N_CUES) float32 text cues (inputs.text_cues)
-    named: np.ndarray  # (T, MAX_HUMANS) float32 the turn names human slot h
-    audio: np.ndarray  # (T, N_AUDIO) float32 audio cues (vad.AUDIO_CUES; zeros: no microphone)
-    faces: np.ndarray  # (T, MAX_HUMANS, N_PERSON_FEATURES) float32 (inputs.face_features; zeros: none)
-    video_absent: bool  # the log's video is a placeholder
+    arrays: dict[str, np.ndarray]  # contract.cached()'s columns by name
     extra: dict[str, list] = field(default_factory=dict)  # gaze labels for evaluation
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        arrays = self.__dict__.get("arrays")
+        if arrays is None or name not in arrays:
+            raise AttributeError(name)
+        return arrays[name]
 
     @property
     def n_humans(self) -> int:
@@ -85,13 +71,19 @@ class SessionData:
         return len(self.utterance_ids)
 
 
+def session_key(cfg: FrameConfig) -> dict:
+    """What keys a session's cache entry beside the log's bytes: the frame sampling, the
+    extraction's version and the columns (``contract.schema_key``)."""
+    return {**asdict(cfg), "inputs": INPUTS_VERSION, "columns": C.schema_key()}
+
+
 def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool = True,
                  ) -> SessionData:
     """A log as a SessionData, decoded once and cached (see the module docstring)."""
     path = Path(path)
     log = SessionLog(path)
     fp = file_sha256(path)
-    cpath = cache_path(fp, "session", {**asdict(cfg), "inputs": INPUTS_VERSION})
+    cpath = cache_path(fp, "session", session_key(cfg))
     if cache:
         cached = _cached_session(cpath, log, path, fp, cfg)
         if cached is not None:
@@ -99,14 +91,8 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
     data = _read_session(log, fp, cfg)
     if cache:
         meta = {"session_id": data.session_id, "ids": data.ids, "utterance_ids":
-                data.utterance_ids, "texts": data.texts, "extra": data.extra,
-                "video_absent": data.video_absent}
-        save_npz(cpath, meta=np.array(json.dumps(meta)), frames=data.frames, heads=data.heads,
-                 timing=data.timing,
-                 is_robot=data.is_robot, speaker=data.speaker, listeners=data.listeners,
-                 labelled=data.labelled, response=data.response,
-                 addresses_robot=data.addresses_robot, known_speaker=data.known_speaker,
-                 cues=data.cues, named=data.named, audio=data.audio, faces=data.faces)
+                data.utterance_ids, "texts": data.texts, "extra": data.extra}
+        save_npz(cpath, meta=np.array(json.dumps(meta)), **data.arrays)
     return data
 
 
@@ -116,8 +102,7 @@ def _meta_ok(meta: dict) -> bool:
     def strings(v: object) -> bool:
         return isinstance(v, list) and len(v) == len(t) and all(isinstance(x, str) for x in v)
     extra = meta.get("extra")
-    return (isinstance(t, list) and isinstance(meta.get("session_id"), str)
-            and isinstance(meta.get("video_absent"), bool) and strings(t)
+    return (isinstance(t, list) and isinstance(meta.get("session_id"), str) and strings(t)
             and strings(meta.get("texts"))
             and isinstance(meta.get("ids"), list) and 2 <= len(meta["ids"]) <= N_SLOTS
             and all(isinstance(x, str) for x in meta["ids"])
@@ -135,52 +120,38 @@ def _check_values(z: dict[str, np.ndarray], n_ids: int) -> None:
         ok = (v >= lo) & (v < hi) if also is None else ((v >= lo) & (v < hi)) | (v == also)
         if not ok.all():
             raise BadEntry(f"array '{name}' holds values out of range")
-    within("speaker", 0, n_ids, IGNORE)
-    within("known_speaker", -1, n_ids)
-    within("response", -1, 1 << n_ids)
-    for name in ("timing", "listeners", "cues", "named", "audio", "faces"):
-        if not np.isfinite(z[name]).all():
-            raise BadEntry(f"array '{name}' holds a value that is not finite")
+    within(C.SPEAKER, 0, n_ids, IGNORE)
+    within(C.KNOWN_SPEAKER, -1, n_ids)
+    within(C.RESPONSE, -1, 1 << n_ids)
+    for item in C.cached():
+        if np.dtype(item.dtype).kind == "f" and not np.isfinite(z[item.name]).all():
+            raise BadEntry(f"array '{item.name}' holds a value that is not finite")
 
 
 def pixel_shapes(t: int, cfg: FrameConfig) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """The shapes of a session's frames and head crops: (T, 2, K, H, W) and
     (T, 2, P, K, c, c), empty (no frame decoded) where ``cfg.pixels`` is off."""
-    k = cfg.frames_per_camera
-    if not cfg.pixels:
-        return (t, len(CAMERAS), 0, 0, 0), (t, len(CAMERAS), MAX_HUMANS, k, 0, 0)
-    c = cfg.head_crop
-    return (t, len(CAMERAS), k, cfg.height, cfg.width), (t, len(CAMERAS), MAX_HUMANS, k, c, c)
+    sizes = C.sizes(cfg)
+    return ((t, *C.INPUTS[C.VIDEO].row_shape(sizes)), (t, *C.INPUTS[C.HEADS].row_shape(sizes)))
 
 
 def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: FrameConfig
                     ) -> SessionData | None:
-    """The cache entry of a session when it passes every check (``logs.cache``): arrays
+    """The cache entry of a session when it passes every check (``core.cache``): arrays
     of the shapes the log's utterances and ``cfg`` make, metadata of the right types."""
     t = len(log.labels()[0])  # the honest size: the log's own utterances
-    frames, heads = pixel_shapes(t, cfg)
-    spec = {"meta": ("U", ()), "frames": ("u1", frames), "heads": ("u1", heads),
-            "timing": ("<f4", (t, N_TIMING)), "is_robot": ("?", (t,)),
-            "speaker": ("<i8", (t,)), "listeners": ("<f4", (t, N_SLOTS)),
-            "labelled": ("?", (t,)), "response": ("<i8", (t,)),
-            "addresses_robot": ("?", (t,)), "known_speaker": ("<i8", (t,)),
-            "cues": ("<f4", (t, N_CUES)), "named": ("<f4", (t, MAX_HUMANS)),
-            "audio": ("<f4", (t, N_AUDIO)),
-            "faces": ("<f4", (t, MAX_HUMANS, N_PERSON_FEATURES))}
-    z = load_npz(cpath, spec)
+    z = load_npz(cpath, {"meta": ("U", ()), **C.npz_spec(t, C.sizes(cfg))})
     if z is None:
         return None
     try:
-        meta = meta_json(str(z["meta"]), lambda m: _meta_ok(m) and len(m["utterance_ids"]) == t)
+        meta = meta_json(str(z.pop("meta")),
+                         lambda m: _meta_ok(m) and len(m["utterance_ids"]) == t)
         _check_values(z, len(meta["ids"]))
         _check_labels(z, meta, log)
     except BadEntry as e:
         return discard(cpath, str(e))
     return SessionData(meta["session_id"], str(path), fp, meta["ids"], meta["utterance_ids"],
-                       meta["texts"], z["frames"], z["heads"], z["timing"], z["is_robot"],
-                       z["speaker"], z["listeners"], z["labelled"], z["response"],
-                       z["addresses_robot"], z["known_speaker"], z["cues"], z["named"],
-                       z["audio"], z["faces"], meta["video_absent"], meta["extra"])
+                       meta["texts"], z, meta["extra"])
 
 
 def _check_labels(z: dict[str, np.ndarray], meta: dict, log: SessionLog) -> None:
@@ -202,12 +173,12 @@ def _check_labels(z: dict[str, np.ndarray], meta: dict, log: SessionLog) -> None
             listeners[[slot[p] for p in a.listeners]] = 1.0
             if speaker != ROBOT_SLOT:
                 response = sum(1 << slot[p] for p in a.respond_to)
-        if (bool(z["labelled"][i]) != (a is not None) or int(z["speaker"][i]) != speaker
-                or int(z["response"][i]) != response
-                or not np.array_equal(z["listeners"][i], listeners)
-                or bool(z["addresses_robot"][i]) != bool(a is not None and ids[ROBOT_SLOT]
+        if (bool(z[C.LABELLED][i]) != (a is not None) or int(z[C.SPEAKER][i]) != speaker
+                or int(z[C.RESPONSE][i]) != response
+                or not np.array_equal(z[C.LISTENERS][i], listeners)
+                or bool(z[C.ADDRESSES_ROBOT][i]) != bool(a is not None and ids[ROBOT_SLOT]
                                                          in a.listeners)
-                or bool(z["is_robot"][i]) != (u.speaker == ids[ROBOT_SLOT])):
+                or bool(z[C.IS_ROBOT][i]) != (u.speaker == ids[ROBOT_SLOT])):
             raise BadEntry(f"its labels of utterance {i + 1} contradict the log's")
 
 
@@ -223,45 +194,29 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
                          f"{cfg.width}x{cfg.height} takes {t_len * decoded:,} bytes, "
                          f"over the {MAX_DECODED_SESSION_BYTES:,} byte limit of a session",
                          log.where, "split the session, or use a model with smaller frames")
-    frames_shape, heads_shape = pixel_shapes(t_len, cfg)
-    frames, heads = np.zeros(frames_shape, np.uint8), np.zeros(heads_shape, np.uint8)
-    timing = np.zeros((t_len, N_TIMING), np.float32)
-    is_robot = np.zeros(t_len, bool)
-    speaker = np.full(t_len, IGNORE, np.int64)
-    listeners = np.zeros((t_len, N_SLOTS), np.float32)
-    labelled = np.zeros(t_len, bool)
-    response = np.full(t_len, -1, np.int64)
-    addresses_robot = np.zeros(t_len, bool)
-    known_speaker = np.zeros(t_len, np.int64)
-    cues = np.zeros((t_len, N_CUES), np.float32)
-    named = np.zeros((t_len, MAX_HUMANS), np.float32)
-    audio = np.zeros((t_len, N_AUDIO), np.float32)
-    faces = np.zeros((t_len, MAX_HUMANS, N_PERSON_FEATURES), np.float32)
+    z = C.zeros(t_len, C.sizes(cfg))  # every column, rows empty (contract.Input.fill)
+    z.update(C.session_values(make_inputs))
     texts = [""] * t_len
     extra: dict[str, list] = {"gaze_target": [], "gaze_category": []}
     for w in log.windows(CAMERAS):
         a, i = w.annotation, w.index
         x = make_inputs(w)
-        if cfg.pixels:
-            frames[i], heads[i] = x.frames, x.heads
-        timing[i], is_robot[i] = x.timing, x.is_robot
-        known_speaker[i], cues[i], named[i], texts[i] = x.speaker, x.cues, x.named, x.text
-        audio[i], faces[i] = x.audio, x.faces
+        for name, row in C.utterance_row(x).items():
+            z[name][i] = row
+        texts[i] = x.text
         extra["gaze_target"].append(a.gaze_target if a else "")
         extra["gaze_category"].append(a.gaze_category if a else None)
         if a is None:
             continue
-        labelled[i] = True
-        speaker[i] = slot[a.speaker]
+        z[C.LABELLED][i] = True
+        z[C.SPEAKER][i] = speaker = slot[a.speaker]
         for p in a.listeners:
-            listeners[i, slot[p]] = 1.0
-        addresses_robot[i] = ids[ROBOT_SLOT] in a.listeners
-        if speaker[i] != ROBOT_SLOT:  # robot turns have no response target
-            response[i] = sum(1 << slot[p] for p in a.respond_to)
+            z[C.LISTENERS][i, slot[p]] = 1.0
+        z[C.ADDRESSES_ROBOT][i] = ids[ROBOT_SLOT] in a.listeners
+        if speaker != ROBOT_SLOT:  # robot turns have no response target
+            z[C.RESPONSE][i] = sum(1 << slot[p] for p in a.respond_to)
     return SessionData(log.info.session_id or log.path.stem, str(log.path), fp, ids,
-                       [u.id for u in utts], texts, frames, heads, timing, is_robot, speaker,
-                       listeners, labelled, response, addresses_robot, known_speaker, cues, named,
-                       audio, faces, make_inputs.video_absent, extra)
+                       [u.id for u in utts], texts, z, extra)
 
 
 def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.ndarray:
@@ -283,18 +238,17 @@ def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.nd
 
 def model_inputs(data: SessionData, text, video=None) -> dict[str, np.ndarray]:
     """A cached session's model inputs (``contract.INPUTS``, T utterances) as arrays:
-    the frames, or a frozen encoder's features (``video``, an ``encoders.HFFrozenVideo``;
-    None: the frames), the ``text`` encoder's features, and the session's other columns."""
+    its columns, the frames or a frozen encoder's tokens (``video``, an
+    ``encoders.HFFrozenVideo``; None: the frames), the ``text`` encoder's features, and
+    the derived inputs (``contract.Input.derive``)."""
     from mhri_replay.inputs.encoders import text_features, video_features
 
-    frames = data.frames if video is None else video_features(data.path, data.fingerprint,
-                                                              video)
-    return {C.VIDEO: frames, C.HEADS: data.heads,
-            C.TEXT: text_features(data.texts, data.path, data.fingerprint, text),
-            C.TIMING: data.timing, C.IS_ROBOT: data.is_robot,
-            C.KNOWN_SPEAKER: data.known_speaker, C.CUES: data.cues, C.NAMED: data.named,
-            C.AUDIO: data.audio, C.MOUTH: mouth_motion(data.heads), C.FACES: data.faces,
-            C.VIDEO_ABSENT: np.asarray(data.video_absent)}
+    x = {k: data.arrays[k] for k in C.INPUTS if k in data.arrays}
+    if video is not None:
+        x[C.VIDEO] = video_features(data.path, data.fingerprint, video)
+    x[C.TEXT] = text_features(data.texts, data.path, data.fingerprint, text)
+    x.update(C.derived(x))
+    return {k: x[k] for k in C.INPUTS}
 
 
 def corpus_fingerprint(sessions: list[SessionData]) -> str:

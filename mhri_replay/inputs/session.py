@@ -295,7 +295,8 @@ def mouth_motion(heads: np.ndarray) -> np.ndarray:
 
 @dataclass
 class UtteranceInputs:
-    """The model's inputs of one utterance, before the text and video encoders."""
+    """The model's inputs of one utterance, before the text and video encoders; by the
+    names of ``inputs.contract``: ``contract.utterance_row``."""
 
     frames: np.ndarray | None  # (2, K, H, W) uint8 grey, cameras in CAMERAS order
     heads: np.ndarray | None  # (2, MAX_HUMANS, K, c, c) uint8 head crops (zeros: none);
@@ -308,6 +309,8 @@ class UtteranceInputs:
     named: np.ndarray  # (MAX_HUMANS,) float32
     audio: np.ndarray  # (N_AUDIO,) float32 audio cues (``vad.AUDIO_CUES``; zeros: no microphone)
     faces: np.ndarray  # (MAX_HUMANS, N_PERSON_FEATURES) float32 (``inputs.face_features``; zeros: none)
+    window: UtteranceWindow | None = None  # what they were made from, and by whom: what a
+    session: SessionInputs | None = None  # new input's ``contract.Input.extract`` reads
 
 
 class SessionInputs:
@@ -353,4 +356,4 @@ class SessionInputs:
         faces = face_features(window.faces, times, CAMERAS, self.humans, self.sizes)
         return UtteranceInputs(frames, heads, timing, u.speaker == self.ids[ROBOT_SLOT],
                                self.slot.get(u.speaker or "", UNKNOWN_SPEAKER), words.text,
-                               words.cues, words.named, audio, faces)
+                               words.cues, words.named, audio, faces, window, self)

@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 from mhri_replay.core.errors import ConfigError
 from mhri_replay.core.limits import MAX_POSITIONS
 from mhri_replay.core.vocabulary import MAX_HUMANS
+from mhri_replay.inputs.contract import n_cue_inputs
 from mhri_replay.inputs.session import CUES, N_CUES, FrameConfig
-from mhri_replay.inputs.vad import N_AUDIO
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
 
@@ -90,9 +90,10 @@ class ModelConfig:
 
     @property
     def n_cues(self) -> int:
-        """Length of the cue vector: the text cues, then the audio cues and the mouth
-        motion of each human slot when used."""
-        return N_CUES + N_AUDIO * self.audio_cues + MAX_HUMANS * self.mouth_cues
+        """Length of the cue vector: the text cues, then the inputs that join it where the
+        model reads them (``contract.cue_inputs``: the audio cues, each human's mouth
+        motion)."""
+        return N_CUES + n_cue_inputs(self)
 
     def __post_init__(self) -> None:
         def bad(what: str, hint: str) -> ConfigError:

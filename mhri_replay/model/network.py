@@ -40,16 +40,17 @@ R response classes, K frames a camera, Nv video tokens an utterance, D = d_model
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes
-from mhri_replay.inputs.contract import check_length
+from mhri_replay.inputs import contract as C
+from mhri_replay.inputs.contract import ModelInputs, check_length
 from mhri_replay.inputs.session import CAMERAS, N_CUES, N_PERSON_FEATURES, N_TIMING
-from mhri_replay.inputs.vad import N_AUDIO
 from mhri_replay.model.config import (
     ADDRESS_CUES,
     ADDRESS_FLAGS,
@@ -70,38 +71,47 @@ __all__ = ["ADDRESS_CUES", "ADDRESS_FLAGS", "CUE_ENDS_WITH_QUESTION", "N_ADDRESS
 
 @dataclass
 class UtteranceContext:
-    """What a log says of its utterances beyond video, text and timing: the transcript's
-    speaker slot (B, T) int64, -1 unknown; text cues (B, T, N_CUES) and the named human
-    slots (B, T, P) float 0/1; whether the video is a placeholder (B,) bool; the audio
-    cues (B, T, N_AUDIO) float (``vad.AUDIO_CUES``; None or zeros: no microphone); each
-    human's mouth motion (B, T, P) float (``inputs.mouth_motion``; None: none seen)."""
+    """What a log says of its utterances beyond video, text and timing, from a batch's
+    inputs (``contract.ModelInputs``): the transcript's speaker slot (B, T) int64, -1
+    unknown; text cues (B, T, N_CUES) and the named human slots (B, T, P) float 0/1;
+    whether the video is a placeholder (B,) bool; the inputs that join the cue vector
+    (``contract.cue_inputs``: the audio cues, the mouth motion; absent: zeros)."""
 
     speaker: torch.Tensor
     cues: torch.Tensor
     named: torch.Tensor
     video_absent: torch.Tensor
-    audio: torch.Tensor | None = None
-    mouth: torch.Tensor | None = None
-
-    def model_cues(self, cfg: ModelConfig) -> torch.Tensor:
-        """(B, T, cfg.n_cues): the text cues, then the audio cues and the mouth motion if
-        the model reads them (no mouth motion from a placeholder video)."""
-        parts = [self.cues]
-        for used, extra, n in ((cfg.audio_cues, self.audio, N_AUDIO),
-                               (cfg.mouth_cues, self.mouth, MAX_HUMANS)):
-            if used:
-                parts.append(extra if extra is not None
-                             else self.cues.new_zeros(*self.cues.shape[:-1], n))
-        if cfg.mouth_cues:
-            parts[-1] = parts[-1] * (~self.video_absent).float()[:, None, None]
-        return torch.cat(parts, -1) if len(parts) > 1 else self.cues
+    extra: dict[str, torch.Tensor] = field(default_factory=dict)
 
     @classmethod
-    def unknown(cls, b: int, t: int, device: torch.device | None = None) -> UtteranceContext:
-        return cls(torch.full((b, t), -1, dtype=torch.long, device=device),
-                   torch.zeros(b, t, N_CUES, device=device),
-                   torch.zeros(b, t, MAX_HUMANS, device=device),
-                   torch.zeros(b, dtype=torch.bool, device=device))
+    def of(cls, x: Mapping[str, torch.Tensor]) -> UtteranceContext:
+        """The context of batched inputs; what they lack is unknown (the transcript's
+        speaker -1, no cues, no names, video seen)."""
+        b, t = x[C.TIMING].shape[:2]
+        d = x[C.TIMING].device
+        speaker = x.get(C.KNOWN_SPEAKER)
+        cues, named, absent = x.get(C.CUES), x.get(C.NAMED), x.get(C.VIDEO_ABSENT)
+        return cls(torch.full((b, t), -1, dtype=torch.long, device=d) if speaker is None
+                   else speaker.long(),
+                   torch.zeros(b, t, N_CUES, device=d) if cues is None else cues.float(),
+                   torch.zeros(b, t, MAX_HUMANS, device=d) if named is None else named.float(),
+                   torch.zeros(b, dtype=torch.bool, device=d) if absent is None
+                   else absent.bool(),
+                   {i.name: x[i.name].float() for i in C.INPUTS.values()
+                    if i.cue and x.get(i.name) is not None})
+
+    def model_cues(self, cfg: ModelConfig) -> torch.Tensor:
+        """(B, T, cfg.n_cues): the text cues, then the cue inputs the model reads
+        (``contract.cue_inputs``; none of what the cameras see from a placeholder video)."""
+        parts = [self.cues]
+        for item in C.cue_inputs(cfg):
+            extra = self.extra.get(item.name)
+            part = extra if extra is not None \
+                else self.cues.new_zeros(*self.cues.shape[:-1], item.size)
+            if item.seen:
+                part = part * (~self.video_absent).float()[:, None, None]
+            parts.append(part)
+        return torch.cat(parts, -1) if len(parts) > 1 else self.cues
 
 
 # -- video tokens, slot tokens and fusion ----------------------------------------------------------------
@@ -217,12 +227,13 @@ class Fusion(nn.Module):
         self.ln = nn.LayerNorm(d)
         self.drop = nn.Dropout(cfg.dropout)
 
-    def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
-                is_robot: torch.Tensor, people: torch.Tensor | None = None,
-                context: UtteranceContext | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """The utterance vectors (B, T, D) and the slot tokens (B, T, P, D)."""
+    def forward(self, inputs: ModelInputs, c: UtteranceContext
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The utterance vectors (B, T, D) and the slot tokens (B, T, P, D) of batched
+        inputs (``WhomToRespond.forward``) and their context."""
+        timing, is_robot, text = inputs[C.TIMING], inputs[C.IS_ROBOT], inputs.get(C.TEXT)
+        people = inputs.get(C.FACES if self.cfg.people == "faces" else C.HEADS)
         b, t = timing.shape[:2]
-        c = context if context is not None else UtteranceContext.unknown(b, t, timing.device)
         seen = (~c.video_absent).float()[:, None, None]  # (B, 1, 1) 0: the video is a placeholder
         x = (self.timing_proj(timing) + self.robot_turn(is_robot.long())
              + self.speaker_emb(c.speaker + 1) + self.cue_proj(c.model_cues(self.cfg))
@@ -241,7 +252,7 @@ class Fusion(nn.Module):
         if self.cfg.use_video:
             kv = slots  # (B*T, P, D): the people alone without frame tokens
             if self.cfg.video != "none":
-                flat = video.flatten(0, 1)  # (B*T, 2, K, H, W) frames or (B*T, Nv, Dv) features
+                flat = inputs[C.VIDEO].flatten(0, 1)  # (B*T, 2, K, H, W) frames or (B*T, Nv, Dv) features
                 tokens = self.cnn(flat) if self.cnn is not None else flat.float()  # (B*T, Nv, Cv)
                 kv = self.ln_v(self.video_proj(tokens) + self.video_pos)  # (B*T, Nv, D)
                 kv = torch.cat([kv, slots], 1)  # (B*T, Nv+P, D)
@@ -361,7 +372,8 @@ class WhomToRespond(nn.Module):
         p_speaker = speaker_logits.softmax(-1)  # (B, T, S)
         p_listeners = torch.sigmoid(listener_logits)  # (B, T, S), 0 for absent slots
         state = self.response_state(self.response_drop(h))  # (B, T, rs)
-        c = context if context is not None else UtteranceContext.unknown(b, t, h.device)
+        c = context if context is not None else UtteranceContext.of(
+            {C.TIMING: h.new_zeros(b, t, N_TIMING)})
         r = self.response_mlp(torch.cat([state, p_speaker, p_listeners, c.model_cues(self.cfg)], -1)
                               )  # (B, T, D)
         r0, r1 = self.respond_head(self.response_drop(r)).unbind(-1)  # (B, T) each
@@ -389,29 +401,29 @@ class WhomToRespond(nn.Module):
             x = block(x)
         return self.ln_f(x)  # (B, T, D)
 
-    def forward(self, video: torch.Tensor, text: torch.Tensor, timing: torch.Tensor,
-                is_robot: torch.Tensor, slot_mask: torch.Tensor, class_mask: torch.Tensor,
-                people: torch.Tensor | None = None, context: UtteranceContext | None = None,
+    def forward(self, x: ModelInputs, slot_mask: torch.Tensor, class_mask: torch.Tensor,
                 ) -> dict[str, torch.Tensor]:
-        """A whole batch of sessions, causally. video (B, T, 2, K, H, W) uint8 or
-        (B, T, Nv, Dv); text (B, T, Dt); timing (B, T, 4); is_robot (B, T);
-        slot_mask (B, S) bool; class_mask (B, R) bool; people: (B, T, 2, P, K,
-        c, c) uint8 head crops (``people="crops"``) or (B, T, P, N_PERSON_FEATURES) face
-        features (``people="faces"``); context (``UtteranceContext``) None: nothing known."""
-        x, slots = self.fusion(video, text, timing, is_robot, people, context)
-        h = self.backbone(x)
-        return self.decide(h, slots, slot_mask, class_mask, context,
-                          self.wide_inputs(text, is_robot, context))
+        """A whole batch of sessions, causally. ``x``: the inputs by name
+        (``contract.INPUTS``, each (B, T, *its shape), the per-session ones (B,)): video
+        (B, T, 2, K, H, W) uint8 or (B, T, Nv, Dv); text (B, T, Dt); timing (B, T, 4);
+        is_robot (B, T); the people as head crops (B, T, 2, P, K, c, c) uint8
+        (``people="crops"``) or face features (B, T, P, N_PERSON_FEATURES)
+        (``people="faces"``); the context (``UtteranceContext.of``: what is absent is
+        unknown). slot_mask (B, S) bool; class_mask (B, R) bool."""
+        c = UtteranceContext.of(x)
+        fused, slots = self.fusion(x, c)
+        h = self.backbone(fused)
+        return self.decide(h, slots, slot_mask, class_mask, c, self.wide_inputs(x, c))
 
-    def wide_inputs(self, text: torch.Tensor, is_robot: torch.Tensor,
-                    context: UtteranceContext | None) -> torch.Tensor | None:
-        """(B, T, n_wide) [text features (with ``wide_text``), cues, turn context], or
-        None without the wide path. The turn context comes from the whole session so
-        far (the streaming step keeps it as it goes: ``StreamingStep.turn_context``)."""
+    def wide_inputs(self, x: ModelInputs, context: UtteranceContext | None = None,
+                    ) -> torch.Tensor | None:
+        """(B, T, n_wide) [text features (with ``wide_text``), cues, turn context] of
+        batched inputs, or None without the wide path. The turn context comes from the
+        whole session so far (the streaming step keeps it as it goes:
+        ``StreamingStep.turn_context``)."""
         if self.wide is None:
             return None
-        b, t = is_robot.shape
-        c = context if context is not None else UtteranceContext.unknown(b, t, is_robot.device)
+        c = context if context is not None else UtteranceContext.of(x)
         cues = c.model_cues(self.cfg)
-        parts = [text.float()] if self.cfg.use_text and self.cfg.wide_text else []
-        return torch.cat([*parts, cues, turn_context(is_robot, cues)], -1)
+        parts = [x[C.TEXT].float()] if self.cfg.use_text and self.cfg.wide_text else []
+        return torch.cat([*parts, cues, turn_context(x[C.IS_ROBOT], cues)], -1)

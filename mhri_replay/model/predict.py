@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,18 +25,17 @@ from mhri_replay.core.vocabulary import N_SLOTS
 from mhri_replay.inputs import contract as C
 from mhri_replay.inputs.dataset import SessionData, model_inputs
 from mhri_replay.inputs.encoders import HFFrozenVideo, TextEncoder
-from mhri_replay.inputs.session import CAMERAS, UNKNOWN_SPEAKER, SessionInputs, mouth_motion
+from mhri_replay.inputs.session import CAMERAS, UNKNOWN_SPEAKER, SessionInputs
 from mhri_replay.inputs.vad import SpeechActivity, speech_activity
 from mhri_replay.logs.format import SessionInfo
 from mhri_replay.logs.reader import SessionLog, UtteranceWindow
 from mhri_replay.model.checkpoint import LoadedModel
 from mhri_replay.model.config import ModelConfig
-from mhri_replay.model.streaming import StreamingStep, model_cues, sigmoid, softmax
+from mhri_replay.model.streaming import StreamingStep, sigmoid, softmax
 
 if TYPE_CHECKING:
     import torch
 
-    from mhri_replay.model.network import UtteranceContext
 
 # One decision is a few small ops and 160x120 images: a second thread only adds
 # synchronisation, which on shared cores costs milliseconds a step (0.3 s for a
@@ -88,33 +87,11 @@ def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | 
 
 
 def model_reads(cfg: ModelConfig) -> frozenset[str]:
-    """The inputs (``contract.INPUTS``) a model with this config reads: streaming computes
-    only these (the mouth motion of a model without mouth cues costs 0.04 ms a decision,
-    the hashed text of a model without text 0.03 ms)."""
-    keys = {C.TIMING, C.IS_ROBOT, C.KNOWN_SPEAKER, C.CUES, C.NAMED, C.VIDEO_ABSENT}
-    for used, name in ((cfg.use_text, C.TEXT),
-                       (cfg.use_video and cfg.video != "none", C.VIDEO),
-                       (cfg.use_video and cfg.people == "crops", C.HEADS),
-                       (cfg.use_video and cfg.people == "faces", C.FACES),
-                       (cfg.audio_cues, C.AUDIO), (cfg.mouth_cues, C.MOUTH)):
-        if used:
-            keys.add(name)
-    return frozenset(keys)
-
-
-def people_of(cfg: ModelConfig, x: dict[str, Any]) -> Any:
-    """The people input the model reads (a tensor or an array, as ``x`` holds them): head
-    crops or face features (``model_reads``); None where ``x`` has none."""
-    return x.get(C.FACES if cfg.people == "faces" else C.HEADS)
-
-
-def context_of(x: dict[str, torch.Tensor]) -> UtteranceContext:
-    """The UtteranceContext of batched inputs: known_speaker (B, T), cues (B, T, N_CUES),
-    named (B, T, P), video_absent (B,), audio (B, T, N_AUDIO), mouth (B, T, P)."""
-    from mhri_replay.model.network import UtteranceContext
-
-    return UtteranceContext(x[C.KNOWN_SPEAKER].long(), x[C.CUES].float(), x[C.NAMED].float(),
-                            x[C.VIDEO_ABSENT].bool(), x[C.AUDIO].float(), x[C.MOUTH].float())
+    """The inputs (``contract.INPUTS``) a model with this config reads
+    (``contract.Input.enabled``): streaming computes only these (the mouth motion of a
+    model without mouth cues costs 0.04 ms a decision, the hashed text of a model without
+    text 0.03 ms)."""
+    return C.reads(cfg)
 
 
 class StreamingPredictor:
@@ -141,51 +118,35 @@ class StreamingPredictor:
         self.valid = [k for k, ok in enumerate(self.class_mask.tolist()) if ok]
         self.stepper = StreamingStep(loaded.folded, self.slot_mask, self.class_mask,
                                      self.make_inputs.video_absent, loaded.config)
+        self.session = C.session_values(self.make_inputs)  # the per-session inputs
         self.position = 0
 
     def inputs(self, window: UtteranceWindow) -> dict[str, np.ndarray]:
         """One utterance's model inputs, as ``session_inputs`` gives them for row t (as
         arrays): the keys the model reads (``model_reads``), no others."""
         x, reads = self.make_inputs(window), self.reads
-        out = {C.TIMING: x.timing, C.IS_ROBOT: np.asarray(x.is_robot),
-               C.KNOWN_SPEAKER: np.asarray(x.speaker), C.CUES: x.cues, C.NAMED: x.named,
-               C.VIDEO_ABSENT: np.asarray(self.make_inputs.video_absent)}
-        if C.VIDEO in reads:
-            out[C.VIDEO] = (self.loaded.video.encode_window(window)  # (Nv, Dv)
-                            if self.loaded.video is not None else x.frames)  # (2, K, H, W)
-        if C.HEADS in reads:
-            out[C.HEADS] = x.heads
-        if C.FACES in reads:
-            out[C.FACES] = x.faces
+        out = {**C.utterance_row(x, C.needed(reads)), **self.session}
+        if C.VIDEO in reads and self.loaded.video is not None:
+            out[C.VIDEO] = self.loaded.video.encode_window(window)  # (Nv, Dv)
         if C.TEXT in reads:
             out[C.TEXT] = self.loaded.text.encode([x.text])[0]
-        if C.AUDIO in reads:
-            out[C.AUDIO] = x.audio
-        if C.MOUTH in reads:
-            out[C.MOUTH] = mouth_motion(x.heads)
-        return out
+        out.update(C.derived(out, reads))
+        return {k: v for k, v in out.items() if k in reads}
 
     def step(self, window: UtteranceWindow) -> Prediction:
         t0 = time.perf_counter()
         x = self.inputs(window)
         return self.step_inputs(window.utterance.id, x, time.perf_counter() - t0)
 
-    def model_cues(self, x: dict[str, np.ndarray]) -> np.ndarray:
-        """(n_cues,) the cue vector the model reads (``streaming.model_cues``)."""
-        return model_cues(self.loaded.config, x[C.CUES], x.get(C.AUDIO), x.get(C.MOUTH),
-                          self.make_inputs.video_absent)
-
     def step_inputs(self, utterance_id: str, x: dict[str, np.ndarray | torch.Tensor],
                     extract_seconds: float = 0.0) -> Prediction:
         """One step from one utterance's inputs (the keys of ``inputs``; others unread)."""
         C.check_length(self.position + 1, self.loaded.config.n_positions, self.make_inputs.where)
         t0 = time.perf_counter()
-        speaker = UNKNOWN_SPEAKER if self.hide_speaker else int(x[C.KNOWN_SPEAKER])
-        video, text = (np.asarray(x[k]) if k in self.reads else None for k in (C.VIDEO, C.TEXT))
-        people = people_of(self.loaded.config, {k: v for k, v in x.items() if k in self.reads})
-        people = None if people is None else np.asarray(people)
-        out = self.stepper(video, text, np.asarray(x[C.TIMING]), bool(x[C.IS_ROBOT]), people,
-                           speaker, self.model_cues(x), np.asarray(x[C.NAMED]))
+        x = {k: np.asarray(v) for k, v in x.items() if k in self.reads}
+        if self.hide_speaker:
+            x[C.KNOWN_SPEAKER] = np.asarray(UNKNOWN_SPEAKER)
+        out = self.stepper(x)
         p_spk = softmax(out["speaker_logits"])  # (S,)
         p_lis = sigmoid(out["listener_logits"])  # (S,)
         p_rsp = softmax(out["response_logits"])  # (R,)
@@ -227,13 +188,13 @@ def predict_session(loaded: LoadedModel, data: SessionData, info: SessionInfo,
     """Streaming predictions of a cached session: the same inputs as ``predict_log``
     gives, from the cache (model time only; ``total_seconds`` is NaN, not timed)."""
     x = session_inputs(data, loaded.text, loaded.video)
-    absent = x.pop(C.VIDEO_ABSENT)
+    once = C.per_session()
     sp = StreamingPredictor(loaded, info, data.path, hide_speaker)
     with compute_threads(STREAMING_THREADS):
-        return [sp.step_inputs(uid, {**{k: v[t] for k, v in x.items()}, C.VIDEO_ABSENT: absent},
+        return [sp.step_inputs(uid, {k: v if k in once else v[t] for k, v in x.items()},
                                float("nan"))
                 for t, uid in enumerate(data.utterance_ids)]
 
 
-__all__ = ["Prediction", "StreamingPredictor", "context_of", "masks", "model_reads", "predict_log",
+__all__ = ["Prediction", "StreamingPredictor", "masks", "model_reads", "predict_log",
            "predict_session", "session_inputs", "session_masks", "compute_threads"]

@@ -52,14 +52,15 @@ H heads, Q queries.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mhri_replay.core.vocabulary import MAX_HUMANS
-from mhri_replay.inputs.contract import check_length
+from mhri_replay.inputs import contract as C
+from mhri_replay.inputs.contract import ModelInputs, check_length
 from mhri_replay.inputs.encoders import patches, windows3x3
-from mhri_replay.inputs.vad import N_AUDIO
 from mhri_replay.model.config import (
     ADDRESS_CUES,
     ADDRESS_FLAGS,
@@ -150,21 +151,22 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
     return expit(x)  # no overflow warning at NEG
 
 
-def model_cues(cfg: ModelConfig, cues: np.ndarray, audio: np.ndarray | None = None,
-               mouth: np.ndarray | None = None, video_absent: bool = False) -> np.ndarray:
-    """(n_cues,) the cue vector a model reads, as ``network.UtteranceContext.model_cues``
-    makes it in training: the text cues (N_CUES,), then the audio cues (N_AUDIO,) and the
-    mouth motion (P,) (none from a placeholder video) where the model reads them, zeros
-    where the log has none (None)."""
-    cues = np.asarray(cues, F32)
-    if not (cfg.audio_cues or cfg.mouth_cues):
+def model_cues(cfg: ModelConfig, x: Mapping[str, np.ndarray],
+               video_absent: bool = False) -> np.ndarray:
+    """(n_cues,) the cue vector a model reads of one utterance's inputs ``x`` (by name),
+    as ``network.UtteranceContext.model_cues`` makes it in training: the text cues
+    (N_CUES,), then the cue inputs where the model reads them (``contract.cue_inputs``:
+    the audio cues, the mouth motion; none of what the cameras see from a placeholder
+    video), zeros where ``x`` has none."""
+    cues = np.asarray(x[C.CUES], F32)
+    items = C.cue_inputs(cfg)
+    if not items:
         return cues
     parts = [cues]
-    if cfg.audio_cues:
-        parts.append(np.asarray(audio, F32) if audio is not None else np.zeros(N_AUDIO, F32))
-    if cfg.mouth_cues:
-        m = np.asarray(mouth, F32) if mouth is not None else np.zeros(MAX_HUMANS, F32)
-        parts.append(m * F32(not video_absent))
+    for item in items:
+        v = x.get(item.name)
+        part = np.asarray(v, F32) if v is not None else np.zeros(item.size, F32)
+        parts.append(part * F32(not video_absent) if item.seen else part)
     return np.concatenate(parts)
 
 
@@ -371,7 +373,7 @@ class StreamingStep:
             raise TypeError("the configuration of folded constants is not known: pass cfg")
         vars(self).update(vars(folded))  # shared read-only constants
         slot_mask, class_mask = np.asarray(slot_mask, bool), np.asarray(class_mask, bool)
-        self.cfg, self.position = cfg, 0
+        self.cfg, self.position, self.video_absent = cfg, 0, bool(video_absent)
         self.x_in = np.zeros(self.w_in.shape[0], F32)
         # (2, S + 1, D): robot spoke or not, by the transcript's speaker (0 unknown,
         # 1 + slot), with the session's constant placeholder-video embedding and the biases
@@ -469,18 +471,21 @@ class StreamingStep:
         return gelu(faces[:people] @ self.w_feat1 + self.b_feat1) @ self.w_feat2 \
             + self.b_feat2[:people]
 
-    def __call__(self, video: np.ndarray, text: np.ndarray, timing: np.ndarray,
-                 is_robot: bool, people: np.ndarray | None, speaker: int = -1,
-                 cues: np.ndarray | None = None, named: np.ndarray | None = None,
-                 ) -> dict[str, np.ndarray]:
-        """One utterance: video (2, K, H, W) uint8 or (Nv, Dv) (unread without frame
-        tokens); text (Dt,) float32; timing (4,) float32; people: (2, P, K, c,
-        c) uint8 head crops, zero past the session's humans (as ``inputs.decode_frames``
-        makes them), or (P, F) face features (``inputs.face_features``); the transcript's speaker
-        slot (-1 unknown), text cues (N_CUES,) and named humans (P,)
-        (``model.UtteranceContext``). Outputs
-        as ``WhomToRespond.forward``'s for this utterance, without the batch and time
-        axes, float32: logits (S,), (S,), (R,); features (D,)."""
+    def __call__(self, x: ModelInputs) -> dict[str, np.ndarray]:
+        """One utterance from its inputs by name (``contract.INPUTS``, one row each, as
+        ``StreamingPredictor.inputs`` makes them; what the model does not read is
+        unread): video (2, K, H, W) uint8 or (Nv, Dv) (read with frame tokens); text
+        (Dt,) float32; timing (4,) float32; the people as head crops (2, P, K, c, c)
+        uint8, zero past the session's humans (as ``inputs.decode_frames`` makes them),
+        or face features (P, F) (``inputs.face_features``); the transcript's speaker slot
+        (absent: -1, unknown), text cues (N_CUES,), named humans (P,) and the cue inputs
+        (``model_cues``). Outputs as ``WhomToRespond.forward``'s for this utterance,
+        without the batch and time axes, float32: logits (S,), (S,), (R,); features (D,)."""
+        video, text, timing = x.get(C.VIDEO), x.get(C.TEXT), x[C.TIMING]
+        is_robot, named = bool(x[C.IS_ROBOT]), x.get(C.NAMED)
+        speaker = int(x.get(C.KNOWN_SPEAKER, -1))
+        people = x.get(C.FACES if self.face_features else C.HEADS)
+        cues = model_cues(self.cfg, x, self.video_absent) if C.CUES in x else None
         t = self.position
         check_length(t + 1, self.cfg.n_positions, None)
         d = self.d

@@ -36,7 +36,8 @@ from mhri_replay.core.files import json_depth, read_input
 from mhri_replay.core.limits import MAX_CHECKPOINT_BYTES
 from mhri_replay.core.outputs import atomic_path
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS
-from mhri_replay.inputs.session import N_PERSON_FEATURES
+from mhri_replay.inputs import contract as C
+from mhri_replay.inputs.session import N_CUES, N_PERSON_FEATURES
 from mhri_replay.model.loaded import (
     LoadedModel,
     _bad,
@@ -226,14 +227,17 @@ def _probe(make_step: Callable[[], StreamingStep], where: str) -> None:
         unit = float(np.sign(fill))
         video = (np.full((2, k, fr.height, fr.width), pixel, np.uint8) if cfg.video == "cnn"
                  else np.full((cfg.video_tokens, cfg.video_dim), unit, np.float32))
-        heads = (np.full((MAX_HUMANS, N_PERSON_FEATURES), fill, np.float32)
-                 if cfg.people == "faces"
-                 else np.full((2, MAX_HUMANS, k, crop, crop), pixel, np.uint8))  # the people
+        people = (np.full((MAX_HUMANS, N_PERSON_FEATURES), fill, np.float32)
+                  if cfg.people == "faces"
+                  else np.full((2, MAX_HUMANS, k, crop, crop), pixel, np.uint8))
+        x = {C.VIDEO: video, C.TEXT: np.full(cfg.text_dim, unit, np.float32),
+             C.TIMING: np.full(4, abs(unit), np.float32), C.IS_ROBOT: np.asarray(False),
+             C.FACES if cfg.people == "faces" else C.HEADS: people,
+             C.KNOWN_SPEAKER: np.asarray(-1), C.CUES: np.full(N_CUES, abs(unit), np.float32),
+             C.NAMED: np.full(MAX_HUMANS, abs(unit), np.float32),
+             **{i.name: np.full(i.size, abs(unit), np.float32) for i in C.cue_inputs(cfg)}}
         with np.errstate(all="ignore"):
-            out = step(video, np.full(cfg.text_dim, unit, np.float32),
-                       np.full(4, abs(unit), np.float32), False, heads, -1,
-                       np.full(cfg.n_cues, abs(unit), np.float32),
-                       np.full(MAX_HUMANS, abs(unit), np.float32))
+            out = step(x)
         want = {"speaker_logits": (N_SLOTS,), "listener_logits": (N_SLOTS,),
                 "response_logits": (cfg.n_responses,), "scene_feature": (cfg.d_model,)}
         for key, shape in want.items():

@@ -154,7 +154,6 @@ def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
     from mhri_replay.inputs.encoders import text_encoder
     from mhri_replay.inputs.session import FrameConfig
     from mhri_replay.model.network import CUE_ENDS_WITH_QUESTION, ModelConfig, WhomToRespond
-    from mhri_replay.model.predict import context_of
     from mhri_replay.model.priors import fit_priors
 
     frames = FrameConfig(1, 32, 24, 0)
@@ -170,7 +169,7 @@ def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
     right = total = answered = 0
     for it in items:
         b = collate([it])
-        logit = model.wide(model.wide_inputs(b["text"], b["is_robot"], context_of(b)))[0, :, 0]
+        logit = model.wide(model.wide_inputs(b))[0, :, 0]
         scored = (it["response"] >= 0) & ~it["is_robot"].bool()
         y = it["response"][scored] != 0
         right += int(((logit[scored] > 0) == y).sum())

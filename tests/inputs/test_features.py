@@ -15,7 +15,7 @@ from factory import write_session  # noqa: E402
 
 from mhri_replay.core.cache import cache_path  # noqa: E402
 from mhri_replay.core.errors import ModelError  # noqa: E402
-from mhri_replay.inputs.dataset import INPUTS_VERSION, load_session  # noqa: E402
+from mhri_replay.inputs.dataset import INPUTS_VERSION, load_session, session_key  # noqa: E402
 from mhri_replay.inputs.encoders import (  # noqa: E402
     HashedNgramText,
     HFFrozenVideo,
@@ -81,13 +81,13 @@ def test_session_cache_is_keyed_by_content_and_settings(tmp_path, monkeypatch):
     log = write_session(tmp_path / "s.mcap", seed=1, n_utts=5)
     cfg = FrameConfig(2, 32, 24)
     a = load_session(log, cfg)
-    key = {**cfg.__dict__, "inputs": INPUTS_VERSION}  # the cached arrays' version too
-    assert cache_path(a.fingerprint, "session", key).is_file()
+    key = session_key(cfg)  # the settings, the cached arrays' version and columns
+    assert key["inputs"] == INPUTS_VERSION and cache_path(a.fingerprint, "session", key).is_file()
     b = load_session(log, cfg)
-    np.testing.assert_array_equal(a.frames, b.frames)
-    assert a.texts == b.texts and a.frames.shape == (5, 2, 2, 24, 32)
+    np.testing.assert_array_equal(a.video, b.video)
+    assert a.texts == b.texts and a.video.shape == (5, 2, 2, 24, 32)
     c = load_session(log, FrameConfig(3, 32, 24))
-    assert c.frames.shape[2] == 3
+    assert c.video.shape[2] == 3
 
 
 def test_head_boxes_project_people_through_the_calibration():

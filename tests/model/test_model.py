@@ -14,6 +14,7 @@ from factory import write_corpus  # noqa: E402
 
 from mhri_replay.core.errors import ConfigError  # noqa: E402
 from mhri_replay.core.vocabulary import MAX_HUMANS, N_SLOTS, response_classes  # noqa: E402
+from mhri_replay.inputs import contract as C  # noqa: E402
 from mhri_replay.inputs.dataset import IGNORE, load_session, response_targets  # noqa: E402
 from mhri_replay.inputs.session import N_CUES, N_PERSON_FEATURES, FrameConfig  # noqa: E402
 from mhri_replay.inputs.vad import N_AUDIO  # noqa: E402
@@ -43,13 +44,20 @@ def small_model(**over) -> WhomToRespond:
 
 
 def inputs(b: int = 2, t: int = 6, seed: int = 0):
+    """Batched inputs by name (the frames, text, timing and who spoke: the rest unknown)
+    and the masks of two humans."""
     g = torch.Generator().manual_seed(seed)
-    video = torch.randint(0, 256, (b, t, 2, K, H, W), generator=g, dtype=torch.uint8)
-    text = torch.randn(b, t, TEXT, generator=g)
-    timing = torch.rand(b, t, 4, generator=g)
-    is_robot = torch.rand(b, t, generator=g) < 0.3
+    x = {C.VIDEO: torch.randint(0, 256, (b, t, 2, K, H, W), generator=g, dtype=torch.uint8),
+         C.TEXT: torch.randn(b, t, TEXT, generator=g),
+         C.TIMING: torch.rand(b, t, 4, generator=g),
+         C.IS_ROBOT: torch.rand(b, t, generator=g) < 0.3}
     slot_mask, class_mask = masks(2, response_classes(2))
-    return video, text, timing, is_robot, slot_mask.expand(b, -1), class_mask.expand(b, -1)
+    return x, slot_mask.expand(b, -1), class_mask.expand(b, -1)
+
+
+def row(x: dict, b: int, t: int) -> dict:
+    """Utterance t of session b as the folded step takes it: arrays by name."""
+    return {k: (v[b] if C.INPUTS[k].per_session else v[b, t]).numpy() for k, v in x.items()}
 
 
 KEYS = ("speaker_logits", "listener_logits", "response_logits", "scene_feature",
@@ -83,29 +91,27 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
     if model.wide is not None:  # weights as large as a trained wide path's: a wrong input shows
         torch.nn.init.normal_(model.wide.weight, std=1.0)
     b, t = 1, 7
-    video, text, timing, is_robot, _, _ = inputs(b, t, seed=humans)
+    x, _, _ = inputs(b, t, seed=humans)
     if cfg.video == "features":
-        video = torch.randn(b, t, cfg.video_tokens, cfg.video_dim)
+        x[C.VIDEO] = torch.randn(b, t, cfg.video_tokens, cfg.video_dim)
     heads = torch.randint(0, 256, (b, t, 2, 4, K, CROP, CROP), dtype=torch.uint8)
     heads[:, :, :, humans:] = 0  # as inputs.decode_frames: no crops past the session's humans
+    x[C.HEADS] = heads
     if cfg.people == "faces":  # face features (inputs.face_features), zero past the session's humans
-        heads = torch.randn(b, t, 4, N_PERSON_FEATURES)
-        heads[:, :, humans:] = 0
+        x[C.FACES] = torch.randn(b, t, 4, N_PERSON_FEATURES)
+        x[C.FACES][:, :, humans:] = 0
     slot_mask, class_mask = masks(humans, response_classes(2))
-    c = UtteranceContext.unknown(b, t)
     if known != "unknown":
-        c = known_context(b, t, known == "placeholder_video")
-        c.speaker.clamp_(max=humans)  # only the session's slots
+        x.update(known_context(b, t, known == "placeholder_video"))
+        x[C.KNOWN_SPEAKER].clamp_(max=humans)  # only the session's slots
+    absent = bool(x.get(C.VIDEO_ABSENT, torch.zeros(1, dtype=torch.bool))[0])
     with torch.inference_mode():
-        full = model(video, text, timing, is_robot, slot_mask[None], class_mask[None], heads, c)
+        full = model(x, slot_mask[None], class_mask[None])
         before = {k: v.clone() for k, v in model.state_dict().items()}
-        step = StreamingStep(model, slot_mask, class_mask, bool(c.video_absent[0]))
+        step = StreamingStep(model, slot_mask, class_mask, absent)
         assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items()), \
             "folding changed the model's weights"
-        cues = c.model_cues(cfg)
-        steps = [step(video[0, i].numpy(), text[0, i].numpy(), timing[0, i].numpy(),
-                      bool(is_robot[0, i]), heads[0, i].numpy(), int(c.speaker[0, i]),
-                      cues[0, i].numpy(), c.named[0, i].numpy()) for i in range(t)]
+        steps = [step(row(x, 0, i)) for i in range(t)]
     for k in KEYS:
         torch.testing.assert_close(torch.from_numpy(np.stack([s[k] for s in steps])), full[k][0],
                                    atol=1e-5, rtol=1e-5)
@@ -127,12 +133,12 @@ def test_turn_context_counts_the_turns_since_the_robot_spoke():
 def test_wide_path_moves_only_the_respond_logit_and_old_models_have_none():
     model = small_model(wide=True)
     assert small_model().wide is None and "wide.weight" not in small_model().state_dict()
-    x = inputs()
-    c = known_context(2, 6, False)
+    x, slot_mask, class_mask = inputs()
+    x.update(known_context(2, 6, False))
     with torch.inference_mode():
-        before = model(*x, None, c)["response_logits"]
+        before = model(x, slot_mask, class_mask)["response_logits"]
         model.wide.bias += 3.0
-        after = model(*x, None, c)["response_logits"]
+        after = model(x, slot_mask, class_mask)["response_logits"]
     moved = after - before  # (B, T, R): the sets of humans by +3, "none" not at all
     torch.testing.assert_close(moved[..., 0], torch.zeros_like(moved[..., 0]))
     torch.testing.assert_close(moved[..., 1:], torch.full_like(moved[..., 1:], 3.0))
@@ -140,12 +146,12 @@ def test_wide_path_moves_only_the_respond_logit_and_old_models_have_none():
 
 def test_decision_n_uses_only_utterances_up_to_n():
     model = small_model()
-    x = inputs(b=1, t=6)
-    y = [z.clone() for z in x]
-    y[0][:, 4:] = 255 - y[0][:, 4:]  # change the video and text of utterances 5 and 6
-    y[1][:, 4:] += 3.0
+    x, slot_mask, class_mask = inputs(b=1, t=6)
+    y = {k: z.clone() for k, z in x.items()}
+    y[C.VIDEO][:, 4:] = 255 - y[C.VIDEO][:, 4:]  # change the video and text of utterances 5, 6
+    y[C.TEXT][:, 4:] += 3.0
     with torch.inference_mode():
-        a, b = model(*x), model(*y)
+        a, b = model(x, slot_mask, class_mask), model(y, slot_mask, class_mask)
     for k in KEYS:
         torch.testing.assert_close(a[k][:, :4], b[k][:, :4])
         assert not torch.allclose(a[k][:, 4:], b[k][:, 4:])
@@ -153,10 +159,10 @@ def test_decision_n_uses_only_utterances_up_to_n():
 
 def test_absent_slots_and_impossible_classes_get_no_probability():
     model = small_model()
-    video, text, timing, is_robot, _, _ = inputs(b=1)
+    x, _, _ = inputs(b=1)
     slot_mask, class_mask = masks(1, response_classes(2))  # one human: classes none, A
     with torch.inference_mode():
-        out = model(video, text, timing, is_robot, slot_mask[None], class_mask[None])
+        out = model(x, slot_mask[None], class_mask[None])
     assert torch.all(out["speaker_logits"].softmax(-1)[..., 2:] == 0)
     assert torch.all(torch.sigmoid(out["listener_logits"])[..., 2:] == 0)
     p = out["response_logits"].softmax(-1)
@@ -205,7 +211,9 @@ def test_priors_are_the_training_sets_counts(tiny):
     np.testing.assert_allclose(priors.response, rsp / rsp.sum(-1, keepdims=True), rtol=1e-6)
 
 
-def known_context(b: int, t: int, absent: bool) -> UtteranceContext:
+def known_context(b: int, t: int, absent: bool) -> dict[str, torch.Tensor]:
+    """The inputs beyond video, text and timing, by name: the transcript's speaker, the
+    text cues, the named humans, the placeholder video, the audio cues, the mouths."""
     g = torch.Generator().manual_seed(1)
     speaker = torch.randint(-1, 3, (b, t), generator=g)  # -1 unknown, 0 robot, 1-2 humans
     cues = (torch.rand(b, t, N_CUES, generator=g) < 0.5).float()
@@ -214,7 +222,8 @@ def known_context(b: int, t: int, absent: bool) -> UtteranceContext:
     audio = torch.rand(b, t, N_AUDIO, generator=g)
     audio[..., 0] = 1.0  # a microphone
     mouth = torch.rand(b, t, MAX_HUMANS, generator=g)
-    return UtteranceContext(speaker, cues, named, torch.full((b,), absent), audio, mouth)
+    return {C.KNOWN_SPEAKER: speaker, C.CUES: cues, C.NAMED: named,
+            C.VIDEO_ABSENT: torch.full((b,), absent), C.AUDIO: audio, C.MOUTH: mouth}
 
 
 @pytest.mark.parametrize("absent", [False, True], ids=["video", "placeholder_video"])
@@ -225,42 +234,42 @@ def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
     context and wide path are the torch ones (``turn_context``, ``wide_inputs``)."""
     model = small_model(audio_cues=audio, mouth_cues=audio, wide=True)
     torch.nn.init.normal_(model.wide.weight, std=1.0)  # as large as a trained wide path's
-    x = inputs()
-    c = known_context(2, 6, absent)
+    x, slot_mask, class_mask = inputs()
+    plain = dict(x)
+    x.update(known_context(2, 6, absent))
+    c = UtteranceContext.of(x)
     with torch.inference_mode():
-        full = model(*x, None, c)
-        unknown = model(*x)
+        full = model(x, slot_mask, class_mask)
+        unknown = model(plain, slot_mask, class_mask)
         cues_torch = c.model_cues(model.cfg)  # (B, T, n_cues)
-        turns = turn_context(x[3], cues_torch)  # (B, T, N_TURN_CONTEXT)
-        wide = model.wide(model.wide_inputs(x[1], x[3], c))[..., 0]  # (B, T)
+        turns = turn_context(x[C.IS_ROBOT], cues_torch)  # (B, T, N_TURN_CONTEXT)
+        wide = model.wide(model.wide_inputs(x))[..., 0]  # (B, T)
     for b in range(2):
-        step = StreamingStep(model, x[4][b], x[5][b], absent)
+        step = StreamingStep(model, slot_mask[b], class_mask[b], absent)
         outs = []
         for t in range(6):
-            cues = model_cues(model.cfg, c.cues[b, t].numpy(), c.audio[b, t].numpy(),
-                              c.mouth[b, t].numpy(), absent)
+            cues = model_cues(model.cfg, row(x, b, t), absent)
             np.testing.assert_allclose(cues, cues_torch[b, t].numpy(), rtol=0, atol=0)
             np.testing.assert_allclose(step.turn_context(t), turns[b, t].numpy(), atol=1e-6)
             assert step.wide_logit(cues, t) == pytest.approx(float(wide[b, t]), abs=1e-4)
-            outs.append(step(x[0][b, t].numpy(), x[1][b, t].numpy(), x[2][b, t].numpy(),
-                             bool(x[3][b, t]), None, int(c.speaker[b, t]), cues,
-                             c.named[b, t].numpy()))
+            outs.append(step(row(x, b, t)))
         for k in KEYS:
             torch.testing.assert_close(torch.from_numpy(np.stack([o[k] for o in outs])),
                                        full[k][b], atol=1e-5, rtol=1e-5)
     if audio:  # without a microphone or mouths the numpy cues are zeros there, as torch's
-        none = model_cues(model.cfg, c.cues[0, 0].numpy(), None, None, absent)
-        zeros = UtteranceContext(c.speaker, c.cues, c.named, c.video_absent)
+        bare = {k: v for k, v in row(x, 0, 0).items() if k not in (C.AUDIO, C.MOUTH)}
+        none = model_cues(model.cfg, bare, absent)
+        zeros = UtteranceContext.of({k: v for k, v in x.items() if k not in (C.AUDIO, C.MOUTH)})
         np.testing.assert_array_equal(none, zeros.model_cues(model.cfg)[0, 0].numpy())
     assert not torch.allclose(full["response_logits"], unknown["response_logits"])
     if audio:  # the microphone and the mouths move the decisions of a model that reads them
-        for muted in (UtteranceContext(c.speaker, c.cues, c.named, c.video_absent, None, c.mouth),
-                      UtteranceContext(c.speaker, c.cues, c.named, c.video_absent, c.audio)):
+        for left_out in (C.AUDIO, C.MOUTH):
+            muted = {k: v for k, v in x.items() if k != left_out}
             with torch.inference_mode():
-                other = model(*x, None, muted)
+                other = model(muted, slot_mask, class_mask)
             moved = not torch.allclose(full["response_logits"], other["response_logits"])
             # A placeholder video shows no mouths: only the microphone's absence is seen.
-            assert moved == (muted.audio is None or not absent)
+            assert moved == (left_out == C.AUDIO or not absent)
 
 
 def test_placeholder_video_is_left_out():
@@ -268,11 +277,12 @@ def test_placeholder_video_is_left_out():
     model = WhomToRespond(ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2,
                                       text_dim=TEXT, frames=FrameConfig(K, W, H, head_crop=8),
                                       **PIXELS)).eval()
-    x = list(inputs(b=1))
+    x, slot_mask, class_mask = inputs(b=1)
     heads = torch.randint(0, 256, (1, 6, 2, MAX_HUMANS, K, 8, 8), dtype=torch.uint8)
-    other = [255 - x[0], *x[1:]]
+    other = {**x, C.VIDEO: 255 - x[C.VIDEO], C.HEADS: 255 - heads}
+    x = {**x, C.HEADS: heads}
     with torch.inference_mode():
-        outs = [model(*v, 255 - heads if v is other else heads, known_context(1, 6, absent))
+        outs = [model({**v, **known_context(1, 6, absent)}, slot_mask, class_mask)
                 for absent in (True, False) for v in (x, other)]
     torch.testing.assert_close(outs[0]["response_logits"], outs[1]["response_logits"])
     assert not torch.allclose(outs[2]["response_logits"], outs[3]["response_logits"])

@@ -17,8 +17,7 @@ from mhri_replay.core.errors import ModelError
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.model.checkpoint import default_model_path, default_weights_path, load_checkpoint
-from mhri_replay.model.network import UtteranceContext
-from mhri_replay.model.predict import StreamingPredictor, people_of, predict_log
+from mhri_replay.model.predict import StreamingPredictor, predict_log
 from mhri_replay.model.streaming import Folded, _Norm
 from mhri_replay.model.weights import META_KEY, export_weights, file_sha256, read_weights
 
@@ -85,13 +84,9 @@ def test_the_torch_free_step_decides_as_the_torch_model():
     x = {k: torch.stack([torch.from_numpy(np.asarray(r[k])) for r in rows])[None]
          for k in rows[0] if k != "video_absent"}  # (1, T, ...)
     x["video_absent"] = torch.tensor([bool(rows[0]["video_absent"])])
-    with torch.inference_mode():
-        # the frames only where the model has frame tokens; the people as it reads them
-        full = loaded.model(x.get("video"), x["text"].float(), x["timing"].float(), x["is_robot"],
-                        torch.from_numpy(sp.slot_mask)[None],
-                        torch.from_numpy(sp.class_mask)[None], people_of(loaded.config, x),
-                        UtteranceContext(x["known_speaker"].long(), x["cues"].float(),
-                                         x["named"].float(), x["video_absent"]))
+    with torch.inference_mode():  # the inputs the model reads, by name
+        full = loaded.model(x, torch.from_numpy(sp.slot_mask)[None],
+                            torch.from_numpy(sp.class_mask)[None])
     response = full["response_logits"][0].softmax(-1).numpy()  # (T, R)
     speaker = full["speaker_logits"][0].softmax(-1).numpy()  # (T, S)
     assert len(free["response"]) == len(rows) > 0
