@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mhri_replay.core.constants import ROBOT_ID, ROLE_ROBOT
+from mhri_replay.core.constants import ROBOT_ID, ROLE_ROBOT, SOURCE_ASR, SOURCE_MANUAL
 from mhri_replay.core.errors import InputError
 from mhri_replay.core.outputs import atomic_path
 from mhri_replay.core.vocabulary import (
@@ -89,13 +89,24 @@ def metadata_value(log: SessionLog, key: str) -> str:
     return value if isinstance(value, str) else json.dumps(value, sort_keys=True)
 
 
+def transcript_slice(log: SessionLog) -> str:
+    """The ``transcript`` slice: ``asr`` for a machine transcript, made by ``record
+    transcribe`` (the session's metadata says so) or imported from a speech recogniser's
+    output (Whisper, Google: most of its utterances' source is asr); ``manual`` for a
+    person's or the simulator's words."""
+    if "transcribed" in log.info.extra:
+        return SOURCE_ASR
+    sources = [u.source for u in log.utterances]
+    return SOURCE_ASR if 2 * sources.count(SOURCE_ASR) > len(sources) else SOURCE_MANUAL
+
+
 def session_columns(log: SessionLog, by: Sequence[str] = ()) -> dict[str, Any]:
     """The columns a session gives each of its rows: the built-in slices, and the
     session-metadata keys of ``by``."""
     info = log.info
     out: dict[str, Any] = {
         "scenario": info.scenario, "group_size": len(info.humans),
-        "transcript": "asr" if "transcribed" in info.extra else "manual",
+        "transcript": transcript_slice(log),
         "video": "not seen" if placeholder_video(info) else "seen"}
     for key in by:
         if key not in COLUMN_NAMES:
