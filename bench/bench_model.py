@@ -81,9 +81,9 @@ def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, 
     step, (cnn, faces, frames, text) = sp.stepper, parts.values()
     if step.video and step.cnn:
         cnn.time(step.video_tokens, x["video"])
-    if step.has_faces and step.humans:
-        faces.time(step.feature_tokens if step.face_features else step.face_tokens,
-                   x[C.FACES if step.face_features else C.HEADS])
+    if step.has_people and step.humans:
+        faces.time(step.face_feature_tokens if step.reads_faces else step.head_crop_tokens,
+                   x[C.FACES if step.reads_faces else C.HEADS])
     made = frames.time(sp.make_inputs, w)
     text.time(sp.loaded.text.encode, [made.text])
 

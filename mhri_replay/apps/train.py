@@ -95,6 +95,14 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _old_spelling(ctx: click.Context, rate: float) -> float:
+    """--hide-speaker-rate, or where only its old spelling --hide-speaker (a flag in
+    eval) is given, that one's value."""
+    old = ctx.meta.get("hide_speaker_old")
+    default = ctx.get_parameter_source("hide_speaker") is ParameterSource.DEFAULT
+    return old if old is not None and default else rate
+
+
 @click.command("train", help=TRAIN_HELP)
 @click.argument("corpus", nargs=-1, required=True, type=click.Path())
 @click.option("--out", type=click.Path(), help="Write the trained model here (.pt).")
@@ -108,8 +116,11 @@ def _size(text: str) -> tuple[int, int]:
 @click.option("--dropout", type=float, default=ModelConfig.dropout, show_default=True)
 @click.option("--seed", type=int, default=TrainConfig.seed, show_default=True)
 @click.option("--threads", type=int, default=TrainConfig.threads, show_default=True)
-@click.option("--hide-speaker", type=float, default=TrainConfig.hide_speaker, show_default=True,
+@click.option("--hide-speaker-rate", "hide_speaker", type=float, default=TrainConfig.hide_speaker,
+              show_default=True, callback=lambda ctx, p, v: _old_spelling(ctx, v),
               help="Chance a training session is seen without the transcript's speaker.")
+@click.option("--hide-speaker", "hide_speaker_old", type=float, hidden=True, expose_value=False,
+              callback=lambda ctx, p, v: ctx.meta.__setitem__("hide_speaker_old", v))
 @click.option("--blank-video", type=float, default=TrainConfig.blank_video, show_default=True,
               help="Chance a training session is seen as if its video were a placeholder.")
 @click.option("--shuffle-faces", type=float, default=TrainConfig.shuffle_faces,

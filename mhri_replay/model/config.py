@@ -65,7 +65,7 @@ class ModelConfig:
     video: str = "none"  # "none": no frame tokens (the people's slot tokens are the video);
     # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
     people: str = "faces"  # a human's slot token from "faces": the faces pass's tracks and
-    # landmarks (FaceEncoder over inputs.face_features), or "crops": head crops (SlotEncoder)
+    # landmarks (FaceEncoder over inputs.face_features), or "crops": head crops (HeadCropEncoder)
     video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
     video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
     frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens

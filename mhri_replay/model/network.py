@@ -66,7 +66,8 @@ from mhri_replay.model.config import (
 
 __all__ = ["ADDRESS_CUES", "ADDRESS_FLAGS", "CUE_ENDS_WITH_QUESTION", "N_ADDRESS_CUES",
            "N_TURN_CONTEXT", "NEG", "TURNS_SINCE_CLIP", "TURN_CONTEXT", "ModelConfig",
-           "SmallCNN", "UtteranceContext", "WhomToRespond", "cnn_grid", "turn_context"]
+           "FaceEncoder", "HeadCropEncoder", "SmallCNN", "UtteranceContext", "WhomToRespond",
+           "cnn_grid", "turn_context"]
 
 
 @dataclass
@@ -156,7 +157,7 @@ def turn_context(is_robot: torch.Tensor, cues: torch.Tensor) -> torch.Tensor:
 
 # -- slot tokens and fusion ----------------------------------------------------------------
 
-class SlotEncoder(nn.Module):
+class HeadCropEncoder(nn.Module):
     """(N, 2, P, K, c, c) uint8 head crops -> (N, P, D) one token a human. Two stride-2
     convolutions over the K stacked frames keep the crop's layout (a head turned to the
     robot and one turned away differ in where the face is, which an average over the crop
@@ -192,7 +193,18 @@ class FaceEncoder(nn.Module):
 
 class Fusion(nn.Module):
     """One vector per utterance from its video tokens, text and timing, and one token a
-    human from its head crops and its slot."""
+    human from its slot and the people encoder (``people``: the face features of the
+    faces pass, ``FaceEncoder``, or the head crops, ``HeadCropEncoder``)."""
+
+    # the people encoder's name in the model files written before it was ``people``
+    OLD_NAMES = {"faces.": "people."}
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        for key in [k for k in state_dict if k.startswith(prefix)]:
+            for old, new in self.OLD_NAMES.items():
+                if key.startswith(prefix + old):
+                    state_dict[prefix + new + key[len(prefix + old):]] = state_dict.pop(key)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -200,11 +212,11 @@ class Fusion(nn.Module):
         self.cfg = cfg
         self.slot_emb = nn.Parameter(torch.randn(MAX_HUMANS, d) * 0.02)
         self.ln_s = nn.LayerNorm(d)
-        self.faces: nn.Module | None = None
+        self.people: nn.Module | None = None
         if cfg.use_video and cfg.people == "faces":
-            self.faces = FaceEncoder(cfg)
+            self.people = FaceEncoder(cfg)
         elif cfg.use_video and cfg.frames.head_crop:
-            self.faces = SlotEncoder(cfg)
+            self.people = HeadCropEncoder(cfg)
         if cfg.use_video:
             self.cnn = SmallCNN(cfg.frames.frames_per_camera, cfg.video_dim) if cfg.video == "cnn" else None
             if cfg.video != "none":
@@ -242,9 +254,9 @@ class Fusion(nn.Module):
         spoke = (c.speaker[..., None] == humans).float()  # (B, T, P)
         flags = spoke[..., None] * self.slot_spoke + c.named[..., None] * self.slot_named
         slots = self.slot_emb.expand(b * t, -1, -1) + flags.flatten(0, 1)  # (B*T, P, D)
-        if self.faces is not None and people is not None:
-            faces = self.faces(people.flatten(0, 1)).view(b, t, MAX_HUMANS, -1)  # (B, T, P, D)
-            slots = slots + (faces * seen[..., None]).flatten(0, 1)
+        if self.people is not None and people is not None:
+            tokens = self.people(people.flatten(0, 1)).view(b, t, MAX_HUMANS, -1)  # (B, T, P, D)
+            slots = slots + (tokens * seen[..., None]).flatten(0, 1)
         slots = self.ln_s(slots)
         q_text = self.text_proj(text) if self.cfg.use_text else None  # (B, T, D)
         if q_text is not None:

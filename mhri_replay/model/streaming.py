@@ -177,21 +177,52 @@ def relu_(x: np.ndarray) -> np.ndarray:
 class Folded:
     """The constants of the step, folded once from a trained network: arrays, numbers
     and norms, the same for every session (``StreamingStep`` adds a session's masks
-    and buffers). Its attributes are what ``model.weights`` writes and reads back, so
-    whatever is folded here travels with the weights-only file, with no list to keep."""
+    and buffers). ``FIELDS`` are its attributes, each one, and what ``model.weights``
+    writes and reads back: a new constant is a new field there, and a renamed one a new
+    weights format (``weights.FORMAT_VERSION``, with its old name in ``weights.RENAMED``)."""
+
+    FIELDS = (
+        # fusion: timing and cues, robot turn, speaker, the flags, the text MLP
+        "d", "h", "dh", "n_timing", "w_in", "turn", "absent_emb", "speaker_emb", "w_flags",
+        "ln", "text", "w_text1", "b_text1", "w_text2", "b_text2",
+        # the wide path
+        "wide", "b_wide", "w_wide_cue", "w_wide_turn",
+        # frames: the SmallCNN, the frame tokens, the attention of the text's queries
+        "cnn", "w_stem", "b_stem", "w_mix", "b_mix", "grid", "w_video", "b_video", "ln_v",
+        "q_keys", "w_ctx", "b_ctx",
+        # slot tokens: the embeddings, the people encoder (head crops or face features)
+        "slot_emb", "ln_s", "people_encoder", "const_slots", "empty_people",
+        "w_crop1", "b_crop1", "w_crop2", "b_crop2", "crop_half", "crop_quarter", "w_crop",
+        "b_crop", "w_feat1", "b_feat1", "w_feat2", "b_feat2",
+        # the backbone and the heads
+        "wpe_b", "blocks", "ln_f", "w_h", "b_h", "split_h", "w_slots", "w_addr_cue",
+        "w_slot2", "b_slot2", "w_addr2", "b_addr2", "w_resp", "b_resp", "w_respond",
+        "b_respond", "w_sets",
+    )
 
     def __init__(self, model: WhomToRespond):
         import torch
 
         with torch.no_grad():
             self._fold(model)
+        unlisted = set(vars(self)) - set(self.FIELDS)
+        if unlisted:  # a constant the weights file would leave out
+            raise TypeError(f"Folded.FIELDS lacks {sorted(unlisted)}")
 
     @classmethod
     def of(cls, constants: dict) -> Folded:
-        """Folded constants as read back from a weights-only file (``model.weights``)."""
+        """Folded constants as read back from a weights-only file (``model.weights``):
+        fields of ``FIELDS`` only."""
+        unknown = set(constants) - set(cls.FIELDS)
+        if unknown:
+            raise KeyError(f"not fields of a folded step: {sorted(unknown)[:5]}")
         folded = cls.__new__(cls)
         vars(folded).update(constants)
         return folded
+
+    def fields(self) -> dict:
+        """The fields this step holds (a model's parts decide which), by name."""
+        return {k: getattr(self, k) for k in self.FIELDS if k in vars(self)}
 
     def _fold(self, model: WhomToRespond) -> None:
         cfg = model.cfg
@@ -223,12 +254,12 @@ class Folded:
         # -- slot tokens: embeddings, and the head-crop encoder -----------------------
         self.slot_emb = _np(f.slot_emb)  # (P, D)
         self.ln_s = _Norm.of(f.ln_s)
-        self.face_encoder = f.faces is not None
+        self.people_encoder = f.people is not None
         self.const_slots = self.ln_s(self.slot_emb)  # (P, D): no crops, no flags
-        if self.face_encoder and cfg.people == "faces":
+        if self.people_encoder and cfg.people == "faces":
             self._fold_face_features(model)
-        elif self.face_encoder:
-            self._fold_faces(model)
+        elif self.people_encoder:
+            self._fold_head_crops(model)
         # -- backbone ----------------------------------------------------------------
         # the positions with the fusion norm's shift: x = normed(x) * g + wpe_b[t]
         self.wpe_b = _np(model.wpe.weight) + self.ln.b  # (n_positions, D)
@@ -329,34 +360,34 @@ class Folded:
             self.w_text2 = np.concatenate([w_text2, w_text2 @ keys], 1)  # (D, D + H*D)
             self.b_text2 = np.concatenate([b_text2, b_text2 @ keys])
 
-    def _fold_faces(self, model: WhomToRespond) -> None:
+    def _fold_head_crops(self, model: WhomToRespond) -> None:
         import torch
 
         cfg, f = model.cfg, model.fusion
-        c1, c2 = f.faces.net[0], f.faces.net[2]
+        c1, c2 = f.people.net[0], f.people.net[2]
         # conv(x / 127.5 - 1, zero padding) = conv_{w / 127.5}(x, padding 127.5) - sum(w)
         w1 = c1.weight.detach()
-        self.w_face1 = _windows_weight(w1 / 127.5)  # (9K, ch)
-        self.b_face1 = _np(c1.bias.detach() - w1.sum((1, 2, 3)))
-        self.w_face2, self.b_face2 = _windows_weight(c2.weight), _np(c2.bias)  # (9ch, ch)
+        self.w_crop1 = _windows_weight(w1 / 127.5)  # (9K, ch)
+        self.b_crop1 = _np(c1.bias.detach() - w1.sum((1, 2, 3)))
+        self.w_crop2, self.b_crop2 = _windows_weight(c2.weight), _np(c2.bias)  # (9ch, ch)
         crop, k, ch = cfg.frames.head_crop, cfg.frames.frames_per_camera, c1.out_channels
-        self.half, self.quarter = (crop + 1) // 2, (crop + 3) // 4  # after each convolution
-        q, cams = self.quarter, 2
+        self.crop_half, self.crop_quarter = (crop + 1) // 2, (crop + 3) // 4  # after each convolution
+        q, cams = self.crop_quarter, 2
         # The projection's rows, (camera, channel, row, column), reordered to the
         # channels-last maps' (camera, row, column, channel).
-        w_face, self.b_face = _lin(f.faces.proj)  # (2*ch*s*s, D)
-        self.w_face = np.ascontiguousarray(
-            w_face.reshape(cams, ch, q, q, -1).transpose(0, 2, 3, 1, 4).reshape(w_face.shape))
+        w_crop, self.b_crop = _lin(f.people.proj)  # (2*ch*s*s, D)
+        self.w_crop = np.ascontiguousarray(
+            w_crop.reshape(cams, ch, q, q, -1).transpose(0, 2, 3, 1, 4).reshape(w_crop.shape))
         zeros = torch.zeros(1, cams, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
-        self.empty_faces = _np(f.faces(zeros)[0]) + self.slot_emb  # (P, D)
+        self.empty_people = _np(f.people(zeros)[0]) + self.slot_emb  # (P, D)
 
     def _fold_face_features(self, model: WhomToRespond) -> None:
-        net = model.fusion.faces.net
+        net = model.fusion.people.net
         self.w_feat1, self.b_feat1 = _lin(net[0])  # (F, D)
         self.w_feat2, b_feat2 = _lin(net[2])  # (D, D)
         self.b_feat2 = b_feat2 + self.slot_emb  # (P, D): with each slot's embedding
         # the slots past the session's humans see zero features
-        self.empty_faces = gelu(self.b_feat1) @ self.w_feat2 + self.b_feat2  # (P, D)
+        self.empty_people = gelu(self.b_feat1) @ self.w_feat2 + self.b_feat2  # (P, D)
 
 
 class StreamingStep:
@@ -371,7 +402,7 @@ class StreamingStep:
             folded = Folded(folded)
         if cfg is None:
             raise TypeError("the configuration of folded constants is not known: pass cfg")
-        vars(self).update(vars(folded))  # shared read-only constants
+        vars(self).update(folded.fields())  # shared read-only constants
         slot_mask, class_mask = np.asarray(slot_mask, bool), np.asarray(class_mask, bool)
         self.cfg, self.position, self.video_absent = cfg, 0, bool(video_absent)
         self.x_in = np.zeros(self.w_in.shape[0], F32)
@@ -383,24 +414,24 @@ class StreamingStep:
         self.video = cfg.use_video and not video_absent
         # The slots past the session's humans always see empty (zero) crops.
         self.humans = int(slot_mask[1:].sum())
-        self.has_faces = self.face_encoder and not video_absent
+        self.has_people = self.people_encoder and not video_absent
         # the people as face features (FaceEncoder) or head crops (SlotEncoder); frame
         # tokens unless the model has none (cfg.video "none": the people are the video)
-        self.face_features = cfg.people == "faces"
+        self.reads_faces = cfg.people == "faces"
         self.frame_tokens = cfg.video != "none"
         if self.video and self.cnn:
             cams = self.w_stem.shape[0]
             self.mix_in = np.zeros((cams, self.grid[0] + 2, self.grid[1] + 2,
                                     self.w_stem.shape[2]), F32)  # padded, channels last
             self.mix_windows = windows3x3(self.mix_in)  # a view: read when reshaped
-        if self.has_faces and not self.face_features:
+        if self.has_people and not self.reads_faces:
             n, crop = 2 * self.humans, cfg.frames.head_crop
             # Padded channels-last inputs of the two convolutions, borders set once.
-            self.face_in = np.full((n, crop + 2, crop + 2, cfg.frames.frames_per_camera),
+            self.crop_in = np.full((n, crop + 2, crop + 2, cfg.frames.frames_per_camera),
                                    127.5, F32)
-            self.face_mid = np.zeros((n, self.half + 2, self.half + 2,
-                                      self.w_face1.shape[1]), F32)
-            self.face_windows = windows3x3(self.face_in), windows3x3(self.face_mid)  # views
+            self.crop_mid = np.zeros((n, self.crop_half + 2, self.crop_half + 2,
+                                      self.w_crop1.shape[1]), F32)
+            self.crop_windows = windows3x3(self.crop_in), windows3x3(self.crop_mid)  # views
         self.keys = np.zeros((cfg.n_layer, self.h, cfg.n_positions, self.dh), F32)  # (L, H, n, D/H)
         self.values = np.zeros_like(self.keys)
         # M_r's per-human cues (P, N_ADDRESS_CUES) in config.ADDRESS_CUES order: M_s's
@@ -444,27 +475,27 @@ class StreamingStep:
         relu_(z)
         return z.reshape(-1, z.shape[-1])  # (2*h*w, C)
 
-    def face_tokens(self, heads: np.ndarray) -> np.ndarray:
+    def head_crop_tokens(self, heads: np.ndarray) -> np.ndarray:
         """(2, P, K, c, c) uint8 head crops -> (humans, D), as SlotEncoder, of the session's
         humans only, with their slot embeddings."""
         cams, people = heads.shape[0], self.humans
-        face_in, face_mid = self.face_in, self.face_mid
+        crop_in, crop_mid = self.crop_in, self.crop_mid
         # crops in (person, camera) order, channels last: one strided, converting copy
-        face_in.reshape(people, cams, *face_in.shape[1:])[:, :, 1:-1, 1:-1] = \
+        crop_in.reshape(people, cams, *crop_in.shape[1:])[:, :, 1:-1, 1:-1] = \
             heads[:, :people].transpose(1, 0, 3, 4, 2)
-        first, second = self.face_windows
-        y = first.reshape(-1, self.w_face1.shape[0]) @ self.w_face1
-        y += self.b_face1
-        face_mid[:, 1:-1, 1:-1] = relu_(y).reshape(people * cams, self.half, self.half, -1)
-        y = second.reshape(-1, self.w_face2.shape[0]) @ self.w_face2
-        y += self.b_face2
+        first, second = self.crop_windows
+        y = first.reshape(-1, self.w_crop1.shape[0]) @ self.w_crop1
+        y += self.b_crop1
+        crop_mid[:, 1:-1, 1:-1] = relu_(y).reshape(people * cams, self.crop_half, self.crop_half, -1)
+        y = second.reshape(-1, self.w_crop2.shape[0]) @ self.w_crop2
+        y += self.b_crop2
         relu_(y)
-        tokens = y.reshape(people, -1) @ self.w_face  # (humans, D): (camera, row, col, ch)
-        tokens += self.b_face
+        tokens = y.reshape(people, -1) @ self.w_crop  # (humans, D): (camera, row, col, ch)
+        tokens += self.b_crop
         tokens += self.slot_emb[:people]
         return tokens
 
-    def feature_tokens(self, faces: np.ndarray) -> np.ndarray:
+    def face_feature_tokens(self, faces: np.ndarray) -> np.ndarray:
         """(P, F) face features -> (humans, D), as FaceEncoder, of the session's humans
         only, with their slot embeddings."""
         people = self.humans
@@ -484,7 +515,7 @@ class StreamingStep:
         video, text, timing = x.get(C.VIDEO), x.get(C.TEXT), x[C.TIMING]
         is_robot, named = bool(x[C.IS_ROBOT]), x.get(C.NAMED)
         speaker = int(x.get(C.KNOWN_SPEAKER, -1))
-        people = x.get(C.FACES if self.face_features else C.HEADS)
+        people = x.get(C.FACES if self.reads_faces else C.HEADS)
         cues = model_cues(self.cfg, x, self.video_absent) if C.CUES in x else None
         t = self.position
         check_length(t + 1, self.cfg.n_positions, None)
@@ -501,10 +532,10 @@ class StreamingStep:
         flags[:, 1] = 0.0 if named is None else named
         flagged = bool(flags.any())
         # slot tokens (P, D): from the crops, else the embeddings; with the flags
-        if self.has_faces and people is not None and self.humans:
-            tokens = self.empty_faces.copy()
-            tokens[:self.humans] = (self.feature_tokens(people) if self.face_features
-                                    else self.face_tokens(people))
+        if self.has_people and people is not None and self.humans:
+            tokens = self.empty_people.copy()
+            tokens[:self.humans] = (self.face_feature_tokens(people) if self.reads_faces
+                                    else self.head_crop_tokens(people))
         elif flagged:
             tokens = self.slot_emb.copy()
         else:

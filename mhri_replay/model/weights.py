@@ -3,11 +3,12 @@
 A replay runs the model's folded step (``streaming.StreamingStep``), which is numpy;
 reading a torch checkpoint to fold it costs the import of torch, seconds on a loaded
 machine. ``export_weights`` writes a model as a safetensors file instead: the step's
-folded constants (every attribute of ``streaming.Folded``, whatever it holds: no list
-of names to keep when the model gains a part), the priors and the t-SNE reference map
-as arrays, and the rest of the checkpoint (configuration, encoders, label space,
-corpus, metrics) as JSON in the file's metadata, with the structure of the folded
-constants (numbers, tuples, lists, norms) beside it. ``read_weights`` gives a
+folded constants (the fields ``streaming.Folded.FIELDS`` lists, those the model's
+parts have), the priors and the t-SNE reference map as arrays, and the rest of the
+checkpoint (configuration, encoders, label space, corpus, metrics) as JSON in the
+file's metadata, with the structure of the folded constants (numbers, tuples, lists,
+norms) beside it. A field renamed is a new ``FORMAT_VERSION``, and the files of the
+older versions are read with its old name (``RENAMED``). ``read_weights`` gives a
 ``LoadedModel`` without a network that predicts as the checkpoint does
 (tests/model/test_weights.py).
 
@@ -48,7 +49,13 @@ from mhri_replay.model.loaded import (
 from mhri_replay.model.streaming import Folded, StreamingStep, _Norm
 
 FORMAT = "mhri-replay-weights"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the head-crop encoder's constants named for the crops (RENAMED)
+# The fields of the folded step whose names changed, by the version that renamed them:
+# a file of an older version is read with them renamed (``Folded.FIELDS``).
+RENAMED = {2: {"face_encoder": "people_encoder", "empty_faces": "empty_people",
+               "w_face1": "w_crop1", "b_face1": "b_crop1", "w_face2": "w_crop2",
+               "b_face2": "b_crop2", "half": "crop_half", "quarter": "crop_quarter",
+               "w_face": "w_crop", "b_face": "b_crop"}}
 META_KEY = "mhri_replay"
 # What the metadata carries from a checkpoint, beside the arrays.
 _PLAIN = ("model_args", "frames", "text_encoder", "video_encoder", "max_humans",
@@ -130,7 +137,7 @@ def export_weights(loaded: LoadedModel, path: str | Path, inputs: Iterable[str |
     from dataclasses import asdict
 
     arrays: dict[str, np.ndarray] = {}
-    step = {k: v for k, v in vars(loaded.folded).items()}
+    step = loaded.folded.fields()
     model_args = asdict(loaded.config)
     del model_args["frames"]
     meta = {"format": FORMAT, "version": FORMAT_VERSION, "name": loaded.name,
@@ -195,10 +202,11 @@ def _read_arrays(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta = None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise _bad("the file's metadata is not a mhri-replay weights description", where)
-    if meta.get("version") != FORMAT_VERSION:
-        raise ModelError(f"weights version {printable(meta.get('version'), 20)} is not "
-                         f"{FORMAT_VERSION}", where,
-                         "export it again with this version: mhri-replay fold MODEL.pt")
+    version = meta.get("version")
+    if not (isinstance(version, int) and 1 <= version <= FORMAT_VERSION
+            and not isinstance(version, bool)):
+        raise ModelError(f"weights version {printable(version, 20)} is not 1..{FORMAT_VERSION}",
+                         where, "export it again with this version: mhri-replay fold MODEL.pt")
     for name, a in arrays.items():
         if a.dtype.kind == "f" and not np.isfinite(a).all():
             raise ModelError(f"array '{printable(name, 80)}' holds NaN or infinite values",
@@ -289,10 +297,14 @@ def read_weights(path: str | Path) -> LoadedModel:
     if unused:
         raise _bad(f"the file holds arrays it does not use ({printable(sorted(unused)[0], 80)})",
                    where)
-    reserved = set(dir(StreamingStep))
-    if not isinstance(step, dict) or any(not k.isidentifier() or k.startswith("_")
-                                         or k in reserved for k in step):
-        raise _bad("the folded step's names are not plain attribute names", where)
+    if not isinstance(step, dict):
+        raise _bad("the folded step is not a set of named fields", where)
+    for v in range(meta["version"] + 1, FORMAT_VERSION + 1):  # an older file's names
+        step = {RENAMED.get(v, {}).get(k, k): x for k, x in step.items()}
+    unknown = set(step) - set(Folded.FIELDS)
+    if unknown:
+        raise _bad(f"the folded step holds a field '{printable(sorted(unknown)[0], 40)}' that "
+                   f"weights version {meta['version']} does not have", where)
     # The session's key/value cache is sized by the declared layers, positions and width:
     # they must be those of the arrays the file holds before anything is allocated.
     wpe, blocks = step.get("wpe_b"), step.get("blocks")

@@ -153,7 +153,7 @@ CASES = {
     "the wide path dropped": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, step={"dict": {**m["step"]["dict"], "wide": False}})), "wide path"),
     "a method's name": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
-        m, step={"dict": {**m["step"]["dict"], "decide": 1}})), "plain attribute names"),
+        m, step={"dict": {**m["step"]["dict"], "decide": 1}})), "field 'decide'"),
     "a deep structure": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, step={"dict": {**m["step"]["dict"], "x": {"list": [{"list": [{"list": [
             {"list": [{"list": [1]}]}]}]}]}}})), "nested deeper"),
@@ -202,3 +202,48 @@ def test_each_kind_of_people_and_video_round_trips(over, tmp_path, checkpoint):
     a, b = list(predict_log(back, log)), list(predict_log(loaded, log))
     assert len(a) == len(b) > 0
     assert [p.response_probs for p in a] == [p.response_probs for p in b]
+
+
+def test_a_version_1_file_reads_with_its_old_names(checkpoint, tmp_path):
+    """A weights file of version 1, whose head-crop encoder's constants were named for
+    faces (``weights.RENAMED``), reads and decides as it did; a version from the future
+    is refused with the command that writes this one."""
+    from dataclasses import replace
+
+    from mhri_replay.model.network import WhomToRespond
+    from mhri_replay.model.weights import FORMAT_VERSION, RENAMED
+
+    torch.manual_seed(0)
+    cfg = replace(checkpoint.config, frames=replace(checkpoint.frames, pixels=True,
+                                                     head_crop=16), people="crops")
+    loaded = replace(checkpoint, model=WhomToRespond(cfg).eval(), path=None)
+    new = export_weights(loaded, tmp_path / "v2.safetensors")
+    old_names = {v: k for k, v in RENAMED[2].items()}
+
+    def as_version_1(m):
+        step = {old_names.get(k, k): v for k, v in m["step"]["dict"].items()}
+        assert {"w_face1", "half", "face_encoder", "empty_faces"} <= set(step)
+        return _set(m, version=1, step={"dict": step})
+
+    old = _rewrite(new, tmp_path / "v1.safetensors", meta=as_version_1)
+    assert FORMAT_VERSION == 2 and read_weights(old).weights.fields().keys() == \
+        read_weights(new).weights.fields().keys()
+    log = SessionLog(LOG)
+    assert [p.response_probs for p in predict_log(read_weights(old), log)] == \
+        [p.response_probs for p in predict_log(loaded, log)]
+    future = _rewrite(new, tmp_path / "v3.safetensors", meta=lambda m: _set(m, version=3))
+    with pytest.raises(ModelError, match="version 3 is not 1..2.*mhri-replay fold"):
+        read_weights(future)
+
+
+def test_a_model_file_with_the_people_encoder_named_faces_loads(checkpoint, tmp_path):
+    """A .pt written when the people encoder was ``fusion.faces`` loads, with the same
+    weights under the new name."""
+    ckpt = torch.load(default_model_path(), map_location="cpu", weights_only=True)
+    old = {k.replace("fusion.people.", "fusion.faces."): v for k, v in ckpt["model"].items()}
+    assert any(k.startswith("fusion.faces.") for k in old)
+    torch.save({**ckpt, "model": old}, tmp_path / "old.pt")
+    back = load_checkpoint(tmp_path / "old.pt").model.state_dict()
+    assert not any(k.startswith("fusion.faces.") for k in back)
+    for k, v in checkpoint.model.state_dict().items():
+        assert torch.equal(back[k], v), k
