@@ -377,7 +377,7 @@ def _npz_bytes(arrays: dict) -> bytes:
 
 
 def _huge_header(entry: bytes) -> bytes:
-    """The entry with its 'frames' array's header claiming 10^18 bytes (a valid header)."""
+    """The entry with its 'video' array's header claiming 10^18 bytes (a valid header)."""
     import zipfile
 
     src = zipfile.ZipFile(io.BytesIO(entry))
@@ -385,7 +385,7 @@ def _huge_header(entry: bytes) -> bytes:
     with zipfile.ZipFile(buf, "w") as dst:
         for info in src.infolist():
             data = src.read(info)
-            if info.filename == "frames.npy":
+            if info.filename == "video.npy":
                 header = io.BytesIO()
                 np.lib.format.write_array_header_1_0(header, {
                     "descr": "|u1", "fortran_order": False, "shape": (10**6,) * 3})
@@ -395,7 +395,7 @@ def _huge_header(entry: bytes) -> bytes:
 
 
 def _bomb(size: int = 3 << 30) -> bytes:
-    """A zip of one 'frames.npy' member that inflates to ``size`` bytes of zeros (an
+    """A zip of one 'video.npy' member that inflates to ``size`` bytes of zeros (an
     honest header, CRC and sizes) in a few MB. The deflate stream is one fully flushed
     64 MiB block repeated, so it is built in a second, not by compressing 3 GB."""
     import struct
@@ -417,7 +417,7 @@ def _bomb(size: int = 3 << 30) -> bytes:
     for _ in range(n):
         crc = zlib.crc32(block, crc)
     crc = zlib.crc32(bytes(rest), crc)
-    name, total = b"frames.npy", len(head) + size
+    name, total = b"video.npy", len(head) + size
     local = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, 0, 0, crc, len(data), total,
                         len(name), 0) + name
     central = struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", 20, 20, 0, 8, 0, 0, crc,
@@ -428,14 +428,14 @@ def _bomb(size: int = 3 << 30) -> bytes:
 
 
 def _beside(bomb: bytes, entry: bytes) -> bytes:
-    """The bomb as the 'frames' member of an entry otherwise whole (``entry``'s other
+    """The bomb as the 'video' member of an entry otherwise whole (``entry``'s other
     arrays appended)."""
     import zipfile
 
     buf = io.BytesIO(bomb)
     with zipfile.ZipFile(io.BytesIO(entry)) as src, zipfile.ZipFile(buf, "a") as dst:
         for info in src.infolist():
-            if info.filename != "frames.npy":
+            if info.filename != "video.npy":
                 dst.writestr(info.filename, src.read(info))
     return buf.getvalue()
 
