@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 from mhri_replay.core.errors import ConfigError
 from mhri_replay.core.limits import MAX_POSITIONS
 from mhri_replay.core.vocabulary import MAX_HUMANS
+from mhri_replay.inputs.contract import n_cue_inputs
 from mhri_replay.inputs.session import CUES, N_CUES, FrameConfig
-from mhri_replay.inputs.vad import N_AUDIO
 
 NEG = -1e9  # logit of an absent slot or an impossible response class
 
@@ -65,7 +65,7 @@ class ModelConfig:
     video: str = "none"  # "none": no frame tokens (the people's slot tokens are the video);
     # "cnn": SmallCNN on frames; "features": frozen tokens (Nv, video_dim)
     people: str = "faces"  # a human's slot token from "faces": the faces pass's tracks and
-    # landmarks (FaceEncoder over inputs.face_features), or "crops": head crops (SlotEncoder)
+    # landmarks (FaceEncoder over inputs.face_features), or "crops": head crops (HeadCropEncoder)
     video_dim: int = 32  # CNN channels, or the frozen encoder's feature size
     video_tokens: int = 216  # tokens an utterance (set from the frame size for the CNN)
     frames: FrameConfig = field(default_factory=FrameConfig)  # with head crops, slot tokens
@@ -90,9 +90,10 @@ class ModelConfig:
 
     @property
     def n_cues(self) -> int:
-        """Length of the cue vector: the text cues, then the audio cues and the mouth
-        motion of each human slot when used."""
-        return N_CUES + N_AUDIO * self.audio_cues + MAX_HUMANS * self.mouth_cues
+        """Length of the cue vector: the text cues, then the inputs that join it where the
+        model reads them (``contract.cue_inputs``: the audio cues, each human's mouth
+        motion)."""
+        return N_CUES + n_cue_inputs(self)
 
     def __post_init__(self) -> None:
         def bad(what: str, hint: str) -> ConfigError:

@@ -17,8 +17,7 @@ from mhri_replay.core.errors import ModelError
 from mhri_replay.inputs.session import CAMERAS
 from mhri_replay.logs.reader import SessionLog
 from mhri_replay.model.checkpoint import default_model_path, default_weights_path, load_checkpoint
-from mhri_replay.model.network import UtteranceContext
-from mhri_replay.model.predict import StreamingPredictor, people_of, predict_log
+from mhri_replay.model.predict import StreamingPredictor, predict_log
 from mhri_replay.model.streaming import Folded, _Norm
 from mhri_replay.model.weights import META_KEY, export_weights, file_sha256, read_weights
 
@@ -85,13 +84,9 @@ def test_the_torch_free_step_decides_as_the_torch_model():
     x = {k: torch.stack([torch.from_numpy(np.asarray(r[k])) for r in rows])[None]
          for k in rows[0] if k != "video_absent"}  # (1, T, ...)
     x["video_absent"] = torch.tensor([bool(rows[0]["video_absent"])])
-    with torch.inference_mode():
-        # the frames only where the model has frame tokens; the people as it reads them
-        full = loaded.model(x.get("video"), x["text"].float(), x["timing"].float(), x["is_robot"],
-                        torch.from_numpy(sp.slot_mask)[None],
-                        torch.from_numpy(sp.class_mask)[None], people_of(loaded.config, x),
-                        UtteranceContext(x["known_speaker"].long(), x["cues"].float(),
-                                         x["named"].float(), x["video_absent"]))
+    with torch.inference_mode():  # the inputs the model reads, by name
+        full = loaded.model(x, torch.from_numpy(sp.slot_mask)[None],
+                            torch.from_numpy(sp.class_mask)[None])
     response = full["response_logits"][0].softmax(-1).numpy()  # (T, R)
     speaker = full["speaker_logits"][0].softmax(-1).numpy()  # (T, S)
     assert len(free["response"]) == len(rows) > 0
@@ -159,7 +154,7 @@ CASES = {
     "the wide path dropped": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, step={"dict": {**m["step"]["dict"], "wide": False}})), "wide path"),
     "a method's name": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
-        m, step={"dict": {**m["step"]["dict"], "decide": 1}})), "plain attribute names"),
+        m, step={"dict": {**m["step"]["dict"], "decide": 1}})), "field 'decide'"),
     "a deep structure": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
         m, step={"dict": {**m["step"]["dict"], "x": {"list": [{"list": [{"list": [
             {"list": [{"list": [1]}]}]}]}]}}})), "nested deeper"),
@@ -208,3 +203,48 @@ def test_each_kind_of_people_and_video_round_trips(over, tmp_path, checkpoint):
     a, b = list(predict_log(back, log)), list(predict_log(loaded, log))
     assert len(a) == len(b) > 0
     assert [p.response_probs for p in a] == [p.response_probs for p in b]
+
+
+def test_a_version_1_file_reads_with_its_old_names(checkpoint, tmp_path):
+    """A weights file of version 1, whose head-crop encoder's constants were named for
+    faces (``weights.RENAMED``), reads and decides as it did; a version from the future
+    is refused with the command that writes this one."""
+    from dataclasses import replace
+
+    from mhri_replay.model.network import WhomToRespond
+    from mhri_replay.model.weights import FORMAT_VERSION, RENAMED
+
+    torch.manual_seed(0)
+    cfg = replace(checkpoint.config, frames=replace(checkpoint.frames, pixels=True,
+                                                     head_crop=16), people="crops")
+    loaded = replace(checkpoint, model=WhomToRespond(cfg).eval(), path=None)
+    new = export_weights(loaded, tmp_path / "v2.safetensors")
+    old_names = {v: k for k, v in RENAMED[2].items()}
+
+    def as_version_1(m):
+        step = {old_names.get(k, k): v for k, v in m["step"]["dict"].items()}
+        assert {"w_face1", "half", "face_encoder", "empty_faces"} <= set(step)
+        return _set(m, version=1, step={"dict": step})
+
+    old = _rewrite(new, tmp_path / "v1.safetensors", meta=as_version_1)
+    assert FORMAT_VERSION == 2 and read_weights(old).weights.fields().keys() == \
+        read_weights(new).weights.fields().keys()
+    log = SessionLog(LOG)
+    assert [p.response_probs for p in predict_log(read_weights(old), log)] == \
+        [p.response_probs for p in predict_log(loaded, log)]
+    future = _rewrite(new, tmp_path / "v3.safetensors", meta=lambda m: _set(m, version=3))
+    with pytest.raises(ModelError, match="version 3 is not 1..2.*mhri-replay fold"):
+        read_weights(future)
+
+
+def test_a_model_file_with_the_people_encoder_named_faces_loads(checkpoint, tmp_path):
+    """A .pt written when the people encoder was ``fusion.faces`` loads, with the same
+    weights under the new name."""
+    ckpt = torch.load(default_model_path(), map_location="cpu", weights_only=True)
+    old = {k.replace("fusion.people.", "fusion.faces."): v for k, v in ckpt["model"].items()}
+    assert any(k.startswith("fusion.faces.") for k in old)
+    torch.save({**ckpt, "model": old}, tmp_path / "old.pt")
+    back = load_checkpoint(tmp_path / "old.pt").model.state_dict()
+    assert not any(k.startswith("fusion.faces.") for k in back)
+    for k, v in checkpoint.model.state_dict().items():
+        assert torch.equal(back[k], v), k
