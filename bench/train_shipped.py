@@ -16,15 +16,18 @@
 With --figures, the four figures of issue 27 beside the rules, on folds and seeds fixed
 before any setting was tried (bench/gap.py; every recipe seed in SEEDS, mean and spread,
 and the seeds' ensemble):
-(1) unseen simulated sessions (TESTS: the seeds 90210, 90211, 90212, written unless
-    --tests gives them), AC on G != L and all against the gaze rule, respond accuracy
-    against the majority class;
+(1) unseen simulated sessions (TESTS: the seeds 90210 x40, 4711 x30, 31337 x30, written
+    unless --tests gives them), AC on G != L and all against the gaze rule, respond
+    accuracy against the majority class;
 (2) mpgt 6-fold CV by conversation (``crossval.folds_of(29, 6, 0)`` whatever the seed),
     the simulated corpus in every training fold, speaker known and hidden, against the
     text rule;
 (3) real video against placeholder video (bench/bench_real_faces.py) for the model of
     each seed;
-(4) the mean and spread of each over SEEDS.
+(4) the mean and spread of each over SEEDS;
+(5) the reference (bench/bench_reference.py): logistic regression and boosted trees on
+    the network's own inputs, trained on the same logs, beside each seed's model and the
+    rules on the same test rows, with a paired bootstrap, and their mpgt 6-fold CV.
 --quick makes it small (30 simulated sessions, 10 a test seed): a check that it runs.
 
 With --cv, step 3 is `mhri-replay train MPGT --folds 6 --also SIM ...`: 6 folds by
@@ -49,7 +52,8 @@ SIM = ["record", "synth", "--sessions", "120", "--seed", "1", "--humans", "1-4",
 # 8, hashed:512, dropout 0.1; one thread, as the shipped model was trained.
 TRAIN = ["--threads", "1", "--no-progress"]
 SEEDS = (0, 1, 2)  # training seeds of every headline figure (the shipped model is seed 0's)
-TESTS = ((90210, 40), (90211, 20), (90212, 20))  # unseen simulated seeds, sessions each
+TESTS = ((90210, 40), (4711, 30), (31337, 30))  # unseen simulated seeds, sessions each
+# (the protocol of docs/model.md, 'The evaluation protocol': fixed before any setting)
 
 
 def sim_corpus(sim: str | None, work: Path) -> Path:
@@ -118,6 +122,11 @@ def figures(sim: Path, mpgt: Path, tests: list[Path], work: Path, model: str | N
               f"+-{a[:, 0].std():.1f} (target >= -1); answered {a[:, 4].mean():.1f} % "
               f"(truth {a[0, 5]:.1f} %), real - placeholder {a[:, 1].mean():+.1f} "
               f"+-{a[:, 1].std():.1f} (target within 5); seeds {list(SEEDS)}")
+    print("\n== (5) the reference: simple learners on the network's own inputs, same logs ==")
+    import bench_reference
+
+    bench_reference.reference([str(sim), str(mpgt)], [str(t) for t in tests], models,
+                              mpgt=str(mpgt))
 
 
 def main() -> None:
