@@ -67,6 +67,9 @@ class TrainConfig:
     shuffle_faces: float = 0.5  # chance a session is seen with another session's face
     # features (people who say nothing about who is addressed, as a real camera placed
     # unlike the simulator's may show): the model must not answer from faces alone
+    shuffle_placeholder_only: bool = False  # draw that shuffle only for the sessions whose
+    # video is a placeholder (real transcripts then seen as filmed by people who say
+    # nothing about who is addressed); the filmed sessions keep their own faces
     init: str = ""  # a model file whose weights training starts from ("": fresh weights):
     # fine-tuning on a small real corpus a model pretrained on the simulator
     linear_start: bool = True  # a model with the wide path starts it from a logistic
@@ -185,6 +188,8 @@ def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Gene
            C.VIDEO_ABSENT: batch[C.VIDEO_ABSENT] | blank}
     if C.FACES in batch and b > 1 and tc.shuffle_faces > 0:
         swap = torch.from_numpy(rng.random(b) < tc.shuffle_faces)  # (B,)
+        if tc.shuffle_placeholder_only:
+            swap = swap & batch[C.VIDEO_ABSENT]
         other = (torch.arange(b) + 1 + torch.from_numpy(rng.integers(0, b - 1, b))) % b
         out[C.FACES] = torch.where(swap[:, None, None, None], batch[C.FACES][other],
                                    batch[C.FACES])
