@@ -54,8 +54,8 @@ def eval_rows(specs: list[str | None], logs: list[str]) -> tuple[pd.DataFrame, l
     from mhri_replay.logs.reader import SessionLog
 
     methods = resolve_methods(specs)
-    names = [f"{m.name}" if len(methods) == 1 else f"{k}:{m.name}" for k, m in
-             enumerate(methods)]
+    names = [m.name if [x.name for x in methods].count(m.name) == 1 else f"{k}:{m.name}"
+             for k, m in enumerate(methods)]
     frames = []
     for path in logs:
         log = SessionLog(path)
@@ -191,7 +191,8 @@ def _concat(parts: list[Rows]) -> Rows:
 
 
 def reference(train: list[str], tests: list[str], specs: list[str | None],
-              mpgt: str | None = None, text_spec: str = "hashed:512") -> dict:
+              mpgt: str | None = None, text_spec: str = "hashed:512",
+              settings: dict | None = None) -> dict:
     """The whole benchmark (module docstring); returns its figures."""
     from mhri_replay.inputs.encoders import text_encoder
 
@@ -204,9 +205,16 @@ def reference(train: list[str], tests: list[str], specs: list[str | None],
         train) else rows_rest
     print(f"training rows: {len(rows)} human turns of {len(set(rows.session))} sessions "
           f"({' '.join(train)}), {int((rows.y < 0).sum())} of a set the pooling cannot name")
-    learners = {k: Learner(k).fit(rows) for k in LEARNERS}
+    learners = {k: Learner(k) for k in LEARNERS}
+    for k, learner in learners.items():
+        if settings:  # chosen by an earlier run on the same training logs
+            learner.param = settings[k]
+            learner._fit_one(rows, learner.param)
+            print(f"  {k}: {learner.param} (--settings)")
+        else:
+            learner.fit(rows)
     out = {"tests": score_tests(learners, tests, specs, text),
-           "params": {k: str(v.param) for k, v in learners.items()}}
+           "settings": {k: v.param for k, v in learners.items()}}
     if mpgt:
         out["mpgt"] = mpgt_cv(rows_rest, mpgt, learners, text)
     print(f"\n({time.perf_counter() - t0:.0f} s)")
@@ -220,9 +228,12 @@ def main() -> None:
     ap.add_argument("--model", nargs="*", default=[], help="models to score (eval --model)")
     ap.add_argument("--mpgt", help="the imported mpgt logs (one of --train): 6-fold CV")
     ap.add_argument("--text-encoder", default="hashed:512", help="the models' text encoder")
+    ap.add_argument("--settings", help="the learners' settings from an earlier run's --json "
+                    "on the same --train logs (skips choosing them)")
     ap.add_argument("--json")
     a = ap.parse_args()
-    out = reference(a.train, a.test, a.model or [None], a.mpgt, a.text_encoder)
+    settings = json.loads(Path(a.settings).read_text())["settings"] if a.settings else None
+    out = reference(a.train, a.test, a.model or [None], a.mpgt, a.text_encoder, settings)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1, default=float))
 
