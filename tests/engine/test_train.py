@@ -134,3 +134,22 @@ def test_a_real_transcript_given_another_sessions_faces_is_seen_as_filmed():
     kept = augment(batch, TrainConfig(hide_speaker=0.0, blank_video=0.0, shuffle_faces=0.0),
                    np.random.default_rng(0))
     assert kept["video_absent"].tolist() == [True, False] and torch.equal(kept["faces"], faces)
+
+
+def test_the_shuffle_can_be_drawn_for_placeholder_sessions_only():
+    import numpy as np
+    import torch
+
+    from mhri_replay.engine.train import augment
+
+    faces = torch.zeros(2, 3, 4, 5)
+    faces[1] = 1.0  # the first session a transcript (placeholder video), the second filmed
+    batch = {"timing": torch.zeros(2, 3, 4), "known_speaker": torch.ones(2, 3, dtype=torch.long),
+             "video_absent": torch.tensor([True, False]), "faces": faces,
+             "audio": torch.zeros(2, 3, 3)}
+    tc = TrainConfig(hide_speaker=0.0, blank_video=0.0, shuffle_faces=1.0,
+                     shuffle_placeholder_only=True)
+    out = augment(batch, tc, np.random.default_rng(0))
+    assert out["faces"][0].eq(1.0).all()  # the transcript seen with the filmed faces
+    assert out["faces"][1].eq(1.0).all()  # the filmed session keeps its own
+    assert out["video_absent"].tolist() == [False, False]
