@@ -13,7 +13,7 @@
    training set chooses, and early stopping on a fifth of the training sessions; the
    rest the training defaults.
 
-With --figures, the four figures of issue 27 beside the rules, on folds and seeds fixed
+With --figures, the figures of issues 27 and 36 beside the rules, on folds and seeds fixed
 before any setting was tried (bench/gap.py; every recipe seed in SEEDS, mean and spread,
 and the seeds' ensemble):
 (1) unseen simulated sessions (TESTS: the seeds 90210 x40, 4711 x30, 31337 x30, written
@@ -83,7 +83,7 @@ def test_corpora(given: list[str] | None, work: Path, quick: bool) -> list[Path]
 
 
 def figures(sim: Path, mpgt: Path, tests: list[Path], work: Path, model: str | None) -> None:
-    """The four figures (module docstring), printed."""
+    """The five figures (module docstring), printed."""
     import argparse as ap
 
     import bench_real_faces
@@ -137,7 +137,7 @@ def main() -> None:
     ap.add_argument("--work", help="keep the imported logs (and the corpus) here")
     ap.add_argument("--jobs", type=int, default=3, help="for --cv: folds in parallel")
     ap.add_argument("--figures", action="store_true",
-                    help="the four figures on fixed folds and seeds (module docstring)")
+                    help="the five figures on fixed folds and seeds (module docstring)")
     ap.add_argument("--tests", nargs="*", help="for --figures: unseen simulated corpora")
     ap.add_argument("--quick", action="store_true", help="a small run, to check it works")
     args = ap.parse_args()
