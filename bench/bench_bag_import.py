@@ -48,40 +48,85 @@ def make_inputs(folder: Path, seconds: float) -> tuple[Path, list[str]]:
     frames = [k % len(s.frames) for k in range(n)]
     times = [T0 + round(k * NS / 12.5) for k in range(n)]
     pcm = np.resize(s.pcm, round(seconds * 16000)).astype("<i2")
-    utts = [(T0 + round(t * NS), T0 + round((t + 2.0) * NS), "AB"[k % 2], f"utterance {k}")
-            for k, t in enumerate(np.arange(0.5, seconds - 2.5, 3.0))]
+    utts = [
+        (T0 + round(t * NS), T0 + round((t + 2.0) * NS), "AB"[k % 2], f"utterance {k}")
+        for k, t in enumerate(np.arange(0.5, seconds - 2.5, 3.0))
+    ]
     (folder / "people.csv").write_text(PEOPLE)
     bag_path = folder / "bag"
     bag = BagWriter(bag_path, "mcap")
     events = []
     for k, t in zip(frames, times, strict=True):
         for topic in ("/scene_camera/image/compressed", "/head_camera/image/compressed"):
-            events.append((t, topic, "sensor_msgs/msg/CompressedImage", bag.msg(
-                "sensor_msgs/msg/CompressedImage", header=bag.header(t, topic),
-                format="jpeg", data=np.frombuffer(s.jpegs[k], np.uint8))))
-    events.append((T0, "/audio/audio_info", "audio_common_msgs/msg/AudioInfo", bag.msg(
-        "audio_common_msgs/msg/AudioInfo", channels=1, sample_rate=16000,
-        sample_format="S16LE", bitrate=0, coding_format="wave")))
+            events.append(
+                (
+                    t,
+                    topic,
+                    "sensor_msgs/msg/CompressedImage",
+                    bag.msg(
+                        "sensor_msgs/msg/CompressedImage",
+                        header=bag.header(t, topic),
+                        format="jpeg",
+                        data=np.frombuffer(s.jpegs[k], np.uint8),
+                    ),
+                )
+            )
+    events.append(
+        (
+            T0,
+            "/audio/audio_info",
+            "audio_common_msgs/msg/AudioInfo",
+            bag.msg(
+                "audio_common_msgs/msg/AudioInfo",
+                channels=1,
+                sample_rate=16000,
+                sample_format="S16LE",
+                bitrate=0,
+                coding_format="wave",
+            ),
+        )
+    )
     for k in range(0, len(pcm), 1600):
         t = T0 + round(k * NS / 16000)
-        events.append((t, "/audio/audio_stamped", "audio_common_msgs/msg/AudioDataStamped",
-                       bag.msg("audio_common_msgs/msg/AudioDataStamped", header=bag.header(t),
-                               audio=bag.msg("audio_common_msgs/msg/AudioData",
-                                             data=np.frombuffer(pcm[k:k + 1600].tobytes(),
-                                                                np.uint8)))))
+        events.append(
+            (
+                t,
+                "/audio/audio_stamped",
+                "audio_common_msgs/msg/AudioDataStamped",
+                bag.msg(
+                    "audio_common_msgs/msg/AudioDataStamped",
+                    header=bag.header(t),
+                    audio=bag.msg(
+                        "audio_common_msgs/msg/AudioData",
+                        data=np.frombuffer(pcm[k : k + 1600].tobytes(), np.uint8),
+                    ),
+                ),
+            )
+        )
     for a, b, who, text in utts:
         topic = f"/humans/voices/{'v7kd2' if who == 'A' else 'vq3b8'}/speech"
         for t, inc, fin in ((a, text, ""), (b, "", text)):
-            events.append((t, topic, "hri_msgs/msg/LiveSpeech", bag.msg(
-                "hri_msgs/msg/LiveSpeech", header=bag.header(t), incremental=inc, final=fin,
-                confidence=0.9, language="en")))
+            events.append(
+                (
+                    t,
+                    topic,
+                    "hri_msgs/msg/LiveSpeech",
+                    bag.msg(
+                        "hri_msgs/msg/LiveSpeech",
+                        header=bag.header(t),
+                        incremental=inc,
+                        final=fin,
+                        confidence=0.9,
+                        language="en",
+                    ),
+                )
+            )
     for t, topic, msgtype, msg in sorted(events, key=lambda e: e[0]):
         bag.write(topic, msgtype, t, msg)
     bag.close()
     # the same clip as files
     for name in ("scene.mp4", "eye.mp4"):
-        out = cv2.VideoWriter(str(folder / name), cv2.VideoWriter_fourcc(*"mp4v"), 12.5,
-                              (480, 270))
+        out = cv2.VideoWriter(str(folder / name), cv2.VideoWriter_fourcc(*"mp4v"), 12.5, (480, 270))
         for k in frames:
             out.write(s.frames[k])
         out.release()
@@ -90,11 +135,26 @@ def make_inputs(folder: Path, seconds: float) -> tuple[Path, list[str]]:
         w.setsampwidth(2)
         w.setframerate(16000)
         w.writeframes(pcm.tobytes())
-    (folder / "t.csv").write_text("start,end,speaker,text\n" + "".join(
-        f"{(a - T0) / NS:.3f},{(b - T0) / NS:.3f},{who},{text}\n" for a, b, who, text in utts))
-    files = ["-p", str(folder / "people.csv"), "--scene", str(folder / "scene.mp4"),
-             "--eye", str(folder / "eye.mp4"), "--audio", str(folder / "mic.wav"),
-             "-t", str(folder / "t.csv"), "--start", str(T0 / NS)]
+    (folder / "t.csv").write_text(
+        "start,end,speaker,text\n"
+        + "".join(
+            f"{(a - T0) / NS:.3f},{(b - T0) / NS:.3f},{who},{text}\n" for a, b, who, text in utts
+        )
+    )
+    files = [
+        "-p",
+        str(folder / "people.csv"),
+        "--scene",
+        str(folder / "scene.mp4"),
+        "--eye",
+        str(folder / "eye.mp4"),
+        "--audio",
+        str(folder / "mic.wav"),
+        "-t",
+        str(folder / "t.csv"),
+        "--start",
+        str(T0 / NS),
+    ]
     return bag_path, files
 
 
@@ -135,22 +195,41 @@ def main(seconds: float, runs: int, faces: bool) -> None:
         folder = Path(tmp)
         bag, files = make_inputs(folder, seconds)
         size = sum(f.stat().st_size for f in bag.iterdir())
-        print(f"{seconds:.0f} s of two 480x270 12.5 fps cameras (JPEG), 16 kHz audio, an "
-              f"utterance every 3 s; the bag {size / 1e6:.1f} MB")
+        print(
+            f"{seconds:.0f} s of two 480x270 12.5 fps cameras (JPEG), 16 kHz audio, an "
+            f"utterance every 3 s; the bag {size / 1e6:.1f} MB"
+        )
         extra = [] if faces else ["--no-faces"]
         pass_s = timed([sys.executable, "-c", "pass"], runs)
         it_s, n = mcap_iteration(next(bag.glob("*.mcap")), runs)
         out = folder / "out.mcap"
-        bag_s = timed([*tool, "record", "import", "--bag", str(bag), "-p",
-                       str(folder / "people.csv"), "-o", str(out), *extra], runs, out)
+        bag_s = timed(
+            [
+                *tool,
+                "record",
+                "import",
+                "--bag",
+                str(bag),
+                "-p",
+                str(folder / "people.csv"),
+                "-o",
+                str(out),
+                *extra,
+            ],
+            runs,
+            out,
+        )
         video_s = timed([*tool, "record", "import", *files, "-o", str(out), *extra], runs, out)
     print(f"python -c pass                      {pass_s:8.3f} s")
     print(f"bare MCAP iteration of the bag      {it_s:8.3f} s  ({n} messages)")
     print(f"record import --bag (ROS 2 MCAP)    {bag_s:8.3f} s  {seconds / bag_s:6.1f}x real time")
-    print(f"record import --scene/--eye (mp4v)  {video_s:8.3f} s  "
-          f"{seconds / video_s:6.1f}x real time")
-    print(f"bag / files                         {bag_s / video_s:8.2f}  "
-          f"(best of {runs}; the faces pass {'on' if faces else 'off'})")
+    print(
+        f"record import --scene/--eye (mp4v)  {video_s:8.3f} s  {seconds / video_s:6.1f}x real time"
+    )
+    print(
+        f"bag / files                         {bag_s / video_s:8.2f}  "
+        f"(best of {runs}; the faces pass {'on' if faces else 'off'})"
+    )
 
 
 if __name__ == "__main__":

@@ -48,8 +48,10 @@ def encode_headroom(size: tuple[int, int], seconds: float, quality: int) -> floa
 def main(seconds: float, size: str, quality: int) -> None:
     w, h = parse_size(size)
     headroom = encode_headroom((w, h), 3.0, quality)
-    print(f"baseline: one thread encodes {headroom:.0f} frames/s of {w}x{h} "
-          f"(the capture needs 2 x 30 = 60, on two threads)")
+    print(
+        f"baseline: one thread encodes {headroom:.0f} frames/s of {w}x{h} "
+        f"(the capture needs 2 x 30 = 60, on two threads)"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         mic = Path(tmp) / "mic.wav"
         with wave.open(str(mic), "wb") as wav:
@@ -59,20 +61,27 @@ def main(seconds: float, size: str, quality: int) -> None:
             wav.writeframes(np.zeros(int((seconds + 5) * 16000), "<i2").tobytes())
         out = Path(tmp) / "capture.mcap"
         src = f"synthetic:{w}x{h}@30"
-        stats = capture(CaptureConfig(src, src, out, mic=str(mic), quality=quality,
-                                      duration_s=seconds))
+        stats = capture(
+            CaptureConfig(src, src, out, mic=str(mic), quality=quality, duration_s=seconds)
+        )
         log = SessionLog(out)
         last = json.loads(list(log.messages([TOPIC_CAPTURE_STATS]))[-1].data)
         expected = 30 * stats.seconds
-        topics = (("scene", "/camera/scene/compressed"),
-                  ("robot_eye", "/camera/robot_eye/compressed"))
+        topics = (
+            ("scene", "/camera/scene/compressed"),
+            ("robot_eye", "/camera/robot_eye/compressed"),
+        )
         frames = {c: log.topics[t].count for c, t in topics}
-        print(f"capture: {stats.seconds:.1f} s, frames written {frames} (30 fps would be "
-              f"{expected:.0f} each), audio blocks {stats.audio_blocks}, "
-              f"{out.stat().st_size / 1e6:.0f} MB")
+        print(
+            f"capture: {stats.seconds:.1f} s, frames written {frames} (30 fps would be "
+            f"{expected:.0f} each), audio blocks {stats.audio_blocks}, "
+            f"{out.stat().st_size / 1e6:.0f} MB"
+        )
         dropped = sum(last["frames_dropped"].values())
-        print(f"frames dropped (logged): {last['frames_dropped']}; "
-              f"kept {min(frames.values()) / expected:.3f} of the frames due")
+        print(
+            f"frames dropped (logged): {last['frames_dropped']}; "
+            f"kept {min(frames.values()) / expected:.3f} of the frames due"
+        )
         print(f"target: no frame dropped: {'met' if dropped == 0 else 'MISSED'}")
 
 

@@ -53,9 +53,11 @@ CONFIGS = {  # name -> extra eval options
     "pool2": ["--workers", "2"],
     "ray2": ["--workers", "2", "--ray"],
 }
-REPORT = re.compile(r"(\d+) of (\d+) sessions, (\d+) rows in ([\d.]+) s \(([\d.]+) sessions/s; "
-                    r"([\d.]+) s to start the workers\) on .*; CPU s a session: ([\d.]+) in the "
-                    r"workers, ([\d.]+) here")
+REPORT = re.compile(
+    r"(\d+) of (\d+) sessions, (\d+) rows in ([\d.]+) s \(([\d.]+) sessions/s; "
+    r"([\d.]+) s to start the workers\) on .*; CPU s a session: ([\d.]+) in the "
+    r"workers, ([\d.]+) here"
+)
 
 
 def make_corpus(logs: list[Path], n: int, folder: Path) -> Path:
@@ -110,8 +112,18 @@ class TreeSampler(threading.Thread):
 
 
 def run_eval(corpus: Path, model: str | None, extra: list[str], out: Path) -> dict:
-    cmd = [sys.executable, "-m", "mhri_replay", "eval", str(corpus), "--no-progress",
-           "--predictions", str(out), *(["--model", model] if model else []), *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mhri_replay",
+        "eval",
+        str(corpus),
+        "--no-progress",
+        "--predictions",
+        str(out),
+        *(["--model", model] if model else []),
+        *extra,
+    ]
     t = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sampler = TreeSampler(proc.pid)
@@ -126,27 +138,53 @@ def run_eval(corpus: Path, model: str | None, extra: list[str], out: Path) -> di
         raise SystemExit(f"no run report in the output of {' '.join(cmd)}:\n{stderr[-2000:]}")
     done, sessions, rows, seconds, _, startup, workers_cpu, driver_cpu = m.groups()
     work = float(seconds) - float(startup)
-    return {"wall": wall, "sessions": int(sessions), "done": int(done), "rows": int(rows),
-            "startup": float(startup), "work": work, "rate": int(sessions) / work,
-            "own_mb": sampler.own_mb, "tree_mb": sampler.tree_mb,
-            "processes": sampler.processes, "table_mb": out.stat().st_size / 2**20,
-            "cpu_per_session": sampler.cpu_total_s / int(sessions),
-            "workers_cpu": float(workers_cpu), "driver_cpu": float(driver_cpu)}
+    return {
+        "wall": wall,
+        "sessions": int(sessions),
+        "done": int(done),
+        "rows": int(rows),
+        "startup": float(startup),
+        "work": work,
+        "rate": int(sessions) / work,
+        "own_mb": sampler.own_mb,
+        "tree_mb": sampler.tree_mb,
+        "processes": sampler.processes,
+        "table_mb": out.stat().st_size / 2**20,
+        "cpu_per_session": sampler.cpu_total_s / int(sessions),
+        "workers_cpu": float(workers_cpu),
+        "driver_cpu": float(driver_cpu),
+    }
 
 
 @click.command()
-@click.option("--logs", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              required=True, help="Folder of simulated logs to make the corpus from.")
+@click.option(
+    "--logs",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    required=True,
+    help="Folder of simulated logs to make the corpus from.",
+)
 @click.option("--sessions", type=click.IntRange(1, 100_000), default=1000, show_default=True)
-@click.option("--model", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="Checkpoint (default: the bundled model).")
-@click.option("--only", type=click.Choice(list(CONFIGS)), multiple=True,
-              help="Run only these configurations (repeatable).")
-@click.option("--work", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              default=None, help="Where to make the corpus's links [default: the system's "
-                                 "temporary folder].")
-def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...],
-         work: Path | None) -> None:
+@click.option(
+    "--model",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="Checkpoint (default: the bundled model).",
+)
+@click.option(
+    "--only",
+    type=click.Choice(list(CONFIGS)),
+    multiple=True,
+    help="Run only these configurations (repeatable).",
+)
+@click.option(
+    "--work",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    default=None,
+    help="Where to make the corpus's links [default: the system's temporary folder].",
+)
+def main(
+    logs: Path, sessions: int, model: str | None, only: tuple[str, ...], work: Path | None
+) -> None:
     sources = sorted(logs.glob("*.mcap"))
     if not sources:
         raise SystemExit(f"{logs}: no .mcap files")
@@ -154,35 +192,48 @@ def main(logs: Path, sessions: int, model: str | None, only: tuple[str, ...],
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bench-corpus-", dir=work) as tmp:
         corpus = make_corpus(sources, sessions, Path(tmp) / "corpus")
-        results = {n: run_eval(corpus, model, CONFIGS[n], Path(tmp) / f"{n}.parquet")
-                   for n in names}
+        results = {
+            n: run_eval(corpus, model, CONFIGS[n], Path(tmp) / f"{n}.parquet") for n in names
+        }
     load1 = os.getloadavg()
-    print(f"eval of {sessions} sessions ({min(sessions, len(sources))} distinct simulated logs "
-          f"of {logs}, hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; "
-          "load average "
-          f"{load0[0]:.2f} before, {load1[0]:.2f} after (1 min)")
-    print(f"{'':8s}{'wall s':>9s}{'start s':>9s}{'sessions/s':>12s}{'rows':>9s}"
-          f"{'table MB':>10s}{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}"
-          f"{'CPU s/session: tree':>21s}{'workers':>9s}{'driver':>8s}")
+    print(
+        f"eval of {sessions} sessions ({min(sessions, len(sources))} distinct simulated logs "
+        f"of {logs}, hard-linked), model: {model or 'default'}; {os.cpu_count()} CPUs; "
+        "load average "
+        f"{load0[0]:.2f} before, {load1[0]:.2f} after (1 min)"
+    )
+    print(
+        f"{'':8s}{'wall s':>9s}{'start s':>9s}{'sessions/s':>12s}{'rows':>9s}"
+        f"{'table MB':>10s}{'own MB':>9s}{'tree MB':>9s}{'procs':>7s}"
+        f"{'CPU s/session: tree':>21s}{'workers':>9s}{'driver':>8s}"
+    )
     for n, r in results.items():
-        print(f"{n:8s}{r['wall']:9.1f}{r['startup']:9.1f}{r['rate']:12.2f}{r['rows']:9d}"
-              f"{r['table_mb']:10.2f}{r['own_mb']:9.0f}{r['tree_mb']:9.0f}{r['processes']:7d}"
-              f"{r['cpu_per_session']:21.4f}{r['workers_cpu']:9.4f}{r['driver_cpu']:8.4f}")
+        print(
+            f"{n:8s}{r['wall']:9.1f}{r['startup']:9.1f}{r['rate']:12.2f}{r['rows']:9d}"
+            f"{r['table_mb']:10.2f}{r['own_mb']:9.0f}{r['tree_mb']:9.0f}{r['processes']:7d}"
+            f"{r['cpu_per_session']:21.4f}{r['workers_cpu']:9.4f}{r['driver_cpu']:8.4f}"
+        )
     if "pool1" in results and "pool2" in results:
         s = results["pool2"]["rate"] / results["pool1"]["rate"]
         w = results["pool1"]["wall"] / results["pool2"]["wall"]
-        print(f"scaling, 2 workers over 1: {s:.2f}x sessions/s ({w:.2f}x wall); target "
-              f"{TARGET_SCALING}x: {'met' if s >= TARGET_SCALING else 'not met'}")
+        print(
+            f"scaling, 2 workers over 1: {s:.2f}x sessions/s ({w:.2f}x wall); target "
+            f"{TARGET_SCALING}x: {'met' if s >= TARGET_SCALING else 'not met'}"
+        )
         one, two = results["pool1"], results["pool2"]
-        print(f"CPU s a session, pool of 2 against 1: workers {two['workers_cpu']:.4f} / "
-              f"{one['workers_cpu']:.4f} ({two['workers_cpu'] / one['workers_cpu']:.2f}x), "
-              f"driver {two['driver_cpu']:.4f} / {one['driver_cpu']:.4f}, whole tree "
-              f"{two['cpu_per_session']:.4f} / {one['cpu_per_session']:.4f}")
+        print(
+            f"CPU s a session, pool of 2 against 1: workers {two['workers_cpu']:.4f} / "
+            f"{one['workers_cpu']:.4f} ({two['workers_cpu'] / one['workers_cpu']:.2f}x), "
+            f"driver {two['driver_cpu']:.4f} / {one['driver_cpu']:.4f}, whole tree "
+            f"{two['cpu_per_session']:.4f} / {one['cpu_per_session']:.4f}"
+        )
     if "pool2" in results and "ray2" in results:
         p, r = results["pool2"], results["ray2"]
-        print(f"Ray over the pool of 2: {r['rate'] / p['rate']:.2f}x sessions/s, "
-              f"{r['wall'] - p['wall']:+.1f} s wall ({r['startup'] - p['startup']:+.1f} s "
-              f"to start), {r['tree_mb'] - p['tree_mb']:+.0f} MB tree")
+        print(
+            f"Ray over the pool of 2: {r['rate'] / p['rate']:.2f}x sessions/s, "
+            f"{r['wall'] - p['wall']:+.1f} s wall ({r['startup'] - p['startup']:+.1f} s "
+            f"to start), {r['tree_mb'] - p['tree_mb']:+.0f} MB tree"
+        )
 
 
 if __name__ == "__main__":

@@ -46,8 +46,14 @@ from mhri_replay.recorders.faces_pass import FaceSettings, find_faces
 from mhri_replay.recorders.importer import ImportSources, import_session
 from mhri_replay.recorders.labelling import LabelSources
 
-GIF = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "faces" / \
-    "two_people_head_pose.gif"
+GIF = (
+    Path(__file__).resolve().parents[1]
+    / "tests"
+    / "data"
+    / "real"
+    / "faces"
+    / "two_people_head_pose.gif"
+)
 FACES_TARGET, IMPORT_TARGET = 5.0, 3.0
 
 
@@ -83,9 +89,11 @@ def run_sweep() -> None:
 
             det = FaceDetector(DetectorSettings(side=side, min_score=score))
             found, secs = timed(lambda d=det: [len(d.detect(f)[0]) for f in frames])
-            print(f"  side {side:3d} px, score >= {score}: both faces in "
-                  f"{sum(n >= 2 for n in found):2d} of {len(frames)}, more than two in "
-                  f"{sum(n > 2 for n in found)}, {len(frames) / secs:5.1f} frames/s")
+            print(
+                f"  side {side:3d} px, score >= {score}: both faces in "
+                f"{sum(n >= 2 for n in found):2d} of {len(frames)}, more than two in "
+                f"{sum(n > 2 for n in found)}, {len(frames) / secs:5.1f} frames/s"
+            )
 
 
 def run_faults() -> None:
@@ -101,9 +109,11 @@ def run_faults() -> None:
     det = FaceDetector()
     found = [det.detect(f) for f in frames]
     n = [len(b) for b, _, _ in found]
-    print(f"faults on {GIF.name} ({len(frames)} frames, detection on each): missed "
-          f"{sum(max(0, 2 - k) for k in n)} of {2 * len(frames)}, extra detections "
-          f"{sum(max(0, k - 2) for k in n)}")
+    print(
+        f"faults on {GIF.name} ({len(frames)} frames, detection on each): missed "
+        f"{sum(max(0, 2 - k) for k in n)} of {2 * len(frames)}, extra detections "
+        f"{sum(max(0, k - 2) for k in n)}"
+    )
     for side, who in ((0, "left (woman)"), (1, "right (man)")):
         rows = []
         for boxes, scores, points in found:
@@ -113,10 +123,12 @@ def run_faults() -> None:
             rows.append(np.r_[boxes[k], scores[k], points[k]])
         a = np.array(rows)
         jitter = (a[:-2] - 2 * a[1:-1] + a[2:]).std(0) / np.sqrt(6) / a[:, 3].mean()
-        print(f"  {who}: box jitter x, y, w, h " + ", ".join(f"{100 * v:.1f} %" for v in
-                                                           jitter[:4])
-              + f"; landmarks {100 * jitter[5:].mean():.1f} %; score {a[:, 4].min():.2f}-"
-              f"{a[:, 4].max():.2f} (mean {a[:, 4].mean():.2f})")
+        print(
+            f"  {who}: box jitter x, y, w, h "
+            + ", ".join(f"{100 * v:.1f} %" for v in jitter[:4])
+            + f"; landmarks {100 * jitter[5:].mean():.1f} %; score {a[:, 4].min():.2f}-"
+            f"{a[:, 4].max():.2f} (mean {a[:, 4].mean():.2f})"
+        )
 
 
 CPU = {}  # name -> CPU seconds of this process (all threads) of the last timed run
@@ -143,12 +155,20 @@ def decode_all(log: SessionLog) -> int:
 
 @click.command()
 @click.option("--seconds", type=float, default=30.0, show_default=True)
-@click.option("--rate", type=float, default=TrackSettings.rate_hz, show_default=True,
-              help="Key frames a second.")
+@click.option(
+    "--rate",
+    type=float,
+    default=TrackSettings.rate_hz,
+    show_default=True,
+    help="Key frames a second.",
+)
 @click.option("--side", type=int, default=DetectorSettings.side, show_default=True)
 @click.option("--sweep", is_flag=True, help="First the detector alone on the real clip.")
-@click.option("--faults", is_flag=True, help="First the faults of the detector on the real "
-                                             "clip (the simulator's rates).")
+@click.option(
+    "--faults",
+    is_flag=True,
+    help="First the faults of the detector on the real clip (the simulator's rates).",
+)
 def main(seconds: float, rate: float, side: int, sweep: bool, faults: bool) -> None:
     if faults:
         run_faults()
@@ -163,37 +183,59 @@ def main(seconds: float, rate: float, side: int, sweep: bool, faults: bool) -> N
         (folder / "t.vtt").write_text("WEBVTT\n\n00:00:01.000 --> 00:00:03.000\n<v A>Hello.\n")
 
         def sources(faces: FaceSettings | None) -> ImportSources:
-            return ImportSources(participants=folder / "people.csv", scene=folder / "scene.mp4",
-                                 eye=folder / "eye.mp4",
-                                 labels=LabelSources(transcripts=(folder / "t.vtt",)),
-                                 faces=faces)
+            return ImportSources(
+                participants=folder / "people.csv",
+                scene=folder / "scene.mp4",
+                eye=folder / "eye.mp4",
+                labels=LabelSources(transcripts=(folder / "t.vtt",)),
+                faces=faces,
+            )
 
-        plain, t_plain = timed(lambda: import_session(sources(None), folder / "plain.mcap"),
-                               "plain")
+        plain, t_plain = timed(
+            lambda: import_session(sources(None), folder / "plain.mcap"), "plain"
+        )
         log = SessionLog(plain.path)
         n, t_decode = timed(lambda: decode_all(log), "decode")
         found, t_faces = timed(lambda: find_faces(log, settings), "faces")
-        with_faces, t_import = timed(lambda: import_session(sources(settings),
-                                                            folder / "faces.mcap"), "import")
+        with_faces, t_import = timed(
+            lambda: import_session(sources(settings), folder / "faces.mcap"), "import"
+        )
         dur = log.duration_s
         keys = sum(cf.keyframes for cf in found)
         both = [sum(len(b) >= 2 for _, b in cf.frames()) / len(cf.times) for cf in found]
-        print(f"{dur:.1f} s of two 640x480 30 fps cameras ({n} frames); faces: key frames "
-              f"at {rate:g} Hz ({keys} detected), detection side {side} px")
-        rows = (("decoding alone", t_decode, "decode", ""),
-                ("faces pass", t_faces, "faces",
-                 f"  {t_faces / t_decode:.1f}x decoding alone; target >= {FACES_TARGET:g}x; "
-                 f"both faces in {100 * min(both):.0f} % of the frames"),
-                ("import without faces", t_plain, "plain", ""),
-                ("import with faces", t_import, "import",
-                 f"  {t_import / t_plain:.2f}x import without; target >= {IMPORT_TARGET:g}x"))
+        print(
+            f"{dur:.1f} s of two 640x480 30 fps cameras ({n} frames); faces: key frames "
+            f"at {rate:g} Hz ({keys} detected), detection side {side} px"
+        )
+        rows = (
+            ("decoding alone", t_decode, "decode", ""),
+            (
+                "faces pass",
+                t_faces,
+                "faces",
+                f"  {t_faces / t_decode:.1f}x decoding alone; target >= {FACES_TARGET:g}x; "
+                f"both faces in {100 * min(both):.0f} % of the frames",
+            ),
+            ("import without faces", t_plain, "plain", ""),
+            (
+                "import with faces",
+                t_import,
+                "import",
+                f"  {t_import / t_plain:.2f}x import without; target >= {IMPORT_TARGET:g}x",
+            ),
+        )
         print(f"  {'':22} {'wall s':>7} {'x real time':>12} {'CPU s':>7} {'x real time':>12}")
         for name, wall, key, note in rows:
-            print(f"  {name:22} {wall:7.2f} {dur / wall:12.1f} {CPU[key]:7.2f} "
-                  f"{dur / CPU[key]:12.1f}{note}")
+            print(
+                f"  {name:22} {wall:7.2f} {dur / wall:12.1f} {CPU[key]:7.2f} "
+                f"{dur / CPU[key]:12.1f}{note}"
+            )
         print(f"  {with_faces.faces}")
-        print("  load average (1, 5, 15 min) at the end: "
-              + ", ".join(f"{v:.1f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores")
+        print(
+            "  load average (1, 5, 15 min) at the end: "
+            + ", ".join(f"{v:.1f}" for v in os.getloadavg())
+            + f" on {os.cpu_count()} cores"
+        )
 
 
 if __name__ == "__main__":

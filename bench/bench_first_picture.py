@@ -57,8 +57,10 @@ GIF = REAL / "faces" / "two_people_head_pose.gif"
 WAV = REAL / "pyannote_sample.wav"
 TARGET_S, TARGET_BARE, TARGET_RATIO, TARGET_VIEWER_S, TARGET_FIXED_MB = 3.0, 17, 0.5, 10.0, 0.3
 PEOPLE = "id,role,name\nA,human,woman\nB,human,man\nrobot,robot,robot\n"
-BARE = ("import sys; from mcap.reader import make_reader\n"
-        "with open(sys.argv[1], 'rb') as f: print(sum(1 for _ in make_reader(f).iter_messages()))")
+BARE = (
+    "import sys; from mcap.reader import make_reader\n"
+    "with open(sys.argv[1], 'rb') as f: print(sum(1 for _ in make_reader(f).iter_messages()))"
+)
 
 
 def load() -> str:
@@ -74,20 +76,28 @@ def mhri() -> str:
 
 def timed(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> float:
     t = time.perf_counter()
-    subprocess.run(cmd, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                   env=env)
+    subprocess.run(
+        cmd, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env
+    )
     return time.perf_counter() - t
 
 
 def command_times(repeat: int, tmp: Path, baseline: Path | None) -> None:
-    runs = {"python -c pass": [sys.executable, "-c", "pass"],
-            "bare mcap iteration": [sys.executable, "-c", BARE, str(SAMPLE)],
-            "mhri-replay task_01 --save x.rrd": [mhri(), str(SAMPLE), "--save",
-                                                 str(tmp / "x.rrd")]}
+    runs = {
+        "python -c pass": [sys.executable, "-c", "pass"],
+        "bare mcap iteration": [sys.executable, "-c", BARE, str(SAMPLE)],
+        "mhri-replay task_01 --save x.rrd": [mhri(), str(SAMPLE), "--save", str(tmp / "x.rrd")],
+    }
     env = {}
     if baseline is not None:  # the same command from another source tree, first on the path
-        runs["  the same, from --baseline"] = [sys.executable, "-m", "mhri_replay", str(SAMPLE),
-                                               "--save", str(tmp / "b.rrd")]
+        runs["  the same, from --baseline"] = [
+            sys.executable,
+            "-m",
+            "mhri_replay",
+            str(SAMPLE),
+            "--save",
+            str(tmp / "b.rrd"),
+        ]
         env["  the same, from --baseline"] = {**os.environ, "PYTHONPATH": str(baseline)}
     times: dict[str, list[float]] = {k: [] for k in runs}
     for _ in range(repeat):  # in turn, so that all meet the same load
@@ -97,12 +107,16 @@ def command_times(repeat: int, tmp: Path, baseline: Path | None) -> None:
     print(f"1. the replay command, {repeat} runs each in turn (load {load()})")
     print(f"   {'':34s}{'median s':>9s}{'best s':>8s}{'x pass':>8s}{'x bare':>8s}  (of the bests)")
     for name, t in times.items():
-        print(f"   {name:34s}{statistics.median(t):9.2f}{min(t):8.2f}"
-              f"{min(t) / base:8.1f}{min(t) / bare:8.1f}")
+        print(
+            f"   {name:34s}{statistics.median(t):9.2f}{min(t):8.2f}"
+            f"{min(t) / base:8.1f}{min(t) / bare:8.1f}"
+        )
     best = min(times["mhri-replay task_01 --save x.rrd"])
-    print(f"   replay command {best:.2f} s best of {repeat} = {best / bare:.1f}x the bare "
-          f"iteration: {'meets' if best / bare <= TARGET_BARE else 'misses'} the target of "
-          f"about {TARGET_BARE}x ({TARGET_S:.0f} s on the measuring machine)")
+    print(
+        f"   replay command {best:.2f} s best of {repeat} = {best / bare:.1f}x the bare "
+        f"iteration: {'meets' if best / bare <= TARGET_BARE else 'misses'} the target of "
+        f"about {TARGET_BARE}x ({TARGET_S:.0f} s on the measuring machine)"
+    )
     return tmp / "x.rrd"
 
 
@@ -112,14 +126,31 @@ def fixed_part(tmp: Path) -> None:
     (tmp / "people.csv").write_text(PEOPLE)
     (tmp / "one.vtt").write_text("WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n")
     log, rrd = tmp / "one.mcap", tmp / "one.rrd"
-    subprocess.run([mhri(), "record", "import", "-p", str(tmp / "people.csv"), "--blank-video",
-                    "64x48@1", "-t", str(tmp / "one.vtt"), "-o", str(log)], check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            mhri(),
+            "record",
+            "import",
+            "-p",
+            str(tmp / "people.csv"),
+            "--blank-video",
+            "64x48@1",
+            "-t",
+            str(tmp / "one.vtt"),
+            "-o",
+            str(log),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     timed([mhri(), str(log), "--save", str(rrd)], tmp)
     mb = rrd.stat().st_size / 1e6
-    print(f"   the recording's fixed part (one utterance, 3 frames of 64x48 a camera): "
-          f"{mb:.3f} MB, {'meets' if mb <= TARGET_FIXED_MB else 'misses'} the target of "
-          f"{TARGET_FIXED_MB} MB")
+    print(
+        f"   the recording's fixed part (one utterance, 3 frames of 64x48 a camera): "
+        f"{mb:.3f} MB, {'meets' if mb <= TARGET_FIXED_MB else 'misses'} the target of "
+        f"{TARGET_FIXED_MB} MB"
+    )
 
 
 def replay_sizes(name: str, log: Path, tmp: Path) -> dict[str, Path]:
@@ -130,9 +161,11 @@ def replay_sizes(name: str, log: Path, tmp: Path) -> dict[str, Path]:
         seconds = timed([mhri(), str(log), "--save", str(rrd), "--cameras", cameras], tmp)
         ratio = rrd.stat().st_size / size
         verdict = "meets" if ratio <= TARGET_RATIO else "misses"
-        print(f"   {name:22s} --cameras {cameras:5s} .rrd {rrd.stat().st_size / 1e6:7.2f} MB = "
-              f"{ratio:.2f}x the log ({size / 1e6:.2f} MB), {verdict} {TARGET_RATIO}x; "
-              f"replay {seconds:.1f} s")
+        print(
+            f"   {name:22s} --cameras {cameras:5s} .rrd {rrd.stat().st_size / 1e6:7.2f} MB = "
+            f"{ratio:.2f}x the log ({size / 1e6:.2f} MB), {verdict} {TARGET_RATIO}x; "
+            f"replay {seconds:.1f} s"
+        )
         out[cameras] = rrd
     return out
 
@@ -171,9 +204,24 @@ def looped_clip(tmp: Path, seconds: float) -> tuple[Path, Path]:
 
 def make_capture(tmp: Path, capture_s: float) -> Path:
     capture = tmp / "capture.mcap"
-    subprocess.run([mhri(), "record", "capture", "--scene", "synthetic:640x480@30", "--eye",
-                    "synthetic:640x480@30", "--duration", str(capture_s), "--out", str(capture)],
-                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            mhri(),
+            "record",
+            "capture",
+            "--scene",
+            "synthetic:640x480@30",
+            "--eye",
+            "synthetic:640x480@30",
+            "--duration",
+            str(capture_s),
+            "--out",
+            str(capture),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     return capture
 
 
@@ -185,14 +233,37 @@ def make_logs(tmp: Path, capture_s: float, clip_s: float) -> tuple[Path, Path]:
     vtt = tmp / "t.vtt"
     cues = ["WEBVTT", ""]
     for k, t in enumerate(range(0, int(clip_s) - 3, 5)):  # a turn every 5 s, A and B in turn
-        cues += [f"00:{t // 60:02d}:{t % 60:02d}.500 --> 00:{(t + 3) // 60:02d}:"
-                 f"{(t + 3) % 60:02d}.000", f"<v {'AB'[k % 2]}>Turn {k} of the clip.", ""]
+        cues += [
+            f"00:{t // 60:02d}:{t % 60:02d}.500 --> 00:{(t + 3) // 60:02d}:{(t + 3) % 60:02d}.000",
+            f"<v {'AB'[k % 2]}>Turn {k} of the clip.",
+            "",
+        ]
     vtt.write_text("\n".join(cues))
     imported = tmp / "imported.mcap"
-    subprocess.run([mhri(), "record", "import", "-p", str(people), "--scene", str(video),
-                    "--eye", str(video), "--audio", str(audio), "-t", str(vtt),
-                    "--faces-rate", "1", "-o", str(imported)], check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            mhri(),
+            "record",
+            "import",
+            "-p",
+            str(people),
+            "--scene",
+            str(video),
+            "--eye",
+            str(video),
+            "--audio",
+            str(audio),
+            "-t",
+            str(vtt),
+            "--faces-rate",
+            "1",
+            "-o",
+            str(imported),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     return capture, imported
 
 
@@ -225,8 +296,11 @@ def one_frame(capture: Path, tmp: Path) -> Path:
 # Where the scene camera's view lies at 1400x900 (x0, y0, x1, y1) in each layout: the
 # replay's left column (its upper third with a microphone, whose voice activity sits under
 # the cameras), the diff's right column.
-SCENE_REPLAY, SCENE_REPLAY_AUDIO, SCENE_DIFF = (10, 70, 370, 380), (10, 70, 370, 290), \
-    (1010, 70, 1390, 280)
+SCENE_REPLAY, SCENE_REPLAY_AUDIO, SCENE_DIFF = (
+    (10, 70, 370, 380),
+    (10, 70, 370, 290),
+    (1010, 70, 1390, 280),
+)
 
 
 def scene_shown(rect: tuple[int, int, int, int]):
@@ -234,6 +308,7 @@ def scene_shown(rect: tuple[int, int, int, int]):
     page) and the camera's view (``rect``) holds a picture, i.e. at least 30 % of its
     pixels are off the empty view's white (the face boxes, their labels and the
     addressing arrows, which come before the frames, cover under 10 %)."""
+
     def shown(png: bytes) -> bool:
         import cv2
         import numpy as np
@@ -267,42 +342,85 @@ def first_frame(rrd: Path, timeout_s: float, png_out: Path, shown=yellow_shown) 
     return None
 
 
-def viewer_recordings(tmp: Path, capture: Path, sample_rrd: Path, capture_rrd: Path
-                      ) -> list[tuple[str, Path, object]]:
+def viewer_recordings(
+    tmp: Path, capture: Path, sample_rrd: Path, capture_rrd: Path
+) -> list[tuple[str, Path, object]]:
     """The recordings the viewer is timed on, each with its test of a shown picture: the
     sample as video (the default) and as JPEG (the baseline), a real clip (the real face
     clip as both cameras with the real two-speaker audio, as ``docs_screenshots`` makes
     it), a 3-way diff of the sample, and the capture."""
     examples = REPO / "docs" / "examples"
-    sample_video, clip_log, clip_rrd, diff_rrd = (tmp / "sample-video.rrd", tmp / "clip.mcap",
-                                                  tmp / "clip.rrd", tmp / "diff3.rrd")
+    sample_video, clip_log, clip_rrd, diff_rrd = (
+        tmp / "sample-video.rrd",
+        tmp / "clip.mcap",
+        tmp / "clip.rrd",
+        tmp / "diff3.rrd",
+    )
     timed([mhri(), str(SAMPLE), "--save", str(sample_video), "--cameras", "video"], tmp)
-    subprocess.run([mhri(), "record", "import", "-p", str(examples / "clip_people.csv"),
-                    "--scene", str(GIF), "--eye", str(GIF), "-t", str(examples / "clip.vtt"),
-                    "-a", str(examples / "clip_table.csv"), "--audio", str(WAV), "-o",
-                    str(clip_log)], check=True, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            mhri(),
+            "record",
+            "import",
+            "-p",
+            str(examples / "clip_people.csv"),
+            "--scene",
+            str(GIF),
+            "--eye",
+            str(GIF),
+            "-t",
+            str(examples / "clip.vtt"),
+            "-a",
+            str(examples / "clip_table.csv"),
+            "--audio",
+            str(WAV),
+            "-o",
+            str(clip_log),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     timed([mhri(), str(clip_log), "--save", str(clip_rrd)], tmp)
-    timed([mhri(), "diff", "--model", "default", "--model", "rule:gaze", "--model", "rule:text",
-           str(SAMPLE), "--save", str(diff_rrd)], tmp)
+    timed(
+        [
+            mhri(),
+            "diff",
+            "--model",
+            "default",
+            "--model",
+            "rule:gaze",
+            "--model",
+            "rule:text",
+            str(SAMPLE),
+            "--save",
+            str(diff_rrd),
+        ],
+        tmp,
+    )
     one = one_frame(capture, tmp)
-    return [("one frame alone, cold browser", one, yellow_shown),
-            ("one frame alone (the reference)", one, yellow_shown),
-            ("the sample (auto: its JPEGs)", sample_rrd, scene_shown(SCENE_REPLAY)),
-            ("the sample, --cameras video", sample_video, scene_shown(SCENE_REPLAY)),
-            ("a real clip (4.5 s in 30 s)", clip_rrd, scene_shown(SCENE_REPLAY_AUDIO)),
-            ("a 3-way diff of the sample", diff_rrd, scene_shown(SCENE_DIFF)),
-            ("a 30-s capture's first frame", capture_rrd, yellow_shown)]
+    return [
+        ("one frame alone, cold browser", one, yellow_shown),
+        ("one frame alone (the reference)", one, yellow_shown),
+        ("the sample (auto: its JPEGs)", sample_rrd, scene_shown(SCENE_REPLAY)),
+        ("the sample, --cameras video", sample_video, scene_shown(SCENE_REPLAY)),
+        ("a real clip (4.5 s in 30 s)", clip_rrd, scene_shown(SCENE_REPLAY_AUDIO)),
+        ("a 3-way diff of the sample", diff_rrd, scene_shown(SCENE_DIFF)),
+        ("a 30-s capture's first frame", capture_rrd, yellow_shown),
+    ]
 
 
-def viewer_times(capture: Path, sample_rrd: Path, capture_rrd: Path, tmp: Path,
-                 timeout_s: float, out: Path) -> None:
+def viewer_times(
+    capture: Path, sample_rrd: Path, capture_rrd: Path, tmp: Path, timeout_s: float, out: Path
+) -> None:
     out.mkdir(parents=True, exist_ok=True)
     runs = viewer_recordings(tmp, capture, sample_rrd, capture_rrd)
     base = timed([sys.executable, "-c", "pass"], tmp)
     bare = timed([sys.executable, "-c", BARE, str(SAMPLE)], tmp)
-    print(f"3. the web viewer: seconds until the cameras show (load {load()}; python -c pass "
-          f"{base:.2f} s, a bare iteration of the sample {bare:.2f} s)")
+    print(
+        f"3. the web viewer: seconds until the cameras show (load {load()}; python -c pass "
+        f"{base:.2f} s, a bare iteration of the sample {bare:.2f} s)"
+    )
     # The browser's first start compiles the viewer and fills its caches: once with a
     # cold browser, then the reference and the recordings warm.
     floor = None
@@ -311,29 +429,53 @@ def viewer_times(capture: Path, sample_rrd: Path, capture_rrd: Path, tmp: Path,
         s = first_frame(rrd, timeout_s, png, shown)
         if name.endswith("(the reference)"):
             floor = s
-        after = "" if s is None or floor is None or k < 2 else \
-            (f", {s - floor:+.1f} s after the viewer's own start ({floor:.1f} s): "
-             f"{'meets' if s - floor <= TARGET_VIEWER_S else 'misses'} the target of "
-             f"{TARGET_VIEWER_S:.0f} s")
+        after = (
+            ""
+            if s is None or floor is None or k < 2
+            else (
+                f", {s - floor:+.1f} s after the viewer's own start ({floor:.1f} s): "
+                f"{'meets' if s - floor <= TARGET_VIEWER_S else 'misses'} the target of "
+                f"{TARGET_VIEWER_S:.0f} s"
+            )
+        )
         shown_s = f"{s:.1f} s" if s is not None else f"not within {timeout_s:.0f} s"
-        print(f"   {name:34s} ({rrd.stat().st_size / 1e6:5.2f} MB): {shown_s}{after}; "
-              f"load {load()}; screenshot {png}", flush=True)
+        print(
+            f"   {name:34s} ({rrd.stat().st_size / 1e6:5.2f} MB): {shown_s}{after}; "
+            f"load {load()}; screenshot {png}",
+            flush=True,
+        )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--capture-s", type=float, default=30.0)
-    ap.add_argument("--clip-s", type=float, default=60.0,
-                    help="seconds of the imported real clip (the face clip looped)")
-    ap.add_argument("--parts", default="1,2,3", help="which parts to run, e.g. 1,2 (3: the "
-                    "web viewer, which needs playwright and chromium)")
-    ap.add_argument("--baseline", type=Path, default=None,
-                    help="a source tree of another version (git archive REF | tar -x -C DIR) "
-                         "whose replay command is timed beside this one")
+    ap.add_argument(
+        "--clip-s",
+        type=float,
+        default=60.0,
+        help="seconds of the imported real clip (the face clip looped)",
+    )
+    ap.add_argument(
+        "--parts",
+        default="1,2,3",
+        help="which parts to run, e.g. 1,2 (3: the "
+        "web viewer, which needs playwright and chromium)",
+    )
+    ap.add_argument(
+        "--baseline",
+        type=Path,
+        default=None,
+        help="a source tree of another version (git archive REF | tar -x -C DIR) "
+        "whose replay command is timed beside this one",
+    )
     ap.add_argument("--viewer-timeout", type=float, default=240.0)
-    ap.add_argument("--out", type=Path, default=Path("bench-first-picture"),
-                    help="folder for the viewer's screenshots")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path("bench-first-picture"),
+        help="folder for the viewer's screenshots",
+    )
     args = ap.parse_args()
     print(f"load average {load()}")
     with tempfile.TemporaryDirectory(prefix="bench-first-picture-") as t:

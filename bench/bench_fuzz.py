@@ -110,18 +110,36 @@ def run_case(path: Path, model, steps: collections.Counter) -> None:
 def damaged(base: bytes, rng: np.random.Generator, kind: str) -> bytes:
     data = bytearray(base)
     if kind == "cut":
-        return bytes(data[:int(rng.integers(1, len(data)))])
+        return bytes(data[: int(rng.integers(1, len(data)))])
     for _ in range(int(rng.integers(1, 17))):
         data[int(rng.integers(len(data)))] = int(rng.integers(256))
     return bytes(data)
 
 
-def damaged_entry(data: bytes, arrays: dict[str, np.ndarray], rng: np.random.Generator,
-                  ) -> bytes | str:
+def damaged_entry(
+    data: bytes,
+    arrays: dict[str, np.ndarray],
+    rng: np.random.Generator,
+) -> bytes | str:
     """A damaged copy of a decoded-session cache entry (its bytes ``data``, its arrays);
     "fifo" or "devzero" for an entry that is not a regular file."""
-    kind = str(rng.choice(["bytes", "cut", "shape", "dtype", "missing", "extra", "meta_types",
-                           "meta_deep", "values", "fifo", "devzero"]))
+    kind = str(
+        rng.choice(
+            [
+                "bytes",
+                "cut",
+                "shape",
+                "dtype",
+                "missing",
+                "extra",
+                "meta_types",
+                "meta_deep",
+                "values",
+                "fifo",
+                "devzero",
+            ]
+        )
+    )
     if kind in ("bytes", "cut"):
         return damaged(data, rng, "cut" if kind == "cut" else "mutated")
     if kind in ("fifo", "devzero"):
@@ -130,8 +148,9 @@ def damaged_entry(data: bytes, arrays: dict[str, np.ndarray], rng: np.random.Gen
     name = str(rng.choice(sorted(k for k in arrays if k != "meta")))
     meta = json.loads(str(arrays["meta"]))
     if kind == "shape":
-        out[name] = np.zeros((int(rng.integers(0, 40)),) + arrays[name].shape[1:],
-                             arrays[name].dtype)
+        out[name] = np.zeros(
+            (int(rng.integers(0, 40)),) + arrays[name].shape[1:], arrays[name].dtype
+        )
     elif kind == "dtype":
         out[name] = arrays[name].astype(str(rng.choice(["<f8", "<i4", "u1", "<U3"])))
     elif kind == "missing":
@@ -176,8 +195,7 @@ def cache_case(rng: np.random.Generator, cache: dict, steps: collections.Counter
         with contextlib.redirect_stderr(err):
             got = load_session(cache["log"])
         if len(got) != cache["utterances"]:
-            raise AssertionError(f"rebuilt with {len(got)} utterances, not "
-                                 f"{cache['utterances']}")
+            raise AssertionError(f"rebuilt with {len(got)} utterances, not {cache['utterances']}")
         steps["session cache"] += 1
     else:
         answers = AnswerCache(cache["llm_root"])
@@ -185,8 +203,15 @@ def cache_case(rng: np.random.Generator, cache: dict, steps: collections.Counter
         answers.put(key, CachedAnswer('{"respond_to": "A"}', 0.5), {"model": "m"})
         blob = answers.path(key).read_bytes()
         kind = int(rng.integers(4))
-        put_entry(answers.path(key), ["fifo", "devzero", damaged(blob, rng, "mutated"),
-                                      ("[" * int(rng.integers(1, 100_000))).encode()][kind])
+        put_entry(
+            answers.path(key),
+            [
+                "fifo",
+                "devzero",
+                damaged(blob, rng, "mutated"),
+                ("[" * int(rng.integers(1, 100_000))).encode(),
+            ][kind],
+        )
         with contextlib.redirect_stderr(err):
             answers.get(key)
         steps["answer cache"] += 1
@@ -196,22 +221,42 @@ def cache_case(rng: np.random.Generator, cache: dict, steps: collections.Counter
     steps["cache warnings"] += len(warned)
 
 
-LIST_LINES = ["{log}", "relative.mcap", "../../etc/passwd", "a\0b.mcap", "x" * 5000 + ".mcap",
-              "file:///dev/zero", "gs://bucket/x.mcap", "s3://bucket/day/x.mcap",
-              "http://example.com/x.mcap", "# a comment", "   ", "\x1b[31mred.mcap",
-              "C:\\logs\\x.mcap", "~/x.mcap", "/dev/zero", "{log} # trailing comment",
-              "zz://" + "y" * 300]
+LIST_LINES = [
+    "{log}",
+    "relative.mcap",
+    "../../etc/passwd",
+    "a\0b.mcap",
+    "x" * 5000 + ".mcap",
+    "file:///dev/zero",
+    "gs://bucket/x.mcap",
+    "s3://bucket/day/x.mcap",
+    "http://example.com/x.mcap",
+    "# a comment",
+    "   ",
+    "\x1b[31mred.mcap",
+    "C:\\logs\\x.mcap",
+    "~/x.mcap",
+    "/dev/zero",
+    "{log} # trailing comment",
+    "zz://" + "y" * 300,
+]
 
 
-def list_case(rng: np.random.Generator, folder: Path, log: Path,
-              steps: collections.Counter) -> None:
+def list_case(
+    rng: np.random.Generator, folder: Path, log: Path, steps: collections.Counter
+) -> None:
     from mhri_replay.logs.corpus import resolve_corpus
 
     # Most lines good (a log, a comment, a blank), some of anything: half the files name
     # only logs, and the rest must be refused by a line number.
-    lines = [(LIST_LINES[int(rng.integers(len(LIST_LINES)))] if rng.random() < 0.08
-              else str(rng.choice(["{log}", "# a comment", "", "{log} # trailing comment"]))
-              ).format(log=log) for _ in range(int(rng.integers(0, 12)))]
+    lines = [
+        (
+            LIST_LINES[int(rng.integers(len(LIST_LINES)))]
+            if rng.random() < 0.08
+            else str(rng.choice(["{log}", "# a comment", "", "{log} # trailing comment"]))
+        ).format(log=log)
+        for _ in range(int(rng.integers(0, 12)))
+    ]
     raw = "\n".join(lines).encode("utf-8", "surrogateescape")
     if rng.random() < 0.2:
         raw = damaged(raw or b"x", rng, "mutated")
@@ -255,17 +300,43 @@ def cut_losses(folder: Path, seconds: float, cuts: int) -> list[float]:
     return lost
 
 
-KINDS = ("hostile", "mutated", "cut", "cache", "list", "faces", "weights", "whisper", "frames",
-         "table", "plugin", "endpoint")
+KINDS = (
+    "hostile",
+    "mutated",
+    "cut",
+    "cache",
+    "list",
+    "faces",
+    "weights",
+    "whisper",
+    "frames",
+    "table",
+    "plugin",
+    "endpoint",
+)
 KIND_P = (0.17, 0.07, 0.05, 0.09, 0.05, 0.1, 0.08, 0.04, 0.03, 0.12, 0.1, 0.1)
 
 _FLOOD: list[bytes] = []  # the log of 20,500 faces messages in one utterance, once written
-FACE_VALUES = [10.0, 0.0, -5.0, 16384.0, -16384.0, 16385.0, 1e308, -1e308, float("nan"),
-               float("inf"), -float("inf"), 3e38, 1e-300]
+FACE_VALUES = [
+    10.0,
+    0.0,
+    -5.0,
+    16384.0,
+    -16384.0,
+    16385.0,
+    1e308,
+    -1e308,
+    float("nan"),
+    float("inf"),
+    -float("inf"),
+    3e38,
+    1e-300,
+]
 
 
-def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
-               steps: collections.Counter) -> None:
+def faces_case(
+    rng: np.random.Generator, made, path: Path, model, shipped, steps: collections.Counter
+) -> None:
     """A valid log with drawn faces messages, run as a log case; the shipped model's
     probabilities must be finite."""
     from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
@@ -277,8 +348,11 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
     wild = rng.random() < 0.5  # half the logs hold only values a camera gives
 
     def value() -> float:
-        return (float(rng.uniform(-10, 60)) if not wild or rng.random() < 0.995
-                else float(FACE_VALUES[int(rng.integers(len(FACE_VALUES)))]))
+        return (
+            float(rng.uniform(-10, 60))
+            if not wild or rng.random() < 0.995
+            else float(FACE_VALUES[int(rng.integers(len(FACE_VALUES)))])
+        )
 
     ids = [p.id for p in made.info.participants] + ["?", "nobody", "\x1b[31m"]
     messages = []
@@ -291,25 +365,42 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
     n_msgs = 20_500 if flood else int(rng.integers(0, 60))
     one = None
     for k in range(n_msgs):
-        t = (u.start_ns + k * 10_000) if flood else int(rng.integers(made.frames[0][1],
-                                                                     made.frames[-1][1]))
+        t = (
+            (u.start_ns + k * 10_000)
+            if flood
+            else int(rng.integers(made.frames[0][1], made.frames[-1][1]))
+        )
         if one is not None and flood:
             messages.append(("scene", t, one))
             continue
         msg = ImageAnnotations()
         for _ in range(pick_count(rng, wild)):
             landmarks = rng.random() < 0.4
-            p = msg.points.add(type=PointsAnnotation.Type.POINTS if landmarks
-                               else PointsAnnotation.Type.LINE_LOOP)
-            n = (5 if landmarks else 4) if not wild or rng.random() < 0.9 \
+            p = msg.points.add(
+                type=PointsAnnotation.Type.POINTS if landmarks else PointsAnnotation.Type.LINE_LOOP
+            )
+            n = (
+                (5 if landmarks else 4)
+                if not wild or rng.random() < 0.9
                 else int(rng.integers(0, 13))
+            )
             for _ in range(n):
                 p.points.add(x=value(), y=value())
-            track = str(int(rng.integers(0, 4))) if not wild or rng.random() < 0.95 else str(
-                rng.choice(["-1", "x", "9" * 30, "1e3", ""]))
-            for key, v in (("participant", str(rng.choice(ids))), ("track", track),
-                           ("score", str(rng.choice(["0.9", "1", "2", "nan", "-0", "x"]))
-                            if wild and rng.random() < 0.1 else "0.8")):
+            track = (
+                str(int(rng.integers(0, 4)))
+                if not wild or rng.random() < 0.95
+                else str(rng.choice(["-1", "x", "9" * 30, "1e3", ""]))
+            )
+            for key, v in (
+                ("participant", str(rng.choice(ids))),
+                ("track", track),
+                (
+                    "score",
+                    str(rng.choice(["0.9", "1", "2", "nan", "-0", "x"]))
+                    if wild and rng.random() < 0.1
+                    else "0.8",
+                ),
+            ):
                 p.metadata.add(key=key, value=v)
             if landmarks:
                 p.metadata.add(key="part", value="landmarks")
@@ -325,11 +416,16 @@ def faces_case(rng: np.random.Generator, made, path: Path, model, shipped,
     rows, _ = evaluate_logs(shipped, [str(path)])
     steps["faces (shipped model)"] += 1
     # The model's own rows with probabilities (the baselines beside it have none: NaN).
-    own = rows[(rows["method"] == shipped.name) & rows["response_probs"].notna()] \
-        if "response_p" in rows else rows.iloc[:0]
+    own = (
+        rows[(rows["method"] == shipped.name) & rows["response_probs"].notna()]
+        if "response_p" in rows
+        else rows.iloc[:0]
+    )
     probs = [v for text in own["response_probs"] for v in json.loads(text).values()]
-    if not np.isfinite(own["response_p"].to_numpy(float)).all() \
-            or not np.isfinite(np.asarray(probs, float)).all():
+    if (
+        not np.isfinite(own["response_p"].to_numpy(float)).all()
+        or not np.isfinite(np.asarray(probs, float)).all()
+    ):
         raise AssertionError("the shipped model's probabilities are not finite")
 
 
@@ -339,8 +435,9 @@ def pick_count(rng: np.random.Generator, wild: bool) -> int:
     return int(rng.choice([0, 64, 65, 129, 200]))
 
 
-def weights_case(rng: np.random.Generator, weights: dict, path: Path, log: Path,
-                 steps: collections.Counter) -> None:
+def weights_case(
+    rng: np.random.Generator, weights: dict, path: Path, log: Path, steps: collections.Counter
+) -> None:
     """The shipped weights-only file damaged one way, loaded and (when it loads) run."""
     from safetensors.numpy import save_file
 
@@ -348,8 +445,23 @@ def weights_case(rng: np.random.Generator, weights: dict, path: Path, log: Path,
     from mhri_replay.model.checkpoint import load_checkpoint
     from mhri_replay.model.weights import META_KEY
 
-    kind = str(rng.choice(["bytes", "cut", "length", "meta_json", "meta_deep", "meta_value",
-                           "name", "hashed", "shape", "dtype", "values"]))
+    kind = str(
+        rng.choice(
+            [
+                "bytes",
+                "cut",
+                "length",
+                "meta_json",
+                "meta_deep",
+                "meta_value",
+                "name",
+                "hashed",
+                "shape",
+                "dtype",
+                "values",
+            ]
+        )
+    )
     meta, arrays = json.loads(weights["meta"]), dict(weights["arrays"])
     raw_meta = None
     if kind in ("bytes", "cut"):
@@ -367,12 +479,14 @@ def weights_case(rng: np.random.Generator, weights: dict, path: Path, log: Path,
         elif kind == "meta_value":
             key = str(rng.choice(sorted(meta)))
             meta[key] = [None, 7, "x", {"a": [1]}, [[1]], 1e308, -1, "9" * 5000][
-                int(rng.integers(8))]
+                int(rng.integers(8))
+            ]
         elif kind == "name":
             meta["name"] = "\x1b]0;title\x07\n" + "x" * int(rng.integers(0, 5000))
         elif kind == "hashed":
-            meta["text_encoder"] = "hashed:" + str(rng.choice(["9" * 5000, "0", "²", "-1",
-                                                               "65537", "16"]))
+            meta["text_encoder"] = "hashed:" + str(
+                rng.choice(["9" * 5000, "0", "²", "-1", "65537", "16"])
+            )
         else:
             name = str(rng.choice(sorted(arrays)))
             a = arrays[name]
@@ -383,8 +497,9 @@ def weights_case(rng: np.random.Generator, weights: dict, path: Path, log: Path,
             else:
                 v = a.copy()
                 if v.dtype.kind == "f" and v.size:
-                    v.reshape(-1)[int(rng.integers(v.size))] = float(rng.choice(
-                        [3e38, -3e38, 1e30, np.nan, np.inf]))
+                    v.reshape(-1)[int(rng.integers(v.size))] = float(
+                        rng.choice([3e38, -3e38, 1e30, np.nan, np.inf])
+                    )
                     if rng.random() < 0.5:
                         v[...] = float(rng.choice([3e38, 1e20]))
                 arrays[name] = v
@@ -395,8 +510,9 @@ def weights_case(rng: np.random.Generator, weights: dict, path: Path, log: Path,
     steps["weights run"] += 1
 
 
-def whisper_case(rng: np.random.Generator, source: Path, folder: Path,
-                 steps: collections.Counter, drawn: dict) -> None:
+def whisper_case(
+    rng: np.random.Generator, source: Path, folder: Path, steps: collections.Counter, drawn: dict
+) -> None:
     """A Whisper folder damaged one way, loaded by load_engine."""
     import shutil
 
@@ -421,8 +537,7 @@ def whisper_case(rng: np.random.Generator, source: Path, folder: Path,
         depth = int(rng.integers(50, 200_000))
         (folder / "config.json").write_text("[" * depth + "]" * depth)
     elif kind == "json":
-        (folder / name).write_bytes(damaged((folder / name).read_bytes() or b"{}", rng,
-                                            "mutated"))
+        (folder / name).write_bytes(damaged((folder / name).read_bytes() or b"{}", rng, "mutated"))
     elif kind == "sparse":
         with open(folder / str(rng.choice(["model.bin", "model.safetensors"])), "wb") as f:
             f.truncate(100 << 30)
@@ -444,9 +559,19 @@ def frames_case(rng: np.random.Generator, folder: Path, steps: collections.Count
 
     frames = []
     for k in range(int(rng.integers(1, 4))):
-        w, h = (int(rng.integers(2, 700)), int(rng.integers(2, 500))) if rng.random() < 0.85 \
-            else [(2049, 1089), (1920, 1080), (2048, 1088), (4096, 2304), (8000, 8000),
-                  (1, 1), (8192, 8192)][int(rng.integers(7))]
+        w, h = (
+            (int(rng.integers(2, 700)), int(rng.integers(2, 500)))
+            if rng.random() < 0.85
+            else [
+                (2049, 1089),
+                (1920, 1080),
+                (2048, 1088),
+                (4096, 2304),
+                (8000, 8000),
+                (1, 1),
+                (8192, 8192),
+            ][int(rng.integers(7))]
+        )
         # Real pixels up to 1920 x 1080; larger sizes by their header only (the size is
         # checked there, before a pixel is decoded).
         if rng.random() < 0.2 or w * h > 1920 * 1080:
@@ -463,14 +588,43 @@ def frames_case(rng: np.random.Generator, folder: Path, steps: collections.Count
 
 
 # --- methods from outside: predictions tables, python: outputs, endpoint answers -------------
-CELLS = ["none", "A", "B", "A+B", "B+A", "A+A", "robot", "Z", "no decision", "", "\x1b]0;t\x07",
-         "=cmd|' /C calc'!A0", "-1", "x" * 70_000, "\nFORGED", "nan"]
-PROBS = ['{"none": 0.7, "A": 0.2, "B": 0.1}', '{"none": NaN, "A": 1}', '{"none": Infinity}',
-         '{"none": -1, "A": 2}', '{"none": 1e308}', '{"none": 0.2}', '{"Z": 1.0}', "[1, 2]",
-         '"text"', "{not json", "[" * 50_000, '{"none": "0.5", "A": 0.5}', "", "null",
-         '{"none": 1.0, "none ": 0.0}', "{" * 40 + "}" * 40]
-SECONDS = [0.01, 0.0, -1.0, -1e300, 1e300, float("nan"), float("inf"), "abc", "", 3600.0,
-           3601.0]
+CELLS = [
+    "none",
+    "A",
+    "B",
+    "A+B",
+    "B+A",
+    "A+A",
+    "robot",
+    "Z",
+    "no decision",
+    "",
+    "\x1b]0;t\x07",
+    "=cmd|' /C calc'!A0",
+    "-1",
+    "x" * 70_000,
+    "\nFORGED",
+    "nan",
+]
+PROBS = [
+    '{"none": 0.7, "A": 0.2, "B": 0.1}',
+    '{"none": NaN, "A": 1}',
+    '{"none": Infinity}',
+    '{"none": -1, "A": 2}',
+    '{"none": 1e308}',
+    '{"none": 0.2}',
+    '{"Z": 1.0}',
+    "[1, 2]",
+    '"text"',
+    "{not json",
+    "[" * 50_000,
+    '{"none": "0.5", "A": 0.5}',
+    "",
+    "null",
+    '{"none": 1.0, "none ": 0.0}',
+    "{" * 40 + "}" * 40,
+]
+SECONDS = [0.01, 0.0, -1.0, -1e300, 1e300, float("nan"), float("inf"), "abc", "", 3600.0, 3601.0]
 
 
 def _cell(rng: np.random.Generator, options: list, sane: float = 0.85):
@@ -490,10 +644,16 @@ def table_case(rng: np.random.Generator, folder: Path, made, steps: collections.
 
     rows = []
     for u in made.utterances:
-        rows.append({"session": _cell(rng, [made.info.session_id, "other", "\x1b[2J"], 0.95),
-                     "utterance_id": _cell(rng, [u.id, "u999", "", u.id + "\n"], 0.95),
-                     "response_pred": _cell(rng, CELLS), "response_probs": _cell(rng, PROBS),
-                     "model_seconds": _cell(rng, SECONDS), "total_seconds": _cell(rng, SECONDS)})
+        rows.append(
+            {
+                "session": _cell(rng, [made.info.session_id, "other", "\x1b[2J"], 0.95),
+                "utterance_id": _cell(rng, [u.id, "u999", "", u.id + "\n"], 0.95),
+                "response_pred": _cell(rng, CELLS),
+                "response_probs": _cell(rng, PROBS),
+                "model_seconds": _cell(rng, SECONDS),
+                "total_seconds": _cell(rng, SECONDS),
+            }
+        )
     if rng.random() < 0.2 and rows:
         rows = [rows[int(k)] for k in rng.integers(0, len(rows), int(rng.integers(0, 12)))]
     df = pd.DataFrame(rows)
@@ -546,14 +706,24 @@ class _Plugin:
             if rng.random() < 0.05:
                 continue  # left out
             to = _cell(rng, [(), ("A",), ("B",), ("A", "A"), ("robot",), ("Z",), "A", (1,)])
-            p = decision(u.id if rng.random() > 0.03 else "u999", i, to if isinstance(to, tuple)
-                         else ())
+            p = decision(
+                u.id if rng.random() > 0.03 else "u999", i, to if isinstance(to, tuple) else ()
+            )
             if not isinstance(to, tuple):
                 p.respond_to = to
             if rng.random() < 0.2:
-                p.response_probs = _cell(rng, [{"none": 0.5, "A": 0.5}, {"none": float("nan")},
-                                              {"none": 2.0}, {"Q": 1.0}, "x", {"none": "1"},
-                                              {1: 1.0}])
+                p.response_probs = _cell(
+                    rng,
+                    [
+                        {"none": 0.5, "A": 0.5},
+                        {"none": float("nan")},
+                        {"none": 2.0},
+                        {"Q": 1.0},
+                        "x",
+                        {"none": "1"},
+                        {1: 1.0},
+                    ],
+                )
             if rng.random() < 0.1:
                 p.model_seconds = _cell(rng, [0.1, -5.0, float("inf"), "slow", None])
             if rng.random() < 0.05:
@@ -577,16 +747,42 @@ def plugin_case(rng: np.random.Generator, made, steps: collections.Counter) -> N
     from mhri_replay.engine.results import result_rows
     from mhri_replay.logs.reader import SessionLog
 
-    parts = ("check", "name", "report", "notes", "describe", "majority", "class_names",
-             "files", "reference")
+    parts = (
+        "check",
+        "name",
+        "report",
+        "notes",
+        "describe",
+        "majority",
+        "class_names",
+        "files",
+        "reference",
+    )
     PLUGIN_STATE.clear()
     PLUGIN_STATE.update(
-        rng=rng, init_raises=rng.random() < 0.03,
+        rng=rng,
+        init_raises=rng.random() < 0.03,
         raises={p for p in parts if rng.random() < 0.04},
-        odd={p: _cell(rng, [None, 5, "text", ["a", 1], {"k": float("nan")}, lambda *a: 7,
-                            lambda *a: ["x"], lambda *a: {"k": object()}], 0.0)
-             for p in parts if rng.random() < 0.06},
-        predictions_raise=KeyError("boom") if rng.random() < 0.03 else None)
+        odd={
+            p: _cell(
+                rng,
+                [
+                    None,
+                    5,
+                    "text",
+                    ["a", 1],
+                    {"k": float("nan")},
+                    lambda *a: 7,
+                    lambda *a: ["x"],
+                    lambda *a: {"k": object()},
+                ],
+                0.0,
+            )
+            for p in parts
+            if rng.random() < 0.06
+        },
+        predictions_raise=KeyError("boom") if rng.random() < 0.03 else None,
+    )
     mod = types.ModuleType("fuzz_plugin")
     mod.make = _Plugin
     sys.modules["fuzz_plugin"] = mod
@@ -605,9 +801,14 @@ def plugin_case(rng: np.random.Generator, made, steps: collections.Counter) -> N
 
 
 ENDPOINT: dict = {"reply": b""}
-REPLY_HEADS = [b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n", b"HTTP/1.1 500 \x1b]0;t\x07\r\n",
-               b"HTTP/1.1 302 Found\r\nLocation: http://evil/\r\n", b"HTTP/1.0 200\r\n",
-               b"HTXP/9 what\r\n", b"HTTP/1.1 200 OK\r\n" + b"X: 1\r\n" * 120]
+REPLY_HEADS = [
+    b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n",
+    b"HTTP/1.1 500 \x1b]0;t\x07\r\n",
+    b"HTTP/1.1 302 Found\r\nLocation: http://evil/\r\n",
+    b"HTTP/1.0 200\r\n",
+    b"HTXP/9 what\r\n",
+    b"HTTP/1.1 200 OK\r\n" + b"X: 1\r\n" * 120,
+]
 
 
 def endpoint_server() -> int:
@@ -628,7 +829,7 @@ def endpoint_server() -> int:
                 reply, trickle = ENDPOINT["reply"], ENDPOINT.get("trickle", 0.0)
                 if trickle:
                     for k in range(0, len(reply), 16):
-                        conn.sendall(reply[k:k + 16])
+                        conn.sendall(reply[k : k + 16])
                         time.sleep(trickle)
                 else:
                     conn.sendall(reply)
@@ -654,29 +855,51 @@ def endpoint_case(rng: np.random.Generator, port: int, made, steps: collections.
     from mhri_replay.llm.method import LlmConfig, LlmMethod
     from mhri_replay.logs.reader import SessionLog
 
-    content = _cell(rng, ['{"respond_to": "none"}', '{"respond_to": "A"}', "A", "B+A",
-                          '{"respond_to": 5}', "\x1b]0;t\x07", "[" * 5000, "x" * 5000,
-                          '{"respond_to": "none", "x": 1}', ""], 0.5)
-    doc: object = {"choices": [{"index": 0, "message": {"role": "assistant",
-                                                        "content": content}}]}
+    content = _cell(
+        rng,
+        [
+            '{"respond_to": "none"}',
+            '{"respond_to": "A"}',
+            "A",
+            "B+A",
+            '{"respond_to": 5}',
+            "\x1b]0;t\x07",
+            "[" * 5000,
+            "x" * 5000,
+            '{"respond_to": "none", "x": 1}',
+            "",
+        ],
+        0.5,
+    )
+    doc: object = {"choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}
     if rng.random() < 0.15:
-        doc = _cell(rng, [{"choices": []}, {"choices": [{"message": {"content": 7}}]}, [],
-                          "x", {"choices": [{"message": None}]}], 0.0)
+        doc = _cell(
+            rng,
+            [
+                {"choices": []},
+                {"choices": [{"message": {"content": 7}}]},
+                [],
+                "x",
+                {"choices": [{"message": None}]},
+            ],
+            0.0,
+        )
     body = _json.dumps(doc).encode()
     if rng.random() < 0.15:
         body = damaged(body, rng, "mutated")
     if rng.random() < 0.1:
-        body = body[:int(rng.integers(0, len(body) + 1))]
+        body = body[: int(rng.integers(0, len(body) + 1))]
     if rng.random() < 0.05:
         body = b"[" * 200_000
     head = _cell(rng, REPLY_HEADS, 0.8)
     length = len(body) if rng.random() > 0.1 else int(rng.integers(0, 2 * len(body) + 2))
-    ENDPOINT["reply"] = head + b"Content-Length: %d\r\nConnection: close\r\n\r\n" % length \
-        + body
+    ENDPOINT["reply"] = head + b"Content-Length: %d\r\nConnection: close\r\n\r\n" % length + body
     ENDPOINT["trickle"] = 0.3 if rng.random() < 0.02 else 0.0
     said: list[str] = []
-    method = LlmMethod(LlmConfig(url=f"http://127.0.0.1:{port}/v1", model="m", cache=False,
-                                 timeout_s=1.0), echo=lambda line, err=False: said.append(line))
+    method = LlmMethod(
+        LlmConfig(url=f"http://127.0.0.1:{port}/v1", model="m", cache=False, timeout_s=1.0),
+        echo=lambda line, err=False: said.append(line),
+    )
     log = SessionLog(made.path)
     method.check(log)
     preds = list(method.predictions(log))
@@ -695,8 +918,11 @@ def shipped_weights() -> dict:
 
     path = default_weights_path()
     with safe_open(str(path), "numpy") as f:
-        return {"data": path.read_bytes(), "meta": f.metadata()[META_KEY],
-                "arrays": {k: f.get_tensor(k) for k in f.keys()}}  # noqa: SIM118
+        return {
+            "data": path.read_bytes(),
+            "meta": f.metadata()[META_KEY],
+            "arrays": {k: f.get_tensor(k) for k in f.keys()},  # noqa: SIM118
+        }
 
 
 def packaged_whisper_files() -> Path:
@@ -719,23 +945,50 @@ def seed_caches(tmp: Path, log: Path) -> dict:
     (entry,) = (tmp / "cache" / "session").glob("*.npz")
     with np.load(entry) as z:
         arrays = {k: z[k] for k in z.files}
-    return {"log": log, "entry": entry, "data": entry.read_bytes(), "arrays": arrays,
-            "utterances": n, "llm_root": tmp / "cache" / "llm"}
+    return {
+        "log": log,
+        "entry": entry,
+        "data": entry.read_bytes(),
+        "arrays": arrays,
+        "utterances": n,
+        "llm_root": tmp / "cache" / "llm",
+    }
 
 
 @click.command()
 @click.option("--cases", type=click.IntRange(1), default=1000, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--timeout", type=click.IntRange(1), default=20, show_default=True,
-              help="Seconds a case may take before it counts as a hang.")
+@click.option(
+    "--timeout",
+    type=click.IntRange(1),
+    default=20,
+    show_default=True,
+    help="Seconds a case may take before it counts as a hang.",
+)
 @click.option("--cuts", type=click.IntRange(0), default=360, show_default=True)
 @click.option("--cut-seconds", type=float, default=60.0, show_default=True)
-@click.option("--kinds", default=",".join(KINDS), show_default=True,
-              help="The kinds of case to draw (comma-separated), at their shares.")
-@click.option("--report-every", type=click.IntRange(1), default=1000, show_default=True,
-              help="Print the counts so far every this many cases.")
-def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
-         kinds: str, report_every: int) -> None:
+@click.option(
+    "--kinds",
+    default=",".join(KINDS),
+    show_default=True,
+    help="The kinds of case to draw (comma-separated), at their shares.",
+)
+@click.option(
+    "--report-every",
+    type=click.IntRange(1),
+    default=1000,
+    show_default=True,
+    help="Print the counts so far every this many cases.",
+)
+def main(
+    cases: int,
+    seed: int,
+    timeout: int,
+    cuts: int,
+    cut_seconds: float,
+    kinds: str,
+    report_every: int,
+) -> None:
     from conftest import write_log
     from hostile import hostile_log
     from tiny_models import tiny_corpus, train_tiny
@@ -829,22 +1082,28 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
             if took > slowest[0]:
                 slowest = (took, label)
             if (i + 1) % report_every == 0 and i + 1 < cases:
-                print(f"  after {i + 1} cases, {time.perf_counter() - started:.0f} s: "
-                      f"{len(escapes)} tracebacks, {len(hangs)} hangs, {peak_mb():.0f} MB peak",
-                      flush=True)
+                print(
+                    f"  after {i + 1} cases, {time.perf_counter() - started:.0f} s: "
+                    f"{len(escapes)} tracebacks, {len(hangs)} hangs, {peak_mb():.0f} MB peak",
+                    flush=True,
+                )
     wall = time.perf_counter() - started
 
-    print(f"cases: {cases} ({', '.join(f'{k} {v}' for k, v in sorted(counts.items()))}) "
-          f"in {wall:.0f} s ({cases / wall:.1f} cases/s), one process, seed {seed}")
-    print(f"  ran to the end: info {steps['info']}, replay {steps['replay']}, "
-          f"eval {steps['eval']}; session cache {steps['session cache']} (rebuilt), answer "
-          f"cache {steps['answer cache']}, {steps['cache warnings']} one-line warnings; "
-          f"list files {steps['list']}; faces with the shipped model "
-          f"{steps['faces (shipped model)']} (finite); weights files loaded "
-          f"{steps['weights loaded']}, run {steps['weights run']}; Whisper folders loaded "
-          f"{steps['whisper loaded']}; frame sets encoded {steps['frames encoded']}; "
-          f"predictions tables scored {steps['table scored']}; python: methods scored "
-          f"{steps['plugin scored']}; endpoint answers {steps['endpoint answers']}")
+    print(
+        f"cases: {cases} ({', '.join(f'{k} {v}' for k, v in sorted(counts.items()))}) "
+        f"in {wall:.0f} s ({cases / wall:.1f} cases/s), one process, seed {seed}"
+    )
+    print(
+        f"  ran to the end: info {steps['info']}, replay {steps['replay']}, "
+        f"eval {steps['eval']}; session cache {steps['session cache']} (rebuilt), answer "
+        f"cache {steps['answer cache']}, {steps['cache warnings']} one-line warnings; "
+        f"list files {steps['list']}; faces with the shipped model "
+        f"{steps['faces (shipped model)']} (finite); weights files loaded "
+        f"{steps['weights loaded']}, run {steps['weights run']}; Whisper folders loaded "
+        f"{steps['whisper loaded']}; frame sets encoded {steps['frames encoded']}; "
+        f"predictions tables scored {steps['table scored']}; python: methods scored "
+        f"{steps['plugin scored']}; endpoint answers {steps['endpoint answers']}"
+    )
     print(f"  one-line errors: {', '.join(f'{k} {v}' for k, v in errors.most_common())}")
     print(f"  tracebacks: {len(escapes)}")
     for e in escapes[:5]:
@@ -854,9 +1113,11 @@ def main(cases: int, seed: int, timeout: int, cuts: int, cut_seconds: float,
     print(f"  peak memory (max RSS of the process): {peak_mb():.0f} MB")
     if cuts:
         lost = cut_losses(tmp, cut_seconds, cuts)
-        print(f"cut-off log ({cut_seconds:.0f} s, {len(lost)} cuts inside its chunks): log time "
-              f"lost: median {np.median(lost):.2f} s, worst {max(lost):.2f} s, "
-              f"{sum(x > 1.0 for x in lost)} cuts over 1 s")
+        print(
+            f"cut-off log ({cut_seconds:.0f} s, {len(lost)} cuts inside its chunks): log time "
+            f"lost: median {np.median(lost):.2f} s, worst {max(lost):.2f} s, "
+            f"{sum(x > 1.0 for x in lost)} cuts over 1 s"
+        )
     print(f"cases that escaped are kept in {tmp}")
 
 

@@ -44,11 +44,17 @@ def mhri(*args: str) -> float:
     env = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     import os
 
-    proc = subprocess.run([sys.executable, "-m", "mhri_replay", *args], capture_output=True,
-                          text=True, env={**os.environ, **env})
+    proc = subprocess.run(
+        [sys.executable, "-m", "mhri_replay", *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+    )
     if proc.returncode:
-        raise SystemExit(f"failed ({proc.returncode}): mhri-replay {' '.join(args)}\n"
-                         f"{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
+        raise SystemExit(
+            f"failed ({proc.returncode}): mhri-replay {' '.join(args)}\n"
+            f"{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
+        )
     return time.perf_counter() - t0
 
 
@@ -58,8 +64,7 @@ def sha(data: str | bytes) -> str:
 
 def untimed(value):
     if isinstance(value, dict):
-        return {k: untimed(v) for k, v in value.items()
-                if not any(t in k for t in TIMED)}
+        return {k: untimed(v) for k, v in value.items() if not any(t in k for t in TIMED)}
     if isinstance(value, list):
         return [untimed(v) for v in value]
     return value
@@ -102,8 +107,12 @@ def recording_digest(path: Path) -> tuple[str, int, int]:
         for chunk in reader.stream(store=store):
             batch = chunk.to_record_batch().to_pylist()
             for row in batch:
-                kept = {k: v for k, v in row.items() if v is not None and k not in (
-                    "rerun.controls.RowId", "log_time", "RecordingInfo:start_time")}
+                kept = {
+                    k: v
+                    for k, v in row.items()
+                    if v is not None
+                    and k not in ("rerun.controls.RowId", "log_time", "RecordingInfo:start_time")
+                }
                 rows.setdefault(chunk.entity_path, []).append(repr(sorted(kept.items())))
     text = "\n".join(f"{e}\t{r}" for e in sorted(rows) for r in sorted(rows[e]))
     return sha(text), len(rows), sum(len(r) for r in rows.values())
@@ -111,8 +120,10 @@ def recording_digest(path: Path) -> tuple[str, int, int]:
 
 def corpora(work: Path) -> tuple[Path, Path]:
     corpus, mic = work / "corpus", work / "corpus_mic"
-    for folder, args in ((corpus, ["--sessions", "12", "--seed", "7"]),
-                         (mic, ["--sessions", "6", "--seed", "8", "--mic", str(MIC)])):
+    for folder, args in (
+        (corpus, ["--sessions", "12", "--seed", "7"]),
+        (mic, ["--sessions", "6", "--seed", "8", "--mic", str(MIC)]),
+    ):
         if not folder.exists():  # written whole, then renamed: a cut-off run leaves none
             part = folder.with_name(folder.name + ".part")
             shutil.rmtree(part, ignore_errors=True)
@@ -125,8 +136,9 @@ def plain_flags() -> list[str]:
     """The train options of a model without the wide path nor early stopping, spelled
     the same before and after --wide/--validation took the recipe's defaults (before,
     there was no --no-wide: no wide path was the default)."""
-    helptext = subprocess.run([sys.executable, "-m", "mhri_replay", "train", "--help"],
-                              capture_output=True, text=True).stdout
+    helptext = subprocess.run(
+        [sys.executable, "-m", "mhri_replay", "train", "--help"], capture_output=True, text=True
+    ).stdout
     return ["--no-wide"] * ("--no-wide" in helptext) + ["--validation", "0"]
 
 
@@ -149,44 +161,89 @@ def main() -> int:
 
     with open(SAMPLE, "rb") as f:
         n = sum(1 for _ in make_reader(f).iter_messages())
-    print(f"python -c pass: {python_s:.3f} s; bare MCAP iteration of {SAMPLE.name}: "
-          f"{time.perf_counter() - t0:.3f} s ({n} messages)")
+    print(
+        f"python -c pass: {python_s:.3f} s; bare MCAP iteration of {SAMPLE.name}: "
+        f"{time.perf_counter() - t0:.3f} s ({n} messages)"
+    )
     corpus, mic = corpora(work)
-    runs = {"recipe": (corpus, ["--wide", "--validation", "0.2"]),
-            "plain": (corpus, plain_flags()),
-            "pixels": (mic, ["--folds", "2", "--epochs", "3", "--video-encoder", "cnn",
-                             "--people", "crops", "--audio-cues", "--mouth-cues",
-                             *plain_flags()])}
+    runs = {
+        "recipe": (corpus, ["--wide", "--validation", "0.2"]),
+        "plain": (corpus, plain_flags()),
+        "pixels": (
+            mic,
+            [
+                "--folds",
+                "2",
+                "--epochs",
+                "3",
+                "--video-encoder",
+                "cnn",
+                "--people",
+                "crops",
+                "--audio-cues",
+                "--mouth-cues",
+                *plain_flags(),
+            ],
+        ),
+    }
     chosen = args.runs.split(",")
     digests: dict[str, str] = {}
     for name, (logs, flags) in runs.items():
         if name not in chosen:
             continue
         model = out / f"{name}.pt"
-        s = mhri("train", str(logs), *COMMON, *flags, "--json", str(out / f"{name}.json"),
-                 "--predictions", str(out / f"{name}_cv.csv"), "--out", str(model))
+        s = mhri(
+            "train",
+            str(logs),
+            *COMMON,
+            *flags,
+            "--json",
+            str(out / f"{name}.json"),
+            "--predictions",
+            str(out / f"{name}_cv.csv"),
+            "--out",
+            str(model),
+        )
         digests[f"{name}: Table I"], methods = table_digest(out / f"{name}.json")
         digests[f"{name}: CV predictions"] = predictions_digest(out / f"{name}_cv.csv")
         digests[f"{name}: weights"] = weights_digest(model)
         print(f"\n{name}: train {' '.join(flags)} ({s:.0f} s)")
         for method, row in methods.items():
-            print(f"  {method:42s} " + " ".join(
-                f"{k}={v!r}" for k, v in row.items() if k.startswith(("AC", "respond",
-                                                                         "speaker", "listener"))))
-        s = mhri("eval", str(logs), "--model", str(model), "--workers", "0",
-                 "--predictions", str(out / f"{name}_eval.csv"))
+            print(
+                f"  {method:42s} "
+                + " ".join(
+                    f"{k}={v!r}"
+                    for k, v in row.items()
+                    if k.startswith(("AC", "respond", "speaker", "listener"))
+                )
+            )
+        s = mhri(
+            "eval",
+            str(logs),
+            "--model",
+            str(model),
+            "--workers",
+            "0",
+            "--predictions",
+            str(out / f"{name}_eval.csv"),
+        )
         digests[f"{name}: eval predictions"] = predictions_digest(out / f"{name}_eval.csv")
         print(f"  eval ({s:.0f} s)")
-    replays = [] if args.no_replay else [("default", "default")] + (
-        [("pixels", str(out / "pixels.pt"))] if "pixels" in chosen else [])
+    replays = (
+        []
+        if args.no_replay
+        else [("default", "default")]
+        + ([("pixels", str(out / "pixels.pt"))] if "pixels" in chosen else [])
+    )
     for name, model in replays:
         rrd = out / f"task_01_{name}.rrd"
         s = mhri(str(SAMPLE), "--model", model, "--save", str(rrd))
         digests[f"replay task_01 ({name} model)"], entities, rows = recording_digest(rrd)
-        print(f"\nreplay task_01 with the {name} model ({s:.0f} s): {entities} entities, "
-              f"{rows} rows read back")
-    before = json.loads((Path(args.compare) / "digests.json").read_text()) if args.compare \
-        else {}
+        print(
+            f"\nreplay task_01 with the {name} model ({s:.0f} s): {entities} entities, "
+            f"{rows} rows read back"
+        )
+    before = json.loads((Path(args.compare) / "digests.json").read_text()) if args.compare else {}
     (out / "digests.json").write_text(json.dumps(digests, indent=1))
     print(f"\n{'result':40s} {'digest':>18s}" + (f" {'earlier':>18s}" if before else ""))
     same = True

@@ -38,11 +38,17 @@ def make_video(path: Path, seconds: float, fps: float, size: tuple[int, int], se
     w, h = size
     rng = np.random.default_rng(seed)
     y, x = np.mgrid[0:h, 0:w]
-    base = np.stack([80 + 60 * np.sin(x / 90 + seed), 90 + 50 * np.cos(y / 70),
-                     100 + 40 * np.sin((x + y) / 120)], axis=-1)  # (H, W, 3)
+    base = np.stack(
+        [
+            80 + 60 * np.sin(x / 90 + seed),
+            90 + 50 * np.cos(y / 70),
+            100 + 40 * np.sin((x + y) / 120),
+        ],
+        axis=-1,
+    )  # (H, W, 3)
     for _ in range(12):
         x0, y0 = int(rng.integers(0, w - 80)), int(rng.integers(0, h - 80))
-        base[y0:y0 + 60, x0:x0 + 80] = rng.integers(30, 220, 3)
+        base[y0 : y0 + 60, x0 : x0 + 80] = rng.integers(30, 220, 3)
     base = base.astype(np.uint8)
     out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
     for k in range(round(seconds * fps)):
@@ -64,20 +70,28 @@ def make_inputs(folder: Path, seconds: float) -> ImportSources:
         wav.setnchannels(1)
         wav.setsampwidth(2)
         wav.setframerate(16000)
-        wav.writeframes((np.sin(np.arange(int(seconds * 16000)) / 8) * 3000).astype("<i2")
-                        .tobytes())
+        wav.writeframes(
+            (np.sin(np.arange(int(seconds * 16000)) / 8) * 3000).astype("<i2").tobytes()
+        )
     cues = ["WEBVTT", ""]
     for k in range(int(seconds // 3)):
         a, b = 3 * k + 0.5, 3 * k + 2.5
-        cues += [f"{int(a // 60):02d}:{a % 60:06.3f} --> {int(b // 60):02d}:{b % 60:06.3f}",
-                 f"<v {'AB'[k % 2]}>utterance {k}</v>", ""]
+        cues += [
+            f"{int(a // 60):02d}:{a % 60:06.3f} --> {int(b // 60):02d}:{b % 60:06.3f}",
+            f"<v {'AB'[k % 2]}>utterance {k}</v>",
+            "",
+        ]
     (folder / "t.vtt").write_text("\n".join(cues))
     (folder / "people.csv").write_text("id,role,name\nA,human,A\nB,human,B\nrobot,robot,R\n")
-    return ImportSources(participants=folder / "people.csv", scene=folder / "scene.mp4",
-                         eye=folder / "eye.mp4", audio=folder / "mic.wav",
-                         labels=LabelSources(transcripts=(folder / "t.vtt",)),
-                         start_ns=1_700_000_000 * 10**9,
-                         faces=None)  # import alone: bench/bench_faces.py times the faces
+    return ImportSources(
+        participants=folder / "people.csv",
+        scene=folder / "scene.mp4",
+        eye=folder / "eye.mp4",
+        audio=folder / "mic.wav",
+        labels=LabelSources(transcripts=(folder / "t.vtt",)),
+        start_ns=1_700_000_000 * 10**9,
+        faces=None,
+    )  # import alone: bench/bench_faces.py times the faces
 
 
 def decode_only(paths: list[Path]) -> int:
@@ -95,8 +109,11 @@ def decode_only(paths: list[Path]) -> int:
 @click.command()
 @click.option("--minutes", type=float, default=3.0, show_default=True)
 @click.option("--quality", type=int, default=80, show_default=True, help="JPEG quality.")
-@click.option("--inputs", type=click.Path(file_okay=False, path_type=Path),
-              help="Keep the made inputs here and reuse them on the next run.")
+@click.option(
+    "--inputs",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Keep the made inputs here and reuse them on the next run.",
+)
 def main(minutes: float, quality: int, inputs: Path | None) -> None:
     seconds = minutes * 60
     with tempfile.TemporaryDirectory() as tmp:
@@ -105,8 +122,10 @@ def main(minutes: float, quality: int, inputs: Path | None) -> None:
         t = time.perf_counter()
         src = make_inputs(folder, seconds)
         src.video = VideoSettings(quality=quality)
-        print(f"inputs: 2 x {seconds:.0f} s of 640x480 at 30 fps, audio, transcript "
-              f"(made in {time.perf_counter() - t:.1f} s)")
+        print(
+            f"inputs: 2 x {seconds:.0f} s of 640x480 at 30 fps, audio, transcript "
+            f"(made in {time.perf_counter() - t:.1f} s)"
+        )
         t = time.perf_counter()
         n = decode_only([src.scene, src.eye])
         t_decode = time.perf_counter() - t
@@ -115,16 +134,22 @@ def main(minutes: float, quality: int, inputs: Path | None) -> None:
         cpu = time.process_time() - cpu
         size = report.path.stat().st_size
         speed = seconds / report.seconds
-        print(f"baseline, OpenCV decode only: {n} frames in {t_decode:.1f} s "
-              f"({seconds / t_decode:.1f}x real time)")
-        print(f"import_session: {sum(report.frames.values())} frames, {report.audio_blocks} audio "
-              f"blocks, {report.utterances} utterances, {size / 1e6:.0f} MB, in "
-              f"{report.seconds:.1f} s = {speed:.1f}x real time "
-              f"({report.seconds / t_decode:.2f}x the decode-only time)")
+        print(
+            f"baseline, OpenCV decode only: {n} frames in {t_decode:.1f} s "
+            f"({seconds / t_decode:.1f}x real time)"
+        )
+        print(
+            f"import_session: {sum(report.frames.values())} frames, {report.audio_blocks} audio "
+            f"blocks, {report.utterances} utterances, {size / 1e6:.0f} MB, in "
+            f"{report.seconds:.1f} s = {speed:.1f}x real time "
+            f"({report.seconds / t_decode:.2f}x the decode-only time)"
+        )
         cores = os.cpu_count() or 1
-        print(f"CPU: {cpu:.1f} s on all threads ({cpu / report.seconds:.2f} cores busy on "
-              f"average; load average {os.getloadavg()[0]:.1f} on {cores} cores); with the "
-              f"cores free that is {seconds * cores / cpu:.1f}x real time")
+        print(
+            f"CPU: {cpu:.1f} s on all threads ({cpu / report.seconds:.2f} cores busy on "
+            f"average; load average {os.getloadavg()[0]:.1f} on {cores} cores); with the "
+            f"cores free that is {seconds * cores / cpu:.1f}x real time"
+        )
         met = "met" if speed >= TARGET_SPEED else "MISSED"
         print(f"target >= {TARGET_SPEED:.0f}x real time: {met}")
 

@@ -42,9 +42,23 @@ def import_mpgt(folder: Path, n: int, out: Path) -> list[Path]:
     logs = []
     for k in range(1, n + 1):
         src, dst = folder / f"convo{k}.txt", out / f"convo{k}.mcap"
-        rc = cli(["record", "import", "-p", str(people), "--blank-video", "640x480@10",
-                  "-t", str(src), "--respond-from-next-turn", "--scenario", "task",
-                  "-o", str(dst)])
+        rc = cli(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--blank-video",
+                "640x480@10",
+                "-t",
+                str(src),
+                "--respond-from-next-turn",
+                "--scenario",
+                "task",
+                "-o",
+                str(dst),
+            ]
+        )
         if rc != 0:
             raise SystemExit(f"{src}: import failed ({rc})")
         logs.append(dst)
@@ -60,27 +74,44 @@ def mcnemar(df, a: str, b: str) -> McNemar:
     return McNemar(int((ra & ~rb).sum()), int((rb & ~ra).sum()))
 
 
-def report(title: str, table: dict, model: str, llm: str, wall_s: float, test: McNemar,
-           ) -> None:
+def report(
+    title: str,
+    table: dict,
+    model: str,
+    llm: str,
+    wall_s: float,
+    test: McNemar,
+) -> None:
     rows = table["methods"]
-    print(f"\n{title} ({rows[model]['n']} scored utterances, {rows[model]['n (G != L)']} "
-          f"G != L; {wall_s:.0f} s wall)")
-    print(f"{'method':<22}{'AC (G != L)':>12}{'AC (G = L)':>12}{'AC':>8}{'no decision':>13}"
-          f"{'median s':>11}{'p99 s':>9}")
+    print(
+        f"\n{title} ({rows[model]['n']} scored utterances, {rows[model]['n (G != L)']} "
+        f"G != L; {wall_s:.0f} s wall)"
+    )
+    print(
+        f"{'method':<22}{'AC (G != L)':>12}{'AC (G = L)':>12}{'AC':>8}{'no decision':>13}"
+        f"{'median s':>11}{'p99 s':>9}"
+    )
     for name, row in rows.items():
+
         def pct(key: str, row=row) -> str:
             return f"{row[key]:.1f}" if row.get(key) is not None else "-"
+
         med = row.get("total ms (median)")
         p99 = row.get("total ms (p99)")
-        print(f"{name:<22}{pct('AC (G != L)'):>12}{pct('AC (G = L)'):>12}{pct('AC'):>8}"
-              f"{row.get('no decision', '-'):>13}"
-              f"{'-' if med is None else f'{med / 1e3:.4f}':>11}"
-              f"{'-' if p99 is None else f'{p99 / 1e3:.3f}':>9}")
+        print(
+            f"{name:<22}{pct('AC (G != L)'):>12}{pct('AC (G = L)'):>12}{pct('AC'):>8}"
+            f"{row.get('no decision', '-'):>13}"
+            f"{'-' if med is None else f'{med / 1e3:.4f}':>11}"
+            f"{'-' if p99 is None else f'{p99 / 1e3:.3f}':>9}"
+        )
     ratio = rows[llm]["total ms (median)"] / rows[model]["total ms (median)"]
-    print(f"LLM / model, median time a decision: {ratio:.0f}x; LLM answers: "
-          f"{table['llm']['answers']}")
-    print(f"exact McNemar: model only right {test.a_only}, LLM only right {test.b_only}, "
-          f"p = {test.p_value:.3g}")
+    print(
+        f"LLM / model, median time a decision: {ratio:.0f}x; LLM answers: {table['llm']['answers']}"
+    )
+    print(
+        f"exact McNemar: model only right {test.a_only}, LLM only right {test.b_only}, "
+        f"p = {test.p_value:.3g}"
+    )
 
 
 def main() -> None:
@@ -99,24 +130,41 @@ def main() -> None:
     args = ap.parse_args()
 
     lm = load_checkpoint(args.model)
-    cfg = LlmConfig(url=args.llm_url, model=args.llm_model, history=args.history,
-                    constrain=not args.free, cache=args.cache, timeout_s=120, slow_s=30)
+    cfg = LlmConfig(
+        url=args.llm_url,
+        model=args.llm_model,
+        history=args.history,
+        constrain=not args.free,
+        cache=args.cache,
+        timeout_s=120,
+        slow_s=30,
+    )
     out = {}
     with tempfile.TemporaryDirectory(prefix="bench-llm-") as tmp:
         sets = []
         if args.logs:
             sets.append(("simulated", [str(p) for p in find_logs([args.logs])[: args.sessions]]))
         if args.mpgt:
-            sets.append(("mpgt", [str(p) for p in import_mpgt(Path(args.mpgt),
-                                                              args.conversations, Path(tmp))]))
+            sets.append(
+                (
+                    "mpgt",
+                    [str(p) for p in import_mpgt(Path(args.mpgt), args.conversations, Path(tmp))],
+                )
+            )
         for name, paths in sets:
             llm = LlmMethod(cfg)  # fresh answer counts for each set
             t0 = time.perf_counter()
             df, table = evaluate_logs(lm, paths, llm)
-            report(f"{name}: {len(paths)} logs, model {lm.name} and {llm.name} "
-                   f"({llm.chat.where}, prompt {llm.template.name}, history {cfg.history}, "
-                   f"{'free text' if args.free else 'JSON schema'})", table, lm.name,
-                   llm.name, time.perf_counter() - t0, mcnemar(df, lm.name, llm.name))
+            report(
+                f"{name}: {len(paths)} logs, model {lm.name} and {llm.name} "
+                f"({llm.chat.where}, prompt {llm.template.name}, history {cfg.history}, "
+                f"{'free text' if args.free else 'JSON schema'})",
+                table,
+                lm.name,
+                llm.name,
+                time.perf_counter() - t0,
+                mcnemar(df, lm.name, llm.name),
+            )
             out[name] = table
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))

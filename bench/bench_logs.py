@@ -79,8 +79,10 @@ def bench_simulator(sessions: int) -> None:
             write_session(sim, cfg, Path(tmp) / f"s{i}.mcap")
             minutes += sim.duration_s / 60
         dt = time.perf_counter() - t
-    print(f"simulator: {sessions} sessions, {minutes:.1f} session-minutes in {dt:.1f} s = "
-          f"{minutes / dt:.2f} session-minutes/s ({minutes * 60 / dt:.0f}x real time)")
+    print(
+        f"simulator: {sessions} sessions, {minutes:.1f} session-minutes in {dt:.1f} s = "
+        f"{minutes / dt:.2f} session-minutes/s ({minutes * 60 / dt:.0f}x real time)"
+    )
 
 
 def simulated_log(folder: Path) -> list[Path]:

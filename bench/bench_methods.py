@@ -100,12 +100,17 @@ print(json.dumps({k: [float(np.median(v)) * 1e3, float(np.quantile(v, 0.99)) * 1
 
 
 def run(tree: Path, code: str, *args: str) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1",
-           "MKL_NUM_THREADS": "1"}
+    env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     code = code.replace("START", repr(time.time()))
     # run from the tree's root: `python -c` puts the working folder first on sys.path
-    proc = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True,
-                          text=True, check=True, cwd=tree)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tree,
+    )
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -117,20 +122,28 @@ def wall(cmd: list[str], env: dict | None = None) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("log", nargs="?", type=lambda p: str(Path(p).resolve()),
-                    default=str(REPO / "mhri_replay" / "sample_logs" / "task_01.mcap"))
+    ap.add_argument(
+        "log",
+        nargs="?",
+        type=lambda p: str(Path(p).resolve()),
+        default=str(REPO / "mhri_replay" / "sample_logs" / "task_01.mcap"),
+    )
     ap.add_argument("--before", type=Path, default=None, help="another checkout to compare")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=3, help="streams of the log a latency run")
     ap.add_argument("--replays", type=int, default=2, help="whole replays a tree (best of)")
     args = ap.parse_args()
-    bare = ("import sys; from mcap.reader import make_reader; "
-            "print(sum(1 for _ in make_reader(open(sys.argv[1], 'rb')).iter_messages()))")
+    bare = (
+        "import sys; from mcap.reader import make_reader; "
+        "print(sum(1 for _ in make_reader(open(sys.argv[1], 'rb')).iter_messages()))"
+    )
     py = min(wall([sys.executable, "-c", "pass"]) for _ in range(args.repeat))
     it = min(wall([sys.executable, "-c", bare, args.log]) for _ in range(args.repeat))
     trees = {"this tree": REPO, **({"before": args.before} if args.before else {})}
-    print(f"log: {Path(args.log).name}; best of {args.repeat} fresh processes; load "
-          f"{os.getloadavg()[0]:.1f}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(
+        f"log: {Path(args.log).name}; best of {args.repeat} fresh processes; load "
+        f"{os.getloadavg()[0]:.1f}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
     print(f"{'python -c pass':44s}{py:9.3f} s")
     print(f"{'bare mcap iteration of the log':44s}{it:9.3f} s")
     startup = {}
@@ -141,8 +154,10 @@ def main() -> None:
             s = got["startup_s"]
             startup[name] = min(startup.get(name, s), s)
     for name in trees:
-        print(f"{'start-up to the first decision, ' + name:44s}{startup[name]:9.3f} s"
-              f"{startup[name] / py:8.1f}x python -c pass")
+        print(
+            f"{'start-up to the first decision, ' + name:44s}{startup[name]:9.3f} s"
+            f"{startup[name] / py:8.1f}x python -c pass"
+        )
     if args.before:
         print(f"start-up ratio, this tree / before: {startup['this tree'] / startup['before']:.3f}")
     rep: dict[str, dict] = {}
@@ -152,12 +167,16 @@ def main() -> None:
             if name not in rep or got["wall_s"] < rep[name]["wall_s"]:
                 rep[name] = got
     for name in trees:
-        print(f"{'whole replay to .rrd, ' + name:44s}{rep[name]['wall_s']:9.3f} s"
-              f"{rep[name]['peak_mb']:9.1f} MB peak RSS")
+        print(
+            f"{'whole replay to .rrd, ' + name:44s}{rep[name]['wall_s']:9.3f} s"
+            f"{rep[name]['peak_mb']:9.1f} MB peak RSS"
+        )
     if args.before:
-        print(f"replay ratio, this tree / before: wall "
-              f"{rep['this tree']['wall_s'] / rep['before']['wall_s']:.3f}, peak RSS "
-              f"{rep['this tree']['peak_mb'] / rep['before']['peak_mb']:.3f}")
+        print(
+            f"replay ratio, this tree / before: wall "
+            f"{rep['this tree']['wall_s'] / rep['before']['wall_s']:.3f}, peak RSS "
+            f"{rep['this tree']['peak_mb'] / rep['before']['peak_mb']:.3f}"
+        )
     lat = {name: run(tree, LATENCY, args.log, str(args.rounds)) for name, tree in trees.items()}
     print(f"{'decision latency, ms (reading the window incl.)':44s}{'median':>9s}{'p99':>9s}")
     for name in trees:
@@ -169,8 +188,9 @@ def main() -> None:
     m, d = lat["this tree"]["method"], lat["this tree"]["direct"]
     print(f"median ratio, through the method / predict_log: {m[0] / d[0]:.3f}")
     if args.before:
-        print(f"median ratio, predict_log this tree / before: "
-              f"{d[0] / lat['before']['direct'][0]:.3f}")
+        print(
+            f"median ratio, predict_log this tree / before: {d[0] / lat['before']['direct'][0]:.3f}"
+        )
 
 
 if __name__ == "__main__":

@@ -74,16 +74,19 @@ def folded_step(sp: StreamingPredictor, x: dict[str, np.ndarray]):
     return p_rsp
 
 
-def time_parts(parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, np.ndarray]
-               ) -> None:
+def time_parts(
+    parts: dict[str, Clock], sp: StreamingPredictor, w, x: dict[str, np.ndarray]
+) -> None:
     """The parts of one decision, again on its inputs (SessionInputs keeps only the time
     origin and the latest end, which a second call on the same window leaves as they are)."""
     step, (cnn, faces, frames, text) = sp.stepper, parts.values()
     if step.video and step.cnn:
         cnn.time(step.video_tokens, x["video"])
     if step.has_people and step.humans:
-        faces.time(step.face_feature_tokens if step.reads_faces else step.head_crop_tokens,
-                   x[C.FACES if step.reads_faces else C.HEADS])
+        faces.time(
+            step.face_feature_tokens if step.reads_faces else step.head_crop_tokens,
+            x[C.FACES if step.reads_faces else C.HEADS],
+        )
     made = frames.time(sp.make_inputs, w)
     text.time(sp.loaded.text.encode, [made.text])
 
@@ -92,10 +95,12 @@ def run(args: argparse.Namespace) -> None:
     loaded = load_checkpoint(args.model or default_model_path())  # the network: the baseline
     new_model, new_total, recompute = Clock(), Clock(), Clock()
     # where the time goes: the parts timed again on the same inputs, after both steps
-    parts = {"  of which the SmallCNN's tokens": Clock(),
-             "  of which the people's tokens": Clock(),
-             "  features: frames, crops or faces, cues": Clock(),
-             "  features: text encoder": Clock()}
+    parts = {
+        "  of which the SmallCNN's tokens": Clock(),
+        "  of which the people's tokens": Clock(),
+        "  features: frames, crops or faces, cues": Clock(),
+        "  features: text encoder": Clock(),
+    }
     max_diff = 0.0
     for path in find_logs([args.logs])[: args.sessions]:
         log = SessionLog(path)
@@ -121,8 +126,9 @@ def run(args: argparse.Namespace) -> None:
                 for c, n in kept.items():
                     del c.wall[n:], c.cpu[n:]
         # Baseline without a cache: the whole prefix recomputed for each decision.
-        batch = {k: torch.stack([as_tensors(x)[k] for x in inputs])[None]
-                 for k in inputs[0]}  # (1, T, ...)
+        batch = {
+            k: torch.stack([as_tensors(x)[k] for x in inputs])[None] for k in inputs[0]
+        }  # (1, T, ...)
         sm, cm = torch.from_numpy(sp.slot_mask)[None], torch.from_numpy(sp.class_mask)[None]
         with torch.inference_mode():
             for n in range(1, len(windows) + 1):
@@ -136,8 +142,10 @@ def run(args: argparse.Namespace) -> None:
         return 1e3 * float(np.percentile(x, q))
 
     def row(name: str, c: Clock) -> None:
-        print(f"{name:34s} wall median {ms(c.wall, 50):7.3f} p99 {ms(c.wall, 99):7.3f} ms"
-              f"   CPU median {ms(c.cpu, 50):7.3f} p99 {ms(c.cpu, 99):7.3f} ms")
+        print(
+            f"{name:34s} wall median {ms(c.wall, 50):7.3f} p99 {ms(c.wall, 99):7.3f} ms"
+            f"   CPU median {ms(c.cpu, 50):7.3f} p99 {ms(c.cpu, 99):7.3f} ms"
+        )
 
     print(f"model {loaded.path.name}, {len(new_model.wall)} decisions, {args.threads} thread(s)")
     row("folded step, model only", new_model)
@@ -146,16 +154,21 @@ def run(args: argparse.Namespace) -> None:
         if c.wall:
             row(name, c)
     row("no cache (recompute all)", recompute)
-    for what, a, b in (("wall", recompute.wall, new_model.wall),
-                       ("CPU", recompute.cpu, new_model.cpu)):
-        print(f"speed-up of the folded step over recomputing all ({what}, medians): "
-              f"{np.median(a) / np.median(b):.2f}x")
-    print(f"largest difference of the response probabilities, folded vs recomputed: "
-          f"{max_diff:.2e}")
+    for what, a, b in (
+        ("wall", recompute.wall, new_model.wall),
+        ("CPU", recompute.cpu, new_model.cpu),
+    ):
+        print(
+            f"speed-up of the folded step over recomputing all ({what}, medians): "
+            f"{np.median(a) / np.median(b):.2f}x"
+        )
+    print(f"largest difference of the response probabilities, folded vs recomputed: {max_diff:.2e}")
     for what, c, target in (("model only", new_model, 1.0), ("with features", new_total, 1.5)):
         met = {k: ms(v, 50) <= target for k, v in (("wall", c.wall), ("CPU", c.cpu))}
-        print(f"target {what} <= {target} ms median: wall {'met' if met['wall'] else 'NOT met'}, "
-              f"CPU {'met' if met['CPU'] else 'NOT met'}")
+        print(
+            f"target {what} <= {target} ms median: wall {'met' if met['wall'] else 'NOT met'}, "
+            f"CPU {'met' if met['CPU'] else 'NOT met'}"
+        )
 
 
 def main() -> None:

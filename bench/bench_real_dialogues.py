@@ -41,19 +41,25 @@ def show(title: str, methods: dict, model_key: str) -> None:
     print(f"{'':34s}" + "".join(f"{c:>18s}" for c in COLS))
     for label, key in ROWS:
         row = methods[key or model_key]
-        print(f"{label:34s}" + "".join(f"{row[c]:17.1f}%" if row.get(c) is not None
-                                       else f"{'-':>18s}" for c in COLS))
+        print(
+            f"{label:34s}"
+            + "".join(f"{row[c]:17.1f}%" if row.get(c) is not None else f"{'-':>18s}" for c in COLS)
+        )
     print(f"n = {methods[model_key]['n']} human turns")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=None, help="default: the shipped model")
-    ap.add_argument("--cv", action="store_true",
-                    help="also the 6-fold cross-validation with the shipped recipe")
+    ap.add_argument(
+        "--cv", action="store_true", help="also the 6-fold cross-validation with the shipped recipe"
+    )
     ap.add_argument("--sim", default=None, help="for --cv: the simulated corpus (else written)")
-    ap.add_argument("--cv-real-only", action="store_true",
-                    help="also the 6-fold cross-validation trained on mpgt alone")
+    ap.add_argument(
+        "--cv-real-only",
+        action="store_true",
+        help="also the 6-fold cross-validation trained on mpgt alone",
+    )
     ap.add_argument("--text-encoder", default="hashed:64", help="for --cv-real-only")
     ap.add_argument("--dropout", default="0.3", help="for --cv-real-only")
     ap.add_argument("--jobs", default="3", help="for the CVs: folds in parallel processes")
@@ -68,8 +74,12 @@ def main() -> None:
         run(["eval", str(logs), *model, "--json", str(table), *(["--hide-speaker"] * hidden)])
         t = json.loads(table.read_text())
         name = next(iter(t["methods"]))
-        show(f"model '{name}' on the 29 conversations, speaker "
-             f"{'hidden' if hidden else 'from the transcript'}", t["methods"], name)
+        show(
+            f"model '{name}' on the 29 conversations, speaker "
+            f"{'hidden' if hidden else 'from the transcript'}",
+            t["methods"],
+            name,
+        )
     if args.cv:
         from train_shipped import cross_validate, sim_corpus
 
@@ -77,10 +87,13 @@ def main() -> None:
         cross_validate(logs, sim_corpus(args.sim, root), table, int(args.jobs))
         t = json.loads(table.read_text())
         for key in ("full", "full:speaker_unknown"):
-            show("6-fold cross-validation by conversation, the shipped recipe (the simulated "
-                 f"corpus in every training fold), speaker "
-                 f"{'hidden' if key.endswith('unknown') else 'from the transcript'}",
-                 t["methods"], key)
+            show(
+                "6-fold cross-validation by conversation, the shipped recipe (the simulated "
+                f"corpus in every training fold), speaker "
+                f"{'hidden' if key.endswith('unknown') else 'from the transcript'}",
+                t["methods"],
+                key,
+            )
     if args.cv_real_only:
         table = root / "cv.json"
         # The video is a placeholder: the smallest frames keep the run short, and the
@@ -89,16 +102,50 @@ def main() -> None:
         # so more, smaller steps; a narrow text path with more dropout over-fits less;
         # the wide path from the cues and the turn context, and early stopping on a fifth
         # of the training conversations (66.9 % without them, 68.5 % with them).
-        run(["train", str(logs), "--folds", "6", "--jobs", args.jobs, "--variants", "full",
-             "--size", "32x24", "--frames", "1", "--head-crop", "0", "--threads", "1",
-             "--epochs", "30", "--batch-size", "4", "--lr", "2e-3", "--dropout", args.dropout,
-             "--text-encoder", args.text_encoder, "--wide", "--validation", "0.2",
-             "--json", str(table), "--no-progress"])
+        run(
+            [
+                "train",
+                str(logs),
+                "--folds",
+                "6",
+                "--jobs",
+                args.jobs,
+                "--variants",
+                "full",
+                "--size",
+                "32x24",
+                "--frames",
+                "1",
+                "--head-crop",
+                "0",
+                "--threads",
+                "1",
+                "--epochs",
+                "30",
+                "--batch-size",
+                "4",
+                "--lr",
+                "2e-3",
+                "--dropout",
+                args.dropout,
+                "--text-encoder",
+                args.text_encoder,
+                "--wide",
+                "--validation",
+                "0.2",
+                "--json",
+                str(table),
+                "--no-progress",
+            ]
+        )
         t = json.loads(table.read_text())
         for key in ("full", "full:speaker_unknown"):
-            show(f"6-fold cross-validation by conversation ({args.text_encoder}), "
-                 f"speaker {'hidden' if key.endswith('unknown') else 'from the transcript'}",
-                 t["methods"], key)
+            show(
+                f"6-fold cross-validation by conversation ({args.text_encoder}), "
+                f"speaker {'hidden' if key.endswith('unknown') else 'from the transcript'}",
+                t["methods"],
+                key,
+            )
     print(f"\nlogs and tables in {root}")
 
 

@@ -77,14 +77,57 @@ def import_both(root: Path) -> tuple[Path, Path, float]:
     base = root / "base.mcap"
     t = time.perf_counter()
     if not base.is_file():  # kept in --out: a second run reuses the faces pass
-        run(["record", "import", "-p", str(people), "--scene", str(video), "--eye", str(video),
-             "-t", str(convos[0]), "--respond-from-next-turn", "--force", "-o", str(base)])
+        run(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--scene",
+                str(video),
+                "--eye",
+                str(video),
+                "-t",
+                str(convos[0]),
+                "--respond-from-next-turn",
+                "--force",
+                "-o",
+                str(base),
+            ]
+        )
     faces_s = time.perf_counter() - t
     for f in convos:
-        run(["record", "import", "-p", str(people), "--blank-video", "64x48@1", "-t", str(f),
-             "--respond-from-next-turn", "--force", "-o", str(blank / f"{f.stem}.mcap")])
-        run(["record", "annotate", str(base), "-p", str(people), "-t", str(f),
-             "--respond-from-next-turn", "--force", "-o", str(real / f"{f.stem}.mcap")])
+        run(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--blank-video",
+                "64x48@1",
+                "-t",
+                str(f),
+                "--respond-from-next-turn",
+                "--force",
+                "-o",
+                str(blank / f"{f.stem}.mcap"),
+            ]
+        )
+        run(
+            [
+                "record",
+                "annotate",
+                str(base),
+                "-p",
+                str(people),
+                "-t",
+                str(f),
+                "--respond-from-next-turn",
+                "--force",
+                "-o",
+                str(real / f"{f.stem}.mcap"),
+            ]
+        )
     return blank, real, faces_s
 
 
@@ -95,9 +138,12 @@ def scores(model: str | None, logs: Path, hidden: bool) -> dict[str, float]:
     lm = load_checkpoint(model)
     df, _ = evaluate_logs(lm, [str(logs)], hide_speaker=hidden)
     rows = df[(df.method == lm.name) & df.scored]
-    return {"n": len(rows), "AC": 100 * float(rows.correct.mean()),
-            "answered": 100 * float((rows.response_pred != "none").mean()),
-            "truth answered": 100 * float((rows.response_true != "none").mean())}
+    return {
+        "n": len(rows),
+        "AC": 100 * float(rows.correct.mean()),
+        "answered": 100 * float((rows.response_pred != "none").mean()),
+        "truth answered": 100 * float((rows.response_true != "none").mean()),
+    }
 
 
 def main() -> None:
@@ -111,10 +157,14 @@ def main() -> None:
     print(f"faces pass over the looped clip (both cameras): {faces_s:.0f} s")
     ok = True
     for hidden in (False, True):
-        got = {name: scores(args.model, logs, hidden)
-               for name, logs in (("placeholder", blank), ("real faces", real))}
-        print(f"\nspeaker {'hidden' if hidden else 'from the transcript'}, "
-              f"{got['placeholder']['n']} human turns of 29 conversations")
+        got = {
+            name: scores(args.model, logs, hidden)
+            for name, logs in (("placeholder", blank), ("real faces", real))
+        }
+        print(
+            f"\nspeaker {'hidden' if hidden else 'from the transcript'}, "
+            f"{got['placeholder']['n']} human turns of 29 conversations"
+        )
         print(f"{'video':14s}{'AC':>10s}{'answered':>12s}")
         for name, s in got.items():
             print(f"{name:14s}{s['AC']:9.1f}%{s['answered']:11.1f}%")
@@ -123,9 +173,11 @@ def main() -> None:
         d_share = got["real faces"]["answered"] - got["placeholder"]["answered"]
         met = d_ac >= -ACCURACY_MARGIN and abs(d_share) <= SHARE_MARGIN
         ok &= met
-        print(f"real - placeholder: AC {d_ac:+.1f} points (target >= -{ACCURACY_MARGIN:.0f}), "
-              f"answered {d_share:+.1f} points (target within {SHARE_MARGIN:.0f}): "
-              f"{'met' if met else 'NOT met'}")
+        print(
+            f"real - placeholder: AC {d_ac:+.1f} points (target >= -{ACCURACY_MARGIN:.0f}), "
+            f"answered {d_share:+.1f} points (target within {SHARE_MARGIN:.0f}): "
+            f"{'met' if met else 'NOT met'}"
+        )
     print(f"\nlogs in {root}")
     raise SystemExit(0 if ok else 1)
 

@@ -36,8 +36,10 @@ from pooled import Learner, Rows, pool  # noqa: E402
 from mhri_replay.core.vocabulary import NONE_CLASS  # noqa: E402
 
 KEYS = ("G!=L", "G=L", "AC", "respond", "answered")
-LEARNERS = {"lr": "logistic regression, the network's inputs",
-            "hgb": "boosted trees, the network's inputs"}
+LEARNERS = {
+    "lr": "logistic regression, the network's inputs",
+    "hgb": "boosted trees, the network's inputs",
+}
 
 
 def sessions_of(paths: list[str]) -> list:
@@ -54,8 +56,10 @@ def eval_rows(specs: list[str | None], logs: list[str]) -> tuple[pd.DataFrame, l
     from mhri_replay.logs.reader import SessionLog
 
     methods = resolve_methods(specs)
-    names = [m.name if [x.name for x in methods].count(m.name) == 1 else f"{k}:{m.name}"
-             for k, m in enumerate(methods)]
+    names = [
+        m.name if [x.name for x in methods].count(m.name) == 1 else f"{k}:{m.name}"
+        for k, m in enumerate(methods)
+    ]
     frames = []
     for path in logs:
         log = SessionLog(path)
@@ -70,8 +74,9 @@ def method_table(df: pd.DataFrame, method: str) -> pd.DataFrame:
     return df[df["method"] == method].set_index(["session", "utterance_id"])
 
 
-def bootstrap(a: pd.Series, b: pd.Series, sessions: pd.Index, draws: int = 2000
-              ) -> tuple[float, float, float]:
+def bootstrap(
+    a: pd.Series, b: pd.Series, sessions: pd.Index, draws: int = 2000
+) -> tuple[float, float, float]:
     """Paired bootstrap over sessions of AC(a) - AC(b) (right: bool rows, same index)."""
     d = (a.astype(float) - b.astype(float)).groupby(sessions).agg(["sum", "count"])
     per = d.to_numpy()
@@ -91,8 +96,9 @@ def header() -> str:
     return f"{'':44s}" + "".join(f"{k:>9s}" for k in KEYS) + f"{'n':>7s}"
 
 
-def score_tests(learners: dict[str, Learner], tests: list[str], specs: list[str | None],
-                text) -> dict:
+def score_tests(
+    learners: dict[str, Learner], tests: list[str], specs: list[str | None], text
+) -> dict:
     """The learners, the models and the rules on each test corpus and pooled."""
     blocks, names = [], None
     for t in tests:
@@ -100,9 +106,12 @@ def score_tests(learners: dict[str, Learner], tests: list[str], specs: list[str 
         rows = pool(sessions_of([t]), text)
         base = method_table(df, names[0])
         for kind, learner in learners.items():
-            pred = pd.Series(rows.names(learner.predict(rows)),
-                             index=pd.MultiIndex.from_arrays([rows.session, rows.utterance],
-                                                             names=["session", "utterance_id"]))
+            pred = pd.Series(
+                rows.names(learner.predict(rows)),
+                index=pd.MultiIndex.from_arrays(
+                    [rows.session, rows.utterance], names=["session", "utterance_id"]
+                ),
+            )
             extra = base.copy()
             extra["response_pred"] = pred.reindex(base.index).fillna(NONE_CLASS)
             extra["method"] = kind
@@ -123,11 +132,16 @@ def score_tests(learners: dict[str, Learner], tests: list[str], specs: list[str 
         print(header())
         for m in (*names, "gaze rule", "text rule", "majority (none)", *learners):
             print(line(LEARNERS.get(m, m), table[m]))
-    print("\npaired bootstrap over the test sessions (2000 draws), AC(a) - AC(b) "
-          "[95 % interval], pooled")
-    right = {m: (lambda d: (d["response_pred"] == d["response_true"]))(
-        all_rows[all_rows["method"] == m].set_index(["test", "session", "utterance_id"]))
-        for m in methods}
+    print(
+        "\npaired bootstrap over the test sessions (2000 draws), AC(a) - AC(b) "
+        "[95 % interval], pooled"
+    )
+    right = {
+        m: (lambda d: d["response_pred"] == d["response_true"])(
+            all_rows[all_rows["method"] == m].set_index(["test", "session", "utterance_id"])
+        )
+        for m in methods
+    }
     m0 = all_rows[all_rows["method"] == names[0]].set_index(["test", "session", "utterance_id"])
     right["gaze rule"] = m0["gaze_rule_pred"] == m0["response_true"]
     sessions = pd.Index([f"{a}/{b}" for a, b, _ in m0.index])
@@ -141,10 +155,12 @@ def score_tests(learners: dict[str, Learner], tests: list[str], specs: list[str 
     p = out["pooled"]
     print("\ntargets (pooled):")
     for n in names:
-        print(f"  {n}: AC {p[n]['AC']:.1f} against the trees - 1 = {p['hgb']['AC'] - 1:.1f}; "
-              f"against the gaze rule {p[n]['AC'] - p['gaze rule']['AC']:+.1f} on all "
-              f"(target +10) and {p[n]['G!=L'] - p['gaze rule']['G!=L']:+.1f} on G != L "
-              f"(target +30)")
+        print(
+            f"  {n}: AC {p[n]['AC']:.1f} against the trees - 1 = {p['hgb']['AC'] - 1:.1f}; "
+            f"against the gaze rule {p[n]['AC'] - p['gaze rule']['AC']:+.1f} on all "
+            f"(target +10) and {p[n]['G!=L'] - p['gaze rule']['G!=L']:+.1f} on G != L "
+            f"(target +30)"
+        )
     return out
 
 
@@ -175,8 +191,10 @@ def mpgt_cv(rest: Rows, mpgt: str, learners: dict[str, Learner], text) -> dict:
     rule = figures(df[df["method"] == names[0]], "text_rule_pred")
     out = {k: 100 * float(np.mean(v)) for k, v in right.items()}
     out["text rule"] = rule["AC"]
-    print(f"\nmpgt, 6-fold CV by conversation (the other --train logs in every training fold), "
-          f"speaker known, {len(right['lr'])} turns: AC")
+    print(
+        f"\nmpgt, 6-fold CV by conversation (the other --train logs in every training fold), "
+        f"speaker known, {len(right['lr'])} turns: AC"
+    )
     for k in learners:
         print(f"  {LEARNERS[k]:44s} {out[k]:6.1f}")
     print(f"  {'text rule':44s} {out['text rule']:6.1f}")
@@ -184,15 +202,24 @@ def mpgt_cv(rest: Rows, mpgt: str, learners: dict[str, Learner], text) -> dict:
 
 
 def _concat(parts: list[Rows]) -> Rows:
-    return Rows({g: np.concatenate([p.groups[g] for p in parts]) for g in parts[0].groups},
-                *(np.concatenate([getattr(p, f) for p in parts]) for f in
-                  ("y", "mask", "speaker", "n_humans", "session", "utterance")),
-                [i for p in parts for i in p.ids])
+    return Rows(
+        {g: np.concatenate([p.groups[g] for p in parts]) for g in parts[0].groups},
+        *(
+            np.concatenate([getattr(p, f) for p in parts])
+            for f in ("y", "mask", "speaker", "n_humans", "session", "utterance")
+        ),
+        [i for p in parts for i in p.ids],
+    )
 
 
-def reference(train: list[str], tests: list[str], specs: list[str | None],
-              mpgt: str | None = None, text_spec: str = "hashed:512",
-              settings: dict | None = None) -> dict:
+def reference(
+    train: list[str],
+    tests: list[str],
+    specs: list[str | None],
+    mpgt: str | None = None,
+    text_spec: str = "hashed:512",
+    settings: dict | None = None,
+) -> dict:
     """The whole benchmark (module docstring); returns its figures."""
     from mhri_replay.inputs.encoders import text_encoder
 
@@ -201,10 +228,15 @@ def reference(train: list[str], tests: list[str], specs: list[str | None],
     mpgt_dirs = {str(Path(mpgt).resolve())} if mpgt else set()
     rest = [p for p in train if str(Path(p).resolve()) not in mpgt_dirs]
     rows_rest = pool(sessions_of(rest), text)
-    rows = _concat([rows_rest, pool(sessions_of([mpgt]), text)]) if mpgt and len(rest) < len(
-        train) else rows_rest
-    print(f"training rows: {len(rows)} human turns of {len(set(rows.session))} sessions "
-          f"({' '.join(train)}), {int((rows.y < 0).sum())} of a set the pooling cannot name")
+    rows = (
+        _concat([rows_rest, pool(sessions_of([mpgt]), text)])
+        if mpgt and len(rest) < len(train)
+        else rows_rest
+    )
+    print(
+        f"training rows: {len(rows)} human turns of {len(set(rows.session))} sessions "
+        f"({' '.join(train)}), {int((rows.y < 0).sum())} of a set the pooling cannot name"
+    )
     learners = {k: Learner(k) for k in LEARNERS}
     for k, learner in learners.items():
         if settings:  # chosen by an earlier run on the same training logs
@@ -213,8 +245,10 @@ def reference(train: list[str], tests: list[str], specs: list[str | None],
             print(f"  {k}: {learner.param} (--settings)")
         else:
             learner.fit(rows)
-    out = {"tests": score_tests(learners, tests, specs, text),
-           "settings": {k: v.param for k, v in learners.items()}}
+    out = {
+        "tests": score_tests(learners, tests, specs, text),
+        "settings": {k: v.param for k, v in learners.items()},
+    }
     if mpgt:
         out["mpgt"] = mpgt_cv(rows_rest, mpgt, learners, text)
     print(f"\n({time.perf_counter() - t0:.0f} s)")
@@ -228,8 +262,11 @@ def main() -> None:
     ap.add_argument("--model", nargs="*", default=[], help="models to score (eval --model)")
     ap.add_argument("--mpgt", help="the imported mpgt logs (one of --train): 6-fold CV")
     ap.add_argument("--text-encoder", default="hashed:512", help="the models' text encoder")
-    ap.add_argument("--settings", help="the learners' settings from an earlier run's --json "
-                    "on the same --train logs (skips choosing them)")
+    ap.add_argument(
+        "--settings",
+        help="the learners' settings from an earlier run's --json "
+        "on the same --train logs (skips choosing them)",
+    )
     ap.add_argument("--json")
     a = ap.parse_args()
     settings = json.loads(Path(a.settings).read_text())["settings"] if a.settings else None

@@ -56,6 +56,7 @@ def _replay(path: str, model: str | None, out: str, q) -> None:
 
     import mhri_replay.engine.evaluate
     import mhri_replay.viz.recording  # noqa: F401
+
     imports = time.perf_counter() - t
     t = time.perf_counter()
     replay([path], lm, out)
@@ -74,8 +75,12 @@ def run(target, *args) -> tuple:
 
 @click.command()
 @click.argument("log", required=False, type=click.Path(exists=True, dir_okay=False))
-@click.option("--model", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="Checkpoint (default: the bundled model).")
+@click.option(
+    "--model",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="Checkpoint (default: the bundled model).",
+)
 @click.option("--repeat", type=int, default=3, show_default=True)
 def main(log: str | None, model: str | None, repeat: int) -> None:
     path = Path(log or REPO / "mhri_replay" / "sample_logs" / "task_01.mcap")
@@ -83,25 +88,31 @@ def main(log: str | None, model: str | None, repeat: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "replay.rrd")
         bare = min((run(_bare, str(path)) for _ in range(repeat)), key=lambda r: r[0])
-        rep = min((run(_replay, str(path), model, out) for _ in range(repeat)),
-                  key=lambda r: r[0])
+        rep = min((run(_replay, str(path), model, out) for _ in range(repeat)), key=lambda r: r[0])
     from mhri_replay.logs.reader import SessionLog
 
     duration = SessionLog(path).duration_s
-    print(f"log: {path.name}, {duration:.0f} s of session, {size / 1e6:.2f} MB, "
-          f"model: {model or 'default'}; best of {repeat}, one process each")
+    print(
+        f"log: {path.name}, {duration:.0f} s of session, {size / 1e6:.2f} MB, "
+        f"model: {model or 'default'}; best of {repeat}, one process each"
+    )
     print(f"{'':34s}{'wall s':>9s}{'ratio':>8s}{'peak MB':>10s}")
     print(f"{'bare mcap iteration (baseline)':34s}{bare[0]:9.3f}{1.0:8.1f}{bare[1]:10.1f}")
-    print(f"{'replay() to .rrd with the model':34s}{rep[0]:9.3f}{rep[0] / bare[0]:8.1f}"
-          f"{rep[1]:10.1f}")
+    print(
+        f"{'replay() to .rrd with the model':34s}{rep[0]:9.3f}{rep[0] / bare[0]:8.1f}{rep[1]:10.1f}"
+    )
     print(f"{'  + imports (rerun, scoring), once':34s}{rep[3]:9.3f}")
     ok_t = "meets" if rep[0] < TARGET_S else "misses"
-    print(f"replay wall time {rep[0]:.2f} s {ok_t} the target of {TARGET_S:.0f} s "
-          f"({duration / rep[0]:.0f}x real time)")
+    print(
+        f"replay wall time {rep[0]:.2f} s {ok_t} the target of {TARGET_S:.0f} s "
+        f"({duration / rep[0]:.0f}x real time)"
+    )
     ratio = rep[2] / size
     ok_s = "meets" if ratio <= TARGET_SIZE_RATIO else "misses"
-    print(f".rrd {rep[2] / 1e6:.2f} MB = {ratio:.2f}x the log, {ok_s} the target of "
-          f"{TARGET_SIZE_RATIO}x")
+    print(
+        f".rrd {rep[2] / 1e6:.2f} MB = {ratio:.2f}x the log, {ok_s} the target of "
+        f"{TARGET_SIZE_RATIO}x"
+    )
 
 
 if __name__ == "__main__":

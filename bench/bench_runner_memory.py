@@ -44,8 +44,9 @@ class RowsTask:
         cols = {}
         for f in SCHEMA:
             if pa.types.is_string(f.type):
-                cols[f.name] = pa.array([f"{path.stem}-{f.name}-{i}-{random.random()}"
-                                         for i in range(ROWS)])
+                cols[f.name] = pa.array(
+                    [f"{path.stem}-{f.name}-{i}-{random.random()}" for i in range(ROWS)]
+                )
             elif pa.types.is_boolean(f.type):
                 cols[f.name] = pa.array([i % 2 == 0 for i in range(ROWS)])
             elif pa.types.is_integer(f.type):
@@ -60,15 +61,25 @@ def _run(n: int, workers: int, q) -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         entries = [str(Path(tmp) / f"s{i:06d}.mcap") for i in range(n)]  # never read
-        report = run_corpus(entries, RowsTask(), Path(tmp) / "rows.parquet",
-                            RunConfig(workers=workers, progress=False))
-    q.put((report.rows, report.seconds,
-           resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))  # Linux: KiB
+        report = run_corpus(
+            entries,
+            RowsTask(),
+            Path(tmp) / "rows.parquet",
+            RunConfig(workers=workers, progress=False),
+        )
+    q.put(
+        (report.rows, report.seconds, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    )  # Linux: KiB
 
 
 @click.command()
-@click.option("--sessions", type=click.IntRange(1, 1_000_000), multiple=True,
-              default=(500, 5000), show_default=True)
+@click.option(
+    "--sessions",
+    type=click.IntRange(1, 1_000_000),
+    multiple=True,
+    default=(500, 5000),
+    show_default=True,
+)
 @click.option("--workers", type=click.IntRange(0, 64), default=2, show_default=True)
 def main(sessions: tuple[int, ...], workers: int) -> None:
     ctx = mp.get_context("spawn")
@@ -80,8 +91,10 @@ def main(sessions: tuple[int, ...], workers: int) -> None:
         results.append((n, *q.get()))
         p.join()
     base = results[0][3]
-    print(f"corpus runner, {ROWS} rows a session, "
-          f"{'in one process' if workers == 0 else f'a pool of {workers}'}")
+    print(
+        f"corpus runner, {ROWS} rows a session, "
+        f"{'in one process' if workers == 0 else f'a pool of {workers}'}"
+    )
     print(f"{'sessions':>9s}{'rows':>10s}{'s':>8s}{'peak RSS MB':>13s}{'ratio':>7s}")
     for n, rows, seconds, peak in results:
         print(f"{n:9d}{rows:10d}{seconds:8.1f}{peak:13.1f}{peak / base:7.3f}")

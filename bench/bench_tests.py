@@ -30,13 +30,19 @@ def main() -> int:
         extra = extra[1:]
     start, load = datetime.now(timezone.utc), _load()
     t = time.perf_counter()
-    proc = subprocess.run(["nice", "-n", "19", sys.executable, "-m", "pytest", "-q", *extra],
-                          cwd=REPO, capture_output=True, text=True)
+    proc = subprocess.run(
+        ["nice", "-n", "19", sys.executable, "-m", "pytest", "-q", *extra],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
     wall = time.perf_counter() - t
     lines = [line for line in proc.stdout.splitlines() if line.strip()]
     print(lines[-1] if lines else proc.stderr.strip()[-500:])
-    print(f"wall {wall / 60:.0f} min {wall % 60:.0f} s; {start.isoformat(timespec='seconds')}; "
-          f"load average before {load}, after {_load()} ({os.cpu_count()} CPUs)")
+    print(
+        f"wall {wall / 60:.0f} min {wall % 60:.0f} s; {start.isoformat(timespec='seconds')}; "
+        f"load average before {load}, after {_load()} ({os.cpu_count()} CPUs)"
+    )
     return proc.returncode
 
 

@@ -52,10 +52,19 @@ def turns(logs: Path) -> tuple[list[dict], list[int]]:
             since += 1
             if u.id in anns:
                 c = text_cues(u.text, robot, humans)
-                rows.append({"cues": c.cues, "text": c.text, "y": anns[u.id].respond,
-                             "context": [i > 0 and utts[i - 1].speaker == robot_id,
-                                         last_robot_q, min(since, 5) / 5],
-                             "rule": bool(c.cues[1] or c.cues[2])})
+                rows.append(
+                    {
+                        "cues": c.cues,
+                        "text": c.text,
+                        "y": anns[u.id].respond,
+                        "context": [
+                            i > 0 and utts[i - 1].speaker == robot_id,
+                            last_robot_q,
+                            min(since, 5) / 5,
+                        ],
+                        "rule": bool(c.cues[1] or c.cues[2]),
+                    }
+                )
                 group.append(g)
     return rows, group
 
@@ -71,10 +80,14 @@ def main() -> None:
     y, g = np.array([r["y"] for r in rows]), np.array(group)
     cues = csr_matrix(np.array([r["cues"] for r in rows], float))
     context = csr_matrix(np.array([r["context"] for r in rows], float))
-    ngrams = HashingVectorizer(n_features=4096, ngram_range=(1, 2), alternate_sign=False,
-                               token_pattern=r"[^ ]+").transform([r["text"] for r in rows])
-    inputs = {"five text cues": cues, "cues + context": hstack([cues, context]).tocsr(),
-              "cues + context + word 1-2-grams": hstack([cues, context, ngrams]).tocsr()}
+    ngrams = HashingVectorizer(
+        n_features=4096, ngram_range=(1, 2), alternate_sign=False, token_pattern=r"[^ ]+"
+    ).transform([r["text"] for r in rows])
+    inputs = {
+        "five text cues": cues,
+        "cues + context": hstack([cues, context]).tocsr(),
+        "cues + context + word 1-2-grams": hstack([cues, context, ngrams]).tocsr(),
+    }
     folds = folds_of(int(g.max()) + 1, 6, 0)
     print(f"{len(y)} human turns, {y.mean():.1%} answered; 6 folds by conversation")
     print(f"{'text rule':56s}{np.mean([r['rule'] for r in rows] == y):8.1%}")
@@ -83,8 +96,9 @@ def main() -> None:
         for test_groups in folds:
             test = np.isin(g, test_groups)
             inner = list(GroupKFold(5).split(x[~test], y[~test], g[~test]))
-            lr = LogisticRegressionCV(Cs=[0.03, 0.1, 0.3, 1, 3, 10], cv=inner, max_iter=5000,
-                                      scoring="accuracy")
+            lr = LogisticRegressionCV(
+                Cs=[0.03, 0.1, 0.3, 1, 3, 10], cv=inner, max_iter=5000, scoring="accuracy"
+            )
             pred[test] = lr.fit(x[~test], y[~test]).predict(x[test])
         print(f"{'logistic regression, ' + name:56s}{np.mean(pred == y):8.1%}")
 

@@ -53,17 +53,44 @@ def sample(tmp: Path) -> tuple[Path, float | str]:
 
 def clip(tmp: Path) -> tuple[Path, float]:
     log, out = tmp / "clip.mcap", tmp / "clip.rrd"
-    _mhri("record", "import", "-p", str(EXAMPLES / "clip_people.csv"), "--scene", str(GIF),
-          "--eye", str(GIF), "-t", str(EXAMPLES / "clip.vtt"), "-a",
-          str(EXAMPLES / "clip_table.csv"), "--audio", str(WAV), "-o", str(log))
+    _mhri(
+        "record",
+        "import",
+        "-p",
+        str(EXAMPLES / "clip_people.csv"),
+        "--scene",
+        str(GIF),
+        "--eye",
+        str(GIF),
+        "-t",
+        str(EXAMPLES / "clip.vtt"),
+        "-a",
+        str(EXAMPLES / "clip_table.csv"),
+        "--audio",
+        str(WAV),
+        "-o",
+        str(log),
+    )
     _mhri(str(log), "--save", str(out))
     return out, 3.1  # B asks the robot: its card
 
 
 def capture(tmp: Path) -> tuple[Path, float]:
     cap, tr, out = tmp / "cap.mcap", tmp / "tr.mcap", tmp / "tr.rrd"
-    _mhri("record", "capture", "--scene", "synthetic:64x48@5", "--eye", "synthetic:64x48@5",
-          "--mic", str(WAV), "--duration", "31", "-o", str(cap))
+    _mhri(
+        "record",
+        "capture",
+        "--scene",
+        "synthetic:64x48@5",
+        "--eye",
+        "synthetic:64x48@5",
+        "--mic",
+        str(WAV),
+        "--duration",
+        "31",
+        "-o",
+        str(cap),
+    )
     _mhri("record", "transcribe", str(cap), "-o", str(tr))
     _mhri(str(tr), "--save", str(out))
     return out, 12.0
@@ -71,21 +98,43 @@ def capture(tmp: Path) -> tuple[Path, float]:
 
 def diff(tmp: Path) -> tuple[Path, float]:
     out = tmp / "diff.rrd"
-    _mhri("diff", "--model", "default", "--model", "rule:gaze", "--model", "rule:text",
-          str(REPO / "mhri_replay" / "sample_logs" / "task_01.mcap"), "--save", str(out))
+    _mhri(
+        "diff",
+        "--model",
+        "default",
+        "--model",
+        "rule:gaze",
+        "--model",
+        "rule:text",
+        str(REPO / "mhri_replay" / "sample_logs" / "task_01.mcap"),
+        "--save",
+        str(out),
+    )
     return out, 41.8  # u007: the three agree on B; the cards show it
 
 
 def failures(tmp: Path) -> tuple[Path, str]:
     out = tmp / "worst.rrd"
-    _mhri("failures", str(REPO / "mhri_replay" / "sample_logs"), "--save", str(out), "--top",
-          "5", "--workers", "0")
+    _mhri(
+        "failures",
+        str(REPO / "mhri_replay" / "sample_logs"),
+        "--save",
+        str(out),
+        "--top",
+        "5",
+        "--workers",
+        "0",
+    )
     return out, "2"  # the second failure, a step of the failure timeline
 
 
-SHOTS = {"sample": (sample, "replay.png"), "clip": (clip, "faces.png"),
-         "capture": (capture, "transcribed-replay.png"), "diff": (diff, "diff.png"),
-         "failures": (failures, "failures.png")}
+SHOTS = {
+    "sample": (sample, "replay.png"),
+    "clip": (clip, "faces.png"),
+    "capture": (capture, "transcribed-replay.png"),
+    "diff": (diff, "diff.png"),
+    "failures": (failures, "failures.png"),
+}
 
 
 def small_png(path: Path) -> None:
@@ -100,8 +149,9 @@ def small_png(path: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", action="append", choices=sorted(SHOTS))
-    ap.add_argument("--settle", type=float, default=240.0,
-                    help="seconds to let the viewer load each recording")
+    ap.add_argument(
+        "--settle", type=float, default=240.0, help="seconds to let the viewer load each recording"
+    )
     ap.add_argument("--out", type=Path, default=REPO / "docs")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
@@ -114,10 +164,13 @@ def main() -> int:
             rrd, at_s = make(Path(tmp))
             path = screenshot(rrd, args.out / png, (1400, 900), args.settle, at_s)
             small_png(path)
-            print(f"{name}: {path} at {at_s}, {path.stat().st_size / 1e3:.0f} kB, "
-                  f"{time.perf_counter() - t:.0f} s, "
-                  f"{datetime.now(timezone.utc).isoformat(timespec='seconds')}, "
-                  f"load {os.getloadavg()[0]:.1f}", flush=True)
+            print(
+                f"{name}: {path} at {at_s}, {path.stat().st_size / 1e3:.0f} kB, "
+                f"{time.perf_counter() - t:.0f} s, "
+                f"{datetime.now(timezone.utc).isoformat(timespec='seconds')}, "
+                f"load {os.getloadavg()[0]:.1f}",
+                flush=True,
+            )
     return 0
 
 

@@ -53,14 +53,29 @@ def recipe(args: argparse.Namespace, seed: int):
     from mhri_replay.engine.train import TrainConfig
     from mhri_replay.model.losses import LossConfig
 
-    tc = TrainConfig(seed=seed, threads=1, validation=args.validation, epochs=args.epochs,
-                     lr=args.lr, batch_size=args.batch_size,
-                     shuffle_faces=args.shuffle_faces, hide_speaker=args.hide_speaker,
-                     blank_video=args.blank_video)
+    tc = TrainConfig(
+        seed=seed,
+        threads=1,
+        validation=args.validation,
+        epochs=args.epochs,
+        lr=args.lr,
+        batch_size=args.batch_size,
+        shuffle_faces=args.shuffle_faces,
+        hide_speaker=args.hide_speaker,
+        blank_video=args.blank_video,
+    )
     from mhri_replay.model.config import ModelConfig
 
-    model = replace(ModelConfig(), dropout=args.dropout, audio_cues=False, mouth_cues=False,
-                    people="faces", wide=args.wide, wide_text=False, video="none")
+    model = replace(
+        ModelConfig(),
+        dropout=args.dropout,
+        audio_cues=False,
+        mouth_cues=False,
+        people="faces",
+        wide=args.wide,
+        wide_text=False,
+        video="none",
+    )
     return tc, LossConfig(), model
 
 
@@ -90,8 +105,17 @@ def train(sessions: list, args: argparse.Namespace, seed: int, name: str = "mode
     from mhri_replay.inputs.encoders import text_encoder
 
     tc, lc, model = recipe(args, seed)
-    return fit(sessions, FRAMES, text_encoder(args.text_encoder), None, tc, lc, model,
-               name=name, progress=False)
+    return fit(
+        sessions,
+        FRAMES,
+        text_encoder(args.text_encoder),
+        None,
+        tc,
+        lc,
+        model,
+        name=name,
+        progress=False,
+    )
 
 
 def predictions(lm, s, hide: bool) -> list:
@@ -109,14 +133,24 @@ def ensemble(members: list[list]) -> list:
         spk = {k: float(np.mean([p.speaker_probs[k] for p in ps])) for k in ps[0].speaker_probs}
         best = max(resp, key=resp.get)
         to = () if best == NONE_CLASS else tuple(best.split("+"))
-        out.append(replace(ps[0], response_probs=resp, speaker_probs=spk,
-                           speaker=max(spk, key=spk.get), respond=bool(to), respond_to=to))
+        out.append(
+            replace(
+                ps[0],
+                response_probs=resp,
+                speaker_probs=spk,
+                speaker=max(spk, key=spk.get),
+                respond=bool(to),
+                respond_to=to,
+            )
+        )
     return out
 
 
 def scored(sessions: list, preds: dict[int, list]) -> pd.DataFrame:
-    return pd.concat([score_session(SessionLog(sessions[i].path), p) for i, p in preds.items()],
-                     ignore_index=True)
+    return pd.concat(
+        [score_session(SessionLog(sessions[i].path), p) for i, p in preds.items()],
+        ignore_index=True,
+    )
 
 
 def figures(df: pd.DataFrame, col: str = "response_pred") -> dict[str, float]:
@@ -124,10 +158,14 @@ def figures(df: pd.DataFrame, col: str = "response_pred") -> dict[str, float]:
     mis = df["aligned"] == False  # noqa: E712 (None: no gaze annotation)
     ali = df["aligned"] == True  # noqa: E712
     resp = (df[col] != NONE_CLASS) == (df["response_true"] != NONE_CLASS)
-    return {"G!=L": 100 * right[mis].mean() if mis.any() else float("nan"),
-            "G=L": 100 * right[ali].mean() if ali.any() else float("nan"),
-            "AC": 100 * right.mean(), "respond": 100 * resp.mean(),
-            "answered": 100 * (df[col] != NONE_CLASS).mean(), "n": len(df)}
+    return {
+        "G!=L": 100 * right[mis].mean() if mis.any() else float("nan"),
+        "G=L": 100 * right[ali].mean() if ali.any() else float("nan"),
+        "AC": 100 * right.mean(),
+        "respond": 100 * resp.mean(),
+        "answered": 100 * (df[col] != NONE_CLASS).mean(),
+        "n": len(df),
+    }
 
 
 def speaker_acc(df: pd.DataFrame) -> float:
@@ -148,7 +186,7 @@ def header(keys: tuple[str, ...]) -> str:
 
 def sim_command(args: argparse.Namespace) -> dict:
     if args.members:  # the seeds' models, trained already (one a seed, in order)
-        args.seeds = args.seeds[:len(args.members)]
+        args.seeds = args.seeds[: len(args.members)]
     train_set = [] if args.members else load(args.train, args.oracle_gaze)
     tests = {t: load([t], args.oracle_gaze) for t in args.test}
     out: dict = {"tests": {}}
@@ -169,9 +207,12 @@ def sim_command(args: argparse.Namespace) -> dict:
         for t, ss in tests.items():
             for hide in (False, True):
                 per_test[t]["hidden" if hide else "known"].append(
-                    {i: predictions(lm, s, hide) for i, s in enumerate(ss)})
-    print(f"trained {len(args.seeds)} seeds on {len(train_set)} sessions "
-          f"({time.perf_counter() - t0:.0f} s with scoring)")
+                    {i: predictions(lm, s, hide) for i, s in enumerate(ss)}
+                )
+    print(
+        f"trained {len(args.seeds)} seeds on {len(train_set)} sessions "
+        f"({time.perf_counter() - t0:.0f} s with scoring)"
+    )
     for t, ss in tests.items():
         rows, ens = [], {}
         for known, hidden in zip(per_test[t]["known"], per_test[t]["hidden"], strict=True):
@@ -193,8 +234,7 @@ def sim_command(args: argparse.Namespace) -> dict:
         print(line("gaze rule", [gaze], keys))
         print(line("majority (none)", [major], keys))
         margin = [{"G!=L": r["G!=L"] - gaze["G!=L"], "AC": r["AC"] - gaze["AC"]} for r in rows]
-        print(line("model - gaze rule", margin, ("G!=L", "AC")),
-              " (targets +30.0 / +6.7)")
+        print(line("model - gaze rule", margin, ("G!=L", "AC")), " (targets +30.0 / +6.7)")
         out["tests"][t] = {"seeds": rows, "ensemble": e, "gaze_rule": gaze, "majority": major}
     return out
 
@@ -212,8 +252,10 @@ def mpgt_command(args: argparse.Namespace) -> dict:
             held = set(test.tolist())
             lm = train([s for i, s in enumerate(sessions) if i not in held] + also, args, seed)
             for i in held:
-                known[i], hidden[i] = predictions(lm, sessions[i], False), \
-                    predictions(lm, sessions[i], True)
+                known[i], hidden[i] = (
+                    predictions(lm, sessions[i], False),
+                    predictions(lm, sessions[i], True),
+                )
         known_runs.append(known)
         hidden_runs.append(hidden)
     print(f"6 folds x {len(args.seeds)} seeds ({time.perf_counter() - t0:.0f} s)")
@@ -268,12 +310,16 @@ def curve_command(args: argparse.Namespace) -> dict:
             preds, lr_right = {}, []
             for test in split:
                 held = set(test.tolist())
-                rest = [i for i in np.random.default_rng([seed, 7]).permutation(len(sessions))
-                        if i not in held][:size]
+                rest = [
+                    i
+                    for i in np.random.default_rng([seed, 7]).permutation(len(sessions))
+                    if i not in held
+                ][:size]
                 tr = np.isin(g, rest)
                 te = np.isin(g, list(held))
-                clf = LogisticRegressionCV(Cs=[0.01, 0.03, 0.1, 0.3, 1, 3], cv=3,
-                                           max_iter=2000).fit(x[tr], y[tr])
+                clf = LogisticRegressionCV(
+                    Cs=[0.01, 0.03, 0.1, 0.3, 1, 3], cv=3, max_iter=2000
+                ).fit(x[tr], y[tr])
                 lr_right += list(clf.predict(x[te]) == y[te])
                 if not args.no_model:
                     lm = train([sessions[i] for i in rest], args, seed)
@@ -281,8 +327,11 @@ def curve_command(args: argparse.Namespace) -> dict:
             lr_runs.append(100 * float(np.mean(lr_right)))
             if preds:
                 model_runs.append(figures(scored(sessions, preds))["AC"])
-        m = (f"{np.mean(model_runs):7.1f} +-{np.std(model_runs):4.1f}" if model_runs
-             else f"{'-':>13s}")
+        m = (
+            f"{np.mean(model_runs):7.1f} +-{np.std(model_runs):4.1f}"
+            if model_runs
+            else f"{'-':>13s}"
+        )
         print(f"{size:<24d}{m:>16s}{np.mean(lr_runs):15.1f} +-{np.std(lr_runs):4.1f}")
         out[size] = {"model": model_runs, "logistic": lr_runs}
     return out
@@ -310,15 +359,20 @@ def main() -> None:
             p.add_argument("--test", nargs="+", required=True)
             p.add_argument("--oracle-gaze", action="store_true")
             p.add_argument("--model", nargs="*", default=[], help="existing models to score too")
-            p.add_argument("--members", nargs="*", default=[],
-                           help="the seeds' models, trained already (instead of training)")
+            p.add_argument(
+                "--members",
+                nargs="*",
+                default=[],
+                help="the seeds' models, trained already (instead of training)",
+            )
         else:
             p.add_argument("--logs", nargs="+", required=True)
         if name == "mpgt":
             p.add_argument("--also", nargs="*", default=[])
         if name == "curve":
-            p.add_argument("--sizes", default="6,12,18,24",
-                           type=lambda v: [int(x) for x in v.split(",")])
+            p.add_argument(
+                "--sizes", default="6,12,18,24", type=lambda v: [int(x) for x in v.split(",")]
+            )
             p.add_argument("--no-model", action="store_true")
     args = ap.parse_args()
     import torch

@@ -34,6 +34,20 @@ def import_all(out: Path) -> Path:
     people.write_text(PEOPLE)
     logs = out / "logs"
     for f in sorted(MPGT.glob("convo*.txt")):
-        run(["record", "import", "-p", str(people), "--blank-video", "64x48@1", "-t", str(f),
-             "--respond-from-next-turn", "--force", "-o", str(logs / f"{f.stem}.mcap")])
+        run(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--blank-video",
+                "64x48@1",
+                "-t",
+                str(f),
+                "--respond-from-next-turn",
+                "--force",
+                "-o",
+                str(logs / f"{f.stem}.mcap"),
+            ]
+        )
     return logs

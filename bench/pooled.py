@@ -68,14 +68,22 @@ class Rows:
 
     def take(self, keep: np.ndarray) -> Rows:
         idx = np.flatnonzero(keep) if keep.dtype == bool else keep
-        return Rows({g: v[idx] for g, v in self.groups.items()}, self.y[idx], self.mask[idx],
-                    self.speaker[idx], self.n_humans[idx], self.session[idx],
-                    self.utterance[idx], [self.ids[i] for i in idx])
+        return Rows(
+            {g: v[idx] for g, v in self.groups.items()},
+            self.y[idx],
+            self.mask[idx],
+            self.speaker[idx],
+            self.n_humans[idx],
+            self.session[idx],
+            self.utterance[idx],
+            [self.ids[i] for i in idx],
+        )
 
     def names(self, masks: np.ndarray) -> list[str]:
         """Slot bitmasks -> response class names, as eval's rows spell them."""
-        return [class_name(mask_to_slots(int(m)), ids) for m, ids in zip(masks, self.ids,
-                                                                          strict=True)]
+        return [
+            class_name(mask_to_slots(int(m)), ids) for m, ids in zip(masks, self.ids, strict=True)
+        ]
 
 
 def rel_class(mask: int, sp: int, n_h: int) -> int:
@@ -110,8 +118,11 @@ def turn_context(is_robot: np.ndarray, cues: np.ndarray) -> np.ndarray:
         if last < 0:
             out[t] = 0.0, 1.0, 0.0
         else:
-            out[t] = (float(last == t - 1), min(t - last, TURNS_SINCE_CLIP) / TURNS_SINCE_CLIP,
-                      float(cues[last, CUE_ENDS_WITH_QUESTION]))
+            out[t] = (
+                float(last == t - 1),
+                min(t - last, TURNS_SINCE_CLIP) / TURNS_SINCE_CLIP,
+                float(cues[last, CUE_ENDS_WITH_QUESTION]),
+            )
         if is_robot[t]:
             last = t
     return out
@@ -143,23 +154,40 @@ def session_rows(data, x: dict[str, np.ndarray]) -> list[tuple]:
             if j < 0:
                 prev.append(np.zeros(3 + cues.shape[1] + timing.shape[1], np.float32))
             else:
-                prev.append(np.concatenate([[1.0, float(is_robot[j]), float(known[j] == sp)],
-                                            cues[j], timing[j]]))
+                prev.append(
+                    np.concatenate(
+                        [[1.0, float(is_robot[j]), float(known[j] == sp)], cues[j], timing[j]]
+                    )
+                )
         g = {
-            "faces": np.concatenate([faces[t, h], f_o.mean(0), f_o.max(0),
-                                     [float(bool(others)), absent]]),
-            "cues": np.concatenate([cues[t], [named[t, h],
-                                              named[t, others].max() if others else 0.0]]),
+            "faces": np.concatenate(
+                [faces[t, h], f_o.mean(0), f_o.max(0), [float(bool(others)), absent]]
+            ),
+            "cues": np.concatenate(
+                [cues[t], [named[t, h], named[t, others].max() if others else 0.0]]
+            ),
             "text": text[t],
-            "context": np.concatenate([timing[t], tc[t], np.eye(5)[sp], np.eye(5)[n_h],
-                                       [t / 30.0, min(t, 40) / 40.0], *prev]),
-            "context_text": np.concatenate([text[t - 1] if t else zeros_text,
-                                            text[robot_last] if robot_last >= 0 and
-                                            robot_last < t else zeros_text]),
+            "context": np.concatenate(
+                [
+                    timing[t],
+                    tc[t],
+                    np.eye(5)[sp],
+                    np.eye(5)[n_h],
+                    [t / 30.0, min(t, 40) / 40.0],
+                    *prev,
+                ]
+            ),
+            "context_text": np.concatenate(
+                [
+                    text[t - 1] if t else zeros_text,
+                    text[robot_last] if robot_last >= 0 and robot_last < t else zeros_text,
+                ]
+            ),
         }
         m = int(data.response[t])
-        rows.append((g, rel_class(m, sp, n_h), m, sp, n_h, data.session_id,
-                     data.utterance_ids[t], data.ids))
+        rows.append(
+            (g, rel_class(m, sp, n_h), m, sp, n_h, data.session_id, data.utterance_ids[t], data.ids)
+        )
     return rows
 
 
@@ -171,9 +199,11 @@ def pool(sessions: list, text) -> Rows:
     rows = [r for s in sessions for r in session_rows(s, model_inputs(s, text))]
     if not rows:
         raise SystemExit("no scored human turn in these sessions")
-    return Rows({g: np.stack([r[0][g] for r in rows]).astype(np.float32) for g in GROUPS},
-                *(np.array([r[k] for r in rows], object if k in (5, 6) else np.int64)
-                  for k in range(1, 7)), [r[7] for r in rows])
+    return Rows(
+        {g: np.stack([r[0][g] for r in rows]).astype(np.float32) for g in GROUPS},
+        *(np.array([r[k] for r in rows], object if k in (5, 6) else np.int64) for k in range(1, 7)),
+        [r[7] for r in rows],
+    )
 
 
 def decide(rows: Rows, proba: np.ndarray, classes: np.ndarray) -> np.ndarray:
@@ -181,15 +211,23 @@ def decide(rows: Rows, proba: np.ndarray, classes: np.ndarray) -> np.ndarray:
     full = np.full((len(rows), len(REL)), -np.inf)
     full[:, classes] = np.log(np.clip(proba, 1e-12, 1.0))
     rel = np.argmax(np.where(allowed(rows.n_humans), full, -np.inf), 1)
-    return np.array([abs_mask(int(r), int(s), int(n))
-                     for r, s, n in zip(rel, rows.speaker, rows.n_humans, strict=True)])
+    return np.array(
+        [
+            abs_mask(int(r), int(s), int(n))
+            for r, s, n in zip(rel, rows.speaker, rows.n_humans, strict=True)
+        ]
+    )
 
 
 # -- the learners ---------------------------------------------------------------------------
 
 LR_GRID = (0.001, 0.003, 0.01, 0.03, 0.1)
-HGB_GRID = tuple({"learning_rate": 0.05, "max_leaf_nodes": leaves, "l2_regularization": l2,
-                  "max_iter": it} for leaves in (7, 15) for l2 in (0.0, 1.0) for it in (100, 250))
+HGB_GRID = tuple(
+    {"learning_rate": 0.05, "max_leaf_nodes": leaves, "l2_regularization": l2, "max_iter": it}
+    for leaves in (7, 15)
+    for l2 in (0.0, 1.0)
+    for it in (100, 250)
+)
 SVD_DIM = 32
 
 
@@ -208,10 +246,18 @@ class Learner:
         from sklearn.decomposition import TruncatedSVD
 
         if fit:
-            self.svd = {g: TruncatedSVD(SVD_DIM, random_state=0).fit(rows.groups[g])
-                        for g in self.groups if g in TEXT_GROUPS}
-        return np.concatenate([self.svd[g].transform(rows.groups[g]) if g in self.svd
-                               else rows.groups[g] for g in self.groups], 1)
+            self.svd = {
+                g: TruncatedSVD(SVD_DIM, random_state=0).fit(rows.groups[g])
+                for g in self.groups
+                if g in TEXT_GROUPS
+            }
+        return np.concatenate(
+            [
+                self.svd[g].transform(rows.groups[g]) if g in self.svd else rows.groups[g]
+                for g in self.groups
+            ],
+            1,
+        )
 
     def _model(self, param):
         if self.kind == "lr":
@@ -222,8 +268,7 @@ class Learner:
             return make_pipeline(StandardScaler(), LogisticRegression(C=param, max_iter=3000))
         from sklearn.ensemble import HistGradientBoostingClassifier
 
-        return HistGradientBoostingClassifier(**param, early_stopping=False,
-                                              random_state=self.seed)
+        return HistGradientBoostingClassifier(**param, early_stopping=False, random_state=self.seed)
 
     def _fit_one(self, rows: Rows, param) -> Learner:
         keep = rows.y >= 0
@@ -244,8 +289,10 @@ class Learner:
                 scores[i] += np.mean(self._fit_one(tr, p).predict(va) == va.mask) / splits
         best = int(np.argmax(scores))
         self.param, self.val = grid[best], 100 * scores[best]
-        log(f"  {self.kind}: {self.param} chosen, {self.val:.1f} % on held-out training "
-            f"sessions ({splits} splits of a fifth)")
+        log(
+            f"  {self.kind}: {self.param} chosen, {self.val:.1f} % on held-out training "
+            f"sessions ({splits} splits of a fifth)"
+        )
         return self._fit_one(rows, self.param)
 
     def predict(self, rows: Rows) -> np.ndarray:

@@ -44,8 +44,18 @@ from pathlib import Path
 import numpy as np
 from mpgt import import_all, run
 
-SIM = ["record", "synth", "--sessions", "120", "--seed", "1", "--humans", "1-4",
-       "--config", "manual_transcripts=0.5"]
+SIM = [
+    "record",
+    "synth",
+    "--sessions",
+    "120",
+    "--seed",
+    "1",
+    "--humans",
+    "1-4",
+    "--config",
+    "manual_transcripts=0.5",
+]
 # The train command's defaults are the recipe (ModelConfig, TrainConfig): the wide path
 # (started from a logistic regression) and early stopping on a fifth of the training
 # sessions, of each kind (simulated, real) in proportion, 10 epochs, lr 1e-3, batches of
@@ -65,8 +75,21 @@ def sim_corpus(sim: str | None, work: Path) -> Path:
 
 
 def cross_validate(mpgt_logs: Path, sim: Path, json_path: Path, jobs: int = 3) -> None:
-    run(["train", str(mpgt_logs), "--folds", "6", "--also", str(sim), "--jobs", str(jobs),
-         *TRAIN, "--json", str(json_path)])
+    run(
+        [
+            "train",
+            str(mpgt_logs),
+            "--folds",
+            "6",
+            "--also",
+            str(sim),
+            "--jobs",
+            str(jobs),
+            *TRAIN,
+            "--json",
+            str(json_path),
+        ]
+    )
 
 
 def test_corpora(given: list[str] | None, work: Path, quick: bool) -> list[Path]:
@@ -76,8 +99,20 @@ def test_corpora(given: list[str] | None, work: Path, quick: bool) -> list[Path]
     for seed, n in TESTS:
         d = work / f"test{seed}"
         if not d.is_dir():
-            run(["record", "synth", "--sessions", str(10 if quick else n), "--seed", str(seed),
-                 "--jobs", "2", "--out", str(d)])
+            run(
+                [
+                    "record",
+                    "synth",
+                    "--sessions",
+                    str(10 if quick else n),
+                    "--seed",
+                    str(seed),
+                    "--jobs",
+                    "2",
+                    "--out",
+                    str(d),
+                ]
+            )
         out.append(d)
     return out
 
@@ -89,10 +124,22 @@ def figures(sim: Path, mpgt: Path, tests: list[Path], work: Path, model: str | N
     import bench_real_faces
     import gap
 
-    recipe = ap.Namespace(epochs=10, lr=1e-3, batch_size=8, dropout=0.1, validation=0.2,
-                          shuffle_faces=0.5, hide_speaker=0.5, blank_video=0.25, wide=True,
-                          text_encoder="hashed:512", seeds=list(SEEDS), oracle_gaze=False,
-                          model=[model] if model else [], json=None)
+    recipe = ap.Namespace(
+        epochs=10,
+        lr=1e-3,
+        batch_size=8,
+        dropout=0.1,
+        validation=0.2,
+        shuffle_faces=0.5,
+        hide_speaker=0.5,
+        blank_video=0.25,
+        wide=True,
+        text_encoder="hashed:512",
+        seeds=list(SEEDS),
+        oracle_gaze=False,
+        model=[model] if model else [],
+        json=None,
+    )
     models = []  # the recipe's model of each seed (seed 0's is the shipped one)
     for seed in SEEDS:
         m = Path(model) if model and seed == 0 else work / f"seed{seed}.pt"  # --out: seed 0
@@ -100,8 +147,9 @@ def figures(sim: Path, mpgt: Path, tests: list[Path], work: Path, model: str | N
             run(["train", str(sim), str(mpgt), *TRAIN, "--seed", str(seed), "--out", str(m)])
         models.append(str(m))
     print("\n== (1) unseen simulated sessions: the recipe trained on the simulator and mpgt ==")
-    gap.sim_command(ap.Namespace(**vars(recipe), train=[], members=models,
-                                 test=[str(t) for t in tests]))
+    gap.sim_command(
+        ap.Namespace(**vars(recipe), train=[], members=models, test=[str(t) for t in tests])
+    )
     print("\n== (2) mpgt, 6-fold CV by conversation, the simulator in every training fold ==")
     gap.mpgt_command(ap.Namespace(**vars(recipe), logs=[str(mpgt)], also=[str(sim)]))
     print("\n== (3) real video against placeholder video, the model of each seed ==")
@@ -112,21 +160,32 @@ def figures(sim: Path, mpgt: Path, tests: list[Path], work: Path, model: str | N
         for hidden in (False, True):
             p = bench_real_faces.scores(m, blank, hidden)
             r = bench_real_faces.scores(m, real, hidden)
-            deltas[hidden].append((r["AC"] - p["AC"], r["answered"] - p["answered"],
-                                   p["AC"], r["AC"], r["answered"], r["truth answered"]))
+            deltas[hidden].append(
+                (
+                    r["AC"] - p["AC"],
+                    r["answered"] - p["answered"],
+                    p["AC"],
+                    r["AC"],
+                    r["answered"],
+                    r["truth answered"],
+                )
+            )
     for hidden, rows in deltas.items():
         a = np.array(rows)
-        print(f"speaker {'hidden' if hidden else 'known'}: placeholder AC "
-              f"{a[:, 2].mean():.1f} +-{a[:, 2].std():.1f}, real AC {a[:, 3].mean():.1f} "
-              f"+-{a[:, 3].std():.1f}; real - placeholder AC {a[:, 0].mean():+.1f} "
-              f"+-{a[:, 0].std():.1f} (target >= -1); answered {a[:, 4].mean():.1f} % "
-              f"(truth {a[0, 5]:.1f} %), real - placeholder {a[:, 1].mean():+.1f} "
-              f"+-{a[:, 1].std():.1f} (target within 5); seeds {list(SEEDS)}")
+        print(
+            f"speaker {'hidden' if hidden else 'known'}: placeholder AC "
+            f"{a[:, 2].mean():.1f} +-{a[:, 2].std():.1f}, real AC {a[:, 3].mean():.1f} "
+            f"+-{a[:, 3].std():.1f}; real - placeholder AC {a[:, 0].mean():+.1f} "
+            f"+-{a[:, 0].std():.1f} (target >= -1); answered {a[:, 4].mean():.1f} % "
+            f"(truth {a[0, 5]:.1f} %), real - placeholder {a[:, 1].mean():+.1f} "
+            f"+-{a[:, 1].std():.1f} (target within 5); seeds {list(SEEDS)}"
+        )
     print("\n== (5) the reference: simple learners on the network's own inputs, same logs ==")
     import bench_reference
 
-    bench_reference.reference([str(sim), str(mpgt)], [str(t) for t in tests], models,
-                              mpgt=str(mpgt))
+    bench_reference.reference(
+        [str(sim), str(mpgt)], [str(t) for t in tests], models, mpgt=str(mpgt)
+    )
 
 
 def main() -> None:
@@ -136,8 +195,11 @@ def main() -> None:
     ap.add_argument("--sim", help="an existing simulated corpus (else written: minutes)")
     ap.add_argument("--work", help="keep the imported logs (and the corpus) here")
     ap.add_argument("--jobs", type=int, default=3, help="for --cv: folds in parallel")
-    ap.add_argument("--figures", action="store_true",
-                    help="the five figures on fixed folds and seeds (module docstring)")
+    ap.add_argument(
+        "--figures",
+        action="store_true",
+        help="the five figures on fixed folds and seeds (module docstring)",
+    )
     ap.add_argument("--tests", nargs="*", help="for --figures: unseen simulated corpora")
     ap.add_argument("--quick", action="store_true", help="a small run, to check it works")
     args = ap.parse_args()

@@ -2,13 +2,24 @@
 
 ``import mhri_replay as mr`` is the Python API (docs/python.md; ``mhri_replay.api``):
 ``mr.open_log``, ``mr.open_logs``, ``mr.evaluate``, ``mr.replay``, ``mr.show``,
-``mr.import_bag``, and ``mr.MhriError``, the one error they raise. They are loaded when first used, so that importing the package (and
-``mhri-replay --help``) pays for neither torch nor rerun.
+``mr.import_bag``, and ``mr.MhriError``, the one error they raise. They are loaded when
+first used, so that importing the package (and ``mhri-replay --help``) pays for neither
+torch nor rerun.
 """
 
 __version__ = "0.1.0"
 
-_API = ("Evaluation", "Log", "MhriError", "evaluate", "import_bag", "open_log", "open_logs", "replay", "show")
+_API = (
+    "Evaluation",
+    "Log",
+    "MhriError",
+    "evaluate",
+    "import_bag",
+    "open_log",
+    "open_logs",
+    "replay",
+    "show",
+)
 __all__ = ["__version__", *_API]
 
 

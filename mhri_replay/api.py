@@ -77,26 +77,50 @@ class Log:
         if name not in FRAMES:
             raise InputError(f"no frame '{name}'", "Log.frame", f"one of {', '.join(FRAMES)}")
         if name == "participants":
-            return pd.DataFrame([asdict(p) for p in self.participants],
-                                columns=["id", "role", "name", "position"])
-        anns = pd.DataFrame([{k: v for k, v in asdict(a).items() if k != "extra"}
-                             for a in self.annotations.values()],
-                            columns=["utterance_id", "speaker", "listeners", "gaze_target",
-                                     "gaze_category", "respond", "respond_to"])
+            return pd.DataFrame(
+                [asdict(p) for p in self.participants], columns=["id", "role", "name", "position"]
+            )
+        anns = pd.DataFrame(
+            [
+                {k: v for k, v in asdict(a).items() if k != "extra"}
+                for a in self.annotations.values()
+            ],
+            columns=[
+                "utterance_id",
+                "speaker",
+                "listeners",
+                "gaze_target",
+                "gaze_category",
+                "respond",
+                "respond_to",
+            ],
+        )
         if name == "annotations":
             return anns
         rel = self.session.rel_s
-        utts = pd.DataFrame([{"id": u.id, "start_s": rel(u.start_ns), "end_s": rel(u.end_ns),
-                              "speaker": u.speaker, "text": u.text, "source": u.source,
-                              "confidence": u.confidence} for u in self.utterances],
-                            columns=["id", "start_s", "end_s", "speaker", "text", "source",
-                                     "confidence"])
+        utts = pd.DataFrame(
+            [
+                {
+                    "id": u.id,
+                    "start_s": rel(u.start_ns),
+                    "end_s": rel(u.end_ns),
+                    "speaker": u.speaker,
+                    "text": u.text,
+                    "source": u.source,
+                    "confidence": u.confidence,
+                }
+                for u in self.utterances
+            ],
+            columns=["id", "start_s", "end_s", "speaker", "text", "source", "confidence"],
+        )
         labels = anns.drop(columns="speaker").rename(columns={"utterance_id": "id"})
         return utts.merge(labels, on="id", how="left")
 
     def __repr__(self) -> str:
-        return (f"Log({str(self.path)!r}: {self.info.session_id}, {self.duration_s:.1f} s, "
-                f"{len(self.utterances)} utterances, {len(self.annotations)} annotated)")
+        return (
+            f"Log({str(self.path)!r}: {self.info.session_id}, {self.duration_s:.1f} s, "
+            f"{len(self.utterances)} utterances, {len(self.annotations)} annotated)"
+        )
 
 
 def open_log(path: PathLike) -> Log:
@@ -126,9 +150,13 @@ class Evaluation:
     summary: dict[str, Any]
 
 
-def evaluate(models: Sequence[str | Path | None] | str | Path | None,
-             logs: PathLike | Log | Iterable[PathLike | Log], *, hide_speaker: bool = False,
-             by: Sequence[str] = ()) -> Evaluation:
+def evaluate(
+    models: Sequence[str | Path | None] | str | Path | None,
+    logs: PathLike | Log | Iterable[PathLike | Log],
+    *,
+    hide_speaker: bool = False,
+    by: Sequence[str] = (),
+) -> Evaluation:
     """Score ``models`` (``--model`` specs: ``default``, a model file, ``rule:gaze``,
     ``predictions:FILE``, ``python:module:Class``, ...; None: the shipped model) on the
     annotated ``logs``, as ``mhri-replay eval`` does in one process (every method timed
@@ -142,8 +170,9 @@ def evaluate(models: Sequence[str | Path | None] | str | Path | None,
     check_slices(by, "by")
     specs = [models] if models is None or isinstance(models, str | Path) else list(models)
     methods = resolve_methods(specs or [None], None, hide_speaker)
-    rows, summary = evaluate_logs(methods, _paths(logs), hide_speaker=hide_speaker,
-                                  by=tuple(dict.fromkeys(by)))
+    rows, summary = evaluate_logs(
+        methods, _paths(logs), hide_speaker=hide_speaker, by=tuple(dict.fromkeys(by))
+    )
     if by:
         from mhri_replay.engine.slices import slices
 
@@ -153,9 +182,13 @@ def evaluate(models: Sequence[str | Path | None] | str | Path | None,
     return Evaluation(rows, table, summary)
 
 
-def replay(logs: PathLike | Log | Iterable[PathLike | Log], model: str | Path | None = None,
-           save: PathLike | None = None, failures_only: bool = False,
-           cameras: str = "auto") -> ReplayResult:
+def replay(
+    logs: PathLike | Log | Iterable[PathLike | Log],
+    model: str | Path | None = None,
+    save: PathLike | None = None,
+    failures_only: bool = False,
+    cameras: str = "auto",
+) -> ReplayResult:
     """Replay ``logs`` through ``model`` (a ``--model`` spec; None: the shipped model) into
     a Rerun recording, ``save`` (default: beside the first log, as the command does).
     Returns its ``path``, the replayed ``sessions`` and the ``scores`` of the annotated
@@ -170,8 +203,9 @@ def replay(logs: PathLike | Log | Iterable[PathLike | Log], model: str | Path | 
         raise InputError("no session logs given", "replay", "give a log, a folder or a list")
     out = Path(save) if save is not None else default_output(opened)
     if out.suffix != ".rrd":
-        raise InputError(f"'{out.name}' is not an .rrd file name", "save",
-                         "give a path ending in .rrd")
+        raise InputError(
+            f"'{out.name}' is not an .rrd file name", "save", "give a path ending in .rrd"
+        )
     return replay_core(opened, model, out, failures_only, 0, cameras)
 
 
@@ -188,9 +222,12 @@ def show(recording: ReplayResult | PathLike, width: int = 1100, height: int = 70
         import rerun as rr
         from rerun.notebook import Viewer
     except ImportError:
-        raise InputError("the inline viewer needs rerun-notebook", "show",
-                         "pip install 'mhri-replay[notebook]' (or rerun-notebook==0.41.0); "
-                         "or open the recording with `rerun FILE.rrd`") from None
+        raise InputError(
+            "the inline viewer needs rerun-notebook",
+            "show",
+            "pip install 'mhri-replay[notebook]' (or rerun-notebook==0.41.0); "
+            "or open the recording with `rerun FILE.rrd`",
+        ) from None
     rec = rr.RecordingStream("mhri-replay", recording_id=path.stem)
     viewer = Viewer(recording=rec, width=width, height=height)
     rec.log_file_from_path(path)
@@ -198,11 +235,18 @@ def show(recording: ReplayResult | PathLike, width: int = 1100, height: int = 70
     return viewer
 
 
-def import_bag(bag: PathLike, out: PathLike, participants: PathLike | None = None,
-               scene_topic: str | None = None, eye_topic: str | None = None,
-               speech_topic: str | None = None, audio_topic: str | None = None,
-               blank_video: str | None = None, annotations: PathLike | None = None,
-               faces: bool = True) -> ImportReport:
+def import_bag(
+    bag: PathLike,
+    out: PathLike,
+    participants: PathLike | None = None,
+    scene_topic: str | None = None,
+    eye_topic: str | None = None,
+    speech_topic: str | None = None,
+    audio_topic: str | None = None,
+    blank_video: str | None = None,
+    annotations: PathLike | None = None,
+    faces: bool = True,
+) -> ImportReport:
     """``mhri-replay record import --bag``: a ROS 1 or ROS 2 bag into the log ``out``.
     Returns the import's report (``describe()`` is the command's line, ``notes`` what was
     taken from which topic, and why)."""
@@ -220,7 +264,8 @@ def import_bag(bag: PathLike, out: PathLike, participants: PathLike | None = Non
         labels=LabelSources(annotations=Path(annotations) if annotations else None),
         blank_video=BlankVideo.parse(blank_video) if blank_video else None,
         faces=FaceSettings() if faces else None,
-        bag=bag_options(Path(bag), scene_topic, eye_topic, speech_topic, audio_topic, faces))
+        bag=bag_options(Path(bag), scene_topic, eye_topic, speech_topic, audio_topic, faces),
+    )
     return import_session(src, Path(out))
 
 
@@ -234,5 +279,14 @@ def _paths(logs: PathLike | Log | Iterable[PathLike | Log]) -> list[str]:
     return [str(x.path if isinstance(x, Log) else x) for x in _items(logs)]
 
 
-__all__ = ["Evaluation", "Log", "MhriError", "evaluate", "import_bag", "open_log", "open_logs", "replay",
-           "show"]
+__all__ = [
+    "Evaluation",
+    "Log",
+    "MhriError",
+    "evaluate",
+    "import_bag",
+    "open_log",
+    "open_logs",
+    "replay",
+    "show",
+]

@@ -33,27 +33,43 @@ from mhri_replay.core.errors import MhriError
 
 # name -> ("module:attribute", one-line help); each module owns its command.
 COMMANDS = {
-    "replay": ("mhri_replay.apps.replay:replay_command",
-               "Replay session logs through a model in Rerun (the default command)."),
+    "replay": (
+        "mhri_replay.apps.replay:replay_command",
+        "Replay session logs through a model in Rerun (the default command).",
+    ),
     "info": ("mhri_replay.apps.info:info_command", "Show what a session log holds, with warnings."),
-    "record": ("mhri_replay.apps.record:record_group",
-               "Write session logs: synth, import, faces, export, capture, annotate, "
-               "transcribe."),
-    "recover": ("mhri_replay.apps.recover:recover_command",
-                "Salvage the whole chunks of a cut-off or damaged log."),
-    "train": ("mhri_replay.apps.train:train_command",
-              "Train a whom-to-respond model on a corpus of logs."),
-    "eval": ("mhri_replay.apps.eval:eval_command",
-             "Score one or more methods on annotated logs: the paper's Table I."),
-    "diff": ("mhri_replay.apps.diff:diff_command",
-             "Compare two or more methods on the same logs, with a recording of where "
-             "they disagree."),
-    "llm-server": ("mhri_replay.apps.llm_server:llm_server_command",
-                   "Serve the offline language model on 127.0.0.1 (OpenAI-compatible)."),
-    "failures": ("mhri_replay.apps.failures:failures_command",
-                 "List every failure across a corpus, the confident mistakes first."),
-    "fold": ("mhri_replay.apps.fold:fold_command",
-             "Write a model's weights-only file, which loads without torch."),
+    "record": (
+        "mhri_replay.apps.record:record_group",
+        "Write session logs: synth, import, faces, export, capture, annotate, transcribe.",
+    ),
+    "recover": (
+        "mhri_replay.apps.recover:recover_command",
+        "Salvage the whole chunks of a cut-off or damaged log.",
+    ),
+    "train": (
+        "mhri_replay.apps.train:train_command",
+        "Train a whom-to-respond model on a corpus of logs.",
+    ),
+    "eval": (
+        "mhri_replay.apps.eval:eval_command",
+        "Score one or more methods on annotated logs: the paper's Table I.",
+    ),
+    "diff": (
+        "mhri_replay.apps.diff:diff_command",
+        "Compare two or more methods on the same logs, with a recording of where they disagree.",
+    ),
+    "llm-server": (
+        "mhri_replay.apps.llm_server:llm_server_command",
+        "Serve the offline language model on 127.0.0.1 (OpenAI-compatible).",
+    ),
+    "failures": (
+        "mhri_replay.apps.failures:failures_command",
+        "List every failure across a corpus, the confident mistakes first.",
+    ),
+    "fold": (
+        "mhri_replay.apps.fold:fold_command",
+        "Write a model's weights-only file, which loads without torch.",
+    ),
 }
 
 
@@ -77,8 +93,9 @@ class MainGroup(LazyGroup):
         return super().resolve_command(ctx, args)
 
 
-@click.group(cls=MainGroup, commands=COMMANDS,
-             context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(
+    cls=MainGroup, commands=COMMANDS, context_settings={"help_option_names": ["-h", "--help"]}
+)
 @click.version_option(__version__, prog_name="mhri-replay")
 def cli() -> None:
     """Replay and analyse multi-party human-robot interaction sessions.

@@ -31,8 +31,10 @@ FACE_IDS = ("f4h2a", "fz9c1")  # the left face (Diane), the right (Sheila)
 SCENE = "/scene_camera/image/compressed"
 EYE = "/head_front_camera/rgb/image_raw"
 EYE_FRAME = "head_front_camera_rgb_optical_frame"
-PEOPLE = ("id,role,name,aliases\nA,human,Diane,v7kd2;f4h2a\nB,human,Sheila,vq3b8;fz9c1\n"
-          "robot,robot,ARI,\n")
+PEOPLE = (
+    "id,role,name,aliases\nA,human,Diane,v7kd2;f4h2a\nB,human,Sheila,vq3b8;fz9c1\n"
+    "robot,robot,ARI,\n"
+)
 
 
 @dataclass
@@ -66,13 +68,17 @@ def real_session() -> RealSession:
             frames.append(bgr)
             jpegs.append(cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes())
             b, s, _ = detector.detect(bgr)
-            boxes.append(sorted((tuple(map(float, (*bb, sc))) for bb, sc in zip(b, s, strict=True)),
-                                key=lambda x: x[0]))
+            boxes.append(
+                sorted(
+                    (tuple(map(float, (*bb, sc))) for bb, sc in zip(b, s, strict=True)),
+                    key=lambda x: x[0],
+                )
+            )
     times = [T0 + round(k * NS / FPS) for k in range(len(frames))]
     with wave.open(str(WAV), "rb") as w:
         rate = w.getframerate()
         pcm = np.frombuffer(w.readframes(w.getnframes()), "<i2")
-    pcm = pcm[round(AUDIO_FROM_S * rate):round(AUDIO_TO_S * rate)].copy()
+    pcm = pcm[round(AUDIO_FROM_S * rate) : round(AUDIO_TO_S * rate)].copy()
     utts = []
     for line in STM.read_text().splitlines():
         _, _, who, a, b, text = line.split(" ", 5)
@@ -86,10 +92,10 @@ def real_session() -> RealSession:
 AUDIO_V2 = {
     "audio_common_msgs/msg/AudioInfo": "int8 format\nint32 channels\nint32 rate\nint32 chunk\n",
     "audio_common_msgs/msg/AudioData": "float32[] float32_data\nint32[] int32_data\n"
-                                       "int16[] int16_data\nint8[] int8_data\n"
-                                       "uint8[] uint8_data\n",
+    "int16[] int16_data\nint8[] int8_data\n"
+    "uint8[] uint8_data\n",
     "audio_common_msgs/msg/Audio": "audio_common_msgs/AudioInfo info\n"
-                                   "audio_common_msgs/AudioData audio_data\n",
+    "audio_common_msgs/AudioData audio_data\n",
     "audio_common_msgs/msg/AudioStamped": "std_msgs/Header header\naudio_common_msgs/Audio audio\n",
 }
 
@@ -104,10 +110,14 @@ def typestore(ros1: bool, audio_v2: bool = False):
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.LATEST)
     types: dict = {}
     for name in ("LiveSpeech", "NormalizedRegionOfInterest2D"):
-        types.update(get_types_from_msg((HRI_MSGS / f"{name}.msg").read_text(),
-                                        f"hri_msgs/msg/{name}"))
-    audio = AUDIO_V2 if audio_v2 else {k: v for k, v in EXTRA_MSGS.items()
-                                       if k.startswith("audio_common_msgs")}
+        types.update(
+            get_types_from_msg((HRI_MSGS / f"{name}.msg").read_text(), f"hri_msgs/msg/{name}")
+        )
+    audio = (
+        AUDIO_V2
+        if audio_v2
+        else {k: v for k, v in EXTRA_MSGS.items() if k.startswith("audio_common_msgs")}
+    )
     for name, text in audio.items():
         types.update(get_types_from_msg(text, name))
     store.register(types)
@@ -146,11 +156,17 @@ class BagWriter:
 
     def write(self, topic: str, msgtype: str, t_ns: int, msg, msgdef: str | None = None) -> None:
         if topic not in self.conns:
-            kw = {"msgdef": msgdef, "rihs01" if not self.ros1 else "md5sum": "0" * 32} \
-                if msgdef else {"typestore": self.store}
+            kw = (
+                {"msgdef": msgdef, "rihs01" if not self.ros1 else "md5sum": "0" * 32}
+                if msgdef
+                else {"typestore": self.store}
+            )
             self.conns[topic] = self.w.add_connection(topic, msgtype, **kw)
-        data = self.store.serialize_ros1(msg, msgtype) if self.ros1 else \
-            self.store.serialize_cdr(msg, msgtype)
+        data = (
+            self.store.serialize_ros1(msg, msgtype)
+            if self.ros1
+            else self.store.serialize_cdr(msg, msgtype)
+        )
         self.w.write(self.conns[topic], t_ns, data)
 
     def close(self) -> None:
@@ -168,49 +184,125 @@ def write_bag(path: Path, form: str, raw_eye: bool = True, stamped_audio: bool =
     bag = BagWriter(path, form)
     events: list[tuple[int, int, str, str, object]] = []  # (receive, order, topic, type, msg)
     for k, (t, frame, jpeg) in enumerate(zip(s.times, s.frames, s.jpegs, strict=True)):
-        events.append((t + 1000, 0, SCENE, "sensor_msgs/msg/CompressedImage",
-                       bag.msg("sensor_msgs/msg/CompressedImage", header=bag.header(t, "scene"),
-                               format="jpeg", data=np.frombuffer(jpeg, np.uint8))))
+        events.append(
+            (
+                t + 1000,
+                0,
+                SCENE,
+                "sensor_msgs/msg/CompressedImage",
+                bag.msg(
+                    "sensor_msgs/msg/CompressedImage",
+                    header=bag.header(t, "scene"),
+                    format="jpeg",
+                    data=np.frombuffer(jpeg, np.uint8),
+                ),
+            )
+        )
         if raw_eye:
-            eye = bag.msg("sensor_msgs/msg/Image", header=bag.header(t, EYE_FRAME), height=h,
-                          width=w, encoding="bgr8", is_bigendian=0, step=w * 3,
-                          data=frame.reshape(-1))
+            eye = bag.msg(
+                "sensor_msgs/msg/Image",
+                header=bag.header(t, EYE_FRAME),
+                height=h,
+                width=w,
+                encoding="bgr8",
+                is_bigendian=0,
+                step=w * 3,
+                data=frame.reshape(-1),
+            )
             events.append((t + 2000, 1, EYE, "sensor_msgs/msg/Image", eye))
         else:
-            events.append((t + 2000, 1, EYE + "/compressed", "sensor_msgs/msg/CompressedImage",
-                           bag.msg("sensor_msgs/msg/CompressedImage",
-                                   header=bag.header(t, EYE_FRAME), format="jpeg",
-                                   data=np.frombuffer(jpeg, np.uint8))))
+            events.append(
+                (
+                    t + 2000,
+                    1,
+                    EYE + "/compressed",
+                    "sensor_msgs/msg/CompressedImage",
+                    bag.msg(
+                        "sensor_msgs/msg/CompressedImage",
+                        header=bag.header(t, EYE_FRAME),
+                        format="jpeg",
+                        data=np.frombuffer(jpeg, np.uint8),
+                    ),
+                )
+            )
         for face_id, (x, y, bw, bh, c) in zip(FACE_IDS, s.boxes[k], strict=False):
-            roi = bag.msg("hri_msgs/msg/NormalizedRegionOfInterest2D",
-                          header=bag.header(t, EYE_FRAME), xmin=x / w, ymin=y / h,
-                          xmax=(x + bw) / w, ymax=(y + bh) / h, c=c)
-            events.append((t + 3000, 2, f"/humans/faces/{face_id}/roi",
-                           "hri_msgs/msg/NormalizedRegionOfInterest2D", roi))
-    info = bag.msg("audio_common_msgs/msg/AudioInfo", channels=1, sample_rate=16000,
-                   sample_format="S16LE", bitrate=0, coding_format="wave")
+            roi = bag.msg(
+                "hri_msgs/msg/NormalizedRegionOfInterest2D",
+                header=bag.header(t, EYE_FRAME),
+                xmin=x / w,
+                ymin=y / h,
+                xmax=(x + bw) / w,
+                ymax=(y + bh) / h,
+                c=c,
+            )
+            events.append(
+                (
+                    t + 3000,
+                    2,
+                    f"/humans/faces/{face_id}/roi",
+                    "hri_msgs/msg/NormalizedRegionOfInterest2D",
+                    roi,
+                )
+            )
+    info = bag.msg(
+        "audio_common_msgs/msg/AudioInfo",
+        channels=1,
+        sample_rate=16000,
+        sample_format="S16LE",
+        bitrate=0,
+        coding_format="wave",
+    )
     events.append((T0, -1, "/audio/audio_info", "audio_common_msgs/msg/AudioInfo", info))
     for k in range(0, len(s.pcm), BLOCK):
-        block = s.pcm[k:k + BLOCK]
+        block = s.pcm[k : k + BLOCK]
         first = T0 + round(k * NS / 16000)
-        data = bag.msg("audio_common_msgs/msg/AudioData",
-                       data=np.frombuffer(block.tobytes(), np.uint8))
+        data = bag.msg(
+            "audio_common_msgs/msg/AudioData", data=np.frombuffer(block.tobytes(), np.uint8)
+        )
         if stamped_audio:
-            events.append((first + 500, 3, "/audio/audio_stamped",
-                           "audio_common_msgs/msg/AudioDataStamped",
-                           bag.msg("audio_common_msgs/msg/AudioDataStamped",
-                                   header=bag.header(first), audio=data)))
+            events.append(
+                (
+                    first + 500,
+                    3,
+                    "/audio/audio_stamped",
+                    "audio_common_msgs/msg/AudioDataStamped",
+                    bag.msg(
+                        "audio_common_msgs/msg/AudioDataStamped",
+                        header=bag.header(first),
+                        audio=data,
+                    ),
+                )
+            )
         else:  # received as its last sample is in
-            events.append((first + round(len(block) * NS / 16000), 3, "/audio/audio",
-                           "audio_common_msgs/msg/AudioData", data))
+            events.append(
+                (
+                    first + round(len(block) * NS / 16000),
+                    3,
+                    "/audio/audio",
+                    "audio_common_msgs/msg/AudioData",
+                    data,
+                )
+            )
     for who, a, b, text in s.utterances:
         topic = f"/humans/voices/{VOICES[who]}/speech"
         for t, inc, fin in ((a, text.split()[0], ""), (b, "", text)):
             t_ns = T0 + round(t * NS)
-            events.append((t_ns + 10_000, 4, topic, "hri_msgs/msg/LiveSpeech",
-                           bag.msg("hri_msgs/msg/LiveSpeech", header=bag.header(t_ns),
-                                   incremental=inc, final=fin, confidence=0.9,
-                                   language="en-US")))
+            events.append(
+                (
+                    t_ns + 10_000,
+                    4,
+                    topic,
+                    "hri_msgs/msg/LiveSpeech",
+                    bag.msg(
+                        "hri_msgs/msg/LiveSpeech",
+                        header=bag.header(t_ns),
+                        incremental=inc,
+                        final=fin,
+                        confidence=0.9,
+                        language="en-US",
+                    ),
+                )
+            )
     for received, _, topic, msgtype, msg in sorted(events, key=lambda e: (e[0], e[1])):
         bag.write(topic, msgtype, received, msg)
     bag.close()

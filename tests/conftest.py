@@ -51,8 +51,10 @@ def recordings_panel(path: Path) -> tuple[list[str], list[str]]:
         for chunk in reader.stream(store=store):
             if chunk.entity_path == "/blueprint_panel":
                 batch = chunk.to_record_batch()
-                states += [_PANEL_STATES[v[0] if isinstance(v, list) else v]
-                           for v in batch.column("PanelBlueprint:state").to_pylist()]
+                states += [
+                    _PANEL_STATES[v[0] if isinstance(v, list) else v]
+                    for v in batch.column("PanelBlueprint:state").to_pylist()
+                ]
     return names, states
 
 
@@ -85,10 +87,22 @@ def llm_server(tmp_path_factory):
         port = s.getsockname()[1]
     log = tmp_path_factory.mktemp("llm-server") / "server.log"  # a file: a pipe nobody
     with open(log, "w") as out:  # reads could fill up and stall the server
-        proc = subprocess.Popen([sys.executable, "-m", "mhri_replay", "llm-server", "--port",
-                                 str(port), "--request-timeout", "20"], stdout=out,
-                                stderr=subprocess.STDOUT, preexec_fn=limited,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "mhri_replay",
+                "llm-server",
+                "--port",
+                str(port),
+                "--request-timeout",
+                "20",
+            ],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            preexec_fn=limited,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
     try:
         deadline = time.monotonic() + 600
         while "serving" not in log.read_text() and time.monotonic() < deadline:

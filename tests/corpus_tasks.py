@@ -32,9 +32,12 @@ class WorkerTask:
     time, which the run's report must count."""
 
     BUSY_S = 0.05
-    schema: pa.Schema = field(default=pa.schema([("pid", pa.int64()), ("threads", pa.int64()),
-                                                 ("blas_threads", pa.int64())]),
-                              compare=False)
+    schema: pa.Schema = field(
+        default=pa.schema(
+            [("pid", pa.int64()), ("threads", pa.int64()), ("blas_threads", pa.int64())]
+        ),
+        compare=False,
+    )
 
     def key(self) -> str:
         return "worker"
@@ -52,5 +55,7 @@ class WorkerTask:
         while time.process_time() < end:
             pass
         blas = max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
-        return pa.table({"pid": [os.getpid()], "threads": [torch.get_num_threads()],
-                         "blas_threads": [blas]}, schema=self.schema)
+        return pa.table(
+            {"pid": [os.getpid()], "threads": [torch.get_num_threads()], "blas_threads": [blas]},
+            schema=self.schema,
+        )

@@ -49,9 +49,18 @@ def _jpeg(camera: str, i: int, size: tuple[int, int], rng: np.random.Generator) 
     return buf.tobytes()
 
 
-def write_log(path: Path, seconds: float = 4.0, fps: float = 10.0, size=(64, 48),
-              humans: int = 2, annotate: bool = True, audio: bool = False,
-              seed: int = 0, utterance_s: float = 1.2, chunk_seconds: float = 1.0) -> MadeLog:
+def write_log(
+    path: Path,
+    seconds: float = 4.0,
+    fps: float = 10.0,
+    size=(64, 48),
+    humans: int = 2,
+    annotate: bool = True,
+    audio: bool = False,
+    seed: int = 0,
+    utterance_s: float = 1.2,
+    chunk_seconds: float = 1.0,
+) -> MadeLog:
     """Both cameras at ``fps``, one utterance every ``utterance_s`` s rotating over the
     humans and the robot, an annotation for each, written in log-time order."""
     from mhri_replay.core.constants import SOURCE_SIMULATED
@@ -61,15 +70,30 @@ def write_log(path: Path, seconds: float = 4.0, fps: float = 10.0, size=(64, 48)
 
     rng = np.random.default_rng(seed)
     ids = [chr(ord("A") + k) for k in range(humans)]
-    parts = tuple([Participant(p, "human", f"Person {p}", (1.5, 0.6 * (k - 0.5), 0.0))
-                   for k, p in enumerate(ids)] + [Participant("robot", "robot", "Robot")])
+    parts = tuple(
+        [
+            Participant(p, "human", f"Person {p}", (1.5, 0.6 * (k - 0.5), 0.0))
+            for k, p in enumerate(ids)
+        ]
+        + [Participant("robot", "robot", "Robot")]
+    )
     w, h = size
-    cams = tuple(Camera(name, topic, w, h, fps, f"{name} camera", fx=w, fy=w, cx=w / 2,
-                        cy=h / 2)
-                 for name, topic in (("scene", "/camera/scene/compressed"),
-                                     ("robot_eye", "/camera/robot_eye/compressed")))
-    info = SessionInfo(f"test-{seed}", "task", parts, cams, source="simulated",
-                       created="2023-11-14T22:13:20Z", extra={"seed": seed})
+    cams = tuple(
+        Camera(name, topic, w, h, fps, f"{name} camera", fx=w, fy=w, cx=w / 2, cy=h / 2)
+        for name, topic in (
+            ("scene", "/camera/scene/compressed"),
+            ("robot_eye", "/camera/robot_eye/compressed"),
+        )
+    )
+    info = SessionInfo(
+        f"test-{seed}",
+        "task",
+        parts,
+        cams,
+        source="simulated",
+        created="2023-11-14T22:13:20Z",
+        extra={"seed": seed},
+    )
     period = int(1e9 / fps)
     n_frames = int(seconds * fps)
     speakers = [*ids, "robot"]
@@ -77,18 +101,34 @@ def write_log(path: Path, seconds: float = 4.0, fps: float = 10.0, size=(64, 48)
     t, k = T0_NS + period // 2, 0
     while t + int(utterance_s * 0.8e9) < T0_NS + (n_frames - 1) * period:
         spk = speakers[k % len(speakers)]
-        u = Utterance(f"u{k:03d}", t, t + int(utterance_s * 0.8e9), spk, f"utterance {k} é",
-                      SOURCE_SIMULATED, round(float(rng.uniform(0.5, 1)), 3))
+        u = Utterance(
+            f"u{k:03d}",
+            t,
+            t + int(utterance_s * 0.8e9),
+            spk,
+            f"utterance {k} é",
+            SOURCE_SIMULATED,
+            round(float(rng.uniform(0.5, 1)), 3),
+        )
         others = [p for p in speakers if p != spk]
         respond = spk != "robot" and bool(k % 2)
-        anns[u.id] = Annotation(u.id, spk, tuple(others), others[0],
-                                None if spk == "robot" else GAZE_CATEGORIES[k % 3], respond,
-                                (spk,) if respond else ())
+        anns[u.id] = Annotation(
+            u.id,
+            spk,
+            tuple(others),
+            others[0],
+            None if spk == "robot" else GAZE_CATEGORIES[k % 3],
+            respond,
+            (spk,) if respond else (),
+        )
         utts.append(u)
         t += int(utterance_s * 1e9)
         k += 1
-    frames = [(cam, T0_NS + i * period, _jpeg(cam, i, size, rng))
-              for i in range(n_frames) for cam in ("scene", "robot_eye")]
+    frames = [
+        (cam, T0_NS + i * period, _jpeg(cam, i, size, rng))
+        for i in range(n_frames)
+        for cam in ("scene", "robot_eye")
+    ]
     events: list[tuple[int, int, str, Any]] = [(ft, 0, "frame", (c, ft, j)) for c, ft, j in frames]
     blocks: list[tuple[int, bytes]] = []
     if audio:
@@ -112,19 +152,43 @@ def write_log(path: Path, seconds: float = 4.0, fps: float = 10.0, size=(64, 48)
     return MadeLog(path, info, frames, utts, anns if annotate else {}, blocks)
 
 
-
 # --- tiny sessions the model can learn from ------------------------------------------------
 FPS = 5  # the learnable sessions' cameras
 
 
 def learnable_info(session_id: str, humans: int = 2) -> SessionInfo:
     people = [Participant("robot", "robot", "Robot")]
-    people += [Participant(h, "human", h, (1.1, 0.5 - i, 1.6)) for i, h in
-               enumerate("ABCD"[:humans])]
-    cams = (Camera(CAMERA_SCENE, "/camera/scene/compressed", 80, 60, FPS, fx=40.0, fy=40.0,
-                   cx=40.0, cy=30.0, position=(-1.0, 0.0, 1.6), look_at=(1.0, 0.0, 1.6)),
-            Camera(CAMERA_EYE, "/camera/robot_eye/compressed", 64, 48, FPS, fx=30.0, fy=30.0,
-                   cx=32.0, cy=24.0, position=(0.1, 0.0, 0.9), look_at=(1.1, 0.0, 1.4)))
+    people += [
+        Participant(h, "human", h, (1.1, 0.5 - i, 1.6)) for i, h in enumerate("ABCD"[:humans])
+    ]
+    cams = (
+        Camera(
+            CAMERA_SCENE,
+            "/camera/scene/compressed",
+            80,
+            60,
+            FPS,
+            fx=40.0,
+            fy=40.0,
+            cx=40.0,
+            cy=30.0,
+            position=(-1.0, 0.0, 1.6),
+            look_at=(1.0, 0.0, 1.6),
+        ),
+        Camera(
+            CAMERA_EYE,
+            "/camera/robot_eye/compressed",
+            64,
+            48,
+            FPS,
+            fx=30.0,
+            fy=30.0,
+            cx=32.0,
+            cy=24.0,
+            position=(0.1, 0.0, 0.9),
+            look_at=(1.1, 0.0, 1.4),
+        ),
+    )
     return SessionInfo(session_id, "task", tuple(people), cams, source="simulated")
 
 
@@ -148,8 +212,10 @@ def write_session(path: Path, seed: int, n_utts: int = 8, humans: int = 2) -> Pa
     while len(plan) < n_utts:
         who = ids[int(rng.integers(len(ids)))]
         if rng.random() < 0.5:
-            plan += [(who, "robot can you tell me where the shop is", True),
-                     ("robot", "the shop is on the second floor", False)]
+            plan += [
+                (who, "robot can you tell me where the shop is", True),
+                ("robot", "the shop is on the second floor", False),
+            ]
         else:
             other = ids[(ids.index(who) + 1) % len(ids)]
             plan.append((who, f"hey {other} what do you think", False))
@@ -169,8 +235,14 @@ def write_session(path: Path, seed: int, n_utts: int = 8, humans: int = 2) -> Pa
         t += dur + 300_000_000
     events: list[tuple[int, int, object]] = []
     for ft in range(T0_NS, t + 500_000_000, 1_000_000_000 // FPS):
-        speaking = next((ids.index(u.speaker) for u in utts
-                         if u.start_ns <= ft <= u.end_ns and u.speaker != "robot"), None)
+        speaking = next(
+            (
+                ids.index(u.speaker)
+                for u in utts
+                if u.start_ns <= ft <= u.end_ns and u.speaker != "robot"
+            ),
+            None,
+        )
         events.append((ft, 0, speaking))
     events += [(u.end_ns, 1, u) for u in utts]
     events.sort(key=lambda e: (e[0], e[1]))

@@ -17,10 +17,27 @@ import numpy as np
 
 T0_NS = 1_700_000_000_000_000_000
 
-NAMES = ["Diane", "\x1b[31mred\x1b[0m", "two\nlines", "\u202eevil", "x" * 300, "", "\x07bell",
-         "é ü 漢字", "\r\roverwrite"]
-TEXTS = ["hello robot", "", "\x1b]0;title\x07", "a" * 12_000, "word " * 3000, "漢字 " * 50,
-         "\n\n\n", "where is the lab?"]
+NAMES = [
+    "Diane",
+    "\x1b[31mred\x1b[0m",
+    "two\nlines",
+    "\u202eevil",
+    "x" * 300,
+    "",
+    "\x07bell",
+    "é ü 漢字",
+    "\r\roverwrite",
+]
+TEXTS = [
+    "hello robot",
+    "",
+    "\x1b]0;title\x07",
+    "a" * 12_000,
+    "word " * 3000,
+    "漢字 " * 50,
+    "\n\n\n",
+    "where is the lab?",
+]
 FX = [0.0, 64.0, 1e5, 9e5, 1e12, float("inf"), float("nan"), -5.0]
 TIMES = [T0_NS, 0, 2**63 - 10**12, 2**64 - 2 * 10**10, 10**9]
 VERSIONS = ["1", "1", "1", "1.1", "99", "0", "abc", ""]
@@ -34,7 +51,7 @@ def jpeg(width: int, height: int, claimed: tuple[int, int] | None = None) -> byt
     data = bytearray(buf.tobytes())
     if claimed is not None:
         sof = data.index(b"\xff\xc0")
-        data[sof + 5:sof + 9] = claimed[1].to_bytes(2, "big") + claimed[0].to_bytes(2, "big")
+        data[sof + 5 : sof + 9] = claimed[1].to_bytes(2, "big") + claimed[0].to_bytes(2, "big")
     return bytes(data)
 
 
@@ -53,8 +70,11 @@ def write_raw(writer: Any, log_time_ns: int, record: Any) -> None:
     )
     from mhri_replay.logs.format import Utterance
 
-    topic, schema = (TOPIC_TRANSCRIPT, SCHEMA_UTTERANCE) if isinstance(record, Utterance) \
+    topic, schema = (
+        (TOPIC_TRANSCRIPT, SCHEMA_UTTERANCE)
+        if isinstance(record, Utterance)
         else (TOPIC_ANNOTATIONS, SCHEMA_ANNOTATION)
+    )
     writer._add(topic, schema, log_time_ns, record.to_json())
 
 
@@ -66,21 +86,53 @@ def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
 
     n_humans = int(pick(rng, [2, 0, 1, 3, 4, 5, 8], 0.7))
     ids = [f"H{k}" for k in range(n_humans)]
-    parts = tuple([Participant(p, "human", pick(rng, NAMES, 0.8),
-                               (pick(rng, [1.5, 0.11, 999.0, -3.0]),
-                                pick(rng, [0.3 * k, 1e9, -0.2 * k, 900.0]), 0.0))
-                   for k, p in enumerate(ids)] + [Participant("robot", "robot", "Robot")])
+    parts = tuple(
+        [
+            Participant(
+                p,
+                "human",
+                pick(rng, NAMES, 0.8),
+                (
+                    pick(rng, [1.5, 0.11, 999.0, -3.0]),
+                    pick(rng, [0.3 * k, 1e9, -0.2 * k, 900.0]),
+                    0.0,
+                ),
+            )
+            for k, p in enumerate(ids)
+        ]
+        + [Participant("robot", "robot", "Robot")]
+    )
     fx = pick(rng, FX, 0.5)
     claimed = pick(rng, [None, (65000, 65000), (9000, 10), (0, 0)])
     w, h = 32, 24
     fps = float(pick(rng, [10.0, 0.0, 1000.0, 3.0], 0.95))
-    cams = tuple(Camera(name, topic, pick(rng, [w, 0, 100_000], 0.97), h, fps, "cam",
-                        fx=fx, fy=fx, cx=w / 2, cy=h / 2)
-                 for name, topic in (("scene", "/camera/scene/compressed"),
-                                     ("robot_eye", "/camera/robot_eye/compressed")))
-    info = SessionInfo("hostile", "task", parts, cams, source="simulated",
-                       format_version=pick(rng, VERSIONS),
-                       created="2023-11-14T22:13:20Z")
+    cams = tuple(
+        Camera(
+            name,
+            topic,
+            pick(rng, [w, 0, 100_000], 0.97),
+            h,
+            fps,
+            "cam",
+            fx=fx,
+            fy=fx,
+            cx=w / 2,
+            cy=h / 2,
+        )
+        for name, topic in (
+            ("scene", "/camera/scene/compressed"),
+            ("robot_eye", "/camera/robot_eye/compressed"),
+        )
+    )
+    info = SessionInfo(
+        "hostile",
+        "task",
+        parts,
+        cams,
+        source="simulated",
+        format_version=pick(rng, VERSIONS),
+        created="2023-11-14T22:13:20Z",
+    )
     t0 = int(pick(rng, TIMES))
     seconds = float(pick(rng, [3.0, 0.2, 8.0]))
     n_utts = int(pick(rng, [int(seconds / 0.6), 0, 1, 520, 30], 0.7))
@@ -94,8 +146,15 @@ def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
         if rng.random() < 0.02:
             start, end = end, start  # reversed
         spk = speakers[k % len(speakers)]
-        u = Utterance(f"u{k:04d}", start, end, spk, pick(rng, TEXTS, 0.95), "simulated",
-                      float(pick(rng, [0.9, 0.0, 1.0])))
+        u = Utterance(
+            f"u{k:04d}",
+            start,
+            end,
+            spk,
+            pick(rng, TEXTS, 0.95),
+            "simulated",
+            float(pick(rng, [0.9, 0.0, 1.0])),
+        )
         utts.append(u)
         if only_robot and spk != "robot":
             continue
@@ -108,10 +167,15 @@ def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
         if respond and rng.random() < 0.1:
             respond_to = respond_to * 2  # one id twice
         listeners = tuple(pick(rng, [others, [], others * 2, ["robot"]], 0.95))
-        anns[u.id] = Annotation(u.id, spk, listeners, pick(rng, [others[0] if others else "none",
-                                                                 "none"]),
-                                None if spk == "robot" else pick(rng, list(GAZE_CATEGORIES)),
-                                respond, respond_to)
+        anns[u.id] = Annotation(
+            u.id,
+            spk,
+            listeners,
+            pick(rng, [others[0] if others else "none", "none"]),
+            None if spk == "robot" else pick(rng, list(GAZE_CATEGORIES)),
+            respond,
+            respond_to,
+        )
     frames = []
     n_frames = int(seconds * 10)
     img = jpeg(w, h, claimed)
@@ -134,15 +198,28 @@ def hostile_log(path: Path, rng: np.random.Generator) -> dict[str, Any]:
                 write_raw(wr, x.end_ns, x)
                 if x.id in anns:
                     write_raw(wr, max(x.end_ns, x.start_ns), anns[x.id])
-    return {"humans": n_humans, "fx": fx, "claimed": claimed, "t0": t0, "utterances": n_utts,
-            "version": info.format_version, "only_robot": only_robot,
-            "names": json.dumps([p.name for p in parts])[:80]}
+    return {
+        "humans": n_humans,
+        "fx": fx,
+        "claimed": claimed,
+        "t0": t0,
+        "utterances": n_utts,
+        "version": info.format_version,
+        "only_robot": only_robot,
+        "names": json.dumps([p.name for p in parts])[:80],
+    }
 
 
 # --- the hostile-input suite (tests/apps/test_hostile.py) ---------------------------------------
 
-def rewrite_log(made: Any, path: Path, blocks: list[tuple[int, bytes, int]] = (),
-                utterances: bool = True, faces: list[tuple[str, int, bytes]] = ()) -> Path:
+
+def rewrite_log(
+    made: Any,
+    path: Path,
+    blocks: list[tuple[int, bytes, int]] = (),
+    utterances: bool = True,
+    faces: list[tuple[str, int, bytes]] = (),
+) -> Path:
     """``made`` (conftest.write_log) written again with the audio ``blocks`` (log time,
     pcm-s16, stated rate), the raw faces messages ``faces`` (camera, log time, the
     message's bytes: ``face_message``) and, with ``utterances`` False, a declared but
@@ -150,8 +227,9 @@ def rewrite_log(made: Any, path: Path, blocks: list[tuple[int, bytes, int]] = ()
     from mhri_replay.core.constants import FACE_TOPICS, SCHEMA_IMAGE_ANNOTATIONS
     from mhri_replay.logs.writer import SessionWriter
 
-    events: list[tuple[int, int, str, Any]] = [(t, 0, "frame", (c, t, j))
-                                               for c, t, j in made.frames]
+    events: list[tuple[int, int, str, Any]] = [
+        (t, 0, "frame", (c, t, j)) for c, t, j in made.frames
+    ]
     events += [(t, 1, "audio", (t, pcm, rate)) for t, pcm, rate in blocks]
     events += [(t, 0, "faces", (c, t, data)) for c, t, data in faces]
     if utterances:
@@ -173,8 +251,12 @@ def rewrite_log(made: Any, path: Path, blocks: list[tuple[int, bytes, int]] = ()
     return path
 
 
-def face_message(t_ns: int, corners: list[tuple[float, float]], participant: str,
-                 landmarks: list[tuple[float, float]] | None = None) -> bytes:
+def face_message(
+    t_ns: int,
+    corners: list[tuple[float, float]],
+    participant: str,
+    landmarks: list[tuple[float, float]] | None = None,
+) -> bytes:
     """One faces message of one face, its values as given (a log another tool wrote:
     the project's writer would not write a value out of range)."""
     from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
@@ -236,7 +318,12 @@ def raw_http_server(reply: bytes, trickle_s: float = 0.0) -> tuple[int, list[byt
 
 def completion(content: str) -> bytes:
     """An HTTP/1.1 reply holding an OpenAI chat completion of ``content``."""
-    body = json.dumps({"choices": [{"index": 0, "message": {"role": "assistant",
-                                                            "content": content}}]}).encode()
-    return (b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: "
-            + str(len(body)).encode() + b"\r\nConnection: close\r\n\r\n" + body)
+    body = json.dumps(
+        {"choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}
+    ).encode()
+    return (
+        b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: "
+        + str(len(body)).encode()
+        + b"\r\nConnection: close\r\n\r\n"
+        + body
+    )

@@ -1,8 +1,9 @@
 """Run command lines in this one process, as ``mhri-replay ARGS`` would, and write one
 result a case: the exit code, stderr, stdout, seconds, and any exception that escaped
 the command line's own handling (a traceback). A case may give ``env``, ``cwd`` and
-``pythonpath`` (folders put first on ``sys.path`` for it: a ``python:`` method's module). Used by tests/apps/test_hostile.py, which
-starts this under a memory limit (RLIMIT_AS) so that a case allocating gigabytes fails.
+``pythonpath`` (folders put first on ``sys.path`` for it: a ``python:`` method's module).
+Used by tests/apps/test_hostile.py, which starts this under a memory limit (RLIMIT_AS)
+so that a case allocating gigabytes fails.
 
     python tests/hostile_cli.py cases.json results.json
 """
@@ -58,8 +59,14 @@ def run(case: dict) -> dict:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-    return {"name": case["name"], "rc": rc, "stderr": err.getvalue(), "stdout": out.getvalue(),
-            "seconds": time.monotonic() - t0, "escaped": escaped}
+    return {
+        "name": case["name"],
+        "rc": rc,
+        "stderr": err.getvalue(),
+        "stdout": out.getvalue(),
+        "seconds": time.monotonic() - t0,
+        "escaped": escaped,
+    }
 
 
 if __name__ == "__main__":

@@ -53,15 +53,19 @@ def read_blueprint(path: Path, k: int = 0) -> dict[str, dict]:
     out: dict[str, dict] = defaultdict(dict)
     for chunk in reader.stream(store=reader.blueprints()[k]):
         for row in chunk.to_record_batch().to_pylist():
-            out[chunk.entity_path].update({c: v for c, v in row.items()
-                                           if v is not None and not c.startswith("rerun.")})
+            out[chunk.entity_path].update(
+                {c: v for c, v in row.items() if v is not None and not c.startswith("rerun.")}
+            )
     return dict(out)
 
 
 def views(blueprint: dict[str, dict]) -> dict[str, dict]:
     """Display name -> the view's components, with ``path`` (its entity in the blueprint)."""
-    return {v["ViewBlueprint:display_name"][0]: {**v, "path": p} for p, v in blueprint.items()
-            if "ViewBlueprint:class_identifier" in v}
+    return {
+        v["ViewBlueprint:display_name"][0]: {**v, "path": p}
+        for p, v in blueprint.items()
+        if "ViewBlueprint:class_identifier" in v
+    }
 
 
 def parent(blueprint: dict[str, dict], path: str) -> dict:

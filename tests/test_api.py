@@ -22,13 +22,18 @@ TALKER = REPO / "tests" / "data" / "real" / "ros2" / "talker_mcap"
 
 
 def test_the_package_and_help_import_neither_torch_nor_rerun() -> None:
-    code = ("import sys, mhri_replay as mr\n"
-            "assert callable(mr.open_log) and callable(mr.evaluate)\n"
-            "from mhri_replay.cli import main\n"
-            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
-            "print(sorted(m for m in ('torch', 'rerun', 'pandas', 'cv2') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.strip().splitlines()[-1]
+    code = (
+        "import sys, mhri_replay as mr\n"
+        "assert callable(mr.open_log) and callable(mr.evaluate)\n"
+        "from mhri_replay.cli import main\n"
+        "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "print(sorted(m for m in ('torch', 'rerun', 'pandas', 'cv2') if m in sys.modules))"
+    )
+    out = (
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        .stdout.strip()
+        .splitlines()[-1]
+    )
     assert out == "[]"
 
 
@@ -40,35 +45,42 @@ def test_a_log_as_objects_and_frames() -> None:
     utts = log.frame("utterances")
     assert list(utts.id) == [u.id for u in raw.utterances]
     t0 = raw.start_ns
-    assert utts.start_s.tolist() == pytest.approx([(u.start_ns - t0) / 1e9
-                                                   for u in raw.utterances])
+    assert utts.start_s.tolist() == pytest.approx([(u.start_ns - t0) / 1e9 for u in raw.utterances])
     row = utts.set_index("id").loc[raw.utterances[1].id]
     ann = raw.annotations[raw.utterances[1].id]
-    assert (row.listeners, row.gaze_category, row.respond) == (ann.listeners,
-                                                               ann.gaze_category, ann.respond)
+    assert (row.listeners, row.gaze_category, row.respond) == (
+        ann.listeners,
+        ann.gaze_category,
+        ann.respond,
+    )
     assert len(log.frame("annotations")) == len(raw.annotations)
     assert set(log.frame("participants").id) == {p.id for p in raw.info.participants}
     with pytest.raises(mr.MhriError, match="no frame 'words'"):
         log.frame("words")
-    assert [x.path.name for x in mr.open_logs(SAMPLES)] == sorted(p.name for p in
-                                                                 SAMPLES.glob("*.mcap"))
+    assert [x.path.name for x in mr.open_logs(SAMPLES)] == sorted(
+        p.name for p in SAMPLES.glob("*.mcap")
+    )
 
 
-@pytest.mark.parametrize("models", [["default", "rule:gaze"], ["default"]],
-                         ids=["in-process", "corpus-runner"])
+@pytest.mark.parametrize(
+    "models", [["default", "rule:gaze"], ["default"]], ids=["in-process", "corpus-runner"]
+)
 def test_evaluate_is_the_eval_command(tmp_path: Path, models: list[str]) -> None:
     """The same Table I as `mhri-replay eval --json` with the same methods (timings
     aside): the command's in-process path is the API's; a single network, which the
     command scores on its corpus runner, comes out the same."""
     ev = mr.evaluate(models, SAMPLES)
     out = tmp_path / "t.json"
-    assert main(["eval", str(SAMPLES), *(a for m in models for a in ("--model", m)),
-                 "--json", str(out)]) == 0
+    assert (
+        main(
+            ["eval", str(SAMPLES), *(a for m in models for a in ("--model", m)), "--json", str(out)]
+        )
+        == 0
+    )
     table = json.loads(out.read_text())
 
     def accuracies(methods: dict) -> dict:
-        return {m: {k: v for k, v in row.items() if " ms " not in k}
-                for m, row in methods.items()}
+        return {m: {k: v for k, v in row.items() if " ms " not in k} for m, row in methods.items()}
 
     assert accuracies(ev.summary["methods"]) == accuracies(table["methods"])
     assert list(ev.table.index) == list(table["methods"])
@@ -83,8 +95,9 @@ def test_replay_and_import_bag(tmp_path: Path) -> None:
     assert rec.path == tmp_path / "r.rrd" and rec.scores is not None and len(rec.scores)
     rows = read_rrd(rec.path)
     assert len(rows["/transcript"]) == len(SessionLog(SAMPLES / "task_02.mcap").utterances)
-    report = mr.import_bag(TALKER, tmp_path / "talker.mcap", speech_topic="/topic",
-                           blank_video="64x48@10", faces=False)
+    report = mr.import_bag(
+        TALKER, tmp_path / "talker.mcap", speech_topic="/topic", blank_video="64x48@10", faces=False
+    )
     assert report.utterances == 10 and any("/topic" in n for n in report.notes)
     with pytest.raises(mr.MhriError, match="not an .rrd"):
         mr.replay(SAMPLES / "task_02.mcap", save=tmp_path / "r.mp4")
@@ -95,11 +108,14 @@ def test_the_example_notebook_runs() -> None:
     import nbformat
 
     nb = nbformat.read(NOTEBOOK, as_version=4)
-    nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
-                            resources={"metadata": {"path": str(NOTEBOOK.parent)}}).execute()
+    nbclient.NotebookClient(
+        nb,
+        timeout=300,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(NOTEBOOK.parent)}},
+    ).execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.output_type == "error"]
-    text = "\n".join(o.get("text", "") or o.get("data", {}).get("text/plain", "")
-                     for o in outputs)
+    text = "\n".join(o.get("text", "") or o.get("data", {}).get("text/plain", "") for o in outputs)
     assert "Hello, world! 0" in text and "rule:gaze" in text
     assert "task_02.rrd" in text

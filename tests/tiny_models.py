@@ -23,9 +23,26 @@ def tiny_corpus(folder: Path, sessions: int = CORPUS_SESSIONS) -> Path:
 
 
 def train_tiny(corpus: Path, out: Path, seed: int, epochs: int = 2, lr: float = 1e-4) -> Path:
-    rc = main(["train", str(corpus), "--out", str(out), "--epochs", str(epochs),
-               "--lr", str(lr), "--seed", str(seed), "--threads", "1", "--no-progress",
-               # three sessions: none to spare for early stopping (the recipe's default)
-               "--no-wide", "--validation", "0"])
+    rc = main(
+        [
+            "train",
+            str(corpus),
+            "--out",
+            str(out),
+            "--epochs",
+            str(epochs),
+            "--lr",
+            str(lr),
+            "--seed",
+            str(seed),
+            "--threads",
+            "1",
+            "--no-progress",
+            # three sessions: none to spare for early stopping (the recipe's default)
+            "--no-wide",
+            "--validation",
+            "0",
+        ]
+    )
     assert rc == 0 and out.is_file()
     return out

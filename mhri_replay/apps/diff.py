@@ -32,16 +32,30 @@ def default_recording(names: list[str]) -> Path:
 
 @click.command("diff", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, type=click.Path(path_type=Path))
-@click.option("--model", "models", multiple=True, metavar="SPEC",
-              help=MODEL_HELP + " Give two or more, or one with --llm [default with --llm: "
-                   "'default'].")
-@click.option("--save", type=click.Path(path_type=Path), default=None,
-              help="Recording of the methods side by side (default: diff_A_B.rrd here).")
+@click.option(
+    "--model",
+    "models",
+    multiple=True,
+    metavar="SPEC",
+    help=MODEL_HELP + " Give two or more, or one with --llm [default with --llm: 'default'].",
+)
+@click.option(
+    "--save",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Recording of the methods side by side (default: diff_A_B.rrd here).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
 @click.option("--by", "by", multiple=True, metavar="KEY", help=BY_HELP)
 @llm_options
-def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | None,
-                 as_json: bool, by: tuple[str, ...], llm_config) -> int:
+def diff_command(
+    logs: tuple[Path, ...],
+    models: tuple[str, ...],
+    save: Path | None,
+    as_json: bool,
+    by: tuple[str, ...],
+    llm_config,
+) -> int:
     """Compare two or more methods on the same logs (default: the bundled sample logs).
 
     A second model: 'default' is the bundled one; the first example trains another
@@ -70,12 +84,15 @@ def diff_command(logs: tuple[Path, ...], models: tuple[str, ...], save: Path | N
     wanted = 1 if asked else 2
     if len(models) < wanted:
         n = len(models)
-        raise InputError(f"{n} method{'' if n == 1 else 's'} given", "--model",
-                         "give two or more: --model default --model rule:text, or one "
-                         "with --llm")
+        raise InputError(
+            f"{n} method{'' if n == 1 else 's'} given",
+            "--model",
+            "give two or more: --model default --model rule:text, or one with --llm",
+        )
     if save is not None and save.suffix != ".rrd":
-        raise InputError(f"'{save.name}' is not an .rrd file name", "--save",
-                         "give a path ending in .rrd")
+        raise InputError(
+            f"'{save.name}' is not an .rrd file name", "--save", "give a path ending in .rrd"
+        )
     if not logs:
         logs = (SAMPLE_LOGS,)
     if save is not None:  # before minutes of work

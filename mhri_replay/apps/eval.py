@@ -20,7 +20,8 @@ from mhri_replay.core.outputs import check_output, json_text, write_text
 from mhri_replay.engine.runner import RunConfig
 from mhri_replay.logs.corpus import local_inputs
 
-EVAL_HELP = """Evaluate a model on logs: the paper's Table I.
+EVAL_HELP = (
+    """Evaluate a model on logs: the paper's Table I.
 
 \b
 Examples:
@@ -61,25 +62,39 @@ class of the training set, speaker accuracy and listener F1 of the scene recogni
 and the median and 99th percentile time a decision (model: the network's step, total:
 with feature extraction; for an LLM: the answer's round trip, total: with building the
 prompt), all measured in the same run.
-""" + LLM_HELP
+"""
+    + LLM_HELP
+)
 
 
 @click.command("eval", help=EVAL_HELP)
 @click.argument("corpus", nargs=-1, required=True)
-@click.option("--model", "model_specs", multiple=True, metavar="SPEC",
-              help=MODEL_HELP + " Repeat it to score several side by side.")
+@click.option(
+    "--model",
+    "model_specs",
+    multiple=True,
+    metavar="SPEC",
+    help=MODEL_HELP + " Repeat it to score several side by side.",
+)
 @click.option("--json", "json_path", type=click.Path(), help="Write the table.")
-@click.option("--predictions", type=click.Path(),
-              help="Write the per-utterance result table (.csv or .parquet; "
-                   "docs/results.md), which --model predictions:FILE reads back.")
-@click.option("--hide-speaker", is_flag=True,
-              help="Leave the transcript's speaker out of the model's inputs (as if the "
-                   "transcript did not say who spoke).")
+@click.option(
+    "--predictions",
+    type=click.Path(),
+    help="Write the per-utterance result table (.csv or .parquet; "
+    "docs/results.md), which --model predictions:FILE reads back.",
+)
+@click.option(
+    "--hide-speaker",
+    is_flag=True,
+    help="Leave the transcript's speaker out of the model's inputs (as if the "
+    "transcript did not say who spoke).",
+)
 @click.option("--by", "by", multiple=True, metavar="KEY", help=BY_HELP)
 @run_options
 @llm_options
-def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, run: RunConfig,
-                 llm_config) -> int:
+def eval_command(
+    corpus, model_specs, json_path, predictions, hide_speaker, by, run: RunConfig, llm_config
+) -> int:
     import tempfile
 
     from mhri_replay.engine.corpus_eval import ROWS_ARE, score_methods
@@ -87,8 +102,11 @@ def eval_command(corpus, model_specs, json_path, predictions, hide_speaker, by, 
     from mhri_replay.engine.results import check_slices
 
     if predictions and not predictions.endswith(PREDICTION_SUFFIXES):
-        raise InputError(f"unknown predictions format: {predictions}", "--predictions",
-                         "end the file name in .csv or .parquet")
+        raise InputError(
+            f"unknown predictions format: {predictions}",
+            "--predictions",
+            "end the file name in .csv or .parquet",
+        )
     check_slices(by)
     by = tuple(dict.fromkeys(by))
     inputs = local_inputs(corpus, *spec_files(model_specs))  # none may be an output

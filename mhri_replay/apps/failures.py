@@ -36,12 +36,23 @@ from mhri_replay.engine.runner import RunConfig
 @click.command("failures", help=__doc__)
 @click.argument("corpus", nargs=-1, required=True)
 @click.option("--model", "model_spec", default=None, metavar="SPEC", help=MODEL_HELP)
-@click.option("--out", type=click.Path(path_type=Path),
-              help="Write every failure, ranked, to this .parquet file.")
-@click.option("--top", type=int, default=20, show_default=True,
-              help="Failures listed, and recorded with --save.")
-@click.option("--save", type=click.Path(dir_okay=False, path_type=Path),
-              help="Write the worst --top failures, with their context, to this .rrd.")
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    help="Write every failure, ranked, to this .parquet file.",
+)
+@click.option(
+    "--top",
+    type=int,
+    default=20,
+    show_default=True,
+    help="Failures listed, and recorded with --save.",
+)
+@click.option(
+    "--save",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the worst --top failures, with their context, to this .rrd.",
+)
 @click.option("--by", "by", multiple=True, metavar="KEY", help=BY_HELP)
 @run_options
 def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> int:
@@ -55,14 +66,17 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
     from mhri_replay.logs.corpus import local_inputs
 
     if not 1 <= top <= MAX_TOP:
-        raise InputError(f"--top {top} (1 to {MAX_TOP})", "--top",
-                         "give how many of the worst failures to list")
+        raise InputError(
+            f"--top {top} (1 to {MAX_TOP})", "--top", "give how many of the worst failures to list"
+        )
     if out is not None and out.suffix != ".parquet":
-        raise InputError(f"'{out.name}' is not a .parquet file name", "--out",
-                         "give a path ending in .parquet")
+        raise InputError(
+            f"'{out.name}' is not a .parquet file name", "--out", "give a path ending in .parquet"
+        )
     if save is not None and save.suffix != ".rrd":
-        raise InputError(f"'{save.name}' is not an .rrd file name", "--save",
-                         "give a path ending in .rrd")
+        raise InputError(
+            f"'{save.name}' is not an .rrd file name", "--save", "give a path ending in .rrd"
+        )
     check_slices(by)
     by = tuple(dict.fromkeys(by))
     inputs = local_inputs(corpus, *spec_files([model_spec]))
@@ -79,8 +93,10 @@ def failures_command(corpus, model_spec, out, top, save, by, run: RunConfig) -> 
         done = table["logs"]
         ranked = rank_failures(rows, method.name)
     n_scored = table["methods"][method.name]["n"]
-    click.echo(f"{ranked.num_rows} failures of {method.name} in {n_scored} scored utterances "
-               f"of {done} sessions; the {min(top, ranked.num_rows)} most confident:")
+    click.echo(
+        f"{ranked.num_rows} failures of {method.name} in {n_scored} scored utterances "
+        f"of {done} sessions; the {min(top, ranked.num_rows)} most confident:"
+    )
     click.echo(format_table(ranked, top))
     if by:
         table["slices"] = [r for r in table["slices"] if r["method"] == method.name]

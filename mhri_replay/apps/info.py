@@ -51,8 +51,11 @@ class LogReport:
             return None
         what = self.recovery.describe(self.duration_s)
         lead = "the log has no summary" if self.recovery.complete else "the recording is cut off"
-        return LogError(f"{lead}: {what}", self.path,
-                        "its whole chunks were read; `mhri-replay recover` writes a finished log")
+        return LogError(
+            f"{lead}: {what}",
+            self.path,
+            "its whole chunks were read; `mhri-replay recover` writes a finished log",
+        )
 
 
 # A camera that starts or ends this long (and more than GAP_FRAMES frames) away from the
@@ -61,18 +64,22 @@ class LogReport:
 LATE_EDGE_S = 1.0
 
 
-def camera_span_warnings(name: str, first_s: float, last_s: float, duration_s: float,
-                         period_s: float) -> list[str]:
+def camera_span_warnings(
+    name: str, first_s: float, last_s: float, duration_s: float, period_s: float
+) -> list[str]:
     """Warnings for a camera whose frames (first and last, seconds into the session) begin
     long after the session's start or end long before its end."""
     edge = max(LATE_EDGE_S, GAP_FRAMES * period_s)
     out = []
     if first_s > edge:
-        out.append(f"{name} starts {first_s:.2f} s into the session: the replay shows no "
-                   f"frame before it")
+        out.append(
+            f"{name} starts {first_s:.2f} s into the session: the replay shows no frame before it"
+        )
     if duration_s - last_s > edge:
-        out.append(f"{name} ends at {last_s:.2f} s, {duration_s - last_s:.2f} s before the "
-                   f"session ({duration_s:.2f} s): the replay shows no frame after it")
+        out.append(
+            f"{name} ends at {last_s:.2f} s, {duration_s - last_s:.2f} s before the "
+            f"session ({duration_s:.2f} s): the replay shows no frame after it"
+        )
     return out
 
 
@@ -89,47 +96,64 @@ def inspect_log(path: str | Path) -> LogReport:
         seen = times.setdefault(frame.camera, [])
         period = periods.get(frame.camera, 1e8)
         if seen and frame.t_ns - seen[-1] > GAP_FRAMES * period:
-            warnings.append(f"gap in {CAMERA_TOPICS.get(frame.camera, frame.camera)}: no frame "
-                            f"for {(frame.t_ns - seen[-1]) / 1e9:.2f} s from "
-                            f"{log.rel_s(seen[-1]):.2f} s")
+            warnings.append(
+                f"gap in {CAMERA_TOPICS.get(frame.camera, frame.camera)}: no frame "
+                f"for {(frame.t_ns - seen[-1]) / 1e9:.2f} s from "
+                f"{log.rel_s(seen[-1]):.2f} s"
+            )
         seen.append(frame.t_ns)
     for camera, ts in times.items():
         if not ts:
             warnings.append(f"{CAMERA_TOPICS.get(camera, camera)} holds no frames")
             continue
-        warnings += camera_span_warnings(CAMERA_TOPICS.get(camera, camera), log.rel_s(ts[0]),
-                                         log.rel_s(ts[-1]), log.duration_s,
-                                         periods.get(camera, 1e8) / 1e9)
+        warnings += camera_span_warnings(
+            CAMERA_TOPICS.get(camera, camera),
+            log.rel_s(ts[0]),
+            log.rel_s(ts[-1]),
+            log.duration_s,
+            periods.get(camera, 1e8) / 1e9,
+        )
     for u in utts:
-        if not any(bisect_right(ts, u.end_ns) > bisect_left(ts, u.start_ns)
-                   for ts in times.values()):
-            warnings.append(f"utterance '{u.id}' ({log.rel_s(u.start_ns):.2f}-"
-                            f"{log.rel_s(u.end_ns):.2f} s) has no video frames")
+        if not any(
+            bisect_right(ts, u.end_ns) > bisect_left(ts, u.start_ns) for ts in times.values()
+        ):
+            warnings.append(
+                f"utterance '{u.id}' ({log.rel_s(u.start_ns):.2f}-"
+                f"{log.rel_s(u.end_ns):.2f} s) has no video frames"
+            )
     if not anns:
         warnings.append("no annotations: replay will show predictions alone")
     else:
         missing = [u.id for u in utts if u.id not in anns]
         if missing:
-            warnings.append(f"{len(missing)} utterances have no annotation "
-                            f"(first: {missing[0]})")
+            warnings.append(f"{len(missing)} utterances have no annotation (first: {missing[0]})")
     labels = {
         "speaker": Counter(a.speaker for a in anns.values()),
         "gaze_category": Counter(gaze_label(a, robots) for a in anns.values()),
-        "respond": Counter(("yes: " + "+".join(a.respond_to)) if a.respond else "no"
-                           for a in anns.values()),
+        "respond": Counter(
+            ("yes: " + "+".join(a.respond_to)) if a.respond else "no" for a in anns.values()
+        ),
         "listeners": Counter("+".join(a.listeners) or "(none)" for a in anns.values()),
     }
     return LogReport(
-        path=str(path), session_id=log.info.session_id, scenario=log.info.scenario,
-        participants=[{"id": p.id, "role": p.role, "name": p.name, "position": list(p.position)}
-                      for p in log.info.participants],
-        duration_s=log.duration_s, size_bytes=log.size,
-        topics=[{"topic": t.topic, "schema": t.schema, "count": t.count,
-                 "rate_hz": round(t.rate_hz, 2)} for t in sorted(log.topics.values(),
-                                                                 key=lambda t: t.topic)],
-        utterances=len(utts), annotated=len(anns),
+        path=str(path),
+        session_id=log.info.session_id,
+        scenario=log.info.scenario,
+        participants=[
+            {"id": p.id, "role": p.role, "name": p.name, "position": list(p.position)}
+            for p in log.info.participants
+        ],
+        duration_s=log.duration_s,
+        size_bytes=log.size,
+        topics=[
+            {"topic": t.topic, "schema": t.schema, "count": t.count, "rate_hz": round(t.rate_hz, 2)}
+            for t in sorted(log.topics.values(), key=lambda t: t.topic)
+        ],
+        utterances=len(utts),
+        annotated=len(anns),
         labels={k: dict(sorted(v.items(), key=lambda kv: -kv[1])) for k, v in labels.items()},
-        warnings=warnings, recovery=log.recovery,
+        warnings=warnings,
+        recovery=log.recovery,
     )
 
 
@@ -144,22 +168,26 @@ def gaze_label(a: Annotation, robots: set[str]) -> str:
 
 
 def format_report(r: LogReport) -> str:
-    lines = [f"{r.path}",
-             f"  session {r.session_id or '(no id)'} · {r.scenario} · {r.duration_s:.1f} s · "
-             f"{r.size_bytes / 1e6:.2f} MB",
-             "  participants:"]
+    lines = [
+        f"{r.path}",
+        f"  session {r.session_id or '(no id)'} · {r.scenario} · {r.duration_s:.1f} s · "
+        f"{r.size_bytes / 1e6:.2f} MB",
+        "  participants:",
+    ]
     for p in r.participants:
         x, y, z = p["position"]
         lines.append(f"    {p['id']:<8} {p['role']:<6} {p['name']:<12} at ({x:+.2f}, {y:+.2f}) m")
     lines.append("  topics:")
     for t in r.topics:
-        lines.append(f"    {t['topic']:<30} {t['schema']:<26} {t['count']:>6} msgs "
-                     f"{t['rate_hz']:>7.2f} Hz")
+        lines.append(
+            f"    {t['topic']:<30} {t['schema']:<26} {t['count']:>6} msgs {t['rate_hz']:>7.2f} Hz"
+        )
     lines.append(f"  utterances: {r.utterances} ({r.annotated} annotated)")
     for name, counts in r.labels.items():
         if counts:
-            lines.append(f"    {name + ':':<15} "
-                         + ", ".join(f"{k} {v}" for k, v in counts.items()))
+            lines.append(
+                f"    {name + ':':<15} " + ", ".join(f"{k} {v}" for k, v in counts.items())
+            )
     if r.warnings:
         lines.append(f"  warnings ({len(r.warnings)}):")
         lines.extend(f"    ! {w}" for w in r.warnings)
@@ -174,10 +202,16 @@ def format_bag(r: dict[str, Any]) -> str:
     ``record import --bag`` line that would import it."""
     from datetime import datetime, timezone
 
-    start = datetime.fromtimestamp(r["start_ns"] / 1e9, timezone.utc).isoformat(
-        timespec="seconds") if r["start_ns"] else "-"
-    lines = [r["path"], f"  {r['kind']} · {r['duration_s']:.1f} s from {start} · "
-                        f"{r['messages']} messages", "  topics:"]
+    start = (
+        datetime.fromtimestamp(r["start_ns"] / 1e9, timezone.utc).isoformat(timespec="seconds")
+        if r["start_ns"]
+        else "-"
+    )
+    lines = [
+        r["path"],
+        f"  {r['kind']} · {r['duration_s']:.1f} s from {start} · {r['messages']} messages",
+        "  topics:",
+    ]
     lines += [f"    {t['topic']:<40} {t['type']:<40} {t['count']:>6} msgs" for t in r["topics"]]
     lines += ["  import it with:", f"    {r['import']}"]
     return "\n".join(printable(line, MAX_LINE_CHARS) for line in lines)
@@ -197,8 +231,9 @@ def info_command(logs: tuple[Path, ...], as_json: bool) -> int:
     if as_json:
         click.echo(json.dumps([*bags, *(report_dict(r) for r in reports)], indent=2))
     else:
-        click.echo("\n\n".join([*(format_bag(b) for b in bags),
-                                  *(format_report(r) for r in reports)]))
+        click.echo(
+            "\n\n".join([*(format_bag(b) for b in bags), *(format_report(r) for r in reports)])
+        )
     # A log read only up to its last whole chunk is shown, then counted as an error.
     errors = [e for e in (r.incomplete_error() for r in reports) if e is not None]
     for e in errors:

@@ -29,8 +29,11 @@ class LazyGroup(click.Group):
     def unknown(self, ctx: click.Context, name: str, what: str = "command") -> click.UsageError:
         """The error for a command name that is none of the group's, with the nearest."""
         close = difflib.get_close_matches(name, list(self.lazy_commands), n=1, cutoff=0.6)
-        hint = f"did you mean '{close[0]}'?" if close else \
-            f"the commands: {', '.join(self.lazy_commands)}"
+        hint = (
+            f"did you mean '{close[0]}'?"
+            if close
+            else f"the commands: {', '.join(self.lazy_commands)}"
+        )
         return click.UsageError(f"no {what} '{name}': {hint} (--help lists the commands)", ctx)
 
     def resolve_command(self, ctx: click.Context, args: list[str]):

@@ -30,8 +30,13 @@ from mhri_replay.logs.recover import recover
 
 @click.command("recover", help=__doc__)
 @click.argument("broken", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--out", "-o", type=click.Path(path_type=Path), required=True,
-              help="Where to write the recovered log.")
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Where to write the recovered log.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 def recover_command(broken: Path, out: Path, as_json: bool) -> int:
     report = recover(broken, out)

@@ -44,10 +44,14 @@ class ReplayResult:
     scores: pd.DataFrame | None  # scored utterances of the annotated logs; None if none is
 
 
-def replay(logs: Sequence[SessionLog | str | Path],
-           method: Method | LoadedModel | str | Path | None,
-           out: str | Path, failures_only: bool = False, seed: int = 0,
-           cameras: str = "auto") -> ReplayResult:
+def replay(
+    logs: Sequence[SessionLog | str | Path],
+    method: Method | LoadedModel | str | Path | None,
+    out: str | Path,
+    failures_only: bool = False,
+    seed: int = 0,
+    cameras: str = "auto",
+) -> ReplayResult:
     """Replay ``logs`` through ``method`` (a loaded network is its method; a SPEC as
     ``--model`` takes it; None: the default model) into the Rerun recording ``out``; ``cameras`` as
     ``write_rrd``."""
@@ -65,36 +69,74 @@ def replay(logs: Sequence[SessionLog | str | Path],
     results = [replay_session(method, log, seed) for log in opened]
     scored = [scores for _, scores in results if scores is not None]
     sessions = [r for r, _ in results]
-    return ReplayResult(write_rrd(sessions, Path(out), failures_only, cameras), sessions,
-                        pd.concat(scored, ignore_index=True) if scored else None)
+    return ReplayResult(
+        write_rrd(sessions, Path(out), failures_only, cameras),
+        sessions,
+        pd.concat(scored, ignore_index=True) if scored else None,
+    )
 
 
 @click.command("replay", epilog=LLM_HELP)
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--model", "model_spec", default=None, metavar="SPEC", help=MODEL_HELP)
-@click.option("--save", type=click.Path(path_type=Path), default=None,
-              help="Write the recording to this .rrd file.")
+@click.option(
+    "--save",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the recording to this .rrd file.",
+)
 @click.option("--serve", is_flag=True, help="Serve the web viewer on 127.0.0.1.")
-@click.option("--web-port", type=click.IntRange(1, 65535), default=9090, show_default=True,
-              help="Port of the web viewer (--serve).")
-@click.option("--grpc-port", type=click.IntRange(1, 65535), default=9876, show_default=True,
-              help="Port the web viewer reads the recording from (--serve).")
-@click.option("--export", "export_path", type=click.Path(path_type=Path), default=None,
-              help="Write the per-utterance result table (.parquet or .csv; "
-                   "docs/results.md).")
-@click.option("--failures-only", is_flag=True,
-              help="Log only the failure cases and the utterance before each; with "
-                   "--export, export only the failures.")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Seed of the t-SNE placement.")
-@click.option("--cameras", type=click.Choice(CAMERA_FORMATS), default="auto", show_default=True,
-              help="The cameras in the recording: an H.264 stream a camera (small, quick to "
-                   "open), the log's JPEG frames as they are, or auto: video for frames of "
-                   "320x240 and larger, JPEG below (small frames show sooner as JPEG).")
+@click.option(
+    "--web-port",
+    type=click.IntRange(1, 65535),
+    default=9090,
+    show_default=True,
+    help="Port of the web viewer (--serve).",
+)
+@click.option(
+    "--grpc-port",
+    type=click.IntRange(1, 65535),
+    default=9876,
+    show_default=True,
+    help="Port the web viewer reads the recording from (--serve).",
+)
+@click.option(
+    "--export",
+    "export_path",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the per-utterance result table (.parquet or .csv; docs/results.md).",
+)
+@click.option(
+    "--failures-only",
+    is_flag=True,
+    help="Log only the failure cases and the utterance before each; with "
+    "--export, export only the failures.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the t-SNE placement.")
+@click.option(
+    "--cameras",
+    type=click.Choice(CAMERA_FORMATS),
+    default="auto",
+    show_default=True,
+    help="The cameras in the recording: an H.264 stream a camera (small, quick to "
+    "open), the log's JPEG frames as they are, or auto: video for frames of "
+    "320x240 and larger, JPEG below (small frames show sooner as JPEG).",
+)
 @llm_options
-def replay_command(logs: tuple[Path, ...], model_spec: str | None, save: Path | None,
-                   serve: bool, web_port: int, grpc_port: int, export_path: Path | None,
-                   failures_only: bool, seed: int, cameras: str, llm_config) -> int:
+def replay_command(
+    logs: tuple[Path, ...],
+    model_spec: str | None,
+    save: Path | None,
+    serve: bool,
+    web_port: int,
+    grpc_port: int,
+    export_path: Path | None,
+    failures_only: bool,
+    seed: int,
+    cameras: str,
+    llm_config,
+) -> int:
     """Replay session logs through a method (a model, a rule, the LLM, a table of
     predictions, your own class) in Rerun.
 
@@ -123,18 +165,25 @@ def replay_command(logs: tuple[Path, ...], model_spec: str | None, save: Path | 
     )
 
     if save is not None and save.suffix != ".rrd":
-        raise InputError(f"'{save.name}' is not an .rrd file name", "--save",
-                         "give a path ending in .rrd")
+        raise InputError(
+            f"'{save.name}' is not an .rrd file name", "--save", "give a path ending in .rrd"
+        )
     if export_path is not None and export_path.suffix not in RESULT_SUFFIXES:
-        raise InputError(f"cannot export to '{export_path.suffix}'", "--export",
-                         f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}")
+        raise InputError(
+            f"cannot export to '{export_path.suffix}'",
+            "--export",
+            f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}",
+        )
     if serve:
         check_ports(web_port, grpc_port)  # before minutes of work
     asked = llm_config is not None and llm_config.asked  # --llm, --llm-url, --llm-model
     if asked and model_spec is not None:
-        raise InputError("both --model and an LLM option given", "--model",
-                         "replay one method at a time; `mhri-replay diff --model "
-                         f"{model_spec} --llm` shows both side by side")
+        raise InputError(
+            "both --model and an LLM option given",
+            "--model",
+            "replay one method at a time; `mhri-replay diff --model "
+            f"{model_spec} --llm` shows both side by side",
+        )
     for target, option in ((save, "--save"), (export_path, "--export")):
         if target is not None:
             check_output(target, local_inputs(logs, *spec_files([model_spec])), option)
@@ -174,6 +223,8 @@ def replay_command(logs: tuple[Path, ...], model_spec: str | None, save: Path | 
         else:
             click.echo(f"saved {out}")
             if save is None:
-                click.echo(f"open it with: rerun {out}   (or replay with --serve for the web "
-                           "viewer on 127.0.0.1)")
+                click.echo(
+                    f"open it with: rerun {out}   (or replay with --serve for the web "
+                    "viewer on 127.0.0.1)"
+                )
     return 0

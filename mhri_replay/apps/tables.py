@@ -17,8 +17,11 @@ from mhri_replay.engine.evaluate import AVERAGING, TIMES_FROM
 from mhri_replay.engine.results import RESULT_SUFFIXES, export_results
 from mhri_replay.logs.corpus import local_inputs
 
-NAMES = {"gaze_rule": "gaze if-then rule", "majority": "majority class",
-         "text_rule": "text rule (names the robot or '?')"}
+NAMES = {
+    "gaze_rule": "gaze if-then rule",
+    "majority": "majority class",
+    "text_rule": "text rule (names the robot or '?')",
+}
 
 
 def count(n: int, word: str, words: str | None = None) -> str:
@@ -50,14 +53,25 @@ def _blocks(cols: list[str], name_w: int, width: int = TABLE_WIDTH) -> list[list
 
 
 def print_table(table: dict[str, Any], title: str) -> None:
-    cols = ["AC (G != L)", "AC (G = L)", "AC (no gaze)", "AC", "respond acc.",
-            "speaker accuracy", "listener F1",
-            "model ms (median)", "model ms (p99)", "total ms (median)", "total ms (p99)"]
+    cols = [
+        "AC (G != L)",
+        "AC (G = L)",
+        "AC (no gaze)",
+        "AC",
+        "respond acc.",
+        "speaker accuracy",
+        "listener F1",
+        "model ms (median)",
+        "model ms (p99)",
+        "total ms (median)",
+        "total ms (p99)",
+    ]
     if any("no decision" in row for row in table["methods"].values()):
         cols.append("no decision")
     click.echo(f"\nTable I — {title}")
-    names = {name: printable(NAMES.get(name, method_label(name)), 48)[:48]
-             for name in table["methods"]}
+    names = {
+        name: printable(NAMES.get(name, method_label(name)), 48)[:48] for name in table["methods"]
+    }
     name_w = max([len("method"), *map(len, names.values())]) + 2
     for k, block in enumerate(_blocks(cols, name_w)):
         if k:
@@ -65,11 +79,16 @@ def print_table(table: dict[str, Any], title: str) -> None:
         click.echo(f"{'method':{name_w}s}" + "".join(f"{c:>{_col_w(c)}s}" for c in block))
         for name, row in table["methods"].items():
             read = TIMES_FROM in row  # its times are a file's, not measured in this run
-            cells = "".join(f"{row[c]:{_col_w(c) - 1}.2f}*" if isinstance(row.get(c), float)
-                            and read and " ms " in c
-                            else f"{row[c]:{_col_w(c)}.2f}" if isinstance(row.get(c), float)
-                            else f"{row[c]:{_col_w(c)}d}" if isinstance(row.get(c), int)
-                            else f"{'-':>{_col_w(c)}s}" for c in block)
+            cells = "".join(
+                f"{row[c]:{_col_w(c) - 1}.2f}*"
+                if isinstance(row.get(c), float) and read and " ms " in c
+                else f"{row[c]:{_col_w(c)}.2f}"
+                if isinstance(row.get(c), float)
+                else f"{row[c]:{_col_w(c)}d}"
+                if isinstance(row.get(c), int)
+                else f"{'-':>{_col_w(c)}s}"
+                for c in block
+            )
             click.echo(f"{names[name]:{name_w}s}{cells}")
     any_row = next(iter(table["methods"].values()), None)
     if any_row is None:
@@ -77,17 +96,26 @@ def print_table(table: dict[str, Any], title: str) -> None:
         return
     for name, row in table["methods"].items():
         if TIMES_FROM in row:
-            click.echo(textwrap.fill(f"* the times of {names[name]} are those written in "
-                                     f"{row[TIMES_FROM]}, not measured in this run.",
-                                     TABLE_WIDTH))
-    click.echo(textwrap.fill(
-        f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
-        f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "
-        f"annotation); {AVERAGING}.", TABLE_WIDTH))
+            click.echo(
+                textwrap.fill(
+                    f"* the times of {names[name]} are those written in "
+                    f"{row[TIMES_FROM]}, not measured in this run.",
+                    TABLE_WIDTH,
+                )
+            )
+    click.echo(
+        textwrap.fill(
+            f"n = {any_row['n']} scored utterances ({any_row['n (G != L)']} G != L, "
+            f"{any_row['n (G = L)']} G = L, {any_row['n (no gaze)']} without a gaze "
+            f"annotation); {AVERAGING}.",
+            TABLE_WIDTH,
+        )
+    )
 
 
-def check_outputs(inputs: list[str], files: tuple[str | None, ...] = (),
-                  **targets: str | None) -> None:
+def check_outputs(
+    inputs: list[str], files: tuple[str | None, ...] = (), **targets: str | None
+) -> None:
     """Every output path of a command checked (and its folder made) before the work:
     none may be an input (a log of the corpus, a list file, one of ``files``: model
     files), a folder or a device; predictions end in .csv or .parquet."""
@@ -97,12 +125,16 @@ def check_outputs(inputs: list[str], files: tuple[str | None, ...] = (),
             check_output(target, logs, f"--{option}")
     predictions = targets.get("predictions")
     if predictions and Path(predictions).suffix not in RESULT_SUFFIXES:
-        raise InputError(f"unknown predictions format: {predictions}", "--predictions",
-                         "end the file name in .csv or .parquet")
+        raise InputError(
+            f"unknown predictions format: {predictions}",
+            "--predictions",
+            "end the file name in .csv or .parquet",
+        )
 
 
-def write_outputs(table: dict[str, Any], df: pd.DataFrame, json_path: str | None,
-                  predictions: str | None) -> None:
+def write_outputs(
+    table: dict[str, Any], df: pd.DataFrame, json_path: str | None, predictions: str | None
+) -> None:
     if json_path:
         write_text(json_path, json_text(table), where="--json")
         click.echo(f"wrote {json_path}")
@@ -117,10 +149,16 @@ def print_slices(table: dict[str, Any]) -> None:
     from mhri_replay.engine.slices import format_slices
 
     records = table["slices"]
-    by = [k for k in records[0] if k not in ("method", "n", "wrong", "AC (G != L)",
-                                              "AC (G = L)", "AC (no gaze)", "AC")]
-    click.echo(format_slices(records, by, {k: NAMES.get(k, method_label(k)) for k in
-                                           {r["method"] for r in records}}))
+    by = [
+        k
+        for k in records[0]
+        if k not in ("method", "n", "wrong", "AC (G != L)", "AC (G = L)", "AC (no gaze)", "AC")
+    ]
+    click.echo(
+        format_slices(
+            records, by, {k: NAMES.get(k, method_label(k)) for k in {r["method"] for r in records}}
+        )
+    )
 
 
 PREDICTION_SUFFIXES = RESULT_SUFFIXES

@@ -46,6 +46,7 @@ def warn(line: str) -> None:
     """One warning line on stderr (the caches cannot reach the command's echo)."""
     print(f"warning: {line}", file=sys.stderr, flush=True)
 
+
 # Bump when the arrays written to the cache change meaning.
 CACHE_VERSION = 3  # 3: head crops from face tracks where a log has no calibration
 
@@ -59,8 +60,12 @@ def cache_root() -> Path:
     return _cache_dir()
 
 
-def file_sha256(path: Path, what: str = "session log", limit: int = MAX_LOG_BYTES,
-                error: type[MhriError] = LogError) -> str:
+def file_sha256(
+    path: Path,
+    what: str = "session log",
+    limit: int = MAX_LOG_BYTES,
+    error: type[MhriError] = LogError,
+) -> str:
     """The SHA-256 of a file read through the checked opener (``core.files``), in blocks."""
     h = hashlib.sha256()
     with open_input(path, what, limit, error) as f:
@@ -83,8 +88,9 @@ def _header(z: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple[np.dtype, tuple[
     return dtype, tuple(shape)
 
 
-def _check_array(name: str, dtype: np.dtype, shape: tuple[int, ...], spec: ArraySpec,
-                 bound: int) -> None:
+def _check_array(
+    name: str, dtype: np.dtype, shape: tuple[int, ...], spec: ArraySpec, bound: int
+) -> None:
     want_dtype, want_shape = spec
     if want_dtype == "U":  # text of any length up to the metadata's bound
         if dtype.kind != "U" or dtype.itemsize > 4 * MAX_META_CHARS:
@@ -92,13 +98,15 @@ def _check_array(name: str, dtype: np.dtype, shape: tuple[int, ...], spec: Array
     elif dtype.hasobject or dtype != np.dtype(want_dtype):
         raise BadEntry(f"array '{name}' is {dtype}, not {np.dtype(want_dtype)}")
     if len(shape) != len(want_shape) or any(
-            (w is not None and s != w) or not 0 <= s <= bound
-            for s, w in zip(shape, want_shape, strict=False)):
+        (w is not None and s != w) or not 0 <= s <= bound
+        for s, w in zip(shape, want_shape, strict=False)
+    ):
         raise BadEntry(f"array '{name}' has shape {shape}, not {want_shape}")
 
 
-def load_npz(path: Path, spec: dict[str, ArraySpec], bound: int = 1 << 31
-             ) -> dict[str, np.ndarray] | None:
+def load_npz(
+    path: Path, spec: dict[str, ArraySpec], bound: int = 1 << 31
+) -> dict[str, np.ndarray] | None:
     """The arrays of the cache entry ``path`` when it holds exactly those of ``spec``
     (dtype and shape; a None length may be any up to ``bound``); None when there is no
     entry. An entry that fails a check is removed with one warning line and None is
@@ -106,8 +114,10 @@ def load_npz(path: Path, spec: dict[str, ArraySpec], bound: int = 1 << 31
     if not path.exists():
         return None
     try:
-        with open_input(path, "cache entry", MAX_CACHE_ENTRY_BYTES) as raw, \
-                zipfile.ZipFile(raw) as z:
+        with (
+            open_input(path, "cache entry", MAX_CACHE_ENTRY_BYTES) as raw,
+            zipfile.ZipFile(raw) as z,
+        ):
             infos = {i.filename.removesuffix(".npy"): i for i in z.infolist()}
             if set(infos) != set(spec) or len(infos) != len(z.infolist()):
                 raise BadEntry(f"it holds {sorted(infos)[:20]}, not {sorted(spec)}")
@@ -118,8 +128,10 @@ def load_npz(path: Path, spec: dict[str, ArraySpec], bound: int = 1 << 31
                 honest = int(np.prod(shape, dtype=object)) * dtype.itemsize
                 # The header and the data: a member that claims more is a bomb or a lie.
                 if info.file_size > honest + 4096 or info.file_size < honest:
-                    raise BadEntry(f"array '{name}' holds {info.file_size:,} bytes, not the "
-                                   f"{honest:,} its shape needs")
+                    raise BadEntry(
+                        f"array '{name}' holds {info.file_size:,} bytes, not the "
+                        f"{honest:,} its shape needs"
+                    )
                 total += info.file_size
                 if total > MAX_CACHE_ENTRY_BYTES:
                     raise BadEntry(f"it unpacks to more than {MAX_CACHE_ENTRY_BYTES:,} bytes")
@@ -128,15 +140,25 @@ def load_npz(path: Path, spec: dict[str, ArraySpec], bound: int = 1 << 31
                 return {name: npz[name] for name in spec}
     except MhriError as e:
         return discard(path, e.what)
-    except (BadEntry, OSError, ValueError, EOFError, zipfile.BadZipFile,
-            zipfile.LargeZipFile, NotImplementedError, RuntimeError) as e:
+    except (
+        BadEntry,
+        OSError,
+        ValueError,
+        EOFError,
+        zipfile.BadZipFile,
+        zipfile.LargeZipFile,
+        NotImplementedError,
+        RuntimeError,
+    ) as e:
         return discard(path, str(e) or type(e).__name__)
 
 
 def discard(path: Path, reason: str) -> None:
     """Remove the damaged entry ``path`` with a one-line warning (the caller rebuilds it)."""
-    warn(f"{path}: damaged cache entry ({printable(' '.join(reason.split()), 200)}); "
-         "discarded and rebuilt")
+    warn(
+        f"{path}: damaged cache entry ({printable(' '.join(reason.split()), 200)}); "
+        "discarded and rebuilt"
+    )
     with contextlib.suppress(OSError):  # a read-only cache: rebuilt each time
         path.unlink(missing_ok=True)
     return None
@@ -163,8 +185,9 @@ def meta_json(text: str, check: Callable[[object], bool]) -> dict:
 
 
 def cache_path(fingerprint: str, kind: str, params: dict) -> Path:
-    key = hashlib.sha256(json.dumps([CACHE_VERSION, fingerprint, kind, params],
-                                    sort_keys=True).encode()).hexdigest()[:32]
+    key = hashlib.sha256(
+        json.dumps([CACHE_VERSION, fingerprint, kind, params], sort_keys=True).encode()
+    ).hexdigest()[:32]
     return _cache_dir() / kind / f"{key}.npz"
 
 

@@ -20,8 +20,7 @@ def printable(text: object, limit: int | None = None) -> str:
         s = f"{s[:limit]}... ({len(s):,} characters)"
     if s.isprintable():
         return s
-    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
-                   for c in s)
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in s)
 
 
 class MhriError(Exception):

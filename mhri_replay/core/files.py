@@ -51,7 +51,7 @@ class BoundedReader(io.RawIOBase):
             if len(b) and self._raw.read(1):
                 raise self._error
             return 0
-        return self._raw.readinto(memoryview(b)[:min(len(b), left)])
+        return self._raw.readinto(memoryview(b)[: min(len(b), left)])
 
     def seek(self, offset: int, whence: int = 0) -> int:
         return self._raw.seek(offset, whence)
@@ -84,16 +84,18 @@ def _open_fd(path: Path, what: str, error: type[MhriError]) -> tuple[int, int]:
     except FileNotFoundError:
         raise error("no such file", where, f"check the path of the {what}") from None
     except IsADirectoryError:
-        raise error(f"the {what} is a folder, not a file", where,
-                    "give a regular file") from None
+        raise error(f"the {what} is a folder, not a file", where, "give a regular file") from None
     except (OSError, ValueError) as e:  # ValueError: a NUL byte in the name
         reason = getattr(e, "strerror", None) or str(e)
         raise error(f"cannot open the {what} ({reason})", where, "check the path") from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise error(f"the {what} is {_kind(st.st_mode)}, not a regular file", where,
-                        "give a regular file (copy a stream to a file first)")
+            raise error(
+                f"the {what} is {_kind(st.st_mode)}, not a regular file",
+                where,
+                "give a regular file (copy a stream to a file first)",
+            )
         os.set_blocking(fd, True)
     except BaseException:
         os.close(fd)
@@ -101,15 +103,20 @@ def _open_fd(path: Path, what: str, error: type[MhriError]) -> tuple[int, int]:
     return fd, st.st_size
 
 
-def _too_big(what: str, size: int | None, limit: int, where: str,
-             error: type[MhriError]) -> MhriError:
+def _too_big(
+    what: str, size: int | None, limit: int, where: str, error: type[MhriError]
+) -> MhriError:
     said = f"is {size:,} bytes, over" if size is not None else "grew while it was read, past"
-    return error(f"the {what} {said} the {limit:,} byte limit of a {what}", where,
-                 "see docs/untrusted-input.md")
+    return error(
+        f"the {what} {said} the {limit:,} byte limit of a {what}",
+        where,
+        "see docs/untrusted-input.md",
+    )
 
 
-def open_input(path: str | Path, what: str, limit: int,
-               error: type[MhriError] = InputError) -> BoundedReader:
+def open_input(
+    path: str | Path, what: str, limit: int, error: type[MhriError] = InputError
+) -> BoundedReader:
     """``path`` opened for binary reading, at most ``limit`` bytes (see the module
     docstring); ``what`` names the file in errors ("transcript", "session log")."""
     path = Path(path)
@@ -121,15 +128,17 @@ def open_input(path: str | Path, what: str, limit: int,
     return BoundedReader(raw, limit, _too_big(what, None, limit, str(path), error))
 
 
-def read_input(path: str | Path, what: str, limit: int,
-               error: type[MhriError] = InputError) -> bytes:
+def read_input(
+    path: str | Path, what: str, limit: int, error: type[MhriError] = InputError
+) -> bytes:
     """The bytes of ``path``, read whole through ``open_input``."""
     with open_input(path, what, limit, error) as f:
         return f.read()
 
 
-def check_input(path: str | Path, what: str, limit: int,
-                error: type[MhriError] = InputError) -> int:
+def check_input(
+    path: str | Path, what: str, limit: int, error: type[MhriError] = InputError
+) -> int:
     """The size of ``path`` after the checks of ``open_input``, for a reader that opens
     the file itself (OpenCV, ``wave``, ``mmap``)."""
     with open_input(path, what, limit, error) as f:
@@ -152,8 +161,9 @@ def json_depth(text: str | bytes) -> int:
 
 
 @contextlib.contextmanager
-def descriptor_path(path: str | Path, what: str, limit: int,
-                    error: type[MhriError] = InputError) -> Iterator[str]:
+def descriptor_path(
+    path: str | Path, what: str, limit: int, error: type[MhriError] = InputError
+) -> Iterator[str]:
     """A name of ``path``'s open, checked descriptor (``open_input``), for a library
     that takes a file name and opens it itself (OpenCV, PyAV): ``/proc/self/fd/N``
     opens the inode that was checked, never the path again, so a path swapped for a
@@ -172,5 +182,11 @@ def descriptor_path(path: str | Path, what: str, limit: int,
             yield str(out)
 
 
-__all__ = ["BoundedReader", "check_input", "json_depth", "open_input", "descriptor_path",
-           "read_input"]
+__all__ = [
+    "BoundedReader",
+    "check_input",
+    "json_depth",
+    "open_input",
+    "descriptor_path",
+    "read_input",
+]

@@ -138,12 +138,19 @@ MAX_REFERENCE_POINTS = 100_000
 
 def finite_in(value: float, lo: float, hi: float) -> bool:
     """``lo <= value <= hi`` and finite (NaN and the infinities are never in range)."""
-    return isinstance(value, int | float) and not isinstance(value, bool) \
-        and math.isfinite(value) and lo <= value <= hi
+    return (
+        isinstance(value, int | float)
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and lo <= value <= hi
+    )
 
 
-LIMITS = {name: value for name, value in globals().items()
-          if name.startswith("MAX_") and isinstance(value, int | float)}
+LIMITS = {
+    name: value
+    for name, value in globals().items()
+    if name.startswith("MAX_") and isinstance(value, int | float)
+}
 
 if __name__ == "__main__":
     for name, value in LIMITS.items():

@@ -43,8 +43,9 @@ def _real(path: Path) -> Path:
     return Path(os.path.realpath(path))
 
 
-def check_output(target: str | Path, inputs: Iterable[str | Path] = (),
-                 where: str | None = None) -> Path:
+def check_output(
+    target: str | Path, inputs: Iterable[str | Path] = (), where: str | None = None
+) -> Path:
     """Check ``target`` against the policy (see the module docstring) and create its
     folder; returns the resolved target. ``where`` names the option in errors."""
     target = Path(target)
@@ -55,12 +56,16 @@ def check_output(target: str | Path, inputs: Iterable[str | Path] = (),
     except (FileNotFoundError, NotADirectoryError):
         st = None  # a parent that is a file is reported below
     except OSError as e:
-        raise OutputError(f"cannot use '{target}' as an output ({e.strerror})", where,
-                          "give a writable file path") from None
+        raise OutputError(
+            f"cannot use '{target}' as an output ({e.strerror})", where, "give a writable file path"
+        ) from None
     if st is not None and not stat.S_ISREG(st.st_mode):
         kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
-        raise OutputError(f"'{target}' is {kind}; refusing to write onto it", where,
-                          "give a path to a new or regular file")
+        raise OutputError(
+            f"'{target}' is {kind}; refusing to write onto it",
+            where,
+            "give a path to a new or regular file",
+        )
     for src in inputs:
         src = Path(src)
         same = _real(src) == real
@@ -70,16 +75,23 @@ def check_output(target: str | Path, inputs: Iterable[str | Path] = (),
             except OSError:
                 same = False
         if same:
-            raise OutputError(f"'{target}' is also an input; writing it would destroy it", where,
-                              "give another output path")
+            raise OutputError(
+                f"'{target}' is also an input; writing it would destroy it",
+                where,
+                "give another output path",
+            )
     try:
         real.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise OutputError(f"cannot create the folder '{real.parent}' ({e.strerror})", where,
-                          "give an output path in a writable folder") from None
+        raise OutputError(
+            f"cannot create the folder '{real.parent}' ({e.strerror})",
+            where,
+            "give an output path in a writable folder",
+        ) from None
     if not real.parent.is_dir():
-        raise OutputError(f"'{real.parent}' is not a folder", where,
-                          "give an output path in a writable folder")
+        raise OutputError(
+            f"'{real.parent}' is not a folder", where, "give an output path in a writable folder"
+        )
     _probe(real.parent, target, where)
     return real
 
@@ -90,8 +102,11 @@ def _probe(folder: Path, target: Path, where: str) -> None:
     try:
         fd, name = tempfile.mkstemp(dir=folder, prefix=".mhri-replay-probe-")
     except OSError as e:
-        raise OutputError(f"cannot write '{target}' ({e.strerror or e})", where,
-                          "give an output path in a writable folder") from None
+        raise OutputError(
+            f"cannot write '{target}' ({e.strerror or e})",
+            where,
+            "give an output path in a writable folder",
+        ) from None
     os.close(fd)
     os.unlink(name)
 
@@ -105,14 +120,23 @@ def check_folder(folder: str | Path, where: str | None = None) -> Path:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
-        raise OutputError(f"'{folder}' is a file, not a folder", where,
-                          "give a folder path (it is created when missing)") from None
+        raise OutputError(
+            f"'{folder}' is a file, not a folder",
+            where,
+            "give a folder path (it is created when missing)",
+        ) from None
     except OSError as e:
-        raise OutputError(f"cannot create the folder '{folder}' ({e.strerror})", where,
-                          "give a folder path in a writable place") from None
+        raise OutputError(
+            f"cannot create the folder '{folder}' ({e.strerror})",
+            where,
+            "give a folder path in a writable place",
+        ) from None
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputError(f"the folder '{folder}' is not writable", where,
-                          "give a folder path in a writable place")
+        raise OutputError(
+            f"the folder '{folder}' is not writable",
+            where,
+            "give a folder path in a writable place",
+        )
     return folder
 
 
@@ -147,14 +171,22 @@ def clean_leftovers(real: Path) -> list[Path]:
     removed = []
     prefix, suffix = f".{real.stem}.", f".tmp{real.suffix}"
     try:
-        names = [e for e in os.scandir(real.parent)
-                 if e.name.startswith(prefix) and e.name.endswith(suffix)]
+        names = [
+            e
+            for e in os.scandir(real.parent)
+            if e.name.startswith(prefix) and e.name.endswith(suffix)
+        ]
     except OSError:
         return removed
     for e in names:
-        pid, dash, token = e.name[len(prefix):len(e.name) - len(suffix)].partition("-")
-        if not (dash and pid.isascii() and pid.isdigit() and len(token) == 8
-                and e.is_file(follow_symlinks=False)) or _alive(int(pid)):
+        pid, dash, token = e.name[len(prefix) : len(e.name) - len(suffix)].partition("-")
+        if not (
+            dash
+            and pid.isascii()
+            and pid.isdigit()
+            and len(token) == 8
+            and e.is_file(follow_symlinks=False)
+        ) or _alive(int(pid)):
             continue
         try:
             os.unlink(e.path)
@@ -169,8 +201,12 @@ def no_space(e: OSError) -> bool:
 
 
 @contextmanager
-def atomic_path(target: str | Path, inputs: Iterable[str | Path] = (),
-                where: str | None = None, may_skip: bool = False) -> Iterator[Path]:
+def atomic_path(
+    target: str | Path,
+    inputs: Iterable[str | Path] = (),
+    where: str | None = None,
+    may_skip: bool = False,
+) -> Iterator[Path]:
     """Yield a temporary path to write; on success it replaces ``target`` atomically.
     With ``may_skip`` a body that leaves no file there (it found nothing to write, or
     removed what it wrote) leaves the target as it was."""
@@ -190,20 +226,31 @@ def atomic_path(target: str | Path, inputs: Iterable[str | Path] = (),
         _fsync(real.parent, directory=True)
     except OSError as e:
         if no_space(e):
-            raise OutputError(f"no space left to write '{target}' ({e.strerror})", where,
-                              "free some disk space (or raise the file-size limit) and run "
-                              "again; nothing was written") from None
+            raise OutputError(
+                f"no space left to write '{target}' ({e.strerror})",
+                where,
+                "free some disk space (or raise the file-size limit) and run "
+                "again; nothing was written",
+            ) from None
         if e.filename is not None and Path(e.filename) not in (tmp, real, real.parent):
             raise  # not about the output: the caller's own error (an input, say)
-        raise OutputError(f"cannot write '{target}' ({e.strerror or e})", where,
-                          "give an output path in a writable folder") from None
+        raise OutputError(
+            f"cannot write '{target}' ({e.strerror or e})",
+            where,
+            "give an output path in a writable folder",
+        ) from None
     finally:
         tmp.unlink(missing_ok=True)
 
 
 @contextmanager
-def atomic_open(target: str | Path, mode: str = "wb", inputs: Iterable[str | Path] = (),
-                where: str | None = None, **kwargs) -> Iterator[IO]:
+def atomic_open(
+    target: str | Path,
+    mode: str = "wb",
+    inputs: Iterable[str | Path] = (),
+    where: str | None = None,
+    **kwargs,
+) -> Iterator[IO]:
     """``open(target, mode)`` through ``atomic_path``; ``mode`` is "w" or "wb"."""
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open mode {mode!r}: use 'w' or 'wb'")
@@ -211,15 +258,17 @@ def atomic_open(target: str | Path, mode: str = "wb", inputs: Iterable[str | Pat
         yield f
 
 
-def write_text(target: str | Path, text: str, inputs: Iterable[str | Path] = (),
-               where: str | None = None) -> Path:
+def write_text(
+    target: str | Path, text: str, inputs: Iterable[str | Path] = (), where: str | None = None
+) -> Path:
     with atomic_open(target, "w", inputs, where, encoding="utf-8") as f:
         f.write(text)
     return Path(target)
 
 
-def write_bytes(target: str | Path, data: bytes, inputs: Iterable[str | Path] = (),
-                where: str | None = None) -> Path:
+def write_bytes(
+    target: str | Path, data: bytes, inputs: Iterable[str | Path] = (), where: str | None = None
+) -> Path:
     with atomic_open(target, "wb", inputs, where) as f:
         f.write(data)
     return Path(target)
@@ -257,8 +306,9 @@ def spreadsheet_cell(text: str) -> str:
     character is written after a ``'`` (shown, not run), and one that begins with ``'``
     before such a character or another ``'`` gets one more, so ``cell_text`` gives back
     every text exactly."""
-    if text[:1] in FORMULA_START or (text[:1] == "'" and text[1:2] in (*FORMULA_START, "'")
-                                    and len(text) > 1):
+    if text[:1] in FORMULA_START or (
+        text[:1] == "'" and text[1:2] in (*FORMULA_START, "'") and len(text) > 1
+    ):
         return "'" + text
     return text
 
@@ -283,6 +333,16 @@ def spreadsheet_safe(df):
     return out
 
 
-__all__ = ["FORMULA_START", "atomic_open", "atomic_path", "cell_text", "check_folder",
-           "check_output", "json_text", "spreadsheet_cell", "spreadsheet_safe", "write_bytes",
-           "write_text"]
+__all__ = [
+    "FORMULA_START",
+    "atomic_open",
+    "atomic_path",
+    "cell_text",
+    "check_folder",
+    "check_output",
+    "json_text",
+    "spreadsheet_cell",
+    "spreadsheet_safe",
+    "write_bytes",
+    "write_text",
+]

@@ -78,8 +78,12 @@ FAILURE_FALSE_RESPONSE = "responded, should not"
 FAILURE_MISSED_RESPONSE = "did not respond, should"
 FAILURE_WRONG_HUMANS = "responded to the wrong humans"
 FAILURE_NO_DECISION = "gave no decision"  # a method without an answer (an LLM's failure)
-FAILURE_KINDS = (FAILURE_FALSE_RESPONSE, FAILURE_MISSED_RESPONSE, FAILURE_WRONG_HUMANS,
-                 FAILURE_NO_DECISION)
+FAILURE_KINDS = (
+    FAILURE_FALSE_RESPONSE,
+    FAILURE_MISSED_RESPONSE,
+    FAILURE_WRONG_HUMANS,
+    FAILURE_NO_DECISION,
+)
 NO_DECISION = "no decision"  # the response name of a decision that was not made (it has a
 # space, so it is no participant id)
 

@@ -74,6 +74,10 @@ def gaze_rule_accuracy(annotations: Iterable[Annotation]) -> RuleAccuracy:
     def acc(r: int, n: int) -> float | None:
         return r / n if n else None
 
-    return RuleAccuracy(acc(right["mis"], count["mis"]), acc(right["ali"], count["ali"]),
-                        acc(right["mis"] + right["ali"], count["mis"] + count["ali"]),
-                        count["mis"], count["ali"])
+    return RuleAccuracy(
+        acc(right["mis"], count["mis"]),
+        acc(right["ali"], count["ali"]),
+        acc(right["mis"] + right["ali"], count["mis"] + count["ali"]),
+        count["mis"],
+        count["ali"],
+    )

@@ -80,26 +80,40 @@ class Comparison:
         right = {n: int(d[f"correct:{n}"].sum()) for n in self.names}
         right["neither"] = int((~d[[f"correct:{n}" for n in self.names]].any(axis=1)).sum())
         out: dict[str, Any] = {
-            "models": list(self.names), "tables": self.tables, "scored": len(self.rows),
-            "disagreements": len(d), "right": right,
-            "mcnemar": {"a_only": self.mcnemar.a_only, "b_only": self.mcnemar.b_only,
-                        "p_value": self.mcnemar.p_value},
-            "pairs": [{"a": a, "b": b, "a_only": m.a_only, "b_only": m.b_only,
-                       "p_value": m.p_value} for (a, b), m in self.pairs.items()],
-            "utterances": [{"log": r["log"], "session": r["session"],
-                            "utterance_id": r["utterance_id"],
-                            "true": r["response_true"],
-                            **{n: r[f"pred:{n}"] for n in self.names},
-                            "right": [n for n in self.names if r[f"correct:{n}"]]
-                            or ["neither"]}
-                           for r in d.to_dict("records")]}
+            "models": list(self.names),
+            "tables": self.tables,
+            "scored": len(self.rows),
+            "disagreements": len(d),
+            "right": right,
+            "mcnemar": {
+                "a_only": self.mcnemar.a_only,
+                "b_only": self.mcnemar.b_only,
+                "p_value": self.mcnemar.p_value,
+            },
+            "pairs": [
+                {"a": a, "b": b, "a_only": m.a_only, "b_only": m.b_only, "p_value": m.p_value}
+                for (a, b), m in self.pairs.items()
+            ],
+            "utterances": [
+                {
+                    "log": r["log"],
+                    "session": r["session"],
+                    "utterance_id": r["utterance_id"],
+                    "true": r["response_true"],
+                    **{n: r[f"pred:{n}"] for n in self.names},
+                    "right": [n for n in self.names if r[f"correct:{n}"]] or ["neither"],
+                }
+                for r in d.to_dict("records")
+            ],
+        }
         if self.slices is not None:
             out["slices"] = self.slices
         return out
 
 
-def compare_methods(methods: Sequence[Method], logs: Sequence[str | Path],
-                    by: Sequence[str] = (), echo=None) -> Comparison:
+def compare_methods(
+    methods: Sequence[Method], logs: Sequence[str | Path], by: Sequence[str] = (), echo=None
+) -> Comparison:
     """Every method on every log (each log checked by every method before any work)."""
     import pandas as pd
 
@@ -108,8 +122,11 @@ def compare_methods(methods: Sequence[Method], logs: Sequence[str | Path],
     from mhri_replay.engine.results import scored_rows
 
     if len(methods) < 2:
-        raise InputError(f"{len(methods)} method given", "--model",
-                         "give two or more: --model a.pt --model rule:text, or one with --llm")
+        raise InputError(
+            f"{len(methods)} method given",
+            "--model",
+            "give two or more: --model a.pt --model rule:text, or one with --llm",
+        )
     names = display_names(methods)
     paths = find_logs(logs)
     if not paths:
@@ -136,24 +153,35 @@ def compare_methods(methods: Sequence[Method], logs: Sequence[str | Path],
         scored = [scored_rows(r.rows) for r in replays]
         if scored[0].empty:
             if echo is not None:
-                echo(f"note: {log.where}: no annotations; its disagreements are recorded "
-                     f"but not scored", err=True)
+                echo(
+                    f"note: {log.where}: no annotations; its disagreements are recorded "
+                    f"but not scored",
+                    err=True,
+                )
             continue
-        base = scored[0][["log", "session", "utterance_id", "gaze_category", "aligned",
-                          "response_true"]].copy()
+        base = scored[0][
+            ["log", "session", "utterance_id", "gaze_category", "aligned", "response_true"]
+        ].copy()
         for name, s in zip(names, scored, strict=True):
             base[f"pred:{name}"] = s["response_pred"].to_numpy()
             base[f"correct:{name}"] = s["correct"].astype(bool).to_numpy()
         wide.append(base)
     if not wide:
-        raise InputError("none of the logs has annotations; there is nothing to score",
-                         " ".join(map(str, logs)), "diff methods on annotated logs")
+        raise InputError(
+            "none of the logs has annotations; there is nothing to score",
+            " ".join(map(str, logs)),
+            "diff methods on annotated logs",
+        )
     rows = pd.concat(wide, ignore_index=True)
     table = pd.concat(long, ignore_index=True)
     tables = {n: table_one(rows.assign(correct=rows[f"correct:{n}"])) for n in names}
-    pairs = {(a, b): McNemar(int((rows[f"correct:{a}"] & ~rows[f"correct:{b}"]).sum()),
-                             int((rows[f"correct:{b}"] & ~rows[f"correct:{a}"]).sum()))
-             for a, b in combinations(names, 2)}
+    pairs = {
+        (a, b): McNemar(
+            int((rows[f"correct:{a}"] & ~rows[f"correct:{b}"]).sum()),
+            int((rows[f"correct:{b}"] & ~rows[f"correct:{a}"]).sum()),
+        )
+        for a, b in combinations(names, 2)
+    }
     result = Comparison(names, rows, table, tables, pairs, sessions)
     if by:
         from mhri_replay.engine.slices import slices
@@ -171,24 +199,37 @@ def format_report(result: Comparison) -> str:
     lines = [f"{'method':<{width}}" + "".join(f"{c:>13}" for c in cols)]
     for name in result.names:
         t = result.tables[name]
-        lines.append(f"{shown[name]:<{width}}" + "".join(
-            f"{t[c]:12.1f}%" if t[c] is not None else f"{'-':>13}" for c in cols))
+        lines.append(
+            f"{shown[name]:<{width}}"
+            + "".join(f"{t[c]:12.1f}%" if t[c] is not None else f"{'-':>13}" for c in cols)
+        )
     lines.append(f"n = {d['scored']} scored utterances")
     lines.append("")
     counts = ", ".join(f"{shown[n]} right: {d['right'][n]}" for n in result.names)
-    lines.append(f"disagreements: {d['disagreements']}  ({counts}, neither: "
-                 f"{d['right']['neither']})")
+    lines.append(
+        f"disagreements: {d['disagreements']}  ({counts}, neither: {d['right']['neither']})"
+    )
     for u in d["utterances"]:
         preds = ", ".join(f"{shown[n]}: {printable(u[n], 80)}" for n in result.names)
         right = ", ".join(shown.get(n, n) for n in u["right"])
-        lines.append(f"  {printable(Path(u['log']).name, 80)} {printable(u['utterance_id'], 40)}: "
-                     f"annotated {printable(u['true'], 80)}, {preds} — right: {right}")
+        lines.append(
+            f"  {printable(Path(u['log']).name, 80)} {printable(u['utterance_id'], 40)}: "
+            f"annotated {printable(u['true'], 80)}, {preds} — right: {right}"
+        )
     for p in d["pairs"]:
-        lines.append(f"exact McNemar: {shown.get(p['a'], p['a'])} only right {p['a_only']}, "
-                     f"{shown.get(p['b'], p['b'])} only right "
-                     f"{p['b_only']}, p = {p['p_value']:.4g}")
+        lines.append(
+            f"exact McNemar: {shown.get(p['a'], p['a'])} only right {p['a_only']}, "
+            f"{shown.get(p['b'], p['b'])} only right "
+            f"{p['b_only']}, p = {p['p_value']:.4g}"
+        )
     return "\n".join(lines)
 
 
-__all__ = ["Comparison", "McNemar", "compare_methods", "disagreement_text", "display_names",
-           "format_report"]
+__all__ = [
+    "Comparison",
+    "McNemar",
+    "compare_methods",
+    "disagreement_text",
+    "display_names",
+    "format_report",
+]

@@ -28,13 +28,28 @@ from mhri_replay.logs.reader import SessionLog
 # The one result table (``results``) without its ``log`` column, which the runner adds.
 SCHEMA = result_schema(with_log=False)
 # What Table I reads of the table.
-TALLY_COLUMNS = ("method", "scored", "gaze_category", "correct", "speaker_pred", "speaker_correct",
-                 "listeners_true", "listeners_pred", "listeners_annotated", "response_true",
-                 "response_pred", "no_decision", "model_seconds", "total_seconds")
+TALLY_COLUMNS = (
+    "method",
+    "scored",
+    "gaze_category",
+    "correct",
+    "speaker_pred",
+    "speaker_correct",
+    "listeners_true",
+    "listeners_pred",
+    "listeners_annotated",
+    "response_true",
+    "response_pred",
+    "no_decision",
+    "model_seconds",
+    "total_seconds",
+)
 BATCH_ROWS = 8_192  # rows read back at a time: a few MB
 # What a row of the table is, for the run's report line.
-ROWS_ARE = ("result rows (one an utterance and method: every utterance for the method, the "
-            "scored ones for each baseline)")
+ROWS_ARE = (
+    "result rows (one an utterance and method: every utterance for the method, the "
+    "scored ones for each baseline)"
+)
 
 
 @dataclass(frozen=True)
@@ -48,8 +63,7 @@ class EvalTask:
     schema: pa.Schema = field(default=SCHEMA, compare=False, repr=False)
 
     @classmethod
-    def of(cls, path: str | Path, hide_speaker: bool = False, by: tuple[str, ...] = ()
-           ) -> EvalTask:
+    def of(cls, path: str | Path, hide_speaker: bool = False, by: tuple[str, ...] = ()) -> EvalTask:
         """The task of a model file."""
         return cls.of_method(NetworkBytes.of(path, hide_speaker), by)
 
@@ -76,8 +90,9 @@ class EvalTask:
         from mhri_replay.logs.reader import SessionLog
 
         df = session_rows(method, SessionLog(path), by=self.by)
-        return pa.Table.from_pandas(df.reindex(columns=self.schema.names), schema=self.schema,
-                                    preserve_index=False)
+        return pa.Table.from_pandas(
+            df.reindex(columns=self.schema.names), schema=self.schema, preserve_index=False
+        )
 
 
 def corpus_task(method: Method, by: tuple[str, ...] = ()) -> EvalTask | None:
@@ -119,9 +134,14 @@ def _local_logs(entries: list[str]) -> Iterator[SessionLog]:
                 yield SessionLog(entry)
 
 
-def score_corpus(loaded, corpus: list[str], out: str | Path, run: RunConfig,
-                 hide_speaker: bool = False, by: tuple[str, ...] = (),
-                 ) -> tuple[RunReport, dict[str, Any]]:
+def score_corpus(
+    loaded,
+    corpus: list[str],
+    out: str | Path,
+    run: RunConfig,
+    hide_speaker: bool = False,
+    by: tuple[str, ...] = (),
+) -> tuple[RunReport, dict[str, Any]]:
     """Score every log of ``corpus`` (folders, globs, list files, URIs) with the loaded
     model ``loaded`` (or the ``EvalTask`` of a method: ``corpus_task``) into the
     Parquet table ``out``, as ``run`` says; returns the run's
@@ -130,27 +150,37 @@ def score_corpus(loaded, corpus: list[str], out: str | Path, run: RunConfig,
     (``SMALL_CORPUS_PER_WORKER``) too, unless ``run`` names its workers or Ray."""
     entries = resolve_corpus(corpus)
     single = len(entries) == 1
-    small = (run.workers is None and run.ray is None
-             and len(entries) < SMALL_CORPUS_PER_WORKER * run.n_workers)
+    small = (
+        run.workers is None
+        and run.ray is None
+        and len(entries) < SMALL_CORPUS_PER_WORKER * run.n_workers
+    )
     if single or small:
         run = RunConfig(workers=0, progress=run.progress)
     task = loaded if isinstance(loaded, EvalTask) else EvalTask.of(loaded.path, hide_speaker, by)
     by = task.by
     check_metadata_keys(_local_logs(entries), by)  # before the run: a mistyped --by key
-    report = run_corpus(entries, task, out, run,
-                        on_skip=(lambda entry, why: None) if single else None)
+    report = run_corpus(
+        entries, task, out, run, on_skip=(lambda entry, why: None) if single else None
+    )
     if not report.done:
         why = report.skipped[0][1]
-        raise InputError(why if single else f"no log could be scored ({len(entries)} "
-                         f"skipped); the first: {why}")
+        raise InputError(
+            why if single else f"no log could be scored ({len(entries)} skipped); the first: {why}"
+        )
     methods = {m: t.row() for m, t in tally_parquet(out).items()}
     if not methods or not any(t["n"] for t in methods.values()):
         from mhri_replay.engine.evaluate import nothing_to_score
 
         raise nothing_to_score([e for e in corpus])
-    table = {"averaging": AVERAGING, "methods": methods, "model": task.source,
-             "logs": report.done, "skipped": [list(s) for s in report.skipped],
-             "speaker": "hidden" if hide_speaker else "from the transcript"}
+    table = {
+        "averaging": AVERAGING,
+        "methods": methods,
+        "model": task.source,
+        "logs": report.done,
+        "skipped": [list(s) for s in report.skipped],
+        "speaker": "hidden" if hide_speaker else "from the transcript",
+    }
     if by:
         from mhri_replay.engine.slices import slice_table
 
@@ -158,9 +188,14 @@ def score_corpus(loaded, corpus: list[str], out: str | Path, run: RunConfig,
     return report, table
 
 
-def score_methods(methods: list[Method], corpus: list[str], out: str | Path, run: RunConfig,
-                  hide_speaker: bool = False, by: tuple[str, ...] = (),
-                  ) -> tuple[RunReport | None, dict[str, Any]]:
+def score_methods(
+    methods: list[Method],
+    corpus: list[str],
+    out: str | Path,
+    run: RunConfig,
+    hide_speaker: bool = False,
+    by: tuple[str, ...] = (),
+) -> tuple[RunReport | None, dict[str, Any]]:
     """Table I of ``methods`` on ``corpus``, their rows in the Parquet table ``out``
     (the runner's, with the baselines'): one method that travels (``corpus_task``) on
     the corpus runner, as ``run`` says (its report returned); any other method, or
@@ -177,8 +212,12 @@ def score_methods(methods: list[Method], corpus: list[str], out: str | Path, run
     extra = [c for c in df.columns if c not in result_schema().names]
     schema = result_schema(extra)
     with atomic_path(out, where="--predictions") as tmp:
-        pq.write_table(pa.Table.from_pandas(df.reindex(columns=schema.names), schema=schema,
-                                            preserve_index=False), tmp)
+        pq.write_table(
+            pa.Table.from_pandas(
+                df.reindex(columns=schema.names), schema=schema, preserve_index=False
+            ),
+            tmp,
+        )
     table["skipped"] = []
     if by:
         from mhri_replay.engine.slices import slice_table
@@ -187,5 +226,13 @@ def score_methods(methods: list[Method], corpus: list[str], out: str | Path, run
     return None, table
 
 
-__all__ = ["ROWS_ARE", "SCHEMA", "SMALL_CORPUS_PER_WORKER", "EvalTask", "corpus_task",
-           "score_corpus", "score_methods", "tally_parquet"]
+__all__ = [
+    "ROWS_ARE",
+    "SCHEMA",
+    "SMALL_CORPUS_PER_WORKER",
+    "EvalTask",
+    "corpus_task",
+    "score_corpus",
+    "score_methods",
+    "tally_parquet",
+]

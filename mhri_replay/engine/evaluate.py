@@ -37,8 +37,10 @@ from mhri_replay.model.predict import Prediction
 # The key of a Table I row whose times were read (from a table of predictions), not
 # measured in this run: the file they come from.
 TIMES_FROM = "times from"
-AVERAGING = ("AC is the accuracy over all scored utterances (human utterances with an "
-             "annotation), not the mean of AC (G != L) and AC (G = L)")
+AVERAGING = (
+    "AC is the accuracy over all scored utterances (human utterances with an "
+    "annotation), not the mean of AC (G != L) and AC (G = L)"
+)
 
 
 def score_session(log: SessionLog, preds: list[Prediction] | None) -> pd.DataFrame:
@@ -69,7 +71,8 @@ class TableOne:
     fp: int = 0
     fn: int = 0
     seconds: dict[str, list[np.ndarray]] = field(
-        default_factory=lambda: {"model_seconds": [], "total_seconds": []})
+        default_factory=lambda: {"model_seconds": [], "total_seconds": []}
+    )
 
     @property
     def n(self) -> int:
@@ -90,45 +93,55 @@ class TableOne:
         self.n_none += int(none.sum())
         self.ok_none += int((correct & none).sum())
         if "response_pred" in df:
-            self.respond_ok += int(((df["response_pred"] != NONE_CLASS)
-                                    == (df["response_true"] != NONE_CLASS)).sum())
+            self.respond_ok += int(
+                ((df["response_pred"] != NONE_CLASS) == (df["response_true"] != NONE_CLASS)).sum()
+            )
         if "no_decision" in df and df["no_decision"].notna().all():
             self.decision_rows += len(df)
             self.no_decision += int(df["no_decision"].astype(bool).sum())
         if "speaker_pred" in df and df["speaker_pred"].notna().all():
             self.scene_rows += len(df)
             self.speaker_ok += int(df["speaker_correct"].astype(bool).sum())
-            known = (df["listeners_annotated"].astype(bool) if "listeners_annotated" in df
-                     else pd.Series(True, index=df.index))
+            known = (
+                df["listeners_annotated"].astype(bool)
+                if "listeners_annotated" in df
+                else pd.Series(True, index=df.index)
+            )
             self.listener_rows += int(known.sum())
-            for t, p in zip(df["listeners_true"][known], df["listeners_pred"][known],
-                            strict=True):
+            for t, p in zip(df["listeners_true"][known], df["listeners_pred"][known], strict=True):
                 ts, ps = set(filter(None, t.split("+"))), set(filter(None, p.split("+")))
                 self.tp += len(ts & ps)
                 self.fp += len(ps - ts)
                 self.fn += len(ts - ps)
         for col, parts in self.seconds.items():
-            parts.append(df[col].to_numpy(np.float64) if col in df else
-                         np.full(len(df), np.nan))
+            parts.append(df[col].to_numpy(np.float64) if col in df else np.full(len(df), np.nan))
         return self
 
     def row(self) -> dict[str, Any]:
         """The columns (in %), plus scene recognition and the median time a decision
         where every row carries them."""
+
         def pct(k: int, n: int) -> float | None:
             return 100.0 * (k / n) if n else None
 
-        out: dict[str, Any] = {"AC (G != L)": pct(self.ok_mis, self.n_mis),
-                               "AC (G = L)": pct(self.ok_ali, self.n_ali),
-                               "AC (no gaze)": pct(self.ok_none, self.n_none),
-                               "AC": pct(self.ok_mis + self.ok_ali + self.ok_none, self.n),
-                               "respond acc.": pct(self.respond_ok, self.n),
-                               "n (G != L)": self.n_mis, "n (G = L)": self.n_ali,
-                               "n (no gaze)": self.n_none, "n": self.n}
+        out: dict[str, Any] = {
+            "AC (G != L)": pct(self.ok_mis, self.n_mis),
+            "AC (G = L)": pct(self.ok_ali, self.n_ali),
+            "AC (no gaze)": pct(self.ok_none, self.n_none),
+            "AC": pct(self.ok_mis + self.ok_ali + self.ok_none, self.n),
+            "respond acc.": pct(self.respond_ok, self.n),
+            "n (G != L)": self.n_mis,
+            "n (G = L)": self.n_ali,
+            "n (no gaze)": self.n_none,
+            "n": self.n,
+        }
         if self.scene_rows == self.n:
             out["speaker accuracy"] = pct(self.speaker_ok, self.n)
-            out["listener F1"] = (100.0 * 2 * self.tp / max(2 * self.tp + self.fp + self.fn, 1)
-                                  if self.listener_rows else None)
+            out["listener F1"] = (
+                100.0 * 2 * self.tp / max(2 * self.tp + self.fp + self.fn, 1)
+                if self.listener_rows
+                else None
+            )
         for col, name in (("model_seconds", "model"), ("total_seconds", "total")):
             values = np.concatenate(self.seconds[col]) if self.seconds[col] else np.zeros(0)
             if len(values) and not np.isnan(values).any():
@@ -148,8 +161,11 @@ def table_one(df: pd.DataFrame) -> dict[str, Any]:
 MODEL_ONLY = ("model_seconds", "total_seconds", "no_decision")
 
 
-def baseline_rows(df: pd.DataFrame, pred_col: str | None, majority: pd.Series | None,
-                  ) -> pd.DataFrame:
+def baseline_rows(
+    df: pd.DataFrame,
+    pred_col: str | None,
+    majority: pd.Series | None,
+) -> pd.DataFrame:
     """Rows scored by the gaze rule (pred_col) or a majority class (majority)."""
     pred = (df[pred_col] if pred_col else majority).to_numpy()
     # one selection of the columns kept (column by column, pandas copies the frame a time)
@@ -176,25 +192,35 @@ def with_baselines(model_rows: pd.DataFrame, majority_of: dict[str, str]) -> pd.
 
 
 def tables(df: pd.DataFrame) -> dict[str, Any]:
-    return {"averaging": AVERAGING,
-            "methods": {m: table_one(g) for m, g in df.groupby("method", sort=False)}}
+    return {
+        "averaging": AVERAGING,
+        "methods": {m: table_one(g) for m, g in df.groupby("method", sort=False)},
+    }
 
 
-def method_rows(method: Method, log: SessionLog, by: Sequence[str] = (),
-                speech: Any = None) -> pd.DataFrame:
+def method_rows(
+    method: Method, log: SessionLog, by: Sequence[str] = (), speech: Any = None
+) -> pd.DataFrame:
     """One log's rows of the one result table for ``method`` (every utterance)."""
     return result_rows(log, list(method.predictions(log, speech)), method.name, by)
 
 
-def session_rows(loaded: LoadedModel | Method, log: SessionLog, hide_speaker: bool = False,
-                 by: Sequence[str] = ()) -> pd.DataFrame:
+def session_rows(
+    loaded: LoadedModel | Method,
+    log: SessionLog,
+    hide_speaker: bool = False,
+    by: Sequence[str] = (),
+) -> pd.DataFrame:
     """One log's rows: the method's (a loaded network's, ``hide_speaker`` as asked),
     then the gaze rule's, the text rule's and the majority class's on its scored rows."""
     method = as_method(loaded, hide_speaker)
     method.check(log)
     if not log.has_annotations:
-        raise InputError("the log has no annotations to score against", log.where,
-                         "evaluate on annotated logs; replay shows unannotated ones")
+        raise InputError(
+            "the log has no annotations to score against",
+            log.where,
+            "evaluate on annotated logs; replay shows unannotated ones",
+        )
     df = method_rows(method, log, by)
     if not scored_rows(df).shape[0]:
         return df
@@ -205,10 +231,12 @@ def session_rows(loaded: LoadedModel | Method, log: SessionLog, hide_speaker: bo
 def nothing_to_score(logs: list) -> InputError:
     """The error of logs whose annotations score nothing (only robot turns annotated,
     or no gaze annotated)."""
-    return InputError("no human utterance of the logs has an annotation with a gaze "
-                      "category: there is nothing to score", " ".join(map(str, logs)),
-                      "annotate human utterances (listeners, gaze, respond); replay shows "
-                      "unannotated logs")
+    return InputError(
+        "no human utterance of the logs has an annotation with a gaze "
+        "category: there is nothing to score",
+        " ".join(map(str, logs)),
+        "annotate human utterances (listeners, gaze, respond); replay shows unannotated logs",
+    )
 
 
 def method_predictions(method: Method, log: SessionLog) -> list[Prediction]:
@@ -216,16 +244,22 @@ def method_predictions(method: Method, log: SessionLog) -> list[Prediction]:
     return list(method.predictions(log))
 
 
-def evaluate_logs(methods: LoadedModel | Method | Sequence[LoadedModel | Method],
-                  paths: list[str], llm: Method | None = None, hide_speaker: bool = False,
-                  by: Sequence[str] = ()) -> tuple[pd.DataFrame, dict[str, Any]]:
+def evaluate_logs(
+    methods: LoadedModel | Method | Sequence[LoadedModel | Method],
+    paths: list[str],
+    llm: Method | None = None,
+    hide_speaker: bool = False,
+    by: Sequence[str] = (),
+) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Table I of ``methods`` on the logs of ``paths`` in this process, with their rows
     (every utterance of each log, method after method, then the baselines on the first
     method's scored rows); ``llm``: one more method after them (the ``--llm`` options).
     All are timed in the same run, one log after the other. ``corpus_eval`` runs a
     network alone on workers."""
-    listed = [as_method(m, hide_speaker) for m in
-              (methods if isinstance(methods, list | tuple) else [methods])]
+    listed = [
+        as_method(m, hide_speaker)
+        for m in (methods if isinstance(methods, list | tuple) else [methods])
+    ]
     if llm is not None:
         listed.append(llm)
     logs = find_logs(paths)
@@ -237,13 +271,15 @@ def evaluate_logs(methods: LoadedModel | Method | Sequence[LoadedModel | Method]
         for m in listed:
             m.check(log)
         if not log.has_annotations:
-            raise InputError("the log has no annotations to score against", log.where,
-                             "evaluate on annotated logs; replay shows unannotated ones")
+            raise InputError(
+                "the log has no annotations to score against",
+                log.where,
+                "evaluate on annotated logs; replay shows unannotated ones",
+            )
     frames: list[list[pd.DataFrame]] = [[] for _ in listed]
     for log in opened:
         for k, m in enumerate(listed):
-            frames[k].append(session_rows(m, log, by=by) if k == 0 else
-                             method_rows(m, log, by))
+            frames[k].append(session_rows(m, log, by=by) if k == 0 else method_rows(m, log, by))
     df = pd.concat([f for per in frames for f in per], ignore_index=True)
     if scored_rows(df).empty:
         raise nothing_to_score(logs)
@@ -259,11 +295,25 @@ def evaluate_logs(methods: LoadedModel | Method | Sequence[LoadedModel | Method]
         if not getattr(m, "timed", True) and m.name in table["methods"]:
             table["methods"][m.name][TIMES_FROM] = " ".join(map(str, m.files)) or m.name
     first = listed[0]
-    return df, {**table, "model": str(first.files[0]) if first.files else first.name,
-                "logs": len(logs), "speaker": "hidden" if hide_speaker else
-                "from the transcript", **extra}
+    return df, {
+        **table,
+        "model": str(first.files[0]) if first.files else first.name,
+        "logs": len(logs),
+        "speaker": "hidden" if hide_speaker else "from the transcript",
+        **extra,
+    }
 
 
-__all__ = ["TIMES_FROM", "TableOne", "as_method", "evaluate_logs", "method_predictions",
-           "method_rows", "score_session", "session_rows", "table_one", "tables",
-           "with_baselines"]
+__all__ = [
+    "TIMES_FROM",
+    "TableOne",
+    "as_method",
+    "evaluate_logs",
+    "method_predictions",
+    "method_rows",
+    "score_session",
+    "session_rows",
+    "table_one",
+    "tables",
+    "with_baselines",
+]

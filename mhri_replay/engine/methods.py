@@ -66,8 +66,11 @@ class Method(Protocol):
     def check(self, log: SessionLog) -> None:
         """Refuse, before any work, a log the method cannot decide on (one MhriError)."""
 
-    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
-                    ) -> Iterator[Prediction]:
+    def predictions(
+        self,
+        log: SessionLog,
+        speech: SpeechActivity | None = None,
+    ) -> Iterator[Prediction]:
         """One decision per utterance of ``log``, in order, each from utterances 1..n;
         ``speech``: the log's voice activity where the caller computed it."""
 
@@ -176,8 +179,11 @@ class NetworkMethod(MethodBase):
     def check(self, log: SessionLog) -> None:
         self.model.check_fits(log.info, log.where)
 
-    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
-                    ) -> Iterator[Prediction]:
+    def predictions(
+        self,
+        log: SessionLog,
+        speech: SpeechActivity | None = None,
+    ) -> Iterator[Prediction]:
         from mhri_replay.model.predict import predict_log
 
         return predict_log(self.model, log, self.hide_speaker, speech=speech)
@@ -191,8 +197,10 @@ class NetworkMethod(MethodBase):
     def notes(self) -> list[str]:
         if self.model.reference:
             return []
-        return [f"{self.model.path}: the checkpoint has no t-SNE reference map; the replay "
-                "has no t-SNE views"]
+        return [
+            f"{self.model.path}: the checkpoint has no t-SNE reference map; the replay "
+            "has no t-SNE views"
+        ]
 
     def portable(self) -> Portable | None:
         return NetworkBytes.of(self.model.path, self.hide_speaker) if self.model.path else None
@@ -233,17 +241,35 @@ class NetworkBytes:
         return NetworkMethod(loaded, self.hide_speaker)
 
 
-def decision(utterance_id: str, index: int, respond_to: Iterable[str] = (),
-             probs: dict[str, float] | None = None, seconds: float = 0.0, error: str = "",
-             speaker: str | None = None, listeners: Iterable[str] = ()) -> Prediction:
+def decision(
+    utterance_id: str,
+    index: int,
+    respond_to: Iterable[str] = (),
+    probs: dict[str, float] | None = None,
+    seconds: float = 0.0,
+    error: str = "",
+    speaker: str | None = None,
+    listeners: Iterable[str] = (),
+) -> Prediction:
     """A ``Prediction`` of a method that gives a decision (and maybe probabilities) but
     no scene recognition and no fused features."""
     to = tuple(sorted(respond_to)) if not error else ()
-    return Prediction(utterance_id=utterance_id, index=index, speaker_probs={},
-                      listener_probs={}, response_probs=dict(probs or {}), speaker=speaker,
-                      listeners=tuple(listeners), respond=bool(to), respond_to=to,
-                      scene_feature=None, response_feature=None, model_seconds=seconds,
-                      total_seconds=seconds, error=error)
+    return Prediction(
+        utterance_id=utterance_id,
+        index=index,
+        speaker_probs={},
+        listener_probs={},
+        response_probs=dict(probs or {}),
+        speaker=speaker,
+        listeners=tuple(listeners),
+        respond=bool(to),
+        respond_to=to,
+        scene_feature=None,
+        response_feature=None,
+        model_seconds=seconds,
+        total_seconds=seconds,
+        error=error,
+    )
 
 
 class RuleMethod(MethodBase):
@@ -255,13 +281,19 @@ class RuleMethod(MethodBase):
 
     def __init__(self, rule: str):
         if rule not in RULES:
-            raise InputError(f"no rule '{rule}'", "--model",
-                             f"give one of {', '.join('rule:' + r for r in RULES)}")
+            raise InputError(
+                f"no rule '{rule}'",
+                "--model",
+                f"give one of {', '.join('rule:' + r for r in RULES)}",
+            )
         self.rule = rule
         self.name = f"rule:{rule}"
 
-    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
-                    ) -> Iterator[Prediction]:
+    def predictions(
+        self,
+        log: SessionLog,
+        speech: SpeechActivity | None = None,
+    ) -> Iterator[Prediction]:
         from mhri_replay.engine.results import robot_ids
 
         utterances, annotations = log.labels()
@@ -313,24 +345,35 @@ class PredictionsMethod(MethodBase):
             methods = list(dict.fromkeys(df["method"].astype(str)))
             method = wanted or methods[0]
             if method not in methods:
-                raise InputError(f"the table has no rows of method '{printable(method, 80)}'",
-                                 self.where, f"its methods: {shown_ids(methods)}")
+                raise InputError(
+                    f"the table has no rows of method '{printable(method, 80)}'",
+                    self.where,
+                    f"its methods: {shown_ids(methods)}",
+                )
             df = df[df["method"].astype(str) == method]
         elif wanted:
-            raise InputError(f"the table has no 'method' column to pick '{wanted}' from",
-                             self.where, "leave out #METHOD")
+            raise InputError(
+                f"the table has no 'method' column to pick '{wanted}' from",
+                self.where,
+                "leave out #METHOD",
+            )
         self.name = printable(f"predictions:{self.path.stem}", 80)
         self.key = "session" if "session" in df.columns else "log"
-        keys = df[self.key].astype(str) if self.key == "session" else \
-            df["log"].astype(str).map(lambda p: Path(p).name)
+        keys = (
+            df[self.key].astype(str)
+            if self.key == "session"
+            else df["log"].astype(str).map(lambda p: Path(p).name)
+        )
         self.rows: dict[str, dict[str, dict[str, Any]]] = {}
         for k, rec in zip(keys, df.to_dict("records"), strict=True):
             uid = str(rec["utterance_id"])
             per = self.rows.setdefault(k, {})
             if uid in per:
-                raise InputError(f"two rows for utterance '{printable(uid, 40)}' of "
-                                 f"'{printable(k, 80)}'", self.where,
-                                 "give one prediction an utterance")
+                raise InputError(
+                    f"two rows for utterance '{printable(uid, 40)}' of '{printable(k, 80)}'",
+                    self.where,
+                    "give one prediction an utterance",
+                )
             per[uid] = rec
         self.missing = 0  # human turns without a prediction, over the run
         self.missing_logs: list[str] = []
@@ -348,15 +391,20 @@ class PredictionsMethod(MethodBase):
         out = OutputCheck(log, self.where)
         unknown = sorted(set(rows) - set(out.order))
         if unknown:
-            raise InputError(f"{len(unknown)} utterances of the table are not in the log "
-                             f"{log.where}: {shown_ids(unknown)}", self.where,
-                             "give the table of these logs (keyed by session and "
-                             "utterance_id)")
+            raise InputError(
+                f"{len(unknown)} utterances of the table are not in the log "
+                f"{log.where}: {shown_ids(unknown)}",
+                self.where,
+                "give the table of these logs (keyed by session and utterance_id)",
+            )
         for uid, rec in rows.items():  # every value checked before any work
             _row_prediction(rec, uid, 0, out, self.where)
 
-    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
-                    ) -> Iterator[Prediction]:
+    def predictions(
+        self,
+        log: SessionLog,
+        speech: SpeechActivity | None = None,
+    ) -> Iterator[Prediction]:
         from mhri_replay.engine.results import robot_ids
 
         rows = self._rows_of(log)
@@ -384,15 +432,28 @@ class PredictionsMethod(MethodBase):
     def report(self) -> str | None:
         if not self.missing:
             return f"{self.name}: every human turn has a prediction in {self.path}"
-        return (f"{self.name}: {self.missing} human turns of {len(self.missing_logs)} logs "
-                f"have no prediction in {self.path}: scored as no decision")
+        return (
+            f"{self.name}: {self.missing} human turns of {len(self.missing_logs)} logs "
+            f"have no prediction in {self.path}: scored as no decision"
+        )
 
 
 # The columns a predictions table is read for (only these are read: a table's text
 # column may be large).
-TABLE_COLUMNS = ("method", "session", "log", "utterance_id", "response_pred", "respond_to",
-                 "response_probs", "speaker_pred", "listeners_pred", "model_seconds",
-                 "total_seconds", "failure")
+TABLE_COLUMNS = (
+    "method",
+    "session",
+    "log",
+    "utterance_id",
+    "response_pred",
+    "respond_to",
+    "response_probs",
+    "speaker_pred",
+    "listeners_pred",
+    "model_seconds",
+    "total_seconds",
+    "failure",
+)
 
 
 def _read_table(path: Path, where: str) -> pd.DataFrame:
@@ -405,14 +466,18 @@ def _read_table(path: Path, where: str) -> pd.DataFrame:
     if not any(k in df.columns for k in KEY_COLUMNS):
         missing.append("session (or log)")
     if missing:
-        raise InputError(f"the table has no column {', '.join(repr(c) for c in missing)}",
-                         where, "a predictions table has session (or log), utterance_id and "
-                         "response_pred: see docs/results.md")
+        raise InputError(
+            f"the table has no column {', '.join(repr(c) for c in missing)}",
+            where,
+            "a predictions table has session (or log), utterance_id and "
+            "response_pred: see docs/results.md",
+        )
     return df
 
 
-def _row_prediction(rec: dict[str, Any], uid: str, index: int, out: OutputCheck,
-                    where: str) -> Prediction:
+def _row_prediction(
+    rec: dict[str, Any], uid: str, index: int, out: OutputCheck, where: str
+) -> Prediction:
     """A table row's decision, every value checked (``OutputCheck``: the same checks as a
     ``python:`` method's output)."""
     what = f"utterance '{printable(uid, 40)}'"
@@ -422,16 +487,26 @@ def _row_prediction(rec: dict[str, Any], uid: str, index: int, out: OutputCheck,
         error = str(rec.get("failure") or "no decision in the table")
         error = error.removeprefix("no decision: ")
     to = () if pred in (NONE_CLASS, NO_DECISION, "") else out.response(pred.split("+"), uid)
-    probs = check_probabilities(_probs(rec.get("response_probs"), where, uid), out.classes,
-                                what, where)
+    probs = check_probabilities(
+        _probs(rec.get("response_probs"), where, uid), out.classes, what, where
+    )
     speaker = _text(rec.get("speaker_pred"))
     listeners = _text(rec.get("listeners_pred"))
-    p = decision(uid, index, to, probs, error=error, speaker=speaker,
-                 listeners=filter(None, (listeners or "").split("+")))
-    p.model_seconds = check_seconds(_number(rec.get("model_seconds"), what, where),
-                                    f"{what}: model_seconds", where)
-    p.total_seconds = check_seconds(_number(rec.get("total_seconds"), what, where),
-                                    f"{what}: total_seconds", where)
+    p = decision(
+        uid,
+        index,
+        to,
+        probs,
+        error=error,
+        speaker=speaker,
+        listeners=filter(None, (listeners or "").split("+")),
+    )
+    p.model_seconds = check_seconds(
+        _number(rec.get("model_seconds"), what, where), f"{what}: model_seconds", where
+    )
+    p.total_seconds = check_seconds(
+        _number(rec.get("total_seconds"), what, where), f"{what}: total_seconds", where
+    )
     return p
 
 
@@ -451,8 +526,11 @@ def _number(value: Any, what: str, where: str) -> float:
     try:
         return float(value)
     except (TypeError, ValueError):
-        raise InputError(f"{what}: '{printable(value, 40)}' is not a number of seconds",
-                         where, "give seconds as a number, or leave the cell empty") from None
+        raise InputError(
+            f"{what}: '{printable(value, 40)}' is not a number of seconds",
+            where,
+            "give seconds as a number, or leave the cell empty",
+        ) from None
 
 
 def _probs(value: Any, where: str, uid: str) -> dict[str, Any]:
@@ -461,16 +539,25 @@ def _probs(value: Any, where: str, uid: str) -> dict[str, Any]:
         return {}
     what = f"utterance '{printable(uid, 40)}': response_probs"
     if json_depth(text) > MAX_PROBS_DEPTH:
-        raise InputError(f"{what} is nested deeper than {MAX_PROBS_DEPTH} levels", where,
-                         "give a JSON object of class -> probability")
+        raise InputError(
+            f"{what} is nested deeper than {MAX_PROBS_DEPTH} levels",
+            where,
+            "give a JSON object of class -> probability",
+        )
     try:
         probs = json.loads(text)
     except (ValueError, RecursionError) as e:
-        raise InputError(f"{what} is not a JSON object of class -> probability "
-                         f"({printable(str(e), 80)})", where, "see docs/results.md") from None
+        raise InputError(
+            f"{what} is not a JSON object of class -> probability ({printable(str(e), 80)})",
+            where,
+            "see docs/results.md",
+        ) from None
     if not isinstance(probs, dict):
-        raise InputError(f"{what} is not a JSON object of class -> probability (a "
-                         f"{type(probs).__name__})", where, "see docs/results.md")
+        raise InputError(
+            f"{what} is not a JSON object of class -> probability (a {type(probs).__name__})",
+            where,
+            "see docs/results.md",
+        )
     return probs
 
 
@@ -489,36 +576,51 @@ class UserMethod(MethodBase):
         where = f"--model python:{spec}"
         self.where = where
         if not module or not factory:
-            raise InputError("a python method is python:MODULE:FACTORY", where,
-                             "name an importable module and a callable in it")
+            raise InputError(
+                "a python method is python:MODULE:FACTORY",
+                where,
+                "name an importable module and a callable in it",
+            )
         try:
             mod = importlib.import_module(module)
         except Exception as e:  # the user's module: any error is its own
-            raise InputError(f"cannot import {module} ({_failure(e)})", where,
-                             "put the module on PYTHONPATH") from None
+            raise InputError(
+                f"cannot import {module} ({_failure(e)})", where, "put the module on PYTHONPATH"
+            ) from None
         make = getattr(mod, factory, None)
         if not callable(make):
-            raise InputError(f"{module} has no callable '{factory}'", where,
-                             "name the factory (a class or a function) that makes the method")
+            raise InputError(
+                f"{module} has no callable '{factory}'",
+                where,
+                "name the factory (a class or a function) that makes the method",
+            )
         self.obj = self._call(f"{factory}()", make)
         if not callable(self._get("predictions")):
-            raise InputError(f"{factory}() gives no object with predictions(log)", where,
-                             "see docs/methods.md")
+            raise InputError(
+                f"{factory}() gives no object with predictions(log)", where, "see docs/methods.md"
+            )
         name = self._get("name", factory)
         if not isinstance(name, str) or not name.strip():
-            raise InputError(f"its name is {printable(repr(name), 40)}, not a text", where,
-                             "give the method a name (a short text)")
+            raise InputError(
+                f"its name is {printable(repr(name), 40)}, not a text",
+                where,
+                "give the method a name (a short text)",
+            )
         self.name = printable(name, 80)
         self.reference = self._get("reference", None)
         if self.reference is not None and not isinstance(self.reference, dict):
-            raise InputError(f"its reference is a {type(self.reference).__name__}, not a map",
-                             where, "give no reference, or a t-SNE reference map")
+            raise InputError(
+                f"its reference is a {type(self.reference).__name__}, not a map",
+                where,
+                "give no reference, or a t-SNE reference map",
+            )
         files = self._get("files", ())
         try:
             self.files = tuple(Path(f) for f in files)
         except TypeError:
-            raise InputError("its files are not a list of paths", where,
-                             "give files as a tuple of paths") from None
+            raise InputError(
+                "its files are not a list of paths", where, "give files as a tuple of paths"
+            ) from None
         self.takes_speech = _takes_speech(self._get("predictions"))
         self.missing = 0
         self.missing_logs: list[str] = []
@@ -533,16 +635,22 @@ class UserMethod(MethodBase):
         except MhriError:
             raise
         except Exception as e:  # the user's code: any error is its own
-            raise InputError(f"the method's {part} failed ({_failure(e)})", self.where,
-                             "fix the method (docs/methods.md)") from None
+            raise InputError(
+                f"the method's {part} failed ({_failure(e)})",
+                self.where,
+                "fix the method (docs/methods.md)",
+            ) from None
 
     def _own(self, part: str, *args: Any) -> tuple[bool, Any]:
         own = self._get(part)
         if own is None:
             return False, None
         if not callable(own):
-            raise InputError(f"its {part} is a {type(own).__name__}, not a method",
-                             self.where, "see docs/methods.md")
+            raise InputError(
+                f"its {part} is a {type(own).__name__}, not a method",
+                self.where,
+                "see docs/methods.md",
+            )
         return True, self._call(f"{part}()", own, *args)
 
     def check(self, log: SessionLog) -> None:
@@ -550,13 +658,15 @@ class UserMethod(MethodBase):
         if not has:
             super().check(log)
 
-    def predictions(self, log: SessionLog, speech: SpeechActivity | None = None,
-                    ) -> Iterator[Prediction]:
+    def predictions(
+        self,
+        log: SessionLog,
+        speech: SpeechActivity | None = None,
+    ) -> Iterator[Prediction]:
         out = OutputCheck(log, self.where)
         try:
             args = (log, speech) if self.takes_speech else (log,)
-            yielded = list(self._call("predictions()", lambda: list(
-                self.obj.predictions(*args))))
+            yielded = list(self._call("predictions()", lambda: list(self.obj.predictions(*args))))
             checked = list(out.stream(yielded, "the method gave no decision"))
         except InputError as e:
             if e.where == self.where:
@@ -572,8 +682,9 @@ class UserMethod(MethodBase):
         if not has:
             return super().class_names(ids)
         if not isinstance(names, list | tuple) or not all(isinstance(n, str) for n in names):
-            raise InputError("its class_names() is not a list of texts", self.where,
-                             "see docs/methods.md")
+            raise InputError(
+                "its class_names() is not a list of texts", self.where, "see docs/methods.md"
+            )
         return [printable(n, 80) for n in names]
 
     def majority(self, ids: list[str]) -> str:
@@ -582,18 +693,30 @@ class UserMethod(MethodBase):
             return super().majority(ids)
         classes = {class_name(c, ids) for c in response_classes(len(ids) - 1)}
         if not isinstance(name, str) or name not in classes:
-            raise InputError(f"its majority() is {printable(repr(name), 40)}, not a response "
-                             f"class of the session ({shown_ids(sorted(classes))})", self.where,
-                             "give a class name: none, A, A+B")
+            raise InputError(
+                f"its majority() is {printable(repr(name), 40)}, not a response "
+                f"class of the session ({shown_ids(sorted(classes))})",
+                self.where,
+                "give a class name: none, A, A+B",
+            )
         return name
 
     def report(self) -> str | None:
         has, line = self._own("report")
-        lost = (f"{self.name}: {self.missing} utterances of {len(self.missing_logs)} logs got "
-                "no prediction from the method: scored as no decision") if self.missing else None
+        lost = (
+            (
+                f"{self.name}: {self.missing} utterances of {len(self.missing_logs)} logs got "
+                "no prediction from the method: scored as no decision"
+            )
+            if self.missing
+            else None
+        )
         if has and line is not None and not isinstance(line, str):
-            raise InputError(f"its report() is a {type(line).__name__}, not a text", self.where,
-                             "give one line, or None")
+            raise InputError(
+                f"its report() is a {type(line).__name__}, not a text",
+                self.where,
+                "give one line, or None",
+            )
         lines = [printable(" ".join(line.split()), 400)] if has and line else []
         return "; ".join([*lines, *([lost] if lost else [])]) or None
 
@@ -602,8 +725,9 @@ class UserMethod(MethodBase):
         if not has or notes is None:
             return []
         if not isinstance(notes, list | tuple) or not all(isinstance(n, str) for n in notes):
-            raise InputError("its notes() is not a list of texts", self.where,
-                             "give a list of lines")
+            raise InputError(
+                "its notes() is not a list of texts", self.where, "give a list of lines"
+            )
         return [printable(" ".join(n.split()), 400) for n in notes]
 
     def describe(self) -> dict[str, Any]:
@@ -611,13 +735,19 @@ class UserMethod(MethodBase):
         if not has or d is None:
             return {}
         if not isinstance(d, dict):
-            raise InputError(f"its describe() is a {type(d).__name__}, not a map", self.where,
-                             "give a map of JSON values")
+            raise InputError(
+                f"its describe() is a {type(d).__name__}, not a map",
+                self.where,
+                "give a map of JSON values",
+            )
         try:  # what eval --json writes: JSON, finite numbers only
             return json.loads(json.dumps(d, allow_nan=False, default=str))
         except (ValueError, TypeError, RecursionError) as e:
-            raise InputError(f"its describe() is not JSON ({_failure(e)})", self.where,
-                             "give a map of JSON values (finite numbers)") from None
+            raise InputError(
+                f"its describe() is not JSON ({_failure(e)})",
+                self.where,
+                "give a map of JSON values (finite numbers)",
+            ) from None
 
 
 def _failure(e: BaseException) -> str:
@@ -631,8 +761,10 @@ def _takes_speech(predictions: Callable) -> bool:
         params = inspect.signature(predictions).parameters.values()
     except (TypeError, ValueError):
         return False
-    return any(p.kind is p.VAR_POSITIONAL for p in params) or len(
-        [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
+    return (
+        any(p.kind is p.VAR_POSITIONAL for p in params)
+        or len([p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
+    )
 
 
 # -- the kinds of --model SPEC -------------------------------------------------------------
@@ -653,25 +785,46 @@ def _network(resolve: Resolver, spec: str) -> Method:
     from mhri_replay.model.checkpoint import load_checkpoint
 
     if Path(spec).suffix.lower() in (".csv", ".parquet"):
-        raise InputError(f"'{spec}' is a table, not a model file", "--model",
-                         f"to score the decisions it holds, give --model predictions:{spec}")
-    return NetworkMethod(load_checkpoint(None if spec == "default" else spec),
-                         resolve.hide_speaker)
+        raise InputError(
+            f"'{spec}' is a table, not a model file",
+            "--model",
+            f"to score the decisions it holds, give --model predictions:{spec}",
+        )
+    return NetworkMethod(load_checkpoint(None if spec == "default" else spec), resolve.hide_speaker)
 
 
-KINDS: dict[str, Kind] = {k.prefix: k for k in (
-    Kind("", "default, a bundled NAME, PATH.pt or PATH.safetensors",
-         "a network; default: the shipped model", _network,
-         lambda spec: () if spec == "default" else (Path(spec),)),
-    Kind("rule", "rule:" + "|".join(RULES), "a rule", lambda _, rest: RuleMethod(rest)),
-    Kind("llm", "llm or llm:URL#MODEL", "the LLM method, as the --llm* options set it",
-         lambda resolve, rest: resolve.llm_method(rest)),
-    Kind("predictions", "predictions:FILE.parquet|csv",
-         "a result table, as eval --predictions writes", lambda _, rest: PredictionsMethod(rest),
-         lambda rest: (Path(rest.partition("#")[0]),)),
-    Kind("python", "python:MODULE:FACTORY", "your own class; see docs/methods.md",
-         lambda _, rest: UserMethod(rest)),
-)}
+KINDS: dict[str, Kind] = {
+    k.prefix: k
+    for k in (
+        Kind(
+            "",
+            "default, a bundled NAME, PATH.pt or PATH.safetensors",
+            "a network; default: the shipped model",
+            _network,
+            lambda spec: () if spec == "default" else (Path(spec),),
+        ),
+        Kind("rule", "rule:" + "|".join(RULES), "a rule", lambda _, rest: RuleMethod(rest)),
+        Kind(
+            "llm",
+            "llm or llm:URL#MODEL",
+            "the LLM method, as the --llm* options set it",
+            lambda resolve, rest: resolve.llm_method(rest),
+        ),
+        Kind(
+            "predictions",
+            "predictions:FILE.parquet|csv",
+            "a result table, as eval --predictions writes",
+            lambda _, rest: PredictionsMethod(rest),
+            lambda rest: (Path(rest.partition("#")[0]),),
+        ),
+        Kind(
+            "python",
+            "python:MODULE:FACTORY",
+            "your own class; see docs/methods.md",
+            lambda _, rest: UserMethod(rest),
+        ),
+    )
+}
 
 MODEL_HELP = "A method: " + "; ".join(f"{k.usage} ({k.help})" for k in KINDS.values()) + "."
 
@@ -721,15 +874,15 @@ class Resolver:
         return LlmMethod(cfg)
 
 
-def resolve_methods(specs: Iterable[str | Path | None], llm: LlmConfig | None = None,
-                    hide_speaker: bool = False) -> list[Method]:
+def resolve_methods(
+    specs: Iterable[str | Path | None], llm: LlmConfig | None = None, hide_speaker: bool = False
+) -> list[Method]:
     """The methods of ``--model`` (repeatable), then the LLM of the ``--llm*`` options
     where given and no spec named it."""
     resolve = Resolver(llm, hide_speaker)
     specs = list(specs)
     methods = [resolve(s) for s in specs]
-    if llm is not None and llm.asked and not any(kind_of(s)[0].prefix == "llm"
-                                                 for s in specs):
+    if llm is not None and llm.asked and not any(kind_of(s)[0].prefix == "llm" for s in specs):
         methods.append(resolve.llm_method())
     return methods
 
@@ -747,7 +900,25 @@ def local_files(methods: Iterable[Method]) -> list[Path]:
     return [Path(f) for m in methods for f in m.files]
 
 
-__all__ = ["KINDS", "MODEL_HELP", "Kind", "Method", "MethodBase", "NetworkBytes",
-           "NetworkMethod", "Portable", "PredictionsMethod", "Resolver", "RuleMethod",
-           "UserMethod", "as_method", "decision", "default_model", "kind_of", "local_files",
-           "majority_name", "resolve_methods", "spec_files"]
+__all__ = [
+    "KINDS",
+    "MODEL_HELP",
+    "Kind",
+    "Method",
+    "MethodBase",
+    "NetworkBytes",
+    "NetworkMethod",
+    "Portable",
+    "PredictionsMethod",
+    "Resolver",
+    "RuleMethod",
+    "UserMethod",
+    "as_method",
+    "decision",
+    "default_model",
+    "kind_of",
+    "local_files",
+    "majority_name",
+    "resolve_methods",
+    "spec_files",
+]

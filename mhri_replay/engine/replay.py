@@ -44,16 +44,21 @@ def _stderr(line: str, err: bool = True) -> None:
     print(line, file=sys.stderr if err else sys.stdout)
 
 
-def open_logs(paths: Sequence[str | Path], echo: Callable[..., None] = _stderr,
-              ) -> list[SessionLog]:
+def open_logs(
+    paths: Sequence[str | Path],
+    echo: Callable[..., None] = _stderr,
+) -> list[SessionLog]:
     """Open every log (folders expand to their .mcap files), saying what is partial."""
     logs = [SessionLog(p) for p in find_logs(paths)]
     for log in logs:
         for w in log.warnings:
             echo(f"warning: {log.where}: {w}; replaying what it holds", err=True)
         if not log.has_annotations:
-            echo(f"note: {log.where}: the log has no annotations; the replay shows "
-                 f"predictions alone", err=True)
+            echo(
+                f"note: {log.where}: the log has no annotations; the replay shows "
+                f"predictions alone",
+                err=True,
+            )
     return logs
 
 
@@ -69,8 +74,13 @@ def session_speech(log: SessionLog) -> tuple[Any, str]:
         return None, f"audio left out: {e}"
 
 
-def _tsne_maps(method: Method, log: SessionLog, utts: list[ReplayedUtterance],
-               preds: list[Prediction], seed: int) -> dict[str, TsneMap]:
+def _tsne_maps(
+    method: Method,
+    log: SessionLog,
+    utts: list[ReplayedUtterance],
+    preds: list[Prediction],
+    seed: int,
+) -> dict[str, TsneMap]:
     """Place the session's fused features in the method's reference maps."""
     from mhri_replay.model.tsne import place
 
@@ -82,25 +92,36 @@ def _tsne_maps(method: Method, log: SessionLog, utts: list[ReplayedUtterance],
     response_names = method.class_names(speaker_names)
     true_speaker = [u.annotation.speaker if u.annotation else u.speaker for u in utts]
     true_response = [u.true_response or u.response for u in utts]
-    labels = {"scene": [speaker_names.index(s) for s in true_speaker],
-              "response": [response_names.index(r) for r in true_response]}
-    feats = {"scene": np.stack([p.scene_feature for p in preds]),  # (T, D)
-             "response": np.stack([p.response_feature for p in preds])}  # (T, D)
+    labels = {
+        "scene": [speaker_names.index(s) for s in true_speaker],
+        "response": [response_names.index(r) for r in true_response],
+    }
+    feats = {
+        "scene": np.stack([p.scene_feature for p in preds]),  # (T, D)
+        "response": np.stack([p.response_feature for p in preds]),
+    }  # (T, D)
     out = {}
     for name in TSNE_MAPS:
         ref_feats = np.asarray(ref[f"{name}_features"])  # (N, D)
         ref_emb = np.asarray(ref[f"{name}_embedding"])  # (N, 2)
         out[name] = TsneMap(
             classes=speaker_names if name == "scene" else response_names,
-            reference=ref_emb, reference_labels=np.asarray(ref[f"{name}_labels"]),
+            reference=ref_emb,
+            reference_labels=np.asarray(ref[f"{name}_labels"]),
             points=place(ref_feats, ref_emb, feats[name], seed=seed),  # (T, 2)
-            labels=np.asarray(labels[name], dtype=np.int64))
+            labels=np.asarray(labels[name], dtype=np.int64),
+        )
     return out
 
 
-def replay_session(method: Method, log: SessionLog, seed: int = 0, tsne: bool = True,
-                   speech: bool = True, by: Sequence[str] = (),
-                   ) -> tuple[SessionReplay, pd.DataFrame | None]:
+def replay_session(
+    method: Method,
+    log: SessionLog,
+    seed: int = 0,
+    tsne: bool = True,
+    speech: bool = True,
+    by: Sequence[str] = (),
+) -> tuple[SessionReplay, pd.DataFrame | None]:
     """Stream one log through ``method``; returns what to record and its scored rows
     (None for a log without annotations). ``tsne``: place the utterances in the
     method's reference maps (a network's only); ``speech``: compute the log's voice
@@ -117,19 +138,33 @@ def replay_session(method: Method, log: SessionLog, seed: int = 0, tsne: bool = 
     scored = rows["scored"].astype(bool).to_list()
     failures = rows["failure"].to_list()
     gaze = rows["gaze_category"].to_list()
-    utts = [ReplayedUtterance(
-        index=p.index, utterance=utterances[p.index],
-        annotation=annotations.get(p.utterance_id), speaker_probs=p.speaker_probs,
-        listener_probs=p.listener_probs, response_probs=p.response_probs, speaker=p.speaker,
-        listeners=tuple(p.listeners),
-        response=NO_DECISION if p.error else response_name(p.respond_to),
-        failure=str(failures[p.index] or "") if scored[p.index] else
-        (f"no decision: {p.error}" if p.error else ""),
-        gaze_category=gaze[p.index] if scored[p.index] else None)
-        for p in preds]
-    replay = SessionReplay(log, utts, model=method.name, rows=rows, speech=activity,
-                           speech_note=note,
-                           decides_only=not any(p.response_probs for p in preds))
+    utts = [
+        ReplayedUtterance(
+            index=p.index,
+            utterance=utterances[p.index],
+            annotation=annotations.get(p.utterance_id),
+            speaker_probs=p.speaker_probs,
+            listener_probs=p.listener_probs,
+            response_probs=p.response_probs,
+            speaker=p.speaker,
+            listeners=tuple(p.listeners),
+            response=NO_DECISION if p.error else response_name(p.respond_to),
+            failure=str(failures[p.index] or "")
+            if scored[p.index]
+            else (f"no decision: {p.error}" if p.error else ""),
+            gaze_category=gaze[p.index] if scored[p.index] else None,
+        )
+        for p in preds
+    ]
+    replay = SessionReplay(
+        log,
+        utts,
+        model=method.name,
+        rows=rows,
+        speech=activity,
+        speech_note=note,
+        decides_only=not any(p.response_probs for p in preds),
+    )
     if tsne:
         replay.tsne = _tsne_maps(method, log, utts, preds, seed)
     return replay, scores
@@ -158,8 +193,9 @@ def summary(scores: pd.DataFrame | None) -> str:
     wrong = scores[~scores.correct.astype(bool)]
     lines.append("")
     lines.append(f"{'failures by kind':<32} {'n':>5}")
-    kinds = [failure_kind(t, p) for t, p in zip(wrong.response_true, wrong.response_pred,
-                                                   strict=True)]
+    kinds = [
+        failure_kind(t, p) for t, p in zip(wrong.response_true, wrong.response_pred, strict=True)
+    ]
     for kind in FAILURE_KINDS:
         lines.append(f"{kind:<32} {kinds.count(kind):>5}")
     lines.append(f"{'total':<32} {len(wrong):>5}")
@@ -180,5 +216,11 @@ def default_output(logs: Sequence[SessionLog]) -> Path:
     return folder / name
 
 
-__all__ = ["default_output", "open_logs", "replay_session", "results_frame",
-           "session_speech", "summary"]
+__all__ = [
+    "default_output",
+    "open_logs",
+    "replay_session",
+    "results_frame",
+    "session_speech",
+    "summary",
+]

@@ -43,19 +43,42 @@ RESULT_SUFFIXES = (".parquet", ".csv")
 
 # (column, arrow type name) in table order; docs/results.md says what each holds.
 COLUMNS: tuple[tuple[str, str], ...] = (
-    ("log", "string"), ("method", "string"), ("session", "string"),
-    ("utterance_id", "string"), ("index", "int64"), ("start_s", "float64"),
-    ("end_s", "float64"), ("speaker", "string"), ("text", "string"), ("scored", "bool"),
-    ("speaker_true", "string"), ("listeners_true", "string"),
-    ("listeners_annotated", "bool"), ("gaze_target", "string"),
-    ("gaze_category", "string"), ("aligned", "bool"), ("response_true", "string"),
-    ("gaze_rule_pred", "string"), ("text_rule_pred", "string"),
-    ("speaker_pred", "string"), ("listeners_pred", "string"), ("response_pred", "string"),
-    ("response_p", "float64"), ("response_true_p", "float64"), ("response_probs", "string"),
-    ("correct", "bool"), ("speaker_correct", "bool"), ("listeners_correct", "bool"),
-    ("failure", "string"), ("no_decision", "bool"), ("model_seconds", "float64"),
-    ("total_seconds", "float64"), ("scenario", "string"), ("group_size", "int64"),
-    ("transcript", "string"), ("video", "string"),
+    ("log", "string"),
+    ("method", "string"),
+    ("session", "string"),
+    ("utterance_id", "string"),
+    ("index", "int64"),
+    ("start_s", "float64"),
+    ("end_s", "float64"),
+    ("speaker", "string"),
+    ("text", "string"),
+    ("scored", "bool"),
+    ("speaker_true", "string"),
+    ("listeners_true", "string"),
+    ("listeners_annotated", "bool"),
+    ("gaze_target", "string"),
+    ("gaze_category", "string"),
+    ("aligned", "bool"),
+    ("response_true", "string"),
+    ("gaze_rule_pred", "string"),
+    ("text_rule_pred", "string"),
+    ("speaker_pred", "string"),
+    ("listeners_pred", "string"),
+    ("response_pred", "string"),
+    ("response_p", "float64"),
+    ("response_true_p", "float64"),
+    ("response_probs", "string"),
+    ("correct", "bool"),
+    ("speaker_correct", "bool"),
+    ("listeners_correct", "bool"),
+    ("failure", "string"),
+    ("no_decision", "bool"),
+    ("model_seconds", "float64"),
+    ("total_seconds", "float64"),
+    ("scenario", "string"),
+    ("group_size", "int64"),
+    ("transcript", "string"),
+    ("video", "string"),
 )
 COLUMN_NAMES = tuple(c for c, _ in COLUMNS)
 # What a session contributes to every row of it: the slices by session.
@@ -69,8 +92,11 @@ def result_schema(by: Sequence[str] = (), with_log: bool = True) -> pa.Schema:
     (the corpus runner adds it in front)."""
     import pyarrow as pa
 
-    fields = [(c, getattr(pa, "bool_" if t == "bool" else t)()) for c, t in COLUMNS
-              if with_log or c != "log"]
+    fields = [
+        (c, getattr(pa, "bool_" if t == "bool" else t)())
+        for c, t in COLUMNS
+        if with_log or c != "log"
+    ]
     fields += [(k, pa.string()) for k in by if k not in COLUMN_NAMES]
     return pa.schema(fields)
 
@@ -107,8 +133,7 @@ def metadata_keys(log: SessionLog, nested: bool = True) -> list[str]:
     return keys
 
 
-def check_metadata_keys(logs: Iterable[SessionLog], by: Sequence[str],
-                        where: str = "--by") -> None:
+def check_metadata_keys(logs: Iterable[SessionLog], by: Sequence[str], where: str = "--by") -> None:
     """Refuse a slice key (no built-in one) that no log has in its session metadata,
     naming the keys they have: a mistyped key would give one "(none)" slice."""
     wanted = [k for k in by if k not in SLICE_KEYS]
@@ -123,9 +148,12 @@ def check_metadata_keys(logs: Iterable[SessionLog], by: Sequence[str],
         if not wanted:
             return
     keys = ", ".join(k for k in top if k not in SLICE_KEYS) or "(none)"
-    raise InputError(f"no log has the session-metadata key '{wanted[0]}'", where,
-                     f"slice by {', '.join(SLICE_KEYS)} or a key of the logs' metadata: "
-                     f"{keys} (a nested one as KEY.SUBKEY)")
+    raise InputError(
+        f"no log has the session-metadata key '{wanted[0]}'",
+        where,
+        f"slice by {', '.join(SLICE_KEYS)} or a key of the logs' metadata: "
+        f"{keys} (a nested one as KEY.SUBKEY)",
+    )
 
 
 def transcript_slice(log: SessionLog) -> str:
@@ -144,9 +172,11 @@ def session_columns(log: SessionLog, by: Sequence[str] = ()) -> dict[str, Any]:
     session-metadata keys of ``by``."""
     info = log.info
     out: dict[str, Any] = {
-        "scenario": info.scenario, "group_size": len(info.humans),
+        "scenario": info.scenario,
+        "group_size": len(info.humans),
         "transcript": transcript_slice(log),
-        "video": "not seen" if placeholder_video(info) else "seen"}
+        "video": "not seen" if placeholder_video(info) else "seen",
+    }
     for key in by:
         if key not in COLUMN_NAMES:
             out[key] = metadata_value(log, key)
@@ -158,16 +188,20 @@ def check_slices(by: Sequence[str], where: str = "--by") -> None:
     a column of the table that is no slice (``text``, say) is refused."""
     for key in by:
         if key in COLUMN_NAMES and key not in SLICE_KEYS:
-            raise InputError(f"'{key}' is a column of the result table, not a slice", where,
-                             f"slice by {', '.join(SLICE_KEYS)} or a session-metadata key")
+            raise InputError(
+                f"'{key}' is a column of the result table, not a slice",
+                where,
+                f"slice by {', '.join(SLICE_KEYS)} or a session-metadata key",
+            )
 
 
 def robot_ids(log: SessionLog) -> set[str]:
     return {ROBOT_ID} | {p.id for p in log.info.participants if p.role == ROLE_ROBOT}
 
 
-def result_rows(log: SessionLog, preds: Sequence[Prediction] | None, method: str = "",
-                by: Sequence[str] = ()) -> pd.DataFrame:
+def result_rows(
+    log: SessionLog, preds: Sequence[Prediction] | None, method: str = "", by: Sequence[str] = ()
+) -> pd.DataFrame:
     """The one table's rows of one log and method: one a row per utterance, in order.
     ``preds`` None gives the truth and baseline columns only; an utterance without a
     prediction is "no decision"."""
@@ -182,55 +216,84 @@ def result_rows(log: SessionLog, preds: Sequence[Prediction] | None, method: str
         a = anns.get(u.id)
         scored = a is not None and a.speaker not in robots
         row: dict[str, Any] = {
-            "log": str(log.path), "method": method, "session": session["session"],
-            "utterance_id": u.id, "index": i, "start_s": log.rel_s(u.start_ns),
-            "end_s": log.rel_s(u.end_ns), "speaker": u.speaker, "text": u.text,
-            "scored": scored}
+            "log": str(log.path),
+            "method": method,
+            "session": session["session"],
+            "utterance_id": u.id,
+            "index": i,
+            "start_s": log.rel_s(u.start_ns),
+            "end_s": log.rel_s(u.end_ns),
+            "speaker": u.speaker,
+            "text": u.text,
+            "scored": scored,
+        }
         true = None
         if a is not None:
             true = response_name(a.respond_to)
-            row.update(speaker_true=a.speaker, listeners_true="+".join(sorted(a.listeners)),
-                       listeners_annotated="listeners" not in
-                       (a.extra or {}).get("unannotated", ()),
-                       gaze_target=a.gaze_target, gaze_category=a.gaze_category,
-                       aligned=None if a.gaze_category is None else
-                       a.gaze_category == GAZE_CONSISTENCY, response_true=true)
+            row.update(
+                speaker_true=a.speaker,
+                listeners_true="+".join(sorted(a.listeners)),
+                listeners_annotated="listeners" not in (a.extra or {}).get("unannotated", ()),
+                gaze_target=a.gaze_target,
+                gaze_category=a.gaze_category,
+                aligned=None if a.gaze_category is None else a.gaze_category == GAZE_CONSISTENCY,
+                response_true=true,
+            )
         if scored:
-            row.update(gaze_rule_pred=response_name(gaze_rule(a)),
-                       text_rule_pred=response_name(text_rule(u.text, a.speaker, names)))
+            row.update(
+                gaze_rule_pred=response_name(gaze_rule(a)),
+                text_rule_pred=response_name(text_rule(u.text, a.speaker, names)),
+            )
         if preds is not None:
             p = by_id.get(u.id)
             row.update(prediction_columns(p, true if scored else None, a))
         rows.append({**row, **{k: v for k, v in session.items() if k != "session"}})
-    return pd.DataFrame(rows, columns=[*COLUMN_NAMES, *(k for k in session_columns(log, by)
-                                                         if k not in COLUMN_NAMES)])
+    return pd.DataFrame(
+        rows,
+        columns=[*COLUMN_NAMES, *(k for k in session_columns(log, by) if k not in COLUMN_NAMES)],
+    )
 
 
 def prediction_columns(p: Prediction | None, true: str | None, a) -> dict[str, Any]:
     """A decision's columns (against the annotated ``true`` where there is one)."""
     if p is None:
         p_error, pred = "no prediction", NO_DECISION
-        return {"response_pred": pred, "no_decision": True, "listeners_pred": None,
-                "response_probs": None, "response_p": np.nan, "response_true_p": np.nan,
-                "model_seconds": np.nan, "total_seconds": np.nan,
-                **({} if true is None else {"correct": False,
-                                            "failure": failure_text(true, pred, p_error)})}
+        return {
+            "response_pred": pred,
+            "no_decision": True,
+            "listeners_pred": None,
+            "response_probs": None,
+            "response_p": np.nan,
+            "response_true_p": np.nan,
+            "model_seconds": np.nan,
+            "total_seconds": np.nan,
+            **(
+                {}
+                if true is None
+                else {"correct": False, "failure": failure_text(true, pred, p_error)}
+            ),
+        }
     pred = NO_DECISION if p.error else response_name(p.respond_to)
     probs = p.response_probs
     out: dict[str, Any] = {
         "speaker_pred": p.speaker,
         "listeners_pred": "+".join(sorted(p.listeners)) if p.speaker is not None else None,
-        "response_pred": pred, "no_decision": bool(p.error),
+        "response_pred": pred,
+        "no_decision": bool(p.error),
         "response_probs": json.dumps(probs) if probs else None,
         "response_p": float(probs.get(pred, np.nan)) if probs else np.nan,
         "response_true_p": float(probs.get(true, np.nan)) if probs and true else np.nan,
-        "model_seconds": p.model_seconds, "total_seconds": p.total_seconds,
-        "failure": f"no decision: {p.error}" if p.error else ""}
+        "model_seconds": p.model_seconds,
+        "total_seconds": p.total_seconds,
+        "failure": f"no decision: {p.error}" if p.error else "",
+    }
     if true is not None:
         out.update(correct=pred == true, failure=failure_text(true, pred, p.error))
         if p.speaker is not None:
-            out.update(speaker_correct=p.speaker == a.speaker,
-                       listeners_correct=set(p.listeners) == set(a.listeners))
+            out.update(
+                speaker_correct=p.speaker == a.speaker,
+                listeners_correct=set(p.listeners) == set(a.listeners),
+            )
     return out
 
 
@@ -241,31 +304,37 @@ def scored_rows(df: pd.DataFrame) -> pd.DataFrame:
     return df[df["scored"].astype(bool)].reset_index(drop=True)
 
 
-def export_results(df: pd.DataFrame, path: Path, inputs: Sequence[str | Path] = (),
-                   where: str = "--export") -> Path:
+def export_results(
+    df: pd.DataFrame, path: Path, inputs: Sequence[str | Path] = (), where: str = "--export"
+) -> Path:
     """Write the table as .parquet (with its Arrow schema) or .csv, through
     ``mhri_replay.core.outputs``."""
     import pyarrow as pa
 
     path = Path(path)
     if path.suffix not in RESULT_SUFFIXES:
-        raise InputError(f"cannot write a result table to '{path.suffix}'", where,
-                         f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}")
+        raise InputError(
+            f"cannot write a result table to '{path.suffix}'",
+            where,
+            f"use a file name ending in {' or '.join(RESULT_SUFFIXES)}",
+        )
     extra = [c for c in df.columns if c not in COLUMN_NAMES]
     df = df.reindex(columns=[*COLUMN_NAMES, *extra])
     with atomic_path(path, inputs, where) as tmp:
         if path.suffix == ".parquet":
             import pyarrow.parquet as pq
 
-            pq.write_table(pa.Table.from_pandas(df, schema=result_schema(extra),
-                                                preserve_index=False), tmp)
+            pq.write_table(
+                pa.Table.from_pandas(df, schema=result_schema(extra), preserve_index=False), tmp
+            )
         else:
             spreadsheet_safe(df).to_csv(tmp, index=False)
     return path
 
 
-def read_results(path: str | Path, where: str, columns: Sequence[str] | None = None
-                 ) -> pd.DataFrame:
+def read_results(
+    path: str | Path, where: str, columns: Sequence[str] | None = None
+) -> pd.DataFrame:
     """A result table (.parquet or .csv) as written by ``export_results`` or another
     system, every column as text except the numbers and flags the schema types;
     ``columns``: only these, where the table has them. The file is untrusted
@@ -275,11 +344,24 @@ def read_results(path: str | Path, where: str, columns: Sequence[str] | None = N
 
     path = Path(path)
     if path.suffix not in RESULT_SUFFIXES:
-        raise InputError(f"a predictions table is .parquet or .csv, not '{path.suffix}'",
-                         where, "see docs/results.md")
+        raise InputError(
+            f"a predictions table is .parquet or .csv, not '{path.suffix}'",
+            where,
+            "see docs/results.md",
+        )
     return read_table(path, where, columns)
 
 
-__all__ = ["COLUMNS", "COLUMN_NAMES", "RESULT_SUFFIXES", "SLICE_KEYS", "check_slices",
-           "export_results", "read_results", "result_rows", "result_schema", "scored_rows",
-           "session_columns"]
+__all__ = [
+    "COLUMNS",
+    "COLUMN_NAMES",
+    "RESULT_SUFFIXES",
+    "SLICE_KEYS",
+    "check_slices",
+    "export_results",
+    "read_results",
+    "result_rows",
+    "result_schema",
+    "scored_rows",
+    "session_columns",
+]

@@ -91,14 +91,23 @@ class RunConfig:
 
     def __post_init__(self):
         if self.workers is not None and not 0 <= self.workers <= MAX_WORKERS:
-            raise InputError(f"{self.workers} workers (0 to {MAX_WORKERS})", "--workers",
-                             "give the number of processes, or leave it out for one a CPU")
+            raise InputError(
+                f"{self.workers} workers (0 to {MAX_WORKERS})",
+                "--workers",
+                "give the number of processes, or leave it out for one a CPU",
+            )
         if self.ray not in (None, "local") and os.path.exists(self.ray):
-            raise InputError(f"'{self.ray}' is a path, not a Ray address", "--ray",
-                             "put --ray after the corpus, or write --ray=ADDRESS")
+            raise InputError(
+                f"'{self.ray}' is a path, not a Ray address",
+                "--ray",
+                "put --ray after the corpus, or write --ray=ADDRESS",
+            )
         if self.ray is not None and self.workers == 0:
-            raise InputError("--workers 0 runs in this process, not on Ray", "--workers",
-                             "leave --workers out or give the CPUs of the local cluster")
+            raise InputError(
+                "--workers 0 runs in this process, not on Ray",
+                "--workers",
+                "leave --workers out or give the CPUs of the local cluster",
+            )
 
     @property
     def n_workers(self) -> int:
@@ -129,11 +138,13 @@ class RunReport:
         """The run in one line; ``rows_are``: what a row of the task's table is."""
         rate = self.sessions / self.seconds if self.seconds > 0 else float("nan")
         n = max(1, self.sessions)
-        return (f"{self.done} of {self.sessions} sessions, {self.rows} {rows_are} in "
-                f"{self.seconds:.1f} s ({rate:.2f} sessions/s; {self.startup_s:.1f} s to "
-                f"start the workers) on {self.where}; CPU s a session: "
-                f"{self.worker_cpu_s / n:.4f} in the workers, {self.driver_cpu_s / n:.4f} here"
-                + (f"; {len(self.skipped)} skipped" if self.skipped else ""))
+        return (
+            f"{self.done} of {self.sessions} sessions, {self.rows} {rows_are} in "
+            f"{self.seconds:.1f} s ({rate:.2f} sessions/s; {self.startup_s:.1f} s to "
+            f"start the workers) on {self.where}; CPU s a session: "
+            f"{self.worker_cpu_s / n:.4f} in the workers, {self.driver_cpu_s / n:.4f} here"
+            + (f"; {len(self.skipped)} skipped" if self.skipped else "")
+        )
 
 
 # -- in a worker ------------------------------------------------------------------------
@@ -181,8 +192,10 @@ def run_session(task: SessionTask, entry: str) -> Outcome:
 
 # -- backends: submit(entry) -> a handle; wait(handles) -> the finished ones -------------
 def _unexpected(e: BaseException) -> str:
-    return (f"unexpected {type(e).__name__}: {' '.join(str(e).split())} — this is a bug; "
-            f"please report it with the log")
+    return (
+        f"unexpected {type(e).__name__}: {' '.join(str(e).split())} — this is a bug; "
+        f"please report it with the log"
+    )
 
 
 class _InProcess:
@@ -222,8 +235,9 @@ class _Pool(_InProcess):
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload([__name__, type(task).__module__])
         # The task goes to each worker once (it may hold a model), then only the paths.
-        self.pool = ProcessPool(max_workers=workers, initializer=_install, initargs=(task,),
-                                context=ctx)
+        self.pool = ProcessPool(
+            max_workers=workers, initializer=_install, initargs=(task,), context=ctx
+        )
         self.where = f"a pool of {workers} local process{'es' if workers > 1 else ''}"
         # Start the workers and prepare the task in each now, so that what the run
         # reports as start-up is that, and sessions/s the sessions alone. A failing
@@ -285,15 +299,21 @@ class _Ray:
         if self.owned:
             try:
                 if local:
-                    ray.init(num_cpus=workers, include_dashboard=False,
-                             logging_level=logging.WARNING, log_to_driver=False)
+                    ray.init(
+                        num_cpus=workers,
+                        include_dashboard=False,
+                        logging_level=logging.WARNING,
+                        log_to_driver=False,
+                    )
                 else:
-                    ray.init(address=address, logging_level=logging.WARNING,
-                             log_to_driver=False)
+                    ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
             except (ConnectionError, ValueError, RuntimeError) as e:
-                raise InputError(f"cannot reach the Ray cluster ({e})", f"--ray {address}",
-                                 "give the address of a running cluster (ray status shows "
-                                 "it), or --ray alone for a local one") from None
+                raise InputError(
+                    f"cannot reach the Ray cluster ({e})",
+                    f"--ray {address}",
+                    "give the address of a running cluster (ray status shows "
+                    "it), or --ray alone for a local one",
+                ) from None
         self.cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         # No retries: a session that kills its worker would kill three more.
         self.remote = ray.remote(num_cpus=1, max_retries=0)(run_session)
@@ -344,10 +364,14 @@ def capped_workers(asked: int, echo=None, option: str = "--workers") -> int:
     by_memory = max(1, free // WORKER_BYTES) if free is not None else asked
     n = max(1, min(asked, cpus, by_memory))
     if n < asked:
-        memory = f", {free / 2**30:.1f} GiB free at about {WORKER_BYTES / 2**30:.1f} GiB a " \
-                 "worker" if free is not None else ""
+        memory = (
+            f", {free / 2**30:.1f} GiB free at about {WORKER_BYTES / 2**30:.1f} GiB a worker"
+            if free is not None
+            else ""
+        )
         (echo or (lambda line: print(line, file=sys.stderr)))(
-            f"{option} {asked} capped to {n} ({cpus} CPUs{memory})")
+            f"{option} {asked} capped to {n} ({cpus} CPUs{memory})"
+        )
     return n
 
 
@@ -361,9 +385,13 @@ def _backend(task: SessionTask, cfg: RunConfig):
 
 
 # -- the driver ----------------------------------------------------------------------------
-def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
-               cfg: RunConfig = RunConfig(),
-               on_skip: Callable[[str, str], None] | None = None) -> RunReport:
+def run_corpus(
+    entries: Sequence[str],
+    task: SessionTask,
+    out: str | Path,
+    cfg: RunConfig = RunConfig(),
+    on_skip: Callable[[str, str], None] | None = None,
+) -> RunReport:
     """Run ``task`` on every log of ``entries`` and write the rows, in corpus order, to
     the Parquet file ``out`` (atomically). ``on_skip(entry, reason)`` is called for each
     skipped session (default: one line on stderr above the progress bar)."""
@@ -375,14 +403,22 @@ def run_corpus(entries: Sequence[str], task: SessionTask, out: str | Path,
     backend = _backend(task, cfg)
     report.where, report.startup_s = backend.where, time.perf_counter() - t0
     # disable=None: no bar when stderr is not a terminal (a log file, CI)
-    bar = tqdm(total=len(entries), unit=" sessions", desc="sessions",
-               disable=None if cfg.progress else True, file=sys.stderr, smoothing=0.1)
+    bar = tqdm(
+        total=len(entries),
+        unit=" sessions",
+        desc="sessions",
+        disable=None if cfg.progress else True,
+        file=sys.stderr,
+        smoothing=0.1,
+    )
     say = on_skip or (lambda entry, why: bar.write(f"skipped {entry}: {why}", file=sys.stderr))
     window = WINDOW_PER_WORKER * max(1, getattr(backend, "cpus", cfg.n_workers))
     ok = False
     try:
-        with atomic_path(out, inputs=[e for e in entries if not is_uri(e)]) as tmp, \
-                pq.ParquetWriter(tmp, schema) as writer:
+        with (
+            atomic_path(out, inputs=[e for e in entries if not is_uri(e)]) as tmp,
+            pq.ParquetWriter(tmp, schema) as writer,
+        ):
             pending: dict[Any, int] = {}
             finished: dict[int, Outcome] = {}
             buffered: list[pa.Table] = []

@@ -49,10 +49,19 @@ def slice_table(tally: dict[Any, TableOne], by: Sequence[str]) -> list[dict[str,
         row = t.row()
         wrong = t.n - (t.ok_mis + t.ok_ali + t.ok_none)
         # The gaze categories by the names every other table gives them (Table I's)
-        shown = [GAZE_CATEGORY_NAMES.get(v, v) if k == "gaze_category" else v
-                 for k, v in zip(by, values, strict=True)]
-        out.append({"method": method, **dict(zip(by, shown, strict=True)), "n": row["n"],
-                    "wrong": wrong, **{c: row[c] for c in COLUMNS}})
+        shown = [
+            GAZE_CATEGORY_NAMES.get(v, v) if k == "gaze_category" else v
+            for k, v in zip(by, values, strict=True)
+        ]
+        out.append(
+            {
+                "method": method,
+                **dict(zip(by, shown, strict=True)),
+                "n": row["n"],
+                "wrong": wrong,
+                **{c: row[c] for c in COLUMNS},
+            }
+        )
     return out
 
 
@@ -61,26 +70,36 @@ def slices(df: pd.DataFrame, by: Sequence[str]) -> list[dict[str, Any]]:
     return slice_table(tally_frame(df, by), by)
 
 
-def format_slices(records: list[dict[str, Any]], by: Sequence[str],
-                  names: dict[str, str] | None = None) -> str:
+def format_slices(
+    records: list[dict[str, Any]], by: Sequence[str], names: dict[str, str] | None = None
+) -> str:
     """The slices as a plain-text table, method by method."""
     if not records:
         return "no scored utterances to slice"
     # Slice values and keys come from the logs' metadata: printable before they are sized.
-    shown = [{**r, **{k: printable(r[k], 80) for k in by},
-              "method": printable((names or {}).get(r["method"], r["method"]), 80)}
-             for r in records]
+    shown = [
+        {
+            **r,
+            **{k: printable(r[k], 80) for k in by},
+            "method": printable((names or {}).get(r["method"], r["method"]), 80),
+        }
+        for r in records
+    ]
     keys = {k: printable(k, 80) for k in by}
     width = {k: max(len(keys[k]), *(len(r[k]) for r in shown)) for k in by}
     mw = max(len("method"), *(len(r["method"]) for r in shown))
     head = f"{'method':<{mw}} " + " ".join(f"{keys[k]:<{width[k]}}" for k in by)
-    lines = [f"\nslices by {', '.join(keys.values())}",
-             head + f" {'n':>6} {'wrong':>6}" + "".join(f"{c:>13}" for c in COLUMNS)]
+    lines = [
+        f"\nslices by {', '.join(keys.values())}",
+        head + f" {'n':>6} {'wrong':>6}" + "".join(f"{c:>13}" for c in COLUMNS),
+    ]
     for r in shown:
-        cells = "".join(f"{r[c]:12.1f}%" if r[c] is not None else f"{'-':>13}"
-                        for c in COLUMNS)
-        lines.append(f"{r['method']:<{mw}} " + " ".join(f"{r[k]:<{width[k]}}" for k in by)
-                     + f" {r['n']:>6} {r['wrong']:>6}{cells}")
+        cells = "".join(f"{r[c]:12.1f}%" if r[c] is not None else f"{'-':>13}" for c in COLUMNS)
+        lines.append(
+            f"{r['method']:<{mw}} "
+            + " ".join(f"{r[k]:<{width[k]}}" for k in by)
+            + f" {r['n']:>6} {r['wrong']:>6}{cells}"
+        )
     return "\n".join(lines)
 
 

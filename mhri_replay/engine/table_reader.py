@@ -39,8 +39,11 @@ HINT = "give a .parquet or .csv file as docs/results.md describes"
 
 
 def _over(what: str, n: int, limit: int, where: str) -> InputError:
-    return InputError(f"the table has {n:,} {what}, over the limit of {limit:,}", where,
-                      "split the table; see docs/untrusted-input.md")
+    return InputError(
+        f"the table has {n:,} {what}, over the limit of {limit:,}",
+        where,
+        "split the table; see docs/untrusted-input.md",
+    )
 
 
 def _check_shape(rows: int, columns: int, where: str) -> None:
@@ -62,31 +65,44 @@ def _check_text(t: pa.Table, where: str) -> pa.Table:
         col = t.column(name)
         if pa.types.is_dictionary(col.type):
             value_type = col.type.value_type
-            if pa.types.is_string(value_type) or pa.types.is_binary(value_type) \
-                    or pa.types.is_large_string(value_type):
+            if (
+                pa.types.is_string(value_type)
+                or pa.types.is_binary(value_type)
+                or pa.types.is_large_string(value_type)
+            ):
                 for chunk in col.chunks:
                     lengths = pc.binary_length(chunk.dictionary)
                     if len(lengths):
                         longest = pc.max(lengths).as_py() or 0
                         if longest > MAX_CELL_CHARS:
-                            raise InputError(f"column '{printable(name, 40)}' holds a cell of "
-                                             f"{longest:,} bytes, over the {MAX_CELL_CHARS:,} "
-                                             "byte limit of a cell", where, HINT)
+                            raise InputError(
+                                f"column '{printable(name, 40)}' holds a cell of "
+                                f"{longest:,} bytes, over the {MAX_CELL_CHARS:,} "
+                                "byte limit of a cell",
+                                where,
+                                HINT,
+                            )
                         used = pc.sum(pc.take(lengths, chunk.indices)).as_py() or 0
                         total += used
             if total > MAX_TABLE_READ_BYTES:
-                raise InputError(f"the table's text decodes to more than "
-                                 f"{MAX_TABLE_READ_BYTES:,} bytes", where,
-                                 "split the table; see docs/untrusted-input.md")
+                raise InputError(
+                    f"the table's text decodes to more than {MAX_TABLE_READ_BYTES:,} bytes",
+                    where,
+                    "split the table; see docs/untrusted-input.md",
+                )
             col = col.cast(value_type)
         elif pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
             for chunk in col.chunks:
                 lengths = pc.binary_length(chunk)
                 longest = (pc.max(lengths).as_py() or 0) if len(lengths) else 0
                 if longest > MAX_CELL_CHARS:
-                    raise InputError(f"column '{printable(name, 40)}' holds a cell of "
-                                     f"{longest:,} bytes, over the {MAX_CELL_CHARS:,} byte "
-                                     "limit of a cell", where, HINT)
+                    raise InputError(
+                        f"column '{printable(name, 40)}' holds a cell of "
+                        f"{longest:,} bytes, over the {MAX_CELL_CHARS:,} byte "
+                        "limit of a cell",
+                        where,
+                        HINT,
+                    )
         out[name] = col
     return pa.table(out)
 
@@ -96,12 +112,17 @@ def _parquet(path: Path, where: str, columns: Sequence[str] | None) -> pd.DataFr
 
     with open_input(path, WHAT, MAX_TABLE_BYTES) as f:
         try:
-            pf = pq.ParquetFile(f, thrift_string_size_limit=16 << 20,
-                                thrift_container_size_limit=1 << 20, schema_depth_limit=16)
+            pf = pq.ParquetFile(
+                f,
+                thrift_string_size_limit=16 << 20,
+                thrift_container_size_limit=1 << 20,
+                schema_depth_limit=16,
+            )
             md = pf.metadata
         except Exception as e:  # noqa: BLE001 - any reader failure is the file's
-            raise InputError(f"cannot read the table ({type(e).__name__}: "
-                             f"{printable(str(e), 160)})", where, HINT) from None
+            raise InputError(
+                f"cannot read the table ({type(e).__name__}: {printable(str(e), 160)})", where, HINT
+            ) from None
         _check_shape(md.num_rows, md.num_columns, where)
         if md.num_row_groups > MAX_TABLE_ROW_GROUPS:
             raise _over("row groups", md.num_row_groups, MAX_TABLE_ROW_GROUPS, where)
@@ -115,26 +136,38 @@ def _parquet(path: Path, where: str, columns: Sequence[str] | None) -> pd.DataFr
                 if c in index:
                     stated += max(rg.column(index[c]).total_uncompressed_size, 0)
         if stated > MAX_TABLE_READ_BYTES:
-            raise InputError(f"the table's columns state {stated:,} bytes, over the "
-                             f"{MAX_TABLE_READ_BYTES:,} byte limit", where,
-                             "split the table; see docs/untrusted-input.md")
-        text = [c for c in wanted if c in index
-                and md.schema.column(index[c]).physical_type == "BYTE_ARRAY"]
+            raise InputError(
+                f"the table's columns state {stated:,} bytes, over the "
+                f"{MAX_TABLE_READ_BYTES:,} byte limit",
+                where,
+                "split the table; see docs/untrusted-input.md",
+            )
+        text = [
+            c
+            for c in wanted
+            if c in index and md.schema.column(index[c]).physical_type == "BYTE_ARRAY"
+        ]
         try:
             f.seek(0)
-            t = pq.ParquetFile(f, read_dictionary=text, thrift_string_size_limit=16 << 20,
-                               thrift_container_size_limit=1 << 20, schema_depth_limit=16
-                               ).read(columns=wanted)
+            t = pq.ParquetFile(
+                f,
+                read_dictionary=text,
+                thrift_string_size_limit=16 << 20,
+                thrift_container_size_limit=1 << 20,
+                schema_depth_limit=16,
+            ).read(columns=wanted)
         except Exception as e:  # noqa: BLE001
-            raise InputError(f"cannot read the table ({type(e).__name__}: "
-                             f"{printable(str(e), 160)})", where, HINT) from None
+            raise InputError(
+                f"cannot read the table ({type(e).__name__}: {printable(str(e), 160)})", where, HINT
+            ) from None
     import pyarrow as pa
 
     try:  # a damaged file's dictionary indices may point past its dictionary
         return _check_text(t, where).to_pandas()
     except (pa.ArrowException, ValueError, TypeError) as e:
-        raise InputError(f"cannot read the table ({type(e).__name__}: "
-                         f"{printable(str(e), 160)})", where, HINT) from None
+        raise InputError(
+            f"cannot read the table ({type(e).__name__}: {printable(str(e), 160)})", where, HINT
+        ) from None
 
 
 def _csv(path: Path, where: str, columns: Sequence[str] | None) -> pd.DataFrame:
@@ -148,19 +181,30 @@ def _csv(path: Path, where: str, columns: Sequence[str] | None) -> pd.DataFrame:
     header = data.split(b"\n", 1)[0]
     _check_shape(max(rows - 1, 0), header.count(b",") + 1, where)
     try:
-        df = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False,
-                         usecols=None if columns is None else (lambda c: c in columns),
-                         encoding="utf-8")
+        df = pd.read_csv(
+            io.BytesIO(data),
+            dtype=str,
+            keep_default_na=False,
+            usecols=None if columns is None else (lambda c: c in columns),
+            encoding="utf-8",
+        )
     except Exception as e:  # noqa: BLE001 - any reader failure is the file's
-        raise InputError(f"cannot read the table ({type(e).__name__}: "
-                         f"{printable(' '.join(str(e).split()), 160)})", where, HINT) from None
+        raise InputError(
+            f"cannot read the table ({type(e).__name__}: "
+            f"{printable(' '.join(str(e).split()), 160)})",
+            where,
+            HINT,
+        ) from None
     del data
     for c in df.columns:
         longest = int(df[c].str.len().max()) if len(df) else 0
         if longest > MAX_CELL_CHARS:
-            raise InputError(f"column '{printable(c, 40)}' holds a cell of {longest:,} "
-                             f"characters, over the {MAX_CELL_CHARS:,} limit of a cell",
-                             where, HINT)
+            raise InputError(
+                f"column '{printable(c, 40)}' holds a cell of {longest:,} "
+                f"characters, over the {MAX_CELL_CHARS:,} limit of a cell",
+                where,
+                HINT,
+            )
         df[c] = df[c].map(cell_text)
     return df
 

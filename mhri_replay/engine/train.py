@@ -74,23 +74,40 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.validation < 1.0:
-            raise ConfigError(f"validation={self.validation}", "train",
-                              "a share of the training sessions: use 0 (off) .. below 1")
-        if not all(0.0 <= v <= 1.0 for v in (self.hide_speaker, self.blank_video, self.drop_mic,
-                                              self.shuffle_faces)):
-            raise ConfigError(f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}, "
-                              f"drop_mic={self.drop_mic}, shuffle_faces={self.shuffle_faces}",
-                              "train", "all are chances: use 0..1")
-        if not (finite_in(self.lr, 1e-12, 10.0) and 1 <= self.epochs <= 100_000
-                and 1 <= self.batch_size <= 100_000 and 1 <= self.threads <= 256):
-            raise ConfigError(f"lr={self.lr}, epochs={self.epochs}, batch_size={self.batch_size}, "
-                              f"threads={self.threads}", "train",
-                              "need lr in (0, 10], epochs and batch_size 1..100000, threads "
-                              "1..256")
+            raise ConfigError(
+                f"validation={self.validation}",
+                "train",
+                "a share of the training sessions: use 0 (off) .. below 1",
+            )
+        if not all(
+            0.0 <= v <= 1.0
+            for v in (self.hide_speaker, self.blank_video, self.drop_mic, self.shuffle_faces)
+        ):
+            raise ConfigError(
+                f"hide_speaker={self.hide_speaker}, blank_video={self.blank_video}, "
+                f"drop_mic={self.drop_mic}, shuffle_faces={self.shuffle_faces}",
+                "train",
+                "all are chances: use 0..1",
+            )
+        if not (
+            finite_in(self.lr, 1e-12, 10.0)
+            and 1 <= self.epochs <= 100_000
+            and 1 <= self.batch_size <= 100_000
+            and 1 <= self.threads <= 256
+        ):
+            raise ConfigError(
+                f"lr={self.lr}, epochs={self.epochs}, batch_size={self.batch_size}, "
+                f"threads={self.threads}",
+                "train",
+                "need lr in (0, 10], epochs and batch_size 1..100000, threads 1..256",
+            )
 
 
-def load_corpus(paths: list[str | Path], frames: FrameConfig, progress: bool = True,
-                ) -> list[SessionData]:
+def load_corpus(
+    paths: list[str | Path],
+    frames: FrameConfig,
+    progress: bool = True,
+) -> list[SessionData]:
     from tqdm import tqdm
 
     logs = find_logs(paths)
@@ -102,11 +119,13 @@ def load_corpus(paths: list[str | Path], frames: FrameConfig, progress: bool = T
         # A log without utterances has nothing to learn from (and nothing to pad to).
         (sessions if len(data) else empty).append(data)
     if not sessions:
-        raise InputError("none of the logs has an utterance", " ".join(map(str, paths))[:400],
-                         "train on logs with transcripts")
+        raise InputError(
+            "none of the logs has an utterance",
+            " ".join(map(str, paths))[:400],
+            "train on logs with transcripts",
+        )
     for data in empty:
-        print(f"skipped {printable(data.path, 400)}: the log has no utterances",
-              file=sys.stderr)
+        print(f"skipped {printable(data.path, 400)}: the log has no utterances", file=sys.stderr)
     return sessions
 
 
@@ -114,11 +133,16 @@ def check_weights(model: torch.nn.Module, where: str) -> None:
     """Refuse weights that are not finite or past ``MAX_WEIGHT_ABS`` (a trained model's
     are under 100): training from them gives NaN losses, not a model."""
     for name, p in model.state_dict().items():
-        if p.is_floating_point() and p.numel() and not (
-                torch.isfinite(p).all() and float(p.abs().max()) <= MAX_WEIGHT_ABS):
-            raise ModelError(f"weight '{name}' holds values that are not finite or over "
-                             f"{MAX_WEIGHT_ABS:g}", where,
-                             "start from a model written by mhri-replay train")
+        if (
+            p.is_floating_point()
+            and p.numel()
+            and not (torch.isfinite(p).all() and float(p.abs().max()) <= MAX_WEIGHT_ABS)
+        ):
+            raise ModelError(
+                f"weight '{name}' holds values that are not finite or over {MAX_WEIGHT_ABS:g}",
+                where,
+                "start from a model written by mhri-replay train",
+            )
 
 
 def check_features(items: list[dict[str, torch.Tensor]], sessions: list[SessionData]) -> None:
@@ -130,22 +154,33 @@ def check_features(items: list[dict[str, torch.Tensor]], sessions: list[SessionD
             if schema is not None:
                 schema.check(x, 0 if schema.per_session else 1, None, data.path)
             elif x.is_floating_point() and not torch.isfinite(x).all():
-                raise ModelError(f"the model input '{key}' holds a value that is not finite",
-                                 data.path, "the log or its cache entry is damaged; check it "
-                                 "with mhri-replay info")
+                raise ModelError(
+                    f"the model input '{key}' holds a value that is not finite",
+                    data.path,
+                    "the log or its cache entry is damaged; check it with mhri-replay info",
+                )
 
 
-def training_item(data: SessionData, text: TextEncoder, video: HFFrozenVideo | None,
-                  classes: list[tuple[int, ...]], priors: Priors) -> dict[str, torch.Tensor]:
+def training_item(
+    data: SessionData,
+    text: TextEncoder,
+    video: HFFrozenVideo | None,
+    classes: list[tuple[int, ...]],
+    priors: Priors,
+) -> dict[str, torch.Tensor]:
     """A session's model inputs (``predict.session_inputs``), masks and targets."""
     spk_prior, rsp_prior = prior_rows(priors, data)
     slot_mask, class_mask = masks(data.n_humans, classes)
-    return {**session_inputs(data, text, video), C.SLOT_MASK: slot_mask,
-            C.CLASS_MASK: class_mask, C.SPEAKER: torch.from_numpy(data.speaker),
-            C.LISTENERS: torch.from_numpy(data.listeners),
-            C.RESPONSE: torch.from_numpy(response_targets(data, classes)),
-            C.SPEAKER_PRIOR: torch.from_numpy(spk_prior),
-            C.RESPONSE_PRIOR: torch.from_numpy(rsp_prior)}
+    return {
+        **session_inputs(data, text, video),
+        C.SLOT_MASK: slot_mask,
+        C.CLASS_MASK: class_mask,
+        C.SPEAKER: torch.from_numpy(data.speaker),
+        C.LISTENERS: torch.from_numpy(data.listeners),
+        C.RESPONSE: torch.from_numpy(response_targets(data, classes)),
+        C.SPEAKER_PRIOR: torch.from_numpy(spk_prior),
+        C.RESPONSE_PRIOR: torch.from_numpy(rsp_prior),
+    }
 
 
 def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
@@ -172,22 +207,25 @@ def run_model(model: WhomToRespond, batch: dict[str, torch.Tensor]) -> dict[str,
     return model(batch, batch[C.SLOT_MASK], batch[C.CLASS_MASK])
 
 
-def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Generator,
-            audio: bool = False) -> dict[str, torch.Tensor]:
+def augment(
+    batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Generator, audio: bool = False
+) -> dict[str, torch.Tensor]:
     """Hide the transcript's speaker, blank the video and, for a model that reads the
     audio cues (``audio``), drop the microphone of random sessions of a batch."""
     b = len(batch[C.TIMING])
     hide = torch.from_numpy(rng.random(b) < tc.hide_speaker)  # (B,)
     blank = torch.from_numpy(rng.random(b) < tc.blank_video)  # (B,)
-    out = {**batch, C.KNOWN_SPEAKER: batch[C.KNOWN_SPEAKER].masked_fill(hide[:, None], -1),
-           C.VIDEO_ABSENT: batch[C.VIDEO_ABSENT] | blank}
+    out = {
+        **batch,
+        C.KNOWN_SPEAKER: batch[C.KNOWN_SPEAKER].masked_fill(hide[:, None], -1),
+        C.VIDEO_ABSENT: batch[C.VIDEO_ABSENT] | blank,
+    }
     if C.FACES in batch and b > 1 and tc.shuffle_faces > 0:
         swap = torch.from_numpy(rng.random(b) < tc.shuffle_faces)  # (B,)
         if tc.shuffle_placeholder_only:
             swap = swap & batch[C.VIDEO_ABSENT]
         other = (torch.arange(b) + 1 + torch.from_numpy(rng.integers(0, b - 1, b))) % b
-        out[C.FACES] = torch.where(swap[:, None, None, None], batch[C.FACES][other],
-                                   batch[C.FACES])
+        out[C.FACES] = torch.where(swap[:, None, None, None], batch[C.FACES][other], batch[C.FACES])
         # A real transcript (its video a placeholder) given the faces of a session with
         # video is seen as if filmed: people who say nothing about who is addressed,
         # beside real words
@@ -200,20 +238,34 @@ def augment(batch: dict[str, torch.Tensor], tc: TrainConfig, rng: np.random.Gene
     return out
 
 
-def model_config(base: ModelConfig, frames: FrameConfig, text: TextEncoder,
-                 encoder: HFFrozenVideo | None, n_classes: int) -> ModelConfig:
+def model_config(
+    base: ModelConfig,
+    frames: FrameConfig,
+    text: TextEncoder,
+    encoder: HFFrozenVideo | None,
+    n_classes: int,
+) -> ModelConfig:
     """``base`` with what the corpus and the encoders set: the response classes, the text
     features' size, the frame sampling and, for a frozen video encoder, its tokens."""
     cfg = replace(base, n_responses=n_classes, text_dim=text.dim, frames=frames)
     if encoder is not None:
-        cfg = replace(cfg, video="features", video_dim=encoder.dim,
-                      video_tokens=2 * frames.frames_per_camera if not encoder.clip_mode else 2)
+        cfg = replace(
+            cfg,
+            video="features",
+            video_dim=encoder.dim,
+            video_tokens=2 * frames.frames_per_camera if not encoder.clip_mode else 2,
+        )
     return cfg
 
 
-def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: TrainConfig,
-                lc: LossConfig, desc: str = "train", progress: bool = True,
-                ) -> tuple[WhomToRespond, list[dict[str, float]]]:
+def train_model(
+    items: list[dict[str, torch.Tensor]],
+    cfg: ModelConfig,
+    tc: TrainConfig,
+    lc: LossConfig,
+    desc: str = "train",
+    progress: bool = True,
+) -> tuple[WhomToRespond, list[dict[str, float]]]:
     """Train a fresh model on prepared sessions; returns it (eval mode) and the history
     (mean loss parts an epoch; with ``tc.validation``, the held-out accuracy too, and the
     weights of the best epoch)."""
@@ -234,8 +286,7 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
         linear_start(model, items, tc.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     history: list[dict[str, float]] = []
-    best = (held_out_accuracy(model, held), 0, copy.deepcopy(model.state_dict())) if held \
-        else None
+    best = (held_out_accuracy(model, held), 0, copy.deepcopy(model.state_dict())) if held else None
     bar = tqdm(range(tc.epochs), desc=desc, unit="epoch", disable=not progress, leave=False)
     for epoch in bar:
         model.train()
@@ -243,8 +294,12 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
         order = rng.permutation(len(items))
         n_batches = 0
         for i in range(0, len(order), tc.batch_size):
-            batch = augment(collate([items[j] for j in order[i:i + tc.batch_size]]), tc,
-                            rng_augment, cfg.audio_cues)
+            batch = augment(
+                collate([items[j] for j in order[i : i + tc.batch_size]]),
+                tc,
+                rng_augment,
+                cfg.audio_cues,
+            )
             loss, parts = total_loss(run_model(model, batch), batch, lc)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -255,8 +310,11 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
                 sums[k] = sums.get(k, 0.0) + v
         history.append({k: v / n_batches for k, v in sums.items()})
         if not np.isfinite(history[-1]["loss"]):
-            raise ModelError(f"training diverged: the loss is {history[-1]['loss']} at epoch "
-                             f"{len(history)}", desc, "lower --lr, or start from other weights")
+            raise ModelError(
+                f"training diverged: the loss is {history[-1]['loss']} at epoch {len(history)}",
+                desc,
+                "lower --lr, or start from other weights",
+            )
         if best is not None:
             acc = held_out_accuracy(model, held)
             history[-1]["held_out_accuracy"] = acc
@@ -269,8 +327,11 @@ def train_model(items: list[dict[str, torch.Tensor]], cfg: ModelConfig, tc: Trai
     return model.eval(), history
 
 
-def early_stopping_split(items: list[dict[str, torch.Tensor]], share: float, seed: int,
-                         ) -> tuple[list[dict[str, torch.Tensor]], list[dict[str, torch.Tensor]]]:
+def early_stopping_split(
+    items: list[dict[str, torch.Tensor]],
+    share: float,
+    seed: int,
+) -> tuple[list[dict[str, torch.Tensor]], list[dict[str, torch.Tensor]]]:
     """The training sessions and the ``share`` held out, drawn from (seed), as many of
     each kind (logs with video, logs whose video is a placeholder) in proportion, at
     least one of a kind that has two or more."""
@@ -296,8 +357,10 @@ def held_out_accuracy(model: WhomToRespond, items: list[dict[str, torch.Tensor]]
     for it in items:
         batch = collate([it])
         for hide in (False, True):
-            b = {**batch, C.KNOWN_SPEAKER: batch[C.KNOWN_SPEAKER].masked_fill(
-                torch.tensor(hide), -1)}
+            b = {
+                **batch,
+                C.KNOWN_SPEAKER: batch[C.KNOWN_SPEAKER].masked_fill(torch.tensor(hide), -1),
+            }
             pred = run_model(model, b)["response_logits"][0].argmax(-1)
             scored = (it[C.RESPONSE] != IGNORE) & ~it[C.IS_ROBOT].bool()
             if scored.any():
@@ -311,8 +374,11 @@ LINEAR_CS = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)  # inverse L2 strengths tried by th
 
 
 @torch.no_grad()
-def linear_start(model: WhomToRespond, items: list[dict[str, torch.Tensor]], seed: int,
-                 ) -> float | None:
+def linear_start(
+    model: WhomToRespond,
+    items: list[dict[str, torch.Tensor]],
+    seed: int,
+) -> float | None:
     """Start the wide path from a logistic regression of "respond at all" on its inputs
     over the training set's scored human turns, its L2 strength chosen by an inner 5-fold
     CV grouped by session (scikit-learn): the network begins where a linear model of its
@@ -344,8 +410,9 @@ def linear_start(model: WhomToRespond, items: list[dict[str, torch.Tensor]], see
         if 0 < share < 1:
             weight[kinds == kind] = 0.5 / share
     inner = list(GroupKFold(min(5, n_groups)).split(x, y, groups))
-    lr = LogisticRegressionCV(Cs=list(LINEAR_CS), cv=inner, max_iter=2000, scoring="accuracy",
-                              random_state=seed)
+    lr = LogisticRegressionCV(
+        Cs=list(LINEAR_CS), cv=inner, max_iter=2000, scoring="accuracy", random_state=seed
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence and API notices
         lr.fit(x, y, sample_weight=weight)
@@ -363,15 +430,26 @@ def start_from(model: WhomToRespond, path: str) -> None:
         model.load_state_dict(base.state_dict())
     except RuntimeError as e:
         first = str(e).splitlines()[1].strip() if len(str(e).splitlines()) > 1 else str(e)
-        raise ModelError(f"its weights do not fit the model being trained ({first})", path,
-                         "train with --init and no --size/--frames/--head-crop/--*-encoder/"
-                         "--*-cues: they come from the model file") from None
+        raise ModelError(
+            f"its weights do not fit the model being trained ({first})",
+            path,
+            "train with --init and no --size/--frames/--head-crop/--*-encoder/"
+            "--*-cues: they come from the model file",
+        ) from None
 
 
-def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
-        video: HFFrozenVideo | None, tc: TrainConfig, lc: LossConfig,
-        base: ModelConfig | None = None, name: str = "model", desc: str = "train",
-        progress: bool = True) -> LoadedModel:
+def fit(
+    sessions: list[SessionData],
+    frames: FrameConfig,
+    text: TextEncoder,
+    video: HFFrozenVideo | None,
+    tc: TrainConfig,
+    lc: LossConfig,
+    base: ModelConfig | None = None,
+    name: str = "model",
+    desc: str = "train",
+    progress: bool = True,
+) -> LoadedModel:
     """A model of configuration ``base`` (default: ``ModelConfig()``, the shipped recipe's;
     ``model_config`` sets its classes, text size, frames and frozen video tokens) trained
     on ``sessions``; ``metrics["train"]`` holds the last epoch's loss parts and the
@@ -388,13 +466,22 @@ def fit(sessions: list[SessionData], frames: FrameConfig, text: TextEncoder,
     with compute_threads(tc.threads):
         model, history = train_model(items, cfg, tc, lc, desc, progress)
     seconds = time.perf_counter() - t0
-    return LoadedModel(name, model, text, video, max_humans, priors,
-                       metrics={"train": {**history[-1], "train_seconds": seconds},
-                                "history": history})
+    return LoadedModel(
+        name,
+        model,
+        text,
+        video,
+        max_humans,
+        priors,
+        metrics={"train": {**history[-1], "train_seconds": seconds}, "history": history},
+    )
 
 
-def reference_map(loaded: LoadedModel, sessions: list[SessionData], seed: int,
-                  ) -> dict[str, torch.Tensor] | None:
+def reference_map(
+    loaded: LoadedModel,
+    sessions: list[SessionData],
+    seed: int,
+) -> dict[str, torch.Tensor] | None:
     """The t-SNE reference map of the training corpus over its scored utterances: the
     fused features (N, D), their 2-D embedding (N, 2) and their true classes (N,), for
     the scene (speaker slots) and the response (response classes); None when fewer
@@ -412,11 +499,22 @@ def reference_map(loaded: LoadedModel, sessions: list[SessionData], seed: int,
     if len(scene) < MIN_REFERENCE_POINTS:
         return None
     sf, rf = np.stack(scene), np.stack(resp)
-    return {"scene_features": torch.from_numpy(sf), "response_features": torch.from_numpy(rf),
-            "scene_embedding": torch.from_numpy(fit_reference(sf, seed)),
-            "response_embedding": torch.from_numpy(fit_reference(rf, seed)),
-            "scene_labels": torch.tensor(spk), "response_labels": torch.tensor(rsp)}
+    return {
+        "scene_features": torch.from_numpy(sf),
+        "response_features": torch.from_numpy(rf),
+        "scene_embedding": torch.from_numpy(fit_reference(sf, seed)),
+        "response_embedding": torch.from_numpy(fit_reference(rf, seed)),
+        "scene_labels": torch.tensor(spk),
+        "response_labels": torch.tensor(rsp),
+    }
 
 
-__all__ = ["TrainConfig", "collate", "fit", "load_corpus", "reference_map", "train_model",
-           "training_item"]
+__all__ = [
+    "TrainConfig",
+    "collate",
+    "fit",
+    "load_corpus",
+    "reference_map",
+    "train_model",
+    "training_item",
+]

@@ -55,27 +55,57 @@ class TrainRun:
     def cross_validate(self) -> tuple[pd.DataFrame, dict[str, Any]]:
         """The per-utterance CV predictions and Table I (with its wall seconds)."""
         t0 = time.perf_counter()
-        df, table = cross_validate(self.sessions, self.frames, self.text, self.video,
-                                   self.train, self.loss, self.folds, self.variants,
-                                   self.progress, self.model, self.jobs, self.extra)
+        df, table = cross_validate(
+            self.sessions,
+            self.frames,
+            self.text,
+            self.video,
+            self.train,
+            self.loss,
+            self.folds,
+            self.variants,
+            self.progress,
+            self.model,
+            self.jobs,
+            self.extra,
+        )
         table["cv_wall_seconds"] = time.perf_counter() - t0
         return df, table
 
-    def fit_and_save(self, out: str | Path, metrics: dict[str, Any] | None = None,
-                     ) -> dict[str, Any]:
+    def fit_and_save(
+        self,
+        out: str | Path,
+        metrics: dict[str, Any] | None = None,
+    ) -> dict[str, Any]:
         """Train on every session (``also``'s included) and write the model to ``out``
         with ``metrics`` (the CV table's); returns the final training's figures."""
         sessions = self.sessions + self.extra
-        loaded = fit(sessions, self.frames, self.text, self.video, self.train, self.loss,
-                     self.model, name=Path(out).stem, desc="final model",
-                     progress=self.progress)
+        loaded = fit(
+            sessions,
+            self.frames,
+            self.text,
+            self.video,
+            self.train,
+            self.loss,
+            self.model,
+            name=Path(out).stem,
+            desc="final model",
+            progress=self.progress,
+        )
         train = loaded.metrics["train"]
         loaded.metrics = {**(metrics or {}), "train": train}
-        loaded.corpus = {"fingerprint": corpus_fingerprint(sessions), "sessions": len(sessions),
-                         "utterances": int(sum(len(s) for s in sessions))}
+        loaded.corpus = {
+            "fingerprint": corpus_fingerprint(sessions),
+            "sessions": len(sessions),
+            "utterances": int(sum(len(s) for s in sessions)),
+        }
         loaded.reference = reference_map(loaded, sessions, self.train.seed)
-        save_checkpoint(out, loaded, {"train": asdict(self.train), "loss": asdict(self.loss)},
-                        find_logs([*self.corpus, *self.also]))
+        save_checkpoint(
+            out,
+            loaded,
+            {"train": asdict(self.train), "loss": asdict(self.loss)},
+            find_logs([*self.corpus, *self.also]),
+        )
         return train
 
 

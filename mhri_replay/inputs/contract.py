@@ -46,11 +46,16 @@ IGNORE = -100  # target index the losses skip (padding, robot utterances, unlabe
 
 # A size the schema does not fix: set by the frame sampling, the text encoder or a
 # frozen video encoder (``sizes``).
-SIZES = {"Kv": "frames a camera decoded for the video (0: no pixels)",
-         "H": "frame height", "W": "frame width",
-         "K": "frames a camera of the head crops", "c": "head crop side (0: none)",
-         "Dt": "text features", "Nv": "video tokens an utterance",
-         "Dv": "video token size"}
+SIZES = {
+    "Kv": "frames a camera decoded for the video (0: no pixels)",
+    "H": "frame height",
+    "W": "frame width",
+    "K": "frames a camera of the head crops",
+    "c": "head crop side (0: none)",
+    "Dt": "text features",
+    "Nv": "video tokens an utterance",
+    "Dv": "video token size",
+}
 Size = int | str  # fixed, or a name of SIZES
 
 
@@ -88,8 +93,9 @@ class Input:
             return bool(self.when(cfg))
         return self.flag is None or bool(getattr(cfg, self.flag, False))
 
-    def row_shape(self, sizes: Mapping[str, int] | None = None,
-                  encoded: bool = False) -> tuple[int, ...]:
+    def row_shape(
+        self, sizes: Mapping[str, int] | None = None, encoded: bool = False
+    ) -> tuple[int, ...]:
         """The shape with the named sizes of ``sizes`` (``sizes(...)``)."""
         shape = self.encoded[1] if encoded and self.encoded else self.shape
         return tuple(s if isinstance(s, int) else int((sizes or {})[s]) for s in shape)
@@ -99,8 +105,7 @@ class Input:
         """Numbers in one row (fixed sizes only: a cue input's width)."""
         return int(np.prod([s for s in self.shape if isinstance(s, int)], dtype=np.int64))
 
-    def problem(self, x: Any, lead: int = 0, sizes: Mapping[str, int] | None = None
-                ) -> str | None:
+    def problem(self, x: Any, lead: int = 0, sizes: Mapping[str, int] | None = None) -> str | None:
         """What is wrong with ``x`` as this input with ``lead`` leading axes (T, or B and
         T): its dtype, its shape (named sizes only when ``sizes`` has them), values that
         are not finite; None when nothing is."""
@@ -108,22 +113,33 @@ class Input:
         forms = [(self.dtype, self.shape)] + ([self.encoded] if self.encoded else [])
         for dtype, shape in forms:
             want = tuple(s if isinstance(s, int) else (sizes or {}).get(s) for s in shape)
-            if a.dtype == np.dtype(dtype) and a.ndim == lead + len(want) and all(
-                    w is None or s == w for s, w in zip(a.shape[lead:], want, strict=True)):
+            if (
+                a.dtype == np.dtype(dtype)
+                and a.ndim == lead + len(want)
+                and all(w is None or s == w for s, w in zip(a.shape[lead:], want, strict=True))
+            ):
                 if a.dtype.kind == "f" and not np.isfinite(a).all():
                     return f"'{self.name}' holds a value that is not finite"
                 return None
-        return (f"'{self.name}' is {a.dtype} {a.shape[lead:]} a row, not "
-                + " or ".join(f"{d} {s}" for d, s in forms))
+        return f"'{self.name}' is {a.dtype} {a.shape[lead:]} a row, not " + " or ".join(
+            f"{d} {s}" for d, s in forms
+        )
 
-    def check(self, x: Any, lead: int = 0, sizes: Mapping[str, int] | None = None,
-              where: str | None = None) -> Any:
+    def check(
+        self,
+        x: Any,
+        lead: int = 0,
+        sizes: Mapping[str, int] | None = None,
+        where: str | None = None,
+    ) -> Any:
         """``x`` when ``problem`` finds nothing; else one ModelError."""
         what = self.problem(x, lead, sizes)
         if what:
-            raise ModelError(f"the model input {what}", where,
-                             "the log or its cache entry is damaged; check it with "
-                             "mhri-replay info")
+            raise ModelError(
+                f"the model input {what}",
+                where,
+                "the log or its cache entry is damaged; check it with mhri-replay info",
+            )
         return x
 
 
@@ -168,32 +184,87 @@ def _video_read(cfg: Any) -> bool:
 
 
 _INPUTS: list[Input] = [
-    Input(VIDEO, "uint8", (_CAMS, "Kv", "H", "W"), "frames of both cameras (a frozen "
-          "encoder: its tokens)", when=_video_read, seen=True, extract=lambda u: u.frames,
-          encoded=("float32", ("Nv", "Dv"))),
-    Input(HEADS, "uint8", (_CAMS, P, "K", "c", "c"), "each human's head crops (zeros: none)",
-          when=lambda cfg: cfg.use_video and cfg.people == "crops", seen=True,
-          extract=lambda u: u.heads),
-    Input(FACES, "float32", (P, N_PERSON_FEATURES), "each human from the faces pass (zeros: "
-          "none)", when=lambda cfg: cfg.use_video and cfg.people == "faces", seen=True,
-          extract=lambda u: u.faces),
-    Input(TEXT, "float32", ("Dt",), "the text encoder's features (of session.text_cues' "
-          "text)", flag="use_text"),
-    Input(TIMING, "float32", (N_TIMING,), "session.timing_features",
-          extract=lambda u: u.timing),
-    Input(IS_ROBOT, "bool", (), "the transcript says the robot spoke",
-          extract=lambda u: np.asarray(u.is_robot)),
-    Input(KNOWN_SPEAKER, "int64", (), "the transcript's speaker slot, -1 unknown", fill=-1,
-          extract=lambda u: np.asarray(u.speaker, np.int64)),
+    Input(
+        VIDEO,
+        "uint8",
+        (_CAMS, "Kv", "H", "W"),
+        "frames of both cameras (a frozen encoder: its tokens)",
+        when=_video_read,
+        seen=True,
+        extract=lambda u: u.frames,
+        encoded=("float32", ("Nv", "Dv")),
+    ),
+    Input(
+        HEADS,
+        "uint8",
+        (_CAMS, P, "K", "c", "c"),
+        "each human's head crops (zeros: none)",
+        when=lambda cfg: cfg.use_video and cfg.people == "crops",
+        seen=True,
+        extract=lambda u: u.heads,
+    ),
+    Input(
+        FACES,
+        "float32",
+        (P, N_PERSON_FEATURES),
+        "each human from the faces pass (zeros: none)",
+        when=lambda cfg: cfg.use_video and cfg.people == "faces",
+        seen=True,
+        extract=lambda u: u.faces,
+    ),
+    Input(
+        TEXT,
+        "float32",
+        ("Dt",),
+        "the text encoder's features (of session.text_cues' text)",
+        flag="use_text",
+    ),
+    Input(TIMING, "float32", (N_TIMING,), "session.timing_features", extract=lambda u: u.timing),
+    Input(
+        IS_ROBOT,
+        "bool",
+        (),
+        "the transcript says the robot spoke",
+        extract=lambda u: np.asarray(u.is_robot),
+    ),
+    Input(
+        KNOWN_SPEAKER,
+        "int64",
+        (),
+        "the transcript's speaker slot, -1 unknown",
+        fill=-1,
+        extract=lambda u: np.asarray(u.speaker, np.int64),
+    ),
     Input(CUES, "float32", (N_CUES,), "text cues (session.CUES)", extract=lambda u: u.cues),
     Input(NAMED, "float32", (P,), "the turn names human h", extract=lambda u: u.named),
-    Input(AUDIO, "float32", (N_AUDIO,), "audio cues (vad.AUDIO_CUES; zeros: no microphone)",
-          flag="audio_cues", cue=True, extract=lambda u: u.audio),
-    Input(MOUTH, "float32", (P,), "each human's mouth motion (session.mouth_motion)",
-          flag="mouth_cues", cue=True, seen=True, derive=lambda x: mouth_motion(x[HEADS]),
-          needs=(HEADS,)),
-    Input(VIDEO_ABSENT, "bool", (), "the log's video is a placeholder", per_session=True,
-          extract=lambda s: np.asarray(s.video_absent)),
+    Input(
+        AUDIO,
+        "float32",
+        (N_AUDIO,),
+        "audio cues (vad.AUDIO_CUES; zeros: no microphone)",
+        flag="audio_cues",
+        cue=True,
+        extract=lambda u: u.audio,
+    ),
+    Input(
+        MOUTH,
+        "float32",
+        (P,),
+        "each human's mouth motion (session.mouth_motion)",
+        flag="mouth_cues",
+        cue=True,
+        seen=True,
+        derive=lambda x: mouth_motion(x[HEADS]),
+        needs=(HEADS,),
+    ),
+    Input(
+        VIDEO_ABSENT,
+        "bool",
+        (),
+        "the log's video is a placeholder",
+        per_session=True,
+        extract=lambda s: np.asarray(s.video_absent),
+    ),
 ]
 INPUTS: dict[str, Input] = {i.name: i for i in _INPUTS}
 
@@ -203,30 +274,46 @@ LISTENERS = "listeners"
 LABELLED = "labelled"
 RESPONSE = "response"
 ADDRESSES_ROBOT = "addresses_robot"
-LABELS: dict[str, Input] = {i.name: i for i in (
-    Input(SPEAKER, "int64", (), "the speaker slot, IGNORE unlabelled", fill=IGNORE),
-    Input(LISTENERS, "float32", (N_SLOTS,), "the listeners, 0/1 (0: unlabelled)"),
-    Input(LABELLED, "bool", (), "the utterance has an annotation"),
-    Input(RESPONSE, "int64", (), "the human slots to respond to as a bitmask (bit s: slot "
-          "s), -1 unlabelled", fill=-1),
-    Input(ADDRESSES_ROBOT, "bool", (), "the robot is a listener"),
-)}
+LABELS: dict[str, Input] = {
+    i.name: i
+    for i in (
+        Input(SPEAKER, "int64", (), "the speaker slot, IGNORE unlabelled", fill=IGNORE),
+        Input(LISTENERS, "float32", (N_SLOTS,), "the listeners, 0/1 (0: unlabelled)"),
+        Input(LABELLED, "bool", (), "the utterance has an annotation"),
+        Input(
+            RESPONSE,
+            "int64",
+            (),
+            "the human slots to respond to as a bitmask (bit s: slot s), -1 unlabelled",
+            fill=-1,
+        ),
+        Input(ADDRESSES_ROBOT, "bool", (), "the robot is a listener"),
+    )
+}
 
 # What training adds to a session's inputs: the masks and the targets.
 SLOT_MASK = "slot_mask"
 CLASS_MASK = "class_mask"
 SPEAKER_PRIOR = "speaker_prior"
 RESPONSE_PRIOR = "response_prior"
-TARGETS: dict[str, Input] = {i.name: i for i in (
-    Input(SLOT_MASK, "bool", (N_SLOTS,), "the slots the session fills", per_session=True),
-    Input(CLASS_MASK, "bool", ("R",), "the response classes possible in the session",
-          per_session=True),
-    Input(SPEAKER, "int64", (), "the speaker slot, IGNORE unlabelled", fill=IGNORE),
-    Input(LISTENERS, "float32", (N_SLOTS,), "the listeners, 0/1"),
-    Input(RESPONSE, "int64", (), "the response class, IGNORE unlabelled", fill=IGNORE),
-    Input(SPEAKER_PRIOR, "float32", (N_SLOTS,), "the speaker prior of the KL term"),
-    Input(RESPONSE_PRIOR, "float32", ("R",), "the response prior of the KL term"),
-)}
+TARGETS: dict[str, Input] = {
+    i.name: i
+    for i in (
+        Input(SLOT_MASK, "bool", (N_SLOTS,), "the slots the session fills", per_session=True),
+        Input(
+            CLASS_MASK,
+            "bool",
+            ("R",),
+            "the response classes possible in the session",
+            per_session=True,
+        ),
+        Input(SPEAKER, "int64", (), "the speaker slot, IGNORE unlabelled", fill=IGNORE),
+        Input(LISTENERS, "float32", (N_SLOTS,), "the listeners, 0/1"),
+        Input(RESPONSE, "int64", (), "the response class, IGNORE unlabelled", fill=IGNORE),
+        Input(SPEAKER_PRIOR, "float32", (N_SLOTS,), "the speaker prior of the KL term"),
+        Input(RESPONSE_PRIOR, "float32", ("R",), "the response prior of the KL term"),
+    )
+}
 
 
 def per_session() -> tuple[str, ...]:
@@ -260,8 +347,12 @@ def reads(cfg: Any) -> frozenset[str]:
     return frozenset(k for k, i in INPUTS.items() if i.enabled(cfg))
 
 
-def sizes(frames: Any, text_dim: int | None = None, video_tokens: int | None = None,
-          video_dim: int | None = None) -> dict[str, int]:
+def sizes(
+    frames: Any,
+    text_dim: int | None = None,
+    video_tokens: int | None = None,
+    video_dim: int | None = None,
+) -> dict[str, int]:
     """The named sizes (``SIZES``) of a frame sampling (``session.FrameConfig``) and,
     where given, of the encoders."""
     k = frames.frames_per_camera
@@ -279,8 +370,12 @@ def config_sizes(cfg: Any) -> dict[str, int]:
     return sizes(cfg.frames, cfg.text_dim, cfg.video_tokens, cfg.video_dim)
 
 
-def empty(item: Input, lead: tuple[int, ...], sizes: Mapping[str, int] | None = None,
-          encoded: bool = False) -> np.ndarray:
+def empty(
+    item: Input,
+    lead: tuple[int, ...],
+    sizes: Mapping[str, int] | None = None,
+    encoded: bool = False,
+) -> np.ndarray:
     """An array of ``item`` with nothing: ``lead`` leading axes, filled with its fill."""
     dtype = item.encoded[0] if encoded and item.encoded else item.dtype
     return np.full((*lead, *item.row_shape(sizes, encoded)), item.fill, np.dtype(dtype))
@@ -293,8 +388,10 @@ def zeros(t: int, sizes: Mapping[str, int]) -> dict[str, np.ndarray]:
 
 def npz_spec(t: int, sizes: Mapping[str, int]) -> dict[str, tuple[str, tuple[int, ...]]]:
     """The cache entry's arrays (``core.cache.load_npz``'s spec) of ``t`` utterances."""
-    return {i.name: (np.dtype(i.dtype).str, (*(() if i.per_session else (t,)),
-                                             *i.row_shape(sizes))) for i in cached()}
+    return {
+        i.name: (np.dtype(i.dtype).str, (*(() if i.per_session else (t,)), *i.row_shape(sizes)))
+        for i in cached()
+    }
 
 
 def schema_key() -> list:
@@ -302,8 +399,7 @@ def schema_key() -> list:
     return [[i.name, i.dtype, list(i.shape), i.per_session] for i in cached()]
 
 
-def utterance_row(u: UtteranceInputs, names: frozenset[str] | None = None
-                  ) -> dict[str, np.ndarray]:
+def utterance_row(u: UtteranceInputs, names: frozenset[str] | None = None) -> dict[str, np.ndarray]:
     """One utterance's extracted inputs (of ``names``; None: all), by name; an input the
     utterance has none of (frames not decoded) is left out."""
     out = {}
@@ -325,11 +421,15 @@ def needed(names: frozenset[str]) -> frozenset[str]:
     return names | {n for k in names for n in INPUTS[k].needs}
 
 
-def derived(x: Mapping[str, np.ndarray], names: frozenset[str] | None = None
-            ) -> dict[str, np.ndarray]:
+def derived(
+    x: Mapping[str, np.ndarray], names: frozenset[str] | None = None
+) -> dict[str, np.ndarray]:
     """The derived inputs (of ``names``; None: all) made from ``x``."""
-    return {i.name: i.derive(x) for i in INPUTS.values()
-            if i.derive is not None and (names is None or i.name in names)}
+    return {
+        i.name: i.derive(x)
+        for i in INPUTS.values()
+        if i.derive is not None and (names is None or i.name in names)
+    }
 
 
 @contextlib.contextmanager
@@ -348,15 +448,59 @@ def check_length(n: int, n_positions: int, where: str | None) -> None:
     """Refuse a session whose utterance ``n`` (1-based: its length, or the utterance a
     stream has reached) is past the ``n_positions`` a model holds."""
     if n > n_positions:
-        raise ModelError(f"the session reaches utterance {n}; the model holds at most "
-                         f"{n_positions} utterances a session (n_positions)", where,
-                         "split the session into shorter logs")
+        raise ModelError(
+            f"the session reaches utterance {n}; the model holds at most "
+            f"{n_positions} utterances a session (n_positions)",
+            where,
+            "split the session into shorter logs",
+        )
 
 
-__all__ = ["ADDRESSES_ROBOT", "AUDIO", "CLASS_MASK", "CUES", "FACES", "HEADS", "IGNORE",
-           "INPUTS", "IS_ROBOT", "KNOWN_SPEAKER", "LABELLED", "LABELS", "LISTENERS", "MOUTH",
-           "NAMED", "RESPONSE", "RESPONSE_PRIOR", "SIZES", "SLOT_MASK", "SPEAKER",
-           "SPEAKER_PRIOR", "TARGETS", "TEXT", "TIMING", "VIDEO", "VIDEO_ABSENT", "Input",
-           "ModelInputs", "added", "cached", "check_length", "config_sizes", "cue_inputs",
-           "derived", "empty", "needed", "fill", "n_cue_inputs", "npz_spec", "per_session", "reads",
-           "schema_key", "session_values", "sizes", "utterance_row", "zeros"]
+__all__ = [
+    "ADDRESSES_ROBOT",
+    "AUDIO",
+    "CLASS_MASK",
+    "CUES",
+    "FACES",
+    "HEADS",
+    "IGNORE",
+    "INPUTS",
+    "IS_ROBOT",
+    "KNOWN_SPEAKER",
+    "LABELLED",
+    "LABELS",
+    "LISTENERS",
+    "MOUTH",
+    "NAMED",
+    "RESPONSE",
+    "RESPONSE_PRIOR",
+    "SIZES",
+    "SLOT_MASK",
+    "SPEAKER",
+    "SPEAKER_PRIOR",
+    "TARGETS",
+    "TEXT",
+    "TIMING",
+    "VIDEO",
+    "VIDEO_ABSENT",
+    "Input",
+    "ModelInputs",
+    "added",
+    "cached",
+    "check_length",
+    "config_sizes",
+    "cue_inputs",
+    "derived",
+    "empty",
+    "needed",
+    "fill",
+    "n_cue_inputs",
+    "npz_spec",
+    "per_session",
+    "reads",
+    "schema_key",
+    "session_values",
+    "sizes",
+    "utterance_row",
+    "zeros",
+]

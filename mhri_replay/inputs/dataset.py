@@ -77,8 +77,11 @@ def session_key(cfg: FrameConfig) -> dict:
     return {**asdict(cfg), "inputs": INPUTS_VERSION, "columns": C.schema_key()}
 
 
-def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool = True,
-                 ) -> SessionData:
+def load_session(
+    path: str | Path,
+    cfg: FrameConfig = FrameConfig(),
+    cache: bool = True,
+) -> SessionData:
     """A log as a SessionData, decoded once and cached (see the module docstring)."""
     path = Path(path)
     log = SessionLog(path)
@@ -90,8 +93,13 @@ def load_session(path: str | Path, cfg: FrameConfig = FrameConfig(), cache: bool
             return cached
     data = _read_session(log, fp, cfg)
     if cache:
-        meta = {"session_id": data.session_id, "ids": data.ids, "utterance_ids":
-                data.utterance_ids, "texts": data.texts, "extra": data.extra}
+        meta = {
+            "session_id": data.session_id,
+            "ids": data.ids,
+            "utterance_ids": data.utterance_ids,
+            "texts": data.texts,
+            "extra": data.extra,
+        }
         save_npz(cpath, meta=np.array(json.dumps(meta)), **data.arrays)
     return data
 
@@ -101,25 +109,35 @@ def _meta_ok(meta: dict) -> bool:
 
     def strings(v: object) -> bool:
         return isinstance(v, list) and len(v) == len(t) and all(isinstance(x, str) for x in v)
+
     extra = meta.get("extra")
-    return (isinstance(t, list) and isinstance(meta.get("session_id"), str) and strings(t)
-            and strings(meta.get("texts"))
-            and isinstance(meta.get("ids"), list) and 2 <= len(meta["ids"]) <= N_SLOTS
-            and all(isinstance(x, str) for x in meta["ids"])
-            and isinstance(extra, dict) and set(extra) == {"gaze_target", "gaze_category"}
-            and strings(extra["gaze_target"]) and isinstance(extra["gaze_category"], list)
-            and len(extra["gaze_category"]) == len(t)
-            and all(x is None or isinstance(x, str) for x in extra["gaze_category"]))
+    return (
+        isinstance(t, list)
+        and isinstance(meta.get("session_id"), str)
+        and strings(t)
+        and strings(meta.get("texts"))
+        and isinstance(meta.get("ids"), list)
+        and 2 <= len(meta["ids"]) <= N_SLOTS
+        and all(isinstance(x, str) for x in meta["ids"])
+        and isinstance(extra, dict)
+        and set(extra) == {"gaze_target", "gaze_category"}
+        and strings(extra["gaze_target"])
+        and isinstance(extra["gaze_category"], list)
+        and len(extra["gaze_category"]) == len(t)
+        and all(x is None or isinstance(x, str) for x in extra["gaze_category"])
+    )
 
 
 def _check_values(z: dict[str, np.ndarray], n_ids: int) -> None:
     """Slots within the session's participants and finite numbers: what the model indexes
     and adds with."""
+
     def within(name: str, lo: int, hi: int, also: int | None = None) -> None:
         v = z[name]
         ok = (v >= lo) & (v < hi) if also is None else ((v >= lo) & (v < hi)) | (v == also)
         if not ok.all():
             raise BadEntry(f"array '{name}' holds values out of range")
+
     within(C.SPEAKER, 0, n_ids, IGNORE)
     within(C.KNOWN_SPEAKER, -1, n_ids)
     within(C.RESPONSE, -1, 1 << n_ids)
@@ -135,8 +153,9 @@ def pixel_shapes(t: int, cfg: FrameConfig) -> tuple[tuple[int, ...], tuple[int, 
     return ((t, *C.INPUTS[C.VIDEO].row_shape(sizes)), (t, *C.INPUTS[C.HEADS].row_shape(sizes)))
 
 
-def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: FrameConfig
-                    ) -> SessionData | None:
+def _cached_session(
+    cpath: Path, log: SessionLog, path: Path, fp: str, cfg: FrameConfig
+) -> SessionData | None:
     """The cache entry of a session when it passes every check (``core.cache``): arrays
     of the shapes the log's utterances and ``cfg`` make, metadata of the right types."""
     t = len(log.labels()[0])  # the honest size: the log's own utterances
@@ -144,14 +163,21 @@ def _cached_session(cpath: Path, log: SessionLog, path: Path, fp: str, cfg: Fram
     if z is None:
         return None
     try:
-        meta = meta_json(str(z.pop("meta")),
-                         lambda m: _meta_ok(m) and len(m["utterance_ids"]) == t)
+        meta = meta_json(str(z.pop("meta")), lambda m: _meta_ok(m) and len(m["utterance_ids"]) == t)
         _check_values(z, len(meta["ids"]))
         _check_labels(z, meta, log)
     except BadEntry as e:
         return discard(cpath, str(e))
-    return SessionData(meta["session_id"], str(path), fp, meta["ids"], meta["utterance_ids"],
-                       meta["texts"], z, meta["extra"])
+    return SessionData(
+        meta["session_id"],
+        str(path),
+        fp,
+        meta["ids"],
+        meta["utterance_ids"],
+        meta["texts"],
+        z,
+        meta["extra"],
+    )
 
 
 def _check_labels(z: dict[str, np.ndarray], meta: dict, log: SessionLog) -> None:
@@ -173,12 +199,15 @@ def _check_labels(z: dict[str, np.ndarray], meta: dict, log: SessionLog) -> None
             listeners[[slot[p] for p in a.listeners]] = 1.0
             if speaker != ROBOT_SLOT:
                 response = sum(1 << slot[p] for p in a.respond_to)
-        if (bool(z[C.LABELLED][i]) != (a is not None) or int(z[C.SPEAKER][i]) != speaker
-                or int(z[C.RESPONSE][i]) != response
-                or not np.array_equal(z[C.LISTENERS][i], listeners)
-                or bool(z[C.ADDRESSES_ROBOT][i]) != bool(a is not None and ids[ROBOT_SLOT]
-                                                         in a.listeners)
-                or bool(z[C.IS_ROBOT][i]) != (u.speaker == ids[ROBOT_SLOT])):
+        if (
+            bool(z[C.LABELLED][i]) != (a is not None)
+            or int(z[C.SPEAKER][i]) != speaker
+            or int(z[C.RESPONSE][i]) != response
+            or not np.array_equal(z[C.LISTENERS][i], listeners)
+            or bool(z[C.ADDRESSES_ROBOT][i])
+            != bool(a is not None and ids[ROBOT_SLOT] in a.listeners)
+            or bool(z[C.IS_ROBOT][i]) != (u.speaker == ids[ROBOT_SLOT])
+        ):
             raise BadEntry(f"its labels of utterance {i + 1} contradict the log's")
 
 
@@ -190,10 +219,13 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
     t_len = len(utts)
     decoded = cfg.utterance_bytes if cfg.pixels else 0  # no pixels: no frame decoded
     if t_len * decoded > MAX_DECODED_SESSION_BYTES:
-        raise ModelError(f"decoding {t_len} utterances at {cfg.frames_per_camera} frames of "
-                         f"{cfg.width}x{cfg.height} takes {t_len * decoded:,} bytes, "
-                         f"over the {MAX_DECODED_SESSION_BYTES:,} byte limit of a session",
-                         log.where, "split the session, or use a model with smaller frames")
+        raise ModelError(
+            f"decoding {t_len} utterances at {cfg.frames_per_camera} frames of "
+            f"{cfg.width}x{cfg.height} takes {t_len * decoded:,} bytes, "
+            f"over the {MAX_DECODED_SESSION_BYTES:,} byte limit of a session",
+            log.where,
+            "split the session, or use a model with smaller frames",
+        )
     z = C.zeros(t_len, C.sizes(cfg))  # every column, rows empty (contract.Input.fill)
     z.update(C.session_values(make_inputs))
     texts = [""] * t_len
@@ -215,8 +247,16 @@ def _read_session(log: SessionLog, fp: str, cfg: FrameConfig) -> SessionData:
         z[C.ADDRESSES_ROBOT][i] = ids[ROBOT_SLOT] in a.listeners
         if speaker != ROBOT_SLOT:  # robot turns have no response target
             z[C.RESPONSE][i] = sum(1 << slot[p] for p in a.respond_to)
-    return SessionData(log.info.session_id or log.path.stem, str(log.path), fp, ids,
-                       [u.id for u in utts], texts, z, extra)
+    return SessionData(
+        log.info.session_id or log.path.stem,
+        str(log.path),
+        fp,
+        ids,
+        [u.id for u in utts],
+        texts,
+        z,
+        extra,
+    )
 
 
 def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.ndarray:
@@ -228,10 +268,13 @@ def response_targets(data: SessionData, classes: list[tuple[int, ...]]) -> np.nd
         if m < 0:
             continue
         if int(m) not in index:
-            raise ModelError(f"utterance '{data.utterance_ids[t]}' is labelled to respond to "
-                             f"{class_name(mask_to_slots(int(m)), data.ids)}, which is not a "
-                             f"response class of the model", data.path,
-                             "train a model on logs with as many humans as these")
+            raise ModelError(
+                f"utterance '{data.utterance_ids[t]}' is labelled to respond to "
+                f"{class_name(mask_to_slots(int(m)), data.ids)}, which is not a "
+                f"response class of the model",
+                data.path,
+                "train a model on logs with as many humans as these",
+            )
         out[t] = index[int(m)]
     return out
 

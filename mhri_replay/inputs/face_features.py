@@ -43,9 +43,23 @@ import numpy as np
 from mhri_replay.core.vocabulary import MAX_HUMANS
 from mhri_replay.logs.face_format import FaceBox
 
-FACE_FEATURES = ("tracked", "seen", "x", "y", "score", "yaw", "pitch", "turned",
-                 "turning", "mouth", "seen_end", "score_end", "yaw_end", "pitch_end",
-                 "turned_end")
+FACE_FEATURES = (
+    "tracked",
+    "seen",
+    "x",
+    "y",
+    "score",
+    "yaw",
+    "pitch",
+    "turned",
+    "turning",
+    "mouth",
+    "seen_end",
+    "score_end",
+    "yaw_end",
+    "pitch_end",
+    "turned_end",
+)
 N_FACE_FEATURES = len(FACE_FEATURES)
 MOUTH_SCALE = 10.0  # a mean change of the mouth proxy of 0.1 a frame makes a feature of 1
 TURN_SCALE = 10.0
@@ -71,8 +85,9 @@ def _rows(boxes: list[FaceBox], w: np.ndarray, h: np.ndarray) -> np.ndarray:
     out[:, _SCORE] = box[:, 4]
     marks = [b.landmarks for b in boxes]
     if any(m is not None for m in marks):
-        landmarks = np.fromiter(chain.from_iterable(m or _NO_MARKS for m in marks), np.float64,
-                         10 * n).reshape(n, 10)
+        landmarks = np.fromiter(
+            chain.from_iterable(m or _NO_MARKS for m in marks), np.float64, 10 * n
+        ).reshape(n, 10)
         ex0, ey0, ex1, ey1, nx, ny, mx0, my0, mx1, my1 = landmarks.T
         d0, d1 = np.hypot(nx - ex0, ny - ey0), np.hypot(nx - ex1, ny - ey1)
         eye_y, mouth_y = (ey0 + ey1) / 2, (my0 + my1) / 2
@@ -84,9 +99,13 @@ def _rows(boxes: list[FaceBox], w: np.ndarray, h: np.ndarray) -> np.ndarray:
     return np.clip(out.astype(np.float32), -4, 4).astype(np.float64)
 
 
-def face_features(faces: dict[str, dict[int, list[FaceBox]]],
-                  times: dict[str, Sequence[int]], cameras: Sequence[str],
-                  humans: Sequence[str], sizes: dict[str, tuple[int, int]]) -> np.ndarray:
+def face_features(
+    faces: dict[str, dict[int, list[FaceBox]]],
+    times: dict[str, Sequence[int]],
+    cameras: Sequence[str],
+    humans: Sequence[str],
+    sizes: dict[str, tuple[int, int]],
+) -> np.ndarray:
     """(MAX_HUMANS, len(cameras) * N_FACE_FEATURES) float32: each human's features of each
     camera, cameras in the order given, over one window: ``faces`` the window's faces
     messages of each camera (frame time -> faces), ``times`` its frame times, ``humans``
@@ -107,7 +126,7 @@ def face_features(faces: dict[str, dict[int, list[FaceBox]]],
         frames = faces.get(cam)
         if not frames:
             continue  # no faces pass for it, or no frame: all 0
-        out[c, :len(slot_of), 0] = 1.0
+        out[c, : len(slot_of), 0] = 1.0
         at = sorted(frames)
         stamps = sorted(set(times.get(cam, ())).union(at))
         end = stamps[-1] - END_S * 1e9
@@ -129,9 +148,16 @@ def face_features(faces: dict[str, dict[int, list[FaceBox]]],
         a = _rows(chosen, size[:, 0], size[:, 1])
         at_end = np.array(ends, np.float64)
         turned = np.abs(a[:, _YAW])
-        cols = np.column_stack([a[:, :_MOUTH], turned, (a[:, [_SCORE, _YAW, _PITCH]]
-                                                        * at_end[:, None]),
-                                turned * at_end, at_end, np.ones(len(a))])
+        cols = np.column_stack(
+            [
+                a[:, :_MOUTH],
+                turned,
+                (a[:, [_SCORE, _YAW, _PITCH]] * at_end[:, None]),
+                turned * at_end,
+                at_end,
+                np.ones(len(a)),
+            ]
+        )
         one = np.eye(n_cam * p)[g]  # (n, G)
         sums = one.T @ cols  # (G, 12)
         count, count_end = sums[:, 11], sums[:, 10]
@@ -145,12 +171,13 @@ def face_features(faces: dict[str, dict[int, list[FaceBox]]],
         out[:, :, 1] = cnt[..., 0] / n_stamps[:, None]
         out[:, :, 2:8] = per[..., :6] / np.maximum(cnt, 1)
         pairs = moved[:, 2:].reshape(n_cam, p, 1)
-        out[:, :, 8:10] = np.minimum(1.0, np.array([TURN_SCALE, MOUTH_SCALE])
-                                     * moved[:, :2].reshape(n_cam, p, 2)
-                                     / np.maximum(pairs, 1))
+        out[:, :, 8:10] = np.minimum(
+            1.0,
+            np.array([TURN_SCALE, MOUTH_SCALE])
+            * moved[:, :2].reshape(n_cam, p, 2)
+            / np.maximum(pairs, 1),
+        )
         out[:, :, 10] = cnt_end[..., 0] / n_end[:, None]
         out[:, :, 11:15] = per[..., 6:10] / np.maximum(cnt_end, 1)
-    out[:, len(humans):] = 0.0
+    out[:, len(humans) :] = 0.0
     return out.transpose(1, 0, 2).reshape(p, n_cam * N_FACE_FEATURES)
-
-

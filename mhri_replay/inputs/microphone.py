@@ -59,8 +59,11 @@ def read_audio(log: SessionLog, sample_rate: int | None = SPEECH_RATE) -> Audio:
     from google.protobuf.message import DecodeError
 
     if TOPIC_AUDIO not in log.topics or log.topics[TOPIC_AUDIO].count == 0:
-        raise LogError(f"the log has no audio on {TOPIC_AUDIO}", str(log.path),
-                       "record with --mic, or import with --audio")
+        raise LogError(
+            f"the log has no audio on {TOPIC_AUDIO}",
+            str(log.path),
+            "record with --mic, or import with --audio",
+        )
     blocks: list[tuple[int, np.ndarray]] = []  # (log time, (frames, channels) int16)
     rate, held = None, 0
     for msg in log.messages([TOPIC_AUDIO]):
@@ -69,32 +72,52 @@ def read_audio(log: SessionLog, sample_rate: int | None = SPEECH_RATE) -> Audio:
         try:
             block.ParseFromString(msg.data)
         except DecodeError:
-            raise LogError("an audio block is not a foxglove.RawAudio message", where,
-                           "the log is damaged; run `mhri-replay recover` on it") from None
+            raise LogError(
+                "an audio block is not a foxglove.RawAudio message",
+                where,
+                "the log is damaged; run `mhri-replay recover` on it",
+            ) from None
         if block.format != "pcm-s16":
-            raise LogError(f"audio format '{block.format}' is not pcm-s16", where,
-                           "only 16-bit PCM audio is read")
-        if not 0 < block.sample_rate <= MAX_RATE or not 0 < block.number_of_channels <= \
-                MAX_CHANNELS:
-            raise LogError(f"audio block of {block.sample_rate} Hz, {block.number_of_channels} "
-                           "channels is out of range", where,
-                           f"rates up to {MAX_RATE} Hz, up to {MAX_CHANNELS} channels")
+            raise LogError(
+                f"audio format '{block.format}' is not pcm-s16",
+                where,
+                "only 16-bit PCM audio is read",
+            )
+        if (
+            not 0 < block.sample_rate <= MAX_RATE
+            or not 0 < block.number_of_channels <= MAX_CHANNELS
+        ):
+            raise LogError(
+                f"audio block of {block.sample_rate} Hz, {block.number_of_channels} "
+                "channels is out of range",
+                where,
+                f"rates up to {MAX_RATE} Hz, up to {MAX_CHANNELS} channels",
+            )
         if rate is None:
             rate = block.sample_rate
             sample_rate = sample_rate or rate
             if rate // gcd(rate, sample_rate) > MAX_RESAMPLE_FACTOR:
-                raise LogError(f"audio at {rate} Hz cannot be resampled to {sample_rate} Hz "
-                               "with a short filter", where,
-                               "record at a common rate (8, 16, 22.05, 44.1 or 48 kHz)")
+                raise LogError(
+                    f"audio at {rate} Hz cannot be resampled to {sample_rate} Hz "
+                    "with a short filter",
+                    where,
+                    "record at a common rate (8, 16, 22.05, 44.1 or 48 kHz)",
+                )
         elif block.sample_rate != rate:
-            raise LogError(f"the audio changes rate from {rate} to {block.sample_rate} Hz",
-                           where, "one rate a log")
+            raise LogError(
+                f"the audio changes rate from {rate} to {block.sample_rate} Hz",
+                where,
+                "one rate a log",
+            )
         if len(block.data) > MAX_AUDIO_BLOCK_BYTES:
-            raise LogError(f"an audio block of {len(block.data):,} bytes is over the "
-                           f"{MAX_AUDIO_BLOCK_BYTES:,} byte limit", where,
-                           "record audio in blocks of a second or less")
+            raise LogError(
+                f"an audio block of {len(block.data):,} bytes is over the "
+                f"{MAX_AUDIO_BLOCK_BYTES:,} byte limit",
+                where,
+                "record audio in blocks of a second or less",
+            )
         frame_bytes = 2 * block.number_of_channels
-        data = block.data[:len(block.data) - len(block.data) % frame_bytes]
+        data = block.data[: len(block.data) - len(block.data) % frame_bytes]
         pcm = np.frombuffer(data, "<i2").reshape(-1, block.number_of_channels)
         held += len(pcm)
         if held > MAX_AUDIO_SAMPLES:
@@ -113,20 +136,25 @@ def read_audio(log: SessionLog, sample_rate: int | None = SPEECH_RATE) -> Audio:
         if end > MAX_AUDIO_SAMPLES:
             raise too_long(log)
         if end > span_end:
-            raise LogError(f"the audio blocks hold {end / rate:.1f} s of samples at the "
-                           f"{rate} Hz they state, more than the log's "
-                           f"{log.duration_s:.1f} s", log.where_at(TOPIC_AUDIO, t),
-                           "the stated sample rate is wrong; re-record or re-import the audio")
+            raise LogError(
+                f"the audio blocks hold {end / rate:.1f} s of samples at the "
+                f"{rate} Hz they state, more than the log's "
+                f"{log.duration_s:.1f} s",
+                log.where_at(TOPIC_AUDIO, t),
+                "the stated sample rate is wrong; re-record or re-import the audio",
+            )
     signal = np.zeros(end, np.float32)  # (N,) at the recorded rate
     for at, (_, pcm) in zip(places, blocks, strict=True):
-        signal[at:at + len(pcm)] = pcm.mean(axis=1, dtype=np.float32) / 32768.0
+        signal[at : at + len(pcm)] = pcm.mean(axis=1, dtype=np.float32) / 32768.0
     return Audio(resample(signal, rate, sample_rate), sample_rate, start)
 
 
 def too_long(log: SessionLog) -> LogError:
-    return LogError(f"the audio runs past {MAX_AUDIO_SAMPLES:,} samples (at its rate, with "
-                    "its gaps)", str(log.path),
-                    "split the recording; longer audio is not read at once")
+    return LogError(
+        f"the audio runs past {MAX_AUDIO_SAMPLES:,} samples (at its rate, with its gaps)",
+        str(log.path),
+        "split the recording; longer audio is not read at once",
+    )
 
 
 def resample(x: np.ndarray, rate: int, target: int) -> np.ndarray:

@@ -57,38 +57,52 @@ class FrameConfig:
 
     def __post_init__(self) -> None:
         if not isinstance(self.pixels, bool):
-            raise ConfigError(f"pixels={self.pixels!r}", "frame configuration",
-                              "use true or false")
+            raise ConfigError(f"pixels={self.pixels!r}", "frame configuration", "use true or false")
         if not 1 <= self.frames_per_camera <= 32:
-            raise ConfigError(f"frames_per_camera={self.frames_per_camera} is out of range",
-                              "--frames", "use 1..32")
+            raise ConfigError(
+                f"frames_per_camera={self.frames_per_camera} is out of range",
+                "--frames",
+                "use 1..32",
+            )
         if not (16 <= self.width <= 512 and 16 <= self.height <= 512):
-            raise ConfigError(f"frame size {self.width}x{self.height} is out of range", "--size",
-                              "use 16..512 pixels a side")
+            raise ConfigError(
+                f"frame size {self.width}x{self.height} is out of range",
+                "--size",
+                "use 16..512 pixels a side",
+            )
         if self.head_crop and not 8 <= self.head_crop <= 128:
-            raise ConfigError(f"head_crop={self.head_crop} is out of range", "--head-crop",
-                              "use 0 (off) or 8..128 pixels")
+            raise ConfigError(
+                f"head_crop={self.head_crop} is out of range",
+                "--head-crop",
+                "use 0 (off) or 8..128 pixels",
+            )
         if self.utterance_bytes > MAX_UTTERANCE_FRAME_BYTES:
-            raise ConfigError(f"{self.frames_per_camera} frames of {self.width}x{self.height} "
-                              f"with {self.head_crop}-pixel head crops take "
-                              f"{self.utterance_bytes:,} bytes an utterance, over the "
-                              f"{MAX_UTTERANCE_FRAME_BYTES:,} byte limit", "--frames",
-                              "use fewer or smaller frames")
+            raise ConfigError(
+                f"{self.frames_per_camera} frames of {self.width}x{self.height} "
+                f"with {self.head_crop}-pixel head crops take "
+                f"{self.utterance_bytes:,} bytes an utterance, over the "
+                f"{MAX_UTTERANCE_FRAME_BYTES:,} byte limit",
+                "--frames",
+                "use fewer or smaller frames",
+            )
 
     @property
     def utterance_bytes(self) -> int:
         """Bytes of one utterance's decoded frames and head crops (both cameras), as
         declared: checked against the limit whether or not ``pixels`` decodes them."""
         k = self.frames_per_camera
-        return 2 * k * (self.width * self.height + MAX_HUMANS * self.head_crop ** 2)
+        return 2 * k * (self.width * self.height + MAX_HUMANS * self.head_crop**2)
 
 
 def slot_ids(info: SessionInfo) -> list[str]:
     """Participant id of each slot: the robot first, then the humans in metadata order."""
     humans = [p.id for p in info.humans]
     if len(humans) > MAX_HUMANS:
-        raise ModelError(f"the session has {len(humans)} humans; the model has slots for "
-                         f"{MAX_HUMANS}", info.session_id, "split the session or drop people")
+        raise ModelError(
+            f"the session has {len(humans)} humans; the model has slots for {MAX_HUMANS}",
+            info.session_id,
+            "split the session or drop people",
+        )
     robot = [p.id for p in info.participants if p.role == ROLE_ROBOT]
     return [robot[0] if robot else ROBOT_ID, *humans]
 
@@ -148,9 +162,16 @@ def text_cues(text: str, robot: frozenset[str], humans: list[str | None]) -> Tex
             out.append(NAME_WORD)
         else:
             out.append(tok)
-    cues = np.array([("?" in tokens), bool(tokens) and tokens[-1] == "?",
-                     ROBOT_WORD in out, any(t in SECOND_PERSON for t in tokens),
-                     named.any()], np.float32)
+    cues = np.array(
+        [
+            ("?" in tokens),
+            bool(tokens) and tokens[-1] == "?",
+            ROBOT_WORD in out,
+            any(t in SECOND_PERSON for t in tokens),
+            named.any(),
+        ],
+        np.float32,
+    )
     return TextCues(" ".join(out), cues, named)
 
 
@@ -170,8 +191,10 @@ def timing_features(start_s: float, end_s: float, prev_end_s: float | None) -> n
     overlap flag, time since the first utterance; scaled to about unit range.
     ``start_s`` and ``end_s`` are seconds since the session's first utterance."""
     gap = 0.0 if prev_end_s is None else start_s - prev_end_s
-    return np.array([(end_s - start_s) / 5.0, min(max(gap, -3.0), 6.0) / 2.0,
-                     float(gap < 0), start_s / 300.0], dtype=np.float32)
+    return np.array(
+        [(end_s - start_s) / 5.0, min(max(gap, -3.0), 6.0) / 2.0, float(gap < 0), start_s / 300.0],
+        dtype=np.float32,
+    )
 
 
 @lru_cache(maxsize=1024)
@@ -227,24 +250,35 @@ def head_patch(img: np.ndarray, box: HeadBox) -> np.ndarray | None:
     return cv2.getRectSubPix(img, (side, side), (u, v))
 
 
-def tracked_boxes(faces: dict[int, list[FaceBox]], humans: list[str]
-                  ) -> Callable[[int], list[HeadBox | None]]:
+def tracked_boxes(
+    faces: dict[int, list[FaceBox]], humans: list[str]
+) -> Callable[[int], list[HeadBox | None]]:
     """Head boxes from a camera's face tracks: at a frame time, each human's tracked face
     widened to the calibrated box's extent; None where the human's face is not tracked."""
 
     def at(t_ns: int) -> list[HeadBox | None]:
         seen = {b.participant: b for b in faces.get(t_ns, ()) if b.participant}
-        return [(seen[p].center[0], seen[p].center[1],
-                  max(4.0, FACE_TO_HEAD * max(seen[p].w, seen[p].h) / 2)) if p in seen else None
-                for p in humans]
+        return [
+            (
+                seen[p].center[0],
+                seen[p].center[1],
+                max(4.0, FACE_TO_HEAD * max(seen[p].w, seen[p].h) / 2),
+            )
+            if p in seen
+            else None
+            for p in humans
+        ]
 
     return at
 
 
-def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
-                  boxes: list[HeadBox | None] | None = None,
-                  tracked: Callable[[int], list[HeadBox | None]] | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def decode_frames(
+    frames: list[Frame],
+    cfg: FrameConfig,
+    where: str,
+    boxes: list[HeadBox | None] | None = None,
+    tracked: Callable[[int], list[HeadBox | None]] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(K, H, W) uint8 grey frames and (MAX_HUMANS, K, c, c) head crops; a window without
     frames (a very short utterance) is black. A head is cut where ``boxes`` (the
     calibration) puts it, else where ``tracked`` (the face tracks) puts it in that frame."""
@@ -256,9 +290,11 @@ def decode_frames(frames: list[Frame], cfg: FrameConfig, where: str,
     for i, f in enumerate(pick(frames, k)):
         img = cv2.imdecode(np.frombuffer(f.data, np.uint8), cv2.IMREAD_GRAYSCALE)
         if img is None:
-            raise LogError(f"the frame of camera '{f.camera}' logged at {f.t_ns} ns is not a "
-                           "decodable image", where,
-                           "the log is damaged; run `mhri-replay recover` or re-record")
+            raise LogError(
+                f"the frame of camera '{f.camera}' logged at {f.t_ns} ns is not a decodable image",
+                where,
+                "the log is damaged; run `mhri-replay recover` or re-record",
+            )
         # dst: resized straight into the output, no copy. INTER_LINEAR, not INTER_AREA: at
         # these fractional scales (160x120 or 128x96 to 96x72) it costs 9-14 us a frame
         # against 27-50 us, and the shipped model's figures on eval are the same within 0.1
@@ -329,8 +365,14 @@ class SessionInputs:
     ``decode=False`` leaves the frames undecoded (a model that reads neither frames, head
     crops nor mouths)."""
 
-    def __init__(self, info: SessionInfo, cfg: FrameConfig, where: str = "",
-                 speech: SpeechActivity | None = None, decode: bool = True):
+    def __init__(
+        self,
+        info: SessionInfo,
+        cfg: FrameConfig,
+        where: str = "",
+        speech: SpeechActivity | None = None,
+        decode: bool = True,
+    ):
         self.cfg = cfg
         self.decode = decode
         self.where = where or info.session_id
@@ -348,11 +390,20 @@ class SessionInputs:
     def __call__(self, window: UtteranceWindow) -> UtteranceInputs:
         u = window.utterance
         where = f"{self.where}: utterance '{u.id}'"
-        decoded = [decode_frames(window.frames.get(cam, []), self.cfg, where, boxes,
-                                 tracked_boxes(window.faces[cam], self.humans)
-                                 if cam in window.faces else None)
-                   for cam, boxes in zip(CAMERAS, self.boxes, strict=True)] \
-            if self.decode and self.cfg.pixels else []
+        decoded = (
+            [
+                decode_frames(
+                    window.frames.get(cam, []),
+                    self.cfg,
+                    where,
+                    boxes,
+                    tracked_boxes(window.faces[cam], self.humans) if cam in window.faces else None,
+                )
+                for cam, boxes in zip(CAMERAS, self.boxes, strict=True)
+            ]
+            if self.decode and self.cfg.pixels
+            else []
+        )
         if self.origin_ns is None:
             self.origin_ns = u.start_ns
         start_s, end_s = (u.start_ns - self.origin_ns) / 1e9, (u.end_ns - self.origin_ns) / 1e9
@@ -364,6 +415,17 @@ class SessionInputs:
         heads = np.stack([d[1] for d in decoded]) if decoded else None
         times = {c: [f.t_ns for f in window.frames.get(c, ())] for c in CAMERAS}
         faces = face_features(window.faces, times, CAMERAS, self.humans, self.sizes)
-        return UtteranceInputs(frames, heads, timing, u.speaker == self.ids[ROBOT_SLOT],
-                               self.slot.get(u.speaker or "", UNKNOWN_SPEAKER), words.text,
-                               words.cues, words.named, audio, faces, window, self)
+        return UtteranceInputs(
+            frames,
+            heads,
+            timing,
+            u.speaker == self.ids[ROBOT_SLOT],
+            self.slot.get(u.speaker or "", UNKNOWN_SPEAKER),
+            words.text,
+            words.cues,
+            words.named,
+            audio,
+            faces,
+            window,
+            self,
+        )

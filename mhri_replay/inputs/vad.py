@@ -45,16 +45,21 @@ class VadConfig:
 
     def __post_init__(self) -> None:
         if not 0 < self.threshold < 1:
-            raise InputError(f"VAD threshold {self.threshold} is not in (0, 1)",
-                             "--vad-threshold", "e.g. 0.5")
+            raise InputError(
+                f"VAD threshold {self.threshold} is not in (0, 1)", "--vad-threshold", "e.g. 0.5"
+            )
         for name in ("min_speech_s", "min_silence_s", "speech_pad_s"):
             value = getattr(self, name)
             if not math.isfinite(value) or not 0 <= value <= 10:
-                raise InputError(f"VAD {name} {value} s is out of range", f"--{name}",
-                                 "give 0 to 10 seconds")
+                raise InputError(
+                    f"VAD {name} {value} s is out of range", f"--{name}", "give 0 to 10 seconds"
+                )
         if not math.isfinite(self.max_speech_s) or not 1 <= self.max_speech_s <= 600:
-            raise InputError(f"VAD max_speech_s {self.max_speech_s} s is out of range",
-                             "--max-speech", "give 1 to 600 seconds")
+            raise InputError(
+                f"VAD max_speech_s {self.max_speech_s} s is out of range",
+                "--max-speech",
+                "give 1 to 600 seconds",
+            )
 
 
 class Vad:
@@ -81,12 +86,15 @@ class Vad:
         # threads of a loaded 2-core machine, load 15).
         with compute_threads(1):
             spans = get_speech_timestamps(
-                torch.from_numpy(np.ascontiguousarray(samples, np.float32)), self._model,
-                threshold=c.threshold, sampling_rate=SPEECH_RATE,
+                torch.from_numpy(np.ascontiguousarray(samples, np.float32)),
+                self._model,
+                threshold=c.threshold,
+                sampling_rate=SPEECH_RATE,
                 min_speech_duration_ms=round(c.min_speech_s * 1000),
                 max_speech_duration_s=c.max_speech_s,
                 min_silence_duration_ms=round(c.min_silence_s * 1000),
-                speech_pad_ms=round(c.speech_pad_s * 1000))
+                speech_pad_ms=round(c.speech_pad_s * 1000),
+            )
         # In samples: exact, where return_seconds would round to 0.1 s.
         return [(s["start"] / SPEECH_RATE, s["end"] / SPEECH_RATE) for s in spans]
 
@@ -121,8 +129,7 @@ class SpeechActivity:
         if t1_ns < self.start_ns or t0_ns > self.end_ns:
             return np.zeros(N_AUDIO, np.float32)
         last = max(t0_ns, t1_ns - round(END_S * 1e9))
-        return np.array([1.0, self.fraction(t0_ns, t1_ns), self.fraction(last, t1_ns)],
-                        np.float32)
+        return np.array([1.0, self.fraction(t0_ns, t1_ns), self.fraction(last, t1_ns)], np.float32)
 
 
 def no_microphone() -> np.ndarray:
@@ -137,6 +144,7 @@ def speech_activity(log: SessionLog, vad: Vad | None = None) -> SpeechActivity |
         return None
     audio = read_audio(log)
     spans = (vad or Vad()).segments(audio.samples)
-    segments = np.array([(audio.time_ns(a), audio.time_ns(b)) for a, b in spans],
-                        np.int64).reshape(-1, 2)
+    segments = np.array([(audio.time_ns(a), audio.time_ns(b)) for a, b in spans], np.int64).reshape(
+        -1, 2
+    )
     return SpeechActivity(segments, audio.start_ns, audio.time_ns(audio.duration_s))

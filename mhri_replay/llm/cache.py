@@ -63,8 +63,7 @@ class AnswerCache:
         if not os.path.lexists(p):
             return None
         try:
-            d = json.loads(read_input(p, "answer cache entry", MAX_ENTRY_BYTES)
-                           .decode("utf-8"))
+            d = json.loads(read_input(p, "answer cache entry", MAX_ENTRY_BYTES).decode("utf-8"))
             reply, seconds = d["reply"], d["seconds"]
             if not isinstance(reply, str) or not finite_in(seconds, 0, MAX_ANSWER_SECONDS):
                 raise TypeError("a reply that is not text, or a time out of range")
@@ -91,8 +90,11 @@ class AnswerCache:
         tmp = p.with_name(f".{p.stem}.{secrets.token_hex(4)}.tmp")
         try:
             with open(tmp, "w", encoding="utf-8") as f:
-                json.dump({"reply": answer.reply, "seconds": answer.seconds, **about}, f,
-                          ensure_ascii=False)
+                json.dump(
+                    {"reply": answer.reply, "seconds": answer.seconds, **about},
+                    f,
+                    ensure_ascii=False,
+                )
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, p)

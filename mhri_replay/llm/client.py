@@ -53,8 +53,13 @@ class Chat(Protocol):
     identity: dict[str, Any]
     where: str
 
-    def chat(self, messages: list[dict[str, str]], max_tokens: int, timeout_s: float,
-             schema: dict | None = None) -> Reply:
+    def chat(
+        self,
+        messages: list[dict[str, str]],
+        max_tokens: int,
+        timeout_s: float,
+        schema: dict | None = None,
+    ) -> Reply:
         """One greedy turn; ``schema``: the JSON schema the answer must follow."""
         ...
 
@@ -79,8 +84,11 @@ def check_url(url: str) -> str:
     except ValueError:
         parts, host = None, None
     if parts is None or parts.scheme not in ("http", "https") or not host:
-        raise LlmError(f"'{printable(without_userinfo(url), 200)}' is not an http(s) URL",
-                       "--llm-url", "give the endpoint's base URL, e.g. http://127.0.0.1:8080/v1")
+        raise LlmError(
+            f"'{printable(without_userinfo(url), 200)}' is not an http(s) URL",
+            "--llm-url",
+            "give the endpoint's base URL, e.g. http://127.0.0.1:8080/v1",
+        )
     return url.rstrip("/")
 
 
@@ -93,8 +101,9 @@ def completion_text(body: bytes) -> str:
     try:
         content = d["choices"][0]["message"]["content"]
     except (KeyError, IndexError, TypeError):
-        raise AnswerFailure("malformed answer: no choices[0].message.content in "
-                            f"{json.dumps(d)[:120]}") from None
+        raise AnswerFailure(
+            f"malformed answer: no choices[0].message.content in {json.dumps(d)[:120]}"
+        ) from None
     if not isinstance(content, str):
         raise AnswerFailure(f"malformed answer: content is {type(content).__name__}, not text")
     return content
@@ -112,25 +121,42 @@ class HttpChat:
         if parts.username is not None:
             import base64
 
-            pair = f"{urllib.parse.unquote(parts.username)}:" \
-                   f"{urllib.parse.unquote(parts.password or '')}"
+            pair = (
+                f"{urllib.parse.unquote(parts.username)}:"
+                f"{urllib.parse.unquote(parts.password or '')}"
+            )
             self._basic = base64.b64encode(pair.encode()).decode("ascii")
         self.url = without_userinfo(full)
         if not model:
-            raise LlmError("no model name given for the endpoint", "--llm-model",
-                           "give the name the server knows the model by")
+            raise LlmError(
+                "no model name given for the endpoint",
+                "--llm-model",
+                "give the name the server knows the model by",
+            )
         self.name = model
         self.where = f"{self.url} ({model})"
         self.identity = {"endpoint": self.url, "model": model}
         self._key = os.environ.get(key_env) or None
 
-    def chat(self, messages: list[dict[str, str]], max_tokens: int, timeout_s: float,
-             schema: dict | None = None) -> Reply:
-        request: dict[str, Any] = {"model": self.name, "messages": messages,
-                                   "max_tokens": max_tokens, "temperature": 0, "stream": False}
+    def chat(
+        self,
+        messages: list[dict[str, str]],
+        max_tokens: int,
+        timeout_s: float,
+        schema: dict | None = None,
+    ) -> Reply:
+        request: dict[str, Any] = {
+            "model": self.name,
+            "messages": messages,
+            "max_tokens": max_tokens,
+            "temperature": 0,
+            "stream": False,
+        }
         if schema is not None:
-            request["response_format"] = {"type": "json_schema", "json_schema": {
-                "name": "answer", "strict": True, "schema": schema}}
+            request["response_format"] = {
+                "type": "json_schema",
+                "json_schema": {"name": "answer", "strict": True, "schema": schema},
+            }
         body = json.dumps(request).encode()
         headers = {"Content-Type": "application/json"}
         if self._key:
@@ -138,25 +164,28 @@ class HttpChat:
         elif self._basic:
             headers["Authorization"] = f"Basic {self._basic}"
         t0 = time.perf_counter()
-        status, reason, location, data = self._post("/chat/completions", body, headers,
-                                                    timeout_s)
+        status, reason, location, data = self._post("/chat/completions", body, headers, timeout_s)
         seconds = time.perf_counter() - t0
         if 300 <= status < 400:
             to = f" to {printable(location, 120)}" if location else ""
-            raise AnswerFailure(f"the endpoint answered {status} {printable(reason, 80)}, a "
-                                f"redirect{to}; "
-                                "redirects are not followed (give the final URL)")
+            raise AnswerFailure(
+                f"the endpoint answered {status} {printable(reason, 80)}, a "
+                f"redirect{to}; "
+                "redirects are not followed (give the final URL)"
+            )
         if status >= 400 or status < 200:
             # The reason phrase and the body are the peer's: printable, one line.
             detail = printable(" ".join(data[:200].decode("utf-8", "replace").split()), 200)
-            raise AnswerFailure(f"HTTP {status} {printable(reason, 80)}"
-                                + (f": {detail}" if detail else ""))
+            raise AnswerFailure(
+                f"HTTP {status} {printable(reason, 80)}" + (f": {detail}" if detail else "")
+            )
         if len(data) > MAX_BODY_BYTES:
             raise AnswerFailure(f"malformed answer: more than {MAX_BODY_BYTES} bytes")
         return Reply(completion_text(data), seconds)
 
-    def _post(self, path: str, body: bytes, headers: dict[str, str], timeout_s: float
-              ) -> tuple[int, str, str | None, bytes]:
+    def _post(
+        self, path: str, body: bytes, headers: dict[str, str], timeout_s: float
+    ) -> tuple[int, str, str | None, bytes]:
         """(status, reason, Location, at most MAX_BODY_BYTES + 1 bytes of body) of one POST,
         within ``timeout_s`` in all: a timer shuts the socket when the deadline passes, so
         a server that trickles its answer a byte at a time is cut off too. Redirects are
@@ -197,15 +226,15 @@ class HttpChat:
             raise AnswerFailure("connection refused: is the server running?") from None
         except (http.client.HTTPException, ValueError) as e:
             if expired.is_set():
-                raise AnswerFailure(f"timed out: no whole answer within {timeout_s:g} s"
-                                    ) from None
+                raise AnswerFailure(f"timed out: no whole answer within {timeout_s:g} s") from None
             what = " ".join(f"{type(e).__name__} {e}".split())
-            raise AnswerFailure(f"the endpoint {self.url} answered with a malformed HTTP reply "
-                                f"({printable(what, 120)})") from None
+            raise AnswerFailure(
+                f"the endpoint {self.url} answered with a malformed HTTP reply "
+                f"({printable(what, 120)})"
+            ) from None
         except OSError as e:
             if expired.is_set():
-                raise AnswerFailure(f"timed out: no whole answer within {timeout_s:g} s"
-                                    ) from None
+                raise AnswerFailure(f"timed out: no whole answer within {timeout_s:g} s") from None
             raise AnswerFailure(f"the connection failed ({e.strerror or e})") from None
         finally:
             timer.cancel()

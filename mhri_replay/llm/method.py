@@ -59,16 +59,21 @@ class LlmConfig:
 
     def __post_init__(self) -> None:
         if not 0 <= self.history <= 1000:
-            raise LlmError(f"history of {self.history} utterances", "--llm-history",
-                           "use 0..1000")
+            raise LlmError(f"history of {self.history} utterances", "--llm-history", "use 0..1000")
         if not 1 <= self.max_tokens <= 256:
             raise LlmError(f"max_tokens {self.max_tokens}", "--llm-max-tokens", "use 1..256")
         if not 0 < self.timeout_s <= 3600:
-            raise LlmError(f"time-out of {self.timeout_s} s", "--llm-timeout",
-                           "use a number of seconds in (0, 3600]")
+            raise LlmError(
+                f"time-out of {self.timeout_s} s",
+                "--llm-timeout",
+                "use a number of seconds in (0, 3600]",
+            )
         if not 0 < self.slow_s <= 3600:
-            raise LlmError(f"slow threshold of {self.slow_s} s", "--llm-slow",
-                           "use a number of seconds in (0, 3600]")
+            raise LlmError(
+                f"slow threshold of {self.slow_s} s",
+                "--llm-slow",
+                "use a number of seconds in (0, 3600]",
+            )
 
 
 @dataclass
@@ -83,8 +88,11 @@ class LlmStats:
 
     def line(self) -> str:
         kinds = ", ".join(f"{k}: {n}" for k, n in sorted(self.failures.items()))
-        return (f"{self.asked} asked, {self.cached} from the cache, {self.failed} failed"
-                + (f" ({kinds})" if kinds else "") + f", {self.slow} slow")
+        return (
+            f"{self.asked} asked, {self.cached} from the cache, {self.failed} failed"
+            + (f" ({kinds})" if kinds else "")
+            + f", {self.slow} slow"
+        )
 
 
 def _echo(line: str, err: bool = True) -> None:
@@ -113,8 +121,9 @@ class LlmMethod:
     """The LLM as a method beside the model: ``name``, ``check_fits`` and
     ``predictions(log)``; ``echo(line, err=True)`` prints the one-line reports."""
 
-    def __init__(self, cfg: LlmConfig, chat: Chat | None = None,
-                 echo: Callable[..., None] | None = None):
+    def __init__(
+        self, cfg: LlmConfig, chat: Chat | None = None, echo: Callable[..., None] | None = None
+    ):
         self.cfg = cfg
         self.template = PromptTemplate.load(cfg.prompt)
         self.chat = chat or open_chat(cfg)
@@ -122,8 +131,12 @@ class LlmMethod:
         self.cache = AnswerCache() if cfg.cache else None
         self.echo = echo or _echo
         self.stats = LlmStats()
-        self.identity = {**self.chat.identity, "max_tokens": cfg.max_tokens,
-                         "temperature": 0, "constrain": cfg.constrain}
+        self.identity = {
+            **self.chat.identity,
+            "max_tokens": cfg.max_tokens,
+            "temperature": 0,
+            "constrain": cfg.constrain,
+        }
 
     # The method protocol (``engine.methods.Method``): no files, no t-SNE map.
     files: tuple = ()
@@ -147,16 +160,21 @@ class LlmMethod:
         return class_name(loaded.classes[loaded.priors.majority_class(fits)], ids)
 
     def report(self) -> str:
-        return (f"{self.name} ({self.chat.where}, prompt {self.template.name}): "
-                f"{self.stats.line()}")
+        return f"{self.name} ({self.chat.where}, prompt {self.template.name}): {self.stats.line()}"
 
     def notes(self) -> list[str]:
         return []  # no fused features: the replay has no t-SNE views, as its help says
 
     def describe(self) -> dict:
-        return {"llm": {"model": self.name, "where": self.chat.where,
-                        "prompt": self.template.name, "prompt_sha256": self.template.sha256,
-                        "answers": self.stats.line()}}
+        return {
+            "llm": {
+                "model": self.name,
+                "where": self.chat.where,
+                "prompt": self.template.name,
+                "prompt_sha256": self.template.sha256,
+                "answers": self.stats.line(),
+            }
+        }
 
     def portable(self) -> None:
         return None  # one loaded language model (or one endpoint) serves every log here
@@ -172,12 +190,21 @@ class LlmMethod:
         self.stats.asked += 1
         if self.cache is not None:
             try:
-                self.cache.put(key, CachedAnswer(reply.text, reply.seconds),
-                               {**self.identity, "prompt": self.template.name,
-                                "prompt_sha256": self.template.sha256})
+                self.cache.put(
+                    key,
+                    CachedAnswer(reply.text, reply.seconds),
+                    {
+                        **self.identity,
+                        "prompt": self.template.name,
+                        "prompt_sha256": self.template.sha256,
+                    },
+                )
             except OSError as e:
-                self.echo(f"warning: cannot write the answer cache {self.cache.root} "
-                          f"({e.strerror or e}); going on without it", err=True)
+                self.echo(
+                    f"warning: cannot write the answer cache {self.cache.root} "
+                    f"({e.strerror or e}); going on without it",
+                    err=True,
+                )
                 self.cache = None
         return reply.text, reply.seconds
 
@@ -194,22 +221,43 @@ class LlmMethod:
                 answer, seconds, error, build_s = NONE_CLASS, 0.0, "", 0.0
             else:
                 t0 = time.perf_counter()
-                messages = render(self.template, log.info, robot, classes,
-                                  seen[len(seen) - self.cfg.history:] if self.cfg.history
-                                  else [], (u, a), utterances[0].start_ns)
+                messages = render(
+                    self.template,
+                    log.info,
+                    robot,
+                    classes,
+                    seen[len(seen) - self.cfg.history :] if self.cfg.history else [],
+                    (u, a),
+                    utterances[0].start_ns,
+                )
                 build_s = time.perf_counter() - t0
                 answer, seconds, error = self._decide(messages, classes, log, u.id)
             seen.append((u, a))
             respond_to = () if error or answer == NONE_CLASS else tuple(answer.split("+"))
             yield Prediction(
-                utterance_id=u.id, index=i, speaker_probs={}, listener_probs={},
+                utterance_id=u.id,
+                index=i,
+                speaker_probs={},
+                listener_probs={},
                 response_probs={c: float(c == answer and not error) for c in classes},
-                speaker=None, listeners=(), respond=bool(respond_to), respond_to=respond_to,
-                scene_feature=None, response_feature=None, model_seconds=seconds,
-                total_seconds=seconds + build_s, error=error)
+                speaker=None,
+                listeners=(),
+                respond=bool(respond_to),
+                respond_to=respond_to,
+                scene_feature=None,
+                response_feature=None,
+                model_seconds=seconds,
+                total_seconds=seconds + build_s,
+                error=error,
+            )
 
-    def _decide(self, messages, classes: list[str], log: SessionLog, uid: str,
-                ) -> tuple[str, float, str]:
+    def _decide(
+        self,
+        messages,
+        classes: list[str],
+        log: SessionLog,
+        uid: str,
+    ) -> tuple[str, float, str]:
         """(class, seconds, "") or ("", seconds, the failure) for one utterance."""
         where = f"{log.where}: utterance '{printable(uid, 40)}': {self.chat.where}"
         t0 = time.perf_counter()
@@ -219,8 +267,10 @@ class LlmMethod:
             return "", time.perf_counter() - t0, self._failed(where, str(e))
         if seconds > self.cfg.slow_s:
             self.stats.slow += 1
-            self.echo(f"note: {where}: slow answer, {seconds:.1f} s (more than "
-                      f"{self.cfg.slow_s:g} s)", err=True)
+            self.echo(
+                f"note: {where}: slow answer, {seconds:.1f} s (more than {self.cfg.slow_s:g} s)",
+                err=True,
+            )
         try:
             return parse_answer(reply, classes), seconds, ""
         except ValueError as e:

@@ -51,8 +51,11 @@ class PromptTemplate:
         else:
             p = Path(path)
             if not p.exists():
-                raise InputError(f"no prompt file '{p}'", "--llm-prompt",
-                                 "give a text file like mhri_replay/prompts/" + DEFAULT_PROMPT)
+                raise InputError(
+                    f"no prompt file '{p}'",
+                    "--llm-prompt",
+                    "give a text file like mhri_replay/prompts/" + DEFAULT_PROMPT,
+                )
             raw, name, where = read_input(p, "prompt file", MAX_PROMPT_BYTES), p.stem, str(p)
         try:
             text = raw.decode("utf-8")
@@ -68,18 +71,27 @@ class PromptTemplate:
             elif current is not None:
                 current.append(line)
             elif line.strip():
-                raise InputError("text before the first [system] or [user] line", where,
-                                 "start the messages with a [system] and a [user] line")
+                raise InputError(
+                    "text before the first [system] or [user] line",
+                    where,
+                    "start the messages with a [system] and a [user] line",
+                )
         if "user" not in sections:
-            raise InputError("the prompt has no [user] section", where,
-                             "see mhri_replay/prompts/" + DEFAULT_PROMPT)
+            raise InputError(
+                "the prompt has no [user] section",
+                where,
+                "see mhri_replay/prompts/" + DEFAULT_PROMPT,
+            )
         system, user = ("\n".join(sections.get(k, [])).strip() for k in ("system", "user"))
         for part in (system, user):
             for m in Template.pattern.finditer(part):
                 key = m.group("named") or m.group("braced")
                 if m.group("invalid") is not None or (key and key not in PLACEHOLDERS):
-                    raise InputError(f"unknown placeholder '{m.group(0)}'", where,
-                                     f"use only ${', $'.join(PLACEHOLDERS)} (and $$ for $)")
+                    raise InputError(
+                        f"unknown placeholder '{m.group(0)}'",
+                        where,
+                        f"use only ${', $'.join(PLACEHOLDERS)} (and $$ for $)",
+                    )
         return cls(name, Template(system), Template(user), hashlib.sha256(raw).hexdigest())
 
 
@@ -97,23 +109,43 @@ def speaker_of(u: Utterance, ann: Annotation | None) -> str:
     return u.speaker or (ann.speaker if ann else None) or "?"
 
 
-def render(template: PromptTemplate, info: SessionInfo, robot: str, classes: list[str],
-           history: list[tuple[Utterance, Annotation | None]],
-           current: tuple[Utterance, Annotation | None], origin_ns: int | None = None,
-           ) -> list[Message]:
+def render(
+    template: PromptTemplate,
+    info: SessionInfo,
+    robot: str,
+    classes: list[str],
+    history: list[tuple[Utterance, Annotation | None]],
+    current: tuple[Utterance, Annotation | None],
+    origin_ns: int | None = None,
+) -> list[Message]:
     """The chat messages for ``current`` given the utterances before it (oldest first;
     the caller bounds how many); times are shown from ``origin_ns`` (default: the first
     utterance shown)."""
-    origin = origin_ns if origin_ns is not None else \
-        (history[0][0].start_ns if history else current[0].start_ns)
-    lines = [f"[{(u.start_ns - origin) / 1e9:.1f} s] {speaker_of(u, a)}: {u.text}"
-             + (f" {gaze_text(a)}" if gaze_text(a) else "") for u, a in history]
-    people = [f"- {p.id}: {'the robot' if p.id == robot else 'a person'}"
-              + (f", {p.name}" if p.name and p.name != p.id else "") for p in info.participants]
+    origin = (
+        origin_ns
+        if origin_ns is not None
+        else (history[0][0].start_ns if history else current[0].start_ns)
+    )
+    lines = [
+        f"[{(u.start_ns - origin) / 1e9:.1f} s] {speaker_of(u, a)}: {u.text}"
+        + (f" {gaze_text(a)}" if gaze_text(a) else "")
+        for u, a in history
+    ]
+    people = [
+        f"- {p.id}: {'the robot' if p.id == robot else 'a person'}"
+        + (f", {p.name}" if p.name and p.name != p.id else "")
+        for p in info.participants
+    ]
     u, a = current
-    values = {"robot": robot, "participants": "\n".join(people),
-              "history": "\n".join(lines) or "(nothing yet)", "speaker": speaker_of(u, a),
-              "utterance": u.text, "gaze": gaze_text(a), "classes": ", ".join(classes)}
+    values = {
+        "robot": robot,
+        "participants": "\n".join(people),
+        "history": "\n".join(lines) or "(nothing yet)",
+        "speaker": speaker_of(u, a),
+        "utterance": u.text,
+        "gaze": gaze_text(a),
+        "classes": ", ".join(classes),
+    }
     messages = [{"role": "user", "content": template.user.substitute(values)}]
     system = template.system.substitute(values)
     return ([{"role": "system", "content": system}] if system else []) + messages
@@ -126,8 +158,12 @@ def answer_schema(classes: list[str]) -> dict:
     """The JSON schema of an answer: {"respond_to": one of ``classes``}. Sent as an
     OpenAI ``response_format`` (structured output), so a server that supports it (this
     project's, llama.cpp's, vLLM's) can only answer with a class."""
-    return {"type": "object", "properties": {ANSWER_FIELD: {"type": "string", "enum": classes}},
-            "required": [ANSWER_FIELD], "additionalProperties": False}
+    return {
+        "type": "object",
+        "properties": {ANSWER_FIELD: {"type": "string", "enum": classes}},
+        "required": [ANSWER_FIELD],
+        "additionalProperties": False,
+    }
 
 
 def schema_choices(schema: object) -> list[str] | None:
@@ -137,7 +173,7 @@ def schema_choices(schema: object) -> list[str] | None:
         return None
     props = schema.get("properties")
     if schema.get("type") == "object" and isinstance(props, dict) and len(props) == 1:
-        (key, inner), = props.items()
+        ((key, inner),) = props.items()
         # One level: the property is a string enum itself (a schema of 150 nested objects
         # would cost minutes of work for nothing the LLM method asks).
         if not isinstance(inner, dict) or inner.get("type") != "string":
@@ -145,8 +181,12 @@ def schema_choices(schema: object) -> list[str] | None:
         values = schema_choices(inner)
         return None if values is None else [json.dumps({key: json.loads(v)}) for v in values]
     enum = schema.get("enum")
-    if schema.get("type") == "string" and isinstance(enum, list) and enum and \
-            all(isinstance(v, str) for v in enum):
+    if (
+        schema.get("type") == "string"
+        and isinstance(enum, list)
+        and enum
+        and all(isinstance(v, str) for v in enum)
+    ):
         return [json.dumps(v) for v in enum]
     return None
 
@@ -165,17 +205,18 @@ def parse_answer(reply: str, classes: list[str]) -> str:
             d = json.loads(reply)
         except (ValueError, RecursionError):
             raise ValueError(f"unparseable answer: {shown!r} is not JSON") from None
-        if not (isinstance(d, dict) and list(d) == [ANSWER_FIELD]
-                and isinstance(d[ANSWER_FIELD], str)):
-            raise ValueError(f"unparseable answer: {shown!r} is not "
-                             f'{{"{ANSWER_FIELD}": ...}}')
+        if not (
+            isinstance(d, dict) and list(d) == [ANSWER_FIELD] and isinstance(d[ANSWER_FIELD], str)
+        ):
+            raise ValueError(f'unparseable answer: {shown!r} is not {{"{ANSWER_FIELD}": ...}}')
         reply = d[ANSWER_FIELD]
     m = _DECORATION.match(reply)
     core = m.group(1) if m else reply
     if not core:
         raise ValueError("unparseable answer: the reply is empty")
-    by_key = {frozenset(c.lower().split("+")) if c != NONE_ANSWER else frozenset(): c
-              for c in classes}
+    by_key = {
+        frozenset(c.lower().split("+")) if c != NONE_ANSWER else frozenset(): c for c in classes
+    }
     words = core.lower()
     if words == NONE_ANSWER:
         return NONE_ANSWER

@@ -89,22 +89,35 @@ def response_choices(body: dict[str, Any]) -> list[str] | None:
     rf = body.get("response_format")
     if rf is None or (isinstance(rf, dict) and rf.get("type") == "text"):
         return None
-    if not (isinstance(rf, dict) and rf.get("type") == "json_schema"
-            and isinstance(rf.get("json_schema"), dict)):
-        raise BadRequest(400, "response_format must be {type: text} or {type: json_schema, "
-                              "json_schema: {schema: ...}}")
+    if not (
+        isinstance(rf, dict)
+        and rf.get("type") == "json_schema"
+        and isinstance(rf.get("json_schema"), dict)
+    ):
+        raise BadRequest(
+            400,
+            "response_format must be {type: text} or {type: json_schema, "
+            "json_schema: {schema: ...}}",
+        )
     choices = schema_choices(rf["json_schema"].get("schema"))
     if choices is None:
-        raise BadRequest(400, "this server follows only a string enum schema, or an object "
-                              "with one string enum property")
+        raise BadRequest(
+            400,
+            "this server follows only a string enum schema, or an object "
+            "with one string enum property",
+        )
     if len(choices) > MAX_CHOICES or any(len(_answer(c)) > MAX_CHOICE_CHARS for c in choices):
-        raise BadRequest(413, f"the schema's enum may list at most {MAX_CHOICES} answers of "
-                              f"at most {MAX_CHOICE_CHARS} characters")
+        raise BadRequest(
+            413,
+            f"the schema's enum may list at most {MAX_CHOICES} answers of "
+            f"at most {MAX_CHOICE_CHARS} characters",
+        )
     return choices
 
 
-def check_request(body: dict[str, Any], served: str
-                  ) -> tuple[list[dict[str, str]], int, list[str] | None]:
+def check_request(
+    body: dict[str, Any], served: str
+) -> tuple[list[dict[str, str]], int, list[str] | None]:
     """(messages, max new tokens, the allowed answers) of a chat completion request;
     BadRequest otherwise."""
     if not isinstance(body, dict):
@@ -118,15 +131,20 @@ def check_request(body: dict[str, Any], served: str
     if not isinstance(messages, list) or not 1 <= len(messages) <= MAX_MESSAGES:
         raise BadRequest(400, f"messages must be a list of 1..{MAX_MESSAGES} messages")
     for m in messages:
-        if not (isinstance(m, dict) and m.get("role") in ROLES
-                and isinstance(m.get("content"), str)):
-            raise BadRequest(400, f"each message needs a role ({', '.join(ROLES)}) and a "
-                                  "text content")
+        if not (
+            isinstance(m, dict) and m.get("role") in ROLES and isinstance(m.get("content"), str)
+        ):
+            raise BadRequest(
+                400, f"each message needs a role ({', '.join(ROLES)}) and a text content"
+            )
     n = body.get("max_tokens", body.get("max_completion_tokens", DEFAULT_NEW_TOKENS))
     if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_NEW_TOKENS:
         raise BadRequest(400, f"max_tokens must be an integer in 1..{MAX_NEW_TOKENS}")
-    return ([{"role": m["role"], "content": m["content"]} for m in messages], n,
-            response_choices(body))
+    return (
+        [{"role": m["role"], "content": m["content"]} for m in messages],
+        n,
+        response_choices(body),
+    )
 
 
 def allowed_host(host: str | None, port: int) -> bool:
@@ -139,6 +157,7 @@ def socket_owner(local: tuple[str, int], remote: tuple[str, int]) -> int | None:
     """The user id that owns the client end of a loopback TCP connection (the line of
     /proc/net/tcp whose local address is the client's ``remote`` and whose remote
     address is this server's ``local``); None where it cannot be told."""
+
     def hexaddr(addr: tuple[str, int]) -> str:
         ip = socket.inet_aton(addr[0])
         return f"{int.from_bytes(ip, 'little'):08X}:{addr[1]:04X}"
@@ -172,8 +191,13 @@ class ChatServer(ThreadingHTTPServer):
 
     daemon_threads = True
 
-    def __init__(self, chat: LocalChat, port: int, max_prompt_tokens: int = MAX_PROMPT_TOKENS,
-                 request_timeout_s: float = REQUEST_TIMEOUT_S):
+    def __init__(
+        self,
+        chat: LocalChat,
+        port: int,
+        max_prompt_tokens: int = MAX_PROMPT_TOKENS,
+        request_timeout_s: float = REQUEST_TIMEOUT_S,
+    ):
         self.chat = chat
         self.max_prompt_tokens = max_prompt_tokens
         self.request_timeout_s = request_timeout_s
@@ -190,8 +214,11 @@ class ChatServer(ThreadingHTTPServer):
         """The idle slot to close for a newcomer of ``peer``, or None: the peer's own
         longest idle when it holds its share, else anyone's longest idle."""
         mine = [s for s in self.slots.values() if s.peer == peer]
-        pool = mine if len(mine) >= MAX_PEER_CONNECTIONS else (
-            list(self.slots.values()) if len(self.slots) >= MAX_CONNECTIONS else None)
+        pool = (
+            mine
+            if len(mine) >= MAX_PEER_CONNECTIONS
+            else (list(self.slots.values()) if len(self.slots) >= MAX_CONNECTIONS else None)
+        )
         if pool is None:
             return None
         idle = [s for s in pool if s.idle_since is not None]
@@ -199,8 +226,10 @@ class ChatServer(ThreadingHTTPServer):
 
     def _admit(self, request: socket.socket, peer: tuple[str, int | None]) -> bool:
         with self.lock:
-            full = len(self.slots) >= MAX_CONNECTIONS or sum(
-                s.peer == peer for s in self.slots.values()) >= MAX_PEER_CONNECTIONS
+            full = (
+                len(self.slots) >= MAX_CONNECTIONS
+                or sum(s.peer == peer for s in self.slots.values()) >= MAX_PEER_CONNECTIONS
+            )
             if full:
                 victim = self._victim(peer)
                 if victim is None:
@@ -216,12 +245,21 @@ class ChatServer(ThreadingHTTPServer):
 
     def _refuse(self, request: socket.socket) -> None:
         """503 with Retry-After, then the connection closed."""
-        body = json.dumps({"error": {"message": f"all {MAX_CONNECTIONS} connections are busy; "
-                                                f"retry after {RETRY_AFTER_S} s",
-                                     "type": "server_busy", "code": 503}}).encode()
-        head = (f"HTTP/1.1 503 Service Unavailable\r\nRetry-After: {RETRY_AFTER_S}\r\n"
-                f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
-                "Connection: close\r\n\r\n").encode()
+        body = json.dumps(
+            {
+                "error": {
+                    "message": f"all {MAX_CONNECTIONS} connections are busy; "
+                    f"retry after {RETRY_AFTER_S} s",
+                    "type": "server_busy",
+                    "code": 503,
+                }
+            }
+        ).encode()
+        head = (
+            f"HTTP/1.1 503 Service Unavailable\r\nRetry-After: {RETRY_AFTER_S}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
+            "Connection: close\r\n\r\n"
+        ).encode()
         with contextlib.suppress(OSError):
             request.settimeout(1.0)  # a reply of a few hundred bytes: the buffer takes it
             request.sendall(head + body)
@@ -323,8 +361,9 @@ class ChatHandler(BaseHTTPRequestHandler):
             self.wfile.write(data)
 
     def _error(self, status: int, message: str) -> None:
-        self._send(status, {"error": {"message": message, "type": "invalid_request_error",
-                                      "code": status}})
+        self._send(
+            status, {"error": {"message": message, "type": "invalid_request_error", "code": status}}
+        )
 
     # -- the checks, in order --------------------------------------------------------------
     def _foreign(self) -> bool:
@@ -335,8 +374,10 @@ class ChatHandler(BaseHTTPRequestHandler):
         if not allowed_host(self.headers.get("Host"), port):
             self._error(403, f"the Host header must be 127.0.0.1:{port} or localhost:{port}")
             return True
-        if origin is not None and not (origin.startswith("http://") and allowed_host(
-                origin.removeprefix("http://").rstrip("/"), port)):
+        if origin is not None and not (
+            origin.startswith("http://")
+            and allowed_host(origin.removeprefix("http://").rstrip("/"), port)
+        ):
             self._error(403, "requests from web pages are not served")
             return True
         return False
@@ -381,29 +422,40 @@ class ChatHandler(BaseHTTPRequestHandler):
         chars = sum(len(m["content"]) for m in request[0])
         limit = self.server.max_prompt_tokens
         if chars > CHARS_PER_TOKEN * limit:
-            self._error(413, f"the prompt is {chars:,} characters, more than {limit} tokens "
-                             "can be")
+            self._error(413, f"the prompt is {chars:,} characters, more than {limit} tokens can be")
             return None
         return request
 
-    def _generate(self, messages: list[dict[str, str]], max_tokens: int,
-                  choices: list[str] | None, deadline: float) -> tuple[str, str, int] | None:
+    def _generate(
+        self,
+        messages: list[dict[str, str]],
+        max_tokens: int,
+        choices: list[str] | None,
+        deadline: float,
+    ) -> tuple[str, str, int] | None:
         """(text, finish reason, prompt tokens), after a bounded wait for the model."""
         srv = self.server
         if not srv.waiting.acquire(blocking=False):
             self._error(503, f"{MAX_WAITING} requests are waiting already; try again later")
             return None
         try:
-            return srv.chat.generate(messages, max_tokens, choices, srv.max_prompt_tokens,
-                                     deadline, self._gone)
+            return srv.chat.generate(
+                messages, max_tokens, choices, srv.max_prompt_tokens, deadline, self._gone
+            )
         except ClientGone:
             return None  # nobody is waiting for the answer
         except PromptTooLong as e:
-            self._error(413, f"the prompt is {e.args[0]} tokens, more than the "
-                             f"{srv.max_prompt_tokens} this server takes")
+            self._error(
+                413,
+                f"the prompt is {e.args[0]} tokens, more than the "
+                f"{srv.max_prompt_tokens} this server takes",
+            )
         except TimeoutError:
-            self._error(503, f"the model was busy for the whole {srv.request_timeout_s:g} s "
-                             "deadline; try again later")
+            self._error(
+                503,
+                f"the model was busy for the whole {srv.request_timeout_s:g} s "
+                "deadline; try again later",
+            )
         finally:
             srv.waiting.release()
         return None
@@ -416,8 +468,15 @@ class ChatHandler(BaseHTTPRequestHandler):
         if self.path.rstrip("/") != "/v1/models":
             self._error(404, f"no such path {self.path}; try /v1/models")
             return
-        self._send(200, {"object": "list", "data": [
-            {"id": self.server.chat.name, "object": "model", "owned_by": "mhri-replay"}]})
+        self._send(
+            200,
+            {
+                "object": "list",
+                "data": [
+                    {"id": self.server.chat.name, "object": "model", "owned_by": "mhri-replay"}
+                ],
+            },
+        )
 
     def do_POST(self) -> None:  # noqa: N802 (stdlib name)
         deadline = time.monotonic() + self.server.request_timeout_s
@@ -430,26 +489,46 @@ class ChatHandler(BaseHTTPRequestHandler):
         text, finish, n_prompt = answer
         chat = self.server.chat
         n_out = len(chat.tokenizer.encode(text, add_special_tokens=False))
-        self._send(200, {
-            "id": f"chatcmpl-{uuid.uuid4().hex[:24]}", "object": "chat.completion",
-            "created": int(time.time()), "model": chat.name,
-            "choices": [{"index": 0, "message": {"role": "assistant", "content": text},
-                         "finish_reason": finish}],
-            "usage": {"prompt_tokens": n_prompt, "completion_tokens": n_out,
-                      "total_tokens": n_prompt + n_out}})
+        self._send(
+            200,
+            {
+                "id": f"chatcmpl-{uuid.uuid4().hex[:24]}",
+                "object": "chat.completion",
+                "created": int(time.time()),
+                "model": chat.name,
+                "choices": [
+                    {
+                        "index": 0,
+                        "message": {"role": "assistant", "content": text},
+                        "finish_reason": finish,
+                    }
+                ],
+                "usage": {
+                    "prompt_tokens": n_prompt,
+                    "completion_tokens": n_out,
+                    "total_tokens": n_prompt + n_out,
+                },
+            },
+        )
 
 
-def serve(chat: LocalChat, port: int, echo: Callable[[str], Any] = print,
-          max_prompt_tokens: int = MAX_PROMPT_TOKENS,
-          request_timeout_s: float = REQUEST_TIMEOUT_S) -> None:
+def serve(
+    chat: LocalChat,
+    port: int,
+    echo: Callable[[str], Any] = print,
+    max_prompt_tokens: int = MAX_PROMPT_TOKENS,
+    request_timeout_s: float = REQUEST_TIMEOUT_S,
+) -> None:
     """Serve ``chat`` on 127.0.0.1:``port`` (0: a free port) until interrupted."""
     try:
         server = ChatServer(chat, port, max_prompt_tokens, request_timeout_s)
     except OSError as e:
-        raise LlmError(f"cannot listen on {HOST}:{port} ({e.strerror or e})", "--port",
-                       "choose a free port, or 0 for any") from None
-    echo(f"serving {chat.name} on http://{HOST}:{server.server_address[1]}/v1 "
-         f"(Ctrl-C stops)")
+        raise LlmError(
+            f"cannot listen on {HOST}:{port} ({e.strerror or e})",
+            "--port",
+            "choose a free port, or 0 for any",
+        ) from None
+    echo(f"serving {chat.name} on http://{HOST}:{server.server_address[1]}/v1 (Ctrl-C stops)")
     try:
         server.serve_forever()
     except KeyboardInterrupt:
@@ -458,5 +537,13 @@ def serve(chat: LocalChat, port: int, echo: Callable[[str], Any] = print,
         server.server_close()
 
 
-__all__ = ["ChatHandler", "ChatServer", "MAX_CONNECTIONS", "MAX_PEER_CONNECTIONS",
-           "READ_TIMEOUT_S", "check_request", "response_choices", "serve"]
+__all__ = [
+    "ChatHandler",
+    "ChatServer",
+    "MAX_CONNECTIONS",
+    "MAX_PEER_CONNECTIONS",
+    "READ_TIMEOUT_S",
+    "check_request",
+    "response_choices",
+    "serve",
+]

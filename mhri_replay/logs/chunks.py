@@ -86,8 +86,9 @@ class ChunkContents:
     records: list[tuple[int, Any]]  # (opcode, Schema | Channel | (channel id, log time, data))
 
 
-def read_record(f: IO[bytes], pos: int, end: int, wanted: frozenset[int] | None = None
-                ) -> tuple[int, int, bytes]:
+def read_record(
+    f: IO[bytes], pos: int, end: int, wanted: frozenset[int] | None = None
+) -> tuple[int, int, bytes]:
     """(opcode, length, body) of the record at ``pos``, which must fit in [pos, end) of
     ``f`` (a file or an mmap); the body of a record whose opcode is not ``wanted`` is
     skipped unread (b"")."""
@@ -97,8 +98,10 @@ def read_record(f: IO[bytes], pos: int, end: int, wanted: frozenset[int] | None 
         raise Cut("the file ends inside a record header", pos)
     opcode, length = head[0], U64.unpack_from(head, 1)[0]
     if length > end - pos - RECORD_HEAD:
-        raise Cut(f"record 0x{opcode:02x} claims {length} bytes; only "
-                  f"{end - pos - RECORD_HEAD} are left", pos)
+        raise Cut(
+            f"record 0x{opcode:02x} claims {length} bytes; only {end - pos - RECORD_HEAD} are left",
+            pos,
+        )
     if wanted is not None and opcode not in wanted:
         return opcode, length, b""
     body = f.read(length)
@@ -107,8 +110,9 @@ def read_record(f: IO[bytes], pos: int, end: int, wanted: frozenset[int] | None 
     return opcode, length, body
 
 
-def iter_records(f: IO[bytes], start: int, end: int,
-                 wanted: frozenset[int] | None = None) -> Iterator[tuple[int, int, bytes]]:
+def iter_records(
+    f: IO[bytes], start: int, end: int, wanted: frozenset[int] | None = None
+) -> Iterator[tuple[int, int, bytes]]:
     """Yield (offset, opcode, body) for the records in [start, end) of ``f``. Bodies of
     records whose opcode is not ``wanted`` are skipped unread (and yielded as b"")."""
     pos = start
@@ -139,15 +143,19 @@ def parse_record(cls: type, body: bytes, offset: int) -> Any:
 
 def decompress(compression: str, data: bytes, size: int, offset: int) -> bytes:
     if size > MAX_CHUNK_BYTES:
-        raise Damaged(f"chunk claims {size} bytes uncompressed, over the "
-                      f"{MAX_CHUNK_BYTES} byte limit", offset)
+        raise Damaged(
+            f"chunk claims {size} bytes uncompressed, over the {MAX_CHUNK_BYTES} byte limit", offset
+        )
     if compression == "":
         return data
     if compression == "lz4":
         return _decompress_lz4(data, size, offset)
     if compression not in COMPRESSIONS:
-        raise Unsupported(f"chunk compression '{compression}' is not one of MCAP's "
-                          f"({', '.join(filter(None, COMPRESSIONS))})", offset)
+        raise Unsupported(
+            f"chunk compression '{compression}' is not one of MCAP's "
+            f"({', '.join(filter(None, COMPRESSIONS))})",
+            offset,
+        )
     import zstandard
 
     try:
@@ -189,7 +197,7 @@ def parse_chunk(body: bytes, offset: int) -> ChunkContents:
     if clen > n - pos - 8:
         raise Damaged("chunk compression name runs past the record", offset)
     try:
-        compression = body[pos:pos + clen].decode()
+        compression = body[pos : pos + clen].decode()
     except UnicodeDecodeError:
         raise Damaged("chunk compression name is not UTF-8", offset) from None
     pos += clen
@@ -218,12 +226,13 @@ def parse_chunk(body: bytes, offset: int) -> ChunkContents:
             channel_id, _seq, log_time, _pub = MESSAGE_HEAD.unpack_from(data, pos)
             if not start_ns <= log_time <= end_ns:
                 raise Damaged("message log time lies outside its chunk's time range", offset)
-            records.append((OP_MESSAGE, (channel_id, log_time,
-                                         data[pos + MESSAGE_HEAD.size:pos + length])))
+            records.append(
+                (OP_MESSAGE, (channel_id, log_time, data[pos + MESSAGE_HEAD.size : pos + length]))
+            )
         elif opcode == OP_SCHEMA:
-            records.append((opcode, parse_record(Schema, data[pos:pos + length], offset)))
+            records.append((opcode, parse_record(Schema, data[pos : pos + length], offset)))
         elif opcode == OP_CHANNEL:
-            records.append((opcode, parse_record(Channel, data[pos:pos + length], offset)))
+            records.append((opcode, parse_record(Channel, data[pos : pos + length], offset)))
         pos += length
     return ChunkContents(start_ns, end_ns, records)
 

@@ -61,16 +61,22 @@ def remote_timeout_s() -> float:
     except ValueError:
         value = -1.0
     if not 0 < value <= 3600:
-        raise InputError(f"MHRI_REMOTE_TIMEOUT={raw!r} is not a number of seconds in (0, 3600]",
-                         "MHRI_REMOTE_TIMEOUT", "unset it, or give e.g. 30")
+        raise InputError(
+            f"MHRI_REMOTE_TIMEOUT={raw!r} is not a number of seconds in (0, 3600]",
+            "MHRI_REMOTE_TIMEOUT",
+            "unset it, or give e.g. 30",
+        )
     return value
 
 
 def _check_scheme(spec: str, where: str = "corpus") -> None:
     scheme = spec.split("://", 1)[0].lower()
     if scheme not in REMOTE_SCHEMES:
-        raise InputError(f"the URI scheme '{printable(scheme, 20)}' is not supported", where,
-                         f"give a local path, or a URI of {', '.join(REMOTE_SCHEMES)}")
+        raise InputError(
+            f"the URI scheme '{printable(scheme, 20)}' is not supported",
+            where,
+            f"give a local path, or a URI of {', '.join(REMOTE_SCHEMES)}",
+        )
 
 
 def _local(fs) -> bool:
@@ -90,13 +96,22 @@ def _filesystem(spec: str):
     try:
         fs, path = pafs.FileSystem.from_uri(spec)
     except (ValueError, NotImplementedError, OSError) as e:  # pyarrow.ArrowInvalid is a ValueError
-        raise InputError(f"not a filesystem path pyarrow can open ({e})", spec,
-                         "give a local path or a URI such as s3://bucket/folder/") from None
+        raise InputError(
+            f"not a filesystem path pyarrow can open ({e})",
+            spec,
+            "give a local path or a URI such as s3://bucket/folder/",
+        ) from None
     if isinstance(fs, pafs.S3FileSystem):
         options = fs.__reduce__()[1][0]  # what the URI set: region, endpoint, scheme, ...
         t = remote_timeout_s()
-        fs = pafs.S3FileSystem(**{**options, "connect_timeout": t, "request_timeout": t,
-                                  "retry_strategy": pafs.AwsStandardS3RetryStrategy(1)})
+        fs = pafs.S3FileSystem(
+            **{
+                **options,
+                "connect_timeout": t,
+                "request_timeout": t,
+                "retry_strategy": pafs.AwsStandardS3RetryStrategy(1),
+            }
+        )
     return fs, path
 
 
@@ -114,8 +129,11 @@ def _list_dir(fs, path: str, pattern: str = "*" + LOG_SUFFIX) -> list[str]:
     import pyarrow.fs as pafs
 
     infos = fs.get_file_info(pafs.FileSelector(path, recursive=False))
-    return sorted(i.path for i in infos
-                  if i.type == pafs.FileType.File and fnmatch.fnmatch(i.base_name, pattern))
+    return sorted(
+        i.path
+        for i in infos
+        if i.type == pafs.FileType.File and fnmatch.fnmatch(i.base_name, pattern)
+    )
 
 
 def _read_list(fs, path: str, spec: str) -> list[str]:
@@ -126,31 +144,43 @@ def _read_list(fs, path: str, spec: str) -> list[str]:
     if not _local(fs):
         size = fs.get_file_info(path).size
         if size is None or size > MAX_LIST_BYTES:
-            raise InputError(f"list file of {size} bytes (at most {MAX_LIST_BYTES})", spec,
-                             "a list file names one log a line; give the logs or a folder")
+            raise InputError(
+                f"list file of {size} bytes (at most {MAX_LIST_BYTES})",
+                spec,
+                "a list file names one log a line; give the logs or a folder",
+            )
         with fs.open_input_stream(path) as f:
             raw = f.read(MAX_LIST_BYTES + 1)
         if len(raw) > MAX_LIST_BYTES:
-            raise InputError(f"list file of more than {MAX_LIST_BYTES} bytes", spec,
-                             "a list file names one log a line; give the logs or a folder")
+            raise InputError(
+                f"list file of more than {MAX_LIST_BYTES} bytes",
+                spec,
+                "a list file names one log a line; give the logs or a folder",
+            )
     else:
         raw = read_input(path, "list file", MAX_LIST_BYTES)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
-        raise InputError("list file is not UTF-8 text", spec,
-                         "a list file names one log a line") from None
+        raise InputError(
+            "list file is not UTF-8 text", spec, "a list file names one log a line"
+        ) from None
     base = posixpath.dirname(path) if is_uri(spec) else os.path.dirname(path)
     out = []
     for number, line in enumerate(text.splitlines(), 1):
         entry = line.split("#", 1)[0].strip()
         if not entry:
             continue
-        if "\0" in entry or len(entry) > MAX_ENTRY_CHARS \
-                or not entry.partition("?")[0].endswith(LOG_SUFFIX):
-            raise InputError(f"line {number} of the list file is not the path of a "
-                             f"{LOG_SUFFIX} log (not shown)", spec,
-                             "a list file names one .mcap log a line; '#' starts a comment")
+        if (
+            "\0" in entry
+            or len(entry) > MAX_ENTRY_CHARS
+            or not entry.partition("?")[0].endswith(LOG_SUFFIX)
+        ):
+            raise InputError(
+                f"line {number} of the list file is not the path of a {LOG_SUFFIX} log (not shown)",
+                spec,
+                "a list file names one .mcap log a line; '#' starts a comment",
+            )
         if is_uri(entry):
             _check_scheme(entry, f"{spec}: line {number}")
             out.append(entry)
@@ -169,8 +199,11 @@ def _glob_uri(spec: str) -> list[str]:
     path, _, query = rest.partition("?")
     parent, pattern = path.rsplit("/", 1) if "/" in path else ("", path)
     if GLOB_CHARS & set(parent):
-        raise InputError("a remote glob may have wildcards in its last part only", spec,
-                         "list the folders, or give a list file")
+        raise InputError(
+            "a remote glob may have wildcards in its last part only",
+            spec,
+            "list the folders, or give a list file",
+        )
     fs, folder = _filesystem(f"{scheme}://{parent}/" + (f"?{query}" if query else ""))
     return [_uri(spec, p) for p in _list_dir(fs, folder, pattern)]
 
@@ -181,8 +214,11 @@ def _expand(spec: str) -> list[str]:
     if is_uri(spec) and GLOB_CHARS & set(spec.split("://", 1)[1].partition("?")[0]):
         found = _glob_uri(spec)
     elif not is_uri(spec) and GLOB_CHARS & set(spec):
-        found = sorted(p for p in glob.glob(os.path.abspath(os.path.expanduser(spec)),
-                                            recursive=True) if os.path.isfile(p))
+        found = sorted(
+            p
+            for p in glob.glob(os.path.abspath(os.path.expanduser(spec)), recursive=True)
+            if os.path.isfile(p)
+        )
     else:
         found = None
     if found is not None:
@@ -209,13 +245,19 @@ def resolve_corpus(specs: Sequence[str]) -> list[str]:
     seen: dict[str, None] = {}
     for spec in map(str, specs):
         if "\0" in spec:
-            raise InputError("a corpus path holds a NUL byte", printable(spec, 200),
-                             "give the path of a log, a folder, a glob or a list file")
+            raise InputError(
+                "a corpus path holds a NUL byte",
+                printable(spec, 200),
+                "give the path of a log, a folder, a glob or a list file",
+            )
         try:
             entries = _expand(spec)
         except OSError as e:  # a store that cannot be listed or read: network, credentials
-            raise InputError(f"cannot read the corpus ({' '.join(str(e).split())})", spec,
-                             "check the path, and for a store its URI and credentials") from None
+            raise InputError(
+                f"cannot read the corpus ({' '.join(str(e).split())})",
+                spec,
+                "check the path, and for a store its URI and credentials",
+            ) from None
         for entry in entries:
             seen.setdefault(entry, None)
     if not seen:
@@ -257,13 +299,18 @@ def local_log(entry: str) -> Iterator[Path]:
                 while block := src.read(FETCH_CHUNK):
                     dst.write(block)
                     if time.monotonic() > deadline:
-                        raise LogError("the store sends the log too slowly: it was not "
-                                       f"fetched within {deadline - started:.0f} s", entry,
-                                       "check the store's network; MHRI_REMOTE_TIMEOUT "
-                                       "sets the deadline")
+                        raise LogError(
+                            "the store sends the log too slowly: it was not "
+                            f"fetched within {deadline - started:.0f} s",
+                            entry,
+                            "check the store's network; MHRI_REMOTE_TIMEOUT sets the deadline",
+                        )
         except OSError as e:
-            raise LogError(f"cannot fetch the log ({e})", entry,
-                           "check the URI and the credentials of its store") from None
+            raise LogError(
+                f"cannot fetch the log ({e})",
+                entry,
+                "check the URI and the credentials of its store",
+            ) from None
         yield Path(tmp)
     finally:
         Path(tmp).unlink(missing_ok=True)

@@ -29,14 +29,24 @@ from mhri_replay.core.limits import MAX_IMAGE_SIDE
 
 UNASSIGNED = "?"
 # Box outline and label colours, RGBA in [0, 1]: one per track, cycling.
-_COLORS = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.58, 0.4, 0.74), (0.09, 0.75, 0.81),
-           (0.74, 0.74, 0.13))
+_COLORS = (
+    (0.12, 0.47, 0.71),
+    (1.0, 0.5, 0.05),
+    (0.58, 0.4, 0.74),
+    (0.09, 0.75, 0.81),
+    (0.74, 0.74, 0.13),
+)
 # A frame holds at most this many faces; more means a damaged or foreign message.
 MAX_FACES = 64
 # The five landmarks of a face, in the order the detector gives them (libfacedetection):
 # left and right as seen in the image.
-LANDMARKS = ("eye (image left)", "eye (image right)", "nose tip", "mouth corner (image left)",
-             "mouth corner (image right)")
+LANDMARKS = (
+    "eye (image left)",
+    "eye (image right)",
+    "nose tip",
+    "mouth corner (image left)",
+    "mouth corner (image right)",
+)
 N_LANDMARKS = len(LANDMARKS)
 PART_LANDMARKS = "landmarks"
 # A face's corners and landmarks lie in the frame, or up to a frame's width beyond its
@@ -111,8 +121,11 @@ def encode_faces(t_ns: int, boxes: list[FaceBox]) -> bytes:
     msg = ImageAnnotations()
     for b in boxes:
         r, g, bl = _COLORS[b.track % len(_COLORS)]
-        meta = (("participant", b.participant or UNASSIGNED), ("track", str(b.track)),
-                ("score", f"{b.score:.3f}"))
+        meta = (
+            ("participant", b.participant or UNASSIGNED),
+            ("track", str(b.track)),
+            ("score", f"{b.score:.3f}"),
+        )
         p = msg.points.add(type=PointsAnnotation.Type.LINE_LOOP, thickness=2.0)
         p.timestamp.FromNanoseconds(t_ns)
         for x, y in ((b.x, b.y), (b.x + b.w, b.y), (b.x + b.w, b.y + b.h), (b.x, b.y + b.h)):
@@ -146,11 +159,17 @@ def decode_faces(data: bytes, where: str) -> list[FaceBox]:
     try:
         msg.ParseFromString(data)
     except (DecodeError, RuntimeError, ValueError) as e:
-        raise LogError(f"message does not match {SCHEMA_IMAGE_ANNOTATIONS} ({e})", where,
-                       "the log is damaged or was written by another tool") from None
+        raise LogError(
+            f"message does not match {SCHEMA_IMAGE_ANNOTATIONS} ({e})",
+            where,
+            "the log is damaged or was written by another tool",
+        ) from None
     if len(msg.points) > 2 * MAX_FACES:
-        raise LogError(f"{len(msg.points)} face annotations in one frame (at most "
-                       f"{2 * MAX_FACES}: {MAX_FACES} faces)", where)
+        raise LogError(
+            f"{len(msg.points)} face annotations in one frame (at most "
+            f"{2 * MAX_FACES}: {MAX_FACES} faces)",
+            where,
+        )
     boxes: list[tuple] = []  # FaceBox's fields but the landmarks, which may come after
     landmarks: dict[int, tuple[float, ...]] = {}
     for k, p in enumerate(msg.points):
@@ -159,26 +178,45 @@ def decode_faces(data: bytes, where: str) -> list[FaceBox]:
         try:
             track, score = int(meta["track"]), float(meta.get("score", "1"))
         except (KeyError, ValueError):
-            raise LogError(f"face {k} has no usable 'track' metadata", where,
-                           "see docs/log-format.md, 'Faces'") from None
+            raise LogError(
+                f"face {k} has no usable 'track' metadata", where, "see docs/log-format.md, 'Faces'"
+            ) from None
         if not 0 <= track <= MAX_TRACK:
-            raise LogError(f"face {k} has a track id out of 0..{MAX_TRACK}", where,
-                           "see docs/log-format.md, 'Faces'")
+            raise LogError(
+                f"face {k} has a track id out of 0..{MAX_TRACK}",
+                where,
+                "see docs/log-format.md, 'Faces'",
+            )
         if meta.get("part") == PART_LANDMARKS:
             if len(xs) != N_LANDMARKS or not _in_frame(xs + ys):
-                raise LogError(f"the landmarks of face {k} are not {N_LANDMARKS} finite points "
-                               f"within {MAX_FACE_COORD} pixels of the frame", where,
-                               "see docs/log-format.md, 'Faces'")
+                raise LogError(
+                    f"the landmarks of face {k} are not {N_LANDMARKS} finite points "
+                    f"within {MAX_FACE_COORD} pixels of the frame",
+                    where,
+                    "see docs/log-format.md, 'Faces'",
+                )
             landmarks[track] = tuple(v for xy in zip(xs, ys, strict=True) for v in xy)
             continue
         if len(xs) != 4 or not _in_frame(xs + ys) or not 0 <= score <= 1:
-            raise LogError(f"face {k} is not a box of four finite corners within "
-                           f"{MAX_FACE_COORD} pixels of the frame with a score in [0, 1]",
-                           where, "see docs/log-format.md, 'Faces'")
+            raise LogError(
+                f"face {k} is not a box of four finite corners within "
+                f"{MAX_FACE_COORD} pixels of the frame with a score in [0, 1]",
+                where,
+                "see docs/log-format.md, 'Faces'",
+            )
         participant = meta.get("participant", UNASSIGNED)
         x0, y0 = min(xs), min(ys)
-        boxes.append((track, None if participant == UNASSIGNED else participant,
-                      x0, y0, max(xs) - x0, max(ys) - y0, score))
+        boxes.append(
+            (
+                track,
+                None if participant == UNASSIGNED else participant,
+                x0,
+                y0,
+                max(xs) - x0,
+                max(ys) - y0,
+                score,
+            )
+        )
     if len(boxes) > MAX_FACES:
         raise LogError(f"{len(boxes)} faces in one frame (at most {MAX_FACES})", where)
     return [FaceBox(*b, landmarks.get(b[0])) for b in boxes]

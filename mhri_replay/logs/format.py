@@ -47,8 +47,12 @@ from mhri_replay.core.vocabulary import GAZE_CATEGORIES, GAZE_NONE
 
 _PARTICIPANT_ID = {"type": "string", "pattern": "^[A-Za-z0-9_.-]{1,32}$"}
 _TIME_NS = {"type": "integer", "minimum": 0, "maximum": MAX_TIME_NS}
-_IDS = {"type": "array", "items": _PARTICIPANT_ID, "uniqueItems": True,
-        "maxItems": MAX_PARTICIPANTS}
+_IDS = {
+    "type": "array",
+    "items": _PARTICIPANT_ID,
+    "uniqueItems": True,
+    "maxItems": MAX_PARTICIPANTS,
+}
 _LABEL = {"type": "string", "maxLength": MAX_LABEL_CHARS}
 
 UTTERANCE_SCHEMA: dict[str, Any] = {
@@ -57,16 +61,21 @@ UTTERANCE_SCHEMA: dict[str, Any] = {
     "description": "One utterance of the transcript. Times in ns since the Unix epoch.",
     "type": "object",
     "properties": {
-        "id": {"type": "string", "minLength": 1, "maxLength": MAX_LABEL_CHARS,
-               "description": "unique in the session"},
+        "id": {
+            "type": "string",
+            "minLength": 1,
+            "maxLength": MAX_LABEL_CHARS,
+            "description": "unique in the session",
+        },
         "start_ns": _TIME_NS,
         "end_ns": _TIME_NS,
-        "speaker": {"oneOf": [_PARTICIPANT_ID, {"type": "null"}],
-                    "description": "participant id, null if not known"},
+        "speaker": {
+            "oneOf": [_PARTICIPANT_ID, {"type": "null"}],
+            "description": "participant id, null if not known",
+        },
         "text": {"type": "string", "maxLength": MAX_UTTERANCE_CHARS},
         "source": {"enum": list(TRANSCRIPT_SOURCES)},
-        "confidence": {"oneOf": [{"type": "number", "minimum": 0, "maximum": 1},
-                                 {"type": "null"}]},
+        "confidence": {"oneOf": [{"type": "number", "minimum": 0, "maximum": 1}, {"type": "null"}]},
     },
     "required": ["id", "start_ns", "end_ns", "speaker", "text", "source"],
     "additionalProperties": False,
@@ -82,16 +91,29 @@ ANNOTATION_SCHEMA: dict[str, Any] = {
         "speaker": _PARTICIPANT_ID,
         "listeners": _IDS,
         "gaze_target": {"type": "string", "description": "participant id or 'none'"},
-        "gaze_category": {"oneOf": [{"enum": list(GAZE_CATEGORIES)}, {"type": "null"}],
-                          "description": "null for robot utterances"},
-        "respond": {"type": "boolean",
-                    "description": "does the robot take the next turn after this utterance"},
-        "respond_to": {**_IDS,
-                       "description": "humans the robot addresses; empty when respond is false"},
+        "gaze_category": {
+            "oneOf": [{"enum": list(GAZE_CATEGORIES)}, {"type": "null"}],
+            "description": "null for robot utterances",
+        },
+        "respond": {
+            "type": "boolean",
+            "description": "does the robot take the next turn after this utterance",
+        },
+        "respond_to": {
+            **_IDS,
+            "description": "humans the robot addresses; empty when respond is false",
+        },
         "extra": {"type": "object", "description": "tool-specific fields, free form"},
     },
-    "required": ["utterance_id", "speaker", "listeners", "gaze_target", "gaze_category",
-                 "respond", "respond_to"],
+    "required": [
+        "utterance_id",
+        "speaker",
+        "listeners",
+        "gaze_target",
+        "gaze_category",
+        "respond",
+        "respond_to",
+    ],
     "additionalProperties": False,
 }
 
@@ -108,8 +130,12 @@ CAPTURE_STATS_SCHEMA: dict[str, Any] = {
     "required": ["frames_captured", "frames_dropped"],
 }
 
-_XYZ = {"type": "array", "items": {"type": "number", "minimum": -MAX_POSITION_M,
-                                   "maximum": MAX_POSITION_M}, "minItems": 3, "maxItems": 3}
+_XYZ = {
+    "type": "array",
+    "items": {"type": "number", "minimum": -MAX_POSITION_M, "maximum": MAX_POSITION_M},
+    "minItems": 3,
+    "maxItems": 3,
+}
 _PIXELS = {"type": "number", "minimum": -4 * MAX_IMAGE_SIDE, "maximum": 4 * MAX_IMAGE_SIDE}
 # The session metadata's JSON values (docs/log-format.md, 'Session metadata').
 PARTICIPANTS_SCHEMA: dict[str, Any] = {
@@ -127,14 +153,16 @@ CAMERAS_SCHEMA: dict[str, Any] = {
     "items": {
         "type": "object",
         "properties": {
-            "name": _LABEL, "topic": _LABEL,
+            "name": _LABEL,
+            "topic": _LABEL,
             "width": {"type": "integer", "minimum": 1, "maximum": MAX_IMAGE_SIDE},
             "height": {"type": "integer", "minimum": 1, "maximum": MAX_IMAGE_SIDE},
             "fps": {"type": "number", "minimum": 0, "maximum": MAX_FPS},
             "description": {"type": "string", "maxLength": 4096},
             **{k: {"type": "number", "minimum": 0, "maximum": MAX_FOCAL_PX} for k in ("fx", "fy")},
             **{k: _PIXELS for k in ("cx", "cy")},
-            "position": _XYZ, "look_at": _XYZ,
+            "position": _XYZ,
+            "look_at": _XYZ,
         },
         "required": ["name", "topic", "width", "height", "fps"],
         "additionalProperties": False,
@@ -143,10 +171,13 @@ CAMERAS_SCHEMA: dict[str, Any] = {
 
 _VALIDATORS = {
     name: jsonschema.Draft202012Validator(schema)
-    for name, schema in (("mhri.Utterance", UTTERANCE_SCHEMA),
-                         ("mhri.Annotation", ANNOTATION_SCHEMA),
-                         ("mhri.CaptureStats", CAPTURE_STATS_SCHEMA),
-                         ("participants", PARTICIPANTS_SCHEMA), ("cameras", CAMERAS_SCHEMA))
+    for name, schema in (
+        ("mhri.Utterance", UTTERANCE_SCHEMA),
+        ("mhri.Annotation", ANNOTATION_SCHEMA),
+        ("mhri.CaptureStats", CAPTURE_STATS_SCHEMA),
+        ("participants", PARTICIPANTS_SCHEMA),
+        ("cameras", CAMERAS_SCHEMA),
+    )
 }
 
 
@@ -170,18 +201,28 @@ def loads_json(data: str | bytes) -> Any:
 def decode_json(schema_name: str, data: bytes, where: str) -> dict[str, Any]:
     """Parse and validate one JSON message; raise LogError saying what does not fit."""
     if len(data) > MAX_JSON_MESSAGE_BYTES:
-        raise LogError(f"message of {len(data):,} bytes is over the {MAX_JSON_MESSAGE_BYTES:,} "
-                       "byte limit of a JSON message", where, "see docs/log-format.md, 'Limits'")
+        raise LogError(
+            f"message of {len(data):,} bytes is over the {MAX_JSON_MESSAGE_BYTES:,} "
+            "byte limit of a JSON message",
+            where,
+            "see docs/log-format.md, 'Limits'",
+        )
     try:
         obj = loads_json(data)
     except (UnicodeDecodeError, ValueError, RecursionError) as e:
-        raise LogError(f"message is not valid JSON ({e})", where,
-                       "the log is damaged or was written by another tool") from None
+        raise LogError(
+            f"message is not valid JSON ({e})",
+            where,
+            "the log is damaged or was written by another tool",
+        ) from None
     err = jsonschema.exceptions.best_match(_VALIDATORS[schema_name].iter_errors(obj))
     if err is not None:
         path = "/".join(str(p) for p in err.absolute_path) or "(message)"
-        raise LogError(f"{what_of(schema_name)}: {path}: {err.message}", where,
-                       "see docs/log-format.md for the expected fields")
+        raise LogError(
+            f"{what_of(schema_name)}: {path}: {err.message}",
+            where,
+            "see docs/log-format.md for the expected fields",
+        )
     return obj
 
 
@@ -191,9 +232,12 @@ def check_format_version(version: str, where: str) -> None:
     major = str(version).split(".", 1)[0]
     if not major.isdigit() or int(major) != int(LOG_FORMAT_VERSION):
         newer = major.isdigit() and int(major) > int(LOG_FORMAT_VERSION)
-        raise LogError(f"log format version '{version}' is not version {LOG_FORMAT_VERSION}, "
-                       "the one this reader knows", where,
-                       "upgrade mhri-replay" if newer else "see docs/log-format.md")
+        raise LogError(
+            f"log format version '{version}' is not version {LOG_FORMAT_VERSION}, "
+            "the one this reader knows",
+            where,
+            "upgrade mhri-replay" if newer else "see docs/log-format.md",
+        )
 
 
 def what_of(schema_name: str) -> str:
@@ -225,8 +269,15 @@ class Utterance:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Utterance:
-        return cls(d["id"], d["start_ns"], d["end_ns"], d["speaker"], d["text"], d["source"],
-                   d.get("confidence"))
+        return cls(
+            d["id"],
+            d["start_ns"],
+            d["end_ns"],
+            d["speaker"],
+            d["text"],
+            d["source"],
+            d.get("confidence"),
+        )
 
 
 @dataclass(frozen=True)
@@ -249,8 +300,16 @@ class Annotation:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Annotation:
-        return cls(d["utterance_id"], d["speaker"], tuple(d["listeners"]), d["gaze_target"],
-                   d["gaze_category"], d["respond"], tuple(d["respond_to"]), d.get("extra", {}))
+        return cls(
+            d["utterance_id"],
+            d["speaker"],
+            tuple(d["listeners"]),
+            d["gaze_target"],
+            d["gaze_category"],
+            d["respond"],
+            tuple(d["respond_to"]),
+            d.get("extra", {}),
+        )
 
 
 @dataclass(frozen=True)
@@ -300,8 +359,11 @@ class Camera:
         depth = float(d @ fwd)
         if depth <= 1e-9:
             return 0.0, 0.0, depth
-        return (self.cx + self.fx * float(d @ right) / depth,
-                self.cy - self.fy * float(d @ up) / depth, depth)  # image y points down
+        return (
+            self.cx + self.fx * float(d @ right) / depth,
+            self.cy - self.fy * float(d @ up) / depth,
+            depth,
+        )  # image y points down
 
 
 @dataclass(frozen=True)
@@ -341,11 +403,17 @@ class SessionInfo:
     def from_metadata(cls, md: dict[str, str], where: str) -> SessionInfo:
         def field_json(key: str) -> Any:
             if key not in md:
-                raise LogError(f"session metadata has no '{key}'", where,
-                               "see docs/log-format.md, 'Session metadata'")
+                raise LogError(
+                    f"session metadata has no '{key}'",
+                    where,
+                    "see docs/log-format.md, 'Session metadata'",
+                )
             if len(md[key]) > MAX_JSON_MESSAGE_BYTES:
-                raise LogError(f"session metadata '{key}' is over the {MAX_JSON_MESSAGE_BYTES:,} "
-                               "byte limit", where, "see docs/log-format.md, 'Limits'")
+                raise LogError(
+                    f"session metadata '{key}' is over the {MAX_JSON_MESSAGE_BYTES:,} byte limit",
+                    where,
+                    "see docs/log-format.md, 'Limits'",
+                )
             try:
                 return loads_json(md[key])
             except (ValueError, RecursionError) as e:
@@ -361,27 +429,51 @@ class SessionInfo:
         if not isinstance(extra, dict):
             raise LogError("session metadata 'extra' is not a JSON object", where)
         participants = tuple(
-            Participant(p["id"], p["role"], p.get("name", p["id"]),
-                        tuple(float(v) for v in p.get("position", (0, 0, 0))))
-            for p in checked("participants"))
+            Participant(
+                p["id"],
+                p["role"],
+                p.get("name", p["id"]),
+                tuple(float(v) for v in p.get("position", (0, 0, 0))),
+            )
+            for p in checked("participants")
+        )
         cameras = tuple(
-            Camera(**{**c, "position": tuple(c.get("position", (0, 0, 0))),
-                      "look_at": tuple(c.get("look_at", (1, 0, 0)))})
-            for c in checked("cameras"))
+            Camera(
+                **{
+                    **c,
+                    "position": tuple(c.get("position", (0, 0, 0))),
+                    "look_at": tuple(c.get("look_at", (1, 0, 0))),
+                }
+            )
+            for c in checked("cameras")
+        )
         scenario = md.get("scenario", "")
         if scenario not in SCENARIOS:
-            raise LogError(f"session metadata scenario '{scenario}' is not one of {SCENARIOS}",
-                           where)
+            raise LogError(
+                f"session metadata scenario '{scenario}' is not one of {SCENARIOS}", where
+            )
         ids = [p.id for p in participants]
         if len(set(ids)) != len(ids):
             raise LogError(f"participant ids repeat: {ids}", where)
         for p in participants:
             if p.role not in (ROLE_HUMAN, ROLE_ROBOT):
-                raise LogError(f"participant '{p.id}' has role '{p.role}', expected "
-                               f"'{ROLE_HUMAN}' or '{ROLE_ROBOT}'", where)
+                raise LogError(
+                    f"participant '{p.id}' has role '{p.role}', expected "
+                    f"'{ROLE_HUMAN}' or '{ROLE_ROBOT}'",
+                    where,
+                )
             if p.id == GAZE_NONE:
-                raise LogError(f"participant id '{GAZE_NONE}' is reserved for 'no gaze target'",
-                               where)
-        return cls(md.get("session_id", ""), scenario, participants, cameras,
-                   md.get("source", "manual"), md.get("tool", ""),
-                   md.get("format_version", LOG_FORMAT_VERSION), md.get("created", ""), extra)
+                raise LogError(
+                    f"participant id '{GAZE_NONE}' is reserved for 'no gaze target'", where
+                )
+        return cls(
+            md.get("session_id", ""),
+            scenario,
+            participants,
+            cameras,
+            md.get("source", "manual"),
+            md.get("tool", ""),
+            md.get("format_version", LOG_FORMAT_VERSION),
+            md.get("created", ""),
+            extra,
+        )

@@ -72,9 +72,11 @@ class Recovery:
     def describe(self, duration_s: float) -> str:
         pct = 100.0 * self.bytes_read / max(self.bytes_total, 1)
         upto = "its whole data section" if self.complete else "up to the last whole chunk"
-        return (f"the log has no usable summary ({self.reason}); recovered {self.messages} "
-                f"messages ({duration_s:.1f} s) from {self.chunks} chunks, {upto}: "
-                f"{self.bytes_read} of {self.bytes_total} bytes ({pct:.0f} %)")
+        return (
+            f"the log has no usable summary ({self.reason}); recovered {self.messages} "
+            f"messages ({duration_s:.1f} s) from {self.chunks} chunks, {upto}: "
+            f"{self.bytes_read} of {self.bytes_total} bytes ({pct:.0f} %)"
+        )
 
 
 @dataclass(frozen=True)
@@ -121,11 +123,12 @@ class LogIndex:
         f.seek(summary_start)
         summary = f.read(footer_at - summary_start)
         try:
-            check_crc(summary + tail[:FOOTER.size - 4], summary_crc, "summary", summary_start)
+            check_crc(summary + tail[: FOOTER.size - 4], summary_crc, "summary", summary_start)
             stats = None
             channels, chunk_indexes, metadata_at = [], [], []
-            for offset, op, body in iter_records(OffsetBytes(summary, summary_start),
-                                                 summary_start, footer_at):
+            for offset, op, body in iter_records(
+                OffsetBytes(summary, summary_start), summary_start, footer_at
+            ):
                 if op == OP_SCHEMA:
                     s = parse_record(Schema, body, offset)
                     self._schemas[s.id] = (s.name, s.encoding)
@@ -152,35 +155,47 @@ class LogIndex:
                 return "a chunk index points outside the data section"
             if any(cid not in self._channels for cid in ci.message_index_offsets):
                 return "a chunk index names a channel the summary does not have"
-            self._chunks.append(ChunkRef(ci.chunk_start_offset, ci.chunk_length,
-                                         ci.message_start_time, ci.message_end_time,
-                                         frozenset(ci.message_index_offsets) or None))
+            self._chunks.append(
+                ChunkRef(
+                    ci.chunk_start_offset,
+                    ci.chunk_length,
+                    ci.message_start_time,
+                    ci.message_end_time,
+                    frozenset(ci.message_index_offsets) or None,
+                )
+            )
         try:
             for mi in metadata_at:
                 if mi.name == METADATA_SESSION and mi.offset + mi.length <= data_end:
-                    self._read_metadata(read_record_at(f, mi.offset, mi.offset + mi.length,
-                                                       OP_METADATA), mi.offset)
+                    self._read_metadata(
+                        read_record_at(f, mi.offset, mi.offset + mi.length, OP_METADATA), mi.offset
+                    )
             if METADATA_SESSION not in self._metadata:
                 # No metadata index: walk the data section's record heads for it.
-                for offset, _, body in iter_records(f, len(MCAP_MAGIC), data_end,
-                                                    frozenset({OP_METADATA})):
+                for offset, _, body in iter_records(
+                    f, len(MCAP_MAGIC), data_end, frozenset({OP_METADATA})
+                ):
                     if body:
                         self._read_metadata(body, offset)
                     if METADATA_SESSION in self._metadata:
                         break
         except Damaged as e:
-            raise LogError(f"the session metadata record is damaged: {e.what}",
-                           f"{self.where}: byte {e.offset}") from None
+            raise LogError(
+                f"the session metadata record is damaged: {e.what}",
+                f"{self.where}: byte {e.offset}",
+            ) from None
         firsts, lasts = self._channel_spans(f, chunk_indexes, data_end)
         counts = stats.channel_message_counts
-        self._set_topics({cid: (counts.get(cid, 0), firsts.get(cid), lasts.get(cid))
-                          for cid in self._channels})
+        self._set_topics(
+            {cid: (counts.get(cid, 0), firsts.get(cid), lasts.get(cid)) for cid in self._channels}
+        )
         self.start_ns, self.end_ns = stats.message_start_time, stats.message_end_time
         return None
 
     @staticmethod
-    def _channel_spans(f: IO[bytes], chunk_indexes: list, data_end: int
-                       ) -> tuple[dict[int, int], dict[int, int]]:
+    def _channel_spans(
+        f: IO[bytes], chunk_indexes: list, data_end: int
+    ) -> tuple[dict[int, int], dict[int, int]]:
         """First and last log time of each channel, from the message indexes of the
         first and last chunk that hold it (the chunk's own bounds where one is unreadable)."""
         from mcap.records import MessageIndex
@@ -223,8 +238,10 @@ class LogIndex:
             firsts.extend([first] if first is not None else [])
             lasts.extend([last] if last is not None else [])
             merged[ch.topic] = (ch.schema, n + count, firsts, lasts)
-        self.topics = {t: TopicStats(t, schema, n, min(fs, default=None), max(ls, default=None))
-                       for t, (schema, n, fs, ls) in merged.items()}
+        self.topics = {
+            t: TopicStats(t, schema, n, min(fs, default=None), max(ls, default=None))
+            for t, (schema, n, fs, ls) in merged.items()
+        }
 
     # -- opening: a scan, for logs without a usable summary -------------------------------------
     def _open_scan(self, f: IO[bytes], reason: str) -> None:
@@ -237,8 +254,12 @@ class LogIndex:
         lasts: dict[int, int] = {}
         messages, good_end, complete = 0, len(MCAP_MAGIC), False
         try:
-            for offset, op, body in iter_records(f, len(MCAP_MAGIC), self.size, frozenset(
-                    {OP_SCHEMA, OP_CHANNEL, OP_CHUNK, OP_METADATA, OP_MESSAGE, OP_DATA_END})):
+            for offset, op, body in iter_records(
+                f,
+                len(MCAP_MAGIC),
+                self.size,
+                frozenset({OP_SCHEMA, OP_CHANNEL, OP_CHUNK, OP_METADATA, OP_MESSAGE, OP_DATA_END}),
+            ):
                 if op == OP_DATA_END:
                     good_end, complete = offset, True
                     break
@@ -252,16 +273,23 @@ class LogIndex:
                         else:
                             cid, t, _ = rec
                             if cid not in self._channels:
-                                raise Damaged(f"message on channel {cid}, which no channel "
-                                              "record defines", offset)
+                                raise Damaged(
+                                    f"message on channel {cid}, which no channel record defines",
+                                    offset,
+                                )
                             counts[cid] = counts.get(cid, 0) + 1
                             firsts[cid] = min(firsts.get(cid, t), t)
                             lasts[cid] = max(lasts.get(cid, t), t)
                             messages += 1
-                    self._chunks.append(ChunkRef(offset, len(body) + 9, contents.start_ns,
-                                                 contents.end_ns, frozenset(
-                                                     r[1][0] for r in contents.records
-                                                     if r[0] == OP_MESSAGE)))
+                    self._chunks.append(
+                        ChunkRef(
+                            offset,
+                            len(body) + 9,
+                            contents.start_ns,
+                            contents.end_ns,
+                            frozenset(r[1][0] for r in contents.records if r[0] == OP_MESSAGE),
+                        )
+                    )
                 elif op == OP_SCHEMA:
                     s = parse_record(Schema, body, offset)
                     self._schemas[s.id] = (s.name, s.encoding)
@@ -270,34 +298,40 @@ class LogIndex:
                 elif op == OP_METADATA:
                     self._read_metadata(body, offset)
                 elif op == OP_MESSAGE:
-                    raise LogError("a message record lies outside any chunk",
-                                   f"{self.where}: byte {offset}",
-                                   "session logs keep every message in a chunk; "
-                                   "see docs/log-format.md")
+                    raise LogError(
+                        "a message record lies outside any chunk",
+                        f"{self.where}: byte {offset}",
+                        "session logs keep every message in a chunk; see docs/log-format.md",
+                    )
                 good_end = offset + 9 + len(body)
         except Cut:
             pass
         except Damaged as e:
             if not self._chunks:
-                raise LogError(f"no chunk of the log can be read: {e}", self.where,
-                               f"the log is damaged from its start ({reason}); "
-                               "nothing can be recovered") from None
+                raise LogError(
+                    f"no chunk of the log can be read: {e}",
+                    self.where,
+                    f"the log is damaged from its start ({reason}); nothing can be recovered",
+                ) from None
             reason = f"{reason}; then {e}"
         if not self._chunks:
-            raise LogError("the log holds no whole chunk", self.where,
-                           "the recording stopped before its first chunk was written "
-                           f"({reason}); nothing can be recovered")
-        self._set_topics({cid: (counts.get(cid, 0), firsts.get(cid), lasts.get(cid))
-                          for cid in self._channels})
+            raise LogError(
+                "the log holds no whole chunk",
+                self.where,
+                "the recording stopped before its first chunk was written "
+                f"({reason}); nothing can be recovered",
+            )
+        self._set_topics(
+            {cid: (counts.get(cid, 0), firsts.get(cid), lasts.get(cid)) for cid in self._channels}
+        )
         self.start_ns = min(firsts.values(), default=0)
         self.end_ns = max(lasts.values(), default=0)
-        self.recovery = Recovery(good_end, self.size, messages, len(self._chunks), reason,
-                                 complete)
+        self.recovery = Recovery(good_end, self.size, messages, len(self._chunks), reason, complete)
 
     def _add_channel(self, c: Any, offset: int) -> None:
         if c.schema_id != 0 and c.schema_id not in self._schemas:
-            raise Damaged(f"channel {c.topic!r} names schema {c.schema_id}, which no schema "
-                          "record defines", offset)
-        self._channels[c.id] = _Channel(c.topic, self._schema_name(c.schema_id),
-                                        c.message_encoding)
-
+            raise Damaged(
+                f"channel {c.topic!r} names schema {c.schema_id}, which no schema record defines",
+                offset,
+            )
+        self._channels[c.id] = _Channel(c.topic, self._schema_name(c.schema_id), c.message_encoding)

@@ -107,16 +107,21 @@ def decode_frame(msg: LogMessage, where: str | Callable[[], str]) -> Frame:
         img.ParseFromString(msg.data)
         ok = bool(img.data)
     except (DecodeError, RuntimeError, ValueError) as e:
-        raise LogError(f"message does not match {SCHEMA_COMPRESSED_IMAGE} ({e})",
-                       where if isinstance(where, str) else where(),
-                       "the log is damaged or was written by another tool") from None
+        raise LogError(
+            f"message does not match {SCHEMA_COMPRESSED_IMAGE} ({e})",
+            where if isinstance(where, str) else where(),
+            "the log is damaged or was written by another tool",
+        ) from None
     if not ok:
-        raise LogError(f"{SCHEMA_COMPRESSED_IMAGE} message holds no image data",
-                       where if isinstance(where, str) else where(),
-                       "see docs/log-format.md, 'Cameras'")
+        raise LogError(
+            f"{SCHEMA_COMPRESSED_IMAGE} message holds no image data",
+            where if isinstance(where, str) else where(),
+            "see docs/log-format.md, 'Cameras'",
+        )
     check_image(img.data, where)
-    return Frame(CAMERA_OF_TOPIC.get(msg.topic, msg.topic), msg.log_time_ns, img.data,
-                 img.format or "jpeg")
+    return Frame(
+        CAMERA_OF_TOPIC.get(msg.topic, msg.topic), msg.log_time_ns, img.data, img.format or "jpeg"
+    )
 
 
 def jpeg_size(data: bytes) -> tuple[int, int] | None:
@@ -138,9 +143,11 @@ def jpeg_size(data: bytes) -> tuple[int, int] | None:
         if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
             if pos + 9 > n:
                 return None
-            return (int.from_bytes(data[pos + 7:pos + 9], "big"),
-                    int.from_bytes(data[pos + 5:pos + 7], "big"))
-        length = int.from_bytes(data[pos + 2:pos + 4], "big")
+            return (
+                int.from_bytes(data[pos + 7 : pos + 9], "big"),
+                int.from_bytes(data[pos + 5 : pos + 7], "big"),
+            )
+        length = int.from_bytes(data[pos + 2 : pos + 4], "big")
         if length < 2:
             return None
         pos += 2 + length
@@ -164,8 +171,10 @@ def image_size(data: bytes) -> tuple[int, int] | None:
         return None
 
 
-BAG_HINT = ("`mhri-replay info` on it prints the `record import --bag` line that makes a "
-            "session log of it (docs/import.md, 'ROS bags')")
+BAG_HINT = (
+    "`mhri-replay info` on it prints the `record import --bag` line that makes a "
+    "session log of it (docs/import.md, 'ROS bags')"
+)
 
 
 def mcap_profile(path: Path) -> str | None:
@@ -180,7 +189,7 @@ def mcap_profile(path: Path) -> str | None:
     if head[:8] != MCAP_MAGIC or len(head) < 21 or head[8] != 1:
         return None
     n = int.from_bytes(head[17:21], "little")
-    return head[21:21 + n].decode("utf-8", "replace") if n <= 64 else None
+    return head[21 : 21 + n].decode("utf-8", "replace") if n <= 64 else None
 
 
 def check_image(data: bytes, where: str | Callable[[], str]) -> None:
@@ -188,14 +197,19 @@ def check_image(data: bytes, where: str | Callable[[], str]) -> None:
     read or whose stated size is past ``MAX_IMAGE_SIDE``, before anything decodes it."""
     size = image_size(data)
     if size is None:
-        raise LogError("the frame is not an image that can be decoded (no JPEG frame header, "
-                       "no format Pillow knows)", where if isinstance(where, str) else where(),
-                       "the log is damaged or was written by another tool")
+        raise LogError(
+            "the frame is not an image that can be decoded (no JPEG frame header, "
+            "no format Pillow knows)",
+            where if isinstance(where, str) else where(),
+            "the log is damaged or was written by another tool",
+        )
     w, h = size
     if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
-        raise LogError(f"the frame's header claims {w}x{h} pixels, over the limit of "
-                       f"{MAX_IMAGE_SIDE} a side", where if isinstance(where, str) else where(),
-                       "see docs/log-format.md, 'Limits'")
+        raise LogError(
+            f"the frame's header claims {w}x{h} pixels, over the limit of {MAX_IMAGE_SIDE} a side",
+            where if isinstance(where, str) else where(),
+            "see docs/log-format.md, 'Limits'",
+        )
 
 
 class SessionLog(LogIndex):
@@ -208,12 +222,14 @@ class SessionLog(LogIndex):
         self.warnings: list[str] = []
         self.recovery: Recovery | None = None
         if self.path.is_dir():
-            raise LogError("is a folder, not a session log", self.where,
-                           "give the .mcap files inside it")
+            raise LogError(
+                "is a folder, not a session log", self.where, "give the .mcap files inside it"
+            )
         self.size = check_input(self.path, "session log", MAX_LOG_BYTES, LogError)
         if self.size == 0:
-            raise LogError("the file is empty", self.where,
-                           "the recording was never written; nothing to read")
+            raise LogError(
+                "the file is empty", self.where, "the recording was never written; nothing to read"
+            )
         self._schemas, self._channels, self._metadata, self._chunks = {}, {}, {}, []
         self.topics = {}
         self.start_ns = self.end_ns = 0
@@ -222,9 +238,11 @@ class SessionLog(LogIndex):
                 if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
                     if self.path.suffix in (".bag", ".db3"):
                         raise LogError("a ROS bag, not a session log", self.where, BAG_HINT)
-                    raise LogError("not an MCAP file (it does not start with the MCAP magic "
-                                   "bytes)", self.where,
-                                   "give a session log written by mhri-replay (.mcap)")
+                    raise LogError(
+                        "not an MCAP file (it does not start with the MCAP magic bytes)",
+                        self.where,
+                        "give a session log written by mhri-replay (.mcap)",
+                    )
                 reason = self._open_indexed(f)
                 if reason is not None:
                     self._schemas, self._channels, self._chunks = {}, {}, []
@@ -235,15 +253,20 @@ class SessionLog(LogIndex):
         if md is None:
             if mcap_profile(self.path) in ("ros1", "ros2"):
                 raise LogError("a ROS bag, not a session log", self.where, BAG_HINT)
-            raise LogError(f"no '{METADATA_SESSION}' metadata record", self.where,
-                           "the file is MCAP but not a session log; see docs/log-format.md")
+            raise LogError(
+                f"no '{METADATA_SESSION}' metadata record",
+                self.where,
+                "the file is MCAP but not a session log; see docs/log-format.md",
+            )
         self.info = SessionInfo.from_metadata(md, f"{self.where}: metadata {METADATA_SESSION}")
         self._check_topics()
         self._check_times()
         if self.info.format_version != LOG_FORMAT_VERSION:
-            self.warnings.append(f"written in log format version {self.info.format_version}; "
-                                 f"this reader knows {LOG_FORMAT_VERSION}: newer fields are "
-                                 "ignored")
+            self.warnings.append(
+                f"written in log format version {self.info.format_version}; "
+                f"this reader knows {LOG_FORMAT_VERSION}: newer fields are "
+                "ignored"
+            )
         if self.recovery is not None:
             self.warnings.append(self.recovery.describe(self.duration_s))
         self._labels: tuple[list[Utterance], dict[str, Annotation]] | None = None
@@ -256,27 +279,38 @@ class SessionLog(LogIndex):
         """Log times past int64 (which numpy and Rerun use) or spanning more than a session
         may last are one error here, not an overflow or a huge timeline later."""
         if self.end_ns > MAX_TIME_NS or self.start_ns > self.end_ns:
-            raise LogError(f"message log times reach {self.end_ns} ns, past the latest time a "
-                           f"log may hold ({MAX_TIME_NS} ns, the year 2262)", self.where,
-                           "a clock or the file is wrong; see docs/log-format.md, 'Limits'")
+            raise LogError(
+                f"message log times reach {self.end_ns} ns, past the latest time a "
+                f"log may hold ({MAX_TIME_NS} ns, the year 2262)",
+                self.where,
+                "a clock or the file is wrong; see docs/log-format.md, 'Limits'",
+            )
         if self.end_ns - self.start_ns > MAX_SESSION_S * 1e9:
-            raise LogError(f"the messages span {(self.end_ns - self.start_ns) / 1e9:.0f} s, more "
-                           f"than the {MAX_SESSION_S} s a session may last", self.where,
-                           "a message time is wrong; see docs/log-format.md, 'Limits'")
+            raise LogError(
+                f"the messages span {(self.end_ns - self.start_ns) / 1e9:.0f} s, more "
+                f"than the {MAX_SESSION_S} s a session may last",
+                self.where,
+                "a message time is wrong; see docs/log-format.md, 'Limits'",
+            )
 
     def _check_topics(self) -> None:
         by_topic = {ch.topic: ch for ch in self._channels.values()}
         for topic in REQUIRED_TOPICS:
             if topic not in by_topic:
-                raise LogError(f"required topic {topic} is missing", self.where,
-                               "a session log needs both cameras and a transcript; "
-                               "see docs/log-format.md")
+                raise LogError(
+                    f"required topic {topic} is missing",
+                    self.where,
+                    "a session log needs both cameras and a transcript; see docs/log-format.md",
+                )
         for topic, ch in by_topic.items():
             expected = TOPIC_SCHEMAS.get(topic)
             if expected is not None and (ch.schema, ch.encoding) != expected:
-                raise LogError(f"topic {topic} has schema '{ch.schema}' with encoding "
-                               f"'{ch.encoding}', expected '{expected[0]}' with '{expected[1]}'",
-                               self.where, "see docs/log-format.md, 'Topics'")
+                raise LogError(
+                    f"topic {topic} has schema '{ch.schema}' with encoding "
+                    f"'{ch.encoding}', expected '{expected[0]}' with '{expected[1]}'",
+                    self.where,
+                    "see docs/log-format.md, 'Topics'",
+                )
         # Faces messages counted before any is decoded (the index's counts, or the scan's):
         # a faces message belongs to a frame, so a camera's may outnumber its frames by at
         # most one window's worth (a 10 MB log of 100,000 was decoded for 79 s and 1.1 GB
@@ -286,11 +320,14 @@ class SessionLog(LogIndex):
             frames = self.topics.get(TOPIC_OF_CAMERA[camera])
             n_frames = frames.count if frames is not None else 0
             if faces is not None and faces.count > n_frames + MAX_WINDOW_MESSAGES:
-                raise LogError(f"topic {topic} holds {faces.count:,} faces messages for "
-                               f"{n_frames:,} camera frames (one a frame, and at most "
-                               f"{MAX_WINDOW_MESSAGES:,} camera frames and faces messages "
-                               "more)", self.where,
-                               "the log is damaged or crafted; see docs/untrusted-input.md")
+                raise LogError(
+                    f"topic {topic} holds {faces.count:,} faces messages for "
+                    f"{n_frames:,} camera frames (one a frame, and at most "
+                    f"{MAX_WINDOW_MESSAGES:,} camera frames and faces messages "
+                    "more)",
+                    self.where,
+                    "the log is damaged or crafted; see docs/untrusted-input.md",
+                )
 
     # -- properties ------------------------------------------------------------------------
     @property
@@ -318,9 +355,10 @@ class SessionLog(LogIndex):
         Equal log times keep their order in the file."""
         wanted = None if topics is None else set(topics)
         ids = {cid for cid, ch in self._channels.items() if wanted is None or ch.topic in wanted}
-        chunks = sorted((c for c in self._chunks
-                         if c.channel_ids is None or c.channel_ids & ids),
-                        key=lambda c: (c.start_ns, c.offset))
+        chunks = sorted(
+            (c for c in self._chunks if c.channel_ids is None or c.channel_ids & ids),
+            key=lambda c: (c.start_ns, c.offset),
+        )
         heap: list[tuple[int, int, int, bytes]] = []
         seq = 0
         with self._open() as f:
@@ -348,24 +386,32 @@ class SessionLog(LogIndex):
             for op, rec in parse_chunk(body, chunk.offset).records:
                 if op == OP_MESSAGE:
                     if rec[0] not in self._channels:
-                        raise Damaged(f"message on channel {rec[0]}, which no channel record "
-                                      "defines", chunk.offset)
+                        raise Damaged(
+                            f"message on channel {rec[0]}, which no channel record defines",
+                            chunk.offset,
+                        )
                     if rec[1] > MAX_TIME_NS:
-                        raise Damaged(f"message log time {rec[1]} ns is past the latest a log "
-                                      f"may hold ({MAX_TIME_NS})", chunk.offset)
+                        raise Damaged(
+                            f"message log time {rec[1]} ns is past the latest a log "
+                            f"may hold ({MAX_TIME_NS})",
+                            chunk.offset,
+                        )
                     out.append(rec)
-                elif op == OP_CHANNEL and isinstance(rec, Channel) and \
-                        rec.id not in self._channels:
+                elif op == OP_CHANNEL and isinstance(rec, Channel) and rec.id not in self._channels:
                     self._add_channel(rec, chunk.offset)
             return out
         except Unsupported as e:
-            raise LogError(e.what, f"{self.where}: chunk at byte {e.offset}",
-                           "rewrite the log with zstd or lz4 chunks (e.g. `mcap convert`)"
-                           ) from None
+            raise LogError(
+                e.what,
+                f"{self.where}: chunk at byte {e.offset}",
+                "rewrite the log with zstd or lz4 chunks (e.g. `mcap convert`)",
+            ) from None
         except Damaged as e:
-            raise LogError(f"the log is damaged: {e.what}",
-                           f"{self.where}: chunk at byte {e.offset}",
-                           "run `mhri-replay recover` on it to salvage its whole chunks") from None
+            raise LogError(
+                f"the log is damaged: {e.what}",
+                f"{self.where}: chunk at byte {e.offset}",
+                "run `mhri-replay recover` on it to salvage its whole chunks",
+            ) from None
 
     def frames(self, cameras: Iterable[str] = tuple(CAMERA_TOPICS)) -> Iterator[Frame]:
         for msg in self.messages(TOPIC_OF_CAMERA[c] for c in cameras):
@@ -376,14 +422,18 @@ class SessionLog(LogIndex):
         """The cameras whose face tracks the log holds."""
         return [c for c, t in FACE_TOPICS.items() if t in self.topics]
 
-    def faces(self, cameras: Iterable[str] | None = None
-              ) -> Iterator[tuple[str, int, list[FaceBox]]]:
+    def faces(
+        self, cameras: Iterable[str] | None = None
+    ) -> Iterator[tuple[str, int, list[FaceBox]]]:
         """(camera, frame time, tracked faces) of each frame with a faces message, in time
         order; ``cameras``: those to read (default: all that have face tracks)."""
         topics = {FACE_TOPICS[c]: c for c in (self.face_cameras if cameras is None else cameras)}
         for msg in self.messages(topics):
-            yield topics[msg.topic], msg.log_time_ns, \
-                decode_faces(msg.data, self.where_at(msg.topic, msg.log_time_ns))
+            yield (
+                topics[msg.topic],
+                msg.log_time_ns,
+                decode_faces(msg.data, self.where_at(msg.topic, msg.log_time_ns)),
+            )
 
     # -- labels ----------------------------------------------------------------------------
     def labels(self) -> tuple[list[Utterance], dict[str, Annotation]]:
@@ -413,16 +463,21 @@ class SessionLog(LogIndex):
             where = self.where_at(msg.topic, msg.log_time_ns)
             if msg.topic == TOPIC_TRANSCRIPT:
                 if msg.schema != SCHEMA_UTTERANCE:
-                    raise LogError(f"topic has schema '{msg.schema}', expected {SCHEMA_UTTERANCE}",
-                                   where)
+                    raise LogError(
+                        f"topic has schema '{msg.schema}', expected {SCHEMA_UTTERANCE}", where
+                    )
                 utts.append(Utterance.from_dict(decode_json(SCHEMA_UTTERANCE, msg.data, where)))
                 if len(utts) > MAX_UTTERANCES:
-                    raise LogError(f"the transcript holds more than {MAX_UTTERANCES} utterances",
-                                   where, "split the session; see docs/log-format.md, 'Limits'")
+                    raise LogError(
+                        f"the transcript holds more than {MAX_UTTERANCES} utterances",
+                        where,
+                        "split the session; see docs/log-format.md, 'Limits'",
+                    )
             else:
                 if msg.schema != SCHEMA_ANNOTATION:
-                    raise LogError(f"topic has schema '{msg.schema}', expected {SCHEMA_ANNOTATION}",
-                                   where)
+                    raise LogError(
+                        f"topic has schema '{msg.schema}', expected {SCHEMA_ANNOTATION}", where
+                    )
                 a = Annotation.from_dict(decode_json(SCHEMA_ANNOTATION, msg.data, where))
                 if a.utterance_id in anns:
                     raise LogError(f"utterance '{a.utterance_id}' is annotated twice", where)
@@ -432,8 +487,9 @@ class SessionLog(LogIndex):
         self._check_labels(utts, anns, logged_at)
         return utts, anns
 
-    def _check_labels(self, utts: list[Utterance], anns: dict[str, Annotation],
-                      logged_at: dict[str, int]) -> None:
+    def _check_labels(
+        self, utts: list[Utterance], anns: dict[str, Annotation], logged_at: dict[str, int]
+    ) -> None:
         ids = set(self.info.participant_ids)
         humans = {p.id for p in self.info.participants if p.role == ROLE_HUMAN}
         seen: set[str] = set()
@@ -446,16 +502,24 @@ class SessionLog(LogIndex):
                 raise LogError("utterance id is used twice", where)
             seen.add(u.id)
             if u.end_ns < u.start_ns:
-                raise LogError(f"utterance ends ({self.rel_s(u.end_ns):.3f} s) before it starts "
-                               f"({self.rel_s(u.start_ns):.3f} s)", where)
+                raise LogError(
+                    f"utterance ends ({self.rel_s(u.end_ns):.3f} s) before it starts "
+                    f"({self.rel_s(u.start_ns):.3f} s)",
+                    where,
+                )
             if u.speaker is not None and u.speaker not in ids:
-                raise LogError(f"speaker '{u.speaker}' is not a participant "
-                               f"(participants: {', '.join(sorted(ids))})", where)
+                raise LogError(
+                    f"speaker '{u.speaker}' is not a participant "
+                    f"(participants: {', '.join(sorted(ids))})",
+                    where,
+                )
             if u.start_ns < lo - RECORDING_SLACK_NS or u.end_ns > hi + RECORDING_SLACK_NS:
                 raise LogError(
                     f"utterance ({self.rel_s(u.start_ns):.2f}-{self.rel_s(u.end_ns):.2f} s) lies "
                     f"outside the recording's video ({self.rel_s(lo):.2f}-{self.rel_s(hi):.2f} s)",
-                    where, "check the transcript's time offset")
+                    where,
+                    "check the transcript's time offset",
+                )
         for a in anns.values():
             where = f"{self.where}: {TOPIC_ANNOTATIONS} utterance '{a.utterance_id}'"
             if a.utterance_id not in seen:
@@ -464,22 +528,33 @@ class SessionLog(LogIndex):
             if not lo - RECORDING_SLACK_NS <= t <= hi + RECORDING_SLACK_NS:
                 raise LogError(
                     f"annotation is logged at {self.rel_s(t):.2f} s, outside the recording's "
-                    f"video ({self.rel_s(lo):.2f}-{self.rel_s(hi):.2f} s)", where,
-                    "log each annotation at its utterance's end")
-            named = [("speaker", a.speaker)] + [("listener", p) for p in a.listeners] + \
-                [("respond_to", p) for p in a.respond_to]
+                    f"video ({self.rel_s(lo):.2f}-{self.rel_s(hi):.2f} s)",
+                    where,
+                    "log each annotation at its utterance's end",
+                )
+            named = (
+                [("speaker", a.speaker)]
+                + [("listener", p) for p in a.listeners]
+                + [("respond_to", p) for p in a.respond_to]
+            )
             if a.gaze_target != GAZE_NONE:
                 named.append(("gaze_target", a.gaze_target))
             for role, pid in named:
                 if pid not in ids:
-                    raise LogError(f"{role} '{pid}' is not a participant "
-                                   f"(participants: {', '.join(sorted(ids))})", where)
+                    raise LogError(
+                        f"{role} '{pid}' is not a participant "
+                        f"(participants: {', '.join(sorted(ids))})",
+                        where,
+                    )
             for pid in a.respond_to:
                 if pid not in humans:
                     raise LogError(f"respond_to '{pid}' is not a human participant", where)
             if a.respond != bool(a.respond_to):
-                raise LogError("respond and respond_to disagree (respond_to must be non-empty "
-                               "exactly when respond is true)", where)
+                raise LogError(
+                    "respond and respond_to disagree (respond_to must be non-empty "
+                    "exactly when respond is true)",
+                    where,
+                )
 
     # -- windows ---------------------------------------------------------------------------
     def windows(self, cameras: Iterable[str] = tuple(CAMERA_TOPICS)) -> Iterator[UtteranceWindow]:
@@ -503,10 +578,12 @@ class SessionLog(LogIndex):
         def hold(w: UtteranceWindow, topic: str, t_ns: int) -> None:
             held[w.index] = n = held.get(w.index, 0) + 1
             if n > MAX_WINDOW_MESSAGES:
-                raise LogError(f"utterance '{printable(w.utterance.id, 80)}' spans more than "
-                               f"{MAX_WINDOW_MESSAGES:,} camera frames and faces messages",
-                               self.where_at(topic, t_ns),
-                               "the log is damaged or crafted; see docs/untrusted-input.md")
+                raise LogError(
+                    f"utterance '{printable(w.utterance.id, 80)}' spans more than "
+                    f"{MAX_WINDOW_MESSAGES:,} camera frames and faces messages",
+                    self.where_at(topic, t_ns),
+                    "the log is damaged or crafted; see docs/untrusted-input.md",
+                )
 
         for msg in self.messages([*(TOPIC_OF_CAMERA[c] for c in cameras), *face_of]):
             if msg.topic in face_of:  # logged after its frame, so the window is open
@@ -548,5 +625,13 @@ def find_logs(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-__all__ = ["Frame", "LogMessage", "Recovery", "SessionLog", "TopicStats",
-           "UtteranceWindow", "decode_frame", "find_logs"]
+__all__ = [
+    "Frame",
+    "LogMessage",
+    "Recovery",
+    "SessionLog",
+    "TopicStats",
+    "UtteranceWindow",
+    "decode_frame",
+    "find_logs",
+]

@@ -75,25 +75,35 @@ class RecoveryReport:
     def exit_code(self) -> int:
         if self.messages == 0:
             return EXIT_NONE
-        lost = (not self.complete or self.chunks_skipped or self.unreadable
-                or self.messages_orphaned
-                or (self.expected_messages is not None and self.messages < self.expected_messages))
+        lost = (
+            not self.complete
+            or self.chunks_skipped
+            or self.unreadable
+            or self.messages_orphaned
+            or (self.expected_messages is not None and self.messages < self.expected_messages)
+        )
         return EXIT_SOME if lost else EXIT_ALL
 
     def describe(self) -> str:
         span = ((self.last_ns or 0) - (self.first_ns or 0)) / 1e9
-        lines = [f"{self.source}: recovered {self.messages} messages ({span:.1f} s) from "
-                 f"{self.chunks_recovered} chunks, {self.metadata} metadata records; "
-                 f"the scan ended: {self.ended}"]
+        lines = [
+            f"{self.source}: recovered {self.messages} messages ({span:.1f} s) from "
+            f"{self.chunks_recovered} chunks, {self.metadata} metadata records; "
+            f"the scan ended: {self.ended}"
+        ]
         if self.expected_messages is not None:
             lines.append(f"  the summary counts {self.expected_messages} messages")
         lines += [f"  skipped chunk at {c}" for c in self.chunks_skipped]
         lines += [f"  unreadable bytes {u}" for u in self.unreadable]
         if self.messages_orphaned:
-            lines.append(f"  {self.messages_orphaned} messages lost with their channel's "
-                         "definition")
-        verdict = {EXIT_ALL: "everything was recovered", EXIT_SOME: "some of the log was lost",
-                   EXIT_NONE: "nothing could be recovered"}[self.exit_code]
+            lines.append(
+                f"  {self.messages_orphaned} messages lost with their channel's definition"
+            )
+        verdict = {
+            EXIT_ALL: "everything was recovered",
+            EXIT_SOME: "some of the log was lost",
+            EXIT_NONE: "nothing could be recovered",
+        }[self.exit_code]
         lines.append(f"  {verdict}" + (f"; wrote {self.output}" if self.output else ""))
         return "\n".join(lines)
 
@@ -113,7 +123,7 @@ def _plausible(mm: mmap.mmap, pos: int, chunk_only: bool = False) -> bool:
     if length < CHUNK_HEAD.size + U32.size:
         return False
     clen = U32.unpack_from(mm, name - U32.size)[0]
-    return clen <= 8 and bytes(mm[name:name + clen]) in {c.encode() for c in COMPRESSIONS}
+    return clen <= 8 and bytes(mm[name : name + clen]) in {c.encode() for c in COMPRESSIONS}
 
 
 def _body(mm: mmap.mmap, pos: int) -> bytes:
@@ -140,14 +150,18 @@ def _summary(mm: mmap.mmap) -> tuple[list[Any], int | None]:
 
     size = len(mm)
     foot = size - len(MCAP_MAGIC) - FOOTER_BYTES
-    if foot < 0 or mm[size - len(MCAP_MAGIC):] != MCAP_MAGIC or mm[foot] != OP_FOOTER:
+    if foot < 0 or mm[size - len(MCAP_MAGIC) :] != MCAP_MAGIC or mm[foot] != OP_FOOTER:
         return [], None
     summary_start = FOOTER.unpack_from(mm, foot)[2]
     records: list[Any] = []
     count = None
     try:
-        for pos, op, body in iter_records(mm, summary_start, foot if summary_start else 0,
-                                          frozenset({OP_SCHEMA, OP_CHANNEL, OP_STATISTICS})):
+        for pos, op, body in iter_records(
+            mm,
+            summary_start,
+            foot if summary_start else 0,
+            frozenset({OP_SCHEMA, OP_CHANNEL, OP_STATISTICS}),
+        ):
             if op == OP_SCHEMA:
                 records.append(parse_record(Schema, body, pos))
             elif op == OP_CHANNEL:
@@ -191,7 +205,8 @@ class _Output:
             self._pending[c.id] = c
             return
         self._channels[c.id] = self._w.register_channel(
-            c.topic, c.message_encoding, self._schemas[c.schema_id], dict(c.metadata))
+            c.topic, c.message_encoding, self._schemas[c.schema_id], dict(c.metadata)
+        )
 
     def message(self, channel_id: int, log_time: int, data: bytes) -> bool:
         if channel_id not in self._channels:
@@ -203,8 +218,13 @@ class _Output:
             self._chunk_start = log_time
         # Publish time and sequence are not kept by the chunk parser; the session
         # writer sets them to the log time and the message count, as here.
-        self._w.add_message(self._channels[channel_id], log_time=log_time, data=data,
-                            publish_time=log_time, sequence=self.sequence)
+        self._w.add_message(
+            self._channels[channel_id],
+            log_time=log_time,
+            data=data,
+            publish_time=log_time,
+            sequence=self.sequence,
+        )
         self.sequence += 1
         return True
 
@@ -247,23 +267,27 @@ def _start_output(mm: mmap.mmap, partial: Path, report: RecoveryReport) -> tuple
     they survived; the offset of the first record after the magic."""
     from mcap.records import Header, Schema
 
-    pos = len(MCAP_MAGIC) if mm[:len(MCAP_MAGIC)] == MCAP_MAGIC else 0
+    pos = len(MCAP_MAGIC) if mm[: len(MCAP_MAGIC)] == MCAP_MAGIC else 0
     header = None
     if _plausible(mm, pos) and mm[pos] == OP_HEADER:
         try:
             header = parse_record(Header, _body(mm, pos), pos)
         except Damaged:
             report.unreadable.append(f"{pos}: the header record is damaged")
-    out = _Output(partial, header.profile if header else "",
-                  header.library if header else "mhri-replay recover")
+    out = _Output(
+        partial,
+        header.profile if header else "",
+        header.library if header else "mhri-replay recover",
+    )
     summary_records, report.expected_messages = _summary(mm)
     for rec in summary_records:
         (out.schema if isinstance(rec, Schema) else out.channel)(rec)
     return out, pos
 
 
-def _take(out: _Output, report: RecoveryReport, channel_id: int, log_time: int,
-          data: bytes) -> None:
+def _take(
+    out: _Output, report: RecoveryReport, channel_id: int, log_time: int, data: bytes
+) -> None:
     if out.message(channel_id, log_time, data):
         report.messages += 1
         report.first_ns = min(report.first_ns or log_time, log_time)
@@ -293,7 +317,7 @@ def _copy_record(op: int, body: bytes, pos: int, out: _Output, report: RecoveryR
         out.channel(parse_record(Channel, body, pos))
     elif op == OP_MESSAGE:
         channel_id, _seq, log_time, _pub = MESSAGE_HEAD.unpack_from(body, 0)
-        _take(out, report, channel_id, log_time, body[MESSAGE_HEAD.size:])
+        _take(out, report, channel_id, log_time, body[MESSAGE_HEAD.size :])
     elif op == OP_METADATA:
         md = parse_record(Metadata, body, pos)
         out.metadata(md.name, dict(md.metadata))
@@ -311,8 +335,10 @@ def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
     """Read ``src`` record by record into the new log ``partial``, filling ``report``:
     past bytes that hold no record to the next chunk that checks out, past a record
     that does not parse to the next one (or, if its length is damaged, the next chunk)."""
-    with open_input(src, "session log", MAX_LOG_BYTES) as f, \
-            mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+    with (
+        open_input(src, "session log", MAX_LOG_BYTES) as f,
+        mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm,
+    ):
         size = len(mm)
         out, pos = _start_output(mm, partial, report)
         try:
@@ -323,8 +349,9 @@ def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
                 if not _plausible(mm, pos):
                     nxt = _resync(mm, pos)
                     if nxt is None:
-                        report.ended = (f"cut: the file ends inside a record at byte {pos} "
-                                        f"({size - pos} bytes)")
+                        report.ended = (
+                            f"cut: the file ends inside a record at byte {pos} ({size - pos} bytes)"
+                        )
                         break
                     report.unreadable.append(f"{pos}-{nxt}")
                     pos = nxt
@@ -346,4 +373,3 @@ def _scan(src: Path, partial: Path, report: RecoveryReport) -> None:
                 pos = nxt
         finally:
             out.finish()
-

@@ -71,18 +71,27 @@ class RewriteReport:
     added: int
 
 
-def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
-                added: Iterable[NewMessage], info: SessionInfo,
-                inputs: Iterable[str | Path] = (), in_place: bool = False,
-                where: str | None = None) -> RewriteReport:
+def rewrite_log(
+    log: SessionLog,
+    out: str | Path,
+    replace: Iterable[str],
+    added: Iterable[NewMessage],
+    info: SessionInfo,
+    inputs: Iterable[str | Path] = (),
+    in_place: bool = False,
+    where: str | None = None,
+) -> RewriteReport:
     """Write ``log`` to ``out`` without the messages of the topics in ``replace``, with
     ``added`` merged in by log time (copied messages first at equal times)."""
     from mcap.reader import SeekingReader
     from mcap.writer import CompressionType, Writer
 
     if log.recovery is not None:
-        raise LogError("the log has no usable summary (it was cut off or damaged)", log.where,
-                       f"run `mhri-replay recover {log.path} -o fixed.mcap` and use fixed.mcap")
+        raise LogError(
+            "the log has no usable summary (it was cut off or damaged)",
+            log.where,
+            f"run `mhri-replay recover {log.path} -o fixed.mcap` and use fixed.mcap",
+        )
     replace = set(replace)
     others = list(inputs)
     if not in_place:
@@ -92,16 +101,21 @@ def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
     counts = {"copied": 0, "dropped": 0, "added": 0}
     # The log through core.files (a regular file: a path swapped for a FIFO since the log
     # was indexed is one error, not a read that never ends).
-    with io.BufferedReader(open_input(log.path, "session log", MAX_LOG_BYTES, LogError)) as src, \
-            atomic_path(out, others, where) as tmp, open(tmp, "wb") as dst:
+    with (
+        io.BufferedReader(open_input(log.path, "session log", MAX_LOG_BYTES, LogError)) as src,
+        atomic_path(out, others, where) as tmp,
+        open(tmp, "wb") as dst,
+    ):
         reader = SeekingReader(src, validate_crcs=True)
         header = reader.get_header()
         summary = reader.get_summary()
         if summary is None:
-            raise LogError("the log has no summary", log.where,
-                           f"run `mhri-replay recover {log.path} -o fixed.mcap` first")
-        w = Writer(dst, compression=CompressionType.ZSTD, enable_crcs=True,
-                   enable_data_crcs=True)
+            raise LogError(
+                "the log has no summary",
+                log.where,
+                f"run `mhri-replay recover {log.path} -o fixed.mcap` first",
+            )
+        w = Writer(dst, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
         w.start(profile=header.profile or MCAP_PROFILE, library=header.library)
         # Metadata first, as the session writer does: a truncated copy still describes itself.
         w.add_metadata(METADATA_SESSION, info.to_metadata())
@@ -110,13 +124,16 @@ def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
                 w.add_metadata(md.name, dict(md.metadata))
         for a in reader.iter_attachments():
             w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
-        schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data)
-                      for sid, s in sorted(summary.schemas.items())}
+        schema_ids = {
+            sid: w.register_schema(s.name, s.encoding, s.data)
+            for sid, s in sorted(summary.schemas.items())
+        }
         channel_ids: dict[int, int] = {}
         by_topic: dict[str, int] = {}
         for cid, c in sorted(summary.channels.items()):
-            channel_ids[cid] = w.register_channel(c.topic, c.message_encoding,
-                                                  schema_ids.get(c.schema_id, 0), dict(c.metadata))
+            channel_ids[cid] = w.register_channel(
+                c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), dict(c.metadata)
+            )
             by_topic.setdefault(c.topic, channel_ids[cid])
         new_schemas: dict[tuple[str, str], int] = {}
         for m in new:
@@ -124,26 +141,36 @@ def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
                 key = (m.schema_name, m.schema_encoding)
                 if key not in new_schemas:
                     new_schemas[key] = w.register_schema(
-                        m.schema_name, m.schema_encoding,
-                        schema_bytes(m.schema) if isinstance(m.schema, dict) else m.schema)
-                by_topic[m.topic] = w.register_channel(m.topic, m.message_encoding,
-                                                       new_schemas[key])
+                        m.schema_name,
+                        m.schema_encoding,
+                        schema_bytes(m.schema) if isinstance(m.schema, dict) else m.schema,
+                    )
+                by_topic[m.topic] = w.register_channel(
+                    m.topic, m.message_encoding, new_schemas[key]
+                )
 
         def copied() -> Iterator[tuple[int, int, int, int, int, bytes]]:
             for _schema, channel, msg in reader.iter_messages(log_time_order=True):
                 if channel.topic in replace:
                     counts["dropped"] += 1
                     continue
-                yield msg.log_time, 0, channel_ids[channel.id], msg.publish_time, \
-                    msg.sequence, msg.data
+                yield (
+                    msg.log_time,
+                    0,
+                    channel_ids[channel.id],
+                    msg.publish_time,
+                    msg.sequence,
+                    msg.data,
+                )
 
         def fresh() -> Iterator[tuple[int, int, int, int, int, bytes]]:
             for k, m in enumerate(new):
                 yield m.log_time_ns, 1, by_topic[m.topic], m.log_time_ns, k, m.data
 
         chunk_start: int | None = None
-        for t, kind, cid, publish, seq, data in heapq.merge(copied(), fresh(),
-                                                            key=lambda x: (x[0], x[1])):
+        for t, kind, cid, publish, seq, data in heapq.merge(
+            copied(), fresh(), key=lambda x: (x[0], x[1])
+        ):
             if chunk_start is None:
                 chunk_start = t
             elif t - chunk_start >= CHUNK_NS:
@@ -155,18 +182,32 @@ def rewrite_log(log: SessionLog, out: str | Path, replace: Iterable[str],
     return RewriteReport(Path(out), **counts)
 
 
-def label_messages(utterances: Iterable[Utterance],
-                   annotations: dict[str, Annotation]) -> list[NewMessage]:
+def label_messages(
+    utterances: Iterable[Utterance], annotations: dict[str, Annotation]
+) -> list[NewMessage]:
     """The transcript and annotation messages of a log, each at its utterance's end (as
     the session writer logs them), checked against their schemas."""
     out = []
     for u in utterances:
-        out.append(NewMessage(u.end_ns, TOPIC_TRANSCRIPT, SCHEMA_UTTERANCE, UTTERANCE_SCHEMA,
-                              _checked(SCHEMA_UTTERANCE, u.to_json(), u.id)))
+        out.append(
+            NewMessage(
+                u.end_ns,
+                TOPIC_TRANSCRIPT,
+                SCHEMA_UTTERANCE,
+                UTTERANCE_SCHEMA,
+                _checked(SCHEMA_UTTERANCE, u.to_json(), u.id),
+            )
+        )
         if u.id in annotations:
-            out.append(NewMessage(u.end_ns, TOPIC_ANNOTATIONS, SCHEMA_ANNOTATION,
-                                  ANNOTATION_SCHEMA,
-                                  _checked(SCHEMA_ANNOTATION, annotations[u.id].to_json(), u.id)))
+            out.append(
+                NewMessage(
+                    u.end_ns,
+                    TOPIC_ANNOTATIONS,
+                    SCHEMA_ANNOTATION,
+                    ANNOTATION_SCHEMA,
+                    _checked(SCHEMA_ANNOTATION, annotations[u.id].to_json(), u.id),
+                )
+            )
     return out
 
 

@@ -60,13 +60,22 @@ class SessionWriter:
     produces them; chunks are closed by log time.
     """
 
-    def __init__(self, output: str | os.PathLike | IO[bytes], info: SessionInfo,
-                 chunk_seconds: float = 1.0, chunk_bytes: int = 1 << 20):
+    def __init__(
+        self,
+        output: str | os.PathLike | IO[bytes],
+        info: SessionInfo,
+        chunk_seconds: float = 1.0,
+        chunk_bytes: int = 1 << 20,
+    ):
         self._own = not hasattr(output, "write")
         self._stream: IO[bytes] = open(output, "wb") if self._own else output  # type: ignore[arg-type]  # noqa: SIM115
-        self._writer = Writer(self._stream, chunk_size=chunk_bytes,
-                              compression=CompressionType.ZSTD, enable_crcs=True,
-                              enable_data_crcs=True)
+        self._writer = Writer(
+            self._stream,
+            chunk_size=chunk_bytes,
+            compression=CompressionType.ZSTD,
+            enable_crcs=True,
+            enable_data_crcs=True,
+        )
         self._writer.start(profile=MCAP_PROFILE, library=info.tool)
         # Metadata goes first so that a truncated file still describes itself.
         self._writer.add_metadata(METADATA_SESSION, info.to_metadata())
@@ -94,8 +103,11 @@ class SessionWriter:
             elif name == SCHEMA_IMAGE_ANNOTATIONS:
                 enc, data = "protobuf", faces_schema()
             else:
-                schema = {SCHEMA_UTTERANCE: UTTERANCE_SCHEMA, SCHEMA_ANNOTATION: ANNOTATION_SCHEMA,
-                          SCHEMA_CAPTURE_STATS: CAPTURE_STATS_SCHEMA}[name]
+                schema = {
+                    SCHEMA_UTTERANCE: UTTERANCE_SCHEMA,
+                    SCHEMA_ANNOTATION: ANNOTATION_SCHEMA,
+                    SCHEMA_CAPTURE_STATS: CAPTURE_STATS_SCHEMA,
+                }[name]
                 enc, data = "jsonschema", schema_bytes(schema)
             self._schemas[name] = self._writer.register_schema(name, enc, data)
         return self._schemas[name]
@@ -104,7 +116,8 @@ class SessionWriter:
         if topic not in self._channels:
             encoding = "json" if schema.startswith("mhri.") else "protobuf"
             self._channels[topic] = self._writer.register_channel(
-                topic, encoding, self._schema(schema))
+                topic, encoding, self._schema(schema)
+            )
         return self._channels[topic]
 
     def _add(self, topic: str, schema: str, log_time_ns: int, data: bytes) -> None:
@@ -116,8 +129,13 @@ class SessionWriter:
         elif log_time_ns - self._chunk_start >= self._chunk_ns:
             self._writer.flush()  # closes the chunk in progress
             self._chunk_start = log_time_ns
-        self._writer.add_message(channel, log_time=log_time_ns, data=data,
-                                 publish_time=log_time_ns, sequence=self.message_count)
+        self._writer.add_message(
+            channel,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=log_time_ns,
+            sequence=self.message_count,
+        )
         self.message_count += 1
 
     # -- messages -------------------------------------------------------------------
@@ -139,21 +157,29 @@ class SessionWriter:
 
     def write_audio(self, t_ns: int, pcm_s16: bytes, sample_rate: int, channels: int = 1) -> None:
         """One block of little-endian interleaved 16-bit PCM starting at ``t_ns``."""
-        msg = RawAudio(data=pcm_s16, format="pcm-s16", sample_rate=sample_rate,
-                       number_of_channels=channels)
+        msg = RawAudio(
+            data=pcm_s16, format="pcm-s16", sample_rate=sample_rate, number_of_channels=channels
+        )
         msg.timestamp.FromNanoseconds(t_ns)
         self._add(TOPIC_AUDIO, SCHEMA_RAW_AUDIO, t_ns, msg.SerializeToString())
 
     def write_utterance(self, utt: Utterance, log_time_ns: int | None = None) -> None:
         """Logged at the utterance's end by default: that is when a transcript exists."""
-        self._add(TOPIC_TRANSCRIPT, SCHEMA_UTTERANCE,
-                  utt.end_ns if log_time_ns is None else log_time_ns,
-                  self._checked(SCHEMA_UTTERANCE, utt.to_json(), utt.id))
+        self._add(
+            TOPIC_TRANSCRIPT,
+            SCHEMA_UTTERANCE,
+            utt.end_ns if log_time_ns is None else log_time_ns,
+            self._checked(SCHEMA_UTTERANCE, utt.to_json(), utt.id),
+        )
 
     def write_annotation(self, ann: Annotation, log_time_ns: int) -> None:
         """Logged at ``log_time_ns``, by convention its utterance's end."""
-        self._add(TOPIC_ANNOTATIONS, SCHEMA_ANNOTATION, log_time_ns,
-                  self._checked(SCHEMA_ANNOTATION, ann.to_json(), ann.utterance_id))
+        self._add(
+            TOPIC_ANNOTATIONS,
+            SCHEMA_ANNOTATION,
+            log_time_ns,
+            self._checked(SCHEMA_ANNOTATION, ann.to_json(), ann.utterance_id),
+        )
 
     @staticmethod
     def _checked(schema: str, data: bytes, utterance_id: str) -> bytes:
@@ -161,10 +187,12 @@ class SessionWriter:
         decode_json(schema, data, f"utterance {utterance_id!r}")
         return data
 
-    def write_capture_stats(self, t_ns: int, captured: dict[str, int], dropped: dict[str, int],
-                            queue_depth: int = 0) -> None:
-        data = json.dumps({"frames_captured": captured, "frames_dropped": dropped,
-                           "queue_depth": queue_depth}).encode()
+    def write_capture_stats(
+        self, t_ns: int, captured: dict[str, int], dropped: dict[str, int], queue_depth: int = 0
+    ) -> None:
+        data = json.dumps(
+            {"frames_captured": captured, "frames_dropped": dropped, "queue_depth": queue_depth}
+        ).encode()
         self._add(TOPIC_CAPTURE_STATS, SCHEMA_CAPTURE_STATS, t_ns, data)
 
     def declare_transcript(self) -> None:
@@ -172,8 +200,9 @@ class SessionWriter:
         has every required topic while its transcript is still to come."""
         self._channel(TOPIC_TRANSCRIPT, SCHEMA_UTTERANCE)
 
-    def write_labels(self, utterances: Iterable[Utterance],
-                     annotations: dict[str, Annotation] | None = None) -> None:
+    def write_labels(
+        self, utterances: Iterable[Utterance], annotations: dict[str, Annotation] | None = None
+    ) -> None:
         for u in utterances:
             self.write_utterance(u)
             if annotations and u.id in annotations:
@@ -197,6 +226,10 @@ class SessionWriter:
     def __enter__(self) -> SessionWriter:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()

@@ -38,14 +38,22 @@ from mhri_replay.model.loaded import (
 )
 
 if TYPE_CHECKING:
-
     from mhri_replay.model.network import WhomToRespond
 
 WEIGHTS_SUFFIX = ".safetensors"  # a weights-only model file (model.weights)
 FORMAT = "mhri-replay-model"
 FORMAT_VERSION = 1
-REQUIRED = ("format", "version", "model", "model_args", "frames", "text_encoder",
-            "video_encoder", "max_humans", "priors")
+REQUIRED = (
+    "format",
+    "version",
+    "model",
+    "model_args",
+    "frames",
+    "text_encoder",
+    "video_encoder",
+    "max_humans",
+    "priors",
+)
 
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # the models in the package
@@ -77,15 +85,22 @@ def model_file(spec: str | Path | None, torch_checkpoint: bool = False) -> Path:
     if looks_like_path and (path.exists() or text != path.name):
         return path
     stem = path.stem if path.suffix in MODEL_SUFFIXES else path.name
-    order = ((path.suffix,) if path.suffix in MODEL_SUFFIXES
-             else (".pt",) if torch_checkpoint else (WEIGHTS_SUFFIX, ".pt"))
+    order = (
+        (path.suffix,)
+        if path.suffix in MODEL_SUFFIXES
+        else (".pt",)
+        if torch_checkpoint
+        else (WEIGHTS_SUFFIX, ".pt")
+    )
     for suffix in order:
         if (MODELS_DIR / f"{stem}{suffix}").is_file():
             return MODELS_DIR / f"{stem}{suffix}"
-    raise ModelError("no such model file, nor a bundled model of that name",
-                     printable(text, 200),
-                     "give a path (./NAME for a file in this folder, or a .pt written by "
-                     "mhri-replay train), or a bundled model: " + ", ".join(bundled_models()))
+    raise ModelError(
+        "no such model file, nor a bundled model of that name",
+        printable(text, 200),
+        "give a path (./NAME for a file in this folder, or a .pt written by "
+        "mhri-replay train), or a bundled model: " + ", ".join(bundled_models()),
+    )
 
 
 def default_weights_path() -> Path:
@@ -93,10 +108,12 @@ def default_weights_path() -> Path:
     return default_model_path().with_suffix(".safetensors")
 
 
-
-
-def save_checkpoint(path: str | Path, loaded: LoadedModel, train_config: dict[str, Any],
-                    inputs: Iterable[str | Path] = ()) -> Path:
+def save_checkpoint(
+    path: str | Path,
+    loaded: LoadedModel,
+    train_config: dict[str, Any],
+    inputs: Iterable[str | Path] = (),
+) -> Path:
     """Write the model file through ``mhri_replay.core.outputs`` (never onto ``inputs``)."""
     import torch
 
@@ -104,21 +121,25 @@ def save_checkpoint(path: str | Path, loaded: LoadedModel, train_config: dict[st
     model_args = asdict(loaded.config)
     del model_args["frames"]  # stored as "frames"
     ckpt = {
-        "format": FORMAT, "version": FORMAT_VERSION,
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
         "model": {k: v.detach().clone() for k, v in loaded.model.state_dict().items()},
-        "model_args": model_args, "frames": asdict(loaded.frames),
-        "text_encoder": loaded.text.spec, "video_encoder": loaded.video_spec,
-        "max_humans": loaded.max_humans, "priors": loaded.priors.to_dict(),
+        "model_args": model_args,
+        "frames": asdict(loaded.frames),
+        "text_encoder": loaded.text.spec,
+        "video_encoder": loaded.video_spec,
+        "max_humans": loaded.max_humans,
+        "priors": loaded.priors.to_dict(),
         "response_classes": [list(c) for c in loaded.classes],
-        "corpus": loaded.corpus, "metrics": loaded.metrics, "train_config": train_config,
+        "corpus": loaded.corpus,
+        "metrics": loaded.metrics,
+        "train_config": train_config,
     }
     if loaded.reference is not None:
         ckpt["reference"] = loaded.reference
     with atomic_path(path, inputs, "--out") as tmp:
         torch.save(ckpt, tmp)
     return path
-
-
 
 
 def read_checkpoint(path: Path) -> dict[str, Any]:
@@ -133,31 +154,33 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     except MhriError:
         raise
     except Exception as e:  # torch's loader on any bytes (IndexError, ...)
-        raise ModelError("is not a mhri-replay checkpoint or carries arbitrary Python objects; "
-                         "refusing to load it", where,
-                         f"only plain tensors and values are accepted ({type(e).__name__}); "
-                         "use a model written by mhri-replay train") from None
+        raise ModelError(
+            "is not a mhri-replay checkpoint or carries arbitrary Python objects; "
+            "refusing to load it",
+            where,
+            f"only plain tensors and values are accepted ({type(e).__name__}); "
+            "use a model written by mhri-replay train",
+        ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise ModelError("is not a mhri-replay checkpoint (no 'format' entry)", where,
-                         "use a model written by mhri-replay train")
+        raise ModelError(
+            "is not a mhri-replay checkpoint (no 'format' entry)",
+            where,
+            "use a model written by mhri-replay train",
+        )
     missing = [k for k in REQUIRED if k not in ckpt]
     if missing:
-        raise ModelError(f"the checkpoint lacks {', '.join(missing)}", where,
-                         "it is damaged or from another tool; retrain it")
+        raise ModelError(
+            f"the checkpoint lacks {', '.join(missing)}",
+            where,
+            "it is damaged or from another tool; retrain it",
+        )
     if ckpt["version"] != FORMAT_VERSION:
-        raise ModelError(f"checkpoint version {ckpt['version']} is not {FORMAT_VERSION}", where,
-                         "retrain the model with this version of mhri-replay")
+        raise ModelError(
+            f"checkpoint version {ckpt['version']} is not {FORMAT_VERSION}",
+            where,
+            "retrain the model with this version of mhri-replay",
+        )
     return ckpt
-
-
-
-
-
-
-
-
-
-
 
 
 MAX_STEP_ABS = 1e4  # as training's bound on weights (engine.train.MAX_WEIGHT_ABS)
@@ -175,13 +198,17 @@ def check_declared(ckpt: dict[str, Any], where: str) -> None:
         if not isinstance(t, torch.Tensor):
             raise _bad(f"weight '{printable(name, 80)}' is not a tensor", where)
         if t.is_floating_point() and not bool(torch.isfinite(t).all()):
-            raise ModelError(f"weight '{printable(name, 80)}' holds NaN or infinite values",
-                             where, "training diverged; retrain with a lower --lr")
+            raise ModelError(
+                f"weight '{printable(name, 80)}' holds NaN or infinite values",
+                where,
+                "training diverged; retrain with a lower --lr",
+            )
         if t.is_floating_point() and t.numel() and float(t.abs().max()) > MAX_STEP_ABS:
-            raise _bad(f"weight '{printable(name, 80)}' holds values that are not finite or "
-                       f"over {MAX_STEP_ABS:g} (a trained model's are under 10)", where)
-
-
+            raise _bad(
+                f"weight '{printable(name, 80)}' holds values that are not finite or "
+                f"over {MAX_STEP_ABS:g} (a trained model's are under 10)",
+                where,
+            )
 
 
 def _build(cfg: ModelConfig, where: str) -> WhomToRespond:
@@ -193,13 +220,12 @@ def _build(cfg: ModelConfig, where: str) -> WhomToRespond:
     with torch.device("meta"):
         n = sum(p.numel() for p in WhomToRespond(cfg).parameters())
     if n > MAX_MODEL_PARAMETERS:
-        raise _bad(f"the model it describes has {n:,} parameters, over the limit of "
-                   f"{MAX_MODEL_PARAMETERS:,}", where)
+        raise _bad(
+            f"the model it describes has {n:,} parameters, over the limit of "
+            f"{MAX_MODEL_PARAMETERS:,}",
+            where,
+        )
     return WhomToRespond(cfg)
-
-
-
-
 
 
 def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
@@ -220,12 +246,25 @@ def load_checkpoint(path: str | Path | None = None) -> LoadedModel:
     except ModelError:
         raise
     except (TypeError, ValueError, RuntimeError, KeyError, MhriError) as e:
-        raise ModelError(f"the weights do not fit the model it describes ({e})", where,
-                         "the file is damaged or from another version; retrain it") from None
+        raise ModelError(
+            f"the weights do not fit the model it describes ({e})",
+            where,
+            "the file is damaged or from another version; retrain it",
+        ) from None
     priors, text, video = model_parts(ckpt, cfg, where)
     model.eval()
-    loaded = LoadedModel(printable(path.stem, 80), model, text, video, ckpt["max_humans"], priors,
-                     path, ckpt.get("metrics", {}), ckpt.get("corpus", {}), ckpt.get("reference"))
+    loaded = LoadedModel(
+        printable(path.stem, 80),
+        model,
+        text,
+        video,
+        ckpt["max_humans"],
+        priors,
+        path,
+        ckpt.get("metrics", {}),
+        ckpt.get("corpus", {}),
+        ckpt.get("reference"),
+    )
     import numpy as np
 
     from mhri_replay.model.weights import probe_step

@@ -20,16 +20,24 @@ NEG = -1e9  # logit of an absent slot or an impossible response class
 CUE_ENDS_WITH_QUESTION = CUES.index("ends with '?'")
 # M_r's per-human cues, in this order; the last two are the flags the transcript and the
 # words give (``ADDRESS_FLAGS``), the others M_s's distributions.
-ADDRESS_CUES = ("P(speaker = h)", "P(listener: robot)", "P(listener: h)",
-                "the transcript says h spoke", "the turn names h")
+ADDRESS_CUES = (
+    "P(speaker = h)",
+    "P(listener: robot)",
+    "P(listener: h)",
+    "the transcript says h spoke",
+    "the turn names h",
+)
 N_ADDRESS_CUES = len(ADDRESS_CUES)
 ADDRESS_FLAGS = slice(N_ADDRESS_CUES - 2, N_ADDRESS_CUES)  # (spoke, named)
 # What the session says before a turn, computed from the robot's turns (no new input):
 # the previous turn was the robot's; turns since the robot last spoke, clipped at
 # TURNS_SINCE_CLIP and scaled to 0..1 (1: it has not spoken); the robot's last turn
 # ended with '?'. The wide path reads [text features, cues, TURN_CONTEXT].
-TURN_CONTEXT = ("previous turn the robot's", "turns since the robot spoke",
-                "the robot's last turn ended with '?'")
+TURN_CONTEXT = (
+    "previous turn the robot's",
+    "turns since the robot spoke",
+    "the robot's last turn ended with '?'",
+)
 N_TURN_CONTEXT = len(TURN_CONTEXT)
 TURNS_SINCE_CLIP = 5
 
@@ -42,8 +50,14 @@ def cnn_grid(height: int, width: int) -> tuple[int, int]:
 
 # What a model file means by a field it does not state: the files written before the
 # field existed (or before its default became the shipped recipe's) had these values.
-UNSTATED = {"video": "cnn", "people": "crops", "wide": False, "wide_text": False,
-            "audio_cues": False, "mouth_cues": False}
+UNSTATED = {
+    "video": "cnn",
+    "people": "crops",
+    "wide": False,
+    "wide_text": False,
+    "audio_cues": False,
+    "mouth_cues": False,
+}
 
 
 @dataclass
@@ -100,11 +114,15 @@ class ModelConfig:
             return ConfigError(what, "model configuration", hint)
 
         if self.d_model % self.n_head:
-            raise bad(f"d_model={self.d_model} is not a multiple of n_head={self.n_head}",
-                      "choose n_head dividing d_model")
+            raise bad(
+                f"d_model={self.d_model} is not a multiple of n_head={self.n_head}",
+                "choose n_head dividing d_model",
+            )
         if not (self.use_text or self.use_video):
-            raise bad("use_text and use_video are both off: the model would see nothing but "
-                      "timing", "keep at least one")
+            raise bad(
+                "use_text and use_video are both off: the model would see nothing but timing",
+                "keep at least one",
+            )
         for name in ("audio_cues", "mouth_cues", "use_text", "use_video", "wide", "wide_text"):
             if not isinstance(getattr(self, name), bool):
                 raise bad(f"{name}={getattr(self, name)!r}", "use true or false")
@@ -112,10 +130,15 @@ class ModelConfig:
             raise bad(f"video='{self.video}'", "use 'cnn', 'features' or 'none'")
         if self.people not in ("crops", "faces"):
             raise bad(f"people='{self.people}'", "use 'crops' or 'faces'")
-        if self.n_responses < 2 or self.n_responses & (self.n_responses - 1) \
-                or self.n_responses > 2 ** MAX_HUMANS:
-            raise bad(f"n_responses={self.n_responses}",
-                      f"use 2**humans classes ('none' and every set of 1..{MAX_HUMANS} humans)")
+        if (
+            self.n_responses < 2
+            or self.n_responses & (self.n_responses - 1)
+            or self.n_responses > 2**MAX_HUMANS
+        ):
+            raise bad(
+                f"n_responses={self.n_responses}",
+                f"use 2**humans classes ('none' and every set of 1..{MAX_HUMANS} humans)",
+            )
         if not 0.0 <= self.dropout < 1.0:
             raise bad(f"dropout={self.dropout}", "use 0 <= dropout < 1")
         if not 1 <= self.n_positions <= MAX_POSITIONS:

@@ -102,25 +102,35 @@ class LoadedModel:
         """Refuse a log whose participants fall outside the model's label space."""
         n = len(info.humans)
         if n > self.max_humans:
-            ids = [ROBOT_ID, *"ABCD"[:self.max_humans]]
+            ids = [ROBOT_ID, *"ABCD"[: self.max_humans]]
             raise ModelError(
                 f"the log has {n} humans but model '{self.name}' was trained on sessions with "
                 f"at most {self.max_humans} (response classes: "
-                f"{', '.join(self.class_names(ids))})", where,
-                f"train a model on logs with {n} humans: mhri-replay train CORPUS --out model.pt")
+                f"{', '.join(self.class_names(ids))})",
+                where,
+                f"train a model on logs with {n} humans: mhri-replay train CORPUS --out model.pt",
+            )
         if n == 0:
-            raise ModelError("the log has no human participants; there is no one to respond to",
-                             where, "check the session metadata's participants")
+            raise ModelError(
+                "the log has no human participants; there is no one to respond to",
+                where,
+                "check the session metadata's participants",
+            )
         slot_ids(info)
 
 
 # Integer sizes of model_args and their bounds (checked before anything is built).
 _SIZES = {
-    "d_model": (1, MAX_MODEL_WIDTH), "n_head": (1, MAX_MODEL_LAYERS),
-    "n_layer": (1, MAX_MODEL_LAYERS), "n_queries": (1, MAX_MODEL_LAYERS),
-    "n_positions": (1, MAX_POSITIONS), "text_dim": (1, MAX_TEXT_DIM),
-    "video_dim": (1, MAX_MODEL_WIDTH), "video_tokens": (0, MAX_VIDEO_TOKENS),
-    "response_state": (1, MAX_MODEL_WIDTH), "n_responses": (2, 2 ** MAX_HUMANS),
+    "d_model": (1, MAX_MODEL_WIDTH),
+    "n_head": (1, MAX_MODEL_LAYERS),
+    "n_layer": (1, MAX_MODEL_LAYERS),
+    "n_queries": (1, MAX_MODEL_LAYERS),
+    "n_positions": (1, MAX_POSITIONS),
+    "text_dim": (1, MAX_TEXT_DIM),
+    "video_dim": (1, MAX_MODEL_WIDTH),
+    "video_tokens": (0, MAX_VIDEO_TOKENS),
+    "response_state": (1, MAX_MODEL_WIDTH),
+    "n_responses": (2, 2**MAX_HUMANS),
 }
 
 
@@ -135,21 +145,31 @@ def _whole(value: Any, lo: int, hi: int) -> bool:
 def check_args(ckpt: dict[str, Any], where: str) -> None:
     """The declared sizes and types of a checkpoint or a weights-only file, other than its
     arrays: a file of a few MB may not ask for gigabytes (docs/model.md, 'Limits')."""
-    for key, kind in (("model_args", dict), ("frames", dict), ("priors", dict),
-                      ("text_encoder", str), ("video_encoder", str)):
+    for key, kind in (
+        ("model_args", dict),
+        ("frames", dict),
+        ("priors", dict),
+        ("text_encoder", str),
+        ("video_encoder", str),
+    ):
         if not isinstance(ckpt[key], kind):
             raise _bad(f"'{key}' is a {type(ckpt[key]).__name__}, not a {kind.__name__}", where)
     if not _whole(ckpt["max_humans"], 1, MAX_HUMANS):
-        raise _bad(f"max_humans {printable(ckpt['max_humans'], 40)} is not a whole number in "
-                   f"1..{MAX_HUMANS}", where)
+        raise _bad(
+            f"max_humans {printable(ckpt['max_humans'], 40)} is not a whole number in "
+            f"1..{MAX_HUMANS}",
+            where,
+        )
     args = ckpt["model_args"]
     for key, (lo, hi) in _SIZES.items():
         if key in args and not _whole(args[key], lo, hi):
-            raise _bad(f"model_args {key}={printable(args[key], 40)} is out of range "
-                       f"({lo}..{hi})", where)
+            raise _bad(
+                f"model_args {key}={printable(args[key], 40)} is out of range ({lo}..{hi})", where
+            )
     if not finite_in(args.get("dropout", 0.0), 0.0, 1.0):
-        raise _bad(f"model_args dropout={printable(args.get('dropout'), 40)} is out of range",
-                   where)
+        raise _bad(
+            f"model_args dropout={printable(args.get('dropout'), 40)} is out of range", where
+        )
     for name in ("speaker_transition", "response"):
         t = ckpt["priors"].get(name)
         a = np.asarray(t) if _is_array(t) else None
@@ -167,12 +187,16 @@ def model_config(ckpt: dict[str, Any], where: str) -> ModelConfig:
         args = {k: v for k, v in ckpt["model_args"].items() if k not in _FRAME_ARGS}
         return ModelConfig(**{**UNSTATED, **args}, frames=frames)
     except (TypeError, ValueError, KeyError, MhriError) as e:
-        raise ModelError(f"the model it describes is not valid ({e})", where,
-                         "the file is damaged or from another version; retrain it") from None
+        raise ModelError(
+            f"the model it describes is not valid ({e})",
+            where,
+            "the file is damaged or from another version; retrain it",
+        ) from None
 
 
-def model_parts(ckpt: dict[str, Any], cfg: ModelConfig, where: str
-                ) -> tuple[Priors, TextEncoder, HFFrozenVideo | None]:
+def model_parts(
+    ckpt: dict[str, Any], cfg: ModelConfig, where: str
+) -> tuple[Priors, TextEncoder, HFFrozenVideo | None]:
     """The label space, priors and encoders of a checkpoint or a weights-only file,
     checked against its configuration."""
     classes = response_classes(ckpt["max_humans"])
@@ -182,23 +206,33 @@ def model_parts(ckpt: dict[str, Any], cfg: ModelConfig, where: str
     except TypeError:
         stored = None
     if stored != classes or cfg.n_responses != len(classes):
-        raise ModelError("the checkpoint's response classes do not match its human count", where,
-                         "the file is damaged; retrain it")
+        raise ModelError(
+            "the checkpoint's response classes do not match its human count",
+            where,
+            "the file is damaged; retrain it",
+        )
     priors = Priors.from_dict(ckpt["priors"])
-    if tuple(priors.speaker_transition.shape) != (N_SLOTS + 1, N_SLOTS) \
-            or tuple(priors.response.shape) != (2, 2, len(classes)):
-        raise _bad(f"priors of shapes {tuple(priors.speaker_transition.shape)} and "
-                   f"{tuple(priors.response.shape)} do not fit {N_SLOTS} slots and "
-                   f"{len(classes)} response classes", where)
+    if tuple(priors.speaker_transition.shape) != (N_SLOTS + 1, N_SLOTS) or tuple(
+        priors.response.shape
+    ) != (2, 2, len(classes)):
+        raise _bad(
+            f"priors of shapes {tuple(priors.speaker_transition.shape)} and "
+            f"{tuple(priors.response.shape)} do not fit {N_SLOTS} slots and "
+            f"{len(classes)} response classes",
+            where,
+        )
     try:
         text = text_encoder(ckpt["text_encoder"])
         video = video_encoder(ckpt["video_encoder"], cfg.frames.frames_per_camera)
     except MhriError as e:
-        raise ModelError(f"its encoder cannot be used: {e.what}", where,
-                         e.hint or "retrain it") from None
+        raise ModelError(
+            f"its encoder cannot be used: {e.what}", where, e.hint or "retrain it"
+        ) from None
     if getattr(text, "dim", cfg.text_dim) != cfg.text_dim:
-        raise _bad(f"text encoder '{text.spec}' gives {text.dim} values, the model reads "
-                   f"{cfg.text_dim}", where)
+        raise _bad(
+            f"text encoder '{text.spec}' gives {text.dim} values, the model reads {cfg.text_dim}",
+            where,
+        )
     return priors, text, video
 
 
@@ -211,23 +245,30 @@ def _is_array(t: Any) -> bool:
 
 
 def _check_reference(ref: Any, d_model: int | None, where: str) -> None:
-    missing = [k for k in _REFERENCE_KEYS if not isinstance(ref, dict)
-               or not _is_array(ref.get(k))]
+    missing = [k for k in _REFERENCE_KEYS if not isinstance(ref, dict) or not _is_array(ref.get(k))]
     if missing:
         raise _bad(f"the t-SNE reference map lacks {', '.join(missing)}", where)
     for m in TSNE_MAPS:
-        feats, emb, labels = (np.asarray(ref[f"{m}_{k}"])
-                              for k in ("features", "embedding", "labels"))
+        feats, emb, labels = (
+            np.asarray(ref[f"{m}_{k}"]) for k in ("features", "embedding", "labels")
+        )
         n = feats.shape[0] if feats.ndim == 2 else -1
-        ok = (0 < n <= MAX_REFERENCE_POINTS and feats.shape[1] == d_model
-              and tuple(emb.shape) == (n, 2) and tuple(labels.shape) == (n,)
-              and labels.dtype.kind in "iu" and feats.dtype.kind == "f"
-              and emb.dtype.kind == "f"
-              and bool(np.isfinite(feats).all()) and bool(np.isfinite(emb).all()))
+        ok = (
+            0 < n <= MAX_REFERENCE_POINTS
+            and feats.shape[1] == d_model
+            and tuple(emb.shape) == (n, 2)
+            and tuple(labels.shape) == (n,)
+            and labels.dtype.kind in "iu"
+            and feats.dtype.kind == "f"
+            and emb.dtype.kind == "f"
+            and bool(np.isfinite(feats).all())
+            and bool(np.isfinite(emb).all())
+        )
         if not ok:
-            raise _bad(f"the t-SNE reference map '{m}' has inconsistent shapes or values "
-                       f"(features {tuple(feats.shape)}, embedding {tuple(emb.shape)}, labels "
-                       f"{tuple(labels.shape)}; at most {MAX_REFERENCE_POINTS} points of "
-                       f"{d_model} values)", where)
-
-
+            raise _bad(
+                f"the t-SNE reference map '{m}' has inconsistent shapes or values "
+                f"(features {tuple(feats.shape)}, embedding {tuple(emb.shape)}, labels "
+                f"{tuple(labels.shape)}; at most {MAX_REFERENCE_POINTS} points of "
+                f"{d_model} values)",
+                where,
+            )

@@ -33,9 +33,12 @@ class LossConfig:
 
     def __post_init__(self) -> None:
         if self.lambda_s < 0 or self.lambda_r < 0:
-            raise ConfigError(f"lambda_s={self.lambda_s}, lambda_r={self.lambda_r}: weights of the "
-                              "KL terms must be >= 0", "loss configuration",
-                              "switch a term off with kl_speaker/kl_response")
+            raise ConfigError(
+                f"lambda_s={self.lambda_s}, lambda_r={self.lambda_r}: weights of the "
+                "KL terms must be >= 0",
+                "loss configuration",
+                "switch a term off with kl_speaker/kl_response",
+            )
 
 
 def masked_ce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -47,8 +50,9 @@ def masked_ce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return F.cross_entropy(logits[valid], target[valid])
 
 
-def listener_bce(logits: torch.Tensor, target: torch.Tensor, valid: torch.Tensor,
-                 slot_mask: torch.Tensor) -> torch.Tensor:
+def listener_bce(
+    logits: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, slot_mask: torch.Tensor
+) -> torch.Tensor:
     """Mean binary cross-entropy over (labelled utterance, present slot) pairs.
     logits, target (B, T, S); valid (B, T) bool; slot_mask (B, S) bool."""
     m = valid[:, :, None] & slot_mask[:, None, :]  # (B, T, S)
@@ -57,8 +61,9 @@ def listener_bce(logits: torch.Tensor, target: torch.Tensor, valid: torch.Tensor
     return F.binary_cross_entropy_with_logits(logits[m], target[m])
 
 
-def masked_kl(logits: torch.Tensor, prior: torch.Tensor, valid: torch.Tensor,
-              support: torch.Tensor) -> torch.Tensor:
+def masked_kl(
+    logits: torch.Tensor, prior: torch.Tensor, valid: torch.Tensor, support: torch.Tensor
+) -> torch.Tensor:
     """Mean over valid utterances of KL(P || Q), P = softmax(logits), Q = the prior
     restricted to ``support`` and renormalised. logits, prior (B, T, C); valid (B, T);
     support (B, C) bool."""
@@ -71,24 +76,34 @@ def masked_kl(logits: torch.Tensor, prior: torch.Tensor, valid: torch.Tensor,
     return kl[valid].mean()
 
 
-def total_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
-               cfg: LossConfig) -> tuple[torch.Tensor, dict[str, float]]:
+def total_loss(
+    out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], cfg: LossConfig
+) -> tuple[torch.Tensor, dict[str, float]]:
     """L and its parts (as floats, for logging). ``batch`` as built by train.collate."""
     parts: dict[str, torch.Tensor] = {}
     parts["response_ce"] = masked_ce(out["response_logits"], batch["response"])
     loss = parts["response_ce"]
     if cfg.kl_response:
-        parts["response_kl"] = masked_kl(out["response_logits"], batch["response_prior"],
-                                         batch["response"] != IGNORE, batch["class_mask"])
+        parts["response_kl"] = masked_kl(
+            out["response_logits"],
+            batch["response_prior"],
+            batch["response"] != IGNORE,
+            batch["class_mask"],
+        )
         loss = loss + cfg.lambda_r * parts["response_kl"]
     if cfg.multitask:
         labelled = batch["speaker"] != IGNORE  # (B, T)
         parts["speaker_ce"] = masked_ce(out["speaker_logits"], batch["speaker"])
-        parts["listener_bce"] = listener_bce(out["listener_logits"], batch["listeners"],
-                                             labelled, batch["slot_mask"])
+        parts["listener_bce"] = listener_bce(
+            out["listener_logits"], batch["listeners"], labelled, batch["slot_mask"]
+        )
         loss = loss + parts["speaker_ce"] + parts["listener_bce"]
     if cfg.kl_speaker:
-        parts["speaker_kl"] = masked_kl(out["speaker_logits"], batch["speaker_prior"],
-                                        batch["speaker"] != IGNORE, batch["slot_mask"])
+        parts["speaker_kl"] = masked_kl(
+            out["speaker_logits"],
+            batch["speaker_prior"],
+            batch["speaker"] != IGNORE,
+            batch["slot_mask"],
+        )
         loss = loss + cfg.lambda_s * parts["speaker_kl"]
     return loss, {k: float(v.detach()) for k, v in parts.items()}

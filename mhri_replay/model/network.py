@@ -64,10 +64,24 @@ from mhri_replay.model.config import (
     cnn_grid,
 )
 
-__all__ = ["ADDRESS_CUES", "ADDRESS_FLAGS", "CUE_ENDS_WITH_QUESTION", "N_ADDRESS_CUES",
-           "N_TURN_CONTEXT", "NEG", "TURNS_SINCE_CLIP", "TURN_CONTEXT", "ModelConfig",
-           "FaceEncoder", "HeadCropEncoder", "SmallCNN", "UtteranceContext", "WhomToRespond",
-           "cnn_grid", "turn_context"]
+__all__ = [
+    "ADDRESS_CUES",
+    "ADDRESS_FLAGS",
+    "CUE_ENDS_WITH_QUESTION",
+    "N_ADDRESS_CUES",
+    "N_TURN_CONTEXT",
+    "NEG",
+    "TURNS_SINCE_CLIP",
+    "TURN_CONTEXT",
+    "ModelConfig",
+    "FaceEncoder",
+    "HeadCropEncoder",
+    "SmallCNN",
+    "UtteranceContext",
+    "WhomToRespond",
+    "cnn_grid",
+    "turn_context",
+]
 
 
 @dataclass
@@ -92,14 +106,19 @@ class UtteranceContext:
         d = x[C.TIMING].device
         speaker = x.get(C.KNOWN_SPEAKER)
         cues, named, absent = x.get(C.CUES), x.get(C.NAMED), x.get(C.VIDEO_ABSENT)
-        return cls(torch.full((b, t), -1, dtype=torch.long, device=d) if speaker is None
-                   else speaker.long(),
-                   torch.zeros(b, t, N_CUES, device=d) if cues is None else cues.float(),
-                   torch.zeros(b, t, MAX_HUMANS, device=d) if named is None else named.float(),
-                   torch.zeros(b, dtype=torch.bool, device=d) if absent is None
-                   else absent.bool(),
-                   {i.name: x[i.name].float() for i in C.INPUTS.values()
-                    if i.cue and x.get(i.name) is not None})
+        return cls(
+            torch.full((b, t), -1, dtype=torch.long, device=d)
+            if speaker is None
+            else speaker.long(),
+            torch.zeros(b, t, N_CUES, device=d) if cues is None else cues.float(),
+            torch.zeros(b, t, MAX_HUMANS, device=d) if named is None else named.float(),
+            torch.zeros(b, dtype=torch.bool, device=d) if absent is None else absent.bool(),
+            {
+                i.name: x[i.name].float()
+                for i in C.INPUTS.values()
+                if i.cue and x.get(i.name) is not None
+            },
+        )
 
     def model_cues(self, cfg: ModelConfig) -> torch.Tensor:
         """(B, T, cfg.n_cues): the text cues, then the cue inputs the model reads
@@ -107,8 +126,11 @@ class UtteranceContext:
         parts = [self.cues]
         for item in C.cue_inputs(cfg):
             extra = self.extra.get(item.name)
-            part = extra if extra is not None \
+            part = (
+                extra
+                if extra is not None
                 else self.cues.new_zeros(*self.cues.shape[:-1], item.size)
+            )
             if item.seen:
                 part = part * (~self.video_absent).float()[:, None, None]
             parts.append(part)
@@ -116,6 +138,7 @@ class UtteranceContext:
 
 
 # -- video tokens, slot tokens and fusion ------------------------------------------------------
+
 
 class SmallCNN(nn.Module):
     """(N, 2, K, H, W) uint8 -> (N, 2*h*w, C) tokens; 64x48 frames give an 8x6 grid of
@@ -128,8 +151,11 @@ class SmallCNN(nn.Module):
         c, g = n_cameras, n_cameras
         self.n_cameras = n_cameras
         self.net = nn.Sequential(
-            nn.Conv2d(c * frames_per_camera, c * 24, 4, 4, groups=g), nn.ReLU(),
-            nn.Conv2d(c * 24, c * channels, 3, 2, 1, groups=g), nn.ReLU())
+            nn.Conv2d(c * frames_per_camera, c * 24, 4, 4, groups=g),
+            nn.ReLU(),
+            nn.Conv2d(c * 24, c * channels, 3, 2, 1, groups=g),
+            nn.ReLU(),
+        )
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         n = frames.shape[0]
@@ -137,6 +163,7 @@ class SmallCNN(nn.Module):
         y = self.net(x.contiguous(memory_format=torch.channels_last))  # (N, 2C, h, w)
         y = y.view(n, self.n_cameras, -1, y.shape[-2] * y.shape[-1])  # (N, 2, C, h*w)
         return y.transpose(2, 3).flatten(1, 2)  # (N, 2*h*w, C)
+
 
 def turn_context(is_robot: torch.Tensor, cues: torch.Tensor) -> torch.Tensor:
     """(B, T, N_TURN_CONTEXT) ``TURN_CONTEXT`` of each utterance from is_robot (B, T) and
@@ -150,12 +177,18 @@ def turn_context(is_robot: torch.Tensor, cues: torch.Tensor) -> torch.Tensor:
     spoke = before >= 0
     since = torch.where(spoke, idx - before, torch.full_like(idx, TURNS_SINCE_CLIP))
     asked = cues[..., CUE_ENDS_WITH_QUESTION].gather(1, before.clamp_min(0)) * spoke
-    return torch.stack([((before == idx - 1) & spoke).float(),
-                        since.clamp_max(TURNS_SINCE_CLIP).float() / TURNS_SINCE_CLIP,
-                        asked.float()], -1)
+    return torch.stack(
+        [
+            ((before == idx - 1) & spoke).float(),
+            since.clamp_max(TURNS_SINCE_CLIP).float() / TURNS_SINCE_CLIP,
+            asked.float(),
+        ],
+        -1,
+    )
 
 
 # -- slot tokens and fusion ----------------------------------------------------------------
+
 
 class HeadCropEncoder(nn.Module):
     """(N, 2, P, K, c, c) uint8 head crops -> (N, P, D) one token a human. Two stride-2
@@ -167,8 +200,11 @@ class HeadCropEncoder(nn.Module):
         super().__init__()
         ch, side = 16, (cfg.frames.head_crop + 3) // 4  # two stride-2 convolutions: ceil(c / 4)
         self.net = nn.Sequential(
-            nn.Conv2d(cfg.frames.frames_per_camera, ch, 3, 2, 1), nn.ReLU(),
-            nn.Conv2d(ch, ch, 3, 2, 1), nn.ReLU())
+            nn.Conv2d(cfg.frames.frames_per_camera, ch, 3, 2, 1),
+            nn.ReLU(),
+            nn.Conv2d(ch, ch, 3, 2, 1),
+            nn.ReLU(),
+        )
         self.proj = nn.Linear(2 * ch * side * side, cfg.d_model)
 
     def forward(self, heads: torch.Tensor) -> torch.Tensor:
@@ -184,8 +220,11 @@ class FaceEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(N_PERSON_FEATURES, cfg.d_model), nn.GELU(),
-                                 nn.Linear(cfg.d_model, cfg.d_model))
+        self.net = nn.Sequential(
+            nn.Linear(N_PERSON_FEATURES, cfg.d_model),
+            nn.GELU(),
+            nn.Linear(cfg.d_model, cfg.d_model),
+        )
 
     def forward(self, faces: torch.Tensor) -> torch.Tensor:
         return self.net(faces.float())
@@ -206,7 +245,7 @@ class Fusion(nn.Module):
         for key in [k for k in state_dict if k.startswith(prefix)]:
             for old, new in self.OLD_NAMES.items():
                 if key.startswith(prefix + old):
-                    state_dict[prefix + new + key[len(prefix + old):]] = state_dict.pop(key)
+                    state_dict[prefix + new + key[len(prefix + old) :]] = state_dict.pop(key)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def __init__(self, cfg: ModelConfig):
@@ -221,8 +260,11 @@ class Fusion(nn.Module):
         elif cfg.use_video and cfg.frames.head_crop:
             self.people = HeadCropEncoder(cfg)
         if cfg.use_video:
-            self.cnn = (SmallCNN(cfg.frames.frames_per_camera, cfg.video_dim)
-                        if cfg.video == "cnn" else None)
+            self.cnn = (
+                SmallCNN(cfg.frames.frames_per_camera, cfg.video_dim)
+                if cfg.video == "cnn"
+                else None
+            )
             if cfg.video != "none":
                 self.video_proj = nn.Linear(cfg.video_dim, d)
                 self.video_pos = nn.Parameter(torch.zeros(cfg.video_tokens, d))
@@ -243,17 +285,22 @@ class Fusion(nn.Module):
         self.ln = nn.LayerNorm(d)
         self.drop = nn.Dropout(cfg.dropout)
 
-    def forward(self, inputs: ModelInputs, c: UtteranceContext
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, inputs: ModelInputs, c: UtteranceContext
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """The utterance vectors (B, T, D) and the slot tokens (B, T, P, D) of batched
         inputs (``WhomToRespond.forward``) and their context."""
         timing, is_robot, text = inputs[C.TIMING], inputs[C.IS_ROBOT], inputs.get(C.TEXT)
         people = inputs.get(C.FACES if self.cfg.people == "faces" else C.HEADS)
         b, t = timing.shape[:2]
         seen = (~c.video_absent).float()[:, None, None]  # (B, 1, 1) 0: the video is a placeholder
-        x = (self.timing_proj(timing) + self.robot_turn(is_robot.long())
-             + self.speaker_emb(c.speaker + 1) + self.cue_proj(c.model_cues(self.cfg))
-             + self.video_absent_emb(c.video_absent.long())[:, None])  # (B, T, D)
+        x = (
+            self.timing_proj(timing)
+            + self.robot_turn(is_robot.long())
+            + self.speaker_emb(c.speaker + 1)
+            + self.cue_proj(c.model_cues(self.cfg))
+            + self.video_absent_emb(c.video_absent.long())[:, None]
+        )  # (B, T, D)
         humans = torch.arange(1, MAX_HUMANS + 1, device=timing.device)
         spoke = (c.speaker[..., None] == humans).float()  # (B, T, P)
         flags = spoke[..., None] * self.slot_spoke + c.named[..., None] * self.slot_named
@@ -268,7 +315,9 @@ class Fusion(nn.Module):
         if self.cfg.use_video:
             kv = slots  # (B*T, P, D): the people alone without frame tokens
             if self.cfg.video != "none":
-                flat = inputs[C.VIDEO].flatten(0, 1)  # (B*T, 2, K, H, W) frames or (B*T, Nv, Dv) features
+                flat = inputs[C.VIDEO].flatten(
+                    0, 1
+                )  # (B*T, 2, K, H, W) frames or (B*T, Nv, Dv) features
                 tokens = self.cnn(flat) if self.cnn is not None else flat.float()  # (B*T, Nv, Cv)
                 kv = self.ln_v(self.video_proj(tokens) + self.video_pos)  # (B*T, Nv, D)
                 kv = torch.cat([kv, slots], 1)  # (B*T, Nv+P, D)
@@ -286,12 +335,14 @@ class Fusion(nn.Module):
         h = self.cfg.n_head
         q = self.q_proj(q).view(n, nq, h, d // h).transpose(1, 2)  # (N, H, Q, D/H)
         k, v = self.kv_proj(kv).view(n, -1, 2, h, d // h).permute(2, 0, 3, 1, 4)  # (N, H, Nv, D/H)
-        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.cfg.dropout if self.training
-                                           else 0.0)  # (N, H, Q, D/H)
+        y = F.scaled_dot_product_attention(
+            q, k, v, dropout_p=self.cfg.dropout if self.training else 0.0
+        )  # (N, H, Q, D/H)
         return self.out_proj(y.transpose(1, 2).reshape(n, nq, d))  # (N, Q, D)
 
 
 # -- M_s backbone: GPT-2-style causal blocks ----------------------------------------------------
+
 
 class CausalSelfAttention(nn.Module):
     def __init__(self, cfg: ModelConfig):
@@ -305,14 +356,16 @@ class CausalSelfAttention(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, t, d = x.shape
         q, k, v = self.qkv(x).split(d, dim=2)  # each (B, T, D)
-        q, k, v = (z.view(b, t, self.n_head, d // self.n_head).transpose(1, 2)
-                   for z in (q, k, v))  # (B, H, T, D/H)
+        q, k, v = (
+            z.view(b, t, self.n_head, d // self.n_head).transpose(1, 2) for z in (q, k, v)
+        )  # (B, H, T, D/H)
         if t == 1:
             y = F.scaled_dot_product_attention(q, k, v)
         else:
             mask = torch.ones(t, t, dtype=torch.bool, device=x.device).tril(0)  # (T, T)
-            y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask,
-                                               dropout_p=self.dropout if self.training else 0.0)
+            y = F.scaled_dot_product_attention(
+                q, k, v, attn_mask=mask, dropout_p=self.dropout if self.training else 0.0
+            )
         y = y.transpose(1, 2).reshape(b, t, d)  # (B, T, D)
         return self.resid_drop(self.proj(y))
 
@@ -323,8 +376,12 @@ class Block(nn.Module):
         self.ln_1 = nn.LayerNorm(cfg.d_model)
         self.attn = CausalSelfAttention(cfg)
         self.ln_2 = nn.LayerNorm(cfg.d_model)
-        self.mlp = nn.Sequential(nn.Linear(cfg.d_model, 4 * cfg.d_model), nn.GELU(),
-                                 nn.Linear(4 * cfg.d_model, cfg.d_model), nn.Dropout(cfg.dropout))
+        self.mlp = nn.Sequential(
+            nn.Linear(cfg.d_model, 4 * cfg.d_model),
+            nn.GELU(),
+            nn.Linear(4 * cfg.d_model, cfg.d_model),
+            nn.Dropout(cfg.dropout),
+        )
 
     def forward(self, x):
         x = x + self.attn(self.ln_1(x))
@@ -332,6 +389,7 @@ class Block(nn.Module):
 
 
 # -- the whole model ------------------------------------------------------------------------
+
 
 class WhomToRespond(nn.Module):
     def __init__(self, cfg: ModelConfig):
@@ -353,8 +411,9 @@ class WhomToRespond(nn.Module):
         self.response_mlp = nn.Sequential(nn.Linear(rs + 2 * N_SLOTS + cfg.n_cues, d), nn.GELU())
         self.response_drop = nn.Dropout(cfg.dropout)
         self.respond_head = nn.Linear(d, 2)  # r0 ("none") | r1 (some set)
-        self.address_mlp = nn.Sequential(nn.Linear(d + rs + N_ADDRESS_CUES, d), nn.GELU(),
-                                         nn.Linear(d, 2))
+        self.address_mlp = nn.Sequential(
+            nn.Linear(d + rs + N_ADDRESS_CUES, d), nn.GELU(), nn.Linear(d, 2)
+        )
         # the wide path: [text features, cues, turn context] -> "respond at all"
         self.wide = nn.Linear(cfg.n_wide, 1) if cfg.wide else None
         humans = cfg.n_responses.bit_length() - 1
@@ -375,9 +434,15 @@ class WhomToRespond(nn.Module):
             nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
             nn.init.zeros_(m.bias)
 
-    def decide(self, h: torch.Tensor, slots: torch.Tensor, slot_mask: torch.Tensor,
-               class_mask: torch.Tensor, context: UtteranceContext | None = None,
-               wide_in: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def decide(
+        self,
+        h: torch.Tensor,
+        slots: torch.Tensor,
+        slot_mask: torch.Tensor,
+        class_mask: torch.Tensor,
+        context: UtteranceContext | None = None,
+        wide_in: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
         """M_s heads and M_r on the backbone's states h (B, T, D) and the slot tokens
         (B, T, P, D); ``wide_in`` (B, T, n_wide) the wide path's inputs (``wide_inputs``)."""
         b, t, d = h.shape
@@ -389,17 +454,28 @@ class WhomToRespond(nn.Module):
         p_speaker = speaker_logits.softmax(-1)  # (B, T, S)
         p_listeners = torch.sigmoid(listener_logits)  # (B, T, S), 0 for absent slots
         state = self.response_state(self.response_drop(h))  # (B, T, rs)
-        c = context if context is not None else UtteranceContext.of(
-            {C.TIMING: h.new_zeros(b, t, N_TIMING)})
-        r = self.response_mlp(torch.cat([state, p_speaker, p_listeners, c.model_cues(self.cfg)], -1)
-                              )  # (B, T, D)
+        c = (
+            context
+            if context is not None
+            else UtteranceContext.of({C.TIMING: h.new_zeros(b, t, N_TIMING)})
+        )
+        r = self.response_mlp(
+            torch.cat([state, p_speaker, p_listeners, c.model_cues(self.cfg)], -1)
+        )  # (B, T, D)
         r0, r1 = self.respond_head(self.response_drop(r)).unbind(-1)  # (B, T) each
         if self.wide is not None and wide_in is not None:
             r1 = r1 + self.wide(wide_in)[..., 0]
         humans = torch.arange(1, MAX_HUMANS + 1, device=h.device)
-        cue = torch.stack([p_speaker[..., 1:], p_listeners[..., :1].expand(-1, -1, MAX_HUMANS),
-                           p_listeners[..., 1:], (c.speaker[..., None] == humans).float(),
-                           c.named], -1)  # (B, T, P, N_ADDRESS_CUES): ADDRESS_CUES
+        cue = torch.stack(
+            [
+                p_speaker[..., 1:],
+                p_listeners[..., :1].expand(-1, -1, MAX_HUMANS),
+                p_listeners[..., 1:],
+                (c.speaker[..., None] == humans).float(),
+                c.named,
+            ],
+            -1,
+        )  # (B, T, P, N_ADDRESS_CUES): ADDRESS_CUES
         rs = state[:, :, None].expand(-1, -1, MAX_HUMANS, -1)  # (B, T, P, rs)
         ab = self.address_mlp(torch.cat([slots, rs, cue], -1))  # (B, T, P, 2)
         ab = ab * slot_mask[:, None, 1:, None]  # absent humans add nothing
@@ -407,8 +483,13 @@ class WhomToRespond(nn.Module):
         sets = r1[..., None] + a @ self.member.T + not_a @ (1 - self.member).T  # (B, T, R)
         response_logits = torch.cat([r0[..., None], sets[..., 1:]], -1)  # (B, T, R)
         response_logits = response_logits.masked_fill(~class_mask[:, None, :], NEG)
-        return {"speaker_logits": speaker_logits, "listener_logits": listener_logits,
-                "response_logits": response_logits, "scene_feature": h, "response_feature": r}
+        return {
+            "speaker_logits": speaker_logits,
+            "listener_logits": listener_logits,
+            "response_logits": response_logits,
+            "scene_feature": h,
+            "response_feature": r,
+        }
 
     def backbone(self, x: torch.Tensor) -> torch.Tensor:
         t = x.shape[1]
@@ -418,8 +499,12 @@ class WhomToRespond(nn.Module):
             x = block(x)
         return self.ln_f(x)  # (B, T, D)
 
-    def forward(self, x: ModelInputs, slot_mask: torch.Tensor, class_mask: torch.Tensor,
-                ) -> dict[str, torch.Tensor]:
+    def forward(
+        self,
+        x: ModelInputs,
+        slot_mask: torch.Tensor,
+        class_mask: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
         """A whole batch of sessions, causally. ``x``: the inputs by name
         (``contract.INPUTS``, each (B, T, *its shape), the per-session ones (B,)): video
         (B, T, 2, K, H, W) uint8 or (B, T, Nv, Dv); text (B, T, Dt); timing (B, T, 4);
@@ -432,8 +517,11 @@ class WhomToRespond(nn.Module):
         h = self.backbone(fused)
         return self.decide(h, slots, slot_mask, class_mask, c, self.wide_inputs(x, c))
 
-    def wide_inputs(self, x: ModelInputs, context: UtteranceContext | None = None,
-                    ) -> torch.Tensor | None:
+    def wide_inputs(
+        self,
+        x: ModelInputs,
+        context: UtteranceContext | None = None,
+    ) -> torch.Tensor | None:
         """(B, T, n_wide) [text features (with ``wide_text``), cues, turn context] of
         batched inputs, or None without the wide path. The turn context comes from the
         whole session so far (the streaming step keeps it as it goes:

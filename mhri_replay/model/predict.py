@@ -77,8 +77,11 @@ def masks(n_humans: int, classes: list[tuple[int, ...]]) -> tuple[torch.Tensor, 
     return torch.from_numpy(slot_mask), torch.from_numpy(class_mask)
 
 
-def session_inputs(data: SessionData, text: TextEncoder, video: HFFrozenVideo | None,
-                   ) -> dict[str, torch.Tensor]:
+def session_inputs(
+    data: SessionData,
+    text: TextEncoder,
+    video: HFFrozenVideo | None,
+) -> dict[str, torch.Tensor]:
     """A cached session's model inputs (``contract.INPUTS``, T utterances) as tensors:
     ``dataset.model_inputs``."""
     import torch
@@ -100,15 +103,26 @@ class StreamingPredictor:
     ``speech`` is the log's voice activity (``vad.speech_activity``), which a model with
     audio cues reads (None: no microphone)."""
 
-    def __init__(self, loaded: LoadedModel, info: SessionInfo, where: str = "",
-                 hide_speaker: bool = False, speech: SpeechActivity | None = None):
+    def __init__(
+        self,
+        loaded: LoadedModel,
+        info: SessionInfo,
+        where: str = "",
+        hide_speaker: bool = False,
+        speech: SpeechActivity | None = None,
+    ):
         loaded.check_fits(info, where or info.session_id)
         self.loaded = loaded
         self.hide_speaker = hide_speaker
         self.reads = model_reads(loaded.config)
         # the frames are decoded for the video, the head crops and the mouths alone
-        self.make_inputs = SessionInputs(info, loaded.frames, where, speech,
-                                         decode=bool(self.reads & {C.VIDEO, C.HEADS, C.MOUTH}))
+        self.make_inputs = SessionInputs(
+            info,
+            loaded.frames,
+            where,
+            speech,
+            decode=bool(self.reads & {C.VIDEO, C.HEADS, C.MOUTH}),
+        )
         self.ids = self.make_inputs.ids
         self.n = len(self.ids)
         # Classes naming slots the session does not fill are impossible (class_mask); they
@@ -116,8 +130,13 @@ class StreamingPredictor:
         self.names = loaded.class_names(self.ids + [f"slot {k}" for k in range(self.n, N_SLOTS)])
         self.slot_mask, self.class_mask = session_masks(self.n - 1, loaded.classes)
         self.valid = [k for k, ok in enumerate(self.class_mask.tolist()) if ok]
-        self.stepper = StreamingStep(loaded.folded, self.slot_mask, self.class_mask,
-                                     self.make_inputs.video_absent, loaded.config)
+        self.stepper = StreamingStep(
+            loaded.folded,
+            self.slot_mask,
+            self.class_mask,
+            self.make_inputs.video_absent,
+            loaded.config,
+        )
         self.session = C.session_values(self.make_inputs)  # the per-session inputs
         self.position = 0
 
@@ -138,8 +157,12 @@ class StreamingPredictor:
         x = self.inputs(window)
         return self.step_inputs(window.utterance.id, x, time.perf_counter() - t0)
 
-    def step_inputs(self, utterance_id: str, x: dict[str, np.ndarray | torch.Tensor],
-                    extract_seconds: float = 0.0) -> Prediction:
+    def step_inputs(
+        self,
+        utterance_id: str,
+        x: dict[str, np.ndarray | torch.Tensor],
+        extract_seconds: float = 0.0,
+    ) -> Prediction:
         """One step from one utterance's inputs (the keys of ``inputs``; others unread)."""
         C.check_length(self.position + 1, self.loaded.config.n_positions, self.make_inputs.where)
         t0 = time.perf_counter()
@@ -156,17 +179,28 @@ class StreamingPredictor:
         best = max(self.valid, key=lambda k: p_rsp[k])
         respond_to = tuple(sorted(self.ids[s] for s in self.loaded.classes[best]))
         return Prediction(
-            utterance_id, index,
+            utterance_id,
+            index,
             {self.ids[s]: float(p_spk[s]) for s in range(self.n)},
             {self.ids[s]: float(p_lis[s]) for s in range(self.n)},
             {self.names[k]: float(p_rsp[k]) for k in self.valid},
             self.ids[int(np.argmax(p_spk[: self.n]))],
             tuple(self.ids[s] for s in range(self.n) if p_lis[s] > 0.5),
-            bool(respond_to), respond_to, scene, resp, model_s, model_s + extract_seconds)
+            bool(respond_to),
+            respond_to,
+            scene,
+            resp,
+            model_s,
+            model_s + extract_seconds,
+        )
 
 
-def predict_log(loaded: LoadedModel, log: SessionLog, hide_speaker: bool = False,
-                speech: SpeechActivity | None = None) -> Iterator[Prediction]:
+def predict_log(
+    loaded: LoadedModel,
+    log: SessionLog,
+    hide_speaker: bool = False,
+    speech: SpeechActivity | None = None,
+) -> Iterator[Prediction]:
     """Stream a log's utterance windows through a fresh StreamingPredictor (timed with
     feature extraction); ``speech``: the log's voice activity where the caller has it."""
     # Voice activity only for a model that reads it: the others decide as they did before
@@ -183,18 +217,29 @@ def predict_log(loaded: LoadedModel, log: SessionLog, hide_speaker: bool = False
             yield predictor.step(window)
 
 
-def predict_session(loaded: LoadedModel, data: SessionData, info: SessionInfo,
-                    hide_speaker: bool = False) -> list[Prediction]:
+def predict_session(
+    loaded: LoadedModel, data: SessionData, info: SessionInfo, hide_speaker: bool = False
+) -> list[Prediction]:
     """Streaming predictions of a cached session: the same inputs as ``predict_log``
     gives, from the cache (model time only; ``total_seconds`` is NaN, not timed)."""
     x = session_inputs(data, loaded.text, loaded.video)
     once = C.per_session()
     sp = StreamingPredictor(loaded, info, data.path, hide_speaker)
     with compute_threads(STREAMING_THREADS):
-        return [sp.step_inputs(uid, {k: v if k in once else v[t] for k, v in x.items()},
-                               float("nan"))
-                for t, uid in enumerate(data.utterance_ids)]
+        return [
+            sp.step_inputs(uid, {k: v if k in once else v[t] for k, v in x.items()}, float("nan"))
+            for t, uid in enumerate(data.utterance_ids)
+        ]
 
 
-__all__ = ["Prediction", "StreamingPredictor", "masks", "model_reads", "predict_log",
-           "predict_session", "session_inputs", "session_masks", "compute_threads"]
+__all__ = [
+    "Prediction",
+    "StreamingPredictor",
+    "masks",
+    "model_reads",
+    "predict_log",
+    "predict_session",
+    "session_inputs",
+    "session_masks",
+    "compute_threads",
+]

@@ -32,12 +32,15 @@ class Priors:
         """As tensors, for a torch checkpoint."""
         import torch
 
-        return {"speaker_transition": torch.from_numpy(self.speaker_transition),
-                "response": torch.from_numpy(self.response)}
+        return {
+            "speaker_transition": torch.from_numpy(self.speaker_transition),
+            "response": torch.from_numpy(self.response),
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> Priors:
         """From a checkpoint's tensors or a weights-only file's arrays."""
+
         def array(t) -> np.ndarray:
             return np.array(t.numpy() if hasattr(t, "numpy") else t, np.float32)
 
@@ -87,4 +90,3 @@ def prior_rows(priors: Priors, data: SessionData) -> tuple[np.ndarray, np.ndarra
     spk = priors.speaker_transition[prev]  # (T, S)
     rsp = priors.response[data.addresses_robot.astype(int), robot_last.astype(int)]
     return spk.astype(np.float32), rsp.astype(np.float32)
-

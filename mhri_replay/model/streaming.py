@@ -89,8 +89,9 @@ def _lin(layer: torch.nn.Linear) -> tuple[np.ndarray, np.ndarray]:
     return _np(layer.weight.T), _np(layer.bias)
 
 
-def _folded_norm(ln: torch.nn.LayerNorm, w: np.ndarray, b: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _folded_norm(
+    ln: torch.nn.LayerNorm, w: np.ndarray, b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """``ln`` then ``x @ w + b`` as ``normed(x) @ w' + b'``: the norm's scale and shift
     folded into the map."""
     g, beta = _np(ln.weight), _np(ln.bias)
@@ -151,8 +152,9 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
     return expit(x)  # no overflow warning at NEG
 
 
-def model_cues(cfg: ModelConfig, x: Mapping[str, np.ndarray],
-               video_absent: bool = False) -> np.ndarray:
+def model_cues(
+    cfg: ModelConfig, x: Mapping[str, np.ndarray], video_absent: bool = False
+) -> np.ndarray:
     """(n_cues,) the cue vector a model reads of one utterance's inputs ``x`` (by name),
     as ``network.UtteranceContext.model_cues`` makes it in training: the text cues
     (N_CUES,), then the cue inputs where the model reads them (``contract.cue_inputs``:
@@ -183,21 +185,75 @@ class Folded:
 
     FIELDS = (
         # fusion: timing and cues, robot turn, speaker, the flags, the text MLP
-        "d", "h", "dh", "n_timing", "w_in", "turn", "absent_emb", "speaker_emb", "w_flags",
-        "ln", "text", "w_text1", "b_text1", "w_text2", "b_text2",
+        "d",
+        "h",
+        "dh",
+        "n_timing",
+        "w_in",
+        "turn",
+        "absent_emb",
+        "speaker_emb",
+        "w_flags",
+        "ln",
+        "text",
+        "w_text1",
+        "b_text1",
+        "w_text2",
+        "b_text2",
         # the wide path
-        "wide", "b_wide", "w_wide_cue", "w_wide_turn",
+        "wide",
+        "b_wide",
+        "w_wide_cue",
+        "w_wide_turn",
         # frames: the SmallCNN, the frame tokens, the attention of the text's queries
-        "cnn", "w_stem", "b_stem", "w_mix", "b_mix", "grid", "w_video", "b_video", "ln_v",
-        "q_keys", "w_ctx", "b_ctx",
+        "cnn",
+        "w_stem",
+        "b_stem",
+        "w_mix",
+        "b_mix",
+        "grid",
+        "w_video",
+        "b_video",
+        "ln_v",
+        "q_keys",
+        "w_ctx",
+        "b_ctx",
         # slot tokens: the embeddings, the people encoder (head crops or face features)
-        "slot_emb", "ln_s", "people_encoder", "const_slots", "empty_people",
-        "w_crop1", "b_crop1", "w_crop2", "b_crop2", "crop_half", "crop_quarter", "w_crop",
-        "b_crop", "w_feat1", "b_feat1", "w_feat2", "b_feat2",
+        "slot_emb",
+        "ln_s",
+        "people_encoder",
+        "const_slots",
+        "empty_people",
+        "w_crop1",
+        "b_crop1",
+        "w_crop2",
+        "b_crop2",
+        "crop_half",
+        "crop_quarter",
+        "w_crop",
+        "b_crop",
+        "w_feat1",
+        "b_feat1",
+        "w_feat2",
+        "b_feat2",
         # the backbone and the heads
-        "wpe_b", "blocks", "ln_f", "w_h", "b_h", "split_h", "w_slots", "w_addr_cue",
-        "w_slot2", "b_slot2", "w_addr2", "b_addr2", "w_resp", "b_resp", "w_respond",
-        "b_respond", "w_sets",
+        "wpe_b",
+        "blocks",
+        "ln_f",
+        "w_h",
+        "b_h",
+        "split_h",
+        "w_slots",
+        "w_addr_cue",
+        "w_slot2",
+        "b_slot2",
+        "w_addr2",
+        "b_addr2",
+        "w_resp",
+        "b_resp",
+        "w_respond",
+        "b_respond",
+        "w_sets",
     )
 
     def __init__(self, model: WhomToRespond):
@@ -269,9 +325,16 @@ class Folded:
             w_qkv[:, :d] /= math.sqrt(self.dh)
             b_qkv[:d] /= math.sqrt(self.dh)
             w_fc, b_fc = _lin(b.mlp[0])
-            self.blocks.append((b.ln_1.eps, *_folded_norm(b.ln_1, w_qkv, b_qkv),
-                                *_lin(b.attn.proj),
-                                b.ln_2.eps, *_folded_norm(b.ln_2, w_fc, b_fc), *_lin(b.mlp[2])))
+            self.blocks.append(
+                (
+                    b.ln_1.eps,
+                    *_folded_norm(b.ln_1, w_qkv, b_qkv),
+                    *_lin(b.attn.proj),
+                    b.ln_2.eps,
+                    *_folded_norm(b.ln_2, w_fc, b_fc),
+                    *_lin(b.mlp[2]),
+                )
+            )
         self.ln_f = _Norm.of(model.ln_f)
         # -- heads -------------------------------------------------------------------
         w_robot, b_robot = _lin(model.robot_head)  # (D, 2)
@@ -279,7 +342,7 @@ class Folded:
         w_state, b_state = _lin(model.response_state)  # (D, rs)
         rs = w_state.shape[1]
         w_addr1, b_addr1 = _lin(model.address_mlp[0])  # (D + rs + cues, D): [slot, state, cue]
-        w_addr_state = w_addr1[d:d + rs]  # (rs, D)
+        w_addr_state = w_addr1[d : d + rs]  # (rs, D)
         # Everything that reads the state h: robot head | slot head's state half | state |
         # the address MLP's share of the state, through the state.
         self.w_h = np.concatenate([w_robot, w_slot1[d:], w_state, w_state @ w_addr_state], 1)
@@ -287,7 +350,7 @@ class Folded:
         self.split_h = (2, 2 + d, 2 + d + rs)  # where the columns of w_h change meaning
         # Everything that reads a slot token: slot head's slot half | address MLP's.
         self.w_slots = np.concatenate([w_slot1[:d], w_addr1[:d]], 1)  # (D, 2D)
-        self.w_addr_cue = w_addr1[d + rs:]  # (N_ADDRESS_CUES, D)
+        self.w_addr_cue = w_addr1[d + rs :]  # (N_ADDRESS_CUES, D)
         self.w_slot2, self.b_slot2 = _lin(model.slot_head[2])  # (D, 2)
         self.w_addr2, self.b_addr2 = _lin(model.address_mlp[2])  # (D, 2)
         self.w_resp, self.b_resp = _lin(model.response_mlp[0])  # (rs + 2S + N_CUES, D)
@@ -308,11 +371,12 @@ class Folded:
         if dt:
             self.w_text1 = np.ascontiguousarray(np.concatenate([self.w_text1, w[:dt, None]], 1))
             self.b_text1 = np.concatenate([self.b_text1, np.zeros(1, F32)])
-        self.w_wide_cue = w[dt:len(w) - N_TURN_CONTEXT]  # (n_cues,)
-        self.w_wide_turn = w[len(w) - N_TURN_CONTEXT:]  # (N_TURN_CONTEXT,)
+        self.w_wide_cue = w[dt : len(w) - N_TURN_CONTEXT]  # (n_cues,)
+        self.w_wide_turn = w[len(w) - N_TURN_CONTEXT :]  # (N_TURN_CONTEXT,)
 
-    def _fold_video(self, model: WhomToRespond, w_text2: np.ndarray | None,
-                    b_text2: np.ndarray | None) -> None:
+    def _fold_video(
+        self, model: WhomToRespond, w_text2: np.ndarray | None, b_text2: np.ndarray | None
+    ) -> None:
         import torch
 
         f = model.fusion
@@ -350,9 +414,12 @@ class Folded:
         # The output of head h is W_o[:, h] (W_v,h ctx_h + b_v,h): one (H*D, D) matrix,
         # divided by the number of queries, whose outputs are averaged: the step sums
         # the attention over the queries instead.
-        self.w_ctx = _np(torch.einsum("ehi,hid->hde", wo.reshape(d, h, dh),
-                                      wv.reshape(h, dh, d)).reshape(h * d, d)
-                         / f.queries.shape[0])  # (H*D, D)
+        self.w_ctx = _np(
+            torch.einsum("ehi,hid->hde", wo.reshape(d, h, dh), wv.reshape(h, dh, d)).reshape(
+                h * d, d
+            )
+            / f.queries.shape[0]
+        )  # (H*D, D)
         self.b_ctx = _np(wo @ bv + bo)  # (D,)
         if w_text2 is not None:
             # The text MLP's last layer gives q_text (D) and its query share (H*D) at once.
@@ -371,13 +438,17 @@ class Folded:
         self.b_crop1 = _np(c1.bias.detach() - w1.sum((1, 2, 3)))
         self.w_crop2, self.b_crop2 = _windows_weight(c2.weight), _np(c2.bias)  # (9ch, ch)
         crop, k, ch = cfg.frames.head_crop, cfg.frames.frames_per_camera, c1.out_channels
-        self.crop_half, self.crop_quarter = (crop + 1) // 2, (crop + 3) // 4  # after each convolution
+        self.crop_half, self.crop_quarter = (
+            (crop + 1) // 2,
+            (crop + 3) // 4,
+        )  # after each convolution
         q, cams = self.crop_quarter, 2
         # The projection's rows, (camera, channel, row, column), reordered to the
         # channels-last maps' (camera, row, column, channel).
         w_crop, self.b_crop = _lin(f.people.proj)  # (2*ch*s*s, D)
         self.w_crop = np.ascontiguousarray(
-            w_crop.reshape(cams, ch, q, q, -1).transpose(0, 2, 3, 1, 4).reshape(w_crop.shape))
+            w_crop.reshape(cams, ch, q, q, -1).transpose(0, 2, 3, 1, 4).reshape(w_crop.shape)
+        )
         zeros = torch.zeros(1, cams, MAX_HUMANS, k, crop, crop, dtype=torch.uint8)
         self.empty_people = _np(f.people(zeros)[0]) + self.slot_emb  # (P, D)
 
@@ -395,8 +466,14 @@ class StreamingStep:
     ``folded``: the network's constants (``Folded``, or a network to fold); ``cfg`` its
     configuration (default: the network's); masks (S,) and (R,) bool."""
 
-    def __init__(self, folded: Folded | WhomToRespond, slot_mask, class_mask,
-                 video_absent: bool = False, cfg: ModelConfig | None = None):
+    def __init__(
+        self,
+        folded: Folded | WhomToRespond,
+        slot_mask,
+        class_mask,
+        video_absent: bool = False,
+        cfg: ModelConfig | None = None,
+    ):
         if not isinstance(folded, Folded):
             cfg = cfg or folded.cfg
             folded = Folded(folded)
@@ -421,16 +498,19 @@ class StreamingStep:
         self.frame_tokens = cfg.video != "none"
         if self.video and self.cnn:
             cams = self.w_stem.shape[0]
-            self.mix_in = np.zeros((cams, self.grid[0] + 2, self.grid[1] + 2,
-                                    self.w_stem.shape[2]), F32)  # padded, channels last
+            self.mix_in = np.zeros(
+                (cams, self.grid[0] + 2, self.grid[1] + 2, self.w_stem.shape[2]), F32
+            )  # padded, channels last
             self.mix_windows = windows3x3(self.mix_in)  # a view: read when reshaped
         if self.has_people and not self.reads_faces:
             n, crop = 2 * self.humans, cfg.frames.head_crop
             # Padded channels-last inputs of the two convolutions, borders set once.
-            self.crop_in = np.full((n, crop + 2, crop + 2, cfg.frames.frames_per_camera),
-                                   127.5, F32)
-            self.crop_mid = np.zeros((n, self.crop_half + 2, self.crop_half + 2,
-                                      self.w_crop1.shape[1]), F32)
+            self.crop_in = np.full(
+                (n, crop + 2, crop + 2, cfg.frames.frames_per_camera), 127.5, F32
+            )
+            self.crop_mid = np.zeros(
+                (n, self.crop_half + 2, self.crop_half + 2, self.w_crop1.shape[1]), F32
+            )
             self.crop_windows = windows3x3(self.crop_in), windows3x3(self.crop_mid)  # views
         self.keys = np.zeros((cfg.n_layer, self.h, cfg.n_positions, self.dh), F32)  # (L, H, n, D/H)
         self.values = np.zeros_like(self.keys)
@@ -456,8 +536,9 @@ class StreamingStep:
         """The wide path's share of the respond logit from the cue vector (n_cues,) and
         the turn context of utterance t (the text features' share, with ``wide_text``,
         comes with the text MLP's first layer)."""
-        return float(self.b_wide[0] + cues @ self.w_wide_cue
-                     + np.dot(self.turn_context(t), self.w_wide_turn))
+        return float(
+            self.b_wide[0] + cues @ self.w_wide_cue + np.dot(self.turn_context(t), self.w_wide_turn)
+        )
 
     def video_tokens(self, video: np.ndarray) -> np.ndarray:
         """(2, K, H, W) uint8 frames -> (Nv, C) tokens, as SmallCNN: its 4x4 stride-4 stem
@@ -481,12 +562,15 @@ class StreamingStep:
         cams, people = heads.shape[0], self.humans
         crop_in, crop_mid = self.crop_in, self.crop_mid
         # crops in (person, camera) order, channels last: one strided, converting copy
-        crop_in.reshape(people, cams, *crop_in.shape[1:])[:, :, 1:-1, 1:-1] = \
-            heads[:, :people].transpose(1, 0, 3, 4, 2)
+        crop_in.reshape(people, cams, *crop_in.shape[1:])[:, :, 1:-1, 1:-1] = heads[
+            :, :people
+        ].transpose(1, 0, 3, 4, 2)
         first, second = self.crop_windows
         y = first.reshape(-1, self.w_crop1.shape[0]) @ self.w_crop1
         y += self.b_crop1
-        crop_mid[:, 1:-1, 1:-1] = relu_(y).reshape(people * cams, self.crop_half, self.crop_half, -1)
+        crop_mid[:, 1:-1, 1:-1] = relu_(y).reshape(
+            people * cams, self.crop_half, self.crop_half, -1
+        )
         y = second.reshape(-1, self.w_crop2.shape[0]) @ self.w_crop2
         y += self.b_crop2
         relu_(y)
@@ -499,8 +583,10 @@ class StreamingStep:
         """(P, F) face features -> (humans, D), as FaceEncoder, of the session's humans
         only, with their slot embeddings."""
         people = self.humans
-        return gelu(faces[:people] @ self.w_feat1 + self.b_feat1) @ self.w_feat2 \
+        return (
+            gelu(faces[:people] @ self.w_feat1 + self.b_feat1) @ self.w_feat2
             + self.b_feat2[:people]
+        )
 
     def __call__(self, x: ModelInputs) -> dict[str, np.ndarray]:
         """One utterance from its inputs by name (``contract.INPUTS``, one row each, as
@@ -521,9 +607,9 @@ class StreamingStep:
         check_length(t + 1, self.cfg.n_positions, None)
         d = self.d
         x_in = self.x_in  # [timing, cues]
-        x_in[:self.n_timing] = timing
-        x_in[self.n_timing:] = 0.0 if cues is None else cues
-        cues = x_in[self.n_timing:]
+        x_in[: self.n_timing] = timing
+        x_in[self.n_timing :] = 0.0 if cues is None else cues
+        cues = x_in[self.n_timing :]
         x = x_in @ self.w_in + self.x_base[int(is_robot), speaker + 1]  # (D,)
         flags = self.cue[:, ADDRESS_FLAGS]  # (P, 2): the transcript says h spoke, the turn names h
         flags[:, 0] = 0.0
@@ -534,8 +620,11 @@ class StreamingStep:
         # slot tokens (P, D): from the crops, else the embeddings; with the flags
         if self.has_people and people is not None and self.humans:
             tokens = self.empty_people.copy()
-            tokens[:self.humans] = (self.face_feature_tokens(people) if self.reads_faces
-                                    else self.head_crop_tokens(people))
+            tokens[: self.humans] = (
+                self.face_feature_tokens(people)
+                if self.reads_faces
+                else self.head_crop_tokens(people)
+            )
         elif flagged:
             tokens = self.slot_emb.copy()
         else:
@@ -570,10 +659,11 @@ class StreamingStep:
         x = normed(x, self.ln.eps) * self.ln.g + self.wpe_b[t]  # (D,)
         # backbone: GPT-2 blocks over the cached keys and values
         h, dh = self.h, self.dh
-        for i, (eps_1, w_qkv, b_qkv, w_proj, b_proj, eps_2, w_fc, b_fc, w_out, b_out) in \
-                enumerate(self.blocks):
+        for i, (eps_1, w_qkv, b_qkv, w_proj, b_proj, eps_2, w_fc, b_fc, w_out, b_out) in enumerate(
+            self.blocks
+        ):
             q, k, v = (normed(x, eps_1) @ w_qkv + b_qkv).reshape(3, h, 1, dh)
-            keys, values = self.keys[i, :, :t + 1], self.values[i, :, :t + 1]  # (H, t+1, D/H)
+            keys, values = self.keys[i, :, : t + 1], self.values[i, :, : t + 1]  # (H, t+1, D/H)
             keys[:, t:] = k
             values[:, t:] = v
             # one query: softmax(q K^T) V, the scale already in q
@@ -583,8 +673,9 @@ class StreamingStep:
         self.position = t + 1
         return self.decide(self.ln_f(x), slots, cues, wide)
 
-    def decide(self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray, wide: float = 0.0
-               ) -> dict[str, np.ndarray]:
+    def decide(
+        self, h: np.ndarray, slots: np.ndarray, cues: np.ndarray, wide: float = 0.0
+    ) -> dict[str, np.ndarray]:
         """M_s heads and M_r, as ``WhomToRespond.decide``, on the state h (D,), the
         slot tokens (P, D), the text cues (N_CUES,) and the wide path's logit; the
         spoke / named flags are already in ``self.cue``."""
@@ -601,8 +692,12 @@ class StreamingStep:
         p_listeners = sigmoid(listener_logits)
         rs, s = state.shape[0], p_speaker.shape[0]
         resp_in = self.resp_in
-        resp_in[:rs], resp_in[rs:rs + s], resp_in[rs + s:rs + 2 * s] = state, p_speaker, p_listeners
-        resp_in[rs + 2 * s:] = cues
+        resp_in[:rs], resp_in[rs : rs + s], resp_in[rs + s : rs + 2 * s] = (
+            state,
+            p_speaker,
+            p_listeners,
+        )
+        resp_in[rs + 2 * s :] = cues
         r = gelu(resp_in @ self.w_resp + self.b_resp)  # (D,)
         r0, r1 = r @ self.w_respond + self.b_respond
         r1 += wide
@@ -613,6 +708,10 @@ class StreamingStep:
         response_logits = ab.reshape(-1) @ self.w_sets + r1  # (R,)
         response_logits[0] = r0
         response_logits[self.impossible] = NEG
-        return {"speaker_logits": speaker_logits, "listener_logits": listener_logits,
-                "response_logits": response_logits, "scene_feature": h,
-                "response_feature": r}
+        return {
+            "speaker_logits": speaker_logits,
+            "listener_logits": listener_logits,
+            "response_logits": response_logits,
+            "scene_feature": h,
+            "response_feature": r,
+        }

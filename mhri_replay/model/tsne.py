@@ -66,23 +66,36 @@ def _perplexity(n: int, wanted: float) -> float:
 def _affinities(ref: np.ndarray, seed: int, config: TsneConfig):
     from openTSNE.affinity import PerplexityBasedNN
 
-    return PerplexityBasedNN(ref, perplexity=_perplexity(len(ref), config.perplexity),
-                             method="exact", n_jobs=1, random_state=seed)
+    return PerplexityBasedNN(
+        ref,
+        perplexity=_perplexity(len(ref), config.perplexity),
+        method="exact",
+        n_jobs=1,
+        random_state=seed,
+    )
 
 
-def fit_reference(features: np.ndarray, seed: int = 0,
-                  config: TsneConfig | None = None) -> np.ndarray:
+def fit_reference(
+    features: np.ndarray, seed: int = 0, config: TsneConfig | None = None
+) -> np.ndarray:
     """Fit the reference map of ``features`` (N, D); returns the embedding (N, 2) float32."""
     from openTSNE import TSNE
 
     config = config or TsneConfig()
     x = _as_matrix(features, "features")  # (N, D)
     if len(x) < MIN_REFERENCE_POINTS:
-        raise ValueError(f"a t-SNE reference map needs at least {MIN_REFERENCE_POINTS} points, "
-                         f"got {len(x)}; train on a larger corpus")
-    tsne = TSNE(perplexity=_perplexity(len(x), config.perplexity), neighbors="exact",
-                initialization="pca", negative_gradient_method="bh", n_jobs=1,
-                random_state=seed)
+        raise ValueError(
+            f"a t-SNE reference map needs at least {MIN_REFERENCE_POINTS} points, "
+            f"got {len(x)}; train on a larger corpus"
+        )
+    tsne = TSNE(
+        perplexity=_perplexity(len(x), config.perplexity),
+        neighbors="exact",
+        initialization="pca",
+        negative_gradient_method="bh",
+        n_jobs=1,
+        random_state=seed,
+    )
     emb = tsne.fit(x)  # (N, 2)
     return np.asarray(emb, dtype=np.float32)  # (N, 2)
 
@@ -116,8 +129,9 @@ def _conditional_p(d2: np.ndarray, perplexity: float) -> np.ndarray:
     return p / s[:, None]
 
 
-def tsne_gradient(y: np.ndarray, ref: np.ndarray, idx: np.ndarray, p: np.ndarray,
-                  ref_sq: np.ndarray | None = None) -> np.ndarray:
+def tsne_gradient(
+    y: np.ndarray, ref: np.ndarray, idx: np.ndarray, p: np.ndarray, ref_sq: np.ndarray | None = None
+) -> np.ndarray:
     """(M, 2) KL gradient of new points ``y`` against the fixed reference map ``ref``
     (N, 2), Student-t kernel, each new point's kernel normalised over the reference
     alone (as openTSNE's for a partial embedding): attraction along the P of its
@@ -139,8 +153,13 @@ def tsne_gradient(y: np.ndarray, ref: np.ndarray, idx: np.ndarray, p: np.ndarray
     return np.einsum("mk,mkc->mc", w, diff) - repulsion
 
 
-def place(ref_features: np.ndarray, ref_embedding: np.ndarray, new_features: np.ndarray,
-          seed: int = 0, config: TsneConfig | None = None) -> np.ndarray:
+def place(
+    ref_features: np.ndarray,
+    ref_embedding: np.ndarray,
+    new_features: np.ndarray,
+    seed: int = 0,
+    config: TsneConfig | None = None,
+) -> np.ndarray:
     """Place ``new_features`` (M, D) into the reference map; returns (M, 2) float32, in
     the reference map's coordinates.
 
@@ -155,8 +174,10 @@ def place(ref_features: np.ndarray, ref_embedding: np.ndarray, new_features: np.
     if ref_emb.shape != (len(ref), 2):
         raise ValueError(f"ref_embedding must be ({len(ref)}, 2), got {ref_emb.shape}")
     if new.shape[1] != ref.shape[1]:
-        raise ValueError(f"new_features have {new.shape[1]} dimensions, the reference map "
-                         f"{ref.shape[1]}; the features come from another model")
+        raise ValueError(
+            f"new_features have {new.shape[1]} dimensions, the reference map "
+            f"{ref.shape[1]}; the features come from another model"
+        )
     if len(new) == 0:
         return np.zeros((0, 2), dtype=np.float32)
     perplexity = _perplexity(len(ref) + 1, config.place_perplexity)

@@ -67,9 +67,11 @@ class AnnotateReport:
     problems_ignored: list[str]
 
     def describe(self) -> str:
-        return (f"wrote {self.path}: {self.utterances} utterances, {self.annotations} "
-                f"annotations (replacing {self.replaced[0]} and {self.replaced[1]}); "
-                f"{self.copied} other messages copied as they were")
+        return (
+            f"wrote {self.path}: {self.utterances} utterances, {self.annotations} "
+            f"annotations (replacing {self.replaced[0]} and {self.replaced[1]}); "
+            f"{self.copied} other messages copied as they were"
+        )
 
 
 def video_span(log: SessionLog) -> tuple[int, int]:
@@ -82,17 +84,38 @@ def video_span(log: SessionLog) -> tuple[int, int]:
 
 def transcript_candidates(log: SessionLog, t0: int) -> list[Candidate]:
     """The log's own utterances as candidates, keeping their source and confidence."""
-    return [Candidate(Segment(f"{log.path}: utterance {u.id}", (u.start_ns - t0) / 1e9,
-                              (u.end_ns - t0) / 1e9, u.speaker, u.text, u.confidence,
-                              u.source), u.start_ns, u.end_ns)
-            for u in log.utterances]
+    return [
+        Candidate(
+            Segment(
+                f"{log.path}: utterance {u.id}",
+                (u.start_ns - t0) / 1e9,
+                (u.end_ns - t0) / 1e9,
+                u.speaker,
+                u.text,
+                u.confidence,
+                u.source,
+            ),
+            u.start_ns,
+            u.end_ns,
+        )
+        for u in log.utterances
+    ]
 
 
-def annotate_log(path: Path, src: LabelSources, out: Path, participants: Path | None = None,
-                 force: bool = False, in_place: bool = False) -> AnnotateReport:
+def annotate_log(
+    path: Path,
+    src: LabelSources,
+    out: Path,
+    participants: Path | None = None,
+    force: bool = False,
+    in_place: bool = False,
+) -> AnnotateReport:
     if not src.given and not src.respond_from_next_turn:
-        raise InputError("nothing to annotate with", "--transcript",
-                         "give a transcript (-t), annotations (-a) or --respond-from-next-turn")
+        raise InputError(
+            "nothing to annotate with",
+            "--transcript",
+            "give a transcript (-t), annotations (-a) or --respond-from-next-turn",
+        )
     log = SessionLog(path)
     problems = Problems()
     roster = load_participants(participants, problems) if participants else None
@@ -108,8 +131,9 @@ def annotate_log(path: Path, src: LabelSources, out: Path, participants: Path | 
     if not utts:
         raise InputError("no utterance is left to write", str(out), "fix the problems listed")
     ignored = [str(p) for p in problems]
-    info = relabelled_info(log, t0, roster, {**src.describe(), "problems_ignored": ignored},
-                           "annotated")
+    info = relabelled_info(
+        log, t0, roster, {**src.describe(), "problems_ignored": ignored}, "annotated"
+    )
     before = (len(log.utterances), len(log.annotations))
     inputs = [*src.inputs(), *([participants] if participants else [])]
     copied = write_labels(log, out, utts, anns, info, inputs, in_place)
@@ -121,22 +145,41 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 @click.command("annotate", help=__doc__)
 @click.argument("session", type=_file)
-@click.option("--participants", "-p", type=_file,
-              help="Participant list (CSV or JSON) with the aliases the files use; it "
-                   "replaces the log's [default: the log's participants].")
+@click.option(
+    "--participants",
+    "-p",
+    type=_file,
+    help="Participant list (CSV or JSON) with the aliases the files use; it "
+    "replaces the log's [default: the log's participants].",
+)
 @label_options
-@click.option("--offset", "offsets", multiple=True, metavar="SOURCE=SECONDS",
-              help="Session time of a file's zero (transcript, annotations); repeatable.")
-@click.option("--force", is_flag=True, help="Write the log even with problems, leaving out the "
-                                            "utterances and annotations at fault.")
-@click.option("--out", "-o", type=click.Path(path_type=Path),
-              help="The new log.")
+@click.option(
+    "--offset",
+    "offsets",
+    multiple=True,
+    metavar="SOURCE=SECONDS",
+    help="Session time of a file's zero (transcript, annotations); repeatable.",
+)
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Write the log even with problems, leaving out the utterances and annotations at fault.",
+)
+@click.option("--out", "-o", type=click.Path(path_type=Path), help="The new log.")
 @click.option("--in-place", is_flag=True, help="Replace SESSION itself (atomically).")
-def annotate_command(session: Path, participants: Path | None, offsets: tuple[str, ...],
-                     force: bool, out: Path | None, in_place: bool, **labels: Any) -> int:
+def annotate_command(
+    session: Path,
+    participants: Path | None,
+    offsets: tuple[str, ...],
+    force: bool,
+    out: Path | None,
+    in_place: bool,
+    **labels: Any,
+) -> int:
     src = label_sources(parse_offsets(offsets, LABEL_OFFSETS), **labels)
-    target = resolve_output(session, out, in_place,
-                            [*src.inputs(), *([participants] if participants else [])])
+    target = resolve_output(
+        session, out, in_place, [*src.inputs(), *([participants] if participants else [])]
+    )
     report = annotate_log(session, src, target, participants, force, in_place)
     for p in report.problems_ignored:
         click.echo(f"warning: {p} (left out: --force)", err=True)

@@ -93,24 +93,34 @@ class CaptureConfig:
     session_id: str | None = None
     scenario: str = SCENARIO_CASUAL
     participants: tuple[Participant, ...] = (
-        Participant(ROBOT_ID, ROLE_ROBOT, "robot"), Participant("A", ROLE_HUMAN, "A"),
-        Participant("B", ROLE_HUMAN, "B"))
+        Participant(ROBOT_ID, ROLE_ROBOT, "robot"),
+        Participant("A", ROLE_HUMAN, "A"),
+        Participant("B", ROLE_HUMAN, "B"),
+    )
 
     def __post_init__(self) -> None:
         if not finite_in(self.fps, 1e-3, MAX_FPS):
-            raise InputError(f"frame rate {self.fps} is out of range", "--fps",
-                             f"give (0, {MAX_FPS:.0f}]")
+            raise InputError(
+                f"frame rate {self.fps} is out of range", "--fps", f"give (0, {MAX_FPS:.0f}]"
+            )
         if not 10 <= self.quality <= 100:
-            raise InputError(f"JPEG quality {self.quality} is out of range", "--quality",
-                             "give 10-100")
+            raise InputError(
+                f"JPEG quality {self.quality} is out of range", "--quality", "give 10-100"
+            )
         if self.queue_frames < 2:
             raise InputError("the queue must hold at least 2 frames", "--queue")
         if self.queue_frames > 100_000:
-            raise InputError(f"a queue of {self.queue_frames} frames is too long", "--queue",
-                             "give at most 100000")
+            raise InputError(
+                f"a queue of {self.queue_frames} frames is too long",
+                "--queue",
+                "give at most 100000",
+            )
         if self.duration_s is not None and not finite_in(self.duration_s, 1e-3, MAX_SESSION_S):
-            raise InputError(f"duration {self.duration_s} is out of range", "--duration",
-                             f"give seconds in (0, {MAX_SESSION_S}]")
+            raise InputError(
+                f"duration {self.duration_s} is out of range",
+                "--duration",
+                f"give seconds in (0, {MAX_SESSION_S}]",
+            )
         if self.scenario not in SCENARIOS:
             raise InputError(f"scenario '{self.scenario}' is not one of {SCENARIOS}", "--scenario")
 
@@ -125,8 +135,9 @@ class CaptureStats:
     stopped_by: str = ""
 
     def line(self) -> str:
-        cams = "  ".join(f"{c} {self.captured[c]} ({self.dropped[c]} dropped)"
-                         for c in self.captured)
+        cams = "  ".join(
+            f"{c} {self.captured[c]} ({self.dropped[c]} dropped)" for c in self.captured
+        )
         return f"{self.seconds:7.1f} s  {cams}"
 
 
@@ -147,12 +158,16 @@ class Source:
         else:
             target: int | str = int(spec) if spec.isdigit() else spec
             if isinstance(target, str) and "://" not in target and not Path(target).exists():
-                raise InputError("no such camera, stream or file", spec,
-                                 "give a device number, a URL, a video file or synthetic:WxH@FPS")
+                raise InputError(
+                    "no such camera, stream or file",
+                    spec,
+                    "give a device number, a URL, a video file or synthetic:WxH@FPS",
+                )
             cap = cv2.VideoCapture(target)
             if not cap.isOpened():
-                raise InputError("OpenCV cannot open this camera", spec,
-                                 "check the device number or URL")
+                raise InputError(
+                    "OpenCV cannot open this camera", spec, "check the device number or URL"
+                )
             self.paced = isinstance(target, str) and "://" not in target
             if isinstance(target, int):
                 cap.set(cv2.CAP_PROP_FPS, fps)
@@ -160,8 +175,10 @@ class Source:
                     cap.set(cv2.CAP_PROP_FRAME_WIDTH, size[0])
                     cap.set(cv2.CAP_PROP_FRAME_HEIGHT, size[1])
             self.fps = cap.get(cv2.CAP_PROP_FPS) or fps
-            self.size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
-                         int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+            self.size = (
+                int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
+                int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+            )
             self._cap = cap
         self._start: float | None = None
         self._k = 0
@@ -204,8 +221,9 @@ def _parse_synthetic(spec: str) -> tuple[int, int, float]:
         w, h = size.split("x")
         return int(w), int(h), float(fps)
     except ValueError:
-        raise InputError(f"'{spec}' is not synthetic:WxH@FPS", spec,
-                         "e.g. synthetic:640x480@30") from None
+        raise InputError(
+            f"'{spec}' is not synthetic:WxH@FPS", spec, "e.g. synthetic:640x480@30"
+        ) from None
 
 
 def synthetic_pattern(w: int, h: int, cycle: int = 30) -> Callable[[int], Any]:
@@ -223,7 +241,7 @@ def synthetic_pattern(w: int, h: int, cycle: int = 30) -> Callable[[int], Any]:
     for k in range(cycle):
         img = np.roll(base, k % 4, axis=0)
         x = (k * w // cycle) % w
-        img[:, x:x + 12] = (0, 255, 255)
+        img[:, x : x + 12] = (0, 255, 255)
         cv2.putText(img, str(k), (10, h // 2), cv2.FONT_HERSHEY_SIMPLEX, h / 200, (255,) * 3, 2)
         frames.append(img)
     return lambda k: frames[k % cycle]
@@ -243,14 +261,17 @@ class Mic:
             try:
                 import sounddevice  # noqa: F401 - optional, only for live microphones
             except ImportError:
-                raise InputError("live audio needs the sounddevice package", "--mic",
-                                 "pip install sounddevice (and the PortAudio library), or "
-                                 "give a WAV file") from None
+                raise InputError(
+                    "live audio needs the sounddevice package",
+                    "--mic",
+                    "pip install sounddevice (and the PortAudio library), or give a WAV file",
+                ) from None
             self.wav = None
             self.sample_rate, self.channels = 16000, 1
 
-    def run(self, clock: Clock, put: Callable[[int, str, Any], None],
-            stop: threading.Event) -> None:
+    def run(
+        self, clock: Clock, put: Callable[[int, str, Any], None], stop: threading.Event
+    ) -> None:
         if self.wav is not None:
             from mhri_replay.recorders.formats.audio import read_blocks
 
@@ -266,21 +287,34 @@ class Mic:
             return
         import sounddevice as sd
 
-        device = None if self.spec == "default" else int(self.spec) if self.spec.isdigit() \
-            else self.spec
+        device = (
+            None if self.spec == "default" else int(self.spec) if self.spec.isdigit() else self.spec
+        )
 
         def callback(indata, frames, _time, _status) -> None:
             put(clock.now_ns() - round(frames * 1e9 / self.sample_rate), "audio", bytes(indata))
 
-        with sd.RawInputStream(samplerate=self.sample_rate, channels=self.channels,
-                               dtype="int16", device=device,
-                               blocksize=int(self.sample_rate * AUDIO_BLOCK_S),
-                               callback=callback):
+        with sd.RawInputStream(
+            samplerate=self.sample_rate,
+            channels=self.channels,
+            dtype="int16",
+            device=device,
+            blocksize=int(self.sample_rate * AUDIO_BLOCK_S),
+            callback=callback,
+        ):
             stop.wait()
 
 
-def _camera_loop(cam: str, src: Source, cfg: CaptureConfig, clock: Clock, q: queue.Queue,
-                 stats: CaptureStats, stop: threading.Event, ended: threading.Event) -> None:
+def _camera_loop(
+    cam: str,
+    src: Source,
+    cfg: CaptureConfig,
+    clock: Clock,
+    q: queue.Queue,
+    stats: CaptureStats,
+    stop: threading.Event,
+    ended: threading.Event,
+) -> None:
     import cv2
 
     from mhri_replay.recorders.formats.video import encode_jpeg
@@ -332,9 +366,17 @@ class _Unbuffered:
         self._f.close()
 
 
-def _writer_loop(cfg: CaptureConfig, info: SessionInfo, q: queue.Queue, stats: CaptureStats,
-                 clock: Clock, mic: Mic | None, done: threading.Event,
-                 show: Callable[[str], None], errors: list[BaseException]) -> None:
+def _writer_loop(
+    cfg: CaptureConfig,
+    info: SessionInfo,
+    q: queue.Queue,
+    stats: CaptureStats,
+    clock: Clock,
+    mic: Mic | None,
+    done: threading.Event,
+    show: Callable[[str], None],
+    errors: list[BaseException],
+) -> None:
     from mhri_replay.logs.writer import SessionWriter
 
     held: list[tuple[int, int, str, Any]] = []  # heap: frames waiting for the other camera's
@@ -369,8 +411,10 @@ def _writer_loop(cfg: CaptureConfig, info: SessionInfo, q: queue.Queue, stats: C
                 if now >= next_stats:
                     next_stats += STATS_NS
                     stats.seconds = (now - info.extra["t0_ns"]) / 1e9
-                    heapq.heappush(held, (now, seq, "stats", (dict(stats.captured),
-                                                              dict(stats.dropped), q.qsize())))
+                    heapq.heappush(
+                        held,
+                        (now, seq, "stats", (dict(stats.captured), dict(stats.dropped), q.qsize())),
+                    )
                     seq += 1
                     show(stats.line())
                 if item is None and done.is_set() and q.empty():
@@ -385,16 +429,28 @@ def _writer_loop(cfg: CaptureConfig, info: SessionInfo, q: queue.Queue, stats: C
 
 
 def _capture_info(cfg: CaptureConfig, sources: dict[str, Source], t0: int) -> SessionInfo:
-    cameras = tuple(Camera(name, CAMERA_TOPICS[name], *(cfg.size or s.size), s.fps,
-                           f"captured from {s.spec}") for name, s in sources.items())
-    return SessionInfo(cfg.session_id or cfg.out.stem, cfg.scenario, cfg.participants, cameras,
-                       source="capture",
-                       created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                       extra={"t0_ns": t0, "clock": "monotonic", "mic": cfg.mic})
+    cameras = tuple(
+        Camera(name, CAMERA_TOPICS[name], *(cfg.size or s.size), s.fps, f"captured from {s.spec}")
+        for name, s in sources.items()
+    )
+    return SessionInfo(
+        cfg.session_id or cfg.out.stem,
+        cfg.scenario,
+        cfg.participants,
+        cameras,
+        source="capture",
+        created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        extra={"t0_ns": t0, "clock": "monotonic", "mic": cfg.mic},
+    )
 
 
-def _wait_for_end(cfg: CaptureConfig, stats: CaptureStats, stop: threading.Event,
-                  ended: dict[str, threading.Event], errors: list[BaseException]) -> None:
+def _wait_for_end(
+    cfg: CaptureConfig,
+    stats: CaptureStats,
+    stop: threading.Event,
+    ended: dict[str, threading.Event],
+    errors: list[BaseException],
+) -> None:
     """Until the duration is up, a source ends, an error, SIGTERM (``stop``) or Ctrl-C;
     what stopped it goes to ``stats.stopped_by``."""
     deadline = None if cfg.duration_s is None else time.monotonic() + cfg.duration_s
@@ -418,10 +474,12 @@ def _raise_first(errors: list[BaseException], out: Path) -> None:
     e = errors[0]
     if isinstance(e, OSError) and no_space(e):
         # What was recorded stays: the log holds every whole chunk written so far.
-        raise OutputError(f"no space left writing the log ({e.strerror}); it holds what "
-                          "was recorded up to its last whole chunk", str(out),
-                          f"free some space, then `mhri-replay recover {out} -o "
-                          "finished.mcap`") from None
+        raise OutputError(
+            f"no space left writing the log ({e.strerror}); it holds what "
+            "was recorded up to its last whole chunk",
+            str(out),
+            f"free some space, then `mhri-replay recover {out} -o finished.mcap`",
+        ) from None
     raise e
 
 
@@ -431,11 +489,16 @@ def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None
     The log is written under its own name as it is recorded (not through a temporary
     file): a recorder that is killed, or a disk that fills, leaves every whole chunk
     where the user looks for it. The target is checked like every output first."""
-    check_output(cfg.out, [Path(x) for x in (cfg.scene, cfg.eye, cfg.mic or "")
-                           if x and Path(x).is_file()], "--out")
+    check_output(
+        cfg.out,
+        [Path(x) for x in (cfg.scene, cfg.eye, cfg.mic or "") if x and Path(x).is_file()],
+        "--out",
+    )
     clock = Clock()
-    sources = {name: Source(spec, cfg.fps, cfg.size)
-               for name, spec in (("scene", cfg.scene), ("robot_eye", cfg.eye))}
+    sources = {
+        name: Source(spec, cfg.fps, cfg.size)
+        for name, spec in (("scene", cfg.scene), ("robot_eye", cfg.eye))
+    }
     mic = Mic(cfg.mic) if cfg.mic else None
     t0 = clock.now_ns()
     info = _capture_info(cfg, sources, t0)
@@ -452,16 +515,32 @@ def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None
             stats.dropped.setdefault("audio", 0)
             stats.dropped["audio"] += 1
 
-    readers = [threading.Thread(target=_camera_loop, name=f"capture-{name}", daemon=True,
-                                args=(name, src, cfg, clock, q, stats, stop, ended[name]))
-               for name, src in sources.items()]
+    readers = [
+        threading.Thread(
+            target=_camera_loop,
+            name=f"capture-{name}",
+            daemon=True,
+            args=(name, src, cfg, clock, q, stats, stop, ended[name]),
+        )
+        for name, src in sources.items()
+    ]
     if mic is not None:
-        readers.append(threading.Thread(target=mic.run, args=(clock, put_audio, stop),
-                                        name="capture-mic", daemon=True))
-    writer = threading.Thread(target=_writer_loop, name="capture-writer", daemon=True,
-                              args=(cfg, info, q, stats, clock, mic, done, show, errors))
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set()) \
-        if threading.current_thread() is threading.main_thread() else None
+        readers.append(
+            threading.Thread(
+                target=mic.run, args=(clock, put_audio, stop), name="capture-mic", daemon=True
+            )
+        )
+    writer = threading.Thread(
+        target=_writer_loop,
+        name="capture-writer",
+        daemon=True,
+        args=(cfg, info, q, stats, clock, mic, done, show, errors),
+    )
+    previous = (
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        if threading.current_thread() is threading.main_thread()
+        else None
+    )
     writer.start()
     for r in readers:
         r.start()
@@ -482,28 +561,58 @@ def capture(cfg: CaptureConfig, show: Callable[[str], None] = lambda _line: None
 
 
 @click.command("capture", help=__doc__)
-@click.option("--scene", required=True, help="Scene camera: device number, URL, file, "
-                                             "synthetic:WxH@FPS.")
+@click.option(
+    "--scene", required=True, help="Scene camera: device number, URL, file, synthetic:WxH@FPS."
+)
 @click.option("--eye", required=True, help="Robot-eye camera, the same kinds.")
 @click.option("--mic", help="Microphone: sounddevice device number or 'default', or a WAV file.")
 @click.option("--size", metavar="WxH", help="Re-encode frames to this size [default: as captured].")
-@click.option("--fps", type=float, default=30.0, show_default=True,
-              help="Rate asked of camera devices.")
+@click.option(
+    "--fps", type=float, default=30.0, show_default=True, help="Rate asked of camera devices."
+)
 @click.option("--quality", type=int, default=80, show_default=True, help="JPEG quality.")
-@click.option("--queue", "queue_frames", type=int, default=120, show_default=True,
-              help="Frames the writer queue holds before frames are dropped.")
+@click.option(
+    "--queue",
+    "queue_frames",
+    type=int,
+    default=120,
+    show_default=True,
+    help="Frames the writer queue holds before frames are dropped.",
+)
 @click.option("--duration", type=float, help="Stop after this many seconds [default: Ctrl-C].")
-@click.option("--scenario", type=click.Choice(SCENARIOS), default=SCENARIO_CASUAL,
-              show_default=True)
+@click.option(
+    "--scenario", type=click.Choice(SCENARIOS), default=SCENARIO_CASUAL, show_default=True
+)
 @click.option("--session-id", help="[default: the output file's name]")
 @click.option("--out", "-o", type=click.Path(path_type=Path), required=True)
-def capture_command(scene: str, eye: str, mic: str | None, size: str | None, fps: float,
-                    quality: int, queue_frames: int, duration: float | None, scenario: str,
-                    session_id: str | None, out: Path) -> int:
+def capture_command(
+    scene: str,
+    eye: str,
+    mic: str | None,
+    size: str | None,
+    fps: float,
+    quality: int,
+    queue_frames: int,
+    duration: float | None,
+    scenario: str,
+    session_id: str | None,
+    out: Path,
+) -> int:
     from mhri_replay.recorders.formats.video import parse_size
 
-    cfg = CaptureConfig(scene, eye, out, mic, parse_size(size), fps, quality, queue_frames,
-                        duration, session_id, scenario)
+    cfg = CaptureConfig(
+        scene,
+        eye,
+        out,
+        mic,
+        parse_size(size),
+        fps,
+        quality,
+        queue_frames,
+        duration,
+        session_id,
+        scenario,
+    )
     live = sys.stderr.isatty()
 
     def show(line: str) -> None:
@@ -513,8 +622,10 @@ def capture_command(scene: str, eye: str, mic: str | None, size: str | None, fps
     if live:
         click.echo("", err=True)
     dropped = sum(stats.dropped.values())
-    click.echo(f"wrote {out}: {stats.seconds:.1f} s, {stats.written} frames, "
-               f"{stats.audio_blocks} audio blocks, {dropped} dropped "
-               f"({', '.join(f'{k} {v}' for k, v in stats.dropped.items())}); "
-               f"stopped by {stats.stopped_by}")
+    click.echo(
+        f"wrote {out}: {stats.seconds:.1f} s, {stats.written} frames, "
+        f"{stats.audio_blocks} audio blocks, {dropped} dropped "
+        f"({', '.join(f'{k} {v}' for k, v in stats.dropped.items())}); "
+        f"stopped by {stats.stopped_by}"
+    )
     return 0

@@ -36,8 +36,17 @@ from mhri_replay.recorders.formats.annotations import TierMapping
 from mhri_replay.recorders.formats.labels import UNKNOWN_SPEAKER
 from mhri_replay.recorders.relabel import session_zero
 
-CSV_COLUMNS = ("index", "start", "end", "content", "speaker", "listeners", "gaze",
-               "gaze_category", "respond")
+CSV_COLUMNS = (
+    "index",
+    "start",
+    "end",
+    "content",
+    "speaker",
+    "listeners",
+    "gaze",
+    "gaze_category",
+    "respond",
+)
 
 
 def _seconds(t_ns: int, t0: int) -> str:
@@ -63,17 +72,20 @@ def export_csv(log: SessionLog, out: Path) -> int:
             if a is None:
                 row += ["", "", "", ""]
             else:
-                row += ["" if _unannotated(a, "listeners") else ";".join(a.listeners) or "none",
-                        "" if _unannotated(a, "gaze") else a.gaze_target,
-                        a.gaze_category or "",
-                        "" if _unannotated(a, "respond") else ";".join(a.respond_to) or "no"]
+                row += [
+                    "" if _unannotated(a, "listeners") else ";".join(a.listeners) or "none",
+                    "" if _unannotated(a, "gaze") else a.gaze_target,
+                    a.gaze_category or "",
+                    "" if _unannotated(a, "respond") else ";".join(a.respond_to) or "no",
+                ]
             w.writerow([spreadsheet_cell(c) if isinstance(c, str) else c for c in row])
     return len(utts)
 
 
 def _tier_of(speaker: str, anns: list[Annotation]) -> str:
-    return next((a.extra["tier"] for a in anns if a.speaker == speaker and "tier" in a.extra),
-                speaker)
+    return next(
+        (a.extra["tier"] for a in anns if a.speaker == speaker and "tier" in a.extra), speaker
+    )
 
 
 def export_eaf(log: SessionLog, out: Path) -> int:
@@ -92,9 +104,11 @@ def export_eaf(log: SessionLog, out: Path) -> int:
     for speaker, said in by_speaker.items():
         tier = _tier_of(speaker, list(anns.values()))
         eaf.add_tier(tier, ling="transcription", part=speaker)
-        children = {"addressee": mapping.addressee_tier.format(speaker=tier),
-                    "gaze": mapping.gaze_tier.format(speaker=tier),
-                    "respond": mapping.response_tier.format(speaker=tier)}
+        children = {
+            "addressee": mapping.addressee_tier.format(speaker=tier),
+            "gaze": mapping.gaze_tier.format(speaker=tier),
+            "respond": mapping.response_tier.format(speaker=tier),
+        }
         values: dict[str, list[tuple[int, str]]] = {k: [] for k in children}
         for u in said:
             start, end = (u.start_ns - t0) // 1_000_000, (u.end_ns - t0) // 1_000_000
@@ -104,8 +118,9 @@ def export_eaf(log: SessionLog, out: Path) -> int:
                 continue
             mid = (start + max(end, start + 1)) // 2
             if not _unannotated(a, "listeners"):
-                values["addressee"].append((mid, a.extra.get("addressee_code")
-                                            or ";".join(a.listeners) or "none"))
+                values["addressee"].append(
+                    (mid, a.extra.get("addressee_code") or ";".join(a.listeners) or "none")
+                )
             if not _unannotated(a, "gaze"):
                 values["gaze"].append((mid, a.gaze_target or GAZE_NONE))
             if not _unannotated(a, "respond"):
@@ -119,8 +134,12 @@ def export_eaf(log: SessionLog, out: Path) -> int:
         wav = audio_path(out)
         origin = export_audio(log, wav, t0, inputs=[log.path, out])
         # ELAN resolves the relative path first: the pair can be moved together.
-        eaf.add_linked_file(wav.resolve().as_uri(), relpath=f"./{wav.name}", mimetype="audio/x-wav",
-                            time_origin=origin)
+        eaf.add_linked_file(
+            wav.resolve().as_uri(),
+            relpath=f"./{wav.name}",
+            mimetype="audio/x-wav",
+            time_origin=origin,
+        )
     with atomic_path(out, [log.path], "--out") as tmp:
         eaf.to_file(str(tmp), pretty=True)
     return len(utts)
@@ -155,14 +174,20 @@ def export_audio(log: SessionLog, wav: Path, t0: int, inputs: list[Path]) -> int
 @click.command("export", help=__doc__)
 @click.argument("session", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--to", "fmt", type=click.Choice(["csv", "eaf"]), required=True)
-@click.option("--out", "-o", type=click.Path(path_type=Path),
-              help="[default: the log's name with .csv or .eaf]")
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(path_type=Path),
+    help="[default: the log's name with .csv or .eaf]",
+)
 def export_command(session: Path, fmt: str, out: Path | None) -> int:
     out = out or session.with_suffix(f".{fmt}")
     check_output(out, [session], "--out")
     log = SessionLog(session)
     n = (export_csv if fmt == "csv" else export_eaf)(log, out)
     audio = fmt == "eaf" and TOPIC_AUDIO in log.topics and log.topics[TOPIC_AUDIO].count
-    click.echo(f"wrote {out}: {n} utterances, {len(log.annotations)} annotated"
-               + (f"; its audio: {audio_path(out)}" if audio else ""))
+    click.echo(
+        f"wrote {out}: {n} utterances, {len(log.annotations)} annotated"
+        + (f"; its audio: {audio_path(out)}" if audio else "")
+    )
     return 0

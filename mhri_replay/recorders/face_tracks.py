@@ -44,14 +44,23 @@ class TrackSettings:
 
     def __post_init__(self) -> None:
         if not 0.1 <= self.rate_hz <= 240:
-            raise InputError(f"face detection rate {self.rate_hz} is out of range",
-                             "--faces-rate", "give key frames a second between 0.1 and 240")
+            raise InputError(
+                f"face detection rate {self.rate_hz} is out of range",
+                "--faces-rate",
+                "give key frames a second between 0.1 and 240",
+            )
         if not 0 <= self.max_gap_s <= 60:
-            raise InputError(f"track gap {self.max_gap_s} s is out of range", "--faces-gap",
-                             "give seconds between 0 and 60")
+            raise InputError(
+                f"track gap {self.max_gap_s} s is out of range",
+                "--faces-gap",
+                "give seconds between 0 and 60",
+            )
         if not 0 < self.min_iou < 1 or self.min_hits < 1:
-            raise InputError("track linking settings out of range", "faces",
-                             "min_iou in (0, 1), min_hits at least 1")
+            raise InputError(
+                "track linking settings out of range",
+                "faces",
+                "min_iou in (0, 1), min_hits at least 1",
+            )
 
 
 @dataclass
@@ -87,8 +96,9 @@ def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1e-9), 0.0)
 
 
-def link(keyframes: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
-         settings: TrackSettings) -> list[Track]:
+def link(
+    keyframes: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]], settings: TrackSettings
+) -> list[Track]:
     """Tracks from (time ns, boxes (N, 4), scores (N,), landmarks (N, 10)) of each key
     frame, in time order. Track ids count from 1 in order of first appearance, left to
     right."""
@@ -118,8 +128,9 @@ def link(keyframes: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
     return kept
 
 
-def targets(camera: Camera, humans: Sequence[Participant],
-            order: Sequence[str] | None) -> tuple[dict[str, np.ndarray], bool]:
+def targets(
+    camera: Camera, humans: Sequence[Participant], order: Sequence[str] | None
+) -> tuple[dict[str, np.ndarray], bool]:
     """Each participant's target in the image and whether it comes from the calibration
     (a point (u, v)) rather than the left-to-right order (only u counts)."""
     if order is None and camera.fx > 0:
@@ -130,16 +141,25 @@ def targets(camera: Camera, humans: Sequence[Participant],
         # Seen from the robot (x toward the humans, y to its left), a larger y is further
         # left in the image; without distinct positions, the list's order.
         ys = [p.position[1] for p in humans]
-        ranked = sorted(humans, key=lambda p: -p.position[1]) if len(set(ys)) == len(ys) \
+        ranked = (
+            sorted(humans, key=lambda p: -p.position[1])
+            if len(set(ys)) == len(ys)
             else list(humans)
+        )
         order = [p.id for p in ranked]
     n = len(order)
-    return {pid: np.array([camera.width * (k + 1) / (n + 1), camera.height / 3])
-            for k, pid in enumerate(order)}, False
+    return {
+        pid: np.array([camera.width * (k + 1) / (n + 1), camera.height / 3])
+        for k, pid in enumerate(order)
+    }, False
 
 
-def assign(tracks: list[Track], camera: Camera, humans: Sequence[Participant],
-           order: Sequence[str] | None = None) -> None:
+def assign(
+    tracks: list[Track],
+    camera: Camera,
+    humans: Sequence[Participant],
+    order: Sequence[str] | None = None,
+) -> None:
     """Set each track's participant (None where every participant is taken by a track
     seen at the same time); ``order``: participant ids left to right, overriding."""
     from scipy.optimize import linear_sum_assignment
@@ -156,8 +176,12 @@ def assign(tracks: list[Track], camera: Camera, humans: Sequence[Participant],
         diff = centers[:, None, :] - points[None, :, :]  # (G, F, 2)
         cost = np.linalg.norm(diff, axis=2) if calibrated else np.abs(diff[..., 0])
         # a participant is taken for a track by a track already assigned at the same time
-        taken = np.array([[any(d.participant == pid and d.overlaps(tr) for d in done)
-                           for pid in pids] for tr in group])  # (G, F)
+        taken = np.array(
+            [
+                [any(d.participant == pid and d.overlaps(tr) for d in done) for pid in pids]
+                for tr in group
+            ]
+        )  # (G, F)
         cost = np.where(taken, np.inf, cost)
         if np.isfinite(cost).any():
             rows, cols = linear_sum_assignment(np.where(taken, 1e12, cost))
@@ -189,6 +213,13 @@ def boxes_at(tracks: Sequence[Track], t_ns: int, hold_ns: float) -> list[FaceBox
             box = (1 - w) * tr.boxes[i - 1] + w * tr.boxes[i]
             points = (1 - w) * tr.landmarks[i - 1] + w * tr.landmarks[i]
             score = tr.scores[i - 1] if w < 0.5 else tr.scores[i]
-        out.append(FaceBox(tr.id, tr.participant, *(float(v) for v in box), min(1.0, score),
-                           tuple(round(float(v), 2) for v in points)))
+        out.append(
+            FaceBox(
+                tr.id,
+                tr.participant,
+                *(float(v) for v in box),
+                min(1.0, score),
+                tuple(round(float(v), 2) for v in points),
+            )
+        )
     return out

@@ -30,13 +30,30 @@ from mhri_replay.recorders.faces_pass import add_faces, face_options, face_setti
 
 @click.command("faces", help=__doc__)
 @click.argument("log_path", metavar="LOG", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--out", "-o", type=click.Path(path_type=Path), required=True,
-              help="The new log (never the input).")
-@click.option("--camera", "cameras", multiple=True, type=click.Choice(list(CAMERA_TOPICS)),
-              help="Cameras to track [default: those with recorded video].")
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="The new log (never the input).",
+)
+@click.option(
+    "--camera",
+    "cameras",
+    multiple=True,
+    type=click.Choice(list(CAMERA_TOPICS)),
+    help="Cameras to track [default: those with recorded video].",
+)
 @face_options
-def faces_command(log_path: Path, out: Path, cameras: tuple[str, ...], faces_rate: float,
-                  faces_side: int, faces_gap: float, faces_assign: tuple[str, ...]) -> int:
+def faces_command(
+    log_path: Path,
+    out: Path,
+    cameras: tuple[str, ...],
+    faces_rate: float,
+    faces_side: int,
+    faces_gap: float,
+    faces_assign: tuple[str, ...],
+) -> int:
     settings = face_settings(faces_rate, faces_side, faces_gap, faces_assign)
     t = time.perf_counter()
     log = SessionLog(log_path)
@@ -44,6 +61,8 @@ def faces_command(log_path: Path, out: Path, cameras: tuple[str, ...], faces_rat
         click.echo(f"warning: {log.where}: {w}", err=True)
     found = add_faces(log, out, settings, cameras or None)
     secs = time.perf_counter() - t
-    click.echo(f"wrote {out}: {summary(found)} in {secs:.1f} s "
-               f"({log.duration_s / max(secs, 1e-9):.1f}x real time)")
+    click.echo(
+        f"wrote {out}: {summary(found)} in {secs:.1f} s "
+        f"({log.duration_s / max(secs, 1e-9):.1f}x real time)"
+    )
     return 0

@@ -115,8 +115,9 @@ class BlankVideo:
             w, h = size.split("x")
             out = cls(int(w), int(h), float(fps))
         except ValueError:
-            raise InputError(f"'{spec}' is not WxH@fps", "--blank-video",
-                             "e.g. --blank-video 320x240@10") from None
+            raise InputError(
+                f"'{spec}' is not WxH@fps", "--blank-video", "e.g. --blank-video 320x240@10"
+            ) from None
         try:
             VideoSettings(out.width, out.height, out.fps)  # same range checks
         except InputError as err:  # said of --size and --fps: name the option given
@@ -148,26 +149,44 @@ class ImportSources:
     def paths(self) -> list[Path]:
         """Every input file, so that the output can never be one of them."""
         bag = self.bag.path if self.bag is not None else None
-        return [p for p in (self.participants, self.scene, self.eye, self.audio, bag,
-                            *self.labels.files_read(), self.calibration) if p is not None]
+        return [
+            p
+            for p in (
+                self.participants,
+                self.scene,
+                self.eye,
+                self.audio,
+                bag,
+                *self.labels.files_read(),
+                self.calibration,
+            )
+            if p is not None
+        ]
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.offsets) - set(MEDIA_OFFSETS))
         if unknown:
-            raise InputError(f"unknown offset source {unknown}", "--offset",
-                             f"sources: {', '.join(OFFSET_SOURCES)}")
+            raise InputError(
+                f"unknown offset source {unknown}",
+                "--offset",
+                f"sources: {', '.join(OFFSET_SOURCES)}",
+            )
         if self.participants is None and self.bag is None:
-            raise InputError("no participant list", "--participants",
-                             "give -p people.csv (id,role,name,aliases)")
+            raise InputError(
+                "no participant list", "--participants", "give -p people.csv (id,role,name,aliases)"
+            )
         if self.bag is None:  # a bag's cameras are checked once it is read
             for cam in CAMERA_OPTION:
                 self.check_camera(cam, False)
         if self.scenario not in SCENARIOS:
             raise InputError(f"scenario '{self.scenario}' is not one of {SCENARIOS}", "--scenario")
         if not self.labels.given and self.bag is None:
-            raise InputError("no transcript", "--transcript",
-                             "give a transcript, or annotations that carry times (.eaf, or a "
-                             "CSV with start and end columns)")
+            raise InputError(
+                "no transcript",
+                "--transcript",
+                "give a transcript, or annotations that carry times (.eaf, or a "
+                "CSV with start and end columns)",
+            )
 
     def offset_ns(self, source: str) -> int:
         return round(self.offsets.get(source, 0.0) * 1e9)
@@ -176,10 +195,17 @@ class ImportSources:
         option = CAMERA_OPTION[cam]
         if getattr(self, option) is None and self.blank_video is None and not in_bag:
             where = f"--{option}-topic" if self.bag is not None else f"--{option}"
-            hint = ("the bag has no image topic for it: give --blank-video WxH@fps for "
-                    "placeholder frames, or the video file with --" + option) \
-                if self.bag is not None else ("a log needs both cameras: give the file, or "
-                                               "--blank-video WxH@fps for placeholder frames")
+            hint = (
+                (
+                    "the bag has no image topic for it: give --blank-video WxH@fps for "
+                    "placeholder frames, or the video file with --" + option
+                )
+                if self.bag is not None
+                else (
+                    "a log needs both cameras: give the file, or "
+                    "--blank-video WxH@fps for placeholder frames"
+                )
+            )
             raise InputError(f"no {cam} camera video", where, hint)
 
 
@@ -200,13 +226,16 @@ class ImportReport:
         frames = ", ".join(f"{n} {cam}" for cam, n in self.frames.items())
         speed = self.duration_s / self.seconds if self.seconds > 0 else 0.0
         faces = f"; faces: {self.faces}" if self.faces else ""
-        return (f"wrote {self.path}: {self.duration_s:.1f} s, {self.utterances} utterances, "
-                f"{self.annotations} annotations, frames {frames}, {self.audio_blocks} audio "
-                f"blocks{faces} in {self.seconds:.1f} s ({speed:.1f}x real time)")
+        return (
+            f"wrote {self.path}: {self.duration_s:.1f} s, {self.utterances} utterances, "
+            f"{self.annotations} annotations, frames {frames}, {self.audio_blocks} audio "
+            f"blocks{faces} in {self.seconds:.1f} s ({speed:.1f}x real time)"
+        )
 
 
-def session_start(src: ImportSources, videos: dict[str, VideoInfo], audio_s: float,
-                  bag_start: int | None = None) -> int:
+def session_start(
+    src: ImportSources, videos: dict[str, VideoInfo], audio_s: float, bag_start: int | None = None
+) -> int:
     """``--start``, else a bag's start (its first message, to the nanosecond), else the
     first media file's modification time less its duration (about when the recording
     began), else the first transcript's, in whole milliseconds."""
@@ -214,8 +243,11 @@ def session_start(src: ImportSources, videos: dict[str, VideoInfo], audio_s: flo
         return src.start_ns
     if src.bag is not None and bag_start is not None:
         return bag_start  # the session starts at the bag's start
-    media = [(src.scene, videos.get(CAMERA_SCENE)), (src.eye, videos.get(CAMERA_EYE)),
-             (src.audio, None)]
+    media = [
+        (src.scene, videos.get(CAMERA_SCENE)),
+        (src.eye, videos.get(CAMERA_EYE)),
+        (src.audio, None),
+    ]
     for path, info in media:
         if path is not None and path.exists():
             dur = info.duration_s if info else audio_s
@@ -224,29 +256,43 @@ def session_start(src: ImportSources, videos: dict[str, VideoInfo], audio_s: flo
     return round(first.stat().st_mtime * 1000) * 1_000_000 if first.exists() else 0
 
 
-def _cameras(src: ImportSources, videos: dict[str, VideoInfo],
-             calibration: dict[str, Calibration]) -> tuple[Camera, ...]:
+def _cameras(
+    src: ImportSources, videos: dict[str, VideoInfo], calibration: dict[str, Calibration]
+) -> tuple[Camera, ...]:
     out = []
     for cam, topic in CAMERA_TOPICS.items():
         info = videos.get(cam)
         if info is None:
             b = src.blank_video
             assert b is not None  # checked in ImportSources
-            out.append(Camera(cam, topic, b.width, b.height, b.fps,
-                              "placeholder: no video was recorded (--blank-video)"))
+            out.append(
+                Camera(
+                    cam,
+                    topic,
+                    b.width,
+                    b.height,
+                    b.fps,
+                    "placeholder: no video was recorded (--blank-video)",
+                )
+            )
         else:
             s = src.video
-            origin = info.origin if isinstance(info, BagCamera) else \
-                f"imported from {info.path.name}"
+            origin = (
+                info.origin if isinstance(info, BagCamera) else f"imported from {info.path.name}"
+            )
             fps = min(s.fps or info.fps, info.fps)
             if not finite_in(fps, 0.0, MAX_FPS) or fps <= 0:
                 # Said of the video, before the log is written: the camera's metadata
                 # would refuse it naming the log's hidden temporary file.
-                raise InputError(f"the video states {info.fps:g} frames a second, over the "
-                                 f"{MAX_FPS:g} a camera may keep", str(info.path),
-                                 f"give --fps {min(30.0, MAX_FPS):g} to keep fewer frames")
-            out.append(Camera(cam, topic, s.width or info.width, s.height or info.height,
-                              fps, origin))
+                raise InputError(
+                    f"the video states {info.fps:g} frames a second, over the "
+                    f"{MAX_FPS:g} a camera may keep",
+                    str(info.path),
+                    f"give --fps {min(30.0, MAX_FPS):g} to keep fewer frames",
+                )
+            out.append(
+                Camera(cam, topic, s.width or info.width, s.height or info.height, fps, origin)
+            )
         if cam in calibration:
             out[-1] = calibration[cam].applied(out[-1], str(src.calibration))
     return tuple(out)
@@ -278,50 +324,91 @@ def _probe_media(src: ImportSources, problems: Problems) -> tuple[dict[str, Vide
     return videos, wav
 
 
-def _session_span(src: ImportSources, t0: int, videos: dict[str, VideoInfo], wav: Any,
-                  cands: list, out: Path) -> tuple[int, int]:
+def _session_span(
+    src: ImportSources, t0: int, videos: dict[str, VideoInfo], wav: Any, cands: list, out: Path
+) -> tuple[int, int]:
     """First and last nanosecond of the session: the media, and for placeholder video also
     the audio and the transcript; refused past the limits of a session."""
-    spans = [v.span() if isinstance(v, BagCamera) else
-             (t0 + src.offset_ns(CAMERA_OPTION[cam]),
-              t0 + src.offset_ns(CAMERA_OPTION[cam]) + round((v.frames - 1) * 1e9 / v.fps))
-             for cam, v in videos.items()]
-    audio_end = wav.end_ns if isinstance(wav, BagAudio) else \
-        t0 + src.offset_ns("audio") + round(wav.duration_s * 1e9) if wav else t0
+    spans = [
+        v.span()
+        if isinstance(v, BagCamera)
+        else (
+            t0 + src.offset_ns(CAMERA_OPTION[cam]),
+            t0 + src.offset_ns(CAMERA_OPTION[cam]) + round((v.frames - 1) * 1e9 / v.fps),
+        )
+        for cam, v in videos.items()
+    ]
+    audio_end = (
+        wav.end_ns
+        if isinstance(wav, BagAudio)
+        else t0 + src.offset_ns("audio") + round(wav.duration_s * 1e9)
+        if wav
+        else t0
+    )
     if src.blank_video is not None:
         # Placeholders cover the audio, the transcript and any real video.
         end = max([audio_end, *(c.end_ns for c in cands), *(b for _, b in spans)])
         spans.append((t0, end))
     span = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (t0, t0)
-    if span[1] - span[0] > MAX_SESSION_S * 1e9 or min(span[0], t0) < 0 \
-            or span[1] > MAX_TIME_NS:
-        raise InputError(f"the session would span {(span[1] - span[0]) / 1e9:.0f} s from "
-                         f"{span[0] / 1e9:.0f} s (Unix time)", str(out),
-                         f"a session lasts at most {MAX_SESSION_S} s, from 1970 to 2262: check "
-                         "--offset, --start and the media's lengths")
+    if span[1] - span[0] > MAX_SESSION_S * 1e9 or min(span[0], t0) < 0 or span[1] > MAX_TIME_NS:
+        raise InputError(
+            f"the session would span {(span[1] - span[0]) / 1e9:.0f} s from "
+            f"{span[0] / 1e9:.0f} s (Unix time)",
+            str(out),
+            f"a session lasts at most {MAX_SESSION_S} s, from 1970 to 2262: check "
+            "--offset, --start and the media's lengths",
+        )
     return span
 
 
-def _session_info(src: ImportSources, out: Path, participants: tuple, t0: int,
-                  videos: dict[str, VideoInfo], calibration: dict[str, Calibration],
-                  problems: Problems, plan: BagPlan | None = None) -> SessionInfo:
+def _session_info(
+    src: ImportSources,
+    out: Path,
+    participants: tuple,
+    t0: int,
+    videos: dict[str, VideoInfo],
+    calibration: dict[str, Calibration],
+    problems: Problems,
+    plan: BagPlan | None = None,
+) -> SessionInfo:
     """The log's metadata, with where every input came from."""
     bag = {"bag": plan.summary()} if plan is not None else {}
     return SessionInfo(
-        session_id=src.session_id or out.stem, scenario=src.scenario,
-        participants=participants, cameras=_cameras(src, videos, calibration),
-        source="imported", created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        extra={"t0_ns": t0, "offsets": {**src.offsets, **src.labels.offsets},
-               "inputs": {k: str(v) for k, v in (("scene", src.scene), ("eye", src.eye),
-                                                 ("audio", src.audio),
-                                                 ("annotations", src.labels.annotations)) if v},
-               "transcripts": [str(p) for p in src.labels.transcripts],
-               "placeholder_video": sorted(set(CAMERA_TOPICS) - set(videos)),
-               "problems_ignored": [str(p) for p in problems], **bag})
+        session_id=src.session_id or out.stem,
+        scenario=src.scenario,
+        participants=participants,
+        cameras=_cameras(src, videos, calibration),
+        source="imported",
+        created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        extra={
+            "t0_ns": t0,
+            "offsets": {**src.offsets, **src.labels.offsets},
+            "inputs": {
+                k: str(v)
+                for k, v in (
+                    ("scene", src.scene),
+                    ("eye", src.eye),
+                    ("audio", src.audio),
+                    ("annotations", src.labels.annotations),
+                )
+                if v
+            },
+            "transcripts": [str(p) for p in src.labels.transcripts],
+            "placeholder_video": sorted(set(CAMERA_TOPICS) - set(videos)),
+            "problems_ignored": [str(p) for p in problems],
+            **bag,
+        },
+    )
 
 
-def _streams(src: ImportSources, t0: int, span: tuple[int, int], videos: dict[str, VideoInfo],
-             wav: Any, utts: list) -> list[Iterator[tuple[int, str, Any]]]:
+def _streams(
+    src: ImportSources,
+    t0: int,
+    span: tuple[int, int],
+    videos: dict[str, VideoInfo],
+    wav: Any,
+    utts: list,
+) -> list[Iterator[tuple[int, str, Any]]]:
     """Every message to write, as (time, kind, payload) streams each in time order: the
     cameras' frames (read or placeholders), the audio blocks, the utterances."""
     from mhri_replay.recorders.formats.audio import read_blocks
@@ -346,8 +433,14 @@ def _streams(src: ImportSources, t0: int, span: tuple[int, int], videos: dict[st
     return streams
 
 
-def _write_log(path: Path, info: SessionInfo, streams: list[Iterator[tuple[int, str, Any]]],
-               anns: dict, wav: Any, faces: Any = None) -> tuple[dict[str, int], int]:
+def _write_log(
+    path: Path,
+    info: SessionInfo,
+    streams: list[Iterator[tuple[int, str, Any]]],
+    anns: dict,
+    wav: Any,
+    faces: Any = None,
+) -> tuple[dict[str, int], int]:
     """The streams merged in time order into a log at ``path``; the frames a camera and
     the audio blocks written. ``faces`` (a bag's face boxes: ``BagFaces``) are logged
     beside each frame of their camera."""
@@ -372,8 +465,9 @@ def _write_log(path: Path, info: SessionInfo, streams: list[Iterator[tuple[int, 
     return counts, n_audio
 
 
-def _add_faces(src: ImportSources, raw: Path, out: Path, info: SessionInfo,
-               cameras: list[str]) -> str:
+def _add_faces(
+    src: ImportSources, raw: Path, out: Path, info: SessionInfo, cameras: list[str]
+) -> str:
     """The log at ``raw`` copied to ``out`` with the faces of ``cameras`` added; what the
     pass found."""
     from mhri_replay.logs.rewrite import rewrite_log
@@ -381,8 +475,15 @@ def _add_faces(src: ImportSources, raw: Path, out: Path, info: SessionInfo,
 
     log = SessionLog(raw)
     result = find_faces(log, src.faces, cameras)
-    rewrite_log(log, out, [FACE_TOPICS[c] for c in cameras], face_messages(result),
-                with_faces_info(info, result, src.faces), inputs=src.paths, where="--out")
+    rewrite_log(
+        log,
+        out,
+        [FACE_TOPICS[c] for c in cameras],
+        face_messages(result),
+        with_faces_info(info, result, src.faces),
+        inputs=src.paths,
+        where="--out",
+    )
     return summary(result)
 
 
@@ -392,16 +493,20 @@ def _bag_roster(plan: BagPlan) -> Roster:
     ids = plan.voices or ["A", "B"]
     bad = [v for v in ids if not ID_PATTERN.match(v)]
     if bad:
-        raise InputError(f"voice id '{bad[0]}' is no participant id (1-32 letters, digits, "
-                         "_ . -)", str(plan.path), "give -p people.csv with the voice id as "
-                         "an alias")
-    return Roster([Participant(ROBOT_ID, ROLE_ROBOT, "robot"),
-                   *(Participant(v, ROLE_HUMAN, v) for v in ids)])
+        raise InputError(
+            f"voice id '{bad[0]}' is no participant id (1-32 letters, digits, _ . -)",
+            str(plan.path),
+            "give -p people.csv with the voice id as an alias",
+        )
+    return Roster(
+        [Participant(ROBOT_ID, ROLE_ROBOT, "robot"), *(Participant(v, ROLE_HUMAN, v) for v in ids)]
+    )
 
 
 def _bag_candidates(plan: BagPlan) -> list[Candidate]:
-    return [Candidate(seg, a, b) for seg, (a, b) in zip(plan.speech, plan.speech_times,
-                                                        strict=True)]
+    return [
+        Candidate(seg, a, b) for seg, (a, b) in zip(plan.speech, plan.speech_times, strict=True)
+    ]
 
 
 def import_session(src: ImportSources, out: Path, force: bool = False) -> ImportReport:
@@ -413,8 +518,11 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
     plan = open_bag(src.bag) if src.bag is not None else None
     calibration = load_calibration(src.calibration) if src.calibration else {}
     problems = Problems()
-    roster = load_participants(src.participants, problems) if src.participants is not None \
-        else _bag_roster(plan)  # type: ignore[arg-type]  # one of the two: ImportSources
+    roster = (
+        load_participants(src.participants, problems)
+        if src.participants is not None
+        else _bag_roster(plan)
+    )  # type: ignore[arg-type]  # one of the two: ImportSources
     videos, wav = _probe_media(src, problems)
     if plan is not None:
         videos = {**plan.cameras, **videos}  # a video file given beside a bag wins
@@ -422,8 +530,7 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
             src.check_camera(cam, cam in videos)
         if wav is None and src.audio is None:
             wav = plan.audio
-    t0 = session_start(src, videos, wav.duration_s if wav else 0.0,
-                       plan.start_ns if plan else None)
+    t0 = session_start(src, videos, wav.duration_s if wav else 0.0, plan.start_ns if plan else None)
     bag_cands = _bag_candidates(plan) if plan is not None else None
     if plan is not None and not src.labels.given and not bag_cands:
         cands, records, fmt = [], [], "bag"  # no speech yet: `record transcribe` makes it
@@ -431,15 +538,17 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
         cands, records, fmt = read_candidates(src.labels, roster, t0, problems, bag_cands)
     span = _session_span(src, t0, videos, wav, cands, out)
     utts, anns = build_labels(src.labels, cands, records, fmt, roster, span, t0, problems)
-    media_missing = len(videos) < sum(1 for o in CAMERA_OPTION.values() if getattr(src, o)) \
-        or (src.audio is not None and wav is None)
+    media_missing = len(videos) < sum(1 for o in CAMERA_OPTION.values() if getattr(src, o)) or (
+        src.audio is not None and wav is None
+    )
     if problems and (not force or media_missing):
         raise InputProblems(problems)  # a media file that cannot be read stops even --force
     if not utts and cands:
         raise InputError("no utterance is left to write", str(out), "fix the problems listed")
 
-    info = _session_info(src, out, tuple(roster.participants), t0, videos, calibration,
-                         problems, plan)
+    info = _session_info(
+        src, out, tuple(roster.participants), t0, videos, calibration, problems, plan
+    )
     info = replace(info, extra=with_aliases(info.extra, roster))  # annotate resolves them later
     streams = _streams(src, t0, span, videos, wav, utts)
     bag_faces = None
@@ -447,8 +556,9 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
         cam = next(c for c in info.cameras if c.name == plan.faces_camera)
         bag_faces = BagFaces(plan, cam.name, cam.width, cam.height, cam.fps, roster.resolve)
     found = ""
-    pass_cameras = [c for c in CAMERA_TOPICS if c in videos
-                    and (bag_faces is None or c != bag_faces.camera)]
+    pass_cameras = [
+        c for c in CAMERA_TOPICS if c in videos and (bag_faces is None or c != bag_faces.camera)
+    ]
     if src.faces is not None and pass_cameras:
         src.faces.check(info, "--faces-assign")
         # The faces pass reads the frames as logged: the log is written once without
@@ -466,11 +576,23 @@ def import_session(src: ImportSources, out: Path, force: bool = False) -> Import
     log.labels()  # the reader's own checks, on what was written
     notes = list(plan.notes) if plan is not None else []
     if plan is not None and not utts:
-        notes.append("the bag has no speech: the log has no transcript yet (`mhri-replay "
-                     "record transcribe` makes one from its audio; --speech-topic names a "
-                     "std_msgs/String topic)")
-    return ImportReport(out, len(utts), len(anns), counts, n_audio, log.duration_s,
-                        time.perf_counter() - t_start, [str(p) for p in problems], found, notes)
+        notes.append(
+            "the bag has no speech: the log has no transcript yet (`mhri-replay "
+            "record transcribe` makes one from its audio; --speech-topic names a "
+            "std_msgs/String topic)"
+        )
+    return ImportReport(
+        out,
+        len(utts),
+        len(anns),
+        counts,
+        n_audio,
+        log.duration_s,
+        time.perf_counter() - t_start,
+        [str(p) for p in problems],
+        found,
+        notes,
+    )
 
 
 def _start(value: str | None) -> int | None:
@@ -482,28 +604,49 @@ def _start(value: str | None) -> int | None:
         try:
             dt = datetime.fromisoformat(value.replace("Z", "+00:00"))
         except ValueError:
-            raise InputError(f"'{value}' is neither Unix seconds nor an ISO 8601 time",
-                             "--start", "e.g. --start 2024-05-01T10:00:00Z") from None
+            raise InputError(
+                f"'{value}' is neither Unix seconds nor an ISO 8601 time",
+                "--start",
+                "e.g. --start 2024-05-01T10:00:00Z",
+            ) from None
         if dt.tzinfo is None:
             dt = dt.replace(tzinfo=timezone.utc)
         seconds = dt.timestamp()
     if not finite_in(seconds, 0, MAX_START_S):
-        raise InputError(f"start '{value}' is out of range", "--start",
-                         f"give a time from 1970 to 2262 (Unix seconds 0 to {MAX_START_S:.0f})")
+        raise InputError(
+            f"start '{value}' is out of range",
+            "--start",
+            f"give a time from 1970 to 2262 (Unix seconds 0 to {MAX_START_S:.0f})",
+        )
     return round(seconds * 1000) * 1_000_000
 
 
-def bag_options(bag: Path | None, scene_topic: str | None, eye_topic: str | None,
-                speech_topic: str | None, audio_topic: str | None,
-                faces: bool = True) -> BagOptions | None:
+def bag_options(
+    bag: Path | None,
+    scene_topic: str | None,
+    eye_topic: str | None,
+    speech_topic: str | None,
+    audio_topic: str | None,
+    faces: bool = True,
+) -> BagOptions | None:
     """The --bag options; a topic option without --bag is refused."""
     if bag is None:
-        given = [o for o, v in (("--scene-topic", scene_topic), ("--eye-topic", eye_topic),
-                                ("--speech-topic", speech_topic),
-                                ("--audio-topic", audio_topic)) if v]
+        given = [
+            o
+            for o, v in (
+                ("--scene-topic", scene_topic),
+                ("--eye-topic", eye_topic),
+                ("--speech-topic", speech_topic),
+                ("--audio-topic", audio_topic),
+            )
+            if v
+        ]
         if given:
-            raise InputError(f"{given[0]} names a topic of a bag, and no --bag is given",
-                             given[0], "give --bag PATH")
+            raise InputError(
+                f"{given[0]} names a topic of a bag, and no --bag is given",
+                given[0],
+                "give --bag PATH",
+            )
         return None
     return BagOptions(bag, scene_topic, eye_topic, speech_topic, audio_topic, faces)
 
@@ -512,65 +655,134 @@ _file = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 
 @click.command("import", help=__doc__)
-@click.option("--participants", "-p", type=_file,
-              help="Participant list (CSV or JSON): id, role (human|robot), name, aliases "
-                   "(required, except with --bag).")
-@click.option("--bag", type=click.Path(exists=True, path_type=Path),
-              help="A ROS bag: a rosbag2 folder (metadata.yaml), a .mcap, a .db3 or a ROS 1 "
-                   ".bag.")
-@click.option("--scene-topic", metavar="TOPIC",
-              help="--bag: the scene camera's image topic [default: guessed].")
-@click.option("--eye-topic", metavar="TOPIC",
-              help="--bag: the robot-eye camera's image topic [default: guessed].")
-@click.option("--speech-topic", metavar="TOPIC",
-              help="--bag: a std_msgs/String (or LiveSpeech) topic as the transcript "
-                   "[default: the ROS4HRI voices' LiveSpeech finals].")
-@click.option("--audio-topic", metavar="TOPIC",
-              help="--bag: the audio_common_msgs audio topic [default: the one there is].")
+@click.option(
+    "--participants",
+    "-p",
+    type=_file,
+    help="Participant list (CSV or JSON): id, role (human|robot), name, aliases "
+    "(required, except with --bag).",
+)
+@click.option(
+    "--bag",
+    type=click.Path(exists=True, path_type=Path),
+    help="A ROS bag: a rosbag2 folder (metadata.yaml), a .mcap, a .db3 or a ROS 1 .bag.",
+)
+@click.option(
+    "--scene-topic",
+    metavar="TOPIC",
+    help="--bag: the scene camera's image topic [default: guessed].",
+)
+@click.option(
+    "--eye-topic",
+    metavar="TOPIC",
+    help="--bag: the robot-eye camera's image topic [default: guessed].",
+)
+@click.option(
+    "--speech-topic",
+    metavar="TOPIC",
+    help="--bag: a std_msgs/String (or LiveSpeech) topic as the transcript "
+    "[default: the ROS4HRI voices' LiveSpeech finals].",
+)
+@click.option(
+    "--audio-topic",
+    metavar="TOPIC",
+    help="--bag: the audio_common_msgs audio topic [default: the one there is].",
+)
 @click.option("--scene", type=_file, help="Scene camera video (mp4, avi, anything OpenCV reads).")
 @click.option("--eye", type=_file, help="Robot-eye camera video.")
 @click.option("--audio", type=_file, help="Microphone audio (PCM WAV).")
 @label_options
-@click.option("--offset", "offsets", multiple=True, metavar="SOURCE=SECONDS",
-              help=f"Session time of a source's zero ({', '.join(OFFSET_SOURCES)}); repeatable.")
-@click.option("--start", "start", metavar="TIME",
-              help="Session start, ISO 8601 or Unix seconds [default: first media file's "
-                   "modification time less its duration].")
+@click.option(
+    "--offset",
+    "offsets",
+    multiple=True,
+    metavar="SOURCE=SECONDS",
+    help=f"Session time of a source's zero ({', '.join(OFFSET_SOURCES)}); repeatable.",
+)
+@click.option(
+    "--start",
+    "start",
+    metavar="TIME",
+    help="Session start, ISO 8601 or Unix seconds [default: first media file's "
+    "modification time less its duration].",
+)
 @click.option("--size", metavar="WxH", help="Re-encode frames to this size [default: as recorded].")
 @click.option("--fps", type=float, help="Keep at most this frame rate [default: as recorded].")
 @click.option("--quality", type=int, default=80, show_default=True, help="JPEG quality.")
-@click.option("--blank-video", metavar="WxH@FPS",
-              help="Placeholder frames for a camera not given (audio-only sessions); marked "
-                   "as placeholders in the log.")
-@click.option("--scenario", type=click.Choice(SCENARIOS), default=SCENARIO_CASUAL,
-              show_default=True)
+@click.option(
+    "--blank-video",
+    metavar="WxH@FPS",
+    help="Placeholder frames for a camera not given (audio-only sessions); marked "
+    "as placeholders in the log.",
+)
+@click.option(
+    "--scenario", type=click.Choice(SCENARIOS), default=SCENARIO_CASUAL, show_default=True
+)
 @click.option("--session-id", help="[default: the output file's name]")
-@click.option("--force", is_flag=True, help="Write the log even with problems, leaving out the "
-                                            "utterances and annotations at fault.")
-@click.option("--calibration", type=_file,
-              help="Camera intrinsics and poses (OpenCV YAML or JSON; docs/import.md).")
-@click.option("--faces/--no-faces", default=True, show_default=True,
-              help="Find and follow the faces of real video (not of --blank-video frames).")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Write the log even with problems, leaving out the utterances and annotations at fault.",
+)
+@click.option(
+    "--calibration",
+    type=_file,
+    help="Camera intrinsics and poses (OpenCV YAML or JSON; docs/import.md).",
+)
+@click.option(
+    "--faces/--no-faces",
+    default=True,
+    show_default=True,
+    help="Find and follow the faces of real video (not of --blank-video frames).",
+)
 @face_options
 @click.option("--out", "-o", type=click.Path(path_type=Path), required=True)
-def import_command(participants: Path | None, bag: Path | None, scene_topic: str | None,
-                   eye_topic: str | None, speech_topic: str | None, audio_topic: str | None,
-                   scene: Path | None, eye: Path | None, audio: Path | None, offsets: tuple[str, ...], start: str | None, size: str | None,
-                   fps: float | None, quality: int, blank_video: str | None, scenario: str,
-                   session_id: str | None, force: bool, calibration: Path | None, faces: bool,
-                   faces_rate: float, faces_side: int, faces_gap: float,
-                   faces_assign: tuple[str, ...], out: Path, **labels: Any) -> int:
+def import_command(
+    participants: Path | None,
+    bag: Path | None,
+    scene_topic: str | None,
+    eye_topic: str | None,
+    speech_topic: str | None,
+    audio_topic: str | None,
+    scene: Path | None,
+    eye: Path | None,
+    audio: Path | None,
+    offsets: tuple[str, ...],
+    start: str | None,
+    size: str | None,
+    fps: float | None,
+    quality: int,
+    blank_video: str | None,
+    scenario: str,
+    session_id: str | None,
+    force: bool,
+    calibration: Path | None,
+    faces: bool,
+    faces_rate: float,
+    faces_side: int,
+    faces_gap: float,
+    faces_assign: tuple[str, ...],
+    out: Path,
+    **labels: Any,
+) -> int:
     width, height = parse_size(size) or (None, None)
     offs = parse_offsets(offsets, OFFSET_SOURCES)
     src = ImportSources(
-        participants=participants, scene=scene, eye=eye, audio=audio,
+        participants=participants,
+        scene=scene,
+        eye=eye,
+        audio=audio,
         labels=label_sources({k: v for k, v in offs.items() if k in LABEL_OFFSETS}, **labels),
-        offsets={k: v for k, v in offs.items() if k in MEDIA_OFFSETS}, start_ns=_start(start),
+        offsets={k: v for k, v in offs.items() if k in MEDIA_OFFSETS},
+        start_ns=_start(start),
         blank_video=BlankVideo.parse(blank_video) if blank_video else None,
         video=VideoSettings(width, height, fps, quality),
-        session_id=session_id, scenario=scenario, calibration=calibration,
+        session_id=session_id,
+        scenario=scenario,
+        calibration=calibration,
         faces=face_settings(faces_rate, faces_side, faces_gap, faces_assign) if faces else None,
-        bag=bag_options(bag, scene_topic, eye_topic, speech_topic, audio_topic, faces))
+        bag=bag_options(bag, scene_topic, eye_topic, speech_topic, audio_topic, faces),
+    )
     report = import_session(src, out, force=force)
     for note in report.notes:
         click.echo(f"note: {note}", err=True)

@@ -21,12 +21,16 @@ from mhri_replay.logs.rewrite import label_messages, rewrite_log
 from mhri_replay.recorders.formats.participants import Roster
 
 
-def resolve_output(log_path: Path, out: Path | None, in_place: bool,
-                   inputs: Iterable[Path] = ()) -> Path:
+def resolve_output(
+    log_path: Path, out: Path | None, in_place: bool, inputs: Iterable[Path] = ()
+) -> Path:
     """-o OUT or --in-place, exactly one; checked against the inputs before any work."""
     if in_place == (out is not None):
-        raise InputError("give -o OUT for a new log, or --in-place to replace the log",
-                         "--out", "e.g. -o annotated.mcap")
+        raise InputError(
+            "give -o OUT for a new log, or --in-place to replace the log",
+            "--out",
+            "e.g. -o annotated.mcap",
+        )
     target = log_path if out is None else out
     check_output(target, [*inputs, *([] if out is None else [log_path])], "--out")
     return target
@@ -48,8 +52,11 @@ def stored_aliases(info: SessionInfo) -> dict[str, list[str]]:
     ids = {p.id for p in info.participants}
     if not isinstance(raw, dict):
         return {}
-    return {k: [a for a in v if isinstance(a, str)] for k, v in raw.items()
-            if k in ids and isinstance(v, list)}
+    return {
+        k: [a for a in v if isinstance(a, str)]
+        for k, v in raw.items()
+        if k in ids and isinstance(v, list)
+    }
 
 
 def log_roster(log: SessionLog) -> Roster:
@@ -67,8 +74,9 @@ def with_aliases(extra: dict[str, Any], roster: Roster) -> dict[str, Any]:
     return out
 
 
-def relabelled_info(log: SessionLog, t0: int, roster: Roster | None, what: dict[str, Any],
-                    key: str) -> SessionInfo:
+def relabelled_info(
+    log: SessionLog, t0: int, roster: Roster | None, what: dict[str, Any], key: str
+) -> SessionInfo:
     """The log's session metadata with the new participants (if any) and their aliases,
     the clock's zero the labels count from, and under ``extra[key]`` what relabelled it
     and when."""
@@ -81,10 +89,25 @@ def relabelled_info(log: SessionLog, t0: int, roster: Roster | None, what: dict[
     return replace(info, participants=tuple(roster.participants)) if roster else info
 
 
-def write_labels(log: SessionLog, out: Path, utts: list[Utterance], anns: dict[str, Annotation],
-                 info: SessionInfo, inputs: list[Path], in_place: bool) -> int:
+def write_labels(
+    log: SessionLog,
+    out: Path,
+    utts: list[Utterance],
+    anns: dict[str, Annotation],
+    info: SessionInfo,
+    inputs: list[Path],
+    in_place: bool,
+) -> int:
     """Replace the log's transcript and annotations; the number of messages copied."""
-    report = rewrite_log(log, out, (TOPIC_TRANSCRIPT, TOPIC_ANNOTATIONS),
-                         label_messages(utts, anns), info, inputs, in_place, "--out")
+    report = rewrite_log(
+        log,
+        out,
+        (TOPIC_TRANSCRIPT, TOPIC_ANNOTATIONS),
+        label_messages(utts, anns),
+        info,
+        inputs,
+        in_place,
+        "--out",
+    )
     SessionLog(out).labels()  # the reader's own checks, on what was written
     return report.copied

@@ -81,14 +81,24 @@ class SpeakerConfig:
 
     def __post_init__(self) -> None:
         if not 0.5 <= self.window_s <= 10 or not 0.05 <= self.hop_s <= self.window_s:
-            raise InputError(f"speaker windows of {self.window_s} s every {self.hop_s} s",
-                             "SpeakerConfig", "windows of 0.5-10 s, a hop up to a window")
-        if not 0 <= self.min_share < 1 or self.voice_cost < 0 or self.min_windows < 1 or \
-                self.most < 1:
-            raise InputError(f"speaker clustering min_share={self.min_share}, voice_cost="
-                             f"{self.voice_cost}, min_windows={self.min_windows}, most="
-                             f"{self.most}", "SpeakerConfig",
-                             "a share in [0, 1), a cost >= 0, at least one window and voice")
+            raise InputError(
+                f"speaker windows of {self.window_s} s every {self.hop_s} s",
+                "SpeakerConfig",
+                "windows of 0.5-10 s, a hop up to a window",
+            )
+        if (
+            not 0 <= self.min_share < 1
+            or self.voice_cost < 0
+            or self.min_windows < 1
+            or self.most < 1
+        ):
+            raise InputError(
+                f"speaker clustering min_share={self.min_share}, voice_cost="
+                f"{self.voice_cost}, min_windows={self.min_windows}, most="
+                f"{self.most}",
+                "SpeakerConfig",
+                "a share in [0, 1), a cost >= 0, at least one window and voice",
+            )
 
 
 @dataclass(frozen=True)
@@ -110,8 +120,9 @@ class Voices:
             return np.ones(max(self.count, 1)) / max(self.count, 1)
         inside = (self.centres_s >= a) & (self.centres_s <= b)
         if not inside.any():
-            inside = np.abs(self.centres_s - (a + b) / 2) == np.abs(
-                self.centres_s - (a + b) / 2).min()
+            inside = (
+                np.abs(self.centres_s - (a + b) / 2) == np.abs(self.centres_s - (a + b) / 2).min()
+            )
         p = self.posterior[inside].mean(0)
         return p / p.sum()
 
@@ -147,15 +158,21 @@ class VoiceEncoder:
         from importlib.util import find_spec
 
         spec = find_spec("resemblyzer")
-        weights = Path(next(iter(spec.submodule_search_locations or ()), "")) / \
-            "pretrained.pt" if spec else None
+        weights = (
+            Path(next(iter(spec.submodule_search_locations or ()), "")) / "pretrained.pt"
+            if spec
+            else None
+        )
         try:
             import librosa
         except ImportError:
             weights = None
         if weights is None or not weights.is_file():
-            raise InputError("speaker attribution needs resemblyzer (its encoder's weights) "
-                             "and librosa", "--speakers", HINT)
+            raise InputError(
+                "speaker attribution needs resemblyzer (its encoder's weights) and librosa",
+                "--speakers",
+                HINT,
+            )
         import torch
 
         self._torch = torch
@@ -164,8 +181,9 @@ class VoiceEncoder:
         self._linear = torch.nn.Linear(256, 256)
         state = torch.load(str(weights), map_location="cpu", weights_only=True)["model_state"]
         for name, module in (("lstm", self._lstm), ("linear", self._linear)):
-            module.load_state_dict({k.split(".", 1)[1]: v for k, v in state.items()
-                                    if k.startswith(name + ".")})
+            module.load_state_dict(
+                {k.split(".", 1)[1]: v for k, v in state.items() if k.startswith(name + ".")}
+            )
             module.eval()
 
     def mel(self, x: np.ndarray) -> np.ndarray:
@@ -182,7 +200,7 @@ class VoiceEncoder:
         torch = self._torch
         out = [np.zeros((0, 256), np.float32)]
         for k in range(0, len(chunks), BATCH):
-            mels = torch.from_numpy(np.stack([self.mel(c) for c in chunks[k:k + BATCH]]))
+            mels = torch.from_numpy(np.stack([self.mel(c) for c in chunks[k : k + BATCH]]))
             with torch.inference_mode():  # mels: (B, frames, 40)
                 _, (hidden, _) = self._lstm(mels)  # hidden: (layers, B, 256)
                 e = torch.relu(self._linear(hidden[-1]))  # (B, 256)
@@ -239,8 +257,7 @@ def voice_centroids(emb: np.ndarray, labels: np.ndarray, min_windows: int) -> li
     more (at least the largest one), less any that is the mix of two others (overlapped
     speech of two voices lies between theirs), largest first."""
     ids, sizes = np.unique(labels, return_counts=True)
-    big = [i for i, n in zip(ids, sizes, strict=True) if n >= min_windows] or \
-        [ids[sizes.argmax()]]
+    big = [i for i, n in zip(ids, sizes, strict=True) if n >= min_windows] or [ids[sizes.argmax()]]
     big.sort(key=lambda i: -int((labels == i).sum()))
     cent = [unit(emb[labels == i].mean(0)) for i in big]
     while len(cent) > 2:
@@ -272,8 +289,9 @@ def heard(emb: np.ndarray, cent: np.ndarray, said: np.ndarray | None) -> np.ndar
     return np.bincount(labels if said is None else labels[said], minlength=len(cent))
 
 
-def audible(emb: np.ndarray, cent: np.ndarray, said: np.ndarray | None,
-            min_share: float) -> np.ndarray:
+def audible(
+    emb: np.ndarray, cent: np.ndarray, said: np.ndarray | None, min_share: float
+) -> np.ndarray:
     """The voices less any the transcript barely hears (below ``min_share`` of it), the
     quietest first, the rest refined after each."""
     while len(cent) > 1:
@@ -285,8 +303,13 @@ def audible(emb: np.ndarray, cent: np.ndarray, said: np.ndarray | None,
     return cent
 
 
-def proposal(emb: np.ndarray, tree: np.ndarray, count: int, cfg: SpeakerConfig,
-             levels: dict[int, list[np.ndarray]]) -> list[np.ndarray]:
+def proposal(
+    emb: np.ndarray,
+    tree: np.ndarray,
+    count: int,
+    cfg: SpeakerConfig,
+    levels: dict[int, list[np.ndarray]],
+) -> list[np.ndarray]:
     """The centroids of the first level of the tree with ``count`` voices (small
     clusters and mixes of two voices being none, ``voice_centroids``), or of the most
     found among its first MAX_LEVELS * count levels. ``levels``: the voices of the
@@ -308,8 +331,9 @@ def proposal(emb: np.ndarray, tree: np.ndarray, count: int, cfg: SpeakerConfig,
     return best[:count]
 
 
-def cluster(emb: np.ndarray, count: int | None, cfg: SpeakerConfig,
-            said: np.ndarray | None = None) -> np.ndarray:
+def cluster(
+    emb: np.ndarray, count: int | None, cfg: SpeakerConfig, said: np.ndarray | None = None
+) -> np.ndarray:
     """(W, D) unit embeddings -> (K, D) unit centroids of at most ``count`` voices (None:
     ``cfg.most``): agglomerative clustering (average linkage on the cosine distance) cut
     at 1, 2, ... voices, each cut refined and rid of the voices the transcript barely
@@ -345,14 +369,16 @@ def cluster(emb: np.ndarray, count: int | None, cfg: SpeakerConfig,
     return best
 
 
-def resegment(spans: list[Span], sim: np.ndarray, speech: list[Span]
-              ) -> tuple[np.ndarray, np.ndarray]:
+def resegment(
+    spans: list[Span], sim: np.ndarray, speech: list[Span]
+) -> tuple[np.ndarray, np.ndarray]:
     """Frames of FRAME_S inside the speech, each with the mean similarity to the voices of
     the windows that cover it (the nearest window's where none does): (F,) centres and
     (F, K) similarities. A boundary moves to where the covering windows change their mind,
     not to the nearest window's centre."""
-    centres = np.concatenate([np.arange(a + FRAME_S / 2, b, FRAME_S) for a, b in speech]
-                             or [np.zeros(0)])
+    centres = np.concatenate(
+        [np.arange(a + FRAME_S / 2, b, FRAME_S) for a, b in speech] or [np.zeros(0)]
+    )
     starts = np.array([a for a, _ in spans])
     ends = np.array([b for _, b in spans])
     acc = np.zeros((len(centres), sim.shape[1]))
@@ -371,9 +397,14 @@ def resegment(spans: list[Span], sim: np.ndarray, speech: list[Span]
     return centres, acc / cnt[:, None]
 
 
-def voices(samples: np.ndarray, speech: list[Span], count: int | None = None,
-           cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
-           words: list[Span] | None = None) -> Voices:
+def voices(
+    samples: np.ndarray,
+    speech: list[Span],
+    count: int | None = None,
+    cfg: SpeakerConfig | None = None,
+    encoder: VoiceEncoder | None = None,
+    words: list[Span] | None = None,
+) -> Voices:
     """The voices in (N,) float32 16 kHz audio: at most ``count`` of them (None: at
     most ``cfg.most``), as many as earn their cost. ``words``: the transcript's words,
     whose share a voice must hold (None: the windows')."""
@@ -385,13 +416,14 @@ def voices(samples: np.ndarray, speech: list[Span], count: int | None = None,
     chunks = []
     for a, _ in spans:
         s = max(0, round(a * SPEECH_RATE))
-        c = samples[s:s + n]
+        c = samples[s : s + n]
         chunks.append(np.pad(c, (0, n - len(c))).astype(np.float32))
     emb = (encoder or VoiceEncoder()).embed(chunks)  # (W, 256)
     said = None
     if words:  # each word's window: the one whose centre is nearest the word's
-        said = nearest(np.array([(a + b) / 2 for a, b in spans]),
-                       np.array([(a + b) / 2 for a, b in words]))
+        said = nearest(
+            np.array([(a + b) / 2 for a, b in spans]), np.array([(a + b) / 2 for a, b in words])
+        )
     cent = refine(emb, cluster(emb, count, cfg, said))  # (K, 256)
     centres, sim = resegment(spans, emb @ cent.T, speech)  # (F,), (F, K)
     logits = cfg.sharpness * sim
@@ -399,8 +431,9 @@ def voices(samples: np.ndarray, speech: list[Span], count: int | None = None,
     return Voices(centres, post / post.sum(1, keepdims=True))
 
 
-def fuse(voice: list[np.ndarray], face: list[np.ndarray | None], durations: list[float]
-         ) -> tuple[np.ndarray, list[np.ndarray]]:
+def fuse(
+    voice: list[np.ndarray], face: list[np.ndarray | None], durations: list[float]
+) -> tuple[np.ndarray, list[np.ndarray]]:
     """Voices mapped to the participants of the face evidence, and each span's posterior
     over those participants. ``voice``: (K,) a span; ``face``: (P,) a span (None: not
     seen). Returns (K,) the participant of each voice (-1: none) and (P,) posteriors."""
@@ -488,8 +521,13 @@ def mouths(log) -> Mouths:
                 if key in last:
                     pair = np.stack([last[key], crop])[None, None]  # (1, 1, 2, c, c)
                     series.setdefault(b.participant, []).append(
-                        (frame.t_ns, float(mouth_motion(pair)[0])))
+                        (frame.t_ns, float(mouth_motion(pair)[0]))
+                    )
                 seen[key] = crop
             last = seen
-    return Mouths({p: (np.array([t for t, _ in v], np.int64), np.array([m for _, m in v]))
-                   for p, v in series.items()})
+    return Mouths(
+        {
+            p: (np.array([t for t, _ in v], np.int64), np.array([m for _, m in v]))
+            for p, v in series.items()
+        }
+    )

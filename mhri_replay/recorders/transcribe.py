@@ -88,14 +88,19 @@ class TranscribeReport:
     def describe(self) -> str:
         total = self.vad_s + self.asr_s + self.speakers_s
         per_min = total / (self.audio_s / 60) if self.audio_s else 0.0
-        both = "" if self.agree is None else \
-            f"; mouths and voice agree on {self.agree} of {self.utterances}"
-        return (f"wrote {self.path}: {self.utterances} utterances ({self.empty} without words) "
-                f"from {self.audio_s:.1f} s of audio, {self.speakers} speakers by {self.by} "
-                f"({self.low} attributions of low confidence{both}), replacing {self.replaced[0]} "
-                f"utterances and {self.replaced[1]} annotations; VAD {self.vad_s:.1f} s, "
-                f"recognition {self.asr_s:.1f} s, speakers {self.speakers_s:.1f} s "
-                f"({per_min:.1f} s a minute of audio)")
+        both = (
+            ""
+            if self.agree is None
+            else f"; mouths and voice agree on {self.agree} of {self.utterances}"
+        )
+        return (
+            f"wrote {self.path}: {self.utterances} utterances ({self.empty} without words) "
+            f"from {self.audio_s:.1f} s of audio, {self.speakers} speakers by {self.by} "
+            f"({self.low} attributions of low confidence{both}), replacing {self.replaced[0]} "
+            f"utterances and {self.replaced[1]} annotations; VAD {self.vad_s:.1f} s, "
+            f"recognition {self.asr_s:.1f} s, speakers {self.speakers_s:.1f} s "
+            f"({per_min:.1f} s a minute of audio)"
+        )
 
 
 @dataclass(frozen=True)
@@ -120,15 +125,16 @@ def smooth(labels: list[int], words: list[Word]) -> list[int]:
     pause around it, takes theirs: one word is too short to tell a voice by."""
     out = list(labels)
     for k in range(1, len(words) - 1):
-        if labels[k - 1] == labels[k + 1] != labels[k] and \
-                words[k].start_s - words[k - 1].end_s < PAUSE_S and \
-                words[k + 1].start_s - words[k].end_s < PAUSE_S:
+        if (
+            labels[k - 1] == labels[k + 1] != labels[k]
+            and words[k].start_s - words[k - 1].end_s < PAUSE_S
+            and words[k + 1].start_s - words[k].end_s < PAUSE_S
+        ):
             out[k] = labels[k - 1]
     return out
 
 
-def utterance_words(words: list[Word], labels: list[int], per_word: bool
-                    ) -> list[list[int]]:
+def utterance_words(words: list[Word], labels: list[int], per_word: bool) -> list[list[int]]:
     """Indices of the words of each utterance: cut at a pause, where the speaker changes
     and at MAX_UTTERANCE_S. A segment engine's words are its segments: each one alone."""
     if not per_word:
@@ -136,8 +142,12 @@ def utterance_words(words: list[Word], labels: list[int], per_word: bool
     groups: list[list[int]] = []
     for k, w in enumerate(words):
         g = groups[-1] if groups else None
-        if g is None or w.start_s - words[g[-1]].end_s >= PAUSE_S or \
-                labels[k] != labels[g[-1]] or w.end_s - words[g[0]].start_s > MAX_UTTERANCE_S:
+        if (
+            g is None
+            or w.start_s - words[g[-1]].end_s >= PAUSE_S
+            or labels[k] != labels[g[-1]]
+            or w.end_s - words[g[0]].start_s > MAX_UTTERANCE_S
+        ):
             groups.append([k])
         else:
             g.append(k)
@@ -164,21 +174,35 @@ def hear(audio: Audio, vad: Vad, engine: Recogniser) -> Heard:
     return Heard(speech, words, engine.per_word, vad_s, time.perf_counter() - t)
 
 
-def transcribe_audio(audio: Audio, vad: Vad, engine: Recogniser, speakers: int | None = None,
-                     people: list[str] | None = None, face: Mouths | None = None,
-                     cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
-                     first_id: int = 1) -> Transcript:
+def transcribe_audio(
+    audio: Audio,
+    vad: Vad,
+    engine: Recogniser,
+    speakers: int | None = None,
+    people: list[str] | None = None,
+    face: Mouths | None = None,
+    cfg: SpeakerConfig | None = None,
+    encoder: VoiceEncoder | None = None,
+    first_id: int = 1,
+) -> Transcript:
     """The utterances of the speech in ``audio``, each with a speaker: a voice S1..SN, or
     one of ``people`` (the participants with face tracks) where ``face`` is given.
     ``speakers``: at most how many voices there are (None: at most 8)."""
-    return attribute(audio, hear(audio, vad, engine), speakers, people, face, cfg, encoder,
-                     first_id)
+    return attribute(
+        audio, hear(audio, vad, engine), speakers, people, face, cfg, encoder, first_id
+    )
 
 
-def attribute(audio: Audio, heard: Heard, speakers: int | None = None,
-              people: list[str] | None = None, face: Mouths | None = None,
-              cfg: SpeakerConfig | None = None, encoder: VoiceEncoder | None = None,
-              first_id: int = 1) -> Transcript:
+def attribute(
+    audio: Audio,
+    heard: Heard,
+    speakers: int | None = None,
+    people: list[str] | None = None,
+    face: Mouths | None = None,
+    cfg: SpeakerConfig | None = None,
+    encoder: VoiceEncoder | None = None,
+    first_id: int = 1,
+) -> Transcript:
     """The words heard cut into utterances, each with its speaker.
 
     Each word gets a posterior over the speakers (its voice frames', its mouths' over
@@ -192,8 +216,12 @@ def attribute(audio: Audio, heard: Heard, speakers: int | None = None,
     pv = [voice.of(a, b) for a, b in spans]
     people = people or []
     seen = face is not None and any(p in face.series for p in people)
-    pf = [face.posterior(audio.time_ns(a - FACE_MARGIN_S), audio.time_ns(b + FACE_MARGIN_S),
-                         people) if face is not None and seen else None for a, b in spans]
+    pf = [
+        face.posterior(audio.time_ns(a - FACE_MARGIN_S), audio.time_ns(b + FACE_MARGIN_S), people)
+        if face is not None and seen
+        else None
+        for a, b in spans
+    ]
     mapping = None
     if any(f is not None for f in pf):
         if voice.count > 1:
@@ -216,26 +244,51 @@ def attribute(audio: Audio, heard: Heard, speakers: int | None = None,
         uid = f"u{first_id + k:04d}"
         weight = np.array([max(spans[i][1] - spans[i][0], 0.05) for i in g])
         p = np.average(np.stack([post[i] for i in g]), axis=0, weights=weight)
-        who = int(np.bincount([labels[i] for i in g], weights=weight,
-                              minlength=len(names)).argmax())
+        who = int(
+            np.bincount([labels[i] for i in g], weights=weight, minlength=len(names)).argmax()
+        )
         scores = [words[i].confidence for i in g if words[i].confidence is not None]
         a, b = min(spans[i][0] for i in g), max(spans[i][1] for i in g)  # word times may
         a = max(a, 0.0)  # overlap a little, or start before the signal when padded
-        utts.append(Utterance(uid, audio.time_ns(a), audio.time_ns(max(a, b)), names[who],
-                              "".join(words[i].text for i in g).strip(), SOURCE_ASR,
-                              float(np.mean(scores)) if scores else None))
+        utts.append(
+            Utterance(
+                uid,
+                audio.time_ns(a),
+                audio.time_ns(max(a, b)),
+                names[who],
+                "".join(words[i].text for i in g).strip(),
+                SOURCE_ASR,
+                float(np.mean(scores)) if scores else None,
+            )
+        )
         conf[uid] = round(float(p[who]), 3)
         if mapping is not None:
             sources[uid] = agreement(g, weight, pv, pf, mapping, names, names[who])
     used = {u.speaker for u in utts}
-    return Transcript(utts, conf, voice.count, by, [n for n in new if n in used], vad_s, asr_s,
-                      time.perf_counter() - t, voice, order if by == "voice" else None,
-                      sources if mapping is not None else None)
+    return Transcript(
+        utts,
+        conf,
+        voice.count,
+        by,
+        [n for n in new if n in used],
+        vad_s,
+        asr_s,
+        time.perf_counter() - t,
+        voice,
+        order if by == "voice" else None,
+        sources if mapping is not None else None,
+    )
 
 
-def agreement(group: list[int], weight: np.ndarray, pv: list[np.ndarray],
-              pf: list[np.ndarray | None], mapping: np.ndarray, names: list[str],
-              chosen: str) -> dict[str, str | None]:
+def agreement(
+    group: list[int],
+    weight: np.ndarray,
+    pv: list[np.ndarray],
+    pf: list[np.ndarray | None],
+    mapping: np.ndarray,
+    names: list[str],
+    chosen: str,
+) -> dict[str, str | None]:
     """Who the voice and who the mouths say spoke an utterance (its words' posteriors,
     weighted by their durations), and which the transcript used: "both" where they
     agree, else "voice" or "face" (or "fused" where the product of the two chose a
@@ -243,15 +296,32 @@ def agreement(group: list[int], weight: np.ndarray, pv: list[np.ndarray],
     v = int(np.average(np.stack([pv[i] for i in group]), axis=0, weights=weight).argmax())
     by_voice = names[mapping[v]] if mapping[v] >= 0 else None
     seen = [(pf[i], w) for i, w in zip(group, weight, strict=True) if pf[i] is not None]
-    by_face = names[int(np.average(np.stack([f for f, _ in seen]), axis=0,
-                                   weights=[w for _, w in seen]).argmax())] if seen else None
-    used = "both" if chosen == by_voice == by_face else "voice" if chosen == by_voice else \
-        "face" if chosen == by_face else "fused"
+    by_face = (
+        names[
+            int(
+                np.average(
+                    np.stack([f for f, _ in seen]), axis=0, weights=[w for _, w in seen]
+                ).argmax()
+            )
+        ]
+        if seen
+        else None
+    )
+    used = (
+        "both"
+        if chosen == by_voice == by_face
+        else "voice"
+        if chosen == by_voice
+        else "face"
+        if chosen == by_face
+        else "fused"
+    )
     return {"voice": by_voice, "face": by_face, "used": used}
 
 
-def participants_after(info: SessionInfo, heard: list[str], seen: set[str],
-                       roster: Roster | None) -> tuple[SessionInfo, dict[str, str]]:
+def participants_after(
+    info: SessionInfo, heard: list[str], seen: set[str], roster: Roster | None
+) -> tuple[SessionInfo, dict[str, str]]:
     """The metadata with the people the capture found: its robots, the humans whose face
     tracks it has (``seen``), and the voices ``heard`` without a face (S1..SN), each
     named by the participant list where it names them (by id or alias: ``S1``); the
@@ -273,8 +343,11 @@ def participants_after(info: SessionInfo, heard: list[str], seen: set[str],
         taken.add(pid)
         ids[name] = pid
     if len(taken) > MAX_PARTICIPANTS:
-        raise InputError(f"{len(taken)} participants with the new voices (at most "
-                         f"{MAX_PARTICIPANTS})", "--speakers", "give fewer --speakers")
+        raise InputError(
+            f"{len(taken)} participants with the new voices (at most {MAX_PARTICIPANTS})",
+            "--speakers",
+            "give fewer --speakers",
+        )
     people = (*keep, *added)
     aliases = {pid: list(v) for pid, v in stored_aliases(info).items() if pid in taken}
     if roster:
@@ -292,11 +365,17 @@ def seen_participants(log: SessionLog) -> set[str]:
     return {b.participant for _, _, boxes in log.faces() for b in boxes if b.participant}
 
 
-def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
-                   language: str | None = "en", vad_config: VadConfig | None = None,
-                   in_place: bool = False, speakers: int | None = None,
-                   speaker_config: SpeakerConfig | None = None,
-                   participants: Path | None = None) -> TranscribeReport:
+def transcribe_log(
+    path: Path,
+    out: Path,
+    engine_spec: str = DEFAULT_ENGINE,
+    language: str | None = "en",
+    vad_config: VadConfig | None = None,
+    in_place: bool = False,
+    speakers: int | None = None,
+    speaker_config: SpeakerConfig | None = None,
+    participants: Path | None = None,
+) -> TranscribeReport:
     log = SessionLog(path)
     roster = None
     if participants is not None:
@@ -312,57 +391,122 @@ def transcribe_log(path: Path, out: Path, engine_spec: str = DEFAULT_ENGINE,
     face = mouths(log) if tracked else None
     cfg = speaker_config or SpeakerConfig()
     tr = transcribe_audio(audio, vad, engine, speakers, tracked, face, cfg)
-    what = {"engine": engine.name, "language": language, "vad": "silero-vad",
-            "vad_config": asdict(vad.config), "segments": len(tr.utterances)}
+    what = {
+        "engine": engine.name,
+        "language": language,
+        "vad": "silero-vad",
+        "vad_config": asdict(vad.config),
+        "segments": len(tr.utterances),
+    }
     info = relabelled_info(log, session_zero(log), None, what, "transcribed")
     info, ids = participants_after(info, tr.new_speakers, seen, roster)
     utts = [replace(u, speaker=ids.get(u.speaker, u.speaker)) for u in tr.utterances]
     info.extra["transcribed"]["speakers"] = {
-        "by": tr.by, "encoder": "resemblyzer", "given": speakers, "voices": tr.voices,
-        "new_participants": list(ids.values()), "voice_names": ids,
-        "low_confidence": cfg.low_confidence, "confidence": tr.speaker_confidence,
-        **({"sources": tr.sources} if tr.sources is not None else {})}
+        "by": tr.by,
+        "encoder": "resemblyzer",
+        "given": speakers,
+        "voices": tr.voices,
+        "new_participants": list(ids.values()),
+        "voice_names": ids,
+        "low_confidence": cfg.low_confidence,
+        "confidence": tr.speaker_confidence,
+        **({"sources": tr.sources} if tr.sources is not None else {}),
+    }
     before = (len(log.utterances), len(log.annotations))
-    write_labels(log, out, utts, {}, info, [*([participants] if participants else [])],
-                 in_place)
+    write_labels(log, out, utts, {}, info, [*([participants] if participants else [])], in_place)
     low = sum(c < cfg.low_confidence for c in tr.speaker_confidence.values())
-    return TranscribeReport(out, len(utts), sum(1 for u in utts if not u.text), before,
-                            audio.duration_s, tr.vad_s, tr.asr_s, tr.speakers_s, tr.by,
-                            len({u.speaker for u in utts}), low,
-                            None if tr.sources is None else
-                            sum(v["used"] == "both" for v in tr.sources.values()))
+    return TranscribeReport(
+        out,
+        len(utts),
+        sum(1 for u in utts if not u.text),
+        before,
+        audio.duration_s,
+        tr.vad_s,
+        tr.asr_s,
+        tr.speakers_s,
+        tr.by,
+        len({u.speaker for u in utts}),
+        low,
+        None if tr.sources is None else sum(v["used"] == "both" for v in tr.sources.values()),
+    )
 
 
 @click.command("transcribe", help=__doc__)
 @click.argument("session", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--engine", default=DEFAULT_ENGINE, show_default=True, metavar="ENGINE",
-              help=f"Speech recogniser: {', '.join(ENGINES)}.")
-@click.option("--language", default="en", show_default=True,
-              help="Language of the speech (Whisper's codes; pocketsphinx: en only).")
-@click.option("--vad-threshold", type=float, default=VadConfig.threshold, show_default=True,
-              help="Speech probability above which audio is speech.")
-@click.option("--max-speech", type=float, default=VadConfig.max_speech_s, show_default=True,
-              help="Seconds; longer speech is cut at its longest pause.")
-@click.option("--speakers", type=click.IntRange(1, 16), metavar="N",
-              help="At most how many people speak: fewer voices where the audio does not "
-                   "earn more [default: at most 8].")
-@click.option("--participants", "-p", type=click.Path(exists=True, dir_okay=False,
-                                                       path_type=Path),
-              help="Participant list (CSV or JSON) naming the voices: a row whose id or "
-                   "alias is S1 is the first voice heard.")
-@click.option("--low-confidence", type=click.FloatRange(0, 1), show_default=True,
-              default=SpeakerConfig.low_confidence,
-              help="Attributions below this are flagged in the replay.")
-@click.option("--out", "-o", type=click.Path(path_type=Path),
-              help="The new log.")
+@click.option(
+    "--engine",
+    default=DEFAULT_ENGINE,
+    show_default=True,
+    metavar="ENGINE",
+    help=f"Speech recogniser: {', '.join(ENGINES)}.",
+)
+@click.option(
+    "--language",
+    default="en",
+    show_default=True,
+    help="Language of the speech (Whisper's codes; pocketsphinx: en only).",
+)
+@click.option(
+    "--vad-threshold",
+    type=float,
+    default=VadConfig.threshold,
+    show_default=True,
+    help="Speech probability above which audio is speech.",
+)
+@click.option(
+    "--max-speech",
+    type=float,
+    default=VadConfig.max_speech_s,
+    show_default=True,
+    help="Seconds; longer speech is cut at its longest pause.",
+)
+@click.option(
+    "--speakers",
+    type=click.IntRange(1, 16),
+    metavar="N",
+    help="At most how many people speak: fewer voices where the audio does not "
+    "earn more [default: at most 8].",
+)
+@click.option(
+    "--participants",
+    "-p",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="Participant list (CSV or JSON) naming the voices: a row whose id or "
+    "alias is S1 is the first voice heard.",
+)
+@click.option(
+    "--low-confidence",
+    type=click.FloatRange(0, 1),
+    show_default=True,
+    default=SpeakerConfig.low_confidence,
+    help="Attributions below this are flagged in the replay.",
+)
+@click.option("--out", "-o", type=click.Path(path_type=Path), help="The new log.")
 @click.option("--in-place", is_flag=True, help="Replace SESSION itself (atomically).")
-def transcribe_command(session: Path, engine: str, language: str, vad_threshold: float,
-                       max_speech: float, speakers: int | None,
-                       participants: Path | None, low_confidence: float,
-                       out: Path | None, in_place: bool) -> int:
+def transcribe_command(
+    session: Path,
+    engine: str,
+    language: str,
+    vad_threshold: float,
+    max_speech: float,
+    speakers: int | None,
+    participants: Path | None,
+    low_confidence: float,
+    out: Path | None,
+    in_place: bool,
+) -> int:
     target = resolve_output(session, out, in_place, [participants] if participants else [])
     config = VadConfig(threshold=vad_threshold, max_speech_s=max_speech)
-    report = transcribe_log(session, target, engine, language, config, in_place, speakers,
-                            SpeakerConfig(low_confidence=low_confidence), participants)
+    report = transcribe_log(
+        session,
+        target,
+        engine,
+        language,
+        config,
+        in_place,
+        speakers,
+        SpeakerConfig(low_confidence=low_confidence),
+        participants,
+    )
     click.echo(report.describe())
     return 0

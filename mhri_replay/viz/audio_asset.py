@@ -33,8 +33,9 @@ def flac_bytes(pcm: np.ndarray, sample_rate: int) -> bytes:
     with av.open(buf, "w", format="flac") as out:
         stream = out.add_stream("flac", rate=sample_rate, layout="mono")
         stream.format = "s16"
-        frame = av.AudioFrame.from_ndarray(np.ascontiguousarray(pcm, "<i2")[None, :],
-                                           format="s16", layout="mono")
+        frame = av.AudioFrame.from_ndarray(
+            np.ascontiguousarray(pcm, "<i2")[None, :], format="s16", layout="mono"
+        )
         frame.sample_rate, frame.pts = sample_rate, 0
         for packet in [*stream.encode(frame), *stream.encode(None)]:
             out.mux(packet)

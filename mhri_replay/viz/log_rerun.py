@@ -55,9 +55,15 @@ ENTITY_LABELS = "labels"
 LABEL_COLOR = (15, 15, 15)
 # Participant colours in session order; the robot is always grey.
 PALETTE = ((31, 119, 180), (255, 127, 14), (148, 103, 189), (23, 190, 207), (188, 189, 34))
-COLOR_NAMES = {NONE_COLOR: "grey", PALETTE[0]: "blue", PALETTE[1]: "orange",
-               PALETTE[2]: "purple", PALETTE[3]: "cyan", PALETTE[4]: "olive",
-               FAILURE_COLOR: "red"}
+COLOR_NAMES = {
+    NONE_COLOR: "grey",
+    PALETTE[0]: "blue",
+    PALETTE[1]: "orange",
+    PALETTE[2]: "purple",
+    PALETTE[3]: "cyan",
+    PALETTE[4]: "olive",
+    FAILURE_COLOR: "red",
+}
 DIFFER = "differ"  # the state of a diff's disagreement lane where the methods differ
 # Frames go to the viewer in batches of this many, one send_columns call each.
 FRAME_BATCH = 64
@@ -93,45 +99,70 @@ def class_colors(classes: Sequence[str]) -> dict[str, tuple[int, int, int]]:
 
 
 # -- static setup ---------------------------------------------------------------------------
-def log_styles(rec: rr.RecordingStream, kind: str, classes: Sequence[str],
-               prefix: str = "", with_truth: bool = True) -> None:
+def log_styles(
+    rec: rr.RecordingStream,
+    kind: str,
+    classes: Sequence[str],
+    prefix: str = "",
+    with_truth: bool = True,
+) -> None:
     """Series styles of one decision ("speaker", "listeners", "response"): a line per class
     for the predicted probability, a dot per class at 1 where the annotation says so."""
     colors = class_colors(classes)
     for c in classes:
-        rec.log(f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}",
-                rr.SeriesLines(colors=colors[c], names=f"P({c})", widths=2.0), static=True)
+        rec.log(
+            f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}",
+            rr.SeriesLines(colors=colors[c], names=f"P({c})", widths=2.0),
+            static=True,
+        )
         if with_truth:
-            rec.log(f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}",
-                    rr.SeriesPoints(colors=colors[c], names=f"true {c}", marker_sizes=4.0,
-                                    markers="circle"), static=True)
+            rec.log(
+                f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}",
+                rr.SeriesPoints(
+                    colors=colors[c], names=f"true {c}", marker_sizes=4.0, markers="circle"
+                ),
+                static=True,
+            )
 
 
 def log_tsne_classes(rec: rr.RecordingStream, map_name: str, classes: Sequence[str]) -> None:
     """The class names and colours of one t-SNE map, as an annotation context."""
     colors = class_colors(classes)
-    rec.log(f"{ENTITY_TSNE}/{map_name}",
-            rr.AnnotationContext([(i, c, colors[c]) for i, c in enumerate(classes)]), static=True)
+    rec.log(
+        f"{ENTITY_TSNE}/{map_name}",
+        rr.AnnotationContext([(i, c, colors[c]) for i, c in enumerate(classes)]),
+        static=True,
+    )
 
 
 # -- cameras --------------------------------------------------------------------------------
-def _frame_times(clock: Clock, t_ns: Sequence[int], utterance_index: Sequence[int]
-                 ) -> list[rr.TimeColumn]:
+def _frame_times(
+    clock: Clock, t_ns: Sequence[int], utterance_index: Sequence[int]
+) -> list[rr.TimeColumn]:
     """The time columns of a batch of camera frames: session time and utterance index."""
-    return [rr.TimeColumn(TIMELINE_SESSION, duration=[(t - clock.start_ns) / 1e9 for t in t_ns]),
-            rr.TimeColumn(TIMELINE_UTTERANCE, sequence=list(utterance_index))]
+    return [
+        rr.TimeColumn(TIMELINE_SESSION, duration=[(t - clock.start_ns) / 1e9 for t in t_ns]),
+        rr.TimeColumn(TIMELINE_UTTERANCE, sequence=list(utterance_index)),
+    ]
 
 
-def log_frames(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequence[Frame],
-               utterance_index: Sequence[int]) -> None:
+def log_frames(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    camera: str,
+    frames: Sequence[Frame],
+    utterance_index: Sequence[int],
+) -> None:
     """A batch of one camera's frames, passing the JPEG bytes through."""
     if not frames:
         return
     rec.send_columns(
         ENTITY_CAMERAS[camera],
         indexes=_frame_times(clock, [f.t_ns for f in frames], utterance_index),
-        columns=rr.EncodedImage.columns(blob=[f.data for f in frames],
-                                        media_type=[f"image/{f.format}" for f in frames]))
+        columns=rr.EncodedImage.columns(
+            blob=[f.data for f in frames], media_type=[f"image/{f.format}" for f in frames]
+        ),
+    )
 
 
 def log_video_stream(rec: rr.RecordingStream, camera: str) -> None:
@@ -139,8 +170,13 @@ def log_video_stream(rec: rr.RecordingStream, camera: str) -> None:
     rec.log(ENTITY_CAMERAS[camera], rr.VideoStream(codec=rr.VideoCodec.H264), static=True)
 
 
-def log_video(rec: rr.RecordingStream, clock: Clock, camera: str, samples: Sequence[Sample],
-              utterance_index: Sequence[int]) -> None:
+def log_video(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    camera: str,
+    samples: Sequence[Sample],
+    utterance_index: Sequence[int],
+) -> None:
     """A batch of one camera's encoded frames (``viz.video``), a sample at each frame's
     time."""
     if not samples:
@@ -148,12 +184,14 @@ def log_video(rec: rr.RecordingStream, clock: Clock, camera: str, samples: Seque
     rec.send_columns(
         ENTITY_CAMERAS[camera],
         indexes=_frame_times(clock, [s.t_ns for s in samples], utterance_index),
-        columns=rr.VideoStream.columns(sample=[np.frombuffer(s.data, np.uint8) for s in samples],
-                                       is_keyframe=[s.keyframe for s in samples]))
+        columns=rr.VideoStream.columns(
+            sample=[np.frombuffer(s.data, np.uint8) for s in samples],
+            is_keyframe=[s.keyframe for s in samples],
+        ),
+    )
 
 
-def clear_camera(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int,
-                 index: int) -> None:
+def clear_camera(rec: rr.RecordingStream, clock: Clock, camera: str, t_ns: int, index: int) -> None:
     """From ``t_ns`` on, ``camera`` shows no frame and no faces (its frames have ended)."""
     clock.set(rec, t_ns, index)
     rec.log(ENTITY_CAMERAS[camera], rr.Clear(recursive=False))
@@ -170,8 +208,11 @@ def project_heads(info: SessionInfo, camera: Camera) -> dict[str, tuple[float, f
     out = {}
     for i, p in enumerate(info.participants):
         uvd = camera.project(p.position)
-        out[p.id] = (uvd[0], uvd[1]) if uvd is not None and uvd[2] > 1e-3 else \
-            (camera.width * (i + 1) / (len(ids) + 1), camera.height / 3)
+        out[p.id] = (
+            (uvd[0], uvd[1])
+            if uvd is not None and uvd[2] > 1e-3
+            else (camera.width * (i + 1) / (len(ids) + 1), camera.height / 3)
+        )
     return out
 
 
@@ -212,9 +253,14 @@ def _rgba(colors: np.ndarray) -> np.ndarray:
 FaceFrame = tuple[int, int, Sequence[FaceBox]]  # (time ns, utterance index, the frame's faces)
 
 
-def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequence[FaceFrame],
-              colors: dict[str, tuple[int, int, int]], image_width: float | None = None
-              ) -> None:
+def log_faces(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    camera: str,
+    frames: Sequence[FaceFrame],
+    colors: dict[str, tuple[int, int, int]],
+    image_width: float | None = None,
+) -> None:
     """The tracked faces on ``camera``, one row a frame in one ``send_columns`` call an
     entity: a box each, labelled participant, track and head pose, in the participant's
     colour (grey when unassigned); the five landmarks as points and the head pose as an
@@ -230,53 +276,85 @@ def log_faces(rec: rr.RecordingStream, clock: Clock, camera: str, frames: Sequen
     per_frame = np.array([len(bs) for _, _, bs in frames], np.int64)
     xywh = np.array([(b.x, b.y, b.w, b.h) for b in boxes], np.float64).reshape(-1, 4)
     half = xywh[:, 2:] / 2
-    box_colors = _rgba(np.array([colors.get(b.participant or "", NONE_COLOR) for b in boxes],
-                                np.uint8).reshape(-1, 3))
+    box_colors = _rgba(
+        np.array([colors.get(b.participant or "", NONE_COLOR) for b in boxes], np.uint8).reshape(
+            -1, 3
+        )
+    )
 
     def splat(value: float) -> np.ndarray:  # one value a frame, for all its instances
         return np.full(n_frames, value, np.float32)
 
-    rec.send_columns(path, indexes=times, columns=[
-        *rr.Boxes2D.columns(half_sizes=half, centers=xywh[:, :2] + half,
-                            colors=box_colors).partition(per_frame),
-        *rr.Boxes2D.columns(radii=splat(rr.components.Radius.ui_points(2.0)))])
+    rec.send_columns(
+        path,
+        indexes=times,
+        columns=[
+            *rr.Boxes2D.columns(
+                half_sizes=half, centers=xywh[:, :2] + half, colors=box_colors
+            ).partition(per_frame),
+            *rr.Boxes2D.columns(radii=splat(rr.components.Radius.ui_points(2.0))),
+        ],
+    )
     # The labels on points of their own below each box, coloured near-black, which the
     # viewer draws as white text on a dark chip (a box's own label was the box's colour
     # on a light chip, hard to read, and wrapped to the box's width).
     poses = [b.pose for b in boxes]  # (yaw, pitch, mouth) or None, once a face
     labels = [face_label(b, p) for b, p in zip(boxes, poses, strict=True)]
-    below = np.array([face_label_anchor(b, t, image_width) for b, t in
-                      zip(boxes, labels, strict=True)], np.float64).reshape(-1, 2)
-    rec.send_columns(f"{path}/{ENTITY_LABELS}", indexes=times, columns=[
-        *rr.Points2D.columns(positions=below,
-                             labels=labels,
-                             colors=np.full(len(boxes), _rgba(LABEL_COLOR)[0], np.uint32)
-                             ).partition(per_frame),
-        *rr.Points2D.columns(show_labels=np.ones(n_frames, bool),
-                             radii=splat(rr.components.Radius.ui_points(1.0)))])
+    below = np.array(
+        [face_label_anchor(b, t, image_width) for b, t in zip(boxes, labels, strict=True)],
+        np.float64,
+    ).reshape(-1, 2)
+    rec.send_columns(
+        f"{path}/{ENTITY_LABELS}",
+        indexes=times,
+        columns=[
+            *rr.Points2D.columns(
+                positions=below,
+                labels=labels,
+                colors=np.full(len(boxes), _rgba(LABEL_COLOR)[0], np.uint32),
+            ).partition(per_frame),
+            *rr.Points2D.columns(
+                show_labels=np.ones(n_frames, bool),
+                radii=splat(rr.components.Radius.ui_points(1.0)),
+            ),
+        ],
+    )
     marked = [b for b in boxes if b.landmarks is not None]
-    per_frame_marked = np.array([sum(b.landmarks is not None for b in bs) for _, _, bs in frames],
-                                np.int64)
+    per_frame_marked = np.array(
+        [sum(b.landmarks is not None for b in bs) for _, _, bs in frames], np.int64
+    )
     landmarks = np.array([b.landmarks for b in marked], np.float64).reshape(-1, 10)
     pose = np.array([p[:2] for p in poses if p is not None], np.float64).reshape(-1, 2)
     width = np.array([b.w for b in marked], np.float64)
     landmark = _rgba(LANDMARK_COLOR)[0]
-    rec.send_columns(f"{path}/{ENTITY_LANDMARKS}", indexes=times, columns=[
-        *rr.Points2D.columns(positions=landmarks.reshape(-1, 2),
-                             colors=np.full(5 * len(marked), landmark, np.uint32)
-                             ).partition(5 * per_frame_marked),
-        *rr.Points2D.columns(radii=splat(rr.components.Radius.ui_points(3.0)))])
-    rec.send_columns(f"{path}/{ENTITY_POSE}", indexes=times, columns=[
-        *rr.Arrows2D.columns(origins=landmarks[:, 4:6],
-                             vectors=POSE_ARROW * np.column_stack([pose[:, 0] * width,
-                                                      pose[:, 1] * width / 2]),
-                             colors=np.full(len(marked), landmark, np.uint32)
-                             ).partition(per_frame_marked),
-        *rr.Arrows2D.columns(radii=splat(rr.components.Radius.ui_points(2.0)))])
+    rec.send_columns(
+        f"{path}/{ENTITY_LANDMARKS}",
+        indexes=times,
+        columns=[
+            *rr.Points2D.columns(
+                positions=landmarks.reshape(-1, 2),
+                colors=np.full(5 * len(marked), landmark, np.uint32),
+            ).partition(5 * per_frame_marked),
+            *rr.Points2D.columns(radii=splat(rr.components.Radius.ui_points(3.0))),
+        ],
+    )
+    rec.send_columns(
+        f"{path}/{ENTITY_POSE}",
+        indexes=times,
+        columns=[
+            *rr.Arrows2D.columns(
+                origins=landmarks[:, 4:6],
+                vectors=POSE_ARROW * np.column_stack([pose[:, 0] * width, pose[:, 1] * width / 2]),
+                colors=np.full(len(marked), landmark, np.uint32),
+            ).partition(per_frame_marked),
+            *rr.Arrows2D.columns(radii=splat(rr.components.Radius.ui_points(2.0))),
+        ],
+    )
 
 
-def log_audio(rec: rr.RecordingStream, clock: Clock, t_ns: int, data: bytes,
-              media_type: str = "audio/wav") -> None:
+def log_audio(
+    rec: rr.RecordingStream, clock: Clock, t_ns: int, data: bytes, media_type: str = "audio/wav"
+) -> None:
     """The session's microphone as one audio asset (FLAC or WAV), playing from ``t_ns``
     (its first sample) on the session timeline, so that it stays in step with the
     cameras."""
@@ -306,14 +384,20 @@ def log_speech(rec: rr.RecordingStream, clock: Clock, speech: SpeechActivity) ->
     if speech.end_ns > times[-1]:
         times.append(speech.end_ns)
         values.append(0.0)
-    rec.log(ENTITY_SPEECH, rr.SeriesLines(names="speech", widths=2.0,
-                                          interpolation_mode="StepAfter",
-                                          aggregation_policy="Off"), static=True)
+    rec.log(
+        ENTITY_SPEECH,
+        rr.SeriesLines(
+            names="speech", widths=2.0, interpolation_mode="StepAfter", aggregation_policy="Off"
+        ),
+        static=True,
+    )
     rec.send_columns(
         ENTITY_SPEECH,
-        indexes=[rr.TimeColumn(TIMELINE_SESSION,
-                               duration=[(t - clock.start_ns) / 1e9 for t in times])],
-        columns=rr.Scalars.columns(scalars=values))
+        indexes=[
+            rr.TimeColumn(TIMELINE_SESSION, duration=[(t - clock.start_ns) / 1e9 for t in times])
+        ],
+        columns=rr.Scalars.columns(scalars=values),
+    )
 
 
 def log_note(rec: rr.RecordingStream, path: str, message: str) -> None:
@@ -322,14 +406,29 @@ def log_note(rec: rr.RecordingStream, path: str, message: str) -> None:
 
 def log_heads(rec: rr.RecordingStream, heads: dict[str, tuple[float, float]]) -> None:
     colors = class_colors(list(heads))
-    rec.log(ENTITY_HEADS, rr.Points2D(list(heads.values()), labels=list(heads),
-                                      colors=[colors[p] for p in heads],
-                                      radii=rr.components.Radius.ui_points(4.0)), static=True)
+    rec.log(
+        ENTITY_HEADS,
+        rr.Points2D(
+            list(heads.values()),
+            labels=list(heads),
+            colors=[colors[p] for p in heads],
+            radii=rr.components.Radius.ui_points(4.0),
+        ),
+        static=True,
+    )
 
 
-def log_addressing(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                   heads: dict[str, tuple[float, float]], speaker: str | None,
-                   listeners: Sequence[str], predicted: bool, prefix: str = "") -> None:
+def log_addressing(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    t_ns: int,
+    index: int,
+    heads: dict[str, tuple[float, float]],
+    speaker: str | None,
+    listeners: Sequence[str],
+    predicted: bool,
+    prefix: str = "",
+) -> None:
     """Arrows from the speaker's head to each listener's head on the scene camera."""
     clock.set(rec, t_ns, index)
     path = prefix + (ENTITY_ARROWS_PRED if predicted else ENTITY_ARROWS_TRUE)
@@ -341,14 +440,22 @@ def log_addressing(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
     # Predicted arrows are drawn a few pixels lower so both stay visible when they agree.
     shift = np.array([0.0, 3.0 if predicted else 0.0])
     vectors = [np.asarray(heads[p]) - origin for p in targets]
-    rec.log(path, rr.Arrows2D(origins=[origin + shift] * len(targets), vectors=vectors,
-                              colors=PRED_COLOR if predicted else TRUE_COLOR,
-                              labels=["predicted" if predicted else "true"] * len(targets),
-                              show_labels=False, radii=rr.components.Radius.ui_points(1.5)))
+    rec.log(
+        path,
+        rr.Arrows2D(
+            origins=[origin + shift] * len(targets),
+            vectors=vectors,
+            colors=PRED_COLOR if predicted else TRUE_COLOR,
+            labels=["predicted" if predicted else "true"] * len(targets),
+            show_labels=False,
+            radii=rr.components.Radius.ui_points(1.5),
+        ),
+    )
 
 
-def clear_addressing(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                     prefix: str = "") -> None:
+def clear_addressing(
+    rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, prefix: str = ""
+) -> None:
     clock.set(rec, t_ns, index)
     for path in (ENTITY_ARROWS_TRUE, ENTITY_ARROWS_PRED):
         rec.log(prefix + path, rr.Clear(recursive=False))
@@ -363,24 +470,39 @@ def speaker_label(speaker: str | None, name: str | None) -> str:
     return f"{speaker} ({name})" if name and name != speaker else speaker
 
 
-def transcript_line(utterance_id: str, speaker: str | None, text: str,
-                    name: str | None = None, doubt: float | None = None) -> str:
+def transcript_line(
+    utterance_id: str,
+    speaker: str | None,
+    text: str,
+    name: str | None = None,
+    doubt: float | None = None,
+) -> str:
     line = f"[{utterance_id}] {speaker_label(speaker, name)}: {text}"
     if doubt is not None:
         line += f"  (speaker uncertain: {doubt:.2f})"
     return line
 
 
-def log_transcripts(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
-                    index: Sequence[int], lines: Sequence[str], warn: Sequence[bool]) -> None:
+def log_transcripts(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    t_ns: Sequence[int],
+    index: Sequence[int],
+    lines: Sequence[str],
+    warn: Sequence[bool],
+) -> None:
     """Transcript entries (``transcript_line``), each at its utterance's start, in one
     call; ``warn``: an attribution of low confidence, logged as a warning."""
     if not lines:
         return
-    rec.send_columns(ENTITY_TRANSCRIPT, indexes=_frame_times(clock, t_ns, index),
-                     columns=rr.TextLog.columns(
-                         text=list(lines), level=[rr.TextLogLevel.WARN if w else
-                                                  rr.TextLogLevel.INFO for w in warn]))
+    rec.send_columns(
+        ENTITY_TRANSCRIPT,
+        indexes=_frame_times(clock, t_ns, index),
+        columns=rr.TextLog.columns(
+            text=list(lines),
+            level=[rr.TextLogLevel.WARN if w else rr.TextLogLevel.INFO for w in warn],
+        ),
+    )
 
 
 RECENT_LINES = 8  # transcript lines the wrapped view shows, the current one last
@@ -391,82 +513,146 @@ def markdown_escape(text: str) -> str:
     return re.sub(r"([\\`*_{}\[\]()#+\-.!|<>~])", r"\\\1", text)
 
 
-def log_recent_transcript(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
-                          index: Sequence[int], lines: Sequence[str]) -> None:
+def log_recent_transcript(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    t_ns: Sequence[int],
+    index: Sequence[int],
+    lines: Sequence[str],
+) -> None:
     """At each utterance's start, the transcript's last ``RECENT_LINES`` lines up to it as a
     text document, the current one in bold: a document wraps its lines to the panel's
     width, where a text log's rows ran past its edge."""
     if not lines:
         return
     escaped = [markdown_escape(x) for x in lines]
-    docs = ["\n\n".join([*escaped[max(0, k - RECENT_LINES + 1):k], f"**{escaped[k]}**"])
-            for k in range(len(lines))]
+    docs = [
+        "\n\n".join([*escaped[max(0, k - RECENT_LINES + 1) : k], f"**{escaped[k]}**"])
+        for k in range(len(lines))
+    ]
     log_current(rec, clock, t_ns, index, docs, path=ENTITY_TRANSCRIPT_RECENT)
 
 
-def _series(rec: rr.RecordingStream, clock: Clock, path: str, t_ns: Sequence[int],
-            index: Sequence[int], values: Sequence[float]) -> None:
+def _series(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    path: str,
+    t_ns: Sequence[int],
+    index: Sequence[int],
+    values: Sequence[float],
+) -> None:
     if values:
-        rec.send_columns(path, indexes=_frame_times(clock, t_ns, index),
-                         columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)))
+        rec.send_columns(
+            path,
+            indexes=_frame_times(clock, t_ns, index),
+            columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)),
+        )
 
 
-def log_scores(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
-               index: Sequence[int], kind: str, probs: Sequence[dict[str, float]],
-               prefix: str = "") -> None:
+def log_scores(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    t_ns: Sequence[int],
+    index: Sequence[int],
+    kind: str,
+    probs: Sequence[dict[str, float]],
+    prefix: str = "",
+) -> None:
     """Predicted class probabilities of a series of decisions, each at the time it is
     made: a series a class, in one call each."""
     classes = list(dict.fromkeys(c for p in probs for c in p))
     for c in classes:
         at = [k for k, p in enumerate(probs) if c in p]
-        _series(rec, clock, f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}",
-                [t_ns[k] for k in at], [index[k] for k in at], [float(probs[k][c]) for k in at])
+        _series(
+            rec,
+            clock,
+            f"{prefix}{ENTITY_SCORES}/{kind}/{entity_part(c)}",
+            [t_ns[k] for k in at],
+            [index[k] for k in at],
+            [float(probs[k][c]) for k in at],
+        )
 
 
-def log_truth(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
-              index: Sequence[int], kind: str, classes: Sequence[str],
-              true: Sequence[Sequence[str]]) -> None:
+def log_truth(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    t_ns: Sequence[int],
+    index: Sequence[int],
+    kind: str,
+    classes: Sequence[str],
+    true: Sequence[Sequence[str]],
+) -> None:
     """The annotated classes of a series of decisions as 1 (true) or 0 per class."""
     for c in classes:
-        _series(rec, clock, f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}", t_ns, index,
-                [1.0 if c in t else 0.0 for t in true])
+        _series(
+            rec,
+            clock,
+            f"{ENTITY_TRUTH}/{kind}/{entity_part(c)}",
+            t_ns,
+            index,
+            [1.0 if c in t else 0.0 for t in true],
+        )
 
 
-def log_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
-                index: Sequence[int], markdown: Sequence[str], path: str = ENTITY_CURRENT
-                ) -> None:
+def log_current(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    t_ns: Sequence[int],
+    index: Sequence[int],
+    markdown: Sequence[str],
+    path: str = ENTITY_CURRENT,
+) -> None:
     """The cards of the utterances, each from its decision on: truth against prediction."""
     if markdown:
-        rec.send_columns(path, indexes=_frame_times(clock, t_ns, index),
-                         columns=rr.TextDocument.columns(
-                             text=list(markdown), media_type=[rr.MediaType.MARKDOWN] *
-                             len(markdown)))
+        rec.send_columns(
+            path,
+            indexes=_frame_times(clock, t_ns, index),
+            columns=rr.TextDocument.columns(
+                text=list(markdown), media_type=[rr.MediaType.MARKDOWN] * len(markdown)
+            ),
+        )
 
 
-def log_warning(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, root: str,
-                utterance_id: str, message: str) -> None:
+def log_warning(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    t_ns: int,
+    index: int,
+    root: str,
+    utterance_id: str,
+    message: str,
+) -> None:
     """A warning under ``root/<utterance id>``: a failure, or a disagreement in a diff."""
     clock.set(rec, t_ns, index)
-    rec.log(f"{root}/{entity_part(utterance_id)}",
-            rr.TextLog(f"[{utterance_id}] {message}", level=rr.TextLogLevel.WARN))
+    rec.log(
+        f"{root}/{entity_part(utterance_id)}",
+        rr.TextLog(f"[{utterance_id}] {message}", level=rr.TextLogLevel.WARN),
+    )
 
 
-def log_failure(rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int,
-                utterance_id: str, message: str) -> None:
+def log_failure(
+    rec: rr.RecordingStream, clock: Clock, t_ns: int, index: int, utterance_id: str, message: str
+) -> None:
     log_warning(rec, clock, t_ns, index, ENTITY_FAILURES, utterance_id, message)
 
 
 # -- the diff's lanes ---------------------------------------------------------------------
-def log_lane(rec: rr.RecordingStream, clock: Clock, path: str,
-             spans: Sequence[tuple[int, int, int, str]],
-             colors: dict[str, tuple[int, int, int]]) -> None:
+def log_lane(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    path: str,
+    spans: Sequence[tuple[int, int, int, str]],
+    colors: dict[str, tuple[int, int, int]],
+) -> None:
     """One lane of a state timeline: each span (start ns, end ns, utterance index, state)
     a mark in its state's colour (``colors``), nothing between spans; in one call."""
     # RGBA tuples: packed integers in a numpy array were taken for something else (the
     # viewer drew its own palette).
-    rec.log(path, rr.StateConfiguration(values=list(colors),
-                                        colors=[(*rgb, 255) for rgb in colors.values()]),
-            static=True)
+    rec.log(
+        path,
+        rr.StateConfiguration(values=list(colors), colors=[(*rgb, 255) for rgb in colors.values()]),
+        static=True,
+    )
     times, index, states = [], [], []
     for k, (start, end, i, state) in enumerate(spans):
         nxt = spans[k + 1][0] if k + 1 < len(spans) else None
@@ -474,14 +660,16 @@ def log_lane(rec: rr.RecordingStream, clock: Clock, path: str,
         index += [i, i]
         states += [state, ""]  # "": the state ends (a gap until the next span)
     if times:
-        rec.send_columns(path, indexes=_frame_times(clock, times, index),
-                         columns=rr.StateChange.columns(state=states))
+        rec.send_columns(
+            path,
+            indexes=_frame_times(clock, times, index),
+            columns=rr.StateChange.columns(state=states),
+        )
 
 
 def legend_text(colors: dict[str, tuple[int, int, int]], extra: str = "") -> str:
     """The class colours as one line of markdown (the lanes' legend, shown once)."""
-    parts = [f"**{c}** {COLOR_NAMES.get(rgb, f'rgb{rgb}')}"
-             for c, rgb in colors.items()]
+    parts = [f"**{c}** {COLOR_NAMES.get(rgb, f'rgb{rgb}')}" for c, rgb in colors.items()]
     return "Response classes: " + " · ".join(parts) + (f" · {extra}" if extra else "")
 
 
@@ -490,32 +678,58 @@ TSNE_LABEL_CHARS = 56  # the current utterance's label on a t-SNE map, cut to th
 
 
 def short_label(text: str, n: int = TSNE_LABEL_CHARS) -> str:
-    return text if len(text) <= n else text[:n - 1] + "…"
+    return text if len(text) <= n else text[: n - 1] + "…"
 
 
-def log_tsne_map(rec: rr.RecordingStream, map_name: str, reference: np.ndarray,
-                 reference_labels: np.ndarray, points: np.ndarray, labels: np.ndarray,
-                 hover: Sequence[str], failed: np.ndarray) -> None:
+def log_tsne_map(
+    rec: rr.RecordingStream,
+    map_name: str,
+    reference: np.ndarray,
+    reference_labels: np.ndarray,
+    points: np.ndarray,
+    labels: np.ndarray,
+    hover: Sequence[str],
+    failed: np.ndarray,
+) -> None:
     """One projection: the reference corpus faint, the session's utterances on top (class
     ids = true class, hover text = the utterance), failures ringed in red."""
     root = f"{ENTITY_TSNE}/{map_name}"
     if len(reference):
-        rec.log(f"{root}/reference",
-                rr.Points2D(reference, class_ids=np.asarray(reference_labels, dtype=np.uint16),
-                            radii=rr.components.Radius.ui_points(2.0), draw_order=10.0),
-                static=True)
-    rec.log(f"{root}/session",
-            rr.Points2D(points, class_ids=np.asarray(labels, dtype=np.uint16),
-                        labels=list(hover), show_labels=False,
-                        radii=rr.components.Radius.ui_points(5.0), draw_order=30.0),
-            static=True)
+        rec.log(
+            f"{root}/reference",
+            rr.Points2D(
+                reference,
+                class_ids=np.asarray(reference_labels, dtype=np.uint16),
+                radii=rr.components.Radius.ui_points(2.0),
+                draw_order=10.0,
+            ),
+            static=True,
+        )
+    rec.log(
+        f"{root}/session",
+        rr.Points2D(
+            points,
+            class_ids=np.asarray(labels, dtype=np.uint16),
+            labels=list(hover),
+            show_labels=False,
+            radii=rr.components.Radius.ui_points(5.0),
+            draw_order=30.0,
+        ),
+        static=True,
+    )
     failed = np.asarray(failed, dtype=bool)
-    rec.log(f"{root}/failures",
-            rr.Points2D(points[failed], colors=FAILURE_COLOR,
-                        labels=[h for h, f in zip(hover, failed, strict=True) if f],
-                        show_labels=False, radii=rr.components.Radius.ui_points(8.0),
-                        draw_order=20.0),
-            static=True)
+    rec.log(
+        f"{root}/failures",
+        rr.Points2D(
+            points[failed],
+            colors=FAILURE_COLOR,
+            labels=[h for h, f in zip(hover, failed, strict=True) if f],
+            show_labels=False,
+            radii=rr.components.Radius.ui_points(8.0),
+            draw_order=20.0,
+        ),
+        static=True,
+    )
 
 
 def tsne_label_anchor(*maps: np.ndarray) -> tuple[float, float]:
@@ -528,9 +742,16 @@ def tsne_label_anchor(*maps: np.ndarray) -> tuple[float, float]:
     return float((lo[0] + hi[0]) / 2), float(lo[1] - 0.12 * max(hi[1] - lo[1], 1e-6))
 
 
-def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
-                     index: Sequence[int], map_name: str, points: np.ndarray,
-                     hover: Sequence[str], anchor: tuple[float, float] | None = None) -> None:
+def log_tsne_current(
+    rec: rr.RecordingStream,
+    clock: Clock,
+    t_ns: Sequence[int],
+    index: Sequence[int],
+    map_name: str,
+    points: np.ndarray,
+    hover: Sequence[str],
+    anchor: tuple[float, float] | None = None,
+) -> None:
     """Each utterance's point, highlighted from its decision on as time moves: a yellow
     ring drawn behind the session's points and around the red failure rings; its hover
     text on a point of its own at ``anchor`` (``tsne_label_anchor``: above the map, off
@@ -541,19 +762,29 @@ def log_tsne_current(rec: rr.RecordingStream, clock: Clock, t_ns: Sequence[int],
         return
     times = _frame_times(clock, t_ns, index)
     positions = np.asarray(points, np.float32).reshape(n, 2)
-    at = np.tile(np.asarray(anchor if anchor is not None else tsne_label_anchor(positions),
-                            np.float32), (n, 1))
-    rec.send_columns(f"{ENTITY_TSNE}/{map_name}/current", indexes=times,
-                     columns=rr.Points2D.columns(
-                         positions=positions,
-                         colors=np.full(n, _rgba(CURRENT_COLOR)[0], np.uint32),
-                         radii=np.full(n, rr.components.Radius.ui_points(11.0), np.float32),
-                         draw_order=np.full(n, 25.0, np.float32)))
-    rec.send_columns(f"{ENTITY_TSNE}/{map_name}/current/label", indexes=times,
-                     columns=rr.Points2D.columns(
-                         positions=at,
-                         colors=np.full(n, _rgba(LABEL_COLOR)[0], np.uint32),
-                         labels=[short_label(h) for h in hover],
-                         show_labels=np.ones(n, bool),
-                         radii=np.full(n, rr.components.Radius.ui_points(1.0), np.float32),
-                         draw_order=np.full(n, 26.0, np.float32)))
+    at = np.tile(
+        np.asarray(anchor if anchor is not None else tsne_label_anchor(positions), np.float32),
+        (n, 1),
+    )
+    rec.send_columns(
+        f"{ENTITY_TSNE}/{map_name}/current",
+        indexes=times,
+        columns=rr.Points2D.columns(
+            positions=positions,
+            colors=np.full(n, _rgba(CURRENT_COLOR)[0], np.uint32),
+            radii=np.full(n, rr.components.Radius.ui_points(11.0), np.float32),
+            draw_order=np.full(n, 25.0, np.float32),
+        ),
+    )
+    rec.send_columns(
+        f"{ENTITY_TSNE}/{map_name}/current/label",
+        indexes=times,
+        columns=rr.Points2D.columns(
+            positions=at,
+            colors=np.full(n, _rgba(LABEL_COLOR)[0], np.uint32),
+            labels=[short_label(h) for h in hover],
+            show_labels=np.ones(n, bool),
+            radii=np.full(n, rr.components.Radius.ui_points(1.0), np.float32),
+            draw_order=np.full(n, 26.0, np.float32),
+        ),
+    )

@@ -54,8 +54,11 @@ def speaker_doubts(info: SessionInfo) -> dict[str, float]:
     conf, mark = spk.get("confidence"), spk.get("low_confidence")
     if not isinstance(conf, dict) or not isinstance(mark, (int, float)):
         return {}
-    return {k: float(c) for k, c in conf.items()
-            if isinstance(c, (int, float)) and 0 <= c <= 1 and c < mark}
+    return {
+        k: float(c)
+        for k, c in conf.items()
+        if isinstance(c, (int, float)) and 0 <= c <= 1 and c < mark
+    }
 
 
 # What the card shows where the truth is not known: no annotation, or a field the
@@ -85,14 +88,23 @@ def card(u: ReplayedUtterance, names: dict[str, str] | None = None) -> str:
     scene = u.speaker is not None
     who = log_rerun.speaker_label(u.utterance.speaker, (names or {}).get(u.utterance.speaker or ""))
     title = f"### {u.utterance.id}: {who}\n\n> {u.utterance.text}\n\n"
-    listeners = None if a is None or "listeners" in unknown else \
-        (", ".join(sorted(a.listeners)) or NONE_CLASS)
+    listeners = (
+        None
+        if a is None or "listeners" in unknown
+        else (", ".join(sorted(a.listeners)) or NONE_CLASS)
+    )
     response = None if "respond" in unknown else u.true_response
-    rows = ["| | annotated | predicted |", "|---|---|---|",
-            row("response", response, u.response),
-            row("speaker", a.speaker if a else None, u.speaker),
-            row("listeners", listeners,
-                (", ".join(sorted(u.listeners)) or NONE_CLASS) if scene else None)]
+    rows = [
+        "| | annotated | predicted |",
+        "|---|---|---|",
+        row("response", response, u.response),
+        row("speaker", a.speaker if a else None, u.speaker),
+        row(
+            "listeners",
+            listeners,
+            (", ".join(sorted(u.listeners)) or NONE_CLASS) if scene else None,
+        ),
+    ]
     tail = ""
     if u.gaze_category:
         tail += f"\n\ngaze: **{GAZE_CATEGORY_NAMES.get(u.gaze_category, u.gaze_category)}**"
@@ -103,8 +115,12 @@ def card(u: ReplayedUtterance, names: dict[str, str] | None = None) -> str:
     return title + "\n".join(rows) + tail
 
 
-def _frame_batches(log: SessionLog, starts: list[int], keep: list[tuple[int, int]] | None,
-                   cameras: Sequence[str] = tuple(CAMERA_TOPICS)):
+def _frame_batches(
+    log: SessionLog,
+    starts: list[int],
+    keep: list[tuple[int, int]] | None,
+    cameras: Sequence[str] = tuple(CAMERA_TOPICS),
+):
     """(camera, frames, utterance index of each) in batches; ``keep``: time spans to keep."""
     pending: dict[str, tuple[list[Frame], list[int]]] = {c: ([], []) for c in cameras}
     for frame in log.frames(cameras):
@@ -123,8 +139,9 @@ def _frame_batches(log: SessionLog, starts: list[int], keep: list[tuple[int, int
 Heads = Callable[[int], dict[str, tuple[float, float]]]  # time ns -> participant -> (u, v)
 
 
-def heads_over_time(static: dict[str, tuple[float, float]],
-                    faces: Sequence[tuple[int, list[FaceBox]]]) -> Heads:
+def heads_over_time(
+    static: dict[str, tuple[float, float]], faces: Sequence[tuple[int, list[FaceBox]]]
+) -> Heads:
     """Where each participant's head is at a time: the centre of their tracked face in the
     scene camera's frame nearest that time, else ``static`` (the calibration's projection
     or the evenly spread guess)."""
@@ -134,25 +151,31 @@ def heads_over_time(static: dict[str, tuple[float, float]],
         out = dict(static)
         if times:
             k = bisect.bisect_left(times, t_ns)
-            k = min(range(max(0, k - 1), min(len(times), k + 1)),
-                    key=lambda j: abs(times[j] - t_ns))
+            k = min(
+                range(max(0, k - 1), min(len(times), k + 1)), key=lambda j: abs(times[j] - t_ns)
+            )
             out.update({b.participant: b.center for b in faces[k][1] if b.participant})
         return out
 
     return at
 
 
-def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock,
-                  utts: Sequence[ReplayedUtterance], prefix: str = "",
-                  names: dict[str, str] | None = None) -> None:
+def log_decisions(
+    rec: rr.RecordingStream,
+    clock: log_rerun.Clock,
+    utts: Sequence[ReplayedUtterance],
+    prefix: str = "",
+    names: dict[str, str] | None = None,
+) -> None:
     """The model's decisions on ``utts``, each at its utterance's end (when the robot
     makes it): the class probabilities and the cards, as columns."""
     t, i = [u.utterance.end_ns for u in utts], [u.index for u in utts]
     log_rerun.log_scores(rec, clock, t, i, "speaker", [u.speaker_probs for u in utts], prefix)
     log_rerun.log_scores(rec, clock, t, i, "listeners", [u.listener_probs for u in utts], prefix)
     log_rerun.log_scores(rec, clock, t, i, "response", [u.response_probs for u in utts], prefix)
-    log_rerun.log_current(rec, clock, t, i, [card(u, names) for u in utts],
-                   path=f"{prefix}{ENTITY_CURRENT}")
+    log_rerun.log_current(
+        rec, clock, t, i, [card(u, names) for u in utts], path=f"{prefix}{ENTITY_CURRENT}"
+    )
 
 
 # A camera whose last frame is more than this many frame periods before the session's end
@@ -160,9 +183,15 @@ def log_decisions(rec: rr.RecordingStream, clock: log_rerun.Clock,
 ENDED_FRAMES = 3
 
 
-def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog, starts: list[int],
-                spans: list[tuple[int, int]] | None, cameras: str = "auto",
-                names: Sequence[str] = tuple(CAMERA_TOPICS)) -> None:
+def log_cameras(
+    rec: rr.RecordingStream,
+    clock: log_rerun.Clock,
+    log: SessionLog,
+    starts: list[int],
+    spans: list[tuple[int, int]] | None,
+    cameras: str = "auto",
+    names: Sequence[str] = tuple(CAMERA_TOPICS),
+) -> None:
     """The log's camera frames (within ``spans`` when given), each camera as
     ``viz.video.camera_format`` says: "video", an H.264 stream (``viz.video``); "jpeg",
     each frame as logged. Each stream is encoded on a thread of its own (the JPEG decoder
@@ -187,9 +216,10 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
                 log_rerun.log_frames(rec, clock, camera, frames, index)
                 continue
             if camera not in streams:
-                streams[camera] = (H264Stream(spec.fps if spec else 0.0,
-                                              f"{log.where}: {camera}"),
-                                   ThreadPoolExecutor(1, thread_name_prefix=f"encode-{camera}"))
+                streams[camera] = (
+                    H264Stream(spec.fps if spec else 0.0, f"{log.where}: {camera}"),
+                    ThreadPoolExecutor(1, thread_name_prefix=f"encode-{camera}"),
+                )
                 log_rerun.log_video_stream(rec, camera)
                 # Rows logged one by one wait in the batcher while columns go out at
                 # once: without this the stream's codec came at the end of the file,
@@ -197,8 +227,9 @@ def log_cameras(rec: rr.RecordingStream, clock: log_rerun.Clock, log: SessionLog
                 rec.flush()
             stream, pool = streams[camera]
             batch = [(f.t_ns, f.data) for f in frames]
-            pending.append((camera, pool.submit(lambda s=stream, b=batch: list(s.encode(b))),
-                            index))
+            pending.append(
+                (camera, pool.submit(lambda s=stream, b=batch: list(s.encode(b))), index)
+            )
             while len(pending) > 2 * len(streams):
                 log_next()
         while pending:
@@ -230,9 +261,9 @@ def _session_audio(rec: rr.RecordingStream, replay: SessionReplay) -> tuple[Any,
     return None, None
 
 
-def _scene_heads(rec: rr.RecordingStream, log: SessionLog,
-                 faces: dict[str, list[tuple[int, list[FaceBox]]]]
-                 ) -> Callable[[int], dict[str, tuple[float, float]]]:
+def _scene_heads(
+    rec: rr.RecordingStream, log: SessionLog, faces: dict[str, list[tuple[int, list[FaceBox]]]]
+) -> Callable[[int], dict[str, tuple[float, float]]]:
     """Where each participant's head is in the scene camera at a time: the face tracks,
     else the calibration's projection (logged once, as static)."""
     scene = next((c for c in log.info.cameras if c.name == CAMERA_SCENE), None)
@@ -242,21 +273,35 @@ def _scene_heads(rec: rr.RecordingStream, log: SessionLog,
     return heads_over_time(static, faces.get(CAMERA_SCENE, []))
 
 
-def _log_transcript(rec: rr.RecordingStream, clock: log_rerun.Clock, info: SessionInfo,
-                    shown: Sequence[ReplayedUtterance]) -> None:
+def _log_transcript(
+    rec: rr.RecordingStream,
+    clock: log_rerun.Clock,
+    info: SessionInfo,
+    shown: Sequence[ReplayedUtterance],
+) -> None:
     """The transcript lines (names beside ids, uncertain speakers flagged), each at its
     utterance's start: as a text log, and the last few wrapped in a text document."""
     names, doubts = {p.id: p.name for p in info.participants}, speaker_doubts(info)
     t, i = [u.utterance.start_ns for u in shown], [u.index for u in shown]
-    lines = [log_rerun.transcript_line(u.utterance.id, u.utterance.speaker, u.utterance.text,
-                                       names.get(u.utterance.speaker or ""),
-                                       doubts.get(u.utterance.id)) for u in shown]
+    lines = [
+        log_rerun.transcript_line(
+            u.utterance.id,
+            u.utterance.speaker,
+            u.utterance.text,
+            names.get(u.utterance.speaker or ""),
+            doubts.get(u.utterance.id),
+        )
+        for u in shown
+    ]
     log_rerun.log_transcripts(rec, clock, t, i, lines, [u.utterance.id in doubts for u in shown])
     log_rerun.log_recent_transcript(rec, clock, t, i, lines)
 
 
-def start_recording(rec: rr.RecordingStream, log: SessionLog, suffix: str = "",
-                    ) -> log_rerun.Clock:
+def start_recording(
+    rec: rr.RecordingStream,
+    log: SessionLog,
+    suffix: str = "",
+) -> log_rerun.Clock:
     """What every recording of a session begins with: its clock from the log's start, only
     the log's own timelines, its name in the viewer's list (``recording_name``)."""
     rec.set_log_time_enabled(False)
@@ -265,9 +310,14 @@ def start_recording(rec: rr.RecordingStream, log: SessionLog, suffix: str = "",
     return log_rerun.Clock(log.start_ns)
 
 
-def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: SessionInfo,
-                    shown: list[ReplayedUtterance], classes: dict[str, list[str]],
-                    heads: Callable) -> None:
+def _log_utterances(
+    rec: rr.RecordingStream,
+    clock: log_rerun.Clock,
+    info: SessionInfo,
+    shown: list[ReplayedUtterance],
+    classes: dict[str, list[str]],
+    heads: Callable,
+) -> None:
     """Each utterance's transcript line (names beside ids, uncertain speakers flagged), its
     annotation (arrows and truth), the model's decisions and its failure; the series and
     texts as columns, one call an entity, the arrows (cleared at each start) one by one."""
@@ -276,32 +326,58 @@ def _log_utterances(rec: rr.RecordingStream, clock: log_rerun.Clock, info: Sessi
         a, s = u.annotation, u.utterance
         log_rerun.clear_addressing(rec, clock, s.start_ns, u.index)
         if a is not None:
-            log_rerun.log_addressing(rec, clock, s.start_ns, u.index, heads(s.start_ns), a.speaker,
-                              a.listeners, predicted=False)
-        log_rerun.log_addressing(rec, clock, s.end_ns, u.index, heads(s.end_ns), u.speaker,
-                          u.listeners, predicted=True)
+            log_rerun.log_addressing(
+                rec,
+                clock,
+                s.start_ns,
+                u.index,
+                heads(s.start_ns),
+                a.speaker,
+                a.listeners,
+                predicted=False,
+            )
+        log_rerun.log_addressing(
+            rec, clock, s.end_ns, u.index, heads(s.end_ns), u.speaker, u.listeners, predicted=True
+        )
     _log_transcript(rec, clock, info, shown)
     annotated = [u for u in shown if u.annotation is not None]
     t, i = [u.utterance.start_ns for u in annotated], [u.index for u in annotated]
-    log_rerun.log_truth(rec, clock, t, i, "speaker", classes["speaker"],
-                 [[u.annotation.speaker] for u in annotated])
-    for field, values in (("listeners", lambda u: u.annotation.listeners),
-                          ("response", lambda u: [u.true_response])):
+    log_rerun.log_truth(
+        rec, clock, t, i, "speaker", classes["speaker"], [[u.annotation.speaker] for u in annotated]
+    )
+    for field, values in (
+        ("listeners", lambda u: u.annotation.listeners),
+        ("response", lambda u: [u.true_response]),
+    ):
         # No truth plotted where the annotation leaves the field out.
-        known = [u for u in annotated
-                 if ("respond" if field == "response" else field) not in unannotated(u.annotation)]
-        log_rerun.log_truth(rec, clock, [u.utterance.start_ns for u in known],
-                            [u.index for u in known], field, classes[field],
-                            [values(u) for u in known])
+        known = [
+            u
+            for u in annotated
+            if ("respond" if field == "response" else field) not in unannotated(u.annotation)
+        ]
+        log_rerun.log_truth(
+            rec,
+            clock,
+            [u.utterance.start_ns for u in known],
+            [u.index for u in known],
+            field,
+            classes[field],
+            [values(u) for u in known],
+        )
     log_decisions(rec, clock, shown, names=names)
     for u in shown:
         if u.failure:
-            log_rerun.log_failure(rec, clock, u.utterance.end_ns, u.index, u.utterance.id,
-                                  u.failure)
+            log_rerun.log_failure(
+                rec, clock, u.utterance.end_ns, u.index, u.utterance.id, u.failure
+            )
 
 
-def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
-              shown: list[ReplayedUtterance]) -> None:
+def _log_tsne(
+    rec: rr.RecordingStream,
+    clock: log_rerun.Clock,
+    replay: SessionReplay,
+    shown: list[ReplayedUtterance],
+) -> None:
     """The t-SNE maps: the reference corpus, the session's points, the current one."""
     for name in TSNE_MAPS:
         m = replay.tsne.get(name)
@@ -310,17 +386,38 @@ def _log_tsne(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionRe
         idx = np.array([u.index for u in shown], dtype=np.int64)
         log_rerun.log_tsne_classes(rec, name, m.classes)
         failed = np.array([bool(u.failure) for u in shown], dtype=bool)
-        log_rerun.log_tsne_map(rec, name, m.reference, m.reference_labels, m.points[idx],
-                        m.labels[idx], [u.hover for u in shown], failed)
-        log_rerun.log_tsne_current(rec, clock, [u.utterance.end_ns for u in shown],
-                                   idx.tolist(), name, m.points[idx], [u.hover for u in shown],
-                                   log_rerun.tsne_label_anchor(m.reference, m.points[idx]))
+        log_rerun.log_tsne_map(
+            rec,
+            name,
+            m.reference,
+            m.reference_labels,
+            m.points[idx],
+            m.labels[idx],
+            [u.hover for u in shown],
+            failed,
+        )
+        log_rerun.log_tsne_current(
+            rec,
+            clock,
+            [u.utterance.end_ns for u in shown],
+            idx.tolist(),
+            name,
+            m.points[idx],
+            [u.hover for u in shown],
+            log_rerun.tsne_label_anchor(m.reference, m.points[idx]),
+        )
 
 
-def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionReplay,
-               spans: list[tuple[int, int]] | None,
-               faces: dict[str, list[tuple[int, list[FaceBox]]]], audio: Any,
-               speech: Any, cameras: str = "auto") -> None:
+def _log_media(
+    rec: rr.RecordingStream,
+    clock: log_rerun.Clock,
+    replay: SessionReplay,
+    spans: list[tuple[int, int]] | None,
+    faces: dict[str, list[tuple[int, list[FaceBox]]]],
+    audio: Any,
+    speech: Any,
+    cameras: str = "auto",
+) -> None:
     """Face boxes, audio, speech activity and the camera frames (within ``spans`` when
     given; ``cameras``: how the frames are held, ``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
@@ -328,11 +425,18 @@ def _log_media(rec: rr.RecordingStream, clock: log_rerun.Clock, replay: SessionR
     colors = log_rerun.class_colors(log.info.participant_ids)
     widths = {c.name: c.width for c in log.info.cameras}
     for camera, per_frame in faces.items():
-        log_rerun.log_faces(rec, clock, camera,
-                            [(t, max(0, bisect.bisect_right(starts, t) - 1), boxes)
-                             for t, boxes in per_frame
-                             if spans is None or any(lo <= t <= hi for lo, hi in spans)],
-                            colors, widths.get(camera))
+        log_rerun.log_faces(
+            rec,
+            clock,
+            camera,
+            [
+                (t, max(0, bisect.bisect_right(starts, t) - 1), boxes)
+                for t, boxes in per_frame
+                if spans is None or any(lo <= t <= hi for lo, hi in spans)
+            ],
+            colors,
+            widths.get(camera),
+        )
     if audio is not None:
         log_rerun.log_audio(rec, clock, *audio)
     if speech is not None:
@@ -348,23 +452,32 @@ def recording_name(log: SessionLog, suffix: str = "") -> str:
     return log.path.stem + (f" ({sid})" if sid and sid != log.path.stem else "") + suffix
 
 
-def record_session(rec: rr.RecordingStream, replay: SessionReplay,
-                   failures_only: bool = False, several: bool = False,
-                   cameras: str = "auto") -> None:
+def record_session(
+    rec: rr.RecordingStream,
+    replay: SessionReplay,
+    failures_only: bool = False,
+    several: bool = False,
+    cameras: str = "auto",
+) -> None:
     """Log ``replay`` into ``rec`` (an open recording with its sink set); ``several``: it
     is one of several sessions in one file; ``cameras``: how the frames are held
     (``viz.video.CAMERA_FORMATS``)."""
     log, utts = replay.log, replay.utterances
     clock = start_recording(rec, log)
     audio, speech = _session_audio(rec, replay)
-    rec.send_blueprint(replay_blueprint(has_truth=replay.has_truth, has_tsne=bool(replay.tsne),
-                                        has_audio=audio is not None, several=several,
-                                        duration_s=log.duration_s))
+    rec.send_blueprint(
+        replay_blueprint(
+            has_truth=replay.has_truth,
+            has_tsne=bool(replay.tsne),
+            has_audio=audio is not None,
+            several=several,
+            duration_s=log.duration_s,
+        )
+    )
 
     if replay.decides_only:  # a rule, a table without probabilities: its decision as 1
         names = response_classes_of([replay])
-        utts = [replace(u, response_probs={c: float(c == u.response) for c in names})
-                for u in utts]
+        utts = [replace(u, response_probs={c: float(c == u.response) for c in names}) for u in utts]
         replay = replace(replay, utterances=utts)
     first = utts[0] if utts else None
     classes = {
@@ -389,8 +502,10 @@ def record_session(rec: rr.RecordingStream, replay: SessionReplay,
     rec.flush()
     spans = None
     if keep_idx is not None:
-        spans = [(utts[i].utterance.start_ns, utts[i].utterance.end_ns + CONTEXT_AFTER_NS)
-                 for i in sorted(keep_idx)]
+        spans = [
+            (utts[i].utterance.start_ns, utts[i].utterance.end_ns + CONTEXT_AFTER_NS)
+            for i in sorted(keep_idx)
+        ]
     _log_media(rec, clock, replay, spans, faces, audio, speech, cameras)
 
 
@@ -423,40 +538,77 @@ def lane_path(k: int, n: int, name: str) -> str:
     return f"{ENTITY_LANES}/{k:0{len(str(n - 1))}d}_{log_rerun.entity_part(name)}"
 
 
-def log_lanes(rec: rr.RecordingStream, clock: log_rerun.Clock,
-              replays: Sequence[SessionReplay], names: Sequence[str], classes: list[str],
-              differ: set[str]) -> None:
+def log_lanes(
+    rec: rr.RecordingStream,
+    clock: log_rerun.Clock,
+    replays: Sequence[SessionReplay],
+    names: Sequence[str],
+    classes: list[str],
+    differ: set[str],
+) -> None:
     """The diff's one picture: a lane of the annotated response, a lane a method, a lane of
     where they differ; each utterance's decision a mark over the utterance's span in its
     class's colour, the colours named once (``ENTITY_LEGEND``)."""
     first = replays[0].utterances
-    shown = [*classes, *([NO_DECISION] if any(u.response == NO_DECISION for r in replays
-                                              for u in r.utterances) else [])]
+    shown = [
+        *classes,
+        *(
+            [NO_DECISION]
+            if any(u.response == NO_DECISION for r in replays for u in r.utterances)
+            else []
+        ),
+    ]
     colors = log_rerun.class_colors(shown)
     n = len(replays) + 2
 
     def spans(utts, state) -> list[tuple[int, int, int, str]]:
-        return [(u.utterance.start_ns, u.utterance.end_ns, u.index, st) for u in utts
-                if (st := state(u)) is not None]
+        return [
+            (u.utterance.start_ns, u.utterance.end_ns, u.index, st)
+            for u in utts
+            if (st := state(u)) is not None
+        ]
 
-    truth = spans(first, lambda u: None if "respond" in unannotated(u.annotation)
-                  else u.true_response)
+    truth = spans(
+        first, lambda u: None if "respond" in unannotated(u.annotation) else u.true_response
+    )
     log_rerun.log_lane(rec, clock, lane_path(0, n, "annotated"), truth, colors)
     for k, (replay, name) in enumerate(zip(replays, names, strict=True), start=1):
-        log_rerun.log_lane(rec, clock, lane_path(k, n, name),
-                           spans(replay.utterances, lambda u: u.response), colors)
-    log_rerun.log_lane(rec, clock, lane_path(n - 1, n, "disagreements"),
-                       spans(first, lambda u: log_rerun.DIFFER if u.utterance.id in differ
-                             else None), {log_rerun.DIFFER: log_rerun.FAILURE_COLOR})
-    rec.log(ENTITY_LEGEND, rr.TextDocument(log_rerun.legend_text(
-        colors, f"**{log_rerun.DIFFER}** red: the methods decide differently (each mark "
-                f"spans its utterance; the annotated lane is the truth)"),
-        media_type=rr.MediaType.MARKDOWN), static=True)
+        log_rerun.log_lane(
+            rec,
+            clock,
+            lane_path(k, n, name),
+            spans(replay.utterances, lambda u: u.response),
+            colors,
+        )
+    log_rerun.log_lane(
+        rec,
+        clock,
+        lane_path(n - 1, n, "disagreements"),
+        spans(first, lambda u: log_rerun.DIFFER if u.utterance.id in differ else None),
+        {log_rerun.DIFFER: log_rerun.FAILURE_COLOR},
+    )
+    rec.log(
+        ENTITY_LEGEND,
+        rr.TextDocument(
+            log_rerun.legend_text(
+                colors,
+                f"**{log_rerun.DIFFER}** red: the methods decide differently (each mark "
+                f"spans its utterance; the annotated lane is the truth)",
+            ),
+            media_type=rr.MediaType.MARKDOWN,
+        ),
+        static=True,
+    )
 
 
-def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
-                names: Sequence[str], disagreements: dict[str, str],
-                several: bool = False, cameras: str = "auto") -> None:
+def record_diff(
+    rec: rr.RecordingStream,
+    replays: Sequence[SessionReplay],
+    names: Sequence[str],
+    disagreements: dict[str, str],
+    several: bool = False,
+    cameras: str = "auto",
+) -> None:
     """Several methods' replays of one session side by side, each under
     ``models/<name>/``: its card, its decision (``decision``) and its response
     probabilities (a method that gives none: its decision as 1, the other classes 0),
@@ -464,45 +616,83 @@ def record_diff(rec: rr.RecordingStream, replays: Sequence[SessionReplay],
     ``disagreements``: utterance id -> what differs, logged as warnings."""
     log = replays[0].log
     clock = start_recording(rec, log, f": {' vs '.join(names)}")
-    rec.send_blueprint(diff_blueprint([log_rerun.entity_part(n) for n in names], several,
-                                      duration_s=log.duration_s))
+    rec.send_blueprint(
+        diff_blueprint(
+            [log_rerun.entity_part(n) for n in names], several, duration_s=log.duration_s
+        )
+    )
     first = replays[0].utterances
     classes = response_classes_of(replays)
     log_lanes(rec, clock, replays, names, classes, set(disagreements))
-    truth = [u for u in first if u.annotation is not None
-             and "respond" not in unannotated(u.annotation)]
+    truth = [
+        u for u in first if u.annotation is not None and "respond" not in unannotated(u.annotation)
+    ]
     if truth:
         colors = log_rerun.class_colors(classes)
         for c in classes:  # the truth's style alone (``log_styles`` pairs it with lines)
-            rec.log(f"{ENTITY_TRUTH}/response/{log_rerun.entity_part(c)}",
-                    rr.SeriesPoints(colors=colors[c], names=f"true {c}", marker_sizes=4.0,
-                                    markers="circle"), static=True)
-        log_rerun.log_truth(rec, clock, [u.utterance.start_ns for u in truth],
-                            [u.index for u in truth], "response", classes,
-                            [[u.true_response] for u in truth])
+            rec.log(
+                f"{ENTITY_TRUTH}/response/{log_rerun.entity_part(c)}",
+                rr.SeriesPoints(
+                    colors=colors[c], names=f"true {c}", marker_sizes=4.0, markers="circle"
+                ),
+                static=True,
+            )
+        log_rerun.log_truth(
+            rec,
+            clock,
+            [u.utterance.start_ns for u in truth],
+            [u.index for u in truth],
+            "response",
+            classes,
+            [[u.true_response] for u in truth],
+        )
     for replay, name in zip(replays, names, strict=True):
         prefix = f"{ENTITY_MODELS}/{log_rerun.entity_part(name)}/"
-        shown = list(dict.fromkeys([*(c for u in replay.utterances for c in u.response_probs),
-                                    *([] if not replay.decides_only else classes)]))
+        shown = list(
+            dict.fromkeys(
+                [
+                    *(c for u in replay.utterances for c in u.response_probs),
+                    *([] if not replay.decides_only else classes),
+                ]
+            )
+        )
         log_rerun.log_styles(rec, "response", shown, prefix=prefix, with_truth=False)
         utts = replay.utterances
         t, i = [u.utterance.end_ns for u in utts], [u.index for u in utts]
-        log_rerun.log_scores(rec, clock, t, i, "response",
-                             [u.response_probs or {c: float(c == u.response) for c in shown}
-                              for u in utts], prefix)
-        log_rerun.log_current(rec, clock, t, i, [card(u) for u in utts],
-                              path=f"{prefix}{ENTITY_CURRENT}")
+        log_rerun.log_scores(
+            rec,
+            clock,
+            t,
+            i,
+            "response",
+            [u.response_probs or {c: float(c == u.response) for c in shown} for u in utts],
+            prefix,
+        )
+        log_rerun.log_current(
+            rec, clock, t, i, [card(u) for u in utts], path=f"{prefix}{ENTITY_CURRENT}"
+        )
         for u in utts:
             clock.set(rec, u.utterance.end_ns, u.index)
             wrong = u.true_response is not None and u.response != u.true_response
-            rec.log(f"{prefix}{ENTITY_DECISION}", rr.TextLog(
-                decision_line(u), level=rr.TextLogLevel.WARN if wrong else rr.TextLogLevel.INFO))
+            rec.log(
+                f"{prefix}{ENTITY_DECISION}",
+                rr.TextLog(
+                    decision_line(u), level=rr.TextLogLevel.WARN if wrong else rr.TextLogLevel.INFO
+                ),
+            )
     _log_transcript(rec, clock, log.info, first)
     for u in first:
         s = u.utterance
         if s.id in disagreements:  # named by the log's file, which a person opens
-            log_rerun.log_warning(rec, clock, s.end_ns, u.index, ENTITY_DISAGREEMENTS, s.id,
-                                  f"{log.path.name}: {disagreements[s.id]}")
+            log_rerun.log_warning(
+                rec,
+                clock,
+                s.end_ns,
+                u.index,
+                ENTITY_DISAGREEMENTS,
+                s.id,
+                f"{log.path.name}: {disagreements[s.id]}",
+            )
     starts = [u.utterance.start_ns for u in first]
     rec.flush()  # the lanes, cards and styles before the video (``record_session``)
     log_cameras(rec, clock, log, starts, None, cameras, names=(CAMERA_SCENE,))
@@ -516,8 +706,9 @@ BATCHER = {"flush_tick": 1e6, "flush_num_bytes": 2 * 1024 * 1024}
 
 
 def new_recording(recording_id: str) -> rr.RecordingStream:
-    return rr.RecordingStream(RERUN_APP_ID, recording_id=recording_id,
-                              batcher_config=rr.ChunkBatcherConfig(**BATCHER))
+    return rr.RecordingStream(
+        RERUN_APP_ID, recording_id=recording_id, batcher_config=rr.ChunkBatcherConfig(**BATCHER)
+    )
 
 
 def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) -> None:
@@ -532,9 +723,13 @@ def save_recording(rec: rr.RecordingStream, path: str, log: Callable[[], None]) 
         f.write(data)
 
 
-def save_session(replay: SessionReplay, path: str, failures_only: bool = False,
-                 several: bool = False, cameras: str = "auto") -> None:
+def save_session(
+    replay: SessionReplay,
+    path: str,
+    failures_only: bool = False,
+    several: bool = False,
+    cameras: str = "auto",
+) -> None:
     """Record one session into its own .rrd file."""
     rec = new_recording(replay.recording_id)
-    save_recording(rec, path, lambda: record_session(rec, replay, failures_only, several,
-                                                     cameras))
+    save_recording(rec, path, lambda: record_session(rec, replay, failures_only, several, cameras))

@@ -29,10 +29,17 @@ from urllib.parse import quote
 from mhri_replay.core.errors import InputError
 from mhri_replay.viz.viewer import LOOPBACK, start_web_viewer, stop_viewer
 
-CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                 "--ignore-gpu-blocklist", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--ignore-gpu-blocklist",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 def _free_port() -> int:
@@ -48,8 +55,11 @@ def _wait_for_port(port: int, timeout_s: float) -> None:
             if s.connect_ex((LOOPBACK, port)) == 0:
                 return
         time.sleep(0.2)
-    raise InputError(f"the web viewer did not start on port {port}", "rerun --web-viewer",
-                     "check that the rerun command runs")
+    raise InputError(
+        f"the web viewer did not start on port {port}",
+        "rerun --web-viewer",
+        "check that the rerun command runs",
+    )
 
 
 def _serve_folder(folder: Path, port: int) -> http.server.ThreadingHTTPServer:
@@ -65,7 +75,8 @@ def _serve_folder(folder: Path, port: int) -> http.server.ThreadingHTTPServer:
             pass
 
     httpd = http.server.ThreadingHTTPServer(
-        (LOOPBACK, port), functools.partial(Handler, directory=str(folder)))
+        (LOOPBACK, port), functools.partial(Handler, directory=str(folder))
+    )
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
     return httpd
 
@@ -81,12 +92,14 @@ def viewer_page(rrd: str | Path, size: tuple[int, int] = (1400, 900)) -> Iterato
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
-        raise InputError("playwright is not installed", "screenshot",
-                         "pip install 'mhri-replay[screenshot]'") from None
+        raise InputError(
+            "playwright is not installed", "screenshot", "pip install 'mhri-replay[screenshot]'"
+        ) from None
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
-        raise InputError("no chromium browser found", "screenshot",
-                         "install one, e.g. apt-get install chromium")
+        raise InputError(
+            "no chromium browser found", "screenshot", "install one, e.g. apt-get install chromium"
+        )
     rrd = Path(rrd).resolve()
     web_port, grpc_port, file_port = _free_port(), _free_port(), _free_port()
     httpd = _serve_folder(rrd.parent, file_port)
@@ -136,8 +149,13 @@ def seek(page: Any, at: float | str, size: tuple[int, int]) -> None:
         page.mouse.click(PLAY_BUTTON[0] * size[0], PLAY_BUTTON[1] * size[1])
 
 
-def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 900),
-               settle_s: float = 60.0, at_s: float | str | None = None) -> Path:
+def screenshot(
+    rrd: str | Path,
+    png: str | Path,
+    size: tuple[int, int] = (1400, 900),
+    settle_s: float = 60.0,
+    at_s: float | str | None = None,
+) -> Path:
     """Save a PNG of the web viewer showing ``rrd`` after ``settle_s`` (at ``at_s`` on the
     timeline shown, if given: ``seek``); returns its path."""
     png = Path(png)
@@ -158,8 +176,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--width", type=int, default=1400)
     ap.add_argument("--height", type=int, default=900)
     ap.add_argument("--settle", type=float, default=60.0, help="seconds to let the viewer load")
-    ap.add_argument("--at", type=float, default=None,
-                    help="seconds on the session timeline to put the time cursor at")
+    ap.add_argument(
+        "--at",
+        type=float,
+        default=None,
+        help="seconds on the session timeline to put the time cursor at",
+    )
     args = ap.parse_args(argv)
     print(screenshot(args.rrd, args.png, (args.width, args.height), args.settle, args.at))
     return 0

@@ -46,6 +46,8 @@ def camera_format(cameras: str, width: int, height: int) -> str:
     if cameras != "auto":
         return cameras
     return "video" if AUTO_VIDEO_PIXELS <= width * height <= MAX_VIDEO_PIXELS else "jpeg"
+
+
 KEYFRAME_S = 2.0  # seconds between key frames: what a seek decodes at most
 CRF = 28  # x264's constant quality: 23 is its default, 28 is smaller and still clear
 PRESET = "veryfast"  # of x264's: speed against size; ultrafast doubles the size
@@ -63,17 +65,23 @@ def _decode(data: bytes, where: str) -> np.ndarray:
 
     size = image_size(data)  # the header's, before a pixel is decoded
     if size is not None and size[0] * size[1] > MAX_VIDEO_PIXELS:
-        raise LogError(f"a camera frame of {size[0]}x{size[1]} is over the "
-                       f"{MAX_VIDEO_PIXELS:,} pixels a video stream is encoded at", where,
-                       "replay with --cameras jpeg to pass the frames through as logged")
+        raise LogError(
+            f"a camera frame of {size[0]}x{size[1]} is over the "
+            f"{MAX_VIDEO_PIXELS:,} pixels a video stream is encoded at",
+            where,
+            "replay with --cameras jpeg to pass the frames through as logged",
+        )
 
     try:
         img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     except cv2.error:
         img = None
     if img is None:
-        raise LogError("a camera frame is not a readable image", where,
-                       "replay with --cameras jpeg to pass the frames through as logged")
+        raise LogError(
+            "a camera frame is not a readable image",
+            where,
+            "replay with --cameras jpeg to pass the frames through as logged",
+        )
     return img  # (H, W, 3) BGR
 
 
@@ -99,9 +107,13 @@ class H264Stream:
         ctx.time_base = 1 / ctx.framerate  # pts: frame numbers (the times go to Rerun)
         ctx.max_b_frames = 0
         keyint = max(1, round(KEYFRAME_S * self.fps))
-        ctx.options = {"preset": PRESET, "tune": "zerolatency", "crf": str(CRF),
-                       "x264-params": f"keyint={keyint}:min-keyint={keyint}:scenecut=0"
-                                      ":repeat-headers=1:threads=1"}
+        ctx.options = {
+            "preset": PRESET,
+            "tune": "zerolatency",
+            "crf": str(CRF),
+            "x264-params": f"keyint={keyint}:min-keyint={keyint}:scenecut=0"
+            ":repeat-headers=1:threads=1",
+        }
         ctx.open()
         self.ctx = ctx
 
@@ -131,9 +143,15 @@ class H264Stream:
                 self.frames += 1
                 packets = self.ctx.encode(frame)
             except av.FFmpegError as e:
-                raise LogError(f"the H.264 encoder cannot take a frame ({type(e).__name__})",
-                               self.where, "replay with --cameras jpeg") from None
+                raise LogError(
+                    f"the H.264 encoder cannot take a frame ({type(e).__name__})",
+                    self.where,
+                    "replay with --cameras jpeg",
+                ) from None
             if len(packets) != 1:  # zerolatency: one packet a frame, at once
-                raise LogError(f"the encoder gave {len(packets)} packets for a frame",
-                               self.where, "replay with --cameras jpeg")
+                raise LogError(
+                    f"the encoder gave {len(packets)} packets for a frame",
+                    self.where,
+                    "replay with --cameras jpeg",
+                )
             yield Sample(t_ns, bytes(packets[0]), bool(packets[0].is_keyframe))

@@ -32,8 +32,11 @@ def rerun_cli() -> str:
     here = Path(sys.executable).parent / "rerun"
     found = str(here) if here.exists() else shutil.which("rerun")
     if found is None:
-        raise InputError("the rerun command is not installed", "rerun-sdk",
-                         "pip install rerun-sdk==0.41.0 (it installs the rerun command)")
+        raise InputError(
+            "the rerun command is not installed",
+            "rerun-sdk",
+            "pip install rerun-sdk==0.41.0 (it installs the rerun command)",
+        )
     return found
 
 
@@ -48,31 +51,47 @@ def merge(parts: Sequence[Path], out: Path) -> Path:
     if len(parts) == 1:
         shutil.move(parts[0], out)
         return out
-    proc = subprocess.run([rerun_cli(), "rrd", "merge", *map(str, parts), "-o", str(out)],
-                          capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [rerun_cli(), "rrd", "merge", *map(str, parts), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
         # A full disk or a file-size limit is the usual cause; the caller's output policy
         # turns OSError into its one line and removes what was written.
-        raise OSError(errno.ENOSPC if "space" in last.lower() or "too large" in last.lower()
-                      else errno.EIO, f"rerun rrd merge failed: {last}", str(out))
+        raise OSError(
+            errno.ENOSPC if "space" in last.lower() or "too large" in last.lower() else errno.EIO,
+            f"rerun rrd merge failed: {last}",
+            str(out),
+        )
     return out
 
 
 def web_url(web_port: int = WEB_VIEWER_PORT, grpc_port: int = GRPC_PORT) -> str:
-    return (f"http://{LOOPBACK}:{web_port}?url=rerun%2Bhttp%3A%2F%2F{LOOPBACK}%3A{grpc_port}"
-            "%2Fproxy")
+    return f"http://{LOOPBACK}:{web_port}?url=rerun%2Bhttp%3A%2F%2F{LOOPBACK}%3A{grpc_port}%2Fproxy"
 
 
-def start_web_viewer(rrd: Path | None, web_port: int = WEB_VIEWER_PORT,
-                     grpc_port: int = GRPC_PORT) -> subprocess.Popen:
+def start_web_viewer(
+    rrd: Path | None, web_port: int = WEB_VIEWER_PORT, grpc_port: int = GRPC_PORT
+) -> subprocess.Popen:
     """Serve ``rrd`` (or nothing yet) to the web viewer on 127.0.0.1; stop it with
     ``stop_viewer``. The ``rerun`` command may be a Python launcher whose child is the
     real server, so it gets a process group of its own, stopped as a whole."""
-    args = [rerun_cli(), "--web-viewer", "--bind", LOOPBACK, "--web-viewer-port",
-            str(web_port), "--port", str(grpc_port)] + ([str(rrd)] if rrd else [])
-    return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
+    args = [
+        rerun_cli(),
+        "--web-viewer",
+        "--bind",
+        LOOPBACK,
+        "--web-viewer-port",
+        str(web_port),
+        "--port",
+        str(grpc_port),
+    ] + ([str(rrd)] if rrd else [])
+    return subprocess.Popen(
+        args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
 
 
 def group_alive(pgid: int) -> bool:
@@ -123,9 +142,11 @@ def check_ports(web_port: int, grpc_port: int) -> None:
     """Refuse ports that another process holds (a viewer left running, say)."""
     for port, option in ((web_port, "--web-port"), (grpc_port, "--grpc-port")):
         if not port_free(port):
-            raise InputError(f"port {port} on {LOOPBACK} is already in use (another viewer "
-                             "still running?)", option,
-                             f"stop what holds it, or give {option} with a free port")
+            raise InputError(
+                f"port {port} on {LOOPBACK} is already in use (another viewer still running?)",
+                option,
+                f"stop what holds it, or give {option} with a free port",
+            )
 
 
 @contextlib.contextmanager
@@ -147,8 +168,9 @@ def interruptible() -> Iterator[None]:
             raised = True
             raise KeyboardInterrupt(signal.Signals(signum).name)
 
-    sigs = [signal.SIGINT] + [sig for sig in (signal.SIGTERM, signal.SIGHUP)
-                              if not callable(signal.getsignal(sig))]
+    sigs = [signal.SIGINT] + [
+        sig for sig in (signal.SIGTERM, signal.SIGHUP) if not callable(signal.getsignal(sig))
+    ]
     previous = {sig: signal.signal(sig, stop) for sig in sigs}
     try:
         yield
@@ -157,8 +179,13 @@ def interruptible() -> Iterator[None]:
             signal.signal(sig, old)
 
 
-def serve_until_interrupted(rrd: Path, echo, web_port: int = WEB_VIEWER_PORT,
-                            grpc_port: int = GRPC_PORT, start_timeout_s: float = 60.0) -> None:
+def serve_until_interrupted(
+    rrd: Path,
+    echo,
+    web_port: int = WEB_VIEWER_PORT,
+    grpc_port: int = GRPC_PORT,
+    start_timeout_s: float = 60.0,
+) -> None:
     """Serve ``rrd`` until Ctrl-C, SIGTERM or SIGHUP (each raises KeyboardInterrupt here,
     whatever the parent left them as: ``interruptible``), then stop the server and every
     process it started.
@@ -177,13 +204,25 @@ def _serve(rrd: Path, echo, web_port: int, grpc_port: int, start_timeout_s: floa
         deadline = time.monotonic() + start_timeout_s
         while not (_answers(web_port) and _answers(grpc_port)):
             if proc.poll() is not None:
-                last = (proc.stderr.read().decode(errors="replace").strip().splitlines()
-                        or ["no output"])[-1] if proc.stderr else "no output"
-                raise InputError(f"the rerun web viewer exited at start: {last}", "--serve",
-                                 "check that the ports are free (--web-port, --grpc-port)")
+                last = (
+                    (
+                        proc.stderr.read().decode(errors="replace").strip().splitlines()
+                        or ["no output"]
+                    )[-1]
+                    if proc.stderr
+                    else "no output"
+                )
+                raise InputError(
+                    f"the rerun web viewer exited at start: {last}",
+                    "--serve",
+                    "check that the ports are free (--web-port, --grpc-port)",
+                )
             if time.monotonic() > deadline:
-                raise InputError(f"the rerun web viewer did not answer in {start_timeout_s:.0f} s",
-                                 "--serve", "try again; check `rerun --version`")
+                raise InputError(
+                    f"the rerun web viewer did not answer in {start_timeout_s:.0f} s",
+                    "--serve",
+                    "try again; check `rerun --version`",
+                )
             time.sleep(0.1)
         echo(f"serving on {web_url(web_port, grpc_port)} (Ctrl-C stops)")
         proc.wait()
@@ -195,5 +234,9 @@ def _serve(rrd: Path, echo, web_port: int, grpc_port: int, start_timeout_s: floa
 
 def open_native(rrd: Path) -> None:
     """Open ``rrd`` in the native viewer, detached, so the command returns."""
-    subprocess.Popen([rerun_cli(), str(rrd)], stdout=subprocess.DEVNULL,
-                     stderr=subprocess.DEVNULL, start_new_session=True)
+    subprocess.Popen(
+        [rerun_cli(), str(rrd)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )

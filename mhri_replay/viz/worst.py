@@ -51,15 +51,29 @@ def _log_axes(rec: rr.RecordingStream) -> None:
     lo, hi = WINDOW_S
     lines = [[_xy(lo, p), _xy(hi, p)] for p in (0.0, 0.5, 1.0)]
     lines.append([_xy(0.0, -0.02), _xy(0.0, 1.02)])  # the failure's decision
-    rec.log(f"{ENTITY_WINDOW}/grid", rr.LineStrips2D(lines, colors=GRID_COLOR,
-                                                     radii=rr.components.Radius.ui_points(0.5),
-                                                     draw_order=1.0), static=True)
+    rec.log(
+        f"{ENTITY_WINDOW}/grid",
+        rr.LineStrips2D(
+            lines, colors=GRID_COLOR, radii=rr.components.Radius.ui_points(0.5), draw_order=1.0
+        ),
+        static=True,
+    )
     ticks = [(_xy(lo, p), f"{p:g}") for p in (0.0, 0.5, 1.0)]
-    ticks += [((_xy(t, 0.0)[0], WINDOW_Y * 1.12), f"{t:+g} s" if t else "decision")
-              for t in np.arange(np.ceil(lo), hi + 1e-9, 2.0)]  # under the 0 line
-    rec.log(f"{ENTITY_WINDOW}/ticks", rr.Points2D(
-        [p for p, _ in ticks], labels=[t for _, t in ticks], show_labels=True,
-        colors=log_rerun.LABEL_COLOR, radii=rr.components.Radius.ui_points(0.5)), static=True)
+    ticks += [
+        ((_xy(t, 0.0)[0], WINDOW_Y * 1.12), f"{t:+g} s" if t else "decision")
+        for t in np.arange(np.ceil(lo), hi + 1e-9, 2.0)
+    ]  # under the 0 line
+    rec.log(
+        f"{ENTITY_WINDOW}/ticks",
+        rr.Points2D(
+            [p for p, _ in ticks],
+            labels=[t for _, t in ticks],
+            show_labels=True,
+            colors=log_rerun.LABEL_COLOR,
+            radii=rr.components.Radius.ui_points(0.5),
+        ),
+        static=True,
+    )
 
 
 def _probs(u: ReplayedUtterance) -> dict[str, float]:
@@ -67,44 +81,86 @@ def _probs(u: ReplayedUtterance) -> dict[str, float]:
     return u.response_probs or {u.response: 1.0}
 
 
-def _log_window(rec: rr.RecordingStream, f: RankedFailure, classes: Sequence[str],
-                colors: dict[str, tuple[int, int, int]]) -> None:
+def _log_window(
+    rec: rr.RecordingStream,
+    f: RankedFailure,
+    classes: Sequence[str],
+    colors: dict[str, tuple[int, int, int]],
+) -> None:
     """The decisions of ``f``'s window: a line a class through them, the truth as a ring at
     1 in its class's colour, each decision's utterance id below it (the failure marked)."""
     u = f.utterance
     t0 = u.utterance.end_ns
-    inside = [w for w in f.replay.utterances
-              if WINDOW_S[0] <= (w.utterance.end_ns - t0) / 1e9 <= WINDOW_S[1]]
+    inside = [
+        w
+        for w in f.replay.utterances
+        if WINDOW_S[0] <= (w.utterance.end_ns - t0) / 1e9 <= WINDOW_S[1]
+    ]
     t = [(w.utterance.end_ns - t0) / 1e9 for w in inside]
     for c in classes:
         strip = [_xy(tk, _probs(w).get(c, 0.0)) for tk, w in zip(t, inside, strict=True)]
-        rec.log(f"{ENTITY_WINDOW}/probabilities/{log_rerun.entity_part(c)}", rr.LineStrips2D(
-            [strip], colors=colors[c], labels=[f"P({c})"], show_labels=False,
-            radii=rr.components.Radius.ui_points(2.0), draw_order=20.0))
-        rec.log(f"{ENTITY_WINDOW}/points/{log_rerun.entity_part(c)}", rr.Points2D(
-            strip, colors=colors[c], radii=rr.components.Radius.ui_points(4.0),
-            labels=[f"{w.utterance.id} P({c}) {_probs(w).get(c, 0.0):.2f}" for w in inside],
-            show_labels=False, draw_order=30.0))
-    truth = [(tk, w.true_response) for tk, w in zip(t, inside, strict=True)
-             if w.true_response in colors]
-    rec.log(f"{ENTITY_WINDOW}/truth", rr.Points2D(
-        [_xy(tk, 1.0) for tk, _ in truth], colors=[colors[c] for _, c in truth],
-        labels=[f"annotated {c}" for _, c in truth], show_labels=False,
-        radii=rr.components.Radius.ui_points(8.0), draw_order=10.0))
+        rec.log(
+            f"{ENTITY_WINDOW}/probabilities/{log_rerun.entity_part(c)}",
+            rr.LineStrips2D(
+                [strip],
+                colors=colors[c],
+                labels=[f"P({c})"],
+                show_labels=False,
+                radii=rr.components.Radius.ui_points(2.0),
+                draw_order=20.0,
+            ),
+        )
+        rec.log(
+            f"{ENTITY_WINDOW}/points/{log_rerun.entity_part(c)}",
+            rr.Points2D(
+                strip,
+                colors=colors[c],
+                radii=rr.components.Radius.ui_points(4.0),
+                labels=[f"{w.utterance.id} P({c}) {_probs(w).get(c, 0.0):.2f}" for w in inside],
+                show_labels=False,
+                draw_order=30.0,
+            ),
+        )
+    truth = [
+        (tk, w.true_response) for tk, w in zip(t, inside, strict=True) if w.true_response in colors
+    ]
+    rec.log(
+        f"{ENTITY_WINDOW}/truth",
+        rr.Points2D(
+            [_xy(tk, 1.0) for tk, _ in truth],
+            colors=[colors[c] for _, c in truth],
+            labels=[f"annotated {c}" for _, c in truth],
+            show_labels=False,
+            radii=rr.components.Radius.ui_points(8.0),
+            draw_order=10.0,
+        ),
+    )
     # The decided and the annotated class named at the failure's decision, beside it.
     probs = _probs(u)
-    named = {u.response: "decided", **({u.true_response: "annotated"}
-                                       if u.true_response in probs else {})}
-    rec.log(f"{ENTITY_WINDOW}/named", rr.Points2D(
-        [(_xy(0.0, 0.0)[0] + 18, _xy(0.0, probs.get(c, 0.0))[1]) for c in named],
-        labels=[f"{c} {probs.get(c, 0.0):.2f} ({what})" for c, what in named.items()],
-        show_labels=True, colors=[colors.get(c, log_rerun.NONE_COLOR) for c in named],
-        radii=rr.components.Radius.ui_points(0.5)))
-    rec.log(f"{ENTITY_WINDOW}/utterances", rr.Points2D(  # above the 1 line
-        [(_xy(tk, 0.0)[0], -0.22 * WINDOW_Y) for tk in t],
-        labels=[w.utterance.id + (" ✗" if w is u else "") for w in inside], show_labels=True,
-        colors=[log_rerun.FAILURE_COLOR if w is u else log_rerun.LABEL_COLOR for w in inside],
-        radii=rr.components.Radius.ui_points(1.0)))
+    named = {
+        u.response: "decided",
+        **({u.true_response: "annotated"} if u.true_response in probs else {}),
+    }
+    rec.log(
+        f"{ENTITY_WINDOW}/named",
+        rr.Points2D(
+            [(_xy(0.0, 0.0)[0] + 18, _xy(0.0, probs.get(c, 0.0))[1]) for c in named],
+            labels=[f"{c} {probs.get(c, 0.0):.2f} ({what})" for c, what in named.items()],
+            show_labels=True,
+            colors=[colors.get(c, log_rerun.NONE_COLOR) for c in named],
+            radii=rr.components.Radius.ui_points(0.5),
+        ),
+    )
+    rec.log(
+        f"{ENTITY_WINDOW}/utterances",
+        rr.Points2D(  # above the 1 line
+            [(_xy(tk, 0.0)[0], -0.22 * WINDOW_Y) for tk in t],
+            labels=[w.utterance.id + (" ✗" if w is u else "") for w in inside],
+            show_labels=True,
+            colors=[log_rerun.FAILURE_COLOR if w is u else log_rerun.LABEL_COLOR for w in inside],
+            radii=rr.components.Radius.ui_points(1.0),
+        ),
+    )
 
 
 def excerpt(f: RankedFailure, names: dict[str, str]) -> str:
@@ -113,7 +169,7 @@ def excerpt(f: RankedFailure, names: dict[str, str]) -> str:
     utts = f.replay.utterances
     t0 = f.utterance.utterance.end_ns
     lines = []
-    for w in utts[max(0, f.index - EXCERPT_BEFORE):f.index + EXCERPT_AFTER + 1]:
+    for w in utts[max(0, f.index - EXCERPT_BEFORE) : f.index + EXCERPT_AFTER + 1]:
         s = w.utterance
         who = log_rerun.speaker_label(s.speaker, names.get(s.speaker or ""))
         line = f"`{(s.start_ns - t0) / 1e9:+.1f} s` [{s.id}] {who}: {s.text}"
@@ -127,8 +183,10 @@ def ranking(failures: Sequence[RankedFailure], current: int) -> str:
     for k, f in enumerate(failures):
         u = f.utterance
         mark = "**▶ " if k == current else ""
-        rows.append(f"| {mark}{f.rank}{'**' if mark else ''} | {Path(f.log).name} | "
-                    f"{u.utterance.id} | {u.true_response} → {u.response} |")
+        rows.append(
+            f"| {mark}{f.rank}{'**' if mark else ''} | {Path(f.log).name} | "
+            f"{u.utterance.id} | {u.true_response} → {u.response} |"
+        )
     return "\n".join(rows)
 
 
@@ -154,8 +212,15 @@ def record_worst(rec: rr.RecordingStream, failures: Sequence[RankedFailure]) -> 
     rec.set_log_tick_enabled(False)
     rec.send_recording_name(f"the {len(failures)} worst failures")
     rec.send_blueprint(worst_blueprint())
-    classes = list(dict.fromkeys(c for f in failures for w in f.replay.utterances
-                                 for c in (*_probs(w), w.true_response) if c is not None))
+    classes = list(
+        dict.fromkeys(
+            c
+            for f in failures
+            for w in f.replay.utterances
+            for c in (*_probs(w), w.true_response)
+            if c is not None
+        )
+    )
     colors = log_rerun.class_colors(classes)
     _log_axes(rec)
     frames = _frames_at(failures)
@@ -163,22 +228,30 @@ def record_worst(rec: rr.RecordingStream, failures: Sequence[RankedFailure]) -> 
         rec.set_time(TIMELINE_FAILURE, sequence=f.rank)
         names = {p.id: p.name for p in f.replay.log.info.participants}
         u = f.utterance
-        rec.log(ENTITY_CURRENT, rr.TextDocument(
-            f"**Failure {f.rank}** of the {len(failures)} worst · {Path(f.log).name} at "
-            f"{(u.utterance.end_ns - f.replay.log.start_ns) / 1e9:.1f} s\n\n"
-            + card(u, names), media_type=rr.MediaType.MARKDOWN))
-        rec.log(ENTITY_TRANSCRIPT, rr.TextDocument(excerpt(f, names),
-                                                   media_type=rr.MediaType.MARKDOWN))
-        rec.log(ENTITY_RANKING, rr.TextDocument(ranking(failures, k),
-                                                media_type=rr.MediaType.MARKDOWN))
+        rec.log(
+            ENTITY_CURRENT,
+            rr.TextDocument(
+                f"**Failure {f.rank}** of the {len(failures)} worst · {Path(f.log).name} at "
+                f"{(u.utterance.end_ns - f.replay.log.start_ns) / 1e9:.1f} s\n\n" + card(u, names),
+                media_type=rr.MediaType.MARKDOWN,
+            ),
+        )
+        rec.log(
+            ENTITY_TRANSCRIPT, rr.TextDocument(excerpt(f, names), media_type=rr.MediaType.MARKDOWN)
+        )
+        rec.log(
+            ENTITY_RANKING, rr.TextDocument(ranking(failures, k), media_type=rr.MediaType.MARKDOWN)
+        )
         _log_window(rec, f, classes, colors)
         for camera in CAMERA_TOPICS:
             frame = frames.get((k, camera))
             if frame is None:  # no frame before it (or no camera): nothing shown
                 rec.log(ENTITY_CAMERAS[camera], rr.Clear(recursive=False))
                 continue
-            rec.log(ENTITY_CAMERAS[camera], rr.EncodedImage(
-                contents=frame.data, media_type=f"image/{frame.format}"))
+            rec.log(
+                ENTITY_CAMERAS[camera],
+                rr.EncodedImage(contents=frame.data, media_type=f"image/{frame.format}"),
+            )
 
 
 __all__ = ["excerpt", "ranking", "record_worst"]

@@ -42,23 +42,37 @@ def assert_one_error(rc, err, path, *phrases):
         assert p in lines[0], lines[0]
 
 
-def foreign_log(path, made, *, skip=(), image=None, utterance=None, annotation=None,
-                annotation_time=None, metadata=None):
+def foreign_log(
+    path,
+    made,
+    *,
+    skip=(),
+    image=None,
+    utterance=None,
+    annotation=None,
+    annotation_time=None,
+    metadata=None,
+):
     """Rewrite ``made`` with the bare mcap writer, changing one thing."""
     md = {**made.info.to_metadata(), **(metadata or {})}
     with open(path, "wb") as fh:
-        _write_foreign(Writer(fh), made, md, skip, image, utterance, annotation,
-                       annotation_time)
+        _write_foreign(Writer(fh), made, md, skip, image, utterance, annotation, annotation_time)
     return path
 
 
 def _write_foreign(w, made, md, skip, image, utterance, annotation, annotation_time):
     w.start(profile="mhri", library="another tool")
     w.add_metadata(METADATA_SESSION, md)
-    img = w.register_schema("foxglove.CompressedImage", "protobuf",
-                            build_file_descriptor_set(CompressedImage).SerializeToString())
-    ch = {t: w.register_channel(t, "protobuf", img)
-          for t in (TOPIC_SCENE_CAMERA, TOPIC_EYE_CAMERA) if t not in skip}
+    img = w.register_schema(
+        "foxglove.CompressedImage",
+        "protobuf",
+        build_file_descriptor_set(CompressedImage).SerializeToString(),
+    )
+    ch = {
+        t: w.register_channel(t, "protobuf", img)
+        for t in (TOPIC_SCENE_CAMERA, TOPIC_EYE_CAMERA)
+        if t not in skip
+    }
     if TOPIC_TRANSCRIPT not in skip:
         us = w.register_schema("mhri.Utterance", "jsonschema", schema_bytes(UTTERANCE_SCHEMA))
         ch[TOPIC_TRANSCRIPT] = w.register_channel(TOPIC_TRANSCRIPT, "json", us)
@@ -153,8 +167,11 @@ def test_utterance_not_matching_its_schema(tmp_path, made, capsys):
     p = foreign_log(tmp_path / "u.mcap", made, utterance=lambda d: {**d, "text": 5})
     rc, _, err = run_info(capsys, p)
     assert_one_error(rc, err, p, f"topic {TOPIC_TRANSCRIPT} at", "mhri.Utterance", "text")
-    p = foreign_log(tmp_path / "u2.mcap", made,
-                    utterance=lambda d: {k: v for k, v in d.items() if k != "source"})
+    p = foreign_log(
+        tmp_path / "u2.mcap",
+        made,
+        utterance=lambda d: {k: v for k, v in d.items() if k != "source"},
+    )
     rc, _, err = run_info(capsys, p)
     assert_one_error(rc, err, p, "'source' is a required property")
 
@@ -162,13 +179,19 @@ def test_utterance_not_matching_its_schema(tmp_path, made, capsys):
 def test_image_not_matching_its_schema(tmp_path, made, capsys):
     p = foreign_log(tmp_path / "img.mcap", made, image=b"\xff\xfe\xfd garbage")
     rc, _, err = run_info(capsys, p)
-    assert_one_error(rc, err, p, "foxglove.CompressedImage", f"topic {TOPIC_SCENE_CAMERA}"
-                     if made.frames[7][0] == "scene" else TOPIC_EYE_CAMERA)
+    assert_one_error(
+        rc,
+        err,
+        p,
+        "foxglove.CompressedImage",
+        f"topic {TOPIC_SCENE_CAMERA}" if made.frames[7][0] == "scene" else TOPIC_EYE_CAMERA,
+    )
 
 
 def test_annotation_names_unknown_participant(tmp_path, made, capsys):
-    p = foreign_log(tmp_path / "who.mcap", made,
-                    annotation=lambda a: {**a, "listeners": ["A", "Z"]})
+    p = foreign_log(
+        tmp_path / "who.mcap", made, annotation=lambda a: {**a, "listeners": ["A", "Z"]}
+    )
     uid = made.utterances[1].id
     rc, _, err = run_info(capsys, p)
     assert_one_error(rc, err, p, f"utterance '{uid}'", "listener 'Z' is not a participant")
@@ -183,8 +206,11 @@ def test_annotation_outside_the_recording(tmp_path, made, capsys):
 
 def test_utterance_outside_the_recording(tmp_path, made, capsys):
     shift = 3600 * 10**9
-    p = foreign_log(tmp_path / "shift.mcap", made, utterance=lambda d: {
-        **d, "start_ns": d["start_ns"] + shift, "end_ns": d["end_ns"] + shift})
+    p = foreign_log(
+        tmp_path / "shift.mcap",
+        made,
+        utterance=lambda d: {**d, "start_ns": d["start_ns"] + shift, "end_ns": d["end_ns"] + shift},
+    )
     rc, _, err = run_info(capsys, p)
     assert_one_error(rc, err, p, "outside the recording's video", "time offset")
 
@@ -209,8 +235,12 @@ def test_real_command_line(tmp_path, made):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)
     for path, phrase in ((bad, "no whole chunk"), (made.path, None)):
-        r = subprocess.run([sys.executable, "-m", "mhri_replay", "info", str(path)],
-                           capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            [sys.executable, "-m", "mhri_replay", "info", str(path)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         if phrase is None:
             assert r.returncode == 0 and "participants:" in r.stdout, r.stderr
         else:
@@ -219,8 +249,11 @@ def test_real_command_line(tmp_path, made):
 
 
 def test_bad_session_metadata(tmp_path, made, capsys):
-    p = foreign_log(tmp_path / "md.mcap", made, metadata={
-        "participants": json.dumps([{"id": 5, "role": "human"}])})
+    p = foreign_log(
+        tmp_path / "md.mcap",
+        made,
+        metadata={"participants": json.dumps([{"id": 5, "role": "human"}])},
+    )
     rc, _, err = run_info(capsys, p)
     assert_one_error(rc, err, p, "metadata mhri.session", "'participants'", "0/id")
     p = foreign_log(tmp_path / "md2.mcap", made, metadata={"scenario": "party"})
@@ -234,9 +267,15 @@ def test_deeply_nested_json_message(tmp_path, made, capsys):
     assert_one_error(rc, err, p, "mhri.Utterance")
 
 
-@pytest.mark.parametrize("argv, nearest", [
-    (["replays", "foo"], "'replay'"), (["evl", "corpus/"], "'eval'"),
-    (["record", "imprt"], "'import'"), (["frobnicate"], "the commands: replay")])
+@pytest.mark.parametrize(
+    "argv, nearest",
+    [
+        (["replays", "foo"], "'replay'"),
+        (["evl", "corpus/"], "'eval'"),
+        (["record", "imprt"], "'import'"),
+        (["frobnicate"], "the commands: replay"),
+    ],
+)
 def test_mistyped_command_suggests_the_command(tmp_path, monkeypatch, capsys, argv, nearest):
     """A bare word that is no command and no file is a mistyped command, not a missing
     log; a path (one that exists, or with a suffix or a separator) still means replay."""

@@ -28,8 +28,10 @@ def pair(tmp_path_factory):
     corpus = tiny_corpus(root / "corpus")
     a = train_tiny(corpus, root / "a.pt", seed=0, epochs=1)
     b = train_tiny(corpus, root / "b.pt", seed=1, epochs=10, lr=3e-3)
-    logs = [write_log(root / f"eval_{k}.mcap", seconds=12, seed=40 + k, utterance_s=1.0).path
-            for k in range(2)]
+    logs = [
+        write_log(root / f"eval_{k}.mcap", seconds=12, seed=40 + k, utterance_s=1.0).path
+        for k in range(2)
+    ]
     return root, a, b, logs
 
 
@@ -40,8 +42,14 @@ def direct(model_path, logs) -> dict[tuple[str, str], tuple[str, bool]]:
     for path in logs:
         log = SessionLog(path)
         df = score_session(log, list(predict_log(model, log)))
-        out.update({(s, u): (p, bool(c)) for s, u, p, c in
-                    zip(df.session, df.utterance_id, df.response_pred, df.correct, strict=True)})
+        out.update(
+            {
+                (s, u): (p, bool(c))
+                for s, u, p, c in zip(
+                    df.session, df.utterance_id, df.response_pred, df.correct, strict=True
+                )
+            }
+        )
     return out
 
 
@@ -49,8 +57,7 @@ def direct(model_path, logs) -> dict[tuple[str, str], tuple[str, bool]]:
 def test_disagreements_and_mcnemar_match_a_direct_computation(pair):
     root, a, b, logs = pair
     out = root / "diff.rrd"
-    result = compare_methods([as_method(load_checkpoint(a)), as_method(load_checkpoint(b))],
-                             logs)
+    result = compare_methods([as_method(load_checkpoint(a)), as_method(load_checkpoint(b))], logs)
     write_diff(result, out)
     da, db = direct(a, logs), direct(b, logs)
     assert da.keys() == db.keys() and len(result.rows) == len(da)
@@ -79,22 +86,35 @@ def test_disagreements_and_mcnemar_match_a_direct_computation(pair):
             if chunk.entity_path.startswith("/disagreements/"):
                 flagged += chunk.num_rows
     assert flagged >= len(disagree)  # unscored (robot) utterances may disagree as well
-    proc = subprocess.run([rerun_cli(), "rrd", "verify", str(out)], capture_output=True,
-                          text=True)
+    proc = subprocess.run([rerun_cli(), "rrd", "verify", str(out)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
 
 
 def test_mcnemar_without_discordant_pairs_is_one():
     assert McNemar(0, 0).p_value == 1.0
-    assert McNemar(6, 0).p_value == pytest.approx(2 * 0.5 ** 6)
+    assert McNemar(6, 0).p_value == pytest.approx(2 * 0.5**6)
 
 
 @pytest.mark.slow
 def test_json_for_scripts(pair, capsys):
     root, a, b, logs = pair
     out = root / "cli.rrd"
-    assert main(["diff", "--model", str(a), "--model", str(b), *map(str, logs), "--save",
-                 str(out), "--json"]) == 0
+    assert (
+        main(
+            [
+                "diff",
+                "--model",
+                str(a),
+                "--model",
+                str(b),
+                *map(str, logs),
+                "--save",
+                str(out),
+                "--json",
+            ]
+        )
+        == 0
+    )
     d = json.loads(capsys.readouterr().out)
     assert d["models"] == ["a", "b"] and d["recording"] == str(out) and out.is_file()
     assert d["disagreements"] == len(d["utterances"])
@@ -106,8 +126,21 @@ def test_json_for_scripts(pair, capsys):
 @pytest.mark.slow
 def test_text_report(pair, capsys):
     root, a, b, logs = pair
-    assert main(["diff", "--model", str(a), "--model", str(b), str(logs[0]), "--save",
-                 str(root / "t.rrd")]) == 0
+    assert (
+        main(
+            [
+                "diff",
+                "--model",
+                str(a),
+                "--model",
+                str(b),
+                str(logs[0]),
+                "--save",
+                str(root / "t.rrd"),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "AC (G != L)" in text and "disagreements:" in text and "exact McNemar" in text
 

@@ -24,12 +24,16 @@ def one_line_error(capsys, args: list[str]) -> str:
     return err[0]
 
 
-@pytest.mark.parametrize("command", [
-    ["diff", "--model", "default", "--model", "rule:text"],
-    ["eval", str(SAMPLE_LOGS), "--model", "rule:text"],
-    ["eval", str(SAMPLE_LOGS), "--workers", "0"],  # the corpus runner's path
-    ["failures", str(SAMPLE_LOGS), "--model", "rule:text"],
-], ids=["diff", "eval", "eval-runner", "failures"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["diff", "--model", "default", "--model", "rule:text"],
+        ["eval", str(SAMPLE_LOGS), "--model", "rule:text"],
+        ["eval", str(SAMPLE_LOGS), "--workers", "0"],  # the corpus runner's path
+        ["failures", str(SAMPLE_LOGS), "--model", "rule:text"],
+    ],
+    ids=["diff", "eval", "eval-runner", "failures"],
+)
 def test_a_slice_key_no_log_has_is_refused_with_the_keys_there_are(capsys, tmp_path, command):
     save = ["--save", str(tmp_path / "d.rrd")] if command[0] == "diff" else []
     err = one_line_error(capsys, [*command, *save, "--by", "speaker_name"])
@@ -46,16 +50,17 @@ def rule_rows(tmp_path_factory):
     """A result table written by eval (the text rule: no training, no network)."""
     tmp = tmp_path_factory.mktemp("edges")
     rows = tmp / "rule.csv"
-    assert main(["eval", str(SAMPLE_LOGS), "--model", "rule:text", "--predictions",
-                 str(rows)]) == 0
+    assert main(["eval", str(SAMPLE_LOGS), "--model", "rule:text", "--predictions", str(rows)]) == 0
     return rows
 
 
 def test_a_tables_times_are_marked_as_the_files_not_this_runs(rule_rows, capsys, tmp_path):
     capsys.readouterr()
     out = tmp_path / "t.json"
-    assert main(["eval", str(SAMPLE_LOGS), "--model", f"predictions:{rule_rows}",
-                 "--json", str(out)]) == 0
+    assert (
+        main(["eval", str(SAMPLE_LOGS), "--model", f"predictions:{rule_rows}", "--json", str(out)])
+        == 0
+    )
     text = capsys.readouterr().out
     name = f"predictions:{rule_rows.stem}"
     rows = [line for line in text.splitlines() if line.startswith(name)]
@@ -72,8 +77,21 @@ def test_a_tables_times_are_marked_as_the_files_not_this_runs(rule_rows, capsys,
 
 def test_slices_name_the_gaze_categories_as_every_other_table(rule_rows, capsys, tmp_path):
     out = tmp_path / "s.json"
-    assert main(["eval", str(SAMPLE_LOGS), "--model", "rule:text", "--by", "gaze_category",
-                 "--json", str(out)]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(SAMPLE_LOGS),
+                "--model",
+                "rule:text",
+                "--by",
+                "gaze_category",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     values = {s["gaze_category"] for s in json.loads(out.read_text())["slices"]}
     assert values == {"Consistency", "Look w/o Speak", "Speak w/o Look"}
@@ -113,7 +131,20 @@ def test_the_help_says_two_or_more_methods_and_counts_in_the_singular(capsys):
 @pytest.mark.slow
 def test_train_draws_no_bars_into_a_pipe(capsys, tmp_path):
     """--progress is the default; stderr here is no terminal: no tqdm bars in it."""
-    assert main(["train", str(SAMPLE_LOGS), "--epochs", "1", "--threads", "1",
-                 "--out", str(tmp_path / "m.pt")]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(SAMPLE_LOGS),
+                "--epochs",
+                "1",
+                "--threads",
+                "1",
+                "--out",
+                str(tmp_path / "m.pt"),
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert "\r" not in err and "epoch" not in err, err[:300]

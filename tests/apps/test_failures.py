@@ -30,8 +30,21 @@ def mined(tmp_path_factory):
         write_log(root / "logs" / f"s{k}.mcap", seconds=8, seed=20 + k, utterance_s=1.0)
     (root / "logs" / "junk.mcap").write_bytes(b"not a log")
     out, rrd = root / "failures.parquet", root / "worst.rrd"
-    rc = main(["failures", str(root / "logs"), "--out", str(out), "--save", str(rrd),
-               "--top", str(TOP), "--workers", "0", "--no-progress"])
+    rc = main(
+        [
+            "failures",
+            str(root / "logs"),
+            "--out",
+            str(out),
+            "--save",
+            str(rrd),
+            "--top",
+            str(TOP),
+            "--workers",
+            "0",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     return root, pq.read_table(out).to_pandas(), rrd
 
@@ -48,8 +61,9 @@ def test_every_failure_is_listed_the_confident_first(mined):
     assert len(ranked) == len(wrong) and list(ranked["rank"]) == list(range(1, len(wrong) + 1))
     assert ranked.response_p.is_monotonic_decreasing
     assert (ranked.response_p >= ranked.response_true_p).all()  # it chose its wrong decision
-    assert list(ranked.kind) == [failure_kind(t, p) for t, p in
-                                 zip(ranked.response_true, ranked.response_pred, strict=True)]
+    assert list(ranked.kind) == [
+        failure_kind(t, p) for t, p in zip(ranked.response_true, ranked.response_pred, strict=True)
+    ]
     assert ranked.gaze_category.notna().all() and "junk" not in " ".join(ranked.log)
 
 
@@ -80,8 +94,7 @@ def test_the_worst_are_one_step_each_in_rank_order(mined):
         assert f"### {r.utterance_id}:" in card
         bold = [x for x in str(text[r.rank][0]).split("\n\n") if x.startswith("**")]
         assert len(bold) == 1 and f"[{r.utterance_id}]" in bold[0]
-        assert f"**▶ {r.rank}** | {Path(r.log).name} | {r.utterance_id} |" in str(
-            listed[r.rank][0])
+        assert f"**▶ {r.rank}** | {Path(r.log).name} | {r.utterance_id} |" in str(listed[r.rank][0])
         end_ns = log.start_ns + round(r.end_s * 1e9)
         frames = [f for f in log.frames(["scene"]) if f.t_ns <= end_ns + 1000]
         assert bytes(np.asarray(scene[r.rank][0], np.uint8)) == frames[-1].data
@@ -92,8 +105,12 @@ def test_the_worst_are_one_step_each_in_rank_order(mined):
 
 def test_bad_options_are_one_line(mined, capsys):
     root, _, _ = mined
-    for args in (["--top", "0"], ["--out", str(root / "x.csv")], ["--save", str(root / "x.txt")],
-                 ["--workers", "-2"]):
+    for args in (
+        ["--top", "0"],
+        ["--out", str(root / "x.csv")],
+        ["--save", str(root / "x.txt")],
+        ["--workers", "-2"],
+    ):
         assert main(["failures", str(root / "logs"), *args]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("error: ") and "\n" not in err

@@ -41,15 +41,16 @@ def _commands(cmd: click.Command, path: tuple[str, ...], ctx: click.Context):
     if isinstance(cmd, click.Group):
         for name in cmd.list_commands(ctx):
             sub = cmd.get_command(ctx, name)
-            yield from _commands(sub, (*path, name), click.Context(sub, info_name=name,
-                                                                   parent=ctx))
+            yield from _commands(sub, (*path, name), click.Context(sub, info_name=name, parent=ctx))
 
 
 def helps() -> dict[str, str]:
     """Command -> its --help text, as click prints it."""
     root = click.Context(cli, info_name="mhri-replay")
-    return {" ".join(("mhri-replay", *path)): cmd.get_help(ctx)
-            for path, cmd, ctx in _commands(cli, (), root)}
+    return {
+        " ".join(("mhri-replay", *path)): cmd.get_help(ctx)
+        for path, cmd, ctx in _commands(cli, (), root)
+    }
 
 
 def examples(text: str) -> list[str]:
@@ -112,8 +113,9 @@ def scratch(tmp_path_factory):
     pkg.mkdir()
     for entry in (REPO / "mhri_replay").iterdir():
         if entry.name in ("sample_logs", "models"):
-            shutil.copytree(entry, pkg / entry.name,
-                            ignore=shutil.ignore_patterns("*.rrd", "__pycache__"))
+            shutil.copytree(
+                entry, pkg / entry.name, ignore=shutil.ignore_patterns("*.rrd", "__pycache__")
+            )
         elif entry.name != "__pycache__":
             (pkg / entry.name).symlink_to(entry)
     (root / "tests").mkdir()
@@ -143,7 +145,7 @@ def test_example_runs_as_written(example, scratch, monkeypatch, capsys):
     argv = shlex.split(example)[1:]
     target = None
     if ">" in argv:
-        argv, target = argv[:argv.index(">")], argv[argv.index(">") + 1]
+        argv, target = argv[: argv.index(">")], argv[argv.index(">") + 1]
     code = main(argv)
     out = capsys.readouterr()
     assert code == 0, f"{example}\n{out.out[-2000:]}\n{out.err[-2000:]}"

@@ -40,8 +40,9 @@ MEMORY_LIMIT = 3 << 30  # virtual memory of a case process: torch and a model ne
 SECRET = "s3cr3t-hunter2"
 
 
-def run_cases(cases: list[dict], folder: Path, timeout: float = 600,
-              memory: int = MEMORY_LIMIT) -> dict[str, dict]:
+def run_cases(
+    cases: list[dict], folder: Path, timeout: float = 600, memory: int = MEMORY_LIMIT
+) -> dict[str, dict]:
     """The cases' results by name, run in one subprocess under the memory limit."""
     folder.mkdir(parents=True, exist_ok=True)
     spec, out = folder / "cases.json", folder / "results.json"
@@ -50,9 +51,15 @@ def run_cases(cases: list[dict], folder: Path, timeout: float = 600,
     def limit() -> None:
         resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
 
-    proc = subprocess.run([sys.executable, str(HERE / "hostile_cli.py"), str(spec), str(out)],
-                          cwd=HERE.parent, preexec_fn=limit, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, "TQDM_DISABLE": "1"})
+    proc = subprocess.run(
+        [sys.executable, str(HERE / "hostile_cli.py"), str(spec), str(out)],
+        cwd=HERE.parent,
+        preexec_fn=limit,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "TQDM_DISABLE": "1"},
+    )
     results = {r["name"]: r for r in json.loads(out.read_text())} if out.exists() else {}
     assert len(results) == len(cases), proc.stderr[-3000:]
     return results
@@ -99,13 +106,15 @@ def world(tmp_path_factory) -> dict:
     # Audio that lies: a rate of 8 kHz with 0.1 s blocks of 48 kHz; a 5-hour gap; one
     # 100 MB block.
     noise = np.random.default_rng(0).normal(0, 800, 4800).astype("<i2").tobytes()
-    w["audio_rate"] = rewrite_log(made, d / "audio_rate.mcap",
-                                  [(T0_NS + k * 100_000_000, noise, 8000) for k in range(30)])
-    w["audio_gap"] = rewrite_log(made, d / "audio_gap.mcap",
-                                 [(T0_NS, noise[:3200], 16000),
-                                  (T0_NS + 5 * 3600 * 10**9, noise[:3200], 16000)])
-    w["audio_block"] = rewrite_log(made, d / "audio_block.mcap",
-                                   [(T0_NS, bytes(100 << 20), 16000)])
+    w["audio_rate"] = rewrite_log(
+        made, d / "audio_rate.mcap", [(T0_NS + k * 100_000_000, noise, 8000) for k in range(30)]
+    )
+    w["audio_gap"] = rewrite_log(
+        made,
+        d / "audio_gap.mcap",
+        [(T0_NS, noise[:3200], 16000), (T0_NS + 5 * 3600 * 10**9, noise[:3200], 16000)],
+    )
+    w["audio_block"] = rewrite_log(made, d / "audio_block.mcap", [(T0_NS, bytes(100 << 20), 16000)])
     w["no_utterances"] = rewrite_log(made, d / "no_utterances.mcap", utterances=False)
     # Files that are not regular.
     for name in ("fifo.txt", "fifo.yml", "fifo.mp4", "fifo.mcap"):
@@ -115,8 +124,10 @@ def world(tmp_path_factory) -> dict:
     people.write_text("id,role,name\nA,human,woman\nB,human,man\nrobot,robot,robot\n")
     w["people"] = people
     vtt = d / "t.vtt"
-    vtt.write_text("WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n\n"
-                   "00:00:02.500 --> 00:00:04.000\n<v B>Hi, how are you?\n")
+    vtt.write_text(
+        "WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n\n"
+        "00:00:02.500 --> 00:00:04.000\n<v B>Hi, how are you?\n"
+    )
     w["vtt"] = vtt
     # Corpus list files.
     (d / "nul.txt").write_text(f"{made.path}\nlogs/a\0b.mcap\n")
@@ -128,17 +139,24 @@ def world(tmp_path_factory) -> dict:
     (d / "secret.txt").symlink_to(secret)
     # ELAN: a 300-digit TIME_VALUE; a parent cycle (UC3 -> xds@UC3 -> UC3).
     eaf = (REAL / "childproject_example.eaf").read_text(encoding="utf-8")
-    (d / "huge_time.eaf").write_text(eaf.replace('TIME_VALUE="3150"', f'TIME_VALUE="{"9" * 300}"'),
-                                     encoding="utf-8")
-    (d / "cycle.eaf").write_text(eaf.replace(
-        'PARTICIPANT="UC3" TIER_ID="UC3"', 'PARENT_REF="xds@UC3" PARTICIPANT="UC3" TIER_ID="UC3"'),
-        encoding="utf-8")
+    (d / "huge_time.eaf").write_text(
+        eaf.replace('TIME_VALUE="3150"', f'TIME_VALUE="{"9" * 300}"'), encoding="utf-8"
+    )
+    (d / "cycle.eaf").write_text(
+        eaf.replace(
+            'PARTICIPANT="UC3" TIER_ID="UC3"',
+            'PARENT_REF="xds@UC3" PARTICIPANT="UC3" TIER_ID="UC3"',
+        ),
+        encoding="utf-8",
+    )
     kids = "".join(f"{s},human,{s}\n" for s in ("CHI", "FA1", "FA2", "UC1", "UC2", "UC3"))
     (d / "kids.csv").write_text("id,role,name\n" + kids)
     # Calibration files.
     cam = {"fx": 500, "fy": 500, "cx": 32, "cy": 24, "position": [0, 0, 1], "look_at": [1, 0, 1]}
-    matrix = "%YAML:1.0\nscene:\n  camera_matrix: !!opencv-matrix\n    {}\n" \
-             "  position: [0, 0, 1]\n  look_at: [1, 0, 1]\n"
+    matrix = (
+        "%YAML:1.0\nscene:\n  camera_matrix: !!opencv-matrix\n    {}\n"
+        "  position: [0, 0, 1]\n  look_at: [1, 0, 1]\n"
+    )
     for name, text in {
         "cal_list.json": "[1, 2, 3]",
         "cal_type.json": json.dumps({"scene": {**cam, "fx": "abc"}}),
@@ -148,25 +166,41 @@ def world(tmp_path_factory) -> dict:
     }.items():
         (d / name).write_text(text)
     # Whisper JSON whose start is a 300-digit integer.
-    (d / "whisper.json").write_text('{"segments": [{"start": ' + "9" * 300 + ', "end": 2.0, '
-                                    '"text": "hello", "speaker": "A"}]}')
+    (d / "whisper.json").write_text(
+        '{"segments": [{"start": ' + "9" * 300 + ', "end": 2.0, "text": "hello", "speaker": "A"}]}'
+    )
     # Model files: a copy of the shipped model, one claiming huge frames, one of 1e30 weights.
     shutil.copy(default_model_path(), d / "m.pt")
     ckpt = torch.load(default_model_path(), map_location="cpu", weights_only=True)
-    torch.save({**ckpt, "frames": {**ckpt["frames"], "frames_per_camera": 32, "width": 512,
-                                   "height": 512}}, d / "huge_frames.pt")
-    torch.save({**ckpt, "model": {k: torch.full_like(v, 1e30) if v.is_floating_point() else v
-                                  for k, v in ckpt["model"].items()}}, d / "weights_1e30.pt")
+    torch.save(
+        {
+            **ckpt,
+            "frames": {**ckpt["frames"], "frames_per_camera": 32, "width": 512, "height": 512},
+        },
+        d / "huge_frames.pt",
+    )
+    torch.save(
+        {
+            **ckpt,
+            "model": {
+                k: torch.full_like(v, 1e30) if v.is_floating_point() else v
+                for k, v in ckpt["model"].items()
+            },
+        },
+        d / "weights_1e30.pt",
+    )
     # Servers: replies an LLM endpoint must not be trusted with.
     w["bad_status"], _ = raw_http_server(b"HTXP/9 what is this\r\n\r\n")
     w["long_header"], _ = raw_http_server(b"HTTP/1.1 200 OK\r\nX-A: " + b"a" * 70_000 + b"\r\n\r\n")
-    w["many_headers"], _ = raw_http_server(b"HTTP/1.1 200 OK\r\n" + b"".join(
-        b"X-%d: 1\r\n" % i for i in range(150)) + b"\r\n")
+    w["many_headers"], _ = raw_http_server(
+        b"HTTP/1.1 200 OK\r\n" + b"".join(b"X-%d: 1\r\n" % i for i in range(150)) + b"\r\n"
+    )
     w["trickle"], _ = raw_http_server(completion('{"respond_to": "none"}'), trickle_s=0.5)
     w["other_host"], w["other_got"] = raw_http_server(completion('{"respond_to": "A"}'))
     w["redirect"], _ = raw_http_server(
         b"HTTP/1.1 302 Found\r\nLocation: http://localhost:%d/v1/chat/completions\r\n"
-        b"Content-Length: 0\r\n\r\n" % w["other_host"])
+        b"Content-Length: 0\r\n\r\n" % w["other_host"]
+    )
     w["good_llm"], _ = raw_http_server(completion('{"respond_to": "none"}'))
     w["silent"], _ = raw_http_server(None)  # an S3 endpoint that never answers
     return w
@@ -175,71 +209,231 @@ def world(tmp_path_factory) -> dict:
 def cli_cases(w: dict) -> list[dict]:
     d, good = w["dir"], str(w["good"])
     imp = ["record", "import", "-p", str(w["people"]), "--blank-video", "64x48@5"]
-    llm = ["eval", str(w["short"]), "--workers", "0", "--llm-model", "m", "--llm-timeout", "3",
-           "--no-llm-cache", "--llm-url"]
+    llm = [
+        "eval",
+        str(w["short"]),
+        "--workers",
+        "0",
+        "--llm-model",
+        "m",
+        "--llm-timeout",
+        "3",
+        "--no-llm-cache",
+        "--llm-url",
+    ]
     return [
         # audio in a log
         case("audio_rate", "record", "transcribe", str(w["audio_rate"]), "-o", str(d / "o1.mcap")),
         case("audio_gap", "record", "transcribe", str(w["audio_gap"]), "-o", str(d / "o2.mcap")),
-        case("audio_block", "record", "transcribe", str(w["audio_block"]), "-o",
-             str(d / "o3.mcap")),
+        case(
+            "audio_block", "record", "transcribe", str(w["audio_block"]), "-o", str(d / "o3.mcap")
+        ),
         # files that are not regular
         case("fifo_list", "eval", str(d / "fifo.txt"), "--workers", "0"),
-        case("fifo_calibration", *imp, "-t", str(w["vtt"]), "--calibration", str(d / "fifo.yml"),
-             "-o", str(d / "o4.mcap")),
-        case("devzero_eaf", "record", "annotate", good, "-a", str(d / "zero.eaf"), "-o",
-             str(d / "o5.mcap")),
-        case("fifo_scene", "record", "import", "-p", str(w["people"]), "--scene",
-             str(d / "fifo.mp4"), "--blank-video", "64x48@5", "-t", str(w["vtt"]), "-o",
-             str(d / "o6.mcap")),
-        case("fifo_train", "train", str(d / "fifo.mcap"), "--out", str(d / "o7.pt"),
-             "--epochs", "1", "--no-progress"),
+        case(
+            "fifo_calibration",
+            *imp,
+            "-t",
+            str(w["vtt"]),
+            "--calibration",
+            str(d / "fifo.yml"),
+            "-o",
+            str(d / "o4.mcap"),
+        ),
+        case(
+            "devzero_eaf",
+            "record",
+            "annotate",
+            good,
+            "-a",
+            str(d / "zero.eaf"),
+            "-o",
+            str(d / "o5.mcap"),
+        ),
+        case(
+            "fifo_scene",
+            "record",
+            "import",
+            "-p",
+            str(w["people"]),
+            "--scene",
+            str(d / "fifo.mp4"),
+            "--blank-video",
+            "64x48@5",
+            "-t",
+            str(w["vtt"]),
+            "-o",
+            str(d / "o6.mcap"),
+        ),
+        case(
+            "fifo_train",
+            "train",
+            str(d / "fifo.mcap"),
+            "--out",
+            str(d / "o7.pt"),
+            "--epochs",
+            "1",
+            "--no-progress",
+        ),
         # corpus list entries
-        *(case(f"list_{n}", "eval", str(d / f"{n}.txt"), "--workers", "0")
-          for n in ("nul", "long", "devzero", "gs")),
+        *(
+            case(f"list_{n}", "eval", str(d / f"{n}.txt"), "--workers", "0")
+            for n in ("nul", "long", "devzero", "gs")
+        ),
         case("uri_devzero", "eval", "file:///dev/zero", "--workers", "0"),
         case("uri_gs", "eval", "gs://bucket/day/", "--workers", "0"),
         # ELAN time values and tier parents
-        case("eaf_huge_time", "record", "import", "-p", str(d / "kids.csv"), "--blank-video",
-             "16x16@1", "-a", str(d / "huge_time.eaf"), "-o", str(d / "o8.mcap")),
-        case("eaf_cycle", "record", "import", "-p", str(d / "kids.csv"), "--blank-video",
-             "16x16@1", "-a", str(d / "cycle.eaf"), "-o", str(d / "o9.mcap")),
+        case(
+            "eaf_huge_time",
+            "record",
+            "import",
+            "-p",
+            str(d / "kids.csv"),
+            "--blank-video",
+            "16x16@1",
+            "-a",
+            str(d / "huge_time.eaf"),
+            "-o",
+            str(d / "o8.mcap"),
+        ),
+        case(
+            "eaf_cycle",
+            "record",
+            "import",
+            "-p",
+            str(d / "kids.csv"),
+            "--blank-video",
+            "16x16@1",
+            "-a",
+            str(d / "cycle.eaf"),
+            "-o",
+            str(d / "o9.mcap"),
+        ),
         # camera calibration files
-        *(case(f"calibration_{n}", *imp, "-t", str(w["vtt"]), "--calibration", str(d / f"cal_{n}"),
-               "-o", str(d / f"cal_{n}.mcap"))
-          for n in ("list.json", "type.json", "count.yml", "20gb.yml", "nosize.yml")),
+        *(
+            case(
+                f"calibration_{n}",
+                *imp,
+                "-t",
+                str(w["vtt"]),
+                "--calibration",
+                str(d / f"cal_{n}"),
+                "-o",
+                str(d / f"cal_{n}.mcap"),
+            )
+            for n in ("list.json", "type.json", "count.yml", "20gb.yml", "nosize.yml")
+        ),
         # the LLM endpoint's replies; a redirect to another host, with a key
-        *(case(f"llm_{n}", *llm, f"http://127.0.0.1:{w[n]}/v1", timeout=120)
-          for n in ("bad_status", "long_header", "many_headers", "trickle")),
-        case("llm_redirect", *llm, f"http://127.0.0.1:{w['redirect']}/v1",
-             MHRI_LLM_API_KEY=SECRET),
+        *(
+            case(f"llm_{n}", *llm, f"http://127.0.0.1:{w[n]}/v1", timeout=120)
+            for n in ("bad_status", "long_header", "many_headers", "trickle")
+        ),
+        case("llm_redirect", *llm, f"http://127.0.0.1:{w['redirect']}/v1", MHRI_LLM_API_KEY=SECRET),
         # output onto an input
-        case("eval_json_onto_model", "eval", good, "--workers", "0", "--model", str(d / "m.pt"),
-             "--json", str(d / "m.pt")),
-        case("train_out_onto_init", "train", good, "--init", str(d / "m.pt"), "--out",
-             str(d / "m.pt"), "--no-progress"),
-        case("train_json_onto_init", "train", good, "--init", str(d / "m.pt"), "--folds", "2",
-             "--json", str(d / "m.pt"), "--no-progress"),
-        case("eval_json_onto_listed_log", "eval", str(d / "listed.txt"), "--workers", "0",
-             "--json", good),
+        case(
+            "eval_json_onto_model",
+            "eval",
+            good,
+            "--workers",
+            "0",
+            "--model",
+            str(d / "m.pt"),
+            "--json",
+            str(d / "m.pt"),
+        ),
+        case(
+            "train_out_onto_init",
+            "train",
+            good,
+            "--init",
+            str(d / "m.pt"),
+            "--out",
+            str(d / "m.pt"),
+            "--no-progress",
+        ),
+        case(
+            "train_json_onto_init",
+            "train",
+            good,
+            "--init",
+            str(d / "m.pt"),
+            "--folds",
+            "2",
+            "--json",
+            str(d / "m.pt"),
+            "--no-progress",
+        ),
+        case(
+            "eval_json_onto_listed_log",
+            "eval",
+            str(d / "listed.txt"),
+            "--workers",
+            "0",
+            "--json",
+            good,
+        ),
         # corpus list file: a symlink to a secret file
         case("list_secret", "eval", str(d / "secret.txt"), "--workers", "0"),
         # an S3 endpoint that accepts the connection and never answers
-        case("s3_silent", "eval", f"s3://bucket/day/s0.mcap?endpoint_override=127.0.0.1:"
-             f"{w['silent']}&scheme=http&region=us-east-1", "--workers", "0",
-             MHRI_REMOTE_TIMEOUT="2", AWS_ACCESS_KEY_ID="x", AWS_SECRET_ACCESS_KEY="y",
-             AWS_EC2_METADATA_DISABLED="true"),
+        case(
+            "s3_silent",
+            "eval",
+            f"s3://bucket/day/s0.mcap?endpoint_override=127.0.0.1:"
+            f"{w['silent']}&scheme=http&region=us-east-1",
+            "--workers",
+            "0",
+            MHRI_REMOTE_TIMEOUT="2",
+            AWS_ACCESS_KEY_ID="x",
+            AWS_SECRET_ACCESS_KEY="y",
+            AWS_EC2_METADATA_DISABLED="true",
+        ),
         # --workers 1000 on this machine
         case("workers_1000", "eval", good, str(w["short"]), "--workers", "1000", timeout=180),
         # training
-        case("train_no_utterances", "train", str(w["no_utterances"]), good, "--out",
-             str(d / "o10.pt"), "--epochs", "1", "--no-progress", timeout=180),
-        case("train_only_empty", "train", str(w["no_utterances"]), "--out", str(d / "o11.pt"),
-             "--epochs", "1", "--no-progress"),
-        case("init_huge_frames", "train", good, "--init", str(d / "huge_frames.pt"), "--out",
-             str(d / "o12.pt"), "--no-progress"),
-        case("init_1e30", "train", good, "--init", str(d / "weights_1e30.pt"), "--out",
-             str(d / "o13.pt"), "--epochs", "1", "--no-progress"),
+        case(
+            "train_no_utterances",
+            "train",
+            str(w["no_utterances"]),
+            good,
+            "--out",
+            str(d / "o10.pt"),
+            "--epochs",
+            "1",
+            "--no-progress",
+            timeout=180,
+        ),
+        case(
+            "train_only_empty",
+            "train",
+            str(w["no_utterances"]),
+            "--out",
+            str(d / "o11.pt"),
+            "--epochs",
+            "1",
+            "--no-progress",
+        ),
+        case(
+            "init_huge_frames",
+            "train",
+            good,
+            "--init",
+            str(d / "huge_frames.pt"),
+            "--out",
+            str(d / "o12.pt"),
+            "--no-progress",
+        ),
+        case(
+            "init_1e30",
+            "train",
+            good,
+            "--init",
+            str(d / "weights_1e30.pt"),
+            "--out",
+            str(d / "o13.pt"),
+            "--epochs",
+            "1",
+            "--no-progress",
+        ),
         # the two old cases
         case("whisper_300_digits", *imp, "-t", str(d / "whisper.json"), "-o", str(d / "o14.mcap")),
         case("save_proc", good, "--save", "/proc/o.rrd"),
@@ -250,13 +444,28 @@ def cli_cases(w: dict) -> list[dict]:
 
 
 def seed_train(w: dict) -> list[str]:
-    return ["train", str(w["good"]), "--out", str(w["dir"] / "seed.pt"), "--epochs", "1",
-            "--no-progress"]
+    return [
+        "train",
+        str(w["good"]),
+        "--out",
+        str(w["dir"] / "seed.pt"),
+        "--epochs",
+        "1",
+        "--no-progress",
+    ]
 
 
 def seed_llm(w: dict) -> list[str]:
-    return ["eval", str(w["good"]), "--workers", "0", "--llm-model", "m", "--llm-url",
-            f"http://127.0.0.1:{w['good_llm']}/v1"]
+    return [
+        "eval",
+        str(w["good"]),
+        "--workers",
+        "0",
+        "--llm-model",
+        "m",
+        "--llm-url",
+        f"http://127.0.0.1:{w['good_llm']}/v1",
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -285,8 +494,12 @@ def test_files_that_are_not_regular_are_one_line(results):
 
 def test_corpus_list_entries_and_uris_are_one_line(results):
     for name in ("list_nul", "list_long"):
-        one_line_error(results[name], "line 2 of the list file is not the path" if name ==
-                       "list_nul" else "line 1 of the list file is not the path")
+        one_line_error(
+            results[name],
+            "line 2 of the list file is not the path"
+            if name == "list_nul"
+            else "line 1 of the list file is not the path",
+        )
     one_line_error(results["list_devzero"], "line 1 of the list file is not the path")
     one_line_error(results["list_gs"], "gs.txt: line 1", "'gs' is not supported")
     one_line_error(results["uri_devzero"], "not a regular file")
@@ -300,19 +513,25 @@ def test_elan_times_and_hierarchy_are_clear_errors(results):
 
 
 def test_calibration_files_are_one_line_without_opencv_errors(results):
-    for name, phrase in (("list.json", "not a map"), ("type.json", "not a number"),
-                         ("count.yml", "9 numbers"), ("20gb.yml", "50000x50000"),
-                         ("nosize.yml", "rows")):
+    for name, phrase in (
+        ("list.json", "not a map"),
+        ("type.json", "not a number"),
+        ("count.yml", "9 numbers"),
+        ("20gb.yml", "50000x50000"),
+        ("nosize.yml", "rows"),
+    ):
         r = results[f"calibration_{name}"]
         one_line_error(r, phrase)
         assert "cv2" not in r["stderr"]
 
 
 def test_bad_llm_replies_are_no_decision_and_the_run_goes_on(results):
-    for name, phrase in (("bad_status", "malformed HTTP reply (BadStatusLine"),
-                         ("long_header", "malformed HTTP reply (LineTooLong"),
-                         ("many_headers", "more than 100 headers"),
-                         ("trickle", "timed out")):
+    for name, phrase in (
+        ("bad_status", "malformed HTTP reply (BadStatusLine"),
+        ("long_header", "malformed HTTP reply (LineTooLong"),
+        ("many_headers", "more than 100 headers"),
+        ("trickle", "timed out"),
+    ):
         r = results[f"llm_{name}"]
         said = goes_on(r, phrase)
         assert len(said) == 4 and all(x.startswith("warning: ") for x in said), said
@@ -329,8 +548,12 @@ def test_a_redirect_is_not_followed_and_the_key_stays(results, world):
 
 def test_no_output_onto_an_input(results, world):
     before = default_model_path().read_bytes()
-    for name in ("eval_json_onto_model", "train_out_onto_init", "train_json_onto_init",
-                 "eval_json_onto_listed_log"):
+    for name in (
+        "eval_json_onto_model",
+        "train_out_onto_init",
+        "train_json_onto_init",
+        "eval_json_onto_listed_log",
+    ):
         one_line_error(results[name], "is also an input")
     assert (world["dir"] / "m.pt").read_bytes() == before
     assert world["good"].stat().st_size > 0
@@ -383,8 +606,9 @@ def _huge_header(entry: bytes) -> bytes:
             data = src.read(info)
             if info.filename == "video.npy":
                 header = io.BytesIO()
-                np.lib.format.write_array_header_1_0(header, {
-                    "descr": "|u1", "fortran_order": False, "shape": (10**6,) * 3})
+                np.lib.format.write_array_header_1_0(
+                    header, {"descr": "|u1", "fortran_order": False, "shape": (10**6,) * 3}
+                )
                 data = header.getvalue() + data[128:]
             dst.writestr(info.filename, data)
     return buf.getvalue()
@@ -398,8 +622,9 @@ def _bomb(size: int = 3 << 30) -> bytes:
     import zlib
 
     header = io.BytesIO()
-    np.lib.format.write_array_header_1_0(header, {"descr": "|u1", "fortran_order": False,
-                                                 "shape": (size,)})
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": "|u1", "fortran_order": False, "shape": (size,)}
+    )
     head = header.getvalue()
     block = bytes(64 << 20)
     n, rest = divmod(size, len(block))
@@ -414,12 +639,38 @@ def _bomb(size: int = 3 << 30) -> bytes:
         crc = zlib.crc32(block, crc)
     crc = zlib.crc32(bytes(rest), crc)
     name, total = b"video.npy", len(head) + size
-    local = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, 0, 0, crc, len(data), total,
-                        len(name), 0) + name
-    central = struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", 20, 20, 0, 8, 0, 0, crc,
-                          len(data), total, len(name), 0, 0, 0, 0, 0, 0) + name
-    end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, 1, 1, len(central),
-                      len(local) + len(data), 0)
+    local = (
+        struct.pack(
+            "<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, 0, 0, crc, len(data), total, len(name), 0
+        )
+        + name
+    )
+    central = (
+        struct.pack(
+            "<4sHHHHHHIIIHHHHHII",
+            b"PK\x01\x02",
+            20,
+            20,
+            0,
+            8,
+            0,
+            0,
+            crc,
+            len(data),
+            total,
+            len(name),
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+        + name
+    )
+    end = struct.pack(
+        "<4sHHHHIIH", b"PK\x05\x06", 0, 0, 1, 1, len(central), len(local) + len(data), 0
+    )
     return local + data + central + end
 
 
@@ -451,17 +702,25 @@ def test_damaged_caches_are_rebuilt_with_one_warning(results, world, tmp_path):
         arrays = {k: z[k] for k in z.files}
     meta = json.loads(str(arrays["meta"]))
     damage = {
-        "truncated": data[:len(data) // 2],
+        "truncated": data[: len(data) // 2],
         "huge_shape": _huge_header(data),
         "wrong_shape": _npz_bytes({**arrays, "timing": arrays["timing"][:, :1]}),
-        "wrong_meta_types": _npz_bytes({**arrays, "meta": np.array(json.dumps(
-            {**meta, "ids": 7, "texts": {"a": 1}}))}),
+        "wrong_meta_types": _npz_bytes(
+            {**arrays, "meta": np.array(json.dumps({**meta, "ids": 7, "texts": {"a": 1}}))}
+        ),
         "deep_meta": _npz_bytes({**arrays, "meta": np.array("[" * 100_000 + "]" * 100_000)}),
         "zip_bomb": _beside(_bomb(), data),
         # well-formed, every value in range, but its labels are not the log's
-        "contradicting_labels": _npz_bytes({**arrays, "speaker": np.where(
-            arrays["speaker"] >= 0, (arrays["speaker"] + 1) % len(meta["ids"]),
-            arrays["speaker"])}),
+        "contradicting_labels": _npz_bytes(
+            {
+                **arrays,
+                "speaker": np.where(
+                    arrays["speaker"] >= 0,
+                    (arrays["speaker"] + 1) % len(meta["ids"]),
+                    arrays["speaker"],
+                ),
+            }
+        ),
     }
     cases = []
     for name, blob in damage.items():
@@ -516,8 +775,9 @@ def test_the_server_holds_its_ground(server):
     ok = json.dumps({"messages": msgs, "max_tokens": 4}).encode()
     js = {"Content-Type": "application/json"}
     # A prompt of about 8k tokens (a body near 1 MB) is refused before generating, at once.
-    long = json.dumps({"messages": [{"role": "user", "content": "word " * 8000}],
-                       "max_tokens": 4}).encode()
+    long = json.dumps(
+        {"messages": [{"role": "user", "content": "word " * 8000}], "max_tokens": 4}
+    ).encode()
     t0 = time.monotonic()
     status, d = _ask(port, long, js)
     assert status == 413 and "tokens" in d["error"]["message"]
@@ -537,16 +797,17 @@ def _trickle(port: int, every_s: float, limit_s: float) -> float:
     """Seconds until the server closes a connection that sends its request a byte every
     ``every_s`` (bounded: gives up after ``limit_s``)."""
     body = json.dumps({"messages": [{"role": "user", "content": "hi"}]}).encode()
-    req = (f"POST /v1/chat/completions HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
-           f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
-           ).encode() + body
+    req = (
+        f"POST /v1/chat/completions HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+        f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+    ).encode() + body
     t0 = time.monotonic()
     with socket.create_connection(("127.0.0.1", port), timeout=limit_s) as s:
         for k in range(len(req)):
             if time.monotonic() - t0 > limit_s:
                 break
             try:
-                s.sendall(req[k:k + 1])
+                s.sendall(req[k : k + 1])
             except OSError:
                 break  # closed by the server
             s.settimeout(every_s)
@@ -572,19 +833,38 @@ def test_the_server_bounds_a_request_however_it_is_sent(server):
     schema: dict = {"type": "string", "enum": [f"v{k}" for k in range(50)]}
     for k in range(150):
         schema = {"type": "object", "properties": {f"p{k}": schema}}
-    body = json.dumps({"messages": [{"role": "user", "content": "hi"}], "max_tokens": 4,
-                       "response_format": {"type": "json_schema",
-                                           "json_schema": {"schema": schema}}}).encode()
+    body = json.dumps(
+        {
+            "messages": [{"role": "user", "content": "hi"}],
+            "max_tokens": 4,
+            "response_format": {"type": "json_schema", "json_schema": {"schema": schema}},
+        }
+    ).encode()
     t0 = time.monotonic()
     status, d = _ask(port, body, {"Content-Type": "application/json"})
     assert status == 400 and time.monotonic() - t0 < 10, (status, d)
-    enum = json.dumps({"messages": [{"role": "user", "content": "hi"}], "max_tokens": 4,
-                       "response_format": {"type": "json_schema", "json_schema": {"schema": {
-                           "type": "string", "enum": [f"v{k}" for k in range(5000)]}}}})
+    enum = json.dumps(
+        {
+            "messages": [{"role": "user", "content": "hi"}],
+            "max_tokens": 4,
+            "response_format": {
+                "type": "json_schema",
+                "json_schema": {
+                    "schema": {"type": "string", "enum": [f"v{k}" for k in range(5000)]}
+                },
+            },
+        }
+    )
     assert _ask(port, enum.encode(), {"Content-Type": "application/json"})[0] == 413
     msgs = [{"role": "user", "content": "Whom do you answer?"}]
-    assert _ask(port, json.dumps({"messages": msgs, "max_tokens": 4}).encode(),
-                {"Content-Type": "application/json"})[0] == 200
+    assert (
+        _ask(
+            port,
+            json.dumps({"messages": msgs, "max_tokens": 4}).encode(),
+            {"Content-Type": "application/json"},
+        )[0]
+        == 200
+    )
 
 
 # --- the one opener -------------------------------------------------------------------------
@@ -610,8 +890,9 @@ def test_the_opener_bounds_every_read(tmp_path):
 
 
 # --- the fourth round: weights files, face topics, Whisper folders, video, the race ----------
-def _weights_with(path: Path, meta_change=None, arrays_change=None, raw_meta: str | None = None
-                  ) -> Path:
+def _weights_with(
+    path: Path, meta_change=None, arrays_change=None, raw_meta: str | None = None
+) -> Path:
     """A copy of the shipped weights-only file with its metadata or arrays changed."""
     from safetensors import safe_open
     from safetensors.numpy import save_file
@@ -642,7 +923,6 @@ def round4(tmp_path_factory) -> dict:
     """The fourth round's hostile files."""
     from hostile import face_message
 
-
     d = tmp_path_factory.mktemp("round4")
     w: dict = {"dir": d}
     made = write_log(d / "good.mcap", seconds=4)
@@ -652,48 +932,92 @@ def round4(tmp_path_factory) -> dict:
     box = [(10.0, 10.0), (30.0, 10.0), (30.0, 30.0), (10.0, 30.0)]
     marks = [(15.0, 15.0), (25.0, 15.0), (20.0, 20.0), (16.0, 26.0), (24.0, 26.0)]
     # 2: landmarks at +-1e308 (finite, but the head pose overflows); values at the bound
-    w["faces_1e308"] = rewrite_log(made, d / "faces_1e308.mcap", faces=[
-        ("scene", mid, face_message(mid, box, "A", [(1e308, -1e308)] * 5))])
-    w["faces_edge"] = rewrite_log(made, d / "faces_edge.mcap", faces=[
-        ("scene", mid + k, face_message(mid + k, [(-16000.0, -16000.0), (16000.0, -16000.0),
-                                                  (16000.0, 16000.0), (-16000.0, 16000.0)],
-                                        "A", [(16000.0, -16000.0)] * 5)) for k in range(3)])
+    w["faces_1e308"] = rewrite_log(
+        made,
+        d / "faces_1e308.mcap",
+        faces=[("scene", mid, face_message(mid, box, "A", [(1e308, -1e308)] * 5))],
+    )
+    w["faces_edge"] = rewrite_log(
+        made,
+        d / "faces_edge.mcap",
+        faces=[
+            (
+                "scene",
+                mid + k,
+                face_message(
+                    mid + k,
+                    [
+                        (-16000.0, -16000.0),
+                        (16000.0, -16000.0),
+                        (16000.0, 16000.0),
+                        (-16000.0, 16000.0),
+                    ],
+                    "A",
+                    [(16000.0, -16000.0)] * 5,
+                ),
+            )
+            for k in range(3)
+        ],
+    )
     # 5: 30,000 faces messages in one utterance (a 4 MB log)
     one = face_message(mid, box, "A", marks)
-    w["faces_many"] = rewrite_log(made, d / "faces_many.mcap", faces=[
-        ("scene", u.start_ns + k * 20_000, one) for k in range(30_000)])
+    w["faces_many"] = rewrite_log(
+        made,
+        d / "faces_many.mcap",
+        faces=[("scene", u.start_ns + k * 20_000, one) for k in range(30_000)],
+    )
     # 5: frames of 8000x8000 (inside the 8192 limit a side) replayed as H.264
     big = _jpeg_of(8000, 8000)
-    cams = tuple(dataclasses.replace(c, width=8000, height=8000, cx=4000, cy=4000)
-                 for c in made.info.cameras)
+    cams = tuple(
+        dataclasses.replace(c, width=8000, height=8000, cx=4000, cy=4000) for c in made.info.cameras
+    )
     info = dataclasses.replace(made.info, cameras=cams)
     w["frames_8000"] = rewrite_log(
-        type(made)(made.path, info, [(c, t, big) for c, t, _ in made.frames],
-                   made.utterances, made.annotations, []), d / "frames_8000.mcap")
+        type(made)(
+            made.path,
+            info,
+            [(c, t, big) for c, t, _ in made.frames],
+            made.utterances,
+            made.annotations,
+            [],
+        ),
+        d / "frames_8000.mcap",
+    )
     # 1: a planted 'default' in the working folder: a checkpoint, a FIFO, a folder
     for name in ("planted", "fifo", "folder", "clean"):
         (d / name).mkdir()
     ckpt = torch.load(default_model_path(), map_location="cpu", weights_only=True)
-    torch.save({**ckpt, "model": {k: torch.zeros_like(v) for k, v in ckpt["model"].items()}},
-               d / "planted" / "default")
+    torch.save(
+        {**ckpt, "model": {k: torch.zeros_like(v) for k, v in ckpt["model"].items()}},
+        d / "planted" / "default",
+    )
     os.mkfifo(d / "fifo" / "default")
     (d / "folder" / "default").mkdir()
     # 2, 6, 7: weights files
-    _weights_with(d / "w_3e38.safetensors",
-                  arrays_change=lambda a: a.__setitem__("step.w_feat1",
-                                                        np.full_like(a["step.w_feat1"], 3e38)))
+    _weights_with(
+        d / "w_3e38.safetensors",
+        arrays_change=lambda a: a.__setitem__(
+            "step.w_feat1", np.full_like(a["step.w_feat1"], 3e38)
+        ),
+    )
     _weights_with(d / "w_deep.safetensors", raw_meta="[" * 100_000 + "]" * 100_000)
-    _weights_with(d / "w_hashed.safetensors",
-                  meta_change=lambda m: m.__setitem__("text_encoder", "hashed:" + "9" * 5000))
-    _weights_with(d / "w_name.safetensors",
-                  meta_change=lambda m: m.__setitem__("name", "\x1b]0;pwned\x07\nINJECTED \x1b[2J"))
+    _weights_with(
+        d / "w_hashed.safetensors",
+        meta_change=lambda m: m.__setitem__("text_encoder", "hashed:" + "9" * 5000),
+    )
+    _weights_with(
+        d / "w_name.safetensors",
+        meta_change=lambda m: m.__setitem__("name", "\x1b]0;pwned\x07\nINJECTED \x1b[2J"),
+    )
     # 4: Whisper folders (the packaged model's files, damaged)
     from importlib.util import find_spec
 
     from mhri_replay.recorders.asr import PACKAGED_WHISPER
 
-    pkg = Path(next(iter(find_spec(PACKAGED_WHISPER["whisper-base"][1])
-                         .submodule_search_locations))) / "data"
+    pkg = (
+        Path(next(iter(find_spec(PACKAGED_WHISPER["whisper-base"][1]).submodule_search_locations)))
+        / "data"
+    )
     for name in ("fw_fifo", "fw_notok", "fw_deep", "hf_deep", "hf_sparse"):
         (d / name).mkdir()
         for f in pkg.glob("*.json"):
@@ -731,25 +1055,44 @@ def round4_cases(w: dict) -> list[dict]:
     tr = ["record", "transcribe", str(w["audio_log"]), "-o"]
     return [
         # 1
-        {**case("planted_default", *ev, "--predictions", str(d / "p_planted.csv")),
-         "cwd": str(d / "planted")},
-        {**case("clean_default", *ev, "--predictions", str(d / "p_clean.csv")),
-         "cwd": str(d / "clean")},
+        {
+            **case("planted_default", *ev, "--predictions", str(d / "p_planted.csv")),
+            "cwd": str(d / "planted"),
+        },
+        {
+            **case("clean_default", *ev, "--predictions", str(d / "p_clean.csv")),
+            "cwd": str(d / "clean"),
+        },
         {**case("fifo_default", *ev), "cwd": str(d / "fifo")},
         {**case("folder_default", *ev), "cwd": str(d / "folder")},
         {**case("dot_slash_fifo", *ev, "--model", "./default"), "cwd": str(d / "fifo")},
         case("unknown_bundled", *ev, "--model", "nosuchmodel"),
         # 2
         case("faces_1e308", "eval", str(w["faces_1e308"]), "--workers", "0"),
-        case("faces_edge", "eval", str(w["faces_edge"]), "--workers", "0", "--predictions",
-             str(d / "p_edge.csv")),
+        case(
+            "faces_edge",
+            "eval",
+            str(w["faces_edge"]),
+            "--workers",
+            "0",
+            "--predictions",
+            str(d / "p_edge.csv"),
+        ),
         case("weights_3e38", *ev, "--model", str(d / "w_3e38.safetensors")),
         # 5
         case("faces_many", "eval", str(w["faces_many"]), "--workers", "0", timeout=120),
-        case("faces_many_replay", str(w["faces_many"]), "--save", str(d / "o_many.rrd"),
-             timeout=120),
-        case("frames_8000_video", str(w["frames_8000"]), "--cameras", "video", "--save",
-             str(d / "o8000.rrd"), timeout=120),
+        case(
+            "faces_many_replay", str(w["faces_many"]), "--save", str(d / "o_many.rrd"), timeout=120
+        ),
+        case(
+            "frames_8000_video",
+            str(w["frames_8000"]),
+            "--cameras",
+            "video",
+            "--save",
+            str(d / "o8000.rrd"),
+            timeout=120,
+        ),
         # 6
         case("weights_deep", *ev, "--model", str(d / "w_deep.safetensors")),
         case("weights_hashed", *ev, "--model", str(d / "w_hashed.safetensors")),
@@ -757,15 +1100,40 @@ def round4_cases(w: dict) -> list[dict]:
         # 7
         case("weights_name", *ev, "--model", str(d / "w_name.safetensors")),
         # 4
-        *(case(f"whisper_{n}", *tr, str(d / f"o_{n}.mcap"), "--engine",
-               f"{'faster-whisper' if n.startswith('fw') else 'whisper'}:{d / n}")
-          for n in ("fw_fifo", "fw_notok", "fw_deep", "hf_deep", "hf_sparse")),
+        *(
+            case(
+                f"whisper_{n}",
+                *tr,
+                str(d / f"o_{n}.mcap"),
+                "--engine",
+                f"{'faster-whisper' if n.startswith('fw') else 'whisper'}:{d / n}",
+            )
+            for n in ("fw_fifo", "fw_notok", "fw_deep", "hf_deep", "hf_sparse")
+        ),
         # 10
-        case("dialogue_key", "record", "import", "-p", str(w["people"]), "--blank-video",
-             "16x16@1", "-t", str(d / "key.txt"), "-o", str(d / "o_key.mcap")),
+        case(
+            "dialogue_key",
+            "record",
+            "import",
+            "-p",
+            str(w["people"]),
+            "--blank-video",
+            "16x16@1",
+            "-t",
+            str(d / "key.txt"),
+            "-o",
+            str(d / "o_key.mcap"),
+        ),
         # 11
-        case("inplace", "record", "annotate", str(d / "inplace.mcap"), "-t", str(w["vtt"]),
-             "--in-place"),
+        case(
+            "inplace",
+            "record",
+            "annotate",
+            str(d / "inplace.mcap"),
+            "-t",
+            str(w["vtt"]),
+            "--in-place",
+        ),
     ]
 
 
@@ -779,8 +1147,10 @@ def results4(round4, tmp_path_factory) -> dict[str, dict]:
     # threads reserve more address space than 3 GB leaves them beside torch).
     alone = [c for c in cases if c["name"] == "frames_8000_video"]
     rest = [c for c in cases if c not in alone]
-    return {**run_cases(rest, tmp_path_factory.mktemp("run4")),
-            **run_cases(alone, tmp_path_factory.mktemp("run4v"), memory=4 << 30)}
+    return {
+        **run_cases(rest, tmp_path_factory.mktemp("run4")),
+        **run_cases(alone, tmp_path_factory.mktemp("run4v"), memory=4 << 30),
+    }
 
 
 def _response_p(path: Path) -> np.ndarray:
@@ -789,8 +1159,13 @@ def _response_p(path: Path) -> np.ndarray:
     with open(path, newline="") as f:
         # a row an utterance and method: the model's scored rows (the rules beside it give
         # decisions without probabilities)
-        return np.array([float(r["response_p"]) for r in csv.DictReader(f)
-                         if r["scored"] == "True" and r["response_p"] != ""])
+        return np.array(
+            [
+                float(r["response_p"])
+                for r in csv.DictReader(f)
+                if r["scored"] == "True" and r["response_p"] != ""
+            ]
+        )
 
 
 def test_a_bundled_name_is_never_a_file_of_the_working_folder(results4, round4):
@@ -801,8 +1176,10 @@ def test_a_bundled_name_is_never_a_file_of_the_working_folder(results4, round4):
     # the planted checkpoint (all weights zero) would predict otherwise
     planted, clean = _response_p(d / "p_planted.csv"), _response_p(d / "p_clean.csv")
     assert len(clean) and np.array_equal(planted, clean)
-    scores = [[line.split()[:8] for line in results4[n]["stdout"].splitlines()[:5]]
-              for n in ("planted_default", "clean_default")]
+    scores = [
+        [line.split()[:8] for line in results4[n]["stdout"].splitlines()[:5]]
+        for n in ("planted_default", "clean_default")
+    ]
     assert scores[0] == scores[1], scores
     one_line_error(results4["dot_slash_fifo"], "FIFO")
     one_line_error(results4["unknown_bundled"], "nor a bundled model", "./NAME")
@@ -886,9 +1263,18 @@ def test_the_whisper_cache_is_rebuilt_with_one_warning(round4, tmp_path, monkeyp
             os.utime(f / "model.bin", ns=(st.st_atime_ns, st.st_mtime_ns))  # hide it
         else:
             os.truncate(f / "model.bin", 1000)
-        cases.append(case(name, "record", "transcribe", str(round4["audio_log"]), "-o",
-                          str(tmp_path / f"o_{name}.mcap"), MHRI_CACHE=str(cache),
-                          timeout=300))
+        cases.append(
+            case(
+                name,
+                "record",
+                "transcribe",
+                str(round4["audio_log"]),
+                "-o",
+                str(tmp_path / f"o_{name}.mcap"),
+                MHRI_CACHE=str(cache),
+                timeout=300,
+            )
+        )
     second = run_cases(cases, tmp_path / "second")
     for name in ("fifo", "model_bin", "cut"):
         said = goes_on(second[name], "damaged Whisper cache")
@@ -905,9 +1291,11 @@ def test_a_path_swapped_for_a_fifo_never_hangs(round4, tmp_path):
     from mhri_replay.model.checkpoint import default_weights_path
 
     d = tmp_path
-    swapped = {"model.safetensors": default_weights_path().read_bytes(),
-               "good.mcap": round4["good"].read_bytes(),
-               "scene.avi": _avi(d / "made.avi")}
+    swapped = {
+        "model.safetensors": default_weights_path().read_bytes(),
+        "good.mcap": round4["good"].read_bytes(),
+        "scene.avi": _avi(d / "made.avi"),
+    }
     for name, data in swapped.items():
         (d / f"real.{name}").write_bytes(data)
         shutil.copy(d / f"real.{name}", d / name)
@@ -926,13 +1314,47 @@ def test_a_path_swapped_for_a_fifo_never_hangs(round4, tmp_path):
 
     cases = []
     for k in range(6):
-        cases.append(case(f"weights_{k}", "eval", str(round4["good"]), "--workers", "0",
-                          "--model", str(d / "model.safetensors"), timeout=60))
-        cases.append(case(f"annotate_{k}", "record", "annotate", str(d / "good.mcap"), "-t",
-                          str(round4["vtt"]), "-o", str(d / f"a{k}.mcap"), timeout=60))
-        cases.append(case(f"scene_{k}", "record", "import", "-p", str(round4["people"]),
-                          "--scene", str(d / "scene.avi"), "-t", str(round4["vtt"]), "-o",
-                          str(d / f"s{k}.mcap"), timeout=60))
+        cases.append(
+            case(
+                f"weights_{k}",
+                "eval",
+                str(round4["good"]),
+                "--workers",
+                "0",
+                "--model",
+                str(d / "model.safetensors"),
+                timeout=60,
+            )
+        )
+        cases.append(
+            case(
+                f"annotate_{k}",
+                "record",
+                "annotate",
+                str(d / "good.mcap"),
+                "-t",
+                str(round4["vtt"]),
+                "-o",
+                str(d / f"a{k}.mcap"),
+                timeout=60,
+            )
+        )
+        cases.append(
+            case(
+                f"scene_{k}",
+                "record",
+                "import",
+                "-p",
+                str(round4["people"]),
+                "--scene",
+                str(d / "scene.avi"),
+                "-t",
+                str(round4["vtt"]),
+                "-o",
+                str(d / f"s{k}.mcap"),
+                timeout=60,
+            )
+        )
     t = threading.Thread(target=swap, daemon=True)
     t.start()
     try:
@@ -963,7 +1385,7 @@ ESC = "\x1b]0;pwned\x07"  # sets a terminal's title
 FORGED = "\nFORGED 1 row"  # a newline that would start a table row of its own
 FORMULA = "=cmd|' /C calc'!A0"
 
-PLUGIN = '''
+PLUGIN = """
 from mhri_replay.engine.methods import decision
 
 
@@ -1029,7 +1451,7 @@ class Stranger(Base):
     def predictions(self, log):
         utts, _ = log.labels()
         return [decision(u.id, i, ("robot",)) for i, u in enumerate(utts)]
-'''
+"""
 
 
 def _table(path: Path, made, edit=None, fmt: str = "csv") -> Path:
@@ -1037,9 +1459,17 @@ def _table(path: Path, made, edit=None, fmt: str = "csv") -> Path:
     ``edit(rows)``."""
     import pandas as pd
 
-    rows = [{"session": made.info.session_id, "utterance_id": u.id, "response_pred": "none",
-             "response_probs": json.dumps({"none": 0.7, "A": 0.2, "B": 0.1}),
-             "model_seconds": 0.01, "total_seconds": 0.02} for u in made.utterances]
+    rows = [
+        {
+            "session": made.info.session_id,
+            "utterance_id": u.id,
+            "response_pred": "none",
+            "response_probs": json.dumps({"none": 0.7, "A": 0.2, "B": 0.1}),
+            "model_seconds": 0.01,
+            "total_seconds": 0.02,
+        }
+        for u in made.utterances
+    ]
     if edit:
         edit(rows)
     df = pd.DataFrame(rows)
@@ -1054,8 +1484,11 @@ def _crafted(made, path: Path) -> Path:
     """``made`` with a crafted session id, metadata value, utterance ids and texts."""
     from mhri_replay.logs.format import Utterance  # noqa: F401 - the records replaced
 
-    info = dataclasses.replace(made.info, session_id="s" + ESC + FORGED,
-                               extra={**made.info.extra, "site": "lab" + ESC + FORGED})
+    info = dataclasses.replace(
+        made.info,
+        session_id="s" + ESC + FORGED,
+        extra={**made.info.extra, "site": "lab" + ESC + FORGED},
+    )
     utts, anns = [], {}
     for k, u in enumerate(made.utterances):
         uid = f"u{k}{ESC}" if k % 2 else u.id
@@ -1086,10 +1519,18 @@ def round5(tmp_path_factory) -> dict:
         f.truncate(1 << 30)  # 1 GiB, sparse
     (d / "wide.csv").write_text(",".join(f"c{k}" for k in range(5000)) + "\n")
     big = "x" * (1 << 20)  # one megabyte, 2,000 times: a dictionary page and indices
-    pq.write_table(pa.table({"session": [made.info.session_id] * 2000,
-                             "utterance_id": [f"u{k}" for k in range(2000)],
-                             "response_pred": pa.array([big] * 2000).dictionary_encode()}),
-                   d / "bomb.parquet", compression="zstd", use_dictionary=True)
+    pq.write_table(
+        pa.table(
+            {
+                "session": [made.info.session_id] * 2000,
+                "utterance_id": [f"u{k}" for k in range(2000)],
+                "response_pred": pa.array([big] * 2000).dictionary_encode(),
+            }
+        ),
+        d / "bomb.parquet",
+        compression="zstd",
+        use_dictionary=True,
+    )
     w["bomb_size"] = (d / "bomb.parquet").stat().st_size
     # 6, 7: impossible values
     first = lambda key, value: lambda rows: rows[1].__setitem__(key, value)  # noqa: E731
@@ -1113,8 +1554,7 @@ def round5(tmp_path_factory) -> dict:
     # 10: a video that states 100,000 frames a second
     import cv2
 
-    vw = cv2.VideoWriter(str(d / "fast.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 100_000,
-                         (64, 48))
+    vw = cv2.VideoWriter(str(d / "fast.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 100_000, (64, 48))
     for i in range(20):
         vw.write(np.full((48, 64, 3), i * 8, np.uint8))
     vw.release()
@@ -1125,23 +1565,38 @@ def round5(tmp_path_factory) -> dict:
     from hostile import face_message
 
     u = made.utterances[1]
-    one = face_message(u.start_ns, [(4.0, 4.0), (20.0, 4.0), (20.0, 20.0), (4.0, 20.0)], "A",
-                       [(10.0, 10.0)] * 5)
-    w["faces_100k"] = rewrite_log(made, d / "faces_100k.mcap", faces=[
-        ("scene", u.start_ns + k * 2_000, one) for k in range(100_000)])
+    one = face_message(
+        u.start_ns, [(4.0, 4.0), (20.0, 4.0), (20.0, 20.0), (4.0, 20.0)], "A", [(10.0, 10.0)] * 5
+    )
+    w["faces_100k"] = rewrite_log(
+        made,
+        d / "faces_100k.mcap",
+        faces=[("scene", u.start_ns + k * 2_000, one) for k in range(100_000)],
+    )
     # 1, 3, 4, 12: endpoints
     w["escape_llm"], _ = raw_http_server(
         b"HTTP/1.1 500 " + ESC.encode() + b"\r\nContent-Type: text/plain\r\nContent-Length: 30"
-        b"\r\nConnection: close\r\n\r\n" + (ESC + "\nFORGED body...").encode()[:30])
+        b"\r\nConnection: close\r\n\r\n" + (ESC + "\nFORGED body...").encode()[:30]
+    )
     w["silent"], _ = raw_http_server(None)
     w["counting"], w["counted"] = raw_http_server(completion('{"respond_to": "none"}'))
-    w["secret_llm"], w["secret_got"] = raw_http_server(b"HTTP/1.1 503 Busy\r\nContent-Length: 0"
-                                                       b"\r\nConnection: close\r\n\r\n")
-    body = json.dumps({"choices": [{"index": 0, "message": {
-        "role": "assistant", "content": '{"respond_to": "none"}'}}]}).encode()
+    w["secret_llm"], w["secret_got"] = raw_http_server(
+        b"HTTP/1.1 503 Busy\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+    )
+    body = json.dumps(
+        {
+            "choices": [
+                {"index": 0, "message": {"role": "assistant", "content": '{"respond_to": "none"}'}}
+            ]
+        }
+    ).encode()
     w["slow_body"], _ = _headers_then_trickle(
         b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: "
-        + str(len(body)).encode() + b"\r\nConnection: close\r\n\r\n", body, 0.5)
+        + str(len(body)).encode()
+        + b"\r\nConnection: close\r\n\r\n",
+        body,
+        0.5,
+    )
     return w
 
 
@@ -1181,61 +1636,170 @@ def round5_cases(w: dict) -> list[dict]:
     plug = str(d / "plugins")
 
     def py(name: str, *argv: str, cls: str) -> dict:
-        return {**case(name, *argv, "--model", f"python:hostile_plugins:{cls}"),
-                "pythonpath": [plug]}
+        return {
+            **case(name, *argv, "--model", f"python:hostile_plugins:{cls}"),
+            "pythonpath": [plug],
+        }
 
     return [
         # 1: escapes from a log and from a peer
-        case("esc_failures", "failures", crafted, "--workers", "0", "--model", "rule:never",
-             "--by", "site"),
-        case("esc_diff", "diff", crafted, "--model", "rule:never", "--model", "rule:text",
-             "--save", str(d / "o_diff.rrd"), "--by", "site"),
+        case(
+            "esc_failures",
+            "failures",
+            crafted,
+            "--workers",
+            "0",
+            "--model",
+            "rule:never",
+            "--by",
+            "site",
+        ),
+        case(
+            "esc_diff",
+            "diff",
+            crafted,
+            "--model",
+            "rule:never",
+            "--model",
+            "rule:text",
+            "--save",
+            str(d / "o_diff.rrd"),
+            "--by",
+            "site",
+        ),
         case("esc_eval_by", "eval", crafted, "--workers", "0", "--by", "site"),
-        case("esc_llm", *ev, "--llm-url", url.format(w["escape_llm"]), "--llm-model", "m",
-             "--no-llm-cache", "--llm-timeout", "5"),
+        case(
+            "esc_llm",
+            *ev,
+            "--llm-url",
+            url.format(w["escape_llm"]),
+            "--llm-model",
+            "m",
+            "--no-llm-cache",
+            "--llm-timeout",
+            "5",
+        ),
         # 2: formulas into every CSV writer; and back
-        case("csv_eval", "eval", crafted, "--workers", "0", "--predictions",
-             str(d / "o_eval.csv")),
-        case("csv_replay", crafted, "--export", str(d / "o_replay.csv"), "--save",
-             str(d / "o_replay.rrd"), "--cameras", "jpeg"),
-        case("csv_export", "record", "export", crafted, "--to", "csv", "-o",
-             str(d / "o_export.csv")),
+        case("csv_eval", "eval", crafted, "--workers", "0", "--predictions", str(d / "o_eval.csv")),
+        case(
+            "csv_replay",
+            crafted,
+            "--export",
+            str(d / "o_replay.csv"),
+            "--save",
+            str(d / "o_replay.rrd"),
+            "--cameras",
+            "jpeg",
+        ),
+        case(
+            "csv_export", "record", "export", crafted, "--to", "csv", "-o", str(d / "o_export.csv")
+        ),
         # 3: --model llm:URL#MODEL takes --llm-timeout and --no-llm-cache
-        case("llm_timeout", *ev, "--model", f"llm:{url.format(w['silent'])}#m",
-             "--llm-timeout", "2", "--no-llm-cache", timeout=120),
+        case(
+            "llm_timeout",
+            *ev,
+            "--model",
+            f"llm:{url.format(w['silent'])}#m",
+            "--llm-timeout",
+            "2",
+            "--no-llm-cache",
+            timeout=120,
+        ),
         case("llm_cache_seed", *ev, "--model", f"llm:{url.format(w['counting'])}#m"),
-        case("llm_no_cache", *ev, "--model", f"llm:{url.format(w['counting'])}#m",
-             "--no-llm-cache"),
+        case(
+            "llm_no_cache", *ev, "--model", f"llm:{url.format(w['counting'])}#m", "--no-llm-cache"
+        ),
         # 4: credentials in the URL
-        case("llm_secret", *ev, "--model",
-             f"llm:http://user:{SECRET}@127.0.0.1:{w['secret_llm']}/v1#m", "--json",
-             str(d / "o_secret.json"), MHRI_CACHE=str(d / "cache_secret")),
+        case(
+            "llm_secret",
+            *ev,
+            "--model",
+            f"llm:http://user:{SECRET}@127.0.0.1:{w['secret_llm']}/v1#m",
+            "--json",
+            str(d / "o_secret.json"),
+            MHRI_CACHE=str(d / "cache_secret"),
+        ),
         # 5: tables
-        *(case(f"table_{n}", *ev, "--model", f"predictions:{d / n}")
-          for n in ("fifo.csv", "folder.parquet", "zero.csv", "sparse.csv", "wide.csv",
-                    "bomb.parquet")),
+        *(
+            case(f"table_{n}", *ev, "--model", f"predictions:{d / n}")
+            for n in (
+                "fifo.csv",
+                "folder.parquet",
+                "zero.csv",
+                "sparse.csv",
+                "wide.csv",
+                "bomb.parquet",
+            )
+        ),
         # 6, 7: impossible values; --json of a method without probabilities
-        *(case(f"values_{n}", *ev, "--model", f"predictions:{d / f't_{n}.csv'}")
-          for n in ("nan", "inf", "negative", "huge", "sum", "timing", "twice", "robot",
-                    "deep")),
+        *(
+            case(f"values_{n}", *ev, "--model", f"predictions:{d / f't_{n}.csv'}")
+            for n in ("nan", "inf", "negative", "huge", "sum", "timing", "twice", "robot", "deep")
+        ),
         case("json_valid", *ev, "--model", "rule:never", "--json", str(d / "o_valid.json")),
         # 8, 9: python: methods
-        *(py(f"py_{cls}", *ev, cls=cls)
-          for cls in ("CheckRaises", "ReportRaises", "NameRaises", "WrongTypes", "Short",
-                      "Unknown", "Twice", "Stranger")),
+        *(
+            py(f"py_{cls}", *ev, cls=cls)
+            for cls in (
+                "CheckRaises",
+                "ReportRaises",
+                "NameRaises",
+                "WrongTypes",
+                "Short",
+                "Unknown",
+                "Twice",
+                "Stranger",
+            )
+        ),
         py("py_notes_json", *ev, "--json", str(d / "o_notes.json"), cls="Notes"),
-        py("py_notes_replay", good, "--save", str(d / "o_notes.rrd"), "--cameras", "jpeg",
-           cls="Notes"),
+        py(
+            "py_notes_replay",
+            good,
+            "--save",
+            str(d / "o_notes.rrd"),
+            "--cameras",
+            "jpeg",
+            cls="Notes",
+        ),
         # 10: a video of 100,000 frames a second
-        case("video_100k_fps", "record", "import", "-p", str(w["people"]), "--scene",
-             str(d / "fast.avi"), "--blank-video", "64x48@5", "-t", str(w["vtt"]), "-o",
-             str(d / "o_fast.mcap"), "--force"),
+        case(
+            "video_100k_fps",
+            "record",
+            "import",
+            "-p",
+            str(w["people"]),
+            "--scene",
+            str(d / "fast.avi"),
+            "--blank-video",
+            "64x48@5",
+            "-t",
+            str(w["vtt"]),
+            "-o",
+            str(d / "o_fast.mcap"),
+            "--force",
+        ),
         # 12: 20 methods without --save; a body cut at the deadline
-        {**case("diff_20", "diff", good, *(a for _ in range(20)
-                                          for a in ("--model", "rule:majority"))),
-         "cwd": str(d)},
-        case("llm_slow_body", *ev, "--llm-url", url.format(w["slow_body"]), "--llm-model",
-             "m", "--no-llm-cache", "--llm-timeout", "3", timeout=120),
+        {
+            **case(
+                "diff_20",
+                "diff",
+                good,
+                *(a for _ in range(20) for a in ("--model", "rule:majority")),
+            ),
+            "cwd": str(d),
+        },
+        case(
+            "llm_slow_body",
+            *ev,
+            "--llm-url",
+            url.format(w["slow_body"]),
+            "--llm-model",
+            "m",
+            "--no-llm-cache",
+            "--llm-timeout",
+            "3",
+            timeout=120,
+        ),
         # 13: 100,000 faces messages
         case("faces_100k", "eval", str(w["faces_100k"]), "--workers", "0"),
     ]
@@ -1276,8 +1840,7 @@ def test_what_a_log_or_a_peer_says_is_printed_printable(results5):
     assert len(said) >= 4 and all(x.startswith("warning: ") for x in said), said
 
 
-def test_no_csv_writer_writes_a_formula_and_import_reads_the_text_back(results5, round5,
-                                                                       tmp_path):
+def test_no_csv_writer_writes_a_formula_and_import_reads_the_text_back(results5, round5, tmp_path):
     import csv
 
     d = round5["dir"]
@@ -1287,12 +1850,30 @@ def test_no_csv_writer_writes_a_formula_and_import_reads_the_text_back(results5,
     for out in ("o_eval.csv", "o_replay.csv", "o_export.csv"):
         with open(d / out, newline="", encoding="utf-8") as f:
             cells = [c for row in csv.reader(f) for c in row]
-        assert cells and not [c for c in cells if c[:1] in ("=", "+", "@", "\t", "\r")
-                              or (c[:1] == "-" and not _number(c))], (out, cells[:40])
+        assert cells and not [
+            c
+            for c in cells
+            if c[:1] in ("=", "+", "@", "\t", "\r") or (c[:1] == "-" and not _number(c))
+        ], (out, cells[:40])
     # the export imports back to the same texts (the neutralising undone)
-    again = run_cases([case("import_back", "record", "import", "-p", str(round5["people"]),
-                            "--blank-video", "64x48@5", "-a", str(d / "o_export.csv"),
-                            "-o", str(tmp_path / "again.mcap"))], tmp_path / "run")
+    again = run_cases(
+        [
+            case(
+                "import_back",
+                "record",
+                "import",
+                "-p",
+                str(round5["people"]),
+                "--blank-video",
+                "64x48@5",
+                "-a",
+                str(d / "o_export.csv"),
+                "-o",
+                str(tmp_path / "again.mcap"),
+            )
+        ],
+        tmp_path / "run",
+    )
     r = again["import_back"]
     assert r["rc"] == 0, r["stderr"][-2000:]
     from mhri_replay.logs.reader import SessionLog
@@ -1302,8 +1883,9 @@ def test_no_csv_writer_writes_a_formula_and_import_reads_the_text_back(results5,
     # every neutralised text exactly (a text with a newline is another matter: the import
     # reads a CSV line by line)
     assert len(texts) == len(want)
-    assert [t for t, x in zip(texts, want, strict=True) if "\n" not in x] == \
-        [x for x in want if "\n" not in x]
+    assert [t for t, x in zip(texts, want, strict=True) if "\n" not in x] == [
+        x for x in want if "\n" not in x
+    ]
     assert FORMULA in texts and "'=quoted" in texts and "+1 plus" in texts
 
 
@@ -1353,12 +1935,17 @@ def test_predictions_tables_are_opened_checked_and_bounded(results5, round5):
 
 
 def test_impossible_values_are_refused_and_json_is_json(results5, round5):
-    for name, phrase in (("nan", "not a number in [0, 1]"), ("inf", "not a number in [0, 1]"),
-                         ("negative", "not a number in [0, 1]"),
-                         ("huge", "not a number in [0, 1]"), ("sum", "sum to 0.6"),
-                         ("timing", "model_seconds is -1e+300"), ("twice", "one human twice"),
-                         ("robot", "'robot', who is not a human"),
-                         ("deep", "nested deeper")):
+    for name, phrase in (
+        ("nan", "not a number in [0, 1]"),
+        ("inf", "not a number in [0, 1]"),
+        ("negative", "not a number in [0, 1]"),
+        ("huge", "not a number in [0, 1]"),
+        ("sum", "sum to 0.6"),
+        ("timing", "model_seconds is -1e+300"),
+        ("twice", "one human twice"),
+        ("robot", "'robot', who is not a human"),
+        ("deep", "nested deeper"),
+    ):
         one_line_error(results5[f"values_{name}"], phrase)
     r = results5["json_valid"]
     assert r["rc"] == 0, r["stderr"][-2000:]
@@ -1370,13 +1957,15 @@ def test_impossible_values_are_refused_and_json_is_json(results5, round5):
 
 
 def test_python_methods_fail_in_one_line_and_their_output_is_checked(results5):
-    for name, phrase in (("CheckRaises", "check() failed (KeyError"),
-                         ("ReportRaises", "report() failed (ValueError: report broke)"),
-                         ("NameRaises", "name failed (RuntimeError: name broke)"),
-                         ("WrongTypes", "response_probs is a str"),
-                         ("Unknown", "'u999-nobody' is not in the log"),
-                         ("Twice", "two decisions for utterance"),
-                         ("Stranger", "'robot', who is not a human")):
+    for name, phrase in (
+        ("CheckRaises", "check() failed (KeyError"),
+        ("ReportRaises", "report() failed (ValueError: report broke)"),
+        ("NameRaises", "name failed (RuntimeError: name broke)"),
+        ("WrongTypes", "response_probs is a str"),
+        ("Unknown", "'u999-nobody' is not in the log"),
+        ("Twice", "two decisions for utterance"),
+        ("Stranger", "'robot', who is not a human"),
+    ):
         one_line_error(results5[f"py_{name}"], phrase, "--model python:hostile_plugins:")
     r = results5["py_Short"]
     assert r["rc"] == 0 and r["escaped"] is None, r["stderr"][-2000:]
@@ -1426,16 +2015,25 @@ def test_the_server_shares_its_connection_slots(server):
         msgs = [{"role": "user", "content": "Whom do you answer?"}]
         t0 = time.monotonic()
         for _ in range(3):
-            status, _ = _ask(port, json.dumps({"messages": msgs, "max_tokens": 2}).encode(),
-                             {"Content-Type": "application/json"}, timeout=60)
+            status, _ = _ask(
+                port,
+                json.dumps({"messages": msgs, "max_tokens": 2}).encode(),
+                {"Content-Type": "application/json"},
+                timeout=60,
+            )
             assert status == 200
         assert time.monotonic() - t0 < 60
     finally:
         for s in idle:
             s.close()
     enum = {"type": "string", "enum": ["a" * MAX_CHOICE_CHARS, "b"]}
-    body = json.dumps({"messages": msgs, "max_tokens": 2, "response_format": {
-        "type": "json_schema", "json_schema": {"schema": enum}}}).encode()
+    body = json.dumps(
+        {
+            "messages": msgs,
+            "max_tokens": 2,
+            "response_format": {"type": "json_schema", "json_schema": {"schema": enum}},
+        }
+    ).encode()
     assert _ask(port, body, {"Content-Type": "application/json"})[0] == 200
 
 

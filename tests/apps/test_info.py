@@ -49,8 +49,9 @@ def test_info_warns_of_gaps_and_utterances_without_frames(tmp_path, make_log):
     gaps = [w for w in r.warnings if w.startswith("gap in")]
     assert len(gaps) == 2 and all("1.50 s from 1.00 s" in g for g in gaps), r.warnings
     silent = [u.id for u in made.utterances if lo < u.start_ns and u.end_ns < hi]
-    assert silent and all(any(f"'{uid}'" in w and "no video frames" in w for w in r.warnings)
-                          for uid in silent)
+    assert silent and all(
+        any(f"'{uid}'" in w and "no video frames" in w for w in r.warnings) for uid in silent
+    )
     assert any("no annotations" in w for w in r.warnings)
 
 

@@ -31,28 +31,80 @@ def commands(w: dict[str, Path]) -> dict[str, callable]:
     """Command name -> argv for a given output path."""
     log = str(w["log"])
     return {
-        "import": lambda out: ["record", "import", "-p", str(w["people"]), "--blank-video",
-                               "16x16@2", "-t", str(w["t"]), "--start", "0", "-o", str(out)],
+        "import": lambda out: [
+            "record",
+            "import",
+            "-p",
+            str(w["people"]),
+            "--blank-video",
+            "16x16@2",
+            "-t",
+            str(w["t"]),
+            "--start",
+            "0",
+            "-o",
+            str(out),
+        ],
         "export csv": lambda out: ["record", "export", log, "--to", "csv", "-o", str(out)],
         "export eaf": lambda out: ["record", "export", log, "--to", "eaf", "-o", str(out)],
         "recover": lambda out: ["recover", log, "-o", str(out)],
-        "synth": lambda out: ["record", "synth", "--sessions", "1", "--config",
-                              "request_blocks=1,1", "--config", "fps=2", "--out", str(out)],
+        "synth": lambda out: [
+            "record",
+            "synth",
+            "--sessions",
+            "1",
+            "--config",
+            "request_blocks=1,1",
+            "--config",
+            "fps=2",
+            "--out",
+            str(out),
+        ],
         "replay --save": lambda out: [log, "--save", str(out)],
-        "replay --export": lambda out: [log, "--save", str(out.parent / "r.rrd"),
-                                        "--export", str(out)],
+        "replay --export": lambda out: [
+            log,
+            "--save",
+            str(out.parent / "r.rrd"),
+            "--export",
+            str(out),
+        ],
         "eval --json": lambda out: ["eval", log, "--json", str(out)],
         "eval --predictions": lambda out: ["eval", log, "--predictions", str(out)],
-        "train --out": lambda out: ["train", log, "--out", str(out), "--epochs", "1",
-                                    "--no-progress"],
-        "diff --save": lambda out: ["diff", "--model", "a.pt", "--model", "b.pt", log,
-                                    "--save", str(out)],
+        "train --out": lambda out: [
+            "train",
+            log,
+            "--out",
+            str(out),
+            "--epochs",
+            "1",
+            "--no-progress",
+        ],
+        "diff --save": lambda out: [
+            "diff",
+            "--model",
+            "a.pt",
+            "--model",
+            "b.pt",
+            log,
+            "--save",
+            str(out),
+        ],
     }
 
 
-SUFFIX = {"import": ".mcap", "export csv": ".csv", "export eaf": ".eaf", "recover": ".mcap",
-          "synth": "", "replay --save": ".rrd", "replay --export": ".csv", "eval --json": ".json",
-          "eval --predictions": ".csv", "train --out": ".pt", "diff --save": ".rrd"}
+SUFFIX = {
+    "import": ".mcap",
+    "export csv": ".csv",
+    "export eaf": ".eaf",
+    "recover": ".mcap",
+    "synth": "",
+    "replay --save": ".rrd",
+    "replay --export": ".csv",
+    "eval --json": ".json",
+    "eval --predictions": ".csv",
+    "train --out": ".pt",
+    "diff --save": ".rrd",
+}
 
 
 def run(capsys, argv) -> tuple[int, str]:
@@ -114,8 +166,9 @@ def file_size_limit(nbytes: int):
         resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
 
 
-@pytest.mark.parametrize("name", ["import", "export eaf", "recover", "synth", "replay --save",
-                                  "eval --predictions"])
+@pytest.mark.parametrize(
+    "name", ["import", "export eaf", "recover", "synth", "replay --save", "eval --predictions"]
+)
 def test_a_full_disk_is_one_line_and_leaves_nothing(world, capsys, name, tmp_path, monkeypatch):
     monkeypatch.setenv("MHRI_CACHE", str(tmp_path / "cache"))  # the cache is skipped, too
     out = tmp_path / "out" / f"target{SUFFIX[name]}"
@@ -123,6 +176,5 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(world, capsys, name, tmp_pat
     with file_size_limit(limit):
         rc, err = run(capsys, commands(world)[name](out))
     assert rc == 2 and err.count("\n") == 1 and "no space left" in err, err
-    left = [p.name for p in (tmp_path / "out").rglob("*")
-            if p.is_file() and p.name != "r.rrd"]
+    left = [p.name for p in (tmp_path / "out").rglob("*") if p.is_file() and p.name != "r.rrd"]
     assert left == [], f"left behind: {left}"

@@ -37,50 +37,62 @@ CI = REPO / ".ci" / "run"
 # test that runs the same command or does its work ("path::name", checked to exist; None
 # where no test can: the user's own files).
 ELSEWHERE: dict[str, tuple[str, str | None]] = {
-    r"^python3 -m venv \.venv$": (
-        "a fresh virtual environment (.ci/run makes one)", None),
+    r"^python3 -m venv \.venv$": ("a fresh virtual environment (.ci/run makes one)", None),
     r"^\. \.venv/bin/activate$": ("the shell's environment", None),
     r"^pip install -e \.$": (
         "an install from the network (minutes); the installed commands from a wheel",
-        "tests/apps/test_wheel.py::test_diff_without_logs_runs_from_an_installed_wheel"),
+        "tests/apps/test_wheel.py::test_diff_without_logs_runs_from_an_installed_wheel",
+    ),
     r"--serve\b": (
         "serves until Ctrl-C; a real --serve of a log, stopped by a signal",
-        "tests/viz/test_serve_cleanup.py::test_a_signal_stops_the_server_and_removes_its_folder"),
+        "tests/viz/test_serve_cleanup.py::test_a_signal_stops_the_server_and_removes_its_folder",
+    ),
     r"--llm\b": (
         "the offline LLM (minutes on a CPU); eval beside the LLM behind a real server",
-        "tests/llm/test_llm.py::test_eval_puts_the_llm_beside_the_model_with_times"),
+        "tests/llm/test_llm.py::test_eval_puts_the_llm_beside_the_model_with_times",
+    ),
     r"--ray\b": (
         "a bucket and a Ray cluster; eval of an S3-compatible store on Ray workers",
-        "tests/engine/test_corpus_s3.py::test_ray_workers_fetch_the_logs_from_the_store"),
+        "tests/engine/test_corpus_s3.py::test_ray_workers_fetch_the_logs_from_the_store",
+    ),
     r"^mhri-replay record capture --scene synthetic": (
         "half a minute of capture in real time; the same capture, transcribed",
-        "tests/recorders/test_transcribe.py::test_capture_transcribe_correct_annotate_replay"),
+        "tests/recorders/test_transcribe.py::test_capture_transcribe_correct_annotate_replay",
+    ),
     r"^mhri-replay record transcribe cap\.mcap": (
         "the capture above, and Whisper over half a minute of speech",
-        "tests/recorders/test_transcribe.py::test_capture_transcribe_correct_annotate_replay"),
+        "tests/recorders/test_transcribe.py::test_capture_transcribe_correct_annotate_replay",
+    ),
     r"^mhri-replay record synth --sessions 60\b": (
         "minutes of simulation; the same command on two sessions",
-        "tests/recorders/test_synth.py::test_synth_command_writes_a_corpus_and_prints_stats"),
+        "tests/recorders/test_synth.py::test_synth_command_writes_a_corpus_and_prints_stats",
+    ),
     r"^mhri-replay recover broken\.mcap": (
         "the user's broken log; logs cut off and damaged, recovered",
-        "tests/logs/test_recover.py::test_cut_off_log"),
+        "tests/logs/test_recover.py::test_cut_off_log",
+    ),
     r"^mhri-replay train corpus/": (
         "minutes of training on a 60-session corpus; cross-validation and a model on a small one",
-        "tests/engine/test_train.py::test_cross_validation_and_eval_print_table_one"),
+        "tests/engine/test_train.py::test_cross_validation_and_eval_print_table_one",
+    ),
     r"^mhri-replay fold model\.pt": (
         "the model the training above writes; fold as the help writes it, on the bundled model",
-        "tests/apps/test_help_examples.py::test_example_runs_as_written"),
+        "tests/apps/test_help_examples.py::test_example_runs_as_written",
+    ),
     r"^mhri-replay llm-server$": (
         "serves until Ctrl-C; the server started and asked",
-        "tests/llm/test_llm.py::test_server_listens_on_loopback_only_and_follows_the_schema"),
+        "tests/llm/test_llm.py::test_server_listens_on_loopback_only_and_follows_the_schema",
+    ),
     # A robot's bag of the user's: real rosbag2 recordings and bags written from the real
     # clip are imported (and `info` prints the import line, which is run) in the bag tests.
     r"^mhri-replay info my_robot_bag/": (
         "the user's robot bag; info on real and written bags, its printed line run",
-        "tests/recorders/test_bag.py::test_info_names_a_bag_and_prints_its_import_line"),
+        "tests/recorders/test_bag.py::test_info_names_a_bag_and_prints_its_import_line",
+    ),
     r"^mhri-replay record import --bag ": (
         "the user's robot bag; the real rosbag2 recordings imported",
-        "tests/recorders/test_bag.py::test_real_rosbag2_strings_import_at_their_receive_times"),
+        "tests/recorders/test_bag.py::test_real_rosbag2_strings_import_at_their_receive_times",
+    ),
 }
 # The README's test command, part by part, as .ci/run must run it.
 TEST_COMMAND = (
@@ -160,7 +172,7 @@ def outputs(argv: list[str]) -> list[str]:
 
 def read_later(i: int) -> set[str]:
     """The files that README commands after the i-th one read."""
-    return {a for cmd in ALL[i + 1:] for a in inputs(split(cmd)[1:])}
+    return {a for cmd in ALL[i + 1 :] for a in inputs(split(cmd)[1:])}
 
 
 def where(i: int, cmd: str) -> str:
@@ -187,8 +199,10 @@ HERE = [cmd for i, cmd in enumerate(ALL) if where(i, cmd) == "here"]
 def test_the_readme_has_its_commands_and_stays_short():
     text = README.read_text()
     assert len(text.splitlines()) <= 210, "the README is a few screens: figures go to docs/"
-    quick = ("python3 -m venv .venv && . .venv/bin/activate && pip install -e . && "
-             "mhri-replay mhri_replay/sample_logs/task_01.mcap")
+    quick = (
+        "python3 -m venv .venv && . .venv/bin/activate && pip install -e . && "
+        "mhri-replay mhri_replay/sample_logs/task_01.mcap"
+    )
     assert quick in text, "the quick start's one command"
     for part in TEST_COMMAND:
         assert part in ALL, f"the test command's part {part!r}"
@@ -199,7 +213,8 @@ def test_every_readme_command_is_accounted_for():
     for i, cmd in enumerate(ALL):
         assert where(i, cmd) != "none", (
             f"README command neither run by a test nor said why not: {cmd!r} (run it here, "
-            "make it a --help example that runs, or give it a line in ELSEWHERE)")
+            "make it a --help example that runs, or give it a line in ELSEWHERE)"
+        )
 
 
 def test_the_tests_named_for_readme_commands_exist():
@@ -248,8 +263,11 @@ def test_the_readme_links_and_pictures_resolve():
 def test_ci_runs_the_readme_test_command():
     """`.ci/run` installs as the test command does and runs the same pytest line (its
     --quiet and --silent aside)."""
-    script = " ".join(re.sub(r"\s--(quiet|silent)\b", "", line).replace("python -m pip", "pip")
-                      for line in CI.read_text().splitlines() if not line.startswith("#"))
+    script = " ".join(
+        re.sub(r"\s--(quiet|silent)\b", "", line).replace("python -m pip", "pip")
+        for line in CI.read_text().splitlines()
+        if not line.startswith("#")
+    )
     for part in TEST_COMMAND:
         assert re.sub(r"\s+", " ", part) in re.sub(r"\s+", " ", script), part
 
@@ -264,8 +282,9 @@ def scratch(tmp_path_factory) -> Path:
     pkg.mkdir()
     for entry in (REPO / "mhri_replay").iterdir():
         if entry.name in ("sample_logs", "models"):
-            shutil.copytree(entry, pkg / entry.name,
-                            ignore=shutil.ignore_patterns("*.rrd", "__pycache__"))
+            shutil.copytree(
+                entry, pkg / entry.name, ignore=shutil.ignore_patterns("*.rrd", "__pycache__")
+            )
         elif entry.name != "__pycache__":
             (pkg / entry.name).symlink_to(entry)
     (root / "tests").mkdir()
@@ -301,8 +320,11 @@ def test_readme_python_runs_as_written(code, scratch, monkeypatch):
 
     if code is None:
         pytest.skip("no Python block in the README")
-    api = [name for name in dir(mhri_replay) if not name.startswith("_")
-           and not isinstance(getattr(mhri_replay, name), types.ModuleType)]
+    api = [
+        name
+        for name in dir(mhri_replay)
+        if not name.startswith("_") and not isinstance(getattr(mhri_replay, name), types.ModuleType)
+    ]
     if not api:
         pytest.skip("mhri_replay has no Python API yet (issue 38)")
     monkeypatch.chdir(scratch)

@@ -11,15 +11,18 @@ import pytest
 from conftest import REPO
 
 # lint-imports of the working folder, its cache off (it would write .import_linter_cache/)
-LINT_IMPORTS = ("import sys; from importlinter.cli import lint_imports_command; "
-                "sys.argv = ['lint-imports', '--no-cache']; lint_imports_command()")
+LINT_IMPORTS = (
+    "import sys; from importlinter.cli import lint_imports_command; "
+    "sys.argv = ['lint-imports', '--no-cache']; lint_imports_command()"
+)
 
 
 def test_import_contracts_hold():
     pytest.importorskip("importlinter", reason="the dev extra's import-linter is not installed")
     # --no-cache: nothing written into the repository (.import_linter_cache/)
-    run = subprocess.run([sys.executable, "-c", LINT_IMPORTS], cwd=REPO, capture_output=True,
-                         text=True, timeout=120)
+    run = subprocess.run(
+        [sys.executable, "-c", LINT_IMPORTS], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
     assert "0 broken" in run.stdout
 
@@ -31,14 +34,19 @@ def test_a_broken_layer_is_caught(tmp_path):
     import shutil
 
     pkg = tmp_path / "mhri_replay"
-    shutil.copytree(REPO / "mhri_replay", pkg, ignore=shutil.ignore_patterns(
-        "*.mcap", "*.pt", "__pycache__"))
+    shutil.copytree(
+        REPO / "mhri_replay", pkg, ignore=shutil.ignore_patterns("*.mcap", "*.pt", "__pycache__")
+    )
     shutil.copy(REPO / "pyproject.toml", tmp_path / "pyproject.toml")
     with open(pkg / "logs" / "chunks.py", "a") as f:
         f.write("\nfrom mhri_replay.model import network  # noqa: E402,F401\n")
-    run = subprocess.run([sys.executable, "-c", "import sys; sys.path.insert(0, '.');"
-                          + LINT_IMPORTS], cwd=tmp_path, capture_output=True, text=True,
-                         timeout=120)
+    run = subprocess.run(
+        [sys.executable, "-c", "import sys; sys.path.insert(0, '.');" + LINT_IMPORTS],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode != 0
     assert "mhri_replay.logs.chunks -> mhri_replay.model.network" in run.stdout
 
@@ -73,7 +81,7 @@ def import_graph(root) -> dict[str, set[str]]:
             elif isinstance(node, ast.ImportFrom):
                 base = node.module or ""
                 if node.level:
-                    up = package.split(".")[:len(package.split(".")) - node.level + 1]
+                    up = package.split(".")[: len(package.split(".")) - node.level + 1]
                     base = ".".join([*up, *([base] if base else [])])
                 names = [base] + [f"{base}.{a.name}" for a in node.names]
             else:

@@ -78,8 +78,9 @@ def test_a_file_size_limit_gives_one_line_and_no_partial_file(tmp_path):
         "except OutputError as e:\n"
         "    print(e); sys.exit(2)\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env={**os.environ}, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ}, timeout=60
+    )
     assert r.returncode == 2, r.stderr
     assert "no space left" in r.stdout and len(r.stdout.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []

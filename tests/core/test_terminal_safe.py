@@ -18,8 +18,15 @@ from mhri_replay.core.errors import LogError, printable
 from mhri_replay.logs.format import Camera, Participant, SessionInfo, Utterance
 from mhri_replay.logs.writer import SessionWriter
 
-EVIL = ["\x1b[2J\x1b[31mred", "two\nlines", "\rback", "\u202eevil", "\x07bell", "\x9b31m",
-        "tab\there"]
+EVIL = [
+    "\x1b[2J\x1b[31mred",
+    "two\nlines",
+    "\rback",
+    "\u202eevil",
+    "\x07bell",
+    "\x9b31m",
+    "tab\there",
+]
 
 
 def acts_on_a_terminal(text: str) -> bool:
@@ -28,10 +35,18 @@ def acts_on_a_terminal(text: str) -> bool:
 
 
 def evil_log(path, name: str):
-    people = (Participant("A", "human", name), Participant("B", "human", "B" * 250),
-              Participant("robot", "robot", "R"))
-    cams = tuple(Camera(n, t, 32, 24, 10.0, name) for n, t in (
-        ("scene", "/camera/scene/compressed"), ("robot_eye", "/camera/robot_eye/compressed")))
+    people = (
+        Participant("A", "human", name),
+        Participant("B", "human", "B" * 250),
+        Participant("robot", "robot", "R"),
+    )
+    cams = tuple(
+        Camera(n, t, 32, 24, 10.0, name)
+        for n, t in (
+            ("scene", "/camera/scene/compressed"),
+            ("robot_eye", "/camera/robot_eye/compressed"),
+        )
+    )
     info = SessionInfo(name, "task", people, cams, extra={"note": name})
     with SessionWriter(path, info) as w:
         for i in range(10):
@@ -54,8 +69,20 @@ def test_an_error_line_quoting_the_file_is_escaped_and_short(tmp_path, capsys):
     people = tmp_path / "p.json"
     people.write_text(json.dumps([{"id": "A\x1b[31m", "role": "human"}]))
     (tmp_path / "t.csv").write_text("start,end,speaker,text\n0,1,\x1b[2Jx" + "y" * 5000 + ",hi\n")
-    rc = main(["record", "import", "-p", str(people), "--blank-video", "16x16@1", "-t",
-               str(tmp_path / "t.csv"), "-o", str(tmp_path / "o.mcap")])
+    rc = main(
+        [
+            "record",
+            "import",
+            "-p",
+            str(people),
+            "--blank-video",
+            "16x16@1",
+            "-t",
+            str(tmp_path / "t.csv"),
+            "-o",
+            str(tmp_path / "o.mcap"),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and not acts_on_a_terminal(err) and "\\x1b" in err
     assert max(len(line) for line in err.splitlines()) < 1000
@@ -69,8 +96,10 @@ def test_every_error_is_one_printable_line(what, where, hint):
     assert "\n" not in line and not acts_on_a_terminal(line)
 
 
-@pytest.mark.parametrize("option", [["--threads", "0"], ["--lr", "nan"], ["--lr", "inf"],
-                                    ["--epochs", "0"], ["--dropout", "nan"]])
+@pytest.mark.parametrize(
+    "option",
+    [["--threads", "0"], ["--lr", "nan"], ["--lr", "inf"], ["--epochs", "0"], ["--dropout", "nan"]],
+)
 def test_train_options_out_of_range_are_one_line(tmp_path, capsys, option):
     evil_log(tmp_path / "e.mcap", "A")
     rc = main(["train", str(tmp_path), "--out", str(tmp_path / "m.pt"), *option])

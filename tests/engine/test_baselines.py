@@ -9,8 +9,9 @@ from mhri_replay.logs.format import Annotation
 
 
 def ann(speaker, gaze, category, respond_to=(), listeners=("robot",)):
-    return Annotation("u", speaker, tuple(listeners), gaze, category, bool(respond_to),
-                      tuple(respond_to))
+    return Annotation(
+        "u", speaker, tuple(listeners), gaze, category, bool(respond_to), tuple(respond_to)
+    )
 
 
 def test_rule_responds_to_a_speaker_looking_at_the_robot():

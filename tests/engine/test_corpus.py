@@ -72,13 +72,23 @@ def test_corpus_is_a_folder_a_glob_or_a_list_file(corpus, tmp_path):
     root, logs = corpus
     folder = resolve_corpus([str(logs)])
     assert [p.rsplit("/", 1)[1] for p in folder] == [
-        "s0.mcap", "s1.mcap", "s1_damaged.mcap", "s2.mcap", "s2_die.mcap"]
+        "s0.mcap",
+        "s1.mcap",
+        "s1_damaged.mcap",
+        "s2.mcap",
+        "s2_die.mcap",
+    ]
     assert resolve_corpus([str(logs / "s?.mcap")]) == [str(logs / f"s{k}.mcap") for k in range(3)]
     listing = tmp_path / "day.txt"
-    listing.write_text(f"# two logs\n{logs / 's2.mcap'}\n\n../{root.name}/logs/s0.mcap  # again\n"
-                       .replace(f"../{root.name}", str(root)))
+    listing.write_text(
+        f"# two logs\n{logs / 's2.mcap'}\n\n../{root.name}/logs/s0.mcap  # again\n".replace(
+            f"../{root.name}", str(root)
+        )
+    )
     assert resolve_corpus([str(listing), str(logs / "s0.mcap")]) == [
-        str(logs / "s2.mcap"), str(logs / "s0.mcap")]
+        str(logs / "s2.mcap"),
+        str(logs / "s0.mcap"),
+    ]
     rel = logs / "rel.list"
     rel.write_text("s0.mcap\n")
     assert resolve_corpus([str(rel)]) == [str(logs / "s0.mcap")]
@@ -98,13 +108,17 @@ def test_a_uri_is_fetched_through_pyarrow_and_read_by_the_project_reader(corpus)
     assert not fetched.exists()
     lm = load_checkpoint(None)
     with local_log(uri) as path:
-        assert session_rows(lm, SessionLog(path)).drop(columns=[*TIMES, "log"]).equals(
-            session_rows(lm, SessionLog(logs / "s0.mcap")).drop(columns=[*TIMES, "log"]))
+        assert (
+            session_rows(lm, SessionLog(path))
+            .drop(columns=[*TIMES, "log"])
+            .equals(session_rows(lm, SessionLog(logs / "s0.mcap")).drop(columns=[*TIMES, "log"]))
+        )
 
 
 @pytest.mark.slow
-def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cluster,
-                                                                      tmp_path, monkeypatch):
+def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(
+    corpus, cluster, tmp_path, monkeypatch
+):
     import mhri_replay.engine.runner
 
     _, logs = corpus
@@ -113,11 +127,21 @@ def test_ray_table_equals_the_one_process_table_and_damage_is_skipped(corpus, cl
     seen: list[tuple[str, str]] = []
     # one row group a session in one process, the default (one for all) on Ray
     monkeypatch.setattr(mhri_replay.engine.runner, "ROW_GROUP_BYTES", 1)
-    one = run_corpus(entries, task, tmp_path / "one.parquet", RunConfig(workers=0, progress=False),
-                     on_skip=lambda e, why: seen.append((e, why)))
+    one = run_corpus(
+        entries,
+        task,
+        tmp_path / "one.parquet",
+        RunConfig(workers=0, progress=False),
+        on_skip=lambda e, why: seen.append((e, why)),
+    )
     monkeypatch.undo()
-    on_ray = run_corpus(entries, task, tmp_path / "ray.parquet",
-                        RunConfig(ray="local", progress=False), on_skip=lambda e, why: None)
+    on_ray = run_corpus(
+        entries,
+        task,
+        tmp_path / "ray.parquet",
+        RunConfig(ray="local", progress=False),
+        on_skip=lambda e, why: None,
+    )
     assert pq.ParquetFile(tmp_path / "one.parquet").num_row_groups == one.done == 3
     assert pq.ParquetFile(tmp_path / "ray.parquet").num_row_groups == 1
     assert on_ray.where.startswith("Ray at 127.0.0.1:") and "2 CPUs" in on_ray.where
@@ -150,11 +174,19 @@ def but_times(tally: dict[str, TableOne]) -> dict:
 def test_a_worker_that_dies_costs_its_session_only(corpus, cluster, tmp_path, where):
     _, logs = corpus
     entries = resolve_corpus([str(logs)])
-    cfg = RunConfig(workers=2, progress=False) if where == "pool" else \
-        RunConfig(ray="local", progress=False)
+    cfg = (
+        RunConfig(workers=2, progress=False)
+        if where == "pool"
+        else RunConfig(ray="local", progress=False)
+    )
     seen: list[tuple[str, str]] = []
-    report = run_corpus(entries, corpus_tasks.DyingEvalTask.of(model_path()),
-                        tmp_path / "rows.parquet", cfg, on_skip=lambda e, w: seen.append((e, w)))
+    report = run_corpus(
+        entries,
+        corpus_tasks.DyingEvalTask.of(model_path()),
+        tmp_path / "rows.parquet",
+        cfg,
+        on_skip=lambda e, w: seen.append((e, w)),
+    )
     skipped = dict(seen)
     assert sorted(skipped) == [str(logs / "s1_damaged.mcap"), str(logs / "s2_die.mcap")]
     assert skipped[str(logs / "s2_die.mcap")].startswith("the worker died")
@@ -166,13 +198,17 @@ def test_a_worker_that_dies_costs_its_session_only(corpus, cluster, tmp_path, wh
 @pytest.mark.slow
 @pytest.mark.parametrize("where", ["pool", "ray"])
 def test_workers_run_torch_and_blas_on_one_thread_and_their_cpu_is_counted(
-        corpus, cluster, tmp_path, where):
+    corpus, cluster, tmp_path, where
+):
     import torch
 
     _, logs = corpus
     entries = resolve_corpus([str(logs)])
-    cfg = RunConfig(workers=2, progress=False) if where == "pool" else \
-        RunConfig(ray="local", progress=False)
+    cfg = (
+        RunConfig(workers=2, progress=False)
+        if where == "pool"
+        else RunConfig(ray="local", progress=False)
+    )
     threads = torch.get_num_threads()
     report = run_corpus(entries, corpus_tasks.WorkerTask(), tmp_path / "rows.parquet", cfg)
     t = pq.read_table(tmp_path / "rows.parquet")
@@ -203,8 +239,17 @@ def test_eval_command_on_a_corpus_with_a_damaged_log(corpus, cluster, tmp_path, 
     listing.write_text("".join(f"{logs / n}.mcap\n" for n in ("s0", "s1", "s1_damaged", "s2")))
     outs = {}
     for name, opts in (("one", ["--workers", "0"]), ("ray", ["--ray"])):
-        rc = main(["eval", str(listing), "--json", str(tmp_path / f"{name}.json"), "--predictions",
-                   str(tmp_path / f"{name}.parquet"), *opts])
+        rc = main(
+            [
+                "eval",
+                str(listing),
+                "--json",
+                str(tmp_path / f"{name}.json"),
+                "--predictions",
+                str(tmp_path / f"{name}.parquet"),
+                *opts,
+            ]
+        )
         assert rc == 0
         err = capsys.readouterr().err
         skipped = [line for line in err.splitlines() if line.startswith("skipped ")]
@@ -215,12 +260,16 @@ def test_eval_command_on_a_corpus_with_a_damaged_log(corpus, cluster, tmp_path, 
     _, direct = evaluate_logs(load_checkpoint(None), good)
     for table in outs.values():
         assert table["logs"] == 3 and [s[0] for s in table["skipped"]] == [
-            str(logs / "s1_damaged.mcap")]
+            str(logs / "s1_damaged.mcap")
+        ]
         for method, row in direct["methods"].items():
-            assert {k: v for k, v in table["methods"][method].items() if " ms " not in k} == \
-                {k: v for k, v in row.items() if " ms " not in k}
-    assert main(["eval", str(listing), "--predictions", str(tmp_path / "rows.csv"),
-                 "--workers", "0"]) == 0
+            assert {k: v for k, v in table["methods"][method].items() if " ms " not in k} == {
+                k: v for k, v in row.items() if " ms " not in k
+            }
+    assert (
+        main(["eval", str(listing), "--predictions", str(tmp_path / "rows.csv"), "--workers", "0"])
+        == 0
+    )
     import pandas as pd
 
     assert len(pd.read_csv(tmp_path / "rows.csv")) == rows_of(tmp_path / "one.parquet").num_rows
@@ -232,8 +281,12 @@ def test_without_ray_the_hint_names_the_extra(corpus, tmp_path, monkeypatch):
     _, logs = corpus
     monkeypatch.setitem(sys.modules, "ray", None)  # what an install without the extra sees
     with pytest.raises(InputError, match=r"pip install 'mhri-replay\[ray\]'"):
-        run_corpus(resolve_corpus([str(logs)]), EvalTask.of(model_path()),
-                   tmp_path / "rows.parquet", RunConfig(ray="local", progress=False))
+        run_corpus(
+            resolve_corpus([str(logs)]),
+            EvalTask.of(model_path()),
+            tmp_path / "rows.parquet",
+            RunConfig(ray="local", progress=False),
+        )
     assert not (tmp_path / "rows.parquet").exists()
 
 

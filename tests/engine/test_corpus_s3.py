@@ -19,8 +19,11 @@ from mhri_replay.logs.corpus import resolve_corpus
 pytestmark = pytest.mark.slow  # an S3 server for the module
 
 TIMES = ["model_seconds", "total_seconds"]
-AWS = {"AWS_ACCESS_KEY_ID": "test", "AWS_SECRET_ACCESS_KEY": "test",
-       "AWS_EC2_METADATA_DISABLED": "true"}
+AWS = {
+    "AWS_ACCESS_KEY_ID": "test",
+    "AWS_SECRET_ACCESS_KEY": "test",
+    "AWS_EC2_METADATA_DISABLED": "true",
+}
 
 
 @pytest.fixture(scope="module")
@@ -32,8 +35,12 @@ def store(tmp_path_factory):
     server.start()
     host, port = server.get_host_and_port()
     query = f"endpoint_override={host}:{port}&scheme=http&region=us-east-1"
-    fs = pafs.S3FileSystem(endpoint_override=f"{host}:{port}", scheme="http",
-                           region="us-east-1", allow_bucket_creation=True)
+    fs = pafs.S3FileSystem(
+        endpoint_override=f"{host}:{port}",
+        scheme="http",
+        region="us-east-1",
+        allow_bucket_creation=True,
+    )
     fs.create_dir("fleet")
     for k in (0, 2):
         made = write_log(local / f"s{k}.mcap", seconds=8, seed=60 + k, utterance_s=1.0)
@@ -59,13 +66,37 @@ def test_folder_glob_and_list_file_in_the_store(store):
 
 def test_eval_of_the_store_equals_eval_of_the_same_logs_on_disk(store, tmp_path, capsys):
     local, q = store
-    assert main(["eval", f"s3://fleet/day/?{q}", "--workers", "0", "--predictions",
-                 str(tmp_path / "s3.parquet")]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                f"s3://fleet/day/?{q}",
+                "--workers",
+                "0",
+                "--predictions",
+                str(tmp_path / "s3.parquet"),
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
-    assert [line.split(": ")[0] for line in err.splitlines() if line.startswith("skipped")] == \
-        [f"skipped s3://fleet/day/s1_damaged.mcap?{q}"]
-    assert main(["eval", str(local / "s0.mcap"), str(local / "s2.mcap"), "--workers", "0",
-                 "--predictions", str(tmp_path / "disk.parquet")]) == 0
+    assert [line.split(": ")[0] for line in err.splitlines() if line.startswith("skipped")] == [
+        f"skipped s3://fleet/day/s1_damaged.mcap?{q}"
+    ]
+    assert (
+        main(
+            [
+                "eval",
+                str(local / "s0.mcap"),
+                str(local / "s2.mcap"),
+                "--workers",
+                "0",
+                "--predictions",
+                str(tmp_path / "disk.parquet"),
+            ]
+        )
+        == 0
+    )
     a = pq.read_table(tmp_path / "s3.parquet").drop_columns(["log", *TIMES])
     b = pq.read_table(tmp_path / "disk.parquet").drop_columns(["log", *TIMES])
     assert a.num_rows > 0 and a.equals(b)
@@ -75,14 +106,31 @@ def test_ray_workers_fetch_the_logs_from_the_store(store, tmp_path, capsys):
     """``--ray``: the command names the logs, each Ray task fetches its own from the store
     (the cluster's workers get the store's credentials from the environment)."""
     local, q = store
-    assert main(["eval", f"s3://fleet/day/?{q}", "--predictions", str(tmp_path / "s3.parquet"),
-                 "--ray"]) == 0
+    assert (
+        main(
+            ["eval", f"s3://fleet/day/?{q}", "--predictions", str(tmp_path / "s3.parquet"), "--ray"]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert "on Ray at 127.0.0.1:" in err
-    assert [line.split(": ")[0] for line in err.splitlines() if line.startswith("skipped")] == \
-        [f"skipped s3://fleet/day/s1_damaged.mcap?{q}"]
-    assert main(["eval", str(local / "s0.mcap"), str(local / "s2.mcap"), "--workers", "0",
-                 "--predictions", str(tmp_path / "disk.parquet")]) == 0
+    assert [line.split(": ")[0] for line in err.splitlines() if line.startswith("skipped")] == [
+        f"skipped s3://fleet/day/s1_damaged.mcap?{q}"
+    ]
+    assert (
+        main(
+            [
+                "eval",
+                str(local / "s0.mcap"),
+                str(local / "s2.mcap"),
+                "--workers",
+                "0",
+                "--predictions",
+                str(tmp_path / "disk.parquet"),
+            ]
+        )
+        == 0
+    )
     a = pq.read_table(tmp_path / "s3.parquet")
     assert a.column("log").unique().to_pylist() == [f"s3://fleet/day/s{k}.mcap?{q}" for k in (0, 2)]
     b = pq.read_table(tmp_path / "disk.parquet")

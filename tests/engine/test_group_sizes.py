@@ -26,8 +26,7 @@ def test_mixed_group_sizes_and_manual_transcripts_are_drawn_per_session():
     assert {session_extras(SimConfig(seed=4, humans=3), i) for i in range(10)} == {(3, False)}
     manual = next(i for i, (_, m) in enumerate(drawn) if m)
     asr = next(i for i, (_, m) in enumerate(drawn) if not m)
-    short = SimConfig(seed=4, humans=1, humans_max=4, manual_transcripts=0.5,
-                      request_blocks=(2, 2))
+    short = SimConfig(seed=4, humans=1, humans_max=4, manual_transcripts=0.5, request_blocks=(2, 2))
     m, a = simulate_session(short, manual, SCENARIO_TASK), simulate_session(short, asr)
     assert len(m.info.humans) == drawn[manual][0] and len(a.info.humans) == drawn[asr][0]
     assert {u.source for u in m.utterances} == {SOURCE_MANUAL}
@@ -37,11 +36,19 @@ def test_mixed_group_sizes_and_manual_transcripts_are_drawn_per_session():
 
 
 def test_synth_command_takes_a_range_and_refuses_a_bad_one(tmp_path, capsys):
-    assert main(["record", "synth", "--sessions", "1", "--humans", "3-2", "--out",
-                 str(tmp_path / "x")]) == 2
+    assert (
+        main(
+            ["record", "synth", "--sessions", "1", "--humans", "3-2", "--out", str(tmp_path / "x")]
+        )
+        == 2
+    )
     assert "humans_max" in capsys.readouterr().err
-    assert main(["record", "synth", "--sessions", "1", "--humans", "two", "--out",
-                 str(tmp_path / "y")]) == 2
+    assert (
+        main(
+            ["record", "synth", "--sessions", "1", "--humans", "two", "--out", str(tmp_path / "y")]
+        )
+        == 2
+    )
     assert "--humans" in capsys.readouterr().err
 
 
@@ -57,14 +64,32 @@ def mixed(tmp_path_factory):
     corpus = root / "corpus"
     corpus.mkdir()
     for k, humans in enumerate((1, 3, 2)):
-        write_log(corpus / f"s{k}.mcap", seconds=8, humans=humans, seed=300 + k,
-                  utterance_s=1.0)
+        write_log(corpus / f"s{k}.mcap", seconds=8, humans=humans, seed=300 + k, utterance_s=1.0)
     models = []
     for seed in (0, 1):
         out = root / f"m{seed}.pt"
-        assert main(["train", str(corpus), "--out", str(out), "--epochs", "2", "--size",
-                     "48x32", "--frames", "2", "--seed", str(seed), "--threads", "1",
-                     "--no-progress"]) == 0
+        assert (
+            main(
+                [
+                    "train",
+                    str(corpus),
+                    "--out",
+                    str(out),
+                    "--epochs",
+                    "2",
+                    "--size",
+                    "48x32",
+                    "--frames",
+                    "2",
+                    "--seed",
+                    str(seed),
+                    "--threads",
+                    "1",
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
         models.append(out)
     one = write_log(root / "one.mcap", seconds=5, humans=1, seed=400).path
     three = write_log(root / "three.mcap", seconds=5, humans=3, seed=401).path
@@ -76,17 +101,47 @@ def mixed(tmp_path_factory):
 def test_a_mixed_model_evaluates_replays_and_diffs_every_size(mixed, tmp_path, capsys):
     a, b = mixed["models"]
     table = tmp_path / "t.json"
-    assert main(["eval", str(mixed["one"]), str(mixed["three"]), "--model", str(a), "--json",
-                 str(table)]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(mixed["one"]),
+                str(mixed["three"]),
+                "--model",
+                str(a),
+                "--json",
+                str(table),
+            ]
+        )
+        == 0
+    )
     t = json.loads(table.read_text())
-    n = sum(ann.speaker != "robot" for log in (mixed["one"], mixed["three"])
-            for ann in SessionLog(log).labels()[1].values())
+    n = sum(
+        ann.speaker != "robot"
+        for log in (mixed["one"], mixed["three"])
+        for ann in SessionLog(log).labels()[1].values()
+    )
     assert t["methods"]["m0"]["n"] == n
     assert main([str(mixed["one"]), "--model", str(a), "--save", str(tmp_path / "1.rrd")]) == 0
     assert (tmp_path / "1.rrd").stat().st_size > 0
     capsys.readouterr()
-    assert main(["diff", "--model", str(a), "--model", str(b), str(mixed["one"]),
-                 str(mixed["three"]), "--json", "--save", str(tmp_path / "d.rrd")]) == 0
+    assert (
+        main(
+            [
+                "diff",
+                "--model",
+                str(a),
+                "--model",
+                str(b),
+                str(mixed["one"]),
+                str(mixed["three"]),
+                "--json",
+                "--save",
+                str(tmp_path / "d.rrd"),
+            ]
+        )
+        == 0
+    )
     d = json.loads(capsys.readouterr().out)
     assert d["scored"] == n
 

@@ -43,20 +43,39 @@ def written(tmp_path_factory):
     out = {}
     for suffix in (".csv", ".parquet"):
         rows = tmp / f"preds{suffix}"
-        assert main(["eval", str(SAMPLE_LOGS), "--workers", "0", "--no-progress",
-                     "--predictions", str(rows), "--json", str(tmp / f"t{suffix}.json")]) == 0
+        assert (
+            main(
+                [
+                    "eval",
+                    str(SAMPLE_LOGS),
+                    "--workers",
+                    "0",
+                    "--no-progress",
+                    "--predictions",
+                    str(rows),
+                    "--json",
+                    str(tmp / f"t{suffix}.json"),
+                ]
+            )
+            == 0
+        )
         out[suffix] = rows
     table = json.loads((tmp / "t.csv.json").read_text())["methods"]
-    out["tables"] = {s: json.loads((tmp / f"t{s}.json").read_text())["methods"]
-                     for s in (".csv", ".parquet")}
+    out["tables"] = {
+        s: json.loads((tmp / f"t{s}.json").read_text())["methods"] for s in (".csv", ".parquet")
+    }
     return tmp, table, out
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
 def test_a_predictions_table_read_back_gives_the_same_table_one(written, capsys, suffix):
     tmp, table, rows = written
-    again = table_of(capsys, ["eval", str(SAMPLE_LOGS), "--model",
-                              f"predictions:{rows[suffix]}"], tmp, f"again{suffix}")
+    again = table_of(
+        capsys,
+        ["eval", str(SAMPLE_LOGS), "--model", f"predictions:{rows[suffix]}"],
+        tmp,
+        f"again{suffix}",
+    )
     name = f"predictions:{rows[suffix].stem}"
     assert list(again) == [name, "gaze_rule", "text_rule", "majority"]
     table = rows["tables"][suffix]  # the run that wrote this table
@@ -93,8 +112,20 @@ def test_replay_export_writes_the_same_table(written, tmp_path, capsys):
     _, _, rows = written
     export = tmp_path / "replay.csv"
     log = SAMPLES[0]
-    assert main([str(log), "--save", str(tmp_path / "r.rrd"), "--cameras", "jpeg",
-                 "--export", str(export)]) == 0
+    assert (
+        main(
+            [
+                str(log),
+                "--save",
+                str(tmp_path / "r.rrd"),
+                "--cameras",
+                "jpeg",
+                "--export",
+                str(export),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     a = pd.read_csv(export)
     b = pd.read_csv(rows[".csv"])
@@ -108,8 +139,9 @@ def test_replay_export_writes_the_same_table(written, tmp_path, capsys):
 def test_rules_as_methods_equal_the_baselines(written, capsys):
     tmp, table, _ = written
     for rule, base in (("gaze", "gaze_rule"), ("text", "text_rule"), ("majority", "majority")):
-        t = table_of(capsys, ["eval", str(SAMPLE_LOGS), "--model", f"rule:{rule}"], tmp,
-                     f"rule-{rule}")
+        t = table_of(
+            capsys, ["eval", str(SAMPLE_LOGS), "--model", f"rule:{rule}"], tmp, f"rule-{rule}"
+        )
         for col in ("AC (G != L)", "AC (G = L)", "AC", "respond acc.", "n"):
             assert t[f"rule:{rule}"][col] == table[base][col], (rule, col)
     never = table_of(capsys, ["eval", str(SAMPLE_LOGS), "--model", "rule:never"], tmp, "never")
@@ -131,15 +163,18 @@ def test_a_python_method_from_a_test_module(written, capsys):
     for p, u in zip(preds, utts, strict=True):  # what the class computes, no other
         asked = u.speaker != "robot" and u.text.rstrip().endswith("?")
         assert p.respond_to == ((u.speaker,) if asked else ())
-    t = table_of(capsys, ["eval", str(SAMPLE_LOGS), "--model", "python:method_example:make"],
-                 tmp, "python")
+    t = table_of(
+        capsys, ["eval", str(SAMPLE_LOGS), "--model", "python:method_example:make"], tmp, "python"
+    )
     assert list(t)[0] == "questions-only" and t["questions-only"]["n"] > 50
     # only when asked this way: a module path is never a model file
-    err = one_line_error(capsys, ["eval", str(SAMPLE_LOGS), "--model",
-                                  "python:method_example:broken"])
+    err = one_line_error(
+        capsys, ["eval", str(SAMPLE_LOGS), "--model", "python:method_example:broken"]
+    )
     assert "broken() failed" in err and "this factory fails" in err
-    err = one_line_error(capsys, ["eval", str(SAMPLE_LOGS), "--model",
-                                  "python:no_such_module_here:make"])
+    err = one_line_error(
+        capsys, ["eval", str(SAMPLE_LOGS), "--model", "python:no_such_module_here:make"]
+    )
     assert "cannot import no_such_module_here" in err
 
 
@@ -154,28 +189,47 @@ def test_diff_of_a_network_a_rule_and_a_table(written, tmp_path, capsys):
 
     tmp, table, _ = written
     gaze = tmp_path / "gaze.parquet"
-    assert main(["eval", str(SAMPLE_LOGS), "--model", "rule:gaze", "--predictions",
-                 str(gaze)]) == 0
+    assert main(["eval", str(SAMPLE_LOGS), "--model", "rule:gaze", "--predictions", str(gaze)]) == 0
     capsys.readouterr()
     rrd = tmp_path / "diff3.rrd"
-    assert main(["diff", "--model", "default", "--model", "rule:text", "--model",
-                 f"predictions:{gaze}", "--save", str(rrd), "--json"]) == 0
+    assert (
+        main(
+            [
+                "diff",
+                "--model",
+                "default",
+                "--model",
+                "rule:text",
+                "--model",
+                f"predictions:{gaze}",
+                "--save",
+                str(rrd),
+                "--json",
+            ]
+        )
+        == 0
+    )
     d = json.loads(capsys.readouterr().out)
     names = ["default", "rule:text", "predictions:gaze"]
     assert d["models"] == names
     assert d["tables"]["default"]["AC"] == pytest.approx(table["default"]["AC"])
     assert d["tables"]["rule:text"]["AC"] == pytest.approx(table["text_rule"]["AC"])
     assert d["tables"]["predictions:gaze"]["AC"] == pytest.approx(table["gaze_rule"]["AC"])
-    assert [(p["a"], p["b"]) for p in d["pairs"]] == [(names[0], names[1]),
-                                                      (names[0], names[2]),
-                                                      (names[1], names[2])]
+    assert [(p["a"], p["b"]) for p in d["pairs"]] == [
+        (names[0], names[1]),
+        (names[0], names[2]),
+        (names[1], names[2]),
+    ]
     # the disagreements and McNemar against the eval tables' rows
     rows = scored_rows(pd.read_parquet(gaze))
-    by_key = {m: dict(zip(zip(g.session, g.utterance_id, strict=True), g.response_pred,
-                          strict=True)) for m, g in rows.groupby("method")}
+    by_key = {
+        m: dict(zip(zip(g.session, g.utterance_id, strict=True), g.response_pred, strict=True))
+        for m, g in rows.groupby("method")
+    }
     text, gz = by_key["text_rule"], by_key["rule:gaze"]
-    true = dict(zip(zip(rows.session, rows.utterance_id, strict=True), rows.response_true,
-                    strict=True))
+    true = dict(
+        zip(zip(rows.session, rows.utterance_id, strict=True), rows.response_true, strict=True)
+    )
     for u in d["utterances"]:
         k = (u["session"], u["utterance_id"])
         assert u["rule:text"] == text[k] and u["predictions:gaze"] == gz[k]
@@ -219,8 +273,9 @@ def bad_table(tmp: Path, rows: Path, name: str, edit) -> Path:
     return out
 
 
-@pytest.mark.parametrize("case", ["missing column", "unknown utterance", "wrong participant",
-                                  "no key", "not json"])
+@pytest.mark.parametrize(
+    "case", ["missing column", "unknown utterance", "wrong participant", "no key", "not json"]
+)
 def test_a_bad_table_is_one_line_and_exit_2(written, tmp_path, capsys, case):
     _, _, rows = written
 
@@ -245,8 +300,11 @@ def test_a_bad_table_is_one_line_and_exit_2(written, tmp_path, capsys, case):
         "not json": (not_json, "response_probs is not a JSON object"),
     }[case]
     table = bad_table(tmp_path, rows[".csv"], case.replace(" ", "_"), edit)
-    for command in (["eval", str(SAMPLE_LOGS)], ["diff", "--model", "default"],
-                    ["failures", str(SAMPLE_LOGS), "--workers", "0"]):
+    for command in (
+        ["eval", str(SAMPLE_LOGS)],
+        ["diff", "--model", "default"],
+        ["failures", str(SAMPLE_LOGS), "--workers", "0"],
+    ):
         err = one_line_error(capsys, [*command, "--model", f"predictions:{table}"])
         assert expected in err, err
         assert str(table) in err or table.name in err
@@ -254,8 +312,7 @@ def test_a_bad_table_is_one_line_and_exit_2(written, tmp_path, capsys, case):
         assert "u999" in err and "zz1" in err  # listed
 
 
-def test_utterances_without_a_prediction_are_no_decision_and_counted(written, tmp_path,
-                                                                     capsys):
+def test_utterances_without_a_prediction_are_no_decision_and_counted(written, tmp_path, capsys):
     tmp, table, rows = written
 
     def drop_some(df):
@@ -264,8 +321,10 @@ def test_utterances_without_a_prediction_are_no_decision_and_counted(written, tm
 
     partial = bad_table(tmp_path, rows[".csv"], "partial", drop_some)
     out = tmp_path / "partial.json"
-    assert main(["eval", str(SAMPLE_LOGS), "--model", f"predictions:{partial}", "--json",
-                 str(out)]) == 0
+    assert (
+        main(["eval", str(SAMPLE_LOGS), "--model", f"predictions:{partial}", "--json", str(out)])
+        == 0
+    )
     text = capsys.readouterr().out
     assert "4 human turns of 1 logs have no prediction" in text
     t = json.loads(out.read_text())["methods"]["predictions:partial"]
@@ -276,8 +335,24 @@ def test_utterances_without_a_prediction_are_no_decision_and_counted(written, tm
 def test_slices_by_session_metadata_and_gaze_with_counts(written, capsys):
     tmp, table, _ = written
     out = tmp / "sliced.json"
-    assert main(["eval", str(SAMPLE_LOGS), "--workers", "0", "--no-progress", "--by",
-                 "scenario", "--by", "gaze_category", "--json", str(out)]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(SAMPLE_LOGS),
+                "--workers",
+                "0",
+                "--no-progress",
+                "--by",
+                "scenario",
+                "--by",
+                "gaze_category",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "slices by scenario, gaze_category" in text
     slices = json.loads(out.read_text())["slices"]
@@ -285,13 +360,29 @@ def test_slices_by_session_metadata_and_gaze_with_counts(written, capsys):
     assert sum(s["n"] for s in mine) == table["default"]["n"]
     assert {s["scenario"] for s in mine} == {"task", "casual"}
     # a session-metadata key of its own, in diff and in failures
-    assert main(["diff", "--model", "default", "--model", "rule:never", "--by", "source",
-                 "--by", "video", "--json", "--save", str(tmp / "s.rrd")]) == 0
+    assert (
+        main(
+            [
+                "diff",
+                "--model",
+                "default",
+                "--model",
+                "rule:never",
+                "--by",
+                "source",
+                "--by",
+                "video",
+                "--json",
+                "--save",
+                str(tmp / "s.rrd"),
+            ]
+        )
+        == 0
+    )
     d = json.loads(capsys.readouterr().out)
     assert {s["source"] for s in d["slices"]} == {"simulated"}
     assert sum(s["n"] for s in d["slices"] if s["method"] == "rule:never") == d["scored"]
-    assert main(["failures", str(SAMPLE_LOGS), "--model", "rule:text", "--by",
-                 "transcript"]) == 0
+    assert main(["failures", str(SAMPLE_LOGS), "--model", "rule:text", "--by", "transcript"]) == 0
     text = capsys.readouterr().out
     assert "slices by transcript" in text
     failed = int(re.search(r"(\d+) failures of rule:text", text).group(1))
@@ -302,8 +393,19 @@ def test_slices_by_session_metadata_and_gaze_with_counts(written, capsys):
 
 def test_failures_of_a_rule_and_of_a_table(written, capsys):
     _, _, rows = written
-    assert main(["failures", str(SAMPLE_LOGS), "--model", f"predictions:{rows['.parquet']}",
-                 "--top", "3"]) == 0
+    assert (
+        main(
+            [
+                "failures",
+                str(SAMPLE_LOGS),
+                "--model",
+                f"predictions:{rows['.parquet']}",
+                "--top",
+                "3",
+            ]
+        )
+        == 0
+    )
     a = capsys.readouterr().out
     assert main(["failures", str(SAMPLE_LOGS), "--workers", "0", "--top", "3"]) == 0
     b = capsys.readouterr().out
@@ -330,8 +432,16 @@ def test_llm_specs_resolve_as_the_options_do():
 def test_no_isinstance_dispatch_on_methods_in_the_commands():
     """The commands ask the protocol; none of them tests which kind of method it holds,
     and apps/tables.py (train, eval) draws nothing."""
-    kinds = {"LoadedModel", "LlmMethod", "NetworkMethod", "RuleMethod", "PredictionsMethod",
-             "UserMethod", "Method", "MethodBase"}
+    kinds = {
+        "LoadedModel",
+        "LlmMethod",
+        "NetworkMethod",
+        "RuleMethod",
+        "PredictionsMethod",
+        "UserMethod",
+        "Method",
+        "MethodBase",
+    }
     for path in sorted((REPO / "mhri_replay" / "apps").glob("*.py")):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
@@ -344,8 +454,7 @@ def test_no_isinstance_dispatch_on_methods_in_the_commands():
 
 
 @pytest.mark.slow
-def test_voice_activity_is_computed_once_a_replay_and_carried_on_the_records(tmp_path,
-                                                                            monkeypatch):
+def test_voice_activity_is_computed_once_a_replay_and_carried_on_the_records(tmp_path, monkeypatch):
     """A model that reads audio cues, on a session with a real microphone: the replay runs
     Silero VAD once, the decisions read it and the recording draws the same segments."""
     from conftest import REAL
@@ -357,12 +466,47 @@ def test_voice_activity_is_computed_once_a_replay_and_carried_on_the_records(tmp
     from mhri_replay.model.checkpoint import load_checkpoint
 
     corpus = tmp_path / "corpus"
-    assert main(["record", "synth", "--sessions", "1", "--seed", "5", "--config", "fps=4",
-                 "--config", "request_blocks=1,1", "--config", "casual_questions=1,1",
-                 "--mic", str(REAL / "pyannote_sample.wav"), "--out", str(corpus)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "synth",
+                "--sessions",
+                "1",
+                "--seed",
+                "5",
+                "--config",
+                "fps=4",
+                "--config",
+                "request_blocks=1,1",
+                "--config",
+                "casual_questions=1,1",
+                "--mic",
+                str(REAL / "pyannote_sample.wav"),
+                "--out",
+                str(corpus),
+            ]
+        )
+        == 0
+    )
     model = tmp_path / "cues.pt"
-    assert main(["train", str(corpus), "--out", str(model), "--epochs", "1", "--threads", "1",
-                 "--audio-cues", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(corpus),
+                "--out",
+                str(model),
+                "--epochs",
+                "1",
+                "--threads",
+                "1",
+                "--audio-cues",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     lm = load_checkpoint(model)
     assert lm.config.audio_cues
     calls = []
@@ -382,12 +526,16 @@ def test_voice_activity_is_computed_once_a_replay_and_carried_on_the_records(tmp
     # the decisions are those of the model given its own voice activity
     direct = list(predict.predict_log(lm, SessionLog(path), speech=real(SessionLog(path))))
     assert [u.response for u in result.sessions[0].utterances] == [
-        "+".join(sorted(p.respond_to)) or "none" for p in direct]
+        "+".join(sorted(p.respond_to)) or "none" for p in direct
+    ]
     from rerun.chunk import RrdReader
 
     reader = RrdReader(tmp_path / "r.rrd")
-    points = sum(c.num_rows for c in reader.stream(store=reader.recordings()[0])
-                 if c.entity_path == "/speech")
+    points = sum(
+        c.num_rows
+        for c in reader.stream(store=reader.recordings()[0])
+        if c.entity_path == "/speech"
+    )
     assert points >= 2 * len(speech.segments_ns)  # a rise and a fall a segment
 
 
@@ -402,8 +550,22 @@ def test_a_rule_replays_as_a_method_in_its_own_right(tmp_path, capsys):
 
     made = write_log(tmp_path / "s.mcap", seconds=8, seed=3, utterance_s=1.0)
     rrd = tmp_path / "rule.rrd"
-    assert main([str(made.path), "--model", "rule:text", "--save", str(rrd), "--cameras",
-                 "jpeg", "--export", str(tmp_path / "rule.csv")]) == 0
+    assert (
+        main(
+            [
+                str(made.path),
+                "--model",
+                "rule:text",
+                "--save",
+                str(rrd),
+                "--cameras",
+                "jpeg",
+                "--export",
+                str(tmp_path / "rule.csv"),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     log = SessionLog(made.path)
     preds = list(resolve_methods(["rule:text"])[0].predictions(log))
@@ -444,19 +606,31 @@ def test_the_registry_of_kinds_is_the_help_of_every_command():
         for kind in methods.KINDS.values():
             assert f"{kind.usage} ({kind.help})" in help_text, (command.name, kind.prefix)
         # and the kind of each spec it names is that entry
-    for spec, prefix in (("default", ""), ("m.pt", ""), ("C:/m.pt", ""), ("rule:text", "rule"),
-                         ("llm", "llm"), ("llm:http://127.0.0.1:9/v1#m", "llm"),
-                         ("predictions:p.csv", "predictions"),
-                         ("python:method_example:make", "python")):
+    for spec, prefix in (
+        ("default", ""),
+        ("m.pt", ""),
+        ("C:/m.pt", ""),
+        ("rule:text", "rule"),
+        ("llm", "llm"),
+        ("llm:http://127.0.0.1:9/v1#m", "llm"),
+        ("predictions:p.csv", "predictions"),
+        ("python:method_example:make", "python"),
+    ):
         assert methods.kind_of(spec)[0].prefix == prefix, spec
 
 
 def test_spec_files_finds_the_files_of_each_kind(tmp_path, capsys):
     from mhri_replay.engine.methods import KINDS, kind_of, spec_files
 
-    cases = {"default": [], "m.pt": [Path("m.pt")], "a/m.safetensors": [Path("a/m.safetensors")],
-             "rule:gaze": [], "llm:http://127.0.0.1:9/v1#m": [],
-             "predictions:t.csv#default": [Path("t.csv")], "python:method_example:make": []}
+    cases = {
+        "default": [],
+        "m.pt": [Path("m.pt")],
+        "a/m.safetensors": [Path("a/m.safetensors")],
+        "rule:gaze": [],
+        "llm:http://127.0.0.1:9/v1#m": [],
+        "predictions:t.csv#default": [Path("t.csv")],
+        "python:method_example:make": [],
+    }
     assert {kind_of(s)[0].prefix for s in cases} == set(KINDS)  # every kind
     for spec, files in cases.items():
         assert spec_files([spec]) == files, spec
@@ -464,8 +638,10 @@ def test_spec_files_finds_the_files_of_each_kind(tmp_path, capsys):
     # a table given as --model is no output of the same command, before any work
     table = tmp_path / "t.csv"
     table.write_text("session,utterance_id,response_pred\n")
-    err = one_line_error(capsys, ["failures", str(SAMPLE_LOGS), "--model",
-                                  f"predictions:{table}", "--out", str(table)])
+    err = one_line_error(
+        capsys,
+        ["failures", str(SAMPLE_LOGS), "--model", f"predictions:{table}", "--out", str(table)],
+    )
     assert "--out" in err
 
 

@@ -27,14 +27,55 @@ def convos(tmp_path_factory) -> dict:
     people.write_text(PEOPLE)
     logs = root / "logs"
     for name in CONVOS:
-        assert main(["record", "import", "-p", str(people), "--blank-video", "32x24@1", "-t",
-                     str(MPGT / f"{name}.txt"), "--respond-from-next-turn", "-o",
-                     str(logs / f"{name}.mcap")]) == 0
+        assert (
+            main(
+                [
+                    "record",
+                    "import",
+                    "-p",
+                    str(people),
+                    "--blank-video",
+                    "32x24@1",
+                    "-t",
+                    str(MPGT / f"{name}.txt"),
+                    "--respond-from-next-turn",
+                    "-o",
+                    str(logs / f"{name}.mcap"),
+                ]
+            )
+            == 0
+        )
     model, table = root / "m.pt", root / "cv.json"
-    assert main(["train", str(logs), "--folds", "2", "--epochs", "2", "--size", "32x24",
-                 "--frames", "1", "--head-crop", "0", "--threads", "1", "--no-progress",
-                 # two training conversations a fold: none to spare for early stopping
-                 "--no-wide", "--validation", "0", "--json", str(table), "--out", str(model)]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(logs),
+                "--folds",
+                "2",
+                "--epochs",
+                "2",
+                "--size",
+                "32x24",
+                "--frames",
+                "1",
+                "--head-crop",
+                "0",
+                "--threads",
+                "1",
+                "--no-progress",
+                # two training conversations a fold: none to spare for early stopping
+                "--no-wide",
+                "--validation",
+                "0",
+                "--json",
+                str(table),
+                "--out",
+                str(model),
+            ]
+        )
+        == 0
+    )
     return {"root": root, "logs": logs, "model": model, "cv": json.loads(table.read_text())}
 
 
@@ -64,17 +105,36 @@ def test_eval_and_info_of_a_real_conversation(convos, capsys, tmp_path):
     out = capsys.readouterr().out
     assert "no gaze annotation 21" in out and "robot utterance 15" in out
     table = tmp_path / "e.json"
-    assert main(["eval", str(log), "--model", str(convos["model"]), "--json", str(table),
-                 "--predictions", str(tmp_path / "p.csv")]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(log),
+                "--model",
+                str(convos["model"]),
+                "--json",
+                str(table),
+                "--predictions",
+                str(tmp_path / "p.csv"),
+            ]
+        )
+        == 0
+    )
     assert "text rule" in capsys.readouterr().out
     e = json.loads(table.read_text())
     assert e["methods"]["text_rule"]["n (no gaze)"] == 21
     # The text rule by hand: respond to the speaker iff the turn names ARI or ends in '?'.
     df = pd.read_csv(tmp_path / "p.csv")
     rule = df[df["method"] == "text_rule"]
-    expected = [s if ("ari" in t.lower().replace(",", " ").replace(".", " ").split()
-                      or t.rstrip().endswith("?")) else "none"
-                for t, s in zip(rule["text"], rule["speaker_true"], strict=True)]
+    expected = [
+        s
+        if (
+            "ari" in t.lower().replace(",", " ").replace(".", " ").split()
+            or t.rstrip().endswith("?")
+        )
+        else "none"
+        for t, s in zip(rule["text"], rule["speaker_true"], strict=True)
+    ]
     assert list(rule["response_pred"]) == expected
 
 
@@ -83,8 +143,18 @@ def test_replay_of_a_real_conversation(convos, tmp_path):
     from readback import read_rrd
 
     out = tmp_path / "convo2.rrd"
-    assert main([str(convos["logs"] / "convo2.mcap"), "--model", str(convos["model"]),
-                 "--save", str(out)]) == 0
+    assert (
+        main(
+            [
+                str(convos["logs"] / "convo2.mcap"),
+                "--model",
+                str(convos["model"]),
+                "--save",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rows = read_rrd(out)
     n = len(SessionLog(convos["logs"] / "convo2.mcap").utterances)
     transcript = [k for k in rows if k.startswith("/transcript")]
@@ -96,8 +166,12 @@ def test_text_cues_map_names_to_the_robot_and_the_slots():
     c = text_cues("Ken, ask ARI where the lift is?", robot, humans)
     assert c.text == "name ask robot where the lift is ?"
     assert dict(zip(CUES, c.cues.tolist(), strict=True)) == {
-        "question": 1.0, "ends with '?'": 1.0, "names the robot": 1.0, "second person": 0.0,
-        "names a human": 1.0}
+        "question": 1.0,
+        "ends with '?'": 1.0,
+        "names the robot": 1.0,
+        "second person": 0.0,
+        "names a human": 1.0,
+    }
     assert c.named.tolist() == [1.0, 0.0, 0.0, 0.0]
     plain = text_cues("thank you yui", robot, humans)
     assert plain.cues[0] == plain.cues[2] == 0.0 and plain.cues[3] == 1.0
@@ -112,9 +186,34 @@ def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, 
     from mhri_replay.model.network import WhomToRespond
 
     out, table = tmp_path / "ft.pt", tmp_path / "ft.json"
-    assert main(["train", str(convos["logs"]), "--init", str(convos["model"]), "--folds", "2",
-                 "--epochs", "1", "--lr", "1e-4", "--seed", "1", "--threads", "1", "--no-progress",
-                 "--validation", "0", "--json", str(table), "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(convos["logs"]),
+                "--init",
+                str(convos["model"]),
+                "--folds",
+                "2",
+                "--epochs",
+                "1",
+                "--lr",
+                "1e-4",
+                "--seed",
+                "1",
+                "--threads",
+                "1",
+                "--no-progress",
+                "--validation",
+                "0",
+                "--json",
+                str(table),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert json.loads(table.read_text())["methods"]["full"]["n"] > 0
     base, tuned = load_checkpoint(convos["model"]), load_checkpoint(out)
     assert tuned.frames == base.frames and tuned.text.spec == base.text.spec
@@ -129,8 +228,21 @@ def test_fine_tuning_starts_from_a_model_and_takes_its_inputs(convos, tmp_path, 
 
     assert 0 < dist(wt) < 0.05 < dist(fresh)
     capsys.readouterr()
-    assert main(["train", str(convos["logs"]), "--init", str(convos["model"]), "--size",
-                 "64x48", "--out", str(tmp_path / "x.pt")]) == 2
+    assert (
+        main(
+            [
+                "train",
+                str(convos["logs"]),
+                "--init",
+                str(convos["model"]),
+                "--size",
+                "64x48",
+                "--out",
+                str(tmp_path / "x.pt"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--size" in err[0] and "--init" in err[0]
     assert not (tmp_path / "x.pt").exists()
@@ -161,8 +273,9 @@ def test_wide_path_starts_from_a_logistic_regression_of_the_real_turns(convos):
     classes, text = response_classes(2), text_encoder("hashed:64")
     priors = fit_priors(sessions, classes)
     items = [training_item(s, text, None, classes, priors) for s in sessions]
-    model = WhomToRespond(model_config(ModelConfig(video="cnn", people="crops"), frames, text,
-                                       None, len(classes)))
+    model = WhomToRespond(
+        model_config(ModelConfig(video="cnn", people="crops"), frames, text, None, len(classes))
+    )
     assert linear_start(model, items, 0) in LINEAR_CS
     w = model.wide.weight[0]
     assert w[CUE_ENDS_WITH_QUESTION] > 0

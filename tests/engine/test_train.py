@@ -33,8 +33,9 @@ def test_short_training_lowers_the_loss_and_is_reproducible(logs):
     sessions = [load_session(p, frames) for p in sorted(logs.glob("*.mcap"))]
     tc = TrainConfig(lr=3e-3, epochs=15, batch_size=2, threads=1, validation=0.0)
     cfg = ModelConfig(video="cnn", people="crops", wide=False)  # the frames through the CNN
-    history = fit(sessions, frames, text, None, tc, LossConfig(), cfg,
-                  progress=False).metrics["history"]
+    history = fit(sessions, frames, text, None, tc, LossConfig(), cfg, progress=False).metrics[
+        "history"
+    ]
     first, last = history[0]["loss"], history[-1]["loss"]
     assert last < 0.8 * first, (first, last)
     again = fit(sessions, frames, text, None, tc, LossConfig(), cfg, progress=False)
@@ -44,10 +45,31 @@ def test_short_training_lowers_the_loss_and_is_reproducible(logs):
 @pytest.mark.slow
 def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     table, preds, model = tmp_path / "t.json", tmp_path / "p.csv", tmp_path / "m.pt"
-    rc = main(["train", str(logs), "--folds", "2", "--epochs", "2", "--size", "48x32",
-               "--frames", "2", "--variants", "full,text_only", "--json", str(table),
-               "--predictions", str(preds), "--out", str(model), "--threads", "1",
-               "--no-progress"])
+    rc = main(
+        [
+            "train",
+            str(logs),
+            "--folds",
+            "2",
+            "--epochs",
+            "2",
+            "--size",
+            "48x32",
+            "--frames",
+            "2",
+            "--variants",
+            "full,text_only",
+            "--json",
+            str(table),
+            "--predictions",
+            str(preds),
+            "--out",
+            str(model),
+            "--threads",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     out = capsys.readouterr().out
     assert "Table I" in out and "gaze if-then rule" in out and "majority class" in out
@@ -55,16 +77,42 @@ def test_cross_validation_and_eval_print_table_one(logs, tmp_path, capsys):
     assert max(map(len, out.splitlines())) <= 100
     assert all(c in out for c in ("AC (G != L)", "listener F1", "total ms (p99)"))
     t = json.loads(table.read_text())
-    assert set(t["methods"]) == {"full", "full:speaker_unknown", "text_only",
-                              "text_only:speaker_unknown", "gaze_rule", "text_rule", "majority"}
+    assert set(t["methods"]) == {
+        "full",
+        "full:speaker_unknown",
+        "text_only",
+        "text_only:speaker_unknown",
+        "gaze_rule",
+        "text_rule",
+        "majority",
+    }
     assert t["methods"]["gaze_rule"]["AC"] == pytest.approx(100.0)  # the fixture's gaze is exact
     df = pd.read_csv(preds)
-    assert {"session", "utterance_id", "response_true", "response_pred", "correct", "failure",
-            "aligned", "method", "fold"} <= set(df.columns)
+    assert {
+        "session",
+        "utterance_id",
+        "response_true",
+        "response_pred",
+        "correct",
+        "failure",
+        "aligned",
+        "method",
+        "fold",
+    } <= set(df.columns)
     wrong = df[~df["correct"]]
     assert (wrong["failure"] != "").all()
-    rc = main(["eval", str(logs), "--model", str(model), "--json", str(tmp_path / "e.json"),
-               "--predictions", str(tmp_path / "e.parquet")])
+    rc = main(
+        [
+            "eval",
+            str(logs),
+            "--model",
+            str(model),
+            "--json",
+            str(tmp_path / "e.json"),
+            "--predictions",
+            str(tmp_path / "e.parquet"),
+        ]
+    )
     assert rc == 0
     e = json.loads((tmp_path / "e.json").read_text())
     assert e["methods"]["m"]["n"] == e["methods"]["gaze_rule"]["n"] > 0
@@ -100,8 +148,7 @@ def test_early_stopping_keeps_the_epoch_that_scores_the_held_out_sessions_best(l
     items = [training_item(s, text, None, classes, priors) for s in sessions]
     train, held = early_stopping_split(items, 0.25, 0)
     assert len(held) == 1 and len(train) == 3 and not any(h is t for h in held for t in train)
-    cfg = model_config(ModelConfig(video="cnn", people="crops"), frames, text, None,
-                       len(classes))
+    cfg = model_config(ModelConfig(video="cnn", people="crops"), frames, text, None, len(classes))
     tc = TrainConfig(lr=3e-3, epochs=3, batch_size=2, threads=1, validation=0.25)
     with compute_threads(1):
         model, history = train_model(items, cfg, tc, LossConfig(), progress=False)
@@ -121,15 +168,22 @@ def test_a_real_transcript_given_another_sessions_faces_is_seen_as_filmed():
 
     faces = torch.zeros(2, 3, 4, 5)
     faces[1] = 1.0  # the second session has video and faces; the first is a transcript
-    batch = {"timing": torch.zeros(2, 3, 4), "known_speaker": torch.ones(2, 3, dtype=torch.long),
-             "video_absent": torch.tensor([True, False]), "faces": faces,
-             "audio": torch.zeros(2, 3, 3)}
+    batch = {
+        "timing": torch.zeros(2, 3, 4),
+        "known_speaker": torch.ones(2, 3, dtype=torch.long),
+        "video_absent": torch.tensor([True, False]),
+        "faces": faces,
+        "audio": torch.zeros(2, 3, 3),
+    }
     tc = TrainConfig(hide_speaker=0.0, blank_video=0.0, shuffle_faces=1.0)
     out = augment(batch, tc, np.random.default_rng(0))
     assert out["faces"][0].eq(1.0).all() and out["faces"][1].eq(0.0).all()  # swapped
     assert out["video_absent"].tolist() == [False, False]  # the transcript seen as filmed
-    kept = augment(batch, TrainConfig(hide_speaker=0.0, blank_video=0.0, shuffle_faces=0.0),
-                   np.random.default_rng(0))
+    kept = augment(
+        batch,
+        TrainConfig(hide_speaker=0.0, blank_video=0.0, shuffle_faces=0.0),
+        np.random.default_rng(0),
+    )
     assert kept["video_absent"].tolist() == [True, False] and torch.equal(kept["faces"], faces)
 
 
@@ -141,11 +195,16 @@ def test_the_shuffle_can_be_drawn_for_placeholder_sessions_only():
 
     faces = torch.zeros(2, 3, 4, 5)
     faces[1] = 1.0  # the first session a transcript (placeholder video), the second filmed
-    batch = {"timing": torch.zeros(2, 3, 4), "known_speaker": torch.ones(2, 3, dtype=torch.long),
-             "video_absent": torch.tensor([True, False]), "faces": faces,
-             "audio": torch.zeros(2, 3, 3)}
-    tc = TrainConfig(hide_speaker=0.0, blank_video=0.0, shuffle_faces=1.0,
-                     shuffle_placeholder_only=True)
+    batch = {
+        "timing": torch.zeros(2, 3, 4),
+        "known_speaker": torch.ones(2, 3, dtype=torch.long),
+        "video_absent": torch.tensor([True, False]),
+        "faces": faces,
+        "audio": torch.zeros(2, 3, 3),
+    }
+    tc = TrainConfig(
+        hide_speaker=0.0, blank_video=0.0, shuffle_faces=1.0, shuffle_placeholder_only=True
+    )
     out = augment(batch, tc, np.random.default_rng(0))
     assert out["faces"][0].eq(1.0).all()  # the transcript seen with the filmed faces
     assert out["faces"][1].eq(1.0).all()  # the filmed session keeps its own

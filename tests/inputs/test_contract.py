@@ -35,12 +35,18 @@ from mhri_replay.model.streaming import StreamingStep
 def toy_row(u) -> np.ndarray:
     """The toy input of one utterance: its length in seconds and its words, scaled."""
     utt = u.window.utterance
-    return np.array([(utt.end_ns - utt.start_ns) / 5e9, len(utt.text.split()) / 10],
-                    np.float32)
+    return np.array([(utt.end_ns - utt.start_ns) / 5e9, len(utt.text.split()) / 10], np.float32)
 
 
-TOY = C.Input("toy", "float32", (2,), "an utterance's length and words", flag="toy_cues",
-              cue=True, extract=toy_row)
+TOY = C.Input(
+    "toy",
+    "float32",
+    (2,),
+    "an utterance's length and words",
+    flag="toy_cues",
+    cue=True,
+    extract=toy_row,
+)
 
 
 @dataclass
@@ -60,8 +66,11 @@ def test_check_refuses_a_wrong_dtype_shape_or_value():
     cues = C.INPUTS[C.CUES]
     ok = np.zeros((3, N_CUES), np.float32)
     assert cues.check(ok, lead=1) is ok
-    for bad, what in ((ok.astype(np.float64), "float64"), (ok[:, :2], r"\(2,\)"),
-                      (np.full((3, N_CUES), np.nan, np.float32), "not finite")):
+    for bad, what in (
+        (ok.astype(np.float64), "float64"),
+        (ok[:, :2], r"\(2,\)"),
+        (np.full((3, N_CUES), np.nan, np.float32), "not finite"),
+    ):
         with pytest.raises(ModelError, match=what):
             cues.check(bad, lead=1)
     video = C.INPUTS[C.VIDEO]  # frames, or a frozen encoder's tokens
@@ -74,8 +83,7 @@ def test_check_refuses_a_wrong_dtype_shape_or_value():
 @pytest.fixture
 def logs(tmp_path, monkeypatch):
     monkeypatch.setenv("MHRI_CACHE", str(tmp_path / "cache"))
-    return [write_session(tmp_path / f"s{i}.mcap", seed=i, n_utts=n)
-            for i, n in enumerate((5, 8))]
+    return [write_session(tmp_path / f"s{i}.mcap", seed=i, n_utts=n) for i, n in enumerate((5, 8))]
 
 
 def test_a_toy_input_goes_through_the_schema_end_to_end(logs):
@@ -88,8 +96,10 @@ def test_a_toy_input_goes_through_the_schema_end_to_end(logs):
         cached = [load_session(p, frames) for p in logs]
         for data, again, path in zip(fresh, cached, logs, strict=True):
             utts = SessionLog(path).utterances
-            want = np.array([[(u.end_ns - u.start_ns) / 5e9, len(u.text.split()) / 10]
-                             for u in utts], np.float32)
+            want = np.array(
+                [[(u.end_ns - u.start_ns) / 5e9, len(u.text.split()) / 10] for u in utts],
+                np.float32,
+            )
             np.testing.assert_array_equal(data.arrays["toy"], want)
             np.testing.assert_array_equal(again.toy, want)  # from the cache entry
         # -- padding: two sessions of 5 and 8 utterances --------------------------------
@@ -100,8 +110,14 @@ def test_a_toy_input_goes_through_the_schema_end_to_end(logs):
         assert batch["toy"].shape == (2, 8, 2) and not batch["toy"][0, 5:].any()
         # -- forward reads it: the toy input joins the cue vector -----------------------
         torch.manual_seed(0)
-        cfg = ToyConfig(n_responses=len(classes), d_model=16, n_head=2, n_layer=1,
-                        text_dim=text.dim, frames=frames)
+        cfg = ToyConfig(
+            n_responses=len(classes),
+            d_model=16,
+            n_head=2,
+            n_layer=1,
+            text_dim=text.dim,
+            frames=frames,
+        )
         assert cfg.n_cues == ModelConfig().n_cues + 2 and "toy" in C.reads(cfg)
         model = WhomToRespond(cfg).eval()
         torch.nn.init.normal_(model.fusion.cue_proj.weight, std=1.0)  # a large share: seen
@@ -111,18 +127,29 @@ def test_a_toy_input_goes_through_the_schema_end_to_end(logs):
         assert not torch.allclose(full["response_logits"], moved["response_logits"])
         # -- the folded step equals forward, utterance by utterance ---------------------
         for b, data in enumerate(fresh):
-            step = StreamingStep(model, batch[C.SLOT_MASK][b], batch[C.CLASS_MASK][b],
-                                 bool(batch[C.VIDEO_ABSENT][b]))
+            step = StreamingStep(
+                model, batch[C.SLOT_MASK][b], batch[C.CLASS_MASK][b], bool(batch[C.VIDEO_ABSENT][b])
+            )
             for t in range(len(data)):
-                x = {k: (v[b] if k in C.per_session() else v[b, t]).numpy()
-                     for k, v in batch.items() if k in C.INPUTS}
+                x = {
+                    k: (v[b] if k in C.per_session() else v[b, t]).numpy()
+                    for k, v in batch.items()
+                    if k in C.INPUTS
+                }
                 out = step(x)
                 for k in ("speaker_logits", "response_logits", "scene_feature"):
-                    np.testing.assert_allclose(out[k], full[k][b, t].numpy(), atol=1e-5,
-                                               rtol=1e-5)
+                    np.testing.assert_allclose(out[k], full[k][b, t].numpy(), atol=1e-5, rtol=1e-5)
         # -- streaming: a trained model with it extracts the cache's row of it ----------
-        loaded = fit(fresh, frames, text, None, TrainConfig(epochs=1, validation=0, threads=1),
-                     LossConfig(), ToyConfig(d_model=16, n_head=2, n_layer=1), progress=False)
+        loaded = fit(
+            fresh,
+            frames,
+            text,
+            None,
+            TrainConfig(epochs=1, validation=0, threads=1),
+            LossConfig(),
+            ToyConfig(d_model=16, n_head=2, n_layer=1),
+            progress=False,
+        )
         assert "toy" in model_reads(loaded.config)
         for data, path in zip(fresh, logs, strict=True):
             log = SessionLog(path)
@@ -130,10 +157,11 @@ def test_a_toy_input_goes_through_the_schema_end_to_end(logs):
             sp = StreamingPredictor(loaded, log.info, log.where)
             for t, w in enumerate(log.windows(CAMERAS)):
                 assert torch.equal(torch.from_numpy(sp.inputs(w)["toy"]), rows["toy"][t])
-            streamed, from_cache = list(predict_log(loaded, log)), predict_session(
-                loaded, data, log.info)
-            assert [p.response_probs for p in streamed] == [p.response_probs
-                                                            for p in from_cache]
+            streamed, from_cache = (
+                list(predict_log(loaded, log)),
+                predict_session(loaded, data, log.info),
+            )
+            assert [p.response_probs for p in streamed] == [p.response_probs for p in from_cache]
     assert "toy" not in C.INPUTS and session_key(frames) == plain_key  # as it was
 
 

@@ -62,8 +62,11 @@ def test_the_yaw_proxy_orders_the_frames_labelled_by_eye(clip_faces):
     for person, labels in ((0, WOMAN), (1, MAN)):
         ranked = [labels[k] for k in ("left", "frontal", "right") if k in labels]
         for lower, upper in zip(ranked, ranked[1:], strict=False):
-            assert max(yaw(person, f) for f in lower) < min(yaw(person, f) for f in upper), \
-                (person, lower, upper)
+            assert max(yaw(person, f) for f in lower) < min(yaw(person, f) for f in upper), (
+                person,
+                lower,
+                upper,
+            )
 
 
 def test_landmarks_and_pose_round_trip_through_the_faces_message():
@@ -114,5 +117,5 @@ def test_the_simulator_writes_faces_topics_with_landmarks_that_follow_the_heads(
     assert with_landmarks == n and assigned > n * 0.7
     inputs = SessionInputs(log.info, FrameConfig(pixels=False))
     rows = np.stack([inputs(w).faces for w in log.windows(CAMERAS)])  # (T, P, F)
-    seen = rows[:, :len(humans), [1, 1 + N_FACE_FEATURES]]
-    assert rows[:, :len(humans), 0].all() and seen.mean() > 0.6
+    seen = rows[:, : len(humans), [1, 1 + N_FACE_FEATURES]]
+    assert rows[:, : len(humans), 0].all() and seen.mean() > 0.6

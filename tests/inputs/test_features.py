@@ -88,10 +88,24 @@ def test_session_cache_is_keyed_by_content_and_settings(tmp_path, monkeypatch):
 
 
 def test_head_boxes_project_people_through_the_calibration():
-    cam = Camera("scene", "/camera/scene/compressed", 100, 80, 10.0, fx=200.0, fy=200.0, cx=50.0,
-                 cy=40.0, position=(-2.0, 0.0, 1.5), look_at=(1.0, 0.0, 1.5))
-    people = (Participant("robot", "robot", "r"), Participant("A", "human", "A", (1.0, 0.0, 1.5)),
-              Participant("B", "human", "B", (1.0, 1.0, 2.1)))
+    cam = Camera(
+        "scene",
+        "/camera/scene/compressed",
+        100,
+        80,
+        10.0,
+        fx=200.0,
+        fy=200.0,
+        cx=50.0,
+        cy=40.0,
+        position=(-2.0, 0.0, 1.5),
+        look_at=(1.0, 0.0, 1.5),
+    )
+    people = (
+        Participant("robot", "robot", "r"),
+        Participant("A", "human", "A", (1.0, 0.0, 1.5)),
+        Participant("B", "human", "B", (1.0, 1.0, 2.1)),
+    )
     info = SessionInfo("s", "task", people, (cam,))
     (ua, va, ha), (ub, vb, _) = head_boxes(info, "scene")
     assert (ua, va) == pytest.approx((50.0, 40.0))  # on the optical axis: the image centre
@@ -110,8 +124,14 @@ def test_session_has_head_crops_where_the_calibration_puts_heads(tmp_path, monke
 def tiny_vit(folder: Path) -> Path:
     transformers = pytest.importorskip("transformers")
     torch.manual_seed(0)
-    cfg = transformers.ViTConfig(image_size=32, patch_size=8, hidden_size=24, num_hidden_layers=1,
-                                 num_attention_heads=2, intermediate_size=32)
+    cfg = transformers.ViTConfig(
+        image_size=32,
+        patch_size=8,
+        hidden_size=24,
+        num_hidden_layers=1,
+        num_attention_heads=2,
+        intermediate_size=32,
+    )
     transformers.ViTModel(cfg).save_pretrained(folder)
     return folder
 

@@ -90,12 +90,48 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     from mhri_replay.inputs.vad import speech_activity
 
     corpus = tmp_path / "corpus"
-    assert main(["record", "synth", "--sessions", "2", "--seed", "5", "--config", "fps=4",
-                 "--config", "request_blocks=1,1", "--config", "casual_questions=1,1",
-                 "--mic", str(REAL / "pyannote_sample.wav"), "--out", str(corpus)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "synth",
+                "--sessions",
+                "2",
+                "--seed",
+                "5",
+                "--config",
+                "fps=4",
+                "--config",
+                "request_blocks=1,1",
+                "--config",
+                "casual_questions=1,1",
+                "--mic",
+                str(REAL / "pyannote_sample.wav"),
+                "--out",
+                str(corpus),
+            ]
+        )
+        == 0
+    )
     out = tmp_path / "cues.pt"
-    assert main(["train", str(corpus), "--out", str(out), "--epochs", "2", "--threads", "1",
-                 "--audio-cues", "--mouth-cues", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(corpus),
+                "--out",
+                str(out),
+                "--epochs",
+                "2",
+                "--threads",
+                "1",
+                "--audio-cues",
+                "--mouth-cues",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     loaded = load_checkpoint(out)
     assert loaded.config.audio_cues and loaded.config.mouth_cues
     path = corpus / "session_000.mcap"
@@ -111,8 +147,10 @@ def test_a_model_with_audio_and_mouth_cues_streams_what_it_was_trained_on(tmp_pa
     # The same log without its microphone: the decisions move.
     data.audio[:] = 0
     deaf = predict_session(loaded, data, log.info)
-    assert any(a.response_probs != pytest.approx(b.response_probs, abs=1e-4)
-               for a, b in zip(deaf, from_cache, strict=True))
+    assert any(
+        a.response_probs != pytest.approx(b.response_probs, abs=1e-4)
+        for a, b in zip(deaf, from_cache, strict=True)
+    )
 
 
 @pytest.mark.parametrize("off", ["use_video", "use_text"])
@@ -124,8 +162,9 @@ def test_a_model_without_video_or_text_streams_only_what_it_reads(off, model, ca
     from mhri_replay.model.network import WhomToRespond
 
     torch.manual_seed(0)
-    loaded = replace(model, model=WhomToRespond(replace(model.config, **{off: False})).eval(),
-                 reference=None)
+    loaded = replace(
+        model, model=WhomToRespond(replace(model.config, **{off: False})).eval(), reference=None
+    )
     path = LOGS[0]
     log = SessionLog(path)
     data = load_session(path, loaded.frames)

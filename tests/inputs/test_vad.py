@@ -27,7 +27,7 @@ def _samples(path) -> np.ndarray:
 def _frames(spans, seconds: float) -> np.ndarray:
     on = np.zeros(int(round(seconds / FRAME_S)), bool)
     for s, e in spans:
-        on[int(round(s / FRAME_S)):int(round(e / FRAME_S))] = True
+        on[int(round(s / FRAME_S)) : int(round(e / FRAME_S))] = True
     return on
 
 
@@ -39,8 +39,7 @@ def vad() -> Vad:
 def test_speech_against_the_real_reference_turns(vad):
     samples = _samples(PYANNOTE)
     seconds = len(samples) / 16000
-    turns = [line.split() for line in (REAL / "pyannote_sample.rttm").read_text()
-             .splitlines()]
+    turns = [line.split() for line in (REAL / "pyannote_sample.rttm").read_text().splitlines()]
     truth = _frames([(float(t[3]), float(t[3]) + float(t[4])) for t in turns], seconds)
     found = _frames(vad.segments(samples), seconds)
     tp = (truth & found).sum()
@@ -56,8 +55,9 @@ def test_a_real_meeting_is_mostly_speech_but_not_all(vad):
 
 def test_audio_cues_of_a_window():
     ms = 1_000_000
-    speech = SpeechActivity(np.array([[1000 * ms, 2000 * ms], [3000 * ms, 3200 * ms]]),
-                            0, 10_000 * ms)
+    speech = SpeechActivity(
+        np.array([[1000 * ms, 2000 * ms], [3000 * ms, 3200 * ms]]), 0, 10_000 * ms
+    )
     # [0.5 s, 2.5 s]: 1 s of speech in 2 s; its last 0.5 s is silence.
     np.testing.assert_allclose(speech.cues(500 * ms, 2500 * ms), [1, 0.5, 0])
     # [1.5 s, 3.1 s]: 0.6 s of 1.6 s; the last 0.5 s holds 0.1 s of speech.
@@ -69,13 +69,30 @@ def test_audio_cues_of_a_window():
 
 def test_an_imported_real_recording_gives_each_utterance_its_speech(tmp_path, vad):
     people = tmp_path / "people.csv"
-    people.write_text("id,role,name,aliases\nA,human,A,speaker90\nB,human,B,speaker91\n"
-                      "robot,robot,robot,\n")
+    people.write_text(
+        "id,role,name,aliases\nA,human,A,speaker90\nB,human,B,speaker91\nrobot,robot,robot,\n"
+    )
     rttm = REAL / "pyannote_sample.rttm"
     out = tmp_path / "s.mcap"
-    assert main(["record", "import", "-p", str(people), "--blank-video", "64x48@2", "-t",
-                 str(rttm), "--audio", str(PYANNOTE),
-                 "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--blank-video",
+                "64x48@2",
+                "-t",
+                str(rttm),
+                "--audio",
+                str(PYANNOTE),
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     log = SessionLog(out)
     speech = speech_activity(log, vad)
     assert speech is not None and len(speech.segments_ns) >= 4

@@ -18,19 +18,34 @@ from mhri_replay.core.errors import MhriError
 from mhri_replay.logs.format import Annotation, Camera, Participant, SessionInfo, Utterance
 from mhri_replay.logs.writer import SessionWriter
 
-PEOPLE = (Participant("A", "human", "A", (1.5, -0.3, 0.0)),
-          Participant("B", "human", "B", (1.5, 0.3, 0.0)), Participant("robot", "robot", "R"))
+PEOPLE = (
+    Participant("A", "human", "A", (1.5, -0.3, 0.0)),
+    Participant("B", "human", "B", (1.5, 0.3, 0.0)),
+    Participant("robot", "robot", "R"),
+)
 
 
 def cameras(fx: float = 32.0, width: int = 32) -> tuple[Camera, ...]:
-    return tuple(Camera(n, t, width, 24, 10.0, "", fx, fx, 16, 12)
-                 for n, t in (("scene", "/camera/scene/compressed"),
-                              ("robot_eye", "/camera/robot_eye/compressed")))
+    return tuple(
+        Camera(n, t, width, 24, 10.0, "", fx, fx, 16, 12)
+        for n, t in (
+            ("scene", "/camera/scene/compressed"),
+            ("robot_eye", "/camera/robot_eye/compressed"),
+        )
+    )
 
 
-def crafted(path, *, info: SessionInfo | None = None, image: bytes | None = None,
-            text: str = "hello", extra_time: int | None = None, utterances: int = 4,
-            respond_to: tuple[str, ...] = ("A",), annotate_humans: bool = True):
+def crafted(
+    path,
+    *,
+    info: SessionInfo | None = None,
+    image: bytes | None = None,
+    text: str = "hello",
+    extra_time: int | None = None,
+    utterances: int = 4,
+    respond_to: tuple[str, ...] = ("A",),
+    annotate_humans: bool = True,
+):
     """A 3 s log of 32x24 frames with ``utterances`` utterances rotating A, B, robot."""
     info = info or SessionInfo("crafted", "task", PEOPLE, cameras())
     image = image or jpeg(32, 24)
@@ -49,10 +64,19 @@ def crafted(path, *, info: SessionInfo | None = None, image: bytes | None = None
                 write_raw(w, u.end_ns, u)
                 if spk == "robot" or annotate_humans:
                     human = spk != "robot"
-                    write_raw(w, u.end_ns, Annotation(
-                        u.id, spk, ("robot",) if human else ("A", "B"), "robot" if human else "A",
-                        "consistency" if human else None, human and bool(respond_to),
-                        respond_to if human else ()))
+                    write_raw(
+                        w,
+                        u.end_ns,
+                        Annotation(
+                            u.id,
+                            spk,
+                            ("robot",) if human else ("A", "B"),
+                            "robot" if human else "A",
+                            "consistency" if human else None,
+                            human and bool(respond_to),
+                            respond_to if human else (),
+                        ),
+                    )
                 k += 1
         if extra_time is not None:
             w.write_image("scene", extra_time, image)
@@ -79,8 +103,9 @@ CASES = {
     "fx_infinity": dict(info=SessionInfo("c", "task", PEOPLE, cameras(fx=float("inf")))),
     "log_time_2_64": dict(extra_time=2**64 - 1),
     "utterance_12000_chars": dict(text="a" * 12_000),
-    "format_version_99": dict(info=SessionInfo("c", "task", PEOPLE, cameras(),
-                                               format_version="99")),
+    "format_version_99": dict(
+        info=SessionInfo("c", "task", PEOPLE, cameras(), format_version="99")
+    ),
     "respond_to_twice": dict(respond_to=("A", "A")),
     "camera_100000_wide": dict(info=SessionInfo("c", "task", PEOPLE, cameras(width=100_000))),
 }
@@ -89,8 +114,11 @@ CASES = {
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_a_crafted_log_is_one_line_in_every_command(tmp_path, capsys, name):
     log = crafted(tmp_path / "c.mcap", **CASES[name])
-    for command in (["info", str(log)], [str(log), "--save", str(tmp_path / "r.rrd")],
-                    ["eval", str(log)]):
+    for command in (
+        ["info", str(log)],
+        [str(log), "--save", str(tmp_path / "r.rrd")],
+        ["eval", str(log)],
+    ):
         rc, _, err = run(capsys, *command)
         assert rc == 2 and one_line(err), (command, err)
     assert not (tmp_path / "r.rrd").exists()
@@ -125,8 +153,11 @@ def test_a_session_with_fewer_humans_than_the_model_replays_and_evaluates(tmp_pa
     assert rc == 0, err
 
 
-@settings(max_examples=8, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=8,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @pytest.mark.slow
 @given(seed=st.integers(0, 2**32 - 1))
 def test_any_hostile_log_reads_replays_and_evaluates_or_is_one_error(tmp_path_factory, seed):
@@ -155,8 +186,9 @@ def test_the_limits_are_documented(repo):
     """Each limit is defined once (mhri_replay.core.limits) and named in the docs."""
     from mhri_replay.core.limits import LIMITS
 
-    docs = "".join((repo / "docs" / f).read_text() for f in ("log-format.md", "import.md",
-                                                             "model.md"))
+    docs = "".join(
+        (repo / "docs" / f).read_text() for f in ("log-format.md", "import.md", "model.md")
+    )
     missing = [name for name in LIMITS if name not in docs]
     assert not missing, f"limits not in the docs: {missing}"
 
@@ -179,8 +211,9 @@ def test_lz4_chunks_are_read_not_called_damaged(tmp_path, capsys):
             if schema.id not in schemas:
                 schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
             if channel.id not in channels:
-                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
-                                                          schemas[schema.id])
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id]
+                )
             w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time)
         w.finish()
     rc, out, err = run(capsys, "info", str(dst))

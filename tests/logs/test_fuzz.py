@@ -60,8 +60,9 @@ def check(path, data: bytes, label: str) -> None:
 def tiny(tmp_path_factory):
     from conftest import write_log
 
-    made = write_log(tmp_path_factory.mktemp("fuzz") / "tiny.mcap", seconds=3, fps=5,
-                     size=(32, 24), audio=False)
+    made = write_log(
+        tmp_path_factory.mktemp("fuzz") / "tiny.mcap", seconds=3, fps=5, size=(32, 24), audio=False
+    )
     data = made.path.read_bytes()
     assert 8_000 < len(data) < 30_000
     return data
@@ -86,8 +87,11 @@ def test_length_fields_set_huge(tiny, tmp_path):
     for case in range(800):
         b = bytearray(tiny)
         at = int(rng.integers(8, len(b) - 8))
-        v = values[case % len(values)] if case % 3 else \
-            struct.unpack_from("<Q", b, at)[0] + int(rng.integers(-4, 5))
+        v = (
+            values[case % len(values)]
+            if case % 3
+            else struct.unpack_from("<Q", b, at)[0] + int(rng.integers(-4, 5))
+        )
         struct.pack_into("<Q", b, at, v % 2**64)
         check(p, bytes(b), f"huge-{case}")
 
@@ -100,7 +104,7 @@ def test_truncations_and_splices(tiny, tmp_path):
         kind = case % 3
         a, b = sorted(int(x) for x in rng.integers(0, n, 2))
         if kind == 0:  # cut, then maybe a tail of another part appended
-            data = tiny[:b] + (tiny[a:a + int(rng.integers(0, 200))] if case % 2 else b"")
+            data = tiny[:b] + (tiny[a : a + int(rng.integers(0, 200))] if case % 2 else b"")
         elif kind == 1:  # a range deleted
             data = tiny[:a] + tiny[b:]
         else:  # a range copied into another place

@@ -33,25 +33,32 @@ def test_the_sample_logs_are_there():
 def factory_log(tmp_path_factory):
     from conftest import write_log
 
-    return write_log(tmp_path_factory.mktemp("interop") / "factory.mcap", seconds=4,
-                     audio=True).path
+    return write_log(
+        tmp_path_factory.mktemp("interop") / "factory.mcap", seconds=4, audio=True
+    ).path
 
 
 def rerun_checks(log_path: Path, tmp: Path) -> None:
     from rerun.chunk import RrdReader
 
-    r = subprocess.run([RERUN, "mcap", "check", str(log_path)], capture_output=True,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [RERUN, "mcap", "check", str(log_path)], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stdout + r.stderr
-    status = [line.split() for line in r.stdout.splitlines() if line.split()[:1] in (["ok"],
-                                                                                     ["error"])]
+    status = [
+        line.split() for line in r.stdout.splitlines() if line.split()[:1] in (["ok"], ["error"])
+    ]
     topics = {row[3]: row[0] for row in status if len(row) >= 4}
     assert all(topics.get(t) == "ok" for t in CAMERA_TOPICS.values()), r.stdout
     assert all(s == "ok" for s in topics.values()), r.stdout
 
     rrd = tmp / (log_path.stem + ".rrd")
-    r = subprocess.run([RERUN, "mcap", "convert", str(log_path), "-o", str(rrd)],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [RERUN, "mcap", "convert", str(log_path), "-o", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0 and rrd.exists(), r.stderr
     # Read the recording back with Rerun's own reader: each camera's entity must hold
     # EncodedImage blobs, one per frame, byte for byte the logged JPEGs.
@@ -78,8 +85,12 @@ def ts_counts(log_path: Path) -> dict:
     node = shutil.which("node")
     if node is None:
         pytest.skip("node is not installed")
-    r = subprocess.run([node, str(TS_READER / "read.mjs"), str(log_path)], capture_output=True,
-                       text=True, timeout=300)
+    r = subprocess.run(
+        [node, str(TS_READER / "read.mjs"), str(log_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
 
@@ -111,8 +122,9 @@ def test_ts_reader_finds_damage(factory_log, tmp_path):
     bad.write_bytes(bytes(data))
     if not (TS_READER / "node_modules").is_dir():
         pytest.skip("tests/ts_reader/node_modules is absent: run `npm ci --prefix tests/ts_reader`")
-    r = subprocess.run(["node", str(TS_READER / "read.mjs"), str(bad)], capture_output=True,
-                       text=True, timeout=60)
+    r = subprocess.run(
+        ["node", str(TS_READER / "read.mjs"), str(bad)], capture_output=True, text=True, timeout=60
+    )
     assert r.returncode == 1 and "crc" in r.stderr.lower(), r.stderr
 
 

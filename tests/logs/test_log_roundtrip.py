@@ -21,8 +21,9 @@ def test_roundtrip_field_by_field(tmp_path, make_log):
     log = SessionLog(made.path)
     assert log.warnings == [] and not log.truncated and log.recovery is None
     assert log.info == made.info and log.info.extra == made.info.extra
-    assert [p.position for p in log.info.participants] == \
-        [p.position for p in made.info.participants]
+    assert [p.position for p in log.info.participants] == [
+        p.position for p in made.info.participants
+    ]
 
     frames = [(f.camera, f.t_ns, f.data, f.format) for f in log.frames()]
     assert frames == [(c, t, j, "jpeg") for c, t, j in made.frames]
@@ -44,8 +45,13 @@ def test_roundtrip_field_by_field(tmp_path, make_log):
     assert audio == made.audio
 
     counts = {t: s.count for t, s in log.topics.items()}
-    assert counts == {TOPIC_SCENE_CAMERA: 40, TOPIC_EYE_CAMERA: 40, TOPIC_AUDIO: 40,
-                      TOPIC_TRANSCRIPT: len(utts), TOPIC_ANNOTATIONS: len(utts)}
+    assert counts == {
+        TOPIC_SCENE_CAMERA: 40,
+        TOPIC_EYE_CAMERA: 40,
+        TOPIC_AUDIO: 40,
+        TOPIC_TRANSCRIPT: len(utts),
+        TOPIC_ANNOTATIONS: len(utts),
+    }
     assert log.start_ns == made.frames[0][1]
     assert log.end_ns == max(made.frames[-1][1], made.audio[-1][0], utts[-1].end_ns)
     assert log.topics[TOPIC_SCENE_CAMERA].rate_hz == 10.0
@@ -70,8 +76,9 @@ def test_windows_hold_the_frames_of_each_utterance(tmp_path, make_log):
         assert u == made.utterances[w.index]
         assert w.annotation == made.annotations[u.id]
         for cam in ("scene", "robot_eye"):
-            expected = [(t, j) for c, t, j in made.frames
-                        if c == cam and u.start_ns <= t <= u.end_ns]
+            expected = [
+                (t, j) for c, t, j in made.frames if c == cam and u.start_ns <= t <= u.end_ns
+            ]
             assert [(f.t_ns, f.data) for f in w.frames[cam]] == expected and expected
 
 
@@ -112,8 +119,11 @@ def test_the_format_page_matches_the_code(repo):
     page = (repo / "docs" / "log-format.md").read_text()
     blocks = [json.loads(b) for b in re.findall(r"```json\n(.*?)\n```", page, re.S)]
     titled = {b["title"]: b for b in blocks if "title" in b}
-    assert titled == {"mhri.Utterance": UTTERANCE_SCHEMA, "mhri.Annotation": ANNOTATION_SCHEMA,
-                      "mhri.CaptureStats": CAPTURE_STATS_SCHEMA}
+    assert titled == {
+        "mhri.Utterance": UTTERANCE_SCHEMA,
+        "mhri.Annotation": ANNOTATION_SCHEMA,
+        "mhri.CaptureStats": CAPTURE_STATS_SCHEMA,
+    }
     example = next(b for b in blocks if "session_id" in b)
     md = {k: v if isinstance(v, str) else json.dumps(v) for k, v in example.items()}
     info = SessionInfo.from_metadata(md, "docs/log-format.md")

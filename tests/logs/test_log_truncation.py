@@ -27,8 +27,11 @@ def _chunk_messages(path):
         for ci in summary.chunk_indexes:
             f.seek(ci.chunk_start_offset + 9)
             chunk = Chunk.read(ReadDataStream(f))
-            msgs = {(topic[r.channel_id], r.log_time, r.data)
-                    for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)}
+            msgs = {
+                (topic[r.channel_id], r.log_time, r.data)
+                for r in breakup_chunk(chunk, validate_crc=True)
+                if isinstance(r, Message)
+            }
             out.append((ci.chunk_start_offset + ci.chunk_length, msgs))
     return out
 

@@ -27,23 +27,29 @@ T0 = 1_700_000_000 * NS
 
 
 def rerun_check(path: Path) -> None:
-    proc = subprocess.run([RERUN, "mcap", "check", str(path)], capture_output=True, text=True,
-                          timeout=120)
+    proc = subprocess.run(
+        [RERUN, "mcap", "check", str(path)], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
 def messages(path: Path) -> list[tuple[str, int, bytes]]:
     with open(path, "rb") as f:
-        return [(c.topic, m.log_time, m.data)
-                for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+        return [
+            (c.topic, m.log_time, m.data)
+            for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
 
 
 @pytest.fixture
 def log(tmp_path: Path) -> Path:
     """6 s of two 10 fps cameras with made-up JPEG bytes and one utterance a second."""
-    info = SessionInfo("s", "casual", (Participant("robot", ROLE_ROBOT, "r"),
-                                       Participant("A", ROLE_HUMAN, "a")),
-                       tuple(Camera(c, t, 8, 8, 10.0) for c, t in CAMERA_TOPICS.items()))
+    info = SessionInfo(
+        "s",
+        "casual",
+        (Participant("robot", ROLE_ROBOT, "r"), Participant("A", ROLE_HUMAN, "a")),
+        tuple(Camera(c, t, 8, 8, 10.0) for c, t in CAMERA_TOPICS.items()),
+    )
     path = tmp_path / "full.mcap"
     with SessionWriter(path, info) as w:
         for k in range(60):
@@ -67,7 +73,7 @@ def test_intact_log_is_recovered_whole(tmp_path: Path, log: Path) -> None:
 def test_cut_off_log(tmp_path: Path, log: Path, fraction: float) -> None:
     data = log.read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[:int(len(data) * fraction)])
+    cut.write_bytes(data[: int(len(data) * fraction)])
     with open(log, "rb") as f:
         chunks = make_reader(f).get_summary().chunk_indexes
     whole = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= len(cut.read_bytes())]
@@ -76,7 +82,7 @@ def test_cut_off_log(tmp_path: Path, log: Path, fraction: float) -> None:
     assert report.exit_code == 3 and report.chunks_recovered == len(whole)
     got, full = messages(out), messages(log)
     # Exactly the messages of the whole chunks: a prefix of the original.
-    assert got == full[:len(got)]
+    assert got == full[: len(got)]
     assert got[-1][1] == max(c.message_end_time for c in whole)
     rerun_check(out)
     SessionLog(out).labels()
@@ -104,7 +110,7 @@ def test_damaged_length_resyncs(tmp_path: Path, log: Path) -> None:
     with open(log, "rb") as f:
         chunks = make_reader(f).get_summary().chunk_indexes
     bad = chunks[1]
-    data[bad.chunk_start_offset + 1:bad.chunk_start_offset + 9] = (1 << 60).to_bytes(8, "little")
+    data[bad.chunk_start_offset + 1 : bad.chunk_start_offset + 9] = (1 << 60).to_bytes(8, "little")
     broken = tmp_path / "broken.mcap"
     broken.write_bytes(bytes(data))
     report = recover(broken, tmp_path / "out.mcap")
@@ -126,9 +132,23 @@ def test_nothing_to_recover(tmp_path: Path, capsys) -> None:
 def test_killed_capture_loses_at_most_a_second(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mhri_replay", "record", "capture", "--scene",
-         "synthetic:160x120@30", "--eye", "synthetic:160x120@30", "-o", str(path)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "mhri_replay",
+            "record",
+            "capture",
+            "--scene",
+            "synthetic:160x120@30",
+            "--eye",
+            "synthetic:160x120@30",
+            "-o",
+            str(path),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         for line in proc.stderr:  # live counters, one line a second
             if float(line.split()[0]) >= 3.0:

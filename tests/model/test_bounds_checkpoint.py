@@ -41,6 +41,7 @@ def _set(*keys, value):
         for k in keys[:-1]:
             d = d[k]
         d[keys[-1]] = value
+
     return change
 
 
@@ -54,8 +55,9 @@ CHANGES = {
     "max_humans_abc": _set("max_humans", value="abc"),
     "max_humans_bool": _set("max_humans", value=True),
     "d_model_4096_x48_layers": lambda c: c["model_args"].update(d_model=4096, n_layer=48),
-    "d_model_4096_x32_layers": lambda c: c["model_args"].update(d_model=4096, n_layer=32,
-                                                                n_head=32),
+    "d_model_4096_x32_layers": lambda c: c["model_args"].update(
+        d_model=4096, n_layer=32, n_head=32
+    ),
     "n_positions_10_9": _set("model_args", "n_positions", value=10**9),
     "text_dim_2_17": _set("model_args", "text_dim", value=1 << 17),
     "model_args_list": _set("model_args", value=[1, 2]),
@@ -105,15 +107,33 @@ def test_the_unchanged_model_loads(tmp_path, base):
     assert load_checkpoint(tmp_path / "same.pt").max_humans == base["max_humans"]
 
 
-_KEYS = ["d_model", "n_head", "n_layer", "n_queries", "n_positions", "text_dim", "video_dim",
-         "video_tokens", "response_state", "n_responses"]
+_KEYS = [
+    "d_model",
+    "n_head",
+    "n_layer",
+    "n_queries",
+    "n_positions",
+    "text_dim",
+    "video_dim",
+    "video_tokens",
+    "response_state",
+    "n_responses",
+]
 
 
-@settings(max_examples=12, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(key=st.sampled_from(_KEYS),
-       value=st.one_of(st.integers(-2, 2**40), st.floats(allow_nan=True), st.text(max_size=5),
-                       st.none(), st.booleans()))
+@settings(
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    key=st.sampled_from(_KEYS),
+    value=st.one_of(
+        st.integers(-2, 2**40),
+        st.floats(allow_nan=True),
+        st.text(max_size=5),
+        st.none(),
+        st.booleans(),
+    ),
+)
 @pytest.mark.slow
 def test_any_declared_size_loads_or_is_one_model_error(tmp_path_factory, base, key, value):
     """A declared size of any value: the model loads (it fits its weights) or the load

@@ -21,8 +21,22 @@ def trained(tmp_path, monkeypatch) -> tuple[Path, Path]:
     logs = tmp_path / "logs"
     write_corpus(logs, n=2, n_utts=6)
     out = tmp_path / "m.pt"
-    assert main(["train", str(logs), "--out", str(out), "--epochs", "2", "--threads", "1",
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(logs),
+                "--out",
+                str(out),
+                "--epochs",
+                "2",
+                "--threads",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     return out, logs
 
 
@@ -37,8 +51,18 @@ class Payload:
 def test_checkpoint_round_trips_with_weights_only(trained):
     path, logs = trained
     raw = torch.load(path, map_location="cpu", weights_only=True)
-    for key in ("model", "model_args", "priors", "response_classes", "corpus", "metrics",
-                "frames", "text_encoder", "video_encoder", "reference"):
+    for key in (
+        "model",
+        "model_args",
+        "priors",
+        "response_classes",
+        "corpus",
+        "metrics",
+        "frames",
+        "text_encoder",
+        "video_encoder",
+        "reference",
+    ):
         assert key in raw
     assert len(raw["corpus"]["fingerprint"]) == 64
     assert raw["reference"]["scene_embedding"].shape[1] == 2
@@ -77,8 +101,9 @@ def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path):
 def test_label_space_mismatch_is_refused_with_a_clear_message(trained, tmp_path, capsys):
     path, _ = trained
     three = write_session(tmp_path / "three.mcap", seed=5, n_utts=6, humans=3)
-    with pytest.raises(ModelError, match="has 3 humans but model 'm' was trained on sessions "
-                                         "with at most 2"):
+    with pytest.raises(
+        ModelError, match="has 3 humans but model 'm' was trained on sessions with at most 2"
+    ):
         load_checkpoint(path).check_fits(SessionLog(three).info, str(three))
     assert main(["eval", str(three), "--model", str(path)]) == 2
     err = capsys.readouterr().err

@@ -46,8 +46,22 @@ def test_model_options_take_a_bundled_model_by_name(tmp_path, monkeypatch, capsy
     shipped = default_model_path()
     shutil.copy(shipped, models / "second.pt")
     monkeypatch.setattr(checkpoint, "MODELS_DIR", models)
-    assert main(["diff", "--model", "second", "--model", str(shipped), log,
-                 "--save", str(tmp_path / "d.rrd"), "--json"]) == 0
+    assert (
+        main(
+            [
+                "diff",
+                "--model",
+                "second",
+                "--model",
+                str(shipped),
+                log,
+                "--save",
+                str(tmp_path / "d.rrd"),
+                "--json",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["failures", log, "--model", "nosuch", "--top", "1", "--no-progress"]) == 2
     err = capsys.readouterr().err

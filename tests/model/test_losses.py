@@ -40,8 +40,9 @@ def test_listener_bce_matches_direct_computation():
         p = 1 / (1 + math.exp(-logits[0, 0, s].item()))
         y = target[0, 0, s].item()
         terms.append(-(y * math.log(p) + (1 - y) * math.log(1 - p)))
-    assert listener_bce(logits, target, valid, slots).item() == pytest.approx(sum(terms) / 2,
-                                                                              abs=1e-6)
+    assert listener_bce(logits, target, valid, slots).item() == pytest.approx(
+        sum(terms) / 2, abs=1e-6
+    )
 
 
 def test_masked_kl_matches_direct_computation_with_renormalised_prior():
@@ -75,37 +76,56 @@ def batch(b: int = 2, t: int = 4, s: int = 5, r: int = 4) -> dict[str, torch.Ten
     response[0, 1] = IGNORE  # a robot utterance
     slot_mask = torch.zeros(b, s, dtype=torch.bool)
     slot_mask[:, :3] = True
-    return {"speaker": speaker, "response": response,
-            "listeners": torch.randint(0, 2, (b, t, s), generator=g).float(),
-            "slot_mask": slot_mask, "class_mask": torch.ones(b, r, dtype=torch.bool),
-            "speaker_prior": torch.softmax(torch.randn(b, t, s, generator=g), -1),
-            "response_prior": torch.softmax(torch.randn(b, t, r, generator=g), -1)}
+    return {
+        "speaker": speaker,
+        "response": response,
+        "listeners": torch.randint(0, 2, (b, t, s), generator=g).float(),
+        "slot_mask": slot_mask,
+        "class_mask": torch.ones(b, r, dtype=torch.bool),
+        "speaker_prior": torch.softmax(torch.randn(b, t, s, generator=g), -1),
+        "response_prior": torch.softmax(torch.randn(b, t, r, generator=g), -1),
+    }
 
 
 def outputs(b: int = 2, t: int = 4, s: int = 5, r: int = 4) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(1)
     absent = torch.zeros(s, dtype=torch.bool)
     absent[3:] = True
-    return {"speaker_logits": torch.randn(b, t, s, generator=g).masked_fill(absent, NEG),
-            "listener_logits": torch.randn(b, t, s, generator=g).masked_fill(absent, NEG),
-            "response_logits": torch.randn(b, t, r, generator=g)}
+    return {
+        "speaker_logits": torch.randn(b, t, s, generator=g).masked_fill(absent, NEG),
+        "listener_logits": torch.randn(b, t, s, generator=g).masked_fill(absent, NEG),
+        "response_logits": torch.randn(b, t, r, generator=g),
+    }
 
 
 def test_total_loss_is_the_papers_sum_with_lambdas():
     x, out = batch(), outputs()
     loss, parts = total_loss(out, x, LossConfig())
-    want = (parts["response_ce"] + 0.01 * parts["response_kl"] + parts["speaker_ce"]
-            + parts["listener_bce"] + 0.01 * parts["speaker_kl"])
+    want = (
+        parts["response_ce"]
+        + 0.01 * parts["response_kl"]
+        + parts["speaker_ce"]
+        + parts["listener_bce"]
+        + 0.01 * parts["speaker_kl"]
+    )
     assert loss.item() == pytest.approx(want, rel=1e-6)
-    assert set(parts) == {"response_ce", "response_kl", "speaker_ce", "listener_bce",
-                          "speaker_kl"}
+    assert set(parts) == {"response_ce", "response_kl", "speaker_ce", "listener_bce", "speaker_kl"}
 
 
-@pytest.mark.parametrize("cfg,terms", [
-    (LossConfig(multitask=False, kl_speaker=False, kl_response=False), {"response_ce"}),
-    (LossConfig(kl_speaker=False), {"response_ce", "response_kl", "speaker_ce", "listener_bce"}),
-    (LossConfig(kl_response=False), {"response_ce", "speaker_ce", "listener_bce", "speaker_kl"}),
-])
+@pytest.mark.parametrize(
+    "cfg,terms",
+    [
+        (LossConfig(multitask=False, kl_speaker=False, kl_response=False), {"response_ce"}),
+        (
+            LossConfig(kl_speaker=False),
+            {"response_ce", "response_kl", "speaker_ce", "listener_bce"},
+        ),
+        (
+            LossConfig(kl_response=False),
+            {"response_ce", "speaker_ce", "listener_bce", "speaker_kl"},
+        ),
+    ],
+)
 def test_each_term_switches_off(cfg, terms):
     _, parts = total_loss(outputs(), batch(), cfg)
     assert set(parts) == terms

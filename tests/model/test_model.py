@@ -33,8 +33,15 @@ PIXELS = {"video": "cnn", "people": "crops", "wide": False}
 
 def small_model(**over) -> WhomToRespond:
     torch.manual_seed(0)
-    cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
-                      frames=FrameConfig(K, W, H, head_crop=0), **{**PIXELS, **over})
+    cfg = ModelConfig(
+        n_responses=4,
+        d_model=32,
+        n_head=4,
+        n_layer=2,
+        text_dim=TEXT,
+        frames=FrameConfig(K, W, H, head_crop=0),
+        **{**PIXELS, **over},
+    )
     return WhomToRespond(cfg).eval()
 
 
@@ -42,10 +49,12 @@ def inputs(b: int = 2, t: int = 6, seed: int = 0):
     """Batched inputs by name (the frames, text, timing and who spoke: the rest unknown)
     and the masks of two humans."""
     g = torch.Generator().manual_seed(seed)
-    x = {C.VIDEO: torch.randint(0, 256, (b, t, 2, K, H, W), generator=g, dtype=torch.uint8),
-         C.TEXT: torch.randn(b, t, TEXT, generator=g),
-         C.TIMING: torch.rand(b, t, 4, generator=g),
-         C.IS_ROBOT: torch.rand(b, t, generator=g) < 0.3}
+    x = {
+        C.VIDEO: torch.randint(0, 256, (b, t, 2, K, H, W), generator=g, dtype=torch.uint8),
+        C.TEXT: torch.randn(b, t, TEXT, generator=g),
+        C.TIMING: torch.rand(b, t, 4, generator=g),
+        C.IS_ROBOT: torch.rand(b, t, generator=g) < 0.3,
+    }
     slot_mask, class_mask = masks(2, response_classes(2))
     return x, slot_mask.expand(b, -1), class_mask.expand(b, -1)
 
@@ -55,33 +64,57 @@ def row(x: dict, b: int, t: int) -> dict:
     return {k: (v[b] if C.INPUTS[k].per_session else v[b, t]).numpy() for k, v in x.items()}
 
 
-KEYS = ("speaker_logits", "listener_logits", "response_logits", "scene_feature",
-        "response_feature")
+KEYS = ("speaker_logits", "listener_logits", "response_logits", "scene_feature", "response_feature")
 
 
 CROP = 8
 
 
-@pytest.mark.parametrize("over", [{}, {"use_video": False}, {"use_text": False},
-                                  {"video": "features", "video_dim": 12, "video_tokens": 4},
-                                  {"audio_cues": True, "mouth_cues": True},
-                                  {"people": "faces", "video": "none"},
-                                  {"people": "faces", "video": "cnn"},
-                                  {"wide": True}, {"wide": True, "wide_text": True},
-                                  {"wide": True, "use_text": False},
-                                  {"wide": True, "audio_cues": True, "mouth_cues": True},
-                                  {"wide": True, "people": "faces", "video": "none"}],
-                         ids=["full", "text_only", "video_only", "frozen_features",
-                              "audio_and_mouth_cues", "faces", "faces_and_frames", "wide",
-                              "wide_text", "wide_video_only", "wide_audio_and_mouth_cues",
-                              "wide_faces"])
+@pytest.mark.parametrize(
+    "over",
+    [
+        {},
+        {"use_video": False},
+        {"use_text": False},
+        {"video": "features", "video_dim": 12, "video_tokens": 4},
+        {"audio_cues": True, "mouth_cues": True},
+        {"people": "faces", "video": "none"},
+        {"people": "faces", "video": "cnn"},
+        {"wide": True},
+        {"wide": True, "wide_text": True},
+        {"wide": True, "use_text": False},
+        {"wide": True, "audio_cues": True, "mouth_cues": True},
+        {"wide": True, "people": "faces", "video": "none"},
+    ],
+    ids=[
+        "full",
+        "text_only",
+        "video_only",
+        "frozen_features",
+        "audio_and_mouth_cues",
+        "faces",
+        "faces_and_frames",
+        "wide",
+        "wide_text",
+        "wide_video_only",
+        "wide_audio_and_mouth_cues",
+        "wide_faces",
+    ],
+)
 @pytest.mark.parametrize("humans", [1, 2])
 @pytest.mark.parametrize("known", ["unknown", "speaker_and_cues", "placeholder_video"])
 def test_folded_streaming_step_equals_full_sequence(over, humans, known):
     """StreamingStep, the step streaming runs, gives forward's outputs utterance by utterance."""
     torch.manual_seed(0)
-    cfg = ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2, text_dim=TEXT,
-                      frames=FrameConfig(K, W, H, head_crop=CROP), **{**PIXELS, **over})
+    cfg = ModelConfig(
+        n_responses=4,
+        d_model=32,
+        n_head=4,
+        n_layer=2,
+        text_dim=TEXT,
+        frames=FrameConfig(K, W, H, head_crop=CROP),
+        **{**PIXELS, **over},
+    )
     model = WhomToRespond(cfg).eval()
     if model.wide is not None:  # weights as large as a trained wide path's: a wrong input shows
         torch.nn.init.normal_(model.wide.weight, std=1.0)
@@ -105,12 +138,14 @@ def test_folded_streaming_step_equals_full_sequence(over, humans, known):
         full = model(x, slot_mask[None], class_mask[None])
         before = {k: v.clone() for k, v in model.state_dict().items()}
         step = StreamingStep(model, slot_mask, class_mask, absent)
-        assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items()), \
+        assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items()), (
             "folding changed the model's weights"
+        )
         steps = [step(row(x, 0, i)) for i in range(t)]
     for k in KEYS:
-        torch.testing.assert_close(torch.from_numpy(np.stack([s[k] for s in steps])), full[k][0],
-                                   atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(
+            torch.from_numpy(np.stack([s[k] for s in steps])), full[k][0], atol=1e-5, rtol=1e-5
+        )
 
 
 def test_turn_context_counts_the_turns_since_the_robot_spoke():
@@ -196,8 +231,9 @@ def test_priors_are_the_training_sets_counts(tiny):
         prev = [START] + [int(s) for s in data.speaker[:-1]]
         for p, s in zip(prev, data.speaker, strict=True):
             counts[p, s] += 1
-    np.testing.assert_allclose(priors.speaker_transition, counts / counts.sum(1, keepdims=True),
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        priors.speaker_transition, counts / counts.sum(1, keepdims=True), rtol=1e-6
+    )
     rsp = np.ones((2, 2, len(classes)))
     for data in tiny:
         _, robot_last = context(data)
@@ -218,8 +254,14 @@ def known_context(b: int, t: int, absent: bool) -> dict[str, torch.Tensor]:
     audio = torch.rand(b, t, N_AUDIO, generator=g)
     audio[..., 0] = 1.0  # a microphone
     mouth = torch.rand(b, t, MAX_HUMANS, generator=g)
-    return {C.KNOWN_SPEAKER: speaker, C.CUES: cues, C.NAMED: named,
-            C.VIDEO_ABSENT: torch.full((b,), absent), C.AUDIO: audio, C.MOUTH: mouth}
+    return {
+        C.KNOWN_SPEAKER: speaker,
+        C.CUES: cues,
+        C.NAMED: named,
+        C.VIDEO_ABSENT: torch.full((b,), absent),
+        C.AUDIO: audio,
+        C.MOUTH: mouth,
+    }
 
 
 @pytest.mark.parametrize("absent", [False, True], ids=["video", "placeholder_video"])
@@ -250,8 +292,9 @@ def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
             assert step.wide_logit(cues, t) == pytest.approx(float(wide[b, t]), abs=1e-4)
             outs.append(step(row(x, b, t)))
         for k in KEYS:
-            torch.testing.assert_close(torch.from_numpy(np.stack([o[k] for o in outs])),
-                                       full[k][b], atol=1e-5, rtol=1e-5)
+            torch.testing.assert_close(
+                torch.from_numpy(np.stack([o[k] for o in outs])), full[k][b], atol=1e-5, rtol=1e-5
+            )
     if audio:  # without a microphone or mouths the numpy cues are zeros there, as torch's
         bare = {k: v for k, v in row(x, 0, 0).items() if k not in (C.AUDIO, C.MOUTH)}
         none = model_cues(model.cfg, bare, absent)
@@ -270,16 +313,27 @@ def test_streaming_equals_full_sequence_with_speaker_and_cues(absent, audio):
 
 def test_placeholder_video_is_left_out():
     torch.manual_seed(0)
-    model = WhomToRespond(ModelConfig(n_responses=4, d_model=32, n_head=4, n_layer=2,
-                                      text_dim=TEXT, frames=FrameConfig(K, W, H, head_crop=8),
-                                      **PIXELS)).eval()
+    model = WhomToRespond(
+        ModelConfig(
+            n_responses=4,
+            d_model=32,
+            n_head=4,
+            n_layer=2,
+            text_dim=TEXT,
+            frames=FrameConfig(K, W, H, head_crop=8),
+            **PIXELS,
+        )
+    ).eval()
     x, slot_mask, class_mask = inputs(b=1)
     heads = torch.randint(0, 256, (1, 6, 2, MAX_HUMANS, K, 8, 8), dtype=torch.uint8)
     other = {**x, C.VIDEO: 255 - x[C.VIDEO], C.HEADS: 255 - heads}
     x = {**x, C.HEADS: heads}
     with torch.inference_mode():
-        outs = [model({**v, **known_context(1, 6, absent)}, slot_mask, class_mask)
-                for absent in (True, False) for v in (x, other)]
+        outs = [
+            model({**v, **known_context(1, 6, absent)}, slot_mask, class_mask)
+            for absent in (True, False)
+            for v in (x, other)
+        ]
     torch.testing.assert_close(outs[0]["response_logits"], outs[1]["response_logits"])
     assert not torch.allclose(outs[2]["response_logits"], outs[3]["response_logits"])
 

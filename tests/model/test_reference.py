@@ -49,8 +49,9 @@ def sessions():
 def test_turn_context_is_the_networks(pooled, sessions):
     for s in sessions:
         x = model_inputs(s, text_encoder("hashed:512"))
-        want = turn_context(torch.from_numpy(x[C.IS_ROBOT])[None],
-                            torch.from_numpy(x[C.CUES])[None])[0].numpy()
+        want = turn_context(
+            torch.from_numpy(x[C.IS_ROBOT])[None], torch.from_numpy(x[C.CUES])[None]
+        )[0].numpy()
         np.testing.assert_allclose(pooled.turn_context(x[C.IS_ROBOT], x[C.CUES]), want)
 
 
@@ -70,8 +71,11 @@ def test_rows_are_the_rows_eval_scores(pooled, sessions):
     rows = pooled.pool(sessions, text_encoder("hashed:512"))
     method = resolve_methods([None])[0]
     scored = [scored_rows(session_rows(method, SessionLog(p))) for p in find_logs([SAMPLES])]
-    keys = {(r.session, r.utterance_id) for df in scored
-            for r in df[df["method"] == method.name].itertuples()}
+    keys = {
+        (r.session, r.utterance_id)
+        for df in scored
+        for r in df[df["method"] == method.name].itertuples()
+    }
     assert set(zip(rows.session, rows.utterance, strict=True)) == keys
     assert rows.matrix().shape[0] == len(rows) and np.isfinite(rows.matrix()).all()
     # the truth, pooled and mapped back, is the annotated set
@@ -81,6 +85,5 @@ def test_rows_are_the_rows_eval_scores(pooled, sessions):
     # a learner fits and decides sets of the session's humans
     learner = pooled.Learner("lr").fit(rows, log=lambda *_: None)
     pred = learner.predict(rows)
-    assert all(m < (1 << (n + 1)) and m % 2 == 0 for m, n in zip(pred, rows.n_humans,
-                                                                   strict=True))
+    assert all(m < (1 << (n + 1)) and m % 2 == 0 for m, n in zip(pred, rows.n_humans, strict=True))
     assert (pred == rows.mask).mean() > 0.5

@@ -34,10 +34,14 @@ def test_fit_is_deterministic_for_a_seed(reference):
 def test_fit_keeps_clusters_apart(reference):
     _, y, emb = reference
     centroids = np.stack([emb[y == k].mean(0) for k in range(len(CENTRES))])
-    spread = max(np.linalg.norm(emb[y == k] - centroids[k], axis=1).mean()
-                 for k in range(len(CENTRES)))
-    gaps = [np.linalg.norm(centroids[i] - centroids[j])
-            for i in range(len(CENTRES)) for j in range(i + 1, len(CENTRES))]
+    spread = max(
+        np.linalg.norm(emb[y == k] - centroids[k], axis=1).mean() for k in range(len(CENTRES))
+    )
+    gaps = [
+        np.linalg.norm(centroids[i] - centroids[j])
+        for i in range(len(CENTRES))
+        for j in range(i + 1, len(CENTRES))
+    ]
     assert min(gaps) > 2 * spread
 
 
@@ -96,14 +100,16 @@ def test_place_is_opentsnes_transform(reference):
     grid = emb.astype(np.float64) - (emb.max(0) + emb.min(0)) / 2
     # off the reference points: openTSNE's tree skips a point where the new one is
     y = np.median(grid[idx], axis=1) + 1e-3
-    _, g_open = kl_divergence_bh(np.ascontiguousarray(y), p_open, dof=1,
-                                 bh_params={"theta": 0.0}, reference_embedding=grid)
+    _, g_open = kl_divergence_bh(
+        np.ascontiguousarray(y), p_open, dof=1, bh_params={"theta": 0.0}, reference_embedding=grid
+    )
     np.testing.assert_allclose(tsne_gradient(y, grid, idx, p), g_open, atol=1e-10)
 
     centre = (emb.max(0) + emb.min(0)) / 2
     placed = place(x, emb, new)
     for theta, tol in ((0.0, 1e-4), (0.5, 0.01 * np.ptp(emb, 0).max())):
-        ref = TSNEEmbedding(emb.astype(np.float64), aff, negative_gradient_method="bh",
-                            theta=theta, random_state=0)
+        ref = TSNEEmbedding(
+            emb.astype(np.float64), aff, negative_gradient_method="bh", theta=theta, random_state=0
+        )
         theirs = np.asarray(ref.transform(new64, perplexity=5, k=25, n_iter=250)) + centre
         assert np.abs(placed - theirs).max() < tol, theta

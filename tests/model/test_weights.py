@@ -55,8 +55,10 @@ def test_the_shipped_weights_are_the_shipped_checkpoint_folded(checkpoint):
     """Every folded constant of the shipped .pt, whatever the step holds, is in the shipped
     .safetensors (re-export after retraining: mhri-replay fold, as its message says)."""
     shipped = read_weights(default_weights_path())
-    hint = ("re-export it: mhri-replay fold mhri_replay/models/default.pt "
-            "--out mhri_replay/models/default.safetensors")
+    hint = (
+        "re-export it: mhri-replay fold mhri_replay/models/default.pt "
+        "--out mhri_replay/models/default.safetensors"
+    )
     with open(default_weights_path(), "rb") as f:
         n = int.from_bytes(f.read(8), "little")
         meta = json.loads(json.loads(f.read(n))["__metadata__"][META_KEY])
@@ -73,26 +75,31 @@ def test_the_shipped_weights_are_the_shipped_checkpoint_folded(checkpoint):
 def test_the_torch_free_step_decides_as_the_torch_model():
     """The shipped weights, in a process that never imports torch, give the decisions of
     the torch network run over the whole session (forward), utterance by utterance."""
-    out = subprocess.run([sys.executable, "-c", TORCH_FREE], capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", TORCH_FREE], capture_output=True, text=True, check=True
+    )
     free = json.loads(out.stdout)
     assert free["torch"] is False
     loaded = load_checkpoint(default_model_path())
     log = SessionLog(LOG)
     sp = StreamingPredictor(loaded, log.info, log.where)
     rows = [sp.inputs(w) for w in log.windows(CAMERAS)]
-    x = {k: torch.stack([torch.from_numpy(np.asarray(r[k])) for r in rows])[None]
-         for k in rows[0] if k != "video_absent"}  # (1, T, ...)
+    x = {
+        k: torch.stack([torch.from_numpy(np.asarray(r[k])) for r in rows])[None]
+        for k in rows[0]
+        if k != "video_absent"
+    }  # (1, T, ...)
     x["video_absent"] = torch.tensor([bool(rows[0]["video_absent"])])
     with torch.inference_mode():  # the inputs the model reads, by name
-        full = loaded.model(x, torch.from_numpy(sp.slot_mask)[None],
-                            torch.from_numpy(sp.class_mask)[None])
+        full = loaded.model(
+            x, torch.from_numpy(sp.slot_mask)[None], torch.from_numpy(sp.class_mask)[None]
+        )
     response = full["response_logits"][0].softmax(-1).numpy()  # (T, R)
     speaker = full["speaker_logits"][0].softmax(-1).numpy()  # (T, S)
     assert len(free["response"]) == len(rows) > 0
     for t, (r, s) in enumerate(zip(free["response"], free["speaker"], strict=True)):
         assert list(r.values()) == pytest.approx(response[t, sp.valid].tolist(), abs=1e-5)
-        assert list(s.values()) == pytest.approx(speaker[t, :sp.n].tolist(), abs=1e-5)
+        assert list(s.values()) == pytest.approx(speaker[t, : sp.n].tolist(), abs=1e-5)
 
 
 def test_fold_command_round_trips(tmp_path, checkpoint):
@@ -130,34 +137,96 @@ def _with(tensors, name, value):
 
 
 CASES = {
-    "not safetensors": (lambda p: p.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{}garbage"),
-                        "not a safetensors"),
-    "no metadata": (lambda p: save_file({"a": np.zeros(2, np.float32)}, str(p)),
-                    "no mhri-replay metadata"),
-    "wrong version": (lambda p: _rewrite(default_weights_path(), p,
-                                         meta=lambda m: _set(m, version=99)), "version 99"),
-    "a NaN": (lambda p: _rewrite(default_weights_path(), p, arrays=lambda t: _with(
-        t, "step.w_in", np.full_like(t["step.w_in"], np.nan))), "NaN"),
-    "a wrong shape": (lambda p: _rewrite(default_weights_path(), p, arrays=lambda t: _with(
-        t, "step.w_in", np.zeros((3, 3), np.float32))), "does not fit"),
-    "an array it does not use": (lambda p: _rewrite(default_weights_path(), p,
-                                                    arrays=lambda t: _with(
-                                                        t, "extra", np.zeros(1, np.float32))),
-                                 "does not use"),
-    "a float64 array": (lambda p: _rewrite(default_weights_path(), p, arrays=lambda t: _with(
-        t, "step.w_in", t["step.w_in"].astype(np.float64))), "not of type"),
-    "a huge declared size": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
-        m, model_args={**m["model_args"], "d_model": 1 << 40})), "out of range"),
-    "more positions than it holds": (lambda p: _rewrite(
-        default_weights_path(), p, meta=lambda m: _set(
-            m, model_args={**m["model_args"], "n_positions": 65536})), "positions of width"),
-    "the wide path dropped": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
-        m, step={"dict": {**m["step"]["dict"], "wide": False}})), "wide path"),
-    "a method's name": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
-        m, step={"dict": {**m["step"]["dict"], "decide": 1}})), "field 'decide'"),
-    "a deep structure": (lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(
-        m, step={"dict": {**m["step"]["dict"], "x": {"list": [{"list": [{"list": [
-            {"list": [{"list": [1]}]}]}]}]}}})), "nested deeper"),
+    "not safetensors": (
+        lambda p: p.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{}garbage"),
+        "not a safetensors",
+    ),
+    "no metadata": (
+        lambda p: save_file({"a": np.zeros(2, np.float32)}, str(p)),
+        "no mhri-replay metadata",
+    ),
+    "wrong version": (
+        lambda p: _rewrite(default_weights_path(), p, meta=lambda m: _set(m, version=99)),
+        "version 99",
+    ),
+    "a NaN": (
+        lambda p: _rewrite(
+            default_weights_path(),
+            p,
+            arrays=lambda t: _with(t, "step.w_in", np.full_like(t["step.w_in"], np.nan)),
+        ),
+        "NaN",
+    ),
+    "a wrong shape": (
+        lambda p: _rewrite(
+            default_weights_path(),
+            p,
+            arrays=lambda t: _with(t, "step.w_in", np.zeros((3, 3), np.float32)),
+        ),
+        "does not fit",
+    ),
+    "an array it does not use": (
+        lambda p: _rewrite(
+            default_weights_path(), p, arrays=lambda t: _with(t, "extra", np.zeros(1, np.float32))
+        ),
+        "does not use",
+    ),
+    "a float64 array": (
+        lambda p: _rewrite(
+            default_weights_path(),
+            p,
+            arrays=lambda t: _with(t, "step.w_in", t["step.w_in"].astype(np.float64)),
+        ),
+        "not of type",
+    ),
+    "a huge declared size": (
+        lambda p: _rewrite(
+            default_weights_path(),
+            p,
+            meta=lambda m: _set(m, model_args={**m["model_args"], "d_model": 1 << 40}),
+        ),
+        "out of range",
+    ),
+    "more positions than it holds": (
+        lambda p: _rewrite(
+            default_weights_path(),
+            p,
+            meta=lambda m: _set(m, model_args={**m["model_args"], "n_positions": 65536}),
+        ),
+        "positions of width",
+    ),
+    "the wide path dropped": (
+        lambda p: _rewrite(
+            default_weights_path(),
+            p,
+            meta=lambda m: _set(m, step={"dict": {**m["step"]["dict"], "wide": False}}),
+        ),
+        "wide path",
+    ),
+    "a method's name": (
+        lambda p: _rewrite(
+            default_weights_path(),
+            p,
+            meta=lambda m: _set(m, step={"dict": {**m["step"]["dict"], "decide": 1}}),
+        ),
+        "field 'decide'",
+    ),
+    "a deep structure": (
+        lambda p: _rewrite(
+            default_weights_path(),
+            p,
+            meta=lambda m: _set(
+                m,
+                step={
+                    "dict": {
+                        **m["step"]["dict"],
+                        "x": {"list": [{"list": [{"list": [{"list": [{"list": [1]}]}]}]}]},
+                    }
+                },
+            ),
+        ),
+        "nested deeper",
+    ),
 }
 
 
@@ -176,12 +245,16 @@ def test_export_refuses_a_model_without_its_network(tmp_path):
         export_weights(read_weights(default_weights_path()), tmp_path / "x.safetensors")
 
 
-@pytest.mark.parametrize("over", [{"people": "crops", "video": "cnn"},
-                                  {"people": "faces", "video": "cnn"},
-                                  {"people": "faces", "video": "none"},
-                                  {"people": "faces", "video": "none", "wide": True,
-                                   "wide_text": True}],
-                         ids=["crops_and_frames", "faces_and_frames", "faces", "faces_wide"])
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"people": "crops", "video": "cnn"},
+        {"people": "faces", "video": "cnn"},
+        {"people": "faces", "video": "none"},
+        {"people": "faces", "video": "none", "wide": True, "wide_text": True},
+    ],
+    ids=["crops_and_frames", "faces_and_frames", "faces", "faces_wide"],
+)
 def test_each_kind_of_people_and_video_round_trips(over, tmp_path, checkpoint):
     """A network reading head crops or face features, with frame tokens or without,
     written as a weights-only file and read back, decides as the network does."""
@@ -215,8 +288,11 @@ def test_a_version_1_file_reads_with_its_old_names(checkpoint, tmp_path):
     from mhri_replay.model.weights import FORMAT_VERSION, RENAMED
 
     torch.manual_seed(0)
-    cfg = replace(checkpoint.config, frames=replace(checkpoint.frames, pixels=True,
-                                                     head_crop=16), people="crops")
+    cfg = replace(
+        checkpoint.config,
+        frames=replace(checkpoint.frames, pixels=True, head_crop=16),
+        people="crops",
+    )
     loaded = replace(checkpoint, model=WhomToRespond(cfg).eval(), path=None)
     new = export_weights(loaded, tmp_path / "v2.safetensors")
     old_names = {v: k for k, v in RENAMED[2].items()}
@@ -227,11 +303,14 @@ def test_a_version_1_file_reads_with_its_old_names(checkpoint, tmp_path):
         return _set(m, version=1, step={"dict": step})
 
     old = _rewrite(new, tmp_path / "v1.safetensors", meta=as_version_1)
-    assert FORMAT_VERSION == 2 and read_weights(old).weights.fields().keys() == \
-        read_weights(new).weights.fields().keys()
+    assert (
+        FORMAT_VERSION == 2
+        and read_weights(old).weights.fields().keys() == read_weights(new).weights.fields().keys()
+    )
     log = SessionLog(LOG)
-    assert [p.response_probs for p in predict_log(read_weights(old), log)] == \
-        [p.response_probs for p in predict_log(loaded, log)]
+    assert [p.response_probs for p in predict_log(read_weights(old), log)] == [
+        p.response_probs for p in predict_log(loaded, log)
+    ]
     future = _rewrite(new, tmp_path / "v3.safetensors", meta=lambda m: _set(m, version=3))
     with pytest.raises(ModelError, match="version 3 is not 1..2.*mhri-replay fold"):
         read_weights(future)

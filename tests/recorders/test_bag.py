@@ -25,8 +25,11 @@ from mhri_replay.core.constants import TOPIC_AUDIO
 from mhri_replay.logs.reader import SessionLog
 
 ROS2 = bags.REAL / "ros2"
-FORMS = {"ros2-mcap": ("mcap", "session_mcap"), "ros2-sqlite3": ("sqlite3", "session_db3"),
-         "ros1": ("ros1", "session.bag")}
+FORMS = {
+    "ros2-mcap": ("mcap", "session_mcap"),
+    "ros2-sqlite3": ("sqlite3", "session_db3"),
+    "ros1": ("ros1", "session.bag"),
+}
 
 
 def talker_strings_mcap() -> list[tuple[int, str]]:
@@ -34,31 +37,56 @@ def talker_strings_mcap() -> list[tuple[int, str]]:
     from mcap.reader import make_reader
 
     with (ROS2 / "talker_mcap" / "talker.mcap").open("rb") as f:
-        return [(m.log_time, _cdr_string(m.data))
-                for _, ch, m in make_reader(f).iter_messages(topics=["/topic"])]
+        return [
+            (m.log_time, _cdr_string(m.data))
+            for _, ch, m in make_reader(f).iter_messages(topics=["/topic"])
+        ]
 
 
 def talker_strings_db3() -> list[tuple[int, str]]:
     con = sqlite3.connect(ROS2 / "talker_sqlite3" / "talker.db3")
-    rows = con.execute("SELECT m.timestamp, m.data FROM messages m JOIN topics t "
-                       "ON m.topic_id = t.id WHERE t.name = '/topic' ORDER BY m.timestamp")
+    rows = con.execute(
+        "SELECT m.timestamp, m.data FROM messages m JOIN topics t "
+        "ON m.topic_id = t.id WHERE t.name = '/topic' ORDER BY m.timestamp"
+    )
     return [(t, _cdr_string(bytes(d))) for t, d in rows]
 
 
 def _cdr_string(data: bytes) -> str:
     # 4 bytes of encapsulation, a uint32 length (with the NUL), the bytes
     n = int.from_bytes(data[4:8], "little")
-    return data[8:8 + n - 1].decode()
+    return data[8 : 8 + n - 1].decode()
 
 
-@pytest.mark.parametrize("path", [ROS2 / "talker_mcap", ROS2 / "talker_mcap" / "talker.mcap",
-                                  ROS2 / "talker_sqlite3",
-                                  ROS2 / "talker_sqlite3" / "talker.db3"],
-                         ids=["mcap-folder", "mcap-file", "sqlite3-folder", "db3-file"])
+@pytest.mark.parametrize(
+    "path",
+    [
+        ROS2 / "talker_mcap",
+        ROS2 / "talker_mcap" / "talker.mcap",
+        ROS2 / "talker_sqlite3",
+        ROS2 / "talker_sqlite3" / "talker.db3",
+    ],
+    ids=["mcap-folder", "mcap-file", "sqlite3-folder", "db3-file"],
+)
 def test_real_rosbag2_strings_import_at_their_receive_times(tmp_path: Path, path: Path) -> None:
     out = tmp_path / "talker.mcap"
-    assert main(["record", "import", "--bag", str(path), "--speech-topic", "/topic",
-                 "--blank-video", "64x48@10", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "--bag",
+                str(path),
+                "--speech-topic",
+                "/topic",
+                "--blank-video",
+                "64x48@10",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     want = talker_strings_mcap() if "mcap" in str(path) else talker_strings_db3()
     assert len(want) == 10 and want[0][1] == "Hello, world! 0"
     log = SessionLog(out)
@@ -78,11 +106,9 @@ def imported(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
     out = {}
     for form, (kind, name) in FORMS.items():
         # ROS 2: the eye as raw bgr8 Image; ROS 1: both compressed, the audio unstamped
-        bag = write_bag(folder / name, kind, raw_eye=kind != "ros1",
-                        stamped_audio=kind == "mcap")
+        bag = write_bag(folder / name, kind, raw_eye=kind != "ros1", stamped_audio=kind == "mcap")
         log = folder / f"{form}.mcap"
-        assert main(["record", "import", "--bag", str(bag), "-p", str(people),
-                     "-o", str(log)]) == 0
+        assert main(["record", "import", "--bag", str(bag), "-p", str(people), "-o", str(log)]) == 0
         out[form] = (bag, log)
     return out
 
@@ -98,8 +124,11 @@ def test_bag_frames_audio_speech_and_faces_read_back_equal(imported, form: str) 
     # the scene's JPEGs byte for byte, at their header stamps
     assert frames["scene"] == list(zip(s.times, s.jpegs, strict=True))
     raw = form != "ros1"
-    eye = [cv2.imencode(".jpg", fr, [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()
-           for fr in s.frames] if raw else s.jpegs
+    eye = (
+        [cv2.imencode(".jpg", fr, [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes() for fr in s.frames]
+        if raw
+        else s.jpegs
+    )
     assert frames["robot_eye"] == list(zip(s.times, eye, strict=True))
     cams = {c.name: c for c in log.info.cameras}
     assert (cams["robot_eye"].width, cams["robot_eye"].height) == (480, 270)
@@ -112,14 +141,17 @@ def test_bag_frames_audio_speech_and_faces_read_back_equal(imported, form: str) 
         assert (a.sample_rate, a.number_of_channels, a.format) == (16000, 1, "pcm-s16")
         blocks.append((m.log_time_ns, a.data))
     assert b"".join(d for _, d in blocks) == s.pcm.tobytes()
-    assert [t for t, _ in blocks] == [T0 + round(k * NS / 16000)
-                                      for k in range(0, len(s.pcm), bags.BLOCK)]
+    assert [t for t, _ in blocks] == [
+        T0 + round(k * NS / 16000) for k in range(0, len(s.pcm), bags.BLOCK)
+    ]
     # the LiveSpeech finals: the voice's person, from its first incremental to its final
     who = {"Diane": "A", "Sheila": "B"}
-    assert [(u.speaker, u.start_ns, u.end_ns, u.text, u.source, u.confidence)
-            for u in log.utterances] == [
+    assert [
+        (u.speaker, u.start_ns, u.end_ns, u.text, u.source, u.confidence) for u in log.utterances
+    ] == [
         (who[w], T0 + round(a * NS), T0 + round(b * NS), text, "asr", 0.9)
-        for w, a, b, text in s.utterances]
+        for w, a, b, text in s.utterances
+    ]
     assert {u.speaker for u in log.utterances} == {"A", "B"}
     # the ROS4HRI boxes on the eye camera: face id -> track, its alias -> participant
     faces = [(t, boxes) for cam, t, boxes in log.faces(["robot_eye"])]
@@ -175,18 +207,31 @@ def test_info_names_a_bag_and_prints_its_import_line(imported, capsys) -> None:
 
 
 # --- bad bags: one line, exit 2, nothing written ----------------------------------------------
-def _tiny_bag(path: Path, form: str, eye: dict | None = None, msgdef: str | None = None,
-              first: int = 0) -> Path:
+def _tiny_bag(
+    path: Path, form: str, eye: dict | None = None, msgdef: str | None = None, first: int = 0
+) -> Path:
     """Two frames of an eye camera whose Image fields ``eye`` overrides (from frame
     ``first``: 1 leaves the first frame good, the fault further on)."""
     w = BagWriter(path, form)
     for k in range(2):
         t = T0 + k * NS // 10
-        fields = {"header": w.header(t, "eye"), "height": 4, "width": 4, "encoding": "bgr8",
-                  "is_bigendian": 0, "step": 12, "data": np.zeros(48, np.uint8),
-                  **((eye or {}) if k >= first else {})}
-        w.write("/eye/image_raw", "sensor_msgs/msg/Image", t,
-                w.msg("sensor_msgs/msg/Image", **fields), msgdef=msgdef)
+        fields = {
+            "header": w.header(t, "eye"),
+            "height": 4,
+            "width": 4,
+            "encoding": "bgr8",
+            "is_bigendian": 0,
+            "step": 12,
+            "data": np.zeros(48, np.uint8),
+            **((eye or {}) if k >= first else {}),
+        }
+        w.write(
+            "/eye/image_raw",
+            "sensor_msgs/msg/Image",
+            t,
+            w.msg("sensor_msgs/msg/Image", **fields),
+            msgdef=msgdef,
+        )
     w.close()
     return path
 
@@ -206,29 +251,40 @@ def test_bad_bags_are_one_line_and_nothing_is_written(imported, tmp_path: Path, 
     out = tmp_path / "out.mcap"
     base = ["record", "import", "--blank-video", "64x48@10", "--bag"]
     # a topic asked for that the bag does not have
-    _refused([*base, str(bag), "--scene-topic", "/nope"], out, capsys, "no topic '/nope'",
-             "/scene_camera/image/compressed")
+    _refused(
+        [*base, str(bag), "--scene-topic", "/nope"],
+        out,
+        capsys,
+        "no topic '/nope'",
+        "/scene_camera/image/compressed",
+    )
     # a topic whose type does not match
-    _refused([*base, str(bag), "--speech-topic", bags.SCENE], out, capsys,
-             "holds sensor_msgs/CompressedImage, not hri_msgs/LiveSpeech or std_msgs/String")
+    _refused(
+        [*base, str(bag), "--speech-topic", bags.SCENE],
+        out,
+        capsys,
+        "holds sensor_msgs/CompressedImage, not hri_msgs/LiveSpeech or std_msgs/String",
+    )
     # an unknown image encoding
-    yuv = _tiny_bag(tmp_path / "yuv", "mcap", {"encoding": "yuv422", "step": 8,
-                                               "data": np.zeros(32, np.uint8)})
+    yuv = _tiny_bag(
+        tmp_path / "yuv", "mcap", {"encoding": "yuv422", "step": 8, "data": np.zeros(32, np.uint8)}
+    )
     _refused([*base, str(yuv)], out, capsys, "unknown image encoding 'yuv422'")
     # ... also when the first frame was good: found as the log is written, nothing kept
     late = _tiny_bag(tmp_path / "late.bag", "ros1", {"data": np.zeros(20, np.uint8)}, first=1)
     _refused([*base, str(late)], out, capsys, "4x4 bgr8 image of 20 bytes")
     # sizes past the log format's limits, refused before any pixel is allocated
-    huge = _tiny_bag(tmp_path / "huge.bag", "ros1", {"width": 100_000, "height": 1,
-                                                     "step": 300_000})
+    huge = _tiny_bag(
+        tmp_path / "huge.bag", "ros1", {"width": 100_000, "height": 1, "step": 300_000}
+    )
     _refused([*base, str(huge)], out, capsys, "100000x1", "8192")
     # an MCAP chunk that claims a terabyte uncompressed: refused before rosbags inflates it
     bomb = tmp_path / "bomb.mcap"
     data = bytearray(next(imported["ros2-mcap"][0].glob("*.mcap")).read_bytes())
     pos = 8
     while data[pos] != 0x06:  # the first chunk record
-        pos += 9 + int.from_bytes(data[pos + 1:pos + 9], "little")
-    data[pos + 9 + 16:pos + 9 + 24] = (1 << 40).to_bytes(8, "little")
+        pos += 9 + int.from_bytes(data[pos + 1 : pos + 9], "little")
+    data[pos + 9 + 16 : pos + 9 + 24] = (1 << 40).to_bytes(8, "little")
     bomb.write_bytes(data)
     _refused([*base, str(bomb)], out, capsys, "claims 1,099,511,627,776 bytes uncompressed")
     # ... and a ROS 1 chunk (its header's size field)
@@ -236,28 +292,39 @@ def test_bad_bags_are_one_line_and_nothing_is_written(imported, tmp_path: Path, 
     data = bytearray(imported["ros1"][0].read_bytes())
     at = data.index(b"\x04\x00\x00\x00op=\x05")  # the first chunk's header
     size_at = data.index(b"size=", at) + 5
-    data[size_at:size_at + 4] = (0xFFFFFFFF).to_bytes(4, "little")
+    data[size_at : size_at + 4] = (0xFFFFFFFF).to_bytes(4, "little")
     bomb1.write_bytes(data)
     _refused([*base, str(bomb1)], out, capsys, "claims 4,294,967,295 bytes uncompressed")
     # a definition that does not parse
     bad_def = _tiny_bag(tmp_path / "bad_def", "mcap", msgdef="this is ### not a definition")
     _refused([*base, str(bad_def)], out, capsys, "the bag cannot be read")
     # truncated files, in each storage
-    for name, src in (("cut.bag", imported["ros1"][0]),
-                      ("cut.mcap", next(imported["ros2-mcap"][0].glob("*.mcap"))),
-                      ("cut.db3", next(imported["ros2-sqlite3"][0].glob("*.db3")))):
+    for name, src in (
+        ("cut.bag", imported["ros1"][0]),
+        ("cut.mcap", next(imported["ros2-mcap"][0].glob("*.mcap"))),
+        ("cut.db3", next(imported["ros2-sqlite3"][0].glob("*.db3"))),
+    ):
         cut = tmp_path / name
-        cut.write_bytes(src.read_bytes()[:src.stat().st_size // 2])
+        cut.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
         _refused([*base, str(cut)], out, capsys, "the bag cannot be read", "cut off")
     # a folder whose metadata names files that are not there
     folder = tmp_path / "lost"
     folder.mkdir()
     shutil.copy(ROS2 / "talker_mcap" / "metadata.yaml", folder)
-    _refused([*base, str(folder), "--speech-topic", "/topic"], out, capsys,
-             "names files that are not there: talker.mcap")
+    _refused(
+        [*base, str(folder), "--speech-topic", "/topic"],
+        out,
+        capsys,
+        "names files that are not there: talker.mcap",
+    )
     # a camera missing, no placeholder asked
-    _refused(["record", "import", "--bag", str(ROS2 / "talker_mcap"), "--speech-topic",
-              "/topic"], out, capsys, "no scene camera video", "--blank-video")
+    _refused(
+        ["record", "import", "--bag", str(ROS2 / "talker_mcap"), "--speech-topic", "/topic"],
+        out,
+        capsys,
+        "no scene camera video",
+        "--blank-video",
+    )
 
 
 def test_bag_with_annotations_and_a_wav_beside_it(imported, tmp_path: Path) -> None:
@@ -275,8 +342,9 @@ def test_bag_with_annotations_and_a_wav_beside_it(imported, tmp_path: Path) -> N
         rows = csv.writer(f)
         rows.writerow(["index", "content", "speaker", "listeners", "gaze", "respond"])
         for k, (w, _, _, text) in enumerate(s.utterances, start=1):
-            rows.writerow([k, text, who[w], "B" if who[w] == "A" else "A", "robot",
-                           "A" if k == 5 else "no"])
+            rows.writerow(
+                [k, text, who[w], "B" if who[w] == "A" else "A", "robot", "A" if k == 5 else "no"]
+            )
     wav = tmp_path / "mic.wav"
     with wave.open(str(wav), "wb") as w:
         w.setnchannels(1)
@@ -284,8 +352,26 @@ def test_bag_with_annotations_and_a_wav_beside_it(imported, tmp_path: Path) -> N
         w.setframerate(16000)
         w.writeframes(s.pcm[::-1].tobytes())  # not the bag's audio: which one was taken shows
     out = tmp_path / "annotated.mcap"
-    assert main(["record", "import", "--bag", str(bag), "-p", str(people), "-a", str(table),
-                 "--audio", str(wav), "--no-faces", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "--bag",
+                str(bag),
+                "-p",
+                str(people),
+                "-a",
+                str(table),
+                "--audio",
+                str(wav),
+                "--no-faces",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     log = SessionLog(out)
     anns = log.annotations
     assert len(anns) == 5 and [anns[u.id].respond_to for u in log.utterances][-1] == ("A",)
@@ -300,15 +386,23 @@ def test_cameras_are_guessed_from_their_names_and_said_why() -> None:
 
     def guess(*topics: tuple[str, str], **asked: str) -> dict[str, tuple[str, str]]:
         plan = BagPlan(Path("b"), "", 0, 0, [BagTopic(t, m, 5) for t, m in topics])
-        return {c: (t.topic, why) for c, (t, why) in
-                guess_cameras(plan, BagOptions(Path("b"), **asked)).items()}
+        return {
+            c: (t.topic, why)
+            for c, (t, why) in guess_cameras(plan, BagOptions(Path("b"), **asked)).items()
+        }
 
     raw, jpeg = "sensor_msgs/Image", "sensor_msgs/CompressedImage"
     # a camera's raw and compressed topics count once (the compressed); depth is left out
-    g = guess(("/xtion/rgb/image_raw", raw), ("/xtion/rgb/image_raw/compressed", jpeg),
-              ("/xtion/depth/image_raw", raw), ("/room/cam/image", raw))
-    assert g == {"scene": ("/room/cam/image", "its name says scene"),
-                 "robot_eye": ("/xtion/rgb/image_raw/compressed", "its name says robot_eye")}
+    g = guess(
+        ("/xtion/rgb/image_raw", raw),
+        ("/xtion/rgb/image_raw/compressed", jpeg),
+        ("/xtion/depth/image_raw", raw),
+        ("/room/cam/image", raw),
+    )
+    assert g == {
+        "scene": ("/room/cam/image", "its name says scene"),
+        "robot_eye": ("/xtion/rgb/image_raw/compressed", "its name says robot_eye"),
+    }
     # one image topic: the robot's own camera
     assert guess(("/cam/image", raw))["robot_eye"][0] == "/cam/image"
     assert "scene" not in guess(("/cam/image", raw))
@@ -318,12 +412,15 @@ def test_cameras_are_guessed_from_their_names_and_said_why() -> None:
     assert "--scene-topic" in g["scene"][1]
     # asked topics win; the other is guessed around them
     g = guess(("/head/image", jpeg), ("/wall/image", jpeg), eye_topic="/wall/image")
-    assert g == {"robot_eye": ("/wall/image", "asked with --eye-topic"),
-                 "scene": ("/head/image", "the one image topic left")}
+    assert g == {
+        "robot_eye": ("/wall/image", "asked with --eye-topic"),
+        "scene": ("/head/image", "the one image topic left"),
+    }
 
 
-@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "mono16",
-                                      "8UC3", "16UC1"])
+@pytest.mark.parametrize(
+    "encoding", ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "mono16", "8UC3", "16UC1"]
+)
 def test_raw_image_encodings_become_the_jpeg_of_their_pixels(encoding: str) -> None:
     from types import SimpleNamespace
 
@@ -331,20 +428,31 @@ def test_raw_image_encodings_become_the_jpeg_of_their_pixels(encoding: str) -> N
 
     bgr = real_session().frames[0][:64, :96]  # (H, W, 3) of the real clip
     gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
-    px = {"rgb8": bgr[:, :, ::-1], "bgr8": bgr, "8UC3": bgr, "mono8": gray,
-          "rgba8": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGBA),
-          "bgra8": cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA),
-          "mono16": gray.astype("<u2") << 8, "16UC1": gray.astype("<u2") << 8}[encoding]
+    px = {
+        "rgb8": bgr[:, :, ::-1],
+        "bgr8": bgr,
+        "8UC3": bgr,
+        "mono8": gray,
+        "rgba8": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGBA),
+        "bgra8": cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA),
+        "mono16": gray.astype("<u2") << 8,
+        "16UC1": gray.astype("<u2") << 8,
+    }[encoding]
     channels, width, _ = RAW_ENCODINGS[encoding]
     step = 96 * channels * width + 4  # rows padded, as drivers do
     rows = np.zeros((64, step), np.uint8)
-    rows[:, :96 * channels * width] = np.ascontiguousarray(px).view(np.uint8).reshape(64, -1)
-    msg = SimpleNamespace(width=96, height=64, step=step, encoding=encoding, is_bigendian=0,
-                          data=rows.reshape(-1))
+    rows[:, : 96 * channels * width] = np.ascontiguousarray(px).view(np.uint8).reshape(64, -1)
+    msg = SimpleNamespace(
+        width=96, height=64, step=step, encoding=encoding, is_bigendian=0, data=rows.reshape(-1)
+    )
     assert raw_size(msg, "t") == (96, 64)
     want = bgr if channels >= 3 else cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
-    assert jpeg_of(encoding, msg, None, 80) == cv2.imencode(
-        ".jpg", np.ascontiguousarray(want), [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()
+    assert (
+        jpeg_of(encoding, msg, None, 80)
+        == cv2.imencode(".jpg", np.ascontiguousarray(want), [cv2.IMWRITE_JPEG_QUALITY, 80])[
+            1
+        ].tobytes()
+    )
 
 
 @pytest.mark.parametrize("fmt", [8, 1], ids=["paInt16", "paFloat32"])
@@ -355,31 +463,69 @@ def test_audio_stamped_of_the_ros2_audio_common(tmp_path: Path, fmt: int) -> Non
     pcm = s.pcm[:16000]
     w = BagWriter(tmp_path / "v2", "mcap", audio_v2=True)
     for k in range(0, len(pcm), bags.BLOCK):
-        block = pcm[k:k + bags.BLOCK]
+        block = pcm[k : k + bags.BLOCK]
         t = T0 + round(k * NS / 16000)
-        data = {"int16_data": block} if fmt == 8 else \
-            {"float32_data": (block / 32768.0).astype(np.float32)}
-        arrays = {f: np.zeros(0, d) for f, d in (("float32_data", np.float32),
-                                                 ("int32_data", np.int32),
-                                                 ("int16_data", np.int16),
-                                                 ("int8_data", np.int8),
-                                                 ("uint8_data", np.uint8))}
-        audio = w.msg("audio_common_msgs/msg/Audio",
-                      info=w.msg("audio_common_msgs/msg/AudioInfo", format=fmt, channels=1,
-                                 rate=16000, chunk=len(block)),
-                      audio_data=w.msg("audio_common_msgs/msg/AudioData",
-                                       **{**arrays, **data}))
-        w.write("/audio", "audio_common_msgs/msg/AudioStamped", t,
-                w.msg("audio_common_msgs/msg/AudioStamped", header=w.header(t), audio=audio))
-    w.write("/said", "std_msgs/msg/String", T0 + NS // 2,
-            w.msg("std_msgs/msg/String", data="one second of the sample"))
+        data = (
+            {"int16_data": block}
+            if fmt == 8
+            else {"float32_data": (block / 32768.0).astype(np.float32)}
+        )
+        arrays = {
+            f: np.zeros(0, d)
+            for f, d in (
+                ("float32_data", np.float32),
+                ("int32_data", np.int32),
+                ("int16_data", np.int16),
+                ("int8_data", np.int8),
+                ("uint8_data", np.uint8),
+            )
+        }
+        audio = w.msg(
+            "audio_common_msgs/msg/Audio",
+            info=w.msg(
+                "audio_common_msgs/msg/AudioInfo",
+                format=fmt,
+                channels=1,
+                rate=16000,
+                chunk=len(block),
+            ),
+            audio_data=w.msg("audio_common_msgs/msg/AudioData", **{**arrays, **data}),
+        )
+        w.write(
+            "/audio",
+            "audio_common_msgs/msg/AudioStamped",
+            t,
+            w.msg("audio_common_msgs/msg/AudioStamped", header=w.header(t), audio=audio),
+        )
+    w.write(
+        "/said",
+        "std_msgs/msg/String",
+        T0 + NS // 2,
+        w.msg("std_msgs/msg/String", data="one second of the sample"),
+    )
     w.close()
     out = tmp_path / "v2.mcap"
-    assert main(["record", "import", "--bag", str(tmp_path / "v2"), "--speech-topic", "/said",
-                 "--blank-video", "64x48@10", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "--bag",
+                str(tmp_path / "v2"),
+                "--speech-topic",
+                "/said",
+                "--blank-video",
+                "64x48@10",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     log = SessionLog(out)
-    got = np.frombuffer(b"".join(RawAudio.FromString(m.data).data
-                                 for m in log.messages([TOPIC_AUDIO])), "<i2")
+    got = np.frombuffer(
+        b"".join(RawAudio.FromString(m.data).data for m in log.messages([TOPIC_AUDIO])), "<i2"
+    )
     if fmt == 8:  # the samples as they were
         assert np.array_equal(got, pcm)
     else:  # float in [-1, 1] scaled by 32767: within one step of the int16 it came from
@@ -398,6 +544,21 @@ def test_a_sqlite3_bag_without_definitions_reads_with_the_standard_types(tmp_pat
     con.commit()
     con.close()
     out = tmp_path / "talker.mcap"
-    assert main(["record", "import", "--bag", str(folder), "--speech-topic", "/topic",
-                 "--blank-video", "64x48@10", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "--bag",
+                str(folder),
+                "--speech-topic",
+                "/topic",
+                "--blank-video",
+                "64x48@10",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert [u.text for u in SessionLog(out).utterances] == [s for _, s in talker_strings_db3()]

@@ -26,8 +26,12 @@ def test_capture_from_files_and_wav(tmp_path: Path) -> None:
     eye = make_video(tmp_path / "eye.avi", 2.0, size=(80, 60))
     out = tmp_path / "cap.mcap"
     lines: list[str] = []
-    stats = capture(CaptureConfig(str(scene), str(eye), out, mic=str(REAL / "pyannote_sample.wav"),
-                                  size=(32, 24)), lines.append)
+    stats = capture(
+        CaptureConfig(
+            str(scene), str(eye), out, mic=str(REAL / "pyannote_sample.wav"), size=(32, 24)
+        ),
+        lines.append,
+    )
     assert stats.stopped_by == "a camera ended"
     log = SessionLog(out)
     assert not log.truncated
@@ -50,12 +54,26 @@ def test_capture_from_files_and_wav(tmp_path: Path) -> None:
 def test_ctrl_c_finishes_the_log(tmp_path: Path) -> None:
     out = tmp_path / "live.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mhri_replay", "record", "capture", "--scene",
-         "synthetic:160x120@30", "--eye", "synthetic:160x120@30", "-o", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "mhri_replay",
+            "record",
+            "capture",
+            "--scene",
+            "synthetic:160x120@30",
+            "--eye",
+            "synthetic:160x120@30",
+            "-o",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
         # As from a terminal: a runner started in the background hands its children
         # SIGINT ignored, and Python then installs no KeyboardInterrupt handler.
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         for line in proc.stderr:  # live counters, one line a second
             if float(line.split()[0]) >= 2.0:
@@ -74,9 +92,23 @@ def test_ctrl_c_finishes_the_log(tmp_path: Path) -> None:
 
 
 def test_bad_camera_is_one_line(tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "mhri_replay", "record", "capture", "--scene",
-                           str(tmp_path / "nope.mp4"), "--eye", "synthetic:8x8@1",
-                           "-o", str(tmp_path / "x.mcap")], capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mhri_replay",
+            "record",
+            "capture",
+            "--scene",
+            str(tmp_path / "nope.mp4"),
+            "--eye",
+            "synthetic:8x8@1",
+            "-o",
+            str(tmp_path / "x.mcap"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert "no such camera" in proc.stderr and "Traceback" not in proc.stderr

@@ -19,17 +19,32 @@ def labels(path: Path) -> tuple[list, dict]:
     log = SessionLog(path)
     t0 = log.info.extra["t0_ns"]
     utts, anns = log.labels()
-    return ([(u.id, u.start_ns - t0, u.end_ns - t0, u.speaker, u.text) for u in utts],
-            {k: (a.speaker, a.listeners, a.gaze_target, a.gaze_category, a.respond,
-                 a.respond_to, a.extra) for k, a in anns.items()})
+    return (
+        [(u.id, u.start_ns - t0, u.end_ns - t0, u.speaker, u.text) for u in utts],
+        {
+            k: (
+                a.speaker,
+                a.listeners,
+                a.gaze_target,
+                a.gaze_category,
+                a.respond,
+                a.respond_to,
+                a.extra,
+            )
+            for k, a in anns.items()
+        },
+    )
 
 
 @pytest.fixture(scope="module")
 def real_eaf(tmp_path_factory) -> tuple[Path, list[str]]:
     """The real ELAN file imported (a log, and the import's arguments before -a)."""
     d = tmp_path_factory.mktemp("eaf")
-    kids = write(d / "kids.csv", "id,role,name\n" + "".join(
-        f"{s},human,{s}\n" for s in ("CHI", "FA1", "FA2", "UC1", "UC2", "UC3")))
+    kids = write(
+        d / "kids.csv",
+        "id,role,name\n"
+        + "".join(f"{s},human,{s}\n" for s in ("CHI", "FA1", "FA2", "UC1", "UC2", "UC3")),
+    )
     first = d / "first.mcap"
     base = ["record", "import", "-p", str(kids), "--blank-video", "16x16@1"]
     assert main([*base, "-a", str(REAL / "childproject_example.eaf"), "-o", str(first)]) == 0
@@ -49,28 +64,69 @@ def test_elan_round_trip(tmp_path: Path, real_eaf) -> None:
 
 
 def test_csv_round_trip(tmp_path: Path) -> None:
-    people = write(tmp_path / "people.csv", "id,role,name,aliases\nA,human,Diane,\n"
-                   "B,human,Sheila,\nrobot,robot,Pepper,\n")
+    people = write(
+        tmp_path / "people.csv",
+        "id,role,name,aliases\nA,human,Diane,\nB,human,Sheila,\nrobot,robot,Pepper,\n",
+    )
     scene = make_video(tmp_path / "scene.mp4", 3.0)
-    common = ["record", "import", "-p", str(people), "--scene", str(scene), "--eye", str(scene),
-              "--start", "1714557600"]
+    common = [
+        "record",
+        "import",
+        "-p",
+        str(people),
+        "--scene",
+        str(scene),
+        "--eye",
+        str(scene),
+        "--start",
+        "1714557600",
+    ]
     first, again = tmp_path / "first.mcap", tmp_path / "again.mcap"
-    assert main([*common, "-t", str(write(tmp_path / "t.vtt", VTT)),
-                 "-a", str(write(tmp_path / "t.csv", TABLE)), "-o", str(first)]) == 0
+    assert (
+        main(
+            [
+                *common,
+                "-t",
+                str(write(tmp_path / "t.vtt", VTT)),
+                "-a",
+                str(write(tmp_path / "t.csv", TABLE)),
+                "-o",
+                str(first),
+            ]
+        )
+        == 0
+    )
     out = tmp_path / "out.csv"
     assert main(["record", "export", str(first), "--to", "csv", "-o", str(out)]) == 0
     rows = list(csv.DictReader(out.open()))
-    assert [r["content"] for r in rows] == ["Hello robot", "Hi! What can I do for you?",
-                                            "Where is the lab?"]
+    assert [r["content"] for r in rows] == [
+        "Hello robot",
+        "Hi! What can I do for you?",
+        "Where is the lab?",
+    ]
     assert [(r["start"], r["listeners"], r["gaze"], r["respond"]) for r in rows] == [
-        ("0.200", "robot", "robot", "no"), ("1.000", "A;B", "A", "no"),
-        ("1.700", "robot", "A", "B")]
+        ("0.200", "robot", "robot", "no"),
+        ("1.000", "A;B", "A", "no"),
+        ("1.700", "robot", "A", "B"),
+    ]
     # The export is a transcript and annotations at once.
     assert main([*common, "-a", str(out), "-o", str(again)]) == 0
     assert labels(again) == labels(first)
     # And it also links to the original transcript by index.
-    assert main([*common, "-t", str(tmp_path / "t.vtt"), "-a", str(out), "-o",
-                 str(tmp_path / "third.mcap")]) == 0
+    assert (
+        main(
+            [
+                *common,
+                "-t",
+                str(tmp_path / "t.vtt"),
+                "-a",
+                str(out),
+                "-o",
+                str(tmp_path / "third.mcap"),
+            ]
+        )
+        == 0
+    )
     assert labels(tmp_path / "third.mcap") == labels(first)
 
 
@@ -92,5 +148,8 @@ def test_csv_export_ends_its_lines_with_lf(tmp_path: Path, real_eaf) -> None:
         # Every row's last field is the respond column, as a line tool reads it.
         rows = list(csv.DictReader(out.open(newline="")))
         assert len(rows) == len(lines) - 2
-        assert all(line.rsplit(",", 1)[-1] == r["respond"]
-                   for line, r in zip(lines[1:-1], rows, strict=True) if "\n" not in r["content"])
+        assert all(
+            line.rsplit(",", 1)[-1] == r["respond"]
+            for line, r in zip(lines[1:-1], rows, strict=True)
+            if "\n" not in r["content"]
+        )

@@ -29,19 +29,41 @@ def _inputs(folder: Path) -> tuple[Path, Path]:
     people = folder / "people.csv"
     people.write_text("id,role,name\nA,human,woman\nB,human,man\nrobot,robot,robot\n")
     vtt = folder / "t.vtt"
-    vtt.write_text("WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n\n"
-                   "00:00:02.500 --> 00:00:04.000\n<v B>Hi, how are you?\n")
-    (folder / "table.csv").write_text("index,content,speaker,listeners,gaze,respond\n"
-                                      "1,Hello there.,A,B,B,no\n"
-                                      '2,"Hi, how are you?",B,A,A,no\n')
+    vtt.write_text(
+        "WEBVTT\n\n00:00:00.500 --> 00:00:02.000\n<v A>Hello there.\n\n"
+        "00:00:02.500 --> 00:00:04.000\n<v B>Hi, how are you?\n"
+    )
+    (folder / "table.csv").write_text(
+        "index,content,speaker,listeners,gaze,respond\n"
+        "1,Hello there.,A,B,B,no\n"
+        '2,"Hi, how are you?",B,A,A,no\n'
+    )
     return people, vtt
 
 
 def _import(folder: Path, name: str, *extra: str) -> Path:
     people, vtt = _inputs(folder)
     out = folder / name
-    assert main(["record", "import", "-p", str(people), "--scene", str(GIF), "--eye", str(GIF),
-                 "-t", str(vtt), "-o", str(out), *extra]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--scene",
+                str(GIF),
+                "--eye",
+                str(GIF),
+                "-t",
+                str(vtt),
+                "-o",
+                str(out),
+                *extra,
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -130,19 +152,44 @@ def test_faces_assign_overrides_the_left_to_right_order(tmp_path):
 
 
 def _track(tid: int, x: float, times: range) -> Track:
-    return Track(tid, list(times), [np.array([x, 50.0, 40.0, 40.0]) for _ in times],
-                 [0.9] * len(times))
+    return Track(
+        tid, list(times), [np.array([x, 50.0, 40.0, 40.0]) for _ in times], [0.9] * len(times)
+    )
 
 
 def test_calibration_decides_who_is_who():
     # The camera stands behind the robot looking along +x: the participant at y > 0 (the
     # robot's left) is on the image's left. With the camera turned round, the other way.
-    humans = [Participant("L", "human", "L", (2.0, 0.8, 1.2)),
-              Participant("R", "human", "R", (2.0, -0.8, 1.2))]
-    front = Camera("scene", "/camera/scene/compressed", 640, 480, 30, fx=500, fy=500, cx=320,
-                   cy=240, position=(0, 0, 1.2), look_at=(1, 0, 1.2))
-    back = Camera("scene", "/camera/scene/compressed", 640, 480, 30, fx=500, fy=500, cx=320,
-                  cy=240, position=(4, 0, 1.2), look_at=(3, 0, 1.2))
+    humans = [
+        Participant("L", "human", "L", (2.0, 0.8, 1.2)),
+        Participant("R", "human", "R", (2.0, -0.8, 1.2)),
+    ]
+    front = Camera(
+        "scene",
+        "/camera/scene/compressed",
+        640,
+        480,
+        30,
+        fx=500,
+        fy=500,
+        cx=320,
+        cy=240,
+        position=(0, 0, 1.2),
+        look_at=(1, 0, 1.2),
+    )
+    back = Camera(
+        "scene",
+        "/camera/scene/compressed",
+        640,
+        480,
+        30,
+        fx=500,
+        fy=500,
+        cx=320,
+        cy=240,
+        position=(4, 0, 1.2),
+        look_at=(3, 0, 1.2),
+    )
     for camera, left in ((front, "L"), (back, "R")):
         tracks = [_track(1, 100, range(0, 10)), _track(2, 500, range(0, 10))]
         assign(tracks, camera, humans)
@@ -151,13 +198,19 @@ def test_calibration_decides_who_is_who():
 
 def test_a_face_hidden_for_less_than_the_gap_keeps_its_track():
     def frame(t: int, xs: list[float]):
-        return t, np.array([[x, 50, 40, 40] for x in xs], float).reshape(-1, 4), \
-            np.full(len(xs), 0.9), np.zeros((len(xs), 10))
+        return (
+            t,
+            np.array([[x, 50, 40, 40] for x in xs], float).reshape(-1, 4),
+            np.full(len(xs), 0.9),
+            np.zeros((len(xs), 10)),
+        )
 
     ms = 1_000_000
     # Two faces; the right one is hidden for 0.5 s (key frames at 4 Hz), moving on meanwhile.
-    keys = [frame(k * 250 * ms, [100.0, 300.0 + 2 * k] if not 4 <= k < 6 else [100.0])
-            for k in range(12)]
+    keys = [
+        frame(k * 250 * ms, [100.0, 300.0 + 2 * k] if not 4 <= k < 6 else [100.0])
+        for k in range(12)
+    ]
     tracks = link(keys, TrackSettings(rate_hz=4, max_gap_s=1.0))
     assert [tr.id for tr in tracks] == [1, 2] and len(tracks[1].times) == 10
     # Between its key frames the box is interpolated; across the gap as well.
@@ -204,14 +257,16 @@ def test_replay_draws_labelled_boxes_landmarks_pose_arrows_and_plays_the_audio(g
     arrows = rows["/cameras/scene/addressing/true"]
     arrows = arrows[arrows["Arrows2D:origins"].notna()].sort_values("session_time")
     assert len(arrows) == 2
-    for (_, row), (speaker, listener) in zip(arrows.iterrows(), (("A", "B"), ("B", "A")),
-                                             strict=True):
+    for (_, row), (speaker, listener) in zip(
+        arrows.iterrows(), (("A", "B"), ("B", "A")), strict=True
+    ):
         t = log.start_ns + row["session_time"].value
         boxes = {b.participant: b.center for b in truth[min(truth, key=lambda k: abs(k - t))]}
         origin = np.asarray(list(row["Arrows2D:origins"][0]), float)
         tip = origin + np.asarray(list(row["Arrows2D:vectors"][0]), float)
-        assert np.allclose(origin, boxes[speaker], atol=1) and np.allclose(tip, boxes[listener],
-                                                                            atol=1)
+        assert np.allclose(origin, boxes[speaker], atol=1) and np.allclose(
+            tip, boxes[listener], atol=1
+        )
     # The microphone as FLAC: the session's samples exactly (lossless), about as many as
     # the real recording's, in about a third of a WAV's bytes.
     import io
@@ -255,8 +310,9 @@ def test_record_faces_copies_every_message_and_never_touches_the_input(tmp_path,
     assert hashlib.sha256(src.read_bytes()).hexdigest() == before
     a, b = SessionLog(src), SessionLog(out)
     kept = [m for m in b.messages() if m.topic not in FACE_TOPICS.values()]
-    assert [(m.topic, m.log_time_ns, m.data) for m in kept] == \
-        [(m.topic, m.log_time_ns, m.data) for m in a.messages()]
+    assert [(m.topic, m.log_time_ns, m.data) for m in kept] == [
+        (m.topic, m.log_time_ns, m.data) for m in a.messages()
+    ]
     frames = {(f.camera, f.t_ns) for f in a.frames()}
     assert {(c, t) for c, t, _ in b.faces()} == frames  # one faces message a frame
     # Run again on its own output: the faces are replaced, not doubled.
@@ -269,9 +325,12 @@ def test_record_faces_copies_every_message_and_never_touches_the_input(tmp_path,
 def test_record_faces_refuses_its_input_and_bad_options(tmp_path, make_log, capsys):
     src = make_log(tmp_path, seconds=2).path
     before = src.read_bytes()
-    for args in (["-o", str(src)], ["-o", str(tmp_path / "x.mcap"), "--faces-assign", "A,Z"],
-                 ["-o", str(tmp_path / "x.mcap"), "--faces-rate", "0"],
-                 ["-o", str(tmp_path / "x.mcap"), "--faces-side", "5"]):
+    for args in (
+        ["-o", str(src)],
+        ["-o", str(tmp_path / "x.mcap"), "--faces-assign", "A,Z"],
+        ["-o", str(tmp_path / "x.mcap"), "--faces-rate", "0"],
+        ["-o", str(tmp_path / "x.mcap"), "--faces-side", "5"],
+    ):
         capsys.readouterr()
         assert main(["record", "faces", str(src), *args]) == 2
         err = capsys.readouterr().err.strip()
@@ -283,36 +342,112 @@ def test_record_faces_refuses_its_input_and_bad_options(tmp_path, make_log, caps
 def test_face_messages_round_trip_and_damage_is_one_error():
     boxes = [FaceBox(1, "A", 10.5, 20, 30, 40, 0.93), FaceBox(7, None, 0, 0, 5, 5, 0.5)]
     back = decode_faces(encode_faces(123, boxes), "here")
-    assert [(b.track, b.participant, b.label) for b in back] == \
-        [(1, "A", "A #1"), (7, None, "? #7")]
+    assert [(b.track, b.participant, b.label) for b in back] == [
+        (1, "A", "A #1"),
+        (7, None, "? #7"),
+    ]
     assert np.allclose([(b.x, b.y, b.w, b.h) for b in back], [(10.5, 20, 30, 40), (0, 0, 5, 5)])
     for data in (b"\xff\xff\xff", encode_faces(1, boxes)[:-3]):
         with pytest.raises(LogError):
             decode_faces(data, "here")
 
 
-@pytest.mark.parametrize("case,message", [
-    ({"scene": {"fx": float("nan"), "fy": 500, "cx": 32, "cy": 24, "position": [0, 0, 1],
-                "look_at": [1, 0, 1]}}, "not finite"),
-    ({"scene": {"fx": -5, "fy": 500, "cx": 32, "cy": 24, "position": [0, 0, 1],
-                "look_at": [1, 0, 1]}}, "out of range"),
-    ({"scene": {"fx": 500, "fy": 500, "cx": 900, "cy": 24, "position": [0, 0, 1],
-                "look_at": [1, 0, 1]}}, "principal point"),
-    ({"scene": {"fx": 500, "fy": 500, "cx": 32, "cy": 24, "position": [0, 0, 1],
-                "look_at": [0, 0, 3]}}, "straight up"),
-    ({"scene": {"fx": 500, "fy": 500, "cx": 32, "cy": 24, "position": [0, 0, 1e6],
-                "look_at": [1, 0, 1]}}, "m away"),
-    ({"scene": {"camera_matrix": [1, 2, 3], "position": [0, 0, 1], "look_at": [1, 0, 1]}},
-     "9 numbers"),
-    ({"eye": {}}, "unknown camera"),
-])
+@pytest.mark.parametrize(
+    "case,message",
+    [
+        (
+            {
+                "scene": {
+                    "fx": float("nan"),
+                    "fy": 500,
+                    "cx": 32,
+                    "cy": 24,
+                    "position": [0, 0, 1],
+                    "look_at": [1, 0, 1],
+                }
+            },
+            "not finite",
+        ),
+        (
+            {
+                "scene": {
+                    "fx": -5,
+                    "fy": 500,
+                    "cx": 32,
+                    "cy": 24,
+                    "position": [0, 0, 1],
+                    "look_at": [1, 0, 1],
+                }
+            },
+            "out of range",
+        ),
+        (
+            {
+                "scene": {
+                    "fx": 500,
+                    "fy": 500,
+                    "cx": 900,
+                    "cy": 24,
+                    "position": [0, 0, 1],
+                    "look_at": [1, 0, 1],
+                }
+            },
+            "principal point",
+        ),
+        (
+            {
+                "scene": {
+                    "fx": 500,
+                    "fy": 500,
+                    "cx": 32,
+                    "cy": 24,
+                    "position": [0, 0, 1],
+                    "look_at": [0, 0, 3],
+                }
+            },
+            "straight up",
+        ),
+        (
+            {
+                "scene": {
+                    "fx": 500,
+                    "fy": 500,
+                    "cx": 32,
+                    "cy": 24,
+                    "position": [0, 0, 1e6],
+                    "look_at": [1, 0, 1],
+                }
+            },
+            "m away",
+        ),
+        (
+            {"scene": {"camera_matrix": [1, 2, 3], "position": [0, 0, 1], "look_at": [1, 0, 1]}},
+            "9 numbers",
+        ),
+        ({"eye": {}}, "unknown camera"),
+    ],
+)
 def test_bad_calibration_is_one_line(tmp_path, capsys, case, message):
     people, vtt = _inputs(tmp_path)
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps(case).replace("NaN", ".nan"))
     out = tmp_path / "out.mcap"
-    rc = main(["record", "import", "-p", str(people), "--blank-video", "64x48@5", "-t", str(vtt),
-               "--calibration", str(cal), "-o", str(out)])
+    rc = main(
+        [
+            "record",
+            "import",
+            "-p",
+            str(people),
+            "--blank-video",
+            "64x48@5",
+            "-t",
+            str(vtt),
+            "--calibration",
+            str(cal),
+            "-o",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert rc == 2 and message in err and "\n" not in err and not out.exists()
 
@@ -332,8 +467,25 @@ def test_calibration_at_import_from_opencv_yaml(tmp_path):
     fs.endWriteStruct()
     fs.release()
     out = tmp_path / "out.mcap"
-    assert main(["record", "import", "-p", str(people), "--blank-video", "64x48@5", "-t",
-                 str(vtt), "--calibration", str(cal), "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--blank-video",
+                "64x48@5",
+                "-t",
+                str(vtt),
+                "--calibration",
+                str(cal),
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     eye = {c.name: c for c in SessionLog(out).info.cameras}["robot_eye"]
     # Scaled from the 128x96 the intrinsics are for to the 64x48 frames.
     assert (eye.fx, eye.fy, eye.cx, eye.cy) == (100, 100, 32, 24)
@@ -345,8 +497,23 @@ def test_face_tracks_give_per_person_head_crops_without_calibration(gif_log, tmp
 
     people, vtt = _inputs(tmp_path)
     blank = tmp_path / "blank.mcap"
-    assert main(["record", "import", "-p", str(people), "--blank-video", "480x270@12.5", "-t",
-                 str(vtt), "-o", str(blank)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--blank-video",
+                "480x270@12.5",
+                "-t",
+                str(vtt),
+                "-o",
+                str(blank),
+            ]
+        )
+        == 0
+    )
 
     def heads(path: Path) -> np.ndarray:
         log = SessionLog(path)
@@ -370,14 +537,32 @@ def test_the_shipped_model_reads_the_real_faces_and_is_moved_little_by_them(gif_
 
     people, vtt = _inputs(tmp_path)
     blank = tmp_path / "blank.mcap"
-    assert main(["record", "import", "-p", str(people), "--blank-video", "480x270@12.5", "-t",
-                 str(vtt), "-o", str(blank)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--blank-video",
+                "480x270@12.5",
+                "-t",
+                str(vtt),
+                "-o",
+                str(blank),
+            ]
+        )
+        == 0
+    )
     lm = load_checkpoint()
 
     def probs(path: Path, hide: bool) -> np.ndarray:
-        return np.array([[*p.speaker_probs.values(), *p.listener_probs.values(),
-                          *p.response_probs.values()]
-                         for p in predict_log(lm, SessionLog(path), hide_speaker=hide)])
+        return np.array(
+            [
+                [*p.speaker_probs.values(), *p.listener_probs.values(), *p.response_probs.values()]
+                for p in predict_log(lm, SessionLog(path), hide_speaker=hide)
+            ]
+        )
 
     for hide in (False, True):
         real, placeholder = probs(gif_log, hide), probs(blank, hide)

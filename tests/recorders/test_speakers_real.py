@@ -16,9 +16,14 @@ FRAME_S = 0.01
 # The AMI clip's start in the whole meeting's RTTM (tests/data/real/README.md: found by
 # matching the VAD's speech to the RTTM every 10 ms, `python bench/bench_asr.py`).
 AMI_OFFSET_S = 1029.31
-CLIPS = {"pyannote sample": (REAL / "pyannote_sample.wav", REAL / "pyannote_sample.rttm", 0.0),
-         "AMI IB4002 clip": (REAL / "ami_meeting" / "IB4002_clip.wav",
-                             REAL / "ami_meeting" / "IB4002_full_meeting.rttm", AMI_OFFSET_S)}
+CLIPS = {
+    "pyannote sample": (REAL / "pyannote_sample.wav", REAL / "pyannote_sample.rttm", 0.0),
+    "AMI IB4002 clip": (
+        REAL / "ami_meeting" / "IB4002_clip.wav",
+        REAL / "ami_meeting" / "IB4002_full_meeting.rttm",
+        AMI_OFFSET_S,
+    ),
+}
 # The pyannote sample's turns of one speaker alone (speaker90), seconds (its RTTM).
 ALONE = [(8.35, 9.92), (11.03, 14.49), (18.59, 21.49), (28.5, 30.0)]
 
@@ -46,12 +51,13 @@ def turns(rttm: Path, offset: float, seconds: float) -> list[tuple[float, float,
 def mask(spans, n: int) -> np.ndarray:
     out = np.zeros(n, bool)
     for a, b, *_ in spans:
-        out[max(0, round(a / FRAME_S)):max(0, round(b / FRAME_S))] = True
+        out[max(0, round(a / FRAME_S)) : max(0, round(b / FRAME_S))] = True
     return out
 
 
-def right_share(utts: list[tuple[float, float, str]], ref: list[tuple[float, float, str]],
-                seconds: float) -> float:
+def right_share(
+    utts: list[tuple[float, float, str]], ref: list[tuple[float, float, str]], seconds: float
+) -> float:
     """The share of transcribed speech (10 ms frames inside an utterance and a reference
     turn) whose speaker is right under the best one-to-one mapping of the utterances'
     speakers to the reference's (a frame where two speak is right for either)."""
@@ -59,8 +65,7 @@ def right_share(utts: list[tuple[float, float, str]], ref: list[tuple[float, flo
 
     n = int(np.ceil(seconds / FRAME_S))
     r = np.stack([mask([t for t in ref if t[2] == s], n) for s in sorted({t[2] for t in ref})], 1)
-    h = np.stack([mask([u for u in utts if u[2] == s], n) for s in sorted({u[2] for u in utts})],
-                 1)
+    h = np.stack([mask([u for u in utts if u[2] == s], n) for s in sorted({u[2] for u in utts})], 1)
     spoken = r.any(1) & h.any(1)
     rows, cols = linear_sum_assignment(-(h[spoken].T.astype(float) @ r[spoken]))
     right = np.zeros(n, bool)
@@ -87,8 +92,9 @@ def scored() -> dict[tuple[str, str], tuple[float, float, int]]:
         for how, count in (("given", len({t[2] for t in ref})), ("estimated", None)):
             tr = attribute(audio, heard, count, encoder=encoder)
             utts = [(u.start_ns / 1e9, u.end_ns / 1e9, u.speaker) for u in tr.utterances]
-            talk = max({s for *_, s in utts},
-                       key=lambda s: sum(b - a for a, b, x in utts if x == s))
+            talk = max(
+                {s for *_, s in utts}, key=lambda s: sum(b - a for a, b, x in utts if x == s)
+            )
             trivial = right_share([(a, b, talk) for a, b, _ in utts], ref, audio.duration_s)
             out[name, how] = (right_share(utts, ref, audio.duration_s), trivial, tr.voices)
     return out
@@ -101,8 +107,10 @@ def test_who_spoke_is_never_below_the_trivial_answer(scored, clip: str, how: str
     """The AMI clip, estimated, fell to 75.3 % against the trivial 82.2 % before voices
     had to earn their cost (its three-person overlap was a voice of its own)."""
     right, trivial, k = scored[clip, how]
-    assert right >= trivial, f"{clip}, count {how}: {right:.1%} right with {k} voices, " \
-                             f"the most talkative voice for all {trivial:.1%}"
+    assert right >= trivial, (
+        f"{clip}, count {how}: {right:.1%} right with {k} voices, "
+        f"the most talkative voice for all {trivial:.1%}"
+    )
 
 
 @pytest.mark.slow

@@ -47,8 +47,9 @@ def test_same_seed_same_bytes(tmp_path):
         write_session(sim, cfg, paths[-1])
     assert paths[0].read_bytes() == paths[1].read_bytes()
     other = tmp_path / "c.mcap"
-    write_session(simulate_session(short_config(seed=4), 1, SCENARIO_TASK), short_config(seed=4),
-                  other)
+    write_session(
+        simulate_session(short_config(seed=4), 1, SCENARIO_TASK), short_config(seed=4), other
+    )
     assert other.read_bytes() != paths[0].read_bytes()
 
 
@@ -65,7 +66,9 @@ def test_written_session_reads_back_as_simulated(tmp_path):
     assert info.participants == sim.info.participants
     assert [p.id for p in info.participants] == [ROBOT_ID, "A", "B"]
     assert {c.name: (c.width, c.height) for c in info.cameras} == {
-        CAMERA_SCENE: (160, 120), CAMERA_EYE: (128, 96)}
+        CAMERA_SCENE: (160, 120),
+        CAMERA_EYE: (128, 96),
+    }
     assert all(c.fx > 0 and c.fps == 5.0 for c in info.cameras)
     assert info.extra["seed"] == 11
     assert info.extra["sim_config"] == json.loads(json.dumps(dataclasses.asdict(cfg)))
@@ -97,8 +100,9 @@ def test_written_session_reads_back_as_simulated(tmp_path):
     windows = list(log.windows())
     assert len(windows) == len(utts)
     assert all(len(w.frames[CAMERA_SCENE]) >= 3 and w.frames[CAMERA_EYE] for w in windows)
-    img = cv2.imdecode(np.frombuffer(windows[0].frames[CAMERA_SCENE][0].data, np.uint8),
-                       cv2.IMREAD_COLOR)
+    img = cv2.imdecode(
+        np.frombuffer(windows[0].frames[CAMERA_SCENE][0].data, np.uint8), cv2.IMREAD_COLOR
+    )
     assert img.shape == (120, 160, 3)
 
 
@@ -112,22 +116,30 @@ def _mouth_activity(sim, cfg, camera, who):
     uv, z = cam.project(sim.people[who].head)
     rad = int(cam.fx * 0.13 / z) + 1
     x, y = int(uv[0]), int(uv[1])
-    crops = np.stack([r.render_raw(camera, k)[max(0, y - rad):y + rad, max(0, x - rad):x + rad]
-                      .astype(float) for k in range(sim.n_frames)])
+    crops = np.stack(
+        [
+            r.render_raw(camera, k)[max(0, y - rad) : y + rad, max(0, x - rad) : x + rad].astype(
+                float
+            )
+            for k in range(sim.n_frames)
+        ]
+    )
     return np.abs(np.diff(crops, axis=0)).mean(axis=(1, 2, 3))
 
 
 def test_speaking_mouth_is_visible_in_the_eye_camera():
-    cfg = short_config(seed=5, fps=10.0, pixel_noise=0.0, head_pose_confusion=0.0,
-                       pre_speech_false_alarm=0.0)
+    cfg = short_config(
+        seed=5, fps=10.0, pixel_noise=0.0, head_pose_confusion=0.0, pre_speech_false_alarm=0.0
+    )
     sim = simulate_session(cfg, 0, SCENARIO_TASK)
     act = _mouth_activity(sim, cfg, CAMERA_EYE, "A")
     t = np.arange(1, sim.n_frames) / cfg.fps
     speaking = np.zeros(len(t), bool)
     for u in sim.utterances:
         if u.speaker == "A":
-            speaking |= (t >= (u.start_ns - sim.epoch_ns) / 1e9 + 0.4) & \
-                        (t <= (u.end_ns - sim.epoch_ns) / 1e9 - 0.6)
+            speaking |= (t >= (u.start_ns - sim.epoch_ns) / 1e9 + 0.4) & (
+                t <= (u.end_ns - sim.epoch_ns) / 1e9 - 0.6
+            )
     assert speaking.any() and (~speaking).any()
     # While A speaks its face changes from frame to frame much more than while silent.
     assert act[speaking].mean() > 2.0 * act[~speaking].mean()
@@ -158,13 +170,16 @@ def test_corpus_scenarios_match_the_casual_share():
     assert corpus_scenarios(SimConfig(casual_share=0.0), 7) == [SCENARIO_TASK] * 7
 
 
-@pytest.mark.parametrize(("kwargs", "words"), [
-    ({"humans": 5}, "humans=5: must be between 1 and 4"),
-    ({"hold_rate": 1.5}, "hold_rate=1.5: is a probability"),
-    ({"robot_turn_s": (7.0, 5.0)}, "robot_turn_s=(7.0, 5.0): must be a (low, high) pair"),
-    ({"jpeg_quality": 5}, "jpeg_quality=5: must be between 10 and 100"),
-    ({"gaze_about_robot": (0.8, 0.3)}, "must sum to at most 1"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"humans": 5}, "humans=5: must be between 1 and 4"),
+        ({"hold_rate": 1.5}, "hold_rate=1.5: is a probability"),
+        ({"robot_turn_s": (7.0, 5.0)}, "robot_turn_s=(7.0, 5.0): must be a (low, high) pair"),
+        ({"jpeg_quality": 5}, "jpeg_quality=5: must be between 10 and 100"),
+        ({"gaze_about_robot": (0.8, 0.3)}, "must sum to at most 1"),
+    ],
+)
 def test_config_checks_say_what_to_fix(kwargs, words):
     with pytest.raises(InputError) as err:
         SimConfig(**kwargs)
@@ -189,12 +204,15 @@ def test_corpus_stats_on_hand_made_sessions():
         return Utterance(f"u{i}", i * 10 * e, i * 10 * e + int(secs * e), speaker, "x", "simulated")
 
     u1 = [utt(0, "A", 2.0), utt(1, ROBOT_ID, 6.0)]
-    a1 = {"u0": Annotation("u0", "A", (ROBOT_ID,), ROBOT_ID, "consistency", True, ("A",)),
-          "u1": Annotation("u1", ROBOT_ID, ("A", "B"), "none", None, False)}
+    a1 = {
+        "u0": Annotation("u0", "A", (ROBOT_ID,), ROBOT_ID, "consistency", True, ("A",)),
+        "u1": Annotation("u1", ROBOT_ID, ("A", "B"), "none", None, False),
+    }
     u2 = [utt(0, "B", 4.0)]
     a2 = {"u0": Annotation("u0", "B", ("A",), ROBOT_ID, "look_without_speak", False)}
-    st = corpus_stats([SessionSummary(60.0, SCENARIO_TASK, u1, a1),
-                       SessionSummary(30.0, SCENARIO_CASUAL, u2, a2)])
+    st = corpus_stats(
+        [SessionSummary(60.0, SCENARIO_TASK, u1, a1), SessionSummary(30.0, SCENARIO_CASUAL, u2, a2)]
+    )
     assert st.sessions == 2 and st.minutes == 1.5 and st.utterances == 3
     assert st.mean_utterance_s == 4.0 and st.casual_pct == 50.0
     assert st.multi_listener_pct == pytest.approx(100 / 3)
@@ -207,8 +225,22 @@ def test_corpus_stats_on_hand_made_sessions():
 @pytest.mark.slow
 def test_synth_command_writes_a_corpus_and_prints_stats(tmp_path, capsys):
     out = tmp_path / "corpus"
-    rc = main(["record", "synth", "--sessions", "2", "--seed", "1", "--out", str(out),
-               "--config", "request_blocks=1,1", "--config", "fps=4"])
+    rc = main(
+        [
+            "record",
+            "synth",
+            "--sessions",
+            "2",
+            "--seed",
+            "1",
+            "--out",
+            str(out),
+            "--config",
+            "request_blocks=1,1",
+            "--config",
+            "fps=4",
+        ]
+    )
     assert rc == 0
     assert sorted(p.name for p in out.iterdir()) == ["session_000.mcap", "session_001.mcap"]
     text = capsys.readouterr().out
@@ -224,8 +256,7 @@ def test_synth_command_bad_config_is_one_line(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else(tmp_path,
-                                                                                 capsys):
+def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else(tmp_path, capsys):
     from conftest import REAL
 
     from mhri_replay.core.constants import TOPIC_AUDIO
@@ -238,8 +269,9 @@ def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else
     assert main([*args, "--out", str(heard), "--mic", str(wav)]) == 0
     a, b = SessionLog(plain / "session_000.mcap"), SessionLog(heard / "session_000.mcap")
     assert TOPIC_AUDIO not in a.topics
-    assert [(m.topic, m.log_time_ns, m.data) for m in b.messages() if m.topic != TOPIC_AUDIO] \
-        == [(m.topic, m.log_time_ns, m.data) for m in a.messages()]
+    assert [(m.topic, m.log_time_ns, m.data) for m in b.messages() if m.topic != TOPIC_AUDIO] == [
+        (m.topic, m.log_time_ns, m.data) for m in a.messages()
+    ]
     assert b.info.extra["microphone"]["source"] == wav.name
     assert {k: v for k, v in b.info.extra.items() if k != "microphone"} == a.info.extra
     # Silero hears speech in the utterances and little between them.
@@ -254,8 +286,18 @@ def test_microphone_lays_real_speech_where_people_speak_and_changes_nothing_else
     assert main([*args, "--out", str(again), "--mic", str(wav)]) == 0
     assert (again / "session_000.mcap").read_bytes() == (heard / "session_000.mcap").read_bytes()
     capsys.readouterr()
-    assert main([*args, "--out", str(tmp_path / "bad"), "--mic",
-                 str(REAL / "faces" / "two_people_head_pose.gif")]) == 2
+    assert (
+        main(
+            [
+                *args,
+                "--out",
+                str(tmp_path / "bad"),
+                "--mic",
+                str(REAL / "faces" / "two_people_head_pose.gif"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "WAV" in err
 
@@ -281,8 +323,9 @@ def _mouth_changes(cfg, who):
     speaking = np.zeros(len(t), bool)
     for u in sim.utterances:
         if u.speaker == who:
-            speaking |= (t >= (u.start_ns - sim.epoch_ns) / 1e9 + 0.4) & \
-                        (t <= (u.end_ns - sim.epoch_ns) / 1e9 - 0.6)
+            speaking |= (t >= (u.start_ns - sim.epoch_ns) / 1e9 + 0.4) & (
+                t <= (u.end_ns - sim.epoch_ns) / 1e9 - 0.6
+            )
     change = np.abs(np.diff(mouth))
     ok = ~np.isnan(change)
     return np.mean(change[ok & speaking]), np.mean(change[ok & ~speaking])
@@ -291,8 +334,15 @@ def _mouth_changes(cfg, who):
 def test_faces_at_the_frame_rate_see_the_mouth_move():
     """Landmarks detected on every frame (faces_rate_hz = fps) follow a speaking mouth;
     on the pass's 3 Hz key frames the 4-6 Hz mouth is under-sampled and smoothed."""
-    quiet = dict(seed=5, fps=10.0, faces_jitter=0.0, faces_landmark_jitter=0.0,
-                 faces_miss=0.0, faces_stray_per_min=0.0, faces_switch_per_min=0.0)
+    quiet = dict(
+        seed=5,
+        fps=10.0,
+        faces_jitter=0.0,
+        faces_landmark_jitter=0.0,
+        faces_miss=0.0,
+        faces_stray_per_min=0.0,
+        faces_switch_per_min=0.0,
+    )
     fast_speaking, fast_silent = _mouth_changes(short_config(**quiet, faces_rate_hz=10.0), "A")
     slow_speaking, _ = _mouth_changes(short_config(**quiet), "A")
     assert fast_speaking > 2.0 * fast_silent

@@ -66,8 +66,9 @@ def correct_in_elan(exported: Path, fixed: Path, audio_at_s: float) -> None:
         eaf.add_annotation(pid, start, end, text)
         mid = (start + end) // 2
         eaf.add_ref_annotation(f"xds@{pid}", pid, mid, other)
-        eaf.add_ref_annotation(f"gaze@{pid}", pid, mid, "none" if (pid, text) == ("A", "Hello?")
-                               else other)
+        eaf.add_ref_annotation(
+            f"gaze@{pid}", pid, mid, "none" if (pid, text) == ("A", "Hello?") else other
+        )
         eaf.add_ref_annotation(f"respond@{pid}", pid, mid, "no")
     eaf.to_file(str(fixed))
 
@@ -78,8 +79,16 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
 
     clip = cut_wav(REAL / "pyannote_sample.wav", tmp_path / "clip.wav", *CLIP)
     cap = tmp_path / "capture.mcap"
-    capture(CaptureConfig("synthetic:64x48@5", "synthetic:64x48@5", cap, mic=str(clip),
-                          duration_s=CLIP[1] - CLIP[0] + 0.3), lambda line: None)
+    capture(
+        CaptureConfig(
+            "synthetic:64x48@5",
+            "synthetic:64x48@5",
+            cap,
+            mic=str(clip),
+            duration_s=CLIP[1] - CLIP[0] + 0.3,
+        ),
+        lambda line: None,
+    )
     captured = SessionLog(cap)
     assert captured.topics["/transcript"].count == 0
 
@@ -88,8 +97,10 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
     log = SessionLog(tr)
     audio_start = next(iter(log.messages([TOPIC_AUDIO]))).log_time_ns
     zero = log.info.extra["t0_ns"]
-    asr = [(u, (u.start_ns - audio_start) / 1e9, (u.end_ns - audio_start) / 1e9)
-           for u in log.utterances]
+    asr = [
+        (u, (u.start_ns - audio_start) / 1e9, (u.end_ns - audio_start) / 1e9)
+        for u in log.utterances
+    ]
     assert asr and all(u.source == "asr" for u, _, _ in asr)
     assert all(u.confidence is None or 0 <= u.confidence <= 1 for u, _, _ in asr)
     assert any(u.text for u, _, _ in asr)
@@ -117,36 +128,50 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
     shown = read_rrd(rrd)["/transcript"].dropna(subset=["TextLog:text"])
     lines = [str(x[0]) for x in shown.sort_values("session_time")["TextLog:text"]]
     assert len(lines) == len(asr)
-    assert all(f"] {u.speaker} (Speaker {u.speaker[1:]}): " in line
-               for (u, _, _), line in zip(asr, lines, strict=True)), lines
+    assert all(
+        f"] {u.speaker} (Speaker {u.speaker[1:]}): " in line
+        for (u, _, _), line in zip(asr, lines, strict=True)
+    ), lines
 
     eaf = tmp_path / "transcribed.eaf"
     assert main(["record", "export", str(tr), "--to", "eaf", "-o", str(eaf)]) == 0
     # The microphone goes with it, linked, so that ELAN plays it under the annotations.
     with wave.open(str(tmp_path / "transcribed.mic.wav")) as w:
         assert w.getnframes() / w.getframerate() == pytest.approx(
-            (audio_start - zero) / 1e9 + CLIP[1] - CLIP[0], abs=0.01)
+            (audio_start - zero) / 1e9 + CLIP[1] - CLIP[0], abs=0.01
+        )
     assert 'RELATIVE_MEDIA_URL="./transcribed.mic.wav"' in eaf.read_text()
     fixed = tmp_path / "corrected.eaf"
     correct_in_elan(eaf, fixed, (audio_start - zero) / 1e9)
     final = tmp_path / "annotated.mcap"
     people = tmp_path / "people.csv"  # the corrected tiers name the people
     people.write_text("id,role,name\nrobot,robot,robot\nA,human,Diane\nB,human,Sheila\n")
-    assert main(["record", "annotate", str(tr), "-p", str(people), "-a", str(fixed),
-                 "-o", str(final)]) == 0
+    assert (
+        main(["record", "annotate", str(tr), "-p", str(people), "-a", str(fixed), "-o", str(final)])
+        == 0
+    )
     done = SessionLog(final)
     want = stm_turns()
-    assert [(u.speaker, u.text, u.source) for u in done.utterances] == \
-        [(p, t, "manual") for p, _, _, t in want]
+    assert [(u.speaker, u.text, u.source) for u in done.utterances] == [
+        (p, t, "manual") for p, _, _, t in want
+    ]
     for u, (_, a, b, _) in zip(done.utterances, want, strict=True):
         assert (u.start_ns - audio_start) / 1e9 == pytest.approx(a, abs=0.002)
         assert (u.end_ns - audio_start) / 1e9 == pytest.approx(b, abs=0.002)
     assert len(done.annotations) == len(want)
     # xds@B = A names participant A (a speaker tier of the file), not ACLEW's code "adult".
-    assert [done.annotations[u.id].listeners for u in done.utterances] == \
-        [("B",), ("A",), ("B",), ("B",)]
-    assert [done.annotations[u.id].gaze_category for u in done.utterances] == \
-        ["speak_without_look", "consistency", "consistency", "consistency"]
+    assert [done.annotations[u.id].listeners for u in done.utterances] == [
+        ("B",),
+        ("A",),
+        ("B",),
+        ("B",),
+    ]
+    assert [done.annotations[u.id].gaze_category for u in done.utterances] == [
+        "speak_without_look",
+        "consistency",
+        "consistency",
+        "consistency",
+    ]
     assert everything(final) == everything(cap)
 
     capsys.readouterr()
@@ -180,15 +205,21 @@ def test_a_capture_with_speech_and_no_faces_has_its_voices_as_people(tmp_path: P
     cap = tmp_path / "capture.mcap"
     from mhri_replay.recorders.capture import CaptureConfig, capture
 
-    capture(CaptureConfig("synthetic:32x24@2", "synthetic:32x24@2", cap, mic=str(clip),
-                          duration_s=8.8), lambda line: None)
+    capture(
+        CaptureConfig("synthetic:32x24@2", "synthetic:32x24@2", cap, mic=str(clip), duration_s=8.8),
+        lambda line: None,
+    )
     assert [p.id for p in SessionLog(cap).info.humans] == ["A", "B"]
     people = tmp_path / "people.csv"
     people.write_text("id,role,name,aliases\nD,human,Diane,S1;speaker90\n")
     tr = tmp_path / "transcribed.mcap"
     # At most two voices given (docs/import.md, "Transcribe").
-    assert main(["record", "transcribe", str(cap), "--speakers", "2", "-p", str(people),
-                 "-o", str(tr)]) == 0
+    assert (
+        main(
+            ["record", "transcribe", str(cap), "--speakers", "2", "-p", str(people), "-o", str(tr)]
+        )
+        == 0
+    )
     log = SessionLog(tr)
     humans = [p.id for p in log.info.humans]
     assert humans == ["D", "S2"], humans  # the first voice heard is Diane's
@@ -277,17 +308,51 @@ def test_pocketsphinx_stays_as_the_small_fallback(tmp_path: Path) -> None:
 
     clip = cut_wav(REAL / "pyannote_sample.wav", tmp_path / "clip.wav", *CLIP)
     cap = tmp_path / "capture.mcap"
-    capture(CaptureConfig("synthetic:32x24@2", "synthetic:32x24@2", cap, mic=str(clip),
-                          duration_s=CLIP[1] - CLIP[0] + 0.3), lambda line: None)
+    capture(
+        CaptureConfig(
+            "synthetic:32x24@2",
+            "synthetic:32x24@2",
+            cap,
+            mic=str(clip),
+            duration_s=CLIP[1] - CLIP[0] + 0.3,
+        ),
+        lambda line: None,
+    )
     out = tmp_path / "ps.mcap"
-    assert main(["record", "transcribe", str(cap), "--engine", "pocketsphinx",
-                 "--speakers", "2", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "transcribe",
+                str(cap),
+                "--engine",
+                "pocketsphinx",
+                "--speakers",
+                "2",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     log = SessionLog(out)
     assert log.info.extra["transcribed"]["engine"].startswith("pocketsphinx")
     assert log.utterances and all(u.speaker in ("S1", "S2") for u in log.utterances)
     # A CTranslate2 folder without a model is one line, and nothing is written.
-    assert main(["record", "transcribe", str(cap), "--engine", f"faster-whisper:{tmp_path}",
-                 "-o", str(tmp_path / "x.mcap")]) == 2
+    assert (
+        main(
+            [
+                "record",
+                "transcribe",
+                str(cap),
+                "--engine",
+                f"faster-whisper:{tmp_path}",
+                "-o",
+                str(tmp_path / "x.mcap"),
+            ]
+        )
+        == 2
+    )
     assert not (tmp_path / "x.mcap").exists()
 
 
@@ -310,11 +375,18 @@ def talking_faces_log(path: Path, a: float, b: float) -> Path:
         pcm = w.readframes(round((b - a) * 16000))
     turns = rttm_turns(a, b)
     who = {"speaker90": "A", "speaker91": "B"}  # by the order they first speak
-    people = (Participant("robot", "robot", "Robot"), Participant("A", "human", "Diane"),
-              Participant("B", "human", "Sheila"))
-    cams = tuple(Camera(n, t, *size, fps) for n, t in (("scene", "/camera/scene/compressed"),
-                                                      ("robot_eye",
-                                                       "/camera/robot_eye/compressed")))
+    people = (
+        Participant("robot", "robot", "Robot"),
+        Participant("A", "human", "Diane"),
+        Participant("B", "human", "Sheila"),
+    )
+    cams = tuple(
+        Camera(n, t, *size, fps)
+        for n, t in (
+            ("scene", "/camera/scene/compressed"),
+            ("robot_eye", "/camera/robot_eye/compressed"),
+        )
+    )
     info = SessionInfo("talking", "casual", people, cams, source="simulated")
     rng = np.random.default_rng(0)
     boxes = [FaceBox(1, "A", 20, 15, 40, 40, 0.9), FaceBox(2, "B", 100, 15, 40, 40, 0.9)]
@@ -326,23 +398,36 @@ def talking_faces_log(path: Path, a: float, b: float) -> Path:
             img = np.full((size[1], size[0]), 60, np.uint8)
             for box in boxes:
                 x, y = int(box.x), int(box.y)
-                img[y:y + 40, x:x + 40] = 170  # the face
-                speaking = any(p == box.participant and s0 <= s <= s1
-                               for p, s0, s1 in ((who[x_], s0, s1) for x_, s0, s1 in turns))
+                img[y : y + 40, x : x + 40] = 170  # the face
+                speaking = any(
+                    p == box.participant and s0 <= s <= s1
+                    for p, s0, s1 in ((who[x_], s0, s1) for x_, s0, s1 in turns)
+                )
                 # The mouth: in the lower half of the (widened) head box, dark, opening
                 # and closing while its person speaks.
-                img[y + 30:y + 30 + (int(rng.integers(1, 9)) if speaking else 2),
-                    x + 12:x + 28] = 40
+                img[
+                    y + 30 : y + 30 + (int(rng.integers(1, 9)) if speaking else 2), x + 12 : x + 28
+                ] = 40
             ok, jpg = cv2.imencode(".jpg", img)
             for cam in ("scene", "robot_eye"):
                 wr.write_image(cam, t, jpg.tobytes())
             if k % 1 == 0:
-                wr.write_audio(t, pcm[k * 3200:(k + 1) * 3200], 16000)
+                wr.write_audio(t, pcm[k * 3200 : (k + 1) * 3200], 16000)
     log = SessionLog(raw)
     schema = faces_schema()
-    added = [NewMessage(t, FACE_TOPICS[cam], SCHEMA_IMAGE_ANNOTATIONS, schema,
-                        encode_faces(t, boxes), "protobuf", "protobuf")
-             for t in times for cam in ("scene", "robot_eye")]
+    added = [
+        NewMessage(
+            t,
+            FACE_TOPICS[cam],
+            SCHEMA_IMAGE_ANNOTATIONS,
+            schema,
+            encode_faces(t, boxes),
+            "protobuf",
+            "protobuf",
+        )
+        for t in times
+        for cam in ("scene", "robot_eye")
+    ]
     rewrite_log(log, path, (), added, info)
     return path
 
@@ -384,8 +469,11 @@ def test_face_and_voice_name_the_tracked_participants(tmp_path: Path) -> None:
 
 def byte_symbols() -> list[str]:
     """The 256 symbols of GPT-2's byte-level BPE (Whisper's tokenizer), in byte order."""
-    printable = [*range(ord("!"), ord("~") + 1), *range(ord("¡"), ord("¬") + 1),
-                 *range(ord("®"), ord("ÿ") + 1)]
+    printable = [
+        *range(ord("!"), ord("~") + 1),
+        *range(ord("¡"), ord("¬") + 1),
+        *range(ord("®"), ord("ÿ") + 1),
+    ]
     extra = iter(range(256, 512))
     return [chr(b) if b in printable else chr(next(extra)) for b in range(256)]
 
@@ -397,21 +485,43 @@ def tiny_whisper(folder: Path) -> Path:
     import torch
 
     folder.mkdir()
-    special = ["<|endoftext|>", "<|startoftranscript|>", "<|en|>", "<|transcribe|>",
-               "<|translate|>", "<|notimestamps|>"]
+    special = [
+        "<|endoftext|>",
+        "<|startoftranscript|>",
+        "<|en|>",
+        "<|transcribe|>",
+        "<|translate|>",
+        "<|notimestamps|>",
+    ]
     (folder / "vocab.json").write_text(json.dumps({c: i for i, c in enumerate(byte_symbols())}))
     (folder / "merges.txt").write_text("#version: 0.2\n")
-    tok = transformers.WhisperTokenizer(str(folder / "vocab.json"), str(folder / "merges.txt"),
-                                        unk_token=special[0], bos_token=special[0],
-                                        eos_token=special[0], pad_token=special[0])
+    tok = transformers.WhisperTokenizer(
+        str(folder / "vocab.json"),
+        str(folder / "merges.txt"),
+        unk_token=special[0],
+        bos_token=special[0],
+        eos_token=special[0],
+        pad_token=special[0],
+    )
     tok.add_special_tokens({"additional_special_tokens": special[1:]})
     ids = {s: tok.convert_tokens_to_ids(s) for s in special}
     torch.manual_seed(0)
     cfg = transformers.WhisperConfig(
-        vocab_size=len(tok), num_mel_bins=80, encoder_layers=1, decoder_layers=1,
-        encoder_attention_heads=2, decoder_attention_heads=2, d_model=16, encoder_ffn_dim=32,
-        decoder_ffn_dim=32, max_target_positions=32, decoder_start_token_id=ids[special[1]],
-        eos_token_id=ids[special[0]], pad_token_id=ids[special[0]], bos_token_id=ids[special[0]])
+        vocab_size=len(tok),
+        num_mel_bins=80,
+        encoder_layers=1,
+        decoder_layers=1,
+        encoder_attention_heads=2,
+        decoder_attention_heads=2,
+        d_model=16,
+        encoder_ffn_dim=32,
+        decoder_ffn_dim=32,
+        max_target_positions=32,
+        decoder_start_token_id=ids[special[1]],
+        eos_token_id=ids[special[0]],
+        pad_token_id=ids[special[0]],
+        bos_token_id=ids[special[0]],
+    )
     model = transformers.WhisperForConditionalGeneration(cfg)
     g = model.generation_config
     g._from_model_config = False  # saved as a released Whisper's: read back as it is
@@ -420,8 +530,9 @@ def tiny_whisper(folder: Path) -> Path:
     g.no_timestamps_token_id = ids["<|notimestamps|>"]
     g.is_multilingual, g.max_length = True, 12
     model.save_pretrained(folder)
-    transformers.WhisperProcessor(transformers.WhisperFeatureExtractor(feature_size=80), tok
-                                  ).save_pretrained(folder)
+    transformers.WhisperProcessor(
+        transformers.WhisperFeatureExtractor(feature_size=80), tok
+    ).save_pretrained(folder)
     return folder
 
 
@@ -433,20 +544,43 @@ def test_whisper_from_a_local_folder(tmp_path: Path) -> None:
     people.write_text("id,role,name\nA,human,Diane\nB,human,Sheila\nrobot,robot,robot\n")
     (tmp_path / "t.csv").write_text("start,end,speaker,text\n0.18,0.66,Diane,Hello?\n")
     log = tmp_path / "speech.mcap"
-    assert main(["record", "import", "-p", str(people), "--blank-video", "16x16@2", "--audio",
-                 str(clip), "-t", str(tmp_path / "t.csv"), "-o", str(log)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--blank-video",
+                "16x16@2",
+                "--audio",
+                str(clip),
+                "-t",
+                str(tmp_path / "t.csv"),
+                "-o",
+                str(log),
+            ]
+        )
+        == 0
+    )
     out = tmp_path / "whispered.mcap"
-    assert main(["record", "transcribe", str(log), "--engine", f"whisper:{folder}",
-                 "-o", str(out)]) == 0
+    assert (
+        main(["record", "transcribe", str(log), "--engine", f"whisper:{folder}", "-o", str(out)])
+        == 0
+    )
     done = SessionLog(out)
     assert done.info.extra["transcribed"]["engine"] == "whisper whisper"
     assert len(done.utterances) >= 1  # the two "Hello?"s, found by the VAD
     # Whatever a random model says is kept, with a confidence from its token scores.
-    assert all(u.source == "asr" and u.speaker in ("S1", "S2") and 0 < u.confidence <= 1
-               for u in done.utterances)
+    assert all(
+        u.source == "asr" and u.speaker in ("S1", "S2") and 0 < u.confidence <= 1
+        for u in done.utterances
+    )
     assert everything(out) == everything(log)
-    assert main(["record", "transcribe", str(log), "--engine", f"whisper:{tmp_path}",
-                 "-o", str(out)]) == 2  # a folder without a model: one line
+    assert (
+        main(["record", "transcribe", str(log), "--engine", f"whisper:{tmp_path}", "-o", str(out)])
+        == 2
+    )  # a folder without a model: one line
 
 
 def test_a_log_without_audio_is_one_line(tmp_path: Path, make_log, capsys) -> None:
@@ -470,8 +604,9 @@ def test_audio_blocks_follow_each_other_and_a_pause_is_silence(tmp_path: Path, m
     blocks = [rng.integers(-3000, 3000, 1600, dtype=np.int16) for _ in range(20)]  # 0.1 s
     t0 = 1_700_000_000_000_000_000
     jitter_ms = [0, 30, -20, 45, 0, 10, -40, 0, 0, 25]  # then a 1 s pause, then 10 blocks
-    stamps = [t0 + (k * 100 + j) * 1_000_000 for k, j in enumerate(jitter_ms)] + \
-             [t0 + (2000 + k * 100) * 1_000_000 for k in range(10)]
+    stamps = [t0 + (k * 100 + j) * 1_000_000 for k, j in enumerate(jitter_ms)] + [
+        t0 + (2000 + k * 100) * 1_000_000 for k in range(10)
+    ]
     path = tmp_path / "audio.mcap"
     with SessionWriter(path, info) as w:
         for t in range(t0, t0 + 3_000_000_000, 500_000_000):
@@ -494,10 +629,20 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     from mhri_replay.viz import log_rerun
     from mhri_replay.viz.recording import speaker_doubts
 
-    info = SessionInfo("s", "casual", (Participant("S1", "human", "Speaker 1"),), (),
-                       extra={"transcribed": {"speakers": {
-                           "low_confidence": 0.6,
-                           "confidence": {"u1": 0.9, "u2": 0.41, "u3": -2, "u4": "x"}}}})
+    info = SessionInfo(
+        "s",
+        "casual",
+        (Participant("S1", "human", "Speaker 1"),),
+        (),
+        extra={
+            "transcribed": {
+                "speakers": {
+                    "low_confidence": 0.6,
+                    "confidence": {"u1": 0.9, "u2": 0.41, "u3": -2, "u4": "x"},
+                }
+            }
+        },
+    )
     assert speaker_doubts(info) == {"u2": 0.41}
     assert speaker_doubts(SessionInfo("s", "casual", (), ())) == {}
     rec = rr.RecordingStream("test", recording_id="doubt")
@@ -505,16 +650,24 @@ def test_the_replay_flags_attributions_of_low_confidence(tmp_path: Path) -> None
     rec.save(str(path))
     clock = log_rerun.Clock(0)
     doubts, ids = speaker_doubts(info), ("u1", "u2")
-    log_rerun.log_transcripts(rec, clock, [0, 1_000_000_000], [0, 1],
-                              [log_rerun.transcript_line(uid, "S1", "hello", "Speaker 1",
-                                                         doubts.get(uid)) for uid in ids],
-                              [uid in doubts for uid in ids])
+    log_rerun.log_transcripts(
+        rec,
+        clock,
+        [0, 1_000_000_000],
+        [0, 1],
+        [
+            log_rerun.transcript_line(uid, "S1", "hello", "Speaker 1", doubts.get(uid))
+            for uid in ids
+        ],
+        [uid in doubts for uid in ids],
+    )
     rec.flush()
     del rec
-    rows = read_rrd(path)["/transcript"].dropna(subset=["TextLog:text"]).sort_values(
-        "session_time")
+    rows = read_rrd(path)["/transcript"].dropna(subset=["TextLog:text"]).sort_values("session_time")
     assert [str(x[0]) for x in rows["TextLog:text"]] == [
-        "[u1] S1 (Speaker 1): hello", "[u2] S1 (Speaker 1): hello  (speaker uncertain: 0.41)"]
+        "[u1] S1 (Speaker 1): hello",
+        "[u2] S1 (Speaker 1): hello  (speaker uncertain: 0.41)",
+    ]
     assert [str(x[0]) for x in rows["TextLog:level"]] == ["INFO", "WARN"]
 
 
@@ -527,8 +680,9 @@ def test_the_packaged_whisper_is_joined_once_into_the_cache(tmp_path: Path, monk
     assert folder.parent == tmp_path / "cache" / "whisper"
     model = folder / "model.bin"
     assert int(folder.name.rsplit("-", 1)[1]) == model.stat().st_size > 100_000_000
-    assert {"config.json", "tokenizer.json", "vocabulary.json"} <= {f.name for f in
-                                                                    folder.iterdir()}
+    assert {"config.json", "tokenizer.json", "vocabulary.json"} <= {
+        f.name for f in folder.iterdir()
+    }
     stamp = model.stat().st_mtime_ns
     assert packaged_whisper("whisper-base") == folder and model.stat().st_mtime_ns == stamp
     # A model.bin cut short (a full disk, a kill) is joined again.
@@ -538,13 +692,18 @@ def test_the_packaged_whisper_is_joined_once_into_the_cache(tmp_path: Path, monk
     assert model.stat().st_size == int(folder.name.rsplit("-", 1)[1])
 
 
-def test_a_bad_participant_list_is_one_line_before_any_work(tmp_path: Path, make_log,
-                                                            capsys) -> None:
+def test_a_bad_participant_list_is_one_line_before_any_work(
+    tmp_path: Path, make_log, capsys
+) -> None:
     made = make_log(tmp_path, seconds=2.0)
     bad = tmp_path / "people.csv"
     bad.write_text("id,role\nS1,alien\n")
-    assert main(["record", "transcribe", str(made.path), "-p", str(bad),
-                 "-o", str(tmp_path / "t.mcap")]) == 2
+    assert (
+        main(
+            ["record", "transcribe", str(made.path), "-p", str(bad), "-o", str(tmp_path / "t.mcap")]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert str(bad) in err and "Traceback" not in err
     assert not (tmp_path / "t.mcap").exists()

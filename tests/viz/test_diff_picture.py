@@ -31,38 +31,51 @@ def lane(rows, path: str) -> list[tuple[float, str]]:
     """(seconds, state) of a lane, in time order; "" where a mark ends."""
     df = rows[path]
     df = df[df["StateChange:state"].notna()].sort_values("session_time", kind="stable")
-    return [(t.total_seconds(), str(s[0]) if len(s) else "")
-            for t, s in zip(df["session_time"], df["StateChange:state"], strict=True)]
+    return [
+        (t.total_seconds(), str(s[0]) if len(s) else "")
+        for t, s in zip(df["session_time"], df["StateChange:state"], strict=True)
+    ]
 
 
 def test_a_lane_a_method_under_the_truth_and_over_where_they_differ(three):
     made, result, rows, _ = three
     replays, differ = result.sessions[0]
     lanes = sorted(p for p in rows if p.startswith("/decisions/"))
-    assert lanes == ["/decisions/0_annotated", "/decisions/1_default", "/decisions/2_rule_gaze",
-                     "/decisions/3_rule_text", "/decisions/4_disagreements"]
+    assert lanes == [
+        "/decisions/0_annotated",
+        "/decisions/1_default",
+        "/decisions/2_rule_gaze",
+        "/decisions/3_rule_text",
+        "/decisions/4_disagreements",
+    ]
     start = replays[0].log.start_ns
 
     def marks(utts, state) -> list[tuple[float, str]]:
         out = []
         for u in utts:
             if (s := state(u)) is not None:
-                out += [((u.utterance.start_ns - start) / 1e9, s),
-                        ((u.utterance.end_ns - start) / 1e9, "")]
+                out += [
+                    ((u.utterance.start_ns - start) / 1e9, s),
+                    ((u.utterance.end_ns - start) / 1e9, ""),
+                ]
         return out
 
     def close(got, want) -> bool:
-        return len(got) == len(want) and all(abs(a - c) < 1e-6 and b == d for (a, b), (c, d)
-                                              in zip(got, want, strict=True))
+        return len(got) == len(want) and all(
+            abs(a - c) < 1e-6 and b == d for (a, b), (c, d) in zip(got, want, strict=True)
+        )
 
-    assert close(lane(rows, "/decisions/0_annotated"),
-                 marks(replays[0].utterances, lambda u: u.true_response))
+    assert close(
+        lane(rows, "/decisions/0_annotated"),
+        marks(replays[0].utterances, lambda u: u.true_response),
+    )
     for path, r in zip(lanes[1:4], replays, strict=True):
         assert close(lane(rows, path), marks(r.utterances, lambda u: u.response))
     assert differ, "the three methods should disagree somewhere"
-    assert close(lane(rows, lanes[4]), marks(replays[0].utterances,
-                                             lambda u: DIFFER if u.utterance.id in differ
-                                             else None))
+    assert close(
+        lane(rows, lanes[4]),
+        marks(replays[0].utterances, lambda u: DIFFER if u.utterance.id in differ else None),
+    )
     # Each lane's marks in the class colours, the same in every lane; the legend once.
     colors = class_colors(response_classes_of(replays))
     for path in lanes[:4]:
@@ -104,6 +117,9 @@ def test_disagreements_are_named_by_their_log_file(three):
     lines = [x for x in report.splitlines() if x.startswith("  ")]
     assert lines and all(x.split()[0] == "meeting_07.mcap" for x in lines)
     assert all(u["log"] == str(made.path) for u in result.to_dict()["utterances"])
-    logged = [str(df["TextLog:text"].dropna().iloc[0][0]) for p, df in rows.items()
-              if p.startswith("/disagreements/")]
+    logged = [
+        str(df["TextLog:text"].dropna().iloc[0][0])
+        for p, df in rows.items()
+        if p.startswith("/disagreements/")
+    ]
     assert logged and all("meeting_07.mcap: " in t for t in logged)

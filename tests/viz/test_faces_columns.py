@@ -38,10 +38,14 @@ def shown(rrd: Path, camera: str) -> tuple[dict[int, dict[str, list]], dict[str,
             continue
         chunks[chunk.entity_path] += 1
         for r in chunk.to_record_batch().to_pylist():
-            rows[chunk.entity_path].append((r["session_time"].value
-                                            if hasattr(r["session_time"], "value")
-                                            else int(r["session_time"].total_seconds() * 1e9
-                                                     + 0.5), r))
+            rows[chunk.entity_path].append(
+                (
+                    r["session_time"].value
+                    if hasattr(r["session_time"], "value")
+                    else int(r["session_time"].total_seconds() * 1e9 + 0.5),
+                    r,
+                )
+            )
 
     def cleared(r: dict) -> bool:
         return r.get("Clear:is_recursive") is not None
@@ -73,39 +77,87 @@ def shown(rrd: Path, camera: str) -> tuple[dict[int, dict[str, list]], dict[str,
         centers, labels_at = col(box, "Boxes2D:centers"), col(lab, "Points2D:positions")
         points, origins = col(mark, "Points2D:positions"), col(pose, "Arrows2D:origins")
         out[t] = {
-            "boxes": list(zip(centers, col(box, "Boxes2D:half_sizes"),
-                              each(col(box, "Boxes2D:colors"), len(centers)), strict=True)),
+            "boxes": list(
+                zip(
+                    centers,
+                    col(box, "Boxes2D:half_sizes"),
+                    each(col(box, "Boxes2D:colors"), len(centers)),
+                    strict=True,
+                )
+            ),
             "box_radii": each(col(box, "Boxes2D:radii"), len(centers)),
-            "labels": list(zip(labels_at, col(lab, "Points2D:labels"),
-                               each(col(lab, "Points2D:colors"), len(labels_at)), strict=True)),
+            "labels": list(
+                zip(
+                    labels_at,
+                    col(lab, "Points2D:labels"),
+                    each(col(lab, "Points2D:colors"), len(labels_at)),
+                    strict=True,
+                )
+            ),
             "show_labels": each(col(lab, "Points2D:show_labels"), len(labels_at)),
-            "points": list(zip(points, each(col(mark, "Points2D:colors"), len(points)),
-                               each(col(mark, "Points2D:radii"), len(points)), strict=True)),
-            "arrows": list(zip(origins, col(pose, "Arrows2D:vectors"),
-                               each(col(pose, "Arrows2D:colors"), len(origins)),
-                               each(col(pose, "Arrows2D:radii"), len(origins)), strict=True)),
+            "points": list(
+                zip(
+                    points,
+                    each(col(mark, "Points2D:colors"), len(points)),
+                    each(col(mark, "Points2D:radii"), len(points)),
+                    strict=True,
+                )
+            ),
+            "arrows": list(
+                zip(
+                    origins,
+                    col(pose, "Arrows2D:vectors"),
+                    each(col(pose, "Arrows2D:colors"), len(origins)),
+                    each(col(pose, "Arrows2D:radii"), len(origins)),
+                    strict=True,
+                )
+            ),
         }
     return out, dict(chunks)
 
 
-def expected(boxes: list[FaceBox], colors: dict[str, tuple[int, int, int]],
-             width: float | None = None) -> dict[str, list]:
+def expected(
+    boxes: list[FaceBox], colors: dict[str, tuple[int, int, int]], width: float | None = None
+) -> dict[str, list]:
     """What the viewer must show of one frame's faces, from the log's boxes."""
     marked = [b for b in boxes if b.landmarks is not None]
     yellow = _rgba(log_rerun.LANDMARK_COLOR)
     return {
-        "boxes": [((b.x + b.w / 2, b.y + b.h / 2), (b.w / 2, b.h / 2),
-                   _rgba(colors.get(b.participant or "", log_rerun.NONE_COLOR))) for b in boxes],
+        "boxes": [
+            (
+                (b.x + b.w / 2, b.y + b.h / 2),
+                (b.w / 2, b.h / 2),
+                _rgba(colors.get(b.participant or "", log_rerun.NONE_COLOR)),
+            )
+            for b in boxes
+        ],
         "box_radii": [-2.0] * len(boxes),  # ui points: negative radii
-        "labels": [(log_rerun.face_label_anchor(b, log_rerun.face_label(b), width),
-                    log_rerun.face_label(b), _rgba(log_rerun.LABEL_COLOR)) for b in boxes],
+        "labels": [
+            (
+                log_rerun.face_label_anchor(b, log_rerun.face_label(b), width),
+                log_rerun.face_label(b),
+                _rgba(log_rerun.LABEL_COLOR),
+            )
+            for b in boxes
+        ],
         "show_labels": [True] * len(boxes),
-        "points": [((b.landmarks[k], b.landmarks[k + 1]), yellow, -3.0)
-                   for b in marked for k in range(0, 10, 2)],
-        "arrows": [((b.landmarks[4], b.landmarks[5]),
-                    (log_rerun.POSE_ARROW * head_pose(b.landmarks)[0] * b.w,
-                     log_rerun.POSE_ARROW * head_pose(b.landmarks)[1] * b.w / 2),
-                    yellow, -2.0) for b in marked],
+        "points": [
+            ((b.landmarks[k], b.landmarks[k + 1]), yellow, -3.0)
+            for b in marked
+            for k in range(0, 10, 2)
+        ],
+        "arrows": [
+            (
+                (b.landmarks[4], b.landmarks[5]),
+                (
+                    log_rerun.POSE_ARROW * head_pose(b.landmarks)[0] * b.w,
+                    log_rerun.POSE_ARROW * head_pose(b.landmarks)[1] * b.w / 2,
+                ),
+                yellow,
+                -2.0,
+            )
+            for b in marked
+        ],
     }
 
 
@@ -165,8 +217,13 @@ def test_frames_without_faces_or_landmarks_show_none_and_unassigned_faces_are_gr
     rec = rr.RecordingStream("mhri-replay", recording_id="faces-columns")
     stream = rec.binary_stream()
     colors = log_rerun.class_colors(["A", "B"])
-    log_rerun.log_faces(rec, log_rerun.Clock(0), "scene", [(k * 100_000_000, k // 2, boxes)
-                                             for k, boxes in enumerate(frames)], colors)
+    log_rerun.log_faces(
+        rec,
+        log_rerun.Clock(0),
+        "scene",
+        [(k * 100_000_000, k // 2, boxes) for k, boxes in enumerate(frames)],
+        colors,
+    )
     out = tmp_path / "f.rrd"
     out.write_bytes(stream.read(flush=True) or b"")
     got, _ = shown(out, "scene")

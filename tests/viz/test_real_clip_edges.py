@@ -25,10 +25,29 @@ def clip(tmp_path_factory):
     root = tmp_path_factory.mktemp("clip")
     log, rrd = root / "clip.mcap", root / "clip.rrd"
     gif = REAL / "faces" / "two_people_head_pose.gif"
-    assert main(["record", "import", "-p", str(EXAMPLES / "clip_people.csv"), "--scene",
-                 str(gif), "--eye", str(gif), "-t", str(EXAMPLES / "clip.vtt"), "-a",
-                 str(EXAMPLES / "clip_table.csv"), "--audio", str(REAL / "pyannote_sample.wav"),
-                 "-o", str(log)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "-p",
+                str(EXAMPLES / "clip_people.csv"),
+                "--scene",
+                str(gif),
+                "--eye",
+                str(gif),
+                "-t",
+                str(EXAMPLES / "clip.vtt"),
+                "-a",
+                str(EXAMPLES / "clip_table.csv"),
+                "--audio",
+                str(REAL / "pyannote_sample.wav"),
+                "-o",
+                str(log),
+            ]
+        )
+        == 0
+    )
     assert main([str(log), "--save", str(rrd)]) == 0
     return SessionLog(log), read_rrd(rrd), read_blueprint(rrd)
 
@@ -52,8 +71,7 @@ def test_no_frame_past_the_last(clip):
     for camera in ("scene", "robot_eye"):
         last = max(f.t_ns for f in log.frames([camera])) - log.start_ns
         fps = next(c.fps for c in log.info.cameras if c.name == camera)
-        for path, recursive in ((f"/cameras/{camera}", False),
-                                (f"/cameras/{camera}/faces", True)):
+        for path, recursive in ((f"/cameras/{camera}", False), (f"/cameras/{camera}/faces", True)):
             df = rows[path].dropna(subset=["Clear:is_recursive"])
             df = df[df["session_time"].notna()]
             assert len(df) == 1, path
@@ -68,8 +86,7 @@ def test_the_layout_gives_the_map_room_and_the_voice_activity_no_legend(clip):
     log, _, blueprint = clip
     v = views(blueprint)
     tabs = parent(blueprint, v["t-SNE: scene"]["path"])
-    column = parent(blueprint, next(p for p, c in blueprint.items()
-                                    if c is tabs).lstrip("/"))
+    column = parent(blueprint, next(p for p, c in blueprint.items() if c is tabs).lstrip("/"))
     assert len(column["ContainerBlueprint:contents"]) == 2
     transcript = parent(blueprint, v["Transcript"]["path"])
     assert v["Microphone"]["path"][1:] in transcript["ContainerBlueprint:contents"]
@@ -84,9 +101,17 @@ def test_the_layout_gives_the_map_room_and_the_voice_activity_no_legend(clip):
 def test_the_maps_label_is_above_its_points(clip):
     _, rows, _ = clip
     for name in ("scene", "response"):
-        ys = np.concatenate([np.array([p[1] for p in rows[f"/tsne/{name}/{part}"]
-                                       ["Points2D:positions"].dropna().iloc[0]])
-                             for part in ("reference", "session")])
+        ys = np.concatenate(
+            [
+                np.array(
+                    [
+                        p[1]
+                        for p in rows[f"/tsne/{name}/{part}"]["Points2D:positions"].dropna().iloc[0]
+                    ]
+                )
+                for part in ("reference", "session")
+            ]
+        )
         labels = rows[f"/tsne/{name}/current/label"].dropna(subset=["Points2D:positions"])
         assert len(labels) and all(p[0][1] < ys.min() for p in labels["Points2D:positions"])
 
@@ -115,8 +140,7 @@ def test_transcript_lines_wrap_in_a_document(clip):
     v = views(blueprint)
     assert v["Transcript"]["ViewBlueprint:class_identifier"] == ["TextDocument"]
     assert v["Full transcript"]["ViewBlueprint:class_identifier"] == ["TextLog"]
-    docs = rows["/transcript_recent"].dropna(subset=["TextDocument:text"]).sort_values(
-        "utterance")
+    docs = rows["/transcript_recent"].dropna(subset=["TextDocument:text"]).sort_values("utterance")
     utts, _ = log.labels()
     assert len(docs) == len(utts)
     for k, (doc, u) in enumerate(zip(docs["TextDocument:text"], utts, strict=True)):

@@ -38,8 +38,9 @@ def world(tmp_path_factory):
 
 
 def test_rrd_verifies(world):
-    proc = subprocess.run([rerun_cli(), "rrd", "verify", str(world["rrd"])],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [rerun_cli(), "rrd", "verify", str(world["rrd"])], capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stderr
 
 
@@ -59,8 +60,20 @@ def test_both_cameras_are_h264_streams_a_sample_a_frame(world, tmp_path):
     from mhri_replay.viz.video import KEYFRAME_S
 
     out = tmp_path / "video.rrd"
-    assert main([str(world["made"].path), "--model", str(world["model"]), "--save", str(out),
-                 "--cameras", "video"]) == 0
+    assert (
+        main(
+            [
+                str(world["made"].path),
+                "--model",
+                str(world["model"]),
+                "--save",
+                str(out),
+                "--cameras",
+                "video",
+            ]
+        )
+        == 0
+    )
     rows, made = read_rrd(out), world["made"]
     start, fps = SessionLog(made.path).start_ns, made.info.cameras[0].fps
     for camera in ("scene", "robot_eye"):
@@ -73,15 +86,20 @@ def test_both_cameras_are_h264_streams_a_sample_a_frame(world, tmp_path):
         keys = [bool(k[0]) for k in df["VideoStream:is_keyframe"]]
         assert keys[0] and sum(keys) == -(-len(sent) // round(KEYFRAME_S * fps))
         decoder = av.CodecContext.create("h264", "r")
-        decoded = [f.to_ndarray(format="bgr24").astype(np.float32)
-                   for s in df["VideoStream:sample"]
-                   for f in decoder.decode(av.Packet(bytes(np.asarray(s[0], np.uint8))))]
+        decoded = [
+            f.to_ndarray(format="bgr24").astype(np.float32)
+            for s in df["VideoStream:sample"]
+            for f in decoder.decode(av.Packet(bytes(np.asarray(s[0], np.uint8))))
+        ]
         decoded += [f.to_ndarray(format="bgr24").astype(np.float32) for f in decoder.decode(None)]
         assert len(decoded) == len(sent)
         logged = [_bgr(j) for _, j in sent]
         for k, img in enumerate(decoded):
-            err = {i: float(np.abs(img - logged[i]).mean())
-                   for i in (k - 1, k, k + 1) if 0 <= i < len(logged)}
+            err = {
+                i: float(np.abs(img - logged[i]).mean())
+                for i in (k - 1, k, k + 1)
+                if 0 <= i < len(logged)
+            }
             assert min(err, key=err.get) == k and err[k] < 6, (camera, k, err)
 
 
@@ -90,13 +108,26 @@ def test_jpeg_passes_the_bytes_through(world, tmp_path):
     320 x 240, video from there up to the largest size a stream is encoded at."""
     from mhri_replay.viz.video import camera_format
 
-    assert [camera_format("auto", w, h) for w, h in ((64, 48), (160, 120), (320, 240),
-                                                     (640, 480), (0, 0), (10_000, 10_000))] == \
-        ["jpeg", "jpeg", "video", "video", "jpeg", "jpeg"]
+    assert [
+        camera_format("auto", w, h)
+        for w, h in ((64, 48), (160, 120), (320, 240), (640, 480), (0, 0), (10_000, 10_000))
+    ] == ["jpeg", "jpeg", "video", "video", "jpeg", "jpeg"]
     assert camera_format("jpeg", 640, 480) == "jpeg" and camera_format("video", 64, 48) == "video"
     out = tmp_path / "jpeg.rrd"
-    assert main([str(world["made"].path), "--model", str(world["model"]), "--save", str(out),
-                 "--cameras", "jpeg"]) == 0
+    assert (
+        main(
+            [
+                str(world["made"].path),
+                "--model",
+                str(world["model"]),
+                "--save",
+                str(out),
+                "--cameras",
+                "jpeg",
+            ]
+        )
+        == 0
+    )
     rows, made = read_rrd(out), world["made"]
     for camera in ("scene", "robot_eye"):
         df = temporal(rows, f"/cameras/{camera}", "EncodedImage:blob")
@@ -112,8 +143,9 @@ def test_one_transcript_entry_per_utterance(world):
     df = temporal(world["rows"], "/transcript", "TextLog:text")
     utts = world["made"].utterances
     names = {p.id: p.name for p in world["made"].info.participants}
-    assert [t[0] for t in df["TextLog:text"]] == [f"[{u.id}] {u.speaker} ({names[u.speaker]}): "
-                                                  f"{u.text}" for u in utts]
+    assert [t[0] for t in df["TextLog:text"]] == [
+        f"[{u.id}] {u.speaker} ({names[u.speaker]}): {u.text}" for u in utts
+    ]
     assert list(df["utterance"]) == list(range(len(utts)))
 
 
@@ -122,16 +154,24 @@ def test_logged_predictions_are_what_the_model_returns(world):
     preds = list(predict_log(model, SessionLog(world["made"].path)))
     rows = world["rows"]
     classes = list(preds[0].response_probs)
-    logged = np.stack([
-        np.concatenate(temporal(rows, f"/scores/response/{entity_part(c)}",
-                                "Scalars:scalars")["Scalars:scalars"].to_numpy())
-        for c in classes], axis=1)  # (T, R)
+    logged = np.stack(
+        [
+            np.concatenate(
+                temporal(rows, f"/scores/response/{entity_part(c)}", "Scalars:scalars")[
+                    "Scalars:scalars"
+                ].to_numpy()
+            )
+            for c in classes
+        ],
+        axis=1,
+    )  # (T, R)
     expected = np.array([[p.response_probs[c] for c in classes] for p in preds])  # (T, R)
     np.testing.assert_allclose(logged, expected, rtol=1e-6)
     assert [classes[k] for k in logged.argmax(1)] == [response_name(p.respond_to) for p in preds]
     cards = temporal(rows, "/utterance", "TextDocument:text")["TextDocument:text"]
-    assert [c[0].split("| speaker |")[1].split("|")[1].strip(" ✓✗") for c in cards] == \
-        [p.speaker for p in preds]
+    assert [c[0].split("| speaker |")[1].split("|")[1].strip(" ✓✗") for c in cards] == [
+        p.speaker for p in preds
+    ]
 
 
 def test_as_many_failure_entries_as_eval_counts(world):
@@ -143,8 +183,9 @@ def test_as_many_failure_entries_as_eval_counts(world):
     wrong = df[(df.method == model.name) & df.scored & (df.correct == False)]  # noqa: E712
     assert levels == ["WARN"] * len(wrong)
     texts = sorted(t[0] for df in entries for t in df["TextLog:text"].dropna())
-    assert texts == sorted(f"[{u}] {f}" for u, f in zip(wrong.utterance_id, wrong.failure,
-                                                          strict=True))
+    assert texts == sorted(
+        f"[{u}] {f}" for u, f in zip(wrong.utterance_id, wrong.failure, strict=True)
+    )
 
 
 def test_tsne_points_for_every_utterance(world):
@@ -156,8 +197,9 @@ def test_tsne_points_for_every_utterance(world):
         assert len(pos) == len(made.utterances)
         ref = model.reference
         feats = np.stack([getattr(p, f"{name}_feature") for p in preds])
-        again = place(np.asarray(ref[f"{name}_features"]), np.asarray(ref[f"{name}_embedding"]),
-                      feats)
+        again = place(
+            np.asarray(ref[f"{name}_features"]), np.asarray(ref[f"{name}_embedding"]), feats
+        )
         np.testing.assert_allclose(np.stack(pos), again, rtol=1e-5)
         ref_pos = rows[f"/tsne/{name}/reference"]["Points2D:positions"].dropna().iloc[0]
         assert len(ref_pos) == len(ref[f"{name}_embedding"])
@@ -167,29 +209,56 @@ def test_tsne_points_for_every_utterance(world):
 
 def test_failures_only_logs_failures_and_their_context(world):
     out = world["root"] / "failures.rrd"
-    assert main([str(world["made"].path), "--model", str(world["model"]), "--save", str(out),
-                 "--failures-only"]) == 0
+    assert (
+        main(
+            [
+                str(world["made"].path),
+                "--model",
+                str(world["model"]),
+                "--save",
+                str(out),
+                "--failures-only",
+            ]
+        )
+        == 0
+    )
     rows, full = read_rrd(out), world["rows"]
     failures = sorted(p for p in full if p.startswith(f"/{ENTITY_FAILURES}/"))
     assert sorted(p for p in rows if p.startswith(f"/{ENTITY_FAILURES}/")) == failures
     failed = {int(temporal(full, p, "TextLog:text")["utterance"].iloc[0]) for p in failures}
     context = sorted({i for f in failed for i in (f - 1, f) if i >= 0})
-    shown = list(temporal(rows, "/transcript", "TextLog:text")["utterance"]) \
-        if "/transcript" in rows else []
+    shown = (
+        list(temporal(rows, "/transcript", "TextLog:text")["utterance"])
+        if "/transcript" in rows
+        else []
+    )
     assert shown == context
 
 
 def test_summary_and_export(world, capsys, tmp_path):
     for suffix in (".csv", ".parquet"):
         export = tmp_path / f"results{suffix}"
-        assert main([str(world["made"].path), "--model", str(world["model"]), "--save",
-                     str(tmp_path / "s.rrd"), "--export", str(export)]) == 0
+        assert (
+            main(
+                [
+                    str(world["made"].path),
+                    "--model",
+                    str(world["model"]),
+                    "--save",
+                    str(tmp_path / "s.rrd"),
+                    "--export",
+                    str(export),
+                ]
+            )
+            == 0
+        )
         out = capsys.readouterr().out
         assert "Consistency" in out and "failures by kind" in out
         df = pd.read_csv(export) if suffix == ".csv" else pd.read_parquet(export)
         assert list(df.utterance_id) == [u.id for u in world["made"].utterances]
         assert (df.failure.fillna("") != "").sum() == len(
-            [p for p in world["rows"] if p.startswith(f"/{ENTITY_FAILURES}/")])
+            [p for p in world["rows"] if p.startswith(f"/{ENTITY_FAILURES}/")]
+        )
 
 
 def test_without_annotations_shows_predictions_alone(world, capsys, tmp_path):
@@ -210,11 +279,14 @@ def test_several_logs_make_one_recording_each(world, tmp_path):
     from rerun.chunk import RrdReader
 
     stem = Path(world["model"]).stem  # the model's name
-    assert [r.recording_id for r in RrdReader(out).recordings()] == \
-        [f"{a.info.session_id}:{stem}", f"{b.info.session_id}:{stem}"]
+    assert [r.recording_id for r in RrdReader(out).recordings()] == [
+        f"{a.info.session_id}:{stem}",
+        f"{b.info.session_id}:{stem}",
+    ]
     for k, made in enumerate((a, b)):
-        assert len(temporal(read_rrd(out, k), "/transcript", "TextLog:text")) == \
-            len(made.utterances)
+        assert len(temporal(read_rrd(out, k), "/transcript", "TextLog:text")) == len(
+            made.utterances
+        )
     # Every session is reachable: the recordings list stays open, each named by its
     # file first (the list cuts long names short); one session keeps the panels closed.
     names, states = recordings_panel(out)
@@ -253,11 +325,14 @@ def _bad_model(tmp_path: Path) -> list[str]:
     return ["--model", str(bad)]
 
 
-@pytest.mark.parametrize("case", ["not_mcap", "missing", "bad_model",
-                                  pytest.param("four_humans", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "case",
+    ["not_mcap", "missing", "bad_model", pytest.param("four_humans", marks=pytest.mark.slow)],
+)
 def test_bad_input_is_one_line_and_exit_2(world, capsys, tmp_path, case):
-    log = write_log(tmp_path / "ok.mcap", seconds=4, seed=1,
-                    humans=4 if case == "four_humans" else 2).path
+    log = write_log(
+        tmp_path / "ok.mcap", seconds=4, seed=1, humans=4 if case == "four_humans" else 2
+    ).path
     model = world["model"]
     if case == "four_humans":  # more humans than a model trained on two-human sessions
         model = train_tiny(tiny_corpus(tmp_path / "corpus"), tmp_path / "m.pt", seed=0)
@@ -285,11 +360,36 @@ def test_unannotated_listeners_show_as_unknown_not_as_a_miss(tmp_path, capsys):
     people.write_text("id,role,name,aliases\nA,human,,LP;LC\nB,human,,RP;RC\nrobot,robot,ARI,\n")
     convo = tmp_path / "convo1_start.txt"
     convo.write_text("\n".join((REAL / "mpgt" / "convo1.txt").read_text().splitlines()[:3]))
-    gif, log, out = REAL / "faces" / "two_people_head_pose.gif", tmp_path / "c.mcap", \
-        tmp_path / "c.rrd"
-    assert main(["record", "import", "-p", str(people), "--scene", str(gif), "--eye", str(gif),
-                 "-t", str(convo), "--turn-seconds", "1", "--gap-seconds", "0.2",
-                 "--respond-from-next-turn", "--no-faces", "-o", str(log)]) == 0
+    gif, log, out = (
+        REAL / "faces" / "two_people_head_pose.gif",
+        tmp_path / "c.mcap",
+        tmp_path / "c.rrd",
+    )
+    assert (
+        main(
+            [
+                "record",
+                "import",
+                "-p",
+                str(people),
+                "--scene",
+                str(gif),
+                "--eye",
+                str(gif),
+                "-t",
+                str(convo),
+                "--turn-seconds",
+                "1",
+                "--gap-seconds",
+                "0.2",
+                "--respond-from-next-turn",
+                "--no-faces",
+                "-o",
+                str(log),
+            ]
+        )
+        == 0
+    )
     assert main([str(log), "--model", "default", "--save", str(out)]) == 0
     rows = read_rrd(out)
     cards = [c[0] for c in temporal(rows, "/utterance", "TextDocument:text")["TextDocument:text"]]
@@ -300,17 +400,34 @@ def test_unannotated_listeners_show_as_unknown_not_as_a_miss(tmp_path, capsys):
         assert "✗" not in listeners and "✓" not in listeners and "(blank)" not in c
         response = next(r for r in c.splitlines() if r.startswith("| response |"))
         assert response.rstrip(" |").endswith(("✓", "✗")), c
+
     def plotted(prefix: str) -> int:  # scalars logged (the series' styles are static)
-        return sum(int(df["Scalars:scalars"].notna().sum()) for p, df in rows.items()
-                   if p.startswith(prefix) and "Scalars:scalars" in df)
+        return sum(
+            int(df["Scalars:scalars"].notna().sum())
+            for p, df in rows.items()
+            if p.startswith(prefix) and "Scalars:scalars" in df
+        )
 
     assert plotted("/truth/listeners/") == 0 and plotted("/truth/response/") > 0
 
 
 def test_failures_only_filters_the_export_and_the_summary_adds_up(world, capsys, tmp_path):
     export = tmp_path / "failures.csv"
-    assert main([str(world["made"].path), "--model", str(world["model"]), "--save",
-                 str(tmp_path / "f.rrd"), "--export", str(export), "--failures-only"]) == 0
+    assert (
+        main(
+            [
+                str(world["made"].path),
+                "--model",
+                str(world["model"]),
+                "--save",
+                str(tmp_path / "f.rrd"),
+                "--export",
+                str(export),
+                "--failures-only",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     df = pd.read_csv(export)
     failures = [p for p in world["rows"] if p.startswith(f"/{ENTITY_FAILURES}/")]
@@ -355,13 +472,15 @@ def test_sample_replay_shows_the_response_row_in_the_card_view(tmp_path):
     card = next(k for k, v in views.items() if v["display_name"] == ["Current utterance"])
     assert views[card]["space_origin"] == [ENTITY_CURRENT]
     assert bp[f"{card}/ViewContents"]["query"] == ["$origin/**"]
-    column = next(v for k, v in bp.items() if k.startswith("container/")
-                  and card in v.get("contents", []))
+    column = next(
+        v for k, v in bp.items() if k.startswith("container/") and card in v.get("contents", [])
+    )
     shares = column["row_shares"]
     assert shares[column["contents"].index(card)] / sum(shares) >= 0.4
     rows = read_rrd(out)
-    cards = [c[0] for c in temporal(rows, f"/{ENTITY_CURRENT}", "TextDocument:text")
-             ["TextDocument:text"]]
+    cards = [
+        c[0] for c in temporal(rows, f"/{ENTITY_CURRENT}", "TextDocument:text")["TextDocument:text"]
+    ]
     assert cards and all(c.split("|---|---|---|\n")[1].startswith("| response |") for c in cards)
     response = next(k for k, v in views.items() if v["display_name"] == ["Response decision"])
     assert bp[f"{response}/PlotLegend"]["corner"] == [1]  # LeftTop
@@ -377,8 +496,10 @@ def test_identical_replays_give_identical_recordings(world, tmp_path):
 
     def chunks(path: Path) -> list[tuple[str, int, int]]:
         reader = RrdReader(path)
-        return [(c.entity_path, c.to_record_batch().num_rows, c.to_record_batch().nbytes)
-                for c in reader.stream(store=reader.recordings()[0])]
+        return [
+            (c.entity_path, c.to_record_batch().num_rows, c.to_record_batch().nbytes)
+            for c in reader.stream(store=reader.recordings()[0])
+        ]
 
     a = replay([world["made"].path], world["model"], tmp_path / "a.rrd").path
     b = replay([world["made"].path], world["model"], tmp_path / "b.rrd").path

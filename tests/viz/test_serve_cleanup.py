@@ -82,14 +82,35 @@ def _serve(tmp_path: Path, log: Path, sig: signal.Signals, tag: str) -> tuple:
     tmpdir.mkdir()
     # torch keeps its compiler cache under TMPDIR (torch._dynamo, imported when the model's
     # parameters are counted on the meta device): a cache meant to stay, kept apart here.
-    env = {**os.environ, "TMPDIR": str(tmpdir), "DISPLAY": "", "WAYLAND_DISPLAY": "",
-           "TORCHINDUCTOR_CACHE_DIR": str(tmp_path / f"torch-cache-{sig.name}"), TAG: tag}
-    argv = [sys.executable, "-m", "mhri_replay", str(log), "--serve",
-            "--web-port", str(web), "--grpc-port", str(grpc)]
+    env = {
+        **os.environ,
+        "TMPDIR": str(tmpdir),
+        "DISPLAY": "",
+        "WAYLAND_DISPLAY": "",
+        "TORCHINDUCTOR_CACHE_DIR": str(tmp_path / f"torch-cache-{sig.name}"),
+        TAG: tag,
+    }
+    argv = [
+        sys.executable,
+        "-m",
+        "mhri_replay",
+        str(log),
+        "--serve",
+        "--web-port",
+        str(web),
+        "--grpc-port",
+        str(grpc),
+    ]
     if sig == signal.SIGINT:
         argv = ["sh", "-c", 'trap "" INT; exec "$@"', "sh", *argv]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, start_new_session=True)
+    proc = subprocess.Popen(
+        argv,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,
+    )
     return proc, web, grpc, tmpdir
 
 

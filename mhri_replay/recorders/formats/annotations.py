@@ -52,8 +52,14 @@ COLUMNS = {
     "speaker": ("speaker",),
     "listeners": ("listeners", "listener", "addressees", "addressee"),
     "gaze": ("gaze", "gaze target", "gaze_target"),
-    "respond": ("respond", "respond decision", "respond_decision", "response", "respond to",
-                "respond_to"),
+    "respond": (
+        "respond",
+        "respond decision",
+        "respond_decision",
+        "response",
+        "respond to",
+        "respond_to",
+    ),
     "start": ("start", "start_s"),
     "end": ("end", "end_s"),
     "gaze_category": ("gaze_category", "gaze category"),
@@ -63,8 +69,13 @@ REQUIRED_COLUMNS = ("index", "content", "speaker", "listeners", "gaze", "respond
 # ACLEW addressee ("xds") codes: T/C child, A adult, B both, P pet, O other, U unsure.
 # Values are glob patterns over the file's speaker labels; the speaker is left out.
 ACLEW_ADDRESSEE_CODES: dict[str, list[str]] = {
-    "T": ["CHI"], "C": ["CHI"], "A": ["FA*", "MA*", "UA*"], "B": ["*"],
-    "P": [], "O": [], "U": [],
+    "T": ["CHI"],
+    "C": ["CHI"],
+    "A": ["FA*", "MA*", "UA*"],
+    "B": ["*"],
+    "P": [],
+    "O": [],
+    "U": [],
 }
 
 
@@ -99,7 +110,8 @@ class TierMapping:
     addressee_tier: str = "xds@{speaker}"
     """Listeners: a code of ``addressee_codes`` or ids split by ``;``, ``,``, ``+`` or spaces."""
     addressee_codes: dict[str, list[str]] = field(
-        default_factory=lambda: {k: list(v) for k, v in ACLEW_ADDRESSEE_CODES.items()})
+        default_factory=lambda: {k: list(v) for k, v in ACLEW_ADDRESSEE_CODES.items()}
+    )
     """Code -> glob patterns over the file's speaker labels (ACLEW's by default)."""
     gaze_tier: str = "gaze@{speaker}"
     """Gaze target: an id or ``none``."""
@@ -110,25 +122,38 @@ class TierMapping:
         for name in ("speaker_tiers", "addressee_tier", "gaze_tier", "response_tier"):
             if not isinstance(getattr(self, name), str):
                 given = type(getattr(self, name)).__name__
-                raise InputError(f"{name} must be a string, not {given}",
-                                 "tier mapping", "see docs/import.md, 'Tier mapping'")
+                raise InputError(
+                    f"{name} must be a string, not {given}",
+                    "tier mapping",
+                    "see docs/import.md, 'Tier mapping'",
+                )
         if not isinstance(self.addressee_codes, dict) or not all(
-                isinstance(k, str) and isinstance(v, list) and all(isinstance(g, str) for g in v)
-                for k, v in self.addressee_codes.items()):
-            raise InputError("addressee_codes must map codes to lists of participant patterns",
-                             "tier mapping", 'e.g. {"C": ["CHI"], "A": ["FA*", "MA*"]}')
+            isinstance(k, str) and isinstance(v, list) and all(isinstance(g, str) for g in v)
+            for k, v in self.addressee_codes.items()
+        ):
+            raise InputError(
+                "addressee_codes must map codes to lists of participant patterns",
+                "tier mapping",
+                'e.g. {"C": ["CHI"], "A": ["FA*", "MA*"]}',
+            )
         try:
             re.compile(self.speaker_tiers)
         except re.error as e:
-            raise InputError(f"speaker_tiers '{self.speaker_tiers}' is not a regex ({e})",
-                             "tier mapping", "see docs/import.md, 'Tier mapping'") from None
+            raise InputError(
+                f"speaker_tiers '{self.speaker_tiers}' is not a regex ({e})",
+                "tier mapping",
+                "see docs/import.md, 'Tier mapping'",
+            ) from None
         for name in ("addressee_tier", "gaze_tier", "response_tier"):
             template = getattr(self, name)
             try:
                 template.format(speaker="X")
             except (KeyError, IndexError, ValueError):
-                raise InputError(f"{name} '{template}' may only use the placeholder {{speaker}}",
-                                 "tier mapping", "e.g. 'xds@{speaker}'") from None
+                raise InputError(
+                    f"{name} '{template}' may only use the placeholder {{speaker}}",
+                    "tier mapping",
+                    "e.g. 'xds@{speaker}'",
+                ) from None
 
     @classmethod
     def from_file(cls, path: Path) -> TierMapping:
@@ -136,8 +161,9 @@ class TierMapping:
         problems = Problems()
         text = read_input_text(path, problems, "tier mapping", "utf-8")
         if text is None:
-            raise InputError(next(iter(problems)).what, str(path),
-                             "give a JSON or TOML file; see docs/import.md")
+            raise InputError(
+                next(iter(problems)).what, str(path), "give a JSON or TOML file; see docs/import.md"
+            )
         try:
             if path.suffix.lower() == ".toml":
                 import tomllib
@@ -146,16 +172,25 @@ class TierMapping:
             else:
                 data = loads_json(text)
         except (ValueError, RecursionError) as e:
-            raise InputError(f"cannot read the tier mapping ({e or 'nested too deeply'})",
-                             str(path), "give a JSON or TOML file; see docs/import.md") from None
+            raise InputError(
+                f"cannot read the tier mapping ({e or 'nested too deeply'})",
+                str(path),
+                "give a JSON or TOML file; see docs/import.md",
+            ) from None
         if not isinstance(data, dict):
-            raise InputError("the tier mapping must be an object of keys", str(path),
-                             "see docs/import.md, 'Tier mapping'")
+            raise InputError(
+                "the tier mapping must be an object of keys",
+                str(path),
+                "see docs/import.md, 'Tier mapping'",
+            )
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise InputError(f"unknown tier mapping keys {unknown}", str(path),
-                             f"known keys: {', '.join(sorted(known))}")
+            raise InputError(
+                f"unknown tier mapping keys {unknown}",
+                str(path),
+                f"known keys: {', '.join(sorted(known))}",
+            )
         return cls(**data)
 
 
@@ -187,8 +222,11 @@ def read_table_csv(path: Path, problems: Problems) -> list[AnnRecord]:
                 col.setdefault(name, i)
     missing = [c for c in REQUIRED_COLUMNS if c not in col]
     if missing:
-        problems.add(f"{path}:1", f"missing column{'s' * (len(missing) > 1)} "
-                     f"{', '.join(missing)} (Table III columns: {', '.join(REQUIRED_COLUMNS)})")
+        problems.add(
+            f"{path}:1",
+            f"missing column{'s' * (len(missing) > 1)} "
+            f"{', '.join(missing)} (Table III columns: {', '.join(REQUIRED_COLUMNS)})",
+        )
         return []
     out = []
     for row in csv_rows(reader, str(path), problems):
@@ -206,28 +244,45 @@ def read_table_csv(path: Path, problems: Problems) -> list[AnnRecord]:
             try:
                 times = parse_time(get.get("start", "")), parse_time(get.get("end", ""))
             except ValueError:
-                problems.add(where, f"start '{get.get('start')}' or end '{get.get('end')}' is "
-                             "not a time")
+                problems.add(
+                    where, f"start '{get.get('start')}' or end '{get.get('end')}' is not a time"
+                )
                 continue
         category = get.get("gaze_category") or None
         if category is not None and category not in GAZE_CATEGORIES:
-            problems.add(where, f"gaze_category '{category}' is not one of "
-                         f"{', '.join(GAZE_CATEGORIES)} (or leave it empty)")
+            problems.add(
+                where,
+                f"gaze_category '{category}' is not one of "
+                f"{', '.join(GAZE_CATEGORIES)} (or leave it empty)",
+            )
             continue
         annotated = any(get[c] for c in ("listeners", "gaze", "respond"))
         respond_to = _respond(get["respond"]) if get["respond"] else ()
         if respond_to is None:
-            problems.add(where, f"respond '{get['respond']}' says yes but not to whom: give the "
-                         "ids the robot answers, e.g. 'A' or 'A;B'")
+            problems.add(
+                where,
+                f"respond '{get['respond']}' says yes but not to whom: give the "
+                "ids the robot answers, e.g. 'A' or 'A;B'",
+            )
             continue
         listeners = () if get["listeners"].lower() in _NO else split_ids(get["listeners"])
-        gaze = None if not get["gaze"] else \
-            GAZE_NONE if get["gaze"].lower() in _NO else get["gaze"]
-        out.append(AnnRecord(where, index, times[0], times[1], get["speaker"] or None,
-                             get["content"], listeners, gaze, category,
-                             respond_to if get["respond"] else None,
-                             {} if get["listeners"] else {"unannotated": ["listeners"]},
-                             annotated=annotated))
+        gaze = None if not get["gaze"] else GAZE_NONE if get["gaze"].lower() in _NO else get["gaze"]
+        out.append(
+            AnnRecord(
+                where,
+                index,
+                times[0],
+                times[1],
+                get["speaker"] or None,
+                get["content"],
+                listeners,
+                gaze,
+                category,
+                respond_to if get["respond"] else None,
+                {} if get["listeners"] else {"unannotated": ["listeners"]},
+                annotated=annotated,
+            )
+        )
     return out
 
 
@@ -258,22 +313,23 @@ class _Eaf:
         except (TypeError, ValueError, OverflowError):  # a 300-digit TIME_VALUE
             return None  # reported as unaligned: no usable time
 
-    def child_values(self, template: str, tid: str,
-                     spans: dict[str, tuple[float, float]]) -> dict[str, tuple[str, str]]:
+    def child_values(
+        self, template: str, tid: str, spans: dict[str, tuple[float, float]]
+    ) -> dict[str, tuple[str, str]]:
         """utterance annotation id -> (value, where) from the child tier, if it exists: a
         reference to the utterance, or the aligned annotation that overlaps it most."""
         child = template.format(speaker=tid)
         if child not in self.eaf.tiers:
             return {}
         aligned, refs, _attrs, _order = self.eaf.tiers[child]
-        out = {ref: (str(v or "").strip(), self.where(aid))
-               for aid, (ref, v, *_rest) in refs.items()}
+        out = {
+            ref: (str(v or "").strip(), self.where(aid)) for aid, (ref, v, *_rest) in refs.items()
+        }
         for aid, (s1, s2, v, *_rest) in aligned.items():
             a, b = self.seconds(s1), self.seconds(s2)
             if a is None or b is None:
                 continue
-            best = max(spans, key=lambda u: min(b, spans[u][1]) - max(a, spans[u][0]),
-                       default=None)
+            best = max(spans, key=lambda u: min(b, spans[u][1]) - max(a, spans[u][0]), default=None)
             if best is not None and min(b, spans[best][1]) > max(a, spans[best][0]):
                 out[best] = (str(v or "").strip(), self.where(aid))
         return out
@@ -288,14 +344,20 @@ def _hierarchy_ok(doc: _Eaf, problems: Problems) -> bool:
         chain, cur = [tid], parents[tid]
         while cur is not None:
             if cur not in parents:
-                problems.add(str(doc.path), f"tier '{tid}' has the parent '{cur}', which is not "
-                             "a tier of the file; fix the tier's parent in ELAN")
+                problems.add(
+                    str(doc.path),
+                    f"tier '{tid}' has the parent '{cur}', which is not "
+                    "a tier of the file; fix the tier's parent in ELAN",
+                )
                 ok = False
                 break
             if cur in chain:
-                problems.add(str(doc.path), "the tier parents form a cycle ("
-                             f"{' -> '.join([*chain[chain.index(cur):], cur])}); give the tiers "
-                             "a top-level parent in ELAN")
+                problems.add(
+                    str(doc.path),
+                    "the tier parents form a cycle ("
+                    f"{' -> '.join([*chain[chain.index(cur) :], cur])}); give the tiers "
+                    "a top-level parent in ELAN",
+                )
                 ok = False
                 break
             chain.append(cur)
@@ -312,28 +374,36 @@ def _speaker_tiers(doc: _Eaf, mapping: TierMapping, problems: Problems) -> dict[
         if m and "PARENT_REF" not in attrs:
             out[tid] = m.groupdict().get("speaker") or tid
     if not out:
-        problems.add(str(doc.path), f"no tier matches speaker_tiers '{mapping.speaker_tiers}' "
-                     f"(tiers: {', '.join(doc.eaf.tiers)})")
+        problems.add(
+            str(doc.path),
+            f"no tier matches speaker_tiers '{mapping.speaker_tiers}' "
+            f"(tiers: {', '.join(doc.eaf.tiers)})",
+        )
     return out
 
 
-def _tier_segments(doc: _Eaf, tid: str, label: str, segments: list[Segment],
-                   problems: Problems) -> dict[str, tuple[float, float]]:
+def _tier_segments(
+    doc: _Eaf, tid: str, label: str, segments: list[Segment], problems: Problems
+) -> dict[str, tuple[float, float]]:
     """A speaker tier's utterances appended to ``segments``; annotation id -> (start, end)."""
     spans: dict[str, tuple[float, float]] = {}
     for aid, (s1, s2, value, *_rest) in doc.eaf.tiers[tid][0].items():
         start, end = doc.seconds(s1), doc.seconds(s2)
         if start is None or end is None:
-            problems.add(doc.where(aid), f"annotation {aid} on tier {tid} has a time slot "
-                         "without a time (unaligned); align it in ELAN")
+            problems.add(
+                doc.where(aid),
+                f"annotation {aid} on tier {tid} has a time slot "
+                "without a time (unaligned); align it in ELAN",
+            )
             continue
         spans[aid] = (start, end)
         segments.append(Segment(doc.where(aid), start, end, label, str(value or "").strip()))
     return spans
 
 
-def _listeners(value: str, label: str, labels: list[str], mapping: TierMapping,
-               extra: dict[str, Any]) -> tuple[str, ...]:
+def _listeners(
+    value: str, label: str, labels: list[str], mapping: TierMapping, extra: dict[str, Any]
+) -> tuple[str, ...]:
     """The addressees an addressee tier's value names: an addressee code spread over the
     file's speakers (noted in ``extra``), else participant ids."""
     # A speaker of the file is named as such, also where it spells a code
@@ -341,19 +411,27 @@ def _listeners(value: str, label: str, labels: list[str], mapping: TierMapping,
     if value in mapping.addressee_codes and value not in labels:
         extra["addressee_code"] = value
         globs = mapping.addressee_codes[value]
-        listeners = tuple(lb for lb in labels if lb != label
-                          and any(fnmatch.fnmatchcase(lb, g) for g in globs))
-        return listeners + tuple(g for g in globs if not any(c in g for c in "*?[")
-                                 and g not in labels and g != label)
+        listeners = tuple(
+            lb for lb in labels if lb != label and any(fnmatch.fnmatchcase(lb, g) for g in globs)
+        )
+        return listeners + tuple(
+            g for g in globs if not any(c in g for c in "*?[") and g not in labels and g != label
+        )
     if value.lower() not in _NO:
         # Not a code: participant ids, checked against the list by the importer.
         return split_ids(value)
     return ()
 
 
-def _tier_records(doc: _Eaf, tid: str, label: str, labels: list[str],
-                  spans: dict[str, tuple[float, float]], mapping: TierMapping,
-                  problems: Problems) -> list[AnnRecord]:
+def _tier_records(
+    doc: _Eaf,
+    tid: str,
+    label: str,
+    labels: list[str],
+    spans: dict[str, tuple[float, float]],
+    mapping: TierMapping,
+    problems: Problems,
+) -> list[AnnRecord]:
     """An annotation for every utterance of a speaker tier that a child tier annotates."""
     addressees = doc.child_values(mapping.addressee_tier, tid, spans)
     gazes = doc.child_values(mapping.gaze_tier, tid, spans)
@@ -375,16 +453,33 @@ def _tier_records(doc: _Eaf, tid: str, label: str, labels: list[str],
         if aid in responses:
             respond_to = _respond(responses[aid][0])
             if respond_to is None:
-                problems.add(responses[aid][1], f"response '{responses[aid][0]}' says yes "
-                             "but not to whom: give the ids the robot answers")
+                problems.add(
+                    responses[aid][1],
+                    f"response '{responses[aid][0]}' says yes "
+                    "but not to whom: give the ids the robot answers",
+                )
                 continue
-        records.append(AnnRecord(doc.where(aid), None, start, end, label, None, listeners,
-                                 gaze, None, respond_to, extra))
+        records.append(
+            AnnRecord(
+                doc.where(aid),
+                None,
+                start,
+                end,
+                label,
+                None,
+                listeners,
+                gaze,
+                None,
+                respond_to,
+                extra,
+            )
+        )
     return records
 
 
-def read_eaf(path: Path, mapping: TierMapping,
-             problems: Problems) -> tuple[list[Segment], list[AnnRecord]]:
+def read_eaf(
+    path: Path, mapping: TierMapping, problems: Problems
+) -> tuple[list[Segment], list[AnnRecord]]:
     """Utterances from the speaker tiers, and an annotation for every utterance that
     one of the mapped child tiers annotates."""
     import pympi

@@ -42,8 +42,10 @@ class WavInfo:
 @contextmanager
 def _open_wav(path: Path) -> Iterator[wave.Wave_read]:
     """``wave`` reading a file opened by ``core.files`` (a regular file, sized)."""
-    with io.BufferedReader(open_input(path, "audio file", MAX_MEDIA_BYTES)) as f, \
-            contextlib.closing(wave.open(f, "rb")) as w:
+    with (
+        io.BufferedReader(open_input(path, "audio file", MAX_MEDIA_BYTES)) as f,
+        contextlib.closing(wave.open(f, "rb")) as w,
+    ):
         yield w
 
 
@@ -51,28 +53,43 @@ def probe_wav(path: Path) -> WavInfo:
     size = check_input(path, "audio file", MAX_MEDIA_BYTES)
     try:
         with _open_wav(path) as w:
-            info = WavInfo(path, w.getframerate(), w.getnchannels(), w.getsampwidth(),
-                           w.getnframes())
+            info = WavInfo(
+                path, w.getframerate(), w.getnchannels(), w.getsampwidth(), w.getnframes()
+            )
     except (wave.Error, EOFError) as e:
-        raise InputError(f"not a PCM WAV file the wave module can read ({e})", str(path),
-                         "convert it to 16-bit PCM WAV (e.g. sox in.flac -b 16 out.wav)") from None
+        raise InputError(
+            f"not a PCM WAV file the wave module can read ({e})",
+            str(path),
+            "convert it to 16-bit PCM WAV (e.g. sox in.flac -b 16 out.wav)",
+        ) from None
     if info.sample_width not in (1, 2, 3, 4):
-        raise InputError(f"unsupported sample width {info.sample_width} bytes", str(path),
-                         "convert it to 16-bit PCM WAV")
+        raise InputError(
+            f"unsupported sample width {info.sample_width} bytes",
+            str(path),
+            "convert it to 16-bit PCM WAV",
+        )
     if not (0 < info.sample_rate <= MAX_SAMPLE_RATE and 0 < info.channels <= MAX_AUDIO_CHANNELS):
-        raise InputError(f"the header states {info.sample_rate} Hz and {info.channels} "
-                         "channels", str(path), f"give at most {MAX_SAMPLE_RATE} Hz and "
-                         f"{MAX_AUDIO_CHANNELS} channels")
+        raise InputError(
+            f"the header states {info.sample_rate} Hz and {info.channels} channels",
+            str(path),
+            f"give at most {MAX_SAMPLE_RATE} Hz and {MAX_AUDIO_CHANNELS} channels",
+        )
     # The header's length is a claim; the bytes in the file are what there is.
     held = max(0, size - 44) // (info.sample_width * info.channels)
     if info.frames > held:
-        raise InputError(f"the header claims {info.duration_s:.1f} s of audio, the file holds "
-                         f"at most {held / info.sample_rate:.1f} s", str(path),
-                         "the file is cut off or its header is wrong: rewrite it (e.g. sox "
-                         "in.wav out.wav)")
+        raise InputError(
+            f"the header claims {info.duration_s:.1f} s of audio, the file holds "
+            f"at most {held / info.sample_rate:.1f} s",
+            str(path),
+            "the file is cut off or its header is wrong: rewrite it (e.g. sox in.wav out.wav)",
+        )
     if info.duration_s > MAX_SESSION_S:
-        raise InputError(f"{info.duration_s:.0f} s of audio is longer than a session may last "
-                         f"({MAX_SESSION_S} s)", str(path), "split the recording")
+        raise InputError(
+            f"{info.duration_s:.0f} s of audio is longer than a session may last "
+            f"({MAX_SESSION_S} s)",
+            str(path),
+            "split the recording",
+        )
     return info
 
 
@@ -88,8 +105,7 @@ def _to_s16(raw: bytes, width: int) -> bytes:
     return (np.frombuffer(raw, "<i4") >> 16).astype("<i2").tobytes()
 
 
-def read_blocks(info: WavInfo, t0_ns: int,
-                block_s: float = BLOCK_S) -> Iterator[tuple[int, bytes]]:
+def read_blocks(info: WavInfo, t0_ns: int, block_s: float = BLOCK_S) -> Iterator[tuple[int, bytes]]:
     """(t_ns, pcm-s16 interleaved) blocks; ``t0_ns`` is the session time of the first sample."""
     per_block = max(1, round(info.sample_rate * block_s))
     with _open_wav(info.path) as w:

@@ -134,11 +134,15 @@ class BagCamera:
     def span(self) -> tuple[int, int]:
         return min(self.times), max(self.times)
 
-    def frames(self, width: int | None, height: int | None, fps: float | None,
-               quality: int) -> Iterator[tuple[int, bytes]]:
+    def frames(
+        self, width: int | None, height: int | None, fps: float | None, quality: int
+    ) -> Iterator[tuple[int, bytes]]:
         """(t_ns, jpeg) in time order; at most ``fps`` (the first frame of each period)."""
-        size = None if width is None or (width, height) == (self.width, self.height) \
+        size = (
+            None
+            if width is None or (width, height) == (self.width, self.height)
             else (width, height)
+        )
         period = 1e9 / fps if fps and fps < self.fps else 0.0
         next_t: float | None = None
         bag = BagReader(self.path)
@@ -190,8 +194,11 @@ class BagAudio:
                 check_block(len(data), frame, where)
                 if not data:
                     continue
-                t = stamp_ns(msg, received) if msgtype != AUDIO_DATA else \
-                    received - round(len(data) // frame * 1e9 / self.sample_rate)
+                t = (
+                    stamp_ns(msg, received)
+                    if msgtype != AUDIO_DATA
+                    else received - round(len(data) // frame * 1e9 / self.sample_rate)
+                )
                 yield t, data
         finally:
             bag.close()
@@ -243,12 +250,15 @@ class BagPlan:
 
     def summary(self) -> dict[str, Any]:
         """For the log's metadata: which topic went where."""
-        return {"bag": str(self.path), "kind": self.kind,
-                "cameras": {c: v.topic for c, v in self.cameras.items()},
-                "audio": self.audio.topic if self.audio else None,
-                "speech": self.speech_topics,
-                "faces": {str(f.track): f.face_id for f in self.faces},
-                "notes": self.notes}
+        return {
+            "bag": str(self.path),
+            "kind": self.kind,
+            "cameras": {c: v.topic for c, v in self.cameras.items()},
+            "audio": self.audio.topic if self.audio else None,
+            "speech": self.speech_topics,
+            "faces": {str(f.track): f.face_id for f in self.faces},
+            "notes": self.notes,
+        }
 
 
 def _typed(plan: BagPlan, name: str, option: str, types: tuple[str, ...]) -> BagTopic:
@@ -256,12 +266,17 @@ def _typed(plan: BagPlan, name: str, option: str, types: tuple[str, ...]) -> Bag
     t = plan.topic(name)
     if t is None:
         have = ", ".join(x.topic for x in plan.topics if x.msgtype in types) or "none"
-        raise InputError(f"the bag has no topic '{name}'", f"{plan.path} ({option})",
-                         f"topics of type {' or '.join(types)} in it: {have}")
+        raise InputError(
+            f"the bag has no topic '{name}'",
+            f"{plan.path} ({option})",
+            f"topics of type {' or '.join(types)} in it: {have}",
+        )
     if t.msgtype not in types:
-        raise InputError(f"topic '{name}' holds {t.msgtype}, not {' or '.join(types)}",
-                         f"{plan.path} ({option})", "`mhri-replay info BAG` lists the topics "
-                         "and their types")
+        raise InputError(
+            f"topic '{name}' holds {t.msgtype}, not {' or '.join(types)}",
+            f"{plan.path} ({option})",
+            "`mhri-replay info BAG` lists the topics and their types",
+        )
     return t
 
 
@@ -270,12 +285,17 @@ def guess_cameras(plan: BagPlan, opts: BagOptions) -> dict[str, tuple[BagTopic, 
     their names; a camera with both a raw and a compressed topic counts once (the
     compressed one: smaller, and JPEG is kept as it is)."""
     chosen: dict[str, tuple[BagTopic, str]] = {}
-    for cam, name, option in ((CAMERA_SCENE, opts.scene_topic, "--scene-topic"),
-                              (CAMERA_EYE, opts.eye_topic, "--eye-topic")):
+    for cam, name, option in (
+        (CAMERA_SCENE, opts.scene_topic, "--scene-topic"),
+        (CAMERA_EYE, opts.eye_topic, "--eye-topic"),
+    ):
         if name is not None:
             chosen[cam] = (_typed(plan, name, option, IMAGE_TYPES), f"asked with {option}")
-    images = [t for t in plan.topics if t.msgtype in IMAGE_TYPES and t.count > 0
-              and "depth" not in t.topic.lower()]
+    images = [
+        t
+        for t in plan.topics
+        if t.msgtype in IMAGE_TYPES and t.count > 0 and "depth" not in t.topic.lower()
+    ]
     bases: dict[str, BagTopic] = {}
     for t in images:
         base = t.topic.removesuffix("/compressed")
@@ -294,20 +314,25 @@ def guess_cameras(plan: BagPlan, opts: BagOptions) -> dict[str, tuple[BagTopic, 
     if len(free) == 1 and len(missing) == 1:
         chosen[missing[0]] = (free[0], "the one image topic left")
     elif len(free) == 1 and len(missing) == 2:
-        chosen[CAMERA_EYE] = (free[0], "the bag's only image topic: a robot records its own "
-                                       "camera")
+        chosen[CAMERA_EYE] = (free[0], "the bag's only image topic: a robot records its own camera")
     elif len(free) >= 2 and missing:
         for cam, t in zip(missing, free, strict=False):
-            chosen[cam] = (t, f"no name said which: the {'first' if cam == missing[0] else 'next'}"
-                              " image topic in name order (choose with --scene-topic / "
-                              "--eye-topic)")
+            chosen[cam] = (
+                t,
+                f"no name said which: the {'first' if cam == missing[0] else 'next'}"
+                " image topic in name order (choose with --scene-topic / "
+                "--eye-topic)",
+            )
     return chosen
 
 
 def _check_count(t: BagTopic, limit: int, what: str, where: Path) -> None:
     if t.count > limit:
-        raise InputError(f"topic '{t.topic}' holds {t.count:,} {what}, over the limit of "
-                         f"{limit:,}", str(where), "see docs/log-format.md, 'Limits'")
+        raise InputError(
+            f"topic '{t.topic}' holds {t.count:,} {what}, over the limit of {limit:,}",
+            str(where),
+            "see docs/log-format.md, 'Limits'",
+        )
 
 
 def open_bag(opts: BagOptions) -> BagPlan:
@@ -316,23 +341,36 @@ def open_bag(opts: BagOptions) -> BagPlan:
     kind, start, end, topics = read_topics(opts.path)
     plan = BagPlan(opts.path, kind, start, end, topics)
     if end - start > MAX_SESSION_S * 1e9:
-        raise InputError(f"the bag spans {(end - start) / 1e9:.0f} s, longer than a session may "
-                         f"last ({MAX_SESSION_S} s)", str(opts.path), "split it with "
-                         "`ros2 bag convert` (ROS 1: `rosbag filter`)")
+        raise InputError(
+            f"the bag spans {(end - start) / 1e9:.0f} s, longer than a session may "
+            f"last ({MAX_SESSION_S} s)",
+            str(opts.path),
+            "split it with `ros2 bag convert` (ROS 1: `rosbag filter`)",
+        )
     cams = guess_cameras(plan, opts)
     speech = _speech_topics(plan, opts)
     audio = _audio_topic(plan, opts)
     info_topics = [t.topic for t in topics if t.msgtype == AUDIO_INFO]
-    face_topics = [t for t in topics if t.msgtype == FACE_ROI and FACE_TOPIC.match(t.topic)] \
-        if opts.faces else []
+    face_topics = (
+        [t for t in topics if t.msgtype == FACE_ROI and FACE_TOPIC.match(t.topic)]
+        if opts.faces
+        else []
+    )
     n_boxes = sum(t.count for t in face_topics)
     if n_boxes > MAX_BAG_FACE_BOXES:
-        raise InputError(f"the bag holds {n_boxes:,} face boxes, over the limit of "
-                         f"{MAX_BAG_FACE_BOXES:,}", str(opts.path),
-                         "import with --no-faces, or split the bag")
+        raise InputError(
+            f"the bag holds {n_boxes:,} face boxes, over the limit of {MAX_BAG_FACE_BOXES:,}",
+            str(opts.path),
+            "import with --no-faces, or split the bag",
+        )
     # One pass over the small topics and the cameras' stamps.
-    wanted = [*(t.topic for t, _ in cams.values()), *(t.topic for t in speech),
-              *([audio.topic] if audio else []), *info_topics, *(t.topic for t in face_topics)]
+    wanted = [
+        *(t.topic for t, _ in cams.values()),
+        *(t.topic for t in speech),
+        *([audio.topic] if audio else []),
+        *info_topics,
+        *(t.topic for t in face_topics),
+    ]
     for t, _ in cams.values():
         _check_count(t, round(MAX_SESSION_S * MAX_FPS), "frames", opts.path)
     cam_of = {t.topic: cam for cam, (t, _) in cams.items()}
@@ -340,8 +378,7 @@ def open_bag(opts: BagOptions) -> BagPlan:
     sizes: dict[str, tuple[int, int]] = {}
     pending: dict[str, int] = {}  # voice topic -> start of the utterance being heard
     # compact, as they wait for their frames: 48 bytes a box
-    boxes: dict[str, tuple[array, array]] = {t.topic: (array("q"), array("d"))
-                                             for t in face_topics}
+    boxes: dict[str, tuple[array, array]] = {t.topic: (array("q"), array("d")) for t in face_topics}
     frame_ids: dict[str, str] = {}
     audio_info: Any = None
     audio_span: list[tuple[int, int]] = []  # (time, bytes) of the first and the last block
@@ -354,8 +391,9 @@ def open_bag(opts: BagOptions) -> BagPlan:
                 cam = cam_of[topic]
                 if not times[cam]:
                     k = image_kind(msgtype, msg, where)
-                    sizes[cam] = raw_size(msg, where) if k in RAW_ENCODINGS \
-                        else check_compressed(msg, where)
+                    sizes[cam] = (
+                        raw_size(msg, where) if k in RAW_ENCODINGS else check_compressed(msg, where)
+                    )
                     frame_ids[cam] = str(getattr(msg.header, "frame_id", ""))
                 times[cam].append(stamp_ns(msg, received))
             elif msgtype in SPEECH_TYPES:
@@ -375,8 +413,15 @@ def open_bag(opts: BagOptions) -> BagPlan:
             elif topic in boxes:
                 ts, bs = boxes[topic]
                 ts.append(stamp_ns(msg, received))
-                bs.extend((float(msg.xmin), float(msg.ymin), float(msg.xmax), float(msg.ymax),
-                           float(msg.c)))
+                bs.extend(
+                    (
+                        float(msg.xmin),
+                        float(msg.ymin),
+                        float(msg.xmax),
+                        float(msg.ymax),
+                        float(msg.c),
+                    )
+                )
                 frame_ids.setdefault(topic, str(msg.header.frame_id))
     finally:
         bag.close()
@@ -401,18 +446,30 @@ def _speech_topics(plan: BagPlan, opts: BagOptions) -> list[BagTopic]:
         return [t]
     voices = [t for t in plan.topics if t.msgtype == LIVE_SPEECH and VOICE_TOPIC.match(t.topic)]
     if sum(t.count for t in voices) > MAX_UTTERANCES:
-        raise InputError(f"the voices' speech topics hold {sum(t.count for t in voices):,} "
-                         f"messages, over the limit of {MAX_UTTERANCES:,}", str(plan.path),
-                         "see docs/log-format.md, 'Limits'")
+        raise InputError(
+            f"the voices' speech topics hold {sum(t.count for t in voices):,} "
+            f"messages, over the limit of {MAX_UTTERANCES:,}",
+            str(plan.path),
+            "see docs/log-format.md, 'Limits'",
+        )
     if voices:
-        plan.notes.append(f"speech: the LiveSpeech finals of {len(voices)} ROS4HRI voices "
-                          f"({', '.join(t.topic for t in voices)})")
+        plan.notes.append(
+            f"speech: the LiveSpeech finals of {len(voices)} ROS4HRI voices "
+            f"({', '.join(t.topic for t in voices)})"
+        )
     plan.speech_topics = [t.topic for t in voices]
     return voices
 
 
-def _speech_message(plan: BagPlan, topic: str, msgtype: str, received: int, msg: Any,
-                    pending: dict[str, int], where: str) -> None:
+def _speech_message(
+    plan: BagPlan,
+    topic: str,
+    msgtype: str,
+    received: int,
+    msg: Any,
+    pending: dict[str, int],
+    where: str,
+) -> None:
     """A String is one utterance at its receive time; a LiveSpeech final ends one that
     began with the voice's first incremental result after its previous final."""
     t = stamp_ns(msg, received)
@@ -433,11 +490,23 @@ def _speech_message(plan: BagPlan, topic: str, msgtype: str, received: int, msg:
         conf = c if 0.0 < c <= 1.0 else None  # 0: not given
     k = len(plan.speech) + 1
     if len(text) > MAX_UTTERANCE_CHARS:
-        raise InputError(f"speech message {k} holds {len(text):,} characters, over the limit of "
-                         f"{MAX_UTTERANCE_CHARS:,}", where, "see docs/log-format.md, 'Limits'")
-    plan.speech.append(Segment(f"{where}#{k}", (start - plan.start_ns) / 1e9,
-                               (t - plan.start_ns) / 1e9, speaker, text, conf,
-                               "asr" if msgtype == LIVE_SPEECH else None))
+        raise InputError(
+            f"speech message {k} holds {len(text):,} characters, over the limit of "
+            f"{MAX_UTTERANCE_CHARS:,}",
+            where,
+            "see docs/log-format.md, 'Limits'",
+        )
+    plan.speech.append(
+        Segment(
+            f"{where}#{k}",
+            (start - plan.start_ns) / 1e9,
+            (t - plan.start_ns) / 1e9,
+            speaker,
+            text,
+            conf,
+            "asr" if msgtype == LIVE_SPEECH else None,
+        )
+    )
     plan.speech_times.append((start, t))
 
 
@@ -448,23 +517,33 @@ def _audio_topic(plan: BagPlan, opts: BagOptions) -> BagTopic | None:
     return found[0] if found else None
 
 
-def _audio_of(plan: BagPlan, t: BagTopic, info: Any, span: list[tuple[int, int]],
-              total_bytes: int) -> BagAudio | None:
+def _audio_of(
+    plan: BagPlan, t: BagTopic, info: Any, span: list[tuple[int, int]], total_bytes: int
+) -> BagAudio | None:
     where = f"{plan.path}: {t.topic}"
     if info is None:
-        raise InputError("the audio topic has no audio_common_msgs/AudioInfo beside it (its "
-                         "rate, channels and sample format)", where,
-                         "record the audio node's audio_info topic too, or give the WAV "
-                         "recorded beside the bag with --audio")
+        raise InputError(
+            "the audio topic has no audio_common_msgs/AudioInfo beside it (its "
+            "rate, channels and sample format)",
+            where,
+            "record the audio node's audio_info topic too, or give the WAV "
+            "recorded beside the bag with --audio",
+        )
     rate, channels = int(info.sample_rate), int(info.channels)
     fmt, coding = str(info.sample_format).upper(), str(info.coding_format).lower()
     if coding not in ("wave", "raw", "pcm", "") or fmt not in ("S16LE", "S16"):
-        raise InputError(f"audio coded as '{info.coding_format}' {info.sample_format}", where,
-                         "16-bit little-endian PCM is read (audio_capture's format:=wave "
-                         "sample_format:=S16LE); or give a WAV with --audio")
+        raise InputError(
+            f"audio coded as '{info.coding_format}' {info.sample_format}",
+            where,
+            "16-bit little-endian PCM is read (audio_capture's format:=wave "
+            "sample_format:=S16LE); or give a WAV with --audio",
+        )
     if not (0 < rate <= MAX_SAMPLE_RATE and 0 < channels <= MAX_AUDIO_CHANNELS):
-        raise InputError(f"the AudioInfo states {rate} Hz and {channels} channels", where,
-                         f"at most {MAX_SAMPLE_RATE} Hz and {MAX_AUDIO_CHANNELS} channels")
+        raise InputError(
+            f"the AudioInfo states {rate} Hz and {channels} channels",
+            where,
+            f"at most {MAX_SAMPLE_RATE} Hz and {MAX_AUDIO_CHANNELS} channels",
+        )
     if not span:
         return None
     stamped = t.msgtype != AUDIO_DATA
@@ -475,8 +554,10 @@ def _audio_of(plan: BagPlan, t: BagTopic, info: Any, span: list[tuple[int, int]]
     (first, first_n), (last, last_n) = span
     start = first if stamped else first - length_ns(first_n)
     end = last + length_ns(last_n) if stamped else last
-    plan.notes.append(f"audio: {t.topic} ({t.msgtype}, {rate} Hz, {channels} channel"
-                      f"{'s' if channels > 1 else ''}, {length_ns(total_bytes) / 1e9:.1f} s)")
+    plan.notes.append(
+        f"audio: {t.topic} ({t.msgtype}, {rate} Hz, {channels} channel"
+        f"{'s' if channels > 1 else ''}, {length_ns(total_bytes) / 1e9:.1f} s)"
+    )
     return BagAudio(plan.path, t.topic, rate, channels, start, end, t.msgtype)
 
 
@@ -486,37 +567,49 @@ def _info_v2(msg: Any, where: str) -> Any:
     from types import SimpleNamespace
 
     audio_stamped_samples(msg, where)  # its format known
-    return SimpleNamespace(sample_rate=int(msg.audio.info.rate),
-                           channels=int(msg.audio.info.channels), sample_format="S16LE",
-                           coding_format="wave")
+    return SimpleNamespace(
+        sample_rate=int(msg.audio.info.rate),
+        channels=int(msg.audio.info.channels),
+        sample_format="S16LE",
+        coding_format="wave",
+    )
 
 
-def _faces_of(plan: BagPlan, boxes: dict[str, tuple[array, array]],
-              frame_ids: dict[str, str]) -> None:
+def _faces_of(
+    plan: BagPlan, boxes: dict[str, tuple[array, array]], frame_ids: dict[str, str]
+) -> None:
     """The ROS4HRI face tracks, numbered in the order they were first seen, on the camera
     whose frames share their frame_id (else the robot's eye camera)."""
-    tracks = [(ts, bs, FACE_TOPIC.match(topic).group(1), topic)  # type: ignore[union-attr]
-              for topic, (ts, bs) in boxes.items() if ts]
+    tracks = [
+        (ts, bs, FACE_TOPIC.match(topic).group(1), topic)  # type: ignore[union-attr]
+        for topic, (ts, bs) in boxes.items()
+        if ts
+    ]
     if not tracks or not plan.cameras:
         return
     tracks.sort(key=lambda x: min(x[0]))
     for k, (ts, bs, face_id, _) in enumerate(tracks, start=1):
         t = np.frombuffer(ts, np.int64)
         order = np.argsort(t, kind="stable")
-        plan.faces.append(FaceTrack(face_id, k, t[order],
-                                    np.frombuffer(bs, np.float64).reshape(-1, 5)[order]))
+        plan.faces.append(
+            FaceTrack(face_id, k, t[order], np.frombuffer(bs, np.float64).reshape(-1, 5)[order])
+        )
     roi_frame = frame_ids.get(tracks[0][3], "")
-    by_frame = [c for c, cam in plan.cameras.items() if roi_frame and
-                frame_ids.get(c) == roi_frame]
+    by_frame = [c for c, cam in plan.cameras.items() if roi_frame and frame_ids.get(c) == roi_frame]
     if by_frame:
         plan.faces_camera, why = by_frame[0], f"their frame_id '{roi_frame}' is its images'"
     else:
         plan.faces_camera = CAMERA_EYE if CAMERA_EYE in plan.cameras else next(iter(plan.cameras))
-        why = "ROS4HRI runs on the robot's camera" if plan.faces_camera == CAMERA_EYE \
+        why = (
+            "ROS4HRI runs on the robot's camera"
+            if plan.faces_camera == CAMERA_EYE
             else "the bag's one camera"
-    plan.notes.append(f"faces: {len(plan.faces)} ROS4HRI faces (/humans/faces/<id>/roi) on the "
-                      f"{plan.faces_camera} camera ({why}); face id -> track "
-                      + ", ".join(f"{f.face_id} #{f.track}" for f in plan.faces))
+        )
+    plan.notes.append(
+        f"faces: {len(plan.faces)} ROS4HRI faces (/humans/faces/<id>/roi) on the "
+        f"{plan.faces_camera} camera ({why}); face id -> track "
+        + ", ".join(f"{f.face_id} #{f.track}" for f in plan.faces)
+    )
 
 
 @dataclass(frozen=True)
@@ -545,9 +638,17 @@ class BagFaces:
             x0, y0, x1, y1, c = (min(1.0, max(0.0, v)) if v == v else 0.0 for v in box)
             if x1 <= x0 or y1 <= y0:
                 continue
-            out.append(FaceBox(f.track, self.resolve(f.face_id), x0 * self.width,
-                               y0 * self.height, (x1 - x0) * self.width,
-                               (y1 - y0) * self.height, c))
+            out.append(
+                FaceBox(
+                    f.track,
+                    self.resolve(f.face_id),
+                    x0 * self.width,
+                    y0 * self.height,
+                    (x1 - x0) * self.width,
+                    (y1 - y0) * self.height,
+                    c,
+                )
+            )
         return out[:MAX_FACES]
 
 
@@ -577,9 +678,12 @@ def import_line(path: Path, topics: list[BagTopic], kind: str = "") -> str:
 def bag_report(path: Path) -> dict[str, Any]:
     """What ``mhri-replay info`` says of a bag: its kind, span, topics and import line."""
     kind, start, end, topics = read_topics(path)
-    return {"path": str(path), "kind": kind, "start_ns": start,
-            "duration_s": round((end - start) / 1e9, 3) if end > start else 0.0,
-            "messages": sum(t.count for t in topics),
-            "topics": [{"topic": t.topic, "type": t.msgtype, "count": t.count}
-                       for t in topics],
-            "import": import_line(path, topics, kind)}
+    return {
+        "path": str(path),
+        "kind": kind,
+        "start_ns": start,
+        "duration_s": round((end - start) / 1e9, 3) if end > start else 0.0,
+        "messages": sum(t.count for t in topics),
+        "topics": [{"topic": t.topic, "type": t.msgtype, "count": t.count} for t in topics],
+        "import": import_line(path, topics, kind),
+    }

@@ -27,23 +27,21 @@ from mhri_replay.core.limits import (
 _BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 
-
-
 # The ROS4HRI and audio_common definitions, for a bag that stores no definitions (a
 # ROS 2 SQLite3 bag before Iron): fields as in ros4hri/hri_msgs (BSD) and
 # ros-drivers/audio_common (BSD).
 EXTRA_MSGS = {
     "hri_msgs/msg/LiveSpeech": "std_msgs/Header header\nstring incremental\nstring final\n"
-                               "float64 confidence\nstring language\n",
+    "float64 confidence\nstring language\n",
     "hri_msgs/msg/NormalizedRegionOfInterest2D": "std_msgs/Header header\nfloat32 xmin\n"
-                                                 "float32 ymin\nfloat32 xmax\nfloat32 ymax\n"
-                                                 "float32 c\n",
+    "float32 ymin\nfloat32 xmax\nfloat32 ymax\n"
+    "float32 c\n",
     "audio_common_msgs/msg/AudioData": "uint8[] data\n",
     "audio_common_msgs/msg/AudioDataStamped": "std_msgs/Header header\n"
-                                              "audio_common_msgs/AudioData audio\n",
+    "audio_common_msgs/AudioData audio\n",
     "audio_common_msgs/msg/AudioInfo": "uint8 channels\nuint32 sample_rate\n"
-                                       "string sample_format\nuint32 bitrate\n"
-                                       "string coding_format\n",
+    "string sample_format\nuint32 bitrate\n"
+    "string coding_format\n",
 }
 
 
@@ -71,13 +69,16 @@ def storage_files(path: Path) -> list[Path]:
     """The files a bag reads, each checked (a regular file, at most MAX_MEDIA_BYTES)
     before rosbags opens any: a folder's are the ones its metadata names."""
     if not path.exists():
-        raise InputError("no such bag", str(path), "give a rosbag2 folder, a .mcap, a .db3 or "
-                         "a ROS 1 .bag")
+        raise InputError(
+            "no such bag", str(path), "give a rosbag2 folder, a .mcap, a .db3 or a ROS 1 .bag"
+        )
     if not path.is_dir():
         if path.suffix not in _BAG_SUFFIXES:
-            raise InputError(f"'{path.suffix}' is not a bag's suffix", str(path),
-                             "give a rosbag2 folder (with metadata.yaml), a .mcap, a .db3 or "
-                             "a ROS 1 .bag")
+            raise InputError(
+                f"'{path.suffix}' is not a bag's suffix",
+                str(path),
+                "give a rosbag2 folder (with metadata.yaml), a .mcap, a .db3 or a ROS 1 .bag",
+            )
         check_input(path, "bag", MAX_MEDIA_BYTES)
         if path.suffix == ".mcap":
             check_mcap_chunks(path)
@@ -86,9 +87,11 @@ def storage_files(path: Path) -> list[Path]:
         return [path]
     meta = path / "metadata.yaml"
     if not meta.is_file():
-        raise InputError("the folder has no metadata.yaml", str(path),
-                         "give the folder `ros2 bag record` wrote, or one of its .mcap / .db3 "
-                         "files")
+        raise InputError(
+            "the folder has no metadata.yaml",
+            str(path),
+            "give the folder `ros2 bag record` wrote, or one of its .mcap / .db3 files",
+        )
     from ruamel.yaml import YAML, YAMLError
 
     from mhri_replay.core.files import read_input
@@ -100,13 +103,18 @@ def storage_files(path: Path) -> list[Path]:
         names = doc["rosbag2_bagfile_information"]["relative_file_paths"]
         files = [path / Path(str(n)).name for n in names]
     except (YAMLError, KeyError, TypeError, ValueError) as e:
-        raise InputError(f"the metadata does not parse as rosbag2's ({type(e).__name__})",
-                         str(meta), "rewrite it with `ros2 bag reindex`") from None
+        raise InputError(
+            f"the metadata does not parse as rosbag2's ({type(e).__name__})",
+            str(meta),
+            "rewrite it with `ros2 bag reindex`",
+        ) from None
     missing = [f.name for f in files if not f.is_file()]
     if missing:
-        raise InputError(f"the metadata names files that are not there: {', '.join(missing)}",
-                         str(meta), "copy the whole bag folder, or run `ros2 bag reindex` on "
-                         "what is left")
+        raise InputError(
+            f"the metadata names files that are not there: {', '.join(missing)}",
+            str(meta),
+            "copy the whole bag folder, or run `ros2 bag reindex` on what is left",
+        )
     for f in files:
         check_input(f, "bag file", MAX_MEDIA_BYTES)
         if f.suffix == ".mcap":
@@ -140,11 +148,14 @@ def check_mcap_chunks(path: Path) -> None:
             if opcode == OP_CHUNK and length >= CHUNK_HEAD.size:
                 size = CHUNK_HEAD.unpack(f.read(CHUNK_HEAD.size))[2]
                 if size > MAX_CHUNK_BYTES:
-                    raise InputError(f"a chunk at byte {pos} claims {size:,} bytes "
-                                     f"uncompressed, over the {MAX_CHUNK_BYTES:,} byte limit",
-                                     str(path), "the file is damaged, or written with chunks "
-                                     "larger than a reader holds: rewrite it with `ros2 bag "
-                                     "convert`")
+                    raise InputError(
+                        f"a chunk at byte {pos} claims {size:,} bytes "
+                        f"uncompressed, over the {MAX_CHUNK_BYTES:,} byte limit",
+                        str(path),
+                        "the file is damaged, or written with chunks "
+                        "larger than a reader holds: rewrite it with `ros2 bag "
+                        "convert`",
+                    )
             pos += RECORD_HEAD + length
 
 
@@ -165,17 +176,19 @@ def check_ros1_chunks(path: Path) -> None:
             header = f.read(n)
             fields, k = {}, 0
             while k + 4 <= len(header):
-                m = int.from_bytes(header[k:k + 4], "little")
-                name, _, value = header[k + 4:k + 4 + m].partition(b"=")
+                m = int.from_bytes(header[k : k + 4], "little")
+                name, _, value = header[k + 4 : k + 4 + m].partition(b"=")
                 fields[name] = value
                 k += 4 + m
             if fields.get(b"op") == b"\x05" and len(fields.get(b"size", b"")) == 4:
                 size = int.from_bytes(fields[b"size"], "little")
                 if size > MAX_CHUNK_BYTES:
-                    raise InputError(f"a chunk at byte {pos} claims {size:,} bytes "
-                                     f"uncompressed, over the {MAX_CHUNK_BYTES:,} byte limit",
-                                     str(path), "the file is damaged: `rosbag check` and "
-                                     "`rosbag reindex` tell and mend")
+                    raise InputError(
+                        f"a chunk at byte {pos} claims {size:,} bytes "
+                        f"uncompressed, over the {MAX_CHUNK_BYTES:,} byte limit",
+                        str(path),
+                        "the file is damaged: `rosbag check` and `rosbag reindex` tell and mend",
+                    )
             data = int.from_bytes(f.read(4), "little")
             pos = f.seek(pos + 4 + n + 4 + data)
 
@@ -191,9 +204,22 @@ def _reader_errors() -> tuple[type[BaseException], ...]:
     from rosbags.serde import SerdeError
     from rosbags.typesys import TypesysError
 
-    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError, apsw.Error,
-            struct.error, EOFError, UnicodeDecodeError, ValueError, KeyError, IndexError,
-            AssertionError, OSError)
+    return (
+        AnyReaderError,
+        Reader1Error,
+        Reader2Error,
+        SerdeError,
+        TypesysError,
+        apsw.Error,
+        struct.error,
+        EOFError,
+        UnicodeDecodeError,
+        ValueError,
+        KeyError,
+        IndexError,
+        AssertionError,
+        OSError,
+    )
 
 
 class BagReader:
@@ -225,10 +251,13 @@ class BagReader:
     def error(self, e: BaseException, topic: str | None = None) -> InputError:
         what = str(e).strip() or type(e).__name__
         where = f"{self.path}: {topic}" if topic else str(self.path)
-        return InputError(f"the bag cannot be read ({what[:300]})", where,
-                          "the file is cut off, damaged or not a ROS bag: `ros2 bag info` "
-                          "(ROS 1: `rosbag info`) says which; `ros2 bag reindex` (`rosbag "
-                          "reindex`) rebuilds a lost index")
+        return InputError(
+            f"the bag cannot be read ({what[:300]})",
+            where,
+            "the file is cut off, damaged or not a ROS bag: `ros2 bag info` "
+            "(ROS 1: `rosbag info`) says which; `ros2 bag reindex` (`rosbag "
+            "reindex`) rebuilds a lost index",
+        )
 
     @property
     def connections(self) -> list[Any]:
@@ -287,8 +316,11 @@ class BagTopic:
 
 def bag_kind(path: Path, files: list[Path]) -> str:
     suffix = files[0].suffix if files else path.suffix
-    return {".bag": "ROS 1 bag", ".db3": "ROS 2 bag (SQLite3 storage)",
-            ".mcap": "ROS 2 bag (MCAP storage)"}.get(suffix, "ROS bag")
+    return {
+        ".bag": "ROS 1 bag",
+        ".db3": "ROS 2 bag (SQLite3 storage)",
+        ".mcap": "ROS 2 bag (MCAP storage)",
+    }.get(suffix, "ROS bag")
 
 
 def read_topics(path: Path) -> tuple[str, int, int, list[BagTopic]]:

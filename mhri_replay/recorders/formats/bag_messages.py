@@ -53,17 +53,30 @@ AUDIO_STAMPED_V2 = "audio_common_msgs/AudioStamped"
 AUDIO_TYPES = (AUDIO_DATA, AUDIO_STAMPED, AUDIO_STAMPED_V2)
 
 
-PA_FORMATS = {1: "float32_data", 2: "int32_data", 8: "int16_data", 16: "int8_data",
-              32: "uint8_data"}  # paFloat32, paInt32, paInt16, paInt8, paUInt8
+PA_FORMATS = {
+    1: "float32_data",
+    2: "int32_data",
+    8: "int16_data",
+    16: "int8_data",
+    32: "uint8_data",
+}  # paFloat32, paInt32, paInt16, paInt8, paUInt8
 
 
 SPEECH_TYPES = (LIVE_SPEECH, STRING)
 
 
 # sensor_msgs/Image encodings read: (channels, bytes a channel, OpenCV's order)
-RAW_ENCODINGS = {"rgb8": (3, 1, "rgb"), "bgr8": (3, 1, "bgr"), "rgba8": (4, 1, "rgba"),
-                 "bgra8": (4, 1, "bgra"), "mono8": (1, 1, "mono"), "8UC1": (1, 1, "mono"),
-                 "8UC3": (3, 1, "bgr"), "mono16": (1, 2, "mono"), "16UC1": (1, 2, "mono")}
+RAW_ENCODINGS = {
+    "rgb8": (3, 1, "rgb"),
+    "bgr8": (3, 1, "bgr"),
+    "rgba8": (4, 1, "rgba"),
+    "bgra8": (4, 1, "bgra"),
+    "mono8": (1, 1, "mono"),
+    "8UC1": (1, 1, "mono"),
+    "8UC3": (3, 1, "bgr"),
+    "mono16": (1, 2, "mono"),
+    "16UC1": (1, 2, "mono"),
+}
 
 
 def stamp_ns(msg: Any, received_ns: int) -> int:
@@ -77,38 +90,54 @@ def stamp_ns(msg: Any, received_ns: int) -> int:
 
 
 def image_kind(msgtype: str, msg: Any, where: str) -> str:
-    """"jpeg", "png" or a RAW_ENCODINGS key; an unknown encoding is refused."""
+    """ "jpeg", "png" or a RAW_ENCODINGS key; an unknown encoding is refused."""
     if msgtype == RAW_IMAGE:
         if msg.encoding not in RAW_ENCODINGS:
-            raise InputError(f"unknown image encoding '{msg.encoding}'", where,
-                             f"sensor_msgs/Image encodings read: {', '.join(RAW_ENCODINGS)}; "
-                             "or record the camera's compressed topic")
+            raise InputError(
+                f"unknown image encoding '{msg.encoding}'",
+                where,
+                f"sensor_msgs/Image encodings read: {', '.join(RAW_ENCODINGS)}; "
+                "or record the camera's compressed topic",
+            )
         return msg.encoding
     fmt = str(msg.format).lower()
     data = bytes(msg.data[:8])
     if "compresseddepth" in fmt:
-        raise InputError(f"unknown image encoding '{msg.format}' (a depth image)", where,
-                         "give a colour camera's topic: sensor_msgs/CompressedImage JPEG or "
-                         "PNG, or sensor_msgs/Image")
+        raise InputError(
+            f"unknown image encoding '{msg.format}' (a depth image)",
+            where,
+            "give a colour camera's topic: sensor_msgs/CompressedImage JPEG or "
+            "PNG, or sensor_msgs/Image",
+        )
     if "jpeg" in fmt or "jpg" in fmt or (not fmt and data[:2] == b"\xff\xd8"):
         return "jpeg"
     if "png" in fmt or (not fmt and data[:4] == b"\x89PNG"):
         return "png"
-    raise InputError(f"unknown image encoding '{msg.format}'", where,
-                     "sensor_msgs/CompressedImage is read as JPEG or PNG; re-record with "
-                     "image_transport's compressed (not theora or h264) plugin")
+    raise InputError(
+        f"unknown image encoding '{msg.format}'",
+        where,
+        "sensor_msgs/CompressedImage is read as JPEG or PNG; re-record with "
+        "image_transport's compressed (not theora or h264) plugin",
+    )
 
 
 def raw_size(msg: Any, where: str) -> tuple[int, int]:
     """A raw image's stated size, checked against the bytes it carries."""
     w, h, step = int(msg.width), int(msg.height), int(msg.step)
     if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
-        raise InputError(f"an image of {w}x{h} pixels, over the limit of {MAX_IMAGE_SIDE} a "
-                         "side (or empty)", where, "see docs/log-format.md, 'Limits'")
+        raise InputError(
+            f"an image of {w}x{h} pixels, over the limit of {MAX_IMAGE_SIDE} a side (or empty)",
+            where,
+            "see docs/log-format.md, 'Limits'",
+        )
     channels, width, _ = RAW_ENCODINGS[msg.encoding]
     if step < w * channels * width or len(msg.data) < step * h:
-        raise InputError(f"a {w}x{h} {msg.encoding} image of {len(msg.data)} bytes (step {step})"
-                         ": fewer than its size needs", where, "the message is damaged")
+        raise InputError(
+            f"a {w}x{h} {msg.encoding} image of {len(msg.data)} bytes (step {step})"
+            ": fewer than its size needs",
+            where,
+            "the message is damaged",
+        )
     return w, h
 
 
@@ -123,20 +152,29 @@ def jpeg_of(kind: str, msg: Any, size: tuple[int, int] | None, quality: int) -> 
     if kind in ("jpeg", "png"):
         image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
         if image is None:
-            raise InputError(f"a {kind} frame that OpenCV cannot decode", "bag",
-                             "the message is damaged")
+            raise InputError(
+                f"a {kind} frame that OpenCV cannot decode", "bag", "the message is damaged"
+            )
     else:
         channels, width, order = RAW_ENCODINGS[kind]
-        dtype = np.dtype(">u2" if width == 2 and msg.is_bigendian else "<u2") if width == 2 \
+        dtype = (
+            np.dtype(">u2" if width == 2 and msg.is_bigendian else "<u2")
+            if width == 2
             else np.dtype(np.uint8)
-        rows = np.frombuffer(msg.data, np.uint8)[:msg.step * msg.height].reshape(msg.height,
-                                                                                  msg.step)
-        px = rows[:, :msg.width * channels * width].copy().view(dtype)
+        )
+        rows = np.frombuffer(msg.data, np.uint8)[: msg.step * msg.height].reshape(
+            msg.height, msg.step
+        )
+        px = rows[:, : msg.width * channels * width].copy().view(dtype)
         image = px.reshape(msg.height, msg.width, channels)
         if width == 2:
             image = (image >> 8).astype(np.uint8)
-        conv = {"rgb": cv2.COLOR_RGB2BGR, "rgba": cv2.COLOR_RGBA2BGR, "bgra": cv2.COLOR_BGRA2BGR,
-                "mono": cv2.COLOR_GRAY2BGR}.get(order)
+        conv = {
+            "rgb": cv2.COLOR_RGB2BGR,
+            "rgba": cv2.COLOR_RGBA2BGR,
+            "bgra": cv2.COLOR_BGRA2BGR,
+            "mono": cv2.COLOR_GRAY2BGR,
+        }.get(order)
         image = cv2.cvtColor(image, conv) if conv is not None else image
     if size is not None and (image.shape[1], image.shape[0]) != size:
         image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
@@ -161,9 +199,11 @@ def audio_stamped_samples(msg: Any, where: str) -> Any:
     """An AudioStamped message's samples: the array its format names, bounded."""
     fmt = int(msg.audio.info.format)
     if fmt not in PA_FORMATS:
-        raise InputError(f"audio format {fmt} (PyAudio's constants) is not read", where,
-                         "record paInt16 (8), paFloat32 (1), paInt32 (2), paInt8 (16) or "
-                         "paUInt8 (32)")
+        raise InputError(
+            f"audio format {fmt} (PyAudio's constants) is not read",
+            where,
+            "record paInt16 (8), paFloat32 (1), paInt32 (2), paInt8 (16) or paUInt8 (32)",
+        )
     data = getattr(msg.audio.audio_data, PA_FORMATS[fmt])
     check_block(len(data) * data.itemsize, 1, where)
     return data
@@ -189,8 +229,14 @@ def pcm_s16(msgtype: str, msg: Any, where: str) -> bytes:
 
 def check_block(n: int, frame: int, where: str) -> None:
     if n > MAX_AUDIO_BLOCK_BYTES:
-        raise InputError(f"an audio block of {n:,} bytes, over the {MAX_AUDIO_BLOCK_BYTES:,} "
-                         "byte limit", where, "see docs/log-format.md, 'Limits'")
+        raise InputError(
+            f"an audio block of {n:,} bytes, over the {MAX_AUDIO_BLOCK_BYTES:,} byte limit",
+            where,
+            "see docs/log-format.md, 'Limits'",
+        )
     if n % frame:
-        raise InputError(f"an audio block of {n} bytes is not whole 16-bit frames of the "
-                         "AudioInfo's channels", where, "check the audio topic's AudioInfo")
+        raise InputError(
+            f"an audio block of {n} bytes is not whole 16-bit frames of the AudioInfo's channels",
+            where,
+            "check the audio topic's AudioInfo",
+        )

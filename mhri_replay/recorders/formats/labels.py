@@ -38,8 +38,14 @@ class Candidate:
     bad: bool = False
 
 
-def check_utterances(cands: list[Candidate], roster: Roster, span: tuple[int, int], t0: int,
-                      problems: Problems, outside_hint: str = "check the offsets") -> None:
+def check_utterances(
+    cands: list[Candidate],
+    roster: Roster,
+    span: tuple[int, int],
+    t0: int,
+    problems: Problems,
+    outside_hint: str = "check the offsets",
+) -> None:
     """Speakers resolved, times checked against the session and the video's ``span``;
     a candidate at fault is marked bad. ``outside_hint``: what to do about an utterance
     outside the video (a dialogue's times are assumed: its turn and gap lengths)."""
@@ -50,8 +56,11 @@ def check_utterances(cands: list[Candidate], roster: Roster, span: tuple[int, in
         if c.seg.speaker is not None:
             c.speaker = roster.resolve(c.seg.speaker)
             if c.speaker is None and c.seg.speaker != UNKNOWN_SPEAKER:
-                problems.add(c.seg.where, f"unknown participant '{c.seg.speaker}' (the list "
-                             f"has {', '.join(roster.labels())}); add it or an alias")
+                problems.add(
+                    c.seg.where,
+                    f"unknown participant '{c.seg.speaker}' (the list "
+                    f"has {', '.join(roster.labels())}); add it or an alias",
+                )
                 c.bad = True
         if c.end_ns < c.start_ns:
             problems.add(c.seg.where, f"times are reversed: ends before it starts ({rel})")
@@ -60,20 +69,30 @@ def check_utterances(cands: list[Candidate], roster: Roster, span: tuple[int, in
             problems.add(c.seg.where, f"starts before the session ({rel}); check the offsets")
             c.bad = True
         elif c.start_ns < lo - RECORDING_SLACK_NS or c.end_ns > hi + RECORDING_SLACK_NS:
-            problems.add(c.seg.where, f"utterance ({rel}) lies outside the video "
-                         f"({(lo - t0) / 1e9:.2f}-{(hi - t0) / 1e9:.2f} s); {outside_hint}")
+            problems.add(
+                c.seg.where,
+                f"utterance ({rel}) lies outside the video "
+                f"({(lo - t0) / 1e9:.2f}-{(hi - t0) / 1e9:.2f} s); {outside_hint}",
+            )
             c.bad = True
         if c.speaker is not None and not c.bad:
             prev = last_of.get(c.speaker)
             if prev is not None and c.start_ns < prev.end_ns:
-                problems.add(c.seg.where, f"overlaps the previous utterance of '{c.speaker}' "
-                             f"at {prev.seg.where} ({rel})")
+                problems.add(
+                    c.seg.where,
+                    f"overlaps the previous utterance of '{c.speaker}' at {prev.seg.where} ({rel})",
+                )
             if prev is None or c.end_ns > prev.end_ns:
                 last_of[c.speaker] = c
 
 
-def link_annotations(cands: list[Candidate], records: list[AnnRecord], roster: Roster, off_ns: int,
-          problems: Problems) -> dict[int, AnnRecord]:
+def link_annotations(
+    cands: list[Candidate],
+    records: list[AnnRecord],
+    roster: Roster,
+    off_ns: int,
+    problems: Problems,
+) -> dict[int, AnnRecord]:
     """Candidate position -> its annotation row: by origin, else index, else overlap."""
     linked: dict[int, AnnRecord] = {}
     by_origin = {id(c.origin): k for k, c in enumerate(cands) if c.origin is not None}
@@ -83,26 +102,33 @@ def link_annotations(cands: list[Candidate], records: list[AnnRecord], roster: R
         k = by_origin.get(id(r))
         if k is None and r.index is not None:
             if not 1 <= r.index <= len(cands):
-                problems.add(r.where, f"index {r.index} is not an utterance of the transcript "
-                             f"(it has {len(cands)})")
+                problems.add(
+                    r.where,
+                    f"index {r.index} is not an utterance of the transcript (it has {len(cands)})",
+                )
                 continue
             k = r.index - 1
         elif k is None and r.start_s is not None:
             who = roster.resolve(r.speaker or "")
             a, b = off_ns + round(r.start_s * 1e9), off_ns + round(r.end_s * 1e9)
-            overlaps = [(min(c.end_ns, b) - max(c.start_ns, a), j)
-                        for j, c in enumerate(cands) if c.speaker == who]
+            overlaps = [
+                (min(c.end_ns, b) - max(c.start_ns, a), j)
+                for j, c in enumerate(cands)
+                if c.speaker == who
+            ]
             best = max(overlaps, default=(0.0, None))
             if best[1] is None or best[0] <= 0:
-                problems.add(r.where, "annotation overlaps no utterance of its speaker in the "
-                             "transcript")
+                problems.add(
+                    r.where, "annotation overlaps no utterance of its speaker in the transcript"
+                )
                 continue
             k = best[1]
         if k is None:
             continue
         if k in linked:
-            problems.add(r.where, f"utterance {k + 1} is annotated again (first at "
-                         f"{linked[k].where})")
+            problems.add(
+                r.where, f"utterance {k + 1} is annotated again (first at {linked[k].where})"
+            )
             continue
         linked[k] = r
     return linked
@@ -122,20 +148,32 @@ def next_turn_records(cands: list[Candidate], roster: Roster) -> list[AnnRecord]
         if c.bad or c.speaker is None:
             continue
         following = cands[pos + 1] if pos + 1 < len(cands) else None
-        if following is not None and following.speaker is None and \
-                c.speaker in roster.humans:
+        if following is not None and following.speaker is None and c.speaker in roster.humans:
             continue  # who spoke next is not known: nor is the response
-        answered = c.speaker in roster.humans and following is not None and \
-            following.speaker in robots
-        out.append(AnnRecord(c.seg.where, pos + 1, None, None, c.seg.speaker, None, (), None,
-                             None, (c.speaker,) if answered else (),
-                             {"derived": "respond from the next turn",
-                              "unannotated": ["listeners"]}))
+        answered = (
+            c.speaker in roster.humans and following is not None and following.speaker in robots
+        )
+        out.append(
+            AnnRecord(
+                c.seg.where,
+                pos + 1,
+                None,
+                None,
+                c.seg.speaker,
+                None,
+                (),
+                None,
+                None,
+                (c.speaker,) if answered else (),
+                {"derived": "respond from the next turn", "unannotated": ["listeners"]},
+            )
+        )
     return out
 
 
-def make_annotation(c: Candidate, uid: str, r: AnnRecord, roster: Roster,
-                problems: Problems) -> Annotation | None:
+def make_annotation(
+    c: Candidate, uid: str, r: AnnRecord, roster: Roster, problems: Problems
+) -> Annotation | None:
     ok = True
 
     def ids(labels: tuple[str, ...], role: str) -> tuple[str, ...]:
@@ -144,8 +182,11 @@ def make_annotation(c: Candidate, uid: str, r: AnnRecord, roster: Roster,
         for lb in labels:
             pid = roster.resolve(lb)
             if pid is None:
-                problems.add(r.where, f"{role} '{lb}' is not a participant "
-                             f"(the list has {', '.join(roster.labels())})")
+                problems.add(
+                    r.where,
+                    f"{role} '{lb}' is not a participant "
+                    f"(the list has {', '.join(roster.labels())})",
+                )
                 ok = False
             elif pid not in out:
                 out.append(pid)
@@ -156,17 +197,27 @@ def make_annotation(c: Candidate, uid: str, r: AnnRecord, roster: Roster,
         problems.add(r.where, f"speaker '{r.speaker}' is not a participant")
         return None
     if speaker != c.speaker or speaker is None:
-        problems.add(r.where, f"speaker '{r.speaker}' differs from the transcript's "
-                     f"'{c.seg.speaker}' at {c.seg.where}")
+        problems.add(
+            r.where,
+            f"speaker '{r.speaker}' differs from the transcript's "
+            f"'{c.seg.speaker}' at {c.seg.where}",
+        )
         return None
-    if r.text is not None and " ".join(r.text.split()).casefold() != \
-            " ".join(c.seg.text.split()).casefold():
-        problems.add(r.where, f"content '{r.text}' differs from the transcript's "
-                     f"'{c.seg.text}' at {c.seg.where}")
+    if (
+        r.text is not None
+        and " ".join(r.text.split()).casefold() != " ".join(c.seg.text.split()).casefold()
+    ):
+        problems.add(
+            r.where,
+            f"content '{r.text}' differs from the transcript's '{c.seg.text}' at {c.seg.where}",
+        )
         ok = False
     listeners = ids(r.listeners, "listener")
-    gaze = GAZE_NONE if r.gaze in (None, GAZE_NONE) else (ids((r.gaze,), "gaze target") or
-                                                          (GAZE_NONE,))[0]
+    gaze = (
+        GAZE_NONE
+        if r.gaze in (None, GAZE_NONE)
+        else (ids((r.gaze,), "gaze target") or (GAZE_NONE,))[0]
+    )
     respond_to = ids(r.respond_to or (), "respond")
     for pid in respond_to:
         if pid not in roster.humans:
@@ -175,12 +226,16 @@ def make_annotation(c: Candidate, uid: str, r: AnnRecord, roster: Roster,
     if not ok:
         return None
     robot = any(p.id == speaker and p.role == ROLE_ROBOT for p in roster.participants)
-    category = None if robot else r.gaze_category or (
-        gaze_category(gaze, listeners) if r.gaze is not None else None)
+    category = (
+        None
+        if robot
+        else r.gaze_category or (gaze_category(gaze, listeners) if r.gaze is not None else None)
+    )
     extra = dict(r.extra)
-    unannotated = [*r.extra.get("unannotated", ()),
-                   *(f for f, v in (("gaze", r.gaze), ("respond", r.respond_to)) if v is None)]
+    unannotated = [
+        *r.extra.get("unannotated", ()),
+        *(f for f, v in (("gaze", r.gaze), ("respond", r.respond_to)) if v is None),
+    ]
     if unannotated:
         extra["unannotated"] = unannotated
-    return Annotation(uid, speaker, listeners, gaze, category, bool(respond_to), respond_to,
-                      extra)
+    return Annotation(uid, speaker, listeners, gaze, category, bool(respond_to), respond_to, extra)

@@ -89,8 +89,11 @@ def _csv_rows(path: Path, text: str, problems: Problems) -> list[tuple[str, dict
         return None
     missing = [c for c in ("id", "role") if c not in header]
     if missing:
-        problems.add(f"{path}:1", f"missing column{'s' * (len(missing) > 1)} "
-                     f"{', '.join(missing)} (columns: id, role, name, aliases)")
+        problems.add(
+            f"{path}:1",
+            f"missing column{'s' * (len(missing) > 1)} "
+            f"{', '.join(missing)} (columns: id, role, name, aliases)",
+        )
         return None
     reader.fieldnames = header
     rows = []
@@ -107,34 +110,42 @@ def _participant(where: str, d: dict, problems: Problems) -> tuple[Participant, 
     """One row as a participant and its aliases, each field checked; None if one is wrong."""
     pid, role = str(d.get("id", "")).strip(), str(d.get("role", "")).strip().lower()
     if not ID_PATTERN.match(pid):
-        problems.add(where, f"participant id '{pid}' must be 1-32 letters, digits, '_', '.' "
-                     "or '-'")
+        problems.add(where, f"participant id '{pid}' must be 1-32 letters, digits, '_', '.' or '-'")
         return None
     if pid == GAZE_NONE:
         problems.add(where, f"participant id '{GAZE_NONE}' is reserved for 'no gaze target'")
         return None
     if role not in (ROLE_HUMAN, ROLE_ROBOT):
-        problems.add(where, f"participant '{pid}' has role '{role}', expected "
-                     f"'{ROLE_HUMAN}' or '{ROLE_ROBOT}'")
+        problems.add(
+            where,
+            f"participant '{pid}' has role '{role}', expected '{ROLE_HUMAN}' or '{ROLE_ROBOT}'",
+        )
         return None
     try:
         position = tuple(float(v) for v in d.get("position", (0, 0, 0)))
-        if len(position) != 3 or not all(finite_in(v, -MAX_POSITION_M, MAX_POSITION_M)
-                                         for v in position):
+        if len(position) != 3 or not all(
+            finite_in(v, -MAX_POSITION_M, MAX_POSITION_M) for v in position
+        ):
             raise ValueError
     except (TypeError, ValueError):
-        problems.add(where, f"participant '{pid}' position must be three numbers (x, y, z), "
-                     f"metres within {MAX_POSITION_M:.0f} of the robot")
+        problems.add(
+            where,
+            f"participant '{pid}' position must be three numbers (x, y, z), "
+            f"metres within {MAX_POSITION_M:.0f} of the robot",
+        )
         return None
     name, extra = d.get("name") or pid, d.get("aliases", [])
-    if not isinstance(name, str) or not isinstance(extra, list) \
-            or not all(isinstance(a, str) for a in extra):
-        problems.add(where, f"participant '{pid}': name must be text and aliases a list of "
-                     "text")
+    if (
+        not isinstance(name, str)
+        or not isinstance(extra, list)
+        or not all(isinstance(a, str) for a in extra)
+    ):
+        problems.add(where, f"participant '{pid}': name must be text and aliases a list of text")
         return None
     if any(len(lb) > MAX_LABEL_CHARS for lb in (name, *extra)):
-        problems.add(where, f"participant '{pid}': a name or alias is over "
-                     f"{MAX_LABEL_CHARS} characters")
+        problems.add(
+            where, f"participant '{pid}': a name or alias is over {MAX_LABEL_CHARS} characters"
+        )
         return None
     return Participant(pid, role, name, position), extra  # type: ignore[arg-type]
 

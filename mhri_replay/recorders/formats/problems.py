@@ -41,8 +41,9 @@ class Problems:
         return bool(self._items)
 
 
-def read_input_text(path: Path, problems: Problems, what: str,
-                    encoding: str = "utf-8-sig") -> str | None:
+def read_input_text(
+    path: Path, problems: Problems, what: str, encoding: str = "utf-8-sig"
+) -> str | None:
     """The text of an input file read whole (a transcript, a participant list, a table),
     or None with the reason in ``problems``. The file is opened by ``core.files``: a FIFO,
     a device or a folder is refused, and a file past ``MAX_INPUT_FILE_BYTES`` is not
@@ -87,9 +88,12 @@ class InputProblems(InputError):
     def __init__(self, problems: Problems | list[Problem]):
         self.problems = sorted(problems, key=_file_line)
         n = len(self.problems)
-        super().__init__(f"{n} problem{'s' if n != 1 else ''} in the inputs; nothing was written",
-                         None, "fix them, or give --force to write the log without the "
-                         "utterances and annotations at fault")
+        super().__init__(
+            f"{n} problem{'s' if n != 1 else ''} in the inputs; nothing was written",
+            None,
+            "fix them, or give --force to write the log without the "
+            "utterances and annotations at fault",
+        )
 
     def format(self) -> str:
         return "\n".join([super().format(), *(f"  {p}" for p in self.problems)])

@@ -111,8 +111,9 @@ def split_speaker(text: str) -> tuple[str | None, str]:
     return None, plain
 
 
-def _cue_segments(path: Path, text: str, problems: Problems,
-                  cues: Iterable[tuple[Any, Any, str | None, str]]) -> list[Segment]:
+def _cue_segments(
+    path: Path, text: str, problems: Problems, cues: Iterable[tuple[Any, Any, str | None, str]]
+) -> list[Segment]:
     """The segments of subtitle cues (start, end, speaker, text), in file order; each is
     placed at its timing line (``-->``): cue k's line is the k-th."""
     lines = [i + 1 for i, line in enumerate(text.splitlines()) if "-->" in line]
@@ -132,7 +133,6 @@ def _read(path: Path, problems: Problems) -> str | None:
     return read_input_text(path, problems, "transcript")
 
 
-
 def read_vtt(path: Path, problems: Problems) -> list[Segment]:
     import io
 
@@ -146,10 +146,23 @@ def read_vtt(path: Path, problems: Problems) -> list[Segment]:
     except Exception as e:  # webvtt raises several error types on bad files
         problems.add(f"{path}:1", f"not a WebVTT file webvtt-py can read ({e})")
         return []
-    return _cue_segments(path, text, problems, (
-        (cap.start, cap.end, *((cap.voice.strip(), " ".join(cap.text.split())) if cap.voice
-                               else split_speaker(cap.raw_text)))
-        for cap in captions))
+    return _cue_segments(
+        path,
+        text,
+        problems,
+        (
+            (
+                cap.start,
+                cap.end,
+                *(
+                    (cap.voice.strip(), " ".join(cap.text.split()))
+                    if cap.voice
+                    else split_speaker(cap.raw_text)
+                ),
+            )
+            for cap in captions
+        ),
+    )
 
 
 def read_srt(path: Path, problems: Problems) -> list[Segment]:
@@ -161,12 +174,18 @@ def read_srt(path: Path, problems: Problems) -> list[Segment]:
     try:
         subs = list(srt.parse(text))
     except srt.SRTParseError as e:
-        line = text[:getattr(e, "actual_start", 0)].count("\n") + 1
+        line = text[: getattr(e, "actual_start", 0)].count("\n") + 1
         problems.add(f"{path}:{line}", f"not an SRT file the srt library can read ({e})")
         return []
-    return _cue_segments(path, text, problems, (
-        (sub.start.total_seconds(), sub.end.total_seconds(), *split_speaker(sub.content))
-        for sub in subs))
+    return _cue_segments(
+        path,
+        text,
+        problems,
+        (
+            (sub.start.total_seconds(), sub.end.total_seconds(), *split_speaker(sub.content))
+            for sub in subs
+        ),
+    )
 
 
 def read_rttm(path: Path, problems: Problems) -> list[Segment]:
@@ -198,8 +217,10 @@ def read_stm(path: Path, problems: Problems) -> list[Segment]:
             continue
         f = line.split(maxsplit=5)
         if len(f) < 5:
-            problems.add(f"{path}:{n}", f"STM line has {len(f)} fields, expected "
-                         "'file channel speaker start end text'")
+            problems.add(
+                f"{path}:{n}",
+                f"STM line has {len(f)} fields, expected 'file channel speaker start end text'",
+            )
             continue
         try:
             start, end = parse_time(f[3]), parse_time(f[4])
@@ -245,22 +266,35 @@ def read_whisper(path: Path, problems: Problems) -> list[Segment]:
         try:
             start, end = parse_time(s["start"]), parse_time(s["end"])
         except (KeyError, TypeError, ValueError):
-            problems.add(where, "segment needs numeric 'start' and 'end' (seconds, at most "
-                         f"{MAX_SESSION_S})")
+            problems.add(
+                where, f"segment needs numeric 'start' and 'end' (seconds, at most {MAX_SESSION_S})"
+            )
             continue
         lp = s.get("avg_logprob")
         # A log-probability is at most 0; anything above is clipped to a confidence of 1.
-        conf = math.exp(min(0.0, lp)) if isinstance(lp, int | float) and \
-            not isinstance(lp, bool) and math.isfinite(lp) else None
+        conf = (
+            math.exp(min(0.0, lp))
+            if isinstance(lp, int | float) and not isinstance(lp, bool) and math.isfinite(lp)
+            else None
+        )
         speaker = s.get("speaker")
-        out.append(Segment(where, start, end, str(speaker) if speaker is not None else None,
-                           str(s.get("text", "")).strip(), conf))
+        out.append(
+            Segment(
+                where,
+                start,
+                end,
+                str(speaker) if speaker is not None else None,
+                str(s.get("text", "")).strip(),
+                conf,
+            )
+        )
     return out
 
 
 def _word_times(w: dict) -> tuple[float, float]:
-    start = next((w[k] for k in ("startTime", "startOffset", "start_time", "start_offset")
-                  if k in w), 0)
+    start = next(
+        (w[k] for k in ("startTime", "startOffset", "start_time", "start_offset") if k in w), 0
+    )
     end = next(w[k] for k in ("endTime", "endOffset", "end_time", "end_offset") if k in w)
     return parse_time(start), parse_time(end)
 
@@ -272,8 +306,9 @@ def _word_speaker(w: dict) -> str | None:
     return None
 
 
-def _speaker_runs(words: list[tuple[str, float, float, str | None, str, float | None]]
-                  ) -> list[list[tuple[str, float, float, str | None, str, float | None]]]:
+def _speaker_runs(
+    words: list[tuple[str, float, float, str | None, str, float | None]],
+) -> list[list[tuple[str, float, float, str | None, str, float | None]]]:
     """Consecutive words of one speaker, split at pauses of GOOGLE_PAUSE_S or more."""
     runs: list[list] = []
     for w in words:
@@ -301,12 +336,22 @@ def read_google(path: Path, problems: Problems) -> list[Segment]:
     if not all(isinstance(r, dict) for r in results):
         problems.add(str(path), "every entry of 'results' must be a JSON object")
         return []
-    alts = [r["alternatives"][0] if isinstance(r.get("alternatives"), list)
-            and r["alternatives"] else {} for r in results]
-    if not all(isinstance(a, dict) and isinstance(a.get("words", []), list)
-               and all(isinstance(w, dict) for w in a.get("words", [])) for a in alts):
-        problems.add(str(path), "every result's first alternative must be an object whose "
-                     "'words' are objects")
+    alts = [
+        r["alternatives"][0]
+        if isinstance(r.get("alternatives"), list) and r["alternatives"]
+        else {}
+        for r in results
+    ]
+    if not all(
+        isinstance(a, dict)
+        and isinstance(a.get("words", []), list)
+        and all(isinstance(w, dict) for w in a.get("words", []))
+        for a in alts
+    ):
+        problems.add(
+            str(path),
+            "every result's first alternative must be an object whose 'words' are objects",
+        )
         return []
     # With diarization the last result carries every word with its speaker.
     diarized = [i for i, a in enumerate(alts) if any(_word_speaker(w) for w in a.get("words", []))]
@@ -320,24 +365,45 @@ def read_google(path: Path, problems: Problems) -> list[Segment]:
             except (StopIteration, TypeError, ValueError):
                 problems.add(where, "word needs 'startTime' and 'endTime' like \"1.400s\"")
                 continue
-            words.append((where, start, end, _word_speaker(w) if diarized else None,
-                          str(w.get("word", "")), confidence(w.get("confidence"))))
+            words.append(
+                (
+                    where,
+                    start,
+                    end,
+                    _word_speaker(w) if diarized else None,
+                    str(w.get("word", "")),
+                    confidence(w.get("confidence")),
+                )
+            )
         for run in _speaker_runs(words):
             confs = [c for *_, c in run if c is not None]
-            out.append(Segment(run[0][0], run[0][1], run[-1][2], run[0][3],
-                               " ".join(w[4] for w in run),
-                               sum(confs) / len(confs) if confs
-                               else confidence(alts[i].get("confidence"))))
+            out.append(
+                Segment(
+                    run[0][0],
+                    run[0][1],
+                    run[-1][2],
+                    run[0][3],
+                    " ".join(w[4] for w in run),
+                    sum(confs) / len(confs) if confs else confidence(alts[i].get("confidence")),
+                )
+            )
         if not words and alts[i].get("transcript") and "resultEndTime" in results[i]:
             # No word times: the result spans from the previous result's end to its own.
             try:
                 end = parse_time(results[i]["resultEndTime"])
             except (TypeError, ValueError):
-                problems.add(f"{path}: results[{i}]", "resultEndTime is not a time like \"4.5s\"")
+                problems.add(f"{path}: results[{i}]", 'resultEndTime is not a time like "4.5s"')
                 continue
-            out.append(Segment(f"{path}: results[{i}]", out[-1].end_s if out else 0.0, end, None,
-                               str(alts[i]["transcript"]).strip(),
-                               confidence(alts[i].get("confidence"))))
+            out.append(
+                Segment(
+                    f"{path}: results[{i}]",
+                    out[-1].end_s if out else 0.0,
+                    end,
+                    None,
+                    str(alts[i]["transcript"]).strip(),
+                    confidence(alts[i].get("confidence")),
+                )
+            )
     return out
 
 
@@ -353,8 +419,11 @@ def read_csv(path: Path, problems: Problems) -> list[Segment]:
         return []
     missing = [c for c in ("start", "end", "text") if c not in header]
     if missing:
-        problems.add(f"{path}:1", f"missing column{'s' * (len(missing) > 1)} {', '.join(missing)} "
-                     "(a transcript CSV has start, end, speaker, text)")
+        problems.add(
+            f"{path}:1",
+            f"missing column{'s' * (len(missing) > 1)} {', '.join(missing)} "
+            "(a transcript CSV has start, end, speaker, text)",
+        )
         return []
     reader.fieldnames = header
     out = []
@@ -386,12 +455,16 @@ class DialogueTiming:
     def __post_init__(self) -> None:
         for name, value, lo in (("turn", self.turn_s, 0.05), ("gap", self.gap_s, 0.0)):
             if not math.isfinite(value) or not lo <= value <= 600:
-                raise InputError(f"{name} length {value} s is out of range", f"--{name}-seconds",
-                                 f"give {lo:g} to 600 seconds")
+                raise InputError(
+                    f"{name} length {value} s is out of range",
+                    f"--{name}-seconds",
+                    f"give {lo:g} to 600 seconds",
+                )
 
 
-def read_dialogue(path: Path, problems: Problems,
-                  timing: DialogueTiming = DialogueTiming()) -> list[Segment]:
+def read_dialogue(
+    path: Path, problems: Problems, timing: DialogueTiming = DialogueTiming()
+) -> list[Segment]:
     """``Speaker: text`` a line, in order; blank lines and ``#`` comments skipped."""
     text = _read(path, problems)
     out: list[Segment] = []
@@ -402,12 +475,18 @@ def read_dialogue(path: Path, problems: Problems,
         m = _PREFIX.match(body)
         if m is None:
             # Where, not what: a file given by mistake (a key file) is not echoed.
-            problems.add(f"{path}:{n}", "the line is not a 'Speaker: text' turn (its text "
-                         "is not shown); a dialogue transcript has one turn a line")
+            problems.add(
+                f"{path}:{n}",
+                "the line is not a 'Speaker: text' turn (its text "
+                "is not shown); a dialogue transcript has one turn a line",
+            )
             continue
         start = len(out) * (timing.turn_s + timing.gap_s)
-        out.append(Segment(f"{path}:{n}", start, start + timing.turn_s, m.group(1).strip(),
-                           m.group(2).strip()))
+        out.append(
+            Segment(
+                f"{path}:{n}", start, start + timing.turn_s, m.group(1).strip(), m.group(2).strip()
+            )
+        )
     return out
 
 
@@ -424,22 +503,37 @@ def detect_format(path: Path, problems: Problems) -> str | None:
         if isinstance(data, dict) and "results" in data:
             return "google"
         if data is not None:
-            problems.add(str(path), "JSON is neither Whisper output ('segments') nor Google "
-                         "Speech-to-Text output ('results')")
+            problems.add(
+                str(path),
+                "JSON is neither Whisper output ('segments') nor Google "
+                "Speech-to-Text output ('results')",
+            )
         return None
-    problems.add(str(path), f"unknown transcript format '.{ext}' (known: .vtt, .srt, .rttm, "
-                 ".stm, .json, .csv, .txt); give --transcript-format")
+    problems.add(
+        str(path),
+        f"unknown transcript format '.{ext}' (known: .vtt, .srt, .rttm, "
+        ".stm, .json, .csv, .txt); give --transcript-format",
+    )
     return None
 
 
 READERS: dict[str, Callable[[Path, Problems], list[Segment]]] = {
-    "vtt": read_vtt, "srt": read_srt, "rttm": read_rttm, "stm": read_stm,
-    "whisper": read_whisper, "google": read_google, "csv": read_csv,
+    "vtt": read_vtt,
+    "srt": read_srt,
+    "rttm": read_rttm,
+    "stm": read_stm,
+    "whisper": read_whisper,
+    "google": read_google,
+    "csv": read_csv,
 }
 
 
-def read_transcript(path: Path, problems: Problems, fmt: str | None = None,
-                    timing: DialogueTiming = DialogueTiming()) -> list[Segment]:
+def read_transcript(
+    path: Path,
+    problems: Problems,
+    fmt: str | None = None,
+    timing: DialogueTiming = DialogueTiming(),
+) -> list[Segment]:
     fmt = fmt or detect_format(path, problems)
     if fmt == "dialogue":
         return bounded(read_dialogue(path, problems, timing), problems)
@@ -452,26 +546,36 @@ def bounded(segs: list[Segment], problems: Problems) -> list[Segment]:
     out = []
     for s in segs:
         if s.end_s > MAX_SESSION_S:
-            problems.add(s.where, f"ends at {s.end_s:.0f} s, past the {MAX_SESSION_S} s a "
-                         "session may last")
+            problems.add(
+                s.where, f"ends at {s.end_s:.0f} s, past the {MAX_SESSION_S} s a session may last"
+            )
         elif len(s.text) > MAX_UTTERANCE_CHARS:
-            problems.add(s.where, f"the text has {len(s.text):,} characters, over the "
-                         f"{MAX_UTTERANCE_CHARS:,} of an utterance")
+            problems.add(
+                s.where,
+                f"the text has {len(s.text):,} characters, over the "
+                f"{MAX_UTTERANCE_CHARS:,} of an utterance",
+            )
         elif s.speaker is not None and len(s.speaker) > MAX_LABEL_CHARS:
-            problems.add(s.where, f"the speaker label has {len(s.speaker):,} characters, over "
-                         f"{MAX_LABEL_CHARS}")
+            problems.add(
+                s.where,
+                f"the speaker label has {len(s.speaker):,} characters, over {MAX_LABEL_CHARS}",
+            )
         else:
             out.append(s)
     if len(out) > MAX_UTTERANCES:
-        problems.add(out[MAX_UTTERANCES].where, f"more than {MAX_UTTERANCES:,} utterances: "
-                     "split the session")
+        problems.add(
+            out[MAX_UTTERANCES].where, f"more than {MAX_UTTERANCES:,} utterances: split the session"
+        )
         out = out[:MAX_UTTERANCES]
     return out
 
 
-def combine_turns_and_words(turns: list[Segment], words: list[Segment],
-                            resolve: Callable[[str], str | None],
-                            problems: Problems) -> list[Segment]:
+def combine_turns_and_words(
+    turns: list[Segment],
+    words: list[Segment],
+    resolve: Callable[[str], str | None],
+    problems: Problems,
+) -> list[Segment]:
     """Diarization turns (RTTM) with the words of a transcript (STM): each word segment
     goes to the turn of the same participant that it overlaps most."""
     texts: list[list[tuple[float, str]]] = [[] for _ in turns]
@@ -484,10 +588,21 @@ def combine_turns_and_words(turns: list[Segment], words: list[Segment],
             if owners[k] == who and overlap > best_overlap:
                 best, best_overlap = k, overlap
         if best is None:
-            problems.add(w.where, f"words of '{w.speaker}' ({w.start_s:.2f}-{w.end_s:.2f} s) "
-                         "overlap no diarization turn of the same participant")
+            problems.add(
+                w.where,
+                f"words of '{w.speaker}' ({w.start_s:.2f}-{w.end_s:.2f} s) "
+                "overlap no diarization turn of the same participant",
+            )
             continue
         texts[best].append((w.start_s, w.text))
-    return [Segment(t.where, t.start_s, t.end_s, t.speaker,
-                    " ".join(x for _, x in sorted(texts[k]) if x), t.confidence)
-            for k, t in enumerate(turns)]
+    return [
+        Segment(
+            t.where,
+            t.start_s,
+            t.end_s,
+            t.speaker,
+            " ".join(x for _, x in sorted(texts[k]) if x),
+            t.confidence,
+        )
+        for k, t in enumerate(turns)
+    ]

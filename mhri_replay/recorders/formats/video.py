@@ -40,18 +40,29 @@ class VideoSettings:
 
     def __post_init__(self) -> None:
         if (self.width is None) != (self.height is None):
-            raise InputError("give both width and height, or neither", "--size",
-                             "e.g. --size 640x480")
-        if self.width is not None and not (16 <= self.width <= MAX_IMAGE_SIDE
-                                           and 16 <= self.height <= MAX_IMAGE_SIDE):
-            raise InputError(f"size {self.width}x{self.height} is out of range", "--size",
-                             f"each side between 16 and {MAX_IMAGE_SIDE} pixels")
+            raise InputError(
+                "give both width and height, or neither", "--size", "e.g. --size 640x480"
+            )
+        if self.width is not None and not (
+            16 <= self.width <= MAX_IMAGE_SIDE and 16 <= self.height <= MAX_IMAGE_SIDE
+        ):
+            raise InputError(
+                f"size {self.width}x{self.height} is out of range",
+                "--size",
+                f"each side between 16 and {MAX_IMAGE_SIDE} pixels",
+            )
         if self.fps is not None and not finite_in(self.fps, 1e-3, MAX_FPS):
-            raise InputError(f"frame rate {self.fps} is out of range", "--fps",
-                             f"give a rate in (0, {MAX_FPS:.0f}]")
+            raise InputError(
+                f"frame rate {self.fps} is out of range",
+                "--fps",
+                f"give a rate in (0, {MAX_FPS:.0f}]",
+            )
         if not 10 <= self.quality <= 100:
-            raise InputError(f"JPEG quality {self.quality} is out of range", "--quality",
-                             "give a value between 10 and 100")
+            raise InputError(
+                f"JPEG quality {self.quality} is out of range",
+                "--quality",
+                "give a value between 10 and 100",
+            )
 
 
 def parse_size(value: str | None, option: str = "--size") -> tuple[int, int] | None:
@@ -86,8 +97,11 @@ def _open(path: Path):
     with descriptor_path(path, "video file", MAX_MEDIA_BYTES) as name:
         cap = cv2.VideoCapture(name)
     if not cap.isOpened():
-        raise InputError("OpenCV cannot open this video", str(path),
-                         "convert it to mp4 (H.264 or MPEG-4) or avi (MJPEG)")
+        raise InputError(
+            "OpenCV cannot open this video",
+            str(path),
+            "convert it to mp4 (H.264 or MPEG-4) or avi (MJPEG)",
+        )
     return cap
 
 
@@ -107,17 +121,29 @@ def probe(path: Path) -> VideoInfo:
     finally:
         cap.release()
     if n == 0 or w <= 0:
-        raise InputError("the video has no frames OpenCV can decode", str(path),
-                         "check that the file is complete")
+        raise InputError(
+            "the video has no frames OpenCV can decode",
+            str(path),
+            "check that the file is complete",
+        )
     if not 0 < fps <= 1000:
-        raise InputError(f"the video states no usable frame rate ({fps})", str(path),
-                         "re-mux it with a frame rate (e.g. ffmpeg -r 30)")
+        raise InputError(
+            f"the video states no usable frame rate ({fps})",
+            str(path),
+            "re-mux it with a frame rate (e.g. ffmpeg -r 30)",
+        )
     if w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE:
-        raise InputError(f"frames of {w}x{h} are over the {MAX_IMAGE_SIDE} pixel limit a side",
-                         str(path), "give --size to re-encode smaller")
+        raise InputError(
+            f"frames of {w}x{h} are over the {MAX_IMAGE_SIDE} pixel limit a side",
+            str(path),
+            "give --size to re-encode smaller",
+        )
     if n / fps > MAX_SESSION_S:
-        raise InputError(f"the video claims {n / fps:.0f} s, longer than a session may last "
-                         f"({MAX_SESSION_S} s)", str(path), "split the recording")
+        raise InputError(
+            f"the video claims {n / fps:.0f} s, longer than a session may last ({MAX_SESSION_S} s)",
+            str(path),
+            "split the recording",
+        )
     return VideoInfo(path, w, h, fps, n)
 
 
@@ -126,8 +152,7 @@ def encode_jpeg(image, quality: int) -> bytes:
 
     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
-        raise InputError("OpenCV could not encode a frame as JPEG", "video",
-                         "check the frame size")
+        raise InputError("OpenCV could not encode a frame as JPEG", "video", "check the frame size")
     return buf.tobytes()
 
 
@@ -137,8 +162,11 @@ def read_frames(info: VideoInfo, settings: VideoSettings, t0_ns: int) -> Iterato
     import cv2
 
     cap = _open(info.path)
-    size = None if settings.width is None or (settings.width, settings.height) == \
-        (info.width, info.height) else (settings.width, settings.height)
+    size = (
+        None
+        if settings.width is None or (settings.width, settings.height) == (info.width, info.height)
+        else (settings.width, settings.height)
+    )
     period_ms = 1000.0 / info.fps
     out_period_ms = 1000.0 / settings.fps if settings.fps and settings.fps < info.fps else 0.0
     next_ms = 0.0
@@ -165,8 +193,9 @@ def read_frames(info: VideoInfo, settings: VideoSettings, t0_ns: int) -> Iterato
         cap.release()
 
 
-def blank_frames(width: int, height: int, fps: float, start_ns: int, end_ns: int,
-                 quality: int = 80) -> Iterator[Frame]:
+def blank_frames(
+    width: int, height: int, fps: float, start_ns: int, end_ns: int, quality: int = 80
+) -> Iterator[Frame]:
     """Placeholder frames (mid grey) from ``start_ns`` to ``end_ns`` at ``fps``."""
     import numpy as np
 

@@ -11,14 +11,31 @@ import numpy as np
 
 # Sound-alike confusions first; otherwise a random word of the simulator's vocabulary.
 CONFUSIONS: dict[str, tuple[str, ...]] = {
-    "where": ("were", "wear", "we're"), "is": ("his", "as"), "the": ("a", "this"),
-    "shoe": ("show", "shoot"), "store": ("story", "stone"), "floor": ("flaw", "flower"),
-    "robot": ("row bot", "rabbit"), "sota": ("soda", "sofa"), "excuse": ("excuses",),
-    "thanks": ("thank", "tanks"), "you": ("your", "u"), "can": ("can't", "and"),
-    "cafe": ("coffee", "calf"), "open": ("opened", "often"), "close": ("clothes", "cross"),
-    "buy": ("by", "bye"), "bye": ("buy", "by"), "two": ("to", "too"), "right": ("write",),
-    "find": ("fine", "mind"), "time": ("tie", "tyme"), "near": ("here", "nearer"),
-    "okay": ("ok", "kay"), "shop": ("shot", "chop"), "eat": ("it", "each"),
+    "where": ("were", "wear", "we're"),
+    "is": ("his", "as"),
+    "the": ("a", "this"),
+    "shoe": ("show", "shoot"),
+    "store": ("story", "stone"),
+    "floor": ("flaw", "flower"),
+    "robot": ("row bot", "rabbit"),
+    "sota": ("soda", "sofa"),
+    "excuse": ("excuses",),
+    "thanks": ("thank", "tanks"),
+    "you": ("your", "u"),
+    "can": ("can't", "and"),
+    "cafe": ("coffee", "calf"),
+    "open": ("opened", "often"),
+    "close": ("clothes", "cross"),
+    "buy": ("by", "bye"),
+    "bye": ("buy", "by"),
+    "two": ("to", "too"),
+    "right": ("write",),
+    "find": ("fine", "mind"),
+    "time": ("tie", "tyme"),
+    "near": ("here", "nearer"),
+    "okay": ("ok", "kay"),
+    "shop": ("shot", "chop"),
+    "eat": ("it", "each"),
 }
 FILLER_INSERTS = ("uh", "the", "a", "and", "oh", "mm")
 SHORT = 3  # words of this many letters or fewer are the ones an ASR drops
@@ -29,11 +46,12 @@ def session_wer(mean: float, spread: float, rng: np.random.Generator) -> float:
 
 
 def normalise(text: str) -> list[str]:
-    return [w.strip(".,!?;:\"") for w in text.lower().split() if w.strip(".,!?;:\"")]
+    return [w.strip('.,!?;:"') for w in text.lower().split() if w.strip('.,!?;:"')]
 
 
-def corrupt(text: str, wer: float, vocabulary: list[str],
-            rng: np.random.Generator) -> tuple[str, float]:
+def corrupt(
+    text: str, wer: float, vocabulary: list[str], rng: np.random.Generator
+) -> tuple[str, float]:
     """Apply noise at rate ``wer``; returns the transcript and its actual error rate."""
     words = normalise(text)
     out: list[str] = []

@@ -35,8 +35,11 @@ from mhri_replay.recorders.synth.stats import (
 
 # The sample logs: (file name, scenario, minimum turns). The first is the 3-minute
 # session the replay benchmark uses.
-SAMPLES = (("task_01", SCENARIO_TASK, 30), ("task_02", SCENARIO_TASK, 0),
-           ("casual_01", SCENARIO_CASUAL, 0))
+SAMPLES = (
+    ("task_01", SCENARIO_TASK, 30),
+    ("task_02", SCENARIO_TASK, 0),
+    ("casual_01", SCENARIO_CASUAL, 0),
+)
 
 
 @dataclass(frozen=True)
@@ -55,8 +58,12 @@ def plan_jobs(cfg: SimConfig, n_sessions: int, samples: bool) -> list[Job]:
     return [Job(f"session_{i:03d}", i, s) for i, s in enumerate(corpus_scenarios(cfg, n_sessions))]
 
 
-def run_job(cfg: SimConfig, job: Job, out: Path, mic: SpeechPool | None = None,
-            ) -> tuple[SessionSummary, int]:
+def run_job(
+    cfg: SimConfig,
+    job: Job,
+    out: Path,
+    mic: SpeechPool | None = None,
+) -> tuple[SessionSummary, int]:
     """Simulate and write one session (through ``mhri_replay.core.outputs``: a temporary file
     renamed when complete, removed on any failure)."""
     from mhri_replay.recorders.synth.simulate import simulate_session, write_session
@@ -64,13 +71,21 @@ def run_job(cfg: SimConfig, job: Job, out: Path, mic: SpeechPool | None = None,
     sim = simulate_session(cfg, job.index, job.scenario, job.min_turns)
     with atomic_path(out / f"{job.name}.mcap", where="--out") as part:
         counts = write_session(sim, cfg, part, mic)
-    return (SessionSummary(sim.duration_s, job.scenario, sim.utterances, sim.annotations),
-            sum(counts.values()))
+    return (
+        SessionSummary(sim.duration_s, job.scenario, sim.utterances, sim.annotations),
+        sum(counts.values()),
+    )
 
 
-def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False,
-               jobs: int = 1, progress: bool = True, mic: SpeechPool | None = None,
-               ) -> tuple[list[SessionSummary], int]:
+def synthesize(
+    cfg: SimConfig,
+    out: Path,
+    n_sessions: int,
+    samples: bool = False,
+    jobs: int = 1,
+    progress: bool = True,
+    mic: SpeechPool | None = None,
+) -> tuple[list[SessionSummary], int]:
     """Write the corpus; returns the session summaries and the frames written."""
     from tqdm import tqdm
 
@@ -86,8 +101,9 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(jobs) as pool:
-            for r in pool.map(run_job, [cfg] * len(plan), plan, [out] * len(plan),
-                              [mic] * len(plan)):
+            for r in pool.map(
+                run_job, [cfg] * len(plan), plan, [out] * len(plan), [mic] * len(plan)
+            ):
                 results.append(r)
                 bar.update()
     bar.close()
@@ -95,38 +111,79 @@ def synthesize(cfg: SimConfig, out: Path, n_sessions: int, samples: bool = False
 
 
 @click.command("synth", help=__doc__)
-@click.option("--sessions", "n_sessions", type=click.IntRange(1, 100_000), default=60,
-              show_default=True, help="Sessions to write (the paper has 60).")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Same seed, same bytes.")
-@click.option("--out", type=click.Path(path_type=Path), required=True,
-              help="Folder for the .mcap files (session_000.mcap, ...).")
-@click.option("--humans", default=None, metavar="N|LO-HI",
-              help="Humans a session (default 2), or a range such as 1-4: each session "
-                   "then has LO to HI humans, drawn from the seed and its index.")
-@click.option("--casual-share", type=click.FloatRange(0, 1), default=None,
-              help="Share of casual sessions (default 0.167).")
-@click.option("--config", "overrides", multiple=True, metavar="KEY=VALUE",
-              help="Set any simulator knob (see mhri_replay/recorders/synth/config.py); "
-                   "repeatable.")
-@click.option("--samples", is_flag=True,
-              help="Write the three sample sessions instead (task_01 of about 3 minutes, "
-                   "task_02, casual_01); --sessions is ignored.")
-@click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
-              help="Sessions written in parallel.")
-@click.option("--mic", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="Give the sessions a microphone: the speech of this real 16 kHz mono WAV "
-                   "laid where each person speaks (mhri_replay/recorders/synth/microphone.py); "
-                   "without it the files are as before.")
-def synth_command(n_sessions: int, seed: int, out: Path, humans: str | None,
-                  casual_share: float | None, overrides: tuple[str, ...], samples: bool,
-                  jobs: int, mic: Path | None) -> None:
+@click.option(
+    "--sessions",
+    "n_sessions",
+    type=click.IntRange(1, 100_000),
+    default=60,
+    show_default=True,
+    help="Sessions to write (the paper has 60).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same bytes.")
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Folder for the .mcap files (session_000.mcap, ...).",
+)
+@click.option(
+    "--humans",
+    default=None,
+    metavar="N|LO-HI",
+    help="Humans a session (default 2), or a range such as 1-4: each session "
+    "then has LO to HI humans, drawn from the seed and its index.",
+)
+@click.option(
+    "--casual-share",
+    type=click.FloatRange(0, 1),
+    default=None,
+    help="Share of casual sessions (default 0.167).",
+)
+@click.option(
+    "--config",
+    "overrides",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Set any simulator knob (see mhri_replay/recorders/synth/config.py); repeatable.",
+)
+@click.option(
+    "--samples",
+    is_flag=True,
+    help="Write the three sample sessions instead (task_01 of about 3 minutes, "
+    "task_02, casual_01); --sessions is ignored.",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(1, 64),
+    default=1,
+    show_default=True,
+    help="Sessions written in parallel.",
+)
+@click.option(
+    "--mic",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="Give the sessions a microphone: the speech of this real 16 kHz mono WAV "
+    "laid where each person speaks (mhri_replay/recorders/synth/microphone.py); "
+    "without it the files are as before.",
+)
+def synth_command(
+    n_sessions: int,
+    seed: int,
+    out: Path,
+    humans: str | None,
+    casual_share: float | None,
+    overrides: tuple[str, ...],
+    samples: bool,
+    jobs: int,
+    mic: Path | None,
+) -> None:
     pairs = [f"seed={seed}", *overrides]
     if humans is not None:
         lo, sep, hi = humans.strip().partition("-")
         if not (lo.isdigit() and (not sep or hi.isdigit())):
-            raise InputError(f"--humans {humans}", "--humans", "give a count such as 2 or a "
-                             "range such as 1-4")
+            raise InputError(
+                f"--humans {humans}", "--humans", "give a count such as 2 or a range such as 1-4"
+            )
         pairs.append(f"humans={lo}")
         if sep:
             pairs.append(f"humans_max={hi}")
@@ -138,7 +195,9 @@ def synth_command(n_sessions: int, seed: int, out: Path, humans: str | None,
     summaries, frames = synthesize(cfg, out, n_sessions, samples, jobs, mic=pool)
     took = time.perf_counter() - started
     size = sum(p.stat().st_size for p in out.glob("*.mcap"))
-    click.echo(f"wrote {len(summaries)} sessions to {out}/ ({frames:,} frames, "
-               f"{size / 1e6:.1f} MB, {took:.0f} s)")
+    click.echo(
+        f"wrote {len(summaries)} sessions to {out}/ ({frames:,} frames, "
+        f"{size / 1e6:.1f} MB, {took:.0f} s)"
+    )
     click.echo(format_stats(corpus_stats(summaries)))
     click.echo(format_conversation(conversation_stats(summaries)))

@@ -192,8 +192,11 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         def bad(name: str, what: str) -> InputError:
-            return InputError(f"{name}={getattr(self, name)!r}: {what}", "simulator config",
-                              "fix the value (mhri-replay record synth --config KEY=VALUE)")
+            return InputError(
+                f"{name}={getattr(self, name)!r}: {what}",
+                "simulator config",
+                "fix the value (mhri-replay record synth --config KEY=VALUE)",
+            )
 
         if not 1 <= self.humans <= MAX_HUMANS:
             raise bad("humans", f"must be between 1 and {MAX_HUMANS}")
@@ -210,8 +213,9 @@ class SimConfig:
                     raise bad(f.name, "must not be negative")
             elif isinstance(v, float) and v < 0:
                 raise bad(f.name, "must not be negative")
-        probabilities = [f.name for f in fields(self) if f.type == "float" and f.name not in
-                         _NOT_PROBABILITIES]
+        probabilities = [
+            f.name for f in fields(self) if f.type == "float" and f.name not in _NOT_PROBABILITIES
+        ]
         for name in probabilities:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise bad(name, "is a probability: must be between 0 and 1")
@@ -226,8 +230,10 @@ class SimConfig:
             if not (32 <= w <= 1920 and 24 <= h <= 1080):
                 raise bad(name, "must be (width, height) within 32x24 .. 1920x1080")
         if self.request_blocks[0] < 1 or self.casual_questions[0] < 1:
-            raise bad("request_blocks" if self.request_blocks[0] < 1 else "casual_questions",
-                      "needs at least 1")
+            raise bad(
+                "request_blocks" if self.request_blocks[0] < 1 else "casual_questions",
+                "needs at least 1",
+            )
         if not 1.0 <= self.scene_fov_deg <= 150 or not 1.0 <= self.eye_fov_deg <= 150:
             raise bad("scene_fov_deg", "fields of view must be between 1 and 150 degrees")
         if self.utterance_median_s <= 0.3:
@@ -236,9 +242,20 @@ class SimConfig:
 
 _SIZES = {"scene_size", "eye_size", "gaze_about_robot"}  # pairs, not ranges
 _NOT_PROBABILITIES = {
-    "robot_height", "scene_distance", "scene_camera_height", "scene_fov_deg", "eye_fov_deg",
-    "fps", "pixel_noise", "utterance_median_s", "utterance_sigma", "human_gap_s",
-    "faces_stray_per_min", "faces_switch_per_min", "faces_min_px", "faces_rate_hz",
+    "robot_height",
+    "scene_distance",
+    "scene_camera_height",
+    "scene_fov_deg",
+    "eye_fov_deg",
+    "fps",
+    "pixel_noise",
+    "utterance_median_s",
+    "utterance_sigma",
+    "human_gap_s",
+    "faces_stray_per_min",
+    "faces_switch_per_min",
+    "faces_min_px",
+    "faces_rate_hz",
 }
 
 
@@ -249,11 +266,15 @@ def parse_overrides(config: SimConfig, pairs: list[str]) -> SimConfig:
         key, sep, raw = pair.partition("=")
         key = key.strip().replace("-", "_")
         if not sep:
-            raise InputError(f"config override '{pair}' is not KEY=VALUE", "--config",
-                             "write it like --config hold_rate=0.3")
+            raise InputError(
+                f"config override '{pair}' is not KEY=VALUE",
+                "--config",
+                "write it like --config hold_rate=0.3",
+            )
         if key not in values:
-            raise InputError(f"unknown config key '{key}'", "--config",
-                             f"keys: {', '.join(sorted(values))}")
+            raise InputError(
+                f"unknown config key '{key}'", "--config", f"keys: {', '.join(sorted(values))}"
+            )
         current = values[key]
         try:
             if isinstance(current, tuple):
@@ -265,6 +286,9 @@ def parse_overrides(config: SimConfig, pairs: list[str]) -> SimConfig:
             else:
                 values[key] = float(raw)
         except ValueError:
-            raise InputError(f"config value '{raw}' for '{key}' is not a number", "--config",
-                             f"'{key}' takes a value like {current!r}") from None
+            raise InputError(
+                f"config value '{raw}' for '{key}' is not a number",
+                "--config",
+                f"'{key}' takes a value like {current!r}",
+            ) from None
     return SimConfig(**values)

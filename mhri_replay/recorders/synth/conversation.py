@@ -18,8 +18,17 @@ from mhri_replay.recorders.synth.config import SimConfig
 from mhri_replay.recorders.synth.phrases import phrase
 
 # Intents said to the robot; the rest of the human intents are said to the partner.
-TO_ROBOT = {"greet_robot", "request", "elaborate", "increment", "ack", "followup", "thanks",
-            "bye_robot", "casual_question"}
+TO_ROBOT = {
+    "greet_robot",
+    "request",
+    "elaborate",
+    "increment",
+    "ack",
+    "followup",
+    "thanks",
+    "bye_robot",
+    "casual_question",
+}
 ABOUT_ROBOT = {"notice", "assess", "about_robot"}
 
 
@@ -45,8 +54,14 @@ class Turn:
 class _Builder:
     """Appends turns; knows the humans, their names and the config's cue rates."""
 
-    def __init__(self, cfg: SimConfig, rng: np.random.Generator, humans: list[str],
-                 names: dict[str, str], question_marks: bool = False):
+    def __init__(
+        self,
+        cfg: SimConfig,
+        rng: np.random.Generator,
+        humans: list[str],
+        names: dict[str, str],
+        question_marks: bool = False,
+    ):
         self.cfg, self.rng, self.humans, self.names = cfg, rng, humans, names
         self.question_marks = question_marks  # a manual transcript: questions end in '?'
         self.turns: list[Turn] = []
@@ -61,8 +76,9 @@ class _Builder:
         others = [h for h in self.humans if h != who]
         return self.pick(others) if others else None
 
-    def human(self, speaker: str, intent: str, partner: str | None = None,
-              hold: bool = False) -> Turn:
+    def human(
+        self, speaker: str, intent: str, partner: str | None = None, hold: bool = False
+    ) -> Turn:
         cfg = self.cfg
         to_robot = intent in TO_ROBOT or partner is None
         if to_robot:
@@ -72,13 +88,18 @@ class _Builder:
         else:
             listeners = (partner,)
         partner_name = self.names.get(partner or "", "hey")
-        text = phrase(intent, self.rng, partner_name=partner_name, to_robot=to_robot,
-                      addressing_p=cfg.addressing_words_robot if to_robot
-                      else cfg.addressing_words_other,
-                      hold=hold, hold_p=cfg.hold_marker, disfluency_p=cfg.disfluency,
-                      question_mark=self.question_marks)
-        turn = Turn(speaker, listeners, intent, text, about_robot=intent in ABOUT_ROBOT,
-                    held=hold)
+        text = phrase(
+            intent,
+            self.rng,
+            partner_name=partner_name,
+            to_robot=to_robot,
+            addressing_p=cfg.addressing_words_robot if to_robot else cfg.addressing_words_other,
+            hold=hold,
+            hold_p=cfg.hold_marker,
+            disfluency_p=cfg.disfluency,
+            question_mark=self.question_marks,
+        )
+        turn = Turn(speaker, listeners, intent, text, about_robot=intent in ABOUT_ROBOT, held=hold)
         self.turns.append(turn)
         return turn
 
@@ -207,9 +228,15 @@ def _closing(b: _Builder) -> None:
         b.human(partner, "lets_go", thanker)
 
 
-def build_script(cfg: SimConfig, rng: np.random.Generator, scenario: str, humans: list[str],
-                 names: dict[str, str], min_turns: int = 0, question_marks: bool = False,
-                 ) -> list[Turn]:
+def build_script(
+    cfg: SimConfig,
+    rng: np.random.Generator,
+    scenario: str,
+    humans: list[str],
+    names: dict[str, str],
+    min_turns: int = 0,
+    question_marks: bool = False,
+) -> list[Turn]:
     """The turns of one session, in order. ``min_turns`` asks for more request blocks
     (or casual questions) until the session has at least that many turns;
     ``question_marks`` ends questions in '?' (a manual transcript; no random draws)."""

@@ -32,12 +32,14 @@ BOX_HEIGHT, BOX_ABOVE_EYES, BOX_ASPECT = 2.2, 1.05, 0.72
 MOUTH_DROP = 0.08  # how far (head radii) the mouth corners drop with the mouth fully open
 
 
-def _landmarks(cam: CameraModel, head: np.ndarray, yaw: np.ndarray, pitch: np.ndarray,
-               level: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _landmarks(
+    cam: CameraModel, head: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, level: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(N, 10) projected landmarks, (N,) facing (1: towards the camera) and (N,) the face's
     eye-to-mouth height in pixels, at N frames."""
-    d = np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), -np.sin(pitch)],
-                 axis=-1)  # (N, 3)
+    d = np.stack(
+        [np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), -np.sin(pitch)], axis=-1
+    )  # (N, 3)
     right = np.cross(d, UP)
     right /= np.linalg.norm(right, axis=-1, keepdims=True)
     up = np.cross(right, d)
@@ -48,8 +50,13 @@ def _landmarks(cam: CameraModel, head: np.ndarray, yaw: np.ndarray, pitch: np.nd
 
     drop = -0.5 - MOUTH_DROP * level
     # the subject's right eye and mouth corner first: on the image's left facing the camera
-    points = [at(0.8, 0.4, 0.2), at(0.8, -0.4, 0.2), at(1.05, 0.0, -0.1),
-              at(0.85, 0.3, drop), at(0.85, -0.3, drop)]
+    points = [
+        at(0.8, 0.4, 0.2),
+        at(0.8, -0.4, 0.2),
+        at(1.05, 0.0, -0.1),
+        at(0.85, 0.3, drop),
+        at(0.85, -0.3, drop),
+    ]
     uv = np.concatenate([cam.project(pt)[0] for pt in points], axis=-1)  # (N, 10)
     to_cam = cam.position - head
     facing = d @ (to_cam / np.linalg.norm(to_cam))
@@ -72,13 +79,31 @@ def _stray(cam: CameraModel, rng: np.random.Generator) -> tuple[np.ndarray, np.n
     x, y = rng.uniform(0, cam.width - w), rng.uniform(0, cam.height - h)
     span = h / BOX_HEIGHT
     ey = y + BOX_ABOVE_EYES * span
-    pts = np.array([x + 0.3 * w, ey, x + 0.7 * w, ey, x + 0.5 * w, ey + 0.5 * span,
-                    x + 0.35 * w, ey + span, x + 0.65 * w, ey + span])
+    pts = np.array(
+        [
+            x + 0.3 * w,
+            ey,
+            x + 0.7 * w,
+            ey,
+            x + 0.5 * w,
+            ey + 0.5 * span,
+            x + 0.35 * w,
+            ey + span,
+            x + 0.65 * w,
+            ey + span,
+        ]
+    )
     return np.array([x, y, w, h]), pts
 
 
-def simulated_faces(renderer: Renderer, info: SessionInfo, cfg: SimConfig, n_frames: int,
-                    epoch_ns: int, rng: np.random.Generator) -> dict[str, list[list[FaceBox]]]:
+def simulated_faces(
+    renderer: Renderer,
+    info: SessionInfo,
+    cfg: SimConfig,
+    n_frames: int,
+    epoch_ns: int,
+    rng: np.random.Generator,
+) -> dict[str, list[list[FaceBox]]]:
     """Camera -> the tracked faces of each frame (``n_frames`` of them)."""
     settings = TrackSettings(rate_hz=cfg.faces_rate_hz) if cfg.faces_rate_hz else TrackSettings()
     period = 1.0 / settings.rate_hz
@@ -99,8 +124,9 @@ def simulated_faces(renderer: Renderer, info: SessionInfo, cfg: SimConfig, n_fra
         for p in humans:
             person = renderer.people[p.id]
             yaw, pitch = renderer.angles[p.id]
-            uv, facing, span = _landmarks(cam, person.head, yaw[keys], pitch[keys],
-                                          renderer.levels[p.id][keys])
+            uv, facing, span = _landmarks(
+                cam, person.head, yaw[keys], pitch[keys], renderer.levels[p.id][keys]
+            )
             for j in range(len(keys)):
                 h = BOX_HEIGHT * span[j]
                 if facing[j] < FACING_MIN or h < cfg.faces_min_px or rng.random() < cfg.faces_miss:
@@ -114,12 +140,22 @@ def simulated_faces(renderer: Renderer, info: SessionInfo, cfg: SimConfig, n_fra
             j0 = int(rng.integers(0, len(keys)))
             for j in range(j0, min(len(keys), j0 + int(rng.uniform(1, 3) / period) + 1)):
                 h = box[3]
-                dets[j].append((box + rng.normal(0, cfg.faces_jitter * h, 4),
-                                float(rng.uniform(0.5, 0.7)),
-                                pts + rng.normal(0, cfg.faces_landmark_jitter * h, 10)))
-        frames = [(t, np.array([d[0] for d in ds]).reshape(-1, 4),
-                   np.array([d[1] for d in ds]), np.array([d[2] for d in ds]).reshape(-1, 10))
-                  for t, ds in zip(key_ns, dets, strict=True)]
+                dets[j].append(
+                    (
+                        box + rng.normal(0, cfg.faces_jitter * h, 4),
+                        float(rng.uniform(0.5, 0.7)),
+                        pts + rng.normal(0, cfg.faces_landmark_jitter * h, 10),
+                    )
+                )
+        frames = [
+            (
+                t,
+                np.array([d[0] for d in ds]).reshape(-1, 4),
+                np.array([d[1] for d in ds]),
+                np.array([d[2] for d in ds]).reshape(-1, 10),
+            )
+            for t, ds in zip(key_ns, dets, strict=True)
+        ]
         tracks = link(frames, settings)
         assign(tracks, calibrated[name], humans)
         per_frame = [boxes_at(tracks, t, period * 1e9 / 2) for t in frame_ns]
@@ -130,8 +166,18 @@ def simulated_faces(renderer: Renderer, info: SessionInfo, cfg: SimConfig, n_fra
                 k0 = int(rng.integers(0, n_frames))
                 swap = {a: b, b: a}
                 for k in range(k0, min(n_frames, k0 + int(rng.uniform(1, 3) * cfg.fps))):
-                    per_frame[k] = [FaceBox(f.track, swap.get(f.participant, f.participant), f.x,
-                                            f.y, f.w, f.h, f.score, f.landmarks)
-                                    for f in per_frame[k]]
+                    per_frame[k] = [
+                        FaceBox(
+                            f.track,
+                            swap.get(f.participant, f.participant),
+                            f.x,
+                            f.y,
+                            f.w,
+                            f.h,
+                            f.score,
+                            f.landmarks,
+                        )
+                        for f in per_frame[k]
+                    ]
         out[name] = per_frame
     return out

@@ -69,8 +69,14 @@ def _addressee(turn: Turn) -> str:
     return ROBOT_ID if turn.addressed_robot else turn.listeners[0]
 
 
-def plan_timelines(turns: list[Turn], times: list[tuple[float, float]], targets: list[str],
-                   humans: list[str], cfg: SimConfig, rng: np.random.Generator) -> Timelines:
+def plan_timelines(
+    turns: list[Turn],
+    times: list[tuple[float, float]],
+    targets: list[str],
+    humans: list[str],
+    cfg: SimConfig,
+    rng: np.random.Generator,
+) -> Timelines:
     """Gaze segments of every participant and the mouth events, for rendering."""
     tl = Timelines(gaze={p: [GazeSegment(0.0, ROBOT_ID)] for p in humans})
     tl.gaze[ROBOT_ID] = [GazeSegment(0.0, GAZE_NONE)]
@@ -80,8 +86,9 @@ def plan_timelines(turns: list[Turn], times: list[tuple[float, float]], targets:
         # --- the speaker --------------------------------------------------------------
         if turn.is_robot:
             humans_to = [p for p in turn.listeners if p != ROBOT_ID]
-            tl.gaze[ROBOT_ID].append(GazeSegment(t0, humans_to[0] if len(humans_to) == 1
-                                                 else GAZE_NONE))
+            tl.gaze[ROBOT_ID].append(
+                GazeSegment(t0, humans_to[0] if len(humans_to) == 1 else GAZE_NONE)
+            )
         else:
             segs = tl.gaze[turn.speaker]
             start = t0
@@ -90,18 +97,25 @@ def plan_timelines(turns: list[Turn], times: list[tuple[float, float]], targets:
                 start = t0 + float(rng.uniform(0.4, 1.0))
             alt, blend = GAZE_NONE, 0.0
             if rng.random() < cfg.head_pose_confusion:
-                options = [p for p in [ROBOT_ID, GAZE_NONE, *humans]
-                           if p not in (target, turn.speaker)]
+                options = [
+                    p for p in [ROBOT_ID, GAZE_NONE, *humans] if p not in (target, turn.speaker)
+                ]
                 alt, blend = options[int(rng.integers(len(options)))], 0.5
             segs.append(GazeSegment(start, target, alt, blend))
             addressee = _addressee(turn)
             if target != addressee and dur > 1.0 and rng.random() < cfg.end_glance:
                 segs.append(GazeSegment(t1 - 0.5, addressee))
             # The robot turns its head to a human who speaks.
-            tl.gaze[ROBOT_ID].append(GazeSegment(t0 + float(rng.uniform(0.2, 0.5)),
-                                                 turn.speaker))
-        tl.mouths.append(MouthEvent(turn.speaker, t0, t1, float(rng.uniform(*cfg.mouth_hz)),
-                                    float(rng.uniform(0, 2 * np.pi))))
+            tl.gaze[ROBOT_ID].append(GazeSegment(t0 + float(rng.uniform(0.2, 0.5)), turn.speaker))
+        tl.mouths.append(
+            MouthEvent(
+                turn.speaker,
+                t0,
+                t1,
+                float(rng.uniform(*cfg.mouth_hz)),
+                float(rng.uniform(0, 2 * np.pi)),
+            )
+        )
         # --- the other humans ---------------------------------------------------------------
         for h in humans:
             if h == turn.speaker:
@@ -113,8 +127,13 @@ def plan_timelines(turns: list[Turn], times: list[tuple[float, float]], targets:
                 options = [p for p in [ROBOT_ID, GAZE_NONE, *humans] if p not in (h, turn.speaker)]
                 look = options[int(rng.integers(len(options)))]
             tl.gaze[h].append(GazeSegment(react, look))
-            if (nxt is not None and h not in turn.listeners and nxt.speaker != h
-                    and dur > 1.2 and rng.random() < cfg.anticipate_next):
+            if (
+                nxt is not None
+                and h not in turn.listeners
+                and nxt.speaker != h
+                and dur > 1.2
+                and rng.random() < cfg.anticipate_next
+            ):
                 tl.gaze[h].append(GazeSegment(t1 - 0.6, nxt.speaker))
             # A small mouth opening just before speaking (or, rarely, without speaking).
             about_to_speak = nxt is not None and nxt.speaker == h and not turn.is_robot

@@ -44,10 +44,13 @@ class SpeechPool:
     sha256: str  # of the recording's bytes: which voices a corpus carries
 
     def describe(self) -> dict[str, object]:
-        return {"source": self.source, "sha256": self.sha256,
-                "speech_s": round(len(self.samples) / SPEECH_RATE, 3),
-                "how": "real speech laid over each utterance "
-                       "(mhri_replay/recorders/synth/microphone.py)"}
+        return {
+            "source": self.source,
+            "sha256": self.sha256,
+            "speech_s": round(len(self.samples) / SPEECH_RATE, 3),
+            "how": "real speech laid over each utterance "
+            "(mhri_replay/recorders/synth/microphone.py)",
+        }
 
 
 def speech_pool(path: Path) -> SpeechPool:
@@ -57,22 +60,37 @@ def speech_pool(path: Path) -> SpeechPool:
 
     info = probe_wav(path)
     if (info.sample_rate, info.channels) != (SPEECH_RATE, 1):
-        raise InputError(f"the recording is {info.sample_rate} Hz, {info.channels} channels",
-                         str(path), "give 16 kHz mono speech (e.g. sox in.wav -r 16000 -c 1 "
-                         "out.wav)")
+        raise InputError(
+            f"the recording is {info.sample_rate} Hz, {info.channels} channels",
+            str(path),
+            "give 16 kHz mono speech (e.g. sox in.wav -r 16000 -c 1 out.wav)",
+        )
     pcm = b"".join(block for _, block in read_blocks(info, 0))
     samples = np.frombuffer(pcm, "<i2").astype(np.float32) / 32768.0  # (N,)
     spans = Vad().segments(samples)
-    speech = np.concatenate([samples[round(s * SPEECH_RATE):round(e * SPEECH_RATE)]
-                             for s, e in spans]) if spans else samples[:0]
+    speech = (
+        np.concatenate([samples[round(s * SPEECH_RATE) : round(e * SPEECH_RATE)] for s, e in spans])
+        if spans
+        else samples[:0]
+    )
     if len(speech) < MIN_SPEECH_S * SPEECH_RATE:
-        raise InputError(f"the recording holds {len(speech) / SPEECH_RATE:.1f} s of speech",
-                         str(path), f"give one with at least {MIN_SPEECH_S:.0f} s of speech")
+        raise InputError(
+            f"the recording holds {len(speech) / SPEECH_RATE:.1f} s of speech",
+            str(path),
+            f"give one with at least {MIN_SPEECH_S:.0f} s of speech",
+        )
     return SpeechPool(speech, path.name, hashlib.sha256(path.read_bytes()).hexdigest())
 
 
-def mic_track(pool: SpeechPool, utterances, people: dict, epoch_ns: int, duration_s: float,
-              seed: int, index: int) -> np.ndarray:
+def mic_track(
+    pool: SpeechPool,
+    utterances,
+    people: dict,
+    epoch_ns: int,
+    duration_s: float,
+    seed: int,
+    index: int,
+) -> np.ndarray:
     """(N,) int16 at SPEECH_RATE from the session's start: a stretch of the pool under
     each utterance, over the noise floor."""
     rng = np.random.default_rng([seed, index, MIC_STREAM])
@@ -96,5 +114,7 @@ def mic_track(pool: SpeechPool, utterances, people: dict, epoch_ns: int, duratio
 def blocks(track: np.ndarray, epoch_ns: int) -> list[tuple[int, bytes]]:
     """(log time, pcm-s16 bytes) blocks of BLOCK_S seconds, in order."""
     step = int(BLOCK_S * SPEECH_RATE)
-    return [(epoch_ns + round(k * 1e9 / SPEECH_RATE), track[k:k + step].tobytes())
-            for k in range(0, len(track), step)]
+    return [
+        (epoch_ns + round(k * 1e9 / SPEECH_RATE), track[k : k + step].tobytes())
+        for k in range(0, len(track), step)
+    ]

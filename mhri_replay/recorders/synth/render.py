@@ -56,26 +56,41 @@ class CameraModel:
         """(..., 3) world points -> (..., 2) pixels and (...,) depth in metres."""
         pc = (points - self.position) @ self.rotation.T  # (..., 3)
         z = np.maximum(pc[..., 2], 1e-3)
-        uv = np.stack([self.fx * pc[..., 0] / z + self.cx, self.fy * pc[..., 1] / z + self.cy],
-                      axis=-1)
+        uv = np.stack(
+            [self.fx * pc[..., 0] / z + self.cx, self.fy * pc[..., 1] / z + self.cy], axis=-1
+        )
         return uv, z
 
 
 def make_cameras(cfg: SimConfig) -> dict[str, CameraModel]:
     centre = np.array([0.55, 0.0, 1.1])
     rise = cfg.scene_camera_height - centre[2]
-    flat = np.sqrt(max(cfg.scene_distance ** 2 - rise ** 2, 0.5))
+    flat = np.sqrt(max(cfg.scene_distance**2 - rise**2, 0.5))
     az = np.deg2rad(195.0)  # behind the robot, a little to its right
     scene_pos = centre + np.array([flat * np.cos(az), flat * np.sin(az), rise])
     cams = {}
     for name, (w, h), fov, pos, look in (
         (CAMERA_SCENE, cfg.scene_size, cfg.scene_fov_deg, scene_pos, centre),
-        (CAMERA_EYE, cfg.eye_size, cfg.eye_fov_deg,
-         np.array([0.08, 0.0, cfg.robot_height - 0.12]), np.array([1.1, 0.0, 1.45])),
+        (
+            CAMERA_EYE,
+            cfg.eye_size,
+            cfg.eye_fov_deg,
+            np.array([0.08, 0.0, cfg.robot_height - 0.12]),
+            np.array([1.1, 0.0, 1.45]),
+        ),
     ):
         f = (w / 2) / np.tan(np.deg2rad(fov) / 2)
-        cams[name] = CameraModel(name, w, h, float(f), float(f), w / 2, h / 2,
-                                 np.asarray(pos, float), np.asarray(look, float))
+        cams[name] = CameraModel(
+            name,
+            w,
+            h,
+            float(f),
+            float(f),
+            w / 2,
+            h / 2,
+            np.asarray(pos, float),
+            np.asarray(look, float),
+        )
     return cams
 
 
@@ -93,8 +108,13 @@ def _direction(frm: np.ndarray, to: np.ndarray) -> tuple[float, float]:
     return float(np.arctan2(v[1], v[0])), float(-np.arctan2(v[2], np.hypot(v[0], v[1])))
 
 
-def head_angles(person: Person, people: dict[str, Person], timelines: Timelines,
-                times: np.ndarray, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+def head_angles(
+    person: Person,
+    people: dict[str, Person],
+    timelines: Timelines,
+    times: np.ndarray,
+    cfg: SimConfig,
+) -> tuple[np.ndarray, np.ndarray]:
     """Yaw and pitch (radians, pitch down positive) of a head at each frame, (N,) each;
     a gaze shift follows a first-order lag that settles in about ``gaze_shift_s``."""
     segs = timelines.gaze[person.id]
@@ -126,8 +146,9 @@ def head_angles(person: Person, people: dict[str, Person], timelines: Timelines,
     return out[:, 0], out[:, 1]
 
 
-def mouth_levels(pid: str, events: list[MouthEvent], times: np.ndarray,
-                 rng: np.random.Generator) -> np.ndarray:
+def mouth_levels(
+    pid: str, events: list[MouthEvent], times: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
     """Mouth opening (or the robot's light) in [0, 1] at each frame, (N,)."""
     level = np.zeros(len(times))
     for m in events:
@@ -145,11 +166,19 @@ def mouth_levels(pid: str, events: list[MouthEvent], times: np.ndarray,
 class _HeadTracks:
     """Everything drawn for one head in one camera, for all frames, in fixed-point pixels."""
 
-    def __init__(self, cam: CameraModel, p: Person, yaw: np.ndarray, pitch: np.ndarray,
-                 level: np.ndarray, robot: bool):
+    def __init__(
+        self,
+        cam: CameraModel,
+        p: Person,
+        yaw: np.ndarray,
+        pitch: np.ndarray,
+        level: np.ndarray,
+        robot: bool,
+    ):
         n = len(yaw)
-        d = np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), -np.sin(pitch)],
-                     axis=-1)  # (N, 3) facing direction
+        d = np.stack(
+            [np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), -np.sin(pitch)], axis=-1
+        )  # (N, 3) facing direction
         right = np.cross(d, UP)
         right /= np.linalg.norm(right, axis=-1, keepdims=True)  # (N, 3)
         up = np.cross(right, d)  # (N, 3)
@@ -175,8 +204,9 @@ class _HeadTracks:
         self.face = fixed(at(0.4, 0.0, -0.05))
         self.face_vis = facing > -0.35
         self.eyes = [fixed(at(0.8, s * 0.4, 0.2)) for s in (-1.0, 1.0)]
-        self.eyes_vis = [(np.cos(0.45) * d + s * np.sin(0.45) * right) @ to_cam > 0.15
-                         for s in (-1.0, 1.0)]
+        self.eyes_vis = [
+            (np.cos(0.45) * d + s * np.sin(0.45) * right) @ to_cam > 0.15 for s in (-1.0, 1.0)
+        ]
         self.nose = fixed(at(1.05, 0.0, -0.1))
         self.mouth = fixed(at(0.85, 0.0, -0.5))
         self.mouth_vis = facing > 0.2
@@ -191,8 +221,15 @@ class _HeadTracks:
                 cv2.circle(img, tuple(self.face[k]), int(r * 0.7), c.hair, -1, cv2.LINE_AA, SHIFT)
                 for e, vis in zip(self.eyes, self.eyes_vis, strict=True):
                     if vis[k]:
-                        cv2.circle(img, tuple(e[k]), max(ONE, r // 5), (255, 230, 120), -1,
-                                   cv2.LINE_AA, SHIFT)
+                        cv2.circle(
+                            img,
+                            tuple(e[k]),
+                            max(ONE, r // 5),
+                            (255, 230, 120),
+                            -1,
+                            cv2.LINE_AA,
+                            SHIFT,
+                        )
             lit = self.level[k]
             glow = (int(40 + 40 * lit), int(60 + 160 * lit), int(70 + 185 * lit))  # BGR orange
             axes = (max(ONE, int(r * 0.55)), max(ONE, int(r * 0.32)))
@@ -210,12 +247,16 @@ class _HeadTracks:
             open_ = self.level[k]
             axes = (max(ONE, int(r * 0.32)), max(ONE // 2, int(r * (0.07 + 0.38 * open_))))
             colour = (40, 30, 120) if open_ > 0.05 else (80, 90, 160)
-            cv2.ellipse(img, tuple(self.mouth[k]), axes, 0, 0, 360, colour, -1, cv2.LINE_AA,
-                        SHIFT)
+            cv2.ellipse(img, tuple(self.mouth[k]), axes, 0, 0, 360, colour, -1, cv2.LINE_AA, SHIFT)
 
 
-def _box(cam: CameraModel, img: np.ndarray, mask: np.ndarray, corners: list[np.ndarray],
-         colour: tuple[int, int, int]) -> None:
+def _box(
+    cam: CameraModel,
+    img: np.ndarray,
+    mask: np.ndarray,
+    corners: list[np.ndarray],
+    colour: tuple[int, int, int],
+) -> None:
     """Fill the convex hull of projected 3-D points (a body part) into image and mask."""
     uv, _ = cam.project(np.array(corners))
     hull = cv2.convexHull(np.round(uv * ONE).astype(np.int32))
@@ -223,19 +264,30 @@ def _box(cam: CameraModel, img: np.ndarray, mask: np.ndarray, corners: list[np.n
     cv2.fillConvexPoly(mask, hull, 255, cv2.LINE_8, SHIFT)
 
 
-def _body_corners(centre: np.ndarray, facing: float, half_w: float, half_d: float,
-                  z0: float, z1: float) -> list[np.ndarray]:
+def _body_corners(
+    centre: np.ndarray, facing: float, half_w: float, half_d: float, z0: float, z1: float
+) -> list[np.ndarray]:
     f = np.array([np.cos(facing), np.sin(facing), 0.0])
     s = np.array([-f[1], f[0], 0.0])
-    return [centre + a * half_d * f + b * half_w * s + np.array([0, 0, z])
-            for a in (-1, 1) for b in (-1, 1) for z in (z0, z1)]
+    return [
+        centre + a * half_d * f + b * half_w * s + np.array([0, 0, z])
+        for a in (-1, 1)
+        for b in (-1, 1)
+        for z in (z0, z1)
+    ]
 
 
 class Renderer:
     """Renders frame ``k`` of either camera to JPEG bytes."""
 
-    def __init__(self, cfg: SimConfig, people: dict[str, Person], timelines: Timelines,
-                 n_frames: int, rng: np.random.Generator):
+    def __init__(
+        self,
+        cfg: SimConfig,
+        people: dict[str, Person],
+        timelines: Timelines,
+        n_frames: int,
+        rng: np.random.Generator,
+    ):
         self.cfg = cfg
         self.cams = make_cameras(cfg)
         times = np.arange(n_frames) / cfg.fps
@@ -247,40 +299,59 @@ class Renderer:
         self.tracks: dict[str, list[_HeadTracks]] = {}
         self.backgrounds: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         for name, cam in self.cams.items():
-            tracks = [_HeadTracks(cam, p, *angles[pid], levels[pid], pid == ROBOT_ID)
-                      for pid, p in people.items() if not (name == CAMERA_EYE and pid == ROBOT_ID)]
+            tracks = [
+                _HeadTracks(cam, p, *angles[pid], levels[pid], pid == ROBOT_ID)
+                for pid, p in people.items()
+                if not (name == CAMERA_EYE and pid == ROBOT_ID)
+            ]
             self.tracks[name] = sorted(tracks, key=lambda t: -t.depth)  # far heads first
             self.backgrounds[name] = self._background(cam, people)
         self.noise = [self._noise(cam, rng) for cam in self.cams.values()]
         self.noise_pick = rng.integers(0, len(self.noise[0][0]), size=(n_frames, 2))
         self.passers = self._passers(n_frames, rng)
 
-    def _background(self, cam: CameraModel,
-                    people: dict[str, Person]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _background(
+        self, cam: CameraModel, people: dict[str, Person]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         h, w = cam.height, cam.width
         bg = np.empty((h, w, 3), np.uint8)
         bg[:] = (150, 160, 170)  # wall
         horizon = cam.project(np.array([12.0, 0.0, 0.0]))[0][1]
-        bg[int(np.clip(horizon, 0, h)):] = (95, 110, 120)  # floor
+        bg[int(np.clip(horizon, 0, h)) :] = (95, 110, 120)  # floor
         bodies = np.zeros_like(bg)
         mask = np.zeros((h, w), np.uint8)
-        order = sorted((p for p in people.values()),
-                       key=lambda p: -float(cam.project(p.head)[1]))
+        order = sorted((p for p in people.values()), key=lambda p: -float(cam.project(p.head)[1]))
         for p in order:
             x, y, zh = p.head
             if p.id == ROBOT_ID:
                 base = np.array([x, y, 0.0])
-                _box(cam, bodies, mask, _body_corners(base, 0.0, 0.18, 0.18, 0.0, 0.45),
-                     (70, 70, 80))  # stand
-                _box(cam, bodies, mask, _body_corners(base, 0.0, 0.13, 0.1, 0.45, zh - 0.1),
-                     (235, 235, 240))
+                _box(
+                    cam, bodies, mask, _body_corners(base, 0.0, 0.18, 0.18, 0.0, 0.45), (70, 70, 80)
+                )  # stand
+                _box(
+                    cam,
+                    bodies,
+                    mask,
+                    _body_corners(base, 0.0, 0.13, 0.1, 0.45, zh - 0.1),
+                    (235, 235, 240),
+                )
                 continue
             facing = float(np.arctan2(-y, -x))
             base = np.array([x, y, 0.0])
-            _box(cam, bodies, mask, _body_corners(base, facing, 0.12, 0.08, 0.0, zh - 0.75),
-                 (60, 50, 45))  # legs
-            _box(cam, bodies, mask, _body_corners(base, facing, 0.2, 0.11, zh - 0.78, zh - 0.14),
-                 p.shirt)
+            _box(
+                cam,
+                bodies,
+                mask,
+                _body_corners(base, facing, 0.12, 0.08, 0.0, zh - 0.75),
+                (60, 50, 45),
+            )  # legs
+            _box(
+                cam,
+                bodies,
+                mask,
+                _body_corners(base, facing, 0.2, 0.11, zh - 0.78, zh - 0.14),
+                p.shirt,
+            )
         return bg, bodies, mask.astype(bool)
 
     def _noise(self, cam: CameraModel, rng: np.random.Generator) -> tuple[list, list]:

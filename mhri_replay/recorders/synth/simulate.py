@@ -47,8 +47,9 @@ SKIN = ((150, 180, 220), (120, 155, 200), (95, 125, 170), (165, 195, 230))
 HAIR = ((30, 30, 35), (40, 60, 90), (25, 25, 25), (60, 90, 130))
 SHIRT = ((170, 90, 40), (50, 60, 170), (60, 140, 60), (140, 60, 140))
 # The words an ASR substitution draws from, lower case as a recogniser writes them.
-VOCABULARY = sorted({w.lower() for bank in BANKS.values() for t in bank for w in t.split()
-                     if "{" not in w})
+VOCABULARY = sorted(
+    {w.lower() for bank in BANKS.values() for t in bank for w in t.split() if "{" not in w}
+)
 
 
 @dataclass
@@ -104,19 +105,28 @@ def _layout(cfg: SimConfig, rng: np.random.Generator, n: int) -> dict[str, Perso
         # Two humans at +-25-40 deg; more spread over that arc, in jittered slots.
         spread = float(rng.uniform(lo, hi))
         bearings = list(np.linspace(spread, -spread, n) + rng.uniform(-3, 3, n))
-    people = {ROBOT_ID: Person(ROBOT_ID, np.array([0.0, 0.0, cfg.robot_height - 0.15]),
-                               (235, 235, 240), (50, 45, 45), (235, 235, 240))}
+    people = {
+        ROBOT_ID: Person(
+            ROBOT_ID,
+            np.array([0.0, 0.0, cfg.robot_height - 0.15]),
+            (235, 235, 240),
+            (50, 45, 45),
+            (235, 235, 240),
+        )
+    }
     for i, b in enumerate(bearings):
         d = float(rng.uniform(*cfg.human_distance))
         a = np.deg2rad(b)
         z = float(rng.uniform(*cfg.human_height))
-        people[HUMAN_IDS[i]] = Person(HUMAN_IDS[i], np.array([d * np.cos(a), d * np.sin(a), z]),
-                                      SKIN[i], HAIR[i], SHIRT[i])
+        people[HUMAN_IDS[i]] = Person(
+            HUMAN_IDS[i], np.array([d * np.cos(a), d * np.sin(a), z]), SKIN[i], HAIR[i], SHIRT[i]
+        )
     return people
 
 
-def _schedule(turns: list[Turn], cfg: SimConfig,
-              rng: np.random.Generator) -> tuple[list[tuple[float, float]], list[bool]]:
+def _schedule(
+    turns: list[Turn], cfg: SimConfig, rng: np.random.Generator
+) -> tuple[list[tuple[float, float]], list[bool]]:
     """Start and end (s) of each turn, and whether it overlaps the previous one."""
     times: list[tuple[float, float]] = []
     overlaps: list[bool] = []
@@ -125,8 +135,11 @@ def _schedule(turns: list[Turn], cfg: SimConfig,
         if turn.is_robot:
             dur = float(rng.uniform(*cfg.robot_turn_s))
         else:
-            dur = float(np.clip(rng.lognormal(np.log(cfg.utterance_median_s), cfg.utterance_sigma),
-                                0.8, 12.0))
+            dur = float(
+                np.clip(
+                    rng.lognormal(np.log(cfg.utterance_median_s), cfg.utterance_sigma), 0.8, 12.0
+                )
+            )
         overlap = False
         if i == 0:
             start = LEAD_S
@@ -145,16 +158,18 @@ def _schedule(turns: list[Turn], cfg: SimConfig,
     return times, overlaps
 
 
-def _noisy_label(truth: tuple[str, ...], speaker: str, humans: list[str],
-                 rng: np.random.Generator) -> tuple[str, ...]:
+def _noisy_label(
+    truth: tuple[str, ...], speaker: str, humans: list[str], rng: np.random.Generator
+) -> tuple[str, ...]:
     """An annotator's slip: another plausible response label than the true one."""
     options = [(), (speaker,), tuple(sorted(humans))]
     options = [o for o in dict.fromkeys(options) if o != truth]
     return options[int(rng.integers(len(options)))]
 
 
-def simulate_session(cfg: SimConfig, index: int, scenario: str = SCENARIO_TASK,
-                     min_turns: int = 0) -> SimSession:
+def simulate_session(
+    cfg: SimConfig, index: int, scenario: str = SCENARIO_TASK, min_turns: int = 0
+) -> SimSession:
     """Decide one session: who is where, what is said when, where everyone looks."""
     r_script, r_gaze, r_asr, r_scene, _ = session_rngs(cfg.seed, index)
     n_humans, manual = session_extras(cfg, index)
@@ -178,62 +193,114 @@ def simulate_session(cfg: SimConfig, index: int, scenario: str = SCENARIO_TASK,
         if turn.is_robot:
             text, confidence = " ".join(w.lower() for w in turn.text.split()), 1.0
         else:
-            rate = wer + cfg.wer_overlap_extra * overlaps[i] + cfg.wer_far_extra * (
-                turn.speaker == far and len(humans) > 1)
+            rate = (
+                wer
+                + cfg.wer_overlap_extra * overlaps[i]
+                + cfg.wer_far_extra * (turn.speaker == far and len(humans) > 1)
+            )
             text, err = corrupt(turn.text, min(rate, 0.9), VOCABULARY, r_asr)
             confidence = float(np.clip(1.0 - err + r_asr.normal(0, 0.05), 0.05, 1.0))
         if manual:  # the words as said; the ASR draws above still run, keeping the streams
             text, confidence = turn.text, 1.0
         start_ns, end_ns = epoch_ns + int(round(t0 * 1e9)), epoch_ns + int(round(t1 * 1e9))
-        utterances.append(Utterance(uid, start_ns, end_ns, turn.speaker, text,
-                                    SOURCE_MANUAL if manual else SOURCE_SIMULATED,
-                                    round(confidence, 3)))
+        utterances.append(
+            Utterance(
+                uid,
+                start_ns,
+                end_ns,
+                turn.speaker,
+                text,
+                SOURCE_MANUAL if manual else SOURCE_SIMULATED,
+                round(confidence, 3),
+            )
+        )
         truth = response_label(turns, i)
         label, slipped = truth, False
         if not turn.is_robot and r_asr.random() < cfg.label_noise:
             label, slipped = _noisy_label(truth, turn.speaker, humans, r_asr), True
         annotations[uid] = Annotation(
-            uid, turn.speaker, turn.listeners, targets[i],
+            uid,
+            turn.speaker,
+            turn.listeners,
+            targets[i],
             None if turn.is_robot else gaze_category(targets[i], turn.listeners),
-            bool(label), label,
-            extra={"intent": turn.intent, "addressed_robot": turn.addressed_robot,
-                   "about_robot": turn.about_robot, "held": turn.held, "overlap": overlaps[i],
-                   "true_respond_to": list(truth), "label_noise": slipped,
-                   "clean_text": turn.text})
+            bool(label),
+            label,
+            extra={
+                "intent": turn.intent,
+                "addressed_robot": turn.addressed_robot,
+                "about_robot": turn.about_robot,
+                "held": turn.held,
+                "overlap": overlaps[i],
+                "true_respond_to": list(truth),
+                "label_noise": slipped,
+                "clean_text": turn.text,
+            },
+        )
     duration = max(t1 for _, t1 in times) + LEAD_S
     info = _session_info(cfg, index, scenario, people, epoch_ns, wer)
-    return SimSession(index, info, turns, utterances, annotations, people, timelines,
-                      duration, epoch_ns)
+    return SimSession(
+        index, info, turns, utterances, annotations, people, timelines, duration, epoch_ns
+    )
 
 
-def _session_info(cfg: SimConfig, index: int, scenario: str, people: dict[str, Person],
-                  epoch_ns: int, wer: float) -> SessionInfo:
+def _session_info(
+    cfg: SimConfig, index: int, scenario: str, people: dict[str, Person], epoch_ns: int, wer: float
+) -> SessionInfo:
     participants = tuple(
-        Participant(pid, ROLE_ROBOT if pid == ROBOT_ID else ROLE_HUMAN,
-                    "Sota" if pid == ROBOT_ID else NAMES[pid].capitalize(),
-                    tuple(round(float(v), 3) for v in p.head))
-        for pid, p in people.items())
-    descriptions = {"scene": "whole scene, about 3.5 m away and 2.2 m high, behind the robot",
-                    "robot_eye": "the robot's eye level, facing the humans"}
+        Participant(
+            pid,
+            ROLE_ROBOT if pid == ROBOT_ID else ROLE_HUMAN,
+            "Sota" if pid == ROBOT_ID else NAMES[pid].capitalize(),
+            tuple(round(float(v), 3) for v in p.head),
+        )
+        for pid, p in people.items()
+    )
+    descriptions = {
+        "scene": "whole scene, about 3.5 m away and 2.2 m high, behind the robot",
+        "robot_eye": "the robot's eye level, facing the humans",
+    }
     cameras = tuple(
-        Camera(c.name, CAMERA_TOPICS[c.name], c.width, c.height, cfg.fps, descriptions[c.name],
-               round(c.fx, 3), round(c.fy, 3), c.cx, c.cy,
-               tuple(round(float(v), 3) for v in c.position),
-               tuple(round(float(v), 3) for v in c.look_at))
-        for c in make_cameras(cfg).values())
+        Camera(
+            c.name,
+            CAMERA_TOPICS[c.name],
+            c.width,
+            c.height,
+            cfg.fps,
+            descriptions[c.name],
+            round(c.fx, 3),
+            round(c.fy, 3),
+            c.cx,
+            c.cy,
+            tuple(round(float(v), 3) for v in c.position),
+            tuple(round(float(v), 3) for v in c.look_at),
+        )
+        for c in make_cameras(cfg).values()
+    )
     created = dt.datetime.fromtimestamp(epoch_ns / 1e9, dt.timezone.utc).isoformat()
-    return SessionInfo(f"synth-s{cfg.seed}-{index:03d}", scenario, participants, cameras,
-                       source=SOURCE_SIMULATED, created=created,
-                       extra={"seed": cfg.seed, "session_index": index,
-                              "word_error_rate": round(wer, 4), "sim_config": asdict(cfg)})
+    return SessionInfo(
+        f"synth-s{cfg.seed}-{index:03d}",
+        scenario,
+        participants,
+        cameras,
+        source=SOURCE_SIMULATED,
+        created=created,
+        extra={
+            "seed": cfg.seed,
+            "session_index": index,
+            "word_error_rate": round(wer, 4),
+            "sim_config": asdict(cfg),
+        },
+    )
 
 
 # The session metadata's "faces" entry, as the faces pass writes one.
 FACES_INFO = {"detector": "simulated from the 3-D heads (recorders/synth/face_topics.py)"}
 
 
-def write_session(sim: SimSession, cfg: SimConfig, path: str | os.PathLike,
-                  mic: SpeechPool | None = None) -> dict[str, int]:
+def write_session(
+    sim: SimSession, cfg: SimConfig, path: str | os.PathLike, mic: SpeechPool | None = None
+) -> dict[str, int]:
     """Render and write one session, with a microphone when ``mic`` gives the voices
     (``microphone.py``); returns the frames written per camera."""
     rngs = session_rngs(cfg.seed, sim.index)
@@ -245,8 +312,9 @@ def write_session(sim: SimSession, cfg: SimConfig, path: str | os.PathLike,
     info, audio = replace(sim.info, extra={**sim.info.extra, "faces": FACES_INFO}), []
     if mic is not None:
         info = replace(info, extra={**info.extra, "microphone": mic.describe()})
-        track = mic_track(mic, sim.utterances, sim.people, sim.epoch_ns, sim.duration_s,
-                          cfg.seed, sim.index)
+        track = mic_track(
+            mic, sim.utterances, sim.people, sim.epoch_ns, sim.duration_s, cfg.seed, sim.index
+        )
         audio = blocks(track, sim.epoch_ns)
     a = 0
     Path(path).parent.mkdir(parents=True, exist_ok=True)

@@ -13,8 +13,15 @@ from mhri_replay.core.vocabulary import GAZE_CATEGORIES, GAZE_CATEGORY_NAMES
 from mhri_replay.engine.baselines import PAPER_GAZE_RULE, RuleAccuracy, gaze_rule_accuracy
 from mhri_replay.logs.format import Annotation, Utterance
 
-PAPER = {"sessions": 60, "minutes": 82.0, "utterances": 1111, "mean_utterance_s": 4.4,
-         "casual_pct": 16.7, "multi_listener_pct": 10.0, "misaligned_pct": 17.0}
+PAPER = {
+    "sessions": 60,
+    "minutes": 82.0,
+    "utterances": 1111,
+    "mean_utterance_s": 4.4,
+    "casual_pct": 16.7,
+    "multi_listener_pct": 10.0,
+    "misaligned_pct": 17.0,
+}
 
 
 @dataclass(frozen=True)
@@ -70,6 +77,7 @@ def corpus_stats(sessions: Iterable[SessionSummary]) -> CorpusStats:
 
 def format_stats(st: CorpusStats) -> str:
     """A table of the corpus beside the paper's figures."""
+
     def p(v: float | None) -> str:
         return "-" if v is None else f"{100 * v:.1f} %"
 
@@ -79,8 +87,11 @@ def format_stats(st: CorpusStats) -> str:
         ("minutes recorded", f"{st.minutes:.1f}", ""),
         ("utterances", f"{st.utterances}", f"~{PAPER['utterances']:,}"),
         ("utterances a session", f"{st.utterances / max(1, st.sessions):.1f}", "~18.5"),
-        ("mean utterance length", f"{st.mean_utterance_s:.2f} s",
-         f"~{PAPER['mean_utterance_s']} s"),
+        (
+            "mean utterance length",
+            f"{st.mean_utterance_s:.2f} s",
+            f"~{PAPER['mean_utterance_s']} s",
+        ),
         ("casual sessions", f"{st.casual_pct:.1f} %", f"{PAPER['casual_pct']} %"),
         ("multi-listener utterances", f"{st.multi_listener_pct:.1f} %", "~10 %"),
     ]
@@ -89,17 +100,24 @@ def format_stats(st: CorpusStats) -> str:
     rows += [
         ("misaligned (G != L)", f"{st.misaligned_pct:.1f} %", "15-20 %"),
         ("human utterances labelled respond", f"{st.respond_pct:.1f} %", ""),
-        (f"gaze rule, G != L (n={st.rule.n_misaligned})", p(st.rule.misaligned),
-         f"{PAPER_GAZE_RULE['misaligned']} %"),
-        (f"gaze rule, G = L (n={st.rule.n_aligned})", p(st.rule.aligned),
-         f"{PAPER_GAZE_RULE['aligned']} %"),
+        (
+            f"gaze rule, G != L (n={st.rule.n_misaligned})",
+            p(st.rule.misaligned),
+            f"{PAPER_GAZE_RULE['misaligned']} %",
+        ),
+        (
+            f"gaze rule, G = L (n={st.rule.n_aligned})",
+            p(st.rule.aligned),
+            f"{PAPER_GAZE_RULE['aligned']} %",
+        ),
         (f"gaze rule, all (n={st.rule.n_all})", p(st.rule.all), f"{PAPER_GAZE_RULE['all']} %"),
     ]
     width = max(len(r[0]) for r in rows) + 2
     lines = [f"{'':{width}}{'this corpus':>14}{'paper':>12}"]
     lines += [f"{name:{width}}{ours:>14}{paper:>12}" for name, ours, paper in rows]
-    lines.append("gaze rule 'all' is averaged over all scored (human) utterances, as in the "
-                 "paper's 59.5 %.")
+    lines.append(
+        "gaze rule 'all' is averaged over all scored (human) utterances, as in the paper's 59.5 %."
+    )
     return "\n".join(lines)
 
 
@@ -142,10 +160,16 @@ def conversation_stats(sessions: Iterable[SessionSummary]) -> ConversationStats:
                 continue
             words = _WORD.findall(u.text.casefold())
             nxt = utts[i + 1].speaker if i + 1 < len(utts) else None
-            rows.append((ann.respond, bool(words) and words[-1] == "?",
-                         any(w.startswith("thank") for w in words),
-                         any(w in s.robot_words for w in words),
-                         nxt is not None and nxt != s.robot_id, since))
+            rows.append(
+                (
+                    ann.respond,
+                    bool(words) and words[-1] == "?",
+                    any(w.startswith("thank") for w in words),
+                    any(w in s.robot_words for w in words),
+                    nxt is not None and nxt != s.robot_id,
+                    since,
+                )
+            )
 
     def pct(flags: list[bool]) -> float | None:
         return 100.0 * sum(flags) / len(flags) if flags else None
@@ -155,50 +179,76 @@ def conversation_stats(sessions: Iterable[SessionSummary]) -> ConversationStats:
 
     since = [r[5] for r in rows if r[5] is not None]
     return ConversationStats(
-        human_turns=len(rows), questions_pct=pct([r[1] for r in rows]),
-        question_answered_pct=answered(1), thanks_pct=pct([r[2] for r in rows]),
-        thanks_answered_pct=answered(2), names_robot_pct=pct([r[3] for r in rows]),
-        names_robot_answered_pct=answered(3), answered_pct=pct([r[0] for r in rows]),
-        human_to_human_pct=pct([r[4] for r in rows]), after_robot_pct=pct([v == 1 for v in since]),
-        mean_turns_since_robot=sum(since) / len(since) if since else None)
+        human_turns=len(rows),
+        questions_pct=pct([r[1] for r in rows]),
+        question_answered_pct=answered(1),
+        thanks_pct=pct([r[2] for r in rows]),
+        thanks_answered_pct=answered(2),
+        names_robot_pct=pct([r[3] for r in rows]),
+        names_robot_answered_pct=answered(3),
+        answered_pct=pct([r[0] for r in rows]),
+        human_to_human_pct=pct([r[4] for r in rows]),
+        after_robot_pct=pct([v == 1 for v in since]),
+        mean_turns_since_robot=sum(since) / len(since) if since else None,
+    )
 
 
 # The 29 real mpgt dialogues (tests/data/real/mpgt, MIT), imported as
 # bench/bench_real_dialogues.py imports them (the response: whether ARI speaks next);
 # tests/recorders/test_synth.py recomputes these from the files.
 MPGT_CONVERSATION = ConversationStats(
-    human_turns=489, questions_pct=44.6, question_answered_pct=71.1, thanks_pct=11.5,
-    thanks_answered_pct=51.8, names_robot_pct=4.7, names_robot_answered_pct=73.9,
-    answered_pct=49.7, human_to_human_pct=47.6, after_robot_pct=54.1,
-    mean_turns_since_robot=2.27)
+    human_turns=489,
+    questions_pct=44.6,
+    question_answered_pct=71.1,
+    thanks_pct=11.5,
+    thanks_answered_pct=51.8,
+    names_robot_pct=4.7,
+    names_robot_answered_pct=73.9,
+    answered_pct=49.7,
+    human_to_human_pct=47.6,
+    after_robot_pct=54.1,
+    mean_turns_since_robot=2.27,
+)
 
 
-def format_conversation(st: ConversationStats, real: ConversationStats = MPGT_CONVERSATION,
-                        ) -> str:
+def format_conversation(
+    st: ConversationStats,
+    real: ConversationStats = MPGT_CONVERSATION,
+) -> str:
     """The simulated conversation beside the real dialogues' (the paper gives none of these)."""
+
     def p(v: float | None) -> str:
         return "-" if v is None else f"{v:.1f} %"
 
     def n(v: float | None) -> str:
         return "-" if v is None else f"{v:.2f}"
 
-    rows = [("human turns", str(st.human_turns), str(real.human_turns)),
-            ("ending with '?'", p(st.questions_pct), p(real.questions_pct)),
-            ("  of those answered", p(st.question_answered_pct), p(real.question_answered_pct)),
-            ("thanking", p(st.thanks_pct), p(real.thanks_pct)),
-            ("  of those answered", p(st.thanks_answered_pct), p(real.thanks_answered_pct)),
-            ("naming the robot", p(st.names_robot_pct), p(real.names_robot_pct)),
-            ("  of those answered", p(st.names_robot_answered_pct),
-             p(real.names_robot_answered_pct)),
-            ("answered (all)", p(st.answered_pct), p(real.answered_pct)),
-            ("human-to-human (a human speaks next)", p(st.human_to_human_pct),
-             p(real.human_to_human_pct)),
-            ("right after the robot's turn", p(st.after_robot_pct), p(real.after_robot_pct)),
-            ("mean human turns since the robot spoke", n(st.mean_turns_since_robot),
-             n(real.mean_turns_since_robot))]
+    rows = [
+        ("human turns", str(st.human_turns), str(real.human_turns)),
+        ("ending with '?'", p(st.questions_pct), p(real.questions_pct)),
+        ("  of those answered", p(st.question_answered_pct), p(real.question_answered_pct)),
+        ("thanking", p(st.thanks_pct), p(real.thanks_pct)),
+        ("  of those answered", p(st.thanks_answered_pct), p(real.thanks_answered_pct)),
+        ("naming the robot", p(st.names_robot_pct), p(real.names_robot_pct)),
+        ("  of those answered", p(st.names_robot_answered_pct), p(real.names_robot_answered_pct)),
+        ("answered (all)", p(st.answered_pct), p(real.answered_pct)),
+        (
+            "human-to-human (a human speaks next)",
+            p(st.human_to_human_pct),
+            p(real.human_to_human_pct),
+        ),
+        ("right after the robot's turn", p(st.after_robot_pct), p(real.after_robot_pct)),
+        (
+            "mean human turns since the robot spoke",
+            n(st.mean_turns_since_robot),
+            n(real.mean_turns_since_robot),
+        ),
+    ]
     width = max(len(r[0]) for r in rows) + 2
     lines = [f"{'conversation (human turns)':{width}}{'this corpus':>14}{'mpgt (real)':>14}"]
     lines += [f"{name:{width}}{ours:>14}{theirs:>14}" for name, ours, theirs in rows]
-    lines.append("'?' is counted on manual transcripts only (ASR output has none); mpgt: the "
-                 "29 real dialogues of tests/data/real/mpgt.")
+    lines.append(
+        "'?' is counted on manual transcripts only (ASR output has none); mpgt: the "
+        "29 real dialogues of tests/data/real/mpgt."
+    )
     return "\n".join(lines)
