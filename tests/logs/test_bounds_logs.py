@@ -187,7 +187,8 @@ def test_the_limits_are_documented(repo):
     from mhri_replay.core.limits import LIMITS
 
     docs = "".join(
-        (repo / "docs" / f).read_text() for f in ("log-format.md", "import.md", "model.md")
+        (repo / "docs" / f).read_text()
+        for f in ("log-format.md", "import.md", "model.md", "results.md")
     )
     missing = [name for name in LIMITS if name not in docs]
     assert not missing, f"limits not in the docs: {missing}"

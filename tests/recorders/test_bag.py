@@ -174,7 +174,10 @@ def test_bag_log_replays(imported, form: str, tmp_path: Path) -> None:
     rows = read_rrd(rrd)  # Rerun's own reader
     texts = " ".join(rows["/transcript"]["TextLog:text"].astype(str))
     assert all(text in texts for _, _, _, text in real_session().utterances)
-    assert len(rows["/cameras/robot_eye/faces"]) == len(real_session().times)
+    faces = rows["/cameras/robot_eye/faces"]
+    if "Clear:is_recursive" in faces:  # the camera cleared one frame after its last
+        faces = faces[faces["Clear:is_recursive"].isna()]
+    assert len(faces) == len(real_session().times)
     assert {"/cameras/scene", "/cameras/robot_eye", "/audio"} <= set(rows)
 
 
