@@ -6,7 +6,7 @@ from __future__ import annotations
 import click
 
 from mhri_replay.llm.local import OFFLINE_MODEL
-from mhri_replay.llm.server import MAX_PROMPT_TOKENS, REQUEST_TIMEOUT_S
+from mhri_replay.llm.server import MAX_PROMPT_TOKENS, READ_TIMEOUT_S, REQUEST_TIMEOUT_S
 
 
 @click.command("llm-server")
@@ -46,8 +46,21 @@ from mhri_replay.llm.server import MAX_PROMPT_TOKENS, REQUEST_TIMEOUT_S
     show_default=True,
     help="Seconds a request may take, waiting for the model included.",
 )
+@click.option(
+    "--read-timeout",
+    type=click.FloatRange(1, 600),
+    default=READ_TIMEOUT_S,
+    show_default=True,
+    help="Seconds a client has to send a request's line, headers and body (and an idle "
+    "kept-alive connection is kept).",
+)
 def llm_server_command(
-    model: str, port: int, threads: int, max_prompt_tokens: int, request_timeout: float
+    model: str,
+    port: int,
+    threads: int,
+    max_prompt_tokens: int,
+    request_timeout: float,
+    read_timeout: float,
 ) -> int:
     """Serve the offline language model on 127.0.0.1 (OpenAI-compatible chat API).
 
@@ -70,6 +83,7 @@ def llm_server_command(
         echo=click.echo,
         max_prompt_tokens=max_prompt_tokens,
         request_timeout_s=request_timeout,
+        read_timeout_s=read_timeout,
     )
     return 0
 

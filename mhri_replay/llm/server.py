@@ -18,8 +18,9 @@ the model (``MAX_WAITING``; more get 503) and a deadline for the whole request
 (``request_timeout_s``; a generation past it is cut short, finish_reason "length").
 
 Connections (``ChatServer``): a connection's request line, headers and body must all
-arrive within ``READ_TIMEOUT_S`` however slowly they trickle (one deadline, not a
-time-out a packet), and an idle keep-alive connection is closed after it too. At most
+arrive within ``read_timeout_s`` (``READ_TIMEOUT_S`` unless ``--read-timeout`` says)
+however slowly they trickle (one deadline, not a time-out a packet), and an idle
+keep-alive connection is closed after it too. At most
 ``MAX_CONNECTIONS`` are open, and a peer (its address and, from /proc/net/tcp, the user
 that owns its socket) holds at most ``MAX_PEER_CONNECTIONS`` of them. When a new
 connection finds no slot, an idle one (still reading its request, or kept alive
@@ -190,6 +191,9 @@ class ChatServer(ThreadingHTTPServer):
     connection that finds no slot gets 503 with Retry-After (the module docstring)."""
 
     daemon_threads = True
+    # the listen backlog: a burst of connections waits to be admitted or refused, not
+    # dropped for the kernel to retry a second later (socketserver's default is 5)
+    request_queue_size = 2 * MAX_CONNECTIONS
 
     def __init__(
         self,
@@ -197,10 +201,12 @@ class ChatServer(ThreadingHTTPServer):
         port: int,
         max_prompt_tokens: int = MAX_PROMPT_TOKENS,
         request_timeout_s: float = REQUEST_TIMEOUT_S,
+        read_timeout_s: float = READ_TIMEOUT_S,
     ):
         self.chat = chat
         self.max_prompt_tokens = max_prompt_tokens
         self.request_timeout_s = request_timeout_s
+        self.read_timeout_s = read_timeout_s
         self.waiting = threading.BoundedSemaphore(MAX_WAITING)
         self.slots: dict[int, Slot] = {}  # by id() of the connection's socket
         self.lock = threading.Lock()
@@ -293,7 +299,11 @@ class ChatHandler(BaseHTTPRequestHandler):
 
     server: ChatServer
     protocol_version = "HTTP/1.1"
-    timeout = READ_TIMEOUT_S  # a client that trickles its request is dropped
+    timeout = READ_TIMEOUT_S  # a client that trickles its request is dropped (the server's)
+
+    def setup(self) -> None:
+        self.timeout = self.server.read_timeout_s
+        super().setup()
 
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 (stdlib name)
         pass  # one line a request would drown the run's own output
@@ -301,12 +311,12 @@ class ChatHandler(BaseHTTPRequestHandler):
     # -- the connection --------------------------------------------------------------------
     def handle_one_request(self) -> None:
         """One request, whose request line, headers and body must all arrive within
-        READ_TIMEOUT_S (``timeout`` alone bounds each wait for a packet: a byte every
+        the server's read_timeout_s (``timeout`` alone bounds each wait for a packet: a byte every
         few seconds would hold the connection for minutes); an idle keep-alive
         connection is closed after it too, and is idle (may give way) until it is read."""
         self._cut_off = False
         self._set_idle(True)
-        self._timer = threading.Timer(READ_TIMEOUT_S, self._cut)
+        self._timer = threading.Timer(self.server.read_timeout_s, self._cut)
         self._timer.daemon = True
         self._timer.start()
         try:
@@ -408,7 +418,7 @@ class ChatHandler(BaseHTTPRequestHandler):
             self._read()
             if self._cut_off or len(raw) < length:
                 self.close_connection = True
-                return None  # cut off at READ_TIMEOUT_S: the connection is closed
+                return None  # cut off at the read deadline: the connection is closed
             request = check_request(json.loads(raw), self.server.chat.name)
         except (ValueError, RecursionError):
             self._error(400, "the body is not JSON")
@@ -417,7 +427,7 @@ class ChatHandler(BaseHTTPRequestHandler):
             self._error(e.status, str(e))
             return None
         except TimeoutError:
-            self._error(408, f"the body did not arrive within {READ_TIMEOUT_S} s")
+            self._error(408, f"the body did not arrive within {self.server.read_timeout_s:g} s")
             return None
         chars = sum(len(m["content"]) for m in request[0])
         limit = self.server.max_prompt_tokens
@@ -518,10 +528,11 @@ def serve(
     echo: Callable[[str], Any] = print,
     max_prompt_tokens: int = MAX_PROMPT_TOKENS,
     request_timeout_s: float = REQUEST_TIMEOUT_S,
+    read_timeout_s: float = READ_TIMEOUT_S,
 ) -> None:
     """Serve ``chat`` on 127.0.0.1:``port`` (0: a free port) until interrupted."""
     try:
-        server = ChatServer(chat, port, max_prompt_tokens, request_timeout_s)
+        server = ChatServer(chat, port, max_prompt_tokens, request_timeout_s, read_timeout_s)
     except OSError as e:
         raise LlmError(
             f"cannot listen on {HOST}:{port} ({e.strerror or e})",

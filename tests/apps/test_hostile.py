@@ -326,7 +326,16 @@ def cli_cases(w: dict) -> list[dict]:
         # the LLM endpoint's replies; a redirect to another host, with a key
         *(
             case(f"llm_{n}", *llm, f"http://127.0.0.1:{w[n]}/v1", timeout=120)
-            for n in ("bad_status", "long_header", "many_headers", "trickle")
+            for n in ("bad_status", "long_header", "many_headers")
+        ),
+        # a byte every 0.5 s: cut at a 1-s deadline for the whole answer (each one waits it)
+        case(
+            "llm_trickle",
+            *llm,
+            f"http://127.0.0.1:{w['trickle']}/v1",
+            "--llm-timeout",
+            "1",
+            timeout=120,
         ),
         case("llm_redirect", *llm, f"http://127.0.0.1:{w['redirect']}/v1", MHRI_LLM_API_KEY=SECRET),
         # output onto an input
@@ -535,7 +544,7 @@ def test_bad_llm_replies_are_no_decision_and_the_run_goes_on(results):
         r = results[f"llm_{name}"]
         said = goes_on(r, phrase)
         assert len(said) == 4 and all(x.startswith("warning: ") for x in said), said
-    # --llm-timeout 3 is a deadline for the whole answer: 4 answers, not 4 x 90 s
+    # --llm-timeout 1 is a deadline for the whole answer: 4 answers, not 4 x 90 s
     assert results["llm_trickle"]["seconds"] < 60
 
 
@@ -821,15 +830,13 @@ def _trickle(port: int, every_s: float, limit_s: float) -> float:
     return time.monotonic() - t0
 
 
-def test_the_server_bounds_a_request_however_it_is_sent(server):
-    """Issue 32: a request trickled a byte a second is cut at the 10-s read deadline (not
-    a time-out a packet); a schema of 150 nested objects is refused at once, and a
-    normal request is answered after both."""
-    from mhri_replay.llm.server import READ_TIMEOUT_S
-
+def test_the_server_bounds_a_request_however_it_is_sent(server, llm_server_read_s):
+    """Issue 32: a request trickled a byte a second is cut at the read deadline (its
+    --read-timeout, 3 s here; 10 s by default), not a time-out a packet; a schema of 150
+    nested objects is refused at once, and a normal request is answered after both."""
     port = server
     took = _trickle(port, 1.0, 40)
-    assert took < READ_TIMEOUT_S + 5, took
+    assert llm_server_read_s - 1 < took < llm_server_read_s + 5, took
     schema: dict = {"type": "string", "enum": [f"v{k}" for k in range(50)]}
     for k in range(150):
         schema = {"type": "object", "properties": {f"p{k}": schema}}
@@ -1701,7 +1708,7 @@ def round5_cases(w: dict) -> list[dict]:
             "--model",
             f"llm:{url.format(w['silent'])}#m",
             "--llm-timeout",
-            "2",
+            "0.5",
             "--no-llm-cache",
             timeout=120,
         ),
@@ -1797,7 +1804,7 @@ def round5_cases(w: dict) -> list[dict]:
             "m",
             "--no-llm-cache",
             "--llm-timeout",
-            "3",
+            "1",
             timeout=120,
         ),
         # 13: 100,000 faces messages
@@ -1899,8 +1906,8 @@ def _number(cell: str) -> bool:
 
 def test_llm_specs_take_the_llm_options(results5, round5):
     r = results5["llm_timeout"]
-    said = goes_on(r, "within 2 s")
-    assert r["seconds"] < 60, r["seconds"]  # 6 utterances at 2 s, not at 60
+    said = goes_on(r, "within 0.5 s")
+    assert r["seconds"] < 60, r["seconds"]  # 6 utterances at 0.5 s, not at 60
     assert len(said) >= 4
     seeded = results5["llm_cache_seed"]
     assert seeded["rc"] == 0, seeded["stderr"][-2000:]
