@@ -73,12 +73,15 @@ def correct_in_elan(exported: Path, fixed: Path, audio_at_s: float) -> None:
     eaf.to_file(str(fixed))
 
 
-@pytest.mark.slow
-def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> None:
+@pytest.fixture(scope="module")
+def clip_capture(tmp_path_factory) -> Path:
+    """A capture (synthetic cameras) of CLIP of the real sample as its microphone, made
+    once for the tests that transcribe it (a capture runs in real time); read only."""
     from mhri_replay.recorders.capture import CaptureConfig, capture
 
-    clip = cut_wav(REAL / "pyannote_sample.wav", tmp_path / "clip.wav", *CLIP)
-    cap = tmp_path / "capture.mcap"
+    folder = tmp_path_factory.mktemp("clip_capture")
+    clip = cut_wav(REAL / "pyannote_sample.wav", folder / "clip.wav", *CLIP)
+    cap = folder / "capture.mcap"
     capture(
         CaptureConfig(
             "synthetic:64x48@5",
@@ -89,6 +92,14 @@ def test_capture_transcribe_correct_annotate_replay(tmp_path: Path, capsys) -> N
         ),
         lambda line: None,
     )
+    return cap
+
+
+@pytest.mark.slow
+def test_capture_transcribe_correct_annotate_replay(
+    clip_capture: Path, tmp_path: Path, capsys
+) -> None:
+    cap = clip_capture
     captured = SessionLog(cap)
     assert captured.topics["/transcript"].count == 0
 
@@ -303,21 +314,8 @@ def test_voices_on_the_real_sample_follow_its_two_speakers(clustered, monkeypatc
 
 
 @pytest.mark.slow
-def test_pocketsphinx_stays_as_the_small_fallback(tmp_path: Path) -> None:
-    from mhri_replay.recorders.capture import CaptureConfig, capture
-
-    clip = cut_wav(REAL / "pyannote_sample.wav", tmp_path / "clip.wav", *CLIP)
-    cap = tmp_path / "capture.mcap"
-    capture(
-        CaptureConfig(
-            "synthetic:32x24@2",
-            "synthetic:32x24@2",
-            cap,
-            mic=str(clip),
-            duration_s=CLIP[1] - CLIP[0] + 0.3,
-        ),
-        lambda line: None,
-    )
+def test_pocketsphinx_stays_as_the_small_fallback(clip_capture: Path, tmp_path: Path) -> None:
+    cap = clip_capture
     out = tmp_path / "ps.mcap"
     assert (
         main(
