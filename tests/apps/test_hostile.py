@@ -391,7 +391,7 @@ def cli_cases(w: dict) -> list[dict]:
             f"{w['silent']}&scheme=http&region=us-east-1",
             "--workers",
             "0",
-            MHRI_REMOTE_TIMEOUT="2",
+            MHRI_REMOTE_TIMEOUT="0.5",
             AWS_ACCESS_KEY_ID="x",
             AWS_SECRET_ACCESS_KEY="y",
             AWS_EC2_METADATA_DISABLED="true",
