@@ -91,24 +91,13 @@ def test_ctrl_c_finishes_the_log(tmp_path: Path) -> None:
     assert final_stats(log)["frames_dropped"] == {"scene": 0, "robot_eye": 0}
 
 
-def test_bad_camera_is_one_line(tmp_path: Path) -> None:
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mhri_replay",
-            "record",
-            "capture",
-            "--scene",
-            str(tmp_path / "nope.mp4"),
-            "--eye",
-            "synthetic:8x8@1",
-            "-o",
-            str(tmp_path / "x.mcap"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert proc.returncode == 2
-    assert "no such camera" in proc.stderr and "Traceback" not in proc.stderr
+def test_bad_camera_is_one_line(tmp_path: Path, capsys) -> None:
+    from mhri_replay.cli import main  # in-process: the one line and exit code 2 of cli.py
+
+    argv = ["record", "capture", "--scene", str(tmp_path / "nope.mp4")]
+    rc = main([*argv, "--eye", "synthetic:8x8@1", "-o", str(tmp_path / "x.mcap")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "no such camera" in err and "Traceback" not in err
+    assert err.count("\n") == 1, err
+    assert not (tmp_path / "x.mcap").exists()
