@@ -195,7 +195,7 @@ def world(tmp_path_factory) -> dict:
     w["many_headers"], _ = raw_http_server(
         b"HTTP/1.1 200 OK\r\n" + b"".join(b"X-%d: 1\r\n" % i for i in range(150)) + b"\r\n"
     )
-    w["trickle"], _ = raw_http_server(completion('{"respond_to": "none"}'), trickle_s=0.5)
+    w["trickle"], _ = raw_http_server(completion('{"respond_to": "none"}'), trickle_s=0.2)
     w["other_host"], w["other_got"] = raw_http_server(completion('{"respond_to": "A"}'))
     w["redirect"], _ = raw_http_server(
         b"HTTP/1.1 302 Found\r\nLocation: http://localhost:%d/v1/chat/completions\r\n"
@@ -328,13 +328,14 @@ def cli_cases(w: dict) -> list[dict]:
             case(f"llm_{n}", *llm, f"http://127.0.0.1:{w[n]}/v1", timeout=120)
             for n in ("bad_status", "long_header", "many_headers")
         ),
-        # a byte every 0.5 s: cut at a 1-s deadline for the whole answer (each one waits it)
+        # a byte every 0.2 s: cut at a 0.5-s deadline for the whole answer (each one waits
+        # it), which no wait for a packet would reach
         case(
             "llm_trickle",
             *llm,
             f"http://127.0.0.1:{w['trickle']}/v1",
             "--llm-timeout",
-            "1",
+            "0.5",
             timeout=120,
         ),
         case("llm_redirect", *llm, f"http://127.0.0.1:{w['redirect']}/v1", MHRI_LLM_API_KEY=SECRET),
@@ -544,7 +545,7 @@ def test_bad_llm_replies_are_no_decision_and_the_run_goes_on(results):
         r = results[f"llm_{name}"]
         said = goes_on(r, phrase)
         assert len(said) == 4 and all(x.startswith("warning: ") for x in said), said
-    # --llm-timeout 1 is a deadline for the whole answer: 4 answers, not 4 x 90 s
+    # --llm-timeout 0.5 is a deadline for the whole answer: 4 answers, not 4 x 90 s
     assert results["llm_trickle"]["seconds"] < 60
 
 
@@ -1602,7 +1603,7 @@ def round5(tmp_path_factory) -> dict:
         + str(len(body)).encode()
         + b"\r\nConnection: close\r\n\r\n",
         body,
-        0.5,
+        0.2,
     )
     return w
 
@@ -1804,7 +1805,7 @@ def round5_cases(w: dict) -> list[dict]:
             "m",
             "--no-llm-cache",
             "--llm-timeout",
-            "1",
+            "0.5",
             timeout=120,
         ),
         # 13: 100,000 faces messages
