@@ -119,3 +119,13 @@ def test_the_example_notebook_runs() -> None:
     text = "\n".join(o.get("text", "") or o.get("data", {}).get("text/plain", "") for o in outputs)
     assert "Hello, world! 0" in text and "rule:gaze" in text
     assert "task_02.rrd" in text
+
+
+def test_the_lazy_names_are_the_apis_own():
+    """The package loads lazily exactly the names the API module exports (each list is
+    spelled where it must be: the package cannot import the API to read it)."""
+    import mhri_replay
+    from mhri_replay import api
+
+    assert sorted(mhri_replay._API) == sorted(api.__all__)
+    assert all(getattr(mhri_replay, name) is getattr(api, name) for name in api.__all__)
